@@ -10,6 +10,7 @@ import numpy as np
 from labgyro._clock import Clock, SimClock, WallClock
 from labgyro.catalog import device
 from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
+from sim_backend._gyro import dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
@@ -189,6 +190,9 @@ class SimBench:
         p = m.params
         f_drive, f_sense = m.mode_frequencies_hz(drives, die.rate_dps)
         fd_damped, fs_damped = m.mode_frequencies_hz(drives, die.rate_dps, damped=True)
+        u_static, _ = m.static_state(drives, contact=die.contact)
+        dk = m.amplitude_springs(drives, u_static, dominant_amplitudes(die.x))
+        fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz
         bottom = drives.get("bottom")
         return {
@@ -196,6 +200,9 @@ class SimBench:
             "f_drive_hz": f_drive,
             "f_sense_hz": f_sense,
             "f_drive_damped_hz": fd_damped,
+            # with the amplitude-dependent spring of the present motion (a bent resonance)
+            "f_drive_bent_hz": fd_bent,
+            "f_sense_bent_hz": fs_bent,
             "f_sense_damped_hz": fs_damped,
             "f0_mechanical_hz": fz,
             "f_sense_mechanical_hz": fx,

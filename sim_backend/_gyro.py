@@ -295,8 +295,12 @@ class GyroModel:
         rate_dps: float = 0.0,
         *,
         damped: bool = False,
+        amplitude_springs: tuple[float, float] = (0.0, 0.0),
     ) -> tuple[float, float]:
         """(drive-mode, sense-mode) eigenfrequencies, Hz.
+
+        ``amplitude_springs`` (N/m per axis, :meth:`amplitude_springs`) gives the frequencies
+        of a resonance bent by its own motion (what a PLL locked on it tracks).
 
         ``damped=False`` (default) gives the natural frequencies of the conservative system
         (Coriolis kept, damping dropped): where a driven mode's velocity response peaks and its
@@ -308,7 +312,7 @@ class GyroModel:
         """
         drives = drives or {}
         u, _ = self.static_state(drives)
-        K, C, G = self.matrices(drives, u, rate_dps)
+        K, C, G = self.matrices(drives, u, rate_dps, amplitude_springs=amplitude_springs)
         if not damped:
             C = np.zeros_like(C)
         m = self.m

@@ -98,6 +98,26 @@ class DemodEngine:
             del zf
         if not y.size:
             return
+        self.emit(t0_s, dt_s, y, freq_hz, rate_hz=rate_hz, clockbase_hz=clockbase_hz, emit=emit)
+
+    def emit(
+        self,
+        t0_s: float,
+        dt_s: float,
+        y: np.ndarray,
+        freq_hz: float | np.ndarray,
+        *,
+        rate_hz: float,
+        clockbase_hz: float,
+        emit: bool,
+    ) -> None:
+        """Sample the filter output ``y`` (grid times ``t0 + (k+1) dt``) at the demod rate.
+
+        ``freq_hz`` is the reference frequency, one value or one per grid step (a PLL moves
+        it); the filter state is the caller's.
+        """
+        if not y.size:
+            return
         t_end = t0_s + dt_s * y.size
         if emit and self.listeners and rate_hz > 0:
             period = 1.0 / rate_hz
@@ -107,11 +127,13 @@ class DemodEngine:
                 ts = first + period * np.arange(n_s)
                 idx = np.clip(np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1, 0, y.size - 1)
                 zs = y[idx]
+                f_arr = np.asarray(freq_hz, dtype=float)
+                freqs = f_arr[idx] if f_arr.ndim else np.full(n_s, float(f_arr))
                 chunk = {
                     "timestamp": np.round(ts * clockbase_hz).astype(np.uint64),
                     "x": zs.real.copy(),
                     "y": zs.imag.copy(),
-                    "frequency": np.full(n_s, freq_hz),
+                    "frequency": freqs,
                     "phase": np.angle(zs),
                     "dio": np.zeros(n_s, dtype=np.uint32),
                     "trigger": np.zeros(n_s, dtype=np.uint32),
@@ -124,4 +146,5 @@ class DemodEngine:
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz
             self.next_sample_t += period * math.ceil((t_end - self.next_sample_t) / period)
-        self.last = {"t": t_end, "x": float(y[-1].real), "y": float(y[-1].imag), "freq": freq_hz}
+        f_last = float(np.asarray(freq_hz).reshape(-1)[-1])
+        self.last = {"t": t_end, "x": float(y[-1].real), "y": float(y[-1].imag), "freq": f_last}

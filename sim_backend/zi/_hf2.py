@@ -21,8 +21,9 @@ from sim_backend._gyro import ElectrodeDrive
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
 from sim_backend._gyrodie import GyroDie
 from sim_backend.zi._demod import DemodEngine, enbw_hz
+from sim_backend.zi._fastloop import FastLoop
 from sim_backend.zi._nodes import NodeStore, hf2_node_specs
-from sim_backend.zi._pll import PLLState
+from sim_backend.zi._pll import PIDState, PLLState
 
 __all__ = ["HF2Noise", "SimHF2LI", "TaborStage"]
 
@@ -83,9 +84,12 @@ class SimHF2LI:
     options: tuple[str, ...] = ("PLL", "PID")
     noise: HF2Noise = field(default_factory=HF2Noise)
     hf2ta_zctrl: int | None = 0
-    #: PID loops are not simulated yet: enabling one is refused with a clear error (never a
-    #: silent no-op). Node-level tests may set this to accept the node writes.
+    #: A PID whose input or output the simulation does not model (only demodulator X/Y/R/
+    #: Theta into a signal output's amplitude are) is refused when enabled, never a silent
+    #: no-op. Node-level tests may set this to accept the node writes anyway.
     accept_unsimulated_loops: bool = False
+    #: Use the compiled closed-loop stepper when it applies (tests compare both paths).
+    fast_loops: bool = True
 
     def __post_init__(self) -> None:
         self.serial = self.serial.lower()
@@ -96,6 +100,8 @@ class SimHF2LI:
         self.t_s = self.clock.now()
         self.subscribed: set[str] = set()
         self.plls = [PLLState() for _ in range(2)]
+        self.pids = [PIDState() for _ in range(4)]
+        self.fastloop = FastLoop(self)
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -190,16 +196,21 @@ class SimHF2LI:
             new = float(value)
         parts = rel.split("/")
         leaf = parts[-1]
-        if (
-            parts[0] == "pids"
-            and leaf == "enable"
-            and round(float(value)) == 1
-            and not self.accept_unsimulated_loops
-        ):
-            raise RuntimeError(
-                f"ZIAPIException: {rel}: the simulated bench does not run {parts[0][:-1].upper()} "
-                "loops yet; nothing was enabled"
+        if parts[0] == "pids" and leaf == "enable" and round(float(value)) == 1:
+            q = int(parts[1])
+            vals = self.nodes.values
+            ok = int(vals[f"pids/{q}/input"]) in (0, 1, 2, 3) and int(vals[f"pids/{q}/output"]) in (
+                0,
+                1,
             )
+            if not ok and not self.accept_unsimulated_loops:
+                raise RuntimeError(
+                    f"ZIAPIException: {rel}: the simulated bench runs PIDs from a demodulator's "
+                    "X, Y, R or Theta to a signal output's amplitude only; nothing was enabled"
+                )
+            if int(vals[rel]) != 1:
+                self.advance()
+                self.pids[q].reset()
         if parts[0] == "sigouts" and leaf == "range":
             req = abs(float(value))
             new = next((r for r in SIGOUT_RANGES_V if r >= req * (1 - 1e-9)), SIGOUT_RANGES_V[-1])
@@ -324,6 +335,16 @@ class SimHF2LI:
         v = self.nodes.values
         return [p for p in range(2) if int(v[f"plls/{p}/enable"]) == 1]
 
+    def _running_pids(self) -> list[int]:
+        v = self.nodes.values
+        return [
+            q
+            for q in range(4)
+            if int(v[f"pids/{q}/enable"]) == 1
+            and int(v[f"pids/{q}/input"]) in (0, 1, 2, 3)
+            and int(v[f"pids/{q}/output"]) in (0, 1)
+        ]
+
     def advance(self, until_s: float | None = None) -> None:
         """Run the physics from the last call up to ``until_s`` (default ``clock.now()``).
 
@@ -334,21 +355,42 @@ class SimHF2LI:
         if t1 <= self.t_s:
             return
         plls = self._running_plls()
-        if not plls:
+        pids = self._running_pids()
+        if not plls and not pids:
             self._advance_open(t1)
             return
         v = self.nodes.values
-        # the loop updates every millisecond (a quarter of the PLL filter's time constant when
+        for p in plls:
+            self._mirror_pll_demod(p)
+        loop_demods = {int(v[f"plls/{p}/demodselect"]) for p in plls}
+        loop_demods |= {int(v[f"pids/{q}/inputchannel"]) for q in pids}
+        demods = sorted(set(self._active_demods()) | loop_demods)
+        if self.fast_loops:
+            tcs = [float(v[f"demods/{d}/timeconstant"]) for d in demods]
+            rates = [float(v[f"demods/{d}/rate"]) for d in demods]
+            dt = min(1e-3, min((1.0 / r for r in rates if r > 0), default=1e-3), min(tcs) / 4.0)
+            if self.fastloop.advance(t1, demods, dt):
+                if self.t_s < t1 - 1e-15:  # a die snapped mid-way: contact from here on
+                    self._advance_open(t1)
+                return
+        # the loop updates every millisecond (a quarter of the filter time constant when
         # that is longer, up to 5 ms): 20x faster than loop bandwidths up to 50 Hz
-        step = min(min(5e-3, max(1e-3, float(v[f"plls/{p}/timeconstant"]) / 4.0)) for p in plls)
+        tcs_loop = [float(v[f"plls/{p}/timeconstant"]) for p in plls] + [
+            float(v[f"demods/{int(v[f'pids/{q}/inputchannel'])}/timeconstant"]) for q in pids
+        ]
+        step = min(min(5e-3, max(1e-3, tc / 4.0)) for tc in tcs_loop)
         while self.t_s < t1 - 1e-15:
             for p in plls:
                 self._mirror_pll_demod(p)
+            for q in pids:
+                v[f"demods/{int(v[f'pids/{q}/inputchannel'])}/enable"] = 1
             t_prev = self.t_s
             t_next = min(t1, self.t_s + step)
             self._advance_open(t_next)
             for p in plls:
                 self._pll_update(p, t_next - t_prev)
+            for q in pids:
+                self._pid_update(q, t_next - t_prev)
 
     def _mirror_pll_demod(self, p: int) -> None:
         """The PLL's detector demodulator takes the PLL's input, harmonic and filter."""
@@ -387,6 +429,32 @@ class SimHF2LI:
         v[f"plls/{p}/freqdelta"] = delta
         v[f"plls/{p}/error"] = err
         v[f"plls/{p}/locked"] = int(locked)
+
+    def _pid_update(self, q: int, dt_s: float) -> None:
+        v = self.nodes.values
+        d = int(v[f"pids/{q}/inputchannel"])
+        order = int(v[f"demods/{d}/order"])
+        z = complex(self.demods[d].stages[max(0, order - 1)])
+        kind = int(v[f"pids/{q}/input"])
+        value = (z.real, z.imag, abs(z), math.degrees(math.atan2(z.imag, z.real)))[kind]
+        out, shift, err = self.pids[q].step(
+            value,
+            dt_s,
+            setpoint=float(v[f"pids/{q}/setpoint"]),
+            center=float(v[f"pids/{q}/center"]),
+            range_=float(v[f"pids/{q}/range"]),
+            p=float(v[f"pids/{q}/p"]),
+            i=float(v[f"pids/{q}/i"]),
+            d=float(v[f"pids/{q}/d"]),
+        )
+        o = int(v[f"pids/{q}/output"])
+        amps, amp_max = self.fastloop._amplitudes()
+        del amps
+        rng_v = float(v[f"sigouts/{o}/range"])
+        amp = min(float(amp_max[o]), max(0.0, out))
+        v[f"sigouts/{o}/amplitudes/{6 + o}"] = amp / rng_v if rng_v else 0.0
+        v[f"pids/{q}/shift"] = shift
+        v[f"pids/{q}/error"] = err
 
     def _advance_open(self, t1: float) -> None:
         """Advance with every setting held (no loop running)."""

@@ -187,7 +187,8 @@ def test_safe_state_stops_every_loop(drv: DriverRig) -> None:
 
 
 def test_the_simulated_bench_refuses_loops_it_does_not_run() -> None:
-    """Enabling a PID on the simulated bench (not simulated yet) is an error, not a no-op."""
+    """A PID the simulated bench does not model (here: onto an oscillator frequency) is an
+    error, not a no-op; AGC (demod R -> signal output amplitude) runs."""
     from zhinst.toolkit import Session
 
     from drivers.zurich import HF2LI
@@ -196,13 +197,13 @@ def test_the_simulated_bench_refuses_loops_it_does_not_run() -> None:
     bench = SimBench(("cantilever-1",), seed=0)
     session = Session("localhost", connection=bench.hf2_connection())
     hf2 = HF2LI(session, bench.hf2_serial, clock=bench.clock)
-    with pytest.raises(InstrumentError, match="does not run PID loops"):
+    with pytest.raises(InstrumentError, match="runs PIDs from a demodulator"):
         hf2.loops.configure_pid(
             0,
             input="r",
             input_channel=0,
-            output="sigout0_amplitude",
-            output_channel=6,
+            output="osc_freq",
+            output_channel=0,
             setpoint=1e-3,
             p=0.0,
             i=1.0,
@@ -210,4 +211,18 @@ def test_the_simulated_bench_refuses_loops_it_does_not_run() -> None:
             range=1e-3,
         )
     assert int(bench.hf2.nodes.values["pids/0/enable"]) == 0
+    hf2.loops.configure_pid(
+        0,
+        input="r",
+        input_channel=0,
+        output="sigout0_amplitude",
+        output_channel=6,
+        setpoint=1e-3,
+        p=0.0,
+        i=1.0,
+        center=1e-3,
+        range=1e-3,
+    )
+    assert int(bench.hf2.nodes.values["pids/0/enable"]) == 1
     hf2.safe_state()  # turning loops off is always fine
+    assert int(bench.hf2.nodes.values["pids/0/enable"]) == 0

@@ -1,0 +1,610 @@
+"""Closed-loop stepping of the simulated HF2LI: PLLs and PIDs acting on the dies.
+
+While a loop runs, the drive frequency (PLL) or amplitude (PID) changes at every step, so
+the open-loop path — which holds the settings over a block and solves it at once — would
+have to re-solve the die at every loop step. Here the die's response is written in its
+modal form instead, which stays exact while only the frequency and amplitude move:
+
+* for every driven tone ``(electrode, harmonic h)`` of a die, the slow flow at the plan's
+  frequency ``ω_ref`` has eigenvalues ``λ_k`` and eigenvectors ``v_k``
+  (:meth:`GyroModel.slow_flow`, rate and temperature included); in modal coordinates
+  ``y_k`` the envelope obeys ``ẏ_k = (λ_k + j δω_k(t) − j h (ω_osc(t) − ω_ref)) y_k
+  + b_k s(t)^h`` where ``b_k`` is the forcing at the plan's amplitude, ``s(t)`` the PID's
+  amplitude ratio and ``δω_k`` the mode's frequency noise (the diagonal of the same
+  ``j δω X`` term the open-loop path integrates). A moving drive frequency only moves the
+  frame: ``Λ(ω+δ) = Λ(ω) − jδ`` up to ``δ/ω`` (< 1e-4 within a PLL's range).
+* the port current seen by a demodulator is the same set of current lines
+  (:meth:`GyroModel._line_table`) evaluated on ``X = Σ v_k y_k``; a line's voltage factor
+  scales with the PID's amplitude, a line at another oscillator rotates with the phase
+  difference, the HF2TA gain and the input noise are those of the open-loop path;
+* the demodulator filters, the PLL (:mod:`sim_backend.zi._pll` semantics) and the PID run
+  at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`.
+
+The plan is rebuilt at every :meth:`FastLoop.advance` (each poll), so rate, temperature and
+the static deflection follow the bench. What the modal form cannot hold — a die in contact,
+an amplitude-dependent spring that bends the resonance, current lines with two displacement
+factors above 1e-4 of the signal — makes :meth:`FastLoop.advance` decline, and the caller
+steps the open-loop path in loop steps instead. ``tests/sim_backend/test_fastloop.py``
+checks both paths against each other.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim_backend._gyro import (
+    AXES,
+    ELECTRODES,
+    ElectrodeDrive,
+    dominant_amplitudes,
+    unstable_equilibrium_m,
+)
+from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+from sim_backend._gyrodie import NEGLIGIBLE, THERMAL_TONE_LINEWIDTHS
+from sim_backend.zi._demod import enbw_hz
+from sim_backend.zi._fastkernel import run_kernel
+
+if TYPE_CHECKING:
+    from sim_backend.zi._hf2 import Attachment, SimHF2LI
+
+__all__ = ["FastLoop"]
+
+MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
+SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
+#: PID input codes the simulation understands (demodulator X, Y, R, Theta)
+PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
+
+
+@dataclass
+class _Tone:
+    att: int
+    ti: int
+    first: int  # index of its first modal coordinate
+    vec: np.ndarray
+    vinv: np.ndarray
+    xss: np.ndarray
+    out: int  # HF2 output driving the tone's electrode
+
+
+@dataclass
+class _Plan:
+    dt: float
+    demods: list[int]
+    tones: list[_Tone] = field(default_factory=list)
+    lam: list[complex] = field(default_factory=list)
+    wref: list[float] = field(default_factory=list)
+    osc: list[int] = field(default_factory=list)
+    harm: list[float] = field(default_factory=list)
+    b: list[complex] = field(default_factory=list)
+    scale_out: list[int] = field(default_factory=list)
+    scale_pow: list[float] = field(default_factory=list)
+    y0: list[complex] = field(default_factory=list)
+    fn_weight: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (att, (2,))
+    kick_sd: list[float] = field(default_factory=list)
+    terms: list[tuple[int, int, bool, complex, int, float, tuple[float, float]]] = field(
+        default_factory=list
+    )
+    rest: list[tuple[int, int, np.ndarray, int, float]] = field(default_factory=list)
+    moving: dict[int, tuple[bool, bool]] = field(default_factory=dict)
+    piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
+
+
+class FastLoop:
+    """Closed-loop stepper bound to a :class:`SimHF2LI`."""
+
+    def __init__(self, hf2: SimHF2LI) -> None:
+        self.hf2 = hf2
+        self.last_decline = ""
+        self.unlock_events = [0, 0]
+
+    # ------------------------------------------------------------------ entry point
+    def advance(self, t1: float, demods: list[int], dt: float) -> bool:
+        """Step towards ``t1`` with the loops running.
+
+        Returns False when the modal form does not apply (from ``hf2.t_s`` on, which may be
+        part-way: the caller continues from there).
+        """
+        hf2 = self.hf2
+        while hf2.t_s < t1 - 1e-15:
+            plan = self._plan(demods, dt)
+            if plan is None:
+                return False
+            t_end = t1 if plan.piece_s is None else min(t1, hf2.t_s + plan.piece_s)
+            self._run(plan, t_end)
+            if any(a.die.contact for a in hf2.attachments):
+                return False  # the die snapped: the open-loop path holds contact
+        return True
+
+    def _run(self, plan: _Plan, t1: float) -> None:
+        hf2 = self.hf2
+        dt = plan.dt
+        v = hf2.nodes.values
+        # -- arrays
+        lam = np.array(plan.lam, dtype=complex)
+        wref = np.array(plan.wref)
+        osc = np.array(plan.osc, dtype=np.int64)
+        harm = np.array(plan.harm)
+        b = np.array(plan.b, dtype=complex)
+        scale_out = np.array(plan.scale_out, dtype=np.int64)
+        scale_pow = np.array(plan.scale_pow)
+        y = np.array(plan.y0, dtype=complex)
+        n_t = len(plan.terms)
+        t_dem = np.array([t[0] for t in plan.terms], dtype=np.int64)
+        t_mode = np.array([t[1] for t in plan.terms], dtype=np.int64)
+        t_conj = np.array([t[2] for t in plan.terms], dtype=np.bool_)
+        t_coef = np.array([t[3] for t in plan.terms], dtype=complex)
+        t_out = np.array([t[4] for t in plan.terms], dtype=np.int64)
+        t_pow = np.array([t[5] for t in plan.terms])
+        t_dvec = np.array([t[6] for t in plan.terms], dtype=float).reshape(n_t, 2)
+        n_d = len(plan.demods)
+        d_order = np.array(
+            [max(1, min(8, int(v[f"demods/{d}/order"]))) for d in plan.demods], dtype=np.int64
+        )
+        d_tc = np.array([float(v[f"demods/{d}/timeconstant"]) for d in plan.demods])
+        d_stages = np.array([hf2.demods[d].stages for d in plan.demods], dtype=complex)
+        d_sig = np.array(
+            [
+                math.sqrt(
+                    hf2._noise_psd_v2_per_hz(int(v[f"demods/{d}/adcselect"]), hf2.demod_freq_hz(d))
+                    / (2.0 * dt)
+                )
+                for d in plan.demods
+            ]
+        )
+        f_osc = np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)])
+        ph_osc = np.array([o.phase_rad for o in hf2.oscs])
+        amps, amp_max = self._amplitudes()
+        amp_ref = amps.copy()
+        pll_i, pll_f, pll_s = self._pll_arrays(plan)
+        pid_i, pid_f, pid_s = self._pid_arrays(plan)
+        kick_sd = np.array(plan.kick_sd)
+        m_n = lam.size
+        # -- run in chunks
+        while hf2.t_s < t1 - 1e-15:
+            n = int(min(MAX_STEPS, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
+            step = min(dt, t1 - hf2.t_s) if n == 1 else dt
+            d_a = np.exp(-step / d_tc)
+            dlam = np.zeros((m_n, n), dtype=complex)
+            for att_i, (a_idx, weights) in enumerate(plan.fn_weight):
+                del att_i
+                ys = self._noise(a_idx, n, step, plan.moving.get(a_idx, (True, True)))
+                if ys is not None:
+                    m = len([1 for fw in plan.fn_weight if fw is not None])
+                    del m
+                    dlam[len(dlam) and 0 : 0] = 0  # placeholder never used
+                    del weights
+                    break
+            self._fill_noise(plan, dlam, n, step)
+            kick = np.zeros((m_n, n), dtype=complex)
+            if kick_sd.any():
+                r = hf2.rng.standard_normal((m_n, n, 2)).view(np.complex128)[..., 0]
+                kick = kick_sd[:, None] * r * math.sqrt(step / plan.dt)
+            d_noise = (
+                d_sig[:, None]
+                * math.sqrt(plan.dt / step)
+                * (hf2.rng.standard_normal((n_d, n, 2)).view(np.complex128)[..., 0])
+            )
+            z_out = np.empty((n_d, n), dtype=complex)
+            f_out = np.empty((2, n))
+            ymax = np.zeros(m_n)
+            unlocked = np.zeros(2, dtype=np.int64)
+            run_kernel(
+                n, step, lam, wref, osc, harm, b, scale_out, scale_pow, y, dlam, kick,
+                t_dem, t_mode, t_conj, t_coef, t_out, t_pow, t_dvec,
+                d_order, d_a, d_stages, d_noise, f_osc, ph_osc, amps, amp_ref, amp_max,
+                pll_i, pll_f, pll_s, pid_i, pid_f, pid_s, z_out, f_out, ymax, unlocked,
+            )  # fmt: skip
+            t0 = hf2.t_s
+            self._emit(plan, t0, step, z_out, f_out, d_stages)
+            hf2.t_s = t0 + step * n
+            self.unlock_events[0] += int(unlocked[0])
+            self.unlock_events[1] += int(unlocked[1])
+            self._write_back(plan, y, f_osc, ph_osc, amps, amp_ref, pll_s, pid_s, ymax)
+            if any(a.die.contact for a in hf2.attachments):
+                return
+
+    # ------------------------------------------------------------------ planning
+    def _plan(self, demods: list[int], dt: float) -> _Plan | None:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        plan = _Plan(dt=dt, demods=list(demods))
+        w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(2)])
+        pid_outs = self._pid_outputs()
+        for ai, att in enumerate(hf2.attachments):
+            die = att.die
+            if die.contact:
+                self.last_decline = "a die is in contact"
+                return None
+            drives = hf2.die_drives(att)
+            model = die.model
+            u, stuck = model.static_state(drives, contact=False)
+            if stuck:
+                self.last_decline = "static pull-in"
+                return None
+            p = model.params
+            w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
+            K, C, G = model.matrices(drives, u, die.rate_dps)
+            lws = w_axes / np.array([p.drive.q, p.sense.q])
+            tone_info = []
+            for ti, tone in enumerate(die.tones):
+                d = drives.get(tone.electrode)
+                if d is None or d.freq_hz <= 0:
+                    continue
+                w = tone.harmonic * w_osc[d.osc]
+                xss = np.linalg.solve(
+                    model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
+                )
+                tone_info.append((ti, tone, d, w, xss))
+            scale = max((float(np.abs(t[4]).max()) for t in tone_info), default=0.0)
+            scale = max(scale, float(np.abs(die.x).max(initial=0.0)))
+            a_ss = dominant_amplitudes(np.array([t[4] for t in tone_info])) if tone_info else (0, 0)
+            a_now = dominant_amplitudes(die.x)
+            amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
+            # the amplitude-dependent spring of the present motion is held over a piece of a
+            # quarter decay time (as the open-loop path does), then the plan is rebuilt
+            dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
+            dk_max = model.amplitude_springs(drives, u, amp)
+            if max(abs(dk_max[0]), abs(dk_max[1])) > 1e-3 * damping:
+                tau = min(md.q / (math.pi * md.f0_hz) for md in (p.drive, p.sense))
+                piece = max(dt, 0.25 * tau)
+                plan.piece_s = piece if plan.piece_s is None else min(plan.piece_s, piece)
+            if dk != (0.0, 0.0):
+                K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
+                tone_info = [
+                    (ti, tone, d, w, np.linalg.solve(
+                        model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
+                    ))
+                    for ti, tone, d, w, _x in tone_info
+                ]  # fmt: skip
+            nearest: dict[int, tuple[float, int]] = {}
+            for ti, _tone, _d, w, _x in tone_info:
+                for ax in range(2):
+                    off = abs(w - w_axes[ax])
+                    if (
+                        off <= THERMAL_TONE_LINEWIDTHS * lws[ax]
+                        and off < nearest.get(ax, (1e300,))[0]
+                    ):
+                        nearest[ax] = (off, ti)
+            kt = BOLTZMANN_J_PER_K * (die.temp_c + 273.15)
+            plan.moving[ai] = tuple(  # type: ignore[assignment]
+                any(bool(t[4][ax]) for t in tone_info)
+                or float(np.abs(die.x[:, ax]).max())
+                > 100.0 * math.sqrt(kt / p.stiffness_n_per_m(AXES[ax]))
+                for ax in range(2)
+            )
+            c_diag = np.diag(C)
+            tones_here: dict[int, _Tone] = {}
+            for ti, tone, d, w, xss in tone_info:
+                thermal_axes = [ax for ax in range(2) if nearest.get(ax, (0.0, -1))[1] == ti]
+                out = att.electrodes[tone.electrode]
+                if (
+                    not thermal_axes
+                    and float(np.abs(xss).max()) <= NEGLIGIBLE * scale
+                    and float(np.abs(die.x[ti]).max()) <= NEGLIGIBLE * scale
+                ):
+                    pw = float(tone.harmonic) if out in pid_outs else 0.0
+                    plan.rest.append((ai, ti, xss, out, pw))
+                    continue
+                lam, vec = np.linalg.eig(model.slow_flow(w, K, C, G))
+                vinv = np.linalg.inv(vec)
+                first = len(plan.lam)
+                yss = vinv @ xss
+                y0 = vinv @ die.x[ti]
+                tn = _Tone(ai, ti, first, vec, vinv, xss, out)
+                tones_here[ti] = tn
+                plan.tones.append(tn)
+                gam = np.maximum(-lam.real, 1e-12)
+                for m in range(2):
+                    plan.lam.append(complex(lam[m]))
+                    plan.wref.append(float(w))
+                    plan.osc.append(int(d.osc))
+                    plan.harm.append(float(tone.harmonic))
+                    plan.b.append(complex(-lam[m] * yss[m]))
+                    plan.scale_out.append(out if out in pid_outs else -1)
+                    plan.scale_pow.append(float(tone.harmonic))
+                    plan.y0.append(complex(y0[m]))
+                    plan.fn_weight.append((ai, 1j * vinv[m, :] * vec[:, m] * w_axes))
+                    var = 0.0
+                    if die.thermomechanical:
+                        for ax in thermal_axes:
+                            intensity = kt * c_diag[ax] / (2 * w * w * model.m * model.m)
+                            var += (
+                                abs(vinv[m, ax]) ** 2
+                                * intensity
+                                * (1 - math.exp(-2 * gam[m] * dt))
+                                / (2 * gam[m])
+                            )
+                    plan.kick_sd.append(math.sqrt(var / 2.0))
+            if not self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs):
+                return None
+        return plan
+
+    def _terms(
+        self,
+        plan: _Plan,
+        att: Attachment,
+        drives: dict[str, ElectrodeDrive],
+        u: dict[str, float],
+        w_osc: np.ndarray,
+        tones: dict[int, _Tone],
+        pid_outs: set[int],
+    ) -> bool:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        model = att.die.model
+        tab = model._line_table(drives, 2)
+        if tab is None:
+            return True
+        pv, kk, mult, order, elec, fa, fb = tab
+        f_line = pv @ model._osc_freqs(drives, 2)
+        caps = np.array([model.capacitance_coefficients(nm, u[nm]) for nm in ELECTRODES])
+        volts = np.zeros((len(ELECTRODES), 3))
+        for ei, nm in enumerate(ELECTRODES):
+            d = drives.get(nm)
+            if d is not None:
+                volts[ei] = (d.vdc_v, 0.5 * d.vac_pk_v, 0.5 * d.vac_pk_v)
+        n_x = len(att.die.tones) * 2
+        x_flat = np.concatenate([[1.0 + 0j], att.die.x.reshape(-1), np.conj(att.die.x.reshape(-1))])
+        for tn in tones.values():  # judge line sizes at the larger of now and steady state
+            x_flat[1 + tn.ti * 2 : 3 + tn.ti * 2] = np.where(
+                np.abs(tn.xss) > np.abs(x_flat[1 + tn.ti * 2 : 3 + tn.ti * 2]),
+                tn.xss,
+                x_flat[1 + tn.ti * 2 : 3 + tn.ti * 2],
+            )
+        x_flat[1 + n_x :] = np.conj(x_flat[1 : 1 + n_x])
+        for j, dm in enumerate(plan.demods):
+            if int(v[f"demods/{dm}/adcselect"]) != att.input:
+                continue
+            g = hf2.transimpedance_v_per_a(att.input)
+            if g == 0.0:
+                continue
+            harm = int(v[f"demods/{dm}/harmonic"])
+            ref = np.zeros(2, dtype=int)
+            ref[int(v[f"demods/{dm}/oscselect"])] = harm
+            tc = float(v[f"demods/{dm}/timeconstant"])
+            dvec = pv - ref
+            exact = ~dvec.any(axis=1)
+            dw = dvec @ w_osc
+            near = (np.abs(dw) * plan.dt < 0.5) & (np.abs(dw) * tc < 200.0)
+            keep = np.flatnonzero((f_line > 0.0) & (exact | near))
+            if keep.size == 0:
+                continue
+            shift = math.radians(float(v[f"demods/{dm}/phaseshift"]))
+            rot = complex(math.cos(shift), -math.sin(shift))
+            gains = (
+                1j * 2 * math.pi * f_line[keep] * volts[elec[keep], kk[keep] % 3]
+                * mult[keep] * caps[elec[keep], order[keep]]
+            ) * (g * math.sqrt(2.0) * rot)  # fmt: skip
+            sizes = np.abs(gains * x_flat[fa[keep]] * x_flat[fb[keep]])
+            top = float(sizes.max(initial=0.0))
+            for li, line in enumerate(keep):
+                a_row, b_row = int(fa[line]), int(fb[line])
+                out = att.electrodes[ELECTRODES[int(elec[line])]]
+                pw = 1.0 if (kk[line] != 0 and out in pid_outs) else 0.0
+                dv = (float(dvec[line, 0]), float(dvec[line, 1]))
+                if a_row and b_row:
+                    if sizes[li] > SECOND_ORDER_TOL * top:
+                        self.last_decline = "current lines with two displacement factors"
+                        return False
+                    continue
+                row = a_row or b_row
+                if row == 0:
+                    plan.terms.append((j, -1, False, complex(gains[li]), out, pw, dv))
+                    continue
+                conj = row > n_x
+                flat = (row - 1 - n_x) if conj else (row - 1)
+                ti, ax = divmod(flat, 2)
+                hit = tones.get(ti)
+                if hit is None:
+                    continue  # a negligible tone (below 1 ppm of the motion)
+                tn = hit
+                for m in range(2):
+                    c = tn.vec[ax, m]
+                    c = np.conj(c) if conj else c
+                    plan.terms.append(
+                        (j, tn.first + m, bool(conj), complex(gains[li] * c), out, pw, dv)
+                    )
+        return True
+
+    # ------------------------------------------------------------------ loop settings
+    def _pid_outputs(self) -> set[int]:
+        """Signal outputs whose amplitude a running PID drives (output code 0/1 = output)."""
+        v = self.hf2.nodes.values
+        return {
+            int(v[f"pids/{q}/output"])
+            for q in range(4)
+            if int(v[f"pids/{q}/enable"]) == 1 and int(v[f"pids/{q}/output"]) in (0, 1)
+        }
+
+    def _amplitudes(self) -> tuple[np.ndarray, np.ndarray]:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        amps = np.zeros(2)
+        amp_max = np.zeros(2)
+        for o in range(2):
+            rng_v = float(v[f"sigouts/{o}/range"])
+            amps[o] = rng_v * abs(float(v[f"sigouts/{o}/amplitudes/{6 + o}"]))
+            amp_max[o] = rng_v
+            for att in hf2.attachments:
+                if o in att.electrodes.values() and att.tabor is not None:
+                    vdc = rng_v * abs(float(v[f"sigouts/{o}/offset"]))
+                    cap = att.tabor.max_output_v / att.tabor.gain_v_per_v - vdc
+                    amp_max[o] = max(0.0, min(amp_max[o], cap))
+        return amps, amp_max
+
+    def _pll_arrays(self, plan: _Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        pll_i = np.zeros((2, 2), dtype=np.int64)
+        pll_f = np.zeros((2, 7))
+        pll_s = np.zeros((2, 4))
+        for p in range(2):
+            if int(v[f"plls/{p}/enable"]) != 1:
+                continue
+            d = int(v[f"plls/{p}/demodselect"])
+            order = int(v[f"plls/{p}/order"])
+            tc = float(v[f"plls/{p}/timeconstant"])
+            inp = int(v[f"plls/{p}/adcselect"])
+            floor = math.sqrt(
+                hf2._noise_psd_v2_per_hz(inp, hf2.demod_freq_hz(d)) * enbw_hz(order, tc)
+            )
+            pll_i[p] = (1, plan.demods.index(d))
+            pll_f[p] = (
+                float(v[f"plls/{p}/setpoint"]),
+                float(v[f"plls/{p}/freqcenter"]),
+                float(v[f"plls/{p}/freqrange"]),
+                float(v[f"plls/{p}/p"]),
+                float(v[f"plls/{p}/i"]),
+                float(v[f"plls/{p}/d"]),
+                floor,
+            )
+            st = hf2.plls[p]
+            pll_s[p] = (
+                st.integral_deg_s,
+                st.last_error_deg,
+                st.in_band_s,
+                float(v[f"plls/{p}/locked"]),
+            )
+        return pll_i, pll_f, pll_s
+
+    def _pid_arrays(self, plan: _Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        pid_i = np.zeros((4, 4), dtype=np.int64)
+        pid_f = np.zeros((4, 6))
+        pid_s = np.zeros((4, 3))
+        for q in range(4):
+            if int(v[f"pids/{q}/enable"]) != 1:
+                continue
+            d = int(v[f"pids/{q}/inputchannel"])
+            pid_i[q] = (1, plan.demods.index(d), PID_KINDS[int(v[f"pids/{q}/input"])],
+                        int(v[f"pids/{q}/output"]))  # fmt: skip
+            pid_f[q] = (
+                float(v[f"pids/{q}/setpoint"]),
+                float(v[f"pids/{q}/center"]),
+                float(v[f"pids/{q}/range"]),
+                float(v[f"pids/{q}/p"]),
+                float(v[f"pids/{q}/i"]),
+                float(v[f"pids/{q}/d"]),
+            )
+            st = hf2.pids[q]
+            pid_s[q] = (st.integral, st.last_error, float(v[f"pids/{q}/shift"]))
+        return pid_i, pid_f, pid_s
+
+    # ------------------------------------------------------------------ per chunk
+    def _noise(self, a_idx: int, n: int, dt: float, moving: tuple[bool, bool]) -> np.ndarray | None:
+        return self.hf2.attachments[a_idx].die._advance_noise(n, dt, moving)
+
+    def _fill_noise(self, plan: _Plan, dlam: np.ndarray, n: int, dt: float) -> None:
+        by_att: dict[int, np.ndarray | None] = {}
+        for a_idx in {a for a, _ in plan.fn_weight} | set(plan.moving):
+            by_att[a_idx] = self._noise(a_idx, n, dt, plan.moving.get(a_idx, (True, True)))
+        for m, (a_idx, weight) in enumerate(plan.fn_weight):
+            ys = by_att.get(a_idx)
+            if ys is not None:
+                dlam[m] = weight @ ys
+
+    def _emit(
+        self,
+        plan: _Plan,
+        t0: float,
+        dt: float,
+        z_out: np.ndarray,
+        f_out: np.ndarray,
+        d_stages: np.ndarray,
+    ) -> None:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        from sim_backend.zi._hf2 import CLOCKBASE_HZ
+
+        for j, d in enumerate(plan.demods):
+            eng = hf2.demods[d]
+            eng.stages[:] = d_stages[j]
+            harm = int(v[f"demods/{d}/harmonic"])
+            freq = f_out[int(v[f"demods/{d}/oscselect"])] * harm
+            eng.emit(
+                t0,
+                dt,
+                z_out[j],
+                freq,
+                rate_hz=float(v[f"demods/{d}/rate"]),
+                clockbase_hz=CLOCKBASE_HZ,
+                emit=int(v[f"demods/{d}/enable"]) == 1
+                or any(k.startswith("sweeper") for k in eng.listeners),
+            )
+
+    def _write_back(
+        self,
+        plan: _Plan,
+        y: np.ndarray,
+        f_osc: np.ndarray,
+        ph_osc: np.ndarray,
+        amps: np.ndarray,
+        amp_ref: np.ndarray,
+        pll_s: np.ndarray,
+        pid_s: np.ndarray,
+        ymax: np.ndarray,
+    ) -> None:
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        for tn in plan.tones:
+            die = hf2.attachments[tn.att].die
+            die.x[tn.ti] = tn.vec @ y[tn.first : tn.first + 2]
+        for a_idx, ti, xss, out, pw in plan.rest:
+            sc = (amps[out] / amp_ref[out]) ** pw if pw and amp_ref[out] > 0 else 1.0
+            hf2.attachments[a_idx].die.x[ti] = xss * sc
+        for o in range(2):
+            hf2.oscs[o].phase_rad = float(ph_osc[o])
+        for p in range(2):
+            if int(v[f"plls/{p}/enable"]) != 1:
+                continue
+            v[f"oscs/{p}/freq"] = float(f_osc[p])
+            st = hf2.plls[p]
+            st.integral_deg_s, st.last_error_deg, st.in_band_s = (
+                float(pll_s[p, 0]), float(pll_s[p, 1]), float(pll_s[p, 2])
+            )  # fmt: skip
+            v[f"plls/{p}/freqdelta"] = float(f_osc[p] - float(v[f"plls/{p}/freqcenter"]))
+            v[f"plls/{p}/error"] = float(pll_s[p, 1])
+            v[f"plls/{p}/locked"] = int(pll_s[p, 3] > 0.5)
+        for q in range(4):
+            if int(v[f"pids/{q}/enable"]) != 1:
+                continue
+            pst = hf2.pids[q]
+            pst.integral, pst.last_error = float(pid_s[q, 0]), float(pid_s[q, 1])
+            v[f"pids/{q}/error"] = float(pid_s[q, 1])
+            v[f"pids/{q}/shift"] = float(pid_s[q, 2])
+        for o in range(2):
+            if o in self._pid_outputs():
+                rng_v = float(v[f"sigouts/{o}/range"])
+                v[f"sigouts/{o}/amplitudes/{6 + o}"] = float(amps[o] / rng_v) if rng_v else 0.0
+        self._check_gap(plan, ymax)
+
+    def _check_gap(self, plan: _Plan, ymax: np.ndarray) -> None:
+        """The largest motion of the block against each electrode's unstable equilibrium."""
+        hf2 = self.hf2
+        for ai, att in enumerate(hf2.attachments):
+            die = att.die
+            drives = hf2.die_drives(att)
+            u, _ = die.model.static_state(drives, contact=False)
+            p = die.model.params
+            peak = np.zeros(2)
+            for tn in plan.tones:
+                if tn.att == ai:
+                    peak += 2.0 * (np.abs(tn.vec) @ ymax[tn.first : tn.first + 2])
+            for a_idx, _ti, xss, _out, _pw in plan.rest:
+                if a_idx == ai:
+                    peak += 2.0 * np.abs(xss)
+            for name in ("bottom", "side"):
+                e = p.electrode(name)
+                ax = AXES.index(e.axis)
+                d = drives.get(name)
+                msq = d.mean_square_v2 if d is not None else 0.0
+                limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+                if (u[name] + peak[ax]) / limit >= 1.0:
+                    die.stick(f"{name} electrode: motion crossed the unstable equilibrium")
+                    return

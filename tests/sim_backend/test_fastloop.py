@@ -1,0 +1,251 @@
+"""Closed loops on the simulated HF2LI: the compiled modal stepper against the open-loop path.
+
+Both paths integrate the same die; the modal one (``fast_loops=True``) re-plans only per
+poll, the open-loop one re-solves the die every loop step. They must agree on everything a
+loop can show: where it locks, its noise, its dynamics, the PID's amplitude. Locks here use
+the bench's own truth for the setpoint (the phase at the true natural frequency), so the
+tracked frequency is compared with the true one without any fitting in between.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labgyro.analysis import design_pll
+from sim_backend import SimBench
+
+
+def _bias_drive(bench: SimBench, out: int, vdc_die: float, vac_die: float, f_hz: float) -> None:
+    h = bench.hf2
+    g = bench.tabor.gain_v_per_v
+    h.set(f"sigouts/{out}/on", 1)
+    h.set(f"sigouts/{out}/range", 1.0)
+    h.set(f"sigouts/{out}/offset", vdc_die / g)
+    h.set(f"sigouts/{out}/enables/{6 + out}", 1)
+    h.set(f"sigouts/{out}/amplitudes/{6 + out}", vac_die / g)
+    h.set(f"oscs/{out}/freq", f_hz)
+
+
+def _demod(bench: SimBench, d: int, osc: int, tc_s: float, rate_hz: float = 1800.0) -> None:
+    h = bench.hf2
+    h.set(f"demods/{d}/adcselect", 0)
+    h.set(f"demods/{d}/oscselect", osc)
+    h.set(f"demods/{d}/harmonic", 1)
+    h.set(f"demods/{d}/order", 4)
+    h.set(f"demods/{d}/timeconstant", tc_s)
+    h.set(f"demods/{d}/rate", rate_hz)
+    h.set(f"demods/{d}/enable", 1)
+
+
+def _mean_z(bench: SimBench, d: int, dur_s: float = 0.5, n: int = 50) -> complex:
+    zs = []
+    for _ in range(n):
+        bench.clock.sleep(dur_s / n)
+        s = bench.hf2.sample_now(d)
+        zs.append(complex(s["x"][0], s["y"][0]))
+    return complex(np.mean(zs))
+
+
+def _lock(
+    bench: SimBench, pll: int, d: int, f0: float, q: float, bw_hz: float, range_hz: float
+) -> float:
+    """Measure the detected phase's slope at ``f0`` (a feedthrough may turn it over), settle
+    at ``f0``, start PLL ``pll`` with the phase there as setpoint; returns its tc."""
+    design = design_pll(f0, q, bandwidth_hz=bw_hz)
+    _demod(bench, d, pll, design.tc_s)
+    h = bench.hf2
+    df = 0.05 * f0 / q
+    ph = []
+    for f in (f0 - df, f0 + df, f0):
+        h.set(f"oscs/{pll}/freq", f)
+        bench.clock.sleep(10 * design.tau_s + 20 * design.tc_s)
+        ph.append(_mean_z(bench, d))
+    slope = math.degrees(float(np.angle(ph[1] / ph[0]))) / (2 * df)
+    design = design_pll(f0, q, bandwidth_hz=bw_hz, plant_gain_deg_per_hz=-slope)
+    z0 = ph[2]
+    h.set(f"plls/{pll}/adcselect", 0)
+    h.set(f"plls/{pll}/harmonic", 1)
+    h.set(f"plls/{pll}/order", design.order)
+    h.set(f"plls/{pll}/timeconstant", design.tc_s)
+    h.set(f"plls/{pll}/setpoint", math.degrees(math.atan2(z0.imag, z0.real)))
+    h.set(f"plls/{pll}/freqcenter", f0)
+    h.set(f"plls/{pll}/freqrange", range_hz)
+    h.set(f"plls/{pll}/p", design.p_hz_per_deg)
+    h.set(f"plls/{pll}/i", design.i_hz2_per_deg)
+    h.set(f"plls/{pll}/enable", 1)
+    return design.tc_s
+
+
+def _track(bench: SimBench, pll: int, dur_s: float, poll_s: float = 0.05) -> np.ndarray:
+    f = []
+    t_end = bench.clock.now() + dur_s
+    while bench.clock.now() < t_end - 1e-12:
+        bench.clock.sleep(poll_s)
+        bench.hf2.advance()
+        f.append(float(bench.hf2.nodes.values[f"oscs/{pll}/freq"]))
+    return np.array(f)
+
+
+def _cantilever(fast: bool, seed: int = 4) -> tuple[SimBench, dict[str, float]]:
+    bench = SimBench(["cantilever-1"], seed=seed)
+    bench.hf2.fast_loops = fast
+    spec_vpi = bench.dies["cantilever-1"].params.static_pull_in_v("bottom")
+    truth0 = bench.truth("cantilever-1")
+    _bias_drive(bench, 0, 0.2 * spec_vpi, 0.5e-3, truth0["f_drive_hz"])
+    bench.hf2.set("zctrls/0/tamp/0/currentgain", 1e6)
+    return bench, bench.truth("cantilever-1")
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_pll_tracks_the_true_natural_frequency(fast: bool) -> None:
+    bench, truth = _cantilever(fast)
+    f0, q = truth["f_drive_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+    _track(bench, 0, 0.5)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    f = _track(bench, 0, 4.0)
+    truth = bench.truth("cantilever-1")
+    # the loop correlates samples over 1/(2π BW): about π BW T independent ones
+    sem = f.std() / math.sqrt(math.pi * 10.0 * 4.0)
+    assert abs(f.mean() - truth["f_drive_bent_hz"]) < max(4 * sem, 1e-3)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    if fast:
+        assert bench.hf2.fastloop.last_decline == ""
+
+
+def test_both_paths_agree_on_noise_and_step_response() -> None:
+    stats = {}
+    for fast in (True, False):
+        bench, truth = _cantilever(fast, seed=11)
+        f0, q = truth["f_drive_hz"], truth["q"]
+        _lock(bench, 0, 0, f0, q, bw_hz=5.0, range_hz=20 * f0 / q)
+        _track(bench, 0, 0.6)
+        before = _track(bench, 0, 1.5, poll_s=0.01)
+        bench.set_die_temperature(None, 32.0)  # a frequency step of about -0.6 Hz
+        f_expect = bench.truth("cantilever-1")["f_drive_bent_hz"]
+        after = _track(bench, 0, 1.0, poll_s=0.01)
+        frac = (after - before.mean()) / (f_expect - before.mean())
+        t = 0.01 * np.arange(1, after.size + 1)
+        smooth = np.convolve(frac, np.ones(5) / 5, mode="same")
+        t63 = t[np.flatnonzero(smooth >= 1 - math.exp(-1))[0]]
+        stats[fast] = (before.std(), t63, after[-40:].mean() - f_expect)
+    (std_f, t63_f, off_f), (std_s, t63_s, off_s) = stats[True], stats[False]
+    assert 0.7 < std_f / std_s < 1.4
+    # a first-order closed loop rises to 63 % in 1/(2π BW) = 32 ms at 5 Hz
+    for t63 in (t63_f, t63_s):
+        assert 0.6 / (2 * math.pi * 5.0) < t63 < 1.6 / (2 * math.pi * 5.0)
+    assert abs(t63_f - t63_s) < 0.02
+    assert abs(off_f) < 5 * std_f / math.sqrt(math.pi * 5 * 0.4)
+    assert abs(off_s) < 5 * std_s / math.sqrt(math.pi * 5 * 0.4)
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_pid_holds_the_amplitude(fast: bool) -> None:
+    bench, truth = _cantilever(fast, seed=5)
+    f0, q = truth["f_drive_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+    _track(bench, 0, 0.3)
+    r0 = abs(_mean_z(bench, 0, 0.3))
+    h = bench.hf2
+    amp_hf2 = float(h.nodes.values["sigouts/0/amplitudes/6"])  # fraction of the 1 V range
+    # AGC: R of demod 0 -> output 0 amplitude; target 1.5x the present R
+    tau = q / (math.pi * f0)
+    k_i = 1.0 / (tau * r0 / amp_hf2) / 4.0  # integral gain for a loop ~4 tau slow
+    h.set("pids/0/input", 2)
+    h.set("pids/0/inputchannel", 0)
+    h.set("pids/0/output", 0)
+    h.set("pids/0/setpoint", 1.5 * r0)
+    h.set("pids/0/center", amp_hf2)
+    h.set("pids/0/range", 2.0 * amp_hf2)
+    h.set("pids/0/p", 0.0)
+    h.set("pids/0/i", k_i)
+    h.set("pids/0/enable", 1)
+    _track(bench, 0, 40 * tau)
+    r1 = abs(_mean_z(bench, 0, 0.5))
+    amp1 = float(h.nodes.values["sigouts/0/amplitudes/6"])
+    assert r1 == pytest.approx(1.5 * r0, rel=0.01)
+    # R is linear in the drive amplitude (the motional part dominates): about 1.5x
+    assert amp1 / amp_hf2 == pytest.approx(1.5, rel=0.05)
+    assert abs(float(h.nodes.values["pids/0/error"])) < 0.02 * r0
+    assert h.nodes.values["plls/0/locked"] == 1
+
+
+def test_pid_on_an_unsimulated_output_is_refused() -> None:
+    bench, _ = _cantilever(True)
+    bench.hf2.set("pids/1/output", 2)  # oscillator frequency
+    with pytest.raises(RuntimeError, match="nothing was enabled"):
+        bench.hf2.set("pids/1/enable", 1)
+    assert bench.hf2.nodes.values["pids/1/enable"] == 0
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_lock_is_lost_when_the_resonance_leaves_the_range(fast: bool) -> None:
+    bench, truth = _cantilever(fast, seed=6)
+    f0, q = truth["f_drive_hz"], truth["q"]
+    range_hz = 0.1 * f0 / q  # 2.2 Hz
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=range_hz)
+    _track(bench, 0, 0.3)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    bench.set_die_temperature(None, 90.0)  # about -4.2 Hz: out of the range
+    f = _track(bench, 0, 0.5)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 0
+    assert f[-1] == pytest.approx(f0 - range_hz, abs=1e-6)  # held at the range's edge
+
+
+@pytest.mark.parametrize("fast", [True, False])
+def test_lock_is_lost_when_the_drive_goes_off(fast: bool) -> None:
+    bench, truth = _cantilever(fast, seed=8)
+    f0, q = truth["f_drive_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=2 * f0 / q)
+    _track(bench, 0, 0.3)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    bench.hf2.set("sigouts/0/enables/6", 0)
+    _track(bench, 0, 0.5)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 0
+
+
+def test_dual_mode_tracking_follows_the_split() -> None:
+    bench = SimBench(["cantilever-1"], seed=7)
+    truth = bench.truth("cantilever-1")
+    p = bench.dies["cantilever-1"].params
+    _bias_drive(bench, 0, 0.2 * p.static_pull_in_v("bottom"), 0.5e-3, truth["f_drive_hz"])
+    # the sidewall electrode transduces weakly: at 50 % of its pull-in the motional current
+    # is comparable to the feedthrough (at 20 % the phase moves by only 10° through the
+    # resonance), and the bias softens the sense mode far from the drive mode
+    _bias_drive(bench, 1, 0.5 * p.static_pull_in_v("side"), 0.5e-3, truth["f_sense_hz"])
+    bench.hf2.set("zctrls/0/tamp/0/currentgain", 1e6)
+    truth = bench.truth("cantilever-1")
+    fd, fs = truth["f_drive_hz"], truth["f_sense_hz"]
+    assert abs(fd - fs) > 10 * fd / truth["q"]  # resolved modes
+    _lock(bench, 0, 0, fd, truth["q"], bw_hz=2.0, range_hz=5 * fd / truth["q"])
+    _lock(bench, 1, 3, fs, truth["q_sense"], bw_hz=2.0, range_hz=5 * fs / truth["q_sense"])
+    _track(bench, 0, 0.5)
+    offsets: dict[float, tuple[float, float]] = {}
+    for rate in (0.0, 1500.0, -1500.0):
+        bench.set_rate(None, rate)
+        _track(bench, 0, 1.0)
+        f: dict[int, list[float]] = {0: [], 1: []}
+        for _ in range(80):
+            bench.clock.sleep(0.05)
+            bench.hf2.advance()
+            for k in (0, 1):
+                f[k].append(float(bench.hf2.nodes.values[f"oscs/{k}/freq"]))
+        t = bench.truth("cantilever-1")
+        assert bench.hf2.nodes.values["plls/0/locked"] == 1
+        assert bench.hf2.nodes.values["plls/1/locked"] == 1
+        offsets[rate] = (
+            float(np.mean(f[0]) - t["f_drive_bent_hz"]),
+            float(np.mean(f[1]) - t["f_sense_bent_hz"]),
+        )
+    assert abs(offsets[0.0][0]) < 0.015 and abs(offsets[0.0][1]) < 0.015
+    # Under rotation the Coriolis force moves each mode's tone along the other axis too, and
+    # single-port detection adds that current (through the other biased electrode) at ±90°:
+    # a rate-odd phase shift of the lock point (tens of mHz here). It cancels between +Ω
+    # and −Ω, which is why the rate protocol runs both signs.
+    for k in (0, 1):
+        assert abs(offsets[1500.0][k]) < 0.08 and abs(offsets[-1500.0][k]) < 0.08
+        assert abs(offsets[1500.0][k] + offsets[-1500.0][k]) / 2 < 0.015
+    assert bench.hf2.fastloop.last_decline == ""
