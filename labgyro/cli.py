@@ -277,6 +277,8 @@ def _cmd_run_track(args: argparse.Namespace) -> int:
         bandwidth_hz=args.bandwidth_hz,
         vdc_v=args.vdc,
         drive_vpp=args.drive_vpp,
+        agc=not args.no_agc,
+        dual=args.dual,
     )
     out, station, t0, lab0 = _run_common(args, "track")
     outcome = run_track(
@@ -284,7 +286,9 @@ def _cmd_run_track(args: argparse.Namespace) -> int:
     )
     result = _result(args, "track", out, station, t0, lab0, outcome.results)
     if outcome.truth is not None:
-        result["sim_truth"] = {"f_drive_hz": outcome.truth["f_drive_hz"]}
+        result["sim_truth"] = {
+            k: outcome.truth[k] for k in ("f_drive_hz", "f_drive_bent_hz", "f_sense_bent_hz")
+        }
     _emit(result, args.json)
     return EXIT_OK
 
@@ -468,6 +472,10 @@ def _parser() -> argparse.ArgumentParser:
         metavar="V",
         help="AC drive at the die, peak-to-peak",
     )
+    tr.add_argument(
+        "--dual", action="store_true", help="track the sense mode too (PLL 1, sidewall electrode)"
+    )
+    tr.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
     tr.set_defaults(func=_cmd_run_track)
 
     from labgyro._cli_allan import add_allan_parser

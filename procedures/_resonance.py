@@ -331,7 +331,9 @@ def wiring_probe(
     out = w.drive_output if electrode == "bottom" else w.sense_output
     if out is None:
         return None
-    demod = 3 * w.sense_input
+    # the drive mode's probe reads on demod 3·input (PLL n's detector when n = input); the
+    # sense mode's on the next one, so that both can be swept while the other is tracked
+    demod = 3 * w.sense_input + (0 if electrode == "bottom" else 1)
     return Probe(
         output=out,
         input=w.sense_input,

@@ -1,11 +1,14 @@
 """Frequency tracking: lock the HF2 PLL on a mode and record the tracked frequency.
 
-The mode is located and fitted (DC-bias 1ω method, the sweep core), the PLL is designed from
-the fit (:func:`labgyro.analysis.design_pll`: Q, the feedthrough's share of the detected
-phase, the target bandwidth), started at the fitted f0 with the setpoint at the phase the fit
-predicts there, and once locked the PLL's detector is streamed: its samples carry the
-oscillator frequency, i.e. the tracked resonance, and the amplitude. The lock is watched
-throughout; a loss of lock is recorded and reported, never silent.
+Each tracked mode is located and fitted (DC-bias 1ω method, the sweep core), its PLL designed
+from the fit (:func:`labgyro.analysis.design_pll`: Q, the measured phase slope, the target
+bandwidth), started at the fitted f0 with the setpoint at the phase the fit predicts there;
+once locked, a PID holds the detected amplitude (AGC: demodulator R → the output's amplitude,
+its range capped so the die voltage can never pass the interlock's limit). The PLLs'
+detectors are streamed: their samples carry the oscillator frequencies, i.e. the tracked
+resonances, and the amplitudes. With ``dual`` the sense mode (sidewall electrode, PLL 1) is
+tracked too, on the same input and the same time base. The locks are watched throughout; a
+loss of lock is recorded and reported, never silent.
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import design_pll
-from labgyro.run import Field, Result
+from labgyro.analysis import PLLDesign, ResonanceFit, design_pll
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures._resonance import (
+    Probe,
     Progress,
     append_sweep,
     configure_detection,
@@ -32,7 +37,7 @@ from procedures._resonance import (
     sweep_stream,
 )
 
-__all__ = ["TrackConfig", "TrackOutcome", "run_track"]
+__all__ = ["Lock", "TrackConfig", "TrackOutcome", "locate", "lock_mode", "run_track", "start_agc"]
 
 _TRACK_FIELDS = [
     Field("time", "s", long_name="time since lock"),
@@ -40,11 +45,21 @@ _TRACK_FIELDS = [
     Field("amplitude", "V", long_name="detector magnitude R (rms)"),
     Field("locked", "1", dtype="i1", long_name="PLL lock flag at the sample's poll"),
 ]
+_SENSE_FIELDS = [
+    Field("frequency_sense", "Hz", long_name="tracked sense-mode frequency (PLL 1)"),
+    Field("amplitude_sense", "V", long_name="sense detector magnitude R (rms)"),
+    Field("locked_sense", "1", dtype="i1", long_name="PLL 1 lock flag at the sample's poll"),
+]
 
 
 @dataclass(frozen=True)
 class TrackConfig:
-    """Settings of a tracking run (voltages at the die)."""
+    """Settings of a tracking run (voltages at the die).
+
+    ``sense_vdc_v`` defaults to 75 % of the sidewall electrode's interlock limit: the
+    sidewall transduces weakly, and its bias must make the motional current stand out of
+    the feedthrough for a PLL to find a phase slope.
+    """
 
     device: str
     duration_s: float = 2.0
@@ -55,6 +70,9 @@ class TrackConfig:
     lock_timeout_s: float | None = None
     poll_s: float = 0.1
     current_gain_v_per_a: float = 1e6
+    agc: bool = True
+    dual: bool = False
+    sense_vdc_v: float | None = None
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:
@@ -63,6 +81,8 @@ class TrackConfig:
             raise ValueError(f"bandwidth_hz must be in (0, 100], got {self.bandwidth_hz}")
         if not self.range_linewidths > 0:
             raise ValueError("range_linewidths must be > 0")
+        if not self.poll_s > 0:
+            raise ValueError("poll_s must be > 0")
 
 
 @dataclass(frozen=True)
@@ -74,6 +94,164 @@ class TrackOutcome:
     time_s: np.ndarray
     freq_hz: np.ndarray
     truth: dict[str, Any] | None
+    freq_sense_hz: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Lock:
+    """A PLL locked on one mode."""
+
+    pll: int
+    demod: int
+    probe: Probe
+    design: PLLDesign
+    f0_sweep_hz: float
+    f0_sweep_err_hz: float
+    setpoint_deg: float
+    amplitude_v: float
+    lock_time_s: float
+
+
+def lock_mode(
+    station: Station,
+    probe: Probe,
+    spec: DeviceSpec,
+    mode_name: str,
+    *,
+    bandwidth_hz: float,
+    range_linewidths: float,
+    lock_timeout_s: float | None = None,
+    sweep: DataStream | None = None,
+    fit: ResonanceFit | None = None,
+) -> Lock:
+    """Locate ``mode_name`` with a sweep on ``probe`` (unless ``fit`` is given), design and
+    start its PLL, wait for lock.
+
+    The drive must already be on. Raises RuntimeError when the PLL does not lock in time.
+    """
+    where = f"{spec.id} {mode_name} mode"
+    if fit is None:
+        fit = locate(station, probe, spec, mode_name, sweep=sweep)
+    z0 = fit.amplitude + fit.background_at(fit.f0_hz)
+    # the detected phase's slope at f0, from the fitted model (feedthrough included)
+    df = fit.f0_hz / fit.q / 100.0
+    zz = fit.model(np.array([fit.f0_hz - df, fit.f0_hz + df]))
+    slope = math.degrees(float(np.angle(zz[1] / zz[0]))) / (2 * df)
+    design = design_pll(
+        fit.f0_hz,
+        fit.q,
+        bandwidth_hz=bandwidth_hz,
+        motional_fraction=min(1.0, abs(fit.amplitude) / abs(z0)),
+        plant_gain_deg_per_hz=-slope,
+    )
+    setpoint = math.degrees(math.atan2(z0.imag, z0.real))
+    pll = probe.osc  # PLL n drives oscillator n
+    detector = 0 if pll == 0 else 3  # the PLL's detector demodulator (demodselect)
+    # settle at f0 with the PLL's own detector filter first: the loop then starts with no
+    # error, inside its linear range (far from resonance a feedthrough flattens the phase
+    # and a loop that starts out there can wander off)
+    station.hf2.set_oscillator(probe.osc, fit.f0_hz)
+    station.hf2.configure_demod(
+        detector,
+        input=probe.input,
+        osc=probe.osc,
+        tc_s=design.tc_s,
+        rate_hz=min(230e3, max(1800.0, 4.0 / design.tc_s)),
+        order=design.order,
+    )
+    station.clock.sleep(10.0 * design.tau_s + 20.0 * design.tc_s)
+    t_start = station.clock.now()
+    station.hf2.loops.configure_pll(
+        pll,
+        input=probe.input,
+        center_hz=fit.f0_hz,
+        range_hz=range_linewidths * fit.f0_hz / fit.q,
+        p_hz_per_deg=design.p_hz_per_deg,
+        i_hz2_per_deg=design.i_hz2_per_deg,
+        tc_s=design.tc_s,
+        order=design.order,
+        setpoint_deg=setpoint,
+    )
+    timeout = lock_timeout_s if lock_timeout_s is not None else 20.0 / design.bandwidth_hz
+    while station.clock.now() - t_start < timeout:
+        station.clock.sleep(0.02)
+        if station.hf2.loops.pll_status(pll).locked:
+            break
+    else:
+        raise RuntimeError(
+            f"{where}: the PLL did not lock within {timeout:.2g} s "
+            f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"
+        )
+    return Lock(
+        pll=pll,
+        demod=detector,
+        probe=probe,
+        design=design,
+        f0_sweep_hz=fit.f0_hz,
+        f0_sweep_err_hz=fit.f0_err_hz,
+        setpoint_deg=setpoint,
+        amplitude_v=float(abs(z0)),
+        lock_time_s=station.clock.now() - t_start,
+    )
+
+
+def locate(
+    station: Station,
+    probe: Probe,
+    spec: DeviceSpec,
+    mode_name: str,
+    *,
+    sweep: DataStream | None = None,
+) -> ResonanceFit:
+    """Sweep-locate and fit a mode under the present drive.
+
+    The sense mode is searched down to 5 % below its catalog frequency: the sidewall bias
+    a sense-mode probe needs softens it by hundreds of hertz.
+    """
+    mode = spec.mode(mode_name)
+    where = f"{spec.id} {mode_name} mode"
+    rng = spec.sweep_hz
+    if mode_name == "sense":
+        rng = (min(rng[0], 0.95 * mode.f0_hz), rng[1])
+    fit, res = locate_mode(station, probe, rng, mode.f0_hz, mode.q_initial, where=where)
+    if sweep is not None:
+        append_sweep(sweep, res[probe.demod], probe)
+    return fit
+
+
+def start_agc(
+    station: Station, device_id: str, lock: Lock, electrode: str, *, vdc_v: float, pid: int
+) -> dict[str, float]:
+    """Hold the detected R at its present value with PID ``pid`` on the probe's output.
+
+    The PID's output range is capped so that ``|Vdc| + Vac`` at the die stays within the
+    interlock's limit whatever the loop does. Returns the PID settings (HF2 volts).
+    """
+    out = station.hf2.output_settings(lock.probe.output)
+    gain = station.config.drive_gain_v_per_v(lock.probe.output)
+    vac_max_hf2 = (station.die_voltage_limit_v(device_id, electrode) - abs(vdc_v)) / gain
+    amp = out.amplitude_vpk
+    rec = station.hf2.record([lock.demod], max(0.1, 20 * lock.design.tc_s))[lock.demod]
+    r_now = float(np.mean(np.hypot(rec.x_v, rec.y_v)))
+    half = min(amp, vac_max_hf2 - amp)
+    if half <= 0 or r_now <= 0:
+        raise RuntimeError(f"{device_id}: no headroom for the amplitude loop")
+    # integral-only loop, about 4 decay times slow: the resonator's R follows the drive
+    # amplitude with gain r/amp and one decay time's lag
+    k_i = 1.0 / (lock.design.tau_s * (r_now / amp)) / 4.0
+    station.hf2.loops.configure_pid(
+        pid,
+        input="r",
+        input_channel=lock.demod,
+        output=f"sigout{lock.probe.output}_amplitude",
+        output_channel=6 + lock.probe.output,
+        setpoint=r_now,
+        p=0.0,
+        i=k_i,
+        center=amp,
+        range=half,
+    )
+    return {"setpoint_v": r_now, "center_v": amp, "range_v": half, "i": k_i}
 
 
 def run_track(
@@ -85,147 +263,190 @@ def run_track(
     overwrite: bool = False,
     during: Any = None,
 ) -> TrackOutcome:
-    """Lock on the drive mode of ``cfg.device`` and record ``duration_s`` of tracking.
+    """Lock on the drive mode of ``cfg.device`` (and its sense mode when ``cfg.dual``) and
+    record ``duration_s`` of tracking.
 
     ``during(t_s)``, if given, is called at every poll with the time since lock (tests and
     scripts use it to step the simulated rate).
     """
     spec = station.device_spec(cfg.device)
-    mode = spec.mode("drive")
     # a strong bias makes the motion, not the feedthrough, carry the detected phase (a
     # unique lock point); a small AC keeps the motion (and its amplitude spring) small
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
     vac = cfg.drive_vpp / 2.0
     probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
-    pll = probe.osc  # PLL n drives oscillator n
+    sense_probe: Probe | None = None
+    vdc_s = 0.0
+    if cfg.dual:
+        lim = station.die_voltage_limit_v(cfg.device, "side")
+        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
+        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
     report = progress or (lambda frac, msg: None)
-    settings = {**asdict(cfg), "vdc_v": vdc, "vac_pk_v": vac, "pll": pll}
+    settings = {**asdict(cfg), "vdc_v": vdc, "vac_pk_v": vac, "sense_vdc_v": vdc_s}
     with open_run(station, "track", cfg.device, settings, out_path, overwrite) as run:
+        fields = _TRACK_FIELDS + (_SENSE_FIELDS if cfg.dual else [])
         track = run.create_data(
-            "track", _TRACK_FIELDS, signal="frequency", axes=["time"], title="tracked frequency"
+            "track", fields, signal="frequency", axes=["time"], title="tracked frequency"
         )
         sweep = sweep_stream(run, "sweep", "locating sweep")
         configure_detection(station, probe, cfg.current_gain_v_per_a)
-        station.hf2.set_oscillator(probe.osc, mode.f0_hz)
+        station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
         station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-        report(0.0, "locating the resonance")
-        fit, res = locate_mode(
-            station, probe, spec.sweep_hz, mode.f0_hz, mode.q_initial, where=cfg.device
-        )
-        append_sweep(sweep, res[probe.demod], probe)
-        z0 = fit.amplitude + fit.background_at(fit.f0_hz)
-        # the detected phase's slope at f0, from the fitted model (feedthrough included)
-        df = fit.f0_hz / fit.q / 100.0
-        zz = fit.model(np.array([fit.f0_hz - df, fit.f0_hz + df]))
-        slope = math.degrees(float(np.angle(zz[1] / zz[0]))) / (2 * df)
-        design = design_pll(
-            fit.f0_hz,
-            fit.q,
-            bandwidth_hz=cfg.bandwidth_hz,
-            motional_fraction=min(1.0, abs(fit.amplitude) / abs(z0)),
-            plant_gain_deg_per_hz=-slope,
-        )
-        setpoint = math.degrees(math.atan2(z0.imag, z0.real))
-        # settle at f0 with the PLL's own detector filter first: the loop then starts with
-        # no error, inside its linear range (far from resonance a feedthrough flattens the
-        # phase and a loop that starts out there can wander off)
-        station.hf2.set_oscillator(probe.osc, fit.f0_hz)
-        station.hf2.configure_demod(
-            probe.demod,
-            input=probe.input,
-            osc=probe.osc,
-            tc_s=design.tc_s,
-            rate_hz=min(230e3, max(1800.0, 4.0 / design.tc_s)),
-            order=design.order,
-        )
-        station.clock.sleep(10.0 * design.tau_s + 20.0 * design.tc_s)
-        report(
-            0.5, f"locking: BW {design.bandwidth_hz:g} Hz, margin {design.phase_margin_deg:.0f}°"
-        )
-        t_start = station.clock.now()
-        station.hf2.loops.configure_pll(
-            pll,
-            input=probe.input,
-            center_hz=fit.f0_hz,
-            range_hz=cfg.range_linewidths * fit.f0_hz / fit.q,
-            p_hz_per_deg=design.p_hz_per_deg,
-            i_hz2_per_deg=design.i_hz2_per_deg,
-            tc_s=design.tc_s,
-            order=design.order,
-            setpoint_deg=setpoint,
-        )
-        timeout = (
-            cfg.lock_timeout_s if cfg.lock_timeout_s is not None else 20.0 / design.bandwidth_hz
-        )
-        locked = False
-        while station.clock.now() - t_start < timeout:
-            station.clock.sleep(min(cfg.poll_s, 0.02))
-            if station.hf2.loops.pll_status(pll).locked:
-                locked = True
-                break
-        lock_time = station.clock.now() - t_start
-        if not locked:
-            raise RuntimeError(
-                f"{cfg.device}: the PLL did not lock within {timeout:.2g} s "
-                f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"
+        fit_sense: ResonanceFit | None = None
+        if sense_probe is not None:
+            # the sense mode first, with no loop running and the drive mode's tone off (its
+            # current would beat with the sweep); the bias stays, as it softens the mode
+            report(0.0, "locating the sense mode")
+            sweep_s = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
+            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
+            station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
+            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+            fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweep_s)
+            station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
+            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
+            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+        report(0.2, "locating the drive mode")
+        locks = [
+            lock_mode(
+                station,
+                probe,
+                spec,
+                "drive",
+                bandwidth_hz=cfg.bandwidth_hz,
+                range_linewidths=cfg.range_linewidths,
+                lock_timeout_s=cfg.lock_timeout_s,
+                sweep=sweep,
             )
-        t_lock = station.clock.now()
-        d = 3 * probe.input if pll == 0 else 3  # the PLL's detector (demodselect)
-        times: list[np.ndarray] = []
-        freqs: list[np.ndarray] = []
-        unlocked_s = 0.0
-        while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-            if during is not None:
-                during(station.clock.now() - t_lock)
-            chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
-            rec = station.hf2.record([d], chunk, poll_s=chunk)[d]
-            ok = station.hf2.loops.pll_status(pll).locked
-            if not ok:
-                unlocked_s += chunk
-            t = rec.time_s - t_lock
-            track.append(
-                time=t,
-                frequency=rec.freq_hz,
-                amplitude=np.hypot(rec.x_v, rec.y_v),
-                locked=np.full(t.size, int(ok), dtype=np.int8),
+        ]
+        if sense_probe is not None:
+            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+            locks.append(
+                lock_mode(
+                    station,
+                    sense_probe,
+                    spec,
+                    "sense",
+                    bandwidth_hz=cfg.bandwidth_hz,
+                    range_linewidths=cfg.range_linewidths,
+                    lock_timeout_s=cfg.lock_timeout_s,
+                    fit=fit_sense,
+                )
             )
-            times.append(t)
-            freqs.append(rec.freq_hz)
+        agc: list[dict[str, float]] = []
+        if cfg.agc:
+            for k, lk in enumerate(locks):
+                agc.append(
+                    start_agc(
+                        station,
+                        cfg.device,
+                        lk,
+                        "bottom" if k == 0 else "side",
+                        vdc_v=vdc if k == 0 else vdc_s,
+                        pid=k,
+                    )
+                )
+        d = locks[0].design
+        report(0.5, f"tracking: BW {d.bandwidth_hz:g} Hz, margin {d.phase_margin_deg:.0f}°")
+        series = _record(station, run, track, locks, cfg, during)
         truth = record_truth(run, station, cfg.device)
-        station.hf2.loops.pll_off(pll)
-        t_all = np.concatenate(times)
-        f_all = np.concatenate(freqs)
-        status = station.hf2.loops.pll_status(pll)
-        results = {
-            # the loop correlates the samples over ~1/(2π BW): π BW T independent ones
-            "f_drive_hz": Result(
-                float(np.mean(f_all)),
-                "Hz",
-                float(
-                    np.std(f_all) / math.sqrt(max(1.0, math.pi * cfg.bandwidth_hz * cfg.duration_s))
-                ),
-            ),
-            "f_drive_std_hz": Result(float(np.std(f_all)), "Hz"),
-            "locked": Result(unlocked_s == 0.0, None),
-            "unlocked_s": Result(unlocked_s, "s"),
-            "lock_time_s": Result(lock_time, "s"),
-            "pll_bandwidth_hz": Result(design.bandwidth_hz, "Hz"),
-            "phase_margin_deg": Result(design.phase_margin_deg, "deg"),
-            "pll_p_hz_per_deg": Result(design.p_hz_per_deg, "Hz/deg"),
-            "pll_i_hz2_per_deg": Result(design.i_hz2_per_deg, "Hz^2/deg"),
-            "setpoint_deg": Result(setpoint, "deg"),
-            "amplitude_v": Result(float(abs(fit.amplitude)), "V"),
-            "f0_sweep_hz": Result(fit.f0_hz, "Hz", fit.f0_err_hz),
-        }
-        del status
+        for k, lk in enumerate(locks):
+            if cfg.agc:
+                station.hf2.loops.pid_off(k)
+            station.hf2.loops.pll_off(lk.pll)
+        results = _results(cfg, locks, series)
+        for k, a in enumerate(agc):
+            sfx = "" if k == 0 else "_sense"
+            results[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
+            results[f"agc_center{sfx}_v"] = Result(a["center_v"], "V")
+            results[f"agc_range{sfx}_v"] = Result(a["range_v"], "V")
         run.write_results(results)
-        if unlocked_s:
-            run.log("lock_lost_s", unlocked_s, units="s")
+        if series["unlocked_s"]:
+            run.log("lock_lost_s", series["unlocked_s"], units="s")
         report(1.0, f"tracked {results['f_drive_hz'].value:.4f} Hz")
     return TrackOutcome(
         path=Path(out_path),
         results=plain_results(results),
-        time_s=t_all,
-        freq_hz=f_all,
+        time_s=series["t"][0],
+        freq_hz=series["f"][0],
         truth=truth,
+        freq_sense_hz=series["f"][1] if cfg.dual else None,
     )
+
+
+def _record(
+    station: Station,
+    run: Run,
+    track: DataStream,
+    locks: list[Lock],
+    cfg: TrackConfig,
+    during: Any,
+) -> dict[str, Any]:
+    """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
+    t_lock = station.clock.now()
+    demods = [lk.demod for lk in locks]
+    times: list[list[np.ndarray]] = [[] for _ in locks]
+    freqs: list[list[np.ndarray]] = [[] for _ in locks]
+    unlocked_s = 0.0
+    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
+        if during is not None:
+            during(station.clock.now() - t_lock)
+        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
+        rec = station.hf2.record(demods, chunk, poll_s=chunk)
+        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
+        if not all(ok):
+            unlocked_s += chunk
+        n = min(rec[dm].time_s.size for dm in demods)
+        row: dict[str, np.ndarray] = {}
+        for k, dm in enumerate(demods):
+            r = rec[dm]
+            t = r.time_s[:n] - t_lock
+            times[k].append(t)
+            freqs[k].append(r.freq_hz[:n])
+            sfx = "" if k == 0 else "_sense"
+            if k == 0:
+                row["time"] = t
+            row["frequency" + sfx] = r.freq_hz[:n]
+            row["amplitude" + sfx] = np.hypot(r.x_v[:n], r.y_v[:n])
+            row["locked" + sfx] = np.full(n, int(ok[k]), dtype=np.int8)
+        track.append(**row)
+    del run
+    return {
+        "t": [np.concatenate(x) for x in times],
+        "f": [np.concatenate(x) for x in freqs],
+        "unlocked_s": unlocked_s,
+    }
+
+
+def _results(cfg: TrackConfig, locks: list[Lock], series: dict[str, Any]) -> dict[str, Result]:
+    # the loop correlates the samples over ~1/(2π BW): π BW T independent ones
+    n_eff = max(1.0, math.pi * cfg.bandwidth_hz * cfg.duration_s)
+    out: dict[str, Result] = {}
+    for k, lk in enumerate(locks):
+        f = series["f"][k]
+        name = "drive" if k == 0 else "sense"
+        out[f"f_{name}_hz"] = Result(float(np.mean(f)), "Hz", float(np.std(f) / math.sqrt(n_eff)))
+        out[f"f_{name}_std_hz"] = Result(float(np.std(f)), "Hz")
+        out[f"f0_sweep_{name}_hz" if k else "f0_sweep_hz"] = Result(
+            lk.f0_sweep_hz, "Hz", lk.f0_sweep_err_hz
+        )
+    if len(locks) == 2:
+        split = series["f"][1] - series["f"][0]
+        out["split_hz"] = Result(
+            float(np.mean(split)), "Hz", float(np.std(split) / math.sqrt(n_eff))
+        )
+    d = locks[0].design
+    out.update(
+        {
+            "locked": Result(series["unlocked_s"] == 0.0, None),
+            "unlocked_s": Result(series["unlocked_s"], "s"),
+            "lock_time_s": Result(max(lk.lock_time_s for lk in locks), "s"),
+            "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
+            "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
+            "pll_p_hz_per_deg": Result(d.p_hz_per_deg, "Hz/deg"),
+            "pll_i_hz2_per_deg": Result(d.i_hz2_per_deg, "Hz^2/deg"),
+            "setpoint_deg": Result(locks[0].setpoint_deg, "deg"),
+            "amplitude_v": Result(locks[0].amplitude_v, "V"),
+            "agc": Result(cfg.agc, None),
+        }
+    )
+    return out

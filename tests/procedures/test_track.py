@@ -33,35 +33,44 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
 
 
 def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
+    """The rate toggles 0 <-> 1500 °/s every 0.3 s; the 20 aligned step responses are
+    averaged (one 0.19 Hz step is only a few noise widths) and the 63 % rise time gives the
+    closed-loop bandwidth, 1/(2π t63) for a first-order loop."""
     dev = "crab-leg-2"
     st = Station.simulated([dev], seed=3)
-    step_at = 0.3
-    stepped = {"done": False}
+    half = 0.3
+    state = {"k": -1}
 
     def during(t: float) -> None:
-        if t >= step_at - 1e-9 and not stepped["done"]:
-            st.simulation.set_rate(dev, 1500.0)
-            stepped["done"] = True
+        k = int(t / half)
+        if k != state["k"]:
+            state["k"] = k
+            st.simulation.set_rate(dev, 1500.0 if k % 2 else 0.0)
 
     bw = 10.0
     out = run_track(
-        st, TrackConfig(dev, duration_s=0.8, bandwidth_hz=bw), tmp_path / "s.h5", during=during
+        st,
+        TrackConfig(dev, duration_s=24 * half, bandwidth_hz=bw, poll_s=0.05),
+        tmp_path / "s.h5",
+        during=during,
     )
     t, f = out.time_s, out.freq_hz
-    before = f[(t > 0.1) & (t < step_at)].mean()
-    after = f[t > step_at + 0.3].mean()
-    noise = f[(t > 0.1) & (t < step_at)].std()
-    assert abs(after - before) > 5 * noise / math.sqrt(20)  # a real step (-0.19 Hz)
-    # 63 % rise time of the smoothed response: a first-order closed loop has t63 = 1/(2π BW)
-    k = 9
-    smooth = np.convolve(f, np.ones(k) / k, mode="same")
-    frac = (smooth - before) / (after - before)
-    sel = np.flatnonzero((t > step_at + 0.002) & (frac >= 1 - math.exp(-1)))
-    t63 = t[sel[0]] - step_at
+    dt = float(np.median(np.diff(t)))
+    n = int(half / dt)
+    resp = []
+    steps = []
+    for k in range(2, int(t[-1] / half) - 1):
+        i0 = int(np.searchsorted(t, k * half))
+        base = f[i0 - n // 2 : i0].mean()
+        end = f[i0 + n // 2 : i0 + n].mean()
+        steps.append(end - base)
+        resp.append((f[i0 : i0 + n] - base) / (end - base))
+    noise = f[: n // 2].std()
+    assert np.mean(np.abs(steps)) > 5 * noise / math.sqrt(n / 2)  # real steps (0.19 Hz)
+    r = np.mean(resp, axis=0)
+    t63 = dt * (1 + np.flatnonzero(r >= 1 - math.exp(-1))[0])
     measured_bw = 1.0 / (2 * math.pi * t63)
     assert measured_bw == pytest.approx(bw, rel=0.2), (t63, measured_bw)
-    truth = out.truth
-    assert truth is not None and truth["rate_dps"] == 1500.0
 
 
 def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
@@ -91,3 +100,36 @@ def test_loop_design_formula() -> None:
     assert neg.i_hz2_per_deg < 0  # a reversed phase slope gives reversed gains
     with pytest.raises(ValueError):
         design_pll(40000.0, 2000.0, bandwidth_hz=200.0, update_period_s=5e-3)
+
+
+def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
+    dev = "cantilever-1"
+    st = Station.simulated([dev], seed=2)
+    cfg = TrackConfig(dev, duration_s=2.0, bandwidth_hz=5.0, dual=True)
+    out = run_track(st, cfg, tmp_path / "d.h5")
+    r, truth = out.results, out.truth
+    assert truth is not None and out.freq_sense_hz is not None
+    assert r["locked"] is True and r["agc"] is True
+    assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.02
+    # the sidewall transduces weakly: the sense lock is noisier and its sweep-fitted lock
+    # point less precise (tens of mHz)
+    assert (
+        abs(r["f_sense_hz"] - truth["f_sense_bent_hz"])
+        < 3 * r["f0_sweep_sense_err_hz"] + 4 * r["f_sense_err_hz"]
+    )
+    assert r["split_hz"] == pytest.approx(r["f_sense_hz"] - r["f_drive_hz"], abs=1e-6)
+    rf = read_run(tmp_path / "d.h5")
+    d = rf.data["track"]
+    assert d["frequency_sense"].size == d["frequency"].size == d["time"].size
+    assert rf.units["track"]["frequency_sense"] == "Hz"
+    v = st.simulation.hf2.nodes.values
+    assert v["plls/0/enable"] == 0 and v["plls/1/enable"] == 0
+    assert v["pids/0/enable"] == 0 and v["pids/1/enable"] == 0
+    # the AGC's range keeps the die voltage within the interlock's limit by construction
+    for k, electrode in ((0, "bottom"), (1, "side")):
+        sfx = "" if k == 0 else "_sense"
+        gain = st.config.drive_gain_v_per_v(k)
+        spec = st.device_spec(dev)
+        vdc = 0.2 * spec.pull_in_v if k == 0 else 0.75 * st.die_voltage_limit_v(dev, "side")
+        top = (r[f"agc_center{sfx}_v"] + r[f"agc_range{sfx}_v"]) * gain + abs(vdc)
+        assert top <= st.die_voltage_limit_v(dev, electrode) * (1 + 1e-9)
