@@ -22,6 +22,14 @@ from labgyro.analysis._allan import (
     total_adev,
 )
 from labgyro.analysis._pll_design import PLLDesign, design_pll
+from labgyro.analysis._ratetable import (
+    RATE_CHANNELS,
+    LinearityResult,
+    RateTableResult,
+    SplitModelFit,
+    analyze_rate_table,
+    split_model,
+)
 from labgyro.analysis._resonance import (
     ResonanceFit,
     feedthrough_capacitance_f,
@@ -31,17 +39,25 @@ from labgyro.analysis._resonance import (
     resonance_model,
 )
 from labgyro.analysis._ringdown import RingdownFit, fit_ringdown
+from labgyro.analysis._thermal import ThermalResult, analyze_thermal
 
 __all__ = [
+    "RATE_CHANNELS",
     "AllanResult",
     "Deviation",
+    "LinearityResult",
     "NoiseFit",
     "NoiseId",
     "PLLDesign",
+    "RateTableResult",
     "ReadOffs",
     "ResonanceFit",
     "RingdownFit",
+    "SplitModelFit",
+    "ThermalResult",
     "allan",
+    "analyze_rate_table",
+    "analyze_thermal",
     "confidence_interval",
     "design_pll",
     "edf_greenhall",
@@ -59,6 +75,7 @@ __all__ = [
     "phase_crossing_seed",
     "resonance_crb",
     "resonance_model",
+    "split_model",
     "taus_for",
     "time_dev",
     "total_adev",
