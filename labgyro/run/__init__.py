@@ -1,8 +1,12 @@
 """Run files: one NeXus/HDF5 file per procedure run, written by :class:`Run`.
 
 Writing: :class:`Run` (context manager), :class:`Field`, :class:`DataStream`,
-:class:`Result`, :class:`RunAborted`. Reading: :func:`read_run` -> :class:`RunFile`.
-Generic helpers: :func:`write_tree` / :func:`read_tree`.
+:class:`Result`, :class:`RunAborted`. Stopping and pausing: :meth:`Run.checkpoint`,
+:meth:`Run.request_stop` (and the two-stage Ctrl-C), :class:`StopRequested`;
+:class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
+:meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
+:class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Generic helpers:
+:func:`write_tree` / :func:`read_tree`.
 """
 
 from __future__ import annotations
@@ -16,7 +20,16 @@ from labgyro.run._run import (
     RunExistsError,
     RunStateError,
     SafeStateTarget,
+    StopRequested,
+    SuspendTimeout,
     source_revision,
+)
+from labgyro.run._suspend import (
+    Suspender,
+    Suspension,
+    flag_suspender,
+    read_suspensions,
+    threshold_suspender,
 )
 
 __all__ = [
@@ -29,9 +42,16 @@ __all__ = [
     "RunFile",
     "RunStateError",
     "SafeStateTarget",
+    "StopRequested",
+    "SuspendTimeout",
+    "Suspender",
+    "Suspension",
+    "flag_suspender",
     "iso_time",
     "read_run",
+    "read_suspensions",
     "read_tree",
     "source_revision",
+    "threshold_suspender",
     "write_tree",
 ]

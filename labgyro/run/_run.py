@@ -15,10 +15,39 @@ The file is valid at every moment: it is flushed after the metadata, and at most
 ``flush_interval_s`` seconds of wall time while data are appended. A process killed in the
 middle of a run leaves a file that opens, with ``/entry/status == "running"`` and every sample
 appended before the last flush (:func:`~labgyro.run.read_run` reports it ``interrupted``).
+
+Stopping, checkpoints and suspenders
+------------------------------------
+A procedure calls :meth:`Run.checkpoint` at its safe points (between sweep points, steps,
+polls). There a pending stop request raises :class:`StopRequested` (a :class:`RunAborted`:
+status ``"aborted"``), and the run's suspenders (:meth:`Run.add_suspender`) are evaluated:
+while one is out of band the checkpoint waits on the run's clock and records the suspension,
+then returns, or raises :class:`SuspendTimeout` (status ``"failed"``).
+
+A stop is requested by the first Ctrl-C while the run is open (see
+:mod:`labgyro.run._interrupt`: the second Ctrl-C raises :class:`KeyboardInterrupt` at once) or
+by :meth:`Run.request_stop`. As a safety net for procedures without explicit checkpoints,
+:meth:`DataStream.append`, :meth:`Run.log` and :meth:`Run.sleep` are *implicit* checkpoints:
+after writing they raise :class:`StopRequested` for a pending stop, but only once per run
+(so that cleanup code that appends or waits after the stop is not cut short), and they do not
+evaluate suspenders. An explicit :meth:`Run.checkpoint` raises for a pending stop every time
+(a procedure that swallowed the first one still stops at its next checkpoint): never call it
+from cleanup code.
+
+::
+
+    with Run(...) as run:
+        run.add_suspender(threshold_suspender("plate temperature", plate.temperature_c,
+                                              84.5, 85.5, units="degC",
+                                              resume_after_s=60, timeout_s=1800))
+        for f in grid:
+            run.checkpoint(f"point {f:.1f} Hz")
+            ...
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import logging
 import math
@@ -26,11 +55,11 @@ import os
 import subprocess
 import threading
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Any, Literal, Protocol, runtime_checkable
+from typing import Any, ClassVar, Literal, Protocol, TypeVar, runtime_checkable
 
 import h5py
 import numpy as np
@@ -38,7 +67,9 @@ from numpy.typing import ArrayLike
 
 from labgyro._clock import Clock
 from labgyro._errors import LabgyroError
+from labgyro.run._interrupt import TwoStageSigint
 from labgyro.run._nexus import STR_DTYPE, Result, iso_time, write_tree, write_value
+from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
 
 __all__ = [
     "DataStream",
@@ -48,6 +79,8 @@ __all__ = [
     "RunExistsError",
     "RunStateError",
     "SafeStateTarget",
+    "StopRequested",
+    "SuspendTimeout",
     "source_revision",
 ]
 
@@ -59,8 +92,69 @@ CHUNK_ROWS = 1024
 RunStatus = Literal["pending", "running", "completed", "aborted", "failed"]
 
 
+_T = TypeVar("_T")
+
+
 class RunAborted(LabgyroError):  # noqa: N818 - name fixed by the API
-    """Raise inside a run to stop it on purpose; the run's status becomes ``"aborted"``."""
+    """Raise inside a run to stop it on purpose; the run's status becomes ``"aborted"``.
+
+    Subclasses may end the run with another status (:attr:`run_status`).
+    """
+
+    #: Status of a run that this exception leaves.
+    run_status: ClassVar[RunStatus] = "aborted"
+
+
+class StopRequested(RunAborted, KeyboardInterrupt):
+    """A stop was requested and the run reached a checkpoint; status ``"aborted"``.
+
+    Raised by :meth:`Run.checkpoint` (and the implicit checkpoints) after the first Ctrl-C
+    of the run or a :meth:`Run.request_stop`. It is a :class:`RunAborted` (the run ends
+    ``aborted``) and also a :class:`KeyboardInterrupt`, so whatever treats Ctrl-C
+    (``labgyro``'s exit code 130, pytest, an ``except KeyboardInterrupt``) treats a stop at
+    a checkpoint the same way.
+
+    Attributes
+    ----------
+    reason : str
+        Why the stop was requested (``"Ctrl-C"`` for the keyboard).
+    where : str
+        The checkpoint that raised it.
+    source : str
+        ``"ctrl-c"`` or ``"request"``.
+    """
+
+    def __init__(self, reason: str, where: str, source: str) -> None:
+        self.reason = reason
+        self.where = where
+        self.source = source
+        who = "by user" if source == "ctrl-c" else "on request"
+        super().__init__(f"stopped {who} at a checkpoint ({where}): {reason}")
+
+
+class SuspendTimeout(RunAborted):
+    """A suspender stayed out of band for its ``timeout_s``; the run's status is ``"failed"``.
+
+    Attributes
+    ----------
+    name : str
+        The suspender.
+    suspension : Suspension
+        Its record (start, end, first reading and message).
+    last_message : str
+        The condition's latest message.
+    """
+
+    run_status: ClassVar[RunStatus] = "failed"
+
+    def __init__(self, suspender: Suspender, suspension: Suspension, last_message: str) -> None:
+        self.name = suspender.name
+        self.suspension = suspension
+        self.last_message = last_message
+        super().__init__(
+            f"suspender {suspender.name!r} stayed out of band for "
+            f"{suspension.duration_s:.6g} s (timeout {suspender.timeout_s:g} s): {last_message}"
+        )
 
 
 class RunExistsError(LabgyroError, FileExistsError):
@@ -216,7 +310,9 @@ class DataStream:
         """Append rows: one keyword per field, all of the same length (scalars count as 1).
 
         The datasets are extended in place, then :meth:`Run.flush` is called (which flushes
-        only when ``flush_interval_s`` of wall time has passed since the last flush).
+        only when ``flush_interval_s`` of wall time has passed since the last flush). An
+        append is an implicit checkpoint: once the rows are written, a pending stop request
+        raises :class:`StopRequested` (once per run; see the module docs).
 
         Raises
         ------
@@ -224,6 +320,8 @@ class DataStream:
             A field is missing, an unknown name is given, or the lengths differ.
         RunStateError
             The run is not running.
+        StopRequested
+            A stop was requested (the rows were written first).
         """
         self._run._require_running(f"append to {self.name!r}")
         names = [f.name for f in self._fields]
@@ -242,13 +340,14 @@ class DataStream:
         n_new = next(iter(lengths.values()))
         if n_new:
             start, stop = self._n, self._n + n_new
-            with self._run._lock:
+            with self._run._atomic():
                 for fname, arr in arrays.items():
                     ds = self._group[fname]
                     ds.resize((stop,))
                     ds[start:stop] = arr
                 self._n = stop
         self._run.flush()
+        self._run._implicit_checkpoint(f"after appending to {self.name!r}")
 
 
 class Run:
@@ -274,6 +373,11 @@ class Run:
         Minimum wall time between two flushes triggered by appends.
     overwrite : bool
         Replace an existing file at ``path`` (refused otherwise).
+    handle_sigint : bool
+        While the run is open (entered in the main thread), handle Ctrl-C in two stages: the
+        first press requests a stop at the next checkpoint, the second raises
+        :class:`KeyboardInterrupt` at once (:mod:`labgyro.run._interrupt`). The previous
+        handler is restored when the run closes. False leaves SIGINT alone.
 
     Raises
     ------
@@ -293,6 +397,7 @@ class Run:
         program_version: str,
         flush_interval_s: float = 1.0,
         overwrite: bool = False,
+        handle_sigint: bool = True,
     ) -> None:
         self._path = Path(path)
         if self._path.is_dir():
@@ -323,6 +428,13 @@ class Run:
         self._last_flush = -math.inf
         self._lock = threading.RLock()
         self._streams: dict[str, DataStream] = {}
+        self._handle_sigint = bool(handle_sigint)
+        self._sigint = TwoStageSigint(self._on_sigint)
+        # (reason, source, elapsed_s) of the first stop request; set without a lock (the
+        # SIGINT handler may set it while the main thread holds any lock)
+        self._stop: tuple[str, str, float] | None = None
+        self._stop_delivered = False
+        self._watch = SuspensionWatch(self._open_suspensions, self._write_locked)
 
     def __repr__(self) -> str:
         return f"Run({str(self._path)!r}, procedure={self._procedure!r}, status={self._status!r})"
@@ -356,6 +468,31 @@ class Run:
             raise RunStateError(f"run file {self._path} is not open (status {self._status})")
         return self._file["entry"]
 
+    @property
+    def clock(self) -> Clock:
+        """The clock the run waits on and times with (the station's)."""
+        return self._clock
+
+    @property
+    def stop_requested(self) -> bool:
+        """True once a stop was requested (Ctrl-C or :meth:`request_stop`)."""
+        return self._stop is not None
+
+    @property
+    def stop_reason(self) -> str | None:
+        """The reason given with the first stop request, or None."""
+        return None if self._stop is None else self._stop[0]
+
+    @property
+    def suspenders(self) -> tuple[Suspender, ...]:
+        """The suspenders evaluated at every :meth:`checkpoint`."""
+        return self._watch.suspenders
+
+    @property
+    def suspensions(self) -> tuple[Suspension, ...]:
+        """Every suspension of this run so far (also in ``/entry/suspensions``)."""
+        return tuple(self._watch.history)
+
     def elapsed_s(self) -> float:
         """Clock seconds since the run started."""
         return self._clock.now() - self._t0
@@ -371,15 +508,20 @@ class Run:
         if self._status != "pending":
             raise RunStateError(f"run {self._path} was already started (status {self._status})")
         self._path.parent.mkdir(parents=True, exist_ok=True)
+        # installed before the file exists: a Ctrl-C once the file is there is a stop request
+        if self._handle_sigint and not self._sigint.install():
+            _log.debug("run %s: SIGINT left to the previous handler", self._path)
         try:
             self._file = h5py.File(self._path, "w" if self._overwrite else "x")
         except FileExistsError as exc:
             self._status = "failed"
+            self._sigint.uninstall()
             raise RunExistsError(
                 f"run file {self._path} already exists; refusing to overwrite it"
             ) from exc
         except BaseException:
             self._status = "failed"
+            self._sigint.uninstall()
             raise
         self._status = "running"
         try:
@@ -469,32 +611,57 @@ class Run:
         if exc is None:
             status = "completed"
         else:
-            status = "aborted" if isinstance(exc, KeyboardInterrupt | RunAborted) else "failed"
+            if isinstance(exc, RunAborted):
+                status = exc.run_status
+            elif isinstance(exc, KeyboardInterrupt):
+                status = "aborted"
+            else:
+                status = "failed"
             text = str(exc)
             reason = f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+        if exc is None and self._stop is not None:
+            _log.warning(
+                "run %s: the stop request (%s) came after the last checkpoint; the run completed",
+                self._path,
+                self._stop[0],
+            )
+        self._sigint.begin_cleanup()
         errors: list[BaseException] = []
         outcome: dict[str, str] = {"station": "safe_state() did not return"}
         all_safe = False
         try:
-            outcome, all_safe = self._call_safe_state()
+            try:
+                outcome, all_safe = self._call_safe_state()
+            except KeyboardInterrupt:
+                outcome = {
+                    "station": "safe_state() abandoned: interrupted (Ctrl-C) before it returned"
+                }
+                raise
         finally:
             try:
-                with self._lock:
-                    if self._file is not None:
-                        self._write_outcome(outcome, all_safe, status, reason)
-            except Exception as err:
-                errors.append(err)
-            finally:
                 try:
-                    with self._lock:
+                    with self._atomic():
                         if self._file is not None:
-                            self._file.flush()
-                            self._file.close()
+                            self._write_outcome(outcome, all_safe, status, reason)
                 except Exception as err:
                     errors.append(err)
                 finally:
-                    self._file = None
-                    self._status = status
+                    try:
+                        with self._atomic():
+                            if self._file is not None:
+                                self._file.flush()
+                                self._file.close()
+                    except Exception as err:
+                        errors.append(err)
+                    finally:
+                        self._file = None
+                        self._status = status
+            finally:
+                if not self._sigint.uninstall():
+                    _log.warning(
+                        "run %s: another SIGINT handler replaced the run's; left in place",
+                        self._path,
+                    )
         if errors:
             if exc is None:
                 raise errors[0]
@@ -517,9 +684,151 @@ class Run:
         else:
             write_value(entry, "status", status)
         write_value(entry, "abort_reason", reason)
+        if self._stop is not None:
+            stop_reason, source, at_s = self._stop
+            ds = write_value(entry, "stop_request", stop_reason)
+            ds.attrs["source"] = source
+            ds.attrs["time_s"] = at_s
+            ds.attrs["delivered"] = np.bool_(self._stop_delivered)
         write_value(entry, "end_time", iso_time(self._clock.epoch()))
         duration = write_value(entry, "duration_s", float(self._clock.now() - self._t0))
         duration.attrs["units"] = "s"
+
+    # ------------------------------------------------------------------ stop, checkpoints
+
+    @contextlib.contextmanager
+    def _atomic(self) -> Iterator[None]:
+        """Hold the file lock; a second Ctrl-C inside waits until the section is written."""
+        with self._sigint.deferred(), self._lock:
+            yield
+
+    def _on_sigint(self) -> None:
+        # first Ctrl-C, from the signal handler: set the request, nothing else
+        if self._stop is None:
+            self._stop = ("Ctrl-C", "ctrl-c", self._clock.now() - self._t0)
+
+    def request_stop(self, reason: str = "stop requested") -> None:
+        """Ask the run to stop at its next checkpoint (what the first Ctrl-C does).
+
+        Callable from any thread (a GUI, a watchdog). Only the first request counts. The
+        next checkpoint raises :class:`StopRequested` with ``reason``.
+        """
+        if self._stop is None:
+            self._stop = (str(reason) or "stop requested", "request", self.elapsed_s())
+
+    def _raise_stop(self, where: str) -> None:
+        stop = self._stop
+        if stop is None:
+            return
+        self._stop_delivered = True
+        raise StopRequested(stop[0], where, stop[1])
+
+    def _implicit_checkpoint(self, where: str) -> None:
+        """A pending stop raises here, but only the first time (cleanup may append or wait)."""
+        if self._stop is not None and not self._stop_delivered:
+            self._raise_stop(where)
+
+    def checkpoint(self, where: str = "") -> None:
+        """A safe point of the procedure: stop here if asked, wait here while suspended.
+
+        Call it where stopping leaves nothing half done (between sweep points, steps,
+        polls), never from cleanup code. In order:
+
+        1. a pending stop request (Ctrl-C once, :meth:`request_stop`) raises
+           :class:`StopRequested`, at every checkpoint until the run ends;
+        2. the suspenders are evaluated; while any is out of band the checkpoint records the
+           suspension in ``/entry/suspensions``, waits on the run's clock (polling every
+           suspender's ``poll_s``) until all have held for their ``resume_after_s``, then
+           returns. A suspension reaching its ``timeout_s`` raises :class:`SuspendTimeout`;
+           a stop request while suspended raises :class:`StopRequested`.
+
+        Parameters
+        ----------
+        where : str
+            Names the checkpoint in the stop message (``"point 57/201"``).
+
+        Raises
+        ------
+        StopRequested, SuspendTimeout
+            As above.
+        RunStateError
+            The run is not running.
+        """
+        self._require_running("pass a checkpoint")
+        label = f"checkpoint {where!r}" if where else "checkpoint"
+        self._raise_stop(label)
+        if not self._watch:
+            return
+        outcome = "error"  # how open suspensions end if an exception leaves the loop
+        try:
+            state = self._watch.poll(self.elapsed_s())
+            while state.timed_out is None and state.suspended:
+                self._clock.sleep(state.wait_s)
+                if self._stop is not None:
+                    outcome = "stopped"
+                    self._raise_stop(f"{label}, while suspended")
+                state = self._watch.poll(self.elapsed_s())
+            if state.timed_out is not None:
+                outcome = "aborted"
+                raise SuspendTimeout(*state.timed_out)
+        except KeyboardInterrupt as exc:
+            if not isinstance(exc, StopRequested):
+                outcome = "interrupted"
+            raise
+        finally:
+            self._watch.close_all(self.elapsed_s(), outcome)
+
+    def sleep(self, duration_s: float, *, slice_s: float = 1.0) -> None:
+        """Wait ``duration_s`` on the run's clock, in slices that are implicit checkpoints.
+
+        A pending stop request ends the wait early with :class:`StopRequested` (only if no
+        checkpoint raised it before: safe in cleanup code). Suspenders are not evaluated.
+        """
+        if not (math.isfinite(duration_s) and duration_s >= 0):
+            raise ValueError(f"cannot sleep {duration_s!r} s")
+        if not (math.isfinite(slice_s) and slice_s > 0):
+            raise ValueError(f"slice_s must be > 0, got {slice_s!r}")
+        end = self._clock.now() + duration_s
+        self._implicit_checkpoint("while waiting")
+        while (left := end - self._clock.now()) > 0:
+            self._clock.sleep(min(slice_s, left))
+            self._implicit_checkpoint("while waiting")
+
+    # ------------------------------------------------------------------ suspenders
+
+    def add_suspender(self, suspender: Suspender) -> None:
+        """Evaluate ``suspender`` at every :meth:`checkpoint` from now on.
+
+        Raises
+        ------
+        ValueError
+            A suspender of the same name is already watched.
+        RunStateError
+            The run is not running.
+        """
+        self._require_running(f"add suspender {getattr(suspender, 'name', suspender)!r}")
+        self._watch.add(suspender)
+
+    def remove_suspender(self, name: str) -> None:
+        """Stop evaluating the suspender ``name`` (e.g. the PLL one once the PLL is off).
+
+        Raises
+        ------
+        KeyError
+            No suspender of that name.
+        """
+        self._watch.remove(name)
+
+    def _write_locked(self, fn: Callable[[], _T]) -> _T:
+        with self._atomic():
+            self._require_running("record a suspension")
+            out = fn()
+            self.flush(force=True)
+            return out
+
+    def _open_suspensions(self) -> _Record:
+        entry = self._require_running("record suspensions")
+        return _Record(entry, self._start_time)
 
     # ------------------------------------------------------------------ writing
 
@@ -556,7 +865,7 @@ class Run:
             Bad or duplicate name, no fields, duplicate field names, or ``signal``/``axes``
             not among the fields.
         """
-        with self._lock:
+        with self._atomic():
             entry = self._require_running(f"create data {name!r}")
             _check_name(name, "data name")
             if name in entry:
@@ -629,7 +938,7 @@ class Run:
         TypeError
             A value that is not float/int/str/bool, or a non-numeric error.
         """
-        with self._lock:
+        with self._atomic():
             entry = self._require_running("write results")
             planned: dict[str, str] = {}
             checked: dict[str, tuple[Any, str | None, float | None]] = {}
@@ -706,8 +1015,11 @@ class Run:
             current time for every value.
         long_name : str
             Label of the values (on creation only).
+
+        Like :meth:`DataStream.append`, a log is an implicit checkpoint: once written, a
+        pending stop request raises :class:`StopRequested` (once per run).
         """
-        with self._lock:
+        with self._atomic():
             entry = self._require_running(f"log {name!r}")
             _check_name(name, "log name")
             values = np.atleast_1d(np.asarray(value, dtype=np.float64))
@@ -748,3 +1060,4 @@ class Run:
                 ds.resize((n_new,))
                 ds[n_old:n_new] = arr
         self.flush()
+        self._implicit_checkpoint(f"after logging {name!r}")
