@@ -482,6 +482,10 @@ def _parser() -> argparse.ArgumentParser:
 
     add_allan_parser(sub)
 
+    from labgyro._cli_report import add_report_parser
+
+    add_report_parser(sub)
+
     a = sub.add_parser("analyze", help="re-analyze a run file")
     a.add_argument("file", metavar="FILE.h5")
     a.add_argument("--json", action="store_true", help="print one JSON object")

@@ -1,0 +1,71 @@
+"""Plots and a self-contained HTML report of a run file (``labgyro report``).
+
+:func:`make_report` reads a run file, draws its plots (PNG, matplotlib on the Agg canvas) and
+writes one HTML page with the run's status and message, identity, results with their
+uncertainties, the plots (embedded as ``data:`` URIs), settings, sample and instrument
+snapshot; the page needs no network, no other file and no JavaScript.
+
+Which plots: every NXdata group generically (signal vs axis, error bars, model and residuals
+when the group has them), every NXlog, and the specific plots of the registry
+:data:`PLOTTERS`, keyed on the run's procedure name (``"*"``: every run). Add one with
+:func:`register_plotter`::
+
+    from labgyro.report import PlotSpec, RunView, new_figure, register_plotter
+
+    @register_plotter("rate-table")
+    def my_plot(view: RunView) -> list[PlotSpec]:
+        if not view.has("rate", "rate_dps", "f_split_hz"):
+            return []
+        fig, (ax,) = new_figure()
+        ax.plot(view.numeric("rate", "rate_dps"), view.numeric("rate", "f_split_hz"), "o")
+        return [PlotSpec("split", "Split vs rate", fig, "caption", kind="rate-table")]
+"""
+
+from __future__ import annotations
+
+from labgyro.report import _plotters as _plotters  # registers the procedure plotters
+from labgyro.report import _plotters_content as _plotters_content  # and the "*" ones
+from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._html import RenderedPlot, render_html, report_title
+from labgyro.report._plots import (
+    ANY_PROCEDURE,
+    PLOTTERS,
+    PlotSpec,
+    Plotter,
+    make_plots,
+    new_figure,
+    plot_log,
+    plot_nxdata,
+    plotters_for,
+    register_plotter,
+    text_box,
+)
+from labgyro.report._plotters import resonance_plot
+from labgyro.report._plotters_content import linear_fit
+from labgyro.report._report import Report, default_out_dir, make_report
+from labgyro.report._view import RunView
+
+__all__ = [
+    "ANY_PROCEDURE",
+    "PLOTTERS",
+    "PlotSpec",
+    "Plotter",
+    "RenderedPlot",
+    "Report",
+    "RunView",
+    "default_out_dir",
+    "format_plain",
+    "format_quantity",
+    "linear_fit",
+    "make_plots",
+    "make_report",
+    "new_figure",
+    "plot_log",
+    "plot_nxdata",
+    "plotters_for",
+    "register_plotter",
+    "render_html",
+    "report_title",
+    "resonance_plot",
+    "text_box",
+]

@@ -1,0 +1,271 @@
+"""The HTML page of a run: one self-contained file (inline CSS, PNGs as data: URIs, no JS).
+
+A Content-Security-Policy meta tag forbids every external resource (``default-src 'none'``,
+images only from ``data:``, inline styles only), so a browser refuses anything the page might
+try to fetch and the page renders the same offline, attached to a mail or in an archive.
+"""
+
+from __future__ import annotations
+
+import base64
+import struct
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import datetime
+from html import escape
+from pathlib import Path
+from typing import Any
+
+from labgyro import __version__
+from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._view import RunView
+from labgyro.run import Result
+
+__all__ = ["RenderedPlot", "render_html", "report_title"]
+
+_CSP = "default-src 'none'; img-src data:; style-src 'unsafe-inline'"
+
+_CSS = """
+:root { --fg: #1d232b; --muted: #5b6673; --line: #d9dee4; --bg: #ffffff; --soft: #f4f6f8; }
+* { box-sizing: border-box; }
+body { font: 15px/1.45 system-ui, -apple-system, "Segoe UI", Roboto, "DejaVu Sans", sans-serif;
+       color: var(--fg); background: var(--bg); margin: 0 auto; max-width: 1100px;
+       padding: 1.5rem 1.5rem 3rem; }
+h1 { font-size: 1.55rem; margin: 0 0 .2rem; }
+h2 { font-size: 1.2rem; margin: 2rem 0 .6rem; border-bottom: 1px solid var(--line);
+     padding-bottom: .25rem; }
+h3 { font-size: 1.02rem; margin: 1.2rem 0 .4rem; }
+p.file, footer, figcaption, .muted { color: var(--muted); }
+p.file { font-family: ui-monospace, "DejaVu Sans Mono", monospace; font-size: .85rem;
+         word-break: break-all; margin: 0; }
+table { border-collapse: collapse; margin: .3rem 0 1rem; font-size: .9rem; }
+th, td { text-align: left; padding: .28rem .8rem .28rem 0; border-bottom: 1px solid var(--line);
+         vertical-align: top; }
+th { color: var(--muted); font-weight: 600; }
+td.num { font-variant-numeric: tabular-nums; white-space: nowrap; }
+code { font-family: ui-monospace, "DejaVu Sans Mono", monospace; font-size: .86em; }
+.status { border-radius: 8px; padding: .8rem 1rem; margin-top: 1rem; border: 1px solid; }
+.status h2 { border: 0; margin: 0 0 .3rem; padding: 0; }
+.status p { margin: .2rem 0; }
+.badge { display: inline-block; border-radius: 4px; padding: .05rem .5rem; font-weight: 700;
+         text-transform: uppercase; letter-spacing: .04em; font-size: .85rem; color: #fff; }
+.status-completed { background: #eef8f0; border-color: #9fd3aa; }
+.status-completed .badge { background: #2e7d3e; }
+.status-failed { background: #fdeeee; border-color: #ecaaaa; }
+.status-failed .badge { background: #b3261e; }
+.status-aborted { background: #fff5e6; border-color: #f0c98a; }
+.status-aborted .badge { background: #b36b00; }
+.status-interrupted, .status-unknown, .status-running
+  { background: #f1f1f6; border-color: #b9b9cc; }
+.status-interrupted .badge, .status-unknown .badge, .status-running .badge
+  { background: #55557a; }
+.warn { color: #b3261e; font-weight: 600; }
+figure { margin: 1rem 0 2rem; }
+figure img { max-width: 100%; height: auto; border: 1px solid var(--line); border-radius: 4px; }
+figcaption { font-size: .88rem; margin-top: .3rem; }
+details { margin: .4rem 0 1rem; }
+summary { cursor: pointer; font-weight: 600; }
+ul.notes li { margin: .15rem 0; }
+footer { margin-top: 3rem; font-size: .8rem; border-top: 1px solid var(--line);
+         padding-top: .5rem; }
+"""
+
+
+@dataclass(frozen=True)
+class RenderedPlot:
+    """A plot ready for the page: its identity, text and PNG bytes."""
+
+    name: str
+    title: str
+    caption: str
+    png: bytes
+
+
+def report_title(view: RunView) -> str:
+    """Title of the report: ``labgyro report: <procedure> run on <device>``."""
+    proc = view.run.procedure or "unknown procedure"
+    device = view.device
+    return f"labgyro report: {proc} run on {device}" if device else f"labgyro report: {proc} run"
+
+
+def _png_size(png: bytes) -> tuple[int, int] | None:
+    if len(png) >= 24 and png[:8] == b"\x89PNG\r\n\x1a\n" and png[12:16] == b"IHDR":
+        width, height = struct.unpack(">II", png[16:24])
+        return int(width), int(height)
+    return None
+
+
+def _absolute(path: Path) -> Path:
+    try:
+        return path.resolve()
+    except OSError:  # pragma: no cover - e.g. a vanished working directory
+        return path
+
+
+def _flatten(tree: Mapping[str, Any], prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for key, value in tree.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            if value:
+                yield from _flatten(value, path)
+            else:
+                yield path, "{}"
+        else:
+            yield path, value
+
+
+def _kv_table(rows: Sequence[tuple[str, str]], cls: str = "kv") -> str:
+    body = "".join(
+        f"<tr><th scope='row'><code>{escape(k)}</code></th><td>{escape(v)}</td></tr>"
+        for k, v in rows
+    )
+    return f"<table class='{cls}'><tbody>{body}</tbody></table>"
+
+
+def _tree_table(tree: Mapping[str, Any]) -> str:
+    rows = [(k, format_plain(v)) for k, v in _flatten(tree)]
+    if not rows:
+        return "<p class='muted'>(none recorded)</p>"
+    return _kv_table(rows)
+
+
+def _results_table(results: Sequence[tuple[str, Result]]) -> str:
+    head = "<thead><tr><th>result</th><th>value</th><th>units</th></tr></thead>"
+    rows = []
+    for name, res in results:
+        value = res.value
+        data = f" data-value='{escape(repr(value), quote=True)}'"
+        if res.error is not None:
+            data += f" data-error='{escape(repr(res.error), quote=True)}'"
+        text = format_quantity(value, res.units, res.error)
+        rows.append(
+            f"<tr id='result-{escape(name, quote=True)}'><th scope='row'><code>{escape(name)}"
+            f"</code></th><td class='num'{data}>{escape(text)}</td>"
+            f"<td><code>{escape(res.units or '')}</code></td></tr>"
+        )
+    return f"<table class='results'>{head}<tbody>{''.join(rows)}</tbody></table>"
+
+
+def _status_section(view: RunView) -> str:
+    run = view.run
+    status = view.status
+    known = {"completed", "failed", "aborted", "interrupted", "running"}
+    cls = status if status in known else "unknown"
+    parts = [
+        f"<section id='status' class='status status-{cls}'>",
+        "<h2>Status</h2>",
+        f"<p><span class='badge' id='status-badge'>{escape(status)}</span> "
+        f"<span id='status-message'>{escape(view.message)}</span></p>",
+    ]
+    if run.safe_state:
+        bad = {k: v for k, v in run.safe_state.items() if v != "ok"}
+        summary = (
+            "every instrument was put in its safe state"
+            if not bad and run.all_safe is not False
+            else "NOT every instrument reached its safe state"
+        )
+        cls_safe = "" if not bad and run.all_safe is not False else " class='warn'"
+        parts.append(f"<p{cls_safe}>Safe state: {escape(summary)}.</p>")
+        parts.append(_kv_table([(k, v) for k, v in run.safe_state.items()], "safe"))
+    elif run.interrupted:
+        parts.append(
+            "<p class='warn'>No safe-state record: the run did not reach its end; check "
+            "the bench.</p>"
+        )
+    parts.append("</section>")
+    return "".join(parts)
+
+
+def _run_section(view: RunView) -> str:
+    run = view.run
+    rows = [
+        ("procedure", run.procedure),
+        ("device", view.device or "-"),
+        ("start time", run.start_time or "-"),
+        ("end time", run.end_time or "- (not recorded)"),
+        ("duration", format_quantity(run.duration_s, "s") if run.duration_s is not None else "-"),
+        ("clock", run.clock or "-"),
+        ("program version", run.program_version or "-"),
+        ("git commit", run.git_commit or "unknown"),
+        ("file", str(_absolute(run.path))),
+    ]
+    return f"<section id='run'><h2>Run</h2>{_kv_table(rows)}</section>"
+
+
+def _plots_section(plots: Sequence[RenderedPlot]) -> str:
+    if not plots:
+        return "<section id='plots'><h2>Plots</h2><p class='muted'>No plots.</p></section>"
+    figs = []
+    for p in plots:
+        size = _png_size(p.png)
+        dims = f" width='{size[0]}' height='{size[1]}'" if size else ""
+        uri = "data:image/png;base64," + base64.b64encode(p.png).decode("ascii")
+        figs.append(
+            f"<figure id='plot-{escape(p.name, quote=True)}'><h3>{escape(p.title)}</h3>"
+            f"<img src='{uri}' alt='{escape(p.title, quote=True)}'{dims}>"
+            f"<figcaption>{escape(p.caption)}</figcaption></figure>"
+        )
+    return f"<section id='plots'><h2>Plots</h2>{''.join(figs)}</section>"
+
+
+def render_html(
+    view: RunView,
+    plots: Sequence[RenderedPlot],
+    notes: Sequence[str] = (),
+    *,
+    generated: datetime | None = None,
+) -> str:
+    """The complete HTML page of a run (a ``str``; write it as UTF-8).
+
+    Sections: status (with the abort reason or why the run counts as interrupted, and the
+    safe-state outcome), run identity, results with uncertainties (simulation truth apart),
+    plots, notes (plots that could not be drawn), settings, sample and the instrument
+    snapshot (collapsed).
+    """
+    run = view.run
+    title = report_title(view)
+    when = (generated or datetime.now().astimezone()).isoformat(timespec="seconds")
+    measured = [(k, r) for k, r in run.results.items() if not k.startswith("sim_")]
+    truth = [(k, r) for k, r in run.results.items() if k.startswith("sim_")]
+    body = [
+        f"<header><h1 id='report-title'>{escape(title)}</h1>",
+        f"<p class='file'>{escape(str(_absolute(run.path)))}</p></header>",
+        _status_section(view),
+        _run_section(view),
+        "<section id='results'><h2>Results</h2>",
+        _results_table(measured)
+        if measured
+        else "<p class='muted'>No results were written (the run did not get that far).</p>",
+    ]
+    if truth:
+        body += [
+            "<h3>Simulated bench: true values</h3>",
+            "<p class='muted'>What the simulated die really is, for comparison; not measured.</p>",
+            _results_table(truth),
+        ]
+    body.append("</section>")
+    body.append(_plots_section(plots))
+    if notes:
+        items = "".join(f"<li>{escape(n)}</li>" for n in notes)
+        body.append(f"<section id='notes'><h2>Notes</h2><ul class='notes'>{items}</ul></section>")
+    n_inst = sum(1 for _ in _flatten(run.instrument))
+    body += [
+        f"<section id='settings'><h2>Settings</h2>{_tree_table(run.settings)}</section>",
+        "<section id='sample'><h2>Sample</h2><details><summary>Device under test "
+        f"({escape(view.device or 'unnamed')})</summary>{_tree_table(run.sample)}</details>"
+        "</section>",
+        "<section id='instrument'><h2>Instrument snapshot</h2><details><summary>Every "
+        f"instrument setting at the start of the run ({n_inst} values)</summary>"
+        f"{_tree_table(run.instrument)}</details></section>",
+        f"<footer>Generated by labgyro {escape(__version__)} on {escape(when)} from "
+        f"{escape(run.path.name)}.</footer>",
+    ]
+    return (
+        "<!DOCTYPE html>\n<html lang='en'>\n<head>\n<meta charset='utf-8'>\n"
+        "<meta name='viewport' content='width=device-width, initial-scale=1'>\n"
+        f"<meta http-equiv='Content-Security-Policy' content=\"{_CSP}\">\n"
+        "<meta name='generator' content='labgyro report'>\n"
+        f"<title>{escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
+        + "\n".join(body)
+        + "\n</body>\n</html>\n"
+    )

@@ -1,0 +1,421 @@
+"""Plots of a run file: the plotter registry, figure helpers and the generic plots.
+
+Every NXdata group of a run file is plotted generically (:func:`plot_nxdata`: signal vs its
+first axis, with error bars when an errors field exists and a residual panel when a model
+field exists), and every NXlog (:func:`plot_log`). On top, *plotters* registered for the run's
+procedure draw the nicer, specific plots (resonance fit, 3ω spectrum, ...). A plotter is a
+function ``(RunView) -> list[PlotSpec]``; it returns ``[]`` when the file does not hold what it
+draws. Register one with::
+
+    @register_plotter("rate-table")
+    def rate_table_plot(view: RunView) -> list[PlotSpec]: ...
+
+Plotters registered under ``"*"`` (:data:`ANY_PROCEDURE`) run for every file and recognise
+their data by name. Figures are :class:`matplotlib.figure.Figure` objects on the Agg canvas
+(no pyplot, no global backend state).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+
+from labgyro.report._view import FloatArray, RunView
+
+__all__ = [
+    "ANY_PROCEDURE",
+    "PLOTTERS",
+    "PlotSpec",
+    "Plotter",
+    "finite",
+    "log_scale",
+    "log_spaced",
+    "make_plots",
+    "new_figure",
+    "plot_log",
+    "plot_nxdata",
+    "plotters_for",
+    "register_plotter",
+    "segments",
+    "si_scale",
+    "text_box",
+]
+
+#: Registry key of plotters that run for every procedure.
+ANY_PROCEDURE = "*"
+
+#: Names of a field holding the errors of the signal ``s`` (NeXus ``s_errors`` first).
+_ERROR_NAMES = ("{s}_errors", "errors", "{s}_err", "{s}_error", "{s}_sigma", "{s}_std")
+#: Names of a field holding a model (fit) of the signal ``s``.
+_MODEL_NAMES = ("{s}_fit", "{s}_model", "fit", "model")
+
+#: Largest number of segments drawn as separate lines (more: the data are drawn as points).
+_MAX_SEGMENTS = 40
+
+
+@dataclass
+class PlotSpec:
+    """One plot of the report.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier, unique in the report; the PNG file is ``<run stem>-<name>.png``.
+    title : str
+        Heading of the plot in the report.
+    figure : Figure
+        The matplotlib figure.
+    caption : str
+        What the plot shows (plain text).
+    kind : str
+        ``"generic"`` for the NXdata/NXlog plots, else the plotter's kind (``"resonance"``...).
+    """
+
+    name: str
+    title: str
+    figure: Figure
+    caption: str = ""
+    kind: str = "generic"
+
+
+Plotter = Callable[[RunView], list[PlotSpec]]
+
+#: procedure name (or ``"*"``) -> plotters, in registration order.
+PLOTTERS: dict[str, list[Plotter]] = {}
+
+
+def register_plotter(*procedures: str) -> Callable[[Plotter], Plotter]:
+    """Decorator: register a plotter for the named procedures (none given: ``"*"``)."""
+
+    def deco(fn: Plotter) -> Plotter:
+        for proc in procedures or (ANY_PROCEDURE,):
+            todo = PLOTTERS.setdefault(proc, [])
+            if fn not in todo:
+                todo.append(fn)
+        return fn
+
+    return deco
+
+
+def plotters_for(procedure: str) -> list[Plotter]:
+    """The plotters of ``procedure`` followed by those of ``"*"`` (each once)."""
+    out: list[Plotter] = []
+    for fn in [*PLOTTERS.get(procedure, []), *PLOTTERS.get(ANY_PROCEDURE, [])]:
+        if fn not in out:
+            out.append(fn)
+    return out
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def new_figure(
+    rows: int = 1,
+    *,
+    height_ratios: Sequence[float] | None = None,
+    size: tuple[float, float] = (7.5, 4.5),
+    sharex: bool = True,
+) -> tuple[Figure, list[Axes]]:
+    """A figure on the Agg canvas with ``rows`` stacked axes (constrained layout)."""
+    fig = Figure(figsize=size, layout="constrained")
+    FigureCanvasAgg(fig)
+    grid = fig.subplots(
+        rows,
+        1,
+        sharex=sharex,
+        squeeze=False,
+        gridspec_kw={"height_ratios": list(height_ratios)} if height_ratios else None,
+    )
+    axes: list[Axes] = [grid[i, 0] for i in range(rows)]
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    return fig, axes
+
+
+def segments(x: FloatArray) -> tuple[list[slice], bool]:
+    """Split ``x`` where it runs backwards (a new sweep, a new repeat).
+
+    Returns the slices and whether the data look like a scatter (too many reversals to be
+    repeated sweeps), in which case a single slice is returned.
+    """
+    n = int(x.size)
+    if n < 3:
+        return [slice(0, n)], False
+    d = np.diff(x)
+    moving = d[np.isfinite(d) & (d != 0)]
+    if moving.size == 0:
+        return [slice(0, n)], False
+    direction = 1.0 if float(np.median(moving)) >= 0 else -1.0
+    breaks = (np.flatnonzero(np.sign(d) == -direction) + 1).tolist()
+    if not breaks:
+        return [slice(0, n)], False
+    if len(breaks) + 1 > _MAX_SEGMENTS:
+        return [slice(0, n)], True
+    edges = [0, *breaks, n]
+    return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a], False
+
+
+def log_scale(values: FloatArray) -> bool:
+    """Whether positive ``values`` spanning more than three decades want a log axis."""
+    v = values[np.isfinite(values)]
+    if v.size < 2 or float(np.min(v)) <= 0:
+        return False
+    return float(np.max(v)) / float(np.min(v)) > 1e3
+
+
+def log_spaced(x: FloatArray) -> bool:
+    """Whether positive, sorted ``x`` grows by a factor per step (octave taus), not by a step."""
+    v = x[np.isfinite(x)]
+    if v.size < 3 or float(np.min(v)) <= 0:
+        return False
+    ratios = v[1:] / v[:-1]
+    return float(np.median(np.abs(np.log(ratios)))) >= math.log(1.1)
+
+
+def _find(view: RunView, group: str, patterns: Sequence[str], signal: str, n: int) -> str | None:
+    for pat in patterns:
+        name = pat.format(s=signal)
+        if name == signal:
+            continue
+        arr = view.numeric(group, name)
+        if arr is not None and arr.size == n:
+            return name
+    return None
+
+
+def _model_field(view: RunView, group: str, signal: str, n: int) -> str | None:
+    found = _find(view, group, _MODEL_NAMES, signal, n)
+    if found is not None:
+        return found
+    units = view.units(group, signal)
+    for name in view.run.data.get(group, {}):
+        if (
+            name != signal
+            and (name.endswith("_model") or name.endswith("_fit"))
+            and view.units(group, name) == units
+        ):
+            arr = view.numeric(group, name)
+            if arr is not None and arr.size == n:
+                return name
+    return None
+
+
+def text_box(ax: Axes, lines: Sequence[str], loc: str = "upper right") -> None:
+    """A small framed text box of ``lines`` in a corner of ``ax``."""
+    if not lines:
+        return
+    x = 0.98 if "right" in loc else 0.02
+    y = 0.96 if "upper" in loc else 0.04
+    ax.text(
+        x,
+        y,
+        "\n".join(lines),
+        transform=ax.transAxes,
+        ha="right" if "right" in loc else "left",
+        va="top" if "upper" in loc else "bottom",
+        fontsize=8,
+        bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.85, "edgecolor": "0.7"},
+    )
+
+
+# --------------------------------------------------------------------------- generic plots
+
+
+def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
+    """Generic plot of NXdata ``group``: signal vs first axis; a note (str) if impossible.
+
+    Error bars come from a field ``<signal>_errors`` (NeXus), ``errors``, ``<signal>_err``,
+    ``<signal>_error``, ``<signal>_sigma`` or ``<signal>_std``; a model overlay and a residual
+    panel from ``<signal>_fit``, ``<signal>_model``, ``fit``, ``model`` or any ``*_model`` /
+    ``*_fit`` field in the signal's units. Data whose axis runs backwards (repeated sweeps)
+    are drawn one line per segment; a signal spanning over three decades gets a log axis, and
+    so does an axis that also grows by a factor per point (octave taus).
+    """
+    run = view.run
+    signal = run.signals.get(group, "")
+    if not signal or signal not in run.data.get(group, {}):
+        return f"/entry/{group}: no signal field; not plotted"
+    y = view.numeric(group, signal)
+    if y is None:
+        return f"/entry/{group}: signal {signal!r} is not numeric; not plotted"
+    if y.size == 0:
+        return f"/entry/{group}: no data recorded; not plotted"
+    axis = next(
+        (
+            a
+            for a in run.axes.get(group, [])
+            if (arr := view.numeric(group, a)) is not None and arr.size == y.size
+        ),
+        None,
+    )
+    if axis is None:
+        x = np.arange(y.size, dtype=np.float64)
+        x_label = "sample index"
+    else:
+        x = np.asarray(view.numeric(group, axis), dtype=np.float64)
+        x_label = view.label(group, axis)
+    err_name = _find(view, group, _ERROR_NAMES, signal, y.size)
+    err = view.numeric(group, err_name) if err_name else None
+    model_name = _model_field(view, group, signal, y.size)
+    model = view.numeric(group, model_name) if model_name else None
+
+    units = view.units(group, signal)
+    # V, A, Hz, s, F data far from 1 get an SI prefix (log axes keep the file's units)
+    sc, shown_units = (1.0, units) if log_scale(y) else si_scale(y, units)
+    y = y * sc
+    err = err * sc if err is not None else None
+    model = model * sc if model is not None else None
+
+    rows = 2 if model is not None else 1
+    fig, axes = new_figure(rows, height_ratios=[3, 1] if rows == 2 else None)
+    ax = axes[0]
+    segs, scatter = segments(x)
+    few = y.size <= 60
+    style = "o" if scatter or model is not None else ("o-" if few else "-")
+    for k, sl in enumerate(segs):
+        label = f"{signal} ({k + 1})" if len(segs) > 1 else signal
+        color = f"C{k % 10}" if len(segs) > 1 else "C0"
+        if err is not None:
+            ax.errorbar(
+                x[sl],
+                y[sl],
+                yerr=err[sl],
+                fmt=style,
+                ms=3,
+                lw=1,
+                capsize=2,
+                color=color,
+                label=label,
+            )
+        else:
+            ax.plot(x[sl], y[sl], style, ms=3, lw=1, color=color, label=label)
+    if model is not None and model_name is not None:
+        for k, sl in enumerate(segs):
+            ax.plot(x[sl], model[sl], "-", color="C3", lw=1.5, label=model_name if k == 0 else None)
+        res = axes[1]
+        r = y - model
+        if err is not None:
+            res.errorbar(x, r, yerr=err, fmt="o", ms=3, capsize=2, color="C0")
+        else:
+            res.plot(x, r, "o" if few or scatter else ".", ms=3, color="C0")
+        res.axhline(0.0, color="C3", lw=1)
+        res.set_ylabel(f"residual ({shown_units})" if shown_units else "residual")
+    if (len(segs) > 1 and len(segs) <= 10) or model is not None:
+        ax.legend(fontsize=8)
+    ax.set_ylabel(view.label(group, signal, units=shown_units))
+    axes[-1].set_xlabel(x_label)
+    if log_scale(x) and log_spaced(x):
+        ax.set_xscale("log")
+    if log_scale(y):
+        ax.set_yscale("log")
+    title = view.title(group)
+    ax.set_title(f"/entry/{group}: {title}" if title != group else f"/entry/{group}")
+    what = f"{signal} vs {axis or 'sample index'}"
+    extras = []
+    if err_name:
+        extras.append(f"error bars: {err_name}")
+    if model_name:
+        extras.append(f"model: {model_name}, residuals below")
+    if len(segs) > 1:
+        extras.append(f"{len(segs)} segments")
+    caption = f"NXdata /entry/{group}: {what}, {y.size} points" + (
+        f" ({'; '.join(extras)})" if extras else ""
+    )
+    return PlotSpec(
+        name=f"data-{group}", title=f"Data: {title}", figure=fig, caption=caption, kind="generic"
+    )
+
+
+def plot_log(view: RunView, name: str) -> PlotSpec | str:
+    """Generic plot of NXlog ``name``: value vs time since the start of the run."""
+    log = view.run.logs[name]
+    t = np.asarray(log["time"], dtype=np.float64)
+    v = np.asarray(log["value"], dtype=np.float64)
+    if v.size == 0:
+        return f"/entry/logs/{name}: no values logged; not plotted"
+    fig, (ax,) = new_figure(1, size=(7.5, 3.2))
+    ax.plot(t, v, "o-" if v.size <= 60 else "-", ms=3, lw=1)
+    units = str(log.get("units", ""))
+    label = view.log_long_names.get(name, name)
+    ax.set_ylabel(f"{label} ({units})" if units else label)
+    ax.set_xlabel("time since the start of the run (s)")
+    ax.set_title(f"/entry/logs/{name}")
+    return PlotSpec(
+        name=f"log-{name}",
+        title=f"Log: {label}",
+        figure=fig,
+        caption=f"NXlog /entry/logs/{name}: {v.size} values",
+        kind="generic",
+    )
+
+
+# --------------------------------------------------------------------------- all plots
+
+
+def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
+    """Every plot of a run: the registered plotters', then the generic ones.
+
+    A plotter that raises does not stop the report: its error becomes a note. Returns the
+    plots (names made unique) and the notes.
+    """
+    plots: list[PlotSpec] = []
+    notes: list[str] = []
+    for fn in plotters_for(view.run.procedure):
+        try:
+            plots.extend(fn(view))
+        except Exception as exc:  # a broken plot must not cost the whole report
+            notes.append(f"plot {fn.__name__} failed: {type(exc).__name__}: {exc}")
+    for group in view.run.data:
+        try:
+            got = plot_nxdata(view, group)
+        except Exception as exc:
+            got = f"/entry/{group}: plot failed: {type(exc).__name__}: {exc}"
+        if isinstance(got, str):
+            notes.append(got)
+        else:
+            plots.append(got)
+    for name in view.run.logs:
+        try:
+            logged = plot_log(view, name)
+        except Exception as exc:
+            logged = f"/entry/logs/{name}: plot failed: {type(exc).__name__}: {exc}"
+        if isinstance(logged, str):
+            notes.append(logged)
+        else:
+            plots.append(logged)
+    seen: set[str] = set()
+    for p in plots:
+        base = "".join(c if c.isalnum() or c in "-_." else "_" for c in p.name) or "plot"
+        name, k = base, 2
+        while name in seen:
+            name, k = f"{base}-{k}", k + 1
+        seen.add(name)
+        p.name = name
+    return plots, notes
+
+
+def finite(*arrays: FloatArray) -> npt.NDArray[np.bool_]:
+    """Mask of the indices where every array is finite."""
+    mask = np.ones(arrays[0].shape, dtype=bool)
+    for a in arrays:
+        mask &= np.isfinite(a)
+    return mask
+
+
+def si_scale(values: FloatArray, units: str) -> tuple[float, str]:
+    """Factor and prefixed units that bring ``values`` (in V, A, Hz, s, F) to 1..1000."""
+    v = np.abs(values[np.isfinite(values)])
+    if units not in ("V", "A", "Hz", "s", "F") or v.size == 0 or float(np.max(v)) == 0:
+        return 1.0, units
+    exp3 = math.floor(math.log10(float(np.max(v))) / 3.0) * 3
+    prefixes = {-15: "f", -12: "p", -9: "n", -6: "µ", -3: "m", 0: ""}
+    exp3 = min(max(exp3, -15), 0)
+    return 10.0 ** (-exp3), f"{prefixes[exp3]}{units}"

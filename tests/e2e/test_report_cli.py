@@ -1,0 +1,289 @@
+"""``labgyro report`` on a simulated sweep, as a user runs it, and the page in a real browser.
+
+The browser check drives headless Chromium over the DevTools protocol on a pipe
+(``--remote-debugging-pipe``: requests on fd 3, replies on fd 4, NUL-separated JSON): it loads
+the report from ``file://``, waits for the load event, reads the title and every image's
+``naturalWidth`` from the DOM, and collects console messages, exceptions and log entries (a
+blocked resource, a broken image) as errors. Skipped only when no Chromium is installed
+(CI: ``apt-get install -y chromium``).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import select
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+
+
+def labgyro_report(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    """``labgyro report ARGS`` in a new process, as a user runs it."""
+    return subprocess.run(
+        [sys.executable, "-m", "labgyro.cli", "report", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+
+
+def labgyro_main(*args: str) -> int:
+    """``labgyro report ARGS`` in this process (the same ``main``, minus the start-up time)."""
+    from labgyro.cli import main
+
+    return main(["report", *args])
+
+
+@pytest.fixture(scope="module")
+def sweep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A simulated sweep run file, written by the sweep procedure on the simulated bench."""
+    from labgyro.station import Station
+    from procedures import SweepConfig, run_sweep
+
+    path = tmp_path_factory.mktemp("run") / "sweep-cantilever-1.h5"
+    run_sweep(
+        Station.simulated(["cantilever-1"], seed=3),
+        SweepConfig("cantilever-1", points=101, q_guess=300.0),
+        path,
+    )
+    return path
+
+
+@pytest.fixture(scope="module")
+def report(sweep_run: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("report")
+    proc = labgyro_report(str(sweep_run), "--out", str(out), "--json", cwd=out)
+    assert proc.returncode == 0, proc.stderr
+    rep: dict[str, Any] = json.loads(proc.stdout)
+    return rep
+
+
+def test_report_cli_writes_the_files(report: dict[str, Any], sweep_run: Path) -> None:
+    html = Path(report["html"])
+    assert html.exists() and html.name == "sweep-cantilever-1.html"
+    assert report["status"] == "completed" and report["procedure"] == "sweep"
+    assert report["plot_names"] == ["resonance-sweep", "data-coarse_sweep", "data-sweep"]
+    assert report["notes"] == []
+    for png in map(Path, report["plots"]):
+        assert png.parent == html.parent and png.read_bytes()[:4] == b"\x89PNG"
+    assert Path(report["file"]) == sweep_run
+    text = html.read_text(encoding="utf-8")
+    assert report["title"] in text and "f0_hz" in text and "± " in text
+
+
+def test_report_cli_default_out_and_text_output(
+    sweep_run: Path,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    run = tmp_path / sweep_run.name
+    shutil.copyfile(sweep_run, run)
+    monkeypatch.chdir(tmp_path)
+    assert labgyro_main(run.name, "--dpi", "40") == 0
+    assert (tmp_path / "sweep-cantilever-1_report" / "sweep-cantilever-1.html").exists()
+    out = capsys.readouterr().out
+    assert "status     completed" in out and "3 PNG files" in out
+
+
+def test_report_cli_refuses_what_is_not_a_run_file(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "notes.h5").write_text("not HDF5")
+    monkeypatch.chdir(tmp_path)
+    for name in ("missing.h5", "notes.h5"):
+        assert labgyro_main(name) == 3
+        err = capsys.readouterr().err
+        assert "refused" in err and name in err
+    assert labgyro_main("notes.h5", "--dpi", "0") == 3
+    assert not any(p.is_dir() for p in tmp_path.iterdir())  # nothing written
+
+
+# --------------------------------------------------------------------------- browser
+
+
+def _chromium() -> str | None:
+    for name in CHROMIUM_NAMES:
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+class DevTools:
+    """The smallest Chrome DevTools Protocol client: one browser over a pipe."""
+
+    def __init__(self, exe: str, profile: Path) -> None:
+        self._stderr = (profile.parent / "chromium-stderr.txt").open("w+b")
+        to_browser_r, to_browser_w = os.pipe()
+        from_browser_r, from_browser_w = os.pipe()
+        # high, close-on-exec copies, so the child can dup2 them onto fds 3 and 4
+        self._child_in = fcntl.fcntl(to_browser_r, fcntl.F_DUPFD_CLOEXEC, 100)
+        self._child_out = fcntl.fcntl(from_browser_w, fcntl.F_DUPFD_CLOEXEC, 100)
+        os.close(to_browser_r)
+        os.close(from_browser_w)
+        self._w, self._r = to_browser_w, from_browser_r
+        child_in, child_out = self._child_in, self._child_out
+
+        def fds() -> None:
+            os.dup2(child_in, 3)
+            os.dup2(child_out, 4)
+
+        self.proc = subprocess.Popen(
+            [
+                exe,
+                "--headless",
+                "--disable-gpu",
+                "--no-sandbox",
+                "--disable-dev-shm-usage",
+                "--no-first-run",
+                "--no-default-browser-check",
+                "--disable-extensions",
+                "--remote-debugging-pipe",
+                f"--user-data-dir={profile}",
+                "about:blank",
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=self._stderr,
+            preexec_fn=fds,
+            close_fds=False,
+        )
+        os.close(self._child_in)
+        os.close(self._child_out)
+        self._buf = b""
+        self._id = 0
+        self.events: list[dict[str, Any]] = []
+
+    def send(self, method: str, params: dict[str, Any] | None = None, session: str = "") -> int:
+        self._id += 1
+        msg: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
+        if session:
+            msg["sessionId"] = session
+        os.write(self._w, json.dumps(msg).encode() + b"\0")
+        return self._id
+
+    def _next(self, deadline: float) -> dict[str, Any]:
+        while b"\0" not in self._buf:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError("no answer from Chromium")
+            ready, _, _ = select.select([self._r], [], [], left)
+            if ready:
+                chunk = os.read(self._r, 1 << 16)
+                if not chunk:
+                    raise RuntimeError("Chromium closed the DevTools pipe")
+                self._buf += chunk
+        raw, self._buf = self._buf.split(b"\0", 1)
+        msg: dict[str, Any] = json.loads(raw)
+        return msg
+
+    def call(
+        self,
+        method: str,
+        params: dict[str, Any] | None = None,
+        session: str = "",
+        timeout: float = 15,
+    ) -> dict[str, Any]:
+        wanted = self.send(method, params, session)
+        deadline = time.monotonic() + timeout
+        while True:
+            msg = self._next(deadline)
+            if msg.get("id") == wanted:
+                if "error" in msg:
+                    raise RuntimeError(f"{method}: {msg['error']}")
+                result: dict[str, Any] = msg.get("result", {})
+                return result
+            self.events.append(msg)
+
+    def wait_event(self, method: str, timeout: float = 15) -> dict[str, Any]:
+        for i, ev in enumerate(self.events):
+            if ev.get("method") == method:
+                return self.events.pop(i)
+        deadline = time.monotonic() + timeout
+        while True:
+            msg = self._next(deadline)
+            if msg.get("method") == method:
+                return msg
+            self.events.append(msg)
+
+    def close(self) -> str:
+        try:
+            self.send("Browser.close")
+            self.proc.wait(timeout=10)
+        except (OSError, subprocess.TimeoutExpired):
+            self.proc.kill()
+            self.proc.wait(timeout=10)
+        finally:
+            os.close(self._w)
+            os.close(self._r)
+        self._stderr.seek(0)
+        text = self._stderr.read().decode("utf-8", "replace")
+        self._stderr.close()
+        return text
+
+
+_PROBE = """JSON.stringify({
+  title: document.title,
+  h1: (document.getElementById('report-title') || {}).textContent || '',
+  status: (document.getElementById('status-badge') || {}).textContent || '',
+  images: Array.from(document.images).map(i => ({complete: i.complete, w: i.naturalWidth,
+                                                  h: i.naturalHeight})),
+  text: document.body.innerText.length
+})"""
+
+
+def test_report_renders_in_headless_chromium(report: dict[str, Any], tmp_path: Path) -> None:
+    exe = _chromium()
+    if exe is None:
+        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
+    url = Path(report["html"]).resolve().as_uri()
+    cdp = DevTools(exe, tmp_path / "profile")
+    stderr = ""
+    try:
+        target = cdp.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+        session = cdp.call("Target.attachToTarget", {"targetId": target, "flatten": True})[
+            "sessionId"
+        ]
+        for domain in ("Page", "Runtime", "Log"):
+            cdp.call(f"{domain}.enable", session=session)
+        cdp.call("Page.navigate", {"url": url}, session=session)
+        cdp.wait_event("Page.loadEventFired")
+        got = cdp.call(
+            "Runtime.evaluate", {"expression": _PROBE, "returnByValue": True}, session=session
+        )
+        page = json.loads(got["result"]["value"])
+        cdp.call("Runtime.evaluate", {"expression": "1"}, session=session)  # drain events
+    finally:
+        stderr = cdp.close()
+    assert page["title"] == report["title"] and page["h1"] == report["title"]
+    assert page["status"] == "completed"
+    assert len(page["images"]) == len(report["plots"]) == 3
+    for img in page["images"]:
+        assert img["complete"] and img["w"] > 0 and img["h"] > 0, img
+    errors = [
+        ev
+        for ev in cdp.events
+        if ev.get("method") == "Runtime.exceptionThrown"
+        or (
+            ev.get("method") == "Runtime.consoleAPICalled"
+            and ev["params"].get("type") in ("error", "assert", "warning")
+        )
+        or (
+            ev.get("method") == "Log.entryAdded"
+            and ev["params"]["entry"].get("level") in ("error", "warning")
+        )
+    ]
+    assert errors == [], errors
+    assert "Uncaught" not in stderr
+    assert not [ln for ln in stderr.splitlines() if "CONSOLE" in ln and "ERROR" in ln.upper()]
