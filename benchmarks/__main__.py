@@ -8,7 +8,7 @@ from __future__ import annotations
 import datetime as _dt
 from pathlib import Path
 
-from benchmarks import analysis, simulation
+from benchmarks import analysis, simulation, zero_rate
 from benchmarks._machine import machine
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
@@ -55,6 +55,19 @@ def main() -> None:
                 f"max rel diff {a['max_rel_diff']:.1e}",
                 "wall s",
                 "faster than allantools",
+            )
+        )
+        print(rows[-1])
+    for dur in (600.0, 3 * 3600.0):
+        z = zero_rate.recording("cantilever-1", dur)
+        rows.append(
+            (
+                f"simulation: zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
+                f"{z['lab_s'] / z['wall_s']:.0f}x ({z['wall_s']:.0f} s wall), peak RSS "
+                f"{z['peak_rss_mb']:.0f} MB, file {z['file_mb']:.0f} MB, "
+                f"{z['n_samples']:.3g} samples",
+                "lab s per wall s",
+                "peak memory independent of duration",
             )
         )
         print(rows[-1])

@@ -85,9 +85,20 @@ def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
             print(f"{indent}{k:<26} {_fmt(v)}")
 
 
+def _finite(o: Any) -> Any:
+    """NaN and infinities become null: strict JSON has no spelling for them."""
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
+
+
 def _emit(obj: dict[str, Any], as_json: bool) -> None:
     if as_json:
-        print(json.dumps(obj, default=_json_default))
+        print(json.dumps(_finite(obj), default=_json_default, allow_nan=False))
     else:
         _emit_table(obj)
 
@@ -293,6 +304,31 @@ def _cmd_run_track(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_run_zero_rate(args: argparse.Namespace) -> int:
+    from procedures import ZeroRateConfig, run_zero_rate
+
+    cfg = ZeroRateConfig(
+        device=args.device,
+        duration_s=args.duration_s,
+        rate_hz=args.rate_hz,
+        bandwidth_hz=args.bandwidth_hz,
+        drive_vpp=args.drive_vpp,
+        scale_factor_hz_per_dps=args.scale_factor,
+    )
+    out, station, t0, lab0 = _run_common(args, "zero-rate")
+    outcome = run_zero_rate(
+        station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
+    )
+    result = _result(args, "zero-rate", out, station, t0, lab0, outcome.results)
+    result["allan"] = {
+        k: outcome.allan[k]
+        for k in ("convention", "confidence", "tau_s", "adev", "adev_lower", "adev_upper")
+    }
+    result["allan"]["adev_units"] = "deg/s"
+    _emit(result, args.json)
+    return EXIT_OK
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from labgyro.run import read_run
     from procedures import (
@@ -477,6 +513,25 @@ def _parser() -> argparse.ArgumentParser:
     )
     tr.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
     tr.set_defaults(func=_cmd_run_track)
+
+    zr = rsub.add_parser(
+        "zero-rate", help="PLL-track at rest for a long time, stream to HDF5, Allan analysis"
+    )
+    _common_run_args(zr)
+    zr.add_argument("--duration-s", type=float, default=3 * 3600.0, help="record (lab s)")
+    zr.add_argument("--rate-hz", type=float, default=1800.0, help="detector sample rate")
+    zr.add_argument("--bandwidth-hz", type=float, default=10.0, help="designed PLL bandwidth")
+    zr.add_argument(
+        "--drive-vpp", type=float, default=0.001, metavar="V", help="AC drive at the die, pk-pk"
+    )
+    zr.add_argument(
+        "--scale-factor",
+        type=float,
+        default=None,
+        metavar="HZ_PER_DPS",
+        help="Hz per deg/s for the rate conversion (default: catalog angular gain / 360)",
+    )
+    zr.set_defaults(func=_cmd_run_zero_rate)
 
     from labgyro._cli_allan import add_allan_parser
 

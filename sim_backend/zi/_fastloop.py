@@ -249,10 +249,6 @@ class FastLoop:
             # quarter decay time (as the open-loop path does), then the plan is rebuilt
             dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
             dk_max = model.amplitude_springs(drives, u, amp)
-            if max(abs(dk_max[0]), abs(dk_max[1])) > 1e-3 * damping:
-                tau = min(md.q / (math.pi * md.f0_hz) for md in (p.drive, p.sense))
-                piece = max(dt, 0.25 * tau)
-                plan.piece_s = piece if plan.piece_s is None else min(plan.piece_s, piece)
             if dk != (0.0, 0.0):
                 K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
                 tone_info = [
@@ -261,6 +257,17 @@ class FastLoop:
                     ))
                     for ti, tone, d, w, _x in tone_info
                 ]  # fmt: skip
+            # a steady motion (the amplitude within 1 % of its steady state under its own
+            # spring) keeps its spring: then the plan holds for the whole call
+            a_bent = (
+                dominant_amplitudes(np.array([t[4] for t in tone_info])) if tone_info else (0, 0)
+            )
+            a_top = max(a_bent[0], a_bent[1], 1e-300)
+            steady = all(abs(a_now[ax] - a_bent[ax]) <= 0.01 * a_top for ax in range(2))
+            if max(abs(dk_max[0]), abs(dk_max[1])) > 1e-3 * damping and not steady:
+                tau = min(md.q / (math.pi * md.f0_hz) for md in (p.drive, p.sense))
+                piece = max(dt, 0.25 * tau)
+                plan.piece_s = piece if plan.piece_s is None else min(plan.piece_s, piece)
             nearest: dict[int, tuple[float, int]] = {}
             for ti, _tone, _d, w, _x in tone_info:
                 for ax in range(2):

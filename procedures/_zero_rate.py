@@ -1,0 +1,327 @@
+"""Zero-rate noise: a long PLL recording at rest, streamed to HDF5, and its Allan analysis.
+
+The drive mode (and the sense mode with ``dual``) is located, locked and held at constant
+amplitude exactly as :func:`procedures.run_track` does; then the tracked frequency is
+recorded for ``duration_s`` at the detector's rate. Every poll is appended to the file (the
+datasets grow, flushed at least once a second), so a 3-hour run keeps only the poll in
+memory; for the analysis the samples are also averaged in blocks of ``block_s`` on the fly
+(the Allan deviation of block means at τ = m·block equals the raw series' at that τ, by
+definition), which bounds memory at 8 bytes per block — 860 kB for 3 h at 100 Hz.
+
+The frequency is converted to rate with the scale factor: given (e.g. from a rate-table
+run), else the catalog's angular gain κ/360 Hz per °/s per mode. Both series are stored.
+The Allan analysis (:func:`labgyro.analysis.allan`, overlapping, Greenhall EDF intervals,
+IEEE 952 read-offs and fit) runs on the block means of the rate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labgyro.analysis import allan
+from labgyro.run import Field, Result
+from labgyro.station import Station
+from procedures._resonance import (
+    Progress,
+    configure_detection,
+    dc_bias_probe,
+    open_run,
+    plain_results,
+    record_truth,
+    sweep_stream,
+)
+from procedures._track import Lock, lock_mode, start_agc
+
+__all__ = ["ZeroRateConfig", "ZeroRateOutcome", "run_zero_rate"]
+
+#: IEEE 952: a flicker floor's Allan minimum is sqrt(2 ln 2 / π) B = 0.664 B.
+SIGMA_MIN_PER_B = math.sqrt(2.0 * math.log(2.0) / math.pi)
+
+_FIELDS = [
+    Field("time", "s", long_name="time since lock"),
+    Field("frequency", "Hz", long_name="tracked drive-mode frequency (PLL oscillator)"),
+    Field("rate", "deg/s", long_name="rate: (f - mean f) / scale factor"),
+    Field("amplitude", "V", long_name="detector magnitude R (rms)"),
+    Field("locked", "1", dtype="i1", long_name="PLL lock flag at the sample's poll"),
+]
+_BLOCK_FIELDS = [
+    Field("time", "s", long_name="block start since lock"),
+    Field("frequency", "Hz", long_name="block mean of the tracked frequency"),
+]
+
+
+@dataclass(frozen=True)
+class ZeroRateConfig:
+    """Settings of a zero-rate recording (voltages at the die)."""
+
+    device: str
+    duration_s: float = 3 * 3600.0
+    rate_hz: float = 1800.0
+    bandwidth_hz: float = 10.0
+    block_s: float = 0.01
+    vdc_v: float | None = None
+    drive_vpp: float = 0.001
+    range_linewidths: float = 5.0
+    poll_s: float = 1.0
+    current_gain_v_per_a: float = 1e6
+    scale_factor_hz_per_dps: float | None = None
+    agc: bool = True
+
+    def __post_init__(self) -> None:
+        if not self.duration_s > 0:
+            raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
+        if not 0 < self.rate_hz <= 230e3:
+            raise ValueError(f"rate_hz must be in (0, 230e3], got {self.rate_hz}")
+        if not 0 < self.bandwidth_hz <= 100:
+            raise ValueError(f"bandwidth_hz must be in (0, 100], got {self.bandwidth_hz}")
+        if not self.block_s >= 1.0 / self.rate_hz:
+            raise ValueError("block_s must be at least one sample period")
+        if self.duration_s < 32 * self.block_s:
+            raise ValueError("duration_s must hold at least 32 blocks for an Allan analysis")
+        if not self.poll_s > 0:
+            raise ValueError("poll_s must be > 0")
+        if self.scale_factor_hz_per_dps is not None and not self.scale_factor_hz_per_dps > 0:
+            raise ValueError("scale_factor_hz_per_dps must be > 0")
+
+
+@dataclass(frozen=True)
+class ZeroRateOutcome:
+    """Results, the block-mean series and the file."""
+
+    path: Path
+    results: dict[str, Any]
+    block_freq_hz: np.ndarray
+    block_s: float
+    allan: dict[str, Any]
+    truth: dict[str, Any] | None
+
+
+class _BlockMeans:
+    """Means of consecutive blocks of ``n`` samples, carried across polls."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.rest = np.zeros(0)
+        self.means: list[np.ndarray] = []
+
+    def add(self, x: np.ndarray) -> np.ndarray:
+        buf = np.concatenate([self.rest, x])
+        k = buf.size // self.n
+        out = buf[: k * self.n].reshape(k, self.n).mean(axis=1)
+        self.rest = buf[k * self.n :]
+        self.means.append(out)
+        return out
+
+    def series(self) -> np.ndarray:
+        return np.concatenate(self.means) if self.means else np.zeros(0)
+
+
+def run_zero_rate(
+    station: Station,
+    cfg: ZeroRateConfig,
+    out_path: str | Path,
+    *,
+    progress: Progress | None = None,
+    overwrite: bool = False,
+) -> ZeroRateOutcome:
+    """Lock on the drive mode of ``cfg.device``, record ``duration_s`` at rest, analyse."""
+    spec = station.device_spec(cfg.device)
+    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
+    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    sf = cfg.scale_factor_hz_per_dps
+    sf_source = "given"
+    if sf is None:
+        gain = spec.gyro.get("angular_gain")
+        sf = (float(gain) if gain else 1.0) / 360.0
+        sf_source = "catalog angular gain / 360" if gain else "ideal (angular gain 1) / 360"
+    report = progress or (lambda frac, msg: None)
+    settings = {
+        **asdict(cfg),
+        "vdc_v": vdc,
+        "vac_pk_v": vac,
+        "scale_factor_used_hz_per_dps": sf,
+        "scale_factor_source": sf_source,
+    }
+    with open_run(station, "zero-rate", cfg.device, settings, out_path, overwrite) as run:
+        stream = run.create_data(
+            "zero_rate", _FIELDS, signal="frequency", axes=["time"], title="zero-rate frequency"
+        )
+        blocks_ds = run.create_data(
+            "blocks", _BLOCK_FIELDS, signal="frequency", axes=["time"], title="block means"
+        )
+        sweep = sweep_stream(run, "sweep", "locating sweep")
+        configure_detection(station, probe, cfg.current_gain_v_per_a)
+        station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+        report(0.0, "locating and locking the drive mode")
+        lock = lock_mode(
+            station,
+            probe,
+            spec,
+            "drive",
+            bandwidth_hz=cfg.bandwidth_hz,
+            range_linewidths=cfg.range_linewidths,
+            sweep=sweep,
+        )
+        if cfg.agc:
+            start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0)
+        # the detector at the recording rate (its filter is the PLL's)
+        station.hf2.configure_demod(
+            lock.demod,
+            input=probe.input,
+            osc=probe.osc,
+            tc_s=lock.design.tc_s,
+            rate_hz=cfg.rate_hz,
+            order=lock.design.order,
+        )
+        station.clock.sleep(10 * lock.design.tc_s)
+        blocks, unlocked_s, n_samples, f_ref = _record(
+            station, stream, blocks_ds, lock, cfg, sf, report
+        )
+        truth = record_truth(run, station, cfg.device)
+        if cfg.agc:
+            station.hf2.loops.pid_off(0)
+        station.hf2.loops.pll_off(lock.pll)
+        fb = blocks.series()
+        # below about 1/BW the loop, not the gyro, shapes the tracked frequency: the
+        # analysis starts there (octaves up to a fifth of the record)
+        t_blk = _block_period(cfg)
+        tau_min = max(t_blk, 1.0 / lock.design.bandwidth_hz)
+        n_oct = math.floor(math.log2(max(2.0, fb.size * t_blk / 5.0 / tau_min)))
+        taus = t_blk * np.unique(np.round(tau_min * 2.0 ** np.arange(n_oct + 1) / t_blk))
+        res = allan(fb, 1.0 / t_blk, taus=taus, units="hz", scale_factor_hz_per_dps=sf)
+        summary = res.to_dict()
+        results: dict[str, Result] = {
+            "f_drive_hz": Result(float(np.mean(fb)), "Hz"),
+            "f_drive_std_hz": Result(float(np.std(fb)), "Hz"),
+        }
+        for key, units in (
+            ("arw_deg_per_sqrt_h", "deg/sqrt(h)"),
+            ("bias_instability_deg_per_h", "deg/h"),
+            ("rrw_deg_per_h_per_sqrt_h", "deg/h/sqrt(h)"),
+            ("quantization_deg", "deg"),
+        ):
+            v, e = summary[key], summary[f"{key}_err"]
+            results[key] = Result(math.nan if v is None else v, units, e)
+        results["bias_instability_tau_s"] = Result(
+            math.nan if summary["bias_instability_tau_s"] is None
+            else summary["bias_instability_tau_s"],
+            "s",
+        )  # fmt: skip
+        at_edge = bool(summary["bias_instability_at_edge"])
+        results["bias_instability_at_edge"] = Result(at_edge, None)
+        # the thesis quotes the Allan minimum itself ("30 °/h at 100 s"): sigma_min, on
+        # the fitted curve (= 0.664 B) and the raw minimum
+        b = results["bias_instability_deg_per_h"].value
+        results["bias_stability_sigma_min_deg_per_h"] = Result(
+            float(b) * SIGMA_MIN_PER_B if b is not None else math.nan, "deg/h"
+        )
+        results["adev_min_deg_per_h"] = Result(_nan(summary["adev_min_deg_per_h"]), "deg/h")
+        results["adev_min_tau_s"] = Result(_nan(summary["adev_min_tau_s"]), "s")
+        results.update({
+            "scale_factor_hz_per_dps": Result(sf, "Hz/(deg/s)"),
+            "n_samples": Result(n_samples, None),
+            "locked": Result(unlocked_s == 0.0, None),
+            "unlocked_s": Result(unlocked_s, "s"),
+            "lock_time_s": Result(lock.lock_time_s, "s"),
+            "pll_bandwidth_hz": Result(lock.design.bandwidth_hz, "Hz"),
+        })  # fmt: skip
+        run.write_results(results)
+        _write_allan(run, res)
+        del f_ref
+        report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
+    return ZeroRateOutcome(
+        path=Path(out_path),
+        results=plain_results(results),
+        block_freq_hz=fb,
+        block_s=_block_period(cfg),
+        allan=summary,
+        truth=truth,
+    )
+
+
+def _nan(v: float | None) -> float:
+    return math.nan if v is None else float(v)
+
+
+def _block_period(cfg: ZeroRateConfig) -> float:
+    return max(1, round(cfg.block_s * cfg.rate_hz)) / cfg.rate_hz
+
+
+def _record(
+    station: Station,
+    stream: Any,
+    blocks_ds: Any,
+    lock: Lock,
+    cfg: ZeroRateConfig,
+    sf: float,
+    report: Progress,
+) -> tuple[_BlockMeans, float, int, float]:
+    """Stream the detector for ``cfg.duration_s``: every poll to the file, block means kept."""
+    n_block = max(1, round(cfg.block_s * cfg.rate_hz))
+    blocks = _BlockMeans(n_block)
+    t_lock = station.clock.now()
+    unlocked_s = 0.0
+    n_samples = 0
+    f_ref = math.nan
+    block_t = 0.0
+    last_report = -math.inf
+    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
+        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
+        rec = station.hf2.record([lock.demod], chunk, poll_s=chunk)[lock.demod]
+        ok = station.hf2.loops.pll_status(lock.pll).locked
+        if not ok:
+            unlocked_s += chunk
+        if math.isnan(f_ref) and rec.freq_hz.size:
+            f_ref = float(rec.freq_hz[0])  # the rate's zero (the mean is removed later)
+        t = rec.time_s - t_lock
+        stream.append(
+            time=t,
+            frequency=rec.freq_hz,
+            rate=(rec.freq_hz - f_ref) / sf,
+            amplitude=np.hypot(rec.x_v, rec.y_v),
+            locked=np.full(t.size, int(ok), dtype=np.int8),
+        )
+        means = blocks.add(rec.freq_hz)
+        if means.size:
+            period = n_block / cfg.rate_hz
+            blocks_ds.append(time=block_t + period * np.arange(means.size), frequency=means)
+            block_t += period * means.size
+        n_samples += int(t.size)
+        done = (station.clock.now() - t_lock) / cfg.duration_s
+        if done - last_report >= 0.01:
+            report(done, f"recording: {station.clock.now() - t_lock:.0f} s, locked {ok}")
+            last_report = done
+    return blocks, unlocked_s, n_samples, f_ref
+
+
+def _write_allan(run: Any, res: Any) -> None:
+    """The deviation curve with its confidence bounds and the fitted model, as NXdata."""
+    ds = run.create_data(
+        "allan",
+        [
+            Field("tau", "s", long_name="averaging time"),
+            Field("adev", "deg/s", long_name="overlapping Allan deviation"),
+            Field("adev_lower", "deg/s", long_name=f"lower {res.confidence:.1%} bound"),
+            Field("adev_upper", "deg/s", long_name=f"upper {res.confidence:.1%} bound"),
+            Field("adev_fit", "deg/s", long_name="fitted IEEE 952 model"),
+            Field("edf", "1", long_name="Greenhall equivalent degrees of freedom"),
+        ],
+        signal="adev",
+        axes=["tau"],
+        title="Allan deviation (one-sided PSD convention, IEEE 952)",
+    )
+    ds.append(
+        tau=res.taus,
+        adev=res.dev,
+        adev_lower=res.lower,
+        adev_upper=res.upper,
+        adev_fit=res.fit.model(res.taus),
+        edf=res.edf,
+    )
