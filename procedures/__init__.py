@@ -17,6 +17,7 @@ from procedures._three_omega import (
     run_three_omega,
 )
 from procedures._track import TrackConfig, TrackOutcome, run_track
+from procedures._zero_rate import ZeroRateConfig, ZeroRateOutcome, run_zero_rate
 
 __all__ = [
     "RingdownConfig",
@@ -29,6 +30,8 @@ __all__ = [
     "ThreeOmegaOutcome",
     "TrackConfig",
     "TrackOutcome",
+    "ZeroRateConfig",
+    "ZeroRateOutcome",
     "analyze_ringdown",
     "analyze_softening",
     "analyze_sweep",
@@ -39,5 +42,6 @@ __all__ = [
     "run_sweep",
     "run_three_omega",
     "run_track",
+    "run_zero_rate",
     "softened_frequency_hz",
 ]
