@@ -1,5 +1,7 @@
 """The thesis protocols, written against driver interfaces and :mod:`labgyro.run`."""
 
+from procedures._characterize import CharacterizeConfig, CharacterizeOutcome, run_characterize
+
 from procedures._ringdown import RingdownConfig, RingdownOutcome, analyze_ringdown, run_ringdown
 from procedures._softening import (
     SofteningConfig,
@@ -20,6 +22,8 @@ from procedures._track import TrackConfig, TrackOutcome, run_track
 from procedures._zero_rate import ZeroRateConfig, ZeroRateOutcome, run_zero_rate
 
 __all__ = [
+    "CharacterizeConfig",
+    "CharacterizeOutcome",
     "RingdownConfig",
     "RingdownOutcome",
     "SofteningConfig",
@@ -37,6 +41,7 @@ __all__ = [
     "analyze_sweep",
     "analyze_three_omega",
     "fit_softening",
+    "run_characterize",
     "run_ringdown",
     "run_softening",
     "run_sweep",

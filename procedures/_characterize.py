@@ -1,0 +1,304 @@
+"""Characterize a die: the thesis sequence, one run file per step, an index, a summary.
+
+Steps, in order (each optional): ``three-omega`` (f0, Q and port capacitance of both modes
+by single-port 3ω detection), ``softening`` (resonance against DC bias in the safe range,
+pull-in estimate), ``ringdown`` (Q from the free decay), ``rate-table`` (scale factor,
+nonlinearity; when the station has a table), ``zero-rate`` (Allan deviation), ``thermal``
+(f(T), Q(T); long, off by default). Each step writes its own NeXus file into ``out_dir``;
+``index.json`` lists them with their status and results, and the summary compares the
+measured values with the catalog (the thesis's tables).
+
+A step that fails is recorded (its file says why) and the sequence goes on with the next:
+one bad fit must not cost the scientist the rest of the day. The instruments are made safe
+at the end of every step by the step's own run.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from labgyro.station import Station
+from procedures._resonance import Progress
+
+__all__ = [
+    "ALL_STEPS",
+    "DEFAULT_STEPS",
+    "CharacterizeConfig",
+    "CharacterizeOutcome",
+    "run_characterize",
+]
+
+ALL_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate", "thermal")
+DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate")
+
+
+@dataclass(frozen=True)
+class CharacterizeConfig:
+    """Which steps, and the few settings a campaign needs (the rest are each step's defaults).
+
+    ``zero_rate_s`` defaults to 10 minutes (the thesis recorded 3 hours: pass 10800);
+    ``rate_dwell_s`` is the dwell per rate-table step.
+    """
+
+    device: str
+    steps: tuple[str, ...] = DEFAULT_STEPS
+    zero_rate_s: float = 600.0
+    rate_dwell_s: float = 2.0
+    thermal_temps_c: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        unknown = [s for s in self.steps if s not in ALL_STEPS]
+        if unknown:
+            raise ValueError(f"unknown steps {unknown}; known: {', '.join(ALL_STEPS)}")
+        if not self.steps:
+            raise ValueError("no steps to run")
+        if not self.zero_rate_s > 0 or not self.rate_dwell_s > 0:
+            raise ValueError("zero_rate_s and rate_dwell_s must be > 0")
+
+
+@dataclass
+class CharacterizeOutcome:
+    """Per-step records, the summary rows and the index file."""
+
+    index: Path
+    steps: list[dict[str, Any]] = field(default_factory=list)
+    summary: list[dict[str, Any]] = field(default_factory=list)
+
+    @property
+    def failed(self) -> list[str]:
+        """Steps that did not complete."""
+        return [s["step"] for s in self.steps if s["status"] != "completed"]
+
+
+def run_characterize(
+    station: Station,
+    cfg: CharacterizeConfig,
+    out_dir: str | Path,
+    *,
+    progress: Progress | None = None,
+    overwrite: bool = False,
+) -> CharacterizeOutcome:
+    """Run the steps of ``cfg`` on ``cfg.device``; write ``out_dir/index.json``."""
+    out = Path(out_dir)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise FileExistsError(f"{out}: not empty (use overwrite)")
+    out.mkdir(parents=True, exist_ok=True)
+    spec = station.device_spec(cfg.device)  # a clear error before anything is touched
+    report = progress or (lambda frac, msg: None)
+    outcome = CharacterizeOutcome(index=out / "index.json")
+    runners = _runners(station, cfg)
+    steps = [s for s in cfg.steps if s in runners]
+    for s in cfg.steps:
+        if s not in runners:
+            outcome.steps.append(
+                {"step": s, "status": "skipped", "reason": _skip_reason(station, s)}
+            )
+    for k, step in enumerate(steps):
+        path = out / f"{k + 1:02d}-{step}-{cfg.device}.h5"
+
+        def sub(frac: float, msg: str, k: int = k, step: str = step) -> None:
+            report((k + frac) / len(steps), f"[{step}] {msg}")
+
+        t0, lab0 = time.perf_counter(), station.clock.now()
+        rec: dict[str, Any] = {"step": step, "file": path.name}
+        try:
+            rec["results"] = runners[step](path, sub)
+            rec["status"] = "completed"
+        except KeyboardInterrupt:
+            rec["status"] = "aborted"
+            outcome.steps.append(rec)
+            _write_index(outcome, cfg)
+            raise
+        except Exception as exc:  # recorded; the step's file holds the details
+            rec["status"] = "failed"
+            rec["message"] = f"{type(exc).__name__}: {exc}"
+        rec["lab_time_s"] = station.clock.now() - lab0
+        rec["wall_time_s"] = time.perf_counter() - t0
+        outcome.steps.append(rec)
+        _write_index(outcome, cfg)
+    outcome.summary = _summary(spec, outcome.steps)
+    _write_index(outcome, cfg)
+    report(1.0, f"{len(steps) - len(outcome.failed)} of {len(steps)} steps completed")
+    return outcome
+
+
+def _skip_reason(station: Station, step: str) -> str:
+    if step == "rate-table":
+        return "the station has no rate table"
+    if step == "thermal":
+        return "the station has no hot plate"
+    return "not available"
+
+
+def _runners(
+    station: Station, cfg: CharacterizeConfig
+) -> dict[str, Callable[[Path, Progress], dict[str, Any]]]:
+    import procedures as p
+
+    dev = cfg.device
+    run: dict[str, Callable[[Path, Progress], dict[str, Any]]] = {}
+
+    def three_omega(path: Path, prog: Progress) -> dict[str, Any]:
+        o = p.run_three_omega(station, p.ThreeOmegaConfig(dev), path, progress=prog)
+        return dict(o.results)
+
+    def softening(path: Path, prog: Progress) -> dict[str, Any]:
+        o = p.run_softening(station, p.SofteningConfig(dev), path, progress=prog)
+        return dict(o.results)
+
+    def ringdown(path: Path, prog: Progress) -> dict[str, Any]:
+        o = p.run_ringdown(station, p.RingdownConfig(dev), path, progress=prog)
+        return dict(o.results)
+
+    def zero_rate(path: Path, prog: Progress) -> dict[str, Any]:
+        o = p.run_zero_rate(
+            station, p.ZeroRateConfig(dev, duration_s=cfg.zero_rate_s), path, progress=prog
+        )
+        return dict(o.results)
+
+    run.update({"three-omega": three_omega, "softening": softening, "ringdown": ringdown})
+    if getattr(station, "table", None) is not None and hasattr(p, "run_rate_table"):
+
+        def rate_table(path: Path, prog: Progress) -> dict[str, Any]:
+            c = p.RateTableConfig(dev, dwell_s=cfg.rate_dwell_s)
+            o = p.run_rate_table(station, c, path, progress=prog)
+            return dict(o.results)
+
+        run["rate-table"] = rate_table
+    run["zero-rate"] = zero_rate
+    if getattr(station, "plate", None) is not None and hasattr(p, "run_thermal"):
+
+        def thermal(path: Path, prog: Progress) -> dict[str, Any]:
+            kw: dict[str, Any] = {}
+            if cfg.thermal_temps_c is not None:
+                kw["temps_c"] = tuple(cfg.thermal_temps_c)
+            o = p.run_thermal(station, p.ThermalConfig(devices=(dev,), **kw), path, progress=prog)
+            return dict(o.results)
+
+        run["thermal"] = thermal
+    return run
+
+
+def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | None]:
+    """A result (and its ``_err``) by the first key path found, e.g. ``drive.f0_hz``."""
+    for key in keys:
+        cur: Any = results
+        parts = key.split(".")
+        for part in parts[:-1]:
+            cur = cur.get(part, {}) if isinstance(cur, dict) else {}
+        leaf = parts[-1]
+        if isinstance(cur, dict) and isinstance(cur.get(leaf), int | float):
+            err = cur.get(_err_key(leaf))
+            v = float(cur[leaf])
+            return v, float(err) if isinstance(err, int | float) else None
+    return None, None
+
+
+def _err_key(key: str) -> str:
+    """The error's key as :func:`procedures._resonance.plain_results` names it."""
+    stem = key.removesuffix("_hz").removesuffix("_f")
+    return f"{stem}_err{key[len(stem) :]}"
+
+
+def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Measured against catalog rows (the thesis's values), where both exist."""
+    by = {s["step"]: s.get("results", {}) for s in steps if s.get("status") == "completed"}
+    rows: list[dict[str, Any]] = []
+
+    def row(quantity: str, units: str, step: str, keys: tuple[str, ...], ref: float | None) -> None:
+        if step not in by:
+            return
+        v, e = _value(by[step], *keys)
+        if v is None:
+            return
+        dev = None if not ref or not math.isfinite(v) else (v - ref) / ref
+        rows.append(
+            {
+                "quantity": quantity,
+                "units": units,
+                "step": step,
+                "measured": v,
+                "error": e,
+                "catalog": ref,
+                "relative_difference": dev,
+            }
+        )
+
+    drive, sense = spec.mode("drive"), spec.mode("sense")
+    row("f0 drive mode", "Hz", "three-omega", ("drive.f0_hz",), drive.f0_hz)
+    row("Q drive mode", "", "three-omega", ("drive.q",), drive.q_initial)
+    row("f0 sense mode", "Hz", "three-omega", ("sense.f0_hz",), sense.f0_hz)
+    row("Q sense mode", "", "three-omega", ("sense.q",), sense.q_initial)
+    row("port capacitance", "F", "three-omega", ("drive.cp_f",), spec.parasitic_capacitance_f)
+    row("pull-in voltage", "V", "softening", ("pull_in_estimate_v",), spec.pull_in_v)
+    row("Q (ring-down)", "", "ringdown", ("q",), drive.q_initial)
+    gain = spec.gyro.get("angular_gain")
+    row(
+        "scale factor",
+        "Hz/(deg/s)",
+        "rate-table",
+        ("scale_factor_hz_per_dps.drive", "scale_factor_hz_per_dps"),
+        None if gain is None else gain / 360.0,
+    )
+    row(
+        "nonlinearity",
+        "ppm FS",
+        "rate-table",
+        ("nonlinearity_ppm_fs.drive", "nonlinearity_ppm_fs"),
+        None,
+    )
+    noise = spec.noise or {}
+    row(
+        "bias stability (Allan minimum)",
+        "deg/h",
+        "zero-rate",
+        ("bias_stability_sigma_min_deg_per_h",),
+        noise.get("bias_instability_deg_per_h"),
+    )
+    row(
+        "bias-stability tau",
+        "s",
+        "zero-rate",
+        ("bias_instability_tau_s",),
+        noise.get("bias_instability_tau_s"),
+    )
+    row("ARW", "deg/sqrt(h)", "zero-rate", ("arw_deg_per_sqrt_h",), None)
+    return rows
+
+
+def _write_index(outcome: CharacterizeOutcome, cfg: CharacterizeConfig) -> None:
+    data = {
+        "device": cfg.device,
+        "steps": outcome.steps,
+        "summary": outcome.summary,
+        "config": {
+            "steps": list(cfg.steps),
+            "zero_rate_s": cfg.zero_rate_s,
+            "rate_dwell_s": cfg.rate_dwell_s,
+        },
+    }
+    tmp = outcome.index.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(_finite(data), indent=2, default=_plain), encoding="utf-8")
+    tmp.replace(outcome.index)  # never a half-written index
+
+
+def _finite(o: Any) -> Any:
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_finite(v) for v in o]
+    return o
+
+
+def _plain(o: Any) -> Any:
+    if hasattr(o, "item"):
+        return o.item()
+    return str(o)
