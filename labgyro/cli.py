@@ -329,6 +329,59 @@ def _cmd_run_zero_rate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_characterize(args: argparse.Namespace) -> int:
+    from labgyro.station import Station
+    from procedures import CharacterizeConfig, run_characterize
+
+    cfg = CharacterizeConfig(
+        device=args.device,
+        steps=tuple(args.steps),
+        zero_rate_s=args.zero_rate_s,
+        rate_dwell_s=args.rate_dwell_s,
+    )
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    out = Path(args.out) if args.out else Path("runs") / f"characterize-{args.device}-{stamp}"
+    if out.exists() and any(out.iterdir()) and not args.overwrite:
+        raise StationConfigError(str(out), "--out", "directory not empty (use --overwrite)")
+    if args.sim:
+        station = Station.simulated([args.device], seed=args.seed, table="rate-table" in cfg.steps)
+    else:
+        station = Station.from_file(args.station)
+    t0, lab0 = time.perf_counter(), station.clock.now()
+    outcome = run_characterize(
+        station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
+    )
+    result = {
+        "device": args.device,
+        "procedure": "characterize",
+        "directory": str(out),
+        "index": str(outcome.index),
+        "status": "failed" if outcome.failed else "completed",
+        "steps": [{k: v for k, v in s.items() if k != "results"} for s in outcome.steps],
+        "summary": outcome.summary,
+        "lab_time_s": station.clock.now() - lab0,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+    if args.json:
+        _emit(result, True)
+    else:
+        print(f"characterize {args.device}: {out}")
+        for st in outcome.steps:
+            extra = st.get("message") or st.get("reason") or st.get("file", "")
+            print(f"  {st['step']:<12} {st['status']:<10} {extra}")
+        print(f"  {'quantity':<32} {'measured':>22} {'catalog':>14} {'diff':>8}")
+        for r in outcome.summary:
+            meas = _fmt(r["measured"]) + (f" ± {r['error']:.2g}" if r["error"] else "")
+            cat = "" if r["catalog"] is None else _fmt(r["catalog"])
+            diff = (
+                ""
+                if r["relative_difference"] is None
+                else f"{100 * r['relative_difference']:+.1f} %"
+            )
+            print(f"  {r['quantity']:<32} {meas:>22} {cat:>14} {diff:>8}  {r['units']}")
+    return EXIT_FAILED if outcome.failed else EXIT_OK
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from labgyro.run import read_run
     from procedures import (
@@ -532,6 +585,32 @@ def _parser() -> argparse.ArgumentParser:
         help="Hz per deg/s for the rate conversion (default: catalog angular gain / 360)",
     )
     zr.set_defaults(func=_cmd_run_zero_rate)
+
+    ch = sub.add_parser(
+        "characterize",
+        help="the thesis sequence on one die: one run file per step, index.json, summary",
+    )
+    where = ch.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
+    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    ch.add_argument("--device", required=True, help="catalog device id")
+    ch.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    from procedures._characterize import ALL_STEPS, DEFAULT_STEPS
+
+    ch.add_argument(
+        "--steps",
+        nargs="+",
+        choices=ALL_STEPS,
+        default=list(DEFAULT_STEPS),
+        help="steps to run, in order (default: all but thermal)",
+    )
+    ch.add_argument("--zero-rate-s", type=float, default=600.0, help="zero-rate record (lab s)")
+    ch.add_argument("--rate-dwell-s", type=float, default=2.0, help="dwell per rate step")
+    ch.add_argument("--out", metavar="DIR", help="output directory (default runs/characterize-…)")
+    ch.add_argument("--overwrite", action="store_true", help="reuse a non-empty --out directory")
+    ch.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    ch.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    ch.set_defaults(func=_cmd_characterize)
 
     from labgyro._cli_allan import add_allan_parser
 
