@@ -1,0 +1,712 @@
+"""Driver of the Agilent/Keysight N9010A EXA signal analyzer (SCPI over LAN, through pyvisa).
+
+The analyzer is reached through pyvisa with the pure-Python pyvisa-py backend
+(``ResourceManager("@py")``), as a raw SCPI socket (``TCPIP0::HOST::5025::SOCKET``) or a
+VXI-11 instrument (``TCPIP0::HOST::inst0::INSTR``); every line ends with LF both ways.
+
+Commands used (SCPI, short forms; reference/instruments.md)::
+
+    *IDN?  *CLS  :SYST:ERR?
+    :SENS:FREQ:CENT <Hz>   :SENS:FREQ:CENT?      centre frequency
+    :SENS:FREQ:SPAN <Hz>   :SENS:FREQ:SPAN?      span
+    :SENS:BAND:RES <Hz>    :SENS:BAND:RES?       resolution bandwidth
+    :SENS:SWE:POIN <n>     :SENS:SWE:POIN?       trace points
+    :UNIT:POW DBM                                trace and marker unit
+    :INIT:CONT OFF|ON  then  :INIT:IMM;*OPC?     single sweep, wait for its end
+    :CALC:MARK1:MAX  :CALC:MARK1:X?  :CALC:MARK1:Y?           marker 1 to the peak
+    :FORM:DATA REAL,32  :FORM:BORD SWAP  :TRAC:DATA? TRACE1   trace as an IEEE 488.2
+                                                               definite-length block
+
+Rules of the driver:
+
+* every setting is validated before anything is sent (finite, span > 0, RBW within the
+  instrument's range, centre within its frequency range, points 2..40001) and read back
+  after it is sent: the analyzer snaps the RBW to its own steps, the read-back is what
+  counts;
+* only idempotent queries (``*IDN?``, the read-backs, marker and trace reads, the error
+  queue) are retried — bounded, exponential back-off on the station clock
+  (:func:`labgyro._retry.retry`), after a timeout, a dropped link or an unreadable reply;
+  settings and the sweep trigger are never repeated blindly;
+* after a timeout or an unreadable reply the VISA session is closed (a late reply could
+  otherwise answer the next query) and re-opened by the next command;
+* every failure is an :class:`~labgyro._errors.InstrumentError` naming the instrument (the
+  station's name, ``spectrum``), the SCPI command and the reason;
+* the safe state puts the analyzer back in continuous sweep (its front-panel normal): a
+  spectrum analyzer drives nothing, so there is nothing dangerous to undo.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import re
+import socket
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from types import TracebackType
+from typing import Any, Self, TypeVar
+
+import numpy as np
+
+from labgyro._clock import Clock
+from labgyro._errors import InstrumentError
+from labgyro._retry import retry
+
+__all__ = [
+    "N9010A",
+    "Identity",
+    "MarkerReading",
+    "SpectrumCommandError",
+    "SpectrumError",
+    "SpectrumLinkError",
+    "SpectrumReplyError",
+    "SpectrumSettings",
+    "SpectrumTimeoutError",
+    "SpectrumTrace",
+    "format_number",
+]
+
+T = TypeVar("T")
+
+#: Largest number of trace points of the EXA.
+MAX_POINTS = 40001
+
+
+class SpectrumError(InstrumentError):
+    """The spectrum analyzer refused, failed or did not answer a command."""
+
+
+class SpectrumTimeoutError(SpectrumError):
+    """No (complete) reply within the timeout; the link was closed."""
+
+
+class SpectrumLinkError(SpectrumError):
+    """The VISA session could not be opened or broke."""
+
+
+class SpectrumReplyError(SpectrumError):
+    """A reply that cannot be parsed (garbled number, bad block, wrong length)."""
+
+
+class SpectrumCommandError(SpectrumError):
+    """The analyzer reported an error (its error queue) or took a different setting."""
+
+    def __init__(
+        self, instrument: str, command: str, reason: str, errors: list[tuple[int, str]]
+    ) -> None:
+        super().__init__(instrument, command, reason)
+        self.errors = errors
+
+
+_RETRYABLE: tuple[type[Exception], ...] = (
+    SpectrumTimeoutError,
+    SpectrumLinkError,
+    SpectrumReplyError,
+)
+
+
+@dataclass(frozen=True)
+class Identity:
+    """The four fields of the ``*IDN?`` reply."""
+
+    manufacturer: str
+    model: str
+    serial: str
+    firmware: str
+
+    @classmethod
+    def parse(cls, text: str) -> Identity:
+        """``"Agilent Technologies,N9010A,MY12345678,A.14.16"`` → Identity (ValueError if not
+        four comma-separated fields)."""
+        parts = [p.strip() for p in text.strip().split(",")]
+        if len(parts) != 4 or not parts[0] or not parts[1]:
+            raise ValueError(f"*IDN? reply {text!r} is not 'maker,model,serial,firmware'")
+        return cls(*parts)
+
+
+@dataclass(frozen=True)
+class SpectrumSettings:
+    """Frequency axis and resolution bandwidth as the analyzer reads them back."""
+
+    center_hz: float
+    span_hz: float
+    rbw_hz: float
+    points: int
+
+    @property
+    def start_hz(self) -> float:
+        """Left edge of the trace."""
+        return self.center_hz - 0.5 * self.span_hz
+
+    @property
+    def stop_hz(self) -> float:
+        """Right edge of the trace."""
+        return self.center_hz + 0.5 * self.span_hz
+
+    def frequency_axis(self) -> np.ndarray:
+        """Frequency of every trace point: ``points`` evenly from start to stop (Hz)."""
+        return np.linspace(self.start_hz, self.stop_hz, self.points)
+
+
+@dataclass(frozen=True)
+class SpectrumTrace:
+    """One trace: frequency of every point (Hz) and the power there (dBm)."""
+
+    frequency_hz: np.ndarray
+    power_dbm: np.ndarray
+    settings: SpectrumSettings
+
+    def peak(self) -> MarkerReading:
+        """The highest point of the trace."""
+        i = int(np.argmax(self.power_dbm))
+        return MarkerReading(float(self.frequency_hz[i]), float(self.power_dbm[i]))
+
+
+@dataclass(frozen=True)
+class MarkerReading:
+    """Marker position: frequency (Hz) and power (dBm)."""
+
+    freq_hz: float
+    power_dbm: float
+
+
+def format_number(value: float) -> str:
+    """A number as sent in a SCPI setting: up to 12 significant digits, no unit (Hz)."""
+    return format(float(value), ".12g")
+
+
+_ERROR_REPLY = re.compile(r'^\s*([+-]?\d+)\s*,\s*"?(.*?)"?\s*$')
+
+
+def parse_error(text: str) -> tuple[int, str]:
+    """``'-222,"Data out of range"'`` → ``(-222, "Data out of range")`` (ValueError if not)."""
+    m = _ERROR_REPLY.match(text)
+    if m is None:
+        raise ValueError(f"error-queue reply {text!r} is not 'code,\"message\"'")
+    return int(m.group(1)), m.group(2)
+
+
+def parse_number(text: str) -> float:
+    """A finite number reply (NR1/NR2/NR3: ``+1.00000000E+04``) (ValueError if not)."""
+    value = float(text.strip())
+    if not math.isfinite(value):
+        raise ValueError(f"reply {text!r} is not a finite number")
+    return value
+
+
+def parse_int(text: str) -> int:
+    """An integer reply (an integral NR3 such as ``+1.001E+03`` is accepted)."""
+    value = parse_number(text)
+    if not value.is_integer():
+        raise ValueError(f"reply {text!r} is not an integer")
+    return int(value)
+
+
+class N9010A:
+    """An Agilent/Keysight N9010A EXA signal analyzer over pyvisa (pyvisa-py backend).
+
+    Parameters
+    ----------
+    resource : str
+        VISA resource name, e.g. ``"TCPIP0::192.168.1.30::5025::SOCKET"``.
+    clock : Clock
+        The station clock: the retry back-off waits on it.
+    name : str
+        Station name of the instrument (``spectrum``), used in error messages.
+    timeout_s : float
+        Reply timeout of a command (wall time).
+    sweep_timeout_s : float
+        Reply timeout of ``:INIT:IMM;*OPC?`` (the end of a single sweep).
+    connect_timeout_s : float
+        Timeout of opening the VISA session.
+    query_retries : int
+        Extra attempts of an idempotent query after a timeout, a dropped link or an
+        unreadable reply (0: none).
+    retry_backoff_s : float
+        Wait before the first retry (doubled at each further one), clock time.
+    rbw_range_hz : (float, float)
+        Resolution bandwidths the instrument accepts (EXA: 1 Hz to 8 MHz).
+    freq_range_hz : (float, float)
+        Centre frequencies the instrument accepts (EXA: 10 Hz up to 44 GHz by option; the
+        upper bound is the span's too).
+    visa_library : str
+        pyvisa backend (``"@py"``: pyvisa-py).
+    resource_manager : pyvisa.ResourceManager, optional
+        Shared resource manager (else the driver opens and closes its own).
+    """
+
+    def __init__(
+        self,
+        resource: str,
+        *,
+        clock: Clock,
+        name: str = "spectrum",
+        timeout_s: float = 5.0,
+        sweep_timeout_s: float = 60.0,
+        connect_timeout_s: float = 5.0,
+        query_retries: int = 2,
+        retry_backoff_s: float = 0.1,
+        rbw_range_hz: tuple[float, float] = (1.0, 8e6),
+        freq_range_hz: tuple[float, float] = (10.0, 44e9),
+        visa_library: str = "@py",
+        resource_manager: Any = None,
+    ) -> None:
+        for label, value in (
+            ("timeout_s", timeout_s),
+            ("sweep_timeout_s", sweep_timeout_s),
+            ("connect_timeout_s", connect_timeout_s),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name}: {label} must be finite and > 0, got {value}")
+        if not (math.isfinite(retry_backoff_s) and retry_backoff_s >= 0):
+            raise ValueError(f"{name}: retry_backoff_s must be finite and >= 0")
+        if query_retries < 0:
+            raise ValueError(f"{name}: query_retries must be >= 0, got {query_retries}")
+        for label, (lo, hi) in (("rbw_range_hz", rbw_range_hz), ("freq_range_hz", freq_range_hz)):
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo < hi):
+                raise ValueError(f"{name}: {label} must be 0 < low < high, got {(lo, hi)}")
+        if not isinstance(resource, str) or not resource.strip():
+            raise ValueError(f"{name}: resource must be a VISA resource name, got {resource!r}")
+        self.resource = resource
+        self.clock = clock
+        self.name = name
+        self.timeout_s = float(timeout_s)
+        self.sweep_timeout_s = float(sweep_timeout_s)
+        self.connect_timeout_s = float(connect_timeout_s)
+        self.query_retries = int(query_retries)
+        self.retry_backoff_s = float(retry_backoff_s)
+        self.rbw_range_hz = (float(rbw_range_hz[0]), float(rbw_range_hz[1]))
+        self.freq_range_hz = (float(freq_range_hz[0]), float(freq_range_hz[1]))
+        self.visa_library = visa_library
+        self._rm: Any = resource_manager
+        self._own_rm = resource_manager is None
+        self._res: Any = None
+        self._identity: Identity | None = None
+        self._settings: SpectrumSettings | None = None  # last read-back
+
+    # ------------------------------------------------------------------ session
+    @classmethod
+    def open(cls, resource: str, **kwargs: Any) -> Self:
+        """Make a driver (constructor arguments) and open its VISA session (nothing is sent)."""
+        drv = cls(resource, **kwargs)
+        drv.connect()
+        return drv
+
+    @property
+    def connected(self) -> bool:
+        """True while the VISA session is open."""
+        return self._res is not None
+
+    def connect(self) -> None:
+        """Open the VISA session (no-op when open)."""
+        if self._res is not None:
+            return
+        import pyvisa  # imported here: stations without an analyzer do not pay for it
+
+        try:
+            if self._rm is None:
+                self._rm = pyvisa.ResourceManager(self.visa_library)
+            self._res = self._rm.open_resource(
+                self.resource,
+                read_termination="\n",
+                write_termination="\n",
+                timeout=round(self.timeout_s * 1000),
+                open_timeout=round(self.connect_timeout_s * 1000),
+            )
+        except (pyvisa.errors.Error, OSError, ValueError) as exc:
+            self._res = None
+            raise SpectrumLinkError(self.name, f"open {self.resource}", str(exc)) from exc
+        if self.resource.upper().endswith("::SOCKET"):
+            # no Nagle delay: a setting followed by a query would otherwise wait for the
+            # peer's delayed ACK (40 ms on Linux) at every exchange
+            self._no_delay()
+
+    def _no_delay(self) -> None:
+        """Set TCP_NODELAY on a socket session (an optimisation: failures are ignored)."""
+        import pyvisa
+
+        try:
+            self._res.set_visa_attribute(pyvisa.constants.VI_ATTR_TCPIP_NODELAY, True)
+            return
+        except Exception:  # pyvisa-py 0.8 wires this attribute's setter to a stub that raises
+            pass
+        try:  # the pyvisa-py session's own socket
+            sock = self._rm.visalib.sessions[self._res.session].interface
+            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        except Exception:  # another backend: keep its defaults
+            pass
+
+    def _drop(self) -> None:
+        """Close the session after trouble (the next command re-opens it)."""
+        res, self._res = self._res, None
+        if res is not None:
+            with contextlib.suppress(Exception):  # a broken session may fail to close
+                res.close()
+
+    def close(self) -> None:
+        """Close the session (and the resource manager the driver opened)."""
+        self._drop()
+        if self._own_rm and self._rm is not None:
+            rm, self._rm = self._rm, None
+            with contextlib.suppress(Exception):  # a manager of broken sessions may fail
+                rm.close()
+
+    def __enter__(self) -> Self:
+        self.connect()
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ transport
+    def _io(self, command: str, call: Callable[[Any], T], *, timeout_s: float | None) -> T:
+        """Run one VISA exchange; pyvisa's failures become :class:`SpectrumError`."""
+        import pyvisa
+
+        self.connect()
+        res = self._res
+        assert res is not None
+        wait_s = self.timeout_s if timeout_s is None else timeout_s
+        if timeout_s is not None:
+            res.timeout = round(wait_s * 1000)
+        try:
+            return call(res)
+        except pyvisa.errors.VisaIOError as exc:
+            self._drop()  # a late reply must not answer the next command
+            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
+                raise SpectrumTimeoutError(
+                    self.name,
+                    command,
+                    f"no complete reply within {wait_s:g} s (session closed; a setting or "
+                    "trigger may have been executed)",
+                ) from exc
+            raise SpectrumLinkError(self.name, command, f"VISA I/O error: {exc}") from exc
+        except (pyvisa.errors.InvalidBinaryFormat, ValueError) as exc:  # bad block or bytes
+            self._drop()
+            raise SpectrumReplyError(self.name, command, f"unreadable reply: {exc}") from exc
+        except (pyvisa.errors.InvalidSession, OSError) as exc:
+            self._drop()
+            raise SpectrumLinkError(self.name, command, f"link failed: {exc}") from exc
+        finally:
+            if timeout_s is not None and self._res is not None:
+                self._res.timeout = round(self.timeout_s * 1000)
+
+    def write(self, command: str) -> None:
+        """Send one command line (never retried)."""
+        self._io(command, lambda r: r.write(command), timeout_s=None)
+
+    def _ask(self, command: str, *, timeout_s: float | None = None) -> str:
+        """One query, one reply line (not retried)."""
+        reply: str = self._io(command, lambda r: r.query(command), timeout_s=timeout_s)
+        return reply
+
+    def _query(self, command: str, parse: Callable[[str], T], what: str) -> T:
+        """An idempotent query, parsed, retried on link trouble or an unreadable reply."""
+
+        def once() -> T:
+            text = self._ask(command)
+            try:
+                return parse(text)
+            except ValueError as exc:
+                self._drop()  # the stream may be out of step: start clean
+                raise SpectrumReplyError(
+                    self.name, command, f"{what} reply {text!r} unreadable: {exc}"
+                ) from exc
+
+        return self._retried(once, command)
+
+    def _retried(self, call: Callable[[], T], command: str) -> T:
+        return retry(
+            call,
+            attempts=self.query_retries + 1,
+            backoff_s=self.retry_backoff_s,
+            clock=self.clock,
+            retry_on=_RETRYABLE,
+            what=f"{self.name} {command}",
+        )
+
+    def query_number(self, command: str, what: str = "number") -> float:
+        """An idempotent query whose reply is a finite number."""
+        return self._query(command, parse_number, what)
+
+    # ------------------------------------------------------------------ identity, errors
+    def identity(self) -> Identity:
+        """``*IDN?``, parsed (cached for the snapshot)."""
+        self._identity = self._query("*IDN?", Identity.parse, "identity")
+        return self._identity
+
+    def clear_status(self) -> None:
+        """``*CLS``: clear the error queue and the status registers."""
+        self.write("*CLS")
+
+    def errors(self, max_entries: int = 20) -> list[tuple[int, str]]:
+        """Read the error queue until it reports ``0,"No error"`` (at most ``max_entries``)."""
+        out: list[tuple[int, str]] = []
+        for _ in range(max_entries):
+            code, text = self._query(":SYST:ERR?", parse_error, "error queue")
+            if code == 0:
+                return out
+            out.append((code, text))
+        return out
+
+    def check_errors(self, command: str) -> None:
+        """Raise :class:`SpectrumCommandError` when the error queue holds anything."""
+        errs = self.errors()
+        if errs:
+            text = "; ".join(f"{c},{t!r}" for c, t in errs)
+            raise SpectrumCommandError(self.name, command, f"analyzer reported {text}", errs)
+
+    # ------------------------------------------------------------------ validation
+    def check_center_hz(self, center_hz: float) -> float:
+        """The centre frequency if finite and within ``freq_range_hz``, else ValueError."""
+        f = float(center_hz)
+        lo, hi = self.freq_range_hz
+        if not (math.isfinite(f) and lo <= f <= hi):
+            raise ValueError(
+                f"{self.name}: centre frequency {center_hz} Hz outside {lo:g}..{hi:g} Hz; "
+                "nothing sent"
+            )
+        return f
+
+    def check_span_hz(self, span_hz: float) -> float:
+        """The span if finite, > 0 and at most the top frequency, else ValueError."""
+        s = float(span_hz)
+        if not (math.isfinite(s) and 0 < s <= self.freq_range_hz[1]):
+            raise ValueError(
+                f"{self.name}: span {span_hz} Hz must be finite, > 0 and <= "
+                f"{self.freq_range_hz[1]:g} Hz; nothing sent"
+            )
+        return s
+
+    def check_rbw_hz(self, rbw_hz: float) -> float:
+        """The RBW if finite and within ``rbw_range_hz``, else ValueError."""
+        r = float(rbw_hz)
+        lo, hi = self.rbw_range_hz
+        if not (math.isfinite(r) and lo <= r <= hi):
+            raise ValueError(
+                f"{self.name}: resolution bandwidth {rbw_hz} Hz outside {lo:g}..{hi:g} Hz; "
+                "nothing sent"
+            )
+        return r
+
+    @staticmethod
+    def check_points(points: int) -> int:
+        """Trace points 2..40001, else ValueError."""
+        if isinstance(points, bool) or int(points) != points or not 2 <= points <= MAX_POINTS:
+            raise ValueError(f"trace points must be an integer 2..{MAX_POINTS}, got {points!r}")
+        return int(points)
+
+    # ------------------------------------------------------------------ settings
+    def center_hz(self) -> float:
+        """``:SENS:FREQ:CENT?``."""
+        return self.query_number(":SENS:FREQ:CENT?", "centre frequency")
+
+    def span_hz(self) -> float:
+        """``:SENS:FREQ:SPAN?``."""
+        return self.query_number(":SENS:FREQ:SPAN?", "span")
+
+    def rbw_hz(self) -> float:
+        """``:SENS:BAND:RES?``."""
+        return self.query_number(":SENS:BAND:RES?", "resolution bandwidth")
+
+    def sweep_points(self) -> int:
+        """``:SENS:SWE:POIN?``."""
+        return self._query(":SENS:SWE:POIN?", parse_int, "sweep points")
+
+    def set_center_hz(self, center_hz: float) -> float:
+        """Set the centre frequency; returns the value read back."""
+        f = self.check_center_hz(center_hz)
+        self.write(f":SENS:FREQ:CENT {format_number(f)}")
+        return self.center_hz()
+
+    def set_span_hz(self, span_hz: float) -> float:
+        """Set the span; returns the value read back."""
+        s = self.check_span_hz(span_hz)
+        self.write(f":SENS:FREQ:SPAN {format_number(s)}")
+        return self.span_hz()
+
+    def set_rbw_hz(self, rbw_hz: float) -> float:
+        """Set the resolution bandwidth; returns the value read back (snapped by the
+        analyzer to its own steps)."""
+        r = self.check_rbw_hz(rbw_hz)
+        self.write(f":SENS:BAND:RES {format_number(r)}")
+        return self.rbw_hz()
+
+    def set_sweep_points(self, points: int) -> int:
+        """Set the number of trace points; returns the value read back."""
+        n = self.check_points(points)
+        self.write(f":SENS:SWE:POIN {n}")
+        return self.sweep_points()
+
+    def settings(self) -> SpectrumSettings:
+        """Centre, span, RBW and points, read back."""
+        self._settings = SpectrumSettings(
+            self.center_hz(), self.span_hz(), self.rbw_hz(), self.sweep_points()
+        )
+        return self._settings
+
+    def configure(
+        self,
+        *,
+        center_hz: float,
+        span_hz: float,
+        rbw_hz: float,
+        points: int | None = None,
+    ) -> SpectrumSettings:
+        """Set the frequency axis and RBW (trace in dBm), check the error queue, read back.
+
+        Everything is validated before the first line is sent. The centre and span read
+        back must match the request (1 ppm + 1 mHz): an analyzer that clamped them would
+        put the lines elsewhere than the procedure expects.
+
+        Raises
+        ------
+        ValueError
+            A setting outside the instrument's range (nothing was sent).
+        SpectrumCommandError
+            The analyzer reported an error, or took a different centre or span.
+        """
+        c = self.check_center_hz(center_hz)
+        s = self.check_span_hz(span_hz)
+        r = self.check_rbw_hz(rbw_hz)
+        n = None if points is None else self.check_points(points)
+        self.clear_status()
+        self.write(":UNIT:POW DBM")
+        self.write(f":SENS:FREQ:CENT {format_number(c)}")
+        self.write(f":SENS:FREQ:SPAN {format_number(s)}")
+        self.write(f":SENS:BAND:RES {format_number(r)}")
+        if n is not None:
+            self.write(f":SENS:SWE:POIN {n}")
+        self.check_errors("configure")
+        got = self.settings()
+        for label, want, have in (("centre", c, got.center_hz), ("span", s, got.span_hz)):
+            if abs(have - want) > 1e-6 * abs(want) + 1e-3:
+                raise SpectrumCommandError(
+                    self.name,
+                    "configure",
+                    f"{label} read back {have:.12g} Hz, requested {want:.12g} Hz",
+                    [],
+                )
+        if n is not None and got.points != n:
+            raise SpectrumCommandError(
+                self.name, "configure", f"points read back {got.points}, requested {n}", []
+            )
+        return got
+
+    # ------------------------------------------------------------------ sweep, marker, trace
+    def single_sweep(self, timeout_s: float | None = None) -> None:
+        """Stop continuous sweeping and take one sweep; returns when it is complete.
+
+        ``:INIT:CONT OFF`` then ``:INIT:IMM;*OPC?`` (the reply ``1`` comes at the end of the
+        sweep; its timeout is ``sweep_timeout_s``). Not retried.
+        """
+        wait_s = self.sweep_timeout_s if timeout_s is None else float(timeout_s)
+        if not (math.isfinite(wait_s) and wait_s > 0):
+            raise ValueError(f"{self.name}: sweep timeout must be finite and > 0, got {wait_s}")
+        self.write(":INIT:CONT OFF")
+        cmd = ":INIT:IMM;*OPC?"
+        reply = self._ask(cmd, timeout_s=wait_s)
+        if reply.strip() not in ("1", "+1"):
+            self._drop()
+            raise SpectrumReplyError(self.name, cmd, f"*OPC? answered {reply!r}, expected 1")
+
+    def continuous(self, on: bool = True) -> None:
+        """``:INIT:CONT ON|OFF``."""
+        self.write(f":INIT:CONT {'ON' if on else 'OFF'}")
+
+    def marker_peak(self) -> MarkerReading:
+        """Marker 1 to the highest point of the trace; its frequency (Hz) and power (dBm)."""
+        self.write(":CALC:MARK1:MAX")
+        return MarkerReading(
+            self.query_number(":CALC:MARK1:X?", "marker frequency"),
+            self.query_number(":CALC:MARK1:Y?", "marker power"),
+        )
+
+    def trace(self) -> SpectrumTrace:
+        """Trace 1 as 32-bit little-endian floats (dBm) with its frequency axis.
+
+        The axis comes from the centre, span and points read back at the same time; the
+        block must hold exactly ``points`` finite values.
+        """
+        self.write(":FORM:DATA REAL,32")
+        self.write(":FORM:BORD SWAP")
+        settings = self.settings()
+        cmd = ":TRAC:DATA? TRACE1"
+
+        def once() -> np.ndarray:
+            data = self._io(
+                cmd,
+                lambda r: r.query_binary_values(
+                    cmd, datatype="f", is_big_endian=False, container=np.array
+                ),
+                timeout_s=None,
+            )
+            values = np.asarray(data, dtype=float)
+            if values.shape != (settings.points,):
+                self._drop()
+                raise SpectrumReplyError(
+                    self.name, cmd, f"block holds {values.size} values, expected {settings.points}"
+                )
+            if not np.all(np.isfinite(values)):
+                self._drop()
+                raise SpectrumReplyError(self.name, cmd, "block holds non-finite values")
+            return values
+
+        power = self._retried(once, cmd)
+        return SpectrumTrace(settings.frequency_axis(), power, settings)
+
+    def measure(
+        self,
+        *,
+        center_hz: float,
+        span_hz: float,
+        rbw_hz: float,
+        points: int | None = None,
+        timeout_s: float | None = None,
+    ) -> tuple[SpectrumTrace, MarkerReading]:
+        """Configure, take one sweep, put marker 1 on the peak, read the trace."""
+        self.configure(center_hz=center_hz, span_hz=span_hz, rbw_hz=rbw_hz, points=points)
+        self.single_sweep(timeout_s)
+        marker = self.marker_peak()
+        return self.trace(), marker
+
+    # ------------------------------------------------------------------ safety, records
+    def is_continuous(self) -> bool:
+        """``:INIT:CONT?``."""
+        return self._query(":INIT:CONT?", parse_int, "continuous sweep") == 1
+
+    def safe_state(self) -> None:
+        """Continuous sweep back on, read back (the analyzer drives nothing; nothing else to
+        undo). Raises :class:`SpectrumCommandError` when the analyzer stays in single mode."""
+        self.continuous(True)
+        if not self.is_continuous():
+            raise SpectrumCommandError(
+                self.name, ":INIT:CONT ON", "the analyzer still reports single sweep", []
+            )
+
+    def snapshot(self) -> dict[str, Any]:
+        """Settings and identity in plain types; failed reads under ``errors``."""
+        snap: dict[str, Any] = {
+            "resource": self.resource,
+            "timeout_s": self.timeout_s,
+            "sweep_timeout_s": self.sweep_timeout_s,
+            "query_retries": self.query_retries,
+            "rbw_range_hz": list(self.rbw_range_hz),
+            "freq_range_hz": list(self.freq_range_hz),
+        }
+        errors: dict[str, str] = {}
+        try:
+            snap["identity"] = asdict(self.identity())
+        except SpectrumError as exc:
+            errors["identity"] = str(exc)
+        try:
+            snap["settings"] = asdict(self.settings())
+        except SpectrumError as exc:
+            errors["settings"] = str(exc)
+        snap["errors"] = errors
+        return snap
