@@ -12,14 +12,39 @@ data-server calls are the ones the toolkit cannot do right:
 
 Against a real instrument :meth:`HF2LI.open` makes ``Session(host, port, hf2=True)``; on the
 simulated bench the station hands it a session over the simulated connection instead.
+
+Links that fail
+---------------
+Every idempotent read (node values, settings read-backs, a demodulator's latest sample, PLL
+and PID status, the sweeper's progress and results) is retried on a *link failure* — a
+timeout or a lost connection, as ``zhinst.core.errors.TimeoutError`` / ``ConnectionError``
+(or a ``RuntimeError`` whose message says so) — at most :data:`READ_ATTEMPTS` times with
+exponential backoff on the station clock (:func:`labgyro._retry.retry`), then raises
+:class:`~labgyro._errors.InstrumentError` naming the instrument, the node and the number of
+attempts. Any other error (unknown node, read-only ...) raises at once. Writes are never
+retried: a failed write raises at once, saying it was not retried and may or may not have
+reached the instrument. The one exception is :meth:`HF2LI.safe_state`, whose writes (outputs
+off, amplitudes and offsets to zero, loops off) are absolute and idempotent: each is retried
+like a read, because leaving a bias on an electrode is worse than repeating an "off".
+
+zhinst-toolkit has no reconnect: when the driver is given a session factory (``reconnect``;
+:meth:`HF2LI.open` passes one that makes a new ``Session(host, port, hf2=True)``), a lost
+connection makes it build a new session and reconnect the device between two attempts.
+
+Input overload: :meth:`HF2LI.record` and the sweeps read the HF2's ADC-clip flag
+(``status/flags/adcclip/<input>``) of the inputs their demodulators read, and raise an
+:class:`~labgyro._errors.InstrumentError` naming the input when it is set: samples taken
+from a clipping input are not data (:attr:`HF2LI.check_overload` turns this off).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
-from typing import Any
+from functools import partial
+from typing import Any, TypeVar
 
 import numpy as np
 from zhinst.toolkit import Session
@@ -36,8 +61,13 @@ from drivers.zurich._types import (
 )
 from labgyro._clock import Clock
 from labgyro._errors import InstrumentError
+from labgyro._retry import retry
 
-__all__ = ["HF2LI"]
+__all__ = ["HF2LI", "READ_ATTEMPTS", "READ_BACKOFF_S", "link_failure"]
+
+_log = logging.getLogger(__name__)
+
+T = TypeVar("T")
 
 OUTPUT_RANGES_V = (0.01, 0.1, 1.0, 10.0)
 INPUT_RANGE_MAX_V = 2.0
@@ -46,6 +76,50 @@ N_DEMODS = 6
 N_OUTPUTS = 2
 N_INPUTS = 2
 CLOCKBASE_HZ_DEFAULT = 210e6
+#: Calls allowed for an idempotent read (the first and two retries).
+READ_ATTEMPTS = 3
+#: Wait after the first failed attempt (doubled after each further one), station-clock s.
+READ_BACKOFF_S = 0.1
+
+
+def link_failure(exc: BaseException) -> str | None:
+    """``"timeout"`` or ``"connection"`` when ``exc`` is a link failure worth retrying.
+
+    zhinst-core raises ``zhinst.core.errors.TimeoutError`` / ``ConnectionError``, which are
+    also the built-in ``TimeoutError`` / ``ConnectionError``; older releases raise a plain
+    ``RuntimeError`` whose message names the problem. Anything else (unknown node, read-only
+    node, bad value) is not a link failure: None.
+    """
+    if isinstance(exc, TimeoutError):
+        return "timeout"
+    if isinstance(exc, ConnectionError):
+        return "connection"
+    text = str(exc).lower()
+    if "timeout" in text or "timed out" in text:
+        return "timeout"
+    if "connection" in text and any(w in text for w in ("lost", "closed", "reset", "refused")):
+        return "connection"
+    return None
+
+
+def _server_call(call: Callable[[], None]) -> None:
+    """``call()``, with the data server's RuntimeError restored where zhinst-toolkit turns it
+    into a ``KeyError(path)`` (node ``subscribe``/``unsubscribe``)."""
+    try:
+        call()
+    except KeyError as exc:
+        if isinstance(exc.__cause__, RuntimeError):
+            raise exc.__cause__ from None
+        raise
+
+
+class _LinkFailureError(Exception):
+    """A link failure of one attempt, carried through :func:`retry` (internal)."""
+
+    def __init__(self, error: Exception, kind: str) -> None:
+        super().__init__(str(error))
+        self.error = error
+        self.kind = kind
 
 
 class HF2LI:
@@ -63,6 +137,13 @@ class HF2LI:
         Station name of the instrument, used in error messages.
     required_options : sequence of str
         Options the procedures need (``PLL``, ``PID``); missing ones are an error at connect.
+    reconnect : callable, optional
+        Makes a new session to the same data server (``lambda: Session(host, port,
+        hf2=True)``); used after a lost connection. None: no reconnection.
+    read_attempts : int
+        Calls allowed for an idempotent read (>= 1).
+    read_backoff_s : float
+        Wait after the first failed read attempt (doubling after each further one).
     """
 
     def __init__(
@@ -74,11 +155,29 @@ class HF2LI:
         name: str = "hf2li",
         interface: str = "USB",
         required_options: Sequence[str] = (),
+        reconnect: Callable[[], Session] | None = None,
+        read_attempts: int = READ_ATTEMPTS,
+        read_backoff_s: float = READ_BACKOFF_S,
     ) -> None:
+        if isinstance(read_attempts, bool) or not isinstance(read_attempts, int):
+            raise TypeError(f"read_attempts must be an integer, got {read_attempts!r}")
+        if read_attempts < 1 or not (math.isfinite(read_backoff_s) and read_backoff_s >= 0):
+            raise ValueError(
+                f"read_attempts must be >= 1 and read_backoff_s finite and >= 0 "
+                f"(got {read_attempts}, {read_backoff_s})"
+            )
         self.name = name
         self.clock = clock
         self.session = session
         self.serial = serial.lower()
+        self.interface = interface
+        self.read_attempts = read_attempts
+        self.read_backoff_s = float(read_backoff_s)
+        #: Raise when an input used by a recording or a sweep clipped (see the module docs).
+        self.check_overload = True
+        #: Successful reconnections so far.
+        self.reconnects = 0
+        self._session_factory = reconnect
         try:
             self.device = session.connect_device(self.serial, interface=interface)
             devtype = str(session.daq_server.getString(f"/{self.serial}/features/devtype"))
@@ -116,8 +215,12 @@ class HF2LI:
         required_options: Sequence[str] = (),
     ) -> HF2LI:
         """Connect to a real HF2 data server (``Session(host, port, hf2=True)``)."""
+
+        def new_session() -> Session:
+            return Session(host, port, hf2=True)
+
         try:
-            session = Session(host, port, hf2=True)
+            session = new_session()
         except RuntimeError as exc:
             raise InstrumentError(name, f"data server {host}:{port}", str(exc)) from exc
         return cls(
@@ -127,15 +230,94 @@ class HF2LI:
             name=name,
             interface=interface,
             required_options=required_options,
+            reconnect=new_session,
         )
 
     # ------------------------------------------------------------------ helpers
     @contextmanager
     def _errors(self, what: str) -> Iterator[None]:
+        """Writes and other calls that are not repeated: a failure raises at once."""
         try:
             yield
+        except (RuntimeError, OSError) as exc:
+            reason = str(exc)
+            if link_failure(exc) is not None:
+                reason += "; not retried (it may or may not have reached the instrument)"
+            raise InstrumentError(self.name, what, reason) from exc
+
+    def _read(self, what: str, call: Callable[[], T], *, attempts: int | None = None) -> T:
+        """``call()``, an idempotent read of ``what``, retried on link failures.
+
+        Up to ``attempts`` (default :attr:`read_attempts`) calls with backoff on the station
+        clock; a lost connection triggers :meth:`reconnect` between attempts when the driver
+        has a session factory. Raises :class:`InstrumentError` naming ``what``.
+        """
+        n = self.read_attempts if attempts is None else attempts
+
+        def attempt() -> T:
+            try:
+                return call()
+            except (RuntimeError, OSError) as exc:  # zhinst errors; a socket's, just in case
+                kind = link_failure(exc)
+                if kind is None:
+                    raise InstrumentError(self.name, what, str(exc)) from exc
+                raise _LinkFailureError(exc, kind) from exc
+
+        def on_retry(k: int, err: Exception, wait_s: float) -> None:
+            if isinstance(err, _LinkFailureError) and err.kind == "connection":
+                self._try_reconnect()
+
+        try:
+            return retry(
+                attempt,
+                attempts=n,
+                backoff_s=self.read_backoff_s,
+                clock=self.clock,
+                retry_on=(_LinkFailureError,),
+                on_retry=on_retry,
+                what=f"{self.name} {what}",
+            )
+        except _LinkFailureError as exc:
+            noun = "attempt" if n == 1 else "attempts"
+            raise InstrumentError(
+                self.name, what, f"{exc.error} (gave up after {n} {noun})"
+            ) from exc.error
+
+    def reconnect(self) -> None:
+        """A new session from the factory and the device connected again.
+
+        zhinst-toolkit sessions cannot reconnect; this replaces :attr:`session` and
+        :attr:`device` (every driver call looks them up afresh).
+
+        Raises
+        ------
+        InstrumentError
+            No factory was given, or the data server or the device does not answer.
+        """
+        if self._session_factory is None:
+            raise InstrumentError(
+                self.name, "reconnect", "no session factory (the driver was given a session)"
+            )
+        try:
+            session = self._session_factory()
+            device = session.connect_device(self.serial, interface=self.interface)
         except RuntimeError as exc:
-            raise InstrumentError(self.name, what, str(exc)) from exc
+            raise InstrumentError(self.name, "reconnect", str(exc)) from exc
+        self.session = session
+        self.device = device
+        self.reconnects += 1
+        _log.warning("%s: reconnected to the data server (%d so far)", self.name, self.reconnects)
+
+    def _try_reconnect(self) -> bool:
+        """:meth:`reconnect` when there is a factory; False (logged) when it fails."""
+        if self._session_factory is None:
+            return False
+        try:
+            self.reconnect()
+        except InstrumentError as exc:
+            _log.warning("%s", exc)
+            return False
+        return True
 
     def _path(self, rel: str) -> str:
         return f"/{self.serial}/{rel}"
@@ -185,15 +367,16 @@ class HF2LI:
 
     def oscillator_freq_hz(self, osc: int) -> float:
         """Present frequency of oscillator ``osc``."""
-        with self._errors(f"oscs/{osc}/freq"):
-            return float(self.device.oscs[osc].freq())
+        return self._read(f"oscs/{osc}/freq", lambda: float(self.device.oscs[osc].freq()))
 
     # ------------------------------------------------------------------ outputs
     def output_range_v(self, output: int) -> float:
         """Output range read as a double (the toolkit's integer read truncates 0.1 to 0)."""
         self._check_index("signal output", output, N_OUTPUTS)
-        with self._errors(f"sigouts/{output}/range"):
-            return float(self.session.daq_server.getDouble(self._path(f"sigouts/{output}/range")))
+        return self._read(f"sigouts/{output}/range", lambda: self._range_v(output))
+
+    def _range_v(self, output: int) -> float:
+        return float(self.session.daq_server.getDouble(self._path(f"sigouts/{output}/range")))
 
     def configure_output(
         self,
@@ -236,9 +419,10 @@ class HF2LI:
     def output_settings(self, output: int) -> OutputSettings:
         """Read a signal output back, in volts."""
         ch = self.mixer_channel(output)
-        rng = self.output_range_v(output)
-        out = self.device.sigouts[output]
-        with self._errors(f"sigouts/{output}"):
+
+        def read() -> OutputSettings:
+            rng = self._range_v(output)
+            out = self.device.sigouts[output]
             enabled = int(out.enables[ch]()) == 1
             return OutputSettings(
                 output=output,
@@ -249,11 +433,20 @@ class HF2LI:
                 mixer_channel=ch,
             )
 
+        return self._read(f"sigouts/{output}", read)
+
     def output_off(self, output: int) -> None:
         """Amplitude and offset to zero, channel disabled, output off."""
+        with self._errors(f"sigouts/{output} off"):
+            self._output_off_raw(output)
+
+    def _loop_off_raw(self, kind: str, index: int) -> None:
+        getattr(self.device, kind)[index].enable(0)
+
+    def _output_off_raw(self, output: int) -> None:
         ch = self.mixer_channel(output)
         out = self.device.sigouts[output]
-        with self._errors(f"sigouts/{output} off"), self.device.set_transaction():
+        with self.device.set_transaction():
             out.amplitudes[ch](0.0)
             out.enables[ch](0)
             out.offset(0.0)
@@ -279,7 +472,14 @@ class HF2LI:
             sig.ac(int(ac))
             sig.imp50(int(imp50))
             sig.diff(int(diff))
-        with self._errors(f"sigins/{input}"):
+        return self.input_settings(input)
+
+    def input_settings(self, input: int) -> InputSettings:
+        """Read a signal input back."""
+        self._check_index("signal input", input, N_INPUTS)
+
+        def read() -> InputSettings:
+            sig = self.device.sigins[input]
             return InputSettings(
                 input=input,
                 range_v=float(sig.range()),
@@ -287,6 +487,37 @@ class HF2LI:
                 imp50=bool(int(sig.imp50())),
                 diff=bool(int(sig.diff())),
             )
+
+        return self._read(f"sigins/{input}", read)
+
+    def input_overloaded(self, input: int) -> bool:
+        """True while signal input ``input`` clips (``status/flags/adcclip/<input>``)."""
+        self._check_index("signal input", input, N_INPUTS)
+        return self._read(
+            f"status/flags/adcclip/{input}",
+            lambda: int(self.device.status.flags.adcclip[input]()) == 1,
+        )
+
+    def _demod_inputs(self, demods: Sequence[int]) -> list[int]:
+        """Signal inputs read by ``demods`` (empty when overload checks are off)."""
+        if not self.check_overload:
+            return []
+        found = {self._read(f"demods/{d}/adcselect", partial(self._adcselect, d)) for d in demods}
+        return sorted(i for i in found if 0 <= i < N_INPUTS)
+
+    def _adcselect(self, demod: int) -> int:
+        return int(self.device.demods[demod].adcselect())
+
+    def _check_overload(self, inputs: Sequence[int], during: str) -> None:
+        for i in inputs:
+            if self.input_overloaded(i):
+                raise InstrumentError(
+                    self.name,
+                    f"sigins/{i}",
+                    f"input overload (status/flags/adcclip/{i} = 1) {during}: samples from a "
+                    "clipping input are not data; lower the HF2TA gain or the drive, or raise "
+                    "the input range",
+                )
 
     # ------------------------------------------------------------------ demodulators
     def configure_demod(
@@ -328,8 +559,9 @@ class HF2LI:
 
     def demod_settings(self, demod: int) -> DemodSettings:
         """Read a demodulator's settings back."""
-        d = self.device.demods[demod]
-        with self._errors(f"demods/{demod}"):
+
+        def read() -> DemodSettings:
+            d = self.device.demods[demod]
             return DemodSettings(
                 demod=demod,
                 input=int(d.adcselect()),
@@ -342,11 +574,12 @@ class HF2LI:
                 phase_deg=float(d.phaseshift()),
             )
 
+        return self._read(f"demods/{demod}", read)
+
     def demod_sample(self, demod: int) -> DemodSample:
         """The latest sample of an enabled demodulator."""
         self._check_index("demodulator", demod, N_DEMODS)
-        with self._errors(f"demods/{demod}/sample"):
-            s = self.device.demods[demod].sample()
+        s = self._read(f"demods/{demod}/sample", lambda: self.device.demods[demod].sample())
         return DemodSample(
             timestamp_s=float(s["timestamp"][0]) / self.clockbase_hz,
             x_v=float(s["x"][0]),
@@ -357,15 +590,24 @@ class HF2LI:
     def record(
         self, demods: Sequence[int], duration_s: float, *, poll_s: float = 0.1
     ) -> dict[int, DemodStream]:
-        """Stream ``demods`` for ``duration_s`` (subscribe, poll, unsubscribe)."""
+        """Stream ``demods`` for ``duration_s`` (subscribe, poll, unsubscribe).
+
+        Streaming is not retried (a poll consumes the server's buffer). Raises
+        :class:`InstrumentError` when the link fails or an input the demodulators read
+        clipped during the recording.
+        """
         if duration_s <= 0:
             raise ValueError(f"duration must be > 0, got {duration_s}")
+        inputs = self._demod_inputs(demods)
         nodes = [self.device.demods[d].sample for d in demods]
         chunks: dict[int, list[dict[str, np.ndarray]]] = {d: [] for d in demods}
-        with self._errors("demods/*/sample stream"):
-            for n in nodes:
-                n.subscribe()
-            try:
+        what = f"demods/{','.join(str(d) for d in demods)}/sample stream"
+        subscribed: list[Any] = []
+        try:
+            with self._errors(what):
+                for n in nodes:
+                    _server_call(n.subscribe)
+                    subscribed.append(n)
                 self.session.sync()
                 t_end = self.clock.now() + duration_s
                 while self.clock.now() < t_end - 1e-12:
@@ -373,9 +615,13 @@ class HF2LI:
                     for d, n in zip(demods, nodes, strict=True):
                         if n in data:
                             chunks[d].append(data[n])
-            finally:
-                for n in nodes:
-                    n.unsubscribe()
+        except BaseException:
+            self._quiet_unsubscribe(subscribed)  # the first error is the one to report
+            raise
+        with self._errors(f"{what} (unsubscribe)"):
+            for n in subscribed:
+                _server_call(n.unsubscribe)
+        self._check_overload(inputs, f"while recording demodulator(s) {list(demods)}")
         out: dict[int, DemodStream] = {}
         for d, parts in chunks.items():
             if parts:
@@ -391,6 +637,13 @@ class HF2LI:
                 empty = np.zeros(0)
                 out[d] = DemodStream(d, empty, empty, empty, empty)
         return out
+
+    def _quiet_unsubscribe(self, nodes: Sequence[Any]) -> None:
+        for n in nodes:
+            try:
+                _server_call(n.unsubscribe)
+            except RuntimeError as exc:  # the link is likely down: report the first error
+                _log.debug("%s: unsubscribe %s failed: %s", self.name, n, exc)
 
     # ------------------------------------------------------------------ sweeper
     def sweep(
@@ -445,19 +698,23 @@ class HF2LI:
             sw.averaging.time(0.0)
             for n in nodes:
                 sw.subscribe(n)
+        # the clip flag is read before and after the sweep, not while it runs: the simulated
+        # sweeper computes a point when it is polled, and a node read in between would run
+        # the physics ahead of its frequency steps
+        inputs = self._demod_inputs(ids)
+        self._check_overload(inputs, f"before the sweep of oscillator {settings.osc}")
         t_limit = self.clock.now() + (timeout_s if timeout_s is not None else 1e9)
         try:
             with self._errors("sweeper execute"):
                 sw.execute()
-                while not sw.finished():
-                    if self.clock.now() > t_limit:
-                        raise InstrumentError(
-                            self.name, "sweeper", f"timed out after {timeout_s} s"
-                        )
-                    self.clock.sleep(poll_s)
-                    if progress is not None:
-                        progress(float(sw.progress()))
-                raw = sw.read()
+            while not self._read("sweeper finished", lambda: bool(sw.finished())):
+                if self.clock.now() > t_limit:
+                    raise InstrumentError(self.name, "sweeper", f"timed out after {timeout_s} s")
+                self.clock.sleep(poll_s)
+                if progress is not None:
+                    progress(self._read("sweeper progress", lambda: float(sw.progress())))
+            raw = self._read("sweeper read", lambda: sw.read())
+            self._check_overload(inputs, f"during the sweep of oscillator {settings.osc}")
         finally:
             try:
                 sw.finish()
@@ -498,22 +755,33 @@ class HF2LI:
         """Outputs off with zero amplitude and offset, PLLs and PIDs off.
 
         Every step is attempted even when an earlier one fails; the failures are raised
-        together at the end.
+        together at the end, grouped by error. The steps are absolute, idempotent writes, so
+        each is retried on a link failure like a read (after a lost connection that the
+        driver could not re-establish, the remaining steps get one attempt each).
         """
-        errors: list[str] = []
-        for o in range(N_OUTPUTS):
-            try:
-                self.output_off(o)
-            except Exception as exc:  # keep going: every output must be tried
-                errors.append(f"sigouts/{o}: {exc}")
+        steps: list[tuple[str, Callable[[], None]]] = [
+            (f"sigouts/{o} off", partial(self._output_off_raw, o)) for o in range(N_OUTPUTS)
+        ]
         for kind, count in (("plls", 2), ("pids", 4)):
-            for i in range(count):
-                try:
-                    getattr(self.device, kind)[i].enable(0)
-                except Exception as exc:
-                    errors.append(f"{kind}/{i}/enable: {exc}")
-        if errors:
-            raise InstrumentError(self.name, "safe state", "; ".join(errors))
+            steps += [
+                (f"{kind}/{i}/enable", partial(self._loop_off_raw, kind, i)) for i in range(count)
+            ]
+        failed: dict[str, list[str]] = {}  # error text -> steps that failed with it
+        link_down = False
+        for what, step in steps:
+            try:
+                self._read(what, step, attempts=1 if link_down else None)
+            except Exception as exc:  # keep going: every step must be tried
+                cause = exc.__cause__ if isinstance(exc.__cause__, Exception) else exc
+                failed.setdefault(f"{type(cause).__name__}: {cause}", []).append(what)
+                link_down = link_down or link_failure(cause) == "connection"
+        if failed:
+            text = "; ".join(
+                f"{', '.join(names)} not done ({why})" for why, names in failed.items()
+            )
+            if any(n.startswith("sigouts/") for names in failed.values() for n in names):
+                text += "; the outputs may still drive the die"
+            raise InstrumentError(self.name, "safe state", text)
 
     def snapshot(self) -> dict[str, Any]:
         """Every setting labgyro uses, in plain types (for the run file)."""
@@ -525,13 +793,12 @@ class HF2LI:
         }
         snap["sigouts"] = {str(o): vars(self.output_settings(o)) for o in range(N_OUTPUTS)}
         snap["demods"] = {str(d): vars(self.demod_settings(d)) for d in range(N_DEMODS)}
-        with self._errors("sigins"):
-            snap["sigins"] = {
-                str(i): {
-                    "range_v": float(self.device.sigins[i].range()),
-                    "ac": bool(int(self.device.sigins[i].ac())),
-                    "imp50": bool(int(self.device.sigins[i].imp50())),
-                }
-                for i in range(N_INPUTS)
+        snap["sigins"] = {
+            str(i): {
+                k: v
+                for k, v in vars(self.input_settings(i)).items()
+                if k in ("range_v", "ac", "imp50")
             }
+            for i in range(N_INPUTS)
+        }
         return snap

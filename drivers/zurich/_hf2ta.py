@@ -1,4 +1,9 @@
-"""Driver of the HF2TA current amplifier on an HF2LI ZCtrl port (nodes ``zctrls/z/tamp``)."""
+"""Driver of the HF2TA current amplifier on an HF2LI ZCtrl port (nodes ``zctrls/z/tamp``).
+
+It talks through its HF2LI's session, so it shares the HF2LI's link handling: reads are
+retried on link failures (bounded, with backoff on the station clock), writes are not (see
+:mod:`drivers.zurich._hf2li`); errors name ``hf2ta`` and the node.
+"""
 
 from __future__ import annotations
 
@@ -33,15 +38,20 @@ class HF2TA:
         self.hf2 = hf2
         self.zctrl = zctrl
         self.name = name
-        self._node = hf2.device.zctrls[zctrl].tamp
+        what = f"zctrls/{zctrl}/tamp/available"
         try:
-            available = int(self._node.available()) == 1
-        except RuntimeError as exc:
-            raise InstrumentError(name, f"zctrls/{zctrl}/tamp/available", str(exc)) from exc
+            available = hf2._read(what, lambda: int(self._node.available()) == 1)
+        except InstrumentError as exc:
+            raise InstrumentError(name, what, exc.reason) from exc
         if not available:
             raise InstrumentError(
                 name, f"zctrls/{zctrl}/tamp/available", "no HF2TA connected on this ZCtrl port"
             )
+
+    @property
+    def _node(self) -> Any:
+        """The ``tamp`` node tree (looked up afresh: a reconnection replaces the device)."""
+        return self.hf2.device.zctrls[self.zctrl].tamp
 
     def configure(
         self,
@@ -68,19 +78,23 @@ class HF2TA:
             raise ValueError(f"HF2TA offset must be within ±1 V, got {offset_v}")
         ch = self._node[channel]
         try:
-            with self.hf2.device.set_transaction():
+            with (
+                self.hf2._errors(f"zctrls/{self.zctrl}/tamp/{channel}"),
+                self.hf2.device.set_transaction(),
+            ):
                 ch.currentgain(round(gain))
                 ch.voltagegain(int(voltage_gain))
                 ch.dc(int(dc))
                 ch.offset(float(offset_v))
-        except RuntimeError as exc:
-            raise InstrumentError(self.name, f"tamp/{channel}", str(exc)) from exc
+        except InstrumentError as exc:
+            raise InstrumentError(self.name, exc.command, exc.reason) from exc
         return self.settings(channel)
 
     def settings(self, channel: int) -> TASettings:
-        """Read a channel back."""
-        ch = self._node[channel]
-        try:
+        """Read a channel back (a retried read)."""
+
+        def read() -> TASettings:
+            ch = self._node[channel]
             return TASettings(
                 channel=channel,
                 current_gain_v_per_a=float(ch.currentgain()),
@@ -88,8 +102,11 @@ class HF2TA:
                 dc=int(ch.dc()) == 1,
                 offset_v=float(ch.offset()),
             )
-        except RuntimeError as exc:
-            raise InstrumentError(self.name, f"tamp/{channel}", str(exc)) from exc
+
+        try:
+            return self.hf2._read(f"zctrls/{self.zctrl}/tamp/{channel}", read)
+        except InstrumentError as exc:
+            raise InstrumentError(self.name, exc.command, exc.reason) from exc
 
     def transimpedance_v_per_a(self, channel: int) -> float:
         """Total gain R × G of a channel (V/A)."""

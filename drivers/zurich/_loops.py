@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from labgyro._errors import InstrumentError
 
@@ -95,7 +95,11 @@ class HF2Loops:
 
     def __init__(self, hf2: HF2LI) -> None:
         self.hf2 = hf2
-        self.device = hf2.device
+
+    @property
+    def device(self) -> Any:
+        """The toolkit device (looked up afresh: a reconnection replaces it)."""
+        return self.hf2.device
 
     def _require(self, option: str) -> None:
         if option not in self.hf2.options:
@@ -163,8 +167,9 @@ class HF2Loops:
 
     def pll_settings(self, pll: int) -> PLLSettings:
         """Read a PLL back."""
-        n = self.device.plls[pll]
-        with self.hf2._errors(f"plls/{pll}"):
+
+        def read() -> PLLSettings:
+            n = self.device.plls[pll]
             return PLLSettings(
                 pll=pll,
                 input=int(n.adcselect()),
@@ -180,15 +185,20 @@ class HF2Loops:
                 enable=int(n.enable()) == 1,
             )
 
+        return self.hf2._read(f"plls/{pll}", read)
+
     def pll_status(self, pll: int) -> PLLStatus:
-        """Lock flag, frequency shift from the centre and phase error."""
-        n = self.device.plls[pll]
-        with self.hf2._errors(f"plls/{pll} status"):
+        """Lock flag, frequency shift from the centre and phase error (a retried read)."""
+
+        def read() -> PLLStatus:
+            n = self.device.plls[pll]
             return PLLStatus(
                 locked=int(n.locked()) == 1,
                 freq_delta_hz=float(n.freqdelta()),
                 error_deg=float(n.error()),
             )
+
+        return self.hf2._read(f"plls/{pll} status", read)
 
     def pll_off(self, pll: int) -> None:
         """Stop a PLL (its oscillator keeps its last frequency)."""
@@ -198,8 +208,9 @@ class HF2Loops:
     def check_oscillator_free(self, osc: int) -> None:
         """Raise if a running PLL drives oscillator ``osc`` (PLL n drives oscillator n)."""
         if osc in range(N_PLLS) and "PLL" in self.hf2.options:
-            with self.hf2._errors(f"plls/{osc}/enable"):
-                running = int(self.device.plls[osc].enable()) == 1
+            running = self.hf2._read(
+                f"plls/{osc}/enable", lambda: int(self.device.plls[osc].enable()) == 1
+            )
             if running:
                 raise InstrumentError(
                     self.hf2.name,
@@ -255,10 +266,11 @@ class HF2Loops:
 
     def pid_settings(self, pid: int) -> PIDSettings:
         """Read a PID back."""
-        n = self.device.pids[pid]
         inputs = {v: k for k, v in PID_INPUTS.items()}
         outputs = {v: k for k, v in PID_OUTPUTS.items()}
-        with self.hf2._errors(f"pids/{pid}"):
+
+        def read() -> PIDSettings:
+            n = self.device.pids[pid]
             return PIDSettings(
                 pid=pid,
                 input=inputs.get(int(n.input()), str(int(n.input()))),
@@ -274,11 +286,16 @@ class HF2Loops:
                 enable=int(n.enable()) == 1,
             )
 
+        return self.hf2._read(f"pids/{pid}", read)
+
     def pid_status(self, pid: int) -> PIDStatus:
-        """Error and output shift."""
-        n = self.device.pids[pid]
-        with self.hf2._errors(f"pids/{pid} status"):
+        """Error and output shift (a retried read)."""
+
+        def read() -> PIDStatus:
+            n = self.device.pids[pid]
             return PIDStatus(error=float(n.error()), shift=float(n.shift()))
+
+        return self.hf2._read(f"pids/{pid} status", read)
 
     def pid_off(self, pid: int) -> None:
         """Stop a PID."""

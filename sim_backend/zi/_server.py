@@ -10,6 +10,12 @@ Unknown nodes raise ``RuntimeError`` like zhinst.core. Reads of enumerated-integ
 through ``int()`` as the real server's ``getInt`` does — which is why ``sigouts/n/range``
 (documented as an integer enum, stored as 0.01/0.1/1/10) reads back 0 for 0.1 through a plain
 toolkit read; ``getDouble`` returns the true value.
+
+Faults (:mod:`sim_backend.zi._faults`): :meth:`SimHF2Connection.inject_fault` schedules a
+dropped link, timeouts, delays, or a device fault (PLL unlock, input overload, die pull-in);
+every call, the sweeper module's included, passes the injector first.
+:meth:`~SimHF2Connection.reconnect` ends a drop, :meth:`~SimHF2Connection.clear_faults`
+every fault.
 """
 
 from __future__ import annotations
@@ -20,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from sim_backend.zi._demod import SampleBuffer
+from sim_backend.zi._faults import Fault, FaultInjector
 from sim_backend.zi._hf2 import SimHF2LI
 from sim_backend.zi._sweeper import SimSweeperModule
 
@@ -37,7 +44,10 @@ class SimHF2Connection:
         self._port = port
         self._connected: set[str] = set()
         self._subscribed: set[str] = set()
+        #: Every call received, in order, as (method, arguments); faulted calls included.
         self.calls: list[tuple[str, tuple[Any, ...]]] = []
+        #: The faults of this link and device (:meth:`inject_fault`).
+        self.faults = FaultInjector(hf2)
         self._zi: dict[str, Any] = {
             "about/version": "26.07",
             "about/revision": 0,
@@ -88,7 +98,46 @@ class SimHF2Connection:
             raise RuntimeError(f"ZIAPIException: device {self.hf2.serial} is not connected")
 
     def _log(self, name: str, *args: Any) -> None:
+        """Record the call, then let the fault injector raise, delay or pass it."""
         self.calls.append((name, args))
+        self.faults.before_call(name)
+
+    # ------------------------------------------------------------- faults
+    def inject_fault(
+        self,
+        kind: str,
+        *,
+        after_calls: int = 0,
+        count: int = 1,
+        delay_s: float = 1.0,
+        device: str | None = None,
+        input: int | None = None,
+    ) -> Fault:
+        """Schedule a fault on this link or the device behind it.
+
+        ``kind`` is ``drop``, ``timeout``, ``delay``, ``pll_unlock``, ``input_overload`` or
+        ``pull_in`` (semantics in :mod:`sim_backend.zi._faults`); it starts after
+        ``after_calls`` more calls; ``timeout`` and ``delay`` hit ``count`` calls, the others
+        last until :meth:`clear_faults` (a drop: until :meth:`reconnect`; a pull-in: until
+        the die is reset).
+        """
+        return self.faults.inject(
+            kind,
+            after_calls=after_calls,
+            count=count,
+            delay_s=delay_s,
+            device=device,
+            input=input,
+        )
+
+    def reconnect(self) -> None:
+        """Re-establish a dropped link (the device stays connected on the server side)."""
+        self.calls.append(("reconnect", ()))
+        self.faults.reconnect()
+
+    def clear_faults(self) -> None:
+        """Remove every injected fault and undo its effect (a stuck die stays stuck)."""
+        self.faults.clear()
 
     def _zi_get(self, path: str) -> Any:
         key = path.strip("/").lower().removeprefix("zi/")
@@ -203,7 +252,7 @@ class SimHF2Connection:
         d = int(parts[1])
         if int(self.hf2.nodes.values[f"demods/{d}/enable"]) != 1:
             raise RuntimeError(f"ZIAPITimeoutException: demodulator {d} is not streaming")
-        return self.hf2.sample_now(d)
+        return self.faults.saturate_sample(d, self.hf2.sample_now(d))
 
     # ------------------------------------------------------------- set
     def set(self, path: Any, value: Any = None, *args: Any, **kwargs: Any) -> None:
@@ -263,6 +312,7 @@ class SimHF2Connection:
 
     def echoDevice(self, serial: str) -> None:
         """Round trip to the device: here, bring the physics up to date."""
+        self._log("echoDevice", serial)
         self.hf2.advance()
 
     # ------------------------------------------------------------- streaming
@@ -335,14 +385,87 @@ class SimHF2Connection:
 
     # ------------------------------------------------------------- modules
     def sweep(self, *args: Any, **kwargs: Any) -> SimSweeperModule:
-        """A new sweeper module."""
+        """A new sweeper module (its calls pass this link's fault injector)."""
         self._log("sweep")
-        return SimSweeperModule(self)
+        return _LinkedSweeper(self)
 
     def version(self) -> str:
         """LabOne version string."""
+        self._log("version")
         return str(self._zi["about/version"])
 
     def revision(self) -> int:
         """LabOne revision."""
+        self._log("revision")
         return int(self._zi["about/revision"])
+
+
+class _LinkedSweeper(SimSweeperModule):
+    """The sweeper module reached through a :class:`SimHF2Connection`: a module lives in the
+    data server, so every call fails, waits or times out with the link (logged as
+    ``sweep/<method>`` in the connection's :attr:`~SimHF2Connection.calls`)."""
+
+    def __init__(self, server: SimHF2Connection) -> None:
+        super().__init__(server)
+        self._link = server
+
+    def _gate(self, name: str, *args: Any) -> None:
+        self._link._log(f"sweep/{name}", *args)
+
+    def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
+        self._gate("listNodesJSON", path)
+        return super().listNodesJSON(path, *args, **kwargs)
+
+    def listNodes(self, path: str = "*", *args: Any, **kwargs: Any) -> list[str]:
+        self._gate("listNodes", path)
+        return super().listNodes(path, *args, **kwargs)
+
+    def set(self, path: Any, value: Any = None) -> None:
+        self._gate("set", path, value)
+        pairs = list(path) if isinstance(path, list | tuple) and value is None else [(path, value)]
+        for p, v in pairs:
+            SimSweeperModule.set(self, p, v)
+
+    def get(self, path: str, flat: bool = False, **kwargs: Any) -> dict[str, Any]:
+        self._gate("get", path)
+        return super().get(path, flat, **kwargs)
+
+    def getInt(self, path: str) -> int:
+        self._gate("getInt", path)
+        return super().getInt(path)
+
+    def getDouble(self, path: str) -> float:
+        self._gate("getDouble", path)
+        return super().getDouble(path)
+
+    def getString(self, path: str) -> str:
+        self._gate("getString", path)
+        return super().getString(path)
+
+    def subscribe(self, path: str) -> None:
+        self._gate("subscribe", path)
+        super().subscribe(path)
+
+    def unsubscribe(self, path: str) -> None:
+        self._gate("unsubscribe", path)
+        super().unsubscribe(path)
+
+    def execute(self) -> None:
+        self._gate("execute")
+        super().execute()
+
+    def finished(self) -> bool:
+        self._gate("finished")
+        return super().finished()
+
+    def progress(self) -> np.ndarray:
+        self._gate("progress")
+        return super().progress()
+
+    def finish(self) -> None:
+        self._gate("finish")
+        super().finish()
+
+    def read(self, flat: bool = False) -> dict[str, Any]:
+        self._gate("read")
+        return super().read(flat)
