@@ -178,8 +178,9 @@ def _runners(
             kw: dict[str, Any] = {}
             if cfg.thermal_temps_c is not None:
                 kw["temps_c"] = tuple(cfg.thermal_temps_c)
-            o = p.run_thermal(station, p.ThermalConfig(devices=(dev,), **kw), path, progress=prog)
-            return dict(o.results)
+            c = p.ThermalConfig(devices=(dev,), **kw)
+            o = p.run_thermal(station, c, path, progress=prog)
+            return dict(o.devices.get(dev, {}))
 
         run["thermal"] = thermal
     return run

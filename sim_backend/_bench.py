@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -10,13 +12,24 @@ import numpy as np
 from labgyro._clock import Clock, SimClock, WallClock
 from labgyro.catalog import device
 from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
-from sim_backend._gyro import dominant_amplitudes
+from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
+from sim_backend.aerotech import SimSoloist
+from sim_backend.ika import HotPlateThermal, SimHotPlate
+from sim_backend.keysight import HF2InputSpectrum, SimEXA
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 from sim_backend.zi._hf2 import Attachment
 
 __all__ = ["SimBench"]
+
+#: Resolution (s) of the die-temperature trace the dies follow while driven (hot plate).
+FOLLOW_STEP_S = 0.5
+#: A die's f(T), Q(T) are updated when the plate model's die temperature moved more than this
+#: (°C): 1 mK is 0.1 mHz on the crab leg (-7 ppm/°C), 0.07 mHz on the cantilever.
+FOLLOW_TOL_C = 1e-3
+#: Most pieces one HF2 advance is split into.
+FOLLOW_MAX_PIECES = 20_000
 
 
 class SimBench:
@@ -47,6 +60,36 @@ class SimBench:
         Give each mode the frequency noise (white, flicker and random-walk FM) whose Allan
         deviation has the catalog's bias-instability feature (thesis 5.5), where the catalog
         has one; the scale factor is κ/360 Hz per °/s per mode.
+    table : bool
+        Put the dies on a simulated ARMS-200 rate table (:attr:`table`, a
+        :class:`~sim_backend.aerotech.SimSoloist` served on 127.0.0.1 on the bench clock):
+        its true rate, ripple included, is then the rate input of every die (the HF2's
+        ``rate_source``) and :meth:`set_rate` is refused; :meth:`station_config`
+        gets an ``instruments.soloist`` section with the server's port.
+    hotplate : bool
+        Put the dies on a simulated IKA hot plate: :attr:`thermal` (a
+        :class:`~sim_backend.ika.HotPlateThermal` on the bench clock: plate and die
+        temperatures in closed form) behind :attr:`hotplate` (a
+        :class:`~sim_backend.ika.SimHotPlate` NAMUR device on ``socket://127.0.0.1:PORT``);
+        :meth:`station_config` gets an ``instruments.hotplate`` section. Every die then
+        follows the model's *die* temperature (its f and Q through the catalog's thermal
+        table): whenever the HF2 simulation advances, the interval is cut where the die
+        temperature moves by more than ``FOLLOW_TOL_C`` (on a ``FOLLOW_STEP_S`` grid) and
+        each piece runs at its mid temperature; an undriven die takes the temperature at
+        the end. The error of this piecewise-constant temperature is at most ``FOLLOW_TOL_C``
+        (1 mK) on a plateau and half a step of the ramp while heating: at the plate's
+        5 K/min, 21 mK, i.e. 2.5 mHz on the crab leg (−7 ppm/°C) and 1.4 mHz on the
+        cantilever, against the protocol's 0.2 Hz. :meth:`set_die_temperature` is then
+        refused.
+    hotplate_options : mapping, optional
+        Keyword arguments of :class:`~sim_backend.ika.HotPlateThermal` (``ambient_c``,
+        ``max_rate_k_per_min``, ``tau_die_s``, ``safety_temp_c`` ...).
+    spectrum : bool
+        Tap the first die's HF2 input with a simulated N9010A EXA (:attr:`exa`, a
+        :class:`~sim_backend.keysight.SimEXA` SCPI server on 127.0.0.1 whose spectrum is the
+        port current's lines × the HF2TA gain into 50 Ω, over the HF2 noise floor);
+        :meth:`station_config` gets an ``instruments.spectrum_analyzer`` section with its
+        VISA resource.
     """
 
     def __init__(
@@ -61,6 +104,10 @@ class SimBench:
         serial: str = "dev1234",
         thermomechanical: bool = True,
         frequency_noise: bool = True,
+        table: bool = False,
+        hotplate: bool = False,
+        hotplate_options: Mapping[str, Any] | None = None,
+        spectrum: bool = False,
     ) -> None:
         devices = list(devices)
         if not devices:
@@ -104,6 +151,27 @@ class SimBench:
             self.hf2.attach(die, electrodes=electrodes, input=i, tabor=self.tabor)
             self.wiring[dev_id] = {"electrodes": electrodes, "input": i}
         self._connection: SimHF2Connection | None = None
+        self.table: SimSoloist | None = None
+        if table:
+            # its own generator (spawned, so the HF2's random stream is untouched): the
+            # server thread draws the feedback noise whenever a query arrives
+            self.table = SimSoloist(self.clock, rng=self.rng.spawn(1)[0]).start()
+            self.hf2.rate_source = self.table.rate_dps
+        self.thermal: HotPlateThermal | None = None
+        self.hotplate: SimHotPlate | None = None
+        if hotplate:
+            opts: dict[str, Any] = {"seed": int(self.rng.spawn(1)[0].integers(2**31))}
+            opts.update(hotplate_options or {})
+            self.thermal = HotPlateThermal(self.clock, **opts)
+            self.hotplate = SimHotPlate(thermal=self.thermal, use_pty=False).start()
+            self._follow_plate(self.thermal)
+        self.exa: SimEXA | None = None
+        if spectrum:
+            # on the simulated clock the server thread may advance the physics (its client,
+            # the procedure, waits for the reply); in real time other clients may be running
+            first = next(iter(self.wiring.values()))["input"]
+            source = HF2InputSpectrum(self.hf2, first, advance=not realtime)
+            self.exa = SimEXA(self.clock, source, rng=self.rng.spawn(1)[0]).start()
 
     @property
     def hf2_serial(self) -> str:
@@ -129,7 +197,7 @@ class SimBench:
             if "side" in w["electrodes"]:
                 entry["sense_output"] = w["electrodes"]["side"]
             wiring.append(entry)
-        return {
+        cfg: dict[str, Any] = {
             "name": "simulated-bench",
             "instruments": {
                 "hf2li": {
@@ -149,6 +217,113 @@ class SimBench:
             "wiring": wiring,
             "limits": {"die_voltage_margin": 0.8},
         }
+        if self.table is not None:
+            cfg["instruments"]["soloist"] = self._soloist_config()
+        if self.hotplate is not None:
+            # the socket ignores the serial settings (7E1 9600 defaults); a short timeout
+            # keeps the no-reply fault tests quick (the device answers in microseconds)
+            cfg["instruments"]["hotplate"] = {
+                "url": self.hotplate.url,
+                "timeout_s": 0.5,
+                "max_temp_c": 120.0,
+                "safe_temp_c": 30.0,
+            }
+        if self.exa is not None:
+            source = self.exa.source
+            cfg["instruments"]["spectrum_analyzer"] = {
+                "resource": self.exa.resource,
+                "timeout_s": 2.0,
+                "sweep_timeout_s": 10.0,
+                "hf2_input": source.input if isinstance(source, HF2InputSpectrum) else None,
+            }
+        return cfg
+
+    def _soloist_config(self) -> dict[str, Any]:
+        assert self.table is not None
+        host, port = self.table.address
+        return {
+            "host": host,
+            "port": port,
+            "timeout_s": 2.0,
+            "max_rate_dps": self.table.max_rate_dps,
+            "max_accel_dps2": self.table.max_accel_dps2,
+            "accel_dps2": 500.0,
+        }
+
+    def close(self) -> None:
+        """Stop the simulated rate table's and hot plate's servers (no-op without them)."""
+        if self.table is not None:
+            self.table.close()
+        if self.hotplate is not None:
+            self.hotplate.close()
+        if self.exa is not None:
+            self.exa.close()
+
+    # ------------------------------------------------------------------ hot plate
+    def _follow_plate(self, thermal: HotPlateThermal) -> None:
+        """Make every HF2 advance run the dies at the plate model's die temperature.
+
+        ``SimHF2LI.advance`` (the one entry point of the physics: every node access, sweeper
+        point and bench control goes through it) is wrapped on this instance: the interval
+        from the simulator's time to the target is cut into pieces of nearly constant die
+        temperature (see :meth:`_temperature_pieces`), each advanced at its temperature.
+        """
+        hf2 = self.hf2
+        step = hf2.advance  # the class's method, bound: the wrapper calls it piece by piece
+
+        def advance(until_s: float | None = None) -> None:
+            now = hf2.clock.now()
+            t1 = now if until_s is None else min(float(until_s), now)
+            if t1 <= hf2.t_s:
+                return
+            for t_end, temp_c in self._temperature_pieces(thermal, hf2.t_s, t1):
+                self._set_dies_temperature(temp_c)
+                step(t_end)
+
+        setattr(hf2, "advance", advance)  # noqa: B010 - an instance attribute, on purpose
+        self._set_dies_temperature(thermal.die_temp_c())
+
+    def _dies_driven(self) -> bool:
+        for att in self.hf2.attachments:
+            for drv in self.hf2.die_drives(att).values():
+                if drv.vdc_v != 0.0 or drv.vac_pk_v != 0.0:
+                    return True
+        return False
+
+    def _temperature_pieces(
+        self, thermal: HotPlateThermal, t0: float, t1: float
+    ) -> list[tuple[float, float]]:
+        """(end time, die temperature) pieces of ``[t0, t1]``.
+
+        A driven die: the die temperature at the midpoints of a ``FOLLOW_STEP_S`` grid,
+        neighbours within ``FOLLOW_TOL_C`` merged (their mean temperature); undriven: one
+        piece at the end temperature (a die at rest has no frequency to show).
+        """
+        if not self._dies_driven():
+            return [(t1, thermal.die_temp_c(t1))]
+        n = max(1, min(FOLLOW_MAX_PIECES, math.ceil((t1 - t0) / FOLLOW_STEP_S - 1e-9)))
+        edges = t0 + (t1 - t0) * np.arange(1, n + 1) / n
+        edges[-1] = t1
+        _, temps = thermal.trace(edges - 0.5 * (t1 - t0) / n)
+        level = np.round(temps / FOLLOW_TOL_C)
+        ends = np.append(np.flatnonzero(level[1:] != level[:-1]), n - 1)
+        starts = np.insert(ends[:-1] + 1, 0, 0)
+        return [
+            (float(edges[e]), float(np.mean(temps[s : e + 1])))
+            for s, e in zip(starts, ends, strict=True)
+        ]
+
+    def _set_dies_temperature(self, temp_c: float) -> None:
+        for die in self.dies.values():
+            if abs(die.temp_c - temp_c) > 0.05 * FOLLOW_TOL_C:
+                die.set_temperature(temp_c)
+
+    def sync_temperature(self) -> float:
+        """Bring the simulation (and the dies' temperature) up to now; the die temperature."""
+        if self.thermal is None:
+            raise RuntimeError("this bench has no hot plate (SimBench(..., hotplate=True))")
+        self.hf2.advance()
+        return float(next(iter(self.dies.values())).temp_c)
 
     # ------------------------------------------------------------------ bench controls
     def _attachment(self, device_id: str) -> Attachment:
@@ -156,14 +331,74 @@ class SimBench:
         return next(a for a in self.hf2.attachments if a.die is die)
 
     def set_rate(self, device_id: str | None, rate_dps: float) -> None:
-        """Rotation rate seen by a die (all dies when ``device_id`` is None), °/s."""
+        """Rotation rate seen by a die (all dies when ``device_id`` is None), °/s.
+
+        Refused on a bench with a rate table: there the table's rate is the dies' input.
+        """
+        if self.table is not None:
+            raise RuntimeError(
+                "the dies sit on the simulated rate table: command its rate through the "
+                "Soloist (station.table), not set_rate"
+            )
         self.hf2.advance()
         for d, die in self.dies.items():
             if device_id is None or d == device_id:
                 die.rate_dps = float(rate_dps)
 
+    def set_operating_mismatch(
+        self, device_id: str, mismatch_hz: float, *, bottom_vdc_v: float, side_vdc_v: float
+    ) -> dict[str, float]:
+        """Move the sense mode's mechanical frequency so the modes at rest differ by
+        ``mismatch_hz`` under the given DC biases.
+
+        The sense (x) mode's unbiased frequency is set so that the natural frequencies of
+        the coupled modes at zero rate, with ``bottom_vdc_v`` on the bottom and
+        ``side_vdc_v`` on the sidewall electrode (volts at the die, no AC), satisfy
+        ``f_sense − f_drive = mismatch_hz``; the drive mode, Q, mass and electrodes are
+        unchanged (the sidewall's pull-in follows the new stiffness).
+
+        Returns
+        -------
+        dict
+            ``f_sense_mechanical_hz`` (the value set, at the die's present temperature, and
+            ``f_sense_mechanical_ref_hz`` at the catalog's reference temperature),
+            ``f_drive_hz`` and ``f_sense_hz`` at that operating point.
+        """
+        self.hf2.advance()
+        die = self.dies[device_id]
+        drives = {
+            "bottom": ElectrodeDrive(vdc_v=float(bottom_vdc_v)),
+            "side": ElectrodeDrive(vdc_v=float(side_vdc_v)),
+        }
+        ref = die.params_ref
+        f_ref = ref.sense.f0_hz
+        for _ in range(50):
+            die.params_ref = replace(ref, sense=replace(ref.sense, f0_hz=f_ref))
+            die.set_temperature(die.temp_c)  # rebuilds the model (thermal ratios applied)
+            f_z, f_x = die.model.mode_frequencies_hz(drives, 0.0)
+            err = (f_x - f_z) - float(mismatch_hz)
+            if abs(err) < 1e-7:
+                break
+            f_ref -= err * ref.sense.f0_hz / die.params.sense.f0_hz
+        else:
+            raise RuntimeError(f"{device_id}: mismatch {mismatch_hz} Hz not reached")
+        return {
+            "f_sense_mechanical_hz": die.params.sense.f0_hz,
+            "f_sense_mechanical_ref_hz": f_ref,
+            "f_drive_hz": f_z,
+            "f_sense_hz": f_x,
+        }
+
     def set_die_temperature(self, device_id: str | None, temp_c: float) -> None:
-        """Die temperature (all dies when ``device_id`` is None), °C."""
+        """Die temperature (all dies when ``device_id`` is None), °C.
+
+        Refused on a bench with a hot plate: there the plate model's die temperature rules.
+        """
+        if self.thermal is not None:
+            raise RuntimeError(
+                "the dies sit on the simulated hot plate: command its temperature through "
+                "the NAMUR driver (station.plate), not set_die_temperature"
+            )
         self.hf2.advance()
         for d, die in self.dies.items():
             if device_id is None or d == device_id:

@@ -46,6 +46,7 @@ from pydantic import (
     ConfigDict,
     Field,
     ValidationError,
+    ValidationInfo,
     field_validator,
     model_validator,
 )
@@ -55,8 +56,12 @@ from labgyro._errors import StationConfigError
 
 __all__ = [
     "HF2Config",
+    "HotPlateConfig",
     "InstrumentsConfig",
     "LimitsConfig",
+    "SoloistCommandsConfig",
+    "SoloistConfig",
+    "SpectrumAnalyzerConfig",
     "StationConfig",
     "TaborConfig",
     "WiringConfig",
@@ -233,6 +238,225 @@ class TaborConfig(_Frozen):
         return value
 
 
+class SoloistCommandsConfig(_Frozen):
+    """Command and reply spellings of the Soloist firmware (fields of
+    :class:`drivers.aerotech.SoloistCommands`); a key left out keeps the driver's default.
+
+    ``freerun`` takes ``{rate}``, ``set_parameter`` ``{number}`` and ``{value}``,
+    ``get_parameter`` ``{number}`` (:meth:`str.format` templates); ``stop`` null sends
+    ``freerun`` at 0 °/s.
+    """
+
+    enable: _StrictStr | None = None
+    disable: _StrictStr | None = None
+    home: _StrictStr | None = None
+    abort: _StrictStr | None = None
+    freerun: _StrictStr | None = None
+    stop: _StrictStr | None = None
+    position_query: _StrictStr | None = None
+    velocity_query: _StrictStr | None = None
+    status_query: _StrictStr | None = None
+    fault_query: _StrictStr | None = None
+    acknowledge: _StrictStr | None = None
+    set_parameter: _StrictStr | None = None
+    get_parameter: _StrictStr | None = None
+    ramp_rate_parameter: Annotated[int, Field(strict=True, ge=0)] | None = None
+    success_char: _StrictStr | None = None
+    invalid_char: _StrictStr | None = None
+    fault_char: _StrictStr | None = None
+    timeout_char: _StrictStr | None = None
+    terminator: _StrictStr | None = None
+
+    @model_validator(mode="after")
+    def _driver_accepts(self) -> SoloistCommandsConfig:
+        from drivers.aerotech import SoloistCommands  # the driver's own checks
+
+        try:
+            SoloistCommands(**self.given())
+        except ValueError as exc:
+            raise ValueError(re.sub(r"^SoloistCommands[.:]?\s*", "", str(exc))) from None
+        return self
+
+    def given(self) -> dict[str, Any]:
+        """The keys the file sets to a value (driver defaults apply to the others)."""
+        return self.model_dump(exclude_none=True)
+
+
+class SoloistConfig(_Frozen):
+    """Aerotech Soloist HLe controller of the rate table (ASCII interface).
+
+    Attributes
+    ----------
+    host : str or None
+        Controller's Ethernet address (hostname or IP; no scheme, no port); give either
+        ``host`` (with ``port``) or ``serial_url``.
+    port : int
+        TCP port of the ASCII interface (default 8000).
+    serial_url : str or None
+        RS-232 port or pyserial URL (``/dev/ttyUSB0``, ``COM3``, ``socket://host:port``).
+    baudrate : int
+        Serial links only (default 115200).
+    timeout_s : float
+        Reply timeout of a command, seconds (> 0).
+    max_rate_dps : float
+        Largest |rate| the station may command, °/s (default 1500, the ARMS-200's).
+    max_accel_dps2 : float
+        Largest ramp rate, °/s² (default 1000).
+    accel_dps2 : float or None
+        Ramp rate of the motions and of the safe-state deceleration (<= max_accel_dps2;
+        default max_accel_dps2).
+    query_retries : int
+        Extra attempts of an idempotent query after link trouble (default 2).
+    commands : SoloistCommandsConfig
+        Firmware-dependent command spellings.
+    """
+
+    host: _StrictStr | None = None
+    port: Annotated[int, Field(strict=True, ge=1, le=65535)] = 8000
+    serial_url: _StrictStr | None = None
+    baudrate: Annotated[int, Field(strict=True, gt=0)] = 115200
+    timeout_s: _PositiveFloat = 2.0
+    max_rate_dps: _PositiveFloat = 1500.0
+    max_accel_dps2: _PositiveFloat = 1000.0
+    accel_dps2: _PositiveFloat | None = None
+    query_retries: Annotated[int, Field(strict=True, ge=0, le=10)] = 2
+    commands: SoloistCommandsConfig = SoloistCommandsConfig()
+
+    @field_validator("host")
+    @classmethod
+    def _host(cls, value: str | None) -> str | None:
+        return None if value is None else _check_host(value)
+
+    @field_validator("serial_url")
+    @classmethod
+    def _serial_url(cls, value: str | None) -> str | None:
+        if value is not None and (not value.strip() or any(c.isspace() for c in value)):
+            raise ValueError(f"must be a port name or pyserial URL without spaces, got {value!r}")
+        return value
+
+    @field_validator("accel_dps2")
+    @classmethod
+    def _accel(cls, value: float | None, info: ValidationInfo) -> float | None:
+        top = info.data.get("max_accel_dps2")
+        if value is not None and isinstance(top, float) and value > top:
+            raise ValueError(f"must be at most max_accel_dps2 ({top:g} °/s²), got {value:g}")
+        return value
+
+    @model_validator(mode="after")
+    def _one_link(self) -> SoloistConfig:
+        if (self.host is None) == (self.serial_url is None):
+            raise ValueError(
+                "give either 'host' (Ethernet, with 'port') or 'serial_url' (RS-232), "
+                + ("not both" if self.host is not None else "none is set")
+            )
+        return self
+
+    @property
+    def address(self) -> tuple[str, int] | str:
+        """``(host, port)`` or the serial URL, as the driver takes it."""
+        return (self.host, self.port) if self.host is not None else str(self.serial_url)
+
+
+class HotPlateConfig(_Frozen):
+    """IKA hot plate on the NAMUR serial protocol (:class:`drivers.ika.HotPlate`).
+
+    Attributes
+    ----------
+    url : str
+        Serial port or pyserial URL (``/dev/ttyUSB0``, ``COM3``, ``socket://host:port``,
+        ``loop://``).
+    baudrate : int
+        Default 9600 (NAMUR).
+    bytesize : {5, 6, 7, 8}
+        Data bits, default 7 (NAMUR 7E1; a Linux pseudo-terminal needs 8).
+    parity : {"N", "E", "O", "M", "S"}
+        Parity, default ``"E"`` (even).
+    stopbits : {1, 1.5, 2}
+        Stop bits, default 1.
+    timeout_s : float
+        Reply timeout of one query attempt, wall seconds (> 0, default 1).
+    retries : int
+        Extra attempts of a query after a timeout or a garbled reply (0..10, default 2).
+    max_temp_c : float
+        The station's temperature limit, °C (> 0, default 120): no setpoint above it is
+        ever sent (checked before anything is touched).
+    safe_temp_c : float
+        Temperature the plate is considered safe (to touch, to end a run) below, °C
+        (default 30, below ``max_temp_c``). The safe state itself is always *heater off*
+        (``STOP_1``): a plate left regulating is not safe if the link is then lost.
+    """
+
+    url: _StrictStr
+    baudrate: Annotated[int, Field(strict=True, gt=0)] = 9600
+    bytesize: Literal[5, 6, 7, 8] = 7
+    parity: Literal["N", "E", "O", "M", "S"] = "E"
+    stopbits: Annotated[float, Field(strict=False, allow_inf_nan=False)] = 1
+    timeout_s: _PositiveFloat = 1.0
+    retries: Annotated[int, Field(strict=True, ge=0, le=10)] = 2
+    max_temp_c: _PositiveFloat = 120.0
+    safe_temp_c: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] = 30.0
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, value: str) -> str:
+        if not value.strip() or any(c.isspace() for c in value):
+            raise ValueError(f"must be a port name or pyserial URL without spaces, got {value!r}")
+        return value
+
+    @field_validator("stopbits", mode="before")
+    @classmethod
+    def _stopbits(cls, value: object) -> object:
+        if isinstance(value, bool) or value not in (1, 1.5, 2):
+            raise ValueError(f"must be 1, 1.5 or 2, got {value!r}")
+        return value
+
+    @model_validator(mode="after")
+    def _safe_below_max(self) -> HotPlateConfig:
+        if self.safe_temp_c >= self.max_temp_c:
+            raise ValueError(
+                f"safe_temp_c ({self.safe_temp_c:g} °C) must be below max_temp_c "
+                f"({self.max_temp_c:g} °C)"
+            )
+        return self
+
+
+class SpectrumAnalyzerConfig(_Frozen):
+    """Agilent/Keysight N9010A EXA signal analyzer (:class:`drivers.keysight.N9010A`), optional.
+
+    Attributes
+    ----------
+    resource : str
+        VISA resource name, opened with pyvisa-py: ``TCPIP0::HOST::5025::SOCKET`` (raw
+        SCPI socket) or ``TCPIP0::HOST::inst0::INSTR`` (VXI-11).
+    timeout_s : float
+        Reply timeout of a command, wall seconds (> 0, default 5).
+    sweep_timeout_s : float
+        Longest wait for the end of one sweep, wall seconds (> 0, default 60).
+    hf2_input : {0, 1} or None
+        The HF2 signal input whose signal the analyzer sees (a tee after the HF2TA); the
+        spectrum procedure refuses a die sensed on another input. None: not checked.
+    """
+
+    resource: _StrictStr
+    timeout_s: _PositiveFloat = 5.0
+    sweep_timeout_s: _PositiveFloat = 60.0
+    hf2_input: HF2Channel | None = None
+
+    @field_validator("resource")
+    @classmethod
+    def _resource(cls, value: str) -> str:
+        from pyvisa import rname  # the VISA grammar itself
+
+        try:
+            rname.parse_resource_name(value)
+        except rname.InvalidResourceName:
+            raise ValueError(
+                f"is not a VISA resource name (e.g. 'TCPIP0::192.168.1.30::5025::SOCKET'), "
+                f"got {value!r}"
+            ) from None
+        return value
+
+
 class InstrumentsConfig(_Frozen):
     """Instruments of the bench.
 
@@ -242,10 +466,19 @@ class InstrumentsConfig(_Frozen):
         The HF2LI lock-in amplifier (required).
     tabor : TaborConfig or None
         The Tabor 9400 HV amplifier, or None when no output goes through one.
+    soloist : SoloistConfig or None
+        The rate table's Soloist controller, or None when there is no rate table.
+    hotplate : HotPlateConfig or None
+        The hot plate (thermal protocol), or None when there is none.
+    spectrum_analyzer : SpectrumAnalyzerConfig or None
+        The N9010A spectrum analyzer (spectrum procedure), or None when there is none.
     """
 
     hf2li: HF2Config
     tabor: TaborConfig | None = None
+    soloist: SoloistConfig | None = None
+    hotplate: HotPlateConfig | None = None
+    spectrum_analyzer: SpectrumAnalyzerConfig | None = None
 
 
 class WiringConfig(_Frozen):
@@ -439,7 +672,14 @@ _MODELS_BY_KEY: dict[type[BaseModel], dict[str, type[BaseModel]]] = {
         "wiring": WiringConfig,
         "limits": LimitsConfig,
     },
-    InstrumentsConfig: {"hf2li": HF2Config, "tabor": TaborConfig},
+    InstrumentsConfig: {
+        "hf2li": HF2Config,
+        "tabor": TaborConfig,
+        "soloist": SoloistConfig,
+        "hotplate": HotPlateConfig,
+        "spectrum_analyzer": SpectrumAnalyzerConfig,
+    },
+    SoloistConfig: {"commands": SoloistCommandsConfig},
 }
 
 _TYPE_NAMES = {

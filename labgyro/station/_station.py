@@ -14,6 +14,9 @@ import os
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from drivers.aerotech import Soloist, SoloistCommands, SoloistSafeStateError
+from drivers.ika import HotPlate
+from drivers.keysight import N9010A
 from drivers.zurich import HF2LI, HF2TA, OutputSettings
 from labgyro._clock import Clock, WallClock
 from labgyro._errors import InterlockError, StationConfigError
@@ -47,6 +50,15 @@ class Station:
         Its current amplifier, when the station has one.
     simulation : object, optional
         The simulated bench behind the instruments (None on a real bench).
+    table : Soloist or None
+        The rate table's connected Soloist controller (station file section
+        ``instruments.soloist``), or None when the bench has no rate table.
+    plate : HotPlate or None
+        The hot plate's driver, link open (station file section ``instruments.hotplate``),
+        or None when the bench has none. Its safe state is *heater off*.
+    spectrum : N9010A or None
+        The spectrum analyzer, VISA session open (station file section
+        ``instruments.spectrum_analyzer``), or None. Its safe state is *continuous sweep*.
     """
 
     def __init__(
@@ -58,13 +70,21 @@ class Station:
         hf2ta: HF2TA | None,
         simulation: Any = None,
         source: str = "<station>",
+        table: Soloist | None = None,
+        plate: HotPlate | None = None,
+        spectrum: N9010A | None = None,
     ) -> None:
         self.config = config
+        self.spectrum = spectrum
         self.clock = clock
         self.hf2 = hf2
         self.hf2ta = hf2ta
         self.simulation = simulation
         self.source = source
+        self.table = table
+        self.plate = plate
+        #: Notes of the last table safe state that ended safe (failed steps, active fault).
+        self.table_safe_state_notes: list[str] = []
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -98,7 +118,67 @@ class Station:
             required_options=h.options,
         )
         ta = HF2TA(hf2, h.hf2ta_zctrl) if h.hf2ta_zctrl is not None else None
-        return cls(config, clock=clk, hf2=hf2, hf2ta=ta, source=source)
+        table = cls._open_table(config, clk)
+        plate = cls._open_plate(config, clk)
+        spectrum = cls._open_spectrum(config, clk)
+        return cls(
+            config,
+            clock=clk,
+            hf2=hf2,
+            hf2ta=ta,
+            source=source,
+            table=table,
+            plate=plate,
+            spectrum=spectrum,
+        )
+
+    @staticmethod
+    def _open_spectrum(config: StationConfig, clock: Clock) -> N9010A | None:
+        """Open the spectrum analyzer's VISA session when the station has one (nothing sent)."""
+        a = config.instruments.spectrum_analyzer
+        if a is None:
+            return None
+        return N9010A.open(
+            a.resource, clock=clock, timeout_s=a.timeout_s, sweep_timeout_s=a.sweep_timeout_s
+        )
+
+    @staticmethod
+    def _open_plate(config: StationConfig, clock: Clock) -> HotPlate | None:
+        """Open the hot plate's serial link when the station has one (nothing is sent)."""
+        h = config.instruments.hotplate
+        if h is None:
+            return None
+        return HotPlate(
+            h.url,
+            max_temp_c=h.max_temp_c,
+            baudrate=h.baudrate,
+            bytesize=h.bytesize,
+            parity=h.parity,
+            stopbits=h.stopbits,
+            timeout_s=h.timeout_s,
+            retries=h.retries,
+            clock=clock,
+        ).open()
+
+    @staticmethod
+    def _open_table(config: StationConfig, clock: Clock) -> Soloist | None:
+        """Connect the rate table's Soloist when the station has one (nothing is sent)."""
+        s = config.instruments.soloist
+        if s is None:
+            return None
+        given = s.commands.given()
+        commands = SoloistCommands(**given) if given else None
+        return Soloist.open(
+            s.address,
+            clock=clock,
+            max_rate_dps=s.max_rate_dps,
+            max_accel_dps2=s.max_accel_dps2,
+            accel_dps2=s.accel_dps2,
+            commands=commands,
+            timeout_s=s.timeout_s,
+            query_retries=s.query_retries,
+            baudrate=s.baudrate,
+        )
 
     @classmethod
     def from_session(
@@ -117,7 +197,20 @@ class Station:
             session, h.serial, clock=clock, interface=h.interface, required_options=h.options
         )
         ta = HF2TA(hf2, h.hf2ta_zctrl) if h.hf2ta_zctrl is not None else None
-        return cls(config, clock=clock, hf2=hf2, hf2ta=ta, simulation=simulation, source=source)
+        table = cls._open_table(config, clock)
+        plate = cls._open_plate(config, clock)
+        spectrum = cls._open_spectrum(config, clock)
+        return cls(
+            config,
+            clock=clock,
+            hf2=hf2,
+            hf2ta=ta,
+            simulation=simulation,
+            source=source,
+            table=table,
+            plate=plate,
+            spectrum=spectrum,
+        )
 
     @classmethod
     def simulated(
@@ -127,10 +220,21 @@ class Station:
         seed: int | None = 0,
         realtime: bool = False,
         q_state: str = "initial",
+        table: bool = False,
+        hotplate: bool = False,
+        hotplate_options: dict[str, Any] | None = None,
+        spectrum: bool = False,
     ) -> Station:
         """A station on a fresh simulated bench with ``devices`` wired to outputs/inputs 0, 1.
 
-        The real zhinst-toolkit runs on top of the simulated data server connection.
+        The real zhinst-toolkit runs on top of the simulated data server connection. With
+        ``table`` the dies sit on the simulated rate table, reached by :attr:`table` (the
+        Soloist driver over loopback TCP). With ``hotplate`` the dies sit on the simulated
+        hot plate, reached by :attr:`plate` (the NAMUR driver over ``socket://``), whose die
+        temperature drives their f(T) and Q(T); ``hotplate_options`` are passed to
+        :class:`sim_backend.ika.HotPlateThermal` (heating rate, lags, safety dial ...).
+        With ``spectrum`` the first die's HF2 input is also seen by the simulated N9010A,
+        reached by :attr:`spectrum` (the pyvisa driver over loopback TCP).
         """
         for d in devices:
             device(d)  # clear error naming the known devices, before building anything
@@ -138,7 +242,16 @@ class Station:
 
         from sim_backend import SimBench  # the one place the core meets the simulator
 
-        bench = SimBench(devices, seed=seed, realtime=realtime, q_state=q_state)
+        bench = SimBench(
+            devices,
+            seed=seed,
+            realtime=realtime,
+            q_state=q_state,
+            table=table,
+            hotplate=hotplate,
+            hotplate_options=hotplate_options,
+            spectrum=spectrum,
+        )
         cfg = parse_station_config(bench.station_config(), source="<simulated bench>")
         # the simulated connection is duck-typed to zhinst.core.ziDAQServer
         conn: Any = bench.hf2_connection()
@@ -266,6 +379,31 @@ class Station:
             out["tabor"] = None  # passive stage: safe once its HF2 input is at zero
             if out[self.hf2.name] is not None:
                 out["tabor"] = "its HF2 output could not be confirmed at zero"
+        if self.table is not None:
+            # decelerate to rest at the station's ramp rate, disable, read back; steps that
+            # failed on a table that ended safe (and an active fault) are kept as notes
+            try:
+                self.table_safe_state_notes = self.table.safe_state()
+                out[self.table.name] = None
+            except SoloistSafeStateError as exc:
+                out[self.table.name] = "; ".join(exc.problems)
+            except Exception as exc:
+                out[self.table.name] = f"{type(exc).__name__}: {exc}"
+        if self.plate is not None:
+            # heater off (STOP_1, retried and reconnected by the driver); NAMUR writes are
+            # not acknowledged, so "safe" means STOP_1 was written
+            try:
+                self.plate.safe_state()
+                out[self.plate.name] = None
+            except Exception as exc:
+                out[self.plate.name] = f"{type(exc).__name__}: {exc}"
+        if self.spectrum is not None:
+            # continuous sweep back on: the analyzer drives nothing, nothing else to undo
+            try:
+                self.spectrum.safe_state()
+                out[self.spectrum.name] = None
+            except Exception as exc:
+                out[self.spectrum.name] = f"{type(exc).__name__}: {exc}"
         return out
 
     def snapshot(self) -> dict[str, Any]:
@@ -277,6 +415,19 @@ class Station:
         }
         if self.hf2ta is not None:
             snap[self.hf2ta.name] = self.hf2ta.snapshot()
+        if self.table is not None:
+            snap[self.table.name] = self.table.snapshot()
+        if self.plate is not None:
+            try:
+                snap[self.plate.name] = self.plate.snapshot()
+            except Exception as exc:  # a plate that does not answer must not stop the record
+                snap[self.plate.name] = {
+                    "url": self.plate.url,
+                    "max_temp_c": self.plate.max_temp_c,
+                    "error": f"{type(exc).__name__}: {exc}",
+                }
+        if self.spectrum is not None:
+            snap[self.spectrum.name] = self.spectrum.snapshot()  # failed reads under "errors"
         if self.simulation is not None:
             snap["simulation"] = {"seed": getattr(self.simulation, "seed", None)}
         return snap

@@ -11,6 +11,7 @@ lazily: every API call first advances the physics to the clock's ``now()``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,6 +35,8 @@ MIN_TC_S = 7.8e-7
 MAX_TC_S = 500.0
 MAX_DEMOD_RATE_HZ = 460.8e3  # assumption: the manual's exact limit is open (instruments.md)
 MAX_GRID_POINTS = 200_000
+#: Longest piece of time over which a rate source's value is held (see ``rate_source``).
+RATE_PIECE_S = 10e-3
 
 
 @dataclass(frozen=True)
@@ -90,6 +93,13 @@ class SimHF2LI:
     accept_unsimulated_loops: bool = False
     #: Use the compiled closed-loop stepper when it applies (tests compare both paths).
     fast_loops: bool = True
+    #: Rotation rate of every attached die (°/s) as a function of clock time (s), e.g. the
+    #: simulated rate table's true rate. Called with an array of times, it returns an array
+    #: of rates. When set, :meth:`advance` runs in pieces of at most ``RATE_PIECE_S`` and
+    #: sets each die's ``rate_dps`` to the source's value at the piece's midpoint before
+    #: stepping (consecutive pieces with the same value are merged: a table at rest costs
+    #: nothing). None: the dies keep the ``rate_dps`` they are given.
+    rate_source: Callable[[np.ndarray], np.ndarray] | None = None
 
     def __post_init__(self) -> None:
         self.serial = self.serial.lower()
@@ -349,9 +359,37 @@ class SimHF2LI:
         """Run the physics from the last call up to ``until_s`` (default ``clock.now()``).
 
         While a PLL runs, time advances in loop steps (1 ms, or a quarter of the PLL's filter
-        time constant up to 5 ms) with the loop updating the oscillator between steps.
+        time constant up to 5 ms) with the loop updating the oscillator between steps. With a
+        :attr:`rate_source`, the dies' rate follows it piecewise (pieces of at most
+        ``RATE_PIECE_S``, the rate taken at each piece's midpoint).
         """
         t1 = self.clock.now() if until_s is None else min(until_s, self.clock.now())
+        if t1 <= self.t_s:
+            return
+        if self.rate_source is None:
+            self._advance_to(t1)
+            return
+        for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
+            for att in self.attachments:
+                att.die.rate_dps = rate
+            self._advance_to(t_end)
+
+    @staticmethod
+    def _rate_pieces(
+        source: Callable[[np.ndarray], np.ndarray], t0: float, t1: float
+    ) -> list[tuple[float, float]]:
+        """(end time, rate) of the pieces of [t0, t1]; equal neighbours merged."""
+        n = max(1, math.ceil((t1 - t0) / RATE_PIECE_S - 1e-9))
+        edges = t0 + (t1 - t0) * np.arange(1, n + 1) / n
+        edges[-1] = t1
+        mids = edges - 0.5 * (t1 - t0) / n
+        rates = np.asarray(source(mids), dtype=float).reshape(n)
+        change = np.flatnonzero(rates[1:] != rates[:-1])  # last piece of each run: change
+        ends = np.append(change, n - 1)
+        return [(float(edges[i]), float(rates[i])) for i in ends]
+
+    def _advance_to(self, t1: float) -> None:
+        """:meth:`advance` to ``t1`` with the dies' present rate held."""
         if t1 <= self.t_s:
             return
         plls = self._running_plls()

@@ -1,0 +1,218 @@
+"""``labgyro run rate-table``: cyclic rate steps on the rate table, scale factor, nonlinearity.
+
+Hooked into ``labgyro run`` by :func:`add_rate_table_parser` (``rsub`` is the ``run``
+sub-parsers object). The simulated bench gets the simulated ARMS-200 table
+(``Station.simulated(..., table=True)``); a real bench needs an ``instruments.soloist``
+section in its station file.
+
+``--mismatch-hz X`` (simulated bench only) sets the simulated die's sense-mode *mechanical*
+(unbiased) frequency so that, under the run's DC biases (bottom electrode ``--vdc``, default
+20 % of pull-in; sidewall electrode 75 % of its limit with ``--dual``, else 0 V) and at rest,
+the natural frequencies of the two modes satisfy ``f_sense − f_drive = X``. The drive mode,
+the Qs and the angular gain keep their catalog values. With the catalog Q (~1850, linewidth
+~22 Hz on cantilever-1) a mismatch below a few linewidths leaves the two modes unresolved:
+each PLL then tracks the blend the electrode sees, not an eigenfrequency; the JSON's
+``sim_truth`` gives what the simulator's eigenfrequencies do, for comparison.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from labgyro._errors import StationConfigError
+from labgyro.cli import EXIT_OK, _common_run_args, _default_out, _emit, _Progress, _result
+
+__all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
+
+
+def parse_rates(values: list[str] | None) -> tuple[float, ...] | None:
+    """``["0", "250,500", "-250"]`` → ``(0.0, 250.0, 500.0, -250.0)``; None stays None."""
+    if values is None:
+        return None
+    out: list[float] = []
+    for v in values:
+        for part in v.replace(",", " ").split():
+            try:
+                x = float(part)
+            except ValueError:
+                raise StationConfigError(
+                    "<command line>", "--rates", f"not a number: {part!r}"
+                ) from None
+            if not math.isfinite(x):
+                raise StationConfigError("<command line>", "--rates", f"not finite: {part!r}")
+            out.append(x)
+    if not out:
+        raise StationConfigError("<command line>", "--rates", "no rate given")
+    return tuple(out)
+
+
+def add_rate_table_parser(rsub: Any) -> None:
+    """Add ``rate-table`` to the ``labgyro run`` sub-parsers."""
+    p = rsub.add_parser(
+        "rate-table",
+        help="cyclic rate steps on the rate table: scale factor, nonlinearity, split model",
+        description=(
+            "Lock the PLL(s) at rest, step the rate table through the rate list (default "
+            "0 → +1500 → 0 → −1500 → 0 °/s in 250 °/s steps), record the tracked "
+            "frequencies for a dwell per step, fit scale factor, nonlinearity, asymmetry, "
+            "hysteresis and (with --dual) the split model."
+        ),
+    )
+    _common_run_args(p)
+    p.add_argument(
+        "--rates",
+        nargs="+",
+        metavar="DPS",
+        default=None,
+        help="the steps in °/s, in order (space or comma separated; default the cycle)",
+    )
+    p.add_argument(
+        "--max-rate-dps",
+        type=float,
+        default=None,
+        help="build the default cycle up to this rate instead (with --step-dps)",
+    )
+    p.add_argument("--step-dps", type=float, default=250.0, help="step of the built cycle")
+    p.add_argument("--dwell-s", type=float, default=2.0, help="recording time per step (lab s)")
+    p.add_argument("--bandwidth-hz", type=float, default=10.0, help="designed PLL bandwidth")
+    p.add_argument(
+        "--dual", action="store_true", help="track the sense mode too (split, split model)"
+    )
+    p.add_argument(
+        "--accel-dps2",
+        type=float,
+        default=None,
+        help="table ramp rate (default the station's accel_dps2)",
+    )
+    p.add_argument(
+        "--vdc",
+        type=float,
+        default=None,
+        metavar="V",
+        help="DC bias at the die (default 20 %% of pull-in)",
+    )
+    p.add_argument("--drive-vpp", type=float, default=0.001, metavar="V")
+    p.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
+    p.add_argument(
+        "--mismatch-hz",
+        type=float,
+        default=None,
+        metavar="X",
+        help="simulated bench only: set the sense mode's mechanical frequency so that "
+        "f_sense - f_drive = X at rest under the run's DC biases",
+    )
+    p.set_defaults(func=cmd_rate_table)
+
+
+def _rates(args: argparse.Namespace) -> tuple[float, ...] | None:
+    rates = parse_rates(args.rates)
+    if args.max_rate_dps is None:
+        return rates
+    if rates is not None:
+        raise StationConfigError("<command line>", "--max-rate-dps", "give --rates or it")
+    top, step = float(args.max_rate_dps), float(args.step_dps)
+    if not (math.isfinite(top) and math.isfinite(step) and 0 < step <= top):
+        raise StationConfigError(
+            "<command line>", "--step-dps", f"need 0 < step ({step:g}) <= max rate ({top:g})"
+        )
+    from procedures import cyclic_rates
+
+    return cyclic_rates(step, top)
+
+
+def _truth_analysis(outcome: Any) -> dict[str, Any] | None:
+    """The same analysis on the simulator's per-step eigenfrequencies (what a PLL tracking
+    the eigenfrequency exactly would give)."""
+    from labgyro.analysis import analyze_rate_table
+
+    fd = outcome.sim_f_drive_hz
+    if fd is None or not np.all(np.isfinite(fd)):
+        return None
+    fs = outcome.sim_f_sense_hz if outcome.f_sense_hz is not None else None
+    if fs is not None and not np.all(np.isfinite(fs)):
+        fs = None
+    res = analyze_rate_table(outcome.rates_dps, fd, fs).to_dict()
+    out: dict[str, Any] = {
+        "scale_factor_hz_per_dps": res["scale_factor_hz_per_dps"]["drive"],
+        "shift_at_max_rate_hz": res["shift_at_max_rate_hz"]["drive"],
+        "nonlinearity_ppm_fs": res["nonlinearity_ppm_fs"]["drive"],
+        "f_drive_at_max_rate_minus_rest_hz": float(
+            np.mean(fd[np.abs(outcome.rates_dps) == np.max(np.abs(outcome.rates_dps))])
+            - np.mean(fd[outcome.rates_dps == 0.0])
+        )
+        if np.any(outcome.rates_dps == 0.0)
+        else None,
+    }
+    if fs is not None:
+        out["angular_gain"] = res["angular_gain"]
+        out["mismatch_hz"] = res["mismatch_hz"]
+        out["split_shift_at_max_rate_hz"] = (res["split_model"] or {}).get("shift_at_max_rate_hz")
+    return out
+
+
+def cmd_rate_table(args: argparse.Namespace) -> int:
+    """Run the rate-table procedure and print its results."""
+    from labgyro.station import Station
+    from procedures import RateTableConfig, operating_biases, run_rate_table
+
+    if args.mismatch_hz is not None and not args.sim:
+        raise StationConfigError(
+            "<command line>", "--mismatch-hz", "only on the simulated bench (--sim)"
+        )
+    rates = _rates(args)
+    kwargs: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
+    cfg = RateTableConfig(
+        device=args.device,
+        dwell_s=args.dwell_s,
+        bandwidth_hz=args.bandwidth_hz,
+        dual=args.dual,
+        accel_dps2=args.accel_dps2,
+        vdc_v=args.vdc,
+        drive_vpp=args.drive_vpp,
+        agc=not args.no_agc,
+        **kwargs,
+    )
+    out = Path(args.out) if args.out else _default_out("rate-table", args.device)
+    if out.exists() and not args.overwrite:
+        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    if args.sim:
+        station = Station.simulated([args.device], seed=args.seed, table=True)
+    else:
+        station = Station.from_file(args.station)
+    try:
+        mismatch: dict[str, Any] | None = None
+        if args.mismatch_hz is not None:
+            vdc, vdc_s = operating_biases(station, cfg)
+            mismatch = {
+                "requested_hz": args.mismatch_hz,
+                "bottom_vdc_v": vdc,
+                "side_vdc_v": vdc_s,
+                **station.simulation.set_operating_mismatch(
+                    args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
+                ),
+            }
+        t0, lab0 = time.perf_counter(), station.clock.now()
+        outcome = run_rate_table(
+            station,
+            cfg,
+            out,
+            progress=_Progress(station.clock, args.quiet),
+            overwrite=args.overwrite,
+        )
+        result = _result(args, "rate-table", out, station, t0, lab0, outcome.results)
+        if station.is_simulated:
+            truth = _truth_analysis(outcome) or {}
+            if mismatch is not None:
+                truth["mismatch_set"] = mismatch
+            result["sim_truth"] = truth
+        _emit(result, args.json)
+        return EXIT_OK
+    finally:
+        if station.is_simulated:
+            station.simulation.close()

@@ -1,0 +1,887 @@
+"""Rate table: cyclic rate steps, tracked frequencies per step, scale factor and nonlinearity.
+
+The die sits on the rate table (the station's Soloist, ``station.table``). At rest, the drive
+mode (and with ``dual`` the sense mode) is located, locked and held at constant amplitude
+exactly as :func:`procedures.run_track` does. Then, for each rate of the list (default: 0, up
+to +1500 °/s in 250 °/s steps, back down to 0, down to −1500 °/s, back to 0):
+
+1. the table is commanded to the rate (FREERUN at the configured ramp rate);
+2. the velocity feedback must come within ``velocity_tol_dps`` of the rate and stay there
+   ``hold_s`` (bounded by ``table_timeout_s``);
+3. the PLL(s) settle for ``settle_s`` (default: ``settle_taus`` × the slowest of the PLL's
+   closed-loop time constant 1/(2π BW), the mode's decay time Q/(πf) and the amplitude
+   loop's time constant);
+4. the tracked frequencies are recorded for ``dwell_s``, the table's velocity feedback and
+   fault word are read at every poll.
+
+Series (one time base: seconds since the run started):
+
+``/entry/rate_table`` (NXdata)
+    Every PLL sample of the dwells: tracked frequency, detector amplitude, lock flag (and
+    the sense mode's with ``dual``), commanded rate and step index.
+``/entry/table`` (NXdata)
+    Every poll of the table (ramps, settles, dwells, return to rest): velocity feedback,
+    commanded rate, step index and phase (0 ramp, 1 settle, 2 dwell, 3 return to rest).
+``/entry/steps`` (NXdata)
+    One row per step: commanded rate, pass direction (+1 up, −1 down), per-step mean, std
+    and standard error of each tracked frequency (and of the split), mean and std of the
+    velocity feedback, lock fraction; on the simulated bench the simulator's frequencies.
+``/entry/analysis`` (NXdata)
+    Per step: the residuals of the straight-line fits (drive, sense, split) and of the
+    split model.
+
+The analysis is :func:`labgyro.analysis.analyze_rate_table` on the step means, weighted by
+their standard errors (the loop correlates samples over 1/(2π BW): π·BW·dwell independent
+ones per step).
+
+At the end the table goes back to rest and is disabled. On every other exit path
+(exception, table fault, dropped link, Ctrl-C) the station is put in its safe state at once —
+table decelerated to rest and disabled, HF2 outputs off, PLLs and PIDs off — what happened is
+written to the file (``failure_*`` and ``table_fault*`` results), and the run ends
+``failed`` (``aborted`` for Ctrl-C) with a message naming the step. Every rate and the ramp
+rate are checked against the station's table limits before any instrument is touched.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.aerotech import (
+    Soloist,
+    SoloistError,
+    SoloistFaultError,
+    SoloistTimeoutError,
+    flag_names,
+)
+from labgyro._errors import InstrumentError, StationConfigError
+from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Field, Result, Run
+from labgyro.station import Station
+from procedures._resonance import (
+    Probe,
+    Progress,
+    configure_detection,
+    dc_bias_probe,
+    open_run,
+    plain_results,
+    record_truth,
+    sweep_stream,
+)
+from procedures._track import Lock, locate, lock_mode, start_agc
+
+__all__ = [
+    "DEFAULT_RATES_DPS",
+    "RateTableConfig",
+    "RateTableError",
+    "RateTableOutcome",
+    "cyclic_rates",
+    "operating_biases",
+    "run_rate_table",
+]
+
+
+def cyclic_rates(step: float, top: float) -> tuple[float, ...]:
+    """0, +step … +top, back down to 0, −step … −top, back up to 0 (°/s)."""
+    if not (math.isfinite(step) and math.isfinite(top) and 0 < step <= top):
+        raise ValueError(f"need 0 < step ({step}) <= top ({top})")
+    up = [min(step * k, top) for k in range(1, math.ceil(top / step - 1e-9) + 1)]
+    down = up[-2::-1]
+    return (0.0, *up, *down, 0.0, *(-r for r in up), *(-r for r in down), 0.0)
+
+
+#: 0, +250 … +1500, +1250 … 0, −250 … −1500, −1250 … 0 (°/s): 25 steps.
+DEFAULT_RATES_DPS: tuple[float, ...] = cyclic_rates(250.0, 1500.0)
+
+PHASE_RAMP, PHASE_SETTLE, PHASE_DWELL, PHASE_RETURN = 0, 1, 2, 3
+
+_SAMPLE_FIELDS = [
+    Field("time", "s", long_name="time since the run started"),
+    Field("frequency", "Hz", long_name="tracked drive-mode frequency (PLL 0 oscillator)"),
+    Field("amplitude", "V", long_name="drive detector magnitude R (rms)"),
+    Field("locked", "1", dtype="i1", long_name="PLL 0 lock flag at the sample's poll"),
+]
+_SAMPLE_SENSE_FIELDS = [
+    Field("frequency_sense", "Hz", long_name="tracked sense-mode frequency (PLL 1 oscillator)"),
+    Field("amplitude_sense", "V", long_name="sense detector magnitude R (rms)"),
+    Field("locked_sense", "1", dtype="i1", long_name="PLL 1 lock flag at the sample's poll"),
+]
+_SAMPLE_TAIL_FIELDS = [
+    Field("rate_cmd", "deg/s", long_name="commanded table rate"),
+    Field("step", "1", dtype="i4", long_name="step index"),
+]
+_TABLE_FIELDS = [
+    Field("time", "s", long_name="time since the run started"),
+    Field("velocity", "deg/s", long_name="table velocity feedback"),
+    Field("rate_cmd", "deg/s", long_name="commanded table rate"),
+    Field("step", "1", dtype="i4", long_name="step index (-1: return to rest)"),
+    Field("phase", "1", dtype="i1", long_name="0 ramp, 1 settle, 2 dwell, 3 return to rest"),
+]
+
+
+def _step_fields(dual: bool, simulated: bool) -> list[Field]:
+    out = [
+        Field("rate", "deg/s", long_name="commanded rate"),
+        Field("direction", "1", dtype="i1", long_name="pass: +1 up, -1 down"),
+        Field("frequency", "Hz", long_name="mean tracked drive-mode frequency"),
+        Field("frequency_std", "Hz", long_name="std of the drive-mode samples"),
+        Field("frequency_err", "Hz", long_name="standard error of the mean"),
+    ]
+    if dual:
+        out += [
+            Field("frequency_sense", "Hz", long_name="mean tracked sense-mode frequency"),
+            Field("frequency_sense_std", "Hz", long_name="std of the sense-mode samples"),
+            Field("frequency_sense_err", "Hz", long_name="standard error of the mean"),
+            Field("split", "Hz", long_name="mean of f_sense - f_drive"),
+            Field("split_err", "Hz", long_name="standard error of the split mean"),
+        ]
+    out += [
+        Field("velocity", "deg/s", long_name="mean table velocity feedback over the dwell"),
+        Field("velocity_std", "deg/s", long_name="std of the velocity feedback"),
+        Field("locked_fraction", "1", long_name="fraction of the dwell with every PLL locked"),
+        Field("samples", "1", dtype="i8", long_name="PLL samples averaged"),
+        Field("t_start", "s", long_name="dwell start since the run started"),
+        Field("t_end", "s", long_name="dwell end since the run started"),
+    ]
+    if simulated:
+        out += [
+            Field("sim_rate", "deg/s", long_name="simulator: die rate at the dwell's end"),
+            Field("sim_f_drive", "Hz", long_name="simulator: drive-mode frequency (bent)"),
+            Field("sim_f_sense", "Hz", long_name="simulator: sense-mode frequency (bent)"),
+        ]
+    return out
+
+
+@dataclass(frozen=True)
+class RateTableConfig:
+    """Settings of a rate-table run (voltages at the die, rates in °/s).
+
+    Parameters
+    ----------
+    device : str
+        Catalog id of the die on the table.
+    rates_dps : sequence of float
+        The steps, in order (default :data:`DEFAULT_RATES_DPS`); at least 3 distinct rates.
+    dwell_s : float
+        Recording time per step (station-clock seconds).
+    bandwidth_hz : float
+        Designed PLL bandwidth.
+    dual : bool
+        Track the sense mode too (PLL 1 on the sidewall electrode; the device must have a
+        ``sense_output``): gives the split and its model (angular gain, mismatch).
+    accel_dps2 : float or None
+        Table ramp rate (default: the station's ``accel_dps2``); <= ``max_accel_dps2``.
+    velocity_tol_dps, hold_s, table_timeout_s
+        Table settle: |velocity − rate| <= tol for ``hold_s``; bounded by
+        ``table_timeout_s`` (default 1.5 × |Δrate| / accel + 5 s).
+    settle_s, settle_taus
+        PLL settle after the table settled; default ``settle_taus`` × the slowest loop time
+        constant (see the module docstring).
+    vdc_v, drive_vpp, sense_vdc_v, range_linewidths, lock_timeout_s, current_gain_v_per_a,
+    agc
+        As :class:`procedures.TrackConfig`.
+    poll_s : float
+        Poll period of the table and of the PLL records.
+    min_rate_for_pct_dps : float
+        ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
+    """
+
+    device: str
+    rates_dps: tuple[float, ...] = DEFAULT_RATES_DPS
+    dwell_s: float = 2.0
+    bandwidth_hz: float = 10.0
+    dual: bool = False
+    accel_dps2: float | None = None
+    velocity_tol_dps: float = 0.5
+    hold_s: float = 0.2
+    table_timeout_s: float | None = None
+    settle_s: float | None = None
+    settle_taus: float = 5.0
+    vdc_v: float | None = None
+    drive_vpp: float = 0.001
+    sense_vdc_v: float | None = None
+    range_linewidths: float = 5.0
+    lock_timeout_s: float | None = None
+    poll_s: float = 0.1
+    current_gain_v_per_a: float = 1e6
+    agc: bool = True
+    min_rate_for_pct_dps: float = 0.0
+
+    def __post_init__(self) -> None:
+        rates = tuple(float(r) for r in self.rates_dps)
+        object.__setattr__(self, "rates_dps", rates)
+        if not rates or not all(math.isfinite(r) for r in rates):
+            raise ValueError(f"rates_dps must be finite numbers, got {self.rates_dps}")
+        if len(set(rates)) < 3:
+            raise ValueError(
+                f"a rate-table run needs >= 3 distinct rates (a line and its nonlinearity), "
+                f"got {sorted(set(rates))}"
+            )
+        for label in ("dwell_s", "velocity_tol_dps", "poll_s", "settle_taus"):
+            value = getattr(self, label)
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{label} must be finite and > 0, got {value}")
+        if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
+            raise ValueError(f"hold_s must be finite and >= 0, got {self.hold_s}")
+        for label in ("settle_s", "table_timeout_s"):
+            value = getattr(self, label)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{label} must be finite and >= 0, got {value}")
+        if not 0 < self.bandwidth_hz <= 100:
+            raise ValueError(f"bandwidth_hz must be in (0, 100], got {self.bandwidth_hz}")
+        if not self.range_linewidths > 0:
+            raise ValueError("range_linewidths must be > 0")
+
+    def directions(self) -> tuple[int, ...]:
+        """Pass direction of each step: +1 reached from below (up), −1 from above (down).
+
+        The first step counts as reached from rest (0 °/s); a repeated rate keeps the
+        previous step's direction.
+        """
+        out: list[int] = []
+        prev, d = 0.0, 1
+        for r in self.rates_dps:
+            if r != prev:
+                d = 1 if r > prev else -1
+            out.append(d)
+            prev = r
+        return tuple(out)
+
+
+@dataclass(frozen=True)
+class RateTableOutcome:
+    """JSON-ready results, the per-step values, the analysis and the file."""
+
+    path: Path
+    results: dict[str, Any]
+    rates_dps: np.ndarray
+    f_drive_hz: np.ndarray
+    f_drive_err_hz: np.ndarray
+    analysis: RateTableResult
+    truth: dict[str, Any] | None
+    f_sense_hz: np.ndarray | None = None
+    sim_f_drive_hz: np.ndarray | None = None
+    sim_f_sense_hz: np.ndarray | None = None
+
+
+class RateTableError(InstrumentError):
+    """The rate-table run failed at a step (table fault, dropped link, timeout)."""
+
+
+def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, float]:
+    """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
+
+    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
+    its interlock limit (as :func:`procedures.run_track`).
+    """
+    spec = station.device_spec(cfg.device)
+    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vdc_s = 0.0
+    if cfg.dual:
+        lim = station.die_voltage_limit_v(cfg.device, "side")
+        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
+    return vdc, vdc_s
+
+
+def _require_table(station: Station) -> Soloist:
+    table: Soloist | None = getattr(station, "table", None)
+    if table is None:
+        raise StationConfigError(
+            station.source,
+            "instruments.soloist",
+            "this station has no rate table (add an instruments.soloist section)",
+        )
+    return table
+
+
+@dataclass
+class _State:
+    """Where the run is (for the failure record) and the run's time origin."""
+
+    t0: float
+    step: int = -1
+    rate_dps: float = 0.0
+    phase: str = "locking the PLL(s) at rest"
+    commanded: float = 0.0
+    unlocked_s: float = 0.0
+    polls: list[float] = field(default_factory=list)
+
+
+def run_rate_table(
+    station: Station,
+    cfg: RateTableConfig,
+    out_path: str | Path,
+    *,
+    progress: Progress | None = None,
+    overwrite: bool = False,
+    during: Callable[[int, float, float], None] | None = None,
+) -> RateTableOutcome:
+    """Run the rate-table protocol of ``cfg`` on ``station`` and write ``out_path``.
+
+    ``during(step, rate_dps, t_s)``, if given, is called at every poll of every dwell with
+    the step index, its rate and the time since the dwell started (tests use it to inject
+    table faults).
+
+    Raises
+    ------
+    InterlockError
+        A rate or the ramp rate exceeds the station's table limits, or a drive exceeds the
+        die's limit: raised before any instrument is touched.
+    StationConfigError
+        No rate table on the station, or ``dual`` without a sidewall output.
+    RateTableError
+        The table failed mid-run (fault, dropped link, velocity not reached); the table was
+        stopped and disabled, the drive turned off, the failure written to the file.
+    """
+    # ---- every check before any instrument is touched
+    spec = station.device_spec(cfg.device)
+    table = _require_table(station)
+    rates = [table.check_rate(r) for r in cfg.rates_dps]
+    accel = table.check_accel(table.accel_dps2 if cfg.accel_dps2 is None else cfg.accel_dps2)
+    vdc, vdc_s = operating_biases(station, cfg)
+    vac = cfg.drive_vpp / 2.0
+    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    sense_probe: Probe | None = None
+    if cfg.dual:
+        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
+    fault = table.axis_fault()  # a query: the table must not start in fault
+    if fault:
+        raise RateTableError(
+            table.name,
+            "start",
+            f"axis in fault ({', '.join(flag_names(fault))}): clear the cause and "
+            "acknowledge it first; nothing was moved",
+        )
+    report = progress or (lambda frac, msg: None)
+    directions = cfg.directions()
+    settings = {
+        **asdict(cfg),
+        "rates_dps": list(rates),
+        "accel_dps2": accel,
+        "vdc_v": vdc,
+        "vac_pk_v": vac,
+        "sense_vdc_v": vdc_s,
+        "directions": list(directions),
+    }
+    with open_run(station, "rate-table", cfg.device, settings, out_path, overwrite) as run:
+        st = _State(t0=station.clock.now() - run.elapsed_s())
+        try:
+            return _body(
+                station, run, cfg, spec, table, rates, directions, accel, probe, sense_probe,
+                vdc, vac, vdc_s, st, report, during, Path(out_path),
+            )  # fmt: skip
+        except BaseException as exc:
+            safe = _on_failure(station, run, table, st, exc)
+            if isinstance(exc, SoloistError):
+                where = (
+                    f"step {st.step + 1}/{len(rates)} ({st.rate_dps:+g} °/s), {st.phase}"
+                    if st.step >= 0
+                    else st.phase
+                )
+                raise RateTableError(table.name, where, f"{exc}; {safe}") from exc
+            raise
+
+
+def _body(
+    station: Station,
+    run: Run,
+    cfg: RateTableConfig,
+    spec: DeviceSpec,
+    table: Soloist,
+    rates: Sequence[float],
+    directions: Sequence[int],
+    accel: float,
+    probe: Probe,
+    sense_probe: Probe | None,
+    vdc: float,
+    vac: float,
+    vdc_s: float,
+    st: _State,
+    report: Progress,
+    during: Callable[[int, float, float], None] | None,
+    path: Path,
+) -> RateTableOutcome:
+    dual = sense_probe is not None
+    samples = run.create_data(
+        "rate_table",
+        _SAMPLE_FIELDS + (_SAMPLE_SENSE_FIELDS if dual else []) + _SAMPLE_TAIL_FIELDS,
+        signal="frequency",
+        axes=["time"],
+        title="tracked frequencies during the dwells",
+    )
+    tbl = run.create_data(
+        "table", _TABLE_FIELDS, signal="velocity", axes=["time"], title="table feedback"
+    )
+    steps = run.create_data(
+        "steps",
+        _step_fields(dual, station.is_simulated),
+        signal="frequency",
+        axes=["rate"],
+        title="per-step means",
+    )
+    # ---- table enabled at rest, PLL(s) locked with AGC
+    table.set_ramp_rate(accel)
+    table.enable()
+    st.commanded = 0.0
+    locks, agc = _lock(station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report)
+    d = locks[0].design
+    agc_tau = 4.0 * d.tau_s if cfg.agc else 0.0
+    slow = max(1.0 / (2 * math.pi * d.bandwidth_hz), d.tau_s, agc_tau)
+    settle_s = cfg.settle_taus * slow if cfg.settle_s is None else cfg.settle_s
+    demods = [lk.demod for lk in locks]
+    n_eff = max(1.0, math.pi * d.bandwidth_hz * cfg.dwell_s)
+    rows: list[dict[str, float]] = []
+    n = len(rates)
+    for i, (rate, direction) in enumerate(zip(rates, directions, strict=True)):
+        run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
+        st.step, st.rate_dps = i, rate
+        report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
+        st.phase = "ramping the table"
+        previous = st.commanded
+        table.run_velocity(rate)
+        st.commanded = rate
+        timeout = (
+            cfg.table_timeout_s
+            if cfg.table_timeout_s is not None
+            else 1.5 * abs(rate - previous) / accel + 5.0
+        )
+        _wait_rate(station, table, tbl, st, rate, cfg, timeout, PHASE_RAMP, i)
+        st.phase = "settling the PLL(s)"
+        _watch(station, table, tbl, st, settle_s, cfg.poll_s, PHASE_SETTLE, i)
+        st.phase = "recording the dwell"
+        row = _dwell(station, run, table, samples, tbl, st, locks, demods, cfg, i, during)
+        row["rate"] = rate
+        row["direction"] = direction
+        for key in ("frequency", "frequency_sense", "split"):
+            if key in row:
+                std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
+                row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
+        if station.is_simulated:
+            now = station.simulation_truth(cfg.device) or {}
+            row["sim_rate"] = float(now.get("rate_dps", math.nan))
+            row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
+            row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
+        steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
+        rows.append(row)
+    # ---- back to rest, table disabled, loops off
+    st.step, st.rate_dps, st.phase = -1, 0.0, "returning the table to rest"
+    report(0.96, "table back to rest")
+    table.run_velocity(0.0)
+    st.commanded = 0.0
+    bound = 1.5 * max(abs(r) for r in rates) / accel + 5.0
+    _wait_rate(station, table, tbl, st, 0.0, cfg, bound, PHASE_RETURN, -1)
+    table.disable()
+    for k, lk in enumerate(locks):
+        if cfg.agc:
+            station.hf2.loops.pid_off(k)
+        station.hf2.loops.pll_off(lk.pll)
+    # ---- analysis
+    st.phase = "analysing"
+    col = {k: np.array([r[k] for r in rows if k in r]) for k in rows[0]}
+    res = analyze_rate_table(
+        col["rate"],
+        col["frequency"],
+        col.get("frequency_sense"),
+        f_drive_err_hz=col["frequency_err"],
+        f_sense_err_hz=col.get("frequency_sense_err"),
+        direction=col["direction"],
+        min_rate_for_pct_dps=cfg.min_rate_for_pct_dps,
+    )
+    _write_analysis(run, res)
+    results = _results(res, locks, st, cfg, len(rates), settle_s, agc)
+    run.write_results(results)
+    truth = record_truth(run, station, cfg.device)
+    report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
+    return RateTableOutcome(
+        path=path,
+        results=_json_ready(plain_results(results)),
+        rates_dps=col["rate"],
+        f_drive_hz=col["frequency"],
+        f_drive_err_hz=col["frequency_err"],
+        analysis=res,
+        truth=truth,
+        f_sense_hz=col.get("frequency_sense"),
+        sim_f_drive_hz=col.get("sim_f_drive"),
+        sim_f_sense_hz=col.get("sim_f_sense"),
+    )
+
+
+# ---------------------------------------------------------------------------------- locking
+def _lock(
+    station: Station,
+    run: Run,
+    cfg: RateTableConfig,
+    spec: DeviceSpec,
+    probe: Probe,
+    sense_probe: Probe | None,
+    vdc: float,
+    vac: float,
+    vdc_s: float,
+    report: Progress,
+) -> tuple[list[Lock], list[dict[str, float]]]:
+    """Locate and lock the mode(s) at rest with AGC, in :func:`run_track`'s order."""
+    sweep = sweep_stream(run, "sweep", "locating sweep")
+    configure_detection(station, probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    fit_sense: ResonanceFit | None = None
+    if sense_probe is not None:
+        # the sense mode first, with no loop running and the drive tone off
+        report(0.0, "locating the sense mode")
+        sweep_s = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
+        station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+        fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweep_s)
+        station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    report(0.1, "locating the drive mode")
+    locks = [
+        lock_mode(
+            station,
+            probe,
+            spec,
+            "drive",
+            bandwidth_hz=cfg.bandwidth_hz,
+            range_linewidths=cfg.range_linewidths,
+            lock_timeout_s=cfg.lock_timeout_s,
+            sweep=sweep,
+        )
+    ]
+    if sense_probe is not None:
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+        locks.append(
+            lock_mode(
+                station,
+                sense_probe,
+                spec,
+                "sense",
+                bandwidth_hz=cfg.bandwidth_hz,
+                range_linewidths=cfg.range_linewidths,
+                lock_timeout_s=cfg.lock_timeout_s,
+                fit=fit_sense,
+            )
+        )
+    agc: list[dict[str, float]] = []
+    if cfg.agc:
+        for k, lk in enumerate(locks):
+            agc.append(
+                start_agc(
+                    station,
+                    cfg.device,
+                    lk,
+                    "bottom" if k == 0 else "side",
+                    vdc_v=vdc if k == 0 else vdc_s,
+                    pid=k,
+                )
+            )
+    report(0.3, f"locked: BW {locks[0].design.bandwidth_hz:g} Hz")
+    return locks, agc
+
+
+# ---------------------------------------------------------------------------------- table
+def _poll_table(
+    station: Station, table: Soloist, tbl: DataStream, st: _State, phase: int, step: int
+) -> float:
+    """Read velocity and fault word, append them; SoloistFaultError on a fault."""
+    v = table.velocity_dps()
+    fault = table.axis_fault()
+    t = station.clock.now() - st.t0
+    tbl.append(
+        time=[t], velocity=[v], rate_cmd=[st.commanded], step=[step], phase=[phase]
+    )  # fmt: skip
+    if fault:
+        raise SoloistFaultError(
+            table.name,
+            "AXISFAULT()",
+            f"axis fault {', '.join(flag_names(fault))} at {v:.4f} °/s "
+            f"(commanded {st.commanded:+g} °/s)",
+            fault,
+        )
+    return v
+
+
+def _wait_rate(
+    station: Station,
+    table: Soloist,
+    tbl: DataStream,
+    st: _State,
+    rate: float,
+    cfg: RateTableConfig,
+    timeout_s: float,
+    phase: int,
+    step: int,
+) -> float:
+    """Poll until the velocity feedback holds within tolerance of ``rate`` for ``hold_s``."""
+    clk = station.clock
+    t_begin = clk.now()
+    since: float | None = None
+    while True:
+        v = _poll_table(station, table, tbl, st, phase, step)
+        now = clk.now()
+        if abs(v - rate) <= cfg.velocity_tol_dps:
+            since = now if since is None else since
+            if now - since >= cfg.hold_s:
+                return v
+        else:
+            since = None
+        if now - t_begin >= timeout_s:
+            raise SoloistTimeoutError(
+                table.name,
+                "velocity",
+                f"velocity {v:.4f} °/s not within {cfg.velocity_tol_dps:g} °/s of "
+                f"{rate:+g} °/s after {now - t_begin:.3g} s",
+            )
+        clk.sleep(cfg.poll_s)
+
+
+def _watch(
+    station: Station,
+    table: Soloist,
+    tbl: DataStream,
+    st: _State,
+    duration_s: float,
+    poll_s: float,
+    phase: int,
+    step: int,
+) -> None:
+    """Wait ``duration_s`` on the station clock, polling the table."""
+    clk = station.clock
+    t_end = clk.now() + duration_s
+    while clk.now() < t_end - 1e-12:
+        clk.sleep(min(poll_s, t_end - clk.now()))
+        _poll_table(station, table, tbl, st, phase, step)
+
+
+def _dwell(
+    station: Station,
+    run: Run,
+    table: Soloist,
+    samples: DataStream,
+    tbl: DataStream,
+    st: _State,
+    locks: list[Lock],
+    demods: list[int],
+    cfg: RateTableConfig,
+    step: int,
+    during: Callable[[int, float, float], None] | None,
+) -> dict[str, float]:
+    """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics."""
+    clk = station.clock
+    t_begin = clk.now()
+    f: list[list[np.ndarray]] = [[] for _ in locks]
+    vel: list[float] = []
+    locked_s = 0.0
+    total_s = 0.0
+    while clk.now() - t_begin < cfg.dwell_s - 1e-12:
+        if during is not None:
+            during(step, st.rate_dps, clk.now() - t_begin)
+        chunk = min(cfg.poll_s, cfg.dwell_s - (clk.now() - t_begin))
+        rec = station.hf2.record(demods, chunk, poll_s=chunk)
+        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
+        vel.append(_poll_table(station, table, tbl, st, PHASE_DWELL, step))
+        total_s += chunk
+        if all(ok):
+            locked_s += chunk
+        else:
+            st.unlocked_s += chunk
+        m = min(rec[dm].time_s.size for dm in demods)
+        if m == 0:
+            continue
+        row: dict[str, np.ndarray] = {"time": rec[demods[0]].time_s[:m] - st.t0}
+        for k, dm in enumerate(demods):
+            r = rec[dm]
+            sfx = "" if k == 0 else "_sense"
+            f[k].append(r.freq_hz[:m])
+            row["frequency" + sfx] = r.freq_hz[:m]
+            row["amplitude" + sfx] = np.hypot(r.x_v[:m], r.y_v[:m])
+            row["locked" + sfx] = np.full(m, int(ok[k]), dtype=np.int8)
+        row["rate_cmd"] = np.full(m, st.rate_dps)
+        row["step"] = np.full(m, step, dtype=np.int32)
+        samples.append(**row)
+    del run
+    fd = np.concatenate(f[0]) if f[0] else np.array([math.nan])
+    out: dict[str, float] = {
+        "frequency": float(np.mean(fd)),
+        "frequency_std": float(np.std(fd)),
+        "velocity": float(np.mean(vel)) if vel else math.nan,
+        "velocity_std": float(np.std(vel)) if vel else math.nan,
+        "locked_fraction": locked_s / total_s if total_s > 0 else math.nan,
+        "samples": int(fd.size),
+        "t_start": t_begin - st.t0,
+        "t_end": clk.now() - st.t0,
+    }
+    if len(locks) == 2:
+        fs = np.concatenate(f[1]) if f[1] else np.array([math.nan])
+        split = fs - fd
+        out.update(
+            {
+                "frequency_sense": float(np.mean(fs)),
+                "frequency_sense_std": float(np.std(fs)),
+                "split": float(np.mean(split)),
+                "_split_std": float(np.std(split)),
+            }
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------------- failure
+def _on_failure(station: Station, run: Run, table: Soloist, st: _State, exc: BaseException) -> str:
+    """Safe state at once, the failure written to the file; a sentence on the outcome.
+
+    Never raises (but a second Ctrl-C): the run's own exit does the safe state again.
+    """
+    outcome = station.safe_state()
+    problem = outcome.get(table.name)
+    hf2_problem = outcome.get(station.hf2.name)
+    parts = [
+        "the table was stopped and disabled"
+        if problem is None
+        else f"the table could NOT be confirmed safe ({problem})",
+        "the drive outputs were turned off"
+        if hf2_problem is None
+        else f"the drive outputs could NOT be confirmed off ({hf2_problem})",
+    ]
+    sentence = " and ".join(parts)
+    results: dict[str, Result] = {
+        "failure": Result(f"{type(exc).__name__}: {exc}", None),
+        "failure_step": Result(st.step, None),
+        "failure_rate_dps": Result(st.rate_dps, "deg/s"),
+        "failure_phase": Result(st.phase, None),
+        "failure_time_s": Result(station.clock.now() - st.t0, "s"),
+        "safe_state_table": Result("ok" if problem is None else str(problem), None),
+        "safe_state_notes": Result("; ".join(station.table_safe_state_notes), None),
+        "safe_state": Result(sentence, None),
+    }
+    if isinstance(exc, SoloistError):
+        results["table_fault"] = Result(str(exc), None)
+        flags = getattr(exc, "fault", None)
+        results["table_fault_flags"] = Result(", ".join(flag_names(flags)) if flags else "", None)
+        results["table_fault_kind"] = Result(type(exc).__name__, None)
+    with contextlib.suppress(Exception):  # the file may be what failed; the exit records it
+        run.write_results(results)
+    return sentence
+
+
+# ---------------------------------------------------------------------------------- results
+def _write_analysis(run: Run, res: RateTableResult) -> None:
+    fields = [
+        Field("rate", "deg/s", long_name="commanded rate"),
+        Field("residual", "Hz", long_name="drive: step mean - least-squares line"),
+        Field("fit", "Hz", long_name="drive: least-squares line"),
+    ]
+    cols: dict[str, Any] = {
+        "rate": res.rate_dps,
+        "residual": res.drive.residuals_hz,
+        "fit": [res.drive.bias_hz + res.drive.scale_factor_hz_per_dps * r for r in res.rate_dps],
+    }
+    if res.sense is not None and res.split is not None and res.split_model is not None:
+        fields += [
+            Field("residual_sense", "Hz", long_name="sense: step mean - line"),
+            Field("residual_split", "Hz", long_name="split: step mean - line"),
+            Field("split_model", "Hz", long_name="sqrt(df0^2 + (k rate/180)^2)"),
+            Field("residual_split_model", "Hz", long_name="|split| - split model"),
+        ]
+        cols["residual_sense"] = res.sense.residuals_hz
+        cols["residual_split"] = res.split.residuals_hz
+        cols["split_model"] = res.split_model.model(np.array(res.rate_dps))
+        cols["residual_split_model"] = res.split_model.residuals_hz
+    data = run.create_data(
+        "analysis", fields, signal="residual", axes=["rate"], title="rate-table residuals"
+    )
+    data.append(**{k: np.asarray(v, dtype=float) for k, v in cols.items()})
+
+
+def _num(x: float | None) -> float:
+    return math.nan if x is None else float(x)
+
+
+def _results(
+    res: RateTableResult,
+    locks: list[Lock],
+    st: _State,
+    cfg: RateTableConfig,
+    n_steps: int,
+    settle_s: float,
+    agc: list[dict[str, float]],
+) -> dict[str, Result]:
+    dr = res.drive
+    out: dict[str, Result] = {
+        "scale_factor_hz_per_dps": Result(
+            dr.scale_factor_hz_per_dps, "Hz/(deg/s)", dr.scale_factor_err_hz_per_dps
+        ),
+        "bias_hz": Result(dr.bias_hz, "Hz", dr.bias_err_hz),
+        "nonlinearity_ppm_fs": Result(dr.nonlinearity_ppm_fs, "ppm"),
+        "nonlinearity_pct_output": Result(_num(dr.nonlinearity_pct_output), "%"),
+        "asymmetry_ppm": Result(_num(dr.asymmetry_ppm), "ppm", _num(dr.asymmetry_err_ppm)),
+        "hysteresis_hz": Result(_num(dr.hysteresis_hz), "Hz"),
+        "hysteresis_pct_fs": Result(_num(dr.hysteresis_pct_fs), "%"),
+        "shift_at_max_rate_hz": Result(dr.shift_at_max_rate_hz, "Hz", dr.shift_at_max_rate_err_hz),
+        "residual_rms_hz": Result(dr.residual_rms_hz, "Hz"),
+        "max_rate_dps": Result(res.max_rate_dps, "deg/s"),
+    }
+    sm = res.split_model
+    out["angular_gain"] = Result(
+        _num(None if sm is None else sm.angular_gain),
+        None,
+        _num(None if sm is None else sm.angular_gain_err),
+    )
+    out["mismatch_hz"] = Result(
+        _num(None if sm is None else sm.mismatch_hz),
+        "Hz",
+        _num(None if sm is None else sm.mismatch_err_hz),
+    )
+    if res.sense is not None and res.split is not None and sm is not None:
+        se, sp = res.sense, res.split
+        out.update(
+            {
+                "scale_factor_sense_hz_per_dps": Result(
+                    se.scale_factor_hz_per_dps, "Hz/(deg/s)", se.scale_factor_err_hz_per_dps
+                ),
+                "nonlinearity_sense_ppm_fs": Result(se.nonlinearity_ppm_fs, "ppm"),
+                "shift_at_max_rate_sense_hz": Result(
+                    se.shift_at_max_rate_hz, "Hz", se.shift_at_max_rate_err_hz
+                ),
+                "split_scale_factor_hz_per_dps": Result(
+                    sp.scale_factor_hz_per_dps, "Hz/(deg/s)", sp.scale_factor_err_hz_per_dps
+                ),
+                "split_nonlinearity_ppm_fs": Result(sp.nonlinearity_ppm_fs, "ppm"),
+                "split_at_max_rate_hz": Result(sm.split_at_max_rate_hz, "Hz"),
+                "split_shift_at_max_rate_hz": Result(sm.shift_at_max_rate_hz, "Hz"),
+                "split_model_chi2": Result(sm.chi2, None),
+            }
+        )
+    d = locks[0].design
+    out.update(
+        {
+            "n_steps": Result(n_steps, None),
+            "dwell_s": Result(cfg.dwell_s, "s"),
+            "settle_s": Result(settle_s, "s"),
+            "dual": Result(cfg.dual, None),
+            "locked": Result(st.unlocked_s == 0.0, None),
+            "unlocked_s": Result(st.unlocked_s, "s"),
+            "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
+            "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
+            "f0_sweep_hz": Result(locks[0].f0_sweep_hz, "Hz", locks[0].f0_sweep_err_hz),
+            "agc": Result(cfg.agc, None),
+        }
+    )
+    if len(locks) == 2:
+        out["f0_sweep_sense_hz"] = Result(locks[1].f0_sweep_hz, "Hz", locks[1].f0_sweep_err_hz)
+    for k, a in enumerate(agc):
+        sfx = "" if k == 0 else "_sense"
+        out[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
+    return out
+
+
+def _json_ready(d: dict[str, Any]) -> dict[str, Any]:
+    """NaN → None (JSON has no NaN)."""
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}

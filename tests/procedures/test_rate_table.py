@@ -1,0 +1,349 @@
+"""Rate table on the simulated bench: station section, rate source, procedure, faults, refusal."""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+
+from drivers.aerotech import AxisStatus
+from labgyro._errors import InterlockError, StationConfigError
+from labgyro.run import read_run
+from labgyro.station import Station, parse_station_config
+from procedures import (
+    DEFAULT_RATES_DPS,
+    RateTableConfig,
+    RateTableError,
+    cyclic_rates,
+    operating_biases,
+    run_rate_table,
+)
+from sim_backend import SimBench
+
+DEV = "cantilever-1"
+
+
+@pytest.fixture
+def station() -> Iterator[Station]:
+    st = Station.simulated([DEV], seed=4, table=True)
+    yield st
+    st.simulation.close()
+
+
+def _base() -> dict[str, Any]:
+    return {
+        "name": "b",
+        "instruments": {"hf2li": {"host": "10.0.0.2", "serial": "dev1"}},
+        "wiring": [{"device": DEV, "drive_output": 0, "sense_input": 0}],
+    }
+
+
+# ---------------------------------------------------------------------------- station file
+@pytest.mark.parametrize(
+    ("section", "key", "reason"),
+    [
+        ({}, "instruments.soloist", "give either 'host'"),
+        ({"host": "a", "serial_url": "/dev/ttyS0"}, "instruments.soloist", "not both"),
+        ({"host": "http://a"}, "instruments.soloist.host", "not a URL"),
+        ({"host": "a", "port": 0}, "instruments.soloist.port", "at least 1"),
+        ({"host": "a", "max_rate_dps": 0.0}, "instruments.soloist.max_rate_dps", "greater"),
+        ({"host": "a", "accel_dps2": 5e3}, "instruments.soloist.accel_dps2", "max_accel"),
+        ({"host": "a", "speed": 1}, "instruments.soloist.speed", "unknown key"),
+        (
+            {"host": "a", "commands": {"frerun": "X"}},
+            "instruments.soloist.commands.frerun",
+            "did you mean 'freerun'",
+        ),
+        (
+            {"host": "a", "commands": {"freerun": "FREERUN {v}"}},
+            "instruments.soloist.commands",
+            "does not format",
+        ),
+    ],
+)
+def test_soloist_section_errors_name_file_key_and_reason(
+    section: dict[str, Any], key: str, reason: str
+) -> None:
+    data = _base()
+    data["instruments"]["soloist"] = section
+    with pytest.raises(StationConfigError) as err:
+        parse_station_config(data, "bench.yaml")
+    assert err.value.key == key
+    assert str(err.value).startswith(f"bench.yaml: {key}: ")
+    assert reason in str(err.value)
+
+
+def test_soloist_section_defaults_and_commands() -> None:
+    data = _base()
+    data["instruments"]["soloist"] = {
+        "serial_url": "/dev/ttyUSB0",
+        "commands": {"freerun": "FREERUN X {rate:.4f}", "acknowledge": "FAULTACK"},
+    }
+    s = parse_station_config(copy.deepcopy(data)).instruments.soloist
+    assert s is not None
+    assert s.address == "/dev/ttyUSB0"
+    assert (s.max_rate_dps, s.max_accel_dps2, s.accel_dps2, s.timeout_s) == (
+        1500.0,
+        1000.0,
+        None,
+        2.0,
+    )
+    assert s.commands.given() == {"freerun": "FREERUN X {rate:.4f}", "acknowledge": "FAULTACK"}
+
+
+# ---------------------------------------------------------------------------- bench, station
+def test_bench_without_table_is_unchanged() -> None:
+    b = SimBench([DEV], seed=0)
+    assert b.table is None and b.hf2.rate_source is None
+    assert "soloist" not in b.station_config()["instruments"]
+    b.set_rate(DEV, 100.0)
+    assert b.truth(DEV)["rate_dps"] == 100.0
+
+
+def test_table_rate_with_ripple_is_the_dies_rate_input(station: Station) -> None:
+    bench = station.simulation
+    sim = bench.table
+    cfg = station.config.instruments.soloist
+    assert cfg is not None and cfg.port == sim.address[1]
+    with pytest.raises(RuntimeError, match="rate table"):
+        bench.set_rate(DEV, 10.0)
+    table = station.table
+    assert table is not None
+    table.enable()
+    table.run_velocity(300.0)
+    station.clock.sleep(3.0)  # ramp (500 °/s²) done
+    for _ in range(5):
+        station.clock.sleep(0.0137)
+        truth = bench.truth(DEV)  # advances the physics to now
+        t = station.clock.now()
+        # the last piece's midpoint is at most 5 ms back: rate there (ripple 0.01 °/s at 10 Hz)
+        assert abs(truth["rate_dps"] - sim.rate_dps(t)) < 2 * math.pi * 10 * 0.01 * 6e-3
+        assert truth["rate_dps"] != 300.0  # the ripple is in
+    assert table.velocity_dps() == pytest.approx(300.0, abs=0.05)
+    snap = station.snapshot()["soloist"]
+    assert snap["readings"]["velocity_dps"] == pytest.approx(300.0, abs=0.05)
+    outcome = station.safe_state()
+    assert outcome["soloist"] is None
+    assert not sim.enabled and sim.rate_dps(station.clock.now()) == 0.0
+
+
+def test_operating_mismatch_is_set_from_the_biases() -> None:
+    b = SimBench([DEV], seed=0)
+    info = b.set_operating_mismatch(DEV, 40.0, bottom_vdc_v=9.0, side_vdc_v=27.0)
+    from sim_backend import ElectrodeDrive
+
+    m = b.dies[DEV].model
+    f_z, f_x = m.mode_frequencies_hz(
+        {"bottom": ElectrodeDrive(vdc_v=9.0), "side": ElectrodeDrive(vdc_v=27.0)}, 0.0
+    )
+    assert f_x - f_z == pytest.approx(40.0, abs=1e-6)
+    assert info["f_sense_mechanical_hz"] == m.params.sense.f0_hz
+    assert m.params.drive.f0_hz == 40189.0  # the drive mode is untouched
+
+
+def test_config_defaults_and_validation() -> None:
+    assert DEFAULT_RATES_DPS[:8] == (0, 250, 500, 750, 1000, 1250, 1500, 1250)
+    assert len(DEFAULT_RATES_DPS) == 25 and DEFAULT_RATES_DPS[-1] == 0.0
+    assert min(DEFAULT_RATES_DPS) == -1500.0
+    assert cyclic_rates(500, 1000) == (0, 500, 1000, 500, 0, -500, -1000, -500, 0)
+    cfg = RateTableConfig(DEV, rates_dps=(0, 500, 1000, 500, 0, -500, 0))
+    assert cfg.directions() == (1, 1, 1, -1, -1, -1, 1)
+    with pytest.raises(ValueError, match="3 distinct"):
+        RateTableConfig(DEV, rates_dps=(0, 100, 0))
+    with pytest.raises(ValueError, match="finite"):
+        RateTableConfig(DEV, rates_dps=(0, math.nan, 100))
+
+
+# ---------------------------------------------------------------------------- refusal
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"rates_dps": (0.0, 750.0, 1600.0)}, "max_rate_dps"),
+        ({"rates_dps": (0.0, 750.0, -1500.1)}, "max_rate_dps"),
+        ({"rates_dps": (0.0, 500.0, 1000.0), "accel_dps2": 2000.0}, "max_accel_dps2"),
+    ],
+)
+def test_limits_refused_before_any_instrument_is_touched(
+    station: Station, tmp_path: Path, kwargs: dict[str, Any], match: str
+) -> None:
+    sim = station.simulation.table
+    log_before = list(sim.log)
+    nodes_before = dict(station.simulation.hf2.nodes.values)
+    with pytest.raises(InterlockError, match=match):
+        run_rate_table(station, RateTableConfig(DEV, **kwargs), tmp_path / "r.h5")
+    assert sim.log == log_before  # nothing sent to the table
+    assert dict(station.simulation.hf2.nodes.values) == nodes_before  # nor to the HF2
+    assert not (tmp_path / "r.h5").exists()
+
+
+def test_station_without_table_is_refused(tmp_path: Path) -> None:
+    st = Station.simulated([DEV], seed=0)
+    with pytest.raises(StationConfigError, match="no rate table"):
+        run_rate_table(st, RateTableConfig(DEV), tmp_path / "r.h5")
+
+
+# ---------------------------------------------------------------------------- the procedure
+def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_path: Path) -> None:
+    """Catalog mismatch (~250 Hz once the drive is biased): the drive mode's frequency bends
+    quadratically with rate, (kΩ/360)²/Δf; a positive-only cycle gives it a clear
+    least-squares slope. The truth is read from the bench at every step's dwell."""
+    rates = (0.0, 500.0, 1000.0, 1500.0, 1000.0, 500.0, 0.0)
+    truth_at: dict[int, dict[str, Any]] = {}
+
+    def during(step: int, rate: float, t: float) -> None:
+        if step not in truth_at:
+            truth_at[step] = station.simulation.truth(DEV)
+
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=1.0)
+    out = run_rate_table(station, cfg, tmp_path / "r.h5", during=during)
+    r = out.results
+    assert r["locked"] is True
+    exp = np.array([truth_at[i]["f_drive_bent_hz"] for i in range(len(rates))])
+    assert np.allclose([truth_at[i]["rate_dps"] for i in range(len(rates))], rates, atol=0.05)
+    # per step: the tracked mean follows the simulator's eigenfrequency (offset removed)
+    d_meas = out.f_drive_hz - out.f_drive_hz.mean()
+    d_true = exp - exp.mean()
+    assert np.all(np.abs(d_meas - d_true) < 4 * out.f_drive_err_hz + 0.01), d_meas - d_true
+    # the scale factor of the truth, by the same least squares
+    k_true = float(np.polyfit(rates, exp, 1)[0])
+    assert k_true < -2e-5  # a real, negative slope (−69 mHz at 1500 °/s)
+    k = r["scale_factor_hz_per_dps"]
+    assert abs(k - k_true) < 3 * r["scale_factor_hz_per_dps_err"] + 3e-6, (k, k_true)
+    assert r["max_rate_dps"] == 1500.0
+    assert r["shift_at_max_rate_hz"] == pytest.approx(k * 1500.0)
+    for key in ("nonlinearity_ppm_fs", "nonlinearity_pct_output", "hysteresis_hz"):
+        assert r[key] is not None and math.isfinite(r[key])
+    assert r["asymmetry_ppm"] is None and r["angular_gain"] is None  # one sign; no sense mode
+    # the file: steps, series with units, one time base, analysis with the residuals
+    rf = read_run(tmp_path / "r.h5")
+    assert rf.status == "completed" and rf.procedure == "rate-table"
+    steps = rf.data["steps"]
+    assert np.array_equal(steps["rate"], rates)
+    assert np.array_equal(steps["direction"], [1, 1, 1, 1, -1, -1, -1])
+    assert np.allclose(steps["frequency"], out.f_drive_hz)
+    assert np.allclose(steps["velocity"], rates, atol=0.05)
+    assert rf.units["steps"]["frequency_err"] == "Hz"
+    assert rf.units["steps"]["velocity"] == "deg/s"
+    samples, table = rf.data["rate_table"], rf.data["table"]
+    assert rf.units["rate_table"]["frequency"] == "Hz" and rf.units["rate_table"]["time"] == "s"
+    assert rf.units["table"]["velocity"] == "deg/s"
+    assert np.all(np.diff(samples["time"]) > 0) and np.all(np.diff(table["time"]) >= 0)
+    for i in range(len(rates)):
+        ts = samples["time"][samples["step"] == i]
+        assert ts.size > 1000
+        assert steps["t_start"][i] - 0.01 <= ts[0] and ts[-1] <= steps["t_end"][i] + 1e-9
+        dwell = (table["step"] == i) & (table["phase"] == 2)
+        assert np.allclose(table["velocity"][dwell], rates[i], atol=0.05)
+    assert np.allclose(rf.data["analysis"]["residual"], out.analysis.drive.residuals_hz)
+    with h5py.File(tmp_path / "r.h5") as f:
+        assert f["entry/steps"].attrs["NX_class"] == "NXdata"
+        assert f["entry/results/scale_factor_hz_per_dps"].attrs["units"] == "Hz/(deg/s)"
+        assert f["entry/safe_state"].attrs["all_safe"]
+    # at the end: table at rest and disabled, loops off
+    sim = station.simulation.table
+    now = station.clock.now()
+    assert not sim.enabled and sim.rate_dps(now) == 0.0
+    assert station.table is not None
+    assert AxisStatus.ENABLED not in station.table.axis_status()
+    v = station.simulation.hf2.nodes.values
+    assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
+
+
+def _assert_stopped_and_off(station: Station) -> None:
+    sim = station.simulation.table
+    assert not sim.enabled
+    assert sim.rate_dps(station.clock.now()) == 0.0  # decelerated to rest
+    v = station.simulation.hf2.nodes.values
+    for o in (0, 1):
+        assert v[f"sigouts/{o}/on"] == 0
+        assert v[f"sigouts/{o}/amplitudes/{6 + o}"] == 0.0
+    assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
+
+
+@pytest.mark.parametrize(
+    ("fault", "kind", "flags"),
+    [
+        ("position_error", "SoloistFaultError", "POSITION_ERROR"),
+        ("drop_connection", "SoloistLinkError", ""),
+    ],
+)
+def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
+    station: Station, tmp_path: Path, fault: str, kind: str, flags: str
+) -> None:
+    sim = station.simulation.table
+
+    def during(step: int, rate: float, t: float) -> None:
+        if step == 1 and 0.3 <= t < 0.4:
+            # a dropped link lasting past the driver's query retries (3 attempts)
+            sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
+
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6)
+    with pytest.raises(RateTableError) as err:
+        run_rate_table(station, cfg, tmp_path / "f.h5", during=during)
+    msg = str(err.value)
+    assert "step 2/3 (+1500 °/s)" in msg
+    assert "the table was stopped and disabled" in msg
+    assert "the drive outputs were turned off" in msg
+    _assert_stopped_and_off(station)
+    rf = read_run(tmp_path / "f.h5")
+    assert rf.status == "failed"
+    assert "RateTableError" in rf.abort_reason and "step 2/3" in rf.abort_reason
+    res = {k: v.value for k, v in rf.results.items()}
+    assert res["table_fault_kind"] == kind
+    assert res["table_fault_flags"] == flags
+    assert res["failure_step"] == 1 and res["failure_rate_dps"] == 1500.0
+    assert res["safe_state_table"] == "ok"
+    assert rf.data["steps"]["rate"].tolist() == [0.0]  # the failed step left no mean
+    with h5py.File(tmp_path / "f.h5") as f:
+        assert f["entry/safe_state/soloist"][()] == b"ok"
+    if fault == "position_error":  # latched: the next run is refused until acknowledged
+        with pytest.raises(RateTableError, match="acknowledge"):
+            run_rate_table(station, cfg, tmp_path / "g.h5")
+
+
+def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Path) -> None:
+    sim = station.simulation.table
+
+    def during(step: int, rate: float, t: float) -> None:
+        if step == 1 and t >= 0.2:
+            sim.close()  # the controller is gone: no reconnect possible
+
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 500.0, 1000.0), dwell_s=0.5)
+    with pytest.raises(RateTableError) as err:
+        run_rate_table(station, cfg, tmp_path / "x.h5", during=during)
+    assert "could NOT be confirmed safe" in str(err.value)
+    assert "the drive outputs were turned off" in str(err.value)
+    rf = read_run(tmp_path / "x.h5")
+    assert rf.status == "failed"
+    assert rf.results["safe_state_table"].value != "ok"
+    with h5py.File(tmp_path / "x.h5") as f:
+        assert not f["entry/safe_state"].attrs["all_safe"]
+        assert f["entry/safe_state/hf2li"][()] == b"ok"
+
+
+def test_dual_biases_follow_track_defaults(station: Station) -> None:
+    vdc, vdc_s = operating_biases(station, RateTableConfig(DEV, dual=True))
+    assert vdc == pytest.approx(0.2 * station.device_spec(DEV).pull_in_v)
+    assert vdc_s == pytest.approx(0.75 * station.die_voltage_limit_v(DEV, "side"))
+    assert operating_biases(station, RateTableConfig(DEV))[1] == 0.0
+
+
+def test_ctrl_c_mid_run_stops_the_table_and_aborts(station: Station, tmp_path: Path) -> None:
+    def during(step: int, rate: float, t: float) -> None:
+        if step == 1 and t >= 0.2:
+            raise KeyboardInterrupt
+
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, -1000.0, 500.0), dwell_s=0.5)
+    with pytest.raises(KeyboardInterrupt):
+        run_rate_table(station, cfg, tmp_path / "c.h5", during=during)
+    _assert_stopped_and_off(station)
+    rf = read_run(tmp_path / "c.h5")
+    assert rf.status == "aborted"
+    assert rf.results["failure_rate_dps"].value == -1000.0
+    assert rf.results["safe_state_table"].value == "ok"

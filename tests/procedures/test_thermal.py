@@ -1,0 +1,372 @@
+"""Temperature protocol on the simulated bench: Table 6.4 reproduced on devices 1 and 2 at
+once, the settling criterion, the hot plate lost mid-run, a plateau never reached, every
+refusal before anything is touched, resume, and the station / bench pieces it rests on."""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+
+from drivers.ika import HotPlateError
+from labgyro import InterlockError
+from labgyro._errors import StationConfigError
+from labgyro.catalog import device
+from labgyro.run import read_run
+from labgyro.station import Station, parse_station_config
+from procedures import (
+    DEFAULT_PLATEAUS_C,
+    PlateauNotReachedError,
+    ThermalConfig,
+    ThermalOutcome,
+    analyze_thermal_run,
+    run_thermal,
+)
+from sim_backend._bench import FOLLOW_STEP_S
+
+PAIR = ("cantilever-1", "crab-leg-2")
+
+
+def _station(**kw: Any) -> Station:
+    return Station.simulated(
+        list(PAIR), seed=kw.pop("seed", 0), q_state="aged", hotplate=True, **kw
+    )
+
+
+def _wait_for(cond: Any, timeout_s: float = 3.0) -> bool:
+    """NAMUR writes are not acknowledged: the simulated plate acts on them in its thread."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return bool(cond())
+
+
+def _stopped(st: Station) -> bool:
+    hp = st.simulation.hotplate
+    return (not hp.heating) and any(b"STOP_1" in raw for _, raw in hp.received)
+
+
+@pytest.fixture(scope="module")
+def full_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[ThermalOutcome, float]]:
+    """The thesis protocol: 22..110 °C, 25 min dwell, devices 1 and 2 together."""
+    path = tmp_path_factory.mktemp("thermal") / "full.h5"
+    st = _station(seed=4)
+    t0 = time.perf_counter()
+    out = run_thermal(st, ThermalConfig(devices=PAIR), path)
+    wall = time.perf_counter() - t0
+    assert _wait_for(lambda: _stopped(st))
+    st.simulation.close()
+    yield out, wall
+
+
+# --------------------------------------------------------------------------------------
+# Table 6.4
+# --------------------------------------------------------------------------------------
+
+
+def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, float]) -> None:
+    out, wall = full_run
+    assert tuple(out.devices) == PAIR
+    for dev in PAIR:
+        e = out.devices[dev]
+        assert e["setpoint_c"] == list(DEFAULT_PLATEAUS_C)
+        f, sim_f = np.array(e["f0_hz"]), np.array(e["sim_f0_hz"])
+        q, sim_q = np.array(e["q"]), np.array(e["sim_q"])
+        # frequency at each plateau within 0.2 Hz of the bench truth, Q within 5 %
+        assert np.max(np.abs(f - sim_f)) < 0.2, (dev, f - sim_f)
+        assert np.max(np.abs(q / sim_q - 1)) < 0.05, (dev, q / sim_q)
+        # ... and honestly within its uncertainty (4 sigma + the drive's small bending)
+        assert np.all(np.abs(f - sim_f) < 4 * np.array(e["f0_err_hz"]) + 0.02)
+        # after 25 min the die sits at the setpoint
+        assert np.max(np.abs(np.array(e["sim_temp_c"]) - np.array(e["setpoint_c"]))) < 0.05
+        # TCF within 10 % of the catalog's (Table 6.4, least squares over 22..110 °C)
+        spec = device(dev)
+        assert spec.thermal is not None
+        tcf = e["tcf_ppm_per_c"]
+        assert abs(tcf / spec.thermal.tcf_ppm_per_c - 1) < 0.10, (dev, tcf)
+        assert 0 < e["tcf_err_ppm_per_c"] < 0.05 * abs(tcf)
+        # the shape of Table 6.4: Q(T)/Q(22) follows the table's ratios (f(T) is checked
+        # against the truth, which the DC bias softens by ~1 %: its ratios are 2 % steeper)
+        table_q = np.array([spec.thermal.q_ratio(t) for t in e["setpoint_c"]])
+        assert np.max(np.abs(q / q[0] - table_q)) < 0.01
+    # the cantilever drifts far less than the crab leg (the thesis's point)
+    c, k = (out.devices[d]["tcf_ppm_per_c"] for d in PAIR)
+    assert -2.0 < c < -1.3 and -8.0 < k < -6.3
+    # five-odd hours of lab time in well under a minute of wall time
+    assert 4.5 * 3600 < out.lab_time_s < 8 * 3600
+    assert wall < 45.0
+    assert out.time_saved_s == 0.0
+
+
+def test_run_file_layout_and_reanalysis(full_run: tuple[ThermalOutcome, float]) -> None:
+    out, _ = full_run
+    rf = read_run(out.path)
+    assert rf.procedure == "thermal" and rf.status == "completed"
+    assert rf.all_safe is True and rf.safe_state["hotplate"] == "ok"
+    table = rf.data["plateaus"]
+    assert len(table["f0_hz"]) == 2 * len(DEFAULT_PLATEAUS_C)
+    assert rf.units["plateaus"]["f0_hz"] == "Hz" and rf.units["plateaus"]["temp_c"] == "degC"
+    assert rf.signals["plateaus"] == "f0_hz" and rf.axes["plateaus"] == ["temp_c"]
+    for dev in PAIR:
+        sweeps = rf.data[f"sweep_{dev}"]
+        assert set(np.unique(sweeps["plateau"])) == set(range(len(DEFAULT_PLATEAUS_C)))
+        r = rf.results[f"{dev}.tcf_ppm_per_c"]
+        assert r.units == "ppm/degC"
+        assert r.value == pytest.approx(out.devices[dev]["tcf_ppm_per_c"])
+    assert "plate_temp" in rf.logs and rf.logs["plate_temp"]["units"] == "degC"
+    assert max(rf.logs["plate_temp"]["value"]) > 109.0
+    assert rf.results["cooled"].value is True
+    assert rf.results["final_plate_temp_c"].value <= 30.0
+    with h5py.File(out.path, "r") as f:
+        assert f["entry/plateaus"].attrs["NX_class"] == "NXdata"
+        assert "hotplate" in f["entry/instrument"]
+        assert f["entry/instrument/hotplate/identity"][()].decode() == "C-MAG HS7"
+    again = analyze_thermal_run(rf)
+    assert again["plateaus_done"] == len(DEFAULT_PLATEAUS_C)
+    for dev in PAIR:
+        for key in ("tcf_ppm_per_c", "tcf_err_ppm_per_c", "tcq_pct_per_c"):
+            assert again["devices"][dev][key] == pytest.approx(out.devices[dev][key], rel=1e-9)
+
+
+# --------------------------------------------------------------------------------------
+# Settling
+# --------------------------------------------------------------------------------------
+
+
+def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) -> None:
+    st = _station(seed=2)
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 50), settle=True)
+    out = run_thermal(st, cfg, tmp_path / "settle.h5")
+    st.simulation.close()
+    rows = [r for r in out.plateaus if r["device"] == "crab-leg-2"]
+    dwell = [r["dwell_s"] for r in rows]
+    assert all(d < cfg.dwell_s / 2 for d in dwell), dwell
+    assert out.time_saved_s == pytest.approx(sum(cfg.dwell_s - d for d in dwell))
+    assert out.time_saved_s > 2 * 600
+    for r in out.plateaus:  # settled enough: still on the truth, die within 0.1 °C
+        assert abs(r["f0_hz"] - r["sim_f0_hz"]) < 0.2
+        assert abs(r["sim_temp_c"] - r["setpoint_c"]) < 0.1
+    rf = read_run(out.path)
+    est = rf.data["settling"]
+    assert len(est["f0_hz"]) >= 2 * 2 * (cfg.settle_consecutive + 1)
+    assert set(est["device"]) == set(PAIR)
+    assert rf.results["time_saved_s"].value == pytest.approx(out.time_saved_s)
+
+
+# --------------------------------------------------------------------------------------
+# Faults and refusals
+# --------------------------------------------------------------------------------------
+
+
+def test_lost_plate_mid_run_stops_heating_and_fails(tmp_path: Path) -> None:
+    st = _station()
+    hp = st.simulation.hotplate
+
+    def progress(frac: float, msg: str) -> None:
+        if msg.startswith("plateau 2/3") and "dwelling" in msg:
+            hp.inject_fault("no_reply")
+
+    path = tmp_path / "lost.h5"
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=300.0)
+    with pytest.raises(HotPlateError, match="no reply"):
+        run_thermal(st, cfg, path, progress=progress)
+    assert _wait_for(lambda: _stopped(st)), "heating was not stopped"
+    st.simulation.close()
+    rf = read_run(path)
+    assert rf.status == "failed"
+    assert "hotplate" in rf.abort_reason and "no reply" in rf.abort_reason
+    assert "no reply" in str(rf.results["plate_fault"].value)
+    assert rf.safe_state["hotplate"] == "ok"  # STOP_1 written (NAMUR writes get no reply)
+    # the first plateau was kept
+    assert sorted(set(rf.data["plateaus"]["plateau"])) == [0]
+
+
+def test_plateau_never_reached_times_out_with_a_clear_error(tmp_path: Path) -> None:
+    st = _station(hotplate_options={"max_rate_k_per_min": 0.1})  # a failing heater
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40), dwell_s=60.0, reach_timeout_s=600.0)
+    with pytest.raises(PlateauNotReachedError) as info:
+        run_thermal(st, cfg, tmp_path / "slow.h5")
+    msg = str(info.value)
+    assert "plateau 40 °C" in msg and "not reached within 600 s" in msg
+    assert "°C/min" in msg and "safety dial 150" in msg
+    assert _wait_for(lambda: _stopped(st))
+    st.simulation.close()
+    rf = read_run(tmp_path / "slow.h5")
+    assert rf.status == "failed" and "PlateauNotReachedError" in rf.abort_reason
+
+
+def test_setpoint_above_the_station_limit_is_refused_before_anything(tmp_path: Path) -> None:
+    st = _station()
+    conn = st.simulation.hf2_connection()
+    conn.calls.clear()
+    with pytest.raises(InterlockError, match=r"130 °C outside 0\.\.120 °C"):
+        run_thermal(st, ThermalConfig(devices=PAIR, temps_c=(22, 130)), tmp_path / "no.h5")
+    assert st.simulation.hotplate.received == []
+    assert [c for c in conn.calls if c[0] in ("set", "syncSet")] == []
+    assert not (tmp_path / "no.h5").exists()
+    with pytest.raises(ValueError, match="integers"):
+        run_thermal(st, ThermalConfig(devices=PAIR, temps_c=(22, 40.5)), tmp_path / "no.h5")
+    assert st.simulation.hotplate.received == []
+    st.simulation.close()
+
+
+def test_safety_dial_below_a_plateau_is_refused_before_any_write(tmp_path: Path) -> None:
+    st = _station()
+    st.simulation.thermal.set_safety_temp(100.0)
+    with pytest.raises(InterlockError, match="safety temperature"):
+        run_thermal(st, ThermalConfig(devices=PAIR), tmp_path / "no.h5")
+    sent = [raw for _, raw in st.simulation.hotplate.received]
+    assert sent and all(raw.startswith(b"IN_") for raw in sent)  # queries only
+    assert not (tmp_path / "no.h5").exists()
+    st.simulation.close()
+
+
+def test_a_station_without_hot_plate_is_refused() -> None:
+    st = Station.simulated(list(PAIR), seed=0)
+    assert st.plate is None
+    with pytest.raises(StationConfigError, match=r"instruments\.hotplate"):
+        run_thermal(st, ThermalConfig(devices=PAIR), "never.h5")
+
+
+def test_bad_configs_are_refused() -> None:
+    for kw in (
+        {"devices": ("cantilever-1", "cantilever-1")},
+        {"devices": ()},
+        {"temps_c": ()},
+        {"temps_c": (22, math.nan)},
+        {"dwell_s": -1.0},
+        {"vdc_fraction": 0.9},
+        {"temperature_source": "ir"},
+    ):
+        with pytest.raises(ValueError):
+            ThermalConfig(**kw)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------------------
+# Resume
+# --------------------------------------------------------------------------------------
+
+
+def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> None:
+    path = tmp_path / "resume.h5"
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=600.0)
+
+    class CrashError(RuntimeError):
+        pass
+
+    def crash(frac: float, msg: str) -> None:
+        if msg.startswith("plateau 3/3") and "heating" in msg:
+            raise CrashError("power cut")
+
+    st = _station(seed=5)
+    with pytest.raises(CrashError):
+        run_thermal(st, cfg, path, progress=crash)
+    st.simulation.close()
+    assert read_run(path).status == "failed"
+
+    st2 = _station(seed=6)  # the bench comes back at room temperature
+    with pytest.raises(StationConfigError, match="temps_c differ"):
+        run_thermal(st2, ThermalConfig(devices=PAIR, temps_c=(22, 50, 60)), path, resume=True)
+    out = run_thermal(st2, cfg, path, resume=True)
+    st2.simulation.close()
+    assert out.resumed_from == 2
+    rf = read_run(path)
+    assert rf.status == "completed" and rf.settings["resumed_from_plateau"] == 2
+    table = rf.data["plateaus"]
+    assert list(table["plateau"]) == [0, 0, 1, 1, 2, 2]
+    for dev in PAIR:
+        e = out.devices[dev]
+        assert e["setpoint_c"] == [22.0, 40.0, 60.0]
+        assert np.max(np.abs(np.array(e["f0_hz"]) - np.array(e["sim_f0_hz"]))) < 0.2
+        assert math.isfinite(e["tcf_ppm_per_c"])
+        assert set(np.unique(rf.data[f"sweep_{dev}"]["plateau"])) == {0, 1, 2}
+    assert not Path(str(path) + ".orig").exists()
+    with pytest.raises(StationConfigError, match="already complete"):
+        run_thermal(_station(), cfg, path, resume=True)
+
+
+# --------------------------------------------------------------------------------------
+# Station file, station, simulated bench
+# --------------------------------------------------------------------------------------
+
+_BASE = {
+    "name": "b",
+    "instruments": {"hf2li": {"host": "localhost", "serial": "dev1"}},
+    "wiring": [{"device": "cantilever-1", "drive_output": 0, "sense_input": 0}],
+}
+
+
+def _with_plate(**hp: Any) -> dict[str, Any]:
+    d = copy.deepcopy(_BASE)
+    d["instruments"]["hotplate"] = hp
+    return d
+
+
+def test_station_file_hotplate_section() -> None:
+    cfg = parse_station_config(_with_plate(url="/dev/ttyUSB0"), "bench.yaml")
+    hp = cfg.instruments.hotplate
+    assert hp is not None
+    assert (hp.baudrate, hp.bytesize, hp.parity, hp.stopbits) == (9600, 7, "E", 1)
+    assert (hp.max_temp_c, hp.safe_temp_c) == (120.0, 30.0)
+    bad = [
+        ({"url": "a b"}, "instruments.hotplate.url: must be a port name"),
+        ({"url": "x", "parity": "X"}, "instruments.hotplate.parity: must be"),
+        ({"url": "x", "stopbits": 3}, "instruments.hotplate.stopbits: must be 1, 1.5 or 2"),
+        ({"url": "x", "max_temp_c": -5}, "instruments.hotplate.max_temp_c: must be greater"),
+        ({"url": "x", "safe_temp_c": 130}, "instruments.hotplate: safe_temp_c (130 °C) must"),
+        ({"urll": "x"}, "instruments.hotplate.urll: unknown key (did you mean 'url'?)"),
+        ({}, "instruments.hotplate.url: required key is missing"),
+    ]
+    for section, text in bad:
+        with pytest.raises(StationConfigError) as info:
+            parse_station_config(_with_plate(**section), "bench.yaml")
+        assert f"bench.yaml: {text}" in str(info.value)
+
+
+def test_station_plate_safe_state_and_snapshot() -> None:
+    st = _station()
+    assert st.plate is not None and st.plate.is_open
+    st.plate.heat_to(40)
+    st.clock.sleep(120.0)
+    snap = st.snapshot()
+    assert snap["hotplate"]["setpoint_c"] == 40.0 and snap["hotplate"]["max_temp_c"] == 120.0
+    assert st.safe_state()["hotplate"] is None
+    assert _wait_for(lambda: not st.simulation.hotplate.heating)
+    # a plate that no longer answers: the snapshot says so instead of failing the run
+    st.simulation.hotplate.inject_fault("no_reply")
+    assert "no reply" in st.snapshot()["hotplate"]["error"]
+    st.simulation.close()
+
+
+def test_dies_follow_the_plate_model_die_temperature() -> None:
+    st = _station()
+    bench = st.simulation
+    with pytest.raises(RuntimeError, match="hot plate"):
+        bench.set_die_temperature(None, 50.0)
+    assert bench.sync_temperature() == pytest.approx(22.0)
+    st.plate.heat_to(80)
+    st.set_drive("crab-leg-2", vdc_v=3.0, vac_pk_v=0.002)  # driven: followed piecewise
+    for _ in range(6):
+        st.clock.sleep(97.0)
+        truth = st.simulation_truth("crab-leg-2")
+        die_c = bench.thermal.die_temp_c()
+        # the last piece runs at its mid temperature: within half a FOLLOW_STEP_S of ramp
+        before = bench.thermal.die_temp_c(st.clock.now() - FOLLOW_STEP_S)
+        assert min(before, die_c) - 2e-3 <= truth["temp_c"] <= max(before, die_c) + 2e-3
+        spec = device("crab-leg-2")
+        assert spec.thermal is not None
+        ratio = bench.dies["crab-leg-2"].params.drive.f0_hz / (
+            bench.dies["crab-leg-2"].params_ref.drive.f0_hz
+        )
+        assert ratio == pytest.approx(spec.thermal.f_ratio(truth["temp_c"]), abs=1e-12)
+    assert bench.thermal.die_temp_c() > 40.0
+    bench.close()
