@@ -21,6 +21,7 @@ from typing import Any
 
 from labgyro import __version__
 from labgyro._errors import InstrumentError, InterlockError, LabgyroError, StationConfigError
+from labgyro._progress import ProgressReporter
 from labgyro.catalog import CatalogError, load_catalog
 from labgyro.run import RunAborted
 
@@ -34,28 +35,11 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 
-class _Progress:
-    """Plain progress lines on stderr (at most one per 10 %), in lab time."""
+class _Progress(ProgressReporter):
+    """Progress on stderr (bar in a terminal, lines otherwise); ``--quiet`` silences it."""
 
     def __init__(self, clock: Any, quiet: bool) -> None:
-        self.clock = clock
-        self.quiet = quiet
-        self.last = -1.0
-        self.t0 = clock.now()
-
-    def __call__(self, frac: float, message: str) -> None:
-        if self.quiet:
-            return
-        if frac >= 1.0 or frac - self.last >= 0.1 or frac == 0.0:
-            self.last = frac
-            lab = self.clock.now() - self.t0
-            eta = lab * (1 - frac) / frac if frac > 0 else math.nan
-            eta_s = f", ETA {eta:.0f} s" if math.isfinite(eta) else ""
-            print(
-                f"[{100 * frac:5.1f} %] lab time {lab:.1f} s{eta_s}: {message}",
-                file=sys.stderr,
-                flush=True,
-            )
+        super().__init__(clock, quiet)
 
 
 def _err_key(key: str) -> str:
@@ -382,12 +366,33 @@ def _cmd_characterize(args: argparse.Namespace) -> int:
     return EXIT_FAILED if outcome.failed else EXIT_OK
 
 
+def _analyze_rate_table_file(rf: Any) -> dict[str, Any]:
+    """Re-fit a rate-table file from its per-step means (the ``steps`` group)."""
+    from labgyro.analysis import analyze_rate_table
+
+    st = rf.data.get("steps")
+    if not st or len(st.get("rate", [])) < 3:
+        raise ValueError(f"{rf.path}: fewer than 3 completed rate steps in the file")
+    res = analyze_rate_table(
+        st["rate"],
+        st["frequency"],
+        st.get("frequency_sense"),
+        f_drive_err_hz=st.get("frequency_err"),
+        f_sense_err_hz=st.get("frequency_sense_err"),
+        direction=st.get("direction"),
+    )
+    out: dict[str, Any] = res.to_dict()
+    return out
+
+
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from labgyro.run import read_run
     from procedures import (
         analyze_ringdown,
         analyze_softening,
+        analyze_spectrum,
         analyze_sweep,
+        analyze_thermal_run,
         analyze_three_omega,
     )
 
@@ -409,6 +414,9 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         "three-omega": analyze_three_omega,
         "softening": analyze_softening,
         "ringdown": analyze_ringdown,
+        "thermal": analyze_thermal_run,
+        "spectrum": analyze_spectrum,
+        "rate-table": _analyze_rate_table_file,
     }
     fn = analyses.get(rf.procedure)
     if fn is None:
@@ -567,6 +575,18 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
     tr.set_defaults(func=_cmd_run_track)
 
+    from labgyro._cli_rate_table import add_rate_table_parser
+
+    add_rate_table_parser(rsub)
+
+    from labgyro._cli_thermal import add_thermal_parser
+
+    add_thermal_parser(rsub)
+
+    from labgyro._cli_spectrum import add_spectrum_parser
+
+    add_spectrum_parser(rsub)
+
     zr = rsub.add_parser(
         "zero-rate", help="PLL-track at rest for a long time, stream to HDF5, Allan analysis"
     )
@@ -615,6 +635,10 @@ def _parser() -> argparse.ArgumentParser:
     from labgyro._cli_allan import add_allan_parser
 
     add_allan_parser(sub)
+
+    from labgyro._cli_sim import add_sim_parser
+
+    add_sim_parser(sub)
 
     from labgyro._cli_report import add_report_parser
 

@@ -63,7 +63,7 @@ def test_default_output_file_and_progress_on_stderr(tmp_path: Path) -> None:
     res = _json(proc)
     assert (tmp_path / res["file"]).exists()
     assert res["file"].startswith("runs/sweep-cantilever-1-")
-    assert "%" in proc.stderr and "lab time" in proc.stderr
+    assert "%" in proc.stderr and "lab " in proc.stderr and "ETA" in proc.stderr
     quiet = labgyro(
         "run",
         "sweep",
