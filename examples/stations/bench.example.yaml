@@ -52,6 +52,44 @@ instruments:
     # voltage; a die on any other output is driven by the HF2 directly.
     hf2_outputs: [1]
 
+  # Aerotech Soloist HLe controller of the ARMS-200 rate table (optional). ASCII command
+  # interface over TCP (host + port) or RS-232 (serial_url: /dev/ttyS0, socket://...).
+  soloist:
+    host: 192.168.1.21
+    port: 8000
+    timeout_s: 2.0
+    # Limits enforced by the driver before any command is sent (the ARMS-200 has no public
+    # datasheet; the thesis ran 0-1500 deg/s).
+    max_rate_dps: 1500.0
+    max_accel_dps2: 1000.0
+    # Ramp rate used for every move and for the safe-state deceleration (<= max).
+    accel_dps2: 500.0
+    # Retries of idempotent queries (position, velocity, status) after a timeout or drop.
+    query_retries: 2
+    # Command spellings that differ between firmware versions (defaults shown).
+    commands:
+      freerun: "FREERUN F{rate:.6f}"
+      velocity_query: VFBK
+
+  # IKA hot plate over the NAMUR serial protocol (optional). Any pyserial URL works.
+  hotplate:
+    url: /dev/ttyUSB0
+    # NAMUR default 9600 7E1 (a Linux pseudo-terminal needs 8N1).
+    baudrate: 9600
+    bytesize: 7
+    parity: E
+    stopbits: 1
+    timeout_s: 1.0
+    # Station limit on any setpoint, deg C (the plate's own safety dial also caps it).
+    max_temp_c: 120.0
+    # Temperature the thermal protocol cools back to before it ends.
+    safe_temp_c: 30.0
+
+  # Keysight N9010A EXA signal analyzer over VISA (optional, spectrum procedure).
+  spectrum_analyzer:
+    resource: "TCPIP0::192.168.1.22::5025::SOCKET"
+    timeout_s: 5.0
+
 # Which die is on which HF2 output and input (at least one entry). Two entries may not
 # share a drive output or a sense input. If a drive output is listed in
 # instruments.tabor.hf2_outputs, the tabor section must be present and valid.

@@ -1,0 +1,37 @@
+"""A rate-table run with a custom rate list, written against the Python API.
+
+    python examples/custom_rate_list.py [--quick]
+
+On the simulated bench (the dies sit on the simulated ARMS-200): both modes tracked, a
+rate list of the scientist's choosing, the scale factor, nonlinearity and split model.
+Replace ``Station.simulated(...)`` by ``Station.from_file("bench.yaml")`` for the lab.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+from labgyro.station import Station
+from procedures import RateTableConfig, run_rate_table
+
+
+def main(quick: bool = False) -> dict[str, object]:
+    rates = (0, 300, 600, 900, 600, 300, 0, -300, -600, -900, -600, -300, 0)
+    if quick:
+        rates = (0, 750, 1500, 750, 0, -750, -1500, -750, 0)
+    station = Station.simulated(["cantilever-1"], seed=7, table=True)
+    out = Path(tempfile.mkdtemp()) / "rate-table.h5"
+    cfg = RateTableConfig("cantilever-1", rates_dps=tuple(float(r) for r in rates),
+                          dwell_s=1.0 if quick else 3.0, dual=True)  # fmt: skip
+    outcome = run_rate_table(station, cfg, out)
+    r = outcome.results
+    print(f"file: {out}")
+    for key in ("scale_factor_hz_per_dps", "angular_gain", "mismatch_hz", "max_rate_dps"):
+        print(f"{key:>26}: {r.get(key)}")
+    return dict(r)
+
+
+if __name__ == "__main__":
+    main(quick="--quick" in sys.argv)
