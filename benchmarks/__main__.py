@@ -1,90 +1,443 @@
 """Run every benchmark, print the figures, and rewrite ``benchmarks/RESULTS.md``.
 
-``python -m benchmarks`` (about a minute on 2 cores). Figures, not assertions.
+``python -m benchmarks`` (about 5 minutes on 2 cores; the total is measured, printed and
+written to RESULTS.md).
+Figures, not assertions: each is printed with the machine it ran on and, where one exists,
+as a ratio against an anchor measured in the same run. The formulas of the physical limits
+are in the docstrings of :mod:`benchmarks.precision` and :mod:`benchmarks.overhead`.
+
+Sections: 1 simulation speed and peak memory, 2 estimation precision against the physical
+limit, 3 analysis speed, 4 data throughput, 5 controller overhead.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import math
+import sys
+import time
+import traceback
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
-from benchmarks import analysis, simulation, zero_rate
+from benchmarks import analysis, overhead, precision, simulation, throughput, zero_rate
 from benchmarks._machine import machine
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
 
+#: Monte-Carlo seeds of the sweep precision figure.
+MC_SEEDS = 40
+#: Lab seconds of the tracked-frequency record.
+TRACK_S = 60.0
+
+
+@dataclass
+class Row:
+    """One figure of the table."""
+
+    section: str
+    figure: str
+    value: str
+    anchor: str = ""
+    ratio: str = ""
+    notes: str = ""
+
+
+def _g(x: float | None, digits: int = 3) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "n/a"
+    return f"{x:.{digits}g}"
+
+
+class Suite:
+    """Collects rows, prints each with the machine, survives a failing benchmark."""
+
+    def __init__(self) -> None:
+        self.rows: list[Row] = []
+        self.machine = machine()
+        self.cpu_short = self.machine.split(",")[0] + f", {self.machine.split(',')[1].strip()}"
+
+    def add(self, row: Row) -> None:
+        self.rows.append(row)
+        extra = f" | anchor: {row.anchor}" if row.anchor else ""
+        extra += f" | ratio: {row.ratio}" if row.ratio else ""
+        print(f"[{row.section}] {row.figure}: {row.value}{extra}  ({self.cpu_short})", flush=True)
+
+    def guard(self, section: str, figure: str, fn: Callable[[], None]) -> None:
+        """Run ``fn``; on an exception record the figure as an error and go on."""
+        try:
+            fn()
+        except Exception as exc:
+            traceback.print_exc(file=sys.stderr)
+            self.add(Row(section, figure, f"error: {type(exc).__name__}: {exc}"))
+
+    def write(self, total_s: float, path: Path = RESULTS) -> None:
+        stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+        lines = [
+            "# Benchmark results",
+            "",
+            f"Measured by `python -m benchmarks` on {stamp}.",
+            f"Machine: {self.machine}.",
+            f"Total runtime of the suite: {total_s:.0f} s ({total_s / 60:.1f} min).",
+            "",
+            "Figures, not assertions. *Anchor* is measured in the same run; *ratio* is "
+            "value / anchor (for precision and overhead the anchor is the physical limit, "
+            "1.0 is the best possible). Formulas: the docstrings of `benchmarks/precision.py`, "
+            "`benchmarks/overhead.py`, `benchmarks/throughput.py`, `benchmarks/analysis.py`.",
+        ]
+        section = ""
+        for r in self.rows:
+            if r.section != section:
+                section = r.section
+                lines += [
+                    "",
+                    f"## {section}",
+                    "",
+                    "| figure | value | anchor (same run) | ratio | notes |",
+                    "|---|---|---|---|---|",
+                ]
+            cells = [r.figure, r.value, r.anchor, r.ratio, r.notes]
+            lines.append("| " + " | ".join(c.replace("|", "/") for c in cells) + " |")
+        lines.append("")
+        path.write_text("\n".join(lines), encoding="utf-8")
+        print(f"wrote {path}")
+
+
+# ---------------------------------------------------------------------- 1 simulation speed
+S1 = "1. Simulation speed and peak memory"
+
+
+def _speed_row(suite: Suite, label: str, fig: dict[str, Any], base_mb: float | None) -> None:
+    if "skipped" in fig:
+        print(f"skipped {label}: {fig['skipped']}", flush=True)
+        suite.add(Row(S1, label, f"skipped: {fig['skipped']}"))
+        return
+    if "error" in fig:
+        suite.add(Row(S1, label, f"error: {fig['error']}"))
+        return
+    mem = f"peak RSS {fig['peak_rss_mb']:.0f} MB"
+    if base_mb:
+        mem += f" (+{fig['peak_rss_mb'] - base_mb:.0f} MB over the baseline)"
+    suite.add(
+        Row(
+            S1,
+            label,
+            f"{fig['lab_s']:.0f} s lab in {fig['wall_s']:.1f} s wall; {mem}",
+            "wall clock (1x)",
+            f"{fig['ratio']:.0f}x",
+            f"run file {fig.get('file_mb', 0):.2g} MB",
+        )
+    )
+
+
+def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
+    def stream() -> None:
+        s = simulation.stream()
+        suite.add(
+            Row(
+                S1,
+                "1.8 kSa/s demodulator stream (cantilever-1, all noise on), in process",
+                f"{s['ratio_median']:.0f}x median, {s['ratio_best']:.0f}x best of 5",
+                "wall clock (1x)",
+                f"{s['ratio_median']:.0f}x",
+                "target >= 500",
+            )
+        )
+
+    suite.guard(S1, "demodulator stream", stream)
+    base = simulation.protocol("baseline")
+    base_mb = base.get("peak_rss_mb")
+    suite.add(
+        Row(
+            S1,
+            "baseline: interpreter + imports + simulated bench, nothing run",
+            f"peak RSS {_g(base_mb)} MB" if base_mb else f"error: {base.get('error')}",
+            notes="the memory anchor of the rows below",
+        )
+    )
+    runs: list[tuple[str, str, dict[str, Any]]] = [
+        ("sweep", "sweep on cantilever-1", {"device": "cantilever-1"}),
+        ("sweep", "sweep on crab-leg-2", {"device": "crab-leg-2"}),
+        ("three-omega", "three-omega on cantilever-1", {"device": "cantilever-1"}),
+        ("three-omega", "three-omega on crab-leg-2", {"device": "crab-leg-2"}),
+        ("softening", "softening on cantilever-1", {"device": "cantilever-1"}),
+        (
+            "rate-table",
+            "rate table, default 25-step cycle ±1500 °/s (cantilever-1)",
+            {"device": "cantilever-1", "seed": 4},
+        ),
+        (
+            "thermal",
+            "thermal 22–110 °C, 10 plateaus × 25 min, both devices",
+            {"devices": ["cantilever-1", "crab-leg-2"], "seed": 5},
+        ),
+    ]
+    for proto, label, spec in runs:
+        fig = simulation.protocol(proto, **spec)
+        if proto == "rate-table":
+            state["rate_table"] = fig
+        _speed_row(suite, label, fig, base_mb)
+
+    def recordings() -> None:
+        figs = {}
+        for dur in (600.0, 3 * 3600.0):
+            z = zero_rate.recording("cantilever-1", dur)
+            figs[dur] = z
+            suite.add(
+                Row(
+                    S1,
+                    f"zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
+                    f"{z['lab_s']:.0f} s lab in {z['wall_s']:.0f} s wall; peak RSS "
+                    f"{z['peak_rss_mb']:.0f} MB; {z['n_samples']:.3g} samples",
+                    "wall clock (1x)",
+                    f"{z['lab_s'] / z['wall_s']:.0f}x",
+                    f"run file {z['file_mb']:.0f} MB ({z['file_mb'] * 3600 / z['lab_s']:.0f} "
+                    "MB per lab hour)",
+                )
+            )
+        short, long_ = figs[600.0], figs[3 * 3600.0]
+        suite.add(
+            Row(
+                S1,
+                "zero-rate peak memory, 3 h against 10 min",
+                f"{long_['peak_rss_mb']:.0f} MB vs {short['peak_rss_mb']:.0f} MB",
+                "the 10 min run",
+                f"{long_['peak_rss_mb'] / short['peak_rss_mb']:.2f}",
+                "1.00 = memory independent of duration",
+            )
+        )
+
+    suite.guard(S1, "zero-rate recordings", recordings)
+
+
+# ---------------------------------------------------------------------- 2 precision
+S2 = "2. Estimation precision against the physical limit"
+
+
+def section_precision(suite: Suite, state: dict[str, Any]) -> None:
+    def monte_carlo() -> None:
+        r = precision.sweep_monte_carlo("cantilever-1", seeds=MC_SEEDS)
+        lo, hi = r["ratio_ci"]
+        common = (
+            f"{r['seeds']} seeds, {r['points']} points over {r['span_hz']:.0f} Hz, "
+            f"σ = {r['sigma_v'] * 1e9:.0f} nVrms per quadrature per point (ensemble); "
+            f"noise within a linewidth of f0 / at the edges: {r['noise_near_over_edges']:.2f}; "
+            f"numerical vs analytic CRB {r['crb_numeric_vs_analytic']:.0e}"
+        )
+        for key, name, unit, scale, std, crb in (
+            ("f0", "f0", "mHz", 1e3, r["std_f0_hz"], r["crb_f0_hz"]),
+            ("q", "Q", "", 1.0, r["std_q"], r["crb_q"]),
+        ):
+            ratio = r[f"ratio_{key}"]
+            suite.add(
+                Row(
+                    S2,
+                    f"{name} from a sweep (run_sweep, cantilever-1): Monte-Carlo std vs CRB",
+                    f"std {std * scale:.3g} {unit}".rstrip(),
+                    f"Cramér–Rao bound {crb * scale:.3g} {unit}".rstrip(),
+                    f"{ratio:.2f} (68 % CI {ratio * lo:.2f}–{ratio * hi:.2f})",
+                    f"bias {r[f'bias_{key}_crb']:+.2f} CRB; the fit's own error "
+                    f"{r[f'fit_err_{key}_over_crb']:.2f} CRB; " + common,
+                )
+            )
+
+    suite.guard(S2, "sweep Monte-Carlo", monte_carlo)
+
+    def adev() -> None:
+        r = precision.track_adev("cantilever-1", duration_s=TRACK_S)
+        state["track"] = r
+        lo, hi = r["ratio_1s_ci"]
+        per_tau = ", ".join(
+            f"{t:.1f} s: {x:.2f}" for t, x in zip(r["taus_s"], r["ratios"], strict=True)
+        )
+        i1 = r["taus_s"].index(min(r["taus_s"], key=lambda t: abs(t - 1.0)))
+        suite.add(
+            Row(
+                S2,
+                f"tracked-frequency Allan deviation at τ = 1 s (run_track {TRACK_S:.0f} s, "
+                "BW 10 Hz, cantilever-1)",
+                f"σ_y = {r['adev'][i1]:.3g} (σ_f = {r['sigma_f_1s_hz'] * 1e3:.2f} mHz)",
+                f"thermomechanical + detection limit {r['limit'][i1]:.3g} "
+                f"(h0: detection {r['h0_det']:.2g}, thermomechanical {r['h0_th']:.2g} /Hz)",
+                f"{r['ratio_1s']:.2f} (68 % CI {lo:.2f}–{hi:.2f})",
+                f"ratio at {per_tau}; phase detection of Z = a + b with this feedthrough "
+                f"projects the noise by cos θ = {r['cos_theta']:.2f}: expected "
+                f"{r['expected_pll_ratio']:.2f}; motional a = {r['motional_v'] * 1e6:.0f} "
+                f"µVrms, X_rms = {r['x_rms_m'] * 1e9:.2f} nm, S_n = "
+                f"{math.sqrt(r['s_n_v2_per_hz']) * 1e9:.0f} nV/√Hz; the die's own "
+                f"frequency noise σ_y(1 s) = {_g(r['die_adev_1s'])}",
+            )
+        )
+
+    suite.guard(S2, "tracked-frequency Allan deviation", adev)
+
+    def scale_factor() -> None:
+        fig = state.get("rate_table")
+        tr = state.get("track")
+        label = "drive-mode scale-factor uncertainty per minute of rate-table time"
+        if fig is None or "results" not in fig:
+            why = (fig or {}).get("skipped") or (fig or {}).get("error") or "no rate-table run"
+            print(f"skipped {label}: {why}", flush=True)
+            suite.add(Row(S2, label, f"skipped: {why}"))
+            return
+        if tr is None:
+            suite.add(Row(S2, label, "skipped: no tracked-frequency floor (track failed)"))
+            return
+        h0 = tr["h0_det"] + tr["h0_th"]
+        r = precision.rate_table_scale_factor(fig, h0, tr["f0_hz"])
+        if "err_per_min_hz_per_dps" not in r:
+            suite.add(Row(S2, label, "error: the rate-table run reported no SF uncertainty"))
+            return
+        suite.add(
+            Row(
+                S2,
+                label + " (cantilever-1, default cycle, dwell 2 s)",
+                f"σ_SF·√(T/1 min) = {r['err_per_min_hz_per_dps']:.2g} Hz/(°/s) "
+                f"= {r['err_per_min_ppm_nominal']:.0f} ppm of κ/360",
+                f"regression limit of the same steps at the white-FM floor: "
+                f"{r['limit_hz_per_dps']:.2g} Hz/(°/s)",
+                f"{r['ratio']:.2f}",
+                f"SF = {_g(r['sf_hz_per_dps'])} ± {_g(r['sf_err_hz_per_dps'])} Hz/(°/s) in "
+                f"{r['lab_min']:.1f} lab min, {r['steps']} steps (drive mode alone: mismatched "
+                "modes, so almost no linear rate response; the split of a dual run carries κ); "
+                f"the PLL's feedthrough factor 1/cos θ = {tr['expected_pll_ratio']:.2f} of the "
+                "track run applies to these steps too",
+            )
+        )
+
+    suite.guard(S2, "scale factor", scale_factor)
+
+
+# ---------------------------------------------------------------------- 3 analysis speed
+S3 = "3. Analysis speed"
+
+
+def section_analysis(suite: Suite) -> None:
+    for n in (1_000_000, 10_000_000):
+
+        def bare(n: int = n) -> None:
+            a = analysis.oadev_vs_allantools(n)
+            suite.add(
+                Row(
+                    S3,
+                    f"overlapping ADEV, {n:.0e} samples, octave τ",
+                    f"{a['labgyro_s']:.2f} s",
+                    f"allantools {a['allantools_s']:.2f} s",
+                    f"{a['allantools_s'] / a['labgyro_s']:.1f}x faster",
+                    f"max rel diff of σ {a['max_rel_diff']:.1e}",
+                )
+            )
+
+        suite.guard(S3, f"oadev {n:.0e}", bare)
+
+        def with_ci(n: int = n) -> None:
+            a = analysis.allan_ci_vs_allantools(n)
+            suite.add(
+                Row(
+                    S3,
+                    f"overlapping ADEV with 68 % CIs (noise ID + Greenhall EDF), {n:.0e} samples",
+                    f"{a['labgyro_s']:.2f} s (labgyro.analysis.allan, fit and read-offs too)",
+                    f"allantools oadev + autocorr_noise_id + edf_greenhall + "
+                    f"confidence_interval {a['allantools_s']:.2f} s",
+                    f"{a['allantools_s'] / a['labgyro_s']:.1f}x faster",
+                    f"max rel diff of σ {a['max_rel_diff_dev']:.1e}; CI widths differ by up to "
+                    f"{a['max_rel_diff_ci_width_same_id']:.0%} where both identify the same noise "
+                    f"(EDF convention, see analysis.py); noise ID differs at "
+                    f"{a['n_noise_id_differ']} of {a['n_taus']} τ",
+                )
+            )
+
+        suite.guard(S3, f"allan with CI {n:.0e}", with_ci)
+
+    def fit() -> None:
+        f = analysis.fit_time("cantilever-1")
+        suite.add(
+            Row(
+                S3,
+                f"resonance fit per sweep (fit_resonance, {f['points']} points, cantilever-1)",
+                f"{f['fit_s'] * 1e3:.1f} ms (best {f['fit_best_s'] * 1e3:.1f} ms)",
+                f"the sweep's own lab time {f['sweep_lab_s']:.0f} s",
+                f"{f['fraction_of_sweep']:.1e}",
+            )
+        )
+
+    suite.guard(S3, "resonance fit", fit)
+
+
+# ---------------------------------------------------------------------- 4 throughput
+S4 = "4. Data throughput"
+
+
+def section_throughput(suite: Suite) -> None:
+    def logging() -> None:
+        t = throughput.logging_rate()
+        suite.add(
+            Row(
+                S4,
+                "HDF5 logging, Run/DataStream, flush ≤ 1 s (zero-rate layout, 1 s polls)",
+                f"{t['product_sps']:.3g} samples/s, {t['product_mbps']:.0f} MB/s",
+                f"raw h5py appends, no flush: {t['raw_sps']:.3g} samples/s, "
+                f"{t['raw_mbps']:.0f} MB/s",
+                f"{t['ratio']:.2f}",
+                f"{t['realtime_factor']:.0f}x the 1.8 kSa/s it must sustain; flush after "
+                f"every poll: {t['flush_every_poll_sps']:.3g} samples/s "
+                f"({t['ratio_flush_every_poll']:.2f} of raw); {t['row_bytes']} B per sample",
+            )
+        )
+        suite.add(
+            Row(
+                S4,
+                "file size per hour at 1.8 kSa/s (Run/DataStream, zero-rate layout)",
+                f"{t['file_mb_per_hour']:.0f} MB/h",
+                f"payload {t['payload_mb_per_hour']:.0f} MB/h",
+                f"{t['file_mb_per_hour'] / t['payload_mb_per_hour']:.3f}",
+                "uncompressed; the zero-rate rows above give the procedure's own file",
+            )
+        )
+
+    suite.guard(S4, "HDF5 logging", logging)
+
+
+# ---------------------------------------------------------------------- 5 overhead
+S5 = "5. Controller overhead"
+
+
+def section_overhead(suite: Suite) -> None:
+    def realtime() -> None:
+        o = overhead.realtime_sweep("cantilever-1", points=21)
+        suite.add(
+            Row(
+                S5,
+                f"real-time sweep ({o['points']} points, cantilever-1, "
+                "Station.simulated(realtime=True))",
+                f"{o['wall_s']:.2f} s wall (median of 3)",
+                f"settling + averaging it must wait {o['required_s']:.2f} s",
+                f"{o['ratio']:.2f}",
+                f"overhead {o['overhead_s']:.2f} s per run; fine sweep + fit alone "
+                f"{o['sweep_wall_s']:.2f} s ({o['sweep_ratio']:.2f}); the driver polls the "
+                "sweeper every 0.5 s",
+            )
+        )
+
+    suite.guard(S5, "real-time sweep", realtime)
+
 
 def main() -> None:
     """Measure, print, write RESULTS.md."""
-    rows: list[tuple[str, str, str, str]] = []
-    print(f"machine: {machine()}")
-    s = simulation.stream()
-    rows.append(
-        (
-            "simulation: 1.8 kSa/s demodulator stream (cantilever-1, all noise on)",
-            f"{s['ratio_median']:.0f}x median, {s['ratio_best']:.0f}x best of 5",
-            "simulated s per wall s",
-            ">= 500",
-        )
-    )
-    print(rows[-1])
-    for name, dev in (
-        ("sweep", "cantilever-1"),
-        ("sweep", "crab-leg-2"),
-        ("three-omega", "cantilever-1"),
-        ("three-omega", "crab-leg-2"),
-        ("softening", "cantilever-1"),
-    ):
-        r = simulation.procedure(name, dev)
-        rows.append(
-            (
-                f"simulation: {name} on {dev}",
-                f"{r['ratio_median']:.0f}x ({r['lab_s']:.0f} s lab in {r['wall_s']:.1f} s)",
-                "lab s per wall s",
-                "",
-            )
-        )
-        print(rows[-1])
-    for n in (1_000_000, 10_000_000):
-        a = analysis.oadev_vs_allantools(n)
-        rows.append(
-            (
-                f"analysis: overlapping ADEV, {n:.0e} samples, octave taus",
-                f"{a['labgyro_s']:.2f} s vs allantools {a['allantools_s']:.2f} s "
-                f"({a['allantools_s'] / a['labgyro_s']:.1f}x), "
-                f"max rel diff {a['max_rel_diff']:.1e}",
-                "wall s",
-                "faster than allantools",
-            )
-        )
-        print(rows[-1])
-    for dur in (600.0, 3 * 3600.0):
-        z = zero_rate.recording("cantilever-1", dur)
-        rows.append(
-            (
-                f"simulation: zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
-                f"{z['lab_s'] / z['wall_s']:.0f}x ({z['wall_s']:.0f} s wall), peak RSS "
-                f"{z['peak_rss_mb']:.0f} MB, file {z['file_mb']:.0f} MB, "
-                f"{z['n_samples']:.3g} samples",
-                "lab s per wall s",
-                "peak memory independent of duration",
-            )
-        )
-        print(rows[-1])
-    stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
-    lines = [
-        "# Benchmark results",
-        "",
-        f"Measured by `python -m benchmarks` on {stamp}.",
-        f"Machine: {machine()}.",
-        "",
-        "| figure | value | unit | target |",
-        "|---|---|---|---|",
-        *(f"| {a} | {b} | {c} | {d} |" for a, b, c, d in rows),
-        "",
-    ]
-    RESULTS.write_text("\n".join(lines), encoding="utf-8")
-    print(f"wrote {RESULTS}")
+    t0 = time.perf_counter()
+    suite = Suite()
+    print(f"machine: {suite.machine}", flush=True)
+    state: dict[str, Any] = {}
+    section_simulation(suite, state)
+    section_precision(suite, state)
+    section_analysis(suite)
+    section_throughput(suite)
+    section_overhead(suite)
+    total = time.perf_counter() - t0
+    print(f"total runtime: {total:.0f} s ({total / 60:.1f} min)", flush=True)
+    suite.write(total)
 
 
 if __name__ == "__main__":

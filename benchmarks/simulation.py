@@ -3,17 +3,19 @@
 * ``stream``: demodulator samples at 1.8 kSa/s on the simulated bench (DC-biased drive at
   resonance, thermomechanical, electronic and frequency noise on), the path of a zero-rate
   recording; target >= 500 (a 3-hour recording in about 20 s).
-* ``sweep``, ``three-omega``, ``softening``: the procedures as the CLI runs them.
+* :func:`protocol`: a procedure as the CLI runs it (default settings), each in a fresh child
+  process so that ``ru_maxrss`` is that protocol's peak memory; the ``baseline`` protocol
+  (interpreter, imports, a simulated bench, nothing run) is the anchor of the memory figures.
 """
 
 from __future__ import annotations
 
 import statistics
-import tempfile
 import time
 from collections.abc import Callable
-from pathlib import Path
+from typing import Any
 
+from benchmarks._child import run_child
 from labgyro.station import Station
 
 
@@ -54,31 +56,13 @@ def stream(seconds: float = 60.0, repeats: int = 5) -> dict[str, float]:
     return _best_and_median(once, repeats)
 
 
-def procedure(name: str, device: str, repeats: int = 1) -> dict[str, float]:
-    """Lab time / wall time of one procedure run on the simulated bench."""
-    from procedures import (
-        SofteningConfig,
-        SweepConfig,
-        ThreeOmegaConfig,
-        run_softening,
-        run_sweep,
-        run_three_omega,
-    )
+def protocol(protocol: str, **spec: Any) -> dict[str, Any]:
+    """Lab time / wall time and peak memory of one protocol, in a fresh child process.
 
-    def once() -> tuple[float, float]:
-        st = Station.simulated([device], seed=2)
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "b.h5"
-            lab0 = st.clock.now()
-            t0 = time.perf_counter()
-            if name == "sweep":
-                run_sweep(st, SweepConfig(device), out)
-            elif name == "three-omega":
-                run_three_omega(st, ThreeOmegaConfig(device), out)
-            elif name == "softening":
-                run_softening(st, SofteningConfig(device), out)
-            else:
-                raise ValueError(name)
-            return st.clock.now() - lab0, time.perf_counter() - t0
-
-    return _best_and_median(once, repeats)
+    Returns the child's figures (:func:`benchmarks._child.run_child`) with ``ratio`` (lab s
+    per wall s) added, or ``skipped`` / ``error`` when the protocol could not run.
+    """
+    fig = run_child({"protocol": protocol, **spec})
+    if "lab_s" in fig:
+        fig["ratio"] = fig["lab_s"] / fig["wall_s"]
+    return fig

@@ -1,0 +1,180 @@
+"""Run one protocol on a fresh simulated bench in a child process; report time and memory.
+
+``python -m benchmarks._child '{"protocol": "sweep", "device": "cantilever-1"}'`` prints one
+JSON line: ``lab_s`` (simulated lab time of the run), ``wall_s`` (wall time of the run only,
+imports and bench construction excluded), ``peak_rss_mb`` (``ru_maxrss`` of this process: a
+fresh interpreter per protocol, so the figure is that protocol's peak), the procedure's plain
+``results`` and ``extra`` figures. Protocol ``baseline`` builds the bench and returns: the
+peak memory every other protocol starts from.
+
+:func:`run_child` runs it and parses the line; the JSON also carries ``skipped`` (a reason)
+when a protocol's module is not importable.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+__all__ = ["run_child"]
+
+
+def _plain(d: dict[str, Any]) -> dict[str, Any]:
+    """JSON-able copy: numbers and strings only, NaN/inf to None."""
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        if isinstance(v, bool | int | str) or v is None:
+            out[k] = v
+        elif isinstance(v, float):
+            out[k] = v if math.isfinite(v) else None
+    return out
+
+
+def _station(spec: dict[str, Any]) -> Any:
+    from labgyro.station import Station
+
+    proto = spec["protocol"]
+    devices = spec.get("devices") or [spec.get("device", "cantilever-1")]
+    return Station.simulated(
+        devices,
+        seed=int(spec.get("seed", 2)),
+        table=proto == "rate-table",
+        hotplate=proto == "thermal",
+    )
+
+
+def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Run the protocol; (plain results, extra figures)."""
+    proto = spec["protocol"]
+    dev = spec.get("device", "cantilever-1")
+    extra: dict[str, Any] = {}
+    if proto == "baseline":
+        return {}, extra
+    if proto == "sweep":
+        from procedures import SweepConfig, run_sweep
+
+        return run_sweep(station, SweepConfig(dev), out).results, extra
+    if proto == "three-omega":
+        from procedures import ThreeOmegaConfig, run_three_omega
+
+        r3 = run_three_omega(station, ThreeOmegaConfig(dev), out).results
+        flat3 = {f"{m}.{k}": v for m, d in r3.items() if isinstance(d, dict) for k, v in d.items()}
+        return flat3, extra
+    if proto == "softening":
+        from procedures import SofteningConfig, run_softening
+
+        return run_softening(station, SofteningConfig(dev), out).results, extra
+    if proto == "rate-table":
+        mod = _module(proto)
+        RateTableConfig, run_rate_table = mod.RateTableConfig, mod.run_rate_table
+        rates = tuple(float(r) for r in spec["rates_dps"]) if "rates_dps" in spec else None
+        cfg = RateTableConfig(dev) if rates is None else RateTableConfig(dev, rates_dps=rates)
+        o = run_rate_table(station, cfg, out)
+        extra["rates_dps"] = [float(r) for r in cfg.rates_dps]
+        extra["dwell_s"] = cfg.dwell_s
+        extra["bandwidth_hz"] = cfg.bandwidth_hz
+        return o.results, extra
+    if proto == "thermal":
+        mod = _module(proto)
+        ThermalConfig, run_thermal = mod.ThermalConfig, mod.run_thermal
+        cfg_t = ThermalConfig(devices=tuple(spec["devices"]))
+        ot = run_thermal(station, cfg_t, out)
+        extra["plateaus_c"] = [float(t) for t in cfg_t.temps_c]
+        extra["dwell_s"] = cfg_t.dwell_s
+        flat = {f"{d}.{k}": v for d, dd in ot.devices.items() for k, v in dd.items()}
+        return flat, extra
+    raise ValueError(f"unknown protocol {proto!r}")
+
+
+#: protocol -> (procedure, its module when the package does not export it yet)
+_OPTIONAL = {
+    "rate-table": ("run_rate_table", "procedures._rate_table"),
+    "thermal": ("run_thermal", "procedures._thermal"),
+}
+
+
+def _module(proto: str) -> Any:
+    """The module holding an optional protocol's procedure and config."""
+    fn, private = _OPTIONAL[proto]
+    mod = importlib.import_module("procedures")
+    return mod if hasattr(mod, fn) else importlib.import_module(private)
+
+
+def _importable(proto: str) -> str | None:
+    """None when the protocol's procedure imports, else why not."""
+    if proto not in _OPTIONAL:
+        return None
+    try:
+        getattr(_module(proto), _OPTIONAL[proto][0])
+    except Exception as exc:  # anything a half-written module raises
+        return f"{type(exc).__name__}: {exc}"
+    return None
+
+
+def main(argv: list[str]) -> None:
+    """Child entry point: run the spec given as JSON in ``argv[0]``, print one JSON line."""
+    spec = json.loads(argv[0])
+    why = _importable(spec["protocol"])
+    if why is not None:
+        print(json.dumps({"skipped": why}))
+        return
+    station = _station(spec)
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run.h5"
+            lab0 = station.clock.now()
+            t0 = time.perf_counter()
+            results, extra = _run(spec, station, out)
+            wall = time.perf_counter() - t0
+            lab = station.clock.now() - lab0
+            size = out.stat().st_size if out.exists() else 0
+    finally:
+        close = getattr(station.simulation, "close", None)
+        if close is not None:
+            close()
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    print(
+        json.dumps(
+            {
+                "lab_s": lab,
+                "wall_s": wall,
+                "peak_rss_mb": rss,
+                "file_mb": size / 1e6,
+                "results": _plain(results),
+                "extra": extra,
+            }
+        )
+    )
+
+
+def run_child(spec: dict[str, Any], timeout_s: float = 900.0) -> dict[str, Any]:
+    """Run ``spec`` in a fresh interpreter and return its JSON line (``skipped`` if so).
+
+    A child that fails returns ``{"error": last line of its stderr}``.
+    """
+    proc = subprocess.run(
+        [sys.executable, "-m", "benchmarks._child", json.dumps(spec)],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        check=False,
+        cwd=Path(__file__).resolve().parent.parent,
+    )
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        err = proc.stderr.strip().splitlines()
+        return {"error": err[-1] if err else f"exit code {proc.returncode}"}
+    fig: dict[str, Any] = json.loads(lines[-1])
+    return fig
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
