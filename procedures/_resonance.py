@@ -412,8 +412,10 @@ def locate_mode(
     *,
     points: int = 121,
     where: str = "",
+    avg_tc: float = 10.0,
 ) -> tuple[ResonanceFit, dict[int, SweepResult]]:
-    """Coarse search then fine sweep (1e-3 settling, 10 tc averaging): the fitted mode.
+    """Coarse search then fine sweep (1e-3 settling, ``avg_tc`` filter time constants of
+    averaging per point): the fitted mode.
 
     The drive must already be on; the oscillator is moved by the sweeps.
     """
@@ -427,7 +429,7 @@ def locate_mode(
         points=points,
         span_linewidths=10.0,
         inaccuracy=1e-3,
-        avg_tc=10.0,
+        avg_tc=avg_tc,
         max_refinements=2,
         where=where,
     )

@@ -202,6 +202,7 @@ def locate(
     mode_name: str,
     *,
     sweep: DataStream | None = None,
+    avg_tc: float = 40.0,
 ) -> ResonanceFit:
     """Sweep-locate and fit a mode under the present drive.
 
@@ -213,7 +214,11 @@ def locate(
     rng = spec.sweep_hz
     if mode_name == "sense":
         rng = (min(rng[0], 0.95 * mode.f0_hz), rng[1])
-    fit, res = locate_mode(station, probe, rng, mode.f0_hz, mode.q_initial, where=where)
+    # the lock point is the fit's phase at its f0: its error is the fit's (about 11 mHz on
+    # cantilever 1 with 10 tc of averaging per point; 40 tc halve it)
+    fit, res = locate_mode(
+        station, probe, rng, mode.f0_hz, mode.q_initial, where=where, avg_tc=avg_tc
+    )
     if sweep is not None:
         append_sweep(sweep, res[probe.demod], probe)
     return fit
@@ -442,6 +447,10 @@ def _results(cfg: TrackConfig, locks: list[Lock], series: dict[str, Any]) -> dic
             "lock_time_s": Result(max(lk.lock_time_s for lk in locks), "s"),
             "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
             "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
+            # the designed loop's step response and closed-loop bandwidth (the crossover
+            # above is where |L| = 1; a 60° margin loop rises in ~1.2/(2π BW))
+            "pll_step_t63_s": Result(d.step_t63_s(), "s"),
+            "pll_closed_loop_bw_hz": Result(d.closed_loop_bandwidth_hz(), "Hz"),
             "pll_p_hz_per_deg": Result(d.p_hz_per_deg, "Hz/deg"),
             "pll_i_hz2_per_deg": Result(d.i_hz2_per_deg, "Hz^2/deg"),
             "setpoint_deg": Result(locks[0].setpoint_deg, "deg"),

@@ -16,6 +16,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 __all__ = ["PLLDesign", "design_pll"]
 
 
@@ -31,6 +33,37 @@ class PLLDesign:
     phase_margin_deg: float
     plant_gain_deg_per_hz: float
     tau_s: float
+    update_period_s: float = 1e-3
+
+    def _closed_loop(self) -> tuple[list[float], list[float]]:
+        """Numerator and denominator of ``T = L / (1 + L)``, ``L = ω_c/s · F(s) · D(s)``
+        with the detector filter ``F`` and the update delay ``D`` as a first-order Padé."""
+        wc = 2 * math.pi * self.bandwidth_hz
+        half = self.update_period_s / 2.0
+        num = np.array([wc]) * np.array([-half / 2, 1.0])  # ω_c (1 − s h/2)
+        den = np.array([1.0, 0.0])  # s
+        den = np.polymul(den, [half / 2, 1.0])  # (1 + s h/2)
+        for _ in range(self.order):
+            den = np.polymul(den, [self.tc_s, 1.0])
+        closed_den = np.polyadd(den, num)
+        return list(num), list(closed_den)
+
+    def step_t63_s(self) -> float:
+        """Time the closed loop takes to reach 63 % of a frequency step (s)."""
+        from scipy.signal import lti
+
+        num, den = self._closed_loop()
+        t = np.linspace(0.0, 20.0 / (2 * math.pi * self.bandwidth_hz), 20001)
+        _, y = lti(num, den).step(T=t)
+        return float(t[np.flatnonzero(y >= 1.0 - math.exp(-1.0))[0]])
+
+    def closed_loop_bandwidth_hz(self) -> float:
+        """−3 dB frequency of the closed loop's response to the resonator's frequency (Hz)."""
+        num, den = self._closed_loop()
+        f = np.logspace(-2, 2, 4001) * self.bandwidth_hz
+        s_ = 2j * math.pi * f
+        h = np.abs(np.polyval(num, s_) / np.polyval(den, s_))
+        return float(f[np.flatnonzero(h < 1 / math.sqrt(2))[0]])
 
 
 def design_pll(
@@ -80,4 +113,5 @@ def design_pll(
         phase_margin_deg=margin,
         plant_gain_deg_per_hz=g,
         tau_s=tau,
+        update_period_s=update_period_s,
     )

@@ -17,13 +17,17 @@ from procedures import TrackConfig, run_track
 @pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
     st = Station.simulated([dev], seed=1)
-    out = run_track(st, TrackConfig(dev, duration_s=1.0), tmp_path / "t.h5")
+    out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
     r, truth = out.results, out.truth
     assert truth is not None
     assert r["locked"] is True and r["unlocked_s"] == 0.0
-    # within 10 mHz, and within the tracking noise (3 sigma of the mean; the loop
-    # correlates samples over 1/(2π BW))
-    assert abs(r["f_drive_hz"] - truth["f_drive_hz"]) < 0.010 + 3 * r["f_drive_err_hz"]
+    # the truth a PLL locked on a driven mode tracks: its natural frequency with the
+    # amplitude-dependent spring of its own motion. Within 10 mHz: the lock point's error is
+    # the locating fit's (6 mHz rms on cantilever 1, 0.5 mHz on crab leg 2)
+    assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.010
+    assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 3 * math.hypot(
+        r["f0_sweep_err_hz"], r["f_drive_err_hz"]
+    )
     rf = read_run(tmp_path / "t.h5")
     d = rf.data["track"]
     assert rf.units["track"]["frequency"] == "Hz" and rf.units["track"]["time"] == "s"
@@ -69,8 +73,11 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
     assert np.mean(np.abs(steps)) > 5 * noise / math.sqrt(n / 2)  # real steps (0.19 Hz)
     r = np.mean(resp, axis=0)
     t63 = dt * (1 + np.flatnonzero(r >= 1 - math.exp(-1))[0])
-    measured_bw = 1.0 / (2 * math.pi * t63)
-    assert measured_bw == pytest.approx(bw, rel=0.2), (t63, measured_bw)
+    # the designed loop (crossover 10 Hz, 60° margin, its detector filter and update delay)
+    # rises to 63 % in pll_step_t63_s (19 ms, i.e. 1/(2π · 8.3 Hz)); the simulated one must
+    # do the same within 20 %
+    assert t63 == pytest.approx(out.results["pll_step_t63_s"], rel=0.2), t63
+    assert out.results["pll_bandwidth_hz"] == bw
 
 
 def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
