@@ -299,7 +299,16 @@ def _cmd_run_zero_rate(args: argparse.Namespace) -> int:
         drive_vpp=args.drive_vpp,
         scale_factor_hz_per_dps=args.scale_factor,
     )
-    out, station, t0, lab0 = _run_common(args, "zero-rate")
+    if args.sim and args.sim_noise == "die-only":
+        from labgyro.station import Station
+
+        out = Path(args.out) if args.out else _default_out("zero-rate", args.device)
+        if out.exists() and not args.overwrite:
+            raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+        station = Station.simulated([args.device], seed=args.seed, readout_noise=False)
+        t0, lab0 = time.perf_counter(), station.clock.now()
+    else:
+        out, station, t0, lab0 = _run_common(args, "zero-rate")
     outcome = run_zero_rate(
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
@@ -603,6 +612,13 @@ def _parser() -> argparse.ArgumentParser:
         default=None,
         metavar="HZ_PER_DPS",
         help="Hz per deg/s for the rate conversion (default: catalog angular gain / 360)",
+    )
+    zr.add_argument(
+        "--sim-noise",
+        choices=("full", "die-only"),
+        default="full",
+        help="simulated bench: all noise (default) or the dies' own frequency noise only "
+        "(no readout noise: what the dies' noise model gives)",
     )
     zr.set_defaults(func=_cmd_run_zero_rate)
 

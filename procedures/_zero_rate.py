@@ -6,7 +6,8 @@ recorded for ``duration_s`` at the detector's rate. Every poll is appended to th
 datasets grow, flushed at least once a second), so a 3-hour run keeps only the poll in
 memory; for the analysis the samples are also averaged in blocks of ``block_s`` on the fly
 (the Allan deviation of block means at τ = m·block equals the raw series' at that τ, by
-definition), which bounds memory at 8 bytes per block — 860 kB for 3 h at 100 Hz.
+definition); blocks are 10 ms, lengthened for long records (never past 1/BW, where the
+analysis starts) so that at most 2^17 are kept: 1 MB whatever the duration.
 
 The frequency is converted to rate with the scale factor: given (e.g. from a rate-table
 run), else the catalog's angular gain κ/360 Hz per °/s per mode. Both series are stored.
@@ -63,7 +64,7 @@ class ZeroRateConfig:
     duration_s: float = 3 * 3600.0
     rate_hz: float = 1800.0
     bandwidth_hz: float = 10.0
-    block_s: float = 0.01
+    block_s: float | None = None
     vdc_v: float | None = None
     drive_vpp: float = 0.001
     range_linewidths: float = 5.0
@@ -79,9 +80,9 @@ class ZeroRateConfig:
             raise ValueError(f"rate_hz must be in (0, 230e3], got {self.rate_hz}")
         if not 0 < self.bandwidth_hz <= 100:
             raise ValueError(f"bandwidth_hz must be in (0, 100], got {self.bandwidth_hz}")
-        if not self.block_s >= 1.0 / self.rate_hz:
+        if self.block_s is not None and not self.block_s >= 1.0 / self.rate_hz:
             raise ValueError("block_s must be at least one sample period")
-        if self.duration_s < 32 * self.block_s:
+        if self.duration_s < 32 * _block_period(self):
             raise ValueError("duration_s must hold at least 32 blocks for an Allan analysis")
         if not self.poll_s > 0:
             raise ValueError("poll_s must be > 0")
@@ -250,8 +251,18 @@ def _nan(v: float | None) -> float:
     return math.nan if v is None else float(v)
 
 
+#: at most this many block means are kept for the analysis (1 MB), whatever the duration
+MAX_BLOCKS = 1 << 17
+
+
 def _block_period(cfg: ZeroRateConfig) -> float:
-    return max(1, round(cfg.block_s * cfg.rate_hz)) / cfg.rate_hz
+    """Block length: ``block_s``, or by default 10 ms, lengthened for long records so that
+    at most :data:`MAX_BLOCKS` are kept — never past 1/BW, where the analysis starts."""
+    if cfg.block_s is not None:
+        want = cfg.block_s
+    else:
+        want = min(1.0 / cfg.bandwidth_hz, max(0.01, cfg.duration_s / MAX_BLOCKS))
+    return max(1, round(want * cfg.rate_hz)) / cfg.rate_hz
 
 
 def _record(
@@ -264,7 +275,7 @@ def _record(
     report: Progress,
 ) -> tuple[_BlockMeans, float, int, float]:
     """Stream the detector for ``cfg.duration_s``: every poll to the file, block means kept."""
-    n_block = max(1, round(cfg.block_s * cfg.rate_hz))
+    n_block = max(1, round(_block_period(cfg) * cfg.rate_hz))
     blocks = _BlockMeans(n_block)
     t_lock = station.clock.now()
     unlocked_s = 0.0

@@ -224,8 +224,12 @@ class Station:
         hotplate: bool = False,
         hotplate_options: dict[str, Any] | None = None,
         spectrum: bool = False,
+        readout_noise: bool = True,
     ) -> Station:
         """A station on a fresh simulated bench with ``devices`` wired to outputs/inputs 0, 1.
+
+        ``readout_noise=False`` removes the detection chain's and the thermomechanical noise
+        (the dies keep their own frequency noise): what the dies' noise model alone gives.
 
         The real zhinst-toolkit runs on top of the simulated data server connection. With
         ``table`` the dies sit on the simulated rate table, reached by :attr:`table` (the
@@ -242,6 +246,16 @@ class Station:
 
         from sim_backend import SimBench  # the one place the core meets the simulator
 
+        quiet: dict[str, Any] = {}
+        if not readout_noise:
+            from sim_backend import HF2Noise
+
+            quiet = {
+                "noise": HF2Noise(
+                    hf2_input_noise_v_per_rthz=0.0, ta_voltage_noise_v_per_rthz=0.0, temp_k=1e-12
+                ),
+                "thermomechanical": False,
+            }
         bench = SimBench(
             devices,
             seed=seed,
@@ -251,6 +265,7 @@ class Station:
             hotplate=hotplate,
             hotplate_options=hotplate_options,
             spectrum=spectrum,
+            **quiet,
         )
         cfg = parse_station_config(bench.station_config(), source="<simulated bench>")
         # the simulated connection is duck-typed to zhinst.core.ziDAQServer

@@ -15,34 +15,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from zhinst.toolkit import Session
 
 from labgyro.catalog import device
 from labgyro.run import read_run
-from labgyro.station import Station, parse_station_config
+from labgyro.station import Station
 from procedures import ZeroRateConfig, run_zero_rate
-from sim_backend import HF2Noise, SimBench
 
 
 def _quiet_readout_station(dev: str, seed: int) -> Station:
     """A simulated station whose detection chain adds no noise (only the dies' own)."""
-    bench = SimBench(
-        [dev],
-        seed=seed,
-        noise=HF2Noise(
-            hf2_input_noise_v_per_rthz=0.0, ta_voltage_noise_v_per_rthz=0.0, temp_k=1e-12
-        ),
-        thermomechanical=False,
-    )
-    cfg = parse_station_config(bench.station_config(), source="<quiet bench>")
-    session = Session("localhost", connection=bench.hf2_connection())
-    return Station.from_session(
-        cfg, session, clock=bench.clock, simulation=bench, source="<quiet bench>"
-    )
+    return Station.simulated([dev], seed=seed, readout_noise=False)
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("dev", "duration_s"), [("crab-leg-2", 600.0), ("cantilever-1", 4000.0)])
+@pytest.mark.parametrize(("dev", "duration_s"), [("crab-leg-2", 1800.0), ("cantilever-1", 4000.0)])
 def test_bias_instability_features_come_from_the_noise_model(
     dev: str, duration_s: float, tmp_path: Path
 ) -> None:
@@ -84,7 +70,7 @@ def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     assert np.allclose(np.diff(d["rate"][:1000]), df / sf)
     # block means are the means of the raw samples
     blocks = rf.data["blocks"]
-    k = round(cfg.block_s * cfg.rate_hz)
+    k = round(out.block_s * cfg.rate_hz)
     assert blocks["frequency"][0] == pytest.approx(d["frequency"][:k].mean(), rel=1e-12)
     a = rf.data["allan"]
     assert np.all(a["adev_lower"] <= a["adev"]) and np.all(a["adev"] <= a["adev_upper"])
