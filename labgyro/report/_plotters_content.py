@@ -207,6 +207,10 @@ def rate_plots(view: RunView) -> list[PlotSpec]:
     for g in view.run.data:
         rate = view.numeric(g, "rate_dps")
         names = [n for n in _RATE_SIGNALS if view.has(g, n)]
+        if rate is None and view.run.procedure == "rate-table" and g == "steps":
+            # the rate-table procedure's per-step means: rate, frequency(_sense), *_err
+            rate = view.numeric(g, "rate")
+            names = [n for n in ("frequency", "frequency_sense") if view.has(g, n)]
         if rate is None or not names or rate.size < 2:
             continue
         series: list[tuple[str, FloatArray, FloatArray | None]] = []
@@ -215,6 +219,8 @@ def rate_plots(view: RunView) -> list[PlotSpec]:
             if y is not None and y.size == rate.size:
                 series.append((n, y, _errors_of(view, g, n, y.size)))
         split = view.numeric(g, "split_hz")
+        if split is None and g == "steps":
+            split = view.numeric(g, "split")
         if split is not None and split.size == rate.size:
             series.append(("split_hz", split, _errors_of(view, g, "split_hz", split.size)))
         elif len(series) == 2:
