@@ -166,7 +166,10 @@ def _runners(
     if getattr(station, "table", None) is not None and hasattr(p, "run_rate_table"):
 
         def rate_table(path: Path, prog: Progress) -> dict[str, Any]:
-            c = p.RateTableConfig(dev, dwell_s=cfg.rate_dwell_s)
+            # both modes tracked when the die's sidewall is wired: the split model gives the
+            # angular gain and the operating mismatch
+            dual = station.wiring(dev).sense_output is not None
+            c = p.RateTableConfig(dev, dwell_s=cfg.rate_dwell_s, dual=dual)
             o = p.run_rate_table(station, c, path, progress=prog)
             return dict(o.results)
 
@@ -240,19 +243,14 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     row("pull-in voltage", "V", "softening", ("pull_in_estimate_v",), spec.pull_in_v)
     row("Q (ring-down)", "", "ringdown", ("q",), drive.q_initial)
     gain = spec.gyro.get("angular_gain")
+    row("angular gain (split model)", "", "rate-table", ("angular_gain",), gain)
+    row("operating mode split", "Hz", "rate-table", ("mismatch_hz",), None)
     row(
-        "scale factor",
+        "drive-mode scale factor",
         "Hz/(deg/s)",
         "rate-table",
         ("scale_factor_hz_per_dps.drive", "scale_factor_hz_per_dps"),
         None if gain is None else gain / 360.0,
-    )
-    row(
-        "nonlinearity",
-        "ppm FS",
-        "rate-table",
-        ("nonlinearity_ppm_fs.drive", "nonlinearity_ppm_fs"),
-        None,
     )
     noise = spec.noise or {}
     row(
