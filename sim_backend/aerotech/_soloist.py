@@ -35,18 +35,16 @@ AXISFAULT bits: 0 position error, 1 over-current, 6 amplifier, 11 e-stop.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import re
 import socket
-import threading
 from dataclasses import dataclass
-from types import TracebackType
 from typing import overload
 
 import numpy as np
 
 from labgyro._clock import Clock
+from sim_backend._lineserver import LineServer
 from sim_backend.aerotech._table import FloatArray, TableProfile
 
 __all__ = ["AXIS_FAULTS", "LINK_FAULTS", "SimSoloist"]
@@ -93,7 +91,7 @@ class _LinkFault:
     execute: bool
 
 
-class SimSoloist:
+class SimSoloist(LineServer):
     """Soloist ASCII server on 127.0.0.1 over a simulated ARMS-200 table.
 
     Parameters
@@ -119,6 +117,10 @@ class SimSoloist:
     reply_chars : str
         The four status characters: success, invalid, fault, timeout.
     """
+
+    name = "sim-soloist"
+    recv_bytes = 4096
+    quickack = False
 
     def __init__(
         self,
@@ -165,8 +167,7 @@ class SimSoloist:
         }
         self.log: list[tuple[float, str]] = []  # (clock time, line as received, without LF)
         self.connections = 0  # connections accepted so far
-        self._host = host
-        self._port = int(port)
+        self._init_server(host, port)
         self._enabled = False
         self._homed = False
         self._fault = 0
@@ -175,104 +176,8 @@ class SimSoloist:
         self._home_offset_deg = 0.0
         self._pending_offset_deg = 0.0
         self._link_faults: list[_LinkFault] = []
-        self._lock = threading.RLock()
-        self._stop = threading.Event()
-        self._listener: socket.socket | None = None
-        self._threads: list[threading.Thread] = []
-        self._clients: list[socket.socket] = []
 
     # ------------------------------------------------------------------ server
-    def start(self) -> SimSoloist:
-        """Listen and serve (connections one after another or at once); returns self."""
-        if self._listener is not None:
-            return self
-        self._stop.clear()
-        lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        lst.bind((self._host, self._port))
-        lst.listen(4)
-        lst.settimeout(0.05)
-        self._listener = lst
-        th = threading.Thread(target=self._accept_loop, name="sim-soloist-accept", daemon=True)
-        th.start()
-        self._threads.append(th)
-        return self
-
-    @property
-    def address(self) -> tuple[str, int]:
-        """``(host, port)`` the server listens on."""
-        if self._listener is None:
-            raise RuntimeError("SimSoloist is not started")
-        host, port = self._listener.getsockname()[:2]
-        return str(host), int(port)
-
-    def close(self) -> None:
-        """Stop serving and close every connection."""
-        self._stop.set()
-        if self._listener is not None:
-            _close_socket(self._listener)  # shutdown wakes the blocked accept()
-            self._listener = None
-        with self._lock:
-            clients, self._clients = list(self._clients), []
-        for c in clients:
-            _close_socket(c)
-        for th in self._threads:
-            if th is not threading.current_thread():
-                th.join(timeout=2.0)
-        self._threads = []
-
-    def __enter__(self) -> SimSoloist:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def _accept_loop(self) -> None:
-        lst = self._listener
-        while not self._stop.is_set() and lst is not None:
-            try:
-                conn, _ = lst.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            conn.settimeout(0.05)
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            with self._lock:
-                self._clients.append(conn)
-                self.connections += 1
-            th = threading.Thread(target=self._serve, args=(conn,), daemon=True)
-            th.start()
-            self._threads.append(th)
-
-    def _serve(self, conn: socket.socket) -> None:
-        buf = b""
-        try:
-            while not self._stop.is_set():
-                try:
-                    chunk = conn.recv(4096)
-                except TimeoutError:
-                    continue
-                except OSError:
-                    return
-                if not chunk:
-                    return
-                buf += chunk
-                while b"\n" in buf:
-                    raw, _, buf = buf.partition(b"\n")
-                    if not self._handle(conn, raw):
-                        return
-        finally:
-            with self._lock:
-                if conn in self._clients:
-                    self._clients.remove(conn)
-            _close_socket(conn)
-
     def _handle(self, conn: socket.socket, raw: bytes) -> bool:
         """Answer one command line; False when the connection must end."""
         line = raw.decode("ascii", errors="replace")
@@ -551,9 +456,3 @@ def _bad_char(chars: str) -> str:
         if c not in chars:
             return c
     return "\x7f"
-
-
-def _close_socket(sock: socket.socket) -> None:
-    with contextlib.suppress(OSError):
-        sock.shutdown(socket.SHUT_RDWR)
-    sock.close()

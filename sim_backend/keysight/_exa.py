@@ -45,19 +45,17 @@ instrument does.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import re
 import socket
-import threading
 from dataclasses import dataclass
-from types import TracebackType
 from typing import Protocol
 
 import numpy as np
 
 from labgyro._clock import Clock
 from sim_backend._gyro import SteadyState
+from sim_backend._lineserver import LineServer
 from sim_backend.zi._hf2 import SimHF2LI
 
 __all__ = [
@@ -84,7 +82,6 @@ RBW_STEPS_HZ = tuple(
 )
 MAX_POINTS = 40001
 LINK_FAULTS = ("no_reply", "drop_connection", "garbled", "delay")
-_QUICKACK: int | None = getattr(socket, "TCP_QUICKACK", None)  # Linux only
 _FLOOR_W = 1e-23  # -200 dBm: what an empty, noiseless trace shows
 
 
@@ -333,7 +330,7 @@ class _State:
     marker_index: int = 0
 
 
-class SimEXA:
+class SimEXA(LineServer):
     """SCPI server on 127.0.0.1 with the behaviour of an N9010A EXA (module doc).
 
     Parameters
@@ -353,6 +350,10 @@ class SimEXA:
     identity : str
         The ``*IDN?`` reply.
     """
+
+    name = "sim-exa"
+    recv_bytes = 65536
+    quickack = True
 
     def __init__(
         self,
@@ -381,122 +382,22 @@ class SimEXA:
         self.sweeps = 0  # sweeps computed so far
         #: The lines of the source at the last sweep (what the trace shows).
         self.last_lines: list[SpectralLine] = []
-        self._host = host
-        self._port = int(port)
+        self._init_server(host, port)
         self._state = self._preset()
         self._errors: list[tuple[int, str]] = []
         self._trace: np.ndarray | None = None  # dBm of the last sweep
         self._trace_freqs: np.ndarray | None = None
         self._link_faults: list[_LinkFault] = []
-        self._lock = threading.RLock()
-        self._stop = threading.Event()
-        self._listener: socket.socket | None = None
-        self._threads: list[threading.Thread] = []
-        self._clients: list[socket.socket] = []
 
     def _preset(self) -> _State:
         return _State(center_hz=0.5 * self.max_freq_hz, span_hz=self.max_freq_hz)
 
     # ------------------------------------------------------------------ server
-    def start(self) -> SimEXA:
-        """Listen and serve; returns self."""
-        if self._listener is not None:
-            return self
-        self._stop.clear()
-        lst = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        lst.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        lst.bind((self._host, self._port))
-        lst.listen(4)
-        lst.settimeout(0.05)
-        self._listener = lst
-        th = threading.Thread(target=self._accept_loop, name="sim-exa-accept", daemon=True)
-        th.start()
-        self._threads.append(th)
-        return self
-
-    @property
-    def address(self) -> tuple[str, int]:
-        """``(host, port)`` the server listens on."""
-        if self._listener is None:
-            raise RuntimeError("SimEXA is not started")
-        host, port = self._listener.getsockname()[:2]
-        return str(host), int(port)
-
     @property
     def resource(self) -> str:
         """The VISA resource name of the server (``TCPIP0::127.0.0.1::PORT::SOCKET``)."""
         host, port = self.address
         return f"TCPIP0::{host}::{port}::SOCKET"
-
-    def close(self) -> None:
-        """Stop serving and close every connection."""
-        self._stop.set()
-        if self._listener is not None:
-            _close_socket(self._listener)
-            self._listener = None
-        with self._lock:
-            clients, self._clients = list(self._clients), []
-        for c in clients:
-            _close_socket(c)
-        for th in self._threads:
-            if th is not threading.current_thread():
-                th.join(timeout=2.0)
-        self._threads = []
-
-    def __enter__(self) -> SimEXA:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def _accept_loop(self) -> None:
-        lst = self._listener
-        while not self._stop.is_set() and lst is not None:
-            try:
-                conn, _ = lst.accept()
-            except TimeoutError:
-                continue
-            except OSError:
-                return
-            conn.settimeout(0.05)
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            with self._lock:
-                self._clients.append(conn)
-                self.connections += 1
-            th = threading.Thread(target=self._serve, args=(conn,), daemon=True)
-            th.start()
-            self._threads.append(th)
-
-    def _serve(self, conn: socket.socket) -> None:
-        buf = b""
-        try:
-            while not self._stop.is_set():
-                try:
-                    chunk = conn.recv(65536)
-                except TimeoutError:
-                    continue
-                except OSError:
-                    return
-                if not chunk:
-                    return
-                if _QUICKACK is not None:  # ACK at once: no Nagle stall of a client's
-                    with contextlib.suppress(OSError):  # write-write-read exchanges
-                        conn.setsockopt(socket.IPPROTO_TCP, _QUICKACK, 1)
-                buf += chunk
-                while b"\n" in buf:
-                    raw, _, buf = buf.partition(b"\n")
-                    if not self._handle(conn, raw):
-                        return
-        finally:
-            with self._lock:
-                if conn in self._clients:
-                    self._clients.remove(conn)
-            _close_socket(conn)
 
     def _handle(self, conn: socket.socket, raw: bytes) -> bool:
         """Execute one program message; False when the connection must end."""
@@ -803,10 +704,3 @@ class SimEXA:
         """The error queue (not consumed)."""
         with self._lock:
             return list(self._errors)
-
-
-def _close_socket(sock: socket.socket) -> None:
-    with contextlib.suppress(OSError):
-        sock.shutdown(socket.SHUT_RDWR)
-    with contextlib.suppress(OSError):
-        sock.close()
