@@ -13,6 +13,12 @@ the Qs and the angular gain keep their catalog values. With the catalog Q (~1850
 ~22 Hz on cantilever-1) a mismatch below a few linewidths leaves the two modes unresolved:
 each PLL then tracks the blend the electrode sees, not an eigenfrequency; the JSON's
 ``sim_truth`` gives what the simulator's eigenfrequencies do, for comparison.
+
+``--resume FILE.h5`` continues a run that did not complete (killed, failed or aborted) from
+its first missing step, into the same file (``FILE.h5.orig`` is kept until it is done), with
+the settings recorded in it: ``--device`` and ``--rates``, if given, must match them; the
+other run settings given are ignored. On the simulated bench give the same ``--seed`` (and
+``--mismatch-hz``) as the first session: the bench is built anew.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _common_run_args, _default_out, _emit, _Progress, _result
+from labgyro.cli import EXIT_OK, _default_out, _emit, _Progress, _result
 
 __all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
 
@@ -64,7 +70,27 @@ def add_rate_table_parser(rsub: Any) -> None:
             "hysteresis and (with --dual) the split model."
         ),
     )
-    _common_run_args(p)
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
+    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    p.add_argument(
+        "--device",
+        default=None,
+        help="catalog device id (see 'labgyro devices'); required unless --resume",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/PROC-ID-TIME.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument(
+        "--resume",
+        metavar="FILE.h5",
+        default=None,
+        help="continue a rate-table run that did not complete from its first missing step, "
+        "into the same file, with the settings recorded in it (--device/--rates, if given, "
+        "must match them)",
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--rates",
         nargs="+",
@@ -156,6 +182,44 @@ def _truth_analysis(outcome: Any) -> dict[str, Any] | None:
     return out
 
 
+def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | None) -> Any:
+    """The settings of the run being resumed (from its file); given ones must match."""
+    from dataclasses import fields
+
+    from labgyro.run import read_run
+    from procedures import RateTableConfig
+
+    try:
+        rf = read_run(path)
+    except (OSError, ValueError) as exc:
+        raise StationConfigError(str(path), "--resume", f"cannot read it: {exc}") from None
+    if rf.procedure != "rate-table":
+        raise StationConfigError(str(path), "--resume", f"is a {rf.procedure!r} run")
+    s = rf.settings
+    kw: dict[str, Any] = {f.name: s[f.name] for f in fields(RateTableConfig) if f.name in s}
+    if "device" not in kw or "rates_dps" not in kw:
+        raise StationConfigError(str(path), "--resume", "no device or rate list in its settings")
+    kw["device"] = str(kw["device"])
+    kw["rates_dps"] = tuple(float(r) for r in np.atleast_1d(kw["rates_dps"]))
+    for key in ("dual", "agc", "suspend"):
+        if key in kw:
+            kw[key] = bool(kw[key])
+    if not kw.get("dual"):
+        kw["sense_vdc_v"] = None  # the file records the 0 V of a single-mode run
+    if device is not None and device != kw["device"]:
+        raise StationConfigError(
+            str(path), "--resume", f"device differs: the file has {kw['device']!r}"
+        )
+    if rates is not None and tuple(rates) != kw["rates_dps"]:
+        raise StationConfigError(
+            str(path), "--resume", f"rates differ: the file has {list(kw['rates_dps'])}"
+        )
+    try:
+        return RateTableConfig(**kw)
+    except (TypeError, ValueError) as exc:
+        raise StationConfigError(str(path), "--resume", f"its settings: {exc}") from None
+
+
 def cmd_rate_table(args: argparse.Namespace) -> int:
     """Run the rate-table procedure and print its results."""
     from labgyro.station import Station
@@ -166,21 +230,34 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
             "<command line>", "--mismatch-hz", "only on the simulated bench (--sim)"
         )
     rates = _rates(args)
-    kwargs: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
-    cfg = RateTableConfig(
-        device=args.device,
-        dwell_s=args.dwell_s,
-        bandwidth_hz=args.bandwidth_hz,
-        dual=args.dual,
-        accel_dps2=args.accel_dps2,
-        vdc_v=args.vdc,
-        drive_vpp=args.drive_vpp,
-        agc=not args.no_agc,
-        **kwargs,
-    )
-    out = Path(args.out) if args.out else _default_out("rate-table", args.device)
-    if out.exists() and not args.overwrite:
-        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    if args.resume is not None:
+        if args.out is not None and Path(args.out) != Path(args.resume):
+            raise StationConfigError(
+                "<command line>", "--resume", "resumes into its own file: do not give --out"
+            )
+        out = Path(args.resume)
+        if not out.is_file():
+            raise StationConfigError(str(out), "--resume", "no such run file")
+        cfg = _resumed_config(out, args.device, rates)
+        args.device = cfg.device
+    else:
+        if args.device is None:
+            raise StationConfigError("<command line>", "--device", "required (or --resume)")
+        kwargs: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
+        cfg = RateTableConfig(
+            device=args.device,
+            dwell_s=args.dwell_s,
+            bandwidth_hz=args.bandwidth_hz,
+            dual=args.dual,
+            accel_dps2=args.accel_dps2,
+            vdc_v=args.vdc,
+            drive_vpp=args.drive_vpp,
+            agc=not args.no_agc,
+            **kwargs,
+        )
+        out = Path(args.out) if args.out else _default_out("rate-table", args.device)
+        if out.exists() and not args.overwrite:
+            raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
     if args.sim:
         station = Station.simulated([args.device], seed=args.seed, table=True)
     else:
@@ -204,8 +281,10 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
             out,
             progress=_Progress(station.clock, args.quiet),
             overwrite=args.overwrite,
+            resume=args.resume is not None,
         )
         result = _result(args, "rate-table", out, station, t0, lab0, outcome.results)
+        result["rates_dps"] = list(cfg.rates_dps)
         if station.is_simulated:
             truth = _truth_analysis(outcome) or {}
             if mismatch is not None:

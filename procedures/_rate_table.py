@@ -40,12 +40,37 @@ table decelerated to rest and disabled, HF2 outputs off, PLLs and PIDs off — w
 written to the file (``failure_*`` and ``table_fault*`` results), and the run ends
 ``failed`` (``aborted`` for Ctrl-C) with a message naming the step. Every rate and the ramp
 rate are checked against the station's table limits before any instrument is touched.
+
+Suspenders (``suspend``, the default; :class:`procedures.LockGuard`, as the zero-rate
+recording): every dwell poll is written, then a checkpoint evaluates each PLL's lock and
+the HF2 input overload (the driver's own overload error is off meanwhile). A poll that ended
+unlocked or clipping is kept in ``/entry/rate_table`` flagged (``locked`` 0, ``overload``
+1) but out of the step's statistics; the run waits (the table keeps its rate), relocking an
+unlocked PLL every ``relock_interval_s`` from its locating fit, until the conditions have
+held for ``resume_after_s`` (default ``settle_s``), then the dwell goes on until it holds
+``dwell_s`` of good polls. A condition out of band for ``suspend_timeout_s`` fails the run
+(:class:`~labgyro.run.SuspendTimeout`, status ``failed``, safe state as above). Each
+suspension is a row of ``/entry/suspensions``; per step, ``flagged_s`` and ``unlocked_s``.
+
+Resume: ``resume=True`` with ``out_path`` an earlier rate-table run file that did not
+complete (status ``running`` — killed —, ``failed`` or ``aborted``), of the same device,
+rate list, ``dual`` and biases, continues from the first step missing from its ``steps``
+table *into the same file*: the original is kept as ``FILE.h5.orig`` until the new file is
+complete; the new file gets the completed steps' rows, their PLL samples and table polls,
+the earlier locating sweeps (``settings/resumed_sweep_rows`` of them come first in
+``sweep``), logs and suspensions, their times shifted so that the earlier session ends 1 s
+before this one starts (earlier times are negative). The loops are switched off and the
+table brought to rest, the mode(s) located and locked again (a new locating sweep), and the
+steps go on; the analysis uses every step, old and new. ``settings/resumed_from_step``
+records where it resumed (0 for a fresh run).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
+import os
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -63,7 +88,16 @@ from drivers.aerotech import (
 from labgyro._errors import InstrumentError, StationConfigError
 from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
 from labgyro.catalog import DeviceSpec
-from labgyro.run import DataStream, Field, Result, Run
+from labgyro.run import (
+    DataStream,
+    Field,
+    Result,
+    Run,
+    RunFile,
+    Suspension,
+    read_run,
+    read_suspensions,
+)
 from labgyro.station import Station
 from procedures._resonance import (
     Probe,
@@ -75,7 +109,9 @@ from procedures._resonance import (
     record_truth,
     sweep_stream,
 )
+from procedures._thermal import copy_previous_suspensions
 from procedures._track import Lock, locate, lock_mode, start_agc
+from procedures._zero_rate import LockGuard, TrackedMode, check_suspend_settings, loop_settle_s
 
 __all__ = [
     "DEFAULT_RATES_DPS",
@@ -114,6 +150,7 @@ _SAMPLE_SENSE_FIELDS = [
     Field("locked_sense", "1", dtype="i1", long_name="PLL 1 lock flag at the sample's poll"),
 ]
 _SAMPLE_TAIL_FIELDS = [
+    Field("overload", "1", dtype="i1", long_name="HF2 input overload flag at the sample's poll"),
     Field("rate_cmd", "deg/s", long_name="commanded table rate"),
     Field("step", "1", dtype="i4", long_name="step index"),
 ]
@@ -146,6 +183,8 @@ def _step_fields(dual: bool, simulated: bool) -> list[Field]:
         Field("velocity", "deg/s", long_name="mean table velocity feedback over the dwell"),
         Field("velocity_std", "deg/s", long_name="std of the velocity feedback"),
         Field("locked_fraction", "1", long_name="fraction of the dwell with every PLL locked"),
+        Field("unlocked_s", "s", long_name="dwell polls with a PLL unlocked"),
+        Field("flagged_s", "s", long_name="dwell polls left out: a PLL unlocked or an overload"),
         Field("samples", "1", dtype="i8", long_name="PLL samples averaged"),
         Field("t_start", "s", long_name="dwell start since the run started"),
         Field("t_end", "s", long_name="dwell end since the run started"),
@@ -191,6 +230,12 @@ class RateTableConfig:
         Poll period of the table and of the PLL records.
     min_rate_for_pct_dps : float
         ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
+    suspend, suspend_timeout_s, resume_after_s, relock_interval_s
+        Suspend the dwell while a PLL is unlocked or an input clips (module docs); resume
+        once they have held ``resume_after_s`` (default ``settle_s``), relocking every
+        ``relock_interval_s`` (default ``max(1 s, 20 / bandwidth_hz)``); fail after
+        ``suspend_timeout_s``. Off: unlocked polls are recorded, flagged and averaged in,
+        an overload fails the run at once (the driver's check).
     """
 
     device: str
@@ -213,8 +258,13 @@ class RateTableConfig:
     current_gain_v_per_a: float = 1e6
     agc: bool = True
     min_rate_for_pct_dps: float = 0.0
+    suspend: bool = True
+    suspend_timeout_s: float = 60.0
+    resume_after_s: float | None = None
+    relock_interval_s: float | None = None
 
     def __post_init__(self) -> None:
+        check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
         rates = tuple(float(r) for r in self.rates_dps)
         object.__setattr__(self, "rates_dps", rates)
         if not rates or not all(math.isfinite(r) for r in rates):
@@ -269,6 +319,7 @@ class RateTableOutcome:
     f_sense_hz: np.ndarray | None = None
     sim_f_drive_hz: np.ndarray | None = None
     sim_f_sense_hz: np.ndarray | None = None
+    resumed_from_step: int = 0
 
 
 class RateTableError(InstrumentError):
@@ -322,12 +373,13 @@ def run_rate_table(
     progress: Progress | None = None,
     overwrite: bool = False,
     during: Callable[[int, float, float], None] | None = None,
+    resume: bool = False,
 ) -> RateTableOutcome:
     """Run the rate-table protocol of ``cfg`` on ``station`` and write ``out_path``.
 
     ``during(step, rate_dps, t_s)``, if given, is called at every poll of every dwell with
     the step index, its rate and the time since the dwell started (tests use it to inject
-    table faults).
+    table faults). ``resume`` continues the unfinished run in ``out_path`` (module docs).
 
     Raises
     ------
@@ -335,10 +387,15 @@ def run_rate_table(
         A rate or the ramp rate exceeds the station's table limits, or a drive exceeds the
         die's limit: raised before any instrument is touched.
     StationConfigError
-        No rate table on the station, or ``dual`` without a sidewall output.
+        No rate table on the station, or ``dual`` without a sidewall output; with
+        ``resume``, a file of another procedure, device, rate list or bias, a completed run
+        or one with every step done (before any instrument is touched).
     RateTableError
         The table failed mid-run (fault, dropped link, velocity not reached); the table was
         stopped and disabled, the drive turned off, the failure written to the file.
+    SuspendTimeout
+        A PLL stayed unlocked, or an input clipping, for ``suspend_timeout_s``; the station
+        was made safe as for a table fault.
     """
     # ---- every check before any instrument is touched
     spec = station.device_spec(cfg.device)
@@ -351,6 +408,11 @@ def run_rate_table(
     sense_probe: Probe | None = None
     if cfg.dual:
         sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
+    out_path = Path(out_path)
+    previous: _Previous | None = None
+    if resume:
+        previous = _read_previous(out_path, cfg, rates, vdc, vdc_s, vac)
+        overwrite = True
     fault = table.axis_fault()  # a query: the table must not start in fault
     if fault:
         raise RateTableError(
@@ -369,13 +431,21 @@ def run_rate_table(
         "vac_pk_v": vac,
         "sense_vdc_v": vdc_s,
         "directions": list(directions),
+        "resumed_from_step": previous.n_done if previous is not None else 0,
     }
+    backup: Path | None = None
+    if previous is not None:
+        settings["resumed_sweep_rows"] = previous.sweep_rows
+        settings["resumed_status"] = previous.rf.status
+        settings["resumed_abort_reason"] = previous.rf.abort_reason
+        backup = out_path.with_name(out_path.name + ".orig")
+        shutil.copy2(out_path, backup)
     with open_run(station, "rate-table", cfg.device, settings, out_path, overwrite) as run:
         st = _State(t0=station.clock.now() - run.elapsed_s())
         try:
-            return _body(
+            outcome = _body(
                 station, run, cfg, spec, table, rates, directions, accel, probe, sense_probe,
-                vdc, vac, vdc_s, st, report, during, Path(out_path),
+                vdc, vac, vdc_s, st, report, during, out_path, previous,
             )  # fmt: skip
         except BaseException as exc:
             safe = _on_failure(station, run, table, st, exc)
@@ -387,6 +457,10 @@ def run_rate_table(
                 )
                 raise RateTableError(table.name, where, f"{exc}; {safe}") from exc
             raise
+    if backup is not None:
+        with contextlib.suppress(OSError):
+            os.remove(backup)
+    return outcome
 
 
 def _body(
@@ -407,6 +481,7 @@ def _body(
     report: Progress,
     during: Callable[[int, float, float], None] | None,
     path: Path,
+    previous: _Previous | None,
 ) -> RateTableOutcome:
     dual = sense_probe is not None
     samples = run.create_data(
@@ -426,50 +501,94 @@ def _body(
         axes=["rate"],
         title="per-step means",
     )
+    sweeps = {"sweep": sweep_stream(run, "sweep", "locating sweep")}
+    if dual:
+        sweeps["sweep_sense"] = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
+    rows: list[dict[str, float]] = []
+    n_done = 0
+    if previous is not None:
+        streams = {"rate_table": samples, "table": tbl, **sweeps}
+        rows = _copy_previous(run, previous, streams, steps.fields)
+        n_done = previous.n_done
+        if rows:
+            steps.append(**{f.name: np.array([r[f.name] for r in rows]) for f in steps.fields})
+        run.flush(force=True)
+        # whatever the earlier session left running: loops off (the table comes to rest next)
+        for k, p in enumerate([probe] + ([sense_probe] if sense_probe is not None else [])):
+            station.hf2.loops.pid_off(k)
+            station.hf2.loops.pll_off(p.osc)
     # ---- table enabled at rest, PLL(s) locked with AGC
     table.set_ramp_rate(accel)
     table.enable()
     st.commanded = 0.0
-    locks, agc = _lock(station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report)
+    if abs(table.velocity_dps()) > cfg.velocity_tol_dps:
+        st.phase = "bringing the table to rest"
+        table.run_velocity(0.0)
+        bound = 1.5 * max(abs(r) for r in rates) / accel + 5.0
+        _wait_rate(station, table, tbl, st, 0.0, cfg, bound, PHASE_RETURN, -1)
+        st.phase = "locking the PLL(s) at rest"
+    if previous is not None:
+        report(0.0, f"resuming at step {n_done + 1}/{len(rates)}: locking again at rest")
+    tracked, agc = _lock(
+        station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report, sweeps
+    )
+    locks = [t.lock for t in tracked]
     d = locks[0].design
-    agc_tau = 4.0 * d.tau_s if cfg.agc else 0.0
-    slow = max(1.0 / (2 * math.pi * d.bandwidth_hz), d.tau_s, agc_tau)
-    settle_s = cfg.settle_taus * slow if cfg.settle_s is None else cfg.settle_s
-    demods = [lk.demod for lk in locks]
-    n_eff = max(1.0, math.pi * d.bandwidth_hz * cfg.dwell_s)
-    rows: list[dict[str, float]] = []
-    n = len(rates)
-    for i, (rate, direction) in enumerate(zip(rates, directions, strict=True)):
-        run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
-        st.step, st.rate_dps = i, rate
-        report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
-        st.phase = "ramping the table"
-        previous = st.commanded
-        table.run_velocity(rate)
-        st.commanded = rate
-        timeout = (
-            cfg.table_timeout_s
-            if cfg.table_timeout_s is not None
-            else 1.5 * abs(rate - previous) / accel + 5.0
+    settle_s = loop_settle_s(d, cfg.agc, cfg.settle_taus) if cfg.settle_s is None else cfg.settle_s
+    guard: LockGuard | None = None
+    if cfg.suspend:
+        guard = LockGuard(
+            station,
+            cfg.device,
+            spec,
+            tracked,
+            bandwidth_hz=cfg.bandwidth_hz,
+            range_linewidths=cfg.range_linewidths,
+            lock_timeout_s=cfg.lock_timeout_s,
+            timeout_s=cfg.suspend_timeout_s,
+            resume_after_s=settle_s if cfg.resume_after_s is None else cfg.resume_after_s,
+            poll_s=min(cfg.poll_s, 0.1),
+            relock_interval_s=cfg.relock_interval_s,
         )
-        _wait_rate(station, table, tbl, st, rate, cfg, timeout, PHASE_RAMP, i)
-        st.phase = "settling the PLL(s)"
-        _watch(station, table, tbl, st, settle_s, cfg.poll_s, PHASE_SETTLE, i)
-        st.phase = "recording the dwell"
-        row = _dwell(station, run, table, samples, tbl, st, locks, demods, cfg, i, during)
-        row["rate"] = rate
-        row["direction"] = direction
-        for key in ("frequency", "frequency_sense", "split"):
-            if key in row:
-                std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
-                row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
-        if station.is_simulated:
-            now = station.simulation_truth(cfg.device) or {}
-            row["sim_rate"] = float(now.get("rate_dps", math.nan))
-            row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
-            row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
-        steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
-        rows.append(row)
+    n_eff = max(1.0, math.pi * d.bandwidth_hz * cfg.dwell_s)
+    n = len(rates)
+    with guard.installed(run) if guard is not None else contextlib.nullcontext():
+        for i in range(n_done, n):
+            rate, direction = rates[i], directions[i]
+            run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
+            st.step, st.rate_dps = i, rate
+            report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
+            st.phase = "ramping the table"
+            previous_rate = st.commanded
+            table.run_velocity(rate)
+            st.commanded = rate
+            timeout = (
+                cfg.table_timeout_s
+                if cfg.table_timeout_s is not None
+                else 1.5 * abs(rate - previous_rate) / accel + 5.0
+            )
+            _wait_rate(station, table, tbl, st, rate, cfg, timeout, PHASE_RAMP, i)
+            st.phase = "settling the PLL(s)"
+            _watch(station, table, tbl, st, settle_s, cfg.poll_s, PHASE_SETTLE, i)
+            st.phase = "recording the dwell"
+            row = _dwell(
+                station, run, table, samples, tbl, st, locks, demods=[lk.demod for lk in locks],
+                cfg=cfg, step=i, n_steps=n, during=during, guard=guard,
+            )  # fmt: skip
+            row["rate"] = rate
+            row["direction"] = direction
+            for key in ("frequency", "frequency_sense", "split"):
+                if key in row:
+                    std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
+                    row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
+            if station.is_simulated:
+                now = station.simulation_truth(cfg.device) or {}
+                row["sim_rate"] = float(now.get("rate_dps", math.nan))
+                row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
+                row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
+            steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
+            run.flush(force=True)  # a completed step is on disk: a resume starts after it
+            rows.append(row)
     # ---- back to rest, table disabled, loops off
     st.step, st.rate_dps, st.phase = -1, 0.0, "returning the table to rest"
     report(0.96, "table back to rest")
@@ -495,7 +614,11 @@ def _body(
         min_rate_for_pct_dps=cfg.min_rate_for_pct_dps,
     )
     _write_analysis(run, res)
-    results = _results(res, locks, st, cfg, len(rates), settle_s, agc)
+    unlocked_prev = float(np.nansum([r.get("unlocked_s", math.nan) for r in rows[:n_done]]))
+    results = _results(res, locks, st, cfg, len(rates), settle_s, agc, unlocked_prev)
+    results["resumed_from_step"] = Result(n_done, None)
+    results["suspensions"] = Result(len(run.suspensions), None)
+    results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
     run.write_results(results)
     truth = record_truth(run, station, cfg.device)
     report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
@@ -510,7 +633,152 @@ def _body(
         f_sense_hz=col.get("frequency_sense"),
         sim_f_drive_hz=col.get("sim_f_drive"),
         sim_f_sense_hz=col.get("sim_f_sense"),
+        resumed_from_step=n_done,
     )
+
+
+# ---------------------------------------------------------------------------------- resume
+@dataclass
+class _Previous:
+    """The unfinished run being resumed."""
+
+    rf: RunFile
+    n_done: int
+    sweep_rows: int
+    suspensions: list[Suspension]
+
+
+def _settings_list(value: Any) -> list[Any]:
+    if value is None or isinstance(value, str | float | int | bool):
+        return [value]
+    return list(np.ravel(value))
+
+
+def _read_previous(
+    path: Path,
+    cfg: RateTableConfig,
+    rates: Sequence[float],
+    vdc: float,
+    vdc_s: float,
+    vac: float,
+) -> _Previous:
+    """The run in ``path`` if ``cfg`` can resume it (every check before any instrument)."""
+    where = "--resume"
+    try:
+        rf = read_run(path)
+    except (OSError, ValueError) as exc:
+        raise StationConfigError(str(path), where, f"cannot read it: {exc}") from None
+    if rf.procedure != "rate-table":
+        raise StationConfigError(
+            str(path), where, f"is a {rf.procedure!r} run, not a rate-table one"
+        )
+    if rf.status == "completed":
+        raise StationConfigError(str(path), where, "the run completed: nothing to resume")
+    if rf.status not in ("running", "failed", "aborted"):
+        raise StationConfigError(str(path), where, f"unknown status {rf.status!r}")
+    s = rf.settings
+    if str(s.get("device")) != cfg.device:
+        raise StationConfigError(
+            str(path), where, f"device differs: the file has {s.get('device')!r}, asked "
+            f"{cfg.device!r}"
+        )  # fmt: skip
+    try:
+        got = [float(v) for v in _settings_list(s.get("rates_dps"))]
+    except (TypeError, ValueError):
+        got = []
+    if got != [float(r) for r in rates]:
+        raise StationConfigError(
+            str(path), where, f"rates_dps differ: the file has {got}, asked {list(rates)}"
+        )
+    if bool(s.get("dual")) != cfg.dual:
+        raise StationConfigError(
+            str(path), where, f"dual differs: the file has {bool(s.get('dual'))}"
+        )
+    for key, want in (("vdc_v", vdc), ("sense_vdc_v", vdc_s), ("vac_pk_v", vac)):
+        have = s.get(key)
+        if not isinstance(have, int | float) or not math.isclose(
+            float(have), want, rel_tol=1e-9, abs_tol=1e-12
+        ):
+            raise StationConfigError(
+                str(path), where, f"{key} differs: the file has {have!r}, asked {want:g}"
+            )
+    steps = rf.data.get("steps", {})
+    done = [float(r) for r in np.asarray(steps.get("rate", []), dtype=float)]
+    if done != [float(r) for r in rates[: len(done)]]:
+        raise StationConfigError(
+            str(path), where, f"its steps {done} do not follow its rate list {list(rates)}"
+        )
+    if len(done) >= len(rates):
+        raise StationConfigError(str(path), where, "every step is already complete: nothing to do")
+    missing = [g for g in ("rate_table", "table") if g not in rf.data]
+    if missing:
+        raise StationConfigError(str(path), where, f"no {', '.join(missing)} data in it")
+    sweep = rf.data.get("sweep", {})
+    sweep_rows = len(next(iter(sweep.values()))) if sweep else 0
+    # read now: the file is rewritten once the new run opens
+    return _Previous(rf, len(done), sweep_rows, read_suspensions(path))
+
+
+def _column(table: dict[str, np.ndarray], f: Field, n: int) -> np.ndarray:
+    """Column ``f`` of an earlier file's group (a default fill if that file lacks it)."""
+    if f.name in table:
+        return np.asarray(table[f.name])
+    if f.dtype == "str":
+        return np.full(n, "", dtype=object)
+    return np.zeros(n, dtype=f.dtype) if f.dtype != "f8" else np.full(n, math.nan)
+
+
+def _copy_previous(
+    run: Run,
+    previous: _Previous,
+    streams: dict[str, DataStream],
+    step_fields: Sequence[Field],
+) -> list[dict[str, float]]:
+    """Write the completed steps' PLL samples and table polls, the earlier locating sweeps,
+    logs and suspensions into the new file; returns the completed steps' rows.
+
+    Times are shifted so that the earlier session ends 1 s before this one starts (the end
+    of the last completed dwell becomes -1 s); what came after it is dropped.
+    """
+    rf, n_done = previous.rf, previous.n_done
+    steps = rf.data["steps"]
+    cutoff = float(np.asarray(steps["t_end"], dtype=float)[n_done - 1]) if n_done else 0.0
+    shift = -cutoff - 1.0
+    for name, stream in streams.items():
+        table = rf.data.get(name, {})
+        if not table:
+            continue
+        size = len(next(iter(table.values())))
+        if "time" in table:  # PLL samples, table polls: up to the last completed dwell
+            keep = np.asarray(table["time"], dtype=float) <= cutoff
+            if "step" in table and name == "rate_table":
+                keep &= np.asarray(table["step"]) < n_done
+        else:  # locating sweeps: all
+            keep = np.ones(size, dtype=bool)
+        if not keep.any():
+            continue
+        cols = {f.name: _column(table, f, size)[keep] for f in stream.fields}
+        if "time" in cols:
+            cols["time"] = cols["time"].astype(float) + shift
+        stream.append(**cols)
+    for name, log in rf.logs.items():
+        t = np.asarray(log["time"], dtype=float)
+        sel = t <= cutoff
+        if sel.any():
+            run.log(name, np.asarray(log["value"], dtype=float)[sel], units=log["units"],
+                    time_s=t[sel] + shift)  # fmt: skip
+    copy_previous_suspensions(run, previous.suspensions, shift, cutoff)
+    rows: list[dict[str, float]] = []
+    size = len(steps["rate"])
+    for k in range(n_done):
+        row: dict[str, Any] = {}
+        for f in step_fields:
+            v = _column(steps, f, size)[k]
+            row[f.name] = float(v) if f.dtype == "f8" else int(v)
+        row["t_start"] += shift
+        row["t_end"] += shift
+        rows.append(row)
+    return rows
 
 
 # ---------------------------------------------------------------------------------- locking
@@ -525,9 +793,10 @@ def _lock(
     vac: float,
     vdc_s: float,
     report: Progress,
-) -> tuple[list[Lock], list[dict[str, float]]]:
+    sweeps: dict[str, DataStream],
+) -> tuple[list[TrackedMode], list[dict[str, float]]]:
     """Locate and lock the mode(s) at rest with AGC, in :func:`run_track`'s order."""
-    sweep = sweep_stream(run, "sweep", "locating sweep")
+    del run
     configure_detection(station, probe, cfg.current_gain_v_per_a)
     station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
     station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
@@ -535,56 +804,39 @@ def _lock(
     if sense_probe is not None:
         # the sense mode first, with no loop running and the drive tone off
         report(0.0, "locating the sense mode")
-        sweep_s = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
         station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
         station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
         station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-        fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweep_s)
+        fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweeps["sweep_sense"])
         station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
         station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
         station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
     report(0.1, "locating the drive mode")
-    locks = [
-        lock_mode(
-            station,
-            probe,
-            spec,
-            "drive",
-            bandwidth_hz=cfg.bandwidth_hz,
-            range_linewidths=cfg.range_linewidths,
-            lock_timeout_s=cfg.lock_timeout_s,
-            sweep=sweep,
+    fit = locate(station, probe, spec, "drive", sweep=sweeps["sweep"])
+    kw: dict[str, Any] = {
+        "bandwidth_hz": cfg.bandwidth_hz,
+        "range_linewidths": cfg.range_linewidths,
+        "lock_timeout_s": cfg.lock_timeout_s,
+    }
+    pid0 = 0 if cfg.agc else None
+    tracked = [
+        TrackedMode(
+            lock_mode(station, probe, spec, "drive", fit=fit, **kw), fit, "drive", "bottom",
+            vdc, vac, pid0,
         )
-    ]
-    if sense_probe is not None:
+    ]  # fmt: skip
+    if sense_probe is not None and fit_sense is not None:
         station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-        locks.append(
-            lock_mode(
-                station,
-                sense_probe,
-                spec,
-                "sense",
-                bandwidth_hz=cfg.bandwidth_hz,
-                range_linewidths=cfg.range_linewidths,
-                lock_timeout_s=cfg.lock_timeout_s,
-                fit=fit_sense,
-            )
+        lk = lock_mode(station, sense_probe, spec, "sense", fit=fit_sense, **kw)
+        tracked.append(
+            TrackedMode(lk, fit_sense, "sense", "side", vdc_s, vac, 1 if cfg.agc else None)
         )
     agc: list[dict[str, float]] = []
     if cfg.agc:
-        for k, lk in enumerate(locks):
-            agc.append(
-                start_agc(
-                    station,
-                    cfg.device,
-                    lk,
-                    "bottom" if k == 0 else "side",
-                    vdc_v=vdc if k == 0 else vdc_s,
-                    pid=k,
-                )
-            )
-    report(0.3, f"locked: BW {locks[0].design.bandwidth_hz:g} Hz")
-    return locks, agc
+        for k, t in enumerate(tracked):
+            agc.append(start_agc(station, cfg.device, t.lock, t.electrode, vdc_v=t.vdc_v, pid=k))
+    report(0.3, f"locked: BW {tracked[0].lock.design.bandwidth_hz:g} Hz")
+    return tracked, agc
 
 
 # ---------------------------------------------------------------------------------- table
@@ -672,42 +924,72 @@ def _dwell(
     demods: list[int],
     cfg: RateTableConfig,
     step: int,
+    n_steps: int,
     during: Callable[[int, float, float], None] | None,
+    guard: LockGuard | None,
 ) -> dict[str, float]:
-    """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics."""
+    """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics.
+
+    With a guard, ``dwell_s`` of good polls (every PLL locked, no input clipping): a flagged
+    poll is written but left out of the statistics, and the checkpoint after it suspends
+    the run until the loops are back (or fails it).
+    """
     clk = station.clock
     t_begin = clk.now()
     f: list[list[np.ndarray]] = [[] for _ in locks]
     vel: list[float] = []
-    locked_s = 0.0
-    total_s = 0.0
-    while clk.now() - t_begin < cfg.dwell_s - 1e-12:
+    locked_s = total_s = good_s = flagged_s = unlocked_s = 0.0
+    where = f"step {step + 1}/{n_steps} ({st.rate_dps:+g} °/s), dwell"
+
+    def done_s() -> float:
+        return good_s if guard is not None else clk.now() - t_begin
+
+    while done_s() < cfg.dwell_s - 1e-12:
         if during is not None:
             during(step, st.rate_dps, clk.now() - t_begin)
-        chunk = min(cfg.poll_s, cfg.dwell_s - (clk.now() - t_begin))
+        chunk = min(cfg.poll_s, cfg.dwell_s - done_s())
         rec = station.hf2.record(demods, chunk, poll_s=chunk)
-        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
+        if guard is not None:
+            ok, over = guard.poll()
+        else:
+            ok, over = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks], False
         vel.append(_poll_table(station, table, tbl, st, PHASE_DWELL, step))
         total_s += chunk
         if all(ok):
             locked_s += chunk
         else:
             st.unlocked_s += chunk
+            unlocked_s += chunk
+        good = guard is None or (all(ok) and not over)
+        if good:
+            good_s += chunk
+        else:
+            flagged_s += chunk
         m = min(rec[dm].time_s.size for dm in demods)
-        if m == 0:
-            continue
-        row: dict[str, np.ndarray] = {"time": rec[demods[0]].time_s[:m] - st.t0}
-        for k, dm in enumerate(demods):
-            r = rec[dm]
-            sfx = "" if k == 0 else "_sense"
-            f[k].append(r.freq_hz[:m])
-            row["frequency" + sfx] = r.freq_hz[:m]
-            row["amplitude" + sfx] = np.hypot(r.x_v[:m], r.y_v[:m])
-            row["locked" + sfx] = np.full(m, int(ok[k]), dtype=np.int8)
-        row["rate_cmd"] = np.full(m, st.rate_dps)
-        row["step"] = np.full(m, step, dtype=np.int32)
-        samples.append(**row)
-    del run
+        if m > 0:
+            row: dict[str, np.ndarray] = {"time": rec[demods[0]].time_s[:m] - st.t0}
+            for k, dm in enumerate(demods):
+                r = rec[dm]
+                sfx = "" if k == 0 else "_sense"
+                if good:
+                    f[k].append(r.freq_hz[:m])
+                row["frequency" + sfx] = r.freq_hz[:m]
+                row["amplitude" + sfx] = np.hypot(r.x_v[:m], r.y_v[:m])
+                row["locked" + sfx] = np.full(m, int(ok[k]), dtype=np.int8)
+            row["overload"] = np.full(m, int(over), dtype=np.int8)
+            row["rate_cmd"] = np.full(m, st.rate_dps)
+            row["step"] = np.full(m, step, dtype=np.int32)
+            samples.append(**row)
+        if guard is not None:
+            if flagged_s > cfg.suspend_timeout_s:  # flags that never last to a checkpoint
+                raise RateTableError(
+                    station.hf2.name,
+                    where,
+                    f"{flagged_s:.3g} s of polls with a PLL unlocked or an input clipping "
+                    f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
+                    "every checkpoint found the loops in band: an intermittent lock or input",
+                )
+            run.checkpoint(where)
     fd = np.concatenate(f[0]) if f[0] else np.array([math.nan])
     out: dict[str, float] = {
         "frequency": float(np.mean(fd)),
@@ -715,6 +997,8 @@ def _dwell(
         "velocity": float(np.mean(vel)) if vel else math.nan,
         "velocity_std": float(np.std(vel)) if vel else math.nan,
         "locked_fraction": locked_s / total_s if total_s > 0 else math.nan,
+        "unlocked_s": unlocked_s,
+        "flagged_s": flagged_s,
         "samples": int(fd.size),
         "t_start": t_begin - st.t0,
         "t_end": clk.now() - st.t0,
@@ -812,6 +1096,7 @@ def _results(
     n_steps: int,
     settle_s: float,
     agc: list[dict[str, float]],
+    unlocked_prev_s: float = 0.0,
 ) -> dict[str, Result]:
     dr = res.drive
     out: dict[str, Result] = {
@@ -866,8 +1151,8 @@ def _results(
             "dwell_s": Result(cfg.dwell_s, "s"),
             "settle_s": Result(settle_s, "s"),
             "dual": Result(cfg.dual, None),
-            "locked": Result(st.unlocked_s == 0.0, None),
-            "unlocked_s": Result(st.unlocked_s, "s"),
+            "locked": Result(st.unlocked_s + unlocked_prev_s == 0.0, None),
+            "unlocked_s": Result(st.unlocked_s + unlocked_prev_s, "s"),
             "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
             "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
             "f0_sweep_hz": Result(locks[0].f0_sweep_hz, "Hz", locks[0].f0_sweep_err_hz),

@@ -38,6 +38,17 @@ than assumed (a motion above twice the target), the drive is lowered and the swe
 The HF2TA gain is the largest decade that keeps the predicted feedthrough (``2π f Cp Vac``)
 within ``0.6 ×`` a 2 V input range.
 
+Plate suspender (``plate_band_c``, default ±1.5 °C). Once a plateau is reached, and until
+its sweeps are done, the run's checkpoints (every dwell poll, before each die's sweep and
+after the last) hold it while ``|plate − setpoint| > plate_band_c``: the run waits, polling
+(and logging) the plate every ``poll_s``, until the plate has been back within the band for
+``plate_resume_after_s``, then goes on; the time suspended does not count as dwell. A
+suspension during the sweeps voids them: the plateau's sweeps are redone once the plate is
+back (at most ``plate_sweep_retries`` times). Out of band for ``plate_suspend_timeout_s``, the
+run fails (:class:`~labgyro.run.SuspendTimeout`, status ``failed``, the heater off). Every
+suspension is a row of ``/entry/suspensions`` (kept across a resume); ``suspensions`` and
+``suspended_s`` are results.
+
 Resume: ``resume=True`` with ``out_path`` an earlier run file of this procedure (completed
 plateaus kept, e.g. a run killed or failed on plateau k) continues after its last completed
 plateau *into the same file*: the file is rewritten, the completed plateaus' rows, sweeps,
@@ -66,7 +77,18 @@ from labgyro import __version__
 from labgyro._errors import InstrumentError, InterlockError, StationConfigError
 from labgyro.analysis import ResonanceFit, ThermalResult, analyze_thermal, fit_resonance
 from labgyro.catalog import DeviceSpec
-from labgyro.run import DataStream, Field, Result, Run, RunFile, read_run
+from labgyro.run import (
+    DataStream,
+    Field,
+    Result,
+    Run,
+    RunFile,
+    Suspender,
+    Suspension,
+    read_run,
+    read_suspensions,
+)
+from labgyro.run._suspend import _Record
 from labgyro.station import Station
 from procedures._resonance import (
     SWEEP_FIELDS,
@@ -84,6 +106,7 @@ __all__ = [
     "ThermalConfig",
     "ThermalOutcome",
     "analyze_thermal_run",
+    "copy_previous_suspensions",
     "run_thermal",
 ]
 
@@ -187,6 +210,11 @@ class ThermalConfig:
     cool_down, cool_timeout_s
         After a normal end, wait (heater off) until the plate is below the station's
         ``safe_temp_c``, at most ``cool_timeout_s``.
+    plate_band_c, plate_resume_after_s, plate_suspend_timeout_s, plate_sweep_retries
+        The plate suspender (module docs): during a plateau's dwell and sweeps the run waits
+        while ``|plate − setpoint| > plate_band_c`` (None: no suspender), resumes once back
+        within it for ``plate_resume_after_s``, fails after ``plate_suspend_timeout_s``; a
+        suspension during the sweeps redoes them, at most ``plate_sweep_retries`` times.
     """
 
     devices: tuple[str, ...] = ("cantilever-1", "crab-leg-2")
@@ -217,6 +245,10 @@ class ThermalConfig:
     watchdog_s: int | None = 600
     cool_down: bool = True
     cool_timeout_s: float = 7200.0
+    plate_band_c: float | None = 1.5
+    plate_resume_after_s: float = 60.0
+    plate_suspend_timeout_s: float = 1800.0
+    plate_sweep_retries: int = 2
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "devices", tuple(self.devices))
@@ -270,6 +302,26 @@ class ThermalConfig:
             raise ValueError("points must be >= 21 and settle_points >= 11")
         if self.settle_consecutive < 1:
             raise ValueError("settle_consecutive must be >= 1")
+        if self.plate_band_c is not None:
+            if not (math.isfinite(self.plate_band_c) and self.plate_band_c > 0):
+                raise ValueError(f"plate_band_c must be > 0 or None, got {self.plate_band_c}")
+            if self.plate_band_c < self.reach_tol_c:
+                raise ValueError(
+                    f"plate_band_c ({self.plate_band_c:g} °C) must be >= reach_tol_c "
+                    f"({self.reach_tol_c:g} °C): a reached plateau would suspend at once"
+                )
+        if not (math.isfinite(self.plate_resume_after_s) and self.plate_resume_after_s >= 0):
+            raise ValueError(f"plate_resume_after_s must be >= 0, got {self.plate_resume_after_s}")
+        if not (
+            math.isfinite(self.plate_suspend_timeout_s)
+            and self.plate_suspend_timeout_s > self.plate_resume_after_s
+        ):
+            raise ValueError(
+                f"plate_suspend_timeout_s ({self.plate_suspend_timeout_s}) must be finite and "
+                f"above plate_resume_after_s ({self.plate_resume_after_s})"
+            )
+        if self.plate_sweep_retries < 0:
+            raise ValueError("plate_sweep_retries must be >= 0")
         if self.q_state not in ("aged", "initial"):
             raise ValueError(f"q_state must be 'aged' or 'initial', got {self.q_state!r}")
         if self.temperature_source not in ("plate", "probe", "setpoint"):
@@ -568,9 +620,17 @@ class _PlateLog:
         self.has_probe = has_probe
         self.plate_c: list[float] = []
         self.probe_c: list[float] = []
+        self._fresh: float | None = None
+
+    def latest(self) -> float:
+        """The last reading if none was asked for since, else a new one (the suspender)."""
+        temp = self.read() if self._fresh is None else self._fresh
+        self._fresh = None
+        return temp
 
     def read(self, *, keep: bool = False) -> float:
         temp = self.plate.plate_temp_c()
+        self._fresh = temp
         self.run.log("plate_temp", temp, units="degC", long_name="plate sensor (IN_PV_2)")
         if keep:
             self.plate_c.append(temp)
@@ -621,13 +681,47 @@ def _wait_reach(run: Run, log: _PlateLog, setpoint: float, cfg: ThermalConfig, w
         clock.sleep(cfg.poll_s)
 
 
-def _dwell(run: Run, log: _PlateLog, duration_s: float, poll_s: float, where: str) -> None:
+#: Name of the plate suspender.
+PLATE_SUSPENDER = "plate temperature"
+
+
+def _plate_suspender(log: _PlateLog, setpoint: float, cfg: ThermalConfig) -> Suspender:
+    """Holds while the plate is within ``plate_band_c`` of the plateau's setpoint."""
+    band = float(cfg.plate_band_c or 0.0)
+
+    def condition() -> tuple[bool, Any, str]:
+        temp = log.latest()
+        dev = temp - setpoint
+        text = (
+            f"{log.plate.name}: plate at {temp:.2f} °C, {dev:+.2f} °C from the {setpoint:g} °C "
+            f"plateau (band ±{band:g} °C)"
+        )
+        return bool(abs(dev) <= band), temp, text
+
+    return Suspender(
+        PLATE_SUSPENDER,
+        condition,
+        timeout_s=cfg.plate_suspend_timeout_s,
+        resume_after_s=cfg.plate_resume_after_s,
+        poll_s=cfg.poll_s,
+    )
+
+
+def _dwell(run: Run, log: _PlateLog, duration_s: float, poll_s: float, where: str) -> float:
+    """Dwell ``duration_s`` polling the plate; time suspended does not count (returned)."""
     clock = run.clock
     end = clock.now() + duration_s
-    while (left := end - clock.now()) > 1e-9:
+    suspended = 0.0
+    while end - clock.now() > 1e-9:
+        t, n = clock.now(), len(run.suspensions)
         run.checkpoint(where)
-        clock.sleep(min(poll_s, left))
+        if len(run.suspensions) > n:
+            waited = clock.now() - t
+            suspended += waited
+            end += waited
+        clock.sleep(min(poll_s, end - clock.now()))
         log.read()
+    return suspended
 
 
 def _settle(
@@ -646,7 +740,12 @@ def _settle(
     last: dict[str, tuple[float, float, float]] = {}
     streak = 0
     while True:
+        t, n = clock.now(), len(run.suspensions)
         run.checkpoint(where)
+        if len(run.suspensions) > n:  # suspended: not dwell; the drift estimates start again
+            t0 += clock.now() - t
+            last.clear()
+            streak = 0
         settled_all = True
         for die in dies:
             fit = _quick_estimate(station, die, cfg)
@@ -676,7 +775,13 @@ def _settle(
         elapsed = clock.now() - t0
         if streak >= cfg.settle_consecutive or elapsed >= cfg.dwell_s:
             return min(elapsed, cfg.dwell_s)
-        _dwell(run, log, min(cfg.settle_interval_s, cfg.dwell_s - elapsed), cfg.poll_s, where)
+        suspended = _dwell(
+            run, log, min(cfg.settle_interval_s, cfg.dwell_s - elapsed), cfg.poll_s, where
+        )
+        if suspended > 0:
+            t0 += suspended
+            last.clear()
+            streak = 0
 
 
 # --------------------------------------------------------------------------------------
@@ -720,8 +825,15 @@ def _check_resumable(rf: RunFile, cfg: ThermalConfig, path: Path) -> None:
             )
 
 
-def _copy_previous(run: Run, rf: RunFile, n_done: int, streams: dict[str, DataStream]) -> None:
-    """Write the completed plateaus' rows, sweeps, estimates and logs into the new file.
+def _copy_previous(
+    run: Run,
+    rf: RunFile,
+    n_done: int,
+    streams: dict[str, DataStream],
+    suspensions: Sequence[Suspension] = (),
+) -> None:
+    """Write the completed plateaus' rows, sweeps, estimates, logs and suspensions into the
+    new file.
 
     Times (the ``time`` columns, the logs) are shifted so that the earlier sessions end
     1 s before this one starts: the time axes stay monotonic, earlier sessions negative.
@@ -747,6 +859,38 @@ def _copy_previous(run: Run, rf: RunFile, n_done: int, streams: dict[str, DataSt
         if done.any() and sel.any():
             v = np.asarray(log["value"], dtype=float)[sel]
             run.log(name, v, units=log["units"], time_s=t[sel] + shift)
+    if done.any():
+        copy_previous_suspensions(run, suspensions, shift, cutoff)
+
+
+def copy_previous_suspensions(
+    run: Run, suspensions: Sequence[Suspension], shift_s: float, cutoff_s: float
+) -> int:
+    """Rows of an earlier session's ``/entry/suspensions`` into ``run``'s (a resume).
+
+    The suspensions that started by ``cutoff_s`` (the end of the data kept) are written
+    with their times shifted by ``shift_s``, before any of this session; one still open
+    when that session ended is kept open (``outcome`` ``interrupted``). Returns how many.
+    """
+    keep = [x for x in suspensions if x.start_s <= cutoff_s]
+    if not keep:
+        return 0
+    record = _Record(run.entry, run.start_time)
+    for x in keep:
+        closed = math.isfinite(x.end_s)
+        row = Suspension(
+            x.name,
+            x.start_s + shift_s,
+            x.value,
+            x.message,
+            end_s=x.end_s + shift_s if closed else math.nan,
+            outcome=x.outcome if closed else "interrupted",
+        )
+        k = record.start(row)
+        if closed:
+            record.end(k, row)
+    run.flush(force=True)
+    return len(keep)
 
 
 # --------------------------------------------------------------------------------------
@@ -826,11 +970,13 @@ def run_thermal(
     out_path = Path(out_path)
     report = progress or (lambda frac, msg: None)
     previous: RunFile | None = None
+    previous_suspensions: list[Suspension] = []
     n_done = 0
     backup: Path | None = None
     if resume:
         previous = read_run(out_path)
         _check_resumable(previous, cfg, out_path)
+        previous_suspensions = read_suspensions(out_path)  # the file is rewritten below
         n_done = _completed_plateaus(previous, cfg.devices)
         if n_done >= len(cfg.temps_c):
             raise StationConfigError(
@@ -871,6 +1017,7 @@ def run_thermal(
     lab0 = station.clock.now()
     rows_out: list[dict[str, Any]] = []
     time_saved = 0.0
+    sweeps_redone = 0
     completed = False
     with Run(
         out_path,
@@ -899,7 +1046,7 @@ def run_thermal(
             )
             streams[f"sweep_{die.device}"] = die.stream
         if previous is not None:
-            _copy_previous(run, previous, n_done, streams)
+            _copy_previous(run, previous, n_done, streams, previous_suspensions)
             rows_out = _previous_rows(previous, n_done)
             for die in dies:
                 mine = [r for r in rows_out if r["device"] == die.device]
@@ -926,23 +1073,46 @@ def run_thermal(
                 run.checkpoint(where)
                 plate.heat_to(setpoint)
                 reach = _wait_reach(run, log, setpoint, cfg, where)
-                report((i + 0.3) / n, f"{where}: reached in {reach:.0f} s, dwelling")
-                if cfg.settle and cfg.dwell_s > 0:
-                    dwell = _settle(run, station, log, dies, cfg, i, settle_stream, where)
-                else:
-                    _dwell(run, log, cfg.dwell_s, cfg.poll_s, where)
-                    dwell = cfg.dwell_s
-                saved = cfg.dwell_s - dwell
-                time_saved += saved
-                report((i + 0.6) / n, f"{where}: sweeping ({saved:.0f} s of dwell saved)")
-                log.reset()
-                log.read(keep=True)
-                fits = []
-                for die in dies:
-                    run.checkpoint(where)
-                    fit, truth = _measure(station, die, cfg, i)
-                    log.read(keep=True)
-                    fits.append((die, fit, truth, run.elapsed_s()))
+                watch = cfg.plate_band_c is not None
+                if watch:  # from here until the sweeps are done the plate must stay in band
+                    run.add_suspender(_plate_suspender(log, setpoint, cfg))
+                try:
+                    report((i + 0.3) / n, f"{where}: reached in {reach:.0f} s, dwelling")
+                    if cfg.settle and cfg.dwell_s > 0:
+                        dwell = _settle(run, station, log, dies, cfg, i, settle_stream, where)
+                    else:
+                        _dwell(run, log, cfg.dwell_s, cfg.poll_s, where)
+                        dwell = cfg.dwell_s
+                    saved = cfg.dwell_s - dwell
+                    time_saved += saved
+                    report((i + 0.6) / n, f"{where}: sweeping ({saved:.0f} s of dwell saved)")
+                    attempt = 0
+                    while True:
+                        run.checkpoint(where)  # in band before the first sweep
+                        before = len(run.suspensions)
+                        log.reset()
+                        log.read(keep=True)
+                        fits = []
+                        for k, die in enumerate(dies):
+                            if k:
+                                run.checkpoint(where)
+                            fit, truth = _measure(station, die, cfg, i)
+                            log.read(keep=True)
+                            fits.append((die, fit, truth, run.elapsed_s()))
+                        run.checkpoint(where)  # an excursion during the last sweep
+                        if len(run.suspensions) == before or attempt >= cfg.plate_sweep_retries:
+                            break
+                        attempt += 1
+                        sweeps_redone += 1
+                        report(
+                            (i + 0.6) / n,
+                            f"{where}: the plate left its band during the sweeps; sweeping "
+                            f"again ({attempt}/{cfg.plate_sweep_retries})",
+                        )
+                finally:
+                    if watch:
+                        with contextlib.suppress(KeyError, RuntimeError):
+                            run.remove_suspender(PLATE_SUSPENDER)
                 temps = {"plate": log.plate_c, "probe": log.probe_c}
                 plate_mean = float(np.mean(log.plate_c))
                 probe_mean = float(np.mean(log.probe_c)) if log.probe_c else math.nan
@@ -978,6 +1148,14 @@ def run_thermal(
                 report((i + 1) / n, f"{where}: {summary}")
             devices_out, analyses = _analyze_rows(rows_out, cfg.devices)
             run.write_results(_results(devices_out, time_saved))
+            suspended = [x.duration_s for x in run.suspensions if math.isfinite(x.end_s)]
+            run.write_results(
+                {
+                    "suspensions": Result(len(run.suspensions), None),
+                    "suspended_s": Result(float(sum(suspended)), "s"),
+                    "sweeps_redone": Result(sweeps_redone, None),
+                }
+            )
             completed = True
         except HotPlateError as exc:
             run.write_results({"plate_fault": Result(f"{type(exc).__name__}: {exc}", None)})

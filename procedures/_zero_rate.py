@@ -13,19 +13,38 @@ The frequency is converted to rate with the scale factor: given (e.g. from a rat
 run), else the catalog's angular gain κ/360 Hz per °/s per mode. Both series are stored.
 The Allan analysis (:func:`labgyro.analysis.allan`, overlapping, Greenhall EDF intervals,
 IEEE 952 read-offs and fit) runs on the block means of the rate.
+
+Suspenders (:class:`LockGuard`, with ``suspend``, the default). After every poll is written
+the run passes a checkpoint where two conditions are evaluated: each PLL locked, and no HF2
+signal input clipping (``status/flags/adcclip``; the driver's own overload error is off
+meanwhile, the suspender takes its place). A poll that ended unlocked or clipping is still
+written, flagged (``locked`` 0, ``overload`` 1), but kept out of the block means; the run
+then waits (the suspension is recorded in ``/entry/suspensions``), relocking an unlocked PLL
+every ``relock_interval_s`` from the fit it was locked from (its AGC restarted with the
+same setpoint), until every condition has held for ``resume_after_s`` (by default the loops'
+settling time), and the recording goes on. It records ``duration_s`` of good data in all:
+the block means of the segments are joined (the analysis sees the gaps spliced out). A
+condition out of band for ``suspend_timeout_s`` fails the run
+(:class:`~labgyro.run.SuspendTimeout`, status ``failed``, the message names the PLL or the
+input).
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import allan
-from labgyro.run import Field, Result
+from drivers.zurich import PLLStatus
+from labgyro._errors import LabgyroError
+from labgyro.analysis import PLLDesign, ResonanceFit, allan
+from labgyro.catalog import DeviceSpec
+from labgyro.run import Field, Result, Run, Suspender
 from labgyro.station import Station
 from procedures._resonance import (
     Progress,
@@ -36,9 +55,16 @@ from procedures._resonance import (
     record_truth,
     sweep_stream,
 )
-from procedures._track import Lock, lock_mode, start_agc
+from procedures._track import Lock, locate, lock_mode, start_agc
 
-__all__ = ["ZeroRateConfig", "ZeroRateOutcome", "run_zero_rate"]
+__all__ = [
+    "LockGuard",
+    "TrackedMode",
+    "ZeroRateConfig",
+    "ZeroRateOutcome",
+    "loop_settle_s",
+    "run_zero_rate",
+]
 
 #: IEEE 952: a flicker floor's Allan minimum is sqrt(2 ln 2 / π) B = 0.664 B.
 SIGMA_MIN_PER_B = math.sqrt(2.0 * math.log(2.0) / math.pi)
@@ -49,6 +75,7 @@ _FIELDS = [
     Field("rate", "deg/s", long_name="rate: (f - mean f) / scale factor"),
     Field("amplitude", "V", long_name="detector magnitude R (rms)"),
     Field("locked", "1", dtype="i1", long_name="PLL lock flag at the sample's poll"),
+    Field("overload", "1", dtype="i1", long_name="HF2 input overload flag at the sample's poll"),
 ]
 _BLOCK_FIELDS = [
     Field("time", "s", long_name="block start since lock"),
@@ -58,7 +85,15 @@ _BLOCK_FIELDS = [
 
 @dataclass(frozen=True)
 class ZeroRateConfig:
-    """Settings of a zero-rate recording (voltages at the die)."""
+    """Settings of a zero-rate recording (voltages at the die).
+
+    ``suspend`` (default on) pauses the recording while a PLL is unlocked or an HF2 input
+    clips (see the module docs): it resumes once they have held for ``resume_after_s``
+    (default: 5 × the slowest loop time constant, as the rate table's PLL settle), relocking
+    an unlocked PLL every ``relock_interval_s`` (default ``max(1 s, 20 / bandwidth)``), and
+    fails after ``suspend_timeout_s``. Off, an unlocked poll is recorded and counted (the
+    ``locked`` result says so) and an overload fails the run at once (the driver's check).
+    """
 
     device: str
     duration_s: float = 3 * 3600.0
@@ -72,8 +107,13 @@ class ZeroRateConfig:
     current_gain_v_per_a: float = 1e6
     scale_factor_hz_per_dps: float | None = None
     agc: bool = True
+    suspend: bool = True
+    suspend_timeout_s: float = 60.0
+    resume_after_s: float | None = None
+    relock_interval_s: float | None = None
 
     def __post_init__(self) -> None:
+        check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
         if not 0 < self.rate_hz <= 230e3:
@@ -103,20 +143,35 @@ class ZeroRateOutcome:
 
 
 class _BlockMeans:
-    """Means of consecutive blocks of ``n`` samples, carried across polls."""
+    """Means of consecutive blocks of ``n`` samples, carried across polls of one segment;
+    :meth:`gap` drops the partial block (the next poll starts a new segment)."""
 
     def __init__(self, n: int) -> None:
         self.n = n
         self.rest = np.zeros(0)
+        self.rest_t = np.zeros(0)
         self.means: list[np.ndarray] = []
+        self.segments = 0
+        self._open = False
 
-    def add(self, x: np.ndarray) -> np.ndarray:
+    def add(self, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Add samples ``x`` at times ``t``; the completed blocks' means and start times."""
+        if not self._open and x.size:
+            self.segments += 1
+            self._open = True
         buf = np.concatenate([self.rest, x])
+        buf_t = np.concatenate([self.rest_t, t])
         k = buf.size // self.n
         out = buf[: k * self.n].reshape(k, self.n).mean(axis=1)
-        self.rest = buf[k * self.n :]
+        starts = buf_t[: k * self.n : self.n]
+        self.rest, self.rest_t = buf[k * self.n :], buf_t[k * self.n :]
         self.means.append(out)
-        return out
+        return out, starts
+
+    def gap(self) -> None:
+        """The series breaks here: the partial block is dropped."""
+        self.rest, self.rest_t = np.zeros(0), np.zeros(0)
+        self._open = False
 
     def series(self) -> np.ndarray:
         return np.concatenate(self.means) if self.means else np.zeros(0)
@@ -161,6 +216,7 @@ def run_zero_rate(
         station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
         station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
         report(0.0, "locating and locking the drive mode")
+        fit = locate(station, probe, spec, "drive", sweep=sweep)
         lock = lock_mode(
             station,
             probe,
@@ -168,23 +224,45 @@ def run_zero_rate(
             "drive",
             bandwidth_hz=cfg.bandwidth_hz,
             range_linewidths=cfg.range_linewidths,
-            sweep=sweep,
+            fit=fit,
         )
         if cfg.agc:
             start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0)
-        # the detector at the recording rate (its filter is the PLL's)
-        station.hf2.configure_demod(
-            lock.demod,
-            input=probe.input,
-            osc=probe.osc,
-            tc_s=lock.design.tc_s,
-            rate_hz=cfg.rate_hz,
-            order=lock.design.order,
-        )
-        station.clock.sleep(10 * lock.design.tc_s)
-        blocks, unlocked_s, n_samples, f_ref = _record(
-            station, stream, blocks_ds, lock, cfg, sf, report
-        )
+
+        def detector(m: TrackedMode | None = None) -> None:
+            # the detector at the recording rate (its filter is the PLL's)
+            station.hf2.configure_demod(
+                lock.demod,
+                input=probe.input,
+                osc=probe.osc,
+                tc_s=lock.design.tc_s,
+                rate_hz=cfg.rate_hz,
+                order=lock.design.order,
+            )
+            station.clock.sleep(10 * lock.design.tc_s)
+
+        detector()
+        guard: LockGuard | None = None
+        if cfg.suspend:
+            mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
+            resume = cfg.resume_after_s
+            guard = LockGuard(
+                station,
+                cfg.device,
+                spec,
+                [mode],
+                bandwidth_hz=cfg.bandwidth_hz,
+                range_linewidths=cfg.range_linewidths,
+                lock_timeout_s=None,
+                timeout_s=cfg.suspend_timeout_s,
+                resume_after_s=loop_settle_s(lock.design, cfg.agc) if resume is None else resume,
+                poll_s=min(cfg.poll_s, 0.1),
+                relock_interval_s=cfg.relock_interval_s,
+                after_relock=detector,
+            )
+        with guard.installed(run) if guard is not None else contextlib.nullcontext():
+            rec_out = _record(station, run, stream, blocks_ds, lock, guard, cfg, sf, report)
+        blocks, unlocked_s, n_samples = rec_out["blocks"], rec_out["unlocked_s"], rec_out["n"]
         truth = record_truth(run, station, cfg.device)
         if cfg.agc:
             station.hf2.loops.pid_off(0)
@@ -232,10 +310,14 @@ def run_zero_rate(
             "unlocked_s": Result(unlocked_s, "s"),
             "lock_time_s": Result(lock.lock_time_s, "s"),
             "pll_bandwidth_hz": Result(lock.design.bandwidth_hz, "Hz"),
+            "flagged_s": Result(rec_out["flagged_s"], "s"),
+            "suspensions": Result(len(run.suspensions), None),
+            "suspended_s": Result(rec_out["suspended_s"], "s"),
+            "segments": Result(rec_out["segments"], None),
+            "relocks": Result(guard.relocks if guard is not None else 0, None),
         })  # fmt: skip
         run.write_results(results)
         _write_allan(run, res)
-        del f_ref
         report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
     return ZeroRateOutcome(
         path=Path(out_path),
@@ -267,29 +349,43 @@ def _block_period(cfg: ZeroRateConfig) -> float:
 
 def _record(
     station: Station,
+    run: Run,
     stream: Any,
     blocks_ds: Any,
     lock: Lock,
+    guard: LockGuard | None,
     cfg: ZeroRateConfig,
     sf: float,
     report: Progress,
-) -> tuple[_BlockMeans, float, int, float]:
-    """Stream the detector for ``cfg.duration_s``: every poll to the file, block means kept."""
+) -> dict[str, Any]:
+    """Stream the detector until ``cfg.duration_s`` of good data are in: every poll to the
+    file (flagged when unlocked or clipping), block means of the good ones kept; with a
+    guard, a checkpoint after every poll (where the run suspends)."""
     n_block = max(1, round(_block_period(cfg) * cfg.rate_hz))
     blocks = _BlockMeans(n_block)
-    t_lock = station.clock.now()
-    unlocked_s = 0.0
+    clock = station.clock
+    t_lock = clock.now()
+    unlocked_s = flagged_s = good_s = 0.0
     n_samples = 0
     f_ref = math.nan
-    block_t = 0.0
     last_report = -math.inf
-    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
+    n_susp = len(run.suspensions)
+
+    def done_s() -> float:
+        return good_s if guard is not None else clock.now() - t_lock
+
+    while done_s() < cfg.duration_s - 1e-12:
+        chunk = min(cfg.poll_s, cfg.duration_s - done_s())
         rec = station.hf2.record([lock.demod], chunk, poll_s=chunk)[lock.demod]
-        ok = station.hf2.loops.pll_status(lock.pll).locked
+        if guard is not None:
+            locks, over = guard.poll()
+            ok = locks[0]
+        else:
+            ok, over = station.hf2.loops.pll_status(lock.pll).locked, False
+        good = ok and not over
         if not ok:
             unlocked_s += chunk
-        if math.isnan(f_ref) and rec.freq_hz.size:
+        if math.isnan(f_ref) and rec.freq_hz.size and good:
             f_ref = float(rec.freq_hz[0])  # the rate's zero (the mean is removed later)
         t = rec.time_s - t_lock
         stream.append(
@@ -298,18 +394,296 @@ def _record(
             rate=(rec.freq_hz - f_ref) / sf,
             amplitude=np.hypot(rec.x_v, rec.y_v),
             locked=np.full(t.size, int(ok), dtype=np.int8),
+            overload=np.full(t.size, int(over), dtype=np.int8),
         )
-        means = blocks.add(rec.freq_hz)
-        if means.size:
-            period = n_block / cfg.rate_hz
-            blocks_ds.append(time=block_t + period * np.arange(means.size), frequency=means)
-            block_t += period * means.size
+        if good or guard is None:
+            good_s += chunk
+            means, starts = blocks.add(rec.freq_hz, t)
+            if means.size:
+                blocks_ds.append(time=starts, frequency=means)
+        else:
+            flagged_s += chunk
+            blocks.gap()
+            if flagged_s > cfg.suspend_timeout_s:  # flags that never last to a checkpoint
+                raise RuntimeError(
+                    f"{station.hf2.name}: {flagged_s:.3g} s of polls unlocked or clipping "
+                    f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
+                    "every checkpoint found the loop in band: an intermittent lock or input"
+                )
         n_samples += int(t.size)
-        done = (station.clock.now() - t_lock) / cfg.duration_s
+        if guard is not None:
+            before = len(run.suspensions)
+            run.checkpoint(f"recording, {done_s():.0f} s of {cfg.duration_s:g} s")
+            if len(run.suspensions) > before:
+                blocks.gap()
+        done = done_s() / cfg.duration_s
         if done - last_report >= 0.01:
-            report(done, f"recording: {station.clock.now() - t_lock:.0f} s, locked {ok}")
+            report(done, f"recording: {done_s():.0f} s, locked {ok}")
             last_report = done
-    return blocks, unlocked_s, n_samples, f_ref
+    suspended = run.suspensions[n_susp:]
+    return {
+        "blocks": blocks,
+        "unlocked_s": unlocked_s,
+        "flagged_s": flagged_s,
+        "n": n_samples,
+        "segments": blocks.segments,
+        "suspended_s": float(sum(x.duration_s for x in suspended if math.isfinite(x.end_s))),
+    }
+
+
+# ---------------------------------------------------------------------------------- suspenders
+def check_suspend_settings(
+    timeout_s: float, resume_after_s: float | None, relock_interval_s: float | None
+) -> None:
+    """The suspender settings of a PLL recording, checked before anything is touched."""
+    if not (math.isfinite(timeout_s) and timeout_s > 0):
+        raise ValueError(f"suspend_timeout_s must be finite and > 0, got {timeout_s}")
+    if resume_after_s is not None:
+        if not (math.isfinite(resume_after_s) and resume_after_s >= 0):
+            raise ValueError(f"resume_after_s must be finite and >= 0, got {resume_after_s}")
+        if resume_after_s >= timeout_s:
+            raise ValueError(
+                f"resume_after_s ({resume_after_s:g} s) must be below suspend_timeout_s "
+                f"({timeout_s:g} s): no suspension could end"
+            )
+    if relock_interval_s is not None and not (
+        math.isfinite(relock_interval_s) and relock_interval_s > 0
+    ):
+        raise ValueError(f"relock_interval_s must be finite and > 0, got {relock_interval_s}")
+
+
+def loop_settle_s(design: PLLDesign, agc: bool, taus: float = 5.0) -> float:
+    """``taus`` × the slowest of the PLL's closed-loop time constant 1/(2π BW), the mode's
+    decay time and (with AGC) the amplitude loop's (4 decay times)."""
+    agc_tau = 4.0 * design.tau_s if agc else 0.0
+    return taus * max(1.0 / (2 * math.pi * design.bandwidth_hz), design.tau_s, agc_tau)
+
+
+@dataclass
+class TrackedMode:
+    """A locked mode a recording depends on, and what it takes to lock it again."""
+
+    lock: Lock
+    fit: ResonanceFit
+    mode: str  # "drive" or "sense"
+    electrode: str  # "bottom" or "side"
+    vdc_v: float
+    vac_pk_v: float
+    pid: int | None = None  # its AGC PID, if any
+
+
+class LockGuard:
+    """Suspenders of a PLL recording: one per PLL (relocking it while unlocked) and one for
+    the HF2 input overload, with the per-poll flags they start from.
+
+    The procedure calls :meth:`poll` after each recorded chunk (the flags it writes with
+    the chunk), then :meth:`~labgyro.run.Run.checkpoint`: the suspenders use the flags of
+    that poll rather than reading the instrument again, and read it afresh while the run
+    is suspended. :meth:`installed` adds the suspenders to the run (and turns the driver's
+    overload error off, the suspender taking its place) for the recording only.
+
+    An unlocked PLL is relocked every ``relock_interval_s`` (not while an input clips): its
+    AGC PID off, the drive back at its locking amplitude, :func:`~procedures.lock_mode` from
+    the fit it was first locked from, then the PID restarted with its settings (same
+    setpoint). ``after_relock(mode)`` is then called (e.g. to set the detector's rate again).
+    """
+
+    OVERLOAD = "HF2 input overload"
+
+    def __init__(
+        self,
+        station: Station,
+        device: str,
+        spec: DeviceSpec,
+        modes: Sequence[TrackedMode],
+        *,
+        bandwidth_hz: float,
+        range_linewidths: float,
+        lock_timeout_s: float | None,
+        timeout_s: float,
+        resume_after_s: float,
+        poll_s: float,
+        relock_interval_s: float | None = None,
+        after_relock: Callable[[TrackedMode], None] | None = None,
+    ) -> None:
+        self.station = station
+        self.device = device
+        self.spec = spec
+        self.modes = list(modes)
+        self.bandwidth_hz = bandwidth_hz
+        self.range_linewidths = range_linewidths
+        self.lock_timeout_s = lock_timeout_s
+        self.timeout_s = timeout_s
+        self.resume_after_s = resume_after_s
+        self.poll_s = poll_s
+        self.relock_interval_s = (
+            max(1.0, 20.0 / bandwidth_hz) if relock_interval_s is None else relock_interval_s
+        )
+        self.after_relock = after_relock
+        loops = station.hf2.loops
+        self._pid = {m.pid: loops.pid_settings(m.pid) for m in self.modes if m.pid is not None}
+        self.inputs = sorted({m.lock.probe.input for m in self.modes})
+        self._fresh_pll: dict[int, PLLStatus] = {}
+        self._fresh_over: list[int] | None = None
+        self._unlocked_since: dict[int, float] = {}
+        self._last_try: dict[int, float] = {}
+        #: relock attempts, and those that locked
+        self.relock_attempts = 0
+        self.relocks = 0
+
+    @staticmethod
+    def pll_name(m: TrackedMode) -> str:
+        """The name of a mode's lock suspender."""
+        return f"PLL {m.lock.pll} lock ({m.mode} mode)"
+
+    def suspenders(self) -> list[Suspender]:
+        """One suspender per PLL, then the overload one."""
+        out = [
+            Suspender(
+                self.pll_name(m),
+                self._pll_condition(m),
+                timeout_s=self.timeout_s,
+                resume_after_s=self.resume_after_s,
+                poll_s=self.poll_s,
+            )
+            for m in self.modes
+        ]
+        out.append(
+            Suspender(
+                self.OVERLOAD,
+                self._overload_condition,
+                timeout_s=self.timeout_s,
+                resume_after_s=self.resume_after_s,
+                poll_s=self.poll_s,
+            )
+        )
+        return out
+
+    @contextlib.contextmanager
+    def installed(self, run: Run) -> Iterator[LockGuard]:
+        """The suspenders on ``run`` (and the driver's overload error off) meanwhile."""
+        hf2 = self.station.hf2
+        check = hf2.check_overload
+        added: list[str] = []
+        try:
+            hf2.check_overload = False
+            for s in self.suspenders():
+                run.add_suspender(s)
+                added.append(s.name)
+            yield self
+        finally:
+            hf2.check_overload = check
+            for name in added:
+                with contextlib.suppress(KeyError, RuntimeError):
+                    run.remove_suspender(name)
+
+    # ------------------------------------------------------------------ readings
+    def _overloaded(self) -> list[int]:
+        hf2 = self.station.hf2
+        return [i for i in self.inputs if hf2.input_overloaded(i)]
+
+    def poll(self) -> tuple[list[bool], bool]:
+        """Read the lock flags (one per mode) and whether an input clips, for this poll."""
+        loops = self.station.hf2.loops
+        status = [loops.pll_status(m.lock.pll) for m in self.modes]
+        over = self._overloaded()
+        self._fresh_pll = {m.lock.pll: s for m, s in zip(self.modes, status, strict=True)}
+        self._fresh_over = over
+        return [s.locked for s in status], bool(over)
+
+    def _overload_condition(self) -> tuple[bool, Any, str]:
+        over, self._fresh_over = self._fresh_over, None
+        if over is None:
+            over = self._overloaded()
+        name = self.station.hf2.name
+        if not over:
+            return True, False, f"{name}: signal input(s) {self.inputs} not clipping"
+        flags = ", ".join(f"status/flags/adcclip/{i} = 1" for i in over)
+        return (
+            False,
+            True,
+            f"{name}: input overload ({flags}) on signal input(s) {over}: samples from a "
+            "clipping input are not data; lower the HF2TA gain or the drive, or raise the "
+            "input range",
+        )
+
+    def _pll_condition(self, m: TrackedMode) -> Callable[[], tuple[bool, Any, str]]:
+        pll = m.lock.pll
+        where = f"{self.station.hf2.name}: PLL {pll} ({self.device} {m.mode} mode)"
+
+        def condition() -> tuple[bool, Any, str]:
+            s = self._fresh_pll.pop(pll, None)
+            if s is None:
+                s = self.station.hf2.loops.pll_status(pll)
+            if s.locked:
+                self._unlocked_since.pop(pll, None)
+                self._last_try.pop(pll, None)
+                return True, True, f"{where} locked"
+            now = self.station.clock.now()
+            since = self._unlocked_since.setdefault(pll, now)
+            last = self._last_try.setdefault(pll, now)
+            lasted = f" for {now - since:.3g} s" if now > since else ""
+            text = (
+                f"{where} unlocked{lasted}: phase error {s.error_deg:+.1f}°, "
+                f"oscillator {s.freq_delta_hz:+.3g} Hz from the lock's centre"
+            )
+            if now - last >= self.relock_interval_s:
+                self._last_try[pll] = now
+                over = self._overloaded()
+                if over:
+                    text += f"; not relocked while signal input(s) {over} clip"
+                else:
+                    why = self._relock(m)
+                    if why is None:
+                        return True, True, f"{where} relocked"
+                    text += f"; relock attempt {self.relock_attempts} failed: {why}"
+            return False, False, text
+
+        return condition
+
+    def _relock(self, m: TrackedMode) -> str | None:
+        """Lock ``m`` again from its fit; None on success, else why not."""
+        st = self.station
+        loops = st.hf2.loops
+        self.relock_attempts += 1
+        if m.pid is not None:
+            loops.pid_off(m.pid)
+        loops.pll_off(m.lock.pll)
+        st.set_drive(self.device, vdc_v=m.vdc_v, vac_pk_v=m.vac_pk_v, electrode=m.electrode)
+        try:
+            m.lock = lock_mode(
+                st,
+                m.lock.probe,
+                self.spec,
+                m.mode,
+                bandwidth_hz=self.bandwidth_hz,
+                range_linewidths=self.range_linewidths,
+                lock_timeout_s=self.lock_timeout_s,
+                fit=m.fit,
+            )
+        except RuntimeError as exc:
+            if isinstance(exc, LabgyroError):
+                raise
+            return str(exc)
+        if m.pid is not None:
+            p = self._pid[m.pid]
+            loops.configure_pid(
+                m.pid,
+                input=p.input,
+                input_channel=p.input_channel,
+                output=p.output,
+                output_channel=p.output_channel,
+                setpoint=p.setpoint,
+                p=p.p,
+                i=p.i,
+                d=p.d,
+                center=p.center,
+                range=p.range,
+            )
+        self.relocks += 1
+        if self.after_relock is not None:
+            self.after_relock(m)
+        return None
 
 
 def _write_allan(run: Any, res: Any) -> None:

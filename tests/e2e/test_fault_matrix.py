@@ -24,7 +24,7 @@ three_omega  F-: link      F: timeout    n/a           F: overload   F: no reson
 softening    F-: link      F: timeout    n/a           F: overload   F: no resonance
 ringdown     F-: link      F: timeout    n/a           F: overload   F: no decay
 track        F-: link      F: timeout    C: lock lost  F: overload   C: lock lost
-zero_rate    F-: link      F: timeout    C: lock lost  F: overload   C: lock lost
+zero_rate    F-: link      F: timeout    F: suspended  F: overload   F: suspended
 ===========  ============  ============  ============  ============  ===============
 
 * ``F: x`` — the procedure raised, status ``failed``, the error (and ``abort_reason``) names
@@ -38,6 +38,9 @@ zero_rate    F-: link      F: timeout    C: lock lost  F: overload   C: lock los
   indeed still on; once the link is back, ``Station.safe_state`` makes them safe).
 * ``C: lock lost`` — the run completed, ``locked`` false and ``unlocked_s`` > 0 in the
   results, the ``locked`` column 1 then 0 (track: the ``lock_lost_s`` log); HF2 safe.
+* ``F: suspended`` — zero-rate suspends its recording while the PLL is unlocked (the polls
+  are written, flagged), tries to relock, and fails with ``SuspendTimeout`` naming the
+  condition ("PLL 0 lock") when the lock never comes back; HF2 safe.
 * ``timeout ×3``: three consecutive calls time out (the driver's read attempts).
 * ``n/a``: no PLL runs in that procedure.
 
@@ -202,8 +205,15 @@ def test_fault_matrix(procedure: str, fault: str, tmp_path: Path) -> None:
     rf, st = out.file, out.station
     assert not rf.interrupted
     assert rows(rf, PROCEDURES[procedure].data_before) > 0  # the data taken before the fault
-    lock_lost = fault == "pll_unlock" or (fault == "pull_in" and PROCEDURES[procedure].pll)
-    if lock_lost:
+    lock_lost = fault == "pull_in" or fault == "pll_unlock"
+    suspended = lock_lost and procedure == "zero_rate"
+    lock_lost = lock_lost and PROCEDURES[procedure].pll and not suspended
+    if suspended:
+        assert out.error is not None and rf.status == "failed"
+        assert "SuspendTimeout" in rf.abort_reason and "PLL 0 lock" in rf.abort_reason
+        locked = rf.data["zero_rate"]["locked"]
+        assert locked[0] == 1 and locked[-1] == 0  # locked, then lost: it is in the data
+    elif lock_lost:
         assert out.error is None, f"{out.error!r}"
         assert rf.status == "completed"
         assert rf.results["locked"].value is False
@@ -217,6 +227,7 @@ def test_fault_matrix(procedure: str, fault: str, tmp_path: Path) -> None:
         assert out.error is not None
         assert rf.status == "failed"
         assert rf.abort_reason == f"{type(out.error).__name__}: {out.error}"
+    if not suspended and not lock_lost:
         names = NAMES[fault]
         assert any(n in rf.abort_reason for n in ((names,) if isinstance(names, str) else names))
         if fault != "pull_in":

@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 # Runs ``labgyro.cli.main``; adds the rate-table sub-command when labgyro/cli.py does not
@@ -81,3 +83,110 @@ def test_rate_table_above_the_limit_is_refused(tmp_path: Path) -> None:
     assert proc.returncode == 3, proc.stderr
     assert "max_rate_dps" in proc.stderr and "nothing sent" in proc.stderr
     assert not out.exists()
+
+
+def _err(res: dict[str, Any], key: str) -> float:
+    """The 1-sigma error the JSON gives with ``key`` (``plain_results`` naming)."""
+    name = key.removesuffix("_hz") + "_err_hz" if key.endswith("_hz") else key + "_err"
+    return float(res[name])
+
+
+def test_rate_table_killed_then_resumed_agrees_with_an_uninterrupted_run(tmp_path: Path) -> None:
+    """Dual mode, seven steps: SIGKILL while step 4 runs, ``--resume`` finishes into the same
+    file; scale factors and split agree with an uninterrupted run of the same settings and
+    seed within 3 sigma, and the file holds every step once."""
+    import signal
+
+    from labgyro.run import read_run
+
+    rates = "0,750,1500,0,-750,-1500,0"
+    args = ["run", "rate-table", "--sim", "--device", "cantilever-1", "--rates", rates,
+            "--dwell-s", "0.5", "--dual", "--seed", "3"]  # fmt: skip
+    whole = labgyro(*args, "--out", str(tmp_path / "whole.h5"), "--json", cwd=tmp_path)
+    assert whole.returncode == 0, whole.stderr
+    ref = json.loads(whole.stdout)
+
+    out = tmp_path / "rt.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _BOOT, *args, "--out", str(out)],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    seen = []
+    for line in proc.stderr:
+        seen.append(line)
+        if "step 4/7" in line:
+            proc.send_signal(signal.SIGKILL)
+            break
+    proc.wait(timeout=60)
+    assert proc.returncode == -signal.SIGKILL, "".join(seen)
+    killed = read_run(out)
+    assert killed.interrupted and len(killed.data["steps"]["rate"]) >= 3
+
+    done = labgyro("run", "rate-table", "--sim", "--seed", "3", "--resume", str(out), "--json",
+                   cwd=tmp_path)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    res = json.loads(done.stdout)
+    assert res["status"] == "completed" and res["file"] == str(out)
+    assert res["device"] == "cantilever-1" and res["rates_dps"] == ref["rates_dps"]
+    assert res["resumed_from_step"] == len(killed.data["steps"]["rate"])
+    assert f"resuming at step {res['resumed_from_step'] + 1}/7" in done.stderr
+    for key in (
+        "scale_factor_hz_per_dps",
+        "scale_factor_sense_hz_per_dps",
+        "split_scale_factor_hz_per_dps",
+        "mismatch_hz",
+        "angular_gain",
+    ):
+        sigma = math.hypot(_err(res, key), _err(ref, key))
+        assert abs(res[key] - ref[key]) <= 3 * sigma, (key, res[key], ref[key], sigma)
+    rf = read_run(out)
+    assert rf.status == "completed" and rf.settings["resumed_from_step"] >= 3
+    steps = rf.data["steps"]
+    assert steps["rate"].tolist() == ref["rates_dps"]  # every step once, in order
+    assert np.all(np.diff(steps["t_start"]) > 0)
+    samples = rf.data["rate_table"]
+    assert np.array_equal(np.unique(samples["step"]), np.arange(7))
+    assert np.all(np.diff(samples["time"]) > 0)
+    assert not Path(str(out) + ".orig").exists()
+
+
+def _main(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:
+    """``labgyro.cli.main`` in this process (quick refusals), rate-table registered."""
+    from labgyro import cli
+
+    original = cli._parser
+
+    def with_rate_table() -> Any:
+        p = original()
+        run = p._subparsers._group_actions[0].choices["run"]  # type: ignore[union-attr]
+        rsub = run._subparsers._group_actions[0]
+        if "rate-table" not in rsub.choices:
+            from labgyro._cli_rate_table import add_rate_table_parser
+
+            add_rate_table_parser(rsub)
+        return p
+
+    monkeypatch.setattr(cli, "_parser", with_rate_table)
+    return cli.main(list(argv))
+
+
+def test_resume_refusals_exit_3(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from labgyro.run import Run
+    from labgyro.station import Station
+
+    missing = tmp_path / "none.h5"
+    assert _main(monkeypatch, "run", "rate-table", "--sim", "--resume", str(missing)) == 3
+    assert "no such run file" in capsys.readouterr().err
+    rc = _main(monkeypatch, "run", "rate-table", "--sim", "--rates", "0", "500", "1000")
+    assert rc == 3 and "--device: required (or --resume)" in capsys.readouterr().err
+    other = tmp_path / "other.h5"
+    st = Station.simulated(["cantilever-1"], seed=0)
+    with Run(other, procedure="sweep", station=st, clock=st.clock, sample={}, settings={},
+             program_version="0", handle_sigint=False):  # fmt: skip
+        pass
+    st.simulation.close()
+    assert _main(monkeypatch, "run", "rate-table", "--sim", "--resume", str(other)) == 3
+    assert "is a 'sweep' run" in capsys.readouterr().err

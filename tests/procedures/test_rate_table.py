@@ -347,3 +347,128 @@ def test_ctrl_c_mid_run_stops_the_table_and_aborts(station: Station, tmp_path: P
     assert rf.status == "aborted"
     assert rf.results["failure_rate_dps"].value == -1000.0
     assert rf.results["safe_state_table"].value == "ok"
+
+
+# ---------------------------------------------------------------------------------- suspenders
+def _transient(
+    station: Station, monkeypatch: pytest.MonkeyPatch, kind: str, step: int, lasts_s: float
+) -> tuple[dict[str, float], Any]:
+    """A ``during`` hook injecting ``kind`` 0.2 s into the dwell of ``step``, and the clock's
+    sleeps (the suspended run waits on them) clearing it ``lasts_s`` later."""
+    conn = station.simulation.hf2_connection()
+    clock = station.clock
+    at: dict[str, float] = {}
+    sleep = clock.sleep
+
+    def sleep_then_clear(duration_s: float) -> None:
+        sleep(duration_s)
+        if "in" in at and "out" not in at and clock.now() >= at["in"] + lasts_s:
+            conn.clear_faults()
+            at["out"] = clock.now()
+
+    monkeypatch.setattr(clock, "sleep", sleep_then_clear)
+
+    def during(i: int, rate: float, t: float) -> None:
+        if i == step and t >= 0.2 and "in" not in at:
+            conn.inject_fault(kind)
+            at["in"] = clock.now()
+
+    return at, during
+
+
+def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The die's current is cut mid-dwell of step 2 (an open wire) for 3 s: the poll is
+    written flagged, the run waits (the table keeps its rate), relocks once the signal is
+    back, and records the step's dwell of good polls."""
+    from labgyro.run import read_suspensions
+
+    at, during = _transient(station, monkeypatch, "pll_unlock", 1, 3.0)
+
+    rates = (0.0, 1000.0, -1000.0)
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6)
+    out = run_rate_table(station, cfg, tmp_path / "s.h5", during=during)
+    assert "out" in at
+    r = out.results
+    assert r["suspensions"] == 1 and r["relocks"] >= 1 and r["locked"] is False
+    rf = read_run(tmp_path / "s.h5")
+    assert rf.status == "completed"
+    (s,) = read_suspensions(tmp_path / "s.h5")
+    assert s.name == "PLL 0 lock (drive mode)" and s.outcome == "resumed"
+    assert s.duration_s > 3.0 - cfg.poll_s
+    assert "step 2/3" not in s.message and "unlocked" in s.message
+    steps = rf.data["steps"]
+    assert steps["flagged_s"][1] == pytest.approx(cfg.poll_s) and steps["flagged_s"][0] == 0.0
+    samples = rf.data["rate_table"]
+    in_step = samples["step"] == 1
+    assert (samples["locked"][in_step] == 0).sum() > 0  # written, flagged
+    # the step's dwell of good polls after the resume; its mean is not the walk's
+    good = in_step & (samples["locked"] == 1)
+    assert good.sum() * np.median(np.diff(samples["time"][good])) == pytest.approx(
+        cfg.dwell_s, rel=0.05
+    )
+    assert steps["t_end"][1] - steps["t_start"][1] > s.duration_s + cfg.dwell_s - 1e-6
+    assert abs(steps["frequency"][1] - steps["frequency"][0]) < 0.5
+    assert np.allclose(rf.data["table"]["velocity"][rf.data["table"]["step"] == 1][-3:], 1000.0,
+                       atol=0.05)  # fmt: skip
+    _assert_stopped_and_off(station)
+
+
+def test_resume_continues_from_the_first_missing_step(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A run stopped (Ctrl-C) at step 3 after a suspension at step 1 is resumed into the
+    same file: every step once, the earlier session's steps, samples and suspension kept
+    (times before this session's), the analysis over all steps."""
+    from labgyro.run import read_suspensions
+
+    path = tmp_path / "r.h5"
+    rates = (0.0, 750.0, 1500.0, -1500.0)
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.5)
+    st = Station.simulated([DEV], seed=4, table=True)
+    at, overload = _transient(st, monkeypatch, "input_overload", 1, 1.0)
+
+    def during(step: int, rate: float, t: float) -> None:
+        overload(step, rate, t)
+        if step == 2 and t >= 0.2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_rate_table(st, cfg, path, during=during)
+    st.simulation.close()
+    assert "out" in at
+    first = read_run(path)
+    assert first.status == "aborted" and list(first.data["steps"]["rate"]) == [0.0, 750.0]
+    (s1,) = read_suspensions(path)
+    assert s1.name == "HF2 input overload" and s1.outcome == "resumed"
+
+    st2 = Station.simulated([DEV], seed=4, table=True)
+    with pytest.raises(StationConfigError, match="rates_dps differ"):
+        run_rate_table(st2, RateTableConfig(DEV, rates_dps=(0.0, 750.0, 1000.0)), path,
+                       resume=True)  # fmt: skip
+    with pytest.raises(StationConfigError, match="vdc_v differs"):
+        run_rate_table(st2, RateTableConfig(DEV, rates_dps=rates, vdc_v=5.0), path, resume=True)
+    assert read_run(path).status == "aborted"  # refused before anything was written
+    out = run_rate_table(st2, cfg, path, resume=True)
+    st2.simulation.close()
+    assert out.resumed_from_step == 2 and out.results["resumed_from_step"] == 2
+    rf = read_run(path)
+    assert rf.status == "completed" and rf.settings["resumed_from_step"] == 2
+    assert rf.settings["resumed_status"] == "aborted"
+    steps = rf.data["steps"]
+    assert np.array_equal(steps["rate"], rates)
+    assert steps["t_end"][1] == pytest.approx(-1.0) and steps["t_start"][2] > 0
+    samples = rf.data["rate_table"]
+    assert np.array_equal(np.unique(samples["step"]), [0, 1, 2, 3])
+    assert np.all(np.diff(samples["time"]) > 0) and np.all(np.diff(rf.data["table"]["time"]) >= 0)
+    assert np.allclose(out.rates_dps, rates) and len(out.analysis.drive.residuals_hz) == 4
+    assert rf.results["n_steps"].value == 4
+    (s,) = read_suspensions(path)  # the first session's, before this one
+    assert s.name == s1.name and s.end_s < -1.0
+    assert s.duration_s == pytest.approx(s1.duration_s)
+    assert rf.settings["resumed_sweep_rows"] == len(first.data["sweep"]["frequency"])
+    assert len(rf.data["sweep"]["frequency"]) == 2 * rf.settings["resumed_sweep_rows"]
+    assert not Path(str(path) + ".orig").exists()
+    with pytest.raises(StationConfigError, match="nothing to resume"):
+        run_rate_table(Station.simulated([DEV], seed=4, table=True), cfg, path, resume=True)

@@ -252,6 +252,119 @@ def test_bad_configs_are_refused() -> None:
 
 
 # --------------------------------------------------------------------------------------
+# Plate suspender
+# --------------------------------------------------------------------------------------
+
+
+def _heater_failure(
+    st: Station, monkeypatch: pytest.MonkeyPatch, phase: str, lasts_s: float | None
+) -> tuple[dict[str, float], Any]:
+    """A progress hook cutting the heater (in the plate's thermal model: the regulator off)
+    when plateau 2/2 starts ``phase``; the clock's sleeps switch it on ``lasts_s`` later."""
+    thermal = st.simulation.thermal
+    clock = st.clock
+    at: dict[str, float] = {}
+    sleep = clock.sleep
+
+    def sleep_then_repair(duration_s: float) -> None:
+        sleep(duration_s)
+        due = lasts_s is not None and "off" in at and clock.now() >= at["off"] + lasts_s
+        if due and "on" not in at:
+            thermal.heater_on()
+            at["on"] = clock.now()
+
+    monkeypatch.setattr(clock, "sleep", sleep_then_repair)
+
+    def progress(frac: float, msg: str) -> None:
+        at.setdefault("t0", clock.now())  # the run's time origin (its first report)
+        if msg.startswith("plateau 2/2") and phase in msg and "off" not in at:
+            thermal.heater_off()
+            at["off"] = clock.now()
+
+    return at, progress
+
+
+@pytest.mark.parametrize(
+    ("dev", "phase"), [("crab-leg-2", "dwelling"), ("cantilever-1", "sweeping")]
+)
+def test_plate_excursion_suspends_the_plateau_and_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, dev: str, phase: str
+) -> None:
+    """The heater fails for 150 s at the start of plateau 2's dwell (or sweeps): the plate
+    drifts out of its ±1.5 °C band, the run waits until it has been back for 60 s, then goes
+    on (the dwell not shortened; the sweeps the excursion spoilt redone)."""
+    from labgyro.run import read_suspensions
+
+    st = Station.simulated([dev], seed=0, q_state="aged", hotplate=True)
+    at, progress = _heater_failure(st, monkeypatch, phase, 150.0)
+    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0)
+    out = run_thermal(st, cfg, tmp_path / "exc.h5", progress=progress)
+    assert _wait_for(lambda: _stopped(st))
+    st.simulation.close()
+    assert "on" in at
+    rf = read_run(tmp_path / "exc.h5")
+    assert rf.status == "completed"
+    (s,) = read_suspensions(tmp_path / "exc.h5")
+    assert s.name == "plate temperature" and s.outcome == "resumed"
+    assert abs(s.value - 40.0) > cfg.plate_band_c  # the reading that started it
+    assert (
+        "hotplate: plate at" in s.message and "from the 40 °C plateau (band ±1.5 °C)" in s.message
+    )
+    # out of band from the failure (seen at a poll, or after the sweep it spoilt) until
+    # the heater was back, then in band for plate_resume_after_s
+    assert s.start_s > at["off"] - at["t0"]
+    if phase == "dwelling":
+        assert s.start_s < at["on"] - at["t0"]
+    assert s.end_s >= at["on"] - at["t0"] + cfg.plate_resume_after_s
+    assert s.duration_s > cfg.plate_resume_after_s
+    assert rf.results["suspensions"].value == 1
+    assert rf.results["suspended_s"].value == pytest.approx(s.duration_s)
+    assert rf.results["sweeps_redone"].value == (1 if phase == "sweeping" else 0)
+    (row,) = [r for r in out.plateaus if r["plateau"] == 1]
+    assert row["dwell_s"] == cfg.dwell_s
+    # the sweep kept is one taken with the plate back: the die near the plateau, f0 on truth
+    assert abs(row["sim_temp_c"] - 40.0) < 0.5 and abs(row["plate_c"] - 40.0) <= 1.5
+    assert abs(row["f0_hz"] - row["sim_f0_hz"]) < 0.2
+    assert row["time"] > s.end_s
+    plate = rf.logs["plate_temp"]
+    during = (plate["time"] >= s.start_s) & (plate["time"] <= s.end_s)
+    assert during.sum() >= s.duration_s / cfg.poll_s - 1  # polled (and logged) meanwhile
+    assert np.min(plate["value"][during]) < 40.0 - cfg.plate_band_c
+
+
+def test_plate_that_never_comes_back_fails_the_run(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from labgyro.run import SuspendTimeout, read_suspensions
+
+    dev = "crab-leg-2"
+    st = Station.simulated([dev], seed=0, q_state="aged", hotplate=True)
+    _, progress = _heater_failure(st, monkeypatch, "dwelling", None)
+    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0,
+                        plate_suspend_timeout_s=600.0)  # fmt: skip
+    with pytest.raises(SuspendTimeout) as info:
+        run_thermal(st, cfg, tmp_path / "cold.h5", progress=progress)
+    assert "'plate temperature'" in str(info.value) and "timeout 600 s" in str(info.value)
+    assert "from the 40 °C plateau (band ±1.5 °C)" in str(info.value)
+    assert _wait_for(lambda: _stopped(st))
+    st.simulation.close()
+    rf = read_run(tmp_path / "cold.h5")
+    assert rf.status == "failed" and rf.abort_reason.startswith("SuspendTimeout: ")
+    assert rf.safe_state["hotplate"] == "ok"
+    (s,) = read_suspensions(tmp_path / "cold.h5")
+    assert s.outcome == "timeout" and s.duration_s >= 600.0
+    assert sorted(set(rf.data["plateaus"]["plateau"])) == [0]
+
+
+def test_plate_band_settings_are_checked() -> None:
+    with pytest.raises(ValueError, match="reach_tol_c"):
+        ThermalConfig(plate_band_c=0.2)
+    with pytest.raises(ValueError, match="plate_suspend_timeout_s"):
+        ThermalConfig(plate_resume_after_s=60.0, plate_suspend_timeout_s=30.0)
+    assert ThermalConfig(plate_band_c=None).plate_band_c is None
+
+
+# --------------------------------------------------------------------------------------
 # Resume
 # --------------------------------------------------------------------------------------
 

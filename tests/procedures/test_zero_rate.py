@@ -94,3 +94,127 @@ def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> 
         run_zero_rate(st, ZeroRateConfig("cantilever-1", vdc_v=100.0), tmp_path / "z.h5")
     assert not any(c[0] == "set" for c in conn.calls[before:])
     assert not (tmp_path / "z.h5").exists()
+
+
+# ---------------------------------------------------------------------------------- suspenders
+class _Faults:
+    """Inject an HF2 fault once the recording is ``at`` done; clear it ``clear_after_s`` of
+    clock time later (None: never), from the station clock's sleeps (the suspended run
+    waits on them)."""
+
+    def __init__(
+        self,
+        st: Station,
+        monkeypatch: pytest.MonkeyPatch,
+        kind: str,
+        *,
+        at: float = 0.3,
+        clear_after_s: float | None = None,
+    ) -> None:
+        self.conn = st.simulation.hf2_connection()
+        self.clock = st.clock
+        self.kind, self.at, self.clear_after_s = kind, at, clear_after_s
+        self.injected_at: float | None = None
+        self.cleared_at: float | None = None
+        sleep = st.clock.sleep
+
+        def sleep_then_clear(duration_s: float) -> None:
+            sleep(duration_s)
+            t = self.injected_at
+            if (
+                t is not None
+                and self.cleared_at is None
+                and self.clear_after_s is not None
+                and self.clock.now() >= t + self.clear_after_s
+            ):
+                self.conn.clear_faults()
+                self.cleared_at = self.clock.now()
+
+        monkeypatch.setattr(st.clock, "sleep", sleep_then_clear)
+
+    def progress(self, frac: float, msg: str) -> None:
+        if self.injected_at is None and msg.startswith("recording") and frac >= self.at:
+            self.conn.inject_fault(self.kind)
+            self.injected_at = self.clock.now()
+
+
+def _hf2_safe(st: Station) -> bool:
+    v = st.simulation.hf2.nodes.values
+    return (
+        all(int(v[f"sigouts/{o}/on"]) == 0 for o in (0, 1))
+        and all(int(v[f"plls/{p}/enable"]) == 0 for p in (0, 1))
+        and all(int(v[f"pids/{q}/enable"]) == 0 for q in range(4))
+    )
+
+
+def test_pll_unlock_that_never_recovers_fails_with_suspend_timeout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from labgyro.run import SuspendTimeout, read_suspensions
+
+    dev = "cantilever-1"
+    st = Station.simulated([dev], seed=1)
+    faults = _Faults(st, monkeypatch, "pll_unlock")
+    cfg = ZeroRateConfig(dev, duration_s=3.0, poll_s=0.25, suspend_timeout_s=10.0)
+    path = tmp_path / "z.h5"
+    with pytest.raises(SuspendTimeout) as info:
+        run_zero_rate(st, cfg, path, progress=faults.progress)
+    msg = str(info.value)
+    assert "'PLL 0 lock (drive mode)'" in msg and "timeout 10 s" in msg
+    assert "hf2li: PLL 0 (cantilever-1 drive mode) unlocked" in msg
+    assert "relock attempt" in msg and "did not lock" in msg
+    rf = read_run(path)
+    assert rf.status == "failed" and rf.abort_reason == f"SuspendTimeout: {msg}"
+    (susp,) = read_suspensions(path)
+    assert susp.name == "PLL 0 lock (drive mode)" and susp.outcome == "timeout"
+    assert susp.duration_s >= 10.0 and susp.value == 0.0
+    assert faults.injected_at is not None and susp.start_s > 0
+    d = rf.data["zero_rate"]
+    assert d["locked"][0] == 1 and d["locked"][-1] == 0  # the flagged poll was written
+    assert _hf2_safe(st) and rf.all_safe is True
+
+
+@pytest.mark.parametrize(
+    ("kind", "name"), [("pll_unlock", "PLL 0 lock (drive mode)"), ("input_overload", None)]
+)
+def test_transient_fault_suspends_the_recording_and_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, kind: str, name: str | None
+) -> None:
+    from labgyro.run import read_suspensions
+
+    dev = "cantilever-1"
+    st = Station.simulated([dev], seed=1)
+    faults = _Faults(st, monkeypatch, kind, clear_after_s=3.0)
+    cfg = ZeroRateConfig(dev, duration_s=4.0, poll_s=0.25)
+    path = tmp_path / "z.h5"
+    out = run_zero_rate(st, cfg, path, progress=faults.progress)
+    assert faults.cleared_at is not None
+    r = out.results
+    rf = read_run(path)
+    assert rf.status == "completed"
+    (susp,) = read_suspensions(path)
+    assert susp.name == (name or "HF2 input overload") and susp.outcome == "resumed"
+    assert faults.injected_at is not None
+    # suspended from the poll that saw it until back in band for the loops' settling time
+    assert susp.start_s <= faults.injected_at + cfg.poll_s + 1e-9
+    assert susp.end_s >= faults.cleared_at - faults.injected_at + susp.start_s - cfg.poll_s
+    assert r["suspensions"] == 1 and r["suspended_s"] == pytest.approx(susp.duration_s)
+    assert r["segments"] == 2 and r["flagged_s"] == pytest.approx(cfg.poll_s)
+    if kind == "pll_unlock":
+        assert r["relocks"] >= 1 and r["locked"] is False and r["unlocked_s"] > 0
+        assert "relock" in susp.message or "unlocked" in susp.message
+    else:
+        assert r["relocks"] == 0 and r["locked"] is True
+        assert "input overload (status/flags/adcclip/0 = 1)" in susp.message
+    d = rf.data["zero_rate"]
+    flag = d["locked"] == 0 if kind == "pll_unlock" else d["overload"] == 1
+    assert 0 < flag.sum() <= cfg.poll_s * cfg.rate_hz + 2  # one poll, written and flagged
+    good = ~flag
+    # duration_s of good data, the gap in the time axis, the blocks from good data only
+    assert good.sum() == pytest.approx(cfg.duration_s * cfg.rate_hz, abs=4)
+    gap = np.max(np.diff(d["time"]))
+    assert gap >= susp.duration_s - 1e-6
+    blocks = rf.data["blocks"]["frequency"]
+    assert np.all(np.abs(blocks - np.median(blocks)) < 1.0)  # no walk of an unlocked loop
+    assert r["f_drive_std_hz"] < 0.5
+    assert _hf2_safe(st)
