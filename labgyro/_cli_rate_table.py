@@ -32,30 +32,14 @@ from typing import Any
 import numpy as np
 
 from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _default_out, _emit, _Progress, _result
+from labgyro.cli import EXIT_OK, _default_out, _emit, _Progress, _result, parse_numbers
 
 __all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
 
 
 def parse_rates(values: list[str] | None) -> tuple[float, ...] | None:
     """``["0", "250,500", "-250"]`` → ``(0.0, 250.0, 500.0, -250.0)``; None stays None."""
-    if values is None:
-        return None
-    out: list[float] = []
-    for v in values:
-        for part in v.replace(",", " ").split():
-            try:
-                x = float(part)
-            except ValueError:
-                raise StationConfigError(
-                    "<command line>", "--rates", f"not a number: {part!r}"
-                ) from None
-            if not math.isfinite(x):
-                raise StationConfigError("<command line>", "--rates", f"not finite: {part!r}")
-            out.append(x)
-    if not out:
-        raise StationConfigError("<command line>", "--rates", "no rate given")
-    return tuple(out)
+    return parse_numbers(values, "--rates", "rate")
 
 
 def add_rate_table_parser(rsub: Any) -> None:

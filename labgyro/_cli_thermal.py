@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _emit, _Progress
+from labgyro.cli import EXIT_OK, _emit, _Progress, parse_numbers
 
 __all__ = ["add_thermal_parser", "cmd_thermal", "parse_temps"]
 
@@ -31,23 +31,7 @@ _DEFAULT_DEVICES = ("cantilever-1", "crab-leg-2")
 
 def parse_temps(values: list[str] | None) -> tuple[float, ...] | None:
     """``["22", "30,40", "50"]`` → ``(22.0, 30.0, 40.0, 50.0)``; None stays None."""
-    if values is None:
-        return None
-    out: list[float] = []
-    for v in values:
-        for part in v.replace(",", " ").split():
-            try:
-                x = float(part)
-            except ValueError:
-                raise StationConfigError(
-                    "<command line>", "--temps", f"not a number: {part!r}"
-                ) from None
-            if not math.isfinite(x):
-                raise StationConfigError("<command line>", "--temps", f"not finite: {part!r}")
-            out.append(x)
-    if not out:
-        raise StationConfigError("<command line>", "--temps", "no temperature given")
-    return tuple(out)
+    return parse_numbers(values, "--temps", "temperature")
 
 
 def add_thermal_parser(rsub: Any) -> None:

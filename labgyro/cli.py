@@ -69,6 +69,31 @@ def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
             print(f"{indent}{k:<26} {_fmt(v)}")
 
 
+def parse_numbers(values: list[str] | None, option: str, what: str) -> tuple[float, ...] | None:
+    """``["0", "250,500", "-250"]`` → ``(0.0, 250.0, 500.0, -250.0)``; None stays None.
+
+    Raises StationConfigError (exit 3) naming ``option`` for a non-number, a non-finite
+    value or an empty list.
+    """
+    if values is None:
+        return None
+    out: list[float] = []
+    for v in values:
+        for part in v.replace(",", " ").split():
+            try:
+                x = float(part)
+            except ValueError:
+                raise StationConfigError(
+                    "<command line>", option, f"not a number: {part!r}"
+                ) from None
+            if not math.isfinite(x):
+                raise StationConfigError("<command line>", option, f"not finite: {part!r}")
+            out.append(x)
+    if not out:
+        raise StationConfigError("<command line>", option, f"no {what} given")
+    return tuple(out)
+
+
 def _finite(o: Any) -> Any:
     """NaN and infinities become null: strict JSON has no spelling for them."""
     if isinstance(o, float) and not math.isfinite(o):
