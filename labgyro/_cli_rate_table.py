@@ -32,7 +32,17 @@ from typing import Any
 import numpy as np
 
 from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _default_out, _emit, _Progress, _result, parse_numbers
+from labgyro.cli import (
+    EXIT_OK,
+    _check_out,
+    _default_out,
+    _emit,
+    _Progress,
+    _result,
+    _station,
+    _where_args,
+    parse_numbers,
+)
 
 __all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
 
@@ -54,9 +64,7 @@ def add_rate_table_parser(rsub: Any) -> None:
             "hysteresis and (with --dual) the split model."
         ),
     )
-    where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
-    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    _where_args(p)
     p.add_argument(
         "--device",
         default=None,
@@ -206,7 +214,6 @@ def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | N
 
 def cmd_rate_table(args: argparse.Namespace) -> int:
     """Run the rate-table procedure and print its results."""
-    from labgyro.station import Station
     from procedures import RateTableConfig, operating_biases, run_rate_table
 
     if args.mismatch_hz is not None and not args.sim:
@@ -239,13 +246,11 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
             agc=not args.no_agc,
             **kwargs,
         )
-        out = Path(args.out) if args.out else _default_out("rate-table", args.device)
-        if out.exists() and not args.overwrite:
-            raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
-    if args.sim:
-        station = Station.simulated([args.device], seed=args.seed, table=True)
-    else:
-        station = Station.from_file(args.station)
+        out = _check_out(
+            Path(args.out) if args.out else _default_out("rate-table", args.device),
+            args.overwrite,
+        )
+    station = _station(args, [args.device], table=True)
     try:
         mismatch: dict[str, Any] | None = None
         if args.mismatch_hz is not None:

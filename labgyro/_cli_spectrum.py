@@ -15,12 +15,9 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
-from pathlib import Path
 from typing import Any
 
-from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _common_run_args, _default_out, _emit, _Progress, _result
+from labgyro.cli import EXIT_OK, _common_run_args, _emit, _Progress, _result, _run_common
 
 __all__ = ["add_spectrum_parser", "cmd_spectrum"]
 
@@ -85,7 +82,6 @@ def _sim_truth(station: Any, f_drive_hz: float, harmonics: list[int]) -> dict[st
 
 def cmd_spectrum(args: argparse.Namespace) -> int:
     """Run the spectrum procedure and print its results."""
-    from labgyro.station import Station
     from procedures import SpectrumConfig, run_spectrum
 
     cfg = SpectrumConfig(
@@ -98,15 +94,8 @@ def cmd_spectrum(args: argparse.Namespace) -> int:
         rbw_hz=args.rbw_hz,
         current_gain_v_per_a=args.current_gain,
     )
-    out = Path(args.out) if args.out else _default_out("spectrum", args.device)
-    if out.exists() and not args.overwrite:
-        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
-    if args.sim:
-        station = Station.simulated([args.device], seed=args.seed, spectrum=True)
-    else:
-        station = Station.from_file(args.station)
+    out, station, t0, lab0 = _run_common(args, "spectrum", spectrum=True)
     try:
-        t0, lab0 = time.perf_counter(), station.clock.now()
         outcome = run_spectrum(
             station,
             cfg,

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from labgyro._errors import StationConfigError
-from labgyro.cli import EXIT_OK, _emit, _Progress, parse_numbers
+from labgyro.cli import EXIT_OK, _check_out, _emit, _Progress, _station, _where_args, parse_numbers
 
 __all__ = ["add_thermal_parser", "cmd_thermal", "parse_temps"]
 
@@ -46,9 +46,7 @@ def add_thermal_parser(rsub: Any) -> None:
             "every exit path."
         ),
     )
-    where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
-    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    _where_args(p)
     p.add_argument(
         "--device",
         action="append",
@@ -136,9 +134,7 @@ def _out_path(args: argparse.Namespace, devices: tuple[str, ...]) -> Path:
         from labgyro.cli import _default_out
 
         out = _default_out("thermal", "+".join(devices))
-    if out.exists() and not args.overwrite:
-        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
-    return out
+    return _check_out(out, args.overwrite)
 
 
 def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> Any:
@@ -209,16 +205,10 @@ def cmd_thermal(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
-    from labgyro.station import Station
     from procedures import run_thermal
 
     devices = tuple(cfg.devices)
-    if args.sim:
-        station = Station.simulated(
-            list(devices), seed=args.seed, q_state=cfg.q_state, hotplate=True
-        )
-    else:
-        station = Station.from_file(args.station)
+    station = _station(args, list(devices), q_state=cfg.q_state, hotplate=True)
     try:
         t0, lab0 = time.perf_counter(), station.clock.now()
         outcome = run_thermal(

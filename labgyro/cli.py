@@ -142,12 +142,28 @@ def _cmd_devices(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _station(args: argparse.Namespace, devices: list[str]) -> Any:
+def _station(args: argparse.Namespace, devices: list[str], **sim_options: Any) -> Any:
+    """The station of ``--sim`` (with ``sim_options`` for ``Station.simulated``: table,
+    hotplate, spectrum, q_state, readout_noise) or of ``--station FILE``."""
     from labgyro.station import Station
 
     if args.sim:
-        return Station.simulated(devices, seed=args.seed)
+        return Station.simulated(devices, seed=args.seed, **sim_options)
     return Station.from_file(args.station)
+
+
+def _check_out(out: Path, overwrite: bool) -> Path:
+    """Refuse (exit 3, nothing touched) to replace an existing run file without --overwrite."""
+    if out.exists() and not overwrite:
+        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    return out
+
+
+def _where_args(p: argparse.ArgumentParser) -> None:
+    """``--sim`` or ``--station FILE`` (exactly one)."""
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
+    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
 
 
 def _default_out(procedure: str, device: str) -> Path:
@@ -184,11 +200,13 @@ def _cmd_run_sweep(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _run_common(args: argparse.Namespace, procedure: str) -> tuple[Path, Any, float, float]:
-    out = Path(args.out) if args.out else _default_out(procedure, args.device)
-    if out.exists() and not args.overwrite:
-        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
-    station = _station(args, [args.device])
+def _run_common(
+    args: argparse.Namespace, procedure: str, **sim_options: Any
+) -> tuple[Path, Any, float, float]:
+    out = _check_out(
+        Path(args.out) if args.out else _default_out(procedure, args.device), args.overwrite
+    )
+    station = _station(args, [args.device], **sim_options)
     return out, station, time.perf_counter(), station.clock.now()
 
 
@@ -324,16 +342,8 @@ def _cmd_run_zero_rate(args: argparse.Namespace) -> int:
         drive_vpp=args.drive_vpp,
         scale_factor_hz_per_dps=args.scale_factor,
     )
-    if args.sim and args.sim_noise == "die-only":
-        from labgyro.station import Station
-
-        out = Path(args.out) if args.out else _default_out("zero-rate", args.device)
-        if out.exists() and not args.overwrite:
-            raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
-        station = Station.simulated([args.device], seed=args.seed, readout_noise=False)
-        t0, lab0 = time.perf_counter(), station.clock.now()
-    else:
-        out, station, t0, lab0 = _run_common(args, "zero-rate")
+    quiet = {"readout_noise": False} if args.sim_noise == "die-only" else {}
+    out, station, t0, lab0 = _run_common(args, "zero-rate", **quiet)
     outcome = run_zero_rate(
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
@@ -348,7 +358,6 @@ def _cmd_run_zero_rate(args: argparse.Namespace) -> int:
 
 
 def _cmd_characterize(args: argparse.Namespace) -> int:
-    from labgyro.station import Station
     from procedures import CharacterizeConfig, run_characterize
 
     cfg = CharacterizeConfig(
@@ -361,10 +370,7 @@ def _cmd_characterize(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"characterize-{args.device}-{stamp}"
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise StationConfigError(str(out), "--out", "directory not empty (use --overwrite)")
-    if args.sim:
-        station = Station.simulated([args.device], seed=args.seed, table="rate-table" in cfg.steps)
-    else:
-        station = Station.from_file(args.station)
+    station = _station(args, [args.device], table="rate-table" in cfg.steps)
     t0, lab0 = time.perf_counter(), station.clock.now()
     outcome = run_characterize(
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
@@ -480,9 +486,7 @@ def _parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run a procedure")
     rsub = r.add_subparsers(dest="procedure", required=True)
     s = rsub.add_parser("sweep", help="resonance sweep: f0, Q, Cp")
-    where = s.add_mutually_exclusive_group(required=True)
-    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
-    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    _where_args(s)
     s.add_argument("--device", required=True, help="catalog device id (see 'labgyro devices')")
     s.add_argument("--mode", default="drive", choices=["drive", "sense"])
     s.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
@@ -651,9 +655,7 @@ def _parser() -> argparse.ArgumentParser:
         "characterize",
         help="the thesis sequence on one die: one run file per step, index.json, summary",
     )
-    where = ch.add_mutually_exclusive_group(required=True)
-    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
-    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    _where_args(ch)
     ch.add_argument("--device", required=True, help="catalog device id")
     ch.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     from procedures._characterize import ALL_STEPS, DEFAULT_STEPS
@@ -693,9 +695,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _common_run_args(p: argparse.ArgumentParser) -> None:
-    where = p.add_mutually_exclusive_group(required=True)
-    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
-    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+    _where_args(p)
     p.add_argument("--device", required=True, help="catalog device id (see 'labgyro devices')")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/PROC-ID-TIME.h5)")
