@@ -21,6 +21,7 @@ from typing import Any
 
 from labgyro import __version__
 from labgyro._errors import InstrumentError, InterlockError, LabgyroError, StationConfigError
+from labgyro._json import dumps_strict
 from labgyro._progress import ProgressReporter
 from labgyro.catalog import CatalogError, load_catalog
 from labgyro.run import RunAborted
@@ -94,30 +95,11 @@ def parse_numbers(values: list[str] | None, option: str, what: str) -> tuple[flo
     return tuple(out)
 
 
-def _finite(o: Any) -> Any:
-    """NaN and infinities become null: strict JSON has no spelling for them."""
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_finite(v) for v in o]
-    return o
-
-
 def _emit(obj: dict[str, Any], as_json: bool) -> None:
     if as_json:
-        print(json.dumps(_finite(obj), default=_json_default, allow_nan=False))
+        print(dumps_strict(obj))
     else:
         _emit_table(obj)
-
-
-def _json_default(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"cannot serialise {type(o).__name__}")
 
 
 # ----------------------------------------------------------------------------- commands

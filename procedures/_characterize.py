@@ -15,7 +15,6 @@ at the end of every step by the step's own run.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -23,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from labgyro._json import dumps_strict
 from labgyro.station import Station
 from procedures._resonance import Progress
 
@@ -283,21 +283,5 @@ def _write_index(outcome: CharacterizeOutcome, cfg: CharacterizeConfig) -> None:
         },
     }
     tmp = outcome.index.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_finite(data), indent=2, default=_plain), encoding="utf-8")
+    tmp.write_text(dumps_strict(data, indent=2), encoding="utf-8")
     tmp.replace(outcome.index)  # never a half-written index
-
-
-def _finite(o: Any) -> Any:
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_finite(v) for v in o]
-    return o
-
-
-def _plain(o: Any) -> Any:
-    if hasattr(o, "item"):
-        return o.item()
-    return str(o)
