@@ -90,6 +90,11 @@ class SimBench:
         port current's lines × the HF2TA gain into 50 Ω, over the HF2 noise floor);
         :meth:`station_config` gets an ``instruments.spectrum_analyzer`` section with its
         VISA resource.
+    hf2_options : sequence of str
+        Installed options of the simulated HF2LI (``features/options``); with ``"MF"`` an
+        output is driven by its mixer channel's demodulator (its oscillator and phase shift),
+        so two electrodes can share one oscillator at a phase offset. Two oscillators are
+        simulated either way.
     """
 
     def __init__(
@@ -108,6 +113,7 @@ class SimBench:
         hotplate: bool = False,
         hotplate_options: Mapping[str, Any] | None = None,
         spectrum: bool = False,
+        hf2_options: Sequence[str] = ("PLL", "PID"),
     ) -> None:
         devices = list(devices)
         if not devices:
@@ -143,7 +149,11 @@ class SimBench:
                 thermomechanical=thermomechanical,
             )
         self.hf2 = SimHF2LI(
-            clock=self.clock, rng=self.rng, serial=serial, noise=noise or HF2Noise()
+            clock=self.clock,
+            rng=self.rng,
+            serial=serial,
+            noise=noise or HF2Noise(),
+            options=tuple(str(o).upper() for o in hf2_options),
         )
         self.wiring: dict[str, dict[str, Any]] = {}
         for i, (dev_id, die) in enumerate(self.dies.items()):
@@ -388,6 +398,23 @@ class SimBench:
             "f_drive_hz": f_z,
             "f_sense_hz": f_x,
         }
+
+    def circular_side_vpk(self, device_id: str, bottom_vpk: float) -> float:
+        """The sidewall AC amplitude that gives equal motion on both axes with
+        ``bottom_vpk`` on the bottom electrode (pure AC at f0/2, V² forcing).
+
+        The simulator's own answer (electrode slopes C1 at the static state and the Qs),
+        used to set up a matched bench for a circular drive; the procedure measures it.
+        """
+        die = self.dies[device_id]
+        m = die.model
+        p = die.params
+        ac = ElectrodeDrive(0.0, bottom_vpk, 1.0)
+        drives = {"bottom": ac, "side": ac}
+        u, _ = m.static_state(drives)
+        c1b = m.capacitance_coefficients("bottom", u["bottom"])[1]
+        c1s = m.capacitance_coefficients("side", u["side"])[1]
+        return float(bottom_vpk * math.sqrt(c1b * p.drive.q / (c1s * p.sense.q)))
 
     def set_die_temperature(self, device_id: str | None, temp_c: float) -> None:
         """Die temperature (all dies when ``device_id`` is None), °C.

@@ -57,17 +57,39 @@ CONTACT_GAP_FRACTION = 0.02  # a stuck plate rests this fraction of the gap from
 
 @dataclass(frozen=True)
 class ElectrodeDrive:
-    """Voltage at an electrode: ``V(t) = vdc_v + vac_pk_v cos(θ_osc(t))``, θ' = 2π freq_hz."""
+    """Voltage at an electrode: ``V(t) = vdc_v + vac_pk_v cos(θ_osc(t) + phase_rad)``,
+    θ' = 2π freq_hz.
+
+    ``phase_rad`` is the phase of the AC against its oscillator (the HF2 MF option's
+    per-channel phase shift: two electrodes on one oscillator, e.g. 90° apart).
+    """
 
     vdc_v: float = 0.0
     vac_pk_v: float = 0.0
     freq_hz: float = 0.0
     osc: int = 0  # which HF2 oscillator sets the phase (phase-vector bookkeeping)
+    phase_rad: float = 0.0
+
+    def volt_lines(self) -> tuple[complex, complex, complex]:
+        """Coefficients of ``V(t)`` at the voltage lines k = 0, +1, −1 (of e^{jkθ_osc})."""
+        half = 0.5 * self.vac_pk_v
+        rot = complex(math.cos(self.phase_rad), math.sin(self.phase_rad))
+        return complex(self.vdc_v), half * rot, half * rot.conjugate()
 
     @property
     def mean_square_v2(self) -> float:
         """⟨V²⟩ = Vdc² + Vac²/2."""
         return self.vdc_v**2 + 0.5 * self.vac_pk_v**2
+
+
+def electrode_volts(drives: Mapping[str, ElectrodeDrive]) -> np.ndarray:
+    """(electrode, k) array of the voltage lines k = 0, +1, −1 (index ``k % 3``)."""
+    volts = np.zeros((len(ELECTRODES), 3), dtype=complex)
+    for ei, name in enumerate(ELECTRODES):
+        d = drives.get(name)
+        if d is not None:
+            volts[ei] = d.volt_lines()
+    return volts
 
 
 @dataclass(frozen=True)
@@ -347,7 +369,7 @@ class GyroModel:
             return f
         e = self.params.electrode(tone.electrode)
         half_c1 = 0.5 * EPSILON_0_F_PER_M * e.area_m2 / (e.gap_m - u_static[tone.electrode]) ** 2
-        a = 0.5 * d.vac_pk_v
+        _v0, a, _am = d.volt_lines()  # a = (Vac/2)·e^{jφ}
         v2 = d.vdc_v * 2 * a if tone.harmonic == 1 else a * a  # coefficients of V² at h ω
         f[_axis_index(e.axis)] = half_c1 * v2
         return f
@@ -436,7 +458,7 @@ class GyroModel:
             if f <= 0.0:
                 continue  # keep positive-frequency lines (the rest are conjugates)
             d = drives[name]
-            vk = complex(d.vdc_v) if k == 0 else complex(0.5 * d.vac_pk_v)
+            vk = d.volt_lines()[k % 3]
             out.append(
                 CurrentLine(
                     electrode=name,
@@ -547,11 +569,7 @@ class GyroModel:
                 caps = np.array(
                     [self.capacitance_coefficients(name, u_static[name]) for name in ELECTRODES]
                 )  # (electrode, order)
-                volts = np.zeros((len(ELECTRODES), 3))  # k = 0, 1, -1 -> Vdc, Vac/2, Vac/2
-                for ei, name in enumerate(ELECTRODES):
-                    d = drives.get(name)
-                    if d is not None:
-                        volts[ei] = (d.vdc_v, 0.5 * d.vac_pk_v, 0.5 * d.vac_pk_v)
+                volts = electrode_volts(drives)
                 idx = np.flatnonzero(keep)
                 gains = (
                     1j

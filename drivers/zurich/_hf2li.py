@@ -331,10 +331,41 @@ class HF2LI:
         """Amplitude/enable channel that drives ``output``.
 
         Without MF: 6 for output 0 and 7 for output 1. With MF each demodulator has its own
-        channel; labgyro then uses demodulator ``3·output`` (the first of each bank).
+        channel; labgyro then uses demodulator ``3·output + 2`` (the last of each bank, never
+        a PLL's detector nor a probe's demodulator: the channel's oscillator, harmonic and
+        phase are the demodulator's, so it must not be reconfigured for a measurement).
         """
         self._check_index("signal output", output, N_OUTPUTS)
-        return 3 * output if self.has_mf else 6 + output
+        return 3 * output + 2 if self.has_mf else 6 + output
+
+    def route_output(self, output: int, *, osc: int, phase_deg: float = 0.0) -> None:
+        """Drive signal output ``output`` from oscillator ``osc`` at phase ``phase_deg``.
+
+        Needs the MF option (the output's mixer channel is a demodulator's: its
+        ``oscselect``, ``harmonic`` 1 and ``phaseshift`` are written). Without MF output n is
+        fixed to oscillator n at zero phase: that routing is accepted (nothing written),
+        anything else raises before any write. This is how two electrodes are driven from
+        one oscillator 90° (or 45°) apart, e.g. for a circular orbit.
+        """
+        self._check_index("signal output", output, N_OUTPUTS)
+        if not math.isfinite(phase_deg):
+            raise ValueError(f"phase must be finite, got {phase_deg}")
+        if not self.has_mf:
+            if osc == output and phase_deg % 360.0 == 0.0:
+                return
+            raise InstrumentError(
+                self.name,
+                f"sigouts/{output}",
+                f"driving output {output + 1} from oscillator {osc + 1} at {phase_deg:g}° needs "
+                f"the MF option (installed: {', '.join(self.options) or 'none'})",
+            )
+        self._check_index("oscillator", osc, 6)
+        d = self.device.demods[self.mixer_channel(output)]
+        where = f"demods/{self.mixer_channel(output)} (output routing)"
+        with self._errors(where), self.device.set_transaction():
+            d.oscselect(osc)
+            d.harmonic(1)
+            d.phaseshift(phase_deg)
 
     @staticmethod
     def choose_output_range_v(peak_v: float) -> float:

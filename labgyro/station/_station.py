@@ -225,8 +225,12 @@ class Station:
         hotplate_options: dict[str, Any] | None = None,
         spectrum: bool = False,
         readout_noise: bool = True,
+        hf2_options: Sequence[str] = ("PLL", "PID"),
     ) -> Station:
         """A station on a fresh simulated bench with ``devices`` wired to outputs/inputs 0, 1.
+
+        ``hf2_options`` are the simulated HF2LI's installed options (add ``"MF"`` for the
+        multi-frequency routing a circular drive needs).
 
         ``readout_noise=False`` removes the detection chain's and the thermomechanical noise
         (the dies keep their own frequency noise): what the dies' noise model alone gives.
@@ -265,6 +269,7 @@ class Station:
             hotplate=hotplate,
             hotplate_options=hotplate_options,
             spectrum=spectrum,
+            hf2_options=hf2_options,
             **quiet,
         )
         cfg = parse_station_config(bench.station_config(), source="<simulated bench>")

@@ -41,6 +41,7 @@ from sim_backend._gyro import (
     ELECTRODES,
     ElectrodeDrive,
     dominant_amplitudes,
+    electrode_volts,
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
@@ -350,11 +351,7 @@ class FastLoop:
         pv, kk, mult, order, elec, fa, fb = tab
         f_line = pv @ model._osc_freqs(drives, 2)
         caps = np.array([model.capacitance_coefficients(nm, u[nm]) for nm in ELECTRODES])
-        volts = np.zeros((len(ELECTRODES), 3))
-        for ei, nm in enumerate(ELECTRODES):
-            d = drives.get(nm)
-            if d is not None:
-                volts[ei] = (d.vdc_v, 0.5 * d.vac_pk_v, 0.5 * d.vac_pk_v)
+        volts = electrode_volts(drives)
         n_x = len(att.die.tones) * 2
         x_flat = np.concatenate([[1.0 + 0j], att.die.x.reshape(-1), np.conj(att.die.x.reshape(-1))])
         for tn in tones.values():  # judge line sizes at the larger of now and steady state
@@ -435,7 +432,7 @@ class FastLoop:
         amp_max = np.zeros(2)
         for o in range(2):
             rng_v = float(v[f"sigouts/{o}/range"])
-            amps[o] = rng_v * abs(float(v[f"sigouts/{o}/amplitudes/{6 + o}"]))
+            amps[o] = rng_v * abs(float(v[f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}"]))
             amp_max[o] = rng_v
             for att in hf2.attachments:
                 if o in att.electrodes.values() and att.tabor is not None:
@@ -588,7 +585,9 @@ class FastLoop:
         for o in range(2):
             if o in self._pid_outputs():
                 rng_v = float(v[f"sigouts/{o}/range"])
-                v[f"sigouts/{o}/amplitudes/{6 + o}"] = float(amps[o] / rng_v) if rng_v else 0.0
+                v[f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}"] = (
+                    float(amps[o] / rng_v) if rng_v else 0.0
+                )
         self._check_gap(plan, ymax)
 
     def _check_gap(self, plan: _Plan, ymax: np.ndarray) -> None:

@@ -276,15 +276,70 @@ class SimHF2LI:
         }
 
     # ------------------------------------------------------------------ signal chain
-    def output_voltage(self, o: int, tabor: TaborStage | None) -> tuple[float, float, bool]:
-        """(vdc_v, vac_pk_v, clipped) after HF2 output ``o`` and the optional Tabor stage."""
+    @property
+    def has_mf(self) -> bool:
+        """The MF (multi-frequency) option: any demodulator's mixer channel on any output."""
+        return "MF" in self.options
+
+    def mixer_channel(self, o: int) -> int:
+        """The mixer channel labgyro drives output ``o`` from (and a PID on it writes):
+        6 + o without MF, the last demodulator of the output's bank (3·o + 2) with MF."""
+        return 3 * o + 2 if self.has_mf else 6 + o
+
+    def _output_channels(self, o: int) -> list[tuple[int, complex]]:
+        """(oscillator, amplitude·e^{jφ} as a fraction of the range) of each enabled
+        mixer channel of output ``o``.
+
+        Without MF only channel 6 + o exists, on oscillator ``o``. With MF channel m < 6 is
+        demodulator m's: its oscillator (``oscselect``) and its phase shift (``phaseshift``);
+        channels 6 and 7 keep their fixed oscillator.
+        """
+        v = self.nodes.values
+        chans = range(8) if self.has_mf else [6 + o]
+        out: list[tuple[int, complex]] = []
+        for m in chans:
+            if int(v[f"sigouts/{o}/enables/{m}"]) != 1:
+                continue
+            a = float(v[f"sigouts/{o}/amplitudes/{m}"])
+            if a == 0.0:
+                continue
+            if m < 6:
+                if int(v[f"demods/{m}/harmonic"]) != 1:
+                    raise RuntimeError(
+                        f"signal output {o + 1}: mixer channel {m} is at harmonic "
+                        f"{int(v[f'demods/{m}/harmonic'])} of its oscillator; the simulated "
+                        "HF2 drives outputs at harmonic 1 only"
+                    )
+                osc = int(v[f"demods/{m}/oscselect"])
+                ph = math.radians(float(v[f"demods/{m}/phaseshift"]))
+            else:
+                osc, ph = m - 6, 0.0
+            out.append((osc, a * complex(math.cos(ph), math.sin(ph))))
+        return out
+
+    def output_drive(self, o: int, tabor: TaborStage | None) -> tuple[ElectrodeDrive, bool]:
+        """The voltage after HF2 output ``o`` and the optional Tabor stage, and whether the
+        stage clipped.
+
+        The enabled channels of one output must share an oscillator (they sum into one AC
+        line at the die); channels on different oscillators raise a clear error.
+        """
         v = self.nodes.values
         on = int(v[f"sigouts/{o}/on"]) == 1
         rng_v = float(v[f"sigouts/{o}/range"])
-        ch = 6 + o
-        amp_on = int(v[f"sigouts/{o}/enables/{ch}"]) == 1
+        chans = self._output_channels(o) if on else []
+        oscs = sorted({c[0] for c in chans})
+        if len(oscs) > 1:
+            raise RuntimeError(
+                f"signal output {o + 1} sums mixer channels on oscillators "
+                f"{', '.join(str(k + 1) for k in oscs)}: the simulated HF2 drives one "
+                "oscillator per output"
+            )
+        osc = oscs[0] if oscs else o
+        z = sum((c[1] for c in chans), 0j)
         vdc = rng_v * float(v[f"sigouts/{o}/offset"]) if on else 0.0
-        vac = rng_v * abs(float(v[f"sigouts/{o}/amplitudes/{ch}"])) if (on and amp_on) else 0.0
+        vac = rng_v * abs(z)
+        phase = math.atan2(z.imag, z.real) if vac else 0.0
         clipped = False
         if tabor is not None:
             g = tabor.gain_v_per_v
@@ -294,16 +349,21 @@ class SimHF2LI:
                 clipped = True
                 sc = tabor.max_output_v / peak
                 vdc, vac = vdc * sc, vac * sc
-        return vdc, vac, clipped
+        f = float(v[f"oscs/{osc}/freq"])
+        return ElectrodeDrive(vdc_v=vdc, vac_pk_v=vac, freq_hz=f, osc=osc, phase_rad=phase), clipped
+
+    def output_voltage(self, o: int, tabor: TaborStage | None) -> tuple[float, float, bool]:
+        """(vdc_v, vac_pk_v, clipped) after HF2 output ``o`` and the optional Tabor stage."""
+        d, clipped = self.output_drive(o, tabor)
+        return d.vdc_v, d.vac_pk_v, clipped
 
     def die_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
-        """Voltage at each wired electrode; output ``o`` follows oscillator ``o`` (no MF)."""
+        """Voltage at each wired electrode (its output's oscillator and phase)."""
         out: dict[str, ElectrodeDrive] = {}
         for name, o in att.electrodes.items():
-            vdc, vac, clipped = self.output_voltage(o, att.tabor)
+            d, clipped = self.output_drive(o, att.tabor)
             att.clipped = att.clipped or clipped
-            f = float(self.nodes.values[f"oscs/{o}/freq"])
-            out[name] = ElectrodeDrive(vdc_v=vdc, vac_pk_v=vac, freq_hz=f, osc=o)
+            out[name] = d
         return out
 
     def transimpedance_v_per_a(self, inp: int) -> float:
@@ -490,7 +550,7 @@ class SimHF2LI:
         del amps
         rng_v = float(v[f"sigouts/{o}/range"])
         amp = min(float(amp_max[o]), max(0.0, out))
-        v[f"sigouts/{o}/amplitudes/{6 + o}"] = amp / rng_v if rng_v else 0.0
+        v[f"sigouts/{o}/amplitudes/{self.mixer_channel(o)}"] = amp / rng_v if rng_v else 0.0
         v[f"pids/{q}/shift"] = shift
         v[f"pids/{q}/error"] = err
 

@@ -1,0 +1,121 @@
+"""Circular (quadrature-FM) drive on the simulated die: the physics the rate table relies on.
+
+Both electrodes at f0/2 from one oscillator, 45° apart (forces 90° apart), amplitudes
+balanced for equal motion: with matched modes only the circular mode of that orbit responds,
+and a phase lock on the 3ω current moves by exactly k·Ω/360 with the rate — where a single
+electrode's lock does not move at all (both circular modes excited, centre fixed). The
+envelope model is checked against the independent time-domain integration of the nonlinear
+equations of motion with the same drive.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from sim_backend import SimBench
+from sim_backend._gyro import ElectrodeDrive, GyroModel
+from sim_backend._timedomain import ElectrodeDrive as TDDrive
+from sim_backend._timedomain import simulate
+
+A_B = 0.5  # V peak on the bottom electrode (motion ~1 % of the gap at the cantilever's Q)
+
+
+def matched_bench() -> tuple[SimBench, float, float]:
+    """Cantilever-1 with its modes matched under the pure-AC drive; (bench, f0, A_side)."""
+    b = SimBench(["cantilever-1"], seed=0)
+    a_s = b.circular_side_vpk("cantilever-1", A_B)
+    info = b.set_operating_mismatch(
+        "cantilever-1", 0.0, bottom_vdc_v=A_B / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
+    )
+    return b, float(info["f_drive_hz"]), a_s
+
+
+def lock_shift_hz(model: GyroModel, f0: float, drives_at: object, rate: float) -> float:
+    """Where the 3ω current's phase equals its phase at f0 at rest (a PLL's lock point)."""
+
+    def cur(f: float, r: float) -> complex:
+        ss = model.steady_state(drives_at(f / 2), r)  # type: ignore[operator]
+        return ss.current_coefficient(1.5 * f)
+
+    ref = cur(f0, 0.0)
+    return float(brentq(lambda f: np.angle(cur(f, rate) / ref), f0 - 8.0, f0 + 8.0, xtol=1e-8) - f0)
+
+
+@pytest.mark.parametrize("orbit", [1, -1])
+def test_balanced_orbit_lock_moves_by_k_omega_over_360(orbit: int) -> None:
+    b, f0, a_s = matched_bench()
+    die = b.dies["cantilever-1"]
+    k = die.params.angular_gain
+
+    def drives(fa: float) -> dict[str, ElectrodeDrive]:
+        return {
+            "bottom": ElectrodeDrive(0.0, A_B, fa, 0, 0.0),
+            "side": ElectrodeDrive(0.0, a_s, fa, 0, orbit * math.pi / 4),
+        }
+
+    shifts = {r: lock_shift_hz(die.model, f0, drives, r) for r in (500.0, 1500.0, -1500.0)}
+    for r, s in shifts.items():
+        assert s == pytest.approx(orbit * k * r / 360.0, abs=3e-4)  # 4.1667 Hz to < 0.01 %
+    # an imbalance of 1 % in amplitude already bends the line by ~0.1 Hz at full scale:
+    # why the procedure balances by measurement
+
+    def off(fa: float) -> dict[str, ElectrodeDrive]:
+        d = drives(fa)
+        d["side"] = replace(d["side"], vac_pk_v=1.01 * a_s)
+        return d
+
+    bent = lock_shift_hz(die.model, f0, off, 1500.0) + lock_shift_hz(die.model, f0, off, -1500.0)
+    assert abs(bent) > 0.03
+
+
+def test_single_electrode_lock_does_not_follow_the_rate() -> None:
+    b, f0, _ = matched_bench()
+    die = b.dies["cantilever-1"]
+
+    def drives(fa: float) -> dict[str, ElectrodeDrive]:
+        return {"bottom": ElectrodeDrive(0.0, A_B, fa, 0, 0.0)}
+
+    for r in (750.0, 1500.0, -1500.0):
+        assert abs(lock_shift_hz(die.model, f0, drives, r)) < 0.05 * abs(r) / 360.0
+
+
+def test_envelope_orbit_matches_time_domain() -> None:
+    """Low Q (fast to integrate), matched modes, 1500 °/s: the motion of both axes at 2 f_a
+    from the envelope model and from RK4 on the nonlinear equations agree within 1 %."""
+    b, f0, a_s = matched_bench()
+    p = b.dies["cantilever-1"].params
+    q = 200.0
+    a_s *= math.sqrt(p.sense.q / p.drive.q)  # the balance for equal Qs
+    p = replace(p, drive=replace(p.drive, q=q), sense=replace(p.sense, q=q))
+    fa = f0 / 2 + 0.3 * f0 / q / 2  # 0.3 linewidths off the centre: a phase to compare
+    rate = 1500.0
+    ss = GyroModel(p).steady_state(
+        {
+            "bottom": ElectrodeDrive(0.0, A_B, fa, 0, 0.0),
+            "side": ElectrodeDrive(0.0, a_s, fa, 0, math.pi / 4),
+        },
+        rate,
+    )
+    tau = 2 * q / p.drive.omega0_rad_s
+    r = simulate(
+        p,
+        {"bottom": TDDrive(0.0, A_B, fa, 0.0), "side": TDDrive(0.0, a_s, fa, math.pi / 4)},
+        duration_s=14 * tau,
+        rate_dps=rate,
+    )
+    tail = r.t_s > 10 * tau
+    for axis, series in (("z", r.z_m), ("x", r.x_m)):
+        env = ss.displacement_coefficient(axis, 2 * fa)
+        t = r.t_s[tail]
+        td = 2 * np.mean(series[tail] * np.exp(-2j * math.pi * 2 * fa * t))
+        assert abs(td / (2 * env) - 1) < 0.01, axis
+    # a circular orbit: equal amplitudes, 90° apart
+    z = ss.displacement_coefficient("z", 2 * fa)
+    x = ss.displacement_coefficient("x", 2 * fa)
+    assert abs(abs(x) / abs(z) - 1) < 0.02
+    assert abs(abs(np.angle(x / z)) - math.pi / 2) < 0.02
