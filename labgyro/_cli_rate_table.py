@@ -118,6 +118,24 @@ def add_rate_table_parser(rsub: Any) -> None:
     p.add_argument("--drive-vpp", type=float, default=0.001, metavar="V")
     p.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
     p.add_argument(
+        "--drive",
+        choices=("linear", "circular"),
+        default="linear",
+        help="linear: DC bias + AC, 1ω (default); circular: pure AC at f0/2 on both "
+        "electrodes 45° apart from one oscillator (HF2 MF option), 3ω detection, one "
+        "circular mode tracked (matched modes)",
+    )
+    p.add_argument(
+        "--orbit", choices=("ccw", "cw"), default="ccw", help="circular drive: orbit sense"
+    )
+    p.add_argument(
+        "--circular-vpk",
+        type=float,
+        default=0.8,
+        metavar="V",
+        help="circular drive: AC amplitude on the bottom electrode (V peak at the die)",
+    )
+    p.add_argument(
         "--mismatch-hz",
         type=float,
         default=None,
@@ -196,6 +214,10 @@ def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | N
     for key in ("dual", "agc", "suspend"):
         if key in kw:
             kw[key] = bool(kw[key])
+    for key in ("drive", "orbit"):
+        if key in kw:
+            v = kw[key]
+            kw[key] = v.decode() if isinstance(v, bytes) else str(v)
     if not kw.get("dual"):
         kw["sense_vdc_v"] = None  # the file records the 0 V of a single-mode run
     if device is not None and device != kw["device"]:
@@ -244,17 +266,28 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
             vdc_v=args.vdc,
             drive_vpp=args.drive_vpp,
             agc=not args.no_agc,
+            drive=args.drive,
+            orbit=args.orbit,
+            circular_vpk=args.circular_vpk,
             **kwargs,
         )
         out = _check_out(
             Path(args.out) if args.out else _default_out("rate-table", args.device),
             args.overwrite,
         )
-    station = _station(args, [args.device], table=True)
+    circular = cfg.drive == "circular"
+    # the simulated HF2 gets the MF option a circular drive needs (a real one: the station
+    # file's instruments.hf2.options)
+    sim_options: dict[str, Any] = {"hf2_options": ("PLL", "PID", "MF")} if circular else {}
+    station = _station(args, [args.device], table=True, **sim_options)
     try:
         mismatch: dict[str, Any] | None = None
         if args.mismatch_hz is not None:
             vdc, vdc_s = operating_biases(station, cfg)
+            if circular:  # pure AC: the electrostatic springs go with ⟨V²⟩ = A²/2
+                a = cfg.circular_vpk
+                vdc = a / math.sqrt(2.0)
+                vdc_s = station.simulation.circular_side_vpk(args.device, a) / math.sqrt(2.0)
             mismatch = {
                 "requested_hz": args.mismatch_hz,
                 "bottom_vdc_v": vdc,

@@ -1,6 +1,7 @@
 """The thesis protocols, written against driver interfaces and :mod:`labgyro.run`."""
 
 from procedures._characterize import CharacterizeConfig, CharacterizeOutcome, run_characterize
+from procedures._circular import CircularDrive, CircularDriveError
 from procedures._rate_table import (
     DEFAULT_RATES_DPS,
     RateTableConfig,
@@ -48,6 +49,8 @@ __all__ = [
     "DEFAULT_RATES_DPS",
     "CharacterizeConfig",
     "CharacterizeOutcome",
+    "CircularDrive",
+    "CircularDriveError",
     "PlateauNotReachedError",
     "RateTableConfig",
     "RateTableError",

@@ -99,6 +99,13 @@ from labgyro.run import (
     read_suspensions,
 )
 from labgyro.station import Station
+from procedures._circular import (
+    ORBITS,
+    CircularDrive,
+    circular_probes,
+    circular_results,
+    lock_circular,
+)
 from procedures._resonance import (
     Probe,
     Progress,
@@ -230,6 +237,18 @@ class RateTableConfig:
         Poll period of the table and of the PLL records.
     min_rate_for_pct_dps : float
         ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
+    drive : {"linear", "circular"}
+        ``linear`` (default): DC bias + AC on the bottom electrode (and the sidewall with
+        ``dual``), 1ω detection, as :func:`procedures.run_track`. ``circular``: pure AC at
+        f0/2 on both electrodes from one oscillator (HF2 MF option), 45° apart, amplitudes
+        balanced by measurement, 3ω detection; PLL 1 tracks the one circular mode of
+        ``orbit``, whose frequency moves by ``k·Ω/360`` (matched modes only; no AGC, no
+        ``dual``). See :mod:`procedures._circular`.
+    circular_vpk : float
+        Circular drive: AC amplitude on the bottom electrode (V peak at the die); the side
+        amplitude follows from the balance.
+    orbit : {"ccw", "cw"}
+        Circular drive: the sense of the orbit (the side's force 90° ahead or behind).
     suspend, suspend_timeout_s, resume_after_s, relock_interval_s
         Suspend the dwell while a PLL is unlocked or an input clips (module docs); resume
         once they have held ``resume_after_s`` (default ``settle_s``), relocking every
@@ -262,8 +281,22 @@ class RateTableConfig:
     suspend_timeout_s: float = 60.0
     resume_after_s: float | None = None
     relock_interval_s: float | None = None
+    drive: str = "linear"
+    circular_vpk: float = 0.8
+    orbit: str = "ccw"
 
     def __post_init__(self) -> None:
+        if self.drive not in ("linear", "circular"):
+            raise ValueError(f"drive must be 'linear' or 'circular', got {self.drive!r}")
+        if self.orbit not in ORBITS:
+            raise ValueError(f"orbit must be one of {sorted(ORBITS)}, got {self.orbit!r}")
+        if not (math.isfinite(self.circular_vpk) and self.circular_vpk > 0):
+            raise ValueError(f"circular_vpk must be finite and > 0, got {self.circular_vpk}")
+        if self.drive == "circular" and self.dual:
+            raise ValueError(
+                "a circular drive tracks one orbit with one PLL: dual does not apply (use the "
+                "other orbit in a second run for the other mode)"
+            )
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
         rates = tuple(float(r) for r in self.rates_dps)
         object.__setattr__(self, "rates_dps", rates)
@@ -333,6 +366,8 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     its interlock limit (as :func:`procedures.run_track`).
     """
     spec = station.device_spec(cfg.device)
+    if cfg.drive == "circular":
+        return 0.0, 0.0  # pure AC
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
     vdc_s = 0.0
     if cfg.dual:
@@ -404,7 +439,17 @@ def run_rate_table(
     accel = table.check_accel(table.accel_dps2 if cfg.accel_dps2 is None else cfg.accel_dps2)
     vdc, vdc_s = operating_biases(station, cfg)
     vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    circular: tuple[Probe, Probe] | None = None
+    if cfg.drive == "circular":
+        vac = cfg.circular_vpk
+        for electrode in ("bottom", "side"):
+            station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac, electrode=electrode)
+        circular = circular_probes(station, cfg.device)
+    probe = (
+        circular[0]
+        if circular is not None
+        else dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    )
     sense_probe: Probe | None = None
     if cfg.dual:
         sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
@@ -445,7 +490,7 @@ def run_rate_table(
         try:
             outcome = _body(
                 station, run, cfg, spec, table, rates, directions, accel, probe, sense_probe,
-                vdc, vac, vdc_s, st, report, during, out_path, previous,
+                vdc, vac, vdc_s, st, report, during, out_path, previous, circular,
             )  # fmt: skip
         except BaseException as exc:
             safe = _on_failure(station, run, table, st, exc)
@@ -482,6 +527,7 @@ def _body(
     during: Callable[[int, float, float], None] | None,
     path: Path,
     previous: _Previous | None,
+    circular: tuple[Probe, Probe] | None = None,
 ) -> RateTableOutcome:
     dual = sense_probe is not None
     samples = run.create_data(
@@ -502,8 +548,12 @@ def _body(
         title="per-step means",
     )
     sweeps = {"sweep": sweep_stream(run, "sweep", "locating sweep")}
-    if dual:
+    if dual or circular is not None:
         sweeps["sweep_sense"] = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
+    if circular is not None:
+        sweeps["sweep_circular"] = sweep_stream(
+            run, "sweep_circular", "locating sweep (circular orbit)"
+        )
     rows: list[dict[str, float]] = []
     n_done = 0
     if previous is not None:
@@ -529,12 +579,25 @@ def _body(
         st.phase = "locking the PLL(s) at rest"
     if previous is not None:
         report(0.0, f"resuming at step {n_done + 1}/{len(rates)}: locking again at rest")
-    tracked, agc = _lock(
-        station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report, sweeps
-    )
+    orbit: CircularDrive | None = None
+    if circular is not None:
+        tm, orbit = lock_circular(
+            station, spec, circular[0], circular[1], bottom_vpk=cfg.circular_vpk,
+            orbit=cfg.orbit, current_gain_v_per_a=cfg.current_gain_v_per_a,
+            bandwidth_hz=cfg.bandwidth_hz, range_linewidths=cfg.range_linewidths,
+            lock_timeout_s=cfg.lock_timeout_s, sweeps=sweeps, report=report,
+        )  # fmt: skip
+        tracked = [tm]
+        agc: list[dict[str, float]] = []
+        report(0.3, f"locked on the {cfg.orbit} orbit: BW {tm.lock.design.bandwidth_hz:g} Hz")
+    else:
+        tracked, agc = _lock(
+            station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report, sweeps
+        )
     locks = [t.lock for t in tracked]
     d = locks[0].design
-    settle_s = loop_settle_s(d, cfg.agc, cfg.settle_taus) if cfg.settle_s is None else cfg.settle_s
+    agc_on = cfg.agc and circular is None
+    settle_s = loop_settle_s(d, agc_on, cfg.settle_taus) if cfg.settle_s is None else cfg.settle_s
     guard: LockGuard | None = None
     if cfg.suspend:
         guard = LockGuard(
@@ -598,7 +661,7 @@ def _body(
     _wait_rate(station, table, tbl, st, 0.0, cfg, bound, PHASE_RETURN, -1)
     table.disable()
     for k, lk in enumerate(locks):
-        if cfg.agc:
+        if agc_on:
             station.hf2.loops.pid_off(k)
         station.hf2.loops.pll_off(lk.pll)
     # ---- analysis
@@ -615,7 +678,7 @@ def _body(
     )
     _write_analysis(run, res)
     unlocked_prev = float(np.nansum([r.get("unlocked_s", math.nan) for r in rows[:n_done]]))
-    results = _results(res, locks, st, cfg, len(rates), settle_s, agc, unlocked_prev)
+    results = _results(res, locks, st, cfg, len(rates), settle_s, agc, unlocked_prev, orbit)
     results["resumed_from_step"] = Result(n_done, None)
     results["suspensions"] = Result(len(run.suspensions), None)
     results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
@@ -971,9 +1034,11 @@ def _dwell(
             for k, dm in enumerate(demods):
                 r = rec[dm]
                 sfx = "" if k == 0 else "_sense"
+                # the detector runs at harmonic × oscillator; the mode at divisor × oscillator
+                fm = r.freq_hz[:m] * (locks[k].probe.divisor / locks[k].probe.harmonic)
                 if good:
-                    f[k].append(r.freq_hz[:m])
-                row["frequency" + sfx] = r.freq_hz[:m]
+                    f[k].append(fm)
+                row["frequency" + sfx] = fm
                 row["amplitude" + sfx] = np.hypot(r.x_v[:m], r.y_v[:m])
                 row["locked" + sfx] = np.full(m, int(ok[k]), dtype=np.int8)
             row["overload"] = np.full(m, int(over), dtype=np.int8)
@@ -1097,6 +1162,7 @@ def _results(
     settle_s: float,
     agc: list[dict[str, float]],
     unlocked_prev_s: float = 0.0,
+    orbit: CircularDrive | None = None,
 ) -> dict[str, Result]:
     dr = res.drive
     out: dict[str, Result] = {
@@ -1119,6 +1185,12 @@ def _results(
         None,
         _num(None if sm is None else sm.angular_gain_err),
     )
+    if orbit is not None:
+        # one circular mode: f = f0 ± k·Ω/360, so k = 360·|K| (Ω in °/s)
+        out["angular_gain"] = Result(
+            360.0 * abs(dr.scale_factor_hz_per_dps), None, 360.0 * dr.scale_factor_err_hz_per_dps
+        )
+        out.update({k: Result(v, u) for k, (v, u) in circular_results(orbit).items()})
     out["mismatch_hz"] = Result(
         _num(None if sm is None else sm.mismatch_hz),
         "Hz",
@@ -1156,7 +1228,8 @@ def _results(
             "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
             "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
             "f0_sweep_hz": Result(locks[0].f0_sweep_hz, "Hz", locks[0].f0_sweep_err_hz),
-            "agc": Result(cfg.agc, None),
+            "agc": Result(cfg.agc and orbit is None, None),
+            "drive": Result(cfg.drive, None),
         }
     )
     if len(locks) == 2:

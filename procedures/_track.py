@@ -133,7 +133,9 @@ def lock_mode(
     if fit is None:
         fit = locate(station, probe, spec, mode_name, sweep=sweep)
     z0 = fit.amplitude + fit.background_at(fit.f0_hz)
-    # the detected phase's slope at f0, from the fitted model (feedthrough included)
+    # the detected phase's slope at f0, from the fitted model (feedthrough included); the
+    # PLL moves the oscillator, i.e. the mechanical frequency / divisor (a 3ω probe: f0/2)
+    div = probe.divisor
     df = fit.f0_hz / fit.q / 100.0
     zz = fit.model(np.array([fit.f0_hz - df, fit.f0_hz + df]))
     slope = math.degrees(float(np.angle(zz[1] / zz[0]))) / (2 * df)
@@ -142,7 +144,7 @@ def lock_mode(
         fit.q,
         bandwidth_hz=bandwidth_hz,
         motional_fraction=min(1.0, abs(fit.amplitude) / abs(z0)),
-        plant_gain_deg_per_hz=-slope,
+        plant_gain_deg_per_hz=-slope * div,
     )
     setpoint = math.degrees(math.atan2(z0.imag, z0.real))
     pll = probe.osc  # PLL n drives oscillator n
@@ -150,13 +152,14 @@ def lock_mode(
     # settle at f0 with the PLL's own detector filter first: the loop then starts with no
     # error, inside its linear range (far from resonance a feedthrough flattens the phase
     # and a loop that starts out there can wander off)
-    station.hf2.set_oscillator(probe.osc, fit.f0_hz)
+    station.hf2.set_oscillator(probe.osc, fit.f0_hz / div)
     station.hf2.configure_demod(
         detector,
         input=probe.input,
         osc=probe.osc,
         tc_s=design.tc_s,
         rate_hz=min(230e3, max(1800.0, 4.0 / design.tc_s)),
+        harmonic=probe.harmonic,
         order=design.order,
     )
     station.clock.sleep(10.0 * design.tau_s + 20.0 * design.tc_s)
@@ -164,11 +167,12 @@ def lock_mode(
     station.hf2.loops.configure_pll(
         pll,
         input=probe.input,
-        center_hz=fit.f0_hz,
-        range_hz=range_linewidths * fit.f0_hz / fit.q,
+        center_hz=fit.f0_hz / div,
+        range_hz=range_linewidths * fit.f0_hz / fit.q / div,
         p_hz_per_deg=design.p_hz_per_deg,
         i_hz2_per_deg=design.i_hz2_per_deg,
         tc_s=design.tc_s,
+        harmonic=probe.harmonic,
         order=design.order,
         setpoint_deg=setpoint,
     )
@@ -249,7 +253,7 @@ def start_agc(
         input="r",
         input_channel=lock.demod,
         output=f"sigout{lock.probe.output}_amplitude",
-        output_channel=6 + lock.probe.output,
+        output_channel=station.hf2.mixer_channel(lock.probe.output),
         setpoint=r_now,
         p=0.0,
         i=k_i,

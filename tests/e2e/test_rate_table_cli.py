@@ -190,3 +190,37 @@ def test_resume_refusals_exit_3(
     st.simulation.close()
     assert _main(monkeypatch, "run", "rate-table", "--sim", "--resume", str(other)) == 3
     assert "is a 'sweep' run" in capsys.readouterr().err
+
+
+def test_rate_table_circular_drive_on_matched_modes(tmp_path: Path) -> None:
+    """The issue's matched-mode command: --mismatch-hz 0 --drive circular (the simulated
+    HF2 gets the MF option): per-mode shift k·Ω/360 = 4.17 Hz at 1500 °/s, angular gain 1."""
+    out = tmp_path / "circ.h5"
+    proc = labgyro(
+        "run", "rate-table", "--sim", "--device", "cantilever-1", "--rates", "0", "1500",
+        "-1500", "--dwell-s", "1", "--mismatch-hz", "0", "--drive", "circular",
+        "--out", str(out), "--json", "--quiet", cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res: dict[str, Any] = json.loads(proc.stdout)
+    for key in (*KEYS, "circular_side_vpk", "circular_balance_rel_err"):
+        assert key in res, key
+    assert res["status"] == "completed" and res["drive"] == "circular"
+    assert res["shift_at_max_rate_hz"] == pytest.approx(1500 / 360, rel=0.01)
+    assert res["angular_gain"] == pytest.approx(1.0, rel=0.01)
+    assert res["mismatch_hz"] is None  # one orbit: no split model
+    m = res["sim_truth"]["mismatch_set"]
+    assert m["requested_hz"] == 0.0 and m["bottom_vdc_v"] == pytest.approx(0.8 / math.sqrt(2))
+    assert abs(m["f_sense_hz"] - m["f_drive_hz"]) < 1e-6
+    # the mismatch was set at the simulator's balance; the procedure measured its own
+    assert res["circular_side_vpk"] == pytest.approx(m["side_vdc_v"] * math.sqrt(2), rel=2e-3)
+
+
+def test_rate_table_circular_without_matched_modes_exits_with_the_reason(tmp_path: Path) -> None:
+    proc = labgyro(
+        "run", "rate-table", "--sim", "--device", "cantilever-1", "--rates", "0", "500",
+        "1000", "--drive", "circular", "--out", str(tmp_path / "c.h5"), "--json", "--quiet",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode != 0
+    assert "circular orbit needs matched modes" in proc.stderr

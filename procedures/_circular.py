@@ -1,0 +1,246 @@
+"""Circular (quadrature-FM) drive: one oscillator on both electrodes, one circular orbit tracked.
+
+With matched modes a rate Ω splits the degenerate pair into two counter-rotating (circular)
+modes at ``f0 ± k·Ω/360`` (Ω in °/s, k the angular gain). A single electrode excites both
+equally; their sum crosses the PLL's phase at the centre and a PLL on it does not follow
+either (``docs/decisions.md``). Driving both electrodes from one oscillator with the forces
+90° apart excites only the circular mode of that sense of rotation, whose response is a
+single Lorentzian shifted by exactly ``k·Ω/360``: the PLL then tracks the rate linearly.
+
+The drive is the thesis's pure-AC single-port scheme (2.4.2.1): AC at ``f0/2`` on each
+electrode pulls with V² at ``f0``, so the voltages are 45° apart for forces 90° apart, and
+the motion is read feedthrough-free at ``3·f0/2`` (the DC-bias 1ω current's feedthrough
+would dominate the sum of both electrodes' currents and flatten the phase). The HF2's MF
+option routes output 2 to oscillator 1 at that phase (:meth:`drivers.zurich.HF2LI.route_output`).
+
+The amplitudes are balanced by measurement, not taken from the catalog: each mode is
+located alone with the same AC amplitude ``A`` on its electrode; the 3ω current of a mode
+goes as ``C1² A³ Q`` and its motion as ``C1 A² Q`` (C1 the electrode's capacitance slope), so
+equal motion on both axes needs ``A_side / A_bottom = (r · Q_b / Q_s)^(1/4)`` with ``r`` the
+ratio of the fitted 3ω amplitudes (bottom over side).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from labgyro._errors import InstrumentError, StationConfigError
+from labgyro.analysis import ResonanceFit
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream
+from labgyro.station import Station
+from procedures._resonance import Probe, Progress, configure_detection, wiring_probe
+from procedures._track import locate, lock_mode
+from procedures._zero_rate import TrackedMode
+
+__all__ = [
+    "ORBITS",
+    "CircularDrive",
+    "CircularDriveError",
+    "balance_ratio",
+    "circular_probes",
+    "circular_results",
+    "lock_circular",
+]
+
+
+class CircularDriveError(InstrumentError):
+    """The circular drive cannot be set up on this die (modes not matched)."""
+
+
+#: orbit name → sign of the side electrode's phase lead (force lead ±90°, voltage ±45°)
+ORBITS = {"ccw": 1, "cw": -1}
+
+
+@dataclass(frozen=True)
+class CircularDrive:
+    """How the orbit was set up (recorded in the results)."""
+
+    bottom_vpk: float
+    side_vpk: float
+    phase_deg: float
+    f0_bottom_hz: float
+    f0_side_hz: float
+    q_bottom: float
+    q_side: float
+    ratio_3w: float
+    balance_rel_err: float
+
+    @property
+    def mismatch_hz(self) -> float:
+        """Located side-mode frequency minus bottom-mode frequency (Hz)."""
+        return self.f0_side_hz - self.f0_bottom_hz
+
+
+def balance_ratio(
+    fit_bottom: ResonanceFit,
+    fit_side: ResonanceFit,
+    *,
+    bottom_vpk: float = 1.0,
+    side_vpk: float = 1.0,
+) -> tuple[float, float, float]:
+    """(A_side/A_bottom for equal motion on both axes, its relative 1σ error, the 3ω
+    amplitude ratio r at equal amplitude).
+
+    ``fit_bottom`` and ``fit_side`` come from each mode alone at ``bottom_vpk`` and
+    ``side_vpk`` on its electrode; the 3ω amplitudes are brought to equal drive by the
+    ``A³`` law (module docs). The error propagates the fits' amplitude and Q errors.
+    """
+    ab, as_ = abs(fit_bottom.amplitude), abs(fit_side.amplitude)
+    r = (ab / bottom_vpk**3) / (as_ / side_vpk**3)
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"3ω amplitude ratio must be finite and > 0, got {r}")
+
+    def rel_amp(fit: ResonanceFit) -> float:
+        c = fit.covariance
+        a = fit.amplitude
+        u = np.array([a.real, a.imag]) / abs(a)  # d|a| / d(Re a, Im a)
+        var = float(u @ c[2:4, 2:4] @ u)
+        return math.sqrt(max(var, 0.0)) / abs(a)
+
+    rel = 0.25 * math.sqrt(
+        rel_amp(fit_bottom) ** 2
+        + rel_amp(fit_side) ** 2
+        + (fit_bottom.q_err / fit_bottom.q) ** 2
+        + (fit_side.q_err / fit_side.q) ** 2
+    )
+    return (r * fit_bottom.q / fit_side.q) ** 0.25, rel, r
+
+
+def circular_probes(station: Station, device_id: str) -> tuple[Probe, Probe]:
+    """The 3ω probes (harmonic 3, divisor 2) of the bottom and side electrodes.
+
+    Raises StationConfigError (before anything is touched) when the sidewall has no output
+    or the HF2 has no MF option.
+    """
+    bottom = wiring_probe(station, device_id, "bottom", harmonic=3, divisor=2, feedthrough=False)
+    side = wiring_probe(station, device_id, "side", harmonic=3, divisor=2, feedthrough=False)
+    if bottom is None or side is None:
+        raise StationConfigError(
+            station.source,
+            "wiring",
+            f"{device_id}: a circular drive needs both the bottom and the sidewall electrode "
+            "on HF2 outputs (drive_output and sense_output)",
+        )
+    if not station.hf2.has_mf:
+        raise StationConfigError(
+            station.source,
+            "instruments.hf2.options",
+            "a circular drive needs the HF2 MF option (both outputs on one oscillator); "
+            f"installed: {', '.join(station.hf2.options) or 'none'}",
+        )
+    return bottom, side
+
+
+def lock_circular(
+    station: Station,
+    spec: DeviceSpec,
+    bottom: Probe,
+    side: Probe,
+    *,
+    bottom_vpk: float,
+    orbit: str,
+    current_gain_v_per_a: float,
+    bandwidth_hz: float,
+    range_linewidths: float,
+    lock_timeout_s: float | None,
+    sweeps: dict[str, DataStream],
+    report: Progress,
+    avg_tc: float = 40.0,
+    max_mismatch_linewidths: float = 0.1,
+) -> tuple[TrackedMode, CircularDrive]:
+    """Locate both modes alone, balance the amplitudes, drive the orbit, lock PLL 1 on it.
+
+    The interlock must already have accepted ``bottom_vpk`` on both electrodes; the side
+    amplitude found by the balance is checked again before it is applied. Raises
+    :class:`CircularDriveError` when the located modes are more than
+    ``max_mismatch_linewidths`` linewidths apart (an orbit of unmatched modes is not
+    circular: its frequency does not follow k·Ω/360).
+    """
+    dev = spec.id
+    configure_detection(station, bottom, current_gain_v_per_a)
+    hf2 = station.hf2
+    sign = ORBITS[orbit]
+    # -- each mode alone, same amplitude, its own oscillator
+    hf2.route_output(side.output, osc=side.osc, phase_deg=0.0)
+    report(0.02, "circular drive: locating the bottom (drive) mode alone")
+    hf2.set_oscillator(bottom.osc, spec.mode("drive").f0_hz / bottom.divisor)
+    station.set_drive(dev, vdc_v=0.0, vac_pk_v=bottom_vpk)
+    fit_b = locate(station, bottom, spec, "drive", sweep=sweeps["sweep"], avg_tc=avg_tc)
+    station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0)
+    report(0.1, "circular drive: locating the sidewall (sense) mode alone")
+    # a first pass at the bottom's amplitude, then one at the balanced amplitude: equal
+    # motion on both axes, so the side's (weaker) 3ω current is read as well as it can be
+    side_probe_vpk = bottom_vpk
+    ratio = rel = r3 = math.nan
+    hf2.set_oscillator(side.osc, fit_b.f0_hz / side.divisor)
+    for k in range(2):
+        station.check_drive(dev, vdc_v=0.0, vac_pk_v=side_probe_vpk, electrode="side")
+        station.set_drive(dev, vdc_v=0.0, vac_pk_v=side_probe_vpk, electrode="side")
+        fit_s = locate(station, side, spec, "sense", sweep=sweeps["sweep_sense"], avg_tc=avg_tc)
+        station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0, electrode="side")
+        ratio, rel, r3 = balance_ratio(fit_b, fit_s, bottom_vpk=bottom_vpk, side_vpk=side_probe_vpk)
+        side_probe_vpk = bottom_vpk * ratio
+        if k == 0:
+            hf2.set_oscillator(side.osc, fit_s.f0_hz / side.divisor)
+    side_vpk = bottom_vpk * ratio
+    lw = fit_b.f0_hz / fit_b.q
+    if abs(fit_s.f0_hz - fit_b.f0_hz) > max_mismatch_linewidths * lw:
+        station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0)
+        raise CircularDriveError(
+            hf2.name,
+            "circular drive",
+            f"{dev}: the modes are {fit_s.f0_hz - fit_b.f0_hz:+.3g} Hz apart, more than "
+            f"{max_mismatch_linewidths:g} linewidth ({max_mismatch_linewidths * lw:.3g} Hz): "
+            "a circular orbit needs matched modes (match them, or use the linear drive "
+            "with dual tracking and the split model)",
+        )
+    station.check_drive(dev, vdc_v=0.0, vac_pk_v=side_vpk, electrode="side")
+    # -- the orbit: side output on oscillator 1, voltage 45° (force 90°) ahead or behind
+    phase = 45.0 * sign
+    hf2.route_output(side.output, osc=bottom.osc, phase_deg=phase)
+    hf2.set_oscillator(bottom.osc, 0.5 * (fit_b.f0_hz + fit_s.f0_hz) / bottom.divisor)
+    station.set_drive(dev, vdc_v=0.0, vac_pk_v=bottom_vpk)
+    station.set_drive(dev, vdc_v=0.0, vac_pk_v=side_vpk, electrode="side")
+    report(0.2, f"circular drive ({orbit}): locating the orbit's mode")
+    fit_c = locate(station, bottom, spec, "drive", sweep=sweeps["sweep_circular"])
+    lock = lock_mode(
+        station,
+        bottom,
+        spec,
+        f"circular ({orbit})",
+        bandwidth_hz=bandwidth_hz,
+        range_linewidths=range_linewidths,
+        lock_timeout_s=lock_timeout_s,
+        fit=fit_c,
+    )
+    drive = CircularDrive(
+        bottom_vpk=bottom_vpk,
+        side_vpk=side_vpk,
+        phase_deg=phase,
+        f0_bottom_hz=fit_b.f0_hz,
+        f0_side_hz=fit_s.f0_hz,
+        q_bottom=fit_b.q,
+        q_side=fit_s.q,
+        ratio_3w=r3,
+        balance_rel_err=rel,
+    )
+    return TrackedMode(lock, fit_c, "drive", "bottom", 0.0, bottom_vpk, None), drive
+
+
+def circular_results(drive: CircularDrive) -> dict[str, Any]:
+    """Result rows describing the orbit (values, units)."""
+    return {
+        "circular_bottom_vpk": (drive.bottom_vpk, "V"),
+        "circular_side_vpk": (drive.side_vpk, "V"),
+        "circular_phase_deg": (drive.phase_deg, "deg"),
+        "circular_located_mismatch_hz": (drive.mismatch_hz, "Hz"),
+        "circular_q_bottom": (drive.q_bottom, None),
+        "circular_q_side": (drive.q_side, None),
+        "circular_ratio_3w": (drive.ratio_3w, None),
+        "circular_balance_rel_err": (drive.balance_rel_err, None),
+    }

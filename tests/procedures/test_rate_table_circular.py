@@ -1,0 +1,117 @@
+"""Rate table with the circular (quadrature-FM) drive on matched modes (issue 5).
+
+Matched cantilever-1 (the sidewall mode moved onto the drive mode under the run's pure-AC
+drive), the HF2 with the MF option: the procedure balances the two electrodes by
+measurement, drives one orbit, and its PLL follows f0 ± k·Ω/360 — 4.17 Hz at 1500 °/s with
+the catalog's angular gain 1. The refusals come before anything moves.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from labgyro._errors import InterlockError, StationConfigError
+from labgyro.catalog import device
+from labgyro.run import read_run
+from labgyro.station import Station
+from procedures import CircularDriveError, RateTableConfig, run_rate_table
+
+DEV = "cantilever-1"
+MF = ("PLL", "PID", "MF")
+A_B = 0.8
+
+
+def matched(seed: int) -> Station:
+    st = Station.simulated([DEV], seed=seed, table=True, hf2_options=MF)
+    bench = st.simulation
+    a_s = bench.circular_side_vpk(DEV, A_B)
+    bench.set_operating_mismatch(
+        DEV, 0.0, bottom_vdc_v=A_B / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
+    )
+    return st
+
+
+@pytest.fixture
+def station() -> Iterator[Station]:
+    st = matched(3)
+    yield st
+    st.simulation.close()
+
+
+@pytest.mark.parametrize(("orbit", "sign"), [("ccw", 1.0), ("cw", -1.0)])
+def test_circular_orbit_tracks_k_omega_over_360(
+    station: Station, tmp_path: Path, orbit: str, sign: float
+) -> None:
+    rates = (0.0, 1500.0, -1500.0, 0.0)
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=2.0, drive="circular", orbit=orbit)
+    out = run_rate_table(station, cfg, tmp_path / "c.h5")
+    r = out.results
+    k = device(DEV).gyro["angular_gain"]
+    # the headline: k·Ω/360 = 4.1667 Hz at 1500 °/s, angular gain 1, both within 1 %
+    assert r["shift_at_max_rate_hz"] == pytest.approx(sign * k * 1500 / 360, rel=0.01)
+    assert r["angular_gain"] == pytest.approx(k, rel=0.01)
+    assert r["angular_gain_err"] < 0.005
+    assert r["scale_factor_hz_per_dps"] == pytest.approx(sign * k / 360, rel=0.01)
+    # the orbit as set up: balanced by measurement to well under 1e-3, modes found matched
+    assert r["circular_balance_rel_err"] < 1e-3
+    truth_ratio = station.simulation.circular_side_vpk(DEV, A_B) / A_B
+    assert r["circular_side_vpk"] / r["circular_bottom_vpk"] == pytest.approx(truth_ratio, rel=2e-3)
+    assert abs(r["circular_located_mismatch_hz"]) < 0.05
+    assert r["circular_phase_deg"] == 45.0 * sign
+    assert r["drive"] == "circular" and r["agc"] is False and r["locked"] is True
+    # both rests agree (no drift, no hysteresis of the orbit)
+    rest = out.f_drive_hz[out.rates_dps == 0.0]
+    assert abs(rest[0] - rest[1]) < 0.01
+    # the file: the locating sweeps of both modes and of the orbit, tracked mode frequency
+    rf = read_run(tmp_path / "c.h5")
+    assert rf.status == "completed"
+    with h5py.File(tmp_path / "c.h5", "r") as f:
+        for name in ("sweep", "sweep_sense", "sweep_circular"):
+            assert f[f"entry/{name}/frequency"].shape[0] > 50
+        fr = f["entry/rate_table/frequency"][...]
+    f0 = r["f0_sweep_hz"]
+    assert np.all(np.abs(fr - f0) < 6.0)  # the mode's frequency, not the 3ω detector's
+
+
+def test_circular_needs_mf_and_refuses_before_touching(tmp_path: Path) -> None:
+    st = Station.simulated([DEV], seed=0, table=True)  # no MF option
+    try:
+        nodes = dict(st.simulation.hf2.nodes.values)
+        log = list(st.simulation.table.log)
+        with pytest.raises(StationConfigError, match="MF option"):
+            run_rate_table(st, RateTableConfig(DEV, drive="circular"), tmp_path / "c.h5")
+        with pytest.raises(InterlockError):
+            run_rate_table(
+                st, RateTableConfig(DEV, drive="circular", circular_vpk=40.0), tmp_path / "c.h5"
+            )
+        assert dict(st.simulation.hf2.nodes.values) == nodes
+        assert st.simulation.table.log == log
+        assert not (tmp_path / "c.h5").exists()
+    finally:
+        st.simulation.close()
+    with pytest.raises(ValueError, match="dual does not apply"):
+        RateTableConfig(DEV, drive="circular", dual=True)
+    with pytest.raises(ValueError, match="orbit"):
+        RateTableConfig(DEV, drive="circular", orbit="left")
+
+
+def test_circular_on_unmatched_modes_fails_clearly_and_safely(tmp_path: Path) -> None:
+    """The catalog's 9 Hz mismatch (0.4 linewidth): the orbit would not be circular."""
+    st = Station.simulated([DEV], seed=0, table=True, hf2_options=MF)
+    try:
+        cfg = RateTableConfig(DEV, rates_dps=(0.0, 500.0, 1000.0), drive="circular")
+        with pytest.raises(CircularDriveError, match=r"modes are .* apart"):
+            run_rate_table(st, cfg, tmp_path / "c.h5")
+        rf = read_run(tmp_path / "c.h5")
+        assert rf.status == "failed"
+        v = st.simulation.hf2.nodes.values
+        assert all(int(v[f"sigouts/{o}/on"]) == 0 for o in (0, 1))  # safe state
+        assert abs(st.simulation.table.rate_dps(np.array([st.clock.now()]))[0]) < 1e-9
+    finally:
+        st.simulation.close()
