@@ -169,6 +169,11 @@ def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
             {"device": "cantilever-1", "seed": 4},
         ),
         (
+            "rate-table",
+            "rate table, circular drive on matched modes, default cycle (cantilever-1)",
+            {"device": "cantilever-1", "seed": 4, "circular": True},
+        ),
+        (
             "thermal",
             "thermal 22–110 °C, 10 plateaus × 25 min, both devices",
             {"devices": ["cantilever-1", "crab-leg-2"], "seed": 5},
@@ -176,7 +181,7 @@ def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
     ]
     for proto, label, spec in runs:
         fig = simulation.protocol(proto, **spec)
-        if proto == "rate-table":
+        if proto == "rate-table" and not spec.get("circular"):
             state["rate_table"] = fig
         _speed_row(suite, label, fig, base_mb)
 

@@ -48,6 +48,7 @@ def _station(spec: dict[str, Any]) -> Any:
         seed=int(spec.get("seed", 2)),
         table=proto == "rate-table",
         hotplate=proto == "thermal",
+        hf2_options=("PLL", "PID", "MF") if spec.get("circular") else ("PLL", "PID"),
     )
 
 
@@ -76,7 +77,18 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
         mod = _module(proto)
         RateTableConfig, run_rate_table = mod.RateTableConfig, mod.run_rate_table
         rates = tuple(float(r) for r in spec["rates_dps"]) if "rates_dps" in spec else None
-        cfg = RateTableConfig(dev) if rates is None else RateTableConfig(dev, rates_dps=rates)
+        kw: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
+        if spec.get("circular"):
+            # matched modes under the pure-AC drive, as `--mismatch-hz 0 --drive circular`
+            import math
+
+            kw["drive"] = "circular"
+            a = RateTableConfig(dev).circular_vpk
+            a_s = station.simulation.circular_side_vpk(dev, a)
+            station.simulation.set_operating_mismatch(
+                dev, 0.0, bottom_vdc_v=a / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
+            )
+        cfg = RateTableConfig(dev, **kw)
         o = run_rate_table(station, cfg, out)
         extra["rates_dps"] = [float(r) for r in cfg.rates_dps]
         extra["dwell_s"] = cfg.dwell_s

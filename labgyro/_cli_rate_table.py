@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -115,7 +116,13 @@ def add_rate_table_parser(rsub: Any) -> None:
         metavar="V",
         help="DC bias at the die (default 20 %% of pull-in)",
     )
-    p.add_argument("--drive-vpp", type=float, default=0.001, metavar="V")
+    p.add_argument(
+        "--drive-vpp",
+        type=float,
+        default=0.01,
+        metavar="V",
+        help="linear drive: AC at the die (V peak-to-peak; default 10 mVpp)",
+    )
     p.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
     p.add_argument(
         "--drive",
@@ -296,6 +303,16 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
                     args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
                 ),
             }
+            spec = station.device_spec(args.device)
+            lw = spec.mode("drive").f0_hz / spec.mode("drive").q_initial
+            if not circular and abs(args.mismatch_hz) < lw and not args.quiet:
+                print(
+                    f"note: modes {args.mismatch_hz:g} Hz apart, within a linewidth "
+                    f"({lw:.3g} Hz): a single-electrode PLL follows neither circular mode, "
+                    "its frequency does not move linearly with the rate; --drive circular "
+                    "tracks one (k·Ω/360)",
+                    file=sys.stderr,
+                )
         t0, lab0 = time.perf_counter(), station.clock.now()
         outcome = run_rate_table(
             station,

@@ -269,7 +269,7 @@ class RateTableConfig:
     settle_s: float | None = None
     settle_taus: float = 5.0
     vdc_v: float | None = None
-    drive_vpp: float = 0.001
+    drive_vpp: float = 0.01
     sense_vdc_v: float | None = None
     range_linewidths: float = 5.0
     lock_timeout_s: float | None = None

@@ -361,6 +361,13 @@ class FastLoop:
                 x_flat[1 + tn.ti * 2 : 3 + tn.ti * 2],
             )
         x_flat[1 + n_x :] = np.conj(x_flat[1 : 1 + n_x])
+        # the steady state of each modal tone, for linearising two-factor lines (None: not
+        # a modal tone of this plan)
+        x_lin: list[complex | None] = [1.0 + 0j] + [None] * (2 * n_x)
+        for tn in tones.values():
+            for ax in range(2):
+                x_lin[1 + tn.ti * 2 + ax] = complex(tn.xss[ax])
+                x_lin[1 + n_x + tn.ti * 2 + ax] = complex(np.conj(tn.xss[ax]))
         for j, dm in enumerate(plan.demods):
             if int(v[f"demods/{dm}/adcselect"]) != att.input:
                 continue
@@ -391,29 +398,51 @@ class FastLoop:
                 out = att.electrodes[ELECTRODES[int(elec[line])]]
                 pw = 1.0 if (kk[line] != 0 and out in pid_outs) else 0.0
                 dv = (float(dvec[line, 0]), float(dvec[line, 1]))
+                gain = complex(gains[li])
                 if a_row and b_row:
-                    if sizes[li] > SECOND_ORDER_TOL * top:
+                    if sizes[li] <= SECOND_ORDER_TOL * top:
+                        continue
+                    if pid_outs or x_lin[a_row] is None or x_lin[b_row] is None:
                         self.last_decline = "current lines with two displacement factors"
                         return False
+                    # linearised about the plan's steady state (the plan is rebuilt at every
+                    # poll): X_a X_b ≈ x_a X_b + X_a x_b − x_a x_b, exact to second order
+                    # in the departure from it
+                    xa, xb = complex(x_lin[a_row]), complex(x_lin[b_row])  # type: ignore[arg-type]
+                    plan.terms.append((j, -1, False, -gain * xa * xb, out, pw, dv))
+                    self._modal_terms(plan, tones, n_x, j, b_row, gain * xa, out, pw, dv)
+                    self._modal_terms(plan, tones, n_x, j, a_row, gain * xb, out, pw, dv)
                     continue
                 row = a_row or b_row
                 if row == 0:
-                    plan.terms.append((j, -1, False, complex(gains[li]), out, pw, dv))
+                    plan.terms.append((j, -1, False, gain, out, pw, dv))
                     continue
-                conj = row > n_x
-                flat = (row - 1 - n_x) if conj else (row - 1)
-                ti, ax = divmod(flat, 2)
-                hit = tones.get(ti)
-                if hit is None:
-                    continue  # a negligible tone (below 1 ppm of the motion)
-                tn = hit
-                for m in range(2):
-                    c = tn.vec[ax, m]
-                    c = np.conj(c) if conj else c
-                    plan.terms.append(
-                        (j, tn.first + m, bool(conj), complex(gains[li] * c), out, pw, dv)
-                    )
+                self._modal_terms(plan, tones, n_x, j, row, gain, out, pw, dv)
         return True
+
+    @staticmethod
+    def _modal_terms(
+        plan: _Plan,
+        tones: dict[int, _Tone],
+        n_x: int,
+        j: int,
+        row: int,
+        gain: complex,
+        out: int,
+        pw: float,
+        dv: tuple[float, float],
+    ) -> None:
+        """The terms of ``gain × X[row]`` (a tone envelope or its conjugate) on its modes."""
+        conj = row > n_x
+        flat = (row - 1 - n_x) if conj else (row - 1)
+        ti, ax = divmod(flat, 2)
+        tn = tones.get(ti)
+        if tn is None:
+            return  # a negligible tone (below 1 ppm of the motion)
+        for m in range(2):
+            c = tn.vec[ax, m]
+            c = np.conj(c) if conj else c
+            plan.terms.append((j, tn.first + m, bool(conj), complex(gain * c), out, pw, dv))
 
     # ------------------------------------------------------------------ loop settings
     def _pid_outputs(self) -> set[int]:

@@ -266,6 +266,32 @@ def _assert_stopped_and_off(station: Station) -> None:
     assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
 
 
+def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
+    station: Station, tmp_path: Path
+) -> None:
+    """Issue 5: with the catalog mismatch (an operating split of ~296 Hz under the dual-mode
+    biases) the split model sqrt(df0² + (kΩ/180)²) recovers the simulated mismatch and the
+    angular gain within 5 % — the rate enters only as a 0.117 Hz growth of the split."""
+    from sim_backend._gyro import ElectrodeDrive
+
+    cfg = RateTableConfig(DEV, dual=True, dwell_s=1.0)  # the default cycle, 25 steps
+    vdc, vdc_s = operating_biases(station, cfg)
+    die = station.simulation.dies[DEV]
+    f_d, f_s = die.model.mode_frequencies_hz(
+        {"bottom": ElectrodeDrive(vdc_v=vdc), "side": ElectrodeDrive(vdc_v=vdc_s)}, 0.0
+    )
+    out = run_rate_table(station, cfg, tmp_path / "d.h5")
+    r = out.results
+    k = die.params.angular_gain
+    assert r["locked"] is True
+    assert abs(r["mismatch_hz"]) == pytest.approx(abs(f_s - f_d), rel=0.002)
+    assert r["angular_gain"] == pytest.approx(k, rel=0.05)
+    assert r["angular_gain_err"] < 0.03  # the 5 % is several sigma, not luck
+    # the split's growth at full rate: 2(kΩ/360)²/Δ to first order
+    grow = 2 * (k * 1500 / 360) ** 2 / abs(f_s - f_d)
+    assert r["split_shift_at_max_rate_hz"] == pytest.approx(grow, rel=0.1)
+
+
 @pytest.mark.parametrize(
     ("fault", "kind", "flags"),
     [

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -115,3 +116,45 @@ def test_circular_on_unmatched_modes_fails_clearly_and_safely(tmp_path: Path) ->
         assert abs(st.simulation.table.rate_dps(np.array([st.clock.now()]))[0]) < 1e-9
     finally:
         st.simulation.close()
+
+
+def _watch_declines(hf2: Any) -> list[str]:
+    """Record why the compiled loop declined, each time it does."""
+    declined: list[str] = []
+    advance = hf2.fastloop.advance
+
+    def watch(*a: Any, **k: Any) -> bool:
+        ok = bool(advance(*a, **k))
+        if not ok:
+            declined.append(hf2.fastloop.last_decline)
+        return ok
+
+    hf2.fastloop.advance = watch
+    return declined
+
+
+def test_fast_and_open_loop_paths_agree_on_the_orbit(tmp_path: Path) -> None:
+    """The 3ω current of an orbit has a line with two displacement factors (C2·X²·V*, ~1 %
+    of the signal); the compiled loop linearises it about the plan's steady state, the
+    open-loop path evaluates it exactly. Same bench, same protocol: same lock points."""
+    shifts = {}
+    for fast in (True, False):
+        st = matched(5)
+        hf2 = st.simulation.hf2
+        hf2.fast_loops = fast
+        declined = _watch_declines(hf2)
+        try:
+            cfg = RateTableConfig(
+                DEV, rates_dps=(0.0, 1500.0, -1500.0), dwell_s=1.0, drive="circular"
+            )
+            out = run_rate_table(st, cfg, tmp_path / f"f{int(fast)}.h5")
+        finally:
+            st.simulation.close()
+        if fast:
+            assert declined == []  # the compiled loop ran the whole protocol
+        d = out.f_drive_hz - out.f_drive_hz[0]
+        shifts[fast] = (d, out.f_drive_err_hz)
+    (d1, e1), (d0, e0) = shifts[True], shifts[False]
+    err = np.hypot(np.hypot(e1, e1[0]), np.hypot(e0, e0[0]))
+    assert np.all(np.abs(d1 - d0) < 4 * err + 1e-3), (d1 - d0, err)
+    assert d1[1] == pytest.approx(1500 / 360, rel=0.01)
