@@ -150,13 +150,15 @@ def lock_circular(
     lock_timeout_s: float | None,
     sweeps: dict[str, DataStream],
     report: Progress,
-    avg_tc: float = 40.0,
+    avg_tc: float = 400.0,
     max_mismatch_linewidths: float = 0.1,
 ) -> tuple[TrackedMode, CircularDrive]:
     """Locate both modes alone, balance the amplitudes, drive the orbit, lock PLL 1 on it.
 
     The interlock must already have accepted ``bottom_vpk`` on both electrodes; the side
-    amplitude found by the balance is checked again before it is applied. Raises
+    amplitude found by the balance is checked again before it is applied. The balance
+    sweeps average ``avg_tc`` filter time constants per point (400: a balance error of
+    1e-4 already bends the line by ~1 mHz at full scale). Raises
     :class:`CircularDriveError` when the located modes are more than
     ``max_mismatch_linewidths`` linewidths apart (an orbit of unmatched modes is not
     circular: its frequency does not follow k·Ω/360).
@@ -207,7 +209,7 @@ def lock_circular(
     station.set_drive(dev, vdc_v=0.0, vac_pk_v=bottom_vpk)
     station.set_drive(dev, vdc_v=0.0, vac_pk_v=side_vpk, electrode="side")
     report(0.2, f"circular drive ({orbit}): locating the orbit's mode")
-    fit_c = locate(station, bottom, spec, "drive", sweep=sweeps["sweep_circular"])
+    fit_c = locate(station, bottom, spec, "drive", sweep=sweeps["sweep_circular"])  # 40 tc
     lock = lock_mode(
         station,
         bottom,

@@ -360,9 +360,12 @@ class HF2LI:
                 f"the MF option (installed: {', '.join(self.options) or 'none'})",
             )
         self._check_index("oscillator", osc, 6)
+        with self._errors(f"demods/{self.mixer_channel(output)} (output routing)"):
+            self._route_raw(output, osc, phase_deg)
+
+    def _route_raw(self, output: int, osc: int, phase_deg: float) -> None:
         d = self.device.demods[self.mixer_channel(output)]
-        where = f"demods/{self.mixer_channel(output)} (output routing)"
-        with self._errors(where), self.device.set_transaction():
+        with self.device.set_transaction():
             d.oscselect(osc)
             d.harmonic(1)
             d.phaseshift(phase_deg)
@@ -783,7 +786,9 @@ class HF2LI:
 
     # ------------------------------------------------------------------ safety
     def safe_state(self) -> None:
-        """Outputs off with zero amplitude and offset, PLLs and PIDs off.
+        """Outputs off with zero amplitude and offset, PLLs and PIDs off; with MF, each
+        output's mixer channel routed back to its own oscillator at zero phase (the routing
+        of a circular drive must not outlive its run).
 
         Every step is attempted even when an earlier one fails; the failures are raised
         together at the end, grouped by error. The steps are absolute, idempotent writes, so
@@ -796,6 +801,11 @@ class HF2LI:
         for kind, count in (("plls", 2), ("pids", 4)):
             steps += [
                 (f"{kind}/{i}/enable", partial(self._loop_off_raw, kind, i)) for i in range(count)
+            ]
+        if self.has_mf:
+            steps += [
+                (f"demods/{self.mixer_channel(o)} routing", partial(self._route_raw, o, o, 0.0))
+                for o in range(N_OUTPUTS)
             ]
         failed: dict[str, list[str]] = {}  # error text -> steps that failed with it
         link_down = False

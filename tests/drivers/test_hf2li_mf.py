@@ -80,3 +80,23 @@ def test_simulated_chain_follows_the_routing(mf: DriverRig) -> None:
     mf.session.daq_server.set(f"/{mf.bench.hf2_serial}/sigouts/1/amplitudes/4", 0.1)
     with pytest.raises(RuntimeError, match="one oscillator per output"):
         sim.die_drives(att)
+
+
+def test_safe_state_routes_the_outputs_back(mf: DriverRig) -> None:
+    """A circular drive's routing must not outlive its run: the safe state puts each
+    output's mixer channel back on its own oscillator at zero phase, after the outputs."""
+    mf.hf2.route_output(1, osc=0, phase_deg=-45.0)
+    mf.clear()
+    mf.hf2.safe_state()
+    w = mf.writes()
+    assert w[-6:] == [
+        ("demods/2/oscselect", 0),
+        ("demods/2/harmonic", 1),
+        ("demods/2/phaseshift", 0.0),
+        ("demods/5/oscselect", 1),
+        ("demods/5/harmonic", 1),
+        ("demods/5/phaseshift", 0.0),
+    ]
+    assert w.index(("sigouts/1/on", 0)) < w.index(("demods/5/oscselect", 1))
+    d = mf.bench.hf2.die_drives(mf.bench.hf2.attachments[0])["side"]
+    assert d.osc == 1 and d.phase_rad == 0.0
