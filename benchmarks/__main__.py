@@ -165,8 +165,9 @@ def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
         ("softening", "softening on cantilever-1", {"device": "cantilever-1"}),
         (
             "rate-table",
-            "rate table, default 25-step cycle ±1500 °/s (cantilever-1)",
-            {"device": "cantilever-1", "seed": 4},
+            "rate table, default 25-step cycle ±1500 °/s (cantilever-1, 1 mVpp: the track "
+            "run's drive, for the precision row)",
+            {"device": "cantilever-1", "seed": 4, "drive_vpp": 0.001},
         ),
         (
             "rate-table",

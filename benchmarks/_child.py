@@ -78,6 +78,8 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
         RateTableConfig, run_rate_table = mod.RateTableConfig, mod.run_rate_table
         rates = tuple(float(r) for r in spec["rates_dps"]) if "rates_dps" in spec else None
         kw: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
+        if "drive_vpp" in spec:
+            kw["drive_vpp"] = float(spec["drive_vpp"])
         if spec.get("circular"):
             # matched modes under the pure-AC drive, as `--mismatch-hz 0 --drive circular`
             import math

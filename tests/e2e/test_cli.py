@@ -303,6 +303,9 @@ def test_signal_mid_run_leaves_a_safe_aborted_file(
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # a suite started in the background (nohup … &) hands its children SIGINT ignored,
+        # which labgyro respects by design: give this one the default disposition back
+        preexec_fn=lambda: _signal.signal(_signal.SIGINT, _signal.SIG_DFL),
     )
     deadline = time.time() + 60
     while not (tmp_path / "long.h5").exists() and time.time() < deadline:
