@@ -82,14 +82,9 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
             kw["drive_vpp"] = float(spec["drive_vpp"])
         if spec.get("circular"):
             # matched modes under the pure-AC drive, as `--mismatch-hz 0 --drive circular`
-            import math
-
             kw["drive"] = "circular"
             a = RateTableConfig(dev).circular_vpk
-            a_s = station.simulation.circular_side_vpk(dev, a)
-            station.simulation.set_operating_mismatch(
-                dev, 0.0, bottom_vdc_v=a / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
-            )
+            station.simulation.set_circular_mismatch(dev, 0.0, bottom_vpk=a)
         cfg = RateTableConfig(dev, **kw)
         o = run_rate_table(station, cfg, out)
         extra["rates_dps"] = [float(r) for r in cfg.rates_dps]

@@ -290,19 +290,21 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
     try:
         mismatch: dict[str, Any] | None = None
         if args.mismatch_hz is not None:
-            vdc, vdc_s = operating_biases(station, cfg)
-            if circular:  # pure AC: the electrostatic springs go with ⟨V²⟩ = A²/2
-                a = cfg.circular_vpk
-                vdc = a / math.sqrt(2.0)
-                vdc_s = station.simulation.circular_side_vpk(args.device, a) / math.sqrt(2.0)
-            mismatch = {
-                "requested_hz": args.mismatch_hz,
-                "bottom_vdc_v": vdc,
-                "side_vdc_v": vdc_s,
-                **station.simulation.set_operating_mismatch(
-                    args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
-                ),
-            }
+            sim = station.simulation
+            if circular:
+                info = sim.set_circular_mismatch(
+                    args.device, args.mismatch_hz, bottom_vpk=cfg.circular_vpk
+                )
+            else:
+                vdc, vdc_s = operating_biases(station, cfg)
+                info = {
+                    "bottom_vdc_v": vdc,
+                    "side_vdc_v": vdc_s,
+                    **sim.set_operating_mismatch(
+                        args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
+                    ),
+                }
+            mismatch = {"requested_hz": args.mismatch_hz, **info}
             spec = station.device_spec(args.device)
             lw = spec.mode("drive").f0_hz / spec.mode("drive").q_initial
             if not circular and abs(args.mismatch_hz) < lw and not args.quiet:

@@ -416,6 +416,23 @@ class SimBench:
         c1s = m.capacitance_coefficients("side", u["side"])[1]
         return float(bottom_vpk * math.sqrt(c1b * p.drive.q / (c1s * p.sense.q)))
 
+    def set_circular_mismatch(
+        self, device_id: str, mismatch_hz: float, *, bottom_vpk: float
+    ) -> dict[str, float]:
+        """:meth:`set_operating_mismatch` under a circular drive's pure AC: ``bottom_vpk`` on
+        the bottom electrode and the balanced :meth:`circular_side_vpk` on the sidewall (the
+        electrostatic springs go with ⟨V²⟩ = A²/2, i.e. DC-equivalent biases A/√2).
+
+        Returns that method's dict with the equivalent ``bottom_vdc_v``, ``side_vdc_v`` and
+        the ``side_vpk`` used.
+        """
+        a_s = self.circular_side_vpk(device_id, bottom_vpk)
+        vdc, vdc_s = bottom_vpk / math.sqrt(2.0), a_s / math.sqrt(2.0)
+        info = self.set_operating_mismatch(
+            device_id, mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
+        )
+        return {"bottom_vdc_v": vdc, "side_vdc_v": vdc_s, "side_vpk": a_s, **info}
+
     def set_die_temperature(self, device_id: str | None, temp_c: float) -> None:
         """Die temperature (all dies when ``device_id`` is None), °C.
 

@@ -352,11 +352,6 @@ class SimHF2LI:
         f = float(v[f"oscs/{osc}/freq"])
         return ElectrodeDrive(vdc_v=vdc, vac_pk_v=vac, freq_hz=f, osc=osc, phase_rad=phase), clipped
 
-    def output_voltage(self, o: int, tabor: TaborStage | None) -> tuple[float, float, bool]:
-        """(vdc_v, vac_pk_v, clipped) after HF2 output ``o`` and the optional Tabor stage."""
-        d, clipped = self.output_drive(o, tabor)
-        return d.vdc_v, d.vac_pk_v, clipped
-
     def die_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
         """Voltage at each wired electrode (its output's oscillator and phase)."""
         out: dict[str, ElectrodeDrive] = {}

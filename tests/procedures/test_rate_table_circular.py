@@ -8,7 +8,6 @@ the catalog's angular gain 1. The refusals come before anything moves.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -30,11 +29,7 @@ A_B = 0.8
 
 def matched(seed: int) -> Station:
     st = Station.simulated([DEV], seed=seed, table=True, hf2_options=MF)
-    bench = st.simulation
-    a_s = bench.circular_side_vpk(DEV, A_B)
-    bench.set_operating_mismatch(
-        DEV, 0.0, bottom_vdc_v=A_B / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
-    )
+    st.simulation.set_circular_mismatch(DEV, 0.0, bottom_vpk=A_B)
     return st
 
 

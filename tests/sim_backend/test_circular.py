@@ -28,11 +28,8 @@ A_B = 0.5  # V peak on the bottom electrode (motion ~1 % of the gap at the canti
 def matched_bench() -> tuple[SimBench, float, float]:
     """Cantilever-1 with its modes matched under the pure-AC drive; (bench, f0, A_side)."""
     b = SimBench(["cantilever-1"], seed=0)
-    a_s = b.circular_side_vpk("cantilever-1", A_B)
-    info = b.set_operating_mismatch(
-        "cantilever-1", 0.0, bottom_vdc_v=A_B / math.sqrt(2), side_vdc_v=a_s / math.sqrt(2)
-    )
-    return b, float(info["f_drive_hz"]), a_s
+    info = b.set_circular_mismatch("cantilever-1", 0.0, bottom_vpk=A_B)
+    return b, float(info["f_drive_hz"]), float(info["side_vpk"])
 
 
 def lock_shift_hz(model: GyroModel, f0: float, drives_at: object, rate: float) -> float:
