@@ -1,7 +1,7 @@
 """Controller overhead: a sweep in real time against the waits the physics imposes.
 
 On ``Station.simulated(..., realtime=True)`` the bench follows the wall clock
-(:class:`labgyro._clock.WallClock`), as a real one does. A small :func:`procedures.run_sweep`
+(:class:`labgyro.core.WallClock`), as a real one does. A small :func:`procedures.run_sweep`
 (``points`` points, centred on a previously fitted resonance, no coarse search, no
 re-centring) must wait, by its own settings (:func:`procedures._resonance.timing` for the
 mode's f0 and Q, and the HF2 sweeper's rule):

@@ -24,7 +24,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from labgyro._clock import SimClock
+from labgyro.core import SimClock
 from labgyro.run import Field, Run
 
 __all__ = ["logging_rate"]

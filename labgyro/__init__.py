@@ -1,7 +1,14 @@
 """labgyro: characterization of FM MEMS gyroscopes on a real or a simulated bench."""
 
-from labgyro._clock import Clock, SimClock, WallClock
-from labgyro._errors import InstrumentError, InterlockError, LabgyroError, StationConfigError
+from labgyro.core import (
+    Clock,
+    InstrumentError,
+    InterlockError,
+    LabgyroError,
+    SimClock,
+    StationConfigError,
+    WallClock,
+)
 
 __version__ = "0.1.0"
 

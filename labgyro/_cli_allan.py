@@ -28,8 +28,8 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from labgyro._errors import StationConfigError
 from labgyro.analysis._allan import AllanResult, allan
+from labgyro.core import StationConfigError
 
 __all__ = ["LoadedSeries", "add_allan_parser", "cmd_allan", "load_series"]
 

@@ -32,7 +32,6 @@ from typing import Any
 
 import numpy as np
 
-from labgyro._errors import StationConfigError
 from labgyro.cli import (
     EXIT_OK,
     _check_out,
@@ -44,6 +43,7 @@ from labgyro.cli import (
     _where_args,
     parse_numbers,
 )
+from labgyro.core import StationConfigError
 
 __all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
 

@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from labgyro._errors import LabgyroError, StationConfigError
+from labgyro.core import LabgyroError, StationConfigError
 
 __all__ = ["add_report_parser", "cmd_report", "main"]
 

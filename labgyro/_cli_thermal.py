@@ -21,8 +21,8 @@ from typing import Any
 
 import numpy as np
 
-from labgyro._errors import StationConfigError
 from labgyro.cli import EXIT_OK, _check_out, _emit, _Progress, _station, _where_args, parse_numbers
+from labgyro.core import StationConfigError
 
 __all__ = ["add_thermal_parser", "cmd_thermal", "parse_temps"]
 

@@ -20,10 +20,15 @@ from pathlib import Path
 from typing import Any
 
 from labgyro import __version__
-from labgyro._errors import InstrumentError, InterlockError, LabgyroError, StationConfigError
-from labgyro._json import dumps_strict
-from labgyro._progress import ProgressReporter
 from labgyro.catalog import CatalogError, load_catalog
+from labgyro.core import (
+    InstrumentError,
+    InterlockError,
+    LabgyroError,
+    ProgressReporter,
+    StationConfigError,
+    dumps_strict,
+)
 from labgyro.run import RunAborted
 
 __all__ = ["main"]

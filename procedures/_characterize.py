@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from labgyro._json import dumps_strict
+from labgyro.core import dumps_strict
 from labgyro.station import Station
 from procedures._resonance import Progress
 

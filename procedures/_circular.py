@@ -28,9 +28,9 @@ from typing import Any
 
 import numpy as np
 
-from labgyro._errors import InstrumentError, StationConfigError
 from labgyro.analysis import ResonanceFit
 from labgyro.catalog import DeviceSpec
+from labgyro.core import InstrumentError, StationConfigError
 from labgyro.run import DataStream
 from labgyro.station import Station
 from procedures._resonance import Probe, Progress, configure_detection, wiring_probe

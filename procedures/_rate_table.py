@@ -85,9 +85,9 @@ from drivers.aerotech import (
     SoloistTimeoutError,
     flag_names,
 )
-from labgyro._errors import InstrumentError, StationConfigError
 from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
 from labgyro.catalog import DeviceSpec
+from labgyro.core import InstrumentError, StationConfigError
 from labgyro.run import (
     DataStream,
     Field,

@@ -20,8 +20,8 @@ import numpy as np
 
 from drivers.zurich import SweepResult, SweepSettings
 from labgyro import __version__
-from labgyro._errors import StationConfigError
 from labgyro.analysis import ResonanceFit, feedthrough_capacitance_f, fit_resonance
+from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 

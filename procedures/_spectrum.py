@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from drivers.keysight import N9010A, SpectrumTrace
-from labgyro._errors import StationConfigError
+from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result, RunFile
 from labgyro.station import Station
 from procedures._resonance import (

@@ -74,9 +74,9 @@ import numpy as np
 from drivers.ika import HotPlate, HotPlateError
 from drivers.zurich import SweepResult, SweepSettings
 from labgyro import __version__
-from labgyro._errors import InstrumentError, InterlockError, StationConfigError
 from labgyro.analysis import ResonanceFit, ThermalResult, analyze_thermal, fit_resonance
 from labgyro.catalog import DeviceSpec
+from labgyro.core import InstrumentError, InterlockError, StationConfigError
 from labgyro.run import (
     DataStream,
     Field,

@@ -41,9 +41,9 @@ from typing import Any
 import numpy as np
 
 from drivers.zurich import PLLStatus
-from labgyro._errors import LabgyroError
 from labgyro.analysis import PLLDesign, ResonanceFit, allan
 from labgyro.catalog import DeviceSpec
+from labgyro.core import LabgyroError
 from labgyro.run import Field, Result, Run, Suspender
 from labgyro.station import Station
 from procedures._resonance import (

@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from labgyro._clock import Clock, SimClock, WallClock
 from labgyro.catalog import device
+from labgyro.core import Clock, SimClock, WallClock
 from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams

@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from drivers.aerotech._status import AxisFault
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 
 __all__ = [
     "SoloistCommandError",
@@ -154,7 +154,7 @@ class SoloistFaultError(SoloistError):
     Parameters
     ----------
     instrument, command, reason : str
-        As :class:`~labgyro._errors.InstrumentError`.
+        As :class:`~labgyro.core.InstrumentError`.
     fault : AxisFault or None
         The decoded fault word, None when it could not be read.
     """

@@ -26,7 +26,7 @@ from drivers.aerotech._protocol import (
     SoloistTimeoutError,
 )
 from drivers.aerotech._status import AxisFault, flag_names
-from labgyro._clock import Clock
+from labgyro.core import Clock
 
 __all__ = ["SoloistSession", "parse_int"]
 

@@ -17,7 +17,7 @@ Safety rules of the driver:
 * after a lost or garbled reply the link is closed (a late reply could otherwise be taken for
   the answer to the next command) and re-opened by the next command.
 
-Every wait goes through the station :class:`~labgyro._clock.Clock`; socket reads time out in
+Every wait goes through the station :class:`~labgyro.core.Clock`; socket reads time out in
 wall time (``timeout_s``), as any I/O does.
 """
 
@@ -36,8 +36,7 @@ from drivers.aerotech._protocol import (
 )
 from drivers.aerotech._session import SoloistSession
 from drivers.aerotech._status import AxisFault, AxisStatus, flag_names
-from labgyro._clock import Clock
-from labgyro._errors import InterlockError
+from labgyro.core import Clock, InterlockError
 
 __all__ = ["Soloist"]
 

@@ -20,7 +20,7 @@ Decisions of this driver:
   values (``80`` or ``80.0``); ``80.4`` raises :class:`ValueError` before anything is sent. A
   silent rounding would put the plate up to 0.5 K away from what the procedure recorded.
 * **Limits before the wire.** NaN/inf, a negative setpoint or one above ``max_temp_c`` (the
-  station limit) raise :class:`~labgyro._errors.InterlockError` with nothing sent; the plate's
+  station limit) raise :class:`~labgyro.core.InterlockError` with nothing sent; the plate's
   safety temperature (``IN_SP_3``, a dial on the instrument that anyone may turn) is read
   before *every* setpoint, and a setpoint above it is refused before any write.
 * **Read-back.** After ``OUT_SP_1`` the setpoint is read back; a difference raises
@@ -49,8 +49,7 @@ from typing import Any, Protocol
 
 import serial
 
-from labgyro._clock import Clock, WallClock
-from labgyro._errors import InstrumentError, InterlockError
+from labgyro.core import Clock, InstrumentError, InterlockError, WallClock
 
 __all__ = [
     "HotPlate",

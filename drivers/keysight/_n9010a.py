@@ -25,11 +25,11 @@ Rules of the driver:
   counts;
 * only idempotent queries (``*IDN?``, the read-backs, marker and trace reads, the error
   queue) are retried — bounded, exponential back-off on the station clock
-  (:func:`labgyro._retry.retry`), after a timeout, a dropped link or an unreadable reply;
+  (:func:`labgyro.core.retry`), after a timeout, a dropped link or an unreadable reply;
   settings and the sweep trigger are never repeated blindly;
 * after a timeout or an unreadable reply the VISA session is closed (a late reply could
   otherwise answer the next query) and re-opened by the next command;
-* every failure is an :class:`~labgyro._errors.InstrumentError` naming the instrument (the
+* every failure is an :class:`~labgyro.core.InstrumentError` naming the instrument (the
   station's name, ``spectrum``), the SCPI command and the reason;
 * the safe state puts the analyzer back in continuous sweep (its front-panel normal): a
   spectrum analyzer drives nothing, so there is nothing dangerous to undo.
@@ -48,9 +48,7 @@ from typing import Any, Self, TypeVar
 
 import numpy as np
 
-from labgyro._clock import Clock
-from labgyro._errors import InstrumentError
-from labgyro._retry import retry
+from labgyro.core import Clock, InstrumentError, retry
 
 __all__ = [
     "N9010A",

@@ -19,8 +19,8 @@ Every idempotent read (node values, settings read-backs, a demodulator's latest 
 and PID status, the sweeper's progress and results) is retried on a *link failure* — a
 timeout or a lost connection, as ``zhinst.core.errors.TimeoutError`` / ``ConnectionError``
 (or a ``RuntimeError`` whose message says so) — at most :data:`READ_ATTEMPTS` times with
-exponential backoff on the station clock (:func:`labgyro._retry.retry`), then raises
-:class:`~labgyro._errors.InstrumentError` naming the instrument, the node and the number of
+exponential backoff on the station clock (:func:`labgyro.core.retry`), then raises
+:class:`~labgyro.core.InstrumentError` naming the instrument, the node and the number of
 attempts. Any other error (unknown node, read-only ...) raises at once. Writes are never
 retried: a failed write raises at once, saying it was not retried and may or may not have
 reached the instrument. The one exception is :meth:`HF2LI.safe_state`, whose writes (outputs
@@ -33,7 +33,7 @@ connection makes it build a new session and reconnect the device between two att
 
 Input overload: :meth:`HF2LI.record` and the sweeps read the HF2's ADC-clip flag
 (``status/flags/adcclip/<input>``) of the inputs their demodulators read, and raise an
-:class:`~labgyro._errors.InstrumentError` naming the input when it is set: samples taken
+:class:`~labgyro.core.InstrumentError` naming the input when it is set: samples taken
 from a clipping input are not data (:attr:`HF2LI.check_overload` turns this off).
 """
 
@@ -59,9 +59,7 @@ from drivers.zurich._types import (
     SweepResult,
     SweepSettings,
 )
-from labgyro._clock import Clock
-from labgyro._errors import InstrumentError
-from labgyro._retry import retry
+from labgyro.core import Clock, InstrumentError, retry
 
 __all__ = ["HF2LI", "READ_ATTEMPTS", "READ_BACKOFF_S", "link_failure"]
 

@@ -12,7 +12,7 @@ from typing import Any
 
 from drivers.zurich._hf2li import HF2LI
 from drivers.zurich._types import TASettings
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 
 __all__ = ["HF2TA"]
 

@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 
 if TYPE_CHECKING:
     from drivers.zurich._hf2li import HF2LI

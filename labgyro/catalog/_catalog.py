@@ -21,7 +21,7 @@ from typing import Any
 
 import yaml
 
-from labgyro._errors import LabgyroError
+from labgyro.core import LabgyroError
 
 __all__ = [
     "EPSILON_0_F_PER_M",

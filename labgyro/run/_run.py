@@ -65,8 +65,7 @@ import h5py
 import numpy as np
 from numpy.typing import ArrayLike
 
-from labgyro._clock import Clock
-from labgyro._errors import LabgyroError
+from labgyro.core import Clock, LabgyroError
 from labgyro.run._interrupt import TwoStageSigint
 from labgyro.run._nexus import STR_DTYPE, Result, iso_time, write_tree, write_value
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record

@@ -5,7 +5,7 @@ server host, port, serial, options, HF2TA), the optional Tabor 9400 high-voltage
 after some HF2 outputs, which die sits on which HF2 output and input, and the limits that
 protect the dies. It is validated in full, before anything connects to an instrument.
 
-Every problem is reported through :class:`~labgyro._errors.StationConfigError`, whose
+Every problem is reported through :class:`~labgyro.core.StationConfigError`, whose
 message names the file, the dotted key path (``instruments.hf2li.port``,
 ``wiring[0].drive_output``) and the reason. When a file has several problems, a single
 exception lists all of them, one per line; its ``key`` is the first problem's key.
@@ -52,7 +52,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from labgyro._errors import StationConfigError
+from labgyro.core import StationConfigError
 
 __all__ = [
     "HF2Config",

@@ -18,9 +18,8 @@ from drivers.aerotech import Soloist, SoloistCommands, SoloistSafeStateError
 from drivers.ika import HotPlate
 from drivers.keysight import N9010A
 from drivers.zurich import HF2LI, HF2TA, OutputSettings
-from labgyro._clock import Clock, WallClock
-from labgyro._errors import InterlockError, StationConfigError
 from labgyro.catalog import CatalogError, DeviceSpec, device
+from labgyro.core import Clock, InterlockError, StationConfigError, WallClock
 from labgyro.station._config import (
     StationConfig,
     WiringConfig,

@@ -15,8 +15,8 @@ accepted on the queries)::
 
 Behaviour:
 
-* every state is a function of ``clock.now()`` (a :class:`~labgyro._clock.SimClock` or a
-  :class:`~labgyro._clock.WallClock`); the server never waits on simulated time;
+* every state is a function of ``clock.now()`` (a :class:`~labgyro.core.SimClock` or a
+  :class:`~labgyro.core.WallClock`); the server never waits on simulated time;
 * FREERUN ramps at the ramp rate (parameter 103) to the commanded velocity (trapezoid); DISABLE,
   ABORT and faults bring the table to rest at the hardware deceleration ``hw_decel_dps2``;
 * HOME answers at once (the real controller may answer only when done) and moves forward to
@@ -43,7 +43,7 @@ from typing import overload
 
 import numpy as np
 
-from labgyro._clock import Clock
+from labgyro.core import Clock
 from sim_backend._lineserver import LineServer
 from sim_backend.aerotech._table import FloatArray, TableProfile
 

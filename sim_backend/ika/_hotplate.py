@@ -39,7 +39,7 @@ from collections.abc import Callable
 from types import TracebackType
 from typing import Literal
 
-from labgyro._clock import Clock, SimClock
+from labgyro.core import Clock, SimClock
 from sim_backend.ika._thermal import HotPlateThermal
 
 __all__ = ["FAULTS", "SimHotPlate"]

@@ -43,7 +43,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from labgyro._clock import Clock
+from labgyro.core import Clock
 
 __all__ = ["HotPlateThermal"]
 

@@ -53,7 +53,7 @@ from typing import Protocol
 
 import numpy as np
 
-from labgyro._clock import Clock
+from labgyro.core import Clock
 from sim_backend._gyro import SteadyState
 from sim_backend._lineserver import LineServer
 from sim_backend.zi._hf2 import SimHF2LI

@@ -21,7 +21,7 @@ Kinds (:data:`FAULT_KINDS`):
     as ``zhinst.core.errors.TimeoutError``) without doing anything.
 ``delay``
     The next ``count`` calls take ``delay_s`` longer: wall time on a real-time bench, bench
-    time on a :class:`~labgyro._clock.SimClock` (the clock is advanced).
+    time on a :class:`~labgyro.core.SimClock` (the clock is advanced).
 ``pll_unlock``
     The die's current no longer reaches its HF2 input (an open wire): the demodulators on
     that input, a PLL's detector among them, see only the input noise, so a running PLL

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from labgyro._clock import Clock
+from labgyro.core import Clock
 from sim_backend._gyro import ElectrodeDrive
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
 from sim_backend._gyrodie import GyroDie

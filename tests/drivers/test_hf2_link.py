@@ -14,7 +14,7 @@ from zhinst.toolkit import Session
 
 from drivers.zurich import HF2LI, HF2TA, SweepSettings
 from drivers.zurich._hf2li import READ_ATTEMPTS, link_failure
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 from labgyro.station import Station
 
 if TYPE_CHECKING:

@@ -16,7 +16,7 @@ import pytest
 from zhinst.toolkit import Session
 
 from drivers.zurich import HF2LI, HF2TA, SweepResult, SweepSettings
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 from sim_backend import SimBench
 
 if TYPE_CHECKING:

@@ -13,7 +13,7 @@ import pytest
 from zhinst.toolkit import Session
 
 from drivers.zurich import HF2LI
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError
 from sim_backend import SimBench
 from tests.drivers.conftest import DriverRig
 

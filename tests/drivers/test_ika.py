@@ -24,8 +24,7 @@ from drivers.ika import (
     HotPlateSetpointError,
     HotPlateTimeoutError,
 )
-from labgyro._clock import SimClock
-from labgyro._errors import InstrumentError, InterlockError
+from labgyro.core import InstrumentError, InterlockError, SimClock
 from sim_backend.ika import SimHotPlate
 
 # ---------------------------------------------------------------------- scripted peer

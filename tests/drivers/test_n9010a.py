@@ -32,8 +32,7 @@ from drivers.keysight import (
     SpectrumTimeoutError,
     format_number,
 )
-from labgyro._clock import SimClock
-from labgyro._errors import InstrumentError
+from labgyro.core import InstrumentError, SimClock
 from sim_backend.keysight import SimEXA, SpectralLine
 
 TIMEOUT_S = 0.2

@@ -35,8 +35,7 @@ from drivers.aerotech import (
     SoloistTimeoutError,
     flag_names,
 )
-from labgyro._clock import SimClock
-from labgyro._errors import InstrumentError, InterlockError
+from labgyro.core import InstrumentError, InterlockError, SimClock
 from sim_backend.aerotech import SimSoloist
 
 TIMEOUT_S = 0.15

@@ -14,7 +14,7 @@ import pytest
 
 from labgyro import StationConfigError
 from labgyro._cli_allan import add_allan_parser, cmd_allan, load_series
-from labgyro._clock import SimClock
+from labgyro.core import SimClock
 from labgyro.run import Field, Run
 
 RATE = 50.0

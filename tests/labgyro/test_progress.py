@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 from labgyro import SimClock
-from labgyro._progress import ProgressReporter, format_duration
+from labgyro.core import ProgressReporter, format_duration
 
 
 def test_format_duration() -> None:

@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from labgyro._clock import SimClock
 from labgyro.analysis import allan, resonance_model
+from labgyro.core import SimClock
 from labgyro.report import (
     PLOTTERS,
     PlotSpec,

@@ -1,4 +1,4 @@
-"""labgyro._retry: bounded retries with exponential backoff on a clock."""
+"""labgyro.core: bounded retries with exponential backoff on a clock."""
 
 from __future__ import annotations
 
@@ -8,9 +8,7 @@ from collections.abc import Callable
 
 import pytest
 
-from labgyro._clock import SimClock
-from labgyro._errors import InstrumentError
-from labgyro._retry import retry
+from labgyro.core import InstrumentError, SimClock, retry
 
 
 def failing(n_failures: int, exc: Callable[[int], Exception], value: object = 42) -> Callable:

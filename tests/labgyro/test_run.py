@@ -16,8 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
-from labgyro._clock import SimClock, WallClock
-from labgyro._errors import LabgyroError
+from labgyro.core import LabgyroError, SimClock, WallClock
 from labgyro.run import (
     DataStream,
     Field,
@@ -368,7 +367,7 @@ def test_snapshot_failure_on_enter_is_recorded(tmp_path: Path) -> None:
 CHILD = """
 import os, signal, sys
 import numpy as np
-from labgyro._clock import WallClock
+from labgyro.core import WallClock
 from labgyro.run import Field, Run
 
 class Station:

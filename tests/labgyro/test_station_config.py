@@ -12,7 +12,7 @@ import pydantic
 import pytest
 import yaml
 
-from labgyro._errors import StationConfigError
+from labgyro.core import StationConfigError
 from labgyro.station import (
     HF2Config,
     StationConfig,

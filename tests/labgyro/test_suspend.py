@@ -14,7 +14,7 @@ import h5py
 import numpy as np
 import pytest
 
-from labgyro._clock import SimClock
+from labgyro.core import SimClock
 from labgyro.run import (
     Field,
     Run,

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from drivers.aerotech import AxisStatus
-from labgyro._errors import InterlockError, StationConfigError
+from labgyro.core import InterlockError, StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station, parse_station_config
 from procedures import (

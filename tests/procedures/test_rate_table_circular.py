@@ -16,8 +16,8 @@ import h5py
 import numpy as np
 import pytest
 
-from labgyro._errors import InterlockError, StationConfigError
 from labgyro.catalog import device
+from labgyro.core import InterlockError, StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import CircularDriveError, RateTableConfig, run_rate_table

@@ -20,8 +20,8 @@ import numpy as np
 import pytest
 
 from labgyro import InterlockError
-from labgyro._errors import StationConfigError
 from labgyro.catalog import device
+from labgyro.core import StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import SpectrumConfig, analyze_spectrum, run_spectrum

@@ -17,8 +17,8 @@ import pytest
 
 from drivers.ika import HotPlateError
 from labgyro import InterlockError
-from labgyro._errors import StationConfigError
 from labgyro.catalog import device
+from labgyro.core import StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station, parse_station_config
 from procedures import (

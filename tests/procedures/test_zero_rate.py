@@ -88,7 +88,7 @@ def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> 
     st = Station.simulated(["cantilever-1"], seed=0)
     conn = st.simulation.hf2_connection()
     before = len(conn.calls)
-    from labgyro._errors import InterlockError
+    from labgyro.core import InterlockError
 
     with pytest.raises(InterlockError, match="nothing was sent"):
         run_zero_rate(st, ZeroRateConfig("cantilever-1", vdc_v=100.0), tmp_path / "z.h5")

@@ -16,9 +16,9 @@ import pytest
 from scipy import constants
 from scipy.optimize import brentq
 
-from labgyro._clock import SimClock, WallClock
 from labgyro.analysis import fit_resonance
 from labgyro.catalog import CatalogError, device
+from labgyro.core import SimClock, WallClock
 from labgyro.station import StationConfig, parse_station_config
 from sim_backend import HF2Noise, SimBench, TaborStage
 from sim_backend._gyro_params import GyroParams

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from drivers.keysight import N9010A
-from labgyro._clock import SimClock
+from labgyro.core import SimClock
 from labgyro.station import Station, parse_station_config
 from procedures._spectrum import line_reading
 from sim_backend import SimBench

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from labgyro._clock import SimClock
+from labgyro.core import SimClock
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 
 AMB = 22.0

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import sim_backend.aerotech as aerotech_pkg
-from labgyro._clock import SimClock, WallClock
+from labgyro.core import SimClock, WallClock
 from sim_backend.aerotech import SimSoloist, TableProfile
 
 ENABLED, HOMED, IN_POSITION, MOVE_ACTIVE, HOMING, ESTOP = 1, 2, 4, 8, 1 << 14, 1 << 31

@@ -1,4 +1,4 @@
-"""Bounded retries with exponential backoff, waiting on a :class:`~labgyro._clock.Clock`.
+"""Bounded retries with exponential backoff, waiting on a :class:`~labgyro.core.Clock`.
 
 For idempotent queries only (reading a node, a temperature, a position): a command that
 changes the instrument's state must not be repeated blindly. Waiting goes through the
@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable
 from typing import TypeVar
 
-from labgyro._clock import Clock
+from labgyro.core._clock import Clock
 
 __all__ = ["retry"]
 
