@@ -3,7 +3,7 @@
 On ``Station.simulated(..., realtime=True)`` the bench follows the wall clock
 (:class:`labgyro.core.WallClock`), as a real one does. A small :func:`procedures.run_sweep`
 (``points`` points, centred on a previously fitted resonance, no coarse search, no
-re-centring) must wait, by its own settings (:func:`procedures._resonance.timing` for the
+re-centring) must wait, by its own settings (:func:`procedures.blocks.timing` for the
 mode's f0 and Q, and the HF2 sweeper's rule):
 
 * once, before the sweep: ``settle`` (the mechanical transient to ``settle_inaccuracy``);
@@ -28,13 +28,13 @@ from labgyro.station import Station
 
 __all__ = ["realtime_sweep"]
 
-#: Samples averaged per point by the fine sweep (procedures._resonance.fine_sweep).
+#: Samples averaged per point by the fine sweep (procedures.blocks.fine_sweep).
 FINE_AVG_SAMPLES = 8
 
 
 def required_wait_s(f0_hz: float, q: float, points: int, cfg: Any) -> float:
     """Sum of the settling and averaging a fine sweep of ``cfg`` must wait (module docs)."""
-    from procedures._resonance import timing
+    from procedures.blocks import timing
     from sim_backend.zi._sweeper import settling_tcs
 
     tc, settle, rate = timing(f0_hz, q, cfg.settle_inaccuracy)

@@ -1,7 +1,6 @@
 """The thesis protocols, written against driver interfaces and :mod:`labgyro.run`."""
 
 from procedures._characterize import CharacterizeConfig, CharacterizeOutcome, run_characterize
-from procedures._circular import CircularDrive, CircularDriveError
 from procedures._rate_table import (
     DEFAULT_RATES_DPS,
     RateTableConfig,
@@ -43,6 +42,7 @@ from procedures._three_omega import (
 )
 from procedures._track import TrackConfig, TrackOutcome, run_track
 from procedures._zero_rate import ZeroRateConfig, ZeroRateOutcome, run_zero_rate
+from procedures.blocks import CircularDrive, CircularDriveError
 
 __all__ = [
     "DEFAULT_PLATEAUS_C",

@@ -24,7 +24,7 @@ from typing import Any
 
 from labgyro.core import dumps_strict
 from labgyro.station import Station
-from procedures._resonance import Progress
+from procedures.blocks import Progress
 
 __all__ = [
     "ALL_STEPS",
@@ -205,7 +205,7 @@ def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | N
 
 
 def _err_key(key: str) -> str:
-    """The error's key as :func:`procedures._resonance.plain_results` names it."""
+    """The error's key as :func:`procedures.blocks.plain_results` names it."""
     stem = key.removesuffix("_hz").removesuffix("_f")
     return f"{stem}_err{key[len(stem) :]}"
 

@@ -99,26 +99,30 @@ from labgyro.run import (
     read_suspensions,
 )
 from labgyro.station import Station
-from procedures._circular import (
+from procedures._thermal import copy_previous_suspensions
+from procedures.blocks import (
     ORBITS,
     CircularDrive,
-    circular_probes,
-    circular_results,
-    lock_circular,
-)
-from procedures._resonance import (
+    Lock,
+    LockGuard,
     Probe,
     Progress,
+    TrackedMode,
+    check_suspend_settings,
+    circular_probes,
+    circular_results,
     configure_detection,
     dc_bias_probe,
+    locate,
+    lock_circular,
+    lock_mode,
+    loop_settle_s,
     open_run,
     plain_results,
     record_truth,
+    start_agc,
     sweep_stream,
 )
-from procedures._thermal import copy_previous_suspensions
-from procedures._track import Lock, locate, lock_mode, start_agc
-from procedures._zero_rate import LockGuard, TrackedMode, check_suspend_settings, loop_settle_s
 
 __all__ = [
     "DEFAULT_RATES_DPS",
@@ -243,7 +247,7 @@ class RateTableConfig:
         f0/2 on both electrodes from one oscillator (HF2 MF option), 45° apart, amplitudes
         balanced by measurement, 3ω detection; PLL 1 tracks the one circular mode of
         ``orbit``, whose frequency moves by ``k·Ω/360`` (matched modes only; no AGC, no
-        ``dual``). See :mod:`procedures._circular`.
+        ``dual``). See :mod:`procedures.blocks` (circular drive).
     circular_vpk : float
         Circular drive: AC amplitude on the bottom electrode (V peak at the die); the side
         amplitude follows from the balance.

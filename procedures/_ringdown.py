@@ -23,7 +23,7 @@ from labgyro.analysis import fit_ringdown
 from labgyro.catalog import EPSILON_0_F_PER_M
 from labgyro.run import Field, Result, RunFile
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
     Progress,
     append_sweep,
     configure_detection,

@@ -27,7 +27,7 @@ from scipy.optimize import least_squares
 
 from labgyro.run import Field, Result, RunFile
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
     Progress,
     append_sweep,
     coarse_search,

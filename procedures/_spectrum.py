@@ -44,13 +44,15 @@ from drivers.keysight import N9010A, SpectrumTrace
 from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result, RunFile
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
+    MODE_ELECTRODES,
     Probe,
     Progress,
     append_sweep,
     coarse_search,
     configure_detection,
     fine_sweep,
+    gap_fraction_3w,
     mech_freq,
     open_run,
     plain_results,
@@ -59,7 +61,6 @@ from procedures._resonance import (
     timing,
     wiring_probe,
 )
-from procedures._three_omega import MODES, _gap_fraction
 
 __all__ = [
     "SPECTRUM_FIELDS",
@@ -152,8 +153,8 @@ class SpectrumConfig:
     hf2_tcs: float = 300.0
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ValueError(f"mode must be one of {sorted(MODES)}, got {self.mode!r}")
+        if self.mode not in MODE_ELECTRODES:
+            raise ValueError(f"mode must be one of {sorted(MODE_ELECTRODES)}, got {self.mode!r}")
         if self.drive_vpp is not None and not (
             math.isfinite(self.drive_vpp) and self.drive_vpp > 0
         ):
@@ -361,7 +362,7 @@ def run_spectrum(
     """
     spec = station.device_spec(cfg.device)
     report = progress or (lambda frac, msg: None)
-    electrode = MODES[cfg.mode]
+    electrode = MODE_ELECTRODES[cfg.mode]
     probe = wiring_probe(station, cfg.device, electrode, harmonic=3, divisor=2, feedthrough=True)
     if probe is None:
         raise StationConfigError(
@@ -430,7 +431,7 @@ def run_spectrum(
             station.clock.sleep(cfg.settle_taus * tau + 15 * tc)
             s = hf2.record([probe.demod], 20 * tc)[probe.demod]
             z3_probe = complex(float(np.mean(s.x_v)), float(np.mean(s.y_v)))
-        d_probe = _gap_fraction(z3_probe, a_probe, center / 2, spec, electrode, gain)
+        d_probe = gap_fraction_3w(z3_probe, a_probe, center / 2, spec, electrode, gain)
         scale = math.sqrt(cfg.target_gap_fraction / max(d_probe, 1e-12))
         a_work = float(min(vmax_pk, a_probe * scale))
         station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
@@ -459,7 +460,7 @@ def run_spectrum(
         # -- 3. the HF2's own reading of the lines
         report(0.45, f"HF2 readout of 1ω, 3ω, 5ω at f = {f_a:.3f} Hz")
         hf2_z = _hf2_readout(station, probe, f0, q, cfg.hf2_tcs)
-        d_work = _gap_fraction(hf2_z[3], a_work, f_a, spec, electrode, gain)
+        d_work = gap_fraction_3w(hf2_z[3], a_work, f_a, spec, electrode, gain)
         # -- 4. the analyzer: overview, then one zoom per harmonic
         report(0.55, "spectrum analyzer: overview")
         ov_span = top * f_a

@@ -30,7 +30,7 @@ from typing import Any
 from labgyro.analysis import ResonanceFit, fit_resonance
 from labgyro.run import Result, RunFile
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
     Progress,
     append_sweep,
     coarse_search,

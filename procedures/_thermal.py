@@ -90,7 +90,7 @@ from labgyro.run import (
 )
 from labgyro.run._suspend import _Record
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
     SWEEP_FIELDS,
     Probe,
     Progress,

@@ -27,10 +27,10 @@ from typing import Any
 import numpy as np
 
 from labgyro.analysis import ResonanceFit, fit_resonance
-from labgyro.catalog import DeviceSpec
 from labgyro.run import Result, RunFile
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
+    MODE_ELECTRODES,
     Probe,
     Progress,
     append_sweep,
@@ -39,6 +39,7 @@ from procedures._resonance import (
     configure_detection,
     fine_sweep,
     fit_results,
+    gap_fraction_3w,
     mech_freq,
     open_run,
     plain_results,
@@ -54,8 +55,6 @@ __all__ = [
     "mode_results",
     "run_three_omega",
 ]
-
-MODES = {"drive": "bottom", "sense": "side"}
 
 
 @dataclass(frozen=True)
@@ -99,9 +98,9 @@ class ThreeOmegaConfig:
                 f"target_gap_fraction must be in (0, 0.1] (linear regime), "
                 f"got {self.target_gap_fraction}"
             )
-        bad = [m for m in self.modes if m not in MODES]
+        bad = [m for m in self.modes if m not in MODE_ELECTRODES]
         if bad or not self.modes:
-            raise ValueError(f"modes must be among {sorted(MODES)}, got {self.modes}")
+            raise ValueError(f"modes must be among {sorted(MODE_ELECTRODES)}, got {self.modes}")
         if self.points < 21:
             raise ValueError(f"a resonance sweep needs at least 21 points, got {self.points}")
 
@@ -113,21 +112,6 @@ class ThreeOmegaOutcome:
     path: Path
     results: dict[str, dict[str, Any]]
     truth: dict[str, Any] | None
-
-
-def _gap_fraction(
-    z3_v: complex, a_pk: float, f_a: float, spec: DeviceSpec, electrode: str, gain: float
-) -> float:
-    """Motion amplitude / gap from the 3ω current (small-motion formula)."""
-    geo = spec.geometry
-    gap = geo["gap_m"]
-    if electrode == "bottom":
-        area = spec.electrode_area_m2
-    else:
-        area = geo["thickness_m"] * geo["plate_length_m"]
-    c0 = 8.8541878128e-12 * area / gap
-    i3_amp = abs(z3_v) * math.sqrt(2.0) / gain  # peak current at 3ω
-    return i3_amp / (1.5 * a_pk * 2 * math.pi * f_a * c0)
 
 
 def mode_results(
@@ -167,7 +151,7 @@ def mode_results(
 def analyze_three_omega(run_file: RunFile) -> dict[str, Any]:
     """Refit the 3ω sweeps stored in a run file: the same numbers as the run."""
     out: dict[str, Any] = {}
-    for mode in MODES:
+    for mode in MODE_ELECTRODES:
         if f"{mode}_3w" not in run_file.data or run_file.data[f"{mode}_3w"]["frequency"].size < 10:
             continue
         res = run_file.results
@@ -214,15 +198,19 @@ def run_three_omega(
     vmax_pk = (spec.test_drive_vpp if cfg.drive_vpp is None else cfg.drive_vpp) / 2.0
     probes: dict[str, Probe] = {}
     for mode in cfg.modes:
-        p = wiring_probe(station, cfg.device, MODES[mode], harmonic=3, divisor=2, feedthrough=True)
+        p = wiring_probe(
+            station, cfg.device, MODE_ELECTRODES[mode], harmonic=3, divisor=2, feedthrough=True
+        )
         if p is None:
             raise ValueError(
-                f"{cfg.device}: the {mode} mode needs its {MODES[mode]} electrode wired "
+                f"{cfg.device}: the {mode} mode needs its {MODE_ELECTRODES[mode]} electrode wired "
                 "(station wiring sense_output)"
             )
         probes[mode] = p
         # interlock before anything is touched: the largest drive this run may use
-        station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vmax_pk, electrode=MODES[mode])
+        station.check_drive(
+            cfg.device, vdc_v=0.0, vac_pk_v=vmax_pk, electrode=MODE_ELECTRODES[mode]
+        )
     settings = {**asdict(cfg), "max_vac_pk_v": vmax_pk}
     results: dict[str, dict[str, Any]] = {}
     with open_run(station, "three-omega", cfg.device, settings, out_path, overwrite) as run:
@@ -237,7 +225,7 @@ def run_three_omega(
         }
         for k, mode in enumerate(cfg.modes):
             probe = probes[mode]
-            electrode = MODES[mode]
+            electrode = MODE_ELECTRODES[mode]
             base = k / len(cfg.modes)
             span = 1.0 / len(cfg.modes)
             gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
@@ -262,7 +250,7 @@ def run_three_omega(
             # estimate the motion at the probe amplitude, then choose the working amplitude
             main = res_c[probe.demod]
             i_pk = int(np.argmin(np.abs(mech_freq(main, probe) - center)))
-            d_probe = _gap_fraction(main.z_v[i_pk], a_probe, center / 2, spec, electrode, gain)
+            d_probe = gap_fraction_3w(main.z_v[i_pk], a_probe, center / 2, spec, electrode, gain)
             scale = math.sqrt(cfg.target_gap_fraction / max(d_probe, 1e-12))
             a_work = float(min(vmax_pk, a_probe * scale))
             station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
@@ -298,7 +286,7 @@ def run_three_omega(
             r = mode_results(fit1, a1, fit2, a2, feed.z_v, feed.grid_hz, gain)
             i_f0 = int(np.argmin(np.abs(mech_freq(res[probe.demod], probe) - fit.f0_hz)))
             r["motion_gap_fraction"] = Result(
-                _gap_fraction(
+                gap_fraction_3w(
                     res[probe.demod].z_v[i_f0], a_work, fit.f0_hz / 2, spec, electrode, gain
                 ),
                 "1",

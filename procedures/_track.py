@@ -20,24 +20,25 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import PLLDesign, ResonanceFit, design_pll
-from labgyro.catalog import DeviceSpec
+from labgyro.analysis import ResonanceFit
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
-from procedures._resonance import (
+from procedures.blocks import (
+    Lock,
     Probe,
     Progress,
-    append_sweep,
     configure_detection,
     dc_bias_probe,
-    locate_mode,
+    locate,
+    lock_mode,
     open_run,
     plain_results,
     record_truth,
+    start_agc,
     sweep_stream,
 )
 
-__all__ = ["Lock", "TrackConfig", "TrackOutcome", "locate", "lock_mode", "run_track", "start_agc"]
+__all__ = ["TrackConfig", "TrackOutcome", "run_track"]
 
 _TRACK_FIELDS = [
     Field("time", "s", long_name="time since lock"),
@@ -95,172 +96,6 @@ class TrackOutcome:
     freq_hz: np.ndarray
     truth: dict[str, Any] | None
     freq_sense_hz: np.ndarray | None = None
-
-
-@dataclass(frozen=True)
-class Lock:
-    """A PLL locked on one mode."""
-
-    pll: int
-    demod: int
-    probe: Probe
-    design: PLLDesign
-    f0_sweep_hz: float
-    f0_sweep_err_hz: float
-    setpoint_deg: float
-    amplitude_v: float
-    lock_time_s: float
-
-
-def lock_mode(
-    station: Station,
-    probe: Probe,
-    spec: DeviceSpec,
-    mode_name: str,
-    *,
-    bandwidth_hz: float,
-    range_linewidths: float,
-    lock_timeout_s: float | None = None,
-    sweep: DataStream | None = None,
-    fit: ResonanceFit | None = None,
-) -> Lock:
-    """Locate ``mode_name`` with a sweep on ``probe`` (unless ``fit`` is given), design and
-    start its PLL, wait for lock.
-
-    The drive must already be on. Raises RuntimeError when the PLL does not lock in time.
-    """
-    where = f"{spec.id} {mode_name} mode"
-    if fit is None:
-        fit = locate(station, probe, spec, mode_name, sweep=sweep)
-    z0 = fit.amplitude + fit.background_at(fit.f0_hz)
-    # the detected phase's slope at f0, from the fitted model (feedthrough included); the
-    # PLL moves the oscillator, i.e. the mechanical frequency / divisor (a 3ω probe: f0/2)
-    div = probe.divisor
-    df = fit.f0_hz / fit.q / 100.0
-    zz = fit.model(np.array([fit.f0_hz - df, fit.f0_hz + df]))
-    slope = math.degrees(float(np.angle(zz[1] / zz[0]))) / (2 * df)
-    design = design_pll(
-        fit.f0_hz,
-        fit.q,
-        bandwidth_hz=bandwidth_hz,
-        motional_fraction=min(1.0, abs(fit.amplitude) / abs(z0)),
-        plant_gain_deg_per_hz=-slope * div,
-    )
-    setpoint = math.degrees(math.atan2(z0.imag, z0.real))
-    pll = probe.osc  # PLL n drives oscillator n
-    detector = 0 if pll == 0 else 3  # the PLL's detector demodulator (demodselect)
-    # settle at f0 with the PLL's own detector filter first: the loop then starts with no
-    # error, inside its linear range (far from resonance a feedthrough flattens the phase
-    # and a loop that starts out there can wander off)
-    station.hf2.set_oscillator(probe.osc, fit.f0_hz / div)
-    station.hf2.configure_demod(
-        detector,
-        input=probe.input,
-        osc=probe.osc,
-        tc_s=design.tc_s,
-        rate_hz=min(230e3, max(1800.0, 4.0 / design.tc_s)),
-        harmonic=probe.harmonic,
-        order=design.order,
-    )
-    station.clock.sleep(10.0 * design.tau_s + 20.0 * design.tc_s)
-    t_start = station.clock.now()
-    station.hf2.loops.configure_pll(
-        pll,
-        input=probe.input,
-        center_hz=fit.f0_hz / div,
-        range_hz=range_linewidths * fit.f0_hz / fit.q / div,
-        p_hz_per_deg=design.p_hz_per_deg,
-        i_hz2_per_deg=design.i_hz2_per_deg,
-        tc_s=design.tc_s,
-        harmonic=probe.harmonic,
-        order=design.order,
-        setpoint_deg=setpoint,
-    )
-    timeout = lock_timeout_s if lock_timeout_s is not None else 20.0 / design.bandwidth_hz
-    while station.clock.now() - t_start < timeout:
-        station.clock.sleep(0.02)
-        if station.hf2.loops.pll_status(pll).locked:
-            break
-    else:
-        raise RuntimeError(
-            f"{where}: the PLL did not lock within {timeout:.2g} s "
-            f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"
-        )
-    return Lock(
-        pll=pll,
-        demod=detector,
-        probe=probe,
-        design=design,
-        f0_sweep_hz=fit.f0_hz,
-        f0_sweep_err_hz=fit.f0_err_hz,
-        setpoint_deg=setpoint,
-        amplitude_v=float(abs(z0)),
-        lock_time_s=station.clock.now() - t_start,
-    )
-
-
-def locate(
-    station: Station,
-    probe: Probe,
-    spec: DeviceSpec,
-    mode_name: str,
-    *,
-    sweep: DataStream | None = None,
-    avg_tc: float = 40.0,
-) -> ResonanceFit:
-    """Sweep-locate and fit a mode under the present drive.
-
-    The sense mode is searched down to 5 % below its catalog frequency: the sidewall bias
-    a sense-mode probe needs softens it by hundreds of hertz.
-    """
-    mode = spec.mode(mode_name)
-    where = f"{spec.id} {mode_name} mode"
-    rng = spec.sweep_hz
-    if mode_name == "sense":
-        rng = (min(rng[0], 0.95 * mode.f0_hz), rng[1])
-    # the lock point is the fit's phase at its f0: its error is the fit's (about 11 mHz on
-    # cantilever 1 with 10 tc of averaging per point; 40 tc halve it)
-    fit, res = locate_mode(
-        station, probe, rng, mode.f0_hz, mode.q_initial, where=where, avg_tc=avg_tc
-    )
-    if sweep is not None:
-        append_sweep(sweep, res[probe.demod], probe)
-    return fit
-
-
-def start_agc(
-    station: Station, device_id: str, lock: Lock, electrode: str, *, vdc_v: float, pid: int
-) -> dict[str, float]:
-    """Hold the detected R at its present value with PID ``pid`` on the probe's output.
-
-    The PID's output range is capped so that ``|Vdc| + Vac`` at the die stays within the
-    interlock's limit whatever the loop does. Returns the PID settings (HF2 volts).
-    """
-    out = station.hf2.output_settings(lock.probe.output)
-    gain = station.config.drive_gain_v_per_v(lock.probe.output)
-    vac_max_hf2 = (station.die_voltage_limit_v(device_id, electrode) - abs(vdc_v)) / gain
-    amp = out.amplitude_vpk
-    rec = station.hf2.record([lock.demod], max(0.1, 20 * lock.design.tc_s))[lock.demod]
-    r_now = float(np.mean(np.hypot(rec.x_v, rec.y_v)))
-    half = min(amp, vac_max_hf2 - amp)
-    if half <= 0 or r_now <= 0:
-        raise RuntimeError(f"{device_id}: no headroom for the amplitude loop")
-    # integral-only loop, about 4 decay times slow: the resonator's R follows the drive
-    # amplitude with gain r/amp and one decay time's lag
-    k_i = 1.0 / (lock.design.tau_s * (r_now / amp)) / 4.0
-    station.hf2.loops.configure_pid(
-        pid,
-        input="r",
-        input_channel=lock.demod,
-        output=f"sigout{lock.probe.output}_amplitude",
-        output_channel=station.hf2.mixer_channel(lock.probe.output),
-        setpoint=r_now,
-        p=0.0,
-        i=k_i,
-        center=amp,
-        range=half,
-    )
-    return {"setpoint_v": r_now, "center_v": amp, "range_v": half, "i": k_i}
 
 
 def run_track(

@@ -12,72 +12,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from drivers.zurich import SweepResult, SweepSettings
-from labgyro import __version__
-from labgyro.analysis import ResonanceFit, feedthrough_capacitance_f, fit_resonance
-from labgyro.core import StationConfigError
-from labgyro.run import DataStream, Field, Result, Run
+from labgyro.analysis import ResonanceFit, fit_resonance
+from labgyro.run import DataStream, Result, Run
 from labgyro.station import Station
+from procedures.blocks._probe import SWEEP_FIELDS, Probe, capacitance_from_1w, mech_freq
 
 __all__ = [
-    "SWEEP_FIELDS",
-    "Probe",
-    "Progress",
     "append_sweep",
     "coarse_search",
-    "configure_detection",
-    "dc_bias_probe",
+    "edge_background",
     "fine_sweep",
     "fit_results",
     "locate_mode",
-    "open_run",
-    "plain_results",
-    "record_truth",
+    "mean_complex",
     "search_range_hz",
     "sweep_stream",
     "timing",
 ]
-
-Progress = Callable[[float, str], None]
-
-SWEEP_FIELDS = [
-    Field("frequency", "Hz", long_name="mechanical frequency (drive × divisor)"),
-    Field("r", "V", long_name="demodulator magnitude R (rms)"),
-    Field("x", "V", long_name="demodulator X (rms)"),
-    Field("y", "V", long_name="demodulator Y (rms)"),
-    Field("phase", "rad", long_name="demodulator phase"),
-    Field("x_std", "V", long_name="std of X samples per point"),
-    Field("y_std", "V", long_name="std of Y samples per point"),
-    Field("count", "1", dtype="i8", long_name="samples averaged per point"),
-]
-
-
-@dataclass(frozen=True)
-class Probe:
-    """How one mode is excited and detected.
-
-    ``demod`` reads the motion at ``harmonic`` × the oscillator; ``feedthrough_demod`` (if
-    any) reads the 1ω current at the same points, from which the port capacitance follows.
-    """
-
-    output: int
-    input: int
-    demod: int
-    harmonic: int = 1
-    divisor: int = 1
-    order: int = 4
-    feedthrough_demod: int | None = None
-
-    @property
-    def osc(self) -> int:
-        """An HF2LI without MF drives output ``o`` from oscillator ``o``."""
-        return self.output
 
 
 def timing(f0_hz: float, q: float, inaccuracy: float) -> tuple[float, float, float]:
@@ -148,11 +103,6 @@ def _sweep(
         progress=progress,
     )
     return {d: loops[0] for d, loops in res.items()}
-
-
-def mech_freq(res: SweepResult, probe: Probe) -> np.ndarray:
-    """Mechanical frequency of each point (the oscillator grid × divisor)."""
-    return res.grid_hz * probe.divisor
 
 
 def edge_background(freq: np.ndarray, z: np.ndarray, frac: float = 0.1) -> np.ndarray:
@@ -266,15 +216,6 @@ def append_sweep(stream: DataStream, res: SweepResult, probe: Probe) -> None:
     )
 
 
-def capacitance_from_1w(
-    z_1w_v: complex, f_drive_hz: float, vac_pk_v: float, transimpedance_v_per_a: float
-) -> float:
-    """Port capacitance from the 1ω current: |Z| / (2π f · Vac_rms · G)."""
-    return feedthrough_capacitance_f(
-        z_1w_v, f_drive_hz, vac_pk_v / math.sqrt(2.0), transimpedance_v_per_a
-    )
-
-
 def fit_results(
     fit: ResonanceFit, *, vac_pk_v: float | None, transimpedance_v_per_a: float
 ) -> dict[str, Result]:
@@ -301,98 +242,9 @@ def fit_results(
     return out
 
 
-def plain_results(results: dict[str, Result]) -> dict[str, object]:
-    """Results as a JSON-able dict: ``name`` and ``<stem>_err<unit>`` for errors."""
-    out: dict[str, object] = {}
-    for k, r in results.items():
-        out[k] = r.value
-        if r.error is not None:
-            stem = k.removesuffix("_hz").removesuffix("_f")
-            unit = k[len(stem) :]
-            out[f"{stem}_err{unit}"] = r.error
-    return out
-
-
-def wiring_probe(
-    station: Station,
-    device: str,
-    electrode: str,
-    *,
-    harmonic: int,
-    divisor: int,
-    feedthrough: bool,
-    order: int = 4,
-) -> Probe | None:
-    """The probe for ``electrode`` (``bottom``: drive mode, ``side``: sense mode) of a die.
-
-    None when that electrode is not wired on the station.
-    """
-    w = station.wiring(device)
-    out = w.drive_output if electrode == "bottom" else w.sense_output
-    if out is None:
-        return None
-    # the drive mode's probe reads on demod 3·input (PLL n's detector when n = input); the
-    # sense mode's on the next one, so that both can be swept while the other is tracked
-    demod = 3 * w.sense_input + (0 if electrode == "bottom" else 1)
-    return Probe(
-        output=out,
-        input=w.sense_input,
-        demod=demod,
-        harmonic=harmonic,
-        divisor=divisor,
-        order=order,
-        feedthrough_demod=demod + 1 if feedthrough else None,
-    )
-
-
 def mean_complex(values: Sequence[complex]) -> complex:
     """Mean of complex values (helper for readability)."""
     return complex(np.mean(np.asarray(values)))
-
-
-def open_run(
-    station: Station,
-    procedure: str,
-    device_id: str,
-    settings: dict[str, object],
-    out_path: str | Path,
-    overwrite: bool,
-) -> Run:
-    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry."""
-    spec = station.device_spec(device_id)
-    return Run(
-        out_path,
-        procedure=procedure,
-        station=station,
-        clock=station.clock,
-        sample={"name": spec.id, **spec.summary()},
-        settings=settings,
-        program_version=__version__,
-        overwrite=overwrite,
-    )
-
-
-def configure_detection(
-    station: Station, probe: Probe, current_gain_v_per_a: float, input_range_v: float = 1.0
-) -> float:
-    """HF2TA channel and HF2 input of a probe; returns the transimpedance (V/A, 1 without TA)."""
-    gain = 1.0
-    if station.hf2ta is not None:
-        gain = station.hf2ta.configure(
-            probe.input, current_gain_v_per_a=current_gain_v_per_a
-        ).transimpedance_v_per_a
-    station.hf2.configure_input(probe.input, range_v=input_range_v)
-    return gain
-
-
-def record_truth(run: Run, station: Station, device_id: str) -> dict[str, Any] | None:
-    """On the simulated bench, write what the simulator knows (``sim_*`` results)."""
-    truth = station.simulation_truth(device_id)
-    if truth is not None:
-        run.write_results(
-            {f"sim_{k}": Result(v, None) for k, v in truth.items() if isinstance(v, float)}
-        )
-    return truth
 
 
 def search_range_hz(
@@ -433,31 +285,6 @@ def locate_mode(
         max_refinements=2,
         where=where,
     )
-
-
-def dc_bias_probe(
-    station: Station,
-    device_id: str,
-    electrode: str,
-    *,
-    vdc_v: float,
-    vac_pk_v: float,
-    order: int = 4,
-) -> Probe:
-    """The 1ω DC-bias probe of an electrode, after the interlock accepted the drive.
-
-    Raises before anything is touched: InterlockError for a drive above the die's limit,
-    StationConfigError when the electrode has no HF2 output on this station.
-    """
-    station.check_drive(device_id, vdc_v=vdc_v, vac_pk_v=vac_pk_v, electrode=electrode)
-    probe = wiring_probe(
-        station, device_id, electrode, harmonic=1, divisor=1, feedthrough=False, order=order
-    )
-    if probe is None:
-        raise StationConfigError(
-            station.source, "wiring", f"{device_id}: no HF2 output on its {electrode} electrode"
-        )
-    return probe
 
 
 def sweep_stream(run: Run, name: str, title: str) -> DataStream:

@@ -33,9 +33,9 @@ from labgyro.catalog import DeviceSpec
 from labgyro.core import InstrumentError, StationConfigError
 from labgyro.run import DataStream
 from labgyro.station import Station
-from procedures._resonance import Probe, Progress, configure_detection, wiring_probe
-from procedures._track import locate, lock_mode
-from procedures._zero_rate import TrackedMode
+from procedures.blocks._lock import TrackedMode, locate, lock_mode
+from procedures.blocks._probe import Probe, configure_detection, wiring_probe
+from procedures.blocks._recording import Progress
 
 __all__ = [
     "ORBITS",

@@ -1,0 +1,167 @@
+"""Probe blocks: how a mode is excited and read (electrode, output, input, demodulator,
+harmonic) and the detection chain (HF2TA gain, HF2 input) set up for it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.zurich import SweepResult
+from labgyro.analysis import (
+    feedthrough_capacitance_f,
+)
+from labgyro.catalog import DeviceSpec
+from labgyro.core import StationConfigError
+from labgyro.run import Field
+from labgyro.station import Station
+
+__all__ = [
+    "MODE_ELECTRODES",
+    "SWEEP_FIELDS",
+    "Probe",
+    "capacitance_from_1w",
+    "configure_detection",
+    "dc_bias_probe",
+    "gap_fraction_3w",
+    "mech_freq",
+    "wiring_probe",
+]
+
+
+SWEEP_FIELDS = [
+    Field("frequency", "Hz", long_name="mechanical frequency (drive × divisor)"),
+    Field("r", "V", long_name="demodulator magnitude R (rms)"),
+    Field("x", "V", long_name="demodulator X (rms)"),
+    Field("y", "V", long_name="demodulator Y (rms)"),
+    Field("phase", "rad", long_name="demodulator phase"),
+    Field("x_std", "V", long_name="std of X samples per point"),
+    Field("y_std", "V", long_name="std of Y samples per point"),
+    Field("count", "1", dtype="i8", long_name="samples averaged per point"),
+]
+
+
+@dataclass(frozen=True)
+class Probe:
+    """How one mode is excited and detected.
+
+    ``demod`` reads the motion at ``harmonic`` × the oscillator; ``feedthrough_demod`` (if
+    any) reads the 1ω current at the same points, from which the port capacitance follows.
+    """
+
+    output: int
+    input: int
+    demod: int
+    harmonic: int = 1
+    divisor: int = 1
+    order: int = 4
+    feedthrough_demod: int | None = None
+
+    @property
+    def osc(self) -> int:
+        """An HF2LI without MF drives output ``o`` from oscillator ``o``."""
+        return self.output
+
+
+def mech_freq(res: SweepResult, probe: Probe) -> np.ndarray:
+    """Mechanical frequency of each point (the oscillator grid × divisor)."""
+    return res.grid_hz * probe.divisor
+
+
+def capacitance_from_1w(
+    z_1w_v: complex, f_drive_hz: float, vac_pk_v: float, transimpedance_v_per_a: float
+) -> float:
+    """Port capacitance from the 1ω current: |Z| / (2π f · Vac_rms · G)."""
+    return feedthrough_capacitance_f(
+        z_1w_v, f_drive_hz, vac_pk_v / math.sqrt(2.0), transimpedance_v_per_a
+    )
+
+
+def wiring_probe(
+    station: Station,
+    device: str,
+    electrode: str,
+    *,
+    harmonic: int,
+    divisor: int,
+    feedthrough: bool,
+    order: int = 4,
+) -> Probe | None:
+    """The probe for ``electrode`` (``bottom``: drive mode, ``side``: sense mode) of a die.
+
+    None when that electrode is not wired on the station.
+    """
+    w = station.wiring(device)
+    out = w.drive_output if electrode == "bottom" else w.sense_output
+    if out is None:
+        return None
+    # the drive mode's probe reads on demod 3·input (PLL n's detector when n = input); the
+    # sense mode's on the next one, so that both can be swept while the other is tracked
+    demod = 3 * w.sense_input + (0 if electrode == "bottom" else 1)
+    return Probe(
+        output=out,
+        input=w.sense_input,
+        demod=demod,
+        harmonic=harmonic,
+        divisor=divisor,
+        order=order,
+        feedthrough_demod=demod + 1 if feedthrough else None,
+    )
+
+
+def configure_detection(
+    station: Station, probe: Probe, current_gain_v_per_a: float, input_range_v: float = 1.0
+) -> float:
+    """HF2TA channel and HF2 input of a probe; returns the transimpedance (V/A, 1 without TA)."""
+    gain = 1.0
+    if station.hf2ta is not None:
+        gain = station.hf2ta.configure(
+            probe.input, current_gain_v_per_a=current_gain_v_per_a
+        ).transimpedance_v_per_a
+    station.hf2.configure_input(probe.input, range_v=input_range_v)
+    return gain
+
+
+def dc_bias_probe(
+    station: Station,
+    device_id: str,
+    electrode: str,
+    *,
+    vdc_v: float,
+    vac_pk_v: float,
+    order: int = 4,
+) -> Probe:
+    """The 1ω DC-bias probe of an electrode, after the interlock accepted the drive.
+
+    Raises before anything is touched: InterlockError for a drive above the die's limit,
+    StationConfigError when the electrode has no HF2 output on this station.
+    """
+    station.check_drive(device_id, vdc_v=vdc_v, vac_pk_v=vac_pk_v, electrode=electrode)
+    probe = wiring_probe(
+        station, device_id, electrode, harmonic=1, divisor=1, feedthrough=False, order=order
+    )
+    if probe is None:
+        raise StationConfigError(
+            station.source, "wiring", f"{device_id}: no HF2 output on its {electrode} electrode"
+        )
+    return probe
+
+
+#: The electrode each mode is excited and read on.
+MODE_ELECTRODES = {"drive": "bottom", "sense": "side"}
+
+
+def gap_fraction_3w(
+    z3_v: complex, a_pk: float, f_a: float, spec: DeviceSpec, electrode: str, gain: float
+) -> float:
+    """Motion amplitude / gap from the 3ω current (small-motion formula)."""
+    geo = spec.geometry
+    gap = geo["gap_m"]
+    if electrode == "bottom":
+        area = spec.electrode_area_m2
+    else:
+        area = geo["thickness_m"] * geo["plate_length_m"]
+    c0 = 8.8541878128e-12 * area / gap
+    i3_amp = abs(z3_v) * math.sqrt(2.0) / gain  # peak current at 3ω
+    return i3_amp / (1.5 * a_pk * 2 * math.pi * f_a * c0)

@@ -1,0 +1,65 @@
+"""Recording blocks: open a procedure's run file, plain results, the progress callback type."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from labgyro import __version__
+from labgyro.run import Result, Run
+from labgyro.station import Station
+
+__all__ = [
+    "Progress",
+    "open_run",
+    "plain_results",
+    "record_truth",
+]
+
+
+Progress = Callable[[float, str], None]
+
+
+def plain_results(results: dict[str, Result]) -> dict[str, object]:
+    """Results as a JSON-able dict: ``name`` and ``<stem>_err<unit>`` for errors."""
+    out: dict[str, object] = {}
+    for k, r in results.items():
+        out[k] = r.value
+        if r.error is not None:
+            stem = k.removesuffix("_hz").removesuffix("_f")
+            unit = k[len(stem) :]
+            out[f"{stem}_err{unit}"] = r.error
+    return out
+
+
+def open_run(
+    station: Station,
+    procedure: str,
+    device_id: str,
+    settings: dict[str, object],
+    out_path: str | Path,
+    overwrite: bool,
+) -> Run:
+    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry."""
+    spec = station.device_spec(device_id)
+    return Run(
+        out_path,
+        procedure=procedure,
+        station=station,
+        clock=station.clock,
+        sample={"name": spec.id, **spec.summary()},
+        settings=settings,
+        program_version=__version__,
+        overwrite=overwrite,
+    )
+
+
+def record_truth(run: Run, station: Station, device_id: str) -> dict[str, Any] | None:
+    """On the simulated bench, write what the simulator knows (``sim_*`` results)."""
+    truth = station.simulation_truth(device_id)
+    if truth is not None:
+        run.write_results(
+            {f"sim_{k}": Result(v, None) for k, v in truth.items() if isinstance(v, float)}
+        )
+    return truth
