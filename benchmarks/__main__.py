@@ -132,21 +132,52 @@ def _speed_row(suite: Suite, label: str, fig: dict[str, Any], base_mb: float | N
     )
 
 
-def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
-    def stream() -> None:
-        s = simulation.stream()
+def _simulation_stream(suite: Suite, state: dict[str, Any]) -> None:
+    s = simulation.stream()
+    suite.add(
+        Row(
+            S1,
+            "1.8 kSa/s demodulator stream (cantilever-1, all noise on), in process",
+            f"{s['ratio_median']:.0f}x median, {s['ratio_best']:.0f}x best of 5",
+            "wall clock (1x)",
+            f"{s['ratio_median']:.0f}x",
+            "target >= 500",
+        )
+    )
+
+
+def _simulation_recordings(suite: Suite, state: dict[str, Any]) -> None:
+    figs = {}
+    for dur in (600.0, 3 * 3600.0):
+        z = zero_rate.recording("cantilever-1", dur)
+        figs[dur] = z
         suite.add(
             Row(
                 S1,
-                "1.8 kSa/s demodulator stream (cantilever-1, all noise on), in process",
-                f"{s['ratio_median']:.0f}x median, {s['ratio_best']:.0f}x best of 5",
+                f"zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
+                f"{z['lab_s']:.0f} s lab in {z['wall_s']:.0f} s wall; peak RSS "
+                f"{z['peak_rss_mb']:.0f} MB; {z['n_samples']:.3g} samples",
                 "wall clock (1x)",
-                f"{s['ratio_median']:.0f}x",
-                "target >= 500",
+                f"{z['lab_s'] / z['wall_s']:.0f}x",
+                f"run file {z['file_mb']:.0f} MB ({z['file_mb'] * 3600 / z['lab_s']:.0f} "
+                "MB per lab hour)",
             )
         )
+    short, long_ = figs[600.0], figs[3 * 3600.0]
+    suite.add(
+        Row(
+            S1,
+            "zero-rate peak memory, 3 h against 10 min",
+            f"{long_['peak_rss_mb']:.0f} MB vs {short['peak_rss_mb']:.0f} MB",
+            "the 10 min run",
+            f"{long_['peak_rss_mb'] / short['peak_rss_mb']:.2f}",
+            "1.00 = memory independent of duration",
+        )
+    )
 
-    suite.guard(S1, "demodulator stream", stream)
+
+def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
+    suite.guard(S1, "demodulator stream", lambda: _simulation_stream(suite, state))
     base = simulation.protocol("baseline")
     base_mb = base.get("peak_rss_mb")
     suite.add(
@@ -186,134 +217,108 @@ def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
             state["rate_table"] = fig
         _speed_row(suite, label, fig, base_mb)
 
-    def recordings() -> None:
-        figs = {}
-        for dur in (600.0, 3 * 3600.0):
-            z = zero_rate.recording("cantilever-1", dur)
-            figs[dur] = z
-            suite.add(
-                Row(
-                    S1,
-                    f"zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
-                    f"{z['lab_s']:.0f} s lab in {z['wall_s']:.0f} s wall; peak RSS "
-                    f"{z['peak_rss_mb']:.0f} MB; {z['n_samples']:.3g} samples",
-                    "wall clock (1x)",
-                    f"{z['lab_s'] / z['wall_s']:.0f}x",
-                    f"run file {z['file_mb']:.0f} MB ({z['file_mb'] * 3600 / z['lab_s']:.0f} "
-                    "MB per lab hour)",
-                )
-            )
-        short, long_ = figs[600.0], figs[3 * 3600.0]
-        suite.add(
-            Row(
-                S1,
-                "zero-rate peak memory, 3 h against 10 min",
-                f"{long_['peak_rss_mb']:.0f} MB vs {short['peak_rss_mb']:.0f} MB",
-                "the 10 min run",
-                f"{long_['peak_rss_mb'] / short['peak_rss_mb']:.2f}",
-                "1.00 = memory independent of duration",
-            )
-        )
-
-    suite.guard(S1, "zero-rate recordings", recordings)
+    suite.guard(S1, "zero-rate recordings", lambda: _simulation_recordings(suite, state))
 
 
 # ---------------------------------------------------------------------- 2 precision
 S2 = "2. Estimation precision against the physical limit"
 
 
+def _precision_monte_carlo(suite: Suite, state: dict[str, Any]) -> None:
+    r = precision.sweep_monte_carlo("cantilever-1", seeds=MC_SEEDS)
+    lo, hi = r["ratio_ci"]
+    common = (
+        f"{r['seeds']} seeds, {r['points']} points over {r['span_hz']:.0f} Hz, "
+        f"σ = {r['sigma_v'] * 1e9:.0f} nVrms per quadrature per point (ensemble); "
+        f"noise within a linewidth of f0 / at the edges: {r['noise_near_over_edges']:.2f}; "
+        f"numerical vs analytic CRB {r['crb_numeric_vs_analytic']:.0e}"
+    )
+    for key, name, unit, scale, std, crb in (
+        ("f0", "f0", "mHz", 1e3, r["std_f0_hz"], r["crb_f0_hz"]),
+        ("q", "Q", "", 1.0, r["std_q"], r["crb_q"]),
+    ):
+        ratio = r[f"ratio_{key}"]
+        suite.add(
+            Row(
+                S2,
+                f"{name} from a sweep (run_sweep, cantilever-1): Monte-Carlo std vs CRB",
+                f"std {std * scale:.3g} {unit}".rstrip(),
+                f"Cramér–Rao bound {crb * scale:.3g} {unit}".rstrip(),
+                f"{ratio:.2f} (68 % CI {ratio * lo:.2f}–{ratio * hi:.2f})",
+                f"bias {r[f'bias_{key}_crb']:+.2f} CRB; the fit's own error "
+                f"{r[f'fit_err_{key}_over_crb']:.2f} CRB; " + common,
+            )
+        )
+
+
+def _precision_adev(suite: Suite, state: dict[str, Any]) -> None:
+    r = precision.track_adev("cantilever-1", duration_s=TRACK_S)
+    state["track"] = r
+    lo, hi = r["ratio_1s_ci"]
+    per_tau = ", ".join(
+        f"{t:.1f} s: {x:.2f}" for t, x in zip(r["taus_s"], r["ratios"], strict=True)
+    )
+    i1 = r["taus_s"].index(min(r["taus_s"], key=lambda t: abs(t - 1.0)))
+    suite.add(
+        Row(
+            S2,
+            f"tracked-frequency Allan deviation at τ = 1 s (run_track {TRACK_S:.0f} s, "
+            "BW 10 Hz, cantilever-1)",
+            f"σ_y = {r['adev'][i1]:.3g} (σ_f = {r['sigma_f_1s_hz'] * 1e3:.2f} mHz)",
+            f"thermomechanical + detection limit {r['limit'][i1]:.3g} "
+            f"(h0: detection {r['h0_det']:.2g}, thermomechanical {r['h0_th']:.2g} /Hz)",
+            f"{r['ratio_1s']:.2f} (68 % CI {lo:.2f}–{hi:.2f})",
+            f"ratio at {per_tau}; phase detection of Z = a + b with this feedthrough "
+            f"projects the noise by cos θ = {r['cos_theta']:.2f}: expected "
+            f"{r['expected_pll_ratio']:.2f}; motional a = {r['motional_v'] * 1e6:.0f} "
+            f"µVrms, X_rms = {r['x_rms_m'] * 1e9:.2f} nm, S_n = "
+            f"{math.sqrt(r['s_n_v2_per_hz']) * 1e9:.0f} nV/√Hz; the die's own "
+            f"frequency noise σ_y(1 s) = {_g(r['die_adev_1s'])}",
+        )
+    )
+
+
+def _precision_scale_factor(suite: Suite, state: dict[str, Any]) -> None:
+    fig = state.get("rate_table")
+    tr = state.get("track")
+    label = "drive-mode scale-factor uncertainty per minute of rate-table time"
+    if fig is None or "results" not in fig:
+        why = (fig or {}).get("skipped") or (fig or {}).get("error") or "no rate-table run"
+        print(f"skipped {label}: {why}", flush=True)
+        suite.add(Row(S2, label, f"skipped: {why}"))
+        return
+    if tr is None:
+        suite.add(Row(S2, label, "skipped: no tracked-frequency floor (track failed)"))
+        return
+    h0 = tr["h0_det"] + tr["h0_th"]
+    r = precision.rate_table_scale_factor(fig, h0, tr["f0_hz"])
+    if "err_per_min_hz_per_dps" not in r:
+        suite.add(Row(S2, label, "error: the rate-table run reported no SF uncertainty"))
+        return
+    suite.add(
+        Row(
+            S2,
+            label + " (cantilever-1, default cycle, dwell 2 s)",
+            f"σ_SF·√(T/1 min) = {r['err_per_min_hz_per_dps']:.2g} Hz/(°/s) "
+            f"= {r['err_per_min_ppm_nominal']:.0f} ppm of κ/360",
+            f"regression limit of the same steps at the white-FM floor: "
+            f"{r['limit_hz_per_dps']:.2g} Hz/(°/s)",
+            f"{r['ratio']:.2f}",
+            f"SF = {_g(r['sf_hz_per_dps'])} ± {_g(r['sf_err_hz_per_dps'])} Hz/(°/s) in "
+            f"{r['lab_min']:.1f} lab min, {r['steps']} steps (drive mode alone: mismatched "
+            "modes, so almost no linear rate response; the split of a dual run carries κ); "
+            f"the PLL's feedthrough factor 1/cos θ = {tr['expected_pll_ratio']:.2f} of the "
+            "track run applies to these steps too",
+        )
+    )
+
+
 def section_precision(suite: Suite, state: dict[str, Any]) -> None:
-    def monte_carlo() -> None:
-        r = precision.sweep_monte_carlo("cantilever-1", seeds=MC_SEEDS)
-        lo, hi = r["ratio_ci"]
-        common = (
-            f"{r['seeds']} seeds, {r['points']} points over {r['span_hz']:.0f} Hz, "
-            f"σ = {r['sigma_v'] * 1e9:.0f} nVrms per quadrature per point (ensemble); "
-            f"noise within a linewidth of f0 / at the edges: {r['noise_near_over_edges']:.2f}; "
-            f"numerical vs analytic CRB {r['crb_numeric_vs_analytic']:.0e}"
-        )
-        for key, name, unit, scale, std, crb in (
-            ("f0", "f0", "mHz", 1e3, r["std_f0_hz"], r["crb_f0_hz"]),
-            ("q", "Q", "", 1.0, r["std_q"], r["crb_q"]),
-        ):
-            ratio = r[f"ratio_{key}"]
-            suite.add(
-                Row(
-                    S2,
-                    f"{name} from a sweep (run_sweep, cantilever-1): Monte-Carlo std vs CRB",
-                    f"std {std * scale:.3g} {unit}".rstrip(),
-                    f"Cramér–Rao bound {crb * scale:.3g} {unit}".rstrip(),
-                    f"{ratio:.2f} (68 % CI {ratio * lo:.2f}–{ratio * hi:.2f})",
-                    f"bias {r[f'bias_{key}_crb']:+.2f} CRB; the fit's own error "
-                    f"{r[f'fit_err_{key}_over_crb']:.2f} CRB; " + common,
-                )
-            )
+    suite.guard(S2, "sweep Monte-Carlo", lambda: _precision_monte_carlo(suite, state))
 
-    suite.guard(S2, "sweep Monte-Carlo", monte_carlo)
+    suite.guard(S2, "tracked-frequency Allan deviation", lambda: _precision_adev(suite, state))
 
-    def adev() -> None:
-        r = precision.track_adev("cantilever-1", duration_s=TRACK_S)
-        state["track"] = r
-        lo, hi = r["ratio_1s_ci"]
-        per_tau = ", ".join(
-            f"{t:.1f} s: {x:.2f}" for t, x in zip(r["taus_s"], r["ratios"], strict=True)
-        )
-        i1 = r["taus_s"].index(min(r["taus_s"], key=lambda t: abs(t - 1.0)))
-        suite.add(
-            Row(
-                S2,
-                f"tracked-frequency Allan deviation at τ = 1 s (run_track {TRACK_S:.0f} s, "
-                "BW 10 Hz, cantilever-1)",
-                f"σ_y = {r['adev'][i1]:.3g} (σ_f = {r['sigma_f_1s_hz'] * 1e3:.2f} mHz)",
-                f"thermomechanical + detection limit {r['limit'][i1]:.3g} "
-                f"(h0: detection {r['h0_det']:.2g}, thermomechanical {r['h0_th']:.2g} /Hz)",
-                f"{r['ratio_1s']:.2f} (68 % CI {lo:.2f}–{hi:.2f})",
-                f"ratio at {per_tau}; phase detection of Z = a + b with this feedthrough "
-                f"projects the noise by cos θ = {r['cos_theta']:.2f}: expected "
-                f"{r['expected_pll_ratio']:.2f}; motional a = {r['motional_v'] * 1e6:.0f} "
-                f"µVrms, X_rms = {r['x_rms_m'] * 1e9:.2f} nm, S_n = "
-                f"{math.sqrt(r['s_n_v2_per_hz']) * 1e9:.0f} nV/√Hz; the die's own "
-                f"frequency noise σ_y(1 s) = {_g(r['die_adev_1s'])}",
-            )
-        )
-
-    suite.guard(S2, "tracked-frequency Allan deviation", adev)
-
-    def scale_factor() -> None:
-        fig = state.get("rate_table")
-        tr = state.get("track")
-        label = "drive-mode scale-factor uncertainty per minute of rate-table time"
-        if fig is None or "results" not in fig:
-            why = (fig or {}).get("skipped") or (fig or {}).get("error") or "no rate-table run"
-            print(f"skipped {label}: {why}", flush=True)
-            suite.add(Row(S2, label, f"skipped: {why}"))
-            return
-        if tr is None:
-            suite.add(Row(S2, label, "skipped: no tracked-frequency floor (track failed)"))
-            return
-        h0 = tr["h0_det"] + tr["h0_th"]
-        r = precision.rate_table_scale_factor(fig, h0, tr["f0_hz"])
-        if "err_per_min_hz_per_dps" not in r:
-            suite.add(Row(S2, label, "error: the rate-table run reported no SF uncertainty"))
-            return
-        suite.add(
-            Row(
-                S2,
-                label + " (cantilever-1, default cycle, dwell 2 s)",
-                f"σ_SF·√(T/1 min) = {r['err_per_min_hz_per_dps']:.2g} Hz/(°/s) "
-                f"= {r['err_per_min_ppm_nominal']:.0f} ppm of κ/360",
-                f"regression limit of the same steps at the white-FM floor: "
-                f"{r['limit_hz_per_dps']:.2g} Hz/(°/s)",
-                f"{r['ratio']:.2f}",
-                f"SF = {_g(r['sf_hz_per_dps'])} ± {_g(r['sf_err_hz_per_dps'])} Hz/(°/s) in "
-                f"{r['lab_min']:.1f} lab min, {r['steps']} steps (drive mode alone: mismatched "
-                "modes, so almost no linear rate response; the split of a dual run carries κ); "
-                f"the PLL's feedthrough factor 1/cos θ = {tr['expected_pll_ratio']:.2f} of the "
-                "track run applies to these steps too",
-            )
-        )
-
-    suite.guard(S2, "scale factor", scale_factor)
+    suite.guard(S2, "scale factor", lambda: _precision_scale_factor(suite, state))
 
 
 # ---------------------------------------------------------------------- 3 analysis speed

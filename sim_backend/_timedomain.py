@@ -349,24 +349,86 @@ def simulate(
     (``dataclasses.replace`` on the modes) and/or an ``initial_state`` near the expected
     motion.
     """
+    _check_inputs(params, drives, duration_s)
+    eb, es = params.bottom, params.side
+    dt = step_size_s(params, drives, samples_per_period)
+    n_steps = max(1, math.ceil(duration_s / dt - 1e-9))
+    # everything that depends only on time, on the half-step grid t = j dt/2
+    t_half = np.arange(2 * n_steps + 1) * (0.5 * dt)
+    none = ElectrodeDrive()
+    db, ds = drives.get("bottom", none), drives.get("side", none)
+    tab = _tables(params, db, ds, t_half, rate_dps)
+    zs, vzs, xs, vxs, contact_time = _rk4(tab, initial_state, dt, n_steps)
+    z_a, vz_a = np.array(zs), np.array(vzs)
+    x_a, vx_a = np.array(xs), np.array(vxs)
+    t = t_half[: 2 * len(zs) - 1 : 2]
+    current = _electrode_current(
+        eb.area_m2, eb.gap_m, eb.parasitic_f, z_a, vz_a, db, t
+    ) + _electrode_current(es.area_m2, es.gap_m, es.parasitic_f, x_a, vx_a, ds, t)
+    return TimeDomainResult(
+        t_s=t,
+        z_m=z_a,
+        x_m=x_a,
+        current_a=current,
+        contact=contact_time is not None,
+        contact_time_s=contact_time,
+        dt_s=dt,
+        drive_freqs_hz=tuple(d.freq_hz for d in (db, ds) if d.is_ac),
+    )
+
+
+def _electrode_current(
+    area_m2: float,
+    gap_m: float,
+    parasitic_f: float,
+    u: np.ndarray,
+    du: np.ndarray,
+    drive: ElectrodeDrive,
+    t: np.ndarray,
+) -> np.ndarray:
+    """``d/dt[(Cp + ε0 A/(g − u)) V]`` from the state and the analytic ``V``, ``V'``."""
+    ea = EPSILON_0_F_PER_M * area_m2
+    gu = gap_m - u
+    return ea * du / (gu * gu) * drive.voltage(t) + (parasitic_f + ea / gu) * drive.voltage_rate(t)
+
+
+def _check_inputs(
+    params: GyroParams, drives: Mapping[str, ElectrodeDrive], duration_s: float
+) -> None:
     unknown = set(drives) - set(ELECTRODES)
     if unknown:
         raise ValueError(f"unknown electrode(s) {sorted(unknown)}; use {ELECTRODES}")
     if not duration_s > 0:
         raise ValueError("duration_s must be > 0")
-    eb, es = params.bottom, params.side
-    if eb.axis != "z" or es.axis != "x":
+    if params.bottom.axis != "z" or params.side.axis != "x":
         raise ValueError("the bottom electrode must act on z and the side electrode on x")
-    dt = step_size_s(params, drives, samples_per_period)
-    n_steps = max(1, math.ceil(duration_s / dt - 1e-9))
-    m = params.mass_kg
 
-    # everything that depends only on time, on the half-step grid t = j dt/2
-    t_half = np.arange(2 * n_steps + 1) * (0.5 * dt)
-    none = ElectrodeDrive()
-    db, ds = drives.get("bottom", none), drives.get("side", none)
-    pb = (EPSILON_0_F_PER_M * eb.area_m2 / (2.0 * m) * db.voltage(t_half) ** 2).tolist()
-    ps = (EPSILON_0_F_PER_M * es.area_m2 / (2.0 * m) * ds.voltage(t_half) ** 2).tolist()
+
+@dataclass(frozen=True)
+class _Tables:
+    """The equations' coefficients per unit mass, on the half-step grid where they vary."""
+
+    pb: list[float]  # ε0 A_b V_b² / 2m
+    ps: list[float]  # ε0 A_s V_s² / 2m
+    kz: list[float]  # ω_z² − χΩ²
+    kx: list[float]  # ω_x² − χΩ²
+    gm: list[float]  # 2κΩ (Coriolis)
+    cz: float
+    cx: float
+    kq: float  # quadrature stiffness / m
+    gb: float  # gaps (m)
+    gs: float
+
+
+def _tables(
+    params: GyroParams,
+    db: ElectrodeDrive,
+    ds: ElectrodeDrive,
+    t_half: np.ndarray,
+    rate_dps: float | Callable[[float], float],
+) -> _Tables:
+    eb, es = params.bottom, params.side
+    m = params.mass_kg
     deg = math.pi / 180.0
     if callable(rate_dps):
         om = np.array([float(rate_dps(float(t))) for t in t_half]) * deg
@@ -374,14 +436,32 @@ def simulate(
         om = np.full(t_half.shape, float(rate_dps) * deg)
     chi, kappa = params.centrifugal_factor, params.angular_gain
     wz, wx = params.drive.omega0_rad_s, params.sense.omega0_rad_s
-    kz_l = (wz * wz - chi * om * om).tolist()
-    kx_l = (wx * wx - chi * om * om).tolist()
-    gm_l = (2.0 * kappa * om).tolist()
-    cz = wz / params.drive.q
-    cx = wx / params.sense.q
-    kq = params.quadrature_n_per_m / m
-    gb, gs = eb.gap_m, es.gap_m
+    return _Tables(
+        pb=(EPSILON_0_F_PER_M * eb.area_m2 / (2.0 * m) * db.voltage(t_half) ** 2).tolist(),
+        ps=(EPSILON_0_F_PER_M * es.area_m2 / (2.0 * m) * ds.voltage(t_half) ** 2).tolist(),
+        kz=(wz * wz - chi * om * om).tolist(),
+        kx=(wx * wx - chi * om * om).tolist(),
+        gm=(2.0 * kappa * om).tolist(),
+        cz=wz / params.drive.q,
+        cx=wx / params.sense.q,
+        kq=params.quadrature_n_per_m / m,
+        gb=eb.gap_m,
+        gs=es.gap_m,
+    )
 
+
+def _rk4(
+    tab: _Tables,
+    initial_state: tuple[float, float, float, float],
+    dt: float,
+    n_steps: int,
+) -> tuple[list[float], list[float], list[float], list[float], float | None]:
+    """Fixed-step RK4 on Python floats (unrolled: the hot loop), stopping at contact.
+
+    Returns the states ``z, z', x, x'`` at every step and the contact time (None: none).
+    """
+    pb, ps, kz_l, kx_l, gm_l = tab.pb, tab.ps, tab.kz, tab.kx, tab.gm
+    cz, cx, kq, gb, gs = tab.cz, tab.cx, tab.kq, tab.gb, tab.gs
     z, vz, x, vx = (float(v) for v in initial_state)
     if z >= gb or x >= gs:
         raise ValueError("initial state at or beyond an electrode gap")
@@ -449,34 +529,4 @@ def simulate(
         xs.append(x)
         vxs.append(vx)
 
-    z_a, vz_a = np.array(zs), np.array(vzs)
-    x_a, vx_a = np.array(xs), np.array(vxs)
-    t = t_half[: 2 * len(zs) - 1 : 2]
-    current = _electrode_current(
-        eb.area_m2, eb.gap_m, eb.parasitic_f, z_a, vz_a, db, t
-    ) + _electrode_current(es.area_m2, es.gap_m, es.parasitic_f, x_a, vx_a, ds, t)
-    return TimeDomainResult(
-        t_s=t,
-        z_m=z_a,
-        x_m=x_a,
-        current_a=current,
-        contact=contact_time is not None,
-        contact_time_s=contact_time,
-        dt_s=dt,
-        drive_freqs_hz=tuple(d.freq_hz for d in (db, ds) if d.is_ac),
-    )
-
-
-def _electrode_current(
-    area_m2: float,
-    gap_m: float,
-    parasitic_f: float,
-    u: np.ndarray,
-    du: np.ndarray,
-    drive: ElectrodeDrive,
-    t: np.ndarray,
-) -> np.ndarray:
-    """``d/dt[(Cp + ε0 A/(g − u)) V]`` from the state and the analytic ``V``, ``V'``."""
-    ea = EPSILON_0_F_PER_M * area_m2
-    gu = gap_m - u
-    return ea * du / (gu * gu) * drive.voltage(t) + (parasitic_f + ea / gu) * drive.voltage_rate(t)
+    return zs, vzs, xs, vxs, contact_time

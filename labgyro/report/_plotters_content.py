@@ -26,6 +26,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -98,72 +99,84 @@ def _term(view: RunView, key: str) -> tuple[str, float, float | None] | None:
     return None
 
 
+def _allan_series(
+    view: RunView, g: str
+) -> tuple[str, str, FloatArray, FloatArray, tuple[FloatArray, FloatArray] | None] | None:
+    """(signal, tau axis, tau, deviation, confidence band) of a group that holds an Allan
+    deviation, or None."""
+    sig = view.run.signals.get(g, "")
+    tau_name = next(
+        (a for a in [*view.run.axes.get(g, []), *_TAU_NAMES] if a in _TAU_NAMES),
+        None,
+    )
+    if tau_name is None or not view.has(g, tau_name, sig):
+        return None
+    if not any(h in sig.lower() for h in _DEV_HINTS):
+        return None
+    tau, dev = view.numeric(g, tau_name), view.numeric(g, sig)
+    if tau is None or dev is None or tau.size != dev.size:
+        return None
+    keep = finite(tau, dev) & (tau > 0) & (dev > 0)
+    if not keep.any():
+        return None
+    band = next(
+        (
+            (lo[keep], hi[keep])
+            for lo_p, hi_p in _BAND_NAMES
+            if (lo := view.numeric(g, lo_p.format(s=sig))) is not None
+            and (hi := view.numeric(g, hi_p.format(s=sig))) is not None
+            and lo.size == keep.size
+            and hi.size == keep.size
+        ),
+        None,
+    )
+    return sig, tau_name, tau[keep], dev[keep], band
+
+
+def _allan_terms(
+    ax: Any, view: RunView, tau: FloatArray, dev: FloatArray, factor: float
+) -> list[str]:
+    """Draw the IEEE 952 noise terms of the results and their sum; their text lines."""
+    grid = np.geomspace(float(tau.min()), float(tau.max()), 200)
+    total = np.zeros_like(grid)
+    lines: list[str] = []
+    for k, (key, label, sigma) in enumerate(_TERMS):
+        found = _term(view, key)
+        if found is None:
+            continue
+        name, value, error = found
+        curve = sigma(grid, value) * factor
+        total += curve**2
+        ax.plot(grid, curve, "--", lw=1, color=f"C{k + 1}", label=label)
+        res = view.run.results[name]
+        lines.append(f"{label}: {format_quantity(value, res.units, error)}")
+    if lines:
+        ax.plot(grid, np.sqrt(total), "-", lw=1.5, color="k", label="sum of terms")
+        ax.set_ylim(float(dev.min()) / 3.0, float(dev.max()) * 3.0)
+    return lines
+
+
 @register_plotter(ANY_PROCEDURE)
 def allan_plots(view: RunView) -> list[PlotSpec]:
     """Allan deviation vs tau with its confidence band and the fitted noise terms."""
     out: list[PlotSpec] = []
     for g in view.run.data:
-        sig = view.run.signals.get(g, "")
-        tau_name = next(
-            (a for a in [*view.run.axes.get(g, []), *_TAU_NAMES] if a in _TAU_NAMES),
-            None,
-        )
-        if tau_name is None or not view.has(g, tau_name, sig):
+        series = _allan_series(view, g)
+        if series is None:
             continue
-        if not any(h in sig.lower() for h in _DEV_HINTS):
-            continue
-        tau, dev = view.numeric(g, tau_name), view.numeric(g, sig)
-        if tau is None or dev is None or tau.size != dev.size:
-            continue
-        keep = finite(tau, dev) & (tau > 0) & (dev > 0)
-        if not keep.any():
-            continue
-        tau, dev = tau[keep], dev[keep]
-        band = next(
-            (
-                (lo, hi)
-                for lo_p, hi_p in _BAND_NAMES
-                if (lo := view.numeric(g, lo_p.format(s=sig))) is not None
-                and (hi := view.numeric(g, hi_p.format(s=sig))) is not None
-                and lo.size == keep.size
-                and hi.size == keep.size
-            ),
-            None,
-        )
+        sig, tau_name, tau, dev, band = series
         fig, (ax,) = new_figure(1, size=(7.5, 5.2))
-        units = view.units(g, sig)
         if band is not None:
             conf = view.result("confidence")
             pct = f" ({100 * conf:.3g} %)" if conf is not None and 0 < conf < 1 else ""
             ax.fill_between(
-                tau,
-                band[0][keep],
-                band[1][keep],
-                color="C0",
-                alpha=0.22,
-                label=f"confidence interval{pct}",
+                tau, band[0], band[1], color="C0", alpha=0.22, label=f"confidence interval{pct}"
             )
         ax.plot(tau, dev, "o-", ms=3.5, lw=1, color="C0", label="Allan deviation")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        factor = _RATE_UNITS.get(units)
-        lines: list[str] = []
-        if factor is not None:
-            grid = np.geomspace(float(tau.min()), float(tau.max()), 200)
-            total = np.zeros_like(grid)
-            for k, (key, label, sigma) in enumerate(_TERMS):
-                found = _term(view, key)
-                if found is None:
-                    continue
-                name, value, error = found
-                curve = sigma(grid, value) * factor
-                total += curve**2
-                ax.plot(grid, curve, "--", lw=1, color=f"C{k + 1}", label=label)
-                res = view.run.results[name]
-                lines.append(f"{label}: {format_quantity(value, res.units, error)}")
-            if lines:
-                ax.plot(grid, np.sqrt(total), "-", lw=1.5, color="k", label="sum of terms")
-                ax.set_ylim(float(dev.min()) / 3.0, float(dev.max()) * 3.0)
+        factor = _RATE_UNITS.get(view.units(g, sig))
+        lines = _allan_terms(ax, view, tau, dev, factor) if factor is not None else []
         text_box(ax, lines, loc="upper right")
         ax.legend(fontsize=8, loc="lower left")
         ax.set_xlabel(view.label(g, tau_name))
@@ -292,67 +305,11 @@ def thermal_plots(view: RunView) -> list[PlotSpec]:
         seg_label = _up_down(temp, segs)
         k_ax = 0
         if f0 is not None:
-            a1, a2 = axes[0], axes[1]
-            err = _errors_of(view, g, "f0_hz", f0.size)
-            keep = finite(temp, f0)
-            slope, icpt, slope_err, _ = linear_fit(
-                temp[keep], f0[keep], err[keep] if err is not None else None
-            )
-            for k, sl in enumerate(segs):
-                e = err[sl] if err is not None else None
-                a1.errorbar(
-                    temp[sl],
-                    f0[sl],
-                    yerr=e,
-                    fmt="o",
-                    ms=4,
-                    capsize=2,
-                    color=f"C{k % 10}",
-                    label=seg_label[k],
-                )
-                a2.errorbar(
-                    temp[sl],
-                    f0[sl] - (slope * temp[sl] + icpt),
-                    yerr=e,
-                    fmt="o",
-                    ms=4,
-                    capsize=2,
-                    color=f"C{k % 10}",
-                )
-            ts = np.linspace(float(np.nanmin(temp)), float(np.nanmax(temp)), 50)
-            a1.plot(ts, slope * ts + icpt, "-", lw=1, color="k", label="linear fit")
-            f_mid = slope * float(np.nanmean(temp[keep])) + icpt
-            tcf = slope / f_mid * 1e6
-            tcf_err = slope_err / f_mid * 1e6 if math.isfinite(slope_err) else None
-            text_box(
-                a1,
-                [
-                    f"df/dT = {format_quantity(slope, 'Hz/°C', slope_err)}",
-                    f"TCF = {format_quantity(tcf, 'ppm/°C', tcf_err)}",
-                ],
-            )
-            a1.ticklabel_format(axis="y", useOffset=False)
-            a1.set_ylabel(view.label(g, "f0_hz"))
-            a1.legend(fontsize=8, loc="lower left")
-            a2.axhline(0.0, color="k", lw=1)
-            a2.set_ylabel("residual (Hz)")
+            _thermal_f0_panels(axes[0], axes[1], view, g, (temp, f0), segs, seg_label)
             k_ax = 2
         if q is not None:
-            aq = axes[k_ax]
-            q_err = view.numeric(g, "q_err")
-            for k, sl in enumerate(segs):
-                e = q_err[sl] if q_err is not None and q_err.size == q.size else None
-                aq.errorbar(
-                    temp[sl],
-                    q[sl],
-                    yerr=e,
-                    fmt="o-",
-                    ms=4,
-                    capsize=2,
-                    color=f"C{k % 10}",
-                    label=seg_label[k] if f0 is None else None,
-                )
-            aq.set_ylabel("Q")
+            labels = seg_label if f0 is None else [None] * len(segs)
+            _thermal_q_panel(axes[k_ax], view, g, (temp, q), segs, labels)
         axes[-1].set_xlabel(view.label(g, "temp_c"))
         axes[0].set_title(f"/entry/{g}: resonance vs temperature")
         out.append(
@@ -403,3 +360,63 @@ def _up_down(temp: FloatArray, segs: Sequence[slice]) -> list[str]:
     if len(set(labels)) < len(labels):
         labels = [f"{lab} {k + 1}" for k, lab in enumerate(labels)]
     return labels
+
+
+def _thermal_f0_panels(
+    a1: Any,
+    a2: Any,
+    view: RunView,
+    g: str,
+    data: tuple[FloatArray, FloatArray],
+    segs: Sequence[slice],
+    seg_label: Sequence[str],
+) -> None:
+    """f0 vs temperature with its straight-line fit (df/dT, TCF) and the residuals."""
+    temp, f0 = data
+    err = _errors_of(view, g, "f0_hz", f0.size)
+    keep = finite(temp, f0)
+    slope, icpt, slope_err, _ = linear_fit(
+        temp[keep], f0[keep], err[keep] if err is not None else None
+    )
+    for k, sl in enumerate(segs):
+        e = err[sl] if err is not None else None
+        style = {"yerr": e, "fmt": "o", "ms": 4, "capsize": 2, "color": f"C{k % 10}"}
+        a1.errorbar(temp[sl], f0[sl], label=seg_label[k], **style)
+        a2.errorbar(temp[sl], f0[sl] - (slope * temp[sl] + icpt), **style)
+    ts = np.linspace(float(np.nanmin(temp)), float(np.nanmax(temp)), 50)
+    a1.plot(ts, slope * ts + icpt, "-", lw=1, color="k", label="linear fit")
+    f_mid = slope * float(np.nanmean(temp[keep])) + icpt
+    tcf = slope / f_mid * 1e6
+    tcf_err = slope_err / f_mid * 1e6 if math.isfinite(slope_err) else None
+    text_box(
+        a1,
+        [
+            f"df/dT = {format_quantity(slope, 'Hz/°C', slope_err)}",
+            f"TCF = {format_quantity(tcf, 'ppm/°C', tcf_err)}",
+        ],
+    )
+    a1.ticklabel_format(axis="y", useOffset=False)
+    a1.set_ylabel(view.label(g, "f0_hz"))
+    a1.legend(fontsize=8, loc="lower left")
+    a2.axhline(0.0, color="k", lw=1)
+    a2.set_ylabel("residual (Hz)")
+
+
+def _thermal_q_panel(
+    aq: Any,
+    view: RunView,
+    g: str,
+    data: tuple[FloatArray, FloatArray],
+    segs: Sequence[slice],
+    labels: Sequence[str | None],
+) -> None:
+    """Q vs temperature, one line per heating/cooling segment."""
+    temp, q = data
+    q_err = view.numeric(g, "q_err")
+    for k, sl in enumerate(segs):
+        e = q_err[sl] if q_err is not None and q_err.size == q.size else None
+        aq.errorbar(
+            temp[sl], q[sl], yerr=e, fmt="o-", ms=4, capsize=2, color=f"C{k % 10}",
+            label=labels[k],
+        )  # fmt: skip
+    aq.set_ylabel("Q")

@@ -96,6 +96,13 @@ def gaussian_response(df_hz: np.ndarray, rbw_hz: float) -> np.ndarray:
     return np.asarray(np.exp(-4.0 * math.log(2.0) * (np.asarray(df_hz) / rbw_hz) ** 2))
 
 
+class _Unhandled:
+    """The sentinel of a command group that does not know a header."""
+
+
+UNHANDLED = _Unhandled()
+
+
 @dataclass(frozen=True)
 class SpectralLine:
     """One line of the signal: frequency, two-sided voltage coefficient, power into 50 Ω."""
@@ -501,6 +508,16 @@ class SimEXA(LineServer):
         raise _ScpiError(-113, "Undefined header")
 
     def _command(self, key: str, marker: str, query: bool, arg: str) -> bytes | None:
+        if key.startswith("CALC:MARK"):
+            return self._marker(key.removeprefix("CALC:MARK").lstrip(":"), marker, query, arg)
+        for handler in (self._frequency_command, self._sweep_command, self._io_command):
+            reply = handler(key, query, arg)
+            if reply is not UNHANDLED:
+                return reply  # type: ignore[return-value]
+        raise _ScpiError(-113, "Undefined header")
+
+    def _frequency_command(self, key: str, query: bool, arg: str) -> bytes | _Unhandled | None:
+        """Center, span, start and stop frequency."""
         s = self._state
         if key == "FREQ:CENT":
             if query:
@@ -520,6 +537,11 @@ class SimEXA(LineServer):
         if key in ("FREQ:STAR", "FREQ:STOP") and query:
             edge = s.center_hz + (0.5 if key.endswith("STOP") else -0.5) * s.span_hz
             return _nr3(edge).encode()
+        return UNHANDLED
+
+    def _sweep_command(self, key: str, query: bool, arg: str) -> bytes | _Unhandled | None:
+        """Resolution bandwidth, points, sweep time, triggering."""
+        s = self._state
         if key == "BAND":
             if query:
                 return _nr3(s.rbw_hz).encode()
@@ -550,8 +572,11 @@ class SimEXA(LineServer):
         if key == "INIT" and not query:
             self._sweep()
             return None
-        if key.startswith("CALC:MARK"):
-            return self._marker(key.removeprefix("CALC:MARK").lstrip(":"), marker, query, arg)
+        return UNHANDLED
+
+    def _io_command(self, key: str, query: bool, arg: str) -> bytes | _Unhandled | None:
+        """Data format, byte order, trace transfer, error queue, units."""
+        s = self._state
         if key == "FORM":
             if query:
                 return b"REAL,32" if s.real32 else b"ASC,8"
@@ -589,7 +614,7 @@ class SimEXA(LineServer):
             if arg.upper() != "DBM":
                 raise _ScpiError(-221, "Settings conflict;only DBM is simulated")
             return None
-        raise _ScpiError(-113, "Undefined header")
+        return UNHANDLED
 
     @staticmethod
     def _boolean(arg: str) -> bool:

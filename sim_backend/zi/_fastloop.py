@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -94,6 +94,43 @@ class _Plan:
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
 
 
+@dataclass
+class _KernelArrays:
+    """What :func:`run_kernel` reads and updates, built once per plan (see its docstring)."""
+
+    lam: np.ndarray
+    wref: np.ndarray
+    osc: np.ndarray
+    harm: np.ndarray
+    b: np.ndarray
+    scale_out: np.ndarray
+    scale_pow: np.ndarray
+    y: np.ndarray
+    t_dem: np.ndarray
+    t_mode: np.ndarray
+    t_conj: np.ndarray
+    t_coef: np.ndarray
+    t_out: np.ndarray
+    t_pow: np.ndarray
+    t_dvec: np.ndarray
+    d_order: np.ndarray
+    d_tc: np.ndarray
+    d_stages: np.ndarray
+    d_sig: np.ndarray
+    f_osc: np.ndarray
+    ph_osc: np.ndarray
+    amps: np.ndarray
+    amp_ref: np.ndarray
+    amp_max: np.ndarray
+    pll_i: np.ndarray
+    pll_f: np.ndarray
+    pll_s: np.ndarray
+    pid_i: np.ndarray
+    pid_f: np.ndarray
+    pid_s: np.ndarray
+    kick_sd: np.ndarray
+
+
 class FastLoop:
     """Closed-loop stepper bound to a :class:`SimHF2LI`."""
 
@@ -123,69 +160,21 @@ class FastLoop:
     def _run(self, plan: _Plan, t1: float) -> None:
         hf2 = self.hf2
         dt = plan.dt
-        v = hf2.nodes.values
-        # -- arrays
-        lam = np.array(plan.lam, dtype=complex)
-        wref = np.array(plan.wref)
-        osc = np.array(plan.osc, dtype=np.int64)
-        harm = np.array(plan.harm)
-        b = np.array(plan.b, dtype=complex)
-        scale_out = np.array(plan.scale_out, dtype=np.int64)
-        scale_pow = np.array(plan.scale_pow)
-        y = np.array(plan.y0, dtype=complex)
-        n_t = len(plan.terms)
-        t_dem = np.array([t[0] for t in plan.terms], dtype=np.int64)
-        t_mode = np.array([t[1] for t in plan.terms], dtype=np.int64)
-        t_conj = np.array([t[2] for t in plan.terms], dtype=np.bool_)
-        t_coef = np.array([t[3] for t in plan.terms], dtype=complex)
-        t_out = np.array([t[4] for t in plan.terms], dtype=np.int64)
-        t_pow = np.array([t[5] for t in plan.terms])
-        t_dvec = np.array([t[6] for t in plan.terms], dtype=float).reshape(n_t, 2)
-        n_d = len(plan.demods)
-        d_order = np.array(
-            [max(1, min(8, int(v[f"demods/{d}/order"]))) for d in plan.demods], dtype=np.int64
-        )
-        d_tc = np.array([float(v[f"demods/{d}/timeconstant"]) for d in plan.demods])
-        d_stages = np.array([hf2.demods[d].stages for d in plan.demods], dtype=complex)
-        d_sig = np.array(
-            [
-                math.sqrt(
-                    hf2._noise_psd_v2_per_hz(int(v[f"demods/{d}/adcselect"]), hf2.demod_freq_hz(d))
-                    / (2.0 * dt)
-                )
-                for d in plan.demods
-            ]
-        )
-        f_osc = np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)])
-        ph_osc = np.array([o.phase_rad for o in hf2.oscs])
-        amps, amp_max = self._amplitudes()
-        amp_ref = amps.copy()
-        pll_i, pll_f, pll_s = self._pll_arrays(plan)
-        pid_i, pid_f, pid_s = self._pid_arrays(plan)
-        kick_sd = np.array(plan.kick_sd)
-        m_n = lam.size
+        k = self._kernel_arrays(plan)
+        n_d, m_n = len(plan.demods), len(plan.lam)
         # -- run in chunks
         while hf2.t_s < t1 - 1e-15:
             n = int(min(MAX_STEPS, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
             step = min(dt, t1 - hf2.t_s) if n == 1 else dt
-            d_a = np.exp(-step / d_tc)
+            d_a = np.exp(-step / k.d_tc)
             dlam = np.zeros((m_n, n), dtype=complex)
-            for att_i, (a_idx, weights) in enumerate(plan.fn_weight):
-                del att_i
-                ys = self._noise(a_idx, n, step, plan.moving.get(a_idx, (True, True)))
-                if ys is not None:
-                    m = len([1 for fw in plan.fn_weight if fw is not None])
-                    del m
-                    dlam[len(dlam) and 0 : 0] = 0  # placeholder never used
-                    del weights
-                    break
             self._fill_noise(plan, dlam, n, step)
             kick = np.zeros((m_n, n), dtype=complex)
-            if kick_sd.any():
+            if k.kick_sd.any():
                 r = hf2.rng.standard_normal((m_n, n, 2)).view(np.complex128)[..., 0]
-                kick = kick_sd[:, None] * r * math.sqrt(step / plan.dt)
+                kick = k.kick_sd[:, None] * r * math.sqrt(step / plan.dt)
             d_noise = (
-                d_sig[:, None]
+                k.d_sig[:, None]
                 * math.sqrt(plan.dt / step)
                 * (hf2.rng.standard_normal((n_d, n, 2)).view(np.complex128)[..., 0])
             )
@@ -194,19 +183,74 @@ class FastLoop:
             ymax = np.zeros(m_n)
             unlocked = np.zeros(2, dtype=np.int64)
             run_kernel(
-                n, step, lam, wref, osc, harm, b, scale_out, scale_pow, y, dlam, kick,
-                t_dem, t_mode, t_conj, t_coef, t_out, t_pow, t_dvec,
-                d_order, d_a, d_stages, d_noise, f_osc, ph_osc, amps, amp_ref, amp_max,
-                pll_i, pll_f, pll_s, pid_i, pid_f, pid_s, z_out, f_out, ymax, unlocked,
+                n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
+                dlam, kick, k.t_dem, k.t_mode, k.t_conj, k.t_coef, k.t_out, k.t_pow, k.t_dvec,
+                k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
+                k.amp_max, k.pll_i, k.pll_f, k.pll_s, k.pid_i, k.pid_f, k.pid_s,
+                z_out, f_out, ymax, unlocked,
             )  # fmt: skip
             t0 = hf2.t_s
-            self._emit(plan, t0, step, z_out, f_out, d_stages)
+            self._emit(plan, t0, step, z_out, f_out, k.d_stages)
             hf2.t_s = t0 + step * n
             self.unlock_events[0] += int(unlocked[0])
             self.unlock_events[1] += int(unlocked[1])
-            self._write_back(plan, y, f_osc, ph_osc, amps, amp_ref, pll_s, pid_s, ymax)
+            self._write_back(
+                plan, k.y, k.f_osc, k.ph_osc, k.amps, k.amp_ref, k.pll_s, k.pid_s, ymax
+            )
             if any(a.die.contact for a in hf2.attachments):
                 return
+
+    def _kernel_arrays(self, plan: _Plan) -> _KernelArrays:
+        """The plan, the demodulators, oscillators, PLLs and PIDs as the kernel's arrays."""
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        n_t = len(plan.terms)
+        amps, amp_max = self._amplitudes()
+        pll_i, pll_f, pll_s = self._pll_arrays(plan)
+        pid_i, pid_f, pid_s = self._pid_arrays(plan)
+        sig = [
+            math.sqrt(
+                hf2._noise_psd_v2_per_hz(int(v[f"demods/{d}/adcselect"]), hf2.demod_freq_hz(d))
+                / (2.0 * plan.dt)
+            )
+            for d in plan.demods
+        ]
+        return _KernelArrays(
+            lam=np.array(plan.lam, dtype=complex),
+            wref=np.array(plan.wref),
+            osc=np.array(plan.osc, dtype=np.int64),
+            harm=np.array(plan.harm),
+            b=np.array(plan.b, dtype=complex),
+            scale_out=np.array(plan.scale_out, dtype=np.int64),
+            scale_pow=np.array(plan.scale_pow),
+            y=np.array(plan.y0, dtype=complex),
+            t_dem=np.array([t[0] for t in plan.terms], dtype=np.int64),
+            t_mode=np.array([t[1] for t in plan.terms], dtype=np.int64),
+            t_conj=np.array([t[2] for t in plan.terms], dtype=np.bool_),
+            t_coef=np.array([t[3] for t in plan.terms], dtype=complex),
+            t_out=np.array([t[4] for t in plan.terms], dtype=np.int64),
+            t_pow=np.array([t[5] for t in plan.terms]),
+            t_dvec=np.array([t[6] for t in plan.terms], dtype=float).reshape(n_t, 2),
+            d_order=np.array(
+                [max(1, min(8, int(v[f"demods/{d}/order"]))) for d in plan.demods],
+                dtype=np.int64,
+            ),
+            d_tc=np.array([float(v[f"demods/{d}/timeconstant"]) for d in plan.demods]),
+            d_stages=np.array([hf2.demods[d].stages for d in plan.demods], dtype=complex),
+            d_sig=np.array(sig),
+            f_osc=np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)]),
+            ph_osc=np.array([o.phase_rad for o in hf2.oscs]),
+            amps=amps,
+            amp_ref=amps.copy(),
+            amp_max=amp_max,
+            pll_i=pll_i,
+            pll_f=pll_f,
+            pll_s=pll_s,
+            pid_i=pid_i,
+            pid_f=pid_f,
+            pid_s=pid_s,
+            kick_sd=np.array(plan.kick_sd),
+        )
 
     # ------------------------------------------------------------------ planning
     def _plan(self, demods: list[int], dt: float) -> _Plan | None:
@@ -216,121 +260,55 @@ class FastLoop:
         w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(2)])
         pid_outs = self._pid_outputs()
         for ai, att in enumerate(hf2.attachments):
-            die = att.die
-            if die.contact:
-                self.last_decline = "a die is in contact"
-                return None
-            drives = hf2.die_drives(att)
-            model = die.model
-            u, stuck = model.static_state(drives, contact=False)
-            if stuck:
-                self.last_decline = "static pull-in"
-                return None
-            p = model.params
-            w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
-            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
-            K, C, G = model.matrices(drives, u, die.rate_dps)
-            lws = w_axes / np.array([p.drive.q, p.sense.q])
-            tone_info = []
-            for ti, tone in enumerate(die.tones):
-                d = drives.get(tone.electrode)
-                if d is None or d.freq_hz <= 0:
-                    continue
-                w = tone.harmonic * w_osc[d.osc]
-                xss = np.linalg.solve(
-                    model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
-                )
-                tone_info.append((ti, tone, d, w, xss))
-            scale = max((float(np.abs(t[4]).max()) for t in tone_info), default=0.0)
-            scale = max(scale, float(np.abs(die.x).max(initial=0.0)))
-            a_ss = dominant_amplitudes(np.array([t[4] for t in tone_info])) if tone_info else (0, 0)
-            a_now = dominant_amplitudes(die.x)
-            amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
-            # the amplitude-dependent spring of the present motion is held over a piece of a
-            # quarter decay time (as the open-loop path does), then the plan is rebuilt
-            dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
-            dk_max = model.amplitude_springs(drives, u, amp)
-            if dk != (0.0, 0.0):
-                K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
-                tone_info = [
-                    (ti, tone, d, w, np.linalg.solve(
-                        model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
-                    ))
-                    for ti, tone, d, w, _x in tone_info
-                ]  # fmt: skip
-            # a steady motion (the amplitude within 1 % of its steady state under its own
-            # spring) keeps its spring: then the plan holds for the whole call
-            a_bent = (
-                dominant_amplitudes(np.array([t[4] for t in tone_info])) if tone_info else (0, 0)
-            )
-            a_top = max(a_bent[0], a_bent[1], 1e-300)
-            steady = all(abs(a_now[ax] - a_bent[ax]) <= 0.01 * a_top for ax in range(2))
-            if max(abs(dk_max[0]), abs(dk_max[1])) > 1e-3 * damping and not steady:
-                tau = min(md.q / (math.pi * md.f0_hz) for md in (p.drive, p.sense))
-                piece = max(dt, 0.25 * tau)
-                plan.piece_s = piece if plan.piece_s is None else min(plan.piece_s, piece)
-            nearest: dict[int, tuple[float, int]] = {}
-            for ti, _tone, _d, w, _x in tone_info:
-                for ax in range(2):
-                    off = abs(w - w_axes[ax])
-                    if (
-                        off <= THERMAL_TONE_LINEWIDTHS * lws[ax]
-                        and off < nearest.get(ax, (1e300,))[0]
-                    ):
-                        nearest[ax] = (off, ti)
-            kt = BOLTZMANN_J_PER_K * (die.temp_c + 273.15)
-            plan.moving[ai] = tuple(  # type: ignore[assignment]
-                any(bool(t[4][ax]) for t in tone_info)
-                or float(np.abs(die.x[:, ax]).max())
-                > 100.0 * math.sqrt(kt / p.stiffness_n_per_m(AXES[ax]))
-                for ax in range(2)
-            )
-            c_diag = np.diag(C)
-            tones_here: dict[int, _Tone] = {}
-            for ti, tone, d, w, xss in tone_info:
-                thermal_axes = [ax for ax in range(2) if nearest.get(ax, (0.0, -1))[1] == ti]
-                out = att.electrodes[tone.electrode]
-                if (
-                    not thermal_axes
-                    and float(np.abs(xss).max()) <= NEGLIGIBLE * scale
-                    and float(np.abs(die.x[ti]).max()) <= NEGLIGIBLE * scale
-                ):
-                    pw = float(tone.harmonic) if out in pid_outs else 0.0
-                    plan.rest.append((ai, ti, xss, out, pw))
-                    continue
-                lam, vec = np.linalg.eig(model.slow_flow(w, K, C, G))
-                vinv = np.linalg.inv(vec)
-                first = len(plan.lam)
-                yss = vinv @ xss
-                y0 = vinv @ die.x[ti]
-                tn = _Tone(ai, ti, first, vec, vinv, xss, out)
-                tones_here[ti] = tn
-                plan.tones.append(tn)
-                gam = np.maximum(-lam.real, 1e-12)
-                for m in range(2):
-                    plan.lam.append(complex(lam[m]))
-                    plan.wref.append(float(w))
-                    plan.osc.append(int(d.osc))
-                    plan.harm.append(float(tone.harmonic))
-                    plan.b.append(complex(-lam[m] * yss[m]))
-                    plan.scale_out.append(out if out in pid_outs else -1)
-                    plan.scale_pow.append(float(tone.harmonic))
-                    plan.y0.append(complex(y0[m]))
-                    plan.fn_weight.append((ai, 1j * vinv[m, :] * vec[:, m] * w_axes))
-                    var = 0.0
-                    if die.thermomechanical:
-                        for ax in thermal_axes:
-                            intensity = kt * c_diag[ax] / (2 * w * w * model.m * model.m)
-                            var += (
-                                abs(vinv[m, ax]) ** 2
-                                * intensity
-                                * (1 - math.exp(-2 * gam[m] * dt))
-                                / (2 * gam[m])
-                            )
-                    plan.kick_sd.append(math.sqrt(var / 2.0))
-            if not self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs):
+            if not self._plan_attachment(plan, ai, att, w_osc, pid_outs):
                 return None
         return plan
+
+    def _plan_attachment(
+        self, plan: _Plan, ai: int, att: Attachment, w_osc: np.ndarray, pid_outs: set[int]
+    ) -> bool:
+        """Add one die's modal tones and current terms to the plan (False: decline)."""
+        die = att.die
+        if die.contact:
+            self.last_decline = "a die is in contact"
+            return False
+        drives = self.hf2.die_drives(att)
+        model = die.model
+        u, stuck = model.static_state(drives, contact=False)
+        if stuck:
+            self.last_decline = "static pull-in"
+            return False
+        p = model.params
+        w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+        K, C, G = model.matrices(drives, u, die.rate_dps)
+        tone_info = linear = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
+        scale = max((float(np.abs(t[4]).max()) for t in tone_info), default=0.0)
+        scale = max(scale, float(np.abs(die.x).max(initial=0.0)))
+        # the amplitude-dependent spring of the present motion is held over a piece of a
+        # quarter decay time (as the open-loop path does), then the plan is rebuilt
+        dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
+        if dk != (0.0, 0.0):
+            K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
+            tone_info = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
+        _hold_piece(plan, model, die, drives, u, tone_info, linear)
+        plan.moving[ai] = _moving_axes(model, die, tone_info)
+        nearest = _nearest_tones(tone_info, w_axes, w_axes / np.array([p.drive.q, p.sense.q]))
+        tones_here: dict[int, _Tone] = {}
+        for ti, tone, d, w, xss in tone_info:
+            thermal_axes = [ax for ax in range(2) if nearest.get(ax, (0.0, -1))[1] == ti]
+            out = att.electrodes[tone.electrode]
+            if (
+                not thermal_axes
+                and float(np.abs(xss).max()) <= NEGLIGIBLE * scale
+                and float(np.abs(die.x[ti]).max()) <= NEGLIGIBLE * scale
+            ):
+                pw = float(tone.harmonic) if out in pid_outs else 0.0
+                plan.rest.append((ai, ti, xss, out, pw))
+                continue
+            tn = _add_modal_tone(plan, ai, ti, (K, C, G), model, die, d.osc, w, xss, out)
+            _add_thermal_kicks(plan, tn, model, die, C, w, thermal_axes, pid_outs, w_axes)
+            tones_here[ti] = tn
+        return self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs)
 
     def _terms(
         self,
@@ -643,3 +621,152 @@ class FastLoop:
                 if (u[name] + peak[ax]) / limit >= 1.0:
                     die.stick(f"{name} electrode: motion crossed the unstable equilibrium")
                     return
+
+
+_ToneInfo = tuple[int, Any, Any, float, np.ndarray]  # (index, tone, drive, ω, steady state)
+
+
+def _tone_steady_states(
+    model: Any,
+    die: Any,
+    drives: dict[str, ElectrodeDrive],
+    u: dict[str, float],
+    w_osc: np.ndarray,
+    kcg: tuple[np.ndarray, np.ndarray, np.ndarray],
+) -> list[_ToneInfo]:
+    """Each driven tone of a die with its frequency and its steady state under ``K, C, G``."""
+    out: list[_ToneInfo] = []
+    for ti, tone in enumerate(die.tones):
+        d = drives.get(tone.electrode)
+        if d is None or d.freq_hz <= 0:
+            continue
+        w = tone.harmonic * w_osc[d.osc]
+        xss = np.linalg.solve(model.dynamic_matrix(w, *kcg), model.tone_force(tone, drives, u))
+        out.append((ti, tone, d, w, xss))
+    return out
+
+
+def _hold_piece(
+    plan: _Plan,
+    model: Any,
+    die: Any,
+    drives: dict[str, ElectrodeDrive],
+    u: dict[str, float],
+    tone_info_bent: list[_ToneInfo],
+    tone_info_linear: list[_ToneInfo],
+) -> None:
+    """Shorten the plan to a quarter decay time while the amplitude spring moves.
+
+    A steady motion (the amplitude within 1 % of its steady state under its own spring)
+    keeps its spring: then the plan holds for the whole call.
+    """
+    p = model.params
+    damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
+    a_ss = (
+        dominant_amplitudes(np.array([t[4] for t in tone_info_linear]))
+        if tone_info_linear
+        else (0, 0)
+    )
+    a_now = dominant_amplitudes(die.x)
+    amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
+    dk_max = model.amplitude_springs(drives, u, amp)
+    a_bent = (
+        dominant_amplitudes(np.array([t[4] for t in tone_info_bent])) if tone_info_bent else (0, 0)
+    )
+    a_top = max(a_bent[0], a_bent[1], 1e-300)
+    steady = all(abs(a_now[ax] - a_bent[ax]) <= 0.01 * a_top for ax in range(2))
+    if max(abs(dk_max[0]), abs(dk_max[1])) > 1e-3 * damping and not steady:
+        tau = min(md.q / (math.pi * md.f0_hz) for md in (p.drive, p.sense))
+        piece = max(plan.dt, 0.25 * tau)
+        plan.piece_s = piece if plan.piece_s is None else min(plan.piece_s, piece)
+
+
+def _moving_axes(model: Any, die: Any, tone_info: list[_ToneInfo]) -> tuple[bool, bool]:
+    """Whether each axis moves (driven, or more than 100x its thermal amplitude)."""
+    p = model.params
+    kt = BOLTZMANN_J_PER_K * (die.temp_c + 273.15)
+    moving = tuple(
+        any(bool(t[4][ax]) for t in tone_info)
+        or float(np.abs(die.x[:, ax]).max()) > 100.0 * math.sqrt(kt / p.stiffness_n_per_m(AXES[ax]))
+        for ax in range(2)
+    )
+    return moving  # type: ignore[return-value]
+
+
+def _nearest_tones(
+    tone_info: list[_ToneInfo], w_axes: np.ndarray, lws: np.ndarray
+) -> dict[int, tuple[float, int]]:
+    """For each axis, the tone nearest its resonance within the thermal-noise window."""
+    nearest: dict[int, tuple[float, int]] = {}
+    for ti, _tone, _d, w, _x in tone_info:
+        for ax in range(2):
+            off = abs(w - w_axes[ax])
+            if off <= THERMAL_TONE_LINEWIDTHS * lws[ax] and off < nearest.get(ax, (1e300,))[0]:
+                nearest[ax] = (off, ti)
+    return nearest
+
+
+def _add_modal_tone(
+    plan: _Plan,
+    ai: int,
+    ti: int,
+    kcg: tuple[np.ndarray, np.ndarray, np.ndarray],
+    model: Any,
+    die: Any,
+    osc: int,
+    w: float,
+    xss: np.ndarray,
+    out: int,
+) -> _Tone:
+    """The slow flow of one tone in modal form: its two modal coordinates join the plan."""
+    lam, vec = np.linalg.eig(model.slow_flow(w, *kcg))
+    vinv = np.linalg.inv(vec)
+    tn = _Tone(ai, ti, len(plan.lam), vec, vinv, xss, out)
+    yss = vinv @ xss
+    y0 = vinv @ die.x[ti]
+    plan.tones.append(tn)
+    for m in range(2):
+        plan.lam.append(complex(lam[m]))
+        plan.wref.append(float(w))
+        plan.osc.append(int(osc))
+        plan.harm.append(float(die.tones[ti].harmonic))
+        plan.b.append(complex(-lam[m] * yss[m]))
+        plan.y0.append(complex(y0[m]))
+    return tn
+
+
+def _add_thermal_kicks(
+    plan: _Plan,
+    tn: _Tone,
+    model: Any,
+    die: Any,
+    C: np.ndarray,
+    w: float,
+    thermal_axes: list[int],
+    pid_outs: set[int],
+    w_axes: np.ndarray,
+) -> None:
+    """Per modal coordinate of a tone: PID scaling, frequency-noise weight, thermal kick.
+
+    The thermomechanical force on the axes whose resonance the tone is nearest enters each
+    modal coordinate as an Ornstein–Uhlenbeck kick of variance ``|v⁻¹|² S (1 − e^{−2γ dt})/2γ``.
+    """
+    harmonic = float(die.tones[tn.ti].harmonic)
+    kt = BOLTZMANN_J_PER_K * (die.temp_c + 273.15)
+    c_diag = np.diag(C)
+    for m in range(2):
+        gam = max(-plan.lam[tn.first + m].real, 1e-12)
+        plan.scale_out.append(tn.out if tn.out in pid_outs else -1)
+        plan.scale_pow.append(harmonic)
+        plan.fn_weight.append((tn.att, 1j * tn.vinv[m, :] * tn.vec[:, m] * w_axes))
+        var = 0.0
+        if die.thermomechanical:
+            for ax in thermal_axes:
+                intensity = kt * c_diag[ax] / (2 * w * w * model.m * model.m)
+                var += (
+                    abs(tn.vinv[m, ax]) ** 2
+                    * intensity
+                    * (1 - math.exp(-2 * gam * plan.dt))
+                    / (2 * gam)
+                )
+        plan.kick_sd.append(math.sqrt(var / 2.0))
