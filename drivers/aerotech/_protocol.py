@@ -13,6 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 
 from drivers.aerotech._status import AxisFault
+from drivers.transport import LinkError, ReplyError, TransportTimeout
 from labgyro.core import InstrumentError
 
 __all__ = [
@@ -166,7 +167,7 @@ class SoloistFaultError(SoloistError):
         self.fault = fault
 
 
-class SoloistTimeoutError(SoloistError):
+class SoloistTimeoutError(SoloistError, TransportTimeout):
     """No reply in time, or the controller's own command timeout (reply ``$``).
 
     ``controller`` is True for the ``$`` reply, False when no reply came at all.
@@ -179,11 +180,11 @@ class SoloistTimeoutError(SoloistError):
         self.controller = controller
 
 
-class SoloistProtocolError(SoloistError):
+class SoloistProtocolError(SoloistError, ReplyError):
     """A reply that does not follow the protocol (unknown status character, bad data)."""
 
 
-class SoloistLinkError(SoloistError):
+class SoloistLinkError(SoloistError, LinkError):
     """The link could not be opened, or it dropped during a command."""
 
 

@@ -6,7 +6,9 @@ success character or into an exception: ``!`` → :class:`SoloistCommandError`, 
 → :class:`SoloistTimeoutError`, an unknown status character → :class:`SoloistProtocolError`, a
 dropped link → :class:`SoloistLinkError`. After a lost, garbled or undecodable reply it closes
 the link, which the next command re-opens: a late reply must never answer the next command.
-Only ``SoloistSession._query`` retries (bounded, exponential back-off on the clock).
+The link is a :mod:`drivers.transport` line transport (TCP, or pyserial for a serial port or
+URL). Only ``SoloistSession._query`` retries, through :func:`drivers.transport.retry_query`
+(bounded, exponential back-off on the clock).
 """
 
 from __future__ import annotations
@@ -15,7 +17,6 @@ import math
 from types import TracebackType
 from typing import Any, Self
 
-from drivers.aerotech._link import Link, SerialLink, TcpLink
 from drivers.aerotech._protocol import (
     SoloistCommandError,
     SoloistCommands,
@@ -26,11 +27,17 @@ from drivers.aerotech._protocol import (
     SoloistTimeoutError,
 )
 from drivers.aerotech._status import AxisFault, flag_names
+from drivers.transport import (
+    LineTransport,
+    LinkError,
+    SerialTransport,
+    TcpTransport,
+    TransportTimeout,
+    retry_query,
+)
 from labgyro.core import Clock
 
 __all__ = ["SoloistSession", "parse_int"]
-
-_RETRYABLE = (SoloistTimeoutError, SoloistLinkError, SoloistProtocolError)
 
 
 def parse_int(data: str) -> int:
@@ -84,7 +91,7 @@ class SoloistSession:
         self.query_retries = int(query_retries)
         self.retry_backoff_s = float(retry_backoff_s)
         self.baudrate = int(baudrate)
-        self._link: Link | None = None
+        self._link: LineTransport | None = None
 
     # ------------------------------------------------------------------ link
     @classmethod
@@ -106,17 +113,41 @@ class SoloistSession:
         """True while the link is open."""
         return self._link is not None
 
+    def _transport(self) -> LineTransport:
+        """The line transport of ``address`` (not opened)."""
+        term = self.commands.terminator.encode("ascii")
+        if isinstance(self.address, tuple):
+            host, port = self.address
+            return TcpTransport(
+                host,
+                port,
+                name=self.name,
+                terminator=term,
+                connect_timeout_s=self.connect_timeout_s,
+            )
+        return SerialTransport(
+            self.address,
+            name=self.name,
+            terminator=term,
+            timeout_s=self.connect_timeout_s,
+            settings={"baudrate": self.baudrate},
+            flush_writes=True,
+            discard_on_open=True,
+        )
+
     def connect(self) -> None:
         """Open the link (no-op when open); nothing is sent."""
         if self._link is not None:
             return
+        link = self._transport()
         try:
-            if isinstance(self.address, tuple):
-                self._link = TcpLink(self.address[0], self.address[1], self.connect_timeout_s)
-            else:
-                self._link = SerialLink(self.address, self.baudrate, self.connect_timeout_s)
-        except ConnectionError as exc:
-            raise SoloistLinkError(self.name, f"connect {self.link_description}", str(exc)) from exc
+            link.open()
+        except LinkError as exc:
+            reason = exc.reason
+            if isinstance(self.address, str):
+                reason = f"cannot open {self.address}: {reason}"
+            raise SoloistLinkError(self.name, f"connect {self.link_description}", reason) from exc
+        self._link = link
 
     def close(self) -> None:
         """Close the link (the table keeps its state: use :meth:`safe_state` first)."""
@@ -141,27 +172,31 @@ class SoloistSession:
         self, command: str, *, timeout_s: float | None = None, _fault: bool = True
     ) -> str:
         """Send one command, read its reply line; the data after ``%`` or an exception."""
-        c = self.commands
         self.connect()
         link = self._link
         assert link is not None
-        term = c.terminator.encode("ascii")
+        term = self.commands.terminator.encode("ascii")
         wait_s = self.timeout_s if timeout_s is None else timeout_s
         try:
-            link.write(command.encode("ascii") + term)
-            raw = link.read_line(term, wait_s)
-        except TimeoutError as exc:
+            link.write_line(command.encode("ascii") + term)
+            raw = link.read_line(wait_s)
+        except TransportTimeout as exc:
             self.close()  # a late reply must not answer the next command
             raise SoloistTimeoutError(
                 self.name,
                 command,
                 f"no reply within {wait_s:g} s (link closed; the command may have been executed)",
             ) from exc
-        except ConnectionError as exc:
+        except LinkError as exc:
             self.close()
             raise SoloistLinkError(
-                self.name, command, f"{exc} (the command may have been executed)"
+                self.name, command, f"{exc.reason} (the command may have been executed)"
             ) from exc
+        return self._reply_data(command, raw, term, fault=_fault)
+
+    def _reply_data(self, command: str, raw: bytes, term: bytes, *, fault: bool) -> str:
+        """The data of a reply line after the success character, or the error it means."""
+        c = self.commands
         try:
             line = raw[: -len(term)].decode("ascii").rstrip("\r")
         except UnicodeDecodeError as exc:
@@ -183,12 +218,12 @@ class SoloistSession:
                 controller=True,
             )
         if status == c.fault_char:
-            fault, text = self._fault_after_fault_reply(data) if _fault else (None, "")
+            word, text = self._fault_after_fault_reply(data) if fault else (None, "")
             raise SoloistFaultError(
                 self.name,
                 command,
                 f"axis in fault{text or detail}; clear the cause, then acknowledge_faults()",
-                fault,
+                word,
             )
         self.close()
         chars = f"{c.success_char} {c.invalid_char} {c.fault_char} {c.timeout_char}"
@@ -217,18 +252,19 @@ class SoloistSession:
         return self._transact(command, timeout_s=timeout_s)
 
     def _query(self, command: str) -> str:
-        """An idempotent query: retried with back-off and reconnect on link trouble."""
-        attempts = self.query_retries + 1
-        for i in range(attempts):
-            try:
-                return self._transact(command)
-            except _RETRYABLE as exc:
-                if i + 1 >= attempts:
-                    exc.reason = f"{exc.reason} (after {attempts} attempts)"
-                    exc.args = (f"{exc.instrument}: {exc.command}: {exc.reason}",)
-                    raise
-                self.clock.sleep(self.retry_backoff_s * 2**i)
-        raise AssertionError("unreachable")  # pragma: no cover
+        """An idempotent query: retried with back-off and reconnect on link trouble.
+
+        Retried after a timeout (none or ``$``), a dropped link or a garbled reply; the
+        last error's reason ends with ``(after N attempts)``.
+        """
+        return retry_query(
+            lambda: self._transact(command),
+            attempts=self.query_retries + 1,
+            backoff_s=self.retry_backoff_s,
+            clock=self.clock,
+            what=f"{self.name} {command}",
+            note="reason",
+        )
 
     def _query_float(self, command: str, what: str) -> float:
         """A query whose reply is a finite number."""

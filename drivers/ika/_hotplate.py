@@ -32,9 +32,12 @@ Decisions of this driver:
   must match the query's, so an answer is never taken for another query's. (A stale reply to
   the *same* query cannot be told from a fresh one: NAMUR replies carry no sequence number.)
 * Queries are retried (``retries`` extra attempts, backoff ``backoff_s * 2**k`` waited on the
-  station clock; a dropped link is reopened between attempts). Writes are never retried
-  except by :meth:`HotPlate.safe_state`: without an acknowledgement a repeat cannot be
-  told from a first try, and ``START_1`` is not idempotent (it may reset the setpoint).
+  station clock, :func:`drivers.transport.retry_query`; a dropped link is reopened between
+  attempts). Writes are never retried except ``STOP_1`` by :meth:`HotPlate.safe_state`:
+  without an acknowledgement a repeat cannot be told from a first try, and ``START_1`` is
+  not idempotent (it may reset the setpoint).
+
+The link is a :class:`drivers.transport.SerialTransport`.
 """
 
 from __future__ import annotations
@@ -45,11 +48,20 @@ import numbers
 import threading
 from collections.abc import Callable
 from types import TracebackType
-from typing import Any, Protocol
+from typing import Any
 
 import serial
 
-from labgyro.core import Clock, InstrumentError, InterlockError, WallClock
+from drivers.transport import (
+    LinkError,
+    PortFactory,
+    ReplyError,
+    SerialPort,
+    SerialTransport,
+    TransportTimeout,
+    retry_query,
+)
+from labgyro.core import Clock, InstrumentError, InterlockError, WallClock, retry
 
 __all__ = [
     "HotPlate",
@@ -75,43 +87,20 @@ class HotPlateError(InstrumentError):
     """A hot-plate command failed; names the instrument, the command and the reason."""
 
 
-class HotPlateTimeoutError(HotPlateError):
+class HotPlateTimeoutError(HotPlateError, TransportTimeout):
     """A query got no (complete) reply within the timeout, after every retry."""
 
 
-class HotPlateProtocolError(HotPlateError):
+class HotPlateProtocolError(HotPlateError, ReplyError):
     """A reply could not be understood: not ASCII, wrong shape, or another channel's."""
 
 
-class HotPlateLinkError(HotPlateError):
+class HotPlateLinkError(HotPlateError, LinkError):
     """The serial link itself failed: port not open, cannot open, write or read failed."""
 
 
 class HotPlateSetpointError(HotPlateError):
     """The setpoint read back (``IN_SP_1``) is not the one written."""
-
-
-class SerialPort(Protocol):
-    """What the driver needs of a pyserial port (``serial_for_url`` returns one)."""
-
-    def write(self, data: bytes) -> int | None:
-        """Write bytes."""
-        ...
-
-    def read_until(self, expected: bytes = ..., size: int | None = ...) -> bytes:
-        """Read up to and including ``expected``, or what came before the timeout."""
-        ...
-
-    def reset_input_buffer(self) -> None:
-        """Discard received, unread bytes."""
-        ...
-
-    def close(self) -> None:
-        """Close the port."""
-        ...
-
-
-PortFactory = Callable[..., SerialPort]
 
 
 class HotPlate:
@@ -175,10 +164,20 @@ class HotPlate:
         self.backoff_s = float(backoff_s)
         self.clock: Clock = clock if clock is not None else WallClock()
         self.name = name
-        self._factory: PortFactory = (
-            port_factory if port_factory is not None else serial.serial_for_url
+        self._link = SerialTransport(
+            url,
+            name=name,
+            terminator=REPLY_END,
+            timeout_s=self.timeout_s,
+            settings={
+                "baudrate": self.baudrate,
+                "bytesize": self.bytesize,
+                "parity": self.parity,
+                "stopbits": self.stopbits,
+            },
+            max_line_bytes=MAX_LINE_CHARS + 2,
+            port_factory=port_factory,
         )
-        self._port: SerialPort | None = None
         self._lock = threading.RLock()
         self._heating: bool | None = None
         self._watchdog_s: int | None = None
@@ -187,34 +186,26 @@ class HotPlate:
     def open(self) -> HotPlate:
         """Open the serial link (no-op when open); returns ``self``."""
         with self._lock:
-            if self._port is not None:
-                return self
             try:
-                self._port = self._factory(
-                    self.url,
-                    baudrate=self.baudrate,
-                    bytesize=self.bytesize,
-                    parity=self.parity,
-                    stopbits=self.stopbits,
-                    timeout=self.timeout_s,
-                    write_timeout=self.timeout_s,
-                )
-            except (serial.SerialException, OSError, ValueError) as exc:
-                raise HotPlateLinkError(self.name, f"open {self.url}", str(exc)) from exc
+                self._link.open()
+            except LinkError as exc:
+                raise HotPlateLinkError(self.name, exc.command, exc.reason) from exc
             return self
 
     def close(self) -> None:
         """Close the link (no-op when closed). Does not stop heating: see :meth:`safe_state`."""
         with self._lock:
-            port, self._port = self._port, None
-            if port is not None:
-                with contextlib.suppress(serial.SerialException, OSError):
-                    port.close()  # closing a broken link: nothing left to do
+            self._link.close()  # closing a broken link: nothing left to do
 
     @property
     def is_open(self) -> bool:
         """True while the link is open."""
-        return self._port is not None
+        return self._link.is_open
+
+    @property
+    def _port(self) -> SerialPort | None:
+        """The pyserial port of the link (None when closed)."""
+        return self._link.port
 
     def __enter__(self) -> HotPlate:
         return self.open()
@@ -256,31 +247,27 @@ class HotPlate:
             raise ValueError(f"NAMUR lines are at most {MAX_LINE_CHARS} characters: {text!r}")
         return line.encode("ascii")
 
-    def _require_port(self, command: str) -> SerialPort:
-        if self._port is None:
+    def _require_open(self, command: str) -> None:
+        if not self._link.is_open:
             raise HotPlateLinkError(self.name, command, "link not open (call open())")
-        return self._port
 
     def _send(self, command: str, parameter: str | None = None) -> None:
         line = self.format_line(command, parameter)
-        what = line.decode("ascii").strip()
-        port = self._require_port(what)
         try:
-            port.write(line)
-        except (serial.SerialException, OSError) as exc:
-            raise HotPlateLinkError(self.name, what, f"write failed: {exc}") from exc
+            self._link.write_line(line)
+        except LinkError as exc:
+            raise HotPlateLinkError(self.name, line.decode("ascii").strip(), exc.reason) from exc
 
     def _read_reply(self, command: str) -> str:
-        port = self._require_port(command)
         try:
-            raw = port.read_until(REPLY_END, MAX_LINE_CHARS + 2)
-        except (serial.SerialException, OSError) as exc:
-            text = str(exc) or type(exc).__name__
-            reason = text if text.startswith("read failed") else f"read failed: {text}"
-            raise HotPlateLinkError(self.name, command, reason) from exc
-        if not raw.endswith(REPLY_END):
-            what = "no reply" if not raw else f"incomplete reply {raw!r}"
-            raise HotPlateTimeoutError(self.name, command, f"{what} within {self.timeout_s:g} s")
+            raw = self._link.read_line()
+        except LinkError as exc:
+            raise HotPlateLinkError(self.name, command, exc.reason) from exc
+        except TransportTimeout as exc:
+            what = "no reply" if not exc.partial else f"incomplete reply {exc.partial!r}"
+            raise HotPlateTimeoutError(
+                self.name, command, f"{what} within {self.timeout_s:g} s"
+            ) from None
         try:
             text = raw.decode("ascii")
         except UnicodeDecodeError:
@@ -300,32 +287,36 @@ class HotPlate:
     def _query(self, command: str, parse: Callable[[str], Any]) -> Any:
         """Send a query and parse its reply, retrying with backoff.
 
-        ``parse`` raises :class:`HotPlateProtocolError` for a reply it cannot accept.
+        ``parse`` raises :class:`HotPlateProtocolError` for a reply it cannot accept. A link
+        that was never opened fails at once (retrying cannot help); after a link error the
+        next attempt reopens it. Stale input is discarded before every attempt.
         """
         with self._lock:
-            errors: list[HotPlateError] = []
-            for attempt in range(self.retries + 1):
-                if attempt:
-                    self.clock.sleep(self.backoff_s * 2 ** (attempt - 1))
+            self._require_open(command)
+            reopen = [False]
+
+            def once() -> Any:
+                if reopen[0]:
+                    self._reopen()  # a dropped link: reconnect before trying again
                 try:
-                    if errors and isinstance(errors[-1], HotPlateLinkError):
-                        self._reopen()  # a dropped link: reconnect before trying again
-                    port = self._require_port(command)
-                    try:
-                        port.reset_input_buffer()  # a late reply or an echo is not ours
-                    except (serial.SerialException, OSError) as exc:
-                        raise HotPlateLinkError(self.name, command, str(exc)) from exc
-                    self._send(command)
-                    return self._read_parsed(command, parse)
-                except (HotPlateTimeoutError, HotPlateProtocolError, HotPlateLinkError) as exc:
-                    if self._port is None and not errors:
-                        raise  # never opened: retrying cannot help
-                    errors.append(exc)
-            last = errors[-1]
-            reason = last.reason
-            if len(errors) > 1:
-                reason += f" (after {len(errors)} attempts)"
-            raise type(last)(self.name, command, reason) from last
+                    self._link.discard_input()  # a late reply or an echo is not ours
+                except LinkError as exc:
+                    raise HotPlateLinkError(self.name, command, exc.reason) from exc
+                self._send(command)
+                return self._read_parsed(command, parse)
+
+            def failed(attempt: int, exc: Exception, wait_s: float) -> None:
+                reopen[0] = isinstance(exc, HotPlateLinkError)
+
+            return retry_query(
+                once,
+                attempts=self.retries + 1,
+                backoff_s=self.backoff_s,
+                clock=self.clock,
+                what=f"{self.name} {command}",
+                on_retry=failed,
+                note="reason_if_retried",
+            )
 
     def _read_parsed(self, command: str, parse: Callable[[str], Any]) -> Any:
         """Read this query's reply, skipping up to ``MAX_SKIPPED_LINES`` lines that are not.
@@ -597,25 +588,35 @@ class HotPlate:
         """
         with self._lock:
             failures: list[str] = []
-            for attempt in range(self.retries + 1):
-                if attempt:
-                    self.clock.sleep(self.backoff_s * 2 ** (attempt - 1))
+
+            def once() -> None:
                 try:
-                    if self._port is None or failures:
+                    if not self.is_open or failures:
                         self._reopen()
                     self._send("STOP_1")
                 except HotPlateError as exc:
-                    failures.append(f"attempt {attempt + 1}: {exc.reason}")
-                    continue
-                self._heating = False
-                return
-            raise HotPlateError(
-                self.name,
-                "safe state",
-                "heating NOT confirmed off: STOP_1 could not be written ("
-                + "; ".join(failures)
-                + ")",
-            )
+                    failures.append(f"attempt {len(failures) + 1}: {exc.reason}")
+                    raise
+
+            try:
+                # the one repeated write: STOP_1 twice is STOP_1 (see the module notes)
+                retry(
+                    once,
+                    attempts=self.retries + 1,
+                    backoff_s=self.backoff_s,
+                    clock=self.clock,
+                    retry_on=(HotPlateError,),
+                    what=f"{self.name} safe state STOP_1",
+                )
+            except HotPlateError:
+                raise HotPlateError(
+                    self.name,
+                    "safe state",
+                    "heating NOT confirmed off: STOP_1 could not be written ("
+                    + "; ".join(failures)
+                    + ")",
+                ) from None
+            self._heating = False
 
     def snapshot(self) -> dict[str, Any]:
         """Identity, temperatures, setpoints and link settings, in plain types (run file)."""

@@ -25,10 +25,12 @@ Rules of the driver:
   counts;
 * only idempotent queries (``*IDN?``, the read-backs, marker and trace reads, the error
   queue) are retried — bounded, exponential back-off on the station clock
-  (:func:`labgyro.core.retry`), after a timeout, a dropped link or an unreadable reply;
+  (:func:`drivers.transport.retry_query`, on :func:`labgyro.core.retry`), after a timeout,
+  a dropped link or an unreadable reply;
   settings and the sweep trigger are never repeated blindly;
 * after a timeout or an unreadable reply the VISA session is closed (a late reply could
-  otherwise answer the next query) and re-opened by the next command;
+  otherwise answer the next query) and re-opened by the next command (the session is a
+  :class:`drivers.transport.VisaTransport`, a thin adapter over the pyvisa resource);
 * every failure is an :class:`~labgyro.core.InstrumentError` naming the instrument (the
   station's name, ``spectrum``), the SCPI command and the reason;
 * the safe state puts the analyzer back in continuous sweep (its front-panel normal): a
@@ -37,10 +39,8 @@ Rules of the driver:
 
 from __future__ import annotations
 
-import contextlib
 import math
 import re
-import socket
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from types import TracebackType
@@ -48,7 +48,14 @@ from typing import Any, Self, TypeVar
 
 import numpy as np
 
-from labgyro.core import Clock, InstrumentError, retry
+from drivers.transport import (
+    LinkError,
+    ReplyError,
+    TransportTimeout,
+    VisaTransport,
+    retry_query,
+)
+from labgyro.core import Clock, InstrumentError
 
 __all__ = [
     "N9010A",
@@ -74,15 +81,15 @@ class SpectrumError(InstrumentError):
     """The spectrum analyzer refused, failed or did not answer a command."""
 
 
-class SpectrumTimeoutError(SpectrumError):
+class SpectrumTimeoutError(SpectrumError, TransportTimeout):
     """No (complete) reply within the timeout; the link was closed."""
 
 
-class SpectrumLinkError(SpectrumError):
+class SpectrumLinkError(SpectrumError, LinkError):
     """The VISA session could not be opened or broke."""
 
 
-class SpectrumReplyError(SpectrumError):
+class SpectrumReplyError(SpectrumError, ReplyError):
     """A reply that cannot be parsed (garbled number, bad block, wrong length)."""
 
 
@@ -94,13 +101,6 @@ class SpectrumCommandError(SpectrumError):
     ) -> None:
         super().__init__(instrument, command, reason)
         self.errors = errors
-
-
-_RETRYABLE: tuple[type[Exception], ...] = (
-    SpectrumTimeoutError,
-    SpectrumLinkError,
-    SpectrumReplyError,
-)
 
 
 @dataclass(frozen=True)
@@ -276,9 +276,14 @@ class N9010A:
         self.rbw_range_hz = (float(rbw_range_hz[0]), float(rbw_range_hz[1]))
         self.freq_range_hz = (float(freq_range_hz[0]), float(freq_range_hz[1]))
         self.visa_library = visa_library
-        self._rm: Any = resource_manager
-        self._own_rm = resource_manager is None
-        self._res: Any = None
+        self._visa = VisaTransport(
+            resource,
+            name=name,
+            timeout_s=self.timeout_s,
+            connect_timeout_s=self.connect_timeout_s,
+            visa_library=visa_library,
+            resource_manager=resource_manager,
+        )
         self._identity: Identity | None = None
         self._settings: SpectrumSettings | None = None  # last read-back
 
@@ -293,61 +298,22 @@ class N9010A:
     @property
     def connected(self) -> bool:
         """True while the VISA session is open."""
-        return self._res is not None
+        return self._visa.is_open
 
     def connect(self) -> None:
         """Open the VISA session (no-op when open)."""
-        if self._res is not None:
-            return
-        import pyvisa  # imported here: stations without an analyzer do not pay for it
-
         try:
-            if self._rm is None:
-                self._rm = pyvisa.ResourceManager(self.visa_library)
-            self._res = self._rm.open_resource(
-                self.resource,
-                read_termination="\n",
-                write_termination="\n",
-                timeout=round(self.timeout_s * 1000),
-                open_timeout=round(self.connect_timeout_s * 1000),
-            )
-        except (pyvisa.errors.Error, OSError, ValueError) as exc:
-            self._res = None
-            raise SpectrumLinkError(self.name, f"open {self.resource}", str(exc)) from exc
-        if self.resource.upper().endswith("::SOCKET"):
-            # no Nagle delay: a setting followed by a query would otherwise wait for the
-            # peer's delayed ACK (40 ms on Linux) at every exchange
-            self._no_delay()
-
-    def _no_delay(self) -> None:
-        """Set TCP_NODELAY on a socket session (an optimisation: failures are ignored)."""
-        import pyvisa
-
-        try:
-            self._res.set_visa_attribute(pyvisa.constants.VI_ATTR_TCPIP_NODELAY, True)
-            return
-        except Exception:  # pyvisa-py 0.8 wires this attribute's setter to a stub that raises
-            pass
-        try:  # the pyvisa-py session's own socket
-            sock = self._rm.visalib.sessions[self._res.session].interface
-            sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        except Exception:  # another backend: keep its defaults
-            pass
+            self._visa.open()
+        except LinkError as exc:
+            raise SpectrumLinkError(self.name, exc.command, exc.reason) from exc
 
     def _drop(self) -> None:
         """Close the session after trouble (the next command re-opens it)."""
-        res, self._res = self._res, None
-        if res is not None:
-            with contextlib.suppress(Exception):  # a broken session may fail to close
-                res.close()
+        self._visa.close()
 
     def close(self) -> None:
         """Close the session (and the resource manager the driver opened)."""
-        self._drop()
-        if self._own_rm and self._rm is not None:
-            rm, self._rm = self._rm, None
-            with contextlib.suppress(Exception):  # a manager of broken sessions may fail
-                rm.close()
+        self._visa.close(release=True)
 
     def __enter__(self) -> Self:
         self.connect()
@@ -363,36 +329,20 @@ class N9010A:
 
     # ------------------------------------------------------------------ transport
     def _io(self, command: str, call: Callable[[Any], T], *, timeout_s: float | None) -> T:
-        """Run one VISA exchange; pyvisa's failures become :class:`SpectrumError`."""
-        import pyvisa
-
-        self.connect()
-        res = self._res
-        assert res is not None
-        wait_s = self.timeout_s if timeout_s is None else timeout_s
-        if timeout_s is not None:
-            res.timeout = round(wait_s * 1000)
+        """Run one VISA exchange; the transport's failures become :class:`SpectrumError`."""
+        self.connect()  # an open failure names the resource, not the command
         try:
-            return call(res)
-        except pyvisa.errors.VisaIOError as exc:
-            self._drop()  # a late reply must not answer the next command
-            if exc.error_code == pyvisa.constants.StatusCode.error_timeout:
-                raise SpectrumTimeoutError(
-                    self.name,
-                    command,
-                    f"no complete reply within {wait_s:g} s (session closed; a setting or "
-                    "trigger may have been executed)",
-                ) from exc
-            raise SpectrumLinkError(self.name, command, f"VISA I/O error: {exc}") from exc
-        except (pyvisa.errors.InvalidBinaryFormat, ValueError) as exc:  # bad block or bytes
-            self._drop()
-            raise SpectrumReplyError(self.name, command, f"unreadable reply: {exc}") from exc
-        except (pyvisa.errors.InvalidSession, OSError) as exc:
-            self._drop()
-            raise SpectrumLinkError(self.name, command, f"link failed: {exc}") from exc
-        finally:
-            if timeout_s is not None and self._res is not None:
-                self._res.timeout = round(self.timeout_s * 1000)
+            return self._visa.exchange(command, call, timeout_s=timeout_s)
+        except TransportTimeout as exc:
+            raise SpectrumTimeoutError(
+                self.name,
+                command,
+                f"{exc.reason} (session closed; a setting or trigger may have been executed)",
+            ) from exc
+        except ReplyError as exc:
+            raise SpectrumReplyError(self.name, command, exc.reason) from exc
+        except LinkError as exc:
+            raise SpectrumLinkError(self.name, command, exc.reason) from exc
 
     def write(self, command: str) -> None:
         """Send one command line (never retried)."""
@@ -419,12 +369,11 @@ class N9010A:
         return self._retried(once, command)
 
     def _retried(self, call: Callable[[], T], command: str) -> T:
-        return retry(
+        return retry_query(
             call,
             attempts=self.query_retries + 1,
             backoff_s=self.retry_backoff_s,
             clock=self.clock,
-            retry_on=_RETRYABLE,
             what=f"{self.name} {command}",
         )
 
