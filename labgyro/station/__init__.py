@@ -4,12 +4,17 @@ from __future__ import annotations
 
 from labgyro.station._config import (
     HF2Config,
+    HotPlateConfig,
     InstrumentsConfig,
     LimitsConfig,
+    SoloistCommandsConfig,
+    SoloistConfig,
+    SpectrumAnalyzerConfig,
     StationConfig,
     TaborConfig,
     WiringConfig,
     dump_station_config,
+    instrument_sections,
     load_station_config,
     parse_station_config,
 )
@@ -17,13 +22,18 @@ from labgyro.station._station import Station
 
 __all__ = [
     "HF2Config",
+    "HotPlateConfig",
     "InstrumentsConfig",
     "LimitsConfig",
+    "SoloistCommandsConfig",
+    "SoloistConfig",
+    "SpectrumAnalyzerConfig",
     "Station",
     "StationConfig",
     "TaborConfig",
     "WiringConfig",
     "dump_station_config",
+    "instrument_sections",
     "load_station_config",
     "parse_station_config",
 ]
