@@ -203,7 +203,7 @@ devices:
       shear_modulus_pa: {value: 79.6e9, source: "c44 of Si (Hopcroft et al. 2010)"}
       geometry_consistent:
         value: false
-        source: "design model (sim_backend/_design.py)"
+        source: "design model (labgyro/catalog/_design.py)"
         flag: >-
           FEA 19.8/20.1 kHz vs measured 17.28/17.27 kHz (15 % apart); the beam width is 10 um in
           Appendix D and 3.5 um in Table 3.2; a two-segment crab leg of 10 x 30 um section is 3.7x

@@ -18,12 +18,15 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from labgyro.catalog import EPSILON_0_F_PER_M, CatalogError, device, device_ids
-from sim_backend._design import (
+from labgyro.catalog import (
+    EPSILON_0_F_PER_M,
+    CatalogError,
     DesignPrediction,
     cantilever_frequency_hz,
     crab_leg_stiffness_n_per_m,
     design_prediction,
+    device,
+    device_ids,
     frequency_determinant,
     frequency_parameter,
     parallel_plate_deflection_m,

@@ -59,9 +59,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import brentq, minimize_scalar
 
-from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
+from labgyro.catalog._catalog import EPSILON_0_F_PER_M, DeviceSpec
 
 __all__ = [
     "LEG_MASS_FRACTION",
@@ -136,6 +135,8 @@ def frequency_parameter(mass_ratio: float, offset_ratio: float, inertia_ratio: f
     ValueError
         If a ratio is negative or no root is found below the bare-beam value.
     """
+    from scipy.optimize import brentq  # on first use: the catalog loads without SciPy
+
     if min(mass_ratio, offset_ratio, inertia_ratio) < 0.0:
         raise ValueError("mass, offset and inertia ratios must be >= 0")
 
@@ -220,6 +221,8 @@ def parallel_plate_deflection_m(
     ValueError
         Above the pull-in voltage (no static equilibrium exists).
     """
+    from scipy.optimize import brentq  # on first use: the catalog loads without SciPy
+
     load = EPSILON_0_F_PER_M * area_m2 * voltage_v**2 / (2.0 * stiffness_n_per_m * gap_m**3)
     # x (1 - x)² = load with x = u/g; the stable branch ends at x = 1/3, load = 4/27
     limit = 4.0 / 27.0
@@ -263,6 +266,8 @@ def tilting_plate_pull_in(
     followed in the plate-centre deflection u_c (θ solves the moment balance, V² then follows
     from the force balance); pull-in is the maximum of V along it.
     """
+    from scipy.optimize import brentq, minimize_scalar  # on first use, as above
+
     stiff = np.linalg.inv(_tip_compliance(length_m, ei_n_m2))
     lc, half = tip_offset_m, plate_length_m / 2.0
     s0, s1 = lc - half, lc + half
