@@ -28,7 +28,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from labgyro.analysis._allan import AllanResult, allan
+from labgyro.analysis import AllanResult, allan
 from labgyro.core import StationConfigError
 
 __all__ = ["LoadedSeries", "add_allan_parser", "cmd_allan", "load_series"]
