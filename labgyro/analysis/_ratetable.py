@@ -48,6 +48,18 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
 
+from labgyro.analysis._fitting import (
+    FloatArray,
+    IntArray,
+    as_1d,
+    as_direction,
+    as_sigma,
+    json_num,
+    json_num_list,
+    pass_differences,
+    polyfit,
+)
+
 __all__ = [
     "RATE_CHANNELS",
     "LinearityResult",
@@ -57,160 +69,11 @@ __all__ = [
     "split_model",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int_]
 
 #: Channel names of a :class:`RateTableResult`, in order.
 RATE_CHANNELS: tuple[str, ...] = ("drive", "sense", "split")
 
 _MIN_STEPS = 3
-
-
-# --------------------------------------------------------------------------------------
-# Shared helpers (also used by labgyro.analysis._thermal)
-# --------------------------------------------------------------------------------------
-
-
-def _num(x: float | None) -> float | None:
-    """JSON-ready float: NaN/inf and ``None`` become ``None``."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _num_list(xs: tuple[float, ...] | None) -> list[float | None] | None:
-    return None if xs is None else [_num(x) for x in xs]
-
-
-def _as_1d(name: str, values: npt.ArrayLike, n: int | None = None) -> FloatArray:
-    """One-dimensional finite float array of length ``n``, or a ValueError naming ``name``."""
-    a = np.asarray(values, dtype=float)
-    if a.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional (one value per step), shape {a.shape}")
-    if n is not None and a.size != n:
-        raise ValueError(f"{name} has {a.size} values, expected {n} (one per step)")
-    if not np.all(np.isfinite(a)):
-        bad = np.flatnonzero(~np.isfinite(a))
-        raise ValueError(
-            f"{name} contains {bad.size} non-finite value(s) (NaN/inf) at index "
-            f"{bad[:5].tolist()}; drop or repair those steps first"
-        )
-    return a
-
-
-def _as_sigma(name: str, values: npt.ArrayLike | None, n: int) -> FloatArray | None:
-    """Per-point standard errors (finite, > 0) or ``None``."""
-    if values is None:
-        return None
-    a = _as_1d(name, values, n)
-    if np.any(a <= 0.0):
-        raise ValueError(f"{name} must be > 0 for every step (standard errors of the means)")
-    return a
-
-
-def _as_direction(values: npt.ArrayLike | None, n: int) -> IntArray | None:
-    """Pass direction per step: +1 (up / heating) or −1 (down / cooling), or ``None``."""
-    if values is None:
-        return None
-    a = _as_1d("direction", values, n)
-    if not np.all((a == 1.0) | (a == -1.0)):
-        raise ValueError("direction must be +1 (up pass) or -1 (down pass) for every step")
-    return a.astype(np.int_)
-
-
-@dataclass(frozen=True)
-class _PolyFit:
-    """Weighted polynomial least squares ``y = Σ c_j x^j`` (increasing powers).
-
-    ``estimator`` is the linear map ``coef = estimator @ y``; the covariance is
-    ``estimator · diag(sigma0_sq / w) · estimatorᵀ`` with ``w = 1/σ²`` (or 1, unweighted).
-    """
-
-    coef: FloatArray
-    cov: FloatArray
-    residuals: FloatArray
-    chi2: float
-    dof: int
-    sigma0_sq: float
-    weights: FloatArray
-    estimator: FloatArray
-
-    def err(self, j: int) -> float:
-        v = float(self.cov[j, j])
-        return math.sqrt(v) if v >= 0.0 else math.nan
-
-
-def _polyfit(
-    x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray | None, absolute_sigma: bool
-) -> _PolyFit:
-    """Weighted LS polynomial (SVD on a scaled Vandermonde, output offset removed).
-
-    With ``sigma`` and ``absolute_sigma`` the covariance uses the given errors as they are;
-    otherwise it is scaled by ``chi2/dof`` (NaN when ``dof = 0``).
-    """
-    n = x.size
-    w = np.ones(n) if sigma is None else 1.0 / sigma**2
-    sw = np.sqrt(w)
-    xs = float(np.max(np.abs(x))) or 1.0
-    a = np.vander(x / xs, deg + 1, increasing=True)
-    y0 = float(np.sum(w * y) / np.sum(w))
-    m = np.linalg.pinv(a * sw[:, None]) * sw[None, :]
-    c = m @ (y - y0)
-    c[0] += y0
-    resid = np.asarray(y - a @ c, dtype=float)
-    chi2 = float(np.sum(w * resid**2))
-    dof = n - (deg + 1)
-    if sigma is not None and absolute_sigma:
-        s0 = 1.0
-    elif dof > 0:
-        s0 = chi2 / dof
-    else:
-        s0 = math.nan
-    scale = xs ** -np.arange(deg + 1, dtype=float)
-    m = m * scale[:, None]
-    coef = np.asarray(c * scale, dtype=float)
-    cov = np.asarray(s0 * (m / w[None, :]) @ m.T, dtype=float)
-    return _PolyFit(coef, cov, resid, chi2, dof, s0, w, np.asarray(m, dtype=float))
-
-
-def _clusters(x: FloatArray, tol: float) -> IntArray:
-    """Labels grouping sorted ``x`` into clusters no wider than ``tol`` (greedy)."""
-    order = np.argsort(x, kind="stable")
-    labels = np.empty(x.size, dtype=np.int_)
-    lab = 0
-    start = float(x[order[0]])
-    for i in order:
-        if float(x[i]) - start > tol:
-            lab += 1
-            start = float(x[i])
-        labels[i] = lab
-    return labels
-
-
-def _pass_differences(
-    x: FloatArray, y: FloatArray, direction: IntArray, tol: float
-) -> tuple[FloatArray, FloatArray]:
-    """``mean(y_up) − mean(y_down)`` at each ``x`` (within ``tol``) present in both passes."""
-    labels = _clusters(x, tol)
-    xs: list[float] = []
-    ds: list[float] = []
-    for lab in range(int(labels.max()) + 1):
-        sel = labels == lab
-        up = sel & (direction > 0)
-        dn = sel & (direction < 0)
-        if up.any() and dn.any():
-            xs.append(float(np.mean(x[sel])))
-            ds.append(float(np.mean(y[up]) - np.mean(y[dn])))
-    return np.asarray(xs, dtype=float), np.asarray(ds, dtype=float)
-
-
-def _ratio_err(num: float, den: float, var_num: float, var_den: float, cov_nd: float) -> float:
-    """1-sigma error of ``num/den`` by first-order propagation."""
-    g_n = 1.0 / den
-    g_d = -num / den**2
-    v = g_n**2 * var_num + g_d**2 * var_den + 2.0 * g_n * g_d * cov_nd
-    return math.sqrt(v) if v >= 0.0 else math.nan
 
 
 # --------------------------------------------------------------------------------------
@@ -291,11 +154,11 @@ class LinearityResult:
         out: dict[str, Any] = {}
         for key, val in self.__dict__.items():
             if isinstance(val, tuple):
-                out[key] = [_num(v) for v in val]
+                out[key] = [json_num(v) for v in val]
             elif isinstance(val, bool | str | int) or val is None:
                 out[key] = val
             else:
-                out[key] = _num(val)
+                out[key] = json_num(val)
         return out
 
 
@@ -351,18 +214,18 @@ class SplitModelFit:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field (NaN becomes ``None``)."""
         return {
-            "angular_gain": _num(self.angular_gain),
-            "angular_gain_err": _num(self.angular_gain_err),
-            "mismatch_hz": _num(self.mismatch_hz),
-            "mismatch_err_hz": _num(self.mismatch_err_hz),
-            "correlation": _num(self.correlation),
-            "residuals_hz": _num_list(self.residuals_hz),
-            "chi2": _num(self.chi2),
+            "angular_gain": json_num(self.angular_gain),
+            "angular_gain_err": json_num(self.angular_gain_err),
+            "mismatch_hz": json_num(self.mismatch_hz),
+            "mismatch_err_hz": json_num(self.mismatch_err_hz),
+            "correlation": json_num(self.correlation),
+            "residuals_hz": json_num_list(self.residuals_hz),
+            "chi2": json_num(self.chi2),
             "dof": self.dof,
             "weighted": self.weighted,
-            "max_rate_dps": _num(self.max_rate_dps),
-            "split_at_max_rate_hz": _num(self.split_at_max_rate_hz),
-            "shift_at_max_rate_hz": _num(self.shift_at_max_rate_hz),
+            "max_rate_dps": json_num(self.max_rate_dps),
+            "split_at_max_rate_hz": json_num(self.split_at_max_rate_hz),
+            "shift_at_max_rate_hz": json_num(self.shift_at_max_rate_hz),
         }
 
 
@@ -451,8 +314,8 @@ class RateTableResult:
         )
         out: dict[str, Any] = {
             "n_steps": len(self.rate_dps),
-            "max_rate_dps": _num(self.max_rate_dps),
-            "full_scale_dps": _num(self.full_scale_dps),
+            "max_rate_dps": json_num(self.max_rate_dps),
+            "full_scale_dps": json_num(self.full_scale_dps),
             "channels": list(ch),
             "conventions": {
                 "full_scale_output": "|K| * full_scale_dps (one-sided)",
@@ -467,10 +330,10 @@ class RateTableResult:
         for key in keys:
             out[key] = {name: d[key] for name, d in ch.items()}
         sm = self.split_model
-        out["angular_gain"] = None if sm is None else _num(sm.angular_gain)
-        out["angular_gain_err"] = None if sm is None else _num(sm.angular_gain_err)
-        out["mismatch_hz"] = None if sm is None else _num(sm.mismatch_hz)
-        out["mismatch_err_hz"] = None if sm is None else _num(sm.mismatch_err_hz)
+        out["angular_gain"] = None if sm is None else json_num(sm.angular_gain)
+        out["angular_gain_err"] = None if sm is None else json_num(sm.angular_gain_err)
+        out["mismatch_hz"] = None if sm is None else json_num(sm.mismatch_hz)
+        out["mismatch_err_hz"] = None if sm is None else json_num(sm.mismatch_err_hz)
         out["split_model"] = None if sm is None else sm.to_dict()
         out["rate_dps"] = [float(x) for x in self.rate_dps]
         out["direction"] = None if self.direction is None else list(self.direction)
@@ -501,7 +364,7 @@ def _analyze_channel(
     rate_tol_dps: float,
     min_rate_for_pct_dps: float,
 ) -> LinearityResult:
-    fit = _polyfit(rate, y, 1, sigma, absolute_sigma)
+    fit = polyfit(rate, y, 1, sigma, absolute_sigma)
     bias, k = float(fit.coef[0]), float(fit.coef[1])
     r = fit.residuals
     fs_out = abs(k) * full_scale_dps
@@ -527,8 +390,8 @@ def _analyze_channel(
         and np.unique(rate[pos]).size >= 2
         and np.unique(rate[neg]).size >= 2
     ):
-        fp = _polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
-        fn = _polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
+        fp = polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
+        fn = polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
         k_pos, k_neg = float(fp.coef[1]), float(fn.coef[1])
         if sigma is not None and absolute_sigma:
             s0 = 1.0
@@ -564,7 +427,7 @@ def _analyze_channel(
     h_rates: tuple[float, ...] = ()
     h_diffs: tuple[float, ...] = ()
     if direction is not None:
-        xs, ds = _pass_differences(rate, y, direction, rate_tol_dps)
+        xs, ds = pass_differences(rate, y, direction, rate_tol_dps)
         if ds.size:
             h_rates = tuple(float(v) for v in xs)
             h_diffs = tuple(float(v) for v in ds)
@@ -724,17 +587,17 @@ def analyze_rate_table(
         other than ±1, zero rate span, fewer than 3 distinct rates, or errors without the
         mode they belong to.
     """
-    rate = _as_1d("rate_dps", rate_dps)
+    rate = as_1d("rate_dps", rate_dps)
     n = rate.size
     if n < _MIN_STEPS:
         raise ValueError(f"a rate-table analysis needs >= {_MIN_STEPS} steps, got {n}")
-    f_d = _as_1d("f_drive_hz", f_drive_hz, n)
-    f_s = None if f_sense_hz is None else _as_1d("f_sense_hz", f_sense_hz, n)
+    f_d = as_1d("f_drive_hz", f_drive_hz, n)
+    f_s = None if f_sense_hz is None else as_1d("f_sense_hz", f_sense_hz, n)
     if f_s is None and f_sense_err_hz is not None:
         raise ValueError("f_sense_err_hz was given without f_sense_hz")
-    sig_d = _as_sigma("f_drive_err_hz", f_drive_err_hz, n)
-    sig_s = _as_sigma("f_sense_err_hz", f_sense_err_hz, n)
-    dirn = _as_direction(direction, n)
+    sig_d = as_sigma("f_drive_err_hz", f_drive_err_hz, n)
+    sig_s = as_sigma("f_sense_err_hz", f_sense_err_hz, n)
+    dirn = as_direction(direction, n)
     span = float(np.ptp(rate))
     if span == 0.0:
         raise ValueError(f"zero rate span: every step is at {rate[0]:g} °/s")

@@ -44,21 +44,21 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from labgyro.analysis._ratetable import (
-    _as_1d,
-    _as_direction,
-    _as_sigma,
-    _clusters,
-    _num,
-    _num_list,
-    _pass_differences,
-    _polyfit,
-    _ratio_err,
+from labgyro.analysis._fitting import (
+    FloatArray,
+    as_1d,
+    as_direction,
+    as_sigma,
+    clusters,
+    json_num,
+    json_num_list,
+    pass_differences,
+    polyfit,
+    ratio_err,
 )
 
 __all__ = ["ThermalResult", "analyze_thermal"]
 
-FloatArray = npt.NDArray[np.float64]
 
 _MIN_POINTS = 3
 
@@ -168,11 +168,11 @@ class ThermalResult:
         out: dict[str, Any] = {}
         for key, val in self.__dict__.items():
             if isinstance(val, tuple):
-                out[key] = list(val) if key == "direction" else _num_list(val)
+                out[key] = list(val) if key == "direction" else json_num_list(val)
             elif isinstance(val, bool | int | str) or val is None:
                 out[key] = val
             else:
-                out[key] = _num(val)
+                out[key] = json_num(val)
         out["n_points"] = len(self.temp_c)
         out["temp_range_c"] = [min(self.temp_c), max(self.temp_c)]
         out["conventions"] = {
@@ -232,21 +232,21 @@ def analyze_thermal(
         Fewer than 3 points, mismatched lengths, non-finite values, errors ≤ 0, ``f0 ≤ 0``
         or ``Q ≤ 0``, zero temperature span, ``q_err`` without ``q``, bad direction.
     """
-    t = _as_1d("temp_c", temp_c)
+    t = as_1d("temp_c", temp_c)
     n = t.size
     if n < _MIN_POINTS:
         raise ValueError(f"a thermal analysis needs >= {_MIN_POINTS} points, got {n}")
-    f = _as_1d("f0_hz", f0_hz, n)
+    f = as_1d("f0_hz", f0_hz, n)
     if np.any(f <= 0.0):
         raise ValueError("f0_hz must be > 0")
-    qq = None if q is None else _as_1d("q", q, n)
+    qq = None if q is None else as_1d("q", q, n)
     if qq is not None and np.any(qq <= 0.0):
         raise ValueError("q must be > 0")
     if qq is None and q_err is not None:
         raise ValueError("q_err was given without q")
-    sig_f = _as_sigma("f0_err_hz", f0_err_hz, n)
-    sig_q = _as_sigma("q_err", q_err, n)
-    dirn = _as_direction(direction, n)
+    sig_f = as_sigma("f0_err_hz", f0_err_hz, n)
+    sig_q = as_sigma("q_err", q_err, n)
+    dirn = as_direction(direction, n)
     if float(np.ptp(t)) == 0.0:
         raise ValueError(f"zero temperature span: every point is at {t[0]:g} °C")
     if not (math.isfinite(temp_tol_c) and temp_tol_c >= 0.0):
@@ -257,13 +257,13 @@ def analyze_thermal(
     u = t - t_ref
 
     # Linear f(T).
-    lin = _polyfit(u, f, 1, sig_f, absolute_sigma)
+    lin = polyfit(u, f, 1, sig_f, absolute_sigma)
     c0, c1 = float(lin.coef[0]), float(lin.coef[1])
     tcf = c1 / c0 * 1e6
-    tcf_err = 1e6 * _ratio_err(c1, c0, lin.cov[1, 1], lin.cov[0, 0], lin.cov[0, 1])
+    tcf_err = 1e6 * ratio_err(c1, c0, lin.cov[1, 1], lin.cov[0, 0], lin.cov[0, 1])
 
     # Chord between the extreme plateaus.
-    labels = _clusters(t, temp_tol_c)
+    labels = clusters(t, temp_tol_c)
     lo, hi = labels == labels.min(), labels == labels.max()
     t_lo, t_hi = float(np.mean(t[lo])), float(np.mean(t[hi]))
     chord = chord_err = None
@@ -281,13 +281,13 @@ def analyze_thermal(
     quad_res: tuple[float, ...] | None = None
     quad_dof = None
     if np.unique(t).size >= 3:
-        quad = _polyfit(u, f, 2, sig_f, absolute_sigma)
+        quad = polyfit(u, f, 2, sig_f, absolute_sigma)
         q0, q1, q2 = (float(v) for v in quad.coef)
         cv = quad.cov
         tq = q1 / q0 * 1e6
-        tqe = 1e6 * _ratio_err(q1, q0, cv[1, 1], cv[0, 0], cv[0, 1])
+        tqe = 1e6 * ratio_err(q1, q0, cv[1, 1], cv[0, 0], cv[0, 1])
         beta = q2 / q0 * 1e9
-        beta_e = 1e9 * _ratio_err(q2, q0, cv[2, 2], cv[0, 0], cv[0, 2])
+        beta_e = 1e9 * ratio_err(q2, q0, cv[2, 2], cv[0, 0], cv[0, 2])
         quad_res = tuple(float(v) for v in quad.residuals)
         quad_chi2, quad_dof = quad.chi2, quad.dof
 
@@ -295,12 +295,12 @@ def analyze_thermal(
     q_ref = q_ref_err = q_slope = q_slope_err = tcq = tcq_err = None
     q_res: tuple[float, ...] | None = None
     if qq is not None:
-        qf = _polyfit(u, qq, 1, sig_q, absolute_sigma)
+        qf = polyfit(u, qq, 1, sig_q, absolute_sigma)
         d0, d1 = float(qf.coef[0]), float(qf.coef[1])
         q_ref, q_ref_err = d0, qf.err(0)
         q_slope, q_slope_err = d1, qf.err(1)
         tcq = 100.0 * d1 / d0
-        tcq_err = 100.0 * _ratio_err(d1, d0, qf.cov[1, 1], qf.cov[0, 0], qf.cov[0, 1])
+        tcq_err = 100.0 * ratio_err(d1, d0, qf.cov[1, 1], qf.cov[0, 0], qf.cov[0, 1])
         q_res = tuple(float(v) for v in qf.residuals)
 
     # Heating/cooling hysteresis.
@@ -308,14 +308,14 @@ def analyze_thermal(
     h_t: tuple[float, ...] = ()
     h_d: tuple[float, ...] = ()
     if dirn is not None:
-        xs, ds = _pass_differences(t, f, dirn, temp_tol_c)
+        xs, ds = pass_differences(t, f, dirn, temp_tol_c)
         if ds.size:
             h_t = tuple(float(v) for v in xs)
             h_d = tuple(float(v) for v in ds)
             hyst_hz = float(np.max(np.abs(ds)))
             hyst_ppm = hyst_hz / c0 * 1e6
             if qq is not None:
-                _, dq = _pass_differences(t, qq, dirn, temp_tol_c)
+                _, dq = pass_differences(t, qq, dirn, temp_tol_c)
                 q_hyst = float(np.max(np.abs(dq)))
 
     return ThermalResult(
