@@ -42,7 +42,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
@@ -51,6 +51,7 @@ from scipy.optimize import least_squares
 from labgyro.analysis._fitting import (
     FloatArray,
     IntArray,
+    PolyFit,
     as_1d,
     as_direction,
     as_sigma,
@@ -364,83 +365,50 @@ def _analyze_channel(
     rate_tol_dps: float,
     min_rate_for_pct_dps: float,
 ) -> LinearityResult:
+    """Line, nonlinearity, asymmetry and hysteresis of one channel (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Channel name (``"drive"``, ``"sense"`` or ``"split"``).
+    rate : numpy.ndarray
+        Commanded rate per step (°/s).
+    y : numpy.ndarray
+        Channel output per step (Hz).
+    sigma : numpy.ndarray or None
+        Standard errors of ``y`` (Hz), or None for an unweighted fit.
+    direction : numpy.ndarray or None
+        +1 / −1 pass direction per step, or None (no hysteresis).
+    full_scale_dps, max_rate_dps : float
+        ``Ω_FS`` of the nonlinearity and ``Ω_max`` of the shift at the largest rate.
+    absolute_sigma : bool
+        Take ``sigma`` as it is (else scale the covariance by ``chi2/dof``).
+    rate_tol_dps : float
+        Rates within this are the same rate (hysteresis).
+    min_rate_for_pct_dps : float
+        Steps at or below this |rate| are left out of the % of output.
+
+    Returns
+    -------
+    LinearityResult
+    """
     fit = polyfit(rate, y, 1, sigma, absolute_sigma)
     bias, k = float(fit.coef[0]), float(fit.coef[1])
     r = fit.residuals
     fs_out = abs(k) * full_scale_dps
     nl_hz = float(np.max(np.abs(r)))
-    nl_ppm = nl_hz / fs_out * 1e6 if fs_out > 0.0 else math.nan
-
-    out_abs = np.abs(k * rate)
-    use = (np.abs(rate) > min_rate_for_pct_dps) & (out_abs > 0.0)
-    pct_steps = np.full(rate.size, math.nan)
-    pct_steps[use] = np.abs(r[use]) / out_abs[use] * 100.0
-    nl_pct = float(np.max(pct_steps[use])) if use.any() else None
-
+    pct_steps = _pct_of_output(rate, r, k, min_rate_for_pct_dps)
+    use = np.isfinite(pct_steps)
     zero = rate == 0.0
-    zro = float(np.mean(y[zero])) if zero.any() else None
-
-    # Asymmetry: separate lines through rate >= 0 and rate <= 0.
-    k_pos = k_neg = asym = asym_err = None
-    pos = rate >= 0.0
-    neg = rate <= 0.0
-    if (
-        np.any(rate > 0.0)
-        and np.any(rate < 0.0)
-        and np.unique(rate[pos]).size >= 2
-        and np.unique(rate[neg]).size >= 2
-    ):
-        fp = polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
-        fn = polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
-        k_pos, k_neg = float(fp.coef[1]), float(fn.coef[1])
-        if sigma is not None and absolute_sigma:
-            s0 = 1.0
-        else:
-            dof = fp.dof + fn.dof
-            s0 = (fp.chi2 + fn.chi2) / dof if dof > 0 else math.nan
-        var_y = s0 / fit.weights
-        a_p = fp.estimator[1]
-        a_n = fn.estimator[1]
-        var_p = float(np.sum(a_p**2 * var_y[pos]))
-        var_n = float(np.sum(a_n**2 * var_y[neg]))
-        idx_pos = np.flatnonzero(pos)
-        idx_neg = np.flatnonzero(neg)
-        shared = np.flatnonzero(zero)
-        cov_pn = float(
-            np.sum(
-                a_p[np.searchsorted(idx_pos, shared)]
-                * a_n[np.searchsorted(idx_neg, shared)]
-                * var_y[shared]
-            )
-        )
-        k_bar = 0.5 * (k_pos + k_neg)
-        if k_bar != 0.0:
-            asym = (k_pos - k_neg) / k_bar * 1e6
-            # d/dK+ = K-/K̄², d/dK- = -K+/K̄²
-            g_p = k_neg / k_bar**2
-            g_n = -k_pos / k_bar**2
-            v = g_p**2 * var_p + g_n**2 * var_n + 2.0 * g_p * g_n * cov_pn
-            asym_err = math.sqrt(v) * 1e6 if v >= 0.0 else math.nan
-
-    # Hysteresis: up minus down at the rates of both passes.
-    hyst_hz = hyst_pct = None
-    h_rates: tuple[float, ...] = ()
-    h_diffs: tuple[float, ...] = ()
-    if direction is not None:
-        xs, ds = pass_differences(rate, y, direction, rate_tol_dps)
-        if ds.size:
-            h_rates = tuple(float(v) for v in xs)
-            h_diffs = tuple(float(v) for v in ds)
-            hyst_hz = float(np.max(np.abs(ds)))
-            hyst_pct = hyst_hz / fs_out * 100.0 if fs_out > 0.0 else math.nan
-
+    asym = _asymmetry(rate, y, sigma, fit, absolute_sigma)
+    hyst = _rate_hysteresis(rate, y, direction, rate_tol_dps, fs_out)
     return LinearityResult(
         name=name,
         scale_factor_hz_per_dps=k,
         scale_factor_err_hz_per_dps=fit.err(1),
         bias_hz=bias,
         bias_err_hz=fit.err(0),
-        zero_rate_output_hz=zro,
+        zero_rate_output_hz=float(np.mean(y[zero])) if zero.any() else None,
         residuals_hz=tuple(float(v) for v in r),
         residual_rms_hz=float(np.sqrt(np.mean(r**2))),
         chi2=fit.chi2,
@@ -448,21 +416,127 @@ def _analyze_channel(
         weighted=sigma is not None,
         full_scale_output_hz=fs_out,
         nonlinearity_hz=nl_hz,
-        nonlinearity_ppm_fs=nl_ppm,
-        nonlinearity_pct_output=nl_pct,
+        nonlinearity_ppm_fs=nl_hz / fs_out * 1e6 if fs_out > 0.0 else math.nan,
+        nonlinearity_pct_output=float(np.max(pct_steps[use])) if use.any() else None,
         nonlinearity_pct_output_per_step=tuple(
             float(v) if math.isfinite(v) else None for v in pct_steps
         ),
-        scale_factor_pos_hz_per_dps=k_pos,
-        scale_factor_neg_hz_per_dps=k_neg,
-        asymmetry_ppm=asym,
-        asymmetry_err_ppm=asym_err,
-        hysteresis_hz=hyst_hz,
-        hysteresis_pct_fs=hyst_pct,
-        hysteresis_rates_dps=h_rates,
-        hysteresis_diffs_hz=h_diffs,
+        scale_factor_pos_hz_per_dps=asym.k_pos,
+        scale_factor_neg_hz_per_dps=asym.k_neg,
+        asymmetry_ppm=asym.ppm,
+        asymmetry_err_ppm=asym.err_ppm,
+        hysteresis_hz=hyst.hz,
+        hysteresis_pct_fs=hyst.pct_fs,
+        hysteresis_rates_dps=hyst.rates_dps,
+        hysteresis_diffs_hz=hyst.diffs_hz,
         shift_at_max_rate_hz=k * max_rate_dps,
         shift_at_max_rate_err_hz=fit.err(1) * max_rate_dps,
+    )
+
+
+def _pct_of_output(
+    rate: FloatArray, r: FloatArray, k: float, min_rate_for_pct_dps: float
+) -> FloatArray:
+    """``|r_i| / |K·Ω_i|`` in % per step; NaN at ``|Ω_i| <= min_rate_for_pct_dps``."""
+    out_abs = np.abs(k * rate)
+    use = (np.abs(rate) > min_rate_for_pct_dps) & (out_abs > 0.0)
+    pct_steps = np.full(rate.size, math.nan)
+    pct_steps[use] = np.abs(r[use]) / out_abs[use] * 100.0
+    return pct_steps
+
+
+class _Asymmetry(NamedTuple):
+    """``K₊``, ``K₋`` and ``(K₊ − K₋)/K̄`` in ppm with its 1-sigma error (None: not defined)."""
+
+    k_pos: float | None = None
+    k_neg: float | None = None
+    ppm: float | None = None
+    err_ppm: float | None = None
+
+
+def _asymmetry(
+    rate: FloatArray,
+    y: FloatArray,
+    sigma: FloatArray | None,
+    fit: PolyFit,
+    absolute_sigma: bool,
+) -> _Asymmetry:
+    """Separate lines through ``Ω >= 0`` and ``Ω <= 0`` (zero-rate steps in both).
+
+    Needs both signs of rate and at least two distinct rates on each side. The error carries
+    the noise of the shared zero-rate steps (the covariance of ``K₊`` and ``K₋``).
+    """
+    pos = rate >= 0.0
+    neg = rate <= 0.0
+    if not (
+        np.any(rate > 0.0)
+        and np.any(rate < 0.0)
+        and np.unique(rate[pos]).size >= 2
+        and np.unique(rate[neg]).size >= 2
+    ):
+        return _Asymmetry()
+    fp = polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
+    fn = polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
+    k_pos, k_neg = float(fp.coef[1]), float(fn.coef[1])
+    if sigma is not None and absolute_sigma:
+        s0 = 1.0
+    else:
+        dof = fp.dof + fn.dof
+        s0 = (fp.chi2 + fn.chi2) / dof if dof > 0 else math.nan
+    var_y = s0 / fit.weights
+    a_p = fp.estimator[1]
+    a_n = fn.estimator[1]
+    var_p = float(np.sum(a_p**2 * var_y[pos]))
+    var_n = float(np.sum(a_n**2 * var_y[neg]))
+    idx_pos = np.flatnonzero(pos)
+    idx_neg = np.flatnonzero(neg)
+    shared = np.flatnonzero(rate == 0.0)
+    cov_pn = float(
+        np.sum(
+            a_p[np.searchsorted(idx_pos, shared)]
+            * a_n[np.searchsorted(idx_neg, shared)]
+            * var_y[shared]
+        )
+    )
+    k_bar = 0.5 * (k_pos + k_neg)
+    if k_bar == 0.0:
+        return _Asymmetry(k_pos, k_neg)
+    # d/dK+ = K-/K̄², d/dK- = -K+/K̄²
+    g_p = k_neg / k_bar**2
+    g_n = -k_pos / k_bar**2
+    v = g_p**2 * var_p + g_n**2 * var_n + 2.0 * g_p * g_n * cov_pn
+    asym_err = math.sqrt(v) * 1e6 if v >= 0.0 else math.nan
+    return _Asymmetry(k_pos, k_neg, (k_pos - k_neg) / k_bar * 1e6, asym_err)
+
+
+class _RateHysteresis(NamedTuple):
+    """Up − down at the rates of both passes: ``max|Δ|`` in Hz and % FS, and each Δ."""
+
+    hz: float | None = None
+    pct_fs: float | None = None
+    rates_dps: tuple[float, ...] = ()
+    diffs_hz: tuple[float, ...] = ()
+
+
+def _rate_hysteresis(
+    rate: FloatArray,
+    y: FloatArray,
+    direction: IntArray | None,
+    rate_tol_dps: float,
+    fs_out: float,
+) -> _RateHysteresis:
+    """Hysteresis of one channel; empty without both pass directions."""
+    if direction is None:
+        return _RateHysteresis()
+    xs, ds = pass_differences(rate, y, direction, rate_tol_dps)
+    if not ds.size:
+        return _RateHysteresis()
+    hyst_hz = float(np.max(np.abs(ds)))
+    return _RateHysteresis(
+        hz=hyst_hz,
+        pct_fs=hyst_hz / fs_out * 100.0 if fs_out > 0.0 else math.nan,
+        rates_dps=tuple(float(v) for v in xs),
+        diffs_hz=tuple(float(v) for v in ds),
     )
 
 

@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 __all__ = [
     "ResonanceFit",
@@ -629,66 +629,24 @@ def fit_resonance(
     hs = 0.5 * span
     u = (f - f_ref) / hs
 
-    f0_s, q_s = _seed(f, zz)
-    coef, _ = _linear_step(f, zz, u, f0_s, q_s)
-    a_s, b0_s, b1_s = complex(coef[0]), complex(coef[1]), complex(coef[2]) / hs
-    zmax = float(np.max(np.abs(zz)))
-    if zmax == 0.0:
-        raise ValueError("no resonance in span: z is identically zero")
-    s = abs(a_s) if abs(a_s) > 1e-9 * zmax else zmax
-    sc = _Scaling(f0_s=f0_s, q_s=q_s, gw=f0_s / q_s, s=s, hs=hs)
-    x0 = sc.to_scaled(f0_s, q_s, a_s, b0_s, b1_s)
-    zs = zz / s
-
-    def fun(x: FloatArray) -> FloatArray:
-        f0, q, a, b0, b1 = sc.to_physical(x)
-        lor, _ = _lorentzian(f, f0, q)
-        model = (a / s) * lor + (b0 / s) + (b1 * hs / s) * u
-        return _stack(model - zs)
-
-    def jac(x: FloatArray) -> FloatArray:
-        f0, q, a, _, _ = sc.to_physical(x)
-        return _scaled_jacobian(f, u, f0, q, a, sc)
-
-    res = least_squares(
-        fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400
-    )
+    sc, x0 = _seeded_scaling(f, zz, u, hs)
+    res = _solve(f, zz, u, sc, x0)
     x = np.asarray(res.x, dtype=np.float64)
     f0, q, a, b0, b1 = sc.to_physical(x)
     # A fit that wandered off (out of span, too wide, insignificant) means "no resonance";
     # those checks come first so that pure-noise sweeps give a ValueError.
-    if not (f[0] <= f0 <= f[-1]):
-        raise ValueError(
-            f"no resonance in span: fitted f0 = {f0:.6g} Hz lies outside the sweep "
-            f"[{f[0]:.6g}, {f[-1]:.6g}] Hz"
-        )
-    if f0 / q > 2.0 * span:
-        raise ValueError(
-            f"no resonance in span: fitted linewidth {f0 / q:.4g} Hz is more than twice the "
-            f"{span:.4g} Hz span (the sweep only sees a slope); sweep wider"
-        )
-
+    _check_in_span(f, f0, q)
     r = zz - resonance_model(f, f0, q, a, b0, b1, f_ref)
     rss = float(np.vdot(r, r).real)
     variance = sigma * sigma if sigma is not None else rss / (2 * n - _N_PARAMS)
     js = _scaled_jacobian(f, u, f0, q, a, sc)
-    cov, cond = _covariance_from_jacobian(js, sc.jacobian_diag(q), s, variance)
+    cov, cond = _covariance_from_jacobian(js, sc.jacobian_diag(q), sc.s, variance)
     if not np.isfinite(cond) or cond > _MAX_COND:
         raise ValueError(
             "no resonance in span: the fit parameters are not determined (Jacobian condition "
             f"number {cond:.3g}); the data look like background only"
         )
-    if abs(a) > 0:
-        ua = np.array([a.real, a.imag]) / abs(a)
-        var_abs_a = float(ua @ cov[2:4, 2:4] @ ua)
-    else:
-        var_abs_a = math.inf
-    if variance > 0 and abs(a) < _MIN_AMPLITUDE_SIGNIFICANCE * math.sqrt(var_abs_a):
-        raise ValueError(
-            f"no resonance in span: motional amplitude |a| = {abs(a):.3g} Vrms is below "
-            f"{_MIN_AMPLITUDE_SIGNIFICANCE:g} times its uncertainty "
-            f"{math.sqrt(var_abs_a):.3g} Vrms"
-        )
+    _check_amplitude(a, cov, variance)
     if res.status <= 0:
         raise RuntimeError(f"resonance fit did not converge: {res.message}")
     cov.setflags(write=False)
@@ -705,6 +663,77 @@ def fit_resonance(
         n_points=n,
         covariance=cov,
     )
+
+
+def _seeded_scaling(
+    f: FloatArray, zz: ComplexArray, u: FloatArray, hs: float
+) -> tuple[_Scaling, FloatArray]:
+    """The starting point: phase-crossing seed, then a linear step for ``a, b0, b1``.
+
+    Returns the scaling of the parameters (from the seed, so that every scaled parameter is
+    of order one) and the scaled starting vector.
+    """
+    f0_s, q_s = _seed(f, zz)
+    coef, _ = _linear_step(f, zz, u, f0_s, q_s)
+    a_s, b0_s, b1_s = complex(coef[0]), complex(coef[1]), complex(coef[2]) / hs
+    zmax = float(np.max(np.abs(zz)))
+    if zmax == 0.0:
+        raise ValueError("no resonance in span: z is identically zero")
+    s = abs(a_s) if abs(a_s) > 1e-9 * zmax else zmax
+    sc = _Scaling(f0_s=f0_s, q_s=q_s, gw=f0_s / q_s, s=s, hs=hs)
+    return sc, sc.to_scaled(f0_s, q_s, a_s, b0_s, b1_s)
+
+
+def _solve(
+    f: FloatArray, zz: ComplexArray, u: FloatArray, sc: _Scaling, x0: FloatArray
+) -> OptimizeResult:
+    """Levenberg–Marquardt on the stacked in-phase and quadrature residuals (scaled)."""
+    s, hs = sc.s, sc.hs
+    zs = zz / s
+
+    def fun(x: FloatArray) -> FloatArray:
+        f0, q, a, b0, b1 = sc.to_physical(x)
+        lor, _ = _lorentzian(f, f0, q)
+        model = (a / s) * lor + (b0 / s) + (b1 * hs / s) * u
+        return _stack(model - zs)
+
+    def jac(x: FloatArray) -> FloatArray:
+        f0, q, a, _, _ = sc.to_physical(x)
+        return _scaled_jacobian(f, u, f0, q, a, sc)
+
+    return least_squares(
+        fun, x0, jac=jac, method="lm", xtol=1e-12, ftol=1e-12, gtol=1e-12, max_nfev=400
+    )
+
+
+def _check_in_span(f: FloatArray, f0: float, q: float) -> None:
+    """ "No resonance in span" when the fitted ``f0`` is outside the sweep or the line too wide."""
+    span = float(f[-1] - f[0])
+    if not (f[0] <= f0 <= f[-1]):
+        raise ValueError(
+            f"no resonance in span: fitted f0 = {f0:.6g} Hz lies outside the sweep "
+            f"[{f[0]:.6g}, {f[-1]:.6g}] Hz"
+        )
+    if f0 / q > 2.0 * span:
+        raise ValueError(
+            f"no resonance in span: fitted linewidth {f0 / q:.4g} Hz is more than twice the "
+            f"{span:.4g} Hz span (the sweep only sees a slope); sweep wider"
+        )
+
+
+def _check_amplitude(a: complex, cov: FloatArray, variance: float) -> None:
+    """ "No resonance in span" when ``|a|`` is not significant against its uncertainty."""
+    if abs(a) > 0:
+        ua = np.array([a.real, a.imag]) / abs(a)
+        var_abs_a = float(ua @ cov[2:4, 2:4] @ ua)
+    else:
+        var_abs_a = math.inf
+    if variance > 0 and abs(a) < _MIN_AMPLITUDE_SIGNIFICANCE * math.sqrt(var_abs_a):
+        raise ValueError(
+            f"no resonance in span: motional amplitude |a| = {abs(a):.3g} Vrms is below "
+            f"{_MIN_AMPLITUDE_SIGNIFICANCE:g} times its uncertainty "
+            f"{math.sqrt(var_abs_a):.3g} Vrms"
+        )
 
 
 # --------------------------------------------------------------------------------------

@@ -39,13 +39,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 
 from labgyro.analysis._fitting import (
     FloatArray,
+    IntArray,
     as_1d,
     as_direction,
     as_sigma,
@@ -232,6 +233,78 @@ def analyze_thermal(
         Fewer than 3 points, mismatched lengths, non-finite values, errors ≤ 0, ``f0 ≤ 0``
         or ``Q ≤ 0``, zero temperature span, ``q_err`` without ``q``, bad direction.
     """
+    data = _plateaus(temp_c, f0_hz, q, f0_err_hz, q_err, direction, temp_tol_c)
+    t, f, qq, sig_f, sig_q, dirn = data
+    t_ref = float(np.min(t)) if reference_temp_c is None else float(reference_temp_c)
+    if not math.isfinite(t_ref):
+        raise ValueError(f"reference_temp_c must be finite, got {reference_temp_c!r}")
+    u = t - t_ref
+    lin = polyfit(u, f, 1, sig_f, absolute_sigma)
+    c0, c1 = float(lin.coef[0]), float(lin.coef[1])
+    chord = _chord_tcf(t, f, sig_f, c0, temp_tol_c)
+    quad = _quadratic_tcf(t, u, f, sig_f, absolute_sigma)
+    qt = _q_coefficients(u, qq, sig_q, absolute_sigma)
+    hyst = _hysteresis(data, c0, temp_tol_c)
+    return ThermalResult(
+        temp_c=tuple(float(v) for v in t),
+        direction=None if dirn is None else tuple(int(v) for v in dirn),
+        reference_temp_c=t_ref,
+        f_ref_hz=c0,
+        f_ref_err_hz=lin.err(0),
+        slope_hz_per_c=c1,
+        slope_err_hz_per_c=lin.err(1),
+        tcf_ppm_per_c=c1 / c0 * 1e6,
+        tcf_err_ppm_per_c=1e6 * ratio_err(c1, c0, lin.cov[1, 1], lin.cov[0, 0], lin.cov[0, 1]),
+        tcf_chord_ppm_per_c=chord[0],
+        tcf_chord_err_ppm_per_c=chord[1],
+        linear_residuals_hz=tuple(float(v) for v in lin.residuals),
+        linear_chi2=lin.chi2,
+        linear_dof=lin.dof,
+        tcf_quad_ppm_per_c=quad.tcf_ppm_per_c,
+        tcf_quad_err_ppm_per_c=quad.tcf_err_ppm_per_c,
+        quad_coeff_ppb_per_c2=quad.beta_ppb_per_c2,
+        quad_coeff_err_ppb_per_c2=quad.beta_err_ppb_per_c2,
+        quadratic_residuals_hz=quad.residuals_hz,
+        quadratic_chi2=quad.chi2,
+        quadratic_dof=quad.dof,
+        q_ref=qt.q_ref,
+        q_ref_err=qt.q_ref_err,
+        q_slope_per_c=qt.slope_per_c,
+        q_slope_err_per_c=qt.slope_err_per_c,
+        tcq_pct_per_c=qt.tcq_pct_per_c,
+        tcq_err_pct_per_c=qt.tcq_err_pct_per_c,
+        q_residuals=qt.residuals,
+        hysteresis_hz=hyst.hz,
+        hysteresis_ppm=hyst.ppm,
+        hysteresis_temps_c=hyst.temps_c,
+        hysteresis_diffs_hz=hyst.diffs_hz,
+        q_hysteresis=hyst.q,
+        weighted=sig_f is not None,
+        q_weighted=sig_q is not None,
+    )
+
+
+class _Plateaus(NamedTuple):
+    """Checked plateau data: temperature, f0, Q, their errors and the pass direction."""
+
+    temp_c: FloatArray
+    f0_hz: FloatArray
+    q: FloatArray | None
+    f0_err_hz: FloatArray | None
+    q_err: FloatArray | None
+    direction: IntArray | None
+
+
+def _plateaus(
+    temp_c: npt.ArrayLike,
+    f0_hz: npt.ArrayLike,
+    q: npt.ArrayLike | None,
+    f0_err_hz: npt.ArrayLike | None,
+    q_err: npt.ArrayLike | None,
+    direction: npt.ArrayLike | None,
+    temp_tol_c: float,
+) -> _Plateaus:
+    """Check the inputs of :func:`analyze_thermal` (its Raises section lists the checks)."""
     t = as_1d("temp_c", temp_c)
     n = t.size
     if n < _MIN_POINTS:
@@ -251,107 +324,121 @@ def analyze_thermal(
         raise ValueError(f"zero temperature span: every point is at {t[0]:g} °C")
     if not (math.isfinite(temp_tol_c) and temp_tol_c >= 0.0):
         raise ValueError(f"temp_tol_c must be finite and >= 0, got {temp_tol_c!r}")
-    t_ref = float(np.min(t)) if reference_temp_c is None else float(reference_temp_c)
-    if not math.isfinite(t_ref):
-        raise ValueError(f"reference_temp_c must be finite, got {reference_temp_c!r}")
-    u = t - t_ref
+    return _Plateaus(t, f, qq, sig_f, sig_q, dirn)
 
-    # Linear f(T).
-    lin = polyfit(u, f, 1, sig_f, absolute_sigma)
-    c0, c1 = float(lin.coef[0]), float(lin.coef[1])
-    tcf = c1 / c0 * 1e6
-    tcf_err = 1e6 * ratio_err(c1, c0, lin.cov[1, 1], lin.cov[0, 0], lin.cov[0, 1])
 
-    # Chord between the extreme plateaus.
+def _chord_tcf(
+    t: FloatArray, f: FloatArray, sig_f: FloatArray | None, c0: float, temp_tol_c: float
+) -> tuple[float | None, float | None]:
+    """Chord TCF between the extreme plateaus (ppm/°C) and its error (None without errors).
+
+    Both are None when the whole span is within ``temp_tol_c`` (no two end plateaus).
+    """
     labels = clusters(t, temp_tol_c)
     lo, hi = labels == labels.min(), labels == labels.max()
     t_lo, t_hi = float(np.mean(t[lo])), float(np.mean(t[hi]))
-    chord = chord_err = None
-    if labels.max() > 0:  # otherwise the whole span is within temp_tol_c: no end plateaus
-        f_lo, f_hi = float(np.mean(f[lo])), float(np.mean(f[hi]))
-        chord = (f_hi - f_lo) / (c0 * (t_hi - t_lo)) * 1e6
-    if chord is not None and sig_f is not None:
-        var = float(np.sum(sig_f[lo] ** 2)) / lo.sum() ** 2 + float(np.sum(sig_f[hi] ** 2)) / (
-            hi.sum() ** 2
-        )
-        chord_err = math.sqrt(var) / (c0 * (t_hi - t_lo)) * 1e6
+    if labels.max() == 0:
+        return None, None
+    f_lo, f_hi = float(np.mean(f[lo])), float(np.mean(f[hi]))
+    chord = (f_hi - f_lo) / (c0 * (t_hi - t_lo)) * 1e6
+    if sig_f is None:
+        return chord, None
+    var = float(np.sum(sig_f[lo] ** 2)) / lo.sum() ** 2 + float(np.sum(sig_f[hi] ** 2)) / (
+        hi.sum() ** 2
+    )
+    return chord, math.sqrt(var) / (c0 * (t_hi - t_lo)) * 1e6
 
-    # Quadratic f(T).
-    tq = tqe = beta = beta_e = quad_chi2 = None
-    quad_res: tuple[float, ...] | None = None
-    quad_dof = None
-    if np.unique(t).size >= 3:
-        quad = polyfit(u, f, 2, sig_f, absolute_sigma)
-        q0, q1, q2 = (float(v) for v in quad.coef)
-        cv = quad.cov
-        tq = q1 / q0 * 1e6
-        tqe = 1e6 * ratio_err(q1, q0, cv[1, 1], cv[0, 0], cv[0, 1])
-        beta = q2 / q0 * 1e9
-        beta_e = 1e9 * ratio_err(q2, q0, cv[2, 2], cv[0, 0], cv[0, 2])
-        quad_res = tuple(float(v) for v in quad.residuals)
-        quad_chi2, quad_dof = quad.chi2, quad.dof
 
-    # Q(T).
-    q_ref = q_ref_err = q_slope = q_slope_err = tcq = tcq_err = None
-    q_res: tuple[float, ...] | None = None
+class _Quadratic(NamedTuple):
+    """``f = f_ref (1 + α u + β u²)``: α in ppm/°C, β in ppb/°C², the fit's residuals."""
+
+    tcf_ppm_per_c: float | None = None
+    tcf_err_ppm_per_c: float | None = None
+    beta_ppb_per_c2: float | None = None
+    beta_err_ppb_per_c2: float | None = None
+    residuals_hz: tuple[float, ...] | None = None
+    chi2: float | None = None
+    dof: int | None = None
+
+
+def _quadratic_tcf(
+    t: FloatArray, u: FloatArray, f: FloatArray, sig_f: FloatArray | None, absolute_sigma: bool
+) -> _Quadratic:
+    """Quadratic f(T) about ``T_ref`` (``u = T − T_ref``); all None below 3 temperatures."""
+    if np.unique(t).size < 3:
+        return _Quadratic()
+    quad = polyfit(u, f, 2, sig_f, absolute_sigma)
+    q0, q1, q2 = (float(v) for v in quad.coef)
+    cv = quad.cov
+    return _Quadratic(
+        tcf_ppm_per_c=q1 / q0 * 1e6,
+        tcf_err_ppm_per_c=1e6 * ratio_err(q1, q0, cv[1, 1], cv[0, 0], cv[0, 1]),
+        beta_ppb_per_c2=q2 / q0 * 1e9,
+        beta_err_ppb_per_c2=1e9 * ratio_err(q2, q0, cv[2, 2], cv[0, 0], cv[0, 2]),
+        residuals_hz=tuple(float(v) for v in quad.residuals),
+        chi2=quad.chi2,
+        dof=quad.dof,
+    )
+
+
+class _QLine(NamedTuple):
+    """``Q = Q_ref + b (T − T_ref)``: ``Q_ref``, ``b`` (1/°C), ``100 b / Q_ref`` (%/°C)."""
+
+    q_ref: float | None = None
+    q_ref_err: float | None = None
+    slope_per_c: float | None = None
+    slope_err_per_c: float | None = None
+    tcq_pct_per_c: float | None = None
+    tcq_err_pct_per_c: float | None = None
+    residuals: tuple[float, ...] | None = None
+
+
+def _q_coefficients(
+    u: FloatArray, qq: FloatArray | None, sig_q: FloatArray | None, absolute_sigma: bool
+) -> _QLine:
+    """The least-squares line of Q(T); all None without Q."""
+    if qq is None:
+        return _QLine()
+    qf = polyfit(u, qq, 1, sig_q, absolute_sigma)
+    d0, d1 = float(qf.coef[0]), float(qf.coef[1])
+    return _QLine(
+        q_ref=d0,
+        q_ref_err=qf.err(0),
+        slope_per_c=d1,
+        slope_err_per_c=qf.err(1),
+        tcq_pct_per_c=100.0 * d1 / d0,
+        tcq_err_pct_per_c=100.0 * ratio_err(d1, d0, qf.cov[1, 1], qf.cov[0, 0], qf.cov[0, 1]),
+        residuals=tuple(float(v) for v in qf.residuals),
+    )
+
+
+class _Hysteresis(NamedTuple):
+    """Heating − cooling at the shared temperatures: ``max|Δf|`` (Hz, ppm) and ``max|ΔQ|``."""
+
+    hz: float | None = None
+    ppm: float | None = None
+    temps_c: tuple[float, ...] = ()
+    diffs_hz: tuple[float, ...] = ()
+    q: float | None = None
+
+
+def _hysteresis(data: _Plateaus, c0: float, temp_tol_c: float) -> _Hysteresis:
+    """Heating/cooling hysteresis of f0 (and Q); empty without both pass directions."""
+    t, f, qq, _, _, dirn = data
+    if dirn is None:
+        return _Hysteresis()
+    xs, ds = pass_differences(t, f, dirn, temp_tol_c)
+    if not ds.size:
+        return _Hysteresis()
+    hyst_hz = float(np.max(np.abs(ds)))
+    q_hyst = None
     if qq is not None:
-        qf = polyfit(u, qq, 1, sig_q, absolute_sigma)
-        d0, d1 = float(qf.coef[0]), float(qf.coef[1])
-        q_ref, q_ref_err = d0, qf.err(0)
-        q_slope, q_slope_err = d1, qf.err(1)
-        tcq = 100.0 * d1 / d0
-        tcq_err = 100.0 * ratio_err(d1, d0, qf.cov[1, 1], qf.cov[0, 0], qf.cov[0, 1])
-        q_res = tuple(float(v) for v in qf.residuals)
-
-    # Heating/cooling hysteresis.
-    hyst_hz = hyst_ppm = q_hyst = None
-    h_t: tuple[float, ...] = ()
-    h_d: tuple[float, ...] = ()
-    if dirn is not None:
-        xs, ds = pass_differences(t, f, dirn, temp_tol_c)
-        if ds.size:
-            h_t = tuple(float(v) for v in xs)
-            h_d = tuple(float(v) for v in ds)
-            hyst_hz = float(np.max(np.abs(ds)))
-            hyst_ppm = hyst_hz / c0 * 1e6
-            if qq is not None:
-                _, dq = pass_differences(t, qq, dirn, temp_tol_c)
-                q_hyst = float(np.max(np.abs(dq)))
-
-    return ThermalResult(
-        temp_c=tuple(float(v) for v in t),
-        direction=None if dirn is None else tuple(int(v) for v in dirn),
-        reference_temp_c=t_ref,
-        f_ref_hz=c0,
-        f_ref_err_hz=lin.err(0),
-        slope_hz_per_c=c1,
-        slope_err_hz_per_c=lin.err(1),
-        tcf_ppm_per_c=tcf,
-        tcf_err_ppm_per_c=tcf_err,
-        tcf_chord_ppm_per_c=chord,
-        tcf_chord_err_ppm_per_c=chord_err,
-        linear_residuals_hz=tuple(float(v) for v in lin.residuals),
-        linear_chi2=lin.chi2,
-        linear_dof=lin.dof,
-        tcf_quad_ppm_per_c=tq,
-        tcf_quad_err_ppm_per_c=tqe,
-        quad_coeff_ppb_per_c2=beta,
-        quad_coeff_err_ppb_per_c2=beta_e,
-        quadratic_residuals_hz=quad_res,
-        quadratic_chi2=quad_chi2,
-        quadratic_dof=quad_dof,
-        q_ref=q_ref,
-        q_ref_err=q_ref_err,
-        q_slope_per_c=q_slope,
-        q_slope_err_per_c=q_slope_err,
-        tcq_pct_per_c=tcq,
-        tcq_err_pct_per_c=tcq_err,
-        q_residuals=q_res,
-        hysteresis_hz=hyst_hz,
-        hysteresis_ppm=hyst_ppm,
-        hysteresis_temps_c=h_t,
-        hysteresis_diffs_hz=h_d,
-        q_hysteresis=q_hyst,
-        weighted=sig_f is not None,
-        q_weighted=sig_q is not None,
+        _, dq = pass_differences(t, qq, dirn, temp_tol_c)
+        q_hyst = float(np.max(np.abs(dq)))
+    return _Hysteresis(
+        hz=hyst_hz,
+        ppm=hyst_hz / c0 * 1e6,
+        temps_c=tuple(float(v) for v in xs),
+        diffs_hz=tuple(float(v) for v in ds),
+        q=q_hyst,
     )
