@@ -42,11 +42,24 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import least_squares
+
+from labgyro.analysis._fitting import (
+    FloatArray,
+    IntArray,
+    PolyFit,
+    as_1d,
+    as_direction,
+    as_sigma,
+    json_num,
+    json_num_list,
+    pass_differences,
+    polyfit,
+)
 
 __all__ = [
     "RATE_CHANNELS",
@@ -57,160 +70,11 @@ __all__ = [
     "split_model",
 ]
 
-FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.int_]
 
 #: Channel names of a :class:`RateTableResult`, in order.
 RATE_CHANNELS: tuple[str, ...] = ("drive", "sense", "split")
 
 _MIN_STEPS = 3
-
-
-# --------------------------------------------------------------------------------------
-# Shared helpers (also used by labgyro.analysis._thermal)
-# --------------------------------------------------------------------------------------
-
-
-def _num(x: float | None) -> float | None:
-    """JSON-ready float: NaN/inf and ``None`` become ``None``."""
-    if x is None:
-        return None
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _num_list(xs: tuple[float, ...] | None) -> list[float | None] | None:
-    return None if xs is None else [_num(x) for x in xs]
-
-
-def _as_1d(name: str, values: npt.ArrayLike, n: int | None = None) -> FloatArray:
-    """One-dimensional finite float array of length ``n``, or a ValueError naming ``name``."""
-    a = np.asarray(values, dtype=float)
-    if a.ndim != 1:
-        raise ValueError(f"{name} must be one-dimensional (one value per step), shape {a.shape}")
-    if n is not None and a.size != n:
-        raise ValueError(f"{name} has {a.size} values, expected {n} (one per step)")
-    if not np.all(np.isfinite(a)):
-        bad = np.flatnonzero(~np.isfinite(a))
-        raise ValueError(
-            f"{name} contains {bad.size} non-finite value(s) (NaN/inf) at index "
-            f"{bad[:5].tolist()}; drop or repair those steps first"
-        )
-    return a
-
-
-def _as_sigma(name: str, values: npt.ArrayLike | None, n: int) -> FloatArray | None:
-    """Per-point standard errors (finite, > 0) or ``None``."""
-    if values is None:
-        return None
-    a = _as_1d(name, values, n)
-    if np.any(a <= 0.0):
-        raise ValueError(f"{name} must be > 0 for every step (standard errors of the means)")
-    return a
-
-
-def _as_direction(values: npt.ArrayLike | None, n: int) -> IntArray | None:
-    """Pass direction per step: +1 (up / heating) or −1 (down / cooling), or ``None``."""
-    if values is None:
-        return None
-    a = _as_1d("direction", values, n)
-    if not np.all((a == 1.0) | (a == -1.0)):
-        raise ValueError("direction must be +1 (up pass) or -1 (down pass) for every step")
-    return a.astype(np.int_)
-
-
-@dataclass(frozen=True)
-class _PolyFit:
-    """Weighted polynomial least squares ``y = Σ c_j x^j`` (increasing powers).
-
-    ``estimator`` is the linear map ``coef = estimator @ y``; the covariance is
-    ``estimator · diag(sigma0_sq / w) · estimatorᵀ`` with ``w = 1/σ²`` (or 1, unweighted).
-    """
-
-    coef: FloatArray
-    cov: FloatArray
-    residuals: FloatArray
-    chi2: float
-    dof: int
-    sigma0_sq: float
-    weights: FloatArray
-    estimator: FloatArray
-
-    def err(self, j: int) -> float:
-        v = float(self.cov[j, j])
-        return math.sqrt(v) if v >= 0.0 else math.nan
-
-
-def _polyfit(
-    x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray | None, absolute_sigma: bool
-) -> _PolyFit:
-    """Weighted LS polynomial (SVD on a scaled Vandermonde, output offset removed).
-
-    With ``sigma`` and ``absolute_sigma`` the covariance uses the given errors as they are;
-    otherwise it is scaled by ``chi2/dof`` (NaN when ``dof = 0``).
-    """
-    n = x.size
-    w = np.ones(n) if sigma is None else 1.0 / sigma**2
-    sw = np.sqrt(w)
-    xs = float(np.max(np.abs(x))) or 1.0
-    a = np.vander(x / xs, deg + 1, increasing=True)
-    y0 = float(np.sum(w * y) / np.sum(w))
-    m = np.linalg.pinv(a * sw[:, None]) * sw[None, :]
-    c = m @ (y - y0)
-    c[0] += y0
-    resid = np.asarray(y - a @ c, dtype=float)
-    chi2 = float(np.sum(w * resid**2))
-    dof = n - (deg + 1)
-    if sigma is not None and absolute_sigma:
-        s0 = 1.0
-    elif dof > 0:
-        s0 = chi2 / dof
-    else:
-        s0 = math.nan
-    scale = xs ** -np.arange(deg + 1, dtype=float)
-    m = m * scale[:, None]
-    coef = np.asarray(c * scale, dtype=float)
-    cov = np.asarray(s0 * (m / w[None, :]) @ m.T, dtype=float)
-    return _PolyFit(coef, cov, resid, chi2, dof, s0, w, np.asarray(m, dtype=float))
-
-
-def _clusters(x: FloatArray, tol: float) -> IntArray:
-    """Labels grouping sorted ``x`` into clusters no wider than ``tol`` (greedy)."""
-    order = np.argsort(x, kind="stable")
-    labels = np.empty(x.size, dtype=np.int_)
-    lab = 0
-    start = float(x[order[0]])
-    for i in order:
-        if float(x[i]) - start > tol:
-            lab += 1
-            start = float(x[i])
-        labels[i] = lab
-    return labels
-
-
-def _pass_differences(
-    x: FloatArray, y: FloatArray, direction: IntArray, tol: float
-) -> tuple[FloatArray, FloatArray]:
-    """``mean(y_up) − mean(y_down)`` at each ``x`` (within ``tol``) present in both passes."""
-    labels = _clusters(x, tol)
-    xs: list[float] = []
-    ds: list[float] = []
-    for lab in range(int(labels.max()) + 1):
-        sel = labels == lab
-        up = sel & (direction > 0)
-        dn = sel & (direction < 0)
-        if up.any() and dn.any():
-            xs.append(float(np.mean(x[sel])))
-            ds.append(float(np.mean(y[up]) - np.mean(y[dn])))
-    return np.asarray(xs, dtype=float), np.asarray(ds, dtype=float)
-
-
-def _ratio_err(num: float, den: float, var_num: float, var_den: float, cov_nd: float) -> float:
-    """1-sigma error of ``num/den`` by first-order propagation."""
-    g_n = 1.0 / den
-    g_d = -num / den**2
-    v = g_n**2 * var_num + g_d**2 * var_den + 2.0 * g_n * g_d * cov_nd
-    return math.sqrt(v) if v >= 0.0 else math.nan
 
 
 # --------------------------------------------------------------------------------------
@@ -291,11 +155,11 @@ class LinearityResult:
         out: dict[str, Any] = {}
         for key, val in self.__dict__.items():
             if isinstance(val, tuple):
-                out[key] = [_num(v) for v in val]
+                out[key] = [json_num(v) for v in val]
             elif isinstance(val, bool | str | int) or val is None:
                 out[key] = val
             else:
-                out[key] = _num(val)
+                out[key] = json_num(val)
         return out
 
 
@@ -351,18 +215,18 @@ class SplitModelFit:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field (NaN becomes ``None``)."""
         return {
-            "angular_gain": _num(self.angular_gain),
-            "angular_gain_err": _num(self.angular_gain_err),
-            "mismatch_hz": _num(self.mismatch_hz),
-            "mismatch_err_hz": _num(self.mismatch_err_hz),
-            "correlation": _num(self.correlation),
-            "residuals_hz": _num_list(self.residuals_hz),
-            "chi2": _num(self.chi2),
+            "angular_gain": json_num(self.angular_gain),
+            "angular_gain_err": json_num(self.angular_gain_err),
+            "mismatch_hz": json_num(self.mismatch_hz),
+            "mismatch_err_hz": json_num(self.mismatch_err_hz),
+            "correlation": json_num(self.correlation),
+            "residuals_hz": json_num_list(self.residuals_hz),
+            "chi2": json_num(self.chi2),
             "dof": self.dof,
             "weighted": self.weighted,
-            "max_rate_dps": _num(self.max_rate_dps),
-            "split_at_max_rate_hz": _num(self.split_at_max_rate_hz),
-            "shift_at_max_rate_hz": _num(self.shift_at_max_rate_hz),
+            "max_rate_dps": json_num(self.max_rate_dps),
+            "split_at_max_rate_hz": json_num(self.split_at_max_rate_hz),
+            "shift_at_max_rate_hz": json_num(self.shift_at_max_rate_hz),
         }
 
 
@@ -451,8 +315,8 @@ class RateTableResult:
         )
         out: dict[str, Any] = {
             "n_steps": len(self.rate_dps),
-            "max_rate_dps": _num(self.max_rate_dps),
-            "full_scale_dps": _num(self.full_scale_dps),
+            "max_rate_dps": json_num(self.max_rate_dps),
+            "full_scale_dps": json_num(self.full_scale_dps),
             "channels": list(ch),
             "conventions": {
                 "full_scale_output": "|K| * full_scale_dps (one-sided)",
@@ -467,10 +331,10 @@ class RateTableResult:
         for key in keys:
             out[key] = {name: d[key] for name, d in ch.items()}
         sm = self.split_model
-        out["angular_gain"] = None if sm is None else _num(sm.angular_gain)
-        out["angular_gain_err"] = None if sm is None else _num(sm.angular_gain_err)
-        out["mismatch_hz"] = None if sm is None else _num(sm.mismatch_hz)
-        out["mismatch_err_hz"] = None if sm is None else _num(sm.mismatch_err_hz)
+        out["angular_gain"] = None if sm is None else json_num(sm.angular_gain)
+        out["angular_gain_err"] = None if sm is None else json_num(sm.angular_gain_err)
+        out["mismatch_hz"] = None if sm is None else json_num(sm.mismatch_hz)
+        out["mismatch_err_hz"] = None if sm is None else json_num(sm.mismatch_err_hz)
         out["split_model"] = None if sm is None else sm.to_dict()
         out["rate_dps"] = [float(x) for x in self.rate_dps]
         out["direction"] = None if self.direction is None else list(self.direction)
@@ -501,83 +365,50 @@ def _analyze_channel(
     rate_tol_dps: float,
     min_rate_for_pct_dps: float,
 ) -> LinearityResult:
-    fit = _polyfit(rate, y, 1, sigma, absolute_sigma)
+    """Line, nonlinearity, asymmetry and hysteresis of one channel (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Channel name (``"drive"``, ``"sense"`` or ``"split"``).
+    rate : numpy.ndarray
+        Commanded rate per step (°/s).
+    y : numpy.ndarray
+        Channel output per step (Hz).
+    sigma : numpy.ndarray or None
+        Standard errors of ``y`` (Hz), or None for an unweighted fit.
+    direction : numpy.ndarray or None
+        +1 / −1 pass direction per step, or None (no hysteresis).
+    full_scale_dps, max_rate_dps : float
+        ``Ω_FS`` of the nonlinearity and ``Ω_max`` of the shift at the largest rate.
+    absolute_sigma : bool
+        Take ``sigma`` as it is (else scale the covariance by ``chi2/dof``).
+    rate_tol_dps : float
+        Rates within this are the same rate (hysteresis).
+    min_rate_for_pct_dps : float
+        Steps at or below this |rate| are left out of the % of output.
+
+    Returns
+    -------
+    LinearityResult
+    """
+    fit = polyfit(rate, y, 1, sigma, absolute_sigma)
     bias, k = float(fit.coef[0]), float(fit.coef[1])
     r = fit.residuals
     fs_out = abs(k) * full_scale_dps
     nl_hz = float(np.max(np.abs(r)))
-    nl_ppm = nl_hz / fs_out * 1e6 if fs_out > 0.0 else math.nan
-
-    out_abs = np.abs(k * rate)
-    use = (np.abs(rate) > min_rate_for_pct_dps) & (out_abs > 0.0)
-    pct_steps = np.full(rate.size, math.nan)
-    pct_steps[use] = np.abs(r[use]) / out_abs[use] * 100.0
-    nl_pct = float(np.max(pct_steps[use])) if use.any() else None
-
+    pct_steps = _pct_of_output(rate, r, k, min_rate_for_pct_dps)
+    use = np.isfinite(pct_steps)
     zero = rate == 0.0
-    zro = float(np.mean(y[zero])) if zero.any() else None
-
-    # Asymmetry: separate lines through rate >= 0 and rate <= 0.
-    k_pos = k_neg = asym = asym_err = None
-    pos = rate >= 0.0
-    neg = rate <= 0.0
-    if (
-        np.any(rate > 0.0)
-        and np.any(rate < 0.0)
-        and np.unique(rate[pos]).size >= 2
-        and np.unique(rate[neg]).size >= 2
-    ):
-        fp = _polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
-        fn = _polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
-        k_pos, k_neg = float(fp.coef[1]), float(fn.coef[1])
-        if sigma is not None and absolute_sigma:
-            s0 = 1.0
-        else:
-            dof = fp.dof + fn.dof
-            s0 = (fp.chi2 + fn.chi2) / dof if dof > 0 else math.nan
-        var_y = s0 / fit.weights
-        a_p = fp.estimator[1]
-        a_n = fn.estimator[1]
-        var_p = float(np.sum(a_p**2 * var_y[pos]))
-        var_n = float(np.sum(a_n**2 * var_y[neg]))
-        idx_pos = np.flatnonzero(pos)
-        idx_neg = np.flatnonzero(neg)
-        shared = np.flatnonzero(zero)
-        cov_pn = float(
-            np.sum(
-                a_p[np.searchsorted(idx_pos, shared)]
-                * a_n[np.searchsorted(idx_neg, shared)]
-                * var_y[shared]
-            )
-        )
-        k_bar = 0.5 * (k_pos + k_neg)
-        if k_bar != 0.0:
-            asym = (k_pos - k_neg) / k_bar * 1e6
-            # d/dK+ = K-/K̄², d/dK- = -K+/K̄²
-            g_p = k_neg / k_bar**2
-            g_n = -k_pos / k_bar**2
-            v = g_p**2 * var_p + g_n**2 * var_n + 2.0 * g_p * g_n * cov_pn
-            asym_err = math.sqrt(v) * 1e6 if v >= 0.0 else math.nan
-
-    # Hysteresis: up minus down at the rates of both passes.
-    hyst_hz = hyst_pct = None
-    h_rates: tuple[float, ...] = ()
-    h_diffs: tuple[float, ...] = ()
-    if direction is not None:
-        xs, ds = _pass_differences(rate, y, direction, rate_tol_dps)
-        if ds.size:
-            h_rates = tuple(float(v) for v in xs)
-            h_diffs = tuple(float(v) for v in ds)
-            hyst_hz = float(np.max(np.abs(ds)))
-            hyst_pct = hyst_hz / fs_out * 100.0 if fs_out > 0.0 else math.nan
-
+    asym = _asymmetry(rate, y, sigma, fit, absolute_sigma)
+    hyst = _rate_hysteresis(rate, y, direction, rate_tol_dps, fs_out)
     return LinearityResult(
         name=name,
         scale_factor_hz_per_dps=k,
         scale_factor_err_hz_per_dps=fit.err(1),
         bias_hz=bias,
         bias_err_hz=fit.err(0),
-        zero_rate_output_hz=zro,
+        zero_rate_output_hz=float(np.mean(y[zero])) if zero.any() else None,
         residuals_hz=tuple(float(v) for v in r),
         residual_rms_hz=float(np.sqrt(np.mean(r**2))),
         chi2=fit.chi2,
@@ -585,21 +416,127 @@ def _analyze_channel(
         weighted=sigma is not None,
         full_scale_output_hz=fs_out,
         nonlinearity_hz=nl_hz,
-        nonlinearity_ppm_fs=nl_ppm,
-        nonlinearity_pct_output=nl_pct,
+        nonlinearity_ppm_fs=nl_hz / fs_out * 1e6 if fs_out > 0.0 else math.nan,
+        nonlinearity_pct_output=float(np.max(pct_steps[use])) if use.any() else None,
         nonlinearity_pct_output_per_step=tuple(
             float(v) if math.isfinite(v) else None for v in pct_steps
         ),
-        scale_factor_pos_hz_per_dps=k_pos,
-        scale_factor_neg_hz_per_dps=k_neg,
-        asymmetry_ppm=asym,
-        asymmetry_err_ppm=asym_err,
-        hysteresis_hz=hyst_hz,
-        hysteresis_pct_fs=hyst_pct,
-        hysteresis_rates_dps=h_rates,
-        hysteresis_diffs_hz=h_diffs,
+        scale_factor_pos_hz_per_dps=asym.k_pos,
+        scale_factor_neg_hz_per_dps=asym.k_neg,
+        asymmetry_ppm=asym.ppm,
+        asymmetry_err_ppm=asym.err_ppm,
+        hysteresis_hz=hyst.hz,
+        hysteresis_pct_fs=hyst.pct_fs,
+        hysteresis_rates_dps=hyst.rates_dps,
+        hysteresis_diffs_hz=hyst.diffs_hz,
         shift_at_max_rate_hz=k * max_rate_dps,
         shift_at_max_rate_err_hz=fit.err(1) * max_rate_dps,
+    )
+
+
+def _pct_of_output(
+    rate: FloatArray, r: FloatArray, k: float, min_rate_for_pct_dps: float
+) -> FloatArray:
+    """``|r_i| / |K·Ω_i|`` in % per step; NaN at ``|Ω_i| <= min_rate_for_pct_dps``."""
+    out_abs = np.abs(k * rate)
+    use = (np.abs(rate) > min_rate_for_pct_dps) & (out_abs > 0.0)
+    pct_steps = np.full(rate.size, math.nan)
+    pct_steps[use] = np.abs(r[use]) / out_abs[use] * 100.0
+    return pct_steps
+
+
+class _Asymmetry(NamedTuple):
+    """``K₊``, ``K₋`` and ``(K₊ − K₋)/K̄`` in ppm with its 1-sigma error (None: not defined)."""
+
+    k_pos: float | None = None
+    k_neg: float | None = None
+    ppm: float | None = None
+    err_ppm: float | None = None
+
+
+def _asymmetry(
+    rate: FloatArray,
+    y: FloatArray,
+    sigma: FloatArray | None,
+    fit: PolyFit,
+    absolute_sigma: bool,
+) -> _Asymmetry:
+    """Separate lines through ``Ω >= 0`` and ``Ω <= 0`` (zero-rate steps in both).
+
+    Needs both signs of rate and at least two distinct rates on each side. The error carries
+    the noise of the shared zero-rate steps (the covariance of ``K₊`` and ``K₋``).
+    """
+    pos = rate >= 0.0
+    neg = rate <= 0.0
+    if not (
+        np.any(rate > 0.0)
+        and np.any(rate < 0.0)
+        and np.unique(rate[pos]).size >= 2
+        and np.unique(rate[neg]).size >= 2
+    ):
+        return _Asymmetry()
+    fp = polyfit(rate[pos], y[pos], 1, None if sigma is None else sigma[pos], absolute_sigma)
+    fn = polyfit(rate[neg], y[neg], 1, None if sigma is None else sigma[neg], absolute_sigma)
+    k_pos, k_neg = float(fp.coef[1]), float(fn.coef[1])
+    if sigma is not None and absolute_sigma:
+        s0 = 1.0
+    else:
+        dof = fp.dof + fn.dof
+        s0 = (fp.chi2 + fn.chi2) / dof if dof > 0 else math.nan
+    var_y = s0 / fit.weights
+    a_p = fp.estimator[1]
+    a_n = fn.estimator[1]
+    var_p = float(np.sum(a_p**2 * var_y[pos]))
+    var_n = float(np.sum(a_n**2 * var_y[neg]))
+    idx_pos = np.flatnonzero(pos)
+    idx_neg = np.flatnonzero(neg)
+    shared = np.flatnonzero(rate == 0.0)
+    cov_pn = float(
+        np.sum(
+            a_p[np.searchsorted(idx_pos, shared)]
+            * a_n[np.searchsorted(idx_neg, shared)]
+            * var_y[shared]
+        )
+    )
+    k_bar = 0.5 * (k_pos + k_neg)
+    if k_bar == 0.0:
+        return _Asymmetry(k_pos, k_neg)
+    # d/dK+ = K-/K̄², d/dK- = -K+/K̄²
+    g_p = k_neg / k_bar**2
+    g_n = -k_pos / k_bar**2
+    v = g_p**2 * var_p + g_n**2 * var_n + 2.0 * g_p * g_n * cov_pn
+    asym_err = math.sqrt(v) * 1e6 if v >= 0.0 else math.nan
+    return _Asymmetry(k_pos, k_neg, (k_pos - k_neg) / k_bar * 1e6, asym_err)
+
+
+class _RateHysteresis(NamedTuple):
+    """Up − down at the rates of both passes: ``max|Δ|`` in Hz and % FS, and each Δ."""
+
+    hz: float | None = None
+    pct_fs: float | None = None
+    rates_dps: tuple[float, ...] = ()
+    diffs_hz: tuple[float, ...] = ()
+
+
+def _rate_hysteresis(
+    rate: FloatArray,
+    y: FloatArray,
+    direction: IntArray | None,
+    rate_tol_dps: float,
+    fs_out: float,
+) -> _RateHysteresis:
+    """Hysteresis of one channel; empty without both pass directions."""
+    if direction is None:
+        return _RateHysteresis()
+    xs, ds = pass_differences(rate, y, direction, rate_tol_dps)
+    if not ds.size:
+        return _RateHysteresis()
+    hyst_hz = float(np.max(np.abs(ds)))
+    return _RateHysteresis(
+        hz=hyst_hz,
+        pct_fs=hyst_hz / fs_out * 100.0 if fs_out > 0.0 else math.nan,
+        rates_dps=tuple(float(v) for v in xs),
+        diffs_hz=tuple(float(v) for v in ds),
     )
 
 
@@ -724,17 +661,17 @@ def analyze_rate_table(
         other than ±1, zero rate span, fewer than 3 distinct rates, or errors without the
         mode they belong to.
     """
-    rate = _as_1d("rate_dps", rate_dps)
+    rate = as_1d("rate_dps", rate_dps)
     n = rate.size
     if n < _MIN_STEPS:
         raise ValueError(f"a rate-table analysis needs >= {_MIN_STEPS} steps, got {n}")
-    f_d = _as_1d("f_drive_hz", f_drive_hz, n)
-    f_s = None if f_sense_hz is None else _as_1d("f_sense_hz", f_sense_hz, n)
+    f_d = as_1d("f_drive_hz", f_drive_hz, n)
+    f_s = None if f_sense_hz is None else as_1d("f_sense_hz", f_sense_hz, n)
     if f_s is None and f_sense_err_hz is not None:
         raise ValueError("f_sense_err_hz was given without f_sense_hz")
-    sig_d = _as_sigma("f_drive_err_hz", f_drive_err_hz, n)
-    sig_s = _as_sigma("f_sense_err_hz", f_sense_err_hz, n)
-    dirn = _as_direction(direction, n)
+    sig_d = as_sigma("f_drive_err_hz", f_drive_err_hz, n)
+    sig_s = as_sigma("f_sense_err_hz", f_sense_err_hz, n)
+    dirn = as_direction(direction, n)
     span = float(np.ptp(rate))
     if span == 0.0:
         raise ValueError(f"zero rate span: every step is at {rate[0]:g} °/s")
