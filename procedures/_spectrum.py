@@ -22,8 +22,8 @@ Procedure.
 4. On the spectrum analyzer: one overview trace from 0.5ω to (n+0.5)ω, then one zoom per
    harmonic (span ``span_rbw`` × RBW around ``kω``, single sweep, marker to peak). Each zoom
    gives the line power (the RBW shape fitted to the points within 1 RBW of the line, floor
-   removed: :func:`line_reading`), the floor (mean power beyond 4 RBW) and whether the
-   line's peak stands ``detect_db`` above it; the marker reading is kept beside.
+   removed: :func:`procedures.blocks.line_reading`), the floor (mean power beyond 4 RBW) and
+   whether the line's peak stands ``detect_db`` above it; the marker reading is kept beside.
 
 Units. The analyzer sees the HF2TA output as power into 50 Ω: a line of current amplitude
 ``I`` (peak) reads ``P = (G I / √2)² / 50 Ω`` with ``G`` the transimpedance; the results give
@@ -38,28 +38,44 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from drivers.keysight import N9010A, SpectrumTrace
+from labgyro.catalog import DeviceSpec
 from labgyro.core import StationConfigError
-from labgyro.run import DataStream, Field, Result, RunFile
+from labgyro.run import DataStream, Result, Run, RunFile
 from labgyro.station import Station
 from procedures.blocks import (
+    LOAD_OHM,
     MODE_ELECTRODES,
+    SPECTRUM_FIELDS,
+    DriveTarget,
+    FineSweep,
+    LineReading,
+    LineZoom,
     Probe,
     Progress,
+    ZoomSettings,
     append_sweep,
-    coarse_search,
+    append_trace,
     configure_detection,
-    fine_sweep,
+    dbm_to_w,
     gap_fraction_3w,
-    mech_freq,
+    hf2_harmonic_readout,
+    line_reading,
+    measure_line,
+    measure_overview,
     open_run,
     plain_results,
+    progress_or_silent,
+    read_3w,
     record_truth,
+    search_3w,
+    search_range_hz,
+    spectrum_analyzer,
+    sweep_fit,
     sweep_stream,
-    timing,
+    w_to_dbm,
     wiring_probe,
+    working_amplitude,
 )
 
 __all__ = [
@@ -73,23 +89,6 @@ __all__ = [
     "run_spectrum",
     "w_to_dbm",
 ]
-
-LOAD_OHM = 50.0
-
-SPECTRUM_FIELDS = [
-    Field("frequency", "Hz", long_name="frequency"),
-    Field("power", "dBm", long_name="power into 50 ohm (HF2TA output)"),
-]
-
-
-def dbm_to_w(p_dbm: float) -> float:
-    """dBm → W."""
-    return 1e-3 * 10.0 ** (p_dbm / 10.0)
-
-
-def w_to_dbm(p_w: float) -> float:
-    """W → dBm (−inf for 0)."""
-    return 10.0 * math.log10(p_w / 1e-3) if p_w > 0 else -math.inf
 
 
 @dataclass(frozen=True)
@@ -193,79 +192,6 @@ class SpectrumConfig:
 
 
 @dataclass(frozen=True)
-class LineReading:
-    """One harmonic on the analyzer."""
-
-    harmonic: int
-    freq_hz: float  # frequency of the highest point
-    peak_dbm: float  # highest point
-    floor_dbm: float  # mean power of the points > 4 RBW from the line
-    power_dbm: float  # fitted line power, floor removed; -inf when not above it
-    detected: bool
-
-    def current_pk_a(self, transimpedance_v_per_a: float) -> float:
-        """Peak current amplitude of the line (A): √2 · sqrt(50 Ω · P) / G."""
-        p = dbm_to_w(self.power_dbm) if math.isfinite(self.power_dbm) else 0.0
-        return math.sqrt(2.0 * LOAD_OHM * p) / transimpedance_v_per_a
-
-
-def line_reading(
-    freq_hz: np.ndarray,
-    power_dbm: np.ndarray,
-    f_line_hz: float,
-    rbw_hz: float,
-    harmonic: int,
-    detect_db: float,
-) -> LineReading:
-    """The line at ``f_line_hz`` in a zoom trace.
-
-    * floor: mean power (linear: the RMS detector's power is unbiased) of the points more
-      than 4 RBW from the line, where a Gaussian RBW filter has fallen by > 190 dB;
-    * peak: the highest point within 2 RBW of the line; detected when it stands
-      ``detect_db`` above the floor;
-    * power: the line's centre is the vertex of the parabola through the dB points within
-      RBW/2 of the peak (a Gaussian is a parabola in dB), then the least-squares amplitude of
-      the RBW shape ``exp(−4 ln2 Δf²/RBW²)`` over the points within 1 RBW of it, floor
-      removed — many points instead of the single highest one, whose noise (and the
-      maximum's bias) would otherwise dominate a weak line.
-    """
-    f = np.asarray(freq_hz, dtype=float)
-    p = np.asarray(power_dbm, dtype=float)
-    off = np.abs(f - f_line_hz)
-    near = off <= 2.0 * rbw_hz
-    far = off > 4.0 * rbw_hz
-    if not near.any() or far.sum() < 5:
-        raise ValueError(
-            f"trace around {f_line_hz:.3f} Hz too narrow for RBW {rbw_hz:g} Hz (need points "
-            "within 2 RBW of the line and beyond 4 RBW)"
-        )
-    i = int(np.flatnonzero(near)[np.argmax(p[near])])
-    floor_w = float(np.mean(1e-3 * 10.0 ** (p[far] / 10.0)))
-    peak = float(p[i])
-    detected = peak - w_to_dbm(floor_w) >= detect_db
-    power_w = dbm_to_w(peak) - floor_w
-    if detected:
-        center = float(f[i])
-        top = np.abs(f - f[i]) <= 0.5 * rbw_hz
-        if top.sum() >= 5:
-            a, b, _ = np.polyfit(f[top] - f[i], p[top], 2)
-            if a < 0:
-                center += float(np.clip(-b / (2 * a), -0.5 * rbw_hz, 0.5 * rbw_hz))
-        body = np.abs(f - center) <= rbw_hz
-        g = np.exp(-4.0 * math.log(2.0) * ((f[body] - center) / rbw_hz) ** 2)
-        excess = 1e-3 * 10.0 ** (p[body] / 10.0) - floor_w
-        power_w = float(np.dot(g, excess) / np.dot(g, g))
-    return LineReading(
-        harmonic=harmonic,
-        freq_hz=float(f[i]),
-        peak_dbm=peak,
-        floor_dbm=w_to_dbm(floor_w),
-        power_dbm=w_to_dbm(power_w) if power_w > 0 else -math.inf,
-        detected=bool(detected),
-    )
-
-
-@dataclass(frozen=True)
 class SpectrumOutcome:
     """Results, the traces and the file."""
 
@@ -277,59 +203,194 @@ class SpectrumOutcome:
     truth: dict[str, Any] | None
 
 
-def _analyzer(station: Station, probe: Probe, device: str) -> N9010A:
-    sa = station.spectrum
-    if sa is None:
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """Everything decided (and checked) before anything is touched."""
+
+    spec: DeviceSpec
+    probe: Probe
+    electrode: str
+    analyzer: N9010A
+    target: DriveTarget
+    f_guess_hz: float
+    q_guess: float
+    zoom: ZoomSettings
+
+
+def _prepare(station: Station, cfg: SpectrumConfig) -> _Plan:
+    """Wiring, analyzer, interlock and analyzer ranges; raises before anything is touched."""
+    spec = station.device_spec(cfg.device)
+    electrode = MODE_ELECTRODES[cfg.mode]
+    probe = wiring_probe(station, cfg.device, electrode, harmonic=3, divisor=2, feedthrough=True)
+    if probe is None:
         raise StationConfigError(
             station.source,
-            "instruments.spectrum_analyzer",
-            "the spectrum procedure needs a spectrum analyzer (station file section "
-            "instruments.spectrum_analyzer; on the simulated bench spectrum=True)",
+            "wiring",
+            f"{cfg.device}: the {cfg.mode} mode needs its {electrode} electrode wired",
         )
-    sec = station.config.instruments.spectrum_analyzer
-    tapped = None if sec is None else sec.hf2_input
-    if tapped is not None and tapped != probe.input:
-        raise StationConfigError(
-            station.source,
-            "instruments.spectrum_analyzer.hf2_input",
-            f"the analyzer sees HF2 input {tapped}, but {device} is sensed on input {probe.input}",
+    sa = spectrum_analyzer(station, probe, cfg.device)
+    sa.check_rbw_hz(cfg.rbw_hz)
+    sa.check_points(cfg.points)
+    sa.check_points(cfg.overview_points)
+    vmax_pk = (spec.test_drive_vpp if cfg.drive_vpp is None else cfg.drive_vpp) / 2.0
+    station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vmax_pk, electrode=electrode)
+    m = spec.mode(cfg.mode)
+    f_guess = m.f0_hz if cfg.f0_hz is None else cfg.f0_hz
+    top = max(cfg.harmonics)
+    sa.check_center_hz(0.5 * (top + 1) * f_guess / 2)  # overview: 0.5ω .. (n + 0.5)ω
+    sa.check_span_hz(top * f_guess / 2)
+    return _Plan(
+        spec=spec,
+        probe=probe,
+        electrode=electrode,
+        analyzer=sa,
+        target=DriveTarget(vmax_pk, cfg.probe_fraction, cfg.target_gap_fraction),
+        f_guess_hz=f_guess,
+        q_guess=m.q_initial if cfg.q_guess is None else cfg.q_guess,
+        zoom=ZoomSettings(cfg.rbw_hz, cfg.span_rbw, cfg.points, cfg.detect_db),
+    )
+
+
+# ------------------------------------------------------------------------------- execute
+@dataclass(frozen=True)
+class _Streams:
+    overview: DataStream
+    lines: dict[int, DataStream]
+    search: DataStream
+    fine: DataStream
+
+    @classmethod
+    def create(cls, run: Run, cfg: SpectrumConfig) -> _Streams:
+        def trace_stream(name: str, title: str) -> DataStream:
+            return run.create_data(
+                name, SPECTRUM_FIELDS, signal="power", axes=["frequency"], title=title
+            )
+
+        return cls(
+            overview=trace_stream("spectrum", "port-current spectrum, half-frequency drive"),
+            lines={k: trace_stream(f"line_{k}w", f"{k}ω line zoom") for k in cfg.harmonics},
+            search=sweep_stream(run, "search", f"{cfg.mode} mode, 3ω search (HF2)"),
+            fine=sweep_stream(run, "fine", f"{cfg.mode} mode, 3ω fine sweep (HF2)"),
         )
-    return sa
 
 
-def _third_demod(probe: Probe) -> int:
-    """A demodulator of the probe's input bank not used by the probe (for 5ω)."""
-    base = 3 * probe.input
-    used = {probe.demod, probe.feedthrough_demod}
-    return next(base + i for i in range(3) if base + i not in used)
+@dataclass(frozen=True)
+class _Working:
+    """The mode under the working drive."""
+
+    f0_hz: float
+    q: float
+    a_work_pk_v: float
 
 
-def _hf2_readout(
-    station: Station, probe: Probe, f_mech: float, q: float, tcs: float
-) -> dict[int, complex]:
-    """Mean demodulator output (rms, V) at harmonics 1, 3 and 5 of the drive oscillator."""
-    tc, _, rate = timing(f_mech, q, 1e-3)
-    assert probe.feedthrough_demod is not None
-    demods = {1: probe.feedthrough_demod, 3: probe.demod, 5: _third_demod(probe)}
-    for h, d in demods.items():
-        station.hf2.configure_demod(
-            d, input=probe.input, osc=probe.osc, tc_s=tc, rate_hz=rate, harmonic=h
+@dataclass(frozen=True)
+class _Measured:
+    """What the run measured, for the results."""
+
+    f_drive_hz: float
+    q: float
+    a_work_pk_v: float
+    motion_gap_fraction: float
+    gain_v_per_a: float
+    hf2_z_v: dict[int, complex]
+    overview: SpectrumTrace
+    zooms: dict[int, LineZoom]
+
+
+def _working_point(
+    station: Station,
+    cfg: SpectrumConfig,
+    plan: _Plan,
+    streams: _Streams,
+    gain: float,
+    report: Progress,
+) -> _Working:
+    """Step 1 (the 3ω method): the mode and the working amplitude, the drive left on at it."""
+    probe, electrode = plan.probe, plan.electrode
+    q = plan.q_guess
+    station.hf2.set_oscillator(probe.osc, plan.f_guess_hz / 2)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=plan.target.probe_pk_v, electrode=electrode)
+    if cfg.f0_hz is None:
+        lo, hi = search_range_hz(plan.spec.sweep_hz, plan.f_guess_hz, q)
+        report(0.0, f"{cfg.mode} mode: 3ω search {lo:.0f}-{hi:.0f} Hz")
+        found = search_3w(station, probe, lo, hi, q)
+        append_sweep(streams.search, found.sweep[probe.demod], probe)
+        center, z3 = found.center_hz, found.z3_v
+    else:
+        center = cfg.f0_hz
+        z3 = read_3w(station, probe, center, q, cfg.settle_taus)
+    a_work = working_amplitude(z3, center, plan.spec, electrode, gain, plan.target)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
+    if cfg.f0_hz is not None:
+        return _Working(cfg.f0_hz, q, a_work)
+    report(0.2, f"{cfg.mode}: fine sweep at {2 * a_work:.3g} Vpp")
+    where = f"{cfg.device} {cfg.mode} mode"
+    fit, res = sweep_fit(station, probe, center, q, FineSweep(), where=where)
+    append_sweep(streams.fine, res[probe.demod], probe)
+    return _Working(fit.f0_hz, fit.q, a_work)
+
+
+def _analyzer_lines(
+    run: Run,
+    cfg: SpectrumConfig,
+    plan: _Plan,
+    streams: _Streams,
+    f_drive_hz: float,
+    report: Progress,
+) -> tuple[SpectrumTrace, dict[int, LineZoom]]:
+    """Step 4: the overview trace, then one zoom per harmonic."""
+    sa = plan.analyzer
+    report(0.55, "spectrum analyzer: overview")
+    overview = measure_overview(sa, f_drive_hz, max(cfg.harmonics), cfg.overview_points)
+    append_trace(streams.overview, overview)
+    zooms: dict[int, LineZoom] = {}
+    for j, k in enumerate(sorted(cfg.harmonics)):
+        run.checkpoint(f"{k}ω zoom")
+        report(
+            0.6 + 0.35 * j / len(cfg.harmonics),
+            f"spectrum analyzer: {k}ω line at {k * f_drive_hz:.2f} Hz, RBW {cfg.rbw_hz:g} Hz",
         )
-    station.clock.sleep(15.0 * tc)  # filters settled (4th order: < 1e-4 after 15 tc)
-    streams = station.hf2.record(list(demods.values()), tcs * tc)
-    out: dict[int, complex] = {}
-    for h, d in demods.items():
-        s = streams[d]
-        if s.x_v.size == 0:
-            raise RuntimeError(f"HF2 demodulator {d} returned no samples")
-        out[h] = complex(float(np.mean(s.x_v)), float(np.mean(s.y_v)))
-    return out
+        zooms[k] = measure_line(sa, k, f_drive_hz, plan.zoom)
+        append_trace(streams.lines[k], zooms[k].trace)
+    sa.continuous(True)
+    return overview, zooms
 
 
-def _append_trace(stream: DataStream, trace: SpectrumTrace) -> None:
-    stream.append(frequency=trace.frequency_hz, power=trace.power_dbm)
+def _execute(
+    station: Station, run: Run, cfg: SpectrumConfig, plan: _Plan, report: Progress
+) -> tuple[_Measured, dict[str, Any] | None]:
+    """Steps 1-4; returns the measurements and the simulator's truth under the drive."""
+    streams = _Streams.create(run, cfg)
+    probe = plan.probe
+    gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
+    work = _working_point(station, cfg, plan, streams, gain, report)
+    # -- 2. drive at f0/2 and settle
+    f_a = station.hf2.set_oscillator(probe.osc, work.f0_hz / 2)
+    station.clock.sleep(cfg.settle_taus * work.q / (math.pi * work.f0_hz))
+    run.checkpoint("drive settled")
+    # -- 3. the HF2's own reading of the lines
+    report(0.45, f"HF2 readout of 1ω, 3ω, 5ω at f = {f_a:.3f} Hz")
+    hf2_z = hf2_harmonic_readout(station, probe, work.f0_hz, work.q, cfg.hf2_tcs)
+    d_work = gap_fraction_3w(hf2_z[3], work.a_work_pk_v, f_a, plan.spec, plan.electrode, gain)
+    # -- 4. the analyzer
+    overview, zooms = _analyzer_lines(run, cfg, plan, streams, f_a, report)
+    truth_at_drive = station.simulation_truth(cfg.device)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=plan.electrode)
+    measured = _Measured(
+        f_drive_hz=f_a,
+        q=work.q,
+        a_work_pk_v=work.a_work_pk_v,
+        motion_gap_fraction=d_work,
+        gain_v_per_a=gain,
+        hf2_z_v=hf2_z,
+        overview=overview,
+        zooms=zooms,
+    )
+    return measured, truth_at_drive
 
 
+# ------------------------------------------------------------------------------- results
 def _line_results(r: LineReading, gain: float, ref_1w_dbm: float | None) -> dict[str, Result]:
     k = r.harmonic
     out = {
@@ -343,6 +404,41 @@ def _line_results(r: LineReading, gain: float, ref_1w_dbm: float | None) -> dict
         out[f"{k}w_current_pk_a"] = Result(r.current_pk_a(gain), "A")
         if ref_1w_dbm is not None:
             out[f"{k}w_dbc"] = Result(r.power_dbm - ref_1w_dbm, "dB")
+    return out
+
+
+def _reference_1w(readings: dict[int, LineReading]) -> float | None:
+    """The detected 1ω line's power, the reference of the dBc values."""
+    r1 = readings.get(1)
+    return r1.power_dbm if r1 is not None and r1.detected else None
+
+
+def _results(m: _Measured) -> dict[str, Result]:
+    gain = m.gain_v_per_a
+    harmonics = sorted(m.zooms)
+    readings = {k: z.reading for k, z in m.zooms.items()}
+    ref = _reference_1w(readings)
+    out: dict[str, Result] = {
+        "f_drive_hz": Result(m.f_drive_hz, "Hz"),
+        "f0_hz": Result(2 * m.f_drive_hz, "Hz"),
+        "q": Result(m.q, "1"),
+        "drive_vpp": Result(2 * m.a_work_pk_v, "V"),
+        "motion_gap_fraction": Result(m.motion_gap_fraction, "1"),
+        "transimpedance_v_per_a": Result(gain, "V/A"),
+        "rbw_hz": Result(m.zooms[harmonics[0]].trace.settings.rbw_hz, "Hz"),
+        "overview_rbw_hz": Result(m.overview.settings.rbw_hz, "Hz"),
+    }
+    for k in harmonics:
+        out.update(_line_results(readings[k], gain, ref))
+        out[f"{k}w_marker_hz"] = Result(m.zooms[k].marker_hz, "Hz")
+        out[f"{k}w_marker_dbm"] = Result(m.zooms[k].marker_dbm, "dBm")
+    for h, z in m.hf2_z_v.items():
+        p_dbm = w_to_dbm(abs(z) ** 2 / LOAD_OHM)
+        out[f"hf2_{h}w_dbm"] = Result(p_dbm, "dBm")
+        out[f"hf2_{h}w_current_pk_a"] = Result(math.sqrt(2.0) * abs(z) / gain, "A")
+        rd = readings.get(h)
+        if rd is not None and rd.detected:
+            out[f"{h}w_minus_hf2_db"] = Result(rd.power_dbm - p_dbm, "dB")
     return out
 
 
@@ -360,169 +456,12 @@ def run_spectrum(
     input, electrode not wired), InterlockError (drive above the die's limit), ValueError
     (analyzer settings outside its range).
     """
-    spec = station.device_spec(cfg.device)
-    report = progress or (lambda frac, msg: None)
-    electrode = MODE_ELECTRODES[cfg.mode]
-    probe = wiring_probe(station, cfg.device, electrode, harmonic=3, divisor=2, feedthrough=True)
-    if probe is None:
-        raise StationConfigError(
-            station.source,
-            "wiring",
-            f"{cfg.device}: the {cfg.mode} mode needs its {electrode} electrode wired",
-        )
-    sa = _analyzer(station, probe, cfg.device)
-    sa.check_rbw_hz(cfg.rbw_hz)
-    sa.check_points(cfg.points)
-    sa.check_points(cfg.overview_points)
-    vmax_pk = (spec.test_drive_vpp if cfg.drive_vpp is None else cfg.drive_vpp) / 2.0
-    station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vmax_pk, electrode=electrode)
-    m = spec.mode(cfg.mode)
-    f_guess = m.f0_hz if cfg.f0_hz is None else cfg.f0_hz
-    top = max(cfg.harmonics)
-    sa.check_center_hz(0.5 * (top + 1) * f_guess / 2)  # overview: 0.5ω .. (n + 0.5)ω
-    sa.check_span_hz(top * f_guess / 2)
-    settings = {**asdict(cfg), "max_vac_pk_v": vmax_pk}
-    readings: dict[int, LineReading] = {}
-    line_traces: dict[int, SpectrumTrace] = {}
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
+    settings = {**asdict(cfg), "max_vac_pk_v": plan.target.max_pk_v}
     with open_run(station, "spectrum", cfg.device, settings, out_path, overwrite) as run:
-        overview_stream = run.create_data(
-            "spectrum",
-            SPECTRUM_FIELDS,
-            signal="power",
-            axes=["frequency"],
-            title="port-current spectrum, half-frequency drive",
-        )
-        line_streams = {
-            k: run.create_data(
-                f"line_{k}w",
-                SPECTRUM_FIELDS,
-                signal="power",
-                axes=["frequency"],
-                title=f"{k}ω line zoom",
-            )
-            for k in cfg.harmonics
-        }
-        search_stream = sweep_stream(run, "search", f"{cfg.mode} mode, 3ω search (HF2)")
-        fine_stream = sweep_stream(run, "fine", f"{cfg.mode} mode, 3ω fine sweep (HF2)")
-        gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
-        q = m.q_initial if cfg.q_guess is None else cfg.q_guess
-        a_probe = vmax_pk * cfg.probe_fraction
-        hf2 = station.hf2
-        # -- 1. the mode and the working amplitude (3ω method)
-        hf2.set_oscillator(probe.osc, f_guess / 2)
-        station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_probe, electrode=electrode)
-        if cfg.f0_hz is None:
-            lw = f_guess / q
-            lo = max(1.0, min(spec.sweep_hz[0], f_guess - 5 * lw))
-            hi = max(spec.sweep_hz[1], f_guess + 5 * lw)
-            report(0.0, f"{cfg.mode} mode: 3ω search {lo:.0f}-{hi:.0f} Hz")
-            res_c, center = coarse_search(station, probe, lo, hi, q)
-            append_sweep(search_stream, res_c[probe.demod], probe)
-            main = res_c[probe.demod]
-            i_pk = int(np.argmin(np.abs(mech_freq(main, probe) - center)))
-            z3_probe = main.z_v[i_pk]
-        else:
-            center = cfg.f0_hz
-            tau = q / (math.pi * center)
-            tc, _, rate = timing(center, q, 1e-3)
-            hf2.configure_demod(
-                probe.demod, input=probe.input, osc=probe.osc, tc_s=tc, rate_hz=rate, harmonic=3
-            )
-            station.clock.sleep(cfg.settle_taus * tau + 15 * tc)
-            s = hf2.record([probe.demod], 20 * tc)[probe.demod]
-            z3_probe = complex(float(np.mean(s.x_v)), float(np.mean(s.y_v)))
-        d_probe = gap_fraction_3w(z3_probe, a_probe, center / 2, spec, electrode, gain)
-        scale = math.sqrt(cfg.target_gap_fraction / max(d_probe, 1e-12))
-        a_work = float(min(vmax_pk, a_probe * scale))
-        station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
-        if cfg.f0_hz is None:
-            report(0.2, f"{cfg.mode}: fine sweep at {2 * a_work:.3g} Vpp")
-            fit, res = fine_sweep(
-                station,
-                probe,
-                center,
-                q,
-                points=121,
-                span_linewidths=10.0,
-                inaccuracy=1e-3,
-                avg_tc=10.0,
-                max_refinements=2,
-                where=f"{cfg.device} {cfg.mode} mode",
-            )
-            append_sweep(fine_stream, res[probe.demod], probe)
-            f0, q = fit.f0_hz, fit.q
-        else:
-            f0 = cfg.f0_hz
-        # -- 2. drive at f0/2 and settle
-        f_a = hf2.set_oscillator(probe.osc, f0 / 2)
-        station.clock.sleep(cfg.settle_taus * q / (math.pi * f0))
-        run.checkpoint("drive settled")
-        # -- 3. the HF2's own reading of the lines
-        report(0.45, f"HF2 readout of 1ω, 3ω, 5ω at f = {f_a:.3f} Hz")
-        hf2_z = _hf2_readout(station, probe, f0, q, cfg.hf2_tcs)
-        d_work = gap_fraction_3w(hf2_z[3], a_work, f_a, spec, electrode, gain)
-        # -- 4. the analyzer: overview, then one zoom per harmonic
-        report(0.55, "spectrum analyzer: overview")
-        ov_span = top * f_a
-        ov_rbw = min(sa.rbw_range_hz[1], max(sa.rbw_range_hz[0], 4 * ov_span / cfg.overview_points))
-        overview, _ = sa.measure(
-            center_hz=0.5 * (top + 1) * f_a,
-            span_hz=ov_span,
-            rbw_hz=ov_rbw,
-            points=cfg.overview_points,
-        )
-        _append_trace(overview_stream, overview)
-        markers: dict[int, tuple[float, float]] = {}
-        for j, k in enumerate(sorted(cfg.harmonics)):
-            run.checkpoint(f"{k}ω zoom")
-            report(
-                0.6 + 0.35 * j / len(cfg.harmonics),
-                f"spectrum analyzer: {k}ω line at {k * f_a:.2f} Hz, RBW {cfg.rbw_hz:g} Hz",
-            )
-            trace, marker = sa.measure(
-                center_hz=k * f_a,
-                span_hz=cfg.span_rbw * cfg.rbw_hz,
-                rbw_hz=cfg.rbw_hz,
-                points=cfg.points,
-            )
-            _append_trace(line_streams[k], trace)
-            line_traces[k] = trace
-            markers[k] = (marker.freq_hz, marker.power_dbm)
-            readings[k] = line_reading(
-                trace.frequency_hz,
-                trace.power_dbm,
-                k * f_a,
-                trace.settings.rbw_hz,
-                k,
-                cfg.detect_db,
-            )
-        sa.continuous(True)
-        truth_at_drive = station.simulation_truth(cfg.device)
-        station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
-        # -- results
-        r1 = readings.get(1)
-        ref = r1.power_dbm if r1 is not None and r1.detected else None
-        out: dict[str, Result] = {
-            "f_drive_hz": Result(f_a, "Hz"),
-            "f0_hz": Result(2 * f_a, "Hz"),
-            "q": Result(q, "1"),
-            "drive_vpp": Result(2 * a_work, "V"),
-            "motion_gap_fraction": Result(d_work, "1"),
-            "transimpedance_v_per_a": Result(gain, "V/A"),
-            "rbw_hz": Result(line_traces[sorted(cfg.harmonics)[0]].settings.rbw_hz, "Hz"),
-            "overview_rbw_hz": Result(overview.settings.rbw_hz, "Hz"),
-        }
-        for k in sorted(cfg.harmonics):
-            out.update(_line_results(readings[k], gain, ref))
-            out[f"{k}w_marker_hz"] = Result(markers[k][0], "Hz")
-            out[f"{k}w_marker_dbm"] = Result(markers[k][1], "dBm")
-        for h, z in hf2_z.items():
-            p_dbm = w_to_dbm(abs(z) ** 2 / LOAD_OHM)
-            out[f"hf2_{h}w_dbm"] = Result(p_dbm, "dBm")
-            out[f"hf2_{h}w_current_pk_a"] = Result(math.sqrt(2.0) * abs(z) / gain, "A")
-            rd = readings.get(h)
-            if rd is not None and rd.detected:
-                out[f"{h}w_minus_hf2_db"] = Result(rd.power_dbm - p_dbm, "dB")
+        measured, truth_at_drive = _execute(station, run, cfg, plan, report)
+        out = _results(measured)
         run.write_results(out)
         results = plain_results(out)
         if truth_at_drive is not None:
@@ -530,6 +469,7 @@ def run_spectrum(
                 "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
             ]
         truth = record_truth(run, station, cfg.device)
+        readings = {k: z.reading for k, z in measured.zooms.items()}
         shown = ", ".join(
             f"{k}ω {readings[k].power_dbm:.1f} dBm"
             for k in sorted(readings)
@@ -539,8 +479,8 @@ def run_spectrum(
     return SpectrumOutcome(
         path=Path(out_path),
         results=results,
-        overview=overview,
-        lines=line_traces,
+        overview=measured.overview,
+        lines={k: z.trace for k, z in measured.zooms.items()},
         readings=readings,
         truth=truth,
     )
@@ -566,8 +506,7 @@ def analyze_spectrum(run_file: RunFile) -> dict[str, Any]:
         readings[k] = line_reading(d["frequency"], d["power"], k * f_a, rbw, k, detect_db)
     if not readings:
         raise ValueError(f"{run_file.path}: no complete line zoom in the file")
-    r1 = readings.get(1)
-    ref = r1.power_dbm if r1 is not None and r1.detected else None
+    ref = _reference_1w(readings)
     for k in sorted(readings):
         out.update(plain_results(_line_results(readings[k], gain, ref)))
     return out

@@ -19,6 +19,35 @@ from procedures.blocks._circular import (
     circular_results,
     lock_circular,
 )
+from procedures.blocks._drive_amplitude import (
+    DriveTarget,
+    Search3w,
+    read_3w,
+    search_3w,
+    working_amplitude,
+)
+from procedures.blocks._fine import (
+    FineSweep,
+    sweep_fit,
+)
+from procedures.blocks._harmonics import (
+    LOAD_OHM,
+    SPECTRUM_FIELDS,
+    LineReading,
+    LineZoom,
+    ZoomSettings,
+    append_trace,
+    dbm_to_w,
+    hf2_harmonic_readout,
+    line_reading,
+    measure_line,
+    measure_overview,
+    spectrum_analyzer,
+    w_to_dbm,
+)
+from procedures.blocks._ladder import (
+    DriveLadder,
+)
 from procedures.blocks._lock import (
     Lock,
     LockGuard,
@@ -38,6 +67,10 @@ from procedures.blocks._probe import (
     gap_fraction_3w,
     mech_freq,
     wiring_probe,
+)
+from procedures.blocks._progress import (
+    progress_or_silent,
+    scaled_progress,
 )
 from procedures.blocks._recording import (
     Progress,
@@ -59,17 +92,27 @@ from procedures.blocks._sweeps import (
 )
 
 __all__ = [
+    "LOAD_OHM",
     "MODE_ELECTRODES",
     "ORBITS",
+    "SPECTRUM_FIELDS",
     "SWEEP_FIELDS",
     "CircularDrive",
     "CircularDriveError",
+    "DriveLadder",
+    "DriveTarget",
+    "FineSweep",
+    "LineReading",
+    "LineZoom",
     "Lock",
     "LockGuard",
     "Probe",
     "Progress",
+    "Search3w",
     "TrackedMode",
+    "ZoomSettings",
     "append_sweep",
+    "append_trace",
     "balance_ratio",
     "capacitance_from_1w",
     "check_suspend_settings",
@@ -77,24 +120,37 @@ __all__ = [
     "circular_results",
     "coarse_search",
     "configure_detection",
+    "dbm_to_w",
     "dc_bias_probe",
     "edge_background",
     "fine_sweep",
     "fit_results",
     "gap_fraction_3w",
+    "hf2_harmonic_readout",
+    "line_reading",
     "locate",
     "locate_mode",
     "lock_circular",
     "lock_mode",
     "loop_settle_s",
     "mean_complex",
+    "measure_line",
+    "measure_overview",
     "mech_freq",
     "open_run",
     "plain_results",
+    "progress_or_silent",
+    "read_3w",
     "record_truth",
+    "scaled_progress",
+    "search_3w",
     "search_range_hz",
+    "spectrum_analyzer",
     "start_agc",
+    "sweep_fit",
     "sweep_stream",
     "timing",
+    "w_to_dbm",
     "wiring_probe",
+    "working_amplitude",
 ]

@@ -18,7 +18,7 @@ import pytest
 from drivers.keysight import N9010A
 from labgyro.core import SimClock
 from labgyro.station import Station, parse_station_config
-from procedures._spectrum import line_reading
+from procedures.blocks import line_reading
 from sim_backend import SimBench
 from sim_backend.keysight import (
     ENBW_PER_RBW,
