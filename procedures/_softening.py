@@ -18,23 +18,30 @@ softening without a coarse search.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from labgyro.run import Field, Result, RunFile
+from labgyro.analysis import ResonanceFit
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Field, Result, RunFile
 from labgyro.station import Station
 from procedures.blocks import (
+    DriveLadder,
+    FineSweep,
+    Probe,
     Progress,
     append_sweep,
     coarse_search,
     configure_detection,
-    fine_sweep,
     open_run,
+    progress_or_silent,
     record_truth,
+    search_range_hz,
+    sweep_fit,
     sweep_stream,
     wiring_probe,
 )
@@ -152,6 +159,175 @@ _STEP_FIELDS = [
 ]
 
 
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """Everything decided (and checked) before anything is touched."""
+
+    spec: DeviceSpec
+    ladder: DriveLadder
+    probe: Probe
+    q_guess: float
+    fine: FineSweep
+
+
+def _prepare(station: Station, cfg: SofteningConfig) -> _Plan:
+    """The bias ladder, its interlock check on every step, and the probe."""
+    spec = station.device_spec(cfg.device)
+    v_max = cfg.max_fraction * spec.pull_in_v
+    v_min = 0.05 * spec.pull_in_v if cfg.min_vdc_v is None else cfg.min_vdc_v
+    if not 0 < v_min < v_max:
+        raise ValueError(f"min_vdc_v must be in (0, {v_max:.3g}) V, got {v_min}")
+    # constant force: the motion does not grow with the bias
+    ladder = DriveLadder.constant_force(v_min, v_max, cfg.steps, cfg.drive_vpp / 2.0)
+    ladder.check(station, cfg.device)  # the interlock, before anything
+    probe = wiring_probe(station, cfg.device, "bottom", harmonic=1, divisor=1, feedthrough=False)
+    assert probe is not None
+    mode = spec.mode("drive")
+    return _Plan(
+        spec=spec,
+        ladder=ladder,
+        probe=probe,
+        q_guess=mode.q_initial if cfg.q_guess is None else cfg.q_guess,
+        fine=FineSweep(
+            points=cfg.points,
+            span_linewidths=cfg.span_linewidths,
+            inaccuracy=cfg.settle_inaccuracy,
+            avg_tc=cfg.avg_tc,
+            max_refinements=2,
+        ),
+    )
+
+
+# ------------------------------------------------------------------------------- execute
+@dataclass
+class _Steps:
+    """The fitted resonance of every step done so far."""
+
+    vdc_v: list[float] = field(default_factory=list)
+    f0_hz: list[float] = field(default_factory=list)
+    f0_err_hz: list[float] = field(default_factory=list)
+    q: list[float] = field(default_factory=list)
+    sim_f0_hz: list[float] = field(default_factory=list)
+
+    def add(self, vdc_v: float, fit: ResonanceFit) -> None:
+        self.vdc_v.append(vdc_v)
+        self.f0_hz.append(fit.f0_hz)
+        self.f0_err_hz.append(fit.f0_err_hz)
+        self.q.append(fit.q)
+
+
+def _predicted_center_hz(plan: _Plan, done: _Steps, i: int) -> float:
+    """Step ``i``'s resonance by the law: fitted once three steps exist, before that through
+    the first step with the catalog's pull-in."""
+    pull_in = plan.spec.pull_in_v
+    n = len(done.vdc_v)
+    if n >= 3:
+        f0_fit, _, vpi_fit, _ = fit_softening(
+            plan.ladder.v_rms_v(n), np.array(done.f0_hz), np.array(done.f0_err_hz), pull_in
+        )
+    else:
+        vpi_fit = pull_in
+        ratio0 = float(softened_frequency_hz(float(plan.ladder.v_rms_v(1)[0]), 1.0, vpi_fit))
+        f0_fit = done.f0_hz[0] / ratio0
+    return float(softened_frequency_hz(float(plan.ladder.v_rms_v(i + 1)[i]), f0_fit, vpi_fit))
+
+
+def _execute(
+    station: Station, cfg: SofteningConfig, plan: _Plan, sweeps: DataStream, report: Progress
+) -> _Steps:
+    """One fine sweep per bias step, each centred by the law fitted to the steps before."""
+    probe, ladder = plan.probe, plan.ladder
+    configure_detection(station, probe, cfg.current_gain_v_per_a)
+    done = _Steps()
+    q_guess = plan.q_guess
+    for i in range(len(ladder)):
+        frac = i / len(ladder)
+        vdc, vac = ladder.step(i)
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+        if i == 0:
+            f_cat = plan.spec.mode("drive").f0_hz
+            lo, hi = search_range_hz(plan.spec.sweep_hz, f_cat, q_guess)
+            report(frac, f"search at Vdc = {vdc:.3g} V")
+            _, center = coarse_search(station, probe, lo, hi, q_guess)
+        else:
+            center = _predicted_center_hz(plan, done, i)
+        report(frac, f"Vdc = {vdc:.3g} V: sweep around {center:.2f} Hz")
+        where = f"{cfg.device} at {vdc:.3g} V"
+        fit, res = sweep_fit(station, probe, center, q_guess, plan.fine, where=where)
+        append_sweep(sweeps, res[probe.demod], probe)
+        done.add(vdc, fit)
+        q_guess = fit.q
+        truth_i = station.simulation_truth(cfg.device)
+        if truth_i is not None:
+            done.sim_f0_hz.append(float(truth_i["f0_hz"]))
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False)
+    return done
+
+
+# ------------------------------------------------------------------------------- results
+@dataclass(frozen=True)
+class _Law:
+    """The softening law fitted to every step."""
+
+    f0_hz: float
+    f0_err_hz: float
+    pull_in_v: float
+    pull_in_err_v: float
+
+
+def _fit_law(plan: _Plan, done: _Steps) -> _Law:
+    return _Law(
+        *fit_softening(
+            plan.ladder.v_rms_v(),
+            np.array(done.f0_hz),
+            np.array(done.f0_err_hz),
+            plan.spec.pull_in_v,
+        )
+    )
+
+
+def _append_steps(stream: DataStream, plan: _Plan, done: _Steps, law: _Law) -> None:
+    """The per-step table, with the fitted law beside."""
+    stream.append(
+        vdc=np.array(done.vdc_v),
+        f0=np.array(done.f0_hz),
+        f0_err=np.array(done.f0_err_hz),
+        q=np.array(done.q),
+        f_model=softened_frequency_hz(plan.ladder.v_rms_v(), law.f0_hz, law.pull_in_v),
+    )
+
+
+def _results(plan: _Plan, law: _Law) -> dict[str, Result]:
+    v_top = float(plan.ladder.vdc_v[-1])
+    return {
+        "pull_in_estimate_v": Result(law.pull_in_v, "V", law.pull_in_err_v),
+        "f0_unbiased_hz": Result(law.f0_hz, "Hz", law.f0_err_hz),
+        "max_vdc_v": Result(v_top, "V"),
+        "max_fraction_of_estimate": Result(v_top / law.pull_in_v, "1"),
+    }
+
+
+def _summary(plan: _Plan, done: _Steps, law: _Law) -> dict[str, Any]:
+    """The outcome's results (plain values)."""
+    out: dict[str, Any] = {
+        "pull_in_estimate_v": law.pull_in_v,
+        "pull_in_estimate_err_v": law.pull_in_err_v,
+        "f0_unbiased_hz": law.f0_hz,
+        "f0_unbiased_err_hz": law.f0_err_hz,
+        "f0_vs_vdc": {
+            "vdc_v": done.vdc_v,
+            "f0_hz": done.f0_hz,
+            "f0_err_hz": done.f0_err_hz,
+            "q": done.q,
+        },
+        "max_vdc_v": float(plan.ladder.vdc_v[-1]),
+    }
+    if done.sim_f0_hz:
+        out["sim_f0_vs_vdc_hz"] = done.sim_f0_hz
+    return out
+
+
 def run_softening(
     station: Station,
     cfg: SofteningConfig,
@@ -161,115 +337,25 @@ def run_softening(
     overwrite: bool = False,
 ) -> SofteningOutcome:
     """Resonance vs DC bias on the drive mode of ``cfg.device``; pull-in estimate."""
-    spec = station.device_spec(cfg.device)
-    mode = spec.mode("drive")
-    report = progress or (lambda frac, msg: None)
-    vac0 = cfg.drive_vpp / 2.0
-    v_max = cfg.max_fraction * spec.pull_in_v
-    v_min = 0.05 * spec.pull_in_v if cfg.min_vdc_v is None else cfg.min_vdc_v
-    if not 0 < v_min < v_max:
-        raise ValueError(f"min_vdc_v must be in (0, {v_max:.3g}) V, got {v_min}")
-    # equal steps in V² (the softening is ~ quadratic in V)
-    biases = np.sqrt(np.linspace(v_min**2, v_max**2, cfg.steps))
-    vacs = vac0 * biases[0] / biases  # constant force: the motion does not grow with the bias
-    for vdc_i, vac_i in zip(biases, vacs, strict=True):  # the interlock, before anything
-        station.check_drive(cfg.device, vdc_v=float(vdc_i), vac_pk_v=float(vac_i))
-    probe = wiring_probe(station, cfg.device, "bottom", harmonic=1, divisor=1, feedthrough=False)
-    assert probe is not None
-    q_guess = mode.q_initial if cfg.q_guess is None else cfg.q_guess
-    settings = {**asdict(cfg), "vdc_list_v": biases.tolist(), "vac_list_pk_v": vacs.tolist()}
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
+    settings = {
+        **asdict(cfg),
+        "vdc_list_v": plan.ladder.vdc_v.tolist(),
+        "vac_list_pk_v": plan.ladder.vac_pk_v.tolist(),
+    }
     with open_run(station, "softening", cfg.device, settings, out_path, overwrite) as run:
         steps = run.create_data(
             "softening", _STEP_FIELDS, signal="f0", axes=["vdc"], title="resonance vs DC bias"
         )
         sweeps = sweep_stream(run, "sweeps", "all step sweeps")
-        configure_detection(station, probe, cfg.current_gain_v_per_a)
-        v_done: list[float] = []
-        f_done: list[float] = []
-        e_done: list[float] = []
-        q_done: list[float] = []
-        truths: list[float] = []
-        for i, vdc in enumerate(biases):
-            frac = i / len(biases)
-            vac = float(vacs[i])
-            station.set_drive(cfg.device, vdc_v=float(vdc), vac_pk_v=vac)
-            v_rms = math.sqrt(vdc**2 + 0.5 * vac**2)
-            if i == 0:
-                lw = mode.f0_hz / q_guess
-                lo = max(1.0, min(spec.sweep_hz[0], mode.f0_hz - 5 * lw))
-                hi = max(spec.sweep_hz[1], mode.f0_hz + 5 * lw)
-                report(frac, f"search at Vdc = {vdc:.3g} V")
-                _, center = coarse_search(station, probe, lo, hi, q_guess)
-            else:
-                # predict with the law: fitted once three steps exist, before that through the
-                # first step with the catalog's pull-in
-                if len(v_done) >= 3:
-                    f0_fit, _, vpi_fit, _ = fit_softening(
-                        np.sqrt(np.array(v_done) ** 2 + 0.5 * vacs[: len(v_done)] ** 2),
-                        np.array(f_done),
-                        np.array(e_done),
-                        spec.pull_in_v,
-                    )
-                else:
-                    vpi_fit = spec.pull_in_v
-                    v0 = math.sqrt(v_done[0] ** 2 + 0.5 * vacs[0] ** 2)
-                    ratio0 = float(softened_frequency_hz(v0, 1.0, vpi_fit))
-                    f0_fit = f_done[0] / ratio0
-                center = float(softened_frequency_hz(v_rms, f0_fit, vpi_fit))
-            report(frac, f"Vdc = {vdc:.3g} V: sweep around {center:.2f} Hz")
-            fit, res = fine_sweep(
-                station,
-                probe,
-                center,
-                q_guess,
-                points=cfg.points,
-                span_linewidths=cfg.span_linewidths,
-                inaccuracy=cfg.settle_inaccuracy,
-                avg_tc=cfg.avg_tc,
-                max_refinements=2,
-                where=f"{cfg.device} at {vdc:.3g} V",
-            )
-            append_sweep(sweeps, res[probe.demod], probe)
-            v_done.append(float(vdc))
-            f_done.append(fit.f0_hz)
-            e_done.append(fit.f0_err_hz)
-            q_done.append(fit.q)
-            q_guess = fit.q
-            truth_i = station.simulation_truth(cfg.device)
-            if truth_i is not None:
-                truths.append(float(truth_i["f0_hz"]))
-        station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False)
-        v_rms_all = np.sqrt(np.array(v_done) ** 2 + 0.5 * vacs**2)
-        f0, f0_err, vpi, vpi_err = fit_softening(
-            v_rms_all, np.array(f_done), np.array(e_done), spec.pull_in_v
-        )
-        steps.append(
-            vdc=np.array(v_done),
-            f0=np.array(f_done),
-            f0_err=np.array(e_done),
-            q=np.array(q_done),
-            f_model=softened_frequency_hz(v_rms_all, f0, vpi),
-        )
-        results = {
-            "pull_in_estimate_v": Result(vpi, "V", vpi_err),
-            "f0_unbiased_hz": Result(f0, "Hz", f0_err),
-            "max_vdc_v": Result(float(biases[-1]), "V"),
-            "max_fraction_of_estimate": Result(float(biases[-1]) / vpi, "1"),
-        }
+        done = _execute(station, cfg, plan, sweeps, report)
+        law = _fit_law(plan, done)
+        _append_steps(steps, plan, done, law)
         truth = record_truth(run, station, cfg.device)
-        run.write_results(results)
-        report(1.0, f"pull-in estimate {vpi:.2f} ± {vpi_err:.2f} V")
-    out: dict[str, Any] = {
-        "pull_in_estimate_v": vpi,
-        "pull_in_estimate_err_v": vpi_err,
-        "f0_unbiased_hz": f0,
-        "f0_unbiased_err_hz": f0_err,
-        "f0_vs_vdc": {"vdc_v": v_done, "f0_hz": f_done, "f0_err_hz": e_done, "q": q_done},
-        "max_vdc_v": float(biases[-1]),
-    }
-    if truths:
-        out["sim_f0_vs_vdc_hz"] = truths
-    return SofteningOutcome(path=Path(out_path), results=out, truth=truth)
+        run.write_results(_results(plan, law))
+        report(1.0, f"pull-in estimate {law.pull_in_v:.2f} ± {law.pull_in_err_v:.2f} V")
+    return SofteningOutcome(path=Path(out_path), results=_summary(plan, done, law), truth=truth)
 
 
 def analyze_softening(run_file: RunFile) -> dict[str, Any]:

@@ -19,33 +19,40 @@ interlock limit.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from drivers.zurich import SweepResult
 from labgyro.analysis import ResonanceFit, fit_resonance
-from labgyro.run import Result, RunFile
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Result, Run, RunFile
 from labgyro.station import Station
 from procedures.blocks import (
     MODE_ELECTRODES,
+    DriveTarget,
+    FineSweep,
     Probe,
     Progress,
     append_sweep,
     capacitance_from_1w,
-    coarse_search,
     configure_detection,
-    fine_sweep,
     fit_results,
     gap_fraction_3w,
     mech_freq,
     open_run,
     plain_results,
+    progress_or_silent,
     record_truth,
+    scaled_progress,
+    search_3w,
+    search_range_hz,
+    sweep_fit,
     sweep_stream,
     wiring_probe,
+    working_amplitude,
 )
 
 __all__ = [
@@ -175,26 +182,20 @@ def analyze_three_omega(run_file: RunFile) -> dict[str, Any]:
     return out
 
 
-def _scaled(report: Progress, offset: float, width: float, msg: str) -> Callable[[float], None]:
-    """A sweep's own 0..1 progress mapped into ``[offset, offset + width]`` of the run."""
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """Everything decided (and checked) before anything is touched."""
 
-    def cb(frac: float) -> None:
-        report(offset + width * frac, msg)
+    spec: DeviceSpec
+    probes: dict[str, Probe]
+    target: DriveTarget
+    fine: FineSweep
 
-    return cb
 
-
-def run_three_omega(
-    station: Station,
-    cfg: ThreeOmegaConfig,
-    out_path: str | Path,
-    *,
-    progress: Progress | None = None,
-    overwrite: bool = False,
-) -> ThreeOmegaOutcome:
-    """Measure f0, Q and Cp of each requested mode of ``cfg.device`` by 3ω detection."""
+def _prepare(station: Station, cfg: ThreeOmegaConfig) -> _Plan:
+    """Wiring of every requested mode and the interlock on the largest drive."""
     spec = station.device_spec(cfg.device)
-    report = progress or (lambda frac, msg: None)
     vmax_pk = (spec.test_drive_vpp if cfg.drive_vpp is None else cfg.drive_vpp) / 2.0
     probes: dict[str, Probe] = {}
     for mode in cfg.modes:
@@ -211,87 +212,154 @@ def run_three_omega(
         station.check_drive(
             cfg.device, vdc_v=0.0, vac_pk_v=vmax_pk, electrode=MODE_ELECTRODES[mode]
         )
-    settings = {**asdict(cfg), "max_vac_pk_v": vmax_pk}
+    fine = FineSweep(
+        points=cfg.points,
+        span_linewidths=cfg.span_linewidths,
+        inaccuracy=cfg.settle_inaccuracy,
+        avg_tc=cfg.avg_tc,
+        max_refinements=cfg.max_refinements,
+    )
+    return _Plan(
+        spec, probes, DriveTarget(vmax_pk, cfg.probe_fraction, cfg.target_gap_fraction), fine
+    )
+
+
+# ------------------------------------------------------------------------------- execute
+@dataclass(frozen=True)
+class _ModeStreams:
+    main: DataStream  # 3ω at the working amplitude
+    low: DataStream  # 3ω at 1/√2 of it
+    feed: DataStream  # 1ω feedthrough at the working amplitude
+    search: DataStream
+
+    @classmethod
+    def create(cls, run: Run, m: str) -> _ModeStreams:
+        return cls(
+            sweep_stream(run, f"{m}_3w", f"{m} mode, 3ω current"),
+            sweep_stream(run, f"{m}_3w_low", f"{m} mode, 3ω current at 1/√2 of the amplitude"),
+            sweep_stream(run, f"{m}_1w", f"{m} mode, 1ω feedthrough"),
+            sweep_stream(run, f"{m}_search", f"{m} mode, search at the probe amplitude"),
+        )
+
+
+@dataclass(frozen=True)
+class _ModeStep:
+    """One mode's measurement: where it reads and where its progress goes."""
+
+    mode: str
+    probe: Probe
+    streams: _ModeStreams
+    base: float  # progress at its start
+    span: float  # its share of the progress
+
+    @property
+    def electrode(self) -> str:
+        return MODE_ELECTRODES[self.mode]
+
+
+def _amplitude_pair(
+    station: Station,
+    cfg: ThreeOmegaConfig,
+    plan: _Plan,
+    step: _ModeStep,
+    a_work: float,
+    start: tuple[float, float],
+    report: Progress,
+) -> tuple[list[tuple[float, ResonanceFit]], dict[int, SweepResult]]:
+    """Fine sweeps at two amplitudes (mean-square ratio 2) from ``start`` = (centre, Q).
+
+    The electrostatic spring of <V²> = A²/2 shifts f0 linearly in A², so the pair extrapolates
+    to the unbiased mode. Returns [(amplitude, fit)] (low first) and the last sweep.
+    """
+    center, q_guess = start
+    fits: list[tuple[float, ResonanceFit]] = []
+    res: dict[int, SweepResult] = {}
+    for j, a in enumerate((a_work / math.sqrt(2.0), a_work)):
+        station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a, electrode=step.electrode)
+        at = step.base + (0.3 + 0.35 * j) * step.span
+        report(at, f"{step.mode}: fine sweep at {2 * a:.3g} Vpp")
+        # the lower amplitude has (1/√2)³ of the 3ω signal: average it 4× longer
+        how = replace(plan.fine, avg_tc=plan.fine.avg_tc * (4.0 if j == 0 else 1.0))
+        fit, res = sweep_fit(
+            station,
+            step.probe,
+            center,
+            q_guess,
+            how,
+            where=f"{cfg.device} {step.mode} mode",
+            progress=scaled_progress(report, at, 0.35 * step.span, "fine"),
+        )
+        fits.append((a, fit))
+        append_sweep(
+            step.streams.low if j == 0 else step.streams.main, res[step.probe.demod], step.probe
+        )
+        center, q_guess = fit.f0_hz, fit.q
+    return fits, res
+
+
+def _measure_mode(
+    station: Station, cfg: ThreeOmegaConfig, plan: _Plan, step: _ModeStep, report: Progress
+) -> tuple[dict[str, Result], dict[str, Any] | None]:
+    """Search at the probe amplitude, choose the working one, sweep the pair; the mode's
+    results and the simulator's truth under the working drive."""
+    probe, electrode, spec = step.probe, step.electrode, plan.spec
+    gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
+    m = spec.mode(step.mode)
+    q_guess = m.q_initial if cfg.q_guess is None else cfg.q_guess
+    a_probe = plan.target.probe_pk_v
+    station.hf2.set_oscillator(probe.osc, m.f0_hz / 2)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_probe, electrode=electrode)
+    lo, hi = search_range_hz(spec.sweep_hz, m.f0_hz, q_guess)
+    report(step.base, f"{step.mode} mode: search {lo:.0f}-{hi:.0f} Hz at {2 * a_probe:.3g} Vpp")
+    found = search_3w(
+        station,
+        probe,
+        lo,
+        hi,
+        q_guess,
+        progress=scaled_progress(report, step.base, 0.3 * step.span, "search"),
+    )
+    append_sweep(step.streams.search, found.sweep[probe.demod], probe)
+    a_work = working_amplitude(found.z3_v, found.center_hz, spec, electrode, gain, plan.target)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
+    fits, res = _amplitude_pair(
+        station, cfg, plan, step, a_work, (found.center_hz, q_guess), report
+    )
+    truth_at_drive = station.simulation_truth(cfg.device)
+    station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
+    assert probe.feedthrough_demod is not None
+    feed = res[probe.feedthrough_demod]
+    append_sweep(step.streams.feed, feed, probe)
+    (a1, fit1), (a2, fit2) = fits
+    r = mode_results(fit1, a1, fit2, a2, feed.z_v, feed.grid_hz, gain)
+    main = res[probe.demod]
+    i_f0 = int(np.argmin(np.abs(mech_freq(main, probe) - fit2.f0_hz)))
+    r["motion_gap_fraction"] = Result(
+        gap_fraction_3w(main.z_v[i_f0], a_work, fit2.f0_hz / 2, spec, electrode, gain), "1"
+    )
+    r["transimpedance_v_per_a"] = Result(gain, "V/A")
+    return r, truth_at_drive
+
+
+def run_three_omega(
+    station: Station,
+    cfg: ThreeOmegaConfig,
+    out_path: str | Path,
+    *,
+    progress: Progress | None = None,
+    overwrite: bool = False,
+) -> ThreeOmegaOutcome:
+    """Measure f0, Q and Cp of each requested mode of ``cfg.device`` by 3ω detection."""
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
+    settings = {**asdict(cfg), "max_vac_pk_v": plan.target.max_pk_v}
     results: dict[str, dict[str, Any]] = {}
     with open_run(station, "three-omega", cfg.device, settings, out_path, overwrite) as run:
-        streams = {
-            m: (
-                sweep_stream(run, f"{m}_3w", f"{m} mode, 3ω current"),
-                sweep_stream(run, f"{m}_3w_low", f"{m} mode, 3ω current at 1/√2 of the amplitude"),
-                sweep_stream(run, f"{m}_1w", f"{m} mode, 1ω feedthrough"),
-                sweep_stream(run, f"{m}_search", f"{m} mode, search at the probe amplitude"),
-            )
-            for m in cfg.modes
-        }
+        streams = {m: _ModeStreams.create(run, m) for m in cfg.modes}
         for k, mode in enumerate(cfg.modes):
-            probe = probes[mode]
-            electrode = MODE_ELECTRODES[mode]
-            base = k / len(cfg.modes)
             span = 1.0 / len(cfg.modes)
-            gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
-            m = spec.mode(mode)
-            q_guess = m.q_initial if cfg.q_guess is None else cfg.q_guess
-            a_probe = vmax_pk * cfg.probe_fraction
-            station.hf2.set_oscillator(probe.osc, m.f0_hz / 2)
-            station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_probe, electrode=electrode)
-            lw = m.f0_hz / q_guess
-            lo = max(1.0, min(spec.sweep_hz[0], m.f0_hz - 5 * lw))
-            hi = max(spec.sweep_hz[1], m.f0_hz + 5 * lw)
-            report(base, f"{mode} mode: search {lo:.0f}-{hi:.0f} Hz at {2 * a_probe:.3g} Vpp")
-            res_c, center = coarse_search(
-                station,
-                probe,
-                lo,
-                hi,
-                q_guess,
-                progress=_scaled(report, base, 0.3 * span, "search"),
-            )
-            append_sweep(streams[mode][3], res_c[probe.demod], probe)
-            # estimate the motion at the probe amplitude, then choose the working amplitude
-            main = res_c[probe.demod]
-            i_pk = int(np.argmin(np.abs(mech_freq(main, probe) - center)))
-            d_probe = gap_fraction_3w(main.z_v[i_pk], a_probe, center / 2, spec, electrode, gain)
-            scale = math.sqrt(cfg.target_gap_fraction / max(d_probe, 1e-12))
-            a_work = float(min(vmax_pk, a_probe * scale))
-            station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a_work, electrode=electrode)
-            # two amplitudes (mean-square ratio 2): the electrostatic spring of <V²> = A²/2
-            # shifts f0 linearly in A², so the pair extrapolates to the unbiased mode
-            fits = []
-            for j, a in enumerate((a_work / math.sqrt(2.0), a_work)):
-                station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=a, electrode=electrode)
-                report(base + (0.3 + 0.35 * j) * span, f"{mode}: fine sweep at {2 * a:.3g} Vpp")
-                fit, res = fine_sweep(
-                    station,
-                    probe,
-                    center,
-                    q_guess,
-                    points=cfg.points,
-                    span_linewidths=cfg.span_linewidths,
-                    inaccuracy=cfg.settle_inaccuracy,
-                    # the lower amplitude has (1/√2)³ of the 3ω signal: average it 4× longer
-                    avg_tc=cfg.avg_tc * (4.0 if j == 0 else 1.0),
-                    max_refinements=cfg.max_refinements,
-                    where=f"{cfg.device} {mode} mode",
-                    progress=_scaled(report, base + (0.3 + 0.35 * j) * span, 0.35 * span, "fine"),
-                )
-                fits.append((a, fit))
-                append_sweep(streams[mode][1 - j], res[probe.demod], probe)
-                center, q_guess = fit.f0_hz, fit.q
-            truth_at_drive = station.simulation_truth(cfg.device)
-            station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
-            assert probe.feedthrough_demod is not None
-            feed = res[probe.feedthrough_demod]
-            append_sweep(streams[mode][2], feed, probe)
-            (a1, fit1), (a2, fit2) = fits
-            r = mode_results(fit1, a1, fit2, a2, feed.z_v, feed.grid_hz, gain)
-            i_f0 = int(np.argmin(np.abs(mech_freq(res[probe.demod], probe) - fit.f0_hz)))
-            r["motion_gap_fraction"] = Result(
-                gap_fraction_3w(
-                    res[probe.demod].z_v[i_f0], a_work, fit.f0_hz / 2, spec, electrode, gain
-                ),
-                "1",
-            )
-            r["transimpedance_v_per_a"] = Result(gain, "V/A")
+            step = _ModeStep(mode, plan.probes[mode], streams[mode], k * span, span)
+            r, truth_at_drive = _measure_mode(station, cfg, plan, step, report)
             run.write_results({f"{mode}_{name}": v for name, v in r.items()})
             results[mode] = plain_results(r)
             if truth_at_drive is not None:
