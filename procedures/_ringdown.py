@@ -19,18 +19,23 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import fit_ringdown
-from labgyro.catalog import EPSILON_0_F_PER_M
-from labgyro.run import Field, Result, RunFile
+from labgyro.analysis import ResonanceFit, fit_ringdown
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Field, Result, Run, RunFile
 from labgyro.station import Station
 from procedures.blocks import (
+    Probe,
     Progress,
     append_sweep,
+    configure_decay_filter,
     configure_detection,
     dc_bias_probe,
+    gap_fraction_1w,
     locate_mode,
     open_run,
     plain_results,
+    progress_or_silent,
+    record_free_decay,
     record_truth,
     sweep_stream,
 )
@@ -119,6 +124,106 @@ def _combine(each: list[dict[str, Result]]) -> dict[str, Result]:
     return out
 
 
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """The probe and the locating drive, accepted by the interlock before anything is
+    touched."""
+
+    spec: DeviceSpec
+    electrode: str
+    probe: Probe
+    vdc_v: float
+    vac_pk_v: float
+    q_guess: float
+
+
+def _prepare(station: Station, cfg: RingdownConfig) -> _Plan:
+    spec = station.device_spec(cfg.device)
+    mode = spec.mode(cfg.mode)
+    electrode = "bottom" if cfg.mode == "drive" else "side"
+    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
+    probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac)
+    q_guess = mode.q_initial if cfg.q_guess is None else float(cfg.q_guess)
+    return _Plan(spec, electrode, probe, vdc, vac, q_guess)
+
+
+# ------------------------------------------------------------------------------- execute
+def _locate(
+    station: Station, cfg: RingdownConfig, plan: _Plan, sweep: DataStream, report: Progress
+) -> ResonanceFit:
+    """Detection, the locating drive, coarse search and fine sweep: the fitted mode."""
+    probe = plan.probe
+    f_cat = plan.spec.mode(cfg.mode).f0_hz
+    configure_detection(station, probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(probe.osc, f_cat)
+    station.set_drive(
+        cfg.device, vdc_v=plan.vdc_v, vac_pk_v=plan.vac_pk_v, electrode=plan.electrode
+    )
+    report(0.0, "locating the resonance")
+    fit, res = locate_mode(
+        station,
+        probe,
+        plan.spec.sweep_hz,
+        f_cat,
+        plan.q_guess,
+        points=cfg.points,
+        where=cfg.device,
+    )
+    append_sweep(sweep, res[probe.demod], probe)
+    return fit
+
+
+def _ringdown_drive_pk_v(
+    station: Station, cfg: RingdownConfig, plan: _Plan, fit: ResonanceFit
+) -> float:
+    """The AC amplitude that makes the motion ``target_gap_fraction`` of the gap (estimated
+    from the sweep's motional amplitude with the geometric plate capacitance, which
+    over-states C' and so under-states the motion: conservative target), within the
+    interlock."""
+    hf2ta = station.hf2ta
+    gain = hf2ta.transimpedance_v_per_a(plan.probe.input) if hf2ta else 1.0
+    d_now = gap_fraction_1w(fit, plan.spec, plan.electrode, plan.vdc_v, gain)
+    vac = plan.vac_pk_v
+    vac_rd = min(vac * cfg.target_gap_fraction / max(d_now, 1e-12), 5.0 * vac * 20)
+    limit = station.die_voltage_limit_v(cfg.device, plan.electrode) - abs(plan.vdc_v)
+    return float(min(vac_rd, 0.9 * limit))
+
+
+def _execute(
+    station: Station, run: Run, cfg: RingdownConfig, plan: _Plan, report: Progress
+) -> tuple[ResonanceFit, float, list[dict[str, Result]]]:
+    """Locate, then ``cfg.repeats`` ring-downs at the ring-down drive: (sweep fit, drive,
+    the results of each ring-down)."""
+    decay = run.create_data(
+        "ringdown", _DECAY_FIELDS, signal="r", axes=["time"], title="free decay"
+    )
+    sweep = sweep_stream(run, "sweep", "locating sweep")
+    fit = _locate(station, cfg, plan, sweep, report)
+    vac_rd = _ringdown_drive_pk_v(station, cfg, plan, fit)
+    tau = fit.q / (math.pi * fit.f0_hz)
+    tc = configure_decay_filter(station, plan.probe, fit.f0_hz, fit.q)
+    fit_start = 15.0 * tc  # after the demodulator's own transient
+    each: list[dict[str, Result]] = []
+    for k in range(cfg.repeats):
+        station.set_drive(cfg.device, vdc_v=plan.vdc_v, vac_pk_v=vac_rd, electrode=plan.electrode)
+        station.clock.sleep(10 * tau)
+        report(0.6 + 0.4 * k / cfg.repeats, f"ring-down {k + 1}/{cfg.repeats}")
+        rec = record_free_decay(
+            station,
+            cfg.device,
+            plan.probe,
+            plan.electrode,
+            vdc_v=plan.vdc_v,
+            duration_s=cfg.record_taus * tau,
+        )
+        z = rec.z_v
+        decay.append(time=rec.time_s, x=rec.x_v, y=rec.y_v, r=np.abs(z))
+        each.append(_results(rec.time_s, z, fit.f0_hz, fit_start, tc))
+    return fit, vac_rd, each
+
+
 def run_ringdown(
     station: Station,
     cfg: RingdownConfig,
@@ -128,75 +233,16 @@ def run_ringdown(
     overwrite: bool = False,
 ) -> RingdownOutcome:
     """Measure Q (and f0) of a mode of ``cfg.device`` from its free decay."""
-    spec = station.device_spec(cfg.device)
-    mode = spec.mode(cfg.mode)
-    electrode = "bottom" if cfg.mode == "drive" else "side"
-    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac)
-    report = progress or (lambda frac, msg: None)
-    q_guess = mode.q_initial if cfg.q_guess is None else float(cfg.q_guess)
-    settings = {**asdict(cfg), "vdc_v": vdc, "vac_pk_v": vac, "electrode": electrode}
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
+    settings = {
+        **asdict(cfg),
+        "vdc_v": plan.vdc_v,
+        "vac_pk_v": plan.vac_pk_v,
+        "electrode": plan.electrode,
+    }
     with open_run(station, "ringdown", cfg.device, settings, out_path, overwrite) as run:
-        decay = run.create_data(
-            "ringdown", _DECAY_FIELDS, signal="r", axes=["time"], title="free decay"
-        )
-        sweep = sweep_stream(run, "sweep", "locating sweep")
-        configure_detection(station, probe, cfg.current_gain_v_per_a)
-        station.hf2.set_oscillator(probe.osc, mode.f0_hz)
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac, electrode=electrode)
-        report(0.0, "locating the resonance")
-        fit, res = locate_mode(
-            station,
-            probe,
-            spec.sweep_hz,
-            mode.f0_hz,
-            q_guess,
-            points=cfg.points,
-            where=cfg.device,
-        )
-        append_sweep(sweep, res[probe.demod], probe)
-        # ring-down drive: raise the AC amplitude so the motion is target_gap_fraction of the
-        # gap (estimated from the sweep's motional amplitude with the geometric plate
-        # capacitance, which over-states C' and so under-states the motion: conservative
-        # target), within the interlock
-        gain = station.hf2ta.transimpedance_v_per_a(probe.input) if station.hf2ta else 1.0
-        geo = spec.geometry
-        area = (
-            spec.electrode_area_m2
-            if electrode == "bottom"
-            else geo["thickness_m"] * geo["plate_length_m"]
-        )
-        c1 = EPSILON_0_F_PER_M * area / geo["gap_m"] ** 2
-        x_pk = abs(fit.amplitude) * math.sqrt(2.0) / (gain * 2 * math.pi * fit.f0_hz * c1 * vdc)
-        d_now = x_pk / geo["gap_m"]
-        vac_rd = min(vac * cfg.target_gap_fraction / max(d_now, 1e-12), 5.0 * vac * 20)
-        limit = station.die_voltage_limit_v(cfg.device, electrode) - abs(vdc)
-        vac_rd = float(min(vac_rd, 0.9 * limit))
-        tau = fit.q / (math.pi * fit.f0_hz)
-        tc = max(1e-6, tau / 30.0)
-        station.hf2.configure_demod(
-            probe.demod,
-            input=probe.input,
-            osc=probe.osc,
-            tc_s=tc,
-            rate_hz=min(230e3, max(1800.0, 20.0 / tc)),
-            order=4,
-        )
-        station.hf2.set_oscillator(probe.osc, fit.f0_hz)
-        fit_start = 15.0 * tc  # after the demodulator's own transient
-        each: list[dict[str, Result]] = []
-        for k in range(cfg.repeats):
-            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac_rd, electrode=electrode)
-            station.clock.sleep(10 * tau)
-            report(0.6 + 0.4 * k / cfg.repeats, f"ring-down {k + 1}/{cfg.repeats}")
-            t_off = station.clock.now()
-            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0, electrode=electrode)
-            rec = station.hf2.record([probe.demod], cfg.record_taus * tau)[probe.demod]
-            t = rec.time_s - t_off
-            z = rec.x_v + 1j * rec.y_v
-            decay.append(time=t, x=rec.x_v, y=rec.y_v, r=np.abs(z))
-            each.append(_results(t, z, fit.f0_hz, fit_start, tc))
+        fit, vac_rd, each = _execute(station, run, cfg, plan, report)
         results = _combine(each)
         results["ringdown_vac_pk_v"] = Result(vac_rd, "V")
         results["repeats"] = Result(cfg.repeats, "1")

@@ -19,6 +19,12 @@ from procedures.blocks._circular import (
     circular_results,
     lock_circular,
 )
+from procedures.blocks._decay import (
+    Decay,
+    configure_decay_filter,
+    gap_fraction_1w,
+    record_free_decay,
+)
 from procedures.blocks._drive_amplitude import (
     DriveTarget,
     Search3w,
@@ -99,6 +105,7 @@ __all__ = [
     "SWEEP_FIELDS",
     "CircularDrive",
     "CircularDriveError",
+    "Decay",
     "DriveLadder",
     "DriveTarget",
     "FineSweep",
@@ -119,12 +126,14 @@ __all__ = [
     "circular_probes",
     "circular_results",
     "coarse_search",
+    "configure_decay_filter",
     "configure_detection",
     "dbm_to_w",
     "dc_bias_probe",
     "edge_background",
     "fine_sweep",
     "fit_results",
+    "gap_fraction_1w",
     "gap_fraction_3w",
     "hf2_harmonic_readout",
     "line_reading",
@@ -141,6 +150,7 @@ __all__ = [
     "plain_results",
     "progress_or_silent",
     "read_3w",
+    "record_free_decay",
     "record_truth",
     "scaled_progress",
     "search_3w",
