@@ -28,19 +28,24 @@ from pathlib import Path
 from typing import Any
 
 from labgyro.analysis import ResonanceFit, fit_resonance
-from labgyro.run import Result, RunFile
+from labgyro.catalog import DeviceSpec
+from labgyro.run import Result, Run, RunFile
 from labgyro.station import Station
 from procedures.blocks import (
+    FineSweep,
+    Probe,
     Progress,
     append_sweep,
     coarse_search,
     configure_detection,
     dc_bias_probe,
-    fine_sweep,
     fit_results,
     open_run,
     plain_results,
+    progress_or_silent,
     record_truth,
+    search_range_hz,
+    sweep_fit,
     sweep_stream,
 )
 
@@ -126,6 +131,84 @@ class SweepOutcome:
     truth: dict[str, Any] | None = field(default=None)
 
 
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """The probe and drive, accepted by the interlock before anything is touched."""
+
+    spec: DeviceSpec
+    probe: Probe
+    electrode: str
+    vdc_v: float
+    vac_pk_v: float
+    q_guess: float
+    f_guess_hz: float
+    fine: FineSweep
+
+
+def _prepare(station: Station, cfg: SweepConfig) -> _Plan:
+    spec = station.device_spec(cfg.device)
+    mode = spec.mode(cfg.mode)
+    station.wiring(cfg.device)  # clear error when the device is not on the station
+    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
+    electrode = "bottom" if cfg.mode == "drive" else "side"
+    probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac, order=cfg.order)
+    return _Plan(
+        spec=spec,
+        probe=probe,
+        electrode=electrode,
+        vdc_v=vdc,
+        vac_pk_v=vac,
+        q_guess=mode.q_initial if cfg.q_guess is None else float(cfg.q_guess),
+        f_guess_hz=mode.f0_hz if cfg.center_hz is None else cfg.center_hz,
+        fine=FineSweep(
+            points=cfg.points,
+            span_linewidths=cfg.span_linewidths,
+            inaccuracy=cfg.settle_inaccuracy,
+            avg_tc=cfg.avg_tc,
+            max_refinements=cfg.max_refinements,
+        ),
+    )
+
+
+# ------------------------------------------------------------------------------- execute
+def _execute(
+    station: Station, run: Run, cfg: SweepConfig, plan: _Plan, report: Progress
+) -> tuple[ResonanceFit, float]:
+    """Detection, drive, coarse search (unless centred) and fine sweep: (fit, transimpedance)."""
+    probe, q_guess = plan.probe, plan.q_guess
+    fine = sweep_stream(run, "sweep", "resonance sweep")
+    coarse = sweep_stream(run, "coarse_sweep", "coarse search")
+    transimpedance = configure_detection(
+        station, probe, cfg.current_gain_v_per_a, cfg.input_range_v
+    )
+    station.hf2.set_oscillator(probe.osc, plan.f_guess_hz)
+    station.set_drive(
+        cfg.device, vdc_v=plan.vdc_v, vac_pk_v=plan.vac_pk_v, electrode=plan.electrode
+    )
+    center = plan.f_guess_hz
+    if cfg.center_hz is None:
+        lo, hi = search_range_hz(plan.spec.sweep_hz, plan.f_guess_hz, q_guess)
+        report(0.0, f"coarse search {lo:.0f}-{hi:.0f} Hz")
+        res_c, center = coarse_search(
+            station, probe, lo, hi, q_guess, progress=lambda f: report(0.3 * f, "coarse")
+        )
+        append_sweep(coarse, res_c[probe.demod], probe)
+    report(0.3, f"fine sweep around {center:.2f} Hz")
+    fit, res = sweep_fit(
+        station,
+        probe,
+        center,
+        q_guess,
+        plan.fine,
+        where=cfg.device,
+        progress=lambda f: report(0.3 + 0.7 * f, "fine sweep"),
+    )
+    append_sweep(fine, res[probe.demod], probe)
+    return fit, transimpedance
+
+
 def run_sweep(
     station: Station,
     cfg: SweepConfig,
@@ -143,59 +226,19 @@ def run_sweep(
     StationConfigError
         The device is not on the station.
     """
-    spec = station.device_spec(cfg.device)
-    mode = spec.mode(cfg.mode)
-    station.wiring(cfg.device)  # clear error when the device is not on the station
-    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
-    report = progress or (lambda frac, msg: None)
-    electrode = "bottom" if cfg.mode == "drive" else "side"
-    probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac, order=cfg.order)
-    q_guess = mode.q_initial if cfg.q_guess is None else float(cfg.q_guess)
-    f_guess = mode.f0_hz if cfg.center_hz is None else cfg.center_hz
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
     settings = {
         **asdict(cfg),
-        "vdc_v": vdc,
-        "vac_pk_v": vac,
-        "electrode": electrode,
-        "osc": probe.osc,
-        "demod": probe.demod,
+        "vdc_v": plan.vdc_v,
+        "vac_pk_v": plan.vac_pk_v,
+        "electrode": plan.electrode,
+        "osc": plan.probe.osc,
+        "demod": plan.probe.demod,
     }
     with open_run(station, "sweep", cfg.device, settings, out_path, overwrite) as run:
-        fine = sweep_stream(run, "sweep", "resonance sweep")
-        coarse = sweep_stream(run, "coarse_sweep", "coarse search")
-        transimpedance = configure_detection(
-            station, probe, cfg.current_gain_v_per_a, cfg.input_range_v
-        )
-        station.hf2.set_oscillator(probe.osc, f_guess)
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac, electrode=electrode)
-
-        center = f_guess
-        if cfg.center_hz is None:
-            lw = f_guess / q_guess
-            lo = max(1.0, min(spec.sweep_hz[0], f_guess - 5 * lw))
-            hi = max(spec.sweep_hz[1], f_guess + 5 * lw)
-            report(0.0, f"coarse search {lo:.0f}-{hi:.0f} Hz")
-            res_c, center = coarse_search(
-                station, probe, lo, hi, q_guess, progress=lambda f: report(0.3 * f, "coarse")
-            )
-            append_sweep(coarse, res_c[probe.demod], probe)
-        report(0.3, f"fine sweep around {center:.2f} Hz")
-        fit, res = fine_sweep(
-            station,
-            probe,
-            center,
-            q_guess,
-            points=cfg.points,
-            span_linewidths=cfg.span_linewidths,
-            inaccuracy=cfg.settle_inaccuracy,
-            avg_tc=cfg.avg_tc,
-            max_refinements=cfg.max_refinements,
-            where=cfg.device,
-            progress=lambda f: report(0.3 + 0.7 * f, "fine sweep"),
-        )
-        append_sweep(fine, res[probe.demod], probe)
-        results = fit_results(fit, vac_pk_v=vac, transimpedance_v_per_a=transimpedance)
+        fit, transimpedance = _execute(station, run, cfg, plan, report)
+        results = fit_results(fit, vac_pk_v=plan.vac_pk_v, transimpedance_v_per_a=transimpedance)
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
         truth = record_truth(run, station, cfg.device)
         run.write_results(results)
