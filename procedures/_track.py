@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from labgyro.analysis import ResonanceFit
+from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures.blocks import (
@@ -33,6 +34,7 @@ from procedures.blocks import (
     lock_mode,
     open_run,
     plain_results,
+    progress_or_silent,
     record_truth,
     start_agc,
     sweep_stream,
@@ -98,6 +100,170 @@ class TrackOutcome:
     freq_sense_hz: np.ndarray | None = None
 
 
+# ------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """The probes and drives, accepted by the interlock before anything is touched."""
+
+    spec: DeviceSpec
+    probe: Probe
+    vdc_v: float
+    vac_pk_v: float
+    sense_probe: Probe | None
+    sense_vdc_v: float
+
+
+def _prepare(station: Station, cfg: TrackConfig) -> _Plan:
+    spec = station.device_spec(cfg.device)
+    # a strong bias makes the motion, not the feedthrough, carry the detected phase (a
+    # unique lock point); a small AC keeps the motion (and its amplitude spring) small
+    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
+    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    sense_probe: Probe | None = None
+    vdc_s = 0.0
+    if cfg.dual:
+        lim = station.die_voltage_limit_v(cfg.device, "side")
+        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
+        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
+    return _Plan(spec, probe, vdc, vac, sense_probe, vdc_s)
+
+
+# ------------------------------------------------------------------------------- execute
+def _locate_sense(
+    station: Station, run: Run, cfg: TrackConfig, plan: _Plan, sense_probe: Probe
+) -> ResonanceFit:
+    """The sense mode first, with no loop running and the drive mode's tone off (its current
+    would beat with the sweep); the bias stays, as it softens the mode."""
+    sweep_s = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
+    vdc, vac, vdc_s = plan.vdc_v, plan.vac_pk_v, plan.sense_vdc_v
+    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
+    station.hf2.set_oscillator(sense_probe.osc, plan.spec.mode("sense").f0_hz)
+    station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+    fit_sense = locate(station, sense_probe, plan.spec, "sense", sweep=sweep_s)
+    station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
+    station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
+    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    return fit_sense
+
+
+def _lock(
+    station: Station, run: Run, cfg: TrackConfig, plan: _Plan, report: Progress
+) -> list[Lock]:
+    """Locate and lock the drive mode (and the sense mode when dual): one Lock per mode."""
+    sweep = sweep_stream(run, "sweep", "locating sweep")
+    configure_detection(station, plan.probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(plan.probe.osc, plan.spec.mode("drive").f0_hz)
+    station.set_drive(cfg.device, vdc_v=plan.vdc_v, vac_pk_v=plan.vac_pk_v)
+    sense = plan.sense_probe
+    fit_sense: ResonanceFit | None = None
+    if sense is not None:
+        report(0.0, "locating the sense mode")
+        fit_sense = _locate_sense(station, run, cfg, plan, sense)
+    report(0.2, "locating the drive mode")
+
+    def lock(probe: Probe, mode_name: str, **where: Any) -> Lock:
+        return lock_mode(
+            station,
+            probe,
+            plan.spec,
+            mode_name,
+            bandwidth_hz=cfg.bandwidth_hz,
+            range_linewidths=cfg.range_linewidths,
+            lock_timeout_s=cfg.lock_timeout_s,
+            **where,
+        )
+
+    locks = [lock(plan.probe, "drive", sweep=sweep)]
+    if sense is not None:
+        station.set_drive(
+            cfg.device, vdc_v=plan.sense_vdc_v, vac_pk_v=plan.vac_pk_v, electrode="side"
+        )
+        locks.append(lock(sense, "sense", fit=fit_sense))
+    return locks
+
+
+def _start_agcs(
+    station: Station, cfg: TrackConfig, plan: _Plan, locks: list[Lock]
+) -> list[dict[str, float]]:
+    """One amplitude loop per lock (PID k on lock k), when ``cfg.agc``."""
+    if not cfg.agc:
+        return []
+    return [
+        start_agc(
+            station,
+            cfg.device,
+            lk,
+            "bottom" if k == 0 else "side",
+            vdc_v=plan.vdc_v if k == 0 else plan.sense_vdc_v,
+            pid=k,
+        )
+        for k, lk in enumerate(locks)
+    ]
+
+
+@dataclass(frozen=True)
+class _Series:
+    """The tracked series of each lock and the time any lock was lost."""
+
+    t: list[np.ndarray]
+    f: list[np.ndarray]
+    unlocked_s: float
+
+
+def _poll_row(
+    rec: dict[int, Any], locks: list[Lock], ok: list[bool], t_lock: float
+) -> dict[str, np.ndarray]:
+    """One poll's samples of every lock as a row of the track table."""
+    demods = [lk.demod for lk in locks]
+    n = min(rec[dm].time_s.size for dm in demods)
+    row: dict[str, np.ndarray] = {}
+    for k, dm in enumerate(demods):
+        r = rec[dm]
+        sfx = "" if k == 0 else "_sense"
+        if k == 0:
+            row["time"] = r.time_s[:n] - t_lock
+        row["frequency" + sfx] = r.freq_hz[:n]
+        row["amplitude" + sfx] = np.hypot(r.x_v[:n], r.y_v[:n])
+        row["locked" + sfx] = np.full(n, int(ok[k]), dtype=np.int8)
+    return row
+
+
+def _record(
+    station: Station, track: DataStream, locks: list[Lock], cfg: TrackConfig, during: Any
+) -> _Series:
+    """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
+    t_lock = station.clock.now()
+    demods = [lk.demod for lk in locks]
+    times: list[list[np.ndarray]] = [[] for _ in locks]
+    freqs: list[list[np.ndarray]] = [[] for _ in locks]
+    unlocked_s = 0.0
+    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
+        if during is not None:
+            during(station.clock.now() - t_lock)
+        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
+        rec = station.hf2.record(demods, chunk, poll_s=chunk)
+        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
+        if not all(ok):
+            unlocked_s += chunk
+        row = _poll_row(rec, locks, ok, t_lock)
+        n = row["time"].size
+        for k, dm in enumerate(demods):
+            times[k].append(rec[dm].time_s[:n] - t_lock)
+            freqs[k].append(rec[dm].freq_hz[:n])
+        track.append(**row)
+    return _Series(
+        [np.concatenate(x) for x in times], [np.concatenate(x) for x in freqs], unlocked_s
+    )
+
+
+def _stop_loops(station: Station, cfg: TrackConfig, locks: list[Lock]) -> None:
+    for k, lk in enumerate(locks):
+        if cfg.agc:
+            station.hf2.loops.pid_off(k)
+        station.hf2.loops.pll_off(lk.pll)
+
+
 def run_track(
     station: Station,
     cfg: TrackConfig,
@@ -113,160 +279,79 @@ def run_track(
     ``during(t_s)``, if given, is called at every poll with the time since lock (tests and
     scripts use it to step the simulated rate).
     """
-    spec = station.device_spec(cfg.device)
-    # a strong bias makes the motion, not the feedthrough, carry the detected phase (a
-    # unique lock point); a small AC keeps the motion (and its amplitude spring) small
-    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
-    sense_probe: Probe | None = None
-    vdc_s = 0.0
-    if cfg.dual:
-        lim = station.die_voltage_limit_v(cfg.device, "side")
-        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
-        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
-    report = progress or (lambda frac, msg: None)
-    settings = {**asdict(cfg), "vdc_v": vdc, "vac_pk_v": vac, "sense_vdc_v": vdc_s}
+    plan = _prepare(station, cfg)
+    report = progress_or_silent(progress)
+    settings = {
+        **asdict(cfg),
+        "vdc_v": plan.vdc_v,
+        "vac_pk_v": plan.vac_pk_v,
+        "sense_vdc_v": plan.sense_vdc_v,
+    }
     with open_run(station, "track", cfg.device, settings, out_path, overwrite) as run:
         fields = _TRACK_FIELDS + (_SENSE_FIELDS if cfg.dual else [])
         track = run.create_data(
             "track", fields, signal="frequency", axes=["time"], title="tracked frequency"
         )
-        sweep = sweep_stream(run, "sweep", "locating sweep")
-        configure_detection(station, probe, cfg.current_gain_v_per_a)
-        station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-        fit_sense: ResonanceFit | None = None
-        if sense_probe is not None:
-            # the sense mode first, with no loop running and the drive mode's tone off (its
-            # current would beat with the sweep); the bias stays, as it softens the mode
-            report(0.0, "locating the sense mode")
-            sweep_s = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
-            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
-            station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
-            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-            fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweep_s)
-            station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
-            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
-            station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-        report(0.2, "locating the drive mode")
-        locks = [
-            lock_mode(
-                station,
-                probe,
-                spec,
-                "drive",
-                bandwidth_hz=cfg.bandwidth_hz,
-                range_linewidths=cfg.range_linewidths,
-                lock_timeout_s=cfg.lock_timeout_s,
-                sweep=sweep,
-            )
-        ]
-        if sense_probe is not None:
-            station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-            locks.append(
-                lock_mode(
-                    station,
-                    sense_probe,
-                    spec,
-                    "sense",
-                    bandwidth_hz=cfg.bandwidth_hz,
-                    range_linewidths=cfg.range_linewidths,
-                    lock_timeout_s=cfg.lock_timeout_s,
-                    fit=fit_sense,
-                )
-            )
-        agc: list[dict[str, float]] = []
-        if cfg.agc:
-            for k, lk in enumerate(locks):
-                agc.append(
-                    start_agc(
-                        station,
-                        cfg.device,
-                        lk,
-                        "bottom" if k == 0 else "side",
-                        vdc_v=vdc if k == 0 else vdc_s,
-                        pid=k,
-                    )
-                )
+        locks = _lock(station, run, cfg, plan, report)
+        agc = _start_agcs(station, cfg, plan, locks)
         d = locks[0].design
         report(0.5, f"tracking: BW {d.bandwidth_hz:g} Hz, margin {d.phase_margin_deg:.0f}°")
-        series = _record(station, run, track, locks, cfg, during)
+        series = _record(station, track, locks, cfg, during)
         truth = record_truth(run, station, cfg.device)
-        for k, lk in enumerate(locks):
-            if cfg.agc:
-                station.hf2.loops.pid_off(k)
-            station.hf2.loops.pll_off(lk.pll)
-        results = _results(cfg, locks, series)
-        for k, a in enumerate(agc):
-            sfx = "" if k == 0 else "_sense"
-            results[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
-            results[f"agc_center{sfx}_v"] = Result(a["center_v"], "V")
-            results[f"agc_range{sfx}_v"] = Result(a["range_v"], "V")
+        _stop_loops(station, cfg, locks)
+        results = _results(cfg, locks, series, agc)
         run.write_results(results)
-        if series["unlocked_s"]:
-            run.log("lock_lost_s", series["unlocked_s"], units="s")
+        if series.unlocked_s:
+            run.log("lock_lost_s", series.unlocked_s, units="s")
         report(1.0, f"tracked {results['f_drive_hz'].value:.4f} Hz")
     return TrackOutcome(
         path=Path(out_path),
         results=plain_results(results),
-        time_s=series["t"][0],
-        freq_hz=series["f"][0],
+        time_s=series.t[0],
+        freq_hz=series.f[0],
         truth=truth,
-        freq_sense_hz=series["f"][1] if cfg.dual else None,
+        freq_sense_hz=series.f[1] if cfg.dual else None,
     )
 
 
-def _record(
-    station: Station,
-    run: Run,
-    track: DataStream,
-    locks: list[Lock],
-    cfg: TrackConfig,
-    during: Any,
-) -> dict[str, Any]:
-    """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
-    t_lock = station.clock.now()
-    demods = [lk.demod for lk in locks]
-    times: list[list[np.ndarray]] = [[] for _ in locks]
-    freqs: list[list[np.ndarray]] = [[] for _ in locks]
-    unlocked_s = 0.0
-    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-        if during is not None:
-            during(station.clock.now() - t_lock)
-        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
-        rec = station.hf2.record(demods, chunk, poll_s=chunk)
-        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
-        if not all(ok):
-            unlocked_s += chunk
-        n = min(rec[dm].time_s.size for dm in demods)
-        row: dict[str, np.ndarray] = {}
-        for k, dm in enumerate(demods):
-            r = rec[dm]
-            t = r.time_s[:n] - t_lock
-            times[k].append(t)
-            freqs[k].append(r.freq_hz[:n])
-            sfx = "" if k == 0 else "_sense"
-            if k == 0:
-                row["time"] = t
-            row["frequency" + sfx] = r.freq_hz[:n]
-            row["amplitude" + sfx] = np.hypot(r.x_v[:n], r.y_v[:n])
-            row["locked" + sfx] = np.full(n, int(ok[k]), dtype=np.int8)
-        track.append(**row)
-    del run
-    return {
-        "t": [np.concatenate(x) for x in times],
-        "f": [np.concatenate(x) for x in freqs],
-        "unlocked_s": unlocked_s,
+# ------------------------------------------------------------------------------- results
+def _loop_results(
+    cfg: TrackConfig, locks: list[Lock], series: _Series, agc: list[dict[str, float]]
+) -> dict[str, Result]:
+    """The designed loop, the lock's state and the amplitude loops' settings."""
+    d = locks[0].design
+    out = {
+        "locked": Result(series.unlocked_s == 0.0, None),
+        "unlocked_s": Result(series.unlocked_s, "s"),
+        "lock_time_s": Result(max(lk.lock_time_s for lk in locks), "s"),
+        "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
+        "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
+        # the designed loop's step response and closed-loop bandwidth (the crossover
+        # above is where |L| = 1; a 60° margin loop rises in ~1.2/(2π BW))
+        "pll_step_t63_s": Result(d.step_t63_s(), "s"),
+        "pll_closed_loop_bw_hz": Result(d.closed_loop_bandwidth_hz(), "Hz"),
+        "pll_p_hz_per_deg": Result(d.p_hz_per_deg, "Hz/deg"),
+        "pll_i_hz2_per_deg": Result(d.i_hz2_per_deg, "Hz^2/deg"),
+        "setpoint_deg": Result(locks[0].setpoint_deg, "deg"),
+        "amplitude_v": Result(locks[0].amplitude_v, "V"),
+        "agc": Result(cfg.agc, None),
     }
+    for k, a in enumerate(agc):
+        sfx = "" if k == 0 else "_sense"
+        out[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
+        out[f"agc_center{sfx}_v"] = Result(a["center_v"], "V")
+        out[f"agc_range{sfx}_v"] = Result(a["range_v"], "V")
+    return out
 
 
-def _results(cfg: TrackConfig, locks: list[Lock], series: dict[str, Any]) -> dict[str, Result]:
+def _results(
+    cfg: TrackConfig, locks: list[Lock], series: _Series, agc: list[dict[str, float]]
+) -> dict[str, Result]:
     # the loop correlates the samples over ~1/(2π BW): π BW T independent ones
     n_eff = max(1.0, math.pi * cfg.bandwidth_hz * cfg.duration_s)
     out: dict[str, Result] = {}
     for k, lk in enumerate(locks):
-        f = series["f"][k]
+        f = series.f[k]
         name = "drive" if k == 0 else "sense"
         out[f"f_{name}_hz"] = Result(float(np.mean(f)), "Hz", float(np.std(f) / math.sqrt(n_eff)))
         out[f"f_{name}_std_hz"] = Result(float(np.std(f)), "Hz")
@@ -274,27 +359,9 @@ def _results(cfg: TrackConfig, locks: list[Lock], series: dict[str, Any]) -> dic
             lk.f0_sweep_hz, "Hz", lk.f0_sweep_err_hz
         )
     if len(locks) == 2:
-        split = series["f"][1] - series["f"][0]
+        split = series.f[1] - series.f[0]
         out["split_hz"] = Result(
             float(np.mean(split)), "Hz", float(np.std(split) / math.sqrt(n_eff))
         )
-    d = locks[0].design
-    out.update(
-        {
-            "locked": Result(series["unlocked_s"] == 0.0, None),
-            "unlocked_s": Result(series["unlocked_s"], "s"),
-            "lock_time_s": Result(max(lk.lock_time_s for lk in locks), "s"),
-            "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
-            "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
-            # the designed loop's step response and closed-loop bandwidth (the crossover
-            # above is where |L| = 1; a 60° margin loop rises in ~1.2/(2π BW))
-            "pll_step_t63_s": Result(d.step_t63_s(), "s"),
-            "pll_closed_loop_bw_hz": Result(d.closed_loop_bandwidth_hz(), "Hz"),
-            "pll_p_hz_per_deg": Result(d.p_hz_per_deg, "Hz/deg"),
-            "pll_i_hz2_per_deg": Result(d.i_hz2_per_deg, "Hz^2/deg"),
-            "setpoint_deg": Result(locks[0].setpoint_deg, "deg"),
-            "amplitude_v": Result(locks[0].amplitude_v, "V"),
-            "agc": Result(cfg.agc, None),
-        }
-    )
+    out.update(_loop_results(cfg, locks, series, agc))
     return out
