@@ -417,7 +417,7 @@ def section_overhead(suite: Suite) -> None:
             Row(
                 S5,
                 f"real-time sweep ({o['points']} points, cantilever-1, "
-                "Station.simulated(realtime=True))",
+                "simulated_station(realtime=True))",
                 f"{o['wall_s']:.2f} s wall (median of 3)",
                 f"settling + averaging it must wait {o['required_s']:.2f} s",
                 f"{o['ratio']:.2f}",

@@ -24,6 +24,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sim_backend import simulated_station
+
 __all__ = ["run_child"]
 
 
@@ -39,11 +41,9 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _station(spec: dict[str, Any]) -> Any:
-    from labgyro.station import Station
-
     proto = spec["protocol"]
     devices = spec.get("devices") or [spec.get("device", "cantilever-1")]
-    return Station.simulated(
+    return simulated_station(
         devices,
         seed=int(spec.get("seed", 2)),
         table=proto == "rate-table",
@@ -84,7 +84,7 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
             # matched modes under the pure-AC drive, as `--mismatch-hz 0 --drive circular`
             kw["drive"] = "circular"
             a = RateTableConfig(dev).circular_vpk
-            station.simulation.set_circular_mismatch(dev, 0.0, bottom_vpk=a)
+            station.bench.set_circular_mismatch(dev, 0.0, bottom_vpk=a)
         cfg = RateTableConfig(dev, **kw)
         o = run_rate_table(station, cfg, out)
         extra["rates_dps"] = [float(r) for r in cfg.rates_dps]
@@ -146,7 +146,7 @@ def main(argv: list[str]) -> None:
             lab = station.clock.now() - lab0
             size = out.stat().st_size if out.exists() else 0
     finally:
-        close = getattr(station.simulation, "close", None)
+        close = getattr(station.bench, "close", None)
         if close is not None:
             close()
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

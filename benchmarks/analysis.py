@@ -29,7 +29,7 @@ import numpy as np
 
 from labgyro.analysis import allan, fit_resonance, overlapping_adev, taus_for
 from labgyro.run import read_run
-from labgyro.station import Station
+from sim_backend import simulated_station
 
 
 def _series(n: int, seed: int) -> np.ndarray:
@@ -99,7 +99,7 @@ def fit_time(device: str = "cantilever-1", repeats: int = 200, seed: int = 2) ->
     """Median wall time of ``fit_resonance`` on a simulated sweep's fine-sweep data."""
     from procedures import SweepConfig, run_sweep
 
-    st = Station.simulated([device], seed=seed)
+    st = simulated_station([device], seed=seed)
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "s.h5"
         lab0 = st.clock.now()

@@ -1,6 +1,6 @@
 """Controller overhead: a sweep in real time against the waits the physics imposes.
 
-On ``Station.simulated(..., realtime=True)`` the bench follows the wall clock
+On ``simulated_station(..., realtime=True)`` the bench follows the wall clock
 (:class:`labgyro.core.WallClock`), as a real one does. A small :func:`procedures.run_sweep`
 (``points`` points, centred on a previously fitted resonance, no coarse search, no
 re-centring) must wait, by its own settings (:func:`procedures._resonance.timing` for the
@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from labgyro.station import Station
+from sim_backend import simulated_station
 
 __all__ = ["realtime_sweep"]
 
@@ -51,7 +51,7 @@ def realtime_sweep(
     from procedures import SweepConfig, run_sweep
 
     # locate once on a simulated-time bench (fast): the real-time runs start centred
-    st = Station.simulated([device], seed=0)
+    st = simulated_station([device], seed=0)
     with tempfile.TemporaryDirectory() as tmp:
         loc = run_sweep(st, SweepConfig(device), Path(tmp) / "locate.h5")
         cfg = SweepConfig(
@@ -64,7 +64,7 @@ def realtime_sweep(
         need = required_wait_s(loc.fit.f0_hz, loc.fit.q, points, cfg)
         walls, sweeps = [], []
         for k in range(repeats):
-            rt = Station.simulated([device], seed=10 + k, realtime=True)
+            rt = simulated_station([device], seed=10 + k, realtime=True)
             marks: dict[str, float] = {}
 
             def progress(frac: float, msg: str, marks: dict[str, float] = marks) -> None:

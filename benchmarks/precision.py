@@ -84,7 +84,7 @@ from scipy import stats
 from labgyro.analysis import edf_oadev, overlapping_adev, resonance_crb, resonance_model
 from labgyro.analysis import fit_resonance as _fit
 from labgyro.run import read_run
-from labgyro.station import Station
+from sim_backend import simulated_station
 
 __all__ = ["numerical_crb", "rate_table_scale_factor", "sweep_monte_carlo", "track_adev"]
 
@@ -148,14 +148,14 @@ def sweep_monte_carlo(device: str = "cantilever-1", seeds: int = 40) -> dict[str
 
     t_start = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
-        st = Station.simulated([device], seed=0)
+        st = simulated_station([device], seed=0)
         loc = run_sweep(st, SweepConfig(device), Path(tmp) / "locate.h5")
         cfg = SweepConfig(device, center_hz=loc.fit.f0_hz, q_guess=loc.fit.q, max_refinements=0)
         f0s, qs, f0_errs, q_errs, zs, walls = [], [], [], [], [], []
         grid: np.ndarray | None = None
         truth: dict[str, Any] = {}
         for k in range(seeds):
-            st = Station.simulated([device], seed=1000 + k)
+            st = simulated_station([device], seed=1000 + k)
             path = Path(tmp) / f"mc{k}.h5"
             t0 = time.perf_counter()
             out = run_sweep(st, cfg, path)
@@ -230,8 +230,8 @@ def track_adev(
     from procedures import TrackConfig, run_track
     from sim_backend._gyro import dominant_amplitudes
 
-    st = Station.simulated([device], seed=seed)
-    bench: Any = st.simulation
+    st = simulated_station([device], seed=seed)
+    bench: Any = st.bench
     die = bench.dies[device]
     motion: list[float] = []
 

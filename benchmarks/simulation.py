@@ -16,7 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 from benchmarks._child import run_child
-from labgyro.station import Station
+from sim_backend import simulated_station
 
 
 def _best_and_median(fn: Callable[[], tuple[float, float]], repeats: int) -> dict[str, float]:
@@ -37,14 +37,14 @@ def stream(seconds: float = 60.0, repeats: int = 5) -> dict[str, float]:
     """Seconds of 1.8 kSa/s demodulator samples simulated per wall second."""
 
     def once() -> tuple[float, float]:
-        st = Station.simulated(["cantilever-1"], seed=1)
+        st = simulated_station(["cantilever-1"], seed=1)
         assert st.hf2ta is not None
         st.hf2ta.configure(0, current_gain_v_per_a=1e6)
         st.hf2.configure_demod(0, input=0, osc=0, tc_s=2.5e-3, rate_hz=1800.0, order=4)
-        truth = st.simulation_truth("cantilever-1")
+        truth = st.bench.truth("cantilever-1")
         assert truth is not None
         st.set_drive("cantilever-1", vdc_v=2.25, vac_pk_v=0.01)
-        f0 = st.simulation_truth("cantilever-1")["f0_hz"]  # type: ignore[index]
+        f0 = st.bench.truth("cantilever-1").f0_hz
         st.hf2.set_oscillator(0, f0)
         st.clock.sleep(0.5)
         t0 = time.perf_counter()

@@ -17,7 +17,7 @@ import json, resource, sys, time
 from labgyro.station import Station
 from procedures import ZeroRateConfig, run_zero_rate
 dev, dur, out = sys.argv[1], float(sys.argv[2]), sys.argv[3]
-st = Station.simulated([dev], seed=1)
+st = simulated_station([dev], seed=1)
 t0 = time.perf_counter()
 res = run_zero_rate(st, ZeroRateConfig(dev, duration_s=dur, rate_hz=1800.0), out)
 wall = time.perf_counter() - t0

@@ -16,15 +16,15 @@ from pathlib import Path
 
 from labgyro.analysis import allan
 from labgyro.run import read_run
+from sim_backend import simulated_station
 
 
 def demo_file() -> Path:
-    from labgyro.station import Station
     from procedures import ZeroRateConfig, run_zero_rate
 
     out = Path(tempfile.mkdtemp()) / "zero-rate.h5"
     run_zero_rate(
-        Station.simulated(["crab-leg-2"], seed=2),
+        simulated_station(["crab-leg-2"], seed=2),
         ZeroRateConfig("crab-leg-2", duration_s=60.0),
         out,
     )

@@ -4,7 +4,7 @@
 
 On the simulated bench (the dies sit on the simulated ARMS-200): both modes tracked, a
 rate list of the scientist's choosing, the scale factor, nonlinearity and split model.
-Replace ``Station.simulated(...)`` by ``Station.from_file("bench.yaml")`` for the lab.
+Replace ``simulated_station(...)`` by ``Station.from_file("bench.yaml")`` for the lab.
 """
 
 from __future__ import annotations
@@ -13,15 +13,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from labgyro.station import Station
 from procedures import RateTableConfig, run_rate_table
+from sim_backend import simulated_station
 
 
 def main(quick: bool = False) -> dict[str, object]:
     rates = (0, 300, 600, 900, 600, 300, 0, -300, -600, -900, -600, -300, 0)
     if quick:
         rates = (0, 750, 1500, 750, 0, -750, -1500, -750, 0)
-    station = Station.simulated(["cantilever-1"], seed=7, table=True)
+    station = simulated_station(["cantilever-1"], seed=7, table=True)
     out = Path(tempfile.mkdtemp()) / "rate-table.h5"
     cfg = RateTableConfig("cantilever-1", rates_dps=tuple(float(r) for r in rates),
                           dwell_s=1.0 if quick else 3.0, dual=True)  # fmt: skip

@@ -13,13 +13,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-from labgyro.station import Station
 from procedures import ThermalConfig, run_thermal
+from sim_backend import simulated_station
 
 
 def main(quick: bool = False) -> dict[str, dict[str, object]]:
     devices = ("cantilever-1", "crab-leg-2")
-    station = Station.simulated(list(devices), seed=3, hotplate=True)
+    station = simulated_station(list(devices), seed=3, hotplate=True)
     temps = (
         (22.0, 60.0, 100.0)
         if quick

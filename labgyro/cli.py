@@ -130,12 +130,15 @@ def _cmd_devices(args: argparse.Namespace) -> int:
 
 
 def _station(args: argparse.Namespace, devices: list[str], **sim_options: Any) -> Any:
-    """The station of ``--sim`` (with ``sim_options`` for ``Station.simulated``: table,
-    hotplate, spectrum, q_state, readout_noise) or of ``--station FILE``."""
+    """The station of ``--sim`` (with ``sim_options`` for
+    :func:`sim_backend.simulated_station`: table, hotplate, spectrum, q_state,
+    readout_noise) or of ``--station FILE``."""
     from labgyro.station import Station
 
     if args.sim:
-        return Station.simulated(devices, seed=args.seed, **sim_options)
+        from sim_backend import simulated_station
+
+        return simulated_station(devices, seed=args.seed, **sim_options)
     return Station.from_file(args.station)
 
 

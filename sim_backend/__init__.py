@@ -4,9 +4,13 @@ from sim_backend._bench import SimBench
 from sim_backend._gyro import ElectrodeDrive, GyroModel
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
+from sim_backend._station import SimulatedStation, simulated_station
+from sim_backend._truth import TRUTH_GROUP, DieTruth, TruthRecorder, truth_path
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 
 __all__ = [
+    "TRUTH_GROUP",
+    "DieTruth",
     "ElectrodeDrive",
     "GyroDie",
     "GyroModel",
@@ -15,5 +19,9 @@ __all__ = [
     "SimBench",
     "SimHF2Connection",
     "SimHF2LI",
+    "SimulatedStation",
     "TaborStage",
+    "TruthRecorder",
+    "simulated_station",
+    "truth_path",
 ]

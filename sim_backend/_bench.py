@@ -15,6 +15,7 @@ from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
+from sim_backend._truth import DieTruth
 from sim_backend.aerotech import SimSoloist
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA
@@ -453,7 +454,7 @@ class SimBench:
         self.hf2.advance()
         self.dies[device_id].reset()
 
-    def truth(self, device_id: str) -> dict[str, Any]:
+    def truth(self, device_id: str) -> DieTruth:
         """What the simulator knows about a die under its present drive (for validation).
 
         Returns the natural frequencies of the coupled modes under the present drive (with
@@ -474,27 +475,27 @@ class SimBench:
         fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz
         bottom = drives.get("bottom")
-        return {
-            "f0_hz": f_drive,
-            "f_drive_hz": f_drive,
-            "f_sense_hz": f_sense,
-            "f_drive_damped_hz": fd_damped,
+        return DieTruth(
+            f0_hz=f_drive,
+            f_drive_hz=f_drive,
+            f_sense_hz=f_sense,
+            f_drive_damped_hz=fd_damped,
             # with the amplitude-dependent spring of the present motion (a bent resonance)
-            "f_drive_bent_hz": fd_bent,
-            "f_sense_bent_hz": fs_bent,
-            "f_sense_damped_hz": fs_damped,
-            "f0_mechanical_hz": fz,
-            "f_sense_mechanical_hz": fx,
+            f_drive_bent_hz=fd_bent,
+            f_sense_bent_hz=fs_bent,
+            f_sense_damped_hz=fs_damped,
+            f0_mechanical_hz=fz,
+            f_sense_mechanical_hz=fx,
             # damping c = m ω0/Q is fixed, so a softened mode has Q_eff = Q ω_eff/ω0
-            "q": p.drive.q * f_drive / fz,
-            "q_sense": p.sense.q * f_sense / fx,
-            "q_mechanical": p.drive.q,
-            "port_capacitance_f": p.bottom.port_capacitance_f,
-            "port_capacitance_side_f": p.side.port_capacitance_f,
-            "vdc_at_die_v": bottom.vdc_v if bottom else 0.0,
-            "vac_at_die_pk_v": bottom.vac_pk_v if bottom else 0.0,
-            "static_pull_in_v": p.static_pull_in_v("bottom"),
-            "rate_dps": die.rate_dps,
-            "temp_c": die.temp_c,
-            "contact": die.contact,
-        }
+            q=p.drive.q * f_drive / fz,
+            q_sense=p.sense.q * f_sense / fx,
+            q_mechanical=p.drive.q,
+            port_capacitance_f=p.bottom.port_capacitance_f,
+            port_capacitance_side_f=p.side.port_capacitance_f,
+            vdc_at_die_v=bottom.vdc_v if bottom else 0.0,
+            vac_at_die_pk_v=bottom.vac_pk_v if bottom else 0.0,
+            static_pull_in_v=p.static_pull_in_v("bottom"),
+            rate_dps=die.rate_dps,
+            temp_c=die.temp_c,
+            contact=die.contact,
+        )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from labgyro.station._bench_instruments import DriverInstrument
 from labgyro.station._config import (
     HF2Config,
     InstrumentsConfig,
@@ -13,17 +14,35 @@ from labgyro.station._config import (
     load_station_config,
     parse_station_config,
 )
-from labgyro.station._station import Station
+from labgyro.station._instruments import (
+    Instrument,
+    InstrumentKind,
+    OpenContext,
+    SafeStateError,
+    instrument_kinds,
+    register_instrument,
+    unregister_instrument,
+)
+from labgyro.station._station import RunSubscriber, Station
 
 __all__ = [
+    "DriverInstrument",
     "HF2Config",
+    "Instrument",
+    "InstrumentKind",
     "InstrumentsConfig",
     "LimitsConfig",
+    "OpenContext",
+    "RunSubscriber",
+    "SafeStateError",
     "Station",
     "StationConfig",
     "TaborConfig",
     "WiringConfig",
     "dump_station_config",
+    "instrument_kinds",
     "load_station_config",
     "parse_station_config",
+    "register_instrument",
+    "unregister_instrument",
 ]

@@ -1,37 +1,51 @@
 """The station: the instruments of one bench, their limits, and their safe state.
 
-A :class:`Station` is built from a validated station file (the real bench) or from a
-:class:`sim_backend.SimBench` (the simulated bench) — this module is the only place in the
-core that knows the difference. Procedures get a station and use its drivers, its clock and
-:meth:`Station.set_drive`, which states voltages *at the die* and enforces the interlock
-before anything is written.
+A :class:`Station` is built from a validated station file: every registered instrument kind
+(:mod:`labgyro.station._instruments`) whose section the file gives is opened, and the
+station's snapshot, safe state and close loop over them. Procedures get a station and use its
+drivers, its clock and :meth:`Station.set_drive`, which states voltages *at the die* and
+enforces the interlock before anything is written. The simulated bench builds its station in
+:mod:`sim_backend`; nothing here knows about it.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping
+from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
-from drivers.aerotech import Soloist, SoloistCommands, SoloistSafeStateError
+from drivers.aerotech import Soloist
 from drivers.ika import HotPlate
 from drivers.keysight import N9010A
 from drivers.zurich import HF2LI, HF2TA, OutputSettings
 from labgyro.catalog import CatalogError, DeviceSpec, device
 from labgyro.core import Clock, InterlockError, StationConfigError, WallClock
+from labgyro.station._bench_instruments import HF2Instrument, SoloistInstrument  # registers
 from labgyro.station._config import (
     StationConfig,
     WiringConfig,
     dump_station_config,
     load_station_config,
-    parse_station_config,
+)
+from labgyro.station._instruments import (
+    Instrument,
+    OpenContext,
+    SafeStateError,
+    instrument_kinds,
 )
 
 if TYPE_CHECKING:
     from zhinst.toolkit import Session
 
 __all__ = ["Station"]
+
+_log = logging.getLogger(__name__)
+
+#: A run subscriber (``labgyro.run.RunSubscriber``): called with every event of a run.
+RunSubscriber = Callable[[Any], None]
 
 
 class Station:
@@ -43,21 +57,23 @@ class Station:
         The validated station description.
     clock : Clock
         The clock every wait goes through.
-    hf2 : HF2LI
-        The connected lock-in.
-    hf2ta : HF2TA or None
-        Its current amplifier, when the station has one.
-    simulation : object, optional
-        The simulated bench behind the instruments (None on a real bench).
-    table : Soloist or None
-        The rate table's connected Soloist controller (station file section
-        ``instruments.soloist``), or None when the bench has no rate table.
-    plate : HotPlate or None
-        The hot plate's driver, link open (station file section ``instruments.hotplate``),
-        or None when the bench has none. Its safe state is *heater off*.
-    spectrum : N9010A or None
-        The spectrum analyzer, VISA session open (station file section
-        ``instruments.spectrum_analyzer``), or None. Its safe state is *continuous sweep*.
+    instruments : Mapping[str, Instrument]
+        The open instruments by kind name (registration order), the HF2LI (``hf2li``)
+        among them.
+    source : str
+        Where the description came from (in error messages).
+
+    Attributes
+    ----------
+    instruments : Mapping[str, Instrument]
+        The open instruments; :meth:`snapshot`, :meth:`safe_state` and :meth:`close` loop
+        over them.
+    run_subscribers : list
+        Run subscribers (``labgyro.run.RunSubscriber``) that procedures attach to every run
+        they open on this station (e.g. the simulated bench's truth recorder).
+
+    A station is a context manager: leaving the ``with`` block closes it (not the safe
+    state: that is the run's).
     """
 
     def __init__(
@@ -65,25 +81,65 @@ class Station:
         config: StationConfig,
         *,
         clock: Clock,
-        hf2: HF2LI,
-        hf2ta: HF2TA | None,
-        simulation: Any = None,
+        instruments: Mapping[str, Instrument],
         source: str = "<station>",
-        table: Soloist | None = None,
-        plate: HotPlate | None = None,
-        spectrum: N9010A | None = None,
     ) -> None:
+        if "hf2li" not in instruments:
+            raise ValueError("a station needs its HF2LI (instrument 'hf2li')")
         self.config = config
-        self.spectrum = spectrum
         self.clock = clock
-        self.hf2 = hf2
-        self.hf2ta = hf2ta
-        self.simulation = simulation
         self.source = source
-        self.table = table
-        self.plate = plate
-        #: Notes of the last table safe state that ended safe (failed steps, active fault).
-        self.table_safe_state_notes: list[str] = []
+        self._instruments = dict(instruments)
+        self.run_subscribers: list[RunSubscriber] = []
+
+    # ------------------------------------------------------------------ instruments
+    @property
+    def instruments(self) -> Mapping[str, Instrument]:
+        """The open instruments by kind name, in registration order."""
+        return self._instruments
+
+    def _driver(self, kind: str) -> Any:
+        inst = self._instruments.get(kind)
+        return None if inst is None else inst.driver
+
+    @property
+    def hf2(self) -> HF2LI:
+        """The connected lock-in."""
+        hf2: HF2LI = self._instruments["hf2li"].driver
+        return hf2
+
+    @property
+    def hf2ta(self) -> HF2TA | None:
+        """Its current amplifier, when the station has one."""
+        ta: HF2TA | None = self._driver("hf2ta")
+        return ta
+
+    @property
+    def table(self) -> Soloist | None:
+        """The rate table's Soloist (station file ``instruments.soloist``), or None."""
+        table: Soloist | None = self._driver("soloist")
+        return table
+
+    @property
+    def plate(self) -> HotPlate | None:
+        """The hot plate's driver, link open (``instruments.hotplate``), or None.
+
+        Its safe state is *heater off*."""
+        plate: HotPlate | None = self._driver("hotplate")
+        return plate
+
+    @property
+    def spectrum(self) -> N9010A | None:
+        """The spectrum analyzer, VISA session open (``instruments.spectrum_analyzer``), or
+        None. Its safe state is *continuous sweep*."""
+        spectrum: N9010A | None = self._driver("spectrum")
+        return spectrum
+
+    @property
+    def table_safe_state_notes(self) -> list[str]:
+        """Notes of the last table safe state that ended safe (failed steps, active fault)."""
+        table = self._instruments.get("soloist")
+        return list(table.notes) if isinstance(table, SoloistInstrument) else []
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -100,84 +156,47 @@ class Station:
         cfg = load_station_config(path)
         return cls.connect(cfg, source=os.fspath(path))
 
+    @staticmethod
+    def open_instruments(
+        config: StationConfig, clock: Clock, given: Mapping[str, Instrument] | None = None
+    ) -> dict[str, Instrument]:
+        """Open every registered kind whose section ``config`` gives (nothing is sent that
+        changes an instrument's state); ``given`` instruments are taken as they are.
+
+        When one fails to open, those opened before it are closed and the error raised.
+        """
+        opened: dict[str, Instrument] = {}
+        try:
+            for kind in instrument_kinds():
+                if given is not None and kind.name in given:
+                    opened[kind.name] = given[kind.name]
+                    continue
+                section = getattr(config.instruments, kind.section, None)
+                if section is None:
+                    continue
+                inst = kind.open(section, OpenContext(clock, config, dict(opened)))
+                if inst is not None:
+                    opened[kind.name] = inst
+        except BaseException:
+            _close_all(opened)
+            raise
+        return opened
+
     @classmethod
     def connect(
-        cls, config: StationConfig, *, clock: Clock | None = None, source: str = "<station>"
+        cls,
+        config: StationConfig,
+        *,
+        clock: Clock | None = None,
+        source: str = "<station>",
+        given: Mapping[str, Instrument] | None = None,
     ) -> Station:
-        """Connect to the real bench described by ``config`` (HF2 data server from the file)."""
+        """Connect to the bench described by ``config`` (every registered instrument whose
+        section it gives; ``given`` ones, already open, are used as they are)."""
         cls._check_catalog(config, source)
         clk = clock or WallClock()
-        h = config.instruments.hf2li
-        hf2 = HF2LI.open(
-            h.host,
-            h.port,
-            h.serial,
-            clock=clk,
-            interface=h.interface,
-            required_options=h.options,
-        )
-        ta = HF2TA(hf2, h.hf2ta_zctrl) if h.hf2ta_zctrl is not None else None
-        table = cls._open_table(config, clk)
-        plate = cls._open_plate(config, clk)
-        spectrum = cls._open_spectrum(config, clk)
-        return cls(
-            config,
-            clock=clk,
-            hf2=hf2,
-            hf2ta=ta,
-            source=source,
-            table=table,
-            plate=plate,
-            spectrum=spectrum,
-        )
-
-    @staticmethod
-    def _open_spectrum(config: StationConfig, clock: Clock) -> N9010A | None:
-        """Open the spectrum analyzer's VISA session when the station has one (nothing sent)."""
-        a = config.instruments.spectrum_analyzer
-        if a is None:
-            return None
-        return N9010A.open(
-            a.resource, clock=clock, timeout_s=a.timeout_s, sweep_timeout_s=a.sweep_timeout_s
-        )
-
-    @staticmethod
-    def _open_plate(config: StationConfig, clock: Clock) -> HotPlate | None:
-        """Open the hot plate's serial link when the station has one (nothing is sent)."""
-        h = config.instruments.hotplate
-        if h is None:
-            return None
-        return HotPlate(
-            h.url,
-            max_temp_c=h.max_temp_c,
-            baudrate=h.baudrate,
-            bytesize=h.bytesize,
-            parity=h.parity,
-            stopbits=h.stopbits,
-            timeout_s=h.timeout_s,
-            retries=h.retries,
-            clock=clock,
-        ).open()
-
-    @staticmethod
-    def _open_table(config: StationConfig, clock: Clock) -> Soloist | None:
-        """Connect the rate table's Soloist when the station has one (nothing is sent)."""
-        s = config.instruments.soloist
-        if s is None:
-            return None
-        given = s.commands.given()
-        commands = SoloistCommands(**given) if given else None
-        return Soloist.open(
-            s.address,
-            clock=clock,
-            max_rate_dps=s.max_rate_dps,
-            max_accel_dps2=s.max_accel_dps2,
-            accel_dps2=s.accel_dps2,
-            commands=commands,
-            timeout_s=s.timeout_s,
-            query_retries=s.query_retries,
-            baudrate=s.baudrate,
-        )
+        instruments = cls.open_instruments(config, clk, given)
+        return cls(config, clock=clk, instruments=instruments, source=source)
 
     @classmethod
     def from_session(
@@ -186,105 +205,18 @@ class Station:
         session: Session,
         *,
         clock: Clock,
-        simulation: Any = None,
         source: str = "<station>",
     ) -> Station:
-        """Build the station over an existing toolkit session (used for the simulated bench)."""
+        """Build the station over an existing toolkit session (e.g. a simulated data
+        server's); the other instruments are opened from their sections."""
         cls._check_catalog(config, source)
         h = config.instruments.hf2li
         hf2 = HF2LI(
             session, h.serial, clock=clock, interface=h.interface, required_options=h.options
         )
-        ta = HF2TA(hf2, h.hf2ta_zctrl) if h.hf2ta_zctrl is not None else None
-        table = cls._open_table(config, clock)
-        plate = cls._open_plate(config, clock)
-        spectrum = cls._open_spectrum(config, clock)
-        return cls(
-            config,
-            clock=clock,
-            hf2=hf2,
-            hf2ta=ta,
-            simulation=simulation,
-            source=source,
-            table=table,
-            plate=plate,
-            spectrum=spectrum,
-        )
-
-    @classmethod
-    def simulated(
-        cls,
-        devices: Sequence[str],
-        *,
-        seed: int | None = 0,
-        realtime: bool = False,
-        q_state: str = "initial",
-        table: bool = False,
-        hotplate: bool = False,
-        hotplate_options: dict[str, Any] | None = None,
-        spectrum: bool = False,
-        readout_noise: bool = True,
-        hf2_options: Sequence[str] = ("PLL", "PID"),
-    ) -> Station:
-        """A station on a fresh simulated bench with ``devices`` wired to outputs/inputs 0, 1.
-
-        ``hf2_options`` are the simulated HF2LI's installed options (add ``"MF"`` for the
-        multi-frequency routing a circular drive needs).
-
-        ``readout_noise=False`` removes the detection chain's and the thermomechanical noise
-        (the dies keep their own frequency noise): what the dies' noise model alone gives.
-
-        The real zhinst-toolkit runs on top of the simulated data server connection. With
-        ``table`` the dies sit on the simulated rate table, reached by :attr:`table` (the
-        Soloist driver over loopback TCP). With ``hotplate`` the dies sit on the simulated
-        hot plate, reached by :attr:`plate` (the NAMUR driver over ``socket://``), whose die
-        temperature drives their f(T) and Q(T); ``hotplate_options`` are passed to
-        :class:`sim_backend.ika.HotPlateThermal` (heating rate, lags, safety dial ...).
-        With ``spectrum`` the first die's HF2 input is also seen by the simulated N9010A,
-        reached by :attr:`spectrum` (the pyvisa driver over loopback TCP).
-        """
-        for d in devices:
-            device(d)  # clear error naming the known devices, before building anything
-        from zhinst.toolkit import Session
-
-        from sim_backend import SimBench  # the one place the core meets the simulator
-
-        quiet: dict[str, Any] = {}
-        if not readout_noise:
-            from sim_backend import HF2Noise
-
-            quiet = {
-                "noise": HF2Noise(
-                    hf2_input_noise_v_per_rthz=0.0, ta_voltage_noise_v_per_rthz=0.0, temp_k=1e-12
-                ),
-                "thermomechanical": False,
-            }
-        bench = SimBench(
-            devices,
-            seed=seed,
-            realtime=realtime,
-            q_state=q_state,
-            table=table,
-            hotplate=hotplate,
-            hotplate_options=hotplate_options,
-            spectrum=spectrum,
-            hf2_options=hf2_options,
-            **quiet,
-        )
-        cfg = parse_station_config(bench.station_config(), source="<simulated bench>")
-        # the simulated connection is duck-typed to zhinst.core.ziDAQServer
-        conn: Any = bench.hf2_connection()
-        session = Session("localhost", connection=conn)
-        return cls.from_session(
-            cfg, session, clock=bench.clock, simulation=bench, source="<simulated bench>"
-        )
+        return cls.connect(config, clock=clock, source=source, given={"hf2li": HF2Instrument(hf2)})
 
     # ------------------------------------------------------------------ wiring and limits
-    @property
-    def is_simulated(self) -> bool:
-        """True on the simulated bench."""
-        return self.simulation is not None
-
     def wiring(self, device_id: str) -> WiringConfig:
         """Where ``device_id`` is wired; an error listing the wired devices otherwise."""
         for w in self.config.wiring:
@@ -379,81 +311,71 @@ class Station:
             out, amplitude_vpk=vac_pk_v / gain, offset_v=vdc_v / gain, on=on
         )
 
+    # transitional, removed once the procedures no longer ask (issue 15 item 5)
+    @property
+    def is_simulated(self) -> bool:
+        """False: a station built here is a real bench's."""
+        return False
+
+    def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
+        """None: a real bench has no truth to tell."""
+        return None
+
     # ------------------------------------------------------------------ safety and records
     def safe_state(self) -> dict[str, str | None]:
-        """Every instrument to its safe state; never raises.
+        """Every instrument to its safe state, each attempted whatever the others did;
+        never raises.
 
         Returns
         -------
         dict
-            Instrument name -> None when made safe, else what went wrong.
+            Record name -> None when made safe, else what went wrong (instruments without a
+            safe state of their own, such as the HF2TA, are left out).
         """
         out: dict[str, str | None] = {}
-        try:
-            self.hf2.safe_state()
-            out[self.hf2.name] = None
-        except Exception as exc:  # record, never raise: the other instruments come next
-            out[self.hf2.name] = f"{type(exc).__name__}: {exc}"
-        if self.config.instruments.tabor is not None:
-            out["tabor"] = None  # passive stage: safe once its HF2 input is at zero
-            if out[self.hf2.name] is not None:
-                out["tabor"] = "its HF2 output could not be confirmed at zero"
-        if self.table is not None:
-            # decelerate to rest at the station's ramp rate, disable, read back; steps that
-            # failed on a table that ended safe (and an active fault) are kept as notes
+        for inst in self._instruments.values():
             try:
-                self.table_safe_state_notes = self.table.safe_state()
-                out[self.table.name] = None
-            except SoloistSafeStateError as exc:
-                out[self.table.name] = "; ".join(exc.problems)
-            except Exception as exc:
-                out[self.table.name] = f"{type(exc).__name__}: {exc}"
-        if self.plate is not None:
-            # heater off (STOP_1, retried and reconnected by the driver); NAMUR writes are
-            # not acknowledged, so "safe" means STOP_1 was written
-            try:
-                self.plate.safe_state()
-                out[self.plate.name] = None
-            except Exception as exc:
-                out[self.plate.name] = f"{type(exc).__name__}: {exc}"
-        if self.spectrum is not None:
-            # continuous sweep back on: the analyzer drives nothing, nothing else to undo
-            try:
-                self.spectrum.safe_state()
-                out[self.spectrum.name] = None
-            except Exception as exc:
-                out[self.spectrum.name] = f"{type(exc).__name__}: {exc}"
+                if inst.safe_state():
+                    out[inst.name] = None
+            except SafeStateError as exc:
+                out[inst.name] = str(exc)
+            except Exception as exc:  # record, never raise: the other instruments come next
+                out[inst.name] = f"{type(exc).__name__}: {exc}"
         return out
 
     def snapshot(self) -> dict[str, Any]:
         """Station description plus every instrument setting, in plain types."""
         snap: dict[str, Any] = {
             "station": dump_station_config(self.config),
-            "simulated": self.is_simulated,
-            self.hf2.name: self.hf2.snapshot(),
+            "simulated": False,
         }
-        if self.hf2ta is not None:
-            snap[self.hf2ta.name] = self.hf2ta.snapshot()
-        if self.table is not None:
-            snap[self.table.name] = self.table.snapshot()
-        if self.plate is not None:
-            try:
-                snap[self.plate.name] = self.plate.snapshot()
-            except Exception as exc:  # a plate that does not answer must not stop the record
-                snap[self.plate.name] = {
-                    "url": self.plate.url,
-                    "max_temp_c": self.plate.max_temp_c,
-                    "error": f"{type(exc).__name__}: {exc}",
-                }
-        if self.spectrum is not None:
-            snap[self.spectrum.name] = self.spectrum.snapshot()  # failed reads under "errors"
-        if self.simulation is not None:
-            snap["simulation"] = {"seed": getattr(self.simulation, "seed", None)}
+        for inst in self._instruments.values():
+            entry = inst.snapshot()
+            if entry is not None:
+                snap[inst.name] = dict(entry)
         return snap
 
-    def simulation_truth(self, device_id: str) -> dict[str, float] | None:
-        """The simulated bench's knowledge of a die (None on a real bench)."""
-        if self.simulation is None:
-            return None
-        truth: dict[str, float] = self.simulation.truth(device_id)
-        return truth
+    def close(self) -> None:
+        """Close every instrument's link (last opened first); never raises.
+
+        Nothing is sent to make an instrument safe: that is :meth:`safe_state`."""
+        _close_all(self._instruments)
+
+    def __enter__(self) -> Station:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+
+def _close_all(instruments: Mapping[str, Instrument]) -> None:
+    for name, inst in reversed(list(instruments.items())):
+        try:
+            inst.close()
+        except Exception:  # closing a broken link: log it, close the others
+            _log.warning("closing instrument %s failed", name, exc_info=True)

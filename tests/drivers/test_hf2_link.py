@@ -15,7 +15,7 @@ from zhinst.toolkit import Session
 from drivers.zurich import HF2LI, HF2TA, SweepSettings
 from drivers.zurich._hf2li import READ_ATTEMPTS, link_failure
 from labgyro.core import InstrumentError
-from labgyro.station import Station
+from sim_backend import simulated_station
 
 if TYPE_CHECKING:
     from conftest import DriverRig
@@ -187,17 +187,17 @@ def test_safe_state_rides_through_timeouts(drv: DriverRig) -> None:
 
 
 def test_station_safe_state_reports_the_unreachable_hf2_and_never_raises() -> None:
-    st = Station.simulated(["cantilever-1"], seed=0, table=True, hotplate=True)
+    st = simulated_station(["cantilever-1"], seed=0, table=True, hotplate=True)
     try:
         st.set_drive("cantilever-1", vdc_v=5.0, vac_pk_v=0.5)
-        st.simulation.hf2_connection().inject_fault("drop")
+        st.bench.hf2_connection().inject_fault("drop")
         out = st.safe_state()
         assert out["hf2li"] is not None and "not done" in out["hf2li"]
         assert out["tabor"] == "its HF2 output could not be confirmed at zero"
         assert st.table is not None and st.plate is not None
         assert out[st.table.name] is None and out[st.plate.name] is None  # still made safe
     finally:
-        st.simulation.close()
+        st.bench.close()
 
 
 def test_the_hf2ta_names_itself(drv: DriverRig) -> None:

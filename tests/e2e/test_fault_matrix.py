@@ -78,6 +78,7 @@ from procedures import (
     run_track,
     run_zero_rate,
 )
+from sim_backend import simulated_station
 
 DEV = "cantilever-1"
 Progress = Callable[[float, str], None]
@@ -157,8 +158,8 @@ class Outcome:
 
 def run_with_fault(procedure: str, fault: str, tmp_path: Path) -> Outcome:
     proc = PROCEDURES[procedure]
-    st = Station.simulated([DEV], seed=1)
-    conn = st.simulation.hf2_connection()
+    st = simulated_station([DEV], seed=1)
+    conn = st.bench.hf2_connection()
     injected: list[str] = []
 
     def hook(frac: float, msg: str) -> None:
@@ -184,7 +185,7 @@ def run_with_fault(procedure: str, fault: str, tmp_path: Path) -> Outcome:
 
 
 def hf2_is_safe(st: Station) -> bool:
-    v = st.simulation.hf2.nodes.values
+    v = st.bench.hf2.nodes.values
     outputs = all(
         int(v[f"sigouts/{o}/on"]) == 0
         and float(v[f"sigouts/{o}/offset"]) == 0.0
@@ -233,14 +234,14 @@ def test_fault_matrix(procedure: str, fault: str, tmp_path: Path) -> None:
         if fault != "pull_in":
             assert "hf2li" in rf.abort_reason  # the instrument is named
     if fault == "pull_in":
-        assert st.simulation.dies[DEV].contact
+        assert st.bench.dies[DEV].contact
     if fault == "drop":
         assert rf.all_safe is False
         assert "not done" in rf.safe_state["hf2li"]
         assert "connection to the data server lost" in rf.safe_state["hf2li"]
         assert rf.safe_state["tabor"] == "its HF2 output could not be confirmed at zero"
         assert not hf2_is_safe(st)  # the record is right: the outputs are still on
-        st.simulation.hf2_connection().reconnect()
+        st.bench.hf2_connection().reconnect()
         assert all(v is None for v in st.safe_state().values())  # once the link is back
     else:
         assert rf.all_safe is True
@@ -308,8 +309,8 @@ def test_a_drive_above_the_limit_is_refused_before_anything_is_sent(
     name: str, tmp_path: Path
 ) -> None:
     opts, run = REFUSALS[name]
-    st = Station.simulated([DEV], seed=0, **opts)
-    bench = st.simulation
+    st = simulated_station([DEV], seed=0, **opts)
+    bench = st.bench
     try:
         conn = bench.hf2_connection()
         n_hf2 = len(conn.calls)

@@ -12,6 +12,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sim_backend import simulated_station
+
 # Runs ``labgyro.cli.main``; adds the rate-table sub-command when labgyro/cli.py does not
 # register it yet (a no-op once it does).
 _BOOT = """
@@ -175,7 +177,6 @@ def test_resume_refusals_exit_3(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from labgyro.run import Run
-    from labgyro.station import Station
 
     missing = tmp_path / "none.h5"
     assert _main(monkeypatch, "run", "rate-table", "--sim", "--resume", str(missing)) == 3
@@ -183,11 +184,11 @@ def test_resume_refusals_exit_3(
     rc = _main(monkeypatch, "run", "rate-table", "--sim", "--rates", "0", "500", "1000")
     assert rc == 3 and "--device: required (or --resume)" in capsys.readouterr().err
     other = tmp_path / "other.h5"
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     with Run(other, procedure="sweep", station=st, clock=st.clock, sample={}, settings={},
              program_version="0", handle_sigint=False):  # fmt: skip
         pass
-    st.simulation.close()
+    st.bench.close()
     assert _main(monkeypatch, "run", "rate-table", "--sim", "--resume", str(other)) == 3
     assert "is a 'sweep' run" in capsys.readouterr().err
 

@@ -23,6 +23,8 @@ from typing import Any
 
 import pytest
 
+from sim_backend import simulated_station
+
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
 
 
@@ -47,12 +49,11 @@ def labgyro_main(*args: str) -> int:
 @pytest.fixture(scope="module")
 def sweep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A simulated sweep run file, written by the sweep procedure on the simulated bench."""
-    from labgyro.station import Station
     from procedures import SweepConfig, run_sweep
 
     path = tmp_path_factory.mktemp("run") / "sweep-cantilever-1.h5"
     run_sweep(
-        Station.simulated(["cantilever-1"], seed=3),
+        simulated_station(["cantilever-1"], seed=3),
         SweepConfig("cantilever-1", points=101, q_guess=300.0),
         path,
     )

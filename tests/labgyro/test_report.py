@@ -411,7 +411,6 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
 
     A low Q guess makes the coarse searches short (half a guessed linewidth per point).
     """
-    from labgyro.station import Station as RealStation
     from procedures import (
         RingdownConfig,
         SofteningConfig,
@@ -422,6 +421,7 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         run_three_omega,
         run_track,
     )
+    from sim_backend import simulated_station
 
     out = tmp_path_factory.mktemp("sim")
     dev = "cantilever-1"
@@ -434,7 +434,7 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "ringdown": (run_ringdown, RingdownConfig(device=dev, repeats=2, points=31, q_guess=300)),
         "track": (run_track, TrackConfig(device=dev, duration_s=0.2)),
     }
-    bench = RealStation.simulated([dev], seed=1)
+    bench = simulated_station([dev], seed=1)
     paths = {}
     for name, (fn, cfg) in todo.items():
         paths[name] = out / f"{name}.h5"

@@ -8,23 +8,24 @@ import pytest
 
 from labgyro import InterlockError, StationConfigError
 from labgyro.station import Station, parse_station_config
+from sim_backend import simulated_station
 
 
 def _writes(station: Station) -> list[Any]:
-    conn = station.simulation.hf2_connection()
+    conn = station.bench.hf2_connection()
     return [c for c in conn.calls if c[0] in ("set", "syncSet")]
 
 
 def test_die_voltage_limit_is_the_smallest_cap() -> None:
-    st = Station.simulated(["cantilever-1", "crab-leg-2"], seed=0)
+    st = simulated_station(["cantilever-1", "crab-leg-2"], seed=0)
     assert st.die_voltage_limit_v("cantilever-1") == pytest.approx(45.0 * 0.8)
     assert st.die_voltage_limit_v("crab-leg-2") == pytest.approx(15.0 * 0.8)
     assert st.drive_gain_v_per_v("cantilever-1") == 50.0
 
 
 def test_interlock_refuses_before_any_write() -> None:
-    st = Station.simulated(["crab-leg-2"], seed=0)
-    st.simulation.hf2_connection().calls.clear()
+    st = simulated_station(["crab-leg-2"], seed=0)
+    st.bench.hf2_connection().calls.clear()
     with pytest.raises(InterlockError, match="exceeds its limit 12 V"):
         st.set_drive("crab-leg-2", vdc_v=11.0, vac_pk_v=1.5)
     with pytest.raises(InterlockError):
@@ -35,32 +36,32 @@ def test_interlock_refuses_before_any_write() -> None:
 
 
 def test_set_drive_converts_die_volts_through_the_tabor() -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     out = st.set_drive("cantilever-1", vdc_v=2.5, vac_pk_v=0.05)
     assert out.offset_v == pytest.approx(0.05)  # 2.5 V / gain 50
     assert out.amplitude_vpk == pytest.approx(0.001)
-    truth = st.simulation_truth("cantilever-1")
+    truth = st.bench.truth("cantilever-1")
     assert truth is not None
     assert truth["vdc_at_die_v"] == pytest.approx(2.5)
     assert truth["vac_at_die_pk_v"] == pytest.approx(0.05)
 
 
 def test_station_cap_tightens_the_limit() -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
-    data = st.simulation.station_config()
+    st = simulated_station(["cantilever-1"], seed=0)
+    data = st.bench.station_config()
     data["limits"] = {"die_voltage_margin": 0.5, "max_die_voltage_v": 10.0}
     cfg = parse_station_config(data)
-    capped = Station(cfg, clock=st.clock, hf2=st.hf2, hf2ta=st.hf2ta, simulation=st.simulation)
+    capped = Station(cfg, clock=st.clock, instruments=st.instruments)
     assert capped.die_voltage_limit_v("cantilever-1") == pytest.approx(10.0)
     with pytest.raises(InterlockError):
         capped.check_drive("cantilever-1", vdc_v=9.0, vac_pk_v=1.5)
 
 
 def test_unknown_devices_are_clear_errors() -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     with pytest.raises(StationConfigError, match="not on this station"):
         st.wiring("crab-leg-2")
-    data = st.simulation.station_config()
+    data = st.bench.station_config()
     data["wiring"][0]["device"] = "cantilever-77"
     cfg = parse_station_config(data, source="bench.yaml")
     with pytest.raises(StationConfigError, match=r"bench.yaml: wiring\[0\].device: unknown device"):
@@ -68,9 +69,9 @@ def test_unknown_devices_are_clear_errors() -> None:
 
 
 def test_safe_state_turns_outputs_off_and_never_raises(monkeypatch: pytest.MonkeyPatch) -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     st.set_drive("cantilever-1", vdc_v=2.0, vac_pk_v=0.1)
-    nodes = st.simulation.hf2.nodes.values
+    nodes = st.bench.hf2.nodes.values
     assert nodes["sigouts/0/on"] == 1
     assert st.safe_state() == {"hf2li": None, "tabor": None}
     assert nodes["sigouts/0/on"] == 0

@@ -24,16 +24,16 @@ from procedures import (
     operating_biases,
     run_rate_table,
 )
-from sim_backend import SimBench
+from sim_backend import SimBench, simulated_station
 
 DEV = "cantilever-1"
 
 
 @pytest.fixture
 def station() -> Iterator[Station]:
-    st = Station.simulated([DEV], seed=4, table=True)
+    st = simulated_station([DEV], seed=4, table=True)
     yield st
-    st.simulation.close()
+    st.bench.close()
 
 
 def _base() -> dict[str, Any]:
@@ -107,7 +107,7 @@ def test_bench_without_table_is_unchanged() -> None:
 
 
 def test_table_rate_with_ripple_is_the_dies_rate_input(station: Station) -> None:
-    bench = station.simulation
+    bench = station.bench
     sim = bench.table
     cfg = station.config.instruments.soloist
     assert cfg is not None and cfg.port == sim.address[1]
@@ -172,18 +172,18 @@ def test_config_defaults_and_validation() -> None:
 def test_limits_refused_before_any_instrument_is_touched(
     station: Station, tmp_path: Path, kwargs: dict[str, Any], match: str
 ) -> None:
-    sim = station.simulation.table
+    sim = station.bench.table
     log_before = list(sim.log)
-    nodes_before = dict(station.simulation.hf2.nodes.values)
+    nodes_before = dict(station.bench.hf2.nodes.values)
     with pytest.raises(InterlockError, match=match):
         run_rate_table(station, RateTableConfig(DEV, **kwargs), tmp_path / "r.h5")
     assert sim.log == log_before  # nothing sent to the table
-    assert dict(station.simulation.hf2.nodes.values) == nodes_before  # nor to the HF2
+    assert dict(station.bench.hf2.nodes.values) == nodes_before  # nor to the HF2
     assert not (tmp_path / "r.h5").exists()
 
 
 def test_station_without_table_is_refused(tmp_path: Path) -> None:
-    st = Station.simulated([DEV], seed=0)
+    st = simulated_station([DEV], seed=0)
     with pytest.raises(StationConfigError, match="no rate table"):
         run_rate_table(st, RateTableConfig(DEV), tmp_path / "r.h5")
 
@@ -198,7 +198,7 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
 
     def during(step: int, rate: float, t: float) -> None:
         if step not in truth_at:
-            truth_at[step] = station.simulation.truth(DEV)
+            truth_at[step] = station.bench.truth(DEV)
 
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=1.0)
     out = run_rate_table(station, cfg, tmp_path / "r.h5", during=during)
@@ -246,20 +246,20 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
         assert f["entry/results/scale_factor_hz_per_dps"].attrs["units"] == "Hz/(deg/s)"
         assert f["entry/safe_state"].attrs["all_safe"]
     # at the end: table at rest and disabled, loops off
-    sim = station.simulation.table
+    sim = station.bench.table
     now = station.clock.now()
     assert not sim.enabled and sim.rate_dps(now) == 0.0
     assert station.table is not None
     assert AxisStatus.ENABLED not in station.table.axis_status()
-    v = station.simulation.hf2.nodes.values
+    v = station.bench.hf2.nodes.values
     assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
 
 
 def _assert_stopped_and_off(station: Station) -> None:
-    sim = station.simulation.table
+    sim = station.bench.table
     assert not sim.enabled
     assert sim.rate_dps(station.clock.now()) == 0.0  # decelerated to rest
-    v = station.simulation.hf2.nodes.values
+    v = station.bench.hf2.nodes.values
     for o in (0, 1):
         assert v[f"sigouts/{o}/on"] == 0
         assert v[f"sigouts/{o}/amplitudes/{6 + o}"] == 0.0
@@ -276,7 +276,7 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
 
     cfg = RateTableConfig(DEV, dual=True, dwell_s=1.0)  # the default cycle, 25 steps
     vdc, vdc_s = operating_biases(station, cfg)
-    die = station.simulation.dies[DEV]
+    die = station.bench.dies[DEV]
     f_d, f_s = die.model.mode_frequencies_hz(
         {"bottom": ElectrodeDrive(vdc_v=vdc), "side": ElectrodeDrive(vdc_v=vdc_s)}, 0.0
     )
@@ -302,7 +302,7 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
 def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
     station: Station, tmp_path: Path, fault: str, kind: str, flags: str
 ) -> None:
-    sim = station.simulation.table
+    sim = station.bench.table
 
     def during(step: int, rate: float, t: float) -> None:
         if step == 1 and 0.3 <= t < 0.4:
@@ -334,7 +334,7 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
 
 
 def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Path) -> None:
-    sim = station.simulation.table
+    sim = station.bench.table
 
     def during(step: int, rate: float, t: float) -> None:
         if step == 1 and t >= 0.2:
@@ -381,7 +381,7 @@ def _transient(
 ) -> tuple[dict[str, float], Any]:
     """A ``during`` hook injecting ``kind`` 0.2 s into the dwell of ``step``, and the clock's
     sleeps (the suspended run waits on them) clearing it ``lasts_s`` later."""
-    conn = station.simulation.hf2_connection()
+    conn = station.bench.hf2_connection()
     clock = station.clock
     at: dict[str, float] = {}
     sleep = clock.sleep
@@ -452,7 +452,7 @@ def test_resume_continues_from_the_first_missing_step(
     path = tmp_path / "r.h5"
     rates = (0.0, 750.0, 1500.0, -1500.0)
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.5)
-    st = Station.simulated([DEV], seed=4, table=True)
+    st = simulated_station([DEV], seed=4, table=True)
     at, overload = _transient(st, monkeypatch, "input_overload", 1, 1.0)
 
     def during(step: int, rate: float, t: float) -> None:
@@ -462,14 +462,14 @@ def test_resume_continues_from_the_first_missing_step(
 
     with pytest.raises(KeyboardInterrupt):
         run_rate_table(st, cfg, path, during=during)
-    st.simulation.close()
+    st.bench.close()
     assert "out" in at
     first = read_run(path)
     assert first.status == "aborted" and list(first.data["steps"]["rate"]) == [0.0, 750.0]
     (s1,) = read_suspensions(path)
     assert s1.name == "HF2 input overload" and s1.outcome == "resumed"
 
-    st2 = Station.simulated([DEV], seed=4, table=True)
+    st2 = simulated_station([DEV], seed=4, table=True)
     with pytest.raises(StationConfigError, match="rates_dps differ"):
         run_rate_table(st2, RateTableConfig(DEV, rates_dps=(0.0, 750.0, 1000.0)), path,
                        resume=True)  # fmt: skip
@@ -477,7 +477,7 @@ def test_resume_continues_from_the_first_missing_step(
         run_rate_table(st2, RateTableConfig(DEV, rates_dps=rates, vdc_v=5.0), path, resume=True)
     assert read_run(path).status == "aborted"  # refused before anything was written
     out = run_rate_table(st2, cfg, path, resume=True)
-    st2.simulation.close()
+    st2.bench.close()
     assert out.resumed_from_step == 2 and out.results["resumed_from_step"] == 2
     rf = read_run(path)
     assert rf.status == "completed" and rf.settings["resumed_from_step"] == 2
@@ -497,4 +497,4 @@ def test_resume_continues_from_the_first_missing_step(
     assert len(rf.data["sweep"]["frequency"]) == 2 * rf.settings["resumed_sweep_rows"]
     assert not Path(str(path) + ".orig").exists()
     with pytest.raises(StationConfigError, match="nothing to resume"):
-        run_rate_table(Station.simulated([DEV], seed=4, table=True), cfg, path, resume=True)
+        run_rate_table(simulated_station([DEV], seed=4, table=True), cfg, path, resume=True)

@@ -21,6 +21,7 @@ from labgyro.core import InterlockError, StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import CircularDriveError, RateTableConfig, run_rate_table
+from sim_backend import simulated_station
 
 DEV = "cantilever-1"
 MF = ("PLL", "PID", "MF")
@@ -28,8 +29,8 @@ A_B = 0.8
 
 
 def matched(seed: int) -> Station:
-    st = Station.simulated([DEV], seed=seed, table=True, hf2_options=MF)
-    st.simulation.set_circular_mismatch(DEV, 0.0, bottom_vpk=A_B)
+    st = simulated_station([DEV], seed=seed, table=True, hf2_options=MF)
+    st.bench.set_circular_mismatch(DEV, 0.0, bottom_vpk=A_B)
     return st
 
 
@@ -37,7 +38,7 @@ def matched(seed: int) -> Station:
 def station() -> Iterator[Station]:
     st = matched(3)
     yield st
-    st.simulation.close()
+    st.bench.close()
 
 
 @pytest.mark.parametrize(("orbit", "sign"), [("ccw", 1.0), ("cw", -1.0)])
@@ -56,7 +57,7 @@ def test_circular_orbit_tracks_k_omega_over_360(
     assert r["scale_factor_hz_per_dps"] == pytest.approx(sign * k / 360, rel=0.01)
     # the orbit as set up: balanced by measurement to well under 1e-3, modes found matched
     assert r["circular_balance_rel_err"] < 1e-3
-    truth_ratio = station.simulation.circular_side_vpk(DEV, A_B) / A_B
+    truth_ratio = station.bench.circular_side_vpk(DEV, A_B) / A_B
     assert r["circular_side_vpk"] / r["circular_bottom_vpk"] == pytest.approx(truth_ratio, rel=2e-3)
     assert abs(r["circular_located_mismatch_hz"]) < 0.05
     assert r["circular_phase_deg"] == 45.0 * sign
@@ -76,21 +77,21 @@ def test_circular_orbit_tracks_k_omega_over_360(
 
 
 def test_circular_needs_mf_and_refuses_before_touching(tmp_path: Path) -> None:
-    st = Station.simulated([DEV], seed=0, table=True)  # no MF option
+    st = simulated_station([DEV], seed=0, table=True)  # no MF option
     try:
-        nodes = dict(st.simulation.hf2.nodes.values)
-        log = list(st.simulation.table.log)
+        nodes = dict(st.bench.hf2.nodes.values)
+        log = list(st.bench.table.log)
         with pytest.raises(StationConfigError, match="MF option"):
             run_rate_table(st, RateTableConfig(DEV, drive="circular"), tmp_path / "c.h5")
         with pytest.raises(InterlockError):
             run_rate_table(
                 st, RateTableConfig(DEV, drive="circular", circular_vpk=40.0), tmp_path / "c.h5"
             )
-        assert dict(st.simulation.hf2.nodes.values) == nodes
-        assert st.simulation.table.log == log
+        assert dict(st.bench.hf2.nodes.values) == nodes
+        assert st.bench.table.log == log
         assert not (tmp_path / "c.h5").exists()
     finally:
-        st.simulation.close()
+        st.bench.close()
     with pytest.raises(ValueError, match="dual does not apply"):
         RateTableConfig(DEV, drive="circular", dual=True)
     with pytest.raises(ValueError, match="orbit"):
@@ -99,18 +100,18 @@ def test_circular_needs_mf_and_refuses_before_touching(tmp_path: Path) -> None:
 
 def test_circular_on_unmatched_modes_fails_clearly_and_safely(tmp_path: Path) -> None:
     """The catalog's 9 Hz mismatch (0.4 linewidth): the orbit would not be circular."""
-    st = Station.simulated([DEV], seed=0, table=True, hf2_options=MF)
+    st = simulated_station([DEV], seed=0, table=True, hf2_options=MF)
     try:
         cfg = RateTableConfig(DEV, rates_dps=(0.0, 500.0, 1000.0), drive="circular")
         with pytest.raises(CircularDriveError, match=r"modes are .* apart"):
             run_rate_table(st, cfg, tmp_path / "c.h5")
         rf = read_run(tmp_path / "c.h5")
         assert rf.status == "failed"
-        v = st.simulation.hf2.nodes.values
+        v = st.bench.hf2.nodes.values
         assert all(int(v[f"sigouts/{o}/on"]) == 0 for o in (0, 1))  # safe state
-        assert abs(st.simulation.table.rate_dps(np.array([st.clock.now()]))[0]) < 1e-9
+        assert abs(st.bench.table.rate_dps(np.array([st.clock.now()]))[0]) < 1e-9
     finally:
-        st.simulation.close()
+        st.bench.close()
 
 
 def _watch_declines(hf2: Any) -> list[str]:
@@ -135,7 +136,7 @@ def test_fast_and_open_loop_paths_agree_on_the_orbit(tmp_path: Path) -> None:
     shifts = {}
     for fast in (True, False):
         st = matched(5)
-        hf2 = st.simulation.hf2
+        hf2 = st.bench.hf2
         hf2.fast_loops = fast
         declined = _watch_declines(hf2)
         try:
@@ -144,7 +145,7 @@ def test_fast_and_open_loop_paths_agree_on_the_orbit(tmp_path: Path) -> None:
             )
             out = run_rate_table(st, cfg, tmp_path / f"f{int(fast)}.h5")
         finally:
-            st.simulation.close()
+            st.bench.close()
         if fast:
             assert declined == []  # the compiled loop ran the whole protocol
         d = out.f_drive_hz - out.f_drive_hz[0]

@@ -11,8 +11,8 @@ import pytest
 from labgyro.analysis import fit_ringdown
 from labgyro.catalog import device
 from labgyro.run import read_run
-from labgyro.station import Station
 from procedures import RingdownConfig, analyze_ringdown, run_ringdown
+from sim_backend import simulated_station
 
 
 def test_envelope_fit_recovers_tau_and_offset() -> None:
@@ -36,7 +36,7 @@ def test_envelope_fit_recovers_tau_and_offset() -> None:
 
 @pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
 def test_ringdown_q_matches_catalog_and_sweep(dev: str, tmp_path: Path) -> None:
-    st = Station.simulated([dev], seed=4)
+    st = simulated_station([dev], seed=4)
     out = run_ringdown(st, RingdownConfig(dev), tmp_path / "rd.h5")
     r = out.results
     q_cat = device(dev).mode("drive").q_initial
@@ -45,5 +45,5 @@ def test_ringdown_q_matches_catalog_and_sweep(dev: str, tmp_path: Path) -> None:
     assert r["tau_s"] == pytest.approx(r["q"] / (math.pi * r["f0_hz"]), rel=1e-6)
     again = analyze_ringdown(read_run(tmp_path / "rd.h5"))
     assert again["q"] == pytest.approx(r["q"], rel=1e-9)
-    nodes = st.simulation.hf2.nodes.values
+    nodes = st.bench.hf2.nodes.values
     assert nodes["sigouts/0/on"] == 0

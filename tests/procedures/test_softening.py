@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from labgyro import InterlockError
-from labgyro.station import Station
 from procedures import SofteningConfig, fit_softening, run_softening, softened_frequency_hz
+from sim_backend import simulated_station
 
 
 def test_softening_law_round_trip() -> None:
@@ -22,7 +22,7 @@ def test_softening_law_round_trip() -> None:
 
 
 def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
-    st = Station.simulated(["cantilever-1"], seed=4)
+    st = simulated_station(["cantilever-1"], seed=4)
     applied: list[float] = []
     real = st.set_drive
 
@@ -48,7 +48,7 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
 
 
 def test_refused_above_the_station_margin(tmp_path: Path) -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     with pytest.raises(InterlockError):
         run_softening(st, SofteningConfig("cantilever-1", max_fraction=0.9), tmp_path / "s.h5")
     assert not (tmp_path / "s.h5").exists()

@@ -25,6 +25,7 @@ from labgyro.core import StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import SpectrumConfig, analyze_spectrum, run_spectrum
+from sim_backend import simulated_station
 from sim_backend._gyro import ElectrodeDrive
 
 DEVICE = "cantilever-1"
@@ -33,7 +34,7 @@ AMPLITUDE_TOL_DB = 20 * math.log10(1.02)  # 2 % in amplitude
 
 def _predicted_dbm(st: Station, mode: str, results: dict[str, Any], k: int) -> float:
     """Line power from the die model at the procedure's drive (independent of the analyzer)."""
-    die = st.simulation.dies[DEVICE]
+    die = st.bench.dies[DEVICE]
     electrode = "bottom" if mode == "drive" else "side"
     f_a = results["f_drive_hz"]
     drives = {electrode: ElectrodeDrive(0.0, results["drive_vpp"] / 2, f_a)}
@@ -45,14 +46,14 @@ def _predicted_dbm(st: Station, mode: str, results: dict[str, Any], k: int) -> f
 @pytest.fixture(scope="module", params=["drive", "sense"])
 def outcome(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Any:
     mode = request.param
-    st = Station.simulated([DEVICE], seed=5, spectrum=True)
+    st = simulated_station([DEVICE], seed=5, spectrum=True)
     path = tmp_path_factory.mktemp(mode) / "spectrum.h5"
     try:
         yield mode, st, run_spectrum(st, SpectrumConfig(DEVICE, mode=mode), path)
     finally:
         assert st.spectrum is not None
         st.spectrum.close()
-        st.simulation.close()
+        st.bench.close()
 
 
 def test_harmonics_have_the_predicted_amplitudes(outcome: Any) -> None:
@@ -115,29 +116,29 @@ def test_run_file_holds_the_traces_and_reanalyses_alike(outcome: Any) -> None:
         assert again[key] == pytest.approx(out.results[key]), key
     assert rf.results["3w_power_dbm"].units == "dBm"
     # after the run: outputs off, analyzer back in continuous sweep
-    assert st.simulation.exa.state()["continuous"]
+    assert st.bench.exa.state()["continuous"]
     assert st.hf2.output_settings(0).on is False
 
 
 def test_refusals_touch_nothing(tmp_path: Path) -> None:
-    st = Station.simulated([DEVICE], seed=0)  # no analyzer
+    st = simulated_station([DEVICE], seed=0)  # no analyzer
     with pytest.raises(StationConfigError, match="spectrum_analyzer"):
         run_spectrum(st, SpectrumConfig(DEVICE), tmp_path / "a.h5")
     assert not (tmp_path / "a.h5").exists()
-    st2 = Station.simulated([DEVICE], seed=0, spectrum=True)
+    st2 = simulated_station([DEVICE], seed=0, spectrum=True)
     try:
         with pytest.raises(InterlockError):
             run_spectrum(st2, SpectrumConfig(DEVICE, drive_vpp=200.0), tmp_path / "b.h5")
         with pytest.raises(ValueError, match="resolution bandwidth"):
             run_spectrum(st2, SpectrumConfig(DEVICE, rbw_hz=0.1), tmp_path / "c.h5")
         assert not (tmp_path / "b.h5").exists() and not (tmp_path / "c.h5").exists()
-        assert st2.simulation.exa.log == [] or all(
-            not line.startswith(":SENS") for _, line in st2.simulation.exa.log
+        assert st2.bench.exa.log == [] or all(
+            not line.startswith(":SENS") for _, line in st2.bench.exa.log
         )
     finally:
         assert st2.spectrum is not None
         st2.spectrum.close()
-        st2.simulation.close()
+        st2.bench.close()
 
 
 @pytest.mark.parametrize(

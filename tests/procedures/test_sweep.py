@@ -13,11 +13,12 @@ from labgyro.catalog import device
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import SweepConfig, analyze_sweep, run_sweep
+from sim_backend import simulated_station
 
 
 @pytest.mark.parametrize("dev_id", ["cantilever-1", "crab-leg-2"])
 def test_sweep_recovers_the_simulated_resonance(dev_id: str, tmp_path: Path) -> None:
-    st = Station.simulated([dev_id], seed=11)
+    st = simulated_station([dev_id], seed=11)
     out = run_sweep(st, SweepConfig(dev_id), tmp_path / "s.h5")
     truth = out.truth
     assert truth is not None
@@ -36,7 +37,7 @@ def test_sweep_recovers_the_simulated_resonance(dev_id: str, tmp_path: Path) -> 
 
 def test_run_file_layout_and_reanalysis(tmp_path: Path) -> None:
     path = tmp_path / "c1.h5"
-    st = Station.simulated(["cantilever-1"], seed=3)
+    st = simulated_station(["cantilever-1"], seed=3)
     out = run_sweep(st, SweepConfig("cantilever-1", points=101), path)
     with h5py.File(path, "r") as f:
         assert f.attrs["default"] == "entry"
@@ -70,8 +71,8 @@ def test_run_file_layout_and_reanalysis(tmp_path: Path) -> None:
 
 
 def test_interlock_refusal_touches_nothing(tmp_path: Path) -> None:
-    st = Station.simulated(["crab-leg-2"], seed=0)
-    conn = st.simulation.hf2_connection()
+    st = simulated_station(["crab-leg-2"], seed=0)
+    conn = st.bench.hf2_connection()
     conn.calls.clear()
     with pytest.raises(InterlockError):
         run_sweep(st, SweepConfig("crab-leg-2", vdc_v=14.0), tmp_path / "no.h5")
@@ -83,7 +84,7 @@ def _fail_mid_sweep(st: Station, exc: BaseException) -> None:
     real = st.hf2.sweep_multi
 
     def sweep(*args: object, **kwargs: object) -> object:
-        nodes = st.simulation.hf2.nodes.values
+        nodes = st.bench.hf2.nodes.values
         assert nodes["sigouts/0/on"] == 1 and nodes["sigouts/0/offset"] != 0.0
         raise exc
 
@@ -98,16 +99,16 @@ def test_interrupted_run_leaves_outputs_off(
     exc: BaseException, status: str, tmp_path: Path
 ) -> None:
     path = tmp_path / "x.h5"
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     _fail_mid_sweep(st, exc)
     with pytest.raises(type(exc)):
         run_sweep(st, SweepConfig("cantilever-1"), path)
-    nodes = st.simulation.hf2.nodes.values
+    nodes = st.bench.hf2.nodes.values
     for o in (0, 1):
         assert nodes[f"sigouts/{o}/on"] == 0
         assert nodes[f"sigouts/{o}/offset"] == 0.0
         assert nodes[f"sigouts/{o}/amplitudes/{6 + o}"] == 0.0
-    assert st.simulation_truth("cantilever-1")["vdc_at_die_v"] == 0.0  # type: ignore[index]
+    assert st.bench.truth("cantilever-1")["vdc_at_die_v"] == 0.0  # type: ignore[index]
     rf = read_run(path)
     assert rf.status == status
     assert rf.all_safe
@@ -116,7 +117,7 @@ def test_interrupted_run_leaves_outputs_off(
 
 
 def test_aged_die_with_its_q_guess(tmp_path: Path) -> None:
-    st = Station.simulated(["crab-leg-2"], seed=5, q_state="aged")
+    st = simulated_station(["crab-leg-2"], seed=5, q_state="aged")
     q_aged = device("crab-leg-2").mode("drive").q_aged
     out = run_sweep(st, SweepConfig("crab-leg-2", drive_vpp=0.1, q_guess=q_aged), tmp_path / "a.h5")
     truth = out.truth

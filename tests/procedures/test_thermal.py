@@ -29,13 +29,14 @@ from procedures import (
     analyze_thermal_run,
     run_thermal,
 )
+from sim_backend import simulated_station
 from sim_backend._bench import FOLLOW_STEP_S
 
 PAIR = ("cantilever-1", "crab-leg-2")
 
 
 def _station(**kw: Any) -> Station:
-    return Station.simulated(
+    return simulated_station(
         list(PAIR), seed=kw.pop("seed", 0), q_state="aged", hotplate=True, **kw
     )
 
@@ -51,7 +52,7 @@ def _wait_for(cond: Any, timeout_s: float = 3.0) -> bool:
 
 
 def _stopped(st: Station) -> bool:
-    hp = st.simulation.hotplate
+    hp = st.bench.hotplate
     return (not hp.heating) and any(b"STOP_1" in raw for _, raw in hp.received)
 
 
@@ -64,7 +65,7 @@ def full_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Thermal
     out = run_thermal(st, ThermalConfig(devices=PAIR), path)
     wall = time.perf_counter() - t0
     assert _wait_for(lambda: _stopped(st))
-    st.simulation.close()
+    st.bench.close()
     yield out, wall
 
 
@@ -146,7 +147,7 @@ def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) 
     st = _station(seed=2)
     cfg = ThermalConfig(devices=PAIR, temps_c=(22, 50), settle=True)
     out = run_thermal(st, cfg, tmp_path / "settle.h5")
-    st.simulation.close()
+    st.bench.close()
     rows = [r for r in out.plateaus if r["device"] == "crab-leg-2"]
     dwell = [r["dwell_s"] for r in rows]
     assert all(d < cfg.dwell_s / 2 for d in dwell), dwell
@@ -169,7 +170,7 @@ def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) 
 
 def test_lost_plate_mid_run_stops_heating_and_fails(tmp_path: Path) -> None:
     st = _station()
-    hp = st.simulation.hotplate
+    hp = st.bench.hotplate
 
     def progress(frac: float, msg: str) -> None:
         if msg.startswith("plateau 2/3") and "dwelling" in msg:
@@ -180,7 +181,7 @@ def test_lost_plate_mid_run_stops_heating_and_fails(tmp_path: Path) -> None:
     with pytest.raises(HotPlateError, match="no reply"):
         run_thermal(st, cfg, path, progress=progress)
     assert _wait_for(lambda: _stopped(st)), "heating was not stopped"
-    st.simulation.close()
+    st.bench.close()
     rf = read_run(path)
     assert rf.status == "failed"
     assert "hotplate" in rf.abort_reason and "no reply" in rf.abort_reason
@@ -199,39 +200,39 @@ def test_plateau_never_reached_times_out_with_a_clear_error(tmp_path: Path) -> N
     assert "plateau 40 °C" in msg and "not reached within 600 s" in msg
     assert "°C/min" in msg and "safety dial 150" in msg
     assert _wait_for(lambda: _stopped(st))
-    st.simulation.close()
+    st.bench.close()
     rf = read_run(tmp_path / "slow.h5")
     assert rf.status == "failed" and "PlateauNotReachedError" in rf.abort_reason
 
 
 def test_setpoint_above_the_station_limit_is_refused_before_anything(tmp_path: Path) -> None:
     st = _station()
-    conn = st.simulation.hf2_connection()
+    conn = st.bench.hf2_connection()
     conn.calls.clear()
     with pytest.raises(InterlockError, match=r"130 °C outside 0\.\.120 °C"):
         run_thermal(st, ThermalConfig(devices=PAIR, temps_c=(22, 130)), tmp_path / "no.h5")
-    assert st.simulation.hotplate.received == []
+    assert st.bench.hotplate.received == []
     assert [c for c in conn.calls if c[0] in ("set", "syncSet")] == []
     assert not (tmp_path / "no.h5").exists()
     with pytest.raises(ValueError, match="integers"):
         run_thermal(st, ThermalConfig(devices=PAIR, temps_c=(22, 40.5)), tmp_path / "no.h5")
-    assert st.simulation.hotplate.received == []
-    st.simulation.close()
+    assert st.bench.hotplate.received == []
+    st.bench.close()
 
 
 def test_safety_dial_below_a_plateau_is_refused_before_any_write(tmp_path: Path) -> None:
     st = _station()
-    st.simulation.thermal.set_safety_temp(100.0)
+    st.bench.thermal.set_safety_temp(100.0)
     with pytest.raises(InterlockError, match="safety temperature"):
         run_thermal(st, ThermalConfig(devices=PAIR), tmp_path / "no.h5")
-    sent = [raw for _, raw in st.simulation.hotplate.received]
+    sent = [raw for _, raw in st.bench.hotplate.received]
     assert sent and all(raw.startswith(b"IN_") for raw in sent)  # queries only
     assert not (tmp_path / "no.h5").exists()
-    st.simulation.close()
+    st.bench.close()
 
 
 def test_a_station_without_hot_plate_is_refused() -> None:
-    st = Station.simulated(list(PAIR), seed=0)
+    st = simulated_station(list(PAIR), seed=0)
     assert st.plate is None
     with pytest.raises(StationConfigError, match=r"instruments\.hotplate"):
         run_thermal(st, ThermalConfig(devices=PAIR), "never.h5")
@@ -261,7 +262,7 @@ def _heater_failure(
 ) -> tuple[dict[str, float], Any]:
     """A progress hook cutting the heater (in the plate's thermal model: the regulator off)
     when plateau 2/2 starts ``phase``; the clock's sleeps switch it on ``lasts_s`` later."""
-    thermal = st.simulation.thermal
+    thermal = st.bench.thermal
     clock = st.clock
     at: dict[str, float] = {}
     sleep = clock.sleep
@@ -295,12 +296,12 @@ def test_plate_excursion_suspends_the_plateau_and_resumes(
     on (the dwell not shortened; the sweeps the excursion spoilt redone)."""
     from labgyro.run import read_suspensions
 
-    st = Station.simulated([dev], seed=0, q_state="aged", hotplate=True)
+    st = simulated_station([dev], seed=0, q_state="aged", hotplate=True)
     at, progress = _heater_failure(st, monkeypatch, phase, 150.0)
     cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0)
     out = run_thermal(st, cfg, tmp_path / "exc.h5", progress=progress)
     assert _wait_for(lambda: _stopped(st))
-    st.simulation.close()
+    st.bench.close()
     assert "on" in at
     rf = read_run(tmp_path / "exc.h5")
     assert rf.status == "completed"
@@ -338,7 +339,7 @@ def test_plate_that_never_comes_back_fails_the_run(
     from labgyro.run import SuspendTimeout, read_suspensions
 
     dev = "crab-leg-2"
-    st = Station.simulated([dev], seed=0, q_state="aged", hotplate=True)
+    st = simulated_station([dev], seed=0, q_state="aged", hotplate=True)
     _, progress = _heater_failure(st, monkeypatch, "dwelling", None)
     cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0,
                         plate_suspend_timeout_s=600.0)  # fmt: skip
@@ -347,7 +348,7 @@ def test_plate_that_never_comes_back_fails_the_run(
     assert "'plate temperature'" in str(info.value) and "timeout 600 s" in str(info.value)
     assert "from the 40 °C plateau (band ±1.5 °C)" in str(info.value)
     assert _wait_for(lambda: _stopped(st))
-    st.simulation.close()
+    st.bench.close()
     rf = read_run(tmp_path / "cold.h5")
     assert rf.status == "failed" and rf.abort_reason.startswith("SuspendTimeout: ")
     assert rf.safe_state["hotplate"] == "ok"
@@ -383,14 +384,14 @@ def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> No
     st = _station(seed=5)
     with pytest.raises(CrashError):
         run_thermal(st, cfg, path, progress=crash)
-    st.simulation.close()
+    st.bench.close()
     assert read_run(path).status == "failed"
 
     st2 = _station(seed=6)  # the bench comes back at room temperature
     with pytest.raises(StationConfigError, match="temps_c differ"):
         run_thermal(st2, ThermalConfig(devices=PAIR, temps_c=(22, 50, 60)), path, resume=True)
     out = run_thermal(st2, cfg, path, resume=True)
-    st2.simulation.close()
+    st2.bench.close()
     assert out.resumed_from == 2
     rf = read_run(path)
     assert rf.status == "completed" and rf.settings["resumed_from_plateau"] == 2
@@ -453,16 +454,16 @@ def test_station_plate_safe_state_and_snapshot() -> None:
     snap = st.snapshot()
     assert snap["hotplate"]["setpoint_c"] == 40.0 and snap["hotplate"]["max_temp_c"] == 120.0
     assert st.safe_state()["hotplate"] is None
-    assert _wait_for(lambda: not st.simulation.hotplate.heating)
+    assert _wait_for(lambda: not st.bench.hotplate.heating)
     # a plate that no longer answers: the snapshot says so instead of failing the run
-    st.simulation.hotplate.inject_fault("no_reply")
+    st.bench.hotplate.inject_fault("no_reply")
     assert "no reply" in st.snapshot()["hotplate"]["error"]
-    st.simulation.close()
+    st.bench.close()
 
 
 def test_dies_follow_the_plate_model_die_temperature() -> None:
     st = _station()
-    bench = st.simulation
+    bench = st.bench
     with pytest.raises(RuntimeError, match="hot plate"):
         bench.set_die_temperature(None, 50.0)
     assert bench.sync_temperature() == pytest.approx(22.0)
@@ -470,7 +471,7 @@ def test_dies_follow_the_plate_model_die_temperature() -> None:
     st.set_drive("crab-leg-2", vdc_v=3.0, vac_pk_v=0.002)  # driven: followed piecewise
     for _ in range(6):
         st.clock.sleep(97.0)
-        truth = st.simulation_truth("crab-leg-2")
+        truth = st.bench.truth("crab-leg-2")
         die_c = bench.thermal.die_temp_c()
         # the last piece runs at its mid temperature: within half a FOLLOW_STEP_S of ramp
         before = bench.thermal.die_temp_c(st.clock.now() - FOLLOW_STEP_S)

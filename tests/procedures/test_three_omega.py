@@ -11,14 +11,14 @@ import pytest
 from labgyro import InterlockError
 from labgyro.catalog import device
 from labgyro.run import read_run
-from labgyro.station import Station
 from procedures import ThreeOmegaConfig, run_three_omega
+from sim_backend import simulated_station
 
 
 @pytest.fixture(scope="module", params=["cantilever-1", "crab-leg-2"])
 def outcome(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Any:
     dev = request.param
-    st = Station.simulated([dev], seed=21)
+    st = simulated_station([dev], seed=21)
     path = tmp_path_factory.mktemp(dev) / "3w.h5"
     return dev, st, run_three_omega(st, ThreeOmegaConfig(dev), path)
 
@@ -60,13 +60,13 @@ def test_run_file_has_both_modes_and_outputs_end_off(outcome: Any) -> None:
         assert f"{mode}_f0_hz" in rf.results and rf.results[f"{mode}_f0_hz"].units == "Hz"
     with h5py.File(out.path, "r") as f:
         assert f["entry"].attrs["default"] == "drive_3w"
-    nodes = st.simulation.hf2.nodes.values
+    nodes = st.bench.hf2.nodes.values
     assert nodes["sigouts/0/on"] == 0 and nodes["sigouts/1/on"] == 0
 
 
 def test_interlock_refuses_a_drive_above_the_limit(tmp_path: Path) -> None:
-    st = Station.simulated(["crab-leg-2"], seed=0)
-    conn = st.simulation.hf2_connection()
+    st = simulated_station(["crab-leg-2"], seed=0)
+    conn = st.bench.hf2_connection()
     conn.calls.clear()
     with pytest.raises(InterlockError):
         run_three_omega(st, ThreeOmegaConfig("crab-leg-2", drive_vpp=30.0), tmp_path / "x.h5")
@@ -75,6 +75,6 @@ def test_interlock_refuses_a_drive_above_the_limit(tmp_path: Path) -> None:
 
 
 def test_sense_mode_needs_its_electrode_wired(tmp_path: Path) -> None:
-    st = Station.simulated(["cantilever-1", "crab-leg-2"], seed=0)  # no sidewall outputs left
+    st = simulated_station(["cantilever-1", "crab-leg-2"], seed=0)  # no sidewall outputs left
     with pytest.raises(ValueError, match="sense mode needs its side electrode"):
         run_three_omega(st, ThreeOmegaConfig("cantilever-1"), tmp_path / "x.h5")

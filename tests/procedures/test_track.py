@@ -10,13 +10,13 @@ import pytest
 
 from labgyro.analysis import design_pll
 from labgyro.run import read_run
-from labgyro.station import Station
 from procedures import TrackConfig, run_track
+from sim_backend import simulated_station
 
 
 @pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
-    st = Station.simulated([dev], seed=1)
+    st = simulated_station([dev], seed=1)
     out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
     r, truth = out.results, out.truth
     assert truth is not None
@@ -33,7 +33,7 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
     assert rf.units["track"]["frequency"] == "Hz" and rf.units["track"]["time"] == "s"
     assert d["frequency"].size == d["time"].size > 1000
     assert np.all(np.diff(d["time"]) > 0)
-    assert st.simulation.hf2.nodes.values["plls/0/enable"] == 0  # stopped at the end
+    assert st.bench.hf2.nodes.values["plls/0/enable"] == 0  # stopped at the end
 
 
 def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
@@ -41,7 +41,7 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
     averaged (one 0.19 Hz step is only a few noise widths) and the 63 % rise time gives the
     closed-loop bandwidth, 1/(2π t63) for a first-order loop."""
     dev = "crab-leg-2"
-    st = Station.simulated([dev], seed=3)
+    st = simulated_station([dev], seed=3)
     half = 0.3
     state = {"k": -1}
 
@@ -49,7 +49,7 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
         k = int(t / half)
         if k != state["k"]:
             state["k"] = k
-            st.simulation.set_rate(dev, 1500.0 if k % 2 else 0.0)
+            st.bench.set_rate(dev, 1500.0 if k % 2 else 0.0)
 
     bw = 10.0
     out = run_track(
@@ -82,7 +82,7 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
 
 def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
     dev = "cantilever-1"
-    st = Station.simulated([dev], seed=2)
+    st = simulated_station([dev], seed=2)
 
     def during(t: float) -> None:
         if t > 0.25:
@@ -111,7 +111,7 @@ def test_loop_design_formula() -> None:
 
 def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
     dev = "cantilever-1"
-    st = Station.simulated([dev], seed=2)
+    st = simulated_station([dev], seed=2)
     cfg = TrackConfig(dev, duration_s=2.0, bandwidth_hz=5.0, dual=True)
     out = run_track(st, cfg, tmp_path / "d.h5")
     r, truth = out.results, out.truth
@@ -129,7 +129,7 @@ def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
     d = rf.data["track"]
     assert d["frequency_sense"].size == d["frequency"].size == d["time"].size
     assert rf.units["track"]["frequency_sense"] == "Hz"
-    v = st.simulation.hf2.nodes.values
+    v = st.bench.hf2.nodes.values
     assert v["plls/0/enable"] == 0 and v["plls/1/enable"] == 0
     assert v["pids/0/enable"] == 0 and v["pids/1/enable"] == 0
     # the AGC's range keeps the die voltage within the interlock's limit by construction

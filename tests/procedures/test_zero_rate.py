@@ -20,11 +20,12 @@ from labgyro.catalog import device
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import ZeroRateConfig, run_zero_rate
+from sim_backend import simulated_station
 
 
 def _quiet_readout_station(dev: str, seed: int) -> Station:
     """A simulated station whose detection chain adds no noise (only the dies' own)."""
-    return Station.simulated([dev], seed=seed, readout_noise=False)
+    return simulated_station([dev], seed=seed, readout_noise=False)
 
 
 @pytest.mark.slow
@@ -49,7 +50,7 @@ def test_bias_instability_features_come_from_the_noise_model(
 
 def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     dev = "crab-leg-2"
-    st = Station.simulated([dev], seed=4)
+    st = simulated_station([dev], seed=4)
     cfg = ZeroRateConfig(dev, duration_s=30.0, rate_hz=1800.0, poll_s=0.5)
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
@@ -76,7 +77,7 @@ def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     assert np.all(a["adev_lower"] <= a["adev"]) and np.all(a["adev"] <= a["adev_upper"])
     assert a["tau"][0] >= 1.0 / r["pll_bandwidth_hz"] - 1e-12
     assert math.isfinite(r["arw_deg_per_sqrt_h"]) and r["arw_deg_per_sqrt_h"] > 0
-    v = st.simulation.hf2.nodes.values
+    v = st.bench.hf2.nodes.values
     assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
 
 
@@ -85,8 +86,8 @@ def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> 
         ZeroRateConfig("cantilever-1", duration_s=0.0)
     with pytest.raises(ValueError, match="scale_factor"):
         ZeroRateConfig("cantilever-1", scale_factor_hz_per_dps=-1.0)
-    st = Station.simulated(["cantilever-1"], seed=0)
-    conn = st.simulation.hf2_connection()
+    st = simulated_station(["cantilever-1"], seed=0)
+    conn = st.bench.hf2_connection()
     before = len(conn.calls)
     from labgyro.core import InterlockError
 
@@ -111,7 +112,7 @@ class _Faults:
         at: float = 0.3,
         clear_after_s: float | None = None,
     ) -> None:
-        self.conn = st.simulation.hf2_connection()
+        self.conn = st.bench.hf2_connection()
         self.clock = st.clock
         self.kind, self.at, self.clear_after_s = kind, at, clear_after_s
         self.injected_at: float | None = None
@@ -139,7 +140,7 @@ class _Faults:
 
 
 def _hf2_safe(st: Station) -> bool:
-    v = st.simulation.hf2.nodes.values
+    v = st.bench.hf2.nodes.values
     return (
         all(int(v[f"sigouts/{o}/on"]) == 0 for o in (0, 1))
         and all(int(v[f"plls/{p}/enable"]) == 0 for p in (0, 1))
@@ -153,7 +154,7 @@ def test_pll_unlock_that_never_recovers_fails_with_suspend_timeout(
     from labgyro.run import SuspendTimeout, read_suspensions
 
     dev = "cantilever-1"
-    st = Station.simulated([dev], seed=1)
+    st = simulated_station([dev], seed=1)
     faults = _Faults(st, monkeypatch, "pll_unlock")
     cfg = ZeroRateConfig(dev, duration_s=3.0, poll_s=0.25, suspend_timeout_s=10.0)
     path = tmp_path / "z.h5"
@@ -183,7 +184,7 @@ def test_transient_fault_suspends_the_recording_and_resumes(
     from labgyro.run import read_suspensions
 
     dev = "cantilever-1"
-    st = Station.simulated([dev], seed=1)
+    st = simulated_station([dev], seed=1)
     faults = _Faults(st, monkeypatch, kind, clear_after_s=3.0)
     cfg = ZeroRateConfig(dev, duration_s=4.0, poll_s=0.25)
     path = tmp_path / "z.h5"

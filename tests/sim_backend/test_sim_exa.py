@@ -19,7 +19,7 @@ from drivers.keysight import N9010A
 from labgyro.core import SimClock
 from labgyro.station import Station, parse_station_config
 from procedures._spectrum import line_reading
-from sim_backend import SimBench
+from sim_backend import SimBench, simulated_station
 from sim_backend.keysight import (
     ENBW_PER_RBW,
     RBW_STEPS_HZ,
@@ -183,13 +183,13 @@ def test_line_shape_and_noise_floor() -> None:
 # ---------------------------------------------------------------------- physics
 @pytest.fixture(scope="module")
 def station() -> Iterator[Station]:
-    st = Station.simulated([DEVICE], seed=3, spectrum=True)
+    st = simulated_station([DEVICE], seed=3, spectrum=True)
     try:
         yield st
     finally:
         assert st.spectrum is not None
         st.spectrum.close()
-        st.simulation.close()
+        st.bench.close()
 
 
 def _drive_half_frequency(station: Station, a_pk: float) -> float:
@@ -197,7 +197,7 @@ def _drive_half_frequency(station: Station, a_pk: float) -> float:
     station.hf2ta.configure(0, current_gain_v_per_a=1e6)  # type: ignore[union-attr]
     station.hf2.configure_input(0, range_v=1.0)
     station.set_drive(DEVICE, vdc_v=0.0, vac_pk_v=a_pk)
-    f0 = station.simulation.truth(DEVICE)["f_drive_hz"]
+    f0 = station.bench.truth(DEVICE)["f_drive_hz"]
     f_a = station.hf2.set_oscillator(0, f0 / 2)
     tau = 1850.0 / (math.pi * f0)
     station.clock.sleep(15 * tau)
@@ -242,7 +242,7 @@ def test_spectrum_lines_agree_with_the_hf2_demodulators(station: Station) -> Non
     # 2ω: the force and the motion, but no current line: only the noise floor
     marker2, floor2 = readings[2]
     assert marker2.power_dbm - floor2 < 8.0
-    src = station.simulation.exa.source
+    src = station.bench.exa.source
     assert not any(abs(ln.freq_hz - 2 * f_a) < 1.0 for ln in src.lines())
     # the floor is the HF2 noise model (TA Johnson noise of 1 MOhm dominates), RBW 10 Hz
     expect_floor = 10 * math.log10(
@@ -253,7 +253,7 @@ def test_spectrum_lines_agree_with_the_hf2_demodulators(station: Station) -> Non
 
 
 def test_noise_density_is_the_hf2_model(station: Station) -> None:
-    hf2 = station.simulation.hf2
+    hf2 = station.bench.hf2
     src = HF2InputSpectrum(hf2, 0)
     f = np.array([1e3, 2e4, 6e4, 1.5e5, 3e6])
     want = np.array([hf2._noise_psd_v2_per_hz(0, x) for x in f]) / 50.0

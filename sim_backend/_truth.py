@@ -1,0 +1,132 @@
+"""What the simulator knows about a die, and its recorder beside the measurement.
+
+:class:`DieTruth` is the typed state of one simulated die under its present drive, rate
+and temperature (:meth:`SimBench.truth <sim_backend.SimBench.truth>`). A
+:class:`TruthRecorder` is the run subscriber the simulated station gives every run
+(:attr:`Station.run_subscribers <labgyro.station.Station.run_subscribers>`): whenever the
+run appends to a data group or writes results, it appends one row of each die's truth to
+``/entry/sim_truth/<device>/<name>`` (``<name>`` the data group's, or ``results``), so a
+run file of the simulated bench carries, beside every measurement, what it should have
+found. Procedures know nothing of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+if TYPE_CHECKING:
+    from sim_backend._bench import SimBench
+
+__all__ = ["TRUTH_GROUP", "DieTruth", "TruthRecorder", "truth_path"]
+
+_log = logging.getLogger(__name__)
+
+#: Group (under ``/entry``) the truth recorder writes to.
+TRUTH_GROUP = "sim_truth"
+#: Table name of the truth taken when a run writes results.
+RESULTS_TABLE = "results"
+
+
+@dataclass(frozen=True)
+class DieTruth:
+    """What the simulator knows about a die under its present drive (for validation).
+
+    Frequencies of the coupled modes under the present drive (electrostatic softening) and
+    rate, where a resonance fit finds them; their free-decay (damped) and bent (with the
+    amplitude-dependent spring of the present motion) values; the mechanical values; the
+    effective Q (damping c = m ω0/Q is fixed, so a softened mode has Q ω_eff/ω0); the port
+    capacitances, the drive at the die, the static pull-in, the rate, the die temperature
+    and the contact state.
+    """
+
+    f0_hz: float
+    f_drive_hz: float
+    f_sense_hz: float
+    f_drive_damped_hz: float
+    f_drive_bent_hz: float
+    f_sense_bent_hz: float
+    f_sense_damped_hz: float
+    f0_mechanical_hz: float
+    f_sense_mechanical_hz: float
+    q: float
+    q_sense: float
+    q_mechanical: float
+    port_capacitance_f: float
+    port_capacitance_side_f: float
+    vdc_at_die_v: float
+    vac_at_die_pk_v: float
+    static_pull_in_v: float
+    rate_dps: float
+    temp_c: float
+    contact: bool
+
+    UNITS: ClassVar[dict[str, str]] = {
+        "port_capacitance_f": "F",
+        "port_capacitance_side_f": "F",
+        "vdc_at_die_v": "V",
+        "vac_at_die_pk_v": "V",
+        "static_pull_in_v": "V",
+        "rate_dps": "deg/s",
+        "temp_c": "degC",
+    }
+
+    def __getitem__(self, name: str) -> float | bool:
+        """``truth["f0_hz"]``: a field by name (KeyError for an unknown one)."""
+        if name not in self.__dataclass_fields__:
+            raise KeyError(name)
+        value: float | bool = getattr(self, name)
+        return value
+
+    def as_dict(self) -> dict[str, float | bool]:
+        """Field name -> value."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+
+    @classmethod
+    def units(cls) -> dict[str, str]:
+        """Field name -> unit (``Hz`` for ``*_hz``, ``1`` for Q and the contact flag)."""
+        out: dict[str, str] = {}
+        for f in dataclasses.fields(cls):
+            if f.name in cls.UNITS:
+                out[f.name] = cls.UNITS[f.name]
+            else:
+                out[f.name] = "Hz" if f.name.endswith("_hz") else "1"
+        return out
+
+
+def truth_path(device_id: str, name: str = RESULTS_TABLE) -> str:
+    """Path (under ``/entry``) of a die's truth table recorded with data group ``name``."""
+    return f"{TRUTH_GROUP}/{device_id}/{name}"
+
+
+class TruthRecorder:
+    """Run subscriber writing each die's :class:`DieTruth` beside the run's data.
+
+    On an ``append`` event of data group ``name`` and on a ``results`` event (table
+    ``results``), one row per die of the bench is appended to
+    ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
+    event: under the drive, rate and temperature the appended data was taken at.
+
+    Parameters
+    ----------
+    bench : SimBench
+        The bench whose dies are recorded.
+    """
+
+    def __init__(self, bench: SimBench) -> None:
+        self.bench = bench
+
+    def __call__(self, event: Any) -> None:
+        if event.kind == "append" and event.name:
+            self.record(event.run, str(event.name))
+        elif event.kind == "results":
+            self.record(event.run, RESULTS_TABLE)
+
+    def record(self, run: Any, name: str) -> None:
+        """Append every die's present truth to ``sim_truth/<device>/<name>`` of ``run``."""
+        units = DieTruth.units()
+        for device_id in self.bench.dies:
+            row = self.bench.truth(device_id).as_dict()
+            run.write_table(truth_path(device_id, name), row, units=units)
