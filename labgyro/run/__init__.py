@@ -1,8 +1,10 @@
 """Run files: one NeXus/HDF5 file per procedure run, written by :class:`Run`.
 
 Writing: :class:`Run` (context manager), :class:`Field`, :class:`DataStream`,
-:class:`Result`, :class:`RunAborted`. Stopping and pausing: :meth:`Run.checkpoint`,
-:meth:`Run.request_stop` (and the two-stage Ctrl-C), :class:`StopRequested`;
+:class:`Result`, :class:`RunAborted`, :meth:`Run.write_table`. Per-event consumers:
+:meth:`Run.subscribe` with a :data:`RunSubscriber` receiving :class:`RunEvent`. Stopping
+and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage Ctrl-C),
+:class:`StopRequested`;
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
 :class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Generic helpers:
@@ -11,6 +13,7 @@ Writing: :class:`Run` (context manager), :class:`Field`, :class:`DataStream`,
 
 from __future__ import annotations
 
+from labgyro.run._events import RunEvent, RunSubscriber
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, write_tree
 from labgyro.run._run import (
     DataStream,
@@ -38,9 +41,11 @@ __all__ = [
     "Result",
     "Run",
     "RunAborted",
+    "RunEvent",
     "RunExistsError",
     "RunFile",
     "RunStateError",
+    "RunSubscriber",
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",

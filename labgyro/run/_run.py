@@ -66,9 +66,11 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from labgyro.core import Clock, LabgyroError
+from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._interrupt import TwoStageSigint
 from labgyro.run._nexus import STR_DTYPE, Result, iso_time, write_tree, write_value
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
+from labgyro.run._writer import append_table_row
 
 __all__ = [
     "DataStream",
@@ -345,6 +347,7 @@ class DataStream:
                     ds.resize((stop,))
                     ds[start:stop] = arr
                 self._n = stop
+            self._run._notify(RunEvent("append", self._run, name=self.name, data=arrays))
         self._run.flush()
         self._run._implicit_checkpoint(f"after appending to {self.name!r}")
 
@@ -434,6 +437,8 @@ class Run:
         self._stop: tuple[str, str, float] | None = None
         self._stop_delivered = False
         self._watch = SuspensionWatch(self._open_suspensions, self._write_locked)
+        self._subscribers = Subscribers()
+        self._opened = False  # the "open" event was delivered
 
     def __repr__(self) -> str:
         return f"Run({str(self._path)!r}, procedure={self._procedure!r}, status={self._status!r})"
@@ -528,6 +533,8 @@ class Run:
             self._start_time = iso_time(self._clock.epoch())
             self._write_metadata()
             self.flush(force=True)
+            self._opened = True
+            self._notify(RunEvent("open", self))
         except BaseException as exc:
             self._finish(exc)
             raise
@@ -640,6 +647,8 @@ class Run:
             try:
                 try:
                     with self._atomic():
+                        if self._opened:
+                            self._notify(RunEvent("close", self, status=status))
                         if self._file is not None:
                             self._write_outcome(outcome, all_safe, status, reason)
                 except Exception as err:
@@ -829,7 +838,61 @@ class Run:
         entry = self._require_running("record suspensions")
         return _Record(entry, self._start_time)
 
+    # ------------------------------------------------------------------ subscribers
+
+    def subscribe(self, fn: RunSubscriber) -> None:
+        """Deliver every :class:`RunEvent` of this run to ``fn`` from now on.
+
+        Callable before the run is entered or while it is open; if it is open, ``fn``
+        receives the ``"open"`` event at once. A subscriber that raises is logged and
+        detached (see :mod:`labgyro.run._events`): it never breaks the run.
+
+        Raises
+        ------
+        RunStateError
+            The run has ended.
+        TypeError
+            ``fn`` is not callable.
+        """
+        if self._status not in ("pending", "running"):
+            raise RunStateError(f"cannot subscribe to run {self._path}: it is {self._status}")
+        self._subscribers.add(fn)
+        if self._opened and self._status == "running":
+            self._subscribers.deliver(RunEvent("open", self), only=fn)
+
+    def _notify(self, event: RunEvent) -> None:
+        if len(self._subscribers):
+            self._subscribers.deliver(event)
+
     # ------------------------------------------------------------------ writing
+
+    def write_table(
+        self,
+        path: str,
+        row: Mapping[str, float | int | bool | str],
+        units: Mapping[str, str] | None = None,
+    ) -> None:
+        """Append one row of scalar columns to the table ``/entry/<path>``.
+
+        The table is an NXcollection group (``path`` may name subgroups, ``"sim_truth/rate"``)
+        holding one extendable 1-D dataset per column, created at the first row with a
+        ``units`` attribute where ``units`` gives one; every later row has the same columns.
+        Flushed like every other write (at most every ``flush_interval_s``). Not a
+        checkpoint, and delivers no event (subscribers may call it).
+
+        Raises
+        ------
+        ValueError
+            A bad path or column name, or columns/units that differ from the table's.
+        TypeError
+            A value that is not a float/int/bool/str scalar or does not fit its column.
+        RunStateError
+            The run is not running.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_row(entry, path, row, units)
+        self.flush()
 
     def flush(self, force: bool = False) -> None:
         """Flush the file if ``flush_interval_s`` of wall time passed since the last flush.
@@ -989,6 +1052,7 @@ class Run:
                     if units is not None:
                         eds.attrs["units"] = units
             self.flush(force=True)
+        self._notify(RunEvent("results", self, data=dict(results)))
 
     def log(
         self,
