@@ -15,8 +15,7 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
-from labgyro.run import RunFile, read_run
-from labgyro.run._nexus import read_value
+from labgyro.run import RunFile, read_run, read_value
 
 __all__ = ["FloatArray", "RunView"]
 

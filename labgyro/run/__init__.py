@@ -8,16 +8,20 @@ and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
 :class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Generic helpers:
-:func:`write_tree` / :func:`read_tree`.
+:func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
+
+Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
+suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
+``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
+``_resume`` resuming an unfinished run into its own file.
 """
 
 from __future__ import annotations
 
 from labgyro.run._events import RunEvent, RunSubscriber
-from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, write_tree
+from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._run import (
     DataStream,
-    Field,
     Run,
     RunAborted,
     RunExistsError,
@@ -25,7 +29,6 @@ from labgyro.run._run import (
     SafeStateTarget,
     StopRequested,
     SuspendTimeout,
-    source_revision,
 )
 from labgyro.run._suspend import (
     Suspender,
@@ -34,6 +37,7 @@ from labgyro.run._suspend import (
     read_suspensions,
     threshold_suspender,
 )
+from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
     "DataStream",
@@ -56,7 +60,9 @@ __all__ = [
     "read_run",
     "read_suspensions",
     "read_tree",
+    "read_value",
     "source_revision",
     "threshold_suspender",
     "write_tree",
+    "write_value",
 ]

@@ -1,30 +1,15 @@
-"""NeXus/HDF5 helpers: nested-mapping writer and reader, and the run-file reader.
+"""Reading run files: :func:`read_run` -> :class:`RunFile`, :func:`read_tree`, :func:`read_value`.
 
-A run file is an HDF5 file laid out as NeXus (``NXroot`` / ``NXentry`` / ``NXdata`` ...).
-:func:`write_tree` stores a nested mapping of plain values (``str``, ``float``, ``int``,
-``bool``, ``None``, lists of those, NumPy arrays and nested mappings) as groups and datasets;
-:func:`read_tree` gives the same mapping back. :func:`read_run` reads a whole run file into a
-:class:`RunFile`, which is what ``labgyro analyze`` works from.
-
-Encoding rules of :func:`write_tree`:
-
-* a mapping becomes a subgroup with ``NX_class="NXcollection"``;
-* a string becomes a scalar variable-length UTF-8 dataset (so it can be rewritten in place);
-* ``None`` becomes the string ``"None"`` with the attribute ``none=True``;
-* ``bool``, ``int``, ``float`` (and NumPy scalars) become scalar datasets;
-* a list/tuple of strings becomes a 1-D variable-length UTF-8 string dataset, a rectangular
-  list of numbers (or a NumPy array) a numeric array;
-* anything else that JSON can encode (ragged or mixed lists, lists holding ``None`` or
-  mappings, integers beyond 64 bits) is stored as its JSON text with the attribute
-  ``json=True``;
-* a key that is not a valid HDF5 name (empty, ``"."``, containing ``"/"``) is stored under a
-  sanitised name with the original in the attribute ``original_name``.
+A run file is an HDF5 file laid out as NeXus (``NXroot`` / ``NXentry`` / ``NXdata`` ...),
+written by :mod:`labgyro.run._writer` under the :class:`~labgyro.run.Run` lifecycle.
+:func:`read_tree` gives back the nested mapping :func:`~labgyro.run.write_tree` stored (the
+encoding rules are in :mod:`labgyro.run._writer`); :func:`read_run` reads a whole run file
+into a :class:`RunFile`, which is what ``labgyro analyze`` works from.
 """
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -40,12 +25,7 @@ __all__ = [
     "read_run",
     "read_tree",
     "read_value",
-    "write_tree",
-    "write_value",
 ]
-
-#: HDF5 dtype of every string dataset and attribute we write.
-STR_DTYPE = h5py.string_dtype(encoding="utf-8")
 
 
 @dataclass(frozen=True)
@@ -110,125 +90,6 @@ class RunFile:
 def iso_time(epoch_s: float) -> str:
     """ISO 8601 text, with the local UTC offset, of POSIX time ``epoch_s``."""
     return datetime.fromtimestamp(epoch_s, tz=UTC).astimezone().isoformat()
-
-
-# --------------------------------------------------------------------------- writing
-
-
-def _h5_name(key: object) -> tuple[str, bool]:
-    """HDF5-safe name for ``key`` and whether it differs from ``str(key)``."""
-    text = str(key)
-    name = text.replace("/", "_")
-    if name in ("", "."):
-        name = "_" + name
-    return name, name != text or not isinstance(key, str)
-
-
-def _is_plain_number(value: object) -> bool:
-    return isinstance(value, bool | int | float | np.bool_ | np.integer | np.floating)
-
-
-def write_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
-    """Write one leaf ``value`` as dataset ``name`` of ``group`` (rules in the module doc)."""
-    if name in group:
-        del group[name]
-    if value is None:
-        ds = group.create_dataset(name, data="None", dtype=STR_DTYPE)
-        ds.attrs["none"] = True
-        return ds
-    if isinstance(value, str):
-        return group.create_dataset(name, data=value, dtype=STR_DTYPE)
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind in "US" or value.dtype == object:
-            try:
-                strings = [str(v) for v in value.ravel()]
-            except Exception:  # pragma: no cover - exotic object arrays
-                return _write_json(group, name, value.tolist())
-            arr = np.array(strings, dtype=object).reshape(value.shape)
-            return group.create_dataset(name, data=arr, dtype=STR_DTYPE)
-        return group.create_dataset(name, data=value)
-    if _is_plain_number(value):
-        try:
-            scalar = np.asarray(value)
-        except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
-            return _write_json(group, name, value)
-        if scalar.dtype.kind not in "biufc":  # e.g. an int beyond 64 bits
-            return _write_json(group, name, value)
-        return group.create_dataset(name, data=scalar)
-    if isinstance(value, list | tuple):
-        items = list(value)
-        if items and all(isinstance(v, str) for v in items):
-            return group.create_dataset(name, data=np.array(items, dtype=object), dtype=STR_DTYPE)
-        if all(_is_plain_number(v) for v in items):
-            try:
-                arr = np.asarray(items, dtype=float) if not items else np.asarray(items)
-            except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
-                return _write_json(group, name, items)
-            if arr.dtype.kind not in "biufc":
-                return _write_json(group, name, items)
-            return group.create_dataset(name, data=arr)
-        try:
-            arr = np.asarray(items)
-        except (ValueError, OverflowError):
-            return _write_json(group, name, items)
-        if arr.dtype.kind in "biuf":
-            return group.create_dataset(name, data=arr)
-        return _write_json(group, name, items)
-    return _write_json(group, name, value)
-
-
-def _write_json(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
-    try:
-        text = json.dumps(value, default=_json_default)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(
-            f"cannot store {name!r} in {group.name}: {type(value).__name__} is not a "
-            "str/float/int/bool/None/list/mapping value"
-        ) from exc
-    ds = group.create_dataset(name, data=text, dtype=STR_DTYPE)
-    ds.attrs["json"] = True
-    return ds
-
-
-def _json_default(obj: object) -> Any:
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def write_tree(group: h5py.Group, mapping: Mapping[Any, Any]) -> None:
-    """Write the nested ``mapping`` into ``group``: mappings become ``NXcollection`` subgroups.
-
-    Existing members of ``group`` with the same names are replaced.
-
-    Raises
-    ------
-    ValueError
-        Two keys map to the same HDF5 name.
-    TypeError
-        A leaf value cannot be stored.
-    """
-    seen: dict[str, object] = {}
-    for key, value in mapping.items():
-        name, renamed = _h5_name(key)
-        if name in seen:
-            raise ValueError(
-                f"keys {seen[name]!r} and {key!r} of {group.name} both map to HDF5 name {name!r}"
-            )
-        seen[name] = key
-        if isinstance(value, Mapping):
-            if name in group:
-                del group[name]
-            sub = group.create_group(name)
-            sub.attrs["NX_class"] = "NXcollection"
-            write_tree(sub, value)
-            obj: h5py.Group | h5py.Dataset = sub
-        else:
-            obj = write_value(group, name, value)
-        if renamed:
-            obj.attrs["original_name"] = str(key)
 
 
 # --------------------------------------------------------------------------- reading

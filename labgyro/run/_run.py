@@ -48,15 +48,12 @@ from cleanup code.
 from __future__ import annotations
 
 import contextlib
-import functools
 import logging
 import math
 import os
-import subprocess
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, Literal, Protocol, TypeVar, runtime_checkable
@@ -68,13 +65,24 @@ from numpy.typing import ArrayLike
 from labgyro.core import Clock, LabgyroError
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._interrupt import TwoStageSigint
-from labgyro.run._nexus import STR_DTYPE, Result, iso_time, write_tree, write_value
+from labgyro.run._nexus import Result, iso_time
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
-from labgyro.run._writer import append_table_row
+from labgyro.run._writer import (
+    Field,
+    append_columns,
+    append_log,
+    append_table_row,
+    check_name,
+    check_results,
+    column_array,
+    create_nxdata,
+    write_metadata,
+    write_outcome,
+    write_results,
+)
 
 __all__ = [
     "DataStream",
-    "Field",
     "Run",
     "RunAborted",
     "RunExistsError",
@@ -82,13 +90,9 @@ __all__ = [
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",
-    "source_revision",
 ]
 
 _log = logging.getLogger(__name__)
-
-#: Rows per HDF5 chunk of every streamed dataset.
-CHUNK_ROWS = 1024
 
 RunStatus = Literal["pending", "running", "completed", "aborted", "failed"]
 
@@ -182,89 +186,6 @@ class SafeStateTarget(Protocol):
         ...
 
 
-def _check_name(name: object, what: str) -> str:
-    if not isinstance(name, str) or not name or "/" in name or name == ".":
-        raise ValueError(f"{what} must be a non-empty string without '/', got {name!r}")
-    return name
-
-
-@dataclass(frozen=True)
-class Field:
-    """One column of a :class:`DataStream`.
-
-    Parameters
-    ----------
-    name : str
-        Dataset name (no ``/``).
-    units : str
-        Units, written as the ``units`` attribute (``""`` for dimensionless).
-    dtype : str
-        NumPy dtype of the column (``"f8"``, ``"i8"``, ``"bool"`` ...), or ``"str"`` for
-        variable-length UTF-8 text.
-    long_name : str
-        Axis label for plotting; defaults to ``name``.
-    """
-
-    name: str
-    units: str
-    dtype: str = "f8"
-    long_name: str = ""
-
-    def __post_init__(self) -> None:
-        _check_name(self.name, "field name")
-        if not isinstance(self.units, str):
-            raise TypeError(f"units of field {self.name!r} must be a string, got {self.units!r}")
-        self.h5_dtype()  # validate
-
-    def h5_dtype(self) -> np.dtype[Any]:
-        """The HDF5/NumPy dtype of the column."""
-        if self.dtype == "str":
-            return STR_DTYPE
-        try:
-            dt = np.dtype(self.dtype)
-        except TypeError as exc:
-            raise ValueError(f"field {self.name!r}: unknown dtype {self.dtype!r}") from exc
-        if dt.kind not in "biufc":
-            raise ValueError(
-                f"field {self.name!r}: dtype {self.dtype!r} is not numeric, bool or 'str'"
-            )
-        return dt
-
-
-@functools.lru_cache(maxsize=1)
-def source_revision() -> tuple[str, bool]:
-    """``(commit, dirty)`` of the git checkout holding this package, or ``("unknown", False)``.
-
-    Runs ``git rev-parse HEAD`` and ``git status`` (read-only, without optional locks) in the
-    package's directory with a short timeout; the answer is cached for the process.
-    """
-    here = Path(__file__).resolve().parent
-    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0", "GIT_TERMINAL_PROMPT": "0"}
-
-    def git(*args: str) -> str | None:
-        try:
-            proc = subprocess.run(
-                ["git", "--no-optional-locks", *args],
-                cwd=here,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=2.0,
-                check=False,
-            )
-        except (OSError, subprocess.SubprocessError):
-            return None
-        return proc.stdout if proc.returncode == 0 else None
-
-    head = git("rev-parse", "HEAD")
-    commit = head.strip() if head else ""
-    if not commit:
-        return "unknown", False
-    status = git("status", "--porcelain", "--untracked-files=no")
-    dirty = True if status is None else bool(status.strip())
-    return commit, dirty
-
-
 class DataStream:
     """Appends rows to the datasets of one NXdata group (made by :meth:`Run.create_data`)."""
 
@@ -272,7 +193,7 @@ class DataStream:
         self._run = run
         self._group = group
         self._fields = tuple(fields)
-        self._dtypes = {f.name: f.h5_dtype() for f in self._fields}
+        self._names = {f.name for f in self._fields}
         self._n = 0
 
     @property
@@ -288,24 +209,6 @@ class DataStream:
     def __len__(self) -> int:
         """Number of rows appended so far."""
         return self._n
-
-    def _column(self, field: Field, values: ArrayLike) -> np.ndarray:
-        arr = np.asarray(values)
-        if arr.ndim == 0:
-            arr = arr.reshape(1)
-        if arr.ndim != 1:
-            raise ValueError(
-                f"{self.name}: column {field.name!r} must be 1-D, got shape {arr.shape}"
-            )
-        if field.dtype == "str":
-            return np.array([str(v) for v in arr], dtype=object)
-        try:
-            return arr.astype(self._dtypes[field.name], casting="same_kind", copy=False)
-        except TypeError as exc:
-            raise TypeError(
-                f"{self.name}: column {field.name!r} of dtype {arr.dtype} cannot be stored as "
-                f"{field.dtype}"
-            ) from exc
 
     def append(self, **columns: ArrayLike) -> None:
         """Append rows: one keyword per field, all of the same length (scalars count as 1).
@@ -327,26 +230,21 @@ class DataStream:
         self._run._require_running(f"append to {self.name!r}")
         names = [f.name for f in self._fields]
         missing = [n for n in names if n not in columns]
-        unknown = [n for n in columns if n not in self._dtypes]
+        unknown = [n for n in columns if n not in self._names]
         if missing or unknown:
             raise ValueError(
                 f"{self.name}: append needs exactly the fields {names}"
                 + (f"; missing {missing}" if missing else "")
                 + (f"; unknown {unknown}" if unknown else "")
             )
-        arrays = {f.name: self._column(f, columns[f.name]) for f in self._fields}
+        arrays = {f.name: column_array(self.name, f, columns[f.name]) for f in self._fields}
         lengths = {n: len(a) for n, a in arrays.items()}
         if len(set(lengths.values())) > 1:
             raise ValueError(f"{self.name}: columns have different lengths {lengths}")
         n_new = next(iter(lengths.values()))
         if n_new:
-            start, stop = self._n, self._n + n_new
             with self._run._atomic():
-                for fname, arr in arrays.items():
-                    ds = self._group[fname]
-                    ds.resize((stop,))
-                    ds[start:stop] = arr
-                self._n = stop
+                self._n = append_columns(self._group, arrays, self._n)
             self._run._notify(RunEvent("append", self._run, name=self.name, data=arrays))
         self._run.flush()
         self._run._implicit_checkpoint(f"after appending to {self.name!r}")
@@ -554,44 +452,18 @@ class Run:
         return False
 
     def _write_metadata(self) -> None:
-        f = self._file
-        assert f is not None
-        f.attrs["NX_class"] = "NXroot"
-        f.attrs["default"] = "entry"
-        f.attrs["file_name"] = str(self._path.resolve())
-        f.attrs["file_time"] = self._start_time
-        f.attrs["creator"] = "labgyro"
-        f.attrs["HDF5_Version"] = h5py.version.hdf5_version
-        f.attrs["h5py_version"] = h5py.version.version
-
-        entry = f.create_group("entry")
-        entry.attrs["NX_class"] = "NXentry"
-        write_value(entry, "start_time", self._start_time)
-        program = write_value(entry, "program_name", "labgyro")
-        commit, dirty = source_revision()
-        program.attrs["version"] = self._program_version
-        program.attrs["git_commit"] = commit
-        program.attrs["git_dirty"] = np.bool_(dirty)
-        write_value(entry, "procedure", self._procedure)
-        write_value(entry, "status", "running")
-        write_value(entry, "clock", "simulated" if self._clock.simulated else "wall")
-
-        instrument = entry.create_group("instrument")
-        instrument.attrs["NX_class"] = "NXinstrument"
-        snapshot = self._station.snapshot()
-        if not isinstance(snapshot, Mapping):
-            raise TypeError(f"station.snapshot() returned {type(snapshot).__name__}, not a mapping")
-        write_tree(instrument, snapshot)
-
-        sample = entry.create_group("sample")
-        sample.attrs["NX_class"] = "NXsample"
-        write_tree(sample, self._sample)
-        if "name" in self._sample:
-            write_value(sample, "name", str(self._sample["name"]))
-
-        settings = entry.create_group("settings")
-        settings.attrs["NX_class"] = "NXparameters"
-        write_tree(settings, self._settings)
+        assert self._file is not None
+        write_metadata(
+            self._file,
+            path=self._path,
+            start_time=self._start_time,
+            procedure=self._procedure,
+            program_version=self._program_version,
+            simulated_clock=self._clock.simulated,
+            snapshot=self._station.snapshot,
+            sample=self._sample,
+            settings=self._settings,
+        )
 
     def _call_safe_state(self) -> tuple[dict[str, str], bool]:
         try:
@@ -680,27 +552,17 @@ class Run:
         self, outcome: dict[str, str], all_safe: bool, status: RunStatus, reason: str
     ) -> None:
         assert self._file is not None
-        entry = self._file["entry"]
-        if "safe_state" in entry:
-            del entry["safe_state"]
-        safe = entry.create_group("safe_state")
-        safe.attrs["NX_class"] = "NXcollection"
-        safe.attrs["all_safe"] = np.bool_(all_safe)
-        write_tree(safe, outcome)
-        if "status" in entry:
-            entry["status"][()] = status
-        else:
-            write_value(entry, "status", status)
-        write_value(entry, "abort_reason", reason)
-        if self._stop is not None:
-            stop_reason, source, at_s = self._stop
-            ds = write_value(entry, "stop_request", stop_reason)
-            ds.attrs["source"] = source
-            ds.attrs["time_s"] = at_s
-            ds.attrs["delivered"] = np.bool_(self._stop_delivered)
-        write_value(entry, "end_time", iso_time(self._clock.epoch()))
-        duration = write_value(entry, "duration_s", float(self._clock.now() - self._t0))
-        duration.attrs["units"] = "s"
+        write_outcome(
+            self._file["entry"],
+            safe_state=outcome,
+            all_safe=all_safe,
+            status=status,
+            reason=reason,
+            stop=self._stop,
+            stop_delivered=self._stop_delivered,
+            end_time=iso_time(self._clock.epoch()),
+            duration_s=float(self._clock.now() - self._t0),
+        )
 
     # ------------------------------------------------------------------ stop, checkpoints
 
@@ -929,59 +791,10 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running(f"create data {name!r}")
-            _check_name(name, "data name")
-            if name in entry:
-                raise ValueError(f"/entry/{name} already exists in {self._path}")
-            fields = list(fields)
-            if not fields:
-                raise ValueError(f"data {name!r} needs at least one field")
-            for f in fields:
-                if not isinstance(f, Field):
-                    raise TypeError(f"data {name!r}: fields must be Field objects, got {f!r}")
-            names = [f.name for f in fields]
-            dupes = sorted({n for n in names if names.count(n) > 1})
-            if dupes:
-                raise ValueError(f"data {name!r}: duplicate field names {dupes}")
-            if signal not in names:
-                raise ValueError(
-                    f"data {name!r}: signal {signal!r} is not one of the fields {names}"
-                )
-            axes_list = [axes] if isinstance(axes, str) else list(axes)
-            if not axes_list:
-                raise ValueError(f"data {name!r}: at least one axis is needed")
-            for axis in axes_list:
-                if axis not in names:
-                    raise ValueError(
-                        f"data {name!r}: axis {axis!r} is not one of the fields {names}"
-                    )
-                if axis == signal:
-                    raise ValueError(f"data {name!r}: {axis!r} cannot be both signal and axis")
-            if len(set(axes_list)) != len(axes_list):
-                raise ValueError(f"data {name!r}: duplicate axes {axes_list}")
-            if title and "title" in names:
-                raise ValueError(f"data {name!r}: a field named 'title' clashes with the title")
-
-            group = entry.create_group(name)
-            group.attrs["NX_class"] = "NXdata"
-            group.attrs["signal"] = signal
-            group.attrs.create("axes", axes_list, dtype=STR_DTYPE)
-            for axis in axes_list:
-                group.attrs[f"{axis}_indices"] = np.int32(0)
-            if title:
-                write_value(group, "title", title)
-            for f in fields:
-                ds = group.create_dataset(
-                    f.name,
-                    shape=(0,),
-                    maxshape=(None,),
-                    chunks=(CHUNK_ROWS,),
-                    dtype=f.h5_dtype(),
-                )
-                ds.attrs["units"] = f.units
-                ds.attrs["long_name"] = f.long_name or f.name
-            if "default" not in entry.attrs:
-                entry.attrs["default"] = name
-            stream = DataStream(self, group, fields)
+            group = create_nxdata(
+                entry, name, fields, signal=signal, axes=axes, title=title, path=self._path
+            )
+            stream = DataStream(self, group, list(fields))
             self._streams[name] = stream
             self.flush(force=True)
             return stream
@@ -1002,55 +815,7 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running("write results")
-            planned: dict[str, str] = {}
-            checked: dict[str, tuple[Any, str | None, float | None]] = {}
-            for name, res in results.items():
-                _check_name(name, "result name")
-                if not isinstance(res, Result):
-                    raise TypeError(f"result {name!r} must be a Result, got {res!r}")
-                value: Any = res.value
-                if isinstance(value, np.generic):
-                    value = value.item()
-                if not isinstance(value, bool | int | float | str):
-                    raise TypeError(
-                        f"result {name!r}: value must be float, int, str or bool, got {value!r}"
-                    )
-                if res.units is not None and not isinstance(res.units, str):
-                    raise TypeError(f"result {name!r}: units must be str or None")
-                error = None
-                if res.error is not None:
-                    try:
-                        error = float(res.error)
-                    except (TypeError, ValueError) as exc:
-                        raise TypeError(
-                            f"result {name!r}: error must be a number, got {res.error!r}"
-                        ) from exc
-                ds_names = [name] + ([f"{name}_error"] if error is not None else [])
-                for ds_name in ds_names:
-                    if ds_name in planned:
-                        raise ValueError(
-                            f"results {planned[ds_name]!r} and {name!r} both need dataset "
-                            f"{ds_name!r}"
-                        )
-                    planned[ds_name] = name
-                checked[name] = (value, res.units, error)
-
-            group = entry.get("results")
-            if group is None:
-                group = entry.create_group("results")
-                group.attrs["NX_class"] = "NXcollection"
-            for name, (value, units, error) in checked.items():
-                err_name = f"{name}_error"
-                if err_name in group and "error_of" in group[err_name].attrs:
-                    del group[err_name]
-                ds = write_value(group, name, value)
-                if units is not None:
-                    ds.attrs["units"] = units
-                if error is not None:
-                    eds = write_value(group, err_name, error)
-                    eds.attrs["error_of"] = name
-                    if units is not None:
-                        eds.attrs["units"] = units
+            write_results(entry, check_results(results))
             self.flush(force=True)
         self._notify(RunEvent("results", self, data=dict(results)))
 
@@ -1084,7 +849,7 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running(f"log {name!r}")
-            _check_name(name, "log name")
+            check_name(name, "log name")
             values = np.atleast_1d(np.asarray(value, dtype=np.float64))
             if values.ndim != 1:
                 raise ValueError(f"log {name!r}: values must be 1-D, got shape {values.shape}")
@@ -1094,33 +859,14 @@ class Run:
                 times = np.atleast_1d(np.asarray(time_s, dtype=np.float64))
                 if times.shape != values.shape:
                     raise ValueError(f"log {name!r}: {times.size} times for {values.size} values")
-            logs = entry.get("logs")
-            if logs is None:
-                logs = entry.create_group("logs")
-                logs.attrs["NX_class"] = "NXcollection"
-            grp = logs.get(name)
-            if grp is None:
-                grp = logs.create_group(name)
-                grp.attrs["NX_class"] = "NXlog"
-                t_ds = grp.create_dataset(
-                    "time", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype="f8"
-                )
-                t_ds.attrs["units"] = "s"
-                t_ds.attrs["start"] = self._start_time
-                v_ds = grp.create_dataset(
-                    "value", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype="f8"
-                )
-                v_ds.attrs["units"] = units
-                v_ds.attrs["long_name"] = long_name or name
-            else:
-                old_units = grp["value"].attrs.get("units", "")
-                if old_units != units:
-                    raise ValueError(f"log {name!r} has units {old_units!r}, not {units!r}")
-            n_old = grp["value"].shape[0]
-            n_new = n_old + values.shape[0]
-            for ds_name, arr in (("time", times), ("value", values)):
-                ds = grp[ds_name]
-                ds.resize((n_new,))
-                ds[n_old:n_new] = arr
+            append_log(
+                entry,
+                name,
+                values,
+                times,
+                units=units,
+                long_name=long_name,
+                start_time=self._start_time,
+            )
         self.flush()
         self._implicit_checkpoint(f"after logging {name!r}")

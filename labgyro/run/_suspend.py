@@ -42,7 +42,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from labgyro.run._nexus import STR_DTYPE
+from labgyro.run._writer import STR_DTYPE
 
 __all__ = [
     "Condition",

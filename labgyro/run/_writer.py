@@ -1,21 +1,69 @@
-"""The NeXus writer of a run file: groups, extendable datasets, rows and values.
+"""The NeXus writer of a run file: layout, extendable datasets, rows, values.
 
-The :class:`~labgyro.run.Run` lifecycle decides *when* to write (under its lock, while it
-runs) and when to flush; the functions here decide *how* the HDF5 layout looks.
+A run file is an HDF5 file laid out as NeXus (``NXroot`` / ``NXentry`` / ``NXdata`` ...). The
+:class:`~labgyro.run.Run` lifecycle decides *when* to write (under its lock, while it runs)
+and when to flush; the functions here decide *what* is written and *how* the HDF5 layout
+looks: the metadata at the start (:func:`write_metadata`), the NXdata groups and their
+rows (:func:`create_nxdata`, :func:`append_columns`), results (:func:`check_results`,
+:func:`write_results`), NXlogs (:func:`append_log`), row-by-row tables
+(:func:`append_table_row`), the outcome at the end (:func:`write_outcome`), and nested
+mappings of plain values (:func:`write_tree`, :func:`write_value`; read back by
+:func:`~labgyro.run.read_tree`).
+
+Encoding rules of :func:`write_tree`:
+
+* a mapping becomes a subgroup with ``NX_class="NXcollection"``;
+* a string becomes a scalar variable-length UTF-8 dataset (so it can be rewritten in place);
+* ``None`` becomes the string ``"None"`` with the attribute ``none=True``;
+* ``bool``, ``int``, ``float`` (and NumPy scalars) become scalar datasets;
+* a list/tuple of strings becomes a 1-D variable-length UTF-8 string dataset, a rectangular
+  list of numbers (or a NumPy array) a numeric array;
+* anything else that JSON can encode (ragged or mixed lists, lists holding ``None`` or
+  mappings, integers beyond 64 bits) is stored as its JSON text with the attribute
+  ``json=True``;
+* a key that is not a valid HDF5 name (empty, ``"."``, containing ``"/"``) is stored under a
+  sanitised name with the original in the attribute ``original_name``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import functools
+import json
+import os
+import subprocess
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
+from numpy.typing import ArrayLike
 
-from labgyro.run._nexus import STR_DTYPE
+from labgyro.run._nexus import Result
 
-__all__ = ["CHUNK_ROWS", "TABLE_CHUNK_ROWS", "append_table_row", "check_name"]
+__all__ = [
+    "CHUNK_ROWS",
+    "STR_DTYPE",
+    "TABLE_CHUNK_ROWS",
+    "Field",
+    "append_columns",
+    "append_log",
+    "append_table_row",
+    "check_name",
+    "check_results",
+    "column_array",
+    "create_nxdata",
+    "source_revision",
+    "write_metadata",
+    "write_outcome",
+    "write_results",
+    "write_tree",
+    "write_value",
+]
 
+#: HDF5 dtype of every string dataset and attribute we write.
+STR_DTYPE = h5py.string_dtype(encoding="utf-8")
 #: Rows per HDF5 chunk of every streamed dataset.
 CHUNK_ROWS = 1024
 #: Rows per HDF5 chunk of a table written row by row (:func:`append_table_row`).
@@ -27,6 +75,522 @@ def check_name(name: object, what: str) -> str:
     if not isinstance(name, str) or not name or "/" in name or name == ".":
         raise ValueError(f"{what} must be a non-empty string without '/', got {name!r}")
     return name
+
+
+# --------------------------------------------------------------------------- values
+
+
+def _h5_name(key: object) -> tuple[str, bool]:
+    """HDF5-safe name for ``key`` and whether it differs from ``str(key)``."""
+    text = str(key)
+    name = text.replace("/", "_")
+    if name in ("", "."):
+        name = "_" + name
+    return name, name != text or not isinstance(key, str)
+
+
+def _is_plain_number(value: object) -> bool:
+    return isinstance(value, bool | int | float | np.bool_ | np.integer | np.floating)
+
+
+def write_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
+    """Write one leaf ``value`` as dataset ``name`` of ``group`` (rules in the module doc)."""
+    if name in group:
+        del group[name]
+    if value is None:
+        ds = group.create_dataset(name, data="None", dtype=STR_DTYPE)
+        ds.attrs["none"] = True
+        return ds
+    if isinstance(value, str):
+        return group.create_dataset(name, data=value, dtype=STR_DTYPE)
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind in "US" or value.dtype == object:
+            try:
+                strings = [str(v) for v in value.ravel()]
+            except Exception:  # pragma: no cover - exotic object arrays
+                return _write_json(group, name, value.tolist())
+            arr = np.array(strings, dtype=object).reshape(value.shape)
+            return group.create_dataset(name, data=arr, dtype=STR_DTYPE)
+        return group.create_dataset(name, data=value)
+    if _is_plain_number(value):
+        try:
+            scalar = np.asarray(value)
+        except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
+            return _write_json(group, name, value)
+        if scalar.dtype.kind not in "biufc":  # e.g. an int beyond 64 bits
+            return _write_json(group, name, value)
+        return group.create_dataset(name, data=scalar)
+    if isinstance(value, list | tuple):
+        items = list(value)
+        if items and all(isinstance(v, str) for v in items):
+            return group.create_dataset(name, data=np.array(items, dtype=object), dtype=STR_DTYPE)
+        if all(_is_plain_number(v) for v in items):
+            try:
+                arr = np.asarray(items, dtype=float) if not items else np.asarray(items)
+            except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
+                return _write_json(group, name, items)
+            if arr.dtype.kind not in "biufc":
+                return _write_json(group, name, items)
+            return group.create_dataset(name, data=arr)
+        try:
+            arr = np.asarray(items)
+        except (ValueError, OverflowError):
+            return _write_json(group, name, items)
+        if arr.dtype.kind in "biuf":
+            return group.create_dataset(name, data=arr)
+        return _write_json(group, name, items)
+    return _write_json(group, name, value)
+
+
+def _write_json(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
+    try:
+        text = json.dumps(value, default=_json_default)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(
+            f"cannot store {name!r} in {group.name}: {type(value).__name__} is not a "
+            "str/float/int/bool/None/list/mapping value"
+        ) from exc
+    ds = group.create_dataset(name, data=text, dtype=STR_DTYPE)
+    ds.attrs["json"] = True
+    return ds
+
+
+def _json_default(obj: object) -> Any:
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
+
+
+def write_tree(group: h5py.Group, mapping: Mapping[Any, Any]) -> None:
+    """Write the nested ``mapping`` into ``group``: mappings become ``NXcollection`` subgroups.
+
+    Existing members of ``group`` with the same names are replaced.
+
+    Raises
+    ------
+    ValueError
+        Two keys map to the same HDF5 name.
+    TypeError
+        A leaf value cannot be stored.
+    """
+    seen: dict[str, object] = {}
+    for key, value in mapping.items():
+        name, renamed = _h5_name(key)
+        if name in seen:
+            raise ValueError(
+                f"keys {seen[name]!r} and {key!r} of {group.name} both map to HDF5 name {name!r}"
+            )
+        seen[name] = key
+        if isinstance(value, Mapping):
+            if name in group:
+                del group[name]
+            sub = group.create_group(name)
+            sub.attrs["NX_class"] = "NXcollection"
+            write_tree(sub, value)
+            obj: h5py.Group | h5py.Dataset = sub
+        else:
+            obj = write_value(group, name, value)
+        if renamed:
+            obj.attrs["original_name"] = str(key)
+
+
+# --------------------------------------------------------------------------- metadata
+
+
+@dataclass(frozen=True)
+class Field:
+    """One column of a :class:`DataStream`.
+
+    Parameters
+    ----------
+    name : str
+        Dataset name (no ``/``).
+    units : str
+        Units, written as the ``units`` attribute (``""`` for dimensionless).
+    dtype : str
+        NumPy dtype of the column (``"f8"``, ``"i8"``, ``"bool"`` ...), or ``"str"`` for
+        variable-length UTF-8 text.
+    long_name : str
+        Axis label for plotting; defaults to ``name``.
+    """
+
+    name: str
+    units: str
+    dtype: str = "f8"
+    long_name: str = ""
+
+    def __post_init__(self) -> None:
+        check_name(self.name, "field name")
+        if not isinstance(self.units, str):
+            raise TypeError(f"units of field {self.name!r} must be a string, got {self.units!r}")
+        self.h5_dtype()  # validate
+
+    def h5_dtype(self) -> np.dtype[Any]:
+        """The HDF5/NumPy dtype of the column."""
+        if self.dtype == "str":
+            return STR_DTYPE
+        try:
+            dt = np.dtype(self.dtype)
+        except TypeError as exc:
+            raise ValueError(f"field {self.name!r}: unknown dtype {self.dtype!r}") from exc
+        if dt.kind not in "biufc":
+            raise ValueError(
+                f"field {self.name!r}: dtype {self.dtype!r} is not numeric, bool or 'str'"
+            )
+        return dt
+
+
+@functools.lru_cache(maxsize=1)
+def source_revision() -> tuple[str, bool]:
+    """``(commit, dirty)`` of the git checkout holding this package, or ``("unknown", False)``.
+
+    Runs ``git rev-parse HEAD`` and ``git status`` (read-only, without optional locks) in the
+    package's directory with a short timeout; the answer is cached for the process.
+    """
+    here = Path(__file__).resolve().parent
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0", "GIT_TERMINAL_PROMPT": "0"}
+
+    def git(*args: str) -> str | None:
+        try:
+            proc = subprocess.run(
+                ["git", "--no-optional-locks", *args],
+                cwd=here,
+                env=env,
+                capture_output=True,
+                text=True,
+                timeout=2.0,
+                check=False,
+            )
+        except (OSError, subprocess.SubprocessError):
+            return None
+        return proc.stdout if proc.returncode == 0 else None
+
+    head = git("rev-parse", "HEAD")
+    commit = head.strip() if head else ""
+    if not commit:
+        return "unknown", False
+    status = git("status", "--porcelain", "--untracked-files=no")
+    dirty = True if status is None else bool(status.strip())
+    return commit, dirty
+
+
+def write_metadata(
+    f: h5py.File,
+    *,
+    path: Path,
+    start_time: str,
+    procedure: str,
+    program_version: str,
+    simulated_clock: bool,
+    snapshot: Callable[[], Mapping[str, Any]],
+    sample: Mapping[str, Any],
+    settings: Mapping[str, Any],
+) -> None:
+    """Write the root attributes and ``/entry`` with everything known at the start.
+
+    ``/entry/status`` is ``"running"`` until :func:`write_outcome`. ``snapshot`` (the
+    station's) is called once ``/entry`` exists: if it raises, the entry is there for the
+    outcome.
+
+    Raises
+    ------
+    TypeError
+        ``snapshot`` is not a mapping, or a value cannot be stored.
+    """
+    f.attrs["NX_class"] = "NXroot"
+    f.attrs["default"] = "entry"
+    f.attrs["file_name"] = str(path.resolve())
+    f.attrs["file_time"] = start_time
+    f.attrs["creator"] = "labgyro"
+    f.attrs["HDF5_Version"] = h5py.version.hdf5_version
+    f.attrs["h5py_version"] = h5py.version.version
+
+    entry = f.create_group("entry")
+    entry.attrs["NX_class"] = "NXentry"
+    write_value(entry, "start_time", start_time)
+    program = write_value(entry, "program_name", "labgyro")
+    commit, dirty = source_revision()
+    program.attrs["version"] = program_version
+    program.attrs["git_commit"] = commit
+    program.attrs["git_dirty"] = np.bool_(dirty)
+    write_value(entry, "procedure", procedure)
+    write_value(entry, "status", "running")
+    write_value(entry, "clock", "simulated" if simulated_clock else "wall")
+
+    instrument = entry.create_group("instrument")
+    instrument.attrs["NX_class"] = "NXinstrument"
+    snap = snapshot()
+    if not isinstance(snap, Mapping):
+        raise TypeError(f"station.snapshot() returned {type(snap).__name__}, not a mapping")
+    write_tree(instrument, snap)
+
+    grp = entry.create_group("sample")
+    grp.attrs["NX_class"] = "NXsample"
+    write_tree(grp, sample)
+    if "name" in sample:
+        write_value(grp, "name", str(sample["name"]))
+
+    grp = entry.create_group("settings")
+    grp.attrs["NX_class"] = "NXparameters"
+    write_tree(grp, settings)
+
+
+def write_outcome(
+    entry: h5py.Group,
+    *,
+    safe_state: Mapping[str, str],
+    all_safe: bool,
+    status: str,
+    reason: str,
+    stop: tuple[str, str, float] | None,
+    stop_delivered: bool,
+    end_time: str,
+    duration_s: float,
+) -> None:
+    """Write how the run ended: safe state, status, reason, stop request, end and duration."""
+    if "safe_state" in entry:
+        del entry["safe_state"]
+    safe = entry.create_group("safe_state")
+    safe.attrs["NX_class"] = "NXcollection"
+    safe.attrs["all_safe"] = np.bool_(all_safe)
+    write_tree(safe, safe_state)
+    if "status" in entry:
+        entry["status"][()] = status
+    else:
+        write_value(entry, "status", status)
+    write_value(entry, "abort_reason", reason)
+    if stop is not None:
+        stop_reason, source, at_s = stop
+        ds = write_value(entry, "stop_request", stop_reason)
+        ds.attrs["source"] = source
+        ds.attrs["time_s"] = at_s
+        ds.attrs["delivered"] = np.bool_(stop_delivered)
+    write_value(entry, "end_time", end_time)
+    duration = write_value(entry, "duration_s", float(duration_s))
+    duration.attrs["units"] = "s"
+
+
+# --------------------------------------------------------------------------- NXdata
+
+
+def _check_nxdata(
+    entry: h5py.Group,
+    name: str,
+    fields: list[Field],
+    signal: str,
+    axes: list[str],
+    title: str,
+    path: Path,
+) -> None:
+    """Every check of :func:`create_nxdata` (ValueError/TypeError), before anything is made."""
+    check_name(name, "data name")
+    if name in entry:
+        raise ValueError(f"/entry/{name} already exists in {path}")
+    if not fields:
+        raise ValueError(f"data {name!r} needs at least one field")
+    for f in fields:
+        if not isinstance(f, Field):
+            raise TypeError(f"data {name!r}: fields must be Field objects, got {f!r}")
+    names = [f.name for f in fields]
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise ValueError(f"data {name!r}: duplicate field names {dupes}")
+    if signal not in names:
+        raise ValueError(f"data {name!r}: signal {signal!r} is not one of the fields {names}")
+    if not axes:
+        raise ValueError(f"data {name!r}: at least one axis is needed")
+    for axis in axes:
+        if axis not in names:
+            raise ValueError(f"data {name!r}: axis {axis!r} is not one of the fields {names}")
+        if axis == signal:
+            raise ValueError(f"data {name!r}: {axis!r} cannot be both signal and axis")
+    if len(set(axes)) != len(axes):
+        raise ValueError(f"data {name!r}: duplicate axes {axes}")
+    if title and "title" in names:
+        raise ValueError(f"data {name!r}: a field named 'title' clashes with the title")
+
+
+def create_nxdata(
+    entry: h5py.Group,
+    name: str,
+    fields: Sequence[Field],
+    *,
+    signal: str,
+    axes: Sequence[str] | str,
+    title: str,
+    path: Path,
+) -> h5py.Group:
+    """Create the NXdata group ``/entry/<name>``: one empty, chunked, resizable 1-D dataset per
+    field (``units``, ``long_name``); the first NXdata becomes ``/entry@default``.
+
+    ``path`` (the run file) names the file in messages.
+
+    Raises
+    ------
+    ValueError, TypeError
+        As :meth:`~labgyro.run.Run.create_data`.
+    """
+    fields = list(fields)
+    axes_list = [axes] if isinstance(axes, str) else list(axes)
+    _check_nxdata(entry, name, fields, signal, axes_list, title, path)
+    group = entry.create_group(name)
+    group.attrs["NX_class"] = "NXdata"
+    group.attrs["signal"] = signal
+    group.attrs.create("axes", axes_list, dtype=STR_DTYPE)
+    for axis in axes_list:
+        group.attrs[f"{axis}_indices"] = np.int32(0)
+    if title:
+        write_value(group, "title", title)
+    for f in fields:
+        ds = group.create_dataset(
+            f.name, shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype=f.h5_dtype()
+        )
+        ds.attrs["units"] = f.units
+        ds.attrs["long_name"] = f.long_name or f.name
+    if "default" not in entry.attrs:
+        entry.attrs["default"] = name
+    return group
+
+
+def column_array(data: str, field: Field, values: ArrayLike) -> np.ndarray:
+    """``values`` as the 1-D array that column ``field`` of the NXdata ``data`` stores."""
+    arr = np.asarray(values)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise ValueError(f"{data}: column {field.name!r} must be 1-D, got shape {arr.shape}")
+    if field.dtype == "str":
+        return np.array([str(v) for v in arr], dtype=object)
+    try:
+        return arr.astype(field.h5_dtype(), casting="same_kind", copy=False)
+    except TypeError as exc:
+        raise TypeError(
+            f"{data}: column {field.name!r} of dtype {arr.dtype} cannot be stored as {field.dtype}"
+        ) from exc
+
+
+def append_columns(group: h5py.Group, arrays: Mapping[str, np.ndarray], start: int) -> int:
+    """Extend the datasets of ``group`` from row ``start`` with ``arrays``; the new length."""
+    stop = start
+    for fname, arr in arrays.items():
+        ds = group[fname]
+        stop = start + len(arr)
+        ds.resize((stop,))
+        ds[start:stop] = arr
+    return stop
+
+
+# --------------------------------------------------------------------------- results
+
+
+def _check_result(name: str, res: Result) -> tuple[Any, str | None, float | None]:
+    check_name(name, "result name")
+    if not isinstance(res, Result):
+        raise TypeError(f"result {name!r} must be a Result, got {res!r}")
+    value: Any = res.value
+    if isinstance(value, np.generic):
+        value = value.item()
+    if not isinstance(value, bool | int | float | str):
+        raise TypeError(f"result {name!r}: value must be float, int, str or bool, got {value!r}")
+    if res.units is not None and not isinstance(res.units, str):
+        raise TypeError(f"result {name!r}: units must be str or None")
+    error = None
+    if res.error is not None:
+        try:
+            error = float(res.error)
+        except (TypeError, ValueError) as exc:
+            raise TypeError(f"result {name!r}: error must be a number, got {res.error!r}") from exc
+    return value, res.units, error
+
+
+def check_results(
+    results: Mapping[str, Result],
+) -> dict[str, tuple[Any, str | None, float | None]]:
+    """name -> (value, units, error) of every result, all checked before anything is written.
+
+    Raises
+    ------
+    ValueError
+        A bad name, or two results whose datasets would collide.
+    TypeError
+        A value that is not float/int/str/bool, or a non-numeric error.
+    """
+    planned: dict[str, str] = {}
+    checked: dict[str, tuple[Any, str | None, float | None]] = {}
+    for name, res in results.items():
+        value, units, error = _check_result(name, res)
+        ds_names = [name] + ([f"{name}_error"] if error is not None else [])
+        for ds_name in ds_names:
+            if ds_name in planned:
+                raise ValueError(
+                    f"results {planned[ds_name]!r} and {name!r} both need dataset {ds_name!r}"
+                )
+            planned[ds_name] = name
+        checked[name] = (value, units, error)
+    return checked
+
+
+def write_results(
+    entry: h5py.Group, checked: Mapping[str, tuple[Any, str | None, float | None]]
+) -> None:
+    """Write results checked by :func:`check_results` into ``/entry/results``."""
+    group = entry.get("results")
+    if group is None:
+        group = entry.create_group("results")
+        group.attrs["NX_class"] = "NXcollection"
+    for name, (value, units, error) in checked.items():
+        err_name = f"{name}_error"
+        if err_name in group and "error_of" in group[err_name].attrs:
+            del group[err_name]
+        ds = write_value(group, name, value)
+        if units is not None:
+            ds.attrs["units"] = units
+        if error is not None:
+            eds = write_value(group, err_name, error)
+            eds.attrs["error_of"] = name
+            if units is not None:
+                eds.attrs["units"] = units
+
+
+# --------------------------------------------------------------------------- logs
+
+
+def append_log(
+    entry: h5py.Group,
+    name: str,
+    values: np.ndarray,
+    times: np.ndarray,
+    *,
+    units: str,
+    long_name: str,
+    start_time: str,
+) -> None:
+    """Append ``values`` at ``times`` to the NXlog ``/entry/logs/<name>``, creating it."""
+    logs = entry.get("logs")
+    if logs is None:
+        logs = entry.create_group("logs")
+        logs.attrs["NX_class"] = "NXcollection"
+    grp = logs.get(name)
+    if grp is None:
+        grp = logs.create_group(name)
+        grp.attrs["NX_class"] = "NXlog"
+        t_ds = grp.create_dataset(
+            "time", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype="f8"
+        )
+        t_ds.attrs["units"] = "s"
+        t_ds.attrs["start"] = start_time
+        v_ds = grp.create_dataset(
+            "value", shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype="f8"
+        )
+        v_ds.attrs["units"] = units
+        v_ds.attrs["long_name"] = long_name or name
+    else:
+        old_units = grp["value"].attrs.get("units", "")
+        if old_units != units:
+            raise ValueError(f"log {name!r} has units {old_units!r}, not {units!r}")
+    append_columns(grp, {"time": times, "value": values}, grp["value"].shape[0])
 
 
 # --------------------------------------------------------------------------- tables
