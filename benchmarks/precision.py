@@ -84,7 +84,7 @@ from scipy import stats
 from labgyro.analysis import edf_oadev, overlapping_adev, resonance_crb, resonance_model
 from labgyro.analysis import fit_resonance as _fit
 from labgyro.run import read_run
-from sim_backend import simulated_station
+from sim_backend import read_truth, simulated_station
 
 __all__ = ["numerical_crb", "rate_table_scale_factor", "sweep_monte_carlo", "track_adev"]
 
@@ -170,7 +170,8 @@ def sweep_monte_carlo(device: str = "cantilever-1", seeds: int = 40) -> dict[str
             f0_errs.append(out.fit.f0_err_hz)
             q_errs.append(out.fit.q_err)
             zs.append(z)
-            truth = out.truth or {}
+            found = read_truth(path, device)
+            truth = found.as_dict() if found is not None else {}
             path.unlink()
     assert grid is not None
     zz = np.array(zs)
@@ -235,17 +236,20 @@ def track_adev(
     die = bench.dies[device]
     motion: list[float] = []
 
-    def during(_t: float) -> None:
-        motion.append(dominant_amplitudes(die.x)[0])  # drive (z) axis, peak metres
+    def on_poll(event: Any) -> None:  # after every append of the tracked frequencies
+        if event.kind == "append" and event.name == "track":
+            motion.append(dominant_amplitudes(die.x)[0])  # drive (z) axis, peak metres
 
+    st.run_subscribers.append(on_poll)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "track.h5"
-        out = run_track(st, TrackConfig(device, duration_s=duration_s), path, during=during)
+        out = run_track(st, TrackConfig(device, duration_s=duration_s), path)
         f_sw, z_sw = _sweep_data(path)
+        found = read_truth(path, device)
     wall = time.perf_counter() - t0
     fit = _fit(f_sw, z_sw)
-    truth = out.truth or {}
+    truth: dict[str, Any] = found.as_dict() if found is not None else {}
     f0 = float(truth.get("f0_hz", fit.f0_hz))
     q = float(truth.get("q", fit.q))
     temp_k = float(truth.get("temp_c", 22.0)) + 273.15

@@ -169,15 +169,20 @@ def _rates(args: argparse.Namespace) -> tuple[float, ...] | None:
     return cyclic_rates(step, top)
 
 
-def _truth_analysis(outcome: Any) -> dict[str, Any] | None:
+def _truth_analysis(outcome: Any, path: Path, device: str) -> dict[str, Any] | None:
     """The same analysis on the simulator's per-step eigenfrequencies (what a PLL tracking
-    the eigenfrequency exactly would give)."""
+    the eigenfrequency exactly would give), recorded at each step's row in
+    ``/entry/sim_truth/<device>/steps``."""
     from labgyro.analysis import analyze_rate_table
+    from sim_backend import read_truth_table
 
-    fd = outcome.sim_f_drive_hz
-    if fd is None or not np.all(np.isfinite(fd)):
+    steps = read_truth_table(path, device, "steps")
+    if steps is None or len(steps["f_drive_bent_hz"]) != len(outcome.rates_dps):
+        return None  # e.g. a resumed run: the earlier session's steps have no truth row
+    fd = steps["f_drive_bent_hz"]
+    if not np.all(np.isfinite(fd)):
         return None
-    fs = outcome.sim_f_sense_hz if outcome.f_sense_hz is not None else None
+    fs = steps["f_sense_bent_hz"] if outcome.f_sense_hz is not None else None
     if fs is not None and not np.all(np.isfinite(fs)):
         fs = None
     res = analyze_rate_table(outcome.rates_dps, fd, fs).to_dict()
@@ -290,7 +295,7 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
     try:
         mismatch: dict[str, Any] | None = None
         if args.mismatch_hz is not None:
-            sim = station.simulation
+            sim = station.bench
             if circular:
                 info = sim.set_circular_mismatch(
                     args.device, args.mismatch_hz, bottom_vpk=cfg.circular_vpk
@@ -326,13 +331,12 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
         )
         result = _result(args, "rate-table", out, station, t0, lab0, outcome.results)
         result["rates_dps"] = list(cfg.rates_dps)
-        if station.is_simulated:
-            truth = _truth_analysis(outcome) or {}
+        if args.sim:
+            truth = _truth_analysis(outcome, out, args.device) or {}
             if mismatch is not None:
                 truth["mismatch_set"] = mismatch
             result["sim_truth"] = truth
         _emit(result, args.json)
         return EXIT_OK
     finally:
-        if station.is_simulated:
-            station.simulation.close()
+        station.close()

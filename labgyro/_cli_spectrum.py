@@ -69,7 +69,7 @@ def add_spectrum_parser(rsub: Any) -> None:
 
 def _sim_truth(station: Any, f_drive_hz: float, harmonics: list[int]) -> dict[str, Any]:
     """Model line powers the simulated analyzer showed at its last sweep."""
-    exa = getattr(station.simulation, "exa", None)
+    exa = getattr(station.bench, "exa", None)
     if exa is None:
         return {}
     out: dict[str, Any] = {}
@@ -104,14 +104,18 @@ def cmd_spectrum(args: argparse.Namespace) -> int:
             overwrite=args.overwrite,
         )
         result = _result(args, "spectrum", out, station, t0, lab0, outcome.results)
-        if station.is_simulated:
+        if args.sim:
+            from sim_backend import read_truth
+
+            # the natural frequency under the working drive: at the last line zoom
+            at_drive = read_truth(out, cfg.device, f"line_{max(cfg.harmonics)}w")
+            if at_drive is not None:
+                key = "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
+                result["sim_f_at_drive_hz"] = at_drive[key]
             result["sim_truth"] = _sim_truth(
                 station, float(outcome.results["f_drive_hz"]), sorted(cfg.harmonics)
             )
         _emit(result, args.json)
         return EXIT_OK
     finally:
-        if station.spectrum is not None:
-            station.spectrum.close()
-        if station.is_simulated:
-            station.simulation.close()
+        station.close()

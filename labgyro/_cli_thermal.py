@@ -250,5 +250,4 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
         _emit(result, args.json)
         return EXIT_OK
     finally:
-        if station.is_simulated:
-            station.simulation.close()
+        station.close()

@@ -142,6 +142,17 @@ def _station(args: argparse.Namespace, devices: list[str], **sim_options: Any) -
     return Station.from_file(args.station)
 
 
+def _sim_truth(args: argparse.Namespace, out: Path, device: str, name: str = "results") -> Any:
+    """What the simulated bench recorded beside the run in ``/entry/sim_truth`` (the last
+    row of ``<device>/<name>``: ``results`` when the run wrote its results, else a data
+    group's); None on a real bench."""
+    if not args.sim:
+        return None
+    from sim_backend import read_truth
+
+    return read_truth(out, device, name)
+
+
 def _check_out(out: Path, overwrite: bool) -> Path:
     """Refuse (exit 3, nothing touched) to replace an existing run file without --overwrite."""
     if out.exists() and not overwrite:
@@ -180,11 +191,12 @@ def _cmd_run_sweep(args: argparse.Namespace) -> int:
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
     result = _result(args, "sweep", out, station, t0, lab0, outcome.results)
-    if outcome.truth is not None:
+    truth = _sim_truth(args, out, args.device)
+    if truth is not None:
         result["sim_truth"] = {
-            "f0_hz": outcome.truth["f0_hz"],
-            "q": outcome.truth["q"],
-            "cp_f": outcome.truth["port_capacitance_f"],
+            "f0_hz": truth.f0_hz,
+            "q": truth.q,
+            "cp_f": truth.port_capacitance_f,
         }
     _emit(result, args.json)
     return EXIT_OK
@@ -238,8 +250,13 @@ def _cmd_run_three_omega(args: argparse.Namespace) -> int:
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
     result = _result(args, "three-omega", out, station, t0, lab0, outcome.results)
-    if outcome.truth is not None:
-        t = outcome.truth
+    t = _sim_truth(args, out, args.device)
+    if t is not None:
+        for mode in cfg.modes:  # under the working drive, after the mode's last 3ω sweep
+            at_drive = _sim_truth(args, out, args.device, f"{mode}_3w")
+            key = "f_drive_hz" if mode == "drive" else "f_sense_hz"
+            if at_drive is not None and mode in result:
+                result[mode]["sim_f_at_drive_hz"] = at_drive[key]
         result["sim_truth"] = {
             "drive": {"f0_hz": t["f_drive_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]},
             "sense": {
@@ -267,8 +284,14 @@ def _cmd_run_softening(args: argparse.Namespace) -> int:
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
     result = _result(args, "softening", out, station, t0, lab0, outcome.results)
-    if outcome.truth is not None:
-        result["sim_truth"] = {"static_pull_in_v": outcome.truth["static_pull_in_v"]}
+    truth = _sim_truth(args, out, args.device)
+    if truth is not None:
+        from sim_backend import read_truth_table
+
+        steps = read_truth_table(out, args.device, "sweeps")  # at each step's sweep
+        if steps is not None and len(steps["f0_hz"]):
+            result["sim_f0_vs_vdc_hz"] = [float(f) for f in steps["f0_hz"]]
+        result["sim_truth"] = {"static_pull_in_v": truth.static_pull_in_v}
     _emit(result, args.json)
     return EXIT_OK
 
@@ -289,9 +312,10 @@ def _cmd_run_ringdown(args: argparse.Namespace) -> int:
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
     result = _result(args, "ringdown", out, station, t0, lab0, outcome.results)
-    if outcome.truth is not None:
+    truth = _sim_truth(args, out, args.device)
+    if truth is not None:
         key = "q" if args.mode == "drive" else "q_sense"
-        result["sim_truth"] = {"q": outcome.truth[key]}
+        result["sim_truth"] = {"q": truth[key]}
     _emit(result, args.json)
     return EXIT_OK
 
@@ -313,9 +337,10 @@ def _cmd_run_track(args: argparse.Namespace) -> int:
         station, cfg, out, progress=_Progress(station.clock, args.quiet), overwrite=args.overwrite
     )
     result = _result(args, "track", out, station, t0, lab0, outcome.results)
-    if outcome.truth is not None:
+    truth = _sim_truth(args, out, args.device)
+    if truth is not None:
         result["sim_truth"] = {
-            k: outcome.truth[k] for k in ("f_drive_hz", "f_drive_bent_hz", "f_sense_bent_hz")
+            k: truth[k] for k in ("f_drive_hz", "f_drive_bent_hz", "f_sense_bent_hz")
         }
     _emit(result, args.json)
     return EXIT_OK

@@ -25,7 +25,8 @@ Series (one time base: seconds since the run started):
 ``/entry/steps`` (NXdata)
     One row per step: commanded rate, pass direction (+1 up, −1 down), per-step mean, std
     and standard error of each tracked frequency (and of the split), mean and std of the
-    velocity feedback, lock fraction; on the simulated bench the simulator's frequencies.
+    velocity feedback, lock fraction (the simulated bench records its own truth beside
+    it, in ``/entry/sim_truth``).
 ``/entry/analysis`` (NXdata)
     Per step: the residuals of the straight-line fits (drive, sense, split) and of the
     split model.
@@ -71,7 +72,7 @@ import contextlib
 import math
 import os
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -113,7 +114,6 @@ from procedures._resonance import (
     dc_bias_probe,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 from procedures._thermal import copy_previous_suspensions
@@ -170,7 +170,7 @@ _TABLE_FIELDS = [
 ]
 
 
-def _step_fields(dual: bool, simulated: bool) -> list[Field]:
+def _step_fields(dual: bool) -> list[Field]:
     out = [
         Field("rate", "deg/s", long_name="commanded rate"),
         Field("direction", "1", dtype="i1", long_name="pass: +1 up, -1 down"),
@@ -196,12 +196,6 @@ def _step_fields(dual: bool, simulated: bool) -> list[Field]:
         Field("t_start", "s", long_name="dwell start since the run started"),
         Field("t_end", "s", long_name="dwell end since the run started"),
     ]
-    if simulated:
-        out += [
-            Field("sim_rate", "deg/s", long_name="simulator: die rate at the dwell's end"),
-            Field("sim_f_drive", "Hz", long_name="simulator: drive-mode frequency (bent)"),
-            Field("sim_f_sense", "Hz", long_name="simulator: sense-mode frequency (bent)"),
-        ]
     return out
 
 
@@ -348,10 +342,7 @@ class RateTableOutcome:
     f_drive_hz: np.ndarray
     f_drive_err_hz: np.ndarray
     analysis: RateTableResult
-    truth: dict[str, Any] | None
     f_sense_hz: np.ndarray | None = None
-    sim_f_drive_hz: np.ndarray | None = None
-    sim_f_sense_hz: np.ndarray | None = None
     resumed_from_step: int = 0
 
 
@@ -407,14 +398,11 @@ def run_rate_table(
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
-    during: Callable[[int, float, float], None] | None = None,
     resume: bool = False,
 ) -> RateTableOutcome:
     """Run the rate-table protocol of ``cfg`` on ``station`` and write ``out_path``.
 
-    ``during(step, rate_dps, t_s)``, if given, is called at every poll of every dwell with
-    the step index, its rate and the time since the dwell started (tests use it to inject
-    table faults). ``resume`` continues the unfinished run in ``out_path`` (module docs).
+    ``resume`` continues the unfinished run in ``out_path`` (module docs).
 
     Raises
     ------
@@ -490,7 +478,7 @@ def run_rate_table(
         try:
             outcome = _body(
                 station, run, cfg, spec, table, rates, directions, accel, probe, sense_probe,
-                vdc, vac, vdc_s, st, report, during, out_path, previous, circular,
+                vdc, vac, vdc_s, st, report, out_path, previous, circular,
             )  # fmt: skip
         except BaseException as exc:
             safe = _on_failure(station, run, table, st, exc)
@@ -524,7 +512,6 @@ def _body(
     vdc_s: float,
     st: _State,
     report: Progress,
-    during: Callable[[int, float, float], None] | None,
     path: Path,
     previous: _Previous | None,
     circular: tuple[Probe, Probe] | None = None,
@@ -542,7 +529,7 @@ def _body(
     )
     steps = run.create_data(
         "steps",
-        _step_fields(dual, station.is_simulated),
+        _step_fields(dual),
         signal="frequency",
         axes=["rate"],
         title="per-step means",
@@ -636,7 +623,7 @@ def _body(
             st.phase = "recording the dwell"
             row = _dwell(
                 station, run, table, samples, tbl, st, locks, demods=[lk.demod for lk in locks],
-                cfg=cfg, step=i, n_steps=n, during=during, guard=guard,
+                cfg=cfg, step=i, n_steps=n, guard=guard,
             )  # fmt: skip
             row["rate"] = rate
             row["direction"] = direction
@@ -644,11 +631,6 @@ def _body(
                 if key in row:
                     std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
                     row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
-            if station.is_simulated:
-                now = station.simulation_truth(cfg.device) or {}
-                row["sim_rate"] = float(now.get("rate_dps", math.nan))
-                row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
-                row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
             steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
             run.flush(force=True)  # a completed step is on disk: a resume starts after it
             rows.append(row)
@@ -683,7 +665,6 @@ def _body(
     results["suspensions"] = Result(len(run.suspensions), None)
     results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
     run.write_results(results)
-    truth = record_truth(run, station, cfg.device)
     report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
     return RateTableOutcome(
         path=path,
@@ -692,10 +673,7 @@ def _body(
         f_drive_hz=col["frequency"],
         f_drive_err_hz=col["frequency_err"],
         analysis=res,
-        truth=truth,
         f_sense_hz=col.get("frequency_sense"),
-        sim_f_drive_hz=col.get("sim_f_drive"),
-        sim_f_sense_hz=col.get("sim_f_sense"),
         resumed_from_step=n_done,
     )
 
@@ -988,7 +966,6 @@ def _dwell(
     cfg: RateTableConfig,
     step: int,
     n_steps: int,
-    during: Callable[[int, float, float], None] | None,
     guard: LockGuard | None,
 ) -> dict[str, float]:
     """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics.
@@ -1008,8 +985,6 @@ def _dwell(
         return good_s if guard is not None else clk.now() - t_begin
 
     while done_s() < cfg.dwell_s - 1e-12:
-        if during is not None:
-            during(step, st.rate_dps, clk.now() - t_begin)
         chunk = min(cfg.poll_s, cfg.dwell_s - done_s())
         rec = station.hf2.record(demods, chunk, poll_s=chunk)
         if guard is not None:

@@ -14,7 +14,6 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -38,7 +37,6 @@ __all__ = [
     "locate_mode",
     "open_run",
     "plain_results",
-    "record_truth",
     "search_range_hz",
     "sweep_stream",
     "timing",
@@ -358,9 +356,10 @@ def open_run(
     out_path: str | Path,
     overwrite: bool,
 ) -> Run:
-    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry."""
+    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry,
+    the station's run subscribers attached."""
     spec = station.device_spec(device_id)
-    return Run(
+    run = Run(
         out_path,
         procedure=procedure,
         station=station,
@@ -370,6 +369,9 @@ def open_run(
         program_version=__version__,
         overwrite=overwrite,
     )
+    for subscriber in station.run_subscribers:
+        run.subscribe(subscriber)
+    return run
 
 
 def configure_detection(
@@ -383,16 +385,6 @@ def configure_detection(
         ).transimpedance_v_per_a
     station.hf2.configure_input(probe.input, range_v=input_range_v)
     return gain
-
-
-def record_truth(run: Run, station: Station, device_id: str) -> dict[str, Any] | None:
-    """On the simulated bench, write what the simulator knows (``sim_*`` results)."""
-    truth = station.simulation_truth(device_id)
-    if truth is not None:
-        run.write_results(
-            {f"sim_{k}": Result(v, None) for k, v in truth.items() if isinstance(v, float)}
-        )
-    return truth
 
 
 def search_range_hz(

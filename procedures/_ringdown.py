@@ -31,7 +31,6 @@ from procedures._resonance import (
     locate_mode,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 
@@ -81,7 +80,6 @@ class RingdownOutcome:
 
     path: Path
     results: dict[str, Any]
-    truth: dict[str, Any] | None
 
 
 def _results(
@@ -203,10 +201,9 @@ def run_ringdown(
         results["q_sweep"] = Result(fit.q, "1", fit.q_err)
         results["f0_sweep_hz"] = Result(fit.f0_hz, "Hz", fit.f0_err_hz)
         results["f_ref_hz"] = Result(fit.f0_hz, "Hz")
-        truth = record_truth(run, station, cfg.device)
         run.write_results(results)
         report(1.0, f"Q = {results['q'].value:.1f}")
-    return RingdownOutcome(path=Path(out_path), results=plain_results(results), truth=truth)
+    return RingdownOutcome(path=Path(out_path), results=plain_results(results))
 
 
 def analyze_ringdown(run_file: RunFile) -> dict[str, Any]:

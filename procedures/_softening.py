@@ -34,7 +34,6 @@ from procedures._resonance import (
     configure_detection,
     fine_sweep,
     open_run,
-    record_truth,
     sweep_stream,
     wiring_probe,
 )
@@ -140,7 +139,6 @@ class SofteningOutcome:
 
     path: Path
     results: dict[str, Any]
-    truth: dict[str, Any] | None
 
 
 _STEP_FIELDS = [
@@ -188,7 +186,6 @@ def run_softening(
         f_done: list[float] = []
         e_done: list[float] = []
         q_done: list[float] = []
-        truths: list[float] = []
         for i, vdc in enumerate(biases):
             frac = i / len(biases)
             vac = float(vacs[i])
@@ -235,9 +232,6 @@ def run_softening(
             e_done.append(fit.f0_err_hz)
             q_done.append(fit.q)
             q_guess = fit.q
-            truth_i = station.simulation_truth(cfg.device)
-            if truth_i is not None:
-                truths.append(float(truth_i["f0_hz"]))
         station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False)
         v_rms_all = np.sqrt(np.array(v_done) ** 2 + 0.5 * vacs**2)
         f0, f0_err, vpi, vpi_err = fit_softening(
@@ -256,7 +250,6 @@ def run_softening(
             "max_vdc_v": Result(float(biases[-1]), "V"),
             "max_fraction_of_estimate": Result(float(biases[-1]) / vpi, "1"),
         }
-        truth = record_truth(run, station, cfg.device)
         run.write_results(results)
         report(1.0, f"pull-in estimate {vpi:.2f} ± {vpi_err:.2f} V")
     out: dict[str, Any] = {
@@ -267,9 +260,7 @@ def run_softening(
         "f0_vs_vdc": {"vdc_v": v_done, "f0_hz": f_done, "f0_err_hz": e_done, "q": q_done},
         "max_vdc_v": float(biases[-1]),
     }
-    if truths:
-        out["sim_f0_vs_vdc_hz"] = truths
-    return SofteningOutcome(path=Path(out_path), results=out, truth=truth)
+    return SofteningOutcome(path=Path(out_path), results=out)
 
 
 def analyze_softening(run_file: RunFile) -> dict[str, Any]:

@@ -54,7 +54,6 @@ from procedures._resonance import (
     mech_freq,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
     timing,
     wiring_probe,
@@ -273,7 +272,6 @@ class SpectrumOutcome:
     overview: SpectrumTrace
     lines: dict[int, SpectrumTrace]
     readings: dict[int, LineReading]
-    truth: dict[str, Any] | None
 
 
 def _analyzer(station: Station, probe: Probe, device: str) -> N9010A:
@@ -496,7 +494,6 @@ def run_spectrum(
                 cfg.detect_db,
             )
         sa.continuous(True)
-        truth_at_drive = station.simulation_truth(cfg.device)
         station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
         # -- results
         r1 = readings.get(1)
@@ -524,11 +521,6 @@ def run_spectrum(
                 out[f"{h}w_minus_hf2_db"] = Result(rd.power_dbm - p_dbm, "dB")
         run.write_results(out)
         results = plain_results(out)
-        if truth_at_drive is not None:
-            results["sim_f_at_drive_hz"] = truth_at_drive[
-                "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
-            ]
-        truth = record_truth(run, station, cfg.device)
         shown = ", ".join(
             f"{k}ω {readings[k].power_dbm:.1f} dBm"
             for k in sorted(readings)
@@ -541,7 +533,6 @@ def run_spectrum(
         overview=overview,
         lines=line_traces,
         readings=readings,
-        truth=truth,
     )
 
 

@@ -23,7 +23,7 @@ its safe state) and a run file with its status.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +40,6 @@ from procedures._resonance import (
     fit_results,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 
@@ -123,7 +122,6 @@ class SweepOutcome:
     path: Path
     results: dict[str, Any]
     fit: ResonanceFit
-    truth: dict[str, Any] | None = field(default=None)
 
 
 def run_sweep(
@@ -197,11 +195,10 @@ def run_sweep(
         append_sweep(fine, res[probe.demod], probe)
         results = fit_results(fit, vac_pk_v=vac, transimpedance_v_per_a=transimpedance)
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
-        truth = record_truth(run, station, cfg.device)
         run.write_results(results)
         report(1.0, f"f0 = {fit.f0_hz:.4f} Hz, Q = {fit.q:.1f}")
     out = plain_results(results)
-    return SweepOutcome(path=Path(out_path), results=out, fit=fit, truth=truth)
+    return SweepOutcome(path=Path(out_path), results=out, fit=fit)
 
 
 def analyze_sweep(run_file: RunFile) -> dict[str, Any]:

@@ -1019,7 +1019,7 @@ def run_thermal(
     time_saved = 0.0
     sweeps_redone = 0
     completed = False
-    with Run(
+    run = Run(
         out_path,
         procedure="thermal",
         station=station,
@@ -1028,7 +1028,10 @@ def run_thermal(
         settings=settings,
         program_version=__version__,
         overwrite=overwrite,
-    ) as run:
+    )
+    for subscriber in station.run_subscribers:
+        run.subscribe(subscriber)
+    with run:
         table = run.create_data(
             "plateaus", _PLATEAU_FIELDS, signal="f0_hz", axes=["temp_c"], title="f0 per plateau"
         )

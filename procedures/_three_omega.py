@@ -42,7 +42,6 @@ from procedures._resonance import (
     mech_freq,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
     wiring_probe,
 )
@@ -112,7 +111,6 @@ class ThreeOmegaOutcome:
 
     path: Path
     results: dict[str, dict[str, Any]]
-    truth: dict[str, Any] | None
 
 
 def _gap_fraction(
@@ -289,7 +287,6 @@ def run_three_omega(
                 fits.append((a, fit))
                 append_sweep(streams[mode][1 - j], res[probe.demod], probe)
                 center, q_guess = fit.f0_hz, fit.q
-            truth_at_drive = station.simulation_truth(cfg.device)
             station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
             assert probe.feedthrough_demod is not None
             feed = res[probe.feedthrough_demod]
@@ -306,9 +303,5 @@ def run_three_omega(
             r["transimpedance_v_per_a"] = Result(gain, "V/A")
             run.write_results({f"{mode}_{name}": v for name, v in r.items()})
             results[mode] = plain_results(r)
-            if truth_at_drive is not None:
-                key = "f_drive_hz" if mode == "drive" else "f_sense_hz"
-                results[mode]["sim_f_at_drive_hz"] = truth_at_drive[key]
-        truth = record_truth(run, station, cfg.device)
         report(1.0, "done")
-    return ThreeOmegaOutcome(path=Path(out_path), results=results, truth=truth)
+    return ThreeOmegaOutcome(path=Path(out_path), results=results)

@@ -33,7 +33,6 @@ from procedures._resonance import (
     locate_mode,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 
@@ -93,7 +92,6 @@ class TrackOutcome:
     results: dict[str, Any]
     time_s: np.ndarray
     freq_hz: np.ndarray
-    truth: dict[str, Any] | None
     freq_sense_hz: np.ndarray | None = None
 
 
@@ -270,13 +268,9 @@ def run_track(
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
-    during: Any = None,
 ) -> TrackOutcome:
     """Lock on the drive mode of ``cfg.device`` (and its sense mode when ``cfg.dual``) and
     record ``duration_s`` of tracking.
-
-    ``during(t_s)``, if given, is called at every poll with the time since lock (tests and
-    scripts use it to step the simulated rate).
     """
     spec = station.device_spec(cfg.device)
     # a strong bias makes the motion, not the feedthrough, carry the detected phase (a
@@ -356,8 +350,7 @@ def run_track(
                 )
         d = locks[0].design
         report(0.5, f"tracking: BW {d.bandwidth_hz:g} Hz, margin {d.phase_margin_deg:.0f}°")
-        series = _record(station, run, track, locks, cfg, during)
-        truth = record_truth(run, station, cfg.device)
+        series = _record(station, run, track, locks, cfg)
         for k, lk in enumerate(locks):
             if cfg.agc:
                 station.hf2.loops.pid_off(k)
@@ -377,7 +370,6 @@ def run_track(
         results=plain_results(results),
         time_s=series["t"][0],
         freq_hz=series["f"][0],
-        truth=truth,
         freq_sense_hz=series["f"][1] if cfg.dual else None,
     )
 
@@ -388,7 +380,6 @@ def _record(
     track: DataStream,
     locks: list[Lock],
     cfg: TrackConfig,
-    during: Any,
 ) -> dict[str, Any]:
     """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
     t_lock = station.clock.now()
@@ -397,8 +388,6 @@ def _record(
     freqs: list[list[np.ndarray]] = [[] for _ in locks]
     unlocked_s = 0.0
     while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-        if during is not None:
-            during(station.clock.now() - t_lock)
         chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
         rec = station.hf2.record(demods, chunk, poll_s=chunk)
         ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]

@@ -52,7 +52,6 @@ from procedures._resonance import (
     dc_bias_probe,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 from procedures._track import Lock, locate, lock_mode, start_agc
@@ -139,7 +138,6 @@ class ZeroRateOutcome:
     block_freq_hz: np.ndarray
     block_s: float
     allan: dict[str, Any]
-    truth: dict[str, Any] | None
 
 
 class _BlockMeans:
@@ -263,7 +261,6 @@ def run_zero_rate(
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
             rec_out = _record(station, run, stream, blocks_ds, lock, guard, cfg, sf, report)
         blocks, unlocked_s, n_samples = rec_out["blocks"], rec_out["unlocked_s"], rec_out["n"]
-        truth = record_truth(run, station, cfg.device)
         if cfg.agc:
             station.hf2.loops.pid_off(0)
         station.hf2.loops.pll_off(lock.pll)
@@ -325,7 +322,6 @@ def run_zero_rate(
         block_freq_hz=fb,
         block_s=_block_period(cfg),
         allan=summary,
-        truth=truth,
     )
 
 

@@ -5,7 +5,14 @@ from sim_backend._gyro import ElectrodeDrive, GyroModel
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
 from sim_backend._station import SimulatedStation, simulated_station
-from sim_backend._truth import TRUTH_GROUP, DieTruth, TruthRecorder, truth_path
+from sim_backend._truth import (
+    TRUTH_GROUP,
+    DieTruth,
+    TruthRecorder,
+    read_truth,
+    read_truth_table,
+    truth_path,
+)
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 
 __all__ = [
@@ -22,6 +29,8 @@ __all__ = [
     "SimulatedStation",
     "TaborStage",
     "TruthRecorder",
+    "read_truth",
+    "read_truth_table",
     "simulated_station",
     "truth_path",
 ]

@@ -13,16 +13,24 @@ found. Procedures know nothing of it.
 from __future__ import annotations
 
 import dataclasses
-import logging
+import os
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
+
+import h5py
+import numpy as np
 
 if TYPE_CHECKING:
     from sim_backend._bench import SimBench
 
-__all__ = ["TRUTH_GROUP", "DieTruth", "TruthRecorder", "truth_path"]
-
-_log = logging.getLogger(__name__)
+__all__ = [
+    "TRUTH_GROUP",
+    "DieTruth",
+    "TruthRecorder",
+    "read_truth",
+    "read_truth_table",
+    "truth_path",
+]
 
 #: Group (under ``/entry``) the truth recorder writes to.
 TRUTH_GROUP = "sim_truth"
@@ -130,3 +138,29 @@ class TruthRecorder:
         for device_id in self.bench.dies:
             row = self.bench.truth(device_id).as_dict()
             run.write_table(truth_path(device_id, name), row, units=units)
+
+
+def read_truth_table(
+    path: str | os.PathLike[str], device_id: str, name: str = RESULTS_TABLE
+) -> dict[str, np.ndarray] | None:
+    """The truth table ``/entry/sim_truth/<device>/<name>`` of a run file (column -> array),
+    or None when the file has none (a real bench's run)."""
+    with h5py.File(path, "r") as f:
+        group = f.get(f"entry/{truth_path(device_id, name)}")
+        if not isinstance(group, h5py.Group):
+            return None
+        return {col: np.asarray(ds[()]) for col, ds in group.items()}
+
+
+def read_truth(
+    path: str | os.PathLike[str], device_id: str, name: str = RESULTS_TABLE, row: int = -1
+) -> DieTruth | None:
+    """One row (default the last) of a die's truth table in a run file, or None."""
+    table = read_truth_table(path, device_id, name)
+    if not table or len(next(iter(table.values()))) == 0:
+        return None
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(DieTruth):
+        v = table[f.name][row]
+        values[f.name] = bool(v) if f.name == "contact" else float(v)
+    return DieTruth(**values)

@@ -25,6 +25,7 @@ from procedures import (
     run_rate_table,
 )
 from sim_backend import SimBench, simulated_station
+from tests.procedures.conftest import on_dwell_poll
 
 DEV = "cantilever-1"
 
@@ -201,7 +202,8 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
             truth_at[step] = station.bench.truth(DEV)
 
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=1.0)
-    out = run_rate_table(station, cfg, tmp_path / "r.h5", during=during)
+    on_dwell_poll(station, cfg.poll_s, during)
+    out = run_rate_table(station, cfg, tmp_path / "r.h5")
     r = out.results
     assert r["locked"] is True
     exp = np.array([truth_at[i]["f_drive_bent_hz"] for i in range(len(rates))])
@@ -310,8 +312,9 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
             sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
 
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6)
+    on_dwell_poll(station, cfg.poll_s, during)
     with pytest.raises(RateTableError) as err:
-        run_rate_table(station, cfg, tmp_path / "f.h5", during=during)
+        run_rate_table(station, cfg, tmp_path / "f.h5")
     msg = str(err.value)
     assert "step 2/3 (+1500 °/s)" in msg
     assert "the table was stopped and disabled" in msg
@@ -341,8 +344,9 @@ def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Pat
             sim.close()  # the controller is gone: no reconnect possible
 
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 500.0, 1000.0), dwell_s=0.5)
+    on_dwell_poll(station, cfg.poll_s, during)
     with pytest.raises(RateTableError) as err:
-        run_rate_table(station, cfg, tmp_path / "x.h5", during=during)
+        run_rate_table(station, cfg, tmp_path / "x.h5")
     assert "could NOT be confirmed safe" in str(err.value)
     assert "the drive outputs were turned off" in str(err.value)
     rf = read_run(tmp_path / "x.h5")
@@ -366,8 +370,9 @@ def test_ctrl_c_mid_run_stops_the_table_and_aborts(station: Station, tmp_path: P
             raise KeyboardInterrupt
 
     cfg = RateTableConfig(DEV, rates_dps=(0.0, -1000.0, 500.0), dwell_s=0.5)
+    on_dwell_poll(station, cfg.poll_s, during)
     with pytest.raises(KeyboardInterrupt):
-        run_rate_table(station, cfg, tmp_path / "c.h5", during=during)
+        run_rate_table(station, cfg, tmp_path / "c.h5")
     _assert_stopped_and_off(station)
     rf = read_run(tmp_path / "c.h5")
     assert rf.status == "aborted"
@@ -414,7 +419,8 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
 
     rates = (0.0, 1000.0, -1000.0)
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6)
-    out = run_rate_table(station, cfg, tmp_path / "s.h5", during=during)
+    on_dwell_poll(station, cfg.poll_s, during)
+    out = run_rate_table(station, cfg, tmp_path / "s.h5")
     assert "out" in at
     r = out.results
     assert r["suspensions"] == 1 and r["relocks"] >= 1 and r["locked"] is False
@@ -460,8 +466,9 @@ def test_resume_continues_from_the_first_missing_step(
         if step == 2 and t >= 0.2:
             raise KeyboardInterrupt
 
+    on_dwell_poll(st, cfg.poll_s, during)
     with pytest.raises(KeyboardInterrupt):
-        run_rate_table(st, cfg, path, during=during)
+        run_rate_table(st, cfg, path)
     st.bench.close()
     assert "out" in at
     first = read_run(path)

@@ -9,7 +9,7 @@ import pytest
 
 from labgyro import InterlockError
 from procedures import SofteningConfig, fit_softening, run_softening, softened_frequency_hz
-from sim_backend import simulated_station
+from sim_backend import read_truth, read_truth_table, simulated_station
 
 
 def test_softening_law_round_trip() -> None:
@@ -32,7 +32,7 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
 
     st.set_drive = spy  # type: ignore[method-assign]
     out = run_softening(st, SofteningConfig("cantilever-1"), tmp_path / "s.h5")
-    truth = out.truth
+    truth = read_truth(out.path, "cantilever-1")
     assert truth is not None
     bench_pull_in = truth["static_pull_in_v"]
     r = out.results
@@ -43,7 +43,9 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
     assert abs(bench_pull_in / 45.25 - 1) < 0.15
     f = np.array(r["f0_vs_vdc"]["f0_hz"])
     assert np.all(np.diff(f) < 0)  # softening
-    assert np.max(np.abs(f - np.array(r["sim_f0_vs_vdc_hz"]))) < 0.5
+    at_steps = read_truth_table(out.path, "cantilever-1", "sweeps")  # each step's sweep
+    assert at_steps is not None
+    assert np.max(np.abs(f - at_steps["f0_hz"])) < 0.5
     assert len(r["f0_vs_vdc"]["vdc_v"]) == 6
 
 

@@ -25,7 +25,7 @@ from labgyro.core import StationConfigError
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import SpectrumConfig, analyze_spectrum, run_spectrum
-from sim_backend import simulated_station
+from sim_backend import read_truth, simulated_station
 from sim_backend._gyro import ElectrodeDrive
 
 DEVICE = "cantilever-1"
@@ -88,11 +88,14 @@ def test_analyzer_agrees_with_the_hf2_readout(outcome: Any) -> None:
 
 
 def test_drive_is_safe_and_at_half_the_resonance(outcome: Any) -> None:
-    _, _, out = outcome
+    mode, _, out = outcome
     r = out.results
     spec = device(DEVICE)
     assert r["drive_vpp"] < spec.test_drive_vpp
-    truth = r["sim_f_at_drive_hz"]  # the natural frequency under the working drive
+    # the natural frequency under the working drive: recorded with the last line zoom
+    at_drive = read_truth(out.path, DEVICE, "line_5w")
+    assert at_drive is not None
+    truth = at_drive["f_drive_hz" if mode == "drive" else "f_sense_hz"]
     assert abs(r["f0_hz"] - truth) < 0.5
     assert r["f0_hz"] == pytest.approx(2 * r["f_drive_hz"])
     assert r["transimpedance_v_per_a"] == 1e6 and r["rbw_hz"] == 10.0

@@ -13,14 +13,14 @@ from labgyro.catalog import device
 from labgyro.run import read_run
 from labgyro.station import Station
 from procedures import SweepConfig, analyze_sweep, run_sweep
-from sim_backend import simulated_station
+from sim_backend import read_truth, simulated_station
 
 
 @pytest.mark.parametrize("dev_id", ["cantilever-1", "crab-leg-2"])
 def test_sweep_recovers_the_simulated_resonance(dev_id: str, tmp_path: Path) -> None:
     st = simulated_station([dev_id], seed=11)
     out = run_sweep(st, SweepConfig(dev_id), tmp_path / "s.h5")
-    truth = out.truth
+    truth = read_truth(out.path, dev_id)
     assert truth is not None
     r = out.results
     assert abs(r["f0_hz"] - truth["f0_hz"]) < 0.1
@@ -120,7 +120,7 @@ def test_aged_die_with_its_q_guess(tmp_path: Path) -> None:
     st = simulated_station(["crab-leg-2"], seed=5, q_state="aged")
     q_aged = device("crab-leg-2").mode("drive").q_aged
     out = run_sweep(st, SweepConfig("crab-leg-2", drive_vpp=0.1, q_guess=q_aged), tmp_path / "a.h5")
-    truth = out.truth
+    truth = read_truth(out.path, "crab-leg-2")
     assert truth is not None
     assert abs(out.results["f0_hz"] - truth["f0_hz"]) < 0.1
     assert abs(out.results["q"] / truth["q"] - 1) < 0.02

@@ -11,14 +11,15 @@ import pytest
 from labgyro.analysis import design_pll
 from labgyro.run import read_run
 from procedures import TrackConfig, run_track
-from sim_backend import simulated_station
+from sim_backend import read_truth, simulated_station
+from tests.procedures.conftest import on_track_poll
 
 
 @pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
     st = simulated_station([dev], seed=1)
     out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
-    r, truth = out.results, out.truth
+    r, truth = out.results, read_truth(out.path, dev)
     assert truth is not None
     assert r["locked"] is True and r["unlocked_s"] == 0.0
     # the truth a PLL locked on a driven mode tracks: its natural frequency with the
@@ -52,11 +53,11 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
             st.bench.set_rate(dev, 1500.0 if k % 2 else 0.0)
 
     bw = 10.0
+    on_track_poll(st, 0.05, during)
     out = run_track(
         st,
         TrackConfig(dev, duration_s=24 * half, bandwidth_hz=bw, poll_s=0.05),
         tmp_path / "s.h5",
-        during=during,
     )
     t, f = out.time_s, out.freq_hz
     dt = float(np.median(np.diff(t)))
@@ -88,7 +89,9 @@ def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
         if t > 0.25:
             st.set_drive(dev, vdc_v=9.0, vac_pk_v=0.0)  # the drive vanishes
 
-    out = run_track(st, TrackConfig(dev, duration_s=0.8), tmp_path / "l.h5", during=during)
+    cfg = TrackConfig(dev, duration_s=0.8)
+    on_track_poll(st, cfg.poll_s, during)
+    out = run_track(st, cfg, tmp_path / "l.h5")
     assert out.results["locked"] is False
     assert out.results["unlocked_s"] > 0.2
     rf = read_run(tmp_path / "l.h5")
@@ -114,7 +117,7 @@ def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
     st = simulated_station([dev], seed=2)
     cfg = TrackConfig(dev, duration_s=2.0, bandwidth_hz=5.0, dual=True)
     out = run_track(st, cfg, tmp_path / "d.h5")
-    r, truth = out.results, out.truth
+    r, truth = out.results, read_truth(out.path, dev)
     assert truth is not None and out.freq_sense_hz is not None
     assert r["locked"] is True and r["agc"] is True
     assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.02

@@ -1,0 +1,53 @@
+"""Test hooks into a running procedure, through the station's run subscribers.
+
+A procedure appends one chunk to its recording after every poll; a subscriber on that
+data group runs right after the append, i.e. at the clock time the next poll starts. The
+hooks below give tests what the procedures' old ``during`` arguments gave (the time since
+the recording started at each poll), without a test hook in a production signature. The
+call before the very first poll (t = 0) has no append before it and is not made. A hook
+serves the next run opened on the station and leaves with its close.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from labgyro.station import Station
+
+
+def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) -> None:
+    """``fn(t_s)`` at every poll of a track recording after the first, ``t_s`` the time
+    since lock (``poll_s``: the run's ``TrackConfig.poll_s``, its first chunk)."""
+    start: list[float] = []
+
+    def hook(event: Any) -> None:
+        if event.kind == "close":
+            station.run_subscribers.remove(hook)
+        if event.kind != "append" or event.name != "track":
+            return
+        now = station.clock.now()
+        if not start:
+            start.append(now - poll_s)
+        fn(now - start[0])
+
+    station.run_subscribers.append(hook)
+
+
+def on_dwell_poll(station: Station, poll_s: float, fn: Callable[[int, float, float], None]) -> None:
+    """``fn(step, rate_dps, t_s)`` at every poll of every rate-table dwell after its first,
+    ``t_s`` the time since the dwell started (``poll_s``: ``RateTableConfig.poll_s``)."""
+    starts: dict[int, float] = {}
+
+    def hook(event: Any) -> None:
+        if event.kind == "close":
+            station.run_subscribers.remove(hook)
+        if event.kind != "append" or event.name != "rate_table":
+            return
+        step = int(event.data["step"][0])
+        rate = float(event.data["rate_cmd"][0])
+        now = station.clock.now()
+        starts.setdefault(step, now - poll_s)
+        fn(step, rate, now - starts[step])
+
+    station.run_subscribers.append(hook)
