@@ -39,7 +39,6 @@ from procedures.blocks import (
     configure_detection,
     open_run,
     progress_or_silent,
-    record_truth,
     search_range_hz,
     sweep_fit,
     sweep_stream,
@@ -147,7 +146,6 @@ class SofteningOutcome:
 
     path: Path
     results: dict[str, Any]
-    truth: dict[str, Any] | None
 
 
 _STEP_FIELDS = [
@@ -208,7 +206,6 @@ class _Steps:
     f0_hz: list[float] = field(default_factory=list)
     f0_err_hz: list[float] = field(default_factory=list)
     q: list[float] = field(default_factory=list)
-    sim_f0_hz: list[float] = field(default_factory=list)
 
     def add(self, vdc_v: float, fit: ResonanceFit) -> None:
         self.vdc_v.append(vdc_v)
@@ -258,9 +255,6 @@ def _execute(
         append_sweep(sweeps, res[probe.demod], probe)
         done.add(vdc, fit)
         q_guess = fit.q
-        truth_i = station.simulation_truth(cfg.device)
-        if truth_i is not None:
-            done.sim_f0_hz.append(float(truth_i["f0_hz"]))
     station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False)
     return done
 
@@ -323,8 +317,6 @@ def _summary(plan: _Plan, done: _Steps, law: _Law) -> dict[str, Any]:
         },
         "max_vdc_v": float(plan.ladder.vdc_v[-1]),
     }
-    if done.sim_f0_hz:
-        out["sim_f0_vs_vdc_hz"] = done.sim_f0_hz
     return out
 
 
@@ -352,10 +344,9 @@ def run_softening(
         done = _execute(station, cfg, plan, sweeps, report)
         law = _fit_law(plan, done)
         _append_steps(steps, plan, done, law)
-        truth = record_truth(run, station, cfg.device)
         run.write_results(_results(plan, law))
         report(1.0, f"pull-in estimate {law.pull_in_v:.2f} ± {law.pull_in_err_v:.2f} V")
-    return SofteningOutcome(path=Path(out_path), results=_summary(plan, done, law), truth=truth)
+    return SofteningOutcome(path=Path(out_path), results=_summary(plan, done, law))
 
 
 def analyze_softening(run_file: RunFile) -> dict[str, Any]:

@@ -67,7 +67,6 @@ from procedures.blocks import (
     plain_results,
     progress_or_silent,
     read_3w,
-    record_truth,
     search_3w,
     search_range_hz,
     spectrum_analyzer,
@@ -200,7 +199,6 @@ class SpectrumOutcome:
     overview: SpectrumTrace
     lines: dict[int, SpectrumTrace]
     readings: dict[int, LineReading]
-    truth: dict[str, Any] | None
 
 
 # ------------------------------------------------------------------------------- prepare
@@ -359,8 +357,8 @@ def _analyzer_lines(
 
 def _execute(
     station: Station, run: Run, cfg: SpectrumConfig, plan: _Plan, report: Progress
-) -> tuple[_Measured, dict[str, Any] | None]:
-    """Steps 1-4; returns the measurements and the simulator's truth under the drive."""
+) -> _Measured:
+    """Steps 1-4: the measurements (the drive is off at the end)."""
     streams = _Streams.create(run, cfg)
     probe = plan.probe
     gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
@@ -375,7 +373,6 @@ def _execute(
     d_work = gap_fraction_3w(hf2_z[3], work.a_work_pk_v, f_a, plan.spec, plan.electrode, gain)
     # -- 4. the analyzer
     overview, zooms = _analyzer_lines(run, cfg, plan, streams, f_a, report)
-    truth_at_drive = station.simulation_truth(cfg.device)
     station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=plan.electrode)
     measured = _Measured(
         f_drive_hz=f_a,
@@ -387,7 +384,7 @@ def _execute(
         overview=overview,
         zooms=zooms,
     )
-    return measured, truth_at_drive
+    return measured
 
 
 # ------------------------------------------------------------------------------- results
@@ -460,15 +457,10 @@ def run_spectrum(
     report = progress_or_silent(progress)
     settings = {**asdict(cfg), "max_vac_pk_v": plan.target.max_pk_v}
     with open_run(station, "spectrum", cfg.device, settings, out_path, overwrite) as run:
-        measured, truth_at_drive = _execute(station, run, cfg, plan, report)
+        measured = _execute(station, run, cfg, plan, report)
         out = _results(measured)
         run.write_results(out)
         results = plain_results(out)
-        if truth_at_drive is not None:
-            results["sim_f_at_drive_hz"] = truth_at_drive[
-                "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
-            ]
-        truth = record_truth(run, station, cfg.device)
         readings = {k: z.reading for k, z in measured.zooms.items()}
         shown = ", ".join(
             f"{k}ω {readings[k].power_dbm:.1f} dBm"
@@ -482,7 +474,6 @@ def run_spectrum(
         overview=measured.overview,
         lines={k: z.trace for k, z in measured.zooms.items()},
         readings=readings,
-        truth=truth,
     )
 
 

@@ -23,7 +23,7 @@ its safe state) and a run file with its status.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -43,7 +43,6 @@ from procedures.blocks import (
     open_run,
     plain_results,
     progress_or_silent,
-    record_truth,
     search_range_hz,
     sweep_fit,
     sweep_stream,
@@ -128,7 +127,6 @@ class SweepOutcome:
     path: Path
     results: dict[str, Any]
     fit: ResonanceFit
-    truth: dict[str, Any] | None = field(default=None)
 
 
 # ------------------------------------------------------------------------------- prepare
@@ -240,11 +238,10 @@ def run_sweep(
         fit, transimpedance = _execute(station, run, cfg, plan, report)
         results = fit_results(fit, vac_pk_v=plan.vac_pk_v, transimpedance_v_per_a=transimpedance)
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
-        truth = record_truth(run, station, cfg.device)
         run.write_results(results)
         report(1.0, f"f0 = {fit.f0_hz:.4f} Hz, Q = {fit.q:.1f}")
     out = plain_results(results)
-    return SweepOutcome(path=Path(out_path), results=out, fit=fit, truth=truth)
+    return SweepOutcome(path=Path(out_path), results=out, fit=fit)
 
 
 def analyze_sweep(run_file: RunFile) -> dict[str, Any]:

@@ -45,7 +45,6 @@ from procedures.blocks import (
     open_run,
     plain_results,
     progress_or_silent,
-    record_truth,
     scaled_progress,
     search_3w,
     search_range_hz,
@@ -118,7 +117,6 @@ class ThreeOmegaOutcome:
 
     path: Path
     results: dict[str, dict[str, Any]]
-    truth: dict[str, Any] | None
 
 
 def mode_results(
@@ -299,9 +297,9 @@ def _amplitude_pair(
 
 def _measure_mode(
     station: Station, cfg: ThreeOmegaConfig, plan: _Plan, step: _ModeStep, report: Progress
-) -> tuple[dict[str, Result], dict[str, Any] | None]:
+) -> dict[str, Result]:
     """Search at the probe amplitude, choose the working one, sweep the pair; the mode's
-    results and the simulator's truth under the working drive."""
+    results."""
     probe, electrode, spec = step.probe, step.electrode, plan.spec
     gain = configure_detection(station, probe, cfg.current_gain_v_per_a, cfg.input_range_v)
     m = spec.mode(step.mode)
@@ -325,7 +323,6 @@ def _measure_mode(
     fits, res = _amplitude_pair(
         station, cfg, plan, step, a_work, (found.center_hz, q_guess), report
     )
-    truth_at_drive = station.simulation_truth(cfg.device)
     station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, on=False, electrode=electrode)
     assert probe.feedthrough_demod is not None
     feed = res[probe.feedthrough_demod]
@@ -338,7 +335,7 @@ def _measure_mode(
         gap_fraction_3w(main.z_v[i_f0], a_work, fit2.f0_hz / 2, spec, electrode, gain), "1"
     )
     r["transimpedance_v_per_a"] = Result(gain, "V/A")
-    return r, truth_at_drive
+    return r
 
 
 def run_three_omega(
@@ -359,12 +356,8 @@ def run_three_omega(
         for k, mode in enumerate(cfg.modes):
             span = 1.0 / len(cfg.modes)
             step = _ModeStep(mode, plan.probes[mode], streams[mode], k * span, span)
-            r, truth_at_drive = _measure_mode(station, cfg, plan, step, report)
+            r = _measure_mode(station, cfg, plan, step, report)
             run.write_results({f"{mode}_{name}": v for name, v in r.items()})
             results[mode] = plain_results(r)
-            if truth_at_drive is not None:
-                key = "f_drive_hz" if mode == "drive" else "f_sense_hz"
-                results[mode]["sim_f_at_drive_hz"] = truth_at_drive[key]
-        truth = record_truth(run, station, cfg.device)
         report(1.0, "done")
-    return ThreeOmegaOutcome(path=Path(out_path), results=results, truth=truth)
+    return ThreeOmegaOutcome(path=Path(out_path), results=results)

@@ -35,7 +35,6 @@ from procedures.blocks import (
     open_run,
     plain_results,
     progress_or_silent,
-    record_truth,
     start_agc,
     sweep_stream,
 )
@@ -96,7 +95,6 @@ class TrackOutcome:
     results: dict[str, Any]
     time_s: np.ndarray
     freq_hz: np.ndarray
-    truth: dict[str, Any] | None
     freq_sense_hz: np.ndarray | None = None
 
 
@@ -229,9 +227,7 @@ def _poll_row(
     return row
 
 
-def _record(
-    station: Station, track: DataStream, locks: list[Lock], cfg: TrackConfig, during: Any
-) -> _Series:
+def _record(station: Station, track: DataStream, locks: list[Lock], cfg: TrackConfig) -> _Series:
     """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
     t_lock = station.clock.now()
     demods = [lk.demod for lk in locks]
@@ -239,8 +235,6 @@ def _record(
     freqs: list[list[np.ndarray]] = [[] for _ in locks]
     unlocked_s = 0.0
     while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-        if during is not None:
-            during(station.clock.now() - t_lock)
         chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
         rec = station.hf2.record(demods, chunk, poll_s=chunk)
         ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
@@ -271,14 +265,9 @@ def run_track(
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
-    during: Any = None,
 ) -> TrackOutcome:
     """Lock on the drive mode of ``cfg.device`` (and its sense mode when ``cfg.dual``) and
-    record ``duration_s`` of tracking.
-
-    ``during(t_s)``, if given, is called at every poll with the time since lock (tests and
-    scripts use it to step the simulated rate).
-    """
+    record ``duration_s`` of tracking."""
     plan = _prepare(station, cfg)
     report = progress_or_silent(progress)
     settings = {
@@ -296,8 +285,7 @@ def run_track(
         agc = _start_agcs(station, cfg, plan, locks)
         d = locks[0].design
         report(0.5, f"tracking: BW {d.bandwidth_hz:g} Hz, margin {d.phase_margin_deg:.0f}°")
-        series = _record(station, track, locks, cfg, during)
-        truth = record_truth(run, station, cfg.device)
+        series = _record(station, track, locks, cfg)
         _stop_loops(station, cfg, locks)
         results = _results(cfg, locks, series, agc)
         run.write_results(results)
@@ -309,7 +297,6 @@ def run_track(
         results=plain_results(results),
         time_s=series.t[0],
         freq_hz=series.f[0],
-        truth=truth,
         freq_sense_hz=series.f[1] if cfg.dual else None,
     )
 

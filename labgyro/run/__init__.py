@@ -1,20 +1,27 @@
 """Run files: one NeXus/HDF5 file per procedure run, written by :class:`Run`.
 
 Writing: :class:`Run` (context manager), :class:`Field`, :class:`DataStream`,
-:class:`Result`, :class:`RunAborted`. Stopping and pausing: :meth:`Run.checkpoint`,
-:meth:`Run.request_stop` (and the two-stage Ctrl-C), :class:`StopRequested`;
+:class:`Result`, :class:`RunAborted`, :meth:`Run.write_table`. Per-event consumers:
+:meth:`Run.subscribe` with a :data:`RunSubscriber` receiving :class:`RunEvent`. Stopping
+and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage Ctrl-C),
+:class:`StopRequested`;
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
 :class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Generic helpers:
-:func:`write_tree` / :func:`read_tree`.
+:func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
+
+Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
+suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
+``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
+``_resume`` resuming an unfinished run into its own file.
 """
 
 from __future__ import annotations
 
-from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, write_tree
+from labgyro.run._events import RunEvent, RunSubscriber
+from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._run import (
     DataStream,
-    Field,
     Run,
     RunAborted,
     RunExistsError,
@@ -22,7 +29,6 @@ from labgyro.run._run import (
     SafeStateTarget,
     StopRequested,
     SuspendTimeout,
-    source_revision,
 )
 from labgyro.run._suspend import (
     Suspender,
@@ -31,6 +37,7 @@ from labgyro.run._suspend import (
     read_suspensions,
     threshold_suspender,
 )
+from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
     "DataStream",
@@ -38,9 +45,11 @@ __all__ = [
     "Result",
     "Run",
     "RunAborted",
+    "RunEvent",
     "RunExistsError",
     "RunFile",
     "RunStateError",
+    "RunSubscriber",
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",
@@ -51,7 +60,9 @@ __all__ = [
     "read_run",
     "read_suspensions",
     "read_tree",
+    "read_value",
     "source_revision",
     "threshold_suspender",
     "write_tree",
+    "write_value",
 ]

@@ -82,7 +82,6 @@ from procedures.blocks._recording import (
     Progress,
     open_run,
     plain_results,
-    record_truth,
 )
 from procedures.blocks._sweeps import (
     append_sweep,
@@ -151,7 +150,6 @@ __all__ = [
     "progress_or_silent",
     "read_3w",
     "record_free_decay",
-    "record_truth",
     "scaled_progress",
     "search_3w",
     "search_range_hz",
