@@ -35,7 +35,7 @@ FINE_AVG_SAMPLES = 8
 def required_wait_s(f0_hz: float, q: float, points: int, cfg: Any) -> float:
     """Sum of the settling and averaging a fine sweep of ``cfg`` must wait (module docs)."""
     from procedures.blocks import timing
-    from sim_backend.zi._sweeper import settling_tcs
+    from sim_backend.zi import settling_tcs
 
     tc, settle, rate = timing(f0_hz, q, cfg.settle_inaccuracy)
     per_point = max(settle, settling_tcs(cfg.order, cfg.settle_inaccuracy) * tc) + max(

@@ -229,7 +229,7 @@ def track_adev(
     """Allan deviation of the tracked frequency against the thermomechanical + detection
     limit (module docs)."""
     from procedures import TrackConfig, run_track
-    from sim_backend._gyro import dominant_amplitudes
+    from sim_backend import dominant_amplitudes
 
     st = simulated_station([device], seed=seed)
     bench: Any = st.bench

@@ -1,7 +1,7 @@
 """The simulated bench: device physics and instrument emulators behind the real transports."""
 
 from sim_backend._bench import SimBench
-from sim_backend._gyro import ElectrodeDrive, GyroModel
+from sim_backend._gyro import ElectrodeDrive, GyroModel, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
 from sim_backend._station import SimulatedStation, simulated_station
@@ -29,6 +29,7 @@ __all__ = [
     "SimulatedStation",
     "TaborStage",
     "TruthRecorder",
+    "dominant_amplitudes",
     "read_truth",
     "read_truth_table",
     "simulated_station",

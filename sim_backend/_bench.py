@@ -19,8 +19,7 @@ from sim_backend._truth import DieTruth
 from sim_backend.aerotech import SimSoloist
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA
-from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
-from sim_backend.zi._hf2 import Attachment
+from sim_backend.zi import Attachment, HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 
 __all__ = ["SimBench"]
 

@@ -56,7 +56,7 @@ import numpy as np
 from labgyro.core import Clock
 from sim_backend._gyro import SteadyState
 from sim_backend._lineserver import LineServer
-from sim_backend.zi._hf2 import SimHF2LI
+from sim_backend.zi import SimHF2LI
 
 __all__ = [
     "ENBW_PER_RBW",
