@@ -72,18 +72,15 @@ from typing import Any
 import numpy as np
 
 from drivers.ika import HotPlate, HotPlateError
-from drivers.zurich import SweepResult, SweepSettings
 from labgyro import __version__
-from labgyro.analysis import ResonanceFit, ThermalResult, analyze_thermal, fit_resonance
-from labgyro.catalog import DeviceSpec
-from labgyro.core import InstrumentError, InterlockError, StationConfigError
+from labgyro.analysis import ResonanceFit, ThermalResult, analyze_thermal
+from labgyro.core import StationConfigError
 from labgyro.run import (
     DataStream,
     Field,
     Result,
     Run,
     RunFile,
-    Suspender,
     Suspension,
     read_run,
     read_suspensions,
@@ -91,13 +88,27 @@ from labgyro.run import (
 from labgyro.run._suspend import _Record
 from labgyro.station import Station
 from procedures.blocks import (
+    CURRENT_GAINS_V_PER_A,
     SWEEP_FIELDS,
-    Probe,
+    DieDrive,
+    DieSweep,
+    PlateauNotReachedError,
+    PlateLog,
     Progress,
-    dc_bias_probe,
-    edge_background,
-    mech_freq,
-    search_range_hz,
+    SweptDie,
+    check_plate_limits,
+    check_safety_dial,
+    configure_die_input,
+    cool_down,
+    driven,
+    dwell,
+    heater_off,
+    measure_die,
+    plate_band,
+    quick_estimate,
+    start_plate,
+    swept_die,
+    wait_reach,
 )
 
 __all__ = [
@@ -112,13 +123,6 @@ __all__ = [
 
 #: The thesis plateaus (Table 6.4), °C.
 DEFAULT_PLATEAUS_C: tuple[float, ...] = (22, 30, 40, 50, 60, 70, 80, 90, 100, 110)
-
-#: HF2TA current gains tried (decades, V/A), largest first.
-_GAINS_V_PER_A = (1e8, 1e7, 1e6, 1e5, 1e4, 1e3, 1e2)
-#: HF2 input range of the sweeps, V (the instrument's largest).
-_INPUT_RANGE_V = 2.0
-#: Largest predicted |demodulator output| allowed, as a fraction of the input range.
-_INPUT_HEADROOM = 0.6
 
 _PLATEAU_FIELDS = [
     Field("plateau", "1", dtype="i8", long_name="plateau index (0-based)"),
@@ -154,10 +158,6 @@ _SETTLE_FIELDS = [
 ]
 
 _SWEEP_PLATEAU_FIELDS = [*SWEEP_FIELDS, Field("plateau", "1", dtype="i8")]
-
-
-class PlateauNotReachedError(InstrumentError):
-    """The plate did not reach a plateau's setpoint within the timeout."""
 
 
 @dataclass(frozen=True)
@@ -253,88 +253,106 @@ class ThermalConfig:
     def __post_init__(self) -> None:
         object.__setattr__(self, "devices", tuple(self.devices))
         object.__setattr__(self, "temps_c", tuple(float(t) for t in self.temps_c))
-        if not 1 <= len(self.devices) <= 2:
+        _check_plateaus(self)
+        _check_positive(self)
+        _check_drive_and_sweeps(self)
+        _check_plate_band(self)
+        _check_choices(self)
+
+
+def _check_plateaus(cfg: ThermalConfig) -> None:
+    if not 1 <= len(cfg.devices) <= 2:
+        raise ValueError(
+            f"the HF2 has two output/input pairs: give one or two devices, got {list(cfg.devices)}"
+        )
+    if len(set(cfg.devices)) != len(cfg.devices):
+        raise ValueError(f"a device is listed twice: {list(cfg.devices)}")
+    if len(cfg.temps_c) < 1:
+        raise ValueError("give at least one plateau temperature")
+    for t in cfg.temps_c:
+        if not math.isfinite(t):
+            raise ValueError(f"plateau temperatures must be finite, got {t}")
+
+
+def _check_positive(cfg: ThermalConfig) -> None:
+    positive = {
+        "dwell_s": cfg.dwell_s,
+        "settle_interval_s": cfg.settle_interval_s,
+        "settle_span_linewidths": cfg.settle_span_linewidths,
+        "settle_avg_s": cfg.settle_avg_s,
+        "reach_tol_c": cfg.reach_tol_c,
+        "reach_timeout_s": cfg.reach_timeout_s,
+        "poll_s": cfg.poll_s,
+        "motion_gap_fraction": cfg.motion_gap_fraction,
+        "max_vac_pk_v": cfg.max_vac_pk_v,
+        "span_linewidths": cfg.span_linewidths,
+        "avg_s": cfg.avg_s,
+        "min_avg_s": cfg.min_avg_s,
+        "max_avg_s": cfg.max_avg_s,
+        "cool_timeout_s": cfg.cool_timeout_s,
+        "settle_drift_ppm_per_min": cfg.settle_drift_ppm_per_min,
+    }
+    for key, val in positive.items():
+        if key == "dwell_s" and val == 0:
+            continue
+        if not (math.isfinite(val) and val > 0):
+            raise ValueError(f"{key} must be > 0, got {val}")
+
+
+def _check_drive_and_sweeps(cfg: ThermalConfig) -> None:
+    if not 0 < cfg.vdc_fraction < 0.8:
+        raise ValueError(f"vdc_fraction must be in (0, 0.8), got {cfg.vdc_fraction}")
+    if cfg.motion_gap_fraction > 0.05:
+        raise ValueError(
+            f"motion_gap_fraction must be <= 0.05 (linear regime), got {cfg.motion_gap_fraction}"
+        )
+    if cfg.f0_target_err_hz is not None and not cfg.f0_target_err_hz > 0:
+        raise ValueError(f"f0_target_err_hz must be > 0, got {cfg.f0_target_err_hz}")
+    if cfg.min_avg_s > cfg.max_avg_s:
+        raise ValueError("min_avg_s must be <= max_avg_s")
+    if cfg.points < 21 or cfg.settle_points < 11:
+        raise ValueError("points must be >= 21 and settle_points >= 11")
+    if cfg.settle_consecutive < 1:
+        raise ValueError("settle_consecutive must be >= 1")
+
+
+def _check_plate_band(cfg: ThermalConfig) -> None:
+    if cfg.plate_band_c is not None:
+        if not (math.isfinite(cfg.plate_band_c) and cfg.plate_band_c > 0):
+            raise ValueError(f"plate_band_c must be > 0 or None, got {cfg.plate_band_c}")
+        if cfg.plate_band_c < cfg.reach_tol_c:
             raise ValueError(
-                f"the HF2 has two output/input pairs: give one or two devices, got "
-                f"{list(self.devices)}"
+                f"plate_band_c ({cfg.plate_band_c:g} °C) must be >= reach_tol_c "
+                f"({cfg.reach_tol_c:g} °C): a reached plateau would suspend at once"
             )
-        if len(set(self.devices)) != len(self.devices):
-            raise ValueError(f"a device is listed twice: {list(self.devices)}")
-        if len(self.temps_c) < 1:
-            raise ValueError("give at least one plateau temperature")
-        for t in self.temps_c:
-            if not math.isfinite(t):
-                raise ValueError(f"plateau temperatures must be finite, got {t}")
-        positive = {
-            "dwell_s": self.dwell_s,
-            "settle_interval_s": self.settle_interval_s,
-            "settle_span_linewidths": self.settle_span_linewidths,
-            "settle_avg_s": self.settle_avg_s,
-            "reach_tol_c": self.reach_tol_c,
-            "reach_timeout_s": self.reach_timeout_s,
-            "poll_s": self.poll_s,
-            "motion_gap_fraction": self.motion_gap_fraction,
-            "max_vac_pk_v": self.max_vac_pk_v,
-            "span_linewidths": self.span_linewidths,
-            "avg_s": self.avg_s,
-            "min_avg_s": self.min_avg_s,
-            "max_avg_s": self.max_avg_s,
-            "cool_timeout_s": self.cool_timeout_s,
-            "settle_drift_ppm_per_min": self.settle_drift_ppm_per_min,
-        }
-        for key, val in positive.items():
-            if key == "dwell_s" and val == 0:
-                continue
-            if not (math.isfinite(val) and val > 0):
-                raise ValueError(f"{key} must be > 0, got {val}")
-        if not 0 < self.vdc_fraction < 0.8:
-            raise ValueError(f"vdc_fraction must be in (0, 0.8), got {self.vdc_fraction}")
-        if self.motion_gap_fraction > 0.05:
-            raise ValueError(
-                f"motion_gap_fraction must be <= 0.05 (linear regime), got "
-                f"{self.motion_gap_fraction}"
-            )
-        if self.f0_target_err_hz is not None and not self.f0_target_err_hz > 0:
-            raise ValueError(f"f0_target_err_hz must be > 0, got {self.f0_target_err_hz}")
-        if self.min_avg_s > self.max_avg_s:
-            raise ValueError("min_avg_s must be <= max_avg_s")
-        if self.points < 21 or self.settle_points < 11:
-            raise ValueError("points must be >= 21 and settle_points >= 11")
-        if self.settle_consecutive < 1:
-            raise ValueError("settle_consecutive must be >= 1")
-        if self.plate_band_c is not None:
-            if not (math.isfinite(self.plate_band_c) and self.plate_band_c > 0):
-                raise ValueError(f"plate_band_c must be > 0 or None, got {self.plate_band_c}")
-            if self.plate_band_c < self.reach_tol_c:
-                raise ValueError(
-                    f"plate_band_c ({self.plate_band_c:g} °C) must be >= reach_tol_c "
-                    f"({self.reach_tol_c:g} °C): a reached plateau would suspend at once"
-                )
-        if not (math.isfinite(self.plate_resume_after_s) and self.plate_resume_after_s >= 0):
-            raise ValueError(f"plate_resume_after_s must be >= 0, got {self.plate_resume_after_s}")
-        if not (
-            math.isfinite(self.plate_suspend_timeout_s)
-            and self.plate_suspend_timeout_s > self.plate_resume_after_s
-        ):
-            raise ValueError(
-                f"plate_suspend_timeout_s ({self.plate_suspend_timeout_s}) must be finite and "
-                f"above plate_resume_after_s ({self.plate_resume_after_s})"
-            )
-        if self.plate_sweep_retries < 0:
-            raise ValueError("plate_sweep_retries must be >= 0")
-        if self.q_state not in ("aged", "initial"):
-            raise ValueError(f"q_state must be 'aged' or 'initial', got {self.q_state!r}")
-        if self.temperature_source not in ("plate", "probe", "setpoint"):
-            raise ValueError(
-                "temperature_source must be 'plate', 'probe' or 'setpoint', got "
-                f"{self.temperature_source!r}"
-            )
-        if self.current_gain_v_per_a is not None and not any(
-            math.isclose(self.current_gain_v_per_a, g) for g in _GAINS_V_PER_A
-        ):
-            raise ValueError(
-                f"current_gain_v_per_a must be a decade 1e2..1e8, got {self.current_gain_v_per_a}"
-            )
+    if not (math.isfinite(cfg.plate_resume_after_s) and cfg.plate_resume_after_s >= 0):
+        raise ValueError(f"plate_resume_after_s must be >= 0, got {cfg.plate_resume_after_s}")
+    if not (
+        math.isfinite(cfg.plate_suspend_timeout_s)
+        and cfg.plate_suspend_timeout_s > cfg.plate_resume_after_s
+    ):
+        raise ValueError(
+            f"plate_suspend_timeout_s ({cfg.plate_suspend_timeout_s}) must be finite and "
+            f"above plate_resume_after_s ({cfg.plate_resume_after_s})"
+        )
+    if cfg.plate_sweep_retries < 0:
+        raise ValueError("plate_sweep_retries must be >= 0")
+
+
+def _check_choices(cfg: ThermalConfig) -> None:
+    if cfg.q_state not in ("aged", "initial"):
+        raise ValueError(f"q_state must be 'aged' or 'initial', got {cfg.q_state!r}")
+    if cfg.temperature_source not in ("plate", "probe", "setpoint"):
+        raise ValueError(
+            "temperature_source must be 'plate', 'probe' or 'setpoint', got "
+            f"{cfg.temperature_source!r}"
+        )
+    if cfg.current_gain_v_per_a is not None and not any(
+        math.isclose(cfg.current_gain_v_per_a, g) for g in CURRENT_GAINS_V_PER_A
+    ):
+        raise ValueError(
+            f"current_gain_v_per_a must be a decade 1e2..1e8, got {cfg.current_gain_v_per_a}"
+        )
 
 
 @dataclass(frozen=True)
@@ -366,422 +384,468 @@ class ThermalOutcome:
 
 
 # --------------------------------------------------------------------------------------
-# Drive, detection and sweeps
+# State passed between the steps
 # --------------------------------------------------------------------------------------
 
 
 @dataclass
-class _Die:
-    """Per-device state during a run."""
+class _Previous:
+    """What a resume carries over from the earlier session's file."""
 
-    device: str
-    spec: DeviceSpec
-    probe: Probe
-    vdc_v: float
-    vac_pk_v: float
-    q_guess: float
-    f_guess_hz: float
-    gain_v_per_a: float
-    avg_s: float = 1.0
-    transimpedance: float = 1.0
-    located: bool = False
-    stream: DataStream | None = None
+    run_file: RunFile
+    suspensions: list[Suspension]
+    n_done: int
+    backup: Path | None = None
 
 
-def _catalog_q(spec: DeviceSpec, q_state: str) -> float:
-    mode = spec.mode("drive")
-    if q_state == "aged" and mode.has_aged_q:
-        return float(mode.q_aged)
-    return float(mode.q_initial)
+@dataclass
+class _Prepared:
+    """Everything checked before anything is touched."""
+
+    plate: HotPlate
+    dies: list[SweptDie]
+    out_path: Path
+    safe_temp_c: float
+    previous: _Previous | None
+
+    @property
+    def n_done(self) -> int:
+        return self.previous.n_done if self.previous is not None else 0
 
 
-def _vac_for_motion(spec: DeviceSpec, q: float, vdc_v: float, cfg: ThermalConfig) -> float:
-    """AC amplitude (V peak) giving ``motion_gap_fraction`` at resonance, capped."""
-    vpi = spec.pull_in_v
-    vac = cfg.motion_gap_fraction * 27.0 * vpi**2 / (8.0 * q * abs(vdc_v))
-    return float(min(vac, cfg.max_vac_pk_v))
+@dataclass
+class _Session:
+    """What the plateaus share while the run file is open, and what they produced."""
+
+    station: Station
+    cfg: ThermalConfig
+    run: Run
+    log: PlateLog
+    dies: list[SweptDie]
+    streams: dict[str, DataStream]
+    report: Progress
+    rows: list[dict[str, Any]] = field(default_factory=list)
+    time_saved_s: float = 0.0
+    sweeps_redone: int = 0
 
 
-def _motion_fraction(spec: DeviceSpec, q: float, vdc_v: float, vac_pk_v: float) -> float:
-    return 8.0 * q * abs(vdc_v) * vac_pk_v / (27.0 * spec.pull_in_v**2)
+@dataclass(frozen=True)
+class _Plateau:
+    """One plateau of the list: its index, setpoint, direction and progress label."""
+
+    index: int
+    setpoint_c: float
+    direction: int
+    where: str
 
 
-def _choose_gain(spec: DeviceSpec, f_hz: float, vac_pk_v: float, given: float | None) -> float:
-    if given is not None:
-        return float(given)
-    i_ft = 2 * math.pi * f_hz * spec.parasitic_capacitance_f * vac_pk_v / math.sqrt(2.0)
-    for g in _GAINS_V_PER_A:
-        if i_ft * g <= _INPUT_HEADROOM * _INPUT_RANGE_V:
-            return g
-    return _GAINS_V_PER_A[-1]
+@dataclass(frozen=True)
+class _DieFit:
+    """One die's fit at a plateau, the simulator's truth then, and when it ended (run s)."""
+
+    die: SweptDie
+    fit: ResonanceFit
+    truth: dict[str, Any] | None
+    time_s: float
 
 
-def _timing(f0_hz: float, q: float, avg_s: float) -> tuple[float, float, float, float]:
-    """(tc_s, rate_hz, settle_s, avg_tc) of a sweep point averaging ``avg_s``.
-
-    The filter time constant is a quarter of the mode's decay time, but not shorter than
-    10 ms (the points are averaged over ``avg_s`` anyway: a longer filter costs no
-    precision, and its lower sample rate, four samples per time constant, far fewer
-    samples), nor longer than ``avg_s/10``; the point waits for the mechanical transient to
-    decay to 1e-3 (the sweeper adds the filter's own settling, about 9 time constants).
-    """
-    tau = q / (math.pi * f0_hz)
-    tc = min(1.0, avg_s / 10.0, max(1e-5, tau / 4.0, 0.01))
-    rate = min(230e3, max(10.0, 4.0 / tc))
-    return tc, rate, tau * math.log(1e3), avg_s / tc
+# --------------------------------------------------------------------------------------
+# The procedure
+# --------------------------------------------------------------------------------------
 
 
-def _configure_die(station: Station, die: _Die) -> None:
-    """HF2TA gain and input range of a die's input (its drive is set by the sweeps)."""
-    if station.hf2ta is not None:
-        die.transimpedance = station.hf2ta.configure(
-            die.probe.input, current_gain_v_per_a=die.gain_v_per_a
-        ).transimpedance_v_per_a
-    station.hf2.configure_input(die.probe.input, range_v=_INPUT_RANGE_V)
-
-
-def _sweep(
+def run_thermal(
     station: Station,
-    die: _Die,
-    center_hz: float,
-    q: float,
+    cfg: ThermalConfig,
+    out_path: str | Path,
     *,
-    points: int,
-    span_linewidths: float,
-    avg_s: float,
-) -> tuple[ResonanceFit, SweepResult]:
-    """One sweep across the die's resonance (drive on) and its fit."""
-    probe = die.probe
-    lw = center_hz / q
-    half = 0.5 * span_linewidths * lw
-    tc, rate, settle, avg_tc = _timing(center_hz, q, avg_s)
-    station.hf2.configure_demod(
-        probe.demod, input=probe.input, osc=probe.osc, tc_s=tc, rate_hz=rate, order=probe.order
+    progress: Progress | None = None,
+    overwrite: bool = False,
+    resume: bool = False,
+) -> ThermalOutcome:
+    """Run the temperature protocol of ``cfg.devices`` on ``station`` into ``out_path``.
+
+    Raises, before any instrument is touched: :class:`StationConfigError` (no hot plate,
+    device not wired, resume file of another kind), :class:`InterlockError` (a setpoint above
+    the station's ``max_temp_c``, a drive above a die's limit), :class:`ValueError` (a
+    non-integral setpoint). Then (before the run file is made) the plate's safety dial is
+    read: a plateau above it is refused (:class:`InterlockError`). During the run:
+    :class:`PlateauNotReachedError`, :class:`~drivers.ika.HotPlateError` (the plate stopped
+    answering: heating is stopped as far as the link allows, the run ends ``failed``).
+    """
+    prep = _prepare(station, cfg, Path(out_path), resume=resume)
+    report = progress or (lambda frac, msg: None)
+    lab0 = station.clock.now()
+    completed = False
+    with _open_run(station, cfg, prep, overwrite=overwrite) as run:
+        s = _Session(
+            station=station,
+            cfg=cfg,
+            run=run,
+            log=PlateLog(run, prep.plate),
+            dies=prep.dies,
+            streams=_streams(run, prep.dies),
+            report=report,
+        )
+        if prep.previous is not None:
+            _restore(s, prep.previous)
+        try:
+            _execute(s, prep)
+            devices_out, analyses = _write_results(s)
+            completed = True
+        except HotPlateError as exc:
+            run.write_results({"plate_fault": Result(f"{type(exc).__name__}: {exc}", None)})
+            raise
+        finally:
+            heater_off(run, prep.plate)
+        if completed and cfg.cool_down:
+            report(1.0, f"heater off; cooling below {prep.safe_temp_c:g} °C")
+            cool_down(s.log, prep.safe_temp_c, timeout_s=cfg.cool_timeout_s, poll_s=cfg.poll_s)
+    _drop_backup(prep.previous)
+    return ThermalOutcome(
+        path=prep.out_path,
+        devices=devices_out,
+        plateaus=s.rows,
+        time_saved_s=s.time_saved_s,
+        lab_time_s=station.clock.now() - lab0,
+        resumed_from=prep.n_done,
+        analyses=analyses,
     )
-    lo = max(1.0, center_hz - half)
-    station.hf2.set_oscillator(probe.osc, lo)
-    station.clock.sleep(settle + 10 * tc)
-    res = station.hf2.sweep_multi(
-        SweepSettings(
-            lo,
-            center_hz + half,
-            points,
-            demod=probe.demod,
-            osc=probe.osc,
-            settle_s=settle,
-            settle_inaccuracy=1e-3,
-            avg_samples=8,
-            avg_tc=avg_tc,
-        )
-    )[probe.demod][0]
-    try:
-        fit = fit_resonance(mech_freq(res, probe), res.z_v)
-    except ValueError as exc:
-        raise ValueError(
-            f"{die.device}: no resonance found around {center_hz:.1f} Hz ({exc}); check the "
-            "wiring, the drive (vdc_fraction, motion_gap_fraction) or q_state"
-        ) from exc
-    return fit, res
-
-
-def _drive_on(station: Station, die: _Die) -> None:
-    station.hf2.set_oscillator(die.probe.osc, die.f_guess_hz)
-    station.set_drive(die.device, vdc_v=die.vdc_v, vac_pk_v=die.vac_pk_v)
-
-
-def _drive_off(station: Station, die: _Die) -> None:
-    station.hf2.configure_output(die.probe.output, amplitude_vpk=0.0, offset_v=0.0, on=False)
-
-
-def _coarse(station: Station, die: _Die) -> float:
-    """Locate the resonance over the catalog's sweep range (drive on); returns the peak."""
-    mode = die.spec.mode("drive")
-    lo, hi = search_range_hz(die.spec.sweep_hz, mode.f0_hz, die.q_guess)
-    lw = 0.5 * (lo + hi) / die.q_guess
-    n = int(min(2000, max(41, math.ceil((hi - lo) / (lw / 2)))))
-    tau = die.q_guess / (math.pi * 0.5 * (lo + hi))
-    # not below 1 ms: a broad (aged) mode's τ/4 of tens of µs gives averaging windows of a
-    # few samples; at half a linewidth per point the search needs no fast filter
-    tc = min(1.0, max(1e-3, tau / 4.0))
-    rate = min(230e3, max(10.0, 4.0 / tc))
-    p = die.probe
-    station.hf2.configure_demod(
-        p.demod, input=p.input, osc=p.osc, tc_s=tc, rate_hz=rate, order=p.order
-    )
-    station.hf2.set_oscillator(p.osc, lo)
-    station.clock.sleep(3 * tau + 10 * tc)
-    res = station.hf2.sweep_multi(
-        SweepSettings(
-            lo,
-            hi,
-            n,
-            demod=p.demod,
-            osc=p.osc,
-            settle_s=3 * tau,
-            settle_inaccuracy=0.05,
-            avg_samples=4,
-            avg_tc=2.0,
-        )
-    )[p.demod][0]
-    f = mech_freq(res, p)
-    motional = np.abs(res.z_v - edge_background(f, res.z_v))
-    return float(f[int(np.argmax(motional))])
-
-
-def _measure(
-    station: Station, die: _Die, cfg: ThermalConfig, plateau: int
-) -> tuple[ResonanceFit, dict[str, Any] | None]:
-    """Sweep and fit one die at the present plateau (its drive on only meanwhile)."""
-    _drive_on(station, die)
-    try:
-        if not die.located:
-            die.f_guess_hz = _coarse(station, die)
-        if cfg.watchdog_s is not None:  # the plate hears nothing during a sweep
-            die.avg_s = min(die.avg_s, 0.5 * cfg.watchdog_s / cfg.points)
-        fit: ResonanceFit | None = None
-        res: SweepResult | None = None
-        center, q = die.f_guess_hz, die.q_guess
-        for _ in range(3):
-            fit, res = _sweep(
-                station,
-                die,
-                center,
-                q,
-                points=cfg.points,
-                span_linewidths=cfg.span_linewidths,
-                avg_s=die.avg_s,
-            )
-            motion = _motion_fraction(die.spec, fit.q, die.vdc_v, die.vac_pk_v)
-            lw_ratio = (fit.f0_hz / fit.q) / (center / q)
-            recentre = abs(fit.f0_hz - center) > 0.1 * cfg.span_linewidths * center / q
-            too_much = motion > 2 * cfg.motion_gap_fraction
-            if too_much:  # a higher Q than assumed: lower the drive before going on
-                die.vac_pk_v = _vac_for_motion(die.spec, fit.q, die.vdc_v, cfg)
-                station.set_drive(die.device, vdc_v=die.vdc_v, vac_pk_v=die.vac_pk_v)
-            center, q = fit.f0_hz, fit.q
-            if not (too_much or recentre or not 0.5 < lw_ratio < 2.0):
-                break
-        assert fit is not None and res is not None
-        die.located = True
-        die.f_guess_hz, die.q_guess = fit.f0_hz, fit.q
-        if cfg.f0_target_err_hz is not None and fit.f0_err_hz > 0:
-            scale = (fit.f0_err_hz / cfg.f0_target_err_hz) ** 2
-            die.avg_s = float(np.clip(die.avg_s * scale, cfg.min_avg_s, cfg.max_avg_s))
-        truth = station.simulation_truth(die.device)
-        if die.stream is not None:
-            n = len(res.grid_hz)
-            die.stream.append(
-                frequency=mech_freq(res, die.probe),
-                r=res.r_v,
-                x=res.x_v,
-                y=res.y_v,
-                phase=res.phase_rad,
-                x_std=res.x_std_v,
-                y_std=res.y_std_v,
-                count=res.count,
-                plateau=np.full(n, plateau),
-            )
-        return fit, truth
-    finally:
-        _drive_off(station, die)
-
-
-def _quick_estimate(station: Station, die: _Die, cfg: ThermalConfig) -> ResonanceFit:
-    _drive_on(station, die)
-    try:
-        if not die.located:
-            die.f_guess_hz = _coarse(station, die)
-            die.located = True
-        fit, _ = _sweep(
-            station,
-            die,
-            die.f_guess_hz,
-            die.q_guess,
-            points=cfg.settle_points,
-            span_linewidths=cfg.settle_span_linewidths,
-            avg_s=cfg.settle_avg_s,
-        )
-        return fit
-    finally:
-        _drive_off(station, die)
 
 
 # --------------------------------------------------------------------------------------
-# Plate
+# Prepare: every check before anything is touched
 # --------------------------------------------------------------------------------------
 
 
-class _PlateLog:
-    """Plate readings: logged to the run, kept for the plateau's means."""
+def _prepare(station: Station, cfg: ThermalConfig, out_path: Path, *, resume: bool) -> _Prepared:
+    """Plate limits, wiring, drive interlocks, the resume file, then the plate's safety dial.
 
-    def __init__(self, run: Run, plate: HotPlate, has_probe: bool = True) -> None:
-        self.run = run
-        self.plate = plate
-        self.has_probe = has_probe
-        self.plate_c: list[float] = []
-        self.probe_c: list[float] = []
-        self._fresh: float | None = None
-
-    def latest(self) -> float:
-        """The last reading if none was asked for since, else a new one (the suspender)."""
-        temp = self.read() if self._fresh is None else self._fresh
-        self._fresh = None
-        return temp
-
-    def read(self, *, keep: bool = False) -> float:
-        temp = self.plate.plate_temp_c()
-        self._fresh = temp
-        self.run.log("plate_temp", temp, units="degC", long_name="plate sensor (IN_PV_2)")
-        if keep:
-            self.plate_c.append(temp)
-            if self.has_probe:
-                try:
-                    probe = self.plate.probe_temp_c()
-                except HotPlateError:
-                    self.has_probe = False  # no probe plugged in: stop asking
-                else:
-                    self.probe_c.append(probe)
-                    self.run.log("probe_temp", probe, units="degC", long_name="probe (IN_PV_1)")
-        return temp
-
-    def reset(self) -> None:
-        self.plate_c.clear()
-        self.probe_c.clear()
+    Only the dial is read from an instrument (a query); the resume backup is made last.
+    """
+    plate = check_plate_limits(station, cfg.temps_c, cfg.watchdog_s)
+    for d in cfg.devices:
+        station.wiring(d)
+    dies = _make_dies(station, cfg)
+    previous = _read_previous(out_path, cfg) if resume else None
+    check_safety_dial(plate, cfg.temps_c)  # a query, before anything is written
+    if previous is not None:
+        previous.backup = _backup(out_path)
+    hp = station.config.instruments.hotplate
+    safe_temp = hp.safe_temp_c if hp is not None else 30.0
+    return _Prepared(plate, dies, out_path, safe_temp, previous)
 
 
-def _wait_reach(run: Run, log: _PlateLog, setpoint: float, cfg: ThermalConfig, where: str) -> float:
-    """Poll until the plate is within tolerance; the time it took (clock s)."""
-    clock = run.clock
-    t0 = clock.now()
-    history: list[tuple[float, float]] = []
-    while True:
-        run.checkpoint(where)
-        temp = log.read()
-        now = clock.now()
-        history.append((now, temp))
-        if abs(temp - setpoint) <= cfg.reach_tol_c:
-            return now - t0
-        if now - t0 >= cfg.reach_timeout_s:
-            recent = [(t, v) for t, v in history if t >= now - 300.0]
-            rate = (
-                (recent[-1][1] - recent[0][1]) / (recent[-1][0] - recent[0][0]) * 60.0
-                if len(recent) > 1 and recent[-1][0] > recent[0][0]
-                else math.nan
-            )
-            dial = ""
-            with contextlib.suppress(HotPlateError):
-                dial = f", safety dial {log.plate.safety_temp_c():g} °C (IN_SP_3)"
-            raise PlateauNotReachedError(
-                log.plate.name,
-                f"plateau {setpoint:g} °C",
-                f"not reached within {cfg.reach_timeout_s:g} s: plate at {temp:.1f} °C "
-                f"(tolerance ±{cfg.reach_tol_c:g} °C), changing {rate:+.2f} °C/min over the "
-                f"last 5 min{dial}; check the heater, the safety dial and reach_timeout_s",
-            )
-        clock.sleep(cfg.poll_s)
-
-
-#: Name of the plate suspender.
-PLATE_SUSPENDER = "plate temperature"
-
-
-def _plate_suspender(log: _PlateLog, setpoint: float, cfg: ThermalConfig) -> Suspender:
-    """Holds while the plate is within ``plate_band_c`` of the plateau's setpoint."""
-    band = float(cfg.plate_band_c or 0.0)
-
-    def condition() -> tuple[bool, Any, str]:
-        temp = log.latest()
-        dev = temp - setpoint
-        text = (
-            f"{log.plate.name}: plate at {temp:.2f} °C, {dev:+.2f} °C from the {setpoint:g} °C "
-            f"plateau (band ±{band:g} °C)"
+def _make_dies(station: Station, cfg: ThermalConfig) -> list[SweptDie]:
+    drive = DieDrive(
+        q_state=cfg.q_state,
+        vdc_fraction=cfg.vdc_fraction,
+        motion_gap_fraction=cfg.motion_gap_fraction,
+        max_vac_pk_v=cfg.max_vac_pk_v,
+        current_gain_v_per_a=cfg.current_gain_v_per_a,
+        avg_s=cfg.avg_s,
+    )
+    dies = [swept_die(station, d, drive) for d in cfg.devices]
+    outputs = [die.probe.output for die in dies]
+    inputs = [die.probe.input for die in dies]
+    if len(set(outputs)) != len(outputs) or len(set(inputs)) != len(inputs):
+        raise StationConfigError(
+            station.source, "wiring", f"the devices {list(cfg.devices)} share an HF2 output/input"
         )
-        return bool(abs(dev) <= band), temp, text
+    return dies
 
-    return Suspender(
-        PLATE_SUSPENDER,
-        condition,
+
+def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrite: bool) -> Run:
+    settings = {
+        **asdict(cfg),
+        "devices": list(cfg.devices),
+        "temps_c": list(cfg.temps_c),
+        "watchdog_s": cfg.watchdog_s if cfg.watchdog_s is not None else 0,
+        "current_gain_v_per_a": cfg.current_gain_v_per_a or 0.0,
+        "max_temp_c": prep.plate.max_temp_c,
+        "safe_temp_c": prep.safe_temp_c,
+        "resumed_from_plateau": prep.n_done,
+        "drive": {
+            d.device: {"vdc_v": d.vdc_v, "vac_pk_v": d.vac_pk_v, "gain_v_per_a": d.gain_v_per_a}
+            for d in prep.dies
+        },
+    }
+    sample = {
+        "name": "+".join(cfg.devices),
+        "devices": {d.device: d.spec.summary() for d in prep.dies},
+    }
+    return Run(
+        prep.out_path,
+        procedure="thermal",
+        station=station,
+        clock=station.clock,
+        sample=sample,
+        settings=settings,
+        program_version=__version__,
+        overwrite=True if prep.previous is not None else overwrite,
+    )
+
+
+def _streams(run: Run, dies: Sequence[SweptDie]) -> dict[str, DataStream]:
+    """The ``plateaus`` table, the ``settling`` estimates and one sweep group per die."""
+    streams = {
+        "plateaus": run.create_data(
+            "plateaus", _PLATEAU_FIELDS, signal="f0_hz", axes=["temp_c"], title="f0 per plateau"
+        ),
+        "settling": run.create_data(
+            "settling", _SETTLE_FIELDS, signal="f0_hz", axes=["time"], title="settling estimates"
+        ),
+    }
+    for die in dies:
+        streams[f"sweep_{die.device}"] = run.create_data(
+            f"sweep_{die.device}",
+            _SWEEP_PLATEAU_FIELDS,
+            signal="r",
+            axes=["frequency"],
+            title=f"{die.device}: resonance sweeps, all plateaus",
+        )
+    return streams
+
+
+# --------------------------------------------------------------------------------------
+# Execute: a short loop over the plateaus
+# --------------------------------------------------------------------------------------
+
+
+def _execute(s: _Session, prep: _Prepared) -> None:
+    start_plate(prep.plate, s.cfg.watchdog_s)
+    for die in s.dies:
+        configure_die_input(s.station, die)
+    temps = s.cfg.temps_c
+    for i in range(prep.n_done, len(temps)):
+        prev = temps[i - 1] if i else None
+        direction = 1 if prev is None or temps[i] >= prev else -1
+        where = f"plateau {i + 1}/{len(temps)} ({temps[i]:g} °C)"
+        _run_plateau(s, _Plateau(i, temps[i], direction, where))
+
+
+def _run_plateau(s: _Session, p: _Plateau) -> None:
+    """Heat, reach, dwell (or settle) and sweep the dies with the plate held in band; rows."""
+    cfg, n = s.cfg, len(s.cfg.temps_c)
+    s.report(p.index / n, f"{p.where}: heating")
+    s.run.checkpoint(p.where)
+    s.log.plate.heat_to(p.setpoint_c)
+    reach = wait_reach(
+        s.log,
+        p.setpoint_c,
+        tol_c=cfg.reach_tol_c,
+        timeout_s=cfg.reach_timeout_s,
+        poll_s=cfg.poll_s,
+        where=p.where,
+    )
+    # from here until the sweeps are done the plate must stay in band
+    with plate_band(
+        s.log,
+        p.setpoint_c,
+        band_c=cfg.plate_band_c,
         timeout_s=cfg.plate_suspend_timeout_s,
         resume_after_s=cfg.plate_resume_after_s,
         poll_s=cfg.poll_s,
+    ):
+        s.report((p.index + 0.3) / n, f"{p.where}: reached in {reach:.0f} s, dwelling")
+        dwell_s = _dwell(s, p)
+        saved = cfg.dwell_s - dwell_s
+        s.time_saved_s += saved
+        s.report((p.index + 0.6) / n, f"{p.where}: sweeping ({saved:.0f} s of dwell saved)")
+        fits = _sweep_dies(s, p)
+    times = {"reach_s": reach, "dwell_s": dwell_s, "time_saved_s": saved}
+    _record(s, p, fits, times)
+    summary = ", ".join(f"{f.die.device} f0 {f.fit.f0_hz:.3f} Hz Q {f.fit.q:.1f}" for f in fits)
+    s.report((p.index + 1) / n, f"{p.where}: {summary}")
+
+
+def _dwell(s: _Session, p: _Plateau) -> float:
+    """The plateau's dwell: fixed, or ended early by the settling criterion; its length."""
+    cfg = s.cfg
+    if cfg.settle and cfg.dwell_s > 0:
+        return _settle(s, p)
+    dwell(s.log, cfg.dwell_s, cfg.poll_s, p.where)
+    return cfg.dwell_s
+
+
+def _sweep_dies(s: _Session, p: _Plateau) -> list[_DieFit]:
+    """Each die in turn; redone (at most ``plate_sweep_retries``) after a plate suspension."""
+    run, attempt = s.run, 0
+    while True:
+        run.checkpoint(p.where)  # in band before the first sweep
+        before = len(run.suspensions)
+        s.log.reset()
+        s.log.read(keep=True)
+        fits = []
+        for k, die in enumerate(s.dies):
+            if k:
+                run.checkpoint(p.where)
+            fit, truth = _measure(s, die, p.index)
+            s.log.read(keep=True)
+            fits.append(_DieFit(die, fit, truth, run.elapsed_s()))
+        run.checkpoint(p.where)  # an excursion during the last sweep
+        if len(run.suspensions) == before or attempt >= s.cfg.plate_sweep_retries:
+            return fits
+        attempt += 1
+        s.sweeps_redone += 1
+        s.report(
+            (p.index + 0.6) / len(s.cfg.temps_c),
+            f"{p.where}: the plate left its band during the sweeps; sweeping "
+            f"again ({attempt}/{s.cfg.plate_sweep_retries})",
+        )
+
+
+def _measure(
+    s: _Session, die: SweptDie, plateau: int
+) -> tuple[ResonanceFit, dict[str, Any] | None]:
+    """Sweep and fit one die at the present plateau (its drive on only meanwhile)."""
+    cfg = s.cfg
+    sweep = DieSweep(
+        points=cfg.points,
+        span_linewidths=cfg.span_linewidths,
+        f0_target_err_hz=cfg.f0_target_err_hz,
+        min_avg_s=cfg.min_avg_s,
+        max_avg_s=cfg.max_avg_s,
+        watchdog_s=cfg.watchdog_s,
     )
+    with driven(s.station, die):
+        fit = measure_die(
+            s.station, die, sweep, stream=s.streams[f"sweep_{die.device}"], plateau=plateau
+        )
+        truth = s.station.simulation_truth(die.device)
+    return fit, truth
 
 
-def _dwell(run: Run, log: _PlateLog, duration_s: float, poll_s: float, where: str) -> float:
-    """Dwell ``duration_s`` polling the plate; time suspended does not count (returned)."""
-    clock = run.clock
-    end = clock.now() + duration_s
-    suspended = 0.0
-    while end - clock.now() > 1e-9:
-        t, n = clock.now(), len(run.suspensions)
-        run.checkpoint(where)
-        if len(run.suspensions) > n:
-            waited = clock.now() - t
-            suspended += waited
-            end += waited
-        clock.sleep(min(poll_s, end - clock.now()))
-        log.read()
-    return suspended
-
-
-def _settle(
-    run: Run,
-    station: Station,
-    log: _PlateLog,
-    dies: Sequence[_Die],
-    cfg: ThermalConfig,
-    plateau: int,
-    stream: DataStream,
-    where: str,
-) -> float:
+def _settle(s: _Session, p: _Plateau) -> float:
     """Dwell until every die's drift is below threshold (at most ``dwell_s``); the dwell."""
+    cfg, run = s.cfg, s.run
     clock = run.clock
     t0 = clock.now()
     last: dict[str, tuple[float, float, float]] = {}
     streak = 0
     while True:
         t, n = clock.now(), len(run.suspensions)
-        run.checkpoint(where)
+        run.checkpoint(p.where)
         if len(run.suspensions) > n:  # suspended: not dwell; the drift estimates start again
             t0 += clock.now() - t
             last.clear()
             streak = 0
-        settled_all = True
-        for die in dies:
-            fit = _quick_estimate(station, die, cfg)
-            now = clock.now()
-            drift = drift_err = math.nan
-            if die.device in last:
-                f_prev, e_prev, t_prev = last[die.device]
-                minutes = max((now - t_prev) / 60.0, 1e-9)
-                drift = (fit.f0_hz - f_prev) / f_prev * 1e6 / minutes
-                drift_err = math.hypot(fit.f0_err_hz, e_prev) / f_prev * 1e6 / minutes
-                limit = max(cfg.settle_drift_ppm_per_min, 3.0 * drift_err)
-                settled_all = settled_all and abs(drift) <= limit
-            else:
-                settled_all = False
-            last[die.device] = (fit.f0_hz, fit.f0_err_hz, now)
-            die.f_guess_hz = fit.f0_hz
-            stream.append(
-                plateau=plateau,
-                device=die.device,
-                time=run.elapsed_s(),
-                f0_hz=fit.f0_hz,
-                f0_err_hz=fit.f0_err_hz,
-                drift_ppm_per_min=drift,
-                drift_err_ppm_per_min=drift_err,
-            )
-        streak = streak + 1 if settled_all else 0
+        settled = [_settle_estimate(s, die, p.index, last) for die in s.dies]
+        streak = streak + 1 if all(settled) else 0
         elapsed = clock.now() - t0
         if streak >= cfg.settle_consecutive or elapsed >= cfg.dwell_s:
             return min(elapsed, cfg.dwell_s)
-        suspended = _dwell(
-            run, log, min(cfg.settle_interval_s, cfg.dwell_s - elapsed), cfg.poll_s, where
+        suspended = dwell(
+            s.log, min(cfg.settle_interval_s, cfg.dwell_s - elapsed), cfg.poll_s, p.where
         )
         if suspended > 0:
             t0 += suspended
             last.clear()
             streak = 0
+
+
+def _settle_estimate(
+    s: _Session, die: SweptDie, plateau: int, last: dict[str, tuple[float, float, float]]
+) -> bool:
+    """One quick estimate of the die's f0 and its drift since ``last``: within the limit?"""
+    cfg = s.cfg
+    with driven(s.station, die):
+        fit = quick_estimate(
+            s.station,
+            die,
+            points=cfg.settle_points,
+            span_linewidths=cfg.settle_span_linewidths,
+            avg_s=cfg.settle_avg_s,
+        )
+    now = s.run.clock.now()
+    drift = drift_err = math.nan
+    settled = False
+    if die.device in last:
+        f_prev, e_prev, t_prev = last[die.device]
+        minutes = max((now - t_prev) / 60.0, 1e-9)
+        drift = (fit.f0_hz - f_prev) / f_prev * 1e6 / minutes
+        drift_err = math.hypot(fit.f0_err_hz, e_prev) / f_prev * 1e6 / minutes
+        settled = abs(drift) <= max(cfg.settle_drift_ppm_per_min, 3.0 * drift_err)
+    last[die.device] = (fit.f0_hz, fit.f0_err_hz, now)
+    die.f_guess_hz = fit.f0_hz
+    s.streams["settling"].append(
+        plateau=plateau,
+        device=die.device,
+        time=s.run.elapsed_s(),
+        f0_hz=fit.f0_hz,
+        f0_err_hz=fit.f0_err_hz,
+        drift_ppm_per_min=drift,
+        drift_err_ppm_per_min=drift_err,
+    )
+    return settled
+
+
+def _plate_temp(rows: dict[str, list[float]], setpoint: float, src: str) -> float:
+    vals = rows.get(src, [])
+    if src == "setpoint" or not vals:
+        return float(setpoint)
+    return float(np.mean(vals))
+
+
+def _record(s: _Session, p: _Plateau, fits: Sequence[_DieFit], times: dict[str, float]) -> None:
+    """One row per die into the ``plateaus`` table (and the session's rows)."""
+    log = s.log
+    temps = {"plate": log.plate_c, "probe": log.probe_c}
+    common: dict[str, Any] = {
+        "direction": p.direction,
+        "setpoint_c": p.setpoint_c,
+        "temp_c": _plate_temp(temps, p.setpoint_c, s.cfg.temperature_source),
+        "plate_c": float(np.mean(log.plate_c)),
+        "probe_c": float(np.mean(log.probe_c)) if log.probe_c else math.nan,
+    }
+    for f in fits:
+        row: dict[str, Any] = {
+            "plateau": p.index,
+            "device": f.die.device,
+            **common,
+            "f0_hz": f.fit.f0_hz,
+            "f0_err_hz": f.fit.f0_err_hz,
+            "q": f.fit.q,
+            "q_err": f.fit.q_err,
+            "vdc_v": f.die.vdc_v,
+            "vac_pk_v": f.die.vac_pk_v,
+            **times,
+            "time": f.time_s,
+            **_truth_columns(f.truth),
+        }
+        s.streams["plateaus"].append(**row)
+        s.rows.append(row)
+
+
+def _truth_columns(truth: dict[str, Any] | None) -> dict[str, float]:
+    return {
+        "sim_f0_hz": truth["f0_hz"] if truth else math.nan,
+        "sim_q": truth["q"] if truth else math.nan,
+        "sim_temp_c": truth["temp_c"] if truth else math.nan,
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------
+
+
+def _write_results(
+    s: _Session,
+) -> tuple[dict[str, dict[str, Any]], dict[str, ThermalResult]]:
+    """Per-device analyses and the run's suspension counts into ``/entry/results``."""
+    run = s.run
+    devices_out, analyses = _analyze_rows(s.rows, s.cfg.devices)
+    run.write_results(_results(devices_out, s.time_saved_s))
+    suspended = [x.duration_s for x in run.suspensions if math.isfinite(x.end_s)]
+    run.write_results(
+        {
+            "suspensions": Result(len(run.suspensions), None),
+            "suspended_s": Result(float(sum(suspended)), "s"),
+            "sweeps_redone": Result(s.sweeps_redone, None),
+        }
+    )
+    return devices_out, analyses
 
 
 # --------------------------------------------------------------------------------------
@@ -893,333 +957,49 @@ def copy_previous_suspensions(
     return len(keep)
 
 
-# --------------------------------------------------------------------------------------
-# The procedure
-# --------------------------------------------------------------------------------------
-
-
-def _validate(station: Station, cfg: ThermalConfig) -> HotPlate:
-    """Every check that needs no instrument: plate present, setpoints, wiring, drives."""
-    plate = station.plate
-    if plate is None:
+def _read_previous(out_path: Path, cfg: ThermalConfig) -> _Previous:
+    """The earlier session's file, checked: same procedure, devices and plateaus; not done."""
+    previous = read_run(out_path)
+    _check_resumable(previous, cfg, out_path)
+    suspensions = read_suspensions(out_path)  # the file is rewritten below
+    n_done = _completed_plateaus(previous, cfg.devices)
+    if n_done >= len(cfg.temps_c):
         raise StationConfigError(
-            station.source,
-            "instruments.hotplate",
-            "the thermal protocol needs a hot plate (section instruments.hotplate)",
+            str(out_path), "--resume", "every plateau is already complete: nothing to do"
         )
-    for t in cfg.temps_c:
-        plate.check_setpoint_c(t)  # InterlockError above max_temp_c, ValueError if not whole
-    hp = station.config.instruments.hotplate
-    if hp is not None and hp.safe_temp_c > plate.max_temp_c:
-        raise InterlockError(f"safe_temp_c {hp.safe_temp_c} above max_temp_c")
-    if cfg.watchdog_s is not None and not 20 <= cfg.watchdog_s <= 1500:
-        raise ValueError(f"watchdog_s must be 20..1500 s, got {cfg.watchdog_s}")
-    for d in cfg.devices:
-        station.wiring(d)
-    return plate
+    return _Previous(previous, suspensions, n_done)
 
 
-def _make_dies(station: Station, cfg: ThermalConfig) -> list[_Die]:
-    dies = []
-    for d in cfg.devices:
-        spec = station.device_spec(d)
-        q = _catalog_q(spec, cfg.q_state)
-        vdc = cfg.vdc_fraction * spec.pull_in_v
-        vac = _vac_for_motion(spec, q, vdc, cfg)
-        probe = dc_bias_probe(station, d, "bottom", vdc_v=vdc, vac_pk_v=vac)  # interlock
-        f0 = spec.mode("drive").f0_hz
-        gain = _choose_gain(spec, f0, vac, cfg.current_gain_v_per_a)
-        dies.append(_Die(d, spec, probe, vdc, vac, q, f0, gain, avg_s=cfg.avg_s))
-    outputs = [die.probe.output for die in dies]
-    inputs = [die.probe.input for die in dies]
-    if len(set(outputs)) != len(outputs) or len(set(inputs)) != len(inputs):
-        raise StationConfigError(
-            station.source, "wiring", f"the devices {list(cfg.devices)} share an HF2 output/input"
-        )
-    return dies
+def _backup(out_path: Path) -> Path:
+    """``FILE.h5.orig``, kept until the resumed run is complete."""
+    backup = out_path.with_name(out_path.name + ".orig")
+    shutil.copy2(out_path, backup)
+    return backup
 
 
-def _plate_temp(rows: dict[str, list[float]], setpoint: float, src: str) -> float:
-    vals = rows.get(src, [])
-    if src == "setpoint" or not vals:
-        return float(setpoint)
-    return float(np.mean(vals))
-
-
-def run_thermal(
-    station: Station,
-    cfg: ThermalConfig,
-    out_path: str | Path,
-    *,
-    progress: Progress | None = None,
-    overwrite: bool = False,
-    resume: bool = False,
-) -> ThermalOutcome:
-    """Run the temperature protocol of ``cfg.devices`` on ``station`` into ``out_path``.
-
-    Raises, before any instrument is touched: :class:`StationConfigError` (no hot plate,
-    device not wired, resume file of another kind), :class:`InterlockError` (a setpoint above
-    the station's ``max_temp_c``, a drive above a die's limit), :class:`ValueError` (a
-    non-integral setpoint). Then (before the run file is made) the plate's safety dial is
-    read: a plateau above it is refused (:class:`InterlockError`). During the run:
-    :class:`PlateauNotReachedError`, :class:`~drivers.ika.HotPlateError` (the plate stopped
-    answering: heating is stopped as far as the link allows, the run ends ``failed``).
-    """
-    plate = _validate(station, cfg)
-    dies = _make_dies(station, cfg)
-    out_path = Path(out_path)
-    report = progress or (lambda frac, msg: None)
-    previous: RunFile | None = None
-    previous_suspensions: list[Suspension] = []
-    n_done = 0
-    backup: Path | None = None
-    if resume:
-        previous = read_run(out_path)
-        _check_resumable(previous, cfg, out_path)
-        previous_suspensions = read_suspensions(out_path)  # the file is rewritten below
-        n_done = _completed_plateaus(previous, cfg.devices)
-        if n_done >= len(cfg.temps_c):
-            raise StationConfigError(
-                str(out_path), "--resume", "every plateau is already complete: nothing to do"
-            )
-        overwrite = True
-    # the dial (IN_SP_3) is a query: read once before anything is written
-    dial = plate.safety_temp_c()
-    top = max(cfg.temps_c)
-    if top > dial:
-        raise InterlockError(
-            f"{plate.name}: plateau {top:g} °C is above the plate's safety temperature "
-            f"({dial:g} °C, IN_SP_3); nothing was sent"
-        )
-    if previous is not None:
-        backup = out_path.with_name(out_path.name + ".orig")
-        shutil.copy2(out_path, backup)
-    hp = station.config.instruments.hotplate
-    safe_temp = hp.safe_temp_c if hp is not None else 30.0
-    settings = {
-        **asdict(cfg),
-        "devices": list(cfg.devices),
-        "temps_c": list(cfg.temps_c),
-        "watchdog_s": cfg.watchdog_s if cfg.watchdog_s is not None else 0,
-        "current_gain_v_per_a": cfg.current_gain_v_per_a or 0.0,
-        "max_temp_c": plate.max_temp_c,
-        "safe_temp_c": safe_temp,
-        "resumed_from_plateau": n_done,
-        "drive": {
-            d.device: {"vdc_v": d.vdc_v, "vac_pk_v": d.vac_pk_v, "gain_v_per_a": d.gain_v_per_a}
-            for d in dies
-        },
-    }
-    sample = {
-        "name": "+".join(cfg.devices),
-        "devices": {d.device: d.spec.summary() for d in dies},
-    }
-    lab0 = station.clock.now()
-    rows_out: list[dict[str, Any]] = []
-    time_saved = 0.0
-    sweeps_redone = 0
-    completed = False
-    with Run(
-        out_path,
-        procedure="thermal",
-        station=station,
-        clock=station.clock,
-        sample=sample,
-        settings=settings,
-        program_version=__version__,
-        overwrite=overwrite,
-    ) as run:
-        table = run.create_data(
-            "plateaus", _PLATEAU_FIELDS, signal="f0_hz", axes=["temp_c"], title="f0 per plateau"
-        )
-        settle_stream = run.create_data(
-            "settling", _SETTLE_FIELDS, signal="f0_hz", axes=["time"], title="settling estimates"
-        )
-        streams: dict[str, DataStream] = {"plateaus": table, "settling": settle_stream}
-        for die in dies:
-            die.stream = run.create_data(
-                f"sweep_{die.device}",
-                _SWEEP_PLATEAU_FIELDS,
-                signal="r",
-                axes=["frequency"],
-                title=f"{die.device}: resonance sweeps, all plateaus",
-            )
-            streams[f"sweep_{die.device}"] = die.stream
-        if previous is not None:
-            _copy_previous(run, previous, n_done, streams, previous_suspensions)
-            rows_out = _previous_rows(previous, n_done)
-            for die in dies:
-                mine = [r for r in rows_out if r["device"] == die.device]
-                if mine:
-                    die.located = True
-                    die.f_guess_hz, die.q_guess = mine[-1]["f0_hz"], mine[-1]["q"]
-                    die.vac_pk_v = float(mine[-1]["vac_pk_v"])
-            time_saved = float(sum(r["time_saved_s"] for r in rows_out) / max(1, len(dies)))
-        log = _PlateLog(run, plate)
-        try:
-            plate.reset()  # known state: heater off, watchdog off, a latched ER 2 cleared
-            if cfg.watchdog_s is not None:
-                plate.set_watchdog(int(cfg.watchdog_s))
-            for die in dies:
-                _configure_die(station, die)
-            n = len(cfg.temps_c)
-            prev_t = cfg.temps_c[n_done - 1] if n_done else None
-            for i in range(n_done, n):
-                setpoint = cfg.temps_c[i]
-                direction = 1 if prev_t is None or setpoint >= prev_t else -1
-                prev_t = setpoint
-                where = f"plateau {i + 1}/{n} ({setpoint:g} °C)"
-                report(i / n, f"{where}: heating")
-                run.checkpoint(where)
-                plate.heat_to(setpoint)
-                reach = _wait_reach(run, log, setpoint, cfg, where)
-                watch = cfg.plate_band_c is not None
-                if watch:  # from here until the sweeps are done the plate must stay in band
-                    run.add_suspender(_plate_suspender(log, setpoint, cfg))
-                try:
-                    report((i + 0.3) / n, f"{where}: reached in {reach:.0f} s, dwelling")
-                    if cfg.settle and cfg.dwell_s > 0:
-                        dwell = _settle(run, station, log, dies, cfg, i, settle_stream, where)
-                    else:
-                        _dwell(run, log, cfg.dwell_s, cfg.poll_s, where)
-                        dwell = cfg.dwell_s
-                    saved = cfg.dwell_s - dwell
-                    time_saved += saved
-                    report((i + 0.6) / n, f"{where}: sweeping ({saved:.0f} s of dwell saved)")
-                    attempt = 0
-                    while True:
-                        run.checkpoint(where)  # in band before the first sweep
-                        before = len(run.suspensions)
-                        log.reset()
-                        log.read(keep=True)
-                        fits = []
-                        for k, die in enumerate(dies):
-                            if k:
-                                run.checkpoint(where)
-                            fit, truth = _measure(station, die, cfg, i)
-                            log.read(keep=True)
-                            fits.append((die, fit, truth, run.elapsed_s()))
-                        run.checkpoint(where)  # an excursion during the last sweep
-                        if len(run.suspensions) == before or attempt >= cfg.plate_sweep_retries:
-                            break
-                        attempt += 1
-                        sweeps_redone += 1
-                        report(
-                            (i + 0.6) / n,
-                            f"{where}: the plate left its band during the sweeps; sweeping "
-                            f"again ({attempt}/{cfg.plate_sweep_retries})",
-                        )
-                finally:
-                    if watch:
-                        with contextlib.suppress(KeyError, RuntimeError):
-                            run.remove_suspender(PLATE_SUSPENDER)
-                temps = {"plate": log.plate_c, "probe": log.probe_c}
-                plate_mean = float(np.mean(log.plate_c))
-                probe_mean = float(np.mean(log.probe_c)) if log.probe_c else math.nan
-                temp = _plate_temp(temps, setpoint, cfg.temperature_source)
-                for die, fit, truth, t_end in fits:
-                    row = {
-                        "plateau": i,
-                        "device": die.device,
-                        "direction": direction,
-                        "setpoint_c": setpoint,
-                        "temp_c": temp,
-                        "plate_c": plate_mean,
-                        "probe_c": probe_mean,
-                        "f0_hz": fit.f0_hz,
-                        "f0_err_hz": fit.f0_err_hz,
-                        "q": fit.q,
-                        "q_err": fit.q_err,
-                        "vdc_v": die.vdc_v,
-                        "vac_pk_v": die.vac_pk_v,
-                        "reach_s": reach,
-                        "dwell_s": dwell,
-                        "time_saved_s": saved,
-                        "time": t_end,
-                        "sim_f0_hz": truth["f0_hz"] if truth else math.nan,
-                        "sim_q": truth["q"] if truth else math.nan,
-                        "sim_temp_c": truth["temp_c"] if truth else math.nan,
-                    }
-                    table.append(**row)
-                    rows_out.append(row)
-                summary = ", ".join(
-                    f"{d.device} f0 {f.f0_hz:.3f} Hz Q {f.q:.1f}" for d, f, *_ in fits
-                )
-                report((i + 1) / n, f"{where}: {summary}")
-            devices_out, analyses = _analyze_rows(rows_out, cfg.devices)
-            run.write_results(_results(devices_out, time_saved))
-            suspended = [x.duration_s for x in run.suspensions if math.isfinite(x.end_s)]
-            run.write_results(
-                {
-                    "suspensions": Result(len(run.suspensions), None),
-                    "suspended_s": Result(float(sum(suspended)), "s"),
-                    "sweeps_redone": Result(sweeps_redone, None),
-                }
-            )
-            completed = True
-        except HotPlateError as exc:
-            run.write_results({"plate_fault": Result(f"{type(exc).__name__}: {exc}", None)})
-            raise
-        finally:
-            _heater_off(run, plate)
-        if completed and cfg.cool_down:
-            report(1.0, f"heater off; cooling below {safe_temp:g} °C")
-            _cool(run, log, safe_temp, cfg)
-    if backup is not None:
+def _drop_backup(previous: _Previous | None) -> None:
+    if previous is not None and previous.backup is not None:
         with contextlib.suppress(OSError):
-            os.remove(backup)
-    return ThermalOutcome(
-        path=out_path,
-        devices=devices_out,
-        plateaus=rows_out,
-        time_saved_s=time_saved,
-        lab_time_s=station.clock.now() - lab0,
-        resumed_from=n_done,
-        analyses=analyses,
-    )
+            os.remove(previous.backup)
 
 
-def _heater_off(run: Run, plate: HotPlate) -> None:
-    """STOP_1 on every exit path (the run's safe state repeats it); never raises."""
-    try:
-        plate.safe_state()
-    except Exception as exc:
-        with contextlib.suppress(Exception):
-            run.write_results({"heater_off_error": Result(f"{type(exc).__name__}: {exc}", None)})
-    with contextlib.suppress(Exception):
-        plate.reset()  # disarm the watchdog (it would latch ER 2 after the run)
-
-
-def _cool(run: Run, log: _PlateLog, safe_temp: float, cfg: ThermalConfig) -> None:
-    clock = run.clock
-    t0 = clock.now()
-    temp = math.nan
-    with contextlib.suppress(HotPlateError):
-        while True:
-            temp = log.read()
-            if temp <= safe_temp or clock.now() - t0 >= cfg.cool_timeout_s:
-                break
-            clock.sleep(max(cfg.poll_s, 30.0))
-    run.write_results(
-        {
-            "final_plate_temp_c": Result(temp, "degC"),
-            "cool_down_s": Result(clock.now() - t0, "s"),
-            "cooled": Result(bool(temp <= safe_temp), None),
-        }
-    )
+def _restore(s: _Session, previous: _Previous) -> None:
+    """Copy the completed plateaus into the new file; each die restarts from its last fit."""
+    _copy_previous(s.run, previous.run_file, previous.n_done, s.streams, previous.suspensions)
+    s.rows = _previous_rows(previous.run_file, previous.n_done)
+    for die in s.dies:
+        mine = [r for r in s.rows if r["device"] == die.device]
+        if mine:
+            die.located = True
+            die.f_guess_hz, die.q_guess = mine[-1]["f0_hz"], mine[-1]["q"]
+            die.vac_pk_v = float(mine[-1]["vac_pk_v"])
+    s.time_saved_s = float(sum(r["time_saved_s"] for r in s.rows) / max(1, len(s.dies)))
 
 
 def _previous_rows(rf: RunFile, n_done: int) -> list[dict[str, Any]]:
     table = rf.data["plateaus"]
     idx = np.asarray(table["plateau"], dtype=int)
-    rows = []
-    for k in np.flatnonzero(idx < n_done):
-        row: dict[str, Any] = {}
-        for f in _PLATEAU_FIELDS:
-            v = table[f.name][k]
-            row[f.name] = str(v) if f.dtype == "str" else (int(v) if f.dtype == "i8" else float(v))
-        rows.append(row)
-    return rows
+    return _table_rows(table, np.flatnonzero(idx < n_done))
 
 
 # --------------------------------------------------------------------------------------
@@ -1262,6 +1042,18 @@ _UNITS = {
     "hysteresis_ppm": "ppm",
     "reference_temp_c": "degC",
 }
+
+
+def _table_rows(table: dict[str, Any], indices: Sequence[int] | np.ndarray) -> list[dict[str, Any]]:
+    """Rows ``indices`` of a ``plateaus`` table as plain dicts (str, int or float values)."""
+    rows = []
+    for k in indices:
+        row: dict[str, Any] = {}
+        for f in _PLATEAU_FIELDS:
+            v = table[f.name][k]
+            row[f.name] = str(v) if f.dtype == "str" else (int(v) if f.dtype == "i8" else float(v))
+        rows.append(row)
+    return rows
 
 
 def _analyze_rows(
@@ -1321,13 +1113,7 @@ def analyze_thermal_run(run_file: RunFile) -> dict[str, Any]:
     table = run_file.data.get("plateaus")
     if not table or "f0_hz" not in table or len(table["f0_hz"]) == 0:
         raise ValueError(f"{run_file.path}: no completed plateau in the file")
-    rows = []
-    for k in range(len(table["f0_hz"])):
-        row: dict[str, Any] = {}
-        for f in _PLATEAU_FIELDS:
-            v = table[f.name][k]
-            row[f.name] = str(v) if f.dtype == "str" else (int(v) if f.dtype == "i8" else float(v))
-        rows.append(row)
+    rows = _table_rows(table, range(len(table["f0_hz"])))
     devices = list(dict.fromkeys(r["device"] for r in rows))
     out, _ = _analyze_rows(rows, devices)
     return {"devices": out, "plateaus_done": len({r["plateau"] for r in rows})}
