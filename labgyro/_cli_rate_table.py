@@ -201,21 +201,13 @@ def _truth_analysis(outcome: Any) -> dict[str, Any] | None:
 
 def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | None) -> Any:
     """The settings of the run being resumed (from its file); given ones must match."""
-    from dataclasses import fields
-
-    from labgyro.run import read_run
+    from labgyro.run import Resume
     from procedures import RateTableConfig
 
-    try:
-        rf = read_run(path)
-    except (OSError, ValueError) as exc:
-        raise StationConfigError(str(path), "--resume", f"cannot read it: {exc}") from None
-    if rf.procedure != "rate-table":
-        raise StationConfigError(str(path), "--resume", f"is a {rf.procedure!r} run")
-    s = rf.settings
-    kw: dict[str, Any] = {f.name: s[f.name] for f in fields(RateTableConfig) if f.name in s}
+    previous = Resume.open(path, "rate-table")
+    kw = previous.config_kwargs(RateTableConfig)
     if "device" not in kw or "rates_dps" not in kw:
-        raise StationConfigError(str(path), "--resume", "no device or rate list in its settings")
+        raise previous.refuse("no device or rate list in its settings")
     kw["device"] = str(kw["device"])
     kw["rates_dps"] = tuple(float(r) for r in np.atleast_1d(kw["rates_dps"]))
     for key in ("dual", "agc", "suspend"):
@@ -227,18 +219,11 @@ def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | N
             kw[key] = v.decode() if isinstance(v, bytes) else str(v)
     if not kw.get("dual"):
         kw["sense_vdc_v"] = None  # the file records the 0 V of a single-mode run
-    if device is not None and device != kw["device"]:
-        raise StationConfigError(
-            str(path), "--resume", f"device differs: the file has {kw['device']!r}"
-        )
-    if rates is not None and tuple(rates) != kw["rates_dps"]:
-        raise StationConfigError(
-            str(path), "--resume", f"rates differ: the file has {list(kw['rates_dps'])}"
-        )
-    try:
-        return RateTableConfig(**kw)
-    except (TypeError, ValueError) as exc:
-        raise StationConfigError(str(path), "--resume", f"its settings: {exc}") from None
+    if device is not None:
+        previous.check_setting("device", device)
+    if rates is not None:
+        previous.check_setting("rates_dps", list(rates), label="rates")
+    return previous.make_config(RateTableConfig, kw)
 
 
 def cmd_rate_table(args: argparse.Namespace) -> int:
@@ -256,9 +241,7 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
                 "<command line>", "--resume", "resumes into its own file: do not give --out"
             )
         out = Path(args.resume)
-        if not out.is_file():
-            raise StationConfigError(str(out), "--resume", "no such run file")
-        cfg = _resumed_config(out, args.device, rates)
+        cfg = _resumed_config(out, args.device, rates)  # "no such run file" if missing
         args.device = cfg.device
     else:
         if args.device is None:

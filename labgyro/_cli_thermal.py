@@ -124,10 +124,7 @@ def _out_path(args: argparse.Namespace, devices: tuple[str, ...]) -> Path:
             raise StationConfigError(
                 "<command line>", "--resume", "resumes into its own file: do not give --out"
             )
-        path = Path(args.resume)
-        if not path.is_file():
-            raise StationConfigError(str(path), "--resume", "no such run file")
-        return path
+        return Path(args.resume)  # Resume.open says "no such run file"
     if args.out:
         out = Path(args.out)
     else:
@@ -139,22 +136,11 @@ def _out_path(args: argparse.Namespace, devices: tuple[str, ...]) -> Path:
 
 def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> Any:
     """The settings of the run being resumed (from its file); given lists must match."""
-    from dataclasses import fields
-
-    from labgyro.run import read_run
+    from labgyro.run import Resume
     from procedures import ThermalConfig
 
-    try:
-        rf = read_run(path)
-    except (OSError, ValueError) as exc:
-        raise StationConfigError(str(path), "--resume", f"cannot read it: {exc}") from None
-    if rf.procedure != "thermal":
-        raise StationConfigError(str(path), "--resume", f"is a {rf.procedure!r} run")
-    s = rf.settings
-    kw: dict[str, Any] = {}
-    for f in fields(ThermalConfig):
-        if f.name in s:
-            kw[f.name] = s[f.name]
+    previous = Resume.open(path, "thermal")
+    kw = previous.config_kwargs(ThermalConfig)
     kw["devices"] = tuple(str(d) for d in np.atleast_1d(kw.get("devices", ())))
     kw["temps_c"] = tuple(float(t) for t in np.atleast_1d(kw.get("temps_c", ())))
     for key in ("watchdog_s", "current_gain_v_per_a"):
@@ -162,15 +148,11 @@ def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> 
             kw[key] = None
     if kw.get("watchdog_s") is not None:
         kw["watchdog_s"] = int(kw["watchdog_s"])
-    if devices is not None and devices != kw["devices"]:
-        raise StationConfigError(
-            str(path), "--resume", f"devices differ: the file has {list(kw['devices'])}"
-        )
-    if temps is not None and tuple(temps) != kw["temps_c"]:
-        raise StationConfigError(
-            str(path), "--resume", f"temps_c differ: the file has {list(kw['temps_c'])}"
-        )
-    return ThermalConfig(**kw)
+    if devices is not None:
+        previous.check_setting("devices", list(devices))
+    if temps is not None:
+        previous.check_setting("temps_c", [float(t) for t in temps])
+    return previous.make_config(ThermalConfig, kw)
 
 
 def cmd_thermal(args: argparse.Namespace) -> int:

@@ -69,8 +69,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -92,11 +90,8 @@ from labgyro.run import (
     DataStream,
     Field,
     Result,
+    Resume,
     Run,
-    RunFile,
-    Suspension,
-    read_run,
-    read_suspensions,
 )
 from labgyro.station import Station
 from procedures._circular import (
@@ -116,7 +111,6 @@ from procedures._resonance import (
     record_truth,
     sweep_stream,
 )
-from procedures._thermal import copy_previous_suspensions
 from procedures._track import Lock, locate, lock_mode, start_agc
 from procedures._zero_rate import LockGuard, TrackedMode, check_suspend_settings, loop_settle_s
 
@@ -454,7 +448,7 @@ def run_rate_table(
     if cfg.dual:
         sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
     out_path = Path(out_path)
-    previous: _Previous | None = None
+    previous: Resume | None = None
     if resume:
         previous = _read_previous(out_path, cfg, rates, vdc, vdc_s, vac)
         overwrite = True
@@ -478,13 +472,11 @@ def run_rate_table(
         "directions": list(directions),
         "resumed_from_step": previous.n_done if previous is not None else 0,
     }
-    backup: Path | None = None
     if previous is not None:
-        settings["resumed_sweep_rows"] = previous.sweep_rows
-        settings["resumed_status"] = previous.rf.status
-        settings["resumed_abort_reason"] = previous.rf.abort_reason
-        backup = out_path.with_name(out_path.name + ".orig")
-        shutil.copy2(out_path, backup)
+        settings["resumed_sweep_rows"] = previous.n_rows("sweep")
+        settings["resumed_status"] = previous.status
+        settings["resumed_abort_reason"] = previous.abort_reason
+        previous.backup()  # FILE.h5.orig, kept until the resumed run completes
     with open_run(station, "rate-table", cfg.device, settings, out_path, overwrite) as run:
         st = _State(t0=station.clock.now() - run.elapsed_s())
         try:
@@ -502,9 +494,8 @@ def run_rate_table(
                 )
                 raise RateTableError(table.name, where, f"{exc}; {safe}") from exc
             raise
-    if backup is not None:
-        with contextlib.suppress(OSError):
-            os.remove(backup)
+    if previous is not None:
+        previous.finish()
     return outcome
 
 
@@ -526,7 +517,7 @@ def _body(
     report: Progress,
     during: Callable[[int, float, float], None] | None,
     path: Path,
-    previous: _Previous | None,
+    previous: Resume | None,
     circular: tuple[Probe, Probe] | None = None,
 ) -> RateTableOutcome:
     dual = sense_probe is not None
@@ -701,22 +692,6 @@ def _body(
 
 
 # ---------------------------------------------------------------------------------- resume
-@dataclass
-class _Previous:
-    """The unfinished run being resumed."""
-
-    rf: RunFile
-    n_done: int
-    sweep_rows: int
-    suspensions: list[Suspension]
-
-
-def _settings_list(value: Any) -> list[Any]:
-    if value is None or isinstance(value, str | float | int | bool):
-        return [value]
-    return list(np.ravel(value))
-
-
 def _read_previous(
     path: Path,
     cfg: RateTableConfig,
@@ -724,76 +699,25 @@ def _read_previous(
     vdc: float,
     vdc_s: float,
     vac: float,
-) -> _Previous:
+) -> Resume:
     """The run in ``path`` if ``cfg`` can resume it (every check before any instrument)."""
-    where = "--resume"
-    try:
-        rf = read_run(path)
-    except (OSError, ValueError) as exc:
-        raise StationConfigError(str(path), where, f"cannot read it: {exc}") from None
-    if rf.procedure != "rate-table":
-        raise StationConfigError(
-            str(path), where, f"is a {rf.procedure!r} run, not a rate-table one"
-        )
-    if rf.status == "completed":
-        raise StationConfigError(str(path), where, "the run completed: nothing to resume")
-    if rf.status not in ("running", "failed", "aborted"):
-        raise StationConfigError(str(path), where, f"unknown status {rf.status!r}")
-    s = rf.settings
-    if str(s.get("device")) != cfg.device:
-        raise StationConfigError(
-            str(path), where, f"device differs: the file has {s.get('device')!r}, asked "
-            f"{cfg.device!r}"
-        )  # fmt: skip
-    try:
-        got = [float(v) for v in _settings_list(s.get("rates_dps"))]
-    except (TypeError, ValueError):
-        got = []
-    if got != [float(r) for r in rates]:
-        raise StationConfigError(
-            str(path), where, f"rates_dps differ: the file has {got}, asked {list(rates)}"
-        )
-    if bool(s.get("dual")) != cfg.dual:
-        raise StationConfigError(
-            str(path), where, f"dual differs: the file has {bool(s.get('dual'))}"
-        )
+    previous = Resume.open(path, "rate-table", unfinished=True)
+    previous.check_setting("device", cfg.device)
+    previous.check_setting("rates_dps", [float(r) for r in rates])
+    previous.check_setting("dual", cfg.dual)
     for key, want in (("vdc_v", vdc), ("sense_vdc_v", vdc_s), ("vac_pk_v", vac)):
-        have = s.get(key)
-        if not isinstance(have, int | float) or not math.isclose(
-            float(have), want, rel_tol=1e-9, abs_tol=1e-12
-        ):
-            raise StationConfigError(
-                str(path), where, f"{key} differs: the file has {have!r}, asked {want:g}"
-            )
-    steps = rf.data.get("steps", {})
-    done = [float(r) for r in np.asarray(steps.get("rate", []), dtype=float)]
+        previous.check_setting(key, want)
+    done = [float(r) for r in previous.column("steps", "rate")]
     if done != [float(r) for r in rates[: len(done)]]:
-        raise StationConfigError(
-            str(path), where, f"its steps {done} do not follow its rate list {list(rates)}"
-        )
-    if len(done) >= len(rates):
-        raise StationConfigError(str(path), where, "every step is already complete: nothing to do")
-    missing = [g for g in ("rate_table", "table") if g not in rf.data]
-    if missing:
-        raise StationConfigError(str(path), where, f"no {', '.join(missing)} data in it")
-    sweep = rf.data.get("sweep", {})
-    sweep_rows = len(next(iter(sweep.values()))) if sweep else 0
-    # read now: the file is rewritten once the new run opens
-    return _Previous(rf, len(done), sweep_rows, read_suspensions(path))
-
-
-def _column(table: dict[str, np.ndarray], f: Field, n: int) -> np.ndarray:
-    """Column ``f`` of an earlier file's group (a default fill if that file lacks it)."""
-    if f.name in table:
-        return np.asarray(table[f.name])
-    if f.dtype == "str":
-        return np.full(n, "", dtype=object)
-    return np.zeros(n, dtype=f.dtype) if f.dtype != "f8" else np.full(n, math.nan)
+        raise previous.refuse(f"its steps {done} do not follow its rate list {list(rates)}")
+    previous.set_done(len(done), len(rates), "step")
+    previous.require_data("rate_table", "table")
+    return previous
 
 
 def _copy_previous(
     run: Run,
-    previous: _Previous,
+    previous: Resume,
     streams: dict[str, DataStream],
     step_fields: Sequence[Field],
 ) -> list[dict[str, float]]:
@@ -803,44 +727,25 @@ def _copy_previous(
     Times are shifted so that the earlier session ends 1 s before this one starts (the end
     of the last completed dwell becomes -1 s); what came after it is dropped.
     """
-    rf, n_done = previous.rf, previous.n_done
-    steps = rf.data["steps"]
-    cutoff = float(np.asarray(steps["t_end"], dtype=float)[n_done - 1]) if n_done else 0.0
-    shift = -cutoff - 1.0
+    n_done = previous.n_done
+    t_end = previous.column("steps", "t_end")
+    cutoff = float(t_end[n_done - 1]) if n_done else 0.0
+    shift = previous.set_cutoff(cutoff)
     for name, stream in streams.items():
-        table = rf.data.get(name, {})
-        if not table:
-            continue
-        size = len(next(iter(table.values())))
+        table = previous.file.data.get(name, {})
         if "time" in table:  # PLL samples, table polls: up to the last completed dwell
             keep = np.asarray(table["time"], dtype=float) <= cutoff
             if "step" in table and name == "rate_table":
                 keep &= np.asarray(table["step"]) < n_done
+            previous.copy_rows(stream, keep)
         else:  # locating sweeps: all
-            keep = np.ones(size, dtype=bool)
-        if not keep.any():
-            continue
-        cols = {f.name: _column(table, f, size)[keep] for f in stream.fields}
-        if "time" in cols:
-            cols["time"] = cols["time"].astype(float) + shift
-        stream.append(**cols)
-    for name, log in rf.logs.items():
-        t = np.asarray(log["time"], dtype=float)
-        sel = t <= cutoff
-        if sel.any():
-            run.log(name, np.asarray(log["value"], dtype=float)[sel], units=log["units"],
-                    time_s=t[sel] + shift)  # fmt: skip
-    copy_previous_suspensions(run, previous.suspensions, shift, cutoff)
-    rows: list[dict[str, float]] = []
-    size = len(steps["rate"])
-    for k in range(n_done):
-        row: dict[str, Any] = {}
-        for f in step_fields:
-            v = _column(steps, f, size)[k]
-            row[f.name] = float(v) if f.dtype == "f8" else int(v)
+            previous.copy_rows(stream)
+    previous.copy_logs(run)
+    previous.copy_suspensions(run)
+    rows = previous.rows("steps", step_fields, np.arange(n_done))
+    for row in rows:
         row["t_start"] += shift
         row["t_end"] += shift
-        rows.append(row)
     return rows
 
 

@@ -62,8 +62,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import os
-import shutil
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -81,14 +79,11 @@ from labgyro.run import (
     DataStream,
     Field,
     Result,
+    Resume,
     Run,
     RunFile,
     Suspender,
-    Suspension,
-    read_run,
-    read_suspensions,
 )
-from labgyro.run._suspend import _Record
 from labgyro.station import Station
 from procedures._resonance import (
     SWEEP_FIELDS,
@@ -106,7 +101,6 @@ __all__ = [
     "ThermalConfig",
     "ThermalOutcome",
     "analyze_thermal_run",
-    "copy_previous_suspensions",
     "run_thermal",
 ]
 
@@ -802,95 +796,38 @@ def _completed_plateaus(rf: RunFile, devices: Sequence[str]) -> int:
     return n
 
 
-def _check_resumable(rf: RunFile, cfg: ThermalConfig, path: Path) -> None:
-    if rf.procedure != "thermal":
-        raise StationConfigError(
-            str(path), "--resume", f"is a {rf.procedure!r} run, not a thermal one"
-        )
-    s = rf.settings
-    same = {
-        "devices": list(cfg.devices),
-        "temps_c": [float(t) for t in cfg.temps_c],
-    }
-    for key, want in same.items():
-        got = s.get(key)
-        raw = [got] if got is None or isinstance(got, str | float | int) else list(np.ravel(got))
-        got_list: list[Any] = [str(v) for v in raw]
-        if key == "temps_c":
-            with contextlib.suppress(TypeError, ValueError):
-                got_list = [float(v) for v in np.asarray(raw, dtype=float)]
-        if got_list != want:
-            raise StationConfigError(
-                str(path), "--resume", f"{key} differ: the file has {got_list}, asked {want}"
-            )
+def _open_previous(path: Path, cfg: ThermalConfig) -> Resume:
+    """The earlier run in ``path`` if ``cfg`` can resume it (every check before anything)."""
+    previous = Resume.open(path, "thermal")
+    previous.check_setting("devices", list(cfg.devices))
+    previous.check_setting("temps_c", [float(t) for t in cfg.temps_c])
+    n_done = _completed_plateaus(previous.file, cfg.devices)
+    previous.set_done(n_done, len(cfg.temps_c), "plateau")
+    return previous
 
 
 def _copy_previous(
-    run: Run,
-    rf: RunFile,
-    n_done: int,
-    streams: dict[str, DataStream],
-    suspensions: Sequence[Suspension] = (),
-) -> None:
+    run: Run, previous: Resume, streams: dict[str, DataStream]
+) -> list[dict[str, Any]]:
     """Write the completed plateaus' rows, sweeps, estimates, logs and suspensions into the
-    new file.
+    new file; returns the completed plateaus' rows (times as in the earlier file).
 
     Times (the ``time`` columns, the logs) are shifted so that the earlier sessions end
     1 s before this one starts: the time axes stay monotonic, earlier sessions negative.
     """
-    rows = rf.data.get("plateaus", {})
-    done = np.asarray(rows.get("plateau", []), dtype=int) < n_done
-    cutoff = float(np.max(np.asarray(rows["time"])[done])) if done.any() else 0.0
-    shift = -cutoff - 1.0
+    n_done = previous.n_done
+    done = previous.column("plateaus", "plateau", int) < n_done
+    times = previous.column("plateaus", "time")
+    previous.set_cutoff(float(np.max(times[done])) if done.any() else 0.0)
     for name, stream in streams.items():
-        table = rf.data.get(name)
+        table = previous.file.data.get(name)
         if not table or "plateau" not in table:
             continue
-        keep = np.asarray(table["plateau"], dtype=int) < n_done
-        if not keep.any():
-            continue
-        cols = {f.name: np.asarray(table[f.name])[keep] for f in stream.fields}
-        if "time" in cols:
-            cols["time"] = cols["time"].astype(float) + shift
-        stream.append(**cols)
-    for name, log in rf.logs.items():
-        t = np.asarray(log["time"], dtype=float)
-        sel = t <= cutoff
-        if done.any() and sel.any():
-            v = np.asarray(log["value"], dtype=float)[sel]
-            run.log(name, v, units=log["units"], time_s=t[sel] + shift)
+        previous.copy_rows(stream, np.asarray(table["plateau"], dtype=int) < n_done)
     if done.any():
-        copy_previous_suspensions(run, suspensions, shift, cutoff)
-
-
-def copy_previous_suspensions(
-    run: Run, suspensions: Sequence[Suspension], shift_s: float, cutoff_s: float
-) -> int:
-    """Rows of an earlier session's ``/entry/suspensions`` into ``run``'s (a resume).
-
-    The suspensions that started by ``cutoff_s`` (the end of the data kept) are written
-    with their times shifted by ``shift_s``, before any of this session; one still open
-    when that session ended is kept open (``outcome`` ``interrupted``). Returns how many.
-    """
-    keep = [x for x in suspensions if x.start_s <= cutoff_s]
-    if not keep:
-        return 0
-    record = _Record(run.entry, run.start_time)
-    for x in keep:
-        closed = math.isfinite(x.end_s)
-        row = Suspension(
-            x.name,
-            x.start_s + shift_s,
-            x.value,
-            x.message,
-            end_s=x.end_s + shift_s if closed else math.nan,
-            outcome=x.outcome if closed else "interrupted",
-        )
-        k = record.start(row)
-        if closed:
-            record.end(k, row)
-    run.flush(force=True)
-    return len(keep)
+        previous.copy_logs(run)
+        previous.copy_suspensions(run)
+    return previous.rows("plateaus", _PLATEAU_FIELDS, done)
 
 
 # --------------------------------------------------------------------------------------
@@ -969,19 +906,11 @@ def run_thermal(
     dies = _make_dies(station, cfg)
     out_path = Path(out_path)
     report = progress or (lambda frac, msg: None)
-    previous: RunFile | None = None
-    previous_suspensions: list[Suspension] = []
+    previous: Resume | None = None
     n_done = 0
-    backup: Path | None = None
     if resume:
-        previous = read_run(out_path)
-        _check_resumable(previous, cfg, out_path)
-        previous_suspensions = read_suspensions(out_path)  # the file is rewritten below
-        n_done = _completed_plateaus(previous, cfg.devices)
-        if n_done >= len(cfg.temps_c):
-            raise StationConfigError(
-                str(out_path), "--resume", "every plateau is already complete: nothing to do"
-            )
+        previous = _open_previous(out_path, cfg)
+        n_done = previous.n_done
         overwrite = True
     # the dial (IN_SP_3) is a query: read once before anything is written
     dial = plate.safety_temp_c()
@@ -992,8 +921,7 @@ def run_thermal(
             f"({dial:g} °C, IN_SP_3); nothing was sent"
         )
     if previous is not None:
-        backup = out_path.with_name(out_path.name + ".orig")
-        shutil.copy2(out_path, backup)
+        previous.backup()  # FILE.h5.orig, kept until the resumed run completes
     hp = station.config.instruments.hotplate
     safe_temp = hp.safe_temp_c if hp is not None else 30.0
     settings = {
@@ -1046,8 +974,7 @@ def run_thermal(
             )
             streams[f"sweep_{die.device}"] = die.stream
         if previous is not None:
-            _copy_previous(run, previous, n_done, streams, previous_suspensions)
-            rows_out = _previous_rows(previous, n_done)
+            rows_out = _copy_previous(run, previous, streams)
             for die in dies:
                 mine = [r for r in rows_out if r["device"] == die.device]
                 if mine:
@@ -1165,9 +1092,8 @@ def run_thermal(
         if completed and cfg.cool_down:
             report(1.0, f"heater off; cooling below {safe_temp:g} °C")
             _cool(run, log, safe_temp, cfg)
-    if backup is not None:
-        with contextlib.suppress(OSError):
-            os.remove(backup)
+    if previous is not None:
+        previous.finish()
     return ThermalOutcome(
         path=out_path,
         devices=devices_out,
@@ -1207,19 +1133,6 @@ def _cool(run: Run, log: _PlateLog, safe_temp: float, cfg: ThermalConfig) -> Non
             "cooled": Result(bool(temp <= safe_temp), None),
         }
     )
-
-
-def _previous_rows(rf: RunFile, n_done: int) -> list[dict[str, Any]]:
-    table = rf.data["plateaus"]
-    idx = np.asarray(table["plateau"], dtype=int)
-    rows = []
-    for k in np.flatnonzero(idx < n_done):
-        row: dict[str, Any] = {}
-        for f in _PLATEAU_FIELDS:
-            v = table[f.name][k]
-            row[f.name] = str(v) if f.dtype == "str" else (int(v) if f.dtype == "i8" else float(v))
-        rows.append(row)
-    return rows
 
 
 # --------------------------------------------------------------------------------------

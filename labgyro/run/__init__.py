@@ -7,7 +7,8 @@ and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage
 :class:`StopRequested`;
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
-:class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Generic helpers:
+:class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Resuming an unfinished
+run into its own file: :class:`Resume`. Generic helpers:
 :func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
 
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 from labgyro.run._events import RunEvent, RunSubscriber
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
+from labgyro.run._resume import Resume
 from labgyro.run._run import (
     DataStream,
     Run,
@@ -43,6 +45,7 @@ __all__ = [
     "DataStream",
     "Field",
     "Result",
+    "Resume",
     "Run",
     "RunAborted",
     "RunEvent",
