@@ -60,10 +60,7 @@ drive (no new coarse search). ``settings/resumed_from_plateau`` records where it
 
 from __future__ import annotations
 
-import contextlib
 import math
-import os
-import shutil
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -79,13 +76,10 @@ from labgyro.run import (
     DataStream,
     Field,
     Result,
+    Resume,
     Run,
     RunFile,
-    Suspension,
-    read_run,
-    read_suspensions,
 )
-from labgyro.run._suspend import _Record
 from labgyro.station import Station
 from procedures.blocks import (
     CURRENT_GAINS_V_PER_A,
@@ -117,7 +111,6 @@ __all__ = [
     "ThermalConfig",
     "ThermalOutcome",
     "analyze_thermal_run",
-    "copy_previous_suspensions",
     "run_thermal",
 ]
 
@@ -389,16 +382,6 @@ class ThermalOutcome:
 
 
 @dataclass
-class _Previous:
-    """What a resume carries over from the earlier session's file."""
-
-    run_file: RunFile
-    suspensions: list[Suspension]
-    n_done: int
-    backup: Path | None = None
-
-
-@dataclass
 class _Prepared:
     """Everything checked before anything is touched."""
 
@@ -406,7 +389,7 @@ class _Prepared:
     dies: list[SweptDie]
     out_path: Path
     safe_temp_c: float
-    previous: _Previous | None
+    previous: Resume | None
 
     @property
     def n_done(self) -> int:
@@ -501,7 +484,8 @@ def run_thermal(
         if completed and cfg.cool_down:
             report(1.0, f"heater off; cooling below {prep.safe_temp_c:g} °C")
             cool_down(s.log, prep.safe_temp_c, timeout_s=cfg.cool_timeout_s, poll_s=cfg.poll_s)
-    _drop_backup(prep.previous)
+    if prep.previous is not None:
+        prep.previous.finish()
     return ThermalOutcome(
         path=prep.out_path,
         devices=devices_out,
@@ -527,10 +511,10 @@ def _prepare(station: Station, cfg: ThermalConfig, out_path: Path, *, resume: bo
     for d in cfg.devices:
         station.wiring(d)
     dies = _make_dies(station, cfg)
-    previous = _read_previous(out_path, cfg) if resume else None
+    previous = _open_previous(out_path, cfg) if resume else None
     check_safety_dial(plate, cfg.temps_c)  # a query, before anything is written
     if previous is not None:
-        previous.backup = _backup(out_path)
+        previous.backup()  # FILE.h5.orig, kept until the resumed run completes
     hp = station.config.instruments.hotplate
     safe_temp = hp.safe_temp_c if hp is not None else 30.0
     return _Prepared(plate, dies, out_path, safe_temp, previous)
@@ -866,127 +850,43 @@ def _completed_plateaus(rf: RunFile, devices: Sequence[str]) -> int:
     return n
 
 
-def _check_resumable(rf: RunFile, cfg: ThermalConfig, path: Path) -> None:
-    if rf.procedure != "thermal":
-        raise StationConfigError(
-            str(path), "--resume", f"is a {rf.procedure!r} run, not a thermal one"
-        )
-    s = rf.settings
-    same = {
-        "devices": list(cfg.devices),
-        "temps_c": [float(t) for t in cfg.temps_c],
-    }
-    for key, want in same.items():
-        got = s.get(key)
-        raw = [got] if got is None or isinstance(got, str | float | int) else list(np.ravel(got))
-        got_list: list[Any] = [str(v) for v in raw]
-        if key == "temps_c":
-            with contextlib.suppress(TypeError, ValueError):
-                got_list = [float(v) for v in np.asarray(raw, dtype=float)]
-        if got_list != want:
-            raise StationConfigError(
-                str(path), "--resume", f"{key} differ: the file has {got_list}, asked {want}"
-            )
+def _open_previous(path: Path, cfg: ThermalConfig) -> Resume:
+    """The earlier run in ``path`` if ``cfg`` can resume it (every check before anything)."""
+    previous = Resume.open(path, "thermal")
+    previous.check_setting("devices", list(cfg.devices))
+    previous.check_setting("temps_c", [float(t) for t in cfg.temps_c])
+    n_done = _completed_plateaus(previous.file, cfg.devices)
+    previous.set_done(n_done, len(cfg.temps_c), "plateau")
+    return previous
 
 
 def _copy_previous(
-    run: Run,
-    rf: RunFile,
-    n_done: int,
-    streams: dict[str, DataStream],
-    suspensions: Sequence[Suspension] = (),
-) -> None:
+    run: Run, previous: Resume, streams: dict[str, DataStream]
+) -> list[dict[str, Any]]:
     """Write the completed plateaus' rows, sweeps, estimates, logs and suspensions into the
-    new file.
+    new file; returns the completed plateaus' rows (times as in the earlier file).
 
     Times (the ``time`` columns, the logs) are shifted so that the earlier sessions end
     1 s before this one starts: the time axes stay monotonic, earlier sessions negative.
     """
-    rows = rf.data.get("plateaus", {})
-    done = np.asarray(rows.get("plateau", []), dtype=int) < n_done
-    cutoff = float(np.max(np.asarray(rows["time"])[done])) if done.any() else 0.0
-    shift = -cutoff - 1.0
+    n_done = previous.n_done
+    done = previous.column("plateaus", "plateau", int) < n_done
+    times = previous.column("plateaus", "time")
+    previous.set_cutoff(float(np.max(times[done])) if done.any() else 0.0)
     for name, stream in streams.items():
-        table = rf.data.get(name)
+        table = previous.file.data.get(name)
         if not table or "plateau" not in table:
             continue
-        keep = np.asarray(table["plateau"], dtype=int) < n_done
-        if not keep.any():
-            continue
-        cols = {f.name: np.asarray(table[f.name])[keep] for f in stream.fields}
-        if "time" in cols:
-            cols["time"] = cols["time"].astype(float) + shift
-        stream.append(**cols)
-    for name, log in rf.logs.items():
-        t = np.asarray(log["time"], dtype=float)
-        sel = t <= cutoff
-        if done.any() and sel.any():
-            v = np.asarray(log["value"], dtype=float)[sel]
-            run.log(name, v, units=log["units"], time_s=t[sel] + shift)
+        previous.copy_rows(stream, np.asarray(table["plateau"], dtype=int) < n_done)
     if done.any():
-        copy_previous_suspensions(run, suspensions, shift, cutoff)
+        previous.copy_logs(run)
+        previous.copy_suspensions(run)
+    return previous.rows("plateaus", _PLATEAU_FIELDS, done)
 
 
-def copy_previous_suspensions(
-    run: Run, suspensions: Sequence[Suspension], shift_s: float, cutoff_s: float
-) -> int:
-    """Rows of an earlier session's ``/entry/suspensions`` into ``run``'s (a resume).
-
-    The suspensions that started by ``cutoff_s`` (the end of the data kept) are written
-    with their times shifted by ``shift_s``, before any of this session; one still open
-    when that session ended is kept open (``outcome`` ``interrupted``). Returns how many.
-    """
-    keep = [x for x in suspensions if x.start_s <= cutoff_s]
-    if not keep:
-        return 0
-    record = _Record(run.entry, run.start_time)
-    for x in keep:
-        closed = math.isfinite(x.end_s)
-        row = Suspension(
-            x.name,
-            x.start_s + shift_s,
-            x.value,
-            x.message,
-            end_s=x.end_s + shift_s if closed else math.nan,
-            outcome=x.outcome if closed else "interrupted",
-        )
-        k = record.start(row)
-        if closed:
-            record.end(k, row)
-    run.flush(force=True)
-    return len(keep)
-
-
-def _read_previous(out_path: Path, cfg: ThermalConfig) -> _Previous:
-    """The earlier session's file, checked: same procedure, devices and plateaus; not done."""
-    previous = read_run(out_path)
-    _check_resumable(previous, cfg, out_path)
-    suspensions = read_suspensions(out_path)  # the file is rewritten below
-    n_done = _completed_plateaus(previous, cfg.devices)
-    if n_done >= len(cfg.temps_c):
-        raise StationConfigError(
-            str(out_path), "--resume", "every plateau is already complete: nothing to do"
-        )
-    return _Previous(previous, suspensions, n_done)
-
-
-def _backup(out_path: Path) -> Path:
-    """``FILE.h5.orig``, kept until the resumed run is complete."""
-    backup = out_path.with_name(out_path.name + ".orig")
-    shutil.copy2(out_path, backup)
-    return backup
-
-
-def _drop_backup(previous: _Previous | None) -> None:
-    if previous is not None and previous.backup is not None:
-        with contextlib.suppress(OSError):
-            os.remove(previous.backup)
-
-
-def _restore(s: _Session, previous: _Previous) -> None:
+def _restore(s: _Session, previous: Resume) -> None:
     """Copy the completed plateaus into the new file; each die restarts from its last fit."""
-    _copy_previous(s.run, previous.run_file, previous.n_done, s.streams, previous.suspensions)
-    s.rows = _previous_rows(previous.run_file, previous.n_done)
+    s.rows = _copy_previous(s.run, previous, s.streams)
     for die in s.dies:
         mine = [r for r in s.rows if r["device"] == die.device]
         if mine:
@@ -994,12 +894,6 @@ def _restore(s: _Session, previous: _Previous) -> None:
             die.f_guess_hz, die.q_guess = mine[-1]["f0_hz"], mine[-1]["q"]
             die.vac_pk_v = float(mine[-1]["vac_pk_v"])
     s.time_saved_s = float(sum(r["time_saved_s"] for r in s.rows) / max(1, len(s.dies)))
-
-
-def _previous_rows(rf: RunFile, n_done: int) -> list[dict[str, Any]]:
-    table = rf.data["plateaus"]
-    idx = np.asarray(table["plateau"], dtype=int)
-    return _table_rows(table, np.flatnonzero(idx < n_done))
 
 
 # --------------------------------------------------------------------------------------
