@@ -558,7 +558,7 @@ def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrit
         "name": "+".join(cfg.devices),
         "devices": {d.device: d.spec.summary() for d in prep.dies},
     }
-    return Run(
+    run = Run(
         prep.out_path,
         procedure="thermal",
         station=station,
@@ -568,6 +568,9 @@ def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrit
         program_version=__version__,
         overwrite=True if prep.previous is not None else overwrite,
     )
+    for subscriber in station.run_subscribers:
+        run.subscribe(subscriber)
+    return run
 
 
 def _streams(run: Run, dies: Sequence[SweptDie]) -> dict[str, DataStream]:

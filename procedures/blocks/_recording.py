@@ -41,9 +41,10 @@ def open_run(
     out_path: str | Path,
     overwrite: bool,
 ) -> Run:
-    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry."""
+    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry,
+    the station's run subscribers attached."""
     spec = station.device_spec(device_id)
-    return Run(
+    run = Run(
         out_path,
         procedure=procedure,
         station=station,
@@ -53,6 +54,9 @@ def open_run(
         program_version=__version__,
         overwrite=overwrite,
     )
+    for subscriber in station.run_subscribers:
+        run.subscribe(subscriber)
+    return run
 
 
 def record_truth(run: Run, station: Station, device_id: str) -> dict[str, Any] | None:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from labgyro import InterlockError
-from labgyro.station import Station
 from procedures import SofteningConfig, fit_softening, run_softening, softened_frequency_hz
+from sim_backend import read_truth, read_truth_table, simulated_station
 
 
 def test_softening_law_round_trip() -> None:
@@ -22,7 +22,7 @@ def test_softening_law_round_trip() -> None:
 
 
 def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
-    st = Station.simulated(["cantilever-1"], seed=4)
+    st = simulated_station(["cantilever-1"], seed=4)
     applied: list[float] = []
     real = st.set_drive
 
@@ -32,7 +32,7 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
 
     st.set_drive = spy  # type: ignore[method-assign]
     out = run_softening(st, SofteningConfig("cantilever-1"), tmp_path / "s.h5")
-    truth = out.truth
+    truth = read_truth(out.path, "cantilever-1")
     assert truth is not None
     bench_pull_in = truth["static_pull_in_v"]
     r = out.results
@@ -43,12 +43,14 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
     assert abs(bench_pull_in / 45.25 - 1) < 0.15
     f = np.array(r["f0_vs_vdc"]["f0_hz"])
     assert np.all(np.diff(f) < 0)  # softening
-    assert np.max(np.abs(f - np.array(r["sim_f0_vs_vdc_hz"]))) < 0.5
+    at_steps = read_truth_table(out.path, "cantilever-1", "sweeps")  # each step's sweep
+    assert at_steps is not None
+    assert np.max(np.abs(f - at_steps["f0_hz"])) < 0.5
     assert len(r["f0_vs_vdc"]["vdc_v"]) == 6
 
 
 def test_refused_above_the_station_margin(tmp_path: Path) -> None:
-    st = Station.simulated(["cantilever-1"], seed=0)
+    st = simulated_station(["cantilever-1"], seed=0)
     with pytest.raises(InterlockError):
         run_softening(st, SofteningConfig("cantilever-1", max_fraction=0.9), tmp_path / "s.h5")
     assert not (tmp_path / "s.h5").exists()
