@@ -75,7 +75,7 @@ def full_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Thermal
 
 
 def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, float]) -> None:
-    out, wall = full_run
+    out, _wall = full_run
     assert tuple(out.devices) == PAIR
     for dev in PAIR:
         e = out.devices[dev]
@@ -102,9 +102,8 @@ def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, floa
     # the cantilever drifts far less than the crab leg (the thesis's point)
     c, k = (out.devices[d]["tcf_ppm_per_c"] for d in PAIR)
     assert -2.0 < c < -1.3 and -8.0 < k < -6.3
-    # five-odd hours of lab time in well under a minute of wall time
+    # five-odd hours of lab time (its wall time is a benchmark figure, not a test's)
     assert 4.5 * 3600 < out.lab_time_s < 8 * 3600
-    assert wall < 45.0
     assert out.time_saved_s == 0.0
 
 
