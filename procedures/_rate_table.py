@@ -72,22 +72,16 @@ import math
 import os
 import shutil
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from drivers.aerotech import (
-    Soloist,
-    SoloistError,
-    SoloistFaultError,
-    SoloistTimeoutError,
-    flag_names,
-)
+from drivers.aerotech import Soloist, SoloistError
 from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
 from labgyro.catalog import DeviceSpec
-from labgyro.core import InstrumentError, StationConfigError
+from labgyro.core import StationConfigError
 from labgyro.run import (
     DataStream,
     Field,
@@ -102,26 +96,41 @@ from labgyro.station import Station
 from procedures._thermal import copy_previous_suspensions
 from procedures.blocks import (
     ORBITS,
+    PHASE_DWELL,
+    PHASE_RAMP,
+    PHASE_RETURN,
+    PHASE_SETTLE,
+    TABLE_FIELDS,
     CircularDrive,
     Lock,
     LockGuard,
     Probe,
     Progress,
+    RateTableError,
+    TableMotion,
+    TablePlan,
     TrackedMode,
+    TrackedRecording,
     check_suspend_settings,
+    check_table_idle,
     circular_probes,
     circular_results,
     configure_detection,
+    cyclic_rates,
     dc_bias_probe,
     locate,
     lock_circular,
     lock_mode,
     loop_settle_s,
     open_run,
+    pass_directions,
     plain_results,
+    plan_table,
     record_truth,
     start_agc,
     sweep_stream,
+    table_fault_results,
+    table_safe_state,
 )
 
 __all__ = [
@@ -135,19 +144,8 @@ __all__ = [
 ]
 
 
-def cyclic_rates(step: float, top: float) -> tuple[float, ...]:
-    """0, +step … +top, back down to 0, −step … −top, back up to 0 (°/s)."""
-    if not (math.isfinite(step) and math.isfinite(top) and 0 < step <= top):
-        raise ValueError(f"need 0 < step ({step}) <= top ({top})")
-    up = [min(step * k, top) for k in range(1, math.ceil(top / step - 1e-9) + 1)]
-    down = up[-2::-1]
-    return (0.0, *up, *down, 0.0, *(-r for r in up), *(-r for r in down), 0.0)
-
-
 #: 0, +250 … +1500, +1250 … 0, −250 … −1500, −1250 … 0 (°/s): 25 steps.
 DEFAULT_RATES_DPS: tuple[float, ...] = cyclic_rates(250.0, 1500.0)
-
-PHASE_RAMP, PHASE_SETTLE, PHASE_DWELL, PHASE_RETURN = 0, 1, 2, 3
 
 _SAMPLE_FIELDS = [
     Field("time", "s", long_name="time since the run started"),
@@ -165,13 +163,8 @@ _SAMPLE_TAIL_FIELDS = [
     Field("rate_cmd", "deg/s", long_name="commanded table rate"),
     Field("step", "1", dtype="i4", long_name="step index"),
 ]
-_TABLE_FIELDS = [
-    Field("time", "s", long_name="time since the run started"),
-    Field("velocity", "deg/s", long_name="table velocity feedback"),
-    Field("rate_cmd", "deg/s", long_name="commanded table rate"),
-    Field("step", "1", dtype="i4", long_name="step index (-1: return to rest)"),
-    Field("phase", "1", dtype="i1", long_name="0 ramp, 1 settle, 2 dwell, 3 return to rest"),
-]
+#: column suffix of each tracked mode (drive, sense)
+_SUFFIXES = ("", "_sense")
 
 
 def _step_fields(dual: bool, simulated: bool) -> list[Field]:
@@ -332,14 +325,7 @@ class RateTableConfig:
         The first step counts as reached from rest (0 °/s); a repeated rate keeps the
         previous step's direction.
         """
-        out: list[int] = []
-        prev, d = 0.0, 1
-        for r in self.rates_dps:
-            if r != prev:
-                d = 1 if r > prev else -1
-            out.append(d)
-            prev = r
-        return tuple(out)
+        return pass_directions(self.rates_dps)
 
 
 @dataclass(frozen=True)
@@ -359,10 +345,6 @@ class RateTableOutcome:
     resumed_from_step: int = 0
 
 
-class RateTableError(InstrumentError):
-    """The rate-table run failed at a step (table fault, dropped link, timeout)."""
-
-
 def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, float]:
     """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
 
@@ -380,15 +362,75 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     return vdc, vdc_s
 
 
-def _require_table(station: Station) -> Soloist:
-    table: Soloist | None = getattr(station, "table", None)
-    if table is None:
-        raise StationConfigError(
-            station.source,
-            "instruments.soloist",
-            "this station has no rate table (add an instruments.soloist section)",
-        )
-    return table
+# ---------------------------------------------------------------------------------- prepare
+@dataclass(frozen=True)
+class _Plan:
+    """Everything checked before any instrument is touched."""
+
+    spec: DeviceSpec
+    table: TablePlan
+    directions: tuple[int, ...]
+    vdc_v: float
+    vac_pk_v: float
+    sense_vdc_v: float
+    probe: Probe
+    sense_probe: Probe | None
+    circular: tuple[Probe, Probe] | None
+    previous: _Previous | None
+    out_path: Path
+
+    @property
+    def rates_dps(self) -> tuple[float, ...]:
+        return self.table.rates_dps
+
+    @property
+    def n_done(self) -> int:
+        """Steps completed by the resumed run (0 for a fresh one)."""
+        return self.previous.n_done if self.previous is not None else 0
+
+
+def _prepare(station: Station, cfg: RateTableConfig, out_path: Path, resume: bool) -> _Plan:
+    """Every check of ``run_rate_table`` (limits, biases, drives, the resumed file, the table
+    not in fault), before any instrument is touched."""
+    spec = station.device_spec(cfg.device)
+    table = plan_table(station, cfg.rates_dps, cfg.accel_dps2)
+    vdc, vdc_s = operating_biases(station, cfg)
+    vac = cfg.drive_vpp / 2.0
+    circular: tuple[Probe, Probe] | None = None
+    if cfg.drive == "circular":
+        vac = cfg.circular_vpk
+        for electrode in ("bottom", "side"):
+            station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac, electrode=electrode)
+        circular = circular_probes(station, cfg.device)
+    probe = (
+        circular[0]
+        if circular is not None
+        else dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    )
+    sense_probe: Probe | None = None
+    if cfg.dual:
+        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
+    previous: _Previous | None = None
+    if resume:
+        previous = _read_previous(out_path, cfg, table.rates_dps, vdc, vdc_s, vac)
+    check_table_idle(table.table)
+    return _Plan(
+        spec, table, cfg.directions(), vdc, vac, vdc_s, probe, sense_probe, circular,
+        previous, out_path,
+    )  # fmt: skip
+
+
+def _settings(cfg: RateTableConfig, plan: _Plan) -> dict[str, Any]:
+    return {
+        **asdict(cfg),
+        "rates_dps": list(plan.rates_dps),
+        "accel_dps2": plan.table.accel_dps2,
+        "vdc_v": plan.vdc_v,
+        "vac_pk_v": plan.vac_pk_v,
+        "sense_vdc_v": plan.sense_vdc_v,
+        "directions": list(plan.directions),
+        "resumed_from_step": plan.n_done,
+    }
 
 
 @dataclass
@@ -399,9 +441,7 @@ class _State:
     step: int = -1
     rate_dps: float = 0.0
     phase: str = "locking the PLL(s) at rest"
-    commanded: float = 0.0
     unlocked_s: float = 0.0
-    polls: list[float] = field(default_factory=list)
 
 
 def run_rate_table(
@@ -436,104 +476,94 @@ def run_rate_table(
         A PLL stayed unlocked, or an input clipping, for ``suspend_timeout_s``; the station
         was made safe as for a table fault.
     """
-    # ---- every check before any instrument is touched
-    spec = station.device_spec(cfg.device)
-    table = _require_table(station)
-    rates = [table.check_rate(r) for r in cfg.rates_dps]
-    accel = table.check_accel(table.accel_dps2 if cfg.accel_dps2 is None else cfg.accel_dps2)
-    vdc, vdc_s = operating_biases(station, cfg)
-    vac = cfg.drive_vpp / 2.0
-    circular: tuple[Probe, Probe] | None = None
-    if cfg.drive == "circular":
-        vac = cfg.circular_vpk
-        for electrode in ("bottom", "side"):
-            station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac, electrode=electrode)
-        circular = circular_probes(station, cfg.device)
-    probe = (
-        circular[0]
-        if circular is not None
-        else dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
-    )
-    sense_probe: Probe | None = None
-    if cfg.dual:
-        sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
-    out_path = Path(out_path)
-    previous: _Previous | None = None
-    if resume:
-        previous = _read_previous(out_path, cfg, rates, vdc, vdc_s, vac)
-        overwrite = True
-    fault = table.axis_fault()  # a query: the table must not start in fault
-    if fault:
-        raise RateTableError(
-            table.name,
-            "start",
-            f"axis in fault ({', '.join(flag_names(fault))}): clear the cause and "
-            "acknowledge it first; nothing was moved",
-        )
+    plan = _prepare(station, cfg, Path(out_path), resume)
     report = progress or (lambda frac, msg: None)
-    directions = cfg.directions()
-    settings = {
-        **asdict(cfg),
-        "rates_dps": list(rates),
-        "accel_dps2": accel,
-        "vdc_v": vdc,
-        "vac_pk_v": vac,
-        "sense_vdc_v": vdc_s,
-        "directions": list(directions),
-        "resumed_from_step": previous.n_done if previous is not None else 0,
-    }
-    backup: Path | None = None
-    if previous is not None:
-        settings["resumed_sweep_rows"] = previous.sweep_rows
-        settings["resumed_status"] = previous.rf.status
-        settings["resumed_abort_reason"] = previous.rf.abort_reason
-        backup = out_path.with_name(out_path.name + ".orig")
-        shutil.copy2(out_path, backup)
-    with open_run(station, "rate-table", cfg.device, settings, out_path, overwrite) as run:
+    settings = _settings(cfg, plan)
+    backup = _resume_backup(plan, settings)
+    with open_run(
+        station, "rate-table", cfg.device, settings, plan.out_path, overwrite or resume
+    ) as run:
         st = _State(t0=station.clock.now() - run.elapsed_s())
         try:
-            outcome = _body(
-                station, run, cfg, spec, table, rates, directions, accel, probe, sense_probe,
-                vdc, vac, vdc_s, st, report, during, out_path, previous, circular,
-            )  # fmt: skip
+            outcome = _execute(_Session(station, run, cfg, plan, st, report, during))
         except BaseException as exc:
-            safe = _on_failure(station, run, table, st, exc)
+            safe = _on_failure(station, run, plan.table.table, st, exc)
             if isinstance(exc, SoloistError):
                 where = (
-                    f"step {st.step + 1}/{len(rates)} ({st.rate_dps:+g} °/s), {st.phase}"
+                    f"step {st.step + 1}/{len(plan.rates_dps)} ({st.rate_dps:+g} °/s), {st.phase}"
                     if st.step >= 0
                     else st.phase
                 )
-                raise RateTableError(table.name, where, f"{exc}; {safe}") from exc
+                raise RateTableError(plan.table.table.name, where, f"{exc}; {safe}") from exc
             raise
-    if backup is not None:
-        with contextlib.suppress(OSError):
-            os.remove(backup)
+    _drop_backup(backup)
     return outcome
 
 
-def _body(
-    station: Station,
-    run: Run,
-    cfg: RateTableConfig,
-    spec: DeviceSpec,
-    table: Soloist,
-    rates: Sequence[float],
-    directions: Sequence[int],
-    accel: float,
-    probe: Probe,
-    sense_probe: Probe | None,
-    vdc: float,
-    vac: float,
-    vdc_s: float,
-    st: _State,
-    report: Progress,
-    during: Callable[[int, float, float], None] | None,
-    path: Path,
-    previous: _Previous | None,
-    circular: tuple[Probe, Probe] | None = None,
-) -> RateTableOutcome:
-    dual = sense_probe is not None
+# ---------------------------------------------------------------------------------- execute
+@dataclass(frozen=True)
+class _Streams:
+    """The run's data groups."""
+
+    samples: DataStream
+    table: DataStream
+    steps: DataStream
+    sweeps: dict[str, DataStream]
+
+
+@dataclass(frozen=True)
+class _Session:
+    """A run in progress: the bench, the open file, its settings and plan, where it is."""
+
+    station: Station
+    run: Run
+    cfg: RateTableConfig
+    plan: _Plan
+    st: _State
+    report: Progress
+    during: Callable[[int, float, float], None] | None
+
+
+@dataclass(frozen=True)
+class _Tracking:
+    """The locked mode(s) and what the steps need of them."""
+
+    tracked: list[TrackedMode]
+    agc: list[dict[str, float]]
+    orbit: CircularDrive | None
+    agc_on: bool
+    settle_s: float
+    guard: LockGuard | None
+
+    @property
+    def locks(self) -> list[Lock]:
+        return [t.lock for t in self.tracked]
+
+
+def _execute(s: _Session) -> RateTableOutcome:
+    """Table enabled at rest, mode(s) locked, the steps, back to rest; the results."""
+    station, run, cfg, plan, st = s.station, s.run, s.cfg, s.plan, s.st
+    streams = _open_streams(run, plan, station.is_simulated)
+    rows = _restore_previous(station, run, plan, streams)
+    motion = TableMotion(
+        station, plan.table.table, streams.table, t0_s=st.t0,
+        velocity_tol_dps=cfg.velocity_tol_dps, hold_s=cfg.hold_s, poll_s=cfg.poll_s,
+    )  # fmt: skip
+    _start_table(motion, plan, st)
+    n = len(plan.rates_dps)
+    if plan.previous is not None:
+        s.report(0.0, f"resuming at step {plan.n_done + 1}/{n}: locking again at rest")
+    trk = _lock(s, streams.sweeps)
+    with trk.guard.installed(run) if trk.guard is not None else contextlib.nullcontext():
+        for i in range(plan.n_done, n):
+            rows.append(_step(s, trk, motion, streams, i))
+    _return_to_rest(s, motion, trk)
+    st.phase = "analysing"
+    return _analyse(s, trk, rows)
+
+
+def _open_streams(run: Run, plan: _Plan, simulated: bool) -> _Streams:
+    dual = plan.sense_probe is not None
     samples = run.create_data(
         "rate_table",
         _SAMPLE_FIELDS + (_SAMPLE_SENSE_FIELDS if dual else []) + _SAMPLE_TAIL_FIELDS,
@@ -542,166 +572,260 @@ def _body(
         title="tracked frequencies during the dwells",
     )
     tbl = run.create_data(
-        "table", _TABLE_FIELDS, signal="velocity", axes=["time"], title="table feedback"
+        "table", TABLE_FIELDS, signal="velocity", axes=["time"], title="table feedback"
     )
     steps = run.create_data(
         "steps",
-        _step_fields(dual, station.is_simulated),
+        _step_fields(dual, simulated),
         signal="frequency",
         axes=["rate"],
         title="per-step means",
     )
     sweeps = {"sweep": sweep_stream(run, "sweep", "locating sweep")}
-    if dual or circular is not None:
+    if dual or plan.circular is not None:
         sweeps["sweep_sense"] = sweep_stream(run, "sweep_sense", "locating sweep (sense mode)")
-    if circular is not None:
+    if plan.circular is not None:
         sweeps["sweep_circular"] = sweep_stream(
             run, "sweep_circular", "locating sweep (circular orbit)"
         )
-    rows: list[dict[str, float]] = []
-    n_done = 0
-    if previous is not None:
-        streams = {"rate_table": samples, "table": tbl, **sweeps}
-        rows = _copy_previous(run, previous, streams, steps.fields)
-        n_done = previous.n_done
-        if rows:
-            steps.append(**{f.name: np.array([r[f.name] for r in rows]) for f in steps.fields})
-        run.flush(force=True)
-        # whatever the earlier session left running: loops off (the table comes to rest next)
-        for k, p in enumerate([probe] + ([sense_probe] if sense_probe is not None else [])):
-            station.hf2.loops.pid_off(k)
-            station.hf2.loops.pll_off(p.osc)
-    # ---- table enabled at rest, PLL(s) locked with AGC
-    table.set_ramp_rate(accel)
-    table.enable()
-    st.commanded = 0.0
-    if abs(table.velocity_dps()) > cfg.velocity_tol_dps:
+    return _Streams(samples, tbl, steps, sweeps)
+
+
+def _start_table(motion: TableMotion, plan: _Plan, st: _State) -> None:
+    """Ramp rate set, axis enabled, brought to rest if it was moving."""
+    motion.enable(plan.table.accel_dps2)
+    if not motion.at_rest():
         st.phase = "bringing the table to rest"
-        table.run_velocity(0.0)
-        bound = 1.5 * max(abs(r) for r in rates) / accel + 5.0
-        _wait_rate(station, table, tbl, st, 0.0, cfg, bound, PHASE_RETURN, -1)
+        motion.move(0.0, plan.table.rest_timeout_s(), PHASE_RETURN, -1)
         st.phase = "locking the PLL(s) at rest"
-    if previous is not None:
-        report(0.0, f"resuming at step {n_done + 1}/{len(rates)}: locking again at rest")
-    orbit: CircularDrive | None = None
-    if circular is not None:
-        tm, orbit = lock_circular(
-            station, spec, circular[0], circular[1], bottom_vpk=cfg.circular_vpk,
-            orbit=cfg.orbit, current_gain_v_per_a=cfg.current_gain_v_per_a,
-            bandwidth_hz=cfg.bandwidth_hz, range_linewidths=cfg.range_linewidths,
-            lock_timeout_s=cfg.lock_timeout_s, sweeps=sweeps, report=report,
-        )  # fmt: skip
-        tracked = [tm]
-        agc: list[dict[str, float]] = []
-        report(0.3, f"locked on the {cfg.orbit} orbit: BW {tm.lock.design.bandwidth_hz:g} Hz")
-    else:
-        tracked, agc = _lock(
-            station, run, cfg, spec, probe, sense_probe, vdc, vac, vdc_s, report, sweeps
-        )
-    locks = [t.lock for t in tracked]
-    d = locks[0].design
-    agc_on = cfg.agc and circular is None
-    settle_s = loop_settle_s(d, agc_on, cfg.settle_taus) if cfg.settle_s is None else cfg.settle_s
-    guard: LockGuard | None = None
-    if cfg.suspend:
-        guard = LockGuard(
-            station,
-            cfg.device,
-            spec,
-            tracked,
-            bandwidth_hz=cfg.bandwidth_hz,
-            range_linewidths=cfg.range_linewidths,
-            lock_timeout_s=cfg.lock_timeout_s,
-            timeout_s=cfg.suspend_timeout_s,
-            resume_after_s=settle_s if cfg.resume_after_s is None else cfg.resume_after_s,
-            poll_s=min(cfg.poll_s, 0.1),
-            relock_interval_s=cfg.relock_interval_s,
-        )
-    n_eff = max(1.0, math.pi * d.bandwidth_hz * cfg.dwell_s)
-    n = len(rates)
-    with guard.installed(run) if guard is not None else contextlib.nullcontext():
-        for i in range(n_done, n):
-            rate, direction = rates[i], directions[i]
-            run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
-            st.step, st.rate_dps = i, rate
-            report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
-            st.phase = "ramping the table"
-            previous_rate = st.commanded
-            table.run_velocity(rate)
-            st.commanded = rate
-            timeout = (
-                cfg.table_timeout_s
-                if cfg.table_timeout_s is not None
-                else 1.5 * abs(rate - previous_rate) / accel + 5.0
-            )
-            _wait_rate(station, table, tbl, st, rate, cfg, timeout, PHASE_RAMP, i)
-            st.phase = "settling the PLL(s)"
-            _watch(station, table, tbl, st, settle_s, cfg.poll_s, PHASE_SETTLE, i)
-            st.phase = "recording the dwell"
-            row = _dwell(
-                station, run, table, samples, tbl, st, locks, demods=[lk.demod for lk in locks],
-                cfg=cfg, step=i, n_steps=n, during=during, guard=guard,
-            )  # fmt: skip
-            row["rate"] = rate
-            row["direction"] = direction
-            for key in ("frequency", "frequency_sense", "split"):
-                if key in row:
-                    std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
-                    row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
-            if station.is_simulated:
-                now = station.simulation_truth(cfg.device) or {}
-                row["sim_rate"] = float(now.get("rate_dps", math.nan))
-                row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
-                row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
-            steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
-            run.flush(force=True)  # a completed step is on disk: a resume starts after it
-            rows.append(row)
-    # ---- back to rest, table disabled, loops off
+
+
+def _step(
+    s: _Session, trk: _Tracking, motion: TableMotion, streams: _Streams, i: int
+) -> dict[str, float]:
+    """Step ``i``: ramp, table settle, PLL settle, dwell; its row written to ``steps``."""
+    station, run, cfg, plan, st = s.station, s.run, s.cfg, s.plan, s.st
+    rates = plan.rates_dps
+    rate, n = rates[i], len(rates)
+    run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
+    st.step, st.rate_dps = i, rate
+    s.report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
+    st.phase = "ramping the table"
+    timeout = (
+        cfg.table_timeout_s
+        if cfg.table_timeout_s is not None
+        else plan.table.ramp_timeout_s(motion.commanded_dps, rate)
+    )
+    motion.move(rate, timeout, PHASE_RAMP, i)
+    st.phase = "settling the PLL(s)"
+    motion.watch(trk.settle_s, PHASE_SETTLE, i)
+    st.phase = "recording the dwell"
+    row = _dwell(s, trk, motion, streams.samples, i)
+    row["rate"] = rate
+    row["direction"] = plan.directions[i]
+    n_eff = max(1.0, math.pi * trk.locks[0].design.bandwidth_hz * cfg.dwell_s)
+    for key in ("frequency", "frequency_sense", "split"):
+        if key in row:
+            std = row.pop("_split_std") if key == "split" else row[f"{key}_std"]
+            row[f"{key}_err"] = max(std, 1e-12) / math.sqrt(n_eff)
+    if station.is_simulated:
+        now = station.simulation_truth(cfg.device) or {}
+        row["sim_rate"] = float(now.get("rate_dps", math.nan))
+        row["sim_f_drive"] = float(now.get("f_drive_bent_hz", math.nan))
+        row["sim_f_sense"] = float(now.get("f_sense_bent_hz", math.nan))
+    streams.steps.append(**{k: np.atleast_1d(v) for k, v in row.items()})
+    run.flush(force=True)  # a completed step is on disk: a resume starts after it
+    return row
+
+
+def _return_to_rest(s: _Session, motion: TableMotion, trk: _Tracking) -> None:
+    """Table back to rest and disabled, loops off."""
+    station, plan, st = s.station, s.plan, s.st
     st.step, st.rate_dps, st.phase = -1, 0.0, "returning the table to rest"
-    report(0.96, "table back to rest")
-    table.run_velocity(0.0)
-    st.commanded = 0.0
-    bound = 1.5 * max(abs(r) for r in rates) / accel + 5.0
-    _wait_rate(station, table, tbl, st, 0.0, cfg, bound, PHASE_RETURN, -1)
-    table.disable()
-    for k, lk in enumerate(locks):
-        if agc_on:
+    s.report(0.96, "table back to rest")
+    motion.move(0.0, plan.table.rest_timeout_s(), PHASE_RETURN, -1)
+    plan.table.table.disable()
+    for k, lk in enumerate(trk.locks):
+        if trk.agc_on:
             station.hf2.loops.pid_off(k)
         station.hf2.loops.pll_off(lk.pll)
-    # ---- analysis
-    st.phase = "analysing"
-    col = {k: np.array([r[k] for r in rows if k in r]) for k in rows[0]}
-    res = analyze_rate_table(
-        col["rate"],
-        col["frequency"],
-        col.get("frequency_sense"),
-        f_drive_err_hz=col["frequency_err"],
-        f_sense_err_hz=col.get("frequency_sense_err"),
-        direction=col["direction"],
-        min_rate_for_pct_dps=cfg.min_rate_for_pct_dps,
+
+
+# ---------------------------------------------------------------------------------- locking
+def _lock(s: _Session, sweeps: dict[str, DataStream]) -> _Tracking:
+    """The mode(s) located and locked at rest (circular orbit, or linear with AGC); the loop
+    settle time and the suspenders' guard."""
+    station, cfg, plan, report = s.station, s.cfg, s.plan, s.report
+    orbit: CircularDrive | None = None
+    agc: list[dict[str, float]] = []
+    if plan.circular is not None:
+        tm, orbit = lock_circular(
+            station, plan.spec, plan.circular[0], plan.circular[1],
+            bottom_vpk=cfg.circular_vpk, orbit=cfg.orbit,
+            current_gain_v_per_a=cfg.current_gain_v_per_a, bandwidth_hz=cfg.bandwidth_hz,
+            range_linewidths=cfg.range_linewidths, lock_timeout_s=cfg.lock_timeout_s,
+            sweeps=sweeps, report=report,
+        )  # fmt: skip
+        tracked = [tm]
+        report(0.3, f"locked on the {cfg.orbit} orbit: BW {tm.lock.design.bandwidth_hz:g} Hz")
+    else:
+        tracked, agc = _lock_linear(s, sweeps)
+    d = tracked[0].lock.design
+    agc_on = cfg.agc and plan.circular is None
+    settle_s = loop_settle_s(d, agc_on, cfg.settle_taus) if cfg.settle_s is None else cfg.settle_s
+    guard = _guard(station, cfg, plan.spec, tracked, settle_s) if cfg.suspend else None
+    return _Tracking(tracked, agc, orbit, agc_on, settle_s, guard)
+
+
+def _guard(
+    station: Station,
+    cfg: RateTableConfig,
+    spec: DeviceSpec,
+    tracked: list[TrackedMode],
+    settle_s: float,
+) -> LockGuard:
+    return LockGuard(
+        station,
+        cfg.device,
+        spec,
+        tracked,
+        bandwidth_hz=cfg.bandwidth_hz,
+        range_linewidths=cfg.range_linewidths,
+        lock_timeout_s=cfg.lock_timeout_s,
+        timeout_s=cfg.suspend_timeout_s,
+        resume_after_s=settle_s if cfg.resume_after_s is None else cfg.resume_after_s,
+        poll_s=min(cfg.poll_s, 0.1),
+        relock_interval_s=cfg.relock_interval_s,
     )
-    _write_analysis(run, res)
-    unlocked_prev = float(np.nansum([r.get("unlocked_s", math.nan) for r in rows[:n_done]]))
-    results = _results(res, locks, st, cfg, len(rates), settle_s, agc, unlocked_prev, orbit)
-    results["resumed_from_step"] = Result(n_done, None)
-    results["suspensions"] = Result(len(run.suspensions), None)
-    results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
-    run.write_results(results)
-    truth = record_truth(run, station, cfg.device)
-    report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
-    return RateTableOutcome(
-        path=path,
-        results=_json_ready(plain_results(results)),
-        rates_dps=col["rate"],
-        f_drive_hz=col["frequency"],
-        f_drive_err_hz=col["frequency_err"],
-        analysis=res,
-        truth=truth,
-        f_sense_hz=col.get("frequency_sense"),
-        sim_f_drive_hz=col.get("sim_f_drive"),
-        sim_f_sense_hz=col.get("sim_f_sense"),
-        resumed_from_step=n_done,
-    )
+
+
+def _lock_linear(
+    s: _Session, sweeps: dict[str, DataStream]
+) -> tuple[list[TrackedMode], list[dict[str, float]]]:
+    """Locate and lock the mode(s) at rest with AGC, in :func:`run_track`'s order."""
+    station, cfg, plan, report = s.station, s.cfg, s.plan, s.report
+    spec, probe, sense_probe = plan.spec, plan.probe, plan.sense_probe
+    vdc, vac, vdc_s = plan.vdc_v, plan.vac_pk_v, plan.sense_vdc_v
+    configure_detection(station, probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    fit_sense: ResonanceFit | None = None
+    if sense_probe is not None:
+        # the sense mode first, with no loop running and the drive tone off
+        report(0.0, "locating the sense mode")
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
+        station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+        fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweeps["sweep_sense"])
+        station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
+        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    report(0.1, "locating the drive mode")
+    fit = locate(station, probe, spec, "drive", sweep=sweeps["sweep"])
+    kw: dict[str, Any] = {
+        "bandwidth_hz": cfg.bandwidth_hz,
+        "range_linewidths": cfg.range_linewidths,
+        "lock_timeout_s": cfg.lock_timeout_s,
+    }
+    pid0 = 0 if cfg.agc else None
+    tracked = [
+        TrackedMode(
+            lock_mode(station, probe, spec, "drive", fit=fit, **kw), fit, "drive", "bottom",
+            vdc, vac, pid0,
+        )
+    ]  # fmt: skip
+    if sense_probe is not None and fit_sense is not None:
+        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
+        lk = lock_mode(station, sense_probe, spec, "sense", fit=fit_sense, **kw)
+        tracked.append(
+            TrackedMode(lk, fit_sense, "sense", "side", vdc_s, vac, 1 if cfg.agc else None)
+        )
+    agc: list[dict[str, float]] = []
+    if cfg.agc:
+        for k, t in enumerate(tracked):
+            agc.append(start_agc(station, cfg.device, t.lock, t.electrode, vdc_v=t.vdc_v, pid=k))
+    report(0.3, f"locked: BW {tracked[0].lock.design.bandwidth_hz:g} Hz")
+    return tracked, agc
+
+
+# ---------------------------------------------------------------------------------- dwell
+def _dwell(
+    s: _Session, trk: _Tracking, motion: TableMotion, samples: DataStream, step: int
+) -> dict[str, float]:
+    """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics.
+
+    With a guard, ``dwell_s`` of good polls (every PLL locked, no input clipping): a flagged
+    poll is written but left out of the statistics, and the checkpoint after it suspends
+    the run until the loops are back (or fails it).
+    """
+    station, cfg, st, during = s.station, s.cfg, s.st, s.during
+    locks = trk.locks
+    where = f"step {step + 1}/{len(s.plan.rates_dps)} ({st.rate_dps:+g} °/s), dwell"
+
+    def flag_error(flagged_s: float) -> RateTableError:
+        return RateTableError(
+            station.hf2.name,
+            where,
+            f"{flagged_s:.3g} s of polls with a PLL unlocked or an input clipping "
+            f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
+            "every checkpoint found the loops in band: an intermittent lock or input",
+        )
+
+    rec = TrackedRecording(
+        station, s.run, locks, trk.guard, duration_s=cfg.dwell_s, poll_s=cfg.poll_s,
+        suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
+    )  # fmt: skip
+    good_f: list[list[np.ndarray]] = [[] for _ in locks]
+    vel: list[float] = []
+    while not rec.finished():
+        if during is not None:
+            during(step, st.rate_dps, rec.elapsed_s())
+        chunk = rec.record()
+        vel.append(motion.poll(PHASE_DWELL, step))
+        rec.account(chunk)
+        m = chunk.size()
+        if m > 0:
+            row = chunk.columns(locks, st.t0, _SUFFIXES)
+            if chunk.good:
+                for k, sfx in zip(range(len(locks)), _SUFFIXES, strict=False):
+                    good_f[k].append(row["frequency" + sfx])
+            row["rate_cmd"] = np.full(m, st.rate_dps)
+            row["step"] = np.full(m, step, dtype=np.int32)
+            samples.append(**row)
+        rec.checkpoint(where)
+    st.unlocked_s += rec.unlocked_s
+    return _dwell_stats(rec, good_f, vel, st.t0)
+
+
+def _dwell_stats(
+    rec: TrackedRecording, good_f: list[list[np.ndarray]], vel: list[float], t0: float
+) -> dict[str, float]:
+    """Means and spreads of a dwell's good samples and of its velocity feedback."""
+    fd = np.concatenate(good_f[0]) if good_f[0] else np.array([math.nan])
+    out: dict[str, float] = {
+        "frequency": float(np.mean(fd)),
+        "frequency_std": float(np.std(fd)),
+        "velocity": float(np.mean(vel)) if vel else math.nan,
+        "velocity_std": float(np.std(vel)) if vel else math.nan,
+        "locked_fraction": rec.locked_s / rec.total_s if rec.total_s > 0 else math.nan,
+        "unlocked_s": rec.unlocked_s,
+        "flagged_s": rec.flagged_s,
+        "samples": int(fd.size),
+        "t_start": rec.t_begin_s - t0,
+        "t_end": rec.station.clock.now() - t0,
+    }
+    if len(good_f) == 2:
+        fs = np.concatenate(good_f[1]) if good_f[1] else np.array([math.nan])
+        split = fs - fd
+        out.update(
+            {
+                "frequency_sense": float(np.mean(fs)),
+                "frequency_sense_std": float(np.std(fs)),
+                "split": float(np.mean(split)),
+                "_split_std": float(np.std(split)),
+            }
+        )
+    return out
 
 
 # ---------------------------------------------------------------------------------- resume
@@ -848,242 +972,45 @@ def _copy_previous(
     return rows
 
 
-# ---------------------------------------------------------------------------------- locking
-def _lock(
-    station: Station,
-    run: Run,
-    cfg: RateTableConfig,
-    spec: DeviceSpec,
-    probe: Probe,
-    sense_probe: Probe | None,
-    vdc: float,
-    vac: float,
-    vdc_s: float,
-    report: Progress,
-    sweeps: dict[str, DataStream],
-) -> tuple[list[TrackedMode], list[dict[str, float]]]:
-    """Locate and lock the mode(s) at rest with AGC, in :func:`run_track`'s order."""
-    del run
-    configure_detection(station, probe, cfg.current_gain_v_per_a)
-    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
-    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-    fit_sense: ResonanceFit | None = None
-    if sense_probe is not None:
-        # the sense mode first, with no loop running and the drive tone off
-        report(0.0, "locating the sense mode")
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=0.0)
-        station.hf2.set_oscillator(sense_probe.osc, spec.mode("sense").f0_hz)
-        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-        fit_sense = locate(station, sense_probe, spec, "sense", sweep=sweeps["sweep_sense"])
-        station.hf2.set_oscillator(sense_probe.osc, fit_sense.f0_hz)
-        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=0.0, electrode="side")
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-    report(0.1, "locating the drive mode")
-    fit = locate(station, probe, spec, "drive", sweep=sweeps["sweep"])
-    kw: dict[str, Any] = {
-        "bandwidth_hz": cfg.bandwidth_hz,
-        "range_linewidths": cfg.range_linewidths,
-        "lock_timeout_s": cfg.lock_timeout_s,
-    }
-    pid0 = 0 if cfg.agc else None
-    tracked = [
-        TrackedMode(
-            lock_mode(station, probe, spec, "drive", fit=fit, **kw), fit, "drive", "bottom",
-            vdc, vac, pid0,
-        )
-    ]  # fmt: skip
-    if sense_probe is not None and fit_sense is not None:
-        station.set_drive(cfg.device, vdc_v=vdc_s, vac_pk_v=vac, electrode="side")
-        lk = lock_mode(station, sense_probe, spec, "sense", fit=fit_sense, **kw)
-        tracked.append(
-            TrackedMode(lk, fit_sense, "sense", "side", vdc_s, vac, 1 if cfg.agc else None)
-        )
-    agc: list[dict[str, float]] = []
-    if cfg.agc:
-        for k, t in enumerate(tracked):
-            agc.append(start_agc(station, cfg.device, t.lock, t.electrode, vdc_v=t.vdc_v, pid=k))
-    report(0.3, f"locked: BW {tracked[0].lock.design.bandwidth_hz:g} Hz")
-    return tracked, agc
+def _resume_backup(plan: _Plan, settings: dict[str, Any]) -> Path | None:
+    """Settings of a resumed run; the original kept as ``FILE.h5.orig`` (None if fresh)."""
+    previous, out_path = plan.previous, plan.out_path
+    if previous is None:
+        return None
+    settings["resumed_sweep_rows"] = previous.sweep_rows
+    settings["resumed_status"] = previous.rf.status
+    settings["resumed_abort_reason"] = previous.rf.abort_reason
+    backup = out_path.with_name(out_path.name + ".orig")
+    shutil.copy2(out_path, backup)
+    return backup
 
 
-# ---------------------------------------------------------------------------------- table
-def _poll_table(
-    station: Station, table: Soloist, tbl: DataStream, st: _State, phase: int, step: int
-) -> float:
-    """Read velocity and fault word, append them; SoloistFaultError on a fault."""
-    v = table.velocity_dps()
-    fault = table.axis_fault()
-    t = station.clock.now() - st.t0
-    tbl.append(
-        time=[t], velocity=[v], rate_cmd=[st.commanded], step=[step], phase=[phase]
-    )  # fmt: skip
-    if fault:
-        raise SoloistFaultError(
-            table.name,
-            "AXISFAULT()",
-            f"axis fault {', '.join(flag_names(fault))} at {v:.4f} °/s "
-            f"(commanded {st.commanded:+g} °/s)",
-            fault,
-        )
-    return v
+def _drop_backup(backup: Path | None) -> None:
+    """The resumed run completed: its backup goes."""
+    if backup is not None:
+        with contextlib.suppress(OSError):
+            os.remove(backup)
 
 
-def _wait_rate(
-    station: Station,
-    table: Soloist,
-    tbl: DataStream,
-    st: _State,
-    rate: float,
-    cfg: RateTableConfig,
-    timeout_s: float,
-    phase: int,
-    step: int,
-) -> float:
-    """Poll until the velocity feedback holds within tolerance of ``rate`` for ``hold_s``."""
-    clk = station.clock
-    t_begin = clk.now()
-    since: float | None = None
-    while True:
-        v = _poll_table(station, table, tbl, st, phase, step)
-        now = clk.now()
-        if abs(v - rate) <= cfg.velocity_tol_dps:
-            since = now if since is None else since
-            if now - since >= cfg.hold_s:
-                return v
-        else:
-            since = None
-        if now - t_begin >= timeout_s:
-            raise SoloistTimeoutError(
-                table.name,
-                "velocity",
-                f"velocity {v:.4f} °/s not within {cfg.velocity_tol_dps:g} °/s of "
-                f"{rate:+g} °/s after {now - t_begin:.3g} s",
-            )
-        clk.sleep(cfg.poll_s)
-
-
-def _watch(
-    station: Station,
-    table: Soloist,
-    tbl: DataStream,
-    st: _State,
-    duration_s: float,
-    poll_s: float,
-    phase: int,
-    step: int,
-) -> None:
-    """Wait ``duration_s`` on the station clock, polling the table."""
-    clk = station.clock
-    t_end = clk.now() + duration_s
-    while clk.now() < t_end - 1e-12:
-        clk.sleep(min(poll_s, t_end - clk.now()))
-        _poll_table(station, table, tbl, st, phase, step)
-
-
-def _dwell(
-    station: Station,
-    run: Run,
-    table: Soloist,
-    samples: DataStream,
-    tbl: DataStream,
-    st: _State,
-    locks: list[Lock],
-    demods: list[int],
-    cfg: RateTableConfig,
-    step: int,
-    n_steps: int,
-    during: Callable[[int, float, float], None] | None,
-    guard: LockGuard | None,
-) -> dict[str, float]:
-    """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics.
-
-    With a guard, ``dwell_s`` of good polls (every PLL locked, no input clipping): a flagged
-    poll is written but left out of the statistics, and the checkpoint after it suspends
-    the run until the loops are back (or fails it).
-    """
-    clk = station.clock
-    t_begin = clk.now()
-    f: list[list[np.ndarray]] = [[] for _ in locks]
-    vel: list[float] = []
-    locked_s = total_s = good_s = flagged_s = unlocked_s = 0.0
-    where = f"step {step + 1}/{n_steps} ({st.rate_dps:+g} °/s), dwell"
-
-    def done_s() -> float:
-        return good_s if guard is not None else clk.now() - t_begin
-
-    while done_s() < cfg.dwell_s - 1e-12:
-        if during is not None:
-            during(step, st.rate_dps, clk.now() - t_begin)
-        chunk = min(cfg.poll_s, cfg.dwell_s - done_s())
-        rec = station.hf2.record(demods, chunk, poll_s=chunk)
-        if guard is not None:
-            ok, over = guard.poll()
-        else:
-            ok, over = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks], False
-        vel.append(_poll_table(station, table, tbl, st, PHASE_DWELL, step))
-        total_s += chunk
-        if all(ok):
-            locked_s += chunk
-        else:
-            st.unlocked_s += chunk
-            unlocked_s += chunk
-        good = guard is None or (all(ok) and not over)
-        if good:
-            good_s += chunk
-        else:
-            flagged_s += chunk
-        m = min(rec[dm].time_s.size for dm in demods)
-        if m > 0:
-            row: dict[str, np.ndarray] = {"time": rec[demods[0]].time_s[:m] - st.t0}
-            for k, dm in enumerate(demods):
-                r = rec[dm]
-                sfx = "" if k == 0 else "_sense"
-                # the detector runs at harmonic × oscillator; the mode at divisor × oscillator
-                fm = r.freq_hz[:m] * (locks[k].probe.divisor / locks[k].probe.harmonic)
-                if good:
-                    f[k].append(fm)
-                row["frequency" + sfx] = fm
-                row["amplitude" + sfx] = np.hypot(r.x_v[:m], r.y_v[:m])
-                row["locked" + sfx] = np.full(m, int(ok[k]), dtype=np.int8)
-            row["overload"] = np.full(m, int(over), dtype=np.int8)
-            row["rate_cmd"] = np.full(m, st.rate_dps)
-            row["step"] = np.full(m, step, dtype=np.int32)
-            samples.append(**row)
-        if guard is not None:
-            if flagged_s > cfg.suspend_timeout_s:  # flags that never last to a checkpoint
-                raise RateTableError(
-                    station.hf2.name,
-                    where,
-                    f"{flagged_s:.3g} s of polls with a PLL unlocked or an input clipping "
-                    f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
-                    "every checkpoint found the loops in band: an intermittent lock or input",
-                )
-            run.checkpoint(where)
-    fd = np.concatenate(f[0]) if f[0] else np.array([math.nan])
-    out: dict[str, float] = {
-        "frequency": float(np.mean(fd)),
-        "frequency_std": float(np.std(fd)),
-        "velocity": float(np.mean(vel)) if vel else math.nan,
-        "velocity_std": float(np.std(vel)) if vel else math.nan,
-        "locked_fraction": locked_s / total_s if total_s > 0 else math.nan,
-        "unlocked_s": unlocked_s,
-        "flagged_s": flagged_s,
-        "samples": int(fd.size),
-        "t_start": t_begin - st.t0,
-        "t_end": clk.now() - st.t0,
-    }
-    if len(locks) == 2:
-        fs = np.concatenate(f[1]) if f[1] else np.array([math.nan])
-        split = fs - fd
-        out.update(
-            {
-                "frequency_sense": float(np.mean(fs)),
-                "frequency_sense_std": float(np.std(fs)),
-                "split": float(np.mean(split)),
-                "_split_std": float(np.std(split)),
-            }
-        )
-    return out
+def _restore_previous(
+    station: Station, run: Run, plan: _Plan, streams: _Streams
+) -> list[dict[str, float]]:
+    """A resumed run's completed steps copied into the new file (their rows returned) and
+    whatever the earlier session left running switched off (the table comes to rest next)."""
+    previous = plan.previous
+    if previous is None:
+        return []
+    groups = {"rate_table": streams.samples, "table": streams.table, **streams.sweeps}
+    rows = _copy_previous(run, previous, groups, streams.steps.fields)
+    if rows:
+        steps = streams.steps
+        steps.append(**{f.name: np.array([r[f.name] for r in rows]) for f in steps.fields})
+    run.flush(force=True)
+    probes = [plan.probe] + ([plan.sense_probe] if plan.sense_probe is not None else [])
+    for k, p in enumerate(probes):
+        station.hf2.loops.pid_off(k)
+        station.hf2.loops.pll_off(p.osc)
+    return rows
 
 
 # ---------------------------------------------------------------------------------- failure
@@ -1092,39 +1019,61 @@ def _on_failure(station: Station, run: Run, table: Soloist, st: _State, exc: Bas
 
     Never raises (but a second Ctrl-C): the run's own exit does the safe state again.
     """
-    outcome = station.safe_state()
-    problem = outcome.get(table.name)
-    hf2_problem = outcome.get(station.hf2.name)
-    parts = [
-        "the table was stopped and disabled"
-        if problem is None
-        else f"the table could NOT be confirmed safe ({problem})",
-        "the drive outputs were turned off"
-        if hf2_problem is None
-        else f"the drive outputs could NOT be confirmed off ({hf2_problem})",
-    ]
-    sentence = " and ".join(parts)
+    sentence, safe = table_safe_state(station, table)
     results: dict[str, Result] = {
         "failure": Result(f"{type(exc).__name__}: {exc}", None),
         "failure_step": Result(st.step, None),
         "failure_rate_dps": Result(st.rate_dps, "deg/s"),
         "failure_phase": Result(st.phase, None),
         "failure_time_s": Result(station.clock.now() - st.t0, "s"),
-        "safe_state_table": Result("ok" if problem is None else str(problem), None),
-        "safe_state_notes": Result("; ".join(station.table_safe_state_notes), None),
-        "safe_state": Result(sentence, None),
+        **safe,
+        **table_fault_results(exc),
     }
-    if isinstance(exc, SoloistError):
-        results["table_fault"] = Result(str(exc), None)
-        flags = getattr(exc, "fault", None)
-        results["table_fault_flags"] = Result(", ".join(flag_names(flags)) if flags else "", None)
-        results["table_fault_kind"] = Result(type(exc).__name__, None)
     with contextlib.suppress(Exception):  # the file may be what failed; the exit records it
         run.write_results(results)
     return sentence
 
 
 # ---------------------------------------------------------------------------------- results
+def _analyse(s: _Session, trk: _Tracking, rows: list[dict[str, float]]) -> RateTableOutcome:
+    """The analysis of every step (old and new), the results written; the outcome."""
+    station, run, cfg, plan, st = s.station, s.run, s.cfg, s.plan, s.st
+    col = {k: np.array([r[k] for r in rows if k in r]) for k in rows[0]}
+    res = analyze_rate_table(
+        col["rate"],
+        col["frequency"],
+        col.get("frequency_sense"),
+        f_drive_err_hz=col["frequency_err"],
+        f_sense_err_hz=col.get("frequency_sense_err"),
+        direction=col["direction"],
+        min_rate_for_pct_dps=cfg.min_rate_for_pct_dps,
+    )
+    _write_analysis(run, res)
+    n_done = plan.n_done
+    unlocked_prev = float(np.nansum([r.get("unlocked_s", math.nan) for r in rows[:n_done]]))
+    results = _results(res, trk.orbit)
+    results.update(_run_results(cfg, trk, len(plan.rates_dps), st.unlocked_s + unlocked_prev))
+    results["resumed_from_step"] = Result(n_done, None)
+    results["suspensions"] = Result(len(run.suspensions), None)
+    results["relocks"] = Result(trk.guard.relocks if trk.guard is not None else 0, None)
+    run.write_results(results)
+    truth = record_truth(run, station, cfg.device)
+    s.report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
+    return RateTableOutcome(
+        path=plan.out_path,
+        results=_json_ready(plain_results(results)),
+        rates_dps=col["rate"],
+        f_drive_hz=col["frequency"],
+        f_drive_err_hz=col["frequency_err"],
+        analysis=res,
+        truth=truth,
+        f_sense_hz=col.get("frequency_sense"),
+        sim_f_drive_hz=col.get("sim_f_drive"),
+        sim_f_sense_hz=col.get("sim_f_sense"),
+        resumed_from_step=n_done,
+    )
+
+
 def _write_analysis(run: Run, res: RateTableResult) -> None:
     fields = [
         Field("rate", "deg/s", long_name="commanded rate"),
@@ -1157,17 +1106,8 @@ def _num(x: float | None) -> float:
     return math.nan if x is None else float(x)
 
 
-def _results(
-    res: RateTableResult,
-    locks: list[Lock],
-    st: _State,
-    cfg: RateTableConfig,
-    n_steps: int,
-    settle_s: float,
-    agc: list[dict[str, float]],
-    unlocked_prev_s: float = 0.0,
-    orbit: CircularDrive | None = None,
-) -> dict[str, Result]:
+def _results(res: RateTableResult, orbit: CircularDrive | None) -> dict[str, Result]:
+    """The analysis' results: the drive line, the angular gain, the sense line and split."""
     dr = res.drive
     out: dict[str, Result] = {
         "scale_factor_hz_per_dps": Result(
@@ -1200,45 +1140,55 @@ def _results(
         "Hz",
         _num(None if sm is None else sm.mismatch_err_hz),
     )
-    if res.sense is not None and res.split is not None and sm is not None:
-        se, sp = res.sense, res.split
-        out.update(
-            {
-                "scale_factor_sense_hz_per_dps": Result(
-                    se.scale_factor_hz_per_dps, "Hz/(deg/s)", se.scale_factor_err_hz_per_dps
-                ),
-                "nonlinearity_sense_ppm_fs": Result(se.nonlinearity_ppm_fs, "ppm"),
-                "shift_at_max_rate_sense_hz": Result(
-                    se.shift_at_max_rate_hz, "Hz", se.shift_at_max_rate_err_hz
-                ),
-                "split_scale_factor_hz_per_dps": Result(
-                    sp.scale_factor_hz_per_dps, "Hz/(deg/s)", sp.scale_factor_err_hz_per_dps
-                ),
-                "split_nonlinearity_ppm_fs": Result(sp.nonlinearity_ppm_fs, "ppm"),
-                "split_at_max_rate_hz": Result(sm.split_at_max_rate_hz, "Hz"),
-                "split_shift_at_max_rate_hz": Result(sm.shift_at_max_rate_hz, "Hz"),
-                "split_model_chi2": Result(sm.chi2, None),
-            }
-        )
+    out.update(_sense_results(res))
+    return out
+
+
+def _sense_results(res: RateTableResult) -> dict[str, Result]:
+    """The sense line and the split (``dual``); none otherwise."""
+    se, sp, sm = res.sense, res.split, res.split_model
+    if se is None or sp is None or sm is None:
+        return {}
+    return {
+        "scale_factor_sense_hz_per_dps": Result(
+            se.scale_factor_hz_per_dps, "Hz/(deg/s)", se.scale_factor_err_hz_per_dps
+        ),
+        "nonlinearity_sense_ppm_fs": Result(se.nonlinearity_ppm_fs, "ppm"),
+        "shift_at_max_rate_sense_hz": Result(
+            se.shift_at_max_rate_hz, "Hz", se.shift_at_max_rate_err_hz
+        ),
+        "split_scale_factor_hz_per_dps": Result(
+            sp.scale_factor_hz_per_dps, "Hz/(deg/s)", sp.scale_factor_err_hz_per_dps
+        ),
+        "split_nonlinearity_ppm_fs": Result(sp.nonlinearity_ppm_fs, "ppm"),
+        "split_at_max_rate_hz": Result(sm.split_at_max_rate_hz, "Hz"),
+        "split_shift_at_max_rate_hz": Result(sm.shift_at_max_rate_hz, "Hz"),
+        "split_model_chi2": Result(sm.chi2, None),
+    }
+
+
+def _run_results(
+    cfg: RateTableConfig, trk: _Tracking, n_steps: int, unlocked_s: float
+) -> dict[str, Result]:
+    """How the run went: steps, times, the loops' design and lock, the AGC setpoints."""
+    locks = trk.locks
     d = locks[0].design
-    out.update(
-        {
-            "n_steps": Result(n_steps, None),
-            "dwell_s": Result(cfg.dwell_s, "s"),
-            "settle_s": Result(settle_s, "s"),
-            "dual": Result(cfg.dual, None),
-            "locked": Result(st.unlocked_s + unlocked_prev_s == 0.0, None),
-            "unlocked_s": Result(st.unlocked_s + unlocked_prev_s, "s"),
-            "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
-            "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
-            "f0_sweep_hz": Result(locks[0].f0_sweep_hz, "Hz", locks[0].f0_sweep_err_hz),
-            "agc": Result(cfg.agc and orbit is None, None),
-            "drive": Result(cfg.drive, None),
-        }
-    )
+    out = {
+        "n_steps": Result(n_steps, None),
+        "dwell_s": Result(cfg.dwell_s, "s"),
+        "settle_s": Result(trk.settle_s, "s"),
+        "dual": Result(cfg.dual, None),
+        "locked": Result(unlocked_s == 0.0, None),
+        "unlocked_s": Result(unlocked_s, "s"),
+        "pll_bandwidth_hz": Result(d.bandwidth_hz, "Hz"),
+        "phase_margin_deg": Result(d.phase_margin_deg, "deg"),
+        "f0_sweep_hz": Result(locks[0].f0_sweep_hz, "Hz", locks[0].f0_sweep_err_hz),
+        "agc": Result(cfg.agc and trk.orbit is None, None),
+        "drive": Result(cfg.drive, None),
+    }
     if len(locks) == 2:
         out["f0_sweep_sense_hz"] = Result(locks[1].f0_sweep_hz, "Hz", locks[1].f0_sweep_err_hz)
-    for k, a in enumerate(agc):
+    for k, a in enumerate(trk.agc):
         sfx = "" if k == 0 else "_sense"
         out[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
     return out

@@ -39,14 +39,18 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import allan
-from labgyro.run import Field, Result, Run
+from labgyro.analysis import AllanResult, allan
+from labgyro.catalog import DeviceSpec
+from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures.blocks import (
+    BlockMeans,
     Lock,
     LockGuard,
+    Probe,
     Progress,
     TrackedMode,
+    TrackedRecording,
     check_suspend_settings,
     configure_detection,
     dc_bias_probe,
@@ -142,39 +146,42 @@ class ZeroRateOutcome:
     truth: dict[str, Any] | None
 
 
-class _BlockMeans:
-    """Means of consecutive blocks of ``n`` samples, carried across polls of one segment;
-    :meth:`gap` drops the partial block (the next poll starts a new segment)."""
+@dataclass(frozen=True)
+class _Plan:
+    """Everything settled before any instrument is touched."""
 
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.rest = np.zeros(0)
-        self.rest_t = np.zeros(0)
-        self.means: list[np.ndarray] = []
-        self.segments = 0
-        self._open = False
+    spec: DeviceSpec
+    vdc_v: float
+    vac_pk_v: float
+    probe: Probe
+    scale_factor_hz_per_dps: float
+    scale_factor_source: str
 
-    def add(self, x: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Add samples ``x`` at times ``t``; the completed blocks' means and start times."""
-        if not self._open and x.size:
-            self.segments += 1
-            self._open = True
-        buf = np.concatenate([self.rest, x])
-        buf_t = np.concatenate([self.rest_t, t])
-        k = buf.size // self.n
-        out = buf[: k * self.n].reshape(k, self.n).mean(axis=1)
-        starts = buf_t[: k * self.n : self.n]
-        self.rest, self.rest_t = buf[k * self.n :], buf_t[k * self.n :]
-        self.means.append(out)
-        return out, starts
 
-    def gap(self) -> None:
-        """The series breaks here: the partial block is dropped."""
-        self.rest, self.rest_t = np.zeros(0), np.zeros(0)
-        self._open = False
+def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
+    """The biases, the probe (its drive checked against the die's limits), the scale factor."""
+    spec = station.device_spec(cfg.device)
+    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
+    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    sf = cfg.scale_factor_hz_per_dps
+    sf_source = "given"
+    if sf is None:
+        gain = spec.gyro.get("angular_gain")
+        sf = (float(gain) if gain else 1.0) / 360.0
+        sf_source = "catalog angular gain / 360" if gain else "ideal (angular gain 1) / 360"
+    return _Plan(spec, vdc, vac, probe, sf, sf_source)
 
-    def series(self) -> np.ndarray:
-        return np.concatenate(self.means) if self.means else np.zeros(0)
+
+@dataclass(frozen=True)
+class _Recorded:
+    """What the recording gathered."""
+
+    blocks: BlockMeans
+    unlocked_s: float
+    flagged_s: float
+    n_samples: int
+    suspended_s: float
 
 
 def run_zero_rate(
@@ -186,23 +193,14 @@ def run_zero_rate(
     overwrite: bool = False,
 ) -> ZeroRateOutcome:
     """Lock on the drive mode of ``cfg.device``, record ``duration_s`` at rest, analyse."""
-    spec = station.device_spec(cfg.device)
-    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
-    sf = cfg.scale_factor_hz_per_dps
-    sf_source = "given"
-    if sf is None:
-        gain = spec.gyro.get("angular_gain")
-        sf = (float(gain) if gain else 1.0) / 360.0
-        sf_source = "catalog angular gain / 360" if gain else "ideal (angular gain 1) / 360"
+    plan = _prepare(station, cfg)
     report = progress or (lambda frac, msg: None)
     settings = {
         **asdict(cfg),
-        "vdc_v": vdc,
-        "vac_pk_v": vac,
-        "scale_factor_used_hz_per_dps": sf,
-        "scale_factor_source": sf_source,
+        "vdc_v": plan.vdc_v,
+        "vac_pk_v": plan.vac_pk_v,
+        "scale_factor_used_hz_per_dps": plan.scale_factor_hz_per_dps,
+        "scale_factor_source": plan.scale_factor_source,
     }
     with open_run(station, "zero-rate", cfg.device, settings, out_path, overwrite) as run:
         stream = run.create_data(
@@ -212,110 +210,22 @@ def run_zero_rate(
             "blocks", _BLOCK_FIELDS, signal="frequency", axes=["time"], title="block means"
         )
         sweep = sweep_stream(run, "sweep", "locating sweep")
-        configure_detection(station, probe, cfg.current_gain_v_per_a)
-        station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
-        station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
-        report(0.0, "locating and locking the drive mode")
-        fit = locate(station, probe, spec, "drive", sweep=sweep)
-        lock = lock_mode(
-            station,
-            probe,
-            spec,
-            "drive",
-            bandwidth_hz=cfg.bandwidth_hz,
-            range_linewidths=cfg.range_linewidths,
-            fit=fit,
-        )
-        if cfg.agc:
-            start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0)
-
-        def detector(m: TrackedMode | None = None) -> None:
-            # the detector at the recording rate (its filter is the PLL's)
-            station.hf2.configure_demod(
-                lock.demod,
-                input=probe.input,
-                osc=probe.osc,
-                tc_s=lock.design.tc_s,
-                rate_hz=cfg.rate_hz,
-                order=lock.design.order,
-            )
-            station.clock.sleep(10 * lock.design.tc_s)
-
-        detector()
-        guard: LockGuard | None = None
-        if cfg.suspend:
-            mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
-            resume = cfg.resume_after_s
-            guard = LockGuard(
-                station,
-                cfg.device,
-                spec,
-                [mode],
-                bandwidth_hz=cfg.bandwidth_hz,
-                range_linewidths=cfg.range_linewidths,
-                lock_timeout_s=None,
-                timeout_s=cfg.suspend_timeout_s,
-                resume_after_s=loop_settle_s(lock.design, cfg.agc) if resume is None else resume,
-                poll_s=min(cfg.poll_s, 0.1),
-                relock_interval_s=cfg.relock_interval_s,
-                after_relock=detector,
-            )
+        lock, guard = _lock(station, cfg, plan, sweep, report)
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
-            rec_out = _record(station, run, stream, blocks_ds, lock, guard, cfg, sf, report)
-        blocks, unlocked_s, n_samples = rec_out["blocks"], rec_out["unlocked_s"], rec_out["n"]
+            rec = _record(station, run, stream, blocks_ds, lock, guard, cfg, plan, report)
         truth = record_truth(run, station, cfg.device)
         if cfg.agc:
             station.hf2.loops.pid_off(0)
         station.hf2.loops.pll_off(lock.pll)
-        fb = blocks.series()
-        # below about 1/BW the loop, not the gyro, shapes the tracked frequency: the
-        # analysis starts there (octaves up to a fifth of the record)
-        t_blk = _block_period(cfg)
-        tau_min = max(t_blk, 1.0 / lock.design.bandwidth_hz)
-        n_oct = math.floor(math.log2(max(2.0, fb.size * t_blk / 5.0 / tau_min)))
-        taus = t_blk * np.unique(np.round(tau_min * 2.0 ** np.arange(n_oct + 1) / t_blk))
-        res = allan(fb, 1.0 / t_blk, taus=taus, units="hz", scale_factor_hz_per_dps=sf)
+        fb = rec.blocks.series()
+        res = _allan(fb, cfg, lock, plan.scale_factor_hz_per_dps)
         summary = res.to_dict()
         results: dict[str, Result] = {
             "f_drive_hz": Result(float(np.mean(fb)), "Hz"),
             "f_drive_std_hz": Result(float(np.std(fb)), "Hz"),
+            **_allan_results(summary),
+            **_run_results(run, lock, guard, rec, plan),
         }
-        for key, units in (
-            ("arw_deg_per_sqrt_h", "deg/sqrt(h)"),
-            ("bias_instability_deg_per_h", "deg/h"),
-            ("rrw_deg_per_h_per_sqrt_h", "deg/h/sqrt(h)"),
-            ("quantization_deg", "deg"),
-        ):
-            v, e = summary[key], summary[f"{key}_err"]
-            results[key] = Result(math.nan if v is None else v, units, e)
-        results["bias_instability_tau_s"] = Result(
-            math.nan if summary["bias_instability_tau_s"] is None
-            else summary["bias_instability_tau_s"],
-            "s",
-        )  # fmt: skip
-        at_edge = bool(summary["bias_instability_at_edge"])
-        results["bias_instability_at_edge"] = Result(at_edge, None)
-        # the thesis quotes the Allan minimum itself ("30 °/h at 100 s"): sigma_min, on
-        # the fitted curve (= 0.664 B) and the raw minimum
-        b = results["bias_instability_deg_per_h"].value
-        results["bias_stability_sigma_min_deg_per_h"] = Result(
-            float(b) * SIGMA_MIN_PER_B if b is not None else math.nan, "deg/h"
-        )
-        results["adev_min_deg_per_h"] = Result(_nan(summary["adev_min_deg_per_h"]), "deg/h")
-        results["adev_min_tau_s"] = Result(_nan(summary["adev_min_tau_s"]), "s")
-        results.update({
-            "scale_factor_hz_per_dps": Result(sf, "Hz/(deg/s)"),
-            "n_samples": Result(n_samples, None),
-            "locked": Result(unlocked_s == 0.0, None),
-            "unlocked_s": Result(unlocked_s, "s"),
-            "lock_time_s": Result(lock.lock_time_s, "s"),
-            "pll_bandwidth_hz": Result(lock.design.bandwidth_hz, "Hz"),
-            "flagged_s": Result(rec_out["flagged_s"], "s"),
-            "suspensions": Result(len(run.suspensions), None),
-            "suspended_s": Result(rec_out["suspended_s"], "s"),
-            "segments": Result(rec_out["segments"], None),
-            "relocks": Result(guard.relocks if guard is not None else 0, None),
-        })  # fmt: skip
         run.write_results(results)
         _write_allan(run, res)
         report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
@@ -327,6 +237,119 @@ def run_zero_rate(
         allan=summary,
         truth=truth,
     )
+
+
+def _lock(
+    station: Station, cfg: ZeroRateConfig, plan: _Plan, sweep: DataStream, report: Progress
+) -> tuple[Lock, LockGuard | None]:
+    """The drive mode located, locked and held (AGC); the detector at the recording rate;
+    the suspenders' guard (``suspend``)."""
+    spec, probe, vdc, vac = plan.spec, plan.probe, plan.vdc_v, plan.vac_pk_v
+    configure_detection(station, probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+    station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
+    report(0.0, "locating and locking the drive mode")
+    fit = locate(station, probe, spec, "drive", sweep=sweep)
+    lock = lock_mode(
+        station,
+        probe,
+        spec,
+        "drive",
+        bandwidth_hz=cfg.bandwidth_hz,
+        range_linewidths=cfg.range_linewidths,
+        fit=fit,
+    )
+    if cfg.agc:
+        start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0)
+
+    def detector(m: TrackedMode | None = None) -> None:
+        # the detector at the recording rate (its filter is the PLL's)
+        station.hf2.configure_demod(
+            lock.demod,
+            input=probe.input,
+            osc=probe.osc,
+            tc_s=lock.design.tc_s,
+            rate_hz=cfg.rate_hz,
+            order=lock.design.order,
+        )
+        station.clock.sleep(10 * lock.design.tc_s)
+
+    detector()
+    if not cfg.suspend:
+        return lock, None
+    mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
+    resume = cfg.resume_after_s
+    guard = LockGuard(
+        station,
+        cfg.device,
+        spec,
+        [mode],
+        bandwidth_hz=cfg.bandwidth_hz,
+        range_linewidths=cfg.range_linewidths,
+        lock_timeout_s=None,
+        timeout_s=cfg.suspend_timeout_s,
+        resume_after_s=loop_settle_s(lock.design, cfg.agc) if resume is None else resume,
+        poll_s=min(cfg.poll_s, 0.1),
+        relock_interval_s=cfg.relock_interval_s,
+        after_relock=detector,
+    )
+    return lock, guard
+
+
+def _allan(fb: np.ndarray, cfg: ZeroRateConfig, lock: Lock, sf: float) -> AllanResult:
+    """The Allan analysis of the block means, from about 1/BW up."""
+    # below about 1/BW the loop, not the gyro, shapes the tracked frequency: the
+    # analysis starts there (octaves up to a fifth of the record)
+    t_blk = _block_period(cfg)
+    tau_min = max(t_blk, 1.0 / lock.design.bandwidth_hz)
+    n_oct = math.floor(math.log2(max(2.0, fb.size * t_blk / 5.0 / tau_min)))
+    taus = t_blk * np.unique(np.round(tau_min * 2.0 ** np.arange(n_oct + 1) / t_blk))
+    return allan(fb, 1.0 / t_blk, taus=taus, units="hz", scale_factor_hz_per_dps=sf)
+
+
+def _allan_results(summary: dict[str, Any]) -> dict[str, Result]:
+    """The IEEE 952 read-offs (NaN where the curve gives none) and the Allan minimum."""
+    results: dict[str, Result] = {}
+    for key, units in (
+        ("arw_deg_per_sqrt_h", "deg/sqrt(h)"),
+        ("bias_instability_deg_per_h", "deg/h"),
+        ("rrw_deg_per_h_per_sqrt_h", "deg/h/sqrt(h)"),
+        ("quantization_deg", "deg"),
+    ):
+        v, e = summary[key], summary[f"{key}_err"]
+        results[key] = Result(math.nan if v is None else v, units, e)
+    tau_b = summary["bias_instability_tau_s"]
+    results["bias_instability_tau_s"] = Result(math.nan if tau_b is None else tau_b, "s")
+    at_edge = bool(summary["bias_instability_at_edge"])
+    results["bias_instability_at_edge"] = Result(at_edge, None)
+    # the thesis quotes the Allan minimum itself ("30 °/h at 100 s"): sigma_min, on
+    # the fitted curve (= 0.664 B) and the raw minimum
+    b = results["bias_instability_deg_per_h"].value
+    results["bias_stability_sigma_min_deg_per_h"] = Result(
+        float(b) * SIGMA_MIN_PER_B if b is not None else math.nan, "deg/h"
+    )
+    results["adev_min_deg_per_h"] = Result(_nan(summary["adev_min_deg_per_h"]), "deg/h")
+    results["adev_min_tau_s"] = Result(_nan(summary["adev_min_tau_s"]), "s")
+    return results
+
+
+def _run_results(
+    run: Run, lock: Lock, guard: LockGuard | None, rec: _Recorded, plan: _Plan
+) -> dict[str, Result]:
+    """How the recording went: the scale factor used, samples, lock, suspensions."""
+    return {
+        "scale_factor_hz_per_dps": Result(plan.scale_factor_hz_per_dps, "Hz/(deg/s)"),
+        "n_samples": Result(rec.n_samples, None),
+        "locked": Result(rec.unlocked_s == 0.0, None),
+        "unlocked_s": Result(rec.unlocked_s, "s"),
+        "lock_time_s": Result(lock.lock_time_s, "s"),
+        "pll_bandwidth_hz": Result(lock.design.bandwidth_hz, "Hz"),
+        "flagged_s": Result(rec.flagged_s, "s"),
+        "suspensions": Result(len(run.suspensions), None),
+        "suspended_s": Result(rec.suspended_s, "s"),
+        "segments": Result(rec.blocks.segments, None),
+        "relocks": Result(guard.relocks if guard is not None else 0, None),
+    }
 
 
 def _nan(v: float | None) -> float:
@@ -350,88 +373,62 @@ def _block_period(cfg: ZeroRateConfig) -> float:
 def _record(
     station: Station,
     run: Run,
-    stream: Any,
-    blocks_ds: Any,
+    stream: DataStream,
+    blocks_ds: DataStream,
     lock: Lock,
     guard: LockGuard | None,
     cfg: ZeroRateConfig,
-    sf: float,
+    plan: _Plan,
     report: Progress,
-) -> dict[str, Any]:
+) -> _Recorded:
     """Stream the detector until ``cfg.duration_s`` of good data are in: every poll to the
     file (flagged when unlocked or clipping), block means of the good ones kept; with a
     guard, a checkpoint after every poll (where the run suspends)."""
-    n_block = max(1, round(_block_period(cfg) * cfg.rate_hz))
-    blocks = _BlockMeans(n_block)
-    clock = station.clock
-    t_lock = clock.now()
-    unlocked_s = flagged_s = good_s = 0.0
-    n_samples = 0
-    f_ref = math.nan
-    last_report = -math.inf
-    n_susp = len(run.suspensions)
+    hf2_name = station.hf2.name
 
-    def done_s() -> float:
-        return good_s if guard is not None else clock.now() - t_lock
-
-    while done_s() < cfg.duration_s - 1e-12:
-        chunk = min(cfg.poll_s, cfg.duration_s - done_s())
-        rec = station.hf2.record([lock.demod], chunk, poll_s=chunk)[lock.demod]
-        if guard is not None:
-            locks, over = guard.poll()
-            ok = locks[0]
-        else:
-            ok, over = station.hf2.loops.pll_status(lock.pll).locked, False
-        good = ok and not over
-        if not ok:
-            unlocked_s += chunk
-        if math.isnan(f_ref) and rec.freq_hz.size and good:
-            f_ref = float(rec.freq_hz[0])  # the rate's zero (the mean is removed later)
-        t = rec.time_s - t_lock
-        stream.append(
-            time=t,
-            frequency=rec.freq_hz,
-            rate=(rec.freq_hz - f_ref) / sf,
-            amplitude=np.hypot(rec.x_v, rec.y_v),
-            locked=np.full(t.size, int(ok), dtype=np.int8),
-            overload=np.full(t.size, int(over), dtype=np.int8),
+    def flag_error(flagged_s: float) -> RuntimeError:
+        return RuntimeError(
+            f"{hf2_name}: {flagged_s:.3g} s of polls unlocked or clipping "
+            f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
+            "every checkpoint found the loop in band: an intermittent lock or input"
         )
-        if good or guard is None:
-            good_s += chunk
-            means, starts = blocks.add(rec.freq_hz, t)
+
+    blocks = BlockMeans(max(1, round(_block_period(cfg) * cfg.rate_hz)))
+    rec = TrackedRecording(
+        station, run, [lock], guard, duration_s=cfg.duration_s, poll_s=cfg.poll_s,
+        suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
+    )  # fmt: skip
+    sf, f_ref, last_report, n_samples = plan.scale_factor_hz_per_dps, math.nan, -math.inf, 0
+    n_susp = len(run.suspensions)
+    while not rec.finished():
+        chunk = rec.record()
+        rec.account(chunk)
+        ok, d = chunk.locked[0], chunk.streams[0]
+        if math.isnan(f_ref) and d.freq_hz.size and ok and not chunk.overload:
+            f_ref = float(d.freq_hz[0])  # the rate's zero (the mean is removed later)
+        row = chunk.columns([lock], rec.t_begin_s, [""])
+        stream.append(**row, rate=(d.freq_hz - f_ref) / sf)
+        if chunk.good:
+            means, starts = blocks.add(d.freq_hz, row["time"])
             if means.size:
                 blocks_ds.append(time=starts, frequency=means)
         else:
-            flagged_s += chunk
             blocks.gap()
-            if flagged_s > cfg.suspend_timeout_s:  # flags that never last to a checkpoint
-                raise RuntimeError(
-                    f"{station.hf2.name}: {flagged_s:.3g} s of polls unlocked or clipping "
-                    f"(more than suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although "
-                    "every checkpoint found the loop in band: an intermittent lock or input"
-                )
-        n_samples += int(t.size)
-        if guard is not None:
-            before = len(run.suspensions)
-            run.checkpoint(f"recording, {done_s():.0f} s of {cfg.duration_s:g} s")
-            if len(run.suspensions) > before:
-                blocks.gap()
-        done = done_s() / cfg.duration_s
+        n_samples += int(d.time_s.size)
+        if rec.checkpoint(f"recording, {rec.done_s():.0f} s of {cfg.duration_s:g} s"):
+            blocks.gap()
+        done = rec.done_s() / cfg.duration_s
         if done - last_report >= 0.01:
-            report(done, f"recording: {done_s():.0f} s, locked {ok}")
+            report(done, f"recording: {rec.done_s():.0f} s, locked {ok}")
             last_report = done
     suspended = run.suspensions[n_susp:]
-    return {
-        "blocks": blocks,
-        "unlocked_s": unlocked_s,
-        "flagged_s": flagged_s,
-        "n": n_samples,
-        "segments": blocks.segments,
-        "suspended_s": float(sum(x.duration_s for x in suspended if math.isfinite(x.end_s))),
-    }
+    return _Recorded(
+        blocks, rec.unlocked_s, rec.flagged_s, n_samples,
+        float(sum(x.duration_s for x in suspended if math.isfinite(x.end_s))),
+    )  # fmt: skip
 
 
-def _write_allan(run: Any, res: Any) -> None:
+def _write_allan(run: Run, res: AllanResult) -> None:
     """The deviation curve with its confidence bounds and the fitted model, as NXdata."""
     ds = run.create_data(
         "allan",
