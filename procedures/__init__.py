@@ -1,6 +1,17 @@
-"""The thesis protocols, written against driver interfaces and :mod:`labgyro.run`."""
+"""The thesis protocols, written against driver interfaces and :mod:`labgyro.run`.
 
-from procedures._characterize import CharacterizeConfig, CharacterizeOutcome, run_characterize
+Every procedure is declared once in the registry (:func:`registered_procedures`,
+:func:`get_procedure`): its config (whose fields carry their command-line metadata),
+run and analyze functions, instruments and result keys.
+"""
+
+from procedures._characterize import (
+    ALL_STEPS,
+    DEFAULT_STEPS,
+    CharacterizeConfig,
+    CharacterizeOutcome,
+    run_characterize,
+)
 from procedures._rate_table import (
     DEFAULT_RATES_DPS,
     RateTableConfig,
@@ -9,6 +20,16 @@ from procedures._rate_table import (
     cyclic_rates,
     operating_biases,
     run_rate_table,
+)
+from procedures._registry import (
+    ConfigParam,
+    Param,
+    ProcedureSpec,
+    config_params,
+    get_procedure,
+    param,
+    register_procedure,
+    registered_procedures,
 )
 from procedures._ringdown import RingdownConfig, RingdownOutcome, analyze_ringdown, run_ringdown
 from procedures._softening import (
@@ -19,6 +40,7 @@ from procedures._softening import (
     run_softening,
     softened_frequency_hz,
 )
+from procedures._specs import analyze_rate_table_run
 from procedures._spectrum import (
     SpectrumConfig,
     SpectrumOutcome,
@@ -45,13 +67,18 @@ from procedures._zero_rate import ZeroRateConfig, ZeroRateOutcome, run_zero_rate
 from procedures.blocks import CircularDrive, CircularDriveError
 
 __all__ = [
+    "ALL_STEPS",
     "DEFAULT_PLATEAUS_C",
     "DEFAULT_RATES_DPS",
+    "DEFAULT_STEPS",
     "CharacterizeConfig",
     "CharacterizeOutcome",
     "CircularDrive",
     "CircularDriveError",
+    "ConfigParam",
+    "Param",
     "PlateauNotReachedError",
+    "ProcedureSpec",
     "RateTableConfig",
     "RateTableError",
     "RateTableOutcome",
@@ -71,15 +98,21 @@ __all__ = [
     "TrackOutcome",
     "ZeroRateConfig",
     "ZeroRateOutcome",
+    "analyze_rate_table_run",
     "analyze_ringdown",
     "analyze_softening",
     "analyze_spectrum",
     "analyze_sweep",
     "analyze_thermal_run",
     "analyze_three_omega",
+    "config_params",
     "cyclic_rates",
     "fit_softening",
+    "get_procedure",
     "operating_biases",
+    "param",
+    "register_procedure",
+    "registered_procedures",
     "run_characterize",
     "run_rate_table",
     "run_ringdown",

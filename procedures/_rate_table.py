@@ -99,6 +99,7 @@ from labgyro.run import (
     read_suspensions,
 )
 from labgyro.station import Station
+from procedures._registry import param
 from procedures._thermal import copy_previous_suspensions
 from procedures.blocks import (
     ORBITS,
@@ -261,33 +262,167 @@ class RateTableConfig:
         an overload fails the run at once (the driver's check).
     """
 
-    device: str
-    rates_dps: tuple[float, ...] = DEFAULT_RATES_DPS
-    dwell_s: float = 2.0
-    bandwidth_hz: float = 10.0
-    dual: bool = False
-    accel_dps2: float | None = None
-    velocity_tol_dps: float = 0.5
-    hold_s: float = 0.2
-    table_timeout_s: float | None = None
-    settle_s: float | None = None
-    settle_taus: float = 5.0
-    vdc_v: float | None = None
-    drive_vpp: float = 0.01
-    sense_vdc_v: float | None = None
-    range_linewidths: float = 5.0
-    lock_timeout_s: float | None = None
-    poll_s: float = 0.1
-    current_gain_v_per_a: float = 1e6
-    agc: bool = True
-    min_rate_for_pct_dps: float = 0.0
-    suspend: bool = True
-    suspend_timeout_s: float = 60.0
-    resume_after_s: float | None = None
-    relock_interval_s: float | None = None
-    drive: str = "linear"
-    circular_vpk: float = 0.8
-    orbit: str = "ccw"
+    device: str = field(
+        metadata=param(
+            "--device",
+            "",
+            "catalog device id (see 'labgyro devices'); required unless --resume",
+            optional=True,
+        )
+    )
+    rates_dps: tuple[float, ...] = field(
+        default=DEFAULT_RATES_DPS,
+        metadata=param(
+            "--rates",
+            "deg/s",
+            "the steps in °/s, in order (space or comma separated; default the cycle)",
+            metavar="DPS",
+        ),
+    )
+    dwell_s: float = field(
+        default=2.0, metadata=param("--dwell-s", "s", "recording time per step (lab s)")
+    )
+    bandwidth_hz: float = field(
+        default=10.0, metadata=param("--bandwidth-hz", "Hz", "designed PLL bandwidth")
+    )
+    dual: bool = field(
+        default=False, metadata=param("--dual", "", "track the sense mode too (split, split model)")
+    )
+    accel_dps2: float | None = field(
+        default=None,
+        metadata=param(
+            "--accel-dps2", "deg/s^2", "table ramp rate (default the station's accel_dps2)"
+        ),
+    )
+    velocity_tol_dps: float = field(
+        default=0.5,
+        metadata=param("--velocity-tol-dps", "deg/s", "table settle: velocity tolerance"),
+    )
+    hold_s: float = field(
+        default=0.2,
+        metadata=param("--hold-s", "s", "table settle: held within the tolerance this long"),
+    )
+    table_timeout_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--table-timeout-s", "s", "table settle bound (default 1.5 × |Δrate| / accel + 5 s)"
+        ),
+    )
+    settle_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--settle-s",
+            "s",
+            "PLL settle after the table settled (default --settle-taus loop time constants)",
+        ),
+    )
+    settle_taus: float = field(
+        default=5.0,
+        metadata=param("--settle-taus", "", "PLL settle in slowest-loop time constants"),
+    )
+    vdc_v: float | None = field(
+        default=None,
+        metadata=param("--vdc", "V", "DC bias at the die (default 20 % of pull-in)", metavar="V"),
+    )
+    drive_vpp: float = field(
+        default=0.01,
+        metadata=param(
+            "--drive-vpp", "V", "linear drive: AC at the die (V peak-to-peak)", metavar="V"
+        ),
+    )
+    sense_vdc_v: float | None = field(
+        default=None,
+        metadata=param(
+            "--sense-vdc",
+            "V",
+            "sidewall DC bias with --dual (default 75 % of its limit)",
+            metavar="V",
+        ),
+    )
+    range_linewidths: float = field(
+        default=5.0, metadata=param("--range-linewidths", "", "PLL frequency range in linewidths")
+    )
+    lock_timeout_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--lock-timeout-s",
+            "s",
+            "fail when a PLL has not locked in this time (default: from the loop design)",
+        ),
+    )
+    poll_s: float = field(
+        default=0.1,
+        metadata=param("--poll-s", "s", "poll period of the table and of the PLL records"),
+    )
+    current_gain_v_per_a: float = field(
+        default=1e6,
+        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
+    )
+    agc: bool = field(
+        default=True,
+        metadata=param("--no-agc", "", "do not hold the amplitude with a PID", negate=True),
+    )
+    min_rate_for_pct_dps: float = field(
+        default=0.0,
+        metadata=param(
+            "--min-rate-for-pct-dps",
+            "deg/s",
+            "nonlinearity in % of output uses steps above this rate",
+        ),
+    )
+    suspend: bool = field(
+        default=True,
+        metadata=param(
+            "--no-suspend",
+            "",
+            "do not suspend while a PLL is unlocked or an input clips",
+            negate=True,
+        ),
+    )
+    suspend_timeout_s: float = field(
+        default=60.0,
+        metadata=param("--suspend-timeout-s", "s", "fail after a suspension this long"),
+    )
+    resume_after_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--resume-after-s",
+            "s",
+            "resume once a suspension's cause has held this long (default: the PLL settle)",
+        ),
+    )
+    relock_interval_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--relock-interval-s",
+            "s",
+            "relock an unlocked PLL this often (default max(1 s, 20 / bandwidth))",
+        ),
+    )
+    drive: str = field(
+        default="linear",
+        metadata=param(
+            "--drive",
+            "",
+            "linear: DC bias + AC, 1ω; circular: pure AC at f0/2 on both electrodes 45° apart "
+            "from one oscillator (HF2 MF option), 3ω detection, one circular mode tracked "
+            "(matched modes)",
+            choices=("linear", "circular"),
+        ),
+    )
+    circular_vpk: float = field(
+        default=0.8,
+        metadata=param(
+            "--circular-vpk",
+            "V",
+            "circular drive: AC amplitude on the bottom electrode (V peak at the die)",
+            metavar="V",
+        ),
+    )
+    orbit: str = field(
+        default="ccw",
+        metadata=param("--orbit", "", "circular drive: orbit sense", choices=("ccw", "cw")),
+    )
 
     def __post_init__(self) -> None:
         if self.drive not in ("linear", "circular"):

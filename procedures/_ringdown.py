@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ from labgyro.analysis import fit_ringdown
 from labgyro.catalog import EPSILON_0_F_PER_M
 from labgyro.run import Field, Result, RunFile
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     Progress,
     append_sweep,
@@ -49,16 +50,43 @@ _DECAY_FIELDS = [
 class RingdownConfig:
     """Settings of a ring-down (voltages at the die)."""
 
-    device: str
-    mode: str = "drive"
-    vdc_v: float | None = None
-    drive_vpp: float = 0.02
-    record_taus: float = 5.0
-    target_gap_fraction: float = 0.01
-    repeats: int = 3
-    q_guess: float | None = None
-    points: int = 121
-    current_gain_v_per_a: float = 1e6
+    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    mode: str = field(
+        default="drive", metadata=param("--mode", "", "mode rung down", choices=("drive", "sense"))
+    )
+    vdc_v: float | None = field(
+        default=None,
+        metadata=param("--vdc", "V", "DC bias at the die (default 5 % of pull-in)", metavar="V"),
+    )
+    drive_vpp: float = field(
+        default=0.02,
+        metadata=param(
+            "--drive-vpp", "V", "AC drive of the locating sweep, peak-to-peak", metavar="V"
+        ),
+    )
+    record_taus: float = field(
+        default=5.0, metadata=param("--record-taus", "", "decay times recorded")
+    )
+    target_gap_fraction: float = field(
+        default=0.01,
+        metadata=param(
+            "--target-gap-fraction",
+            "",
+            "motion amplitude before the decay, as a fraction of the gap",
+        ),
+    )
+    repeats: int = field(default=3, metadata=param("--repeats", "", "ring-downs averaged"))
+    q_guess: float | None = field(
+        default=None,
+        metadata=param(
+            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
+        ),
+    )
+    points: int = field(default=121, metadata=param("--points", "", "points of the locating sweep"))
+    current_gain_v_per_a: float = field(
+        default=1e6,
+        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
+    )
 
     def __post_init__(self) -> None:
         if self.mode not in ("drive", "sense"):

@@ -18,7 +18,7 @@ softening without a coarse search.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -27,6 +27,7 @@ from scipy.optimize import least_squares
 
 from labgyro.run import Field, Result, RunFile
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     Progress,
     append_sweep,
@@ -113,17 +114,51 @@ class SofteningConfig:
         electrostatic spring grows with the bias and would otherwise bend the resonance.
     """
 
-    device: str
-    max_fraction: float = 0.6
-    min_vdc_v: float | None = None
-    steps: int = 6
-    drive_vpp: float = 0.02
-    points: int = 121
-    span_linewidths: float = 10.0
-    q_guess: float | None = None
-    current_gain_v_per_a: float = 1e6
-    settle_inaccuracy: float = 1e-3
-    avg_tc: float = 10.0
+    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    max_fraction: float = field(
+        default=0.6,
+        metadata=param("--max-fraction", "", "largest bias as a fraction of the catalog pull-in"),
+    )
+    min_vdc_v: float | None = field(
+        default=None,
+        metadata=param(
+            "--vdc-min", "V", "lowest bias (default: the procedure's choice)", metavar="V"
+        ),
+    )
+    steps: int = field(default=6, metadata=param("--steps", "", "bias steps"))
+    drive_vpp: float = field(
+        default=0.02,
+        metadata=param(
+            "--drive-vpp",
+            "V",
+            "AC drive at the lowest bias, peak-to-peak (scaled as 1/Vdc)",
+            metavar="V",
+        ),
+    )
+    points: int = field(default=121, metadata=param("--points", "", "points of each sweep"))
+    span_linewidths: float = field(
+        default=10.0, metadata=param("--span-linewidths", "", "sweep span in linewidths")
+    )
+    q_guess: float | None = field(
+        default=None,
+        metadata=param(
+            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
+        ),
+    )
+    current_gain_v_per_a: float = field(
+        default=1e6,
+        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
+    )
+    settle_inaccuracy: float = field(
+        default=1e-3,
+        metadata=param(
+            "--settle-inaccuracy", "", "residual transient allowed before a point is averaged"
+        ),
+    )
+    avg_tc: float = field(
+        default=10.0,
+        metadata=param("--avg-tc", "", "averaging per point, in filter time constants"),
+    )
 
     def __post_init__(self) -> None:
         if not 0 < self.max_fraction < 1:

@@ -34,7 +34,7 @@ both (``*_power_dbm``, ``*_current_pk_a``). Traces go to NXdata ``spectrum`` (ov
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -44,6 +44,7 @@ from drivers.keysight import N9010A, SpectrumTrace
 from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result, RunFile
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     MODE_ELECTRODES,
     Probe,
@@ -134,23 +135,83 @@ class SpectrumConfig:
         HF2 readout: recording length in demodulator time constants.
     """
 
-    device: str
-    mode: str = "drive"
-    drive_vpp: float | None = None
-    probe_fraction: float = 0.1
-    target_gap_fraction: float = 0.03
-    f0_hz: float | None = None
-    q_guess: float | None = None
-    harmonics: tuple[int, ...] = (1, 2, 3, 4, 5)
-    rbw_hz: float = 10.0
-    span_rbw: float = 20.0
-    points: int = 1001
-    overview_points: int = 4001
-    detect_db: float = 10.0
-    current_gain_v_per_a: float = 1e6
-    input_range_v: float = 1.0
-    settle_taus: float = 12.0
-    hf2_tcs: float = 300.0
+    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    mode: str = field(
+        default="drive", metadata=param("--mode", "", "mode to drive", choices=("drive", "sense"))
+    )
+    drive_vpp: float | None = field(
+        default=None,
+        metadata=param(
+            "--drive-vpp",
+            "V",
+            "largest AC drive at the die, peak-to-peak (default the catalog test voltage)",
+            metavar="V",
+        ),
+    )
+    probe_fraction: float = field(
+        default=0.1,
+        metadata=param(
+            "--probe-fraction", "", "the search runs at this fraction of the largest amplitude"
+        ),
+    )
+    target_gap_fraction: float = field(
+        default=0.03,
+        metadata=param(
+            "--target-gap-fraction",
+            "",
+            "motion amplitude the working drive aims at (fraction of the gap)",
+        ),
+    )
+    f0_hz: float | None = field(
+        default=None,
+        metadata=param(
+            "--f0-hz",
+            "Hz",
+            "mechanical resonance to drive at half of (default: located by a 3ω sweep)",
+        ),
+    )
+    q_guess: float | None = field(
+        default=None,
+        metadata=param(
+            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
+        ),
+    )
+    harmonics: tuple[int, ...] = field(
+        default=(1, 2, 3, 4, 5),
+        metadata=param(
+            "--harmonics", "", "lines to measure, in multiples of the drive frequency", metavar="K"
+        ),
+    )
+    rbw_hz: float = field(default=10.0, metadata=param("--rbw-hz", "Hz", "RBW of the line zooms"))
+    span_rbw: float = field(
+        default=20.0, metadata=param("--span-rbw", "", "span of a line zoom, in RBWs")
+    )
+    points: int = field(default=1001, metadata=param("--points", "", "points of a line zoom"))
+    overview_points: int = field(
+        default=4001, metadata=param("--overview-points", "", "points of the overview trace")
+    )
+    detect_db: float = field(
+        default=10.0,
+        metadata=param("--detect-db", "dB", "a line is detected this far above the floor"),
+    )
+    current_gain_v_per_a: float = field(
+        default=1e6, metadata=param("--current-gain", "V/A", "HF2TA gain", metavar="V_PER_A")
+    )
+    input_range_v: float = field(
+        default=1.0, metadata=param("--input-range-v", "V", "HF2 signal input range")
+    )
+    settle_taus: float = field(
+        default=12.0,
+        metadata=param(
+            "--settle-taus", "", "wait after setting the working drive, in mode decay times"
+        ),
+    )
+    hf2_tcs: float = field(
+        default=300.0,
+        metadata=param(
+            "--hf2-tcs", "", "HF2 readout: recording length in demodulator time constants"
+        ),
+    )
 
     def __post_init__(self) -> None:
         if self.mode not in MODE_ELECTRODES:

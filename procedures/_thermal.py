@@ -90,6 +90,7 @@ from labgyro.run import (
 )
 from labgyro.run._suspend import _Record
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     SWEEP_FIELDS,
     Probe,
@@ -217,38 +218,183 @@ class ThermalConfig:
         suspension during the sweeps redoes them, at most ``plate_sweep_retries`` times.
     """
 
-    devices: tuple[str, ...] = ("cantilever-1", "crab-leg-2")
-    temps_c: tuple[float, ...] = DEFAULT_PLATEAUS_C
-    dwell_s: float = 25 * 60.0
-    settle: bool = False
-    settle_drift_ppm_per_min: float = 0.2
-    settle_interval_s: float = 60.0
-    settle_consecutive: int = 2
-    settle_points: int = 31
-    settle_span_linewidths: float = 3.0
-    settle_avg_s: float = 0.1
-    reach_tol_c: float = 0.5
-    reach_timeout_s: float = 1800.0
-    poll_s: float = 10.0
-    vdc_fraction: float = 0.25
-    motion_gap_fraction: float = 0.002
-    max_vac_pk_v: float = 0.1
-    q_state: str = "aged"
-    points: int = 121
-    span_linewidths: float = 6.0
-    avg_s: float = 1.0
-    f0_target_err_hz: float | None = 0.04
-    min_avg_s: float = 0.25
-    max_avg_s: float = 4.0
-    current_gain_v_per_a: float | None = None
-    temperature_source: str = "plate"
-    watchdog_s: int | None = 600
-    cool_down: bool = True
-    cool_timeout_s: float = 7200.0
-    plate_band_c: float | None = 1.5
-    plate_resume_after_s: float = 60.0
-    plate_suspend_timeout_s: float = 1800.0
-    plate_sweep_retries: int = 2
+    devices: tuple[str, ...] = field(
+        default=("cantilever-1", "crab-leg-2"),
+        metadata=param(
+            "--device",
+            "",
+            "catalog device id, once or twice (default: cantilever-1 and crab-leg-2)",
+            append=True,
+        ),
+    )
+    temps_c: tuple[float, ...] = field(
+        default=DEFAULT_PLATEAUS_C,
+        metadata=param(
+            "--temps",
+            "°C",
+            "plateau setpoints in °C, whole degrees, in order (space or comma separated)",
+            metavar="C",
+        ),
+    )
+    dwell_s: float = field(
+        default=25 * 60.0,
+        metadata=param("--dwell-min", "min", "dwell per plateau (min)", metavar="M", scale=60.0),
+    )
+    settle: bool = field(
+        default=False,
+        metadata=param(
+            "--settle", "", "end each dwell early once the dies' frequencies stop drifting"
+        ),
+    )
+    settle_drift_ppm_per_min: float = field(
+        default=0.2,
+        metadata=param(
+            "--settle-drift-ppm-per-min", "ppm/min", "drift threshold of --settle (ppm/min)"
+        ),
+    )
+    settle_interval_s: float = field(
+        default=60.0,
+        metadata=param("--settle-interval-s", "s", "--settle: one drift estimate this often"),
+    )
+    settle_consecutive: int = field(
+        default=2,
+        metadata=param(
+            "--settle-consecutive", "", "--settle: successive estimates below the threshold"
+        ),
+    )
+    settle_points: int = field(
+        default=31, metadata=param("--settle-points", "", "--settle: points of the quick sweep")
+    )
+    settle_span_linewidths: float = field(
+        default=3.0,
+        metadata=param(
+            "--settle-span-linewidths", "", "--settle: span of the quick sweep in linewidths"
+        ),
+    )
+    settle_avg_s: float = field(
+        default=0.1,
+        metadata=param("--settle-avg-s", "s", "--settle: averaging per point of the quick sweep"),
+    )
+    reach_tol_c: float = field(
+        default=0.5,
+        metadata=param("--reach-tol-c", "°C", "a plateau is reached within this of the setpoint"),
+    )
+    reach_timeout_s: float = field(
+        default=1800.0,
+        metadata=param(
+            "--reach-timeout-min",
+            "min",
+            "fail when a plateau is not reached in this time (min)",
+            scale=60.0,
+        ),
+    )
+    poll_s: float = field(
+        default=10.0, metadata=param("--poll-s", "s", "plate poll (and log) period")
+    )
+    vdc_fraction: float = field(
+        default=0.25,
+        metadata=param("--vdc-fraction", "", "DC bias as a fraction of the catalog pull-in"),
+    )
+    motion_gap_fraction: float = field(
+        default=0.002,
+        metadata=param(
+            "--motion-gap-fraction",
+            "",
+            "target motion at resonance (fraction of the gap) that sets the AC drive",
+        ),
+    )
+    max_vac_pk_v: float = field(
+        default=0.1,
+        metadata=param("--max-vac-pk", "V", "cap of the AC drive (V peak)", metavar="V"),
+    )
+    q_state: str = field(
+        default="aged",
+        metadata=param(
+            "--q-state",
+            "",
+            "catalog Q the drive starts from (and the simulated dies' state; the state of "
+            "thesis Table 6.4 by default)",
+            choices=("aged", "initial"),
+        ),
+    )
+    points: int = field(default=121, metadata=param("--points", "", "points of the fine sweep"))
+    span_linewidths: float = field(
+        default=6.0, metadata=param("--span-linewidths", "", "fine sweep span in linewidths")
+    )
+    avg_s: float = field(
+        default=1.0, metadata=param("--avg-s", "s", "averaging per point at the first plateau")
+    )
+    f0_target_err_hz: float | None = field(
+        default=0.04,
+        metadata=param(
+            "--f0-target-err-hz",
+            "Hz",
+            "rescale the averaging so that the f0 error comes out near this",
+        ),
+    )
+    min_avg_s: float = field(
+        default=0.25, metadata=param("--min-avg-s", "s", "least averaging per point")
+    )
+    max_avg_s: float = field(
+        default=4.0, metadata=param("--max-avg-s", "s", "most averaging per point")
+    )
+    current_gain_v_per_a: float | None = field(
+        default=None,
+        metadata=param(
+            "--current-gain",
+            "V/A",
+            "HF2TA gain (default: chosen from the predicted feedthrough)",
+            metavar="V/A",
+        ),
+    )
+    temperature_source: str = field(
+        default="plate",
+        metadata=param(
+            "--temperature-source",
+            "",
+            "temperature of a plateau for the analysis",
+            choices=("plate", "probe", "setpoint"),
+        ),
+    )
+    watchdog_s: int | None = field(
+        default=600,
+        metadata=param(
+            "--watchdog-s",
+            "s",
+            "plate watchdog (heater off without a command for this long; 0: off)",
+            zero_means_none=True,
+        ),
+    )
+    cool_down: bool = field(
+        default=True,
+        metadata=param(
+            "--no-cool-down", "", "do not wait for the plate to cool at the end", negate=True
+        ),
+    )
+    cool_timeout_s: float = field(
+        default=7200.0,
+        metadata=param("--cool-timeout-s", "s", "wait for the plate to cool at most this long"),
+    )
+    plate_band_c: float | None = field(
+        default=1.5,
+        metadata=param(
+            "--plate-band-c", "°C", "suspend while the plate is this far off the setpoint"
+        ),
+    )
+    plate_resume_after_s: float = field(
+        default=60.0,
+        metadata=param(
+            "--plate-resume-after-s", "s", "resume once the plate is back in band this long"
+        ),
+    )
+    plate_suspend_timeout_s: float = field(
+        default=1800.0,
+        metadata=param("--plate-suspend-timeout-s", "s", "fail after a plate suspension this long"),
+    )
+    plate_sweep_retries: int = field(
+        default=2,
+        metadata=param("--plate-sweep-retries", "", "sweeps redone after a suspension, at most"),
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "devices", tuple(self.devices))

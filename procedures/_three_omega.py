@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +29,7 @@ import numpy as np
 from labgyro.analysis import ResonanceFit, fit_resonance
 from labgyro.run import Result, RunFile
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     MODE_ELECTRODES,
     Probe,
@@ -74,19 +75,68 @@ class ThreeOmegaConfig:
         sidewall electrode).
     """
 
-    device: str
-    drive_vpp: float | None = None
-    probe_fraction: float = 0.1
-    target_gap_fraction: float = 0.03
-    modes: tuple[str, ...] = ("drive", "sense")
-    points: int = 201
-    span_linewidths: float = 10.0
-    q_guess: float | None = None
-    current_gain_v_per_a: float = 1e6
-    input_range_v: float = 1.0
-    settle_inaccuracy: float = 1e-3
-    avg_tc: float = 30.0
-    max_refinements: int = 2
+    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    drive_vpp: float | None = field(
+        default=None,
+        metadata=param(
+            "--drive-vpp",
+            "V",
+            "largest AC drive at the die, peak-to-peak (default: catalog test voltage); the "
+            "procedure lowers it to keep the motion small",
+            metavar="V",
+        ),
+    )
+    probe_fraction: float = field(
+        default=0.1,
+        metadata=param(
+            "--probe-fraction", "", "the search runs at this fraction of the largest amplitude"
+        ),
+    )
+    target_gap_fraction: float = field(
+        default=0.03,
+        metadata=param(
+            "--target-gap-fraction", "", "motion amplitude to aim at, as a fraction of the gap"
+        ),
+    )
+    modes: tuple[str, ...] = field(
+        default=("drive", "sense"),
+        metadata=param(
+            "--modes",
+            "",
+            "modes to measure (drive: bottom electrode, sense: sidewall)",
+            choices=("drive", "sense"),
+        ),
+    )
+    points: int = field(default=201, metadata=param("--points", "", "points of the fine sweep"))
+    span_linewidths: float = field(
+        default=10.0, metadata=param("--span-linewidths", "", "fine sweep span in linewidths")
+    )
+    q_guess: float | None = field(
+        default=None,
+        metadata=param(
+            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
+        ),
+    )
+    current_gain_v_per_a: float = field(
+        default=1e6,
+        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
+    )
+    input_range_v: float = field(
+        default=1.0, metadata=param("--input-range-v", "V", "HF2 signal input range")
+    )
+    settle_inaccuracy: float = field(
+        default=1e-3,
+        metadata=param(
+            "--settle-inaccuracy", "", "residual transient allowed before a point is averaged"
+        ),
+    )
+    avg_tc: float = field(
+        default=30.0,
+        metadata=param("--avg-tc", "", "averaging per point, in filter time constants"),
+    )
+    max_refinements: int = field(
+        default=2, metadata=param("--max-refinements", "", "re-centred fine sweeps at most")
+    )
 
     def __post_init__(self) -> None:
         if self.drive_vpp is not None and not self.drive_vpp > 0:

@@ -14,7 +14,7 @@ loss of lock is recorded and reported, never silent.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +23,7 @@ import numpy as np
 from labgyro.analysis import ResonanceFit
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
+from procedures._registry import param
 from procedures.blocks import (
     Lock,
     Probe,
@@ -62,18 +63,56 @@ class TrackConfig:
     the feedthrough for a PLL to find a phase slope.
     """
 
-    device: str
-    duration_s: float = 2.0
-    bandwidth_hz: float = 10.0
-    vdc_v: float | None = None
-    drive_vpp: float = 0.001
-    range_linewidths: float = 5.0
-    lock_timeout_s: float | None = None
-    poll_s: float = 0.1
-    current_gain_v_per_a: float = 1e6
-    agc: bool = True
-    dual: bool = False
-    sense_vdc_v: float | None = None
+    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    duration_s: float = field(
+        default=2.0, metadata=param("--duration-s", "s", "tracking time (lab s)")
+    )
+    bandwidth_hz: float = field(
+        default=10.0, metadata=param("--bandwidth-hz", "Hz", "designed PLL bandwidth")
+    )
+    vdc_v: float | None = field(
+        default=None,
+        metadata=param("--vdc", "V", "DC bias at the die (default 20 % of pull-in)", metavar="V"),
+    )
+    drive_vpp: float = field(
+        default=0.001,
+        metadata=param("--drive-vpp", "V", "AC drive at the die, peak-to-peak", metavar="V"),
+    )
+    range_linewidths: float = field(
+        default=5.0, metadata=param("--range-linewidths", "", "PLL frequency range in linewidths")
+    )
+    lock_timeout_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--lock-timeout-s",
+            "s",
+            "fail when the PLL has not locked in this time (default: from the loop design)",
+        ),
+    )
+    poll_s: float = field(
+        default=0.1, metadata=param("--poll-s", "s", "poll period of the PLL records")
+    )
+    current_gain_v_per_a: float = field(
+        default=1e6,
+        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
+    )
+    agc: bool = field(
+        default=True,
+        metadata=param("--no-agc", "", "do not hold the amplitude with a PID", negate=True),
+    )
+    dual: bool = field(
+        default=False,
+        metadata=param("--dual", "", "track the sense mode too (PLL 1, sidewall electrode)"),
+    )
+    sense_vdc_v: float | None = field(
+        default=None,
+        metadata=param(
+            "--sense-vdc",
+            "V",
+            "sidewall DC bias with --dual (default 75 % of its limit)",
+            metavar="V",
+        ),
+    )
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:

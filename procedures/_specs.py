@@ -1,0 +1,194 @@
+"""The registry entries: one :class:`~procedures.ProcedureSpec` per procedure.
+
+Each entry names the procedure as the CLI and the run file do, its config (whose fields carry
+the command-line metadata and the only copy of the defaults), its run and re-analysis
+functions, the station instruments it needs and its main result keys with their units.
+Adding a procedure: its protocol module, one entry here (see docs/architecture.md).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from labgyro.analysis import analyze_rate_table
+from labgyro.run import RunFile
+from procedures._rate_table import RateTableConfig, run_rate_table
+from procedures._registry import ProcedureSpec, register_procedure
+from procedures._ringdown import RingdownConfig, analyze_ringdown, run_ringdown
+from procedures._softening import SofteningConfig, analyze_softening, run_softening
+from procedures._spectrum import SpectrumConfig, analyze_spectrum, run_spectrum
+from procedures._sweep import SweepConfig, analyze_sweep, run_sweep
+from procedures._thermal import ThermalConfig, analyze_thermal_run, run_thermal
+from procedures._three_omega import ThreeOmegaConfig, analyze_three_omega, run_three_omega
+from procedures._track import TrackConfig, run_track
+from procedures._zero_rate import ZeroRateConfig, run_zero_rate
+
+__all__ = ["analyze_rate_table_run"]
+
+
+def analyze_rate_table_run(rf: RunFile) -> dict[str, Any]:
+    """Re-fit a rate-table run file from its per-step means (the ``steps`` group).
+
+    Raises
+    ------
+    ValueError
+        Fewer than 3 completed rate steps in the file.
+    """
+    st = rf.data.get("steps")
+    if not st or len(st.get("rate", [])) < 3:
+        raise ValueError(f"{rf.path}: fewer than 3 completed rate steps in the file")
+    res = analyze_rate_table(
+        st["rate"],
+        st["frequency"],
+        st.get("frequency_sense"),
+        f_drive_err_hz=st.get("frequency_err"),
+        f_sense_err_hz=st.get("frequency_sense_err"),
+        direction=st.get("direction"),
+    )
+    out: dict[str, Any] = res.to_dict()
+    return out
+
+
+def _thermal_results(outcome: Any, device: str) -> dict[str, Any]:
+    return dict(outcome.devices.get(device, {}))
+
+
+_HF2 = frozenset({"hf2"})
+
+register_procedure(
+    ProcedureSpec(
+        "sweep",
+        SweepConfig,
+        run_sweep,
+        analyze_sweep,
+        _HF2,
+        {"f0_hz": "Hz", "q": "", "cp_f": "F", "linewidth_hz": "Hz"},
+        help="resonance sweep: f0, Q, Cp",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "three-omega",
+        ThreeOmegaConfig,
+        run_three_omega,
+        analyze_three_omega,
+        _HF2,
+        {"drive.f0_hz": "Hz", "drive.q": "", "drive.cp_f": "F", "sense.f0_hz": "Hz", "sense.q": ""},
+        help="single-port 3ω: f0, Q, Cp of drive and sense",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "softening",
+        SofteningConfig,
+        run_softening,
+        analyze_softening,
+        _HF2,
+        {"pull_in_estimate_v": "V", "f0_unbiased_hz": "Hz", "max_vdc_v": "V"},
+        help="resonance vs DC bias, pull-in estimate",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "ringdown",
+        RingdownConfig,
+        run_ringdown,
+        analyze_ringdown,
+        _HF2,
+        {"q": "", "f0_hz": "Hz", "q_sweep": ""},
+        help="free-decay Q and f0",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "track",
+        TrackConfig,
+        run_track,
+        None,
+        _HF2,
+        {
+            "f_drive_hz": "Hz",
+            "f_sense_hz": "Hz",
+            "locked": "",
+            "lock_time_s": "s",
+            "pll_bandwidth_hz": "Hz",
+            "amplitude_v": "V",
+        },
+        help="lock the PLL on the drive mode and record its frequency",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "rate-table",
+        RateTableConfig,
+        run_rate_table,
+        analyze_rate_table_run,
+        frozenset({"hf2", "table"}),
+        {
+            "scale_factor_hz_per_dps": "Hz/(deg/s)",
+            "nonlinearity_ppm_fs": "ppm",
+            "nonlinearity_pct_output": "%",
+            "asymmetry_ppm": "ppm",
+            "angular_gain": "",
+            "mismatch_hz": "Hz",
+        },
+        help="cyclic rate steps on the rate table: scale factor, nonlinearity, split model",
+        description=(
+            "Lock the PLL(s) at rest, step the rate table through the rate list (default "
+            "0 → +1500 → 0 → −1500 → 0 °/s in 250 °/s steps), record the tracked "
+            "frequencies for a dwell per step, fit scale factor, nonlinearity, asymmetry, "
+            "hysteresis and (with --dual) the split model."
+        ),
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "thermal",
+        ThermalConfig,
+        run_thermal,
+        analyze_thermal_run,
+        frozenset({"hf2", "plate"}),
+        {"tcf_ppm_per_c": "ppm/°C", "f0_hz": "Hz", "q": "", "temp_c": "°C"},
+        help="temperature plateaus on the hot plate: f0, Q and TCF of one or two dies",
+        description=(
+            "Heat the plate through the plateaus (default 22, 30, 40, ..., 110 °C), dwell at "
+            "each (default 25 min, or less with --settle), sweep and fit each die, then fit "
+            "f(T) and Q(T): TCF in ppm/°C with its error. The heater is switched off on "
+            "every exit path."
+        ),
+        results_of=_thermal_results,
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "spectrum",
+        SpectrumConfig,
+        run_spectrum,
+        analyze_spectrum,
+        frozenset({"hf2", "spectrum"}),
+        {"f_drive_hz": "Hz", "f0_hz": "Hz", "q": "", "3w_power_dbm": "dBm", "3w_dbc": "dBc"},
+        help="harmonics (1ω, 3ω, 5ω) of the single-port current on the spectrum analyzer",
+        description=(
+            "Locate the mode with the 3ω method, drive it at half its resonance at a safe "
+            "amplitude, read the 1ω, 3ω and 5ω lines with the HF2 and measure every harmonic "
+            "on the N9010A (overview trace plus one zoom per line, marker to peak)."
+        ),
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "zero-rate",
+        ZeroRateConfig,
+        run_zero_rate,
+        None,
+        _HF2,
+        {
+            "arw_deg_per_sqrt_h": "deg/sqrt(h)",
+            "bias_stability_sigma_min_deg_per_h": "deg/h",
+            "bias_instability_tau_s": "s",
+            "f_drive_hz": "Hz",
+            "locked": "",
+        },
+        help="PLL-track at rest for a long time, stream to HDF5, Allan analysis",
+    )
+)
