@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from labgyro import StationConfigError
-from labgyro._cli_allan import add_allan_parser, cmd_allan, load_series
+from labgyro.cli import add_allan_parser, cmd_allan, load_series
 from labgyro.core import SimClock
 from labgyro.run import Field, Run
 

@@ -158,11 +158,11 @@ def test_config_validation(kwargs: dict[str, Any]) -> None:
 
 
 def test_cli_json_with_a_given_resonance(tmp_path: Path) -> None:
-    from labgyro._cli_spectrum import add_spectrum_parser
+    from labgyro.cli import add_procedure_parser
 
     parser = argparse.ArgumentParser()
     rsub = parser.add_subparsers().add_parser("run").add_subparsers()
-    add_spectrum_parser(rsub)
+    add_procedure_parser(rsub, "spectrum")
     f0 = device(DEVICE).mode("drive").f0_hz
     args = parser.parse_args(
         [

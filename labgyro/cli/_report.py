@@ -92,7 +92,7 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m labgyro._cli_report FILE.h5 ...``: the sub-command on its own."""
+    """``labgyro report FILE.h5 ...``: the sub-command on its own."""
     p = argparse.ArgumentParser(prog="labgyro")
     sub = p.add_subparsers(dest="command", required=True)
     add_report_parser(sub)

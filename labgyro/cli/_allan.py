@@ -28,7 +28,7 @@ from typing import Any, Literal
 import numpy as np
 import numpy.typing as npt
 
-from labgyro.analysis._allan import AllanResult, allan
+from labgyro.analysis import AllanResult, allan
 from labgyro.core import StationConfigError
 
 __all__ = ["LoadedSeries", "add_allan_parser", "cmd_allan", "load_series"]
@@ -283,6 +283,113 @@ def _attr_str(v: Any) -> str:
     return str(v)
 
 
+def _series_datasets(f: Any) -> list[str]:
+    """Paths of the 1-D numeric datasets of ``f`` long enough for an Allan analysis."""
+    import h5py
+
+    found: list[str] = []
+
+    def visit(name: str, obj: Any) -> None:
+        if (
+            isinstance(obj, h5py.Dataset)
+            and obj.ndim == 1
+            and obj.dtype.kind in "fiu"
+            and obj.shape[0] >= MIN_SAMPLES
+        ):
+            found.append("/" + name)
+
+    f.visititems(visit)
+    return found
+
+
+def _signal_of(group: Any) -> Any:
+    sig = group.attrs.get("signal")
+    if sig is not None and _attr_str(sig) in group:
+        return group[_attr_str(sig)]
+    return None
+
+
+def _default_dataset(f: Any, file: str) -> Any:
+    """The series of a file without ``--dataset``: its NeXus default signal, or its only
+    1-D numeric dataset."""
+    grp: Any = f
+    for _ in range(3):  # /@default -> /entry@default -> NXdata@signal
+        if "default" not in grp.attrs or _attr_str(grp.attrs["default"]) not in grp:
+            break
+        grp = grp[_attr_str(grp.attrs["default"])]
+        obj = _signal_of(grp)
+        if obj is not None:
+            return obj
+    cands = _series_datasets(f)
+    if len(cands) != 1:
+        raise StationConfigError(
+            file,
+            "--dataset",
+            "choose the series with --dataset PATH "
+            f"(1-D numeric datasets: {', '.join(cands[:20]) or 'none'})",
+        )
+    return f[cands[0]]
+
+
+def _named_dataset(f: Any, file: str, dataset: str) -> Any:
+    """The dataset ``--dataset`` names (a group: its NeXus signal)."""
+    import h5py
+
+    if dataset not in f:
+        cands = _series_datasets(f)
+        raise StationConfigError(
+            file,
+            f"dataset {dataset!r}",
+            f"no such dataset (1-D numeric datasets: {', '.join(cands[:20]) or 'none'})",
+        )
+    obj = f[dataset]
+    if isinstance(obj, h5py.Group):
+        sig = _signal_of(obj)
+        if sig is None:
+            raise StationConfigError(file, f"dataset {dataset!r}", "is a group, not a dataset")
+        obj = sig
+    return obj
+
+
+def _dataset_values(obj: Any, column: str | None, file: str) -> tuple[FloatArray, str]:
+    """The checked values of ``obj`` (a field or column of it) and how to name them."""
+    key = f"dataset {obj.name}"
+    raw = obj[()]
+    if raw.dtype.names:
+        if column is None or column not in raw.dtype.names:
+            raise StationConfigError(
+                file, key, f"compound dataset; choose a field with --column {raw.dtype.names}"
+            )
+        raw = raw[column]
+        key = f"{key} field {column!r}"
+    elif raw.ndim == 2 and min(raw.shape) > 1:
+        if column is None:
+            raise StationConfigError(
+                file, key, f"2-D dataset {raw.shape}; choose a column index with --column"
+            )
+        raw = raw[:, _column_index(column, None, raw.shape[1], file)]
+    return _check_values(raw, file, key), key
+
+
+def _dataset_rate(obj: Any, n: int, key: str, file: str) -> tuple[float | None, str]:
+    """The sample rate recorded beside ``obj`` (attribute or time axis) and its source."""
+    import h5py
+
+    parent = obj.parent
+    for holder, where in ((obj, key), (parent, f"group {parent.name}")):
+        if "rate_hz" in holder.attrs:
+            rate_hz = float(np.asarray(holder.attrs["rate_hz"]).reshape(-1)[0])
+            return rate_hz, f"attribute rate_hz of {where}"
+    axes = [_attr_str(a) for a in np.atleast_1d(parent.attrs.get("axes", []))]
+    for cand in [*axes, "time", "time_s", "t"]:
+        if cand in parent and cand != obj.name.rsplit("/", 1)[-1]:
+            t_obj = parent[cand]
+            if isinstance(t_obj, h5py.Dataset) and t_obj.shape == (n,):
+                rate = _rate_from_time(t_obj[()], file, f"dataset {t_obj.name}")
+                return rate, f"time axis {t_obj.name}"
+    return None, "--rate-hz"
+
+
 def _read_hdf5(
     path: Path, column: str | None, dataset: str | None, rate_hz: float | None
 ) -> LoadedSeries:
@@ -294,102 +401,14 @@ def _read_hdf5(
     except OSError as exc:
         raise StationConfigError(file, "INPUT", f"not a readable HDF5 file: {exc}") from exc
     with f:
-
-        def series_datasets() -> list[str]:
-            found: list[str] = []
-
-            def visit(name: str, obj: Any) -> None:
-                if (
-                    isinstance(obj, h5py.Dataset)
-                    and obj.ndim == 1
-                    and obj.dtype.kind in "fiu"
-                    and obj.shape[0] >= MIN_SAMPLES
-                ):
-                    found.append("/" + name)
-
-            f.visititems(visit)
-            return found
-
-        def signal_of(group: Any) -> Any:
-            sig = group.attrs.get("signal")
-            if sig is not None and _attr_str(sig) in group:
-                return group[_attr_str(sig)]
-            return None
-
-        obj: Any
-        if dataset is None:
-            obj = None
-            grp: Any = f
-            for _ in range(3):  # /@default -> /entry@default -> NXdata@signal
-                if "default" not in grp.attrs or _attr_str(grp.attrs["default"]) not in grp:
-                    break
-                grp = grp[_attr_str(grp.attrs["default"])]
-                obj = signal_of(grp)
-                if obj is not None:
-                    break
-            if obj is None:
-                cands = series_datasets()
-                if len(cands) != 1:
-                    raise StationConfigError(
-                        file,
-                        "--dataset",
-                        "choose the series with --dataset PATH "
-                        f"(1-D numeric datasets: {', '.join(cands[:20]) or 'none'})",
-                    )
-                obj = f[cands[0]]
-        else:
-            if dataset not in f:
-                cands = series_datasets()
-                raise StationConfigError(
-                    file,
-                    f"dataset {dataset!r}",
-                    f"no such dataset (1-D numeric datasets: {', '.join(cands[:20]) or 'none'})",
-                )
-            obj = f[dataset]
-            if isinstance(obj, h5py.Group):
-                sig = signal_of(obj)
-                if sig is None:
-                    raise StationConfigError(
-                        file, f"dataset {dataset!r}", "is a group, not a dataset"
-                    )
-                obj = sig
-        name = obj.name
-        key = f"dataset {name}"
-        raw = obj[()]
-        if raw.dtype.names:
-            if column is None or column not in raw.dtype.names:
-                raise StationConfigError(
-                    file, key, f"compound dataset; choose a field with --column {raw.dtype.names}"
-                )
-            raw = raw[column]
-            key = f"{key} field {column!r}"
-        elif raw.ndim == 2 and min(raw.shape) > 1:
-            if column is None:
-                raise StationConfigError(
-                    file, key, f"2-D dataset {raw.shape}; choose a column index with --column"
-                )
-            raw = raw[:, _column_index(column, None, raw.shape[1], file)]
-        values = _check_values(raw, file, key)
+        obj = _default_dataset(f, file) if dataset is None else _named_dataset(f, file, dataset)
+        values, key = _dataset_values(obj, column, file)
         units_hint = (
             _units_from_text(_attr_str(obj.attrs["units"])) if "units" in obj.attrs else None
         )
         source = "--rate-hz"
-        parent = obj.parent
         if rate_hz is None:
-            for holder, where in ((obj, key), (parent, f"group {parent.name}")):
-                if "rate_hz" in holder.attrs:
-                    rate_hz = float(np.asarray(holder.attrs["rate_hz"]).reshape(-1)[0])
-                    source = f"attribute rate_hz of {where}"
-                    break
-        if rate_hz is None:
-            axes = [_attr_str(a) for a in np.atleast_1d(parent.attrs.get("axes", []))]
-            for cand in [*axes, "time", "time_s", "t"]:
-                if cand in parent and cand != obj.name.rsplit("/", 1)[-1]:
-                    t_obj = parent[cand]
-                    if isinstance(t_obj, h5py.Dataset) and t_obj.shape == (values.size,):
-                        rate_hz = _rate_from_time(t_obj[()], file, f"dataset {t_obj.name}")
-                        source = f"time axis {t_obj.name}"
-                        break
+            rate_hz, source = _dataset_rate(obj, values.size, key, file)
     return LoadedSeries(values, rate_hz, source, units_hint, key)
 
 

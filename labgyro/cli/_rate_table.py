@@ -1,9 +1,9 @@
 """``labgyro run rate-table``: cyclic rate steps on the rate table, scale factor, nonlinearity.
 
-Hooked into ``labgyro run`` by :func:`add_rate_table_parser` (``rsub`` is the ``run``
-sub-parsers object). The simulated bench gets the simulated ARMS-200 table
-(``Station.simulated(..., table=True)``); a real bench needs an ``instruments.soloist``
-section in its station file.
+Its options are :class:`procedures.RateTableConfig`'s fields (the registry) plus
+:func:`_extra_args`; :data:`RATE_TABLE` hooks them into ``labgyro run``. The simulated bench
+gets the simulated ARMS-200 table (``Station.simulated(..., table=True)``); a real bench needs
+an ``instruments.soloist`` section in its station file.
 
 ``--mismatch-hz X`` (simulated bench only) sets the simulated die's sense-mode *mechanical*
 (unbiased) frequency so that, under the run's DC biases (bottom electrode ``--vdc``, default
@@ -32,20 +32,22 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.cli import (
+from labgyro.cli._common import (
     EXIT_OK,
-    _check_out,
-    _default_out,
-    _emit,
-    _Progress,
-    _result,
-    _station,
-    _where_args,
+    RunHooks,
+    check_out,
+    close_station,
+    default_out,
+    emit,
     parse_numbers,
+    progress,
+    run_result,
+    station_for,
 )
+from labgyro.cli._params import config_kwargs
 from labgyro.core import StationConfigError
 
-__all__ = ["add_rate_table_parser", "cmd_rate_table", "parse_rates"]
+__all__ = ["RATE_TABLE", "cmd_rate_table", "parse_rates"]
 
 
 def parse_rates(values: list[str] | None) -> tuple[float, ...] | None:
@@ -53,27 +55,8 @@ def parse_rates(values: list[str] | None) -> tuple[float, ...] | None:
     return parse_numbers(values, "--rates", "rate")
 
 
-def add_rate_table_parser(rsub: Any) -> None:
-    """Add ``rate-table`` to the ``labgyro run`` sub-parsers."""
-    p = rsub.add_parser(
-        "rate-table",
-        help="cyclic rate steps on the rate table: scale factor, nonlinearity, split model",
-        description=(
-            "Lock the PLL(s) at rest, step the rate table through the rate list (default "
-            "0 → +1500 → 0 → −1500 → 0 °/s in 250 °/s steps), record the tracked "
-            "frequencies for a dwell per step, fit scale factor, nonlinearity, asymmetry, "
-            "hysteresis and (with --dual) the split model."
-        ),
-    )
-    _where_args(p)
-    p.add_argument(
-        "--device",
-        default=None,
-        help="catalog device id (see 'labgyro devices'); required unless --resume",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
-    p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/PROC-ID-TIME.h5)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+def _extra_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``labgyro run rate-table`` that are not config fields."""
     p.add_argument(
         "--resume",
         metavar="FILE.h5",
@@ -82,15 +65,6 @@ def add_rate_table_parser(rsub: Any) -> None:
         "into the same file, with the settings recorded in it (--device/--rates, if given, "
         "must match them)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.add_argument(
-        "--rates",
-        nargs="+",
-        metavar="DPS",
-        default=None,
-        help="the steps in °/s, in order (space or comma separated; default the cycle)",
-    )
     p.add_argument(
         "--max-rate-dps",
         type=float,
@@ -98,50 +72,6 @@ def add_rate_table_parser(rsub: Any) -> None:
         help="build the default cycle up to this rate instead (with --step-dps)",
     )
     p.add_argument("--step-dps", type=float, default=250.0, help="step of the built cycle")
-    p.add_argument("--dwell-s", type=float, default=2.0, help="recording time per step (lab s)")
-    p.add_argument("--bandwidth-hz", type=float, default=10.0, help="designed PLL bandwidth")
-    p.add_argument(
-        "--dual", action="store_true", help="track the sense mode too (split, split model)"
-    )
-    p.add_argument(
-        "--accel-dps2",
-        type=float,
-        default=None,
-        help="table ramp rate (default the station's accel_dps2)",
-    )
-    p.add_argument(
-        "--vdc",
-        type=float,
-        default=None,
-        metavar="V",
-        help="DC bias at the die (default 20 %% of pull-in)",
-    )
-    p.add_argument(
-        "--drive-vpp",
-        type=float,
-        default=0.01,
-        metavar="V",
-        help="linear drive: AC at the die (V peak-to-peak; default 10 mVpp)",
-    )
-    p.add_argument("--no-agc", action="store_true", help="do not hold the amplitude with a PID")
-    p.add_argument(
-        "--drive",
-        choices=("linear", "circular"),
-        default="linear",
-        help="linear: DC bias + AC, 1ω (default); circular: pure AC at f0/2 on both "
-        "electrodes 45° apart from one oscillator (HF2 MF option), 3ω detection, one "
-        "circular mode tracked (matched modes)",
-    )
-    p.add_argument(
-        "--orbit", choices=("ccw", "cw"), default="ccw", help="circular drive: orbit sense"
-    )
-    p.add_argument(
-        "--circular-vpk",
-        type=float,
-        default=0.8,
-        metavar="V",
-        help="circular drive: AC amplitude on the bottom electrode (V peak at the die)",
-    )
     p.add_argument(
         "--mismatch-hz",
         type=float,
@@ -150,7 +80,6 @@ def add_rate_table_parser(rsub: Any) -> None:
         help="simulated bench only: set the sense mode's mechanical frequency so that "
         "f_sense - f_drive = X at rest under the run's DC biases",
     )
-    p.set_defaults(func=cmd_rate_table)
 
 
 def _rates(args: argparse.Namespace) -> tuple[float, ...] | None:
@@ -241,14 +170,10 @@ def _resumed_config(path: Path, device: str | None, rates: tuple[float, ...] | N
         raise StationConfigError(str(path), "--resume", f"its settings: {exc}") from None
 
 
-def cmd_rate_table(args: argparse.Namespace) -> int:
-    """Run the rate-table procedure and print its results."""
-    from procedures import RateTableConfig, operating_biases, run_rate_table
+def _config_and_out(args: argparse.Namespace) -> tuple[Any, Path]:
+    """The run's config and file: from ``--resume FILE`` or from the options."""
+    from procedures import RateTableConfig
 
-    if args.mismatch_hz is not None and not args.sim:
-        raise StationConfigError(
-            "<command line>", "--mismatch-hz", "only on the simulated bench (--sim)"
-        )
     rates = _rates(args)
     if args.resume is not None:
         if args.out is not None and Path(args.out) != Path(args.resume):
@@ -260,79 +185,85 @@ def cmd_rate_table(args: argparse.Namespace) -> int:
             raise StationConfigError(str(out), "--resume", "no such run file")
         cfg = _resumed_config(out, args.device, rates)
         args.device = cfg.device
+        return cfg, out
+    if args.device is None:
+        raise StationConfigError("<command line>", "--device", "required (or --resume)")
+    kwargs = config_kwargs(args, RateTableConfig, skip=("rates_dps",))
+    if rates is not None:
+        kwargs["rates_dps"] = rates
+    cfg = RateTableConfig(**kwargs)
+    out = check_out(
+        Path(args.out) if args.out else default_out("rate-table", args.device), args.overwrite
+    )
+    return cfg, out
+
+
+def _set_mismatch(args: argparse.Namespace, station: Any, cfg: Any) -> dict[str, Any]:
+    """Set the simulated die's mode mismatch (``--mismatch-hz``); what was set."""
+    from procedures import operating_biases
+
+    sim = station.simulation
+    if cfg.drive == "circular":
+        info = sim.set_circular_mismatch(args.device, args.mismatch_hz, bottom_vpk=cfg.circular_vpk)
     else:
-        if args.device is None:
-            raise StationConfigError("<command line>", "--device", "required (or --resume)")
-        kwargs: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
-        cfg = RateTableConfig(
-            device=args.device,
-            dwell_s=args.dwell_s,
-            bandwidth_hz=args.bandwidth_hz,
-            dual=args.dual,
-            accel_dps2=args.accel_dps2,
-            vdc_v=args.vdc,
-            drive_vpp=args.drive_vpp,
-            agc=not args.no_agc,
-            drive=args.drive,
-            orbit=args.orbit,
-            circular_vpk=args.circular_vpk,
-            **kwargs,
+        vdc, vdc_s = operating_biases(station, cfg)
+        info = {
+            "bottom_vdc_v": vdc,
+            "side_vdc_v": vdc_s,
+            **sim.set_operating_mismatch(
+                args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
+            ),
+        }
+    spec = station.device_spec(args.device)
+    lw = spec.mode("drive").f0_hz / spec.mode("drive").q_initial
+    if cfg.drive != "circular" and abs(args.mismatch_hz) < lw and not args.quiet:
+        print(
+            f"note: modes {args.mismatch_hz:g} Hz apart, within a linewidth "
+            f"({lw:.3g} Hz): a single-electrode PLL follows neither circular mode, "
+            "its frequency does not move linearly with the rate; --drive circular "
+            "tracks one (k·Ω/360)",
+            file=sys.stderr,
         )
-        out = _check_out(
-            Path(args.out) if args.out else _default_out("rate-table", args.device),
-            args.overwrite,
+    return {"requested_hz": args.mismatch_hz, **info}
+
+
+def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
+    """Run the rate-table procedure and print its results."""
+    from procedures import run_rate_table
+
+    if args.mismatch_hz is not None and not args.sim:
+        raise StationConfigError(
+            "<command line>", "--mismatch-hz", "only on the simulated bench (--sim)"
         )
-    circular = cfg.drive == "circular"
+    cfg, out = _config_and_out(args)
     # the simulated HF2 gets the MF option a circular drive needs (a real one: the station
     # file's instruments.hf2.options)
+    circular = cfg.drive == "circular"
     sim_options: dict[str, Any] = {"hf2_options": ("PLL", "PID", "MF")} if circular else {}
-    station = _station(args, [args.device], table=True, **sim_options)
+    station = station_for(args, [args.device], table=True, **sim_options)
     try:
-        mismatch: dict[str, Any] | None = None
-        if args.mismatch_hz is not None:
-            sim = station.simulation
-            if circular:
-                info = sim.set_circular_mismatch(
-                    args.device, args.mismatch_hz, bottom_vpk=cfg.circular_vpk
-                )
-            else:
-                vdc, vdc_s = operating_biases(station, cfg)
-                info = {
-                    "bottom_vdc_v": vdc,
-                    "side_vdc_v": vdc_s,
-                    **sim.set_operating_mismatch(
-                        args.device, args.mismatch_hz, bottom_vdc_v=vdc, side_vdc_v=vdc_s
-                    ),
-                }
-            mismatch = {"requested_hz": args.mismatch_hz, **info}
-            spec = station.device_spec(args.device)
-            lw = spec.mode("drive").f0_hz / spec.mode("drive").q_initial
-            if not circular and abs(args.mismatch_hz) < lw and not args.quiet:
-                print(
-                    f"note: modes {args.mismatch_hz:g} Hz apart, within a linewidth "
-                    f"({lw:.3g} Hz): a single-electrode PLL follows neither circular mode, "
-                    "its frequency does not move linearly with the rate; --drive circular "
-                    "tracks one (k·Ω/360)",
-                    file=sys.stderr,
-                )
-        t0, lab0 = time.perf_counter(), station.clock.now()
+        mismatch = None if args.mismatch_hz is None else _set_mismatch(args, station, cfg)
+        started = time.perf_counter(), station.clock.now()
         outcome = run_rate_table(
             station,
             cfg,
             out,
-            progress=_Progress(station.clock, args.quiet),
+            progress=progress(station.clock, args.quiet),
             overwrite=args.overwrite,
             resume=args.resume is not None,
         )
-        result = _result(args, "rate-table", out, station, t0, lab0, outcome.results)
+        result = run_result(args, "rate-table", out, station, started, outcome.results)
         result["rates_dps"] = list(cfg.rates_dps)
         if station.is_simulated:
             truth = _truth_analysis(outcome) or {}
             if mismatch is not None:
                 truth["mismatch_set"] = mismatch
             result["sim_truth"] = truth
-        _emit(result, args.json)
+        emit(result, args.json)
         return EXIT_OK
     finally:
-        if station.is_simulated:
-            station.simulation.close()
+        close_station(station)
+
+
+#: ``labgyro run rate-table``: its extra options and command.
+RATE_TABLE = RunHooks(extra_args=_extra_args, command=cmd_rate_table)

@@ -1,7 +1,7 @@
 """``labgyro run thermal``: resonance of one or two dies on the hot plate, plateau by plateau.
 
-Hooked into ``labgyro run`` by :func:`add_thermal_parser` (``rsub`` is the ``run``
-sub-parsers object). The simulated bench gets the simulated hot plate
+Its options are :class:`procedures.ThermalConfig`'s fields (the registry) plus ``--resume``;
+:data:`THERMAL` hooks them into ``labgyro run``. The simulated bench gets the simulated hot plate
 (``Station.simulated(..., hotplate=True)``, the dies in the aged state of thesis Table 6.4
 unless ``--q-state initial``); a real bench needs an ``instruments.hotplate`` section in
 its station file. ``--json`` prints one object: ``devices`` maps each device to its
@@ -21,12 +21,21 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.cli import EXIT_OK, _check_out, _emit, _Progress, _station, _where_args, parse_numbers
+from labgyro.cli._common import (
+    EXIT_OK,
+    RunHooks,
+    check_out,
+    close_station,
+    default_out,
+    emit,
+    parse_numbers,
+    progress,
+    station_for,
+)
+from labgyro.cli._params import config_kwargs
 from labgyro.core import StationConfigError
 
-__all__ = ["add_thermal_parser", "cmd_thermal", "parse_temps"]
-
-_DEFAULT_DEVICES = ("cantilever-1", "crab-leg-2")
+__all__ = ["THERMAL", "cmd_thermal", "parse_temps"]
 
 
 def parse_temps(values: list[str] | None) -> tuple[float, ...] | None:
@@ -34,77 +43,8 @@ def parse_temps(values: list[str] | None) -> tuple[float, ...] | None:
     return parse_numbers(values, "--temps", "temperature")
 
 
-def add_thermal_parser(rsub: Any) -> None:
-    """Add ``thermal`` to the ``labgyro run`` sub-parsers."""
-    p = rsub.add_parser(
-        "thermal",
-        help="temperature plateaus on the hot plate: f0, Q and TCF of one or two dies",
-        description=(
-            "Heat the plate through the plateaus (default 22, 30, 40, ..., 110 °C), dwell at "
-            "each (default 25 min, or less with --settle), sweep and fit each die, then fit "
-            "f(T) and Q(T): TCF in ppm/°C with its error. The heater is switched off on "
-            "every exit path."
-        ),
-    )
-    _where_args(p)
-    p.add_argument(
-        "--device",
-        action="append",
-        default=None,
-        help="catalog device id, once or twice (default: cantilever-1 and crab-leg-2)",
-    )
-    p.add_argument(
-        "--temps",
-        nargs="+",
-        metavar="C",
-        default=None,
-        help="plateau setpoints in °C, whole degrees, in order (space or comma separated)",
-    )
-    p.add_argument(
-        "--dwell-min", type=float, default=25.0, metavar="M", help="dwell per plateau (min)"
-    )
-    p.add_argument(
-        "--settle",
-        action="store_true",
-        help="end each dwell early once the dies' frequencies stop drifting",
-    )
-    p.add_argument(
-        "--settle-drift-ppm-per-min",
-        type=float,
-        default=0.2,
-        help="drift threshold of --settle (ppm/min)",
-    )
-    p.add_argument(
-        "--q-state",
-        default="aged",
-        choices=["aged", "initial"],
-        help="catalog Q the drive starts from (and the simulated dies' state; default aged, "
-        "the state of thesis Table 6.4)",
-    )
-    p.add_argument(
-        "--temperature-source",
-        default="plate",
-        choices=["plate", "probe", "setpoint"],
-        help="temperature of a plateau for the analysis (default the plate sensor)",
-    )
-    p.add_argument(
-        "--reach-timeout-min",
-        type=float,
-        default=30.0,
-        help="fail when a plateau is not reached in this time (min)",
-    )
-    p.add_argument(
-        "--watchdog-s",
-        type=int,
-        default=600,
-        help="plate watchdog (heater off without a command for this long; 0: off)",
-    )
-    p.add_argument(
-        "--no-cool-down", action="store_true", help="do not wait for the plate to cool at the end"
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
-    p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/thermal-IDS-TIME.h5)")
-    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+def _extra_args(p: argparse.ArgumentParser) -> None:
+    """The options of ``labgyro run thermal`` that are not config fields."""
     p.add_argument(
         "--resume",
         metavar="FILE.h5",
@@ -113,9 +53,6 @@ def add_thermal_parser(rsub: Any) -> None:
         "the same file, with the settings recorded in it (--device/--temps, if given, must "
         "match them)",
     )
-    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
-    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    p.set_defaults(func=cmd_thermal)
 
 
 def _out_path(args: argparse.Namespace, devices: tuple[str, ...]) -> Path:
@@ -128,13 +65,8 @@ def _out_path(args: argparse.Namespace, devices: tuple[str, ...]) -> Path:
         if not path.is_file():
             raise StationConfigError(str(path), "--resume", "no such run file")
         return path
-    if args.out:
-        out = Path(args.out)
-    else:
-        from labgyro.cli import _default_out
-
-        out = _default_out("thermal", "+".join(devices))
-    return _check_out(out, args.overwrite)
+    out = Path(args.out) if args.out else default_out("thermal", "+".join(devices))
+    return check_out(out, args.overwrite)
 
 
 def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> Any:
@@ -173,7 +105,7 @@ def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> 
     return ThermalConfig(**kw)
 
 
-def cmd_thermal(args: argparse.Namespace) -> int:
+def cmd_thermal(args: argparse.Namespace, spec: Any = None) -> int:
     """Run the thermal procedure and print its results."""
     from procedures import ThermalConfig
 
@@ -182,25 +114,12 @@ def cmd_thermal(args: argparse.Namespace) -> int:
         out = _out_path(args, ())
         cfg = _resumed_config(out, tuple(args.device) if args.device else None, temps)
         return _run(args, cfg, out)
-    devices = tuple(args.device) if args.device else _DEFAULT_DEVICES
     if not (math.isfinite(args.dwell_min) and args.dwell_min >= 0):
         raise StationConfigError("<command line>", "--dwell-min", "must be >= 0")
     if not (math.isfinite(args.reach_timeout_min) and args.reach_timeout_min > 0):
         raise StationConfigError("<command line>", "--reach-timeout-min", "must be > 0")
-    kwargs: dict[str, Any] = {} if temps is None else {"temps_c": temps}
-    cfg = ThermalConfig(
-        devices=devices,
-        dwell_s=60.0 * args.dwell_min,
-        settle=args.settle,
-        settle_drift_ppm_per_min=args.settle_drift_ppm_per_min,
-        q_state=args.q_state,
-        temperature_source=args.temperature_source,
-        reach_timeout_s=60.0 * args.reach_timeout_min,
-        watchdog_s=args.watchdog_s or None,
-        cool_down=not args.no_cool_down,
-        **kwargs,
-    )
-    out = _out_path(args, devices)
+    cfg = ThermalConfig(**config_kwargs(args, ThermalConfig))
+    out = _out_path(args, tuple(cfg.devices))
     return _run(args, cfg, out)
 
 
@@ -208,14 +127,14 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
     from procedures import run_thermal
 
     devices = tuple(cfg.devices)
-    station = _station(args, list(devices), q_state=cfg.q_state, hotplate=True)
+    station = station_for(args, list(devices), q_state=cfg.q_state, hotplate=True)
     try:
         t0, lab0 = time.perf_counter(), station.clock.now()
         outcome = run_thermal(
             station,
             cfg,
             out,
-            progress=_Progress(station.clock, args.quiet),
+            progress=progress(station.clock, args.quiet),
             overwrite=args.overwrite,
             resume=args.resume is not None,
         )
@@ -247,8 +166,11 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
         }
         if truth:
             result["sim_truth"] = truth
-        _emit(result, args.json)
+        emit(result, args.json)
         return EXIT_OK
     finally:
-        if station.is_simulated:
-            station.simulation.close()
+        close_station(station)
+
+
+#: ``labgyro run thermal``: its extra options and command.
+THERMAL = RunHooks(extra_args=_extra_args, command=cmd_thermal)

@@ -1,0 +1,213 @@
+"""What every command shares: exit codes, output, progress, the station, run files."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+from pathlib import Path
+from typing import Any
+
+from labgyro.core import ProgressReporter, StationConfigError, dumps_strict
+from labgyro.run import RunAborted
+
+__all__ = [
+    "EXIT_FAILED",
+    "EXIT_INTERRUPTED",
+    "EXIT_OK",
+    "EXIT_REFUSED",
+    "EXIT_TERMINATED",
+    "EXIT_USAGE",
+    "RunHooks",
+    "Terminated",
+    "check_out",
+    "close_station",
+    "common_run_args",
+    "default_out",
+    "emit",
+    "fmt",
+    "parse_numbers",
+    "progress",
+    "run_result",
+    "station_for",
+    "where_args",
+]
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_REFUSED = 3
+EXIT_FAILED = 4
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+
+
+class Terminated(RunAborted):
+    """SIGTERM arrived: stop the run like Ctrl-C (safe state, status aborted)."""
+
+
+def progress(clock: Any, quiet: bool) -> ProgressReporter:
+    """Progress on stderr (bar in a terminal, lines otherwise); ``--quiet`` silences it."""
+    return ProgressReporter(clock, quiet)
+
+
+# ----------------------------------------------------------------------------- output
+def _err_key(key: str) -> str:
+    stem = key.removesuffix("_hz").removesuffix("_f").removesuffix("_s").removesuffix("_v")
+    return f"{stem}_err{key[len(stem) :]}"
+
+
+def fmt(v: Any) -> str:
+    """A value of the text table (floats to 6, or 10 for large ones, significant digits)."""
+    if isinstance(v, float):
+        return f"{v:.10g}" if abs(v) >= 1e3 else f"{v:.6g}"
+    return str(v)
+
+
+def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
+    errs = {_err_key(k) for k in obj if _err_key(k) in obj and _err_key(k) != k}
+    for k, v in obj.items():
+        if k in errs:
+            continue
+        if isinstance(v, dict):
+            print(f"{indent}{k}:")
+            _emit_table(v, indent + "  ")
+        elif isinstance(v, list):
+            print(f"{indent}{k:<26} [{', '.join(fmt(x) for x in v)}]")
+        elif _err_key(k) in obj and _err_key(k) != k:
+            print(f"{indent}{k:<26} {fmt(v)} ± {obj[_err_key(k)]:.2g}")
+        else:
+            print(f"{indent}{k:<26} {fmt(v)}")
+
+
+def emit(obj: dict[str, Any], as_json: bool) -> None:
+    """Print ``obj``: one strict JSON object with ``--json``, else an aligned table."""
+    if as_json:
+        print(dumps_strict(obj))
+    else:
+        _emit_table(obj)
+
+
+def parse_numbers(values: list[str] | None, option: str, what: str) -> tuple[float, ...] | None:
+    """``["0", "250,500", "-250"]`` → ``(0.0, 250.0, 500.0, -250.0)``; None stays None.
+
+    Raises StationConfigError (exit 3) naming ``option`` for a non-number, a non-finite
+    value or an empty list.
+    """
+    if values is None:
+        return None
+    out: list[float] = []
+    for v in values:
+        for part in v.replace(",", " ").split():
+            try:
+                x = float(part)
+            except ValueError:
+                raise StationConfigError(
+                    "<command line>", option, f"not a number: {part!r}"
+                ) from None
+            if not math.isfinite(x):
+                raise StationConfigError("<command line>", option, f"not finite: {part!r}")
+            out.append(x)
+    if not out:
+        raise StationConfigError("<command line>", option, f"no {what} given")
+    return tuple(out)
+
+
+# ----------------------------------------------------------------------------- arguments
+def where_args(p: argparse.ArgumentParser) -> None:
+    """``--sim`` or ``--station FILE`` (exactly one)."""
+    where = p.add_mutually_exclusive_group(required=True)
+    where.add_argument("--sim", action="store_true", help="run on the simulated bench")
+    where.add_argument("--station", metavar="FILE", help="station file of the real bench")
+
+
+def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
+    """The options of every ``labgyro run`` procedure (``--device`` unless ``device`` is
+    False: the procedure's config declares it)."""
+    where_args(p)
+    if device:
+        p.add_argument("--device", required=True, help="catalog device id (see 'labgyro devices')")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/PROC-ID-TIME.h5)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+# ----------------------------------------------------------------------------- station, files
+def station_for(args: argparse.Namespace, devices: list[str], **sim_options: Any) -> Any:
+    """The station of ``--sim`` (with ``sim_options`` for ``Station.simulated``: table,
+    hotplate, spectrum, q_state, readout_noise) or of ``--station FILE``."""
+    from labgyro.station import Station
+
+    if args.sim:
+        return Station.simulated(devices, seed=args.seed, **sim_options)
+    return Station.from_file(args.station)
+
+
+def close_station(station: Any) -> None:
+    """Close the spectrum analyzer's link and the simulated bench, if any."""
+    if getattr(station, "spectrum", None) is not None:
+        station.spectrum.close()
+    if station.is_simulated:
+        station.simulation.close()
+
+
+def check_out(out: Path, overwrite: bool) -> Path:
+    """Refuse (exit 3, nothing touched) to replace an existing run file without --overwrite."""
+    if out.exists() and not overwrite:
+        raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    return out
+
+
+def default_out(procedure: str, device: str) -> Path:
+    """``runs/<procedure>-<device>-<time>.h5``."""
+    stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("runs") / f"{procedure}-{device}-{stamp}.h5"
+
+
+def run_result(
+    args: argparse.Namespace,
+    procedure: str,
+    out: Path,
+    station: Any,
+    started: tuple[float, float],
+    results: dict[str, Any],
+) -> dict[str, Any]:
+    """The JSON object of a completed run: identity, results, lab and wall time
+    (``started``: the wall and lab clocks at the start)."""
+    t0, lab0 = started
+    return {
+        "device": args.device,
+        "procedure": procedure,
+        "file": str(out),
+        "status": "completed",
+        **results,
+        "lab_time_s": station.clock.now() - lab0,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+@dataclass(frozen=True)
+class RunHooks:
+    """What ``labgyro run NAME`` adds to the registry's declaration of a procedure.
+
+    Attributes
+    ----------
+    extra_args : callable or None
+        Adds options that are not config fields (``--resume``, simulator-only options).
+    command : callable or None
+        ``command(args, spec) -> exit code`` replacing the generic run command.
+    sim_options : callable or None
+        ``sim_options(args) -> dict``: more options of the simulated station.
+    finish : callable or None
+        ``finish(result, outcome, args, station, cfg)``: adds to the JSON object (the
+        simulator's truth, extra figures).
+    """
+
+    extra_args: Callable[[argparse.ArgumentParser], None] | None = None
+    command: Callable[[argparse.Namespace, Any], int] | None = None
+    sim_options: Callable[[argparse.Namespace], dict[str, Any]] | None = None
+    finish: Callable[[dict[str, Any], Any, argparse.Namespace, Any, Any], None] | None = None

@@ -1,0 +1,181 @@
+"""``labgyro run NAME``: one sub-command per registered procedure, built from the registry.
+
+The options of ``NAME`` are the fields of its config (:func:`procedures.param` metadata),
+the common ones (``--sim``/``--station``, ``--seed``, ``--out``, ``--overwrite``,
+``--json``, ``--quiet``) and what its :class:`RunHooks` add. The generic command builds the
+config, opens the station with the instruments the procedure needs, runs it and prints the
+JSON object of :func:`run_result`; the hooks add the simulator's truth and extra figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import time
+from pathlib import Path
+from typing import Any
+
+from labgyro.cli._common import (
+    EXIT_OK,
+    RunHooks,
+    check_out,
+    close_station,
+    common_run_args,
+    default_out,
+    emit,
+    progress,
+    run_result,
+    station_for,
+)
+from labgyro.cli._params import add_config_args, config_kwargs
+from labgyro.cli._rate_table import RATE_TABLE
+from labgyro.cli._spectrum import SPECTRUM
+from labgyro.cli._thermal import THERMAL
+from procedures import ProcedureSpec, get_procedure, registered_procedures
+
+__all__ = ["add_procedure_parser", "add_run_parser", "cmd_run", "sim_options_for"]
+
+#: The station instrument a procedure needs -> the option of ``Station.simulated`` giving it.
+_SIM_INSTRUMENTS = {"table": "table", "plate": "hotplate", "spectrum": "spectrum"}
+
+
+def sim_options_for(instruments: frozenset[str] | set[str]) -> dict[str, Any]:
+    """The ``Station.simulated`` options of a simulated bench with ``instruments``."""
+    return {opt: True for name, opt in _SIM_INSTRUMENTS.items() if name in instruments}
+
+
+# ----------------------------------------------------------------------------- sim truth
+def _sweep_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
+    if outcome.truth is not None:
+        t = outcome.truth
+        result["sim_truth"] = {"f0_hz": t["f0_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]}
+
+
+def _three_omega_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
+    if outcome.truth is not None:
+        t = outcome.truth
+        result["sim_truth"] = {
+            "drive": {"f0_hz": t["f_drive_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]},
+            "sense": {
+                "f0_hz": t["f_sense_hz"],
+                "q": t["q_sense"],
+                "cp_f": t["port_capacitance_side_f"],
+            },
+        }
+
+
+def _softening_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
+    if outcome.truth is not None:
+        result["sim_truth"] = {"static_pull_in_v": outcome.truth["static_pull_in_v"]}
+
+
+def _ringdown_truth(
+    result: dict[str, Any], outcome: Any, args: argparse.Namespace, *_: Any
+) -> None:
+    if outcome.truth is not None:
+        result["sim_truth"] = {"q": outcome.truth["q" if args.mode == "drive" else "q_sense"]}
+
+
+def _track_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
+    if outcome.truth is not None:
+        keys = ("f_drive_hz", "f_drive_bent_hz", "f_sense_bent_hz")
+        result["sim_truth"] = {k: outcome.truth[k] for k in keys}
+
+
+def _zero_rate_allan(result: dict[str, Any], outcome: Any, *_: Any) -> None:
+    keys = ("convention", "confidence", "tau_s", "adev", "adev_lower", "adev_upper")
+    result["allan"] = {k: outcome.allan[k] for k in keys}
+    result["allan"]["adev_units"] = "deg/s"
+
+
+def _zero_rate_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--sim-noise",
+        choices=("full", "die-only"),
+        default="full",
+        help="simulated bench: all noise (default) or the dies' own frequency noise only "
+        "(no readout noise: what the dies' noise model gives)",
+    )
+
+
+def _zero_rate_sim(args: argparse.Namespace) -> dict[str, Any]:
+    return {"readout_noise": False} if args.sim_noise == "die-only" else {}
+
+
+#: What ``labgyro run`` adds to each procedure's registry entry.
+HOOKS: dict[str, RunHooks] = {
+    "sweep": RunHooks(finish=_sweep_truth),
+    "three-omega": RunHooks(finish=_three_omega_truth),
+    "softening": RunHooks(finish=_softening_truth),
+    "ringdown": RunHooks(finish=_ringdown_truth),
+    "track": RunHooks(finish=_track_truth),
+    "zero-rate": RunHooks(
+        extra_args=_zero_rate_args, sim_options=_zero_rate_sim, finish=_zero_rate_allan
+    ),
+    "rate-table": RATE_TABLE,
+    "thermal": THERMAL,
+    "spectrum": SPECTRUM,
+}
+
+
+# ----------------------------------------------------------------------------- command
+def cmd_run(spec: ProcedureSpec, args: argparse.Namespace) -> int:
+    """Run ``spec`` with the parsed options; print its JSON object (or table)."""
+    hooks = HOOKS.get(spec.name, RunHooks())
+    if hooks.command is not None:
+        return hooks.command(args, spec)
+    cfg = spec.config(**config_kwargs(args, spec.config))
+    out = check_out(
+        Path(args.out) if args.out else default_out(spec.name, args.device), args.overwrite
+    )
+    sim = sim_options_for(spec.instruments)
+    if hooks.sim_options is not None:
+        sim.update(hooks.sim_options(args))
+    station = station_for(args, [args.device], **sim)
+    try:
+        started = time.perf_counter(), station.clock.now()
+        outcome = spec.run(
+            station,
+            cfg,
+            out,
+            progress=progress(station.clock, args.quiet),
+            overwrite=args.overwrite,
+        )
+        result = run_result(args, spec.name, out, station, started, outcome.results)
+        if hooks.finish is not None:
+            hooks.finish(result, outcome, args, station, cfg)
+        emit(result, args.json)
+        return EXIT_OK
+    finally:
+        close_station(station)
+
+
+# ----------------------------------------------------------------------------- parser
+def _epilog(spec: ProcedureSpec) -> str | None:
+    if not spec.summary:
+        return None
+    keys = ", ".join(f"{k} [{u}]" if u else k for k, u in spec.summary.items())
+    return f"results (JSON keys): {keys}"
+
+
+def add_procedure_parser(rsub: Any, name: str) -> argparse.ArgumentParser:
+    """Add the registered procedure ``name`` to the ``labgyro run`` sub-parsers."""
+    spec = get_procedure(name)
+    hooks = HOOKS.get(name, RunHooks())
+    p: argparse.ArgumentParser = rsub.add_parser(
+        name, help=spec.help, description=spec.description or spec.help, epilog=_epilog(spec)
+    )
+    common_run_args(p, device=False)
+    add_config_args(p, spec.config)
+    if hooks.extra_args is not None:
+        hooks.extra_args(p)
+    p.set_defaults(func=functools.partial(cmd_run, spec))
+    return p
+
+
+def add_run_parser(sub: Any) -> None:
+    """Add ``labgyro run`` with one sub-command per registered procedure."""
+    r = sub.add_parser("run", help="run a procedure")
+    rsub = r.add_subparsers(dest="procedure", required=True)
+    for spec in registered_procedures():
+        add_procedure_parser(rsub, spec.name)
