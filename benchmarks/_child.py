@@ -8,12 +8,11 @@ fresh interpreter per protocol, so the figure is that protocol's peak), the proc
 peak memory every other protocol starts from.
 
 :func:`run_child` runs it and parses the line; the JSON also carries ``skipped`` (a reason)
-when a protocol's module is not importable.
+when a protocol is not registered (or its module does not import).
 """
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 import resource
@@ -54,6 +53,8 @@ def _station(spec: dict[str, Any]) -> Any:
 
 def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run the protocol; (plain results, extra figures)."""
+    from procedures import get_procedure
+
     proto = spec["protocol"]
     dev = spec.get("device", "cantilever-1")
     extra: dict[str, Any] = {}
@@ -74,8 +75,7 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
 
         return run_softening(station, SofteningConfig(dev), out).results, extra
     if proto == "rate-table":
-        mod = _module(proto)
-        RateTableConfig, run_rate_table = mod.RateTableConfig, mod.run_rate_table
+        rt = get_procedure(proto)
         rates = tuple(float(r) for r in spec["rates_dps"]) if "rates_dps" in spec else None
         kw: dict[str, Any] = {} if rates is None else {"rates_dps": rates}
         if "drive_vpp" in spec:
@@ -83,19 +83,18 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
         if spec.get("circular"):
             # matched modes under the pure-AC drive, as `--mismatch-hz 0 --drive circular`
             kw["drive"] = "circular"
-            a = RateTableConfig(dev).circular_vpk
+            a = rt.config_for(dev).circular_vpk
             station.simulation.set_circular_mismatch(dev, 0.0, bottom_vpk=a)
-        cfg = RateTableConfig(dev, **kw)
-        o = run_rate_table(station, cfg, out)
+        cfg = rt.config_for(dev, **kw)
+        o = rt.run(station, cfg, out)
         extra["rates_dps"] = [float(r) for r in cfg.rates_dps]
         extra["dwell_s"] = cfg.dwell_s
         extra["bandwidth_hz"] = cfg.bandwidth_hz
         return o.results, extra
     if proto == "thermal":
-        mod = _module(proto)
-        ThermalConfig, run_thermal = mod.ThermalConfig, mod.run_thermal
-        cfg_t = ThermalConfig(devices=tuple(spec["devices"]))
-        ot = run_thermal(station, cfg_t, out)
+        th = get_procedure(proto)
+        cfg_t = th.config(devices=tuple(spec["devices"]))
+        ot = th.run(station, cfg_t, out)
         extra["plateaus_c"] = [float(t) for t in cfg_t.temps_c]
         extra["dwell_s"] = cfg_t.dwell_s
         flat = {f"{d}.{k}": v for d, dd in ot.devices.items() for k, v in dd.items()}
@@ -103,26 +102,14 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
     raise ValueError(f"unknown protocol {proto!r}")
 
 
-#: protocol -> (procedure, its module when the package does not export it yet)
-_OPTIONAL = {
-    "rate-table": ("run_rate_table", "procedures._rate_table"),
-    "thermal": ("run_thermal", "procedures._thermal"),
-}
-
-
-def _module(proto: str) -> Any:
-    """The module holding an optional protocol's procedure and config."""
-    fn, private = _OPTIONAL[proto]
-    mod = importlib.import_module("procedures")
-    return mod if hasattr(mod, fn) else importlib.import_module(private)
-
-
 def _importable(proto: str) -> str | None:
-    """None when the protocol's procedure imports, else why not."""
-    if proto not in _OPTIONAL:
+    """None when the protocol is registered (or is the baseline), else why not."""
+    if proto == "baseline":
         return None
     try:
-        getattr(_module(proto), _OPTIONAL[proto][0])
+        from procedures import get_procedure
+
+        get_procedure(proto)
     except Exception as exc:  # anything a half-written module raises
         return f"{type(exc).__name__}: {exc}"
     return None

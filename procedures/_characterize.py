@@ -24,6 +24,7 @@ from typing import Any
 
 from labgyro.core import dumps_strict
 from labgyro.station import Station
+from procedures._registry import get_procedure, param
 from procedures.blocks import Progress
 
 __all__ = [
@@ -46,11 +47,25 @@ class CharacterizeConfig:
     ``rate_dwell_s`` is the dwell per rate-table step.
     """
 
-    device: str
-    steps: tuple[str, ...] = DEFAULT_STEPS
-    zero_rate_s: float = 600.0
-    rate_dwell_s: float = 2.0
-    thermal_temps_c: tuple[float, ...] | None = None
+    device: str = field(metadata=param("--device", "", "catalog device id"))
+    steps: tuple[str, ...] = field(
+        default=DEFAULT_STEPS,
+        metadata=param(
+            "--steps", "", "steps to run, in order (default: all but thermal)", choices=ALL_STEPS
+        ),
+    )
+    zero_rate_s: float = field(
+        default=600.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
+    )
+    rate_dwell_s: float = field(
+        default=2.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
+    )
+    thermal_temps_c: tuple[float, ...] | None = field(
+        default=None,
+        metadata=param(
+            "--thermal-temps", "°C", "plateaus of the thermal step (default its own)", metavar="C"
+        ),
+    )
 
     def __post_init__(self) -> None:
         unknown = [s for s in self.steps if s not in ALL_STEPS]
@@ -128,65 +143,51 @@ def run_characterize(
     return outcome
 
 
+#: Instruments beyond the HF2 a step may need, as a skipped step's reason names them.
+_INSTRUMENT_NAMES = {"table": "rate table", "plate": "hot plate", "spectrum": "spectrum analyzer"}
+
+
+def _missing(station: Station, step: str) -> list[str]:
+    """The instruments ``step`` needs that the station lacks."""
+    return [i for i in sorted(get_procedure(step).instruments) if getattr(station, i, None) is None]
+
+
 def _skip_reason(station: Station, step: str) -> str:
-    if step == "rate-table":
-        return "the station has no rate table"
-    if step == "thermal":
-        return "the station has no hot plate"
+    missing = _missing(station, step)
+    if missing:
+        return f"the station has no {_INSTRUMENT_NAMES.get(missing[0], missing[0])}"
     return "not available"
+
+
+def _settings(station: Station, cfg: CharacterizeConfig, step: str) -> dict[str, Any]:
+    """A step's settings that the campaign sets (the rest are the step's defaults)."""
+    if step == "zero-rate":
+        return {"duration_s": cfg.zero_rate_s}
+    if step == "rate-table":
+        # both modes tracked when the die's sidewall is wired: the split model gives the
+        # angular gain and the operating mismatch
+        dual = station.wiring(cfg.device).sense_output is not None
+        return {"dwell_s": cfg.rate_dwell_s, "dual": dual}
+    if step == "thermal" and cfg.thermal_temps_c is not None:
+        return {"temps_c": tuple(cfg.thermal_temps_c)}
+    return {}
 
 
 def _runners(
     station: Station, cfg: CharacterizeConfig
 ) -> dict[str, Callable[[Path, Progress], dict[str, Any]]]:
-    import procedures as p
+    """The steps the station can run, each from its registry entry."""
 
-    dev = cfg.device
-    run: dict[str, Callable[[Path, Progress], dict[str, Any]]] = {}
+    def runner(step: str) -> Callable[[Path, Progress], dict[str, Any]]:
+        spec = get_procedure(step)
 
-    def three_omega(path: Path, prog: Progress) -> dict[str, Any]:
-        o = p.run_three_omega(station, p.ThreeOmegaConfig(dev), path, progress=prog)
-        return dict(o.results)
+        def run(path: Path, prog: Progress) -> dict[str, Any]:
+            c = spec.config_for(cfg.device, **_settings(station, cfg, step))
+            return spec.results_of(spec.run(station, c, path, progress=prog), cfg.device)
 
-    def softening(path: Path, prog: Progress) -> dict[str, Any]:
-        o = p.run_softening(station, p.SofteningConfig(dev), path, progress=prog)
-        return dict(o.results)
+        return run
 
-    def ringdown(path: Path, prog: Progress) -> dict[str, Any]:
-        o = p.run_ringdown(station, p.RingdownConfig(dev), path, progress=prog)
-        return dict(o.results)
-
-    def zero_rate(path: Path, prog: Progress) -> dict[str, Any]:
-        o = p.run_zero_rate(
-            station, p.ZeroRateConfig(dev, duration_s=cfg.zero_rate_s), path, progress=prog
-        )
-        return dict(o.results)
-
-    run.update({"three-omega": three_omega, "softening": softening, "ringdown": ringdown})
-    if getattr(station, "table", None) is not None and hasattr(p, "run_rate_table"):
-
-        def rate_table(path: Path, prog: Progress) -> dict[str, Any]:
-            # both modes tracked when the die's sidewall is wired: the split model gives the
-            # angular gain and the operating mismatch
-            dual = station.wiring(dev).sense_output is not None
-            c = p.RateTableConfig(dev, dwell_s=cfg.rate_dwell_s, dual=dual)
-            o = p.run_rate_table(station, c, path, progress=prog)
-            return dict(o.results)
-
-        run["rate-table"] = rate_table
-    run["zero-rate"] = zero_rate
-    if getattr(station, "plate", None) is not None and hasattr(p, "run_thermal"):
-
-        def thermal(path: Path, prog: Progress) -> dict[str, Any]:
-            kw: dict[str, Any] = {}
-            if cfg.thermal_temps_c is not None:
-                kw["temps_c"] = tuple(cfg.thermal_temps_c)
-            c = p.ThermalConfig(devices=(dev,), **kw)
-            o = p.run_thermal(station, c, path, progress=prog)
-            return dict(o.devices.get(dev, {}))
-
-        run["thermal"] = thermal
-    return run
+    return {s: runner(s) for s in ALL_STEPS if not _missing(station, s)}
 
 
 def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | None]:

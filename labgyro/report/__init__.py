@@ -37,6 +37,7 @@ from labgyro.report._plots import (
     plot_log,
     plot_nxdata,
     plotters_for,
+    recognise_procedure,
     register_plotter,
     text_box,
 )
@@ -63,6 +64,7 @@ __all__ = [
     "plot_log",
     "plot_nxdata",
     "plotters_for",
+    "recognise_procedure",
     "register_plotter",
     "render_html",
     "report_title",

@@ -18,6 +18,7 @@ from typing import Any
 
 from labgyro import __version__
 from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
 from labgyro.run import Result
 
@@ -178,8 +179,9 @@ def _status_section(view: RunView) -> str:
 
 def _run_section(view: RunView) -> str:
     run = view.run
+    spec = recognise_procedure(run.procedure)
     rows = [
-        ("procedure", run.procedure),
+        ("procedure", f"{run.procedure}: {spec.help}" if spec and spec.help else run.procedure),
         ("device", view.device or "-"),
         ("start time", run.start_time or "-"),
         ("end time", run.end_time or "- (not recorded)"),

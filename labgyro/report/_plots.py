@@ -3,7 +3,8 @@
 Every NXdata group of a run file is plotted generically (:func:`plot_nxdata`: signal vs its
 first axis, with error bars when an errors field exists and a residual panel when a model
 field exists), and every NXlog (:func:`plot_log`). On top, *plotters* registered for the run's
-procedure draw the nicer, specific plots (resonance fit, 3ω spectrum, ...). A plotter is a
+procedure (recognised by its name in the procedure registry, :func:`recognise_procedure`)
+draw the nicer, specific plots (resonance fit, 3ω spectrum, ...). A plotter is a
 function ``(RunView) -> list[PlotSpec]``; it returns ``[]`` when the file does not hold what it
 draws. Register one with::
 
@@ -29,6 +30,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from labgyro.report._view import FloatArray, RunView
+from procedures import ProcedureSpec, get_procedure
 
 __all__ = [
     "ANY_PROCEDURE",
@@ -43,6 +45,7 @@ __all__ = [
     "plot_log",
     "plot_nxdata",
     "plotters_for",
+    "recognise_procedure",
     "register_plotter",
     "segments",
     "si_scale",
@@ -103,6 +106,14 @@ def register_plotter(*procedures: str) -> Callable[[Plotter], Plotter]:
         return fn
 
     return deco
+
+
+def recognise_procedure(procedure: str) -> ProcedureSpec | None:
+    """The registry's entry of a run file's ``procedure`` (None: not a registered one)."""
+    try:
+        return get_procedure(procedure)
+    except KeyError:
+        return None
 
 
 def plotters_for(procedure: str) -> list[Plotter]:
@@ -368,7 +379,10 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """
     plots: list[PlotSpec] = []
     notes: list[str] = []
-    for fn in plotters_for(view.run.procedure):
+    proc = view.run.procedure
+    if recognise_procedure(proc) is None and proc not in PLOTTERS:
+        notes.append(f"procedure {proc!r} is not registered: generic plots only")
+    for fn in plotters_for(proc):
         try:
             plots.extend(fn(view))
         except Exception as exc:  # a broken plot must not cost the whole report

@@ -21,7 +21,6 @@ procedure (Allan deviation, frequency vs rate, vs temperature) are in
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 
 import numpy as np
 
@@ -37,6 +36,7 @@ from labgyro.report._plots import (
     text_box,
 )
 from labgyro.report._view import FloatArray, RunView
+from procedures import softened_frequency_hz
 
 __all__ = [
     "locating_sweep_plots",
@@ -246,15 +246,6 @@ def three_omega_plots(view: RunView) -> list[PlotSpec]:
 # --------------------------------------------------------------------------- softening
 
 
-def _softening_law() -> Callable[[np.ndarray, float, float], np.ndarray] | None:
-    """The run's softening law, if the procedures package is installed beside labgyro."""
-    try:
-        from procedures import softened_frequency_hz
-    except ImportError:  # pragma: no cover - labgyro installed without its procedures
-        return None
-    return softened_frequency_hz
-
-
 @register_plotter("softening")
 def softening_plot(view: RunView) -> list[PlotSpec]:
     """Resonance vs DC bias with the fitted softening law, residuals and Q."""
@@ -272,8 +263,8 @@ def softening_plot(view: RunView) -> list[PlotSpec]:
     a1.errorbar(v, f, yerr=err, fmt="o", ms=4, capsize=2, color="C0", label="resonance per step")
     pull = view.result("pull_in_estimate_v")
     f0u = view.result("f0_unbiased_hz")
-    law = _softening_law()
-    if law is not None and pull is not None and f0u is not None and pull > 0:
+    law = softened_frequency_hz
+    if pull is not None and f0u is not None and pull > 0:
         vac_list = view.run.settings.get("vac_list_pk_v")
         vac = np.zeros_like(v)
         if isinstance(vac_list, list) and len(vac_list) >= v.size:
