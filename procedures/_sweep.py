@@ -41,7 +41,6 @@ from procedures.blocks import (
     fit_results,
     open_run,
     plain_results,
-    record_truth,
     sweep_stream,
 )
 
@@ -160,7 +159,6 @@ class SweepOutcome:
     path: Path
     results: dict[str, Any]
     fit: ResonanceFit
-    truth: dict[str, Any] | None = field(default=None)
 
 
 def run_sweep(
@@ -234,11 +232,10 @@ def run_sweep(
         append_sweep(fine, res[probe.demod], probe)
         results = fit_results(fit, vac_pk_v=vac, transimpedance_v_per_a=transimpedance)
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
-        truth = record_truth(run, station, cfg.device)
         run.write_results(results)
         report(1.0, f"f0 = {fit.f0_hz:.4f} Hz, Q = {fit.q:.1f}")
     out = plain_results(results)
-    return SweepOutcome(path=Path(out_path), results=out, fit=fit, truth=truth)
+    return SweepOutcome(path=Path(out_path), results=out, fit=fit)
 
 
 def analyze_sweep(run_file: RunFile) -> dict[str, Any]:

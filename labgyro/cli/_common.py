@@ -24,7 +24,6 @@ __all__ = [
     "RunHooks",
     "Terminated",
     "check_out",
-    "close_station",
     "common_run_args",
     "default_out",
     "emit",
@@ -32,6 +31,7 @@ __all__ = [
     "parse_numbers",
     "progress",
     "run_result",
+    "sim_truth",
     "station_for",
     "where_args",
 ]
@@ -138,21 +138,27 @@ def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
 
 # ----------------------------------------------------------------------------- station, files
 def station_for(args: argparse.Namespace, devices: list[str], **sim_options: Any) -> Any:
-    """The station of ``--sim`` (with ``sim_options`` for ``Station.simulated``: table,
-    hotplate, spectrum, q_state, readout_noise) or of ``--station FILE``."""
+    """The station of ``--sim`` (with ``sim_options`` for
+    :func:`sim_backend.simulated_station`: table, hotplate, spectrum, q_state,
+    readout_noise) or of ``--station FILE``."""
     from labgyro.station import Station
 
     if args.sim:
-        return Station.simulated(devices, seed=args.seed, **sim_options)
+        from sim_backend import simulated_station
+
+        return simulated_station(devices, seed=args.seed, **sim_options)
     return Station.from_file(args.station)
 
 
-def close_station(station: Any) -> None:
-    """Close the spectrum analyzer's link and the simulated bench, if any."""
-    if getattr(station, "spectrum", None) is not None:
-        station.spectrum.close()
-    if station.is_simulated:
-        station.simulation.close()
+def sim_truth(args: argparse.Namespace, out: Path, device: str, name: str = "results") -> Any:
+    """What the simulated bench recorded beside the run in ``/entry/sim_truth`` (the last
+    row of ``<device>/<name>``: ``results`` when the run wrote its results, else a data
+    group's); None on a real bench."""
+    if not args.sim:
+        return None
+    from sim_backend import read_truth
+
+    return read_truth(out, device, name)
 
 
 def check_out(out: Path, overwrite: bool) -> Path:
@@ -203,11 +209,11 @@ class RunHooks:
     sim_options : callable or None
         ``sim_options(args) -> dict``: more options of the simulated station.
     finish : callable or None
-        ``finish(result, outcome, args, station, cfg)``: adds to the JSON object (the
-        simulator's truth, extra figures).
+        ``finish(result, outcome, args, station, cfg, out)``: adds to the JSON object (the
+        simulator's truth, extra figures; ``out`` is the run file).
     """
 
     extra_args: Callable[[argparse.ArgumentParser], None] | None = None
     command: Callable[[argparse.Namespace, Any], int] | None = None
     sim_options: Callable[[argparse.Namespace], dict[str, Any]] | None = None
-    finish: Callable[[dict[str, Any], Any, argparse.Namespace, Any, Any], None] | None = None
+    finish: Callable[[dict[str, Any], Any, argparse.Namespace, Any, Any, Path], None] | None = None

@@ -2,7 +2,7 @@
 
 Its options are :class:`procedures.RateTableConfig`'s fields (the registry) plus
 :func:`_extra_args`; :data:`RATE_TABLE` hooks them into ``labgyro run``. The simulated bench
-gets the simulated ARMS-200 table (``Station.simulated(..., table=True)``); a real bench needs
+gets the simulated ARMS-200 table (``simulated_station(..., table=True)``); a real bench needs
 an ``instruments.soloist`` section in its station file.
 
 ``--mismatch-hz X`` (simulated bench only) sets the simulated die's sense-mode *mechanical*
@@ -36,7 +36,6 @@ from labgyro.cli._common import (
     EXIT_OK,
     RunHooks,
     check_out,
-    close_station,
     default_out,
     emit,
     parse_numbers,
@@ -98,15 +97,20 @@ def _rates(args: argparse.Namespace) -> tuple[float, ...] | None:
     return cyclic_rates(step, top)
 
 
-def _truth_analysis(outcome: Any) -> dict[str, Any] | None:
+def _truth_analysis(outcome: Any, path: Path, device: str) -> dict[str, Any] | None:
     """The same analysis on the simulator's per-step eigenfrequencies (what a PLL tracking
-    the eigenfrequency exactly would give)."""
+    the eigenfrequency exactly would give), recorded at each step's row in
+    ``/entry/sim_truth/<device>/steps``."""
     from labgyro.analysis import analyze_rate_table
+    from sim_backend import read_truth_table
 
-    fd = outcome.sim_f_drive_hz
-    if fd is None or not np.all(np.isfinite(fd)):
+    steps = read_truth_table(path, device, "steps")
+    if steps is None or len(steps["f_drive_bent_hz"]) != len(outcome.rates_dps):
+        return None  # e.g. a resumed run: the earlier session's steps have no truth row
+    fd = steps["f_drive_bent_hz"]
+    if not np.all(np.isfinite(fd)):
         return None
-    fs = outcome.sim_f_sense_hz if outcome.f_sense_hz is not None else None
+    fs = steps["f_sense_bent_hz"] if outcome.f_sense_hz is not None else None
     if fs is not None and not np.all(np.isfinite(fs)):
         fs = None
     res = analyze_rate_table(outcome.rates_dps, fd, fs).to_dict()
@@ -185,7 +189,7 @@ def _set_mismatch(args: argparse.Namespace, station: Any, cfg: Any) -> dict[str,
     """Set the simulated die's mode mismatch (``--mismatch-hz``); what was set."""
     from procedures import operating_biases
 
-    sim = station.simulation
+    sim = station.bench
     if cfg.drive == "circular":
         info = sim.set_circular_mismatch(args.device, args.mismatch_hz, bottom_vpk=cfg.circular_vpk)
     else:
@@ -237,15 +241,15 @@ def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
         )
         result = run_result(args, "rate-table", out, station, started, outcome.results)
         result["rates_dps"] = list(cfg.rates_dps)
-        if station.is_simulated:
-            truth = _truth_analysis(outcome) or {}
+        if args.sim:
+            truth = _truth_analysis(outcome, out, args.device) or {}
             if mismatch is not None:
                 truth["mismatch_set"] = mismatch
             result["sim_truth"] = truth
         emit(result, args.json)
         return EXIT_OK
     finally:
-        close_station(station)
+        station.close()
 
 
 #: ``labgyro run rate-table``: its extra options and command.

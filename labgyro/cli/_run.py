@@ -19,12 +19,12 @@ from labgyro.cli._common import (
     EXIT_OK,
     RunHooks,
     check_out,
-    close_station,
     common_run_args,
     default_out,
     emit,
     progress,
     run_result,
+    sim_truth,
     station_for,
 )
 from labgyro.cli._params import add_config_args, config_kwargs
@@ -35,51 +35,76 @@ from procedures import ProcedureSpec, get_procedure, registered_procedures
 
 __all__ = ["add_procedure_parser", "add_run_parser", "cmd_run", "sim_options_for"]
 
-#: The station instrument a procedure needs -> the option of ``Station.simulated`` giving it.
+#: Instrument a procedure needs -> the option of ``sim_backend.simulated_station`` giving it.
 _SIM_INSTRUMENTS = {"table": "table", "plate": "hotplate", "spectrum": "spectrum"}
 
 
 def sim_options_for(instruments: frozenset[str] | set[str]) -> dict[str, Any]:
-    """The ``Station.simulated`` options of a simulated bench with ``instruments``."""
+    """The ``sim_backend.simulated_station`` options of a simulated bench with ``instruments``."""
     return {opt: True for name, opt in _SIM_INSTRUMENTS.items() if name in instruments}
 
 
 # ----------------------------------------------------------------------------- sim truth
-def _sweep_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
-    if outcome.truth is not None:
-        t = outcome.truth
-        result["sim_truth"] = {"f0_hz": t["f0_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]}
+# ``finish(result, outcome, args, station, cfg, out)``: the simulator's truth, read from the
+# run file's /entry/sim_truth (None on a real bench), added to the JSON object.
+def _sweep_truth(
+    result: dict[str, Any], outcome: Any, args: Any, st: Any, cfg: Any, out: Path
+) -> None:
+    t = sim_truth(args, out, args.device)
+    if t is not None:
+        result["sim_truth"] = {"f0_hz": t.f0_hz, "q": t.q, "cp_f": t.port_capacitance_f}
 
 
-def _three_omega_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
-    if outcome.truth is not None:
-        t = outcome.truth
-        result["sim_truth"] = {
-            "drive": {"f0_hz": t["f_drive_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]},
-            "sense": {
-                "f0_hz": t["f_sense_hz"],
-                "q": t["q_sense"],
-                "cp_f": t["port_capacitance_side_f"],
-            },
-        }
+def _three_omega_truth(
+    result: dict[str, Any], outcome: Any, args: Any, st: Any, cfg: Any, out: Path
+) -> None:
+    t = sim_truth(args, out, args.device)
+    if t is None:
+        return
+    for mode in cfg.modes:  # under the working drive, after the mode's last 3ω sweep
+        at_drive = sim_truth(args, out, args.device, f"{mode}_3w")
+        key = "f_drive_hz" if mode == "drive" else "f_sense_hz"
+        if at_drive is not None and mode in result:
+            result[mode]["sim_f_at_drive_hz"] = at_drive[key]
+    result["sim_truth"] = {
+        "drive": {"f0_hz": t["f_drive_hz"], "q": t["q"], "cp_f": t["port_capacitance_f"]},
+        "sense": {
+            "f0_hz": t["f_sense_hz"],
+            "q": t["q_sense"],
+            "cp_f": t["port_capacitance_side_f"],
+        },
+    }
 
 
-def _softening_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
-    if outcome.truth is not None:
-        result["sim_truth"] = {"static_pull_in_v": outcome.truth["static_pull_in_v"]}
+def _softening_truth(
+    result: dict[str, Any], outcome: Any, args: Any, st: Any, cfg: Any, out: Path
+) -> None:
+    t = sim_truth(args, out, args.device)
+    if t is None:
+        return
+    from sim_backend import read_truth_table
+
+    steps = read_truth_table(out, args.device, "sweeps")  # at each step's sweep
+    if steps is not None and len(steps["f0_hz"]):
+        result["sim_f0_vs_vdc_hz"] = [float(f) for f in steps["f0_hz"]]
+    result["sim_truth"] = {"static_pull_in_v": t.static_pull_in_v}
 
 
 def _ringdown_truth(
-    result: dict[str, Any], outcome: Any, args: argparse.Namespace, *_: Any
+    result: dict[str, Any], outcome: Any, args: Any, st: Any, cfg: Any, out: Path
 ) -> None:
-    if outcome.truth is not None:
-        result["sim_truth"] = {"q": outcome.truth["q" if args.mode == "drive" else "q_sense"]}
+    t = sim_truth(args, out, args.device)
+    if t is not None:
+        result["sim_truth"] = {"q": t["q" if args.mode == "drive" else "q_sense"]}
 
 
-def _track_truth(result: dict[str, Any], outcome: Any, *_: Any) -> None:
-    if outcome.truth is not None:
+def _track_truth(
+    result: dict[str, Any], outcome: Any, args: Any, st: Any, cfg: Any, out: Path
+) -> None:
+    t = sim_truth(args, out, args.device)
+    if t is not None:
         keys = ("f_drive_hz", "f_drive_bent_hz", "f_sense_bent_hz")
-        result["sim_truth"] = {k: outcome.truth[k] for k in keys}
+        result["sim_truth"] = {k: t[k] for k in keys}
 
 
 def _zero_rate_allan(result: dict[str, Any], outcome: Any, *_: Any) -> None:
@@ -143,11 +168,11 @@ def cmd_run(spec: ProcedureSpec, args: argparse.Namespace) -> int:
         )
         result = run_result(args, spec.name, out, station, started, outcome.results)
         if hooks.finish is not None:
-            hooks.finish(result, outcome, args, station, cfg)
+            hooks.finish(result, outcome, args, station, cfg, out)
         emit(result, args.json)
         return EXIT_OK
     finally:
-        close_station(station)
+        station.close()
 
 
 # ----------------------------------------------------------------------------- parser

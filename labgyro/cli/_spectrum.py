@@ -2,7 +2,7 @@
 
 Its options are :class:`procedures.SpectrumConfig`'s fields (the registry); :data:`SPECTRUM`
 adds the simulator's truth to the generic ``labgyro run`` command. The simulated bench gets
-the simulated EXA on the die's HF2 input (``Station.simulated(..., spectrum=True)``); a real
+the simulated EXA on the die's HF2 input (``simulated_station(..., spectrum=True)``); a real
 bench needs an ``instruments.spectrum_analyzer`` section in its station file.
 
 ``--json`` prints the components (``<k>w_power_dbm``, ``<k>w_current_pk_a``, ``<k>w_dbc``,
@@ -15,16 +15,17 @@ from __future__ import annotations
 
 import argparse
 import math
+from pathlib import Path
 from typing import Any
 
-from labgyro.cli._common import RunHooks
+from labgyro.cli._common import RunHooks, sim_truth
 
 __all__ = ["SPECTRUM"]
 
 
 def _sim_truth(station: Any, f_drive_hz: float, harmonics: list[int]) -> dict[str, Any]:
     """Model line powers the simulated analyzer showed at its last sweep."""
-    exa = getattr(station.simulation, "exa", None)
+    exa = getattr(station.bench, "exa", None)
     if exa is None:
         return {}
     out: dict[str, Any] = {}
@@ -36,9 +37,19 @@ def _sim_truth(station: Any, f_drive_hz: float, harmonics: list[int]) -> dict[st
 
 
 def _finish(
-    result: dict[str, Any], outcome: Any, args: argparse.Namespace, station: Any, cfg: Any
+    result: dict[str, Any],
+    outcome: Any,
+    args: argparse.Namespace,
+    station: Any,
+    cfg: Any,
+    out: Path,
 ) -> None:
-    if station.is_simulated:
+    if args.sim:
+        # the natural frequency under the working drive: at the last line zoom
+        at_drive = sim_truth(args, out, cfg.device, f"line_{max(cfg.harmonics)}w")
+        if at_drive is not None:
+            key = "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
+            result["sim_f_at_drive_hz"] = at_drive[key]
         result["sim_truth"] = _sim_truth(
             station, float(outcome.results["f_drive_hz"]), sorted(cfg.harmonics)
         )

@@ -2,7 +2,7 @@
 
 Its options are :class:`procedures.ThermalConfig`'s fields (the registry) plus ``--resume``;
 :data:`THERMAL` hooks them into ``labgyro run``. The simulated bench gets the simulated hot plate
-(``Station.simulated(..., hotplate=True)``, the dies in the aged state of thesis Table 6.4
+(``simulated_station(..., hotplate=True)``, the dies in the aged state of thesis Table 6.4
 unless ``--q-state initial``); a real bench needs an ``instruments.hotplate`` section in
 its station file. ``--json`` prints one object: ``devices`` maps each device to its
 per-plateau ``temp_c``, ``f0_hz``, ``f0_err_hz``, ``q``, ``q_err`` and its ``tcf_ppm_per_c``,
@@ -25,7 +25,6 @@ from labgyro.cli._common import (
     EXIT_OK,
     RunHooks,
     check_out,
-    close_station,
     default_out,
     emit,
     parse_numbers,
@@ -151,7 +150,7 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
         emit(result, args.json)
         return EXIT_OK
     finally:
-        close_station(station)
+        station.close()
 
 
 #: ``labgyro run thermal``: its extra options and command.

@@ -43,7 +43,6 @@ from procedures.blocks._recording import (
     Progress,
     open_run,
     plain_results,
-    record_truth,
 )
 from procedures.blocks._sweeps import (
     append_sweep,
@@ -91,7 +90,6 @@ __all__ = [
     "mech_freq",
     "open_run",
     "plain_results",
-    "record_truth",
     "search_range_hz",
     "start_agc",
     "sweep_stream",

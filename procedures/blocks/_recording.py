@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 from labgyro import __version__
 from labgyro.run import Result, Run
@@ -14,7 +13,6 @@ __all__ = [
     "Progress",
     "open_run",
     "plain_results",
-    "record_truth",
 ]
 
 
@@ -41,9 +39,10 @@ def open_run(
     out_path: str | Path,
     overwrite: bool,
 ) -> Run:
-    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry."""
+    """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry,
+    the station's run subscribers attached."""
     spec = station.device_spec(device_id)
-    return Run(
+    run = Run(
         out_path,
         procedure=procedure,
         station=station,
@@ -53,13 +52,6 @@ def open_run(
         program_version=__version__,
         overwrite=overwrite,
     )
-
-
-def record_truth(run: Run, station: Station, device_id: str) -> dict[str, Any] | None:
-    """On the simulated bench, write what the simulator knows (``sim_*`` results)."""
-    truth = station.simulation_truth(device_id)
-    if truth is not None:
-        run.write_results(
-            {f"sim_{k}": Result(v, None) for k, v in truth.items() if isinstance(v, float)}
-        )
-    return truth
+    for subscriber in station.run_subscribers:
+        run.subscribe(subscriber)
+    return run
