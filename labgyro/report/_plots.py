@@ -379,10 +379,7 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """
     plots: list[PlotSpec] = []
     notes: list[str] = []
-    proc = view.run.procedure
-    if recognise_procedure(proc) is None and proc not in PLOTTERS:
-        notes.append(f"procedure {proc!r} is not registered: generic plots only")
-    for fn in plotters_for(proc):
+    for fn in plotters_for(view.run.procedure):
         try:
             plots.extend(fn(view))
         except Exception as exc:  # a broken plot must not cost the whole report
