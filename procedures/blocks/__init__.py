@@ -230,7 +230,6 @@ __all__ = [
     "quick_estimate",
     "read_3w",
     "record_free_decay",
-    "record_truth",
     "require_table",
     "scaled_progress",
     "search_3w",
