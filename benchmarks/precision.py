@@ -14,7 +14,7 @@ of that grid:
   quadrature per point. ``σ²`` is the pooled ensemble variance of the points about their
   ensemble mean (``Σ_k Σ_i |Z_ki − Z̄_i|² / (2 N (K − 1))``) — the noise the simulated bench
   actually put on this sweep (detection chain, thermomechanical and frequency noise);
-* truth: ``f0``, ``Q`` from the simulator (:meth:`Station.simulation_truth`: the softened
+* truth: ``f0``, ``Q`` from the simulator (:func:`sim_backend.read_truth`: the softened
   natural frequency and its Q); ``a, b0, b1`` by linear least squares of the ensemble-mean
   sweep at that ``f0``, ``Q``;
 * Fisher matrix ``F = Jᵀ J / σ²`` with ``J = ∂[Re Z; Im Z]/∂θ`` taken **numerically**

@@ -43,15 +43,7 @@ class SimulatedStation(Station):
         self.truth = TruthRecorder(bench)
         self.run_subscribers.append(self.truth)
 
-    # transitional, removed once the procedures no longer ask (issue 15 item 5)
-    @property
-    def is_simulated(self) -> bool:
-        return True
-
-    @property
-    def simulation(self) -> SimBench:
-        return self.bench
-
+    # transitional: only the thermal protocol still asks (see Station.simulation_truth)
     def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
         return dict(self.bench.truth(device_id).as_dict())
 

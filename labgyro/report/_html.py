@@ -95,6 +95,31 @@ def _png_size(png: bytes) -> tuple[int, int] | None:
     return None
 
 
+def _recorded_truth(path: Path) -> list[tuple[str, Result]]:
+    """The simulated bench's truth at the results (``/entry/sim_truth/<device>/results``, last
+    row), as ``sim_<name>`` results (``sim_<device>_<name>`` with several dies)."""
+    import h5py
+
+    out: list[tuple[str, Result]] = []
+    try:
+        with h5py.File(path, "r") as f:
+            group = f.get("entry/sim_truth")
+            if not isinstance(group, h5py.Group):
+                return out
+            for device_id, tables in group.items():
+                table = tables.get("results") if isinstance(tables, h5py.Group) else None
+                if not isinstance(table, h5py.Group):
+                    continue
+                prefix = "sim_" if len(group) == 1 else f"sim_{device_id}_"
+                for name, ds in table.items():
+                    if ds.dtype.kind != "f" or ds.shape[0] == 0:
+                        continue
+                    out.append((prefix + name, Result(float(ds[-1]), None)))
+    except OSError:
+        return []
+    return out
+
+
 def _absolute(path: Path) -> Path:
     try:
         return path.resolve()
@@ -227,6 +252,7 @@ def render_html(
     when = (generated or datetime.now().astimezone()).isoformat(timespec="seconds")
     measured = [(k, r) for k, r in run.results.items() if not k.startswith("sim_")]
     truth = [(k, r) for k, r in run.results.items() if k.startswith("sim_")]
+    truth += _recorded_truth(run.path)
     body = [
         f"<header><h1 id='report-title'>{escape(title)}</h1>",
         f"<p class='file'>{escape(str(_absolute(run.path)))}</p></header>",

@@ -311,14 +311,10 @@ class Station:
             out, amplitude_vpk=vac_pk_v / gain, offset_v=vdc_v / gain, on=on
         )
 
-    # transitional, removed once the procedures no longer ask (issue 15 item 5)
-    @property
-    def is_simulated(self) -> bool:
-        """False: a station built here is a real bench's."""
-        return False
-
+    # transitional: the thermal protocol's per-plateau truth columns still ask (issue 15
+    # item 5, left: its rows and its resume copy need the truth aligned per plateau)
     def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
-        """None: a real bench has no truth to tell."""
+        """None: a real bench has no truth to tell (the simulated station overrides it)."""
         return None
 
     # ------------------------------------------------------------------ safety and records

@@ -7,7 +7,7 @@ from typing import Any
 import pytest
 
 from labgyro import InterlockError, StationConfigError
-from labgyro.station import Station, parse_station_config
+from labgyro.station import InstrumentsConfig, Station, parse_station_config
 from sim_backend import simulated_station
 
 
@@ -85,3 +85,60 @@ def test_safe_state_turns_outputs_off_and_never_raises(monkeypatch: pytest.Monke
     report = st.safe_state()
     assert "USB cable pulled" in str(report["hf2li"])
     assert report["tabor"] is not None
+
+
+# ------------------------------------------------------------------ the instrument registry
+class _ToyDriver:
+    """A toy instrument driver: what a new vendor package would provide."""
+
+    def __init__(self, address: str, fail: bool) -> None:
+        self.name = "toy"
+        self.address = address
+        self.fail = fail
+        self.calls: list[str] = []
+
+    def snapshot(self) -> dict[str, Any]:
+        return {"address": self.address}
+
+    def safe_state(self) -> None:
+        self.calls.append("safe_state")
+        if self.fail:
+            raise RuntimeError("toy stuck")
+
+    def close(self) -> None:
+        self.calls.append("close")
+
+
+def test_an_instrument_is_one_registration_and_its_section() -> None:
+    from pydantic import BaseModel, ConfigDict
+
+    from labgyro.station import DriverInstrument, register_instrument, unregister_instrument
+
+    class ToyConfig(BaseModel):  # its station-file section model
+        model_config = ConfigDict(extra="forbid", frozen=True)
+        address: str
+        fail: bool = False
+
+    class ToyInstruments(InstrumentsConfig):
+        toy: ToyConfig | None = None
+
+    register_instrument("toy", "toy", lambda sec, ctx: DriverInstrument(_ToyDriver(**dict(sec))))
+    try:
+        sim = simulated_station(["cantilever-1"], seed=0)
+        for fail in (False, True):
+            inst = ToyInstruments(
+                **dict(sim.config.instruments), toy=ToyConfig(address="x", fail=fail)
+            )
+            cfg = sim.config.model_copy(update={"instruments": inst})
+            given = {k: v for k, v in sim.instruments.items() if k != "tabor"}
+            with Station.connect(cfg, clock=sim.clock, given=given) as st:
+                assert list(st.instruments) == ["hf2li", "hf2ta", "tabor", "toy"]
+                toy = st.instruments["toy"].driver
+                assert st.snapshot()["toy"] == {"address": "x"}
+                report = st.safe_state()
+                assert report["hf2li"] is None and report["tabor"] is None  # the others too
+                assert report["toy"] == (None if not fail else "RuntimeError: toy stuck")
+            assert toy.calls == ["safe_state", "close"]  # closed on leaving the block
+        sim.close()
+    finally:
+        unregister_instrument("toy")
