@@ -23,7 +23,7 @@ from labgyro.station._instruments import (
     register_instrument,
     unregister_instrument,
 )
-from labgyro.station._station import RunSubscriber, Station
+from labgyro.station._station import Station
 
 __all__ = [
     "DriverInstrument",
@@ -33,7 +33,6 @@ __all__ = [
     "InstrumentsConfig",
     "LimitsConfig",
     "OpenContext",
-    "RunSubscriber",
     "SafeStateError",
     "Station",
     "StationConfig",

@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +23,7 @@ from drivers.keysight import N9010A
 from drivers.zurich import HF2LI, HF2TA, OutputSettings
 from labgyro.catalog import CatalogError, DeviceSpec, device
 from labgyro.core import Clock, InterlockError, StationConfigError, WallClock
+from labgyro.run import RunSubscriber
 from labgyro.station._bench_instruments import HF2Instrument, SoloistInstrument  # registers
 from labgyro.station._config import (
     StationConfig,
@@ -43,9 +44,6 @@ if TYPE_CHECKING:
 __all__ = ["Station"]
 
 _log = logging.getLogger(__name__)
-
-#: A run subscriber (``labgyro.run.RunSubscriber``): called with every event of a run.
-RunSubscriber = Callable[[Any], None]
 
 
 class Station:
