@@ -13,7 +13,7 @@ from __future__ import annotations
 import logging
 import math
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from types import TracebackType
 from typing import TYPE_CHECKING, Any
 
@@ -23,6 +23,7 @@ from drivers.keysight import N9010A
 from drivers.zurich import HF2LI, HF2TA, OutputSettings
 from labgyro.catalog import CatalogError, DeviceSpec, device
 from labgyro.core import Clock, InterlockError, StationConfigError, WallClock
+from labgyro.run import RunSubscriber
 from labgyro.station._bench_instruments import HF2Instrument, SoloistInstrument  # registers
 from labgyro.station._config import (
     StationConfig,
@@ -43,9 +44,6 @@ if TYPE_CHECKING:
 __all__ = ["Station"]
 
 _log = logging.getLogger(__name__)
-
-#: A run subscriber (``labgyro.run.RunSubscriber``): called with every event of a run.
-RunSubscriber = Callable[[Any], None]
 
 
 class Station:
@@ -311,14 +309,10 @@ class Station:
             out, amplitude_vpk=vac_pk_v / gain, offset_v=vdc_v / gain, on=on
         )
 
-    # transitional, removed once the procedures no longer ask (issue 15 item 5)
-    @property
-    def is_simulated(self) -> bool:
-        """False: a station built here is a real bench's."""
-        return False
-
+    # transitional: the thermal protocol's per-plateau truth columns still ask (issue 15
+    # item 5, left: its rows and its resume copy need the truth aligned per plateau)
     def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
-        """None: a real bench has no truth to tell."""
+        """None: a real bench has no truth to tell (the simulated station overrides it)."""
         return None
 
     # ------------------------------------------------------------------ safety and records
