@@ -30,6 +30,7 @@ from procedures._registry import (
     param,
     register_procedure,
     registered_procedures,
+    unregister_procedure,
 )
 from procedures._ringdown import RingdownConfig, RingdownOutcome, analyze_ringdown, run_ringdown
 from procedures._softening import (
@@ -124,4 +125,5 @@ __all__ = [
     "run_track",
     "run_zero_rate",
     "softened_frequency_hz",
+    "unregister_procedure",
 ]

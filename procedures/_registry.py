@@ -35,6 +35,7 @@ __all__ = [
     "param",
     "register_procedure",
     "registered_procedures",
+    "unregister_procedure",
 ]
 
 #: Key of a dataclass field's metadata that holds its :class:`Param`.
@@ -264,6 +265,11 @@ def get_procedure(name: str) -> ProcedureSpec:
         return _REGISTRY[name]
     except KeyError:
         raise KeyError(f"no procedure {name!r}; known: {', '.join(_REGISTRY)}") from None
+
+
+def unregister_procedure(name: str) -> None:
+    """Forget a registered procedure (tests that register a toy one)."""
+    del _REGISTRY[name]
 
 
 def registered_procedures() -> tuple[ProcedureSpec, ...]:
