@@ -19,8 +19,9 @@ At each plateau:
    (coarse search at the first plateau, then centred on the previous plateau's f0), fit
    (complex Lorentzian), drive off. The other die's drive is off meanwhile.
 4. One row per die into the ``plateaus`` NXdata table (``/entry/plateaus``): setpoint, plate
-   and probe temperatures, f0, Q with errors, reach and dwell times, time saved, and on the
-   simulated bench the simulator's truth at the sweep.
+   and probe temperatures, f0, Q with errors, reach and dwell times, time saved, and the
+   time the die's sweep ended (the simulated bench records its truth at each sweep itself,
+   in ``/entry/sim_truth``).
 
 At the end: ``analyze_thermal`` per die (TCF with its error, chord and quadratic TCF, Q(T),
 hysteresis when the list goes back down) into ``/entry/results`` as ``<device>.<key>``; the
@@ -136,9 +137,6 @@ _PLATEAU_FIELDS = [
     Field("dwell_s", "s", long_name="dwell before the sweeps"),
     Field("time_saved_s", "s", long_name="dwell saved by the settling criterion"),
     Field("time", "s", long_name="end of the device's sweep, since the run started"),
-    Field("sim_f0_hz", "Hz", long_name="simulator truth: natural frequency (NaN on a real bench)"),
-    Field("sim_q", "1", long_name="simulator truth: Q"),
-    Field("sim_temp_c", "degC", long_name="simulator truth: die temperature"),
 ]
 
 _SETTLE_FIELDS = [
@@ -499,8 +497,8 @@ class ThermalOutcome:
     """What a thermal run produced.
 
     ``devices`` maps each device to its per-plateau arrays (``temp_c``, ``f0_hz``,
-    ``f0_err_hz``, ``q``, ``q_err``, ``setpoint_c``, and ``sim_f0_hz``/``sim_q`` on the
-    simulated bench) and its analysis (``tcf_ppm_per_c``, ``tcf_err_ppm_per_c``, ...).
+    ``f0_err_hz``, ``q``, ``q_err``, ``setpoint_c``, ``time_s``: when each sweep ended) and
+    its analysis (``tcf_ppm_per_c``, ``tcf_err_ppm_per_c``, ...).
     """
 
     path: Path
@@ -570,11 +568,10 @@ class _Plateau:
 
 @dataclass(frozen=True)
 class _DieFit:
-    """One die's fit at a plateau, the simulator's truth then, and when it ended (run s)."""
+    """One die's fit at a plateau and when it ended (run s)."""
 
     die: SweptDie
     fit: ResonanceFit
-    truth: dict[str, Any] | None
     time_s: float
 
 
@@ -813,9 +810,9 @@ def _sweep_dies(s: _Session, p: _Plateau) -> list[_DieFit]:
         for k, die in enumerate(s.dies):
             if k:
                 run.checkpoint(p.where)
-            fit, truth = _measure(s, die, p.index)
+            fit = _measure(s, die, p.index)
             s.log.read(keep=True)
-            fits.append(_DieFit(die, fit, truth, run.elapsed_s()))
+            fits.append(_DieFit(die, fit, run.elapsed_s()))
         run.checkpoint(p.where)  # an excursion during the last sweep
         if len(run.suspensions) == before or attempt >= s.cfg.plate_sweep_retries:
             return fits
@@ -828,9 +825,7 @@ def _sweep_dies(s: _Session, p: _Plateau) -> list[_DieFit]:
         )
 
 
-def _measure(
-    s: _Session, die: SweptDie, plateau: int
-) -> tuple[ResonanceFit, dict[str, Any] | None]:
+def _measure(s: _Session, die: SweptDie, plateau: int) -> ResonanceFit:
     """Sweep and fit one die at the present plateau (its drive on only meanwhile)."""
     cfg = s.cfg
     sweep = DieSweep(
@@ -842,11 +837,9 @@ def _measure(
         watchdog_s=cfg.watchdog_s,
     )
     with driven(s.station, die):
-        fit = measure_die(
+        return measure_die(
             s.station, die, sweep, stream=s.streams[f"sweep_{die.device}"], plateau=plateau
         )
-        truth = s.station.simulation_truth(die.device)
-    return fit, truth
 
 
 def _settle(s: _Session, p: _Plateau) -> float:
@@ -944,18 +937,9 @@ def _record(s: _Session, p: _Plateau, fits: Sequence[_DieFit], times: dict[str, 
             "vac_pk_v": f.die.vac_pk_v,
             **times,
             "time": f.time_s,
-            **_truth_columns(f.truth),
         }
         s.streams["plateaus"].append(**row)
         s.rows.append(row)
-
-
-def _truth_columns(truth: dict[str, Any] | None) -> dict[str, float]:
-    return {
-        "sim_f0_hz": truth["f0_hz"] if truth else math.nan,
-        "sim_q": truth["q"] if truth else math.nan,
-        "sim_temp_c": truth["temp_c"] if truth else math.nan,
-    }
 
 
 # --------------------------------------------------------------------------------------
@@ -1012,8 +996,8 @@ def _open_previous(path: Path, cfg: ThermalConfig) -> Resume:
 def _copy_previous(
     run: Run, previous: Resume, streams: dict[str, DataStream]
 ) -> list[dict[str, Any]]:
-    """Write the completed plateaus' rows, sweeps, estimates, logs and suspensions into the
-    new file; returns the completed plateaus' rows (times as in the earlier file).
+    """Write the completed plateaus' rows, sweeps, estimates, logs, suspensions and row tables
+    into the new file; returns the completed plateaus' rows (times shifted as in the file).
 
     Times (the ``time`` columns, the logs) are shifted so that the earlier sessions end
     1 s before this one starts: the time axes stay monotonic, earlier sessions negative.
@@ -1027,10 +1011,14 @@ def _copy_previous(
         if not table or "plateau" not in table:
             continue
         previous.copy_rows(stream, np.asarray(table["plateau"], dtype=int) < n_done)
+    previous.copy_tables(run)  # what subscribers recorded beside the copied rows
     if done.any():
         previous.copy_logs(run)
         previous.copy_suspensions(run)
-    return previous.rows("plateaus", _PLATEAU_FIELDS, done)
+    rows = previous.rows("plateaus", _PLATEAU_FIELDS, done)
+    for row in rows:  # on the new file's time axis, as the copied table
+        row["time"] = float(row["time"]) + previous.shift_s
+    return rows
 
 
 def _restore(s: _Session, previous: Resume) -> None:
@@ -1111,11 +1099,7 @@ def _analyze_rows(
             for key in ("setpoint_c", "temp_c", "f0_hz", "f0_err_hz", "q", "q_err", "probe_c")
         }
         arrays["direction"] = [int(r["direction"]) for r in mine]
-        sim = [float(r["sim_f0_hz"]) for r in mine]
-        if sim and all(math.isfinite(v) for v in sim):
-            arrays["sim_f0_hz"] = sim
-            arrays["sim_q"] = [float(r["sim_q"]) for r in mine]
-            arrays["sim_temp_c"] = [float(r["sim_temp_c"]) for r in mine]
+        arrays["time_s"] = [float(r["time"]) for r in mine]  # each sweep's end (run s)
         entry: dict[str, Any] = dict(arrays)
         if len({round(t, 3) for t in arrays["temp_c"]}) >= 2 and len(mine) >= 3:
             dirs = arrays["direction"]

@@ -11,6 +11,7 @@ from sim_backend._truth import (
     TruthRecorder,
     read_truth,
     read_truth_table,
+    truth_at,
     truth_path,
 )
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
@@ -33,5 +34,6 @@ __all__ = [
     "read_truth",
     "read_truth_table",
     "simulated_station",
+    "truth_at",
     "truth_path",
 ]

@@ -43,10 +43,6 @@ class SimulatedStation(Station):
         self.truth = TruthRecorder(bench)
         self.run_subscribers.append(self.truth)
 
-    # transitional: only the thermal protocol still asks (see Station.simulation_truth)
-    def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
-        return dict(self.bench.truth(device_id).as_dict())
-
     def snapshot(self) -> dict[str, Any]:
         """The station's snapshot, marked simulated, with the bench's seed."""
         snap = super().snapshot()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -29,6 +30,7 @@ __all__ = [
     "TruthRecorder",
     "read_truth",
     "read_truth_table",
+    "truth_at",
     "truth_path",
 ]
 
@@ -115,7 +117,8 @@ class TruthRecorder:
     On an ``append`` event of data group ``name`` and on a ``results`` event (table
     ``results``), one row per die of the bench is appended to
     ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
-    event: under the drive, rate and temperature the appended data was taken at.
+    event: under the drive, rate and temperature the appended data was taken at; its
+    ``time_s`` column is the run's elapsed time then (the data's time axis).
 
     Parameters
     ----------
@@ -134,9 +137,13 @@ class TruthRecorder:
 
     def record(self, run: Any, name: str) -> None:
         """Append every die's present truth to ``sim_truth/<device>/<name>`` of ``run``."""
-        units = DieTruth.units()
+        units = {**DieTruth.units(), "time_s": "s"}
+        time_s = float(run.elapsed_s())
         for device_id in self.bench.dies:
-            row = self.bench.truth(device_id).as_dict()
+            row: dict[str, float | bool] = {
+                **self.bench.truth(device_id).as_dict(),
+                "time_s": time_s,
+            }
             run.write_table(truth_path(device_id, name), row, units=units)
 
 
@@ -164,3 +171,26 @@ def read_truth(
         v = table[f.name][row]
         values[f.name] = bool(v) if f.name == "contact" else float(v)
     return DieTruth(**values)
+
+
+def truth_at(
+    path: str | os.PathLike[str],
+    device_id: str,
+    name: str,
+    times_s: Sequence[float] | np.ndarray,
+) -> dict[str, np.ndarray] | None:
+    """A die's truth as recorded with data group ``name`` at the last append at or before
+    each of ``times_s`` (the run's time axis); NaN where none was. None without a table.
+    """
+    table = read_truth_table(path, device_id, name)
+    if not table or "time_s" not in table:
+        return None
+    t = np.asarray(table["time_s"], dtype=float)
+    order = np.argsort(t, kind="stable")
+    t_sorted = t[order]
+    idx = np.searchsorted(t_sorted, np.asarray(times_s, dtype=float), side="right") - 1
+    out: dict[str, np.ndarray] = {}
+    for col, values in table.items():
+        v = np.asarray(values)[order].astype(float)
+        out[col] = np.where(idx >= 0, v[np.clip(idx, 0, None)], np.nan)
+    return out

@@ -122,13 +122,12 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
         per_device: dict[str, dict[str, Any]] = {}
         truth: dict[str, dict[str, Any]] = {}
         for dev, entry in outcome.devices.items():
-            per_device[dev] = {k: v for k, v in entry.items() if not k.startswith("sim_")}
-            if "sim_f0_hz" in entry:
+            per_device[dev] = {k: v for k, v in entry.items() if k != "time_s"}
+            t = _plateau_truth(args, out, dev, entry["time_s"])
+            if t is not None:
                 spec = station.device_spec(dev)
                 truth[dev] = {
-                    "f0_hz": entry["sim_f0_hz"],
-                    "q": entry["sim_q"],
-                    "temp_c": entry["sim_temp_c"],
+                    **t,
                     "catalog_tcf_ppm_per_c": (
                         spec.thermal.tcf_ppm_per_c if spec.thermal is not None else None
                     ),
@@ -155,3 +154,18 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
 
 #: ``labgyro run thermal``: its extra options and command.
 THERMAL = RunHooks(extra_args=_extra_args, command=cmd_thermal)
+
+
+def _plateau_truth(
+    args: argparse.Namespace, out: Path, device: str, times_s: list[float]
+) -> dict[str, list[float]] | None:
+    """The simulator's f0, Q and die temperature at the end of each of a die's sweeps, from
+    the run file's /entry/sim_truth (None on a real bench)."""
+    if not getattr(args, "sim", False):
+        return None
+    from sim_backend import truth_at
+
+    t = truth_at(out, device, f"sweep_{device}", times_s)
+    if t is None:
+        return None
+    return {"f0_hz": t["f0_hz"].tolist(), "q": t["q"].tolist(), "temp_c": t["temp_c"].tolist()}

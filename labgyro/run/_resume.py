@@ -42,6 +42,7 @@ from dataclasses import is_dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
+import h5py
 import numpy as np
 from numpy.typing import ArrayLike
 
@@ -78,6 +79,40 @@ def _fill(table: Mapping[str, np.ndarray], f: Field, n: int) -> np.ndarray:
     return np.zeros(n, dtype=f.dtype) if f.dtype != "f8" else np.full(n, math.nan)
 
 
+def _scalar(value: Any) -> float | int | bool | str:
+    """A table cell as a Python scalar (bytes of a string column decoded)."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    item = value.item() if hasattr(value, "item") else value
+    return item
+
+
+def _read_tables(
+    path: Path,
+) -> tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, str]]]:
+    """Every row table (:meth:`Run.write_table`) of a run file: columns and units."""
+    tables: dict[str, dict[str, np.ndarray]] = {}
+    units: dict[str, dict[str, str]] = {}
+    try:
+        with h5py.File(path, "r") as f:
+            entry = f.get("entry")
+            if not isinstance(entry, h5py.Group):
+                return tables, units
+
+            def visit(name: str, obj: Any) -> None:
+                if isinstance(obj, h5py.Group) and bool(obj.attrs.get("table", False)):
+                    cols = {c: obj[c] for c in obj if isinstance(obj[c], h5py.Dataset)}
+                    tables[name] = {c: d[()] for c, d in cols.items()}
+                    units[name] = {
+                        c: str(d.attrs["units"]) for c, d in cols.items() if "units" in d.attrs
+                    }
+
+            entry.visititems(visit)
+    except OSError:
+        pass
+    return tables, units
+
+
 def _plain(f: Field, value: Any) -> Any:
     """One cell as a Python value: ``str`` for text, ``float`` for floats, else ``int``."""
     if f.dtype == "str":
@@ -101,6 +136,11 @@ class Resume:
         self.cutoff_s: float | None = None
         self.shift_s = 0.0
         self._backup: Path | None = None
+        #: the row tables of the file (path under /entry -> columns), and their units
+        self.tables: tuple[dict[str, dict[str, np.ndarray]], dict[str, dict[str, str]]] = (
+            {},
+            {},
+        )
 
     # ------------------------------------------------------------------ opening, checks
 
@@ -135,6 +175,7 @@ class Resume:
         except (OSError, ValueError) as exc:
             raise StationConfigError(str(path), RESUME_KEY, f"cannot read it: {exc}") from None
         self = cls(path, rf, ())
+        self.tables = _read_tables(path)
         if rf.procedure != procedure:
             raise self.refuse(f"is a {rf.procedure!r} run, not a {procedure} one")
         if unfinished and rf.status == "completed":
@@ -331,6 +372,29 @@ class Resume:
             if sel.any():
                 values = np.asarray(log["value"], dtype=float)[sel]
                 run.log(name, values, units=log["units"], time_s=t[sel] + self.shift_s)
+                n += 1
+        return n
+
+    def copy_tables(self, run: Run) -> int:
+        """Append the rows of every row table of the earlier file (:meth:`Run.write_table`,
+        e.g. what a run subscriber recorded beside the data) to the same table of ``run``.
+
+        A table with a ``time_s`` column keeps its rows up to the cutoff, shifted like the
+        data; one without keeps every row. Returns the rows copied.
+        """
+        cutoff = self._cutoff()
+        tables, units = self.tables
+        n = 0
+        for name, cols in tables.items():
+            size = min((len(v) for v in cols.values()), default=0)
+            keep = np.ones(size, dtype=bool)
+            if "time_s" in cols:
+                keep = np.asarray(cols["time_s"], dtype=float)[:size] <= cutoff
+            for k in np.flatnonzero(keep):
+                row = {c: _scalar(v[k]) for c, v in cols.items()}
+                if "time_s" in row:
+                    row["time_s"] = float(row["time_s"]) + self.shift_s
+                run.write_table(name, row, units=units[name])
                 n += 1
         return n
 

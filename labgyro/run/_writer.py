@@ -670,6 +670,7 @@ def append_table_row(
         raise ValueError(f"table {path!r}: units given for unknown columns {unknown_units}")
     group = _table_group(entry, parts, path)
     if len(group) == 0:
+        group.attrs["table"] = True  # a row table of Run.write_table (Resume copies these)
         for col, (_, dtype) in cells.items():
             ds = group.create_dataset(
                 col, shape=(0,), maxshape=(None,), chunks=(TABLE_CHUNK_ROWS,), dtype=dtype

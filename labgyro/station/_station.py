@@ -309,12 +309,6 @@ class Station:
             out, amplitude_vpk=vac_pk_v / gain, offset_v=vdc_v / gain, on=on
         )
 
-    # transitional: the thermal protocol's per-plateau truth columns still ask (issue 15
-    # item 5, left: its rows and its resume copy need the truth aligned per plateau)
-    def simulation_truth(self, device_id: str) -> dict[str, Any] | None:
-        """None: a real bench has no truth to tell (the simulated station overrides it)."""
-        return None
-
     # ------------------------------------------------------------------ safety and records
     def safe_state(self) -> dict[str, str | None]:
         """Every instrument to its safe state, each attempted whatever the others did;

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 import pytest
 
@@ -220,3 +221,26 @@ def test_config_from_the_file(tmp_path: Path) -> None:
         previous.make_config(ToyConfig, {**kw, "rates_dps": ()})
     with pytest.raises(TypeError):
         previous.config_kwargs(dict)
+
+
+def test_row_tables_are_copied_up_to_the_cutoff_shifted(tmp_path: Path) -> None:
+    """What a subscriber wrote beside the data (Run.write_table) comes along on a resume:
+    rows up to the cutoff, ``time_s`` shifted like the data; a table without ``time_s``
+    whole."""
+    path = tmp_path / "t.h5"
+    with _run(path) as run:
+        for t in (10.0, 20.0, 30.0):
+            run.write_table("beside/steps", {"time_s": t, "value": t / 10}, units={"time_s": "s"})
+        run.write_table("beside/notes", {"n": 7})
+    previous = Resume.open(path, "toy")
+    assert set(previous.tables[0]) == {"beside/steps", "beside/notes"}
+    previous.backup()
+    with _run(path, overwrite=True) as run:
+        shift = previous.set_cutoff(20.0)
+        assert previous.copy_tables(run) == 3  # two timed rows up to 20 s, the untimed one
+    with h5py.File(path, "r") as f:
+        steps = f["entry/beside/steps"]
+        np.testing.assert_allclose(steps["time_s"][()], [10.0 + shift, 20.0 + shift])
+        np.testing.assert_allclose(steps["value"][()], [1.0, 2.0])
+        assert steps["time_s"].attrs["units"] == "s"
+        assert list(f["entry/beside/notes/n"][()]) == [7]

@@ -29,10 +29,23 @@ from procedures import (
     analyze_thermal_run,
     run_thermal,
 )
-from sim_backend import simulated_station
+from sim_backend import simulated_station, truth_at
 from sim_backend._bench import FOLLOW_STEP_S
 
 PAIR = ("cantilever-1", "crab-leg-2")
+
+
+def _truth(out: ThermalOutcome, dev: str) -> dict[str, np.ndarray]:
+    """The simulator's truth at the end of each of a die's sweeps (its recorder's table)."""
+    t = truth_at(out.path, dev, f"sweep_{dev}", out.devices[dev]["time_s"])
+    assert t is not None, "the simulated station records its truth beside the sweeps"
+    return t
+
+
+def _row_truth(path: Path, row: dict[str, Any]) -> dict[str, float]:
+    t = truth_at(path, row["device"], f"sweep_{row['device']}", [row["time"]])
+    assert t is not None
+    return {k: float(v[0]) for k, v in t.items()}
 
 
 def _station(**kw: Any) -> Station:
@@ -80,15 +93,16 @@ def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, floa
     for dev in PAIR:
         e = out.devices[dev]
         assert e["setpoint_c"] == list(DEFAULT_PLATEAUS_C)
-        f, sim_f = np.array(e["f0_hz"]), np.array(e["sim_f0_hz"])
-        q, sim_q = np.array(e["q"]), np.array(e["sim_q"])
+        truth = _truth(out, dev)
+        f, sim_f = np.array(e["f0_hz"]), truth["f0_hz"]
+        q, sim_q = np.array(e["q"]), truth["q"]
         # frequency at each plateau within 0.2 Hz of the bench truth, Q within 5 %
         assert np.max(np.abs(f - sim_f)) < 0.2, (dev, f - sim_f)
         assert np.max(np.abs(q / sim_q - 1)) < 0.05, (dev, q / sim_q)
         # ... and honestly within its uncertainty (4 sigma + the drive's small bending)
         assert np.all(np.abs(f - sim_f) < 4 * np.array(e["f0_err_hz"]) + 0.02)
         # after 25 min the die sits at the setpoint
-        assert np.max(np.abs(np.array(e["sim_temp_c"]) - np.array(e["setpoint_c"]))) < 0.05
+        assert np.max(np.abs(truth["temp_c"] - np.array(e["setpoint_c"]))) < 0.05
         # TCF within 10 % of the catalog's (Table 6.4, least squares over 22..110 °C)
         spec = device(dev)
         assert spec.thermal is not None
@@ -153,8 +167,9 @@ def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) 
     assert out.time_saved_s == pytest.approx(sum(cfg.dwell_s - d for d in dwell))
     assert out.time_saved_s > 2 * 600
     for r in out.plateaus:  # settled enough: still on the truth, die within 0.1 °C
-        assert abs(r["f0_hz"] - r["sim_f0_hz"]) < 0.2
-        assert abs(r["sim_temp_c"] - r["setpoint_c"]) < 0.1
+        truth = _row_truth(out.path, r)
+        assert abs(r["f0_hz"] - truth["f0_hz"]) < 0.2
+        assert abs(truth["temp_c"] - r["setpoint_c"]) < 0.1
     rf = read_run(out.path)
     est = rf.data["settling"]
     assert len(est["f0_hz"]) >= 2 * 2 * (cfg.settle_consecutive + 1)
@@ -323,8 +338,9 @@ def test_plate_excursion_suspends_the_plateau_and_resumes(
     (row,) = [r for r in out.plateaus if r["plateau"] == 1]
     assert row["dwell_s"] == cfg.dwell_s
     # the sweep kept is one taken with the plate back: the die near the plateau, f0 on truth
-    assert abs(row["sim_temp_c"] - 40.0) < 0.5 and abs(row["plate_c"] - 40.0) <= 1.5
-    assert abs(row["f0_hz"] - row["sim_f0_hz"]) < 0.2
+    truth = _row_truth(out.path, row)
+    assert abs(truth["temp_c"] - 40.0) < 0.5 and abs(row["plate_c"] - 40.0) <= 1.5
+    assert abs(row["f0_hz"] - truth["f0_hz"]) < 0.2
     assert row["time"] > s.end_s
     plate = rf.logs["plate_temp"]
     during = (plate["time"] >= s.start_s) & (plate["time"] <= s.end_s)
@@ -399,7 +415,7 @@ def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> No
     for dev in PAIR:
         e = out.devices[dev]
         assert e["setpoint_c"] == [22.0, 40.0, 60.0]
-        assert np.max(np.abs(np.array(e["f0_hz"]) - np.array(e["sim_f0_hz"]))) < 0.2
+        assert np.max(np.abs(np.array(e["f0_hz"]) - _truth(out, dev)["f0_hz"])) < 0.2
         assert math.isfinite(e["tcf_ppm_per_c"])
         assert set(np.unique(rf.data[f"sweep_{dev}"]["plateau"])) == {0, 1, 2}
     assert not Path(str(path) + ".orig").exists()
