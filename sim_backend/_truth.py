@@ -115,28 +115,45 @@ class TruthRecorder:
     On an ``append`` event of data group ``name`` and on a ``results`` event (table
     ``results``), one row per die of the bench is appended to
     ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
-    event: under the drive, rate and temperature the appended data was taken at.
+    event: under the drive, rate and temperature the appended data was taken at. Each row
+    also has ``time`` (s since the run started). Appends to a group that come less than
+    ``min_interval_s`` of lab time after its last recorded row are not recorded (a
+    recording's polls: the truth moves slowly, and computing it costs milliseconds);
+    results always are.
 
     Parameters
     ----------
     bench : SimBench
         The bench whose dies are recorded.
+    min_interval_s : float
+        Shortest lab time between two recorded rows of one data group.
     """
 
-    def __init__(self, bench: SimBench) -> None:
+    def __init__(self, bench: SimBench, min_interval_s: float = 0.25) -> None:
         self.bench = bench
+        self.min_interval_s = float(min_interval_s)
+        self._last: dict[tuple[int, str], float] = {}
 
     def __call__(self, event: Any) -> None:
         if event.kind == "append" and event.name:
+            key = (id(event.run), str(event.name))
+            now = float(event.run.elapsed_s())
+            last = self._last.get(key)
+            if last is not None and now - last < self.min_interval_s:
+                return
+            self._last[key] = now
             self.record(event.run, str(event.name))
         elif event.kind == "results":
             self.record(event.run, RESULTS_TABLE)
+        elif event.kind == "close":
+            self._last = {k: v for k, v in self._last.items() if k[0] != id(event.run)}
 
     def record(self, run: Any, name: str) -> None:
         """Append every die's present truth to ``sim_truth/<device>/<name>`` of ``run``."""
-        units = DieTruth.units()
+        units = {**DieTruth.units(), "time": "s"}
+        time_s = float(run.elapsed_s())
         for device_id in self.bench.dies:
-            row = self.bench.truth(device_id).as_dict()
+            row = {**self.bench.truth(device_id).as_dict(), "time": time_s}
             run.write_table(truth_path(device_id, name), row, units=units)
 
 
