@@ -118,8 +118,9 @@ class TruthRecorder:
     ``results``), one row per die of the bench is appended to
     ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
     event: under the drive, rate and temperature the appended data was taken at. Each row
-    also has ``time_s`` (the run's elapsed time, the data's time axis: :func:`truth_at`). Appends to a group that come less than
-    ``min_interval_s`` of lab time after its last recorded row are not recorded (a
+    also has ``time_s`` (the run's elapsed time, the data's time axis: :func:`truth_at`).
+    Appends to a group that come less than ``min_interval_s`` of lab time after its last
+    recorded row are not recorded (a
     recording's polls: the truth moves slowly, and computing it costs milliseconds);
     results always are.
 
