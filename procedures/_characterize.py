@@ -25,6 +25,7 @@ from typing import Any
 from labgyro.core import dumps_strict
 from labgyro.station import Station
 from procedures._registry import get_procedure, param
+from procedures._shared_options import shared
 from procedures.blocks import Progress
 
 __all__ = [
@@ -47,7 +48,7 @@ class CharacterizeConfig:
     ``rate_dwell_s`` is the dwell per rate-table step.
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id"))
+    device: str = shared("--device", help="catalog device id")
     steps: tuple[str, ...] = field(
         default=DEFAULT_STEPS,
         metadata=param(

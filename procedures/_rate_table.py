@@ -89,6 +89,7 @@ from labgyro.run import (
 )
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     ORBITS,
     PHASE_DWELL,
@@ -242,13 +243,10 @@ class RateTableConfig:
         an overload fails the run at once (the driver's check).
     """
 
-    device: str = field(
-        metadata=param(
-            "--device",
-            "",
-            "catalog device id (see 'labgyro devices'); required unless --resume",
-            optional=True,
-        )
+    device: str = shared(
+        "--device",
+        help="catalog device id (see 'labgyro devices'); required unless --resume",
+        optional=True,
     )
     rates_dps: tuple[float, ...] = field(
         default=DEFAULT_RATES_DPS,
@@ -262,12 +260,8 @@ class RateTableConfig:
     dwell_s: float = field(
         default=2.0, metadata=param("--dwell-s", "s", "recording time per step (lab s)")
     )
-    bandwidth_hz: float = field(
-        default=10.0, metadata=param("--bandwidth-hz", "Hz", "designed PLL bandwidth")
-    )
-    dual: bool = field(
-        default=False, metadata=param("--dual", "", "track the sense mode too (split, split model)")
-    )
+    bandwidth_hz: float = shared("--bandwidth-hz", 10.0)
+    dual: bool = shared("--dual", False)
     accel_dps2: float | None = field(
         default=None,
         metadata=param(
@@ -296,52 +290,17 @@ class RateTableConfig:
             "PLL settle after the table settled (default --settle-taus loop time constants)",
         ),
     )
-    settle_taus: float = field(
-        default=5.0,
-        metadata=param("--settle-taus", "", "PLL settle in slowest-loop time constants"),
+    settle_taus: float = shared("--settle-taus", 5.0)
+    vdc_v: float | None = shared("--vdc", None)
+    drive_vpp: float = shared(
+        "--drive-vpp", 0.01, help="linear drive: AC at the die (V peak-to-peak)"
     )
-    vdc_v: float | None = field(
-        default=None,
-        metadata=param("--vdc", "V", "DC bias at the die (default 20 % of pull-in)", metavar="V"),
-    )
-    drive_vpp: float = field(
-        default=0.01,
-        metadata=param(
-            "--drive-vpp", "V", "linear drive: AC at the die (V peak-to-peak)", metavar="V"
-        ),
-    )
-    sense_vdc_v: float | None = field(
-        default=None,
-        metadata=param(
-            "--sense-vdc",
-            "V",
-            "sidewall DC bias with --dual (default 75 % of its limit)",
-            metavar="V",
-        ),
-    )
-    range_linewidths: float = field(
-        default=5.0, metadata=param("--range-linewidths", "", "PLL frequency range in linewidths")
-    )
-    lock_timeout_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--lock-timeout-s",
-            "s",
-            "fail when a PLL has not locked in this time (default: from the loop design)",
-        ),
-    )
-    poll_s: float = field(
-        default=0.1,
-        metadata=param("--poll-s", "s", "poll period of the table and of the PLL records"),
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
-    agc: bool = field(
-        default=True,
-        metadata=param("--no-agc", "", "do not hold the amplitude with a PID", negate=True),
-    )
+    sense_vdc_v: float | None = shared("--sense-vdc", None)
+    range_linewidths: float = shared("--range-linewidths", 5.0)
+    lock_timeout_s: float | None = shared("--lock-timeout-s", None)
+    poll_s: float = shared("--poll-s", 0.1)
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
+    agc: bool = shared("--no-agc", True)
     min_rate_for_pct_dps: float = field(
         default=0.0,
         metadata=param(
@@ -350,35 +309,10 @@ class RateTableConfig:
             "nonlinearity in % of output uses steps above this rate",
         ),
     )
-    suspend: bool = field(
-        default=True,
-        metadata=param(
-            "--no-suspend",
-            "",
-            "do not suspend while a PLL is unlocked or an input clips",
-            negate=True,
-        ),
-    )
-    suspend_timeout_s: float = field(
-        default=60.0,
-        metadata=param("--suspend-timeout-s", "s", "fail after a suspension this long"),
-    )
-    resume_after_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--resume-after-s",
-            "s",
-            "resume once a suspension's cause has held this long (default: the PLL settle)",
-        ),
-    )
-    relock_interval_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--relock-interval-s",
-            "s",
-            "relock an unlocked PLL this often (default max(1 s, 20 / bandwidth))",
-        ),
-    )
+    suspend: bool = shared("--no-suspend", True)
+    suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
+    resume_after_s: float | None = shared("--resume-after-s", None)
+    relock_interval_s: float | None = shared("--relock-interval-s", None)
     drive: str = field(
         default="linear",
         metadata=param(

@@ -24,6 +24,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, Run, RunFile
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     Probe,
     Progress,
@@ -54,43 +55,20 @@ _DECAY_FIELDS = [
 class RingdownConfig:
     """Settings of a ring-down (voltages at the die)."""
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    mode: str = field(
-        default="drive", metadata=param("--mode", "", "mode rung down", choices=("drive", "sense"))
-    )
-    vdc_v: float | None = field(
-        default=None,
-        metadata=param("--vdc", "V", "DC bias at the die (default 5 % of pull-in)", metavar="V"),
-    )
-    drive_vpp: float = field(
-        default=0.02,
-        metadata=param(
-            "--drive-vpp", "V", "AC drive of the locating sweep, peak-to-peak", metavar="V"
-        ),
+    device: str = shared("--device")
+    mode: str = shared("--mode", "drive")
+    vdc_v: float | None = shared("--vdc", None, help="DC bias at the die (default 5 % of pull-in)")
+    drive_vpp: float = shared(
+        "--drive-vpp", 0.02, help="AC drive of the locating sweep, peak-to-peak"
     )
     record_taus: float = field(
         default=5.0, metadata=param("--record-taus", "", "decay times recorded")
     )
-    target_gap_fraction: float = field(
-        default=0.01,
-        metadata=param(
-            "--target-gap-fraction",
-            "",
-            "motion amplitude before the decay, as a fraction of the gap",
-        ),
-    )
+    target_gap_fraction: float = shared("--target-gap-fraction", 0.01)
     repeats: int = field(default=3, metadata=param("--repeats", "", "ring-downs averaged"))
-    q_guess: float | None = field(
-        default=None,
-        metadata=param(
-            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
-        ),
-    )
-    points: int = field(default=121, metadata=param("--points", "", "points of the locating sweep"))
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
+    q_guess: float | None = shared("--q-guess", None)
+    points: int = shared("--points", 121, help="points of the locating sweep")
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
 
     def __post_init__(self) -> None:
         if self.mode not in ("drive", "sense"):

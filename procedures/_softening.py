@@ -30,6 +30,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, RunFile
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     DriveLadder,
     FineSweep,
@@ -120,7 +121,7 @@ class SofteningConfig:
         electrostatic spring grows with the bias and would otherwise bend the resonance.
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
+    device: str = shared("--device")
     max_fraction: float = field(
         default=0.6,
         metadata=param("--max-fraction", "", "largest bias as a fraction of the catalog pull-in"),
@@ -132,39 +133,15 @@ class SofteningConfig:
         ),
     )
     steps: int = field(default=6, metadata=param("--steps", "", "bias steps"))
-    drive_vpp: float = field(
-        default=0.02,
-        metadata=param(
-            "--drive-vpp",
-            "V",
-            "AC drive at the lowest bias, peak-to-peak (scaled as 1/Vdc)",
-            metavar="V",
-        ),
+    drive_vpp: float = shared(
+        "--drive-vpp", 0.02, help="AC drive at the lowest bias, peak-to-peak (scaled as 1/Vdc)"
     )
-    points: int = field(default=121, metadata=param("--points", "", "points of each sweep"))
-    span_linewidths: float = field(
-        default=10.0, metadata=param("--span-linewidths", "", "sweep span in linewidths")
-    )
-    q_guess: float | None = field(
-        default=None,
-        metadata=param(
-            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
-        ),
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
-    settle_inaccuracy: float = field(
-        default=1e-3,
-        metadata=param(
-            "--settle-inaccuracy", "", "residual transient allowed before a point is averaged"
-        ),
-    )
-    avg_tc: float = field(
-        default=10.0,
-        metadata=param("--avg-tc", "", "averaging per point, in filter time constants"),
-    )
+    points: int = shared("--points", 121, help="points of each sweep")
+    span_linewidths: float = shared("--span-linewidths", 10.0, help="sweep span in linewidths")
+    q_guess: float | None = shared("--q-guess", None)
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
+    settle_inaccuracy: float = shared("--settle-inaccuracy", 1e-3)
+    avg_tc: float = shared("--avg-tc", 10.0)
 
     def __post_init__(self) -> None:
         if not 0 < self.max_fraction < 1:

@@ -44,6 +44,7 @@ from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Result, Run, RunFile
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     LOAD_OHM,
     MODE_ELECTRODES,
@@ -133,32 +134,18 @@ class SpectrumConfig:
         HF2 readout: recording length in demodulator time constants.
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    mode: str = field(
-        default="drive", metadata=param("--mode", "", "mode to drive", choices=("drive", "sense"))
+    device: str = shared("--device")
+    mode: str = shared("--mode", "drive", help="mode to drive")
+    drive_vpp: float | None = shared(
+        "--drive-vpp",
+        None,
+        help="largest AC drive at the die, peak-to-peak (default the catalog test voltage)",
     )
-    drive_vpp: float | None = field(
-        default=None,
-        metadata=param(
-            "--drive-vpp",
-            "V",
-            "largest AC drive at the die, peak-to-peak (default the catalog test voltage)",
-            metavar="V",
-        ),
-    )
-    probe_fraction: float = field(
-        default=0.1,
-        metadata=param(
-            "--probe-fraction", "", "the search runs at this fraction of the largest amplitude"
-        ),
-    )
-    target_gap_fraction: float = field(
-        default=0.03,
-        metadata=param(
-            "--target-gap-fraction",
-            "",
-            "motion amplitude the working drive aims at (fraction of the gap)",
-        ),
+    probe_fraction: float = shared("--probe-fraction", 0.1)
+    target_gap_fraction: float = shared(
+        "--target-gap-fraction",
+        0.03,
+        help="motion amplitude the working drive aims at (fraction of the gap)",
     )
     f0_hz: float | None = field(
         default=None,
@@ -168,12 +155,7 @@ class SpectrumConfig:
             "mechanical resonance to drive at half of (default: located by a 3ω sweep)",
         ),
     )
-    q_guess: float | None = field(
-        default=None,
-        metadata=param(
-            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
-        ),
-    )
+    q_guess: float | None = shared("--q-guess", None)
     harmonics: tuple[int, ...] = field(
         default=(1, 2, 3, 4, 5),
         metadata=param(
@@ -184,7 +166,7 @@ class SpectrumConfig:
     span_rbw: float = field(
         default=20.0, metadata=param("--span-rbw", "", "span of a line zoom, in RBWs")
     )
-    points: int = field(default=1001, metadata=param("--points", "", "points of a line zoom"))
+    points: int = shared("--points", 1001, help="points of a line zoom")
     overview_points: int = field(
         default=4001, metadata=param("--overview-points", "", "points of the overview trace")
     )
@@ -192,17 +174,12 @@ class SpectrumConfig:
         default=10.0,
         metadata=param("--detect-db", "dB", "a line is detected this far above the floor"),
     )
-    current_gain_v_per_a: float = field(
-        default=1e6, metadata=param("--current-gain", "V/A", "HF2TA gain", metavar="V_PER_A")
+    current_gain_v_per_a: float = shared(
+        "--current-gain", 1e6, help="HF2TA gain", metavar="V_PER_A"
     )
-    input_range_v: float = field(
-        default=1.0, metadata=param("--input-range-v", "V", "HF2 signal input range")
-    )
-    settle_taus: float = field(
-        default=12.0,
-        metadata=param(
-            "--settle-taus", "", "wait after setting the working drive, in mode decay times"
-        ),
+    input_range_v: float = shared("--input-range-v", 1.0)
+    settle_taus: float = shared(
+        "--settle-taus", 12.0, help="wait after setting the working drive, in mode decay times"
     )
     hf2_tcs: float = field(
         default=300.0,

@@ -32,6 +32,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.run import Result, Run, RunFile
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     FineSweep,
     Probe,
@@ -87,56 +88,25 @@ class SweepConfig:
         Averaging per point, in filter time constants.
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    mode: str = field(
-        default="drive",
-        metadata=param("--mode", "", "catalog mode to look for", choices=("drive", "sense")),
-    )
-    vdc_v: float | None = field(
-        default=None,
-        metadata=param("--vdc", "V", "DC bias at the die (default 5 % of pull-in)", metavar="V"),
-    )
-    drive_vpp: float = field(
-        default=0.02,
-        metadata=param("--drive-vpp", "V", "AC drive at the die, peak-to-peak", metavar="V"),
-    )
-    points: int = field(default=201, metadata=param("--points", "", "points of the fine sweep"))
-    span_linewidths: float = field(
-        default=10.0, metadata=param("--span-linewidths", "", "fine sweep span in linewidths")
-    )
+    device: str = shared("--device")
+    mode: str = shared("--mode", "drive", help="catalog mode to look for")
+    vdc_v: float | None = shared("--vdc", None, help="DC bias at the die (default 5 % of pull-in)")
+    drive_vpp: float = shared("--drive-vpp", 0.02)
+    points: int = shared("--points", 201)
+    span_linewidths: float = shared("--span-linewidths", 10.0)
     center_hz: float | None = field(
         default=None,
         metadata=param(
             "--center-hz", "Hz", "skip the coarse search and centre the fine sweep here"
         ),
     )
-    q_guess: float | None = field(
-        default=None,
-        metadata=param(
-            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
-        ),
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
-    input_range_v: float = field(
-        default=1.0, metadata=param("--input-range-v", "V", "HF2 signal input range")
-    )
+    q_guess: float | None = shared("--q-guess", None)
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
+    input_range_v: float = shared("--input-range-v", 1.0)
     order: int = field(default=4, metadata=param("--order", "", "demodulator filter order"))
-    settle_inaccuracy: float = field(
-        default=1e-3,
-        metadata=param(
-            "--settle-inaccuracy", "", "residual transient allowed before a point is averaged"
-        ),
-    )
-    avg_tc: float = field(
-        default=10.0,
-        metadata=param("--avg-tc", "", "averaging per point, in filter time constants"),
-    )
-    max_refinements: int = field(
-        default=2, metadata=param("--max-refinements", "", "re-centred fine sweeps at most")
-    )
+    settle_inaccuracy: float = shared("--settle-inaccuracy", 1e-3)
+    avg_tc: float = shared("--avg-tc", 10.0)
+    max_refinements: int = shared("--max-refinements", 2)
 
     def __post_init__(self) -> None:
         if self.drive_vpp <= 0 or not math.isfinite(self.drive_vpp):

@@ -83,6 +83,7 @@ from labgyro.run import (
 )
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     CURRENT_GAINS_V_PER_A,
     SWEEP_FIELDS,
@@ -209,14 +210,11 @@ class ThermalConfig:
         suspension during the sweeps redoes them, at most ``plate_sweep_retries`` times.
     """
 
-    devices: tuple[str, ...] = field(
-        default=("cantilever-1", "crab-leg-2"),
-        metadata=param(
-            "--device",
-            "",
-            "catalog device id, once or twice (default: cantilever-1 and crab-leg-2)",
-            append=True,
-        ),
+    devices: tuple[str, ...] = shared(
+        "--device",
+        ("cantilever-1", "crab-leg-2"),
+        help="catalog device id, once or twice (default: cantilever-1 and crab-leg-2)",
+        append=True,
     )
     temps_c: tuple[float, ...] = field(
         default=DEFAULT_PLATEAUS_C,
@@ -279,9 +277,7 @@ class ThermalConfig:
             scale=60.0,
         ),
     )
-    poll_s: float = field(
-        default=10.0, metadata=param("--poll-s", "s", "plate poll (and log) period")
-    )
+    poll_s: float = shared("--poll-s", 10.0, help="plate poll (and log) period")
     vdc_fraction: float = field(
         default=0.25,
         metadata=param("--vdc-fraction", "", "DC bias as a fraction of the catalog pull-in"),
@@ -308,10 +304,8 @@ class ThermalConfig:
             choices=("aged", "initial"),
         ),
     )
-    points: int = field(default=121, metadata=param("--points", "", "points of the fine sweep"))
-    span_linewidths: float = field(
-        default=6.0, metadata=param("--span-linewidths", "", "fine sweep span in linewidths")
-    )
+    points: int = shared("--points", 121)
+    span_linewidths: float = shared("--span-linewidths", 6.0)
     avg_s: float = field(
         default=1.0, metadata=param("--avg-s", "s", "averaging per point at the first plateau")
     )
@@ -329,14 +323,8 @@ class ThermalConfig:
     max_avg_s: float = field(
         default=4.0, metadata=param("--max-avg-s", "s", "most averaging per point")
     )
-    current_gain_v_per_a: float | None = field(
-        default=None,
-        metadata=param(
-            "--current-gain",
-            "V/A",
-            "HF2TA gain (default: chosen from the predicted feedthrough)",
-            metavar="V/A",
-        ),
+    current_gain_v_per_a: float | None = shared(
+        "--current-gain", None, help="HF2TA gain (default: chosen from the predicted feedthrough)"
     )
     temperature_source: str = field(
         default="plate",

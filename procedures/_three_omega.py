@@ -31,6 +31,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Result, Run, RunFile
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     MODE_ELECTRODES,
     DriveTarget,
@@ -81,28 +82,18 @@ class ThreeOmegaConfig:
         sidewall electrode).
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    drive_vpp: float | None = field(
-        default=None,
-        metadata=param(
-            "--drive-vpp",
-            "V",
-            "largest AC drive at the die, peak-to-peak (default: catalog test voltage); the "
-            "procedure lowers it to keep the motion small",
-            metavar="V",
+    device: str = shared("--device")
+    drive_vpp: float | None = shared(
+        "--drive-vpp",
+        None,
+        help=(
+            "largest AC drive at the die, peak-to-peak (default: catalog test "
+            "voltage); the procedure lowers it to keep the motion small"
         ),
     )
-    probe_fraction: float = field(
-        default=0.1,
-        metadata=param(
-            "--probe-fraction", "", "the search runs at this fraction of the largest amplitude"
-        ),
-    )
-    target_gap_fraction: float = field(
-        default=0.03,
-        metadata=param(
-            "--target-gap-fraction", "", "motion amplitude to aim at, as a fraction of the gap"
-        ),
+    probe_fraction: float = shared("--probe-fraction", 0.1)
+    target_gap_fraction: float = shared(
+        "--target-gap-fraction", 0.03, help="motion amplitude to aim at, as a fraction of the gap"
     )
     modes: tuple[str, ...] = field(
         default=("drive", "sense"),
@@ -113,36 +104,14 @@ class ThreeOmegaConfig:
             choices=("drive", "sense"),
         ),
     )
-    points: int = field(default=201, metadata=param("--points", "", "points of the fine sweep"))
-    span_linewidths: float = field(
-        default=10.0, metadata=param("--span-linewidths", "", "fine sweep span in linewidths")
-    )
-    q_guess: float | None = field(
-        default=None,
-        metadata=param(
-            "--q-guess", "", "expected Q (default: the catalog's initial Q; give it for aged dies)"
-        ),
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
-    input_range_v: float = field(
-        default=1.0, metadata=param("--input-range-v", "V", "HF2 signal input range")
-    )
-    settle_inaccuracy: float = field(
-        default=1e-3,
-        metadata=param(
-            "--settle-inaccuracy", "", "residual transient allowed before a point is averaged"
-        ),
-    )
-    avg_tc: float = field(
-        default=30.0,
-        metadata=param("--avg-tc", "", "averaging per point, in filter time constants"),
-    )
-    max_refinements: int = field(
-        default=2, metadata=param("--max-refinements", "", "re-centred fine sweeps at most")
-    )
+    points: int = shared("--points", 201)
+    span_linewidths: float = shared("--span-linewidths", 10.0)
+    q_guess: float | None = shared("--q-guess", None)
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
+    input_range_v: float = shared("--input-range-v", 1.0)
+    settle_inaccuracy: float = shared("--settle-inaccuracy", 1e-3)
+    avg_tc: float = shared("--avg-tc", 30.0)
+    max_refinements: int = shared("--max-refinements", 2)
 
     def __post_init__(self) -> None:
         if self.drive_vpp is not None and not self.drive_vpp > 0:

@@ -14,7 +14,7 @@ loss of lock is recorded and reported, never silent.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +24,7 @@ from labgyro.analysis import ResonanceFit
 from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
-from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     Lock,
     Probe,
@@ -64,56 +64,24 @@ class TrackConfig:
     the feedthrough for a PLL to find a phase slope.
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    duration_s: float = field(
-        default=2.0, metadata=param("--duration-s", "s", "tracking time (lab s)")
+    device: str = shared("--device")
+    duration_s: float = shared("--duration-s", 2.0)
+    bandwidth_hz: float = shared("--bandwidth-hz", 10.0)
+    vdc_v: float | None = shared("--vdc", None)
+    drive_vpp: float = shared("--drive-vpp", 0.001)
+    range_linewidths: float = shared("--range-linewidths", 5.0)
+    lock_timeout_s: float | None = shared(
+        "--lock-timeout-s",
+        None,
+        help="fail when the PLL has not locked in this time (default: from the loop design)",
     )
-    bandwidth_hz: float = field(
-        default=10.0, metadata=param("--bandwidth-hz", "Hz", "designed PLL bandwidth")
+    poll_s: float = shared("--poll-s", 0.1, help="poll period of the PLL records")
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
+    agc: bool = shared("--no-agc", True)
+    dual: bool = shared(
+        "--dual", False, help="track the sense mode too (PLL 1, sidewall electrode)"
     )
-    vdc_v: float | None = field(
-        default=None,
-        metadata=param("--vdc", "V", "DC bias at the die (default 20 % of pull-in)", metavar="V"),
-    )
-    drive_vpp: float = field(
-        default=0.001,
-        metadata=param("--drive-vpp", "V", "AC drive at the die, peak-to-peak", metavar="V"),
-    )
-    range_linewidths: float = field(
-        default=5.0, metadata=param("--range-linewidths", "", "PLL frequency range in linewidths")
-    )
-    lock_timeout_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--lock-timeout-s",
-            "s",
-            "fail when the PLL has not locked in this time (default: from the loop design)",
-        ),
-    )
-    poll_s: float = field(
-        default=0.1, metadata=param("--poll-s", "s", "poll period of the PLL records")
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
-    agc: bool = field(
-        default=True,
-        metadata=param("--no-agc", "", "do not hold the amplitude with a PID", negate=True),
-    )
-    dual: bool = field(
-        default=False,
-        metadata=param("--dual", "", "track the sense mode too (PLL 1, sidewall electrode)"),
-    )
-    sense_vdc_v: float | None = field(
-        default=None,
-        metadata=param(
-            "--sense-vdc",
-            "V",
-            "sidewall DC bias with --dual (default 75 % of its limit)",
-            metavar="V",
-        ),
-    )
+    sense_vdc_v: float | None = shared("--sense-vdc", None)
 
     def __post_init__(self) -> None:
         if not self.duration_s > 0:

@@ -44,6 +44,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures._registry import param
+from procedures._shared_options import shared
 from procedures.blocks import (
     BlockMeans,
     Lock,
@@ -99,39 +100,23 @@ class ZeroRateConfig:
     ``locked`` result says so) and an overload fails the run at once (the driver's check).
     """
 
-    device: str = field(metadata=param("--device", "", "catalog device id (see 'labgyro devices')"))
-    duration_s: float = field(
-        default=3 * 3600.0, metadata=param("--duration-s", "s", "record (lab s)")
-    )
+    device: str = shared("--device")
+    duration_s: float = shared("--duration-s", 3 * 3600.0, help="record (lab s)")
     rate_hz: float = field(
         default=1800.0, metadata=param("--rate-hz", "Hz", "detector sample rate")
     )
-    bandwidth_hz: float = field(
-        default=10.0, metadata=param("--bandwidth-hz", "Hz", "designed PLL bandwidth")
-    )
+    bandwidth_hz: float = shared("--bandwidth-hz", 10.0)
     block_s: float | None = field(
         default=None,
         metadata=param(
             "--block-s", "s", "length of a streamed block (default: the procedure's choice)"
         ),
     )
-    vdc_v: float | None = field(
-        default=None,
-        metadata=param("--vdc", "V", "DC bias at the die (default 20 % of pull-in)", metavar="V"),
-    )
-    drive_vpp: float = field(
-        default=0.001, metadata=param("--drive-vpp", "V", "AC drive at the die, pk-pk", metavar="V")
-    )
-    range_linewidths: float = field(
-        default=5.0, metadata=param("--range-linewidths", "", "PLL frequency range in linewidths")
-    )
-    poll_s: float = field(
-        default=1.0, metadata=param("--poll-s", "s", "poll period of the lock checks")
-    )
-    current_gain_v_per_a: float = field(
-        default=1e6,
-        metadata=param("--current-gain", "V/A", "HF2TA current gain (a decade)", metavar="V/A"),
-    )
+    vdc_v: float | None = shared("--vdc", None)
+    drive_vpp: float = shared("--drive-vpp", 0.001, help="AC drive at the die, pk-pk")
+    range_linewidths: float = shared("--range-linewidths", 5.0)
+    poll_s: float = shared("--poll-s", 1.0, help="poll period of the lock checks")
+    current_gain_v_per_a: float = shared("--current-gain", 1e6)
     scale_factor_hz_per_dps: float | None = field(
         default=None,
         metadata=param(
@@ -141,39 +126,11 @@ class ZeroRateConfig:
             metavar="HZ_PER_DPS",
         ),
     )
-    agc: bool = field(
-        default=True,
-        metadata=param("--no-agc", "", "do not hold the amplitude with a PID", negate=True),
-    )
-    suspend: bool = field(
-        default=True,
-        metadata=param(
-            "--no-suspend",
-            "",
-            "do not suspend while a PLL is unlocked or an input clips",
-            negate=True,
-        ),
-    )
-    suspend_timeout_s: float = field(
-        default=60.0,
-        metadata=param("--suspend-timeout-s", "s", "fail after a suspension this long"),
-    )
-    resume_after_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--resume-after-s",
-            "s",
-            "resume once a suspension's cause has held this long (default: the PLL settle)",
-        ),
-    )
-    relock_interval_s: float | None = field(
-        default=None,
-        metadata=param(
-            "--relock-interval-s",
-            "s",
-            "relock an unlocked PLL this often (default max(1 s, 20 / bandwidth))",
-        ),
-    )
+    agc: bool = shared("--no-agc", True)
+    suspend: bool = shared("--no-suspend", True)
+    suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
+    resume_after_s: float | None = shared("--resume-after-s", None)
+    relock_interval_s: float | None = shared("--relock-interval-s", None)
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
