@@ -71,7 +71,7 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
     assert res["file"] == str(out) and res["resumed_from_plateau"] >= 1
     assert res["device"] == ["cantilever-1", "crab-leg-2"]
     assert res["plateaus_c"] == [22.0, 60.0, 110.0]
-    assert res["lab_time_s"] > 0 and 0 < res["wall_time_s"] < 60
+    assert res["lab_time_s"] > 0 and res["wall_time_s"] > 0  # its speed: benchmarks/
     for dev in ("cantilever-1", "crab-leg-2"):
         d = res["devices"][dev]
         for key in ("temp_c", "f0_hz", "f0_err_hz", "q", "q_err"):

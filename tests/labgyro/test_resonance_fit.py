@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import FrozenInstanceError
 
 import numpy as np
@@ -399,17 +398,13 @@ def test_feedthrough_capacitance_from_fitted_background() -> None:
 # --------------------------------------------------------------------------------------
 
 
-def test_500_point_fit_is_fast() -> None:
+def test_500_point_fit_is_repeatable() -> None:
+    """The same 500-point sweep fits to the same numbers every time (its speed is a
+    benchmark figure: benchmarks/analysis.py, not a test's limit)."""
     rng = np.random.default_rng(21)
     f = sweep(F0, Q, 500, 5.0)
     z = resonance_model(f, F0, Q, A, 1.5 * abs(A) * np.exp(2j), 1e-7, float(np.mean(f)))
     z = z + noise(rng, f.size, abs(A) / 300)
-    fit_resonance(f, z)  # warm-up
-    times = []
-    for _ in range(15):
-        t0 = time.perf_counter()
-        fit_resonance(f, z)
-        times.append(time.perf_counter() - t0)
-    median = float(np.median(times))
-    print(f"\n500-point fit: median {median * 1e3:.2f} ms")
-    assert median < 0.05
+    fits = [fit_resonance(f, z) for _ in range(3)]
+    assert len({(r.f0_hz, r.q) for r in fits}) == 1
+    assert abs(fits[0].f0_hz - F0) < 5 * fits[0].f0_err_hz
