@@ -22,6 +22,7 @@ import itertools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -259,20 +260,7 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
         return f"/entry/{group}: signal {signal!r} is not numeric; not plotted"
     if y.size == 0:
         return f"/entry/{group}: no data recorded; not plotted"
-    axis = next(
-        (
-            a
-            for a in run.axes.get(group, [])
-            if (arr := view.numeric(group, a)) is not None and arr.size == y.size
-        ),
-        None,
-    )
-    if axis is None:
-        x = np.arange(y.size, dtype=np.float64)
-        x_label = "sample index"
-    else:
-        x = np.asarray(view.numeric(group, axis), dtype=np.float64)
-        x_label = view.label(group, axis)
+    axis, x, x_label = _first_axis(view, group, y.size)
     err_name = _find(view, group, _ERROR_NAMES, signal, y.size)
     err = view.numeric(group, err_name) if err_name else None
     model_name = _model_field(view, group, signal, y.size)
@@ -311,14 +299,7 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     if model is not None and model_name is not None:
         for k, sl in enumerate(segs):
             ax.plot(x[sl], model[sl], "-", color="C3", lw=1.5, label=model_name if k == 0 else None)
-        res = axes[1]
-        r = y - model
-        if err is not None:
-            res.errorbar(x, r, yerr=err, fmt="o", ms=3, capsize=2, color="C0")
-        else:
-            res.plot(x, r, "o" if few or scatter else ".", ms=3, color="C0")
-        res.axhline(0.0, color="C3", lw=1)
-        res.set_ylabel(f"residual ({shown_units})" if shown_units else "residual")
+        _residual_panel(axes[1], x, y - model, err, "o" if few or scatter else ".", shown_units)
     if (len(segs) > 1 and len(segs) <= 10) or model is not None:
         ax.legend(fontsize=8)
     ax.set_ylabel(view.label(group, signal, units=shown_units))
@@ -430,3 +411,31 @@ def si_scale(values: FloatArray, units: str) -> tuple[float, str]:
     prefixes = {-15: "f", -12: "p", -9: "n", -6: "µ", -3: "m", 0: ""}
     exp3 = min(max(exp3, -15), 0)
     return 10.0 ** (-exp3), f"{prefixes[exp3]}{units}"
+
+
+def _first_axis(view: RunView, group: str, size: int) -> tuple[str | None, FloatArray, str]:
+    """The group's first axis of the signal's length: (name, values, label); the sample
+    index when it has none."""
+    axis = next(
+        (
+            a
+            for a in view.run.axes.get(group, [])
+            if (arr := view.numeric(group, a)) is not None and arr.size == size
+        ),
+        None,
+    )
+    if axis is None:
+        return None, np.arange(size, dtype=np.float64), "sample index"
+    return axis, np.asarray(view.numeric(group, axis), dtype=np.float64), view.label(group, axis)
+
+
+def _residual_panel(
+    res: Any, x: FloatArray, r: FloatArray, err: FloatArray | None, style: str, units: str
+) -> None:
+    """Residuals (data − model) below the data, with the data's error bars."""
+    if err is not None:
+        res.errorbar(x, r, yerr=err, fmt="o", ms=3, capsize=2, color="C0")
+    else:
+        res.plot(x, r, style, ms=3, color="C0")
+    res.axhline(0.0, color="C3", lw=1)
+    res.set_ylabel(f"residual ({units})" if units else "residual")

@@ -21,6 +21,7 @@ procedure (Allan deviation, frequency vs rate, vs temperature) are in
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -468,15 +469,7 @@ def track_plot(view: RunView) -> list[PlotSpec]:
     ]
     text_box(a1, [s for s in (_stored(view, key, label) for key, label in keys) if s])
     if has_amp:
-        shown = [(k, mode, amp) for k, (mode, amp) in enumerate(amps) if amp is not None]
-        for k, mode, amp in shown:
-            sc, u = si_scale(amp, "V")
-            axes[1].plot(t, amp * sc, "-", lw=0.7, color=f"C{2 * k + 1}", label=f"{mode} ({u})")
-        if len(shown) == 1:
-            axes[1].set_ylabel(f"amplitude ({si_scale(shown[0][2], 'V')[1]})")
-        else:
-            axes[1].set_ylabel("amplitude")
-            axes[1].legend(fontsize=8, loc="lower left")
+        _amplitude_panel(axes[1], t, amps)
     axes[-1].set_xlabel(view.label(g, "time"))
     a1.set_title("PLL-tracked frequency")
     modes = " and ".join(mode for _, mode in channels)
@@ -493,3 +486,16 @@ def track_plot(view: RunView) -> list[PlotSpec]:
             kind="track",
         )
     ]
+
+
+def _amplitude_panel(ax: Any, t: FloatArray, amps: list[tuple[str, FloatArray | None]]) -> None:
+    """The detector amplitude of each tracked mode, with an SI prefix."""
+    shown = [(k, mode, amp) for k, (mode, amp) in enumerate(amps) if amp is not None]
+    for k, mode, amp in shown:
+        sc, u = si_scale(amp, "V")
+        ax.plot(t, amp * sc, "-", lw=0.7, color=f"C{2 * k + 1}", label=f"{mode} ({u})")
+    if len(shown) == 1:
+        ax.set_ylabel(f"amplitude ({si_scale(shown[0][2], 'V')[1]})")
+    else:
+        ax.set_ylabel("amplitude")
+        ax.legend(fontsize=8, loc="lower left")
