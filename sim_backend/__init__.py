@@ -14,11 +14,26 @@ from sim_backend._truth import (
     truth_at,
     truth_path,
 )
+from sim_backend._wafer import (
+    DEFAULT_TOLERANCES,
+    TOLERANCE_KEYS,
+    DrawnDie,
+    ToleranceSpec,
+    die_seed_sequence,
+    draw_die,
+    model_sensitivities,
+    nominal_die,
+    wafer_die_id,
+    wafer_model,
+)
 from sim_backend.zi import HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 
 __all__ = [
+    "DEFAULT_TOLERANCES",
+    "TOLERANCE_KEYS",
     "TRUTH_GROUP",
     "DieTruth",
+    "DrawnDie",
     "ElectrodeDrive",
     "GyroDie",
     "GyroModel",
@@ -29,11 +44,18 @@ __all__ = [
     "SimHF2LI",
     "SimulatedStation",
     "TaborStage",
+    "ToleranceSpec",
     "TruthRecorder",
+    "die_seed_sequence",
     "dominant_amplitudes",
+    "draw_die",
+    "model_sensitivities",
+    "nominal_die",
     "read_truth",
     "read_truth_table",
     "simulated_station",
     "truth_at",
     "truth_path",
+    "wafer_die_id",
+    "wafer_model",
 ]

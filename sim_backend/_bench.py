@@ -95,6 +95,10 @@ class SimBench:
         output is driven by its mixer channel's demodulator (its oscillator and phase shift),
         so two electrodes can share one oscillator at a phase offset. Two oscillators are
         simulated either way.
+    die_params : mapping of str to GyroParams, optional
+        Dies to wire instead of their catalog builds (a virtual wafer's drawn die, wired
+        under its design's catalog id); :meth:`station_config` then caps the die voltage
+        at the margin times the smallest of their own pull-ins.
     """
 
     def __init__(
@@ -114,6 +118,7 @@ class SimBench:
         hotplate_options: Mapping[str, Any] | None = None,
         spectrum: bool = False,
         hf2_options: Sequence[str] = ("PLL", "PID"),
+        die_params: Mapping[str, GyroParams] | None = None,
     ) -> None:
         devices = list(devices)
         if not devices:
@@ -130,7 +135,7 @@ class SimBench:
         self.dies: dict[str, GyroDie] = {}
         for d in devices:
             spec = device(d)
-            params = GyroParams.from_catalog(spec, q_state=q_state)
+            params = (die_params or {}).get(d) or GyroParams.from_catalog(spec, q_state=q_state)
             fnoise: dict[str, FrequencyNoise] = {}
             if frequency_noise and spec.noise is not None:
                 sf = params.angular_gain / 360.0
@@ -155,6 +160,11 @@ class SimBench:
             noise=noise or HF2Noise(),
             options=tuple(str(o).upper() for o in hf2_options),
         )
+        self._own_pull_in_v = [
+            die.params.static_pull_in_v("bottom")
+            for d, die in self.dies.items()
+            if d in (die_params or {})
+        ]
         self.wiring: dict[str, dict[str, Any]] = {}
         for i, (dev_id, die) in enumerate(self.dies.items()):
             electrodes = {"bottom": i} if len(self.dies) > 1 else {"bottom": 0, "side": 1}
@@ -227,6 +237,8 @@ class SimBench:
             "wiring": wiring,
             "limits": {"die_voltage_margin": 0.8},
         }
+        if self._own_pull_in_v:  # drawn dies: their own pull-in, not the catalog's
+            cfg["limits"]["max_die_voltage_v"] = 0.8 * min(self._own_pull_in_v)
         if self.table is not None:
             cfg["instruments"]["soloist"] = self._soloist_config()
         if self.hotplate is not None:

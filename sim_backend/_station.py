@@ -9,12 +9,13 @@ station hands every run (:attr:`Station.run_subscribers`).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from labgyro.catalog import device
 from labgyro.station import Station, StationConfig, parse_station_config
 from sim_backend._bench import SimBench
+from sim_backend._gyro_params import GyroParams
 from sim_backend._truth import TruthRecorder
 from sim_backend.zi import HF2Noise
 
@@ -70,11 +71,13 @@ def simulated_station(
     spectrum: bool = False,
     readout_noise: bool = True,
     hf2_options: Sequence[str] = ("PLL", "PID"),
+    die_params: Mapping[str, GyroParams] | None = None,
 ) -> SimulatedStation:
     """A station on a fresh simulated bench with ``devices`` wired to outputs/inputs 0, 1.
 
     ``hf2_options`` are the simulated HF2LI's installed options (add ``"MF"`` for the
-    multi-frequency routing a circular drive needs).
+    multi-frequency routing a circular drive needs). ``die_params`` replaces catalog dies by
+    given ones (a virtual wafer's drawn die, see :class:`SimBench`).
 
     ``readout_noise=False`` removes the detection chain's and the thermomechanical noise
     (the dies keep their own frequency noise): what the dies' noise model alone gives.
@@ -110,6 +113,7 @@ def simulated_station(
         hotplate_options=hotplate_options,
         spectrum=spectrum,
         hf2_options=hf2_options,
+        die_params=die_params,
         **quiet,
     )
     try:

@@ -22,6 +22,7 @@ from labgyro import __version__
 from labgyro.catalog import CatalogError
 from labgyro.cli._allan import LoadedSeries, add_allan_parser, cmd_allan, load_series
 from labgyro.cli._analyze import add_analyze_parser
+from labgyro.cli._campaign import add_campaign_parser
 from labgyro.cli._characterize import add_characterize_parser
 from labgyro.cli._common import (
     EXIT_FAILED,
@@ -76,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
     add_sim_parser(sub)
     add_report_parser(sub)
     add_analyze_parser(sub)
+    add_campaign_parser(sub)
     return p
 
 

@@ -1,0 +1,259 @@
+"""A campaign: every die of a virtual wafer as one task on Dask distributed.
+
+The scheduler, the transport and the reruns are Dask's: with no address a
+:class:`distributed.LocalCluster` of single-threaded worker processes is started (nothing to
+set up), with ``scheduler="tcp://HOST:8786"`` the tasks go to that cluster. A worker that
+dies loses only the task it was running; the scheduler reruns it elsewhere (Dask's
+``distributed.scheduler.allowed-failures``, default 3, bounds the reruns of one task). A die
+that fails is a record, not an exception (:func:`labgyro.campaign.run_die`).
+
+Files: ``campaign.json`` (the campaign's definition, written first: ``--resume`` reads it),
+``dies/<die id>/`` (the die's run files and ``die.json``), ``campaign.parquet`` (the table,
+rewritten as dies finish) and ``campaign.html`` (the report, at the end).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from labgyro.campaign._die import DieTask, check_steps, read_record, run_die
+from labgyro.campaign._table import write_table
+from labgyro.core import dumps_strict
+
+__all__ = [
+    "CAMPAIGN_FILE",
+    "CampaignConfig",
+    "CampaignOutcome",
+    "ProgressLine",
+    "load_campaign",
+    "run_campaign",
+]
+
+CAMPAIGN_FILE = "campaign.json"
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """The definition of a campaign (what ``campaign.json`` holds).
+
+    Attributes
+    ----------
+    design : str
+        Catalog design id.
+    dies : int
+        Number of dies on the virtual wafer (1 ... 100 000).
+    steps : tuple of str
+        Registered procedures run on every die, in order.
+    seed : int
+        Campaign seed; die ``i`` draws from ``SeedSequence(seed, spawn_key=(i,))``.
+    tolerances : Mapping[str, Any]
+        The validated tolerance spec (:meth:`sim_backend.ToleranceSpec.to_dict`).
+    settings : Mapping[str, Mapping[str, Any]]
+        Per step, config fields differing from the procedure's defaults.
+    """
+
+    design: str
+    dies: int
+    steps: tuple[str, ...]
+    seed: int = 0
+    tolerances: Mapping[str, Any] = field(default_factory=dict)
+    settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    q_state: str = "initial"
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.dies, int) and 1 <= self.dies <= 100_000):
+            raise ValueError(f"--dies must be an integer in [1, 100000], got {self.dies!r}")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 2**63):
+            raise ValueError(f"--seed must be a non-negative integer, got {self.seed!r}")
+        check_steps(self.steps, self.settings)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form (``campaign.json``)."""
+        return {
+            "design": self.design,
+            "dies": self.dies,
+            "steps": list(self.steps),
+            "seed": self.seed,
+            "tolerances": dict(self.tolerances),
+            "settings": {k: dict(v) for k, v in self.settings.items()},
+            "q_state": self.q_state,
+        }
+
+    def task(self, index: int, out_dir: Path) -> DieTask:
+        """The task of die ``index``."""
+        return DieTask(
+            design=self.design,
+            index=index,
+            campaign_seed=self.seed,
+            tolerances=dict(self.tolerances),
+            steps=tuple(self.steps),
+            settings={k: dict(v) for k, v in self.settings.items()},
+            out_dir=str(out_dir),
+            q_state=self.q_state,
+        )
+
+
+def load_campaign(out_dir: str | Path) -> CampaignConfig:
+    """The campaign of a directory (its ``campaign.json``), for ``--resume``."""
+    path = Path(out_dir) / CAMPAIGN_FILE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ValueError(f"{path}: not a campaign directory (no {CAMPAIGN_FILE})") from None
+    except ValueError as exc:
+        raise ValueError(f"{path}: unreadable ({exc})") from None
+    return CampaignConfig(
+        design=data["design"],
+        dies=int(data["dies"]),
+        steps=tuple(data["steps"]),
+        seed=int(data["seed"]),
+        tolerances=data["tolerances"],
+        settings=data.get("settings", {}),
+        q_state=data.get("q_state", "initial"),
+    )
+
+
+@dataclass
+class CampaignOutcome:
+    """Records of every die (sorted by index) and where the table and the report are."""
+
+    directory: Path
+    records: list[dict[str, Any]]
+    table: Path
+    skipped: int = 0
+    dashboard: str | None = None
+    wall_time_s: float = 0.0
+
+    @property
+    def failed(self) -> list[str]:
+        """Ids of the dies that did not complete."""
+        return [r["id"] for r in self.records if r["status"] != "completed"]
+
+
+class ProgressLine:
+    """Dies done / failed and the ETA, one line on stderr per finished die."""
+
+    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None) -> None:
+        self.total, self.quiet = total, quiet
+        self.stream = stream if stream is not None else sys.stderr
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+
+    def __call__(self, record: Mapping[str, Any]) -> None:
+        """Count one finished die and print the line."""
+        self.done += 1
+        self.failed += record.get("status") != "completed"
+        if self.quiet:
+            return
+        elapsed = time.perf_counter() - self.t0
+        left = self.total - self.done
+        eta = f"ETA {elapsed / self.done * left:.0f} s" if left else "finished"
+        print(
+            f"campaign: {self.done}/{self.total} dies done, {self.failed} failed, "
+            f"{elapsed:.0f} s elapsed, {eta} ({record.get('id')}: {record.get('status')})",
+            file=self.stream,
+            flush=True,
+        )
+
+
+def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
+    """A Dask client on ``scheduler`` or on a new LocalCluster of worker processes."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler, timeout="20s")
+    n = workers or min(os.cpu_count() or 1, max(n_tasks, 1))
+    cluster = LocalCluster(
+        n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
+    )
+    return Client(cluster)
+
+
+def _close(client: Any, scheduler: str | None) -> None:
+    cluster = None if scheduler else client.cluster
+    client.close()
+    if cluster is not None:
+        cluster.close()
+
+
+def run_campaign(
+    cfg: CampaignConfig,
+    out_dir: str | Path,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    resume: bool = False,
+    on_die: Callable[[Mapping[str, Any]], None] | None = None,
+    on_dashboard: Callable[[str], None] | None = None,
+) -> CampaignOutcome:
+    """Run every die of ``cfg`` as a Dask task; write the table as dies finish.
+
+    Parameters
+    ----------
+    cfg : CampaignConfig
+    out_dir : path
+        The campaign directory (created; with ``resume`` an existing one).
+    scheduler : str, optional
+        ``tcp://HOST:PORT`` of a running Dask scheduler; default a new LocalCluster.
+    workers : int, optional
+        Worker processes of the LocalCluster (default: the CPU count, at most the dies).
+    resume : bool
+        Skip the dies whose ``die.json`` says completed (failed dies are run again).
+    on_die, on_dashboard : callable, optional
+        Called with each finished die's record, and with the dashboard address.
+    """
+    from dask.base import tokenize
+    from distributed import as_completed
+
+    from sim_backend import wafer_die_id
+
+    t0 = time.perf_counter()
+    out = Path(out_dir).resolve()
+    (out / "dies").mkdir(parents=True, exist_ok=True)
+    (out / CAMPAIGN_FILE).write_text(dumps_strict(cfg.to_dict()), encoding="utf-8")
+    records: dict[int, dict[str, Any]] = {}
+    todo = []
+    for i in range(cfg.dies):
+        task = cfg.task(i, out)
+        rec = read_record(out / "dies" / wafer_die_id(cfg.design, i)) if resume else None
+        if rec is not None and rec.get("status") == "completed":
+            records[i] = rec
+        else:
+            todo.append(task)
+    table = out / "campaign.parquet"
+    dashboard = None
+    if todo:
+        client = _client(scheduler, workers, len(todo))
+        try:
+            dashboard = client.dashboard_link
+            if on_dashboard is not None and dashboard:
+                on_dashboard(dashboard)
+            # the key names the die and hashes its whole task (two campaigns never share one)
+            futures = [
+                client.submit(run_die, t, key=f"die-{t.index:04d}-{tokenize(t)}") for t in todo
+            ]
+            for fut in as_completed(futures):
+                rec = fut.result()
+                records[int(rec["index"])] = rec
+                write_table(sorted(records.values(), key=lambda r: r["index"]), table)
+                if on_die is not None:
+                    on_die(rec)
+        finally:
+            _close(client, scheduler)
+    ordered = [records[i] for i in sorted(records)]
+    write_table(ordered, table)
+    return CampaignOutcome(
+        directory=out,
+        records=ordered,
+        table=table,
+        skipped=cfg.dies - len(todo),
+        dashboard=dashboard,
+        wall_time_s=time.perf_counter() - t0,
+    )
