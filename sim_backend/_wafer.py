@@ -30,9 +30,10 @@ import numpy as np
 
 from labgyro.catalog import (
     DeviceSpec,
-    cantilever_frequency_hz,
     design_prediction,
     device,
+    frequency_determinant,
+    frequency_parameter,
     tip_stiffness_n_per_m,
 )
 from sim_backend._gyro_params import ElectrodeParams, GyroParams, ModeParams
@@ -163,6 +164,33 @@ class ToleranceSpec:
         }
 
 
+def _beta(mass_ratio: float, offset_ratio: float, inertia_ratio: float) -> float:
+    """The frequency parameter of :func:`labgyro.catalog.frequency_parameter`, bracketed.
+
+    A drawn die is within a few per cent of its design: the root is searched in ±25 % of
+    the bare clamped-free β scaled by the tip load first (one brentq, no 800-point scan),
+    and by the catalog's full scan when that bracket does not hold a sign change.
+    """
+    from scipy.optimize import brentq
+
+    def f(b: float) -> float:
+        return frequency_determinant(b, mass_ratio, offset_ratio, inertia_ratio)
+
+    key = (round(mass_ratio, 1), round(offset_ratio, 2), round(inertia_ratio, 2))
+    guess = _BETA_GUESS.get(key)
+    if guess is not None:
+        lo, hi = 0.75 * guess, 1.25 * guess
+        if (f(lo) > 0.0) != (f(hi) > 0.0):
+            return float(brentq(f, lo, hi, xtol=1e-15, rtol=1e-14))
+    beta = frequency_parameter(mass_ratio, offset_ratio, inertia_ratio)
+    _BETA_GUESS[key] = beta
+    return beta
+
+
+_BETA_GUESS: dict[tuple[float, float, float], float] = {}
+_NOMINAL: dict[str, WaferModel] = {}
+
+
 @dataclass(frozen=True)
 class WaferModel:
     """What the design model gives for one set of fabrication parameters."""
@@ -213,14 +241,9 @@ def wafer_model(spec: DeviceSpec, values: Mapping[str, float] | None = None) -> 
         ("z", w * t**3 / 12.0, mass * (lp**2 + t**2) / 12.0),
         ("x", t * w**3 / 12.0, mass * (lp**2 + wp**2) / 12.0),
     ):
-        f = cantilever_frequency_hz(
-            length_m=length,
-            ei_n_m2=e * inertia,
-            mass_per_length_kg_per_m=s.design.density_kg_per_m3 * w * t,
-            tip_mass_kg=mass,
-            tip_offset_m=lc,
-            tip_inertia_kg_m2=j_c,
-        )
+        rho_a = s.design.density_kg_per_m3 * w * t
+        beta = _beta(mass / (rho_a * length), lc / length, j_c / (rho_a * length**3))
+        f = beta**2 * math.sqrt(e * inertia / (rho_a * length**4)) / (2.0 * math.pi)
         out[axis] = (f, tip_stiffness_n_per_m(length, e * inertia, lc))
     k_z = out["z"][1]
     return WaferModel(out["z"][0], out["x"][0], k_z / (2 * math.pi * out["z"][0]) ** 2, k_z)
@@ -291,7 +314,8 @@ def _build_die(
 ) -> tuple[GyroParams, dict[str, float]]:
     """The catalog die scaled by the design model from nominal to ``values``."""
     base = GyroParams.from_catalog(spec, q_state=q_state)
-    nom, drawn = wafer_model(spec), wafer_model(spec, values)
+    nom = _NOMINAL.get(spec.id) or _NOMINAL.setdefault(spec.id, wafer_model(spec))
+    drawn = wafer_model(spec, values)
     f_d = base.drive.f0_hz * drawn.f_drive_hz / nom.f_drive_hz
     f_s = base.sense.f0_hz * drawn.f_sense_hz / nom.f_sense_hz
     mass = base.mass_kg * drawn.m_eff_kg / nom.m_eff_kg

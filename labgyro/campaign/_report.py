@@ -88,7 +88,7 @@ class YieldSpec:
 
     def evaluate(self, df: Any) -> tuple[np.ndarray, dict[str, dict[str, Any]]]:
         """Pass/fail per die, and per limit the dies passing and the dies without a value."""
-        ok = np.asarray(df["status"] == "completed", dtype=bool)
+        ok = np.array(df["status"] == "completed", dtype=bool)
         per: dict[str, dict[str, Any]] = {}
         for col, lim in self.limits.items():
             vals = np.asarray(df[col], dtype=float) if col in df else np.full(len(df), np.nan)

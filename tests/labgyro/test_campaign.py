@@ -1,0 +1,222 @@
+"""Virtual wafers and the campaign pieces that run without a cluster (cheap: no Dask)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labgyro.campaign import (
+    DieTask,
+    YieldSpec,
+    expand_paths,
+    map_files,
+    read_record,
+    records_frame,
+    run_die,
+)
+from labgyro.campaign._report import fit_sensitivities
+from labgyro.catalog import device
+from sim_backend import (
+    GyroParams,
+    ToleranceSpec,
+    draw_die,
+    model_sensitivities,
+    nominal_die,
+    simulated_station,
+)
+
+DESIGN = "cantilever-1"
+#: A spread wide enough to see every sensitivity, not truncated (clip 10σ).
+SPREAD = ToleranceSpec(
+    {"beam_width_m": 0.1e-6, "thickness_m": 0.3e-6, "gap_m": 0.05e-6, "youngs_modulus_rel": 0.01},
+    clip_sigma=10.0,
+    source="test",
+)
+N_DRAWS = 300
+
+
+def _floats(obj: object) -> list[float]:
+    """Every float field of a (nested) dataclass, in order."""
+    out: list[float] = []
+    for f in dataclasses.fields(obj):  # type: ignore[arg-type]
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            out += _floats(v)
+        elif isinstance(v, float):
+            out.append(v)
+    return out
+
+
+@pytest.fixture(scope="module")
+def wafer() -> list[dict[str, object]]:
+    """``N_DRAWS`` dies of SPREAD as campaign records (parameters only)."""
+    dies = [draw_die(DESIGN, i, campaign_seed=7, tolerances=SPREAD) for i in range(N_DRAWS)]
+    return [
+        {
+            "id": d.die_id,
+            "index": d.index,
+            "design": DESIGN,
+            "status": "completed",
+            "bench_seed": d.bench_seed,
+            "parameters": d.parameters,
+        }
+        for d in dies
+    ]
+
+
+@pytest.mark.parametrize("design", ["cantilever-1", "crab-leg-2"])
+def test_the_nominal_draw_is_the_catalog_die(design: str) -> None:
+    catalog = GyroParams.from_catalog(device(design))
+    for die in (
+        nominal_die(design),
+        draw_die(design, 5, campaign_seed=3, tolerances=ToleranceSpec({"q_rel": 0.0})).params,
+    ):
+        assert die.drive.f0_hz == pytest.approx(catalog.drive.f0_hz, rel=1e-12)
+        assert die.sense.f0_hz == pytest.approx(catalog.sense.f0_hz, rel=1e-12)
+        assert die.static_pull_in_v() == pytest.approx(device(design).pull_in_v, rel=1e-12)
+        np.testing.assert_allclose(_floats(die), _floats(catalog), rtol=1e-12)
+
+
+def test_the_drawn_f0_spread_is_sensitivity_times_tolerance(wafer: list[dict]) -> None:
+    sens = model_sensitivities(DESIGN)
+    df = records_frame(wafer)
+    for q in ("f_drive_hz", "f_sense_hz", "pull_in_v"):
+        predicted = math.sqrt(sum((sens[q][k] * s) ** 2 for k, s in SPREAD.sigmas.items()))
+        spread = float(np.std(df[f"param.{q}"], ddof=1))
+        sampling = predicted / math.sqrt(2 * (N_DRAWS - 1))  # 1σ of a normal sample's std
+        assert abs(spread - predicted) < 3 * sampling, (q, spread, predicted, sampling)
+    # the drive mode bends out of plane (f ∝ t), the sense mode in plane (f ∝ w)
+    assert sens["f_drive_hz"]["thickness_m"] * 1e-6 == pytest.approx(1339, rel=0.01)
+    assert sens["f_sense_hz"]["thickness_m"] == pytest.approx(0.0, abs=1e-3)
+
+
+def test_fitted_sensitivities_match_the_design_derivatives(wafer: list[dict]) -> None:
+    sens = model_sensitivities(DESIGN)
+    df = records_frame(wafer)
+    for q, p in (("mismatch_hz", "beam_width_m"), ("pull_in_v", "gap_m")):
+        slope, err = fit_sensitivities(df, f"param.{q}")[p]
+        assert abs(slope - sens[q][p]) < 4 * err + 0.02 * abs(sens[q][p]), (q, p, slope, err)
+    corr = np.corrcoef(df["param.d_beam_width_m"], df["param.mismatch_hz"])[0, 1]
+    assert corr > 0.2  # wider beams stiffen the in-plane (sense) mode more
+
+
+def test_draws_are_reproducible_whatever_the_order_and_count() -> None:
+    a = draw_die(DESIGN, 11, campaign_seed=42, tolerances=SPREAD)
+    for i in (3, 0, 12):
+        draw_die(DESIGN, i, campaign_seed=42, tolerances=SPREAD)
+    b = draw_die(DESIGN, 11, campaign_seed=42, tolerances=SPREAD)
+    assert a.parameters == b.parameters and a.bench_seed == b.bench_seed
+    c = draw_die(DESIGN, 12, campaign_seed=42, tolerances=SPREAD)
+    d = draw_die(DESIGN, 11, campaign_seed=43, tolerances=SPREAD)
+    assert c.parameters != a.parameters and d.parameters != a.parameters
+    assert a.die_id == "cantilever-1-w0011"
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"tolerances": {"beam_width": 1e-7}}, "unknown tolerance keys"),
+        ({"tolerances": {"gap_m": -1e-7}}, "must be >= 0"),
+        ({"tolerances": {"gap_m": "big"}}, "must be a number"),
+        ({"tolerances": {}}, "non-empty mapping"),
+        ({"tolerance": {"gap_m": 1e-7}}, "unknown top-level keys"),
+        ({"tolerances": {"gap_m": 1e-7}, "clip_sigma": 0.1}, "clip_sigma"),
+        ([1, 2], "is a mapping"),
+    ],
+)
+def test_bad_tolerance_specs_are_refused(data: object, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        ToleranceSpec.from_mapping(data, source="t.yaml")
+
+
+def test_tolerance_and_yield_files_are_safe_yaml(tmp_path: Path) -> None:
+    tol = tmp_path / "tol.yaml"
+    tol.write_text("tolerances: {gap_m: 0.1e-6, q_rel: 0.1}\nclip_sigma: 2\n")
+    spec = ToleranceSpec.from_yaml(tol)
+    assert spec.sigmas == {"gap_m": 1e-7, "q_rel": 0.1} and spec.clip_sigma == 2
+    evil = tmp_path / "evil.yaml"
+    evil.write_text("tolerances: !!python/object/apply:os.system ['true']\n")
+    with pytest.raises(ValueError, match="not valid YAML"):
+        ToleranceSpec.from_yaml(evil)
+    ys = tmp_path / "yield.yaml"
+    ys.write_text("limits:\n  param.mismatch_hz: {abs_max: 10}\n  param.q_drive: {min: 1000}\n")
+    df = records_frame(
+        [
+            {
+                "id": f"d{i}",
+                "index": i,
+                "design": DESIGN,
+                "status": s,
+                "bench_seed": 0,
+                "parameters": {"mismatch_hz": m, "q_drive": 1500.0},
+            }
+            for i, (s, m) in enumerate([("completed", 5.0), ("completed", -12.0), ("failed", 1.0)])
+        ]
+    )
+    ok, per = YieldSpec.from_yaml(ys).evaluate(df)
+    assert ok.tolist() == [True, False, False]
+    assert per["param.mismatch_hz"]["pass"] == 2
+    ys.write_text("limits:\n  param.mismatch_hz: {below: 10}\n")
+    with pytest.raises(ValueError, match=r"limits\.param\.mismatch_hz"):
+        YieldSpec.from_yaml(ys)
+
+
+def test_a_drawn_die_is_limited_by_its_own_pull_in() -> None:
+    soft = ToleranceSpec({"gap_m": 0.2e-6, "thickness_m": 1e-6}, source="test")
+    die = min(
+        (draw_die(DESIGN, i, campaign_seed=1, tolerances=soft) for i in range(20)),
+        key=lambda d: d.parameters["pull_in_v"],
+    )
+    assert die.parameters["pull_in_v"] < 0.95 * device(DESIGN).pull_in_v
+    station = simulated_station([DESIGN], seed=0, die_params={DESIGN: die.params})
+    try:
+        limit = station.die_voltage_limit_v(DESIGN)
+        assert limit == pytest.approx(0.8 * die.parameters["pull_in_v"], rel=1e-9)
+        assert station.bench.dies[DESIGN].params.drive.f0_hz == die.parameters["f_drive_hz"]
+    finally:
+        station.close()
+
+
+def test_a_failing_step_is_recorded_with_its_reason(tmp_path: Path) -> None:
+    task = DieTask(
+        design=DESIGN,
+        index=2,
+        campaign_seed=0,
+        tolerances=SPREAD.to_dict(),
+        steps=("sweep",),
+        settings={"sweep": {"points": -3}},
+        out_dir=str(tmp_path),
+    )
+    rec = run_die(task)
+    assert rec["status"] == "failed" and "sweep" in rec["reason"]
+    assert (
+        rec["parameters"]["f_drive_hz"]
+        == draw_die(DESIGN, 2, campaign_seed=0, tolerances=SPREAD).parameters["f_drive_hz"]
+    )
+    stored = read_record(tmp_path / "dies" / "cantilever-1-w0002")
+    assert stored is not None and stored["status"] == "failed"
+    assert json.loads((tmp_path / "dies" / rec["id"] / "die.json").read_text())["id"] == rec["id"]
+
+
+def _length(path: str) -> int:
+    if path.endswith("bad.h5"):
+        raise ValueError("not a run file")
+    return len(Path(path).read_bytes())
+
+
+def test_map_files_expands_folders_and_globs_and_keeps_errors(tmp_path: Path) -> None:
+    (tmp_path / "a").mkdir()
+    for name, size in (("a/x.h5", 3), ("a/y.h5", 5), ("bad.h5", 1), ("notes.txt", 2)):
+        (tmp_path / name).write_bytes(b"0" * size)
+    files = expand_paths([str(tmp_path / "a"), str(tmp_path / "*.h5")])
+    assert [Path(f).name for f in files] == ["x.h5", "y.h5", "bad.h5"]
+    res = map_files(_length, files, workers=1)
+    assert [r.value for r in res] == [3, 5, None]
+    assert res[2].error == "ValueError: not a run file" and not res[2].ok
+    with pytest.raises(ValueError, match="no such file"):
+        expand_paths([str(tmp_path / "missing*.h5")])
