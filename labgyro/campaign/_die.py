@@ -98,10 +98,10 @@ def _plain(obj: Any) -> Any:
         return str(obj)
 
 
-def _station_options(steps: tuple[str, ...]) -> dict[str, bool]:
+def _station_options(steps: tuple[str, ...]) -> dict[str, Any]:
     from procedures import get_procedure
 
-    needed = set().union(*(get_procedure(s).instruments for s in steps))
+    needed: set[str] = set().union(*(get_procedure(s).instruments for s in steps))
     return {opt: True for name, opt in _SIM_INSTRUMENTS.items() if name in needed}
 
 

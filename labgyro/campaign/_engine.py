@@ -232,7 +232,8 @@ def run_campaign(
     if todo:
         client = _client(scheduler, workers, len(todo))
         try:
-            dashboard = client.dashboard_link
+            services = client.scheduler_info().get("services", {})
+            dashboard = client.dashboard_link if "dashboard" in services else None
             if on_dashboard is not None and dashboard:
                 on_dashboard(dashboard)
             # the key names the die and hashes its whole task (two campaigns never share one)

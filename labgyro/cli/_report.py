@@ -18,6 +18,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
+from labgyro.cli._batch import add_batch_args, is_batch, report_one, run_batch
 from labgyro.core import LabgyroError, StationConfigError
 
 __all__ = ["add_report_parser", "cmd_report", "main"]
@@ -36,7 +37,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
             "resources, no JavaScript)."
         ),
     )
-    r.add_argument("file", metavar="FILE.h5", help="labgyro run file")
+    r.add_argument("file", metavar="FILE.h5", help="labgyro run file, or a folder/glob (batch)")
     r.add_argument(
         "--out",
         metavar="DIR",
@@ -45,6 +46,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
     )
     r.add_argument("--dpi", type=int, default=100, help="resolution of the PNGs (default 100)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
+    add_batch_args(r)
     r.set_defaults(func=cmd_report)
 
 
@@ -70,6 +72,10 @@ def cmd_report(args: argparse.Namespace) -> int:
         ) from exc
     if args.dpi <= 0:
         raise ValueError(f"--dpi must be a positive integer, got {args.dpi}")
+    if is_batch(args.file):  # a folder or a glob: every file, on Dask (labgyro.cli._batch)
+        if args.out is not None or args.dpi != 100:
+            raise ValueError("batch report: each report goes beside its file (no --out/--dpi)")
+        return run_batch(args, args.file, report_one)
     try:
         view = RunView.load(args.file)
     except (FileNotFoundError, ValueError, OSError) as exc:

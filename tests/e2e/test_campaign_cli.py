@@ -1,0 +1,232 @@
+"""``labgyro campaign`` on a real Dask cluster: a killed worker, and the same table locally.
+
+A ``dask scheduler`` and two ``dask worker`` processes (no nanny: killing the process kills
+the worker) are started on 127.0.0.1 on ports chosen at run time. A four-die campaign of the
+cheapest step (a centred resonance sweep) runs through ``--scheduler``; once a die has
+finished, the worker running another die is killed with SIGKILL. Dask reruns that die on the
+surviving worker, every die completes, and the table equals the one of the same campaign on
+a LocalCluster. ``--resume`` then skips every die. The batch analysis of the run files goes
+through the same scheduler.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+DASK = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
+pytestmark = pytest.mark.skipif(DASK is None, reason="dask distributed is not installed")
+
+DIES = 4
+# the cheapest step: a 31-point sweep centred at the catalog die's biased resonance (no
+# coarse search), one refinement for the drawn dies' small offsets
+SETTINGS = "sweep: {points: 31, center_hz: 40174.0, span_linewidths: 14, max_refinements: 1}\n"
+TOLERANCES = (
+    "tolerances: {beam_width_m: 0.02e-6, thickness_m: 0.005e-6, gap_m: 0.02e-6, "
+    "youngs_modulus_rel: 0.0002, q_rel: 0.03}\n"
+)
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
+    env.setdefault("NUMBA_CACHE_DIR", "/tmp/numba-labgyro-tests")
+    return env
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _labgyro(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "labgyro.cli", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=_env(),
+        cwd=REPO,
+    )
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
+    """A scheduler and two single-threaded workers; yields the address and the workers."""
+    assert DASK is not None
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    common = {"env": _env(), "stdout": subprocess.DEVNULL, "stderr": subprocess.DEVNULL}
+    sched = subprocess.Popen(
+        [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+        start_new_session=True,
+        **common,  # type: ignore[call-overload]
+    )
+    workers = [
+        subprocess.Popen(
+            [
+                DASK,
+                "worker",
+                addr,
+                "--nthreads",
+                "1",
+                "--no-nanny",
+                "--no-dashboard",
+                "--name",
+                f"w{i}",
+                "--host",
+                "127.0.0.1",
+            ],
+            start_new_session=True,
+            **common,  # type: ignore[call-overload]
+        )
+        for i in range(2)
+    ]
+    try:
+        from distributed import Client
+
+        with Client(addr, timeout="60s") as c:
+            c.wait_for_workers(2, timeout=120)
+        yield addr, workers
+    finally:
+        for p in [*workers, sched]:
+            if p.poll() is None:
+                p.terminate()
+        for p in [*workers, sched]:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    d = tmp_path_factory.mktemp("campaign")
+    (d / "settings.yaml").write_text(SETTINGS)
+    (d / "tol.yaml").write_text(TOLERANCES)
+    return d
+
+
+def _args(inputs: Path, out: Path) -> list[str]:
+    return [
+        "campaign",
+        "--sim",
+        "--design",
+        "cantilever-1",
+        "--dies",
+        str(DIES),
+        "--steps",
+        "sweep",
+        "--settings",
+        str(inputs / "settings.yaml"),
+        "--tolerances",
+        str(inputs / "tol.yaml"),
+        "--seed",
+        "5",
+        "--out",
+        str(out),
+        "--json",
+    ]
+
+
+def _kill_a_busy_worker(addr: str, workers: list[subprocess.Popen[bytes]], out: Path) -> int:
+    """Once a die has finished, SIGKILL the worker running another die; its pid."""
+    from distributed import Client
+
+    deadline = time.monotonic() + 400
+    with Client(addr, timeout="30s") as c:
+        pids = c.run(os.getpid)  # worker address -> pid
+        while time.monotonic() < deadline:
+            if any(out.glob("dies/*/die.json")):
+                busy = [w for w, keys in c.processing().items() if keys]
+                if busy:
+                    pid = int(pids[busy[0]])
+                    assert pid in [p.pid for p in workers]
+                    os.kill(pid, signal.SIGKILL)
+                    return pid
+            time.sleep(0.2)
+    raise AssertionError("no die finished, or no worker busy, in time")
+
+
+@pytest.mark.slow
+def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
+    cluster: tuple[str, list[subprocess.Popen[bytes]]], inputs: Path, tmp_path: Path
+) -> None:
+    addr, workers = cluster
+    remote = tmp_path / "remote"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "labgyro.cli", *_args(inputs, remote), "--scheduler", addr],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(),
+        cwd=REPO,
+    )
+    killed = _kill_a_busy_worker(addr, workers, remote)
+    stdout, stderr = proc.communicate(timeout=600)
+    assert proc.returncode == 0, stderr
+    assert next(p for p in workers if p.pid == killed).wait(timeout=10) == -signal.SIGKILL
+    result = json.loads(stdout)
+    assert result["counts"] == {
+        "dies": DIES,
+        "completed": DIES,
+        "failed": 0,
+        "skipped_as_completed": 0,
+    }
+    assert [d["id"] for d in result["dies"]] == [f"cantilever-1-w{i:04d}" for i in range(DIES)]
+    for d in result["dies"]:
+        assert d["status"] == "completed"
+        assert abs(d["results"]["sweep"]["f0_hz"] - d["parameters"]["f_drive_hz"]) < 50.0
+        assert set(d["parameters"]) >= {"beam_width_m", "thickness_m", "gap_m", "pull_in_v"}
+    assert "4/4 dies done, 0 failed" in stderr
+
+    local = tmp_path / "local"
+    run = _labgyro(*_args(inputs, local), "--workers", "2")
+    assert run.returncode == 0, run.stderr
+    assert "Dask dashboard http" in run.stderr and "ETA" in run.stderr
+    pd.testing.assert_frame_equal(
+        pd.read_parquet(remote / "campaign.parquet"), pd.read_parquet(local / "campaign.parquet")
+    )
+    html = (local / "campaign.html").read_text()
+    assert "Sensitivities" in html and 'href="dies/cantilever-1-w0000/01-sweep.h5"' in html
+
+    again = _labgyro("campaign", "--resume", str(local), "--json")
+    assert again.returncode == 0, again.stderr
+    assert json.loads(again.stdout)["counts"]["skipped_as_completed"] == DIES
+
+    batch = _labgyro("analyze", str(remote / "dies"), "--scheduler", addr, "--json")
+    assert batch.returncode == 0, batch.stderr
+    files = json.loads(batch.stdout)["files"]
+    assert len(files) == DIES and all(f["procedure"] == "sweep" for f in files)
+    assert all("f0_hz" in f for f in files)
+
+
+def test_a_bad_campaign_is_refused_before_anything_runs(inputs: Path, tmp_path: Path) -> None:
+    out = tmp_path / "never"
+    bad = inputs / "bad_tol.yaml"
+    bad.write_text("tolerances: {beam_width_m: -1}\n")
+    for extra in (
+        ["--tolerances", str(bad)],
+        ["--steps", "no-such-step"],
+        ["--dies", "0"],
+    ):
+        args = _args(inputs, out)
+        for i in range(0, len(extra), 2):
+            args[args.index(extra[i]) + 1] = extra[i + 1]
+        run = _labgyro(*args, timeout=120)
+        assert run.returncode == 3, (extra, run.stderr)
+        assert "refused" in run.stderr
+        assert not out.exists()
