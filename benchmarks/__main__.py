@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmarks import analysis, overhead, precision, simulation, throughput, zero_rate
+from benchmarks import _campaign, analysis, overhead, precision, simulation, throughput, zero_rate
 from benchmarks._machine import machine
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
@@ -446,6 +446,11 @@ def main() -> None:
     section_analysis(suite)
     section_throughput(suite)
     section_overhead(suite)
+    suite.guard(
+        "6. Campaigns",
+        "campaign",
+        lambda: [suite.add(Row("6. Campaigns", *r)) for r in _campaign.campaign_rows()],
+    )
     total = time.perf_counter() - t0
     print(f"total runtime: {total:.0f} s ({total / 60:.1f} min)", flush=True)
     suite.write(total)

@@ -61,24 +61,19 @@ TOLERANCE_KEYS: dict[str, tuple[str, str, str]] = {
 }
 
 #: The default process spread (1σ) per design family: SOI bulk micromachining with a 30 µm
-#: device layer and a 2 µm gap (the thesis dies, Section 4). Lithography and DRIE bias
-#: 0.3 µm, device-layer thickness 1 µm (the SOI vendor's ±1 µm), sacrificial gap 0.1 µm,
-#: E 2 % (doping, <110> vs <100> alignment), Q 10 % (packaging).
+#: device layer and a 2 µm gap (the thesis dies, Section 4). The ± limits of issue 20
+#: (width ± 0.3 µm, device layer ± 1 µm, gap ± 0.1 µm, E ± 2 %) as 3σ, the truncation of the
+#: draws; Q 10 % (packaging pressure). docs/physics.md states them.
+_SOI_30UM = {
+    "beam_width_m": 0.1e-6,
+    "thickness_m": 0.33e-6,
+    "gap_m": 0.033e-6,
+    "youngs_modulus_rel": 0.0067,
+    "q_rel": 0.10,
+}
 DEFAULT_TOLERANCES: dict[str, dict[str, float]] = {
-    "cantilever": {
-        "beam_width_m": 0.3e-6,
-        "thickness_m": 1.0e-6,
-        "gap_m": 0.1e-6,
-        "youngs_modulus_rel": 0.02,
-        "q_rel": 0.10,
-    },
-    "crab-leg": {
-        "beam_width_m": 0.3e-6,
-        "thickness_m": 1.0e-6,
-        "gap_m": 0.1e-6,
-        "youngs_modulus_rel": 0.02,
-        "q_rel": 0.10,
-    },
+    "cantilever": dict(_SOI_30UM),
+    "crab-leg": dict(_SOI_30UM),
 }
 
 

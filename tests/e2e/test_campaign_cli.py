@@ -213,6 +213,12 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
     assert len(files) == DIES and all(f["procedure"] == "sweep" for f in files)
     assert all("f0_hz" in f for f in files)
 
+    pattern = str(local / "dies" / "cantilever-1-w000[0]" / "*.h5")  # a glob: batch mode
+    rep = _labgyro("report", pattern, "--json")
+    assert rep.returncode == 0, rep.stderr
+    (entry,) = json.loads(rep.stdout)["files"]
+    assert Path(entry["html"]).is_file() and entry["status"] == "completed"
+
 
 def test_a_bad_campaign_is_refused_before_anything_runs(inputs: Path, tmp_path: Path) -> None:
     out = tmp_path / "never"
