@@ -446,11 +446,7 @@ def main() -> None:
     section_analysis(suite)
     section_throughput(suite)
     section_overhead(suite)
-    suite.guard(
-        "6. Campaigns",
-        "campaign",
-        lambda: [suite.add(Row("6. Campaigns", *r)) for r in _campaign.campaign_rows()],
-    )
+    suite.guard("6. Campaigns", "campaign", lambda: _campaign.add_rows(suite.add, Row))
     total = time.perf_counter() - t0
     print(f"total runtime: {total:.0f} s ({total / 60:.1f} min)", flush=True)
     suite.write(total)

@@ -15,12 +15,13 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from labgyro.campaign import CampaignConfig, expand_paths, map_files, run_campaign
 
-__all__ = ["analyze_run_file", "batch_rate", "campaign_rows", "campaign_throughput"]
+__all__ = ["add_rows", "analyze_run_file", "batch_rate", "campaign_rows", "campaign_throughput"]
 
 SETTINGS = {"sweep": {"points": 31, "center_hz": 40174.0, "span_linewidths": 14}}
 TOLERANCES = {
@@ -118,6 +119,12 @@ def campaign_rows() -> list[tuple[str, str, str, str, str]]:
             )
         )
     return rows
+
+
+def add_rows(add: Callable[[Any], None], row: Callable[..., Any]) -> None:
+    """Add the rows to a suite: ``add(row(section, figure, value, anchor, ratio, notes))``."""
+    for r in campaign_rows():
+        add(row("6. Campaigns", *r))
 
 
 if __name__ == "__main__":

@@ -52,15 +52,14 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
-def _labgyro(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=_env(),
-        cwd=REPO,
-    )
+def _labgyro(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    """``labgyro ARGS`` in this process (no interpreter start: the test's CPU budget)."""
+    from labgyro.cli import main
+
+    capsys.readouterr()
+    rc = main(list(args))
+    out, err = capsys.readouterr()
+    return rc, out, err
 
 
 @pytest.fixture(scope="module")
@@ -102,9 +101,10 @@ def cluster() -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
             c.wait_for_workers(2, timeout=120)
         yield addr, workers
     finally:
-        for p in [*workers, sched]:
+        for p in workers:  # test processes: no state to save
             if p.poll() is None:
-                p.terminate()
+                p.kill()
+        sched.terminate()
         for p in [*workers, sched]:
             try:
                 p.wait(timeout=20)
@@ -163,7 +163,10 @@ def _kill_a_busy_worker(addr: str, workers: list[subprocess.Popen[bytes]], out: 
 
 @pytest.mark.slow
 def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
-    cluster: tuple[str, list[subprocess.Popen[bytes]]], inputs: Path, tmp_path: Path
+    cluster: tuple[str, list[subprocess.Popen[bytes]]],
+    inputs: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     addr, workers = cluster
     remote = tmp_path / "remote"
@@ -194,45 +197,47 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
     assert "4/4 dies done, 0 failed" in stderr
 
     local = tmp_path / "local"
-    run = _labgyro(*_args(inputs, local), "--workers", "2")
-    assert run.returncode == 0, run.stderr
-    assert "Dask dashboard http" in run.stderr and "ETA" in run.stderr
+    rc, _, err = _labgyro(capsys, *_args(inputs, local), "--workers", "2")
+    assert rc == 0, err
+    assert "Dask dashboard http" in err and "ETA" in err
     pd.testing.assert_frame_equal(
         pd.read_parquet(remote / "campaign.parquet"), pd.read_parquet(local / "campaign.parquet")
     )
     html = (local / "campaign.html").read_text()
     assert "Sensitivities" in html and 'href="dies/cantilever-1-w0000/01-sweep.h5"' in html
 
-    again = _labgyro("campaign", "--resume", str(local), "--json")
-    assert again.returncode == 0, again.stderr
-    assert json.loads(again.stdout)["counts"]["skipped_as_completed"] == DIES
+    rc, out, err = _labgyro(capsys, "campaign", "--resume", str(local), "--json")
+    assert rc == 0, err
+    assert json.loads(out)["counts"]["skipped_as_completed"] == DIES
 
-    batch = _labgyro("analyze", str(remote / "dies"), "--scheduler", addr, "--json")
-    assert batch.returncode == 0, batch.stderr
-    files = json.loads(batch.stdout)["files"]
+    rc, out, err = _labgyro(capsys, "analyze", str(remote / "dies"), "--scheduler", addr, "--json")
+    assert rc == 0, err
+    files = json.loads(out)["files"]
     assert len(files) == DIES and all(f["procedure"] == "sweep" for f in files)
     assert all("f0_hz" in f for f in files)
 
     pattern = str(local / "dies" / "cantilever-1-w000[0]" / "*.h5")  # a glob: batch mode
-    rep = _labgyro("report", pattern, "--json")
-    assert rep.returncode == 0, rep.stderr
-    (entry,) = json.loads(rep.stdout)["files"]
+    rc, out, err = _labgyro(capsys, "report", pattern, "--json")
+    assert rc == 0, err
+    (entry,) = json.loads(out)["files"]
     assert Path(entry["html"]).is_file() and entry["status"] == "completed"
 
 
-def test_a_bad_campaign_is_refused_before_anything_runs(inputs: Path, tmp_path: Path) -> None:
+def test_a_bad_campaign_is_refused_before_anything_runs(
+    inputs: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "never"
     bad = inputs / "bad_tol.yaml"
     bad.write_text("tolerances: {beam_width_m: -1}\n")
-    for extra in (
-        ["--tolerances", str(bad)],
-        ["--steps", "no-such-step"],
-        ["--dies", "0"],
+    for option, value in (
+        ("--tolerances", str(bad)),
+        ("--steps", "no-such-step"),
+        ("--dies", "0"),
+        ("--design", "no-such-die"),
     ):
         args = _args(inputs, out)
-        for i in range(0, len(extra), 2):
-            args[args.index(extra[i]) + 1] = extra[i + 1]
-        run = _labgyro(*args, timeout=120)
-        assert run.returncode == 3, (extra, run.stderr)
-        assert "refused" in run.stderr
+        args[args.index(option) + 1] = value
+        rc, _, err = _labgyro(capsys, *args)
+        assert rc == 3, (option, err)
+        assert "refused" in err
         assert not out.exists()
