@@ -18,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -30,9 +31,9 @@ DASK = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.whi
 pytestmark = pytest.mark.skipif(DASK is None, reason="dask distributed is not installed")
 
 DIES = 4
-# the cheapest step: a 31-point sweep centred at the catalog die's biased resonance (no
+# the cheapest step: a 21-point sweep centred at the catalog die's biased resonance (no
 # coarse search), one refinement for the drawn dies' small offsets
-SETTINGS = "sweep: {points: 31, center_hz: 40174.0, span_linewidths: 14, max_refinements: 1}\n"
+SETTINGS = "sweep: {points: 21, center_hz: 40174.0, span_linewidths: 14, max_refinements: 1}\n"
 TOLERANCES = (
     "tolerances: {beam_width_m: 0.02e-6, thickness_m: 0.005e-6, gap_m: 0.02e-6, "
     "youngs_modulus_rel: 0.0002, q_rel: 0.03}\n"
@@ -170,18 +171,16 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
 ) -> None:
     addr, workers = cluster
     remote = tmp_path / "remote"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "labgyro.cli", *_args(inputs, remote), "--scheduler", addr],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env=_env(),
-        cwd=REPO,
+    killed: list[int] = []
+    killer = threading.Thread(
+        target=lambda: killed.append(_kill_a_busy_worker(addr, workers, remote)), daemon=True
     )
-    killed = _kill_a_busy_worker(addr, workers, remote)
-    stdout, stderr = proc.communicate(timeout=600)
-    assert proc.returncode == 0, stderr
-    assert next(p for p in workers if p.pid == killed).wait(timeout=10) == -signal.SIGKILL
+    killer.start()  # the campaign runs in this (the main) thread: its signal handlers
+    rc, stdout, stderr = _labgyro(capsys, *_args(inputs, remote), "--scheduler", addr)
+    killer.join(timeout=60)
+    assert rc == 0, stderr
+    assert killed, "no worker was killed while the campaign ran"
+    assert next(p for p in workers if p.pid == killed[0]).wait(timeout=10) == -signal.SIGKILL
     result = json.loads(stdout)
     assert result["counts"] == {
         "dies": DIES,
@@ -197,7 +196,8 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
     assert "4/4 dies done, 0 failed" in stderr
 
     local = tmp_path / "local"
-    rc, _, err = _labgyro(capsys, *_args(inputs, local), "--workers", "2")
+    # one worker here, two (one killed) there: the table must not depend on it
+    rc, _, err = _labgyro(capsys, *_args(inputs, local), "--workers", "1")
     assert rc == 0, err
     assert "Dask dashboard http" in err and "ETA" in err
     pd.testing.assert_frame_equal(
