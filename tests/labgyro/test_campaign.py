@@ -220,3 +220,36 @@ def test_map_files_expands_folders_and_globs_and_keeps_errors(tmp_path: Path) ->
     assert res[2].error == "ValueError: not a run file" and not res[2].ok
     with pytest.raises(ValueError, match="no such file"):
         expand_paths([str(tmp_path / "missing*.h5")])
+
+
+def test_the_campaign_report_states_yield_sensitivities_and_worst_dies(
+    wafer: list[dict], tmp_path: Path
+) -> None:
+    from labgyro.campaign import campaign_report, write_table
+
+    records = [dict(r) for r in wafer[:60]]
+    records[3] = {**records[3], "status": "failed", "reason": "sweep: ValueError: no peak"}
+    cfg = {
+        "design": DESIGN,
+        "dies": 60,
+        "seed": 7,
+        "steps": ["sweep"],
+        "settings": {},
+        "tolerances": SPREAD.to_dict(),
+        "q_state": "initial",
+    }
+    (tmp_path / "campaign.json").write_text(json.dumps(cfg))
+    write_table(records, tmp_path / "campaign.parquet")
+    spec = tmp_path / "yield.yaml"
+    spec.write_text("limits:\n  param.mismatch_hz: {abs_max: 150}\n")
+    html_path, figures = campaign_report(tmp_path, yield_spec=YieldSpec.from_yaml(spec))
+    page = html_path.read_text()
+    for heading in ("Distributions", "Correlations", "Yield", "Sensitivities", "Worst dies"):
+        assert f"<h2>{heading}</h2>" in page
+    assert "no peak" in page and page.count("data:image/png;base64,") == 2
+    m = np.abs(records_frame(records)["param.mismatch_hz"].to_numpy())
+    expected = sum(1 for i, v in enumerate(m) if v <= 150 and i != 3)
+    assert figures["yield"]["passed"] == expected and figures["yield"]["dies"] == 60
+    by = {(s["quantity"], s["parameter"]): s for s in figures["sensitivities"]}
+    fit, err = by[("f_sense_hz", "beam_width_m")]["die_model"]
+    assert abs(fit - by[("f_sense_hz", "beam_width_m")]["model"]) < 4 * err + 20.0
