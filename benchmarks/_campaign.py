@@ -2,11 +2,12 @@
 analysis rate (run files per second), on this machine.
 
 The campaign is the e2e test's: cantilever-1 dies drawn from a small spread, one centred
-31-point resonance sweep each (the cheapest step). Two rates per worker count: over the whole
-call (cluster start included) and steady (between the first and the last finished die).
-The batch figure re-analyses the run files of those campaigns with ``labgyro analyze``'s
-per-file function through :func:`labgyro.campaign.map_files`, in this process (1) and on a
-LocalCluster of 2 workers (cluster start included).
+21-point resonance sweep each (the cheapest step), on a LocalCluster of 1 and then 2 worker
+processes started beforehand (their start is stated, not counted). Two rates: over the
+campaign call, and steady (between the first and the last finished die: the first die of a
+worker pays its imports). The batch figure re-analyses the campaign's run files with each
+procedure's registered analysis through :func:`labgyro.campaign.map_files`, in this process
+and on the warm 2-worker cluster.
 
 ``python -m benchmarks._campaign`` prints the rows; ``python -m benchmarks`` includes them.
 """
@@ -23,7 +24,7 @@ from labgyro.campaign import CampaignConfig, expand_paths, map_files, run_campai
 
 __all__ = ["add_rows", "analyze_run_file", "batch_rate", "campaign_rows", "campaign_throughput"]
 
-SETTINGS = {"sweep": {"points": 31, "center_hz": 40174.0, "span_linewidths": 14}}
+SETTINGS = {"sweep": {"points": 21, "center_hz": 40174.0, "span_linewidths": 14}}
 TOLERANCES = {
     "tolerances": {"beam_width_m": 0.02e-6, "thickness_m": 0.005e-6, "gap_m": 0.02e-6},
     "clip_sigma": 3.0,
@@ -31,8 +32,10 @@ TOLERANCES = {
 }
 
 
-def campaign_throughput(out: Path, workers: int, dies: int = 4) -> dict[str, float]:
-    """Dies per minute of a ``dies``-die campaign on a LocalCluster of ``workers``."""
+def campaign_throughput(
+    out: Path, workers: int, dies: int = 6, scheduler: str | None = None
+) -> dict[str, float]:
+    """Dies per minute of a ``dies``-die campaign (on ``scheduler``, or a new LocalCluster)."""
     cfg = CampaignConfig(
         design="cantilever-1",
         dies=dies,
@@ -44,21 +47,21 @@ def campaign_throughput(out: Path, workers: int, dies: int = 4) -> dict[str, flo
     done: list[float] = []
     t0 = time.perf_counter()
     outcome = run_campaign(
-        cfg, out, workers=workers, on_die=lambda rec: done.append(time.perf_counter())
+        cfg,
+        out,
+        workers=workers,
+        scheduler=scheduler,
+        on_die=lambda rec: done.append(time.perf_counter()),
     )
     wall = time.perf_counter() - t0
-    steady = (
-        (len(done) - 1) / (done[-1] - done[0]) * 60
-        if len(done) > 1 and done[-1] > done[0]
-        else float("nan")
-    )
+    span = done[-1] - done[0] if len(done) > 1 else 0.0
     return {
         "workers": workers,
         "dies": dies,
         "failed": len(outcome.failed),
         "wall_s": wall,
         "dies_per_min": dies / wall * 60,
-        "steady_dies_per_min": steady,
+        "steady_dies_per_min": (len(done) - 1) / span * 60 if span > 0 else float("nan"),
     }
 
 
@@ -88,37 +91,58 @@ def batch_rate(files: list[str], workers: int) -> dict[str, float]:
     }
 
 
+def _on_cluster(tmp: Path, workers: int) -> dict[str, Any]:
+    """Start a LocalCluster of ``workers``; a campaign, then a batch, on it."""
+    from distributed import LocalCluster
+
+    t0 = time.perf_counter()
+    with LocalCluster(
+        n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0"
+    ) as cluster:
+        start_s = time.perf_counter() - t0
+        camp = campaign_throughput(
+            tmp / f"w{workers}", workers, scheduler=cluster.scheduler_address
+        )
+        files = expand_paths([str(tmp / f"w{workers}")])
+        batch = batch_rate(files, workers) if workers == 1 else None
+        if workers > 1:
+            t1 = time.perf_counter()
+            res = map_files(analyze_run_file, files, scheduler=cluster.scheduler_address)
+            wall = time.perf_counter() - t1
+            batch = {
+                "files": len(files),
+                "failed": sum(not r.ok for r in res),
+                "wall_s": wall,
+                "files_per_s": len(files) / wall,
+            }
+    return {"start_s": start_s, "campaign": camp, "batch": batch}
+
+
 def campaign_rows() -> list[tuple[str, str, str, str, str]]:
     """(figure, value, anchor, ratio, notes) rows of the campaign section."""
-    rows: list[tuple[str, str, str, str, str]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        figs: dict[int, dict[str, Any]] = {}
-        for w in (1, 2):
-            figs[w] = campaign_throughput(Path(tmp) / f"w{w}", w)
-        one, two = figs[1], figs[2]
-        rows.append(
-            (
-                "campaign throughput, 4 cantilever-1 dies, one 31-point centred sweep each",
-                f"2 workers: {two['dies_per_min']:.2f} dies/min ({two['wall_s']:.0f} s), steady "
-                f"{two['steady_dies_per_min']:.2f}",
-                f"1 worker: {one['dies_per_min']:.2f} dies/min ({one['wall_s']:.0f} s), steady "
-                f"{one['steady_dies_per_min']:.2f}",
-                f"{two['dies_per_min'] / one['dies_per_min']:.2f}",
-                f"LocalCluster start included; failed dies {one['failed']}/{two['failed']}",
-            )
-        )
-        files = expand_paths([tmp])
-        seq, par = batch_rate(files, 1), batch_rate(files, 2)
-        rows.append(
-            (
-                f"batch re-analysis ({len(files)} sweep run files)",
-                f"2 workers: {par['files_per_s']:.2f} files/s ({par['wall_s']:.1f} s)",
-                f"in process: {seq['files_per_s']:.2f} files/s ({seq['wall_s']:.1f} s)",
-                f"{par['files_per_s'] / seq['files_per_s']:.2f}",
-                "LocalCluster start included: worth it from tens of files on",
-            )
-        )
-    return rows
+        one, two = _on_cluster(Path(tmp), 1), _on_cluster(Path(tmp), 2)
+    c1, c2 = one["campaign"], two["campaign"]
+    b1, b2 = one["batch"], two["batch"]
+    return [
+        (
+            f"campaign throughput, {c1['dies']} cantilever-1 dies, one 21-point centred sweep each",
+            f"2 workers: {c2['steady_dies_per_min']:.1f} dies/min steady, "
+            f"{c2['dies_per_min']:.1f} over the call ({c2['wall_s']:.0f} s)",
+            f"1 worker: {c1['steady_dies_per_min']:.1f} dies/min steady, "
+            f"{c1['dies_per_min']:.1f} over the call ({c1['wall_s']:.0f} s)",
+            f"{c2['steady_dies_per_min'] / c1['steady_dies_per_min']:.2f}",
+            f"LocalCluster start {one['start_s']:.0f} s / {two['start_s']:.0f} s (not included); "
+            f"steady = between the first and the last die; failed {c1['failed']}/{c2['failed']}",
+        ),
+        (
+            f"batch re-analysis ({b1['files']} sweep run files, procedure's analyze per file)",
+            f"2 workers (warm cluster): {b2['files_per_s']:.2f} files/s ({b2['wall_s']:.1f} s)",
+            f"in process: {b1['files_per_s']:.2f} files/s ({b1['wall_s']:.1f} s)",
+            f"{b2['files_per_s'] / b1['files_per_s']:.2f}",
+            "map_files; a new LocalCluster adds its start (above) to a batch",
+        ),
+    ]
 
 
 def add_rows(add: Callable[[Any], None], row: Callable[..., Any]) -> None:

@@ -197,8 +197,11 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
 
     local = tmp_path / "local"
     # one worker here, two (one killed) there: the table must not depend on it
-    rc, _, err = _labgyro(capsys, *_args(inputs, local), "--workers", "1")
+    (inputs / "yield.yaml").write_text("limits: {sweep.q: {min: 1000}, sweep.f0_hz: {min: 4e4}}\n")
+    args = [*_args(inputs, local), "--workers", "1", "--yield-spec", str(inputs / "yield.yaml")]
+    rc, out, err = _labgyro(capsys, *args)
     assert rc == 0, err
+    assert json.loads(out)["figures"]["yield"]["passed"] == DIES
     assert "Dask dashboard http" in err and "ETA" in err
     pd.testing.assert_frame_equal(
         pd.read_parquet(remote / "campaign.parquet"), pd.read_parquet(local / "campaign.parquet")
