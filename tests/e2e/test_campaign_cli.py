@@ -197,7 +197,8 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
 
     local = tmp_path / "local"
     # one worker here, two (one killed) there: the table must not depend on it
-    (inputs / "yield.yaml").write_text("limits: {sweep.q: {min: 1000}, sweep.f0_hz: {min: 4e4}}\n")
+    limits = "limits: {sweep.q: {min: 1000}, sweep.f0_hz: {min: 40000.0}}\n"
+    (inputs / "yield.yaml").write_text(limits)
     args = [*_args(inputs, local), "--workers", "1", "--yield-spec", str(inputs / "yield.yaml")]
     rc, out, err = _labgyro(capsys, *args)
     assert rc == 0, err
