@@ -17,7 +17,7 @@ from labgyro.campaign._engine import (
     load_campaign,
     run_campaign,
 )
-from labgyro.campaign._report import YieldSpec, campaign_report
+from labgyro.campaign._report import YieldSpec, campaign_report, fit_sensitivities
 from labgyro.campaign._table import flatten_record, read_table, records_frame, write_table
 
 __all__ = [
@@ -31,6 +31,7 @@ __all__ = [
     "campaign_report",
     "check_steps",
     "expand_paths",
+    "fit_sensitivities",
     "flatten_record",
     "load_campaign",
     "map_files",

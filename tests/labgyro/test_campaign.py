@@ -14,12 +14,12 @@ from labgyro.campaign import (
     DieTask,
     YieldSpec,
     expand_paths,
+    fit_sensitivities,
     map_files,
     read_record,
     records_frame,
     run_die,
 )
-from labgyro.campaign._report import fit_sensitivities
 from labgyro.catalog import device
 from sim_backend import (
     GyroParams,
