@@ -163,6 +163,57 @@ class ProgressLine:
         )
 
 
+def _lost_record(cfg: CampaignConfig, index: int, exc: BaseException) -> dict[str, Any]:
+    """The record of a die whose task Dask gave up on (no ``die.json``: resume reruns it)."""
+    from sim_backend import ToleranceSpec, draw_die
+
+    die = draw_die(
+        cfg.design,
+        index,
+        campaign_seed=cfg.seed,
+        tolerances=ToleranceSpec.from_mapping(dict(cfg.tolerances)),
+        q_state=cfg.q_state,
+    )
+    reason = f"task lost: {type(exc).__name__}: {exc}"
+    return {
+        "id": die.die_id,
+        "index": index,
+        "design": cfg.design,
+        "bench_seed": die.bench_seed,
+        "parameters": dict(die.parameters),
+        "steps": [{"step": "task", "status": "failed", "reason": reason}],
+        "status": "failed",
+        "reason": reason,
+        "results": {},
+    }
+
+
+def _collect(
+    client: Any,
+    cfg: CampaignConfig,
+    todo: list[DieTask],
+    records: dict[int, dict[str, Any]],
+    table: Path,
+    on_die: Callable[[Mapping[str, Any]], None] | None,
+) -> None:
+    """Submit one task per die; as each finishes, its record into ``records`` and the table."""
+    from dask.base import tokenize
+    from distributed import as_completed
+
+    # the key names the die and hashes its whole task (two campaigns never share one)
+    futures = [client.submit(run_die, t, key=f"die-{t.index:04d}-{tokenize(t)}") for t in todo]
+    index = {f.key: t.index for f, t in zip(futures, todo, strict=True)}
+    for fut in as_completed(futures):
+        try:
+            rec = fut.result()
+        except Exception as exc:  # e.g. KilledWorker: the task killed its workers
+            rec = _lost_record(cfg, index[fut.key], exc)
+        records[int(rec["index"])] = rec
+        write_table(sorted(records.values(), key=lambda r: r["index"]), table)
+        if on_die is not None:
+            on_die(rec)
+
+
 def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
     """A Dask client on ``scheduler`` or on a new LocalCluster of worker processes."""
     from distributed import Client, LocalCluster
@@ -209,9 +260,6 @@ def run_campaign(
     on_die, on_dashboard : callable, optional
         Called with each finished die's record, and with the dashboard address.
     """
-    from dask.base import tokenize
-    from distributed import as_completed
-
     from sim_backend import wafer_die_id
 
     t0 = time.perf_counter()
@@ -236,16 +284,7 @@ def run_campaign(
             dashboard = client.dashboard_link if "dashboard" in services else None
             if on_dashboard is not None and dashboard:
                 on_dashboard(dashboard)
-            # the key names the die and hashes its whole task (two campaigns never share one)
-            futures = [
-                client.submit(run_die, t, key=f"die-{t.index:04d}-{tokenize(t)}") for t in todo
-            ]
-            for fut in as_completed(futures):
-                rec = fut.result()
-                records[int(rec["index"])] = rec
-                write_table(sorted(records.values(), key=lambda r: r["index"]), table)
-                if on_die is not None:
-                    on_die(rec)
+            _collect(client, cfg, todo, records, table, on_die)
         finally:
             _close(client, scheduler)
     ordered = [records[i] for i in sorted(records)]

@@ -253,3 +253,15 @@ def test_the_campaign_report_states_yield_sensitivities_and_worst_dies(
     by = {(s["quantity"], s["parameter"]): s for s in figures["sensitivities"]}
     fit, err = by[("f_sense_hz", "beam_width_m")]["die_model"]
     assert abs(fit - by[("f_sense_hz", "beam_width_m")]["model"]) < 4 * err + 20.0
+
+
+def test_a_task_dask_gave_up_on_is_a_failed_record_with_its_draw() -> None:
+    from labgyro.campaign import CampaignConfig
+    from labgyro.campaign._engine import _lost_record
+
+    cfg = CampaignConfig(DESIGN, 3, ("sweep",), seed=9, tolerances=SPREAD.to_dict())
+    rec = _lost_record(cfg, 1, RuntimeError("worker died 3 times"))
+    assert rec["status"] == "failed" and "worker died 3 times" in rec["reason"]
+    drawn = draw_die(DESIGN, 1, campaign_seed=9, tolerances=SPREAD)
+    assert rec["parameters"] == drawn.parameters and rec["id"] == drawn.die_id
+    assert records_frame([rec])["status"].tolist() == ["failed"]
