@@ -39,8 +39,8 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import AllanResult, allan
-from labgyro.catalog import DeviceSpec
+from labgyro.analysis import AllanResult, NoiseBudget, ReadoutChain, allan, noise_budget
+from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec, die_noise_calibration
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures._registry import param
@@ -56,6 +56,8 @@ from procedures.blocks import (
     check_suspend_settings,
     configure_detection,
     dc_bias_probe,
+    gap_fraction_3w,
+    half_frequency_probe,
     locate,
     lock_mode,
     loop_settle_s,
@@ -70,6 +72,9 @@ __all__ = [
     "ZeroRateOutcome",
     "run_zero_rate",
 ]
+
+#: excitation/detection schemes: pure AC at f0/2 with 3ω detection (thesis), DC + AC at 1ω
+SCHEMES = ("3w", "1w")
 
 #: IEEE 952: a flicker floor's Allan minimum is sqrt(2 ln 2 / π) B = 0.664 B.
 SIGMA_MIN_PER_B = math.sqrt(2.0 * math.log(2.0) / math.pi)
@@ -112,8 +117,29 @@ class ZeroRateConfig:
             "--block-s", "s", "length of a streamed block (default: the procedure's choice)"
         ),
     )
-    vdc_v: float | None = shared("--vdc", None)
-    drive_vpp: float = shared("--drive-vpp", 0.001, help="AC drive at the die, pk-pk")
+    scheme: str = field(
+        default="3w",
+        metadata=param(
+            "--scheme",
+            "",
+            "3w: pure AC at f0/2, 3ω detection, no DC bias (the thesis's single-port scheme); "
+            "1w: DC bias + AC at f0, 1ω detection",
+            choices=SCHEMES,
+        ),
+    )
+    drive_vpk: float | None = field(
+        default=None,
+        metadata=param(
+            "--drive-vpk",
+            "V",
+            "3w: pure AC amplitude at the die (default: the catalog's noise operating point)",
+            metavar="V",
+        ),
+    )
+    vdc_v: float | None = shared(
+        "--vdc", None, help="1w: DC bias at the die (default 20 % of pull-in); 3w: 0 only"
+    )
+    drive_vpp: float = shared("--drive-vpp", 0.001, help="1w: AC drive at the die, pk-pk")
     range_linewidths: float = shared("--range-linewidths", 5.0)
     poll_s: float = shared("--poll-s", 1.0, help="poll period of the lock checks")
     current_gain_v_per_a: float = shared("--current-gain", 1e6)
@@ -134,6 +160,16 @@ class ZeroRateConfig:
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
+        if self.scheme == "3w" and self.vdc_v not in (None, 0.0):
+            raise ValueError(
+                f"the 3w scheme is pure AC (no DC bias): --vdc {self.vdc_v:g} needs --scheme 1w"
+            )
+        if self.drive_vpk is not None and not (
+            math.isfinite(self.drive_vpk) and self.drive_vpk > 0
+        ):
+            raise ValueError(f"drive_vpk must be finite and > 0, got {self.drive_vpk}")
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
         if not 0 < self.rate_hz <= 230e3:
@@ -173,12 +209,26 @@ class _Plan:
     scale_factor_source: str
 
 
+def operating_drive_vpk(spec: DeviceSpec) -> float:
+    """The catalog's pure-AC zero-rate drive (``noise.operating_drive_v_peak``), V peak."""
+    noise = spec.noise or {}
+    v = noise.get("operating_drive_v_peak")
+    if v is None:
+        raise ValueError(f"{spec.id}: the catalog gives no noise operating point; pass --drive-vpk")
+    return float(v)
+
+
 def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
     """The biases, the probe (its drive checked against the die's limits), the scale factor."""
     spec = station.device_spec(cfg.device)
-    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    if cfg.scheme == "3w":
+        vdc = 0.0
+        vac = operating_drive_vpk(spec) if cfg.drive_vpk is None else float(cfg.drive_vpk)
+        probe = half_frequency_probe(station, cfg.device, "bottom", vac_pk_v=vac)
+    else:
+        vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+        vac = cfg.drive_vpp / 2.0
+        probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sf = cfg.scale_factor_hz_per_dps
     sf_source = "given"
     if sf is None:
@@ -225,7 +275,7 @@ def run_zero_rate(
             "blocks", _BLOCK_FIELDS, signal="frequency", axes=["time"], title="block means"
         )
         sweep = sweep_stream(run, "sweep", "locating sweep")
-        lock, guard = _lock(station, cfg, plan, sweep, report)
+        lock, guard, transimpedance = _lock(station, cfg, plan, sweep, report)
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
             rec = _record(station, run, stream, blocks_ds, lock, guard, cfg, plan, report)
         if cfg.agc:
@@ -234,14 +284,17 @@ def run_zero_rate(
         fb = rec.blocks.series()
         res = _allan(fb, cfg, lock, plan.scale_factor_hz_per_dps)
         summary = res.to_dict()
+        budget = operating_budget(station, cfg, plan, lock, transimpedance)
         results: dict[str, Result] = {
             "f_drive_hz": Result(float(np.mean(fb)), "Hz"),
             "f_drive_std_hz": Result(float(np.std(fb)), "Hz"),
             **_allan_results(summary),
             **_run_results(run, lock, guard, rec, plan),
+            **budget_results(budget, res, plan.spec.geometry["gap_m"]),
         }
         run.write_results(results)
         _write_allan(run, res)
+        _write_budget(run, budget)
         report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
     return ZeroRateOutcome(
         path=Path(out_path),
@@ -254,12 +307,12 @@ def run_zero_rate(
 
 def _lock(
     station: Station, cfg: ZeroRateConfig, plan: _Plan, sweep: DataStream, report: Progress
-) -> tuple[Lock, LockGuard | None]:
+) -> tuple[Lock, LockGuard | None, float]:
     """The drive mode located, locked and held (AGC); the detector at the recording rate;
-    the suspenders' guard (``suspend``)."""
+    the suspenders' guard (``suspend``); the detection's transimpedance (V/A)."""
     spec, probe, vdc, vac = plan.spec, plan.probe, plan.vdc_v, plan.vac_pk_v
-    configure_detection(station, probe, cfg.current_gain_v_per_a)
-    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+    gain = configure_detection(station, probe, cfg.current_gain_v_per_a)
+    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz / probe.divisor)
     station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
     report(0.0, "locating and locking the drive mode")
     fit = locate(station, probe, spec, "drive", sweep=sweep)
@@ -283,13 +336,14 @@ def _lock(
             osc=probe.osc,
             tc_s=lock.design.tc_s,
             rate_hz=cfg.rate_hz,
+            harmonic=probe.harmonic,
             order=lock.design.order,
         )
         station.clock.sleep(10 * lock.design.tc_s)
 
     detector()
     if not cfg.suspend:
-        return lock, None
+        return lock, None, gain
     mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
     resume = cfg.resume_after_s
     guard = LockGuard(
@@ -306,7 +360,88 @@ def _lock(
         relock_interval_s=cfg.relock_interval_s,
         after_relock=detector,
     )
-    return lock, guard
+    return lock, guard, gain
+
+
+def operating_budget(
+    station: Station, cfg: ZeroRateConfig, plan: _Plan, lock: Lock, transimpedance_v_per_a: float
+) -> NoiseBudget:
+    """The noise budget at the locked operating point, from the measured lock amplitude.
+
+    The signal is the detector's R at lock (motional current, rms); the motion follows from
+    it (3w: the small-motion 3ω formula; 1w: ``I = ω Vdc (C0/g) X``); the die's own levels
+    are the catalog's calibration (:func:`labgyro.catalog.die_noise_calibration`).
+    """
+    spec = plan.spec
+    f0 = lock.f0_sweep_hz
+    q = math.pi * f0 * lock.design.tau_s
+    i_rms = lock.amplitude_v / transimpedance_v_per_a
+    gap = spec.geometry["gap_m"]
+    if cfg.scheme == "3w":
+        motion = gap * gap_fraction_3w(
+            complex(lock.amplitude_v), plan.vac_pk_v, f0 / 2.0, spec, "bottom",
+            transimpedance_v_per_a,
+        )  # fmt: skip
+        detect_hz = 1.5 * f0
+    else:
+        c1 = EPSILON_0_F_PER_M * spec.effective_electrode_area_m2 / gap**2
+        motion = i_rms * math.sqrt(2.0) / (2.0 * math.pi * f0 * max(plan.vdc_v, 1e-12) * c1)
+        detect_hz = f0
+    w = station.wiring(cfg.device)
+    n_el = 1 + int(w.sense_output is not None)
+    chain = ReadoutChain(
+        current_gain_v_per_a=cfg.current_gain_v_per_a,
+        voltage_gain=transimpedance_v_per_a / cfg.current_gain_v_per_a,
+        port_capacitance_f=n_el * spec.parasitic_capacitance_f,
+        drive_capacitance_f=spec.parasitic_capacitance_f,
+    )
+    die = die_noise_calibration(spec, scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps).die
+    return noise_budget(
+        f0_hz=f0, q=q, mass_kg=spec.modal_mass_kg, motion_m=motion, signal_rms_a=i_rms,
+        detect_hz=detect_hz, chain=chain, scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps,
+        die=die, bandwidth_hz=lock.design.bandwidth_hz,
+    )  # fmt: skip
+
+
+def budget_results(budget: NoiseBudget, res: AllanResult, gap_m: float) -> dict[str, Result]:
+    """The budget's figures (scalars; the curves go to ``/entry/noise_budget``), and the
+    measured curve against it (median ratio over the analysed τ)."""
+    ratio = budget.compare(res.taus, res.dev * 3600.0)
+    ok = np.isfinite(ratio)
+    out: dict[str, Result] = {
+        "budget_sigma_min_deg_per_h": Result(budget.sigma_min_deg_per_h, "deg/h"),
+        "budget_tau_min_s": Result(budget.tau_min_s, "s"),
+        "budget_limiting_term": Result(budget.limiting_term, None),
+        "budget_motion_gap_fraction": Result(budget.conditions["motion_m"] / gap_m, None),
+        "budget_signal_rms_a": Result(budget.conditions["signal_rms_a"], "A"),
+        "measured_over_budget_median": Result(
+            float(np.median(ratio[ok])) if ok.any() else math.nan, None
+        ),
+    }
+    at = budget.at(budget.tau_min_s)
+    for term in budget.terms_deg_per_h:
+        out[f"budget_{term}_at_tau_min_deg_per_h"] = Result(at[term], "deg/h")
+    for term, arw in budget.arw_deg_per_sqrt_h.items():
+        out[f"budget_arw_{term}_deg_per_sqrt_h"] = Result(arw, "deg/sqrt(h)")
+    for src, share in budget.readout_sources.items():
+        out[f"budget_readout_share_{src}"] = Result(share, None)
+    out["budget_notes"] = Result("; ".join(budget.notes), None)
+    return out
+
+
+def _write_budget(run: Run, budget: NoiseBudget) -> None:
+    """Each term's Allan deviation and the total on the budget's τ grid, as NXdata."""
+    terms = list(budget.terms_deg_per_h)
+    ds = run.create_data(
+        "noise_budget",
+        [Field("tau", "s", long_name="averaging time")]
+        + [Field(t, "deg/h", long_name=f"{t} Allan deviation") for t in terms]
+        + [Field("total", "deg/h", long_name="root sum of squares")],
+        signal="total",
+        axes=["tau"],
+        title=f"noise budget (limited by {budget.limiting_term})",
+    )
+    ds.append(tau=budget.tau_s, total=budget.total_deg_per_h, **budget.terms_deg_per_h)
 
 
 def _allan(fb: np.ndarray, cfg: ZeroRateConfig, lock: Lock, sf: float) -> AllanResult:
@@ -417,12 +552,13 @@ def _record(
         chunk = rec.record()
         rec.account(chunk)
         ok, d = chunk.locked[0], chunk.streams[0]
-        if math.isnan(f_ref) and d.freq_hz.size and ok and not chunk.overload:
-            f_ref = float(d.freq_hz[0])  # the rate's zero (the mean is removed later)
         row = chunk.columns([lock], rec.t_begin_s, [""])
-        stream.append(**row, rate=(d.freq_hz - f_ref) / sf)
+        f_mech = row["frequency"]  # the mode's frequency (a 3ω detector runs at 1.5 f0)
+        if math.isnan(f_ref) and f_mech.size and ok and not chunk.overload:
+            f_ref = float(f_mech[0])  # the rate's zero (the mean is removed later)
+        stream.append(**row, rate=(f_mech - f_ref) / sf)
         if chunk.good:
-            means, starts = blocks.add(d.freq_hz, row["time"])
+            means, starts = blocks.add(f_mech, row["time"])
             if means.size:
                 blocks_ds.append(time=starts, frequency=means)
         else:

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.catalog import device
+from labgyro.catalog import device, die_noise_calibration
 from labgyro.core import Clock, SimClock, WallClock
-from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
+from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
@@ -133,13 +133,15 @@ class SimBench:
             params = GyroParams.from_catalog(spec, q_state=q_state)
             fnoise: dict[str, FrequencyNoise] = {}
             if frequency_noise and spec.noise is not None:
+                # the die's own levels: the thesis's total at the catalog's operating point
+                # less the readout and thermomechanical white FM there (catalog._noise)
                 sf = params.angular_gain / 360.0
-                for axis, mode in (("z", params.drive), ("x", params.sense)):
-                    fspec = gyro_noise_spec(
-                        bias_instability_deg_per_h=spec.noise["bias_instability_deg_per_h"],
-                        tau_bi_s=spec.noise["bias_instability_tau_s"],
-                        f0_hz=mode.f0_hz,
-                        scale_factor_hz_per_dps=sf,
+                for axis, mode in (("z", "drive"), ("x", "sense")):
+                    levels = die_noise_calibration(spec, mode=mode, scale_factor_hz_per_dps=sf).die
+                    fspec = FrequencyNoiseSpec(
+                        white_fm_h0=levels.white_fm_h0,
+                        flicker_fm_h_1=levels.flicker_fm_h_1,
+                        random_walk_fm_h_2=levels.random_walk_fm_h_2,
                     )
                     fnoise[axis] = FrequencyNoise(fspec, self.rng)
             self.dies[d] = GyroDie(

@@ -29,14 +29,22 @@ from labgyro.catalog._design import (
     tilting_plate_pull_in,
     tip_stiffness_n_per_m,
 )
+from labgyro.catalog._noise import (
+    OPERATING_CURRENT_GAIN_V_PER_A,
+    DieNoiseCalibration,
+    die_noise_calibration,
+    operating_point_budget,
+)
 
 __all__ = [
     "EPSILON_0_F_PER_M",
     "LEG_MASS_FRACTION",
+    "OPERATING_CURRENT_GAIN_V_PER_A",
     "CatalogError",
     "DesignPrediction",
     "DesignSpec",
     "DeviceSpec",
+    "DieNoiseCalibration",
     "ModeSpec",
     "ThermalSpec",
     "TiltPullIn",
@@ -45,9 +53,11 @@ __all__ = [
     "design_prediction",
     "device",
     "device_ids",
+    "die_noise_calibration",
     "frequency_determinant",
     "frequency_parameter",
     "load_catalog",
+    "operating_point_budget",
     "parallel_plate_deflection_m",
     "parallel_plate_pull_in_v",
     "static_deflection_m",

@@ -203,6 +203,9 @@ class DesignSpec:
     notes: tuple[str, ...] = ()
 
 
+_SILICON_DENSITY_KG_PER_M3 = 2330.0
+
+
 @dataclass(frozen=True)
 class DeviceSpec:
     """A catalog die: geometry, modes, capacitances, limits and test settings.
@@ -252,6 +255,27 @@ class DeviceSpec:
     def electrode_area_m2(self) -> float:
         """Area of the drive (bottom) electrode: the tip plate, m²."""
         return self.geometry["plate_length_m"] * self.geometry["plate_width_m"]
+
+    @property
+    def modal_mass_kg(self) -> float:
+        """Modal mass at the plate: the tip mass (+ 33/140 of the beam for a cantilever)."""
+        geo = self.geometry
+        mass = float(geo["tip_mass_kg"])
+        if self.family == "cantilever":
+            beam = geo["beam_length_m"] * geo["beam_width_m"] * geo["thickness_m"]
+            mass += 33.0 / 140.0 * _SILICON_DENSITY_KG_PER_M3 * beam
+        return mass
+
+    @property
+    def effective_electrode_area_m2(self) -> float:
+        """Bottom-electrode area whose parallel-plate pull-in is the catalog's (decisions.md).
+
+        ``8 k g³ / (27 ε0 V_pi²)`` with ``k = m ω0²`` of the drive mode: 0.63 of the cantilever
+        plate, 0.98 of the crab leg's. The simulator uses it; so must every motion estimate.
+        """
+        gap = self.geometry["gap_m"]
+        k = self.modal_mass_kg * (2.0 * math.pi * self.mode("drive").f0_hz) ** 2
+        return 8.0 * k * gap**3 / (27.0 * EPSILON_0_F_PER_M * self.pull_in_v**2)
 
     @property
     def static_capacitance_f(self) -> float:

@@ -98,6 +98,12 @@ devices:
       source: "Thesis 5.5, Allan deviation of a 3-hour frequency record (Fig. 5.30)"
       bias_instability_deg_per_h: {value: 30.0, source: "Section 5.5 (Allan low point)"}
       bias_instability_tau_s: {value: 100.0, source: "Section 5.5 (averaging time of the low point)"}
+      operating_drive_v_peak:
+        value: 2.0
+        source: >-
+          labgyro noise budget (docs/physics.md): pure AC at f0/2, 3w detection, 1 MV/A; the
+          smallest round drive whose readout white FM leaves room for the 30 deg/h at 100 s
+          (0.27 gap of motion); the thesis's 15 Vpp / 10 Vpk would be contact at Q 1850
       angle_random_walk_max_deg_per_sqrt_h:
         value: 3.32
         source: >-
@@ -228,6 +234,12 @@ devices:
       source: "Thesis 5.5, Allan deviation of a 3-hour frequency record (Fig. 5.31)"
       bias_instability_deg_per_h: {value: 69.0, source: "Section 5.5 (Allan low point)"}
       bias_instability_tau_s: {value: 27.0, source: "Section 5.5 (averaging time of the low point)"}
+      operating_drive_v_peak:
+        value: 0.5
+        source: >-
+          labgyro noise budget (docs/physics.md): pure AC at f0/2, 3w detection, 1 MV/A; 0.25
+          gap of motion at Q 3000 with the parallel-plate model; the thesis's 10 Vpp would be
+          25 gaps (contact), see the crab-leg actuation decision in docs/physics.md
       angle_random_walk_max_deg_per_sqrt_h:
         value: 3.97
         source: >-

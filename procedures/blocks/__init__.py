@@ -96,6 +96,7 @@ from procedures.blocks._probe import (
     configure_detection,
     dc_bias_probe,
     gap_fraction_3w,
+    half_frequency_probe,
     mech_freq,
     wiring_probe,
 )
@@ -207,6 +208,7 @@ __all__ = [
     "fit_results",
     "gap_fraction_1w",
     "gap_fraction_3w",
+    "half_frequency_probe",
     "heater_off",
     "hf2_harmonic_readout",
     "line_reading",

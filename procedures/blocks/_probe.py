@@ -148,6 +148,25 @@ def dc_bias_probe(
     return probe
 
 
+def half_frequency_probe(
+    station: Station, device_id: str, electrode: str, *, vac_pk_v: float, order: int = 4
+) -> Probe:
+    """The pure-AC 3ω probe (drive at f0/2, harmonic 3) of an electrode, after the interlock.
+
+    The thesis's single-port scheme: no DC bias, the motion at f0 = 2 ω_a, the 3ω current
+    free of feedthrough. Raises before anything is touched, as :func:`dc_bias_probe`.
+    """
+    station.check_drive(device_id, vdc_v=0.0, vac_pk_v=vac_pk_v, electrode=electrode)
+    probe = wiring_probe(
+        station, device_id, electrode, harmonic=3, divisor=2, feedthrough=False, order=order
+    )
+    if probe is None:
+        raise StationConfigError(
+            station.source, "wiring", f"{device_id}: no HF2 output on its {electrode} electrode"
+        )
+    return probe
+
+
 #: The electrode each mode is excited and read on.
 MODE_ELECTRODES = {"drive": "bottom", "sense": "side"}
 
@@ -155,11 +174,16 @@ MODE_ELECTRODES = {"drive": "bottom", "sense": "side"}
 def gap_fraction_3w(
     z3_v: complex, a_pk: float, f_a: float, spec: DeviceSpec, electrode: str, gain: float
 ) -> float:
-    """Motion amplitude / gap from the 3ω current (small-motion formula)."""
+    """Motion amplitude / gap from the 3ω current (small-motion formula).
+
+    The bottom electrode's area is the effective one (the one whose pull-in is the
+    catalog's, as the simulator's), not the full plate (which under-stated the motion by
+    0.63, 3.1 % reported for 4.9 %).
+    """
     geo = spec.geometry
     gap = geo["gap_m"]
     if electrode == "bottom":
-        area = spec.electrode_area_m2
+        area = spec.effective_electrode_area_m2
     else:
         area = geo["thickness_m"] * geo["plate_length_m"]
     c0 = 8.8541878128e-12 * area / gap

@@ -168,7 +168,6 @@ class FastLoop:
             step = min(dt, t1 - hf2.t_s) if n == 1 else dt
             d_a = np.exp(-step / k.d_tc)
             dlam = np.zeros((m_n, n), dtype=complex)
-            self._discarded_noise(plan, n, step)
             self._fill_noise(plan, dlam, n, step)
             kick = np.zeros((m_n, n), dtype=complex)
             if k.kick_sd.any():
@@ -511,18 +510,6 @@ class FastLoop:
     # ------------------------------------------------------------------ per chunk
     def _noise(self, a_idx: int, n: int, dt: float, moving: tuple[bool, bool]) -> np.ndarray | None:
         return self.hf2.attachments[a_idx].die._advance_noise(n, dt, moving)
-
-    def _discarded_noise(self, plan: _Plan, n: int, dt: float) -> None:
-        """KNOWN DEFECT, kept so that issue 15 changes no figure (docs/decisions.md): the
-        first noisy die's frequency-noise generators advance by one extra chunk per chunk
-        (drawn and discarded), so on this path its flicker and random-walk FM run at twice
-        the simulated time. The die's noise calibration (``gyro_noise_spec``) was tuned on
-        this path; removing the draw moves the cantilever's Allan minimum from ~100 s to
-        ~250 s. Fix together with the recalibration of the noise budget (issue 16).
-        """
-        for a_idx, _weight in plan.fn_weight:
-            if self._noise(a_idx, n, dt, plan.moving.get(a_idx, (True, True))) is not None:
-                break
 
     def _fill_noise(self, plan: _Plan, dlam: np.ndarray, n: int, dt: float) -> None:
         by_att: dict[int, np.ndarray | None] = {}
