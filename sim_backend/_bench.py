@@ -474,6 +474,7 @@ class SimBench:
         u_static, _ = m.static_state(drives, contact=die.contact)
         dk = m.amplitude_springs(drives, u_static, dominant_amplitudes(die.x))
         fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        f_plus, f_minus = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz
         bottom = drives.get("bottom")
         return DieTruth(
@@ -499,4 +500,6 @@ class SimBench:
             rate_dps=die.rate_dps,
             temp_c=die.temp_c,
             contact=die.contact,
+            f_orbit_plus_bent_hz=f_plus,
+            f_orbit_minus_bent_hz=f_minus,
         )

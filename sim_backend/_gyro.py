@@ -354,6 +354,45 @@ class GyroModel:
         sense = next((f[i] for i in pos if zshare[i] < 0.5), math.nan)
         return float(drive), float(sense)
 
+    def orbit_frequencies_hz(
+        self,
+        drives: Mapping[str, ElectrodeDrive] | None = None,
+        rate_dps: float = 0.0,
+        *,
+        amplitude_springs: tuple[float, float] = (0.0, 0.0),
+    ) -> tuple[float, float]:
+        """Natural frequencies of the two eigenmodes named by their orbit, Hz.
+
+        ``(f_plus, f_minus)``: ``plus`` is the eigenmode whose ``x`` motion leads ``z`` (phase
+        of ``x/z`` in ``(0, π)``), ``minus`` the one where it lags. With matched modes under
+        rate these are the two circular modes, ``f0 ± κΩ/2π`` — what a PLL on a circular
+        drive tracks; the drive/sense naming of :meth:`mode_frequencies_hz` (by the larger
+        axis) is then arbitrary. Damping dropped (where the phase crosses −90°). NaN where a
+        mode no longer oscillates.
+        """
+        drives = drives or {}
+        u, _ = self.static_state(drives)
+        K, _C, G = self.matrices(drives, u, rate_dps, amplitude_springs=amplitude_springs)
+        a = np.zeros((4, 4))
+        a[:2, 2:] = np.eye(2)
+        a[2:, :2] = -K / self.m
+        a[2:, 2:] = -G / self.m
+        ev, vec = np.linalg.eig(a)
+        plus, minus = math.nan, math.nan
+        for i in range(4):
+            if ev[i].imag <= 0:
+                continue
+            f = float(abs(ev[i].imag) / (2 * math.pi))
+            z, x = vec[0, i], vec[1, i]
+            lead = float(np.angle(x / z)) if abs(z) > 1e-300 else math.pi / 2
+            if 0.0 < lead < math.pi and math.isnan(plus):
+                plus = f
+            elif math.isnan(minus):
+                minus = f
+            else:
+                plus = f
+        return plus, minus
+
     # ---------------------------------------------------------------- forcing
     def tones(self) -> list[Tone]:
         """Every tone the model tracks (both electrodes, harmonics 1 and 2)."""

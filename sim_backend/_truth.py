@@ -49,7 +49,9 @@ class DieTruth:
     amplitude-dependent spring of the present motion) values; the mechanical values; the
     effective Q (damping c = m ω0/Q is fixed, so a softened mode has Q ω_eff/ω0); the port
     capacitances, the drive at the die, the static pull-in, the rate, the die temperature
-    and the contact state.
+    and the contact state; and the two eigenmodes named by their orbit (``plus``: x leads
+    z), which a circular drive tracks (the drive/sense naming then picks by the larger axis,
+    i.e. the lower eigenmode at matched modes, which is even in the rate).
     """
 
     f0_hz: float
@@ -72,6 +74,10 @@ class DieTruth:
     rate_dps: float
     temp_c: float
     contact: bool
+    #: the eigenmodes named by their orbit (x leading / lagging z), bent by the present
+    #: motion: what a circular drive's PLL tracks (with matched modes f0 ± κΩ/2π)
+    f_orbit_plus_bent_hz: float = float("nan")
+    f_orbit_minus_bent_hz: float = float("nan")
 
     UNITS: ClassVar[dict[str, str]] = {
         "port_capacitance_f": "F",
@@ -181,6 +187,8 @@ def read_truth(
         return None
     values: dict[str, Any] = {}
     for f in dataclasses.fields(DieTruth):
+        if f.name not in table:  # a file written before the field existed
+            continue
         v = table[f.name][row]
         values[f.name] = bool(v) if f.name == "contact" else float(v)
     return DieTruth(**values)

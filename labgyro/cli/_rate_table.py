@@ -108,6 +108,12 @@ def _truth_analysis(outcome: Any, path: Path, device: str) -> dict[str, Any] | N
     if steps is None or len(steps["f_drive_bent_hz"]) != len(outcome.rates_dps):
         return None  # e.g. a resumed run: the earlier session's steps have no truth row
     fd = steps["f_drive_bent_hz"]
+    if "f_orbit_plus_bent_hz" in steps and outcome.f_sense_hz is None:
+        # what was tracked: the eigenmode (drive/sense, or an orbit) nearest the lock points
+        # (a circular drive tracks an orbit, not the lower eigenmode, which is even in rate)
+        cands = [fd, steps["f_orbit_plus_bent_hz"], steps["f_orbit_minus_bent_hz"]]
+        cands = [c for c in cands if np.all(np.isfinite(c))]
+        fd = min(cands, key=lambda c: float(np.sum((c - outcome.f_drive_hz) ** 2)))
     if not np.all(np.isfinite(fd)):
         return None
     fs = steps["f_sense_bent_hz"] if outcome.f_sense_hz is not None else None

@@ -585,6 +585,30 @@ def test_coriolis_split_matches_the_two_dof_result(rate_dps: float) -> None:
     assert lo * hi == pytest.approx(p.drive.f0_hz * p.sense.f0_hz, rel=1.05 * rel_prod)
 
 
+def test_orbit_frequencies_are_linear_in_rate_where_the_lower_mode_is_even() -> None:
+    """Matched modes: the two circular modes sit at f0 ± κΩ/360 (Ω in °/s, up to the
+    centrifugal Ω² term); named by orbit, each is linear in the rate (what a circular
+    drive's PLL tracks), while the lower eigenmode is even in it (issue 16: the truth of a
+    circular run used it and reported a scale factor of −2.5e-8)."""
+    base = GyroParams.from_catalog(device("cantilever-1"))
+    p = replace(base, sense=replace(base.sense, f0_hz=base.drive.f0_hz))
+    model = GyroModel(p)
+    rates = np.array([-1500.0, -750.0, 0.0, 750.0, 1500.0])
+    plus = np.array([model.orbit_frequencies_hz(rate_dps=r)[0] for r in rates])
+    minus = np.array([model.orbit_frequencies_hz(rate_dps=r)[1] for r in rates])
+    lower = np.array([min(model.mode_frequencies_hz(rate_dps=r)) for r in rates])
+    k_over_360 = p.angular_gain / 360.0
+    slope_plus = np.polyfit(rates, plus, 1)[0]
+    slope_minus = np.polyfit(rates, minus, 1)[0]
+    assert abs(slope_plus) == pytest.approx(k_over_360, rel=1e-3)
+    assert slope_minus == pytest.approx(-slope_plus, rel=1e-3)
+    # the odd part carries the rate: f(+Ω) − f(−Ω) = ±2κΩ/360
+    assert abs(plus[-1] - plus[0]) == pytest.approx(2 * 1500 * k_over_360, rel=1e-3)
+    # the lower eigenmode is even: no linear part
+    assert abs(lower[-1] - lower[0]) < 1e-6
+    assert abs(np.polyfit(rates, lower, 1)[0]) < 1e-9
+
+
 def test_quadrature_coupling_pushes_the_modes_apart() -> None:
     """K = [[kz, kq], [kq, kx]], kq = ε_q sqrt(kz kx): ω² = eigenvalues of M⁻¹K."""
     base = GyroParams.from_catalog(device("cantilever-1"))
