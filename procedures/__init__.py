@@ -12,6 +12,7 @@ from procedures._characterize import (
     CharacterizeOutcome,
     run_characterize,
 )
+from procedures._match_modes import MatchModesConfig, MatchModesOutcome, run_match_modes
 from procedures._rate_table import (
     DEFAULT_RATES_DPS,
     RateTableConfig,
@@ -77,6 +78,8 @@ __all__ = [
     "CircularDrive",
     "CircularDriveError",
     "ConfigParam",
+    "MatchModesConfig",
+    "MatchModesOutcome",
     "Param",
     "PlateauNotReachedError",
     "ProcedureSpec",
@@ -115,6 +118,7 @@ __all__ = [
     "register_procedure",
     "registered_procedures",
     "run_characterize",
+    "run_match_modes",
     "run_rate_table",
     "run_ringdown",
     "run_softening",

@@ -79,7 +79,7 @@ import numpy as np
 
 from drivers.aerotech import Soloist, SoloistError
 from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
-from labgyro.catalog import DeviceSpec
+from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
 from labgyro.run import (
     DataStream,
     Field,
@@ -401,8 +401,12 @@ class RateTableOutcome:
 def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, float]:
     """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
 
-    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
-    its interlock limit (as :func:`procedures.run_track`).
+    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or the
+    largest of 75 %, 70 % ... 5 % of its interlock limit that leaves the two biased modes at
+    least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths apart (:func:`biased_split_hz`);
+    75 % on the cantilever. On crab-leg-2 75 % (9 V) pulls the sense mode to 19 Hz (3.3
+    linewidths) below the biased drive mode: the drive mode's current then beats in the
+    sense PLL's detector and it never locks (issue 16); 40 % (4.8 V) leaves 61 Hz.
     """
     spec = station.device_spec(cfg.device)
     if cfg.drive == "circular":
@@ -410,9 +414,40 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
     vdc_s = 0.0
     if cfg.dual:
+        if cfg.sense_vdc_v is not None:
+            return vdc, float(cfg.sense_vdc_v)
         lim = station.die_voltage_limit_v(cfg.device, "side")
-        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
+        linewidth = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+        fractions = [0.75 - 0.05 * k for k in range(15)]
+        splits = {fr: abs(biased_split_hz(spec, vdc, fr * lim)) for fr in fractions}
+        ok = [fr for fr in fractions if splits[fr] >= MIN_BIASED_SPLIT_LINEWIDTHS * linewidth]
+        vdc_s = (ok[0] if ok else max(fractions, key=lambda fr: splits[fr])) * lim
     return vdc, vdc_s
+
+
+#: the biased modes of a dual run are kept at least this many (sense) linewidths apart
+MIN_BIASED_SPLIT_LINEWIDTHS = 10.0
+
+
+def biased_split_hz(spec: DeviceSpec, vdc_bottom_v: float, vdc_side_v: float) -> float:
+    """``f_sense − f_drive`` under DC biases, small-deflection parallel-plate softening.
+
+    ``f = f0 sqrt(1 − ε0 A V² / (k g³))`` per electrode (``A`` the effective bottom area or
+    the sidewall's thickness × plate length, ``k = m ω0²``): an estimate for choosing a bias
+    (the static deflection, ~5 % more softening at these biases, is neglected).
+    """
+    geo = spec.geometry
+    gap, mass = geo["gap_m"], spec.modal_mass_kg
+
+    def softened(mode: str, area_m2: float, v: float) -> float:
+        f0 = spec.mode(mode).f0_hz
+        k = mass * (2.0 * math.pi * f0) ** 2
+        return f0 * math.sqrt(max(0.0, 1.0 - EPSILON_0_F_PER_M * area_m2 * v * v / (k * gap**3)))
+
+    side_area = geo["thickness_m"] * geo["plate_length_m"]
+    return softened("sense", side_area, vdc_side_v) - softened(
+        "drive", spec.effective_electrode_area_m2, vdc_bottom_v
+    )
 
 
 # ---------------------------------------------------------------------------------- prepare

@@ -12,6 +12,7 @@ from typing import Any
 
 from labgyro.analysis import analyze_rate_table
 from labgyro.run import RunFile
+from procedures._match_modes import MatchModesConfig, run_match_modes
 from procedures._rate_table import RateTableConfig, run_rate_table
 from procedures._registry import ProcedureSpec, register_procedure
 from procedures._ringdown import RingdownConfig, analyze_ringdown, run_ringdown
@@ -190,5 +191,28 @@ register_procedure(
             "locked": "",
         },
         help="PLL-track at rest for a long time, stream to HDF5, Allan analysis",
+    )
+)
+register_procedure(
+    ProcedureSpec(
+        "match-modes",
+        MatchModesConfig,
+        run_match_modes,
+        None,
+        _HF2,
+        {
+            "tune_vdc_v": "V",
+            "split_hz": "Hz",
+            "split_linewidths": "",
+            "initial_split_hz": "Hz",
+            "converged": "",
+        },
+        help="electrostatic mode matching: tune a DC bias, measure the split, iterate",
+        description=(
+            "Locate both modes alone with the pure-AC 3ω probe, soften the higher one with a "
+            "DC bias on its electrode (sidewall: sense, bottom: drive), measure the split and "
+            "iterate (secant in V²) to a fraction of the linewidth; records every iteration "
+            "and the tuning voltage, within the electrode's voltage limit."
+        ),
     )
 )

@@ -117,13 +117,13 @@ class ZeroRateConfig:
             "--block-s", "s", "length of a streamed block (default: the procedure's choice)"
         ),
     )
-    scheme: str = field(
-        default="3w",
+    scheme: str | None = field(
+        default=None,
         metadata=param(
             "--scheme",
             "",
             "3w: pure AC at f0/2, 3ω detection, no DC bias (the thesis's single-port scheme); "
-            "1w: DC bias + AC at f0, 1ω detection",
+            "1w: DC bias + AC at f0, 1ω detection (default: 3w, 1w when --vdc is given)",
             choices=SCHEMES,
         ),
     )
@@ -137,7 +137,9 @@ class ZeroRateConfig:
         ),
     )
     vdc_v: float | None = shared(
-        "--vdc", None, help="1w: DC bias at the die (default 20 % of pull-in); 3w: 0 only"
+        "--vdc",
+        None,
+        help="DC bias at the die: selects the 1w scheme (its default 20 % of pull-in)",
     )
     drive_vpp: float = shared("--drive-vpp", 0.001, help="1w: AC drive at the die, pk-pk")
     range_linewidths: float = shared("--range-linewidths", 5.0)
@@ -160,6 +162,8 @@ class ZeroRateConfig:
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
+        if self.scheme is None:
+            object.__setattr__(self, "scheme", "3w" if self.vdc_v is None else "1w")
         if self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES}, got {self.scheme!r}")
         if self.scheme == "3w" and self.vdc_v not in (None, 0.0):
@@ -275,7 +279,7 @@ def run_zero_rate(
             "blocks", _BLOCK_FIELDS, signal="frequency", axes=["time"], title="block means"
         )
         sweep = sweep_stream(run, "sweep", "locating sweep")
-        lock, guard, transimpedance = _lock(station, cfg, plan, sweep, report)
+        lock, guard, transimpedance, motional_v = _lock(station, cfg, plan, sweep, report)
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
             rec = _record(station, run, stream, blocks_ds, lock, guard, cfg, plan, report)
         if cfg.agc:
@@ -284,7 +288,7 @@ def run_zero_rate(
         fb = rec.blocks.series()
         res = _allan(fb, cfg, lock, plan.scale_factor_hz_per_dps)
         summary = res.to_dict()
-        budget = operating_budget(station, cfg, plan, lock, transimpedance)
+        budget = operating_budget(station, cfg, plan, lock, transimpedance, motional_v)
         results: dict[str, Result] = {
             "f_drive_hz": Result(float(np.mean(fb)), "Hz"),
             "f_drive_std_hz": Result(float(np.std(fb)), "Hz"),
@@ -307,9 +311,10 @@ def run_zero_rate(
 
 def _lock(
     station: Station, cfg: ZeroRateConfig, plan: _Plan, sweep: DataStream, report: Progress
-) -> tuple[Lock, LockGuard | None, float]:
+) -> tuple[Lock, LockGuard | None, float, float]:
     """The drive mode located, locked and held (AGC); the detector at the recording rate;
-    the suspenders' guard (``suspend``); the detection's transimpedance (V/A)."""
+    the suspenders' guard (``suspend``); the detection's transimpedance (V/A); the fitted
+    motional amplitude at the detector (V rms, the feedthrough excluded)."""
     spec, probe, vdc, vac = plan.spec, plan.probe, plan.vdc_v, plan.vac_pk_v
     gain = configure_detection(station, probe, cfg.current_gain_v_per_a)
     station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz / probe.divisor)
@@ -343,7 +348,7 @@ def _lock(
 
     detector()
     if not cfg.suspend:
-        return lock, None, gain
+        return lock, None, gain, abs(fit.amplitude)
     mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
     resume = cfg.resume_after_s
     guard = LockGuard(
@@ -360,26 +365,32 @@ def _lock(
         relock_interval_s=cfg.relock_interval_s,
         after_relock=detector,
     )
-    return lock, guard, gain
+    return lock, guard, gain, abs(fit.amplitude)
 
 
 def operating_budget(
-    station: Station, cfg: ZeroRateConfig, plan: _Plan, lock: Lock, transimpedance_v_per_a: float
+    station: Station,
+    cfg: ZeroRateConfig,
+    plan: _Plan,
+    lock: Lock,
+    transimpedance_v_per_a: float,
+    motional_v: float,
 ) -> NoiseBudget:
-    """The noise budget at the locked operating point, from the measured lock amplitude.
+    """The noise budget at the locked operating point, from the measured motional signal.
 
-    The signal is the detector's R at lock (motional current, rms); the motion follows from
-    it (3w: the small-motion 3ω formula; 1w: ``I = ω Vdc (C0/g) X``); the die's own levels
-    are the catalog's calibration (:func:`labgyro.catalog.die_noise_calibration`).
+    The signal is the fitted motional amplitude at the detector (``motional_v``, V rms; the
+    1ω feedthrough excluded) over the transimpedance; the motion follows from it (3w: the
+    small-motion 3ω formula; 1w: ``I = ω Vdc (C0/g) X``); the die's own levels are the
+    catalog's calibration (:func:`labgyro.catalog.die_noise_calibration`).
     """
     spec = plan.spec
     f0 = lock.f0_sweep_hz
     q = math.pi * f0 * lock.design.tau_s
-    i_rms = lock.amplitude_v / transimpedance_v_per_a
+    i_rms = motional_v / transimpedance_v_per_a
     gap = spec.geometry["gap_m"]
     if cfg.scheme == "3w":
         motion = gap * gap_fraction_3w(
-            complex(lock.amplitude_v), plan.vac_pk_v, f0 / 2.0, spec, "bottom",
+            complex(motional_v), plan.vac_pk_v, f0 / 2.0, spec, "bottom",
             transimpedance_v_per_a,
         )  # fmt: skip
         detect_hz = 1.5 * f0

@@ -76,8 +76,8 @@ def simulated_station(
     ``hf2_options`` are the simulated HF2LI's installed options (add ``"MF"`` for the
     multi-frequency routing a circular drive needs).
 
-    ``readout_noise=False`` removes the detection chain's and the thermomechanical noise
-    (the dies keep their own frequency noise): what the dies' noise model alone gives.
+    ``readout_noise=False`` removes the detection chain's noise (HF2TA, HF2 input); the dies
+    keep their own — frequency noise and thermomechanical force, the die's physics.
 
     The real zhinst-toolkit runs on top of the simulated data server connection. With
     ``table`` the dies sit on the simulated rate table, reached by :attr:`Station.table`
@@ -98,7 +98,6 @@ def simulated_station(
             "noise": HF2Noise(
                 hf2_input_noise_v_per_rthz=0.0, ta_voltage_noise_v_per_rthz=0.0, temp_k=1e-12
             ),
-            "thermomechanical": False,
         }
     bench = SimBench(
         devices,

@@ -118,8 +118,8 @@ def _zero_rate_args(p: argparse.ArgumentParser) -> None:
         "--sim-noise",
         choices=("full", "die-only"),
         default="full",
-        help="simulated bench: all noise (default) or the dies' own frequency noise only "
-        "(no readout noise: what the dies' noise model gives)",
+        help="simulated bench: all noise (default) or the dies' own noise only (their "
+        "frequency noise and thermomechanical force; no readout noise)",
     )
 
 

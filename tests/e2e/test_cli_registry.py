@@ -40,6 +40,8 @@ BEFORE = {
     "--sim --station --steps --vdc-min",
     "spectrum": "--current-gain --device --drive-vpp --f0-hz --harmonics --json --mode --out "
     "--overwrite --quiet --rbw-hz --seed --sim --station --target-gap-fraction",
+    "match-modes": "--avg-tc --current-gain --device --json --max-iterations --out --overwrite "
+    "--probe-vpk --quiet --seed --sim --station --tolerance-linewidths",
     "sweep": "--center-hz --current-gain --device --drive-vpp --json --mode --out --overwrite "
     "--points --q-guess --quiet --seed --sim --span-linewidths --station --vdc",
     "thermal": "--device --dwell-min --json --no-cool-down --out --overwrite --q-state --quiet "

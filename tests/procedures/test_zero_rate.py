@@ -1,11 +1,11 @@
-"""Zero-rate recording on the simulated bench: file layout, Allan analysis, noise model.
+"""Zero-rate recording on the simulated bench: file layout, Allan analysis, noise budget.
 
 The bias-instability features the thesis quotes (σ_min 30 °/h at 100 s for the cantilever,
-69 °/h at 27 s for the crab leg) are properties of the dies' frequency noise, which the
-simulator generates from the catalog; the single-port readout adds white frequency noise
-(thermomechanical, HF2TA and input noise at a 1 mVpp drive) far above those floors. With the
-readout's noise switched off, the whole chain — locate, lock, AGC, record, block means,
-Allan read-offs — must give the dies' features back from their noise model alone.
+69 °/h at 27 s for the crab leg) are those of the whole chain at the catalog's operating point
+(pure AC at f0/2, 3ω detection): the die's own frequency noise is calibrated so that, with
+the readout and thermomechanical noise there, the total is the thesis's (docs/physics.md,
+noise budget). The recording mechanics are tested on the (faster) 1w scheme; the budget is
+checked against the recorded curve on the default 3w scheme.
 """
 
 from __future__ import annotations
@@ -29,17 +29,27 @@ def _quiet_readout_station(dev: str, seed: int) -> Station:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("dev", "duration_s"), [("crab-leg-2", 1800.0), ("cantilever-1", 4000.0)])
-def test_bias_instability_features_come_from_the_noise_model(
-    dev: str, duration_s: float, tmp_path: Path
+@pytest.mark.parametrize(
+    ("dev", "duration_s", "drive_vpp"),
+    [("crab-leg-2", 1800.0, 0.016), ("cantilever-1", 4000.0, 0.08)],
+)
+def test_the_die_only_curve_is_the_die_and_thermomechanical_budget(
+    dev: str, duration_s: float, drive_vpp: float, tmp_path: Path
 ) -> None:
+    """Readout noise off (``die-only``), 1w drive at ~0.1 gap: the recorded curve is the
+    budget's die + thermomechanical terms (the readout term left out), through the whole
+    chain (lock, AGC, record, block means, read-offs)."""
     st = _quiet_readout_station(dev, seed=1)
-    out = run_zero_rate(st, ZeroRateConfig(dev, duration_s=duration_s), tmp_path / "z.h5")
+    cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp)
+    out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
-    noise = device(dev).noise
-    assert noise is not None
-    want, tau = noise["bias_instability_deg_per_h"], noise["bias_instability_tau_s"]
     assert r["locked"] is True
+    rf = read_run(tmp_path / "z.h5")
+    b = rf.data["noise_budget"]
+    terms = [k for k in b if k.startswith("die_") or k == "thermomechanical"]
+    expect = np.sqrt(sum(np.asarray(b[k]) ** 2 for k in terms))
+    i = int(np.argmin(expect))
+    want, tau = float(expect[i]), float(b["tau"][i])
     assert r["bias_stability_sigma_min_deg_per_h"] == pytest.approx(want, rel=0.3)
     assert tau / 2 <= r["bias_instability_tau_s"] <= tau * 2
     # IEEE 952 B is the same floor in the 0.664 convention
@@ -51,7 +61,7 @@ def test_bias_instability_features_come_from_the_noise_model(
 def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     dev = "crab-leg-2"
     st = simulated_station([dev], seed=4)
-    cfg = ZeroRateConfig(dev, duration_s=30.0, rate_hz=1800.0, poll_s=0.5)
+    cfg = ZeroRateConfig(dev, duration_s=30.0, rate_hz=1800.0, poll_s=0.5, scheme="1w")
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
     rf = read_run(tmp_path / "z.h5")
@@ -86,6 +96,13 @@ def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> 
         ZeroRateConfig("cantilever-1", duration_s=0.0)
     with pytest.raises(ValueError, match="scale_factor"):
         ZeroRateConfig("cantilever-1", scale_factor_hz_per_dps=-1.0)
+    with pytest.raises(ValueError, match="pure AC"):
+        ZeroRateConfig("cantilever-1", scheme="3w", vdc_v=5.0)
+    with pytest.raises(ValueError, match="drive_vpk"):
+        ZeroRateConfig("cantilever-1", drive_vpk=-1.0)
+    # the default is the thesis's scheme; a DC bias selects the 1w scheme
+    assert ZeroRateConfig("cantilever-1").scheme == "3w"
+    assert ZeroRateConfig("cantilever-1", vdc_v=5.0).scheme == "1w"
     st = simulated_station(["cantilever-1"], seed=0)
     conn = st.bench.hf2_connection()
     before = len(conn.calls)
@@ -95,6 +112,31 @@ def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> 
         run_zero_rate(st, ZeroRateConfig("cantilever-1", vdc_v=100.0), tmp_path / "z.h5")
     assert not any(c[0] == "set" for c in conn.calls[before:])
     assert not (tmp_path / "z.h5").exists()
+
+
+def test_default_3w_run_reports_a_budget_that_matches_its_white_level(tmp_path: Path) -> None:
+    """Every noise source on, the thesis's scheme at the catalog operating point: the
+    measured Allan curve (here its white part, 15 s) lies on the budget within the
+    estimator's spread; the budget names its terms, the motion and the limiting term."""
+    dev = "crab-leg-2"
+    st = simulated_station([dev], seed=3)
+    cfg = ZeroRateConfig(dev, duration_s=15.0, agc=False)
+    out = run_zero_rate(st, cfg, tmp_path / "z.h5")
+    r = out.results
+    assert r["locked"] is True
+    assert r["budget_motion_gap_fraction"] == pytest.approx(0.25, rel=0.15)
+    assert r["budget_limiting_term"] == "die_flicker"
+    assert r["budget_sigma_min_deg_per_h"] == pytest.approx(69.0, rel=0.05)
+    assert 0.7 < r["measured_over_budget_median"] < 1.5
+    arw = r["budget_arw_total_white_deg_per_sqrt_h"]
+    assert r["arw_deg_per_sqrt_h"] == pytest.approx(arw, rel=0.4)
+    rf = read_run(tmp_path / "z.h5")
+    b = rf.data["noise_budget"]
+    assert {"readout", "thermomechanical", "die_flicker", "total"} <= set(b)
+    # the mode's frequency, not the 3ω detector's: f0, not 1.5 f0
+    assert rf.data["blocks"]["frequency"][0] == pytest.approx(
+        device(dev).mode("drive").f0_hz, rel=1e-3
+    )
 
 
 # ---------------------------------------------------------------------------------- suspenders
@@ -156,7 +198,7 @@ def test_pll_unlock_that_never_recovers_fails_with_suspend_timeout(
     dev = "cantilever-1"
     st = simulated_station([dev], seed=1)
     faults = _Faults(st, monkeypatch, "pll_unlock")
-    cfg = ZeroRateConfig(dev, duration_s=3.0, poll_s=0.25, suspend_timeout_s=10.0)
+    cfg = ZeroRateConfig(dev, duration_s=3.0, poll_s=0.25, suspend_timeout_s=10.0, scheme="1w")
     path = tmp_path / "z.h5"
     with pytest.raises(SuspendTimeout) as info:
         run_zero_rate(st, cfg, path, progress=faults.progress)
@@ -186,7 +228,7 @@ def test_transient_fault_suspends_the_recording_and_resumes(
     dev = "cantilever-1"
     st = simulated_station([dev], seed=1)
     faults = _Faults(st, monkeypatch, kind, clear_after_s=3.0)
-    cfg = ZeroRateConfig(dev, duration_s=4.0, poll_s=0.25)
+    cfg = ZeroRateConfig(dev, duration_s=4.0, poll_s=0.25, scheme="1w")
     path = tmp_path / "z.h5"
     out = run_zero_rate(st, cfg, path, progress=faults.progress)
     assert faults.cleared_at is not None
