@@ -4,9 +4,9 @@ Steps, in order (each optional): ``three-omega`` (f0, Q and port capacitance of 
 by single-port 3ω detection), ``softening`` (resonance against DC bias in the safe range,
 pull-in estimate), ``ringdown`` (Q from the free decay), ``rate-table`` (scale factor,
 nonlinearity; when the station has a table), ``zero-rate`` (Allan deviation), ``thermal``
-(f(T), Q(T); long, off by default). Each step writes its own NeXus file into ``out_dir``;
-``index.json`` lists them with their status and results, and the summary compares the
-measured values with the catalog (the thesis's tables).
+(f(T), Q(T), 22–110 °C; long; skipped without a hot plate). Each step writes its own NeXus
+file into ``out_dir``; ``index.json`` lists them with their status and results, and the
+summary compares the measured values with the catalog (the thesis's tables).
 
 A step that fails is recorded (its file says why) and the sequence goes on with the next:
 one bad fit must not cost the scientist the rest of the day. The instruments are made safe
@@ -37,29 +37,33 @@ __all__ = [
 ]
 
 ALL_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate", "thermal")
-DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate")
+#: the thesis's sequence; a step whose instrument the station lacks (table, hot plate) is skipped
+DEFAULT_STEPS = ALL_STEPS
 
 
 @dataclass(frozen=True)
 class CharacterizeConfig:
     """Which steps, and the few settings a campaign needs (the rest are each step's defaults).
 
-    ``zero_rate_s`` defaults to 10 minutes (the thesis recorded 3 hours: pass 10800);
-    ``rate_dwell_s`` is the dwell per rate-table step.
+    ``zero_rate_s`` defaults to the thesis's 3 hours; ``rate_dwell_s`` is the dwell per
+    rate-table step (120 s: enough for the < 0.05 % FS nonlinearity claim, decisions.md).
     """
 
     device: str = shared("--device", help="catalog device id")
     steps: tuple[str, ...] = field(
         default=DEFAULT_STEPS,
         metadata=param(
-            "--steps", "", "steps to run, in order (default: all but thermal)", choices=ALL_STEPS
+            "--steps",
+            "",
+            "steps to run, in order (default: all the station can run)",
+            choices=ALL_STEPS,
         ),
     )
     zero_rate_s: float = field(
-        default=600.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
+        default=3 * 3600.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
     )
     rate_dwell_s: float = field(
-        default=2.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
+        default=120.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
     )
     thermal_temps_c: tuple[float, ...] | None = field(
         default=None,

@@ -505,3 +505,29 @@ def test_resume_continues_from_the_first_missing_step(
     assert not Path(str(path) + ".orig").exists()
     with pytest.raises(StationConfigError, match="nothing to resume"):
         run_rate_table(simulated_station([DEV], seed=4, table=True), cfg, path, resume=True)
+
+
+def test_dual_sidewall_bias_keeps_the_biased_modes_apart() -> None:
+    """Issue 16: on crab-leg-2, 75 % of the sidewall limit (9 V) pulled the sense mode to
+    3.3 linewidths from the biased drive mode and its PLL never locked. The default bias now
+    leaves >= 10 linewidths; the cantilever keeps 75 %."""
+    from procedures._rate_table import (
+        MIN_BIASED_SPLIT_LINEWIDTHS,
+        biased_split_hz,
+        operating_biases,
+    )
+
+    for dev, frac in (("cantilever-1", 0.75), ("crab-leg-2", None)):
+        st = simulated_station([dev], seed=0)
+        spec = st.device_spec(dev)
+        vb, vs = operating_biases(st, RateTableConfig(dev, dual=True))
+        lim = st.die_voltage_limit_v(dev, "side")
+        lw = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+        assert abs(biased_split_hz(spec, vb, vs)) >= MIN_BIASED_SPLIT_LINEWIDTHS * lw
+        assert 0 < vs <= 0.75 * lim
+        if frac is not None:
+            assert vs == pytest.approx(frac * lim)
+        else:
+            assert abs(biased_split_hz(spec, vb, 0.75 * lim)) < 5 * lw  # the old default
+        # an explicit bias is kept
+        assert operating_biases(st, RateTableConfig(dev, dual=True, sense_vdc_v=1.0))[1] == 1.0
