@@ -274,6 +274,19 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         noise.get("bias_instability_tau_s"),
     )
     row("ARW", "deg/sqrt(h)", "zero-rate", ("arw_deg_per_sqrt_h",), None)
+    # the noise budget at the operating point (physics; its limiting term in the step's
+    # results, budget_limiting_term): what the measured curve is compared with
+    ref_sigma = noise.get("bias_instability_deg_per_h")
+    row("budget: sigma_min", "deg/h", "zero-rate", ("budget_sigma_min_deg_per_h",), ref_sigma)
+    row("budget: tau of the minimum", "s", "zero-rate", ("budget_tau_min_s",),
+        noise.get("bias_instability_tau_s"))  # fmt: skip
+    for term in ("readout", "thermomechanical", "die_flicker", "die_random_walk"):
+        key = f"budget_{term}_at_tau_min_deg_per_h"
+        row(f"budget: {term} at tau_min", "deg/h", "zero-rate", (key,), None)
+    row("budget: ARW (white total)", "deg/sqrt(h)", "zero-rate",
+        ("budget_arw_total_white_deg_per_sqrt_h",), None)  # fmt: skip
+    row("measured / budget (median over tau)", "", "zero-rate",
+        ("measured_over_budget_median",), 1.0)  # fmt: skip
     return rows
 
 

@@ -285,11 +285,7 @@ def noise_budget(
         )
     terms = {k: np.sqrt(v / (2.0 * taus)) * to_dph for k, v in h0.items()}
     if die is not None:
-        terms["die_white"] = np.sqrt(die.white_fm_h0 / (2.0 * taus)) * to_dph
-        terms["die_flicker"] = np.full_like(taus, math.sqrt(_TWO_LN2 * die.flicker_fm_h_1)) * to_dph
-        terms["die_random_walk"] = (
-            np.sqrt((2.0 * math.pi**2 / 3.0) * die.random_walk_fm_h_2 * taus) * to_dph
-        )
+        terms.update(_die_terms(die, taus, to_dph))
     total = np.sqrt(sum(v**2 for v in terms.values()))
     i_min = int(np.argmin(total))
     limiting = max(terms, key=lambda k: float(terms[k][i_min]))
@@ -297,22 +293,7 @@ def noise_budget(
     if die is not None:
         arw["die"] = math.sqrt(die.white_fm_h0 / 2.0) * to_dph / 60.0
     arw["total_white"] = math.sqrt(sum(a * a for a in arw.values()))
-    notes = [
-        f"valid for tau >= {t_lo:.3g} s (white FM past the loop bandwidth) and small noise",
-    ]
-    if chain.tabor_noise_v_per_rthz is None:
-        omega = 2.0 * math.pi * detect_hz
-        equal = (
-            math.sqrt(s_i) / (omega * chain.drive_capacitance_f)
-            if chain.drive_capacitance_f
-            else math.inf
-        )
-        notes.append(
-            "Tabor output noise not included (not known; the simulated Tabor is noiseless): "
-            f"it would equal the rest of the readout at {equal:.3g} V/sqrt(Hz) at the die"
-        )
-    if i_min in (0, len(taus) - 1):
-        notes.append("the total has no minimum inside the tau grid: sigma_min is at its edge")
+    notes = _notes(chain, s_i, detect_hz, t_lo, edge=i_min in (0, len(taus) - 1))
     conditions = {
         "f0_hz": f0_hz,
         "q": q,
@@ -339,6 +320,34 @@ def noise_budget(
         conditions=conditions,
         notes=notes,
     )
+
+
+def _die_terms(die: DieFrequencyNoise, taus: np.ndarray, to_dph: float) -> dict[str, np.ndarray]:
+    """The die's white, flicker and random-walk Allan deviations (°/h) on ``taus``."""
+    return {
+        "die_white": np.sqrt(die.white_fm_h0 / (2.0 * taus)) * to_dph,
+        "die_flicker": np.full_like(taus, math.sqrt(_TWO_LN2 * die.flicker_fm_h_1)) * to_dph,
+        "die_random_walk": np.sqrt((2.0 * math.pi**2 / 3.0) * die.random_walk_fm_h_2 * taus)
+        * to_dph,
+    }
+
+
+def _notes(
+    chain: ReadoutChain, s_i: float, detect_hz: float, t_lo: float, *, edge: bool
+) -> list[str]:
+    """The budget's conditions and what it leaves out, in words."""
+    notes = [f"valid for tau >= {t_lo:.3g} s (white FM past the loop bandwidth) and small noise"]
+    if chain.tabor_noise_v_per_rthz is None:
+        omega = 2.0 * math.pi * detect_hz
+        c = chain.drive_capacitance_f
+        equal = math.sqrt(s_i) / (omega * c) if c > 0 else math.inf
+        notes.append(
+            "Tabor output noise not included (not known; the simulated Tabor is noiseless): "
+            f"it would equal the rest of the readout at {equal:.3g} V/sqrt(Hz) at the die"
+        )
+    if edge:
+        notes.append("the total has no minimum inside the tau grid: sigma_min is at its edge")
+    return notes
 
 
 def calibrated_die_noise(
