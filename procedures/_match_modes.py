@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
-from labgyro.core import InterlockError, StationConfigError
+from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result
 from labgyro.station import Station
 from procedures._registry import param
@@ -156,9 +156,11 @@ def _next_voltage(s: _Session, electrode: str, v2: float) -> float:
     lim = s.station.die_voltage_limit_v(s.spec.id, electrode) - s.cfg.probe_vpk
     v = math.sqrt(max(v2, 0.0))
     if v > lim:
-        raise InterlockError(
+        # not an InterlockError ("nothing was sent"): the probes have driven the die by now
+        raise RuntimeError(
             f"{s.spec.id}: matching needs {v:.3g} V DC on the {electrode} electrode, above its "
-            f"limit less the probe ({lim:.3g} V); nothing was sent"
+            f"limit less the probe ({lim:.3g} V): that bias was not applied; the modes cannot "
+            "be matched on this electrode within the die's voltage limit"
         )
     return v
 

@@ -401,28 +401,34 @@ class RateTableOutcome:
 def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, float]:
     """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
 
-    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or the
-    largest of 75 %, 70 % ... 5 % of its interlock limit that leaves the two biased modes at
-    least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths apart (:func:`biased_split_hz`);
-    75 % on the cantilever. On crab-leg-2 75 % (9 V) pulls the sense mode to 19 Hz (3.3
-    linewidths) below the biased drive mode: the drive mode's current then beats in the
-    sense PLL's detector and it never locks (issue 16); 40 % (4.8 V) leaves 61 Hz.
+    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
+    its interlock limit. With ``dual`` and defaults, the pair must leave the two biased
+    modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths apart
+    (:func:`biased_split_hz`): the largest sidewall fraction (75 % ... 40 %: below, its 1ω
+    motional current drowns in the feedthrough) with the largest bottom fraction (20 % ...
+    5 %) that does. The cantilever keeps 9 V / 27 V. On crab-leg-2, 3 V / 9 V put the sense
+    mode 19 Hz (3.3 linewidths) below the biased drive mode: the drive mode's current beat in
+    the sense PLL's detector and it never locked (issue 16); a weaker sidewall bias that
+    avoids it leaves the sense mode's motional current at ~3 % of the feedthrough (no lock
+    either), so the bottom bias comes down instead: 2.25 V / 9 V, 65 Hz apart.
     """
     spec = station.device_spec(cfg.device)
     if cfg.drive == "circular":
         return 0.0, 0.0  # pure AC
+    bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.05)
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vdc_s = 0.0
-    if cfg.dual:
-        if cfg.sense_vdc_v is not None:
-            return vdc, float(cfg.sense_vdc_v)
-        lim = station.die_voltage_limit_v(cfg.device, "side")
-        linewidth = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
-        fractions = [0.75 - 0.05 * k for k in range(15)]
-        splits = {fr: abs(biased_split_hz(spec, vdc, fr * lim)) for fr in fractions}
-        ok = [fr for fr in fractions if splits[fr] >= MIN_BIASED_SPLIT_LINEWIDTHS * linewidth]
-        vdc_s = (ok[0] if ok else max(fractions, key=lambda fr: splits[fr])) * lim
-    return vdc, vdc_s
+    if not cfg.dual:
+        return vdc, 0.0
+    if cfg.sense_vdc_v is not None:
+        return vdc, float(cfg.sense_vdc_v)
+    lim = station.die_voltage_limit_v(cfg.device, "side")
+    need = MIN_BIASED_SPLIT_LINEWIDTHS * spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+    for side_frac in (0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.45, 0.4):
+        for bottom_frac in bottom_fracs:
+            vb = bottom_frac * spec.pull_in_v if cfg.vdc_v is None else vdc
+            if abs(biased_split_hz(spec, vb, side_frac * lim)) >= need:
+                return vb, side_frac * lim
+    return vdc, 0.75 * lim  # no pair keeps them apart: the old default (the lock may fail)
 
 
 #: the biased modes of a dual run are kept at least this many (sense) linewidths apart

@@ -1,0 +1,75 @@
+"""Mode matching by a measured, bench-realizable protocol (issue 16): tune, measure, iterate."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from labgyro.run import read_run
+from procedures import MatchModesConfig, run_match_modes
+from procedures._match_modes import softening_hz_per_v2
+from sim_backend import simulated_station
+
+DEV = "cantilever-1"
+
+
+@pytest.fixture(scope="module")
+def matched(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Any, Path]:
+    st = simulated_station([DEV], seed=2)
+    path = tmp_path_factory.mktemp("mm") / "mm.h5"
+    out = run_match_modes(st, MatchModesConfig(DEV), path)
+    return st, out, path
+
+
+def test_the_sidewall_bias_brings_the_sense_mode_onto_the_drive_mode(matched: Any) -> None:
+    st, out, path = matched
+    r = out.results
+    spec = st.device_spec(DEV)
+    # the catalog's sense mode sits 9 Hz above the drive mode: the sidewall softens it
+    assert r["tuned_electrode"] == "side"
+    assert r["initial_split_hz"] == pytest.approx(9.0, abs=1.0)
+    assert r["converged"] is True
+    assert abs(r["split_linewidths"]) <= 0.05
+    # the tuning voltage follows the softening law: split0 = a V² (within 15 %)
+    v_law = math.sqrt(r["initial_split_hz"] / softening_hz_per_v2(spec, "side"))
+    assert r["tune_vdc_v"] == pytest.approx(v_law, rel=0.15)
+    assert r["tune_vdc_v"] < st.die_voltage_limit_v(DEV, "side")
+    rf = read_run(path)
+    it = rf.data["iterations"]
+    assert it["iteration"][0] == 0 and it["tune_vdc"][0] == 0.0
+    assert it["split"][-1] == pytest.approx(r["split_hz"])
+    assert len(it["split"]) == r["iterations"] + 1
+    # the simulator's truth: the modes under the recorded bias are matched
+    truth = st.bench.dies[DEV].model
+    from sim_backend._gyro import ElectrodeDrive
+
+    f_d, f_s = truth.mode_frequencies_hz({"side": ElectrodeDrive(vdc_v=r["tune_vdc_v"])})
+    assert abs(f_s - f_d) < 0.1 * r["linewidth_hz"]
+    # every output back to 0 V
+    v = st.bench.hf2.nodes.values
+    assert float(v["sigouts/1/offset"]) == 0.0
+
+
+def test_a_tuning_voltage_above_the_limit_is_refused(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    st = simulated_station([DEV], seed=2)
+    real = st.die_voltage_limit_v
+
+    def low_side(device_id: str, electrode: str = "bottom") -> float:
+        return 2.0 if electrode == "side" else real(device_id, electrode)
+
+    monkeypatch.setattr(st, "die_voltage_limit_v", low_side)
+    with pytest.raises(RuntimeError, match="was not applied"):
+        run_match_modes(st, MatchModesConfig(DEV, max_iterations=2), tmp_path / "mm.h5")
+    assert float(st.bench.hf2.nodes.values["sigouts/1/offset"]) == 0.0
+
+
+def test_bad_settings_are_refused() -> None:
+    with pytest.raises(ValueError, match="probe_vpk"):
+        MatchModesConfig(DEV, probe_vpk=0.0)
+    with pytest.raises(ValueError, match="tolerance"):
+        MatchModesConfig(DEV, tolerance_linewidths=2.0)
