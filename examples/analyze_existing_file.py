@@ -25,7 +25,9 @@ def demo_file() -> Path:
     out = Path(tempfile.mkdtemp()) / "zero-rate.h5"
     run_zero_rate(
         simulated_station(["crab-leg-2"], seed=2),
-        ZeroRateConfig("crab-leg-2", duration_s=60.0),
+        # 1w: the compiled loop's scheme (the thesis's default 3w runs on the slower open-loop
+        # path until the compiled 3ω loop lands)
+        ZeroRateConfig("crab-leg-2", duration_s=60.0, scheme="1w"),
         out,
     )
     return out

@@ -130,7 +130,7 @@ PROCEDURES: dict[str, Proc] = {
     ),
     "zero_rate": Proc(
         lambda st, p, cb: run_zero_rate(
-            st, ZeroRateConfig(DEV, duration_s=2.0, poll_s=0.25), p, progress=cb
+            st, ZeroRateConfig(DEV, duration_s=2.0, poll_s=0.25, scheme="1w"), p, progress=cb
         ),
         0.01,  # the first poll of the recording
         "zero_rate",
