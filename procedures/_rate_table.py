@@ -403,26 +403,28 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
 
     Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
     its interlock limit. With ``dual`` and defaults, the pair must leave the two biased
-    modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths apart
-    (:func:`biased_split_hz`): the largest sidewall fraction (75 % ... 40 %: below, its 1ω
-    motional current drowns in the feedthrough) with the largest bottom fraction (20 % ...
-    5 %) that does. The cantilever keeps 9 V / 27 V. On crab-leg-2, 3 V / 9 V put the sense
-    mode 19 Hz (3.3 linewidths) below the biased drive mode: the drive mode's current beat in
-    the sense PLL's detector and it never locked (issue 16); a weaker sidewall bias that
-    avoids it leaves the sense mode's motional current at ~3 % of the feedthrough (no lock
-    either), so the bottom bias comes down instead: 2.25 V / 9 V, 65 Hz apart.
+    modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths and
+    :data:`MIN_BIASED_SPLIT_HZ` apart (:func:`biased_split_hz`): the largest sidewall
+    fraction (75 % ... 40 %: below, its 1ω motional current drowns in the feedthrough) with
+    the first bottom fraction of 20, 15, 10, 25, 30, 35 % that does. The cantilever keeps
+    9 V / 27 V. On crab-leg-2, 3 V / 9 V put the sense mode 19 Hz (3.3 linewidths) below
+    the biased drive mode: the drive mode's current beat in the sense PLL's detector and it
+    never locked (issue 16); a weaker sidewall bias that avoids it leaves the sense mode's
+    motional current at ~3 % of the feedthrough (no lock either), and 1.5 V / 9 V (84 Hz)
+    still did not lock: the bottom bias goes up instead, 5.25 V / 9 V, 198 Hz apart.
     """
     spec = station.device_spec(cfg.device)
     if cfg.drive == "circular":
         return 0.0, 0.0  # pure AC
-    bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.05)
+    bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.25, 0.3, 0.35)
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
     if not cfg.dual:
         return vdc, 0.0
     if cfg.sense_vdc_v is not None:
         return vdc, float(cfg.sense_vdc_v)
     lim = station.die_voltage_limit_v(cfg.device, "side")
-    need = MIN_BIASED_SPLIT_LINEWIDTHS * spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+    lw = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+    need = max(MIN_BIASED_SPLIT_LINEWIDTHS * lw, MIN_BIASED_SPLIT_HZ)
     for side_frac in (0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.45, 0.4):
         for bottom_frac in bottom_fracs:
             vb = bottom_frac * spec.pull_in_v if cfg.vdc_v is None else vdc
@@ -431,8 +433,11 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     return vdc, 0.75 * lim  # no pair keeps them apart: the old default (the lock may fail)
 
 
-#: the biased modes of a dual run are kept at least this many (sense) linewidths apart
+#: the biased modes of a dual run are kept at least this many (sense) linewidths apart ...
 MIN_BIASED_SPLIT_LINEWIDTHS = 10.0
+#: ... and this far (the other mode's current must fall well outside the PLL detector's
+#: filter: 84 Hz on crab-leg-2 still kept its sense PLL from locking)
+MIN_BIASED_SPLIT_HZ = 150.0
 
 
 def biased_split_hz(spec: DeviceSpec, vdc_bottom_v: float, vdc_side_v: float) -> float:
