@@ -331,7 +331,9 @@ def _lock(
         fit=fit,
     )
     if cfg.agc:
-        start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0)
+        # 3w: the motion goes as A², near a quarter of the gap: the loop may move A by 10 %
+        frac = 0.1 if cfg.scheme == "3w" else 1.0
+        start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0, max_fraction=frac)
 
     def detector(m: TrackedMode | None = None) -> None:
         # the detector at the recording rate (its filter is the PLL's)

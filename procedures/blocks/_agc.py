@@ -13,12 +13,21 @@ __all__ = [
 
 
 def start_agc(
-    station: Station, device_id: str, lock: Lock, electrode: str, *, vdc_v: float, pid: int
+    station: Station,
+    device_id: str,
+    lock: Lock,
+    electrode: str,
+    *,
+    vdc_v: float,
+    pid: int,
+    max_fraction: float = 1.0,
 ) -> dict[str, float]:
     """Hold the detected R at its present value with PID ``pid`` on the probe's output.
 
     The PID's output range is capped so that ``|Vdc| + Vac`` at the die stays within the
-    interlock's limit whatever the loop does. Returns the PID settings (HF2 volts).
+    interlock's limit whatever the loop does, and to ``± max_fraction`` of the present
+    amplitude (a 3ω probe's motion goes as A²: a pure-AC drive near a quarter of the gap
+    must not be doubled by a loop chasing a lost lock). Returns the PID settings (HF2 volts).
     """
     out = station.hf2.output_settings(lock.probe.output)
     gain = station.config.drive_gain_v_per_v(lock.probe.output)
@@ -26,7 +35,7 @@ def start_agc(
     amp = out.amplitude_vpk
     rec = station.hf2.record([lock.demod], max(0.1, 20 * lock.design.tc_s))[lock.demod]
     r_now = float(np.mean(np.hypot(rec.x_v, rec.y_v)))
-    half = min(amp, vac_max_hf2 - amp)
+    half = min(amp * min(1.0, max_fraction), vac_max_hf2 - amp)
     if half <= 0 or r_now <= 0:
         raise RuntimeError(f"{device_id}: no headroom for the amplitude loop")
     # integral-only loop, about 4 decay times slow: the resonator's R follows the drive
