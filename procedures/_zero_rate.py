@@ -409,11 +409,18 @@ def operating_budget(
         drive_capacitance_f=spec.parasitic_capacitance_f,
     )
     die = die_noise_calibration(spec, scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps).die
-    return noise_budget(
+    budget = noise_budget(
         f0_hz=f0, q=q, mass_kg=spec.modal_mass_kg, motion_m=motion, signal_rms_a=i_rms,
         detect_hz=detect_hz, chain=chain, scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps,
         die=die, bandwidth_hz=lock.design.bandwidth_hz,
     )  # fmt: skip
+    if cfg.scheme == "1w":
+        budget.notes.append(
+            "1w: the feedthrough at the detection frequency flattens the PLL's phase slope, "
+            "which the budget leaves out: its readout term is a lower bound (cantilever-1 at "
+            "0.1 gap: measured white level 1.3x the budget's)"
+        )
+    return budget
 
 
 def budget_results(budget: NoiseBudget, res: AllanResult, gap_m: float) -> dict[str, Result]:
