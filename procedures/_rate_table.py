@@ -79,7 +79,7 @@ import numpy as np
 
 from drivers.aerotech import Soloist, SoloistError
 from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
-from labgyro.catalog import DeviceSpec
+from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
 from labgyro.run import (
     DataStream,
     Field,
@@ -402,17 +402,63 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
 
     Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
-    its interlock limit (as :func:`procedures.run_track`).
+    its interlock limit. With ``dual`` and defaults, the pair must leave the two biased
+    modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths and
+    :data:`MIN_BIASED_SPLIT_HZ` apart (:func:`biased_split_hz`): the largest sidewall
+    fraction (75 % ... 40 %: below, its 1ω motional current drowns in the feedthrough) with
+    the first bottom fraction of 20, 15, 10, 25, 30, 35 % that does. The cantilever keeps
+    9 V / 27 V. On crab-leg-2, 3 V / 9 V put the sense mode 19 Hz (3.3 linewidths) below
+    the biased drive mode: the drive mode's current beat in the sense PLL's detector and it
+    never locked (issue 16); a weaker sidewall bias that avoids it leaves the sense mode's
+    motional current at ~3 % of the feedthrough (no lock either), and 1.5 V / 9 V (84 Hz)
+    still did not lock: the bottom bias goes up instead, 5.25 V / 9 V, 198 Hz apart.
     """
     spec = station.device_spec(cfg.device)
     if cfg.drive == "circular":
         return 0.0, 0.0  # pure AC
+    bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.25, 0.3, 0.35)
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vdc_s = 0.0
-    if cfg.dual:
-        lim = station.die_voltage_limit_v(cfg.device, "side")
-        vdc_s = 0.75 * lim if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v)
-    return vdc, vdc_s
+    if not cfg.dual:
+        return vdc, 0.0
+    if cfg.sense_vdc_v is not None:
+        return vdc, float(cfg.sense_vdc_v)
+    lim = station.die_voltage_limit_v(cfg.device, "side")
+    lw = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
+    need = max(MIN_BIASED_SPLIT_LINEWIDTHS * lw, MIN_BIASED_SPLIT_HZ)
+    for side_frac in (0.75, 0.7, 0.65, 0.6, 0.55, 0.5, 0.45, 0.4):
+        for bottom_frac in bottom_fracs:
+            vb = bottom_frac * spec.pull_in_v if cfg.vdc_v is None else vdc
+            if abs(biased_split_hz(spec, vb, side_frac * lim)) >= need:
+                return vb, side_frac * lim
+    return vdc, 0.75 * lim  # no pair keeps them apart: the old default (the lock may fail)
+
+
+#: the biased modes of a dual run are kept at least this many (sense) linewidths apart ...
+MIN_BIASED_SPLIT_LINEWIDTHS = 10.0
+#: ... and this far (the other mode's current must fall well outside the PLL detector's
+#: filter: 84 Hz on crab-leg-2 still kept its sense PLL from locking)
+MIN_BIASED_SPLIT_HZ = 150.0
+
+
+def biased_split_hz(spec: DeviceSpec, vdc_bottom_v: float, vdc_side_v: float) -> float:
+    """``f_sense − f_drive`` under DC biases, small-deflection parallel-plate softening.
+
+    ``f = f0 sqrt(1 − ε0 A V² / (k g³))`` per electrode (``A`` the effective bottom area or
+    the sidewall's thickness × plate length, ``k = m ω0²``): an estimate for choosing a bias
+    (the static deflection, ~5 % more softening at these biases, is neglected).
+    """
+    geo = spec.geometry
+    gap, mass = geo["gap_m"], spec.modal_mass_kg
+
+    def softened(mode: str, area_m2: float, v: float) -> float:
+        f0 = spec.mode(mode).f0_hz
+        k = mass * (2.0 * math.pi * f0) ** 2
+        return f0 * math.sqrt(max(0.0, 1.0 - EPSILON_0_F_PER_M * area_m2 * v * v / (k * gap**3)))
+
+    side_area = geo["thickness_m"] * geo["plate_length_m"]
+    return softened("sense", side_area, vdc_side_v) - softened(
+        "drive", spec.effective_electrode_area_m2, vdc_bottom_v
+    )
 
 
 # ---------------------------------------------------------------------------------- prepare

@@ -9,9 +9,9 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.catalog import device
+from labgyro.catalog import device, die_noise_calibration
 from labgyro.core import Clock, SimClock, WallClock
-from sim_backend._fnoise import FrequencyNoise, gyro_noise_spec
+from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
@@ -138,13 +138,15 @@ class SimBench:
             params = (die_params or {}).get(d) or GyroParams.from_catalog(spec, q_state=q_state)
             fnoise: dict[str, FrequencyNoise] = {}
             if frequency_noise and spec.noise is not None:
+                # the die's own levels: the thesis's total at the catalog's operating point
+                # less the readout and thermomechanical white FM there (catalog._noise)
                 sf = params.angular_gain / 360.0
-                for axis, mode in (("z", params.drive), ("x", params.sense)):
-                    fspec = gyro_noise_spec(
-                        bias_instability_deg_per_h=spec.noise["bias_instability_deg_per_h"],
-                        tau_bi_s=spec.noise["bias_instability_tau_s"],
-                        f0_hz=mode.f0_hz,
-                        scale_factor_hz_per_dps=sf,
+                for axis, mode in (("z", "drive"), ("x", "sense")):
+                    levels = die_noise_calibration(spec, mode=mode, scale_factor_hz_per_dps=sf).die
+                    fspec = FrequencyNoiseSpec(
+                        white_fm_h0=levels.white_fm_h0,
+                        flicker_fm_h_1=levels.flicker_fm_h_1,
+                        random_walk_fm_h_2=levels.random_walk_fm_h_2,
                     )
                     fnoise[axis] = FrequencyNoise(fspec, self.rng)
             self.dies[d] = GyroDie(
@@ -484,6 +486,7 @@ class SimBench:
         u_static, _ = m.static_state(drives, contact=die.contact)
         dk = m.amplitude_springs(drives, u_static, dominant_amplitudes(die.x))
         fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        f_plus, f_minus = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz
         bottom = drives.get("bottom")
         return DieTruth(
@@ -509,4 +512,6 @@ class SimBench:
             rate_dps=die.rate_dps,
             temp_c=die.temp_c,
             contact=die.contact,
+            f_orbit_plus_bent_hz=f_plus,
+            f_orbit_minus_bent_hz=f_minus,
         )
