@@ -3,7 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import math
+import os
+import sys
+import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -12,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from labgyro.core import ProgressReporter, StationConfigError, dumps_strict
-from labgyro.run import RunAborted
+from labgyro.run import RunFileBusyError, Terminated, check_file_free
 
 __all__ = [
     "EXIT_FAILED",
@@ -27,6 +31,7 @@ __all__ = [
     "common_run_args",
     "default_out",
     "emit",
+    "ensure_numba_cache",
     "fmt",
     "parse_numbers",
     "progress",
@@ -42,10 +47,6 @@ EXIT_REFUSED = 3
 EXIT_FAILED = 4
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
-
-
-class Terminated(RunAborted):
-    """SIGTERM arrived: stop the run like Ctrl-C (safe state, status aborted)."""
 
 
 def progress(clock: Any, quiet: bool) -> ProgressReporter:
@@ -137,6 +138,40 @@ def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
 
 
 # ----------------------------------------------------------------------------- station, files
+def ensure_numba_cache() -> None:
+    """Give numba a writable cache directory before it is imported (``--sim`` only).
+
+    numba caches the simulator's compiled kernels beside their source (``__pycache__``) or in
+    the user's home; with neither writable (a read-only install run by a user without a
+    home) every ``--sim`` run failed with "no locator available". When ``NUMBA_CACHE_DIR``
+    is not set and the source tree is not writable, it is set to a private directory under
+    the system's temporary directory (the user-wide cache in the home is not relied on). Nothing
+    is done once numba is imported.
+    """
+    if "NUMBA_CACHE_DIR" in os.environ or "numba" in sys.modules:
+        return
+    spec = importlib.util.find_spec("sim_backend")
+    roots = list(spec.submodule_search_locations or []) if spec is not None else []
+    if roots and _writable_tree(Path(roots[0])):
+        return
+    cache = Path(tempfile.gettempdir()) / f"labgyro-numba-{os.getuid()}"
+    try:
+        cache.mkdir(mode=0o700, exist_ok=True)
+    except OSError:
+        return  # numba will say why it cannot cache
+    os.environ["NUMBA_CACHE_DIR"] = str(cache)
+
+
+def _writable_tree(root: Path) -> bool:
+    """True if numba can write the ``__pycache__`` of the package's modules."""
+    for sub in (root, *(d for d in root.iterdir() if d.is_dir())):
+        cache = sub / "__pycache__"
+        target = cache if cache.is_dir() else sub
+        if any(sub.glob("*.py")) and not os.access(target, os.W_OK):
+            return False
+    return True
+
+
 def station_for(args: argparse.Namespace, devices: list[str], **sim_options: Any) -> Any:
     """The station of ``--sim`` (with ``sim_options`` for
     :func:`sim_backend.simulated_station`: table, hotplate, spectrum, q_state,
@@ -144,6 +179,7 @@ def station_for(args: argparse.Namespace, devices: list[str], **sim_options: Any
     from labgyro.station import Station
 
     if args.sim:
+        ensure_numba_cache()
         from sim_backend import simulated_station
 
         return simulated_station(devices, seed=args.seed, **sim_options)
@@ -162,9 +198,14 @@ def sim_truth(args: argparse.Namespace, out: Path, device: str, name: str = "res
 
 
 def check_out(out: Path, overwrite: bool) -> Path:
-    """Refuse (exit 3, nothing touched) to replace an existing run file without --overwrite."""
+    """Refuse (exit 3, nothing touched) to replace an existing run file without --overwrite,
+    or a file that another process writes or has open (even with --overwrite)."""
     if out.exists() and not overwrite:
         raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    try:
+        check_file_free(out)
+    except RunFileBusyError as exc:
+        raise StationConfigError(str(out), "--out", str(exc)) from None
     return out
 
 

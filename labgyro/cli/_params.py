@@ -9,10 +9,12 @@ back into the config's keyword arguments (an option not given leaves the field's
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Collection
 from typing import Any
 
 from labgyro.cli._common import parse_numbers
+from labgyro.core import StationConfigError
 from procedures import ConfigParam, config_params
 
 __all__ = ["add_config_args", "config_kwargs", "option_default"]
@@ -86,6 +88,27 @@ def add_config_args(
 _WHAT = {"rates_dps": "rate", "temps_c": "temperature", "thermal_temps_c": "temperature"}
 
 
+def _allowed_values(name: str) -> tuple[float, ...] | None:
+    """The fixed set of values a field takes (None: any finite number)."""
+    if name == "current_gain_v_per_a":
+        from drivers.zurich import CURRENT_GAINS_V_PER_A
+
+        return tuple(float(g) for g in CURRENT_GAINS_V_PER_A)
+    return None
+
+
+def _check_scalar(cp: ConfigParam, v: Any) -> None:
+    """Refuse (exit 3, before any file or instrument is touched) a non-finite number or a
+    value outside a field's fixed set (the HF2TA's current gains)."""
+    flag = cp.param.flag
+    if isinstance(v, float) and not math.isfinite(v):
+        raise StationConfigError("<command line>", flag, f"not finite: {v!r}")
+    allowed = _allowed_values(cp.name)
+    if allowed is not None and isinstance(v, int | float) and float(v) not in allowed:
+        shown = ", ".join(f"{a:g}" for a in allowed)
+        raise StationConfigError("<command line>", flag, f"must be one of {shown}, got {v!r}")
+
+
 def _value(cp: ConfigParam, v: Any) -> Any:
     p = cp.param
     if cp.multiple and cp.kind is float:
@@ -94,6 +117,7 @@ def _value(cp: ConfigParam, v: Any) -> Any:
         return tuple(v)
     if p.zero_means_none and v == 0:
         return None
+    _check_scalar(cp, v)
     return v * p.scale if p.scale != 1.0 else v
 
 

@@ -35,13 +35,25 @@ def add_sim_parser(sub: Any) -> None:
     sv.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
     sv.add_argument("--station-out", metavar="FILE.yaml", help="also write the station file")
     sv.add_argument(
+        "--overwrite", action="store_true", help="replace an existing --station-out file"
+    )
+    sv.add_argument(
         "--duration-s", type=float, default=None, help="stop after this long (default: Ctrl-C)"
     )
     sv.set_defaults(func=cmd_sim_serve)
 
 
 def cmd_sim_serve(args: argparse.Namespace) -> int:
-    """Start the servers, print the station file, serve until Ctrl-C or ``--duration-s``."""
+    """Start the servers, print the station file, serve until Ctrl-C or ``--duration-s``.
+
+    An existing ``--station-out`` file is refused (exit 3, before any server starts) unless
+    ``--overwrite`` is given.
+    """
+    from labgyro.cli._common import check_out, ensure_numba_cache
+
+    if args.station_out:
+        check_out(Path(args.station_out), args.overwrite)
+    ensure_numba_cache()
     from sim_backend import SimBench
 
     devices = args.device or ["cantilever-1"]

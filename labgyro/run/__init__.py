@@ -14,12 +14,15 @@ run into its own file: :class:`Resume`. Generic helpers:
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
 suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
 ``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
-``_resume`` resuming an unfinished run into its own file.
+``_resume`` resuming an unfinished run into its own file, ``_guard`` one writer per file
+(:class:`RunFileBusyError`) and the disk reserve that lets a run finish its file on a full
+disk (:class:`RunWriteError`).
 """
 
 from __future__ import annotations
 
 from labgyro.run._events import RunEvent, RunSubscriber
+from labgyro.run._guard import RunFileBusyError, RunWriteError, check_file_free, file_holders
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
@@ -31,6 +34,7 @@ from labgyro.run._run import (
     SafeStateTarget,
     StopRequested,
     SuspendTimeout,
+    Terminated,
 )
 from labgyro.run._suspend import (
     Suspender,
@@ -51,13 +55,18 @@ __all__ = [
     "RunEvent",
     "RunExistsError",
     "RunFile",
+    "RunFileBusyError",
     "RunStateError",
     "RunSubscriber",
+    "RunWriteError",
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",
     "Suspender",
     "Suspension",
+    "Terminated",
+    "check_file_free",
+    "file_holders",
     "flag_suspender",
     "iso_time",
     "read_run",

@@ -48,9 +48,11 @@ from cleanup code.
 from __future__ import annotations
 
 import contextlib
+import errno
 import logging
 import math
 import os
+import re
 import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -64,6 +66,7 @@ from numpy.typing import ArrayLike
 
 from labgyro.core import Clock, LabgyroError
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
+from labgyro.run._guard import SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
 from labgyro.run._nexus import Result, iso_time
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
@@ -90,6 +93,7 @@ __all__ = [
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",
+    "Terminated",
 ]
 
 _log = logging.getLogger(__name__)
@@ -160,6 +164,19 @@ class SuspendTimeout(RunAborted):
             f"suspender {suspender.name!r} stayed out of band for "
             f"{suspension.duration_s:.6g} s (timeout {suspender.timeout_s:g} s): {last_message}"
         )
+
+
+class Terminated(RunAborted, KeyboardInterrupt):
+    """SIGTERM arrived: the run stops at once like a second Ctrl-C (safe state, status
+    ``"aborted"``; the CLI exits 143).
+
+    A :class:`KeyboardInterrupt` too, so that no ``except Exception`` of a procedure or a
+    driver swallows it.
+    """
+
+
+def _terminated(signum: int) -> Terminated:
+    return Terminated(f"terminated by signal {signum}")
 
 
 class RunExistsError(LabgyroError, FileExistsError):
@@ -329,7 +346,10 @@ class Run:
         self._lock = threading.RLock()
         self._streams: dict[str, DataStream] = {}
         self._handle_sigint = bool(handle_sigint)
-        self._sigint = TwoStageSigint(self._on_sigint)
+        self._sigint = TwoStageSigint(self._on_sigint, _terminated)
+        self._writer_lock = WriterLock(self._path)
+        #: the first failed write (disk full, I/O error): every later write is refused
+        self._write_error: RunWriteError | None = None
         # (reason, source, elapsed_s) of the first stop request; set without a lock (the
         # SIGINT handler may set it while the main thread holds any lock)
         self._stop: tuple[str, str, float] | None = None
@@ -414,15 +434,20 @@ class Run:
         if self._handle_sigint and not self._sigint.install():
             _log.debug("run %s: SIGINT left to the previous handler", self._path)
         try:
+            if self._path.exists() and not self._overwrite:
+                raise FileExistsError(self._path)
+            self._writer_lock.acquire()  # refused if another process has the file open
             self._file = h5py.File(self._path, "w" if self._overwrite else "x")
         except FileExistsError as exc:
             self._status = "failed"
+            self._writer_lock.release()
             self._sigint.uninstall()
             raise RunExistsError(
                 f"run file {self._path} already exists; refusing to overwrite it"
             ) from exc
         except BaseException:
             self._status = "failed"
+            self._writer_lock.release()
             self._sigint.uninstall()
             raise
         self._status = "running"
@@ -503,6 +528,9 @@ class Run:
                 self._path,
                 self._stop[0],
             )
+        if self._write_error is not None and not isinstance(exc, RunWriteError):
+            status = "failed"
+            reason = f"RunWriteError: {self._write_error}" + (f" (then {reason})" if reason else "")
         self._sigint.begin_cleanup()
         errors: list[BaseException] = []
         outcome: dict[str, str] = {"station": "safe_state() did not return"}
@@ -517,26 +545,9 @@ class Run:
                 raise
         finally:
             try:
-                try:
-                    with self._atomic():
-                        if self._opened:
-                            self._notify(RunEvent("close", self, status=status))
-                        if self._file is not None:
-                            self._write_outcome(outcome, all_safe, status, reason)
-                except Exception as err:
-                    errors.append(err)
-                finally:
-                    try:
-                        with self._atomic():
-                            if self._file is not None:
-                                self._file.flush()
-                                self._file.close()
-                    except Exception as err:
-                        errors.append(err)
-                    finally:
-                        self._file = None
-                        self._status = status
+                self._close_file(outcome, all_safe, status, reason, errors)
             finally:
+                self._writer_lock.release()
                 if not self._sigint.uninstall():
                     _log.warning(
                         "run %s: another SIGINT handler replaced the run's; left in place",
@@ -547,6 +558,48 @@ class Run:
                 raise errors[0]
             for problem in errors:
                 _log.error("could not finalise run file %s: %r", self._path, problem)
+        self._raise_held_signal(exc)
+
+    def _raise_held_signal(self, exc: BaseException | None) -> None:
+        """A SIGTERM that came during the safe state, raised now that the file is closed."""
+        try:
+            self._sigint.end_cleanup()
+        except Terminated as term:
+            if isinstance(exc, Terminated):
+                return
+            raise term from exc
+
+    def _close_file(
+        self,
+        outcome: dict[str, str],
+        all_safe: bool,
+        status: RunStatus,
+        reason: str,
+        errors: list[BaseException],
+    ) -> None:
+        """Write the outcome, flush and close the file (after a failed write: the disk
+        reserve released first); problems go to ``errors``."""
+        if self._write_error is not None and self._writer_lock.release_reserve():
+            _log.error("run file %s: disk reserve released to finish the file", self._path)
+        try:
+            with self._locked():
+                if self._opened:
+                    self._notify(RunEvent("close", self, status=status))
+                if self._file is not None:
+                    self._write_outcome(outcome, all_safe, status, reason)
+        except Exception as err:
+            errors.append(err)
+        finally:
+            try:
+                with self._locked():
+                    if self._file is not None:
+                        self._file.flush()
+                        self._file.close()
+            except Exception as err:
+                errors.append(err)
+            finally:
+                self._file = None
+                self._status = status
 
     def _write_outcome(
         self, outcome: dict[str, str], all_safe: bool, status: RunStatus, reason: str
@@ -567,10 +620,46 @@ class Run:
     # ------------------------------------------------------------------ stop, checkpoints
 
     @contextlib.contextmanager
-    def _atomic(self) -> Iterator[None]:
-        """Hold the file lock; a second Ctrl-C inside waits until the section is written."""
+    def _locked(self) -> Iterator[None]:
+        """Hold the file lock; a second Ctrl-C (or SIGTERM) inside waits until it ends."""
         with self._sigint.deferred(), self._lock:
             yield
+
+    @contextlib.contextmanager
+    def _atomic(self) -> Iterator[None]:
+        """A write section: :meth:`_locked`, refused after a failed write, and a failing
+        write (the HDF5 library's OSError/RuntimeError) turned into :class:`RunWriteError`."""
+        with self._locked():
+            if self._write_error is not None:
+                raise RunWriteError(
+                    self._write_error.errno, f"run file writes stopped: {self._write_error}"
+                )
+            try:
+                yield
+            except (OSError, RuntimeError) as err:
+                if isinstance(err, LabgyroError):
+                    raise
+                raise self._on_write_error(err) from err
+
+    def _on_write_error(self, err: BaseException) -> RunWriteError:
+        """Record the first failed write; the error that stops the run."""
+        if self._write_error is not None:
+            return self._write_error
+        text = str(err)
+        code = getattr(err, "errno", None)
+        found = re.search(r"errno = (\d+)", text)
+        if code is None and found:
+            code = int(found.group(1))
+        full = code in SPACE_ERRNOS
+        first = text.splitlines()[0] if text else ""
+        what = "the disk is full" if full else "the file could not be written"
+        self._write_error = RunWriteError(
+            code or errno.EIO,
+            f"writing run file {self._path} failed ({what}): {first or repr(err)}; "
+            "the run stops, the file keeps every sample written before",
+        )
+        _log.error("%s", self._write_error)
+        return self._write_error
 
     def _on_sigint(self) -> None:
         # first Ctrl-C, from the signal handler: set the request, nothing else
@@ -762,11 +851,14 @@ class Run:
         With ``force`` the file is flushed at once. Does nothing when the file is not open.
         """
         with self._lock:
-            if self._file is None:
+            if self._file is None or self._write_error is not None:
                 return
             now = time.monotonic()
             if force or now - self._last_flush >= self._flush_interval_s:
-                self._file.flush()
+                try:
+                    self._file.flush()
+                except (OSError, RuntimeError) as err:
+                    raise self._on_write_error(err) from err
                 self._last_flush = now
 
     def create_data(

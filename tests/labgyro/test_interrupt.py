@@ -269,15 +269,31 @@ def test_ctrl_c_during_safe_state_does_not_cut_it(
     assert CLEANUP_MESSAGE in capfd.readouterr().err
 
 
-def test_two_ctrl_c_during_safe_state_abandon_it(tmp_path: Path) -> None:
-    path = tmp_path / "abandon.h5"
+def test_two_ctrl_c_during_safe_state_do_not_cut_it(tmp_path: Path) -> None:
+    path = tmp_path / "two.h5"
 
     def press_twice() -> None:
         ctrl_c()
         ctrl_c()
-        time.sleep(5.0)  # pragma: no cover - interrupted
 
     station = FakeStation(on_safe=press_twice)
+    with make_run(path, station, SimClock()):
+        pass
+    assert station.calls == ["safe_state", "safe_state done"]
+    rf = read_run(path)
+    assert rf.status == "completed" and rf.all_safe is True
+
+
+def test_three_ctrl_c_during_safe_state_abandon_it(tmp_path: Path) -> None:
+    path = tmp_path / "abandon.h5"
+
+    def press_thrice() -> None:
+        ctrl_c()
+        ctrl_c()
+        ctrl_c()
+        time.sleep(5.0)  # pragma: no cover - interrupted
+
+    station = FakeStation(on_safe=press_thrice)
     with (
         pytest.raises(KeyboardInterrupt, match=ABANDON_MESSAGE),
         make_run(path, station, SimClock()),
