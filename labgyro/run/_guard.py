@@ -29,6 +29,7 @@ from pathlib import Path
 from labgyro.core import LabgyroError
 
 __all__ = [
+    "LOW_SPACE_BYTES",
     "RESERVE_BYTES",
     "RunFileBusyError",
     "RunWriteError",
@@ -40,6 +41,8 @@ __all__ = [
 
 #: Disk space kept free beside a run file for its last metadata, outcome and close.
 RESERVE_BYTES = 512 * 1024
+#: A run stops (cleanly, before the HDF5 library meets a full disk) when less is left.
+LOW_SPACE_BYTES = 256 * 1024
 #: errno values of a full disk or quota: the reserve is released and the file finished.
 SPACE_ERRNOS = (errno.ENOSPC, errno.EDQUOT)
 

@@ -66,7 +66,7 @@ from numpy.typing import ArrayLike
 
 from labgyro.core import Clock, LabgyroError
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
-from labgyro.run._guard import SPACE_ERRNOS, RunWriteError, WriterLock
+from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
 from labgyro.run._nexus import Result, iso_time
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
@@ -261,6 +261,7 @@ class DataStream:
         n_new = next(iter(lengths.values()))
         if n_new:
             with self._run._atomic():
+                self._run._check_space(sum(int(a.nbytes) for a in arrays.values()))
                 self._n = append_columns(self._group, arrays, self._n)
             self._run._notify(RunEvent("append", self._run, name=self.name, data=arrays))
         self._run.flush()
@@ -350,6 +351,8 @@ class Run:
         self._writer_lock = WriterLock(self._path)
         #: the first failed write (disk full, I/O error): every later write is refused
         self._write_error: RunWriteError | None = None
+        self._pending_bytes = 0  # appended since the last flush (what the flush will write)
+        self._space_checked = -math.inf
         # (reason, source, elapsed_s) of the first stop request; set without a lock (the
         # SIGINT handler may set it while the main thread holds any lock)
         self._stop: tuple[str, str, float] | None = None
@@ -641,6 +644,33 @@ class Run:
                     raise
                 raise self._on_write_error(err) from err
 
+    def _check_space(self, n_bytes: int) -> None:
+        """Stop the run before the disk is full (the HDF5 library never sees ENOSPC then).
+
+        Called before ``n_bytes`` of samples are appended; the free space of the file's
+        disk is read at most every 50 ms (or after 64 KiB) and the run stops with
+        :class:`RunWriteError` when what is left, less what the next flush writes, falls
+        under :data:`~labgyro.run._guard.LOW_SPACE_BYTES`.
+        """
+        self._pending_bytes += n_bytes
+        now = time.monotonic()
+        if now - self._space_checked < 0.05 and self._pending_bytes < 64 * 1024:
+            return
+        self._space_checked = now
+        try:
+            st = os.statvfs(self._path.parent)
+        except OSError:  # pragma: no cover - no statvfs: the ENOSPC path still holds
+            return
+        left = st.f_bavail * st.f_frsize - self._pending_bytes
+        if left < LOW_SPACE_BYTES:
+            raise self._on_write_error(
+                OSError(
+                    errno.ENOSPC,
+                    f"{max(left, 0) // 1024} KiB left on the disk of {self._path.parent}, "
+                    f"under the {LOW_SPACE_BYTES // 1024} KiB needed to finish the file",
+                )
+            )
+
     def _on_write_error(self, err: BaseException) -> RunWriteError:
         """Record the first failed write; the error that stops the run."""
         if self._write_error is not None:
@@ -860,6 +890,7 @@ class Run:
                 except (OSError, RuntimeError) as err:
                     raise self._on_write_error(err) from err
                 self._last_flush = now
+                self._pending_bytes = 0
 
     def create_data(
         self,
