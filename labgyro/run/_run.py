@@ -166,13 +166,16 @@ class SuspendTimeout(RunAborted):
         )
 
 
-class Terminated(RunAborted, KeyboardInterrupt):
+class Terminated(KeyboardInterrupt):
     """SIGTERM arrived: the run stops at once like a second Ctrl-C (safe state, status
     ``"aborted"``; the CLI exits 143).
 
-    A :class:`KeyboardInterrupt` too, so that no ``except Exception`` of a procedure or a
-    driver swallows it.
+    A :class:`KeyboardInterrupt` and not an :class:`Exception` (unlike :class:`RunAborted`),
+    so that no ``except Exception`` of a procedure or a driver swallows it.
     """
+
+    #: Status of a run that this exception leaves.
+    run_status: ClassVar[RunStatus] = "aborted"
 
 
 def _terminated(signum: int) -> Terminated:
