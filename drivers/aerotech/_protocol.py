@@ -10,6 +10,8 @@ which the station file fills.
 
 from __future__ import annotations
 
+import re
+import string
 from dataclasses import dataclass, fields
 
 from drivers.aerotech._status import AxisFault
@@ -114,6 +116,7 @@ class SoloistCommands:
             if not isinstance(value, str) or not value.strip():
                 raise ValueError(f"SoloistCommands.{key} must be a non-empty string")
             sample = samples.get(key, {})
+            _check_template(key, value, set(sample))
             try:
                 text = value.format(**sample)
             except (KeyError, IndexError, ValueError) as exc:
@@ -139,6 +142,48 @@ class SoloistCommands:
     def get_parameter_command(self, number: int) -> str:
         """The parameter read for ``number``."""
         return self.get_parameter.format(number=int(number))
+
+
+#: Largest width or precision a template's field may ask for (a bigger one is a memory bomb).
+MAX_FORMAT_WIDTH = 32
+_SPEC = re.compile(r"^(?:.?[<>=^])?[+\- ]?z?#?0?(\d*)[,_]?(?:\.(\d+))?[eEfFgGdn%]?$")
+
+
+def _check_template(key: str, template: str, allowed: set[str]) -> None:
+    """Refuse a command template that is more than plain text with the allowed fields.
+
+    No control characters; each replacement field is one of ``allowed`` by name (no
+    positional field, attribute or index access such as ``{rate.__class__}``, no conversion,
+    no nested field), and its format spec is a plain number format with width and precision
+    at most :data:`MAX_FORMAT_WIDTH`.
+    """
+    bad = sorted({c for c in template if ord(c) < 0x20 or ord(c) == 0x7F})
+    if bad:
+        raise ValueError(
+            f"SoloistCommands.{key} must not contain a line break or control characters {bad!r}"
+        )
+    try:
+        parts = list(string.Formatter().parse(template))
+    except ValueError as exc:
+        raise ValueError(f"SoloistCommands.{key}: template {template!r}: {exc}") from None
+    for _, name, spec, conversion in parts:
+        if name is None:
+            continue
+        if name not in allowed:
+            raise ValueError(
+                f"SoloistCommands.{key}: field {{{name}}} of {template!r} is not one of "
+                f"{sorted(allowed)} (no attribute or index access)"
+            )
+        if conversion is not None:
+            raise ValueError(f"SoloistCommands.{key}: no conversion (!{conversion}) allowed")
+        match = _SPEC.match(spec or "")
+        if match is None or "{" in (spec or ""):
+            raise ValueError(f"SoloistCommands.{key}: format spec {spec!r} is not allowed")
+        width, precision = (int(g) if g else 0 for g in match.groups())
+        if max(width, precision) > MAX_FORMAT_WIDTH:
+            raise ValueError(
+                f"SoloistCommands.{key}: width/precision of {spec!r} exceeds {MAX_FORMAT_WIDTH}"
+            )
 
 
 class SoloistError(InstrumentError):

@@ -9,6 +9,7 @@ each problem names its line.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Hashable
 from typing import Any
 
@@ -20,6 +21,15 @@ from labgyro.station._config._problems import FILE_KEY, Loc, format_loc
 from labgyro.station._config._schema import StationConfig
 
 __all__ = ["dump_station_config", "load_station_config"]
+
+#: Largest station file read (a real one is a few kB).
+MAX_STATION_BYTES = 1024 * 1024
+#: Largest number of values a station file may expand to, aliases counted at every use.
+MAX_EXPANDED_NODES = 50_000
+#: Deepest nesting of mappings and lists.
+MAX_DEPTH = 64
+
+_CONTROL = re.compile("[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\ufffe\uffff]")
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 _NULL_TAG = "tag:yaml.org,2002:null"
@@ -49,8 +59,10 @@ class _StationLoader(yaml.SafeLoader):
         self._ancestors: list[int] = []
 
     def check_document(self, node: yaml.Node) -> None:
-        """Walk the composed node tree: check tags and duplicate keys, record lines."""
+        """Walk the composed node tree: check its expanded size, tags and duplicate keys,
+        record lines."""
         self._ancestors.clear()
+        _check_expansion(node)
         self._check(node, ())
 
     def _check(self, node: yaml.Node, loc: Loc) -> None:
@@ -109,6 +121,58 @@ class _StationLoader(yaml.SafeLoader):
             self._check(value_node, loc)
 
 
+def _children(node: yaml.Node) -> list[yaml.Node]:
+    if isinstance(node, yaml.MappingNode):
+        return [n for pair in node.value for n in pair]
+    if isinstance(node, yaml.SequenceNode):
+        return list(node.value)
+    return []
+
+
+def _check_expansion(root: yaml.Node) -> None:
+    """Refuse an alias bomb (a small file whose aliases expand to millions of values) and
+    too deep a nesting, before anything is constructed; iterative, memoised per node."""
+    sizes: dict[int, int] = {}
+    stack: list[tuple[yaml.Node, int, bool]] = [(root, 1, False)]
+    on_path: set[int] = set()
+    while stack:
+        node, depth, done = stack.pop()
+        key = id(node)
+        if done:
+            on_path.discard(key)
+            sizes[key] = 1 + sum(sizes.get(id(c), 1) for c in _children(node))
+            if sizes[key] > MAX_EXPANDED_NODES:
+                raise _YamlProblemError(
+                    (),
+                    f"the YAML expands to more than {MAX_EXPANDED_NODES} values (line "
+                    f"{node.start_mark.line + 1}): aliases of aliases are not allowed this deep",
+                )
+            continue
+        if key in sizes or key in on_path:
+            continue  # memoised, or a recursive alias (refused by the tag walk)
+        if depth > MAX_DEPTH:
+            raise _YamlProblemError(
+                (), f"YAML nested deeper than {MAX_DEPTH} levels (line {node.start_mark.line + 1})"
+            )
+        on_path.add(key)
+        stack.append((node, depth, True))
+        stack.extend((c, depth + 1, False) for c in _children(node))
+
+
+def _check_characters(text: str, source: str) -> None:
+    """Refuse control characters (NUL, ESC ...; tab and line breaks allowed), naming the line."""
+    found = _CONTROL.search(text)
+    if found is None:
+        return
+    line_no = text.count("\n", 0, found.start()) + 1
+    col = found.start() - (text.rfind("\n", 0, found.start()) + 1) + 1
+    raise StationConfigError(
+        source,
+        f"line {line_no}, column {col}",
+        f"control character U+{ord(found.group()):04X} is not allowed in a station file",
+    )
+
+
 def _load_yaml(text: str, source: str) -> tuple[object, dict[Loc, int]]:
     """Parse a station file's text: the document and the line of each location."""
     loader = _StationLoader(text)
@@ -140,9 +204,17 @@ def _read_text(source: str) -> str:
     """The file's text (UTF-8, BOM allowed); every failure is a StationConfigError."""
     if os.path.isdir(source):
         raise StationConfigError(source, FILE_KEY, "is a directory, not a station file")
+    if os.path.exists(source) and not os.path.isfile(source):
+        raise StationConfigError(source, FILE_KEY, "is not a regular file")
     try:
         with open(source, encoding="utf-8-sig") as stream:
-            text = stream.read()
+            text = stream.read(MAX_STATION_BYTES + 1)
+            if len(text) > MAX_STATION_BYTES:
+                raise StationConfigError(
+                    source,
+                    FILE_KEY,
+                    f"larger than {MAX_STATION_BYTES // 1024} KiB: not a station file",
+                )
     except FileNotFoundError:
         raise StationConfigError(source, FILE_KEY, "no such file") from None
     except UnicodeDecodeError as exc:
@@ -151,6 +223,7 @@ def _read_text(source: str) -> str:
         raise StationConfigError(source, FILE_KEY, f"cannot read: {exc.strerror}") from None
     if not text.strip():
         raise StationConfigError(source, FILE_KEY, "file is empty")
+    _check_characters(text, source)
     return text
 
 
