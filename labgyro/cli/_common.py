@@ -176,14 +176,35 @@ def station_for(args: argparse.Namespace, devices: list[str], **sim_options: Any
     """The station of ``--sim`` (with ``sim_options`` for
     :func:`sim_backend.simulated_station`: table, hotplate, spectrum, q_state,
     readout_noise) or of ``--station FILE``."""
-    from labgyro.station import Station
+    from labgyro.station import Station, load_station_config
 
     if args.sim:
         ensure_numba_cache()
         from sim_backend import simulated_station
 
         return simulated_station(devices, seed=args.seed, **sim_options)
-    return Station.from_file(args.station)
+    cfg = load_station_config(args.station)
+    drive_pk_v, sense_pk_v = _asked_drive(args)
+    Station.preflight(  # refused here (exit 3) before anything connects
+        cfg, devices, source=str(args.station), drive_pk_v=drive_pk_v, sense_pk_v=sense_pk_v
+    )
+    return Station.connect(cfg, source=str(args.station))
+
+
+def _largest(args: argparse.Namespace, *names: str) -> float | None:
+    values = [getattr(args, n, None) for n in names]
+    flat = [abs(float(v)) for v in values if isinstance(v, int | float) and not isinstance(v, bool)]
+    return max(flat) if flat else None
+
+
+def _asked_drive(args: argparse.Namespace) -> tuple[float | None, float | None]:
+    """The peak voltages at the die the command line asks for (bottom, sidewall electrode):
+    the largest ``--vdc``/``--vdc-min``/``--vdc-max`` plus half ``--drive-vpp``, and
+    ``--sense-vdc``; None for what it does not set (the procedure checks its defaults)."""
+    vdc = _largest(args, "vdc", "vdc_min", "vdc_max")
+    vpp = _largest(args, "drive_vpp")
+    drive = None if vdc is None and vpp is None else (vdc or 0.0) + (vpp or 0.0) / 2
+    return drive, _largest(args, "sense_vdc")
 
 
 def sim_truth(args: argparse.Namespace, out: Path, device: str, name: str = "results") -> Any:

@@ -214,6 +214,39 @@ class Station:
         )
         return cls.connect(config, clock=clock, source=source, given={"hf2li": HF2Instrument(hf2)})
 
+    @classmethod
+    def preflight(
+        cls,
+        config: StationConfig,
+        devices: list[str],
+        *,
+        source: str = "<station>",
+        drive_pk_v: float | None = None,
+        sense_pk_v: float | None = None,
+    ) -> None:
+        """Every check that the station file and the catalog allow before anything connects.
+
+        Each of ``devices`` is in the catalog and wired on this station; a drive of
+        ``drive_pk_v`` (|Vdc| + Vac peak at the die's bottom electrode) and ``sense_pk_v``
+        (at its sidewall electrode) passes the interlock. No instrument is opened.
+
+        Raises
+        ------
+        StationConfigError, CatalogError, InterlockError
+            As the connected station would, but before any connection.
+        """
+        cls._check_catalog(config, source)
+        offline = cls(
+            config, clock=WallClock(), instruments={"hf2li": _NotConnected()}, source=source
+        )
+        for dev in devices:
+            device(dev)
+            offline.wiring(dev)
+            if drive_pk_v is not None:
+                offline.check_drive(dev, vdc_v=drive_pk_v, vac_pk_v=0.0)
+            if sense_pk_v is not None:
+                offline.check_drive(dev, vdc_v=sense_pk_v, vac_pk_v=0.0, electrode="side")
+
     # ------------------------------------------------------------------ wiring and limits
     def wiring(self, device_id: str) -> WiringConfig:
         """Where ``device_id`` is wired; an error listing the wired devices otherwise."""
@@ -359,6 +392,13 @@ class Station:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+class _NotConnected:
+    """The HF2LI of a :meth:`Station.preflight` check: nothing may use it."""
+
+    def __getattr__(self, name: str) -> Any:
+        raise RuntimeError(f"pre-flight station check: the HF2LI is not connected ({name})")
 
 
 def _close_all(instruments: Mapping[str, Instrument]) -> None:

@@ -113,3 +113,55 @@ def test_fuzzed_freerun_template_is_loaded_or_refused(tmp_path: Path, template: 
     commands = cfg.instruments.soloist.commands if cfg.instruments.soloist else None
     if commands is not None and commands.freerun is not None:
         assert len(commands.freerun.format(rate=-1500.0)) < 1000  # no memory bomb got through
+
+
+# --------------------------------------------------------------------------- refuse before touching
+
+DUPLICATE_DIE = EXAMPLE.replace(
+    "wiring:\n", "wiring:\n  - device: cantilever-1\n    drive_output: 0\n    sense_input: 1\n", 1
+)
+
+
+@pytest.fixture()
+def connections(monkeypatch: pytest.MonkeyPatch) -> list[str]:
+    """Every attempt to open an instrument of a station file (refused, recorded)."""
+    from labgyro.station import Station
+
+    calls: list[str] = []
+
+    def record(*args: object, **kwargs: object) -> None:
+        calls.append("open_instruments")
+        raise AssertionError("an instrument was opened")
+
+    monkeypatch.setattr(Station, "open_instruments", staticmethod(record))
+    return calls
+
+
+@pytest.mark.parametrize(
+    ("station_text", "extra", "needle"),
+    [
+        (DUPLICATE_DIE, [], "already wired"),
+        (EXAMPLE, ["--vdc", "1000"], "exceeds its limit"),
+        (EXAMPLE, ["--vdc", "2", "--drive-vpp", "5000"], "exceeds its limit"),
+        (EXAMPLE.replace("device: cantilever-1", "device: crab-leg-2"), [], "not on this station"),
+        (EXAMPLE, ["--center-hz", "nan"], "not finite"),
+        (EXAMPLE, ["--current-gain", "3"], "must be one of"),
+    ],
+    ids=["duplicate-die", "vdc-limit", "vpp-limit", "not-wired", "nan", "gain"],
+)
+def test_refused_before_any_connection(
+    tmp_path: Path, connections: list[str], station_text: str, extra: list[str], needle: str
+) -> None:
+    from labgyro.cli import main
+
+    path = tmp_path / "bench.yaml"
+    path.write_text(station_text, encoding="utf-8")
+    out = tmp_path / "never.h5"
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(["run", "sweep", "--station", str(path), "--device", "cantilever-1",
+                   "--out", str(out), "--quiet", *extra])  # fmt: skip
+    assert rc == 3, err.getvalue()
+    assert needle in err.getvalue()
+    assert connections == []  # zero connections
+    assert not out.exists()

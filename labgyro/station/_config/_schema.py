@@ -299,7 +299,16 @@ def cross_check(data: object, *, tabor_valid: bool) -> Iterator[Problem]:
     if isinstance(tabor_outputs, list | tuple):
         fed = {o for o in tabor_outputs if is_int(o)}
     checker = _WiringChecker(fed, tabor_valid=tabor_valid)
+    seen: dict[str, int] = {}
     for index, entry in enumerate(wiring):
         if isinstance(entry, Mapping):
+            die = entry.get("device")
+            if isinstance(die, str) and die in seen:
+                yield Problem(
+                    f"wiring[{index}].device",
+                    f"die {die!r} is already wired in wiring[{seen[die]}]; a die is listed once",
+                )
+            elif isinstance(die, str):
+                seen[die] = index
             yield from checker.outputs(index, entry)
             yield from checker.sense_input(index, entry)
