@@ -436,11 +436,15 @@ def load_series(
     with p.open("rb") as fh:
         magic = fh.read(8)
     ext = p.suffix.lower()
+    from labgyro.run import validate_h5, validate_npz
+
     if magic.startswith(_HDF5_MAGIC) or ext in (".h5", ".hdf5", ".hdf", ".nxs", ".he5"):
+        validate_h5(p)  # hostile structure refused in one line (exit 3)
         return _read_hdf5(p, column, dataset, rate_hz)
     if magic.startswith(_NPY_MAGIC) or ext == ".npy":
         return _read_npy(p, column, rate_hz)
     if magic.startswith(b"PK") or ext == ".npz":
+        validate_npz(p)
         return _read_npz(p, column, dataset, rate_hz)
     return _read_csv(p, column, rate_hz)
 

@@ -43,11 +43,13 @@ from labgyro.run._suspend import (
     read_suspensions,
     threshold_suspender,
 )
+from labgyro.run._validate import InputFileError, validate_h5, validate_npz
 from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
     "DataStream",
     "Field",
+    "InputFileError",
     "Result",
     "Resume",
     "Run",
@@ -75,6 +77,8 @@ __all__ = [
     "read_value",
     "source_revision",
     "threshold_suspender",
+    "validate_h5",
+    "validate_npz",
     "write_tree",
     "write_value",
 ]

@@ -18,6 +18,8 @@ from typing import Any
 import h5py
 import numpy as np
 
+from labgyro.run._validate import InputFileError, validate_h5
+
 __all__ = [
     "Result",
     "RunFile",
@@ -210,11 +212,23 @@ def read_run(path: str | Path) -> RunFile:
     FileNotFoundError
         No file at ``path``.
     ValueError
-        The file has no ``/entry`` NXentry group (not a labgyro run file).
+        The file has no ``/entry`` NXentry group (not a labgyro run file), or is refused by
+        :func:`~labgyro.run.validate_h5` (an ``InputFileError``: dangling or external links,
+        huge declared datasets, a bad ``rate_hz``).
     """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no run file at {path}")
+    validate_h5(path)  # its checks before any data is read
+    try:
+        return _read_run(path)
+    except (KeyError, IndexError, TypeError, RuntimeError, OSError) as exc:
+        if isinstance(exc, FileNotFoundError):
+            raise
+        raise InputFileError(f"{path}: cannot read it as a run file: {exc}") from None
+
+
+def _read_run(path: Path) -> RunFile:
     with h5py.File(path, "r") as f:
         entry = f.get("entry")
         if not isinstance(entry, h5py.Group):

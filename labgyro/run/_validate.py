@@ -1,0 +1,198 @@
+"""Reader-side checks of analysis inputs: a hostile HDF5 or NPZ file is refused in one line.
+
+:func:`validate_h5` runs before :func:`~labgyro.run.read_run` (and before ``labgyro allan``
+reads an HDF5 file); :func:`validate_npz` before an NPZ is read. They look at the file's
+structure only (links, shapes, dtypes, declared sizes, a ``rate_hz`` attribute or array),
+never at its data, and raise :class:`InputFileError` (a ``ValueError``: the CLI refuses it
+with exit 3) naming the file, the object and what is wrong:
+
+* a link that does not resolve (a soft link to nothing) or leaves the file (an external
+  link), in any group;
+* a dataset whose declared size exceeds :data:`MAX_DATASET_BYTES` (a sparse chunked dataset
+  can declare terabytes in a few bytes of file), of more than :data:`MAX_NDIM` dimensions,
+  or of a reference or opaque dtype;
+* more than :data:`MAX_OBJECTS` objects;
+* a ``rate_hz`` attribute (or NPZ array) that is not one finite positive number.
+"""
+
+from __future__ import annotations
+
+import math
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from labgyro.core import LabgyroError
+
+__all__ = [
+    "MAX_DATASET_BYTES",
+    "MAX_NDIM",
+    "MAX_OBJECTS",
+    "InputFileError",
+    "validate_h5",
+    "validate_npz",
+]
+
+#: Largest declared size of one dataset (a 3-hour record at 1800 Hz is 155 MB per column).
+MAX_DATASET_BYTES = 4 * 1024**3
+#: Most dimensions of a dataset.
+MAX_NDIM = 8
+#: Most objects (groups, datasets, links) in a file.
+MAX_OBJECTS = 200_000
+
+
+class InputFileError(LabgyroError, ValueError):
+    """An analysis input that cannot be read safely: refused (exit 3) before reading data."""
+
+
+def _refuse(path: Path, where: str, reason: str) -> InputFileError:
+    return InputFileError(f"{path}: {where}: {reason}")
+
+
+def check_rate_hz(value: Any, path: Path, where: str) -> float:
+    """``value`` (an attribute or array) as one finite positive sample rate, or a refusal."""
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _refuse(path, where, f"rate_hz is not a number: {value!r}") from None
+    if arr.size != 1:
+        raise _refuse(path, where, f"rate_hz must be one number, got shape {arr.shape}")
+    rate = float(arr.reshape(-1)[0])
+    if not (math.isfinite(rate) and rate > 0):
+        raise _refuse(path, where, f"rate_hz must be a finite number > 0, got {rate!r}")
+    return rate
+
+
+def _check_dataset(path: Path, name: str, ds: h5py.Dataset) -> None:
+    if ds.ndim > MAX_NDIM:
+        raise _refuse(path, name, f"{ds.ndim} dimensions (at most {MAX_NDIM})")
+    dt = ds.dtype
+    reference = h5py.check_ref_dtype(dt) is not None
+    opaque = dt.kind == "V" and dt.names is None
+    other_object = (
+        dt.kind == "O" and h5py.check_string_dtype(dt) is None and h5py.check_vlen_dtype(dt) is None
+    )
+    if reference or opaque or other_object:
+        raise _refuse(path, name, f"dtype {dt} (references or opaque data) is not read")
+    declared = int(np.prod(ds.shape, dtype=np.float64) * max(dt.itemsize, 1)) if ds.shape else 0
+    if declared > MAX_DATASET_BYTES:
+        raise _refuse(
+            path,
+            name,
+            f"declares {declared / 1024**3:.4g} GiB (shape {ds.shape}), over the "
+            f"{MAX_DATASET_BYTES / 1024**3:g} GiB limit; refused before reading",
+        )
+
+
+def _check_attrs(path: Path, name: str, obj: h5py.HLObject) -> None:
+    try:
+        keys = list(obj.attrs.keys())
+    except Exception as exc:  # h5py raises several types for damaged attribute headers
+        raise _refuse(path, name, f"attributes unreadable: {exc}") from None
+    if "rate_hz" in keys:
+        try:
+            value = obj.attrs["rate_hz"]
+        except Exception as exc:
+            raise _refuse(path, f"{name}@rate_hz", f"unreadable: {exc}") from None
+        check_rate_hz(value, path, f"{name}@rate_hz")
+
+
+def _check_link(path: Path, f: h5py.File, group: h5py.Group, name: str, full: str) -> None:
+    link = group.get(name, getlink=True)
+    if isinstance(link, h5py.ExternalLink):
+        raise _refuse(path, full, f"external link to {link.filename}:{link.path} is not followed")
+    if isinstance(link, h5py.SoftLink):
+        target = link.path
+        try:
+            ok = f.get(full) is not None
+        except (KeyError, RuntimeError, OSError):
+            ok = False
+        if not ok:
+            raise _refuse(path, full, f"dangling soft link to {target!r}")
+
+
+def validate_h5(path: str | Path) -> None:
+    """Refuse an HDF5 file whose structure is unsafe to read (module docs).
+
+    Raises
+    ------
+    FileNotFoundError
+        No file at ``path``.
+    InputFileError
+        Not HDF5, damaged, or one of the checks above fails (one line, naming the object).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no file at {path}")
+    try:
+        if not h5py.is_hdf5(path):
+            raise _refuse(path, "file", "not an HDF5 file")
+        f = h5py.File(path, "r", locking=False)
+    except InputFileError:
+        raise
+    except Exception as exc:
+        raise _refuse(path, "file", f"cannot open it as HDF5: {exc}") from None
+    with f:
+        _walk(path, f)
+
+
+def _walk(path: Path, f: h5py.File) -> None:
+    count = 0
+    pending: list[h5py.Group] = [f]
+    seen: set[Any] = set()
+    _check_attrs(path, "/", f)
+    while pending:
+        group = pending.pop()
+        try:
+            names = list(group.keys())
+        except Exception as exc:
+            raise _refuse(path, str(group.name), f"group unreadable: {exc}") from None
+        for name in names:
+            count += 1
+            if count > MAX_OBJECTS:
+                raise _refuse(path, "file", f"more than {MAX_OBJECTS} objects")
+            full = f"{group.name.rstrip('/')}/{name}"
+            _check_link(path, f, group, name, full)
+            try:
+                obj = group[name]
+            except Exception as exc:
+                raise _refuse(path, full, f"unreadable: {exc}") from None
+            _check_attrs(path, full, obj)
+            if isinstance(obj, h5py.Dataset):
+                _check_dataset(path, full, obj)
+            elif isinstance(obj, h5py.Group):
+                key = obj.id.__hash__()
+                if key not in seen:  # a hard link cycle is walked once
+                    seen.add(key)
+                    pending.append(obj)
+
+
+def validate_npz(path: str | Path) -> None:
+    """Refuse an NPZ archive that is unsafe to read: not a zip, members whose declared size
+    exceeds :data:`MAX_DATASET_BYTES`, or a ``rate_hz`` that is not one positive number.
+
+    Raises
+    ------
+    InputFileError
+        One line naming the file and the member.
+    """
+    path = Path(path)
+    try:
+        with zipfile.ZipFile(path) as zf:
+            infos = zf.infolist()
+    except (zipfile.BadZipFile, OSError) as exc:
+        raise _refuse(path, "file", f"not an NPZ archive: {exc}") from None
+    for info in infos:
+        if info.file_size > MAX_DATASET_BYTES:
+            raise _refuse(path, info.filename, f"declares {info.file_size} bytes uncompressed")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            if "rate_hz" in npz.files:
+                check_rate_hz(npz["rate_hz"], path, "array 'rate_hz'")
+    except InputFileError:
+        raise
+    except Exception as exc:
+        raise _refuse(path, "file", f"cannot read it: {exc}") from None
