@@ -412,6 +412,17 @@ def _read_hdf5(
     return LoadedSeries(values, rate_hz, source, units_hint, key)
 
 
+def _validated(check: Any, p: Path) -> None:
+    """``labgyro.run``'s structural check of an input, its refusal as a StationConfigError."""
+    from labgyro.run import InputFileError
+
+    try:
+        check(p)
+    except InputFileError as exc:
+        reason = str(exc).removeprefix(f"{p}: ")
+        raise StationConfigError(str(p), "INPUT", reason) from None
+
+
 def load_series(
     path: str | Path,
     *,
@@ -436,15 +447,15 @@ def load_series(
     with p.open("rb") as fh:
         magic = fh.read(8)
     ext = p.suffix.lower()
-    from labgyro.run import validate_h5, validate_npz
+    from labgyro.run import validate_h5, validate_npz  # h5py only when a file is read
 
     if magic.startswith(_HDF5_MAGIC) or ext in (".h5", ".hdf5", ".hdf", ".nxs", ".he5"):
-        validate_h5(p)  # hostile structure refused in one line (exit 3)
+        _validated(validate_h5, p)  # hostile structure refused in one line (exit 3)
         return _read_hdf5(p, column, dataset, rate_hz)
     if magic.startswith(_NPY_MAGIC) or ext == ".npy":
         return _read_npy(p, column, rate_hz)
     if magic.startswith(b"PK") or ext == ".npz":
-        validate_npz(p)
+        _validated(validate_npz, p)
         return _read_npz(p, column, dataset, rate_hz)
     return _read_csv(p, column, rate_hz)
 

@@ -129,7 +129,7 @@ def validate_h5(path: str | Path) -> None:
         raise FileNotFoundError(f"no file at {path}")
     try:
         if not h5py.is_hdf5(path):
-            raise _refuse(path, "file", "not an HDF5 file")
+            raise _refuse(path, "file", "not a readable HDF5 file")
         f = h5py.File(path, "r", locking=False)
     except InputFileError:
         raise
