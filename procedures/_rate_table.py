@@ -920,6 +920,7 @@ def _copy_previous(
         else:  # locating sweeps: all
             previous.copy_rows(stream)
     previous.copy_logs(run)
+    previous.copy_tables(run)  # what subscribers recorded (the simulator's truth), as thermal
     previous.copy_suspensions(run)
     rows = previous.rows("steps", step_fields, np.arange(n_done))
     for row in rows:

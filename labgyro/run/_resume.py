@@ -47,6 +47,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from labgyro.core import StationConfigError
+from labgyro.run._guard import RunFileBusyError, check_file_free
 from labgyro.run._nexus import RunFile, read_run
 from labgyro.run._run import DataStream, Run
 from labgyro.run._suspend import Suspension, read_suspensions
@@ -170,19 +171,36 @@ class Resume:
         path = Path(path)
         if not path.is_file():
             raise StationConfigError(str(path), RESUME_KEY, "no such run file")
+        backup = path.with_name(path.name + ".orig")
+        if backup.exists():
+            raise StationConfigError(
+                str(path),
+                RESUME_KEY,
+                f"{backup.name} exists: an earlier --resume did not complete and it holds the "
+                "original run; move it back over the file (or aside) before resuming again",
+            )
+        try:
+            check_file_free(path)
+        except RunFileBusyError as exc:
+            raise StationConfigError(str(path), RESUME_KEY, str(exc)) from None
         try:
             rf = read_run(path)
-        except (OSError, ValueError) as exc:
-            raise StationConfigError(str(path), RESUME_KEY, f"cannot read it: {exc}") from None
-        self = cls(path, rf, ())
-        self.tables = _read_tables(path)
+            self = cls(path, rf, ())
+            self.tables = _read_tables(path)
+        except Exception as exc:  # a damaged or foreign file: refused before anything is written
+            raise StationConfigError(
+                str(path), RESUME_KEY, f"cannot read it as a run file: {type(exc).__name__}: {exc}"
+            ) from None
         if rf.procedure != procedure:
             raise self.refuse(f"is a {rf.procedure!r} run, not a {procedure} one")
         if unfinished and rf.status == "completed":
             raise self.refuse("the run completed: nothing to resume")
         if unfinished and rf.status not in UNFINISHED:
             raise self.refuse(f"unknown status {rf.status!r}")
-        self.suspensions = read_suspensions(path)  # read now: the file is rewritten later
+        try:
+            self.suspensions = read_suspensions(path)  # read now: the file is rewritten later
+        except Exception as exc:
+            raise self.refuse(f"cannot read its suspensions: {type(exc).__name__}: {exc}") from None
         return self
 
     @property
@@ -293,14 +311,41 @@ class Resume:
         return self.path.with_name(self.path.name + ".orig")
 
     def backup(self) -> Path:
-        """Copy the file to :attr:`backup_path` (call it once every check has passed)."""
-        shutil.copy2(self.path, self.backup_path)
+        """Copy the file to :attr:`backup_path` (call it once every check has passed).
+
+        The copy is made under a temporary name and linked to ``FILE.h5.orig`` only if no
+        backup is there: an existing backup (of an earlier resume that did not complete) is
+        never replaced.
+
+        Raises
+        ------
+        StationConfigError
+            A backup already exists (another resume made it meanwhile).
+        """
+        tmp = self.path.with_name(f".{self.path.name}.orig-{os.getpid()}")
+        shutil.copy2(self.path, tmp)
+        try:
+            os.link(tmp, self.backup_path)
+        except FileExistsError:
+            raise self.refuse(
+                f"{self.backup_path.name} appeared meanwhile: another resume?"
+            ) from None
+        finally:
+            with contextlib.suppress(OSError):
+                os.remove(tmp)
         self._backup = self.backup_path
         return self._backup
 
     def finish(self) -> None:
-        """The resumed run completed: remove the backup (if made). Never raises."""
-        if self._backup is not None:
+        """The resumed run completed: remove the backup (if made), but only once the file
+        reads back ``completed`` (a failed or interrupted resume keeps it). Never raises."""
+        if self._backup is None:
+            return
+        try:
+            completed = read_run(self.path).status == "completed"
+        except Exception:
+            completed = False
+        if completed:
             with contextlib.suppress(OSError):
                 os.remove(self._backup)
             self._backup = None

@@ -146,7 +146,13 @@ def test_rows_shift_copy_and_backup(tmp_path: Path) -> None:
         previous.copy_rows(run.create_data("steps", FIELDS, signal="rate", axes=["time"]))
         raise CrashError
     assert backup.exists()  # kept: the resumed run did not complete
-    previous.finish()  # (only once it completes; here to show it goes)
+    previous.finish()  # called by mistake after a failed resume: the backup stays
+    assert backup.exists()
+    with pytest.raises(StationConfigError, match="orig exists"):  # no second resume over it
+        Resume.open(path, "thermal")
+    with _run(path, overwrite=True):  # a resumed run that completes
+        pass
+    previous.finish()
     assert not backup.exists()
     previous.finish()  # no backup: nothing to do
 
@@ -244,3 +250,24 @@ def test_row_tables_are_copied_up_to_the_cutoff_shifted(tmp_path: Path) -> None:
         np.testing.assert_allclose(steps["value"][()], [1.0, 2.0])
         assert steps["time_s"].attrs["units"] == "s"
         assert list(f["entry/beside/notes/n"][()]) == [7]
+
+
+@pytest.mark.parametrize("damage", ["truncated", "no settings", "not hdf5"])
+def test_damaged_file_refused_before_anything_is_written(tmp_path: Path, damage: str) -> None:
+    path = tmp_path / "d.h5"
+    _first_session(path)
+    if damage == "truncated":
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 2])
+    elif damage == "no settings":
+        with h5py.File(path, "a") as f:
+            f["entry/settings"].attrs["NX_class"] = np.zeros((2, 2))
+            del f["entry/status"]
+            f["entry/status"] = np.arange(3)  # not a string
+    else:
+        path.write_bytes(b"garbage" * 100)
+    before = path.read_bytes()
+    with pytest.raises(StationConfigError, match="--resume"):
+        Resume.open(path, "toy", unfinished=True)
+    assert path.read_bytes() == before  # nothing written
+    assert not Path(str(path) + ".orig").exists()
