@@ -202,3 +202,50 @@ def test_numba_cache_falls_back_to_a_temp_dir(monkeypatch: pytest.MonkeyPatch) -
     ensure_numba_cache()
     cache = Path(os.environ["NUMBA_CACHE_DIR"])
     assert cache.is_dir() and str(os.getuid()) in cache.name
+
+
+KILLED = textwrap.dedent(
+    """
+    import sys
+    import numpy as np
+    from labgyro.core import SimClock
+    from labgyro.run import Field, Run
+
+    class Station:
+        def snapshot(self):
+            return {}
+        def safe_state(self):
+            return {"hf2li": None}
+
+    with Run(sys.argv[1], procedure="kill", station=Station(), clock=SimClock(), sample={},
+             settings={}, program_version="t", flush_interval_s=0.0) as run:
+        d = run.create_data("d", [Field("x", "V"), Field("t", "s")], signal="x", axes="t")
+        for k in range(100_000):
+            t = np.arange(k * 500, (k + 1) * 500, dtype=float)
+            d.append(x=np.cos(t), t=t)
+            print(k, flush=True)
+    """
+)
+
+
+def test_sigkill_leaves_every_flushed_sample_bit_for_bit(tmp_path: Path) -> None:
+    path = tmp_path / "killed.h5"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", KILLED, str(path)], stdout=subprocess.PIPE, text=True, env=ENV
+    )
+    assert proc.stdout is not None
+    done = -1
+    while done < 5:
+        done = int(proc.stdout.readline())
+    proc.kill()  # SIGKILL: no cleanup at all
+    proc.wait(timeout=30)
+    rf = read_run(path)
+    assert rf.status == "running" and rf.interrupted
+    t = np.asarray(rf.data["d"]["t"])
+    assert len(t) >= (done + 1) * 500  # every append reported flushed is there
+    np.testing.assert_array_equal(t, np.arange(len(t), dtype=float))
+    np.testing.assert_array_equal(np.asarray(rf.data["d"]["x"]), np.cos(t))
+    # the stale lock of the dead writer does not block the next one
+    with _run(path, Station(), overwrite=True):
+        pass
+    assert read_run(path).status == "completed"
