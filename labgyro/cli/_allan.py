@@ -371,23 +371,66 @@ def _dataset_values(obj: Any, column: str | None, file: str) -> tuple[FloatArray
     return _check_values(raw, file, key), key
 
 
-def _dataset_rate(obj: Any, n: int, key: str, file: str) -> tuple[float | None, str]:
-    """The sample rate recorded beside ``obj`` (attribute or time axis) and its source."""
+#: Largest fraction of irregular steps (and longest step, in median steps) of a time axis
+#: that is resampled (a PLL record whose polls lost or delayed a few samples).
+_RESAMPLE_MAX_IRREGULAR = 0.01
+_RESAMPLE_MAX_STEP = 10.0
+
+
+def _resampled(
+    t: FloatArray, values: FloatArray, file: str, key: str
+) -> tuple[float, FloatArray, str] | None:
+    """A nearly uniform time axis (a few delayed or missing polls) resampled: the rate, the
+    values linearly interpolated on the uniform grid at the median step, and how it was done;
+    None if the axis is not nearly uniform (then the caller's error stands)."""
+    t = np.asarray(t, dtype=np.float64)
+    if t.ndim != 1 or t.size != values.size or t.size < 16 or not np.all(np.isfinite(t)):
+        return None
+    dt = np.diff(t)
+    med = float(np.median(dt))
+    if med <= 0 or np.any(dt <= 0):
+        return None
+    irregular = np.abs(dt - med) > _UNIFORM_TOL * med
+    if irregular.mean() > _RESAMPLE_MAX_IRREGULAR or dt.max() > _RESAMPLE_MAX_STEP * med:
+        return None
+    n = int(np.floor((t[-1] - t[0]) / med)) + 1
+    grid = t[0] + med * np.arange(n)
+    note = (
+        f"time axis {key} resampled to a uniform {1 / med:.6g} Hz (linear interpolation; "
+        f"{int(irregular.sum())} of {dt.size} steps irregular, longest {dt.max():.6g} s)"
+    )
+    return 1.0 / med, np.interp(grid, t, values), note
+
+
+def _dataset_rate(
+    obj: Any, values: FloatArray, key: str, file: str
+) -> tuple[float | None, str, FloatArray]:
+    """The sample rate recorded beside ``obj`` (attribute or time axis), its source, and the
+    values (resampled when the time axis is only nearly uniform)."""
     import h5py
+
+    n = values.size
 
     parent = obj.parent
     for holder, where in ((obj, key), (parent, f"group {parent.name}")):
         if "rate_hz" in holder.attrs:
             rate_hz = float(np.asarray(holder.attrs["rate_hz"]).reshape(-1)[0])
-            return rate_hz, f"attribute rate_hz of {where}"
+            return rate_hz, f"attribute rate_hz of {where}", values
     axes = [_attr_str(a) for a in np.atleast_1d(parent.attrs.get("axes", []))]
     for cand in [*axes, "time", "time_s", "t"]:
         if cand in parent and cand != obj.name.rsplit("/", 1)[-1]:
             t_obj = parent[cand]
             if isinstance(t_obj, h5py.Dataset) and t_obj.shape == (n,):
-                rate = _rate_from_time(t_obj[()], file, f"dataset {t_obj.name}")
-                return rate, f"time axis {t_obj.name}"
-    return None, "--rate-hz"
+                t = t_obj[()]
+                try:
+                    rate = _rate_from_time(t, file, f"dataset {t_obj.name}")
+                except StationConfigError:
+                    done = _resampled(t, values, file, str(t_obj.name))
+                    if done is None:
+                        raise
+                    return done[0], done[2], done[1]
+                return rate, f"time axis {t_obj.name}", values
+    return None, "--rate-hz", values
 
 
 def _read_hdf5(
@@ -408,7 +451,7 @@ def _read_hdf5(
         )
         source = "--rate-hz"
         if rate_hz is None:
-            rate_hz, source = _dataset_rate(obj, values.size, key, file)
+            rate_hz, source, values = _dataset_rate(obj, values, key, file)
     return LoadedSeries(values, rate_hz, source, units_hint, key)
 
 

@@ -153,3 +153,37 @@ def test_corrupted_run_file_is_read_or_refused(
         f.write(junk)
     with contextlib.suppress(InputFileError, ValueError, FileNotFoundError):
         read_run(path)  # anything else (KeyError, a traceback) fails the test
+
+
+def _poll_record(tmp_path: Path, name: str, late_every: int) -> Path:
+    """A zero-rate-like record at 1800 Hz whose polls came late every ``late_every`` samples
+    (as the project's own zero-rate files: a few steps of 0.62 and 1.05 ms)."""
+    path = tmp_path / name
+    t = np.arange(20_000) / 1800.0
+    t[late_every::late_every] += 0.0003
+    rng = np.random.default_rng(3)
+    with Run(
+        path, procedure="zero-rate", station=_Station(), clock=SimClock(), sample={},
+        settings={}, program_version="t",
+    ) as run:  # fmt: skip
+        d = run.create_data("zr", [Field("time", "s"), Field("rate", "deg/s")], signal="rate",
+                            axes="time")  # fmt: skip
+        d.append(time=t, rate=rng.normal(0.0, 1.0, t.size))
+    return path
+
+
+def test_allan_reads_a_run_file_with_late_polls(tmp_path: Path) -> None:
+    path = _poll_record(tmp_path, "late.h5", 2000)
+    from labgyro.cli import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        rc = main(["allan", str(path), "--dataset", "/entry/zr/rate"])
+    assert rc == 0
+    assert "resampled to a uniform 1800 Hz" in out.getvalue()  # stated with the result
+
+
+def test_allan_still_refuses_an_irregular_axis(tmp_path: Path) -> None:
+    path = _poll_record(tmp_path, "irregular.h5", 3)  # a third of the steps irregular
+    rc, err = _cli("allan", str(path), "--dataset", "/entry/zr/rate")
+    assert rc == 3 and "not uniform" in err
