@@ -68,7 +68,12 @@ def fmt(v: Any) -> str:
 
 
 def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
-    errs = {_err_key(k) for k in obj if _err_key(k) in obj and _err_key(k) != k}
+    # an error that is None (not computable) is printed on its own line, not as "± None"
+    errs = {
+        _err_key(k)
+        for k in obj
+        if _err_key(k) in obj and _err_key(k) != k and isinstance(obj[_err_key(k)], float | int)
+    }
     for k, v in obj.items():
         if k in errs:
             continue
@@ -77,7 +82,7 @@ def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
             _emit_table(v, indent + "  ")
         elif isinstance(v, list):
             print(f"{indent}{k:<26} [{', '.join(fmt(x) for x in v)}]")
-        elif _err_key(k) in obj and _err_key(k) != k:
+        elif _err_key(k) in obj and _err_key(k) != k and isinstance(obj[_err_key(k)], float | int):
             print(f"{indent}{k:<26} {fmt(v)} ± {obj[_err_key(k)]:.2g}")
         else:
             print(f"{indent}{k:<26} {fmt(v)}")

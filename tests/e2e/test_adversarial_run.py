@@ -249,3 +249,12 @@ def test_sigkill_leaves_every_flushed_sample_bit_for_bit(tmp_path: Path) -> None
     with _run(path, Station(), overwrite=True):
         pass
     assert read_run(path).status == "completed"
+
+
+def test_text_output_with_an_error_that_is_none(capsys: pytest.CaptureFixture[str]) -> None:
+    """A rate-table result whose error is not computable (None) printed as a table."""
+    from labgyro.cli._common import emit
+
+    emit({"scale_factor_hz": 1.5, "scale_factor_err_hz": None, "q": 2.0, "q_err": 0.1}, False)
+    out = capsys.readouterr().out
+    assert "scale_factor_err_hz" in out and "None" in out and "2 ± 0.1" in out
