@@ -83,6 +83,24 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated(f"terminated by signal {signum}")
 
 
+def _skip_hdf5_teardown_after_write_failure(exc: BaseException) -> None:
+    """After a failed write (full disk) the run file is finished and closed, but the HDF5
+    library may still hold objects it could not write, and its teardown at exit can crash
+    (exit 139): exit 4 at interpreter shutdown without that teardown."""
+    from labgyro.run import RunWriteError
+
+    if isinstance(exc, RunWriteError):
+        import atexit
+        import os
+
+        def hard_exit() -> None:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(EXIT_FAILED)
+
+        atexit.register(hard_exit)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``labgyro`` command.
 
@@ -105,6 +123,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_REFUSED
     except (InstrumentError, LabgyroError, RuntimeError, OSError) as exc:
         print(f"labgyro: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        _skip_hdf5_teardown_after_write_failure(exc)
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)

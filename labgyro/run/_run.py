@@ -585,7 +585,9 @@ class Run:
     ) -> None:
         """Write the outcome, flush and close the file (after a failed write: the disk
         reserve released first); problems go to ``errors``."""
-        if self._write_error is not None and self._writer_lock.release_reserve():
+        if (self._write_error is not None or self._space_left_bytes() < LOW_SPACE_BYTES) and (
+            self._writer_lock.release_reserve()
+        ):
             _log.error("run file %s: disk reserve released to finish the file", self._path)
         try:
             with self._locked():
@@ -647,6 +649,14 @@ class Run:
                     raise
                 raise self._on_write_error(err) from err
 
+    def _space_left_bytes(self) -> int:
+        """Free bytes on the run file's disk (a large number where it cannot be read)."""
+        try:
+            st = os.statvfs(self._path.parent)
+        except OSError:  # pragma: no cover - no statvfs
+            return 1 << 62
+        return int(st.f_bavail * st.f_frsize)
+
     def _check_space(self, n_bytes: int) -> None:
         """Stop the run before the disk is full (the HDF5 library never sees ENOSPC then).
 
@@ -660,11 +670,7 @@ class Run:
         if now - self._space_checked < 0.05 and self._pending_bytes < 64 * 1024:
             return
         self._space_checked = now
-        try:
-            st = os.statvfs(self._path.parent)
-        except OSError:  # pragma: no cover - no statvfs: the ENOSPC path still holds
-            return
-        left = st.f_bavail * st.f_frsize - self._pending_bytes
+        left = self._space_left_bytes() - self._pending_bytes
         if left < LOW_SPACE_BYTES:
             raise self._on_write_error(
                 OSError(

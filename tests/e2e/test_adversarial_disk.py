@@ -26,6 +26,7 @@ REPO_ROOT = Path(__file__).resolve().parents[2]
 
 WRITER = textwrap.dedent(
     """
+    import os
     import sys
     import numpy as np
     from labgyro.core import SimClock
@@ -38,6 +39,14 @@ WRITER = textwrap.dedent(
             print("safe_state", flush=True)
             return {"hf2li": None}
 
+    def hog(directory):  # another process fills the disk
+        fd = os.open(os.path.join(directory, "hog"), os.O_WRONLY | os.O_CREAT)
+        try:
+            while True:
+                os.write(fd, bytes(4096))
+        except OSError:
+            os.close(fd)
+
     rows = 0
     try:
         with Run(sys.argv[1], procedure="fill", station=Station(), clock=SimClock(),
@@ -45,12 +54,16 @@ WRITER = textwrap.dedent(
             data = run.create_data("d", [Field("time", "s"), Field("x", "V")],
                                    signal="x", axes=["time"])
             for k in range(10_000):
+                if k == 3 and sys.argv[2] == "hog":
+                    hog(os.path.dirname(sys.argv[1]))
                 t = np.arange(rows, rows + 2000, dtype=float)
                 data.append(time=t, x=np.sin(t))
                 rows += 2000
     except RunWriteError as exc:
         print("write error", exc.errno, flush=True)
-    print("rows", rows, flush=True)
+        print("rows", rows, flush=True)
+        from labgyro.cli import _skip_hdf5_teardown_after_write_failure
+        _skip_hdf5_teardown_after_write_failure(exc)  # what `labgyro` does: exit 4
     """
 )
 
@@ -75,10 +88,10 @@ def tiny_disk(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
 
 
-def _fill(path: Path) -> subprocess.CompletedProcess[str]:
+def _fill(path: Path, mode: str = "fill") -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
     return subprocess.run(
-        [sys.executable, "-c", WRITER, str(path)],
+        [sys.executable, "-c", WRITER, str(path), mode],
         capture_output=True,
         text=True,
         timeout=120,
@@ -88,7 +101,7 @@ def _fill(path: Path) -> subprocess.CompletedProcess[str]:
 
 
 def _check_filled(path: Path, proc: subprocess.CompletedProcess[str]) -> None:
-    assert proc.returncode == 0, proc.stderr[-2000:]  # no segfault, no traceback
+    assert proc.returncode == 4, proc.stderr[-2000:]  # no segfault (139), no traceback
     assert "write error 28" in proc.stdout
     assert "safe_state" in proc.stdout
     rows = int(proc.stdout.split("rows")[-1].split()[0])
@@ -110,6 +123,16 @@ def test_full_disk_stops_the_run_before_hdf5_fails(tiny_disk: Path) -> None:
     proc = _fill(path)
     _check_filled(path, proc)
     path.unlink()
+
+
+def test_disk_filled_by_another_process(tiny_disk: Path) -> None:
+    """The disk fills between two appends: the next free-space check stops the run, the
+    reserve finishes the file, the process exits 4 (not 139)."""
+    path = tiny_disk / "hog.h5"
+    proc = _fill(path, "hog")
+    _check_filled(path, proc)
+    path.unlink()
+    (tiny_disk / "hog").unlink()
 
 
 class _Station:
