@@ -402,7 +402,49 @@ class Resume:
         if "time" in cols:
             cols["time"] = cols["time"].astype(float) + self.shift_s
         stream.append(**cols)
+        dropped = np.setdiff1d(np.arange(size), idx)
+        if dropped.size:
+            self._keep_partial(stream, source or stream.name, table, size, dropped)
         return int(idx.size)
+
+    def _keep_partial(
+        self,
+        stream: DataStream,
+        source: str,
+        table: Mapping[str, np.ndarray],
+        size: int,
+        dropped: np.ndarray,
+    ) -> None:
+        """The earlier session's rows that are redone (the interrupted step's samples), kept
+        beside the data in ``/entry/resumed_partial/<source>`` and flagged partial: same
+        columns, times as that session recorded them (attribute ``shift_s`` places them on
+        this file's axis)."""
+        run = stream._run
+        with run._atomic():
+            entry = run._require_running("keep the interrupted rows")
+            top = entry.require_group("resumed_partial")
+            top.attrs["NX_class"] = "NXcollection"
+            name = source
+            k = 1
+            while name in top:
+                k += 1
+                name = f"{source}_{k}"
+            grp = top.create_group(name)
+            grp.attrs["NX_class"] = "NXcollection"
+            grp.attrs["partial"] = np.bool_(True)
+            grp.attrs["source_rows"] = dropped.astype(np.int64)
+            grp.attrs["shift_s"] = float(self.shift_s)
+            grp.attrs["description"] = (
+                f"rows of /entry/{source} recorded after the last completed one (cutoff "
+                f"{self.cutoff_s} s) by the interrupted session; redone after the resume"
+            )
+            for f in stream.fields:
+                values = _fill(table, f, size)[dropped]
+                if f.dtype == "str":
+                    values = np.array([_plain(f, v) for v in values], dtype=object)
+                ds = grp.create_dataset(f.name, data=values, dtype=f.h5_dtype())
+                ds.attrs["units"] = f.units
+        run.flush(force=True)
 
     def copy_logs(self, run: Run) -> int:
         """Append every log value recorded up to the cutoff to ``run``'s logs, shifted.

@@ -271,3 +271,31 @@ def test_damaged_file_refused_before_anything_is_written(tmp_path: Path, damage:
         Resume.open(path, "toy", unfinished=True)
     assert path.read_bytes() == before  # nothing written
     assert not Path(str(path) + ".orig").exists()
+
+
+def test_interrupted_rows_are_kept_flagged_partial(tmp_path: Path) -> None:
+    """Rows after the last completed one (the interrupted step) are not dropped: they are
+    kept bit for bit in /entry/resumed_partial/<group>, flagged partial."""
+    path = tmp_path / "p.h5"
+    run = _run(path)
+    with pytest.raises(KeyboardInterrupt), run:  # Ctrl-C in the middle of step 3
+        data = run.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        for k, (rate, t) in enumerate(((0.0, 10.0), (500.0, 20.0), (1000.0, 24.5))):
+            data.append(step=k, label=f"s{k}", rate=rate, time=t)
+        raise KeyboardInterrupt
+    previous = Resume.open(path, "toy", unfinished=True)
+    previous.backup()
+    with _run(path, overwrite=True) as run2:
+        previous.set_cutoff(20.0)
+        stream = run2.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        t = previous.column("steps", "time")
+        assert previous.copy_rows(stream, keep=t <= 20.0) == 2
+    with h5py.File(path, "r") as f:
+        part = f["entry/resumed_partial/steps"]
+        assert bool(part.attrs["partial"]) and list(part.attrs["source_rows"]) == [2]
+        assert part["time"][()].tolist() == [24.5] and part["rate"][()].tolist() == [1000.0]
+        assert part["label"].asstr()[()].tolist() == ["s2"]
+        assert part["time"].attrs["units"] == "s"
+        assert f["entry/steps/time"].shape == (2,)
+    previous.finish()
+    assert not previous.backup_path.exists()
