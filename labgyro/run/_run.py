@@ -355,7 +355,6 @@ class Run:
         #: the first failed write (disk full, I/O error): every later write is refused
         self._write_error: RunWriteError | None = None
         self._pending_bytes = 0  # appended since the last flush (what the flush will write)
-        self._space_checked = -math.inf
         # (reason, source, elapsed_s) of the first stop request; set without a lock (the
         # SIGINT handler may set it while the main thread holds any lock)
         self._stop: tuple[str, str, float] | None = None
@@ -660,16 +659,13 @@ class Run:
     def _check_space(self, n_bytes: int) -> None:
         """Stop the run before the disk is full (the HDF5 library never sees ENOSPC then).
 
-        Called before ``n_bytes`` of samples are appended; the free space of the file's
-        disk is read at most every 50 ms (or after 64 KiB) and the run stops with
+        Called before ``n_bytes`` of samples are appended: the free space of the file's
+        disk is read (one ``statvfs``, about a microsecond) and the run stops with
         :class:`RunWriteError` when what is left, less what the next flush writes, falls
-        under :data:`~labgyro.run._guard.LOW_SPACE_BYTES`.
+        under :data:`~labgyro.run._guard.LOW_SPACE_BYTES`. (HDF5 write failures are mostly
+        not raised by h5py: this check is what detects a full disk.)
         """
         self._pending_bytes += n_bytes
-        now = time.monotonic()
-        if now - self._space_checked < 0.05 and self._pending_bytes < 64 * 1024:
-            return
-        self._space_checked = now
         left = self._space_left_bytes() - self._pending_bytes
         if left < LOW_SPACE_BYTES:
             raise self._on_write_error(
