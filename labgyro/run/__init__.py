@@ -22,7 +22,13 @@ disk (:class:`RunWriteError`).
 from __future__ import annotations
 
 from labgyro.run._events import RunEvent, RunSubscriber
-from labgyro.run._guard import RunFileBusyError, RunWriteError, check_file_free, file_holders
+from labgyro.run._guard import (
+    RunFileBusyError,
+    RunWriteError,
+    check_file_free,
+    file_holders,
+    open_live,
+)
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
@@ -71,6 +77,7 @@ __all__ = [
     "file_holders",
     "flag_suspender",
     "iso_time",
+    "open_live",
     "read_run",
     "read_suspensions",
     "read_tree",

@@ -26,6 +26,8 @@ import fcntl
 import os
 from pathlib import Path
 
+import h5py
+
 from labgyro.core import LabgyroError
 
 __all__ = [
@@ -37,6 +39,7 @@ __all__ = [
     "check_file_free",
     "file_holders",
     "lock_path",
+    "open_live",
 ]
 
 #: Disk space kept free beside a run file for its last metadata, outcome and close.
@@ -53,6 +56,17 @@ class RunFileBusyError(LabgyroError, ValueError):
 
 class RunWriteError(LabgyroError, OSError):
     """A write to the run file failed (disk full, I/O error): the run stops (exit 4)."""
+
+
+def open_live(path: str | os.PathLike[str]) -> h5py.File:
+    """Open a run file read-only while a run may be writing it (a live viewer).
+
+    Without HDF5's file lock (the writer holds it), so it never blocks nor is blocked; it
+    sees the file as of the writer's last flush (at most ``flush_interval_s``, 1 s, old).
+    Re-open it (or call ``refresh()`` on a dataset) to see newer rows; a read that races a
+    flush may fail with an ``OSError``/``KeyError``: retry at the next poll.
+    """
+    return h5py.File(path, "r", locking=False)
 
 
 def lock_path(path: Path) -> Path:

@@ -13,13 +13,12 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 import pytest
 
 from labgyro.cli._common import ensure_numba_cache
 from labgyro.core import SimClock
-from labgyro.run import Run, RunFileBusyError, Terminated, read_run
+from labgyro.run import Run, RunFileBusyError, Terminated, open_live, read_run
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 ENV = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
@@ -125,7 +124,7 @@ def test_cli_overwrite_of_an_open_file_refused_exit_3(holder: tuple[Path, int]) 
 
 def test_a_reader_opens_the_file_while_it_is_written(holder: tuple[Path, int]) -> None:
     path, _ = holder
-    with h5py.File(path, "r", locking=False) as f:  # how a live viewer reads (docs/reliability)
+    with open_live(path) as f:  # how a live viewer reads: h5py.File(path, "r", locking=False)
         assert f["entry/status"][()].decode() == "running"
         np.testing.assert_array_equal(f["entry/d/x"][()], np.arange(100.0))
 
