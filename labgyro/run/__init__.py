@@ -14,12 +14,21 @@ run into its own file: :class:`Resume`. Generic helpers:
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
 suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
 ``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
-``_resume`` resuming an unfinished run into its own file.
+``_resume`` resuming an unfinished run into its own file, ``_guard`` one writer per file
+(:class:`RunFileBusyError`) and the disk reserve that lets a run finish its file on a full
+disk (:class:`RunWriteError`).
 """
 
 from __future__ import annotations
 
 from labgyro.run._events import RunEvent, RunSubscriber
+from labgyro.run._guard import (
+    RunFileBusyError,
+    RunWriteError,
+    check_file_free,
+    file_holders,
+    open_live,
+)
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
@@ -31,6 +40,7 @@ from labgyro.run._run import (
     SafeStateTarget,
     StopRequested,
     SuspendTimeout,
+    Terminated,
 )
 from labgyro.run._suspend import (
     Suspender,
@@ -39,11 +49,13 @@ from labgyro.run._suspend import (
     read_suspensions,
     threshold_suspender,
 )
+from labgyro.run._validate import InputFileError, validate_h5, validate_npz
 from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
     "DataStream",
     "Field",
+    "InputFileError",
     "Result",
     "Resume",
     "Run",
@@ -51,21 +63,29 @@ __all__ = [
     "RunEvent",
     "RunExistsError",
     "RunFile",
+    "RunFileBusyError",
     "RunStateError",
     "RunSubscriber",
+    "RunWriteError",
     "SafeStateTarget",
     "StopRequested",
     "SuspendTimeout",
     "Suspender",
     "Suspension",
+    "Terminated",
+    "check_file_free",
+    "file_holders",
     "flag_suspender",
     "iso_time",
+    "open_live",
     "read_run",
     "read_suspensions",
     "read_tree",
     "read_value",
     "source_revision",
     "threshold_suspender",
+    "validate_h5",
+    "validate_npz",
     "write_tree",
     "write_value",
 ]
