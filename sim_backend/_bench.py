@@ -188,8 +188,16 @@ class SimBench:
         """Serial of the simulated HF2LI (``dev1234``)."""
         return self.hf2.serial
 
-    def hf2_connection(self) -> SimHF2Connection:
-        """The ``ziDAQServer``-shaped connection to give ``zhinst.toolkit.Session``."""
+    def hf2_connection(self, speed: float | None = None) -> SimHF2Connection:
+        """The ``ziDAQServer``-shaped connection to give ``zhinst.toolkit.Session``.
+
+        Without ``speed``: the bench's shared connection, on the bench clock alone (what
+        procedures use: their waits stay instantaneous). With ``speed``: a new connection for
+        a client that waits on the wall clock, the bench clock running ``speed`` times its
+        wall time (1x while it holds a raw subscription; ``sim_backend.zi._client``).
+        """
+        if speed is not None:
+            return SimHF2Connection(self.hf2, speed=speed)
         if self._connection is None:
             self._connection = SimHF2Connection(self.hf2)
         return self._connection

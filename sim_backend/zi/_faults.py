@@ -169,6 +169,7 @@ class FaultInjector:
             self.hf2.attachments[ai].input = inp
         self._detached.clear()
         for i in self._overloaded:
+            self.hf2.overload_held.discard(i)
             self.hf2.nodes.values[f"status/flags/adcclip/{i}"] = 0
         self._overloaded.clear()
         for eng in self.hf2.demods:
@@ -257,6 +258,7 @@ class FaultInjector:
             inputs = sorted(wired) if f.input is None else [f.input]
             for i in inputs:
                 self._overloaded.add(i)
+                hf2.overload_held.add(i)
                 hf2.nodes.values[f"status/flags/adcclip/{i}"] = 1
             for eng in hf2.demods:
                 if "emit" not in eng.__dict__:

@@ -112,6 +112,11 @@ class SimHF2LI:
         self.plls = [PLLState() for _ in range(2)]
         self.pids = [PIDState() for _ in range(4)]
         self.fastloop = FastLoop(self)
+        #: Signal inputs held in overload by a fault (``input_overload``), whatever the signal.
+        self.overload_held: set[int] = set()
+        #: Inputs that clipped during the present :meth:`advance`.
+        self._clipped: set[int] = set()
+        self._peak_cache: dict[Any, Any] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -421,13 +426,71 @@ class SimHF2LI:
         t1 = self.clock.now() if until_s is None else min(until_s, self.clock.now())
         if t1 <= self.t_s:
             return
+        self._clipped = set()
         if self.rate_source is None:
             self._advance_to(t1)
-            return
-        for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
-            for att in self.attachments:
-                att.die.rate_dps = rate
-            self._advance_to(t_end)
+        else:
+            for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
+                for att in self.attachments:
+                    att.die.rate_dps = rate
+                self._advance_to(t_end)
+        self._publish_overload()
+
+    # ------------------------------------------------------------------ input range
+    def input_peak_v(self, inp: int) -> float:
+        """Peak voltage at signal input ``inp`` now: the HF2TA gain times the sum of the
+        port-current lines' peak amplitudes of every die wired there (an upper bound of the
+        waveform's peak, reached when the lines align)."""
+        g = self.transimpedance_v_per_a(inp)
+        if g == 0.0:
+            return 0.0
+        total = 0.0
+        for att in self.attachments:
+            if att.input != inp:
+                continue
+            drives = self.die_drives(att)
+            model = att.die.model
+            key = (id(att), tuple(sorted(drives.items())), att.die.contact)
+            cached = self._peak_cache.get(key)
+            if cached is None:
+                lines = model.current_lines(drives, len(self.oscs))
+                u, _ = model.static_state(drives, contact=att.die.contact)
+                if len(self._peak_cache) > 64:
+                    self._peak_cache.clear()
+                cached = self._peak_cache[key] = (lines, u)
+            lines, u = cached
+            if lines:
+                total += 2.0 * float(np.sum(np.abs(model.evaluate_lines(lines, att.die.x, u))))
+        return g * total
+
+    def clip_factor(self, inp: int) -> float:
+        """What the ADC's clipping leaves of the fundamental at input ``inp`` (1: no clip).
+
+        A sine of peak ``A`` clipped at the range ``L < A`` keeps a fundamental of
+        ``A · (2/π)(asin r + r √(1 − r²))``, ``r = L/A``; a clipping input is recorded in
+        this advance's overload flags.
+        """
+        peak = self.input_peak_v(inp)
+        rng = float(self.nodes.values[f"sigins/{inp}/range"])
+        if peak <= rng or peak == 0.0:
+            return 1.0
+        self._clipped.add(inp)
+        r = rng / peak
+        return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
+
+    def _publish_overload(self) -> None:
+        """``status/flags/adcclip/<i>``: 1 when input ``i`` clipped during the last advance
+        (or a fault holds it); ``status/adc<i>max/min``: the input's peak in ADC counts."""
+        v = self.nodes.values
+        for i in (0, 1):
+            peak = self.input_peak_v(i)
+            rng = float(v[f"sigins/{i}/range"])
+            if peak > rng:
+                self._clipped.add(i)
+            counts = round(32767 * min(1.0, peak / rng)) if rng > 0 else 0
+            v[f"status/adc{i}max"] = counts
+            v[f"status/adc{i}min"] = -counts
+            v[f"status/flags/adcclip/{i}"] = int(i in self._clipped or i in self.overload_held)
 
     @staticmethod
     def _rate_pieces(
@@ -458,7 +521,8 @@ class SimHF2LI:
         loop_demods = {int(v[f"plls/{p}/demodselect"]) for p in plls}
         loop_demods |= {int(v[f"pids/{q}/inputchannel"]) for q in pids}
         demods = sorted(set(self._active_demods()) | loop_demods)
-        if self.fast_loops:
+        clipping = any(self.clip_factor(i) < 1.0 for i in (0, 1))
+        if self.fast_loops and not clipping:  # the compiled stepper has no ADC clipping
             tcs = [float(v[f"demods/{d}/timeconstant"]) for d in demods]
             rates = [float(v[f"demods/{d}/rate"]) for d in demods]
             dt = min(1e-3, min((1.0 / r for r in rates if r > 0), default=1e-3), min(tcs) / 4.0)
@@ -641,9 +705,12 @@ class SimHF2LI:
             traj, u = att.die.evolve(dt, n, self.die_drives(att), self.rng)
             states[ai] = (att, traj, u)
         t_rel = dt * np.arange(1, n + 1)
+        clip = {i: self.clip_factor(i) for i in (0, 1)}
         for d in active:
             z = self._baseband(d, t_rel, states)
             inp = int(v[f"demods/{d}/adcselect"])
+            if clip.get(inp, 1.0) < 1.0:
+                z = z * clip[inp]
             freq = self.demod_freq_hz(d)
             psd = self._noise_psd_v2_per_hz(inp, freq)
             sig = math.sqrt(psd / (2.0 * dt))

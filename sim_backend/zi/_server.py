@@ -20,30 +20,79 @@ every fault.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import functools
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
 
+from sim_backend.zi._client import ClientTime
+from sim_backend.zi._daq import SimDAQModule, SimDataStreamingModule
 from sim_backend.zi._demod import SampleBuffer
 from sim_backend.zi._faults import Fault, FaultInjector
-from sim_backend.zi._hf2 import SimHF2LI
+from sim_backend.zi._hf2 import CLOCKBASE_HZ, SimHF2LI
+from sim_backend.zi._listing import list_nodes
+from sim_backend.zi._modules import SimDeviceSettings, link_module
 from sim_backend.zi._sweeper import SimSweeperModule
 
 __all__ = ["SimHF2Connection"]
 
-_SUB = "user"
+#: The calls of a client connection that hand wall time back to the client when they return.
+_SERVED = [
+    "connectDevice",
+    "disconnectDevice",
+    "listNodes",
+    "get",
+    "getInt",
+    "getDouble",
+    "getString",
+    "getSample",
+    "getAsEvent",
+    "set",
+    "setInt",
+    "setDouble",
+    "setString",
+    "syncSetInt",
+    "syncSetDouble",
+    "syncSetString",
+    "sync",
+    "echoDevice",
+    "subscribe",
+    "unsubscribe",
+    "poll",
+    "setDebugLevel",
+    "version",
+    "revision",
+]
 
 
 class SimHF2Connection:
     """Duck-typed ``ziDAQServer`` (HF2 flavour) over one :class:`SimHF2LI`."""
 
-    def __init__(self, hf2: SimHF2LI, host: str = "localhost", port: int = 8005) -> None:
+    def __init__(
+        self,
+        hf2: SimHF2LI,
+        host: str = "localhost",
+        port: int = 8005,
+        *,
+        speed: float | None = None,
+    ) -> None:
         self.hf2 = hf2
         self._host = host
         self._port = port
         self._connected: set[str] = set()
-        self._subscribed: set[str] = set()
+        #: This connection's listener key on the demodulators (one buffer per connection).
+        self._sub = f"user{id(self)}"
+        #: Samples buffered before an ``unsubscribe``, kept for the next poll.
+        self._kept: dict[int, SampleBuffer] = {}
+        #: Node values queued by ``getAsEvent`` for the next poll.
+        self._events: dict[str, list[Any]] = {}
+        self.debug_level = 0
+        #: Wall-clock coupling of a client (``speed``); None: the bench clock alone.
+        self.client: ClientTime | None = None if speed is None else ClientTime(hf2.clock, speed)
+        if self.client is not None:
+            for name in _SERVED:
+                setattr(self, name, self._served(getattr(self, name)))
         #: Every call received, in order, as (method, arguments); faulted calls included.
         self.calls: list[tuple[str, tuple[Any, ...]]] = []
         #: The faults of this link and device (:meth:`inject_fault`).
@@ -98,9 +147,34 @@ class SimHF2Connection:
             raise RuntimeError(f"ZIAPIException: device {self.hf2.serial} is not connected")
 
     def _log(self, name: str, *args: Any) -> None:
-        """Record the call, then let the fault injector raise, delay or pass it."""
+        """Record the call, bring a client's time up to its wall clock, then let the fault
+        injector raise, delay or pass it."""
         self.calls.append((name, args))
+        if self.client is not None:
+            self.client.sync(self.speed_now)
         self.faults.before_call(name)
+
+    @property
+    def speed_now(self) -> float:
+        """Simulated seconds per wall second for this client now: 1 while it holds a raw
+        subscription (it reads samples against its own wall clock), else its speed factor."""
+        if self.client is None:
+            return 1.0
+        held = any(self._sub in d.listeners for d in self.hf2.demods)
+        return 1.0 if held else self.client.speed
+
+    def _served(self, fn: Callable[..., Any]) -> Callable[..., Any]:
+        client = self.client
+        assert client is not None
+
+        @functools.wraps(fn)
+        def call(*args: Any, **kwargs: Any) -> Any:
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                client.done()
+
+        return call
 
     # ------------------------------------------------------------- faults
     def inject_fault(
@@ -172,12 +246,22 @@ class SimHF2Connection:
         self._connected.discard(serial.lower())
 
     def listNodes(self, path: str, *args: Any, **kwargs: Any) -> list[str]:
-        """Leaf paths under ``path`` in upper case, as the HF2 server lists them."""
+        """Nodes under ``path`` as ``zhinst.core`` lists them, honouring the flags.
+
+        The flags come as the second positional argument or ``flags=`` (``ziListEnum``
+        bits) or as keywords (``recursive``, ``absolute``, ``leavesonly``, ``settingsonly``,
+        ``streamingonly``, ``excludestreaming`` ...); see :func:`list_nodes`. A path with no
+        node under it lists nothing (``[]``), as the server does.
+        """
         self._log("listNodes", path)
         if self._is_zi(path):
-            return [f"/ZI/{k.upper()}" for k in self._zi]
-        rel = self.relative(path).rstrip("*").rstrip("/")
-        return [self._full(p).upper() for p in self.hf2.nodes.match(rel or "*")]
+            return [f"/zi/{k}" for k in self._zi]
+        flags = int(args[0]) if args else int(kwargs.pop("flags", 0) or 0)
+        try:
+            rel = self.relative(path)
+        except RuntimeError:
+            return []
+        return list_nodes(self.hf2.nodes, self.hf2.serial, rel, flags, kwargs)
 
     def listNodesJSON(self, path: str, *args: Any, **kwargs: Any) -> str:
         """HF2 servers do not support it (the toolkit ships the HF2 node doc instead)."""
@@ -229,16 +313,7 @@ class SimHF2Connection:
                 out[self._full(p)] = np.array([self.hf2.get(p)])
         if not out:
             raise RuntimeError(f"ZIAPINotFoundException: no readable node matches {paths}")
-        if flat:
-            return out
-        nested: dict[str, Any] = {}
-        for p, val in out.items():
-            cur = nested
-            parts = p.strip("/").split("/")
-            for seg in parts[:-1]:
-                cur = cur.setdefault(seg, {})
-            cur[parts[-1]] = val
-        return nested
+        return out if flat else _nest(out)
 
     def getSample(self, path: str) -> dict[str, np.ndarray]:
         """The latest demodulator sample of ``/devN/demods/d/sample``."""
@@ -255,22 +330,51 @@ class SimHF2Connection:
         return self.faults.saturate_sample(d, self.hf2.sample_now(d))
 
     # ------------------------------------------------------------- set
+    def _targets(self, path: str) -> list[str]:
+        """Writable leaves a set of ``path`` writes: the node itself, or every writable leaf a
+        wildcard matches (none is no error: the server skips what the device has not got)."""
+        rel = self.relative(path)
+        if "*" not in rel:
+            if not self.hf2.nodes.spec(rel).writable:
+                raise RuntimeError(f"ZIAPIReadOnlyException: {rel} is read-only")
+            return [rel]
+        return [p for p in self.hf2.nodes.match(rel) if self.hf2.nodes.specs[p].writable]
+
     def set(self, path: Any, value: Any = None, *args: Any, **kwargs: Any) -> None:
-        """Set one node, or every ``(path, value)`` of a list (a transaction)."""
+        """Set one node (wildcards allowed), or every ``(path, value)`` of a list (a
+        transaction: every path is checked before any node is written)."""
         if isinstance(path, list | tuple) and value is None:
             self._log("set", list(path))
             self._check_connected()
-            pairs = [(str(p), v) for p, v in path]
-            for p, _ in pairs:  # validate all before writing any
-                rel = self.relative(p)
-                if not self.hf2.nodes.spec(rel).writable:
-                    raise RuntimeError(f"ZIAPIReadOnlyException: {rel} is read-only")
-            for p, v in pairs:
-                self.hf2.set(self.relative(p), v)
+            plan = [(self._targets(str(p)), v) for p, v in path]
+            for rels, v in plan:
+                for rel in rels:
+                    self.hf2.set(rel, v)
             return
         self._log("set", path, value)
         self._check_connected()
-        self.hf2.set(self.relative(str(path)), value)
+        for rel in self._targets(str(path)):
+            self.hf2.set(rel, value)
+
+    def setDebugLevel(self, level: int) -> None:
+        """Log level of the API (0 trace ... 6 fatal); kept, nothing else changes."""
+        self._log("setDebugLevel", level)
+        lvl = int(level)
+        if not 0 <= lvl <= 6:
+            raise RuntimeError(f"ZIAPIException: debug level must be 0..6, got {level}")
+        self.debug_level = lvl
+
+    def getAsEvent(self, path: str) -> None:
+        """Queue the present value of every node ``path`` matches for the next :meth:`poll`."""
+        self._log("getAsEvent", path)
+        self._check_connected()
+        rel = self.relative(path)
+        matches = [p for p in self.hf2.nodes.match(rel) if not self.hf2.nodes.specs[p].is_sample]
+        if not matches:
+            raise RuntimeError(f"ZIAPINotFoundException: node not found: {path}")
+        tick = np.uint64(round(self.hf2.clock.now() * CLOCKBASE_HZ))
+        for p in matches:
+            self._events.setdefault(self._full(p), []).append((tick, self.hf2.get(p)))
 
     def setInt(self, path: str, value: int) -> None:
         """Set an integer node."""
@@ -306,9 +410,11 @@ class SimHF2Connection:
         self._log("sync")
         self.hf2.advance()
         for d in self.hf2.demods:
-            buf = d.listeners.get(_SUB)
+            buf = d.listeners.get(self._sub)
             if buf is not None:
                 buf.take()
+        self._kept.clear()
+        self._events.clear()
 
     def echoDevice(self, serial: str) -> None:
         """Round trip to the device: here, bring the physics up to date."""
@@ -338,18 +444,26 @@ class SimHF2Connection:
         self.hf2.advance()
         for p in paths:
             for d in self._demod_paths(p):
-                self.hf2.demods[d].listeners.setdefault(_SUB, SampleBuffer())
+                self.hf2.demods[d].listeners.setdefault(self._sub, SampleBuffer())
                 if self.hf2.demods[d].next_sample_t < self.hf2.t_s:
                     self.hf2.demods[d].next_sample_t = self.hf2.t_s
 
     def unsubscribe(self, path: str | Iterable[str]) -> None:
-        """Stop buffering."""
+        """Stop buffering; samples already buffered stay for the next :meth:`poll`."""
         self._log("unsubscribe", path)
         paths = [path] if isinstance(path, str) else list(path)
         self.hf2.advance()
         for p in paths:
-            for d in self._demod_paths(p):
-                self.hf2.demods[d].listeners.pop(_SUB, None)
+            rel = self.relative(p)
+            demods = {
+                int(q.split("/")[1])
+                for q in self.hf2.nodes.match(rel or "*")
+                if q.startswith("demods/") and q.endswith("/sample")
+            }
+            for d in sorted(demods):
+                buf = self.hf2.demods[d].listeners.pop(self._sub, None)
+                if buf is not None and buf.chunks:
+                    self._kept.setdefault(d, SampleBuffer()).chunks.extend(buf.chunks)
 
     def poll(
         self,
@@ -358,36 +472,58 @@ class SimHF2Connection:
         flags: int = 0,
         flat: bool = False,
     ) -> dict[str, Any]:
-        """Wait ``recording_time_s`` on the bench clock; return every sample since the last poll."""
+        """Wait ``recording_time_s`` (on the bench clock; a client: on its wall clock at its
+        speed) and return every sample since the last poll, events included."""
         self._log("poll", recording_time_s, timeout_ms)
         if recording_time_s < 0:
             raise RuntimeError("ZIAPIException: recording time must be >= 0")
-        self.hf2.clock.sleep(float(recording_time_s))
+        if self.client is not None:
+            self.client.wait(float(recording_time_s), self.speed_now)
+        else:
+            self.hf2.clock.sleep(float(recording_time_s))
         self.hf2.advance()
         out: dict[str, Any] = {}
         for d in self.hf2.demods:
-            buf = d.listeners.get(_SUB)
-            if buf is None:
-                continue
-            data = buf.take()
+            kept = self._kept.pop(d.index, None)
+            buf = d.listeners.get(self._sub)
+            chunks = (kept.chunks if kept else []) + (buf.chunks if buf else [])
+            if buf is not None:
+                buf.chunks = []
+            data = SampleBuffer(chunks).take()
             if data is not None:
                 out[self._full(f"demods/{d.index}/sample")] = data
-        if flat:
-            return out
-        nested: dict[str, Any] = {}
-        for p, val in out.items():
-            cur = nested
-            parts = p.strip("/").split("/")
-            for seg in parts[:-1]:
-                cur = cur.setdefault(seg, {})
-            cur[parts[-1]] = val
-        return nested
+        for p, evs in self._events.items():
+            out[p] = {
+                "timestamp": np.array([e[0] for e in evs], dtype=np.uint64),
+                "value": np.array([e[1] for e in evs]),
+            }
+        self._events = {}
+        return out if flat else _nest(out)
 
     # ------------------------------------------------------------- modules
     def sweep(self, *args: Any, **kwargs: Any) -> SimSweeperModule:
         """A new sweeper module (its calls pass this link's fault injector)."""
         self._log("sweep")
-        return _LinkedSweeper(self)
+        return link_module(self, SimSweeperModule(self), "sweep")
+
+    def deviceSettings(self, *args: Any, **kwargs: Any) -> SimDeviceSettings:
+        """A new Device Settings module."""
+        self._log("deviceSettings")
+        return link_module(self, SimDeviceSettings(self), "deviceSettings")
+
+    def dataAcquisitionModule(self, *args: Any, **kwargs: Any) -> SimDAQModule:
+        """A new Data Acquisition module."""
+        self._log("dataAcquisitionModule")
+        return link_module(self, SimDAQModule(self), "dataAcquisitionModule")
+
+    def record(self, *args: Any, **kwargs: Any) -> SimDAQModule:
+        """The old name of the Data Acquisition module."""
+        return self.dataAcquisitionModule()
+
+    def dataStreamingModule(self, *args: Any, **kwargs: Any) -> SimDataStreamingModule:
+        """A new Data Streaming module."""
+        self._log("dataStreamingModule")
+        return link_module(self, SimDataStreamingModule(self), "dataStreamingModule")
 
     def version(self) -> str:
         """LabOne version string."""
@@ -400,72 +536,13 @@ class SimHF2Connection:
         return int(self._zi["about/revision"])
 
 
-class _LinkedSweeper(SimSweeperModule):
-    """The sweeper module reached through a :class:`SimHF2Connection`: a module lives in the
-    data server, so every call fails, waits or times out with the link (logged as
-    ``sweep/<method>`` in the connection's :attr:`~SimHF2Connection.calls`)."""
-
-    def __init__(self, server: SimHF2Connection) -> None:
-        super().__init__(server)
-        self._link = server
-
-    def _gate(self, name: str, *args: Any) -> None:
-        self._link._log(f"sweep/{name}", *args)
-
-    def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
-        self._gate("listNodesJSON", path)
-        return super().listNodesJSON(path, *args, **kwargs)
-
-    def listNodes(self, path: str = "*", *args: Any, **kwargs: Any) -> list[str]:
-        self._gate("listNodes", path)
-        return super().listNodes(path, *args, **kwargs)
-
-    def set(self, path: Any, value: Any = None) -> None:
-        self._gate("set", path, value)
-        pairs = list(path) if isinstance(path, list | tuple) and value is None else [(path, value)]
-        for p, v in pairs:
-            SimSweeperModule.set(self, p, v)
-
-    def get(self, path: str, flat: bool = False, **kwargs: Any) -> dict[str, Any]:
-        self._gate("get", path)
-        return super().get(path, flat, **kwargs)
-
-    def getInt(self, path: str) -> int:
-        self._gate("getInt", path)
-        return super().getInt(path)
-
-    def getDouble(self, path: str) -> float:
-        self._gate("getDouble", path)
-        return super().getDouble(path)
-
-    def getString(self, path: str) -> str:
-        self._gate("getString", path)
-        return super().getString(path)
-
-    def subscribe(self, path: str) -> None:
-        self._gate("subscribe", path)
-        super().subscribe(path)
-
-    def unsubscribe(self, path: str) -> None:
-        self._gate("unsubscribe", path)
-        super().unsubscribe(path)
-
-    def execute(self) -> None:
-        self._gate("execute")
-        super().execute()
-
-    def finished(self) -> bool:
-        self._gate("finished")
-        return super().finished()
-
-    def progress(self) -> np.ndarray:
-        self._gate("progress")
-        return super().progress()
-
-    def finish(self) -> None:
-        self._gate("finish")
-        super().finish()
-
-    def read(self, flat: bool = False) -> dict[str, Any]:
-        self._gate("read")
-        return super().read(flat)
+def _nest(flat: dict[str, Any]) -> dict[str, Any]:
+    """``{"/dev1234/demods/0/sample": v}`` as ``{"dev1234": {"demods": {"0": {...}}}}``."""
+    nested: dict[str, Any] = {}
+    for p, val in flat.items():
+        cur = nested
+        parts = p.strip("/").split("/")
+        for seg in parts[:-1]:
+            cur = cur.setdefault(seg, {})
+        cur[parts[-1]] = val
+    return nested

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.special import gammainccinv
 
 from sim_backend.zi._demod import SampleBuffer, enbw_hz, tc_for_enbw_s
+from sim_backend.zi._modsave import SAVE_ENUMS, SAVE_NODES, save_results
 
 if TYPE_CHECKING:
     from sim_backend.zi._server import SimHF2Connection
@@ -51,6 +52,7 @@ _NODES: dict[str, tuple[str, Any, str]] = {
     "/averaging/tc": ("Double", 0.0, "None"),
     "/averaging/time": ("Double", 0.0, "s"),
     "/awgcontrol": ("Integer", 0, "None"),
+    **SAVE_NODES,
 }
 
 
@@ -113,12 +115,24 @@ class SimSweeperModule:
             return
         key = self._key(str(path))
         typ = _NODES[key][0]
-        if typ == "Integer":
+        if typ == "Integer" and isinstance(value, str):
+            enum = SAVE_ENUMS.get(key, {})
+            if value.lower() not in enum:
+                raise RuntimeError(f"ZIAPIException: sweep{key}: no value {value!r}")
+            self._values[key] = enum[value.lower()]
+        elif typ == "Integer":
             self._values[key] = int(value)
         elif typ == "Double":
             self._values[key] = float(value)
         else:
             self._values[key] = str(value)
+        if key == "/save/save" and int(self._values[key]) == 1:
+            save_results(self._values, self._flat_results(), "sweep")
+            self._values[key] = 0
+
+    def _flat_results(self) -> dict[str, Any]:
+        self._update()
+        return {p: [[r] for r in recs] for p, recs in self._records.items()}
 
     def get(self, path: str, flat: bool = False, **kwargs: Any) -> dict[str, Any]:
         """Value(s) in the ``{path: {"timestamp": [...], "value": [...]}}`` shape."""
@@ -181,10 +195,6 @@ class SimSweeperModule:
         hf2 = self._server.hf2
         if not self._subs:
             raise RuntimeError("sweeper: no demodulator subscribed")
-        if int(self._values["/bandwidthcontrol"]) == 2:
-            raise RuntimeError(
-                "sweeper: bandwidthcontrol=2 (auto) is not simulated; use 0 (manual) or 1 (fixed)"
-            )
         gridnode = self._server.relative(str(self._values["/gridnode"]))
         hf2.nodes.spec(gridnode)
         self._gridnode = gridnode
@@ -235,6 +245,9 @@ class SimSweeperModule:
             if bwc == 1:
                 order = int(v["/order"])
                 tc = tc_for_enbw_s(order, float(v["/bandwidth"]))
+            elif bwc == 2:
+                order = int(v["/order"])
+                tc = self._auto_tc(order, self._point)
             else:
                 tc = float(hf2.nodes.values[f"demods/{d0}/timeconstant"])
             settle = max(
@@ -250,7 +263,7 @@ class SimSweeperModule:
             if hf2.clock.now() < t_end:
                 return
             value = self._plan[self._point]
-            if bwc == 1:
+            if bwc in (1, 2):
                 for d in demod_ids:
                     hf2.set(f"demods/{d}/order", order, at_s=t_start)
                     hf2.set(f"demods/{d}/timeconstant", tc, at_s=t_start)
@@ -278,6 +291,26 @@ class SimSweeperModule:
                 endless = int(v["/endless"]) == 1
                 if not endless and self._loops_done >= max(1, int(v["/loopcount"])):
                     self._stop()
+
+    def _auto_tc(self, order: int, point: int) -> float:
+        """Time constant of the auto bandwidth (``bandwidthcontrol`` 2) at sweep point
+        ``point``: the widest bandwidth up to ``maxbandwidth`` that still suppresses the
+        2ω mixer product by ``omegasuppression`` dB and, without ``bandwidthoverlap``, stays
+        within the distance to the neighbouring grid points (frequency sweeps only)."""
+        v = self._values
+        tc = tc_for_enbw_s(order, float(v["/maxbandwidth"]))
+        if not self._gridnode.endswith("freq"):
+            return tc
+        f = abs(float(self._plan[point]))
+        att = 10.0 ** (float(v["/omegasuppression"]) / (10.0 * order)) - 1.0
+        if f > 0:
+            tc = max(tc, math.sqrt(max(att, 0.0)) / (4.0 * math.pi * f))
+        if not int(v["/bandwidthoverlap"]) and len(self._plan) > 1:
+            grid = sorted(set(self._plan))
+            k = grid.index(self._plan[point])
+            gaps = [abs(grid[j] - grid[k]) for j in (k - 1, k + 1) if 0 <= j < len(grid)]
+            tc = max(tc, tc_for_enbw_s(order, min(gaps)))
+        return float(min(tc, 500.0))
 
     def _record_point(
         self,

@@ -269,8 +269,8 @@ def test_hf2ta_nodes_on_zctrl_0_only(tk: Toolkit) -> None:
     dev = tk.dev
     assert dev.zctrls[0].tamp.available() == 1
     assert dev.zctrls[1].tamp.available() == 0
-    listed = set(tk.conn.listNodes("/dev1234/zctrls/0/tamp/*"))
-    assert "/DEV1234/ZCTRLS/0/TAMP/1/CURRENTGAIN" in listed
+    listed = set(tk.conn.listNodes("/dev1234/zctrls/0/tamp/*", recursive=True, leavesonly=True))
+    assert "/dev1234/zctrls/0/tamp/1/currentgain" in listed
     dev.zctrls[0].tamp[1].currentgain(1_000_000)
     dev.zctrls[0].tamp[1].voltagegain(10)
     assert dev.zctrls[0].tamp[1].currentgain() == 1_000_000
