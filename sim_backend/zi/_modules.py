@@ -102,8 +102,8 @@ class SimModule:
         import json
 
         out = {
-            f"/{self.NAME}{p}": {
-                "Node": f"/{self.NAME}{p}".upper(),
+            p: {
+                "Node": p.upper(),
                 "Description": f"{self.NAME} node {p}",
                 "Properties": "Read, Write",
                 "Type": t,
@@ -115,7 +115,7 @@ class SimModule:
 
     def listNodes(self, path: str = "*", *args: Any, **kwargs: Any) -> list[str]:
         """Module node paths."""
-        return [f"/{self.NAME}{p}" for p in self._match(path)]
+        return list(self._match(path))
 
     def set(self, path: Any, value: Any = None) -> None:
         """Set one node, or a list of (path, value) pairs."""
@@ -231,7 +231,6 @@ class SimModule:
 def link_module(server: SimHF2Connection, module: _M, name: str) -> _M:
     """Route every call of ``module`` through ``server``: logged as ``<name>/<method>``,
     passed through its fault injector, its client's wall time handed back on return."""
-    client = server.client
     for meth in _MODULE_CALLS:
         fn = getattr(module, meth, None)
         if fn is None:
@@ -242,8 +241,8 @@ def link_module(server: SimHF2Connection, module: _M, name: str) -> _M:
             try:
                 return _fn(*args, **kw)
             finally:
-                if client is not None:
-                    client.done()
+                if server.client is not None:
+                    server.client.done()
 
         setattr(module, meth, functools.wraps(fn)(gated))
     return module

@@ -33,6 +33,7 @@ from sim_backend.zi._faults import Fault, FaultInjector
 from sim_backend.zi._hf2 import CLOCKBASE_HZ, SimHF2LI
 from sim_backend.zi._listing import list_nodes
 from sim_backend.zi._modules import SimDeviceSettings, link_module
+from sim_backend.zi._pidadvisor import SimPIDAdvisor
 from sim_backend.zi._sweeper import SimSweeperModule
 
 __all__ = ["SimHF2Connection"]
@@ -164,15 +165,13 @@ class SimHF2Connection:
         return 1.0 if held else self.client.speed
 
     def _served(self, fn: Callable[..., Any]) -> Callable[..., Any]:
-        client = self.client
-        assert client is not None
-
         @functools.wraps(fn)
         def call(*args: Any, **kwargs: Any) -> Any:
             try:
                 return fn(*args, **kwargs)
             finally:
-                client.done()
+                if self.client is not None:
+                    self.client.done()
 
         return call
 
@@ -524,6 +523,11 @@ class SimHF2Connection:
         """A new Data Streaming module."""
         self._log("dataStreamingModule")
         return link_module(self, SimDataStreamingModule(self), "dataStreamingModule")
+
+    def pidAdvisor(self, *args: Any, **kwargs: Any) -> SimPIDAdvisor:
+        """A new PID Advisor module (with the HF2 PLL model)."""
+        self._log("pidAdvisor")
+        return link_module(self, SimPIDAdvisor(self), "pidAdvisor")
 
     def version(self) -> str:
         """LabOne version string."""

@@ -74,7 +74,9 @@ def hf2_connection_for_scripts(
 
     Each ``ziDAQServer(...)`` gives a new client connection at ``speed``; the list yielded
     collects them (for the caller's checks). The HF2 server's port is 8005: a script that
-    asks for another port (an API level 6 server) is refused as the HF2 server refuses it.
+    asks for another port finds no server there; any API level is answered at level 1 (the
+    HF2 server's), so a script for another instrument stops where the HF2's node tree or
+    device type stops it.
     """
     import zhinst.core
 
@@ -83,8 +85,7 @@ def hf2_connection_for_scripts(
     def server(host: str = "localhost", port: int = 8005, api_level: int = 1, **_: Any) -> Any:
         if int(port) != 8005:
             raise RuntimeError(f"ZIAPIException: no data server on {host}:{port} (HF2: 8005)")
-        if int(api_level) != 1:
-            raise RuntimeError("ZIAPIException: the HF2 data server supports API level 1 only")
+        del api_level  # the HF2 server answers at level 1 whatever is asked
         conn = SimHF2Connection(hf2, host=host, port=int(port), speed=speed)
         made.append(conn)
         return conn
