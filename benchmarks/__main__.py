@@ -22,7 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmarks import analysis, overhead, precision, simulation, throughput, zero_rate
+from benchmarks import _hf2_client, analysis, overhead, precision, simulation, throughput, zero_rate
 from benchmarks._machine import machine
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
@@ -218,6 +218,7 @@ def section_simulation(suite: Suite, state: dict[str, Any]) -> None:
         _speed_row(suite, label, fig, base_mb)
 
     suite.guard(S1, "zero-rate recordings", lambda: _simulation_recordings(suite, state))
+    suite.guard(S1, "raw-toolkit sweep", lambda: _hf2_client.add_rows(suite, Row, S1))
 
 
 # ---------------------------------------------------------------------- 2 precision

@@ -543,13 +543,17 @@ class HF2LI:
     def _check_overload(self, inputs: Sequence[int], during: str) -> None:
         for i in inputs:
             if self.input_overloaded(i):
+                rng = self._read(f"sigins/{i}/range", partial(self._input_range_v, i))
                 raise InstrumentError(
                     self.name,
                     f"sigins/{i}",
-                    f"input overload (status/flags/adcclip/{i} = 1) {during}: samples from a "
-                    "clipping input are not data; lower the HF2TA gain or the drive, or raise "
-                    "the input range",
+                    f"HF2 input {i + 1} overloaded (status/flags/adcclip/{i} = 1, input range "
+                    f"{rng:g} V) {during}: samples from a clipping input are not data; lower "
+                    "the drive or the HF2TA gain, or raise the input range",
                 )
+
+    def _input_range_v(self, input: int) -> float:
+        return float(self.device.sigins[input].range())
 
     # ------------------------------------------------------------------ demodulators
     def configure_demod(

@@ -19,6 +19,7 @@ from drivers.zurich import SweepResult, SweepSettings
 from labgyro.analysis import ResonanceFit, fit_resonance
 from labgyro.run import DataStream, Result, Run
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import SWEEP_FIELDS, Probe, capacitance_from_1w, mech_freq
 
 __all__ = [
@@ -87,7 +88,38 @@ def _sweep(
     progress: Callable[[float], None] | None,
 ) -> dict[int, SweepResult]:
     extra = () if probe.feedthrough_demod is None else (probe.feedthrough_demod,)
-    res = station.hf2.sweep_multi(
+    with overload_context(station, probe.output, probe.input):
+        res = _sweep_multi(
+            station,
+            probe,
+            lo_mech,
+            hi_mech,
+            points,
+            extra,
+            settle_s=settle_s,
+            inaccuracy=inaccuracy,
+            avg_samples=avg_samples,
+            avg_tc=avg_tc,
+            progress=progress,
+        )
+    return {d: loops[0] for d, loops in res.items()}
+
+
+def _sweep_multi(
+    station: Station,
+    probe: Probe,
+    lo_mech: float,
+    hi_mech: float,
+    points: int,
+    extra: tuple[int, ...],
+    *,
+    settle_s: float,
+    inaccuracy: float,
+    avg_samples: int,
+    avg_tc: float,
+    progress: Callable[[float], None] | None,
+) -> dict[int, list[SweepResult]]:
+    return station.hf2.sweep_multi(
         SweepSettings(
             lo_mech / probe.divisor,
             hi_mech / probe.divisor,
@@ -102,7 +134,6 @@ def _sweep(
         ),
         progress=progress,
     )
-    return {d: loops[0] for d, loops in res.items()}
 
 
 def edge_background(freq: np.ndarray, z: np.ndarray, frac: float = 0.1) -> np.ndarray:

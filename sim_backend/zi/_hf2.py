@@ -117,6 +117,7 @@ class SimHF2LI:
         #: Inputs that clipped during the present :meth:`advance`.
         self._clipped: set[int] = set()
         self._peak_cache: dict[Any, Any] = {}
+        self._last_peak_v: dict[int, float] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -190,6 +191,12 @@ class SimHF2LI:
         if rel.startswith("demods/") and rel.endswith("/freq"):
             d = int(rel.split("/")[1])
             return self.demod_freq_hz(d)
+        if rel.startswith("status/flags/adcclip/"):  # latched until read
+            i = int(rel.rsplit("/", 1)[1])
+            flag = self.nodes.values[rel]
+            now = self.input_peak_v(i) > float(self.nodes.values[f"sigins/{i}/range"])
+            self.nodes.values[rel] = int(now or i in self.overload_held)
+            return flag
         if spec.is_sample:
             raise RuntimeError(f"ZIAPIException: {rel} is a streaming node; use getSample/poll")
         return self.nodes.values[rel]
@@ -470,8 +477,10 @@ class SimHF2LI:
         ``A · (2/π)(asin r + r √(1 − r²))``, ``r = L/A``; a clipping input is recorded in
         this advance's overload flags.
         """
-        peak = self.input_peak_v(inp)
         rng = float(self.nodes.values[f"sigins/{inp}/range"])
+        if self._last_peak_v.get(inp, math.inf) < 0.25 * rng:
+            return 1.0  # far below the range at the last advance (flags are exact there)
+        peak = self.input_peak_v(inp)
         if peak <= rng or peak == 0.0:
             return 1.0
         self._clipped.add(inp)
@@ -479,18 +488,20 @@ class SimHF2LI:
         return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
 
     def _publish_overload(self) -> None:
-        """``status/flags/adcclip/<i>``: 1 when input ``i`` clipped during the last advance
-        (or a fault holds it); ``status/adc<i>max/min``: the input's peak in ADC counts."""
+        """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
+        fault holds it), latched until it is read (a read clears it unless the input still
+        clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
         for i in (0, 1):
-            peak = self.input_peak_v(i)
+            peak = self._last_peak_v[i] = self.input_peak_v(i)
             rng = float(v[f"sigins/{i}/range"])
             if peak > rng:
                 self._clipped.add(i)
             counts = round(32767 * min(1.0, peak / rng)) if rng > 0 else 0
             v[f"status/adc{i}max"] = counts
             v[f"status/adc{i}min"] = -counts
-            v[f"status/flags/adcclip/{i}"] = int(i in self._clipped or i in self.overload_held)
+            if i in self._clipped or i in self.overload_held:  # latched until read
+                v[f"status/flags/adcclip/{i}"] = 1
 
     @staticmethod
     def _rate_pieces(
