@@ -74,7 +74,7 @@ def raw_toolkit_sweep(speed: float = 10.0, seed: int = 0) -> dict[str, float]:
 
 def add_rows(suite: Any, row: Callable[..., Any], section: str) -> None:
     """The benchmark's row of RESULTS.md (``suite.add(row(section, figure, value, ...))``)."""
-    for speed in (10.0,):
+    for speed in (10.0, 50.0):
         fig = raw_toolkit_sweep(speed)
         suite.add(
             row(

@@ -34,6 +34,7 @@ from sim_backend.zi._hf2 import CLOCKBASE_HZ, SimHF2LI
 from sim_backend.zi._listing import list_nodes
 from sim_backend.zi._modules import SimDeviceSettings, link_module
 from sim_backend.zi._pidadvisor import SimPIDAdvisor
+from sim_backend.zi._scope import SimScopeModule, shots_due
 from sim_backend.zi._sweeper import SimSweeperModule
 
 __all__ = ["SimHF2Connection"]
@@ -89,6 +90,8 @@ class SimHF2Connection:
         #: Node values queued by ``getAsEvent`` for the next poll.
         self._events: dict[str, list[Any]] = {}
         self.debug_level = 0
+        #: Bench time from which a scope-wave subscription takes shots (None: none).
+        self._scope_from_s: float | None = None
         #: Wall-clock coupling of a client (``speed``); None: the bench clock alone.
         self.client: ClientTime | None = None if speed is None else ClientTime(hf2.clock, speed)
         if self.client is not None:
@@ -442,6 +445,9 @@ class SimHF2Connection:
         paths = [path] if isinstance(path, str) else list(path)
         self.hf2.advance()
         for p in paths:
+            if self.relative(p) == "scopes/0/wave":  # scope shots, taken at poll
+                self._scope_from_s = self.hf2.clock.now()
+                continue
             for d in self._demod_paths(p):
                 self.hf2.demods[d].listeners.setdefault(self._sub, SampleBuffer())
                 if self.hf2.demods[d].next_sample_t < self.hf2.t_s:
@@ -454,6 +460,8 @@ class SimHF2Connection:
         self.hf2.advance()
         for p in paths:
             rel = self.relative(p)
+            if rel in ("scopes/0/wave", "*", "") or rel.startswith("scopes"):
+                self._scope_from_s = None
             demods = {
                 int(q.split("/")[1])
                 for q in self.hf2.nodes.match(rel or "*")
@@ -491,6 +499,13 @@ class SimHF2Connection:
             data = SampleBuffer(chunks).take()
             if data is not None:
                 out[self._full(f"demods/{d.index}/sample")] = data
+        if self._scope_from_s is not None:
+            now = self.hf2.clock.now()
+            shots = shots_due(self.hf2, self._scope_from_s, now)
+            if shots or int(self.hf2.nodes.values["scopes/0/enable"]) != 1:
+                self._scope_from_s = now
+            if shots:
+                out[self._full("scopes/0/wave")] = shots
         for p, evs in self._events.items():
             out[p] = {
                 "timestamp": np.array([e[0] for e in evs], dtype=np.uint64),
@@ -528,6 +543,11 @@ class SimHF2Connection:
         """A new PID Advisor module (with the HF2 PLL model)."""
         self._log("pidAdvisor")
         return link_module(self, SimPIDAdvisor(self), "pidAdvisor")
+
+    def scopeModule(self, *args: Any, **kwargs: Any) -> SimScopeModule:
+        """A new Scope module."""
+        self._log("scopeModule")
+        return link_module(self, SimScopeModule(self), "scopeModule")
 
     def version(self) -> str:
         """LabOne version string."""
