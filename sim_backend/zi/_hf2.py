@@ -262,6 +262,7 @@ class SimHF2LI:
                     self.nodes.values[f"plls/{parts[1]}/freqcenter"]
                 )
         self.nodes.values[rel] = new
+        self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
         return new
 
     def demod_freq_hz(self, d: int) -> float:
@@ -659,7 +660,9 @@ class SimHF2LI:
             osc.phase_rad = (osc.phase_rad + 2 * math.pi * f * duration_s) % (2 * math.pi)
         for d in settle_filters or []:
             z = self._baseband(d, np.array([0.0]), None)
-            self.demods[d].reset_filter(complex(z[0]))
+            inp = int(self.nodes.values[f"demods/{d}/adcselect"])
+            clip = self.clip_factor(inp) if inp in (0, 1) else 1.0
+            self.demods[d].reset_filter(complex(z[0]) * clip)
 
     def _baseband(
         self,

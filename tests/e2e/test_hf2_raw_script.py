@@ -13,9 +13,10 @@ SCRIPT = ROOT / "tests" / "e2e" / "hf2_raw_script.py"
 
 
 def test_raw_zhinst_script_runs_to_its_end(tmp_path: Path) -> None:
+    """The README's command line ``python tests/e2e/hf2_raw_script.py --speed 10``."""
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--speed", "10", "--out", str(tmp_path)],
+        [sys.executable, str(SCRIPT), "--speed", "10"],
         capture_output=True,
         text=True,
         timeout=600,
@@ -29,5 +30,5 @@ def test_raw_zhinst_script_runs_to_its_end(tmp_path: Path) -> None:
     assert out["sweep_points"] == 81
     assert abs(out["f_peak_hz"] - out["f_true_hz"]) < 25.0
     assert out["overload"] == 0
-    assert len(out["saved"]) == 1 and Path(out["saved"][0]).is_file()
+    assert len(out["saved"]) == 1 and (tmp_path / out["saved"][0]).is_file()
     assert out["sweep_lab_s"] > 1.0
