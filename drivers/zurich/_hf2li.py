@@ -547,9 +547,9 @@ class HF2LI:
                 raise InstrumentError(
                     self.name,
                     f"sigins/{i}",
-                    f"HF2 input {i + 1} overloaded (status/flags/adcclip/{i} = 1, input range "
-                    f"{rng:g} V) {during}: samples from a clipping input are not data; lower "
-                    "the drive or the HF2TA gain, or raise the input range",
+                    f"input overload (status/flags/adcclip/{i} = 1) {during}: HF2 input "
+                    f"{i + 1} overloaded on its {rng:g} V range; samples from a clipping input "
+                    "are not data: lower the drive or the HF2TA gain, or raise the input range",
                 )
 
     def _input_range_v(self, input: int) -> float:

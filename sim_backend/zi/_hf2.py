@@ -210,12 +210,17 @@ class SimHF2LI:
         spec = self.nodes.spec(rel)
         if not spec.writable:
             raise RuntimeError(f"ZIAPIReadOnlyException: {rel} is read-only")
-        if spec.is_string:
-            new: Any = str(value)
-        elif spec.is_integer and not rel.endswith("/range"):
-            new = round(float(value))
-        else:
-            new = float(value)
+        try:
+            if spec.is_string:
+                new: Any = str(value)
+            elif spec.is_integer and not rel.endswith("/range"):
+                new = round(float(value))
+            else:
+                new = float(value)
+        except (TypeError, ValueError):
+            raise RuntimeError(
+                f"ZIAPIException: {rel} takes a {spec.type.lower()} value, not {value!r}"
+            ) from None
         parts = rel.split("/")
         leaf = parts[-1]
         if parts[0] == "pids" and leaf == "enable" and round(float(value)) == 1:

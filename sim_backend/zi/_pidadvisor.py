@@ -15,12 +15,13 @@ under test chosen by ``dut/source``:
 
 ``calculate`` = 1 computes the advice: the PI zero is put on the device's pole (3; on the low
 pass's pole for 1, a quarter of the target for 4 and 2), the detector time constant (unless
-``demod/timeconstant`` is set, i.e. non-zero, and ``auto`` is 0) is the longest that keeps a
+``pid/autobw`` is 0 and ``demod/timeconstant`` is set, non-zero) is the longest that keeps a
 60° phase margin at the target, and the gains are scaled numerically until the open loop
 crosses unity gain at ``pid/targetbw``. Results: ``pid/p``, ``pid/i``, ``pid/d``, ``bw`` (the
-closed loop's −3 dB bandwidth), ``pm`` and ``pmfreq`` (phase margin and where), ``stable``,
-``targetfail``, ``bode`` (closed loop, ``{"grid", "x", "y"}``) and ``step`` (its step
-response, ``{"grid", "x"}``); ``calculate`` returns to 0. ``todevice`` = 1 writes gains and
+closed loop's −3 dB bandwidth), ``pm`` and ``pmfreq`` (phase margin, dead time included, and
+where), ``stable``, ``targetfail`` (unstable, or no crossover within 10 % of the
+target), ``bode`` (closed loop, ``{"grid", "x", "y"}``) and ``step`` (its step response,
+``{"grid", "x"}``); ``calculate`` returns to 0. ``todevice`` = 1 writes gains and
 detector filter into ``plls/<index>`` (``pid/type`` pll) or ``pids/<index>``.
 """
 
@@ -163,7 +164,11 @@ class SimPIDAdvisor(SimModule):
         wc = 2 * math.pi * bw_hz
         zero = pole if pole is not None else wc / 4.0
         lead = math.degrees(math.atan(wc / zero)) if pole is None else 0.0
-        budget = 90.0 + lead - MARGIN_DEG - math.degrees(wc * self._delay_s())
+        # phase left for the detector filter at the crossover: the loop's integrators cost
+        # 90° each (the controller's; the internal PLL's oscillator adds one), the zero's
+        # lead gives some back
+        base = 0.0 if int(v["/dut/source"]) == 4 else 90.0
+        budget = base + lead - MARGIN_DEG - math.degrees(wc * self._delay_s())
         tc = float(v["/demod/timeconstant"])
         if tc <= 0 or int(v["/auto"]) or int(v["/pid/autobw"]):
             tc = math.tan(math.radians(max(budget, 1.0) / order)) / wc
@@ -202,13 +207,15 @@ class SimPIDAdvisor(SimModule):
         loop = np.polyval(num, s) / np.polyval(den, s) * np.exp(-s * self._delay_s())
         closed = loop / (1.0 + loop)
         cross = int(np.argmin(np.abs(np.abs(loop) - 1.0)))
-        pm = 180.0 + math.degrees(float(np.angle(loop[cross])))
+        phase = np.unwrap(np.angle(loop))  # the dead time's lag keeps growing: no wrap
+        pm = 180.0 + math.degrees(float(phase[cross]))
         below = np.flatnonzero(np.abs(closed) < 1 / math.sqrt(2))
         v["/bw"] = float(f[below[0]]) if below.size else float(f[-1])
         v["/pm"], v["/pmfreq"] = pm, float(f[cross])
         poles = np.roots(np.polyadd(den, num))
         v["/stable"] = int(bool(np.all(poles.real < 0)) and pm > 0)
-        v["/targetfail"] = v["/pid/targetfail"] = int(abs(v["/bw"] / bw_hz - 1.0) > 0.5)
+        missed = abs(v["/pmfreq"] / bw_hz - 1.0) > 0.1 or not v["/stable"]
+        v["/targetfail"] = v["/pid/targetfail"] = int(missed)
         v["/bode"] = {"grid": f, "x": closed.real.copy(), "y": closed.imag.copy()}
         t = np.linspace(0.0, 10.0 / bw_hz, 2001)
         _, y = lti(num, np.polyadd(den, num)).step(T=t)
