@@ -219,7 +219,7 @@ class SimHF2LI:
                 new = float(value)
         except (TypeError, ValueError):
             raise RuntimeError(
-                f"ZIAPIException: {rel} takes a {spec.type.lower()} value, not {value!r}"
+                f"ZIAPIException: {rel} is a node of type {spec.type}; it cannot take {value!r}"
             ) from None
         parts = rel.split("/")
         leaf = parts[-1]
