@@ -472,8 +472,19 @@ class SimHF2LI:
                     self._peak_cache.clear()
                 cached = self._peak_cache[key] = (lines, u)
             lines, u = cached
-            if lines:
-                total += 2.0 * float(np.sum(np.abs(model.evaluate_lines(lines, att.die.x, u))))
+            if not lines:
+                continue
+            # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
+            # while those stay within 1 % (a tracked die at a steady amplitude)
+            mag = np.abs(att.die.x)
+            level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
+            hit = self._peak_cache.get((key, level))
+            if hit is None:
+                hit = 2.0 * float(np.sum(np.abs(model.evaluate_lines(lines, att.die.x, u))))
+                if len(self._peak_cache) > 512:
+                    self._peak_cache.clear()
+                self._peak_cache[(key, level)] = hit
+            total += hit
         return g * total
 
     def clip_factor(self, inp: int) -> float:
