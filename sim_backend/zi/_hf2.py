@@ -112,6 +112,12 @@ class SimHF2LI:
         self.plls = [PLLState() for _ in range(2)]
         self.pids = [PIDState() for _ in range(4)]
         self.fastloop = FastLoop(self)
+        #: Signal inputs held in overload by a fault (``input_overload``), whatever the signal.
+        self.overload_held: set[int] = set()
+        #: Inputs that clipped during the present :meth:`advance`.
+        self._clipped: set[int] = set()
+        self._peak_cache: dict[Any, Any] = {}
+        self._last_peak_v: dict[int, float] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -185,6 +191,12 @@ class SimHF2LI:
         if rel.startswith("demods/") and rel.endswith("/freq"):
             d = int(rel.split("/")[1])
             return self.demod_freq_hz(d)
+        if rel.startswith("status/flags/adcclip/"):  # latched until read
+            i = int(rel.rsplit("/", 1)[1])
+            flag = self.nodes.values[rel]
+            now = self.input_peak_v(i) > float(self.nodes.values[f"sigins/{i}/range"])
+            self.nodes.values[rel] = int(now or i in self.overload_held)
+            return flag
         if spec.is_sample:
             raise RuntimeError(f"ZIAPIException: {rel} is a streaming node; use getSample/poll")
         return self.nodes.values[rel]
@@ -198,12 +210,17 @@ class SimHF2LI:
         spec = self.nodes.spec(rel)
         if not spec.writable:
             raise RuntimeError(f"ZIAPIReadOnlyException: {rel} is read-only")
-        if spec.is_string:
-            new: Any = str(value)
-        elif spec.is_integer and not rel.endswith("/range"):
-            new = round(float(value))
-        else:
-            new = float(value)
+        try:
+            if spec.is_string:
+                new: Any = str(value)
+            elif spec.is_integer and not rel.endswith("/range"):
+                new = round(float(value))
+            else:
+                new = float(value)
+        except (TypeError, ValueError):
+            raise RuntimeError(
+                f"ZIAPIException: {rel} is a node of type {spec.type}; it cannot take {value!r}"
+            ) from None
         parts = rel.split("/")
         leaf = parts[-1]
         if parts[0] == "pids" and leaf == "enable" and round(float(value)) == 1:
@@ -250,6 +267,7 @@ class SimHF2LI:
                     self.nodes.values[f"plls/{parts[1]}/freqcenter"]
                 )
         self.nodes.values[rel] = new
+        self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
         return new
 
     def demod_freq_hz(self, d: int) -> float:
@@ -421,13 +439,86 @@ class SimHF2LI:
         t1 = self.clock.now() if until_s is None else min(until_s, self.clock.now())
         if t1 <= self.t_s:
             return
+        self._clipped = set()
         if self.rate_source is None:
             self._advance_to(t1)
-            return
-        for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
-            for att in self.attachments:
-                att.die.rate_dps = rate
-            self._advance_to(t_end)
+        else:
+            for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
+                for att in self.attachments:
+                    att.die.rate_dps = rate
+                self._advance_to(t_end)
+        self._publish_overload()
+
+    # ------------------------------------------------------------------ input range
+    def input_peak_v(self, inp: int) -> float:
+        """Peak voltage at signal input ``inp`` now: the HF2TA gain times the sum of the
+        port-current lines' peak amplitudes of every die wired there (an upper bound of the
+        waveform's peak, reached when the lines align)."""
+        g = self.transimpedance_v_per_a(inp)
+        if g == 0.0:
+            return 0.0
+        total = 0.0
+        for att in self.attachments:
+            if att.input != inp:
+                continue
+            drives = self.die_drives(att)
+            model = att.die.model
+            key = (id(att), tuple(sorted(drives.items())), att.die.contact)
+            cached = self._peak_cache.get(key)
+            if cached is None:
+                lines = model.current_lines(drives, len(self.oscs))
+                u, _ = model.static_state(drives, contact=att.die.contact)
+                if len(self._peak_cache) > 64:
+                    self._peak_cache.clear()
+                cached = self._peak_cache[key] = (lines, u)
+            lines, u = cached
+            if not lines:
+                continue
+            # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
+            # while those stay within 1 % (a tracked die at a steady amplitude)
+            mag = np.abs(att.die.x)
+            level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
+            hit = self._peak_cache.get((key, level))
+            if hit is None:
+                hit = 2.0 * float(np.sum(np.abs(model.evaluate_lines(lines, att.die.x, u))))
+                if len(self._peak_cache) > 512:
+                    self._peak_cache.clear()
+                self._peak_cache[(key, level)] = hit
+            total += hit
+        return g * total
+
+    def clip_factor(self, inp: int) -> float:
+        """What the ADC's clipping leaves of the fundamental at input ``inp`` (1: no clip).
+
+        A sine of peak ``A`` clipped at the range ``L < A`` keeps a fundamental of
+        ``A · (2/π)(asin r + r √(1 − r²))``, ``r = L/A``; a clipping input is recorded in
+        this advance's overload flags.
+        """
+        rng = float(self.nodes.values[f"sigins/{inp}/range"])
+        if self._last_peak_v.get(inp, math.inf) < 0.25 * rng:
+            return 1.0  # far below the range at the last advance (flags are exact there)
+        peak = self.input_peak_v(inp)
+        if peak <= rng or peak == 0.0:
+            return 1.0
+        self._clipped.add(inp)
+        r = rng / peak
+        return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
+
+    def _publish_overload(self) -> None:
+        """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
+        fault holds it), latched until it is read (a read clears it unless the input still
+        clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
+        v = self.nodes.values
+        for i in (0, 1):
+            peak = self._last_peak_v[i] = self.input_peak_v(i)
+            rng = float(v[f"sigins/{i}/range"])
+            if peak > rng:
+                self._clipped.add(i)
+            counts = round(32767 * min(1.0, peak / rng)) if rng > 0 else 0
+            v[f"status/adc{i}max"] = counts
+            v[f"status/adc{i}min"] = -counts
+            if i in self._clipped or i in self.overload_held:  # latched until read
+                v[f"status/flags/adcclip/{i}"] = 1
 
     @staticmethod
     def _rate_pieces(
@@ -458,7 +549,8 @@ class SimHF2LI:
         loop_demods = {int(v[f"plls/{p}/demodselect"]) for p in plls}
         loop_demods |= {int(v[f"pids/{q}/inputchannel"]) for q in pids}
         demods = sorted(set(self._active_demods()) | loop_demods)
-        if self.fast_loops:
+        clipping = any(self.clip_factor(i) < 1.0 for i in (0, 1))
+        if self.fast_loops and not clipping:  # the compiled stepper has no ADC clipping
             tcs = [float(v[f"demods/{d}/timeconstant"]) for d in demods]
             rates = [float(v[f"demods/{d}/rate"]) for d in demods]
             dt = min(1e-3, min((1.0 / r for r in rates if r > 0), default=1e-3), min(tcs) / 4.0)
@@ -584,7 +676,9 @@ class SimHF2LI:
             osc.phase_rad = (osc.phase_rad + 2 * math.pi * f * duration_s) % (2 * math.pi)
         for d in settle_filters or []:
             z = self._baseband(d, np.array([0.0]), None)
-            self.demods[d].reset_filter(complex(z[0]))
+            inp = int(self.nodes.values[f"demods/{d}/adcselect"])
+            clip = self.clip_factor(inp) if inp in (0, 1) else 1.0
+            self.demods[d].reset_filter(complex(z[0]) * clip)
 
     def _baseband(
         self,
@@ -641,9 +735,12 @@ class SimHF2LI:
             traj, u = att.die.evolve(dt, n, self.die_drives(att), self.rng)
             states[ai] = (att, traj, u)
         t_rel = dt * np.arange(1, n + 1)
+        clip = {i: self.clip_factor(i) for i in (0, 1)}
         for d in active:
             z = self._baseband(d, t_rel, states)
             inp = int(v[f"demods/{d}/adcselect"])
+            if clip.get(inp, 1.0) < 1.0:
+                z = z * clip[inp]
             freq = self.demod_freq_hz(d)
             psd = self._noise_psd_v2_per_hz(inp, freq)
             sig = math.sqrt(psd / (2.0 * dt))
