@@ -124,18 +124,31 @@ class TruthRecorder:
     recording's polls: the truth moves slowly, and computing it costs milliseconds);
     results always are.
 
+    The rows of a recording's polls are taken at each poll but written to the file in
+    batches of ``batch_rows`` (:meth:`Run.write_table_rows`: one HDF5 resize per column
+    instead of ~100 HDF5 calls per row, which made the truth cost more than the simulation
+    of a 0.5 s poll), and whatever is pending when the run writes results or closes. A
+    process killed mid-run therefore loses at most the last ``batch_rows - 1`` truth rows of
+    each table (at the 0.25 s interval: 16 s of lab time), never a measurement.
+
     Parameters
     ----------
     bench : SimBench
         The bench whose dies are recorded.
     min_interval_s : float
         Shortest lab time between two recorded rows of one data group.
+    batch_rows : int
+        Rows of one table taken before they are written (1: every row at once).
     """
 
-    def __init__(self, bench: SimBench, min_interval_s: float = 0.25) -> None:
+    def __init__(self, bench: SimBench, min_interval_s: float = 0.25, batch_rows: int = 64) -> None:
+        if int(batch_rows) < 1:
+            raise ValueError(f"batch_rows must be at least 1, got {batch_rows!r}")
         self.bench = bench
         self.min_interval_s = float(min_interval_s)
+        self.batch_rows = int(batch_rows)
         self._last: dict[tuple[int, str], float] = {}
+        self._pending: dict[tuple[int, str], tuple[Any, list[dict[str, Any]]]] = {}
 
     def __call__(self, event: Any) -> None:
         if event.kind == "append" and event.name:
@@ -145,19 +158,44 @@ class TruthRecorder:
             if last is not None and now - last < self.min_interval_s:
                 return
             self._last[key] = now
-            self.record(event.run, str(event.name))
+            self._take(event.run, str(event.name))
         elif event.kind == "results":
+            self.flush(event.run)
             self.record(event.run, RESULTS_TABLE)
         elif event.kind == "close":
+            self.flush(event.run)
             self._last = {k: v for k, v in self._last.items() if k[0] != id(event.run)}
 
-    def record(self, run: Any, name: str) -> None:
-        """Append every die's present truth to ``sim_truth/<device>/<name>`` of ``run``."""
-        units = {**DieTruth.units(), "time_s": "s"}
+    def _rows(self, run: Any) -> dict[str, dict[str, Any]]:
+        """Device -> its present truth row (with the run's ``time_s``)."""
         time_s = float(run.elapsed_s())
-        for device_id in self.bench.dies:
-            row = {**self.bench.truth(device_id).as_dict(), "time_s": time_s}
-            run.write_table(truth_path(device_id, name), row, units=units)
+        return {d: {**self.bench.truth(d).as_dict(), "time_s": time_s} for d in self.bench.dies}
+
+    def _take(self, run: Any, name: str) -> None:
+        """Take every die's present truth for table ``name``; write the batches that are full."""
+        for device_id, row in self._rows(run).items():
+            path = truth_path(device_id, name)
+            _, rows = self._pending.setdefault((id(run), path), (run, []))
+            rows.append(row)
+            if len(rows) >= self.batch_rows:
+                self._write(run, path, rows)
+
+    def _write(self, run: Any, path: str, rows: list[dict[str, Any]]) -> None:
+        """Write ``rows`` to the table ``path`` of ``run`` and empty the list."""
+        if rows:
+            run.write_table_rows(path, rows, units={**DieTruth.units(), "time_s": "s"})
+            rows.clear()
+
+    def flush(self, run: Any) -> None:
+        """Write every truth row of ``run`` taken and not yet written."""
+        for key in [k for k in self._pending if k[0] == id(run)]:
+            _, rows = self._pending.pop(key)
+            self._write(run, key[1], rows)
+
+    def record(self, run: Any, name: str) -> None:
+        """Append every die's present truth to ``sim_truth/<device>/<name>`` of ``run`` now."""
+        for device_id, row in self._rows(run).items():
+            self._write(run, truth_path(device_id, name), [row])
 
 
 def read_truth_table(

@@ -72,6 +72,7 @@ from labgyro.run._writer import (
     append_columns,
     append_log,
     append_table_row,
+    append_table_rows,
     check_name,
     check_results,
     column_array,
@@ -754,6 +755,25 @@ class Run:
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
             append_table_row(entry, path, row, units)
+        self.flush()
+
+    def write_table_rows(
+        self,
+        path: str,
+        rows: Sequence[Mapping[str, float | int | bool | str]],
+        units: Mapping[str, str] | None = None,
+    ) -> None:
+        """Append several rows to the table ``/entry/<path>`` at once (:meth:`write_table`
+        for each in turn, each column resized once; none written if one is refused).
+
+        Raises
+        ------
+        ValueError, TypeError, RunStateError
+            As :meth:`write_table`.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_rows(entry, path, rows, units)
         self.flush()
 
     def flush(self, force: bool = False) -> None:

@@ -50,6 +50,7 @@ __all__ = [
     "append_columns",
     "append_log",
     "append_table_row",
+    "append_table_rows",
     "check_name",
     "check_results",
     "column_array",
@@ -646,7 +647,7 @@ def append_table_row(
 
     The group (NXcollection) and one extendable 1-D dataset per column are created at the
     first row, each column with a ``units`` attribute when ``units`` names it. Every later row
-    must have the same columns.
+    must have the same columns. One row of :func:`append_table_rows`.
 
     Raises
     ------
@@ -656,19 +657,25 @@ def append_table_row(
     TypeError
         A value that is not a float/int/bool/str scalar, or does not fit its column.
     """
-    if not isinstance(path, str):
-        raise ValueError(f"table path must be a string, got {path!r}")
-    parts = [check_name(p, f"table path {path!r} part") for p in path.strip("/").split("/")]
+    return append_table_rows(entry, path, [row], units)
+
+
+def _row_cells(path: str, row: Mapping[str, Any]) -> dict[str, tuple[Any, np.dtype[Any]]]:
+    """Checked column name -> (value, dtype) of one table row."""
     if not row:
         raise ValueError(f"table {path!r}: a row needs at least one column")
-    units = dict(units or {})
-    cells = {
+    return {
         check_name(c, f"table {path!r} column"): _table_cell(path, c, v) for c, v in row.items()
     }
-    unknown_units = sorted(set(units) - set(cells))
-    if unknown_units:
-        raise ValueError(f"table {path!r}: units given for unknown columns {unknown_units}")
-    group = _table_group(entry, parts, path)
+
+
+def _table_datasets(
+    group: h5py.Group,
+    path: str,
+    cells: Mapping[str, tuple[Any, np.dtype[Any]]],
+    units: Mapping[str, str],
+) -> dict[str, h5py.Dataset]:
+    """The column datasets of a table (created at its first row), each looked up once."""
     if len(group) == 0:
         group.attrs["table"] = True  # a row table of Run.write_table (Resume copies these)
         for col, (_, dtype) in cells.items():
@@ -678,20 +685,61 @@ def append_table_row(
             if col in units:
                 ds.attrs["units"] = str(units[col])
     columns = sorted(group)
+    datasets = {c: group[c] for c in columns}
     if columns != sorted(cells) or not all(
-        isinstance(group[c], h5py.Dataset) and group[c].ndim == 1 for c in columns
+        isinstance(ds, h5py.Dataset) and ds.ndim == 1 for ds in datasets.values()
     ):
         raise ValueError(
             f"table {path!r}: the row has the columns {sorted(cells)}, the table {columns}"
         )
     for col, unit in units.items():  # units are fixed by the first row
-        old = group[col].attrs.get("units")
+        old = datasets[col].attrs.get("units")
         if old is None or str(old) != str(unit):
             raise ValueError(f"table {path!r}: column {col!r} has units {old!r}, not {unit!r}")
-    values = {c: _cast_cell(path, c, group[c], v, dt) for c, (v, dt) in cells.items()}
-    n = int(group[columns[0]].shape[0])
-    for col, value in values.items():
-        ds = group[col]
-        ds.resize((n + 1,))
-        ds[n] = value
-    return n + 1
+    return datasets
+
+
+def append_table_rows(
+    entry: h5py.Group,
+    path: str,
+    rows: Sequence[Mapping[str, Any]],
+    units: Mapping[str, str] | None = None,
+) -> int:
+    """Append rows of scalar columns to ``/entry/<path>`` at once; the row count after them.
+
+    As :func:`append_table_row` for each row in turn, but every column dataset is looked up
+    and resized once per call (a table written at every poll costs ~100 HDF5 calls per row
+    otherwise). Nothing is written when a row is refused. No rows: nothing to do.
+
+    Raises
+    ------
+    ValueError, TypeError
+        As :func:`append_table_row`, for any of the rows.
+    """
+    if not isinstance(path, str):
+        raise ValueError(f"table path must be a string, got {path!r}")
+    parts = [check_name(p, f"table path {path!r} part") for p in path.strip("/").split("/")]
+    cell_rows = [_row_cells(path, row) for row in rows]
+    if not cell_rows:
+        group = entry.get("/".join(parts))
+        return len(group[sorted(group)[0]]) if isinstance(group, h5py.Group) and group else 0
+    units = dict(units or {})
+    cells = cell_rows[0]
+    unknown_units = sorted(set(units) - set(cells))
+    if unknown_units:
+        raise ValueError(f"table {path!r}: units given for unknown columns {unknown_units}")
+    for other in cell_rows[1:]:
+        if sorted(other) != sorted(cells):
+            raise ValueError(
+                f"table {path!r}: rows with the columns {sorted(cells)} and {sorted(other)}"
+            )
+    datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
+    columns = {c: [_cast_cell(path, c, ds, *r[c]) for r in cell_rows] for c, ds in datasets.items()}
+    n = int(next(iter(datasets.values())).shape[0])
+    m = len(cell_rows)
+    for col, values in columns.items():
+        ds = datasets[col]
+        ds.resize((n + m,))
+        text = h5py.check_string_dtype(ds.dtype) is not None
+        ds[n : n + m] = np.array(values, dtype=object if text else ds.dtype)
+    return n + m

@@ -1,0 +1,50 @@
+"""The truth recorder takes a row at every recorded poll and writes them in batches: the
+file ends with every row, in time order, whether the batch was full, flushed by the
+results, or flushed at close."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labgyro.run import Field, Result
+from procedures.blocks import open_run
+from sim_backend import TruthRecorder, read_truth_table, simulated_station
+
+
+def test_batched_rows_all_reach_the_file_in_order(tmp_path: Path) -> None:
+    st = simulated_station(["cantilever-1"], seed=0)
+    st.truth.batch_rows = 4  # 10 polls: two full batches, the rest flushed by the results
+    out = tmp_path / "b.h5"
+    times: list[float] = []
+    with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
+        data = run.create_data(
+            "probe", [Field("time", "s"), Field("vdc", "V")], signal="vdc", axes=["time"]
+        )
+        for i in range(10):
+            st.set_drive("cantilever-1", vdc_v=0.5 * i, vac_pk_v=0.0)
+            st.clock.sleep(0.5)
+            times.append(run.elapsed_s())
+            data.append(time=np.array([times[-1]]), vdc=np.array([0.5 * i]))
+        run.write_results({"n": Result(10, None)})
+        st.clock.sleep(0.5)
+        data.append(time=np.array([run.elapsed_s()]), vdc=np.array([0.0]))  # flushed at close
+        times.append(run.elapsed_s())
+        st.set_drive("cantilever-1", vdc_v=0.0, vac_pk_v=0.0, on=False)
+    st.close()
+    table = read_truth_table(out, "cantilever-1", "probe")
+    assert table is not None
+    np.testing.assert_allclose(table["time_s"], times)
+    np.testing.assert_allclose(table["vdc_at_die_v"], [0.5 * i for i in range(10)] + [4.5])
+    results = read_truth_table(out, "cantilever-1", "results")
+    assert results is not None and len(results["time_s"]) == 1
+    assert results["time_s"][0] == pytest.approx(times[9])
+
+
+def test_batch_rows_must_be_positive() -> None:
+    st = simulated_station(["cantilever-1"], seed=0)
+    with pytest.raises(ValueError, match="batch_rows"):
+        TruthRecorder(st.bench, batch_rows=0)
+    st.close()
