@@ -2,6 +2,11 @@
 model that predicts their frequencies, stiffness and pull-in from the catalog geometry (see
 :mod:`labgyro.catalog._design`)."""
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from labgyro.catalog._catalog import (
     EPSILON_0_F_PER_M,
     CatalogError,
@@ -13,22 +18,56 @@ from labgyro.catalog._catalog import (
     device_ids,
     load_catalog,
 )
-from labgyro.catalog._design import (
-    LEG_MASS_FRACTION,
-    DesignPrediction,
-    TiltPullIn,
-    cantilever_frequency_hz,
-    crab_leg_stiffness_n_per_m,
-    design_prediction,
-    frequency_determinant,
-    frequency_parameter,
-    parallel_plate_deflection_m,
-    parallel_plate_pull_in_v,
-    static_deflection_m,
-    thesis_comparison,
-    tilting_plate_pull_in,
-    tip_stiffness_n_per_m,
-)
+
+if TYPE_CHECKING:
+    from labgyro.catalog._design import (
+        LEG_MASS_FRACTION,
+        DesignPrediction,
+        TiltPullIn,
+        cantilever_frequency_hz,
+        crab_leg_stiffness_n_per_m,
+        design_prediction,
+        frequency_determinant,
+        frequency_parameter,
+        parallel_plate_deflection_m,
+        parallel_plate_pull_in_v,
+        static_deflection_m,
+        thesis_comparison,
+        tilting_plate_pull_in,
+        tip_stiffness_n_per_m,
+    )
+
+#: Names of the design model (numpy), imported at their first use: ``labgyro devices`` and
+#: the CLI's start-up read the catalog without them.
+_LAZY = {
+    name: "labgyro.catalog._design"
+    for name in (
+        "LEG_MASS_FRACTION",
+        "DesignPrediction",
+        "TiltPullIn",
+        "cantilever_frequency_hz",
+        "crab_leg_stiffness_n_per_m",
+        "design_prediction",
+        "frequency_determinant",
+        "frequency_parameter",
+        "parallel_plate_deflection_m",
+        "parallel_plate_pull_in_v",
+        "static_deflection_m",
+        "thesis_comparison",
+        "tilting_plate_pull_in",
+        "tip_stiffness_n_per_m",
+    )
+}
+
+
+def __getattr__(name: str) -> Any:
+    """The design model's names, imported on first access (PEP 562)."""
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "EPSILON_0_F_PER_M",

@@ -9,20 +9,25 @@ in every failing case the instruments were put in their safe state and the file 
 characterize`` are built from the procedure registry (:func:`procedures.registered_procedures`):
 a procedure's settings and their defaults are declared once, on its config's fields. The other
 commands (``devices``, ``allan``, ``report``, ``sim serve``) are modules of this package.
+
+Start-up: :func:`main` builds only the sub-command it was given (its module imported then);
+the others appear in ``--help`` by name and one-line help (:data:`COMMANDS`), so ``labgyro
+--version``, ``--help`` and ``devices`` import neither the procedures nor the simulator,
+zhinst, numba, scipy, h5py or matplotlib. :func:`_parser` without a selection builds them all.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextvars
+import importlib
 import signal
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 from labgyro import __version__
 from labgyro.catalog import CatalogError
-from labgyro.cli._allan import LoadedSeries, add_allan_parser, cmd_allan, load_series
-from labgyro.cli._analyze import add_analyze_parser
-from labgyro.cli._characterize import add_characterize_parser
 from labgyro.cli._common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
@@ -30,23 +35,28 @@ from labgyro.cli._common import (
     EXIT_REFUSED,
     EXIT_TERMINATED,
     EXIT_USAGE,
-    Terminated,
     parse_numbers,
+    terminated_error,
+    terminated_if_made,
 )
-from labgyro.cli._devices import add_devices_parser
-from labgyro.cli._params import add_config_args, config_kwargs
-from labgyro.cli._report import add_report_parser, cmd_report
-from labgyro.cli._run import add_procedure_parser, add_run_parser
-from labgyro.cli._sim import add_sim_parser
 from labgyro.core import InstrumentError, InterlockError, LabgyroError, StationConfigError
 
+if TYPE_CHECKING:
+    from labgyro.cli._allan import LoadedSeries, add_allan_parser, cmd_allan, load_series
+    from labgyro.cli._common import Terminated
+    from labgyro.cli._params import add_config_args, config_kwargs
+    from labgyro.cli._report import add_report_parser, cmd_report
+    from labgyro.cli._run import add_procedure_parser
+
 __all__ = [
+    "COMMANDS",
     "EXIT_FAILED",
     "EXIT_INTERRUPTED",
     "EXIT_OK",
     "EXIT_REFUSED",
     "EXIT_TERMINATED",
     "EXIT_USAGE",
+    "Command",
     "LoadedSeries",
     "Terminated",
     "add_allan_parser",
@@ -62,25 +72,92 @@ __all__ = [
 ]
 
 
+class Command(NamedTuple):
+    """A top-level sub-command: its module, the function adding its parser, its help line."""
+
+    module: str
+    adder: str
+    help: str
+
+
+#: The top-level sub-commands, in ``--help`` order. ``help`` is the one-line help their
+#: parser declares (tests/e2e/test_cli_startup.py checks that the two agree).
+COMMANDS: dict[str, Command] = {
+    "devices": Command("labgyro.cli._devices", "add_devices_parser", "list the device catalog"),
+    "run": Command("labgyro.cli._run", "add_run_parser", "run a procedure"),
+    "characterize": Command(
+        "labgyro.cli._characterize",
+        "add_characterize_parser",
+        "the thesis sequence on one die: one run file per step, index.json, summary",
+    ),
+    "allan": Command(
+        "labgyro.cli._allan",
+        "add_allan_parser",
+        "Allan deviation, confidence intervals and IEEE 952 noise terms of a record",
+    ),
+    "sim": Command("labgyro.cli._sim", "add_sim_parser", "the simulated bench's instruments"),
+    "report": Command(
+        "labgyro.cli._report",
+        "add_report_parser",
+        "plots and a self-contained HTML report of a run file",
+    ),
+    "analyze": Command("labgyro.cli._analyze", "add_analyze_parser", "re-analyze a run file"),
+}
+
+#: Names re-exported from the sub-command modules, imported at first access (PEP 562).
+_LAZY = {
+    "LoadedSeries": "labgyro.cli._allan",
+    "add_allan_parser": "labgyro.cli._allan",
+    "cmd_allan": "labgyro.cli._allan",
+    "load_series": "labgyro.cli._allan",
+    "add_config_args": "labgyro.cli._params",
+    "config_kwargs": "labgyro.cli._params",
+    "add_report_parser": "labgyro.cli._report",
+    "cmd_report": "labgyro.cli._report",
+    "add_procedure_parser": "labgyro.cli._run",
+    "Terminated": "labgyro.cli._common",
+}
+
+#: The sub-command :func:`main` was given (None: build every sub-command's parser).
+_SELECTED: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "labgyro_cli_command", default=None
+)
+
+
+def __getattr__(name: str) -> Any:
+    """The sub-command modules' public names, imported on first access."""
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 def _parser() -> argparse.ArgumentParser:
+    """The ``labgyro`` parser: every sub-command's, or only the one :func:`main` selected
+    (the others by name and help line, never parsed: argparse only parses the one given)."""
     p = argparse.ArgumentParser(
         prog="labgyro",
         description="Characterize FM MEMS gyroscopes on a real or simulated bench.",
     )
     p.add_argument("--version", action="version", version=f"labgyro {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
-    add_devices_parser(sub)
-    add_run_parser(sub)
-    add_characterize_parser(sub)
-    add_allan_parser(sub)
-    add_sim_parser(sub)
-    add_report_parser(sub)
-    add_analyze_parser(sub)
+    selected = _SELECTED.get()
+    for name, command in COMMANDS.items():
+        if selected is None or selected == name:
+            getattr(importlib.import_module(command.module), command.adder)(sub)
+        else:
+            sub.add_parser(name, help=command.help, add_help=False)
     return p
 
 
+def _command_of(argv: Sequence[str]) -> str:
+    """The sub-command named on the command line ('' when none: ``--help``, ``--version``)."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
 def _on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated(f"terminated by signal {signum}")
+    raise terminated_error()(f"terminated by signal {signum}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -89,12 +166,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     SIGTERM (a batch system, ``kill``) is turned into an abort of the run in progress: the
     run's ``finally`` puts every instrument in its safe state and the file says ``aborted``.
     """
-    args = _parser().parse_args(argv)
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    token = _SELECTED.set(_command_of(args_in))
+    try:
+        args = _parser().parse_args(args_in)
+    finally:
+        _SELECTED.reset(token)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         rc: int = args.func(args)
         return rc
-    except Terminated as exc:
+    except terminated_if_made() as exc:
         print(f"labgyro: {exc}; instruments were put in their safe state", file=sys.stderr)
         return EXIT_TERMINATED
     except KeyboardInterrupt:

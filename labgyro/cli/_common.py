@@ -9,10 +9,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labgyro.core import ProgressReporter, StationConfigError, dumps_strict
-from labgyro.run import RunAborted
+
+if TYPE_CHECKING:
+    from labgyro.run import RunAborted
 
 __all__ = [
     "EXIT_FAILED",
@@ -33,6 +35,8 @@ __all__ = [
     "run_result",
     "sim_truth",
     "station_for",
+    "terminated_error",
+    "terminated_if_made",
     "where_args",
 ]
 
@@ -44,8 +48,42 @@ EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
 
-class Terminated(RunAborted):
-    """SIGTERM arrived: stop the run like Ctrl-C (safe state, status aborted)."""
+_TERMINATED: list[type[RunAborted]] = []
+
+
+def terminated_error() -> type[RunAborted]:
+    """The :class:`Terminated` exception: SIGTERM arrived, stop the run like Ctrl-C (safe
+    state, status aborted). A :class:`~labgyro.run.RunAborted`, so made at its first use:
+    the CLI's start-up does not import the run-file writer (h5py) for it."""
+    if not _TERMINATED:
+        from labgyro.run import RunAborted
+
+        class Terminated(RunAborted):
+            """SIGTERM arrived: stop the run like Ctrl-C (safe state, status aborted)."""
+
+        Terminated.__module__ = __name__
+        _TERMINATED.append(Terminated)
+    return _TERMINATED[0]
+
+
+def terminated_if_made() -> tuple[type[RunAborted], ...]:
+    """``(Terminated,)`` once :func:`terminated_error` made it, else ``()`` (for an
+    ``except`` clause: nothing can have raised it before)."""
+    return tuple(_TERMINATED)
+
+
+if TYPE_CHECKING:
+
+    class Terminated(RunAborted):
+        """SIGTERM arrived: stop the run like Ctrl-C (safe state, status aborted)."""
+
+else:
+
+    def __getattr__(name: str) -> Any:
+        """``Terminated``, made at its first use (:func:`terminated_error`)."""
+        if name == "Terminated":
+            return terminated_error()
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def progress(clock: Any, quiet: bool) -> ProgressReporter:

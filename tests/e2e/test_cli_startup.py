@@ -1,0 +1,71 @@
+"""Start-up of the ``labgyro`` command: ``--version``, ``--help`` and ``devices`` import none of
+the heavy modules (the procedures, the simulator, zhinst, numba, scipy, h5py, matplotlib);
+the top-level help lists every sub-command with the help line its own parser declares."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+
+import pytest
+
+from labgyro import cli
+from labgyro.run import RunAborted
+
+HEAVY = ("procedures", "sim_backend", "zhinst", "numba", "scipy", "h5py", "matplotlib")
+
+_PROBE = """
+import contextlib, io, json, sys
+from labgyro.cli import main
+heavy_names = set(sys.argv.pop(1).split(","))
+out = io.StringIO()
+with contextlib.redirect_stdout(out):
+    try:
+        rc = main(sys.argv[1:])
+    except SystemExit as exc:
+        rc = exc.code
+heavy = sorted({m.split(".")[0] for m in sys.modules} & heavy_names)
+print(json.dumps({"rc": rc, "heavy": heavy, "out": out.getvalue()}))
+"""
+
+
+@pytest.mark.parametrize("argv", [["--version"], ["--help"], ["devices"], ["devices", "--json"]])
+def test_light_commands_import_no_heavy_module(argv: list[str]) -> None:
+    proc = subprocess.run(
+        [sys.executable, "-c", _PROBE, ",".join(HEAVY), *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    got = json.loads(proc.stdout.splitlines()[-1])
+    assert got["rc"] in (0, None)
+    assert got["heavy"] == []
+    if argv[0] == "devices":
+        assert "cantilever-1" in got["out"]
+    elif argv[0] == "--help":
+        assert all(name in got["out"] for name in cli.COMMANDS)
+
+
+def test_the_help_lines_are_those_of_the_subcommand_parsers() -> None:
+    full = cli._parser()  # no selection: every sub-command's parser
+    sub = next(a for a in full._actions if isinstance(a, argparse._SubParsersAction))
+    declared = {a.dest: a.help for a in sub._choices_actions}
+    assert declared == {name: c.help for name, c in cli.COMMANDS.items()}
+    assert list(sub.choices) == list(cli.COMMANDS)
+
+
+def test_a_selected_subcommand_parses_as_before() -> None:
+    token = cli._SELECTED.set("devices")
+    try:
+        args = cli._parser().parse_args(["devices", "--json"])
+    finally:
+        cli._SELECTED.reset(token)
+    assert args.json is True and callable(args.func)
+
+
+def test_terminated_is_a_run_abort() -> None:
+    assert issubclass(cli.Terminated, RunAborted)  # the run's file says aborted
+    assert cli.terminated_if_made() == (cli.Terminated,)  # made once, caught by main
