@@ -6,15 +6,23 @@ Figures, not assertions: each is printed with the machine it ran on and, where o
 as a ratio against an anchor measured in the same run. The formulas of the physical limits
 are in the docstrings of :mod:`benchmarks.precision` and :mod:`benchmarks.overhead`.
 
-Sections: 1 simulation speed and peak memory, 2 estimation precision against the physical
-limit, 3 analysis speed, 4 data throughput, 5 controller overhead.
+Sections: 0 where the scientist waits (issue 19: start-up, every procedure's lab s per wall
+s at its default and thesis-faithful settings, report time, test-suite time), 1 simulation
+speed and peak memory, 2 estimation precision against the physical limit, 3 analysis speed,
+4 data throughput, 5 controller overhead.
+
+``python -m benchmarks --only speed [--quick] [--suite FILE]`` measures section 0 alone
+(``--quick``: the slowest paths only, shortened; ``--suite``: the test-suite record to read,
+default ``.suite-time.json`` written by the last whole test session).
 """
 
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
 import math
 import sys
+import tempfile
 import time
 import traceback
 from collections.abc import Callable
@@ -22,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from benchmarks import analysis, overhead, precision, simulation, throughput, zero_rate
+from benchmarks import analysis, overhead, precision, simulation, speed, throughput, zero_rate
 from benchmarks._machine import machine
 
 RESULTS = Path(__file__).with_name("RESULTS.md")
@@ -103,6 +111,97 @@ class Suite:
         lines.append("")
         path.write_text("\n".join(lines), encoding="utf-8")
         print(f"wrote {path}")
+
+
+# ---------------------------------------------------------------------- 0 issue 19
+S0 = "0. Where the scientist waits (issue 19)"
+
+
+def _speed_startup(suite: Suite) -> None:
+    for r in speed.startup():
+        suite.add(
+            Row(
+                S0,
+                f"start-up: `{r['command']}` (fresh process, best of 5)",
+                f"{r['wall_s']:.3f} s" + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
+                f"bare `python -c pass` {r['bare_s']:.3f} s",
+                f"{r['ratio']:.1f}",
+                "target <= 0.3 s wall",
+            )
+        )
+
+
+def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
+    """One row per procedure run; the first completed run file (for the report row)."""
+    first: Path | None = None
+    for run in speed.QUICK_RUNS if quick else speed.RUNS:
+        label = f"`labgyro run {run.procedure} --sim {' '.join(run.args)}` ({run.settings})"
+        r = speed.procedure_speed(run, out_dir)
+        if "error" in r:
+            suite.add(Row(S0, label, f"error: {r['error']}"))
+            continue
+        if first is None and r["status"] == "completed":
+            first = r["file"]
+        suite.add(
+            Row(
+                S0,
+                label,
+                f"{r['lab_s']:.0f} s lab in {r['wall_s']:.1f} s wall (status {r['status']})",
+                "wall clock (1x)",
+                f"{r['ratio']:.0f}x",
+                f"target >= 200x; whole command, start-up included; {run.note or 'full run'}",
+            )
+        )
+    return first
+
+
+def _speed_report(suite: Suite, run_file: Path | None) -> None:
+    if run_file is None:
+        suite.add(Row(S0, "report time", "skipped: no completed run file above"))
+        return
+    r = speed.report_time(run_file)
+    suite.add(
+        Row(
+            S0,
+            f"`labgyro report` of one run file ({r['file']}, fresh process, best of 2)",
+            f"{r['wall_s']:.1f} s" + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
+            "target 2 s",
+            f"{r['wall_s'] / 2.0:.2f}",
+        )
+    )
+
+
+def _speed_suite(suite: Suite, path: Path) -> None:
+    r = speed.suite_time(path)
+    if r is None:
+        suite.add(
+            Row(S0, "test suite", f"not measured: no {path.name} (run `python -m pytest -q`)")
+        )
+        return
+    suite.add(
+        Row(
+            S0,
+            f"test suite `python -m pytest -q` ({r['tests']} tests, {r['workers']} xdist workers "
+            f"on {r['cpus']} CPUs, {r['finished']})",
+            f"{r['duration_s']:.0f} s ({r['duration_s'] / 60:.1f} min); {r['failed']} failed",
+            "target 300 s",
+            f"{r['duration_s'] / 300.0:.2f}",
+            "read from the suite's own record, not measured in this run",
+        )
+    )
+
+
+def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SUITE_FILE) -> None:
+    suite.guard(S0, "start-up", lambda: _speed_startup(suite))
+    with tempfile.TemporaryDirectory() as tmp:
+        files: list[Path | None] = [None]
+
+        def procedures() -> None:
+            files[0] = _speed_procedures(suite, quick, Path(tmp))
+
+        suite.guard(S0, "procedures", procedures)
+        suite.guard(S0, "report", lambda: _speed_report(suite, files[0]))
+    suite.guard(S0, "test suite", lambda: _speed_suite(suite, suite_file))
 
 
 # ---------------------------------------------------------------------- 1 simulation speed
@@ -435,20 +534,32 @@ def section_overhead(suite: Suite) -> None:
     suite.guard(S5, "real-time sweep", realtime)
 
 
-def main() -> None:
+def _args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n")[0])
+    p.add_argument("--only", choices=("all", "speed"), default="all", help="sections to run")
+    p.add_argument("--quick", action="store_true", help="section 0: the slowest paths, shortened")
+    p.add_argument("--suite", type=Path, default=speed.SUITE_FILE, help="test-suite record")
+    p.add_argument("--results", type=Path, default=RESULTS, help="the RESULTS.md to write")
+    return p.parse_args(argv)
+
+
+def main(argv: list[str] | None = None) -> None:
     """Measure, print, write RESULTS.md."""
+    args = _args(argv)
     t0 = time.perf_counter()
     suite = Suite()
     print(f"machine: {suite.machine}", flush=True)
     state: dict[str, Any] = {}
-    section_simulation(suite, state)
-    section_precision(suite, state)
-    section_analysis(suite)
-    section_throughput(suite)
-    section_overhead(suite)
+    section_speed(suite, args.quick, args.suite)
+    if args.only == "all":
+        section_simulation(suite, state)
+        section_precision(suite, state)
+        section_analysis(suite)
+        section_throughput(suite)
+        section_overhead(suite)
     total = time.perf_counter() - t0
     print(f"total runtime: {total:.0f} s ({total / 60:.1f} min)", flush=True)
-    suite.write(total)
+    suite.write(total, args.results)
 
 
 if __name__ == "__main__":

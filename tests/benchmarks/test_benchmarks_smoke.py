@@ -47,3 +47,53 @@ def test_results_table_is_written(tmp_path: Path) -> None:
     text = out.read_text(encoding="utf-8")
     assert "| a figure | 1 s | 2 s | 0.50 | a / note |" in text
     assert "Total runtime of the suite: 12 s" in text
+
+
+def test_startup_figures_are_ratios_to_a_bare_interpreter() -> None:
+    from benchmarks import speed
+
+    rows = speed.startup(repeats=1)
+    assert [r["command"] for r in rows] == [
+        "labgyro --version",
+        "labgyro --help",
+        "labgyro devices",
+    ]
+    for r in rows:
+        assert r["rc"] == 0
+        assert r["wall_s"] > 0 and r["bare_s"] > 0
+        assert math.isclose(r["ratio"], r["wall_s"] / r["bare_s"])
+
+
+def test_suite_time_is_read_from_the_suites_record(tmp_path: Path) -> None:
+    import json
+
+    from benchmarks import speed
+
+    record = tmp_path / "suite.json"
+    assert speed.suite_time(record) is None
+    record.write_text(
+        json.dumps(
+            {
+                "duration_s": 240.0,
+                "tests": 1100,
+                "failed": 0,
+                "exitstatus": 0,
+                "workers": 2,
+                "cpus": 2,
+                "finished": "2026-12-18 19:00 UTC",
+            }
+        )
+    )
+    assert speed.suite_time(record)["duration_s"] == 240.0  # type: ignore[index]
+    speed_rows = speed.RUNS
+    assert {r.settings for r in speed_rows} == {"default", "thesis-faithful"}
+    from procedures import registered_procedures
+
+    assert {s.name for s in registered_procedures()} <= {r.procedure for r in speed_rows}
+    # the suite row alone (section 0 without its runs: the runs are the benchmark's, not a test's)
+    from benchmarks.__main__ import _speed_suite
+
+    suite = Suite()
+    _speed_suite(suite, record)
+    assert suite.rows[-1].value.startswith("240 s (4.0 min)")
+    assert suite.rows[-1].ratio == "0.80"
