@@ -13,7 +13,8 @@ speed and peak memory, 2 estimation precision against the physical limit, 3 anal
 
 ``python -m benchmarks --only speed [--quick] [--suite FILE]`` measures section 0 alone
 (``--quick``: the slowest paths only, shortened; ``--suite``: the test-suite record to read,
-default ``.suite-time.json`` written by the last whole test session).
+default ``.suite-time.json`` written by the last whole test session) and writes
+``benchmarks/RESULTS-speed.md``, leaving the full run's ``RESULTS.md`` as it is.
 """
 
 from __future__ import annotations
@@ -539,8 +540,11 @@ def _args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--only", choices=("all", "speed"), default="all", help="sections to run")
     p.add_argument("--quick", action="store_true", help="section 0: the slowest paths, shortened")
     p.add_argument("--suite", type=Path, default=speed.SUITE_FILE, help="test-suite record")
-    p.add_argument("--results", type=Path, default=RESULTS, help="the RESULTS.md to write")
-    return p.parse_args(argv)
+    p.add_argument("--results", type=Path, default=None, help="the results file to write")
+    args = p.parse_args(argv)
+    if args.results is None:  # a partial run does not overwrite the full run's figures
+        args.results = RESULTS if args.only == "all" else RESULTS.with_name("RESULTS-speed.md")
+    return args
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -39,10 +39,13 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if hasattr(config, "workerinput") or not _START or not _whole_suite(config):
         return
     workers = getattr(config.option, "numprocesses", None)
+    stats = getattr(config.pluginmanager.get_plugin("terminalreporter"), "stats", {})
+    tests = {r.nodeid for k in ("passed", "failed", "skipped", "error") for r in stats.get(k, [])}
+    failed = {r.nodeid for k in ("failed", "error") for r in stats.get(k, [])}
     record = {
         "duration_s": time.perf_counter() - _START[0],
-        "tests": session.testscollected,
-        "failed": session.testsfailed,
+        "tests": len(tests),  # the controller's count: an xdist controller collects nothing
+        "failed": len(failed),
         "exitstatus": int(exitstatus),
         "workers": workers if workers is not None else 0,
         "cpus": os.cpu_count(),
