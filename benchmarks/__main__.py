@@ -149,7 +149,7 @@ def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
                 label,
                 f"{r['lab_s']:.0f} s lab in {r['wall_s']:.1f} s wall (status {r['status']})",
                 "wall clock (1x)",
-                f"{r['ratio']:.0f}x",
+                f"{_g(r['ratio'], 3)}x",
                 f"target >= 200x; whole command, start-up included; {run.note or 'full run'}",
             )
         )

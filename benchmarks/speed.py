@@ -96,8 +96,8 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
     ProcedureRun(
         "rate-table",
         "thesis-faithful",
-        (*_C1, *_RT_FAITHFUL, "--dwell-s", "20", "--rates", "0", "1500", "0"),
-        "3 steps, 20 s dwells (the full row: 120 s)",
+        (*_C1, *_RT_FAITHFUL, "--dwell-s", "10", "--rates", "0", "1500", "0", "-1500", "0"),
+        "5 steps, 10 s dwells (the full row: 120 s)",
     ),
     ProcedureRun("zero-rate", "default", (*_C1, "--duration-s", "300"), "300 s of the 3 h"),
     ProcedureRun(
