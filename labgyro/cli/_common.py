@@ -13,10 +13,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labgyro.core import ProgressReporter, StationConfigError, dumps_strict
-from labgyro.run import RunFileBusyError, Terminated, check_file_free
+
+if TYPE_CHECKING:
+    from labgyro.run import Terminated
 
 __all__ = [
     "EXIT_FAILED",
@@ -38,6 +40,8 @@ __all__ = [
     "run_result",
     "sim_truth",
     "station_for",
+    "terminated_error",
+    "terminated_if_made",
     "where_args",
 ]
 
@@ -47,6 +51,31 @@ EXIT_REFUSED = 3
 EXIT_FAILED = 4
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
+
+
+def terminated_error() -> type[BaseException]:
+    """The :class:`~labgyro.run.Terminated` exception (SIGTERM arrived: stop the run like
+    Ctrl-C, safe state, status aborted), imported at its first use: the CLI's start-up does
+    not import the run-file writer (h5py) for it."""
+    from labgyro.run import Terminated
+
+    return Terminated
+
+
+def terminated_if_made() -> tuple[type[BaseException], ...]:
+    """``(Terminated,)`` once :mod:`labgyro.run` is imported, else ``()`` (for an ``except``
+    clause: nothing can have raised it before)."""
+    run = sys.modules.get("labgyro.run")
+    return (run.Terminated,) if run is not None else ()
+
+
+if not TYPE_CHECKING:
+
+    def __getattr__(name: str) -> Any:
+        """``Terminated``, imported at its first use (:func:`terminated_error`)."""
+        if name == "Terminated":
+            return terminated_error()
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def progress(clock: Any, quiet: bool) -> ProgressReporter:
@@ -228,6 +257,8 @@ def check_out(out: Path, overwrite: bool) -> Path:
     or a file that another process writes or has open (even with --overwrite)."""
     if out.exists() and not overwrite:
         raise StationConfigError(str(out), "--out", "file exists (use --overwrite)")
+    from labgyro.run import RunFileBusyError, check_file_free
+
     try:
         check_file_free(out)
     except RunFileBusyError as exc:
