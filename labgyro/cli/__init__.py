@@ -34,9 +34,11 @@ from labgyro.cli._common import (
     parse_numbers,
 )
 from labgyro.cli._devices import add_devices_parser
+from labgyro.cli._export import add_export_parser
 from labgyro.cli._params import add_config_args, config_kwargs
 from labgyro.cli._report import add_report_parser, cmd_report
 from labgyro.cli._run import add_procedure_parser, add_run_parser
+from labgyro.cli._runs import add_runs_parser, add_summary_parser
 from labgyro.cli._sim import add_sim_parser
 from labgyro.core import InstrumentError, InterlockError, LabgyroError, StationConfigError
 
@@ -76,6 +78,9 @@ def _parser() -> argparse.ArgumentParser:
     add_sim_parser(sub)
     add_report_parser(sub)
     add_analyze_parser(sub)
+    add_runs_parser(sub)
+    add_summary_parser(sub)
+    add_export_parser(sub)
     return p
 
 

@@ -44,19 +44,29 @@ from labgyro.report._plots import (
 from labgyro.report._plotters import resonance_plot
 from labgyro.report._plotters_content import linear_fit
 from labgyro.report._report import Report, default_out_dir, make_report
+from labgyro.report._summary import (
+    DieTable,
+    die_table,
+    format_result,
+    render_summary_html,
+    run_rows,
+)
 from labgyro.report._view import RunView
 
 __all__ = [
     "ANY_PROCEDURE",
     "PLOTTERS",
+    "DieTable",
     "PlotSpec",
     "Plotter",
     "RenderedPlot",
     "Report",
     "RunView",
     "default_out_dir",
+    "die_table",
     "format_plain",
     "format_quantity",
+    "format_result",
     "linear_fit",
     "make_plots",
     "make_report",
@@ -67,7 +77,9 @@ __all__ = [
     "recognise_procedure",
     "register_plotter",
     "render_html",
+    "render_summary_html",
     "report_title",
     "resonance_plot",
+    "run_rows",
     "text_box",
 ]

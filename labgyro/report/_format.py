@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-__all__ = ["format_plain", "format_quantity"]
+__all__ = ["display_units", "format_plain", "format_quantity"]
 
 #: Units that take an SI prefix when the value is very small or very large.
 _PREFIXABLE = frozenset({"F", "V", "A", "s", "Hz", "m", "W", "N", "Ohm", "Ω"})
@@ -28,9 +28,56 @@ def _with_units(text: str, units: str) -> str:
     return f"{text} {units}" if units and units != "1" else text
 
 
+#: Units as a reader writes them (the files store ASCII spellings).
+_DISPLAY_UNITS = {
+    "deg/s": "°/s",
+    "deg/h": "°/h",
+    "deg/sqrt(h)": "°/√h",
+    "deg/h/sqrt(Hz)": "°/h/√Hz",
+    "deg/s^2": "°/s²",
+    "Hz/(deg/s)": "Hz/(°/s)",
+    "mHz/(deg/s)": "mHz/(°/s)",
+    "degC": "°C",
+    "ppm/degC": "ppm/°C",
+    "Hz/V^2": "Hz/V²",
+    "deg": "°",
+}
+
+
+def display_units(units: str | None) -> str:
+    """The units as printed: ``deg/h`` -> ``°/h``, ``Hz/V^2`` -> ``Hz/V²``; ``1`` -> ``""``."""
+    if not units or units == "1":
+        return ""
+    return _DISPLAY_UNITS.get(units, units)
+
+
+def _error_digits(e: float) -> tuple[float, int]:
+    """The error rounded by the Particle Data Group rule and its number of decimals.
+
+    The three leading digits of the error decide: 100-354 keep two significant digits,
+    355-949 one, 950-999 round up to 1000 and keep two (``0.0055`` -> ``0.005``,
+    ``0.0035`` -> ``0.0035``, ``0.0098`` -> ``0.010``).
+    """
+    exp = math.floor(math.log10(e))
+    lead3 = round(e / 10.0 ** (exp - 2))
+    if lead3 >= 1000:
+        exp, lead3 = exp + 1, 100
+    if lead3 < 355:
+        sig = 2
+    elif lead3 < 950:
+        sig = 1
+    else:
+        exp, sig = exp + 1, 2
+    decimals = sig - 1 - exp
+    return round(e, decimals) if decimals > 0 else round(
+        e / 10.0**-decimals
+    ) * 10.0**-decimals, decimals
+
+
 def _pm(v: float, e: float) -> str:
-    """``v ± e`` with ``e`` to two significant digits and ``v`` to the same decimal place."""
-    decimals = 1 - math.floor(math.log10(e))
+    """``v ± e``: ``e`` rounded by the PDG rule (one or two significant digits), ``v`` to the
+    same decimal place."""
+    e, decimals = _error_digits(e)
     lead = math.floor(math.log10(abs(v))) + 1 if v != 0 else 1
     if lead + decimals > 12:  # an error far below the value's last digits
         return f"{v:.10g} ± {e:.2g}"
@@ -41,7 +88,7 @@ def _pm(v: float, e: float) -> str:
 
 
 def format_quantity(value: Any, units: str | None = None, error: float | None = None) -> str:
-    """``value ± error units`` with the error to two significant digits.
+    """``value ± error units`` with the error to one or two significant digits (PDG rule).
 
     The value is rounded to the error's last digit; without an error it gets 6 significant
     digits (10 from 1000 up, so frequencies keep their decimals). Values in F, V, A, s, Hz,
@@ -49,7 +96,7 @@ def format_quantity(value: Any, units: str | None = None, error: float | None = 
     ``"1"`` (dimensionless) are not written. Booleans (``yes``/``no``), integers and strings
     are written as they are.
     """
-    u = units or ""
+    u = display_units(units)
     if isinstance(value, bool):
         return "yes" if value else "no"
     if isinstance(value, str):

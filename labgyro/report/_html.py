@@ -20,7 +20,7 @@ from labgyro import __version__
 from labgyro.report._format import format_plain, format_quantity
 from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
-from labgyro.run import Result
+from labgyro.run import Result, open_run_file
 
 __all__ = ["RenderedPlot", "render_html", "report_title"]
 
@@ -103,7 +103,7 @@ def _recorded_truth(path: Path) -> list[tuple[str, Result]]:
 
     out: list[tuple[str, Result]] = []
     try:
-        with h5py.File(path, "r") as f:
+        with open_run_file(path) as f:
             group = f.get("entry/sim_truth")
             if not isinstance(group, h5py.Group):
                 return out

@@ -15,7 +15,7 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
-from labgyro.run import RunFile, read_run, read_value
+from labgyro.run import RunFile, open_run_file, read_run, read_value
 
 __all__ = ["FloatArray", "RunView"]
 
@@ -73,7 +73,7 @@ class RunView:
         """
         run = read_run(path)
         view = cls(run=run)
-        with h5py.File(run.path, "r") as f:
+        with open_run_file(run.path) as f:
             entry = f["entry"]
             for name in run.data:
                 grp = entry[name]

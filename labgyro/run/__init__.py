@@ -8,7 +8,10 @@ and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
 :class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Resuming an unfinished
-run into its own file: :class:`Resume`. Generic helpers:
+run into its own file: :class:`Resume`. A catalog of run files (readable while being
+written): :func:`open_run_file`, :func:`summarize_run`, :func:`find_runs`; pandas/xarray
+views and exports: :func:`results_frame`, :func:`data_frames`, :func:`run_dataset`,
+:func:`export_run`. Generic helpers:
 :func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
 
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
@@ -19,7 +22,22 @@ suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values
 
 from __future__ import annotations
 
+from labgyro.run._catalog import (
+    NotARunFileError,
+    find_runs,
+    iter_run_files,
+    open_run_file,
+    result_key,
+    summarize_run,
+)
 from labgyro.run._events import RunEvent, RunSubscriber
+from labgyro.run._export import (
+    EXPORT_FORMATS,
+    data_frames,
+    export_run,
+    results_frame,
+    run_dataset,
+)
 from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
@@ -42,8 +60,10 @@ from labgyro.run._suspend import (
 from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
+    "EXPORT_FORMATS",
     "DataStream",
     "Field",
+    "NotARunFileError",
     "Result",
     "Resume",
     "Run",
@@ -58,13 +78,22 @@ __all__ = [
     "SuspendTimeout",
     "Suspender",
     "Suspension",
+    "data_frames",
+    "export_run",
+    "find_runs",
     "flag_suspender",
     "iso_time",
+    "iter_run_files",
+    "open_run_file",
     "read_run",
     "read_suspensions",
     "read_tree",
     "read_value",
+    "result_key",
+    "results_frame",
+    "run_dataset",
     "source_revision",
+    "summarize_run",
     "threshold_suspender",
     "write_tree",
     "write_value",

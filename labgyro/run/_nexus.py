@@ -19,9 +19,11 @@ import h5py
 import numpy as np
 
 __all__ = [
+    "NotARunFileError",
     "Result",
     "RunFile",
     "iso_time",
+    "open_run_file",
     "read_run",
     "read_tree",
     "read_value",
@@ -93,6 +95,35 @@ def iso_time(epoch_s: float) -> str:
 
 
 # --------------------------------------------------------------------------- reading
+
+
+class NotARunFileError(ValueError):
+    """The file exists but is not a labgyro run file (no ``/entry`` group, not HDF5)."""
+
+
+def open_run_file(path: str | Path) -> h5py.File:
+    """Open a run file read-only, also while a run is still writing it.
+
+    Tries a SWMR read without the HDF5 file lock first (the writer's lock does not block
+    readers), then a plain read without the lock (files written without SWMR).
+
+    Raises
+    ------
+    FileNotFoundError
+        No file at ``path``.
+    NotARunFileError
+        The file is not HDF5.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"no run file at {p}" + (" (a folder)" if p.is_dir() else ""))
+    errors: list[str] = []
+    for kwargs in ({"swmr": True, "locking": False}, {"locking": False}, {}):
+        try:
+            return h5py.File(p, "r", **kwargs)
+        except (OSError, ValueError) as exc:
+            errors.append(str(exc))
+    raise NotARunFileError(f"{p} cannot be opened as an HDF5 run file: {errors[-1]}")
 
 
 def _attr_str(obj: h5py.HLObject, name: str, default: str = "") -> str:
@@ -215,7 +246,7 @@ def read_run(path: str | Path) -> RunFile:
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no run file at {path}")
-    with h5py.File(path, "r") as f:
+    with open_run_file(path) as f:
         entry = f.get("entry")
         if not isinstance(entry, h5py.Group):
             raise ValueError(f"{path} is not a labgyro run file: it has no /entry group")

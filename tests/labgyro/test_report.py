@@ -389,7 +389,7 @@ def test_registry_is_keyed_on_the_procedure_and_survives_a_broken_plotter(
 
 
 def test_format_quantity() -> None:
-    assert format_quantity(40174.09153, "Hz", 0.006675) == "40174.0915 ± 0.0067 Hz"
+    assert format_quantity(40174.09153, "Hz", 0.006675) == "40174.092 ± 0.007 Hz"
     assert format_quantity(1850.68, "1", 1.138) == "1850.7 ± 1.1"
     assert format_quantity(3.5000344e-12, "F", 1.996e-17) == "3.500034 ± 0.000020 pF"
     assert format_quantity(12345.6, "Hz", 123.4) == "12350 ± 120 Hz"
@@ -398,7 +398,7 @@ def test_format_quantity() -> None:
     assert format_quantity(True, None) == "yes"
     assert format_quantity(201, "1") == "201"
     assert format_quantity("drive", None) == "drive"
-    assert format_quantity(2.5e-5, "deg/s", 3e-7) == "(2.500 ± 0.030)e-5 deg/s"
+    assert format_quantity(2.5e-5, "deg/s", 3e-7) == "(2.500 ± 0.030)e-5 °/s"
     assert format_quantity(-1.19999999999988, "Hz", 2.3e-13) == "-1.2 ± 2.3e-13 Hz"
 
 
