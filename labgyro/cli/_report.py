@@ -2,7 +2,10 @@
 
 ``labgyro report FILE.h5 [--out DIR] [--json]`` writes ``<stem>-<plot>.png`` and
 ``<stem>.html`` into ``DIR`` (default ``<stem>_report/`` beside the run file) and prints where
-(one JSON object with ``--json``). Any run file is accepted, whatever its status; a run whose
+(one JSON object with ``--json``). ``labgyro report DIR`` (or ``DIR/index.json``) reports
+every run file under ``DIR`` into ``DIR/report/`` and writes ``index.html`` with the
+cross-die key results and a link to every page (exit 4 if one could not be reported). Any
+run file is accepted, whatever its status; a run whose
 process was killed is reported ``interrupted``. A file that is missing or not a labgyro run
 file raises :class:`labgyro.StationConfigError` (``labgyro``'s ``main``: exit code 3).
 
@@ -16,6 +19,7 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from labgyro.core import LabgyroError, StationConfigError
@@ -35,13 +39,19 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
             "snapshot, results with uncertainties and the plots embedded (no external "
             "resources, no JavaScript)."
         ),
+        allow_abbrev=False,
     )
-    r.add_argument("file", metavar="FILE.h5", help="labgyro run file")
+    r.add_argument(
+        "file",
+        metavar="FILE.h5",
+        help="labgyro run file, or a folder of them (or its index.json): then every run "
+        "file is reported and an index.html links them",
+    )
     r.add_argument(
         "--out",
         metavar="DIR",
         default=None,
-        help="output directory (default: <stem>_report/ beside the run file)",
+        help="output directory (default: <stem>_report/ beside the run file; report/ in a folder)",
     )
     r.add_argument("--dpi", type=int, default=100, help="resolution of the PNGs (default 100)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
@@ -70,6 +80,9 @@ def cmd_report(args: argparse.Namespace) -> int:
         ) from exc
     if args.dpi <= 0:
         raise ValueError(f"--dpi must be a positive integer, got {args.dpi}")
+    target = Path(args.file)
+    if target.is_dir() or target.name == "index.json":
+        return _report_folder(args, target)
     try:
         view = RunView.load(args.file)
     except (FileNotFoundError, ValueError, OSError) as exc:
@@ -89,6 +102,28 @@ def cmd_report(args: argparse.Namespace) -> int:
         print(f"{'status':<10} {rep.status}" + (f": {rep.message}" if rep.message else ""))
     sys.stdout.flush()
     return 0
+
+
+def _report_folder(args: argparse.Namespace, target: Path) -> int:
+    """Every run file of a folder (or of an ``index.json``'s folder), and ``index.html``."""
+    from labgyro.cli._runs import key_results_of
+    from labgyro.report import report_folder
+
+    try:
+        rep = report_folder(target, args.out, dpi=args.dpi, key_results=key_results_of)
+    except FileNotFoundError as exc:
+        raise StationConfigError(str(args.file), "FILE", str(exc)) from None
+    for path, why in rep.failed.items():
+        print(f"labgyro report: {path}: not reported: {why}", file=sys.stderr)
+    if getattr(args, "json", False):
+        print(json.dumps(rep.to_dict()))
+    else:
+        print(f"{'index':<10} {rep.index}")
+        print(f"{'reports':<10} {len(rep.reports)} run files ({len(rep.failed)} failed)")
+        if rep.seconds:
+            print(f"{'slowest':<10} {max(rep.seconds.values()):.2f} s of wall time per report")
+    sys.stdout.flush()
+    return 0 if not rep.failed else 4
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -25,8 +25,10 @@ from __future__ import annotations
 
 from labgyro.report import _plotters as _plotters  # registers the procedure plotters
 from labgyro.report import _plotters_content as _plotters_content  # and the "*" ones
-from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._folder import FolderReport, report_folder, report_run
+from labgyro.report._format import display_units, format_plain, format_quantity
 from labgyro.report._html import RenderedPlot, render_html, report_title
+from labgyro.report._keys import KeyRow, human_name, key_rows
 from labgyro.report._plots import (
     ANY_PROCEDURE,
     PLOTTERS,
@@ -57,6 +59,8 @@ __all__ = [
     "ANY_PROCEDURE",
     "PLOTTERS",
     "DieTable",
+    "FolderReport",
+    "KeyRow",
     "PlotSpec",
     "Plotter",
     "RenderedPlot",
@@ -64,9 +68,12 @@ __all__ = [
     "RunView",
     "default_out_dir",
     "die_table",
+    "display_units",
     "format_plain",
     "format_quantity",
     "format_result",
+    "human_name",
+    "key_rows",
     "linear_fit",
     "make_plots",
     "make_report",
@@ -78,6 +85,8 @@ __all__ = [
     "register_plotter",
     "render_html",
     "render_summary_html",
+    "report_folder",
+    "report_run",
     "report_title",
     "resonance_plot",
     "run_rows",

@@ -18,9 +18,10 @@ from typing import Any
 
 from labgyro import __version__
 from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._keys import render_key_section
 from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
-from labgyro.run import Result, open_run_file
+from labgyro.run import Result, open_run_file, summarize_run
 
 __all__ = ["RenderedPlot", "render_html", "report_title"]
 
@@ -61,6 +62,8 @@ code { font-family: ui-monospace, "DejaVu Sans Mono", monospace; font-size: .86e
 .status-interrupted .badge, .status-unknown .badge, .status-running .badge
   { background: #55557a; }
 .warn { color: #b3261e; font-weight: 600; }
+table.key th { color: var(--fg); font-weight: 500; }
+table.key td.num { font-weight: 600; font-size: 1rem; }
 figure { margin: 1rem 0 2rem; }
 figure img { max-width: 100%; height: auto; border: 1px solid var(--line); border-radius: 4px; }
 figcaption { font-size: .88rem; margin-top: .3rem; }
@@ -216,7 +219,7 @@ def _run_section(view: RunView) -> str:
         ("git commit", run.git_commit or "unknown"),
         ("file", str(_absolute(run.path))),
     ]
-    return f"<section id='run'><h2>Run</h2>{_kv_table(rows)}</section>"
+    return f"<section id='run'><h3>Run</h3>{_kv_table(rows)}</section>"
 
 
 def _plots_section(plots: Sequence[RenderedPlot]) -> str:
@@ -235,6 +238,46 @@ def _plots_section(plots: Sequence[RenderedPlot]) -> str:
     return f"<section id='plots'><h2>Plots</h2>{''.join(figs)}</section>"
 
 
+def _details_section(
+    view: RunView, measured: Sequence[tuple[str, Result]], truth: Sequence[tuple[str, Result]]
+) -> str:
+    """Everything else, collapsed: run identity, all results, simulator truth, settings,
+    sample and instrument snapshot."""
+    run = view.run
+    results = (
+        _results_table(measured)
+        if measured
+        else "<p class='muted'>No results were written (the run did not get that far).</p>"
+    )
+    parts = [
+        "<section id='details'><h2>Details</h2>",
+        _run_section(view),
+        "<section id='results'><details><summary>All results as stored "
+        f"({len(measured)})</summary>{results}</details>",
+    ]
+    if truth:
+        parts += [
+            "<details><summary>Simulated bench: true values</summary>",
+            "<p class='muted'>What the simulated die really is, for comparison; not measured.</p>",
+            _results_table(truth),
+            "</details>",
+        ]
+    n_inst = sum(1 for _ in _flatten(run.instrument))
+    parts += [
+        "</section>",
+        "<section id='settings'><details><summary>Settings</summary>"
+        f"{_tree_table(run.settings)}</details></section>",
+        "<section id='sample'><details><summary>Device under test "
+        f"({escape(view.device or 'unnamed')})</summary>{_tree_table(run.sample)}</details>"
+        "</section>",
+        "<section id='instrument'><details><summary>Instrument snapshot: every "
+        f"instrument setting at the start of the run ({n_inst} values)</summary>"
+        f"{_tree_table(run.instrument)}</details></section>",
+        "</section>",
+    ]
+    return "".join(parts)
+
+
 def render_html(
     view: RunView,
     plots: Sequence[RenderedPlot],
@@ -244,10 +287,11 @@ def render_html(
 ) -> str:
     """The complete HTML page of a run (a ``str``; write it as UTF-8).
 
-    Sections: status (with the abort reason or why the run counts as interrupted, and the
-    safe-state outcome), run identity, results with uncertainties (simulation truth apart),
-    plots, notes (plots that could not be drawn), settings, sample and the instrument
-    snapshot (collapsed).
+    Sections, the answer first: key results (value ± uncertainty rounded to it, the
+    catalog's value and its conditions, the run's warnings), status (with the abort reason
+    or why the run counts as interrupted, and the safe-state outcome), plots, notes (plots
+    that could not be drawn), then the details collapsed (run identity, every stored
+    result, simulator truth, settings, sample, instrument snapshot).
     """
     run = view.run
     title = report_title(view)
@@ -255,39 +299,25 @@ def render_html(
     measured = [(k, r) for k, r in run.results.items() if not k.startswith("sim_")]
     truth = [(k, r) for k, r in run.results.items() if k.startswith("sim_")]
     truth += _recorded_truth(run.path)
+    try:
+        warnings = summarize_run(run.path)["warnings"]
+    except (OSError, ValueError):
+        warnings = []
     body = [
         f"<header><h1 id='report-title'>{escape(title)}</h1>",
         f"<p class='file'>{escape(str(_absolute(run.path)))}</p></header>",
+        render_key_section(view, warnings),
         _status_section(view),
-        _run_section(view),
-        "<section id='results'><h2>Results</h2>",
-        _results_table(measured)
-        if measured
-        else "<p class='muted'>No results were written (the run did not get that far).</p>",
+        _plots_section(plots),
     ]
-    if truth:
-        body += [
-            "<h3>Simulated bench: true values</h3>",
-            "<p class='muted'>What the simulated die really is, for comparison; not measured.</p>",
-            _results_table(truth),
-        ]
-    body.append("</section>")
-    body.append(_plots_section(plots))
     if notes:
         items = "".join(f"<li>{escape(n)}</li>" for n in notes)
         body.append(f"<section id='notes'><h2>Notes</h2><ul class='notes'>{items}</ul></section>")
-    n_inst = sum(1 for _ in _flatten(run.instrument))
-    body += [
-        f"<section id='settings'><h2>Settings</h2>{_tree_table(run.settings)}</section>",
-        "<section id='sample'><h2>Sample</h2><details><summary>Device under test "
-        f"({escape(view.device or 'unnamed')})</summary>{_tree_table(run.sample)}</details>"
-        "</section>",
-        "<section id='instrument'><h2>Instrument snapshot</h2><details><summary>Every "
-        f"instrument setting at the start of the run ({n_inst} values)</summary>"
-        f"{_tree_table(run.instrument)}</details></section>",
+    body.append(_details_section(view, measured, truth))
+    body.append(
         f"<footer>Generated by labgyro {escape(__version__)} on {escape(when)} from "
-        f"{escape(run.path.name)}.</footer>",
-    ]
+        f"{escape(run.path.name)}.</footer>"
+    )
     return (
         "<!DOCTYPE html>\n<html lang='en'>\n<head>\n<meta charset='utf-8'>\n"
         "<meta name='viewport' content='width=device-width, initial-scale=1'>\n"

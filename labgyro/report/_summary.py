@@ -182,7 +182,7 @@ def render_summary_html(
         "one-sigma uncertainty; per die, never pooled across dies.</p>"
         f"<h2>Key results per die</h2>{_die_section(die_table(runs))}"
         f"<h2>Runs</h2>{runs_html}"
-        + (f"<h2>Not run files</h2><ul>{skip}</ul>" if skip else "")
+        + (f"<h2>Skipped files</h2><ul id='skipped'>{skip}</ul>" if skip else "")
         + f"<footer class='muted'>labgyro {escape(__version__)}, {escape(when)}</footer>"
         "</body></html>\n"
     )

@@ -332,7 +332,7 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "N (ARW)" in labels and any(lab.startswith("confidence interval") for lab in labels)
     rate_box = " ".join(t.get_text() for t in by["rate-rate_table"].figure.get_axes()[0].texts)
-    slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\(deg/s\)", rate_box)
+    slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\((?:deg|°)/s\)", rate_box)
     assert slope is not None and float(slope.group(1)) == pytest.approx(2.78e-3 + 3e-5, rel=0.05)
     th_box = " ".join(t.get_text() for t in by["thermal-thermal"].figure.get_axes()[0].texts)
     tcf = re.search(r"TCF = (-?[\d.]+)", th_box)
