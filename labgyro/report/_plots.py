@@ -175,6 +175,40 @@ def segments(x: FloatArray) -> tuple[list[slice], bool]:
     return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a], False
 
 
+#: Most points a line is drawn with; longer series are drawn as their min/max envelope.
+MAX_LINE_POINTS = 4000
+
+
+def envelope(
+    x: FloatArray, y: FloatArray, max_points: int = MAX_LINE_POINTS
+) -> tuple[FloatArray, FloatArray]:
+    """``(x, y)`` decimated to at most ``max_points`` by a min/max envelope.
+
+    The series is cut into ``max_points // 2`` consecutive bins; each bin contributes its
+    minimum and its maximum (in their order), so spikes and the noise band stay visible
+    while a 1 M-sample recording costs a few thousand line vertices. Shorter series are
+    returned as they are.
+    """
+    n = int(y.size)
+    if n <= max_points or x.size != n:
+        return x, y
+    bins = max(1, max_points // 2)
+    edges = np.linspace(0, n, bins + 1).astype(np.int64)
+    xs = np.empty(2 * bins)
+    ys = np.empty(2 * bins)
+    for k in range(bins):
+        seg = y[edges[k] : edges[k + 1]]
+        if seg.size == 0 or not np.isfinite(seg).any():
+            xs[2 * k : 2 * k + 2] = x[edges[k]] if edges[k] < n else np.nan
+            ys[2 * k : 2 * k + 2] = np.nan
+            continue
+        i, j = int(np.nanargmin(seg)), int(np.nanargmax(seg))
+        a, b = (i, j) if i <= j else (j, i)
+        xs[2 * k], xs[2 * k + 1] = x[edges[k] + a], x[edges[k] + b]
+        ys[2 * k], ys[2 * k + 1] = seg[a], seg[b]
+    return xs, ys
+
+
 def log_scale(values: FloatArray) -> bool:
     """Whether positive ``values`` spanning more than three decades want a log axis."""
     v = values[np.isfinite(values)]
@@ -294,6 +328,8 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
                 color=color,
                 label=label,
             )
+        elif style == "-":
+            ax.plot(*envelope(x[sl], y[sl]), style, lw=1, color=color, label=label)
         else:
             ax.plot(x[sl], y[sl], style, ms=3, lw=1, color=color, label=label)
     if model is not None and model_name is not None:
@@ -318,6 +354,8 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
         extras.append(f"model: {model_name}, residuals below")
     if len(segs) > 1:
         extras.append(f"{len(segs)} segments")
+    if style == "-" and y.size > MAX_LINE_POINTS:
+        extras.append(f"drawn as its min/max envelope in {MAX_LINE_POINTS} points")
     caption = f"NXdata /entry/{group}: {what}, {y.size} points" + (
         f" ({'; '.join(extras)})" if extras else ""
     )
@@ -334,7 +372,7 @@ def plot_log(view: RunView, name: str) -> PlotSpec | str:
     if v.size == 0:
         return f"/entry/logs/{name}: no values logged; not plotted"
     fig, (ax,) = new_figure(1, size=(7.5, 3.2))
-    ax.plot(t, v, "o-" if v.size <= 60 else "-", ms=3, lw=1)
+    ax.plot(*envelope(t, v), "o-" if v.size <= 60 else "-", ms=3, lw=1)
     units = str(log.get("units", ""))
     label = view.log_long_names.get(name, name)
     ax.set_ylabel(f"{label} ({units})" if units else label)

@@ -29,6 +29,7 @@ from labgyro.analysis import fit_resonance, fit_ringdown
 from labgyro.report._format import format_quantity
 from labgyro.report._plots import (
     PlotSpec,
+    envelope,
     finite,
     new_figure,
     register_plotter,
@@ -438,8 +439,7 @@ def track_plot(view: RunView) -> list[PlotSpec]:
         std = float(np.std(f[keep])) if keep.any() else 0.0
         color = f"C{2 * k}"
         a1.plot(
-            t,
-            f - mean,
+            *envelope(t, f - mean),
             "-",
             lw=0.7,
             color=color,
@@ -481,7 +481,8 @@ def track_plot(view: RunView) -> list[PlotSpec]:
             caption=(
                 f"Frequency of the PLL oscillator locked on the {modes} mode"
                 f"{'s' if len(channels) > 1 else ''}, {t.size} samples, as deviation from "
-                "its mean (band: ±1 std); red spans: PLL unlocked. Detector amplitude below."
+                "its mean (band: ±1 std; a long record is drawn as its min/max "
+                "envelope); red spans: PLL unlocked. Detector amplitude below."
             ),
             kind="track",
         )
@@ -493,7 +494,7 @@ def _amplitude_panel(ax: Any, t: FloatArray, amps: list[tuple[str, FloatArray | 
     shown = [(k, mode, amp) for k, (mode, amp) in enumerate(amps) if amp is not None]
     for k, mode, amp in shown:
         sc, u = si_scale(amp, "V")
-        ax.plot(t, amp * sc, "-", lw=0.7, color=f"C{2 * k + 1}", label=f"{mode} ({u})")
+        ax.plot(*envelope(t, amp * sc), "-", lw=0.7, color=f"C{2 * k + 1}", label=f"{mode} ({u})")
     if len(shown) == 1:
         ax.set_ylabel(f"amplitude ({si_scale(shown[0][2], 'V')[1]})")
     else:
