@@ -87,6 +87,53 @@ def _rate_from_time(t: FloatArray, file: str, key: str) -> float:
     return 1.0 / float((t[-1] - t[0]) / (t.size - 1))
 
 
+def uniform_blocks(t: npt.ArrayLike, y: npt.ArrayLike, period_s: float) -> tuple[FloatArray, int]:
+    """Means of ``y`` over consecutive blocks of ``period_s`` of its time axis ``t``.
+
+    A recording polled at irregular times (the HF2 poll timing) becomes a uniform series
+    for the Allan deviation; blocks without a sample are filled by linear interpolation
+    between their neighbours. Returns the block means and how many blocks were empty.
+    """
+    tt = np.asarray(t, dtype=np.float64)
+    yy = np.asarray(y, dtype=np.float64)
+    keep = np.isfinite(tt) & np.isfinite(yy)
+    tt, yy = tt[keep], yy[keep]
+    idx = np.floor((tt - tt[0]) / period_s).astype(np.int64)
+    n = int(idx[-1]) + 1
+    counts = np.bincount(idx, minlength=n)
+    sums = np.bincount(idx, weights=yy, minlength=n)
+    full = counts > 0
+    out = np.empty(n)
+    out[full] = sums[full] / counts[full]
+    empty = int(np.count_nonzero(~full))
+    if empty:
+        grid = np.arange(n)
+        out[~full] = np.interp(grid[~full], grid[full], out[full])
+    return out, empty
+
+
+def _uniform_series(
+    t: FloatArray, values: FloatArray, file: str, key: str
+) -> tuple[FloatArray, float, str]:
+    """``values`` on a uniform time axis: as they are if ``t`` is uniform, else block means
+    (see :func:`uniform_blocks`, block = the median step); the rate and what was done."""
+    t = np.asarray(t, dtype=np.float64)
+    try:
+        return values, _rate_from_time(t, file, key), f"time axis {key}"
+    except StationConfigError as exc:
+        if "not uniform" not in str(exc):
+            raise
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    blocks, empty = uniform_blocks(t, values, period)
+    note = (
+        f"time axis {key} is not uniform (steps {dt.min():.4g} to {dt.max():.4g} s): the "
+        f"{values.size} samples were averaged into {blocks.size} uniform blocks of "
+        f"{period:.4g} s (the median step; {empty} empty blocks interpolated)"
+    )
+    return blocks, 1.0 / period, note
+
+
 def _check_values(values: npt.ArrayLike, file: str, key: str) -> FloatArray:
     try:
         arr = np.asarray(values, dtype=np.float64)
@@ -371,34 +418,38 @@ def _dataset_values(obj: Any, column: str | None, file: str) -> tuple[FloatArray
     return _check_values(raw, file, key), key
 
 
-def _dataset_rate(obj: Any, n: int, key: str, file: str) -> tuple[float | None, str]:
-    """The sample rate recorded beside ``obj`` (attribute or time axis) and its source."""
+def _dataset_rate(
+    obj: Any, values: FloatArray, key: str, file: str
+) -> tuple[FloatArray, float | None, str]:
+    """The sample rate recorded beside ``obj`` (attribute or time axis) and its source; a
+    non-uniform time axis gives block means of ``values`` instead of ``values``."""
+    n = values.size
     import h5py
 
     parent = obj.parent
     for holder, where in ((obj, key), (parent, f"group {parent.name}")):
         if "rate_hz" in holder.attrs:
             rate_hz = float(np.asarray(holder.attrs["rate_hz"]).reshape(-1)[0])
-            return rate_hz, f"attribute rate_hz of {where}"
+            return values, rate_hz, f"attribute rate_hz of {where}"
     axes = [_attr_str(a) for a in np.atleast_1d(parent.attrs.get("axes", []))]
     for cand in [*axes, "time", "time_s", "t"]:
         if cand in parent and cand != obj.name.rsplit("/", 1)[-1]:
             t_obj = parent[cand]
             if isinstance(t_obj, h5py.Dataset) and t_obj.shape == (n,):
-                rate = _rate_from_time(t_obj[()], file, f"dataset {t_obj.name}")
-                return rate, f"time axis {t_obj.name}"
-    return None, "--rate-hz"
+                return _uniform_series(t_obj[()], values, file, f"{t_obj.name}")
+    return values, None, "--rate-hz"
 
 
 def _read_hdf5(
     path: Path, column: str | None, dataset: str | None, rate_hz: float | None
 ) -> LoadedSeries:
-    import h5py
 
     file = str(path)
+    from labgyro.run import open_run_file
+
     try:
-        f = h5py.File(path, "r")
-    except OSError as exc:
+        f = open_run_file(path)
+    except (OSError, ValueError) as exc:
         raise StationConfigError(file, "INPUT", f"not a readable HDF5 file: {exc}") from exc
     with f:
         obj = _default_dataset(f, file) if dataset is None else _named_dataset(f, file, dataset)
@@ -408,7 +459,7 @@ def _read_hdf5(
         )
         source = "--rate-hz"
         if rate_hz is None:
-            rate_hz, source = _dataset_rate(obj, values.size, key, file)
+            values, rate_hz, source = _dataset_rate(obj, values, key, file)
     return LoadedSeries(values, rate_hz, source, units_hint, key)
 
 
@@ -505,6 +556,20 @@ def _confidence(p: float) -> float:
     return q
 
 
+def _run_file_scale_factor(path: str | Path) -> tuple[float | None, str]:
+    """The scale factor a labgyro run file used (its ``scale_factor_hz_per_dps`` result)."""
+    from labgyro.run import summarize_run
+
+    try:
+        res = summarize_run(path)["results"].get("scale_factor_hz_per_dps")
+    except (OSError, ValueError):
+        return None, ""
+    value = res.get("value") if res else None
+    if isinstance(value, int | float) and math.isfinite(value) and value != 0:
+        return float(value), "the run file's scale_factor_hz_per_dps result"
+    return None, ""
+
+
 def analyse_file(args: argparse.Namespace) -> tuple[AllanResult, dict[str, Any]]:
     """Load ``args.input`` and run :func:`labgyro.analysis.allan`; return it and the JSON dict."""
     confidence = _confidence(float(args.confidence))
@@ -528,6 +593,9 @@ def analyse_file(args: argparse.Namespace) -> tuple[AllanResult, dict[str, Any]]
             str(args.input), loaded.rate_source, f"bad sample rate {loaded.rate_hz!r}"
         )
     units: Literal["dps", "hz"] = args.units or loaded.units_hint or "dps"
+    sf_source = "--scale-factor"
+    if units == "hz" and sf is None:
+        sf, sf_source = _run_file_scale_factor(args.input)
     if units == "hz" and sf is None:
         why = "" if args.units else f" (the units of {loaded.source} say Hz)"
         raise ValueError(
@@ -546,6 +614,7 @@ def analyse_file(args: argparse.Namespace) -> tuple[AllanResult, dict[str, Any]]
         "file": str(args.input),
         "source": loaded.source,
         "rate_source": loaded.rate_source,
+        **({"scale_factor_source": sf_source} if units == "hz" else {}),
         **res.to_dict(units="dps"),
     }
     return res, out

@@ -1,0 +1,161 @@
+"""``labgyro runs``, ``summary``, ``export``, ``report DIR``, ``analyze`` and ``allan`` on run
+files, in this process (the same ``main`` as the command).
+
+The zero-rate file is synthetic but shaped as the procedure writes it: raw samples at
+irregular poll times (``/entry/zero_rate``), uniform block means (``/entry/blocks``), the
+settings and results the re-analysis reads; its status is left ``running`` (a killed run).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+
+from labgyro.cli import main
+from labgyro.core import SimClock
+from labgyro.run import Field, Result, Run
+
+SF_HZ_PER_DPS = 1.0 / 360.0
+
+
+class Station:
+    def snapshot(self) -> dict[str, Any]:
+        return {"hf2li": {"serial": "dev1234"}}
+
+    def safe_state(self) -> dict[str, str | None]:
+        return {"hf2li": None}
+
+
+def _zero_rate(path: Path, *, close: bool) -> None:
+    run = Run(
+        path,
+        procedure="zero-rate",
+        station=Station(),
+        clock=SimClock(start_epoch=1.7e9),
+        sample={"id": "cantilever-1", "name": "cantilever-1"},
+        settings={
+            "device": "cantilever-1",
+            "bandwidth_hz": 10.0,
+            "scale_factor_used_hz_per_dps": SF_HZ_PER_DPS,
+        },
+        program_version="0.1.0",
+    )
+    rng = np.random.default_rng(7)
+    n = 40_000
+    t = np.cumsum(rng.uniform(0.5e-3, 1.5e-3, n))  # irregular polls, 1 ms on average
+    f = 40_000.0 + 2e-3 * rng.standard_normal(n)
+    run.__enter__()
+    raw = run.create_data(
+        "zero_rate",
+        [Field("time", "s"), Field("frequency", "Hz")],
+        signal="frequency",
+        axes=["time"],
+    )
+    raw.append(time=t, frequency=f)
+    k = np.floor(t / 0.01).astype(int)
+    fb = np.bincount(k, weights=f) / np.maximum(np.bincount(k), 1)
+    blk = run.create_data(
+        "blocks", [Field("time", "s"), Field("frequency", "Hz")], signal="frequency", axes=["time"]
+    )
+    blk.append(time=0.01 * np.arange(fb.size), frequency=fb)
+    run.write_results({"scale_factor_hz_per_dps": Result(SF_HZ_PER_DPS, "Hz/(deg/s)")})
+    run.__exit__(None, None, None)
+    if not close:  # as a killed run leaves it: status still "running"
+        with h5py.File(path, "r+") as f:
+            del f["entry/status"]
+            f["entry/status"] = "running"
+
+
+@pytest.fixture(scope="module")
+def folder(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("runs")
+    _zero_rate(root / "zero-rate-killed.h5", close=False)
+    (root / "index.json").write_text("{}")
+    return root
+
+
+def _json(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, dict[str, Any]]:
+    rc = main([*argv, "--json"])
+    out = capsys.readouterr().out
+    return rc, json.loads(out)
+
+
+def test_analyze_a_killed_zero_rate_file(folder: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rc, out = _json(capsys, "analyze", str(folder / "zero-rate-killed.h5"))
+    assert rc == 0 and out["status"] == "interrupted" and "data it holds" in out["note"]
+    assert "/entry/blocks" in out["analysis_source"] and "1/PLL bandwidth" in out["analysis_source"]
+    # white frequency noise of 2 mHz at 1 kHz: ARW = sigma/sqrt(rate) in deg/sqrt(h)
+    arw = 2e-3 / SF_HZ_PER_DPS / np.sqrt(1000.0) * 60.0
+    assert out["arw_deg_per_sqrt_h"] == pytest.approx(arw, rel=0.3)
+
+
+def test_allan_reads_the_run_files_irregular_series(
+    folder: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rc, out = _json(
+        capsys,
+        "allan",
+        str(folder / "zero-rate-killed.h5"),
+        "--dataset",
+        "/entry/zero_rate/frequency",
+    )
+    assert rc == 0
+    assert "is not uniform" in out["rate_source"] and "uniform blocks" in out["rate_source"]
+    assert out["scale_factor_source"] == "the run file's scale_factor_hz_per_dps result"
+
+
+def test_runs_summary_export_and_folder_report(
+    folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rc, out = _json(capsys, "runs", str(folder), "--status", "interrupted")
+    assert rc == 0 and [r["procedure"] for r in out["runs"]] == ["zero-rate"]
+    rc, out = _json(capsys, "runs", str(folder), "--procedure", "rate-table")
+    assert rc == 0 and out["runs"] == []
+    rc, out = _json(capsys, "summary", str(folder), "--out", str(tmp_path / "s.html"))
+    assert rc == 0 and "cantilever-1" in out["dies"]
+    assert "zero-rate-killed.h5" in (tmp_path / "s.html").read_text()
+    rc, out = _json(
+        capsys,
+        "export",
+        str(folder / "zero-rate-killed.h5"),
+        "--format",
+        "csv",
+        "--out",
+        str(tmp_path / "csv"),
+    )
+    assert rc == 0 and {Path(p).name for p in out["written"]} == {
+        "results.csv",
+        "zero_rate.csv",
+        "blocks.csv",
+    }
+    rc = main(["report", str(folder / "index.json"), "--out", str(tmp_path / "rep"), "--dpi", "30"])
+    assert rc == 0
+    index = (tmp_path / "rep" / "index.html").read_text()
+    assert "zero-rate-killed_report/zero-rate-killed.html" in index
+
+
+def test_bad_inputs_are_refused_with_exit_3(tmp_path: Path) -> None:
+    assert main(["runs", str(tmp_path / "missing")]) == 3
+    assert main(["summary", str(tmp_path / "missing")]) == 3
+    assert (
+        main(
+            [
+                "export",
+                str(tmp_path / "missing.h5"),
+                "--format",
+                "csv",
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )
+        == 3
+    )
+    assert main(["analyze", str(tmp_path)]) == 3
+    with pytest.raises(SystemExit) as exc:  # no prefix abbreviations of options
+        main(["export", str(tmp_path / "x.h5"), "--form", "csv", "--out", "x"])
+    assert exc.value.code == 2
