@@ -1,9 +1,10 @@
 """Progress on stderr for long procedures: a bar in a terminal, plain lines otherwise.
 
 Procedures call ``progress(fraction, message)``; the message carries the current step and
-the live values (frequency, temperature, rate, lock state). The ETA is in lab time (the
-station's clock: on the simulated bench a 5-hour protocol shows its 5 hours, whatever the
-wall time), extrapolated from the fraction done.
+the live values (frequency, temperature, rate, lock state). The ETA is the **wall time**
+left, extrapolated from the fraction done (``ETA in 2:31 wall time``: a duration, never a
+clock time); when the station's clock is not the wall clock (the simulated bench, where a
+5-hour protocol takes minutes) the lab time elapsed and left stand beside it.
 """
 
 from __future__ import annotations
@@ -56,6 +57,8 @@ class ProgressReporter:
         self.stream = stream or sys.stderr
         self.tty = self.stream.isatty() if tty is None else tty
         self.t0 = clock.now()
+        self.wall_t0 = time.monotonic()
+        self.lab_is_wall = type(clock).__name__ == "WallClock"
         self.last_frac = -1.0
         self.last_msg = ""
         self.last_draw = -math.inf
@@ -66,12 +69,28 @@ class ProgressReporter:
         lab = self.clock.now() - self.t0
         return lab * (1.0 - frac) / frac if frac > 0 else math.nan
 
+    def wall_eta_s(self, frac: float) -> float:
+        """Wall seconds left, extrapolated from the fraction done."""
+        wall = time.monotonic() - self.wall_t0
+        return wall * (1.0 - frac) / frac if frac > 0 else math.nan
+
+    def timing(self, frac: float) -> str:
+        """``ETA in 0:03 wall time (lab 1:00:00 elapsed, 3:00:00 to go)``; the lab part only
+        when the clock is not the wall clock."""
+        wall = f"ETA in {format_duration(self.wall_eta_s(frac))} wall time"
+        if frac >= 1.0:
+            wall = f"took {format_duration(time.monotonic() - self.wall_t0)} wall time"
+        if self.lab_is_wall:
+            return wall
+        lab = self.clock.now() - self.t0
+        left = format_duration(self.eta_s(frac))
+        return f"{wall} (lab {format_duration(lab)} elapsed, {left} to go)"
+
     def __call__(self, frac: float, message: str) -> None:
         if self.quiet:
             return
         frac = min(1.0, max(0.0, float(frac)))
-        lab = self.clock.now() - self.t0
-        eta = format_duration(self.eta_s(frac))
+        timing = self.timing(frac)
         if self.tty:
             now = time.monotonic()
             if frac < 1.0 and now - self.last_draw < 0.2 and message == self.last_msg:
@@ -79,9 +98,7 @@ class ProgressReporter:
             self.last_draw = now
             filled = round(BAR_WIDTH * frac)
             bar = "#" * filled + "-" * (BAR_WIDTH - filled)
-            line = (
-                f"\r[{bar}] {100 * frac:5.1f} %  lab {format_duration(lab)}  ETA {eta}  {message}"
-            )
+            line = f"\r[{bar}] {100 * frac:5.1f} %  {timing}  {message}"
             pad = max(0, self.width - len(line))
             self.stream.write(line + " " * pad)
             self.width = len(line)
@@ -95,7 +112,7 @@ class ProgressReporter:
             if frac >= 1.0 or frac == 0.0 or frac - self.last_frac >= 0.1 or new_step:
                 self.last_frac = frac
                 print(
-                    f"[{100 * frac:5.1f} %] lab {format_duration(lab)}, ETA {eta}: {message}",
+                    f"[{100 * frac:5.1f} %] {timing}: {message}",
                     file=self.stream,
                     flush=True,
                 )

@@ -1,4 +1,4 @@
-"""Progress on stderr: lab-time ETA, bar in a terminal, plain lines otherwise, quiet."""
+"""Progress on stderr: wall-time ETA (lab time beside), bar in a terminal, plain lines, quiet."""
 
 from __future__ import annotations
 
@@ -25,7 +25,8 @@ def test_plain_lines_carry_the_lab_time_eta_and_the_step() -> None:
     p(1.0, "done")
     lines = out.getvalue().splitlines()
     assert len(lines) == 3
-    assert "ETA 3:00:00" in lines[1] and "lab 1:00:00" in lines[1]
+    assert "ETA in 0:00 wall time" in lines[1]  # the simulated hour took no wall time
+    assert "(lab 1:00:00 elapsed, 3:00:00 to go)" in lines[1]
     assert "40195.2" in lines[1]
     assert lines[2].startswith("[100.0 %]")
 
@@ -48,3 +49,15 @@ def test_quiet_prints_nothing() -> None:
     p = ProgressReporter(SimClock(), quiet=True, stream=out, tty=False)
     p(0.5, "x")
     assert out.getvalue() == ""
+
+
+def test_a_wall_clock_shows_the_wall_eta_alone() -> None:
+    from labgyro.core import WallClock
+
+    out = io.StringIO()
+    p = ProgressReporter(WallClock(), stream=out, tty=False)
+    p(0.5, "half")
+    p(1.0, "done")
+    lines = out.getvalue().splitlines()
+    assert "ETA in 0:00 wall time: half" in lines[0] and "lab" not in lines[0]
+    assert "took 0:00 wall time: done" in lines[1]
