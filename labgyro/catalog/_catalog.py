@@ -11,6 +11,7 @@ the default itself. :attr:`DeviceSpec.inconsistencies` collects them as readable
 
 from __future__ import annotations
 
+import difflib
 import itertools
 import math
 from collections.abc import Mapping, Sequence
@@ -517,4 +518,8 @@ def device(dev_id: str) -> DeviceSpec:
     try:
         return cat[dev_id]
     except KeyError:
-        raise CatalogError(f"unknown device {dev_id!r}; known devices: {', '.join(cat)}") from None
+        close = difflib.get_close_matches(str(dev_id), list(cat), n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise CatalogError(
+            f"unknown device {dev_id!r}{hint}; known devices: {', '.join(cat)}"
+        ) from None

@@ -17,6 +17,7 @@ import argparse
 import signal
 import sys
 from collections.abc import Sequence
+from typing import Any
 
 from labgyro import __version__
 from labgyro.catalog import CatalogError
@@ -36,6 +37,7 @@ from labgyro.cli._common import (
 from labgyro.cli._devices import add_devices_parser
 from labgyro.cli._export import add_export_parser
 from labgyro.cli._params import add_config_args, config_kwargs
+from labgyro.cli._parser import LabgyroParser
 from labgyro.cli._report import add_report_parser, cmd_report
 from labgyro.cli._run import add_procedure_parser, add_run_parser
 from labgyro.cli._runs import add_runs_parser, add_summary_parser
@@ -65,12 +67,12 @@ __all__ = [
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = LabgyroParser(
         prog="labgyro",
         description="Characterize FM MEMS gyroscopes on a real or simulated bench.",
     )
     p.add_argument("--version", action="version", version=f"labgyro {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub: Any = p.add_subparsers(dest="command", required=True, parser_class=LabgyroParser)
     add_devices_parser(sub)
     add_run_parser(sub)
     add_characterize_parser(sub)

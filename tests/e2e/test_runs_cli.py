@@ -159,3 +159,16 @@ def test_bad_inputs_are_refused_with_exit_3(tmp_path: Path) -> None:
     with pytest.raises(SystemExit) as exc:  # no prefix abbreviations of options
         main(["export", str(tmp_path / "x.h5"), "--form", "csv", "--out", "x"])
     assert exc.value.code == 2
+
+
+def test_mistyped_options_choices_and_devices_get_a_suggestion(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["run", "sweep", "--sim", "--device", "cantilever-1", "--pionts", "3"])
+    assert exc.value.code == 2 and "did you mean --points?" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["reprot", "x.h5"])
+    assert "did you mean 'report'?" in capsys.readouterr().err
+    assert main(["run", "sweep", "--sim", "--device", "cantilever1"]) == 3
+    assert "did you mean 'cantilever-1'?" in capsys.readouterr().err
