@@ -31,11 +31,14 @@ from labgyro.report._html import RenderedPlot, render_html, report_title
 from labgyro.report._keys import KeyRow, human_name, key_rows
 from labgyro.report._plots import (
     ANY_PROCEDURE,
+    MAX_LINE_POINTS,
     PLOTTERS,
     PlotSpec,
     Plotter,
+    envelope,
     make_plots,
     new_figure,
+    per_die_views,
     plot_log,
     plot_nxdata,
     plotters_for,
@@ -57,6 +60,7 @@ from labgyro.report._view import RunView
 
 __all__ = [
     "ANY_PROCEDURE",
+    "MAX_LINE_POINTS",
     "PLOTTERS",
     "DieTable",
     "FolderReport",
@@ -69,6 +73,7 @@ __all__ = [
     "default_out_dir",
     "die_table",
     "display_units",
+    "envelope",
     "format_plain",
     "format_quantity",
     "format_result",
@@ -78,6 +83,7 @@ __all__ = [
     "make_plots",
     "make_report",
     "new_figure",
+    "per_die_views",
     "plot_log",
     "plot_nxdata",
     "plotters_for",

@@ -9,13 +9,16 @@ conditions. The warnings a run file records come with them.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from html import escape
 
 from labgyro.report._format import format_quantity
 from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
-from labgyro.run import Result
+from labgyro.run import Result, error_partner
 
 __all__ = ["KeyRow", "human_name", "key_rows", "render_key_section"]
 
@@ -108,11 +111,23 @@ def key_rows(view: RunView) -> list[KeyRow]:
             cat, cond = _catalog_value(view, short)
             rows.append(KeyRow(short, view.device, human_name(short), results[short], cat, cond))
         for die in devices:
-            for name in (f"{die}_{short}", f"{die.replace('-', '_')}_{short}"):
+            for name in (f"{die}.{short}", f"{die}_{short}", f"{die.replace('-', '_')}_{short}"):
                 if name in results:
                     rows.append(KeyRow(name, die, human_name(short), results[name], "", ""))
                     break
-    return rows
+    return [_with_error(r, results) for r in rows]
+
+
+def _with_error(row: KeyRow, results: Mapping[str, Result]) -> KeyRow:
+    """The row with the error of its result taken from a separate ``*_err_*`` result."""
+    res = row.result
+    if res.error is not None:
+        return row
+    partner = error_partner(row.name, results)
+    err = results[partner].value if partner else None
+    if not isinstance(err, int | float) or isinstance(err, bool) or not math.isfinite(err):
+        return row
+    return dataclasses.replace(row, result=Result(res.value, res.units, float(err)))
 
 
 def _devices(view: RunView) -> list[str]:

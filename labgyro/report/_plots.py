@@ -18,6 +18,7 @@ their data by name. Figures are :class:`matplotlib.figure.Figure` objects on the
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -390,6 +391,27 @@ def plot_log(view: RunView, name: str) -> PlotSpec | str:
 # --------------------------------------------------------------------------- all plots
 
 
+def per_die_views(view: RunView, group: str) -> list[tuple[str, RunView]]:
+    """One view per die of a group with a textual ``device`` column (a two-die thermal
+    run's plateaus): each holds only that die's rows of ``group``, so that nothing is ever
+    fitted or drawn across dies. ``[("", view)]`` for a single-die group."""
+    cols = view.run.data.get(group, {})
+    dev = cols.get("device")
+    if dev is None or np.asarray(dev).dtype.kind in "biuf":
+        return [("", view)]
+    ids = [str(d) for d in np.asarray(dev)]
+    dies = list(dict.fromkeys(ids))
+    if len(dies) < 2:
+        return [(dies[0] if dies else "", view)]
+    out = []
+    for die in dies:
+        mask = np.asarray([d == die for d in ids])
+        sub = {k: np.asarray(v)[mask] if len(v) == mask.size else v for k, v in cols.items()}
+        run = dataclasses.replace(view.run, data={**view.run.data, group: sub})
+        out.append((die, dataclasses.replace(view, run=run)))
+    return out
+
+
 def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """Every plot of a run: the registered plotters', then the generic ones.
 
@@ -404,13 +426,17 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
         except Exception as exc:  # a broken plot must not cost the whole report
             notes.append(f"plot {fn.__name__} failed: {type(exc).__name__}: {exc}")
     for group in view.run.data:
-        try:
-            got = plot_nxdata(view, group)
-        except Exception as exc:
-            got = f"/entry/{group}: plot failed: {type(exc).__name__}: {exc}"
-        if isinstance(got, str):
-            notes.append(got)
-        else:
+        for die, die_view in per_die_views(view, group):
+            try:
+                got = plot_nxdata(die_view, group)
+            except Exception as exc:
+                got = f"/entry/{group}: plot failed: {type(exc).__name__}: {exc}"
+            if isinstance(got, str):
+                notes.append(got)
+                continue
+            if die:  # a multi-die table: one plot per die, never a line across dies
+                got.name, got.title = f"{got.name}-{die}", f"{got.title}, {die}"
+                got.caption += f"; die {die} only"
             plots.append(got)
     for name in view.run.logs:
         try:

@@ -36,6 +36,7 @@ from labgyro.report._plots import (
     PlotSpec,
     finite,
     new_figure,
+    per_die_views,
     register_plotter,
     text_box,
 )
@@ -288,50 +289,57 @@ def rate_plots(view: RunView) -> list[PlotSpec]:
 
 @register_plotter(ANY_PROCEDURE)
 def thermal_plots(view: RunView) -> list[PlotSpec]:
-    """f0 vs temperature with a straight-line fit (TCF), residuals, and Q vs temperature."""
+    """f0 vs temperature with a straight-line fit (TCF), residuals, and Q vs temperature,
+    one figure per die."""
     out: list[PlotSpec] = []
     for g in view.run.data:
-        temp = view.numeric(g, "temp_c")
-        f0 = view.numeric(g, "f0_hz")
-        q = view.numeric(g, "q")
-        if temp is None or (f0 is None and q is None) or temp.size < 2:
-            continue
-        rows = (2 if f0 is not None else 0) + (1 if q is not None else 0)
-        ratios: list[float] = ([3.0, 1.3] if f0 is not None else []) + (
-            [2.0] if q is not None else []
-        )
-        fig, axes = new_figure(rows, height_ratios=ratios, size=(7.5, 6.0 if rows > 2 else 4.8))
-        segs = _monotonic_runs(temp)
-        seg_label = _up_down(temp, segs)
-        k_ax = 0
-        if f0 is not None:
-            _thermal_f0_panels(axes[0], axes[1], view, g, (temp, f0), segs, seg_label)
-            k_ax = 2
-        if q is not None:
-            labels = seg_label if f0 is None else [None] * len(segs)
-            _thermal_q_panel(axes[k_ax], view, g, (temp, q), segs, labels)
-        axes[-1].set_xlabel(view.label(g, "temp_c"))
-        axes[0].set_title(f"/entry/{g}: resonance vs temperature")
-        out.append(
-            PlotSpec(
-                name=f"thermal-{g}",
-                title="Resonance vs temperature",
-                figure=fig,
-                caption=(
-                    f"/entry/{g}: "
-                    + (
-                        "f0 vs temperature with a straight-line fit (TCF), residuals"
-                        if f0 is not None
-                        else ""
-                    )
-                    + ("; " if f0 is not None and q is not None else "")
-                    + ("Q vs temperature" if q is not None else "")
-                    + "."
-                ),
-                kind="thermal",
-            )
-        )
+        for die, die_view in per_die_views(view, g):
+            spec = _thermal_plot(die_view, g, die)
+            if spec is not None:
+                out.append(spec)
     return out
+
+
+def _thermal_plot(view: RunView, g: str, die: str) -> PlotSpec | None:
+    """The f(T)/Q(T) figure of one die's rows of group ``g`` (None: not a thermal group)."""
+    temp = view.numeric(g, "temp_c")
+    f0 = view.numeric(g, "f0_hz")
+    q = view.numeric(g, "q")
+    if temp is None or (f0 is None and q is None) or temp.size < 2:
+        return None
+    rows = (2 if f0 is not None else 0) + (1 if q is not None else 0)
+    ratios: list[float] = ([3.0, 1.3] if f0 is not None else []) + ([2.0] if q is not None else [])
+    fig, axes = new_figure(rows, height_ratios=ratios, size=(7.5, 6.0 if rows > 2 else 4.8))
+    segs = _monotonic_runs(temp)
+    seg_label = _up_down(temp, segs)
+    k_ax = 0
+    if f0 is not None:
+        _thermal_f0_panels(axes[0], axes[1], view, g, (temp, f0), segs, seg_label, die)
+        k_ax = 2
+    if q is not None:
+        labels = seg_label if f0 is None else [None] * len(segs)
+        _thermal_q_panel(axes[k_ax], view, g, (temp, q), segs, labels)
+    axes[-1].set_xlabel(view.label(g, "temp_c"))
+    on = f", {die}" if die else ""
+    axes[0].set_title(f"/entry/{g}: resonance vs temperature{on}")
+    return PlotSpec(
+        name=f"thermal-{g}" + (f"-{die}" if die else ""),
+        title=f"Resonance vs temperature{on}",
+        figure=fig,
+        caption=(
+            f"/entry/{g}: "
+            + (
+                "f0 vs temperature with a straight-line fit (TCF), residuals"
+                if f0 is not None
+                else ""
+            )
+            + ("; " if f0 is not None and q is not None else "")
+            + ("Q vs temperature" if q is not None else "")
+            + (f"; die {die} only (each die has its own fit)" if die else "")
+            + "."
+        ),
+        kind="thermal",
+    )
 
 
 def _monotonic_runs(x: FloatArray) -> list[slice]:
@@ -370,8 +378,10 @@ def _thermal_f0_panels(
     data: tuple[FloatArray, FloatArray],
     segs: Sequence[slice],
     seg_label: Sequence[str],
+    die: str = "",
 ) -> None:
-    """f0 vs temperature with its straight-line fit (df/dT, TCF) and the residuals."""
+    """f0 vs temperature with its straight-line fit (df/dT, TCF) and the residuals; the run's
+    stored TCF of the die beside the line's."""
     temp, f0 = data
     err = _errors_of(view, g, "f0_hz", f0.size)
     keep = finite(temp, f0)
@@ -388,13 +398,19 @@ def _thermal_f0_panels(
     f_mid = slope * float(np.nanmean(temp[keep])) + icpt
     tcf = slope / f_mid * 1e6
     tcf_err = slope_err / f_mid * 1e6 if math.isfinite(slope_err) else None
-    text_box(
-        a1,
-        [
-            f"df/dT = {format_quantity(slope, 'Hz/°C', slope_err)}",
-            f"TCF = {format_quantity(tcf, 'ppm/°C', tcf_err)}",
-        ],
-    )
+    lines = [
+        f"df/dT = {format_quantity(slope, 'Hz/°C', slope_err)}",
+        f"TCF (this line, at mean T) = {format_quantity(tcf, 'ppm/°C', tcf_err)}",
+    ]
+    stored = view.run.results.get(f"{die}.tcf_ppm_per_c" if die else "tcf_ppm_per_c")
+    if stored is not None and isinstance(stored.value, int | float):
+        err_res = view.run.results.get(f"{die}.tcf_err_ppm_per_c" if die else "tcf_err_ppm_per_c")
+        err_v = err_res.value if err_res is not None else stored.error
+        err_f = float(err_v) if isinstance(err_v, int | float) else None
+        lines.append(
+            f"stored result TCF (at T_ref) = {format_quantity(stored.value, 'ppm/°C', err_f)}"
+        )
+    text_box(a1, lines)
     a1.ticklabel_format(axis="y", useOffset=False)
     a1.set_ylabel(view.label(g, "f0_hz"))
     a1.legend(fontsize=8, loc="lower left")

@@ -33,7 +33,7 @@ def format_result(result: Mapping[str, Any]) -> str:
 def _die_of(name: str, devices: Sequence[str]) -> tuple[str | None, str]:
     """The die a result belongs to and its name without the die prefix."""
     for d in devices:
-        for prefix in (f"{d}_", f"{d.replace('-', '_')}_"):
+        for prefix in (f"{d}.", f"{d}_", f"{d.replace('-', '_')}_"):
             if name.startswith(prefix):
                 return d, name[len(prefix) :]
     return (devices[0], name) if len(devices) == 1 else (None, name)

@@ -15,6 +15,7 @@ import h5py
 import numpy as np
 import numpy.typing as npt
 
+from labgyro.report._format import display_units
 from labgyro.run import RunFile, open_run_file, read_run, read_value
 
 __all__ = ["FloatArray", "RunView"]
@@ -143,8 +144,8 @@ class RunView:
     def label(self, group: str, name: str, units: str | None = None) -> str:
         """Axis label ``long_name (units)`` of a field; ``units`` overrides the file's."""
         text = self.long_names.get(group, {}).get(name) or name
-        u = self.units(group, name) if units is None else units
-        return f"{text} ({u})" if u and u != "1" else text
+        u = display_units(self.units(group, name) if units is None else units)
+        return f"{text} ({u})" if u else text
 
     def title(self, group: str) -> str:
         """Title of NXdata ``group``, or its name."""

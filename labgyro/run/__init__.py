@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from labgyro.run._catalog import (
     NotARunFileError,
+    error_partner,
     find_runs,
     iter_run_files,
     open_run_file,
@@ -79,6 +80,7 @@ __all__ = [
     "Suspender",
     "Suspension",
     "data_frames",
+    "error_partner",
     "export_run",
     "find_runs",
     "flag_suspender",

@@ -24,6 +24,7 @@ from labgyro.run._nexus import NotARunFileError, open_run_file, read_value
 __all__ = [
     "RUN_SUFFIXES",
     "NotARunFileError",
+    "error_partner",
     "find_runs",
     "iter_run_files",
     "open_run_file",
@@ -118,7 +119,28 @@ def _results(entry: h5py.Group) -> dict[str, dict[str, Any]]:
     for name, entry_value in values.items():
         err = errors.get(name)
         entry_value["error"] = err if err is not None and math.isfinite(err) else None
+    for name, entry_value in values.items():
+        if entry_value["error"] is None:
+            partner = error_partner(name, values)
+            if partner is not None:
+                err_value = values[partner]["value"]
+                if isinstance(err_value, int | float) and math.isfinite(err_value):
+                    entry_value["error"] = float(err_value)
     return values
+
+
+def error_partner(name: str, names: Iterable[str]) -> str | None:
+    """The result that holds the error of ``name`` when it is stored as its own result:
+    ``tcf_ppm_per_c`` -> ``tcf_err_ppm_per_c`` (``_err`` before the units), or
+    ``<name>_err`` / ``<name>_error``."""
+    pool = set(names)
+    head, sep, tail = name.rpartition(".")
+    prefix, short = (head + sep, tail) if sep else ("", name)
+    candidates = [f"{name}_err", f"{name}_error"]
+    candidates += [
+        prefix + short[:i] + "_err" + short[i:] for i, c in enumerate(short) if c == "_" and i
+    ]
+    return next((c for c in candidates if c in pool and c != name), None)
 
 
 def _devices(entry: h5py.Group) -> list[str]:
@@ -194,24 +216,16 @@ def summarize_run(
 def _pick(
     results: Mapping[str, dict[str, Any]], keys: Mapping[str, str], devices: list[str]
 ) -> dict[str, dict[str, Any]]:
-    """The results named by ``keys``, also as ``<device>_<key>`` for multi-die runs."""
+    """The results named by ``keys``, also as ``<die>.<key>`` or ``<die>_<key>`` (multi-die
+    runs: one entry per die, never pooled)."""
     picked: dict[str, dict[str, Any]] = {}
+    prefixes = [f"{d}{sep}" for d in devices for sep in (".", "_")]
+    prefixes += [f"{d.replace('-', '_')}_" for d in devices]
     for dotted in keys:
         name = result_key(dotted)
-        for candidate in [
-            name,
-            *(f"{d}_{name}" for d in devices),
-            *(f"{name}_{d}" for d in devices),
-        ]:
-            if candidate in results:
+        for candidate in [name, *(p + name for p in prefixes)]:
+            if candidate in results and candidate not in picked:
                 picked[candidate] = results[candidate]
-        for other in results:
-            if (
-                other.endswith(f"_{name}")
-                and other not in picked
-                and other[: -len(name) - 1] in {d.replace("-", "_") for d in devices}
-            ):
-                picked[other] = results[other]
     return picked
 
 
