@@ -42,6 +42,7 @@ from labgyro.cli._report import add_report_parser, cmd_report
 from labgyro.cli._run import add_procedure_parser, add_run_parser
 from labgyro.cli._runs import add_runs_parser, add_summary_parser
 from labgyro.cli._sim import add_sim_parser
+from labgyro.cli._watch import add_watch_parser
 from labgyro.core import InstrumentError, InterlockError, LabgyroError, StationConfigError
 
 __all__ = [
@@ -83,6 +84,7 @@ def _parser() -> argparse.ArgumentParser:
     add_runs_parser(sub)
     add_summary_parser(sub)
     add_export_parser(sub)
+    add_watch_parser(sub)
     return p
 
 

@@ -29,6 +29,7 @@ from labgyro.report._folder import FolderReport, report_folder, report_run
 from labgyro.report._format import display_units, format_plain, format_quantity
 from labgyro.report._html import RenderedPlot, render_html, report_title
 from labgyro.report._keys import KeyRow, human_name, key_rows
+from labgyro.report._live import LIVE_JS, LIVE_PAGE, live_state
 from labgyro.report._plots import (
     ANY_PROCEDURE,
     MAX_LINE_POINTS,
@@ -60,6 +61,8 @@ from labgyro.report._view import RunView
 
 __all__ = [
     "ANY_PROCEDURE",
+    "LIVE_JS",
+    "LIVE_PAGE",
     "MAX_LINE_POINTS",
     "PLOTTERS",
     "DieTable",
@@ -80,6 +83,7 @@ __all__ = [
     "human_name",
     "key_rows",
     "linear_fit",
+    "live_state",
     "make_plots",
     "make_report",
     "new_figure",

@@ -1,0 +1,125 @@
+"""``labgyro watch RUN.h5 [--port N]``: a live page of a run while it is written.
+
+Serves, on 127.0.0.1 only, a page that reads the run file once a second (SWMR read without
+the HDF5 file lock, so the writing run is not disturbed) and redraws the followed series
+(tracked frequency, Allan deviation so far, plate temperature, a procedure's main signal),
+the status, warnings, suspensions and the results so far. Ctrl-C (or ``--duration-s``)
+stops it. Exit codes: 0 stopped, 3 no such run file or the port is taken.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+
+from labgyro.cli._common import EXIT_OK
+from labgyro.core import StationConfigError, dumps_strict
+
+__all__ = ["add_watch_parser", "cmd_watch", "serve_live"]
+
+DEFAULT_PORT = 8765
+
+
+def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
+    from labgyro.report import LIVE_JS, LIVE_PAGE, live_state
+
+    class Handler(BaseHTTPRequestHandler):
+        def log_message(self, format: str, *args: Any) -> None:
+            return
+
+        def _send(self, body: bytes, ctype: str, code: int = 200) -> None:
+            self.send_response(code)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def do_GET(self) -> None:
+            route = self.path.split("?", 1)[0]
+            if route == "/":
+                self._send(LIVE_PAGE.encode(), "text/html; charset=utf-8")
+            elif route == "/live.js":
+                self._send(LIVE_JS.encode(), "text/javascript; charset=utf-8")
+            elif route == "/state.json":
+                try:
+                    body = dumps_strict(live_state(path)).encode()
+                except (OSError, ValueError, KeyError) as exc:
+                    err = {"error": f"{type(exc).__name__}: {exc}"}
+                    self._send(json.dumps(err).encode(), "application/json", 503)
+                    return
+                self._send(body, "application/json")
+            elif route == "/favicon.ico":
+                self._send(b"", "image/x-icon", 204)
+            else:
+                self._send(b"not found", "text/plain", 404)
+
+    return Handler
+
+
+def serve_live(path: str | Path, port: int = DEFAULT_PORT) -> ThreadingHTTPServer:
+    """Start the live page of ``path`` on 127.0.0.1:``port`` (0: a free port) in a daemon
+    thread; return the server (``server.server_address[1]`` is the port; ``shutdown()``
+    stops it)."""
+    p = Path(path)
+    if not p.is_file():
+        raise StationConfigError(str(p), "RUN.h5", "no such run file")
+    try:
+        server = ThreadingHTTPServer(("127.0.0.1", port), _handler(p))
+    except OSError as exc:
+        raise StationConfigError("<command line>", "--port", f"cannot listen: {exc}") from None
+    threading.Thread(target=server.serve_forever, daemon=True, name="labgyro-watch").start()
+    return server
+
+
+def add_watch_parser(sub: Any) -> None:
+    """Add ``labgyro watch`` to the top-level sub-parsers."""
+    w = sub.add_parser(
+        "watch",
+        help="live page of a run file while it is written (127.0.0.1)",
+        description=(
+            "Serve a live page of RUN.h5 on http://127.0.0.1:PORT/ that re-reads the file "
+            "once a second while the run writes it (SWMR, no file lock): the followed "
+            "series, status, warnings, suspensions and results so far. Ctrl-C stops it."
+        ),
+    )
+    w.add_argument("file", metavar="RUN.h5", help="run file (being written, or finished)")
+    w.add_argument(
+        "--port",
+        type=int,
+        default=DEFAULT_PORT,
+        help=f"TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0: any free port)",
+    )
+    w.add_argument(
+        "--duration-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="stop after S wall seconds (default: run until Ctrl-C)",
+    )
+    w.set_defaults(func=cmd_watch)
+
+
+def cmd_watch(args: argparse.Namespace) -> int:
+    """Serve the live page until Ctrl-C or ``--duration-s``."""
+    if not 0 <= args.port <= 65535:
+        raise StationConfigError("<command line>", "--port", f"not a TCP port: {args.port}")
+    server = serve_live(args.file, args.port)
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    print(f"{'watching':<10} {args.file}\n{'page':<10} {url}", flush=True)
+    try:
+        end = None if args.duration_s is None else time.monotonic() + args.duration_s
+        while end is None or time.monotonic() < end:
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        print("labgyro watch: stopped", file=sys.stderr)
+    finally:
+        server.shutdown()
+        server.server_close()
+    return EXIT_OK

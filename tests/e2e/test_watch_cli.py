@@ -1,0 +1,129 @@
+"""``labgyro watch``: the live page follows a run file while samples are added to it.
+
+The run file is written with :class:`labgyro.run.Run` (a track record); between two reads
+more samples are appended, as a running procedure does, and the state the page polls
+grows. The page itself is loaded in headless Chromium (skipped, with the reason, when no
+Chromium is installed): its script must have redrawn it several times, drawn the series
+and left the console clean.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+
+from labgyro.cli import main
+from labgyro.cli._watch import serve_live
+from labgyro.core import SimClock
+from labgyro.run import Field, Result, Run
+
+CHROMIUM = next(
+    (p for n in ("chromium", "chromium-browser", "google-chrome") if (p := shutil.which(n))),
+    None,
+)
+
+
+class Station:
+    def snapshot(self) -> dict[str, Any]:
+        return {}
+
+    def safe_state(self) -> dict[str, str | None]:
+        return {"hf2li": None}
+
+
+def _append(path: Path, t: np.ndarray, f: np.ndarray) -> None:
+    with h5py.File(path, "r+") as h:
+        for name, values in (("time", t), ("frequency", f)):
+            ds = h["entry/track"][name]
+            n = ds.shape[0]
+            ds.resize((n + values.size,))
+            ds[n:] = values
+
+
+@pytest.fixture(scope="module")
+def track_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("watch") / "track.h5"
+    run = Run(
+        path,
+        procedure="track",
+        station=Station(),
+        clock=SimClock(start_epoch=1.7e9),
+        sample={"id": "cantilever-1"},
+        settings={"device": "cantilever-1"},
+        program_version="0.1.0",
+    )
+    with run:
+        s = run.create_data(
+            "track",
+            [Field("time", "s"), Field("frequency", "Hz")],
+            signal="frequency",
+            axes=["time"],
+        )
+        s.append(time=np.arange(1000) * 1e-3, frequency=40189.0 + 1e-3 * np.sin(np.arange(1000)))
+        run.write_results({"f_drive_hz": Result(40189.0, "Hz", 1e-3)})
+    return path
+
+
+@pytest.fixture(scope="module")
+def server(track_file: Path) -> Iterator[str]:
+    srv = serve_live(track_file, 0)
+    yield f"http://127.0.0.1:{srv.server_address[1]}/"
+    srv.shutdown()
+    srv.server_close()
+
+
+def _state(url: str) -> dict[str, Any]:
+    with urllib.request.urlopen(url + "state.json", timeout=30) as r:
+        return json.loads(r.read())
+
+
+def test_the_state_follows_samples_added_to_the_file(server: str, track_file: Path) -> None:
+    first = _state(server)
+    track = next(s for s in first["series"] if s["id"] == "track-frequency")
+    assert track["n"] == 1000 and track["units"] == "Hz" and len(track["x"]) == 600
+    assert first["summary"]["procedure"] == "track"
+    _append(track_file, 1.0 + np.arange(500) * 1e-3, np.full(500, 40189.5))
+    second = next(s for s in _state(server)["series"] if s["id"] == "track-frequency")
+    assert second["n"] == 1500 and max(second["y"]) == 40189.5
+    assert server.startswith("http://127.0.0.1:")
+
+
+def test_watch_refuses_a_missing_file_with_exit_3(tmp_path: Path) -> None:
+    assert main(["watch", str(tmp_path / "missing.h5"), "--port", "0"]) == 3
+
+
+@pytest.mark.skipif(CHROMIUM is None, reason="no Chromium installed (apt-get install chromium)")
+def test_the_page_updates_and_draws_in_chromium(server: str) -> None:
+    assert CHROMIUM is not None
+    proc = subprocess.run(
+        [
+            CHROMIUM,
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--enable-logging=stderr",
+            "--v=0",
+            "--virtual-time-budget=4000",
+            "--dump-dom",
+            server,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    dom = proc.stdout
+    assert 'id="title">labgyro watch: track on cantilever-1<' in dom
+    updates = int(dom.split('id="updates">', 1)[1].split("<", 1)[0])
+    assert updates >= 2  # redrawn at least once a second
+    assert 'data-points="600"' in dom  # the tracked frequency, drawn as its envelope
+    console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
+    assert not [ln for ln in console if "Uncaught" in ln or "Refused" in ln or "rror" in ln]
