@@ -335,7 +335,7 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
     slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\((?:deg|°)/s\)", rate_box)
     assert slope is not None and float(slope.group(1)) == pytest.approx(2.78e-3 + 3e-5, rel=0.05)
     th_box = " ".join(t.get_text() for t in by["thermal-thermal"].figure.get_axes()[0].texts)
-    tcf = re.search(r"TCF = (-?[\d.]+)", th_box)
+    tcf = re.search(r"TCF \(this line, at mean T\) = (-?[\d.]+)", th_box)
     assert tcf is not None and float(tcf.group(1)) == pytest.approx(-30.0, rel=0.02)
     assert len(by["thermal-thermal"].figure.get_axes()) == 3  # f0, residuals, Q
     legend = [
