@@ -137,9 +137,22 @@ def new_figure(
     size: tuple[float, float] = (7.5, 4.5),
     sharex: bool = True,
 ) -> tuple[Figure, list[Axes]]:
-    """A figure on the Agg canvas with ``rows`` stacked axes (constrained layout)."""
-    fig = Figure(figsize=size, layout="constrained")
+    """A figure on the Agg canvas with ``rows`` stacked axes.
+
+    Margins are fixed in inches (room for tick labels, an axis label and a title) rather
+    than computed by a layout engine at every draw: the constrained layout cost about 40 %
+    of a report's time.
+    """
+    fig = Figure(figsize=size)
     FigureCanvasAgg(fig)
+    width, height = size
+    fig.subplots_adjust(
+        left=0.95 / width,
+        right=1.0 - 0.2 / width,
+        bottom=0.55 / height,
+        top=1.0 - 0.4 / height,
+        hspace=0.35 / max(1.0, height / rows),
+    )
     grid = fig.subplots(
         rows,
         1,
@@ -239,8 +252,10 @@ def _find(view: RunView, group: str, patterns: Sequence[str], signal: str, n: in
 
 
 def _model_field(view: RunView, group: str, signal: str, n: int) -> str | None:
+    """The field that models ``signal`` (same units, and values on the signal's scale: a
+    fitted line's absolute value is not a model of residuals)."""
     found = _find(view, group, _MODEL_NAMES, signal, n)
-    if found is not None:
+    if found is not None and _on_scale(view, group, signal, found):
         return found
     units = view.units(group, signal)
     for name in view.run.data.get(group, {}):
@@ -250,9 +265,18 @@ def _model_field(view: RunView, group: str, signal: str, n: int) -> str | None:
             and view.units(group, name) == units
         ):
             arr = view.numeric(group, name)
-            if arr is not None and arr.size == n:
+            if arr is not None and arr.size == n and _on_scale(view, group, signal, name):
                 return name
     return None
+
+
+def _on_scale(view: RunView, group: str, signal: str, model: str) -> bool:
+    """Whether ``model`` lies on the scale of ``signal`` (within ten of its spans)."""
+    y, m = view.numeric(group, signal), view.numeric(group, model)
+    if y is None or m is None or not np.isfinite(y).any() or not np.isfinite(m).any():
+        return False
+    span = float(np.nanmax(y) - np.nanmin(y)) or float(np.nanmax(np.abs(y))) or 1.0
+    return bool(abs(float(np.nanmedian(m)) - float(np.nanmedian(y))) <= 10.0 * span)
 
 
 def text_box(ax: Axes, lines: Sequence[str], loc: str = "upper right") -> None:
