@@ -166,6 +166,12 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
         if series is None:
             continue
         sig, tau_name, tau, dev, band = series
+        # a rate deviation is drawn in °/h, the units the results are quoted in
+        units = view.units(g, sig)
+        per_s = _RATE_UNITS.get(units) == 1.0
+        scale, shown = (3600.0, "°/h") if per_s else (1.0, units)
+        dev = dev * scale
+        band = (band[0] * scale, band[1] * scale) if band is not None else None
         fig, (ax,) = new_figure(1, size=(7.5, 5.2))
         if band is not None:
             conf = view.result("confidence")
@@ -176,12 +182,13 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
         ax.plot(tau, dev, "o-", ms=3.5, lw=1, color="C0", label="Allan deviation")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        factor = _RATE_UNITS.get(view.units(g, sig))
+        factor = _RATE_UNITS.get(units)
+        factor = factor * scale if factor is not None else None
         lines = _allan_terms(ax, view, tau, dev, factor) if factor is not None else []
         text_box(ax, lines, loc="upper right")
         ax.legend(fontsize=8, loc="lower left")
         ax.set_xlabel(view.label(g, tau_name))
-        ax.set_ylabel(view.label(g, sig))
+        ax.set_ylabel(view.label(g, sig, units=shown))
         ax.set_title(f"/entry/{g}: {view.title(g)}" if view.title(g) != g else "Allan deviation")
         out.append(
             PlotSpec(
@@ -192,6 +199,7 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
                     f"Overlapping Allan deviation of /entry/{g}"
                     + (" with its confidence band" if band is not None else "")
                     + (" and the IEEE 952 noise terms from the results" if lines else "")
+                    + (" (stored in °/s, drawn in °/h)" if per_s else "")
                     + "."
                 ),
                 kind="allan",
