@@ -18,10 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from labgyro.cli._batch import add_batch_args, analyze_one, is_batch, run_batch
 from labgyro.cli._common import EXIT_FAILED, EXIT_OK, emit
 from labgyro.core import StationConfigError
 
-__all__ = ["add_analyze_parser", "analyze_zero_rate", "cmd_analyze"]
+__all__ = ["add_analyze_parser", "analyze_file", "analyze_zero_rate", "cmd_analyze"]
 
 
 def add_analyze_parser(sub: Any) -> None:
@@ -37,8 +38,9 @@ def add_analyze_parser(sub: Any) -> None:
         ),
         allow_abbrev=False,
     )
-    a.add_argument("file", metavar="FILE.h5", help="labgyro run file")
+    a.add_argument("file", metavar="FILE.h5", help="run file, or a folder or glob (batch)")
     a.add_argument("--json", action="store_true", help="print one JSON object")
+    add_batch_args(a)
     a.set_defaults(func=cmd_analyze)
 
 
@@ -142,12 +144,22 @@ def _recorded_vs(out: dict[str, Any], rf: Any, keys: list[str]) -> None:
 
 def cmd_analyze(args: argparse.Namespace) -> int:
     """Print the file's identity and status and its procedure's re-analysis."""
+    if is_batch(args.file):
+        return run_batch(args, args.file, analyze_one)
+    out = analyze_file(args.file)
+    emit(out, args.json)
+    return EXIT_OK if "analysis_error" not in out else EXIT_FAILED
+
+
+def analyze_file(path: str) -> dict[str, Any]:
+    """The re-analysis object of one run file: what was computed, ``not_computed`` (what
+    could not be, and why) and ``analysis_error`` when nothing could be computed."""
     from labgyro.run import read_run
 
     try:
-        rf = read_run(args.file)
+        rf = read_run(path)
     except (FileNotFoundError, ValueError, OSError) as exc:
-        raise StationConfigError(str(args.file), "FILE", str(exc)) from None
+        raise StationConfigError(str(path), "FILE", str(exc)) from None
     status = "interrupted" if rf.interrupted else rf.status
     out: dict[str, Any] = {
         "file": str(rf.path),
@@ -178,5 +190,6 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         )
     if not_computed:
         out["not_computed"] = not_computed
-    emit(out, args.json)
-    return EXIT_FAILED if "analysis" in not_computed else EXIT_OK
+    if "analysis" in not_computed:
+        out["analysis_error"] = not_computed["analysis"]
+    return out

@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from labgyro.cli._batch import add_batch_args, is_batch, report_one, run_batch
 from labgyro.core import LabgyroError, StationConfigError
 
 __all__ = ["add_report_parser", "cmd_report", "main"]
@@ -44,8 +45,9 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
     r.add_argument(
         "file",
         metavar="FILE.h5",
-        help="labgyro run file, or a folder of them (or its index.json): then every run "
-        "file is reported and an index.html links them",
+        help="labgyro run file, or a folder of them (or its index.json): every run file "
+        "reported in this process and an index.html linking them; with --scheduler or "
+        "--workers, or a glob: batch on Dask, each report beside its file",
     )
     r.add_argument(
         "--out",
@@ -55,6 +57,7 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
     )
     r.add_argument("--dpi", type=int, default=100, help="resolution of the PNGs (default 100)")
     r.add_argument("--json", action="store_true", help="print one JSON object")
+    add_batch_args(r)
     r.set_defaults(func=cmd_report)
 
 
@@ -81,8 +84,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     if args.dpi <= 0:
         raise ValueError(f"--dpi must be a positive integer, got {args.dpi}")
     target = Path(args.file)
-    if target.is_dir() or target.name == "index.json":
+    on_dask = getattr(args, "scheduler", None) is not None or getattr(args, "workers", None)
+    if (target.is_dir() or target.name == "index.json") and not on_dask:
         return _report_folder(args, target)
+    if is_batch(args.file):  # a folder or a glob: every file, on Dask (labgyro.cli._batch)
+        if args.out is not None or args.dpi != 100:
+            raise ValueError("batch report: each report goes beside its file (no --out/--dpi)")
+        return run_batch(args, args.file, report_one)
     try:
         view = RunView.load(args.file)
     except (FileNotFoundError, ValueError, OSError) as exc:

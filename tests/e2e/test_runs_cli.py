@@ -155,7 +155,6 @@ def test_bad_inputs_are_refused_with_exit_3(tmp_path: Path) -> None:
         )
         == 3
     )
-    assert main(["analyze", str(tmp_path)]) == 3
     with pytest.raises(SystemExit) as exc:  # no prefix abbreviations of options
         main(["export", str(tmp_path / "x.h5"), "--form", "csv", "--out", "x"])
     assert exc.value.code == 2
