@@ -39,6 +39,7 @@ from labgyro.cli._common import (
     terminated_error,
     terminated_if_made,
 )
+from labgyro.cli._parser import LabgyroParser
 from labgyro.core import InstrumentError, InterlockError, LabgyroError, StationConfigError
 
 if TYPE_CHECKING:
@@ -106,6 +107,26 @@ COMMANDS: dict[str, Command] = {
         "add_analyze_parser",
         "re-analyze a run file (or a folder/glob of them)",
     ),
+    "runs": Command(
+        "labgyro.cli._runs",
+        "add_runs_parser",
+        "list and filter run files (procedure, die, status, key results)",
+    ),
+    "summary": Command(
+        "labgyro.cli._runs",
+        "add_summary_parser",
+        "cross-die, cross-run table and HTML page of a folder of run files",
+    ),
+    "export": Command(
+        "labgyro.cli._export",
+        "add_export_parser",
+        "export a run file's results and series to CSV, Parquet or netCDF",
+    ),
+    "watch": Command(
+        "labgyro.cli._watch",
+        "add_watch_parser",
+        "live page of a run file while it is written (127.0.0.1)",
+    ),
     "campaign": Command(
         "labgyro.cli._campaign",
         "add_campaign_parser",
@@ -145,12 +166,12 @@ def __getattr__(name: str) -> Any:
 def _parser() -> argparse.ArgumentParser:
     """The ``labgyro`` parser: every sub-command's, or only the one :func:`main` selected
     (the others by name and help line, never parsed: argparse only parses the one given)."""
-    p = argparse.ArgumentParser(
+    p = LabgyroParser(
         prog="labgyro",
         description="Characterize FM MEMS gyroscopes on a real or simulated bench.",
     )
     p.add_argument("--version", action="version", version=f"labgyro {__version__}")
-    sub = p.add_subparsers(dest="command", required=True)
+    sub: Any = p.add_subparsers(dest="command", required=True, parser_class=LabgyroParser)
     selected = _SELECTED.get()
     for name, command in COMMANDS.items():
         if selected is None or selected == name:

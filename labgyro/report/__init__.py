@@ -25,15 +25,21 @@ from __future__ import annotations
 
 from labgyro.report import _plotters as _plotters  # registers the procedure plotters
 from labgyro.report import _plotters_content as _plotters_content  # and the "*" ones
-from labgyro.report._format import format_plain, format_quantity
+from labgyro.report._folder import FolderReport, report_folder, report_run
+from labgyro.report._format import display_units, format_plain, format_quantity
 from labgyro.report._html import RenderedPlot, render_html, report_title
+from labgyro.report._keys import KeyRow, human_name, key_rows
+from labgyro.report._live import LIVE_JS, LIVE_PAGE, live_state
 from labgyro.report._plots import (
     ANY_PROCEDURE,
+    MAX_LINE_POINTS,
     PLOTTERS,
     PlotSpec,
     Plotter,
+    envelope,
     make_plots,
     new_figure,
+    per_die_views,
     plot_log,
     plot_nxdata,
     plotters_for,
@@ -44,30 +50,55 @@ from labgyro.report._plots import (
 from labgyro.report._plotters import resonance_plot
 from labgyro.report._plotters_content import linear_fit
 from labgyro.report._report import Report, default_out_dir, make_report
+from labgyro.report._summary import (
+    DieTable,
+    die_table,
+    format_result,
+    render_summary_html,
+    run_rows,
+)
 from labgyro.report._view import RunView
 
 __all__ = [
     "ANY_PROCEDURE",
+    "LIVE_JS",
+    "LIVE_PAGE",
+    "MAX_LINE_POINTS",
     "PLOTTERS",
+    "DieTable",
+    "FolderReport",
+    "KeyRow",
     "PlotSpec",
     "Plotter",
     "RenderedPlot",
     "Report",
     "RunView",
     "default_out_dir",
+    "die_table",
+    "display_units",
+    "envelope",
     "format_plain",
     "format_quantity",
+    "format_result",
+    "human_name",
+    "key_rows",
     "linear_fit",
+    "live_state",
     "make_plots",
     "make_report",
     "new_figure",
+    "per_die_views",
     "plot_log",
     "plot_nxdata",
     "plotters_for",
     "recognise_procedure",
     "register_plotter",
     "render_html",
+    "render_summary_html",
+    "report_folder",
+    "report_run",
     "report_title",
     "resonance_plot",
+    "run_rows",
     "text_box",
 ]

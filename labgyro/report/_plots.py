@@ -18,6 +18,7 @@ their data by name. Figures are :class:`matplotlib.figure.Figure` objects on the
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 from collections.abc import Callable, Sequence
@@ -136,9 +137,22 @@ def new_figure(
     size: tuple[float, float] = (7.5, 4.5),
     sharex: bool = True,
 ) -> tuple[Figure, list[Axes]]:
-    """A figure on the Agg canvas with ``rows`` stacked axes (constrained layout)."""
-    fig = Figure(figsize=size, layout="constrained")
+    """A figure on the Agg canvas with ``rows`` stacked axes.
+
+    Margins are fixed in inches (room for tick labels, an axis label and a title) rather
+    than computed by a layout engine at every draw: the constrained layout cost about 40 %
+    of a report's time.
+    """
+    fig = Figure(figsize=size)
     FigureCanvasAgg(fig)
+    width, height = size
+    fig.subplots_adjust(
+        left=0.95 / width,
+        right=1.0 - 0.2 / width,
+        bottom=0.55 / height,
+        top=1.0 - 0.4 / height,
+        hspace=0.35 / max(1.0, height / rows),
+    )
     grid = fig.subplots(
         rows,
         1,
@@ -175,6 +189,40 @@ def segments(x: FloatArray) -> tuple[list[slice], bool]:
     return [slice(a, b) for a, b in itertools.pairwise(edges) if b > a], False
 
 
+#: Most points a line is drawn with; longer series are drawn as their min/max envelope.
+MAX_LINE_POINTS = 4000
+
+
+def envelope(
+    x: FloatArray, y: FloatArray, max_points: int = MAX_LINE_POINTS
+) -> tuple[FloatArray, FloatArray]:
+    """``(x, y)`` decimated to at most ``max_points`` by a min/max envelope.
+
+    The series is cut into ``max_points // 2`` consecutive bins; each bin contributes its
+    minimum and its maximum (in their order), so spikes and the noise band stay visible
+    while a 1 M-sample recording costs a few thousand line vertices. Shorter series are
+    returned as they are.
+    """
+    n = int(y.size)
+    if n <= max_points or x.size != n:
+        return x, y
+    bins = max(1, max_points // 2)
+    edges = np.linspace(0, n, bins + 1).astype(np.int64)
+    xs = np.empty(2 * bins)
+    ys = np.empty(2 * bins)
+    for k in range(bins):
+        seg = y[edges[k] : edges[k + 1]]
+        if seg.size == 0 or not np.isfinite(seg).any():
+            xs[2 * k : 2 * k + 2] = x[edges[k]] if edges[k] < n else np.nan
+            ys[2 * k : 2 * k + 2] = np.nan
+            continue
+        i, j = int(np.nanargmin(seg)), int(np.nanargmax(seg))
+        a, b = (i, j) if i <= j else (j, i)
+        xs[2 * k], xs[2 * k + 1] = x[edges[k] + a], x[edges[k] + b]
+        ys[2 * k], ys[2 * k + 1] = seg[a], seg[b]
+    return xs, ys
+
+
 def log_scale(values: FloatArray) -> bool:
     """Whether positive ``values`` spanning more than three decades want a log axis."""
     v = values[np.isfinite(values)]
@@ -204,8 +252,10 @@ def _find(view: RunView, group: str, patterns: Sequence[str], signal: str, n: in
 
 
 def _model_field(view: RunView, group: str, signal: str, n: int) -> str | None:
+    """The field that models ``signal`` (same units, and values on the signal's scale: a
+    fitted line's absolute value is not a model of residuals)."""
     found = _find(view, group, _MODEL_NAMES, signal, n)
-    if found is not None:
+    if found is not None and _on_scale(view, group, signal, found):
         return found
     units = view.units(group, signal)
     for name in view.run.data.get(group, {}):
@@ -215,9 +265,18 @@ def _model_field(view: RunView, group: str, signal: str, n: int) -> str | None:
             and view.units(group, name) == units
         ):
             arr = view.numeric(group, name)
-            if arr is not None and arr.size == n:
+            if arr is not None and arr.size == n and _on_scale(view, group, signal, name):
                 return name
     return None
+
+
+def _on_scale(view: RunView, group: str, signal: str, model: str) -> bool:
+    """Whether ``model`` lies on the scale of ``signal`` (within ten of its spans)."""
+    y, m = view.numeric(group, signal), view.numeric(group, model)
+    if y is None or m is None or not np.isfinite(y).any() or not np.isfinite(m).any():
+        return False
+    span = float(np.nanmax(y) - np.nanmin(y)) or float(np.nanmax(np.abs(y))) or 1.0
+    return bool(abs(float(np.nanmedian(m)) - float(np.nanmedian(y))) <= 10.0 * span)
 
 
 def text_box(ax: Axes, lines: Sequence[str], loc: str = "upper right") -> None:
@@ -294,6 +353,8 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
                 color=color,
                 label=label,
             )
+        elif style == "-":
+            ax.plot(*envelope(x[sl], y[sl]), style, lw=1, color=color, label=label)
         else:
             ax.plot(x[sl], y[sl], style, ms=3, lw=1, color=color, label=label)
     if model is not None and model_name is not None:
@@ -318,6 +379,8 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
         extras.append(f"model: {model_name}, residuals below")
     if len(segs) > 1:
         extras.append(f"{len(segs)} segments")
+    if style == "-" and y.size > MAX_LINE_POINTS:
+        extras.append(f"drawn as its min/max envelope in {MAX_LINE_POINTS} points")
     caption = f"NXdata /entry/{group}: {what}, {y.size} points" + (
         f" ({'; '.join(extras)})" if extras else ""
     )
@@ -334,7 +397,7 @@ def plot_log(view: RunView, name: str) -> PlotSpec | str:
     if v.size == 0:
         return f"/entry/logs/{name}: no values logged; not plotted"
     fig, (ax,) = new_figure(1, size=(7.5, 3.2))
-    ax.plot(t, v, "o-" if v.size <= 60 else "-", ms=3, lw=1)
+    ax.plot(*envelope(t, v), "o-" if v.size <= 60 else "-", ms=3, lw=1)
     units = str(log.get("units", ""))
     label = view.log_long_names.get(name, name)
     ax.set_ylabel(f"{label} ({units})" if units else label)
@@ -352,6 +415,27 @@ def plot_log(view: RunView, name: str) -> PlotSpec | str:
 # --------------------------------------------------------------------------- all plots
 
 
+def per_die_views(view: RunView, group: str) -> list[tuple[str, RunView]]:
+    """One view per die of a group with a textual ``device`` column (a two-die thermal
+    run's plateaus): each holds only that die's rows of ``group``, so that nothing is ever
+    fitted or drawn across dies. ``[("", view)]`` for a single-die group."""
+    cols = view.run.data.get(group, {})
+    dev = cols.get("device")
+    if dev is None or np.asarray(dev).dtype.kind in "biuf":
+        return [("", view)]
+    ids = [str(d) for d in np.asarray(dev)]
+    dies = list(dict.fromkeys(ids))
+    if len(dies) < 2:
+        return [(dies[0] if dies else "", view)]
+    out = []
+    for die in dies:
+        mask = np.asarray([d == die for d in ids])
+        sub = {k: np.asarray(v)[mask] if len(v) == mask.size else v for k, v in cols.items()}
+        run = dataclasses.replace(view.run, data={**view.run.data, group: sub})
+        out.append((die, dataclasses.replace(view, run=run)))
+    return out
+
+
 def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """Every plot of a run: the registered plotters', then the generic ones.
 
@@ -366,13 +450,17 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
         except Exception as exc:  # a broken plot must not cost the whole report
             notes.append(f"plot {fn.__name__} failed: {type(exc).__name__}: {exc}")
     for group in view.run.data:
-        try:
-            got = plot_nxdata(view, group)
-        except Exception as exc:
-            got = f"/entry/{group}: plot failed: {type(exc).__name__}: {exc}"
-        if isinstance(got, str):
-            notes.append(got)
-        else:
+        for die, die_view in per_die_views(view, group):
+            try:
+                got = plot_nxdata(die_view, group)
+            except Exception as exc:
+                got = f"/entry/{group}: plot failed: {type(exc).__name__}: {exc}"
+            if isinstance(got, str):
+                notes.append(got)
+                continue
+            if die:  # a multi-die table: one plot per die, never a line across dies
+                got.name, got.title = f"{got.name}-{die}", f"{got.title}, {die}"
+                got.caption += f"; die {die} only"
             plots.append(got)
     for name in view.run.logs:
         try:

@@ -8,7 +8,10 @@ and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage
 :class:`Suspender` (:func:`threshold_suspender`, :func:`flag_suspender`) with
 :meth:`Run.add_suspender`, :class:`SuspendTimeout`. Reading: :func:`read_run` ->
 :class:`RunFile`, :func:`read_suspensions` -> :class:`Suspension`. Resuming an unfinished
-run into its own file: :class:`Resume`. Generic helpers:
+run into its own file: :class:`Resume`. A catalog of run files (readable while being
+written): :func:`open_run_file`, :func:`summarize_run`, :func:`find_runs`; pandas/xarray
+views and exports: :func:`results_frame`, :func:`data_frames`, :func:`run_dataset`,
+:func:`export_run`. Generic helpers:
 :func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
 
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
@@ -21,7 +24,23 @@ disk (:class:`RunWriteError`).
 
 from __future__ import annotations
 
+from labgyro.run._catalog import (
+    NotARunFileError,
+    error_partner,
+    find_runs,
+    iter_run_files,
+    open_run_file,
+    result_key,
+    summarize_run,
+)
 from labgyro.run._events import RunEvent, RunSubscriber
+from labgyro.run._export import (
+    EXPORT_FORMATS,
+    data_frames,
+    export_run,
+    results_frame,
+    run_dataset,
+)
 from labgyro.run._guard import (
     RunFileBusyError,
     RunWriteError,
@@ -53,9 +72,11 @@ from labgyro.run._validate import InputFileError, validate_h5, validate_npz
 from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
+    "EXPORT_FORMATS",
     "DataStream",
     "Field",
     "InputFileError",
+    "NotARunFileError",
     "Result",
     "Resume",
     "Run",
@@ -74,15 +95,25 @@ __all__ = [
     "Suspension",
     "Terminated",
     "check_file_free",
+    "data_frames",
+    "error_partner",
+    "export_run",
     "file_holders",
+    "find_runs",
     "flag_suspender",
     "iso_time",
+    "iter_run_files",
     "open_live",
+    "open_run_file",
     "read_run",
     "read_suspensions",
     "read_tree",
     "read_value",
+    "result_key",
+    "results_frame",
+    "run_dataset",
     "source_revision",
+    "summarize_run",
     "threshold_suspender",
     "validate_h5",
     "validate_npz",

@@ -332,10 +332,10 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
     labels = [t.get_text() for t in ax.get_legend().get_texts()]
     assert "N (ARW)" in labels and any(lab.startswith("confidence interval") for lab in labels)
     rate_box = " ".join(t.get_text() for t in by["rate-rate_table"].figure.get_axes()[0].texts)
-    slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\(deg/s\)", rate_box)
+    slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\((?:deg|°)/s\)", rate_box)
     assert slope is not None and float(slope.group(1)) == pytest.approx(2.78e-3 + 3e-5, rel=0.05)
     th_box = " ".join(t.get_text() for t in by["thermal-thermal"].figure.get_axes()[0].texts)
-    tcf = re.search(r"TCF = (-?[\d.]+)", th_box)
+    tcf = re.search(r"TCF \(this line, at mean T\) = (-?[\d.]+)", th_box)
     assert tcf is not None and float(tcf.group(1)) == pytest.approx(-30.0, rel=0.02)
     assert len(by["thermal-thermal"].figure.get_axes()) == 3  # f0, residuals, Q
     legend = [
@@ -389,7 +389,7 @@ def test_registry_is_keyed_on_the_procedure_and_survives_a_broken_plotter(
 
 
 def test_format_quantity() -> None:
-    assert format_quantity(40174.09153, "Hz", 0.006675) == "40174.0915 ± 0.0067 Hz"
+    assert format_quantity(40174.09153, "Hz", 0.006675) == "40174.092 ± 0.007 Hz"
     assert format_quantity(1850.68, "1", 1.138) == "1850.7 ± 1.1"
     assert format_quantity(3.5000344e-12, "F", 1.996e-17) == "3.500034 ± 0.000020 pF"
     assert format_quantity(12345.6, "Hz", 123.4) == "12350 ± 120 Hz"
@@ -398,7 +398,7 @@ def test_format_quantity() -> None:
     assert format_quantity(True, None) == "yes"
     assert format_quantity(201, "1") == "201"
     assert format_quantity("drive", None) == "drive"
-    assert format_quantity(2.5e-5, "deg/s", 3e-7) == "(2.500 ± 0.030)e-5 deg/s"
+    assert format_quantity(2.5e-5, "deg/s", 3e-7) == "(2.500 ± 0.030)e-5 °/s"
     assert format_quantity(-1.19999999999988, "Hz", 2.3e-13) == "-1.2 ± 2.3e-13 Hz"
 
 
