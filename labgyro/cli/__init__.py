@@ -105,7 +105,7 @@ COMMANDS: dict[str, Command] = {
     "analyze": Command(
         "labgyro.cli._analyze",
         "add_analyze_parser",
-        "re-analyze a run file (or a folder/glob of them)",
+        "re-analyze a run file (any status, also while it is written)",
     ),
     "runs": Command(
         "labgyro.cli._runs",

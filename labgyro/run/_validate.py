@@ -126,7 +126,7 @@ def validate_h5(path: str | Path) -> None:
     """
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"no file at {path}")
+        raise FileNotFoundError(f"no file at {path}" + (" (a folder)" if path.is_dir() else ""))
     try:
         if not h5py.is_hdf5(path):
             raise _refuse(path, "file", "not a readable HDF5 file")

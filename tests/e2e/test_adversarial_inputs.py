@@ -180,10 +180,17 @@ def test_allan_reads_a_run_file_with_late_polls(tmp_path: Path) -> None:
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
         rc = main(["allan", str(path), "--dataset", "/entry/zr/rate"])
     assert rc == 0
-    assert "resampled to a uniform 1800 Hz" in out.getvalue()  # stated with the result
+    text = out.getvalue()
+    # block means of the median step (1/1800 s), stated with the result
+    assert "averaged into" in text and "uniform blocks of 0.0005556 s" in text
 
 
-def test_allan_still_refuses_an_irregular_axis(tmp_path: Path) -> None:
+def test_allan_states_the_block_means_of_an_irregular_axis(tmp_path: Path) -> None:
     path = _poll_record(tmp_path, "irregular.h5", 3)  # a third of the steps irregular
-    rc, err = _cli("allan", str(path), "--dataset", "/entry/zr/rate")
-    assert rc == 3 and "not uniform" in err
+    out = io.StringIO()
+    from labgyro.cli import main
+
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        rc = main(["allan", str(path), "--dataset", "/entry/zr/rate"])
+    assert rc == 0
+    assert "is not uniform" in out.getvalue() and "empty blocks interpolated" in out.getvalue()
