@@ -10,13 +10,21 @@ only does the arithmetic, step by step, because a loop closes at every step.
 
 Array layouts (``M`` modal coordinates, ``L`` current terms, ``D`` demodulators):
 
+* rate: ``mode_first`` (M,) the first modal coordinate of the mode's tone, ``g_rate``
+  (M, 2) its row of ``V⁻¹ ∂Λ/∂Ω V`` per °/s, ``rate_d`` (n,) the table rate's departure
+  from the plan's at each step (°/s).
 * modes: ``lam`` (M,) complex eigenvalue at the plan's frequency, ``wref`` (M,) the tone's
   angular frequency at the plan, ``osc`` (M,) oscillator, ``harm`` (M,) tone harmonic,
   ``b`` (M,) forcing at the plan's amplitude, ``scale_out``/``scale_pow`` (M,) which output's
   amplitude scales the forcing and with which power, ``y`` (M,) state; per step ``dlam``
   (M, n) frequency noise (j δω) and ``kick`` (M, n) thermomechanical increments.
-* terms: ``t_dem``, ``t_mode`` (-1: constant), ``t_conj``, ``t_coef``, ``t_out``,
-  ``t_pow``, ``t_dvec`` (L, 2) phase-vector difference to the demodulator's reference.
+* rows (``R`` tone envelopes ``X``): ``r_mode`` (R,) the tone's first modal coordinate,
+  ``r_vec`` (R, 2) its eigenvector row, so ``X_r = r_vec[r] · y[r_mode[r]:r_mode[r]+2]``.
+* terms (current lines ``coef · S_a · S_b`` with ``S`` a row, its conjugate or 1):
+  ``t_dem``, ``t_ra``/``t_rb`` (row, -1: the constant 1), ``t_ca``/``t_cb`` (conjugate),
+  ``t_coef``, ``t_out``, ``t_pow``, ``t_dvec`` (L, 2) phase-vector difference to the
+  demodulator's reference. A line with two displacement factors is thus evaluated exactly
+  at every step, as the open-loop path does.
 * demods: ``d_order``, ``d_a`` (e^{-dt/tc}), ``d_stages`` (D, 8), ``d_noise`` (D, n).
 * PLL ``p``: ``pll_i`` (2, 2) [on, demod], ``pll_f`` (2, 7) [setpoint, center, range, P, I,
   D, floor], ``pll_s`` (2, 4) [integral, last error, in-band time, locked].
@@ -52,9 +60,16 @@ def run_kernel(
     y: np.ndarray,
     dlam: np.ndarray,
     kick: np.ndarray,
+    mode_first: np.ndarray,
+    g_rate: np.ndarray,
+    rate_d: np.ndarray,
+    r_mode: np.ndarray,
+    r_vec: np.ndarray,
     t_dem: np.ndarray,
-    t_mode: np.ndarray,
-    t_conj: np.ndarray,
+    t_ra: np.ndarray,
+    t_rb: np.ndarray,
+    t_ca: np.ndarray,
+    t_cb: np.ndarray,
     t_coef: np.ndarray,
     t_out: np.ndarray,
     t_pow: np.ndarray,
@@ -79,125 +94,102 @@ def run_kernel(
     ymax: np.ndarray,
     unlocked_steps: np.ndarray,
 ) -> None:
-    """Advance every state in place (see the module docstring for the layouts)."""
-    n_dem = d_order.size
-    zin = np.zeros(n_dem, dtype=np.complex128)
+    """Advance every state in place (see the module docstring for the layouts).
+
+    The die's step (resonators, current lines, filters) is written out here and the loops'
+    in :func:`_step_loops` (inlined): each compiled call that takes the arrays cost ~0.1 µs
+    per step (measured: five helpers made a step 1.45x slower than one body).
+    """
+    zin = np.zeros(d_order.size, dtype=np.complex128)
+    x_rows = np.zeros(r_mode.size, dtype=np.complex128)
+    s_out = np.ones(amps.size)
+    y_old = np.zeros(y.size, dtype=np.complex128)
     for k in range(n):
-        _step_resonators(k, dt, lam, wref, osc, harm, b, scale_out, scale_pow, y, dlam, kick,
-                         f_osc, amps, amp_ref, ymax)  # fmt: skip
+        for o in range(amps.size):  # the PIDs' amplitude ratios to the plan's
+            s_out[o] = amps[o] / amp_ref[o] if amp_ref[o] > 0.0 else 1.0
+        # -- resonators: exact step with this step's detuning, forcing and noise; the table
+        # rate's departure from the plan's couples a tone's modes (held over the step)
+        y_old[:] = y
+        for m in range(lam.size):
+            lam_k = lam[m] + dlam[m, k] - 1j * (harm[m] * TWO_PI * f_osc[osc[m]] - wref[m])
+            e = np.exp(lam_k * dt)
+            force = b[m]
+            if scale_out[m] >= 0:
+                force = force * _power(s_out[scale_out[m]], scale_pow[m])
+            if rate_d[k] != 0.0:
+                f0 = mode_first[m]
+                force += rate_d[k] * (g_rate[m, 0] * y_old[f0] + g_rate[m, 1] * y_old[f0 + 1])
+            if lam_k != 0:
+                y[m] = y[m] * e + force * (e - 1.0) / lam_k + kick[m, k]
+            else:
+                y[m] = y[m] + force * dt + kick[m, k]
+            ymax[m] = max(ymax[m], abs(y[m]))
         for o in range(f_osc.size):
             ph_osc[o] = (ph_osc[o] + TWO_PI * f_osc[o] * dt) % TWO_PI
-        _demod_inputs(k, zin, d_noise, y, t_dem, t_mode, t_conj, t_coef, t_out, t_pow,
-                      t_dvec, ph_osc, amps, amp_ref)  # fmt: skip
-        _filter(k, zin, d_order, d_a, d_stages, z_out)
-        _step_plls(k, dt, z_out, f_osc, pll_i, pll_f, pll_s, unlocked_steps)
-        _step_pids(k, dt, z_out, amps, amp_max, pid_i, pid_f, pid_s)
+        # -- demodulator inputs: the current lines at each reference, plus input noise
+        for r in range(r_mode.size):
+            m0 = r_mode[r]
+            x_rows[r] = r_vec[r, 0] * y[m0] + r_vec[r, 1] * y[m0 + 1]
+        for d in range(zin.size):
+            zin[d] = d_noise[d, k]
+        for t in range(t_dem.size):
+            c = t_coef[t]
+            if t_ra[t] >= 0:
+                c = c * (np.conj(x_rows[t_ra[t]]) if t_ca[t] else x_rows[t_ra[t]])
+            if t_rb[t] >= 0:
+                c = c * (np.conj(x_rows[t_rb[t]]) if t_cb[t] else x_rows[t_rb[t]])
+            if t_out[t] >= 0 and t_pow[t] != 0.0:
+                c = c * _power(s_out[t_out[t]], t_pow[t])
+            phase = t_dvec[t, 0] * ph_osc[0] + t_dvec[t, 1] * ph_osc[1]
+            if phase != 0.0:
+                c = c * np.exp(1j * phase)
+            zin[t_dem[t]] += c
+        # -- demodulator filters: cascaded first-order low-passes
+        for d in range(zin.size):
+            x = zin[d]
+            for st in range(d_order[d]):
+                x = (1.0 - d_a[d]) * x + d_a[d] * d_stages[d, st]
+                d_stages[d, st] = x
+            z_out[d, k] = x
+        _step_loops(k, dt, z_out, f_osc, amps, amp_max, pll_i, pll_f, pll_s, pid_i, pid_f, pid_s,
+                    unlocked_steps)  # fmt: skip
         for o in range(f_osc.size):
             f_out[o, k] = f_osc[o]
 
 
-@njit(cache=True, fastmath=False)
-def _step_resonators(
-    k: int,
-    dt: float,
-    lam: np.ndarray,
-    wref: np.ndarray,
-    osc: np.ndarray,
-    harm: np.ndarray,
-    b: np.ndarray,
-    scale_out: np.ndarray,
-    scale_pow: np.ndarray,
-    y: np.ndarray,
-    dlam: np.ndarray,
-    kick: np.ndarray,
-    f_osc: np.ndarray,
-    amps: np.ndarray,
-    amp_ref: np.ndarray,
-    ymax: np.ndarray,
-) -> None:
-    """Resonators: exact step with this step's detuning, forcing and noise."""
-    for m in range(lam.size):
-        w_now = harm[m] * TWO_PI * f_osc[osc[m]]
-        lam_k = lam[m] + dlam[m, k] - 1j * (w_now - wref[m])
-        e = np.exp(lam_k * dt)
-        force = b[m]
-        o = scale_out[m]
-        if o >= 0 and amp_ref[o] > 0.0:
-            force = force * (amps[o] / amp_ref[o]) ** scale_pow[m]
-        if lam_k != 0:
-            y[m] = y[m] * e + force * (e - 1.0) / lam_k + kick[m, k]
-        else:
-            y[m] = y[m] + force * dt + kick[m, k]
-        ay = abs(y[m])
-        if ay > ymax[m]:
-            ymax[m] = ay
+@njit(cache=True, fastmath=False, inline="always")
+def _power(x: float, p: float) -> float:
+    """``x ** p``, without the general power for the usual first and second harmonics."""
+    if p == 1.0:
+        return x
+    if p == 2.0:
+        return x * x
+    if p == 0.0:
+        return 1.0
+    return x**p
 
 
-@njit(cache=True, fastmath=False)
-def _demod_inputs(
-    k: int,
-    zin: np.ndarray,
-    d_noise: np.ndarray,
-    y: np.ndarray,
-    t_dem: np.ndarray,
-    t_mode: np.ndarray,
-    t_conj: np.ndarray,
-    t_coef: np.ndarray,
-    t_out: np.ndarray,
-    t_pow: np.ndarray,
-    t_dvec: np.ndarray,
-    ph_osc: np.ndarray,
-    amps: np.ndarray,
-    amp_ref: np.ndarray,
-) -> None:
-    """Demodulator inputs: the current terms seen at each reference, plus input noise."""
-    for d in range(zin.size):
-        zin[d] = d_noise[d, k]
-    for t in range(t_dem.size):
-        val = 1.0 + 0.0j  # a constant term
-        if t_mode[t] >= 0:
-            val = np.conj(y[t_mode[t]]) if t_conj[t] else y[t_mode[t]]
-        c = t_coef[t] * val
-        o = t_out[t]
-        if o >= 0 and t_pow[t] != 0.0 and amp_ref[o] > 0.0:
-            c = c * (amps[o] / amp_ref[o]) ** t_pow[t]
-        phase = t_dvec[t, 0] * ph_osc[0] + t_dvec[t, 1] * ph_osc[1]
-        if phase != 0.0:
-            c = c * np.exp(1j * phase)
-        zin[t_dem[t]] += c
-
-
-@njit(cache=True, fastmath=False)
-def _filter(
-    k: int,
-    zin: np.ndarray,
-    d_order: np.ndarray,
-    d_a: np.ndarray,
-    d_stages: np.ndarray,
-    z_out: np.ndarray,
-) -> None:
-    """Demodulator filters: cascaded first-order low-passes."""
-    for d in range(zin.size):
-        a = d_a[d]
-        x = zin[d]
-        for s in range(d_order[d]):
-            x = (1.0 - a) * x + a * d_stages[d, s]
-            d_stages[d, s] = x
-        z_out[d, k] = x
-
-
-@njit(cache=True, fastmath=False)
-def _step_plls(
+@njit(cache=True, fastmath=False, inline="always")
+def _step_loops(
     k: int,
     dt: float,
     z_out: np.ndarray,
     f_osc: np.ndarray,
+    amps: np.ndarray,
+    amp_max: np.ndarray,
     pll_i: np.ndarray,
     pll_f: np.ndarray,
     pll_s: np.ndarray,
+    pid_i: np.ndarray,
+    pid_f: np.ndarray,
+    pid_s: np.ndarray,
     unlocked_steps: np.ndarray,
 ) -> None:
-    """PLLs: phase detector, PI(D), clamp with anti-windup, lock detection."""
+    """The loops on this step's filter outputs.
+
+    PLLs: phase detector, PI(D), clamp with anti-windup, lock detection. PIDs:
+    e = setpoint - input; output = center + shift within ± range.
+    """
     for p in range(2):
         if pll_i[p, 0] == 0:
             continue
@@ -223,32 +215,19 @@ def _step_plls(
             unlocked_steps[p] += 1
         pll_s[p, 3] = 1.0 if locked else 0.0
 
-
-@njit(cache=True, fastmath=False)
-def _step_pids(
-    k: int,
-    dt: float,
-    z_out: np.ndarray,
-    amps: np.ndarray,
-    amp_max: np.ndarray,
-    pid_i: np.ndarray,
-    pid_f: np.ndarray,
-    pid_s: np.ndarray,
-) -> None:
-    """PIDs: e = setpoint - input; output = center + shift within ± range."""
     for q in range(pid_i.shape[0]):
         if pid_i[q, 0] == 0:
             continue
-        z = z_out[pid_i[q, 1], k]
+        zq = z_out[pid_i[q, 1], k]
         kind = pid_i[q, 2]
         if kind == 0:
-            inp = z.real
+            inp = zq.real
         elif kind == 1:
-            inp = z.imag
+            inp = zq.imag
         elif kind == 2:
-            inp = abs(z)
+            inp = abs(zq)
         else:
-            inp = math.degrees(math.atan2(z.imag, z.real))
+            inp = math.degrees(math.atan2(zq.imag, zq.real))
         err = pid_f[q, 0] - inp
         deriv = (err - pid_s[q, 1]) / dt
         trial = pid_s[q, 0] + err * dt

@@ -31,6 +31,7 @@ checks both paths against each other.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -55,9 +56,19 @@ if TYPE_CHECKING:
 __all__ = ["FastLoop"]
 
 MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
+#: a plan taken at one table rate holds the rate's departure ``δΩ`` from it as a coupling
+#: ``δΩ ∂Λ/∂Ω``, a coupling of each tone's two modal coordinates held over each step
+#: (Λ is linear in Ω up to the centrifugal ``Ω²``, 2e-12 of the stiffness at 20 °/s; the
+#: step's splitting error ~ δΩ |∂Λ/∂Ω| Δλ dt² stays below 1e-5 of the signal); beyond this
+#: departure the plan is rebuilt (every 20 ms of a 1000 °/s² ramp)
+RATE_REPLAN_DPS = 20.0
+RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
+
+
+_Factor = tuple[int, bool]  # (kernel row, conjugated); row -1: the constant 1
 
 
 @dataclass
@@ -69,6 +80,7 @@ class _Tone:
     vinv: np.ndarray
     xss: np.ndarray
     out: int  # HF2 output driving the tone's electrode
+    row: int  # kernel row of its axis-0 envelope (axis 1: row + 1)
 
 
 @dataclass
@@ -84,9 +96,13 @@ class _Plan:
     scale_out: list[int] = field(default_factory=list)
     scale_pow: list[float] = field(default_factory=list)
     y0: list[complex] = field(default_factory=list)
+    mode_first: list[int] = field(default_factory=list)  # first modal coordinate of its tone
+    g_rate: list[tuple[complex, complex]] = field(default_factory=list)  # ∂Λ/∂Ω row, 1/(s °/s)
+    rate_dps: float = 0.0  # the table rate the plan was taken at
     fn_weight: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (att, (2,))
     kick_sd: list[float] = field(default_factory=list)
-    terms: list[tuple[int, int, bool, complex, int, float, tuple[float, float]]] = field(
+    rows: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (first mode, (2,))
+    terms: list[tuple[int, _Factor, _Factor, complex, int, float, tuple[float, float]]] = field(
         default_factory=list
     )
     rest: list[tuple[int, int, np.ndarray, int, float]] = field(default_factory=list)
@@ -106,9 +122,15 @@ class _KernelArrays:
     scale_out: np.ndarray
     scale_pow: np.ndarray
     y: np.ndarray
+    mode_first: np.ndarray
+    g_rate: np.ndarray
+    r_mode: np.ndarray
+    r_vec: np.ndarray
     t_dem: np.ndarray
-    t_mode: np.ndarray
-    t_conj: np.ndarray
+    t_ra: np.ndarray
+    t_rb: np.ndarray
+    t_ca: np.ndarray
+    t_cb: np.ndarray
     t_coef: np.ndarray
     t_out: np.ndarray
     t_pow: np.ndarray
@@ -138,6 +160,34 @@ class FastLoop:
         self.hf2 = hf2
         self.last_decline = ""
         self.unlock_events = [0, 0]
+        #: the table's rate as a function of clock time while :meth:`advance_with_rate` runs
+        self.rate_source: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def advance_with_rate(self, t1: float, source: Callable[[np.ndarray], np.ndarray]) -> bool:
+        """Step towards ``t1`` with the loops running and the table's rate ``source``
+        sampled at every grid step (no re-plan per rate piece).
+
+        Returns False when no loop runs or the modal form does not apply (from ``hf2.t_s``
+        on: the caller continues in rate pieces).
+        """
+        hf2 = self.hf2
+        plls, pids = hf2._running_plls(), hf2._running_pids()
+        if not plls and not pids:
+            return False
+        v = hf2.nodes.values
+        for p in plls:  # as SimHF2LI._advance_to: the loops' demodulators and grid
+            hf2._mirror_pll_demod(p)
+        loop_demods = {int(v[f"plls/{p}/demodselect"]) for p in plls}
+        loop_demods |= {int(v[f"pids/{q}/inputchannel"]) for q in pids}
+        demods = sorted(set(hf2._active_demods()) | loop_demods)
+        tcs = [float(v[f"demods/{d}/timeconstant"]) for d in demods]
+        rates = [float(v[f"demods/{d}/rate"]) for d in demods]
+        dt = min(1e-3, min((1.0 / r for r in rates if r > 0), default=1e-3), min(tcs) / 4.0)
+        self.rate_source = source
+        try:
+            return self.advance(t1, demods, dt)
+        finally:
+            self.rate_source = None
 
     # ------------------------------------------------------------------ entry point
     def advance(self, t1: float, demods: list[int], dt: float) -> bool:
@@ -148,6 +198,10 @@ class FastLoop:
         """
         hf2 = self.hf2
         while hf2.t_s < t1 - 1e-15:
+            if self.rate_source is not None:
+                rate = float(np.asarray(self.rate_source(np.array([hf2.t_s + 0.5 * dt])))[0])
+                for att in hf2.attachments:
+                    att.die.rate_dps = rate
             plan = self._plan(demods, dt)
             if plan is None:
                 return False
@@ -166,6 +220,8 @@ class FastLoop:
         while hf2.t_s < t1 - 1e-15:
             n = int(min(MAX_STEPS, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
             step = min(dt, t1 - hf2.t_s) if n == 1 else dt
+            rate_d, replan = self._rate_departure(plan, hf2.t_s, n, step)
+            n = rate_d.size
             d_a = np.exp(-step / k.d_tc)
             dlam = np.zeros((m_n, n), dtype=complex)
             self._discarded_noise(plan, n, step)
@@ -185,7 +241,8 @@ class FastLoop:
             unlocked = np.zeros(2, dtype=np.int64)
             run_kernel(
                 n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
-                dlam, kick, k.t_dem, k.t_mode, k.t_conj, k.t_coef, k.t_out, k.t_pow, k.t_dvec,
+                dlam, kick, k.mode_first, k.g_rate, rate_d, k.r_mode, k.r_vec, k.t_dem,
+                k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef, k.t_out, k.t_pow, k.t_dvec,
                 k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
                 k.amp_max, k.pll_i, k.pll_f, k.pll_s, k.pid_i, k.pid_f, k.pid_s,
                 z_out, f_out, ymax, unlocked,
@@ -193,13 +250,30 @@ class FastLoop:
             t0 = hf2.t_s
             self._emit(plan, t0, step, z_out, f_out, k.d_stages)
             hf2.t_s = t0 + step * n
+            if abs(t1 - hf2.t_s) <= 1e-9 * dt:
+                hf2.t_s = t1  # float rounding: no extra chunk of a 1e-13 s step
             self.unlock_events[0] += int(unlocked[0])
             self.unlock_events[1] += int(unlocked[1])
             self._write_back(
                 plan, k.y, k.f_osc, k.ph_osc, k.amps, k.amp_ref, k.pll_s, k.pid_s, ymax
             )
-            if any(a.die.contact for a in hf2.attachments):
+            if self.rate_source is not None:
+                for att in hf2.attachments:
+                    att.die.rate_dps = plan.rate_dps + float(rate_d[-1])
+            if replan or any(a.die.contact for a in hf2.attachments):
                 return
+
+    def _rate_departure(self, plan: _Plan, t0: float, n: int, dt: float) -> tuple[np.ndarray, bool]:
+        """The table rate's departure from the plan's at each step's midpoint (°/s), cut
+        before the first step beyond :data:`RATE_REPLAN_DPS` (then True: re-plan)."""
+        if self.rate_source is None:
+            return np.zeros(n), False
+        t_mid = t0 + dt * (np.arange(n) + 0.5)
+        d = np.asarray(self.rate_source(t_mid), dtype=float).reshape(n) - plan.rate_dps
+        far = np.flatnonzero(np.abs(d) > RATE_REPLAN_DPS)
+        if far.size:
+            return d[: max(1, int(far[0]))], True
+        return d, False
 
     def _kernel_arrays(self, plan: _Plan) -> _KernelArrays:
         """The plan, the demodulators, oscillators, PLLs and PIDs as the kernel's arrays."""
@@ -225,9 +299,15 @@ class FastLoop:
             scale_out=np.array(plan.scale_out, dtype=np.int64),
             scale_pow=np.array(plan.scale_pow),
             y=np.array(plan.y0, dtype=complex),
+            mode_first=np.array(plan.mode_first, dtype=np.int64),
+            g_rate=np.array(plan.g_rate, dtype=complex).reshape(len(plan.lam), 2),
+            r_mode=np.array([r[0] for r in plan.rows], dtype=np.int64),
+            r_vec=np.array([r[1] for r in plan.rows], dtype=complex).reshape(len(plan.rows), 2),
             t_dem=np.array([t[0] for t in plan.terms], dtype=np.int64),
-            t_mode=np.array([t[1] for t in plan.terms], dtype=np.int64),
-            t_conj=np.array([t[2] for t in plan.terms], dtype=np.bool_),
+            t_ra=np.array([t[1][0] for t in plan.terms], dtype=np.int64),
+            t_rb=np.array([t[2][0] for t in plan.terms], dtype=np.int64),
+            t_ca=np.array([t[1][1] for t in plan.terms], dtype=np.bool_),
+            t_cb=np.array([t[2][1] for t in plan.terms], dtype=np.bool_),
             t_coef=np.array([t[3] for t in plan.terms], dtype=complex),
             t_out=np.array([t[4] for t in plan.terms], dtype=np.int64),
             t_pow=np.array([t[5] for t in plan.terms]),
@@ -258,6 +338,7 @@ class FastLoop:
         hf2 = self.hf2
         v = hf2.nodes.values
         plan = _Plan(dt=dt, demods=list(demods))
+        plan.rate_dps = hf2.attachments[0].die.rate_dps if hf2.attachments else 0.0
         w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(2)])
         pid_outs = self._pid_outputs()
         for ai, att in enumerate(hf2.attachments):
@@ -292,6 +373,12 @@ class FastLoop:
             K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
             tone_info = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
         _hold_piece(plan, model, die, drives, u, tone_info, linear)
+        kcg_rate = None  # (K, C, G) at the plan's rate ± RATE_STEP_DPS, for ∂Λ/∂Ω
+        if self.rate_source is not None:
+            kcg_rate = tuple(
+                model.matrices(drives, u, die.rate_dps + s * RATE_STEP_DPS, amplitude_springs=dk)
+                for s in (1.0, -1.0)
+            )
         plan.moving[ai] = _moving_axes(model, die, tone_info)
         nearest = _nearest_tones(tone_info, w_axes, w_axes / np.array([p.drive.q, p.sense.q]))
         tones_here: dict[int, _Tone] = {}
@@ -307,6 +394,7 @@ class FastLoop:
                 plan.rest.append((ai, ti, xss, out, pw))
                 continue
             tn = _add_modal_tone(plan, ai, ti, (K, C, G), model, die, d.osc, w, xss, out)
+            _add_rate_coupling(plan, tn, model, w, kcg_rate)
             _add_thermal_kicks(plan, tn, model, die, C, w, thermal_axes, pid_outs, w_axes)
             tones_here[ti] = tn
         return self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs)
@@ -340,13 +428,7 @@ class FastLoop:
                 x_flat[1 + tn.ti * 2 : 3 + tn.ti * 2],
             )
         x_flat[1 + n_x :] = np.conj(x_flat[1 : 1 + n_x])
-        # the steady state of each modal tone, for linearising two-factor lines (None: not
-        # a modal tone of this plan)
-        x_lin: list[complex | None] = [1.0 + 0j] + [None] * (2 * n_x)
-        for tn in tones.values():
-            for ax in range(2):
-                x_lin[1 + tn.ti * 2 + ax] = complex(tn.xss[ax])
-                x_lin[1 + n_x + tn.ti * 2 + ax] = complex(np.conj(tn.xss[ax]))
+        rows = {ti: tn.row for ti, tn in tones.items()}
         for j, dm in enumerate(plan.demods):
             if int(v[f"demods/{dm}/adcselect"]) != att.input:
                 continue
@@ -374,54 +456,23 @@ class FastLoop:
             top = float(sizes.max(initial=0.0))
             for li, line in enumerate(keep):
                 a_row, b_row = int(fa[line]), int(fb[line])
+                if a_row and b_row:
+                    if sizes[li] <= SECOND_ORDER_TOL * top:
+                        continue  # a two-factor line below 1e-4 of the signal
+                    if pid_outs:
+                        # measured: with an AGC on such a drive the compiled path's PLL
+                        # frequency noise came out 17x the open-loop path's (0.2 vs 0.007
+                        # Hz at 0.1 V on the cantilever); not understood yet: decline
+                        self.last_decline = "current lines with two displacement factors"
+                        return False
+                ra, rb = _kernel_row(rows, n_x, a_row), _kernel_row(rows, n_x, b_row)
+                if ra is None or rb is None:
+                    continue  # a negligible tone (below 1 ppm of the motion)
                 out = att.electrodes[ELECTRODES[int(elec[line])]]
                 pw = 1.0 if (kk[line] != 0 and out in pid_outs) else 0.0
                 dv = (float(dvec[line, 0]), float(dvec[line, 1]))
-                gain = complex(gains[li])
-                if a_row and b_row:
-                    if sizes[li] <= SECOND_ORDER_TOL * top:
-                        continue
-                    if pid_outs or x_lin[a_row] is None or x_lin[b_row] is None:
-                        self.last_decline = "current lines with two displacement factors"
-                        return False
-                    # linearised about the plan's steady state (the plan is rebuilt at every
-                    # poll): X_a X_b ≈ x_a X_b + X_a x_b − x_a x_b, exact to second order
-                    # in the departure from it
-                    xa, xb = complex(x_lin[a_row]), complex(x_lin[b_row])  # type: ignore[arg-type]
-                    plan.terms.append((j, -1, False, -gain * xa * xb, out, pw, dv))
-                    self._modal_terms(plan, tones, n_x, j, b_row, gain * xa, out, pw, dv)
-                    self._modal_terms(plan, tones, n_x, j, a_row, gain * xb, out, pw, dv)
-                    continue
-                row = a_row or b_row
-                if row == 0:
-                    plan.terms.append((j, -1, False, gain, out, pw, dv))
-                    continue
-                self._modal_terms(plan, tones, n_x, j, row, gain, out, pw, dv)
+                plan.terms.append((j, ra, rb, complex(gains[li]), out, pw, dv))
         return True
-
-    @staticmethod
-    def _modal_terms(
-        plan: _Plan,
-        tones: dict[int, _Tone],
-        n_x: int,
-        j: int,
-        row: int,
-        gain: complex,
-        out: int,
-        pw: float,
-        dv: tuple[float, float],
-    ) -> None:
-        """The terms of ``gain × X[row]`` (a tone envelope or its conjugate) on its modes."""
-        conj = row > n_x
-        flat = (row - 1 - n_x) if conj else (row - 1)
-        ti, ax = divmod(flat, 2)
-        tn = tones.get(ti)
-        if tn is None:
-            return  # a negligible tone (below 1 ppm of the motion)
-        for m in range(2):
-            c = tn.vec[ax, m]
-            c = np.conj(c) if conj else c
-            plan.terms.append((j, tn.first + m, bool(conj), complex(gain * c), out, pw, dv))
 
     # ------------------------------------------------------------------ loop settings
     def _pid_outputs(self) -> set[int]:
@@ -639,6 +690,19 @@ class FastLoop:
 _ToneInfo = tuple[int, Any, Any, float, np.ndarray]  # (index, tone, drive, ω, steady state)
 
 
+def _kernel_row(rows: dict[int, int], n_x: int, flat_row: int) -> _Factor | None:
+    """A row of ``[1, X..., conj(X)...]`` (:meth:`GyroModel._line_table`) as a kernel factor.
+
+    None: the row belongs to a tone this plan holds at its steady state (not modal).
+    """
+    if flat_row == 0:
+        return (-1, False)
+    conj = flat_row > n_x
+    ti, ax = divmod(flat_row - 1 - (n_x if conj else 0), 2)
+    first = rows.get(ti)
+    return None if first is None else (first + ax, conj)
+
+
 def _tone_steady_states(
     model: Any,
     die: Any,
@@ -734,10 +798,11 @@ def _add_modal_tone(
     """The slow flow of one tone in modal form: its two modal coordinates join the plan."""
     lam, vec = np.linalg.eig(model.slow_flow(w, *kcg))
     vinv = np.linalg.inv(vec)
-    tn = _Tone(ai, ti, len(plan.lam), vec, vinv, xss, out)
+    tn = _Tone(ai, ti, len(plan.lam), vec, vinv, xss, out, len(plan.rows))
     yss = vinv @ xss
     y0 = vinv @ die.x[ti]
     plan.tones.append(tn)
+    plan.rows += [(tn.first, vec[0].copy()), (tn.first, vec[1].copy())]
     for m in range(2):
         plan.lam.append(complex(lam[m]))
         plan.wref.append(float(w))
@@ -746,6 +811,25 @@ def _add_modal_tone(
         plan.b.append(complex(-lam[m] * yss[m]))
         plan.y0.append(complex(y0[m]))
     return tn
+
+
+def _add_rate_coupling(
+    plan: _Plan,
+    tn: _Tone,
+    model: Any,
+    w: float,
+    kcg_rate: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...] | None,
+) -> None:
+    """Per modal coordinate of a tone: its row of ``V⁻¹ (∂Λ/∂Ω) V`` (1/(s °/s)), zero when
+    the rate is held over the plan."""
+    g = np.zeros((2, 2), dtype=complex)
+    if kcg_rate is not None:
+        hi, lo = kcg_rate
+        d_flow = (model.slow_flow(w, *hi) - model.slow_flow(w, *lo)) / (2.0 * RATE_STEP_DPS)
+        g = tn.vinv @ d_flow @ tn.vec
+    for m in range(2):
+        plan.mode_first.append(tn.first)
+        plan.g_rate.append((complex(g[m, 0]), complex(g[m, 1])))
 
 
 def _add_thermal_kicks(

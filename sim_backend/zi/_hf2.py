@@ -424,6 +424,8 @@ class SimHF2LI:
         if self.rate_source is None:
             self._advance_to(t1)
             return
+        if self.fast_loops and self.fastloop.advance_with_rate(t1, self.rate_source):
+            return  # the compiled loops took the rate at every step
         for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
             for att in self.attachments:
                 att.die.rate_dps = rate

@@ -249,3 +249,111 @@ def test_dual_mode_tracking_follows_the_split() -> None:
         assert abs(offsets[1500.0][k]) < 0.08 and abs(offsets[-1500.0][k]) < 0.08
         assert abs(offsets[1500.0][k] + offsets[-1500.0][k]) / 2 < 0.015
     assert bench.hf2.fastloop.last_decline == ""
+
+
+@pytest.fixture(scope="module")
+def dual_locked() -> SimBench:
+    """Both modes of the cantilever PLL-tracked (as in the test above), at rest."""
+    bench = SimBench(["cantilever-1"], seed=9)
+    truth = bench.truth("cantilever-1")
+    p = bench.dies["cantilever-1"].params
+    _bias_drive(bench, 0, 0.2 * p.static_pull_in_v("bottom"), 0.5e-3, truth["f_drive_hz"])
+    _bias_drive(bench, 1, 0.5 * p.static_pull_in_v("side"), 0.5e-3, truth["f_sense_hz"])
+    bench.hf2.set("zctrls/0/tamp/0/currentgain", 1e6)
+    truth = bench.truth("cantilever-1")
+    fd, fs = truth["f_drive_hz"], truth["f_sense_hz"]
+    _lock(bench, 0, 0, fd, truth["q"], bw_hz=2.0, range_hz=5 * fd / truth["q"])
+    _lock(bench, 1, 3, fs, truth["q_sense"], bw_hz=2.0, range_hz=5 * fs / truth["q_sense"])
+    _track(bench, 0, 0.5)
+    return bench
+
+
+def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
+    dual_locked: SimBench, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A table ramp with a 10 Hz ripple: the compiled loops take the rate at every step
+    (the plan holds ``δΩ ∂Λ/∂Ω``), track both modes where a held rate puts them, and
+    re-plan only per poll or every RATE_REPLAN_DPS of ramp, not per 10 ms rate piece."""
+    from sim_backend.zi import _fastloop
+
+    bench = dual_locked
+    h = bench.hf2
+    t_start = bench.clock.now()
+    ramp_s, top_dps = 0.5, 1500.0
+
+    def rate(t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float) - t_start
+        base = top_dps * np.clip(t / ramp_s, 0.0, 1.0)
+        return base + 0.5 * np.sin(2 * math.pi * 10.0 * t)
+
+    plans = []
+    real_plan = _fastloop.FastLoop._plan
+    monkeypatch.setattr(
+        _fastloop.FastLoop,
+        "_plan",
+        lambda self, *a: plans.append(h.t_s) or real_plan(self, *a),
+    )
+    h.rate_source = rate
+    try:
+        _track(bench, 0, ramp_s + 1.0, poll_s=0.1)
+        n_plans = len(plans)
+        f = {k: [] for k in (0, 1)}
+        for _ in range(40):
+            bench.clock.sleep(0.05)
+            h.advance()
+            for k in (0, 1):
+                f[k].append(float(h.nodes.values[f"oscs/{k}/freq"]))
+        die_rate = bench.dies["cantilever-1"].rate_dps
+    finally:
+        h.rate_source = None
+    assert h.fastloop.last_decline == ""
+    assert die_rate == pytest.approx(float(rate(np.array([h.t_s]))[0]), abs=0.02)
+    # one plan per poll (15) and per RATE_REPLAN_DPS of the ramp (75); the ripple adds none
+    # (the rate pieces of the open-loop path would be 150 over the 1.5 s)
+    assert n_plans <= 15 + top_dps / _fastloop.RATE_REPLAN_DPS + 5
+    tracked = {k: float(np.mean(f[k])) for k in (0, 1)}
+    # the same die at the rate held (no ripple, the plan at the rate): where the loops sit
+    bench.set_rate(None, top_dps)
+    _track(bench, 0, 1.0)
+    held = {k: [] for k in (0, 1)}
+    for _ in range(40):
+        bench.clock.sleep(0.05)
+        h.advance()
+        for k in (0, 1):
+            held[k].append(float(h.nodes.values[f"oscs/{k}/freq"]))
+    for k in (0, 1):
+        sem = np.std(held[k]) / math.sqrt(math.pi * 2.0 * 2.0)
+        assert abs(tracked[k] - np.mean(held[k])) < max(5 * sem, 2e-3)
+    assert h.nodes.values["plls/0/locked"] == 1 and h.nodes.values["plls/1/locked"] == 1
+
+
+def _large_drive(fast: bool) -> tuple[float, float, str]:
+    """Cantilever at a 0.1 V drive (two-factor current lines above 1e-4 of the signal), PLL
+    locked: (mean PLL frequency, its standard error, last decline)."""
+    bench = SimBench(["cantilever-1"], seed=12)
+    bench.hf2.fast_loops = fast
+    vpi = bench.dies["cantilever-1"].params.static_pull_in_v("bottom")
+    truth = bench.truth("cantilever-1")
+    _bias_drive(bench, 0, 0.2 * vpi, 0.1, truth["f_drive_hz"])
+    bench.hf2.set("zctrls/0/tamp/0/currentgain", 1e4)
+    truth = bench.truth("cantilever-1")
+    f0, q = truth["f_drive_bent_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+    _track(bench, 0, 0.6)
+    f = _track(bench, 0, 0.5, poll_s=0.01)
+    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    sem = float(f.std()) / math.sqrt(math.pi * 10.0 * 0.5)
+    return float(f.mean()), sem, bench.hf2.fastloop.last_decline
+
+
+def test_two_factor_lines_run_compiled_and_agree_with_the_open_loop_path() -> None:
+    """At a large drive the lines with two displacement factors are evaluated exactly at
+    every step: the compiled path and the open-loop path lock at the same frequency (the
+    setpoint is the phase at the linear resonance, not the bent peak) with the same noise
+    (measured 25 vs 13 mHz rms: the known double advance of the fast path's flicker and
+    random-walk FM, ``FastLoop._discarded_noise``, is in the ratio)."""
+    f_fast, sem_fast, why = _large_drive(True)
+    f_open, sem_open, _ = _large_drive(False)
+    assert why == ""
+    assert abs(f_fast - f_open) < 4 * math.hypot(sem_fast, sem_open)
+    assert 0.5 < sem_fast / sem_open < 2.5
