@@ -442,7 +442,11 @@ class SimHF2LI:
         self._clipped = set()
         if self.rate_source is None:
             self._advance_to(t1)
-        else:
+        elif not (
+            self.fast_loops
+            and not any(self.clip_factor(i) < 1.0 for i in (0, 1))  # no ADC clipping there
+            and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
+        ):
             for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
                 for att in self.attachments:
                     att.die.rate_dps = rate
