@@ -1,4 +1,4 @@
-"""Characterize a die: the thesis sequence, one run file per step, an index, a summary.
+"""Characterize dies: the thesis sequence per die, one run file per step, an index, a summary.
 
 Steps, in order (each optional): ``three-omega`` (f0, Q and port capacitance of both modes
 by single-port 3ω detection), ``softening`` (resonance against DC bias in the safe range,
@@ -8,6 +8,18 @@ nonlinearity; when the station has a table), ``zero-rate`` (Allan deviation), ``
 ``index.json`` lists them with their status and results, and the summary compares the
 measured values with the catalog (the thesis's tables).
 
+Several dies (``devices``): the per-die steps run as one sequence per die, die after die; the
+``thermal`` step runs once, with every die on the plate at once (thesis §5.4: both dies swept
+at each plateau); one summary lists every die's rows (each row names its ``device``). The
+stations come from a :data:`StationFactory` (a simulated bench per sequence, or the one real
+bench), or one :class:`~labgyro.station.Station` for everything.
+
+Every summary row says what kind of figure it is (``kind``: ``calibrated input`` — the
+simulator's die is built from the catalog value, so agreement checks the measurement chain,
+not the physics — or ``prediction``), the thesis's value and its conditions beside the measured
+one, and a ``note`` whenever the figure needs one (a step's warnings, a bound, a different
+operating point).
+
 A step that fails is recorded (its file says why) and the sequence goes on with the next:
 one bad fit must not cost the scientist the rest of the day. The instruments are made safe
 at the end of every step by the step's own run.
@@ -15,9 +27,10 @@ at the end of every step by the step's own run.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,8 +46,16 @@ __all__ = [
     "DEFAULT_STEPS",
     "CharacterizeConfig",
     "CharacterizeOutcome",
+    "StationFactory",
     "run_characterize",
 ]
+
+#: ``factory(devices, instruments, step_config) -> Station``: a station with ``devices`` wired
+#: and the ``instruments`` (beyond the HF2) a step needs; closed by the caller of the step.
+StationFactory = Callable[[tuple[str, ...], frozenset[str], Any], Station]
+
+#: Steps that run once with every die (the others run once per die).
+_ALL_DIES_STEPS = ("thermal",)
 
 ALL_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate", "thermal")
 DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate")
@@ -48,7 +69,9 @@ class CharacterizeConfig:
     ``rate_dwell_s`` is the dwell per rate-table step.
     """
 
-    device: str = shared("--device", help="catalog device id")
+    devices: tuple[str, ...] = shared(
+        "--device", help="catalog device id, once per die (one sequence per die)", append=True
+    )
     steps: tuple[str, ...] = field(
         default=DEFAULT_STEPS,
         metadata=param(
@@ -69,6 +92,11 @@ class CharacterizeConfig:
     )
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "devices", tuple(self.devices))
+        if not self.devices:
+            raise ValueError("no device given")
+        if len(set(self.devices)) != len(self.devices):
+            raise ValueError(f"a device is listed twice: {list(self.devices)}")
         unknown = [s for s in self.steps if s not in ALL_STEPS]
         if unknown:
             raise ValueError(f"unknown steps {unknown}; known: {', '.join(ALL_STEPS)}")
@@ -85,6 +113,7 @@ class CharacterizeOutcome:
     index: Path
     steps: list[dict[str, Any]] = field(default_factory=list)
     summary: list[dict[str, Any]] = field(default_factory=list)
+    specs: dict[str, Any] = field(default_factory=dict)  # device -> its catalog record
 
     @property
     def failed(self) -> list[str]:
@@ -93,55 +122,156 @@ class CharacterizeOutcome:
 
 
 def run_characterize(
-    station: Station,
+    station: Station | StationFactory,
     cfg: CharacterizeConfig,
     out_dir: str | Path,
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
 ) -> CharacterizeOutcome:
-    """Run the steps of ``cfg`` on ``cfg.device``; write ``out_dir/index.json``."""
+    """Run the steps of ``cfg`` on every die of ``cfg.devices``; write ``out_dir/index.json``.
+
+    Parameters
+    ----------
+    station : Station or StationFactory
+        One station for every step (not closed here), or a factory giving each sequence its
+        own station (closed after it): one per die for the per-die steps, one with every
+        die for ``thermal``.
+    cfg : CharacterizeConfig
+        The dies and the steps.
+    out_dir : str or Path
+        Directory of the run files and ``index.json`` (must be empty unless ``overwrite``).
+    progress : callable, optional
+        ``progress(fraction, message)``.
+    overwrite : bool
+        Reuse a non-empty ``out_dir``.
+
+    Returns
+    -------
+    CharacterizeOutcome
+        The step records (each with its ``device``) and one summary across the dies.
+    """
     out = Path(out_dir)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out}: not empty (use overwrite)")
     out.mkdir(parents=True, exist_ok=True)
-    spec = station.device_spec(cfg.device)  # a clear error before anything is touched
     report = progress or (lambda frac, msg: None)
     outcome = CharacterizeOutcome(index=out / "index.json")
-    runners = _runners(station, cfg)
-    steps = [s for s in cfg.steps if s in runners]
-    for s in cfg.steps:
-        if s not in runners:
-            outcome.steps.append(
-                {"step": s, "status": "skipped", "reason": _skip_reason(station, s)}
-            )
-    for k, step in enumerate(steps):
-        path = out / f"{k + 1:02d}-{step}-{cfg.device}.h5"
+    plan = _plan(cfg)
+    total = max(1, sum(len(steps) for _, steps in plan))
+    done = 0
+    for devices, steps in plan:
+        with _station_for(station, devices, steps, cfg) as (st, available):
+            specs = {d: st.device_spec(d) for d in devices}  # a clear error before any step
+            for step in steps:
+                if step not in available:
+                    outcome.steps.append(
+                        {
+                            "step": step,
+                            "device": _label(devices),
+                            "status": "skipped",
+                            "reason": _skip_reason(st, step),
+                        }
+                    )
+                    done += 1
+                    continue
+                k = len(outcome.steps) + 1
+                path = out / f"{k:02d}-{step}-{_label(devices)}.h5"
 
-        def sub(frac: float, msg: str, k: int = k, step: str = step) -> None:
-            report((k + frac) / len(steps), f"[{step}] {msg}")
+                def sub(
+                    frac: float,
+                    msg: str,
+                    k: int = done,
+                    step: str = step,
+                    who: str = _label(devices),
+                ) -> None:
+                    report((k + frac) / total, f"[{step} {who}] {msg}")
 
-        t0, lab0 = time.perf_counter(), station.clock.now()
-        rec: dict[str, Any] = {"step": step, "file": path.name}
-        try:
-            rec["results"] = runners[step](path, sub)
+                outcome.steps.extend(_run_step(st, cfg, step, devices, path, sub, outcome))
+                done += 1
+                _write_index(outcome, cfg)
+            for d in devices:
+                outcome.specs.setdefault(d, specs[d])
+    outcome.summary = _summary_all(outcome)
+    _write_index(outcome, cfg)
+    n_run = len([s for s in outcome.steps if s["status"] != "skipped"])
+    report(1.0, f"{n_run - len(outcome.failed)} of {n_run} steps completed")
+    return outcome
+
+
+def _label(devices: Sequence[str]) -> str:
+    """A step's die(s) as file names and records give them (``a+b`` for several)."""
+    return "+".join(devices)
+
+
+def _plan(cfg: CharacterizeConfig) -> list[tuple[tuple[str, ...], list[str]]]:
+    """(dies, steps) of each sequence: per die, then the all-dies steps once."""
+    per_die = [s for s in cfg.steps if s not in _ALL_DIES_STEPS]
+    together = [s for s in cfg.steps if s in _ALL_DIES_STEPS]
+    plan: list[tuple[tuple[str, ...], list[str]]] = [((d,), per_die) for d in cfg.devices]
+    if together:
+        plan.append((tuple(cfg.devices), together))
+    return [(d, s) for d, s in plan if s]
+
+
+@contextlib.contextmanager
+def _station_for(
+    station: Station | StationFactory,
+    devices: tuple[str, ...],
+    steps: Sequence[str],
+    cfg: CharacterizeConfig,
+) -> Iterator[tuple[Station, set[str]]]:
+    """The station of one sequence and the steps it can run (a factory's is closed after)."""
+    if isinstance(station, Station):
+        yield station, {s for s in steps if not _missing(station, s)}
+        return
+    instruments: frozenset[str] = frozenset().union(*(get_procedure(s).instruments for s in steps))
+    first = get_procedure(steps[0]).config_for(devices[0], **_settings(None, cfg, steps[0]))
+    st = station(devices, instruments, first)
+    try:
+        yield st, {s for s in steps if not _missing(st, s)}
+    finally:
+        st.close()
+
+
+def _run_step(
+    station: Station,
+    cfg: CharacterizeConfig,
+    step: str,
+    devices: tuple[str, ...],
+    path: Path,
+    prog: Progress,
+    outcome: CharacterizeOutcome,
+) -> list[dict[str, Any]]:
+    """Run one step; one record per die (the step's failure recorded, not raised)."""
+    spec = get_procedure(step)
+    t0, lab0 = time.perf_counter(), station.clock.now()
+    base: dict[str, Any] = {"step": step, "file": path.name}
+    recs = [{**base, "device": d} for d in devices]
+    try:
+        settings = _settings(station, cfg, step, devices[0], outcome)
+        if len(devices) > 1:
+            c = spec.config(devices=devices, **settings)
+        else:
+            c = spec.config_for(devices[0], **settings)
+        result = spec.run(station, c, path, progress=prog)
+        for rec in recs:
+            rec["results"] = spec.results_of(result, rec["device"])
             rec["status"] = "completed"
-        except KeyboardInterrupt:
+    except KeyboardInterrupt:
+        for rec in recs:
             rec["status"] = "aborted"
-            outcome.steps.append(rec)
-            _write_index(outcome, cfg)
-            raise
-        except Exception as exc:  # recorded; the step's file holds the details
+        outcome.steps.extend(recs)
+        _write_index(outcome, cfg)
+        raise
+    except Exception as exc:  # recorded; the step's file holds the details
+        for rec in recs:
             rec["status"] = "failed"
             rec["message"] = f"{type(exc).__name__}: {exc}"
+    for rec in recs:
         rec["lab_time_s"] = station.clock.now() - lab0
         rec["wall_time_s"] = time.perf_counter() - t0
-        outcome.steps.append(rec)
-        _write_index(outcome, cfg)
-    outcome.summary = _summary(spec, outcome.steps)
-    _write_index(outcome, cfg)
-    report(1.0, f"{len(steps) - len(outcome.failed)} of {len(steps)} steps completed")
-    return outcome
+    return recs
 
 
 #: Instruments beyond the HF2 a step may need, as a skipped step's reason names them.
@@ -160,35 +290,48 @@ def _skip_reason(station: Station, step: str) -> str:
     return "not available"
 
 
-def _settings(station: Station, cfg: CharacterizeConfig, step: str) -> dict[str, Any]:
-    """A step's settings that the campaign sets (the rest are the step's defaults)."""
+def _settings(
+    station: Station | None,
+    cfg: CharacterizeConfig,
+    step: str,
+    device: str | None = None,
+    outcome: CharacterizeOutcome | None = None,
+) -> dict[str, Any]:
+    """A step's settings that the campaign sets (the rest are the step's defaults).
+
+    ``station`` None: the settings that do not depend on the wiring (to build a station).
+    """
     if step == "zero-rate":
-        return {"duration_s": cfg.zero_rate_s}
+        out: dict[str, Any] = {"duration_s": cfg.zero_rate_s}
+        sf = None if outcome is None or device is None else _measured_sf(outcome, device)
+        if sf is not None:
+            out["scale_factor_hz_per_dps"] = sf
+        return out
     if step == "rate-table":
         # both modes tracked when the die's sidewall is wired: the split model gives the
         # angular gain and the operating mismatch
-        dual = station.wiring(cfg.device).sense_output is not None
+        dual = False
+        if station is not None and device is not None:
+            dual = station.wiring(device).sense_output is not None
         return {"dwell_s": cfg.rate_dwell_s, "dual": dual}
     if step == "thermal" and cfg.thermal_temps_c is not None:
         return {"temps_c": tuple(cfg.thermal_temps_c)}
     return {}
 
 
-def _runners(
-    station: Station, cfg: CharacterizeConfig
-) -> dict[str, Callable[[Path, Progress], dict[str, Any]]]:
-    """The steps the station can run, each from its registry entry."""
-
-    def runner(step: str) -> Callable[[Path, Progress], dict[str, Any]]:
-        spec = get_procedure(step)
-
-        def run(path: Path, prog: Progress) -> dict[str, Any]:
-            c = spec.config_for(cfg.device, **_settings(station, cfg, step))
-            return spec.results_of(spec.run(station, c, path, progress=prog), cfg.device)
-
-        return run
-
-    return {s: runner(s) for s in ALL_STEPS if not _missing(station, s)}
+def _measured_sf(outcome: CharacterizeOutcome, device: str) -> float | None:
+    """The die's scale factor from its completed rate-table step when that step reports it
+    without a warning (a valid linear response), else None (the zero-rate step then says
+    which scale factor it used)."""
+    for rec in outcome.steps:
+        if rec["step"] != "rate-table" or rec.get("device") != device:
+            continue
+        res = rec.get("results") or {}
+        if rec.get("status") != "completed" or res.get("warnings"):
+            return None
+        v, _ = _value(res, "scale_factor_hz_per_dps.drive", "scale_factor_hz_per_dps")
+        return abs(v) if v is not None and math.isfinite(v) and v != 0.0 else None
+    return None
 
 
 def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | None]:
@@ -212,18 +355,73 @@ def _err_key(key: str) -> str:
     return f"{stem}_err{key[len(stem) :]}"
 
 
+#: Summary kinds: the simulator builds its die from the catalog value (agreement checks the
+#: measurement chain), or computes the figure from its physics (agreement checks the physics).
+CALIBRATED = "calibrated input"
+PREDICTION = "prediction"
+
+#: The thesis's conditions of each catalog value the summary compares with.
+_CONDITIONS = {
+    "three-omega": "Table 5.2: frequency sweep 38-42 kHz at the thesis's drive, new die",
+    "softening": "Table 5.2: pull-in measured by DC bias",
+    "ringdown": "Table 5.2: Q from the resonance (~1850 / ~1800), new die",
+    "rate-table": "§5.3: pure AC drive, PLL + PID, 4.2 Hz at 1500 deg/s, < 0.05 % FS",
+    "zero-rate": "§5.5: 3 h zero-rate record, Allan minimum sigma_min (not B)",
+    "thermal": "Table 6.4: open loop 10 V peak, 25 min plateaus 22-110 degC, aged die",
+}
+
+
+def _summary_all(outcome: CharacterizeOutcome) -> list[dict[str, Any]]:
+    """One summary across the dies: each die's rows (see :func:`_summary`)."""
+    rows: list[dict[str, Any]] = []
+    for device, spec in outcome.specs.items():
+        steps = [s for s in outcome.steps if s.get("device") == device]
+        for r in _summary(spec, steps):
+            rows.append({"device": device, **r})
+    return rows
+
+
+def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> list[str]:
+    """The notes a summary row needs: what its agreement means, its step's warnings."""
+    notes: list[str] = []
+    if kind == CALIBRATED:
+        notes.append("simulator input: agreement checks the measurement, not the physics")
+    if step == "zero-rate" and quantity.startswith("sigma_min"):
+        if results.get("bias_instability_at_edge"):
+            notes.append("minimum at the record's last tau: an upper bound (record longer)")
+        src = results.get("scale_factor_source")
+        if isinstance(src, str) and src:
+            notes.append(f"deg/h through the scale factor: {src}")
+    if kind == PREDICTION:
+        notes.extend(str(w) for w in results.get("warnings") or [])
+    return notes
+
+
 def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Measured against catalog rows (the thesis's values), where both exist."""
+    """Measured against catalog rows (the thesis's values and conditions), where both exist.
+
+    Each row: ``quantity``, ``units``, ``step``, ``measured``, ``error``, ``catalog`` (the
+    thesis's value), ``conditions`` (the thesis's), ``relative_difference``, ``kind``
+    (:data:`CALIBRATED` or :data:`PREDICTION`) and ``note`` (None or the sentences it needs).
+    """
     by = {s["step"]: s.get("results", {}) for s in steps if s.get("status") == "completed"}
     rows: list[dict[str, Any]] = []
 
-    def row(quantity: str, units: str, step: str, keys: tuple[str, ...], ref: float | None) -> None:
+    def row(
+        quantity: str,
+        units: str,
+        step: str,
+        keys: tuple[str, ...],
+        ref: float | None,
+        kind: str = PREDICTION,
+    ) -> None:
         if step not in by:
             return
         v, e = _value(by[step], *keys)
         if v is None:
             return
         dev = None if not ref or not math.isfinite(v) else (v - ref) / ref
+        notes = _row_notes(quantity, step, by[step], kind)
         rows.append(
             {
                 "quantity": quantity,
@@ -232,18 +430,22 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
                 "measured": v,
                 "error": e,
                 "catalog": ref,
+                "conditions": _CONDITIONS.get(step),
                 "relative_difference": dev,
+                "kind": kind,
+                "note": "; ".join(notes) if notes else None,
             }
         )
 
     drive, sense = spec.mode("drive"), spec.mode("sense")
-    row("f0 drive mode", "Hz", "three-omega", ("drive.f0_hz",), drive.f0_hz)
-    row("Q drive mode", "", "three-omega", ("drive.q",), drive.q_initial)
-    row("f0 sense mode", "Hz", "three-omega", ("sense.f0_hz",), sense.f0_hz)
-    row("Q sense mode", "", "three-omega", ("sense.q",), sense.q_initial)
-    row("port capacitance", "F", "three-omega", ("drive.cp_f",), spec.parasitic_capacitance_f)
-    row("pull-in voltage", "V", "softening", ("pull_in_estimate_v",), spec.pull_in_v)
-    row("Q (ring-down)", "", "ringdown", ("q",), drive.q_initial)
+    cal = CALIBRATED
+    row("f0 drive mode", "Hz", "three-omega", ("drive.f0_hz",), drive.f0_hz, cal)
+    row("Q drive mode", "", "three-omega", ("drive.q",), drive.q_initial, cal)
+    row("f0 sense mode", "Hz", "three-omega", ("sense.f0_hz",), sense.f0_hz, cal)
+    row("Q sense mode", "", "three-omega", ("sense.q",), sense.q_initial, cal)
+    row("port capacitance", "F", "three-omega", ("drive.cp_f",), spec.parasitic_capacitance_f, cal)
+    row("pull-in voltage (softening)", "V", "softening", ("pull_in_estimate_v",), spec.pull_in_v)
+    row("Q (ring-down)", "", "ringdown", ("q",), drive.q_initial, cal)
     gain = spec.gyro.get("angular_gain")
     row("angular gain (split model)", "", "rate-table", ("angular_gain",), gain)
     row("operating mode split", "Hz", "rate-table", ("mismatch_hz",), None)
@@ -254,28 +456,47 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         ("scale_factor_hz_per_dps.drive", "scale_factor_hz_per_dps"),
         None if gain is None else gain / 360.0,
     )
+    row(
+        "nonlinearity",
+        "ppm FS",
+        "rate-table",
+        ("nonlinearity_ppm_fs.drive", "nonlinearity_ppm_fs"),
+        500.0,  # the thesis's bound: < 0.05 % FS
+    )
     noise = spec.noise or {}
     row(
-        "bias stability (Allan minimum)",
+        "sigma_min (Allan minimum)",
         "deg/h",
         "zero-rate",
         ("bias_stability_sigma_min_deg_per_h",),
         noise.get("bias_instability_deg_per_h"),
     )
     row(
-        "bias-stability tau",
+        "tau of sigma_min",
         "s",
         "zero-rate",
         ("bias_instability_tau_s",),
         noise.get("bias_instability_tau_s"),
     )
     row("ARW", "deg/sqrt(h)", "zero-rate", ("arw_deg_per_sqrt_h",), None)
+    thermal = getattr(spec, "thermal", None)
+    tcf_ref = None if thermal is None else _chord_ppm_per_c(thermal)
+    row("TCF (chord)", "ppm/degC", "thermal", ("tcf_chord_ppm_per_c",), tcf_ref, cal)
+    row("TCF (LS slope)", "ppm/degC", "thermal", ("tcf_ppm_per_c",), None, cal)
     return rows
+
+
+def _chord_ppm_per_c(thermal: Any) -> float | None:
+    """The catalog's chord TCF (the thesis's "about -1.55 / -6.6 ppm/degC")."""
+    t, f = list(thermal.temp_c), list(thermal.f_hz)
+    if len(t) < 2 or t[-1] == t[0]:
+        return None
+    return float(1e6 * (f[-1] - f[0]) / (f[0] * (t[-1] - t[0])))
 
 
 def _write_index(outcome: CharacterizeOutcome, cfg: CharacterizeConfig) -> None:
     data = {
-        "device": cfg.device,
+        "devices": list(cfg.devices),
         "steps": outcome.steps,
         "summary": outcome.summary,
         "config": {

@@ -352,6 +352,7 @@ def _run_results(
     """How the recording went: the scale factor used, samples, lock, suspensions."""
     return {
         "scale_factor_hz_per_dps": Result(plan.scale_factor_hz_per_dps, "Hz/(deg/s)"),
+        "scale_factor_source": Result(plan.scale_factor_source, None),
         "n_samples": Result(rec.n_samples, None),
         "locked": Result(rec.unlocked_s == 0.0, None),
         "unlocked_s": Result(rec.unlocked_s, "s"),

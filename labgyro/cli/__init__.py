@@ -2,7 +2,8 @@
 
 Results go to stdout (one JSON object with ``--json``); progress and logs go to stderr.
 Exit codes: 0 success, 2 bad command line, 3 invalid station/interlock/catalog request (nothing
-was touched), 4 instrument or run failure, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM);
+was touched), 4 instrument or run failure (and any uncaught exception: one line on stderr),
+130 interrupted (Ctrl-C), 143 terminated (SIGTERM);
 in every failing case the instruments were put in their safe state and the file says why.
 
 ``labgyro run NAME``, its options and ``--help``, ``labgyro analyze`` and ``labgyro
@@ -105,6 +106,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_REFUSED
     except (InstrumentError, LabgyroError, RuntimeError, OSError) as exc:
         print(f"labgyro: failed: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # a bug: still one line and a documented code, never exit 1
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        print(f"labgyro: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
         return EXIT_FAILED
     finally:
         signal.signal(signal.SIGTERM, previous)

@@ -1,4 +1,7 @@
-"""``labgyro characterize``: the thesis sequence on one die (procedures.run_characterize).
+"""``labgyro characterize``: the thesis sequence on one or more dies (procedures.run_characterize).
+
+``--device`` once per die: one sequence per die (each on its own simulated bench with ``--sim``),
+the thermal step once with every die on the plate, one summary across them.
 
 Its options are :class:`procedures.CharacterizeConfig`'s fields (the registry's
 :func:`procedures.param` metadata) plus the common ones.
@@ -33,7 +36,7 @@ def add_characterize_parser(sub: Any) -> None:
 
     ch = sub.add_parser(
         "characterize",
-        help="the thesis sequence on one die: one run file per step, index.json, summary",
+        help="the thesis sequence on one or more dies: one run file per step, index.json, summary",
     )
     where_args(ch)
     ch.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
@@ -45,50 +48,94 @@ def add_characterize_parser(sub: Any) -> None:
     ch.set_defaults(func=cmd_characterize)
 
 
-def _print_table(device: str, out: Path, outcome: Any) -> None:
-    print(f"characterize {device}: {out}")
+class _WallClock:
+    """The progress clock of a campaign whose sequences have their own stations' clocks."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+
+def _print_table(devices: Any, out: Path, outcome: Any) -> None:
+    print(f"characterize {', '.join(devices)}: {out}")
     for st in outcome.steps:
         extra = st.get("message") or st.get("reason") or st.get("file", "")
-        print(f"  {st['step']:<12} {st['status']:<10} {extra}")
-    print(f"  {'quantity':<32} {'measured':>22} {'catalog':>14} {'diff':>8}")
+        print(f"  {st['step']:<12} {st.get('device', ''):<14} {st['status']:<10} {extra}")
+    head = f"  {'device':<14} {'quantity':<30} {'measured':>22} {'thesis':>14} {'diff':>8}"
+    print(head + "  units  kind")
+    notes: list[str] = []
     for r in outcome.summary:
         meas = fmt(r["measured"]) + (f" ± {r['error']:.2g}" if r["error"] else "")
         cat = "" if r["catalog"] is None else fmt(r["catalog"])
         rel = r["relative_difference"]
         diff = "" if rel is None else f"{100 * rel:+.1f} %"
-        print(f"  {r['quantity']:<32} {meas:>22} {cat:>14} {diff:>8}  {r['units']}")
+        mark = ""
+        if r.get("note"):
+            if r["note"] not in notes:
+                notes.append(r["note"])
+            mark = f" [{notes.index(r['note']) + 1}]"
+        print(
+            f"  {r.get('device', ''):<14} {r['quantity']:<30} {meas:>22} {cat:>14} {diff:>8}"
+            f"  {r['units']}  {r.get('kind', '')}{mark}"
+        )
+    for k, note in enumerate(notes, 1):
+        print(f"  [{k}] {note}")
+    conditions = dict.fromkeys(r["conditions"] for r in outcome.summary if r.get("conditions"))
+    if conditions:
+        print("  thesis conditions:")
+        for c in conditions:
+            print(f"    {c}")
+
+
+def _station_factory(args: argparse.Namespace) -> Any:
+    """Stations of the sequences: a simulated bench per sequence with the instruments its
+    steps need (the dies in the state a step's config asks for), or the real bench's file."""
+    from labgyro.cli._run import sim_options_for
+
+    def factory(devices: tuple[str, ...], instruments: frozenset[str], step_cfg: Any) -> Any:
+        sim = sim_options_for(instruments)
+        q_state = getattr(step_cfg, "q_state", None)
+        if args.sim and isinstance(q_state, str):
+            sim["q_state"] = q_state
+        return station_for(args, list(devices), **sim)
+
+    return factory
 
 
 def cmd_characterize(args: argparse.Namespace) -> int:
-    """Run the sequence; print the steps and the summary against the catalog."""
-    from procedures import CharacterizeConfig, get_procedure, run_characterize
+    """Run the sequence(s); print the steps and the summary against the thesis."""
+    from procedures import CharacterizeConfig, run_characterize
 
     cfg = CharacterizeConfig(**config_kwargs(args, CharacterizeConfig))
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-    out = Path(args.out) if args.out else Path("runs") / f"characterize-{args.device}-{stamp}"
+    name = "+".join(cfg.devices)
+    out = Path(args.out) if args.out else Path("runs") / f"characterize-{name}-{stamp}"
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise StationConfigError(str(out), "--out", "directory not empty (use --overwrite)")
-    # the simulated bench gets the rate table when a step needs it (the hot plate it never
-    # had here: a thermal step is skipped on the simulated bench of characterize)
-    table = any("table" in get_procedure(s).instruments for s in cfg.steps)
-    station = station_for(args, [args.device], table=table)
-    t0, lab0 = time.perf_counter(), station.clock.now()
+    from labgyro.catalog import device
+
+    for d in cfg.devices:
+        device(d)  # an unknown die is refused (exit 3) before anything is built
+    t0 = time.perf_counter()
     outcome = run_characterize(
-        station, cfg, out, progress=progress(station.clock, args.quiet), overwrite=args.overwrite
+        _station_factory(args),
+        cfg,
+        out,
+        progress=progress(_WallClock(), args.quiet),
+        overwrite=args.overwrite,
     )
     result = {
-        "device": args.device,
+        "devices": list(cfg.devices),
         "procedure": "characterize",
         "directory": str(out),
         "index": str(outcome.index),
         "status": "failed" if outcome.failed else "completed",
         "steps": [{k: v for k, v in s.items() if k != "results"} for s in outcome.steps],
         "summary": outcome.summary,
-        "lab_time_s": station.clock.now() - lab0,
+        "lab_time_s": float(sum(s.get("lab_time_s", 0.0) for s in outcome.steps)),
         "wall_time_s": time.perf_counter() - t0,
     }
     if args.json:
         emit(result, True)
     else:
-        _print_table(args.device, out, outcome)
+        _print_table(cfg.devices, out, outcome)
     return EXIT_FAILED if outcome.failed else EXIT_OK

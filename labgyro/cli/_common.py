@@ -77,7 +77,9 @@ def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
         elif isinstance(v, list):
             print(f"{indent}{k:<26} [{', '.join(fmt(x) for x in v)}]")
         elif _err_key(k) in obj and _err_key(k) != k:
-            print(f"{indent}{k:<26} {fmt(v)} ± {obj[_err_key(k)]:.2g}")
+            err = obj[_err_key(k)]
+            pm = f" ± {err:.2g}" if isinstance(err, int | float) else ""
+            print(f"{indent}{k:<26} {fmt(v)}{pm}")
         else:
             print(f"{indent}{k:<26} {fmt(v)}")
 
