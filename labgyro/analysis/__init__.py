@@ -21,6 +21,7 @@ from labgyro.analysis._allan import (
     time_dev,
     total_adev,
 )
+from labgyro.analysis._fitting import PolyFit, lack_of_fit, polyfit
 from labgyro.analysis._pll_design import PLLDesign, design_pll
 from labgyro.analysis._ratetable import (
     RATE_CHANNELS,
@@ -49,6 +50,7 @@ __all__ = [
     "NoiseFit",
     "NoiseId",
     "PLLDesign",
+    "PolyFit",
     "RateTableResult",
     "ReadOffs",
     "ResonanceFit",
@@ -69,10 +71,12 @@ __all__ = [
     "fit_resonance",
     "fit_ringdown",
     "ieee952_readoffs",
+    "lack_of_fit",
     "modified_adev",
     "noise_id",
     "overlapping_adev",
     "phase_crossing_seed",
+    "polyfit",
     "resonance_crb",
     "resonance_model",
     "split_model",

@@ -6,7 +6,8 @@ and compare the up and down passes (heating and cooling) at the points they shar
 
 * :func:`as_1d`, :func:`as_sigma`, :func:`as_direction` — checked per-step inputs;
 * :func:`polyfit` / :class:`PolyFit` — weighted polynomial least squares with its
-  covariance (``cov = E · diag(σ0²/w) · Eᵀ`` for the estimator ``coef = E y``, ``w = 1/σ²``);
+  covariance (``cov = E · diag(σ0²/w) · Eᵀ`` for the estimator ``coef = E y``, ``w = 1/σ²``),
+  honest about a lack of fit (excess variance, :func:`lack_of_fit`);
 * :func:`clusters`, :func:`pass_differences` — points grouped within a tolerance, and
   ``mean(y_up) − mean(y_down)`` at each group present in both passes (hysteresis);
 * :func:`ratio_err` — first-order error of a ratio ``num/den`` with correlated terms;
@@ -20,6 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.optimize import brentq
+from scipy.stats import chi2 as chi2_dist
 
 __all__ = [
     "FloatArray",
@@ -31,6 +34,7 @@ __all__ = [
     "clusters",
     "json_num",
     "json_num_list",
+    "lack_of_fit",
     "pass_differences",
     "polyfit",
     "ratio_err",
@@ -93,7 +97,14 @@ class PolyFit:
     """Weighted polynomial least squares ``y = Σ c_j x^j`` (increasing powers).
 
     ``estimator`` is the linear map ``coef = estimator @ y``; the covariance is
-    ``estimator · diag(sigma0_sq / w) · estimatorᵀ`` with ``w = 1/σ²`` (or 1, unweighted).
+    ``estimator · diag(sigma0_sq / w) · estimatorᵀ`` with ``w = 1/σ_eff²`` (or 1, unweighted).
+
+    With given errors that the model does not fit (:func:`lack_of_fit`: ``χ²`` of the given errors
+    improbably large, the points scatter more than their errors say), a common excess variance
+    ``excess_sigma²`` is added to every point's ``σ²`` until ``χ²/dof = 1`` (Paule–Mandel): the
+    weights then reflect the real scatter (equal weights when the excess dominates, so a few points
+    with small but unrepresentative errors no longer pull the fit) and the uncertainties grow by
+    about ``√(χ²/dof)``. ``chi2``/``dof`` are those of the given errors (the lack of fit).
     """
 
     coef: FloatArray
@@ -104,23 +115,36 @@ class PolyFit:
     sigma0_sq: float
     weights: FloatArray
     estimator: FloatArray
+    excess_sigma: float = 0.0
 
     def err(self, j: int) -> float:
         """1-sigma error of coefficient ``j`` (NaN if its variance is negative or NaN)."""
         v = float(self.cov[j, j])
         return math.sqrt(v) if v >= 0.0 else math.nan
 
+    @property
+    def chi2_reduced(self) -> float:
+        """``χ²/dof`` (NaN when ``dof = 0``)."""
+        return self.chi2 / self.dof if self.dof > 0 else math.nan
 
-def polyfit(
-    x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray | None, absolute_sigma: bool
-) -> PolyFit:
-    """Weighted LS polynomial (SVD on a scaled Vandermonde, output offset removed).
+    @property
+    def lack_of_fit(self) -> bool:
+        """The residuals are not compatible with the errors: P(χ² ≥ observed) < 0.1 %
+        (weighted fits only: an unweighted fit has no errors to compare with)."""
+        return self.excess_sigma >= 0.0 and lack_of_fit(self.chi2, self.dof)
 
-    With ``sigma`` and ``absolute_sigma`` the covariance uses the given errors as they are;
-    otherwise it is scaled by ``chi2/dof`` (NaN when ``dof = 0``).
-    """
-    n = x.size
-    w = np.ones(n) if sigma is None else 1.0 / sigma**2
+
+def lack_of_fit(chi2: float, dof: int, p_value: float = 1e-3) -> bool:
+    """``χ²`` on ``dof`` degrees of freedom is improbably large (upper tail < ``p_value``)."""
+    if dof <= 0 or not math.isfinite(chi2):
+        return False
+    return bool(chi2_dist.sf(chi2, dof) < p_value)
+
+
+def _wls(
+    x: FloatArray, y: FloatArray, deg: int, w: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray, float, FloatArray]:
+    """(coef, estimator, residuals, xs, vander) of the weighted LS polynomial."""
     sw = np.sqrt(w)
     xs = float(np.max(np.abs(x))) or 1.0
     a = np.vander(x / xs, deg + 1, increasing=True)
@@ -129,19 +153,58 @@ def polyfit(
     c = m @ (y - y0)
     c[0] += y0
     resid = np.asarray(y - a @ c, dtype=float)
-    chi2 = float(np.sum(w * resid**2))
+    scale = xs ** -np.arange(deg + 1, dtype=float)
+    return np.asarray(c * scale, dtype=float), np.asarray(m * scale[:, None]), resid, xs, a
+
+
+def _excess_variance(x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray) -> float:
+    """τ² ≥ 0 with ``χ²(σ² + τ²) = dof`` (0 when the given errors already fit)."""
+    dof = x.size - (deg + 1)
+
+    def excess_chi2(tau2: float) -> float:
+        w = 1.0 / (sigma**2 + tau2)
+        return float(np.sum(w * _wls(x, y, deg, w)[2] ** 2)) - dof
+
+    if dof <= 0 or not lack_of_fit(excess_chi2(0.0) + dof, dof):
+        return 0.0
+    hi = float(np.var(y)) + float(np.max(sigma)) ** 2
+    while excess_chi2(hi) > 0.0:
+        hi *= 4.0
+    return float(brentq(excess_chi2, 0.0, hi, xtol=1e-30, rtol=1e-10))
+
+
+def polyfit(
+    x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray | None, absolute_sigma: bool
+) -> PolyFit:
+    """Weighted LS polynomial (SVD on a scaled Vandermonde, output offset removed).
+
+    With ``sigma`` and ``absolute_sigma`` the covariance uses the given errors — widened by
+    the excess variance of :class:`PolyFit` when the model does not fit them; otherwise it is
+    scaled by ``chi2/dof`` (NaN when ``dof = 0``).
+    """
+    n = x.size
     dof = n - (deg + 1)
+    w0 = np.ones(n) if sigma is None else 1.0 / sigma**2
+    tau2 = 0.0
+    if sigma is not None and absolute_sigma:
+        tau2 = _excess_variance(x, y, deg, sigma)
+    w = w0 if tau2 == 0.0 else 1.0 / (sigma**2 + tau2)  # type: ignore[operator]
+    coef, m, resid, _xs, _a = _wls(x, y, deg, w)
+    chi2 = float(np.sum(w0 * resid**2)) if tau2 == 0.0 else _given_chi2(x, y, deg, w0)
     if sigma is not None and absolute_sigma:
         s0 = 1.0
     elif dof > 0:
-        s0 = chi2 / dof
+        s0 = float(np.sum(w * resid**2)) / dof
     else:
         s0 = math.nan
-    scale = xs ** -np.arange(deg + 1, dtype=float)
-    m = m * scale[:, None]
-    coef = np.asarray(c * scale, dtype=float)
     cov = np.asarray(s0 * (m / w[None, :]) @ m.T, dtype=float)
-    return PolyFit(coef, cov, resid, chi2, dof, s0, w, np.asarray(m, dtype=float))
+    excess = math.sqrt(tau2) if sigma is not None else -1.0
+    return PolyFit(coef, cov, resid, chi2, dof, s0, w, np.asarray(m, dtype=float), excess)
+
+
+def _given_chi2(x: FloatArray, y: FloatArray, deg: int, w0: FloatArray) -> float:
+    """χ² of the fit weighted by the given errors alone (the lack of fit they show)."""
+    return float(np.sum(w0 * _wls(x, y, deg, w0)[2] ** 2))
 
 
 def clusters(x: FloatArray, tol: float) -> IntArray:

@@ -57,6 +57,7 @@ from labgyro.analysis._fitting import (
     as_sigma,
     json_num,
     json_num_list,
+    lack_of_fit,
     pass_differences,
     polyfit,
 )
@@ -121,6 +122,10 @@ class LinearityResult:
     shift_at_max_rate_hz, shift_at_max_rate_err_hz : float
         ``K·Ω_max`` with ``Ω_max = max|Ω_i|``: the line's output change from zero to the
         largest rate magnitude (signed like ``K``).
+    lack_of_fit, excess_sigma_hz
+        The line does not fit the steps within their errors (χ² improbably large; see
+        :class:`~labgyro.analysis.PolyFit`), and the common excess scatter (Hz) added to every
+        step's error for the weights and the uncertainties (0 when the errors fit).
     """
 
     name: str
@@ -149,6 +154,8 @@ class LinearityResult:
     hysteresis_diffs_hz: tuple[float, ...]
     shift_at_max_rate_hz: float
     shift_at_max_rate_err_hz: float
+    lack_of_fit: bool = False
+    excess_sigma_hz: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field (NaN becomes ``None``, tuples become lists)."""
@@ -188,11 +195,12 @@ class SplitModelFit:
 
     Notes
     -----
-    Errors come from the Jacobian at the solution, ``cov = s0·(JᵀJ)⁻¹`` of the
-    error-normalised residuals, with ``s0 = 1`` for given errors (``absolute_sigma``) and
-    ``chi2/dof`` otherwise. They are NaN when the problem is singular (e.g. noise-free data
-    with ``Δf0 = 0``, where the mismatch has no gradient), and unreliable when ``Δf0`` is
-    comparable with the noise: rectifying ``|split|`` then biases the mismatch upwards.
+    Errors come from the Jacobian at the solution, ``cov = s0·(JᵀJ)⁻¹`` of the error-normalised
+    residuals, with ``s0 = 1`` for given errors (``absolute_sigma``) unless the model does not fit
+    them (``lack_of_fit``: χ² improbably large, upper tail < 0.1 %), when ``s0 = chi2/dof`` (errors
+    × ``√(χ²/dof)``), and ``chi2/dof`` otherwise. They are NaN when the problem is singular (e.g.
+    noise-free data with ``Δf0 = 0``, where the mismatch has no gradient), and unreliable when
+    ``Δf0`` is comparable with the noise: rectifying ``|split|`` then biases the mismatch upwards.
     """
 
     angular_gain: float
@@ -207,6 +215,8 @@ class SplitModelFit:
     max_rate_dps: float
     split_at_max_rate_hz: float
     shift_at_max_rate_hz: float
+    lack_of_fit: bool = False
+    errors_scaled_by: float = 1.0
 
     def model(self, rate_dps: npt.ArrayLike) -> FloatArray:
         """``sqrt(Δf0² + (k·Ω/180)²)`` at ``rate_dps`` (Hz)."""
@@ -227,6 +237,9 @@ class SplitModelFit:
             "max_rate_dps": json_num(self.max_rate_dps),
             "split_at_max_rate_hz": json_num(self.split_at_max_rate_hz),
             "shift_at_max_rate_hz": json_num(self.shift_at_max_rate_hz),
+            "chi2_reduced": json_num(self.chi2 / self.dof) if self.dof > 0 else None,
+            "lack_of_fit": self.lack_of_fit,
+            "errors_scaled_by": json_num(self.errors_scaled_by),
         }
 
 
@@ -431,6 +444,8 @@ def _analyze_channel(
         hysteresis_diffs_hz=hyst.diffs_hz,
         shift_at_max_rate_hz=k * max_rate_dps,
         shift_at_max_rate_err_hz=fit.err(1) * max_rate_dps,
+        lack_of_fit=fit.lack_of_fit,
+        excess_sigma_hz=max(fit.excess_sigma, 0.0),
     )
 
 
@@ -576,7 +591,7 @@ def _fit_split_model(
     chi2 = float(np.sum(sol.fun**2))
     dof = s.size - 2
     if sigma is not None and absolute_sigma:
-        s0 = 1.0
+        s0 = chi2 / dof if lack_of_fit(chi2, dof) else 1.0
     elif dof > 0:
         s0 = chi2 / dof
     else:
@@ -605,6 +620,8 @@ def _fit_split_model(
         max_rate_dps=max_rate_dps,
         split_at_max_rate_hz=at_max,
         shift_at_max_rate_hz=at_max - df0,
+        lack_of_fit=sigma is not None and lack_of_fit(chi2, dof),
+        errors_scaled_by=math.sqrt(s0) if math.isfinite(s0) else math.nan,
     )
 
 

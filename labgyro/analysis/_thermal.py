@@ -31,8 +31,13 @@ hysteresis
     ``hysteresis_hz = max|Δ|`` and ``hysteresis_ppm = max|Δ|/f_ref`` × 1e6 (also for Q).
 
 Uncertainties are 1 sigma. With given errors the fits are weighted by ``1/σ²`` and, by
-default (``absolute_sigma=True``), the errors are taken as they are; without errors, the
-covariances are scaled by ``chi2/dof`` of the fit.
+default (``absolute_sigma=True``), the errors are taken as they are while the model fits them;
+when it does not (``linear_lack_of_fit``: the plateaus scatter about the line far more than
+their errors, e.g. a curved f(T)), a common excess scatter ``linear_excess_sigma_hz`` is added
+to every plateau's error (:class:`~labgyro.analysis.PolyFit`): the slope is then weighted by
+the real scatter (per-plateau errors that vary with the averaging time no longer pull it) and
+its error grows by about ``√(χ²/dof)``. Without errors, the covariances are scaled by
+``chi2/dof`` of the fit.
 """
 
 from __future__ import annotations
@@ -87,6 +92,9 @@ class ThermalResult:
         within ``temp_tol_c``; the error only with ``f0_err_hz``).
     linear_residuals_hz, linear_chi2, linear_dof
         Residuals of the linear fit (Hz, input order), ``Σ r²/σ²`` (``Σ r²`` unweighted), dof.
+    linear_lack_of_fit, linear_excess_sigma_hz
+        The line does not fit the plateaus within their errors, and the excess scatter (Hz)
+        added to each plateau's error (module docstring; 0 when they fit).
     tcf_quad_ppm_per_c, tcf_quad_err_ppm_per_c : float or None
         α of the quadratic fit (tangent TCF at ``T_ref``), ppm/°C.
     quad_coeff_ppb_per_c2, quad_coeff_err_ppb_per_c2 : float or None
@@ -123,6 +131,8 @@ class ThermalResult:
     linear_residuals_hz: tuple[float, ...]
     linear_chi2: float
     linear_dof: int
+    linear_lack_of_fit: bool
+    linear_excess_sigma_hz: float
     tcf_quad_ppm_per_c: float | None
     tcf_quad_err_ppm_per_c: float | None
     quad_coeff_ppb_per_c2: float | None
@@ -260,6 +270,8 @@ def analyze_thermal(
         linear_residuals_hz=tuple(float(v) for v in lin.residuals),
         linear_chi2=lin.chi2,
         linear_dof=lin.dof,
+        linear_lack_of_fit=lin.lack_of_fit,
+        linear_excess_sigma_hz=max(lin.excess_sigma, 0.0),
         tcf_quad_ppm_per_c=quad.tcf_ppm_per_c,
         tcf_quad_err_ppm_per_c=quad.tcf_err_ppm_per_c,
         quad_coeff_ppb_per_c2=quad.beta_ppb_per_c2,

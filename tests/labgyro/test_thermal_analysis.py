@@ -151,6 +151,7 @@ def test_tcf_uncertainty_coverage(weighted: bool) -> None:
     n_trials = 300
     out = np.empty((n_trials, 6))
     lin = np.empty((n_trials, 2))
+    lack = np.empty(n_trials, dtype=bool)
     for i in range(n_trials):
         res = analyze_thermal(
             PLATEAUS,
@@ -171,12 +172,16 @@ def test_tcf_uncertainty_coverage(weighted: bool) -> None:
             res.tcq_err_pct_per_c,
         )
         lin[i] = (res.tcf_ppm_per_c, res.tcf_err_ppm_per_c)
+        lack[i] = res.linear_lack_of_fit
     for j, truth in ((0, alpha * 1e6), (2, beta * 1e9), (4, gamma * 100)):
         cov = coverage(out[:, j], out[:, j + 1], truth)
         assert 0.60 <= cov <= 0.76, (j, cov)
-    # the linear TCF (curvature is deterministic): its error matches the noise scatter
+    # the linear TCF: the curvature (2.7 Hz at 110 degC against 0.15 Hz of noise) is a lack of
+    # fit, flagged, and its error is no longer the noise scatter alone but includes the
+    # model's misfit (errors widened by the excess scatter: about sqrt(chi2/dof))
     if weighted:
-        assert float(np.std(lin[:, 0])) == pytest.approx(float(np.mean(lin[:, 1])), rel=0.15)
+        assert lack.all()
+        assert float(np.mean(lin[:, 1])) > 3.0 * float(np.std(lin[:, 0]))
 
 
 def test_linear_tcf_coverage_and_chord_error() -> None:

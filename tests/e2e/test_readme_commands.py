@@ -1,0 +1,231 @@
+"""Every command line printed in README.md is run on the simulated bench; its exit code checked.
+
+The commands come from the README itself, read at collection time: every line of its fenced
+``bash``/``sh``/``console`` code blocks (``&&`` splits a line into commands), and the first
+column of its ``## Commands`` table. A new README row is therefore picked up by this test
+without editing it. Each command is made runnable the same way:
+
+* optional groups ``[...]`` are left out (the command runs in its minimal form);
+* placeholders are replaced by the documented values of :data:`PLACEHOLDERS` (``ID`` a catalog
+  die, ``FILE.h5`` a run file that an earlier command, ``labgyro run sweep``, produced ...);
+  a placeholder not listed there fails the test;
+* ``labgyro`` runs as ``python -m labgyro.cli`` and ``python`` as this interpreter, in a
+  temporary working directory (the ``runs/`` files go there), as a subprocess.
+
+A command that cannot be run here must be listed in :data:`UNRUNNABLE` with its reason; the
+test fails on a row that it cannot run and that is not listed, and on a listed row that is no
+longer in the README. Commands that take long may get documented shortening flags, only those
+of :data:`SHORTENED` (each with its reason); the README's first command is run as printed.
+
+Each command is one test case (parametrized), independent of the others, so that
+pytest-xdist spreads them over its workers (``-n auto``).
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shlex
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+README = REPO / "README.md"
+
+#: Placeholder -> its value (``{tmp}``: the case's directory; ``{file}``: a run file of
+#: ``labgyro run sweep --sim --device cantilever-1``; ``{csv}``: a frequency series).
+PLACEHOLDERS: dict[str, str] = {
+    "ID": "cantilever-1",
+    "T": "5",  # --duration-s of track: 5 lab seconds
+    "FILE.h5": "{file}",
+    "INPUT": "{csv}",
+    "DIR": "{tmp}/out",
+}
+
+#: Commands (after substitution, minimal form) that cannot run here, and why.
+UNRUNNABLE: dict[str, str] = {
+    "pip install '.[test]'": "installs into the environment this test runs in (done by CI)",
+    "python -m pytest -q": "the test suite itself (this test is part of it)",
+    "labgyro run PROCEDURE --station bench.yaml --device cantilever-1 ...": (
+        "a real bench's station file; the same commands run with --sim here"
+    ),
+    "labgyro sim serve": "serves until stopped; tests/e2e/test_sim_serve.py runs it",
+    "python -m benchmarks": "minutes of measurements; run by CI's benchmark job",
+}
+
+#: Command prefix -> (flags appended, why). Only documented flags of the same command.
+SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
+    "labgyro run rate-table --sim --device cantilever-1 --mismatch-hz 0 --drive circular": (
+        ("--rates", "0,1500,0,-1500,0"),
+        "the full 25-step cycle costs over a minute of CPU; 5 steps reach the same ±1500 deg/s",
+    ),
+    "labgyro run rate-table --sim --device cantilever-1": (
+        ("--rates", "0,1500,0,-1500,0"),
+        "5 steps instead of 25, the same full scale",
+    ),
+    "labgyro run thermal --sim": (
+        ("--temps", "22", "60", "110", "--dwell-min", "5"),
+        "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range",
+    ),
+    "labgyro run zero-rate --sim --device cantilever-1": (
+        ("--duration-s", "120"),
+        "a 120 s record instead of the default (up to 3 h of lab time)",
+    ),
+}
+
+#: Exit code each command must end with.
+EXPECTED_EXIT = 0
+
+
+@dataclass(frozen=True)
+class ReadmeCommand:
+    """One command line of the README, as printed and as run."""
+
+    printed: str
+    minimal: str
+    first: bool
+
+
+def _code_block_commands(text: str) -> list[str]:
+    cmds: list[str] = []
+    for lang, body in re.findall(r"^```(\w*)\n(.*?)^```", text, flags=re.M | re.S):
+        if lang not in ("bash", "sh", "console", "shell"):
+            continue
+        for line in body.splitlines():
+            line = line.split("  #", 1)[0].strip().removeprefix("$ ")
+            if line:
+                cmds.extend(part.strip() for part in line.split("&&"))
+    return cmds
+
+
+def _table_commands(text: str) -> list[str]:
+    section = text.split("## Commands", 1)[1].split("\n## ", 1)[0]
+    cmds: list[str] = []
+    for line in section.splitlines():
+        if not line.startswith("| `"):
+            continue
+        first_cell = re.split(r"(?<!\\)\|", line)[1]
+        m = re.search(r"`([^`]+)`", first_cell)
+        if m:
+            cmds.append(m.group(1).replace("\\|", "|"))
+    return cmds
+
+
+def _minimal(cmd: str) -> str:
+    """``cmd`` without its optional ``[...]`` groups, placeholders substituted."""
+    prev = None
+    while prev != cmd:
+        prev, cmd = cmd, re.sub(r"\s+\[[^\[\]]*\]", "", cmd)
+    words = [PLACEHOLDERS.get(w, w) for w in cmd.split()]
+    return " ".join(words)
+
+
+def readme_commands() -> list[ReadmeCommand]:
+    """Every command of the README, in order, each once."""
+    text = README.read_text(encoding="utf-8")
+    seen: dict[str, ReadmeCommand] = {}
+    first = True
+    for printed in _code_block_commands(text) + _table_commands(text):
+        minimal = _minimal(printed)
+        if minimal not in seen:
+            runnable = minimal not in UNRUNNABLE
+            seen[minimal] = ReadmeCommand(printed, minimal, first and runnable)
+            first = first and not runnable
+    return list(seen.values())
+
+
+COMMANDS = readme_commands()
+RUNNABLE = [c for c in COMMANDS if c.minimal not in UNRUNNABLE]
+
+
+def _unknown_placeholders(minimal: str) -> list[str]:
+    return [w for w in minimal.split() if re.fullmatch(r"[A-Z][A-Z0-9_]*(\.h5)?|\.\.\.", w)]
+
+
+def test_the_readme_lists_commands_and_every_unrunnable_one_is_listed_with_a_reason() -> None:
+    minimal = {c.minimal for c in COMMANDS}
+    assert len(COMMANDS) >= 15, [c.printed for c in COMMANDS]
+    stale = sorted(set(UNRUNNABLE) - minimal)
+    assert not stale, f"UNRUNNABLE lists commands no longer in the README: {stale}"
+    for c in RUNNABLE:
+        unknown = _unknown_placeholders(c.minimal)
+        assert not unknown, (
+            f"README command {c.printed!r}: placeholder(s) {unknown} have no documented value "
+            "(add them to PLACEHOLDERS, or the row to UNRUNNABLE with its reason)"
+        )
+    firsts = [c for c in COMMANDS if c.first]
+    assert len(firsts) == 1 and firsts[0].minimal.startswith("labgyro "), firsts
+
+
+@pytest.fixture(scope="session")
+def run_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A run file of an earlier README command (``labgyro run sweep``), for ``FILE.h5``."""
+    d = tmp_path_factory.mktemp("readme-file")
+    out = d / "sweep.h5"
+    proc = _run(["labgyro", "run", "sweep", "--sim", "--device", "cantilever-1", "--quiet",
+                 "--out", str(out)], d)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out
+
+
+@pytest.fixture(scope="session")
+def csv_series(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A frequency series with a time column (white FM, 10 Hz), for ``INPUT``."""
+    d = tmp_path_factory.mktemp("readme-csv")
+    rng = np.random.default_rng(1)
+    t = np.arange(20000) / 10.0
+    f = 40189.0 + 1e-3 * rng.standard_normal(t.size)
+    path = d / "series.csv"
+    np.savetxt(path, np.column_stack([t, f]), delimiter=",", header="time_s,f_hz", comments="")
+    return path
+
+
+def _argv(words: list[str]) -> list[str]:
+    if words[0] == "labgyro":
+        return [sys.executable, "-m", "labgyro.cli", *words[1:]]
+    if words[0] == "python":
+        return [sys.executable, *words[1:]]
+    return words
+
+
+def _run(words: list[str], cwd: Path, timeout_s: float = 900.0) -> subprocess.CompletedProcess[str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
+    return subprocess.run(
+        _argv(words), cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout_s
+    )
+
+
+def _shortening(cmd: ReadmeCommand) -> tuple[str, ...]:
+    if cmd.first:
+        return ()  # the README's first command runs as printed
+    for prefix, (flags, _why) in SHORTENED.items():
+        if cmd.minimal.startswith(prefix):
+            return flags
+    return ()
+
+
+@pytest.mark.parametrize("cmd", RUNNABLE, ids=[c.minimal for c in RUNNABLE])
+def test_readme_command_exits_0(
+    cmd: ReadmeCommand, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    text = cmd.minimal.replace("{tmp}", str(tmp_path))
+    if "{file}" in text:
+        text = text.replace("{file}", str(request.getfixturevalue("run_file")))
+    if "{csv}" in text:
+        text = text.replace("{csv}", str(request.getfixturevalue("csv_series")))
+    words = shlex.split(text)
+    if words[0] == "labgyro" and words[1:2] in (["run"], ["characterize"]):
+        words.append("--quiet")  # progress off: the exit code is what is checked
+    words += list(_shortening(cmd))
+    proc = _run(words, tmp_path)
+    assert proc.returncode == EXPECTED_EXIT, (
+        f"README command {cmd.printed!r} run as {' '.join(words)!r} exited "
+        f"{proc.returncode}:\n{proc.stderr[-3000:]}"
+    )
+    assert proc.stdout.strip(), f"{cmd.printed!r} printed nothing on stdout"
