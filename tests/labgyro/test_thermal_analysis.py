@@ -176,12 +176,13 @@ def test_tcf_uncertainty_coverage(weighted: bool) -> None:
     for j, truth in ((0, alpha * 1e6), (2, beta * 1e9), (4, gamma * 100)):
         cov = coverage(out[:, j], out[:, j + 1], truth)
         assert 0.60 <= cov <= 0.76, (j, cov)
-    # the linear TCF: the curvature (2.7 Hz at 110 degC against 0.15 Hz of noise) is a lack of
-    # fit, flagged, and its error is no longer the noise scatter alone but includes the
-    # model's misfit (errors widened by the excess scatter: about sqrt(chi2/dof))
+    # the linear TCF: the curvature (a line through it misses by ~0.4 Hz against 0.15 Hz of
+    # noise) is mostly a lack of fit, flagged; where it is, the error is no longer the noise
+    # scatter alone but includes the model's misfit (widened by about sqrt(chi2/dof))
     if weighted:
-        assert lack.all()
-        assert float(np.mean(lin[:, 1])) > 3.0 * float(np.std(lin[:, 0]))
+        assert lack.mean() > 0.5
+        assert float(np.mean(lin[lack, 1])) > 1.3 * float(np.std(lin[:, 0]))
+        assert float(np.mean(lin[~lack, 1])) == pytest.approx(float(np.std(lin[:, 0])), rel=0.3)
 
 
 def test_linear_tcf_coverage_and_chord_error() -> None:
