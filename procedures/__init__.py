@@ -65,7 +65,13 @@ from procedures._three_omega import (
 )
 from procedures._track import TrackConfig, TrackOutcome, run_track
 from procedures._zero_rate import ZeroRateConfig, ZeroRateOutcome, run_zero_rate
-from procedures.blocks import CircularDrive, CircularDriveError
+from procedures.blocks import (
+    CircularDrive,
+    CircularDriveError,
+    annotate_warnings,
+    generic_warnings,
+    warnings_list,
+)
 
 __all__ = [
     "ALL_STEPS",
@@ -106,9 +112,11 @@ __all__ = [
     "analyze_sweep",
     "analyze_thermal_run",
     "analyze_three_omega",
+    "annotate_warnings",
     "config_params",
     "cyclic_rates",
     "fit_softening",
+    "generic_warnings",
     "get_procedure",
     "operating_biases",
     "param",
@@ -126,4 +134,5 @@ __all__ = [
     "run_zero_rate",
     "softened_frequency_hz",
     "unregister_procedure",
+    "warnings_list",
 ]

@@ -78,7 +78,13 @@ from typing import Any
 import numpy as np
 
 from drivers.aerotech import Soloist, SoloistError
-from labgyro.analysis import RateTableResult, ResonanceFit, analyze_rate_table
+from labgyro.analysis import (
+    LINEAR_LIMIT_PPM_FS,
+    RateTableResult,
+    ResonanceFit,
+    analyze_rate_table,
+    rate_table_warnings,
+)
 from labgyro.catalog import DeviceSpec
 from labgyro.run import (
     DataStream,
@@ -126,6 +132,8 @@ from procedures.blocks import (
     sweep_stream,
     table_fault_results,
     table_safe_state,
+    warning_results,
+    warnings_list,
 )
 
 __all__ = [
@@ -1010,17 +1018,42 @@ def _analyse(s: _Session, trk: _Tracking, rows: list[dict[str, float]]) -> RateT
     results["resumed_from_step"] = Result(n_done, None)
     results["suspensions"] = Result(len(run.suspensions), None)
     results["relocks"] = Result(trk.guard.relocks if trk.guard is not None else 0, None)
+    warnings = _warnings(s, res, st.unlocked_s + unlocked_prev)
+    results["linear_response"] = Result(
+        res.drive.nonlinearity_ppm_fs <= LINEAR_LIMIT_PPM_FS, None
+    )  # a linear scale factor describes the steps (else the warnings say what does)
+    results.update(warning_results(warnings))
     run.write_results(results)
-    s.report(1.0, f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)")
+    s.report(
+        1.0,
+        f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)"
+        + (f" — {len(warnings)} warning(s)" if warnings else ""),
+    )
+    plain = _json_ready(plain_results(results))
+    plain["warnings"] = warnings_list(plain)
     return RateTableOutcome(
         path=plan.out_path,
-        results=_json_ready(plain_results(results)),
+        results=plain,
         rates_dps=col["rate"],
         f_drive_hz=col["frequency"],
         f_drive_err_hz=col["frequency_err"],
         analysis=res,
         f_sense_hz=col.get("frequency_sense"),
         resumed_from_step=n_done,
+    )
+
+
+def _warnings(s: _Session, res: RateTableResult, unlocked_s: float) -> list[str]:
+    """The figures of ``res`` outside their validity (``analysis.rate_table_warnings``)."""
+    spec = s.station.device_spec(s.cfg.device)
+    mode = spec.mode("drive")
+    gain = spec.gyro.get("angular_gain")
+    return rate_table_warnings(
+        res,
+        drive=s.cfg.drive,
+        linewidth_hz=mode.f0_hz / mode.q_initial,
+        angular_gain=float(gain) if gain else None,
+        unlocked_s=unlocked_s,
     )
 
 

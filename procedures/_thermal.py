@@ -1042,6 +1042,10 @@ _ANALYSIS_KEYS = (
     "hysteresis_hz",
     "hysteresis_ppm",
     "reference_temp_c",
+    "linear_chi2",  # the lack of fit of the TCF line (issue 16: chi2/dof reported)
+    "linear_dof",
+    "linear_lack_of_fit",
+    "linear_excess_sigma_hz",
 )
 
 _UNITS = {

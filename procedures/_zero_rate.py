@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import AllanResult, allan
+from labgyro.analysis import AllanResult, allan, zero_rate_warnings
 from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
@@ -63,6 +63,8 @@ from procedures.blocks import (
     plain_results,
     start_agc,
     sweep_stream,
+    warning_results,
+    warnings_list,
 )
 
 __all__ = [
@@ -240,12 +242,22 @@ def run_zero_rate(
             **_allan_results(summary),
             **_run_results(run, lock, guard, rec, plan),
         }
+        warnings = zero_rate_warnings(
+            summary,
+            duration_s=cfg.duration_s,
+            scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps,
+            scale_factor_source=plan.scale_factor_source,
+            unlocked_s=rec.unlocked_s,
+        )
+        results.update(warning_results(warnings))
         run.write_results(results)
         _write_allan(run, res)
-        report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
+        report(1.0, _final_line(results, warnings))
+    plain = plain_results(results)
+    plain["warnings"] = warnings_list(plain)
     return ZeroRateOutcome(
         path=Path(out_path),
-        results=plain_results(results),
+        results=plain,
         block_freq_hz=fb,
         block_s=_block_period(cfg),
         allan=summary,
@@ -318,6 +330,18 @@ def _allan(fb: np.ndarray, cfg: ZeroRateConfig, lock: Lock, sf: float) -> AllanR
     n_oct = math.floor(math.log2(max(2.0, fb.size * t_blk / 5.0 / tau_min)))
     taus = t_blk * np.unique(np.round(tau_min * 2.0 ** np.arange(n_oct + 1) / t_blk))
     return allan(fb, 1.0 / t_blk, taus=taus, units="hz", scale_factor_hz_per_dps=sf)
+
+
+def _final_line(results: dict[str, Result], warnings: list[str]) -> str:
+    """The progress line's result: sigma_min (what the thesis quotes) and B, each named."""
+    sigma = results["bias_stability_sigma_min_deg_per_h"].value
+    b = results["bias_instability_deg_per_h"].value
+    tau = results["bias_instability_tau_s"].value
+    edge = (
+        " (upper bound: at the record's edge)" if results["bias_instability_at_edge"].value else ""
+    )
+    line = f"sigma_min = {sigma:.3g} °/h at {tau:.3g} s{edge}, B = sigma_min/0.664 = {b:.3g} °/h"
+    return line + (f" — {len(warnings)} warning(s)" if warnings else "")
 
 
 def _allan_results(summary: dict[str, Any]) -> dict[str, Result]:

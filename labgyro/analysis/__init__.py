@@ -41,9 +41,19 @@ from labgyro.analysis._resonance import (
 )
 from labgyro.analysis._ringdown import RingdownFit, fit_ringdown
 from labgyro.analysis._thermal import ThermalResult, analyze_thermal
+from labgyro.analysis._validity import (
+    LINEAR_LIMIT_PPM_FS,
+    SIGMA_MIN_PER_B,
+    THESIS_NONLINEARITY_PPM_FS,
+    rate_table_warnings,
+    zero_rate_warnings,
+)
 
 __all__ = [
+    "LINEAR_LIMIT_PPM_FS",
     "RATE_CHANNELS",
+    "SIGMA_MIN_PER_B",
+    "THESIS_NONLINEARITY_PPM_FS",
     "AllanResult",
     "Deviation",
     "LinearityResult",
@@ -77,10 +87,12 @@ __all__ = [
     "overlapping_adev",
     "phase_crossing_seed",
     "polyfit",
+    "rate_table_warnings",
     "resonance_crb",
     "resonance_model",
     "split_model",
     "taus_for",
     "time_dev",
     "total_adev",
+    "zero_rate_warnings",
 ]

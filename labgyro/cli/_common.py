@@ -184,15 +184,27 @@ def run_result(
     started: tuple[float, float],
     results: dict[str, Any],
 ) -> dict[str, Any]:
-    """The JSON object of a completed run: identity, results, lab and wall time
-    (``started``: the wall and lab clocks at the start)."""
+    """The JSON object of a completed run: identity, results, ``warnings``, lab and wall time
+    (``started``: the wall and lab clocks at the start).
+
+    ``warnings`` is the list the procedure wrote with its results; a procedure that writes
+    none gets the generic checks (:func:`procedures.generic_warnings`), stored in its file too.
+    """
+    from procedures import annotate_warnings, generic_warnings, warnings_list
+
     t0, lab0 = started
+    if "warnings" in results:
+        warnings = warnings_list(results)
+    else:
+        warnings = generic_warnings(results)
+        annotate_warnings(out, warnings)
     return {
         "device": args.device,
         "procedure": procedure,
         "file": str(out),
         "status": "completed",
         **results,
+        "warnings": warnings,
         "lab_time_s": station.clock.now() - lab0,
         "wall_time_s": time.perf_counter() - t0,
     }

@@ -142,6 +142,14 @@ from procedures.blocks._tracking import (
     TrackedChunk,
     TrackedRecording,
 )
+from procedures.blocks._warnings import (
+    WARNINGS_KEY,
+    annotate_warnings,
+    generic_warnings,
+    warning_results,
+    warnings_list,
+    write_warnings,
+)
 
 __all__ = [
     "CURRENT_GAINS_V_PER_A",
@@ -156,6 +164,7 @@ __all__ = [
     "SPECTRUM_FIELDS",
     "SWEEP_FIELDS",
     "TABLE_FIELDS",
+    "WARNINGS_KEY",
     "BlockMeans",
     "CircularDrive",
     "CircularDriveError",
@@ -182,6 +191,7 @@ __all__ = [
     "TrackedMode",
     "TrackedRecording",
     "ZoomSettings",
+    "annotate_warnings",
     "append_sweep",
     "append_trace",
     "balance_ratio",
@@ -207,6 +217,7 @@ __all__ = [
     "fit_results",
     "gap_fraction_1w",
     "gap_fraction_3w",
+    "generic_warnings",
     "heater_off",
     "hf2_harmonic_readout",
     "line_reading",
@@ -245,6 +256,9 @@ __all__ = [
     "timing",
     "w_to_dbm",
     "wait_reach",
+    "warning_results",
+    "warnings_list",
     "wiring_probe",
     "working_amplitude",
+    "write_warnings",
 ]

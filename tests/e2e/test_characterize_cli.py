@@ -34,7 +34,12 @@ def test_characterize_writes_one_file_per_step_and_a_summary(tmp_path: Path) -> 
     assert abs(rows["Q drive mode"]["relative_difference"]) < 0.02
     assert abs(rows["port capacitance"]["relative_difference"]) < 0.01
     assert abs(rows["Q (ring-down)"]["relative_difference"]) < 0.02
-    assert "bias stability (Allan minimum)" in rows
+    assert "sigma_min (Allan minimum)" in rows
+    # every row states its kind and the thesis's conditions; simulator inputs say so
+    assert all(r["kind"] in ("calibrated input", "prediction") for r in rows.values())
+    assert rows["f0 drive mode"]["kind"] == "calibrated input" and rows["f0 drive mode"]["note"]
+    assert rows["sigma_min (Allan minimum)"]["conditions"].startswith("§5.5")
+    assert all(r["device"] == "cantilever-1" for r in rows.values())
 
 
 def test_unknown_step_is_a_usage_error(tmp_path: Path) -> None:
