@@ -305,7 +305,7 @@ def _settings(
         out: dict[str, Any] = {"duration_s": cfg.zero_rate_s}
         sf = None if outcome is None or device is None else _measured_sf(outcome, device)
         if sf is not None:
-            out["scale_factor_hz_per_dps"] = sf
+            out["scale_factor_hz_per_dps"], out["scale_factor_source"] = sf
         return out
     if step == "rate-table":
         # both modes tracked when the die's sidewall is wired: the split model gives the
@@ -319,10 +319,10 @@ def _settings(
     return {}
 
 
-def _measured_sf(outcome: CharacterizeOutcome, device: str) -> float | None:
-    """The die's scale factor from its completed rate-table step when that step reports it
-    without a warning (a valid linear response), else None (the zero-rate step then says
-    which scale factor it used)."""
+def _measured_sf(outcome: CharacterizeOutcome, device: str) -> tuple[float, str] | None:
+    """The die's scale factor from its completed rate-table step, when that step reports it
+    without a warning (a valid linear response), and its source sentence; else None (the
+    zero-rate step then uses and names its default)."""
     for rec in outcome.steps:
         if rec["step"] != "rate-table" or rec.get("device") != device:
             continue
@@ -330,7 +330,10 @@ def _measured_sf(outcome: CharacterizeOutcome, device: str) -> float | None:
         if rec.get("status") != "completed" or res.get("warnings"):
             return None
         v, _ = _value(res, "scale_factor_hz_per_dps.drive", "scale_factor_hz_per_dps")
-        return abs(v) if v is not None and math.isfinite(v) and v != 0.0 else None
+        if v is None or not math.isfinite(v) or v == 0.0:
+            return None
+        drive = res.get("drive", "linear")
+        return abs(v), f"measured by the rate-table step ({rec['file']}, {drive} drive)"
     return None
 
 

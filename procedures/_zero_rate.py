@@ -133,6 +133,9 @@ class ZeroRateConfig:
     suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
     resume_after_s: float | None = shared("--resume-after-s", None)
     relock_interval_s: float | None = shared("--relock-interval-s", None)
+    # where a given scale factor comes from (a campaign passes the rate table's, saying so);
+    # None: "given" (the command line's --scale-factor)
+    scale_factor_source: str | None = None
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
@@ -182,7 +185,7 @@ def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
     vac = cfg.drive_vpp / 2.0
     probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sf = cfg.scale_factor_hz_per_dps
-    sf_source = "given"
+    sf_source = cfg.scale_factor_source or "given"
     if sf is None:
         gain = spec.gyro.get("angular_gain")
         sf = (float(gain) if gain else 1.0) / 360.0

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
+from labgyro.catalog import EPSILON_0_F_PER_M, SILICON_DENSITY_KG_PER_M3, DeviceSpec
 
 __all__ = [
     "BOLTZMANN_J_PER_K",
@@ -20,7 +20,6 @@ __all__ = [
     "effective_mass_kg",
 ]
 
-SILICON_DENSITY_KG_PER_M3 = 2330.0
 BOLTZMANN_J_PER_K = 1.380649e-23
 
 
@@ -148,8 +147,7 @@ class GyroParams:
             )
         geo = spec.geometry
         gap = geo["gap_m"]
-        k_z = mass * modes["drive"].omega0_rad_s ** 2
-        area_b = 8.0 * k_z * gap**3 / (27.0 * EPSILON_0_F_PER_M * spec.pull_in_v**2)
+        area_b = spec.effective_electrode_area_m2  # pull-in on k_z = the catalog's
         area_s = geo["thickness_m"] * geo["plate_length_m"]
         cp = spec.parasitic_capacitance_f
 
@@ -173,14 +171,4 @@ class GyroParams:
 
 def effective_mass_kg(spec: DeviceSpec) -> float:
     """Modal mass at the plate: tip mass (+ 33/140 of the beam for a cantilever)."""
-    geo = spec.geometry
-    mass = geo["tip_mass_kg"]
-    if spec.family == "cantilever":
-        beam = (
-            SILICON_DENSITY_KG_PER_M3
-            * geo["beam_length_m"]
-            * geo["beam_width_m"]
-            * geo["thickness_m"]
-        )
-        mass += 33.0 / 140.0 * beam
-    return mass
+    return spec.modal_mass_kg  # the catalog's definition, shared with the analysis

@@ -157,7 +157,8 @@ def zero_rate_warnings(
     scale_factor_hz_per_dps : float
         The scale factor that turned Hz into deg/s.
     scale_factor_source : str
-        Where it came from (``"given"``, ``"catalog angular gain / 360"`` ...).
+        Where it came from (``"given"``, ``"measured ..."``: no warning; ``"catalog angular
+        gain / 360"`` ...: a warning that it was not measured at this operating point).
     unlocked_s : float
         Time the PLL spent unlocked during the record (s).
 
@@ -176,7 +177,7 @@ def zero_rate_warnings(
             f"{sigma_min:.3g} deg/h (and B = sigma_min/0.664 = {float(b):.3g} deg/h) is an "
             "upper bound, not the minimum; record longer (--duration-s)"
         )
-    if scale_factor_source != "given":
+    if scale_factor_source != "given" and not scale_factor_source.startswith("measured"):
         out.append(
             f"deg/h through {scale_factor_source} ({scale_factor_hz_per_dps:.4g} Hz/(deg/s)), "
             "not a scale factor measured at this operating point: measure it with the rate "

@@ -4,6 +4,7 @@ model that predicts their frequencies, stiffness and pull-in from the catalog ge
 
 from labgyro.catalog._catalog import (
     EPSILON_0_F_PER_M,
+    SILICON_DENSITY_KG_PER_M3,
     CatalogError,
     DesignSpec,
     DeviceSpec,
@@ -33,6 +34,7 @@ from labgyro.catalog._design import (
 __all__ = [
     "EPSILON_0_F_PER_M",
     "LEG_MASS_FRACTION",
+    "SILICON_DENSITY_KG_PER_M3",
     "CatalogError",
     "DesignPrediction",
     "DesignSpec",

@@ -37,6 +37,9 @@ __all__ = [
 
 EPSILON_0_F_PER_M = 8.8541878128e-12
 
+#: Density of single-crystal silicon (kg/m³), for the modal mass.
+SILICON_DENSITY_KG_PER_M3 = 2330.0
+
 GYRO_DEFAULTS: Mapping[str, float] = {
     "angular_gain": 1.0,
     "quadrature_coupling": 0.0,
@@ -252,6 +255,31 @@ class DeviceSpec:
     def electrode_area_m2(self) -> float:
         """Area of the drive (bottom) electrode: the tip plate, m²."""
         return self.geometry["plate_length_m"] * self.geometry["plate_width_m"]
+
+    @property
+    def modal_mass_kg(self) -> float:
+        """Modal mass at the plate, kg: the tip mass, plus 33/140 of the beam for a cantilever
+        (Rayleigh). The simulated die is built with it (``sim_backend.GyroParams``)."""
+        mass = float(self.geometry["tip_mass_kg"])
+        if self.family == "cantilever":
+            geo = self.geometry
+            beam = geo["beam_length_m"] * geo["beam_width_m"] * geo["thickness_m"]
+            mass += 33.0 / 140.0 * SILICON_DENSITY_KG_PER_M3 * beam
+        return mass
+
+    @property
+    def effective_electrode_area_m2(self) -> float:
+        """Effective area of the bottom electrode, m²: the parallel-plate area whose pull-in on
+        ``k_z = m ω0²`` (:attr:`modal_mass_kg`, the drive mode's f0) is the catalog pull-in.
+
+        The plate tilts and the beam carries part of the load, so the full plate
+        (:attr:`electrode_area_m2`) over-states the coupling (0.633 of it on cantilever-1).
+        The simulated die's bottom electrode has this area; a motion/gap figure from the
+        port current must use it too.
+        """
+        k_z = self.modal_mass_kg * (2.0 * math.pi * self.mode("drive").f0_hz) ** 2
+        gap = self.geometry["gap_m"]
+        return 8.0 * k_z * gap**3 / (27.0 * EPSILON_0_F_PER_M * self.pull_in_v**2)
 
     @property
     def static_capacitance_f(self) -> float:

@@ -159,7 +159,7 @@ def gap_fraction_3w(
     geo = spec.geometry
     gap = geo["gap_m"]
     if electrode == "bottom":
-        area = spec.electrode_area_m2
+        area = spec.effective_electrode_area_m2  # the area the die couples with, not the plate
     else:
         area = geo["thickness_m"] * geo["plate_length_m"]
     c0 = 8.8541878128e-12 * area / gap

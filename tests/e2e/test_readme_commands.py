@@ -175,13 +175,15 @@ def run_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="session")
 def csv_series(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A frequency series with a time column (white FM, 10 Hz), for ``INPUT``."""
+    """A rate series in deg/s with a time column (white rate noise, 10 Hz), for ``INPUT``."""
     d = tmp_path_factory.mktemp("readme-csv")
     rng = np.random.default_rng(1)
     t = np.arange(20000) / 10.0
-    f = 40189.0 + 1e-3 * rng.standard_normal(t.size)
+    rate = 0.01 * rng.standard_normal(t.size)
     path = d / "series.csv"
-    np.savetxt(path, np.column_stack([t, f]), delimiter=",", header="time_s,f_hz", comments="")
+    np.savetxt(
+        path, np.column_stack([t, rate]), delimiter=",", header="time_s,rate_dps", comments=""
+    )
     return path
 
 
@@ -223,7 +225,8 @@ def test_readme_command_exits_0(
     if words[0] == "labgyro" and words[1:2] in (["run"], ["characterize"]):
         words.append("--quiet")  # progress off: the exit code is what is checked
     words += list(_shortening(cmd))
-    proc = _run(words, tmp_path)
+    # wall-clock limits, generous: the bench is shared (the CPU cost is what the suite budgets)
+    proc = _run(words, tmp_path, timeout_s=3600.0 if cmd.first else 1200.0)
     assert proc.returncode == EXPECTED_EXIT, (
         f"README command {cmd.printed!r} run as {' '.join(words)!r} exited "
         f"{proc.returncode}:\n{proc.stderr[-3000:]}"

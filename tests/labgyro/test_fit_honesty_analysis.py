@@ -91,3 +91,20 @@ def test_lack_of_fit_is_a_chi2_tail_test() -> None:
     assert not lack_of_fit(23.0, 23)
     assert lack_of_fit(4497.0, 23)
     assert not lack_of_fit(math.nan, 5) and not lack_of_fit(10.0, 0)
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_the_3w_gap_fraction_uses_the_electrode_area_the_simulator_uses(dev: str) -> None:
+    from labgyro.catalog import device
+    from procedures.blocks import gap_fraction_3w
+    from sim_backend import GyroParams
+
+    spec = device(dev)
+    sim_area = GyroParams.from_catalog(spec).bottom.area_m2
+    assert spec.effective_electrode_area_m2 == pytest.approx(sim_area, rel=1e-12)
+    # the small-motion 3ω current of the simulated electrode gives back its motion/gap
+    gap, a_pk, f_a, gain, d = spec.geometry["gap_m"], 0.5, 20000.0, 1e6, 0.049
+    c0 = 8.8541878128e-12 * sim_area / gap
+    i3 = 1.5 * a_pk * 2 * math.pi * f_a * c0 * d
+    z3 = complex(i3 * gain / math.sqrt(2.0), 0.0)
+    assert gap_fraction_3w(z3, a_pk, f_a, spec, "bottom", gain) == pytest.approx(d, rel=1e-9)
