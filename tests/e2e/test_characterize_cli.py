@@ -6,6 +6,9 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
+
+import pytest
 
 from labgyro.run import read_run
 
@@ -51,3 +54,53 @@ def test_unknown_step_is_a_usage_error(tmp_path: Path) -> None:
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_characterize_runs_one_sequence_per_die_and_thermal_once(tmp_path: Path) -> None:
+    out = tmp_path / "two"
+    proc = subprocess.run(
+        [
+            sys.executable, "-m", "labgyro.cli", "characterize", "--sim",
+            "--device", "cantilever-1", "--device", "crab-leg-2",
+            "--steps", "ringdown", "thermal", "--thermal-temps", "22", "66", "110",
+            "--out", str(out), "--json", "--quiet",
+        ],
+        capture_output=True, text=True, timeout=1800,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["devices"] == ["cantilever-1", "crab-leg-2"]
+    steps = [(s["step"], s["device"], s["file"]) for s in res["steps"]]
+    # one ring-down per die (each its own file), then one thermal run with both dies
+    assert [(s, d) for s, d, _ in steps] == [
+        ("ringdown", "cantilever-1"),
+        ("ringdown", "crab-leg-2"),
+        ("thermal", "cantilever-1"),
+        ("thermal", "crab-leg-2"),
+    ]
+    assert steps[0][2] != steps[1][2] and steps[2][2] == steps[3][2]
+    assert all(s["status"] == "completed" for s in res["steps"])
+    by_die = {(r["device"], r["quantity"]): r for r in res["summary"]}
+    for die in ("cantilever-1", "crab-leg-2"):
+        assert abs(by_die[(die, "Q (ring-down)")]["relative_difference"]) < 0.05
+        tcf = by_die[(die, "TCF (chord)")]
+        assert tcf["conditions"].startswith("Table 6.4") and tcf["catalog"] < 0
+    index = json.loads((out / "index.json").read_text())
+    assert index["devices"] == res["devices"] and len(index["summary"]) == len(res["summary"])
+
+
+def test_an_uncaught_exception_exits_4_with_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    import labgyro.cli as cli
+
+    def broken_devices(sub: Any) -> None:
+        def boom(args: Any) -> int:
+            raise TypeError("unsupported format string\nsecond line")
+
+        sub.add_parser("devices").set_defaults(func=boom)
+
+    monkeypatch.setattr(cli, "add_devices_parser", broken_devices)
+    assert cli.main(["devices"]) == 4
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["labgyro: internal error: TypeError: unsupported format string"]
