@@ -133,9 +133,16 @@ class ZeroRateConfig:
     suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
     resume_after_s: float | None = shared("--resume-after-s", None)
     relock_interval_s: float | None = shared("--relock-interval-s", None)
-    # where a given scale factor comes from (a campaign passes the rate table's, saying so);
-    # None: "given" (the command line's --scale-factor)
-    scale_factor_source: str | None = None
+    scale_factor_source: str | None = field(
+        default=None,
+        metadata=param(
+            "--scale-factor-source",
+            "",
+            "where --scale-factor comes from, recorded with the results (default 'given'; "
+            "'measured ...' for one measured at this operating point: no warning)",
+            metavar="TEXT",
+        ),
+    )
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)

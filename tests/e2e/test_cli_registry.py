@@ -114,7 +114,8 @@ def test_every_config_field_has_an_option_whose_default_is_the_dataclass_default
     # nothing given: the config the CLI builds is the dataclass's default one
     args = parser.parse_args(["--sim", "--device", "cantilever-1"])
     built = config(**config_kwargs(args, config))
-    device = {"devices": ("cantilever-1",)} if name == "thermal" else {"device": "cantilever-1"}
+    multi = name in ("thermal", "characterize")  # --device once per die
+    device = {"devices": ("cantilever-1",)} if multi else {"device": "cantilever-1"}
     assert built == config(**device)
 
 
