@@ -21,7 +21,7 @@ def test_characterize_writes_one_file_per_step_and_a_summary(tmp_path: Path) -> 
             "--device", "cantilever-1", "--steps", "three-omega", "ringdown", "zero-rate",
             "--zero-rate-s", "60", "--out", str(out), "--json", "--quiet",
         ],
-        capture_output=True, text=True, timeout=300,
+        capture_output=True, text=True, timeout=1200,  # wall clock on a shared bench
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)

@@ -288,7 +288,10 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
     assert r["locked"] is True
     assert abs(r["mismatch_hz"]) == pytest.approx(abs(f_s - f_d), rel=0.002)
     assert r["angular_gain"] == pytest.approx(k, rel=0.05)
-    assert r["angular_gain_err"] < 0.03  # the 5 % is several sigma, not luck
+    # the steps scatter about the split model far beyond their errors (issue 16: chi2 = 4497
+    # on 23 dof): the fit says so and its errors are scaled by sqrt(chi2/dof), not +-0.008
+    assert any("split model does not fit" in w for w in r["warnings"]), r["warnings"]
+    assert 0.03 < r["angular_gain_err"] < 0.15
     # the split's growth at full rate: 2(kΩ/360)²/Δ to first order
     grow = 2 * (k * 1500 / 360) ** 2 / abs(f_s - f_d)
     assert r["split_shift_at_max_rate_hz"] == pytest.approx(grow, rel=0.1)

@@ -108,7 +108,10 @@ def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, floa
         assert spec.thermal is not None
         tcf = e["tcf_ppm_per_c"]
         assert abs(tcf / spec.thermal.tcf_ppm_per_c - 1) < 0.10, (dev, tcf)
-        assert 0 < e["tcf_err_ppm_per_c"] < 0.05 * abs(tcf)
+        # its error: the plateaus' own where the line fits them, widened by the excess scatter
+        # where f(T) is curved beyond them (issue 16: the crab leg's chi2/dof ~ 5e4)
+        lof = bool(e["linear_lack_of_fit"])
+        assert 0 < e["tcf_err_ppm_per_c"] < (0.1 if lof else 0.05) * abs(tcf)
         # the shape of Table 6.4: Q(T)/Q(22) follows the table's ratios (f(T) is checked
         # against the truth, which the DC bias softens by ~1 %: its ratios are 2 % steeper)
         table_q = np.array([spec.thermal.q_ratio(t) for t in e["setpoint_c"]])
