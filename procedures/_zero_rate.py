@@ -39,7 +39,14 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import AllanResult, NoiseBudget, ReadoutChain, allan, noise_budget
+from labgyro.analysis import (
+    AllanResult,
+    NoiseBudget,
+    ReadoutChain,
+    allan,
+    noise_budget,
+    zero_rate_warnings,
+)
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec, die_noise_calibration
 from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
@@ -65,6 +72,8 @@ from procedures.blocks import (
     plain_results,
     start_agc,
     sweep_stream,
+    warning_results,
+    warnings_list,
 )
 
 __all__ = [
@@ -159,6 +168,16 @@ class ZeroRateConfig:
     suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
     resume_after_s: float | None = shared("--resume-after-s", None)
     relock_interval_s: float | None = shared("--relock-interval-s", None)
+    scale_factor_source: str | None = field(
+        default=None,
+        metadata=param(
+            "--scale-factor-source",
+            "",
+            "where --scale-factor comes from, recorded with the results (default 'given'; "
+            "'measured ...' for one measured at this operating point: no warning)",
+            metavar="TEXT",
+        ),
+    )
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
@@ -234,7 +253,7 @@ def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
         vac = cfg.drive_vpp / 2.0
         probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sf = cfg.scale_factor_hz_per_dps
-    sf_source = "given"
+    sf_source = cfg.scale_factor_source or "given"
     if sf is None:
         gain = spec.gyro.get("angular_gain")
         sf = (float(gain) if gain else 1.0) / 360.0
@@ -296,13 +315,23 @@ def run_zero_rate(
             **_run_results(run, lock, guard, rec, plan),
             **budget_results(budget, res, plan.spec.geometry["gap_m"]),
         }
+        warnings = zero_rate_warnings(
+            summary,
+            duration_s=cfg.duration_s,
+            scale_factor_hz_per_dps=plan.scale_factor_hz_per_dps,
+            scale_factor_source=plan.scale_factor_source,
+            unlocked_s=rec.unlocked_s,
+        )
+        results.update(warning_results(warnings))
         run.write_results(results)
         _write_allan(run, res)
         _write_budget(run, budget)
-        report(1.0, f"B = {results['bias_instability_deg_per_h'].value:.3g} °/h")
+        report(1.0, _final_line(results, warnings))
+    plain = plain_results(results)
+    plain["warnings"] = warnings_list(plain)
     return ZeroRateOutcome(
         path=Path(out_path),
-        results=plain_results(results),
+        results=plain,
         block_freq_hz=fb,
         block_s=_block_period(cfg),
         allan=summary,
@@ -475,6 +504,18 @@ def _allan(fb: np.ndarray, cfg: ZeroRateConfig, lock: Lock, sf: float) -> AllanR
     return allan(fb, 1.0 / t_blk, taus=taus, units="hz", scale_factor_hz_per_dps=sf)
 
 
+def _final_line(results: dict[str, Result], warnings: list[str]) -> str:
+    """The progress line's result: sigma_min (what the thesis quotes) and B, each named."""
+    sigma = results["bias_stability_sigma_min_deg_per_h"].value
+    b = results["bias_instability_deg_per_h"].value
+    tau = results["bias_instability_tau_s"].value
+    edge = (
+        " (upper bound: at the record's edge)" if results["bias_instability_at_edge"].value else ""
+    )
+    line = f"sigma_min = {sigma:.3g} °/h at {tau:.3g} s{edge}, B = sigma_min/0.664 = {b:.3g} °/h"
+    return line + (f" — {len(warnings)} warning(s)" if warnings else "")
+
+
 def _allan_results(summary: dict[str, Any]) -> dict[str, Result]:
     """The IEEE 952 read-offs (NaN where the curve gives none) and the Allan minimum."""
     results: dict[str, Result] = {}
@@ -507,6 +548,7 @@ def _run_results(
     """How the recording went: the scale factor used, samples, lock, suspensions."""
     return {
         "scale_factor_hz_per_dps": Result(plan.scale_factor_hz_per_dps, "Hz/(deg/s)"),
+        "scale_factor_source": Result(plan.scale_factor_source, None),
         "n_samples": Result(rec.n_samples, None),
         "locked": Result(rec.unlocked_s == 0.0, None),
         "unlocked_s": Result(rec.unlocked_s, "s"),

@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
+from labgyro.catalog import EPSILON_0_F_PER_M, SILICON_DENSITY_KG_PER_M3, DeviceSpec
 
 __all__ = [
     "BOLTZMANN_J_PER_K",
@@ -20,7 +20,6 @@ __all__ = [
     "effective_mass_kg",
 ]
 
-SILICON_DENSITY_KG_PER_M3 = 2330.0
 BOLTZMANN_J_PER_K = 1.380649e-23
 
 
@@ -148,7 +147,7 @@ class GyroParams:
             )
         geo = spec.geometry
         gap = geo["gap_m"]
-        area_b = spec.effective_electrode_area_m2
+        area_b = spec.effective_electrode_area_m2  # pull-in on k_z = the catalog's
         area_s = geo["thickness_m"] * geo["plate_length_m"]
         cp = spec.parasitic_capacitance_f
 
@@ -172,4 +171,4 @@ class GyroParams:
 
 def effective_mass_kg(spec: DeviceSpec) -> float:
     """Modal mass at the plate: tip mass (+ 33/140 of the beam for a cantilever)."""
-    return spec.modal_mass_kg
+    return spec.modal_mass_kg  # the catalog's definition, shared with the analysis

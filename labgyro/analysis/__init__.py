@@ -21,6 +21,7 @@ from labgyro.analysis._allan import (
     time_dev,
     total_adev,
 )
+from labgyro.analysis._fitting import PolyFit, lack_of_fit, polyfit
 from labgyro.analysis._noise_budget import (
     DieFrequencyNoise,
     DriveResponse,
@@ -49,9 +50,19 @@ from labgyro.analysis._resonance import (
 )
 from labgyro.analysis._ringdown import RingdownFit, fit_ringdown
 from labgyro.analysis._thermal import ThermalResult, analyze_thermal
+from labgyro.analysis._validity import (
+    LINEAR_LIMIT_PPM_FS,
+    SIGMA_MIN_PER_B,
+    THESIS_NONLINEARITY_PPM_FS,
+    rate_table_warnings,
+    zero_rate_warnings,
+)
 
 __all__ = [
+    "LINEAR_LIMIT_PPM_FS",
     "RATE_CHANNELS",
+    "SIGMA_MIN_PER_B",
+    "THESIS_NONLINEARITY_PPM_FS",
     "AllanResult",
     "Deviation",
     "DieFrequencyNoise",
@@ -61,6 +72,7 @@ __all__ = [
     "NoiseFit",
     "NoiseId",
     "PLLDesign",
+    "PolyFit",
     "RateTableResult",
     "ReadOffs",
     "ReadoutChain",
@@ -84,15 +96,19 @@ __all__ = [
     "fit_ringdown",
     "half_frequency_drive",
     "ieee952_readoffs",
+    "lack_of_fit",
     "modified_adev",
     "noise_budget",
     "noise_id",
     "overlapping_adev",
     "phase_crossing_seed",
+    "polyfit",
+    "rate_table_warnings",
     "resonance_crb",
     "resonance_model",
     "split_model",
     "taus_for",
     "time_dev",
     "total_adev",
+    "zero_rate_warnings",
 ]

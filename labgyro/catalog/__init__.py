@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from labgyro.catalog._catalog import (
     EPSILON_0_F_PER_M,
+    SILICON_DENSITY_KG_PER_M3,
     CatalogError,
     DesignSpec,
     DeviceSpec,
@@ -90,6 +91,7 @@ __all__ = [
     "EPSILON_0_F_PER_M",
     "LEG_MASS_FRACTION",
     "OPERATING_CURRENT_GAIN_V_PER_A",
+    "SILICON_DENSITY_KG_PER_M3",
     "CatalogError",
     "DesignPrediction",
     "DesignSpec",

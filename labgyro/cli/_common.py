@@ -111,8 +111,10 @@ def _emit_table(obj: dict[str, Any], indent: str = "") -> None:
             _emit_table(v, indent + "  ")
         elif isinstance(v, list):
             print(f"{indent}{k:<26} [{', '.join(fmt(x) for x in v)}]")
-        elif _err_key(k) in obj and _err_key(k) != k and isinstance(obj[_err_key(k)], float | int):
-            print(f"{indent}{k:<26} {fmt(v)} ± {obj[_err_key(k)]:.2g}")
+        elif _err_key(k) in obj and _err_key(k) != k:
+            err = obj[_err_key(k)]
+            pm = f" ± {err:.2g}" if isinstance(err, int | float) else ""
+            print(f"{indent}{k:<26} {fmt(v)}{pm}")
         else:
             print(f"{indent}{k:<26} {fmt(v)}")
 
@@ -280,15 +282,27 @@ def run_result(
     started: tuple[float, float],
     results: dict[str, Any],
 ) -> dict[str, Any]:
-    """The JSON object of a completed run: identity, results, lab and wall time
-    (``started``: the wall and lab clocks at the start)."""
+    """The JSON object of a completed run: identity, results, ``warnings``, lab and wall time
+    (``started``: the wall and lab clocks at the start).
+
+    ``warnings`` is the list the procedure wrote with its results; a procedure that writes
+    none gets the generic checks (:func:`procedures.generic_warnings`), stored in its file too.
+    """
+    from procedures import annotate_warnings, generic_warnings, warnings_list
+
     t0, lab0 = started
+    if "warnings" in results:
+        warnings = warnings_list(results)
+    else:
+        warnings = generic_warnings(results)
+        annotate_warnings(out, warnings)
     return {
         "device": args.device,
         "procedure": procedure,
         "file": str(out),
         "status": "completed",
         **results,
+        "warnings": warnings,
         "lab_time_s": station.clock.now() - lab0,
         "wall_time_s": time.perf_counter() - t0,
     }
