@@ -58,16 +58,18 @@ StationFactory = Callable[[tuple[str, ...], frozenset[str], Any], Station]
 _ALL_DIES_STEPS = ("thermal",)
 
 ALL_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate", "thermal")
-#: the thesis's sequence; a step whose instrument the station lacks (table, hot plate) is skipped
-DEFAULT_STEPS = ALL_STEPS
+#: the thesis's sequence but the thermal step (six hours of plateaus: ``--steps ... thermal``);
+#: a step whose instrument the station lacks (table, hot plate) is skipped
+DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate")
 
 
 @dataclass(frozen=True)
 class CharacterizeConfig:
     """Which steps, and the few settings a campaign needs (the rest are each step's defaults).
 
-    ``zero_rate_s`` defaults to the thesis's 3 hours; ``rate_dwell_s`` is the dwell per
-    rate-table step (120 s: enough for the < 0.05 % FS nonlinearity claim, decisions.md).
+    ``zero_rate_s`` defaults to 30 minutes (past the thesis's 100 s Allan minimum; the thesis
+    recorded 3 hours: pass 10800); ``rate_dwell_s`` is the dwell per rate-table step (2 s; the
+    circular drive's < 0.05 % FS nonlinearity claim needs 120 s, decisions.md).
     """
 
     devices: tuple[str, ...] = shared(
@@ -83,10 +85,10 @@ class CharacterizeConfig:
         ),
     )
     zero_rate_s: float = field(
-        default=3 * 3600.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
+        default=1800.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
     )
     rate_dwell_s: float = field(
-        default=120.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
+        default=2.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
     )
     thermal_temps_c: tuple[float, ...] | None = field(
         default=None,

@@ -164,6 +164,16 @@ class ZeroRateConfig:
         ),
     )
     agc: bool = shared("--no-agc", True)
+    agc_3w: bool = field(
+        default=False,
+        metadata=param(
+            "--agc-3w",
+            "",
+            "3w: hold the amplitude with a PID too (off by default: at rest a pure-AC drive's "
+            "amplitude is steady open loop; on the simulated bench the compiled stepper declines "
+            "the AGC with 3w's two-factor current lines and the run is ~50x slower, decisions.md)",
+        ),
+    )
     suspend: bool = shared("--no-suspend", True)
     suspend_timeout_s: float = shared("--suspend-timeout-s", 60.0)
     resume_after_s: float | None = shared("--resume-after-s", None)
@@ -178,6 +188,12 @@ class ZeroRateConfig:
             metavar="TEXT",
         ),
     )
+
+    @property
+    def amplitude_loop(self) -> bool:
+        """Whether a PID holds the drive amplitude: 1w unless ``--no-agc``; 3w only with
+        ``--agc-3w`` (and not ``--no-agc``)."""
+        return self.agc and (self.scheme == "1w" or self.agc_3w)
 
     def __post_init__(self) -> None:
         check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
@@ -301,7 +317,7 @@ def run_zero_rate(
         lock, guard, transimpedance, motional_v = _lock(station, cfg, plan, sweep, report)
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
             rec = _record(station, run, stream, blocks_ds, lock, guard, cfg, plan, report)
-        if cfg.agc:
+        if cfg.amplitude_loop:
             station.hf2.loops.pid_off(0)
         station.hf2.loops.pll_off(lock.pll)
         fb = rec.blocks.series()
@@ -359,7 +375,7 @@ def _lock(
         range_linewidths=cfg.range_linewidths,
         fit=fit,
     )
-    if cfg.agc:
+    if cfg.amplitude_loop:
         # 3w: the motion goes as A², near a quarter of the gap: the loop may move A by 10 %
         frac = 0.1 if cfg.scheme == "3w" else 1.0
         start_agc(station, cfg.device, lock, "bottom", vdc_v=vdc, pid=0, max_fraction=frac)
@@ -380,7 +396,7 @@ def _lock(
     detector()
     if not cfg.suspend:
         return lock, None, gain, abs(fit.amplitude)
-    mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.agc else None)
+    mode = TrackedMode(lock, fit, "drive", "bottom", vdc, vac, 0 if cfg.amplitude_loop else None)
     resume = cfg.resume_after_s
     guard = LockGuard(
         station,
@@ -391,7 +407,7 @@ def _lock(
         range_linewidths=cfg.range_linewidths,
         lock_timeout_s=None,
         timeout_s=cfg.suspend_timeout_s,
-        resume_after_s=loop_settle_s(lock.design, cfg.agc) if resume is None else resume,
+        resume_after_s=loop_settle_s(lock.design, cfg.amplitude_loop) if resume is None else resume,
         poll_s=min(cfg.poll_s, 0.1),
         relock_interval_s=cfg.relock_interval_s,
         after_relock=detector,

@@ -38,9 +38,10 @@ def test_the_die_only_curve_is_the_die_and_thermomechanical_budget(
 ) -> None:
     """Readout noise off (``die-only``), 1w drive at ~0.1 gap: the recorded curve is the
     budget's die + thermomechanical terms (the readout term left out), through the whole
-    chain (lock, AGC, record, block means, read-offs)."""
+    chain (lock, record, block means, read-offs; amplitude open loop: with the AGC this drive
+    falls off the compiled stepper, decisions.md "what the defaults can afford today")."""
     st = _quiet_readout_station(dev, seed=1)
-    cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp)
+    cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp, agc=False)
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
     assert r["locked"] is True
