@@ -86,9 +86,10 @@ RUNS: tuple[ProcedureRun, ...] = (
     ProcedureRun(
         "zero-rate",
         "thesis-faithful",
-        (*_C1, "--drive-vpp", "0.1", "--duration-s", "600"),
-        "600 s of the 3 h, 0.1 Vpp drive",
+        (*_C1, "--agc-3w", "--duration-s", "120"),
+        "120 s of the 3 h, 3w with the amplitude PID (AGC)",
     ),
+    ProcedureRun("match-modes", "default", _C1),
 )
 #: ``--quick``: the slowest paths only, shortened further (minutes on a loaded machine).
 QUICK_RUNS: tuple[ProcedureRun, ...] = (
@@ -103,8 +104,8 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
     ProcedureRun(
         "zero-rate",
         "thesis-faithful",
-        (*_C1, "--drive-vpp", "0.1", "--duration-s", "120"),
-        "120 s of the 3 h, 0.1 Vpp drive",
+        (*_C1, "--agc-3w", "--duration-s", "60"),
+        "60 s of the 3 h, 3w with the amplitude PID (AGC)",
     ),
 )
 

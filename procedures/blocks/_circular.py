@@ -47,6 +47,9 @@ __all__ = [
     "lock_circular",
 ]
 
+#: HF2 input range of the circular drive's port, V (the HF2's largest).
+CIRCULAR_INPUT_RANGE_V = 2.0
+
 
 class CircularDriveError(InstrumentError):
     """The circular drive cannot be set up on this die (modes not matched)."""
@@ -164,7 +167,9 @@ def lock_circular(
     circular: its frequency does not follow k·Ω/360).
     """
     dev = spec.id
-    configure_detection(station, bottom, current_gain_v_per_a)
+    # both electrodes' feedthrough and the orbit's current share the port: at 0.8 Vpk and
+    # 1 MV/A their sum peaks above the HF2's 1 V range near resonance (it clips): the 2 V range
+    configure_detection(station, bottom, current_gain_v_per_a, input_range_v=CIRCULAR_INPUT_RANGE_V)
     hf2 = station.hf2
     sign = ORBITS[orbit]
     # -- each mode alone, same amplitude, its own oscillator

@@ -77,6 +77,24 @@ class _Osc:
     phase_rad: float = 0.0
 
 
+def _waveform_peak(lines: list[Any], coefs: np.ndarray) -> float:
+    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})``: on one oscillator the waveform is
+    periodic in its phase and its peak is read off 720 phases of a period (the lines' phases
+    matter: feedthrough at f and the 3ω line do not peak together); lines on two oscillators
+    drift through every relative phase, so the peak is the sum of the magnitudes."""
+    coefs = np.asarray(coefs, dtype=complex).reshape(-1)
+    if coefs.size == 0:
+        return 0.0
+    vectors = np.array([ln.phase_vector for ln in lines], dtype=float)
+    used = np.flatnonzero(np.any(vectors != 0.0, axis=0))
+    if used.size > 1:
+        return 2.0 * float(np.sum(np.abs(coefs)))
+    harm = vectors[:, used[0]] if used.size else np.zeros(coefs.size)
+    phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+    wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :])).sum(axis=0)
+    return float(np.max(np.abs(wave)))
+
+
 @dataclass
 class SimHF2LI:
     """The instrument. ``clock`` is shared with the bench; ``rng`` makes runs reproducible."""
@@ -484,7 +502,7 @@ class SimHF2LI:
             level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
             hit = self._peak_cache.get((key, level))
             if hit is None:
-                hit = 2.0 * float(np.sum(np.abs(model.evaluate_lines(lines, att.die.x, u))))
+                hit = _waveform_peak(lines, model.evaluate_lines(lines, att.die.x, u))
                 if len(self._peak_cache) > 512:
                     self._peak_cache.clear()
                 self._peak_cache[(key, level)] = hit

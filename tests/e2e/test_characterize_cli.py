@@ -100,7 +100,9 @@ def test_an_uncaught_exception_exits_4_with_one_line(
 
         sub.add_parser("devices").set_defaults(func=boom)
 
-    monkeypatch.setattr(cli, "add_devices_parser", broken_devices)
+    import labgyro.cli._devices as devices_cli  # the parser is built from its module (COMMANDS)
+
+    monkeypatch.setattr(devices_cli, "add_devices_parser", broken_devices)
     assert cli.main(["devices"]) == 4
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["labgyro: internal error: TypeError: unsupported format string"]

@@ -64,7 +64,7 @@ def _base() -> dict[str, Any]:
         (
             {"host": "a", "commands": {"freerun": "FREERUN {v}"}},
             "instruments.soloist.commands",
-            "does not format",
+            "is not one of",
         ),
     ],
 )
