@@ -90,7 +90,7 @@ COMMANDS: dict[str, Command] = {
     "characterize": Command(
         "labgyro.cli._characterize",
         "add_characterize_parser",
-        "the thesis sequence on one die: one run file per step, index.json, summary",
+        "the thesis sequence on one or more dies: one run file per step, index.json, summary",
     ),
     "allan": Command(
         "labgyro.cli._allan",
