@@ -26,6 +26,7 @@ from __future__ import annotations
 import os
 import re
 import shlex
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -43,19 +44,31 @@ PLACEHOLDERS: dict[str, str] = {
     "ID": "cantilever-1",
     "T": "5",  # --duration-s of track: 5 lab seconds
     "FILE.h5": "{file}",
+    "RUN.h5": "{file}",
     "INPUT": "{csv}",
-    "DIR": "{tmp}/out",
+    # a folder of run files: the case's runs/, holding a copy of {file} (empty for a campaign)
+    "DIR": "{tmp}/runs",
+    "DIR|GLOB": "{tmp}/runs",
+    "PATH": "{tmp}/export",
+    "csv|parquet|netcdf": "csv",
+    "N": "2",  # dies of a campaign
+    "STEP": "ringdown",  # its one step (seconds per die)
+    "...": "",
 }
 
 #: Commands (after substitution, minimal form) that cannot run here, and why.
 UNRUNNABLE: dict[str, str] = {
     "pip install '.[test]'": "installs into the environment this test runs in (done by CI)",
     "python -m pytest -q": "the test suite itself (this test is part of it)",
-    "labgyro run PROCEDURE --station bench.yaml --device cantilever-1 ...": (
+    "labgyro run PROCEDURE --station bench.yaml --device cantilever-1": (
         "a real bench's station file; the same commands run with --sim here"
     ),
     "labgyro sim serve": "serves until stopped; tests/e2e/test_sim_serve.py runs it",
     "python -m benchmarks": "minutes of measurements; run by CI's benchmark job",
+    "labgyro campaign --resume {tmp}/runs": (
+        "resumes the campaign of the row above, in its folder; tests/e2e/test_campaign_cli.py "
+        "kills a worker and resumes a real campaign"
+    ),
 }
 
 #: Command prefix -> (flags appended, why). Only documented flags of the same command.
@@ -72,6 +85,8 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
         ("--temps", "22", "60", "110", "--dwell-min", "5"),
         "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range",
     ),
+    "labgyro watch": (("--duration-s", "2"), "serves until stopped: 2 s of serving the page"),
+    "labgyro campaign --sim": (("--workers", "1"), "one local Dask worker (the suite's CPU)"),
     "labgyro run zero-rate --sim --device cantilever-1": (
         ("--duration-s", "120"),
         "a 120 s record instead of the default (up to 3 h of lab time)",
@@ -122,7 +137,7 @@ def _minimal(cmd: str) -> str:
     while prev != cmd:
         prev, cmd = cmd, re.sub(r"\s+\[[^\[\]]*\]", "", cmd)
     words = [PLACEHOLDERS.get(w, w) for w in cmd.split()]
-    return " ".join(words)
+    return " ".join(w for w in words if w)
 
 
 def readme_commands() -> list[ReadmeCommand]:
@@ -221,6 +236,10 @@ def test_readme_command_exits_0(
         text = text.replace("{file}", str(request.getfixturevalue("run_file")))
     if "{csv}" in text:
         text = text.replace("{csv}", str(request.getfixturevalue("csv_series")))
+    if not cmd.minimal.startswith("labgyro campaign"):
+        runs = tmp_path / "runs"
+        runs.mkdir()
+        shutil.copy(request.getfixturevalue("run_file"), runs / "sweep.h5")
     words = shlex.split(text)
     if words[0] == "labgyro" and words[1:2] in (["run"], ["characterize"]):
         words.append("--quiet")  # progress off: the exit code is what is checked
