@@ -145,15 +145,27 @@ class TruthRecorder:
         Shortest lab time between two recorded rows of one data group.
     batch_rows : int
         Rows of one table taken before they are written (1: every row at once).
+    max_pending_s : float
+        Lab time after which the pending rows of a table are written even if the batch is
+        not full; a row taken this long after the table's previous one (a sparse recording,
+        e.g. a thermal plateau's) is written at once, so a killed run keeps it.
     """
 
-    def __init__(self, bench: SimBench, min_interval_s: float = 0.25, batch_rows: int = 64) -> None:
+    def __init__(
+        self,
+        bench: SimBench,
+        min_interval_s: float = 0.25,
+        batch_rows: int = 64,
+        max_pending_s: float = 5.0,
+    ) -> None:
         if int(batch_rows) < 1:
             raise ValueError(f"batch_rows must be at least 1, got {batch_rows!r}")
         self.bench = bench
         self.min_interval_s = float(min_interval_s)
         self.batch_rows = int(batch_rows)
+        self.max_pending_s = float(max_pending_s)
         self._last: dict[tuple[int, str], float] = {}
+        self._taken: dict[tuple[int, str], float] = {}  # (run, table) -> its last row's time
         self._pending: dict[tuple[int, str], tuple[Any, list[dict[str, Any]]]] = {}
 
     def __call__(self, event: Any) -> None:
@@ -171,6 +183,7 @@ class TruthRecorder:
         elif event.kind == "close":
             self.flush(event.run)
             self._last = {k: v for k, v in self._last.items() if k[0] != id(event.run)}
+            self._taken = {k: v for k, v in self._taken.items() if k[0] != id(event.run)}
 
     def _rows(self, run: Any) -> dict[str, dict[str, Any]]:
         """Device -> its present truth row (with the run's ``time_s``)."""
@@ -182,8 +195,12 @@ class TruthRecorder:
         for device_id, row in self._rows(run).items():
             path = truth_path(device_id, name)
             _, rows = self._pending.setdefault((id(run), path), (run, []))
+            previous_s = self._taken.get((id(run), path))
+            self._taken[(id(run), path)] = row["time_s"]
             rows.append(row)
-            if len(rows) >= self.batch_rows:
+            sparse = previous_s is None or row["time_s"] - previous_s >= self.max_pending_s
+            age_s = row["time_s"] - rows[0]["time_s"]
+            if sparse or len(rows) >= self.batch_rows or age_s >= self.max_pending_s:
                 self._write(run, path, rows)
 
     def _write(self, run: Any, path: str, rows: list[dict[str, Any]]) -> None:
