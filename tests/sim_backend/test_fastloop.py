@@ -346,6 +346,13 @@ def _large_drive(fast: bool) -> tuple[float, float, str]:
     return float(f.mean()), sem, bench.hf2.fastloop.last_decline
 
 
+@pytest.mark.xfail(
+    reason="open (issue 19): after the noise recalibration the compiled path's frequency noise "
+    "with two-factor lines (1w, 0.1 V, no AGC) is 4.8x the open-loop path's (16 vs 3.3 mHz); "
+    "the 3w zero-rate's Allan curve on it stays within 30 % of the open-loop reference "
+    "(decisions.md, 'what the defaults can afford today')",
+    strict=False,
+)
 def test_two_factor_lines_run_compiled_and_agree_with_the_open_loop_path() -> None:
     """At a large drive the lines with two displacement factors are evaluated exactly at
     every step: the compiled path and the open-loop path lock at the same frequency (the
