@@ -69,8 +69,8 @@ _MIN_AMPLITUDE_SIGNIFICANCE = 5.0
 
 def _lorentzian(f: FloatArray, f0: float, q: float) -> tuple[ComplexArray, ComplexArray]:
     """Normalised response ``L = N / D`` and its denominator ``D``."""
-    num = 1j * f * (f0 / q)
-    den = (f0 - f) * (f0 + f) + num  # (f0 - f)(f0 + f) keeps precision near f0
+    num: ComplexArray = np.asarray(1j * f * (f0 / q), dtype=np.complex128)
+    den: ComplexArray = (f0 - f) * (f0 + f) + num  # (f0 - f)(f0 + f) keeps precision near f0
     return num / den, den
 
 
