@@ -7,7 +7,7 @@ one Dask task per die (:func:`run_campaign`), writes a Parquet table and an HTML
 engine. This package sits just below the CLI: it drives procedures on the simulated bench.
 """
 
-from labgyro.campaign._batch import expand_paths, map_files
+from labgyro.campaign._batch import FileResult, expand_paths, map_files
 from labgyro.campaign._die import RECORD_FILE, DieTask, check_steps, read_record, run_die
 from labgyro.campaign._engine import (
     CAMPAIGN_FILE,
@@ -26,6 +26,7 @@ __all__ = [
     "CampaignConfig",
     "CampaignOutcome",
     "DieTask",
+    "FileResult",
     "ProgressLine",
     "YieldSpec",
     "campaign_report",

@@ -1,4 +1,4 @@
-"""Batch mode of ``labgyro analyze`` and ``labgyro report``: a folder or a glob of run files.
+"""Batch mode of ``labgyro analyze``, ``report`` and ``summary``: a folder or a glob of run files.
 
 ``labgyro analyze DIR|GLOB [--scheduler tcp://HOST:8786] [--workers N] [--json]`` and
 ``labgyro report DIR|GLOB ...`` run the per-file command on every run file on Dask
@@ -6,7 +6,9 @@
 ``--workers`` processes) and print one object ``{"files": [...], "counts": {...}}``; a file
 that fails is an entry with its ``error`` and the batch goes on (exit code 4 if any failed).
 One plain file keeps the single-file behaviour. :func:`run_batch` is the hook for any other
-per-file command (``labgyro summary``): give it a module-level function of one path.
+per-file command: give it a module-level function of one path. A command that combines the
+files (``labgyro summary``: one cross-die table) maps its per-file part with
+:func:`map_batch` (:func:`summary_one`) and combines the results in this process.
 """
 
 from __future__ import annotations
@@ -15,12 +17,23 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labgyro.cli._common import EXIT_FAILED, EXIT_OK
 from labgyro.core import StationConfigError, dumps_strict
 
-__all__ = ["add_batch_args", "analyze_one", "is_batch", "report_one", "run_batch"]
+if TYPE_CHECKING:
+    from labgyro.campaign import FileResult
+
+__all__ = [
+    "add_batch_args",
+    "analyze_one",
+    "is_batch",
+    "map_batch",
+    "report_one",
+    "run_batch",
+    "summary_one",
+]
 
 
 def add_batch_args(p: argparse.ArgumentParser) -> None:
@@ -56,8 +69,27 @@ def report_one(path: str) -> dict[str, Any]:
     return out
 
 
-def run_batch(args: argparse.Namespace, target: str, fn: Callable[[str], dict[str, Any]]) -> int:
-    """Run ``fn`` over the run files of ``target``; print the batch object.
+def summary_one(path: str) -> dict[str, Any]:
+    """``labgyro summary``'s reading of one file: identity, status, results, key results.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        Not a run file (the batch lists it as skipped, with the reason).
+    """
+    from labgyro.cli._runs import key_results_of
+    from labgyro.run import summarize_run
+
+    return summarize_run(path, key_results_of)
+
+
+def map_batch(args: argparse.Namespace, target: str, fn: Callable[[str], Any]) -> list[FileResult]:
+    """``fn`` over the run files of ``target`` on Dask (``--scheduler``, else ``--workers``).
+
+    Returns
+    -------
+    list of FileResult
+        One per file, in sorted path order (a file whose ``fn`` raised has its ``error``).
 
     Raises
     ------
@@ -72,7 +104,18 @@ def run_batch(args: argparse.Namespace, target: str, fn: Callable[[str], dict[st
         files = expand_paths([target])
     except ValueError as exc:
         raise StationConfigError(target, "FILE", str(exc)) from None
-    results = map_files(fn, files, scheduler=args.scheduler, workers=args.workers)
+    return map_files(fn, files, scheduler=args.scheduler, workers=args.workers)
+
+
+def run_batch(args: argparse.Namespace, target: str, fn: Callable[[str], dict[str, Any]]) -> int:
+    """Run ``fn`` over the run files of ``target``; print the batch object.
+
+    Raises
+    ------
+    StationConfigError
+        ``target`` matches no run file, or ``--workers`` < 1 (nothing ran).
+    """
+    results = map_batch(args, target, fn)
     entries = []
     for r in results:
         entry = dict(r.value) if r.ok and isinstance(r.value, dict) else {"file": r.path}

@@ -2,8 +2,11 @@
 
 Both read the files themselves (identity, status and ``/entry/results`` only, never the
 data arrays), also while a run is still writing one. Files that are not run files are
-listed apart with the reason, never fatal. Exit codes: 0 done (also when no run matches),
-3 the folder does not exist.
+listed apart with the reason, never fatal. ``labgyro summary`` reads a folder in this
+process; given a glob, ``--scheduler tcp://HOST:8786`` or ``--workers N`` it reads the files
+on Dask (one task per file, :func:`labgyro.cli._batch.map_batch`) and builds the same
+cross-die table here. Exit codes: 0 done (also when no run matches), 3 the folder does not
+exist or the glob matches no run file (nothing was read).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+from labgyro.cli._batch import add_batch_args, map_batch, summary_one
 from labgyro.cli._common import EXIT_OK
 from labgyro.core import StationConfigError, dumps_strict
 
@@ -121,11 +125,17 @@ def add_summary_parser(sub: Any) -> None:
             "Summarize every run file under DIR (e.g. a characterize folder): one row per die "
             "with the key results of each procedure (f0, Q, Cp, TCF, scale factor, σ_min ...; "
             "per die, never pooled; the latest run when a die has several), then every run "
-            "with its status and warnings. Prints the table; --out writes the HTML page."
+            "with its status and warnings. Prints the table; --out writes the HTML page. "
+            "A glob, --scheduler or --workers reads the files on Dask (batch), one task per "
+            "file; the table is the same."
         ),
         allow_abbrev=False,
     )
-    s.add_argument("dir", metavar="DIR", help="folder of run files (searched recursively)")
+    s.add_argument(
+        "dir",
+        metavar="DIR",
+        help="folder of run files (searched recursively), or a glob of them (batch on Dask)",
+    )
     s.add_argument(
         "--out",
         metavar="FILE.html",
@@ -135,22 +145,51 @@ def add_summary_parser(sub: Any) -> None:
     s.add_argument(
         "--json",
         action="store_true",
-        help="print one JSON object {dies: {...}, runs: [...], skipped: [...]}",
+        help="print one JSON object {dies: {...}, runs: [...], skipped: [...], counts: {...}}",
     )
+    add_batch_args(s)
     s.set_defaults(func=cmd_summary)
 
 
+def _on_dask(args: argparse.Namespace) -> bool:
+    """Batch mode: Dask options given, or a target that is neither a folder nor a file."""
+    target = Path(args.dir)
+    dask_options = args.scheduler is not None or args.workers is not None
+    return dask_options or not (target.is_dir() or target.is_file())
+
+
+def _find_batch(args: argparse.Namespace) -> tuple[list[dict[str, Any]], list[str]]:
+    """:func:`_find`'s runs and skipped files, each file read as one Dask task."""
+    runs: list[dict[str, Any]] = []
+    skipped: list[str] = []
+    for r in map_batch(args, args.dir, summary_one):
+        if r.ok:
+            runs.append(r.value)
+        else:
+            skipped.append(f"{r.path}: {r.error}")
+    runs.sort(key=lambda s: (s["start_time"], s["file"]))
+    return runs, skipped
+
+
 def cmd_summary(args: argparse.Namespace) -> int:
-    """Print the per-die table; write the HTML page with ``--out``."""
+    """Print the per-die table; write the HTML page with ``--out``.
+
+    Raises
+    ------
+    StationConfigError
+        No such folder, or a glob (batch) matching no run file; ``--workers`` < 1.
+    """
     from labgyro.report import die_table, format_result, render_summary_html
 
-    runs, skipped = _find(args)
+    runs, skipped = _find_batch(args) if _on_dask(args) else _find(args)
+    counts = {"files": len(runs) + len(skipped), "runs": len(runs), "skipped": len(skipped)}
     table = die_table(runs)
     out_path = None
     if args.out:
         out_path = Path(args.out)
         out_path.parent.mkdir(parents=True, exist_ok=True)
-        title = f"labgyro summary: {Path(args.dir).resolve().name}"
+        name = Path(args.dir).resolve().name if Path(args.dir).exists() else args.dir
+        title = f"labgyro summary: {name}"
         out_path.write_text(render_summary_html(runs, title, skipped), encoding="utf-8")
     if args.json:
         print(
@@ -161,6 +200,7 @@ def cmd_summary(args: argparse.Namespace) -> int:
                     "dies": table.rows,
                     "runs": runs,
                     "skipped": skipped,
+                    "counts": counts,
                 }
             )
         )

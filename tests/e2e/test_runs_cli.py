@@ -171,3 +171,31 @@ def test_mistyped_options_choices_and_devices_get_a_suggestion(
     assert "did you mean 'report'?" in capsys.readouterr().err
     assert main(["run", "sweep", "--sim", "--device", "cantilever1"]) == 3
     assert "did you mean 'cantilever-1'?" in capsys.readouterr().err
+
+
+def test_summary_of_a_glob_reads_the_files_on_dask(
+    folder: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A glob with ``--workers 2``: each file one task on a LocalCluster, the same table as
+    the folder read in process; a file that is not a run file is skipped with its reason."""
+    import shutil
+
+    batch = tmp_path / "batch"
+    batch.mkdir()
+    shutil.copy(folder / "zero-rate-killed.h5", batch / "a.h5")
+    shutil.copy(folder / "zero-rate-killed.h5", batch / "b.h5")
+    (batch / "junk.h5").write_bytes(b"not HDF5 at all")
+    rc, local = _json(capsys, "summary", str(batch))
+    assert rc == 0 and local["counts"] == {"files": 3, "runs": 2, "skipped": 1}
+    html = tmp_path / "batch.html"
+    rc, dask = _json(capsys, "summary", str(batch / "*.h5"), "--workers", "2", "--out", str(html))
+    assert rc == 0, dask
+    assert dask["counts"] == local["counts"]
+    assert dask["dies"] == local["dies"] and "cantilever-1" in dask["dies"]
+    assert [r["file"] for r in dask["runs"]] == [r["file"] for r in local["runs"]]
+    assert dask["runs"] == local["runs"]
+    (skipped,) = dask["skipped"]
+    assert skipped.startswith(str(batch / "junk.h5")) and "not" in skipped
+    assert "a.h5" in html.read_text() and "b.h5" in html.read_text()
+    assert main(["summary", str(tmp_path / "nothing-*.h5"), "--workers", "2"]) == 3
+    assert main(["summary", str(batch), "--workers", "0"]) == 3
