@@ -138,28 +138,77 @@ class CampaignOutcome:
 
 
 class ProgressLine:
-    """Dies done / failed and the ETA, one line on stderr per finished die."""
+    """Dies done / failed and the ETA, one line on stderr per finished die.
 
-    def __init__(self, total: int, *, quiet: bool = False, stream: Any = None) -> None:
+    The ETA is the dies left over the rate of this call: the first finished die's pace
+    (cluster start and the workers' imports included) until a second die finishes, then
+    the pace since the first one (the steady rate, every worker warm). Dies completed
+    before a ``--resume`` count as done (:meth:`resume`) but not in the rate.
+
+    Parameters
+    ----------
+    total : int
+        Dies of the campaign.
+    quiet : bool
+        Count without printing.
+    stream : file, optional
+        Where the lines go (default ``sys.stderr``).
+    clock : callable, optional
+        Seconds, monotonic (default :func:`time.perf_counter`).
+    """
+
+    def __init__(
+        self,
+        total: int,
+        *,
+        quiet: bool = False,
+        stream: Any = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
         self.total, self.quiet = total, quiet
         self.stream = stream if stream is not None else sys.stderr
-        self.done = self.failed = 0
-        self.t0 = time.perf_counter()
+        self.clock = clock
+        self.done = self.failed = self.ran = 0
+        self.t0 = clock()
+        self._first_s: float | None = None
+
+    def _print(self, text: str) -> None:
+        if not self.quiet:
+            print(f"campaign: {text}", file=self.stream, flush=True)
+
+    def resume(self, completed: int) -> None:
+        """Count the ``completed`` dies a resumed campaign skips (done before this call)."""
+        self.done += completed
+        if completed:
+            self._print(
+                f"{completed}/{self.total} dies already completed, {self.total - completed} to run"
+            )
+
+    def eta_s(self) -> float | None:
+        """Seconds until the last die, from this call's rate (None before a die finished)."""
+        left = self.total - self.done
+        if left <= 0:
+            return 0.0
+        now = self.clock()
+        if self.ran >= 2 and self._first_s is not None and now > self._first_s:
+            return left * (now - self._first_s) / (self.ran - 1)
+        if self.ran == 1:
+            return left * (now - self.t0)
+        return None
 
     def __call__(self, record: Mapping[str, Any]) -> None:
         """Count one finished die and print the line."""
         self.done += 1
+        self.ran += 1
         self.failed += record.get("status") != "completed"
-        if self.quiet:
-            return
-        elapsed = time.perf_counter() - self.t0
-        left = self.total - self.done
-        eta = f"ETA {elapsed / self.done * left:.0f} s" if left else "finished"
-        print(
-            f"campaign: {self.done}/{self.total} dies done, {self.failed} failed, "
-            f"{elapsed:.0f} s elapsed, {eta} ({record.get('id')}: {record.get('status')})",
-            file=self.stream,
-            flush=True,
+        if self._first_s is None:
+            self._first_s = self.clock()
+        eta = self.eta_s()
+        when = "finished" if self.done >= self.total else f"ETA {eta:.0f} s"
+        self._print(
+            f"{self.done}/{self.total} dies done, {self.failed} failed, "
+            f"{self.clock() - self.t0:.0f} s elapsed, {when} "
+            f"({record.get('id')}: {record.get('status')})"
         )
 
 
@@ -209,9 +258,9 @@ def _collect(
         except Exception as exc:  # e.g. KilledWorker: the task killed its workers
             rec = _lost_record(cfg, index[fut.key], exc)
         records[int(rec["index"])] = rec
-        write_table(sorted(records.values(), key=lambda r: r["index"]), table)
-        if on_die is not None:
+        if on_die is not None:  # the progress first: the table's rewrite takes a while
             on_die(rec)
+        write_table(sorted(records.values(), key=lambda r: r["index"]), table)
 
 
 def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
@@ -243,6 +292,7 @@ def run_campaign(
     resume: bool = False,
     on_die: Callable[[Mapping[str, Any]], None] | None = None,
     on_dashboard: Callable[[str], None] | None = None,
+    on_resume: Callable[[int], None] | None = None,
 ) -> CampaignOutcome:
     """Run every die of ``cfg`` as a Dask task; write the table as dies finish.
 
@@ -259,6 +309,8 @@ def run_campaign(
         Skip the dies whose ``die.json`` says completed (failed dies are run again).
     on_die, on_dashboard : callable, optional
         Called with each finished die's record, and with the dashboard address.
+    on_resume : callable, optional
+        Called once, before any task, with the number of dies skipped as completed.
     """
     from sim_backend import wafer_die_id
 
@@ -276,6 +328,8 @@ def run_campaign(
         else:
             todo.append(task)
     table = out / "campaign.parquet"
+    if on_resume is not None:
+        on_resume(len(records))
     dashboard = None
     if todo:
         client = _client(scheduler, workers, len(todo))

@@ -180,6 +180,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         resume=bool(args.resume),
         on_die=bar,
         on_dashboard=dashboard,
+        on_resume=bar.resume,
     )
     report, figures = campaign_report(outcome.directory, yield_spec=ys)
     result = _summary(outcome, cfg, report, figures)

@@ -67,7 +67,8 @@ UNRUNNABLE: dict[str, str] = {
     "python -m benchmarks": "minutes of measurements; run by CI's benchmark job",
     "labgyro campaign --resume {tmp}/runs": (
         "resumes the campaign of the row above, in its folder; tests/e2e/test_campaign_cli.py "
-        "kills a worker and resumes a real campaign"
+        "SIGKILLs a real campaign mid-die and resumes it "
+        "(test_resume_skips_the_completed_dies_and_ends_with_the_uninterrupted_table)"
     ),
 }
 

@@ -265,3 +265,31 @@ def test_a_task_dask_gave_up_on_is_a_failed_record_with_its_draw() -> None:
     drawn = draw_die(DESIGN, 1, campaign_seed=9, tolerances=SPREAD)
     assert rec["parameters"] == drawn.parameters and rec["id"] == drawn.die_id
     assert records_frame([rec])["status"].tolist() == ["failed"]
+
+
+def test_progress_counts_done_failed_and_the_eta_from_this_calls_rate() -> None:
+    import io
+
+    from labgyro.campaign import ProgressLine
+
+    now = [0.0]
+    buf = io.StringIO()
+    bar = ProgressLine(5, stream=buf, clock=lambda: now[0])
+    bar.resume(1)  # one die completed before (--resume): done, but not in the rate
+    assert bar.eta_s() is None  # no die of this call has finished yet
+    for t, status in ((10.0, "completed"), (12.0, "failed"), (14.0, "completed")):
+        now[0] = t
+        bar({"id": f"d{t:.0f}", "status": status})
+    now[0] = 16.0
+    bar({"id": "d16", "status": "completed"})
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "campaign: 1/5 dies already completed, 4 to run"
+    # first die: its own pace (10 s, start included) for the 3 left; then the pace since it
+    assert lines[1].startswith("campaign: 2/5 dies done, 0 failed, 10 s elapsed, ETA 30 s (d10")
+    assert lines[2].startswith("campaign: 3/5 dies done, 1 failed, 12 s elapsed, ETA 4 s (d12")
+    assert lines[3].startswith("campaign: 4/5 dies done, 1 failed, 14 s elapsed, ETA 2 s")
+    assert lines[4] == "campaign: 5/5 dies done, 1 failed, 16 s elapsed, finished (d16: completed)"
+    assert (bar.done, bar.failed, bar.ran) == (5, 1, 4)
+    quiet = io.StringIO()
+    ProgressLine(2, quiet=True, stream=quiet)({"id": "x", "status": "failed"})
+    assert quiet.getvalue() == ""
