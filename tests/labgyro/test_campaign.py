@@ -82,17 +82,71 @@ def test_the_nominal_draw_is_the_catalog_die(design: str) -> None:
         np.testing.assert_allclose(_floats(die), _floats(catalog), rtol=1e-12)
 
 
-def test_the_drawn_f0_spread_is_sensitivity_times_tolerance(wafer: list[dict]) -> None:
-    sens = model_sensitivities(DESIGN)
-    df = records_frame(wafer)
+def _design_model_derivatives(design: str) -> dict[str, dict[str, float]]:
+    """∂(die quantity)/∂(parameter) from the catalog's design model, apart from the wafer code.
+
+    The design model (:func:`labgyro.catalog.design_prediction`, central differences) gives
+    the relative slopes of f_drive, f_sense and the tip stiffness; a die is the catalog die
+    moved by them, so ∂f/∂p = f_catalog ∂ln F/∂p. The pull-in of a gap-closing electrode of
+    fixed area goes as sqrt(k g³): ∂ln V/∂p = ½ ∂ln k/∂p + (3/2g if p is the gap). Young's
+    modulus scales every frequency and the pull-in as its square root.
+    """
+    from labgyro.catalog import design_prediction
+
+    spec = device(design)
+    geo = spec.geometry
+    die = GyroParams.from_catalog(spec)
+    nominal = {"f_drive_hz": die.drive.f0_hz, "f_sense_hz": die.sense.f0_hz}
+    v_pi = die.static_pull_in_v()
+    p0 = design_prediction(spec)
+    out: dict[str, dict[str, float]] = {q: {} for q in ("f_drive_hz", "f_sense_hz", "pull_in_v")}
+    for key in ("beam_width_m", "thickness_m", "gap_m"):
+        h = 1e-4 * geo[key]
+        pred = []
+        for x in (geo[key] - h, geo[key] + h):
+            g = {key: x}
+            if key == "thickness_m":  # the tip plate is cut from the same layer
+                g["tip_mass_kg"] = geo["tip_mass_kg"] * x / geo["thickness_m"]
+            pred.append(design_prediction(spec, geometry=g))
+        lo, hi = pred
+        for q in ("f_drive_hz", "f_sense_hz"):
+            out[q][key] = nominal[q] * (getattr(hi, q) - getattr(lo, q)) / (2 * h * getattr(p0, q))
+        dlnk = (hi.k_z_n_per_m - lo.k_z_n_per_m) / (2 * h * p0.k_z_n_per_m)
+        out["pull_in_v"][key] = v_pi * (0.5 * dlnk + (1.5 / geo["gap_m"] if key == "gap_m" else 0))
+    for q, v in (*nominal.items(), ("pull_in_v", v_pi)):
+        out[q]["youngs_modulus_rel"] = 0.5 * v
+    return out
+
+
+@pytest.mark.parametrize("design", ["cantilever-1", "crab-leg-2"])
+def test_the_drawn_f0_spread_is_sensitivity_times_tolerance(design: str, wafer: list[dict]) -> None:
+    """The drawn f0 (and pull-in) spread is the design model's sensitivity × the tolerance,
+    within the sampling error of a standard deviation of N_DRAWS normal draws."""
+    design_model = _design_model_derivatives(design)
+    sens = model_sensitivities(design)
+    for q, by_param in design_model.items():  # the die model moves dies by the design model
+        scale = max(abs(v) for v in by_param.values())  # the differences' rounding
+        for k, slope in by_param.items():
+            assert sens[q][k] == pytest.approx(slope, rel=1e-6, abs=1e-6 * scale), (q, k)
+    if design == DESIGN:
+        df = records_frame(wafer)
+    else:
+        dies = [draw_die(design, i, campaign_seed=7, tolerances=SPREAD) for i in range(N_DRAWS)]
+        df = records_frame(
+            [
+                {"id": d.die_id, "index": d.index, "design": design, "status": "completed"}
+                | {"bench_seed": d.bench_seed, "parameters": d.parameters}
+                for d in dies
+            ]
+        )
     for q in ("f_drive_hz", "f_sense_hz", "pull_in_v"):
-        predicted = math.sqrt(sum((sens[q][k] * s) ** 2 for k, s in SPREAD.sigmas.items()))
+        predicted = math.sqrt(sum((design_model[q][k] * s) ** 2 for k, s in SPREAD.sigmas.items()))
         spread = float(np.std(df[f"param.{q}"], ddof=1))
         sampling = predicted / math.sqrt(2 * (N_DRAWS - 1))  # 1σ of a normal sample's std
         assert abs(spread - predicted) < 3 * sampling, (q, spread, predicted, sampling)
-    # the drive mode bends out of plane (f ∝ t), the sense mode in plane (f ∝ w)
-    assert sens["f_drive_hz"]["thickness_m"] * 1e-6 == pytest.approx(1339, rel=0.01)
-    assert sens["f_sense_hz"]["thickness_m"] == pytest.approx(0.0, abs=1e-3)
+    if design == DESIGN:  # the drive mode bends out of plane (f ∝ t), the sense in plane
+        assert design_model["f_drive_hz"]["thickness_m"] * 1e-6 == pytest.approx(1339, rel=0.01)
+        assert design_model["f_sense_hz"]["thickness_m"] == pytest.approx(0.0, abs=1e-3)
 
 
 def test_fitted_sensitivities_match_the_design_derivatives(wafer: list[dict]) -> None:
