@@ -110,6 +110,7 @@ def campaign_throughput(
         "wall_s": wall,
         "dies_per_min": dies / wall * 60,
         "worker_cpu_per_die_s": worker_cpu / dies,
+        "die_cpu_s": sum(float(r.get("cpu_time_s", "nan")) for r in outcome.records) / dies,
         "client_cpu_per_die_s": here / dies,
         "dies_per_cpu_min": dies / (worker_cpu + here) * 60,
     }
@@ -218,8 +219,10 @@ def campaign_rows() -> list[tuple[str, str, str, str, str]]:
             f"= {c1['dies_per_cpu_min']:.1f} dies per CPU-minute",
             f"{c2['dies_per_cpu_min'] / c1['dies_per_cpu_min']:.2f}",
             "time.process_time of every process before and after the campaign; a ratio near 1: "
-            f"no parallel overhead; on a quiet {cores}-core machine 2 workers could reach at "
-            f"most {min(cores or 1, 2) * c2['dies_per_cpu_min']:.0f} dies/min wall",
+            f"no parallel overhead; of the workers' share, run_die itself (die.json cpu_time_s) "
+            f"{c2['die_cpu_s']:.2f} s / {c1['die_cpu_s']:.2f} s; on a quiet {cores}-core "
+            f"machine 2 workers could reach at most "
+            f"{min(cores or 1, 2) * c2['dies_per_cpu_min']:.0f} dies/min wall",
         ),
         (
             f"batch re-analysis ({b1['files']} sweep run files, the procedure's analyze per file)",

@@ -146,11 +146,13 @@ def run_die(task: DieTask) -> dict[str, Any]:
     The record: ``id``, ``index``, ``design``, ``bench_seed``, ``parameters`` (drawn values
     and what the die model makes of them), ``steps`` (per step: file, status, results or
     reason), ``results`` (per completed step), ``status`` (``completed`` when every step
-    completed, else ``failed`` with ``reason``) and ``wall_time_s``.
+    completed, else ``failed`` with ``reason``), ``wall_time_s`` and ``cpu_time_s`` (CPU
+    seconds of the worker process while the die ran: its steps, the simulated instruments'
+    threads, the worker's own bookkeeping). Neither time goes into the campaign table.
     """
     from sim_backend import ToleranceSpec, draw_die, wafer_die_id
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     die_dir = Path(task.out_dir) / "dies" / wafer_die_id(task.design, task.index)
     die_dir.mkdir(parents=True, exist_ok=True)
     record: dict[str, Any] = {
@@ -183,6 +185,7 @@ def run_die(task: DieTask) -> dict[str, Any]:
         record["reason"] = "; ".join(f"{s['step']}: {s.get('reason', '')}" for s in failed)
     record["results"] = {s["step"]: s["results"] for s in record["steps"] if "results" in s}
     record["wall_time_s"] = time.perf_counter() - t0
+    record["cpu_time_s"] = time.process_time() - c0
     tmp = die_dir / f".{RECORD_FILE}.{os.getpid()}"
     tmp.write_text(dumps_strict(record), encoding="utf-8")
     os.replace(tmp, die_dir / RECORD_FILE)

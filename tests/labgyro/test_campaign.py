@@ -255,6 +255,8 @@ def test_a_failing_step_is_recorded_with_its_reason(tmp_path: Path) -> None:
     stored = read_record(tmp_path / "dies" / "cantilever-1-w0002")
     assert stored is not None and stored["status"] == "failed"
     assert json.loads((tmp_path / "dies" / rec["id"] / "die.json").read_text())["id"] == rec["id"]
+    assert rec["cpu_time_s"] > 0 and rec["wall_time_s"] > 0  # in die.json, not in the table
+    assert not [c for c in records_frame([rec]).columns if "time_s" in c and "lab" not in c]
 
 
 def _length(path: str) -> int:
