@@ -276,6 +276,24 @@ def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
     return Client(cluster)
 
 
+def _dashboard_link(client: Any, timeout_s: float = 3.0) -> str | None:
+    """The address of the Dask dashboard of ``client``'s scheduler, if it answers there.
+
+    A scheduler started without the dashboard, or without bokeh installed, still lists an
+    HTTP service but answers 404 on ``/status``: that is no dashboard to print.
+    """
+    import urllib.request
+
+    if "dashboard" not in client.scheduler_info().get("services", {}):
+        return None
+    link = str(client.dashboard_link)
+    try:
+        with urllib.request.urlopen(link, timeout=timeout_s) as reply:
+            return link if reply.status == 200 else None
+    except (OSError, ValueError):  # HTTPError 404, refused, timed out, a bad address
+        return None
+
+
 def _close(client: Any, scheduler: str | None) -> None:
     cluster = None if scheduler else client.cluster
     client.close()
@@ -291,7 +309,7 @@ def run_campaign(
     workers: int | None = None,
     resume: bool = False,
     on_die: Callable[[Mapping[str, Any]], None] | None = None,
-    on_dashboard: Callable[[str], None] | None = None,
+    on_dashboard: Callable[[str | None], None] | None = None,
     on_resume: Callable[[int], None] | None = None,
 ) -> CampaignOutcome:
     """Run every die of ``cfg`` as a Dask task; write the table as dies finish.
@@ -308,7 +326,8 @@ def run_campaign(
     resume : bool
         Skip the dies whose ``die.json`` says completed (failed dies are run again).
     on_die, on_dashboard : callable, optional
-        Called with each finished die's record, and with the dashboard address.
+        Called with each finished die's record, and once with the dashboard address (None:
+        no dashboard answers, see :func:`_dashboard_link`).
     on_resume : callable, optional
         Called once, before any task, with the number of dies skipped as completed.
     """
@@ -334,9 +353,8 @@ def run_campaign(
     if todo:
         client = _client(scheduler, workers, len(todo))
         try:
-            services = client.scheduler_info().get("services", {})
-            dashboard = client.dashboard_link if "dashboard" in services else None
-            if on_dashboard is not None and dashboard:
+            dashboard = _dashboard_link(client)
+            if on_dashboard is not None:
                 on_dashboard(dashboard)
             _collect(client, cfg, todo, records, table, on_die)
         finally:

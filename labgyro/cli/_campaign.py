@@ -168,9 +168,15 @@ def cmd_campaign(args: argparse.Namespace) -> int:
         out = Path(args.out)
     bar = ProgressLine(cfg.dies, quiet=args.quiet)
 
-    def dashboard(link: str) -> None:
+    def dashboard(link: str | None) -> None:
         if not args.quiet:
-            print(f"campaign: Dask dashboard {link}", file=sys.stderr, flush=True)
+            where = args.scheduler or "the LocalCluster"
+            text = (
+                f"Dask dashboard {link}"
+                if link
+                else f"no Dask dashboard answers on {where} (it needs bokeh >= 3.1 there)"
+            )
+            print(f"campaign: {text}", file=sys.stderr, flush=True)
 
     outcome = run(
         cfg,

@@ -257,13 +257,16 @@ def test_a_killed_worker_loses_nothing_and_the_table_matches_a_local_cluster(
         assert set(d["parameters"]) >= {"beam_width_m", "thickness_m", "gap_m", "pull_in_v"}
     _check_the_bench_measured_the_drawn_dies(result["dies"])
     assert "4/4 dies done, 0 failed" in stderr
+    # started with --no-dashboard: its HTTP server answers 404 on /status, so no link
+    assert f"campaign: no Dask dashboard answers on {addr}" in stderr
 
     # one worker there, two (one killed) here: the table must not depend on it
     local = reference["dir"]
     assert isinstance(local, Path)
     assert reference["result"]["figures"]["yield"]["passed"] == DIES  # type: ignore[index]
     err = str(reference["stderr"])
-    assert "Dask dashboard http://" in err and "ETA" in err and "4/4 dies done" in err
+    assert "ETA" in err and "4/4 dies done" in err
+    assert "campaign: Dask dashboard http://127.0.0.1:" in err  # it answered 200 on /status
     pd.testing.assert_frame_equal(
         pd.read_parquet(remote / "campaign.parquet"), pd.read_parquet(local / "campaign.parquet")
     )
