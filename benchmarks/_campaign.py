@@ -12,9 +12,9 @@ the Parquet writer's imports), then the timed campaign runs. Two kinds of figure
   2 workers / 1 worker is the scaling, which a loaded machine hides (the load average is
   stated with each row);
 * **CPU**: CPU seconds per die in the workers and in this process (the client, the
-  LocalCluster's scheduler and the table rewrites), read from ``time.process_time`` of each
-  process before and after; fair on a loaded machine, and a 2-worker CPU per die equal to
-  the 1-worker one means no parallel overhead.
+  LocalCluster's scheduler with its dashboard, and the table rewrites), read from
+  ``time.process_time`` of each process before and after; fair on a loaded machine, and a
+  2-worker CPU per die equal to the 1-worker one means no parallel overhead.
 
 The batch figure re-analyses the campaign's run files with each procedure's registered
 analysis through :func:`labgyro.campaign.map_files`, in this process and on the warm
@@ -212,7 +212,7 @@ def campaign_rows() -> list[tuple[str, str, str, str, str]]:
         ),
         (
             f"campaign CPU per die ({c1['dies']} dies as above: workers + this process's "
-            "client, scheduler and table rewrites)",
+            "client, scheduler with its bokeh dashboard, and table rewrites)",
             f"2 workers: {c2['worker_cpu_per_die_s']:.2f} + {c2['client_cpu_per_die_s']:.2f} s "
             f"= {c2['dies_per_cpu_min']:.1f} dies per CPU-minute",
             f"1 worker: {c1['worker_cpu_per_die_s']:.2f} + {c1['client_cpu_per_die_s']:.2f} s "
