@@ -52,6 +52,9 @@ EXIT_FAILED = 4
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
 
+#: Default TCP port of the live page (``labgyro watch --port``, ``labgyro run ... --watch``).
+WATCH_PORT = 8765
+
 
 def terminated_error() -> type[BaseException]:
     """The :class:`~labgyro.run.Terminated` exception (SIGTERM arrived: stop the run like
@@ -171,6 +174,19 @@ def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.add_argument(
+        "--watch",
+        action="store_true",
+        help="serve the live page of the run on http://127.0.0.1:PORT/ while it runs "
+        "(the address goes to stderr; see 'labgyro watch')",
+    )
+    p.add_argument(
+        "--watch-port",
+        type=int,
+        default=WATCH_PORT,
+        metavar="N",
+        help=f"TCP port of --watch on 127.0.0.1 (default {WATCH_PORT}; 0: any free port)",
+    )
 
 
 # ----------------------------------------------------------------------------- station, files

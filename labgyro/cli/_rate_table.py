@@ -44,6 +44,7 @@ from labgyro.cli._common import (
     station_for,
 )
 from labgyro.cli._params import config_kwargs
+from labgyro.cli._watch import watching
 from labgyro.core import StationConfigError
 
 __all__ = ["RATE_TABLE", "cmd_rate_table", "parse_rates"]
@@ -237,14 +238,15 @@ def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
     try:
         mismatch = None if args.mismatch_hz is None else _set_mismatch(args, station, cfg)
         started = time.perf_counter(), station.clock.now()
-        outcome = run_rate_table(
-            station,
-            cfg,
-            out,
-            progress=progress(station.clock, args.quiet),
-            overwrite=args.overwrite,
-            resume=args.resume is not None,
-        )
+        with watching(args, out):
+            outcome = run_rate_table(
+                station,
+                cfg,
+                out,
+                progress=progress(station.clock, args.quiet),
+                overwrite=args.overwrite,
+                resume=args.resume is not None,
+            )
         result = run_result(args, "rate-table", out, station, started, outcome.results)
         result["rates_dps"] = list(cfg.rates_dps)
         if args.sim:

@@ -31,6 +31,7 @@ from labgyro.cli._params import add_config_args, config_kwargs
 from labgyro.cli._rate_table import RATE_TABLE
 from labgyro.cli._spectrum import SPECTRUM
 from labgyro.cli._thermal import THERMAL
+from labgyro.cli._watch import watching
 from procedures import ProcedureSpec, get_procedure, registered_procedures
 
 __all__ = ["add_procedure_parser", "add_run_parser", "cmd_run", "sim_options_for"]
@@ -159,13 +160,14 @@ def cmd_run(spec: ProcedureSpec, args: argparse.Namespace) -> int:
     station = station_for(args, [args.device], **sim)
     try:
         started = time.perf_counter(), station.clock.now()
-        outcome = spec.run(
-            station,
-            cfg,
-            out,
-            progress=progress(station.clock, args.quiet),
-            overwrite=args.overwrite,
-        )
+        with watching(args, out):
+            outcome = spec.run(
+                station,
+                cfg,
+                out,
+                progress=progress(station.clock, args.quiet),
+                overwrite=args.overwrite,
+            )
         result = run_result(args, spec.name, out, station, started, outcome.results)
         if hooks.finish is not None:
             hooks.finish(result, outcome, args, station, cfg, out)

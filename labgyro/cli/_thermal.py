@@ -32,6 +32,7 @@ from labgyro.cli._common import (
     station_for,
 )
 from labgyro.cli._params import config_kwargs
+from labgyro.cli._watch import watching
 from labgyro.core import StationConfigError
 
 __all__ = ["THERMAL", "cmd_thermal", "parse_temps"]
@@ -128,14 +129,15 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
     station = station_for(args, list(devices), q_state=cfg.q_state, hotplate=True)
     try:
         t0, lab0 = time.perf_counter(), station.clock.now()
-        outcome = run_thermal(
-            station,
-            cfg,
-            out,
-            progress=progress(station.clock, args.quiet),
-            overwrite=args.overwrite,
-            resume=args.resume is not None,
-        )
+        with watching(args, out):
+            outcome = run_thermal(
+                station,
+                cfg,
+                out,
+                progress=progress(station.clock, args.quiet),
+                overwrite=args.overwrite,
+                resume=args.resume is not None,
+            )
         per_device: dict[str, dict[str, Any]] = {}
         truth: dict[str, dict[str, Any]] = {}
         for dev, entry in outcome.devices.items():

@@ -5,25 +5,30 @@ the HDF5 file lock, so the writing run is not disturbed) and redraws the followe
 (tracked frequency, Allan deviation so far, plate temperature, a procedure's main signal),
 the status, warnings, suspensions and the results so far. Ctrl-C (or ``--duration-s``)
 stops it. Exit codes: 0 stopped, 3 no such run file or the port is taken.
+
+``labgyro run PROCEDURE ... --watch [--watch-port N]`` serves the same page for the run it
+starts (:func:`watching`), from before the run creates its file until the command ends.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
 
-from labgyro.cli._common import EXIT_OK
+from labgyro.cli._common import EXIT_OK, WATCH_PORT
 from labgyro.core import StationConfigError, dumps_strict
 
-__all__ = ["add_watch_parser", "cmd_watch", "serve_live"]
+__all__ = ["DEFAULT_PORT", "add_watch_parser", "cmd_watch", "serve_live", "watching"]
 
-DEFAULT_PORT = 8765
+DEFAULT_PORT = WATCH_PORT
 
 
 def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
@@ -48,11 +53,17 @@ def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
             elif route == "/live.js":
                 self._send(LIVE_JS.encode(), "text/javascript; charset=utf-8")
             elif route == "/state.json":
+                if not path.exists():  # --watch: the run has not created its file yet
+                    waiting = {"waiting": f"waiting for the run to create {path.name}"}
+                    self._send(json.dumps(waiting).encode(), "application/json")
+                    return
                 try:
                     body = dumps_strict(live_state(path)).encode()
                 except (OSError, ValueError, KeyError) as exc:
-                    err = {"error": f"{type(exc).__name__}: {exc}"}
-                    self._send(json.dumps(err).encode(), "application/json", 503)
+                    # a file being created, or not a run file: the page says so and polls on
+                    # (a 200, so that the browser's console stays clean)
+                    err = {"unreadable": f"{type(exc).__name__}: {exc}"}
+                    self._send(json.dumps(err).encode(), "application/json")
                     return
                 self._send(body, "application/json")
             elif route == "/favicon.ico":
@@ -63,12 +74,30 @@ def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
     return Handler
 
 
-def serve_live(path: str | Path, port: int = DEFAULT_PORT) -> ThreadingHTTPServer:
+def serve_live(
+    path: str | Path, port: int = DEFAULT_PORT, *, wait_for_file: bool = False
+) -> ThreadingHTTPServer:
     """Start the live page of ``path`` on 127.0.0.1:``port`` (0: a free port) in a daemon
     thread; return the server (``server.server_address[1]`` is the port; ``shutdown()``
-    stops it)."""
+    stops it).
+
+    Parameters
+    ----------
+    path : str | Path
+        The run file.
+    port : int
+        TCP port on 127.0.0.1 (0: any free port).
+    wait_for_file : bool
+        Serve even though ``path`` does not exist yet (``--watch``: the run creates it);
+        the page then says that it waits. Otherwise a missing file is refused.
+
+    Raises
+    ------
+    StationConfigError
+        No such run file (unless ``wait_for_file``), or the port cannot be listened on.
+    """
     p = Path(path)
-    if not p.is_file():
+    if not wait_for_file and not p.is_file():
         raise StationConfigError(str(p), "RUN.h5", "no such run file")
     try:
         server = ThreadingHTTPServer(("127.0.0.1", port), _handler(p))
@@ -76,6 +105,34 @@ def serve_live(path: str | Path, port: int = DEFAULT_PORT) -> ThreadingHTTPServe
         raise StationConfigError("<command line>", "--port", f"cannot listen: {exc}") from None
     threading.Thread(target=server.serve_forever, daemon=True, name="labgyro-watch").start()
     return server
+
+
+@contextlib.contextmanager
+def watching(args: argparse.Namespace, out: Path) -> Iterator[str | None]:
+    """Serve the live page of ``out`` while the block runs, when ``args.watch`` is set.
+
+    The page's address goes to stderr (also with ``--quiet``: it was asked for); yields it
+    (None without ``--watch``). The server stops when the block ends, whatever the exit.
+
+    Raises
+    ------
+    StationConfigError
+        ``--watch-port`` is not a TCP port or cannot be listened on (before the run starts).
+    """
+    if not getattr(args, "watch", False):
+        yield None
+        return
+    port = int(args.watch_port)
+    if not 0 <= port <= 65535:
+        raise StationConfigError("<command line>", "--watch-port", f"not a TCP port: {port}")
+    server = serve_live(out, port, wait_for_file=True)
+    url = f"http://127.0.0.1:{server.server_address[1]}/"
+    print(f"live page {url} (--watch; served until the run ends)", file=sys.stderr, flush=True)
+    try:
+        yield url
+    finally:
+        server.shutdown()
+        server.server_close()
 
 
 def add_watch_parser(sub: Any) -> None:

@@ -50,6 +50,7 @@ from labgyro.report._plots import (
 from labgyro.report._plotters import resonance_plot
 from labgyro.report._plotters_content import linear_fit
 from labgyro.report._report import Report, default_out_dir, make_report
+from labgyro.report._series import figure_series
 from labgyro.report._summary import (
     DieTable,
     die_table,
@@ -77,6 +78,7 @@ __all__ = [
     "die_table",
     "display_units",
     "envelope",
+    "figure_series",
     "format_plain",
     "format_quantity",
     "format_result",

@@ -1,5 +1,9 @@
 """The HTML page of a run: one self-contained file (inline CSS, PNGs as data: URIs, no JS).
 
+Beside each PNG the page embeds the series that plot draws (:func:`figure_series`) as a JSON
+data block (``<script type='application/json' class='plot-data'>``; data, never executed,
+so the CSP still forbids every script).
+
 A Content-Security-Policy meta tag forbids every external resource (``default-src 'none'``,
 images only from ``data:``, inline styles only), so a browser refuses anything the page might
 try to fetch and the page renders the same offline, attached to a mail or in an archive.
@@ -8,9 +12,10 @@ try to fetch and the page renders the same offline, attached to a mail or in an 
 from __future__ import annotations
 
 import base64
+import json
 import struct
 from collections.abc import Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import datetime
 from html import escape
 from pathlib import Path
@@ -77,12 +82,14 @@ footer { margin-top: 3rem; font-size: .8rem; border-top: 1px solid var(--line);
 
 @dataclass(frozen=True)
 class RenderedPlot:
-    """A plot ready for the page: its identity, text and PNG bytes."""
+    """A plot ready for the page: its identity, text, PNG bytes and the series it draws
+    (:func:`~labgyro.report.figure_series`; embedded as JSON beside the image)."""
 
     name: str
     title: str
     caption: str
     png: bytes
+    series: list[dict[str, Any]] = field(default_factory=list)
 
 
 def report_title(view: RunView) -> str:
@@ -230,10 +237,19 @@ def _plots_section(plots: Sequence[RenderedPlot]) -> str:
         size = _png_size(p.png)
         dims = f" width='{size[0]}' height='{size[1]}'" if size else ""
         uri = "data:image/png;base64," + base64.b64encode(p.png).decode("ascii")
+        data = ""
+        if p.series:
+            # JSON inside <script>: no "</" can close the element early
+            text = json.dumps(p.series, allow_nan=False, separators=(",", ":"))
+            text = text.replace("<", "\\u003c")
+            data = (
+                f"<script type='application/json' class='plot-data' "
+                f"data-plot='{escape(p.name, quote=True)}'>{text}</script>"
+            )
         figs.append(
             f"<figure id='plot-{escape(p.name, quote=True)}'><h3>{escape(p.title)}</h3>"
             f"<img src='{uri}' alt='{escape(p.title, quote=True)}'{dims}>"
-            f"<figcaption>{escape(p.caption)}</figcaption></figure>"
+            f"<figcaption>{escape(p.caption)}</figcaption>{data}</figure>"
         )
     return f"<section id='plots'><h2>Plots</h2>{''.join(figs)}</section>"
 

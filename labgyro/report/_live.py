@@ -196,6 +196,11 @@ async function tick() {
   try {
     const r = await fetch('/state.json', {cache: 'no-store'});
     const st = await r.json();
+    if (st.waiting || st.unreadable) {
+      document.getElementById('message').textContent = st.waiting ||
+        ('cannot read the file (yet): ' + st.unreadable);
+      return;
+    }
     const sm = st.summary;
     document.getElementById('title').textContent =
       'labgyro watch: ' + sm.procedure + ' on ' + sm.devices.join(', ');

@@ -31,6 +31,7 @@ from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from labgyro.report._format import display_units
 from labgyro.report._view import FloatArray, RunView
 from procedures import ProcedureSpec, get_procedure
 
@@ -49,6 +50,7 @@ __all__ = [
     "plotters_for",
     "recognise_procedure",
     "register_plotter",
+    "segment_labels",
     "segments",
     "si_scale",
     "text_box",
@@ -300,6 +302,58 @@ def text_box(ax: Axes, lines: Sequence[str], loc: str = "upper right") -> None:
 # --------------------------------------------------------------------------- generic plots
 
 
+def _constant(values: FloatArray | None, sl: slice) -> float | None:
+    if values is None or values.size <= (sl.stop or 0) - 1:
+        return None
+    part = values[sl]
+    if part.size == 0 or not np.all(part == part[0]) or not np.isfinite(part[0]):
+        return None
+    return float(part[0])
+
+
+def _bias_labels(view: RunView, n: int) -> list[str] | None:
+    """``V_dc = ...`` of each step's sweep: the stored sweeps of a bias series, one per step
+    of its NXdata holding ``vdc`` (the softening steps)."""
+    for grp, fields in view.run.data.items():
+        vdc = view.numeric(grp, "vdc") if "vdc" in fields else None
+        if vdc is not None and vdc.size == n and np.all(np.isfinite(vdc)):
+            units = display_units(view.units(grp, "vdc")) or "V"
+            return [f"V_dc = {v:.3g} {units}" for v in vdc]
+    return None
+
+
+def segment_labels(view: RunView, group: str, segs: Sequence[slice]) -> list[str]:
+    """Legend labels of the segments (repeated sweeps) of NXdata ``group``.
+
+    A segment is named by what distinguishes it, when the file says so: its plateau
+    (``plateau`` index field, with the setpoint of the run's ``temps_c``), its pass
+    (``direction``: +1 up, -1 down) or, for a series of sweeps at several DC biases (as many
+    segments as the run's ``vdc`` steps), its bias ``V_dc = 3.0 V``; otherwise its number,
+    ``r (1)``.
+    """
+    signal = view.run.signals.get(group, "")
+    fields = view.run.data.get(group, {})
+    plateau = view.numeric(group, "plateau") if "plateau" in fields else None
+    direction = view.numeric(group, "direction") if "direction" in fields else None
+    temps = view.run.settings.get("temps_c")
+    temps_c = [float(t) for t in temps] if isinstance(temps, list | tuple | np.ndarray) else []
+    biases = _bias_labels(view, len(segs)) if "vdc" not in fields else None
+    out = []
+    for k, sl in enumerate(segs):
+        p, d = _constant(plateau, sl), _constant(direction, sl)
+        if p is not None:
+            i = int(p)
+            at = f": {temps_c[i]:g} °C" if 0 <= i < len(temps_c) else ""
+            out.append(f"plateau {i + 1}{at}")
+        elif biases is not None:
+            out.append(biases[k])
+        elif d is not None and d in (1.0, -1.0):
+            out.append(f"{signal}, {'up' if d > 0 else 'down'} pass {k + 1}")
+        else:
+            out.append(f"{signal} ({k + 1})")
+    return out
+
+
 def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     """Generic plot of NXdata ``group``: signal vs first axis; a note (str) if impossible.
 
@@ -338,8 +392,9 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     segs, scatter = segments(x)
     few = y.size <= 60
     style = "o" if scatter or model is not None else ("o-" if few else "-")
+    seg_labels = segment_labels(view, group, segs)
     for k, sl in enumerate(segs):
-        label = f"{signal} ({k + 1})" if len(segs) > 1 else signal
+        label = seg_labels[k] if len(segs) > 1 else signal
         color = f"C{k % 10}" if len(segs) > 1 else "C0"
         if err is not None:
             ax.errorbar(

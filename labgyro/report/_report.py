@@ -9,6 +9,7 @@ from typing import Any
 
 from labgyro.report._html import RenderedPlot, render_html, report_title
 from labgyro.report._plots import make_plots
+from labgyro.report._series import figure_series
 from labgyro.report._view import RunView
 
 __all__ = ["Report", "default_out_dir", "make_report"]
@@ -122,7 +123,8 @@ def make_report(
         png_path = out / f"{stem}-{spec.name}.png"
         png_path.write_bytes(png)
         paths.append(png_path)
-        rendered.append(RenderedPlot(spec.name, spec.title, spec.caption, png))
+        series = figure_series(spec.figure)
+        rendered.append(RenderedPlot(spec.name, spec.title, spec.caption, png, series))
     html_path = out / f"{stem}.html"
     html_path.write_text(render_html(view, rendered, notes), encoding="utf-8")
     return Report(

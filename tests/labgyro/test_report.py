@@ -124,8 +124,11 @@ def test_sweep_report_plots_and_html(tmp_path: Path) -> None:
     # status, settings, snapshot
     assert "status-completed" in html and ">completed</span>" in html
     assert "dev1234" in html and "demods.0.rate_hz" in html and "<code>points</code>" in html
-    # self-contained: no script, no link, no external URL
-    assert "<script" not in html and "<link" not in html
+    # self-contained: no executable script (only the plotted series as JSON data), no link,
+    # no external URL
+    scripts = re.findall(r"<script([^>]*)>", html)
+    assert len(scripts) == 2 and all("type='application/json'" in a for a in scripts)
+    assert "<link" not in html
     assert not re.search(r"(src|href)\s*=\s*['\"]?(https?:|//|file:)", html)
     assert "default-src 'none'" in html
 
