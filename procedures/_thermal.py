@@ -568,6 +568,11 @@ class _DieFit:
 # --------------------------------------------------------------------------------------
 
 
+#: Share of the progress bar given to the cool-down at the end (when it is waited for): the
+#: bar reaches 100 % only when the plate is below its safe temperature.
+COOL_DOWN_SHARE = 0.1
+
+
 def run_thermal(
     station: Station,
     cfg: ThermalConfig,
@@ -589,6 +594,8 @@ def run_thermal(
     """
     prep = _prepare(station, cfg, Path(out_path), resume=resume)
     report = progress or (lambda frac, msg: None)
+    # the cool-down is a phase of the bar: the plateaus fill it up to 1 - its share
+    share = COOL_DOWN_SHARE if cfg.cool_down else 0.0
     lab0 = station.clock.now()
     completed = False
     with _open_run(station, cfg, prep, overwrite=overwrite) as run:
@@ -599,7 +606,7 @@ def run_thermal(
             log=PlateLog(run, prep.plate),
             dies=prep.dies,
             streams=_streams(run, prep.dies),
-            report=report,
+            report=lambda frac, msg: report(frac * (1.0 - share), msg),
         )
         if prep.previous is not None:
             _restore(s, prep.previous)
@@ -613,8 +620,18 @@ def run_thermal(
         finally:
             heater_off(run, prep.plate)
         if completed and cfg.cool_down:
-            report(1.0, f"heater off; cooling below {prep.safe_temp_c:g} °C")
-            cool_down(s.log, prep.safe_temp_c, timeout_s=cfg.cool_timeout_s, poll_s=cfg.poll_s)
+
+            def cooling(frac: float, msg: str) -> None:
+                report(1.0 - share + share * frac, msg)
+
+            cooling(0.0, f"heater off; cooling below {prep.safe_temp_c:g} °C")
+            cool_down(
+                s.log,
+                prep.safe_temp_c,
+                timeout_s=cfg.cool_timeout_s,
+                poll_s=cfg.poll_s,
+                progress=cooling,
+            )
     if prep.previous is not None:
         prep.previous.finish()
     return ThermalOutcome(

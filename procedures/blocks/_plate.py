@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from drivers.ika import HotPlate, HotPlateError
@@ -273,22 +273,42 @@ def heater_off(run: Run, plate: HotPlate) -> None:
         plate.reset()  # disarm the watchdog (it would latch ER 2 after the run)
 
 
-def cool_down(log: PlateLog, safe_temp_c: float, *, timeout_s: float, poll_s: float) -> None:
+def cool_down(
+    log: PlateLog,
+    safe_temp_c: float,
+    *,
+    timeout_s: float,
+    poll_s: float,
+    progress: Callable[[float, str], None] | None = None,
+) -> None:
     """Wait (heater off) until the plate is below ``safe_temp_c``, at most ``timeout_s``.
 
     Polls every ``max(poll_s, 30 s)``; writes ``final_plate_temp_c``, ``cool_down_s`` and
-    ``cooled`` (not a failure if it takes longer).
+    ``cooled`` (not a failure if it takes longer). ``progress(fraction, message)`` is told
+    at every poll how far the cool-down is: the larger of the fraction of the temperature
+    drop done (from the first reading to ``safe_temp_c``) and of ``timeout_s`` spent, below
+    1 until it ends, then 1.
     """
     run = log.run
     clock = run.clock
     t0 = clock.now()
     temp = math.nan
+    first = math.nan
     with contextlib.suppress(HotPlateError):
         while True:
             temp = log.read()
+            first = temp if math.isnan(first) else first
             if temp <= safe_temp_c or clock.now() - t0 >= timeout_s:
                 break
+            if progress is not None:
+                drop = first - safe_temp_c
+                done = (first - temp) / drop if drop > 0 else 0.0
+                frac = max(done, (clock.now() - t0) / timeout_s if timeout_s > 0 else 0.0)
+                msg = f"cooling: {temp:.1f} °C, to {safe_temp_c:g} °C"
+                progress(min(max(frac, 0.0), 0.99), msg)
             clock.sleep(max(poll_s, 30.0))
+    if progress is not None:
+        progress(1.0, f"cooled to {temp:.1f} °C in {clock.now() - t0:.0f} s")
     run.write_results(
         {
             "final_plate_temp_c": Result(temp, "degC"),

@@ -502,3 +502,24 @@ def test_dies_follow_the_plate_model_die_temperature() -> None:
         assert ratio == pytest.approx(spec.thermal.f_ratio(truth["temp_c"]), abs=1e-12)
     assert bench.thermal.die_temp_c() > 40.0
     bench.close()
+
+
+def test_the_cool_down_is_counted_in_the_progress(tmp_path: Path) -> None:
+    """The bar does not reach 100 % before the plate has cooled: the plateaus fill it up to
+    1 - COOL_DOWN_SHARE, the cool-down the rest, 100 % only at its end."""
+    from procedures._thermal import COOL_DOWN_SHARE
+
+    seen: list[tuple[float, str]] = []
+    st = simulated_station(["cantilever-1"], seed=5, hotplate=True)
+    cfg = ThermalConfig(devices=("cantilever-1",), temps_c=(22, 60), dwell_s=0.0, points=31)
+    run_thermal(st, cfg, tmp_path / "cool.h5", progress=lambda f, m: seen.append((f, m)))
+    st.bench.close()
+    fracs = [f for f, _ in seen]
+    assert fracs == sorted(fracs)  # never goes back
+    start = next(i for i, (_, m) in enumerate(seen) if m.startswith("heater off; cooling"))
+    assert max(fracs[:start]) == pytest.approx(1.0 - COOL_DOWN_SHARE)  # the last plateau
+    assert all(f < 1.0 for f in fracs[:-1])
+    assert len(seen) - start >= 3  # the cool-down reports as it goes
+    assert fracs[-1] == 1.0 and seen[-1][1].startswith("cooled to")
+    cooled = read_run(tmp_path / "cool.h5").results
+    assert cooled["cooled"].value is True and cooled["cool_down_s"].value > 60
