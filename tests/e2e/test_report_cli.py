@@ -10,22 +10,17 @@ blocked resource, a broken image) as errors. Skipped only when no Chromium is in
 
 from __future__ import annotations
 
-import fcntl
 import json
-import os
-import select
 import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from sim_backend import simulated_station
-
-CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
+from tests.e2e.devtools import NO_CHROMIUM, DevTools, chromium
 
 
 def labgyro_report(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -113,127 +108,6 @@ def test_report_cli_refuses_what_is_not_a_run_file(
 # --------------------------------------------------------------------------- browser
 
 
-def _chromium() -> str | None:
-    for name in CHROMIUM_NAMES:
-        found = shutil.which(name)
-        if found:
-            return found
-    return None
-
-
-class DevTools:
-    """The smallest Chrome DevTools Protocol client: one browser over a pipe."""
-
-    def __init__(self, exe: str, profile: Path) -> None:
-        self._stderr = (profile.parent / "chromium-stderr.txt").open("w+b")
-        to_browser_r, to_browser_w = os.pipe()
-        from_browser_r, from_browser_w = os.pipe()
-        # high, close-on-exec copies, so the child can dup2 them onto fds 3 and 4
-        self._child_in = fcntl.fcntl(to_browser_r, fcntl.F_DUPFD_CLOEXEC, 100)
-        self._child_out = fcntl.fcntl(from_browser_w, fcntl.F_DUPFD_CLOEXEC, 100)
-        os.close(to_browser_r)
-        os.close(from_browser_w)
-        self._w, self._r = to_browser_w, from_browser_r
-        child_in, child_out = self._child_in, self._child_out
-
-        def fds() -> None:
-            os.dup2(child_in, 3)
-            os.dup2(child_out, 4)
-
-        self.proc = subprocess.Popen(
-            [
-                exe,
-                "--headless",
-                "--disable-gpu",
-                "--no-sandbox",
-                "--disable-dev-shm-usage",
-                "--no-first-run",
-                "--no-default-browser-check",
-                "--disable-extensions",
-                "--remote-debugging-pipe",
-                f"--user-data-dir={profile}",
-                "about:blank",
-            ],
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.DEVNULL,
-            stderr=self._stderr,
-            preexec_fn=fds,
-            close_fds=False,
-        )
-        os.close(self._child_in)
-        os.close(self._child_out)
-        self._buf = b""
-        self._id = 0
-        self.events: list[dict[str, Any]] = []
-
-    def send(self, method: str, params: dict[str, Any] | None = None, session: str = "") -> int:
-        self._id += 1
-        msg: dict[str, Any] = {"id": self._id, "method": method, "params": params or {}}
-        if session:
-            msg["sessionId"] = session
-        os.write(self._w, json.dumps(msg).encode() + b"\0")
-        return self._id
-
-    def _next(self, deadline: float) -> dict[str, Any]:
-        while b"\0" not in self._buf:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                raise TimeoutError("no answer from Chromium")
-            ready, _, _ = select.select([self._r], [], [], left)
-            if ready:
-                chunk = os.read(self._r, 1 << 16)
-                if not chunk:
-                    raise RuntimeError("Chromium closed the DevTools pipe")
-                self._buf += chunk
-        raw, self._buf = self._buf.split(b"\0", 1)
-        msg: dict[str, Any] = json.loads(raw)
-        return msg
-
-    def call(
-        self,
-        method: str,
-        params: dict[str, Any] | None = None,
-        session: str = "",
-        timeout: float = 15,
-    ) -> dict[str, Any]:
-        wanted = self.send(method, params, session)
-        deadline = time.monotonic() + timeout
-        while True:
-            msg = self._next(deadline)
-            if msg.get("id") == wanted:
-                if "error" in msg:
-                    raise RuntimeError(f"{method}: {msg['error']}")
-                result: dict[str, Any] = msg.get("result", {})
-                return result
-            self.events.append(msg)
-
-    def wait_event(self, method: str, timeout: float = 15) -> dict[str, Any]:
-        for i, ev in enumerate(self.events):
-            if ev.get("method") == method:
-                return self.events.pop(i)
-        deadline = time.monotonic() + timeout
-        while True:
-            msg = self._next(deadline)
-            if msg.get("method") == method:
-                return msg
-            self.events.append(msg)
-
-    def close(self) -> str:
-        try:
-            self.send("Browser.close")
-            self.proc.wait(timeout=10)
-        except (OSError, subprocess.TimeoutExpired):
-            self.proc.kill()
-            self.proc.wait(timeout=10)
-        finally:
-            os.close(self._w)
-            os.close(self._r)
-        self._stderr.seek(0)
-        text = self._stderr.read().decode("utf-8", "replace")
-        self._stderr.close()
-        return text
-
-
 _PROBE = """JSON.stringify({
   title: document.title,
   h1: (document.getElementById('report-title') || {}).textContent || '',
@@ -245,9 +119,9 @@ _PROBE = """JSON.stringify({
 
 
 def test_report_renders_in_headless_chromium(report: dict[str, Any], tmp_path: Path) -> None:
-    exe = _chromium()
+    exe = chromium()
     if exe is None:
-        pytest.skip("Chromium is not installed (apt-get install -y chromium)")
+        pytest.skip(NO_CHROMIUM)
     url = Path(report["html"]).resolve().as_uri()
     cdp = DevTools(exe, tmp_path / "profile")
     stderr = ""
