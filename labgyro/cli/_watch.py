@@ -26,9 +26,11 @@ from typing import Any
 from labgyro.cli._common import EXIT_OK, WATCH_PORT
 from labgyro.core import StationConfigError, dumps_strict
 
-__all__ = ["DEFAULT_PORT", "add_watch_parser", "cmd_watch", "serve_live", "watching"]
+__all__ = ["DEFAULT_PORT", "LINGER_S", "add_watch_parser", "cmd_watch", "serve_live", "watching"]
 
 DEFAULT_PORT = WATCH_PORT
+#: Wall seconds ``--watch`` keeps serving after the run, for the page to read its end.
+LINGER_S = 2.0
 
 
 def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
@@ -112,7 +114,9 @@ def watching(args: argparse.Namespace, out: Path) -> Iterator[str | None]:
     """Serve the live page of ``out`` while the block runs, when ``args.watch`` is set.
 
     The page's address goes to stderr (also with ``--quiet``: it was asked for); yields it
-    (None without ``--watch``). The server stops when the block ends, whatever the exit.
+    (None without ``--watch``). The server stops when the block ends, whatever the exit;
+    after a normal end it serves :data:`LINGER_S` more, so that an open page reads the
+    run's final status (and then stops polling).
 
     Raises
     ------
@@ -130,6 +134,7 @@ def watching(args: argparse.Namespace, out: Path) -> Iterator[str | None]:
     print(f"live page {url} (--watch; served until the run ends)", file=sys.stderr, flush=True)
     try:
         yield url
+        time.sleep(LINGER_S)  # a normal end only: an error or Ctrl-C leaves at once
     finally:
         server.shutdown()
         server.server_close()

@@ -54,31 +54,68 @@ def _tail(group: h5py.Group, axis: str, signal: str) -> tuple[np.ndarray, np.nda
     return np.asarray(x_ds[start:n], dtype=float), np.asarray(y_ds[start:n], dtype=float)
 
 
+def _per_die(
+    grp: h5py.Group, got: tuple[np.ndarray, np.ndarray], group: str, signal: str, label: str
+) -> list[tuple[str, str, tuple[np.ndarray, np.ndarray]]]:
+    """``(id, label, (x, y))`` of each die of a multi-die group (a ``device`` column), never
+    pooled; the group itself when it has no such column."""
+    dev = grp.get("device")
+    if not isinstance(dev, h5py.Dataset) or dev.shape[0] < got[1].size or got[1].size == 0:
+        return [(f"{group}-{signal}", label, got)]
+    start = max(0, dev.shape[0] - TAIL_SAMPLES)
+    names = np.asarray([d.decode() if isinstance(d, bytes) else str(d) for d in dev[start:]])
+    names = names[: got[1].size]
+    return [
+        (f"{group}-{signal}-{die}", f"{label}, {die}", (got[0][names == die], got[1][names == die]))
+        for die in dict.fromkeys(names.tolist())
+    ]
+
+
 def _series(entry: h5py.Group) -> list[dict[str, Any]]:
     out: list[dict[str, Any]] = []
     for group, axis, signal, label in _SERIES:
         grp = entry.get(group)
         got = _tail(grp, axis, signal) if isinstance(grp, h5py.Group) else None
-        if got is None:
+        if got is None or not isinstance(grp, h5py.Group):
             continue
-        x, y = envelope(*got, max_points=PAGE_POINTS)
-        keep = np.isfinite(x) & np.isfinite(y)
-        units = display_units(str(grp[signal].attrs.get("units", "")))
-        x_units = display_units(str(grp[axis].attrs.get("units", "")))
-        last = float(got[1][-1]) if got[1].size else math.nan
-        out.append(
-            {
-                "id": f"{group}-{signal}",
-                "label": label,
-                "x_label": f"{axis} ({x_units})" if x_units else axis,
-                "units": units,
-                "n": int(got[1].size),
-                "last": format_quantity(last, units or None),
-                "x": x[keep].tolist(),
-                "y": y[keep].tolist(),
-                "log": group == "allan",
-            }
-        )
+        for sid, slabel, part in _per_die(grp, got, group, signal, label):
+            out.append(_one_series(grp, axis, signal, sid, slabel, part, log=group == "allan"))
+    out += _log_series(entry)
+    return out
+
+
+def _one_series(
+    grp: h5py.Group,
+    axis: str,
+    signal: str,
+    sid: str,
+    label: str,
+    got: tuple[np.ndarray, np.ndarray],
+    *,
+    log: bool,
+) -> dict[str, Any]:
+    """One followed series for the page: decimated points, units, count and last value."""
+    x, y = envelope(*got, max_points=PAGE_POINTS)
+    keep = np.isfinite(x) & np.isfinite(y)
+    units = display_units(str(grp[signal].attrs.get("units", "")))
+    x_units = display_units(str(grp[axis].attrs.get("units", "")))
+    last = float(got[1][-1]) if got[1].size else math.nan
+    return {
+        "id": sid,
+        "label": label,
+        "x_label": f"{axis} ({x_units})" if x_units else axis,
+        "units": units,
+        "n": int(got[1].size),
+        "last": format_quantity(last, units or None),
+        "x": x[keep].tolist(),
+        "y": y[keep].tolist(),
+        "log": log,
+    }
+
+
+def _log_series(entry: h5py.Group) -> list[dict[str, Any]]:
+    """The plate and probe temperatures logged so far."""
+    out: list[dict[str, Any]] = []
     logs = entry.get("logs")
     if isinstance(logs, h5py.Group):
         for name in ("plate_temp", "probe_temp"):
@@ -188,6 +225,7 @@ function draw(s) {
   fig.querySelector('h3').textContent = s.label + ': ' + s.last;
   fig.querySelector('polyline').setAttribute('points', poly(s, 900, 220));
   fig.querySelector('polyline').dataset.points = String(s.x.length);
+  fig.dataset.n = String(s.n);
   fig.querySelector('text').textContent = s.x_label;
   fig.querySelector('figcaption').textContent = s.n + ' samples so far' +
     (s.log ? ' (log scale)' : '') + '; drawn as a min/max envelope of ' + s.x.length + ' points';
@@ -222,9 +260,14 @@ async function tick() {
     updates += 1;
     document.getElementById('updates').textContent = String(updates);
     document.getElementById('read-at').textContent = new Date(st.read_at * 1000).toISOString();
+    if (sm.stored_status !== 'running') {  // the run has closed its file: nothing more to read
+      clearInterval(timer);
+      document.getElementById('message').textContent =
+        (sm.abort_reason ? sm.abort_reason + ' ' : '') + '(final: the run has closed its file)';
+    }
   } catch (e) {
     document.getElementById('message').textContent = 'cannot read the file: ' + e;
   }
 }
-tick(); setInterval(tick, 1000);
+const timer = setInterval(tick, 1000); tick();
 """

@@ -3,8 +3,9 @@
 The run file is written with :class:`labgyro.run.Run` (a track record); between two reads
 more samples are appended, as a running procedure does, and the state the page polls
 grows. The page itself is loaded in headless Chromium (skipped, with the reason, when no
-Chromium is installed): its script must have redrawn it several times, drawn the series
-and left the console clean.
+Chromium is installed): its script must have drawn the series of the closed file once, said
+that it is final and left the console clean (pages following real running procedures:
+``test_watch_browser.py``).
 """
 
 from __future__ import annotations
@@ -123,7 +124,9 @@ def test_the_page_updates_and_draws_in_chromium(server: str) -> None:
     dom = proc.stdout
     assert 'id="title">labgyro watch: track on cantilever-1<' in dom
     updates = int(dom.split('id="updates">', 1)[1].split("<", 1)[0])
-    assert updates >= 2  # redrawn at least once a second
+    # a closed run file does not change: read once, then the page stops polling (a running
+    # one is followed once a second: tests/e2e/test_watch_browser.py)
+    assert updates == 1 and "(final: the run has closed its file)" in dom
     assert 'data-points="600"' in dom  # the tracked frequency, drawn as its envelope
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
     assert not [ln for ln in console if "Uncaught" in ln or "Refused" in ln or "rror" in ln]
