@@ -19,7 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from labgyro.run._nexus import NotARunFileError, open_run_file, read_value
+from labgyro.run._nexus import NotARunFileError, error_partner, open_run_file, read_value
 
 __all__ = [
     "RUN_SUFFIXES",
@@ -127,20 +127,6 @@ def _results(entry: h5py.Group) -> dict[str, dict[str, Any]]:
                 if isinstance(err_value, int | float) and math.isfinite(err_value):
                     entry_value["error"] = float(err_value)
     return values
-
-
-def error_partner(name: str, names: Iterable[str]) -> str | None:
-    """The result that holds the error of ``name`` when it is stored as its own result:
-    ``tcf_ppm_per_c`` -> ``tcf_err_ppm_per_c`` (``_err`` before the units), or
-    ``<name>_err`` / ``<name>_error``."""
-    pool = set(names)
-    head, sep, tail = name.rpartition(".")
-    prefix, short = (head + sep, tail) if sep else ("", name)
-    candidates = [f"{name}_err", f"{name}_error"]
-    candidates += [
-        prefix + short[:i] + "_err" + short[i:] for i, c in enumerate(short) if c == "_" and i
-    ]
-    return next((c for c in candidates if c in pool and c != name), None)
 
 
 def _devices(entry: h5py.Group) -> list[str]:

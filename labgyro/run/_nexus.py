@@ -10,6 +10,8 @@ into a :class:`RunFile`, which is what ``labgyro analyze`` works from.
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -24,6 +26,7 @@ __all__ = [
     "NotARunFileError",
     "Result",
     "RunFile",
+    "error_partner",
     "iso_time",
     "open_run_file",
     "read_run",
@@ -205,7 +208,26 @@ def _read_float(group: h5py.Group, name: str) -> float | None:
         return None
 
 
+def error_partner(name: str, names: Iterable[str]) -> str | None:
+    """The result that holds the error of ``name`` when it is stored as its own result:
+    ``tcf_ppm_per_c`` -> ``tcf_err_ppm_per_c`` (``_err`` before the units), or
+    ``<name>_err`` / ``<name>_error``."""
+    pool = set(names)
+    head, sep, tail = name.rpartition(".")
+    prefix, short = (head + sep, tail) if sep else ("", name)
+    candidates = [f"{name}_err", f"{name}_error"]
+    candidates += [
+        prefix + short[:i] + "_err" + short[i:] for i, c in enumerate(short) if c == "_" and i
+    ]
+    return next((c for c in candidates if c in pool and c != name), None)
+
+
 def _read_results(group: h5py.Group) -> dict[str, Result]:
+    """The results, each with its error: the ``error_of`` dataset beside it, else the result
+    that holds it when it is stored as its own result (:func:`error_partner`:
+    ``tcf_err_ppm_per_c`` for ``tcf_ppm_per_c``); a non-finite error is ``None``. The same
+    pairing as the catalog (:func:`~labgyro.run.summarize_run`) and the exports, so that a
+    result has one shape wherever it is read."""
     values: dict[str, Result] = {}
     errors: dict[str, float] = {}
     for name, ds in group.items():
@@ -217,10 +239,17 @@ def _read_results(group: h5py.Group) -> dict[str, Result]:
         value = read_value(ds)
         units = _attr_str(ds, "units") if "units" in ds.attrs else None
         values[name] = Result(value=value, units=units)
-    return {
-        name: Result(value=r.value, units=r.units, error=errors.get(name))
-        for name, r in values.items()
-    }
+    out: dict[str, Result] = {}
+    for name, r in values.items():
+        err = errors.get(name)
+        if err is None:
+            partner = error_partner(name, values)
+            paired = values[partner].value if partner is not None else None
+            if isinstance(paired, int | float) and not isinstance(paired, bool):
+                err = float(paired)
+        finite = err is not None and math.isfinite(err)
+        out[name] = Result(value=r.value, units=r.units, error=err if finite else None)
+    return out
 
 
 def _read_1d(ds: h5py.Dataset) -> np.ndarray:

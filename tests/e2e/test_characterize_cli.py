@@ -56,7 +56,9 @@ def test_unknown_step_is_a_usage_error(tmp_path: Path) -> None:
     assert not (tmp_path / "x").exists()
 
 
-def test_characterize_runs_one_sequence_per_die_and_thermal_once(tmp_path: Path) -> None:
+def test_characterize_runs_one_sequence_per_die_and_thermal_once(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     out = tmp_path / "two"
     proc = subprocess.run(
         [
@@ -87,6 +89,86 @@ def test_characterize_runs_one_sequence_per_die_and_thermal_once(tmp_path: Path)
         assert tcf["conditions"].startswith("Table 6.4") and tcf["catalog"] < 0
     index = json.loads((out / "index.json").read_text())
     assert index["devices"] == res["devices"] and len(index["summary"]) == len(res["summary"])
+    _catalog_summary_and_exports(out, str(out / steps[2][2]), capsys, tmp_path)
+
+
+def _cli_json(capsys: pytest.CaptureFixture[str], *argv: str) -> dict[str, Any]:
+    from labgyro.cli import main
+
+    capsys.readouterr()
+    assert main([*argv, "--json"]) == 0
+    got: dict[str, Any] = json.loads(capsys.readouterr().out)
+    return got
+
+
+def _same(got: Any, stored: Any) -> bool:
+    if isinstance(stored, float):
+        return bool(got == pytest.approx(stored, rel=1e-12, nan_ok=True))
+    return bool(got == stored)
+
+
+def _catalog_summary_and_exports(
+    out: Path, thermal: str, capsys: pytest.CaptureFixture[str], tmp_path: Path
+) -> None:
+    """``labgyro runs`` and ``summary`` on the two-die folder, per die and never pooled; the
+    thermal file's results exported as CSV, Parquet and netCDF and read back with units."""
+    import pandas as pd
+    import xarray as xr
+
+    dies = ("cantilever-1", "crab-leg-2")
+    listed = _cli_json(capsys, "runs", str(out))["runs"]
+    assert sorted(r["procedure"] for r in listed) == ["ringdown", "ringdown", "thermal"]
+    for die in dies:
+        mine = _cli_json(capsys, "runs", str(out), "--device", die)["runs"]
+        assert sorted(r["procedure"] for r in mine) == ["ringdown", "thermal"]
+        ring = next(r for r in mine if r["procedure"] == "ringdown")
+        assert ring["devices"] == [die] and ring["status"] == "completed"
+        assert ring["key_results"]["q"]["error"] > 0
+    (th,) = _cli_json(capsys, "runs", str(out), "--procedure", "thermal")["runs"]
+    assert th["devices"] == list(dies)
+    stored = read_run(Path(thermal)).results
+    for die in dies:  # one entry per die, with its own value and units
+        key = th["key_results"][f"{die}.tcf_ppm_per_c"]
+        assert key["value"] == stored[f"{die}.tcf_ppm_per_c"].value
+        assert key["units"] == stored[f"{die}.tcf_ppm_per_c"].units
+    summary = _cli_json(capsys, "summary", str(out), "--out", str(tmp_path / "s.html"))
+    assert set(summary["dies"]) == set(dies)
+    tcf = {d: summary["dies"][d]["thermal: tcf_ppm_per_c"] for d in dies}
+    assert tcf["cantilever-1"]["value"] != tcf["crab-leg-2"]["value"]  # never pooled
+    for die in dies:
+        assert tcf[die]["value"] == stored[f"{die}.tcf_ppm_per_c"].value
+        assert summary["dies"][die]["ringdown: q"]["file"].endswith(".h5")
+    page = (tmp_path / "s.html").read_text(encoding="utf-8")
+    assert all(d in page for d in dies) and "ppm/°C" in page
+    # exports: every stored result back with its value, error and units
+    _cli_json(capsys, "export", thermal, "--format", "csv", "--out", str(tmp_path / "csv"))
+    _cli_json(capsys, "export", thermal, "--format", "parquet", "--out", str(tmp_path / "pq"))
+    _cli_json(capsys, "export", thermal, "--format", "netcdf", "--out", str(tmp_path / "t.nc"))
+    tables = {
+        "csv": pd.read_csv(tmp_path / "csv" / "results.csv", keep_default_na=False),
+        "parquet": pd.read_parquet(tmp_path / "pq" / "results.parquet"),
+    }
+    numeric = {k: r for k, r in stored.items() if type(r.value) in (int, float)}
+    for fmt, table in tables.items():
+        rows = table.set_index("name")
+        assert set(numeric) <= set(rows.index), fmt
+        for name, r in numeric.items():
+            row = rows.loc[name]
+            assert _same(float(row["value"]), float(r.value)), (fmt, name)
+            assert str(row["units"]) == (r.units or ""), (fmt, name)
+            err = row["error"]
+            if r.error is None:
+                assert err in ("", None) or pd.isna(err), (fmt, name)
+            else:
+                assert _same(float(err), float(r.error)), (fmt, name)
+    with xr.open_dataset(tmp_path / "t.nc", engine="h5netcdf") as ds:
+        for name, r in numeric.items():
+            var = ds[name]
+            assert _same(float(var.values), float(r.value)) and var.attrs["units"] == (
+                r.units or ""
+            )
+            assert _same(var.attrs.get("uncertainty"), r.error) or r.error is None
+        assert ds["plateaus.f0_hz"].attrs["units"] == "Hz"
 
 
 def test_an_uncaught_exception_exits_4_with_one_line(

@@ -14,6 +14,8 @@ reason, when no Chromium is installed.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 from pathlib import Path
 from typing import Any
@@ -22,7 +24,7 @@ import numpy as np
 import pytest
 
 from labgyro.cli import main
-from labgyro.run import read_run
+from labgyro.run import error_partner, read_run
 from procedures import registered_procedures
 from tests.e2e.devtools import NO_CHROMIUM, DevTools, Page, chromium
 
@@ -69,17 +71,80 @@ def test_every_registered_procedure_has_a_short_run_here() -> None:
 
 
 @pytest.fixture(scope="module")
-def reports(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """procedure -> its report page (after one short simulated run each)."""
+def printed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """procedure -> the JSON object its short simulated run printed (``--json``: the
+    outcome's results); the run files are in the ``runs`` folder beside."""
     root = tmp_path_factory.mktemp("every-procedure")
     runs = root / "runs"
     runs.mkdir()
+    out: dict[str, dict[str, Any]] = {}
     for name, opts in RUNS.items():
-        out = runs / f"{name}.h5"
-        rc = main(["run", name, "--sim", *opts, "--out", str(out), "--quiet", "--json"])
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            rc = main(["run", name, "--sim", *opts, "--out", str(runs / f"{name}.h5"),
+                       "--quiet", "--json"])  # fmt: skip
         assert rc == 0, name
+        out[name] = json.loads(buf.getvalue())
+    return out
+
+
+@pytest.fixture(scope="module")
+def reports(printed: dict[str, dict[str, Any]]) -> dict[str, Path]:
+    """procedure -> its report page (``labgyro report DIR`` once over the runs)."""
+    runs = Path(next(iter(printed.values()))["file"]).parent
+    root = runs.parent
     assert main(["report", str(runs), "--out", str(root / "report"), "--dpi", "60"]) == 0
     return {name: root / "report" / f"{name}_report" / f"{name}.html" for name in RUNS}
+
+
+def _flat(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """A printed object's scalars by path: nested keys joined by ``.`` and by ``_`` (the
+    run file's ``drive_f0_hz`` for the printed ``drive: {f0_hz}``), ``devices.`` dropped."""
+    out: dict[str, Any] = {}
+    for k, v in obj.items():
+        if k == "sim_truth":
+            continue
+        if isinstance(v, dict):
+            for sep in (".", "_"):
+                head = "" if (not prefix and k == "devices") else f"{prefix}{k}{sep}"
+                out.update(_flat(v, head))
+        else:
+            out[prefix + k] = v
+    return out
+
+
+def _error_key(name: str, shown: dict[str, Any]) -> str | None:
+    """Where a printed object holds the error of ``name``: ``f0_err_hz``, ``q_err``,
+    ``<name>_err`` or the stored partner (``tcf_err_ppm_per_c``)."""
+    stem = name.removesuffix("_hz").removesuffix("_f")
+    for key in (f"{stem}_err{name[len(stem) :]}", f"{name}_err"):
+        if key in shown:
+            return key
+    return error_partner(name, shown)
+
+
+@pytest.mark.parametrize("procedure", list(RUNS))
+def test_printed_and_stored_results_agree(
+    procedure: str, printed: dict[str, dict[str, Any]]
+) -> None:
+    """What a run prints (its outcome's results) and what ``read_run`` reads back are the
+    same numbers: every stored result that is printed has the printed value, and its error
+    the printed error."""
+    shown = _flat(printed[procedure])
+    stored = read_run(Path(printed[procedure]["file"])).results
+    compared = errors = 0
+    for name, r in stored.items():
+        if name not in shown or type(r.value) not in (int, float) or shown[name] is None:
+            continue
+        assert shown[name] == pytest.approx(r.value, rel=1e-12, abs=1e-300), name
+        compared += 1
+        err_key = _error_key(name, shown)
+        if r.error is not None and err_key is not None and shown[err_key] is not None:
+            assert shown[err_key] == pytest.approx(r.error, rel=1e-12), name
+            errors += 1
+    assert compared >= 1
+    if any(r.error is not None for r in stored.values()):
+        assert errors >= 1, procedure
 
 
 @pytest.fixture(scope="module")
