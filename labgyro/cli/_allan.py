@@ -523,7 +523,13 @@ def add_allan_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPar
         ),
     )
     a.add_argument("input", metavar="INPUT", help="CSV, .npy/.npz or HDF5 file")
-    a.add_argument("--rate-hz", type=float, default=None, metavar="R", help="sample rate")
+    a.add_argument(
+        "--rate-hz",
+        type=float,
+        default=None,
+        metavar="R",
+        help="sample rate [Hz] (default: from the input file)",
+    )
     a.add_argument("--column", default=None, metavar="C", help="CSV column (name or 0-based index)")
     a.add_argument(
         "--dataset",
@@ -542,14 +548,15 @@ def add_allan_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPar
         type=float,
         default=None,
         metavar="HZ_PER_DPS",
-        help="scale factor for --units hz (Hz per deg/s)",
+        help="scale factor for --units hz [Hz/(°/s)] (default: a run file's "
+        "scale_factor_hz_per_dps result; required for other frequency data)",
     )
     a.add_argument(
         "--confidence",
         type=float,
         default=0.683,
         metavar="P",
-        help="two-sided confidence of the intervals, 0..1 or percent (default 0.683)",
+        help="two-sided confidence of the intervals, 0..1 or percent [1] (default 0.683)",
     )
     a.add_argument(
         "--taus",

@@ -27,7 +27,10 @@ def add_batch_args(p: argparse.ArgumentParser) -> None:
     """``--scheduler`` and ``--workers`` of the batch mode."""
     p.add_argument("--scheduler", metavar="ADDR", help="batch: Dask scheduler (tcp://HOST:8786)")
     p.add_argument(
-        "--workers", type=int, default=None, help="batch: LocalCluster processes (default: cores)"
+        "--workers",
+        type=int,
+        default=None,
+        help="batch: LocalCluster processes [count] (default: cores)",
     )
 
 

@@ -36,7 +36,7 @@ def add_campaign_parser(sub: Any) -> None:
     )
     c.add_argument("--sim", action="store_true", help="the simulated bench (required)")
     c.add_argument("--design", help="catalog design id (see 'labgyro devices')")
-    c.add_argument("--dies", type=int, help="number of dies on the wafer")
+    c.add_argument("--dies", type=int, help="number of dies on the wafer [count] (required)")
     c.add_argument("--steps", nargs="+", metavar="STEP", help="procedures run on every die")
     c.add_argument(
         "--tolerances",
@@ -45,12 +45,14 @@ def add_campaign_parser(sub: Any) -> None:
     )
     c.add_argument("--settings", metavar="FILE", help="per-step settings (YAML: step: {field: v})")
     c.add_argument("--yield-spec", metavar="FILE", help="limits for the report's yield (YAML)")
-    c.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    c.add_argument("--seed", type=int, default=0, help="campaign seed [integer] (default 0)")
     c.add_argument("--out", metavar="DIR", help="campaign directory")
     c.add_argument("--resume", metavar="DIR", help="run the dies of DIR that did not complete")
     c.add_argument("--overwrite", action="store_true", help="reuse a non-empty --out")
     c.add_argument("--scheduler", metavar="ADDR", help="Dask scheduler (tcp://HOST:8786)")
-    c.add_argument("--workers", type=int, help="LocalCluster worker processes (default: cores)")
+    c.add_argument(
+        "--workers", type=int, help="LocalCluster worker processes [count] (default: cores)"
+    )
     c.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     c.add_argument("--quiet", action="store_true", help="no progress on stderr")
     c.set_defaults(func=cmd_campaign)

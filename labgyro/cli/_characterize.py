@@ -39,7 +39,9 @@ def add_characterize_parser(sub: Any) -> None:
         help="the thesis sequence on one or more dies: one run file per step, index.json, summary",
     )
     where_args(ch)
-    ch.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    ch.add_argument(
+        "--seed", type=int, default=0, help="seed of the simulated bench [integer] (default: 0)"
+    )
     add_config_args(ch, CharacterizeConfig)
     ch.add_argument("--out", metavar="DIR", help="output directory (default runs/characterize-…)")
     ch.add_argument("--overwrite", action="store_true", help="reuse a non-empty --out directory")

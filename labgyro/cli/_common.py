@@ -169,7 +169,9 @@ def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
     where_args(p)
     if device:
         p.add_argument("--device", required=True, help="catalog device id (see 'labgyro devices')")
-    p.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    p.add_argument(
+        "--seed", type=int, default=0, help="seed of the simulated bench [integer] (default: 0)"
+    )
     p.add_argument("--out", metavar="FILE.h5", help="run file (default runs/PROC-ID-TIME.h5)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing --out file")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -185,7 +187,8 @@ def common_run_args(p: argparse.ArgumentParser, *, device: bool = True) -> None:
         type=int,
         default=WATCH_PORT,
         metavar="N",
-        help=f"TCP port of --watch on 127.0.0.1 (default {WATCH_PORT}; 0: any free port)",
+        help=f"TCP port of --watch on 127.0.0.1 [port number] (default {WATCH_PORT}; 0: any "
+        "free port)",
     )
 
 

@@ -43,6 +43,8 @@ def _help(cp: ConfigParam) -> str:
     text = p.help.replace("%", "%%")
     if p.units and p.units not in ("1",):
         text += f" [{p.units}]".replace("%", "%%")
+    elif cp.kind in (int, float):  # a number says what it counts or that it has no units
+        text += " [integer]" if cp.kind is int else " [dimensionless]"
     if cp.kind is bool or cp.required or cp.default is None:
         return text
     shown = cp.default

@@ -69,16 +69,20 @@ def _extra_args(p: argparse.ArgumentParser) -> None:
         "--max-rate-dps",
         type=float,
         default=None,
-        help="build the default cycle up to this rate instead (with --step-dps)",
+        help="build the default cycle up to this rate instead (with --step-dps) [°/s] "
+        "(default: the --rates cycle)",
     )
-    p.add_argument("--step-dps", type=float, default=250.0, help="step of the built cycle")
+    p.add_argument(
+        "--step-dps", type=float, default=250.0, help="step of the built cycle [°/s] (default: 250)"
+    )
     p.add_argument(
         "--mismatch-hz",
         type=float,
         default=None,
         metavar="X",
         help="simulated bench only: set the sense mode's mechanical frequency so that "
-        "f_sense - f_drive = X at rest under the run's DC biases",
+        "f_sense - f_drive = X at rest under the run's DC biases [Hz] (default: the die's "
+        "own mismatch)",
     )
 
 

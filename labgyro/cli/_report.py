@@ -55,7 +55,9 @@ def add_report_parser(subparsers: argparse._SubParsersAction[argparse.ArgumentPa
         default=None,
         help="output directory (default: <stem>_report/ beside the run file; report/ in a folder)",
     )
-    r.add_argument("--dpi", type=int, default=100, help="resolution of the PNGs (default 100)")
+    r.add_argument(
+        "--dpi", type=int, default=100, help="resolution of the PNGs [dots per inch] (default 100)"
+    )
     r.add_argument("--json", action="store_true", help="print one JSON object")
     add_batch_args(r)
     r.set_defaults(func=cmd_report)

@@ -32,13 +32,15 @@ def add_sim_parser(sub: Any) -> None:
     sv.add_argument(
         "--device", action="append", default=None, help="die(s) on the bench (default 1)"
     )
-    sv.add_argument("--seed", type=int, default=0, help="seed of the simulated bench")
+    sv.add_argument(
+        "--seed", type=int, default=0, help="seed of the simulated bench [integer] (default: 0)"
+    )
     sv.add_argument("--station-out", metavar="FILE.yaml", help="also write the station file")
     sv.add_argument(
         "--overwrite", action="store_true", help="replace an existing --station-out file"
     )
     sv.add_argument(
-        "--duration-s", type=float, default=None, help="stop after this long (default: Ctrl-C)"
+        "--duration-s", type=float, default=None, help="stop after this long [s] (default: Ctrl-C)"
     )
     sv.set_defaults(func=cmd_sim_serve)
 

@@ -156,14 +156,14 @@ def add_watch_parser(sub: Any) -> None:
         "--port",
         type=int,
         default=DEFAULT_PORT,
-        help=f"TCP port on 127.0.0.1 (default {DEFAULT_PORT}; 0: any free port)",
+        help=f"TCP port on 127.0.0.1 [port number] (default {DEFAULT_PORT}; 0: any free port)",
     )
     w.add_argument(
         "--duration-s",
         type=float,
         default=None,
         metavar="S",
-        help="stop after S wall seconds (default: run until Ctrl-C)",
+        help="stop after S wall seconds [s] (default: run until Ctrl-C)",
     )
     w.set_defaults(func=cmd_watch)
 
