@@ -80,7 +80,8 @@ def _as_list(value: Any) -> list[str]:
 
 def _warnings(entry: h5py.Group) -> list[str]:
     """Every warning the file records (``/entry/warnings``, ``/entry/results/warnings``,
-    ``*_warnings`` results, or a ``warnings`` attribute), in order, without repeats."""
+    ``*_warnings`` results, or a ``warnings`` attribute), in order, without repeats; a
+    stored text holds one warning per line."""
     found: list[str] = []
     results = entry.get("results")
     for group in (entry, results):
@@ -94,7 +95,8 @@ def _warnings(entry: h5py.Group) -> list[str]:
                     found += _as_list(read_value(obj))
                 elif isinstance(obj, h5py.Group):
                     found += [w for ds in obj.values() for w in _as_list(read_value(ds))]
-    return list(dict.fromkeys(found))
+    lines = [ln.strip() for text in found for ln in str(text).splitlines()]
+    return list(dict.fromkeys(ln for ln in lines if ln))
 
 
 def _results(entry: h5py.Group) -> dict[str, dict[str, Any]]:

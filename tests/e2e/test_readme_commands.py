@@ -86,6 +86,10 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
         "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range",
     ),
     "labgyro watch": (("--duration-s", "2"), "serves until stopped: 2 s of serving the page"),
+    "labgyro run zero-rate --sim --device cantilever-1 --watch": (
+        ("--watch-port", "0", "--duration-s", "30"),
+        "any free port (the default one may be taken by a parallel test); a 30 s record",
+    ),
     "labgyro campaign --sim": (("--workers", "1"), "one local Dask worker (the suite's CPU)"),
     "labgyro run zero-rate --sim --device cantilever-1": (
         ("--duration-s", "120"),

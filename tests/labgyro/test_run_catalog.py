@@ -178,3 +178,18 @@ def test_export_of_series_keeps_units_in_headers(folder: Path, tmp_path: Path) -
     assert decay.read_text().splitlines()[0] == "time [s],r [V]"
     with pytest.raises(ValueError, match="unknown export format"):
         export_run(folder / "thermal.h5", "xlsx", tmp_path / "x")
+
+
+def test_a_stored_warnings_text_is_one_warning_per_line(tmp_path: Path) -> None:
+    """``/entry/results/warnings`` holds one warning per line: the catalog (and the report's
+    list) gives them one by one."""
+    from labgyro.run import summarize_run
+
+    path = tmp_path / "w.h5"
+    with h5py.File(path, "w") as f:
+        entry = f.create_group("entry")
+        entry.attrs["NX_class"] = "NXentry"
+        entry["procedure"] = "sweep"
+        entry["status"] = "completed"
+        entry.create_group("results")["warnings"] = "first: too short\nsecond: no scale factor\n"
+    assert summarize_run(path)["warnings"] == ["first: too short", "second: no scale factor"]
