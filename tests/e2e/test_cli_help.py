@@ -32,9 +32,7 @@ def _command_parser(name: str) -> argparse.ArgumentParser:
     return parser
 
 
-def _walk(
-    parser: argparse.ArgumentParser, path: str
-) -> Iterator[tuple[str, argparse.Action]]:
+def _walk(parser: argparse.ArgumentParser, path: str) -> Iterator[tuple[str, argparse.Action]]:
     for action in parser._actions:
         if isinstance(action, argparse._SubParsersAction):
             for name, child in action.choices.items():

@@ -171,7 +171,7 @@ def _load(browser: DevTools, html: Path, shot: Path) -> tuple[dict[str, Any], Pa
     return got, page
 
 
-def _series(got: dict[str, Any], plot: str, panel: int = 0) -> dict[str, list[Any]]:
+def _series(got: dict[str, Any], plot: str, panel: int = 0) -> dict[str, dict[str, Any]]:
     """label -> y of the series of one panel (label ``""``: unlabelled lines left out)."""
     return {s["label"]: s for s in got["plots"][plot][panel]["series"] if s["label"]}
 
