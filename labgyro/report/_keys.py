@@ -14,7 +14,10 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from html import escape
+from typing import Any
 
+from labgyro.catalog import CatalogError
+from labgyro.catalog import device as catalog_device
 from labgyro.report._format import format_quantity
 from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
@@ -64,7 +67,14 @@ _CATALOG = {
     "drive_cp_f": ("parasitic_capacitance_f", "thesis Appendix D"),
     "cp_f": ("parasitic_capacitance_f", "thesis Appendix D"),
     "pull_in_estimate_v": ("pull_in_v", "thesis Table 5.2, measured pull-in"),
+    "arw_deg_per_sqrt_h": (
+        "noise.angle_random_walk_max_deg_per_sqrt_h",
+        "thesis zero-rate figures, an upper bound (N <= 0.664 B sqrt(tau_BI)); at the catalog "
+        "operating point",
+    ),
 }
+#: Result keys whose catalog value is the die's Table 6.4 fit (``ThermalSpec``).
+_THERMAL_CATALOG = {"tcf_ppm_per_c"}
 
 
 def human_name(key: str) -> str:
@@ -87,16 +97,47 @@ class KeyRow:
     conditions: str
 
 
-def _catalog_value(view: RunView, short: str) -> tuple[str, str]:
+def _sample_of(view: RunView, die: str) -> Mapping[str, Any]:
+    """The catalog record of ``die`` in ``/entry/sample`` (a multi-die run keeps one per die
+    under ``devices``)."""
+    sample = view.run.sample
+    per_die = sample.get("devices")
+    if isinstance(per_die, Mapping) and isinstance(per_die.get(die), Mapping):
+        return per_die[die]
+    return sample
+
+
+def _thermal_catalog(die: str, units: str | None) -> tuple[str, str]:
+    try:
+        thermal = catalog_device(die).thermal
+    except CatalogError:
+        return "", ""
+    if thermal is None:
+        return "", ""
+    return format_quantity(thermal.tcf_ppm_per_c, units), (
+        f"least-squares line through {thermal.source}"
+    )
+
+
+def _catalog_value(
+    view: RunView, short: str, die: str = "", units: str | None = None
+) -> tuple[str, str]:
+    """The catalog's value of result ``short`` for ``die`` (formatted in the result's
+    ``units``) and its conditions; ``("", "")`` when the catalog has none."""
+    if short in _THERMAL_CATALOG and die:
+        return _thermal_catalog(die, units)
     entry = _CATALOG.get(short)
     if entry is None:
         return "", ""
-    value = view.run.sample.get(entry[0])
+    value: Any = _sample_of(view, die or view.device)
+    for part in entry[0].split("."):
+        value = value.get(part) if isinstance(value, Mapping) else None
     if not isinstance(value, int | float) or isinstance(value, bool):
         return "", ""
-    units = "F" if entry[0].endswith("_f") else "Hz" if entry[0].endswith("_hz") else None
-    units = "V" if entry[0].endswith("_v") else units
-    return format_quantity(float(value), units), entry[1]
+    suffix = entry[0].rsplit("_", 1)[-1]
+    known = {"f": "F", "hz": "Hz", "v": "V"}
+    shown = known.get(suffix, None if units in (None, "", "1") else units)
+    return format_quantity(float(value), shown), entry[1]
 
 
 def key_rows(view: RunView) -> list[KeyRow]:
@@ -108,12 +149,14 @@ def key_rows(view: RunView) -> list[KeyRow]:
     rows: list[KeyRow] = []
     for short in keys:
         if short in results:
-            cat, cond = _catalog_value(view, short)
-            rows.append(KeyRow(short, view.device, human_name(short), results[short], cat, cond))
+            res = results[short]
+            cat, cond = _catalog_value(view, short, view.device, res.units)
+            rows.append(KeyRow(short, view.device, human_name(short), res, cat, cond))
         for die in devices:
             for name in (f"{die}.{short}", f"{die}_{short}", f"{die.replace('-', '_')}_{short}"):
                 if name in results:
-                    rows.append(KeyRow(name, die, human_name(short), results[name], "", ""))
+                    cat, cond = _catalog_value(view, short, die, results[name].units)
+                    rows.append(KeyRow(name, die, human_name(short), results[name], cat, cond))
                     break
     return [_with_error(r, results) for r in rows]
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from labgyro.core import SimClock
-from labgyro.report import RunView, envelope, key_rows, make_plots, make_report
+from labgyro.report import RunView, envelope, format_quantity, key_rows, make_plots, make_report
 from labgyro.run import Field, Result, Run
 
 DIES = {"cantilever-1": (40195.4, -0.065), "crab-leg-2": (17293.9, -0.115)}
@@ -96,3 +96,17 @@ def test_envelope_keeps_extremes_in_few_points() -> None:
     assert xs.size == 2000 and ys.max() == 5.0 and ys.min() == pytest.approx(-1.0, abs=1e-3)
     assert np.all(np.diff(xs) >= 0)
     assert envelope(x[:10], y[:10])[0].size == 10
+
+
+def test_each_die_is_compared_with_its_own_catalog_value(thermal: Path) -> None:
+    """A multi-die run's key rows carry each die's Table 6.4 TCF (the catalog's least-squares
+    line) and its conditions, not one value for the run."""
+    from labgyro.catalog import device
+
+    rows = {r.die: r for r in key_rows(RunView.load(thermal))}
+    for die in DIES:
+        spec = device(die).thermal
+        assert spec is not None
+        assert rows[die].catalog == format_quantity(spec.tcf_ppm_per_c, "ppm/°C")
+        assert "Table 6.4" in rows[die].conditions
+    assert rows["cantilever-1"].catalog != rows["crab-leg-2"].catalog
