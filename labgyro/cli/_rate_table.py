@@ -44,6 +44,7 @@ from labgyro.cli._common import (
     station_for,
 )
 from labgyro.cli._params import config_kwargs
+from labgyro.cli._watch import watching
 from labgyro.core import StationConfigError
 
 __all__ = ["RATE_TABLE", "cmd_rate_table", "parse_rates"]
@@ -68,16 +69,20 @@ def _extra_args(p: argparse.ArgumentParser) -> None:
         "--max-rate-dps",
         type=float,
         default=None,
-        help="build the default cycle up to this rate instead (with --step-dps)",
+        help="build the default cycle up to this rate instead (with --step-dps) [°/s] "
+        "(default: the --rates cycle)",
     )
-    p.add_argument("--step-dps", type=float, default=250.0, help="step of the built cycle")
+    p.add_argument(
+        "--step-dps", type=float, default=250.0, help="step of the built cycle [°/s] (default: 250)"
+    )
     p.add_argument(
         "--mismatch-hz",
         type=float,
         default=None,
         metavar="X",
         help="simulated bench only: set the sense mode's mechanical frequency so that "
-        "f_sense - f_drive = X at rest under the run's DC biases",
+        "f_sense - f_drive = X at rest under the run's DC biases [Hz] (default: the die's "
+        "own mismatch)",
     )
 
 
@@ -237,14 +242,15 @@ def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
     try:
         mismatch = None if args.mismatch_hz is None else _set_mismatch(args, station, cfg)
         started = time.perf_counter(), station.clock.now()
-        outcome = run_rate_table(
-            station,
-            cfg,
-            out,
-            progress=progress(station.clock, args.quiet),
-            overwrite=args.overwrite,
-            resume=args.resume is not None,
-        )
+        with watching(args, out):
+            outcome = run_rate_table(
+                station,
+                cfg,
+                out,
+                progress=progress(station.clock, args.quiet),
+                overwrite=args.overwrite,
+                resume=args.resume is not None,
+            )
         result = run_result(args, "rate-table", out, station, started, outcome.results)
         result["rates_dps"] = list(cfg.rates_dps)
         if args.sim:

@@ -19,7 +19,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from labgyro.run._nexus import NotARunFileError, open_run_file, read_value
+from labgyro.run._nexus import NotARunFileError, error_partner, open_run_file, read_value
 
 __all__ = [
     "RUN_SUFFIXES",
@@ -80,7 +80,8 @@ def _as_list(value: Any) -> list[str]:
 
 def _warnings(entry: h5py.Group) -> list[str]:
     """Every warning the file records (``/entry/warnings``, ``/entry/results/warnings``,
-    ``*_warnings`` results, or a ``warnings`` attribute), in order, without repeats."""
+    ``*_warnings`` results, or a ``warnings`` attribute), in order, without repeats; a
+    stored text holds one warning per line."""
     found: list[str] = []
     results = entry.get("results")
     for group in (entry, results):
@@ -94,7 +95,8 @@ def _warnings(entry: h5py.Group) -> list[str]:
                     found += _as_list(read_value(obj))
                 elif isinstance(obj, h5py.Group):
                     found += [w for ds in obj.values() for w in _as_list(read_value(ds))]
-    return list(dict.fromkeys(found))
+    lines = [ln.strip() for text in found for ln in str(text).splitlines()]
+    return list(dict.fromkeys(ln for ln in lines if ln))
 
 
 def _results(entry: h5py.Group) -> dict[str, dict[str, Any]]:
@@ -127,20 +129,6 @@ def _results(entry: h5py.Group) -> dict[str, dict[str, Any]]:
                 if isinstance(err_value, int | float) and math.isfinite(err_value):
                     entry_value["error"] = float(err_value)
     return values
-
-
-def error_partner(name: str, names: Iterable[str]) -> str | None:
-    """The result that holds the error of ``name`` when it is stored as its own result:
-    ``tcf_ppm_per_c`` -> ``tcf_err_ppm_per_c`` (``_err`` before the units), or
-    ``<name>_err`` / ``<name>_error``."""
-    pool = set(names)
-    head, sep, tail = name.rpartition(".")
-    prefix, short = (head + sep, tail) if sep else ("", name)
-    candidates = [f"{name}_err", f"{name}_error"]
-    candidates += [
-        prefix + short[:i] + "_err" + short[i:] for i, c in enumerate(short) if c == "_" and i
-    ]
-    return next((c for c in candidates if c in pool and c != name), None)
 
 
 def _devices(entry: h5py.Group) -> list[str]:
