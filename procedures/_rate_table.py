@@ -56,11 +56,14 @@ suspension is a row of ``/entry/suspensions``; per step, ``flagged_s`` and ``unl
 Resume: ``resume=True`` with ``out_path`` an earlier rate-table run file that did not
 complete (status ``running`` — killed —, ``failed`` or ``aborted``), of the same device,
 rate list, ``dual`` and biases, continues from the first step missing from its ``steps``
-table *into the same file*: the original is kept as ``FILE.h5.orig`` until the new file is
-complete; the new file gets the completed steps' rows, their PLL samples and table polls,
-the earlier locating sweeps (``settings/resumed_sweep_rows`` of them come first in
-``sweep``), logs and suspensions, their times shifted so that the earlier session ends 1 s
-before this one starts (earlier times are negative). The loops are switched off and the
+table *appending to the same file* (``Run(append=True)``): what the earlier sessions
+recorded stays bit-identical (rows, ``t_start``/``t_end``, samples and table polls with
+their time axes, locating sweeps — ``settings/resumed_sweep_rows`` of them come first in
+``sweep`` —, logs, suspensions, ``start_time``); the new session's times go on 1 s after
+the latest one. The PLL samples and table polls after the last completed dwell (the
+interrupted step's) stay in place, flagged partial (``/entry/partial_rows``), and the step
+is redone after them. A copy of the file is kept as ``FILE.h5.orig`` until the resumed run
+completes. The loops are switched off and the
 table brought to rest, the mode(s) located and locked again (a new locating sweep), and the
 steps go on; the analysis uses every step, old and new. ``settings/resumed_from_step``
 records where it resumed (0 for a fresh run).
@@ -585,7 +588,7 @@ def run_rate_table(
     settings = _settings(cfg, plan)
     _resume_backup(plan, settings)
     with open_run(
-        station, "rate-table", cfg.device, settings, plan.out_path, overwrite or resume
+        station, "rate-table", cfg.device, settings, plan.out_path, overwrite, append=resume
     ) as run:
         st = _State(t0=station.clock.now() - run.elapsed_s())
         try:
@@ -948,39 +951,21 @@ def _read_previous(
     return previous
 
 
-def _copy_previous(
-    run: Run,
-    previous: Resume,
-    streams: dict[str, DataStream],
-    step_fields: Sequence[Field],
-) -> list[dict[str, float]]:
-    """Write the completed steps' PLL samples and table polls, the earlier locating sweeps,
-    logs and suspensions into the new file; returns the completed steps' rows.
+def _flag_interrupted(previous: Resume, streams: _Streams) -> list[dict[str, float]]:
+    """Flag the earlier sessions' samples and table polls after the last completed dwell
+    partial (they stay in the file); the completed steps' rows, as the file has them.
 
-    Times are shifted so that the earlier session ends 1 s before this one starts (the end
-    of the last completed dwell becomes -1 s); what came after it is dropped.
+    Nothing recorded is rewritten: the new samples follow on the same time axis.
     """
     n_done = previous.n_done
     t_end = previous.column("steps", "t_end")
-    cutoff = float(t_end[n_done - 1]) if n_done else 0.0
-    shift = previous.set_cutoff(cutoff)
-    for name, stream in streams.items():
-        table = previous.file.data.get(name, {})
-        if "time" in table:  # PLL samples, table polls: up to the last completed dwell
-            keep = np.asarray(table["time"], dtype=float) <= cutoff
-            if "step" in table and name == "rate_table":
-                keep &= np.asarray(table["step"]) < n_done
-            previous.copy_rows(stream, keep)
-        else:  # locating sweeps: all
-            previous.copy_rows(stream)
-    previous.copy_logs(run)
-    previous.copy_tables(run)  # what subscribers recorded (the simulator's truth), as thermal
-    previous.copy_suspensions(run)
-    rows = previous.rows("steps", step_fields, np.arange(n_done))
-    for row in rows:
-        row["t_start"] += shift
-        row["t_end"] += shift
-    return rows
+    cutoff = float(t_end[n_done - 1]) if n_done else -math.inf
+    why = f"recorded after the last completed step ({n_done}), redone after the resume"
+    samples = streams.samples
+    keep = np.asarray(samples.read("time"), dtype=float) <= cutoff
+    samples.flag_partial(keep & (np.asarray(samples.read("step")) < n_done), why)
+    streams.table.flag_partial(np.asarray(streams.table.read("time"), dtype=float) <= cutoff, why)
+    return previous.rows("steps", streams.steps.fields, np.arange(n_done))
 
 
 def _resume_backup(plan: _Plan, settings: dict[str, Any]) -> None:
@@ -1004,16 +989,13 @@ def _drop_backup(plan: _Plan) -> None:
 def _restore_previous(
     station: Station, run: Run, plan: _Plan, streams: _Streams
 ) -> list[dict[str, float]]:
-    """A resumed run's completed steps copied into the new file (their rows returned) and
-    whatever the earlier session left running switched off (the table comes to rest next)."""
+    """A resumed run's completed steps (their rows returned, the interrupted step's samples
+    flagged partial) and whatever the earlier session left running switched off (the table
+    comes to rest next)."""
     previous = plan.previous
     if previous is None:
         return []
-    groups = {"rate_table": streams.samples, "table": streams.table, **streams.sweeps}
-    rows = _copy_previous(run, previous, groups, streams.steps.fields)
-    if rows:
-        steps = streams.steps
-        steps.append(**{f.name: np.array([r[f.name] for r in rows]) for f in steps.fields})
+    rows = _flag_interrupted(previous, streams)
     run.flush(force=True)
     probes = [plan.probe] + ([plan.sense_probe] if plan.sense_probe is not None else [])
     for k, p in enumerate(probes):

@@ -52,9 +52,11 @@ suspension is a row of ``/entry/suspensions`` (kept across a resume); ``suspensi
 
 Resume: ``resume=True`` with ``out_path`` an earlier run file of this procedure (completed
 plateaus kept, e.g. a run killed or failed on plateau k) continues after its last completed
-plateau *into the same file*: the file is rewritten, the completed plateaus' rows, sweeps,
-settling estimates and logs copied first (their times shifted to end 1 s before the new
-session's start), the original kept as ``FILE.h5.orig`` until the new one is complete. The
+plateau *appending to the same file* (``Run(append=True)``): what the earlier sessions
+recorded stays bit-identical (rows, sweeps, settling estimates, logs, suspensions, time axes,
+``start_time``), the new times go on 1 s after the latest one; the rows of the interrupted
+plateau stay in place, flagged partial (``/entry/partial_rows``), and the plateau is redone
+after them; a copy is kept as ``FILE.h5.orig`` until the resumed run completes. The
 devices and the plateau list must match; each die restarts from its last fitted f0, Q and
 drive (no new coarse search). ``settings/resumed_from_plateau`` records where it resumed.
 """
@@ -697,7 +699,8 @@ def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrit
         sample=sample,
         settings=settings,
         program_version=__version__,
-        overwrite=True if prep.previous is not None else overwrite,
+        overwrite=overwrite and prep.previous is None,
+        append=prep.previous is not None,
     )
     for subscriber in station.run_subscribers:
         run.subscribe(subscriber)
@@ -981,37 +984,22 @@ def _open_previous(path: Path, cfg: ThermalConfig) -> Resume:
     return previous
 
 
-def _copy_previous(
-    run: Run, previous: Resume, streams: dict[str, DataStream]
-) -> list[dict[str, Any]]:
-    """Write the completed plateaus' rows, sweeps, estimates, logs, suspensions and row tables
-    into the new file; returns the completed plateaus' rows (times shifted as in the file).
-
-    Times (the ``time`` columns, the logs) are shifted so that the earlier sessions end
-    1 s before this one starts: the time axes stay monotonic, earlier sessions negative.
-    """
+def _flag_interrupted(previous: Resume, streams: dict[str, DataStream]) -> list[dict[str, Any]]:
+    """Flag the rows of the plateaus not completed partial (they stay in the file); the
+    completed plateaus' rows, as the file has them. Nothing recorded is rewritten."""
     n_done = previous.n_done
+    why = f"of a plateau not completed ({n_done} were), redone after the resume"
+    for stream in streams.values():
+        if "plateau" in {f.name for f in stream.fields}:
+            stream.flag_partial(np.asarray(stream.read("plateau"), dtype=int) < n_done, why)
     done = previous.column("plateaus", "plateau", int) < n_done
-    times = previous.column("plateaus", "time")
-    previous.set_cutoff(float(np.max(times[done])) if done.any() else 0.0)
-    for name, stream in streams.items():
-        table = previous.file.data.get(name)
-        if not table or "plateau" not in table:
-            continue
-        previous.copy_rows(stream, np.asarray(table["plateau"], dtype=int) < n_done)
-    previous.copy_tables(run)  # what subscribers recorded beside the copied rows
-    if done.any():
-        previous.copy_logs(run)
-        previous.copy_suspensions(run)
-    rows = previous.rows("plateaus", _PLATEAU_FIELDS, done)
-    for row in rows:  # on the new file's time axis, as the copied table
-        row["time"] = float(row["time"]) + previous.shift_s
-    return rows
+    return previous.rows("plateaus", _PLATEAU_FIELDS, done)
 
 
 def _restore(s: _Session, previous: Resume) -> None:
-    """Copy the completed plateaus into the new file; each die restarts from its last fit."""
-    s.rows = _copy_previous(s.run, previous, s.streams)
+    """The completed plateaus' rows (the others flagged partial); each die restarts from its
+    last fit."""
+    s.rows = _flag_interrupted(previous, s.streams)
     for die in s.dies:
         mine = [r for r in s.rows if r["device"] == die.device]
         if mine:

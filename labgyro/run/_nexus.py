@@ -89,6 +89,13 @@ class RunFile:
     #: instrument name -> "ok" or the error text of its safe-state call
     safe_state: dict[str, str] = field(default_factory=dict)
     all_safe: bool | None = None
+    #: NXdata name -> field name -> the rows flagged partial (``/entry/partial_rows``: the
+    #: samples of a step interrupted before a resume, kept in the file, redone after them),
+    #: left out of :attr:`data`
+    partial: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    #: one dict per resume of the run (``/entry/resumes``): ``start_time``,
+    #: ``time_offset_s``, ``previous_status`` ... (see :mod:`labgyro.run._append`)
+    resumes: list[dict[str, Any]] = field(default_factory=list)
 
 
 def iso_time(epoch_s: float) -> str:
@@ -310,6 +317,12 @@ def _read_run(path: Path) -> RunFile:
             run.units[name] = units
             run.signals[name] = _attr_str(grp, "signal")
             run.axes[name] = _decode_list(grp.attrs["axes"]) if "axes" in grp.attrs else []
+        _split_partial(entry, run)
+        resumes = entry.get("resumes")
+        if isinstance(resumes, h5py.Group):
+            names = [k for k in resumes if n_suffix(k) and isinstance(resumes[k], h5py.Group)]
+            names.sort(key=lambda k: int(k.rsplit("_", 1)[-1]))
+            run.resumes = [read_tree(resumes[k]) for k in names]
         logs = entry.get("logs")
         if isinstance(logs, h5py.Group):
             for name, grp in logs.items():
@@ -320,3 +333,43 @@ def _read_run(path: Path) -> RunFile:
                         "units": _attr_str(grp["value"], "units"),
                     }
     return run
+
+
+def n_suffix(name: str) -> bool:
+    """True for ``resume_<k>`` names (k a number)."""
+    head, _, tail = name.rpartition("_")
+    return head == "resume" and tail.isdigit()
+
+
+def partial_ranges(entry: h5py.Group) -> dict[str, list[tuple[int, int]]]:
+    """NXdata name -> the ``(start, stop)`` row ranges that ``/entry/partial_rows`` flags."""
+    table = entry.get("partial_rows")
+    out: dict[str, list[tuple[int, int]]] = {}
+    if not isinstance(table, h5py.Group) or not all(
+        isinstance(table.get(c), h5py.Dataset) and table[c].ndim == 1
+        for c in ("data", "start", "stop")
+    ):
+        return out
+    names = [v.decode() if isinstance(v, bytes) else str(v) for v in table["data"][()]]
+    starts = np.asarray(table["start"][()], dtype=np.int64)
+    stops = np.asarray(table["stop"][()], dtype=np.int64)
+    for name, start, stop in zip(names, starts, stops, strict=False):
+        out.setdefault(name, []).append((int(start), int(stop)))
+    return out
+
+
+def _split_partial(entry: h5py.Group, run: RunFile) -> None:
+    """Move the rows flagged partial out of ``run.data`` into ``run.partial``."""
+    for name, ranges in partial_ranges(entry).items():
+        columns = run.data.get(name)
+        if not columns:
+            continue
+        n = max(len(v) for v in columns.values())
+        flagged = np.zeros(n, dtype=bool)
+        for start, stop in ranges:
+            flagged[max(start, 0) : max(stop, 0)] = True
+        run.partial[name] = {}
+        for fname, values in columns.items():
+            mask = flagged[: len(values)]
+            run.partial[name][fname] = values[mask]
+            columns[fname] = values[~mask]

@@ -65,6 +65,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from labgyro.core import Clock, LabgyroError
+from labgyro.run._append import (
+    PARTIAL_TABLE,
+    last_time_s,
+    reopen_entry,
+    reopen_nxdata,
+    write_resume_outcome,
+)
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
@@ -210,12 +217,14 @@ class SafeStateTarget(Protocol):
 class DataStream:
     """Appends rows to the datasets of one NXdata group (made by :meth:`Run.create_data`)."""
 
-    def __init__(self, run: Run, group: h5py.Group, fields: Sequence[Field]) -> None:
+    def __init__(
+        self, run: Run, group: h5py.Group, fields: Sequence[Field], n_rows: int = 0
+    ) -> None:
         self._run = run
         self._group = group
         self._fields = tuple(fields)
         self._names = {f.name for f in self._fields}
-        self._n = 0
+        self._n = int(n_rows)
 
     @property
     def name(self) -> str:
@@ -228,8 +237,40 @@ class DataStream:
         return self._fields
 
     def __len__(self) -> int:
-        """Number of rows appended so far."""
+        """Number of rows in the group (a resumed run's earlier rows included)."""
         return self._n
+
+    def read(self, name: str) -> np.ndarray:
+        """Every row of column ``name`` as stored (a resumed run's earlier rows included,
+        partial ones too).
+
+        Raises
+        ------
+        KeyError
+            No such field.
+        """
+        if name not in self._names:
+            raise KeyError(f"{self.name}: no field {name!r}")
+        with self._run._atomic():
+            self._run._require_running(f"read {self.name!r}")
+            return np.asarray(self._group[name][: self._n])
+
+    def flag_partial(self, keep: ArrayLike, reason: str) -> int:
+        """Flag the rows from the first one ``keep`` (a boolean mask over :meth:`read`'s
+        rows) does not keep to the last as partial (``/entry/partial_rows``): they stay in
+        the file, and :func:`~labgyro.run.read_run` gives them in ``RunFile.partial``.
+
+        Returns the number of rows flagged (0 if ``keep`` keeps them all).
+        """
+        mask = np.asarray(keep, dtype=bool)
+        if mask.shape != (self._n,):
+            raise ValueError(f"{self.name}: keep has shape {mask.shape}, not ({self._n},)")
+        dropped = np.flatnonzero(~mask)
+        if not dropped.size:
+            return 0
+        start = int(dropped[0])
+        self._run.flag_partial(self.name, start, self._n, reason)
+        return self._n - start
 
     def append(self, **columns: ArrayLike) -> None:
         """Append rows: one keyword per field, all of the same length (scalars count as 1).
@@ -300,11 +341,20 @@ class Run:
         first press requests a stop at the next checkpoint, the second raises
         :class:`KeyboardInterrupt` at once (:mod:`labgyro.run._interrupt`). The previous
         handler is restored when the run closes. False leaves SIGINT alone.
+    append : bool
+        Resume the existing run file ``path`` in place (:mod:`labgyro.run._append`): nothing
+        recorded is rewritten; ``start_time`` stays the file's; the run time goes on 1 s
+        after the latest time in the file; :meth:`create_data` of an existing group appends
+        to it; a record of the session goes to ``/entry/resumes``. ``sample`` and
+        ``settings`` are recorded there (only the ``resumed_*`` settings are updated).
 
     Raises
     ------
     RunExistsError
-        ``path`` exists and ``overwrite`` is False (checked before anything else happens).
+        ``path`` exists and neither ``overwrite`` nor ``append`` is given (checked before
+        anything else happens).
+    FileNotFoundError
+        ``append`` and no file at ``path``.
     """
 
     def __init__(
@@ -320,11 +370,14 @@ class Run:
         flush_interval_s: float = 1.0,
         overwrite: bool = False,
         handle_sigint: bool = True,
+        append: bool = False,
     ) -> None:
         self._path = Path(path)
         if self._path.is_dir():
             raise RunExistsError(f"run file path {self._path} is a directory")
-        if self._path.exists() and not overwrite:
+        if append and not self._path.is_file():
+            raise FileNotFoundError(f"no run file at {self._path} to append to")
+        if self._path.exists() and not (overwrite or append):
             raise RunExistsError(
                 f"run file {self._path} already exists; refusing to overwrite it "
                 "(choose another path or pass overwrite=True)"
@@ -343,6 +396,8 @@ class Run:
         self._program_version = str(program_version)
         self._flush_interval_s = float(flush_interval_s)
         self._overwrite = overwrite
+        self._append = bool(append)
+        self._resume_k = 0  # the number of this resume (append), 0 for a new file
         self._status: RunStatus = "pending"
         self._file: h5py.File | None = None
         self._t0 = 0.0
@@ -440,10 +495,11 @@ class Run:
         if self._handle_sigint and not self._sigint.install():
             _log.debug("run %s: SIGINT left to the previous handler", self._path)
         try:
-            if self._path.exists() and not self._overwrite:
+            if self._path.exists() and not (self._overwrite or self._append):
                 raise FileExistsError(self._path)
             self._writer_lock.acquire()  # refused if another process has the file open
-            self._file = h5py.File(self._path, "w" if self._overwrite else "x")
+            mode = "r+" if self._append else ("w" if self._overwrite else "x")
+            self._file = h5py.File(self._path, mode)
         except FileExistsError as exc:
             self._status = "failed"
             self._writer_lock.release()
@@ -458,9 +514,12 @@ class Run:
             raise
         self._status = "running"
         try:
-            self._t0 = self._clock.now()
-            self._start_time = iso_time(self._clock.epoch())
-            self._write_metadata()
+            if self._append:
+                self._reopen()
+            else:
+                self._t0 = self._clock.now()
+                self._start_time = iso_time(self._clock.epoch())
+                self._write_metadata()
             self.flush(force=True)
             self._opened = True
             self._notify(RunEvent("open", self))
@@ -495,6 +554,29 @@ class Run:
             sample=self._sample,
             settings=self._settings,
         )
+
+    def _reopen(self) -> None:
+        """Append mode: the run time goes on 1 s after the file's latest time; the file's
+        ``start_time`` is kept; the session is recorded in ``/entry/resumes``."""
+        assert self._file is not None
+        entry = self._file["entry"]
+        offset_s = last_time_s(entry) + 1.0
+        self._t0 = self._clock.now() - offset_s
+        snap = self._station.snapshot()
+        if not isinstance(snap, Mapping):
+            raise TypeError(f"station.snapshot() returned {type(snap).__name__}, not a mapping")
+        self._start_time, self._resume_k = reopen_entry(
+            self._file,
+            start_time=iso_time(self._clock.epoch()),
+            time_offset_s=offset_s,
+            settings={**self._settings, "sample": self._sample},
+            snapshot=snap,
+        )
+
+    @property
+    def resume_number(self) -> int:
+        """Which resume of its file this run is (1, 2 ...; 0 for a new file)."""
+        return self._resume_k
 
     def _call_safe_state(self) -> tuple[dict[str, str], bool]:
         try:
@@ -613,6 +695,13 @@ class Run:
         self, outcome: dict[str, str], all_safe: bool, status: RunStatus, reason: str
     ) -> None:
         assert self._file is not None
+        if self._resume_k:
+            write_resume_outcome(
+                self._file["entry"],
+                self._resume_k,
+                status=status,
+                end_time=iso_time(self._clock.epoch()),
+            )
         write_outcome(
             self._file["entry"],
             safe_state=outcome,
@@ -939,13 +1028,39 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running(f"create data {name!r}")
-            group = create_nxdata(
-                entry, name, fields, signal=signal, axes=axes, title=title, path=self._path
-            )
-            stream = DataStream(self, group, list(fields))
+            if self._append and name in entry and name not in self._streams:
+                group, complete, n_rows = reopen_nxdata(entry, name, fields, self._path)
+                stream = DataStream(self, group, list(fields), n_rows)
+                if complete < n_rows:
+                    self._flag_partial(entry, name, complete, n_rows, "incomplete row")
+            else:
+                group = create_nxdata(
+                    entry, name, fields, signal=signal, axes=axes, title=title, path=self._path
+                )
+                stream = DataStream(self, group, list(fields))
             self._streams[name] = stream
             self.flush(force=True)
             return stream
+
+    def flag_partial(self, data: str, start: int, stop: int, reason: str) -> None:
+        """Flag rows ``start:stop`` of the NXdata ``data`` partial (``/entry/partial_rows``,
+        with this session's number and ``reason``); they stay where they are.
+
+        Raises
+        ------
+        ValueError
+            ``0 <= start <= stop`` does not hold.
+        """
+        if not 0 <= int(start) <= int(stop):
+            raise ValueError(f"partial rows {start}:{stop} of {data!r}")
+        with self._atomic():
+            entry = self._require_running(f"flag rows of {data!r}")
+            self._flag_partial(entry, data, int(start), int(stop), reason)
+        self.flush(force=True)
+
+    def _flag_partial(self, entry: h5py.Group, data: str, start: int, stop: int, why: str) -> None:
+        row = {"data": data, "start": start, "stop": stop, "session": self._resume_k}
+        append_table_row(entry, PARTIAL_TABLE, {**row, "reason": str(why)})
 
     def write_results(self, results: Mapping[str, Result]) -> None:
         """Write ``results`` to ``/entry/results`` (NXcollection) and flush.

@@ -38,9 +38,10 @@ def open_run(
     settings: dict[str, object],
     out_path: str | Path,
     overwrite: bool,
+    append: bool = False,
 ) -> Run:
     """The :class:`~labgyro.run.Run` of a resonance procedure: sample = the catalog entry,
-    the station's run subscribers attached."""
+    the station's run subscribers attached; ``append`` resumes ``out_path`` in place."""
     spec = station.device_spec(device_id)
     run = Run(
         out_path,
@@ -50,7 +51,8 @@ def open_run(
         sample={"name": spec.id, **spec.summary()},
         settings=settings,
         program_version=__version__,
-        overwrite=overwrite,
+        overwrite=overwrite and not append,
+        append=append,
     )
     for subscriber in station.run_subscribers:
         run.subscribe(subscriber)

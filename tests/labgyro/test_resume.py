@@ -1,5 +1,6 @@
-"""Tests of labgyro.run.Resume: refusals before anything is written, rows, time shift,
-backup kept until the resumed run completes, copied logs and suspensions."""
+"""Tests of labgyro.run.Resume and Run(append=True): refusals before anything is written,
+rows, the backup kept until the resumed run completes, every earlier byte kept, the rows of
+the interrupted step flagged partial in place."""
 
 from __future__ import annotations
 
@@ -39,12 +40,18 @@ class Station:
         return {}
 
 
-def _run(path: Path, procedure: str = "toy", overwrite: bool = False, **settings: Any) -> Run:
+def _run(
+    path: Path,
+    procedure: str = "toy",
+    overwrite: bool = False,
+    append: bool = False,
+    **settings: Any,
+) -> Run:
     base = {"device": "cantilever-1", "rates_dps": [0.0, 500.0, 1000.0], "dual": False,
             "vdc_v": 2.5}  # fmt: skip
     return Run(path, procedure=procedure, station=Station(), clock=SimClock(),
                sample={}, settings={**base, **settings}, program_version="0",
-               overwrite=overwrite, handle_sigint=False)  # fmt: skip
+               overwrite=overwrite, append=append, handle_sigint=False)  # fmt: skip
 
 
 def _first_session(path: Path, *, fail: bool = True) -> None:
@@ -121,7 +128,7 @@ def test_unfinished_only(tmp_path: Path) -> None:
         Resume.open(junk, "toy")
 
 
-def test_rows_shift_copy_and_backup(tmp_path: Path) -> None:
+def test_rows_and_backup(tmp_path: Path) -> None:
     path = tmp_path / "r.h5"
     _first_session(path)
     previous = Resume.open(path, "toy", unfinished=True)
@@ -132,76 +139,66 @@ def test_rows_shift_copy_and_backup(tmp_path: Path) -> None:
     assert rows == [{"step": 1, "label": "s1", "rate": 500.0, "time": 20.0,
                      "extra": rows[0]["extra"]}]  # fmt: skip
     assert math.isnan(rows[0]["extra"]) and isinstance(rows[0]["step"], int)
-
-    with pytest.raises(RuntimeError, match="set_cutoff"):
-        previous.copy_logs(_run(tmp_path / "x.h5"))
     backup = previous.backup()
     assert backup == Path(str(path) + ".orig") and backup.read_bytes() == path.read_bytes()
+    original = backup.read_bytes()
 
     class CrashError(RuntimeError):
         pass
 
-    with pytest.raises(CrashError), _run(path, overwrite=True) as run:  # a resumed run that fails
-        assert previous.set_cutoff(20.0) == -21.0
-        previous.copy_rows(run.create_data("steps", FIELDS, signal="rate", axes=["time"]))
+    with pytest.raises(CrashError), _run(path, append=True) as run:  # a resume that fails
+        run.create_data("steps", FIELDS, signal="rate", axes=["time"])
         raise CrashError
     assert backup.exists()  # kept: the resumed run did not complete
     previous.finish()  # called by mistake after a failed resume: the backup stays
     assert backup.exists()
-    with pytest.raises(StationConfigError, match="orig exists"):  # no second resume over it
-        Resume.open(path, "thermal")
-    with _run(path, overwrite=True):  # a resumed run that completes
+    again = Resume.open(path, "toy", unfinished=True)  # the file (appended to) resumes again
+    assert again.backup() == backup and backup.read_bytes() == original  # never replaced
+    with _run(path, append=True):  # a resumed run that completes
         pass
     previous.finish()
     assert not backup.exists()
     previous.finish()  # no backup: nothing to do
 
 
-def test_resumed_run_end_to_end(tmp_path: Path) -> None:
+def test_resumed_run_appends_and_keeps_every_byte(tmp_path: Path) -> None:
+    """The earlier session's rows, time axis, logs, suspensions and start_time are what they
+    were, bit for bit; the new rows follow on the same time axis 1 s after the latest time."""
+    from tests.h5_content import assert_kept, content
+
     path = tmp_path / "r.h5"
     _first_session(path)
+    before = content(path)
     (s1,) = read_suspensions(path)
+    first = read_run(path)
     previous = Resume.open(path, "toy", unfinished=True)
     previous.set_done(2, 3, "step")
     previous.backup()
-    with _run(path, overwrite=True) as run:
-        data = run.create_data("steps", [*FIELDS, Field("extra", "V")], signal="rate",
-                               axes=["time"])  # fmt: skip
-        shift = previous.set_cutoff(20.0)
-        assert previous.copy_rows(data, np.array([True, True])) == 2
-        assert previous.copy_rows(data, [], source="steps") == 0
-        assert previous.copy_logs(run) == 1
-        assert previous.copy_suspensions(run) == 1
+    with _run(path, append=True, resumed_from_step=2) as run:
+        assert run.start_time == first.start_time and run.resume_number == 1
+        assert run.elapsed_s() == pytest.approx(first.duration_s + 1.0)
+        data = run.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        assert len(data) == 2 and data.read("time").tolist() == [10.0, 20.0]
+        assert data.flag_partial(np.ones(2, bool), "nothing") == 0
         run.clock.sleep(3.0)
-        data.append(step=2, label="s2", rate=1000.0, time=run.elapsed_s(), extra=1.0)
+        data.append(step=2, label="s2", rate=1000.0, time=run.elapsed_s())
+        run.log("plate", 27.0, units="degC")
     previous.finish()
     assert not previous.backup_path.exists()
+    assert assert_kept(before, path) > 0
     rf = read_run(path)
-    steps = rf.data["steps"]
-    np.testing.assert_allclose(steps["time"], [10.0 + shift, 20.0 + shift, 3.0])
-    assert steps["time"][1] == pytest.approx(-1.0)
-    assert list(steps["label"]) == ["s0", "s1", "s2"]
-    assert math.isnan(steps["extra"][0]) and steps["extra"][2] == 1.0
-    np.testing.assert_allclose(rf.logs["plate"]["value"], [25.0, 26.0])  # 99 dropped
-    np.testing.assert_allclose(rf.logs["plate"]["time"], [-11.0, -1.0])
+    assert rf.status == "completed" and rf.start_time == first.start_time
+    t_resume = first.duration_s + 1.0
+    np.testing.assert_allclose(rf.data["steps"]["time"], [10.0, 20.0, t_resume + 3.0])
+    assert list(rf.data["steps"]["label"]) == ["s0", "s1", "s2"]
+    np.testing.assert_allclose(rf.logs["plate"]["value"], [25.0, 26.0, 99.0, 27.0])
+    assert np.all(np.diff(rf.logs["plate"]["time"]) > 0)
     (s,) = read_suspensions(path)
-    assert s.name == s1.name and s.start_s == pytest.approx(s1.start_s + shift)
-    assert s.duration_s == pytest.approx(s1.duration_s) and s.outcome == s1.outcome
-
-
-def test_open_suspension_is_kept_open_as_interrupted(tmp_path: Path) -> None:
-    from labgyro.run import Suspension
-
-    path = tmp_path / "r.h5"
-    _first_session(path)
-    previous = Resume.open(path, "toy")
-    previous.suspensions = [Suspension("lock", 5.0, math.nan, "unlocked")]  # never ended
-    with _run(path, overwrite=True) as run:
-        previous.set_cutoff(20.0)
-        assert previous.copy_suspensions(run) == 1
-    (s,) = read_suspensions(path)
-    assert s.outcome == "interrupted" and s.start_s == pytest.approx(-16.0)
-    assert math.isnan(s.end_s)
+    assert (s.start_s, s.end_s, s.outcome) == (s1.start_s, s1.end_s, s1.outcome)
+    (rec,) = rf.resumes
+    assert rec["previous_status"] == "failed" and "power cut" in rec["previous_abort_reason"]
+    assert rec["time_offset_s"] == pytest.approx(t_resume) and rec["status"] == "completed"
+    assert rf.settings["resumed_from_step"] == 2
 
 
 @dataclass(frozen=True)
@@ -229,26 +226,21 @@ def test_config_from_the_file(tmp_path: Path) -> None:
         previous.config_kwargs(dict)
 
 
-def test_row_tables_are_copied_up_to_the_cutoff_shifted(tmp_path: Path) -> None:
-    """What a subscriber wrote beside the data (Run.write_table) comes along on a resume:
-    rows up to the cutoff, ``time_s`` shifted like the data; a table without ``time_s``
-    whole."""
+def test_row_tables_are_kept_and_appended_to(tmp_path: Path) -> None:
+    """What a subscriber wrote beside the data (Run.write_table) stays as written on a
+    resume; the resumed session's rows follow."""
     path = tmp_path / "t.h5"
     with _run(path) as run:
         for t in (10.0, 20.0, 30.0):
             run.write_table("beside/steps", {"time_s": t, "value": t / 10}, units={"time_s": "s"})
         run.write_table("beside/notes", {"n": 7})
-    previous = Resume.open(path, "toy")
-    assert set(previous.tables[0]) == {"beside/steps", "beside/notes"}
-    previous.backup()
-    with _run(path, overwrite=True) as run:
-        shift = previous.set_cutoff(20.0)
-        assert previous.copy_tables(run) == 3  # two timed rows up to 20 s, the untimed one
+    with _run(path, append=True) as run:
+        run.write_table("beside/steps", {"time_s": run.elapsed_s(), "value": 9.0},
+                        units={"time_s": "s"})  # fmt: skip
     with h5py.File(path, "r") as f:
         steps = f["entry/beside/steps"]
-        np.testing.assert_allclose(steps["time_s"][()], [10.0 + shift, 20.0 + shift])
-        np.testing.assert_allclose(steps["value"][()], [1.0, 2.0])
-        assert steps["time_s"].attrs["units"] == "s"
+        np.testing.assert_allclose(steps["time_s"][()], [10.0, 20.0, 30.0, 31.0])
+        np.testing.assert_allclose(steps["value"][()], [1.0, 2.0, 3.0, 9.0])
         assert list(f["entry/beside/notes/n"][()]) == [7]
 
 
@@ -274,8 +266,10 @@ def test_damaged_file_refused_before_anything_is_written(tmp_path: Path, damage:
 
 
 def test_interrupted_rows_are_kept_flagged_partial(tmp_path: Path) -> None:
-    """Rows after the last completed one (the interrupted step) are not dropped: they are
-    kept bit for bit in /entry/resumed_partial/<group>, flagged partial."""
+    """Rows after the last completed one (the interrupted step) stay where they are, bit for
+    bit, flagged partial in /entry/partial_rows; read_run gives them apart."""
+    from tests.h5_content import assert_kept, content
+
     path = tmp_path / "p.h5"
     run = _run(path)
     with pytest.raises(KeyboardInterrupt), run:  # Ctrl-C in the middle of step 3
@@ -283,19 +277,38 @@ def test_interrupted_rows_are_kept_flagged_partial(tmp_path: Path) -> None:
         for k, (rate, t) in enumerate(((0.0, 10.0), (500.0, 20.0), (1000.0, 24.5))):
             data.append(step=k, label=f"s{k}", rate=rate, time=t)
         raise KeyboardInterrupt
-    previous = Resume.open(path, "toy", unfinished=True)
-    previous.backup()
-    with _run(path, overwrite=True) as run2:
-        previous.set_cutoff(20.0)
+    before = content(path)
+    with _run(path, append=True) as run2:
         stream = run2.create_data("steps", FIELDS, signal="rate", axes=["time"])
-        t = previous.column("steps", "time")
-        assert previous.copy_rows(stream, keep=t <= 20.0) == 2
+        assert stream.flag_partial(stream.read("time") <= 20.0, "interrupted step") == 1
+        stream.append(step=2, label="s2", rate=1000.0, time=run2.elapsed_s())
+    assert_kept(before, path)
+    rf = read_run(path)
+    assert rf.data["steps"]["time"].tolist() == [10.0, 20.0, rf.data["steps"]["time"][2]]
+    assert rf.data["steps"]["time"][2] > 24.5
+    assert rf.partial["steps"]["time"].tolist() == [24.5]
+    assert list(rf.partial["steps"]["label"]) == ["s2"]
     with h5py.File(path, "r") as f:
-        part = f["entry/resumed_partial/steps"]
-        assert bool(part.attrs["partial"]) and list(part.attrs["source_rows"]) == [2]
-        assert part["time"][()].tolist() == [24.5] and part["rate"][()].tolist() == [1000.0]
-        assert part["label"].asstr()[()].tolist() == ["s2"]
-        assert part["time"].attrs["units"] == "s"
-        assert f["entry/steps/time"].shape == (2,)
-    previous.finish()
-    assert not previous.backup_path.exists()
+        assert f["entry/steps/time"].shape == (4,)
+        table = f["entry/partial_rows"]
+        assert table["data"].asstr()[()].tolist() == ["steps"]
+        assert (table["start"][0], table["stop"][0], table["session"][0]) == (2, 3, 1)
+
+
+def test_a_row_cut_in_the_middle_of_an_append_is_kept_flagged(tmp_path: Path) -> None:
+    """A process killed between two columns of one append leaves columns of different
+    lengths: the resumed run extends the short ones and flags the row, nothing is cut."""
+    path = tmp_path / "cut.h5"
+    with _run(path) as run:
+        data = run.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        data.append(step=0, label="s0", rate=0.0, time=1.0)
+    with h5py.File(path, "a") as f:  # the second append reached only "step" and "label"
+        for name, value in (("step", 1), ("label", "s1")):
+            f[f"entry/steps/{name}"].resize((2,))
+            f[f"entry/steps/{name}"][1] = value
+    with _run(path, append=True) as run:
+        stream = run.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        assert len(stream) == 2
+    rf = read_run(path)
+    assert rf.data["steps"]["step"].tolist() == [0] and rf.partial["steps"]["step"].tolist() == [1]
+    assert list(rf.partial["steps"]["label"]) == ["s1"]

@@ -453,10 +453,12 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
 def test_resume_continues_from_the_first_missing_step(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A run stopped (Ctrl-C) at step 3 after a suspension at step 1 is resumed into the
-    same file: every step once, the earlier session's steps, samples and suspension kept
-    (times before this session's), the analysis over all steps."""
+    """A run stopped (Ctrl-C) at step 3 after a suspension at step 1 is resumed in the
+    same file: every step once, the earlier session's steps, samples, time axes and
+    suspension kept bit for bit, the interrupted step's samples kept flagged partial, the
+    new times after the earlier ones, the analysis over all steps."""
     from labgyro.run import read_suspensions
+    from tests.h5_content import assert_kept, content
 
     path = tmp_path / "r.h5"
     rates = (0.0, 750.0, 1500.0, -1500.0)
@@ -478,6 +480,8 @@ def test_resume_continues_from_the_first_missing_step(
     assert first.status == "aborted" and list(first.data["steps"]["rate"]) == [0.0, 750.0]
     (s1,) = read_suspensions(path)
     assert s1.name == "HF2 input overload" and s1.outcome == "resumed"
+    before = content(path)
+    assert len(first.data["rate_table"]["step"]) and 2 in first.data["rate_table"]["step"]
 
     st2 = simulated_station([DEV], seed=4, table=True)
     with pytest.raises(StationConfigError, match="rates_dps differ"):
@@ -494,15 +498,21 @@ def test_resume_continues_from_the_first_missing_step(
     assert rf.settings["resumed_status"] == "aborted"
     steps = rf.data["steps"]
     assert np.array_equal(steps["rate"], rates)
-    assert steps["t_end"][1] == pytest.approx(-1.0) and steps["t_start"][2] > 0
+    assert steps["t_end"][1] == first.data["steps"]["t_end"][1]  # not shifted
+    assert steps["t_start"][2] > first.data["rate_table"]["time"][-1] + 1.0 - 1e-9
+    assert rf.start_time == first.start_time
+    assert assert_kept(before, path) > 1000  # every earlier byte, the outcome aside
+    partial = rf.partial["rate_table"]  # the interrupted step's samples, in place
+    assert len(partial["step"]) > 0 and set(partial["step"]) == {2}
+    np.testing.assert_array_equal(partial["time"], first.data["rate_table"]["time"][
+        first.data["rate_table"]["step"] == 2])  # fmt: skip
     samples = rf.data["rate_table"]
     assert np.array_equal(np.unique(samples["step"]), [0, 1, 2, 3])
     assert np.all(np.diff(samples["time"]) > 0) and np.all(np.diff(rf.data["table"]["time"]) >= 0)
     assert np.allclose(out.rates_dps, rates) and len(out.analysis.drive.residuals_hz) == 4
     assert rf.results["n_steps"].value == 4
-    (s,) = read_suspensions(path)  # the first session's, before this one
-    assert s.name == s1.name and s.end_s < -1.0
-    assert s.duration_s == pytest.approx(s1.duration_s)
+    (s,) = read_suspensions(path)  # the first session's, as it was
+    assert (s.name, s.start_s, s.end_s) == (s1.name, s1.start_s, s1.end_s)
     assert rf.settings["resumed_sweep_rows"] == len(first.data["sweep"]["frequency"])
     assert len(rf.data["sweep"]["frequency"]) == 2 * rf.settings["resumed_sweep_rows"]
     assert not Path(str(path) + ".orig").exists()

@@ -399,11 +399,15 @@ def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> No
         if msg.startswith("plateau 3/3") and "heating" in msg:
             raise CrashError("power cut")
 
+    from tests.h5_content import assert_kept, content
+
     st = _station(seed=5)
     with pytest.raises(CrashError):
         run_thermal(st, cfg, path, progress=crash)
     st.bench.close()
-    assert read_run(path).status == "failed"
+    first = read_run(path)
+    assert first.status == "failed"
+    before = content(path)
 
     st2 = _station(seed=6)  # the bench comes back at room temperature
     with pytest.raises(StationConfigError, match="temps_c differ"):
@@ -415,6 +419,9 @@ def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> No
     assert rf.status == "completed" and rf.settings["resumed_from_plateau"] == 2
     table = rf.data["plateaus"]
     assert list(table["plateau"]) == [0, 0, 1, 1, 2, 2]
+    assert assert_kept(before, path) > 0 and rf.start_time == first.start_time
+    np.testing.assert_array_equal(table["time"][:4], first.data["plateaus"]["time"])
+    assert table["time"][4] > first.data["plateaus"]["time"][-1]
     for dev in PAIR:
         e = out.devices[dev]
         assert e["setpoint_c"] == [22.0, 40.0, 60.0]
