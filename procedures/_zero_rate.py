@@ -27,6 +27,19 @@ the block means of the segments are joined (the analysis sees the gaps spliced o
 condition out of band for ``suspend_timeout_s`` fails the run
 (:class:`~labgyro.run.SuspendTimeout`, status ``failed``, the message names the PLL or the
 input).
+
+Resume: ``resume=True`` with ``out_path`` a zero-rate run file that did not complete (killed,
+failed or aborted; same device, scheme, rates, drive and block length) continues the
+recording *appending to the same file* (``Run(append=True)``): every earlier sample, block
+mean, sweep, log and suspension stays bit-identical; the mode is located and locked again
+(a new locating sweep; ``settings/resumed_sweep_rows`` rows come first in ``sweep``), and
+what is missing of ``duration_s`` (its good time: earlier block means × block length) is
+recorded. The new samples' ``time`` follows 1 s after the latest in the file (time since
+this session's lock plus that offset). A recording has no step to redo: every earlier sample
+stays in the series, and the sessions' block means are joined as across a suspension (the
+last partial block of each session dropped; ``segments`` counts them). An analysis group
+(``allan``, ``noise_budget``) left by an earlier session is flagged partial. The backup
+``FILE.h5.orig`` is kept until the resumed run completes.
 """
 
 from __future__ import annotations
@@ -48,7 +61,7 @@ from labgyro.analysis import (
     zero_rate_warnings,
 )
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec, die_noise_calibration
-from labgyro.run import DataStream, Field, Result, Run
+from labgyro.run import DataStream, Field, Result, Resume, Run
 from labgyro.station import Station
 from procedures._registry import param
 from procedures._shared_options import shared
@@ -114,7 +127,11 @@ class ZeroRateConfig:
     ``locked`` result says so) and an overload fails the run at once (the driver's check).
     """
 
-    device: str = shared("--device")
+    device: str = shared(
+        "--device",
+        help="catalog device id (see 'labgyro devices'); required unless --resume",
+        optional=True,
+    )
     duration_s: float = shared("--duration-s", 3 * 3600.0, help="record (lab s)")
     rate_hz: float = field(
         default=1800.0, metadata=param("--rate-hz", "Hz", "detector sample rate")
@@ -278,6 +295,71 @@ def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
 
 
 @dataclass(frozen=True)
+class _Earlier:
+    """What the earlier sessions of a resumed recording left (zeros for a fresh run)."""
+
+    blocks_hz: np.ndarray
+    n_samples: int = 0
+    unlocked_s: float = 0.0
+    flagged_s: float = 0.0
+    segments: int = 0
+    next_time_s: float = 0.0  # where the new samples' time axis starts
+    done_s: float = 0.0  # good time recorded (block means × block length)
+
+
+def _read_previous(path: Path, cfg: ZeroRateConfig, plan: _Plan) -> Resume:
+    """The unfinished recording in ``path`` if ``cfg`` can continue it (every check before
+    anything is touched)."""
+    previous = Resume.open(path, "zero-rate", unfinished=True)
+    previous.check_setting("device", cfg.device)
+    previous.check_setting("scheme", str(cfg.scheme))
+    for key, want in (
+        ("rate_hz", cfg.rate_hz),
+        ("bandwidth_hz", cfg.bandwidth_hz),
+        ("duration_s", cfg.duration_s),
+        ("vdc_v", plan.vdc_v),
+        ("vac_pk_v", plan.vac_pk_v),
+        ("scale_factor_used_hz_per_dps", plan.scale_factor_hz_per_dps),
+    ):
+        previous.check_setting(key, want)
+    previous.require_data("zero_rate", "blocks")
+    done_s = previous.n_rows("blocks") * _block_period(cfg)
+    if done_s >= cfg.duration_s - 1e-9:
+        raise previous.refuse(
+            f"its recording is complete ({done_s:g} s of {cfg.duration_s:g} s): nothing to "
+            "record; 'labgyro analyze' re-analyses it"
+        )
+    return previous
+
+
+def _earlier(previous: Resume | None, cfg: ZeroRateConfig, run: Run) -> _Earlier:
+    """The earlier sessions' block means and counts; their analysis groups flagged
+    partial (redone at the end)."""
+    if previous is None:
+        return _Earlier(np.zeros(0))
+    for name in ("allan", "noise_budget"):
+        flagged = previous.file.partial.get(name, {})
+        n = previous.n_rows(name) + (len(next(iter(flagged.values()))) if flagged else 0)
+        if n:
+            run.flag_partial(name, 0, n, "an earlier session's analysis, redone at the end")
+    t_blk = _block_period(cfg)
+    starts = previous.column("blocks", "time")
+    locked = previous.column("zero_rate", "locked", int)
+    bad = (locked == 0) | (previous.column("zero_rate", "overload", int) != 0)
+    last = max(float(np.max(previous.column("zero_rate", "time"), initial=0.0)),
+               float(np.max(starts, initial=0.0)) + t_blk)  # fmt: skip
+    return _Earlier(
+        blocks_hz=previous.column("blocks", "frequency"),
+        n_samples=int(locked.size),
+        unlocked_s=float(np.count_nonzero(locked == 0)) / cfg.rate_hz,
+        flagged_s=float(np.count_nonzero(bad)) / cfg.rate_hz,
+        segments=int(starts.size > 0) + int(np.count_nonzero(np.diff(starts) > 1.5 * t_blk)),
+        next_time_s=last + 1.0,
+        done_s=starts.size * t_blk,
+    )
+
+
+@dataclass(frozen=True)
 class _Recorded:
     """What the recording gathered."""
 
@@ -295,9 +377,15 @@ def run_zero_rate(
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
+    resume: bool = False,
 ) -> ZeroRateOutcome:
-    """Lock on the drive mode of ``cfg.device``, record ``duration_s`` at rest, analyse."""
+    """Lock on the drive mode of ``cfg.device``, record ``duration_s`` at rest, analyse.
+
+    ``resume`` continues the unfinished recording in ``out_path`` (module docs); its
+    refusals (:class:`~labgyro.core.StationConfigError`) come before anything is touched.
+    """
     plan = _prepare(station, cfg)
+    previous = _read_previous(Path(out_path), cfg, plan) if resume else None
     report = progress or (lambda frac, msg: None)
     settings = {
         **asdict(cfg),
@@ -306,21 +394,31 @@ def run_zero_rate(
         "scale_factor_used_hz_per_dps": plan.scale_factor_hz_per_dps,
         "scale_factor_source": plan.scale_factor_source,
     }
-    with open_run(station, "zero-rate", cfg.device, settings, out_path, overwrite) as run:
+    if previous is not None:
+        settings["resumed_sweep_rows"] = previous.n_rows("sweep")
+        settings["resumed_status"] = previous.status
+        previous.backup()  # FILE.h5.orig, kept until the resumed run completes
+    with open_run(
+        station, "zero-rate", cfg.device, settings, out_path, overwrite, append=resume
+    ) as run:
         stream = run.create_data(
             "zero_rate", _FIELDS, signal="frequency", axes=["time"], title="zero-rate frequency"
         )
         blocks_ds = run.create_data(
             "blocks", _BLOCK_FIELDS, signal="frequency", axes=["time"], title="block means"
         )
+        earlier = _earlier(previous, cfg, run)
         sweep = sweep_stream(run, "sweep", "locating sweep")
+        if previous is not None:
+            report(0.0, f"resuming: {earlier.done_s:.0f} s of {cfg.duration_s:g} s recorded")
         lock, guard, transimpedance, motional_v = _lock(station, cfg, plan, sweep, report)
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
-            rec = _record(station, run, stream, blocks_ds, lock, guard, cfg, plan, report)
+            rec = _record(station, run, (stream, blocks_ds), lock, guard, cfg, plan, report,
+                          earlier)  # fmt: skip
         if cfg.amplitude_loop:
             station.hf2.loops.pid_off(0)
         station.hf2.loops.pll_off(lock.pll)
-        fb = rec.blocks.series()
+        fb = np.concatenate([earlier.blocks_hz, rec.blocks.series()])
         res = _allan(fb, cfg, lock, plan.scale_factor_hz_per_dps)
         summary = res.to_dict()
         budget = operating_budget(station, cfg, plan, lock, transimpedance, motional_v)
@@ -329,6 +427,7 @@ def run_zero_rate(
             "f_drive_std_hz": Result(float(np.std(fb)), "Hz"),
             **_allan_results(summary),
             **_run_results(run, lock, guard, rec, plan),
+            "resumed_from_s": Result(earlier.done_s, "s"),
             **budget_results(budget, res, plan.spec.geometry["gap_m"]),
         }
         warnings = zero_rate_warnings(
@@ -338,11 +437,19 @@ def run_zero_rate(
             scale_factor_source=plan.scale_factor_source,
             unlocked_s=rec.unlocked_s,
         )
+        if earlier.done_s > 0:
+            warnings.append(
+                f"resumed: {earlier.done_s:.0f} s recorded before and the rest after a relock "
+                f"(status {previous.status!r}); the Allan deviation joins the sessions' block "
+                "means as across a suspension (taus spanning the join mix two locks)"
+            )
         results.update(warning_results(warnings))
         run.write_results(results)
         _write_allan(run, res)
         _write_budget(run, budget)
         report(1.0, _final_line(results, warnings))
+    if previous is not None:
+        previous.finish()
     plain = plain_results(results)
     plain["warnings"] = warnings_list(plain)
     return ZeroRateOutcome(
@@ -599,18 +706,20 @@ def _block_period(cfg: ZeroRateConfig) -> float:
 def _record(
     station: Station,
     run: Run,
-    stream: DataStream,
-    blocks_ds: DataStream,
+    streams: tuple[DataStream, DataStream],
     lock: Lock,
     guard: LockGuard | None,
     cfg: ZeroRateConfig,
     plan: _Plan,
     report: Progress,
+    earlier: _Earlier,
 ) -> _Recorded:
-    """Stream the detector until ``cfg.duration_s`` of good data are in: every poll to the
-    file (flagged when unlocked or clipping), block means of the good ones kept; with a
-    guard, a checkpoint after every poll (where the run suspends)."""
+    """Stream the detector until ``cfg.duration_s`` of good data are in (what the earlier
+    sessions recorded counted): every poll to the file (flagged when unlocked or clipping),
+    block means of the good ones kept; with a guard, a checkpoint after every poll (where
+    the run suspends)."""
     hf2_name = station.hf2.name
+    stream, blocks_ds = streams
 
     def flag_error(flagged_s: float) -> RuntimeError:
         return RuntimeError(
@@ -621,16 +730,17 @@ def _record(
 
     blocks = BlockMeans(max(1, round(_block_period(cfg) * cfg.rate_hz)))
     rec = TrackedRecording(
-        station, run, [lock], guard, duration_s=cfg.duration_s, poll_s=cfg.poll_s,
-        suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
+        station, run, [lock], guard, duration_s=cfg.duration_s - earlier.done_s,
+        poll_s=cfg.poll_s, suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
     )  # fmt: skip
+    t0_s = rec.t_begin_s - earlier.next_time_s
     sf, f_ref, last_report, n_samples = plan.scale_factor_hz_per_dps, math.nan, -math.inf, 0
     n_susp = len(run.suspensions)
     while not rec.finished():
         chunk = rec.record()
         rec.account(chunk)
         ok, d = chunk.locked[0], chunk.streams[0]
-        row = chunk.columns([lock], rec.t_begin_s, [""])
+        row = chunk.columns([lock], t0_s, [""])
         f_mech = row["frequency"]  # the mode's frequency (a 3ω detector runs at 1.5 f0)
         if math.isnan(f_ref) and f_mech.size and ok and not chunk.overload:
             f_ref = float(f_mech[0])  # the rate's zero (the mean is removed later)
@@ -642,15 +752,18 @@ def _record(
         else:
             blocks.gap()
         n_samples += int(d.time_s.size)
-        if rec.checkpoint(f"recording, {rec.done_s():.0f} s of {cfg.duration_s:g} s"):
+        done_s = earlier.done_s + rec.done_s()
+        if rec.checkpoint(f"recording, {done_s:.0f} s of {cfg.duration_s:g} s"):
             blocks.gap()
-        done = rec.done_s() / cfg.duration_s
+        done = done_s / cfg.duration_s
         if done - last_report >= 0.01:
-            report(done, f"recording: {rec.done_s():.0f} s, locked {ok}")
+            report(done, f"recording: {done_s:.0f} s, locked {ok}")
             last_report = done
     suspended = run.suspensions[n_susp:]
+    blocks.segments += earlier.segments
     return _Recorded(
-        blocks, rec.unlocked_s, rec.flagged_s, n_samples,
+        blocks, rec.unlocked_s + earlier.unlocked_s, rec.flagged_s + earlier.flagged_s,
+        n_samples + earlier.n_samples,
         float(sum(x.duration_s for x in suspended if math.isfinite(x.end_s))),
     )  # fmt: skip
 

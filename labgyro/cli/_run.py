@@ -15,6 +15,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from labgyro.cli._common import (
     EXIT_OK,
     RunHooks,
@@ -31,9 +33,16 @@ from labgyro.cli._params import add_config_args, config_kwargs
 from labgyro.cli._rate_table import RATE_TABLE
 from labgyro.cli._spectrum import SPECTRUM
 from labgyro.cli._thermal import THERMAL
+from labgyro.core import StationConfigError
 from procedures import ProcedureSpec, get_procedure, registered_procedures
 
-__all__ = ["add_procedure_parser", "add_run_parser", "cmd_run", "sim_options_for"]
+__all__ = [
+    "add_procedure_parser",
+    "add_run_parser",
+    "cmd_run",
+    "run_spec",
+    "sim_options_for",
+]
 
 #: Instrument a procedure needs -> the option of ``sim_backend.simulated_station`` giving it.
 _SIM_INSTRUMENTS = {"table": "table", "plate": "hotplate", "spectrum": "spectrum"}
@@ -115,6 +124,13 @@ def _zero_rate_allan(result: dict[str, Any], outcome: Any, *_: Any) -> None:
 
 def _zero_rate_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
+        "--resume",
+        metavar="FILE.h5",
+        default=None,
+        help="continue a zero-rate recording that did not complete, appending to the same "
+        "file, with the settings recorded in it (--device, if given, must match)",
+    )
+    p.add_argument(
         "--sim-noise",
         choices=("full", "die-only"),
         default="full",
@@ -127,6 +143,40 @@ def _zero_rate_sim(args: argparse.Namespace) -> dict[str, Any]:
     return {"readout_noise": False} if args.sim_noise == "die-only" else {}
 
 
+def _zero_rate_resumed(path: Path, device: str | None) -> Any:
+    """The config of the zero-rate run being resumed, from its file (``--device`` must
+    match it if given)."""
+    from labgyro.run import Resume
+    from procedures import ZeroRateConfig
+
+    previous = Resume.open(path, "zero-rate")
+    kw = previous.config_kwargs(ZeroRateConfig)
+    for key, value in list(kw.items()):
+        if isinstance(value, np.bool_ | bool):
+            kw[key] = bool(value)
+        elif isinstance(value, np.generic):
+            kw[key] = value.item()
+    if device is not None:
+        previous.check_setting("device", device)
+    return previous.make_config(ZeroRateConfig, kw)
+
+
+def _zero_rate_command(args: argparse.Namespace, spec: ProcedureSpec) -> int:
+    """``labgyro run zero-rate``: the generic command, or ``--resume FILE.h5``."""
+    if args.resume is None:
+        if args.device is None:
+            raise StationConfigError("<command line>", "--device", "required (or --resume)")
+        return run_spec(spec, args, HOOKS["zero-rate"])
+    if args.out is not None and Path(args.out) != Path(args.resume):
+        raise StationConfigError(
+            "<command line>", "--resume", "resumes into its own file: do not give --out"
+        )
+    out = Path(args.resume)
+    cfg = _zero_rate_resumed(out, args.device)
+    args.device = cfg.device
+    return run_spec(spec, args, HOOKS["zero-rate"], cfg=cfg, out=out, resume=True)
+
+
 #: What ``labgyro run`` adds to each procedure's registry entry.
 HOOKS: dict[str, RunHooks] = {
     "sweep": RunHooks(finish=_sweep_truth),
@@ -135,7 +185,10 @@ HOOKS: dict[str, RunHooks] = {
     "ringdown": RunHooks(finish=_ringdown_truth),
     "track": RunHooks(finish=_track_truth),
     "zero-rate": RunHooks(
-        extra_args=_zero_rate_args, sim_options=_zero_rate_sim, finish=_zero_rate_allan
+        extra_args=_zero_rate_args,
+        command=_zero_rate_command,
+        sim_options=_zero_rate_sim,
+        finish=_zero_rate_allan,
     ),
     "rate-table": RATE_TABLE,
     "thermal": THERMAL,
@@ -149,22 +202,40 @@ def cmd_run(spec: ProcedureSpec, args: argparse.Namespace) -> int:
     hooks = HOOKS.get(spec.name, RunHooks())
     if hooks.command is not None:
         return hooks.command(args, spec)
-    cfg = spec.config(**config_kwargs(args, spec.config))
-    out = check_out(
-        Path(args.out) if args.out else default_out(spec.name, args.device), args.overwrite
-    )
+    return run_spec(spec, args, hooks)
+
+
+def run_spec(
+    spec: ProcedureSpec,
+    args: argparse.Namespace,
+    hooks: RunHooks,
+    *,
+    cfg: Any = None,
+    out: Path | None = None,
+    resume: bool = False,
+) -> int:
+    """The generic run command: the config from the options (unless ``cfg``), the run file
+    checked (unless ``out``: a resumed one), the station, the run, the JSON object."""
+    if cfg is None:
+        cfg = spec.config(**config_kwargs(args, spec.config))
+    if out is None:
+        out = check_out(
+            Path(args.out) if args.out else default_out(spec.name, args.device), args.overwrite
+        )
     sim = sim_options_for(spec.instruments)
     if hooks.sim_options is not None:
         sim.update(hooks.sim_options(args))
     station = station_for(args, [args.device], **sim)
     try:
         started = time.perf_counter(), station.clock.now()
+        extra = {"resume": True} if resume else {}
         outcome = spec.run(
             station,
             cfg,
             out,
             progress=progress(station.clock, args.quiet),
             overwrite=args.overwrite,
+            **extra,
         )
         result = run_result(args, spec.name, out, station, started, outcome.results)
         if hooks.finish is not None:
