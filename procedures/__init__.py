@@ -10,6 +10,7 @@ from procedures._characterize import (
     DEFAULT_STEPS,
     CharacterizeConfig,
     CharacterizeOutcome,
+    read_characterize_index,
     run_characterize,
 )
 from procedures._match_modes import MatchModesConfig, MatchModesOutcome, run_match_modes
@@ -123,6 +124,7 @@ __all__ = [
     "get_procedure",
     "operating_biases",
     "param",
+    "read_characterize_index",
     "register_procedure",
     "registered_procedures",
     "run_characterize",

@@ -23,11 +23,22 @@ operating point).
 A step that fails is recorded (its file says why) and the sequence goes on with the next:
 one bad fit must not cost the scientist the rest of the day. The instruments are made safe
 at the end of every step by the step's own run.
+
+Resume (``resume=True``, ``labgyro characterize --resume DIR``): the campaign of ``DIR``
+(its ``index.json``: dies, steps, settings) goes on where it stopped. A step recorded
+``completed`` or ``skipped`` is kept as it is (its file untouched). A step that did not
+complete (failed, aborted, killed: no record or an unfinished one) is resumed in its own
+file when its procedure resumes (rate-table, zero-rate, thermal: appending, every earlier
+byte kept); otherwise, or when its file cannot be resumed (damaged, nothing left to resume),
+the old file is moved aside to ``NAME.attempt-N.h5`` (kept, never overwritten) and the step
+runs again into ``NAME.h5``. Each such record says so (``resumed``, ``earlier_attempt``).
 """
 
 from __future__ import annotations
 
 import contextlib
+import inspect
+import json
 import math
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -35,7 +46,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from labgyro.core import dumps_strict
+from labgyro.core import StationConfigError, dumps_strict
+from labgyro.run import Resume
 from labgyro.station import Station
 from procedures._registry import get_procedure, param
 from procedures._shared_options import shared
@@ -47,6 +59,7 @@ __all__ = [
     "CharacterizeConfig",
     "CharacterizeOutcome",
     "StationFactory",
+    "read_characterize_index",
     "run_characterize",
 ]
 
@@ -73,7 +86,10 @@ class CharacterizeConfig:
     """
 
     devices: tuple[str, ...] = shared(
-        "--device", help="catalog device id, once per die (one sequence per die)", append=True
+        "--device",
+        help="catalog device id, once per die (one sequence per die); required unless --resume",
+        append=True,
+        optional=True,
     )
     steps: tuple[str, ...] = field(
         default=DEFAULT_STEPS,
@@ -134,6 +150,7 @@ def run_characterize(
     *,
     progress: Progress | None = None,
     overwrite: bool = False,
+    resume: bool = False,
 ) -> CharacterizeOutcome:
     """Run the steps of ``cfg`` on every die of ``cfg.devices``; write ``out_dir/index.json``.
 
@@ -151,6 +168,9 @@ def run_characterize(
         ``progress(fraction, message)``.
     overwrite : bool
         Reuse a non-empty ``out_dir``.
+    resume : bool
+        Go on with the campaign of ``out_dir`` (module docs): its ``index.json`` must have
+        been written for ``cfg`` (:func:`read_characterize_index`).
 
     Returns
     -------
@@ -158,7 +178,8 @@ def run_characterize(
         The step records (each with its ``device``) and one summary across the dies.
     """
     out = Path(out_dir)
-    if out.exists() and any(out.iterdir()) and not overwrite:
+    prior = _prior_steps(out, cfg) if resume else []
+    if not resume and out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"{out}: not empty (use overwrite)")
     out.mkdir(parents=True, exist_ok=True)
     report = progress or (lambda frac, msg: None)
@@ -170,6 +191,11 @@ def run_characterize(
         with _station_for(station, devices, steps, cfg) as (st, available):
             specs = {d: st.device_spec(d) for d in devices}  # a clear error before any step
             for step in steps:
+                kept = _kept(prior, len(outcome.steps), step, devices)
+                if kept:
+                    outcome.steps.extend(kept)
+                    done += 1
+                    continue
                 if step not in available:
                     outcome.steps.append(
                         {
@@ -193,7 +219,10 @@ def run_characterize(
                 ) -> None:
                     report((k + frac) / total, f"[{step} {who}] {msg}")
 
-                outcome.steps.extend(_run_step(st, cfg, step, devices, path, sub, outcome))
+                again = _again(path, step) if resume else {}
+                outcome.steps.extend(
+                    _run_step(st, cfg, step, devices, path, sub, outcome, again=again)
+                )
                 done += 1
                 _write_index(outcome, cfg)
             for d in devices:
@@ -248,11 +277,18 @@ def _run_step(
     path: Path,
     prog: Progress,
     outcome: CharacterizeOutcome,
+    *,
+    again: Mapping[str, Any] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run one step; one record per die (the step's failure recorded, not raised)."""
+    """Run one step; one record per die (the step's failure recorded, not raised).
+
+    ``again`` (a resumed campaign, :func:`_again`): ``{"resumed": True}`` resumes the step in
+    its file; ``{"earlier_attempt": NAME}`` says where its earlier file went.
+    """
     spec = get_procedure(step)
     t0, lab0 = time.perf_counter(), station.clock.now()
-    base: dict[str, Any] = {"step": step, "file": path.name}
+    again = dict(again or {})
+    base: dict[str, Any] = {"step": step, "file": path.name, **again}
     recs = [{**base, "device": d} for d in devices]
     try:
         settings = _settings(station, cfg, step, devices[0], outcome)
@@ -260,7 +296,8 @@ def _run_step(
             c = spec.config(devices=devices, **settings)
         else:
             c = spec.config_for(devices[0], **settings)
-        result = spec.run(station, c, path, progress=prog)
+        extra = {"resume": True} if again.get("resumed") else {}
+        result = spec.run(station, c, path, progress=prog, **extra)
         for rec in recs:
             rec["results"] = spec.results_of(result, rec["device"])
             rec["status"] = "completed"
@@ -529,8 +566,102 @@ def _write_index(outcome: CharacterizeOutcome, cfg: CharacterizeConfig) -> None:
             "steps": list(cfg.steps),
             "zero_rate_s": cfg.zero_rate_s,
             "rate_dwell_s": cfg.rate_dwell_s,
+            "thermal_temps_c": (None if cfg.thermal_temps_c is None else list(cfg.thermal_temps_c)),
         },
     }
     tmp = outcome.index.with_suffix(".json.tmp")
     tmp.write_text(dumps_strict(data, indent=2), encoding="utf-8")
     tmp.replace(outcome.index)  # never a half-written index
+
+
+# ---------------------------------------------------------------------------------- resume
+def read_characterize_index(out_dir: str | Path) -> tuple[CharacterizeConfig, dict[str, Any]]:
+    """The configuration of the campaign in ``out_dir`` (from its ``index.json``) and the
+    index itself.
+
+    Raises
+    ------
+    StationConfigError
+        No ``index.json``, not a strict-JSON object, or one without a valid configuration
+        (key ``--resume``); nothing is written.
+    """
+    index = Path(out_dir) / "index.json"
+
+    def refuse(reason: str) -> StationConfigError:
+        return StationConfigError(str(index), "--resume", reason)
+
+    if not index.is_file():
+        raise refuse("no such file: not a characterize directory")
+    if index.stat().st_size > 16 << 20:
+        raise refuse("larger than 16 MiB: not a characterize index")
+    try:
+        data = json.loads(index.read_text(encoding="utf-8"))
+        conf = data["config"]
+        temps = conf.get("thermal_temps_c")
+        cfg = CharacterizeConfig(
+            devices=tuple(str(d) for d in data["devices"]),
+            steps=tuple(str(s) for s in conf["steps"]),
+            zero_rate_s=float(conf["zero_rate_s"]),
+            rate_dwell_s=float(conf["rate_dwell_s"]),
+            thermal_temps_c=None if temps is None else tuple(float(t) for t in temps),
+        )
+        if not isinstance(data["steps"], list) or not all(
+            isinstance(r, dict) for r in data["steps"]
+        ):
+            raise TypeError("its steps are not a list of records")
+    except (ValueError, TypeError, KeyError, UnicodeDecodeError) as exc:
+        raise refuse(f"cannot read it: {type(exc).__name__}: {exc}") from None
+    return cfg, data
+
+
+def _prior_steps(out: Path, cfg: CharacterizeConfig) -> list[dict[str, Any]]:
+    """The step records of the campaign being resumed (its index must be ``cfg``'s)."""
+    prior_cfg, data = read_characterize_index(out)
+    if prior_cfg != cfg:
+        raise StationConfigError(
+            str(out / "index.json"), "--resume", f"written for {prior_cfg}, not {cfg}"
+        )
+    return list(data["steps"])
+
+
+def _kept(
+    prior: Sequence[dict[str, Any]], at: int, step: str, devices: Sequence[str]
+) -> list[dict[str, Any]]:
+    """The earlier records of ``step`` at position ``at`` when they are final (completed
+    or skipped, one per die): kept as they are; else nothing (the step runs)."""
+    recs = list(prior[at : at + len(devices)])
+    if len(recs) != len(devices) or any(
+        r.get("step") != step or r.get("device") not in (d, _label(devices))
+        for r, d in zip(recs, devices, strict=True)
+    ):
+        return []
+    statuses = {r.get("status") for r in recs}
+    if statuses == {"completed"} or statuses == {"skipped"}:
+        return [dict(r, kept=True) for r in recs]
+    return []
+
+
+def _resumable(path: Path, step: str) -> bool:
+    """Whether the unfinished run file of ``step`` can be resumed in place."""
+    spec = get_procedure(step)
+    if "resume" not in inspect.signature(spec.run).parameters:
+        return False
+    try:
+        Resume.open(path, step, unfinished=True)
+    except StationConfigError:
+        return False
+    return True
+
+
+def _again(path: Path, step: str) -> dict[str, Any]:
+    """How a step of a resumed campaign runs again: resumed in its file, or into a fresh
+    file with the earlier one moved aside to ``NAME.attempt-N.h5`` (never overwritten)."""
+    if not path.exists():
+        return {}
+    if _resumable(path, step):
+        return {"resumed": True}
+    k = 1
+    while (aside := path.with_name(f"{path.stem}.attempt-{k}{path.suffix}")).exists():
+        k += 1
+    path.rename(aside)
+    return {"earlier_attempt": aside.name}

@@ -437,7 +437,7 @@ def run_zero_rate(
             scale_factor_source=plan.scale_factor_source,
             unlocked_s=rec.unlocked_s,
         )
-        if earlier.done_s > 0:
+        if previous is not None and earlier.done_s > 0:
             warnings.append(
                 f"resumed: {earlier.done_s:.0f} s recorded before and the rest after a relock "
                 f"(status {previous.status!r}); the Allan deviation joins the sessions' block "

@@ -43,6 +43,13 @@ def add_characterize_parser(sub: Any) -> None:
     add_config_args(ch, CharacterizeConfig)
     ch.add_argument("--out", metavar="DIR", help="output directory (default runs/characterize-…)")
     ch.add_argument("--overwrite", action="store_true", help="reuse a non-empty --out directory")
+    ch.add_argument(
+        "--resume",
+        metavar="DIR",
+        default=None,
+        help="go on with the campaign of DIR (its index.json): completed steps kept, the "
+        "others resumed in their files or run again (earlier files kept aside)",
+    )
     ch.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     ch.add_argument("--quiet", action="store_true", help="no progress on stderr")
     ch.set_defaults(func=cmd_characterize)
@@ -101,16 +108,38 @@ def _station_factory(args: argparse.Namespace) -> Any:
     return factory
 
 
-def cmd_characterize(args: argparse.Namespace) -> int:
-    """Run the sequence(s); print the steps and the summary against the thesis."""
-    from procedures import CharacterizeConfig, run_characterize
+def _config_and_out(args: argparse.Namespace) -> tuple[Any, Path]:
+    """The campaign's config and directory: from ``--resume DIR``'s index, or the options."""
+    from procedures import CharacterizeConfig, read_characterize_index
 
+    if args.resume is not None:
+        out = Path(args.resume)
+        if args.out is not None and Path(args.out) != out:
+            raise StationConfigError(
+                "<command line>", "--resume", "goes on in its own directory: do not give --out"
+            )
+        cfg, _ = read_characterize_index(out)
+        if args.device and tuple(args.device) != cfg.devices:
+            raise StationConfigError(
+                str(out), "--resume", f"its dies are {list(cfg.devices)}, not {args.device}"
+            )
+        return cfg, out
+    if not args.device:
+        raise StationConfigError("<command line>", "--device", "required (or --resume DIR)")
     cfg = CharacterizeConfig(**config_kwargs(args, CharacterizeConfig))
     stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
     name = "+".join(cfg.devices)
     out = Path(args.out) if args.out else Path("runs") / f"characterize-{name}-{stamp}"
     if out.exists() and any(out.iterdir()) and not args.overwrite:
         raise StationConfigError(str(out), "--out", "directory not empty (use --overwrite)")
+    return cfg, out
+
+
+def cmd_characterize(args: argparse.Namespace) -> int:
+    """Run the sequence(s); print the steps and the summary against the thesis."""
+    from procedures import run_characterize
+
+    cfg, out = _config_and_out(args)
     from labgyro.catalog import device
 
     for d in cfg.devices:
@@ -122,6 +151,7 @@ def cmd_characterize(args: argparse.Namespace) -> int:
         out,
         progress=progress(_WallClock(), args.quiet),
         overwrite=args.overwrite,
+        resume=args.resume is not None,
     )
     result = {
         "devices": list(cfg.devices),

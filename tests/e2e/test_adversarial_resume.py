@@ -213,3 +213,43 @@ def test_full_disk_keeps_every_byte_written_before(small_disk: tuple[Path, str])
     assert rf.status == "failed" and "RunWriteError" in rf.abort_reason
     assert rf.all_safe is True
     assert not Path(str(path) + ".lock").exists()
+
+
+def test_characterize_resume_keeps_completed_steps_and_resumes_the_killed_one(
+    tmp_path: Path,
+) -> None:
+    """``labgyro characterize --resume DIR``: a campaign SIGKILLed in its zero-rate step goes
+    on; the completed ring-down's file is untouched (same bytes), the zero-rate file resumed
+    in place (every earlier byte kept), the index completed."""
+    out = tmp_path / "ch"
+    args = ["characterize", "--sim", "--device", "cantilever-1", "--steps", "ringdown",
+            "zero-rate", "--zero-rate-s", "4", "--out", str(out), "--quiet"]  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-c", BOOT, "kill", "900", "-", *args],
+        cwd=tmp_path, env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert proc.stdout is not None
+    line = proc.stdout.readline()
+    assert line.startswith("ROWS"), (line, proc.stderr.read() if proc.stderr else "")
+    ringdown, zero = out / "01-ringdown-cantilever-1.h5", out / "02-zero-rate-cantilever-1.h5"
+    zero_before = content(zero)
+    proc.kill()
+    proc.wait(timeout=30)
+    ringdown_bytes = ringdown.read_bytes()
+    index = json.loads((out / "index.json").read_text())
+    assert [s["status"] for s in index["steps"]] == ["completed"]  # zero-rate never recorded
+
+    refused = _labgyro("characterize", "--sim", "--resume", str(out), "--device", "crab-leg-2",
+                       cwd=tmp_path)  # fmt: skip
+    assert refused.returncode == 3 and "its dies are" in refused.stderr
+    done = _labgyro("characterize", "--sim", "--resume", str(out), "--json", cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    res = json.loads(done.stdout)
+    assert res["status"] == "completed" and [s["status"] for s in res["steps"]] == [
+        "completed", "completed"]  # fmt: skip
+    assert res["steps"][0].get("kept") is True and res["steps"][1].get("resumed") is True
+    assert ringdown.read_bytes() == ringdown_bytes  # a completed step is not touched
+    assert assert_kept(zero_before, zero) >= 900
+    rf = read_run(zero)
+    assert rf.status == "completed" and len(rf.resumes) == 1
+    assert len(json.loads((out / "index.json").read_text())["steps"]) == 2
