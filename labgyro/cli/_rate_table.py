@@ -15,7 +15,7 @@ each PLL then tracks the blend the electrode sees, not an eigenfrequency; the JS
 ``sim_truth`` gives what the simulator's eigenfrequencies do, for comparison.
 
 ``--resume FILE.h5`` continues a run that did not complete (killed, failed or aborted) from
-its first missing step, into the same file (``FILE.h5.orig`` is kept until it is done), with
+its first missing step, appending to the same file (``FILE.h5.orig`` is kept until it is done), with
 the settings recorded in it: ``--device`` and ``--rates``, if given, must match them; the
 other run settings given are ignored. On the simulated bench give the same ``--seed`` (and
 ``--mismatch-hz``) as the first session: the bench is built anew.

@@ -17,9 +17,10 @@ views and exports: :func:`results_frame`, :func:`data_frames`, :func:`run_datase
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
 suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
 ``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
-``_resume`` resuming an unfinished run into its own file, ``_guard`` one writer per file
-(:class:`RunFileBusyError`) and the disk reserve that lets a run finish its file on a full
-disk (:class:`RunWriteError`).
+``_resume`` resuming an unfinished run into its own file, ``_append`` what a resumed
+:class:`Run` (``append=True``) writes into that file (never over what is there), ``_guard``
+one writer per file (:class:`RunFileBusyError`) and the disk reserve that lets a run finish
+its file on a full disk (:class:`RunWriteError`).
 """
 
 from __future__ import annotations

@@ -19,12 +19,21 @@ tables stay bit-identical. What it does write:
   ``RunFile.data`` and gives them in ``RunFile.partial``.
 
 New samples go on the same time axis after the offset, so every axis stays monotonic.
+
+A file left by a killed process (``/entry/status`` still ``running``) is first copied object
+by object (``H5Ocopy``: every value and attribute as it was, datasets still resizable) into a
+fresh file that then replaces it (:func:`rebuild_unclosed`): HDF5 does not promise that a
+file whose writer died can be written again (a resumed thermal run met "bad heap index" in
+the global heap of its strings), only that it reads. A file closed by its run is appended to
+as it is.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -39,6 +48,7 @@ __all__ = [
     "PARTIAL_TABLE",
     "RESUMES_GROUP",
     "last_time_s",
+    "rebuild_unclosed",
     "reopen_entry",
     "reopen_nxdata",
     "write_resume_outcome",
@@ -193,3 +203,34 @@ def reopen_nxdata(
         for f in fields:
             group[f.name].resize((longest,))
     return group, shortest, longest
+
+
+def _unclosed(path: Path) -> bool:
+    """Whether the run file at ``path`` was left ``running`` (its writer died)."""
+    with h5py.File(path, "r", locking=False) as f:
+        status = f.get("entry/status")
+        return isinstance(status, h5py.Dataset) and _text(status) == "running"
+
+
+def rebuild_unclosed(path: Path) -> bool:
+    """Copy a run file whose writer died into a fresh file that replaces it (module docs);
+    True if it was rebuilt. Every object is copied with ``H5Ocopy`` and the root attributes
+    with their dtypes, so every value and attribute stays what it was; the copy replaces the
+    file atomically, and nothing changes if the copy fails (e.g. no space: ``OSError``)."""
+    path = Path(path)
+    if not _unclosed(path):
+        return False
+    tmp = path.with_name(f".{path.name}.rebuilt-{os.getpid()}")
+    try:
+        with h5py.File(path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
+            for name in src.attrs:
+                dst.attrs.create(name, src.attrs[name], dtype=src.attrs.get_id(name).dtype)
+            for name in src:
+                src.copy(src[name], dst, name=name)
+        with open(tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(tmp)
+    return True

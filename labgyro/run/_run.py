@@ -68,6 +68,7 @@ from labgyro.core import Clock, LabgyroError
 from labgyro.run._append import (
     PARTIAL_TABLE,
     last_time_s,
+    rebuild_unclosed,
     reopen_entry,
     reopen_nxdata,
     write_resume_outcome,
@@ -498,6 +499,8 @@ class Run:
             if self._path.exists() and not (self._overwrite or self._append):
                 raise FileExistsError(self._path)
             self._writer_lock.acquire()  # refused if another process has the file open
+            if self._append and rebuild_unclosed(self._path):
+                _log.warning("run file %s: left by a killed writer, rebuilt to append", self._path)
             mode = "r+" if self._append else ("w" if self._overwrite else "x")
             self._file = h5py.File(self._path, mode)
         except FileExistsError as exc:

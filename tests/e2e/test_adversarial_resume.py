@@ -253,3 +253,94 @@ def test_characterize_resume_keeps_completed_steps_and_resumes_the_killed_one(
     rf = read_run(zero)
     assert rf.status == "completed" and len(rf.resumes) == 1
     assert len(json.loads((out / "index.json").read_text())["steps"]) == 2
+
+
+#: A resumed session (``Run(append=True)``) that stops itself once open, for the parent to
+#: kill it there (``kill``) or to try a second resume meanwhile (``hold``).
+RESUMER = """
+import os, signal, sys
+from labgyro.core import SimClock
+from labgyro.run import Field, Run
+class Station:
+    def snapshot(self):
+        return {}
+    def safe_state(self):
+        return {"hf2li": None}
+with Run(sys.argv[1], procedure="toy", station=Station(), clock=SimClock(), sample={},
+         settings={}, program_version="t", append=True, handle_sigint=False) as run:
+    d = run.create_data("d", [Field("x", "V"), Field("t", "s")], signal="x", axes="t")
+    d.append(x=[9.0], t=[run.elapsed_s()])
+    run.flush(force=True)
+    print("OPEN", flush=True)
+    os.kill(os.getpid(), signal.SIGSTOP)
+"""
+
+
+def _toy_run(path: Path) -> None:
+    from labgyro.core import SimClock
+    from labgyro.run import Field, Run
+
+    class Station:
+        def snapshot(self) -> dict[str, Any]:
+            return {}
+
+        def safe_state(self) -> dict[str, str | None]:
+            return {}
+
+    with pytest.raises(RuntimeError), Run(
+        path, procedure="toy", station=Station(), clock=SimClock(), sample={}, settings={},
+        program_version="t", handle_sigint=False,
+    ) as run:  # fmt: skip
+        d = run.create_data("d", [Field("x", "V"), Field("t", "s")], signal="x", axes="t")
+        d.append(x=np.arange(5.0), t=np.arange(5.0))
+        raise RuntimeError("power cut")
+
+
+def test_a_killed_resume_loses_nothing_and_a_second_one_meanwhile_is_refused(
+    tmp_path: Path,
+) -> None:
+    """The issue's cases: a --resume killed just after it opened the file (then resumed
+    again), and two --resume of one file at once. Now the first appends in place (every
+    earlier byte kept even when killed), the second is refused while the first holds the
+    file (its bytes unchanged), and the backup of the original is never replaced."""
+    from labgyro.core import StationConfigError
+    from labgyro.run import Resume, RunFileBusyError
+
+    path = tmp_path / "toy.h5"
+    _toy_run(path)
+    original = content(path)
+    previous = Resume.open(path, "toy", unfinished=True)
+    backup = previous.backup()
+    proc = subprocess.Popen(
+        [sys.executable, "-c", RESUMER, str(path)], env=ENV, stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None and proc.stdout.readline() == "OPEN\n"
+    held = path.read_bytes()
+    with pytest.raises(StationConfigError, match=r"--resume: .*being written by process"):
+        Resume.open(path, "toy", unfinished=True)
+    with pytest.raises(RunFileBusyError):
+        _toy_run_append(path)
+    assert path.read_bytes() == held  # refused before anything was written
+    proc.kill()
+    proc.wait(timeout=30)
+    assert assert_kept(original, path) >= 5  # the killed resume kept every earlier byte
+    again = Resume.open(path, "toy", unfinished=True)  # and the file resumes again
+    assert again.backup() == backup and assert_kept(original, backup, ignore=()) >= 5
+    rf = read_run(path)
+    assert rf.status == "running" and rf.data["d"]["x"].tolist() == [0, 1, 2, 3, 4, 9]
+
+
+def _toy_run_append(path: Path) -> None:
+    from labgyro.core import SimClock
+    from labgyro.run import Run
+
+    class Station:
+        def snapshot(self) -> dict[str, Any]:
+            return {}
+
+        def safe_state(self) -> dict[str, str | None]:
+            return {}
+
+    with Run(path, procedure="toy", station=Station(), clock=SimClock(), sample={},
+             settings={}, program_version="t", append=True, handle_sigint=False):  # fmt: skip
+        pass

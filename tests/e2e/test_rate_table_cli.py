@@ -124,6 +124,9 @@ def test_rate_table_killed_then_resumed_agrees_with_an_uninterrupted_run(tmp_pat
     assert proc.returncode == -signal.SIGKILL, "".join(seen)
     killed = read_run(out)
     assert killed.interrupted and len(killed.data["steps"]["rate"]) >= 3
+    from tests.h5_content import assert_kept, content
+
+    before = content(out)  # what the killed run left, byte for byte
 
     done = labgyro("run", "rate-table", "--sim", "--seed", "3", "--resume", str(out), "--json",
                    cwd=tmp_path)  # fmt: skip
@@ -151,6 +154,11 @@ def test_rate_table_killed_then_resumed_agrees_with_an_uninterrupted_run(tmp_pat
     assert np.array_equal(np.unique(samples["step"]), np.arange(7))
     assert np.all(np.diff(samples["time"]) > 0)
     assert not Path(str(out) + ".orig").exists()
+    # appended, never rewritten (issue 21): the killed session's steps (t_start, t_end),
+    # samples and table polls with their time axes, sweeps, start_time: the same bytes
+    assert assert_kept(before, out) > 1000 and rf.start_time == killed.start_time
+    n = len(killed.data["steps"]["t_end"])
+    np.testing.assert_array_equal(steps["t_end"][:n], killed.data["steps"]["t_end"])
 
 
 def _main(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:

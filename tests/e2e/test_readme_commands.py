@@ -65,6 +65,11 @@ UNRUNNABLE: dict[str, str] = {
     ),
     "labgyro sim serve": "serves until stopped; tests/e2e/test_sim_serve.py runs it",
     "python -m benchmarks": "minutes of measurements; run by CI's benchmark job",
+    "labgyro characterize --sim --resume {tmp}/runs": (
+        "resumes a killed characterize of its folder; tests/e2e/test_adversarial_resume.py::"
+        "test_characterize_resume_keeps_completed_steps_and_resumes_the_killed_one kills one "
+        "mid-step and resumes it"
+    ),
     "labgyro campaign --resume {tmp}/runs": (
         "resumes the campaign of the row above, in its folder; tests/e2e/test_campaign_cli.py "
         "kills a worker and resumes a real campaign"

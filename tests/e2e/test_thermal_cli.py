@@ -63,6 +63,9 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
     assert proc.returncode == -signal.SIGKILL, "".join(seen)
     killed = read_run(out)
     assert killed.interrupted  # status still "running"
+    from tests.h5_content import assert_kept, content
+
+    before = content(out)  # what the killed run left, byte for byte
 
     done = labgyro(*args, "--resume", str(out), "--json", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
@@ -83,6 +86,7 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
     assert "%]" in done.stderr  # progress on stderr, JSON alone on stdout
     rf = read_run(out)
     assert rf.status == "completed" and len(rf.data["plateaus"]["f0_hz"]) == 6
+    assert assert_kept(before, out) > 0 and rf.start_time == killed.start_time  # appended
 
 
 def _main(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:

@@ -312,3 +312,24 @@ def test_a_row_cut_in_the_middle_of_an_append_is_kept_flagged(tmp_path: Path) ->
     rf = read_run(path)
     assert rf.data["steps"]["step"].tolist() == [0] and rf.partial["steps"]["step"].tolist() == [1]
     assert list(rf.partial["steps"]["label"]) == ["s1"]
+
+
+def test_a_file_left_by_a_killed_writer_is_rebuilt_value_for_value(tmp_path: Path) -> None:
+    """A file still ``running`` (its writer died) is copied object by object into a fresh
+    file before the resumed run appends (HDF5 may not write again into what a dead writer
+    left); every value and attribute is what it was, the datasets still grow."""
+    from tests.h5_content import assert_kept, content
+
+    path = tmp_path / "k.h5"
+    _first_session(path)
+    with h5py.File(path, "a") as f:  # what a SIGKILL leaves: status still "running"
+        f["entry/status"][()] = "running"
+        for name in ("end_time", "duration_s", "abort_reason"):
+            del f[f"entry/{name}"]
+    before, inode = content(path), path.stat().st_ino
+    with _run(path, append=True) as run:
+        data = run.create_data("steps", FIELDS, signal="rate", axes=["time"])
+        data.append(step=2, label="s2", rate=1000.0, time=run.elapsed_s())
+    assert path.stat().st_ino != inode  # rebuilt
+    assert assert_kept(before, path) > 0
+    assert read_run(path).data["steps"]["label"].tolist() == ["s0", "s1", "s2"]
