@@ -20,12 +20,15 @@ tables stay bit-identical. What it does write:
 
 New samples go on the same time axis after the offset, so every axis stays monotonic.
 
-A file left by a killed process (``/entry/status`` still ``running``) is first copied object
-by object (``H5Ocopy``: every value and attribute as it was, datasets still resizable) into a
-fresh file that then replaces it (:func:`rebuild_unclosed`): HDF5 does not promise that a
-file whose writer died can be written again (a resumed thermal run met "bad heap index" in
-the global heap of its strings), only that it reads. A file closed by its run is appended to
-as it is.
+A file left by a killed process (``/entry/status`` still ``running``) is first copied, group
+by group and dataset by dataset (every value within each dataset's extent, every attribute
+with its dtype, the same chunks, maximum shape and fill value), into a fresh file that then
+replaces it (:func:`rebuild_unclosed`): HDF5 does not promise that a file whose writer died
+can be written again, only that it reads. A resumed thermal run met "bad heap index" writing
+into the global heap of its strings, and ``H5Ocopy`` fails on the same file: it copies whole
+chunks, and a chunk flushed after the dataset's last extent may hold string references to
+heap objects that were never written; the copy reads within the extent only. A file closed by
+its run is appended to as it is.
 """
 
 from __future__ import annotations
@@ -212,21 +215,53 @@ def _unclosed(path: Path) -> bool:
         return isinstance(status, h5py.Dataset) and _text(status) == "running"
 
 
+#: Rows per slice when a rebuilt dataset is copied (bounded memory for long recordings).
+_COPY_ROWS = 1 << 20
+
+
+def _copy_attrs(src: h5py.HLObject, dst: h5py.HLObject) -> None:
+    for name in src.attrs:
+        dst.attrs.create(name, src.attrs[name], dtype=src.attrs.get_id(name).dtype)
+
+
+def _copy_dataset(ds: h5py.Dataset, parent: h5py.Group, name: str) -> None:
+    """``ds`` into ``parent/name``: its values within its extent, dtype, chunks, maximum
+    shape, fill value and attributes."""
+    kw: dict[str, Any] = {"dtype": ds.dtype, "chunks": ds.chunks, "maxshape": ds.maxshape}
+    if ds.fillvalue is not None and ds.dtype.kind not in "OSUV":
+        kw["fillvalue"] = ds.fillvalue
+    out = parent.create_dataset(name, shape=ds.shape, **kw)
+    if ds.ndim == 0:
+        out[()] = ds[()]
+    elif ds.size:
+        for start in range(0, ds.shape[0], _COPY_ROWS):
+            stop = min(start + _COPY_ROWS, ds.shape[0])
+            out[start:stop] = ds[start:stop]
+    _copy_attrs(ds, out)
+
+
+def _copy_group(src: h5py.Group, dst: h5py.Group) -> None:
+    _copy_attrs(src, dst)
+    for name in src:
+        obj = src[name]
+        if isinstance(obj, h5py.Group):
+            _copy_group(obj, dst.create_group(name))
+        elif isinstance(obj, h5py.Dataset):
+            _copy_dataset(obj, dst, name)
+
+
 def rebuild_unclosed(path: Path) -> bool:
     """Copy a run file whose writer died into a fresh file that replaces it (module docs);
-    True if it was rebuilt. Every object is copied with ``H5Ocopy`` and the root attributes
-    with their dtypes, so every value and attribute stays what it was; the copy replaces the
-    file atomically, and nothing changes if the copy fails (e.g. no space: ``OSError``)."""
+    True if it was rebuilt. Every value (within each dataset's extent) and attribute stays
+    what it was; the copy replaces the file atomically, and nothing changes if the copy
+    fails (e.g. no space: ``OSError``)."""
     path = Path(path)
     if not _unclosed(path):
         return False
     tmp = path.with_name(f".{path.name}.rebuilt-{os.getpid()}")
     try:
         with h5py.File(path, "r", locking=False) as src, h5py.File(tmp, "w") as dst:
-            for name in src.attrs:
-                dst.attrs.create(name, src.attrs[name], dtype=src.attrs.get_id(name).dtype)
-            for name in src:
-                src.copy(src[name], dst, name=name)
+            _copy_group(src, dst)
         with open(tmp, "rb") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)

@@ -83,9 +83,10 @@ def _labgyro(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.fixture(scope="module")
-def killed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any]]:
-    """A zero-rate recording SIGKILLed mid-run once 900 samples (2 s) are flushed, and its
-    content read at that point (the writer stopped)."""
+def killed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, Any], int]:
+    """A zero-rate recording SIGKILLed mid-run once 900 samples (2 s) are flushed, its
+    content read at that point (the writer stopped), and the rows of it found again bit for
+    bit just after the kill (nothing ignored: compared here, before any test resumes it)."""
     tmp = tmp_path_factory.mktemp("killed")
     path = tmp / "zr.h5"
     proc = subprocess.Popen(
@@ -100,26 +101,25 @@ def killed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict[str, An
     proc.kill()  # SIGKILL while stopped: no cleanup at all
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
-    return path, before
-
-
-def test_killed_run_keeps_every_byte_it_had(killed: tuple[Path, dict[str, Any]]) -> None:
-    """After SIGKILL the file is, bit for bit, what it was at the kill (nothing ignored, not
-    even the status: it still reads ``running``)."""
-    path, before = killed
-    assert assert_kept(before, path, ignore=()) >= 900 * 6
+    kept = assert_kept(before, path, ignore=())
     rf = read_run(path)
-    assert rf.status == "running" and rf.interrupted
-    assert len(rf.data["zero_rate"]["time"]) >= 900
+    assert rf.status == "running" and len(rf.data["zero_rate"]["time"]) >= 900
+    return path, before, kept
+
+
+def test_killed_run_keeps_every_byte_it_had(killed: tuple[Path, dict[str, Any], int]) -> None:
+    """After SIGKILL the file is, bit for bit, what it was at the kill (nothing ignored, not
+    even the status: it still read ``running``)."""
+    assert killed[2] >= 900 * 6
 
 
 def test_resumed_zero_rate_appends_and_keeps_every_byte(
-    killed: tuple[Path, dict[str, Any]],
+    killed: tuple[Path, dict[str, Any], int],
 ) -> None:
     """``labgyro run zero-rate --resume FILE.h5`` continues the killed recording in place:
     every earlier byte kept (the outcome aside), start_time the same, the new samples after
     the old on one time axis, the duration made up, the backup gone once completed."""
-    path, before = killed
+    path, before, _ = killed
     first = read_run(path)
     done = _labgyro(*ZERO_RATE[:3], "--resume", str(path), "--json", cwd=path.parent)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -146,27 +146,46 @@ def test_resumed_zero_rate_appends_and_keeps_every_byte(
     assert again.returncode == 3 and "nothing to resume" in again.stderr
 
 
-def test_zero_rate_resume_refusals_touch_nothing(killed: tuple[Path, dict[str, Any]]) -> None:
-    """A foreign file, a damaged one and a --device that differs: exit 3, bytes unchanged."""
-    path, _ = killed
-    tmp = path.parent
-    junk = tmp / "junk.h5"
+def test_zero_rate_resume_refusals_touch_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A foreign file, a damaged one, a missing one and a --device that differs: exit 3
+    (``labgyro.cli.main`` in this process: refused before any station), bytes unchanged,
+    no backup."""
+    from labgyro.cli import main
+    from labgyro.core import SimClock
+    from labgyro.run import Run
+
+    class Station:
+        def snapshot(self) -> dict[str, Any]:
+            return {}
+
+        def safe_state(self) -> dict[str, str | None]:
+            return {}
+
+    ours = tmp_path / "zr.h5"
+    with pytest.raises(RuntimeError), Run(
+        ours, procedure="zero-rate", station=Station(), clock=SimClock(), sample={},
+        settings={"device": "cantilever-1"}, program_version="t", handle_sigint=False,
+    ):  # fmt: skip
+        raise RuntimeError("lost the link")
+    junk = tmp_path / "junk.h5"
     junk.write_bytes(b"\x89HDF\r\n\x1a\n" + bytes(300))
-    other = tmp / "other.h5"
+    other = tmp_path / "other.h5"
     with h5py.File(other, "w") as f:
         f.create_group("entry").create_dataset("procedure", data="sweep")
     for target, extra, text in (
         (junk, (), "cannot read it"),
         (other, (), "--resume"),
-        (tmp / "none.h5", (), "no such run file"),
+        (tmp_path / "none.h5", (), "no such run file"),
+        (ours, ("--device", "crab-leg-2"), "device differs"),
     ):
         data = target.read_bytes() if target.exists() else None
-        proc = _labgyro(*ZERO_RATE[:3], "--resume", str(target), *extra, cwd=tmp)
-        assert proc.returncode == 3 and text in proc.stderr, proc.stderr
+        rc = main([*ZERO_RATE[:3], "--resume", str(target), *extra])
+        err = capsys.readouterr().err
+        assert rc == 3 and text in err, err
         assert (target.read_bytes() if target.exists() else None) == data
         assert not Path(str(target) + ".orig").exists()
-    proc = _labgyro(*ZERO_RATE[:3], "--device", "crab-leg-2", "--resume", str(path), cwd=tmp)
-    assert proc.returncode == 3 and "device differs" in proc.stderr
 
 
 @pytest.fixture
