@@ -521,6 +521,24 @@ def section_throughput(suite: Suite) -> None:
 
     suite.guard(S4, "HDF5 logging", logging)
 
+    def resume() -> None:
+        r = throughput.resume_cost()
+        suite.add(
+            Row(
+                S4,
+                f"resume of a killed {r['file_mb']:.0f} MB zero-rate file (10 lab min at "
+                "1.8 kSa/s): rebuild + reopen, before the first new sample",
+                f"{r['killed_cpu_s']:.3g} s CPU ({r['killed_wall_s']:.3g} s wall)",
+                f"byte copy of the file (its .orig backup): {r['copy_cpu_s']:.3g} s CPU "
+                f"({r['copy_wall_s']:.3g} s wall)",
+                f"{r['killed_cpu_s'] / max(r['copy_cpu_s'], 1e-9):.1f}",
+                f"a file closed by its run is appended to in place: "
+                f"{r['closed_cpu_s']:.3g} s CPU to reopen",
+            )
+        )
+
+    suite.guard(S4, "resume cost", resume)
+
 
 # ---------------------------------------------------------------------- 5 overhead
 S5 = "5. Controller overhead"

@@ -16,6 +16,7 @@ The file size per hour at 1.8 kSa/s is that of the product file after one lab ho
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 import time
 from pathlib import Path
@@ -27,7 +28,7 @@ import numpy as np
 from labgyro.core import SimClock
 from labgyro.run import Field, Run
 
-__all__ = ["logging_rate"]
+__all__ = ["logging_rate", "resume_cost"]
 
 #: The row layout of procedures.run_zero_rate (its _FIELDS).
 FIELDS = [
@@ -143,3 +144,44 @@ def logging_rate(
     out["ratio_flush_every_poll"] = out["flush_every_poll_sps"] / out["raw_sps"]
     out["realtime_factor"] = out["product_sps"] / rate_hz
     return out
+
+
+def _reopen_s(path: Path) -> tuple[float, float]:
+    """Wall and CPU seconds of a resumed session's open and close (``Run(append=True)``)."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    with Run(
+        path, procedure="throughput", station=_Station(), clock=SimClock(),
+        sample={"name": "none"}, settings={}, program_version="benchmark",
+        handle_sigint=False, append=True,
+    ) as run:  # fmt: skip
+        run.create_data("zero_rate", FIELDS, signal="frequency", axes=["time"])
+    return time.perf_counter() - w0, time.process_time() - c0
+
+
+def resume_cost(lab_minutes: float = 10.0, rate_hz: float = 1800.0) -> dict[str, Any]:
+    """What a resume costs before its first sample, on a zero-rate file of ``lab_minutes``:
+    opening a file its run closed (append in place), opening one its writer left ``running``
+    (killed: rebuilt dataset by dataset first), and the anchor, a byte copy of the file (the
+    ``FILE.h5.orig`` backup every resume makes)."""
+    polls = _polls(rate_hz, 1.0, round(lab_minutes * 60.0))
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "zr.h5"
+        _product(path, polls, 1.0)
+        size = path.stat().st_size
+        w0, c0 = time.perf_counter(), time.process_time()
+        shutil.copy2(path, Path(tmp) / "zr.h5.orig")
+        copy = (time.perf_counter() - w0, time.process_time() - c0)
+        closed = _reopen_s(path)
+        with h5py.File(path, "a") as f:  # what a SIGKILL leaves: status still "running"
+            f["entry/status"][()] = "running"
+        killed = _reopen_s(path)
+    return {
+        "rows": sum(len(p["time"]) for p in polls),
+        "file_mb": size / 1e6,
+        "closed_wall_s": closed[0],
+        "closed_cpu_s": closed[1],
+        "killed_wall_s": killed[0],
+        "killed_cpu_s": killed[1],
+        "copy_wall_s": copy[0],
+        "copy_cpu_s": copy[1],
+    }

@@ -39,6 +39,12 @@ def test_logging_rate_runs_and_reports_ratios() -> None:
     assert math.isclose(t["ratio"], t["product_sps"] / t["raw_sps"])
 
 
+def test_resume_cost_runs_on_a_small_file() -> None:
+    r = throughput.resume_cost(lab_minutes=0.2)
+    assert r["rows"] == 12 * 1800 and r["file_mb"] > 0
+    assert r["killed_cpu_s"] > 0 and r["closed_cpu_s"] > 0 and r["copy_wall_s"] > 0
+
+
 def test_results_table_is_written(tmp_path: Path) -> None:
     suite = Suite()
     suite.add(Row("1. x", "a figure", "1 s", "2 s", "0.50", "a | note"))
