@@ -13,6 +13,7 @@ loss of lock is recorded and reported, never silent.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -27,12 +28,17 @@ from labgyro.station import Station
 from procedures._shared_options import shared
 from procedures.blocks import (
     Lock,
+    LockGuard,
     Probe,
     Progress,
+    TrackedMode,
+    TrackedRecording,
+    check_suspend_settings,
     configure_detection,
     dc_bias_probe,
     locate,
     lock_mode,
+    loop_settle_s,
     open_run,
     plain_results,
     progress_or_silent,
@@ -62,6 +68,14 @@ class TrackConfig:
     ``sense_vdc_v`` defaults to 75 % of the sidewall electrode's interlock limit: the
     sidewall transduces weakly, and its bias must make the motional current stand out of
     the feedthrough for a PLL to find a phase slope.
+
+    ``suspend`` (default on): a poll that ends with a PLL unlocked or an input clipping is
+    written, flagged and left out of the results; the run suspends, relocking the PLL from
+    its locating fit every ``relock_interval_s``, resumes once the loops have held
+    ``resume_after_s`` (default: the loop settle time) and records until ``duration_s`` of
+    good polls are in; a condition out of band for ``suspend_timeout_s`` fails the run
+    (``SuspendTimeout``, status ``failed``, exit 4) naming the PLL. Off: the loss is
+    recorded (``locked`` false, ``unlocked_s``) and warned about, the run completes.
     """
 
     device: str = shared("--device")
@@ -82,8 +96,18 @@ class TrackConfig:
         "--dual", False, help="track the sense mode too (PLL 1, sidewall electrode)"
     )
     sense_vdc_v: float | None = shared("--sense-vdc", None)
+    suspend: bool = shared(
+        "--no-suspend",
+        True,
+        help="do not suspend while a PLL is unlocked or an input clips (the run then "
+        "completes with the loss recorded and a warning)",
+    )
+    suspend_timeout_s: float = shared("--suspend-timeout-s", 10.0)
+    resume_after_s: float | None = shared("--resume-after-s", None)
+    relock_interval_s: float | None = shared("--relock-interval-s", None)
 
     def __post_init__(self) -> None:
+        check_suspend_settings(self.suspend_timeout_s, self.resume_after_s, self.relock_interval_s)
         if not self.duration_s > 0:
             raise ValueError(f"duration_s must be > 0, got {self.duration_s}")
         if not 0 < self.bandwidth_hz <= 100:
@@ -154,8 +178,9 @@ def _locate_sense(
 
 def _lock(
     station: Station, run: Run, cfg: TrackConfig, plan: _Plan, report: Progress
-) -> list[Lock]:
-    """Locate and lock the drive mode (and the sense mode when dual): one Lock per mode."""
+) -> list[TrackedMode]:
+    """Locate and lock the drive mode (and the sense mode when dual): one mode per lock,
+    with the fit it was locked from (a relock starts from it)."""
     sweep = sweep_stream(run, "sweep", "locating sweep")
     configure_detection(station, plan.probe, cfg.current_gain_v_per_a)
     station.hf2.set_oscillator(plan.probe.osc, plan.spec.mode("drive").f0_hz)
@@ -179,13 +204,16 @@ def _lock(
             **where,
         )
 
-    locks = [lock(plan.probe, "drive", sweep=sweep)]
-    if sense is not None:
-        station.set_drive(
-            cfg.device, vdc_v=plan.sense_vdc_v, vac_pk_v=plan.vac_pk_v, electrode="side"
-        )
-        locks.append(lock(sense, "sense", fit=fit_sense))
-    return locks
+    fit = locate(station, plan.probe, plan.spec, "drive", sweep=sweep)
+    vdc, vac = plan.vdc_v, plan.vac_pk_v
+    pid = 0 if cfg.agc else None
+    modes = [TrackedMode(lock(plan.probe, "drive", fit=fit), fit, "drive", "bottom", vdc, vac, pid)]
+    if sense is not None and fit_sense is not None:
+        station.set_drive(cfg.device, vdc_v=plan.sense_vdc_v, vac_pk_v=vac, electrode="side")
+        lk = lock(sense, "sense", fit=fit_sense)
+        pid_s = 1 if cfg.agc else None
+        modes.append(TrackedMode(lk, fit_sense, "sense", "side", plan.sense_vdc_v, vac, pid_s))
+    return modes
 
 
 def _start_agcs(
@@ -216,45 +244,66 @@ class _Series:
     unlocked_s: float
 
 
-def _poll_row(
-    rec: dict[int, Any], locks: list[Lock], ok: list[bool], t_lock: float
-) -> dict[str, np.ndarray]:
-    """One poll's samples of every lock as a row of the track table."""
-    demods = [lk.demod for lk in locks]
-    n = min(rec[dm].time_s.size for dm in demods)
-    row: dict[str, np.ndarray] = {}
-    for k, dm in enumerate(demods):
-        r = rec[dm]
-        sfx = "" if k == 0 else "_sense"
-        if k == 0:
-            row["time"] = r.time_s[:n] - t_lock
-        row["frequency" + sfx] = r.freq_hz[:n]
-        row["amplitude" + sfx] = np.hypot(r.x_v[:n], r.y_v[:n])
-        row["locked" + sfx] = np.full(n, int(ok[k]), dtype=np.int8)
-    return row
+def _guard(station: Station, cfg: TrackConfig, plan: _Plan, modes: list[TrackedMode]) -> LockGuard:
+    """The suspenders of the recording: each PLL's lock and the input overload."""
+    design = modes[0].lock.design
+    settle = loop_settle_s(design, cfg.agc) if cfg.resume_after_s is None else cfg.resume_after_s
+    return LockGuard(
+        station,
+        cfg.device,
+        plan.spec,
+        modes,
+        bandwidth_hz=cfg.bandwidth_hz,
+        range_linewidths=cfg.range_linewidths,
+        lock_timeout_s=cfg.lock_timeout_s,
+        timeout_s=cfg.suspend_timeout_s,
+        resume_after_s=settle,
+        poll_s=min(cfg.poll_s, 0.1),
+        relock_interval_s=cfg.relock_interval_s,
+    )
 
 
-def _record(station: Station, track: DataStream, locks: list[Lock], cfg: TrackConfig) -> _Series:
-    """Stream the PLL detectors for ``cfg.duration_s``; the locks are checked every poll."""
-    t_lock = station.clock.now()
-    demods = [lk.demod for lk in locks]
+def _record(
+    station: Station,
+    run: Run,
+    track: DataStream,
+    locks: list[Lock],
+    guard: LockGuard | None,
+    cfg: TrackConfig,
+) -> _Series:
+    """Stream the PLL detectors until ``cfg.duration_s`` is in (of good polls with a guard,
+    whose checkpoint after every poll suspends the run while a lock is lost)."""
+    hf2_name = station.hf2.name
+
+    def flag_error(flagged_s: float) -> RuntimeError:
+        return RuntimeError(
+            f"{hf2_name}: {flagged_s:.3g} s of polls unlocked or clipping (more than "
+            f"suspend_timeout_s = {cfg.suspend_timeout_s:g} s) although every checkpoint "
+            "found the loops in band: an intermittent lock or input"
+        )
+
+    rec = TrackedRecording(
+        station, run, locks, guard, duration_s=cfg.duration_s, poll_s=cfg.poll_s,
+        suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
+    )  # fmt: skip
     times: list[list[np.ndarray]] = [[] for _ in locks]
     freqs: list[list[np.ndarray]] = [[] for _ in locks]
-    unlocked_s = 0.0
-    while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
-        chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
-        rec = station.hf2.record(demods, chunk, poll_s=chunk)
-        ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
-        if not all(ok):
-            unlocked_s += chunk
-        row = _poll_row(rec, locks, ok, t_lock)
-        n = row["time"].size
-        for k, dm in enumerate(demods):
-            times[k].append(rec[dm].time_s[:n] - t_lock)
-            freqs[k].append(rec[dm].freq_hz[:n])
-        track.append(**row)
+    sfx = ["", "_sense"][: len(locks)]
+    with guard.installed(run) if guard is not None else contextlib.nullcontext():
+        while not rec.finished():
+            chunk = rec.record()
+            rec.account(chunk)
+            row = chunk.columns(locks, rec.t_begin_s, sfx)
+            track.append(**{k: v for k, v in row.items() if k != "overload"})
+            if chunk.good:
+                for k in range(len(locks)):
+                    times[k].append(row["time"])
+                    freqs[k].append(row["frequency" + sfx[k]])
+            rec.checkpoint(f"tracking, {rec.done_s():.3g} s of {cfg.duration_s:g} s")
     return _Series(
-        [np.concatenate(x) for x in times], [np.concatenate(x) for x in freqs], unlocked_s
+        [np.concatenate(x) if x else np.zeros(0) for x in times],
+        [np.concatenate(x) if x else np.zeros(0) for x in freqs],
+        rec.unlocked_s,
     )
 
 
@@ -288,13 +337,18 @@ def run_track(
         track = run.create_data(
             "track", fields, signal="frequency", axes=["time"], title="tracked frequency"
         )
-        locks = _lock(station, run, cfg, plan, report)
+        modes = _lock(station, run, cfg, plan, report)
+        locks = [m.lock for m in modes]
         agc = _start_agcs(station, cfg, plan, locks)
         d = locks[0].design
         report(0.5, f"tracking: BW {d.bandwidth_hz:g} Hz, margin {d.phase_margin_deg:.0f}°")
-        series = _record(station, track, locks, cfg)
+        guard = _guard(station, cfg, plan, modes) if cfg.suspend else None
+        series = _record(station, run, track, locks, guard, cfg)
+        locks = [m.lock for m in modes]  # a relock replaces a mode's lock
         _stop_loops(station, cfg, locks)
         results = _results(cfg, locks, series, agc)
+        results["suspensions"] = Result(len(run.suspensions), None)
+        results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
         run.write_results(results)
         if series.unlocked_s:
             run.log("lock_lost_s", series.unlocked_s, units="s")

@@ -23,7 +23,7 @@ sweep        F-: link      F: timeout    n/a           F: overload   F: no reson
 three_omega  F-: link      F: timeout    n/a           F: overload   F: no resonance
 softening    F-: link      F: timeout    n/a           F: overload   F: no resonance
 ringdown     F-: link      F: timeout    n/a           F: overload   F: no decay
-track        F-: link      F: timeout    C: lock lost  F: overload   C: lock lost
+track        F-: link      F: timeout    F: suspended  F: overload   F: suspended
 zero_rate    F-: link      F: timeout    F: suspended  F: overload   F: suspended
 ===========  ============  ============  ============  ============  ===============
 
@@ -36,11 +36,10 @@ zero_rate    F-: link      F: timeout    F: suspended  F: overload   F: suspende
   false, ``safe_state/hf2li`` "... not done (... connection to the data server lost)",
   ``safe_state/tabor`` "its HF2 output could not be confirmed at zero" (the outputs are
   indeed still on; once the link is back, ``Station.safe_state`` makes them safe).
-* ``C: lock lost`` — the run completed, ``locked`` false and ``unlocked_s`` > 0 in the
-  results, the ``locked`` column 1 then 0 (track: the ``lock_lost_s`` log); HF2 safe.
-* ``F: suspended`` — zero-rate suspends its recording while the PLL is unlocked (the polls
-  are written, flagged), tries to relock, and fails with ``SuspendTimeout`` naming the
-  condition ("PLL 0 lock") when the lock never comes back; HF2 safe.
+* ``F: suspended`` — track and zero-rate suspend their recording while the PLL is unlocked
+  (the polls are written, flagged), try to relock, and fail with ``SuspendTimeout`` naming
+  the condition ("PLL 0 lock") when the lock never comes back; HF2 safe (issue 16: a lost
+  lock fails or suspends the run, it no longer completes with a warning).
 * ``timeout ×3``: three consecutive calls time out (the driver's read attempts).
 * ``n/a``: no PLL runs in that procedure.
 
@@ -207,23 +206,20 @@ def test_fault_matrix(procedure: str, fault: str, tmp_path: Path) -> None:
     assert not rf.interrupted
     assert rows(rf, PROCEDURES[procedure].data_before) > 0  # the data taken before the fault
     lock_lost = fault == "pull_in" or fault == "pll_unlock"
-    suspended = lock_lost and procedure == "zero_rate"
+    suspended = lock_lost and procedure in ("zero_rate", "track")
     lock_lost = lock_lost and PROCEDURES[procedure].pll and not suspended
     if suspended:
         assert out.error is not None and rf.status == "failed"
         assert "SuspendTimeout" in rf.abort_reason and "PLL 0 lock" in rf.abort_reason
-        locked = rf.data["zero_rate"]["locked"]
+        locked = rf.data["track" if procedure == "track" else "zero_rate"]["locked"]
         assert locked[0] == 1 and locked[-1] == 0  # locked, then lost: it is in the data
     elif lock_lost:
         assert out.error is None, f"{out.error!r}"
         assert rf.status == "completed"
         assert rf.results["locked"].value is False
         assert float(rf.results["unlocked_s"].value) > 0
-        group = "track" if procedure == "track" else "zero_rate"
-        locked = rf.data[group]["locked"]
+        locked = rf.data["zero_rate"]["locked"]
         assert locked[0] == 1 and locked[-1] == 0  # locked, then lost: it is in the data
-        if procedure == "track":
-            assert rf.logs["lock_lost_s"]["value"][0] > 0
     else:
         assert out.error is not None
         assert rf.status == "failed"

@@ -450,6 +450,26 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     _assert_stopped_and_off(station)
 
 
+def test_a_lock_that_never_comes_back_fails_the_rate_table(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Issue 16: a lost lock mid-dwell that does not recover fails the run (status failed,
+    the PLL named, the table brought to rest), it is not averaged in with a warning."""
+    from labgyro.run import SuspendTimeout
+
+    at, during = _transient(station, monkeypatch, "pll_unlock", 1, math.inf)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1000.0, -1000.0), dwell_s=0.6,
+                          suspend_timeout_s=3.0)  # fmt: skip
+    on_dwell_poll(station, cfg.poll_s, during)
+    with pytest.raises(SuspendTimeout, match="PLL 0 lock"):
+        run_rate_table(station, cfg, tmp_path / "f.h5")
+    assert "in" in at and "out" not in at
+    rf = read_run(tmp_path / "f.h5")
+    assert rf.status == "failed" and "PLL 0 lock (drive mode)" in rf.abort_reason
+    assert rf.results["failure_rate_dps"].value == 1000.0
+    _assert_stopped_and_off(station)
+
+
 def test_resume_continues_from_the_first_missing_step(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

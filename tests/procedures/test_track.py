@@ -81,7 +81,80 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
     assert out.results["pll_bandwidth_hz"] == bw
 
 
-def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
+def test_a_lost_lock_suspends_the_track_and_fails_it_when_it_never_comes_back(
+    tmp_path: Path,
+) -> None:
+    """Issue 16: a lost lock during a track fails the run (status failed, the PLL named),
+    after the suspension tried to relock it; the polls before and at the loss are kept."""
+    from labgyro.run import SuspendTimeout, read_suspensions
+
+    dev = "cantilever-1"
+    st = simulated_station([dev], seed=2)
+    conn = st.bench.hf2_connection()
+
+    hit: list[float] = []
+
+    def during(t: float) -> None:
+        if t > 0.25 and not hit:
+            hit.append(t)
+            conn.inject_fault("pll_unlock")  # the PLL's signal is gone, for good
+
+    cfg = TrackConfig(dev, duration_s=0.8, agc=False, suspend_timeout_s=3.0)
+    on_track_poll(st, cfg.poll_s, during)
+    with pytest.raises(SuspendTimeout) as info:
+        run_track(st, cfg, tmp_path / "l.h5")
+    msg = str(info.value)
+    assert "'PLL 0 lock (drive mode)'" in msg and "timeout 3 s" in msg
+    rf = read_run(tmp_path / "l.h5")
+    assert rf.status == "failed" and rf.abort_reason == f"SuspendTimeout: {msg}"
+    (susp,) = read_suspensions(tmp_path / "l.h5")
+    assert susp.outcome == "timeout" and susp.duration_s >= 3.0
+    locked = rf.data["track"]["locked"]
+    assert locked[0] == 1 and locked[-1] == 0  # locked, then lost: it is in the data
+    assert st.bench.hf2.nodes.values["plls/0/enable"] == 0
+
+
+def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from labgyro.run import read_suspensions
+
+    dev = "cantilever-1"
+    st = simulated_station([dev], seed=2)
+    conn = st.bench.hf2_connection()
+    hit: list[float] = []
+    sleep = st.clock.sleep
+
+    def during(t: float) -> None:
+        if t > 0.25 and not hit:
+            hit.append(st.clock.now())
+            conn.inject_fault("pll_unlock")
+
+    def sleep_then_clear(duration_s: float) -> None:  # the suspended run waits on these
+        sleep(duration_s)
+        if hit and len(hit) == 1 and st.clock.now() >= hit[0] + 1.0:
+            conn.clear_faults()  # the signal is back after 1 s
+            hit.append(st.clock.now())
+
+    monkeypatch.setattr(st.clock, "sleep", sleep_then_clear)
+    cfg = TrackConfig(dev, duration_s=0.8, agc=False)
+    on_track_poll(st, cfg.poll_s, during)
+    out = run_track(st, cfg, tmp_path / "l.h5")
+    rf = read_run(tmp_path / "l.h5")
+    assert len(hit) == 2, hit  # injected, then cleared
+    assert rf.status == "completed"
+    assert out.results["unlocked_s"] > 0.0 and out.results["locked"] is False
+    susp = read_suspensions(tmp_path / "l.h5")
+    assert len(susp) >= 1 and susp[0].outcome == "resumed"
+    good = rf.data["track"]["locked"] == 1
+    # the results use the good polls only; the flagged ones are written beside them, and
+    # duration_s of good polls are in (the time axis spans the suspension too)
+    assert out.time_s.size == int(good.sum()) and (~good).sum() > 0
+    assert rf.data["track"]["time"][-1] > cfg.duration_s + susp[0].duration_s - 0.2
+    assert np.all(np.abs(out.freq_hz - np.median(out.freq_hz)) < 1.0)  # no unlocked walk
+
+
+def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(tmp_path: Path) -> None:
     dev = "cantilever-1"
     st = simulated_station([dev], seed=2)
 
@@ -89,12 +162,13 @@ def test_loss_of_lock_is_detected_and_reported(tmp_path: Path) -> None:
         if t > 0.25:
             st.set_drive(dev, vdc_v=9.0, vac_pk_v=0.0)  # the drive vanishes
 
-    cfg = TrackConfig(dev, duration_s=0.8)
+    cfg = TrackConfig(dev, duration_s=0.8, suspend=False)
     on_track_poll(st, cfg.poll_s, during)
     out = run_track(st, cfg, tmp_path / "l.h5")
     assert out.results["locked"] is False
     assert out.results["unlocked_s"] > 0.2
     rf = read_run(tmp_path / "l.h5")
+    assert rf.status == "completed"
     assert rf.data["track"]["locked"][-1] == 0
     assert "lock_lost_s" in rf.logs
 
