@@ -212,7 +212,9 @@ def test_fault_matrix(procedure: str, fault: str, tmp_path: Path) -> None:
         assert out.error is not None and rf.status == "failed"
         assert "SuspendTimeout" in rf.abort_reason and "PLL 0 lock" in rf.abort_reason
         locked = rf.data["track" if procedure == "track" else "zero_rate"]["locked"]
-        assert locked[0] == 1 and locked[-1] == 0  # locked, then lost: it is in the data
+        assert locked[-1] == 0  # lost: it is in the data
+        if fault == "pll_unlock":  # (a stuck die may already be lost at the first poll)
+            assert locked[0] == 1  # locked, then lost
     elif lock_lost:
         assert out.error is None, f"{out.error!r}"
         assert rf.status == "completed"

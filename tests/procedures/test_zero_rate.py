@@ -28,11 +28,17 @@ def _quiet_readout_station(dev: str, seed: int) -> Station:
     return simulated_station([dev], seed=seed, readout_noise=False)
 
 
-@pytest.mark.skip(
-    reason="open (issue 16): measured, the die-only record gives sigma_min 113 deg/h where the "
-    "budget's die + thermomechanical terms give 64 (crab leg, 1w, amplitude open loop: its "
-    "amplitude noise reaches the frequency through the DC softening); with the AGC the run "
-    "falls off the compiled stepper (hours of wall time), decisions.md"
+@pytest.mark.xfail(
+    run=False,  # minutes of CPU per case: run it with --runxfail
+    strict=True,
+    reason="known discrepancy (issue 16), measured on main 181cf8c: the die-only record gives "
+    "sigma_min 113 deg/h where the budget's die + thermomechanical terms give 64 (crab-leg-2, "
+    "1w, 1800 s, amplitude open loop), 1.8x. Attributed (not verified) to the open amplitude "
+    "loop: the motion's amplitude noise reaches the tracked frequency through the DC "
+    "softening, a term the budget does not carry; the AGC that would remove it makes this "
+    "drive fall off the compiled stepper (hours of wall time, decisions.md 'what the defaults "
+    "can afford today'). Resolving it needs an amplitude-to-frequency term in the budget "
+    "(labgyro.analysis) or the compiled AGC on two-factor current lines",
 )
 @pytest.mark.slow
 @pytest.mark.parametrize(
