@@ -2,8 +2,12 @@
 
 Steps, in order (each optional): ``three-omega`` (f0, Q and port capacitance of both modes
 by single-port 3ω detection), ``softening`` (resonance against DC bias in the safe range,
-pull-in estimate), ``ringdown`` (Q from the free decay), ``rate-table`` (scale factor,
-nonlinearity; when the station has a table), ``zero-rate`` (Allan deviation), ``thermal``
+pull-in estimate), ``ringdown`` (Q from the free decay), ``match-modes`` (the higher mode
+softened onto the lower by a measured DC tuning bias on its own electrode), ``rate-table``
+(scale factor, nonlinearity; when the station has a table: with the circular drive on the
+modes ``match-modes`` matched, holding its tuning bias — the bench-realizable protocol that
+gives the thesis's linear k·Ω/360, docs/physics.md — else the linear drive with dual
+tracking and the split model), ``zero-rate`` (Allan deviation), ``thermal``
 (f(T), Q(T), 22–110 °C; long; skipped without a hot plate). Each step writes its own NeXus
 file into ``out_dir``; ``index.json`` lists them with their status and results, and the
 summary compares the measured values with the catalog (the thesis's tables).
@@ -57,10 +61,18 @@ StationFactory = Callable[[tuple[str, ...], frozenset[str], Any], Station]
 #: Steps that run once with every die (the others run once per die).
 _ALL_DIES_STEPS = ("thermal",)
 
-ALL_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate", "thermal")
+ALL_STEPS = (
+    "three-omega",
+    "softening",
+    "ringdown",
+    "match-modes",
+    "rate-table",
+    "zero-rate",
+    "thermal",
+)
 #: the thesis's sequence but the thermal step (six hours of plateaus: ``--steps ... thermal``);
 #: a step whose instrument the station lacks (table, hot plate) is skipped
-DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "rate-table", "zero-rate")
+DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "match-modes", "rate-table", "zero-rate")
 
 
 @dataclass(frozen=True)
@@ -68,8 +80,10 @@ class CharacterizeConfig:
     """Which steps, and the few settings a campaign needs (the rest are each step's defaults).
 
     ``zero_rate_s`` defaults to 30 minutes (past the thesis's 100 s Allan minimum; the thesis
-    recorded 3 hours: pass 10800); ``rate_dwell_s`` is the dwell per rate-table step (2 s; the
-    circular drive's < 0.05 % FS nonlinearity claim needs 120 s, decisions.md).
+    recorded 3 hours: pass 10800); ``rate_dwell_s`` is the dwell per rate-table step (30 s:
+    the circular drive's < 0.05 % FS claim needed 120 s in the measured default cycle, which
+    the simulated bench cannot afford by default today; the nonlinearity carries a warning
+    whenever it is above 0.05 % FS, decisions.md).
     """
 
     devices: tuple[str, ...] = shared(
@@ -88,7 +102,7 @@ class CharacterizeConfig:
         default=1800.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
     )
     rate_dwell_s: float = field(
-        default=2.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
+        default=30.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
     )
     thermal_temps_c: tuple[float, ...] | None = field(
         default=None,
@@ -314,15 +328,44 @@ def _settings(
             out["scale_factor_hz_per_dps"], out["scale_factor_source"] = sf
         return out
     if step == "rate-table":
-        # both modes tracked when the die's sidewall is wired: the split model gives the
-        # angular gain and the operating mismatch
-        dual = False
-        if station is not None and device is not None:
-            dual = station.wiring(device).sense_output is not None
-        return {"dwell_s": cfg.rate_dwell_s, "dual": dual}
+        return _rate_table_settings(station, cfg, device, outcome)
     if step == "thermal" and cfg.thermal_temps_c is not None:
         return {"temps_c": tuple(cfg.thermal_temps_c)}
     return {}
+
+
+def _matched(outcome: CharacterizeOutcome | None, device: str | None) -> dict[str, Any] | None:
+    """The results of the die's completed and converged match-modes step, else None."""
+    if outcome is None or device is None:
+        return None
+    for rec in outcome.steps:
+        if rec["step"] == "match-modes" and rec.get("device") == device:
+            res = rec.get("results") or {}
+            if rec.get("status") == "completed" and res.get("converged") is True:
+                return dict(res)
+    return None
+
+
+def _rate_table_settings(
+    station: Station | None,
+    cfg: CharacterizeConfig,
+    device: str | None,
+    outcome: CharacterizeOutcome | None,
+) -> dict[str, Any]:
+    """The rate-table step's drive: circular on the modes match-modes matched (its tuning
+    bias held on the tuned electrode) when the HF2 has the MF option; else the linear drive,
+    with both modes tracked when the sidewall is wired (split model: angular gain and the
+    operating mismatch)."""
+    out: dict[str, Any] = {"dwell_s": cfg.rate_dwell_s}
+    mm = _matched(outcome, device)
+    has_mf = station is not None and bool(getattr(station.hf2, "has_mf", False))
+    if mm is not None and has_mf:
+        key = "vdc_v" if mm.get("tuned_electrode") == "bottom" else "sense_vdc_v"
+        return {**out, "drive": "circular", key: float(mm["tune_vdc_v"])}
+    dual = False
+    if station is not None and device is not None:
+        dual = station.wiring(device).sense_output is not None
+    return {**out, "dual": dual}
 
 
 def _measured_sf(outcome: CharacterizeOutcome, device: str) -> tuple[float, str] | None:
@@ -374,6 +417,7 @@ _CONDITIONS = {
     "three-omega": "Table 5.2: frequency sweep 38-42 kHz at the thesis's drive, new die",
     "softening": "Table 5.2: pull-in measured by DC bias",
     "ringdown": "Table 5.2: Q from the resonance (~1850 / ~1800), new die",
+    "match-modes": "§5.2: the modes as measured, 9 Hz (cantilever) / 12 Hz (crab leg) apart",
     "rate-table": "§5.3: pure AC drive, PLL + PID, 4.2 Hz at 1500 deg/s, < 0.05 % FS",
     "zero-rate": "§5.5: 3 h zero-rate record, Allan minimum sigma_min (not B)",
     "thermal": "Table 6.4: open loop 10 V peak, 25 min plateaus 22-110 degC, aged die",
@@ -393,6 +437,8 @@ def _summary_all(outcome: CharacterizeOutcome) -> list[dict[str, Any]]:
 def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> list[str]:
     """The notes a summary row needs: what its agreement means, its step's warnings."""
     notes: list[str] = []
+    if step == "rate-table" and results.get("drive") == "circular":
+        notes.append(_CIRCULAR_NOTE)
     if kind == CALIBRATED:
         notes.append("simulator input: agreement checks the measurement, not the physics")
     if step == "zero-rate" and quantity.startswith("sigma_min"):
@@ -404,6 +450,17 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
     if kind == PREDICTION:
         notes.extend(str(w) for w in results.get("warnings") or [])
     return notes
+
+
+#: What the rate-table rows of the default (circular) protocol are, and why it is not the
+#: thesis's own description (docs/physics.md, "the rate-table protocol").
+_CIRCULAR_NOTE = (
+    "protocol: modes matched by a measured DC tuning bias (match-modes), then the circular "
+    "drive (pure AC at f0/2 on both electrodes 45 deg apart, 3w detection, one circular mode "
+    "tracked): the bench-realizable protocol nearest the thesis that gives its linear "
+    "k*rate/360; the thesis's single-electrode drive on modes 9 Hz apart cannot (its response "
+    "is the split model's, even in the rate)"
+)
 
 
 def _budget_rows(row: Callable[..., None], noise: Mapping[str, Any]) -> None:
@@ -471,8 +528,15 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     row("port capacitance", "F", "three-omega", ("drive.cp_f",), spec.parasitic_capacitance_f, cal)
     row("pull-in voltage (softening)", "V", "softening", ("pull_in_estimate_v",), spec.pull_in_v)
     row("Q (ring-down)", "", "ringdown", ("q",), drive.q_initial, cal)
+    row("mode split before matching", "Hz", "match-modes", ("initial_split_hz",),
+        sense.f0_hz - drive.f0_hz)  # fmt: skip
+    row("tuning bias (match-modes)", "V", "match-modes", ("tune_vdc_v",), None)
+    row("mode split after matching", "Hz", "match-modes", ("split_hz",), None)
     gain = spec.gyro.get("angular_gain")
     row("angular gain (split model)", "", "rate-table", ("angular_gain",), gain)
+    row("rate shift at the full-scale rate", "Hz", "rate-table",
+        ("shift_at_max_rate_hz.drive", "shift_at_max_rate_hz"),
+        None if gain is None else gain * 1500.0 / 360.0)  # fmt: skip
     row("operating mode split", "Hz", "rate-table", ("mismatch_hz",), None)
     row(
         "drive-mode scale factor",

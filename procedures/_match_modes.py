@@ -7,7 +7,12 @@ mode with a DC bias on that mode's electrode (the sidewall for the sense mode, t
 electrode for the drive mode): ``Δf ≈ −f0 ε0 A V² / (2 k g³)``, linear in ``V²``.
 
 Protocol. Each mode is located alone with the thesis's pure-AC 3ω probe (``probe_vpk`` at
-f0/2 on its own electrode, the tuning bias held on the tuned electrode). The first tuning
+f0/2 on its own electrode, the tuning bias held on the tuned electrode). The modes are
+matched where the circular drive will run them: the sidewall probe's amplitude is the one
+that balances the motion of both axes (:func:`procedures.blocks.balance_ratio` of the fits,
+as the circular drive sets it), because the AC's own ⟨V²⟩ spring softens each mode too (at
+equal probes the cantilever's split moved by ~1 Hz once the side ran at its balanced
+amplitude: 0.05 linewidth, enough to bend the orbit's line by 4 % FS). The first tuning
 voltage comes from the catalog's softening law; each next one from the secant of the measured
 split against ``V²``. It stops when ``|split| <= tolerance_linewidths`` linewidths, records
 every iteration (``/entry/iterations``) and the tuning voltage, and refuses (before setting
@@ -30,6 +35,7 @@ from procedures._shared_options import shared
 from procedures.blocks import (
     Probe,
     Progress,
+    balance_ratio,
     configure_detection,
     locate,
     open_run,
@@ -61,7 +67,7 @@ class MatchModesConfig:
         ),
     )
     tolerance_linewidths: float = field(
-        default=0.05,
+        default=0.01,
         metadata=param("--tolerance-linewidths", "", "stop when |split| is below this"),
     )
     max_iterations: int = field(
@@ -112,23 +118,31 @@ class _Session:
     side: Probe
     sweeps: tuple[DataStream, DataStream]
     iterations: DataStream
+    side_vpk: float = 0.0  # the sidewall probe: the balanced amplitude once it is known
 
 
 def _split(s: _Session, electrode: str, vdc: float, k: int) -> tuple[float, float, float]:
-    """Locate both modes alone with the tuning bias ``vdc`` on ``electrode``."""
+    """Locate both modes alone with the tuning bias ``vdc`` on ``electrode``; the sidewall
+    probe's amplitude then balances the two fits' motion (for the next locate)."""
     st, cfg, spec, dev = s.station, s.cfg, s.spec, s.spec.id
     f: dict[str, float] = {}
-    for name, probe, el, sweep in (
-        ("drive", s.bottom, "bottom", s.sweeps[0]),
-        ("sense", s.side, "side", s.sweeps[1]),
+    fits = []
+    for name, probe, el, sweep, vpk in (
+        ("drive", s.bottom, "bottom", s.sweeps[0], cfg.probe_vpk),
+        ("sense", s.side, "side", s.sweeps[1], s.side_vpk or cfg.probe_vpk),
     ):
         other = "side" if el == "bottom" else "bottom"
         st.set_drive(dev, vdc_v=vdc if other == electrode else 0.0, vac_pk_v=0.0, electrode=other)
         bias = vdc if el == electrode else 0.0
-        st.set_drive(dev, vdc_v=bias, vac_pk_v=cfg.probe_vpk, electrode=el)
+        st.check_drive(dev, vdc_v=bias, vac_pk_v=vpk, electrode=el)
+        st.set_drive(dev, vdc_v=bias, vac_pk_v=vpk, electrode=el)
         st.hf2.set_oscillator(probe.osc, spec.mode(name).f0_hz / probe.divisor)
-        f[name] = locate(st, probe, spec, name, sweep=sweep, avg_tc=cfg.avg_tc).f0_hz
+        fits.append(locate(st, probe, spec, name, sweep=sweep, avg_tc=cfg.avg_tc))
+        f[name] = fits[-1].f0_hz
         st.set_drive(dev, vdc_v=bias, vac_pk_v=0.0, electrode=el)
+    side_used = s.side_vpk or cfg.probe_vpk
+    ratio, _, _ = balance_ratio(fits[0], fits[1], bottom_vpk=cfg.probe_vpk, side_vpk=side_used)
+    s.side_vpk = cfg.probe_vpk * ratio
     split = f["sense"] - f["drive"]
     s.iterations.append(
         iteration=[k], tune_vdc=[vdc], f_drive=[f["drive"]], f_sense=[f["sense"]], split=[split]
@@ -153,7 +167,8 @@ def _probes(station: Station, cfg: MatchModesConfig) -> tuple[Probe, Probe]:
 
 def _next_voltage(s: _Session, electrode: str, v2: float) -> float:
     """``sqrt(v2)``, refused above the electrode's limit less the probe amplitude."""
-    lim = s.station.die_voltage_limit_v(s.spec.id, electrode) - s.cfg.probe_vpk
+    amp = s.side_vpk if electrode == "side" and s.side_vpk else s.cfg.probe_vpk
+    lim = s.station.die_voltage_limit_v(s.spec.id, electrode) - amp
     v = math.sqrt(max(v2, 0.0))
     if v > lim:
         # not an InterlockError ("nothing was sent"): the probes have driven the die by now
@@ -186,7 +201,8 @@ def run_match_modes(
         )  # fmt: skip
         configure_detection(station, bottom, cfg.current_gain_v_per_a)
         report(0.0, "locating both modes without a tuning bias")
-        f_d, f_s, split0 = _split(s, "side", 0.0, 0)
+        _split(s, "side", 0.0, 0)  # equal probes: the balanced sidewall amplitude
+        f_d, f_s, split0 = _split(s, "side", 0.0, 0)  # the split at the balanced amplitude
         electrode = "side" if split0 > 0 else "bottom"
         sign = 1.0 if split0 > 0 else -1.0
         slope = softening_hz_per_v2(spec, electrode)  # of the tuned-down mode's frequency
@@ -216,6 +232,7 @@ def run_match_modes(
             "converged": Result(abs(split) <= cfg.tolerance_linewidths * lw, None),
             "softening_hz_per_v2": Result(slope, "Hz/V^2"),
             "probe_vpk": Result(cfg.probe_vpk, "V"),
+            "side_probe_vpk": Result(s.side_vpk, "V"),
         }
         run.write_results(results)
         report(1.0, f"split {split:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")

@@ -409,9 +409,11 @@ class RateTableOutcome:
 def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, float]:
     """DC biases at the die of a run: (bottom electrode, sidewall electrode; 0 unless dual).
 
-    Bottom: ``vdc_v`` or 20 % of the catalog pull-in; sidewall: ``sense_vdc_v`` or 75 % of
-    its interlock limit. With ``dual`` and defaults, the pair must leave the two biased
-    modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths and
+    Circular drive: ``vdc_v`` and ``sense_vdc_v`` are the tuning biases that matched the
+    modes (``labgyro run match-modes``: ``tune_vdc_v`` on its ``tuned_electrode``), 0 when
+    not given (pure AC). Linear drive: bottom ``vdc_v`` or 20 % of the catalog pull-in;
+    sidewall ``sense_vdc_v`` or 75 % of its interlock limit. With ``dual`` and defaults, the
+    pair must leave the two biased modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths and
     :data:`MIN_BIASED_SPLIT_HZ` apart (:func:`biased_split_hz`): the largest sidewall
     fraction (75 % ... 40 %: below, its 1ω motional current drowns in the feedthrough) with
     the first bottom fraction of 20, 15, 10, 25, 30, 35 % that does. The cantilever keeps
@@ -423,7 +425,11 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
     """
     spec = station.device_spec(cfg.device)
     if cfg.drive == "circular":
-        return 0.0, 0.0  # pure AC
+        # pure AC, plus the tuning bias of a mode-matching run (match-modes) if given
+        return (
+            0.0 if cfg.vdc_v is None else float(cfg.vdc_v),
+            0.0 if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v),
+        )
     bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.25, 0.3, 0.35)
     vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
     if not cfg.dual:
@@ -506,8 +512,8 @@ def _prepare(station: Station, cfg: RateTableConfig, out_path: Path, resume: boo
     circular: tuple[Probe, Probe] | None = None
     if cfg.drive == "circular":
         vac = cfg.circular_vpk
-        for electrode in ("bottom", "side"):
-            station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac, electrode=electrode)
+        for electrode, bias in (("bottom", vdc), ("side", vdc_s)):
+            station.check_drive(cfg.device, vdc_v=bias, vac_pk_v=vac, electrode=electrode)
         circular = circular_probes(station, cfg.device)
     probe = (
         circular[0]
@@ -760,6 +766,7 @@ def _lock(s: _Session, sweeps: dict[str, DataStream]) -> _Tracking:
         tm, orbit = lock_circular(
             station, plan.spec, plan.circular[0], plan.circular[1],
             bottom_vpk=cfg.circular_vpk, orbit=cfg.orbit,
+            bottom_vdc_v=plan.vdc_v, side_vdc_v=plan.sense_vdc_v,
             current_gain_v_per_a=cfg.current_gain_v_per_a, bandwidth_hz=cfg.bandwidth_hz,
             range_linewidths=cfg.range_linewidths, lock_timeout_s=cfg.lock_timeout_s,
             sweeps=sweeps, report=report,

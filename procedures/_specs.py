@@ -10,7 +10,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from labgyro.analysis import analyze_rate_table
+import numpy as np
+
+from labgyro.analysis import analyze_rate_table, rate_table_warnings
+from labgyro.catalog import CatalogError
+from labgyro.catalog import device as catalog_device
 from labgyro.run import RunFile
 from procedures._match_modes import MatchModesConfig, run_match_modes
 from procedures._rate_table import RateTableConfig, run_rate_table
@@ -47,7 +51,30 @@ def analyze_rate_table_run(rf: RunFile) -> dict[str, Any]:
         direction=st.get("direction"),
     )
     out: dict[str, Any] = res.to_dict()
+    out["warnings"] = _rate_table_rederived_warnings(rf, res, st)
     return out
+
+
+def _rate_table_rederived_warnings(rf: RunFile, res: Any, steps: dict[str, Any]) -> list[str]:
+    """The validity checks the run made (``rate_table_warnings``), re-derived from the file:
+    the drive from its settings, the linewidth and angular gain from the catalog record of
+    its die, the unlocked time from the steps' ``unlocked_s`` (issue 16: the re-analysis
+    carries the same warnings as the run)."""
+    dev = str(rf.sample.get("id") or rf.sample.get("name") or rf.settings.get("device") or "")
+    try:
+        spec = catalog_device(dev)
+    except CatalogError:
+        return [f"device {dev!r} not in the catalog: validity not re-derived"]
+    mode = spec.mode("drive")
+    gain = spec.gyro.get("angular_gain")
+    unlocked = steps.get("unlocked_s")
+    return rate_table_warnings(
+        res,
+        drive=str(rf.settings.get("drive") or "linear"),
+        linewidth_hz=mode.f0_hz / mode.q_initial,
+        angular_gain=float(gain) if gain else None,
+        unlocked_s=float(np.nansum(unlocked)) if unlocked is not None else 0.0,
+    )
 
 
 def _thermal_results(outcome: Any, device: str) -> dict[str, Any]:

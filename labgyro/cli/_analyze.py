@@ -6,8 +6,11 @@ killed run included): the output says what was computed (``analysis``), from whi
 zero-rate file, which has no registered re-analysis, gets the Allan analysis of its
 recorded series here: the block means (``/entry/blocks``) if present, else the raw
 ``/entry/zero_rate`` samples averaged into uniform blocks (the poll timing is not
-uniform), with the taus the procedure uses (from 1/BW up). Exit codes: 0 analysed (also
-partly, see ``not_computed``), 3 not a run file, 4 nothing could be computed.
+uniform), with the taus the procedure uses (from 1/BW up). The validity checks are
+re-derived too (``warnings``: the rate table's and the zero-rate's own, the generic ones for
+the others), beside the run's (``stored_warnings``, ``warnings_as_stored``). Exit codes:
+0 analysed (also partly, see ``not_computed``), 3 not a run file, 4 nothing could be
+computed.
 """
 
 from __future__ import annotations
@@ -127,12 +130,47 @@ def analyze_zero_rate(rf: Any) -> dict[str, Any]:
         {f"{k}_err": summary[f"{k}_err"] for k in keys if summary.get(f"{k}_err") is not None}
     )
     out["record_s"] = float(values.size * period)
+    out["warnings"] = _zero_rate_rederived_warnings(rf, summary, sf)
     out["analysis_source"] = (
         f"{source}; scale factor {sf:.6g} Hz/(°/s); taus from {tau_min:.3g} s "
         f"({'1/PLL bandwidth' if bw and tau_min > period else 'the block period'}) up to a "
         "fifth of the record"
     )
     return out
+
+
+def _zero_rate_rederived_warnings(rf: Any, summary: dict[str, Any], sf: float) -> list[str]:
+    """The run's validity checks (``zero_rate_warnings``) on the re-analysis: the record's
+    length and the scale factor's source from the settings, the unlocked time from the
+    stored results."""
+    from labgyro.analysis import zero_rate_warnings
+
+    duration = _setting(rf, "duration_s")
+    source = rf.settings.get("scale_factor_source")
+    unlocked = rf.results.get("unlocked_s")
+    unlocked_s = float(unlocked.value) if unlocked is not None else 0.0
+    return zero_rate_warnings(
+        summary,
+        duration_s=duration if duration is not None else float("nan"),
+        scale_factor_hz_per_dps=sf,
+        scale_factor_source=str(source) if source else "given",
+        unlocked_s=unlocked_s if math.isfinite(unlocked_s) else 0.0,
+    )
+
+
+def _warnings_out(out: dict[str, Any], rf: Any) -> None:
+    """``warnings`` of the re-analysis (its procedure's checks, or the generic ones on the
+    re-analysis and the stored results), the run's own (``stored_warnings``) and whether
+    they agree (``warnings_as_stored``)."""
+    from procedures import generic_warnings, warnings_list
+
+    stored_plain = {k: r.value for k, r in rf.results.items()}
+    if "warnings" not in out:
+        out["warnings"] = generic_warnings({**stored_plain, **out})
+    if "warnings" in stored_plain:
+        stored = warnings_list(stored_plain)
+        out["stored_warnings"] = stored
+        out["warnings_as_stored"] = stored == out["warnings"]
 
 
 def _recorded_vs(out: dict[str, Any], rf: Any, keys: list[str]) -> None:
@@ -184,6 +222,8 @@ def analyze_file(path: str) -> dict[str, Any]:
             )
         except (ValueError, KeyError, IndexError) as exc:
             not_computed["analysis"] = f"{type(exc).__name__}: {exc}"
+    if "analysis" not in not_computed:
+        _warnings_out(out, rf)
     if rf.procedure == "zero-rate":
         _recorded_vs(
             out, rf, ["arw_deg_per_sqrt_h", "bias_instability_deg_per_h", "bias_instability_tau_s"]

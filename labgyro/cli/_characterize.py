@@ -96,6 +96,10 @@ def _station_factory(args: argparse.Namespace) -> Any:
         q_state = getattr(step_cfg, "q_state", None)
         if args.sim and isinstance(q_state, str):
             sim["q_state"] = q_state
+        if args.sim:
+            # the HF2 MF option: the rate-table step's circular drive (both electrodes on
+            # one oscillator); a real bench without it gets the linear drive
+            sim["hf2_options"] = ("PLL", "PID", "MF")
         return station_for(args, list(devices), **sim)
 
     return factory

@@ -155,6 +155,8 @@ def lock_circular(
     report: Progress,
     avg_tc: float = 400.0,
     max_mismatch_linewidths: float = 0.1,
+    bottom_vdc_v: float = 0.0,
+    side_vdc_v: float = 0.0,
 ) -> tuple[TrackedMode, CircularDrive]:
     """Locate both modes alone, balance the amplitudes, drive the orbit, lock PLL 1 on it.
 
@@ -164,7 +166,10 @@ def lock_circular(
     1e-4 already bends the line by ~1 mHz at full scale). Raises
     :class:`CircularDriveError` when the located modes are more than
     ``max_mismatch_linewidths`` linewidths apart (an orbit of unmatched modes is not
-    circular: its frequency does not follow k·Ω/360).
+    circular: its frequency does not follow k·Ω/360). ``bottom_vdc_v`` and ``side_vdc_v``
+    are DC tuning biases held on each electrode throughout (a measured mode matching,
+    ``procedures.run_match_modes``; the interlock must have accepted them with the AC): they
+    soften the higher mode onto the lower one; the forces at f0 stay the AC's ``C1·A²/4``.
     """
     dev = spec.id
     # both electrodes' feedthrough and the orbit's current share the port: at 0.8 Vpk and
@@ -174,11 +179,12 @@ def lock_circular(
     sign = ORBITS[orbit]
     # -- each mode alone, same amplitude, its own oscillator
     hf2.route_output(side.output, osc=side.osc, phase_deg=0.0)
+    station.set_drive(dev, vdc_v=side_vdc_v, vac_pk_v=0.0, electrode="side")  # the tuning bias
     report(0.02, "circular drive: locating the bottom (drive) mode alone")
     hf2.set_oscillator(bottom.osc, spec.mode("drive").f0_hz / bottom.divisor)
-    station.set_drive(dev, vdc_v=0.0, vac_pk_v=bottom_vpk)
+    station.set_drive(dev, vdc_v=bottom_vdc_v, vac_pk_v=bottom_vpk)
     fit_b = locate(station, bottom, spec, "drive", sweep=sweeps["sweep"], avg_tc=avg_tc)
-    station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0)
+    station.set_drive(dev, vdc_v=bottom_vdc_v, vac_pk_v=0.0)
     report(0.1, "circular drive: locating the sidewall (sense) mode alone")
     # a first pass at the bottom's amplitude, then one at the balanced amplitude: equal
     # motion on both axes, so the side's (weaker) 3ω current is read as well as it can be
@@ -186,10 +192,10 @@ def lock_circular(
     ratio = rel = r3 = math.nan
     hf2.set_oscillator(side.osc, fit_b.f0_hz / side.divisor)
     for k in range(2):
-        station.check_drive(dev, vdc_v=0.0, vac_pk_v=side_probe_vpk, electrode="side")
-        station.set_drive(dev, vdc_v=0.0, vac_pk_v=side_probe_vpk, electrode="side")
+        station.check_drive(dev, vdc_v=side_vdc_v, vac_pk_v=side_probe_vpk, electrode="side")
+        station.set_drive(dev, vdc_v=side_vdc_v, vac_pk_v=side_probe_vpk, electrode="side")
         fit_s = locate(station, side, spec, "sense", sweep=sweeps["sweep_sense"], avg_tc=avg_tc)
-        station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0, electrode="side")
+        station.set_drive(dev, vdc_v=side_vdc_v, vac_pk_v=0.0, electrode="side")
         ratio, rel, r3 = balance_ratio(fit_b, fit_s, bottom_vpk=bottom_vpk, side_vpk=side_probe_vpk)
         side_probe_vpk = bottom_vpk * ratio
         if k == 0:
@@ -197,7 +203,7 @@ def lock_circular(
     side_vpk = bottom_vpk * ratio
     lw = fit_b.f0_hz / fit_b.q
     if abs(fit_s.f0_hz - fit_b.f0_hz) > max_mismatch_linewidths * lw:
-        station.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0)
+        station.set_drive(dev, vdc_v=bottom_vdc_v, vac_pk_v=0.0)
         raise CircularDriveError(
             hf2.name,
             "circular drive",
@@ -206,13 +212,13 @@ def lock_circular(
             "a circular orbit needs matched modes (match them, or use the linear drive "
             "with dual tracking and the split model)",
         )
-    station.check_drive(dev, vdc_v=0.0, vac_pk_v=side_vpk, electrode="side")
+    station.check_drive(dev, vdc_v=side_vdc_v, vac_pk_v=side_vpk, electrode="side")
     # -- the orbit: side output on oscillator 1, voltage 45° (force 90°) ahead or behind
     phase = 45.0 * sign
     hf2.route_output(side.output, osc=bottom.osc, phase_deg=phase)
     hf2.set_oscillator(bottom.osc, 0.5 * (fit_b.f0_hz + fit_s.f0_hz) / bottom.divisor)
-    station.set_drive(dev, vdc_v=0.0, vac_pk_v=bottom_vpk)
-    station.set_drive(dev, vdc_v=0.0, vac_pk_v=side_vpk, electrode="side")
+    station.set_drive(dev, vdc_v=bottom_vdc_v, vac_pk_v=bottom_vpk)
+    station.set_drive(dev, vdc_v=side_vdc_v, vac_pk_v=side_vpk, electrode="side")
     report(0.2, f"circular drive ({orbit}): locating the orbit's mode")
     fit_c = locate(station, bottom, spec, "drive", sweep=sweeps["sweep_circular"])  # 40 tc
     lock = lock_mode(
@@ -236,7 +242,7 @@ def lock_circular(
         ratio_3w=r3,
         balance_rel_err=rel,
     )
-    return TrackedMode(lock, fit_c, "drive", "bottom", 0.0, bottom_vpk, None), drive
+    return TrackedMode(lock, fit_c, "drive", "bottom", bottom_vdc_v, bottom_vpk, None), drive
 
 
 def circular_results(drive: CircularDrive) -> dict[str, Any]:

@@ -32,7 +32,7 @@ def test_the_sidewall_bias_brings_the_sense_mode_onto_the_drive_mode(matched: An
     assert r["tuned_electrode"] == "side"
     assert r["initial_split_hz"] == pytest.approx(9.0, abs=1.0)
     assert r["converged"] is True
-    assert abs(r["split_linewidths"]) <= 0.05
+    assert abs(r["split_linewidths"]) <= 0.01
     # the tuning voltage follows the softening law: split0 = a V² (within 15 %)
     v_law = math.sqrt(r["initial_split_hz"] / softening_hz_per_v2(spec, "side"))
     assert r["tune_vdc_v"] == pytest.approx(v_law, rel=0.15)
@@ -41,7 +41,7 @@ def test_the_sidewall_bias_brings_the_sense_mode_onto_the_drive_mode(matched: An
     it = rf.data["iterations"]
     assert it["iteration"][0] == 0 and it["tune_vdc"][0] == 0.0
     assert it["split"][-1] == pytest.approx(r["split_hz"])
-    assert len(it["split"]) == r["iterations"] + 1
+    assert len(it["split"]) == r["iterations"] + 2  # iteration 0 twice: equal, then balanced probes
     # the simulator's truth: the modes under the recorded bias are matched
     truth = st.bench.dies[DEV].model
     from sim_backend._gyro import ElectrodeDrive
