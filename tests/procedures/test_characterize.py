@@ -1,0 +1,85 @@
+"""characterize's rate-table step: the circular drive on the modes its match-modes step
+matched, holding the measured tuning bias (issue 16), or the linear drive when it cannot."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import pytest
+
+from labgyro.catalog import device
+from procedures import DEFAULT_STEPS, CharacterizeConfig
+from procedures._characterize import (
+    CharacterizeOutcome,
+    _rate_table_settings,
+    _summary,
+)
+
+DEV = "cantilever-1"
+
+
+def _station(mf: bool, sense_output: int | None = 1) -> Any:
+    return SimpleNamespace(
+        hf2=SimpleNamespace(has_mf=mf),
+        wiring=lambda d: SimpleNamespace(sense_output=sense_output),
+    )
+
+
+def _outcome(tmp_path: Path, **mm: Any) -> CharacterizeOutcome:
+    out = CharacterizeOutcome(index=tmp_path / "index.json")
+    res = {"converged": True, "tuned_electrode": "side", "tune_vdc_v": 3.54, **mm}
+    out.steps.append(
+        {"step": "match-modes", "device": DEV, "status": "completed", "results": res}
+    )
+    return out
+
+
+def test_the_default_sequence_matches_the_modes_before_the_rate_table() -> None:
+    steps = list(DEFAULT_STEPS)
+    assert steps.index("match-modes") == steps.index("rate-table") - 1
+    assert CharacterizeConfig(devices=(DEV,)).rate_dwell_s == 30.0
+
+
+@pytest.mark.parametrize(("electrode", "key"), [("side", "sense_vdc_v"), ("bottom", "vdc_v")])
+def test_a_converged_match_gives_the_circular_drive_its_tuning_bias(
+    tmp_path: Path, electrode: str, key: str
+) -> None:
+    cfg = CharacterizeConfig(devices=(DEV,))
+    out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25)
+    s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
+    assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25}
+
+
+def test_without_mf_or_a_converged_match_the_linear_dual_drive(tmp_path: Path) -> None:
+    cfg = CharacterizeConfig(devices=(DEV,))
+    no_mf = _rate_table_settings(_station(mf=False), cfg, DEV, _outcome(tmp_path))
+    assert no_mf == {"dwell_s": 30.0, "dual": True}
+    failed = _outcome(tmp_path, converged=False)
+    assert _rate_table_settings(_station(mf=True), cfg, DEV, failed)["dual"] is True
+    alone = _rate_table_settings(_station(mf=True, sense_output=None), cfg, DEV, None)
+    assert alone == {"dwell_s": 30.0, "dual": False}
+
+
+def test_circular_rate_table_rows_name_their_protocol() -> None:
+    spec = device(DEV)
+    res = {
+        "drive": "circular",
+        "scale_factor_hz_per_dps": 0.002768,
+        "shift_at_max_rate_hz": 4.153,
+        "nonlinearity_ppm_fs": 1910.0,
+        "warnings": ["nonlinearity 1910 ppm FS is above the thesis's 0.05 % FS (500 ppm)"],
+    }
+    mm = {"initial_split_hz": 8.97, "tune_vdc_v": 3.54, "split_hz": -0.03}
+    steps = [
+        {"step": "match-modes", "status": "completed", "results": mm},
+        {"step": "rate-table", "status": "completed", "results": res},
+    ]
+    rows = {r["quantity"]: r for r in _summary(spec, steps)}
+    shift = rows["rate shift at the full-scale rate"]
+    assert shift["catalog"] == pytest.approx(spec.gyro["angular_gain"] * 1500 / 360)
+    assert "modes matched by a measured DC tuning bias" in shift["note"]
+    assert "above the thesis's 0.05 % FS" in rows["nonlinearity"]["note"]
+    assert rows["tuning bias (match-modes)"]["measured"] == 3.54
+    assert rows["mode split before matching"]["catalog"] == pytest.approx(9.0, abs=0.5)
