@@ -70,9 +70,9 @@ ALL_STEPS = (
     "zero-rate",
     "thermal",
 )
-#: the thesis's sequence but the thermal step (six hours of plateaus: ``--steps ... thermal``);
-#: a step whose instrument the station lacks (table, hot plate) is skipped
-DEFAULT_STEPS = ("three-omega", "softening", "ringdown", "match-modes", "rate-table", "zero-rate")
+#: the thesis's sequence (thermal: 6 h 20 min of lab plateaus, ~30 s of CPU for two dies on
+#: the simulated bench); a step whose instrument the station lacks (table, plate) is skipped
+DEFAULT_STEPS = ALL_STEPS
 
 
 @dataclass(frozen=True)
@@ -396,6 +396,9 @@ def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | N
         leaf = parts[-1]
         if isinstance(cur, dict) and isinstance(cur.get(leaf), int | float):
             err = cur.get(_err_key(leaf))
+            if err is None and "_" in leaf:  # tcf_ppm_per_c -> tcf_err_ppm_per_c
+                head, tail = leaf.split("_", 1)
+                err = cur.get(f"{head}_err_{tail}")
             v = float(cur[leaf])
             return v, float(err) if isinstance(err, int | float) else None
     return None, None
@@ -447,6 +450,8 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
         src = results.get("scale_factor_source")
         if isinstance(src, str) and src:
             notes.append(f"deg/h through the scale factor: {src}")
+    if step == "thermal" and quantity.startswith("f(T)"):
+        notes.append(_THERMAL_F_NOTE)
     if kind == PREDICTION:
         notes.extend(str(w) for w in results.get("warnings") or [])
     return notes
@@ -460,6 +465,14 @@ _CIRCULAR_NOTE = (
     "tracked): the bench-realizable protocol nearest the thesis that gives its linear "
     "k*rate/360; the thesis's single-electrode drive on modes 9 Hz apart cannot (its response "
     "is the split model's, even in the rate)"
+)
+
+
+#: Why the absolute f(T) is not Table 6.4's (docs/decisions.md, the thermal drive).
+_THERMAL_F_NOTE = (
+    "Table 6.4 is the simulated die's mechanical f(T) (calibrated input), measured by the "
+    "thesis at 10 V pk pure AC; this protocol biases each die at 25 % of its pull-in (1w), "
+    "whose electrostatic softening is the offset; the TCF chord is the figure to compare"
 )
 
 
@@ -573,6 +586,10 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     tcf_ref = None if thermal is None else _chord_ppm_per_c(thermal)
     row("TCF (chord)", "ppm/degC", "thermal", ("tcf_chord_ppm_per_c",), tcf_ref, cal)
     row("TCF (LS slope)", "ppm/degC", "thermal", ("tcf_ppm_per_c",), None, cal)
+    f_cat = None if thermal is None or not list(thermal.f_hz) else float(thermal.f_hz[0])
+    row("f(T) at the first plateau (absolute)", "Hz", "thermal", ("f_ref_hz",), f_cat, cal)
+    q_cat = None if thermal is None or not list(thermal.q) else float(thermal.q[0])
+    row("Q at the first plateau", "", "thermal", ("q_ref",), q_cat, cal)
     return rows
 
 

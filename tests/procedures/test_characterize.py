@@ -30,14 +30,13 @@ def _station(mf: bool, sense_output: int | None = 1) -> Any:
 def _outcome(tmp_path: Path, **mm: Any) -> CharacterizeOutcome:
     out = CharacterizeOutcome(index=tmp_path / "index.json")
     res = {"converged": True, "tuned_electrode": "side", "tune_vdc_v": 3.54, **mm}
-    out.steps.append(
-        {"step": "match-modes", "device": DEV, "status": "completed", "results": res}
-    )
+    out.steps.append({"step": "match-modes", "device": DEV, "status": "completed", "results": res})
     return out
 
 
 def test_the_default_sequence_matches_the_modes_before_the_rate_table() -> None:
     steps = list(DEFAULT_STEPS)
+    assert steps[-1] == "thermal"  # the thesis sequence, thermal included
     assert steps.index("match-modes") == steps.index("rate-table") - 1
     assert CharacterizeConfig(devices=(DEV,)).rate_dwell_s == 30.0
 
@@ -83,3 +82,27 @@ def test_circular_rate_table_rows_name_their_protocol() -> None:
     assert "above the thesis's 0.05 % FS" in rows["nonlinearity"]["note"]
     assert rows["tuning bias (match-modes)"]["measured"] == 3.54
     assert rows["mode split before matching"]["catalog"] == pytest.approx(9.0, abs=0.5)
+
+
+def test_thermal_rows_compare_like_with_like() -> None:
+    """The chord is compared with Table 6.4's chord; the absolute f(T) is a calibrated input
+    whose offset (the protocol's DC softening) the note names; the LS slope keeps its error."""
+    spec = device(DEV)
+    res = {
+        "tcf_chord_ppm_per_c": -1.584,
+        "tcf_ppm_per_c": -1.671,
+        "tcf_err_ppm_per_c": 0.058,
+        "f_ref_hz": 39804.42,
+        "f_ref_err_hz": 0.12,
+        "q_ref": 14.65,
+    }
+    rows = {r["quantity"]: r for r in _summary(spec, [{"step": "thermal",
+                                                         "status": "completed",
+                                                         "results": res}])}  # fmt: skip
+    assert rows["TCF (chord)"]["catalog"] == pytest.approx(-1.55, abs=0.01)
+    assert rows["TCF (LS slope)"]["error"] == 0.058
+    f = rows["f(T) at the first plateau (absolute)"]
+    assert f["catalog"] == pytest.approx(40195.437) and f["kind"] == "calibrated input"
+    assert f["relative_difference"] == pytest.approx((39804.42 - 40195.437) / 40195.437)
+    assert "25 % of its pull-in" in f["note"] and "TCF chord" in f["note"]
+    assert rows["Q at the first plateau"]["catalog"] == pytest.approx(14.7)
