@@ -57,6 +57,7 @@ from procedures._thermal import (
     ThermalOutcome,
     analyze_thermal_run,
     run_thermal,
+    thermal_warnings,
 )
 from procedures._three_omega import (
     ThreeOmegaConfig,
@@ -137,6 +138,7 @@ __all__ = [
     "run_track",
     "run_zero_rate",
     "softened_frequency_hz",
+    "thermal_warnings",
     "unregister_procedure",
     "warnings_list",
 ]

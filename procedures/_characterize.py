@@ -452,6 +452,8 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
             notes.append(f"deg/h through the scale factor: {src}")
     if step == "thermal" and quantity.startswith("f(T)"):
         notes.append(_THERMAL_F_NOTE)
+    if step == "thermal" and quantity == "TCF (LS slope)":  # a line that may not fit
+        notes.extend(str(w) for w in results.get("warnings") or [])
     if kind == PREDICTION:
         notes.extend(str(w) for w in results.get("warnings") or [])
     return notes

@@ -23,7 +23,12 @@ from procedures._ringdown import RingdownConfig, analyze_ringdown, run_ringdown
 from procedures._softening import SofteningConfig, analyze_softening, run_softening
 from procedures._spectrum import SpectrumConfig, analyze_spectrum, run_spectrum
 from procedures._sweep import SweepConfig, analyze_sweep, run_sweep
-from procedures._thermal import ThermalConfig, analyze_thermal_run, run_thermal
+from procedures._thermal import (
+    ThermalConfig,
+    analyze_thermal_run,
+    run_thermal,
+    thermal_warnings,
+)
 from procedures._three_omega import ThreeOmegaConfig, analyze_three_omega, run_three_omega
 from procedures._track import TrackConfig, run_track
 from procedures._zero_rate import ZeroRateConfig, run_zero_rate
@@ -78,7 +83,10 @@ def _rate_table_rederived_warnings(rf: RunFile, res: Any, steps: dict[str, Any])
 
 
 def _thermal_results(outcome: Any, device: str) -> dict[str, Any]:
-    return dict(outcome.devices.get(device, {}))
+    """One die's thermal results, with that die's warnings (``thermal_warnings``)."""
+    res = dict(outcome.devices.get(device, {}))
+    res["warnings"] = thermal_warnings({device: res})
+    return res
 
 
 _HF2 = frozenset({"hf2"})

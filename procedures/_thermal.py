@@ -99,6 +99,7 @@ from procedures.blocks import (
     cool_down,
     driven,
     dwell,
+    generic_warnings,
     heater_off,
     measure_die,
     plate_band,
@@ -106,6 +107,7 @@ from procedures.blocks import (
     start_plate,
     swept_die,
     wait_reach,
+    warning_results,
 )
 
 __all__ = [
@@ -115,6 +117,7 @@ __all__ = [
     "ThermalOutcome",
     "analyze_thermal_run",
     "run_thermal",
+    "thermal_warnings",
 ]
 
 #: The thesis plateaus (Table 6.4), °C.
@@ -942,6 +945,7 @@ def _write_results(
     run = s.run
     devices_out, analyses = _analyze_rows(s.rows, s.cfg.devices)
     run.write_results(_results(devices_out, s.time_saved_s))
+    run.write_results(warning_results(thermal_warnings(devices_out)))
     suspended = [x.duration_s for x in run.suspensions if math.isfinite(x.end_s)]
     run.write_results(
         {
@@ -951,6 +955,24 @@ def _write_results(
         }
     )
     return devices_out, analyses
+
+
+def thermal_warnings(per_device: dict[str, dict[str, Any]]) -> list[str]:
+    """The figures of each die's thermal analysis outside their validity: the generic checks
+    (:func:`procedures.generic_warnings`) and a TCF line that does not fit its plateaus
+    (the error is then widened; the chord and quadratic TCF describe the curve), each
+    prefixed with the die's id."""
+    out: list[str] = []
+    for dev, res in per_device.items():
+        out += [f"{dev}: {w}" for w in generic_warnings(res) if "lack_of_fit" not in w]
+        if res.get("linear_lack_of_fit"):
+            chi2, dof = res.get("linear_chi2"), res.get("linear_dof")
+            red = f" (chi2/dof = {chi2 / dof:.4g})" if chi2 is not None and dof else ""
+            out.append(
+                f"{dev}: the TCF line does not fit the plateaus{red}: f(T) is curved; its error "
+                "is widened by the excess scatter, the chord and quadratic TCF describe it"
+            )
+    return out
 
 
 # --------------------------------------------------------------------------------------

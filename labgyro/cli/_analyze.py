@@ -162,9 +162,11 @@ def _warnings_out(out: dict[str, Any], rf: Any) -> None:
     """``warnings`` of the re-analysis (its procedure's checks, or the generic ones on the
     re-analysis and the stored results), the run's own (``stored_warnings``) and whether
     they agree (``warnings_as_stored``)."""
-    from procedures import generic_warnings, warnings_list
+    from procedures import generic_warnings, thermal_warnings, warnings_list
 
     stored_plain = {k: r.value for k, r in rf.results.items()}
+    if "warnings" not in out and isinstance(out.get("devices"), dict):  # thermal, per die
+        out["warnings"] = thermal_warnings(out["devices"])
     if "warnings" not in out:
         out["warnings"] = generic_warnings({**stored_plain, **out})
     if "warnings" in stored_plain:

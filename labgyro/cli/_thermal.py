@@ -104,25 +104,8 @@ def cmd_thermal(args: argparse.Namespace, spec: Any = None) -> int:
     return _run(args, cfg, out)
 
 
-def _thermal_warnings(per_device: dict[str, dict[str, Any]]) -> list[str]:
-    """The generic checks of each die's results, and a TCF line that does not fit its plateaus."""
-    from procedures import generic_warnings
-
-    out: list[str] = []
-    for dev, res in per_device.items():
-        out += [f"{dev}: {w}" for w in generic_warnings(res) if "lack_of_fit" not in w]
-        if res.get("linear_lack_of_fit"):
-            chi2, dof = res.get("linear_chi2"), res.get("linear_dof")
-            red = f" (chi2/dof = {chi2 / dof:.4g})" if chi2 is not None and dof else ""
-            out.append(
-                f"{dev}: the TCF line does not fit the plateaus{red}: f(T) is curved; its error "
-                "is widened by the excess scatter, the chord and quadratic TCF describe it"
-            )
-    return out
-
-
 def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
-    from procedures import annotate_warnings, run_thermal
+    from procedures import annotate_warnings, run_thermal, thermal_warnings
 
     devices = tuple(cfg.devices)
     station = station_for(args, list(devices), q_state=cfg.q_state, hotplate=True)
@@ -161,7 +144,7 @@ def _run(args: argparse.Namespace, cfg: Any, out: Path) -> int:
             "lab_time_s": station.clock.now() - lab0,
             "wall_time_s": time.perf_counter() - t0,
         }
-        result["warnings"] = _thermal_warnings(per_device)
+        result["warnings"] = thermal_warnings(per_device)
         annotate_warnings(out, result["warnings"])
         if truth:
             result["sim_truth"] = truth
