@@ -548,7 +548,8 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
     row("tuning bias (match-modes)", "V", "match-modes", ("tune_vdc_v",), None)
     row("mode split after matching", "Hz", "match-modes", ("split_hz",), None)
     gain = spec.gyro.get("angular_gain")
-    row("angular gain (split model)", "", "rate-table", ("angular_gain",), gain)
+    # the split model's k (linear dual drive) or 360·|K| of the one circular mode tracked
+    row("angular gain", "", "rate-table", ("angular_gain",), gain)
     row("rate shift at the full-scale rate", "Hz", "rate-table",
         ("shift_at_max_rate_hz.drive", "shift_at_max_rate_hz"),
         None if gain is None else gain * 1500.0 / 360.0)  # fmt: skip
