@@ -478,6 +478,21 @@ _THERMAL_F_NOTE = (
 )
 
 
+def _fallback_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> list[str]:
+    """Why a rate-table step ran the linear drive although the sequence matched the modes
+    (match-modes did not converge): the rows then describe the split model's response."""
+    if rate.get("drive") == "circular" or not match or match.get("converged") is not False:
+        return []
+    split, lw = match.get("split_hz"), match.get("split_linewidths")
+    if not isinstance(split, int | float) or not isinstance(lw, int | float):
+        return []
+    return [
+        f"match-modes did not converge (modes {split:+.3g} Hz = {lw:+.2g} linewidth apart "
+        f"after {match.get('iterations')} iterations): the linear drive with dual tracking ran "
+        "instead of the circular drive, so the thesis's linear k*rate/360 is not measured here"
+    ]
+
+
 def _budget_rows(row: Callable[..., None], noise: Mapping[str, Any]) -> None:
     """The noise budget at the operating point (physics; its limiting term in the step's
     results, ``budget_limiting_term``): what the measured curve is compared with."""
@@ -519,6 +534,8 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
             return
         dev = None if not ref or not math.isfinite(v) else (v - ref) / ref
         notes = _row_notes(quantity, step, by[step], kind)
+        if step == "rate-table":
+            notes[:0] = _fallback_note(by[step], by.get("match-modes"))
         rows.append(
             {
                 "quantity": quantity,

@@ -106,3 +106,17 @@ def test_thermal_rows_compare_like_with_like() -> None:
     assert f["relative_difference"] == pytest.approx((39804.42 - 40195.437) / 40195.437)
     assert "25 % of its pull-in" in f["note"] and "TCF chord" in f["note"]
     assert rows["Q at the first plateau"]["catalog"] == pytest.approx(14.7)
+
+
+def test_a_match_that_did_not_converge_is_named_on_the_rate_rows() -> None:
+    spec = device("crab-leg-2")
+    mm = {"converged": False, "split_hz": 0.0927, "split_linewidths": 0.0161, "iterations": 6}
+    res = {"drive": "linear", "angular_gain": 1.09, "shift_at_max_rate_hz": -0.0097}
+    steps = [
+        {"step": "match-modes", "status": "completed", "results": mm},
+        {"step": "rate-table", "status": "completed", "results": res},
+    ]
+    rows = {r["quantity"]: r for r in _summary(spec, steps)}
+    note = rows["rate shift at the full-scale rate"]["note"]
+    assert note.startswith("match-modes did not converge (modes +0.0927 Hz")
+    assert "after 6 iterations" in note
