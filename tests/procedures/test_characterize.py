@@ -1,18 +1,29 @@
-"""procedures.run_characterize's resume: which steps are kept, resumed in place or run again
-(the earlier file kept aside), and the index it reads (refused before anything is written)."""
+"""procedures.run_characterize: its resume (which steps are kept, resumed in place or run
+again, the earlier file kept aside; the index it reads, refused before anything is written),
+and its rate-table step: the circular drive on the modes its match-modes step matched, holding
+the measured tuning bias (issue 16), or the linear drive when it cannot."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import pytest
 
+from labgyro.catalog import device
 from labgyro.core import SimClock, StationConfigError
 from labgyro.run import Run
-from procedures import CharacterizeConfig, read_characterize_index
-from procedures._characterize import CharacterizeOutcome, _again, _kept, _write_index
+from procedures import DEFAULT_STEPS, CharacterizeConfig, read_characterize_index
+from procedures._characterize import (
+    CharacterizeOutcome,
+    _again,
+    _kept,
+    _rate_table_settings,
+    _summary,
+    _write_index,
+)
 
 
 class _Station:
@@ -78,3 +89,108 @@ def test_the_index_read_back_and_its_refusals(tmp_path: Path) -> None:
         (tmp_path / "index.json").write_text(text)
         with pytest.raises(StationConfigError, match="--resume: cannot read it"):
             read_characterize_index(tmp_path)
+
+
+DEV = "cantilever-1"
+
+
+def _station(mf: bool, sense_output: int | None = 1) -> Any:
+    return SimpleNamespace(
+        hf2=SimpleNamespace(has_mf=mf),
+        wiring=lambda d: SimpleNamespace(sense_output=sense_output),
+    )
+
+
+def _outcome(tmp_path: Path, **mm: Any) -> CharacterizeOutcome:
+    out = CharacterizeOutcome(index=tmp_path / "index.json")
+    res = {"converged": True, "tuned_electrode": "side", "tune_vdc_v": 3.54, **mm}
+    out.steps.append({"step": "match-modes", "device": DEV, "status": "completed", "results": res})
+    return out
+
+
+def test_the_default_sequence_matches_the_modes_before_the_rate_table() -> None:
+    steps = list(DEFAULT_STEPS)
+    assert steps[-1] == "thermal"  # the thesis sequence, thermal included
+    assert steps.index("match-modes") == steps.index("rate-table") - 1
+    assert CharacterizeConfig(devices=(DEV,)).rate_dwell_s == 30.0
+
+
+@pytest.mark.parametrize(("electrode", "key"), [("side", "sense_vdc_v"), ("bottom", "vdc_v")])
+def test_a_converged_match_gives_the_circular_drive_its_tuning_bias(
+    tmp_path: Path, electrode: str, key: str
+) -> None:
+    cfg = CharacterizeConfig(devices=(DEV,))
+    out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25)
+    s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
+    assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25}
+
+
+def test_without_mf_or_a_converged_match_the_linear_dual_drive(tmp_path: Path) -> None:
+    cfg = CharacterizeConfig(devices=(DEV,))
+    no_mf = _rate_table_settings(_station(mf=False), cfg, DEV, _outcome(tmp_path))
+    assert no_mf == {"dwell_s": 30.0, "dual": True}
+    failed = _outcome(tmp_path, converged=False)
+    assert _rate_table_settings(_station(mf=True), cfg, DEV, failed)["dual"] is True
+    alone = _rate_table_settings(_station(mf=True, sense_output=None), cfg, DEV, None)
+    assert alone == {"dwell_s": 30.0, "dual": False}
+
+
+def test_circular_rate_table_rows_name_their_protocol() -> None:
+    spec = device(DEV)
+    res = {
+        "drive": "circular",
+        "scale_factor_hz_per_dps": 0.002768,
+        "shift_at_max_rate_hz": 4.153,
+        "nonlinearity_ppm_fs": 1910.0,
+        "warnings": ["nonlinearity 1910 ppm FS is above the thesis's 0.05 % FS (500 ppm)"],
+    }
+    mm = {"initial_split_hz": 8.97, "tune_vdc_v": 3.54, "split_hz": -0.03}
+    steps = [
+        {"step": "match-modes", "status": "completed", "results": mm},
+        {"step": "rate-table", "status": "completed", "results": res},
+    ]
+    rows = {r["quantity"]: r for r in _summary(spec, steps)}
+    shift = rows["rate shift at the full-scale rate"]
+    assert shift["catalog"] == pytest.approx(spec.gyro["angular_gain"] * 1500 / 360)
+    assert "modes matched by a measured DC tuning bias" in shift["note"]
+    assert "above the thesis's 0.05 % FS" in rows["nonlinearity"]["note"]
+    assert rows["tuning bias (match-modes)"]["measured"] == 3.54
+    assert rows["mode split before matching"]["catalog"] == pytest.approx(9.0, abs=0.5)
+
+
+def test_thermal_rows_compare_like_with_like() -> None:
+    """The chord is compared with Table 6.4's chord; the absolute f(T) is a calibrated input
+    whose offset (the protocol's DC softening) the note names; the LS slope keeps its error."""
+    spec = device(DEV)
+    res = {
+        "tcf_chord_ppm_per_c": -1.584,
+        "tcf_ppm_per_c": -1.671,
+        "tcf_err_ppm_per_c": 0.058,
+        "f_ref_hz": 39804.42,
+        "f_ref_err_hz": 0.12,
+        "q_ref": 14.65,
+    }
+    rows = {r["quantity"]: r for r in _summary(spec, [{"step": "thermal",
+                                                         "status": "completed",
+                                                         "results": res}])}  # fmt: skip
+    assert rows["TCF (chord)"]["catalog"] == pytest.approx(-1.55, abs=0.01)
+    assert rows["TCF (LS slope)"]["error"] == 0.058
+    f = rows["f(T) at the first plateau (absolute)"]
+    assert f["catalog"] == pytest.approx(40195.437) and f["kind"] == "calibrated input"
+    assert f["relative_difference"] == pytest.approx((39804.42 - 40195.437) / 40195.437)
+    assert "25 % of its pull-in" in f["note"] and "TCF chord" in f["note"]
+    assert rows["Q at the first plateau"]["catalog"] == pytest.approx(14.7)
+
+
+def test_a_match_that_did_not_converge_is_named_on_the_rate_rows() -> None:
+    spec = device("crab-leg-2")
+    mm = {"converged": False, "split_hz": 0.0927, "split_linewidths": 0.0161, "iterations": 6}
+    res = {"drive": "linear", "angular_gain": 1.09, "shift_at_max_rate_hz": -0.0097}
+    steps = [
+        {"step": "match-modes", "status": "completed", "results": mm},
+        {"step": "rate-table", "status": "completed", "results": res},
+    ]
+    rows = {r["quantity"]: r for r in _summary(spec, steps)}
+    note = rows["rate shift at the full-scale rate"]["note"]
+    assert note.startswith("match-modes did not converge (modes +0.0927 Hz")
+    assert "after 6 iterations" in note
