@@ -34,6 +34,7 @@ from procedures.blocks import (
     locate,
     lock_mode,
     open_run,
+    overload_guard,
     plain_results,
     progress_or_silent,
     start_agc,
@@ -243,7 +244,8 @@ def _record(station: Station, track: DataStream, locks: list[Lock], cfg: TrackCo
     unlocked_s = 0.0
     while station.clock.now() - t_lock < cfg.duration_s - 1e-12:
         chunk = min(cfg.poll_s, cfg.duration_s - (station.clock.now() - t_lock))
-        rec = station.hf2.record(demods, chunk, poll_s=chunk)
+        with overload_guard(station, {lk.probe.input: lk.probe.output for lk in locks}):
+            rec = station.hf2.record(demods, chunk, poll_s=chunk)
         ok = [station.hf2.loops.pll_status(lk.pll).locked for lk in locks]
         if not all(ok):
             unlocked_s += chunk

@@ -540,6 +540,16 @@ class HF2LI:
     def _adcselect(self, demod: int) -> int:
         return int(self.device.demods[demod].adcselect())
 
+    def check_inputs(self, inputs: Sequence[int], during: str) -> None:
+        """Raise :class:`InstrumentError` on ``sigins/<i>`` when one of ``inputs`` clipped
+        since its flag was last read (``status/flags/adcclip/<i>``, latched by the HF2).
+
+        The check :meth:`record` and the sweeps make, for a step that reads the input
+        otherwise (a PLL's lock flag, a sample); off with :attr:`check_overload` like theirs.
+        """
+        if self.check_overload:
+            self._check_overload([i for i in inputs if 0 <= i < N_INPUTS], during)
+
     def _check_overload(self, inputs: Sequence[int], during: str) -> None:
         for i in inputs:
             if self.input_overloaded(i):

@@ -63,6 +63,7 @@ from procedures.blocks._lock import (
     lock_mode,
     loop_settle_s,
 )
+from procedures.blocks._overload import overload_context, overload_guard
 from procedures.blocks._plate import (
     PLATE_SUSPENDER,
     PlateauNotReachedError,
@@ -234,6 +235,8 @@ __all__ = [
     "measure_overview",
     "mech_freq",
     "open_run",
+    "overload_context",
+    "overload_guard",
     "pass_directions",
     "plain_results",
     "plan_table",

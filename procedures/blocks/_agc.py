@@ -6,6 +6,7 @@ import numpy as np
 
 from labgyro.station import Station
 from procedures.blocks._lock import Lock
+from procedures.blocks._overload import overload_context
 
 __all__ = [
     "start_agc",
@@ -33,7 +34,8 @@ def start_agc(
     gain = station.config.drive_gain_v_per_v(lock.probe.output)
     vac_max_hf2 = (station.die_voltage_limit_v(device_id, electrode) - abs(vdc_v)) / gain
     amp = out.amplitude_vpk
-    rec = station.hf2.record([lock.demod], max(0.1, 20 * lock.design.tc_s))[lock.demod]
+    with overload_context(station, lock.probe.output, lock.probe.input):
+        rec = station.hf2.record([lock.demod], max(0.1, 20 * lock.design.tc_s))[lock.demod]
     r_now = float(np.mean(np.hypot(rec.x_v, rec.y_v)))
     half = min(amp * min(1.0, max_fraction), vac_max_hf2 - amp)
     if half <= 0 or r_now <= 0:

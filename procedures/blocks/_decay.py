@@ -11,6 +11,7 @@ import numpy as np
 from labgyro.analysis import ResonanceFit
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import Probe
 
 __all__ = [
@@ -85,5 +86,6 @@ def record_free_decay(
     feedthrough vanishes) and record ``duration_s`` of the free decay."""
     t_off = station.clock.now()
     station.set_drive(device_id, vdc_v=vdc_v, vac_pk_v=0.0, electrode=electrode)
-    rec = station.hf2.record([probe.demod], duration_s)[probe.demod]
+    with overload_context(station, probe.output, probe.input):
+        rec = station.hf2.record([probe.demod], duration_s)[probe.demod]
     return Decay(rec.time_s - t_off, rec.x_v, rec.y_v)

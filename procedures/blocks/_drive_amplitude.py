@@ -21,6 +21,7 @@ import numpy as np
 from drivers.zurich import SweepResult
 from labgyro.catalog import DeviceSpec
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import Probe, gap_fraction_3w, mech_freq
 from procedures.blocks._sweeps import coarse_search, timing
 
@@ -99,7 +100,8 @@ def read_3w(
         harmonic=probe.harmonic,
     )
     station.clock.sleep(settle_taus * tau + 15 * tc)
-    s = station.hf2.record([probe.demod], 20 * tc)[probe.demod]
+    with overload_context(station, probe.output, probe.input):
+        s = station.hf2.record([probe.demod], 20 * tc)[probe.demod]
     return complex(float(np.mean(s.x_v)), float(np.mean(s.y_v)))
 
 

@@ -17,6 +17,7 @@ from drivers.keysight import N9010A, SpectrumTrace
 from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import Probe
 from procedures.blocks._sweeps import timing
 
@@ -242,7 +243,8 @@ def hf2_harmonic_readout(
             d, input=probe.input, osc=probe.osc, tc_s=tc, rate_hz=rate, harmonic=h
         )
     station.clock.sleep(15.0 * tc)  # filters settled (4th order: < 1e-4 after 15 tc)
-    streams = station.hf2.record(list(demods.values()), tcs * tc)
+    with overload_context(station, probe.output, probe.input):
+        streams = station.hf2.record(list(demods.values()), tcs * tc)
     out: dict[int, complex] = {}
     for h, d in demods.items():
         s = streams[d]

@@ -21,6 +21,7 @@ from labgyro.catalog import DeviceSpec
 from labgyro.core import LabgyroError
 from labgyro.run import DataStream, Run, Suspender
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import Probe
 from procedures.blocks._sweeps import append_sweep, locate_mode
 
@@ -115,11 +116,13 @@ def lock_mode(
         setpoint_deg=setpoint,
     )
     timeout = lock_timeout_s if lock_timeout_s is not None else 20.0 / design.bandwidth_hz
-    while station.clock.now() - t_start < timeout:
+    locked = False
+    while not locked and station.clock.now() - t_start < timeout:
         station.clock.sleep(0.02)
-        if station.hf2.loops.pll_status(pll).locked:
-            break
-    else:
+        locked = station.hf2.loops.pll_status(pll).locked
+    with overload_context(station, probe.output, probe.input):  # a clipped lock is none
+        station.hf2.check_inputs([probe.input], f"while PLL {pll} was locking")
+    if not locked:
         raise RuntimeError(
             f"{where}: the PLL did not lock within {timeout:.2g} s "
             f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"

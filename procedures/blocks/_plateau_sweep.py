@@ -26,6 +26,7 @@ from labgyro.analysis import ResonanceFit, fit_resonance
 from labgyro.catalog import DeviceSpec
 from labgyro.run import DataStream
 from labgyro.station import Station
+from procedures.blocks._overload import overload_context
 from procedures.blocks._probe import Probe, dc_bias_probe, mech_freq
 from procedures.blocks._sweeps import edge_background, search_range_hz
 
@@ -230,7 +231,8 @@ def driven(station: Station, die: SweptDie) -> Iterator[None]:
     station.hf2.set_oscillator(die.probe.osc, die.f_guess_hz)
     station.set_drive(die.device, vdc_v=die.vdc_v, vac_pk_v=die.vac_pk_v)
     try:
-        yield
+        with overload_context(station, die.probe.output, die.probe.input):
+            yield
     finally:
         station.hf2.configure_output(die.probe.output, amplitude_vpk=0.0, offset_v=0.0, on=False)
 

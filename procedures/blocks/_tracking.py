@@ -14,6 +14,7 @@ from drivers.zurich import DemodStream
 from labgyro.run import Run
 from labgyro.station import Station
 from procedures.blocks._lock import Lock, LockGuard
+from procedures.blocks._overload import overload_guard
 
 __all__ = [
     "BlockMeans",
@@ -124,7 +125,8 @@ class TrackedRecording:
         hf2 = self.station.hf2
         chunk = min(self.poll_s, self.duration_s - self.done_s())
         demods = [lk.demod for lk in self.locks]
-        rec = hf2.record(demods, chunk, poll_s=chunk)
+        with overload_guard(self.station, {lk.probe.input: lk.probe.output for lk in self.locks}):
+            rec = hf2.record(demods, chunk, poll_s=chunk)
         if self.guard is not None:
             ok, over = self.guard.poll()
         else:
