@@ -18,7 +18,10 @@ modal form instead, which stays exact while only the frequency and amplitude mov
   scales with the PID's amplitude, a line at another oscillator rotates with the phase
   difference, the HF2TA gain and the input noise are those of the open-loop path;
 * the demodulator filters, the PLL (:mod:`sim_backend.zi._pll` semantics) and the PID run
-  at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`.
+  at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`;
+* the ADC's clipping is the open-loop path's (:meth:`SimHF2LI.clip_factor`): the lines of
+  a clipping input are scaled by its factor, held over chunks of :data:`CLIP_CHUNK_S` while
+  an input is within 4x of its range, and the overload flag latches the same way.
 
 The plan is rebuilt at every :meth:`FastLoop.advance` (each poll), so rate, temperature and
 the static deflection follow the bench. What the modal form cannot hold — a die in contact,
@@ -63,6 +66,9 @@ MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 #: departure the plan is rebuilt (every 20 ms of a 1000 °/s² ramp)
 RATE_REPLAN_DPS = 20.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
+#: chunk length while an input is within 4x of its range: the ADC clip factor is held over
+#: a chunk (the open-loop path holds it over a loop step of 1-5 ms)
+CLIP_CHUNK_S = 5e-3
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
@@ -216,9 +222,13 @@ class FastLoop:
         dt = plan.dt
         k = self._kernel_arrays(plan)
         n_d, m_n = len(plan.demods), len(plan.lam)
+        v = hf2.nodes.values
+        d_input = np.array([int(v[f"demods/{d}/adcselect"]) for d in plan.demods])
         # -- run in chunks
         while hf2.t_s < t1 - 1e-15:
-            n = int(min(MAX_STEPS, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
+            clip, near = self._clip_state(d_input)
+            n_max = MAX_STEPS if not near else max(1, round(CLIP_CHUNK_S / dt))
+            n = int(min(n_max, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
             step = min(dt, t1 - hf2.t_s) if n == 1 else dt
             rate_d, replan = self._rate_departure(plan, hf2.t_s, n, step)
             n = rate_d.size
@@ -241,7 +251,8 @@ class FastLoop:
             run_kernel(
                 n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
                 dlam, kick, k.mode_first, k.g_rate, rate_d, k.r_mode, k.r_vec, k.t_dem,
-                k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef, k.t_out, k.t_pow, k.t_dvec,
+                k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef * clip[k.t_dem], k.t_out, k.t_pow,
+                k.t_dvec,
                 k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
                 k.amp_max, k.pll_i, k.pll_f, k.pll_s, k.pid_i, k.pid_f, k.pid_s,
                 z_out, f_out, ymax, unlocked,
@@ -261,6 +272,19 @@ class FastLoop:
                     att.die.rate_dps = plan.rate_dps + float(rate_d[-1])
             if replan or any(a.die.contact for a in hf2.attachments):
                 return
+
+    def _clip_state(self, d_input: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Per plan demodulator, what the ADC's clipping leaves of its input's fundamental
+        (:meth:`SimHF2LI.clip_factor`, which also latches the overload flag), and whether
+        an input is within 4x of its range (then chunks of :data:`CLIP_CHUNK_S`)."""
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        factor = {i: hf2.clip_factor(i) for i in (0, 1)}
+        near = any(
+            factor[i] < 1.0 or hf2.input_peak_v(i) >= 0.25 * float(v[f"sigins/{i}/range"])
+            for i in set(d_input.tolist()) & {0, 1}
+        )
+        return np.array([factor.get(int(i), 1.0) for i in d_input]), near
 
     def _rate_departure(self, plan: _Plan, t0: float, n: int, dt: float) -> tuple[np.ndarray, bool]:
         """The table rate's departure from the plan's at each step's midpoint (°/s), cut

@@ -462,7 +462,6 @@ class SimHF2LI:
             self._advance_to(t1)
         elif not (
             self.fast_loops
-            and not any(self.clip_factor(i) < 1.0 for i in (0, 1))  # no ADC clipping there
             and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
         ):
             for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
@@ -571,8 +570,7 @@ class SimHF2LI:
         loop_demods = {int(v[f"plls/{p}/demodselect"]) for p in plls}
         loop_demods |= {int(v[f"pids/{q}/inputchannel"]) for q in pids}
         demods = sorted(set(self._active_demods()) | loop_demods)
-        clipping = any(self.clip_factor(i) < 1.0 for i in (0, 1))
-        if self.fast_loops and not clipping:  # the compiled stepper has no ADC clipping
+        if self.fast_loops:  # the compiled stepper (ADC clipping included)
             tcs = [float(v[f"demods/{d}/timeconstant"]) for d in demods]
             rates = [float(v[f"demods/{d}/rate"]) for d in demods]
             dt = min(1e-3, min((1.0 / r for r in rates if r > 0), default=1e-3), min(tcs) / 4.0)

@@ -364,3 +364,39 @@ def test_two_factor_lines_run_compiled_and_agree_with_the_open_loop_path() -> No
     assert why == ""
     assert abs(f_fast - f_open) < 4 * math.hypot(sem_fast, sem_open)
     assert 0.5 < sem_fast / sem_open < 2.5
+
+
+def test_an_over_range_input_clips_alike_on_both_paths(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A locked PLL, then the input range dropped to a third of the input's peak: both paths
+    see the clipped sine's fundamental (the same factor of the unclipped R), latch
+    ``status/flags/adcclip/0`` and keep tracking (clipping keeps the phase); the compiled
+    path does it in the kernel (no fallback to the open-loop steps)."""
+    from sim_backend.zi._fastloop import FastLoop
+
+    runs: list[int] = []
+    original = FastLoop._run
+    monkeypatch.setattr(FastLoop, "_run", lambda self, *a: runs.append(1) or original(self, *a))
+    out = {}
+    for fast in (True, False):
+        bench, truth = _cantilever(fast, seed=5)
+        f0, q = truth["f_drive_hz"], truth["q"]
+        _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+        _track(bench, 0, 0.5)
+        r_free = abs(_mean_z(bench, 0, 0.3, 30))
+        assert bench.hf2.get("status/flags/adcclip/0") == 0
+        peak = bench.hf2.input_peak_v(0)
+        bench.hf2.set("sigins/0/range", peak / 3.0)
+        runs.clear()
+        f = _track(bench, 0, 0.5)
+        r_clip = abs(_mean_z(bench, 0, 0.3, 30))
+        if fast:
+            assert runs, "the compiled stepper did not run while the input clipped"
+            assert bench.hf2.fastloop.last_decline == ""
+        r = 1.0 / 3.0
+        expect = (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
+        assert r_clip / r_free == pytest.approx(expect, rel=0.03)
+        assert bench.hf2.get("status/flags/adcclip/0") == 1  # latched ...
+        assert bench.hf2.nodes.values["plls/0/locked"] == 1
+        out[fast] = (f[-20:].mean(), r_clip / r_free)
+    assert out[True][0] == pytest.approx(out[False][0], abs=0.05)
+    assert out[True][1] == pytest.approx(out[False][1], rel=0.02)
