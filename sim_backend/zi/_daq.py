@@ -236,17 +236,14 @@ class SimDAQModule(SimModule):
             v = v - _lowpass(v, t, float(self._values["/bandwidth"]))
         hyst = abs(float(self._values["/hysteresis"]))
         edge = int(self._values["/edge"])
-        above = v > level + hyst / 2
-        below = v < level - hyst / 2
-        state = _ffill(above.astype(int) - below.astype(int))
-        change = np.flatnonzero(state[1:] != state[:-1]) + 1
-        hits = [
-            i
-            for i in change
-            if state[i - 1] != 0
-            and ((edge & 1 and state[i] == 1) or (edge & 2 and state[i] == -1))
-            and t[i] >= self._t_next - self._delay()
-        ]
+        # the vendor's hysteresis: a positive edge fires where the signal crosses the level
+        # and re-arms once it has been below level - hysteresis (a negative edge mirrored)
+        found: list[int] = []
+        if edge & 1:
+            found += _edges(v > level, v < level - hyst)
+        if edge & 2:
+            found += _edges(v < level, v > level + hyst)
+        hits = sorted(i for i in found if t[i] >= self._t_next - self._delay())
         if not hits:
             return None
         self._values["/triggered"] = 1
@@ -372,6 +369,13 @@ def _ffill(state: np.ndarray) -> np.ndarray:
     idx = np.where(state != 0, np.arange(state.size), 0)
     np.maximum.accumulate(idx, out=idx)
     return np.asarray(state[idx])
+
+
+def _edges(fire: np.ndarray, arm: np.ndarray) -> list[int]:
+    """Indices where ``fire`` starts after ``arm`` held (state ±1, carried forward)."""
+    state = _ffill(fire.astype(int) - (arm & ~fire).astype(int))
+    change = np.flatnonzero(state[1:] != state[:-1]) + 1
+    return [int(i) for i in change if state[i - 1] == -1 and state[i] == 1]
 
 
 def _lowpass(v: np.ndarray, t: np.ndarray, bandwidth_hz: float) -> np.ndarray:

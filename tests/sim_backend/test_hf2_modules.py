@@ -310,3 +310,17 @@ def test_toolkit_module_wrappers_reach_the_simulated_modules() -> None:
     ds = session.modules.device_settings
     ds.command("save")
     assert ds.command() == "save"
+
+
+def test_daq_edge_hysteresis_is_the_vendors() -> None:
+    """A positive edge fires where the signal crosses ``level`` and re-arms only once it has
+    been below ``level - hysteresis`` (the vendor's definition), not a band centred on the
+    level: 0.8 after a trigger at 0.9 / 0.3 does not re-arm, 0.2 does."""
+    import numpy as np
+
+    from sim_backend.zi._daq import _edges
+
+    v = np.array([0.0, 1.0, 0.8, 1.0, 0.2, 1.0])
+    level, hyst = 0.9, 0.3
+    assert _edges(v > level, v < level - hyst) == [1, 5]
+    assert _edges(-v > -0.5, -v < -0.5 - hyst) == [4]  # a negative edge at 0.5, mirrored
