@@ -42,7 +42,7 @@ from procedures import (
     run_track,
     run_zero_rate,
 )
-from sim_backend import simulated_station
+from sim_backend import SimulatedStation, simulated_station
 
 DEV = "cantilever-1"
 PAIR = (DEV, "crab-leg-2")
@@ -102,7 +102,7 @@ CASES: dict[str, tuple[dict[str, bool], tuple[str, ...], Runner]] = {
 }
 
 
-def slip_input_range(station: Station, after: str | None = None) -> list[str]:
+def slip_input_range(station: SimulatedStation, after: str | None = None) -> list[str]:
     """Drop both inputs' range on the bench at the first append (to ``after`` if given)."""
     hit: list[str] = []
 
@@ -118,7 +118,7 @@ def slip_input_range(station: Station, after: str | None = None) -> list[str]:
     return hit
 
 
-def hf2_outputs_off(st: Station) -> bool:
+def hf2_outputs_off(st: SimulatedStation) -> bool:
     v = st.bench.hf2.nodes.values
     return all(
         int(v[f"sigouts/{o}/on"]) == 0 and int(v[f"plls/{o}/enable"]) == 0 for o in (0, 1)
@@ -130,7 +130,13 @@ def test_an_input_overload_fails_the_procedure_naming_input_and_drive(
     name: str, tmp_path: Path
 ) -> None:
     options, dies, runner = CASES[name]
-    st = simulated_station(list(dies), seed=1, **options)
+    st = simulated_station(
+        list(dies),
+        seed=1,
+        table=options.get("table", False),
+        hotplate=options.get("hotplate", False),
+        spectrum=options.get("spectrum", False),
+    )
     hit = slip_input_range(st)
     path = tmp_path / f"{name}.h5"
     with pytest.raises(InstrumentError) as err:

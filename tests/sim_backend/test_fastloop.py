@@ -10,6 +10,7 @@ tracked frequency is compared with the true one without any fitting in between.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -375,8 +376,13 @@ def test_an_over_range_input_clips_alike_on_both_paths(monkeypatch: pytest.Monke
 
     runs: list[int] = []
     original = FastLoop._run
-    monkeypatch.setattr(FastLoop, "_run", lambda self, *a: runs.append(1) or original(self, *a))
-    out = {}
+
+    def counted(self: FastLoop, *args: Any) -> None:
+        runs.append(1)
+        original(self, *args)
+
+    monkeypatch.setattr(FastLoop, "_run", counted)
+    out: dict[bool, tuple[float, float]] = {}
     for fast in (True, False):
         bench, truth = _cantilever(fast, seed=5)
         f0, q = truth["f_drive_hz"], truth["q"]
