@@ -401,3 +401,10 @@ class SimDataStreamingModule(SimDAQModule):
         super().__init__(server)
         self._values["/type"] = 0
         self._values["/endless"] = 1
+
+    def execute(self) -> None:
+        """Start streaming; without ``device`` set, the device of the subscribed signals
+        (the streaming module needs no ``device``: its example never sets it)."""
+        if not str(self._values["/device"]).strip("/") and self._subs:
+            self._values["/device"] = str(next(iter(self._subs))).strip("/").split("/")[0]
+        super().execute()

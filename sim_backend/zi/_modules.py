@@ -178,7 +178,11 @@ class SimModule:
 
     # ---------------------------------------------------------------- running
     def subscribe(self, path: str) -> None:
-        """Record this node while running."""
+        """Record this node while running (a list: each of its nodes, as zhinst.core)."""
+        if isinstance(path, list | tuple):
+            for one in path:
+                self.subscribe(one)
+            return
         p = str(path).lower()
         if p not in self._subs:
             self._subs.append(p)

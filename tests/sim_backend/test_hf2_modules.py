@@ -324,3 +324,20 @@ def test_daq_edge_hysteresis_is_the_vendors() -> None:
     level, hyst = 0.9, 0.3
     assert _edges(v > level, v < level - hyst) == [1, 5]
     assert _edges(-v > -0.5, -v < -0.5 - hyst) == [4]  # a negative edge at 0.5, mirrored
+
+
+def test_a_module_subscribes_a_list_of_nodes_as_zhinst_core() -> None:
+    """``module.subscribe([a, b])`` (what the toolkit's data-streaming example sends) records
+    each node, and the streaming module takes its device from them when none is set."""
+    from sim_backend import SimBench
+
+    bench = SimBench()
+    conn = bench.hf2_connection()
+    conn.connectDevice("dev1234", "USB")
+    mod = conn.dataStreamingModule()
+    paths = ["/dev1234/demods/0/sample.x", "/dev1234/demods/0/sample.y"]
+    mod.subscribe(paths)
+    assert mod._subs == paths
+    conn.set("/dev1234/demods/0/enable", 1)
+    mod.execute()
+    assert mod.get("device", flat=True)["/device"] in ("dev1234", ["dev1234"])
