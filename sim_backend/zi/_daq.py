@@ -198,17 +198,25 @@ class SimDAQModule(SimModule):
             t0 = self._t_next if typ == 0 else self._trigger_time()
             if t0 is None:
                 break
-            t1 = t0 + float(self._values["/duration"])
+            t1 = t0 + self._segment_s(t0)
             if not self._covered(t1):
                 break
             self._cut_segment(t0, t1)
             self._segments += 1
             holdoff = float(self._values["/holdoff/time"])
             self._t_next = t1 if typ == 0 else max(t1, t0 - self._delay() + holdoff)
-            count = max(1, int(self._values["/count"]))
-            if not int(self._values["/endless"]) and self._segments >= count:
+            if self._acquired():
                 self._stop()
         self._trim()
+
+    def _segment_s(self, t0: float) -> float:
+        """Length of the segment starting at ``t0``: ``duration``."""
+        return float(self._values["/duration"])
+
+    def _acquired(self) -> bool:
+        """All segments are in: ``count`` of them unless ``endless``."""
+        count = max(1, int(self._values["/count"]))
+        return not int(self._values["/endless"]) and self._segments >= count
 
     def _delay(self) -> float:
         return float(self._values["/delay"]) if int(self._values["/type"]) else 0.0
@@ -391,16 +399,47 @@ def _lowpass(v: np.ndarray, t: np.ndarray, bandwidth_hz: float) -> np.ndarray:
     return out
 
 
+#: block length of the data streaming module (what one read can lag behind the stream)
+STREAM_BLOCK_S = 0.1
+
+
 class SimDataStreamingModule(SimDAQModule):
     """``dataStreamingModule``: continuous acquisition of the subscribed signals (the Data
     Acquisition module with ``type`` 0 and ``endless`` 1 on the same nodes)."""
 
     NAME = "dataStreamingModule"
+    #: the DAQ module's nodes and ``save/saveonly`` (record to file, nothing kept to read)
+    NODES: ClassVar[dict[str, tuple[str, Any, str]]] = {
+        **_DAQ_NODES,
+        "/save/saveonly": ("Integer", 0, "None"),
+    }
 
     def __init__(self, server: SimHF2Connection) -> None:
         super().__init__(server)
         self._values["/type"] = 0
         self._values["/endless"] = 1
+        self._values["/duration"] = 0.0  # endless until a duration is set
+
+    def _segment_s(self, t0: float) -> float:
+        """Blocks of :data:`STREAM_BLOCK_S`, the last one cut at ``duration`` (0: endless),
+        so that a read while streaming returns what has come in."""
+        total = float(self._values["/duration"])
+        if total <= 0.0:
+            return STREAM_BLOCK_S
+        return max(1e-6, min(STREAM_BLOCK_S, self._t_exec + total - t0))
+
+    def _acquired(self) -> bool:
+        """``duration`` streamed (never with duration 0)."""
+        total = float(self._values["/duration"])
+        return total > 0.0 and self._t_next >= self._t_exec + total - 1e-9
+
+    def progress(self) -> np.ndarray:
+        """Time streamed over ``duration`` (0 while endless)."""
+        self._update()
+        total = float(self._values["/duration"])
+        if not self._running:
+            return np.array([1.0])
+        return np.array([0.0 if total <= 0 else min(1.0, (self._t_next - self._t_exec) / total)])
 
     def execute(self) -> None:
         """Start streaming; without ``device`` set, the device of the subscribed signals
@@ -408,3 +447,31 @@ class SimDataStreamingModule(SimDAQModule):
         if not str(self._values["/device"]).strip("/") and self._subs:
             self._values["/device"] = str(next(iter(self._subs))).strip("/").split("/")[0]
         super().execute()
+
+    def read(self, flat: bool = False) -> dict[str, Any]:
+        """Samples since the last read on one grid per device, as the real module returns
+        them: ``/<dev>/timestamp`` (the grid of the fastest signal, clockbase ticks) and one
+        1-D array per subscribed signal, linearly interpolated onto it."""
+        segs = super().read(flat)
+        series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for p, parts in segs.items():
+            ts = np.concatenate([np.ravel(s["timestamp"]) for s in parts]).astype(np.uint64)
+            vals = np.concatenate([np.ravel(s["value"]) for s in parts])
+            series[p] = (ts, vals)
+        out: dict[str, Any] = {}
+        for dev in sorted({p.strip("/").split("/")[0] for p in series}):
+            mine = {p: sv for p, sv in series.items() if p.strip("/").split("/")[0] == dev}
+            grid = max((sv[0] for sv in mine.values()), key=lambda a: a.size)
+            out[f"/{dev}/timestamp"] = grid
+            for p, (ts, vals) in mine.items():
+                same = ts.size == grid.size and bool(np.all(ts == grid))
+                out[p] = vals if same else np.interp(grid.astype(float), ts.astype(float), vals)
+        return out
+
+    def finish(self) -> None:
+        """Stop streaming; with ``save/saveonly`` the acquired samples go to the file."""
+        super().finish()
+        if int(self._values["/save/saveonly"]):
+            done, self._done = self._done, {}
+            if done:
+                save_results(self._values, done, "dataStreamingModule")

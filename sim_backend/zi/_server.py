@@ -83,6 +83,8 @@ class SimHF2Connection:
         self._host = host
         self._port = port
         self._connected: set[str] = set()
+        #: ``disconnect`` was called: every further call is refused, as zhinst.core's
+        self._closed = False
         #: This connection's listener key on the demodulators (one buffer per connection).
         self._sub = f"user{id(self)}"
         #: Samples buffered before an ``unsubscribe``, kept for the next poll.
@@ -154,6 +156,8 @@ class SimHF2Connection:
         """Record the call, bring a client's time up to its wall clock, then let the fault
         injector raise, delay or pass it."""
         self.calls.append((name, args))
+        if self._closed:
+            raise RuntimeError("ZIAPIException: the session is disconnected from the data server")
         if self.client is not None:
             self.client.sync(self.speed_now)
         self.faults.before_call(name)
@@ -241,6 +245,14 @@ class SimHF2Connection:
         if interface.upper() != "USB":
             raise RuntimeError(f"ZIAPIException: HF2 devices connect over USB, not {interface}")
         self._connected.add(self.hf2.serial)
+
+    def disconnect(self) -> None:
+        """End this session with the data server (the device stays connected to it, for
+        other sessions); every further call on this connection is refused."""
+        self._log("disconnect")
+        for d in self.hf2.demods:
+            d.listeners.pop(self._sub, None)
+        self._closed = True
 
     def disconnectDevice(self, serial: str) -> None:
         """Disconnect."""

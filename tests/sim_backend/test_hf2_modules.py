@@ -326,18 +326,41 @@ def test_daq_edge_hysteresis_is_the_vendors() -> None:
     assert _edges(-v > -0.5, -v < -0.5 - hyst) == [4]  # a negative edge at 0.5, mirrored
 
 
-def test_a_module_subscribes_a_list_of_nodes_as_zhinst_core() -> None:
-    """``module.subscribe([a, b])`` (what the toolkit's data-streaming example sends) records
-    each node, and the streaming module takes its device from them when none is set."""
-    from sim_backend import SimBench
-
-    bench = SimBench()
-    conn = bench.hf2_connection()
-    conn.connectDevice("dev1234", "USB")
-    mod = conn.dataStreamingModule()
-    paths = ["/dev1234/demods/0/sample.x", "/dev1234/demods/0/sample.y"]
+def test_data_streaming_reads_flat_signals_on_one_grid(rig: Rig, tmp_path: Path) -> None:
+    """The streaming module as the toolkit's example uses it: a list subscribed, no device
+    set, a finite duration (partial reads while it streams, finished at the duration), the
+    read flat — ``/<dev>/timestamp`` and one 1-D array per signal on that grid; an endless
+    run with ``save/saveonly`` writes its file on ``finish``; ``disconnect`` ends the
+    session."""
+    rig.demod(0, tc_s=0.001, order=4, rate_hz=2000.0)
+    mod = rig.conn.dataStreamingModule()
+    paths = ["/dev1234/demods/0/sample.x", "/dev1234/demods/0/sample.r"]
     mod.subscribe(paths)
     assert mod._subs == paths
-    conn.set("/dev1234/demods/0/enable", 1)
+    mod.set("duration", 1.0)
     mod.execute()
-    assert mod.get("device", flat=True)["/device"] in ("dev1234", ["dev1234"])
+    rig.bench.clock.sleep(0.45)
+    part = mod.read(True)
+    assert not mod.finished() and 0.3 < mod.progress()[0] < 0.6
+    wait(rig, mod)
+    rest = mod.read(True)
+    ts = np.concatenate([part["/dev1234/timestamp"], rest["/dev1234/timestamp"]])
+    assert ts.size == pytest.approx(2000, abs=2)  # 1 s at 2 kSa/s, nothing lost between
+    assert np.all(np.diff(ts.astype(float)) / 210e6 == pytest.approx(1 / 2000.0, rel=1e-6))
+    for p in paths:
+        assert rest[p].shape == rest["/dev1234/timestamp"].shape
+    x, r = rest[paths[0]], rest[paths[1]]
+    assert np.all(r >= np.abs(x) - 1e-12)  # R = |X + iY| >= |X|, sample by sample
+    mod2 = rig.conn.dataStreamingModule()
+    mod2.subscribe(paths[0])
+    mod2.set("save/directory", str(tmp_path))
+    mod2.set("save/filename", "endless")
+    mod2.set("save/saveonly", 1)
+    mod2.execute()  # duration 0: endless
+    rig.bench.clock.sleep(0.5)
+    assert not mod2.finished() and mod2.progress()[0] == 0.0
+    mod2.finish()
+    assert any(tmp_path.rglob("endless*"))
+    rig.conn.disconnect()
+    with pytest.raises(RuntimeError, match="disconnected"):
+        rig.conn.getDouble("/dev1234/oscs/0/freq")
