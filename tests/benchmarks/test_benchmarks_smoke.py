@@ -97,3 +97,18 @@ def test_suite_time_is_read_from_the_suites_record(tmp_path: Path) -> None:
     _speed_suite(suite, record)
     assert suite.rows[-1].value.startswith("240 s (4.0 min)")
     assert suite.rows[-1].ratio == "0.80"
+
+
+def test_raw_toolkit_sweep_is_timed_against_a_real_hf2s_duration() -> None:
+    """The row's anchor is the vendor's per-point rule on the sweeper's own record (settling
+    + the longest of averaging samples and time constants), and the simulated sweep takes
+    that long on the bench clock too (its first point's settling from the start aside)."""
+    from benchmarks import _hf2_client
+
+    rec = {"settling": np.array([0.01, 0.02]), "tc": np.array([1e-3, 4e-3])}
+    # point 1: 5 samples at 1 kSa/s (5 ms) > 5 tc (5 ms)? equal; point 2: 5 tc = 20 ms
+    got = _hf2_client.real_hf2_sweep_s(rec, 1000.0, avg_samples=5, avg_tc=5.0)
+    assert math.isclose(got, 0.01 + 0.005 + 0.02 + 0.02, rel_tol=1e-12)
+    fig = _hf2_client.raw_toolkit_sweep(_hf2_client.SPEED)
+    assert fig["points"] == _hf2_client.SWEEP["points"]
+    assert 0.0 < fig["lab_s"] - fig["hf2_s"] < 0.05 * fig["hf2_s"]
