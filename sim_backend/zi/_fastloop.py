@@ -20,8 +20,9 @@ modal form instead, which stays exact while only the frequency and amplitude mov
 * the demodulator filters, the PLL (:mod:`sim_backend.zi._pll` semantics) and the PID run
   at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`;
 * the ADC's clipping is the open-loop path's (:meth:`SimHF2LI.clip_factor`): the lines of
-  a clipping input are scaled by its factor, held over chunks of :data:`CLIP_CHUNK_S` while
-  an input is within 4x of its range, and the overload flag latches the same way.
+  a clipping input are scaled by its factor, held over chunks of :data:`CLIP_CHUNK_S` (of
+  :data:`CLIP_WATCH_S` while an input's peak is above :data:`NEAR_RANGE` of its range), and
+  the overload flag latches the same way.
 
 The plan is rebuilt at every :meth:`FastLoop.advance` (each poll), so rate, temperature and
 the static deflection follow the bench. What the modal form cannot hold — a die in contact,
@@ -66,9 +67,13 @@ MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 #: departure the plan is rebuilt (every 20 ms of a 1000 °/s² ramp)
 RATE_REPLAN_DPS = 20.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
-#: chunk length while an input is within 4x of its range: the ADC clip factor is held over
-#: a chunk (the open-loop path holds it over a loop step of 1-5 ms)
+#: chunk length while an input clips: the ADC clip factor is held over a chunk (the
+#: open-loop path holds it over a loop step of 1-5 ms); while an input's peak is above
+#: NEAR_RANGE of its range, chunks of at most CLIP_WATCH_S, so that a clip that starts
+#: mid-chunk is applied from the next chunk on (its flag latches at the advance's end anyway)
 CLIP_CHUNK_S = 5e-3
+CLIP_WATCH_S = 0.1
+NEAR_RANGE = 0.5
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
@@ -227,7 +232,9 @@ class FastLoop:
         # -- run in chunks
         while hf2.t_s < t1 - 1e-15:
             clip, near = self._clip_state(d_input)
-            n_max = MAX_STEPS if not near else max(1, round(CLIP_CHUNK_S / dt))
+            n_max = MAX_STEPS
+            if near:
+                n_max = max(1, round((CLIP_CHUNK_S if clip.min() < 1.0 else CLIP_WATCH_S) / dt))
             n = int(min(n_max, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
             step = min(dt, t1 - hf2.t_s) if n == 1 else dt
             rate_d, replan = self._rate_departure(plan, hf2.t_s, n, step)
@@ -276,12 +283,13 @@ class FastLoop:
     def _clip_state(self, d_input: np.ndarray) -> tuple[np.ndarray, bool]:
         """Per plan demodulator, what the ADC's clipping leaves of its input's fundamental
         (:meth:`SimHF2LI.clip_factor`, which also latches the overload flag), and whether
-        an input is within 4x of its range (then chunks of :data:`CLIP_CHUNK_S`)."""
+        an input's peak is above :data:`NEAR_RANGE` of its range (then chunks of
+        :data:`CLIP_WATCH_S`, of :data:`CLIP_CHUNK_S` while it clips)."""
         hf2 = self.hf2
         v = hf2.nodes.values
         factor = {i: hf2.clip_factor(i) for i in (0, 1)}
         near = any(
-            factor[i] < 1.0 or hf2.input_peak_v(i) >= 0.25 * float(v[f"sigins/{i}/range"])
+            factor[i] < 1.0 or hf2.input_peak_v(i) >= NEAR_RANGE * float(v[f"sigins/{i}/range"])
             for i in set(d_input.tolist()) & {0, 1}
         )
         return np.array([factor.get(int(i), 1.0) for i in d_input]), near
