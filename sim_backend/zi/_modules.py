@@ -177,7 +177,7 @@ class SimModule:
         return str(self._value(self._key(path)))
 
     # ---------------------------------------------------------------- running
-    def subscribe(self, path: str) -> None:
+    def subscribe(self, path: str | list[str] | tuple[str, ...]) -> None:
         """Record this node while running (a list: each of its nodes, as zhinst.core)."""
         if isinstance(path, list | tuple):
             for one in path:

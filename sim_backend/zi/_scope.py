@@ -198,8 +198,12 @@ class SimScopeModule(SimModule):
         self._update()
         return {p: [[r] for r in self._history] for p in self._subs if self._history}
 
-    def subscribe(self, path: str) -> None:
-        """Record ``/devN/scopes/0/wave``."""
+    def subscribe(self, path: str | list[str] | tuple[str, ...]) -> None:
+        """Record ``/devN/scopes/0/wave`` (a list: each of its nodes)."""
+        if isinstance(path, list | tuple):
+            for one in path:
+                self.subscribe(one)
+            return
         rel = self._server.relative(str(path))
         if rel != "scopes/0/wave":
             raise RuntimeError(f"ZIAPIException: scopeModule: cannot subscribe {path}")

@@ -88,7 +88,7 @@ def _run_toolkit_doc(path: Path) -> None:
     bench = SimBench()
     scope: dict[str, Any] = {"__name__": "__main__", "_sim_conn": bench.hf2_connection(speed=10)}
     show = plt.show
-    plt.show = lambda *a, **k: None  # type: ignore[assignment]
+    plt.show = lambda *a, **k: None
     try:
         for cell in re.findall(r"```python\n(.*?)```", path.read_text(), re.S):
             code = "\n".join(ln for ln in cell.splitlines() if not ln.startswith("%"))
@@ -97,7 +97,7 @@ def _run_toolkit_doc(path: Path) -> None:
             code = re.sub(r"Session\([^)\n]*\)", 'Session("localhost", connection=_sim_conn)', code)
             exec(compile(code.replace("DEVXXXX", bench.hf2_serial), str(path), "exec"), scope)
     finally:
-        plt.show = show  # type: ignore[assignment]
+        plt.show = show
 
 
 @pytest.mark.skipif(not TOOLKIT, reason="no local copy of zhinst-toolkit's examples/")
