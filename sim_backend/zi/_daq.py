@@ -130,6 +130,8 @@ class SimDAQModule(SimModule):
         self._done: dict[str, list[dict[str, Any]]] = {}
         self._history: dict[str, list[dict[str, Any]]] = {}
         self._segments = 0
+        #: rows of the grid being filled, per subscribed signal (grid/rows x repetitions)
+        self._rows: dict[str, list[tuple[np.ndarray, np.ndarray, float]]] = {}
         self._t_next = 0.0  # start of the next continuous segment / earliest trigger
         self._armed = True
         self._t_exec = 0.0
@@ -169,6 +171,7 @@ class SimDAQModule(SimModule):
         self._segments = 0
         self._force = False
         self._data = {}
+        self._rows = {}
         for d in self._demods():
             hf2.demods[d].listeners[self._id] = SampleBuffer()
         self._running = True
@@ -201,8 +204,8 @@ class SimDAQModule(SimModule):
             t1 = t0 + self._segment_s(t0)
             if not self._covered(t1):
                 break
-            self._cut_segment(t0, t1)
-            self._segments += 1
+            if self._cut_segment(t0, t1):
+                self._segments += 1
             holdoff = float(self._values["/holdoff/time"])
             self._t_next = t1 if typ == 0 else max(t1, t0 - self._delay() + holdoff)
             if self._acquired():
@@ -268,50 +271,86 @@ class SimDAQModule(SimModule):
         self._values["/hysteresis"] = 0.1 * (hi - lo)
         self._values["/findlevel"] = 0
 
-    def _cut_segment(self, t0: float, t1: float) -> None:
+    def _cut_segment(self, t0: float, t1: float) -> bool:
+        """Cut [t0, t1) as one row of every subscribed signal's grid; True when that row
+        completed a grid (``grid/rows`` rows × ``grid/repetitions``, then delivered)."""
+        rows = max(1, int(self._values["/grid/rows"]))
+        reps = max(1, int(self._values["/grid/repetitions"]))
+        for p in self._subs:
+            self._rows.setdefault(p, []).append(self._row(p, t0, t1))
+        if not self._subs or len(self._rows[self._subs[0]]) < rows * reps:
+            return False
+        for p in self._subs:
+            self._deliver(p, self._rows.pop(p), rows, reps, t0)
+        return True
+
+    def _row(self, p: str, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """(timestamps in clockbase ticks, values, column spacing) of signal ``p`` over one
+        segment, on the grid ``grid/mode`` and ``grid/cols`` say (the FFT's bins for an FFT
+        signal)."""
         hf2 = self._server.hf2
         cols = max(1, int(self._values["/grid/cols"]))
         mode = int(self._values["/grid/mode"])
-        for p in self._subs:
-            d, q, _, fft = _signal(p)
-            data = self._data[d]
-            t = data["timestamp"] / CLOCKBASE_HZ
-            sel = (t >= t0 - 1e-12) & (t < t1 - 1e-12)
-            ts, vals = t[sel], _values(q, {k: v[sel] for k, v in data.items()})
-            rate = float(hf2.nodes.values[f"demods/{d}/rate"])
-            if fft:
-                grid, value, delta = self._fft(d, vals, rate, fft)
-            elif mode == 4 or ts.size == 0:
-                grid, value, delta = ts, vals, 1.0 / rate
+        d, q, _, fft = _signal(p)
+        data = self._data[d]
+        t = data["timestamp"] / CLOCKBASE_HZ
+        sel = (t >= t0 - 1e-12) & (t < t1 - 1e-12)
+        ts, vals = t[sel], _values(q, {k: v[sel] for k, v in data.items()})
+        rate = float(hf2.nodes.values[f"demods/{d}/rate"])
+        if fft:
+            grid, value, delta = self._fft(d, vals, rate, fft)
+            stamps = np.round(t0 * CLOCKBASE_HZ) + 0 * grid
+            return stamps.astype(np.uint64), value, delta
+        if mode == 4 or ts.size == 0:
+            grid, value, delta = ts, vals, 1.0 / rate
+        else:
+            grid = t0 + (t1 - t0) * np.arange(cols) / cols
+            if mode == 1:
+                idx = np.clip(np.searchsorted(ts, grid), 0, ts.size - 1)
+                value = vals[idx]
             else:
-                grid = t0 + (t1 - t0) * np.arange(cols) / cols
-                if mode == 1:
-                    idx = np.clip(np.searchsorted(ts, grid), 0, ts.size - 1)
-                    value = vals[idx]
-                else:
-                    value = np.interp(grid, ts, np.real(vals))
-                delta = (t1 - t0) / cols
-            seg = {
-                "timestamp": np.round(np.atleast_2d(grid) * CLOCKBASE_HZ).astype(np.uint64)
-                if not fft
-                else np.atleast_2d(np.round(t0 * CLOCKBASE_HZ) + 0 * grid).astype(np.uint64),
-                "value": np.atleast_2d(np.real(value) if not fft else value),
-                "header": {
-                    "systemtime": np.array([int(hf2.clock.epoch() * 1e6)]),
-                    "createdtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
-                    "changedtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
-                    "flags": np.array([0]),
-                    "gridcoloffset": np.array([self._delay()]),
-                    "gridcoldelta": np.array([delta]),
-                    "gridcols": np.array([np.size(value)]),
-                    "gridrows": np.array([1]),
-                    "triggernumber": np.array([self._segments]),
-                },
-            }
-            self._done.setdefault(p, []).append(seg)
-            self._history.setdefault(p, []).append(seg)
-            hist = max(1, int(self._values["/historylength"]))
-            del self._history[p][:-hist]
+                value = np.interp(grid, ts, np.real(vals))
+            delta = (t1 - t0) / cols
+        return np.round(grid * CLOCKBASE_HZ).astype(np.uint64), np.real(value), delta
+
+    def _deliver(
+        self,
+        p: str,
+        parts: list[tuple[np.ndarray, np.ndarray, float]],
+        rows: int,
+        reps: int,
+        t0: float,
+    ) -> None:
+        """One finished grid of ``p``: ``rows`` rows (``grid/direction`` 1 reverses each row,
+        2 every second one), repetitions averaged, ``header/flags`` bit 0 set (finished)."""
+        hf2 = self._server.hf2
+        n = min(v.size for _, v, _ in parts)  # exact-mode rows may differ by a sample
+        stamps = np.array([s[:n] for s, _, _ in parts[-rows:]])
+        values = np.mean(np.array([v[:n] for _, v, _ in parts]).reshape(reps, rows, n), axis=0)
+        direction = int(self._values["/grid/direction"])
+        if direction == 1:
+            values = values[:, ::-1]
+        elif direction == 2:
+            values[1::2] = values[1::2, ::-1]
+        seg = {
+            "timestamp": stamps,
+            "value": values,
+            "header": {
+                "systemtime": np.array([int(hf2.clock.epoch() * 1e6)]),
+                "createdtimestamp": np.array([int(stamps[0, 0]) if n else 0], dtype=np.uint64),
+                "changedtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
+                "flags": np.array([1]),
+                "gridcoloffset": np.array([self._delay()]),
+                "gridcoldelta": np.array([parts[-1][2]]),
+                "gridcols": np.array([n]),
+                "gridrows": np.array([rows]),
+                "triggernumber": np.array([self._segments]),
+            },
+        }
+        self._done.setdefault(p, []).append(seg)
+        self._history.setdefault(p, []).append(seg)
+        hist = max(1, int(self._values["/historylength"]))
+        del self._history[p][:-hist]
 
     def _fft(
         self, d: int, vals: np.ndarray, rate: float, part: str
@@ -332,7 +371,11 @@ class SimDAQModule(SimModule):
 
     def _trim(self) -> None:
         """Keep the samples later segments or triggers may still need."""
-        keep_from = min(self._t_next - abs(self._delay()), self._server.hf2.clock.now() - 1.0)
+        now = self._server.hf2.clock.now()
+        keep_from = min(self._t_next - abs(self._delay()), now - 1.0)
+        if int(self._values["/type"]) != 0:  # what is older was searched for a trigger
+            span = 1.0 + abs(self._delay()) + float(self._values["/duration"])
+            keep_from = max(keep_from, now - span)
         for d, data in list(self._data.items()):
             sel = data["timestamp"] / CLOCKBASE_HZ >= keep_from - 1e-9
             self._data[d] = {k: v[sel] for k, v in data.items()}

@@ -80,6 +80,42 @@ def test_daq_continuous_segments_on_a_linear_grid(rig: Rig) -> None:
     assert daq.read(True) == {}  # read returns what finished since the last read
 
 
+def test_daq_grid_rows_fill_one_grid_per_rows_segments(rig: Rig) -> None:
+    """``grid/rows`` R > 1: R segments make one grid, delivered as (R, cols) with
+    ``header/flags`` bit 0 (finished) and ``gridrows`` R; ``count`` counts grids; direction 1
+    reverses every row; the rows are back to back (continuous trigger)."""
+    rig.demod(0, tc_s=0.001, order=4, rate_hz=2000.0)
+    for direction in (0, 1):
+        daq = rig.conn.dataAcquisitionModule()
+        for key, value in (("device", "dev1234"), ("type", 0), ("grid/mode", 2),
+                           ("grid/cols", 20), ("grid/rows", 3), ("grid/direction", direction),
+                           ("count", 2), ("duration", 0.05)):  # fmt: skip
+            daq.set(key, value)
+        path = "/dev1234/demods/0/sample.x"
+        daq.subscribe(path)
+        daq.execute()
+        wait(rig, daq)
+        got = daq.read(True)[path]
+        assert len(got) == 2 and daq.progress()[0] == 1.0
+        for g in got:
+            assert g["value"].shape == (3, 20) and g["timestamp"].shape == (3, 20)
+            assert int(g["header"]["flags"][0]) & 1 and int(g["header"]["gridrows"][0]) == 3
+            starts = g["timestamp"][:, 0].astype(float) / 210e6
+            assert np.diff(starts) == pytest.approx([0.05, 0.05], rel=1e-6)
+    # direction on known rows (0..4, 5..9, 10..14): 1 reverses each row, 2 every second one
+    daq = rig.conn.dataAcquisitionModule()
+    parts = [(np.arange(5, dtype=np.uint64), np.arange(5.0) + 5 * r, 0.1) for r in range(3)]
+    rows = [list(range(5 * r, 5 * r + 5)) for r in range(3)]
+    reversed_rows = [r[::-1] for r in rows]
+    expected = {1: reversed_rows, 2: [rows[0], reversed_rows[1], rows[2]]}
+    for direction, expect in expected.items():
+        daq.set("grid/direction", direction)
+        daq._deliver("/dev1234/demods/0/sample.x", list(parts), 3, 1, 0.0)
+        assert daq._done["/dev1234/demods/0/sample.x"][-1]["value"].tolist() == expect
+    daq._deliver("/dev1234/demods/0/sample.x", list(parts) * 2, 3, 2, 0.0)  # 2 repetitions
+    assert daq._done["/dev1234/demods/0/sample.x"][-1]["value"][0].tolist() == [0, 1, 2, 3, 4]
+
+
 def test_daq_edge_trigger_finds_amplitude_steps(rig: Rig) -> None:
     rig.demod(0, tc_s=0.002, order=4, rate_hz=5000.0)
     rig.set("oscs/0/freq", 300e3)  # far off resonance: the feedthrough follows the drive
