@@ -130,6 +130,8 @@ class SimDAQModule(SimModule):
         self._done: dict[str, list[dict[str, Any]]] = {}
         self._history: dict[str, list[dict[str, Any]]] = {}
         self._segments = 0
+        #: rows of the grid being filled, per subscribed signal (grid/rows x repetitions)
+        self._rows: dict[str, list[tuple[np.ndarray, np.ndarray, float]]] = {}
         self._t_next = 0.0  # start of the next continuous segment / earliest trigger
         self._armed = True
         self._t_exec = 0.0
@@ -169,6 +171,7 @@ class SimDAQModule(SimModule):
         self._segments = 0
         self._force = False
         self._data = {}
+        self._rows = {}
         for d in self._demods():
             hf2.demods[d].listeners[self._id] = SampleBuffer()
         self._running = True
@@ -198,17 +201,25 @@ class SimDAQModule(SimModule):
             t0 = self._t_next if typ == 0 else self._trigger_time()
             if t0 is None:
                 break
-            t1 = t0 + float(self._values["/duration"])
+            t1 = t0 + self._segment_s(t0)
             if not self._covered(t1):
                 break
-            self._cut_segment(t0, t1)
-            self._segments += 1
+            if self._cut_segment(t0, t1):
+                self._segments += 1
             holdoff = float(self._values["/holdoff/time"])
             self._t_next = t1 if typ == 0 else max(t1, t0 - self._delay() + holdoff)
-            count = max(1, int(self._values["/count"]))
-            if not int(self._values["/endless"]) and self._segments >= count:
+            if self._acquired():
                 self._stop()
         self._trim()
+
+    def _segment_s(self, t0: float) -> float:
+        """Length of the segment starting at ``t0``: ``duration``."""
+        return float(self._values["/duration"])
+
+    def _acquired(self) -> bool:
+        """All segments are in: ``count`` of them unless ``endless``."""
+        count = max(1, int(self._values["/count"]))
+        return not int(self._values["/endless"]) and self._segments >= count
 
     def _delay(self) -> float:
         return float(self._values["/delay"]) if int(self._values["/type"]) else 0.0
@@ -236,17 +247,14 @@ class SimDAQModule(SimModule):
             v = v - _lowpass(v, t, float(self._values["/bandwidth"]))
         hyst = abs(float(self._values["/hysteresis"]))
         edge = int(self._values["/edge"])
-        above = v > level + hyst / 2
-        below = v < level - hyst / 2
-        state = _ffill(above.astype(int) - below.astype(int))
-        change = np.flatnonzero(state[1:] != state[:-1]) + 1
-        hits = [
-            i
-            for i in change
-            if state[i - 1] != 0
-            and ((edge & 1 and state[i] == 1) or (edge & 2 and state[i] == -1))
-            and t[i] >= self._t_next - self._delay()
-        ]
+        # the vendor's hysteresis: a positive edge fires where the signal crosses the level
+        # and re-arms once it has been below level - hysteresis (a negative edge mirrored)
+        found: list[int] = []
+        if edge & 1:
+            found += _edges(v > level, v < level - hyst)
+        if edge & 2:
+            found += _edges(v < level, v > level + hyst)
+        hits = sorted(i for i in found if t[i] >= self._t_next - self._delay())
         if not hits:
             return None
         self._values["/triggered"] = 1
@@ -263,50 +271,86 @@ class SimDAQModule(SimModule):
         self._values["/hysteresis"] = 0.1 * (hi - lo)
         self._values["/findlevel"] = 0
 
-    def _cut_segment(self, t0: float, t1: float) -> None:
+    def _cut_segment(self, t0: float, t1: float) -> bool:
+        """Cut [t0, t1) as one row of every subscribed signal's grid; True when that row
+        completed a grid (``grid/rows`` rows × ``grid/repetitions``, then delivered)."""
+        rows = max(1, int(self._values["/grid/rows"]))
+        reps = max(1, int(self._values["/grid/repetitions"]))
+        for p in self._subs:
+            self._rows.setdefault(p, []).append(self._row(p, t0, t1))
+        if not self._subs or len(self._rows[self._subs[0]]) < rows * reps:
+            return False
+        for p in self._subs:
+            self._deliver(p, self._rows.pop(p), rows, reps, t0)
+        return True
+
+    def _row(self, p: str, t0: float, t1: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """(timestamps in clockbase ticks, values, column spacing) of signal ``p`` over one
+        segment, on the grid ``grid/mode`` and ``grid/cols`` say (the FFT's bins for an FFT
+        signal)."""
         hf2 = self._server.hf2
         cols = max(1, int(self._values["/grid/cols"]))
         mode = int(self._values["/grid/mode"])
-        for p in self._subs:
-            d, q, _, fft = _signal(p)
-            data = self._data[d]
-            t = data["timestamp"] / CLOCKBASE_HZ
-            sel = (t >= t0 - 1e-12) & (t < t1 - 1e-12)
-            ts, vals = t[sel], _values(q, {k: v[sel] for k, v in data.items()})
-            rate = float(hf2.nodes.values[f"demods/{d}/rate"])
-            if fft:
-                grid, value, delta = self._fft(d, vals, rate, fft)
-            elif mode == 4 or ts.size == 0:
-                grid, value, delta = ts, vals, 1.0 / rate
+        d, q, _, fft = _signal(p)
+        data = self._data[d]
+        t = data["timestamp"] / CLOCKBASE_HZ
+        sel = (t >= t0 - 1e-12) & (t < t1 - 1e-12)
+        ts, vals = t[sel], _values(q, {k: v[sel] for k, v in data.items()})
+        rate = float(hf2.nodes.values[f"demods/{d}/rate"])
+        if fft:
+            grid, value, delta = self._fft(d, vals, rate, fft)
+            stamps = np.round(t0 * CLOCKBASE_HZ) + 0 * grid
+            return stamps.astype(np.uint64), value, delta
+        if mode == 4 or ts.size == 0:
+            grid, value, delta = ts, vals, 1.0 / rate
+        else:
+            grid = t0 + (t1 - t0) * np.arange(cols) / cols
+            if mode == 1:
+                idx = np.clip(np.searchsorted(ts, grid), 0, ts.size - 1)
+                value = vals[idx]
             else:
-                grid = t0 + (t1 - t0) * np.arange(cols) / cols
-                if mode == 1:
-                    idx = np.clip(np.searchsorted(ts, grid), 0, ts.size - 1)
-                    value = vals[idx]
-                else:
-                    value = np.interp(grid, ts, np.real(vals))
-                delta = (t1 - t0) / cols
-            seg = {
-                "timestamp": np.round(np.atleast_2d(grid) * CLOCKBASE_HZ).astype(np.uint64)
-                if not fft
-                else np.atleast_2d(np.round(t0 * CLOCKBASE_HZ) + 0 * grid).astype(np.uint64),
-                "value": np.atleast_2d(np.real(value) if not fft else value),
-                "header": {
-                    "systemtime": np.array([int(hf2.clock.epoch() * 1e6)]),
-                    "createdtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
-                    "changedtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
-                    "flags": np.array([0]),
-                    "gridcoloffset": np.array([self._delay()]),
-                    "gridcoldelta": np.array([delta]),
-                    "gridcols": np.array([np.size(value)]),
-                    "gridrows": np.array([1]),
-                    "triggernumber": np.array([self._segments]),
-                },
-            }
-            self._done.setdefault(p, []).append(seg)
-            self._history.setdefault(p, []).append(seg)
-            hist = max(1, int(self._values["/historylength"]))
-            del self._history[p][:-hist]
+                value = np.interp(grid, ts, np.real(vals))
+            delta = (t1 - t0) / cols
+        return np.round(grid * CLOCKBASE_HZ).astype(np.uint64), np.real(value), delta
+
+    def _deliver(
+        self,
+        p: str,
+        parts: list[tuple[np.ndarray, np.ndarray, float]],
+        rows: int,
+        reps: int,
+        t0: float,
+    ) -> None:
+        """One finished grid of ``p``: ``rows`` rows (``grid/direction`` 1 reverses each row,
+        2 every second one), repetitions averaged, ``header/flags`` bit 0 set (finished)."""
+        hf2 = self._server.hf2
+        n = min(v.size for _, v, _ in parts)  # exact-mode rows may differ by a sample
+        stamps = np.array([s[:n] for s, _, _ in parts[-rows:]])
+        values = np.mean(np.array([v[:n] for _, v, _ in parts]).reshape(reps, rows, n), axis=0)
+        direction = int(self._values["/grid/direction"])
+        if direction == 1:
+            values = values[:, ::-1]
+        elif direction == 2:
+            values[1::2] = values[1::2, ::-1]
+        seg = {
+            "timestamp": stamps,
+            "value": values,
+            "header": {
+                "systemtime": np.array([int(hf2.clock.epoch() * 1e6)]),
+                "createdtimestamp": np.array([int(stamps[0, 0]) if n else 0], dtype=np.uint64),
+                "changedtimestamp": np.array([round(t0 * CLOCKBASE_HZ)], dtype=np.uint64),
+                "flags": np.array([1]),
+                "gridcoloffset": np.array([self._delay()]),
+                "gridcoldelta": np.array([parts[-1][2]]),
+                "gridcols": np.array([n]),
+                "gridrows": np.array([rows]),
+                "triggernumber": np.array([self._segments]),
+            },
+        }
+        self._done.setdefault(p, []).append(seg)
+        self._history.setdefault(p, []).append(seg)
+        hist = max(1, int(self._values["/historylength"]))
+        del self._history[p][:-hist]
 
     def _fft(
         self, d: int, vals: np.ndarray, rate: float, part: str
@@ -327,7 +371,11 @@ class SimDAQModule(SimModule):
 
     def _trim(self) -> None:
         """Keep the samples later segments or triggers may still need."""
-        keep_from = min(self._t_next - abs(self._delay()), self._server.hf2.clock.now() - 1.0)
+        now = self._server.hf2.clock.now()
+        keep_from = min(self._t_next - abs(self._delay()), now - 1.0)
+        if int(self._values["/type"]) != 0:  # what is older was searched for a trigger
+            span = 1.0 + abs(self._delay()) + float(self._values["/duration"])
+            keep_from = max(keep_from, now - span)
         for d, data in list(self._data.items()):
             sel = data["timestamp"] / CLOCKBASE_HZ >= keep_from - 1e-9
             self._data[d] = {k: v[sel] for k, v in data.items()}
@@ -374,6 +422,13 @@ def _ffill(state: np.ndarray) -> np.ndarray:
     return np.asarray(state[idx])
 
 
+def _edges(fire: np.ndarray, arm: np.ndarray) -> list[int]:
+    """Indices where ``fire`` starts after ``arm`` held (state ±1, carried forward)."""
+    state = _ffill(fire.astype(int) - (arm & ~fire).astype(int))
+    change = np.flatnonzero(state[1:] != state[:-1]) + 1
+    return [int(i) for i in change if state[i - 1] == -1 and state[i] == 1]
+
+
 def _lowpass(v: np.ndarray, t: np.ndarray, bandwidth_hz: float) -> np.ndarray:
     """First-order low-pass of ``v`` (the tracking edge's moving level)."""
     if bandwidth_hz <= 0 or v.size < 2:
@@ -387,13 +442,79 @@ def _lowpass(v: np.ndarray, t: np.ndarray, bandwidth_hz: float) -> np.ndarray:
     return out
 
 
+#: block length of the data streaming module (what one read can lag behind the stream)
+STREAM_BLOCK_S = 0.1
+
+
 class SimDataStreamingModule(SimDAQModule):
     """``dataStreamingModule``: continuous acquisition of the subscribed signals (the Data
     Acquisition module with ``type`` 0 and ``endless`` 1 on the same nodes)."""
 
     NAME = "dataStreamingModule"
+    #: the DAQ module's nodes and ``save/saveonly`` (record to file, nothing kept to read)
+    NODES: ClassVar[dict[str, tuple[str, Any, str]]] = {
+        **_DAQ_NODES,
+        "/save/saveonly": ("Integer", 0, "None"),
+    }
 
     def __init__(self, server: SimHF2Connection) -> None:
         super().__init__(server)
         self._values["/type"] = 0
         self._values["/endless"] = 1
+        self._values["/duration"] = 0.0  # endless until a duration is set
+
+    def _segment_s(self, t0: float) -> float:
+        """Blocks of :data:`STREAM_BLOCK_S`, the last one cut at ``duration`` (0: endless),
+        so that a read while streaming returns what has come in."""
+        total = float(self._values["/duration"])
+        if total <= 0.0:
+            return STREAM_BLOCK_S
+        return max(1e-6, min(STREAM_BLOCK_S, self._t_exec + total - t0))
+
+    def _acquired(self) -> bool:
+        """``duration`` streamed (never with duration 0)."""
+        total = float(self._values["/duration"])
+        return total > 0.0 and self._t_next >= self._t_exec + total - 1e-9
+
+    def progress(self) -> np.ndarray:
+        """Time streamed over ``duration`` (0 while endless)."""
+        self._update()
+        total = float(self._values["/duration"])
+        if not self._running:
+            return np.array([1.0])
+        return np.array([0.0 if total <= 0 else min(1.0, (self._t_next - self._t_exec) / total)])
+
+    def execute(self) -> None:
+        """Start streaming; without ``device`` set, the device of the subscribed signals
+        (the streaming module needs no ``device``: its example never sets it)."""
+        if not str(self._values["/device"]).strip("/") and self._subs:
+            self._values["/device"] = str(next(iter(self._subs))).strip("/").split("/")[0]
+        super().execute()
+
+    def read(self, flat: bool = False) -> dict[str, Any]:
+        """Samples since the last read on one grid per device, as the real module returns
+        them: ``/<dev>/timestamp`` (the grid of the fastest signal, clockbase ticks) and one
+        1-D array per subscribed signal, linearly interpolated onto it."""
+        segs = super().read(flat)
+        series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        for p, parts in segs.items():
+            ts = np.concatenate([np.ravel(s["timestamp"]) for s in parts]).astype(np.uint64)
+            vals = np.concatenate([np.ravel(s["value"]) for s in parts])
+            series[p] = (ts, vals)
+        out: dict[str, Any] = {}
+        for dev in sorted({p.strip("/").split("/")[0] for p in series}):
+            mine = {p: sv for p, sv in series.items() if p.strip("/").split("/")[0] == dev}
+            grid = max((sv[0] for sv in mine.values()), key=lambda a: a.size)
+            out[f"/{dev}/timestamp"] = grid
+            for p, (ts, vals) in mine.items():
+                same = ts.size == grid.size and bool(np.all(ts == grid))
+                out[p] = vals if same else np.interp(grid.astype(float), ts.astype(float), vals)
+        return out
+
+    def finish(self) -> None:
+        """Stop streaming; with ``save/saveonly`` the acquired samples go to the file."""
+        super().finish()
+        if int(self._values["/save/saveonly"]):
+            done, self._done = self._done, {}
+            if done:
+                save_results(self._values, done, "dataStreamingModule")

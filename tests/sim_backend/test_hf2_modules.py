@@ -80,6 +80,42 @@ def test_daq_continuous_segments_on_a_linear_grid(rig: Rig) -> None:
     assert daq.read(True) == {}  # read returns what finished since the last read
 
 
+def test_daq_grid_rows_fill_one_grid_per_rows_segments(rig: Rig) -> None:
+    """``grid/rows`` R > 1: R segments make one grid, delivered as (R, cols) with
+    ``header/flags`` bit 0 (finished) and ``gridrows`` R; ``count`` counts grids; direction 1
+    reverses every row; the rows are back to back (continuous trigger)."""
+    rig.demod(0, tc_s=0.001, order=4, rate_hz=2000.0)
+    for direction in (0, 1):
+        daq = rig.conn.dataAcquisitionModule()
+        for key, value in (("device", "dev1234"), ("type", 0), ("grid/mode", 2),
+                           ("grid/cols", 20), ("grid/rows", 3), ("grid/direction", direction),
+                           ("count", 2), ("duration", 0.05)):  # fmt: skip
+            daq.set(key, value)
+        path = "/dev1234/demods/0/sample.x"
+        daq.subscribe(path)
+        daq.execute()
+        wait(rig, daq)
+        got = daq.read(True)[path]
+        assert len(got) == 2 and daq.progress()[0] == 1.0
+        for g in got:
+            assert g["value"].shape == (3, 20) and g["timestamp"].shape == (3, 20)
+            assert int(g["header"]["flags"][0]) & 1 and int(g["header"]["gridrows"][0]) == 3
+            starts = g["timestamp"][:, 0].astype(float) / 210e6
+            assert np.diff(starts) == pytest.approx([0.05, 0.05], rel=1e-6)
+    # direction on known rows (0..4, 5..9, 10..14): 1 reverses each row, 2 every second one
+    daq = rig.conn.dataAcquisitionModule()
+    parts = [(np.arange(5, dtype=np.uint64), np.arange(5.0) + 5 * r, 0.1) for r in range(3)]
+    rows = [list(range(5 * r, 5 * r + 5)) for r in range(3)]
+    reversed_rows = [r[::-1] for r in rows]
+    expected = {1: reversed_rows, 2: [rows[0], reversed_rows[1], rows[2]]}
+    for direction, expect in expected.items():
+        daq.set("grid/direction", direction)
+        daq._deliver("/dev1234/demods/0/sample.x", list(parts), 3, 1, 0.0)
+        assert daq._done["/dev1234/demods/0/sample.x"][-1]["value"].tolist() == expect
+    daq._deliver("/dev1234/demods/0/sample.x", list(parts) * 2, 3, 2, 0.0)  # 2 repetitions
+    assert daq._done["/dev1234/demods/0/sample.x"][-1]["value"][0].tolist() == [0, 1, 2, 3, 4]
+
+
 def test_daq_edge_trigger_finds_amplitude_steps(rig: Rig) -> None:
     rig.demod(0, tc_s=0.002, order=4, rate_hz=5000.0)
     rig.set("oscs/0/freq", 300e3)  # far off resonance: the feedthrough follows the drive
@@ -310,3 +346,57 @@ def test_toolkit_module_wrappers_reach_the_simulated_modules() -> None:
     ds = session.modules.device_settings
     ds.command("save")
     assert ds.command() == "save"
+
+
+def test_daq_edge_hysteresis_is_the_vendors() -> None:
+    """A positive edge fires where the signal crosses ``level`` and re-arms only once it has
+    been below ``level - hysteresis`` (the vendor's definition), not a band centred on the
+    level: 0.8 after a trigger at 0.9 / 0.3 does not re-arm, 0.2 does."""
+    import numpy as np
+
+    from sim_backend.zi._daq import _edges
+
+    v = np.array([0.0, 1.0, 0.8, 1.0, 0.2, 1.0])
+    level, hyst = 0.9, 0.3
+    assert _edges(v > level, v < level - hyst) == [1, 5]
+    assert _edges(-v > -0.5, -v < -0.5 - hyst) == [4]  # a negative edge at 0.5, mirrored
+
+
+def test_data_streaming_reads_flat_signals_on_one_grid(rig: Rig, tmp_path: Path) -> None:
+    """The streaming module as the toolkit's example uses it: a list subscribed, no device
+    set, a finite duration (partial reads while it streams, finished at the duration), the
+    read flat — ``/<dev>/timestamp`` and one 1-D array per signal on that grid; an endless
+    run with ``save/saveonly`` writes its file on ``finish``; ``disconnect`` ends the
+    session."""
+    rig.demod(0, tc_s=0.001, order=4, rate_hz=2000.0)
+    mod = rig.conn.dataStreamingModule()
+    paths = ["/dev1234/demods/0/sample.x", "/dev1234/demods/0/sample.r"]
+    mod.subscribe(paths)
+    assert mod._subs == paths
+    mod.set("duration", 1.0)
+    mod.execute()
+    rig.bench.clock.sleep(0.45)
+    part = mod.read(True)
+    assert not mod.finished() and 0.3 < mod.progress()[0] < 0.6
+    wait(rig, mod)
+    rest = mod.read(True)
+    ts = np.concatenate([part["/dev1234/timestamp"], rest["/dev1234/timestamp"]])
+    assert ts.size == pytest.approx(2000, abs=2)  # 1 s at 2 kSa/s, nothing lost between
+    assert np.all(np.diff(ts.astype(float)) / 210e6 == pytest.approx(1 / 2000.0, rel=1e-6))
+    for p in paths:
+        assert rest[p].shape == rest["/dev1234/timestamp"].shape
+    x, r = rest[paths[0]], rest[paths[1]]
+    assert np.all(r >= np.abs(x) - 1e-12)  # R = |X + iY| >= |X|, sample by sample
+    mod2 = rig.conn.dataStreamingModule()
+    mod2.subscribe(paths[0])
+    mod2.set("save/directory", str(tmp_path))
+    mod2.set("save/filename", "endless")
+    mod2.set("save/saveonly", 1)
+    mod2.execute()  # duration 0: endless
+    rig.bench.clock.sleep(0.5)
+    assert not mod2.finished() and mod2.progress()[0] == 0.0
+    mod2.finish()
+    assert any(tmp_path.rglob("endless*"))
+    rig.conn.disconnect()
+    with pytest.raises(RuntimeError, match="disconnected"):
+        rig.conn.getDouble("/dev1234/oscs/0/freq")
