@@ -13,6 +13,15 @@ Array layouts (``M`` modal coordinates, ``L`` current terms, ``D`` demodulators)
 * rate: ``mode_first`` (M,) the first modal coordinate of the mode's tone, ``g_rate``
   (M, 2) its row of ``V⁻¹ ∂Λ/∂Ω V`` per °/s, ``rate_d`` (n,) the table rate's departure
   from the plan's at each step (°/s).
+* departures held per step: ``m_grp`` (M,) the spring group ``2·die`` of the tone's die,
+  ``g_spring`` (M, 2, 2) ``[m, j, axis]`` the row of ``V⁻¹ ∂Λ/∂k_axis V`` (per N/m of
+  amplitude spring), ``g_amp`` (M, 2, 2) ``[m, output, j]`` the row of ``V⁻¹ ∂Λ/∂(s²) V``
+  for a PID's amplitude ratio ``s`` on each output (the electrostatic spring goes as ⟨V²⟩).
+* amplitude springs (``G`` = 2 per die, one per axis): ``r_grp`` (R,) a row's group,
+  ``sp_kappa`` (G,) ``−k_amp/a²`` (N/m per m² of peak amplitude), ``sp_dk0`` (G,) the
+  spring the plan's eigenvalues hold, ``sp_floor`` (G,) the amplitude of the tones the plan
+  holds at their steady state. At every step the spring of the present motion,
+  ``−κ a²`` (``a`` = 2|X| of the axis's largest tone), departs from the plan's by ``ddk``.
 * modes: ``lam`` (M,) complex eigenvalue at the plan's frequency, ``wref`` (M,) the tone's
   angular frequency at the plan, ``osc`` (M,) oscillator, ``harm`` (M,) tone harmonic,
   ``b`` (M,) forcing at the plan's amplitude, ``scale_out``/``scale_pow`` (M,) which output's
@@ -63,8 +72,15 @@ def run_kernel(
     mode_first: np.ndarray,
     g_rate: np.ndarray,
     rate_d: np.ndarray,
+    m_grp: np.ndarray,
+    g_spring: np.ndarray,
+    g_amp: np.ndarray,
     r_mode: np.ndarray,
     r_vec: np.ndarray,
+    r_grp: np.ndarray,
+    sp_kappa: np.ndarray,
+    sp_dk0: np.ndarray,
+    sp_floor: np.ndarray,
     t_dem: np.ndarray,
     t_ra: np.ndarray,
     t_rb: np.ndarray,
@@ -104,11 +120,23 @@ def run_kernel(
     x_rows = np.zeros(r_mode.size, dtype=np.complex128)
     s_out = np.ones(amps.size)
     y_old = np.zeros(y.size, dtype=np.complex128)
+    amp_g = np.zeros(sp_kappa.size)
+    ddk = np.zeros(sp_kappa.size)
+    for r in range(r_mode.size):
+        x_rows[r] = r_vec[r, 0] * y[r_mode[r]] + r_vec[r, 1] * y[r_mode[r] + 1]
     for k in range(n):
         for o in range(amps.size):  # the PIDs' amplitude ratios to the plan's
             s_out[o] = amps[o] / amp_ref[o] if amp_ref[o] > 0.0 else 1.0
-        # -- resonators: exact step with this step's detuning, forcing and noise; the table
-        # rate's departure from the plan's couples a tone's modes (held over the step)
+        # -- the amplitude springs of the present motion (largest tone per axis), as a
+        # departure from the plan's
+        amp_g[:] = sp_floor
+        for r in range(r_mode.size):
+            amp_g[r_grp[r]] = max(amp_g[r_grp[r]], 2.0 * abs(x_rows[r]))
+        for g in range(ddk.size):
+            ddk[g] = -sp_kappa[g] * amp_g[g] * amp_g[g] - sp_dk0[g]
+        # -- resonators: exact step with this step's detuning, forcing and noise; the
+        # departures from the plan (table rate, amplitude springs, a PID's drive amplitude)
+        # couple a tone's modes, held over the step
         y_old[:] = y
         for m in range(lam.size):
             lam_k = lam[m] + dlam[m, k] - 1j * (harm[m] * TWO_PI * f_osc[osc[m]] - wref[m])
@@ -116,9 +144,15 @@ def run_kernel(
             force = b[m]
             if scale_out[m] >= 0:
                 force = force * _power(s_out[scale_out[m]], scale_pow[m])
-            if rate_d[k] != 0.0:
-                f0 = mode_first[m]
-                force += rate_d[k] * (g_rate[m, 0] * y_old[f0] + g_rate[m, 1] * y_old[f0 + 1])
+            g0 = m_grp[m]
+            c0 = rate_d[k] * g_rate[m, 0] + g_spring[m, 0, 0] * ddk[g0] + g_spring[m, 0, 1] * ddk[g0 + 1]
+            c1 = rate_d[k] * g_rate[m, 1] + g_spring[m, 1, 0] * ddk[g0] + g_spring[m, 1, 1] * ddk[g0 + 1]
+            for o in range(amps.size):
+                e2 = s_out[o] * s_out[o] - 1.0
+                c0 += g_amp[m, o, 0] * e2
+                c1 += g_amp[m, o, 1] * e2
+            f0 = mode_first[m]
+            force += c0 * y_old[f0] + c1 * y_old[f0 + 1]
             if lam_k != 0:
                 y[m] = y[m] * e + force * (e - 1.0) / lam_k + kick[m, k]
             else:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -63,6 +63,7 @@ MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 #: departure the plan is rebuilt (every 20 ms of a 1000 °/s² ramp)
 RATE_REPLAN_DPS = 20.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
+AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
@@ -99,6 +100,13 @@ class _Plan:
     mode_first: list[int] = field(default_factory=list)  # first modal coordinate of its tone
     g_rate: list[tuple[complex, complex]] = field(default_factory=list)  # ∂Λ/∂Ω row, 1/(s °/s)
     rate_dps: float = 0.0  # the table rate the plan was taken at
+    m_grp: list[int] = field(default_factory=list)  # spring group of its die's axis 0
+    g_spring: list[np.ndarray] = field(default_factory=list)  # (2 j, 2 axis) per N/m
+    g_amp: list[np.ndarray] = field(default_factory=list)  # (2 output, 2 j) per unit s²
+    r_grp: list[int] = field(default_factory=list)  # spring group of each row
+    sp_kappa: list[float] = field(default_factory=list)  # per group, N/m per m²
+    sp_dk0: list[float] = field(default_factory=list)  # per group, N/m held in Λ
+    sp_floor: list[float] = field(default_factory=list)  # per group, m (held tones)
     fn_weight: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (att, (2,))
     kick_sd: list[float] = field(default_factory=list)
     rows: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (first mode, (2,))
@@ -124,8 +132,15 @@ class _KernelArrays:
     y: np.ndarray
     mode_first: np.ndarray
     g_rate: np.ndarray
+    m_grp: np.ndarray
+    g_spring: np.ndarray
+    g_amp: np.ndarray
     r_mode: np.ndarray
     r_vec: np.ndarray
+    r_grp: np.ndarray
+    sp_kappa: np.ndarray
+    sp_dk0: np.ndarray
+    sp_floor: np.ndarray
     t_dem: np.ndarray
     t_ra: np.ndarray
     t_rb: np.ndarray
@@ -240,7 +255,8 @@ class FastLoop:
             unlocked = np.zeros(2, dtype=np.int64)
             run_kernel(
                 n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
-                dlam, kick, k.mode_first, k.g_rate, rate_d, k.r_mode, k.r_vec, k.t_dem,
+                dlam, kick, k.mode_first, k.g_rate, rate_d, k.m_grp, k.g_spring, k.g_amp,
+                k.r_mode, k.r_vec, k.r_grp, k.sp_kappa, k.sp_dk0, k.sp_floor, k.t_dem,
                 k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef, k.t_out, k.t_pow, k.t_dvec,
                 k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
                 k.amp_max, k.pll_i, k.pll_f, k.pll_s, k.pid_i, k.pid_f, k.pid_s,
@@ -300,6 +316,13 @@ class FastLoop:
             y=np.array(plan.y0, dtype=complex),
             mode_first=np.array(plan.mode_first, dtype=np.int64),
             g_rate=np.array(plan.g_rate, dtype=complex).reshape(len(plan.lam), 2),
+            m_grp=np.array(plan.m_grp, dtype=np.int64),
+            g_spring=np.array(plan.g_spring, dtype=complex).reshape(len(plan.lam), 2, 2),
+            g_amp=np.array(plan.g_amp, dtype=complex).reshape(len(plan.lam), 2, 2),
+            r_grp=np.array(plan.r_grp, dtype=np.int64),
+            sp_kappa=np.array(plan.sp_kappa),
+            sp_dk0=np.array(plan.sp_dk0),
+            sp_floor=np.array(plan.sp_floor),
             r_mode=np.array([r[0] for r in plan.rows], dtype=np.int64),
             r_vec=np.array([r[1] for r in plan.rows], dtype=complex).reshape(len(plan.rows), 2),
             t_dem=np.array([t[0] for t in plan.terms], dtype=np.int64),
@@ -368,6 +391,11 @@ class FastLoop:
         # the amplitude-dependent spring of the present motion is held over a piece of a
         # quarter decay time (as the open-loop path does), then the plan is rebuilt
         dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
+        # ... and at every step the kernel adds the spring of the motion it steps
+        grp = len(plan.sp_kappa)
+        plan.sp_kappa += [-k for k in model.amplitude_springs(drives, u, (1.0, 1.0))]
+        plan.sp_dk0 += [float(dk[0]), float(dk[1])]
+        plan.sp_floor += [0.0, 0.0]
         if dk != (0.0, 0.0):
             K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
             tone_info = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
@@ -378,6 +406,7 @@ class FastLoop:
                 model.matrices(drives, u, die.rate_dps + s * RATE_STEP_DPS, amplitude_springs=dk)
                 for s in (1.0, -1.0)
             )
+        kcg_amp = _amplitude_derivative_matrices(model, att, drives, die.rate_dps, dk, pid_outs)
         plan.moving[ai] = _moving_axes(model, die, tone_info)
         nearest = _nearest_tones(tone_info, w_axes, w_axes / np.array([p.drive.q, p.sense.q]))
         tones_here: dict[int, _Tone] = {}
@@ -391,9 +420,13 @@ class FastLoop:
             ):
                 pw = float(tone.harmonic) if out in pid_outs else 0.0
                 plan.rest.append((ai, ti, xss, out, pw))
+                for ax in range(2):
+                    plan.sp_floor[grp + ax] = max(plan.sp_floor[grp + ax], 2.0 * abs(xss[ax]))
                 continue
             tn = _add_modal_tone(plan, ai, ti, (K, C, G), model, die, d.osc, w, xss, out)
+            plan.r_grp += [grp, grp + 1]
             _add_rate_coupling(plan, tn, model, w, kcg_rate)
+            _add_spring_couplings(plan, tn, model, w, grp, kcg_amp)
             _add_thermal_kicks(plan, tn, model, die, C, w, thermal_axes, pid_outs, w_axes)
             tones_here[ti] = tn
         return self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs)
@@ -455,15 +488,8 @@ class FastLoop:
             top = float(sizes.max(initial=0.0))
             for li, line in enumerate(keep):
                 a_row, b_row = int(fa[line]), int(fb[line])
-                if a_row and b_row:
-                    if sizes[li] <= SECOND_ORDER_TOL * top:
-                        continue  # a two-factor line below 1e-4 of the signal
-                    if pid_outs:
-                        # measured: with an AGC on such a drive the compiled path's PLL
-                        # frequency noise came out 17x the open-loop path's (0.2 vs 0.007
-                        # Hz at 0.1 V on the cantilever); not understood yet: decline
-                        self.last_decline = "current lines with two displacement factors"
-                        return False
+                if a_row and b_row and sizes[li] <= SECOND_ORDER_TOL * top:
+                    continue  # a two-factor line below 1e-4 of the signal
                 ra, rb = _kernel_row(rows, n_x, a_row), _kernel_row(rows, n_x, b_row)
                 if ra is None or rb is None:
                     continue  # a negligible tone (below 1 ppm of the motion)
@@ -817,6 +843,54 @@ def _add_rate_coupling(
     for m in range(2):
         plan.mode_first.append(tn.first)
         plan.g_rate.append((complex(g[m, 0]), complex(g[m, 1])))
+
+
+def _amplitude_derivative_matrices(
+    model: Any,
+    att: Attachment,
+    drives: dict[str, ElectrodeDrive],
+    rate_dps: float,
+    dk: tuple[float, float],
+    pid_outs: set[int],
+) -> dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]]:
+    """Per output a running PID drives: ``(K, C, G)`` with that output's AC amplitude at
+    ``s² = 1 ± AMP_STEP`` (its electrodes' ⟨V²⟩, hence their electrostatic springs and the
+    static deflection, move with a PID's amplitude)."""
+    out: dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]] = {}
+    for o in sorted(pid_outs):
+        names = [nm for nm, oo in att.electrodes.items() if oo == o and nm in drives]
+        if not names:
+            continue
+        mats = []
+        for s2 in (1.0 + AMP_STEP, 1.0 - AMP_STEP):
+            dr = dict(drives)
+            for nm in names:
+                dr[nm] = replace(dr[nm], vac_pk_v=dr[nm].vac_pk_v * math.sqrt(s2))
+            u_s, _ = model.static_state(dr, contact=False)
+            mats.append(model.matrices(dr, u_s, rate_dps, amplitude_springs=dk))
+        out[o] = tuple(mats)
+    return out
+
+
+def _add_spring_couplings(
+    plan: _Plan,
+    tn: _Tone,
+    model: Any,
+    w: float,
+    grp: int,
+    kcg_amp: dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]],
+) -> None:
+    """Per modal coordinate of a tone: ``V⁻¹ ∂Λ/∂k_axis V`` (a spring ``δk`` on an axis adds
+    ``j δk/(2ωm)`` to Λ's diagonal) and ``V⁻¹ ∂Λ/∂(s²) V`` per PID-driven output."""
+    g_amp = np.zeros((2, 2, 2), dtype=complex)  # [m, output, j]
+    for o, (hi, lo) in kcg_amp.items():
+        d_flow = (model.slow_flow(w, *hi) - model.slow_flow(w, *lo)) / (2.0 * AMP_STEP)
+        g_amp[:, o, :] = tn.vinv @ d_flow @ tn.vec
+    for m in range(2):
+        plan.m_grp.append(grp)
+        # [j, axis]: Σ_axis vinv[m, axis] (j/(2ωm)) vec[axis, j]
+        plan.g_spring.append((tn.vinv[m, :, None] * tn.vec * (1j / (2.0 * w * model.m))).T)
+        plan.g_amp.append(g_amp[m])
 
 
 def _add_thermal_kicks(

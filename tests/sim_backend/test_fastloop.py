@@ -327,40 +327,63 @@ def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
     assert h.nodes.values["plls/0/locked"] == 1 and h.nodes.values["plls/1/locked"] == 1
 
 
-def _large_drive(fast: bool) -> tuple[float, float, str]:
-    """Cantilever at a 0.1 V drive (two-factor current lines above 1e-4 of the signal), PLL
-    locked: (mean PLL frequency, its standard error, last decline)."""
+def _large_drive(fast: bool, agc_target: float | None = None) -> tuple[float, float, float, str]:
+    """Cantilever at a 0.1 V drive (two-factor current lines above 1e-4 of the signal, a
+    resonance bent by the amplitude spring), PLL locked; with ``agc_target`` a PID then
+    holds R at that multiple of the locked R on the same output. Returns (mean PLL
+    frequency, its standard error, drive amplitude over the locked one, last decline)."""
     bench = SimBench(["cantilever-1"], seed=12)
-    bench.hf2.fast_loops = fast
+    h = bench.hf2
+    h.fast_loops = fast
     vpi = bench.dies["cantilever-1"].params.static_pull_in_v("bottom")
     truth = bench.truth("cantilever-1")
     _bias_drive(bench, 0, 0.2 * vpi, 0.1, truth["f_drive_hz"])
-    bench.hf2.set("zctrls/0/tamp/0/currentgain", 1e4)
+    h.set("zctrls/0/tamp/0/currentgain", 1e4)
     truth = bench.truth("cantilever-1")
     f0, q = truth["f_drive_bent_hz"], truth["q"]
     _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
     _track(bench, 0, 0.6)
+    amp0 = float(h.nodes.values["sigouts/0/amplitudes/6"])
+    if agc_target is not None:
+        r0 = abs(_mean_z(bench, 0, 0.3))
+        tau = q / (math.pi * f0)
+        settings = {"input": 2, "inputchannel": 0, "output": 0, "setpoint": agc_target * r0,
+                    "center": amp0, "range": 0.5 * amp0, "p": 0.0,
+                    "i": 1.0 / (tau * r0 / amp0) / 4.0, "enable": 1}  # fmt: skip
+        for key, val in settings.items():
+            h.set(f"pids/0/{key}", val)
+        _track(bench, 0, 40 * tau)
     f = _track(bench, 0, 0.5, poll_s=0.01)
-    assert bench.hf2.nodes.values["plls/0/locked"] == 1
+    assert h.nodes.values["plls/0/locked"] == 1
     sem = float(f.std()) / math.sqrt(math.pi * 10.0 * 0.5)
-    return float(f.mean()), sem, bench.hf2.fastloop.last_decline
+    amp = float(h.nodes.values["sigouts/0/amplitudes/6"]) / amp0
+    return float(f.mean()), sem, amp, h.fastloop.last_decline
 
 
-@pytest.mark.xfail(
-    reason="open (issue 19): after the noise recalibration the compiled path's frequency noise "
-    "with two-factor lines (1w, 0.1 V, no AGC) is 4.8x the open-loop path's (16 vs 3.3 mHz); "
-    "the 3w zero-rate's Allan curve on it stays within 30 % of the open-loop reference "
-    "(decisions.md, 'what the defaults can afford today')",
-    strict=False,
-)
 def test_two_factor_lines_run_compiled_and_agree_with_the_open_loop_path() -> None:
     """At a large drive the lines with two displacement factors are evaluated exactly at
-    every step: the compiled path and the open-loop path lock at the same frequency (the
-    setpoint is the phase at the linear resonance, not the bent peak) with the same noise
-    (measured 25 vs 13 mHz rms: the known double advance of the fast path's flicker and
-    random-walk FM, ``FastLoop._discarded_noise``, is in the ratio)."""
-    f_fast, sem_fast, why = _large_drive(True)
-    f_open, sem_open, _ = _large_drive(False)
+    every step and the amplitude spring follows the motion at every step: the compiled
+    path and the open-loop path lock at the same frequency (the setpoint is the phase at
+    the linear resonance, not the bent peak) with the same noise. (With the spring held
+    per poll the compiled noise was 4.8x the open-loop path's: the spring's delay in the
+    amplitude-to-frequency path of a PLL on a bent resonance.)"""
+    f_fast, sem_fast, _, why = _large_drive(True)
+    f_open, sem_open, _, _ = _large_drive(False)
     assert why == ""
     assert abs(f_fast - f_open) < 4 * math.hypot(sem_fast, sem_open)
-    assert 0.5 < sem_fast / sem_open < 2.5
+    assert 0.5 < sem_fast / sem_open < 2.0
+
+
+def test_an_agc_on_two_factor_lines_runs_compiled_and_agrees_with_the_open_loop_path() -> None:
+    """The AGC raises R by 20 % on the bent resonance: the drive, hence the amplitude spring
+    and the electrostatic spring of ⟨V²⟩, move; the PLL follows the resonance down by about
+    5 Hz. Both paths agree on the amplitude the PID settles at, the tracked frequency and
+    its noise; the compiled path does not decline."""
+    f_fast, sem_fast, amp_fast, why = _large_drive(True, agc_target=1.2)
+    f_open, sem_open, amp_open, _ = _large_drive(False, agc_target=1.2)
+    f_lock, _, _, _ = _large_drive(True)
+    assert why == ""
+    assert f_lock - f_fast > 2.0  # the resonance moved with the amplitude
+    assert abs(f_fast - f_open) < 4 * math.hypot(sem_fast, sem_open)
+    assert 0.5 < sem_fast / sem_open < 2.0
+    assert amp_fast == pytest.approx(amp_open, rel=2e-3)
