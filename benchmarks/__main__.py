@@ -145,8 +145,10 @@ def _speed_startup(suite: Suite) -> None:
 def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
     """One row per procedure run; the first completed run file (for the report row)."""
     first: Path | None = None
+    base_cpu = speed.import_cpu()
     for run in speed.QUICK_RUNS if quick else speed.RUNS:
-        label = f"`labgyro run {run.procedure} --sim {' '.join(run.args)}` ({run.settings})"
+        cmd = "" if run.procedure == "characterize" else "run "
+        label = f"`labgyro {cmd}{run.procedure} --sim {' '.join(run.args)}` ({run.settings})"
         r = speed.procedure_speed(run, out_dir)
         if "error" in r:
             suite.add(Row(S0, label, f"error: {r['error']}"))
@@ -157,10 +159,14 @@ def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
             Row(
                 S0,
                 label,
-                f"{r['lab_s']:.0f} s lab in {r['wall_s']:.1f} s wall (status {r['status']})",
+                f"{r['lab_s']:.0f} s lab in {r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU "
+                f"(status {r['status']})",
                 "wall clock (1x)",
-                f"{_g(r['ratio'], 3)}x",
-                f"target >= 200x; whole command, start-up included; {run.note or 'full run'}",
+                f"{_g(r['ratio'], 3)}x wall, {_g(r['cpu_ratio'], 3)}x CPU",
+                f"target >= 200x; whole command, start-up included; without the start-up's "
+                f"{base_cpu:.1f} s CPU (imports): "
+                f"{_g(r['lab_s'] / max(r['cpu_s'] - base_cpu, 1e-9), 3)}x CPU; "
+                f"{run.note or 'full run'}",
             )
         )
     return first

@@ -5,9 +5,13 @@
   interpreter, measured alternately in the same loop; target <= 0.3 s.
 * :func:`procedure_speed`: a procedure as the scientist runs it, ``labgyro run NAME --sim``
   in a child process, at its default and at its thesis-faithful settings (:data:`RUNS`):
-  lab seconds (the run file's ``duration_s``, the run's own clock) per wall second of the
-  whole command (start-up included); target >= 200x. Long records are shortened (the rate
-  per lab second is what is measured, not the total); each row says how.
+  lab seconds (the run file's ``duration_s``, the run's own clock) per wall second and per
+  CPU second (user + system of the child: the fair figure on a shared machine) of the whole
+  command, start-up included; target >= 200x. :func:`import_cpu` measures the start-up's
+  CPU (the imports of ``labgyro run`` and the simulator) so that the procedure's own ratio,
+  lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
+  rate per lab second is what is measured, not the total); each row says how.
+  ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -17,6 +21,7 @@
 from __future__ import annotations
 
 import json
+import resource
 import subprocess
 import sys
 import tempfile
@@ -30,6 +35,7 @@ __all__ = [
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
+    "import_cpu",
     "procedure_speed",
     "report_time",
     "startup",
@@ -73,6 +79,12 @@ RUNS: tuple[ProcedureRun, ...] = (
     ProcedureRun("softening", "default", _C1),
     ProcedureRun("ringdown", "default", _C1),
     ProcedureRun("track", "default", (*_C1, "--duration-s", "60"), "60 s record"),
+    ProcedureRun(
+        "track",
+        "thesis-faithful",
+        (*_C1, "--dual", "--duration-s", "60"),
+        "60 s record, both modes tracked (PLL 0 and 1)",
+    ),
     ProcedureRun("spectrum", "default", _C1),
     ProcedureRun("rate-table", "default", _C1),
     ProcedureRun(
@@ -86,10 +98,11 @@ RUNS: tuple[ProcedureRun, ...] = (
     ProcedureRun(
         "zero-rate",
         "thesis-faithful",
-        (*_C1, "--agc-3w", "--duration-s", "120"),
-        "120 s of the 3 h, 3w with the amplitude PID (AGC)",
+        (*_C1, "--agc-3w", "--duration-s", "600"),
+        "600 s of the 3 h, 3w with the amplitude PID (AGC)",
     ),
     ProcedureRun("match-modes", "default", _C1),
+    ProcedureRun("characterize", "default", _C1, "the whole default sequence on one die"),
 )
 #: ``--quick``: the slowest paths only, shortened further (minutes on a loaded machine).
 QUICK_RUNS: tuple[ProcedureRun, ...] = (
@@ -110,14 +123,35 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
 )
 
 
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _wall(
     cmd: list[str], timeout_s: float = 3600.0
 ) -> tuple[float, subprocess.CompletedProcess[str]]:
+    wall, _cpu, proc = _timed(cmd, timeout_s)
+    return wall, proc
+
+
+def _timed(
+    cmd: list[str], timeout_s: float = 3600.0
+) -> tuple[float, float, subprocess.CompletedProcess[str]]:
+    """(wall s, the child's CPU s, the finished process)."""
+    cpu0 = _children_cpu_s()
     t0 = time.perf_counter()
     proc = subprocess.run(
         cmd, capture_output=True, text=True, timeout=timeout_s, check=False, cwd=ROOT
     )
-    return time.perf_counter() - t0, proc
+    return time.perf_counter() - t0, _children_cpu_s() - cpu0, proc
+
+
+def import_cpu(repeats: int = 3) -> float:
+    """Least CPU s (user + system) of a child that imports what ``labgyro run --sim`` imports
+    before it runs anything (the CLI's run command, the procedures, the simulator)."""
+    code = "import labgyro.cli._run, sim_backend, sim_backend.zi._fastkernel"
+    return min(_timed([sys.executable, "-c", code])[1] for _ in range(repeats))
 
 
 def _labgyro(*args: str) -> list[str]:
@@ -149,28 +183,36 @@ def startup(repeats: int = 5) -> list[dict[str, Any]]:
 def procedure_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     """Run ``labgyro run PROCEDURE --sim ARGS`` in a child; lab s per wall s.
 
-    Returns ``lab_s`` (the run file's duration, lab clock), ``wall_s`` (the whole command),
-    ``ratio``, ``status``, ``rc`` and ``file`` (the run file); ``error`` instead when the
-    command failed or wrote no run file.
+    Returns ``lab_s`` (the run file's duration, lab clock; for ``characterize`` the sum over
+    its run files), ``wall_s`` and ``cpu_s`` (the whole command), ``ratio`` (lab / wall),
+    ``cpu_ratio`` (lab / CPU), ``status``, ``rc`` and ``file`` (a run file); ``error``
+    instead when the command failed or wrote no run file.
     """
     from labgyro.run import read_run
 
     out = out_dir / f"{run.procedure}-{run.settings}.h5"
-    wall, proc = _wall(
-        _labgyro("run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet")
-    )
-    if not out.exists():
+    if run.procedure == "characterize":
+        out = out_dir / f"{run.procedure}-{run.settings}"
+        cmd = _labgyro("characterize", "--sim", *run.args, "--out", str(out), "--quiet")
+    else:
+        cmd = _labgyro("run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet")
+    wall, cpu, proc = _timed(cmd)
+    files = sorted(out.glob("*.h5")) if out.is_dir() else ([out] if out.exists() else [])
+    if not files:
         err = proc.stderr.strip().splitlines()
         return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
-    rf = read_run(out)
-    lab = float(rf.duration_s or 0.0)
+    runs = [read_run(f) for f in files]
+    lab = sum(float(rf.duration_s or 0.0) for rf in runs)
+    statuses = sorted({rf.status for rf in runs})
     return {
         "lab_s": lab,
         "wall_s": wall,
+        "cpu_s": cpu,
         "ratio": lab / wall,
-        "status": rf.status,
+        "cpu_ratio": lab / cpu if cpu > 0 else float("nan"),
+        "status": "/".join(statuses),
         "rc": proc.returncode,
-        "file": out,
+        "file": files[0],
     }
 
 
@@ -191,3 +233,34 @@ def suite_time(path: Path = SUITE_FILE) -> dict[str, Any] | None:
         return None
     data: dict[str, Any] = json.loads(path.read_text(encoding="utf-8"))
     return data
+
+
+def _main(argv: list[str]) -> None:
+    """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
+    print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio."""
+    wanted = [a.split(":") for a in argv]
+    rows = [
+        r
+        for r in RUNS
+        if not wanted or any(w[0] == r.procedure and w[1:] in ([], [r.settings]) for w in wanted)
+    ]
+    base = import_cpu()
+    print(f"start-up (imports of labgyro run --sim): {base:.2f} s CPU", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in rows:
+            f = procedure_speed(r, Path(tmp))
+            if "error" in f:
+                print(f"{r.procedure} ({r.settings}): error {f['error']}", flush=True)
+                continue
+            own = f["lab_s"] / max(f["cpu_s"] - base, 1e-9)
+            print(
+                f"{r.procedure} ({r.settings}; {r.note or 'full run'}): {f['lab_s']:.0f} s lab, "
+                f"{f['wall_s']:.1f} s wall, {f['cpu_s']:.2f} s CPU -> {f['ratio']:.1f}x wall, "
+                f"{f['cpu_ratio']:.1f}x CPU, {own:.1f}x CPU without start-up; "
+                f"status {f['status']}, exit {f['rc']}",
+                flush=True,
+            )
+
+
+if __name__ == "__main__":
+    _main(sys.argv[1:])

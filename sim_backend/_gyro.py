@@ -667,6 +667,33 @@ class GyroModel:
         self._table_cache[key] = out
         return out
 
+    def line_values(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u_static: Mapping[str, float],
+        x: np.ndarray,
+        n_osc: int = 2,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Phase vectors ``(L, n_osc)`` and coefficients ``(L,)`` of every positive-frequency
+        line for tone envelopes ``x`` (n_tones, 2): :meth:`current_lines` evaluated by
+        :meth:`evaluate_lines`, from the cached structure table (no per-frequency lines)."""
+        tab = self._line_table(drives, n_osc)
+        if tab is None:
+            return np.zeros((0, n_osc), dtype=int), np.zeros(0, dtype=complex)
+        pv, kk, mult, order, elec, fa, fb = tab
+        f_line = pv @ self._osc_freqs(drives, n_osc)
+        keep = np.flatnonzero(f_line > 0.0)
+        caps = np.array([self.capacitance_coefficients(nm, u_static[nm]) for nm in ELECTRODES])
+        volts = electrode_volts(drives)
+        flat = x.reshape(-1)
+        rows = np.concatenate([[1.0 + 0j], flat, np.conj(flat)])
+        k = keep
+        coefs = (
+            1j * 2 * math.pi * f_line[k] * volts[elec[k], kk[k] % 3] * mult[k]
+            * caps[elec[k], order[k]] * rows[fa[k]] * rows[fb[k]]
+        )  # fmt: skip
+        return pv[k], coefs
+
     def evaluate_lines(
         self,
         lines: list[CurrentLine],

@@ -77,21 +77,25 @@ class _Osc:
     phase_rad: float = 0.0
 
 
-def _waveform_peak(lines: list[Any], coefs: np.ndarray) -> float:
-    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})``: on one oscillator the waveform is
-    periodic in its phase and its peak is read off 720 phases of a period (the lines' phases
-    matter: feedthrough at f and the 3ω line do not peak together); lines on two oscillators
-    drift through every relative phase, so the peak is the sum of the magnitudes."""
+def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
+    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})`` (``vectors`` (L, n_osc) the
+    lines' phase vectors): on one oscillator the waveform is periodic in its phase and its
+    peak is read off 720 phases of a period (the lines' phases matter: feedthrough at f and
+    the 3ω line do not peak together); lines on two oscillators drift through every relative
+    phase, so the peak is the sum of the magnitudes."""
     coefs = np.asarray(coefs, dtype=complex).reshape(-1)
     if coefs.size == 0:
         return 0.0
-    vectors = np.array([ln.phase_vector for ln in lines], dtype=float)
-    used = np.flatnonzero(np.any(vectors != 0.0, axis=0))
+    used = np.flatnonzero(np.any(vectors != 0, axis=0))
     if used.size > 1:
         return 2.0 * float(np.sum(np.abs(coefs)))
-    harm = vectors[:, used[0]] if used.size else np.zeros(coefs.size)
+    harm = vectors[:, used[0]].astype(np.int64) if used.size else np.zeros(coefs.size, np.int64)
+    # lines at one harmonic add before the waveform is formed (a handful of harmonics)
+    hs, inv = np.unique(harm, return_inverse=True)
+    per_h = np.zeros(hs.size, dtype=complex)
+    np.add.at(per_h, inv.reshape(-1), coefs)
     phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-    wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :])).sum(axis=0)
+    wave = 2.0 * np.real(per_h[:, None] * np.exp(1j * hs[:, None] * phase[None, :])).sum(axis=0)
     return float(np.max(np.abs(wave)))
 
 
@@ -486,23 +490,19 @@ class SimHF2LI:
             drives = self.die_drives(att)
             model = att.die.model
             key = (id(att), tuple(sorted(drives.items())), att.die.contact)
-            cached = self._peak_cache.get(key)
-            if cached is None:
-                lines = model.current_lines(drives, len(self.oscs))
+            u = self._peak_cache.get(key)
+            if u is None:
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 if len(self._peak_cache) > 64:
                     self._peak_cache.clear()
-                cached = self._peak_cache[key] = (lines, u)
-            lines, u = cached
-            if not lines:
-                continue
+                self._peak_cache[key] = u
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             mag = np.abs(att.die.x)
             level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
             hit = self._peak_cache.get((key, level))
             if hit is None:
-                hit = _waveform_peak(lines, model.evaluate_lines(lines, att.die.x, u))
+                hit = _waveform_peak(*model.line_values(drives, u, att.die.x, len(self.oscs)))
                 if len(self._peak_cache) > 512:
                     self._peak_cache.clear()
                 self._peak_cache[(key, level)] = hit
