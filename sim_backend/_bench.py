@@ -130,6 +130,7 @@ class SimBench:
         self.clock: Clock = WallClock() if realtime else SimClock()
         self.seed = seed
         self.rng = np.random.default_rng(seed)
+        self._truth_memo: dict[str, tuple[Any, DieTruth]] = {}
         self.tabor = tabor or TaborStage()
         self.q_state = q_state
         self.dies: dict[str, GyroDie] = {}
@@ -487,6 +488,20 @@ class SimBench:
         att = self._attachment(device_id)
         self.hf2.advance()
         drives = self.hf2.die_drives(att)
+        # the same die in the same state gives the same row (a recorder asks once per table
+        # at every poll): reuse it while nothing it is computed from has changed
+        key = (
+            device_id, self.hf2.t_s, id(die.model), tuple(sorted(drives.items())),
+            die.rate_dps, die.temp_c, die.contact, die.x.tobytes(),
+        )  # fmt: skip
+        hit = self._truth_memo.get(device_id)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        row = self._truth(die, drives)
+        self._truth_memo[device_id] = (key, row)
+        return row
+
+    def _truth(self, die: GyroDie, drives: dict[str, ElectrodeDrive]) -> DieTruth:
         m = die.model
         p = m.params
         f_drive, f_sense = m.mode_frequencies_hz(drives, die.rate_dps)

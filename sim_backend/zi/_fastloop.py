@@ -64,7 +64,9 @@ MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 RATE_REPLAN_DPS = 20.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
-SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
+SECOND_ORDER_TOL = 1e-4
+REUSE_FREQ_REL = 2e-6  # a plan is reused while the oscillators stay this close (40 kHz: 80 mHz)
+REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
@@ -116,6 +118,8 @@ class _Plan:
     rest: list[tuple[int, int, np.ndarray, int, float]] = field(default_factory=list)
     moving: dict[int, tuple[bool, bool]] = field(default_factory=dict)
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
+    f_osc: tuple[float, float] = (0.0, 0.0)  # the oscillator frequencies it was taken at
+    amp_ref: np.ndarray = field(default_factory=lambda: np.zeros(2))  # output amplitudes, V
 
 
 @dataclass
@@ -177,6 +181,53 @@ class FastLoop:
         self.unlock_events = [0, 0]
         #: the table's rate as a function of clock time while :meth:`advance_with_rate` runs
         self.rate_source: Callable[[np.ndarray], np.ndarray] | None = None
+        self._kept: tuple[tuple[Any, ...], _Plan] | None = None  # the last plan and its key
+
+    def _plan_key(self, demods: list[int], dt: float) -> tuple[Any, ...]:
+        """What a plan is built from, but the oscillator frequencies and the amplitudes a
+        PID drives (the kernel holds those as departures: frame shift, ``s``)."""
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        pid_outs = self._pid_outputs()
+        nodes = ("adcselect", "harmonic", "oscselect", "timeconstant", "phaseshift", "order")
+        key: list[Any] = [tuple(demods), dt, tuple(sorted(pid_outs))]
+        key += [tuple(v[f"demods/{d}/{nd}"] for nd in nodes) for d in demods]
+        key += [hf2.transimpedance_v_per_a(i) for i in (0, 1)]
+        for att in hf2.attachments:
+            die = att.die
+            key += [id(die.model), die.temp_c, die.rate_dps, die.contact]
+            for name, d in sorted(hf2.die_drives(att).items()):
+                held = att.electrodes[name] in pid_outs
+                key.append((name, d.vdc_v, None if held else d.vac_pk_v, d.osc, d.phase_rad))
+        return tuple(key)
+
+    def _reusable(self, demods: list[int], dt: float) -> _Plan | None:
+        """The last plan, when nothing it was built from has changed but the oscillator
+        frequencies (within :data:`REUSE_FREQ_REL` of the plan's: the frame shift's error
+        stays below 1e-10 of Λ) and the PID amplitudes (``s²`` within :data:`REUSE_AMP_SQ`
+        of 1: the ⟨V²⟩ spring's departure stays linear); its modal state is taken from the
+        dies again. The amplitude springs follow the motion at every step anyway."""
+        if self._kept is None:
+            return None
+        key, plan = self._kept
+        if plan.piece_s is not None:
+            return None
+        v = self.hf2.nodes.values
+        for o in range(2):
+            f_now = float(v[f"oscs/{o}/freq"])
+            if abs(f_now - plan.f_osc[o]) > REUSE_FREQ_REL * max(abs(plan.f_osc[o]), 1.0):
+                return None
+        amps, _ = self._amplitudes()
+        for o in self._pid_outputs():
+            ref = plan.amp_ref[o]
+            if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
+                return None
+        if self._plan_key(demods, dt) != key:
+            return None
+        for tn in plan.tones:
+            y = tn.vinv @ self.hf2.attachments[tn.att].die.x[tn.ti]
+            plan.y0[tn.first : tn.first + 2] = [complex(y[0]), complex(y[1])]
+        return plan
 
     def advance_with_rate(self, t1: float, source: Callable[[np.ndarray], np.ndarray]) -> bool:
         """Step towards ``t1`` with the loops running and the table's rate ``source``
@@ -217,9 +268,13 @@ class FastLoop:
                 rate = float(np.asarray(self.rate_source(np.array([hf2.t_s + 0.5 * dt])))[0])
                 for att in hf2.attachments:
                     att.die.rate_dps = rate
-            plan = self._plan(demods, dt)
+            plan = self._reusable(demods, dt)
             if plan is None:
-                return False
+                plan = self._plan(demods, dt)
+                if plan is None:
+                    self._kept = None
+                    return False
+                self._kept = (self._plan_key(demods, dt), plan)
             t_end = t1 if plan.piece_s is None else min(t1, hf2.t_s + plan.piece_s)
             self._run(plan, t_end)
             if any(a.die.contact for a in hf2.attachments):
@@ -233,8 +288,10 @@ class FastLoop:
         n_d, m_n = len(plan.demods), len(plan.lam)
         # -- run in chunks
         while hf2.t_s < t1 - 1e-15:
-            n = int(min(MAX_STEPS, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
-            step = min(dt, t1 - hf2.t_s) if n == 1 else dt
+            # equal steps up to t1 (none longer than the plan's): no short last chunk
+            n_left = max(1, math.ceil((t1 - hf2.t_s) / dt - 1e-9))
+            step = (t1 - hf2.t_s) / n_left
+            n = int(min(MAX_STEPS, n_left))
             rate_d, replan = self._rate_departure(plan, hf2.t_s, n, step)
             n = rate_d.size
             d_a = np.exp(-step / k.d_tc)
@@ -264,9 +321,7 @@ class FastLoop:
             )  # fmt: skip
             t0 = hf2.t_s
             self._emit(plan, t0, step, z_out, f_out, k.d_stages)
-            hf2.t_s = t0 + step * n
-            if abs(t1 - hf2.t_s) <= 1e-9 * dt:
-                hf2.t_s = t1  # float rounding: no extra chunk of a 1e-13 s step
+            hf2.t_s = t1 if n == n_left else t0 + step * n  # the last chunk ends at t1
             self.unlock_events[0] += int(unlocked[0])
             self.unlock_events[1] += int(unlocked[1])
             self._write_back(
@@ -344,7 +399,7 @@ class FastLoop:
             f_osc=np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)]),
             ph_osc=np.array([o.phase_rad for o in hf2.oscs]),
             amps=amps,
-            amp_ref=amps.copy(),
+            amp_ref=plan.amp_ref.copy(),
             amp_max=amp_max,
             pll_i=pll_i,
             pll_f=pll_f,
@@ -362,6 +417,8 @@ class FastLoop:
         plan = _Plan(dt=dt, demods=list(demods))
         plan.rate_dps = hf2.attachments[0].die.rate_dps if hf2.attachments else 0.0
         w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(2)])
+        plan.f_osc = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
+        plan.amp_ref = self._amplitudes()[0]
         pid_outs = self._pid_outputs()
         for ai, att in enumerate(hf2.attachments):
             if not self._plan_attachment(plan, ai, att, w_osc, pid_outs):
