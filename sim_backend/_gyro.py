@@ -179,6 +179,7 @@ class GyroModel:
         self._lines_cache: dict[tuple[object, ...], list[CurrentLine]] = {}
         self._select_cache: dict[tuple[object, ...], LineSelection | None] = {}
         self._table_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
+        self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
 
     # ---------------------------------------------------------------- statics
     def static_state(
@@ -677,22 +678,30 @@ class GyroModel:
         """Phase vectors ``(L, n_osc)`` and coefficients ``(L,)`` of every positive-frequency
         line for tone envelopes ``x`` (n_tones, 2): :meth:`current_lines` evaluated by
         :meth:`evaluate_lines`, from the cached structure table (no per-frequency lines)."""
-        tab = self._line_table(drives, n_osc)
-        if tab is None:
-            return np.zeros((0, n_osc), dtype=int), np.zeros(0, dtype=complex)
-        pv, kk, mult, order, elec, fa, fb = tab
-        f_line = pv @ self._osc_freqs(drives, n_osc)
-        keep = np.flatnonzero(f_line > 0.0)
-        caps = np.array([self.capacitance_coefficients(nm, u_static[nm]) for nm in ELECTRODES])
-        volts = electrode_volts(drives)
+        key = (tuple(sorted(drives.items())), tuple(sorted(u_static.items())), n_osc)
+        hit = self._values_cache.get(key)
+        if hit is None:
+            tab = self._line_table(drives, n_osc)
+            if tab is None:
+                return np.zeros((0, n_osc), dtype=int), np.zeros(0, dtype=complex)
+            pv, kk, mult, order, elec, fa, fb = tab
+            f_line = pv @ self._osc_freqs(drives, n_osc)
+            k = np.flatnonzero(f_line > 0.0)
+            caps = np.array(
+                [self.capacitance_coefficients(nm, u_static[nm]) for nm in ELECTRODES]
+            )
+            volts = electrode_volts(drives)
+            gains = (
+                1j * 2 * math.pi * f_line[k] * volts[elec[k], kk[k] % 3] * mult[k]
+                * caps[elec[k], order[k]]
+            )  # fmt: skip
+            if len(self._values_cache) > 64:
+                self._values_cache.clear()
+            hit = self._values_cache[key] = (pv[k], gains, fa[k], fb[k])
+        pv_k, gains, fa_k, fb_k = hit
         flat = x.reshape(-1)
         rows = np.concatenate([[1.0 + 0j], flat, np.conj(flat)])
-        k = keep
-        coefs = (
-            1j * 2 * math.pi * f_line[k] * volts[elec[k], kk[k] % 3] * mult[k]
-            * caps[elec[k], order[k]] * rows[fa[k]] * rows[fb[k]]
-        )  # fmt: skip
-        return pv[k], coefs
+        return pv_k, gains * rows[fa_k] * rows[fb_k]
 
     def evaluate_lines(
         self,

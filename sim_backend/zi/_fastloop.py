@@ -13,19 +13,27 @@ modal form instead, which stays exact while only the frequency and amplitude mov
   amplitude ratio and ``δω_k`` the mode's frequency noise (the diagonal of the same
   ``j δω X`` term the open-loop path integrates). A moving drive frequency only moves the
   frame: ``Λ(ω+δ) = Λ(ω) − jδ`` up to ``δ/ω`` (< 1e-4 within a PLL's range).
+* what departs from the plan within it is held per step as a coupling of a tone's two
+  modal coordinates: the table rate (``δΩ V⁻¹ ∂Λ/∂Ω V``), the amplitude-dependent spring
+  of the motion being stepped (``−κ a²`` per axis, ``a`` the largest tone's 2|X|, against
+  the plan's, through ``j δk/(2ωm)`` on Λ's diagonal) and a PID's drive amplitude (the
+  electrostatic spring of ⟨V²⟩, ``(s² − 1) V⁻¹ ∂Λ/∂(s²) V``). The spring thus follows the
+  motion at every step, as it does on the die: held per poll, it delayed the amplitude-to-
+  frequency path of a PLL on a bent resonance and made the tracked frequency 4.8x noisier;
 * the port current seen by a demodulator is the same set of current lines
-  (:meth:`GyroModel._line_table`) evaluated on ``X = Σ v_k y_k``; a line's voltage factor
-  scales with the PID's amplitude, a line at another oscillator rotates with the phase
-  difference, the HF2TA gain and the input noise are those of the open-loop path;
+  (:meth:`GyroModel._line_table`) evaluated on ``X = Σ v_k y_k``, two-factor lines exactly
+  at every step; a line's voltage factor scales with the PID's amplitude, a line at another
+  oscillator rotates with the phase difference, the HF2TA gain and the input noise are
+  those of the open-loop path;
 * the demodulator filters, the PLL (:mod:`sim_backend.zi._pll` semantics) and the PID run
   at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`.
 
-The plan is rebuilt at every :meth:`FastLoop.advance` (each poll), so rate, temperature and
-the static deflection follow the bench. What the modal form cannot hold — a die in contact,
-an amplitude-dependent spring that bends the resonance, current lines with two displacement
-factors above 1e-4 of the signal — makes :meth:`FastLoop.advance` decline, and the caller
-steps the open-loop path in loop steps instead. ``tests/sim_backend/test_fastloop.py``
-checks both paths against each other.
+A plan is rebuilt at a :meth:`FastLoop.advance` (each poll) when anything it is built from
+changed — rate, temperature, drive settings, demodulators, loops — or the oscillators moved
+more than :data:`REUSE_FREQ_REL` or a PID's amplitude more than :data:`REUSE_AMP_SQ` in
+``s²``; otherwise the last plan is reused with the dies' state. A die in contact makes
+:meth:`FastLoop.advance` decline, and the caller steps the open-loop path in loop steps
+instead. ``tests/sim_backend/test_fastloop.py`` checks both paths against each other.
 """
 
 from __future__ import annotations
@@ -66,7 +74,8 @@ RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
 SECOND_ORDER_TOL = 1e-4
 REUSE_FREQ_REL = 2e-6  # a plan is reused while the oscillators stay this close (40 kHz: 80 mHz)
-REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this  # two-factor lines below this share of the signal are dropped
+REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
+REUSE_RATE_DPS = 2.0  # ... and a sampled table rate stays this close to the plan's  # two-factor lines below this share of the signal are dropped
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
@@ -190,12 +199,15 @@ class FastLoop:
         v = hf2.nodes.values
         pid_outs = self._pid_outputs()
         nodes = ("adcselect", "harmonic", "oscselect", "timeconstant", "phaseshift", "order")
-        key: list[Any] = [tuple(demods), dt, tuple(sorted(pid_outs))]
+        # with a rate source the kernel holds the rate's departure from the plan's (δΩ ∂Λ/∂Ω):
+        # then the rate is judged by :meth:`_reusable`, not here
+        sampled = self.rate_source is not None
+        key: list[Any] = [tuple(demods), dt, tuple(sorted(pid_outs)), sampled]
         key += [tuple(v[f"demods/{d}/{nd}"] for nd in nodes) for d in demods]
         key += [hf2.transimpedance_v_per_a(i) for i in (0, 1)]
         for att in hf2.attachments:
             die = att.die
-            key += [id(die.model), die.temp_c, die.rate_dps, die.contact]
+            key += [id(die.model), die.temp_c, None if sampled else die.rate_dps, die.contact]
             for name, d in sorted(hf2.die_drives(att).items()):
                 held = att.electrodes[name] in pid_outs
                 key.append((name, d.vdc_v, None if held else d.vac_pk_v, d.osc, d.phase_rad))
@@ -222,6 +234,10 @@ class FastLoop:
             ref = plan.amp_ref[o]
             if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
                 return None
+        if self.rate_source is not None and any(
+            abs(a.die.rate_dps - plan.rate_dps) > REUSE_RATE_DPS for a in self.hf2.attachments
+        ):
+            return None
         if self._plan_key(demods, dt) != key:
             return None
         for tn in plan.tones:

@@ -91,12 +91,22 @@ def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
         return 2.0 * float(np.sum(np.abs(coefs)))
     harm = vectors[:, used[0]].astype(np.int64) if used.size else np.zeros(coefs.size, np.int64)
     # lines at one harmonic add before the waveform is formed (a handful of harmonics)
-    hs, inv = np.unique(harm, return_inverse=True)
-    per_h = np.zeros(hs.size, dtype=complex)
-    np.add.at(per_h, inv.reshape(-1), coefs)
-    phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-    wave = 2.0 * np.real(per_h[:, None] * np.exp(1j * hs[:, None] * phase[None, :])).sum(axis=0)
+    h_max = int(np.abs(harm).max(initial=0))
+    if h_max >= _PHASORS.shape[0]:
+        phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :]))
+        return float(np.max(np.abs(wave.sum(axis=0))))
+    per_h = np.bincount(harm + h_max, coefs.real, 2 * h_max + 1) + 1j * np.bincount(
+        harm + h_max, coefs.imag, 2 * h_max + 1
+    )
+    hs = np.arange(-h_max, h_max + 1)
+    rows = np.where(hs[:, None] >= 0, _PHASORS[np.abs(hs)], np.conj(_PHASORS[np.abs(hs)]))
+    wave = 2.0 * np.real(per_h @ rows)
     return float(np.max(np.abs(wave)))
+
+
+#: e^{j h φ} on 720 phases of a period, harmonics 0..15 (the port current's lines)
+_PHASORS = np.exp(1j * np.arange(16)[:, None] * np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False))
 
 
 @dataclass
