@@ -687,9 +687,7 @@ class GyroModel:
             pv, kk, mult, order, elec, fa, fb = tab
             f_line = pv @ self._osc_freqs(drives, n_osc)
             k = np.flatnonzero(f_line > 0.0)
-            caps = np.array(
-                [self.capacitance_coefficients(nm, u_static[nm]) for nm in ELECTRODES]
-            )
+            caps = np.array([self.capacitance_coefficients(nm, u_static[nm]) for nm in ELECTRODES])
             volts = electrode_volts(drives)
             gains = (
                 1j * 2 * math.pi * f_line[k] * volts[elec[k], kk[k] % 3] * mult[k]

@@ -145,8 +145,9 @@ def run_kernel(
             if scale_out[m] >= 0:
                 force = force * _power(s_out[scale_out[m]], scale_pow[m])
             g0 = m_grp[m]
-            c0 = rate_d[k] * g_rate[m, 0] + g_spring[m, 0, 0] * ddk[g0] + g_spring[m, 0, 1] * ddk[g0 + 1]
-            c1 = rate_d[k] * g_rate[m, 1] + g_spring[m, 1, 0] * ddk[g0] + g_spring[m, 1, 1] * ddk[g0 + 1]
+            dk0, dk1 = ddk[g0], ddk[g0 + 1]
+            c0 = rate_d[k] * g_rate[m, 0] + g_spring[m, 0, 0] * dk0 + g_spring[m, 0, 1] * dk1
+            c1 = rate_d[k] * g_rate[m, 1] + g_spring[m, 1, 0] * dk0 + g_spring[m, 1, 1] * dk1
             for o in range(amps.size):
                 e2 = s_out[o] * s_out[o] - 1.0
                 c0 += g_amp[m, o, 0] * e2

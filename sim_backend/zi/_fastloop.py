@@ -72,10 +72,10 @@ MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 RATE_REPLAN_DPS = 20.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
-SECOND_ORDER_TOL = 1e-4
+SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 REUSE_FREQ_REL = 2e-6  # a plan is reused while the oscillators stay this close (40 kHz: 80 mHz)
 REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
-REUSE_RATE_DPS = 2.0  # ... and a sampled table rate stays this close to the plan's  # two-factor lines below this share of the signal are dropped
+REUSE_RATE_DPS = 2.0  # ... and a sampled table rate stays this close to the plan's
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
