@@ -208,6 +208,7 @@ class FastLoop:
         for att in hf2.attachments:
             die = att.die
             key += [id(die.model), die.temp_c, None if sampled else die.rate_dps, die.contact]
+            key += [att.input, tuple(sorted(att.electrodes.items()))]  # the wiring (faults)
             for name, d in sorted(hf2.die_drives(att).items()):
                 held = att.electrodes[name] in pid_outs
                 key.append((name, d.vdc_v, None if held else d.vac_pk_v, d.osc, d.phase_rad))
