@@ -100,8 +100,12 @@ def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
         harm + h_max, coefs.imag, 2 * h_max + 1
     )
     hs = np.arange(-h_max, h_max + 1)
-    rows = np.where(hs[:, None] >= 0, _PHASORS[np.abs(hs)], np.conj(_PHASORS[np.abs(hs)]))
-    wave = 2.0 * np.real(per_h @ rows)
+    rows = _PHASORS[np.abs(hs)]
+    # Re(c e^{jhφ}) for h < 0 is Re(c conj(e^{j|h|φ})); summed without BLAS (a 13 x 720
+    # complex matmul went to a threaded BLAS call, milliseconds on a loaded machine)
+    sign = np.where(hs >= 0, 1.0, -1.0)[:, None]
+    wave = 2.0 * (per_h.real[:, None] * rows.real - per_h.imag[:, None] * rows.imag * sign)
+    wave = wave.sum(axis=0)
     return float(np.max(np.abs(wave)))
 
 
