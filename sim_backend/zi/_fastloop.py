@@ -13,10 +13,18 @@ modal form instead, which stays exact while only the frequency and amplitude mov
   amplitude ratio and ``δω_k`` the mode's frequency noise (the diagonal of the same
   ``j δω X`` term the open-loop path integrates). A moving drive frequency only moves the
   frame: ``Λ(ω+δ) = Λ(ω) − jδ`` up to ``δ/ω`` (< 1e-4 within a PLL's range).
+* what departs from the plan within it is held per step as a coupling of a tone's two
+  modal coordinates: the table rate (``δΩ V⁻¹ ∂Λ/∂Ω V``), the amplitude-dependent spring
+  of the motion being stepped (``−κ a²`` per axis, ``a`` the largest tone's 2|X|, against
+  the plan's, through ``j δk/(2ωm)`` on Λ's diagonal) and a PID's drive amplitude (the
+  electrostatic spring of ⟨V²⟩, ``(s² − 1) V⁻¹ ∂Λ/∂(s²) V``). The spring thus follows the
+  motion at every step, as it does on the die: held per poll, it delayed the amplitude-to-
+  frequency path of a PLL on a bent resonance and made the tracked frequency 4.8x noisier;
 * the port current seen by a demodulator is the same set of current lines
-  (:meth:`GyroModel._line_table`) evaluated on ``X = Σ v_k y_k``; a line's voltage factor
-  scales with the PID's amplitude, a line at another oscillator rotates with the phase
-  difference, the HF2TA gain and the input noise are those of the open-loop path;
+  (:meth:`GyroModel._line_table`) evaluated on ``X = Σ v_k y_k``, two-factor lines exactly
+  at every step; a line's voltage factor scales with the PID's amplitude, a line at another
+  oscillator rotates with the phase difference, the HF2TA gain and the input noise are
+  those of the open-loop path;
 * the demodulator filters, the PLL (:mod:`sim_backend.zi._pll` semantics) and the PID run
   at every grid step in the compiled loop :func:`sim_backend.zi._fastkernel.run_kernel`;
 * the ADC's clipping is the open-loop path's (:meth:`SimHF2LI.clip_factor`): the lines of
@@ -24,19 +32,19 @@ modal form instead, which stays exact while only the frequency and amplitude mov
   :data:`CLIP_WATCH_S` while an input's peak is above :data:`NEAR_RANGE` of its range), and
   the overload flag latches the same way.
 
-The plan is rebuilt at every :meth:`FastLoop.advance` (each poll), so rate, temperature and
-the static deflection follow the bench. What the modal form cannot hold — a die in contact,
-an amplitude-dependent spring that bends the resonance, current lines with two displacement
-factors above 1e-4 of the signal — makes :meth:`FastLoop.advance` decline, and the caller
-steps the open-loop path in loop steps instead. ``tests/sim_backend/test_fastloop.py``
-checks both paths against each other.
+A plan is rebuilt at a :meth:`FastLoop.advance` (each poll) when anything it is built from
+changed — rate, temperature, drive settings, demodulators, loops — or the oscillators moved
+more than :data:`REUSE_FREQ_REL` or a PID's amplitude more than :data:`REUSE_AMP_SQ` in
+``s²``; otherwise the last plan is reused with the dies' state. A die in contact makes
+:meth:`FastLoop.advance` decline, and the caller steps the open-loop path in loop steps
+instead. ``tests/sim_backend/test_fastloop.py`` checks both paths against each other.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -74,7 +82,11 @@ RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 CLIP_CHUNK_S = 5e-3
 CLIP_WATCH_S = 0.1
 NEAR_RANGE = 0.5
+AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
+REUSE_FREQ_REL = 2e-6  # a plan is reused while the oscillators stay this close (40 kHz: 80 mHz)
+REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
+REUSE_RATE_DPS = 2.0  # ... and a sampled table rate stays this close to the plan's
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
@@ -110,6 +122,13 @@ class _Plan:
     mode_first: list[int] = field(default_factory=list)  # first modal coordinate of its tone
     g_rate: list[tuple[complex, complex]] = field(default_factory=list)  # ∂Λ/∂Ω row, 1/(s °/s)
     rate_dps: float = 0.0  # the table rate the plan was taken at
+    m_grp: list[int] = field(default_factory=list)  # spring group of its die's axis 0
+    g_spring: list[np.ndarray] = field(default_factory=list)  # (2 j, 2 axis) per N/m
+    g_amp: list[np.ndarray] = field(default_factory=list)  # (2 output, 2 j) per unit s²
+    r_grp: list[int] = field(default_factory=list)  # spring group of each row
+    sp_kappa: list[float] = field(default_factory=list)  # per group, N/m per m²
+    sp_dk0: list[float] = field(default_factory=list)  # per group, N/m held in Λ
+    sp_floor: list[float] = field(default_factory=list)  # per group, m (held tones)
     fn_weight: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (att, (2,))
     kick_sd: list[float] = field(default_factory=list)
     rows: list[tuple[int, np.ndarray]] = field(default_factory=list)  # (first mode, (2,))
@@ -119,6 +138,8 @@ class _Plan:
     rest: list[tuple[int, int, np.ndarray, int, float]] = field(default_factory=list)
     moving: dict[int, tuple[bool, bool]] = field(default_factory=dict)
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
+    f_osc: tuple[float, float] = (0.0, 0.0)  # the oscillator frequencies it was taken at
+    amp_ref: np.ndarray = field(default_factory=lambda: np.zeros(2))  # output amplitudes, V
 
 
 @dataclass
@@ -135,8 +156,15 @@ class _KernelArrays:
     y: np.ndarray
     mode_first: np.ndarray
     g_rate: np.ndarray
+    m_grp: np.ndarray
+    g_spring: np.ndarray
+    g_amp: np.ndarray
     r_mode: np.ndarray
     r_vec: np.ndarray
+    r_grp: np.ndarray
+    sp_kappa: np.ndarray
+    sp_dk0: np.ndarray
+    sp_floor: np.ndarray
     t_dem: np.ndarray
     t_ra: np.ndarray
     t_rb: np.ndarray
@@ -173,6 +201,61 @@ class FastLoop:
         self.unlock_events = [0, 0]
         #: the table's rate as a function of clock time while :meth:`advance_with_rate` runs
         self.rate_source: Callable[[np.ndarray], np.ndarray] | None = None
+        self._kept: tuple[tuple[Any, ...], _Plan] | None = None  # the last plan and its key
+
+    def _plan_key(self, demods: list[int], dt: float) -> tuple[Any, ...]:
+        """What a plan is built from, but the oscillator frequencies and the amplitudes a
+        PID drives (the kernel holds those as departures: frame shift, ``s``)."""
+        hf2 = self.hf2
+        v = hf2.nodes.values
+        pid_outs = self._pid_outputs()
+        nodes = ("adcselect", "harmonic", "oscselect", "timeconstant", "phaseshift", "order")
+        # with a rate source the kernel holds the rate's departure from the plan's (δΩ ∂Λ/∂Ω):
+        # then the rate is judged by :meth:`_reusable`, not here
+        sampled = self.rate_source is not None
+        key: list[Any] = [tuple(demods), dt, tuple(sorted(pid_outs)), sampled]
+        key += [tuple(v[f"demods/{d}/{nd}"] for nd in nodes) for d in demods]
+        key += [hf2.transimpedance_v_per_a(i) for i in (0, 1)]
+        for att in hf2.attachments:
+            die = att.die
+            key += [id(die.model), die.temp_c, None if sampled else die.rate_dps, die.contact]
+            key += [att.input, tuple(sorted(att.electrodes.items()))]  # the wiring (faults)
+            for name, d in sorted(hf2.die_drives(att).items()):
+                held = att.electrodes[name] in pid_outs
+                key.append((name, d.vdc_v, None if held else d.vac_pk_v, d.osc, d.phase_rad))
+        return tuple(key)
+
+    def _reusable(self, demods: list[int], dt: float) -> _Plan | None:
+        """The last plan, when nothing it was built from has changed but the oscillator
+        frequencies (within :data:`REUSE_FREQ_REL` of the plan's: the frame shift's error
+        stays below 1e-10 of Λ) and the PID amplitudes (``s²`` within :data:`REUSE_AMP_SQ`
+        of 1: the ⟨V²⟩ spring's departure stays linear); its modal state is taken from the
+        dies again. The amplitude springs follow the motion at every step anyway."""
+        if self._kept is None:
+            return None
+        key, plan = self._kept
+        if plan.piece_s is not None:
+            return None
+        v = self.hf2.nodes.values
+        for o in range(2):
+            f_now = float(v[f"oscs/{o}/freq"])
+            if abs(f_now - plan.f_osc[o]) > REUSE_FREQ_REL * max(abs(plan.f_osc[o]), 1.0):
+                return None
+        amps, _ = self._amplitudes()
+        for o in self._pid_outputs():
+            ref = plan.amp_ref[o]
+            if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
+                return None
+        if self.rate_source is not None and any(
+            abs(a.die.rate_dps - plan.rate_dps) > REUSE_RATE_DPS for a in self.hf2.attachments
+        ):
+            return None
+        if self._plan_key(demods, dt) != key:
+            return None
+        for tn in plan.tones:
+            y = tn.vinv @ self.hf2.attachments[tn.att].die.x[tn.ti]
+            plan.y0[tn.first : tn.first + 2] = [complex(y[0]), complex(y[1])]
+        return plan
 
     def advance_with_rate(self, t1: float, source: Callable[[np.ndarray], np.ndarray]) -> bool:
         """Step towards ``t1`` with the loops running and the table's rate ``source``
@@ -213,9 +296,13 @@ class FastLoop:
                 rate = float(np.asarray(self.rate_source(np.array([hf2.t_s + 0.5 * dt])))[0])
                 for att in hf2.attachments:
                     att.die.rate_dps = rate
-            plan = self._plan(demods, dt)
+            plan = self._reusable(demods, dt)
             if plan is None:
-                return False
+                plan = self._plan(demods, dt)
+                if plan is None:
+                    self._kept = None
+                    return False
+                self._kept = (self._plan_key(demods, dt), plan)
             t_end = t1 if plan.piece_s is None else min(t1, hf2.t_s + plan.piece_s)
             self._run(plan, t_end)
             if any(a.die.contact for a in hf2.attachments):
@@ -235,8 +322,10 @@ class FastLoop:
             n_max = MAX_STEPS
             if near:
                 n_max = max(1, round((CLIP_CHUNK_S if clip.min() < 1.0 else CLIP_WATCH_S) / dt))
-            n = int(min(n_max, max(1, math.floor((t1 - hf2.t_s) / dt + 1e-9))))
-            step = min(dt, t1 - hf2.t_s) if n == 1 else dt
+            # equal steps up to t1 (none longer than the plan's): no short last chunk
+            n_left = max(1, math.ceil((t1 - hf2.t_s) / dt - 1e-9))
+            step = (t1 - hf2.t_s) / n_left
+            n = int(min(n_max, n_left))
             rate_d, replan = self._rate_departure(plan, hf2.t_s, n, step)
             n = rate_d.size
             d_a = np.exp(-step / k.d_tc)
@@ -257,7 +346,8 @@ class FastLoop:
             unlocked = np.zeros(2, dtype=np.int64)
             run_kernel(
                 n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
-                dlam, kick, k.mode_first, k.g_rate, rate_d, k.r_mode, k.r_vec, k.t_dem,
+                dlam, kick, k.mode_first, k.g_rate, rate_d, k.m_grp, k.g_spring, k.g_amp,
+                k.r_mode, k.r_vec, k.r_grp, k.sp_kappa, k.sp_dk0, k.sp_floor, k.t_dem,
                 k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef * clip[k.t_dem], k.t_out, k.t_pow,
                 k.t_dvec,
                 k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
@@ -266,9 +356,7 @@ class FastLoop:
             )  # fmt: skip
             t0 = hf2.t_s
             self._emit(plan, t0, step, z_out, f_out, k.d_stages)
-            hf2.t_s = t0 + step * n
-            if abs(t1 - hf2.t_s) <= 1e-9 * dt:
-                hf2.t_s = t1  # float rounding: no extra chunk of a 1e-13 s step
+            hf2.t_s = t1 if n == n_left else t0 + step * n  # the last chunk ends at t1
             self.unlock_events[0] += int(unlocked[0])
             self.unlock_events[1] += int(unlocked[1])
             self._write_back(
@@ -332,6 +420,13 @@ class FastLoop:
             y=np.array(plan.y0, dtype=complex),
             mode_first=np.array(plan.mode_first, dtype=np.int64),
             g_rate=np.array(plan.g_rate, dtype=complex).reshape(len(plan.lam), 2),
+            m_grp=np.array(plan.m_grp, dtype=np.int64),
+            g_spring=np.array(plan.g_spring, dtype=complex).reshape(len(plan.lam), 2, 2),
+            g_amp=np.array(plan.g_amp, dtype=complex).reshape(len(plan.lam), 2, 2),
+            r_grp=np.array(plan.r_grp, dtype=np.int64),
+            sp_kappa=np.array(plan.sp_kappa),
+            sp_dk0=np.array(plan.sp_dk0),
+            sp_floor=np.array(plan.sp_floor),
             r_mode=np.array([r[0] for r in plan.rows], dtype=np.int64),
             r_vec=np.array([r[1] for r in plan.rows], dtype=complex).reshape(len(plan.rows), 2),
             t_dem=np.array([t[0] for t in plan.terms], dtype=np.int64),
@@ -353,7 +448,7 @@ class FastLoop:
             f_osc=np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)]),
             ph_osc=np.array([o.phase_rad for o in hf2.oscs]),
             amps=amps,
-            amp_ref=amps.copy(),
+            amp_ref=plan.amp_ref.copy(),
             amp_max=amp_max,
             pll_i=pll_i,
             pll_f=pll_f,
@@ -371,6 +466,8 @@ class FastLoop:
         plan = _Plan(dt=dt, demods=list(demods))
         plan.rate_dps = hf2.attachments[0].die.rate_dps if hf2.attachments else 0.0
         w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(2)])
+        plan.f_osc = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
+        plan.amp_ref = self._amplitudes()[0]
         pid_outs = self._pid_outputs()
         for ai, att in enumerate(hf2.attachments):
             if not self._plan_attachment(plan, ai, att, w_osc, pid_outs):
@@ -400,6 +497,11 @@ class FastLoop:
         # the amplitude-dependent spring of the present motion is held over a piece of a
         # quarter decay time (as the open-loop path does), then the plan is rebuilt
         dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
+        # ... and at every step the kernel adds the spring of the motion it steps
+        grp = len(plan.sp_kappa)
+        plan.sp_kappa += [-k for k in model.amplitude_springs(drives, u, (1.0, 1.0))]
+        plan.sp_dk0 += [float(dk[0]), float(dk[1])]
+        plan.sp_floor += [0.0, 0.0]
         if dk != (0.0, 0.0):
             K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
             tone_info = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
@@ -410,6 +512,7 @@ class FastLoop:
                 model.matrices(drives, u, die.rate_dps + s * RATE_STEP_DPS, amplitude_springs=dk)
                 for s in (1.0, -1.0)
             )
+        kcg_amp = _amplitude_derivative_matrices(model, att, drives, die.rate_dps, dk, pid_outs)
         plan.moving[ai] = _moving_axes(model, die, tone_info)
         nearest = _nearest_tones(tone_info, w_axes, w_axes / np.array([p.drive.q, p.sense.q]))
         tones_here: dict[int, _Tone] = {}
@@ -423,9 +526,13 @@ class FastLoop:
             ):
                 pw = float(tone.harmonic) if out in pid_outs else 0.0
                 plan.rest.append((ai, ti, xss, out, pw))
+                for ax in range(2):
+                    plan.sp_floor[grp + ax] = max(plan.sp_floor[grp + ax], 2.0 * abs(xss[ax]))
                 continue
             tn = _add_modal_tone(plan, ai, ti, (K, C, G), model, die, d.osc, w, xss, out)
+            plan.r_grp += [grp, grp + 1]
             _add_rate_coupling(plan, tn, model, w, kcg_rate)
+            _add_spring_couplings(plan, tn, model, w, grp, kcg_amp)
             _add_thermal_kicks(plan, tn, model, die, C, w, thermal_axes, pid_outs, w_axes)
             tones_here[ti] = tn
         return self._terms(plan, att, drives, u, w_osc, tones_here, pid_outs)
@@ -487,15 +594,8 @@ class FastLoop:
             top = float(sizes.max(initial=0.0))
             for li, line in enumerate(keep):
                 a_row, b_row = int(fa[line]), int(fb[line])
-                if a_row and b_row:
-                    if sizes[li] <= SECOND_ORDER_TOL * top:
-                        continue  # a two-factor line below 1e-4 of the signal
-                    if pid_outs:
-                        # measured: with an AGC on such a drive the compiled path's PLL
-                        # frequency noise came out 17x the open-loop path's (0.2 vs 0.007
-                        # Hz at 0.1 V on the cantilever); not understood yet: decline
-                        self.last_decline = "current lines with two displacement factors"
-                        return False
+                if a_row and b_row and sizes[li] <= SECOND_ORDER_TOL * top:
+                    continue  # a two-factor line below 1e-4 of the signal
                 ra, rb = _kernel_row(rows, n_x, a_row), _kernel_row(rows, n_x, b_row)
                 if ra is None or rb is None:
                     continue  # a negligible tone (below 1 ppm of the motion)
@@ -849,6 +949,54 @@ def _add_rate_coupling(
     for m in range(2):
         plan.mode_first.append(tn.first)
         plan.g_rate.append((complex(g[m, 0]), complex(g[m, 1])))
+
+
+def _amplitude_derivative_matrices(
+    model: Any,
+    att: Attachment,
+    drives: dict[str, ElectrodeDrive],
+    rate_dps: float,
+    dk: tuple[float, float],
+    pid_outs: set[int],
+) -> dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]]:
+    """Per output a running PID drives: ``(K, C, G)`` with that output's AC amplitude at
+    ``s² = 1 ± AMP_STEP`` (its electrodes' ⟨V²⟩, hence their electrostatic springs and the
+    static deflection, move with a PID's amplitude)."""
+    out: dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]] = {}
+    for o in sorted(pid_outs):
+        names = [nm for nm, oo in att.electrodes.items() if oo == o and nm in drives]
+        if not names:
+            continue
+        mats = []
+        for s2 in (1.0 + AMP_STEP, 1.0 - AMP_STEP):
+            dr = dict(drives)
+            for nm in names:
+                dr[nm] = replace(dr[nm], vac_pk_v=dr[nm].vac_pk_v * math.sqrt(s2))
+            u_s, _ = model.static_state(dr, contact=False)
+            mats.append(model.matrices(dr, u_s, rate_dps, amplitude_springs=dk))
+        out[o] = tuple(mats)
+    return out
+
+
+def _add_spring_couplings(
+    plan: _Plan,
+    tn: _Tone,
+    model: Any,
+    w: float,
+    grp: int,
+    kcg_amp: dict[int, tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]],
+) -> None:
+    """Per modal coordinate of a tone: ``V⁻¹ ∂Λ/∂k_axis V`` (a spring ``δk`` on an axis adds
+    ``j δk/(2ωm)`` to Λ's diagonal) and ``V⁻¹ ∂Λ/∂(s²) V`` per PID-driven output."""
+    g_amp = np.zeros((2, 2, 2), dtype=complex)  # [m, output, j]
+    for o, (hi, lo) in kcg_amp.items():
+        d_flow = (model.slow_flow(w, *hi) - model.slow_flow(w, *lo)) / (2.0 * AMP_STEP)
+        g_amp[:, o, :] = tn.vinv @ d_flow @ tn.vec
+    for m in range(2):
+        plan.m_grp.append(grp)
+        # [j, axis]: Σ_axis vinv[m, axis] (j/(2ωm)) vec[axis, j]
+        plan.g_spring.append((tn.vinv[m, :, None] * tn.vec * (1j / (2.0 * w * model.m))).T)
+        plan.g_amp.append(g_amp[m])
 
 
 def _add_thermal_kicks(
