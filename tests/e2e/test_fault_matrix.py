@@ -122,14 +122,19 @@ PROCEDURES: dict[str, Proc] = {
         "ringdown",
     ),
     "track": Proc(
-        lambda st, p, cb: run_track(st, TrackConfig(DEV, duration_s=1.0), p, progress=cb),
+        lambda st, p, cb: run_track(
+            st, TrackConfig(DEV, duration_s=1.0, suspend_timeout_s=3.0), p, progress=cb
+        ),
         0.5,  # locked, tracking starts
         "sweep",
         pll=True,
     ),
     "zero_rate": Proc(
         lambda st, p, cb: run_zero_rate(
-            st, ZeroRateConfig(DEV, duration_s=2.0, poll_s=0.25, scheme="1w"), p, progress=cb
+            st,
+            ZeroRateConfig(DEV, duration_s=2.0, poll_s=0.25, scheme="1w", suspend_timeout_s=3.0),
+            p,
+            progress=cb,
         ),
         0.01,  # the first poll of the recording
         "zero_rate",

@@ -132,25 +132,36 @@ def _watch_declines(hf2: Any) -> list[str]:
 def test_fast_and_open_loop_paths_agree_on_the_orbit(tmp_path: Path) -> None:
     """The 3ω current of an orbit has a line with two displacement factors (C2·X²·V*, ~1 %
     of the signal); the compiled loop linearises it about the plan's steady state, the
-    open-loop path evaluates it exactly. Same bench, same protocol: same lock points."""
+    open-loop path evaluates it exactly. Same bench, same protocol, same seed: the same lock
+    points at every rate. The set-up (balance sweeps, locating, the lock at rest: ~540 lab s
+    that the open-loop path needs ~150 CPU s for) runs compiled in both runs; the second
+    steps every rate dwell on the open-loop path (switched when the first step starts), which
+    is where the two-factor line acts on the tracked orbit."""
     shifts = {}
     for fast in (True, False):
         st = matched(5)
         hf2 = st.bench.hf2
-        hf2.fast_loops = fast
         declined = _watch_declines(hf2)
+
+        def switch(_fraction: float, message: str, hf2: Any = hf2, fast: bool = fast) -> None:
+            if not fast and message.startswith("step 1/"):
+                hf2.fast_loops = False
+
         try:
             cfg = RateTableConfig(
-                DEV, rates_dps=(0.0, 1500.0, -1500.0), dwell_s=1.0, drive="circular"
+                DEV, rates_dps=(0.0, 1500.0, -1500.0), dwell_s=0.5, drive="circular"
             )
-            out = run_rate_table(st, cfg, tmp_path / f"f{int(fast)}.h5")
+            out = run_rate_table(st, cfg, tmp_path / f"f{int(fast)}.h5", progress=switch)
         finally:
             st.bench.close()
         if fast:
             assert declined == []  # the compiled loop ran the whole protocol
+        else:
+            assert hf2.fast_loops is False  # the dwells ran on the open-loop path
         d = out.f_drive_hz - out.f_drive_hz[0]
         shifts[fast] = (d, out.f_drive_err_hz)
     (d1, e1), (d0, e0) = shifts[True], shifts[False]
     err = np.hypot(np.hypot(e1, e1[0]), np.hypot(e0, e0[0]))
     assert np.all(np.abs(d1 - d0) < 4 * err + 1e-3), (d1 - d0, err)
     assert d1[1] == pytest.approx(1500 / 360, rel=0.01)
+    assert d0[1] == pytest.approx(1500 / 360, rel=0.01)
