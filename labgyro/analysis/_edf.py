@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy import stats
+from scipy import special
 
 from labgyro.analysis._deviations import FloatArray
 
@@ -349,6 +349,8 @@ def confidence_interval(
     nu = np.asarray(edf, dtype=np.float64)
     if np.any(~(nu > 0.0)):
         raise ValueError("edf must be > 0")
-    lo_q = stats.chi2.ppf(0.5 * (1.0 + p), nu)
-    hi_q = stats.chi2.ppf(0.5 * (1.0 - p), nu)
+    # chi2 quantiles: chdtri(nu, y) is the x with P(chi2_nu > x) = y, i.e. ppf(1 - y); from
+    # scipy.special, not scipy.stats (whose import costs ~1 s of every command's start-up)
+    lo_q = special.chdtri(nu, 0.5 * (1.0 - p))
+    hi_q = special.chdtri(nu, 0.5 * (1.0 + p))
     return np.asarray(sig * np.sqrt(nu / lo_q)), np.asarray(sig * np.sqrt(nu / hi_q))

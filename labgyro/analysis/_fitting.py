@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import brentq
-from scipy.stats import chi2 as chi2_dist
+from scipy.special import chdtrc
 
 __all__ = [
     "FloatArray",
@@ -138,7 +138,7 @@ def lack_of_fit(chi2: float, dof: int, p_value: float = 1e-3) -> bool:
     """``χ²`` on ``dof`` degrees of freedom is improbably large (upper tail < ``p_value``)."""
     if dof <= 0 or not math.isfinite(chi2):
         return False
-    return bool(chi2_dist.sf(chi2, dof) < p_value)
+    return bool(chdtrc(dof, chi2) < p_value)  # the chi2 survival function (scipy.special)
 
 
 def _wls(
