@@ -203,16 +203,22 @@ class Page:
     def errors(self) -> list[dict[str, Any]]:
         """Console errors and warnings, uncaught exceptions and error log entries so far."""
         self.js("1")  # drain what the browser sent before
-        return [
-            ev
-            for ev in self.cdp.events
-            if ev.get("method") == "Runtime.exceptionThrown"
-            or (
-                ev.get("method") == "Runtime.consoleAPICalled"
-                and ev["params"].get("type") in ("error", "assert", "warning")
-            )
-            or (
-                ev.get("method") == "Log.entryAdded"
-                and ev["params"]["entry"].get("level") in ("error", "warning")
-            )
-        ]
+        return console_errors(self.cdp.events)
+
+
+def console_errors(events: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The DevTools ``events`` that are console errors or warnings, uncaught exceptions or
+    error log entries."""
+    return [
+        ev
+        for ev in events
+        if ev.get("method") == "Runtime.exceptionThrown"
+        or (
+            ev.get("method") == "Runtime.consoleAPICalled"
+            and ev["params"].get("type") in ("error", "assert", "warning")
+        )
+        or (
+            ev.get("method") == "Log.entryAdded"
+            and ev["params"]["entry"].get("level") in ("error", "warning")
+        )
+    ]

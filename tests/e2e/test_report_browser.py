@@ -26,7 +26,7 @@ import pytest
 from labgyro.cli import main
 from labgyro.run import error_partner, read_run
 from procedures import registered_procedures
-from tests.e2e.devtools import NO_CHROMIUM, DevTools, Page, chromium
+from tests.e2e.devtools import DevTools, Page
 
 DIE = "cantilever-1"
 PAIR = ("cantilever-1", "crab-leg-2")
@@ -145,16 +145,6 @@ def test_printed_and_stored_results_agree(
     assert compared >= 1
     if any(r.error is not None for r in stored.values()):
         assert errors >= 1, procedure
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    exe = chromium()
-    if exe is None:
-        pytest.skip(NO_CHROMIUM)
-    cdp = DevTools(exe, tmp_path_factory.mktemp("chromium") / "profile")
-    yield cdp
-    cdp.close()
 
 
 @pytest.fixture(scope="module")

@@ -20,7 +20,7 @@ from typing import Any
 import pytest
 
 from sim_backend import simulated_station
-from tests.e2e.devtools import NO_CHROMIUM, DevTools, chromium
+from tests.e2e.devtools import NO_CHROMIUM, DevTools, chromium, console_errors
 
 
 def labgyro_report(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -146,19 +146,7 @@ def test_report_renders_in_headless_chromium(report: dict[str, Any], tmp_path: P
     assert len(page["images"]) == len(report["plots"]) == 3
     for img in page["images"]:
         assert img["complete"] and img["w"] > 0 and img["h"] > 0, img
-    errors = [
-        ev
-        for ev in cdp.events
-        if ev.get("method") == "Runtime.exceptionThrown"
-        or (
-            ev.get("method") == "Runtime.consoleAPICalled"
-            and ev["params"].get("type") in ("error", "assert", "warning")
-        )
-        or (
-            ev.get("method") == "Log.entryAdded"
-            and ev["params"]["entry"].get("level") in ("error", "warning")
-        )
-    ]
+    errors = console_errors(cdp.events)
     assert errors == [], errors
     assert "Uncaught" not in stderr
     assert not [ln for ln in stderr.splitlines() if "CONSOLE" in ln and "ERROR" in ln.upper()]

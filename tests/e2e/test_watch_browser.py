@@ -20,9 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import pytest
-
-from tests.e2e.devtools import NO_CHROMIUM, DevTools, chromium
+from tests.e2e.devtools import DevTools
 
 #: Most mean wall seconds between two redraws of the page (it polls every 1 s; the
 #: allowance is for a loaded 2-core machine, where a read of the growing file takes time).
@@ -36,16 +34,6 @@ _SAMPLE = """JSON.stringify({
     .map(f => [f.id, {n: Number(f.dataset.n),
                       points: Number(f.querySelector('polyline').dataset.points)}])),
 })"""
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory: pytest.TempPathFactory) -> Any:
-    exe = chromium()
-    if exe is None:
-        pytest.skip(NO_CHROMIUM)
-    cdp = DevTools(exe, tmp_path_factory.mktemp("chromium") / "profile")
-    yield cdp
-    cdp.close()
 
 
 def _follow(browser: DevTools, tmp_path: Path, *run_args: str) -> dict[str, Any]:
