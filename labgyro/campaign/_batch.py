@@ -97,12 +97,12 @@ def map_files(
 
     cluster = None
     if scheduler:
-        client = Client(scheduler, timeout="20s")
+        client = Client(scheduler, timeout="20s", set_as_default=False)
     else:
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
-        client = Client(cluster)
+        client = Client(cluster, set_as_default=False)  # see campaign._engine._client
     try:
         futures = client.map(_call, [fn] * len(paths), paths, pure=False)
         results: list[FileResult] = client.gather(futures)

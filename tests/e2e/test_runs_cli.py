@@ -197,5 +197,11 @@ def test_summary_of_a_glob_reads_the_files_on_dask(
     (skipped,) = dask["skipped"]
     assert skipped.startswith(str(batch / "junk.h5")) and "not" in skipped
     assert "a.h5" in html.read_text() and "b.h5" in html.read_text()
+    # the batch's client was not left as the process's default scheduler: dask still
+    # computes here once it is closed (xarray's netCDF export failed after it: "Requested
+    # dask.distributed scheduler but no Client active")
+    import dask.array as da
+
+    assert float(da.ones(4, chunks=2).sum().compute()) == 4.0
     assert main(["summary", str(tmp_path / "nothing-*.h5"), "--workers", "2"]) == 3
     assert main(["summary", str(batch), "--workers", "0"]) == 3
