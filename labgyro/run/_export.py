@@ -176,7 +176,13 @@ def export_run(path: str | Path, fmt: str, out: str | Path) -> list[Path]:
     target = Path(out)
     if fmt == "netcdf":
         target.parent.mkdir(parents=True, exist_ok=True)
-        run_dataset(path).to_netcdf(target, engine="h5netcdf")
+        import dask
+
+        # in-memory arrays, written here: never through a dask scheduler another part of the
+        # process left configured (xarray asks dask for its write lock; a closed distributed
+        # client left behind made it fail "no Client active")
+        with dask.config.set(scheduler="synchronous"):
+            run_dataset(path).to_netcdf(target, engine="h5netcdf")
         return [target]
     target.mkdir(parents=True, exist_ok=True)
     written = [_write_table(_flat_results(path), target / f"results.{fmt}", fmt, {})]

@@ -193,3 +193,18 @@ def test_a_stored_warnings_text_is_one_warning_per_line(tmp_path: Path) -> None:
         entry["status"] = "completed"
         entry.create_group("results")["warnings"] = "first: too short\nsecond: no scale factor\n"
     assert summarize_run(path)["warnings"] == ["first: too short", "second: no scale factor"]
+
+
+def test_netcdf_export_ignores_a_dask_scheduler_left_configured(
+    folder: Path, tmp_path: Path
+) -> None:
+    """A distributed scheduler left in dask's config by earlier code of the process (a closed
+    client's) made xarray's write lock fail "no Client active"; the export writes its
+    in-memory arrays itself."""
+    import dask
+    import xarray as xr
+
+    with dask.config.set(scheduler="dask.distributed"):
+        (written,) = export_run(folder / "thermal.h5", "netcdf", tmp_path / "t.nc")
+    with xr.open_dataset(written, engine="h5netcdf") as ds:
+        assert "cantilever-1_tcf_ppm_per_c" in ds.data_vars
