@@ -14,7 +14,7 @@ from pathlib import Path
 
 _CHILD = """
 import json, resource, sys, time
-from labgyro.station import Station
+from sim_backend import simulated_station
 from procedures import ZeroRateConfig, run_zero_rate
 dev, dur, out = sys.argv[1], float(sys.argv[2]), sys.argv[3]
 st = simulated_station([dev], seed=1)

@@ -118,3 +118,12 @@ def test_raw_toolkit_sweep_is_timed_against_a_real_hf2s_duration() -> None:
     fig = _hf2_client.raw_toolkit_sweep(_hf2_client.SPEED)
     assert fig["points"] == _hf2_client.SWEEP["points"]
     assert 0.0 < fig["lab_s"] - fig["hf2_s"] < 0.05 * fig["hf2_s"]
+
+
+def test_zero_rate_recording_row_runs_its_child() -> None:
+    """The zero-rate rows' child script runs (it once named a function it did not import, and
+    the row printed the child's traceback as its figure)."""
+    from benchmarks import zero_rate
+
+    fig = zero_rate.recording("cantilever-1", 2.0)
+    assert fig["lab_s"] > 2.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
