@@ -102,7 +102,7 @@ def map_files(
         cluster = LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
         )
-        client = Client(cluster, set_as_default=False)  # see campaign._engine._client
+        client = Client(cluster, set_as_default=False)  # map and gather by name: not the default
     try:
         futures = client.map(_call, [fn] * len(paths), paths, pure=False)
         results: list[FileResult] = client.gather(futures)

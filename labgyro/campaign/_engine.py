@@ -264,22 +264,18 @@ def _collect(
 
 
 def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
-    """A Dask client on ``scheduler`` or on a new LocalCluster of worker processes.
-
-    Never the process's default client (``set_as_default=False``): the tasks are submitted to
-    it by name, and a default client would leave dask's global scheduler set to it after it
-    is closed, which broke later dask users of the process (xarray's netCDF export: "Requested
-    dask.distributed scheduler but no Client active").
-    """
+    """A Dask client on ``scheduler`` or on a new LocalCluster of worker processes (the
+    process's default client while it lives: the campaign's futures are waited on through
+    it, ``as_completed`` included)."""
     from distributed import Client, LocalCluster
 
     if scheduler:
-        return Client(scheduler, timeout="20s", set_as_default=False)
+        return Client(scheduler, timeout="20s")
     n = workers or min(os.cpu_count() or 1, max(n_tasks, 1))
     cluster = LocalCluster(
         n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0"
     )
-    return Client(cluster, set_as_default=False)
+    return Client(cluster)
 
 
 def _dashboard_link(client: Any, timeout_s: float = 3.0) -> str | None:

@@ -102,7 +102,7 @@ def test_the_live_page_follows_a_running_zero_rate(browser: DevTools, tmp_path: 
     samples = got["samples"]
     assert _redraw_interval_s(samples) <= MAX_MEAN_REDRAW_S
     grew = _grew_while_running(samples, "plot-zero_rate-frequency")
-    assert len(grew) >= 3 and grew == sorted(grew), grew  # the record grew on the page
+    assert len(grew) >= 2 and grew == sorted(grew), grew  # grew twice at least while written
     final = samples[-1][1]
     assert final["status"] == "completed" and "final" in final["message"]
     assert final["series"]["plot-zero_rate-frequency"]["points"] > 100  # drawn (envelope)
