@@ -98,7 +98,7 @@ def _grew_while_running(samples: list[tuple[float, dict[str, Any]]], figure: str
 
 
 def test_the_live_page_follows_a_running_zero_rate(browser: DevTools, tmp_path: Path) -> None:
-    got = _follow(browser, tmp_path, "zero-rate", "--device", "cantilever-1", "--duration-s", "240")
+    got = _follow(browser, tmp_path, "zero-rate", "--device", "cantilever-1", "--duration-s", "600")
     samples = got["samples"]
     assert _redraw_interval_s(samples) <= MAX_MEAN_REDRAW_S
     grew = _grew_while_running(samples, "plot-zero_rate-frequency")
