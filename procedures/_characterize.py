@@ -485,7 +485,8 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
         if results.get("bias_instability_at_edge"):
             notes.append("minimum at the record's last tau: an upper bound (record longer)")
         src = results.get("scale_factor_source")
-        if isinstance(src, str) and src:
+        said = " ".join(str(w) for w in results.get("warnings") or [])
+        if isinstance(src, str) and src and src not in said:  # a warning may already name it
             notes.append(f"deg/h through the scale factor: {src}")
     if step == "thermal" and quantity.startswith("f(T)"):
         notes.append(_THERMAL_F_NOTE)
