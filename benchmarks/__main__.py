@@ -142,6 +142,24 @@ def _speed_startup(suite: Suite) -> None:
         )
 
 
+def _speed_sim_startup(suite: Suite) -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        r = speed.sim_startup(out_dir=Path(tmp))
+    unused = ", ".join(r["imported_at_end"]) or "none"
+    suite.add(
+        Row(
+            S0,
+            f"start-up share of `{r['command']}` (CPU to the first simulated step: imports, "
+            "station, bench)",
+            f"{r['first_step_cpu_s']:.2f} s CPU of {r['end_cpu_s']:.2f} s",
+            "the whole command's CPU",
+            f"{r['share']:.2f}",
+            f"target < 0.8 s CPU to the first step; {r['modules_at_first_step']} modules by "
+            f"then; unused heavy modules imported ({', '.join(speed.HEAVY_UNUSED)}): {unused}",
+        )
+    )
+
+
 def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
     """One row per procedure run; the first completed run file (for the report row)."""
     first: Path | None = None
@@ -210,6 +228,7 @@ def _speed_suite(suite: Suite, path: Path) -> None:
 
 def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SUITE_FILE) -> None:
     suite.guard(S0, "start-up", lambda: _speed_startup(suite))
+    suite.guard(S0, "start-up of a --sim run", lambda: _speed_sim_startup(suite))
     with tempfile.TemporaryDirectory() as tmp:
         files: list[Path | None] = [None]
 

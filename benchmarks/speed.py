@@ -12,6 +12,10 @@
   lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
+* :func:`sim_startup`: the start-up share of a ``labgyro run NAME --sim`` command: the
+  child's CPU up to its first simulated step (imports, station, bench) against the whole
+  command's, and the heavy modules it had imported by then and at its end (a probe that
+  notes the first call of the simulated HF2's stepper).
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -38,6 +42,7 @@ __all__ = [
     "import_cpu",
     "procedure_speed",
     "report_time",
+    "sim_startup",
     "startup",
     "suite_time",
 ]
@@ -152,6 +157,80 @@ def import_cpu(repeats: int = 3) -> float:
     before it runs anything (the CLI's run command, the procedures, the simulator)."""
     code = "import labgyro.cli._run, sim_backend, sim_backend.zi._fastkernel"
     return min(_timed([sys.executable, "-c", code])[1] for _ in range(repeats))
+
+
+#: Top-level modules a simulated run must not import unless it uses them (report, Dask ...).
+HEAVY_UNUSED = (
+    "scipy.signal",
+    "scipy.stats",
+    "matplotlib",
+    "pandas",
+    "pyarrow",
+    "dask",
+    "distributed",
+    "bokeh",
+    "xarray",
+)
+
+#: Child of :func:`sim_startup`: ``main(argv)`` with the simulated HF2's stepper wrapped so
+#: that its first call notes the CPU so far; one JSON line on stdout at exit.
+_FIRST_STEP_PROBE = """
+import atexit, contextlib, io, json, resource, sys
+def cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+heavy = sys.argv.pop(1).split(",")
+def loaded():
+    return sorted(m for m in heavy if m in sys.modules)
+seen = {}
+def report():
+    seen.update(end_cpu_s=cpu(), imported_at_end=loaded())
+    sys.__stdout__.write(json.dumps(seen) + chr(10))
+atexit.register(report)
+from sim_backend import SimHF2LI
+step = SimHF2LI._advance_to
+def first(self, *a, **k):
+    if "first_step_cpu_s" not in seen:
+        seen.update(first_step_cpu_s=cpu(), imported_at_first_step=loaded(),
+                    modules_at_first_step=len(sys.modules))
+    return step(self, *a, **k)
+SimHF2LI._advance_to = first
+from labgyro.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = main(sys.argv[1:])
+seen["rc"] = rc
+sys.exit(rc)
+"""
+
+
+def sim_startup(
+    args: tuple[str, ...] = ("sweep", "--device", "cantilever-1"), *, out_dir: Path
+) -> dict[str, Any]:
+    """The start-up share of ``labgyro run ARGS --sim`` (one child process).
+
+    Returns ``first_step_cpu_s`` (the child's CPU, user + system, when the simulated HF2
+    first steps: imports, station and bench built), ``end_cpu_s`` (the whole command),
+    ``share`` (their ratio), ``imported_at_first_step`` and ``imported_at_end`` (which of
+    :data:`HEAVY_UNUSED` it had imported), ``modules_at_first_step``, ``rc`` and ``command``.
+    """
+    out = out_dir / f"startup-{args[0]}.h5"
+    argv = ["run", args[0], "--sim", *args[1:], "--out", str(out), "--overwrite", "--quiet"]
+    proc = subprocess.run(
+        [sys.executable, "-c", _FIRST_STEP_PROBE, ",".join(HEAVY_UNUSED), *argv],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+        cwd=ROOT,
+    )
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        err = proc.stderr.strip().splitlines()
+        raise RuntimeError(f"labgyro {' '.join(argv)}: {err[-1] if err else proc.returncode}")
+    got: dict[str, Any] = json.loads(lines[-1])
+    got["share"] = got["first_step_cpu_s"] / got["end_cpu_s"]
+    got["command"] = "labgyro " + " ".join(argv[:3] + list(args[1:]))
+    return got
 
 
 def _labgyro(*args: str) -> list[str]:

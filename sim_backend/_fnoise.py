@@ -43,7 +43,8 @@ from typing import Literal
 import numpy as np
 import numpy.typing as npt
 from scipy.optimize import nnls
-from scipy.signal import lfilter
+
+from sim_backend._recursion import first_order_filter
 
 __all__ = [
     "IEEE952_BI_FACTOR",
@@ -354,12 +355,12 @@ class FrequencyNoise:
                 e = z[j]
                 e *= g.innov_std[j]
                 # x_k (k = 0..n-1) directly: x_k = a x_{k-1} + e_{k-1}; zf = x_n
-                x, zf = lfilter([0.0, 1.0], [1.0, -g.decay[j]], e, zi=[self._ou[j]])
+                x, zf = first_order_filter(0.0, 1.0, -g.decay[j], e, self._ou[j])
                 x *= g.mean_coef[j]
                 e *= g.innov_coef[j]
                 out += x
                 out += e
-                self._ou[j] = zf[0]
+                self._ou[j] = zf
             col = m
             if has_rw:
                 inc = z[col]

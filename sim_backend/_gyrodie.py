@@ -23,7 +23,6 @@ from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
-from scipy.signal import lfilter
 
 from sim_backend._gyro import (
     AXES,
@@ -33,6 +32,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
+from sim_backend._recursion import first_order_filter
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -69,7 +69,7 @@ def first_order(a: np.ndarray, u: np.ndarray) -> np.ndarray:
     """``w[:, k] = a w[:, k-1] + u[:, k]`` from ``w[:, -1] = 0``, for each row (complex).
 
     Short blocks use the closed form ``a^k Σ_j a^{-j} u_j`` (vectorised over rows; exact to
-    ~1e-13 while ``|a|^{-n} < e^30``); long ones fall back to one ``lfilter`` per row.
+    ~1e-13 while ``|a|^{-n} < e^30``); long ones fall back to one compiled recursion per row.
     """
     n = u.shape[1]
     if n == 0:
@@ -77,14 +77,14 @@ def first_order(a: np.ndarray, u: np.ndarray) -> np.ndarray:
     decay = -np.log(np.maximum(np.abs(a), 1e-300)) * n
     out = np.empty_like(u, dtype=complex)
     k = np.arange(n)
-    # closed form for short blocks (per-call overhead dominates), lfilter for long ones
+    # closed form for short blocks (per-call overhead dominates), the recursion for long ones
     fast = (decay < 30.0) & (n <= 512)
     if fast.any():
         af = a[fast][:, None]
         powers = af ** k[None, :]
         out[fast] = powers * np.cumsum(u[fast] / powers, axis=1)
     for i in np.flatnonzero(~fast):
-        out[i] = lfilter([1.0], [1.0, -complex(a[i])], u[i])
+        out[i] = first_order_filter(1.0, 0.0, -complex(a[i]), u[i])[0]
     return out
 
 

@@ -13,8 +13,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 from scipy.special import gamma as gamma_fn
+
+from sim_backend._recursion import first_order_filter
 
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
@@ -93,9 +94,8 @@ class DemodEngine:
         a = math.exp(-dt_s / tc_s)
         y = z_in
         for s in range(n_ord):
-            y, zf = lfilter([1.0 - a], [1.0, -a], y, zi=[a * self.stages[s]])
+            y, _ = first_order_filter(1.0 - a, 0.0, -a, y, a * self.stages[s])
             self.stages[s] = y[-1] if y.size else self.stages[s]
-            del zf
         if not y.size:
             return
         self.emit(t0_s, dt_s, y, freq_hz, rate_hz=rate_hz, clockbase_hz=clockbase_hz, emit=emit)

@@ -32,7 +32,6 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from scipy.optimize import brentq
-from scipy.signal import lti
 
 from sim_backend.zi._modules import SimModule
 
@@ -217,6 +216,8 @@ class SimPIDAdvisor(SimModule):
         missed = abs(v["/pmfreq"] / bw_hz - 1.0) > 0.1 or not v["/stable"]
         v["/targetfail"] = v["/pid/targetfail"] = int(missed)
         v["/bode"] = {"grid": f, "x": closed.real.copy(), "y": closed.imag.copy()}
+        from scipy.signal import lti  # here: a simulated run that never asks the advisor skips it
+
         t = np.linspace(0.0, 10.0 / bw_hz, 2001)
         _, y = lti(num, np.polyadd(den, num)).step(T=t)
         v["/step"] = {"grid": t, "x": np.asarray(y)}

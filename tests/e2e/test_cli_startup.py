@@ -1,6 +1,7 @@
 """Start-up of the ``labgyro`` command: ``--version``, ``--help`` and ``devices`` import none of
 the heavy modules (the procedures, the simulator, zhinst, numba, scipy, h5py, matplotlib);
-the top-level help lists every sub-command with the help line its own parser declares."""
+the top-level help lists every sub-command with the help line its own parser declares; a
+``--sim`` run imports no heavy module it does not use (scipy.signal, matplotlib, Dask ...)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import argparse
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -73,3 +75,20 @@ def test_terminated_is_the_runs_keyboard_interrupt() -> None:
     assert issubclass(cli.Terminated, KeyboardInterrupt)
     assert not issubclass(cli.Terminated, Exception)
     assert cli.terminated_if_made() == (cli.Terminated,)  # caught by main before Ctrl-C
+
+
+def test_a_sim_run_imports_only_what_it_uses(tmp_path: Path) -> None:
+    """``labgyro run sweep --sim``: neither at its first simulated step nor at its end has it
+    imported scipy.signal/scipy.stats (the simulator's first-order filters are compiled),
+    matplotlib, pandas, pyarrow, Dask or xarray. A structural check; the CPU figures are the
+    benchmark row's (benchmarks/speed.py, ``sim_startup``), not asserted."""
+    from benchmarks import speed
+
+    got = speed.sim_startup(out_dir=tmp_path)
+    assert got["rc"] == 0
+    assert "scipy.signal" in speed.HEAVY_UNUSED and "matplotlib" in speed.HEAVY_UNUSED
+    assert got["imported_at_first_step"] == []
+    assert got["imported_at_end"] == []
+    # the probe saw the simulated HF2 step, after the start-up and before the end
+    assert 0.0 < got["first_step_cpu_s"] < got["end_cpu_s"]
+    assert (tmp_path / "startup-sweep.h5").exists()
