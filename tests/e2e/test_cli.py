@@ -1,4 +1,9 @@
-"""The ``labgyro`` command on the simulated bench, as a user runs it."""
+"""The ``labgyro`` command on the simulated bench, as a user runs it.
+
+The commands run through ``labgyro.cli.main`` in this process (:mod:`tests.e2e.inprocess`:
+the same command line, exit code, stdout and stderr), except where the process is the point:
+the installed ``labgyro`` entry point (:func:`test_the_installed_entry_point_runs`) and the
+signals sent to a running command."""
 
 from __future__ import annotations
 
@@ -10,15 +15,21 @@ from typing import Any
 
 import pytest
 
+from tests.e2e.inprocess import labgyro_in_process as labgyro
 
-def labgyro(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+
+def test_the_installed_entry_point_runs(tmp_path: Path) -> None:
+    """The ``labgyro`` script pip installed (``[project.scripts]``) in a process of its own:
+    its exit codes are those of ``main`` (0; 2 on a bad command line)."""
+    script = Path(sys.executable).with_name("labgyro")
+    assert script.exists(), f"no installed entry point beside {sys.executable}"
+    ok = subprocess.run([str(script), "devices", "--json"], cwd=tmp_path, capture_output=True,
+                        text=True, timeout=120)  # fmt: skip
+    assert ok.returncode == 0, ok.stderr
+    assert "cantilever-1" in [d["id"] for d in json.loads(ok.stdout)["devices"]]
+    bad = subprocess.run([str(script), "devices", "--nope"], cwd=tmp_path,
+                         capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "--nope" in bad.stderr
 
 
 def _json(proc: subprocess.CompletedProcess[str]) -> dict[str, Any]:

@@ -13,24 +13,7 @@ import numpy as np
 import pytest
 
 from sim_backend import simulated_station
-
-# Runs ``labgyro.cli.main``; adds the rate-table sub-command when labgyro/cli.py does not
-# register it yet (a no-op once it does).
-_BOOT = """
-import sys
-from labgyro import cli
-_parser = cli._parser
-def _with_rate_table():
-    p = _parser()
-    run = p._subparsers._group_actions[0].choices["run"]
-    rsub = run._subparsers._group_actions[0]
-    if "rate-table" not in rsub.choices:
-        from labgyro._cli_rate_table import add_rate_table_parser
-        add_rate_table_parser(rsub)
-    return p
-cli._parser = _with_rate_table
-sys.exit(cli.main(sys.argv[1:]))
-"""
+from tests.e2e.inprocess import labgyro_in_process
 
 KEYS = (
     "scale_factor_hz_per_dps",
@@ -44,14 +27,9 @@ KEYS = (
 )
 
 
-def labgyro(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-c", _BOOT, *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+#: ``labgyro ARGS`` through ``labgyro.cli.main`` in this process (no process boundary is
+#: the point of these tests; the SIGKILL one runs its command as a process of its own).
+labgyro = labgyro_in_process
 
 
 def test_rate_table_json(tmp_path: Path) -> None:
@@ -110,7 +88,7 @@ def test_rate_table_killed_then_resumed_agrees_with_an_uninterrupted_run(tmp_pat
 
     out = tmp_path / "rt.h5"
     proc = subprocess.Popen(
-        [sys.executable, "-c", _BOOT, *args, "--out", str(out)],
+        [sys.executable, "-m", "labgyro.cli", *args, "--out", str(out)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert proc.stderr is not None

@@ -10,7 +10,11 @@ without editing it. Each command is made runnable the same way:
   die, ``FILE.h5`` a run file that an earlier command, ``labgyro run sweep``, produced ...);
   a placeholder not listed there fails the test;
 * ``labgyro`` runs as ``python -m labgyro.cli`` and ``python`` as this interpreter, in a
-  temporary working directory (the ``runs/`` files go there), as a subprocess.
+  temporary working directory (the ``runs/`` files go there), as a subprocess — except the
+  ``labgyro`` commands of :data:`IN_PROCESS`, which need no process boundary: the same
+  command line is given to ``labgyro.cli.main`` in this process (what the entry point
+  calls), its exit code and stdout checked the same way, without paying a fresh
+  interpreter's imports per command.
 
 A command that cannot be run here must be listed in :data:`UNRUNNABLE` with its reason; the
 test fails on a row that it cannot run and that is not listed, and on a listed row that is no
@@ -23,6 +27,8 @@ pytest-xdist spreads them over its workers (``-n auto``).
 
 from __future__ import annotations
 
+import contextlib
+import io
 import os
 import re
 import shlex
@@ -34,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+from tests.shared import once_per_session
 
 REPO = Path(__file__).resolve().parents[2]
 README = REPO / "README.md"
@@ -102,6 +110,40 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
         "a 120 s record instead of the default (up to 3 h of lab time)",
     ),
 }
+
+#: Sub-commands run in this process through ``labgyro.cli.main`` (the entry point's own
+#: function). The others keep their process: the README's first command (as printed, the
+#: installed command), ``campaign`` and a folder's ``analyze`` (Dask clusters and their
+#: worker processes), ``watch`` and ``--watch`` (a server until the run ends), ``python``.
+IN_PROCESS = frozenset({"devices", "run", "allan", "analyze", "report", "runs", "summary",
+                        "export"})  # fmt: skip
+
+
+def _in_process(cmd: ReadmeCommand, words: list[str]) -> bool:
+    if cmd.first or words[0] != "labgyro" or words[1] not in IN_PROCESS:
+        return False
+    if "--watch" in words:
+        return False
+    return not (words[1] == "analyze" and Path(words[2]).is_dir())  # batch: on Dask
+
+
+def _run_main(words: list[str], cwd: Path) -> tuple[int, str, str]:
+    """``labgyro.cli.main(words[1:])`` in ``cwd``: (exit code, stdout, stderr)."""
+    from labgyro.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = Path.cwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                rc = main(words[1:])
+            except SystemExit as exc:  # argparse: 2 on a bad command line
+                rc = exc.code if isinstance(exc.code, int) else 2
+    finally:
+        os.chdir(here)
+    return rc, out.getvalue(), err.getvalue()
+
 
 #: Exit code each command must end with.
 EXPECTED_EXIT = 0
@@ -189,13 +231,16 @@ def test_the_readme_lists_commands_and_every_unrunnable_one_is_listed_with_a_rea
 
 @pytest.fixture(scope="session")
 def run_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A run file of an earlier README command (``labgyro run sweep``), for ``FILE.h5``."""
-    d = tmp_path_factory.mktemp("readme-file")
-    out = d / "sweep.h5"
-    proc = _run(["labgyro", "run", "sweep", "--sim", "--device", "cantilever-1", "--quiet",
-                 "--out", str(out)], d)  # fmt: skip
-    assert proc.returncode == 0, proc.stderr[-2000:]
-    return out
+    """A run file of an earlier README command (``labgyro run sweep``), for ``FILE.h5``
+    (once per test session, in process: :func:`tests.shared.once_per_session`)."""
+
+    def build(d: Path) -> None:
+        rc, _out, err = _run_main(["labgyro", "run", "sweep", "--sim", "--device",
+                                   "cantilever-1", "--quiet", "--out", str(d / "sweep.h5")],
+                                  d)  # fmt: skip
+        assert rc == 0, err[-2000:]
+
+    return once_per_session(tmp_path_factory, "readme-run-file", build)[0] / "sweep.h5"
 
 
 @pytest.fixture(scope="session")
@@ -254,10 +299,13 @@ def test_readme_command_exits_0(
     if words[0] == "labgyro" and words[1:2] in (["run"], ["characterize"]):
         words.append("--quiet")  # progress off: the exit code is what is checked
     words += list(_shortening(cmd))
-    # wall-clock limits, generous: the bench is shared (the CPU cost is what the suite budgets)
-    proc = _run(words, tmp_path, timeout_s=3600.0 if cmd.first else 1200.0)
-    assert proc.returncode == EXPECTED_EXIT, (
-        f"README command {cmd.printed!r} run as {' '.join(words)!r} exited "
-        f"{proc.returncode}:\n{proc.stderr[-3000:]}"
+    if _in_process(cmd, words):
+        rc, stdout, stderr = _run_main(words, tmp_path)
+    else:
+        # wall-clock limits, generous: the bench is shared (the CPU is what the suite budgets)
+        proc = _run(words, tmp_path, timeout_s=3600.0 if cmd.first else 1200.0)
+        rc, stdout, stderr = proc.returncode, proc.stdout, proc.stderr
+    assert rc == EXPECTED_EXIT, (
+        f"README command {cmd.printed!r} run as {' '.join(words)!r} exited {rc}:\n{stderr[-3000:]}"
     )
-    assert proc.stdout.strip(), f"{cmd.printed!r} printed nothing on stdout"
+    assert stdout.strip(), f"{cmd.printed!r} printed nothing on stdout"
