@@ -1,27 +1,27 @@
-"""labgyro characterize on the simulated bench: steps, index, summary against the catalog."""
+"""labgyro characterize on the simulated bench: steps, index, summary against the catalog.
+
+The commands run through ``labgyro.cli.main`` in this process (:mod:`tests.e2e.inprocess`);
+the README's ``labgyro characterize`` runs as a process of its own
+(tests/e2e/test_readme_commands.py)."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
 
 from labgyro.run import read_run
+from tests.e2e.inprocess import labgyro_in_process
 
 
 def test_characterize_writes_one_file_per_step_and_a_summary(tmp_path: Path) -> None:
     out = tmp_path / "ch"
-    proc = subprocess.run(
-        [
-            sys.executable, "-m", "labgyro.cli", "characterize", "--sim",
-            "--device", "cantilever-1", "--steps", "three-omega", "ringdown", "zero-rate",
-            "--zero-rate-s", "60", "--out", str(out), "--json", "--quiet",
-        ],
-        capture_output=True, text=True, timeout=1200,  # wall clock on a shared bench
+    proc = labgyro_in_process(
+        "characterize", "--sim", "--device", "cantilever-1", "--steps", "three-omega",
+        "ringdown", "zero-rate", "--zero-rate-s", "60", "--out", str(out), "--json", "--quiet",
+        cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
@@ -46,10 +46,9 @@ def test_characterize_writes_one_file_per_step_and_a_summary(tmp_path: Path) -> 
 
 
 def test_unknown_step_is_a_usage_error(tmp_path: Path) -> None:
-    proc = subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", "characterize", "--sim", "--device",
-         "cantilever-1", "--steps", "bogus", "--out", str(tmp_path / "x")],
-        capture_output=True, text=True, timeout=120,
+    proc = labgyro_in_process(
+        "characterize", "--sim", "--device", "cantilever-1", "--steps", "bogus",
+        "--out", str(tmp_path / "x"), cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode == 2
     assert "invalid choice" in proc.stderr
@@ -60,14 +59,10 @@ def test_characterize_runs_one_sequence_per_die_and_thermal_once(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "two"
-    proc = subprocess.run(
-        [
-            sys.executable, "-m", "labgyro.cli", "characterize", "--sim",
-            "--device", "cantilever-1", "--device", "crab-leg-2",
-            "--steps", "ringdown", "thermal", "--thermal-temps", "22", "66", "110",
-            "--out", str(out), "--json", "--quiet",
-        ],
-        capture_output=True, text=True, timeout=1800,
+    proc = labgyro_in_process(
+        "characterize", "--sim", "--device", "cantilever-1", "--device", "crab-leg-2",
+        "--steps", "ringdown", "thermal", "--thermal-temps", "22", "66", "110",
+        "--out", str(out), "--json", "--quiet", cwd=tmp_path,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     res = json.loads(proc.stdout)
