@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 
 from labgyro.run import read_run
+from tests.e2e.inprocess import labgyro_in_process
 from tests.h5_content import assert_kept, content
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -75,11 +76,9 @@ sys.exit(main(sys.argv[4:]))
 """
 
 
-def _labgyro(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", *args],
-        cwd=cwd, capture_output=True, text=True, timeout=300, env=ENV, check=False,
-    )  # fmt: skip
+#: ``labgyro ARGS`` through ``labgyro.cli.main`` in this process (the resumes); the runs
+#: that are stopped and SIGKILLed run as processes of their own.
+_labgyro = labgyro_in_process
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import json
 import signal
 import subprocess
@@ -12,34 +11,11 @@ from pathlib import Path
 import pytest
 
 from labgyro.run import read_run
+from tests.e2e.inprocess import labgyro_in_process
 
-# Runs ``labgyro.cli.main``; adds the thermal sub-command when labgyro/cli.py does not
-# register it yet (a no-op once it does).
-_BOOT = """
-import sys
-from labgyro import cli
-_parser = cli._parser
-def _with_thermal():
-    p = _parser()
-    run = p._subparsers._group_actions[0].choices["run"]
-    rsub = run._subparsers._group_actions[0]
-    if "thermal" not in rsub.choices:
-        from labgyro._cli_thermal import add_thermal_parser
-        add_thermal_parser(rsub)
-    return p
-cli._parser = _with_thermal
-sys.exit(cli.main(sys.argv[1:]))
-"""
-
-
-def labgyro(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-c", _BOOT, *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+#: ``labgyro ARGS`` through ``labgyro.cli.main`` in this process; the run that is SIGKILLed
+#: runs as a process of its own.
+labgyro = labgyro_in_process
 
 
 def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
@@ -48,7 +24,7 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
     out = tmp_path / "th.h5"
     args = ["run", "thermal", "--sim", "--device", "cantilever-1", "--device", "crab-leg-2"]
     proc = subprocess.Popen(
-        [sys.executable, "-c", _BOOT, *args, "--temps", "22", "60,110", "--settle",
+        [sys.executable, "-m", "labgyro.cli", *args, "--temps", "22", "60,110", "--settle",
          "--out", str(out)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
@@ -90,22 +66,9 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
 
 
 def _main(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:
-    """``labgyro.cli.main`` in this process (quick refusals), thermal registered."""
+    """``labgyro.cli.main`` in this process (quick refusals)."""
     from labgyro import cli
 
-    original = cli._parser
-
-    def with_thermal() -> argparse.ArgumentParser:
-        p = original()
-        run = p._subparsers._group_actions[0].choices["run"]  # type: ignore[union-attr]
-        rsub = run._subparsers._group_actions[0]
-        if "thermal" not in rsub.choices:
-            from labgyro._cli_thermal import add_thermal_parser
-
-            add_thermal_parser(rsub)
-        return p
-
-    monkeypatch.setattr(cli, "_parser", with_thermal)
     return cli.main(list(argv))
 
 
