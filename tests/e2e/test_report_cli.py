@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -21,17 +19,7 @@ import pytest
 
 from sim_backend import simulated_station
 from tests.e2e.devtools import NO_CHROMIUM, DevTools, chromium, console_errors
-
-
-def labgyro_report(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
-    """``labgyro report ARGS`` in a new process, as a user runs it."""
-    return subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", "report", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+from tests.e2e.inprocess import labgyro_in_process
 
 
 def labgyro_main(*args: str) -> int:
@@ -58,7 +46,7 @@ def sweep_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def report(sweep_run: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     out = tmp_path_factory.mktemp("report")
-    proc = labgyro_report(str(sweep_run), "--out", str(out), "--json", cwd=out)
+    proc = labgyro_in_process("report", str(sweep_run), "--out", str(out), "--json", cwd=out)
     assert proc.returncode == 0, proc.stderr
     rep: dict[str, Any] = json.loads(proc.stdout)
     return rep

@@ -32,6 +32,7 @@ from labgyro.report import (
     render_html,
 )
 from labgyro.run import Field, Result, Run, RunAborted
+from tests.shared import once_per_session
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 F0, Q0 = 40_000.0, 2000.0
@@ -413,6 +414,7 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """Short runs of the real procedures, one after the other on one simulated bench.
 
     A low Q guess makes the coarse searches short (half a guessed linewidth per point).
+    Built once per test session, whichever xdist worker asks first (read-only files).
     """
     from procedures import (
         RingdownConfig,
@@ -426,7 +428,6 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     )
     from sim_backend import simulated_station
 
-    out = tmp_path_factory.mktemp("sim")
     dev = "cantilever-1"
     todo: dict[str, tuple[Any, Any]] = {
         "three-omega": (
@@ -437,12 +438,14 @@ def simulated_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
         "ringdown": (run_ringdown, RingdownConfig(device=dev, repeats=2, points=31, q_guess=300)),
         "track": (run_track, TrackConfig(device=dev, duration_s=0.2)),
     }
-    bench = simulated_station([dev], seed=1)
-    paths = {}
-    for name, (fn, cfg) in todo.items():
-        paths[name] = out / f"{name}.h5"
-        fn(bench, cfg, paths[name])
-    return paths
+
+    def build(out: Path) -> None:
+        bench = simulated_station([dev], seed=1)
+        for name, (fn, cfg) in todo.items():
+            fn(bench, cfg, out / f"{name}.h5")
+
+    out = once_per_session(tmp_path_factory, "report-simulated-runs", build)[0]
+    return {name: out / f"{name}.h5" for name in todo}
 
 
 @pytest.mark.parametrize(
