@@ -1,9 +1,9 @@
 """Every procedure's report in headless Chromium: the key results on the first screen and the
 plotted series, per die and per mode, read from the page itself.
 
-One short simulated run of every registered procedure (module fixture, in this process: the
-same ``main`` as the command), ``labgyro report DIR`` once, then each page is loaded at a
-1280 x 800 viewport over the DevTools protocol (:mod:`tests.e2e.devtools`): its first
+One short simulated run of every registered procedure (a fixture built once per session, in
+this process: the same ``main`` as the command), ``labgyro report DIR`` once, then each page
+is loaded at a 1280 x 800 viewport over the DevTools protocol (:mod:`tests.e2e.devtools`): its first
 screen is saved as a PNG under the test's tmp dir, the key-results block's bounding box must
 lie within the viewport, every image must have loaded, the console must be clean, and the
 series each plot draws (embedded in the page as JSON beside its PNG) are compared with the
@@ -27,6 +27,7 @@ from labgyro.cli import main
 from labgyro.run import error_partner, read_run
 from procedures import registered_procedures
 from tests.e2e.devtools import DevTools, Page
+from tests.shared import once_per_session
 
 DIE = "cantilever-1"
 PAIR = ("cantilever-1", "crab-leg-2")
@@ -73,28 +74,38 @@ def test_every_registered_procedure_has_a_short_run_here() -> None:
 @pytest.fixture(scope="module")
 def printed(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
     """procedure -> the JSON object its short simulated run printed (``--json``: the
-    outcome's results); the run files are in the ``runs`` folder beside."""
-    root = tmp_path_factory.mktemp("every-procedure")
-    runs = root / "runs"
-    runs.mkdir()
-    out: dict[str, dict[str, Any]] = {}
-    for name, opts in RUNS.items():
-        buf = io.StringIO()
-        with contextlib.redirect_stdout(buf):
-            rc = main(["run", name, "--sim", *opts, "--out", str(runs / f"{name}.h5"),
-                       "--quiet", "--json"])  # fmt: skip
-        assert rc == 0, name
-        out[name] = json.loads(buf.getvalue())
-    return out
+    outcome's results); the run files are in the ``runs`` folder beside. Built once per
+    test session, whichever xdist worker asks first (:func:`tests.shared.once_per_session`)."""
+
+    def build(root: Path) -> dict[str, dict[str, Any]]:
+        runs = root / "runs"
+        runs.mkdir()
+        out: dict[str, dict[str, Any]] = {}
+        for name, opts in RUNS.items():
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                rc = main(["run", name, "--sim", *opts, "--out", str(runs / f"{name}.h5"),
+                           "--quiet", "--json"])  # fmt: skip
+            assert rc == 0, name
+            out[name] = json.loads(buf.getvalue())
+        return out
+
+    return once_per_session(tmp_path_factory, "report-browser-runs", build)[1]
 
 
 @pytest.fixture(scope="module")
-def reports(printed: dict[str, dict[str, Any]]) -> dict[str, Path]:
-    """procedure -> its report page (``labgyro report DIR`` once over the runs)."""
+def reports(
+    tmp_path_factory: pytest.TempPathFactory, printed: dict[str, dict[str, Any]]
+) -> dict[str, Path]:
+    """procedure -> its report page (``labgyro report DIR`` once over the runs, once per
+    test session)."""
     runs = Path(next(iter(printed.values()))["file"]).parent
-    root = runs.parent
-    assert main(["report", str(runs), "--out", str(root / "report"), "--dpi", "60"]) == 0
-    return {name: root / "report" / f"{name}_report" / f"{name}.html" for name in RUNS}
+
+    def build(root: Path) -> None:
+        assert main(["report", str(runs), "--out", str(root), "--dpi", "60"]) == 0
+
+    root = once_per_session(tmp_path_factory, "report-browser-pages", build)[0]
+    return {name: root / f"{name}_report" / f"{name}.html" for name in RUNS}
 
 
 def _flat(obj: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -175,7 +186,11 @@ def _scale(label: str, units: str) -> float:
 
 @pytest.mark.parametrize("procedure", list(RUNS))
 def test_report_first_screen_and_plotted_series(
-    procedure: str, reports: dict[str, Path], browser: DevTools, shots: Path
+    procedure: str,
+    printed: dict[str, dict[str, Any]],
+    reports: dict[str, Path],
+    browser: DevTools,
+    shots: Path,
 ) -> None:
     html = reports[procedure]
     got, page = _load(browser, html, shots / f"{procedure}.png")
@@ -191,7 +206,7 @@ def test_report_first_screen_and_plotted_series(
         for p in panels:
             for s in p["series"]:
                 assert len(s["x"]) == len(s["y"]) and len(s["y"]) > 0
-    CHECKS.get(procedure, lambda *a: None)(got, html.parents[2] / "runs" / f"{procedure}.h5")
+    CHECKS.get(procedure, lambda *a: None)(got, Path(printed[procedure]["file"]))
     assert page.errors() == []
 
 
