@@ -140,22 +140,9 @@ def test_rate_table_killed_then_resumed_agrees_with_an_uninterrupted_run(tmp_pat
 
 
 def _main(monkeypatch: pytest.MonkeyPatch, *argv: str) -> int:
-    """``labgyro.cli.main`` in this process (quick refusals), rate-table registered."""
+    """``labgyro.cli.main`` in this process (quick refusals)."""
     from labgyro import cli
 
-    original = cli._parser
-
-    def with_rate_table() -> Any:
-        p = original()
-        run = p._subparsers._group_actions[0].choices["run"]  # type: ignore[union-attr]
-        rsub = run._subparsers._group_actions[0]
-        if "rate-table" not in rsub.choices:
-            from labgyro._cli_rate_table import add_rate_table_parser
-
-            add_rate_table_parser(rsub)
-        return p
-
-    monkeypatch.setattr(cli, "_parser", with_rate_table)
     return cli.main(list(argv))
 
 
