@@ -37,6 +37,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from tests.shared import once_per_session
+
 REPO = Path(__file__).resolve().parents[2]
 DASK = shutil.which("dask", path=str(Path(sys.executable).parent)) or shutil.which("dask")
 pytestmark = pytest.mark.skipif(DASK is None, reason="dask distributed is not installed")
@@ -144,15 +146,24 @@ def inputs(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.fixture(scope="module")
 def reference(inputs: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
-    """The campaign uninterrupted on a LocalCluster of one worker: its folder, output, stderr."""
-    local = tmp_path_factory.mktemp("reference") / "local"
-    (inputs / "yield.yaml").write_text(
-        "limits: {sweep.q: {min: 1000}, sweep.f0_hz: {min: 40000.0}}\n"
-    )
-    args = [*_args(inputs, local), "--workers", "1", "--yield-spec", str(inputs / "yield.yaml")]
-    rc, out, err = _in_process(*args)
-    assert rc == 0, err
-    return {"dir": local, "result": json.loads(out), "stderr": err}
+    """The campaign uninterrupted on a LocalCluster of one worker: its folder, output, stderr
+    (run once per test session, whichever xdist worker asks first; read-only)."""
+    yield_spec = "limits: {sweep.q: {min: 1000}, sweep.f0_hz: {min: 40000.0}}\n"
+    (inputs / "yield.yaml").write_text(yield_spec)
+
+    def build(root: Path) -> dict[str, object]:
+        own = root / "inputs"  # the same settings, tolerances and yield spec as `inputs`
+        own.mkdir()
+        for name in ("settings.yaml", "tol.yaml", "yield.yaml"):
+            (own / name).write_text((inputs / name).read_text())
+        args = [*_args(own, root / "local"), "--workers", "1", "--yield-spec",
+                str(own / "yield.yaml")]  # fmt: skip
+        rc, out, err = _in_process(*args)
+        assert rc == 0, err
+        return {"result": json.loads(out), "stderr": err}
+
+    root, got = once_per_session(tmp_path_factory, "campaign-reference", build)
+    return {"dir": root / "local", **got}
 
 
 def _args(inputs: Path, out: Path) -> list[str]:
