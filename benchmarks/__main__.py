@@ -145,15 +145,16 @@ def _speed_startup(suite: Suite) -> None:
 def _speed_sim_startup(suite: Suite) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         r = speed.sim_startup(out_dir=Path(tmp))
+    floor = speed.import_floor_cpu()
     unused = ", ".join(r["imported_at_end"]) or "none"
     suite.add(
         Row(
             S0,
             f"start-up share of `{r['command']}` (CPU to the first simulated step: imports, "
             "station, bench)",
-            f"{r['first_step_cpu_s']:.2f} s CPU of {r['end_cpu_s']:.2f} s",
-            "the whole command's CPU",
-            f"{r['share']:.2f}",
+            f"{r['first_step_cpu_s']:.2f} s CPU of {r['end_cpu_s']:.2f} s (share {r['share']:.2f})",
+            f"importing only {', '.join(speed.NEEDED_THIRD_PARTY)}: {floor:.2f} s CPU",
+            f"{r['first_step_cpu_s'] / floor:.2f}",
             f"target < 0.8 s CPU to the first step; {r['modules_at_first_step']} modules by "
             f"then; unused heavy modules imported ({', '.join(speed.HEAVY_UNUSED)}): {unused}",
         )

@@ -15,7 +15,8 @@
 * :func:`sim_startup`: the start-up share of a ``labgyro run NAME --sim`` command: the
   child's CPU up to its first simulated step (imports, station, bench) against the whole
   command's, and the heavy modules it had imported by then and at its end (a probe that
-  notes the first call of the simulated HF2's stepper).
+  notes the first call of the simulated HF2's stepper); :func:`import_floor_cpu` the CPU of
+  importing only the third-party modules such a run needs, measured beside it.
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -40,6 +41,7 @@ __all__ = [
     "SUITE_FILE",
     "ProcedureRun",
     "import_cpu",
+    "import_floor_cpu",
     "procedure_speed",
     "report_time",
     "sim_startup",
@@ -231,6 +233,19 @@ def sim_startup(
     got["share"] = got["first_step_cpu_s"] / got["end_cpu_s"]
     got["command"] = "labgyro " + " ".join(argv[:3] + list(args[1:]))
     return got
+
+
+#: The third-party modules a simulated run needs before its first step (the HF2 is a
+#: zhinst-toolkit session, the stepper numba, the bench's flicker basis scipy.optimize).
+NEEDED_THIRD_PARTY = ("numpy", "h5py", "pydantic", "yaml", "zhinst.toolkit", "numba",
+                      "scipy.optimize")  # fmt: skip
+
+
+def import_floor_cpu(repeats: int = 3) -> float:
+    """Least CPU s of a child that imports only :data:`NEEDED_THIRD_PARTY`: the part of a
+    simulated run's start-up that this project's import structure cannot remove."""
+    code = "import " + ", ".join(NEEDED_THIRD_PARTY)
+    return min(_timed([sys.executable, "-c", code])[1] for _ in range(repeats))
 
 
 def _labgyro(*args: str) -> list[str]:
