@@ -9,8 +9,6 @@ re-derived ``warnings`` are those the run stored, and they are not empty.
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 from typing import Any
 
@@ -25,17 +23,14 @@ from procedures import (
     warnings_list,
 )
 from sim_backend import simulated_station
+from tests.e2e.inprocess import labgyro_in_process
 
 DEV = "cantilever-1"
 
 
 def analyze(path: Path) -> dict[str, Any]:
-    proc = subprocess.run(
-        [sys.executable, "-m", "labgyro.cli", "analyze", str(path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
+    """``labgyro analyze PATH --json`` through ``labgyro.cli.main`` in this process."""
+    proc = labgyro_in_process("analyze", str(path), "--json", cwd=path.parent)
     assert proc.returncode == 0, proc.stderr
     obj: dict[str, Any] = json.loads(proc.stdout)
     return obj
