@@ -278,11 +278,13 @@ def _client(scheduler: str | None, workers: int | None, n_tasks: int) -> Any:
     return Client(cluster)
 
 
-def _dashboard_link(client: Any, timeout_s: float = 3.0) -> str | None:
+def _dashboard_link(client: Any, timeout_s: float = 15.0) -> str | None:
     """The address of the Dask dashboard of ``client``'s scheduler, if it answers there.
 
     A scheduler started without the dashboard, or without bokeh installed, still lists an
-    HTTP service but answers 404 on ``/status``: that is no dashboard to print.
+    HTTP service but answers 404 on ``/status``: that is no dashboard to print. The first
+    request renders bokeh's page, which took over 3 s on a loaded 2-core machine: the wait is
+    15 s (a 404 or a refusal answers at once, so only a slow dashboard waits).
     """
     import urllib.request
 
