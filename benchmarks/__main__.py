@@ -169,7 +169,29 @@ def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
                 f"{run.note or 'full run'}",
             )
         )
+        if run.procedure in speed.IN_PROCESS:
+            _speed_in_process(suite, run, label)
     return first
+
+
+def _speed_in_process(suite: Suite, run: speed.ProcedureRun, label: str) -> None:
+    """The row beside a whole-command row: the procedure's own call, timed in process."""
+    g = speed.procedure_in_process(run)
+    if "error" in g:
+        suite.add(Row(S0, f"{label}, in process", f"error: {g['error']}"))
+        return
+    suite.add(
+        Row(
+            S0,
+            f"{label}, in process (the procedure's call alone)",
+            f"{g['lab_s']:.0f} s lab in {g['cpu_s']:.2f} s CPU, {g['wall_s']:.2f} s wall",
+            "wall clock (1x)",
+            f"{_g(g['cpu_ratio'], 3)}x CPU, {_g(g['ratio'], 3)}x wall",
+            "target >= 200x; spec.run timed inside the CLI's process (benchmarks/_inprocess.py):"
+            " start-up, imports and the JSON excluded, the first compiled call's numba load "
+            "included",
+        )
+    )
 
 
 def _speed_report(suite: Suite, run_file: Path | None) -> None:

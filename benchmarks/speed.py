@@ -12,6 +12,10 @@
   lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
+* :func:`procedure_in_process`: the same command with the procedure's own call timed in the
+  child (:mod:`benchmarks._inprocess`: CPU and wall s of ``spec.run`` alone, start-up,
+  imports and the JSON excluded), for the open-loop (stepwise) procedures
+  (:data:`IN_PROCESS`): lab s per CPU s of the procedure itself, beside the whole command's.
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -31,11 +35,13 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "IN_PROCESS",
     "QUICK_RUNS",
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
     "import_cpu",
+    "procedure_in_process",
     "procedure_speed",
     "report_time",
     "startup",
@@ -121,6 +127,11 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
         "60 s of the 3 h, 3w with the amplitude PID (AGC)",
     ),
 )
+
+
+#: The procedures on the open-loop (stepwise) simulation path, whose in-process figure
+#: (:func:`procedure_in_process`) is given beside the whole command's (issue 19, item 2).
+IN_PROCESS = frozenset({"sweep", "three-omega", "softening", "ringdown", "spectrum", "match-modes"})
 
 
 def _children_cpu_s() -> float:
@@ -216,6 +227,27 @@ def procedure_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     }
 
 
+def procedure_in_process(run: ProcedureRun) -> dict[str, Any]:
+    """The procedure's own lab s per CPU s: ``run`` in a child (:mod:`benchmarks._inprocess`)
+    whose procedure call alone is timed.
+
+    Returns ``lab_s``, ``cpu_s`` and ``wall_s`` of the call, ``cpu_ratio`` (lab / CPU) and
+    ``ratio`` (lab / wall), ``rc``; ``error`` when the child failed.
+    """
+    cmd = [sys.executable, "-m", "benchmarks._inprocess", run.procedure, "--sim", *run.args]
+    _, _, proc = _timed(cmd)
+    lines = proc.stdout.strip().splitlines()
+    try:
+        fig: dict[str, Any] = json.loads(lines[-1])
+    except (IndexError, json.JSONDecodeError):
+        err = proc.stderr.strip().splitlines()
+        return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
+    if "error" not in fig:
+        fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
+        fig["ratio"] = fig["lab_s"] / fig["wall_s"] if fig["wall_s"] > 0 else float("nan")
+    return fig
+
+
 def report_time(run_file: Path, repeats: int = 2) -> dict[str, Any]:
     """Best-of-``repeats`` wall time of ``labgyro report FILE`` (a fresh process each)."""
     best = float("inf")
@@ -260,6 +292,17 @@ def _main(argv: list[str]) -> None:
                 f"status {f['status']}, exit {f['rc']}",
                 flush=True,
             )
+            if r.procedure in IN_PROCESS:
+                g = procedure_in_process(r)
+                if "error" in g:
+                    print(f"  in process: error {g['error']}", flush=True)
+                    continue
+                print(
+                    f"  in process (the procedure's call alone): {g['lab_s']:.0f} s lab, "
+                    f"{g['cpu_s']:.2f} s CPU, {g['wall_s']:.2f} s wall -> "
+                    f"{g['cpu_ratio']:.1f}x CPU, {g['ratio']:.1f}x wall",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

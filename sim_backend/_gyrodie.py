@@ -23,7 +23,6 @@ from dataclasses import replace
 from typing import Protocol
 
 import numpy as np
-from scipy.signal import lfilter
 
 from sim_backend._gyro import (
     AXES,
@@ -33,6 +32,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
+from sim_backend._stepping import first_order_rows
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -68,24 +68,13 @@ class ThermalTable(Protocol):
 def first_order(a: np.ndarray, u: np.ndarray) -> np.ndarray:
     """``w[:, k] = a w[:, k-1] + u[:, k]`` from ``w[:, -1] = 0``, for each row (complex).
 
-    Short blocks use the closed form ``a^k Σ_j a^{-j} u_j`` (vectorised over rows; exact to
-    ~1e-13 while ``|a|^{-n} < e^30``); long ones fall back to one ``lfilter`` per row.
+    The recursion itself, compiled (:func:`sim_backend._stepping.first_order_rows`); it
+    replaced a closed form ``a^k Σ_j a^{-j} u_j`` for short blocks (exact to ~1e-13) and one
+    ``lfilter`` per row for long ones.
     """
-    n = u.shape[1]
-    if n == 0:
-        return u.copy()
-    decay = -np.log(np.maximum(np.abs(a), 1e-300)) * n
-    out = np.empty_like(u, dtype=complex)
-    k = np.arange(n)
-    # closed form for short blocks (per-call overhead dominates), lfilter for long ones
-    fast = (decay < 30.0) & (n <= 512)
-    if fast.any():
-        af = a[fast][:, None]
-        powers = af ** k[None, :]
-        out[fast] = powers * np.cumsum(u[fast] / powers, axis=1)
-    for i in np.flatnonzero(~fast):
-        out[i] = lfilter([1.0], [1.0, -complex(a[i])], u[i])
-    return out
+    return first_order_rows(
+        np.ascontiguousarray(a, dtype=np.complex128), np.ascontiguousarray(u, dtype=np.complex128)
+    )
 
 
 class _NoiseBuffer:
@@ -183,6 +172,7 @@ class GyroDie:
         self.temp_c = params.temp_c
         self.last_y = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
+        self._limits: dict[tuple[GyroModel, str, float], float] = {}
 
     # ------------------------------------------------------------------ environment
     @property
@@ -240,13 +230,14 @@ class GyroDie:
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
         plan: list[_TonePlan] = []
+        driven = [
+            (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
+            for ti, tone in enumerate(self.tones)
+            if (d := drives.get(tone.electrode)) is not None and d.freq_hz > 0
+        ]
         # thermal motion of each axis is carried by ONE tone: the one nearest its resonance
         nearest: dict[int, tuple[float, int]] = {}
-        for ti, tone in enumerate(self.tones):
-            d = drives.get(tone.electrode)
-            if d is None or d.freq_hz <= 0:
-                continue
-            w = 2 * math.pi * tone.harmonic * d.freq_hz
+        for ti, _, w in driven:
             for ai in range(2):
                 off = abs(w - w_axes[ai])
                 if (
@@ -254,17 +245,19 @@ class GyroDie:
                     and off < nearest.get(ai, (1e300, -1))[0]
                 ):
                     nearest[ai] = (off, ti)
-        for ti, tone in enumerate(self.tones):
-            d = drives.get(tone.electrode)
-            if d is None or d.freq_hz <= 0:
-                continue
-            w = 2 * math.pi * tone.harmonic * d.freq_hz
-            xss = np.linalg.solve(
-                model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
-            )
-            lam, vec = np.linalg.eig(model.slow_flow(w, K, C, G))
-            thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
-            plan.append((ti, w, lam, vec, np.linalg.inv(vec), xss, thermal))
+        if driven:
+            # every tone's 2x2 system in one stacked LAPACK call each (solve, eig, inv): the
+            # per-call overhead of four small calls per tone was most of a sweep point's plan
+            dyn = np.array([model.dynamic_matrix(w, K, C, G) for _, _, w in driven])
+            force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
+            xss_all = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
+            w_all = np.array([w for _, _, w in driven])
+            # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
+            lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
+            vinv_all = np.linalg.inv(vec_all)
+            for k, (ti, _, w) in enumerate(driven):
+                thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
+                plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
         out = (plan, np.diag(C).copy())
         if len(self._plans) > 64:
             self._plans.clear()
@@ -286,9 +279,11 @@ class GyroDie:
         """
         model = self.model
         u, stuck = model.static_state(drives, contact=self.contact)
+        planned = None
         if not stuck and not self.contact and n > 1:
             # judge by the larger of the present motion and where the drive takes it
-            plan, _ = self._plan(drives, u)
+            planned = self._plan(drives, u)
+            plan = planned[0]
             a_ss = dominant_amplitudes(np.array([pl[5] for pl in plan])) if plan else (0.0, 0.0)
             a_now = dominant_amplitudes(self.x)
             amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
@@ -302,7 +297,7 @@ class GyroDie:
                     self._evolve(dt_s, min(piece, n - i), drives, rng) for i in range(0, n, piece)
                 ]
                 return np.concatenate([pt[0] for pt in parts], axis=2), parts[-1][1]
-        return self._evolve(dt_s, n, drives, rng, (u, stuck))
+        return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
 
     def _evolve(
         self,
@@ -311,7 +306,10 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         rng: np.random.Generator | None,
         statics: tuple[dict[str, float], bool] | None = None,
+        planned: tuple[list[_TonePlan], np.ndarray] | None = None,
     ) -> tuple[np.ndarray, dict[str, float]]:
+        """One block with the drives held; ``planned``: the plan of this state and drives
+        (:meth:`evolve` has just made it)."""
         model = self.model
         u, stuck = statics or model.static_state(drives, contact=self.contact)
         if stuck and not self.contact:
@@ -320,7 +318,7 @@ class GyroDie:
         if self.contact:
             self._advance_noise(n, dt_s)
             return traj, u
-        plan, c_diag = self._plan(drives, u)
+        plan, c_diag = planned if planned is not None else self._plan(drives, u)
         fine_peak = np.zeros((len(self.tones), 2))
         # an axis with no driven motion (only its thermal jitter) cannot show its frequency
         # noise: jδω acts on the deterministic motion
@@ -398,16 +396,26 @@ class GyroDie:
         """
         out: dict[str, float] = {}
         p = self.model.params
+        # every 4th point: the envelope moves on the mechanical time scale, which the grid
+        # over-resolves; fine_peak covers short blocks (both axes in one reduction)
+        if traj.shape[2]:
+            amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
+        else:
+            amps = np.zeros(2)
+        fine = 2.0 * fine_peak.sum(axis=0)
         for name in ("bottom", "side"):
             e = p.electrode(name)
             ai = AXES.index(e.axis)
-            # every 4th point: the envelope moves on the mechanical time scale, which the grid
-            # over-resolves; fine_peak covers short blocks
-            amp = float((2.0 * np.abs(traj[:, ai, ::4]).sum(axis=0)).max(initial=0.0))
-            amp = max(amp, 2.0 * float(fine_peak[:, ai].sum()))
+            amp = max(float(amps[ai]), float(fine[ai]))
             d = drives.get(name)
             msq = d.mean_square_v2 if d is not None else 0.0
-            limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+            key = (self.model, name, msq)  # the model itself: an id could be reused
+            limit = self._limits.get(key)
+            if limit is None:  # a bisection: once per model, electrode and voltage
+                limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+                if len(self._limits) > 256:
+                    self._limits.clear()
+                self._limits[key] = limit
             out[name] = (u[name] + amp) / limit
         return out
 

@@ -13,8 +13,9 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 from scipy.special import gamma as gamma_fn
+
+from sim_backend._stepping import rc_cascade
 
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
@@ -91,11 +92,8 @@ class DemodEngine:
         """
         n_ord = max(1, min(int(order), 8))
         a = math.exp(-dt_s / tc_s)
-        y = z_in
-        for s in range(n_ord):
-            y, zf = lfilter([1.0 - a], [1.0, -a], y, zi=[a * self.stages[s]])
-            self.stages[s] = y[-1] if y.size else self.stages[s]
-            del zf
+        # the cascade in one compiled pass (it was one lfilter call per stage)
+        y = rc_cascade(np.ascontiguousarray(z_in, dtype=np.complex128), a, self.stages, n_ord)
         if not y.size:
             return
         self.emit(t0_s, dt_s, y, freq_hz, rate_hz=rate_hz, clockbase_hz=clockbase_hz, emit=emit)

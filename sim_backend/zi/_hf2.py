@@ -109,6 +109,17 @@ def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
     return float(np.max(np.abs(wave)))
 
 
+def _small_frequency_step(parts: list[str], old: Any, new: Any) -> bool:
+    """An oscillator moved by at most 1 % (a sweep's next point): the input's peak, whose
+    lines go as their frequency at the envelopes it had, moves by at most that much, so a
+    peak far below the range at the last advance (:meth:`SimHF2LI.clip_factor`'s 25 %
+    margin) stays below it; the flags are exact anyway (every advance re-evaluates them)."""
+    if parts[0] != "oscs" or parts[-1] != "freq":
+        return False
+    old_f, new_f = float(old), float(new)
+    return old_f > 0.0 and abs(new_f - old_f) <= 0.01 * old_f
+
+
 #: e^{j h φ} on 720 phases of a period, harmonics 0..15 (the port current's lines)
 _PHASORS = np.exp(1j * np.arange(16)[:, None] * np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False))
 
@@ -302,8 +313,10 @@ class SimHF2LI:
                 self.nodes.values[f"oscs/{parts[1]}/freq"] = float(
                     self.nodes.values[f"plls/{parts[1]}/freqcenter"]
                 )
+        old = self.nodes.values[rel]
         self.nodes.values[rel] = new
-        self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
+        if not _small_frequency_step(parts, old, new):
+            self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
         return new
 
     def demod_freq_hz(self, d: int) -> float:
@@ -695,11 +708,16 @@ class SimHF2LI:
         if not wants and t1 - self.t_s > settle + 2 * dt:
             self._skip(t1 - self.t_s - settle, settle_filters=active)
             self.t_s = t1 - settle
+        # equal steps no longer than dt: one grid per advance (a sweep point was a grid of
+        # whole steps and a second one of the rest, doubling the per-grid cost)
         while self.t_s < t1 - 1e-15:
-            n = int(min(MAX_GRID_POINTS, max(1, math.floor((t1 - self.t_s) / dt + 1e-9))))
-            step = min(dt, t1 - self.t_s) if n == 1 else dt
+            n = max(1, math.ceil((t1 - self.t_s) / dt - 1e-9))
+            if n > MAX_GRID_POINTS:
+                n, step = MAX_GRID_POINTS, dt
+            else:
+                step = (t1 - self.t_s) / n
             self._run_grid(active, self.t_s, step, n)
-            self.t_s += step * n
+            self.t_s = t1 if n * step >= t1 - self.t_s - 1e-15 else self.t_s + step * n
 
     def _skip(self, duration_s: float, settle_filters: list[int] | None = None) -> None:
         """Advance without sampling: dies relax exactly, oscillator phases move on."""
