@@ -32,7 +32,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._stepping import first_order_rows
+from sim_backend._stepping import evolve_tone
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -65,18 +65,6 @@ class ThermalTable(Protocol):
         ...
 
 
-def first_order(a: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """``w[:, k] = a w[:, k-1] + u[:, k]`` from ``w[:, -1] = 0``, for each row (complex).
-
-    The recursion itself, compiled (:func:`sim_backend._stepping.first_order_rows`); it
-    replaced a closed form ``a^k Σ_j a^{-j} u_j`` for short blocks (exact to ~1e-13) and one
-    ``lfilter`` per row for long ones.
-    """
-    return first_order_rows(
-        np.ascontiguousarray(a, dtype=np.complex128), np.ascontiguousarray(u, dtype=np.complex128)
-    )
-
-
 class _NoiseBuffer:
     """Frequency noise of one mode on a fixed grid of ``step_s``, fetched in large chunks.
 
@@ -92,8 +80,15 @@ class _NoiseBuffer:
         self.t0_s = 0.0  # time of buf[0]'s interval start
         self.buf = np.zeros(0)
         self.t_s = 0.0  # present time
+        #: Time the generator is still to skip: skips are gathered until the next sample is
+        #: needed (skip(a) then skip(b) has the law of skip(a + b): the OU and random-walk
+        #: steps are exact), so an axis at rest does not pay a generator call per block.
+        self.skip_pending_s = 0.0
 
     def _ensure(self, t_end_s: float) -> None:
+        if self.skip_pending_s > 0.0:
+            self.gen.skip(self.skip_pending_s)
+            self.skip_pending_s = 0.0
         need = math.ceil((t_end_s - self.t0_s) / self.step_s) + 1
         if need > self.buf.size:
             extra = max(self.chunk, need - self.buf.size)
@@ -123,13 +118,18 @@ class _NoiseBuffer:
         if drop >= self.buf.size:
             gap = (drop - self.buf.size) * self.step_s
             if gap > 0:
-                self.gen.skip(gap)
+                self.skip_pending_s += gap
             self.t0_s += drop * self.step_s
             self.buf = np.zeros(0)
         elif drop > 0:
             self.buf = self.buf[drop:]
             self.t0_s += drop * self.step_s
 
+
+#: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
+_NO_YS = np.zeros((0, 0))
+_NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
+_NO_KICK_SD = np.zeros((0, 2))
 
 _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]
 
@@ -255,6 +255,9 @@ class GyroDie:
             # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
             lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
             vinv_all = np.linalg.inv(vec_all)
+            # C-ordered rows: the compiled tone step takes them as they are
+            lam_all, vec_all = np.ascontiguousarray(lam_all), np.ascontiguousarray(vec_all)
+            vinv_all, xss_all = np.ascontiguousarray(vinv_all), np.ascontiguousarray(xss_all)
             for k, (ti, _, w) in enumerate(driven):
                 thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
                 plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
@@ -331,7 +334,8 @@ class GyroDie:
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
         m = model.m
-        t = dt_s * np.arange(1, n + 1)
+        t_end = dt_s * n
+        ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
         p = model.params
         w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
         scale = max((float(np.abs(pl[5]).max()) for pl in plan), default=0.0)
@@ -347,29 +351,25 @@ class GyroDie:
                 self.x[ti] = xss
                 traj[ti] = xss[:, None]
                 continue
-            y0 = vinv @ (self.x[ti] - xss)
-            modal = y0[:, None] * np.exp(lam[:, None] * t[None, :])  # deterministic
-            det = xss[:, None] + vec @ modal  # (2, n)
-            decay = np.exp(lam * dt_s)
-            drive_in = np.zeros((2, n), dtype=complex)
-            if ys is not None:
-                stoch = vinv @ (1j * (w_axes[:, None] * ys) * det)
-                gain = np.where(lam != 0, (decay - 1.0) / np.where(lam != 0, lam, 1.0), dt_s)
-                drive_in[:, 1:] += gain[:, None] * stoch[:, :-1]
-            if self.thermomechanical and rng is not None:
-                for ai in thermal_axes:
-                    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
+            kicks = _NO_KICKS
+            kick_sd = _NO_KICK_SD
+            if self.thermomechanical and rng is not None and thermal_axes:
+                gam = np.maximum(-lam.real, 1e-12)
+                sds, draws = [], []
+                for ai in thermal_axes:  # the draws in the order the stepper always took them
                     intensity = kt * c_diag[ai] / (2 * w * w * m * m)
-                    gam = np.maximum(-lam.real, 1e-12)
                     weight = np.abs(vinv[:, ai]) ** 2
                     var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
-                    kicks = rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0]
-                    drive_in += np.sqrt(var / 2)[:, None] * kicks
-            noise_modal = first_order(decay, drive_in) if drive_in.any() else drive_in
-            traj[ti] = det + vec @ noise_modal
+                    sds.append(np.sqrt(var / 2))
+                    draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
+                kicks, kick_sd = np.array(draws), np.array(sds)
+            traj[ti] = evolve_tone(
+                self.x[ti], xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd
+            )
             if n < PEAK_CHECK_POINTS:
                 # a ring-up overshoot may peak between sparse grid points: look closer
-                t_fine = np.linspace(0.0, t[-1], PEAK_CHECK_POINTS)
+                y0 = vinv @ (self.x[ti] - xss)
+                t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
                 fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
                 fine_peak[ti] = np.abs(fine).max(axis=1)
             self.x[ti] = traj[ti, :, -1]

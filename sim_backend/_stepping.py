@@ -1,13 +1,14 @@
 """Compiled recursions of the open-loop (stepwise) simulation path.
 
 The open-loop path advances the dies and the demodulators a block at a time with their
-settings held (a sweep point, a recorded poll). Its two recursions — the modal noise input
-of each tone's envelope and the demodulator's cascade of first-order low-passes — ran as
-numpy/scipy calls per row and per filter stage (``lfilter``), whose per-call overhead
-dominated the short blocks of a sweep (100–400 grid steps). Both are written out here as
-plain loops compiled by numba (``cache=True``, like the closed-loop kernel): the same
-recursions, term for term. The first compiled call of a process loads numba's target
-(~0.35 s of CPU on the development machine), which the closed-loop kernel pays too.
+settings held (a sweep point, a recorded poll). A tone's envelope over a block (exact
+modal relaxation, frequency-noise and thermomechanical inputs, the modal recursion) and the
+demodulator's cascade of first-order low-passes ran as some forty numpy calls per tone and
+one ``scipy.signal.lfilter`` per filter stage, whose per-call overhead dominated the short
+blocks of a sweep (100–400 grid steps). Both are written out here as plain loops compiled
+by numba (``cache=True``, like the closed-loop kernel): the same arithmetic, term for
+term. The first compiled call of a process loads numba's target (~0.35 s of CPU on the
+development machine), which the closed-loop kernel pays too.
 """
 
 from __future__ import annotations
@@ -15,33 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["first_order_rows", "rc_cascade"]
-
-
-@njit(cache=True, fastmath=False)
-def first_order_rows(a: np.ndarray, u: np.ndarray) -> np.ndarray:  # pragma: no cover - jit
-    """``w[:, k] = a w[:, k-1] + u[:, k]`` from ``w[:, -1] = 0``, for each row (complex).
-
-    Parameters
-    ----------
-    a : ndarray of complex, shape (rows,)
-        Per-row step factor (``e^{λ dt}``).
-    u : ndarray of complex, shape (rows, n)
-        Inputs.
-
-    Returns
-    -------
-    ndarray of complex, shape (rows, n)
-    """
-    rows, n = u.shape
-    out = np.empty((rows, n), dtype=np.complex128)
-    for r in range(rows):
-        acc = 0j
-        ar = a[r]
-        for k in range(n):
-            acc = ar * acc + u[r, k]
-            out[r, k] = acc
-    return out
+__all__ = ["evolve_tone", "rc_cascade"]
 
 
 @njit(cache=True, fastmath=False)
@@ -81,4 +56,87 @@ def rc_cascade(
         out[k] = x
     if n:
         stages[:n_ord] = st
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def evolve_tone(
+    x0: np.ndarray,
+    xss: np.ndarray,
+    lam: np.ndarray,
+    vec: np.ndarray,
+    vinv: np.ndarray,
+    dt_s: float,
+    n: int,
+    ys: np.ndarray,
+    w_axes: np.ndarray,
+    kicks: np.ndarray,
+    kick_sd: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - jit
+    """One tone's envelope over ``n`` steps of ``dt_s`` (``GyroDie._evolve``'s tone step).
+
+    The deterministic part relaxes exactly in the eigenbasis of the slow flow,
+    ``X(t) = X_ss + V e^{Λt} V⁻¹ (X0 − X_ss)``; frequency noise enters as ``j δω X`` on that
+    motion, held over each step (its modal input ``(e^{λdt} − 1)/λ · V⁻¹ (j ω y X)`` enters
+    at the next step), thermomechanical kicks as exact Ornstein–Uhlenbeck increments; both
+    are carried by the modal recursion ``w[k] = e^{λdt} w[k−1] + input[k]``.
+
+    Parameters
+    ----------
+    x0, xss : ndarray of complex, shape (2,)
+        Envelope now and its steady state.
+    lam : ndarray of complex, shape (2,)
+        Eigenvalues of the slow flow; ``vec``/``vinv`` (2, 2) its eigenvectors and inverse.
+    dt_s : float
+        Grid step.
+    n : int
+        Steps.
+    ys : ndarray of float, shape (2, n) or (0, n)
+        Fractional frequency noise per axis and step (no rows: none).
+    w_axes : ndarray of float, shape (2,)
+        Natural angular frequency of each axis.
+    kicks : ndarray of complex, shape (K, 2, n)
+        Unit complex normal draws of the K thermal axes this tone carries.
+    kick_sd : ndarray of float, shape (K, 2)
+        Their standard deviation per modal coordinate (``sqrt(var/2)``).
+
+    Returns
+    -------
+    ndarray of complex, shape (2, n)
+        The envelope at the end of each step.
+    """
+    d0 = x0[0] - xss[0]
+    d1 = x0[1] - xss[1]
+    y0 = (vinv[0, 0] * d0 + vinv[0, 1] * d1, vinv[1, 0] * d0 + vinv[1, 1] * d1)
+    decay = (np.exp(lam[0] * dt_s), np.exp(lam[1] * dt_s))
+    gain = (
+        (decay[0] - 1.0) / lam[0] if lam[0] != 0 else complex(dt_s),
+        (decay[1] - 1.0) / lam[1] if lam[1] != 0 else complex(dt_s),
+    )
+    noisy = ys.shape[0] == 2
+    out = np.empty((2, n), dtype=np.complex128)
+    w0 = 0j
+    w1 = 0j
+    held0 = 0j  # the frequency-noise input of the previous step, entering at this one
+    held1 = 0j
+    for k in range(n):
+        t = (k + 1) * dt_s
+        m0 = y0[0] * np.exp(lam[0] * t)
+        m1 = y0[1] * np.exp(lam[1] * t)
+        det0 = xss[0] + vec[0, 0] * m0 + vec[0, 1] * m1
+        det1 = xss[1] + vec[1, 0] * m0 + vec[1, 1] * m1
+        in0 = held0
+        in1 = held1
+        for q in range(kicks.shape[0]):
+            in0 += kick_sd[q, 0] * kicks[q, 0, k]
+            in1 += kick_sd[q, 1] * kicks[q, 1, k]
+        w0 = decay[0] * w0 + in0
+        w1 = decay[1] * w1 + in1
+        out[0, k] = det0 + vec[0, 0] * w0 + vec[0, 1] * w1
+        out[1, k] = det1 + vec[1, 0] * w0 + vec[1, 1] * w1
+        if noisy:
+            s0 = 1j * (w_axes[0] * ys[0, k]) * det0
+            s1 = 1j * (w_axes[1] * ys[1, k]) * det1
+            held0 = gain[0] * (vinv[0, 0] * s0 + vinv[0, 1] * s1)
+            held1 = gain[1] * (vinv[1, 0] * s0 + vinv[1, 1] * s1)
     return out

@@ -72,6 +72,10 @@ class Attachment:
     clipped: bool = False
 
 
+#: One die over a grid: its attachment, envelopes (tones, 2, N), statics, drives.
+_GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, ElectrodeDrive]]
+
+
 @dataclass
 class _Osc:
     phase_rad: float = 0.0
@@ -736,12 +740,13 @@ class SimHF2LI:
         self,
         d: int,
         t_rel: np.ndarray,
-        states: dict[int, tuple[Attachment, np.ndarray, dict[str, float]]] | None,
+        states: dict[int, _GridState] | None,
     ) -> np.ndarray:
         """Noise-free input baseband of demod ``d`` at ``t_rel`` after ``self.t_s``.
 
-        ``states`` maps attachment index -> (attachment, envelopes (tones, 2, N), statics);
-        None uses each die's present envelopes (constant over ``t_rel``).
+        ``states`` maps attachment index -> (attachment, envelopes (tones, 2, N), statics,
+        the drives of the block); None uses each die's present envelopes (constant over
+        ``t_rel``).
         """
         v = self.nodes.values
         inp = int(v[f"demods/{d}/adcselect"])
@@ -761,11 +766,11 @@ class SimHF2LI:
         for ai, att in enumerate(self.attachments):
             if att.input != inp:
                 continue
-            drives = self.die_drives(att)
             model = att.die.model
             if states is not None and ai in states:
-                _, x, u = states[ai]
+                _, x, u, drives = states[ai]
             else:
+                drives = self.die_drives(att)
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 x = np.repeat(att.die.x[:, :, None], t_rel.size, axis=2)
             sel = model.select_lines(drives, u, tuple(ref_vec), tuple(w_osc), tc, dt, n_osc)
@@ -782,10 +787,11 @@ class SimHF2LI:
 
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values
-        states: dict[int, tuple[Attachment, np.ndarray, dict[str, float]]] = {}
+        states: dict[int, _GridState] = {}
         for ai, att in enumerate(self.attachments):
-            traj, u = att.die.evolve(dt, n, self.die_drives(att), self.rng)
-            states[ai] = (att, traj, u)
+            drives = self.die_drives(att)  # held over the grid: read once for every demod
+            traj, u = att.die.evolve(dt, n, drives, self.rng)
+            states[ai] = (att, traj, u, drives)
         t_rel = dt * np.arange(1, n + 1)
         clip = {i: self.clip_factor(i) for i in (0, 1)}
         for d in active:
