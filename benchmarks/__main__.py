@@ -187,9 +187,9 @@ def _speed_in_process(suite: Suite, run: speed.ProcedureRun, label: str) -> None
             f"{g['lab_s']:.0f} s lab in {g['cpu_s']:.2f} s CPU, {g['wall_s']:.2f} s wall",
             "wall clock (1x)",
             f"{_g(g['cpu_ratio'], 3)}x CPU, {_g(g['ratio'], 3)}x wall",
-            "target >= 200x; spec.run timed inside the CLI's process (benchmarks/_inprocess.py):"
-            " start-up, imports and the JSON excluded, the first compiled call's numba load "
-            "included",
+            "target >= 200x; spec.run alone on the CLI's simulated bench "
+            "(benchmarks/_inprocess.py): start-up, imports and the JSON excluded, the first "
+            "compiled call's numba load included",
         )
     )
 

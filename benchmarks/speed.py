@@ -12,9 +12,9 @@
   lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
-* :func:`procedure_in_process`: the same command with the procedure's own call timed in the
-  child (:mod:`benchmarks._inprocess`: CPU and wall s of ``spec.run`` alone, start-up,
-  imports and the JSON excluded), for the open-loop (stepwise) procedures
+* :func:`procedure_in_process`: the same run with the procedure's own call timed in a
+  child (:mod:`benchmarks._inprocess`: CPU and wall s of ``spec.run`` alone on the bench
+  the CLI builds; start-up, imports and the JSON excluded), for the open-loop procedures
   (:data:`IN_PROCESS`): lab s per CPU s of the procedure itself, beside the whole command's.
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
@@ -228,13 +228,13 @@ def procedure_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
 
 
 def procedure_in_process(run: ProcedureRun) -> dict[str, Any]:
-    """The procedure's own lab s per CPU s: ``run`` in a child (:mod:`benchmarks._inprocess`)
-    whose procedure call alone is timed.
+    """The procedure's own lab s per CPU s: ``run`` (at its defaults: ``--device ID`` only)
+    in a child (:mod:`benchmarks._inprocess`) whose procedure call alone is timed.
 
     Returns ``lab_s``, ``cpu_s`` and ``wall_s`` of the call, ``cpu_ratio`` (lab / CPU) and
     ``ratio`` (lab / wall), ``rc``; ``error`` when the child failed.
     """
-    cmd = [sys.executable, "-m", "benchmarks._inprocess", run.procedure, "--sim", *run.args]
+    cmd = [sys.executable, "-m", "benchmarks._inprocess", run.procedure, *run.args]
     _, _, proc = _timed(cmd)
     lines = proc.stdout.strip().splitlines()
     try:
