@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -127,3 +128,24 @@ def test_zero_rate_recording_row_runs_its_child() -> None:
 
     fig = zero_rate.recording("cantilever-1", 2.0)
     assert fig["lab_s"] > 2.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
+
+
+def test_in_process_row_times_the_procedures_own_call() -> None:
+    """The open-loop procedures' in-process row: the procedure's call alone in a child, its
+    lab s from the run file, the ratio lab / CPU of that call (issue 19 item 2)."""
+    from benchmarks import speed
+    from benchmarks.__main__ import _speed_in_process
+
+    run = speed.ProcedureRun("sweep", "default", ("--device", "cantilever-1"))
+    assert run.procedure in speed.IN_PROCESS
+    suite = Suite()
+    _speed_in_process(suite, run, "`labgyro run sweep --sim --device cantilever-1` (default)")
+    row = suite.rows[-1]
+    assert "in process" in row.figure and "error" not in row.value, row.value
+    m = re.match(r"(\d+) s lab in ([\d.]+) s CPU", row.value)
+    assert m is not None, row.value
+    lab_s, cpu_s = float(m.group(1)), float(m.group(2))
+    assert lab_s > 30.0  # coarse search and fine sweep of the default sweep, on the lab clock
+    assert 0.0 < cpu_s < lab_s
+    ratio = float(row.ratio.split("x CPU")[0])
+    assert math.isclose(ratio, lab_s / cpu_s, rel_tol=0.05)  # lab s rounded in the value
