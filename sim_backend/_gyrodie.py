@@ -248,10 +248,14 @@ class GyroDie:
         if driven:
             # every tone's 2x2 system in one stacked LAPACK call each (solve, eig, inv): the
             # per-call overhead of four small calls per tone was most of a sweep point's plan
-            dyn = np.array([model.dynamic_matrix(w, K, C, G) for _, _, w in driven])
+            w_all = np.array([w for _, _, w in driven])
+            # D(ω) = K − ω² M + j ω (C + G) of every tone at once (GyroModel.dynamic_matrix)
+            dyn = (
+                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
+                + 1j * w_all[:, None, None] * (C + G)[None]
+            )  # fmt: skip
             force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
             xss_all = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
-            w_all = np.array([w for _, _, w in driven])
             # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
             lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
             vinv_all = np.linalg.inv(vec_all)

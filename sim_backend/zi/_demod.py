@@ -129,8 +129,8 @@ class DemodEngine:
                 freqs = f_arr[idx] if f_arr.ndim else np.full(n_s, float(f_arr))
                 chunk = {
                     "timestamp": np.round(ts * clockbase_hz).astype(np.uint64),
-                    "x": zs.real.copy(),
-                    "y": zs.imag.copy(),
+                    "x": np.ascontiguousarray(zs.real),
+                    "y": np.ascontiguousarray(zs.imag),
                     "frequency": freqs,
                     "phase": np.angle(zs),
                     "dio": np.zeros(n_s, dtype=np.uint32),
@@ -138,8 +138,10 @@ class DemodEngine:
                     "auxin0": np.zeros(n_s),
                     "auxin1": np.zeros(n_s),
                 }
-                for buf in self.listeners.values():
-                    buf.add({k: v.copy() for k, v in chunk.items()})
+                # the first listener takes the fresh chunk, any other its own copy (a copy per
+                # listener was a tenth of a sweep point's cost)
+                for i, buf in enumerate(self.listeners.values()):
+                    buf.add(chunk if i == 0 else {k: v.copy() for k, v in chunk.items()})
                 self.next_sample_t = float(ts[-1] + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz

@@ -272,9 +272,9 @@ class SimSweeperModule:
             t_avg_tick = (t_start + settle) * 210e6
             for p, d in zip(self._subs, demod_ids, strict=True):
                 data = hf2.demods[d].listeners[self._id].take()
-                if data is not None:
+                if data is not None:  # the averaged part of what the point's record uses
                     keep = data["timestamp"].astype(float) >= t_avg_tick - 0.5
-                    data = {k: v[keep] for k, v in data.items()}
+                    data = {k: data[k][keep] for k in ("timestamp", "x", "y", "frequency")}
                 self._record_point(p, value, data, settle, tc, order, n_avg, t_end)
             self._t_next = t_end
             self._point += 1
