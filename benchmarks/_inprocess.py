@@ -48,8 +48,14 @@ def measure(procedure: str, device: str = "cantilever-1", seed: int = 0) -> dict
     from sim_backend import simulated_station
 
     spec = get_procedure(procedure)
-    options = {opt: True for name, opt in SIM_INSTRUMENTS.items() if name in spec.instruments}
-    station = simulated_station([device], seed=seed, **options)
+    wanted = {opt for name, opt in SIM_INSTRUMENTS.items() if name in spec.instruments}
+    station = simulated_station(
+        [device],
+        seed=seed,
+        table="table" in wanted,
+        hotplate="hotplate" in wanted,
+        spectrum="spectrum" in wanted,
+    )
     try:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run.h5"
