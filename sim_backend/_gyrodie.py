@@ -330,10 +330,13 @@ class GyroDie:
         # an axis with no driven motion (only its thermal jitter) cannot show its frequency
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
+        xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
+        x_abs = np.abs(self.x)
+        forced = (xss_abs > 0.0).any(axis=0)
+        x_peak = x_abs.max(axis=0, initial=0.0)
         moving = tuple(
-            any(bool(pl[5][ai]) for pl in plan)
-            or float(np.abs(self.x[:, ai]).max())
-            > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
+            bool(forced[ai])
+            or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
             for ai in range(2)
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
@@ -342,13 +345,14 @@ class GyroDie:
         ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
         p = model.params
         w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
-        scale = max((float(np.abs(pl[5]).max()) for pl in plan), default=0.0)
-        scale = max(scale, float(np.abs(self.x).max(initial=0.0)))
-        for ti, w, lam, vec, vinv, xss, thermal_axes in plan:
+        scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
+        xss_tone = xss_abs.max(axis=1, initial=0.0)
+        x_tone = x_abs.max(axis=1, initial=0.0)
+        for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
             if (
                 not thermal_axes
-                and float(np.abs(xss).max()) <= NEGLIGIBLE * scale
-                and float(np.abs(self.x[ti]).max()) <= NEGLIGIBLE * scale
+                and float(xss_tone[k]) <= NEGLIGIBLE * scale
+                and float(x_tone[ti]) <= NEGLIGIBLE * scale
             ):
                 # an (almost) unforced tone at (almost) rest: below 1 ppm of the motion, it
                 # cannot show in any current; it is set to its steady state

@@ -9,6 +9,7 @@ point writes the grid node, waits the settling time — the longest of ``settlin
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import TYPE_CHECKING, Any
@@ -56,11 +57,12 @@ _NODES: dict[str, tuple[str, Any, str]] = {
 }
 
 
+@functools.lru_cache(maxsize=64)
 def settling_tcs(order: int, inaccuracy: float) -> float:
     """Time constants after which an ``order``-th order RC cascade's step error is ``inaccuracy``.
 
     The step response error of n cascaded RC stages is the regularized upper incomplete gamma
-    function Q(n, t/tc), so t/tc = Q⁻¹(n, inaccuracy).
+    function Q(n, t/tc), so t/tc = Q⁻¹(n, inaccuracy). Cached: the sweeper asks at every point.
     """
     return float(gammainccinv(int(order), float(inaccuracy)))
 
