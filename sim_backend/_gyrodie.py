@@ -332,7 +332,7 @@ class GyroDie:
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
         xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
         x_abs = np.abs(self.x)
-        forced = (xss_abs > 0.0).any(axis=0)
+        forced = np.asarray((xss_abs > 0.0).any(axis=0))
         x_peak = x_abs.max(axis=0, initial=0.0)
         moving = tuple(
             bool(forced[ai])
