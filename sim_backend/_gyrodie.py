@@ -32,7 +32,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._recursion import first_order_filter
+from sim_backend._stepping import evolve_tone
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -65,29 +65,6 @@ class ThermalTable(Protocol):
         ...
 
 
-def first_order(a: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """``w[:, k] = a w[:, k-1] + u[:, k]`` from ``w[:, -1] = 0``, for each row (complex).
-
-    Short blocks use the closed form ``a^k Σ_j a^{-j} u_j`` (vectorised over rows; exact to
-    ~1e-13 while ``|a|^{-n} < e^30``); long ones fall back to one compiled recursion per row.
-    """
-    n = u.shape[1]
-    if n == 0:
-        return u.copy()
-    decay = -np.log(np.maximum(np.abs(a), 1e-300)) * n
-    out = np.empty_like(u, dtype=complex)
-    k = np.arange(n)
-    # closed form for short blocks (per-call overhead dominates), the recursion for long ones
-    fast = (decay < 30.0) & (n <= 512)
-    if fast.any():
-        af = a[fast][:, None]
-        powers = af ** k[None, :]
-        out[fast] = powers * np.cumsum(u[fast] / powers, axis=1)
-    for i in np.flatnonzero(~fast):
-        out[i] = first_order_filter(1.0, 0.0, -complex(a[i]), u[i])[0]
-    return out
-
-
 class _NoiseBuffer:
     """Frequency noise of one mode on a fixed grid of ``step_s``, fetched in large chunks.
 
@@ -103,8 +80,15 @@ class _NoiseBuffer:
         self.t0_s = 0.0  # time of buf[0]'s interval start
         self.buf = np.zeros(0)
         self.t_s = 0.0  # present time
+        #: Time the generator is still to skip: skips are gathered until the next sample is
+        #: needed (skip(a) then skip(b) has the law of skip(a + b): the OU and random-walk
+        #: steps are exact), so an axis at rest does not pay a generator call per block.
+        self.skip_pending_s = 0.0
 
     def _ensure(self, t_end_s: float) -> None:
+        if self.skip_pending_s > 0.0:
+            self.gen.skip(self.skip_pending_s)
+            self.skip_pending_s = 0.0
         need = math.ceil((t_end_s - self.t0_s) / self.step_s) + 1
         if need > self.buf.size:
             extra = max(self.chunk, need - self.buf.size)
@@ -134,13 +118,18 @@ class _NoiseBuffer:
         if drop >= self.buf.size:
             gap = (drop - self.buf.size) * self.step_s
             if gap > 0:
-                self.gen.skip(gap)
+                self.skip_pending_s += gap
             self.t0_s += drop * self.step_s
             self.buf = np.zeros(0)
         elif drop > 0:
             self.buf = self.buf[drop:]
             self.t0_s += drop * self.step_s
 
+
+#: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
+_NO_YS = np.zeros((0, 0))
+_NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
+_NO_KICK_SD = np.zeros((0, 2))
 
 _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]
 
@@ -183,6 +172,7 @@ class GyroDie:
         self.temp_c = params.temp_c
         self.last_y = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
+        self._limits: dict[tuple[GyroModel, str, float], float] = {}
 
     # ------------------------------------------------------------------ environment
     @property
@@ -240,13 +230,14 @@ class GyroDie:
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
         plan: list[_TonePlan] = []
+        driven = [
+            (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
+            for ti, tone in enumerate(self.tones)
+            if (d := drives.get(tone.electrode)) is not None and d.freq_hz > 0
+        ]
         # thermal motion of each axis is carried by ONE tone: the one nearest its resonance
         nearest: dict[int, tuple[float, int]] = {}
-        for ti, tone in enumerate(self.tones):
-            d = drives.get(tone.electrode)
-            if d is None or d.freq_hz <= 0:
-                continue
-            w = 2 * math.pi * tone.harmonic * d.freq_hz
+        for ti, _, w in driven:
             for ai in range(2):
                 off = abs(w - w_axes[ai])
                 if (
@@ -254,17 +245,26 @@ class GyroDie:
                     and off < nearest.get(ai, (1e300, -1))[0]
                 ):
                     nearest[ai] = (off, ti)
-        for ti, tone in enumerate(self.tones):
-            d = drives.get(tone.electrode)
-            if d is None or d.freq_hz <= 0:
-                continue
-            w = 2 * math.pi * tone.harmonic * d.freq_hz
-            xss = np.linalg.solve(
-                model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
-            )
-            lam, vec = np.linalg.eig(model.slow_flow(w, K, C, G))
-            thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
-            plan.append((ti, w, lam, vec, np.linalg.inv(vec), xss, thermal))
+        if driven:
+            # every tone's 2x2 system in one stacked LAPACK call each (solve, eig, inv): the
+            # per-call overhead of four small calls per tone was most of a sweep point's plan
+            w_all = np.array([w for _, _, w in driven])
+            # D(ω) = K − ω² M + j ω (C + G) of every tone at once (GyroModel.dynamic_matrix)
+            dyn = (
+                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
+                + 1j * w_all[:, None, None] * (C + G)[None]
+            )  # fmt: skip
+            force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
+            xss_all = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
+            # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
+            lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
+            vinv_all = np.linalg.inv(vec_all)
+            # C-ordered rows: the compiled tone step takes them as they are
+            lam_all, vec_all = np.ascontiguousarray(lam_all), np.ascontiguousarray(vec_all)
+            vinv_all, xss_all = np.ascontiguousarray(vinv_all), np.ascontiguousarray(xss_all)
+            for k, (ti, _, w) in enumerate(driven):
+                thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
+                plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
         out = (plan, np.diag(C).copy())
         if len(self._plans) > 64:
             self._plans.clear()
@@ -286,9 +286,11 @@ class GyroDie:
         """
         model = self.model
         u, stuck = model.static_state(drives, contact=self.contact)
+        planned = None
         if not stuck and not self.contact and n > 1:
             # judge by the larger of the present motion and where the drive takes it
-            plan, _ = self._plan(drives, u)
+            planned = self._plan(drives, u)
+            plan = planned[0]
             a_ss = dominant_amplitudes(np.array([pl[5] for pl in plan])) if plan else (0.0, 0.0)
             a_now = dominant_amplitudes(self.x)
             amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
@@ -302,7 +304,7 @@ class GyroDie:
                     self._evolve(dt_s, min(piece, n - i), drives, rng) for i in range(0, n, piece)
                 ]
                 return np.concatenate([pt[0] for pt in parts], axis=2), parts[-1][1]
-        return self._evolve(dt_s, n, drives, rng, (u, stuck))
+        return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
 
     def _evolve(
         self,
@@ -311,7 +313,10 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         rng: np.random.Generator | None,
         statics: tuple[dict[str, float], bool] | None = None,
+        planned: tuple[list[_TonePlan], np.ndarray] | None = None,
     ) -> tuple[np.ndarray, dict[str, float]]:
+        """One block with the drives held; ``planned``: the plan of this state and drives
+        (:meth:`evolve` has just made it)."""
         model = self.model
         u, stuck = statics or model.static_state(drives, contact=self.contact)
         if stuck and not self.contact:
@@ -320,58 +325,59 @@ class GyroDie:
         if self.contact:
             self._advance_noise(n, dt_s)
             return traj, u
-        plan, c_diag = self._plan(drives, u)
+        plan, c_diag = planned if planned is not None else self._plan(drives, u)
         fine_peak = np.zeros((len(self.tones), 2))
         # an axis with no driven motion (only its thermal jitter) cannot show its frequency
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
+        xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
+        x_abs = np.abs(self.x)
+        forced = np.asarray((xss_abs > 0.0).any(axis=0))
+        x_peak = x_abs.max(axis=0, initial=0.0)
         moving = tuple(
-            any(bool(pl[5][ai]) for pl in plan)
-            or float(np.abs(self.x[:, ai]).max())
-            > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
+            bool(forced[ai])
+            or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
             for ai in range(2)
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
         m = model.m
-        t = dt_s * np.arange(1, n + 1)
+        t_end = dt_s * n
+        ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
         p = model.params
         w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
-        scale = max((float(np.abs(pl[5]).max()) for pl in plan), default=0.0)
-        scale = max(scale, float(np.abs(self.x).max(initial=0.0)))
-        for ti, w, lam, vec, vinv, xss, thermal_axes in plan:
+        scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
+        xss_tone = xss_abs.max(axis=1, initial=0.0)
+        x_tone = x_abs.max(axis=1, initial=0.0)
+        for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
             if (
                 not thermal_axes
-                and float(np.abs(xss).max()) <= NEGLIGIBLE * scale
-                and float(np.abs(self.x[ti]).max()) <= NEGLIGIBLE * scale
+                and float(xss_tone[k]) <= NEGLIGIBLE * scale
+                and float(x_tone[ti]) <= NEGLIGIBLE * scale
             ):
                 # an (almost) unforced tone at (almost) rest: below 1 ppm of the motion, it
                 # cannot show in any current; it is set to its steady state
                 self.x[ti] = xss
                 traj[ti] = xss[:, None]
                 continue
-            y0 = vinv @ (self.x[ti] - xss)
-            modal = y0[:, None] * np.exp(lam[:, None] * t[None, :])  # deterministic
-            det = xss[:, None] + vec @ modal  # (2, n)
-            decay = np.exp(lam * dt_s)
-            drive_in = np.zeros((2, n), dtype=complex)
-            if ys is not None:
-                stoch = vinv @ (1j * (w_axes[:, None] * ys) * det)
-                gain = np.where(lam != 0, (decay - 1.0) / np.where(lam != 0, lam, 1.0), dt_s)
-                drive_in[:, 1:] += gain[:, None] * stoch[:, :-1]
-            if self.thermomechanical and rng is not None:
-                for ai in thermal_axes:
-                    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
+            kicks = _NO_KICKS
+            kick_sd = _NO_KICK_SD
+            if self.thermomechanical and rng is not None and thermal_axes:
+                gam = np.maximum(-lam.real, 1e-12)
+                sds, draws = [], []
+                for ai in thermal_axes:  # the draws in the order the stepper always took them
                     intensity = kt * c_diag[ai] / (2 * w * w * m * m)
-                    gam = np.maximum(-lam.real, 1e-12)
                     weight = np.abs(vinv[:, ai]) ** 2
                     var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
-                    kicks = rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0]
-                    drive_in += np.sqrt(var / 2)[:, None] * kicks
-            noise_modal = first_order(decay, drive_in) if drive_in.any() else drive_in
-            traj[ti] = det + vec @ noise_modal
+                    sds.append(np.sqrt(var / 2))
+                    draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
+                kicks, kick_sd = np.array(draws), np.array(sds)
+            traj[ti] = evolve_tone(
+                self.x[ti], xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd
+            )
             if n < PEAK_CHECK_POINTS:
                 # a ring-up overshoot may peak between sparse grid points: look closer
-                t_fine = np.linspace(0.0, t[-1], PEAK_CHECK_POINTS)
+                y0 = vinv @ (self.x[ti] - xss)
+                t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
                 fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
                 fine_peak[ti] = np.abs(fine).max(axis=1)
             self.x[ti] = traj[ti, :, -1]
@@ -398,16 +404,26 @@ class GyroDie:
         """
         out: dict[str, float] = {}
         p = self.model.params
+        # every 4th point: the envelope moves on the mechanical time scale, which the grid
+        # over-resolves; fine_peak covers short blocks (both axes in one reduction)
+        if traj.shape[2]:
+            amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
+        else:
+            amps = np.zeros(2)
+        fine = 2.0 * fine_peak.sum(axis=0)
         for name in ("bottom", "side"):
             e = p.electrode(name)
             ai = AXES.index(e.axis)
-            # every 4th point: the envelope moves on the mechanical time scale, which the grid
-            # over-resolves; fine_peak covers short blocks
-            amp = float((2.0 * np.abs(traj[:, ai, ::4]).sum(axis=0)).max(initial=0.0))
-            amp = max(amp, 2.0 * float(fine_peak[:, ai].sum()))
+            amp = max(float(amps[ai]), float(fine[ai]))
             d = drives.get(name)
             msq = d.mean_square_v2 if d is not None else 0.0
-            limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+            key = (self.model, name, msq)  # the model itself: an id could be reused
+            limit = self._limits.get(key)
+            if limit is None:  # a bisection: once per model, electrode and voltage
+                limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+                if len(self._limits) > 256:
+                    self._limits.clear()
+                self._limits[key] = limit
             out[name] = (u[name] + amp) / limit
         return out
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import gamma as gamma_fn
 
-from sim_backend._recursion import first_order_filter
+from sim_backend._stepping import rc_cascade
 
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
@@ -92,10 +92,8 @@ class DemodEngine:
         """
         n_ord = max(1, min(int(order), 8))
         a = math.exp(-dt_s / tc_s)
-        y = z_in
-        for s in range(n_ord):
-            y, _ = first_order_filter(1.0 - a, 0.0, -a, y, a * self.stages[s])
-            self.stages[s] = y[-1] if y.size else self.stages[s]
+        # the cascade in one compiled pass (it was one lfilter call per stage)
+        y = rc_cascade(np.ascontiguousarray(z_in, dtype=np.complex128), a, self.stages, n_ord)
         if not y.size:
             return
         self.emit(t0_s, dt_s, y, freq_hz, rate_hz=rate_hz, clockbase_hz=clockbase_hz, emit=emit)
@@ -131,8 +129,8 @@ class DemodEngine:
                 freqs = f_arr[idx] if f_arr.ndim else np.full(n_s, float(f_arr))
                 chunk = {
                     "timestamp": np.round(ts * clockbase_hz).astype(np.uint64),
-                    "x": zs.real.copy(),
-                    "y": zs.imag.copy(),
+                    "x": np.ascontiguousarray(zs.real),
+                    "y": np.ascontiguousarray(zs.imag),
                     "frequency": freqs,
                     "phase": np.angle(zs),
                     "dio": np.zeros(n_s, dtype=np.uint32),
@@ -140,8 +138,10 @@ class DemodEngine:
                     "auxin0": np.zeros(n_s),
                     "auxin1": np.zeros(n_s),
                 }
-                for buf in self.listeners.values():
-                    buf.add({k: v.copy() for k, v in chunk.items()})
+                # the first listener takes the fresh chunk, any other its own copy (a copy per
+                # listener was a tenth of a sweep point's cost)
+                for i, buf in enumerate(self.listeners.values()):
+                    buf.add(chunk if i == 0 else {k: v.copy() for k, v in chunk.items()})
                 self.next_sample_t = float(ts[-1] + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz

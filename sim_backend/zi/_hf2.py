@@ -72,6 +72,10 @@ class Attachment:
     clipped: bool = False
 
 
+#: One die over a grid: its attachment, envelopes (tones, 2, N), statics, drives.
+_GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, ElectrodeDrive]]
+
+
 @dataclass
 class _Osc:
     phase_rad: float = 0.0
@@ -107,6 +111,17 @@ def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
     wave = 2.0 * (per_h.real[:, None] * rows.real - per_h.imag[:, None] * rows.imag * sign)
     wave = wave.sum(axis=0)
     return float(np.max(np.abs(wave)))
+
+
+def _small_frequency_step(parts: list[str], old: Any, new: Any) -> bool:
+    """An oscillator moved by at most 1 % (a sweep's next point): the input's peak, whose
+    lines go as their frequency at the envelopes it had, moves by at most that much, so a
+    peak far below the range at the last advance (:meth:`SimHF2LI.clip_factor`'s 25 %
+    margin) stays below it; the flags are exact anyway (every advance re-evaluates them)."""
+    if parts[0] != "oscs" or parts[-1] != "freq":
+        return False
+    old_f, new_f = float(old), float(new)
+    return old_f > 0.0 and abs(new_f - old_f) <= 0.01 * old_f
 
 
 #: e^{j h φ} on 720 phases of a period, harmonics 0..15 (the port current's lines)
@@ -302,8 +317,10 @@ class SimHF2LI:
                 self.nodes.values[f"oscs/{parts[1]}/freq"] = float(
                     self.nodes.values[f"plls/{parts[1]}/freqcenter"]
                 )
+        old = self.nodes.values[rel]
         self.nodes.values[rel] = new
-        self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
+        if not _small_frequency_step(parts, old, new):
+            self._last_peak_v.clear()  # the input's peak is re-evaluated under the new setting
         return new
 
     def demod_freq_hz(self, d: int) -> float:
@@ -695,11 +712,16 @@ class SimHF2LI:
         if not wants and t1 - self.t_s > settle + 2 * dt:
             self._skip(t1 - self.t_s - settle, settle_filters=active)
             self.t_s = t1 - settle
+        # equal steps no longer than dt: one grid per advance (a sweep point was a grid of
+        # whole steps and a second one of the rest, doubling the per-grid cost)
         while self.t_s < t1 - 1e-15:
-            n = int(min(MAX_GRID_POINTS, max(1, math.floor((t1 - self.t_s) / dt + 1e-9))))
-            step = min(dt, t1 - self.t_s) if n == 1 else dt
+            n = max(1, math.ceil((t1 - self.t_s) / dt - 1e-9))
+            if n > MAX_GRID_POINTS:
+                n, step = MAX_GRID_POINTS, dt
+            else:
+                step = (t1 - self.t_s) / n
             self._run_grid(active, self.t_s, step, n)
-            self.t_s += step * n
+            self.t_s = t1 if n * step >= t1 - self.t_s - 1e-15 else self.t_s + step * n
 
     def _skip(self, duration_s: float, settle_filters: list[int] | None = None) -> None:
         """Advance without sampling: dies relax exactly, oscillator phases move on."""
@@ -718,12 +740,13 @@ class SimHF2LI:
         self,
         d: int,
         t_rel: np.ndarray,
-        states: dict[int, tuple[Attachment, np.ndarray, dict[str, float]]] | None,
+        states: dict[int, _GridState] | None,
     ) -> np.ndarray:
         """Noise-free input baseband of demod ``d`` at ``t_rel`` after ``self.t_s``.
 
-        ``states`` maps attachment index -> (attachment, envelopes (tones, 2, N), statics);
-        None uses each die's present envelopes (constant over ``t_rel``).
+        ``states`` maps attachment index -> (attachment, envelopes (tones, 2, N), statics,
+        the drives of the block); None uses each die's present envelopes (constant over
+        ``t_rel``).
         """
         v = self.nodes.values
         inp = int(v[f"demods/{d}/adcselect"])
@@ -743,11 +766,11 @@ class SimHF2LI:
         for ai, att in enumerate(self.attachments):
             if att.input != inp:
                 continue
-            drives = self.die_drives(att)
             model = att.die.model
             if states is not None and ai in states:
-                _, x, u = states[ai]
+                _, x, u, drives = states[ai]
             else:
+                drives = self.die_drives(att)
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 x = np.repeat(att.die.x[:, :, None], t_rel.size, axis=2)
             sel = model.select_lines(drives, u, tuple(ref_vec), tuple(w_osc), tc, dt, n_osc)
@@ -764,10 +787,11 @@ class SimHF2LI:
 
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values
-        states: dict[int, tuple[Attachment, np.ndarray, dict[str, float]]] = {}
+        states: dict[int, _GridState] = {}
         for ai, att in enumerate(self.attachments):
-            traj, u = att.die.evolve(dt, n, self.die_drives(att), self.rng)
-            states[ai] = (att, traj, u)
+            drives = self.die_drives(att)  # held over the grid: read once for every demod
+            traj, u = att.die.evolve(dt, n, drives, self.rng)
+            states[ai] = (att, traj, u, drives)
         t_rel = dt * np.arange(1, n + 1)
         clip = {i: self.clip_factor(i) for i in (0, 1)}
         for d in active:

@@ -9,6 +9,7 @@ point writes the grid node, waits the settling time — the longest of ``settlin
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from typing import TYPE_CHECKING, Any
@@ -56,11 +57,12 @@ _NODES: dict[str, tuple[str, Any, str]] = {
 }
 
 
+@functools.lru_cache(maxsize=64)
 def settling_tcs(order: int, inaccuracy: float) -> float:
     """Time constants after which an ``order``-th order RC cascade's step error is ``inaccuracy``.
 
     The step response error of n cascaded RC stages is the regularized upper incomplete gamma
-    function Q(n, t/tc), so t/tc = Q⁻¹(n, inaccuracy).
+    function Q(n, t/tc), so t/tc = Q⁻¹(n, inaccuracy). Cached: the sweeper asks at every point.
     """
     return float(gammainccinv(int(order), float(inaccuracy)))
 
@@ -272,9 +274,9 @@ class SimSweeperModule:
             t_avg_tick = (t_start + settle) * 210e6
             for p, d in zip(self._subs, demod_ids, strict=True):
                 data = hf2.demods[d].listeners[self._id].take()
-                if data is not None:
+                if data is not None:  # the averaged part of what the point's record uses
                     keep = data["timestamp"].astype(float) >= t_avg_tick - 0.5
-                    data = {k: v[keep] for k, v in data.items()}
+                    data = {k: data[k][keep] for k in ("timestamp", "x", "y", "frequency")}
                 self._record_point(p, value, data, settle, tc, order, n_avg, t_end)
             self._t_next = t_end
             self._point += 1
@@ -327,19 +329,22 @@ class SimSweeperModule:
         if data is None or data["x"].size == 0:
             raise RuntimeError(f"sweeper: no samples from {path}; is the demodulator enabled?")
         x, y = data["x"], data["y"]
-        r = np.hypot(x, y)
-        ph = np.arctan2(y, x)
+        # the five series' means and deviations in two reductions (np.mean/np.std of each
+        # were a tenth of a sweep point's cost)
+        stack = np.stack((x, y, np.hypot(x, y), np.arctan2(y, x), data["frequency"]))
+        mean = stack.mean(axis=1)
+        std = np.sqrt(np.mean(np.abs(stack - mean[:, None]) ** 2, axis=1))
         cur["grid"].append(grid_value)
-        cur["frequency"].append(float(np.mean(data["frequency"])))
-        cur["x"].append(float(np.mean(x)))
-        cur["y"].append(float(np.mean(y)))
-        cur["r"].append(float(np.mean(r)))
-        cur["phase"].append(math.atan2(float(np.mean(y)), float(np.mean(x))))
-        cur["xstddev"].append(float(np.std(x)))
-        cur["ystddev"].append(float(np.std(y)))
-        cur["rstddev"].append(float(np.std(r)))
-        cur["phasestddev"].append(float(np.std(ph)))
-        cur["frequencystddev"].append(float(np.std(data["frequency"])))
+        cur["frequency"].append(float(mean[4]))
+        cur["x"].append(float(mean[0]))
+        cur["y"].append(float(mean[1]))
+        cur["r"].append(float(mean[2]))
+        cur["phase"].append(math.atan2(float(mean[1]), float(mean[0])))
+        cur["xstddev"].append(float(std[0]))
+        cur["ystddev"].append(float(std[1]))
+        cur["rstddev"].append(float(std[2]))
+        cur["phasestddev"].append(float(std[3]))
+        cur["frequencystddev"].append(float(std[4]))
         cur["count"].append(int(x.size))
         cur["settling"].append(settle)
         cur["tc"].append(tc)
