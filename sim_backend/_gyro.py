@@ -129,10 +129,14 @@ def dominant_amplitudes(x: np.ndarray) -> tuple[float, float]:
 def static_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: float) -> float | None:
     """Stable static deflection towards the electrode, or None past pull-in.
 
-    Solves ``k u (g − u)² = ε0 A ⟨V²⟩ / 2`` for the root in [0, g/3].
+    Solves ``k u (g − u)² = ε0 A ⟨V²⟩ / 2`` for the root in [0, g/3]; a comb's deflection is
+    ``½ (dC/dx) ⟨V²⟩ / k`` (None beyond its travel).
     """
     if mean_sq_v2 <= 0.0:
         return 0.0
+    if e.is_comb:
+        u = 0.5 * e.dcdx_f_per_m * mean_sq_v2 / k_n_per_m
+        return u if u < e.travel_m else None
     g = e.gap_m
     rhs = 0.5 * EPSILON_0_F_PER_M * e.area_m2 * mean_sq_v2
     # f(u) = k u (g-u)^2 - rhs has its maximum on [0, g] at u = g/3
@@ -152,8 +156,11 @@ def unstable_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: flo
     """The unstable static equilibrium (potential saddle) between g/3 and the gap.
 
     A plate whose motion carries it past this point is no longer held by the spring: it
-    snaps to the electrode (dynamic pull-in). Without voltage it is the gap itself.
+    snaps to the electrode (dynamic pull-in). Without voltage it is the gap itself. A comb
+    has no such point: the limit is its travel.
     """
+    if e.is_comb:
+        return e.travel_m
     g = e.gap_m
     rhs = 0.5 * EPSILON_0_F_PER_M * e.area_m2 * mean_sq_v2
     if rhs <= 0.0:
@@ -194,12 +201,12 @@ class GyroModel:
             d = drives.get(name)
             msq = d.mean_square_v2 if d is not None else 0.0
             if stuck:
-                u[name] = e.gap_m * (1.0 - CONTACT_GAP_FRACTION) if name == "bottom" else 0.0
+                u[name] = e.contact_m * (1.0 - CONTACT_GAP_FRACTION) if name == "bottom" else 0.0
                 continue
             sol = static_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
             if sol is None:
                 stuck = True
-                u[name] = e.gap_m * (1.0 - CONTACT_GAP_FRACTION)
+                u[name] = e.contact_m * (1.0 - CONTACT_GAP_FRACTION)
             else:
                 u[name] = sol
         return u, stuck
@@ -207,13 +214,15 @@ class GyroModel:
     def electrostatic_springs(
         self, drives: Mapping[str, ElectrodeDrive], u_static: Mapping[str, float]
     ) -> np.ndarray:
-        """k_e per axis: ε0 A ⟨V²⟩ / (g − u)³."""
+        """k_e per axis: ε0 A ⟨V²⟩ / (g − u)³ (none from a comb)."""
         ke = np.zeros(2)
         for name in ELECTRODES:
             d = drives.get(name)
             if d is None:
                 continue
             e = self.params.electrode(name)
+            if e.is_comb:
+                continue
             gap = e.gap_m - u_static[name]
             ke[_axis_index(e.axis)] += EPSILON_0_F_PER_M * e.area_m2 * d.mean_square_v2 / gap**3
         return ke
@@ -241,7 +250,7 @@ class GyroModel:
             e = p.electrode(name)
             ai = _axis_index(e.axis)
             a = amplitude_m[ai]
-            if a == 0.0:
+            if a == 0.0 or e.is_comb:  # a comb's force does not depend on the position
                 continue
             gap = e.gap_m - u_static[name]
             ev2 = EPSILON_0_F_PER_M * e.area_m2 * d.mean_square_v2
@@ -408,7 +417,11 @@ class GyroModel:
         if d is None:
             return f
         e = self.params.electrode(tone.electrode)
-        half_c1 = 0.5 * EPSILON_0_F_PER_M * e.area_m2 / (e.gap_m - u_static[tone.electrode]) ** 2
+        if e.is_comb:
+            half_c1 = 0.5 * e.dcdx_f_per_m
+        else:
+            gap = e.gap_m - u_static[tone.electrode]
+            half_c1 = 0.5 * EPSILON_0_F_PER_M * e.area_m2 / gap**2
         _v0, a, _am = d.volt_lines()  # a = (Vac/2)·e^{jφ}
         v2 = d.vdc_v * 2 * a if tone.harmonic == 1 else a * a  # coefficients of V² at h ω
         f[_axis_index(e.axis)] = half_c1 * v2
@@ -519,8 +532,11 @@ class GyroModel:
         return complex(1.0 if a == b else 2.0)
 
     def capacitance_coefficients(self, electrode: str, u_static_m: float) -> tuple[float, ...]:
-        """(C_s, C1, C2) of C(u) ≈ C_s + C1 δ + C2 δ² about the static gap."""
+        """(C_s, C1, C2) of C(u) ≈ C_s + C1 δ + C2 δ² about the static gap (a comb's is
+        exact: ``C_s = C_rest + (dC/dx) u``, ``C1 = dC/dx``, ``C2 = 0``)."""
         e = self.params.electrode(electrode)
+        if e.is_comb:
+            return (e.parasitic_f + e.dcdx_f_per_m * u_static_m, e.dcdx_f_per_m, 0.0)
         gap = e.gap_m - u_static_m
         eps_a = EPSILON_0_F_PER_M * e.area_m2
         return (e.parasitic_f + eps_a / gap, eps_a / gap**2, eps_a / gap**3)

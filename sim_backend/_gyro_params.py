@@ -40,18 +40,35 @@ class ModeParams:
 
 @dataclass(frozen=True)
 class ElectrodeParams:
-    """A parallel-plate electrode acting on one axis."""
+    """An electrode acting on one axis: a parallel plate (``law="plate"``, the default) or
+    a comb (``law="comb"``: ``C = parasitic_f + dcdx_f_per_m · u``, force ``½ V² dC/dx``
+    independent of the position, linear up to ``travel_m``; ``area_m2`` is not used)."""
 
     name: str  # "bottom" or "side"
     axis: str  # "z" or "x"
     area_m2: float
     gap_m: float
     parasitic_f: float
+    law: str = "plate"
+    dcdx_f_per_m: float = 0.0
+    travel_m: float = 0.0
+
+    @property
+    def is_comb(self) -> bool:
+        """True for a comb electrode."""
+        return self.law == "comb"
 
     @property
     def c0_f(self) -> float:
-        """ε0 A / g."""
+        """ε0 A / g of a plate; 0 for a comb (its rest capacitance is in ``parasitic_f``)."""
+        if self.is_comb:
+            return 0.0
         return EPSILON_0_F_PER_M * self.area_m2 / self.gap_m
+
+    @property
+    def contact_m(self) -> float:
+        """Deflection at which the axis is in contact: the gap, or a comb's travel."""
+        return self.travel_m if self.is_comb else self.gap_m
 
     @property
     def port_capacitance_f(self) -> float:
@@ -113,8 +130,11 @@ class GyroParams:
         )
 
     def static_pull_in_v(self, electrode: str = "bottom") -> float:
-        """Parallel-plate pull-in voltage sqrt(8 k g³ / (27 ε0 A)) of an electrode's mode."""
+        """Parallel-plate pull-in voltage sqrt(8 k g³ / (27 ε0 A)) of an electrode's mode
+        (``inf`` for a comb: its force does not grow with the deflection)."""
         e = self.electrode(electrode)
+        if e.is_comb:
+            return math.inf
         k = self.stiffness_n_per_m(e.axis)
         return math.sqrt(8 * k * e.gap_m**3 / (27 * EPSILON_0_F_PER_M * e.area_m2))
 
@@ -152,6 +172,10 @@ class GyroParams:
         cp = spec.parasitic_capacitance_f
 
         def electrode(name: str, axis: str, area: float) -> ElectrodeParams:
+            law = spec.electrode(name)
+            if law.is_comb:  # the whole measured port capacitance is its rest capacitance
+                dcdx, travel = float(law.dcdx_f_per_m or 0.0), float(law.travel_m or 0.0)
+                return ElectrodeParams(name, axis, 0.0, gap, cp, "comb", dcdx, travel)
             c0 = EPSILON_0_F_PER_M * area / gap
             return ElectrodeParams(name, axis, area, gap, max(cp - c0, 0.0))
 

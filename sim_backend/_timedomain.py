@@ -402,6 +402,12 @@ def _check_inputs(
         raise ValueError("duration_s must be > 0")
     if params.bottom.axis != "z" or params.side.axis != "x":
         raise ValueError("the bottom electrode must act on z and the side electrode on x")
+    if params.bottom.is_comb or params.side.is_comb:
+        raise ValueError(
+            f"{params.device_id}: the time-domain solver integrates parallel-plate electrodes "
+            "only (a comb's law is checked against its analytic response, tests/sim_backend/"
+            "test_comb.py)"
+        )
 
 
 @dataclass(frozen=True)

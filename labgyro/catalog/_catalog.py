@@ -184,6 +184,40 @@ def _ls_slope(x: Sequence[float], y: Sequence[float]) -> float:
     return sxy / sxx
 
 
+ELECTRODE_LAWS = ("plate", "comb")
+
+
+@dataclass(frozen=True)
+class ElectrodeSpec:
+    """The force law of one electrode of a die (docs/physics.md, "Electrode laws").
+
+    Attributes
+    ----------
+    name : str
+        ``"bottom"`` (acts on z, the drive mode) or ``"side"`` (acts on x, the sense mode).
+    law : str
+        ``"plate"``: gap-closing parallel plate (the default, both cantilever electrodes);
+        ``"comb"``: comb fingers whose capacitance is linear in the displacement along the
+        axis, ``C = C_rest + (dC/dx) u``: force ``½ V² dC/dx`` independent of ``u``, no
+        electrostatic spring, no pull-in.
+    dcdx_f_per_m : float or None
+        ``dC/dx`` of a comb, F/m (None for a plate).
+    travel_m : float or None
+        A comb's linear range along its axis, m: motion beyond it is contact.
+    """
+
+    name: str
+    law: str = "plate"
+    dcdx_f_per_m: float | None = None
+    travel_m: float | None = None
+    sources: Mapping[str, str] = field(default_factory=dict)
+
+    @property
+    def is_comb(self) -> bool:
+        """True for a comb electrode."""
+        return self.law == "comb"
+
+
 @dataclass(frozen=True)
 class DesignSpec:
     """Material data and the thesis's design values for the geometric model.
@@ -251,6 +285,31 @@ class DeviceSpec:
     thermal: ThermalSpec | None = None
     alternatives: Mapping[str, tuple[Mapping[str, Any], ...]] = field(default_factory=dict)
     inconsistencies: tuple[str, ...] = ()
+    electrodes: Mapping[str, ElectrodeSpec] = field(
+        default_factory=lambda: {n: ElectrodeSpec(n) for n in ("bottom", "side")}
+    )
+
+    def electrode(self, name: str) -> ElectrodeSpec:
+        """The law of electrode ``"bottom"`` or ``"side"`` (parallel plate unless the
+        catalog says otherwise)."""
+        if name not in ("bottom", "side"):
+            raise CatalogError(f"electrode must be 'bottom' or 'side', not {name!r}")
+        return self.electrodes.get(name, ElectrodeSpec(name))
+
+    def electrode_slope_f_per_m(self, name: str) -> float:
+        """``dC/du`` of an electrode at rest, F/m: a comb's ``dC/dx``; for a plate ``ε0 A/g²``
+        (the bottom electrode with :attr:`effective_electrode_area_m2`, the sidewall with
+        thickness × plate length). The force at ``f0`` of a pure AC ``A`` at ``f0/2`` is
+        ``slope · A²/4``, the 3ω current ``(3/2) A ω_a · slope · X``."""
+        e = self.electrode(name)
+        if e.is_comb:
+            return float(e.dcdx_f_per_m or 0.0)
+        gap = self.geometry["gap_m"]
+        if name == "bottom":
+            area = self.effective_electrode_area_m2
+        else:
+            area = self.geometry["thickness_m"] * self.geometry["plate_length_m"]
+        return EPSILON_0_F_PER_M * area / gap**2
 
     @property
     def electrode_area_m2(self) -> float:
@@ -508,7 +567,34 @@ def _parse_device(dev_id: str, raw: Mapping[str, Any]) -> DeviceSpec:
         thermal=_parse_thermal(dev_id, raw.get("thermal")),
         alternatives=alternatives,
         inconsistencies=tuple(lines),
+        electrodes=_parse_electrodes(dev_id, raw.get("electrodes"), sources),
     )
+
+
+def _parse_electrodes(dev_id: str, node: Any, sources: dict[str, str]) -> dict[str, ElectrodeSpec]:
+    out = {n: ElectrodeSpec(n) for n in ("bottom", "side")}
+    for name, sub in (node or {}).items():
+        where = f"catalog: {dev_id}.electrodes.{name}"
+        if name not in out:
+            raise CatalogError(f"{where}: unknown electrode (known: bottom, side)")
+        law = str(sub.get("law", "plate"))
+        if law not in ELECTRODE_LAWS:
+            raise CatalogError(f"{where}.law: {law!r} (known: {', '.join(ELECTRODE_LAWS)})")
+        srcs = {k: _source(v) for k, v in sub.items() if isinstance(v, Mapping)}
+        if law == "plate":
+            out[name] = ElectrodeSpec(name, sources=srcs)
+            continue
+        vals = {}
+        for key in ("dcdx_f_per_m", "travel_m"):
+            if key not in sub:
+                raise CatalogError(f"{where}: a comb needs {key}")
+            vals[key] = float(_value(sub[key], f"{dev_id}.electrodes.{name}.{key}"))
+            if not vals[key] > 0.0:
+                raise CatalogError(f"{where}.{key}: must be > 0, not {vals[key]}")
+        for key, src in srcs.items():
+            sources[f"electrodes.{name}.{key}"] = src
+        out[name] = ElectrodeSpec(name, "comb", vals["dcdx_f_per_m"], vals["travel_m"], srcs)
+    return out
 
 
 @cache
