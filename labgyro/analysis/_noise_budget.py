@@ -142,16 +142,26 @@ def half_frequency_drive(
     q: float,
     gap_m: float,
     area_m2: float,
+    dcdx_f_per_m: float | None = None,
 ) -> DriveResponse:
     """Motion and 3ω current of ``V = A sin(ω0 t / 2)`` on a parallel plate (docs/physics.md).
 
     Force at 2ω_a: ``ε0 A_e A² / (4 g²)``; motion at resonance ``X = Q F / k``; 3ω current
     ``(3/2) A ω_a C0 (X/g)`` (peak), returned rms. Small motion (``X/g ≲ 0.2``: beyond, the
-    amplitude spring and the cubic terms shift it by a few per cent); no DC bias.
+    amplitude spring and the cubic terms shift it by a few per cent); no DC bias. With
+    ``dcdx_f_per_m`` the electrode is a comb (``area_m2`` unused): force ``(dC/dx) A²/4``,
+    3ω current ``(3/2) A ω_a (dC/dx) X``, exact at any motion within the comb's travel
+    (``gap_fraction`` is still ``X/g``).
     """
-    if min(vac_pk_v, mass_kg, f0_hz, q, gap_m, area_m2) <= 0:
+    coupling = area_m2 if dcdx_f_per_m is None else dcdx_f_per_m
+    if min(vac_pk_v, mass_kg, f0_hz, q, gap_m, coupling) <= 0:
         raise ValueError("every argument of half_frequency_drive must be > 0")
     w0 = 2.0 * math.pi * f0_hz
+    if dcdx_f_per_m is not None:
+        force = dcdx_f_per_m * vac_pk_v**2 / 4.0
+        motion = q * force / (mass_kg * w0**2)
+        i3_pk = 1.5 * vac_pk_v * (w0 / 2.0) * dcdx_f_per_m * motion
+        return DriveResponse(vac_pk_v, motion, motion / gap_m, i3_pk / math.sqrt(2.0), 1.5 * f0_hz)
     force = EPSILON_0_F_PER_M * area_m2 * vac_pk_v**2 / (4.0 * gap_m**2)
     motion = q * force / (mass_kg * w0**2)
     c0 = EPSILON_0_F_PER_M * area_m2 / gap_m

@@ -64,6 +64,7 @@ def operating_point_budget(
     area = spec.effective_electrode_area_m2
     if mode == "sense":
         area = spec.geometry["thickness_m"] * spec.geometry["plate_length_m"]
+    electrode = spec.electrode("side" if mode == "sense" else "bottom")
     drive = half_frequency_drive(
         vac_pk_v=float(noise["operating_drive_v_peak"]),
         mass_kg=spec.modal_mass_kg,
@@ -71,6 +72,7 @@ def operating_point_budget(
         q=m.q_initial,
         gap_m=gap,
         area_m2=area,
+        dcdx_f_per_m=electrode.dcdx_f_per_m if electrode.is_comb else None,
     )
     chain = ReadoutChain(
         current_gain_v_per_a=OPERATING_CURRENT_GAIN_V_PER_A,

@@ -198,6 +198,40 @@ devices:
       value: 15.0
       source: "Table 6.2, FEA (no measured value)"
       fea: 15.0
+      flag: >-
+        not a pull-in: both axes are comb drives (electrodes below), whose force does not
+        depend on the position; Section 3.6.2's FEA shows 28 nm (1.4 % of the gap) at these
+        15 V. Kept as the die's voltage limit (the highest voltage the thesis analysed; the
+        interlock allows 80 % of it, 12 V, above the thesis's 10 V pk drive)
+    electrodes:
+      bottom:
+        law: comb
+        source: >-
+          Section 2.4 (Fig. 2.10: comb fingers acting perpendicular to the plane), Section 5.1
+          (Fig. 5.2, comb drive and sense electrodes; mask 37 thins the comb teeth), Section
+          5.2.2 (both modes characterized "using the comb finger drive and sense electrodes")
+        dcdx_f_per_m:
+          value: 2.27e-8
+          source: >-
+            derived from Section 3.6.2's FEA: 28 nm static deflection at 15 V on the FEA
+            model's stiffness k = M (2 pi 19.824 kHz)^2 = 91.2 N/m (Table 3.2 mass 5.88e-6 g):
+            dC/dz = 2 k x / V^2 = 2.27e-8 F/m (the measured die, k = 69.3 N/m, deflects 36.8 nm)
+        travel_m:
+          value: 15.0e-6
+          source: >-
+            not given by the thesis: the comb's linear range taken as half the 30 um finger
+            height (Table 3.2 thickness); the thesis's 10 Vpp at Q 3000 moves 6.1 um
+      side:
+        law: comb
+        source: "Section 2.2 ('a comb drive ... for sensing and driving'), Section 5.2.2, Fig. 5.2"
+        dcdx_f_per_m:
+          value: 2.27e-8
+          source: >-
+            not given by the thesis for the sense comb: taken equal to the drive comb's (one
+            comb design, Fig. 5.2; the suspension has equal compliance in both directions, 3.6.2)
+        travel_m:
+          value: 15.0e-6
+          source: "not given by the thesis: as the drive comb"
     test:
       drive_vpp: {value: 10.0, source: "Table 6.2"}
       sweep_hz: {value: [16000.0, 18000.0], source: "Table 6.2"}
@@ -235,11 +269,11 @@ devices:
       bias_instability_deg_per_h: {value: 69.0, source: "Section 5.5 (Allan low point)"}
       bias_instability_tau_s: {value: 27.0, source: "Section 5.5 (averaging time of the low point)"}
       operating_drive_v_peak:
-        value: 0.5
+        value: 5.0
         source: >-
-          labgyro noise budget (docs/physics.md): pure AC at f0/2, 3w detection, 1 MV/A; 0.25
-          gap of motion at Q 3000 with the parallel-plate model; the thesis's 10 Vpp would be
-          25 gaps (contact), see the crab-leg actuation decision in docs/physics.md
+          Table 6.2's 10 Vpp pure AC (5 V peak) at f0/2, 3w detection, 1 MV/A: with the comb
+          drive 6.1 um of motion at Q 3000, inside the comb's travel (docs/physics.md, the
+          crab leg's actuation)
       angle_random_walk_max_deg_per_sqrt_h:
         value: 3.97
         source: >-
