@@ -17,6 +17,11 @@ voltage comes from the catalog's softening law; each next one from the secant of
 split against ``V²``. It stops when ``|split| <= tolerance_linewidths`` linewidths, records
 every iteration (``/entry/iterations``) and the tuning voltage, and refuses (before setting
 it) a voltage above the electrode's interlock limit less the probe amplitude.
+
+A comb electrode (catalog ``electrodes``) does not soften its mode: when the higher mode's
+electrode is a comb the modes cannot be matched electrostatically. The run then records the
+measured split, does not iterate, and completes with ``converged`` false and a warning
+saying why (crab-leg-2: both electrodes are combs).
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from procedures.blocks import (
     open_run,
     plain_results,
     sweep_stream,
+    warning_results,
     wiring_probe,
 )
 
@@ -180,6 +186,15 @@ def _next_voltage(s: _Session, electrode: str, v2: float) -> float:
     return v
 
 
+def _comb_note(device_id: str, electrode: str, split_hz: float, lw_hz: float) -> str:
+    return (
+        f"{device_id}: the {electrode} electrode, which would tune the higher mode down, is a "
+        "comb (catalog): its force does not depend on the position, so no DC bias softens "
+        f"that mode; the modes stay {split_hz:+.3g} Hz ({split_hz / lw_hz:+.2g} linewidth) "
+        "apart, not matched"
+    )
+
+
 def run_match_modes(
     station: Station,
     cfg: MatchModesConfig,
@@ -208,7 +223,10 @@ def run_match_modes(
         slope = softening_hz_per_v2(spec, electrode)  # of the tuned-down mode's frequency
         lw = min(f_d / spec.mode("drive").q_initial, f_s / spec.mode("sense").q_initial)
         v2, split, k = 0.0, split0, 0
-        while abs(split) > cfg.tolerance_linewidths * lw and k < cfg.max_iterations:
+        comb = spec.electrode(electrode).is_comb
+        while (
+            not comb and abs(split) > cfg.tolerance_linewidths * lw and k < cfg.max_iterations
+        ):
             k += 1
             v2_new = v2 + sign * split / slope
             vdc = _next_voltage(s, electrode, v2_new)
@@ -234,6 +252,9 @@ def run_match_modes(
             "probe_vpk": Result(cfg.probe_vpk, "V"),
             "side_probe_vpk": Result(s.side_vpk, "V"),
         }
+        if comb:
+            results["softening_hz_per_v2"] = Result(0.0, "Hz/V^2")
+            results.update(warning_results([_comb_note(spec.id, electrode, split0, lw)]))
         run.write_results(results)
         report(1.0, f"split {split:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")
     return MatchModesOutcome(Path(out_path), plain_results(results))

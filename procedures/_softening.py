@@ -13,6 +13,13 @@ pull-in (0.6 by default — the interlock forbids anything above the station mar
 ``f0`` and ``V_pi`` by least squares and reports the pull-in estimate with its uncertainty.
 Each step is centred on the law fitted to the steps before it, so the sweeps follow the
 softening without a coarse search.
+
+A die whose drive electrode the catalog calls a comb (``electrodes.bottom.law: comb``) has no
+such law: the comb's force does not depend on the position, so there is no electrostatic
+softening and no pull-in. The procedure then measures the same ladder, centres each step on
+the one before, fits a straight line ``f = f0 + s·⟨V²⟩`` (the shift ``s`` with its
+uncertainty, which a comb predicts to be zero) and reports no pull-in estimate (NaN) with a
+warning saying why.
 """
 
 from __future__ import annotations
@@ -44,6 +51,7 @@ from procedures.blocks import (
     search_range_hz,
     sweep_fit,
     sweep_stream,
+    warning_results,
     wiring_probe,
 )
 
@@ -51,6 +59,7 @@ __all__ = [
     "SofteningConfig",
     "SofteningOutcome",
     "analyze_softening",
+    "fit_linear_shift",
     "fit_softening",
     "run_softening",
     "softened_frequency_hz",
@@ -101,6 +110,33 @@ def fit_softening(
         float(math.sqrt(cov[0, 0])),
         float(sol.x[1]),
         float(math.sqrt(cov[1, 1])),
+    )
+
+
+def fit_linear_shift(
+    v_rms_v: np.ndarray, f_hz: np.ndarray, f_err_hz: np.ndarray
+) -> tuple[float, float, float, float]:
+    """Weighted straight line ``f = f0 + s V²``: (f0_hz, f0_err_hz, s_hz_per_v2, s_err), the
+    errors inflated by the reduced χ² when it exceeds 1 (a comb axis's softening check)."""
+    v2 = np.asarray(v_rms_v, dtype=float) ** 2
+    f = np.asarray(f_hz, dtype=float)
+    w = 1.0 / np.maximum(np.asarray(f_err_hz, dtype=float), 1e-9)
+    if v2.size < 3:
+        raise ValueError("the shift fit needs at least 3 bias steps")
+    a = np.column_stack([np.ones_like(v2), v2]) * w[:, None]
+    coef, *_ = np.linalg.lstsq(a, f * w, rcond=None)
+    resid = f * w - a @ coef
+    s2 = max(1.0, float(resid @ resid) / max(1, v2.size - 2))
+    cov = np.linalg.inv(a.T @ a) * s2
+    return float(coef[0]), float(math.sqrt(cov[0, 0])), float(coef[1]), float(math.sqrt(cov[1, 1]))
+
+
+def comb_warning(device_id: str, shift: tuple[float, float], v_top: float) -> str:
+    """Why a comb axis's softening run reports no pull-in."""
+    return (
+        f"{device_id}: the drive electrode is a comb (catalog): its force does not depend on "
+        "the position, so there is no electrostatic softening and no pull-in to estimate; "
+        f"measured shift {shift[0]:.3g} ± {shift[1]:.2g} Hz/V² up to {v_top:.3g} V"
     )
 
 
@@ -179,6 +215,7 @@ class _Plan:
     probe: Probe
     q_guess: float
     fine: FineSweep
+    comb: bool = False
 
 
 def _prepare(station: Station, cfg: SofteningConfig) -> _Plan:
@@ -206,6 +243,7 @@ def _prepare(station: Station, cfg: SofteningConfig) -> _Plan:
             avg_tc=cfg.avg_tc,
             max_refinements=2,
         ),
+        comb=spec.electrode("bottom").is_comb,
     )
 
 
@@ -231,6 +269,8 @@ def _predicted_center_hz(plan: _Plan, done: _Steps, i: int) -> float:
     the first step with the catalog's pull-in."""
     pull_in = plan.spec.pull_in_v
     n = len(done.vdc_v)
+    if plan.comb:  # no softening law: the step before is the best centre
+        return done.f0_hz[-1]
     if n >= 3:
         f0_fit, _, vpi_fit, _ = fit_softening(
             plan.ladder.v_rms_v(n), np.array(done.f0_hz), np.array(done.f0_err_hz), pull_in
@@ -280,9 +320,22 @@ class _Law:
     f0_err_hz: float
     pull_in_v: float
     pull_in_err_v: float
+    shift_hz_per_v2: float = math.nan
+    shift_err_hz_per_v2: float = math.nan
+
+    def model_hz(self, v_rms_v: np.ndarray) -> np.ndarray:
+        """The fitted law at ``v_rms_v`` (the straight line on a comb axis)."""
+        if math.isnan(self.pull_in_v):
+            return np.asarray(self.f0_hz + self.shift_hz_per_v2 * np.asarray(v_rms_v) ** 2)
+        return softened_frequency_hz(v_rms_v, self.f0_hz, self.pull_in_v)
 
 
 def _fit_law(plan: _Plan, done: _Steps) -> _Law:
+    if plan.comb:
+        f0, f0_err, s, s_err = fit_linear_shift(
+            plan.ladder.v_rms_v(), np.array(done.f0_hz), np.array(done.f0_err_hz)
+        )
+        return _Law(f0, f0_err, math.nan, math.nan, s, s_err)
     return _Law(
         *fit_softening(
             plan.ladder.v_rms_v(),
@@ -300,18 +353,23 @@ def _append_steps(stream: DataStream, plan: _Plan, done: _Steps, law: _Law) -> N
         f0=np.array(done.f0_hz),
         f0_err=np.array(done.f0_err_hz),
         q=np.array(done.q),
-        f_model=softened_frequency_hz(plan.ladder.v_rms_v(), law.f0_hz, law.pull_in_v),
+        f_model=law.model_hz(plan.ladder.v_rms_v()),
     )
 
 
 def _results(plan: _Plan, law: _Law) -> dict[str, Result]:
     v_top = float(plan.ladder.vdc_v[-1])
-    return {
+    out = {
         "pull_in_estimate_v": Result(law.pull_in_v, "V", law.pull_in_err_v),
         "f0_unbiased_hz": Result(law.f0_hz, "Hz", law.f0_err_hz),
         "max_vdc_v": Result(v_top, "V"),
         "max_fraction_of_estimate": Result(v_top / law.pull_in_v, "1"),
     }
+    if plan.comb:
+        shift = (law.shift_hz_per_v2, law.shift_err_hz_per_v2)
+        out["softening_hz_per_v2"] = Result(shift[0], "Hz/V^2", shift[1])
+        out.update(warning_results([comb_warning(plan.spec.id, shift, v_top)]))
+    return out
 
 
 def _summary(plan: _Plan, done: _Steps, law: _Law) -> dict[str, Any]:
@@ -329,6 +387,11 @@ def _summary(plan: _Plan, done: _Steps, law: _Law) -> dict[str, Any]:
         },
         "max_vdc_v": float(plan.ladder.vdc_v[-1]),
     }
+    if plan.comb:
+        shift = (law.shift_hz_per_v2, law.shift_err_hz_per_v2)
+        out["softening_hz_per_v2"] = shift[0]
+        out["softening_err_hz_per_v2"] = shift[1]
+        out["warnings"] = [comb_warning(plan.spec.id, shift, out["max_vdc_v"])]
     return out
 
 
@@ -357,7 +420,10 @@ def run_softening(
         law = _fit_law(plan, done)
         _append_steps(steps, plan, done, law)
         run.write_results(_results(plan, law))
-        report(1.0, f"pull-in estimate {law.pull_in_v:.2f} ± {law.pull_in_err_v:.2f} V")
+        if plan.comb:
+            report(1.0, f"comb axis: shift {law.shift_hz_per_v2:.3g} Hz/V², no pull-in")
+        else:
+            report(1.0, f"pull-in estimate {law.pull_in_v:.2f} ± {law.pull_in_err_v:.2f} V")
     return SofteningOutcome(path=Path(out_path), results=_summary(plan, done, law))
 
 
@@ -368,6 +434,19 @@ def analyze_softening(run_file: RunFile) -> dict[str, Any]:
         raise ValueError(f"{run_file.path}: fewer than 3 completed bias steps in the file")
     vacs = np.asarray(run_file.settings["vac_list_pk_v"], dtype=float)[: d["vdc"].size]
     v_rms = np.sqrt(d["vdc"] ** 2 + 0.5 * vacs**2)
+    laws = run_file.sample.get("electrode_laws") or {}
+    if isinstance(laws, dict) and laws.get("bottom") == "comb":
+        f0, f0_err, s, s_err = fit_linear_shift(v_rms, d["f0"], d["f0_err"])
+        v_top = float(np.max(d["vdc"]))
+        return {
+            "pull_in_estimate_v": math.nan,
+            "f0_unbiased_hz": f0,
+            "f0_unbiased_err_hz": f0_err,
+            "softening_hz_per_v2": s,
+            "softening_err_hz_per_v2": s_err,
+            "warnings": [comb_warning(str(run_file.sample.get("id", "")), (s, s_err), v_top)],
+            "f0_vs_vdc": {"vdc_v": d["vdc"].tolist(), "f0_hz": d["f0"].tolist()},
+        }
     guess = float(run_file.sample.get("pull_in_v", 2 * float(np.max(d["vdc"]))))
     f0, f0_err, vpi, vpi_err = fit_softening(v_rms, d["f0"], d["f0_err"], guess)
     return {

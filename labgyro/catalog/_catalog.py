@@ -373,6 +373,7 @@ class DeviceSpec:
             out[f"{name}_q_initial"] = m.q_initial
             out[f"{name}_q_aged"] = m.q_aged_value
         out["geometry"] = dict(self.geometry)
+        out["electrode_laws"] = {n: self.electrode(n).law for n in ("bottom", "side")}
         out["gyro"] = dict(self.gyro)
         out["noise"] = None if self.noise is None else dict(self.noise)
         out["has_thermal"] = self.thermal is not None
