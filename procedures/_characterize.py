@@ -402,6 +402,11 @@ def _rate_table_settings(
     dual = False
     if station is not None and device is not None:
         dual = station.wiring(device).sense_output is not None
+        spec = station.device_spec(device)
+        if spec.electrode("bottom").is_comb and spec.electrode("side").is_comb:
+            # no bias moves a comb's mode: the two stay as close as measured (crab-leg-2:
+            # 12 Hz, 2 linewidths) and each mode's current beats in the other's PLL
+            dual = False
     return {**out, "dual": dual}
 
 

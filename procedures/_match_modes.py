@@ -224,9 +224,7 @@ def run_match_modes(
         lw = min(f_d / spec.mode("drive").q_initial, f_s / spec.mode("sense").q_initial)
         v2, split, k = 0.0, split0, 0
         comb = spec.electrode(electrode).is_comb
-        while (
-            not comb and abs(split) > cfg.tolerance_linewidths * lw and k < cfg.max_iterations
-        ):
+        while not comb and abs(split) > cfg.tolerance_linewidths * lw and k < cfg.max_iterations:
             k += 1
             v2_new = v2 + sign * split / slope
             vdc = _next_voltage(s, electrode, v2_new)

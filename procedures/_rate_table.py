@@ -123,6 +123,8 @@ from procedures.blocks import (
     configure_detection,
     cyclic_rates,
     dc_bias_probe,
+    default_bias_v,
+    feedthrough_input_range_v,
     locate,
     lock_circular,
     lock_mode,
@@ -137,6 +139,7 @@ from procedures.blocks import (
     table_safe_state,
     warning_results,
     warnings_list,
+    wiring_probe,
 )
 
 __all__ = [
@@ -414,7 +417,8 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
 
     Circular drive: ``vdc_v`` and ``sense_vdc_v`` are the tuning biases that matched the
     modes (``labgyro run match-modes``: ``tune_vdc_v`` on its ``tuned_electrode``), 0 when
-    not given (pure AC). Linear drive: bottom ``vdc_v`` or 20 % of the catalog pull-in;
+    not given (pure AC). Linear drive: bottom ``vdc_v`` or 20 % of the catalog pull-in
+    (``procedures.blocks.default_bias_v``: 60 % of the voltage limit on a comb);
     sidewall ``sense_vdc_v`` or 75 % of its interlock limit. With ``dual`` and defaults, the
     pair must leave the two biased modes at least :data:`MIN_BIASED_SPLIT_LINEWIDTHS` linewidths and
     :data:`MIN_BIASED_SPLIT_HZ` apart (:func:`biased_split_hz`): the largest sidewall
@@ -434,7 +438,7 @@ def operating_biases(station: Station, cfg: RateTableConfig) -> tuple[float, flo
             0.0 if cfg.sense_vdc_v is None else float(cfg.sense_vdc_v),
         )
     bottom_fracs = (0.2,) if cfg.vdc_v is not None else (0.2, 0.15, 0.1, 0.25, 0.3, 0.35)
-    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vdc = default_bias_v(spec, 0.2) if cfg.vdc_v is None else float(cfg.vdc_v)
     if not cfg.dual:
         return vdc, 0.0
     if cfg.sense_vdc_v is not None:
@@ -457,18 +461,36 @@ MIN_BIASED_SPLIT_LINEWIDTHS = 10.0
 MIN_BIASED_SPLIT_HZ = 150.0
 
 
+def comb_three_omega(spec: DeviceSpec, cfg: RateTableConfig) -> bool:
+    """Whether a linear single-mode run tracks the drive mode with the thesis's pure-AC 3ω
+    scheme: on a comb drive electrode with no bias given. A comb's 1ω motional current is a
+    fraction of the feedthrough (crab-leg-2: 32 % at 9 V), so the 1ω phase has its extremum
+    at the resonance and the PLL loses the lock once the rate moves it (seen at 1000 °/s);
+    at 3ω there is no feedthrough. Needs the catalog's operating point."""
+    return (
+        cfg.drive != "circular"
+        and not cfg.dual
+        and cfg.vdc_v is None
+        and spec.electrode("bottom").is_comb
+        and "operating_drive_v_peak" in (spec.noise or {})
+    )
+
+
 def biased_split_hz(spec: DeviceSpec, vdc_bottom_v: float, vdc_side_v: float) -> float:
     """``f_sense − f_drive`` under DC biases, small-deflection parallel-plate softening.
 
     ``f = f0 sqrt(1 − ε0 A V² / (k g³))`` per electrode (``A`` the effective bottom area or
     the sidewall's thickness × plate length, ``k = m ω0²``): an estimate for choosing a bias
-    (the static deflection, ~5 % more softening at these biases, is neglected).
+    (the static deflection, ~5 % more softening at these biases, is neglected). A comb
+    electrode does not soften its mode.
     """
     geo = spec.geometry
     gap, mass = geo["gap_m"], spec.modal_mass_kg
 
     def softened(mode: str, area_m2: float, v: float) -> float:
         f0 = spec.mode(mode).f0_hz
+        if spec.electrode("bottom" if mode == "drive" else "side").is_comb:
+            return f0
         k = mass * (2.0 * math.pi * f0) ** 2
         return f0 * math.sqrt(max(0.0, 1.0 - EPSILON_0_F_PER_M * area_m2 * v * v / (k * gap**3)))
 
@@ -513,16 +535,23 @@ def _prepare(station: Station, cfg: RateTableConfig, out_path: Path, resume: boo
     vdc, vdc_s = operating_biases(station, cfg)
     vac = cfg.drive_vpp / 2.0
     circular: tuple[Probe, Probe] | None = None
+    three_omega = comb_three_omega(spec, cfg)
+    if three_omega:  # pure AC at f0/2 at the catalog's operating point, 3ω detection
+        vdc, vac = 0.0, float((spec.noise or {})["operating_drive_v_peak"])
+        station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac)
     if cfg.drive == "circular":
         vac = cfg.circular_vpk
         for electrode, bias in (("bottom", vdc), ("side", vdc_s)):
             station.check_drive(cfg.device, vdc_v=bias, vac_pk_v=vac, electrode=electrode)
         circular = circular_probes(station, cfg.device)
-    probe = (
-        circular[0]
-        if circular is not None
-        else dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
-    )
+    if circular is not None:
+        probe = circular[0]
+    elif three_omega:
+        p3 = wiring_probe(station, cfg.device, "bottom", harmonic=3, divisor=2, feedthrough=False)
+        assert p3 is not None  # the bottom electrode is always wired
+        probe = p3
+    else:
+        probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sense_probe: Probe | None = None
     if cfg.dual:
         sense_probe = dc_bias_probe(station, cfg.device, "side", vdc_v=vdc_s, vac_pk_v=vac)
@@ -814,8 +843,10 @@ def _lock_linear(
     station, cfg, plan, report = s.station, s.cfg, s.plan, s.report
     spec, probe, sense_probe = plan.spec, plan.probe, plan.sense_probe
     vdc, vac, vdc_s = plan.vdc_v, plan.vac_pk_v, plan.sense_vdc_v
-    configure_detection(station, probe, cfg.current_gain_v_per_a)
-    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz)
+    f_osc = spec.mode("drive").f0_hz / probe.divisor
+    in_range = feedthrough_input_range_v(spec, vac, f_osc, cfg.current_gain_v_per_a)
+    configure_detection(station, probe, cfg.current_gain_v_per_a, input_range_v=in_range)
+    station.hf2.set_oscillator(probe.osc, f_osc)
     station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
     fit_sense: ResonanceFit | None = None
     if sense_probe is not None:

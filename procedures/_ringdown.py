@@ -32,6 +32,7 @@ from procedures.blocks import (
     configure_decay_filter,
     configure_detection,
     dc_bias_probe,
+    default_bias_v,
     gap_fraction_1w,
     locate_mode,
     open_run,
@@ -146,7 +147,7 @@ def _prepare(station: Station, cfg: RingdownConfig) -> _Plan:
     spec = station.device_spec(cfg.device)
     mode = spec.mode(cfg.mode)
     electrode = "bottom" if cfg.mode == "drive" else "side"
-    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vdc = default_bias_v(spec, 0.05, electrode) if cfg.vdc_v is None else float(cfg.vdc_v)
     vac = cfg.drive_vpp / 2.0
     probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac)
     q_guess = mode.q_initial if cfg.q_guess is None else float(cfg.q_guess)

@@ -41,6 +41,7 @@ from procedures.blocks import (
     coarse_search,
     configure_detection,
     dc_bias_probe,
+    default_bias_v,
     fit_results,
     open_run,
     plain_results,
@@ -155,9 +156,9 @@ def _prepare(station: Station, cfg: SweepConfig) -> _Plan:
     spec = station.device_spec(cfg.device)
     mode = spec.mode(cfg.mode)
     station.wiring(cfg.device)  # clear error when the device is not on the station
-    vdc = 0.05 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
-    vac = cfg.drive_vpp / 2.0
     electrode = "bottom" if cfg.mode == "drive" else "side"
+    vdc = default_bias_v(spec, 0.05, electrode) if cfg.vdc_v is None else float(cfg.vdc_v)
+    vac = cfg.drive_vpp / 2.0
     probe = dc_bias_probe(station, cfg.device, electrode, vdc_v=vdc, vac_pk_v=vac, order=cfg.order)
     return _Plan(
         spec=spec,

@@ -36,6 +36,7 @@ from procedures.blocks import (
     check_suspend_settings,
     configure_detection,
     dc_bias_probe,
+    default_bias_v,
     locate,
     lock_mode,
     loop_settle_s,
@@ -146,7 +147,7 @@ def _prepare(station: Station, cfg: TrackConfig) -> _Plan:
     spec = station.device_spec(cfg.device)
     # a strong bias makes the motion, not the feedthrough, carry the detected phase (a
     # unique lock point); a small AC keeps the motion (and its amplitude spring) small
-    vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+    vdc = default_bias_v(spec, 0.2) if cfg.vdc_v is None else float(cfg.vdc_v)
     vac = cfg.drive_vpp / 2.0
     probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sense_probe: Probe | None = None

@@ -76,6 +76,8 @@ from procedures.blocks import (
     check_suspend_settings,
     configure_detection,
     dc_bias_probe,
+    default_bias_v,
+    feedthrough_input_range_v,
     gap_fraction_3w,
     half_frequency_probe,
     locate,
@@ -282,7 +284,7 @@ def _prepare(station: Station, cfg: ZeroRateConfig) -> _Plan:
         vac = operating_drive_vpk(spec) if cfg.drive_vpk is None else float(cfg.drive_vpk)
         probe = half_frequency_probe(station, cfg.device, "bottom", vac_pk_v=vac)
     else:
-        vdc = 0.2 * spec.pull_in_v if cfg.vdc_v is None else float(cfg.vdc_v)
+        vdc = default_bias_v(spec, 0.2) if cfg.vdc_v is None else float(cfg.vdc_v)
         vac = cfg.drive_vpp / 2.0
         probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sf = cfg.scale_factor_hz_per_dps
@@ -468,8 +470,10 @@ def _lock(
     the suspenders' guard (``suspend``); the detection's transimpedance (V/A); the fitted
     motional amplitude at the detector (V rms, the feedthrough excluded)."""
     spec, probe, vdc, vac = plan.spec, plan.probe, plan.vdc_v, plan.vac_pk_v
-    gain = configure_detection(station, probe, cfg.current_gain_v_per_a)
-    station.hf2.set_oscillator(probe.osc, spec.mode("drive").f0_hz / probe.divisor)
+    f_osc = spec.mode("drive").f0_hz / probe.divisor
+    in_range = feedthrough_input_range_v(spec, vac, f_osc, cfg.current_gain_v_per_a)
+    gain = configure_detection(station, probe, cfg.current_gain_v_per_a, input_range_v=in_range)
+    station.hf2.set_oscillator(probe.osc, f_osc)
     station.set_drive(cfg.device, vdc_v=vdc, vac_pk_v=vac)
     report(0.0, "locating and locking the drive mode")
     fit = locate(station, probe, spec, "drive", sweep=sweep)

@@ -163,10 +163,10 @@ class SimBench:
             noise=noise or HF2Noise(),
             options=tuple(str(o).upper() for o in hf2_options),
         )
-        self._own_pull_in_v = [
+        self._own_pull_in_v = [  # a comb has none (inf): its limit stays the catalog's
             die.params.static_pull_in_v("bottom")
             for d, die in self.dies.items()
-            if d in (die_params or {})
+            if d in (die_params or {}) and not die.params.bottom.is_comb
         ]
         self.wiring: dict[str, dict[str, Any]] = {}
         for i, (dev_id, die) in enumerate(self.dies.items()):

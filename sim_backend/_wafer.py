@@ -332,7 +332,7 @@ def _build_die(
         "f_drive_hz": f_d,
         "f_sense_hz": f_s,
         "mismatch_hz": f_s - f_d,
-        "pull_in_v": params.static_pull_in_v("bottom"),
+        "pull_in_v": params.static_pull_in_v("bottom") if not params.bottom.is_comb else math.nan,
         "q_drive": params.drive.q,
         "q_sense": params.sense.q,
         "mass_kg": mass,

@@ -35,6 +35,8 @@ def gap_fraction_1w(
         else geo["thickness_m"] * geo["plate_length_m"]
     )
     c1 = EPSILON_0_F_PER_M * area / geo["gap_m"] ** 2
+    if spec.electrode(electrode).is_comb:  # a comb's C' is its dC/dx (catalog)
+        c1 = spec.electrode_slope_f_per_m(electrode)
     x_pk = (
         abs(fit.amplitude)
         * math.sqrt(2.0)

@@ -24,6 +24,8 @@ __all__ = [
     "capacitance_from_1w",
     "configure_detection",
     "dc_bias_probe",
+    "default_bias_v",
+    "feedthrough_input_range_v",
     "gap_fraction_3w",
     "mech_freq",
     "wiring_probe",
@@ -167,6 +169,31 @@ def half_frequency_probe(
     return probe
 
 
+#: a comb's DC bias does not soften its mode and its 1ω motional current goes as Vdc²: the
+#: default bias of a 1ω (DC-bias) probe on a comb electrode is this fraction of the
+#: catalog's voltage limit (9 V on crab-leg-2, 75 % of its 12 V interlock limit)
+COMB_BIAS_FRACTION = 0.6
+
+
+def default_bias_v(spec: DeviceSpec, plate_fraction: float, electrode: str = "bottom") -> float:
+    """A procedure's default DC bias: ``plate_fraction`` of the catalog pull-in on a
+    parallel plate (whose softening and pull-in set it), :data:`COMB_BIAS_FRACTION` of the
+    voltage limit on a comb (crab-leg-2's 1ω motional current is 32 % of the feedthrough at
+    9 V and Q 3000, 0.4 % at 0.75 V)."""
+    frac = COMB_BIAS_FRACTION if spec.electrode(electrode).is_comb else plate_fraction
+    return frac * spec.pull_in_v
+
+
+def feedthrough_input_range_v(
+    spec: DeviceSpec, vac_pk_v: float, freq_hz: float, current_gain_v_per_a: float
+) -> float:
+    """The HF2 input range (1 V, else its 2 V maximum) that holds the AC drive's
+    feedthrough ``G · A · 2π f · Cp`` (the catalog's port capacitance) with 10 % to spare:
+    crab-leg-2's comb at its 5 V pk operating point puts 1.5 V there at 1 MV/A."""
+    peak = current_gain_v_per_a * vac_pk_v * 2 * math.pi * freq_hz * spec.parasitic_capacitance_f
+    return 1.0 if 1.1 * peak <= 1.0 else 2.0
+
+
 #: The electrode each mode is excited and read on.
 MODE_ELECTRODES = {"drive": "bottom", "sense": "side"}
 
@@ -178,10 +205,15 @@ def gap_fraction_3w(
 
     The bottom electrode's area is the effective one (the one whose pull-in is the
     catalog's, as the simulator's), not the full plate (which under-stated the motion by
-    0.63, 3.1 % reported for 4.9 %).
+    0.63, 3.1 % reported for 4.9 %). A comb's current is ``(3/2) A ω_a (dC/dx) X``: its
+    ``dC/dx`` (catalog) stands for ``C0/g``.
     """
     geo = spec.geometry
     gap = geo["gap_m"]
+    if spec.electrode(electrode).is_comb:
+        c1 = spec.electrode_slope_f_per_m(electrode)
+        i3 = abs(z3_v) * math.sqrt(2.0) / gain
+        return i3 / (1.5 * a_pk * 2 * math.pi * f_a * c1 * gap)
     if electrode == "bottom":
         area = spec.effective_electrode_area_m2  # the area the die couples with, not the plate
     else:

@@ -78,7 +78,10 @@ def test_the_nominal_draw_is_the_catalog_die(design: str) -> None:
     ):
         assert die.drive.f0_hz == pytest.approx(catalog.drive.f0_hz, rel=1e-12)
         assert die.sense.f0_hz == pytest.approx(catalog.sense.f0_hz, rel=1e-12)
-        assert die.static_pull_in_v() == pytest.approx(device(design).pull_in_v, rel=1e-12)
+        if die.bottom.is_comb:  # crab-leg-2's comb drive has no pull-in
+            assert math.isinf(die.static_pull_in_v())
+        else:
+            assert die.static_pull_in_v() == pytest.approx(device(design).pull_in_v, rel=1e-12)
         np.testing.assert_allclose(_floats(die), _floats(catalog), rtol=1e-12)
 
 
@@ -115,6 +118,8 @@ def _design_model_derivatives(design: str) -> dict[str, dict[str, float]]:
         out["pull_in_v"][key] = v_pi * (0.5 * dlnk + (1.5 / geo["gap_m"] if key == "gap_m" else 0))
     for q, v in (*nominal.items(), ("pull_in_v", v_pi)):
         out[q]["youngs_modulus_rel"] = 0.5 * v
+    if die.bottom.is_comb:  # a comb drive has no pull-in to move (crab-leg-2)
+        del out["pull_in_v"]
     return out
 
 
@@ -139,7 +144,7 @@ def test_the_drawn_f0_spread_is_sensitivity_times_tolerance(design: str, wafer: 
                 for d in dies
             ]
         )
-    for q in ("f_drive_hz", "f_sense_hz", "pull_in_v"):
+    for q in design_model:
         predicted = math.sqrt(sum((design_model[q][k] * s) ** 2 for k, s in SPREAD.sigmas.items()))
         spread = float(np.std(df[f"param.{q}"], ddof=1))
         sampling = predicted / math.sqrt(2 * (N_DRAWS - 1))  # 1σ of a normal sample's std
