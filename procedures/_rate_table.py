@@ -120,6 +120,7 @@ from procedures.blocks import (
     check_table_idle,
     circular_probes,
     circular_results,
+    comb_3w_drive,
     configure_detection,
     cyclic_rates,
     dc_bias_probe,
@@ -139,7 +140,6 @@ from procedures.blocks import (
     table_safe_state,
     warning_results,
     warnings_list,
-    wiring_probe,
 )
 
 __all__ = [
@@ -461,19 +461,10 @@ MIN_BIASED_SPLIT_LINEWIDTHS = 10.0
 MIN_BIASED_SPLIT_HZ = 150.0
 
 
-def comb_three_omega(spec: DeviceSpec, cfg: RateTableConfig) -> bool:
-    """Whether a linear single-mode run tracks the drive mode with the thesis's pure-AC 3ω
-    scheme: on a comb drive electrode with no bias given. A comb's 1ω motional current is a
-    fraction of the feedthrough (crab-leg-2: 32 % at 9 V), so the 1ω phase has its extremum
-    at the resonance and the PLL loses the lock once the rate moves it (seen at 1000 °/s);
-    at 3ω there is no feedthrough. Needs the catalog's operating point."""
-    return (
-        cfg.drive != "circular"
-        and not cfg.dual
-        and cfg.vdc_v is None
-        and spec.electrode("bottom").is_comb
-        and "operating_drive_v_peak" in (spec.noise or {})
-    )
+def linear_comb_3w(cfg: RateTableConfig) -> bool:
+    """Whether a run may track a comb drive mode with the pure-AC 3ω scheme
+    (``procedures.blocks.comb_3w_drive``): a linear single-mode run with no bias given."""
+    return cfg.drive != "circular" and not cfg.dual and cfg.vdc_v is None
 
 
 def biased_split_hz(spec: DeviceSpec, vdc_bottom_v: float, vdc_side_v: float) -> float:
@@ -535,10 +526,9 @@ def _prepare(station: Station, cfg: RateTableConfig, out_path: Path, resume: boo
     vdc, vdc_s = operating_biases(station, cfg)
     vac = cfg.drive_vpp / 2.0
     circular: tuple[Probe, Probe] | None = None
-    three_omega = comb_three_omega(spec, cfg)
-    if three_omega:  # pure AC at f0/2 at the catalog's operating point, 3ω detection
-        vdc, vac = 0.0, float((spec.noise or {})["operating_drive_v_peak"])
-        station.check_drive(cfg.device, vdc_v=0.0, vac_pk_v=vac)
+    comb3w = comb_3w_drive(station, cfg.device) if linear_comb_3w(cfg) else None
+    if comb3w is not None:  # pure AC at f0/2 at the catalog's operating point, 3ω detection
+        vdc, vac = 0.0, comb3w[0]
     if cfg.drive == "circular":
         vac = cfg.circular_vpk
         for electrode, bias in (("bottom", vdc), ("side", vdc_s)):
@@ -546,10 +536,8 @@ def _prepare(station: Station, cfg: RateTableConfig, out_path: Path, resume: boo
         circular = circular_probes(station, cfg.device)
     if circular is not None:
         probe = circular[0]
-    elif three_omega:
-        p3 = wiring_probe(station, cfg.device, "bottom", harmonic=3, divisor=2, feedthrough=False)
-        assert p3 is not None  # the bottom electrode is always wired
-        probe = p3
+    elif comb3w is not None:
+        probe = comb3w[1]
     else:
         probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sense_probe: Probe | None = None

@@ -163,7 +163,8 @@ def mode_results(
     r = fit_results(fit, vac_pk_v=None, transimpedance_v_per_a=transimpedance_v_per_a)
     r["f0_at_drive_hz"] = r.pop("f0_hz")
     r["f0_hz"] = Result(f0_zero, "Hz", f0_zero_err)
-    r["softening_hz_per_v2"] = Result(slope, "Hz/V^2")
+    slope_err = math.hypot(fit_low.f0_err_hz, fit.f0_err_hz) / (a_pk**2 - a_low**2)
+    r["softening_hz_per_v2"] = Result(slope, "Hz/V^2", slope_err)
     r["cp_f"] = Result(
         float(np.mean(cp_each)), "F", float(np.std(cp_each) / math.sqrt(len(cp_each)))
     )

@@ -34,9 +34,11 @@ from procedures.blocks import (
     TrackedMode,
     TrackedRecording,
     check_suspend_settings,
+    comb_3w_drive,
     configure_detection,
     dc_bias_probe,
     default_bias_v,
+    feedthrough_input_range_v,
     locate,
     lock_mode,
     loop_settle_s,
@@ -149,7 +151,11 @@ def _prepare(station: Station, cfg: TrackConfig) -> _Plan:
     # unique lock point); a small AC keeps the motion (and its amplitude spring) small
     vdc = default_bias_v(spec, 0.2) if cfg.vdc_v is None else float(cfg.vdc_v)
     vac = cfg.drive_vpp / 2.0
-    probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
+    comb3w = comb_3w_drive(station, cfg.device) if not cfg.dual and cfg.vdc_v is None else None
+    if comb3w is not None:  # a comb drive mode: pure AC at f0/2, 3ω (no feedthrough there)
+        vdc, (vac, probe) = 0.0, comb3w
+    else:
+        probe = dc_bias_probe(station, cfg.device, "bottom", vdc_v=vdc, vac_pk_v=vac)
     sense_probe: Probe | None = None
     vdc_s = 0.0
     if cfg.dual:
@@ -183,8 +189,10 @@ def _lock(
     """Locate and lock the drive mode (and the sense mode when dual): one mode per lock,
     with the fit it was locked from (a relock starts from it)."""
     sweep = sweep_stream(run, "sweep", "locating sweep")
-    configure_detection(station, plan.probe, cfg.current_gain_v_per_a)
-    station.hf2.set_oscillator(plan.probe.osc, plan.spec.mode("drive").f0_hz)
+    f_osc = plan.spec.mode("drive").f0_hz / plan.probe.divisor
+    in_range = feedthrough_input_range_v(plan.spec, plan.vac_pk_v, f_osc, cfg.current_gain_v_per_a)
+    configure_detection(station, plan.probe, cfg.current_gain_v_per_a, input_range_v=in_range)
+    station.hf2.set_oscillator(plan.probe.osc, f_osc)
     station.set_drive(cfg.device, vdc_v=plan.vdc_v, vac_pk_v=plan.vac_pk_v)
     sense = plan.sense_probe
     fit_sense: ResonanceFit | None = None

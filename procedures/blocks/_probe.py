@@ -22,6 +22,7 @@ __all__ = [
     "SWEEP_FIELDS",
     "Probe",
     "capacitance_from_1w",
+    "comb_3w_drive",
     "configure_detection",
     "dc_bias_probe",
     "default_bias_v",
@@ -182,6 +183,23 @@ def default_bias_v(spec: DeviceSpec, plate_fraction: float, electrode: str = "bo
     9 V and Q 3000, 0.4 % at 0.75 V)."""
     frac = COMB_BIAS_FRACTION if spec.electrode(electrode).is_comb else plate_fraction
     return frac * spec.pull_in_v
+
+
+def comb_3w_drive(station: Station, device: str) -> tuple[float, Probe] | None:
+    """A comb drive electrode's single-mode tracking drive: pure AC at f0/2 at the catalog's
+    operating point with 3ω detection, ``(vac_pk_v, probe)`` (the interlock checked), or None
+    for a plate or a die with no operating point. A comb's 1ω motional current is a fraction
+    of the feedthrough (crab-leg-2: 32 % at 9 V, Q 3000): the detected phase then has its
+    extremum at the resonance and a PLL locked there loses it once the mode moves (seen at
+    1000 °/s); at 3ω there is no feedthrough."""
+    spec = station.device_spec(device)
+    vac = (spec.noise or {}).get("operating_drive_v_peak")
+    if not spec.electrode("bottom").is_comb or vac is None:
+        return None
+    station.check_drive(device, vdc_v=0.0, vac_pk_v=float(vac))
+    probe = wiring_probe(station, device, "bottom", harmonic=3, divisor=2, feedthrough=False)
+    assert probe is not None  # the bottom electrode is always wired
+    return float(vac), probe
 
 
 def feedthrough_input_range_v(

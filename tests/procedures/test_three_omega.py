@@ -36,6 +36,9 @@ def test_frequencies_q_and_cp_match_the_catalog(outcome: Any) -> None:
         assert abs(r["f0_hz"] - cat.f0_hz) < 5 * r["f0_err_hz"] + 0.01
 
 
+MODE_ELECTRODE = {"drive": "bottom", "sense": "side"}
+
+
 def test_motion_stays_small_and_below_the_test_voltage(outcome: Any) -> None:
     dev, _, out = outcome
     spec = device(dev)
@@ -44,8 +47,14 @@ def test_motion_stays_small_and_below_the_test_voltage(outcome: Any) -> None:
         assert 0.01 < r["motion_gap_fraction"] < 0.05
         # the catalog's test voltage would swing a high-Q die through its gap: never used
         assert r["drive_vpp"] < spec.test_drive_vpp
-        # the electrostatic spring of <V^2> is measured (it softens: negative)
-        assert r["softening_hz_per_v2"] < 0
+        if spec.electrode(MODE_ELECTRODE[mode]).is_comb:
+            # a comb has no electrostatic spring: far below what a plate of the catalog's
+            # 15 V would show, f0 (2/27) / V^2 per A^2 (5.7 Hz/V^2 on crab-leg-2)
+            plate = spec.mode(mode).f0_hz * (2 / 27) / spec.pull_in_v**2
+            assert abs(r["softening_hz_per_v2"]) < 0.02 * plate
+        else:
+            # the electrostatic spring of <V^2> is measured (it softens: negative)
+            assert r["softening_hz_per_v2"] < 0
 
 
 def test_run_file_has_both_modes_and_outputs_end_off(outcome: Any) -> None:

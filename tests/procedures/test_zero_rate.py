@@ -137,7 +137,9 @@ def test_default_3w_run_reports_a_budget_that_matches_its_white_level(tmp_path: 
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
     assert r["locked"] is True
-    assert r["budget_motion_gap_fraction"] == pytest.approx(0.25, rel=0.15)
+    # the thesis's 10 Vpp on the comb drive: X = Q (dC/dx) A²/(4k) = 6.14 µm, 3.07 gaps'
+    # worth, inside the comb's 15 µm travel
+    assert r["budget_motion_gap_fraction"] == pytest.approx(3.07, rel=0.02)
     assert r["budget_limiting_term"] == "die_flicker"
     assert r["budget_sigma_min_deg_per_h"] == pytest.approx(69.0, rel=0.05)
     assert 0.7 < r["measured_over_budget_median"] < 1.5

@@ -24,7 +24,7 @@ from test_fastloop import _bias_drive, _lock, _track  # the loop helpers of the 
 from labgyro.catalog import device
 from sim_backend import HF2Noise, SimBench
 from sim_backend._gyro import ElectrodeDrive, GyroModel
-from sim_backend._gyro_params import GyroParams
+from sim_backend._gyro_params import ElectrodeParams, GyroParams
 
 DCDX_F_PER_M = 2.27e-8
 QUIET_NOISE = HF2Noise(
@@ -36,11 +36,10 @@ def _comb_params(q: float | None = None) -> GyroParams:
     """Crab-leg-2 with comb electrodes on both axes (dC/dx, travel 15 µm)."""
     p = GyroParams.from_catalog(device("crab-leg-2"))
     cp = device("crab-leg-2").parasitic_capacitance_f
-    comb = {"law": "comb", "dcdx_f_per_m": DCDX_F_PER_M, "travel_m": 15e-6, "area_m2": 0.0}
     p = replace(
         p,
-        bottom=replace(p.bottom, parasitic_f=cp, **comb),
-        side=replace(p.side, parasitic_f=cp, **comb),
+        bottom=ElectrodeParams("bottom", "z", 0.0, 2e-6, cp, "comb", DCDX_F_PER_M, 15e-6),
+        side=ElectrodeParams("side", "x", 0.0, 2e-6, cp, "comb", DCDX_F_PER_M, 15e-6),
     )
     if q is not None:
         p = replace(p, drive=replace(p.drive, q=q), sense=replace(p.sense, q=q))
@@ -192,8 +191,8 @@ def test_a_bias_does_not_move_the_tracked_comb_resonance_on_either_path() -> Non
             if fast:
                 assert bench.hf2.fastloop.last_decline == ""
             tracked[(fast, vdc)] = (float(f.mean()), float(f.std()) / math.sqrt(math.pi * 10))
-    for (_fast, _vdc), (f, sem) in tracked.items():
-        assert abs(f - _comb_params().drive.f0_hz) < max(5 * sem, 2e-3)
+    for f_mean, sem in tracked.values():
+        assert abs(f_mean - _comb_params().drive.f0_hz) < max(5 * sem, 2e-3)
     for vdc in (10.0, 11.5):
         (ff, sf), (fo, so) = tracked[(True, vdc)], tracked[(False, vdc)]
         assert abs(ff - fo) < 5 * math.hypot(sf, so) + 1e-3
