@@ -100,11 +100,16 @@ def test_the_3w_gap_fraction_uses_the_electrode_area_the_simulator_uses(dev: str
     from sim_backend import GyroParams
 
     spec = device(dev)
-    sim_area = GyroParams.from_catalog(spec).bottom.area_m2
-    assert spec.effective_electrode_area_m2 == pytest.approx(sim_area, rel=1e-12)
-    # the small-motion 3ω current of the simulated electrode gives back its motion/gap
+    sim = GyroParams.from_catalog(spec).bottom
     gap, a_pk, f_a, gain, d = spec.geometry["gap_m"], 0.5, 20000.0, 1e6, 0.049
-    c0 = 8.8541878128e-12 * sim_area / gap
-    i3 = 1.5 * a_pk * 2 * math.pi * f_a * c0 * d
+    if sim.is_comb:  # crab-leg-2: its 3ω current is (3/2) A ω_a (dC/dx) X, the catalog's dC/dx
+        assert spec.electrode_slope_f_per_m("bottom") == pytest.approx(sim.dcdx_f_per_m)
+        i3 = 1.5 * a_pk * 2 * math.pi * f_a * sim.dcdx_f_per_m * d * gap
+    else:
+        sim_area = sim.area_m2
+        assert spec.effective_electrode_area_m2 == pytest.approx(sim_area, rel=1e-12)
+        # the small-motion 3ω current of the simulated electrode gives back its motion/gap
+        c0 = 8.8541878128e-12 * sim_area / gap
+        i3 = 1.5 * a_pk * 2 * math.pi * f_a * c0 * d
     z3 = complex(i3 * gain / math.sqrt(2.0), 0.0)
     assert gap_fraction_3w(z3, a_pk, f_a, spec, "bottom", gain) == pytest.approx(d, rel=1e-9)

@@ -98,6 +98,7 @@ def _station(mf: bool, sense_output: int | None = 1) -> Any:
     return SimpleNamespace(
         hf2=SimpleNamespace(has_mf=mf),
         wiring=lambda d: SimpleNamespace(sense_output=sense_output),
+        device_spec=device,
     )
 
 
@@ -133,6 +134,9 @@ def test_without_mf_or_a_converged_match_the_linear_dual_drive(tmp_path: Path) -
     assert _rate_table_settings(_station(mf=True), cfg, DEV, failed)["dual"] is True
     alone = _rate_table_settings(_station(mf=True, sense_output=None), cfg, DEV, None)
     assert alone == {"dwell_s": 30.0, "dual": False}
+    # crab-leg-2's two comb modes stay 12 Hz apart whatever the bias: tracked alone
+    combs = _rate_table_settings(_station(mf=False), cfg, "crab-leg-2", None)
+    assert combs == {"dwell_s": 30.0, "dual": False}
 
 
 def test_circular_rate_table_rows_name_their_protocol() -> None:

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from labgyro.run import read_run
-from procedures import MatchModesConfig, run_match_modes
+from procedures import MatchModesConfig, run_match_modes, warnings_list
 from procedures._match_modes import softening_hz_per_v2
 from sim_backend import simulated_station
 
@@ -73,3 +73,17 @@ def test_bad_settings_are_refused() -> None:
         MatchModesConfig(DEV, probe_vpk=0.0)
     with pytest.raises(ValueError, match="tolerance"):
         MatchModesConfig(DEV, tolerance_linewidths=2.0)
+
+
+def test_a_comb_die_is_not_tuned_and_says_why(tmp_path: Path) -> None:
+    """crab-leg-2's higher (drive) mode has a comb electrode: no bias softens it. The split
+    is measured, nothing is iterated, and the run completes unconverged with a warning."""
+    st = simulated_station(["crab-leg-2"], seed=2)
+    out = run_match_modes(st, MatchModesConfig("crab-leg-2", avg_tc=5.0), tmp_path / "c.h5")
+    r = out.results
+    assert r["converged"] is False and r["iterations"] == 0 and r["tune_vdc_v"] == 0.0
+    assert r["tuned_electrode"] == "bottom"
+    assert r["split_hz"] == pytest.approx(17271.0 - 17283.0, abs=0.2)
+    (note,) = warnings_list(r)
+    assert "comb" in note and "not matched" in note
+    assert read_run(out.path).status == "completed"

@@ -541,10 +541,10 @@ def test_resume_continues_from_the_first_missing_step(
 
 
 def test_dual_sidewall_bias_keeps_the_biased_modes_apart() -> None:
-    """Issue 16: on crab-leg-2, 3 V bottom / 9 V sidewall pulled the sense mode to 3.3
-    linewidths from the biased drive mode and its PLL never locked. The default pair now
-    leaves >= 10 linewidths and 150 Hz (crab leg: the bottom bias goes up); the cantilever keeps
-    20 % / 75 %."""
+    """Issue 16: the default pair leaves >= 10 linewidths and 150 Hz between the biased
+    modes; the cantilever keeps 20 % / 75 %. crab-leg-2 drives and senses with combs: no bias
+    moves either mode, its modes stay the catalog's 12 Hz apart whatever the pair (so
+    characterize does not dual-track it), and the fallback pair is returned."""
     from procedures._rate_table import (
         MIN_BIASED_SPLIT_HZ,
         MIN_BIASED_SPLIT_LINEWIDTHS,
@@ -559,13 +559,15 @@ def test_dual_sidewall_bias_keeps_the_biased_modes_apart() -> None:
         lim = st.die_voltage_limit_v(dev, "side")
         lw = spec.mode("sense").f0_hz / spec.mode("sense").q_initial
         split = abs(biased_split_hz(spec, vb, vs))
-        assert split >= max(MIN_BIASED_SPLIT_LINEWIDTHS * lw, MIN_BIASED_SPLIT_HZ)
         assert vs == pytest.approx(0.75 * lim)
         if dev == "cantilever-1":
+            assert split >= max(MIN_BIASED_SPLIT_LINEWIDTHS * lw, MIN_BIASED_SPLIT_HZ)
             assert vb == pytest.approx(0.2 * spec.pull_in_v)
         else:
-            assert abs(biased_split_hz(spec, 0.2 * spec.pull_in_v, vs)) < 5 * lw  # the old pair
-            assert 0.2 * spec.pull_in_v < vb <= 0.35 * spec.pull_in_v
+            catalog = spec.mode("sense").f0_hz - spec.mode("drive").f0_hz
+            for pair in ((vb, vs), (0.35 * spec.pull_in_v, vs), (0.0, 0.0)):
+                assert biased_split_hz(spec, *pair) == pytest.approx(catalog, abs=1e-9)
+            assert vb == pytest.approx(0.6 * spec.pull_in_v)  # a comb's 1ω default bias
         # explicit biases are kept
         cfg = RateTableConfig(dev, dual=True, vdc_v=1.0, sense_vdc_v=1.0)
         assert operating_biases(st, cfg) == (1.0, 1.0)
