@@ -55,7 +55,7 @@ from labgyro.run import Resume
 from labgyro.station import Station
 from procedures._registry import get_procedure, param
 from procedures._shared_options import shared
-from procedures.blocks import Progress
+from procedures.blocks import Progress, warnings_list
 
 __all__ = [
     "ALL_STEPS",
@@ -490,15 +490,15 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
         if results.get("bias_instability_at_edge"):
             notes.append("minimum at the record's last tau: an upper bound (record longer)")
         src = results.get("scale_factor_source")
-        said = " ".join(str(w) for w in results.get("warnings") or [])
+        said = " ".join(warnings_list(results))
         if isinstance(src, str) and src and src not in said:  # a warning may already name it
             notes.append(f"deg/h through the scale factor: {src}")
     if step == "thermal" and quantity.startswith("f(T)"):
         notes.append(_THERMAL_F_NOTE)
     if step == "thermal" and quantity == "TCF (LS slope)":  # a line that may not fit
-        notes.extend(str(w) for w in results.get("warnings") or [])
-    if kind == PREDICTION:
-        notes.extend(str(w) for w in results.get("warnings") or [])
+        notes.extend(warnings_list(results))
+    if kind == PREDICTION:  # a stored string is one warning per line, never its letters
+        notes.extend(warnings_list(results))
     return notes
 
 
@@ -529,9 +529,10 @@ def _fallback_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> 
     split, lw = match.get("split_hz"), match.get("split_linewidths")
     if not isinstance(split, int | float) or not isinstance(lw, int | float):
         return []
+    how = "with dual tracking" if rate.get("dual") else "tracking the drive mode alone"
     return [
         f"match-modes did not converge (modes {split:+.3g} Hz = {lw:+.2g} linewidth apart "
-        f"after {match.get('iterations')} iterations): the linear drive with dual tracking ran "
+        f"after {match.get('iterations')} iterations): the linear drive {how} ran "
         "instead of the circular drive, so the thesis's linear k*rate/360 is not measured here"
     ]
 

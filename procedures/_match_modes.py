@@ -47,6 +47,7 @@ from procedures.blocks import (
     plain_results,
     sweep_stream,
     warning_results,
+    warnings_list,
     wiring_probe,
 )
 
@@ -255,4 +256,7 @@ def run_match_modes(
             results.update(warning_results([_comb_note(spec.id, electrode, split0, lw)]))
         run.write_results(results)
         report(1.0, f"split {split:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")
-    return MatchModesOutcome(Path(out_path), plain_results(results))
+    plain = plain_results(results)
+    if comb:  # the warnings as a list, as every procedure's outcome gives them
+        plain["warnings"] = warnings_list(plain)
+    return MatchModesOutcome(Path(out_path), plain)

@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from labgyro.run import read_run
-from procedures import MatchModesConfig, run_match_modes, warnings_list
+from procedures import MatchModesConfig, run_match_modes
 from procedures._match_modes import softening_hz_per_v2
 from sim_backend import simulated_station
 
@@ -84,6 +84,6 @@ def test_a_comb_die_is_not_tuned_and_says_why(tmp_path: Path) -> None:
     assert r["converged"] is False and r["iterations"] == 0 and r["tune_vdc_v"] == 0.0
     assert r["tuned_electrode"] == "bottom"
     assert r["split_hz"] == pytest.approx(17271.0 - 17283.0, abs=0.2)
-    (note,) = warnings_list(r)
+    (note,) = r["warnings"]  # a list, as characterize reads it
     assert "comb" in note and "not matched" in note
     assert read_run(out.path).status == "completed"
