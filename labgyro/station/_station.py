@@ -316,10 +316,12 @@ class Station:
         limit = self.die_voltage_limit_v(device_id, electrode)
         if peak > limit * (1 + 1e-12):
             spec = self.device_spec(device_id)
+            # a comb has no pull-in: the catalog value is its voltage limit (crab-leg-2)
+            basis = "voltage limit" if spec.electrode(electrode).is_comb else "pull-in"
             raise InterlockError(
                 f"{device_id} ({electrode} electrode): |Vdc| + Vac = {peak:.4g} V at the die "
                 f"exceeds its limit "
-                f"{limit:.4g} V (pull-in {spec.pull_in_v:g} V x margin "
+                f"{limit:.4g} V ({basis} {spec.pull_in_v:g} V x margin "
                 f"{self.config.limits.die_voltage_margin:g}, station caps included); "
                 "nothing was sent"
             )

@@ -196,3 +196,19 @@ def test_a_bias_does_not_move_the_tracked_comb_resonance_on_either_path() -> Non
     for vdc in (10.0, 11.5):
         (ff, sf), (fo, so) = tracked[(True, vdc)], tracked[(False, vdc)]
         assert abs(ff - fo) < 5 * math.hypot(sf, so) + 1e-3
+
+
+def test_the_interlock_holds_a_comb_die_at_its_thesis_voltage_limit() -> None:
+    """No pull-in on a comb: the limit is the thesis's 15 V (its FEA voltage) x the station
+    margin, 12 V: the thesis's 10 V pk drive passes, 12.5 V is refused before anything."""
+    from labgyro import InterlockError
+    from sim_backend import simulated_station
+
+    st = simulated_station(["crab-leg-2"], seed=0)
+    try:
+        assert st.die_voltage_limit_v("crab-leg-2", "bottom") == pytest.approx(12.0)
+        st.check_drive("crab-leg-2", vdc_v=0.0, vac_pk_v=10.0)
+        with pytest.raises(InterlockError, match="voltage limit 15 V x margin 0.8"):
+            st.check_drive("crab-leg-2", vdc_v=0.0, vac_pk_v=12.5)
+    finally:
+        st.close()
