@@ -208,7 +208,7 @@ def test_the_interlock_holds_a_comb_die_at_its_thesis_voltage_limit() -> None:
     try:
         assert st.die_voltage_limit_v("crab-leg-2", "bottom") == pytest.approx(12.0)
         st.check_drive("crab-leg-2", vdc_v=0.0, vac_pk_v=10.0)
-        with pytest.raises(InterlockError, match="voltage limit 15 V x margin 0.8"):
+        with pytest.raises(InterlockError, match=r"voltage limit 15 V x margin 0\.8"):
             st.check_drive("crab-leg-2", vdc_v=0.0, vac_pk_v=12.5)
     finally:
         st.close()
