@@ -398,7 +398,12 @@ def _rate_table_settings(
     has_mf = station is not None and bool(getattr(station.hf2, "has_mf", False))
     if mm is not None and has_mf:
         key = "vdc_v" if mm.get("tuned_electrode") == "bottom" else "sense_vdc_v"
-        return {**out, "drive": "circular", key: float(mm["tune_vdc_v"])}
+        out = {**out, "drive": "circular", key: float(mm["tune_vdc_v"])}
+        if mm.get("probe_vpk") is not None:
+            # the orbit runs at the amplitude the modes were matched at (each electrode's
+            # AC softens its mode too; match-modes lowers it for a die it moves too far)
+            out["circular_vpk"] = float(mm["probe_vpk"])
+        return out
     dual = False
     if station is not None and device is not None:
         dual = station.wiring(device).sense_output is not None
@@ -479,6 +484,8 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
     notes: list[str] = []
     if step == "rate-table" and results.get("drive") == "circular":
         notes.append(_CIRCULAR_NOTE)
+    if step == "rate-table" and quantity == "nonlinearity":
+        notes.extend(_nonlinearity_budget(results))
     if kind == CALIBRATED:
         notes.append("simulator input: agreement checks the measurement, not the physics")
     if step == "zero-rate" and quantity.startswith("sigma_min"):
@@ -495,6 +502,28 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
     if kind == PREDICTION:
         notes.extend(str(w) for w in results.get("warnings") or [])
     return notes
+
+
+def _nonlinearity_budget(results: Mapping[str, Any]) -> list[str]:
+    """The nonlinearity's budget from the run itself: the part the steps' own noise gives
+    at the dwell used, and whether the line fits the steps (else the rest is systematic)."""
+    noise, chi2 = results.get("nonlinearity_noise_ppm_fs"), results.get("line_chi2_reduced")
+    if not isinstance(noise, int | float) or not math.isfinite(noise):
+        return []
+    dwell = results.get("dwell_s")
+    text = f"budget: the steps' noise alone gives ~{noise:.0f} ppm FS"
+    if isinstance(dwell, int | float):
+        text += f" at {dwell:g} s dwells (it falls as 1/sqrt(dwell))"
+    if isinstance(chi2, int | float) and math.isfinite(chi2):
+        if results.get("line_lack_of_fit"):
+            text += (
+                f"; the line does not fit the steps (chi2/dof {chi2:.3g}): the rest is a "
+                "systematic bend, not noise (docs/physics.md, the circular rate table's "
+                "nonlinearity)"
+            )
+        else:
+            text += f"; the line fits the steps within their noise (chi2/dof {chi2:.3g})"
+    return [text]
 
 
 #: What the rate-table rows of the default (circular) protocol are, and why it is not the

@@ -1141,6 +1141,11 @@ def _results(res: RateTableResult, orbit: CircularDrive | None) -> dict[str, Res
         "shift_at_max_rate_hz": Result(dr.shift_at_max_rate_hz, "Hz", dr.shift_at_max_rate_err_hz),
         "residual_rms_hz": Result(dr.residual_rms_hz, "Hz"),
         "max_rate_dps": Result(res.max_rate_dps, "deg/s"),
+        # the nonlinearity's budget: what the steps' own noise gives, and the line's fit
+        "nonlinearity_noise_ppm_fs": Result(dr.noise_nonlinearity_ppm_fs, "ppm"),
+        "line_chi2_reduced": Result(dr.chi2 / dr.dof if dr.dof > 0 else math.nan, None),
+        "line_lack_of_fit": Result(dr.lack_of_fit, None),
+        "line_excess_sigma_hz": Result(dr.excess_sigma_hz, "Hz"),
     }
     sm = res.split_model
     out["angular_gain"] = Result(

@@ -126,6 +126,10 @@ class LinearityResult:
         The line does not fit the steps within their errors (χ² improbably large; see
         :class:`~labgyro.analysis.PolyFit`), and the common excess scatter (Hz) added to every
         step's error for the weights and the uncertainties (0 when the errors fit).
+    noise_nonlinearity_ppm_fs : float
+        The nonlinearity the steps' own errors alone would give: ``σ_rms·sqrt(2 ln N)`` (the
+        typical largest of ``N`` Gaussian residuals) in ppm of ``|K|·Ω_FS``; NaN without
+        per-step errors. A nonlinearity well above it (with ``lack_of_fit``) is systematic.
     """
 
     name: str
@@ -156,6 +160,7 @@ class LinearityResult:
     shift_at_max_rate_err_hz: float
     lack_of_fit: bool = False
     excess_sigma_hz: float = 0.0
+    noise_nonlinearity_ppm_fs: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict of every field (NaN becomes ``None``, tuples become lists)."""
@@ -446,7 +451,16 @@ def _analyze_channel(
         shift_at_max_rate_err_hz=fit.err(1) * max_rate_dps,
         lack_of_fit=fit.lack_of_fit,
         excess_sigma_hz=max(fit.excess_sigma, 0.0),
+        noise_nonlinearity_ppm_fs=_noise_nonlinearity_ppm_fs(sigma, fs_out),
     )
+
+
+def _noise_nonlinearity_ppm_fs(sigma: FloatArray | None, fs_out_hz: float) -> float:
+    """``σ_rms·sqrt(2 ln N)/(|K|·Ω_FS)`` in ppm: the largest of N residuals of noise alone."""
+    if sigma is None or sigma.size < 2 or not fs_out_hz > 0.0:
+        return math.nan
+    s_rms = float(np.sqrt(np.mean(np.asarray(sigma, dtype=float) ** 2)))
+    return s_rms * math.sqrt(2.0 * math.log(sigma.size)) / fs_out_hz * 1e6
 
 
 def _pct_of_output(

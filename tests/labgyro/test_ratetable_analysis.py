@@ -144,6 +144,29 @@ def test_cubic_term_gives_known_max_residual() -> None:
     )
 
 
+def test_noise_nonlinearity_is_the_largest_residual_of_noise_alone() -> None:
+    """A straight line plus Gaussian step noise of known sigma: the reported noise floor is
+    sigma·sqrt(2 ln N) of full scale, the measured nonlinearity of such lines scatters about
+    it (no lack of fit); a systematic cubic of 8x that floor is flagged and sits above it."""
+    rng = np.random.default_rng(7)
+    rate, direction = up_down(np.linspace(-1500.0, 1500.0, 13))
+    sigma = np.full(rate.size, 1e-3)
+    floor = 1e-3 * math.sqrt(2 * math.log(rate.size)) / (MODE_SF * 1500.0) * 1e6
+    nls = []
+    for _ in range(200):
+        y = F_SENSE + MODE_SF * rate + rng.normal(0.0, 1e-3, rate.size)
+        res = analyze_rate_table(rate, y, f_drive_err_hz=sigma, direction=direction).drive
+        assert res.noise_nonlinearity_ppm_fs == pytest.approx(floor, rel=0.01)
+        nls.append(res.nonlinearity_ppm_fs)
+    assert np.median(nls) == pytest.approx(floor, rel=0.2)
+    c = 8 * 1e-3 * math.sqrt(2 * math.log(rate.size)) / 1500.0**3 * 2.5
+    y = F_SENSE + MODE_SF * rate + c * rate**3 + rng.normal(0.0, 1e-3, rate.size)
+    bent = analyze_rate_table(rate, y, f_drive_err_hz=sigma, direction=direction).drive
+    assert bent.lack_of_fit and bent.nonlinearity_ppm_fs > 3 * bent.noise_nonlinearity_ppm_fs
+    # without per-step errors there is no floor to give
+    assert math.isnan(analyze_rate_table(rate, y).drive.noise_nonlinearity_ppm_fs)
+
+
 def test_pct_output_min_rate_excludes_small_rates() -> None:
     rate = np.linspace(-1500.0, 1500.0, 13)
     y = F_DRIVE + MODE_SF * rate + 2e-12 * rate**3
