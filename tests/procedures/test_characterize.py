@@ -123,6 +123,10 @@ def test_a_converged_match_gives_the_circular_drive_its_tuning_bias(
     out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25)
     s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
     assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25}
+    # the orbit runs at the amplitude the modes were matched at (lowered for the crab leg)
+    out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25, probe_vpk=0.27)
+    s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
+    assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25, "circular_vpk": 0.27}
 
 
 def test_without_mf_or_a_converged_match_the_linear_dual_drive(tmp_path: Path) -> None:
@@ -155,7 +159,26 @@ def test_circular_rate_table_rows_name_their_protocol() -> None:
     assert "modes matched by a measured DC tuning bias" in shift["note"]
     assert "above the thesis's 0.05 % FS" in rows["nonlinearity"]["note"]
     assert rows["tuning bias (match-modes)"]["measured"] == 3.54
+    assert "budget" not in rows["nonlinearity"]["note"]  # no noise floor given: none said
     assert rows["mode split before matching"]["catalog"] == pytest.approx(9.0, abs=0.5)
+
+
+def test_the_nonlinearity_row_gives_the_runs_own_budget() -> None:
+    """The steps' noise floor and the line's fit, from the run's results: noise-limited or a
+    systematic bend, said with the run's numbers."""
+    spec = device(DEV)
+    base = {"drive": "circular", "nonlinearity_ppm_fs": 1747.0, "dwell_s": 30.0}
+    bent = {**base, "nonlinearity_noise_ppm_fs": 538.0, "line_chi2_reduced": 12.5,
+            "line_lack_of_fit": True}  # fmt: skip
+    fits = {**bent, "line_chi2_reduced": 1.1, "line_lack_of_fit": False}
+    notes = {}
+    for name, res in (("bent", bent), ("fits", fits)):
+        rows = {r["quantity"]: r for r in _summary(spec, [{"step": "rate-table",
+                "status": "completed", "results": res}])}  # fmt: skip
+        notes[name] = rows["nonlinearity"]["note"]
+    assert "noise alone gives ~538 ppm FS at 30 s dwells" in notes["bent"]
+    assert "chi2/dof 12.5): the rest is a systematic bend" in notes["bent"]
+    assert "within their noise (chi2/dof 1.1)" in notes["fits"]
 
 
 def test_thermal_rows_compare_like_with_like() -> None:

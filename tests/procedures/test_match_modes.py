@@ -73,3 +73,38 @@ def test_bad_settings_are_refused() -> None:
         MatchModesConfig(DEV, probe_vpk=0.0)
     with pytest.raises(ValueError, match="tolerance"):
         MatchModesConfig(DEV, tolerance_linewidths=2.0)
+
+
+def test_the_next_tuning_voltage_comes_from_a_line_through_the_measured_splits() -> None:
+    """The split of the crab leg moves non-linearly in V² and its locates scatter: a line
+    through the last three measured points (weighted by their errors) finds the zero; a
+    line whose slope has the wrong sign or is not significant falls back on the catalog's
+    slope through the last point."""
+    from procedures._match_modes import _next_v2
+
+    # split = 14 Hz/V² · (V² − 0.72) with a curvature, sign −1 (the bottom electrode)
+    def split(v2: float) -> float:
+        return 14.0 * (v2 - 0.72) + 3.0 * (v2 - 0.72) ** 2
+
+    pts = [(v2, split(v2), 0.003) for v2 in (0.0, 0.61, 0.76)]
+    v2 = _next_v2(pts, -1.0, 10.0)
+    assert abs(split(v2)) < abs(split(0.76)) / 5  # far better than the last point
+    assert v2 == pytest.approx(0.72, abs=0.01)
+    # the wrong sign (noise larger than the step): the catalog slope through the last point
+    noisy = [(0.70, 0.20, 0.3), (0.71, -0.20, 0.3)]
+    assert _next_v2(noisy, -1.0, 10.0) == pytest.approx(0.71 + 0.20 / 10.0)
+    # one point: the catalog slope
+    assert _next_v2([(0.0, -12.0, 0.001)], -1.0, 12.0) == pytest.approx(1.0)
+
+
+def test_a_split_is_matched_only_when_its_error_resolves_the_tolerance() -> None:
+    from procedures._match_modes import _resolved, _Split
+
+    tol = 0.058
+    assert _resolved(_Split(1.0, 1.0, 0.03, 0.003, 0.05), tol)
+    assert not _resolved(_Split(1.0, 1.0, 0.03, 0.15, 0.05), tol)  # inside, not resolved
+    assert not _resolved(_Split(1.0, 1.0, 0.09, 0.003, 0.05), tol)
+    with pytest.raises(ValueError, match="max_motion_gap_fraction"):
+        MatchModesConfig(DEV, max_motion_gap_fraction=0.0)
+    with pytest.raises(ValueError, match="fine_avg_tc"):
+        MatchModesConfig(DEV, avg_tc=40.0, fine_avg_tc=10.0)
