@@ -28,32 +28,34 @@ def _quiet_readout_station(dev: str, seed: int) -> Station:
     return simulated_station([dev], seed=seed, readout_noise=False)
 
 
-@pytest.mark.xfail(
-    run=False,  # minutes of CPU per case: run it with --runxfail
-    strict=True,
-    reason="known discrepancy (issue 16), measured on main 181cf8c: the die-only record gives "
-    "sigma_min 113 deg/h where the budget's die + thermomechanical terms give 64 (crab-leg-2, "
-    "1w, 1800 s, amplitude open loop), 1.8x. Attributed (not verified) to the open amplitude "
-    "loop: the motion's amplitude noise reaches the tracked frequency through the DC "
-    "softening, a term the budget does not carry; the AGC that would remove it makes this "
-    "drive fall off the compiled stepper (hours of wall time, decisions.md 'what the defaults "
-    "can afford today'). Resolving it needs an amplitude-to-frequency term in the budget "
-    "(labgyro.analysis) or the compiled AGC on two-factor current lines",
-)
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("dev", "duration_s", "drive_vpp"),
-    [("crab-leg-2", 1800.0, 0.016), ("cantilever-1", 4000.0, 0.08)],
+    [
+        ("crab-leg-2", 1800.0, 0.016),  # ~30 s of CPU
+        pytest.param(
+            "cantilever-1",
+            4000.0,
+            0.08,
+            marks=pytest.mark.skip(
+                reason="~60 s of CPU, left out of the suite; measured (issue 16, defaults "
+                "session): sigma_min 24.9 deg/h at 39.9 s against the budget's 24.7 at 37.1 s"
+            ),
+        ),
+    ],
 )
 def test_the_die_only_curve_is_the_die_and_thermomechanical_budget(
     dev: str, duration_s: float, drive_vpp: float, tmp_path: Path
 ) -> None:
-    """Readout noise off (``die-only``), 1w drive at ~0.1 gap: the recorded curve is the
-    budget's die + thermomechanical terms (the readout term left out), through the whole
-    chain (lock, record, block means, read-offs; amplitude open loop: with the AGC this drive
-    falls off the compiled stepper, decisions.md "what the defaults can afford today")."""
+    """Readout noise off (``die-only``), 1w drive at ~0.1 gap, amplitude held by the AGC:
+    the recorded curve is the budget's die + thermomechanical terms (the readout term left
+    out), through the whole chain (lock, AGC, record, block means, read-offs). With the
+    amplitude open loop (before the compiled AGC) crab-leg-2 gave 113 deg/h against 64: the
+    motion's amplitude noise reached the tracked frequency through the DC softening, a term
+    the budget does not carry; with the AGC (compiled since issue 19) 60.7 at 29.8 s against
+    63.8 at 19.3 s."""
     st = _quiet_readout_station(dev, seed=1)
-    cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp, agc=False)
+    cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp, agc=True)
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
     r = out.results
     assert r["locked"] is True
