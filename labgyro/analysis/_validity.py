@@ -107,7 +107,7 @@ def rate_table_warnings(
     elif nl > THESIS_NONLINEARITY_PPM_FS:
         out.append(
             f"nonlinearity {nl:.4g} ppm FS is above the thesis's 0.05 % FS (500 ppm): "
-            "lengthen the dwell (--dwell-s) or check the lock before quoting it"
+            + _nonlinearity_advice(d.noise_nonlinearity_ppm_fs, d.lack_of_fit)
         )
     if angular_gain:
         expected_hz = abs(angular_gain) * res.max_rate_dps / 360.0
@@ -189,3 +189,19 @@ def zero_rate_warnings(
             "the mode's frequency"
         )
     return out
+
+
+def _nonlinearity_advice(noise_ppm_fs: float, lack_of_fit: bool) -> str:
+    """What would bring a nonlinearity above the thesis's bound down: a longer dwell when
+    the steps' own noise gives most of it, nothing of the kind when the line does not fit."""
+    if lack_of_fit and math.isfinite(noise_ppm_fs):
+        return (
+            f"the steps' noise alone gives ~{noise_ppm_fs:.3g} ppm FS and the line does not "
+            "fit them: a systematic bend, which a longer dwell does not remove"
+        )
+    if math.isfinite(noise_ppm_fs):
+        return (
+            f"the steps' noise alone gives ~{noise_ppm_fs:.3g} ppm FS (it falls as "
+            "1/sqrt(dwell)): lengthen the dwell (--dwell-s) before quoting it"
+        )
+    return "lengthen the dwell (--dwell-s) or check the lock before quoting it"

@@ -82,3 +82,17 @@ def test_zero_rate_edge_is_an_upper_bound_and_names_sigma_min_and_b() -> None:
         scale_factor_source="measured by the rate-table step (04-rate-table.h5, circular drive)",
     )
     assert measured == []
+
+
+def test_a_nonlinearity_above_the_bound_says_whether_a_longer_dwell_helps() -> None:
+    """Noise-limited steps: lengthen the dwell; a bend the line does not fit: it will not."""
+    rng = np.random.default_rng(5)
+    noisy = 40189.0 + RATES / 360.0 + 1.5e-3 * rng.standard_normal(RATES.size)
+    res = analyze_rate_table(RATES, noisy, f_drive_err_hz=np.full(RATES.size, 1.5e-3))
+    assert res.drive.nonlinearity_ppm_fs > 500 and not res.drive.lack_of_fit
+    ws = rate_table_warnings(res, drive="circular", linewidth_hz=LW_HZ, angular_gain=1.0)
+    assert any("0.05 % FS" in w and "lengthen the dwell" in w for w in ws), ws
+    bent = 40189.0 + RATES / 360.0 - 8e-3 * (RATES / 1500.0) ** 2
+    res = analyze_rate_table(RATES, bent, f_drive_err_hz=np.full(RATES.size, 5e-4))
+    ws = rate_table_warnings(res, drive="circular", linewidth_hz=LW_HZ, angular_gain=1.0)
+    assert any("systematic bend, which a longer dwell does not remove" in w for w in ws), ws
