@@ -313,9 +313,9 @@ def _results(
     # the measured softening: the line through every tuned point (the catalog's without one)
     x = np.array([h[0] for h in history])
     y = np.array([h[1] for h in history])
-    slope = -float(np.polyfit(x, y, 1)[0]) * (1.0 if electrode == "side" else -1.0)
-    if len(set(x.tolist())) < 2:
-        slope = slope0
+    slope = slope0
+    if len(set(x.tolist())) >= 2 and np.all(np.isfinite(y)):
+        slope = -float(np.polyfit(x, y, 1)[0]) * (1.0 if electrode == "side" else -1.0)
     return {
         "tuned_electrode": Result(electrode, None),
         "tune_vdc_v": Result(vdc, "V"),
