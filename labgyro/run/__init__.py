@@ -11,7 +11,8 @@ and pausing: :meth:`Run.checkpoint`, :meth:`Run.request_stop` (and the two-stage
 run into its own file: :class:`Resume`. A catalog of run files (readable while being
 written): :func:`open_run_file`, :func:`summarize_run`, :func:`find_runs`; pandas/xarray
 views and exports: :func:`results_frame`, :func:`data_frames`, :func:`run_dataset`,
-:func:`export_run`. Generic helpers:
+:func:`export_run`. The command line's JSON form of results: :func:`results_json`. Generic
+helpers:
 :func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
 
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
@@ -49,7 +50,15 @@ from labgyro.run._guard import (
     file_holders,
     open_live,
 )
-from labgyro.run._nexus import Result, RunFile, iso_time, read_run, read_tree, read_value
+from labgyro.run._nexus import (
+    Result,
+    RunFile,
+    iso_time,
+    read_run,
+    read_tree,
+    read_value,
+    results_json,
+)
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
     DataStream,
@@ -112,6 +121,7 @@ __all__ = [
     "read_value",
     "result_key",
     "results_frame",
+    "results_json",
     "run_dataset",
     "source_revision",
     "summarize_run",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -29,9 +29,11 @@ __all__ = [
     "error_partner",
     "iso_time",
     "open_run_file",
+    "read_results",
     "read_run",
     "read_tree",
     "read_value",
+    "results_json",
 ]
 
 
@@ -52,6 +54,50 @@ class Result:
     value: float | int | str | bool
     units: str | None
     error: float | None = None
+
+
+#: Unit suffixes the error's ``_err`` goes before in the JSON form (``f0_err_hz``).
+_ERR_BEFORE = ("_hz", "_f", "_v")
+
+
+def _error_key(name: str) -> str:
+    """The JSON key of the error of result ``name``: ``f0_hz`` -> ``f0_err_hz``,
+    ``cp_f`` -> ``cp_err_f``, ``pull_in_estimate_v`` -> ``pull_in_estimate_err_v``, any
+    other ``x`` -> ``x_err``."""
+    suffix = next((u for u in _ERR_BEFORE if name.endswith(u)), "")
+    return f"{name[: len(name) - len(suffix)]}_err{suffix}"
+
+
+def results_json(results: Mapping[str, Result], *, groups: Iterable[str] = ()) -> dict[str, Any]:
+    """The command line's JSON form of ``results`` (the one conversion from :class:`Result`):
+    ``name: value`` and, for a result with an error, ``<stem>_err<unit>: error``
+    (``f0_err_hz``, ``cp_err_f``, ``q_err``). A result named ``<group>_<name>`` for one of
+    ``groups`` goes into the nested object ``<group>: {name: ...}`` (three-omega's
+    ``drive_f0_hz`` -> ``drive: {f0_hz}``).
+
+    Parameters
+    ----------
+    results : mapping of str to Result
+        As :func:`read_run` or a procedure's outcome gives them.
+    groups : iterable of str
+        Name prefixes whose results are nested under their prefix.
+
+    Returns
+    -------
+    dict
+        JSON-ready values (NaN is left to the strict JSON encoder, which writes ``null``).
+    """
+    heads = tuple(groups)
+    out: dict[str, Any] = {}
+    for name, r in results.items():
+        target, key = out, name
+        head = next((g for g in heads if name.startswith(f"{g}_")), None)
+        if head is not None:
+            target, key = out.setdefault(head, {}), name[len(head) + 1 :]
+        target[key] = r.value
+        if r.error is not None:
+            target[_error_key(key)] = r.error
+    return out
 
 
 @dataclass
@@ -229,7 +275,7 @@ def error_partner(name: str, names: Iterable[str]) -> str | None:
     return next((c for c in candidates if c in pool and c != name), None)
 
 
-def _read_results(group: h5py.Group) -> dict[str, Result]:
+def read_results(group: h5py.Group) -> dict[str, Result]:
     """The results, each with its error: the ``error_of`` dataset beside it, else the result
     that holds it when it is stored as its own result (:func:`error_partner`:
     ``tcf_err_ppm_per_c`` for ``tcf_ppm_per_c``); a non-finite error is ``None``. The same
@@ -327,7 +373,7 @@ def _read_run(path: Path) -> RunFile:
                 setattr(run, attr, read_tree(grp))
         results = entry.get("results")
         if isinstance(results, h5py.Group):
-            run.results = _read_results(results)
+            run.results = read_results(results)
         safe = entry.get("safe_state")
         if isinstance(safe, h5py.Group):
             run.safe_state = {k: str(read_value(v)) for k, v in safe.items()}

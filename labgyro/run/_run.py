@@ -76,7 +76,7 @@ from labgyro.run._append import (
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
-from labgyro.run._nexus import Result, iso_time
+from labgyro.run._nexus import Result, iso_time, read_results
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
 from labgyro.run._writer import (
     Field,
@@ -419,6 +419,7 @@ class Run:
         self._watch = SuspensionWatch(self._open_suspensions, self._write_locked)
         self._subscribers = Subscribers()
         self._opened = False  # the "open" event was delivered
+        self._results: dict[str, Result] = {}  # /entry/results as read back after each write
 
     def __repr__(self) -> str:
         return f"Run({str(self._path)!r}, procedure={self._procedure!r}, status={self._status!r})"
@@ -476,6 +477,14 @@ class Run:
     def suspensions(self) -> tuple[Suspension, ...]:
         """Every suspension of this run so far (also in ``/entry/suspensions``)."""
         return tuple(self._watch.history)
+
+    @property
+    def results(self) -> dict[str, Result]:
+        """Every result in ``/entry/results`` as :func:`~labgyro.run.read_run` gives it
+        (value, units, error paired the same way), read back after each
+        :meth:`write_results`; still there once the run is closed. A procedure's outcome
+        carries this, so a live run and its file give the same :class:`Result` objects."""
+        return dict(self._results)
 
     def elapsed_s(self) -> float:
         """Clock seconds since the run started."""
@@ -1082,6 +1091,7 @@ class Run:
         with self._atomic():
             entry = self._require_running("write results")
             write_results(entry, check_results(results))
+            self._results = read_results(entry["results"])
             self.flush(force=True)
         self._notify(RunEvent("results", self, data=dict(results)))
 

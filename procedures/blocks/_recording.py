@@ -6,7 +6,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from labgyro import __version__
-from labgyro.run import Result, Run
+from labgyro.run import Result, Run, results_json
 from labgyro.station import Station
 
 __all__ = [
@@ -20,15 +20,9 @@ Progress = Callable[[float, str], None]
 
 
 def plain_results(results: dict[str, Result]) -> dict[str, object]:
-    """Results as a JSON-able dict: ``name`` and ``<stem>_err<unit>`` for errors."""
-    out: dict[str, object] = {}
-    for k, r in results.items():
-        out[k] = r.value
-        if r.error is not None:
-            stem = k.removesuffix("_hz").removesuffix("_f")
-            unit = k[len(stem) :]
-            out[f"{stem}_err{unit}"] = r.error
-    return out
+    """Results as a JSON-able dict: ``name`` and ``<stem>_err<unit>`` for errors (the one
+    conversion, :func:`labgyro.run.results_json`)."""
+    return results_json(results)
 
 
 def open_run(
