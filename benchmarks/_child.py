@@ -53,6 +53,7 @@ def _station(spec: dict[str, Any]) -> Any:
 
 def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """Run the protocol; (plain results, extra figures)."""
+    from labgyro.run import results_json
     from procedures import get_procedure
 
     proto = spec["protocol"]
@@ -63,17 +64,19 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
     if proto == "sweep":
         from procedures import SweepConfig, run_sweep
 
-        return run_sweep(station, SweepConfig(dev), out).results, extra
+        return results_json(run_sweep(station, SweepConfig(dev), out).results), extra
     if proto == "three-omega":
         from procedures import ThreeOmegaConfig, run_three_omega
 
-        r3 = run_three_omega(station, ThreeOmegaConfig(dev), out).results
+        r3 = results_json(
+            run_three_omega(station, ThreeOmegaConfig(dev), out).results, groups=("drive", "sense")
+        )
         flat3 = {f"{m}.{k}": v for m, d in r3.items() if isinstance(d, dict) for k, v in d.items()}
         return flat3, extra
     if proto == "softening":
         from procedures import SofteningConfig, run_softening
 
-        return run_softening(station, SofteningConfig(dev), out).results, extra
+        return results_json(run_softening(station, SofteningConfig(dev), out).results), extra
     if proto == "rate-table":
         rt = get_procedure(proto)
         rates = tuple(float(r) for r in spec["rates_dps"]) if "rates_dps" in spec else None
@@ -90,7 +93,7 @@ def _run(spec: dict[str, Any], station: Any, out: Path) -> tuple[dict[str, Any],
         extra["rates_dps"] = [float(r) for r in cfg.rates_dps]
         extra["dwell_s"] = cfg.dwell_s
         extra["bandwidth_hz"] = cfg.bandwidth_hz
-        return o.results, extra
+        return results_json(o.results), extra
     if proto == "thermal":
         th = get_procedure(proto)
         cfg_t = th.config(devices=tuple(spec["devices"]))

@@ -23,7 +23,7 @@ res = run_zero_rate(st, ZeroRateConfig(dev, duration_s=dur, rate_hz=1800.0), out
 wall = time.perf_counter() - t0
 rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 print(json.dumps({"wall_s": wall, "lab_s": st.clock.now(), "peak_rss_mb": rss,
-                  "n_samples": res.results["n_samples"], "file_mb": 0}))
+                  "n_samples": res.results["n_samples"].value, "file_mb": 0}))
 """
 
 

@@ -26,11 +26,13 @@ def main(quick: bool = False) -> dict[str, object]:
     cfg = RateTableConfig("cantilever-1", rates_dps=tuple(float(r) for r in rates),
                           dwell_s=1.0 if quick else 3.0, dual=True)  # fmt: skip
     outcome = run_rate_table(station, cfg, out)
-    r = outcome.results
+    r = outcome.results  # name -> Result(value, units, error), as read_run(out) gives them
     print(f"file: {out}")
     for key in ("scale_factor_hz_per_dps", "angular_gain", "mismatch_hz", "max_rate_dps"):
-        print(f"{key:>26}: {r.get(key)}")
-    return dict(r)
+        res = r[key]
+        err = "" if res.error is None else f" ± {res.error:.3g}"
+        print(f"{key:>26}: {res.value}{err} {res.units or ''}")
+    return {k: v.value for k, v in r.items()}
 
 
 if __name__ == "__main__":

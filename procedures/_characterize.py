@@ -313,7 +313,7 @@ def _run_step(
         extra = {"resume": True} if again.get("resumed") else {}
         result = spec.run(station, c, path, progress=prog, **extra)
         for rec in recs:
-            rec["results"] = spec.results_of(result, rec["device"])
+            rec["results"] = spec.plain_results(result, rec["device"])
             rec["status"] = "completed"
     except KeyboardInterrupt:
         for rec in recs:

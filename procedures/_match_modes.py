@@ -24,7 +24,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
 from labgyro.core import StationConfigError
@@ -39,7 +38,6 @@ from procedures.blocks import (
     configure_detection,
     locate,
     open_run,
-    plain_results,
     sweep_stream,
     wiring_probe,
 )
@@ -92,7 +90,8 @@ class MatchModesOutcome:
     """Results and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
 
 
 def softening_hz_per_v2(spec: DeviceSpec, electrode: str) -> float:
@@ -236,4 +235,4 @@ def run_match_modes(
         }
         run.write_results(results)
         report(1.0, f"split {split:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")
-    return MatchModesOutcome(Path(out_path), plain_results(results))
+    return MatchModesOutcome(Path(out_path), run.results)

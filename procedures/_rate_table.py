@@ -129,14 +129,12 @@ from procedures.blocks import (
     loop_settle_s,
     open_run,
     pass_directions,
-    plain_results,
     plan_table,
     start_agc,
     sweep_stream,
     table_fault_results,
     table_safe_state,
     warning_results,
-    warnings_list,
 )
 
 __all__ = [
@@ -397,10 +395,11 @@ class RateTableConfig:
 
 @dataclass(frozen=True)
 class RateTableOutcome:
-    """JSON-ready results, the per-step values, the analysis and the file."""
+    """The results, the per-step values, the analysis and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
     rates_dps: np.ndarray
     f_drive_hz: np.ndarray
     f_drive_err_hz: np.ndarray
@@ -1065,11 +1064,9 @@ def _analyse(s: _Session, trk: _Tracking, rows: list[dict[str, float]]) -> RateT
         f"scale factor {res.drive.scale_factor_hz_per_dps * 1e3:.4g} mHz/(°/s)"
         + (f" — {len(warnings)} warning(s)" if warnings else ""),
     )
-    plain = _json_ready(plain_results(results))
-    plain["warnings"] = warnings_list(plain)
     return RateTableOutcome(
         path=plan.out_path,
-        results=plain,
+        results=run.results,
         rates_dps=col["rate"],
         f_drive_hz=col["frequency"],
         f_drive_err_hz=col["frequency_err"],
@@ -1211,8 +1208,3 @@ def _run_results(
         sfx = "" if k == 0 else "_sense"
         out[f"agc_setpoint{sfx}_v"] = Result(a["setpoint_v"], "V")
     return out
-
-
-def _json_ready(d: dict[str, Any]) -> dict[str, Any]:
-    """NaN → None (JSON has no NaN)."""
-    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}

@@ -26,6 +26,8 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from labgyro.run import results_json
+
 __all__ = [
     "ConfigParam",
     "Param",
@@ -184,10 +186,6 @@ def config_params(config_type: type) -> list[ConfigParam]:
     return out
 
 
-def _plain_results(outcome: Any, device: str) -> dict[str, Any]:
-    return dict(outcome.results)
-
-
 @dataclass(frozen=True)
 class ProcedureSpec:
     """One procedure, declared once.
@@ -212,9 +210,14 @@ class ProcedureSpec:
         One line: what it measures.
     description : str
         A paragraph for ``labgyro run NAME --help`` (default: ``help``).
-    results_of : callable
-        ``results_of(outcome, device) -> dict``: the plain results of one device of a
-        completed run (default ``outcome.results``).
+    result_groups : tuple of str
+        Result name prefixes nested in the JSON form (three-omega's modes: ``drive_f0_hz``
+        -> ``drive: {f0_hz}``; see :func:`labgyro.run.results_json`).
+    results_of : callable or None
+        ``results_of(outcome, device) -> dict``: the JSON form of one device's results of a
+        completed run, for a procedure whose JSON holds more than its results (None: the
+        :func:`labgyro.run.results_json` of ``outcome.results``). ``outcome.results`` is
+        always ``dict[str, Result]``, as :func:`labgyro.run.read_run` gives the file's.
     """
 
     name: str
@@ -225,7 +228,16 @@ class ProcedureSpec:
     summary: Mapping[str, str] = dataclasses.field(default_factory=dict)
     help: str = ""
     description: str = ""
-    results_of: Callable[[Any, str], dict[str, Any]] = _plain_results
+    result_groups: tuple[str, ...] = ()
+    results_of: Callable[[Any, str], dict[str, Any]] | None = None
+
+    def plain_results(self, outcome: Any, device: str) -> dict[str, Any]:
+        """The JSON form of ``outcome``'s results for ``device`` (what ``labgyro run
+        --json`` prints and ``characterize`` records): :attr:`results_of`, else the one
+        conversion :func:`labgyro.run.results_json` of ``outcome.results``."""
+        if self.results_of is not None:
+            return self.results_of(outcome, device)
+        return results_json(outcome.results, groups=self.result_groups)
 
     def params(self) -> list[ConfigParam]:
         """The configurable fields of :attr:`config` (see :func:`config_params`)."""

@@ -90,7 +90,8 @@ class RingdownOutcome:
     """Results and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
 
 
 def _results(
@@ -255,7 +256,7 @@ def run_ringdown(
         results["f_ref_hz"] = Result(fit.f0_hz, "Hz")
         run.write_results(results)
         report(1.0, f"Q = {results['q'].value:.1f}")
-    return RingdownOutcome(path=Path(out_path), results=plain_results(results))
+    return RingdownOutcome(path=Path(out_path), results=run.results)
 
 
 def analyze_ringdown(run_file: RunFile) -> dict[str, Any]:

@@ -154,10 +154,14 @@ class SofteningConfig:
 
 @dataclass(frozen=True)
 class SofteningOutcome:
-    """Per-step frequencies, the fitted law and the file."""
+    """The fitted law (results), the per-step frequencies and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
+    f0_vs_vdc: dict[str, Any]
+    """The steps: ``vdc_v``, ``f0_hz``, ``f0_err_hz``, ``q`` (lists, also the file's
+    ``softening`` table)."""
 
 
 _STEP_FIELDS = [
@@ -314,22 +318,9 @@ def _results(plan: _Plan, law: _Law) -> dict[str, Result]:
     }
 
 
-def _summary(plan: _Plan, done: _Steps, law: _Law) -> dict[str, Any]:
-    """The outcome's results (plain values)."""
-    out: dict[str, Any] = {
-        "pull_in_estimate_v": law.pull_in_v,
-        "pull_in_estimate_err_v": law.pull_in_err_v,
-        "f0_unbiased_hz": law.f0_hz,
-        "f0_unbiased_err_hz": law.f0_err_hz,
-        "f0_vs_vdc": {
-            "vdc_v": done.vdc_v,
-            "f0_hz": done.f0_hz,
-            "f0_err_hz": done.f0_err_hz,
-            "q": done.q,
-        },
-        "max_vdc_v": float(plan.ladder.vdc_v[-1]),
-    }
-    return out
+def _steps_summary(done: _Steps) -> dict[str, Any]:
+    """The outcome's per-step series (plain values)."""
+    return {"vdc_v": done.vdc_v, "f0_hz": done.f0_hz, "f0_err_hz": done.f0_err_hz, "q": done.q}
 
 
 def run_softening(
@@ -358,7 +349,9 @@ def run_softening(
         _append_steps(steps, plan, done, law)
         run.write_results(_results(plan, law))
         report(1.0, f"pull-in estimate {law.pull_in_v:.2f} ± {law.pull_in_err_v:.2f} V")
-    return SofteningOutcome(path=Path(out_path), results=_summary(plan, done, law))
+    return SofteningOutcome(
+        path=Path(out_path), results=run.results, f0_vs_vdc=_steps_summary(done)
+    )
 
 
 def analyze_softening(run_file: RunFile) -> dict[str, Any]:

@@ -15,7 +15,7 @@ import numpy as np
 from labgyro.analysis import analyze_rate_table, rate_table_warnings
 from labgyro.catalog import CatalogError
 from labgyro.catalog import device as catalog_device
-from labgyro.run import RunFile
+from labgyro.run import RunFile, results_json
 from procedures._match_modes import MatchModesConfig, run_match_modes
 from procedures._rate_table import RateTableConfig, run_rate_table
 from procedures._registry import ProcedureSpec, register_procedure
@@ -82,6 +82,11 @@ def _rate_table_rederived_warnings(rf: RunFile, res: Any, steps: dict[str, Any])
     )
 
 
+def _softening_results(outcome: Any, device: str) -> dict[str, Any]:
+    """The results and the per-step series (``f0_vs_vdc``)."""
+    return {**results_json(outcome.results), "f0_vs_vdc": outcome.f0_vs_vdc}
+
+
 def _thermal_results(outcome: Any, device: str) -> dict[str, Any]:
     """One die's thermal results, with that die's warnings (``thermal_warnings``)."""
     res = dict(outcome.devices.get(device, {}))
@@ -111,6 +116,7 @@ register_procedure(
         _HF2,
         {"drive.f0_hz": "Hz", "drive.q": "", "drive.cp_f": "F", "sense.f0_hz": "Hz", "sense.q": ""},
         help="single-port 3ω: f0, Q, Cp of drive and sense",
+        result_groups=("drive", "sense"),
     )
 )
 register_procedure(
@@ -122,6 +128,7 @@ register_procedure(
         _HF2,
         {"pull_in_estimate_v": "V", "f0_unbiased_hz": "Hz", "max_vdc_v": "V"},
         help="resonance vs DC bias, pull-in estimate",
+        results_of=_softening_results,
     )
 )
 register_procedure(

@@ -233,7 +233,8 @@ class SpectrumOutcome:
     """Results, the traces and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
     overview: SpectrumTrace
     lines: dict[int, SpectrumTrace]
     readings: dict[int, LineReading]
@@ -498,7 +499,6 @@ def run_spectrum(
         measured = _execute(station, run, cfg, plan, report)
         out = _results(measured)
         run.write_results(out)
-        results = plain_results(out)
         readings = {k: z.reading for k, z in measured.zooms.items()}
         shown = ", ".join(
             f"{k}ω {readings[k].power_dbm:.1f} dBm"
@@ -508,7 +508,7 @@ def run_spectrum(
         report(1.0, f"done: {shown}")
     return SpectrumOutcome(
         path=Path(out_path),
-        results=results,
+        results=run.results,
         overview=measured.overview,
         lines={k: z.trace for k, z in measured.zooms.items()},
         readings=readings,

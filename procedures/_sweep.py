@@ -132,7 +132,8 @@ class SweepOutcome:
     """What a sweep run produced."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
     fit: ResonanceFit
 
 
@@ -247,8 +248,7 @@ def run_sweep(
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
         run.write_results(results)
         report(1.0, f"f0 = {fit.f0_hz:.4f} Hz, Q = {fit.q:.1f}")
-    out = plain_results(results)
-    return SweepOutcome(path=Path(out_path), results=out, fit=fit)
+    return SweepOutcome(path=Path(out_path), results=run.results, fit=fit)
 
 
 def analyze_sweep(run_file: RunFile) -> dict[str, Any]:

@@ -501,16 +501,9 @@ class ThermalOutcome:
     lab_time_s: float
     resumed_from: int = 0
     analyses: dict[str, ThermalResult] = field(default_factory=dict, repr=False)
-
-    @property
-    def results(self) -> dict[str, Any]:
-        """Plain results: ``time_saved_s``, ``lab_time_s``, one entry per device and, with a
-        single device, that device's keys at the top level too."""
-        out: dict[str, Any] = {"time_saved_s": self.time_saved_s, "lab_time_s": self.lab_time_s}
-        out.update(self.devices)
-        if len(self.devices) == 1:
-            out.update(next(iter(self.devices.values())))
-        return out
+    #: everything in the file's ``/entry/results`` (``<die>.tcf_ppm_per_c`` ...), as
+    #: :func:`labgyro.run.read_run` gives it
+    results: dict[str, Result] = field(default_factory=dict)
 
 
 # --------------------------------------------------------------------------------------
@@ -647,6 +640,7 @@ def run_thermal(
         lab_time_s=station.clock.now() - lab0,
         resumed_from=prep.n_done,
         analyses=analyses,
+        results=run.results,
     )
 
 

@@ -132,10 +132,12 @@ class ThreeOmegaConfig:
 
 @dataclass(frozen=True)
 class ThreeOmegaOutcome:
-    """Results per mode and the file."""
+    """Results and the file: each mode's results named ``<mode>_<name>`` (``drive_f0_hz``),
+    as the file stores them."""
 
     path: Path
-    results: dict[str, dict[str, Any]]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
 
 
 def mode_results(
@@ -369,7 +371,6 @@ def run_three_omega(
     plan = _prepare(station, cfg)
     report = progress_or_silent(progress)
     settings = {**asdict(cfg), "max_vac_pk_v": plan.target.max_pk_v}
-    results: dict[str, dict[str, Any]] = {}
     with open_run(station, "three-omega", cfg.device, settings, out_path, overwrite) as run:
         streams = {m: _ModeStreams.create(run, m) for m in cfg.modes}
         for k, mode in enumerate(cfg.modes):
@@ -377,6 +378,5 @@ def run_three_omega(
             step = _ModeStep(mode, plan.probes[mode], streams[mode], k * span, span)
             r = _measure_mode(station, cfg, plan, step, report)
             run.write_results({f"{mode}_{name}": v for name, v in r.items()})
-            results[mode] = plain_results(r)
         report(1.0, "done")
-    return ThreeOmegaOutcome(path=Path(out_path), results=results)
+    return ThreeOmegaOutcome(path=Path(out_path), results=run.results)

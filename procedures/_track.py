@@ -40,7 +40,6 @@ from procedures.blocks import (
     lock_mode,
     loop_settle_s,
     open_run,
-    plain_results,
     progress_or_silent,
     start_agc,
     sweep_stream,
@@ -123,7 +122,8 @@ class TrackOutcome:
     """Results, the tracked series and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
     time_s: np.ndarray
     freq_hz: np.ndarray
     freq_sense_hz: np.ndarray | None = None
@@ -355,7 +355,7 @@ def run_track(
         report(1.0, f"tracked {results['f_drive_hz'].value:.4f} Hz")
     return TrackOutcome(
         path=Path(out_path),
-        results=plain_results(results),
+        results=run.results,
         time_s=series.t[0],
         freq_hz=series.f[0],
         freq_sense_hz=series.f[1] if cfg.dual else None,

@@ -82,11 +82,9 @@ from procedures.blocks import (
     lock_mode,
     loop_settle_s,
     open_run,
-    plain_results,
     start_agc,
     sweep_stream,
     warning_results,
-    warnings_list,
 )
 
 __all__ = [
@@ -247,7 +245,8 @@ class ZeroRateOutcome:
     """Results, the block-mean series and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
     block_freq_hz: np.ndarray
     block_s: float
     allan: dict[str, Any]
@@ -450,11 +449,9 @@ def run_zero_rate(
         report(1.0, _final_line(results, warnings))
     if previous is not None:
         previous.finish()
-    plain = plain_results(results)
-    plain["warnings"] = warnings_list(plain)
     return ZeroRateOutcome(
         path=Path(out_path),
-        results=plain,
+        results=run.results,
         block_freq_hz=fb,
         block_s=_block_period(cfg),
         allan=summary,

@@ -129,7 +129,7 @@ def _run_steps(task: DieTask, die: Any, die_dir: Path, record: dict[str, Any]) -
                     settings["dual"] = station.wiring(task.design).sense_output is not None
                 cfg = spec.config_for(task.design, **settings)
                 outcome = spec.run(station, cfg, path, overwrite=True)
-                rec["results"] = _plain(spec.results_of(outcome, task.design))
+                rec["results"] = _plain(spec.plain_results(outcome, task.design))
                 rec["status"] = "completed"
             except Exception as exc:  # recorded: the die fails, the campaign goes on
                 rec["status"] = "failed"

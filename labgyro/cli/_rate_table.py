@@ -227,6 +227,7 @@ def _set_mismatch(args: argparse.Namespace, station: Any, cfg: Any) -> dict[str,
 
 def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
     """Run the rate-table procedure and print its results."""
+    from procedures import get_procedure as spec_of
     from procedures import run_rate_table
 
     if args.mismatch_hz is not None and not args.sim:
@@ -251,7 +252,8 @@ def cmd_rate_table(args: argparse.Namespace, spec: Any = None) -> int:
                 overwrite=args.overwrite,
                 resume=args.resume is not None,
             )
-        result = run_result(args, "rate-table", out, station, started, outcome.results)
+        plain = spec_of("rate-table").plain_results(outcome, args.device)
+        result = run_result(args, "rate-table", out, station, started, plain)
         result["rates_dps"] = list(cfg.rates_dps)
         if args.sim:
             truth = _truth_analysis(outcome, out, args.device) or {}

@@ -239,7 +239,9 @@ def run_spec(
                 overwrite=args.overwrite,
                 **extra,
             )
-        result = run_result(args, spec.name, out, station, started, outcome.results)
+        result = run_result(
+            args, spec.name, out, station, started, spec.plain_results(outcome, args.device)
+        )
         if hooks.finish is not None:
             hooks.finish(result, outcome, args, station, cfg, out)
         emit(result, args.json)

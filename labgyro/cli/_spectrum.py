@@ -51,7 +51,7 @@ def _finish(
             key = "f_drive_hz" if cfg.mode == "drive" else "f_sense_hz"
             result["sim_f_at_drive_hz"] = at_drive[key]
         result["sim_truth"] = _sim_truth(
-            station, float(outcome.results["f_drive_hz"]), sorted(cfg.harmonics)
+            station, float(outcome.results["f_drive_hz"].value), sorted(cfg.harmonics)
         )
 
 

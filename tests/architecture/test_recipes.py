@@ -18,7 +18,6 @@ import math
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -37,7 +36,6 @@ from procedures.blocks import (
     capacitance_from_1w,
     configure_detection,
     open_run,
-    plain_results,
     wiring_probe,
 )
 
@@ -60,7 +58,7 @@ class ToyCapacitanceConfig:
 @dataclass(frozen=True)
 class ToyOutcome:
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
 
 
 def run_toy_capacitance(
@@ -91,7 +89,7 @@ def run_toy_capacitance(
         run.write_results(results)
     if progress is not None:
         progress(1.0, f"Cp = {cp:.4g} F")
-    return ToyOutcome(Path(out_path), plain_results(results))
+    return ToyOutcome(Path(out_path), run.results)
 
 
 TOY = ProcedureSpec(

@@ -14,7 +14,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from procedures import (
     RateTableConfig,
     ThermalConfig,
@@ -46,7 +46,7 @@ def test_rate_table_reanalysis_gives_the_runs_warnings(tmp_path: Path) -> None:
     path = tmp_path / "rt.h5"
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, 1500.0, -1500.0, 0.0), dwell_s=0.5)
     out = run_rate_table(st, cfg, path)
-    stored = warnings_list(out.results)
+    stored = warnings_list(results_json(out.results))
     assert any("response not linear" in w for w in stored), stored
     res = analyze(path)
     assert res["warnings"] == stored
@@ -57,7 +57,7 @@ def test_zero_rate_reanalysis_gives_the_runs_warnings(tmp_path: Path) -> None:
     st = simulated_station([DEV], seed=3)
     path = tmp_path / "zr.h5"
     out = run_zero_rate(st, ZeroRateConfig(DEV, duration_s=40.0), path)
-    stored = warnings_list(out.results)
+    stored = warnings_list(results_json(out.results))
     assert stored, "a 40 s record must warn (sigma_min at its edge, catalog scale factor)"
     res = analyze(path)
     assert res["warnings"] == stored

@@ -8,7 +8,7 @@ from typing import Any
 
 import pytest
 
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from procedures import MatchModesConfig, run_match_modes
 from procedures._match_modes import softening_hz_per_v2
 from sim_backend import simulated_station
@@ -26,7 +26,7 @@ def matched(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Any, Path]:
 
 def test_the_sidewall_bias_brings_the_sense_mode_onto_the_drive_mode(matched: Any) -> None:
     st, out, path = matched
-    r = out.results
+    r = results_json(out.results)
     spec = st.device_spec(DEV)
     # the catalog's sense mode sits 9 Hz above the drive mode: the sidewall softens it
     assert r["tuned_electrode"] == "side"

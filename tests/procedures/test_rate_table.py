@@ -14,7 +14,7 @@ import pytest
 
 from drivers.aerotech import AxisStatus
 from labgyro.core import InterlockError, StationConfigError
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from labgyro.station import Station, parse_station_config
 from procedures import (
     DEFAULT_RATES_DPS,
@@ -204,7 +204,7 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=1.0)
     on_dwell_poll(station, cfg.poll_s, during)
     out = run_rate_table(station, cfg, tmp_path / "r.h5")
-    r = out.results
+    r = results_json(out.results)
     assert r["locked"] is True
     exp = np.array([truth_at[i]["f_drive_bent_hz"] for i in range(len(rates))])
     assert np.allclose([truth_at[i]["rate_dps"] for i in range(len(rates))], rates, atol=0.05)
@@ -283,7 +283,7 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
         {"bottom": ElectrodeDrive(vdc_v=vdc), "side": ElectrodeDrive(vdc_v=vdc_s)}, 0.0
     )
     out = run_rate_table(station, cfg, tmp_path / "d.h5")
-    r = out.results
+    r = results_json(out.results)
     k = die.params.angular_gain
     assert r["locked"] is True
     assert abs(r["mismatch_hz"]) == pytest.approx(abs(f_s - f_d), rel=0.002)
@@ -425,7 +425,7 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     on_dwell_poll(station, cfg.poll_s, during)
     out = run_rate_table(station, cfg, tmp_path / "s.h5")
     assert "out" in at
-    r = out.results
+    r = results_json(out.results)
     assert r["suspensions"] == 1 and r["relocks"] >= 1 and r["locked"] is False
     rf = read_run(tmp_path / "s.h5")
     assert rf.status == "completed"
@@ -512,7 +512,7 @@ def test_resume_continues_from_the_first_missing_step(
     assert read_run(path).status == "aborted"  # refused before anything was written
     out = run_rate_table(st2, cfg, path, resume=True)
     st2.bench.close()
-    assert out.resumed_from_step == 2 and out.results["resumed_from_step"] == 2
+    assert out.resumed_from_step == 2 and results_json(out.results)["resumed_from_step"] == 2
     rf = read_run(path)
     assert rf.status == "completed" and rf.settings["resumed_from_step"] == 2
     assert rf.settings["resumed_status"] == "aborted"

@@ -18,7 +18,7 @@ import pytest
 
 from labgyro.catalog import device
 from labgyro.core import InterlockError, StationConfigError
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from labgyro.station import Station
 from procedures import CircularDriveError, RateTableConfig, run_rate_table
 from sim_backend import simulated_station
@@ -48,7 +48,7 @@ def test_circular_orbit_tracks_k_omega_over_360(
     rates = (0.0, 1500.0, -1500.0, 0.0)
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=2.0, drive="circular", orbit=orbit)
     out = run_rate_table(station, cfg, tmp_path / "c.h5")
-    r = out.results
+    r = results_json(out.results)
     k = device(DEV).gyro["angular_gain"]
     # the headline: k·Ω/360 = 4.1667 Hz at 1500 °/s, angular gain 1, both within 1 %
     assert r["shift_at_max_rate_hz"] == pytest.approx(sign * k * 1500 / 360, rel=0.01)

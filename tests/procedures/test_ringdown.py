@@ -10,7 +10,7 @@ import pytest
 
 from labgyro.analysis import fit_ringdown
 from labgyro.catalog import device
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from procedures import RingdownConfig, analyze_ringdown, run_ringdown
 from sim_backend import simulated_station
 
@@ -38,7 +38,7 @@ def test_envelope_fit_recovers_tau_and_offset() -> None:
 def test_ringdown_q_matches_catalog_and_sweep(dev: str, tmp_path: Path) -> None:
     st = simulated_station([dev], seed=4)
     out = run_ringdown(st, RingdownConfig(dev), tmp_path / "rd.h5")
-    r = out.results
+    r = results_json(out.results)
     q_cat = device(dev).mode("drive").q_initial
     assert abs(r["q"] / q_cat - 1) < 0.02
     assert abs(r["q"] / r["q_sweep"] - 1) < 0.02

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from labgyro import InterlockError
+from labgyro.run import results_json
 from procedures import SofteningConfig, fit_softening, run_softening, softened_frequency_hz
 from sim_backend import read_truth, read_truth_table, simulated_station
 
@@ -35,18 +36,18 @@ def test_pull_in_estimate_on_cantilever_1(tmp_path: Path) -> None:
     truth = read_truth(out.path, "cantilever-1")
     assert truth is not None
     bench_pull_in = truth["static_pull_in_v"]
-    r = out.results
+    r = results_json(out.results)
     assert abs(r["pull_in_estimate_v"] / bench_pull_in - 1) < 0.10
     assert max(applied) <= 0.8 * bench_pull_in  # never past 80 % of the bench's pull-in
     # the bench's pull-in against the thesis ROM value (45.25 V): the simulated electrode
     # is calibrated to the measured 45.0 V, which is within 1 % of the ROM
     assert abs(bench_pull_in / 45.25 - 1) < 0.15
-    f = np.array(r["f0_vs_vdc"]["f0_hz"])
+    f = np.array(out.f0_vs_vdc["f0_hz"])
     assert np.all(np.diff(f) < 0)  # softening
     at_steps = read_truth_table(out.path, "cantilever-1", "sweeps")  # each step's sweep
     assert at_steps is not None
     assert np.max(np.abs(f - at_steps["f0_hz"])) < 0.5
-    assert len(r["f0_vs_vdc"]["vdc_v"]) == 6
+    assert len(out.f0_vs_vdc["vdc_v"]) == 6
 
 
 def test_refused_above_the_station_margin(tmp_path: Path) -> None:

@@ -22,7 +22,7 @@ import pytest
 from labgyro import InterlockError
 from labgyro.catalog import device
 from labgyro.core import StationConfigError
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from labgyro.station import Station
 from procedures import SpectrumConfig, analyze_spectrum, run_spectrum
 from sim_backend import read_truth, simulated_station
@@ -58,7 +58,7 @@ def outcome(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFac
 
 def test_harmonics_have_the_predicted_amplitudes(outcome: Any) -> None:
     mode, st, out = outcome
-    r = out.results
+    r = results_json(out.results)
     for k in (1, 3, 5):
         assert r[f"{k}w_detected"], k
         want = _predicted_dbm(st, mode, r, k)
@@ -79,7 +79,7 @@ def test_harmonics_have_the_predicted_amplitudes(outcome: Any) -> None:
 
 def test_analyzer_agrees_with_the_hf2_readout(outcome: Any) -> None:
     _, _, out = outcome
-    r = out.results
+    r = results_json(out.results)
     for k in (1, 3, 5):
         assert abs(r[f"{k}w_minus_hf2_db"]) < 0.5, (k, r[f"{k}w_minus_hf2_db"])
     for k in (1, 3):  # 5ω is ~20 dB above the floors: both readouts carry its noise
@@ -89,7 +89,7 @@ def test_analyzer_agrees_with_the_hf2_readout(outcome: Any) -> None:
 
 def test_drive_is_safe_and_at_half_the_resonance(outcome: Any) -> None:
     mode, _, out = outcome
-    r = out.results
+    r = results_json(out.results)
     spec = device(DEVICE)
     assert r["drive_vpp"] < spec.test_drive_vpp
     # the natural frequency under the working drive: recorded with the last line zoom
@@ -109,14 +109,14 @@ def test_run_file_holds_the_traces_and_reanalyses_alike(outcome: Any) -> None:
     assert rf.units["spectrum"] == {"frequency": "Hz", "power": "dBm"}
     ov = rf.data["spectrum"]
     assert ov["frequency"].size == 4001
-    assert ov["frequency"][0] == pytest.approx(0.5 * out.results["f_drive_hz"])
+    assert ov["frequency"][0] == pytest.approx(0.5 * results_json(out.results)["f_drive_hz"])
     for k in (1, 2, 3, 4, 5):
         d = rf.data[f"line_{k}w"]
         assert d["frequency"].size == 1001
         np.testing.assert_allclose(d["power"], out.lines[k].power_dbm, rtol=1e-6)
     again = analyze_spectrum(rf)
     for key in ("3w_power_dbm", "5w_power_dbm", "1w_floor_dbm", "2w_detected", "3w_dbc"):
-        assert again[key] == pytest.approx(out.results[key]), key
+        assert again[key] == pytest.approx(results_json(out.results)[key]), key
     assert rf.results["3w_power_dbm"].units == "dBm"
     # after the run: outputs off, analyzer back in continuous sweep
     assert st.bench.exa.state()["continuous"]

@@ -10,7 +10,7 @@ import pytest
 
 from labgyro import InterlockError
 from labgyro.catalog import device
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from labgyro.station import Station
 from procedures import SweepConfig, analyze_sweep, run_sweep
 from sim_backend import read_truth, simulated_station
@@ -22,7 +22,7 @@ def test_sweep_recovers_the_simulated_resonance(dev_id: str, tmp_path: Path) -> 
     out = run_sweep(st, SweepConfig(dev_id), tmp_path / "s.h5")
     truth = read_truth(out.path, dev_id)
     assert truth is not None
-    r = out.results
+    r = results_json(out.results)
     assert abs(r["f0_hz"] - truth["f0_hz"]) < 0.1
     assert abs(r["q"] / truth["q"] - 1) < 0.02
     assert abs(r["cp_f"] / truth["port_capacitance_f"] - 1) < 0.02
@@ -59,7 +59,7 @@ def test_run_file_layout_and_reanalysis(tmp_path: Path) -> None:
         res = entry["results"]
         assert res["f0_hz"].attrs["units"] == "Hz"
         assert res["cp_f"].attrs["units"] == "F"
-        assert res["f0_hz_error"][()] == pytest.approx(out.results["f0_err_hz"])
+        assert res["f0_hz_error"][()] == pytest.approx(results_json(out.results)["f0_err_hz"])
         assert entry["sample"]["name"][()].decode() == "cantilever-1"
         snap = entry["instrument"]
         assert "hf2li" in snap and "hf2ta" in snap
@@ -67,7 +67,7 @@ def test_run_file_layout_and_reanalysis(tmp_path: Path) -> None:
     rf = read_run(path)
     again = analyze_sweep(rf)
     for key in ("f0_hz", "f0_err_hz", "q", "q_err", "cp_f"):
-        assert again[key] == pytest.approx(out.results[key], rel=1e-9)
+        assert again[key] == pytest.approx(results_json(out.results)[key], rel=1e-9)
 
 
 def test_interlock_refusal_touches_nothing(tmp_path: Path) -> None:
@@ -122,8 +122,8 @@ def test_aged_die_with_its_q_guess(tmp_path: Path) -> None:
     out = run_sweep(st, SweepConfig("crab-leg-2", drive_vpp=0.1, q_guess=q_aged), tmp_path / "a.h5")
     truth = read_truth(out.path, "crab-leg-2")
     assert truth is not None
-    assert abs(out.results["f0_hz"] - truth["f0_hz"]) < 0.1
-    assert abs(out.results["q"] / truth["q"] - 1) < 0.02
+    assert abs(results_json(out.results)["f0_hz"] - truth["f0_hz"]) < 0.1
+    assert abs(results_json(out.results)["q"] / truth["q"] - 1) < 0.02
 
 
 def test_bad_settings_are_rejected_before_the_station_is_used() -> None:

@@ -10,7 +10,7 @@ import pytest
 
 from labgyro import InterlockError
 from labgyro.catalog import device
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from procedures import ThreeOmegaConfig, run_three_omega
 from sim_backend import simulated_station
 
@@ -27,7 +27,7 @@ def test_frequencies_q_and_cp_match_the_catalog(outcome: Any) -> None:
     dev, _, out = outcome
     spec = device(dev)
     for mode in ("drive", "sense"):
-        r = out.results[mode]
+        r = results_json(out.results, groups=(mode,))[mode]
         cat = spec.mode(mode)
         assert abs(r["f0_hz"] - cat.f0_hz) < 0.1, (mode, r["f0_hz"], cat.f0_hz)
         assert abs(r["q"] / cat.q_initial - 1) < 0.03
@@ -40,7 +40,7 @@ def test_motion_stays_small_and_below_the_test_voltage(outcome: Any) -> None:
     dev, _, out = outcome
     spec = device(dev)
     for mode in ("drive", "sense"):
-        r = out.results[mode]
+        r = results_json(out.results, groups=(mode,))[mode]
         assert 0.01 < r["motion_gap_fraction"] < 0.05
         # the catalog's test voltage would swing a high-Q die through its gap: never used
         assert r["drive_vpp"] < spec.test_drive_vpp

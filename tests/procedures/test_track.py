@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from labgyro.analysis import design_pll
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from procedures import TrackConfig, run_track
 from sim_backend import read_truth, simulated_station
 from tests.procedures.conftest import on_track_poll
@@ -19,7 +19,7 @@ from tests.procedures.conftest import on_track_poll
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
     st = simulated_station([dev], seed=1)
     out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
-    r, truth = out.results, read_truth(out.path, dev)
+    r, truth = results_json(out.results), read_truth(out.path, dev)
     assert truth is not None
     assert r["locked"] is True and r["unlocked_s"] == 0.0
     # the truth a PLL locked on a driven mode tracks: its natural frequency with the
@@ -79,8 +79,8 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
     # the designed loop (crossover 10 Hz, 60° margin, its detector filter and update delay)
     # rises to 63 % in pll_step_t63_s (19 ms, i.e. 1/(2π · 8.3 Hz)); the simulated one must
     # do the same within 20 %
-    assert t63 == pytest.approx(out.results["pll_step_t63_s"], rel=0.2), t63
-    assert out.results["pll_bandwidth_hz"] == bw
+    assert t63 == pytest.approx(results_json(out.results)["pll_step_t63_s"], rel=0.2), t63
+    assert results_json(out.results)["pll_bandwidth_hz"] == bw
 
 
 def test_a_lost_lock_suspends_the_track_and_fails_it_when_it_never_comes_back(
@@ -145,7 +145,7 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
     rf = read_run(tmp_path / "l.h5")
     assert len(hit) == 2, hit  # injected, then cleared
     assert rf.status == "completed"
-    assert out.results["unlocked_s"] > 0.0 and out.results["locked"] is False
+    assert out.results["unlocked_s"].value > 0.0 and out.results["locked"].value is False
     susp = read_suspensions(tmp_path / "l.h5")
     assert len(susp) >= 1 and susp[0].outcome == "resumed"
     good = rf.data["track"]["locked"] == 1
@@ -167,8 +167,8 @@ def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(tmp_path: Path
     cfg = TrackConfig(dev, duration_s=0.8, suspend=False)
     on_track_poll(st, cfg.poll_s, during)
     out = run_track(st, cfg, tmp_path / "l.h5")
-    assert out.results["locked"] is False
-    assert out.results["unlocked_s"] > 0.2
+    assert results_json(out.results)["locked"] is False
+    assert results_json(out.results)["unlocked_s"] > 0.2
     rf = read_run(tmp_path / "l.h5")
     assert rf.status == "completed"
     assert rf.data["track"]["locked"][-1] == 0
@@ -193,7 +193,7 @@ def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
     st = simulated_station([dev], seed=2)
     cfg = TrackConfig(dev, duration_s=2.0, bandwidth_hz=5.0, dual=True)
     out = run_track(st, cfg, tmp_path / "d.h5")
-    r, truth = out.results, read_truth(out.path, dev)
+    r, truth = results_json(out.results), read_truth(out.path, dev)
     assert truth is not None and out.freq_sense_hz is not None
     assert r["locked"] is True and r["agc"] is True
     assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.02

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from labgyro.catalog import device
-from labgyro.run import read_run
+from labgyro.run import read_run, results_json
 from labgyro.station import Station
 from procedures import ZeroRateConfig, run_zero_rate
 from sim_backend import simulated_station
@@ -55,7 +55,7 @@ def test_the_die_only_curve_is_the_die_and_thermomechanical_budget(
     st = _quiet_readout_station(dev, seed=1)
     cfg = ZeroRateConfig(dev, duration_s=duration_s, scheme="1w", drive_vpp=drive_vpp, agc=False)
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
-    r = out.results
+    r = results_json(out.results)
     assert r["locked"] is True
     rf = read_run(tmp_path / "z.h5")
     b = rf.data["noise_budget"]
@@ -76,7 +76,7 @@ def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     st = simulated_station([dev], seed=4)
     cfg = ZeroRateConfig(dev, duration_s=30.0, rate_hz=1800.0, poll_s=0.5, scheme="1w")
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
-    r = out.results
+    r = results_json(out.results)
     rf = read_run(tmp_path / "z.h5")
     assert rf.status == "completed"
     d = rf.data["zero_rate"]
@@ -135,7 +135,7 @@ def test_default_3w_run_reports_a_budget_that_matches_its_white_level(tmp_path: 
     st = simulated_station([dev], seed=3)
     cfg = ZeroRateConfig(dev, duration_s=15.0, agc=False)
     out = run_zero_rate(st, cfg, tmp_path / "z.h5")
-    r = out.results
+    r = results_json(out.results)
     assert r["locked"] is True
     assert r["budget_motion_gap_fraction"] == pytest.approx(0.25, rel=0.15)
     assert r["budget_limiting_term"] == "die_flicker"
@@ -245,7 +245,7 @@ def test_transient_fault_suspends_the_recording_and_resumes(
     path = tmp_path / "z.h5"
     out = run_zero_rate(st, cfg, path, progress=faults.progress)
     assert faults.cleared_at is not None
-    r = out.results
+    r = results_json(out.results)
     rf = read_run(path)
     assert rf.status == "completed"
     (susp,) = read_suspensions(path)
