@@ -23,6 +23,7 @@ from procedures import (
     cyclic_rates,
     operating_biases,
     run_rate_table,
+    warnings_list,
 )
 from sim_backend import SimBench, simulated_station
 from tests.procedures.conftest import on_dwell_poll
@@ -221,7 +222,7 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
     assert r["shift_at_max_rate_hz"] == pytest.approx(k * 1500.0)
     for key in ("nonlinearity_ppm_fs", "nonlinearity_pct_output", "hysteresis_hz"):
         assert r[key] is not None and math.isfinite(r[key])
-    assert r["asymmetry_ppm"] is None and r["angular_gain"] is None  # one sign; no sense mode
+    assert math.isnan(r["asymmetry_ppm"]) and math.isnan(r["angular_gain"])  # one sign; no sense
     # the file: steps, series with units, one time base, analysis with the residuals
     rf = read_run(tmp_path / "r.h5")
     assert rf.status == "completed" and rf.procedure == "rate-table"
@@ -290,7 +291,7 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
     assert r["angular_gain"] == pytest.approx(k, rel=0.05)
     # the steps scatter about the split model far beyond their errors (issue 16: chi2 = 4497
     # on 23 dof): the fit says so and its errors are scaled by sqrt(chi2/dof), not +-0.008
-    assert any("split model does not fit" in w for w in r["warnings"]), r["warnings"]
+    assert any("split model does not fit" in w for w in warnings_list(r)), r["warnings"]
     assert 0.03 < r["angular_gain_err"] < 0.15
     # the split's growth at full rate: 2(kΩ/360)²/Δ to first order
     grow = 2 * (k * 1500 / 360) ** 2 / abs(f_s - f_d)
