@@ -44,10 +44,9 @@ import math
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from functools import partial
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
-from zhinst.toolkit import Session
 
 from drivers.zurich._loops import HF2Loops
 from drivers.zurich._types import (
@@ -60,6 +59,9 @@ from drivers.zurich._types import (
     SweepSettings,
 )
 from labgyro.core import Clock, InstrumentError, retry
+
+if TYPE_CHECKING:  # zhinst-toolkit is imported where a session is made (0.6 s of CPU)
+    from zhinst.toolkit import Session
 
 __all__ = ["HF2LI", "READ_ATTEMPTS", "READ_BACKOFF_S", "link_failure"]
 
@@ -215,6 +217,8 @@ class HF2LI:
         """Connect to a real HF2 data server (``Session(host, port, hf2=True)``)."""
 
         def new_session() -> Session:
+            from zhinst.toolkit import Session
+
             return Session(host, port, hf2=True)
 
         try:

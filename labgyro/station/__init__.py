@@ -2,23 +2,9 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from labgyro.station._bench_instruments import DriverInstrument
-from labgyro.station._config import (
-    HF2Config,
-    HotPlateConfig,
-    InstrumentsConfig,
-    LimitsConfig,
-    SoloistCommandsConfig,
-    SoloistConfig,
-    SpectrumAnalyzerConfig,
-    StationConfig,
-    TaborConfig,
-    WiringConfig,
-    dump_station_config,
-    instrument_sections,
-    load_station_config,
-    parse_station_config,
-)
 from labgyro.station._instruments import (
     Instrument,
     InstrumentKind,
@@ -29,6 +15,56 @@ from labgyro.station._instruments import (
     unregister_instrument,
 )
 from labgyro.station._station import Station
+
+if TYPE_CHECKING:
+    from labgyro.station._config import (
+        HF2Config,
+        HotPlateConfig,
+        InstrumentsConfig,
+        LimitsConfig,
+        SoloistCommandsConfig,
+        SoloistConfig,
+        SpectrumAnalyzerConfig,
+        StationConfig,
+        TaborConfig,
+        WiringConfig,
+        dump_station_config,
+        instrument_sections,
+        load_station_config,
+        parse_station_config,
+    )
+
+#: The station-file schema (pydantic models), imported on first use: ``labgyro report`` and
+#: other readers of run files import the station without ever reading a station file.
+_CONFIG_NAMES = frozenset(
+    {
+        "HF2Config",
+        "HotPlateConfig",
+        "InstrumentsConfig",
+        "LimitsConfig",
+        "SoloistCommandsConfig",
+        "SoloistConfig",
+        "SpectrumAnalyzerConfig",
+        "StationConfig",
+        "TaborConfig",
+        "WiringConfig",
+        "dump_station_config",
+        "instrument_sections",
+        "load_station_config",
+        "parse_station_config",
+    }
+)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _CONFIG_NAMES:
+        from labgyro.station import _config
+
+        value = getattr(_config, name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "DriverInstrument",

@@ -25,12 +25,6 @@ from labgyro.catalog import CatalogError, DeviceSpec, device
 from labgyro.core import Clock, InterlockError, StationConfigError, WallClock
 from labgyro.run import RunSubscriber
 from labgyro.station._bench_instruments import HF2Instrument, SoloistInstrument  # registers
-from labgyro.station._config import (
-    StationConfig,
-    WiringConfig,
-    dump_station_config,
-    load_station_config,
-)
 from labgyro.station._instruments import (
     Instrument,
     OpenContext,
@@ -38,8 +32,10 @@ from labgyro.station._instruments import (
     instrument_kinds,
 )
 
-if TYPE_CHECKING:
+if TYPE_CHECKING:  # the station-file schema (pydantic) is imported where a file is read
     from zhinst.toolkit import Session
+
+    from labgyro.station._config import StationConfig, WiringConfig
 
 __all__ = ["Station"]
 
@@ -151,6 +147,8 @@ class Station:
     @classmethod
     def from_file(cls, path: str | os.PathLike[str]) -> Station:
         """Load and validate a station file, then connect to the real instruments."""
+        from labgyro.station._config import load_station_config
+
         cfg = load_station_config(path)
         return cls.connect(cfg, source=os.fspath(path))
 
@@ -366,6 +364,8 @@ class Station:
 
     def snapshot(self) -> dict[str, Any]:
         """Station description plus every instrument setting, in plain types."""
+        from labgyro.station._config import dump_station_config
+
         snap: dict[str, Any] = {
             "station": dump_station_config(self.config),
             "simulated": False,
