@@ -181,7 +181,8 @@ def _speed_report(suite: Suite, run_file: Path | None) -> None:
         Row(
             S0,
             f"`labgyro report` of one run file ({r['file']}, fresh process, best of 2)",
-            f"{r['wall_s']:.1f} s" + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
+            f"{r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU"
+            + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
             "target 2 s",
             f"{r['wall_s'] / 2.0:.2f}",
         )

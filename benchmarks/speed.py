@@ -12,7 +12,8 @@
   lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
-* :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
+* :func:`report_time`: ``labgyro report FILE`` on one of those run files, wall and CPU;
+  target <= 2 s. ``python -m benchmarks.speed report [FILE] [REPEATS]`` runs that row alone.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
   number of tests and workers it ran with; target <= 5 min for the whole suite.
@@ -217,14 +218,36 @@ def procedure_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
 
 
 def report_time(run_file: Path, repeats: int = 2) -> dict[str, Any]:
-    """Best-of-``repeats`` wall time of ``labgyro report FILE`` (a fresh process each)."""
-    best = float("inf")
+    """Best-of-``repeats`` wall and CPU time (user + system: the fair figure on a shared
+    machine) of ``labgyro report FILE``, a fresh process each."""
+    best = best_cpu = float("inf")
     rc = 0
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
-            wall, proc = _wall(_labgyro("report", str(run_file), "--out", f"{tmp}/r{i}"))
-            best, rc = min(best, wall), proc.returncode
-    return {"wall_s": best, "rc": rc, "file": run_file.name}
+            wall, cpu, proc = _timed(_labgyro("report", str(run_file), "--out", f"{tmp}/r{i}"))
+            best, best_cpu, rc = min(best, wall), min(best_cpu, cpu), proc.returncode
+    return {"wall_s": best, "cpu_s": best_cpu, "rc": rc, "file": run_file.name}
+
+
+def _report_row(argv: list[str]) -> None:
+    """``report [FILE] [REPEATS]``: the report row alone, of FILE or of a fresh run file of
+    the first row of :data:`RUNS` (the sweep at its defaults, as ``python -m benchmarks``)."""
+    repeats = int(argv[1]) if len(argv) > 1 else 2
+    with tempfile.TemporaryDirectory() as tmp:
+        if argv:
+            run_file = Path(argv[0])
+        else:
+            f = procedure_speed(RUNS[0], Path(tmp))
+            if "error" in f:
+                print(f"{RUNS[0].procedure}: error {f['error']}", flush=True)
+                return
+            run_file = Path(f["file"])
+        r = report_time(run_file, repeats)
+    print(
+        f"labgyro report of one run file ({r['file']}, fresh process, best of {repeats}): "
+        f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, exit {r['rc']}",
+        flush=True,
+    )
 
 
 def suite_time(path: Path = SUITE_FILE) -> dict[str, Any] | None:
@@ -237,7 +260,11 @@ def suite_time(path: Path = SUITE_FILE) -> dict[str, Any] | None:
 
 def _main(argv: list[str]) -> None:
     """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
-    print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio."""
+    print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio;
+    ``report [FILE] [REPEATS]`` runs the report row alone (:func:`_report_row`)."""
+    if argv[:1] == ["report"]:
+        _report_row(argv[1:])
+        return
     wanted = [a.split(":") for a in argv]
     rows = [
         r

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from benchmarks import overhead, precision, throughput
 from benchmarks.__main__ import Row, Suite
@@ -127,3 +128,24 @@ def test_zero_rate_recording_row_runs_its_child() -> None:
 
     fig = zero_rate.recording("cantilever-1", 2.0)
     assert fig["lab_s"] > 2.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
+
+
+def test_report_row_alone_gives_wall_and_cpu(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``python -m benchmarks.speed report FILE 1``: the report row of one run file, its
+    wall and CPU time (the row of RESULTS.md, run alone)."""
+    from benchmarks import speed
+    from procedures import SweepConfig, run_sweep
+    from sim_backend import simulated_station
+
+    st = simulated_station(["cantilever-1"], seed=2)
+    try:
+        run_sweep(st, SweepConfig("cantilever-1", points=41, q_guess=300.0), tmp_path / "s.h5")
+    finally:
+        st.close()
+    speed._main(["report", str(tmp_path / "s.h5"), "1"])
+    line = capsys.readouterr().out.strip()
+    assert line.startswith("labgyro report of one run file (s.h5, fresh process, best of 1): ")
+    wall, cpu = (float(x.split(" s ")[0]) for x in line.split(": ", 1)[1].split(", ")[:2])
+    assert line.endswith("exit 0") and cpu > 0 and wall > 0
