@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from labgyro.core import StationConfigError, dumps_strict
-from labgyro.run import Resume
+from labgyro.run import Resume, json_error_key
 from labgyro.station import Station
 from procedures._registry import get_procedure, param
 from procedures._shared_options import shared
@@ -442,9 +442,8 @@ def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | N
 
 
 def _err_key(key: str) -> str:
-    """The error's key as :func:`procedures.blocks.plain_results` names it."""
-    stem = key.removesuffix("_hz").removesuffix("_f")
-    return f"{stem}_err{key[len(stem) :]}"
+    """The error's key as the JSON form of results names it (:func:`labgyro.run.results_json`)."""
+    return json_error_key(key)
 
 
 #: Summary kinds: the simulator builds its die from the catalog value (agreement checks the

@@ -28,6 +28,7 @@ __all__ = [
     "RunFile",
     "error_partner",
     "iso_time",
+    "json_error_key",
     "open_run_file",
     "read_results",
     "read_run",
@@ -60,7 +61,7 @@ class Result:
 _ERR_BEFORE = ("_hz", "_f", "_v")
 
 
-def _error_key(name: str) -> str:
+def json_error_key(name: str) -> str:
     """The JSON key of the error of result ``name``: ``f0_hz`` -> ``f0_err_hz``,
     ``cp_f`` -> ``cp_err_f``, ``pull_in_estimate_v`` -> ``pull_in_estimate_err_v``, any
     other ``x`` -> ``x_err``."""
@@ -96,7 +97,7 @@ def results_json(results: Mapping[str, Result], *, groups: Iterable[str] = ()) -
             target, key = out.setdefault(head, {}), name[len(head) + 1 :]
         target[key] = r.value
         if r.error is not None:
-            target[_error_key(key)] = r.error
+            target[json_error_key(key)] = r.error
     return out
 
 
