@@ -28,6 +28,7 @@ from labgyro.run import (
     SafeStateTarget,
     read_run,
     read_tree,
+    results_json,
     write_tree,
 )
 
@@ -574,3 +575,43 @@ def test_run_lifecycle_guards(tmp_path: Path) -> None:
     assert station.calls.count("safe_state") == 1
     with pytest.raises(ValueError, match="flush_interval_s"):
         make_run(tmp_path / "neg.nxs", flush_interval_s=-1.0)
+
+
+def test_run_results_are_what_read_run_gives(tmp_path: Path) -> None:
+    """``Run.results``: the file's results read back after each write (an error stored as
+    its own result paired, a NaN error dropped), the same after close as ``read_run``."""
+    with make_run(tmp_path / "r.h5") as run:
+        run.write_results({"f0_hz": Result(40000.5, "Hz", 0.02), "n": Result(3, None)})
+        assert run.results["f0_hz"] == Result(40000.5, "Hz", 0.02)
+        run.write_results(
+            {
+                "tcf_ppm_per_c": Result(-1.6, "ppm/degC"),
+                "tcf_err_ppm_per_c": Result(0.1, "ppm/degC"),
+                "gain": Result(float("nan"), None, float("nan")),
+            }
+        )
+    live = run.results
+    assert live["tcf_ppm_per_c"] == Result(-1.6, "ppm/degC", 0.1)  # paired as read_run does
+    assert live["gain"].error is None and live["n"] == Result(3, None)
+    stored = read_run(tmp_path / "r.h5").results
+    assert set(live) == set(stored)
+    assert all(live[k] == stored[k] for k in stored if k != "gain")
+
+
+def test_results_json_names_errors_and_nests_groups() -> None:
+    res = {
+        "f0_hz": Result(1.0, "Hz", 0.1),
+        "cp_f": Result(2e-12, "F", 1e-15),
+        "pull_in_estimate_v": Result(45.0, "V", 0.5),
+        "q": Result(1800.0, "1", 20.0),
+        "locked": Result(True, None),
+        "drive_f0_hz": Result(3.0, "Hz", 0.3),
+    }
+    assert results_json(res) == {
+        "f0_hz": 1.0, "f0_err_hz": 0.1, "cp_f": 2e-12, "cp_err_f": 1e-15,
+        "pull_in_estimate_v": 45.0, "pull_in_estimate_err_v": 0.5, "q": 1800.0, "q_err": 20.0,
+        "locked": True, "drive_f0_hz": 3.0, "drive_f0_err_hz": 0.3,
+    }  # fmt: skip
+    nested = results_json(res, groups=("drive", "sense"))
+    assert nested["drive"] == {"f0_hz": 3.0, "f0_err_hz": 0.3} and "sense" not in nested
+    assert "drive_f0_hz" not in nested
