@@ -51,7 +51,7 @@ from pathlib import Path
 from typing import Any
 
 from labgyro.core import StationConfigError, dumps_strict
-from labgyro.run import Resume
+from labgyro.run import Resume, json_error_key
 from labgyro.station import Station
 from procedures._registry import get_procedure, param
 from procedures._shared_options import shared
@@ -313,7 +313,7 @@ def _run_step(
         extra = {"resume": True} if again.get("resumed") else {}
         result = spec.run(station, c, path, progress=prog, **extra)
         for rec in recs:
-            rec["results"] = spec.results_of(result, rec["device"])
+            rec["results"] = spec.plain_results(result, rec["device"])
             rec["status"] = "completed"
     except KeyboardInterrupt:
         for rec in recs:
@@ -452,9 +452,8 @@ def _value(results: dict[str, Any], *keys: str) -> tuple[float | None, float | N
 
 
 def _err_key(key: str) -> str:
-    """The error's key as :func:`procedures.blocks.plain_results` names it."""
-    stem = key.removesuffix("_hz").removesuffix("_f")
-    return f"{stem}_err{key[len(stem) :]}"
+    """The error's key as the JSON form of results names it (:func:`labgyro.run.results_json`)."""
+    return json_error_key(key)
 
 
 #: Summary kinds: the simulator builds its die from the catalog value (agreement checks the

@@ -41,7 +41,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -59,10 +58,8 @@ from procedures.blocks import (
     gap_fraction_3w,
     locate,
     open_run,
-    plain_results,
     sweep_stream,
     warning_results,
-    warnings_list,
     wiring_probe,
 )
 
@@ -136,7 +133,8 @@ class MatchModesOutcome:
     """Results and the file."""
 
     path: Path
-    results: dict[str, Any]
+    results: dict[str, Result]
+    """Everything in the file's ``/entry/results``, as :func:`labgyro.run.read_run` gives it."""
 
 
 def softening_hz_per_v2(spec: DeviceSpec, electrode: str) -> float:
@@ -392,7 +390,4 @@ def run_match_modes(
             results.update(warning_results([_comb_note(spec.id, electrode, sp0.split_hz, lw)]))
         run.write_results(results)
         report(1.0, f"split {sp.split_hz:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")
-    plain = plain_results(results)
-    if comb:  # the warnings as a list, as every procedure's outcome gives them
-        plain["warnings"] = warnings_list(plain)
-    return MatchModesOutcome(Path(out_path), plain)
+    return MatchModesOutcome(Path(out_path), run.results)
