@@ -431,7 +431,7 @@ def analyze_softening(run_file: RunFile) -> dict[str, Any]:
             "f0_unbiased_hz": f0,
             "f0_unbiased_err_hz": f0_err,
             "softening_hz_per_v2": s,
-            "softening_err_hz_per_v2": s_err,
+            "softening_hz_per_v2_err": s_err,  # json_error_key, as the run prints it
             "warnings": [comb_warning(str(run_file.sample.get("id", "")), (s, s_err), v_top)],
             "f0_vs_vdc": {"vdc_v": d["vdc"].tolist(), "f0_hz": d["f0"].tolist()},
         }

@@ -11,6 +11,7 @@ import pytest
 from labgyro.run import read_run, results_json
 from procedures import MatchModesConfig, run_match_modes
 from procedures._match_modes import softening_hz_per_v2
+from procedures.blocks import warnings_list
 from sim_backend import simulated_station
 
 DEV = "cantilever-1"
@@ -80,7 +81,8 @@ def test_a_comb_die_is_not_tuned_and_says_why(tmp_path: Path) -> None:
     is measured, nothing is iterated, and the run completes unconverged with a warning."""
     st = simulated_station(["crab-leg-2"], seed=2)
     out = run_match_modes(st, MatchModesConfig("crab-leg-2", avg_tc=5.0), tmp_path / "c.h5")
-    r = out.results
+    r = results_json(out.results)
+    r["warnings"] = warnings_list(r)
     assert r["converged"] is False and r["iterations"] == 0 and r["tune_vdc_v"] == 0.0
     assert r["tuned_electrode"] == "bottom"
     assert r["split_hz"] == pytest.approx(17271.0 - 17283.0, abs=0.2)

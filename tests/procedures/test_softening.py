@@ -60,16 +60,20 @@ def test_refused_above_the_station_margin(tmp_path: Path) -> None:
 def test_a_comb_axis_reports_its_measured_shift_and_no_pull_in(tmp_path: Path) -> None:
     """crab-leg-2 drives with a comb (catalog): the ladder is measured, the resonance does not
     move with the bias, and the run reports no pull-in estimate, with a warning saying why."""
-    from labgyro.run import read_run
+    from labgyro.run import read_run, results_json
+    from procedures.blocks import warnings_list
 
     st = simulated_station(["crab-leg-2"], seed=4)
     out = run_softening(st, SofteningConfig("crab-leg-2", steps=4, points=81), tmp_path / "c.h5")
-    r = out.results
+    r = results_json(out.results)
+    r["warnings"] = warnings_list(r)
     assert np.isnan(r["pull_in_estimate_v"])
-    shift, err = r["softening_hz_per_v2"], r["softening_err_hz_per_v2"]
+    shift, err = out.results["softening_hz_per_v2"].value, out.results["softening_hz_per_v2"].error
+    assert err is not None
     assert 0 < err < 1e-3 and abs(shift) < 4 * err  # a plate of 15 V: -11 Hz/V² at the start
     assert r["f0_unbiased_hz"] == pytest.approx(17283.0, abs=5 * r["f0_unbiased_err_hz"] + 0.01)
-    assert len(r["f0_vs_vdc"]["vdc_v"]) == 4 and max(r["f0_vs_vdc"]["vdc_v"]) == pytest.approx(9.0)
+    vdc_v = out.f0_vs_vdc["vdc_v"]
+    assert len(vdc_v) == 4 and max(vdc_v) == pytest.approx(9.0)
     assert "comb" in r["warnings"][0] and "no pull-in" in r["warnings"][0]
     rf = read_run(out.path)
     assert rf.status == "completed" and "comb" in str(rf.results["warnings"].value)
