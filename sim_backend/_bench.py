@@ -131,6 +131,7 @@ class SimBench:
         self.seed = seed
         self.rng = np.random.default_rng(seed)
         self._truth_memo: dict[str, tuple[Any, DieTruth]] = {}
+        self._truth_rest_memo: dict[int, tuple[Any, Any]] = {}
         self.tabor = tabor or TaborStage()
         self.q_state = q_state
         self.dies: dict[str, GyroDie] = {}
@@ -501,12 +502,30 @@ class SimBench:
         self._truth_memo[device_id] = (key, row)
         return row
 
+    def _truth_at_rest(
+        self, die: GyroDie, drives: dict[str, ElectrodeDrive]
+    ) -> tuple[tuple[float, float], tuple[float, float], dict[str, float]]:
+        """The part of a die's truth its motion does not change: the natural and damped
+        mode frequencies and the static state, reused while the drive, rate, temperature,
+        contact and model are the same (a recording's polls ask at every row)."""
+        m = die.model
+        key = (id(m), tuple(sorted(drives.items())), die.rate_dps, die.temp_c, die.contact)
+        hit = self._truth_rest_memo.get(id(die))
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        u_static, _ = m.static_state(drives, contact=die.contact)
+        value = (
+            m.mode_frequencies_hz(drives, die.rate_dps),
+            m.mode_frequencies_hz(drives, die.rate_dps, damped=True),
+            dict(u_static),
+        )
+        self._truth_rest_memo[id(die)] = (key, value)
+        return value
+
     def _truth(self, die: GyroDie, drives: dict[str, ElectrodeDrive]) -> DieTruth:
         m = die.model
         p = m.params
-        f_drive, f_sense = m.mode_frequencies_hz(drives, die.rate_dps)
-        fd_damped, fs_damped = m.mode_frequencies_hz(drives, die.rate_dps, damped=True)
-        u_static, _ = m.static_state(drives, contact=die.contact)
+        (f_drive, f_sense), (fd_damped, fs_damped), u_static = self._truth_at_rest(die, drives)
         dk = m.amplitude_springs(drives, u_static, dominant_amplitudes(die.x))
         fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         f_plus, f_minus = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)

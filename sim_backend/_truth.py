@@ -13,7 +13,9 @@ found. Procedures know nothing of it.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
@@ -131,11 +133,13 @@ class TruthRecorder:
     results always are.
 
     The rows of a recording's polls are taken at each poll but written to the file in
-    batches of ``batch_rows`` (:meth:`Run.write_table_rows`: one HDF5 resize per column
-    instead of ~100 HDF5 calls per row, which made the truth cost more than the simulation
-    of a 0.5 s poll), and whatever is pending when the run writes results or closes. A
-    process killed mid-run therefore loses at most the last ``batch_rows - 1`` truth rows of
-    each table (at the 0.25 s interval: 16 s of lab time), never a measurement.
+    batches (:meth:`Run.write_table_rows`: one HDF5 resize per column instead of ~100 HDF5
+    calls per row, which made the truth cost more than the simulation of a 0.5 s poll):
+    when ``max_pending_wall_s`` of wall time has passed since the table's last write (the
+    run's own flush interval: the truth is as durable as the data), when ``batch_rows``
+    are pending, and whatever is pending when the run writes results or closes. A process
+    killed mid-run therefore loses at most the truth rows of the last wall second (and of
+    the run's unflushed data), never a flushed measurement.
 
     Parameters
     ----------
@@ -146,17 +150,20 @@ class TruthRecorder:
     batch_rows : int
         Rows of one table taken before they are written (1: every row at once).
     max_pending_s : float
-        Lab time after which the pending rows of a table are written even if the batch is
-        not full; a row taken this long after the table's previous one (a sparse recording,
+        Lab time: a row taken this long after the table's previous one (a sparse recording,
         e.g. a thermal plateau's) is written at once, so a killed run keeps it.
+    max_pending_wall_s : float
+        Wall time after which the pending rows of a table are written even if the batch is
+        not full (1 s: the run's flush interval, the durability promise of its data).
     """
 
     def __init__(
         self,
         bench: SimBench,
         min_interval_s: float = 0.25,
-        batch_rows: int = 64,
+        batch_rows: int = 4096,
         max_pending_s: float = 5.0,
+        max_pending_wall_s: float = 1.0,
     ) -> None:
         if int(batch_rows) < 1:
             raise ValueError(f"batch_rows must be at least 1, got {batch_rows!r}")
@@ -164,6 +171,8 @@ class TruthRecorder:
         self.min_interval_s = float(min_interval_s)
         self.batch_rows = int(batch_rows)
         self.max_pending_s = float(max_pending_s)
+        self.max_pending_wall_s = float(max_pending_wall_s)
+        self._written_wall: dict[tuple[int, str], float] = {}  # (run, table) -> last write
         self._last: dict[tuple[int, str], float] = {}
         self._taken: dict[tuple[int, str], float] = {}  # (run, table) -> its last row's time
         self._pending: dict[tuple[int, str], tuple[Any, list[dict[str, Any]]]] = {}
@@ -184,6 +193,9 @@ class TruthRecorder:
             self.flush(event.run)
             self._last = {k: v for k, v in self._last.items() if k[0] != id(event.run)}
             self._taken = {k: v for k, v in self._taken.items() if k[0] != id(event.run)}
+            self._written_wall = {
+                k: v for k, v in self._written_wall.items() if k[0] != id(event.run)
+            }
 
     def _rows(self, run: Any) -> dict[str, dict[str, Any]]:
         """Device -> its present truth row (with the run's ``time_s``)."""
@@ -199,8 +211,8 @@ class TruthRecorder:
             self._taken[(id(run), path)] = row["time_s"]
             rows.append(row)
             sparse = previous_s is None or row["time_s"] - previous_s >= self.max_pending_s
-            age_s = row["time_s"] - rows[0]["time_s"]
-            if sparse or len(rows) >= self.batch_rows or age_s >= self.max_pending_s:
+            waited_s = time.monotonic() - self._written_wall.get((id(run), path), -math.inf)
+            if sparse or len(rows) >= self.batch_rows or waited_s >= self.max_pending_wall_s:
                 self._write(run, path, rows)
 
     def _write(self, run: Any, path: str, rows: list[dict[str, Any]]) -> None:
@@ -208,6 +220,7 @@ class TruthRecorder:
         if rows:
             run.write_table_rows(path, rows, units={**DieTruth.units(), "time_s": "s"})
             rows.clear()
+            self._written_wall[(id(run), path)] = time.monotonic()
 
     def flush(self, run: Any) -> None:
         """Write every truth row of ``run`` taken and not yet written."""

@@ -226,11 +226,14 @@ class DataStream:
         self._fields = tuple(fields)
         self._names = {f.name for f in self._fields}
         self._n = int(n_rows)
+        self._written = int(n_rows)  # rows in the file; the rest wait in ``_pending``
+        self._name = str(group.name).rsplit("/", 1)[-1]  # (an HDF5 call per look-up)
+        self._pending: list[dict[str, np.ndarray]] = []
 
     @property
     def name(self) -> str:
         """Name of the NXdata group."""
-        return str(self._group.name).rsplit("/", 1)[-1]
+        return self._name
 
     @property
     def fields(self) -> tuple[Field, ...]:
@@ -254,7 +257,21 @@ class DataStream:
             raise KeyError(f"{self.name}: no field {name!r}")
         with self._run._atomic():
             self._run._require_running(f"read {self.name!r}")
+            self._write_pending()
             return np.asarray(self._group[name][: self._n])
+
+    def _write_pending(self) -> None:
+        """Write the rows appended since the last write to the datasets (one resize and one
+        write per column, whatever the number of appends); the caller holds the run's lock
+        and turns a failing write into :class:`RunWriteError`."""
+        if not self._pending:
+            return
+        if len(self._pending) == 1:
+            merged = self._pending[0]
+        else:
+            merged = {n: np.concatenate([p[n] for p in self._pending]) for n in self._pending[0]}
+        self._written = append_columns(self._group, merged, self._written)
+        self._pending.clear()
 
     def flag_partial(self, keep: ArrayLike, reason: str) -> int:
         """Flag the rows from the first one ``keep`` (a boolean mask over :meth:`read`'s
@@ -276,10 +293,14 @@ class DataStream:
     def append(self, **columns: ArrayLike) -> None:
         """Append rows: one keyword per field, all of the same length (scalars count as 1).
 
-        The datasets are extended in place, then :meth:`Run.flush` is called (which flushes
-        only when ``flush_interval_s`` of wall time has passed since the last flush). An
-        append is an implicit checkpoint: once the rows are written, a pending stop request
-        raises :class:`StopRequested` (once per run; see the module docs).
+        The rows are kept in memory and written to the datasets when the run flushes
+        (:meth:`Run.flush`, called here: it writes and flushes only when
+        ``flush_interval_s`` of wall time has passed since the last flush; always when the
+        run closes, and before :meth:`read`): one resize and one write per column for all
+        the appends of that interval, and the same values in the file, at the same
+        durability (a killed process keeps every row up to the last flush). An append is an
+        implicit checkpoint: once the rows are taken, a pending stop request raises
+        :class:`StopRequested` (once per run; see the module docs).
 
         Raises
         ------
@@ -308,7 +329,8 @@ class DataStream:
         if n_new:
             with self._run._atomic():
                 self._run._check_space(sum(int(a.nbytes) for a in arrays.values()))
-                self._n = append_columns(self._group, arrays, self._n)
+                self._pending.append(arrays)
+                self._n += n_new
             self._run._notify(RunEvent("append", self._run, name=self.name, data=arrays))
         self._run.flush()
         self._run._implicit_checkpoint(f"after appending to {self.name!r}")
@@ -412,6 +434,9 @@ class Run:
         #: the first failed write (disk full, I/O error): every later write is refused
         self._write_error: RunWriteError | None = None
         self._pending_bytes = 0  # appended since the last flush (what the flush will write)
+        #: the write error raised by the space check (the library never failed): the rows
+        #: kept before it still fit in the reserve, and are written when the run closes
+        self._space_error: RunWriteError | None = None
         # (reason, source, elapsed_s) of the first stop request; set without a lock (the
         # SIGINT handler may set it while the main thread holds any lock)
         self._stop: tuple[str, str, float] | None = None
@@ -447,9 +472,12 @@ class Run:
 
     @property
     def entry(self) -> h5py.Group:
-        """The open ``/entry`` group (only while running)."""
+        """The open ``/entry`` group (only while running), every appended row written to it
+        (a direct reader sees what :meth:`DataStream.read` sees)."""
         if self._file is None or self._status != "running":
             raise RunStateError(f"run file {self._path} is not open (status {self._status})")
+        with self._atomic():
+            self._write_streams()
         return self._file["entry"]
 
     @property
@@ -676,6 +704,13 @@ class Run:
             _log.error("run file %s: disk reserve released to finish the file", self._path)
         try:
             with self._locked():
+                if self._file is not None and self._write_error in (None, self._space_error):
+                    # the rows kept since the last flush (counted by the space check)
+                    self._write_streams()
+        except Exception as err:
+            errors.append(err)
+        try:
+            with self._locked():
                 if self._opened:
                     self._notify(RunEvent("close", self, status=status))
                 if self._file is not None:
@@ -761,13 +796,18 @@ class Run:
         self._pending_bytes += n_bytes
         left = self._space_left_bytes() - self._pending_bytes
         if left < LOW_SPACE_BYTES:
-            raise self._on_write_error(
+            self._pending_bytes -= n_bytes  # not kept
+            first = self._write_error is None
+            err = self._on_write_error(
                 OSError(
                     errno.ENOSPC,
                     f"{max(left, 0) // 1024} KiB left on the disk of {self._path.parent}, "
                     f"under the {LOW_SPACE_BYTES // 1024} KiB needed to finish the file",
                 )
             )
+            if first:
+                self._space_error = err
+            raise err
 
     def _on_write_error(self, err: BaseException) -> RunWriteError:
         """Record the first failed write; the error that stops the run."""
@@ -997,17 +1037,25 @@ class Run:
 
         With ``force`` the file is flushed at once. Does nothing when the file is not open.
         """
-        with self._lock:
+        with self._locked():
             if self._file is None or self._write_error is not None:
                 return
             now = time.monotonic()
             if force or now - self._last_flush >= self._flush_interval_s:
                 try:
+                    self._write_streams()
                     self._file.flush()
                 except (OSError, RuntimeError) as err:
+                    if isinstance(err, LabgyroError):
+                        raise
                     raise self._on_write_error(err) from err
                 self._last_flush = now
                 self._pending_bytes = 0
+
+    def _write_streams(self) -> None:
+        """Write every stream's rows kept since the last flush (the caller holds the lock)."""
+        for stream in self._streams.values():
+            stream._write_pending()
 
     def create_data(
         self,

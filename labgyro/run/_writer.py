@@ -626,15 +626,29 @@ def _table_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
     return group
 
 
-def _cast_cell(path: str, col: str, ds: h5py.Dataset, value: Any, dtype: np.dtype[Any]) -> Any:
-    """``value`` as stored in the existing column ``ds`` (TypeError if it does not fit)."""
-    if h5py.check_string_dtype(ds.dtype) is not None:
+def _cast_cell(
+    path: str, col: str, ds_dtype: np.dtype[Any], text: bool, value: Any, dtype: np.dtype[Any]
+) -> Any:
+    """``value`` as stored in an existing column of dtype ``ds_dtype`` (``text``: a string
+    column; TypeError if it does not fit)."""
+    if text:
         if dtype is not STR_DTYPE:
             raise TypeError(f"table {path!r}: column {col!r} holds text, got {value!r}")
         return value
-    if dtype is STR_DTYPE or not np.can_cast(dtype, ds.dtype, casting="same_kind"):
-        raise TypeError(f"table {path!r}: column {col!r} of dtype {ds.dtype} cannot hold {value!r}")
+    if dtype is STR_DTYPE or not np.can_cast(dtype, ds_dtype, casting="same_kind"):
+        raise TypeError(f"table {path!r}: column {col!r} of dtype {ds_dtype} cannot hold {value!r}")
     return value
+
+
+def _column_values(
+    path: str, col: str, ds: h5py.Dataset, cells: Sequence[tuple[Any, np.dtype[Any]]]
+) -> np.ndarray:
+    """The cells of one column as the array its dataset ``ds`` stores (TypeError if one
+    does not fit); the dataset's dtype is read once per column, not once per cell."""
+    ds_dtype = ds.dtype
+    text = h5py.check_string_dtype(ds_dtype) is not None
+    values = [_cast_cell(path, col, ds_dtype, text, *cell) for cell in cells]
+    return np.array(values, dtype=object if text else ds_dtype)
 
 
 def append_table_row(
@@ -734,12 +748,13 @@ def append_table_rows(
                 f"table {path!r}: rows with the columns {sorted(cells)} and {sorted(other)}"
             )
     datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
-    columns = {c: [_cast_cell(path, c, ds, *r[c]) for r in cell_rows] for c, ds in datasets.items()}
+    columns = {
+        c: _column_values(path, c, ds, [r[c] for r in cell_rows]) for c, ds in datasets.items()
+    }
     n = int(next(iter(datasets.values())).shape[0])
     m = len(cell_rows)
     for col, values in columns.items():
         ds = datasets[col]
         ds.resize((n + m,))
-        text = h5py.check_string_dtype(ds.dtype) is not None
-        ds[n : n + m] = np.array(values, dtype=object if text else ds.dtype)
+        ds[n : n + m] = values
     return n + m

@@ -371,13 +371,17 @@ class FastLoop:
     def _clip_state(self, d_input: np.ndarray) -> tuple[np.ndarray, bool]:
         """Per plan demodulator, what the ADC's clipping leaves of its input's fundamental
         (:meth:`SimHF2LI.clip_factor`, which also latches the overload flag), and whether
-        an input's peak is above :data:`NEAR_RANGE` of its range (then chunks of
-        :data:`CLIP_WATCH_S`, of :data:`CLIP_CHUNK_S` while it clips)."""
+        an input is near its range (then chunks of :data:`CLIP_WATCH_S`, of
+        :data:`CLIP_CHUNK_S` while it clips): whether it would reach the range were the
+        motion ``1/NEAR_RANGE`` times larger. A motional signal is near from
+        :data:`NEAR_RANGE` of the range on; a steady feedthrough (the 3ω drive's 1ω line,
+        ~90 % of the range) is not near while the motion's share leaves that margin."""
         hf2 = self.hf2
         v = hf2.nodes.values
         factor = {i: hf2.clip_factor(i) for i in (0, 1)}
         near = any(
-            factor[i] < 1.0 or hf2.input_peak_v(i) >= NEAR_RANGE * float(v[f"sigins/{i}/range"])
+            factor[i] < 1.0
+            or hf2.input_peak_v(i, motion_scale=1.0 / NEAR_RANGE) >= float(v[f"sigins/{i}/range"])
             for i in set(d_input.tolist()) & {0, 1}
         )
         return np.array([factor.get(int(i), 1.0) for i in d_input]), near

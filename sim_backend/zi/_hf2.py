@@ -489,10 +489,14 @@ class SimHF2LI:
         self._publish_overload()
 
     # ------------------------------------------------------------------ input range
-    def input_peak_v(self, inp: int) -> float:
+    def input_peak_v(self, inp: int, motion_scale: float = 1.0) -> float:
         """Peak voltage at signal input ``inp`` now: the HF2TA gain times the sum of the
         port-current lines' peak amplitudes of every die wired there (an upper bound of the
-        waveform's peak, reached when the lines align)."""
+        waveform's peak, reached when the lines align).
+
+        ``motion_scale`` scales the dies' tone envelopes first: the peak the input would
+        have were the motion that many times larger (the feedthrough lines unchanged).
+        """
         g = self.transimpedance_v_per_a(inp)
         if g == 0.0:
             return 0.0
@@ -511,11 +515,12 @@ class SimHF2LI:
                 self._peak_cache[key] = u
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
-            mag = np.abs(att.die.x)
+            x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
+            mag = np.abs(x)
             level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
             hit = self._peak_cache.get((key, level))
             if hit is None:
-                hit = _waveform_peak(*model.line_values(drives, u, att.die.x, len(self.oscs)))
+                hit = _waveform_peak(*model.line_values(drives, u, x, len(self.oscs)))
                 if len(self._peak_cache) > 512:
                     self._peak_cache.clear()
                 self._peak_cache[(key, level)] = hit
