@@ -172,6 +172,37 @@ def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
     return first
 
 
+def _speed_in_process(suite: Suite, quick: bool, out_dir: Path) -> None:
+    """One row per closed-loop or streaming procedure run in process (issue 19)."""
+    runs = speed.IN_PROCESS_RUNS
+    if quick:
+        runs = tuple(r for r in runs if r.procedure == "zero-rate")[:1]
+    for run in runs:
+        cmd = "" if run.procedure == "characterize" else "run "
+        label = (
+            f"in process: `labgyro {cmd}{run.procedure} --sim {' '.join(run.args)}` "
+            f"({run.settings})"
+        )
+        r = speed.in_process_speed(run, out_dir)
+        if "error" in r:
+            suite.add(Row(S0, label, f"error: {r['error']}"))
+            continue
+        target = ">= 500x (streaming)" if run.procedure == "zero-rate" else ">= 200x"
+        steps = f"; by step: {speed.steps_text(r['steps'])}" if r.get("steps") else ""
+        suite.add(
+            Row(
+                S0,
+                label,
+                f"{r['lab_s']:.0f} s lab in {r['cpu_s']:.1f} s CPU, {r['wall_s']:.1f} s wall "
+                f"(status {r['status']})",
+                "wall clock (1x)",
+                f"{_g(r['cpu_ratio'], 3)}x CPU, {_g(r['ratio'], 3)}x wall",
+                f"target {target}; the run alone (imports done before it); "
+                f"{run.note or 'full run'}{steps}",
+            )
+        )
+
+
 def _speed_report(suite: Suite, run_file: Path | None) -> None:
     if run_file is None:
         suite.add(Row(S0, "report time", "skipped: no completed run file above"))
@@ -217,6 +248,7 @@ def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SU
             files[0] = _speed_procedures(suite, quick, Path(tmp))
 
         suite.guard(S0, "procedures", procedures)
+        suite.guard(S0, "in process", lambda: _speed_in_process(suite, quick, Path(tmp)))
         suite.guard(S0, "report", lambda: _speed_report(suite, files[0]))
     suite.guard(S0, "test suite", lambda: _speed_suite(suite, suite_file))
 

@@ -12,6 +12,13 @@
   lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
+* :func:`in_process_speed`: the same command run in process (a child that imports the CLI
+  and the simulator first, then times ``labgyro.cli.main``: the start-up left out, as a
+  campaign or a script calling the procedures pays it once), lab s per CPU s of the run
+  (``time.process_time`` of the child: the fair figure on a shared machine) and per wall
+  s; for ``characterize`` each step's CPU from its ``index.json`` (:data:`IN_PROCESS_RUNS`,
+  ``python -m benchmarks.speed --in-process [PROCEDURE[:SETTINGS] ...]``); target >= 200x,
+  streaming (zero-rate) >= 500x.
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files; target <= 2 s.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -31,14 +38,17 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "IN_PROCESS_RUNS",
     "QUICK_RUNS",
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
     "import_cpu",
+    "in_process_speed",
     "procedure_speed",
     "report_time",
     "startup",
+    "steps_text",
     "suite_time",
 ]
 
@@ -121,6 +131,88 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
         "60 s of the 3 h, 3w with the amplitude PID (AGC)",
     ),
 )
+
+
+#: The closed-loop and streaming rows of issue 19 run in process (:func:`in_process_speed`):
+#: track, rate table (default and the thesis-faithful circular cycle), zero-rate (3ω
+#: default and with the amplitude PID) and the default characterize.
+IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = tuple(
+    r
+    for r in RUNS
+    if r.procedure in ("track", "rate-table", "zero-rate", "characterize")
+    and not (r.procedure == "track" and r.settings == "thesis-faithful")
+) + (
+    ProcedureRun(
+        "zero-rate",
+        "default",
+        (*_C1, "--duration-s", "3600"),
+        "1 h of the 3 h (the lock's sweeps amortised as in the full record)",
+    ),
+)
+
+_IN_PROCESS_CHILD = """
+import json, sys, time
+from pathlib import Path
+import labgyro.cli._run, sim_backend, sim_backend.zi._fastkernel  # the start-up, not timed
+from labgyro.cli import main
+from labgyro.run import read_run
+out, argv = Path(sys.argv[1]), sys.argv[2:]
+c0, w0 = time.process_time(), time.perf_counter()
+rc = main(argv)
+cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+files = sorted(out.glob("*.h5")) if out.is_dir() else ([out] if out.exists() else [])
+runs = [read_run(f) for f in files]
+steps = []
+if (out / "index.json").is_file():
+    index = json.loads((out / "index.json").read_text())
+    for rec in index.get("steps", []):
+        steps.append({k: rec.get(k) for k in ("step", "lab_time_s", "cpu_time_s", "wall_time_s")})
+print(json.dumps({"rc": rc, "cpu_s": cpu, "wall_s": wall,
+                  "lab_s": sum(float(r.duration_s or 0.0) for r in runs),
+                  "status": "/".join(sorted({r.status for r in runs})), "steps": steps}))
+"""
+
+
+def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
+    """Run ``labgyro run PROCEDURE --sim ARGS`` in process, in a fresh child that imports
+    first; lab s per CPU s and per wall s of the run alone.
+
+    Returns ``lab_s``, ``cpu_s``, ``wall_s`` (the run, start-up excluded), ``cpu_ratio``,
+    ``ratio`` (lab / wall), ``status``, ``rc`` and ``steps`` (for ``characterize``: each
+    step's ``step``, ``lab_time_s``, ``cpu_time_s``, ``wall_time_s``); ``error`` instead
+    when the child failed or wrote no run file.
+    """
+    out = out_dir / f"inproc-{run.procedure}-{run.settings}-{len(run.args)}"
+    if run.procedure == "characterize":
+        argv = ["characterize", "--sim", *run.args, "--out", str(out), "--quiet"]
+    else:
+        out = out.with_suffix(".h5")
+        argv = ["run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet"]
+    proc = subprocess.run(
+        [sys.executable, "-c", _IN_PROCESS_CHILD, str(out), *argv],
+        capture_output=True, text=True, timeout=3600.0, check=False, cwd=ROOT,
+    )  # fmt: skip
+    lines = proc.stdout.strip().splitlines()
+    try:
+        fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
+    except json.JSONDecodeError:
+        fig = {}
+    if not fig or not fig.get("lab_s"):
+        err = proc.stderr.strip().splitlines()
+        return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
+    fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
+    fig["ratio"] = fig["lab_s"] / fig["wall_s"] if fig["wall_s"] > 0 else float("nan")
+    return fig
+
+
+def steps_text(steps: list[dict[str, Any]]) -> str:
+    """``characterize``'s steps as ``step lab s / CPU s``, one after the other."""
+    parts = []
+    for st in steps:
+        cpu = st.get("cpu_time_s")
+        cpu_text = f"{cpu:.1f} s CPU" if isinstance(cpu, int | float) else "CPU not recorded"
+        parts.append(f"{st.get('step')} {float(st.get('lab_time_s') or 0):.0f} s lab / {cpu_text}")
+    return "; ".join(parts)
 
 
 def _children_cpu_s() -> float:
@@ -235,15 +327,42 @@ def suite_time(path: Path = SUITE_FILE) -> dict[str, Any] | None:
     return data
 
 
-def _main(argv: list[str]) -> None:
-    """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
-    print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio."""
+def _selected(table: tuple[ProcedureRun, ...], argv: list[str]) -> list[ProcedureRun]:
+    """The rows of ``table`` named ``PROCEDURE[:SETTINGS]`` in ``argv`` (all without names)."""
     wanted = [a.split(":") for a in argv]
-    rows = [
+    return [
         r
-        for r in RUNS
+        for r in table
         if not wanted or any(w[0] == r.procedure and w[1:] in ([], [r.settings]) for w in wanted)
     ]
+
+
+def _main_in_process(argv: list[str]) -> None:
+    """Print each :data:`IN_PROCESS_RUNS` row named in ``argv`` as one line."""
+    with tempfile.TemporaryDirectory() as tmp:
+        for r in _selected(IN_PROCESS_RUNS, argv):
+            f = in_process_speed(r, Path(tmp))
+            if "error" in f:
+                print(f"{r.procedure} ({r.settings}): error {f['error']}", flush=True)
+                continue
+            steps = f" [{steps_text(f['steps'])}]" if f.get("steps") else ""
+            print(
+                f"{r.procedure} ({r.settings}; {r.note or 'full run'}; in process): "
+                f"{f['lab_s']:.0f} s lab, {f['cpu_s']:.2f} s CPU, {f['wall_s']:.1f} s wall -> "
+                f"{f['cpu_ratio']:.1f}x CPU, {f['ratio']:.1f}x wall; status {f['status']}"
+                f"{steps}",
+                flush=True,
+            )
+
+
+def _main(argv: list[str]) -> None:
+    """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
+    print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio.
+    With ``--in-process`` first, the rows of :data:`IN_PROCESS_RUNS` in process."""
+    if argv[:1] == ["--in-process"]:
+        _main_in_process(argv[1:])
+        return
+    rows = _selected(RUNS, argv)
     base = import_cpu()
     print(f"start-up (imports of labgyro run --sim): {base:.2f} s CPU", flush=True)
     with tempfile.TemporaryDirectory() as tmp:

@@ -300,7 +300,7 @@ def _run_step(
     its file; ``{"earlier_attempt": NAME}`` says where its earlier file went.
     """
     spec = get_procedure(step)
-    t0, lab0 = time.perf_counter(), station.clock.now()
+    t0, lab0, cpu0 = time.perf_counter(), station.clock.now(), time.process_time()
     again = dict(again or {})
     base: dict[str, Any] = {"step": step, "file": path.name, **again}
     recs = [{**base, "device": d} for d in devices]
@@ -328,6 +328,7 @@ def _run_step(
     for rec in recs:
         rec["lab_time_s"] = station.clock.now() - lab0
         rec["wall_time_s"] = time.perf_counter() - t0
+        rec["cpu_time_s"] = time.process_time() - cpu0  # this process's, the fair figure
     return recs
 
 

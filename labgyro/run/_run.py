@@ -423,6 +423,8 @@ class Run:
         self._resume_k = 0  # the number of this resume (append), 0 for a new file
         self._status: RunStatus = "pending"
         self._file: h5py.File | None = None
+        self._entry: h5py.Group | None = None  # /entry of the open file, once looked up
+        self._tables: dict[str, Any] = {}  # the checked datasets of each written table
         self._t0 = 0.0
         self._start_time = ""
         self._last_flush = -math.inf
@@ -512,7 +514,9 @@ class Run:
     def _require_running(self, action: str) -> h5py.Group:
         if self._file is None or self._status != "running":
             raise RunStateError(f"cannot {action}: run {self._path} is {self._status}, not running")
-        return self._file["entry"]
+        if self._entry is None:
+            self._entry = self._file["entry"]  # looked up once (an HDF5 call per append)
+        return self._entry
 
     # ------------------------------------------------------------------ lifecycle
 
@@ -727,6 +731,8 @@ class Run:
                 errors.append(err)
             finally:
                 self._file = None
+                self._entry = None
+                self._tables = {}
                 self._status = status
 
     def _write_outcome(
@@ -1010,7 +1016,7 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
-            append_table_row(entry, path, row, units)
+            append_table_rows(entry, path, [row], units, self._tables)
         self.flush()
 
     def write_table_rows(
@@ -1029,7 +1035,7 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
-            append_table_rows(entry, path, rows, units)
+            append_table_rows(entry, path, rows, units, self._tables)
         self.flush()
 
     def flush(self, force: bool = False) -> None:

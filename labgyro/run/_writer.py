@@ -713,17 +713,31 @@ def _table_datasets(
     return datasets
 
 
+class _TableHandles:
+    """The checked column datasets of one table and the units they were checked with
+    (kept by a writer between calls: a truth table of 22 columns written every wall second
+    otherwise looks up, lists and checks the units of every column each time)."""
+
+    def __init__(self, datasets: dict[str, h5py.Dataset], units: Mapping[str, str]) -> None:
+        self.datasets = datasets
+        self.columns = sorted(datasets)
+        self.units = dict(units)
+
+
 def append_table_rows(
     entry: h5py.Group,
     path: str,
     rows: Sequence[Mapping[str, Any]],
     units: Mapping[str, str] | None = None,
+    handles: dict[str, Any] | None = None,
 ) -> int:
     """Append rows of scalar columns to ``/entry/<path>`` at once; the row count after them.
 
     As :func:`append_table_row` for each row in turn, but every column dataset is looked up
     and resized once per call (a table written at every poll costs ~100 HDF5 calls per row
     otherwise). Nothing is written when a row is refused. No rows: nothing to do.
+    ``handles`` (a dict the caller keeps, path -> the table's checked datasets) spares the
+    look-ups and checks of the datasets on the next call with the same units.
 
     Raises
     ------
@@ -747,7 +761,17 @@ def append_table_rows(
             raise ValueError(
                 f"table {path!r}: rows with the columns {sorted(cells)} and {sorted(other)}"
             )
-    datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
+    kept = handles.get(path) if handles is not None else None
+    if isinstance(kept, _TableHandles) and kept.units == units:
+        if sorted(cells) != kept.columns:
+            raise ValueError(
+                f"table {path!r}: the row has the columns {sorted(cells)}, the table {kept.columns}"
+            )
+        datasets = kept.datasets
+    else:
+        datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
+        if handles is not None:
+            handles[path] = _TableHandles(datasets, units)
     columns = {
         c: _column_values(path, c, ds, [r[c] for r in cell_rows]) for c, ds in datasets.items()
     }
