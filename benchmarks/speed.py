@@ -136,12 +136,13 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
 #: The closed-loop and streaming rows of issue 19 run in process (:func:`in_process_speed`):
 #: track, rate table (default and the thesis-faithful circular cycle), zero-rate (3ω
 #: default and with the amplitude PID) and the default characterize.
-IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = tuple(
-    r
-    for r in RUNS
-    if r.procedure in ("track", "rate-table", "zero-rate", "characterize")
-    and not (r.procedure == "track" and r.settings == "thesis-faithful")
-) + (
+IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = (
+    *(
+        r
+        for r in RUNS
+        if r.procedure in ("track", "rate-table", "zero-rate", "characterize")
+        and not (r.procedure == "track" and r.settings == "thesis-faithful")
+    ),
     ProcedureRun(
         "zero-rate",
         "default",

@@ -432,3 +432,42 @@ def test_an_over_range_input_clips_alike_on_both_paths(monkeypatch: pytest.Monke
     # 0.28 Hz = 4 sigma here); the clipped fundamental within 2 %
     assert abs(out[True][0] - out[False][0]) < 4 * math.hypot(out[True][2], out[False][2])
     assert out[True][1] == pytest.approx(out[False][1], rel=0.02)
+
+
+def test_the_clip_watch_counts_the_motions_share_of_the_peak_not_the_feedthrough() -> None:
+    """An input is *near* its range (short chunks, the clip factor re-read every
+    CLIP_WATCH_S) when the motion ``1/NEAR_RANGE`` times larger would reach it: a motional
+    signal from NEAR_RANGE of the range on (as before), a steady feedthrough at 90 % of the
+    range only when the motion's share leaves less than that margin."""
+    from sim_backend.zi._fastloop import NEAR_RANGE
+
+    bench, truth = _cantilever(True, seed=5)
+    h = bench.hf2
+    f0, q = truth["f_drive_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+    _track(bench, 0, 0.2)
+    die = bench.dies["cantilever-1"]
+    peak = h.input_peak_v(0)
+    x = die.x.copy()
+    die.x[:] = 0.0
+    static = h.input_peak_v(0)  # the feedthrough alone
+    die.x[:] = x / NEAR_RANGE
+    scaled = h.input_peak_v(0)  # the motion 1/NEAR_RANGE times larger
+    die.x[:] = x
+    assert h.input_peak_v(0, motion_scale=1.0 / NEAR_RANGE) == pytest.approx(scaled, rel=1e-12)
+    assert h.input_peak_v(0, motion_scale=1.0) == peak
+    assert static < peak < scaled
+    d_input = np.array([0])
+    # a range just above the scaled peak: not near, although the peak is over NEAR_RANGE
+    h.set("sigins/0/range", scaled * 1.01)
+    h._last_peak_v[0] = peak
+    factor, near = h.fastloop._clip_state(d_input)
+    assert peak > NEAR_RANGE * scaled * 1.01 and not near and factor[0] == 1.0
+    # just below: the doubled motion would clip, so near
+    h.set("sigins/0/range", scaled * 0.99)
+    factor, near = h.fastloop._clip_state(d_input)
+    assert near and factor[0] == 1.0
+    # a clipping input is always near
+    h.set("sigins/0/range", peak * 0.5)
+    factor, near = h.fastloop._clip_state(d_input)
+    assert near and factor[0] < 1.0

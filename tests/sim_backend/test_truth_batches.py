@@ -5,6 +5,7 @@ results, or flushed at close."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -48,3 +49,36 @@ def test_batch_rows_must_be_positive() -> None:
     with pytest.raises(ValueError, match="batch_rows"):
         TruthRecorder(st.bench, batch_rows=0)
     st.close()
+
+
+@pytest.mark.parametrize("wall_s, writes", [(0.0, 6), (3600.0, 1)])
+def test_pending_rows_are_written_once_per_wall_interval(
+    tmp_path: Path, wall_s: float, writes: int
+) -> None:
+    """Rows of one table wait at most ``max_pending_wall_s`` of wall time (the run's flush
+    interval by default): at 0 every row is written when taken; at an hour only the
+    first (a table's first row is written at once) and then the rest at close."""
+    st = simulated_station(["cantilever-1"], seed=0)
+    st.truth.max_pending_wall_s = wall_s
+    out = tmp_path / "w.h5"
+    calls: list[int] = []
+    with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
+        original = run.write_table_rows
+
+        def counted(path: str, rows: Any, units: Any = None) -> None:
+            calls.append(len(rows))
+            original(path, rows, units)
+
+        run.write_table_rows = counted  # type: ignore[method-assign]
+        data = run.create_data(
+            "probe", [Field("time", "s"), Field("vdc", "V")], signal="vdc", axes=["time"]
+        )
+        for _ in range(6):
+            st.clock.sleep(0.5)
+            data.append(time=np.array([run.elapsed_s()]), vdc=np.array([0.0]))
+        n_during = len(calls)
+    st.close()
+    table = read_truth_table(out, "cantilever-1", "probe")
+    assert table is not None and len(table["time_s"]) == 6
+    assert n_during == writes
+    assert sum(calls) == 6
