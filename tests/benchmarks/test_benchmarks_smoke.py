@@ -126,4 +126,28 @@ def test_zero_rate_recording_row_runs_its_child() -> None:
     from benchmarks import zero_rate
 
     fig = zero_rate.recording("cantilever-1", 2.0)
-    assert fig["lab_s"] > 2.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
+    assert fig["lab_s"] > 10.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
+
+
+def test_in_process_row_times_the_run_without_the_start_up(tmp_path: Path) -> None:
+    """The in-process rows' child runs the command after its imports and reports the run's
+    lab time, CPU and wall; characterize's steps are formatted from its index."""
+    import pytest
+
+    from benchmarks import speed
+
+    row = speed.ProcedureRun("sweep", "default", ("--device", "cantilever-1"))  # the cheapest
+    fig = speed.in_process_speed(row, tmp_path)
+    assert fig["rc"] == 0 and fig["status"] == "completed"
+    assert (
+        fig["lab_s"] > 2.0
+        and fig["cpu_s"] > 0.0
+        and fig["cpu_ratio"] == pytest.approx(fig["lab_s"] / fig["cpu_s"])
+    )
+    assert {r.procedure for r in speed.IN_PROCESS_RUNS} == {
+        "track", "rate-table", "zero-rate", "characterize"
+    }  # fmt: skip
+    text = speed.steps_text(
+        [{"step": "ringdown", "lab_time_s": 37.2, "cpu_time_s": 1.25}, {"step": "sweep"}]
+    )
+    assert text == "ringdown 37 s lab / 1.2 s CPU; sweep 0 s lab / CPU not recorded"
