@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from labgyro.analysis import design_pll
-from sim_backend import SimBench
+from sim_backend import DieTruth, SimBench
 
 
 def _bias_drive(bench: SimBench, out: int, vdc_die: float, vac_die: float, f_hz: float) -> None:
@@ -90,7 +90,7 @@ def _track(bench: SimBench, pll: int, dur_s: float, poll_s: float = 0.05) -> np.
     return np.array(f)
 
 
-def _cantilever(fast: bool, seed: int = 4) -> tuple[SimBench, dict[str, float]]:
+def _cantilever(fast: bool, seed: int = 4) -> tuple[SimBench, DieTruth]:
     bench = SimBench(["cantilever-1"], seed=seed)
     bench.hf2.fast_loops = fast
     spec_vpi = bench.dies["cantilever-1"].params.static_pull_in_v("bottom")
@@ -287,18 +287,19 @@ def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
         base = top_dps * np.clip(t / ramp_s, 0.0, 1.0)
         return base + 0.5 * np.sin(2 * math.pi * 10.0 * t)
 
-    plans = []
+    plans: list[float] = []
     real_plan = _fastloop.FastLoop._plan
-    monkeypatch.setattr(
-        _fastloop.FastLoop,
-        "_plan",
-        lambda self, *a: plans.append(h.t_s) or real_plan(self, *a),
-    )
+
+    def counted_plan(self: _fastloop.FastLoop, *a: Any) -> Any:
+        plans.append(h.t_s)
+        return real_plan(self, *a)
+
+    monkeypatch.setattr(_fastloop.FastLoop, "_plan", counted_plan)
     h.rate_source = rate
     try:
         _track(bench, 0, ramp_s + 1.0, poll_s=0.1)
         n_plans = len(plans)
-        f = {k: [] for k in (0, 1)}
+        f: dict[int, list[float]] = {k: [] for k in (0, 1)}
         for _ in range(40):
             bench.clock.sleep(0.05)
             h.advance()
@@ -316,7 +317,7 @@ def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
     # the same die at the rate held (no ripple, the plan at the rate): where the loops sit
     bench.set_rate(None, top_dps)
     _track(bench, 0, 1.0)
-    held = {k: [] for k in (0, 1)}
+    held: dict[int, list[float]] = {k: [] for k in (0, 1)}
     for _ in range(40):
         bench.clock.sleep(0.05)
         h.advance()
