@@ -626,15 +626,29 @@ def _table_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
     return group
 
 
-def _cast_cell(path: str, col: str, ds: h5py.Dataset, value: Any, dtype: np.dtype[Any]) -> Any:
-    """``value`` as stored in the existing column ``ds`` (TypeError if it does not fit)."""
-    if h5py.check_string_dtype(ds.dtype) is not None:
+def _cast_cell(
+    path: str, col: str, ds_dtype: np.dtype[Any], text: bool, value: Any, dtype: np.dtype[Any]
+) -> Any:
+    """``value`` as stored in an existing column of dtype ``ds_dtype`` (``text``: a string
+    column; TypeError if it does not fit)."""
+    if text:
         if dtype is not STR_DTYPE:
             raise TypeError(f"table {path!r}: column {col!r} holds text, got {value!r}")
         return value
-    if dtype is STR_DTYPE or not np.can_cast(dtype, ds.dtype, casting="same_kind"):
-        raise TypeError(f"table {path!r}: column {col!r} of dtype {ds.dtype} cannot hold {value!r}")
+    if dtype is STR_DTYPE or not np.can_cast(dtype, ds_dtype, casting="same_kind"):
+        raise TypeError(f"table {path!r}: column {col!r} of dtype {ds_dtype} cannot hold {value!r}")
     return value
+
+
+def _column_values(
+    path: str, col: str, ds: h5py.Dataset, cells: Sequence[tuple[Any, np.dtype[Any]]]
+) -> np.ndarray:
+    """The cells of one column as the array its dataset ``ds`` stores (TypeError if one
+    does not fit); the dataset's dtype is read once per column, not once per cell."""
+    ds_dtype = ds.dtype
+    text = h5py.check_string_dtype(ds_dtype) is not None
+    values = [_cast_cell(path, col, ds_dtype, text, *cell) for cell in cells]
+    return np.array(values, dtype=object if text else ds_dtype)
 
 
 def append_table_row(
@@ -699,17 +713,31 @@ def _table_datasets(
     return datasets
 
 
+class _TableHandles:
+    """The checked column datasets of one table and the units they were checked with
+    (kept by a writer between calls: a truth table of 22 columns written every wall second
+    otherwise looks up, lists and checks the units of every column each time)."""
+
+    def __init__(self, datasets: dict[str, h5py.Dataset], units: Mapping[str, str]) -> None:
+        self.datasets = datasets
+        self.columns = sorted(datasets)
+        self.units = dict(units)
+
+
 def append_table_rows(
     entry: h5py.Group,
     path: str,
     rows: Sequence[Mapping[str, Any]],
     units: Mapping[str, str] | None = None,
+    handles: dict[str, Any] | None = None,
 ) -> int:
     """Append rows of scalar columns to ``/entry/<path>`` at once; the row count after them.
 
     As :func:`append_table_row` for each row in turn, but every column dataset is looked up
     and resized once per call (a table written at every poll costs ~100 HDF5 calls per row
     otherwise). Nothing is written when a row is refused. No rows: nothing to do.
+    ``handles`` (a dict the caller keeps, path -> the table's checked datasets) spares the
+    look-ups and checks of the datasets on the next call with the same units.
 
     Raises
     ------
@@ -733,13 +761,24 @@ def append_table_rows(
             raise ValueError(
                 f"table {path!r}: rows with the columns {sorted(cells)} and {sorted(other)}"
             )
-    datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
-    columns = {c: [_cast_cell(path, c, ds, *r[c]) for r in cell_rows] for c, ds in datasets.items()}
+    kept = handles.get(path) if handles is not None else None
+    if isinstance(kept, _TableHandles) and kept.units == units:
+        if sorted(cells) != kept.columns:
+            raise ValueError(
+                f"table {path!r}: the row has the columns {sorted(cells)}, the table {kept.columns}"
+            )
+        datasets = kept.datasets
+    else:
+        datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
+        if handles is not None:
+            handles[path] = _TableHandles(datasets, units)
+    columns = {
+        c: _column_values(path, c, ds, [r[c] for r in cell_rows]) for c, ds in datasets.items()
+    }
     n = int(next(iter(datasets.values())).shape[0])
     m = len(cell_rows)
     for col, values in columns.items():
         ds = datasets[col]
         ds.resize((n + m,))
-        text = h5py.check_string_dtype(ds.dtype) is not None
-        ds[n : n + m] = np.array(values, dtype=object if text else ds.dtype)
+        ds[n : n + m] = values
     return n + m

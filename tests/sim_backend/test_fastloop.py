@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from labgyro.analysis import design_pll
-from sim_backend import SimBench
+from sim_backend import DieTruth, SimBench
 
 
 def _bias_drive(bench: SimBench, out: int, vdc_die: float, vac_die: float, f_hz: float) -> None:
@@ -90,7 +90,7 @@ def _track(bench: SimBench, pll: int, dur_s: float, poll_s: float = 0.05) -> np.
     return np.array(f)
 
 
-def _cantilever(fast: bool, seed: int = 4) -> tuple[SimBench, dict[str, float]]:
+def _cantilever(fast: bool, seed: int = 4) -> tuple[SimBench, DieTruth]:
     bench = SimBench(["cantilever-1"], seed=seed)
     bench.hf2.fast_loops = fast
     spec_vpi = bench.dies["cantilever-1"].params.static_pull_in_v("bottom")
@@ -287,18 +287,19 @@ def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
         base = top_dps * np.clip(t / ramp_s, 0.0, 1.0)
         return base + 0.5 * np.sin(2 * math.pi * 10.0 * t)
 
-    plans = []
+    plans: list[float] = []
     real_plan = _fastloop.FastLoop._plan
-    monkeypatch.setattr(
-        _fastloop.FastLoop,
-        "_plan",
-        lambda self, *a: plans.append(h.t_s) or real_plan(self, *a),
-    )
+
+    def counted_plan(self: _fastloop.FastLoop, *a: Any) -> Any:
+        plans.append(h.t_s)
+        return real_plan(self, *a)
+
+    monkeypatch.setattr(_fastloop.FastLoop, "_plan", counted_plan)
     h.rate_source = rate
     try:
         _track(bench, 0, ramp_s + 1.0, poll_s=0.1)
         n_plans = len(plans)
-        f = {k: [] for k in (0, 1)}
+        f: dict[int, list[float]] = {k: [] for k in (0, 1)}
         for _ in range(40):
             bench.clock.sleep(0.05)
             h.advance()
@@ -316,7 +317,7 @@ def test_a_rippled_table_rate_is_followed_at_every_step_without_replanning(
     # the same die at the rate held (no ripple, the plan at the rate): where the loops sit
     bench.set_rate(None, top_dps)
     _track(bench, 0, 1.0)
-    held = {k: [] for k in (0, 1)}
+    held: dict[int, list[float]] = {k: [] for k in (0, 1)}
     for _ in range(40):
         bench.clock.sleep(0.05)
         h.advance()
@@ -432,3 +433,42 @@ def test_an_over_range_input_clips_alike_on_both_paths(monkeypatch: pytest.Monke
     # 0.28 Hz = 4 sigma here); the clipped fundamental within 2 %
     assert abs(out[True][0] - out[False][0]) < 4 * math.hypot(out[True][2], out[False][2])
     assert out[True][1] == pytest.approx(out[False][1], rel=0.02)
+
+
+def test_the_clip_watch_counts_the_motions_share_of_the_peak_not_the_feedthrough() -> None:
+    """An input is *near* its range (short chunks, the clip factor re-read every
+    CLIP_WATCH_S) when the motion ``1/NEAR_RANGE`` times larger would reach it: a motional
+    signal from NEAR_RANGE of the range on (as before), a steady feedthrough at 90 % of the
+    range only when the motion's share leaves less than that margin."""
+    from sim_backend.zi._fastloop import NEAR_RANGE
+
+    bench, truth = _cantilever(True, seed=5)
+    h = bench.hf2
+    f0, q = truth["f_drive_hz"], truth["q"]
+    _lock(bench, 0, 0, f0, q, bw_hz=10.0, range_hz=20 * f0 / q)
+    _track(bench, 0, 0.2)
+    die = bench.dies["cantilever-1"]
+    peak = h.input_peak_v(0)
+    x = die.x.copy()
+    die.x[:] = 0.0
+    static = h.input_peak_v(0)  # the feedthrough alone
+    die.x[:] = x / NEAR_RANGE
+    scaled = h.input_peak_v(0)  # the motion 1/NEAR_RANGE times larger
+    die.x[:] = x
+    assert h.input_peak_v(0, motion_scale=1.0 / NEAR_RANGE) == pytest.approx(scaled, rel=1e-12)
+    assert h.input_peak_v(0, motion_scale=1.0) == peak
+    assert static < peak < scaled
+    d_input = np.array([0])
+    # a range just above the scaled peak: not near, although the peak is over NEAR_RANGE
+    h.set("sigins/0/range", scaled * 1.01)
+    h._last_peak_v[0] = peak
+    factor, near = h.fastloop._clip_state(d_input)
+    assert peak > NEAR_RANGE * scaled * 1.01 and not near and factor[0] == 1.0
+    # just below: the doubled motion would clip, so near
+    h.set("sigins/0/range", scaled * 0.99)
+    factor, near = h.fastloop._clip_state(d_input)
+    assert near and factor[0] == 1.0
+    # a clipping input is always near
+    h.set("sigins/0/range", peak * 0.5)
+    factor, near = h.fastloop._clip_state(d_input)
+    assert near and factor[0] < 1.0
