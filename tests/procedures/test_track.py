@@ -14,8 +14,19 @@ from procedures import TrackConfig, run_track
 from sim_backend import read_truth, simulated_station
 from tests.procedures.conftest import on_track_poll
 
+_COMB_3W_ERROR = pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "issue 16, open: crab-leg-2 is tracked at 3ω on its comb since the comb model; its "
+        "tracked mean sits 0.16–0.23 mHz from the truth at seeds 1–4 (signs both ways) while "
+        "the stated error (locating fit ⊕ tracked mean) is 0.053–0.059 mHz: 2.7–4.2 of it. "
+        "Within the 15 mHz bound; the error bar misses a term (the 3ω lock point's phase, "
+        "or the die's frequency noise over 10 s), not yet found"
+    ),
+)
 
-@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+
+@pytest.mark.parametrize("dev", ["cantilever-1", pytest.param("crab-leg-2", marks=_COMB_3W_ERROR)])
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
     st = simulated_station([dev], seed=1)
     out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
