@@ -526,7 +526,9 @@ class SimBench:
         m = die.model
         p = m.params
         (f_drive, f_sense), (fd_damped, fs_damped), u_static = self._truth_at_rest(die, drives)
-        dk = m.amplitude_springs(drives, u_static, dominant_amplitudes(die.x))
+        dk = m.amplitude_springs(
+            drives, u_static, dominant_amplitudes(die.x, m.phasor_frames(drives))
+        )
         fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         f_plus, f_minus = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -120,9 +120,32 @@ def _axis_index(axis: str) -> int:
     return AXES.index(axis)
 
 
-def dominant_amplitudes(x: np.ndarray) -> tuple[float, float]:
-    """Peak amplitude 2|X| of the largest tone on each axis (x: (n_tones, 2[, N]))."""
-    mag = np.abs(x if x.ndim == 2 else x[..., -1])
+def dominant_amplitudes(x: np.ndarray, frames: Sequence[int] | None = None) -> tuple[float, float]:
+    """Peak amplitude of each axis's largest motion at one frequency (x: (n_tones, 2[, N])).
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        Tone envelopes ``X`` (the last time when 3-D).
+    frames : sequence of int, optional
+        Per tone, the phasor frame it is written in (:meth:`GyroModel.phasor_frames`):
+        tones of one frame move at one frequency in one phase reference (one oscillator,
+        one harmonic), so their envelopes add as phasors, ``2 |Σ X|``, the axis's real
+        motion at that frequency (two electrodes on one oscillator: a circular orbit's
+        axis). None, or every frame its own: ``2 |X|`` of the largest tone.
+
+    Returns
+    -------
+    tuple of float
+        Peak amplitude (m) of the z and x axes' largest such motion.
+    """
+    env = x if x.ndim == 2 else x[..., -1]
+    if frames is not None and len(set(frames)) < len(frames):
+        summed: dict[int, np.ndarray] = {}
+        for fr, xt in zip(frames, env, strict=True):
+            summed[fr] = summed[fr] + xt if fr in summed else xt
+        env = np.array(list(summed.values())).reshape(-1, 2)
+    mag = np.abs(env)
     return float(2.0 * mag[:, 0].max(initial=0.0)), float(2.0 * mag[:, 1].max(initial=0.0))
 
 
@@ -408,6 +431,26 @@ class GyroModel:
         """Every tone the model tracks (both electrodes, harmonics 1 and 2)."""
         return [Tone(e, h) for e in ELECTRODES for h in HARMONICS]
 
+    def phasor_frames(self, drives: Mapping[str, ElectrodeDrive]) -> tuple[int, ...]:
+        """Per tone of :meth:`tones`, the phasor frame its envelope is written in.
+
+        A tone's envelope ``X`` is referred to ``e^{j h θ_osc}`` of its electrode's
+        oscillator (the electrode's phase shift is in its force), so the tones of one
+        oscillator and harmonic share a frame and a frequency: they are one motion at that
+        frequency, ``Σ X``. Every other tone (another oscillator or harmonic, an electrode
+        not driven) is its own frame. Two oscillators set to one frequency stay apart: the
+        die is not told their relative phase.
+        """
+        first: dict[tuple[int, int], int] = {}
+        frames = []
+        for ti, tone in enumerate(self.tones()):
+            d = drives.get(tone.electrode)
+            if d is None or d.freq_hz <= 0:
+                frames.append(ti)
+                continue
+            frames.append(first.setdefault((d.osc, tone.harmonic), ti))
+        return tuple(frames)
+
     def tone_force(
         self, tone: Tone, drives: Mapping[str, ElectrodeDrive], u_static: Mapping[str, float]
     ) -> np.ndarray:
@@ -552,12 +595,13 @@ class GyroModel:
         u, stuck = self.static_state(drives)
         amp = (0.0, 0.0)
         x = np.zeros((len(self.tones()), 2), dtype=complex)
+        frames = self.phasor_frames(drives)
         for _ in range(40):  # fixed point on the amplitude-dependent spring
             K, C, G = self.matrices(
                 drives, u, rate_dps, freq_scale, self.amplitude_springs(drives, u, amp)
             )
             x = self._tone_responses(drives, u, K, C, G, stuck)
-            new = dominant_amplitudes(x)
+            new = dominant_amplitudes(x, frames)
             if max(abs(n - o) for n, o in zip(new, amp, strict=True)) <= 1e-9 * max(
                 max(new), 1e-30
             ):

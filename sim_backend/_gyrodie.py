@@ -213,7 +213,9 @@ class GyroDie:
         model = self.model
         # amplitude-dependent electrostatic spring from the present motion, quantised to a
         # thousandth of the damping so that steady blocks reuse their eigensystems
-        dk = model.amplitude_springs(drives, u, dominant_amplitudes(self.x))
+        dk = model.amplitude_springs(
+            drives, u, dominant_amplitudes(self.x, model.phasor_frames(drives))
+        )
         p = model.params
         res = [
             1e-3 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
@@ -291,8 +293,14 @@ class GyroDie:
             # judge by the larger of the present motion and where the drive takes it
             planned = self._plan(drives, u)
             plan = planned[0]
-            a_ss = dominant_amplitudes(np.array([pl[5] for pl in plan])) if plan else (0.0, 0.0)
-            a_now = dominant_amplitudes(self.x)
+            frames = model.phasor_frames(drives)
+            xss_plan = np.array([pl[5] for pl in plan])
+            a_ss = (
+                dominant_amplitudes(xss_plan, [frames[pl[0]] for pl in plan])
+                if plan
+                else (0.0, 0.0)
+            )
+            a_now = dominant_amplitudes(self.x, frames)
             amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
             dk = model.amplitude_springs(drives, u, amp)
             p = model.params

@@ -20,8 +20,10 @@ Array layouts (``M`` modal coordinates, ``L`` current terms, ``D`` demodulators)
 * amplitude springs (``G`` = 2 per die, one per axis): ``r_grp`` (R,) a row's group,
   ``sp_kappa`` (G,) ``−k_amp/a²`` (N/m per m² of peak amplitude), ``sp_dk0`` (G,) the
   spring the plan's eigenvalues hold, ``sp_floor`` (G,) the amplitude of the tones the plan
-  holds at their steady state. At every step the spring of the present motion,
-  ``−κ a²`` (``a`` = 2|X| of the axis's largest tone), departs from the plan's by ``ddk``.
+  holds at their steady state, ``r_sum`` (R,) the row a row's phasor frame adds into (the
+  tones of one oscillator and harmonic are one motion). At every step the spring of the
+  present motion, ``−κ a²`` (``a`` = 2|ΣX| of the axis's largest frame), departs from the
+  plan's by ``ddk``.
 * modes: ``lam`` (M,) complex eigenvalue at the plan's frequency, ``wref`` (M,) the tone's
   angular frequency at the plan, ``osc`` (M,) oscillator, ``harm`` (M,) tone harmonic,
   ``b`` (M,) forcing at the plan's amplitude, ``scale_out``/``scale_pow`` (M,) which output's
@@ -78,6 +80,7 @@ def run_kernel(
     r_mode: np.ndarray,
     r_vec: np.ndarray,
     r_grp: np.ndarray,
+    r_sum: np.ndarray,
     sp_kappa: np.ndarray,
     sp_dk0: np.ndarray,
     sp_floor: np.ndarray,
@@ -121,17 +124,21 @@ def run_kernel(
     s_out = np.ones(amps.size)
     y_old = np.zeros(y.size, dtype=np.complex128)
     amp_g = np.zeros(sp_kappa.size)
+    x_sum = np.zeros(r_mode.size, dtype=np.complex128)
     ddk = np.zeros(sp_kappa.size)
     for r in range(r_mode.size):
         x_rows[r] = r_vec[r, 0] * y[r_mode[r]] + r_vec[r, 1] * y[r_mode[r] + 1]
     for k in range(n):
         for o in range(amps.size):  # the PIDs' amplitude ratios to the plan's
             s_out[o] = amps[o] / amp_ref[o] if amp_ref[o] > 0.0 else 1.0
-        # -- the amplitude springs of the present motion (largest tone per axis), as a
-        # departure from the plan's
+        # -- the amplitude springs of the present motion (per axis the largest motion at
+        # one frequency: a phasor frame's rows added), as a departure from the plan's
+        x_sum[:] = 0.0
+        for r in range(r_mode.size):
+            x_sum[r_sum[r]] += x_rows[r]
         amp_g[:] = sp_floor
         for r in range(r_mode.size):
-            amp_g[r_grp[r]] = max(amp_g[r_grp[r]], 2.0 * abs(x_rows[r]))
+            amp_g[r_grp[r]] = max(amp_g[r_grp[r]], 2.0 * abs(x_sum[r_sum[r]]))
         for g in range(ddk.size):
             ddk[g] = -sp_kappa[g] * amp_g[g] * amp_g[g] - sp_dk0[g]
         # -- resonators: exact step with this step's detuning, forcing and noise; the

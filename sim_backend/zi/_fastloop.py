@@ -15,7 +15,8 @@ modal form instead, which stays exact while only the frequency and amplitude mov
   frame: ``Λ(ω+δ) = Λ(ω) − jδ`` up to ``δ/ω`` (< 1e-4 within a PLL's range).
 * what departs from the plan within it is held per step as a coupling of a tone's two
   modal coordinates: the table rate (``δΩ V⁻¹ ∂Λ/∂Ω V``), the amplitude-dependent spring
-  of the motion being stepped (``−κ a²`` per axis, ``a`` the largest tone's 2|X|, against
+  of the motion being stepped (``−κ a²`` per axis, ``a`` the largest 2|ΣX| of one phasor
+  frame: the tones of one oscillator and harmonic added, :func:`dominant_amplitudes`, against
   the plan's, through ``j δk/(2ωm)`` on Λ's diagonal) and a PID's drive amplitude (the
   electrostatic spring of ⟨V²⟩, ``(s² − 1) V⁻¹ ∂Λ/∂(s²) V``). The spring thus follows the
   motion at every step, as it does on the die: held per poll, it delayed the amplitude-to-
@@ -126,6 +127,7 @@ class _Plan:
     g_spring: list[np.ndarray] = field(default_factory=list)  # (2 j, 2 axis) per N/m
     g_amp: list[np.ndarray] = field(default_factory=list)  # (2 output, 2 j) per unit s²
     r_grp: list[int] = field(default_factory=list)  # spring group of each row
+    r_sum: list[int] = field(default_factory=list)  # the row its phasor frame adds into
     sp_kappa: list[float] = field(default_factory=list)  # per group, N/m per m²
     sp_dk0: list[float] = field(default_factory=list)  # per group, N/m held in Λ
     sp_floor: list[float] = field(default_factory=list)  # per group, m (held tones)
@@ -162,6 +164,7 @@ class _KernelArrays:
     r_mode: np.ndarray
     r_vec: np.ndarray
     r_grp: np.ndarray
+    r_sum: np.ndarray
     sp_kappa: np.ndarray
     sp_dk0: np.ndarray
     sp_floor: np.ndarray
@@ -347,7 +350,7 @@ class FastLoop:
             run_kernel(
                 n, step, k.lam, k.wref, k.osc, k.harm, k.b, k.scale_out, k.scale_pow, k.y,
                 dlam, kick, k.mode_first, k.g_rate, rate_d, k.m_grp, k.g_spring, k.g_amp,
-                k.r_mode, k.r_vec, k.r_grp, k.sp_kappa, k.sp_dk0, k.sp_floor, k.t_dem,
+                k.r_mode, k.r_vec, k.r_grp, k.r_sum, k.sp_kappa, k.sp_dk0, k.sp_floor, k.t_dem,
                 k.t_ra, k.t_rb, k.t_ca, k.t_cb, k.t_coef * clip[k.t_dem], k.t_out, k.t_pow,
                 k.t_dvec,
                 k.d_order, d_a, k.d_stages, d_noise, k.f_osc, k.ph_osc, k.amps, k.amp_ref,
@@ -428,6 +431,7 @@ class FastLoop:
             g_spring=np.array(plan.g_spring, dtype=complex).reshape(len(plan.lam), 2, 2),
             g_amp=np.array(plan.g_amp, dtype=complex).reshape(len(plan.lam), 2, 2),
             r_grp=np.array(plan.r_grp, dtype=np.int64),
+            r_sum=np.array(plan.r_sum, dtype=np.int64),
             sp_kappa=np.array(plan.sp_kappa),
             sp_dk0=np.array(plan.sp_dk0),
             sp_floor=np.array(plan.sp_floor),
@@ -500,7 +504,8 @@ class FastLoop:
         scale = max(scale, float(np.abs(die.x).max(initial=0.0)))
         # the amplitude-dependent spring of the present motion is held over a piece of a
         # quarter decay time (as the open-loop path does), then the plan is rebuilt
-        dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x))
+        frames = model.phasor_frames(drives)
+        dk = model.amplitude_springs(drives, u, dominant_amplitudes(die.x, frames))
         # ... and at every step the kernel adds the spring of the motion it steps
         grp = len(plan.sp_kappa)
         plan.sp_kappa += [-k for k in model.amplitude_springs(drives, u, (1.0, 1.0))]
@@ -509,7 +514,7 @@ class FastLoop:
         if dk != (0.0, 0.0):
             K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk)
             tone_info = _tone_steady_states(model, die, drives, u, w_osc, (K, C, G))
-        _hold_piece(plan, model, die, drives, u, tone_info, linear)
+        _hold_piece(plan, model, die, drives, u, tone_info, linear, frames)
         kcg_rate = None  # (K, C, G) at the plan's rate ± RATE_STEP_DPS, for ∂Λ/∂Ω
         if self.rate_source is not None:
             kcg_rate = tuple(
@@ -520,6 +525,7 @@ class FastLoop:
         plan.moving[ai] = _moving_axes(model, die, tone_info)
         nearest = _nearest_tones(tone_info, w_axes, w_axes / np.array([p.drive.q, p.sense.q]))
         tones_here: dict[int, _Tone] = {}
+        frame_row: dict[int, int] = {}  # a phasor frame's first kernel row (its axis 0)
         for ti, tone, d, w, xss in tone_info:
             thermal_axes = [ax for ax in range(2) if nearest.get(ax, (0.0, -1))[1] == ti]
             out = att.electrodes[tone.electrode]
@@ -535,6 +541,8 @@ class FastLoop:
                 continue
             tn = _add_modal_tone(plan, ai, ti, (K, C, G), model, die, d.osc, w, xss, out)
             plan.r_grp += [grp, grp + 1]
+            first_row = frame_row.setdefault(frames[ti], tn.row)
+            plan.r_sum += [first_row, first_row + 1]  # one frame's rows add as phasors
             _add_rate_coupling(plan, tn, model, w, kcg_rate)
             _add_spring_couplings(plan, tn, model, w, grp, kcg_amp)
             _add_thermal_kicks(plan, tn, model, die, C, w, thermal_axes, pid_outs, w_axes)
@@ -854,6 +862,7 @@ def _hold_piece(
     u: dict[str, float],
     tone_info_bent: list[_ToneInfo],
     tone_info_linear: list[_ToneInfo],
+    frames: tuple[int, ...],
 ) -> None:
     """Shorten the plan to a quarter decay time while the amplitude spring moves.
 
@@ -863,15 +872,21 @@ def _hold_piece(
     p = model.params
     damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
     a_ss = (
-        dominant_amplitudes(np.array([t[4] for t in tone_info_linear]))
+        dominant_amplitudes(
+            np.array([t[4] for t in tone_info_linear]), [frames[t[0]] for t in tone_info_linear]
+        )
         if tone_info_linear
         else (0, 0)
     )
-    a_now = dominant_amplitudes(die.x)
+    a_now = dominant_amplitudes(die.x, frames)
     amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
     dk_max = model.amplitude_springs(drives, u, amp)
     a_bent = (
-        dominant_amplitudes(np.array([t[4] for t in tone_info_bent])) if tone_info_bent else (0, 0)
+        dominant_amplitudes(
+            np.array([t[4] for t in tone_info_bent]), [frames[t[0]] for t in tone_info_bent]
+        )
+        if tone_info_bent
+        else (0, 0)
     )
     a_top = max(a_bent[0], a_bent[1], 1e-300)
     steady = all(abs(a_now[ax] - a_bent[ax]) <= 0.01 * a_top for ax in range(2))

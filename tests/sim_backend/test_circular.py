@@ -118,21 +118,16 @@ def test_envelope_orbit_matches_time_domain() -> None:
     assert abs(abs(np.angle(x / z)) - math.pi / 2) < 0.02
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="simulator artefact (issue 16, docs/physics.md 'the circular rate table's "
-    "nonlinearity'): the amplitude-dependent spring takes each axis's amplitude from its "
-    "largest tone (sim_backend.dominant_amplitudes, and the compiled stepper's amp_g), but "
-    "a circular orbit under rate moves each axis by two tones at the same frequency (both "
-    "electrodes on one oscillator): at 1500 deg/s the largest is 15 % below the axis's "
-    "coherent motion, so the spring weakens with the rate while the motion does not; with "
-    "the sidewall's tuning bias (10x its spring) that bent the tuned cantilever's line to "
-    "1520-1750 ppm FS (683 ppm FS, chi2/dof 1.5, with the springs off). The fix (a coherent "
-    "sum per axis of the tones on one oscillator and harmonic) belongs to the stepper's owner",
-)
 def test_an_orbits_amplitude_spring_follows_its_motion_not_its_largest_tone() -> None:
     """A circular orbit's per-axis motion does not change with the rate (the drive follows
-    the orbit's mode); the amplitude the spring is computed from should not either."""
+    the orbit's mode); the amplitude the spring is computed from does not either.
+
+    Issue 16 (docs/physics.md, "the circular rate table's nonlinearity"): under rate each
+    axis of the orbit moves with two tones at one frequency (both electrodes on one
+    oscillator); the largest alone is 15 % below the motion at 1500 deg/s, and a spring
+    taken from it weakened with the rate and bent the tuned cantilever's line to
+    1520-1750 ppm FS. The spring's amplitude is the frame's phasor sum.
+    """
     from sim_backend import dominant_amplitudes
 
     b, _f0, a_s = matched_bench()
@@ -152,10 +147,17 @@ def test_an_orbits_amplitude_spring_follows_its_motion_not_its_largest_tone() ->
             x = m.steady_state(drives, rate).x
             h2 = [i for i, t in enumerate(m.tones()) if t.harmonic == 2]
             coherent = [2.0 * abs(x[h2, ax].sum()) for ax in range(2)]
-            seen[rate] = (np.array(dominant_amplitudes(x)), np.array(coherent))
+            frames = m.phasor_frames(drives)
+            # both electrodes' second harmonics share one frame (oscillator 0, h = 2)
+            assert len({frames[i] for i in h2}) == 1
+            largest = np.array(dominant_amplitudes(x))  # no frames: the largest tone
+            seen[rate] = (np.array(dominant_amplitudes(x, frames)), np.array(coherent), largest)
         # the coherent motion is the same at rest and at full scale (the physics) ...
         assert seen[1500.0][1] == pytest.approx(seen[0.0][1], rel=1e-3)
-        # ... and the spring's amplitude should be it
-        assert seen[1500.0][0] == pytest.approx(seen[1500.0][1], rel=1e-3)
+        # ... and the spring's amplitude is it, at rest and at full scale ...
+        for rate in (0.0, 1500.0):
+            assert seen[rate][0] == pytest.approx(seen[rate][1], rel=1e-12)
+        # ... where the largest tone alone would have fallen short of it (the artefact)
+        assert np.all(seen[1500.0][2] < 0.9 * seen[1500.0][1])
     finally:
         b.close()
