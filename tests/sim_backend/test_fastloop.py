@@ -472,3 +472,64 @@ def test_the_clip_watch_counts_the_motions_share_of_the_peak_not_the_feedthrough
     h.set("sigins/0/range", peak * 0.5)
     factor, near = h.fastloop._clip_state(d_input)
     assert near and factor[0] < 1.0
+
+
+def test_an_orbits_amplitude_spring_is_its_motion_on_the_compiled_path_too() -> None:
+    """Issue 16: a circular orbit at 1500 deg/s (both electrodes on oscillator 0, 45 deg
+    apart, the sidewall's 3.5 V tuning DC making its amplitude spring large), the frequency
+    held by a PLL without gain, no noise. The compiled stepper settles on the model's
+    steady state, whose spring takes each axis's amplitude from the phasor sum of its two
+    same-frequency tones; had the kernel kept the largest tone (85 % of the motion here)
+    its orbit would sit 5.6e-4 (relative) away and its frequency 4 mHz higher."""
+    from sim_backend import ElectrodeDrive, HF2Noise, dominant_amplitudes
+
+    a_b, vdc_s, rate = 0.8, 3.5, 1500.0
+    bench = SimBench(
+        ["cantilever-1"],
+        seed=0,
+        hf2_options=("PLL", "PID", "MF"),
+        thermomechanical=False,
+        frequency_noise=False,
+        noise=HF2Noise(0.0, 0.0),
+    )
+    try:
+        die = bench.dies["cantilever-1"]
+        a_s = bench.circular_side_vpk("cantilever-1", a_b)
+        # matched under the drive's mean squares (the AC's ⟨V²⟩ = A²/2 beside the DC)
+        vdc_b_eq, vdc_s_eq = a_b / math.sqrt(2.0), math.hypot(vdc_s, a_s / math.sqrt(2.0))
+        bench.set_operating_mismatch(
+            "cantilever-1", 0.0, bottom_vdc_v=vdc_b_eq, side_vdc_v=vdc_s_eq
+        )
+        at_rest = {"bottom": ElectrodeDrive(0.0, a_b, 1.0),
+                   "side": ElectrodeDrive(vdc_s, a_s, 1.0, phase_rad=math.pi / 4)}  # fmt: skip
+        f_orbit = die.model.orbit_frequencies_hz(at_rest, rate)[0]
+        h = bench.hf2
+        g = bench.tabor.gain_v_per_v
+        for o, (vdc, vac, ph) in enumerate(((0.0, a_b, 0.0), (vdc_s, a_s, 45.0))):
+            ch = 3 * o + 2  # the MF mixer channel of the output's last demodulator
+            for node, val in (("on", 1), ("range", 1.0), ("offset", vdc / g),
+                              (f"enables/{ch}", 1), (f"amplitudes/{ch}", vac / g)):  # fmt: skip
+                h.set(f"sigouts/{o}/{node}", val)
+            h.set(f"demods/{ch}/oscselect", 0)
+            h.set(f"demods/{ch}/phaseshift", ph)
+        h.set("oscs/0/freq", f_orbit / 2)
+        die.rate_dps = rate
+        _demod(bench, 0, 0, 1e-3)
+        h.set("demods/0/harmonic", 3)
+        for node, val in (("adcselect", 0), ("harmonic", 3), ("order", 4), ("timeconstant", 1e-3),
+                          ("setpoint", 0.0), ("freqcenter", f_orbit / 2), ("freqrange", 1.0),
+                          ("p", 0.0), ("i", 0.0), ("enable", 1)):  # fmt: skip
+            h.set(f"plls/0/{node}", val)
+        tau_s = die.params.drive.q / (math.pi * f_orbit)
+        for _ in range(40):
+            bench.clock.sleep(tau_s)
+            h.advance()
+        assert h.fastloop.last_decline == ""
+        drives = h.die_drives(h.attachments[0])
+        frames = die.model.phasor_frames(drives)
+        ss = die.model.steady_state(drives, rate)
+        assert np.abs(die.x - ss.x).max() <= 1e-8 * np.abs(ss.x).max()
+        coherent = np.array(dominant_amplitudes(die.x, frames))
+        assert np.all(np.array(dominant_amplitudes(die.x)) < 0.9 * coherent)
+    finally:
+        bench.close()
