@@ -161,3 +161,68 @@ def test_an_orbits_amplitude_spring_follows_its_motion_not_its_largest_tone() ->
         assert np.all(seen[1500.0][2] < 0.9 * seen[1500.0][1])
     finally:
         b.close()
+
+
+def test_a_tuned_orbits_bend_follows_the_split_left_by_the_matching() -> None:
+    """With the orbit's spring from its motion (above), what bends a tuned orbit's line is
+    the split the matching leaves in the orbit (docs/physics.md, "the circular rate table's
+    nonlinearity"). Cantilever-1 as catalogued (modes 9 Hz apart), the sidewall's DC tuning
+    it, the orbit at match-modes' 0.8 V with the balanced sidewall AC, the lock where the
+    3w current's phase is its phase at the modes' centre at rest, no noise: the
+    nonlinearity stays under the thesis's 500 ppm FS with the orbit's split at zero, and
+    passes it (4x) at the -17 mHz the measured tuning (3.533 V) leaves; the even term goes
+    with the split."""
+    from sim_backend import dominant_amplitudes
+
+    a_b = 0.8  # match-modes' probe, at which characterize runs the orbit
+    b = SimBench(["cantilever-1"], seed=0)
+    try:
+        m = b.dies["cantilever-1"].model
+        a_s = b.circular_side_vpk("cantilever-1", a_b)
+
+        def drives(vdc: float, fa: float) -> dict[str, ElectrodeDrive]:
+            return {
+                "bottom": ElectrodeDrive(0.0, a_b, fa),
+                "side": ElectrodeDrive(vdc, a_s, fa, 0, math.pi / 4),
+            }
+
+        def centre_hz(vdc: float) -> float:
+            """The orbit's frequency at rest: the mean of the (linear) modes."""
+            return float(np.mean(m.mode_frequencies_hz(drives(vdc, 1.0), 0.0)))
+
+        def orbit_split_hz(vdc: float) -> float:
+            """Sense minus drive mode with the springs of the orbit's motion at rest."""
+            d = drives(vdc, centre_hz(vdc) / 2)
+            u, _ = m.static_state(d)
+            x = m.steady_state(d, 0.0).x
+            dk = m.amplitude_springs(d, u, dominant_amplitudes(x, m.phasor_frames(d)))
+            fz, fx = m.mode_frequencies_hz(d, 0.0, amplitude_springs=dk)
+            return fx - fz
+
+        def line(vdc: float) -> tuple[float, float]:
+            """(nonlinearity ppm FS, even term Hz) of the lock over 0 → ±1500 in 250 °/s."""
+            f0 = centre_hz(vdc)
+            rates = np.concatenate([250.0 * np.arange(7), -250.0 * np.arange(1, 7)])
+            ref = m.steady_state(drives(vdc, f0 / 2), 0.0).current_coefficient(1.5 * f0)
+
+            def phase(f: float, rate: float) -> float:
+                z = m.steady_state(drives(vdc, f / 2), rate).current_coefficient(1.5 * f)
+                return float(np.angle(z / ref))
+
+            s = np.array([brentq(phase, f0 - 8.0, f0 + 8.0, args=(r,), xtol=1e-7) for r in rates])
+            fit = np.polyfit(rates, s, 1)
+            bend = np.abs(s - np.polyval(fit, rates)).max() / abs(fit[0] * 1500.0)
+            return 1e6 * float(bend), float((s[6] + s[12]) / 2 - s[0])
+
+        vdc_0 = brentq(orbit_split_hz, 3.4, 3.6, xtol=1e-6)
+        vdc_m17 = brentq(lambda v: orbit_split_hz(v) + 0.017, 3.4, 3.6, xtol=1e-6)
+        vdc_p24 = brentq(lambda v: orbit_split_hz(v) - 0.024, 3.4, 3.6, xtol=1e-6)
+        nl_0, even_0 = line(vdc_0)
+        nl_m17, even_m17 = line(vdc_m17)
+        _, even_p24 = line(vdc_p24)
+        # (noise-free, the rest phase at the modes' centre: 112 and 784 ppm FS)
+        assert nl_0 < 500.0
+        assert nl_m17 > max(500.0, 4.0 * nl_0)
+        assert even_m17 < even_0 < even_p24
+    finally:
+        b.close()
