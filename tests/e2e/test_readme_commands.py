@@ -27,8 +27,6 @@ pytest-xdist spreads them over its workers (``-n auto``).
 
 from __future__ import annotations
 
-import contextlib
-import io
 import os
 import re
 import shlex
@@ -41,6 +39,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tests.e2e.inprocess import labgyro_in_process
 from tests.shared import once_per_session
 
 REPO = Path(__file__).resolve().parents[2]
@@ -129,20 +128,8 @@ def _in_process(cmd: ReadmeCommand, words: list[str]) -> bool:
 
 def _run_main(words: list[str], cwd: Path) -> tuple[int, str, str]:
     """``labgyro.cli.main(words[1:])`` in ``cwd``: (exit code, stdout, stderr)."""
-    from labgyro.cli import main
-
-    out, err = io.StringIO(), io.StringIO()
-    here = Path.cwd()
-    os.chdir(cwd)
-    try:
-        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-            try:
-                rc = main(words[1:])
-            except SystemExit as exc:  # argparse: 2 on a bad command line
-                rc = exc.code if isinstance(exc.code, int) else 2
-    finally:
-        os.chdir(here)
-    return rc, out.getvalue(), err.getvalue()
+    proc = labgyro_in_process(*words[1:], cwd=cwd)
+    return proc.returncode, proc.stdout, proc.stderr
 
 
 #: Exit code each command must end with.
