@@ -501,7 +501,7 @@ def _row_notes(quantity: str, step: str, results: dict[str, Any], kind: str) -> 
         if isinstance(src, str) and src and src not in said:  # a warning may already name it
             notes.append(f"deg/h through the scale factor: {src}")
     if step == "thermal" and quantity.startswith("f(T)"):
-        notes.append(_THERMAL_F_NOTE)
+        notes.append(_thermal_f_note(results))
     if step == "thermal" and quantity == "TCF (LS slope)":  # a line that may not fit
         notes.extend(warnings_list(results))
     if kind == PREDICTION:  # a stored string is one warning per line, never its letters
@@ -544,10 +544,34 @@ _CIRCULAR_NOTE = (
 
 #: Why the absolute f(T) is not Table 6.4's (docs/decisions.md, the thermal drive).
 _THERMAL_F_NOTE = (
-    "Table 6.4 is the simulated die's mechanical f(T) (calibrated input), measured by the "
-    "thesis at 10 V pk pure AC; this protocol biases each die at 25 % of its pull-in (1w), "
-    "whose electrostatic softening is the offset; the TCF chord is the figure to compare"
+    "Table 6.4 is a calibrated input (the simulated die's mechanical f(T): the catalog f0 "
+    "times Table 6.4's ratios), measured by the thesis at 10 V pk pure AC"
 )
+
+
+def _thermal_f_note(results: Mapping[str, Any]) -> str:
+    """Why the absolute f(T) is not Table 6.4's, with the run's own drive and the offsets
+    the drive block predicts (``drive_*`` of the thermal step's results)."""
+    scheme, vac = results.get("drive_scheme"), results.get("drive_vac_pk_v")
+    soft = results.get("drive_predicted_softening_hz")
+    bias = results.get("drive_predicted_detection_bias_hz")
+    tail = "; the TCF chord is the figure to compare"
+    if scheme == "3w" and isinstance(vac, int | float):
+        text = f"{_THERMAL_F_NOTE}; this run: {vac:g} V pk pure AC at f0/2, 3w detection"
+        if isinstance(soft, int | float) and isinstance(bias, int | float):
+            text += (
+                f", predicted offset from the die's mechanical f {soft:+.1f} Hz (<V^2> "
+                f"softening) {bias:+.1f} Hz (the 3w peak's bias, a plate's x^2 capacitance "
+                "term; both 0 on a comb)"
+            )
+        return text + tail
+    if scheme == "1w":
+        vdc = results.get("drive_vdc_v")
+        bias_v = f" at {vdc:g} V" if isinstance(vdc, int | float) else ""
+        return (
+            f"{_THERMAL_F_NOTE}; this run: 1w DC bias{bias_v}, whose softening is the offset{tail}"
+        )
+    return _THERMAL_F_NOTE + tail
 
 
 def _fallback_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> list[str]:

@@ -15,9 +15,10 @@ At each plateau:
    below ``settle_drift_ppm_per_min`` (or below three times its own uncertainty: a drift
    the estimate cannot see) ``settle_consecutive`` times in a row. The time saved is
    recorded per plateau.
-3. Each die in turn: DC bias + AC drive on its own HF2 output, sweep across its resonance
-   (coarse search at the first plateau, then centred on the previous plateau's f0), fit
-   (complex Lorentzian), drive off. The other die's drive is off meanwhile.
+3. Each die in turn: its drive on its own HF2 output (pure AC at f0/2 by default), sweep
+   across its resonance (coarse search at the first plateau, then centred on the previous
+   plateau's f0), fit (complex Lorentzian), drive off. The other die's drive is off
+   meanwhile.
 4. One row per die into the ``plateaus`` NXdata table (``/entry/plateaus``): setpoint, plate
    and probe temperatures, f0, Q with errors, reach and dwell times, time saved, and the
    time the die's sweep ended (the simulated bench records its truth at each sweep itself,
@@ -29,15 +30,26 @@ heater is switched off on every exit path (``STOP_1``, in a ``finally`` and agai
 safe state) and, after a normal end, the plate is left to cool below the station's
 ``safe_temp_c`` (logged; not a failure if it takes longer than ``cool_timeout_s``).
 
-Drive. Each die is biased at ``vdc_fraction`` of its pull-in and driven with the AC
-amplitude that moves it ``motion_gap_fraction`` of its gap at resonance (parallel-plate
-estimate ``x/g = 8 Q Vdc Vac / (27 V_pi²)`` with the catalog Q of ``q_state``), capped at
-``max_vac_pk_v``: on the simulated thesis dies a larger motion bends the resonance (the
-cantilever's fitted f0 moves by about −0.9 Hz × Vac²/V², the crab leg's with its motion) and a
-smaller one loses the 0.2 Hz precision to the HF2TA's Johnson noise. If a fit shows a Q higher
-than assumed (a motion above twice the target), the drive is lowered and the sweep redone.
-The HF2TA gain is the largest decade that keeps the predicted feedthrough (``2π f Cp Vac``)
-within ``0.6 ×`` a 2 V input range.
+Drive (``scheme``). ``"3w"``, the default, is the thesis's Table 6.4 scheme: pure AC at
+f0/2, no DC bias, the motion read at 3ω, open loop, at the catalog's thermal ``drive_v_peak``
+(10 V pk on both thesis dies) unless ``drive_vpk`` is given. The interlock checks that
+amplitude; the model's small-motion estimate at the catalog Q of ``q_state``
+(:func:`procedures.blocks.pure_ac_drive`) must keep the motion within 0.1 of a plate's gap
+or half a comb's travel, else the amplitude is lowered to the largest that does and the run
+carries a warning (aged dies at 10 V pk: cantilever-1 0.054 gap, crab-leg-2 2.6 um of its
+15 um: both at the thesis's drive). Each die is first located and fitted at the amplitude
+that is safe at its highest catalog Q (the new die's: 1.21 V pk cantilever-1, 5.52 V pk
+crab-leg-2), and its working amplitude is then set from the fitted Q and the motion its 3ω
+current measured (the larger), once, at the first plateau. The drive's ``⟨V²⟩ = A²/2`` softens a parallel plate
+(cantilever-1 at 10 V pk: −147 Hz predicted, ``settings/drive``), not a comb, and a plate's
+nonlinear ``C(x)`` moves its fitted 3ω peak by ``−(X/g)(f0/Q)/4`` more (−37 Hz, the same at
+every plateau): the absolute f(T) carries both, the TCF (a ratio of differences) hardly
+does. ``"1w"`` is the DC-bias scheme: each die biased at ``vdc_fraction`` of its pull-in
+and driven with the AC amplitude that moves it ``motion_gap_fraction`` of its gap at
+resonance (parallel-plate estimate ``x/g = 8 Q Vdc Vac / (27 V_pi²)``), capped at ``max_vac_pk_v``. In either, if a fit shows a Q higher
+than assumed (a motion above the limit), the drive is lowered and the sweep redone. The
+HF2TA gain is the largest decade that keeps the predicted feedthrough (``2π f Cp Vac`` at
+the drive frequency) within ``0.6 ×`` a 2 V input range.
 
 Plate suspender (``plate_band_c``, default ±1.5 °C). Once a plateau is reached, and until
 its sweeps are done, the run's checkpoints (every dwell poll, before each die's sweep and
@@ -182,10 +194,16 @@ class ThermalConfig:
         A plateau is reached when the plate sensor is within ``reach_tol_c`` of the
         setpoint; it must be within ``reach_timeout_s``; the plate is polled (and logged)
         every ``poll_s``.
+    scheme : {"3w", "1w"}
+        Pure AC at f0/2 with 3ω detection (the thesis's, default) or the 1ω DC-bias scheme.
+    drive_vpk : float or None
+        ``"3w"``: AC amplitude at the die, V peak; None takes the catalog's thermal
+        ``drive_v_peak`` (lowered, with a warning, when the model's motion is not safe).
     vdc_fraction : float
-        DC bias as a fraction of the catalog pull-in voltage.
+        ``"1w"``: DC bias as a fraction of the catalog pull-in voltage.
     motion_gap_fraction, max_vac_pk_v : float
-        Target motion at resonance (fraction of the gap) that sets the AC drive, and its cap.
+        ``"1w"``: target motion at resonance (fraction of the gap) that sets the AC drive,
+        and its cap.
     q_state : {"aged", "initial"}
         Which catalog Q the drive, spans and timing start from (Table 6.4: aged dies).
     points, span_linewidths, avg_s
@@ -283,21 +301,41 @@ class ThermalConfig:
         ),
     )
     poll_s: float = shared("--poll-s", 10.0, help="plate poll (and log) period")
+    scheme: str = field(
+        default="3w",
+        metadata=param(
+            "--scheme",
+            "",
+            "3w: pure AC at f0/2, 3rd harmonic detected (thesis Table 6.4); 1w: DC bias",
+            choices=("3w", "1w"),
+        ),
+    )
+    drive_vpk: float | None = field(
+        default=None,
+        metadata=param(
+            "--drive-vpk",
+            "V",
+            "3w: AC drive at the die, V peak (default or 0: the catalog's thermal "
+            "drive_v_peak, lowered with a warning if its motion is not safe)",
+            metavar="V",
+            zero_means_none=True,
+        ),
+    )
     vdc_fraction: float = field(
         default=0.25,
-        metadata=param("--vdc-fraction", "", "DC bias as a fraction of the catalog pull-in"),
+        metadata=param("--vdc-fraction", "", "1w: DC bias as a fraction of the catalog pull-in"),
     )
     motion_gap_fraction: float = field(
         default=0.002,
         metadata=param(
             "--motion-gap-fraction",
             "",
-            "target motion at resonance (fraction of the gap) that sets the AC drive",
+            "1w: target motion at resonance (fraction of the gap) that sets the AC drive",
         ),
     )
     max_vac_pk_v: float = field(
         default=0.1,
-        metadata=param("--max-vac-pk", "V", "cap of the AC drive (V peak)", metavar="V"),
+        metadata=param("--max-vac-pk", "V", "1w: cap of the AC drive (V peak)", metavar="V"),
     )
     q_state: str = field(
         default="aged",
@@ -470,6 +508,10 @@ def _check_plate_band(cfg: ThermalConfig) -> None:
 
 
 def _check_choices(cfg: ThermalConfig) -> None:
+    if cfg.scheme not in ("3w", "1w"):
+        raise ValueError(f"scheme must be '3w' or '1w', got {cfg.scheme!r}")
+    if cfg.drive_vpk is not None and not (math.isfinite(cfg.drive_vpk) and cfg.drive_vpk > 0):
+        raise ValueError(f"drive_vpk must be > 0, got {cfg.drive_vpk}")
     if cfg.q_state not in ("aged", "initial"):
         raise ValueError(f"q_state must be 'aged' or 'initial', got {cfg.q_state!r}")
     if cfg.temperature_source not in ("plate", "probe", "setpoint"):
@@ -675,6 +717,8 @@ def _make_dies(station: Station, cfg: ThermalConfig) -> list[SweptDie]:
         max_vac_pk_v=cfg.max_vac_pk_v,
         current_gain_v_per_a=cfg.current_gain_v_per_a,
         avg_s=cfg.avg_s,
+        scheme=cfg.scheme,
+        drive_vpk=cfg.drive_vpk,
     )
     dies = [swept_die(station, d, drive) for d in cfg.devices]
     outputs = [die.probe.output for die in dies]
@@ -696,10 +740,8 @@ def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrit
         "max_temp_c": prep.plate.max_temp_c,
         "safe_temp_c": prep.safe_temp_c,
         "resumed_from_plateau": prep.n_done,
-        "drive": {
-            d.device: {"vdc_v": d.vdc_v, "vac_pk_v": d.vac_pk_v, "gain_v_per_a": d.gain_v_per_a}
-            for d in prep.dies
-        },
+        "drive_vpk": cfg.drive_vpk if cfg.drive_vpk is not None else 0.0,
+        "drive": {d.device: _drive_settings(d) for d in prep.dies},
     }
     sample = {
         "name": "+".join(cfg.devices),
@@ -719,6 +761,47 @@ def _open_run(station: Station, cfg: ThermalConfig, prep: _Prepared, *, overwrit
     for subscriber in station.run_subscribers:
         run.subscribe(subscriber)
     return run
+
+
+def _drive_settings(die: SweptDie) -> dict[str, Any]:
+    """A die's drive as the run file records it (``settings/drive/<die>``)."""
+    out: dict[str, Any] = {
+        "scheme": "3w" if die.ac is not None else "1w",
+        "vdc_v": die.vdc_v,
+        "vac_pk_v": die.vac_pk_v,
+        "gain_v_per_a": die.gain_v_per_a,
+        "harmonic": die.probe.harmonic,
+        "divisor": die.probe.divisor,
+    }
+    if die.ac is not None:  # before the first fit: the plan (vac_pk_v) and the search's
+        out.update(
+            vac_pk_v=die.ac.vac_pk_v,
+            requested_vac_pk_v=die.ac.requested_pk_v,
+            search_vac_pk_v=die.ac.search_pk_v,
+            predicted_motion_m=die.ac.motion_m,
+            measured_motion_m=die.ac.measured_motion_m,
+            motion_limit_m=die.ac.limit_m,
+            predicted_softening_hz=die.ac.softening_hz,
+            predicted_detection_bias_hz=die.ac.detection_bias_hz,
+            drive_warning=die.ac.warning or "",
+        )
+    return out
+
+
+def _drive_entry(drive: dict[str, Any]) -> dict[str, Any]:
+    """A die's drive conditions beside its analysis (from ``settings/drive/<die>``)."""
+    keys = (
+        "scheme",
+        "vac_pk_v",
+        "vdc_v",
+        "predicted_softening_hz",
+        "predicted_detection_bias_hz",
+        "measured_motion_m",
+        "drive_warning",
+    )
+    return {
+        ("drive_" + k if not k.startswith("drive_") else k): drive[k] for k in keys if k in drive
+    }
 
 
 def _streams(run: Run, dies: Sequence[SweptDie]) -> dict[str, DataStream]:
@@ -959,6 +1042,9 @@ def _write_results(
     run = s.run
     devices_out, analyses = _analyze_rows(s.rows, s.cfg.devices)
     run.write_results(_results(devices_out, s.time_saved_s))
+    for die in s.dies:
+        if die.device in devices_out:
+            devices_out[die.device].update(_drive_entry(_drive_settings(die)))
     run.write_results(warning_results(thermal_warnings(devices_out)))
     suspended = [x.duration_s for x in run.suspensions if math.isfinite(x.end_s)]
     run.write_results(
@@ -972,12 +1058,15 @@ def _write_results(
 
 
 def thermal_warnings(per_device: dict[str, dict[str, Any]]) -> list[str]:
-    """The figures of each die's thermal analysis outside their validity: the generic checks
+    """The figures of each die's thermal analysis outside their validity: a drive lowered
+    below the thesis's (``drive_warning``), the generic checks
     (:func:`procedures.generic_warnings`) and a TCF line that does not fit its plateaus
     (the error is then widened; the chord and quadratic TCF describe the curve), each
     prefixed with the die's id."""
     out: list[str] = []
     for dev, res in per_device.items():
+        if res.get("drive_warning"):  # the thesis's amplitude lowered to a safe motion
+            out.append(str(res["drive_warning"]))
         out += [f"{dev}: {w}" for w in generic_warnings(res) if "lack_of_fit" not in w]
         if res.get("linear_lack_of_fit"):
             chi2, dof = res.get("linear_chi2"), res.get("linear_dof")
@@ -1036,7 +1125,7 @@ def _restore(s: _Session, previous: Resume) -> None:
     for die in s.dies:
         mine = [r for r in s.rows if r["device"] == die.device]
         if mine:
-            die.located = True
+            die.located = die.sized = True  # its drive as the last plateau had it
             die.f_guess_hz, die.q_guess = mine[-1]["f0_hz"], mine[-1]["q"]
             die.vac_pk_v = float(mine[-1]["vac_pk_v"])
     s.time_saved_s = float(sum(r["time_saved_s"] for r in s.rows) / max(1, len(s.dies)))
@@ -1156,4 +1245,8 @@ def analyze_thermal_run(run_file: RunFile) -> dict[str, Any]:
     rows = _table_rows(table, range(len(table["f0_hz"])))
     devices = list(dict.fromkeys(r["device"] for r in rows))
     out, _ = _analyze_rows(rows, devices)
+    drives = run_file.settings.get("drive", {})
+    for dev, entry in out.items():
+        if isinstance(drives, dict) and isinstance(drives.get(dev), dict):
+            entry.update(_drive_entry(drives[dev]))
     return {"devices": out, "plateaus_done": len({r["plateau"] for r in rows})}

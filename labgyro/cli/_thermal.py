@@ -75,7 +75,7 @@ def _resumed_config(path: Path, devices: tuple[str, ...] | None, temps: Any) -> 
     kw = previous.config_kwargs(ThermalConfig)
     kw["devices"] = tuple(str(d) for d in np.atleast_1d(kw.get("devices", ())))
     kw["temps_c"] = tuple(float(t) for t in np.atleast_1d(kw.get("temps_c", ())))
-    for key in ("watchdog_s", "current_gain_v_per_a"):
+    for key in ("watchdog_s", "current_gain_v_per_a", "drive_vpk"):
         if not kw.get(key):
             kw[key] = None
     if kw.get("watchdog_s") is not None:

@@ -294,12 +294,22 @@ REFUSALS: dict[str, tuple[dict[str, Any], Callable[[Station, Path], Any]]] = {
         {"table": True},
         lambda st, p: run_rate_table(st, RateTableConfig(DEV, vdc_v=1.01 * _limit(st)), p),
     ),
-    "thermal": (  # its config refuses a bias above 80 % of pull-in; the AC pushes it over
+    "thermal": (  # the pure-AC amplitude asked for is judged, not lowered to a safe one
+        {"hotplate": True},
+        lambda st, p: run_thermal(
+            st, ThermalConfig(devices=(DEV,), drive_vpk=1.01 * _limit(st)), p
+        ),
+    ),
+    "thermal-1w": (  # its config refuses a bias above 80 % of pull-in; the AC pushes it over
         {"hotplate": True},
         lambda st, p: run_thermal(
             st,
             ThermalConfig(
-                devices=(DEV,), vdc_fraction=0.79, motion_gap_fraction=0.05, max_vac_pk_v=5.0
+                devices=(DEV,),
+                scheme="1w",
+                vdc_fraction=0.79,
+                motion_gap_fraction=0.05,
+                max_vac_pk_v=5.0,
             ),
             p,
         ),

@@ -57,7 +57,14 @@ def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
             assert len(d[key]) == 3, key
         assert d["tcf_ppm_per_c"] < 0 and d["tcf_err_ppm_per_c"] > 0
         truth = res["sim_truth"][dev]
-        assert all(abs(a - b) < 0.2 for a, b in zip(d["f0_hz"], truth["f0_hz"], strict=True))
+        # on the truth but for the 3w peak's predicted bias (the cantilever's x^2 capacitance
+        # term, -37 Hz at 10 V pk; 0 on the comb)
+        bias = d["drive_predicted_detection_bias_hz"]
+        assert d["drive_scheme"] == "3w" and d["drive_vac_pk_v"] == 10.0
+        assert all(
+            abs(a - b - bias) < 0.2 + 0.05 * abs(bias)
+            for a, b in zip(d["f0_hz"], truth["f0_hz"], strict=True)
+        )
         assert truth["catalog_tcf_ppm_per_c"] < 0
     assert "%]" in done.stderr  # progress on stderr, JSON alone on stdout
     rf = read_run(out)

@@ -187,15 +187,21 @@ def test_the_nonlinearity_row_gives_the_runs_own_budget() -> None:
 
 def test_thermal_rows_compare_like_with_like() -> None:
     """The chord is compared with Table 6.4's chord; the absolute f(T) is a calibrated input
-    whose offset (the protocol's DC softening) the note names; the LS slope keeps its error."""
+    whose offset (the drive's softening and the 3w peak's bias, as the run predicted them)
+    the note names; the LS slope keeps its error."""
     spec = device(DEV)
     res = {
-        "tcf_chord_ppm_per_c": -1.584,
-        "tcf_ppm_per_c": -1.671,
+        "tcf_chord_ppm_per_c": -1.559,
+        "tcf_ppm_per_c": -1.636,
         "tcf_err_ppm_per_c": 0.058,
-        "f_ref_hz": 39804.42,
-        "f_ref_err_hz": 0.12,
+        "f_ref_hz": 40002.75,
+        "f_ref_err_hz": 0.04,
         "q_ref": 14.65,
+        "drive_scheme": "3w",
+        "drive_vac_pk_v": 10.0,
+        "drive_vdc_v": 0.0,
+        "drive_predicted_softening_hz": -147.01,
+        "drive_predicted_detection_bias_hz": -36.75,
     }
     rows = {r["quantity"]: r for r in _summary(spec, [{"step": "thermal",
                                                          "status": "completed",
@@ -204,9 +210,22 @@ def test_thermal_rows_compare_like_with_like() -> None:
     assert rows["TCF (LS slope)"]["error"] == 0.058
     f = rows["f(T) at the first plateau (absolute)"]
     assert f["catalog"] == pytest.approx(40195.437) and f["kind"] == "calibrated input"
-    assert f["relative_difference"] == pytest.approx((39804.42 - 40195.437) / 40195.437)
-    assert "25 % of its pull-in" in f["note"] and "TCF chord" in f["note"]
+    assert f["relative_difference"] == pytest.approx((40002.75 - 40195.437) / 40195.437)
+    assert "this run: 10 V pk pure AC at f0/2, 3w detection" in f["note"]
+    assert "-147.0 Hz (<V^2> softening) -36.8 Hz" in f["note"] and "TCF chord" in f["note"]
     assert rows["Q at the first plateau"]["catalog"] == pytest.approx(14.7)
+    # a 1w run names its bias; a file without the drive's conditions, the general note
+    one_w = {**res, "drive_scheme": "1w", "drive_vdc_v": 11.25}
+    rows = {r["quantity"]: r for r in _summary(spec, [{"step": "thermal",
+                                                         "status": "completed",
+                                                         "results": one_w}])}  # fmt: skip
+    assert "1w DC bias at 11.25 V" in rows["f(T) at the first plateau (absolute)"]["note"]
+    bare = {k: v for k, v in res.items() if not k.startswith("drive_")}
+    rows = {r["quantity"]: r for r in _summary(spec, [{"step": "thermal",
+                                                         "status": "completed",
+                                                         "results": bare}])}  # fmt: skip
+    note = rows["f(T) at the first plateau (absolute)"]["note"]
+    assert "calibrated input" in note and "this run" not in note and "TCF chord" in note
 
 
 def test_a_match_that_did_not_converge_is_named_on_the_rate_rows() -> None:

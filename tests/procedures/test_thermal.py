@@ -29,6 +29,7 @@ from procedures import (
     analyze_thermal_run,
     run_thermal,
 )
+from procedures.blocks import DieDrive, pure_ac_drive
 from sim_backend import simulated_station, truth_at
 from sim_backend._bench import FOLLOW_STEP_S
 
@@ -46,6 +47,19 @@ def _row_truth(path: Path, row: dict[str, Any]) -> dict[str, float]:
     t = truth_at(path, row["device"], f"sweep_{row['device']}", [row["time"]])
     assert t is not None
     return {k: float(v[0]) for k, v in t.items()}
+
+
+def _peak_bias_hz(path: Path, dev: str) -> float:
+    """The 3w peak's predicted offset from the truth's resonance (a plate's x^2 capacitance
+    term, ``settings/drive/<die>``; 0 on a comb)."""
+    return float(read_run(path).settings["drive"][dev]["predicted_detection_bias_hz"])
+
+
+def _on_truth(path: Path, dev: str, f_hz: Any, truth_hz: Any) -> bool:
+    """Fitted f0 on the truth: within 0.2 Hz of it plus the predicted 3w peak bias (5 %)."""
+    bias = _peak_bias_hz(path, dev)
+    off = np.asarray(f_hz, dtype=float) - np.asarray(truth_hz, dtype=float) - bias
+    return bool(np.all(np.abs(off) < 0.2 + 0.05 * abs(bias)))
 
 
 def _station(**kw: Any) -> Station:
@@ -90,17 +104,32 @@ def full_run(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Thermal
 def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, float]) -> None:
     out, _wall = full_run
     assert tuple(out.devices) == PAIR
+    drives = read_run(out.path).settings["drive"]
     for dev in PAIR:
         e = out.devices[dev]
         assert e["setpoint_c"] == list(DEFAULT_PLATEAUS_C)
+        # the thesis's drive: 10 V pk pure AC at f0/2, 3w detection, no bias, no warning
+        assert drives[dev]["scheme"] == "3w" and e["drive_vac_pk_v"] == 10.0
+        assert drives[dev]["vdc_v"] == 0.0 and e["drive_warning"] == ""
         truth = _truth(out, dev)
+        assert np.all(truth["vac_at_die_pk_v"] == 10.0) and np.all(truth["vdc_at_die_v"] == 0.0)
+        # the truth under the drive: the plate's <V^2> softening as the block predicts it
+        # (-147 Hz on the cantilever at 22 degC), none on the comb
+        soft = truth["f0_hz"] - truth["f0_mechanical_hz"]
+        assert soft[0] == pytest.approx(drives[dev]["predicted_softening_hz"], rel=0.03, abs=0.01)
         f, sim_f = np.array(e["f0_hz"]), truth["f0_hz"]
         q, sim_q = np.array(e["q"]), truth["q"]
-        # frequency at each plateau within 0.2 Hz of the bench truth, Q within 5 %
-        assert np.max(np.abs(f - sim_f)) < 0.2, (dev, f - sim_f)
+        # the fitted 3w peak sits the plate's predicted detection bias (-(X/g)(f0/Q)/4, its
+        # x^2 capacitance term; 0 on a comb) from the truth, within 0.2 Hz + 5 % of it, at
+        # every plateau; Q within 5 %
+        bias = drives[dev]["predicted_detection_bias_hz"]
+        assert (bias < -30.0) if dev == "cantilever-1" else (bias == 0.0)
+        assert np.max(np.abs(f - sim_f - bias)) < 0.2 + 0.05 * abs(bias), (dev, f - sim_f)
         assert np.max(np.abs(q / sim_q - 1)) < 0.05, (dev, q / sim_q)
-        # ... and honestly within its uncertainty (4 sigma + the drive's small bending)
-        assert np.all(np.abs(f - sim_f) < 4 * np.array(e["f0_err_hz"]) + 0.02)
+        # ... the bias is the same at every plateau (X ∝ Q, f0/Q ∝ 1/Q): honestly within the
+        # fits' uncertainty about its mean (4 sigma + the drive's small bending)
+        off = f - sim_f
+        assert np.all(np.abs(off - off.mean()) < 4 * np.array(e["f0_err_hz"]) + 0.05), off
         # after 25 min the die sits at the setpoint
         assert np.max(np.abs(truth["temp_c"] - np.array(e["setpoint_c"]))) < 0.05
         # TCF within 10 % of the catalog's (Table 6.4, least squares over 22..110 °C)
@@ -113,7 +142,7 @@ def test_full_protocol_reproduces_table_6_4(full_run: tuple[ThermalOutcome, floa
         lof = bool(e["linear_lack_of_fit"])
         assert 0 < e["tcf_err_ppm_per_c"] < (0.1 if lof else 0.05) * abs(tcf)
         # the shape of Table 6.4: Q(T)/Q(22) follows the table's ratios (f(T) is checked
-        # against the truth, which the DC bias softens by ~1 %: its ratios are 2 % steeper)
+        # against the truth above)
         table_q = np.array([spec.thermal.q_ratio(t) for t in e["setpoint_c"]])
         assert np.max(np.abs(q / q[0] - table_q)) < 0.01
     # the cantilever drifts far less than the crab leg (the thesis's point)
@@ -171,7 +200,7 @@ def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) 
     assert out.time_saved_s > 2 * 600
     for r in out.plateaus:  # settled enough: still on the truth, die within 0.1 °C
         truth = _row_truth(out.path, r)
-        assert abs(r["f0_hz"] - truth["f0_hz"]) < 0.2
+        assert _on_truth(out.path, r["device"], r["f0_hz"], truth["f0_hz"])
         assert abs(truth["temp_c"] - r["setpoint_c"]) < 0.1
     rf = read_run(out.path)
     est = rf.data["settling"]
@@ -264,9 +293,142 @@ def test_bad_configs_are_refused() -> None:
         {"dwell_s": -1.0},
         {"vdc_fraction": 0.9},
         {"temperature_source": "ir"},
+        {"scheme": "2w"},
+        {"drive_vpk": 0.0},
+        {"drive_vpk": math.inf},
     ):
         with pytest.raises(ValueError):
             ThermalConfig(**kw)  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------------------
+# The plateau probe: the thesis's drive
+# --------------------------------------------------------------------------------------
+
+
+#: the thermal defaults' drive (3w, the catalog's amplitude, 0.1 gap / half a comb's travel)
+_DRIVE = DieDrive("aged", 0.25, 0.002, 0.1, None, 1.0)
+
+
+def _hf2_writes(st: Station) -> list[tuple[str, Any]]:
+    """Every node written on the simulated HF2, in order: (path, value)."""
+    out: list[tuple[str, Any]] = []
+    for name, args in st.bench.hf2_connection().calls:
+        if name == "syncSet":
+            out.append((str(args[0]), args[1]))
+        elif name == "set":
+            pairs = args[0] if isinstance(args[0], list) else [args]
+            out += [(str(p), v) for p, v in pairs]
+    return out
+
+
+def test_the_plateau_probe_is_pure_ac_at_half_frequency_with_3w_detection(
+    tmp_path: Path,
+) -> None:
+    """Table 6.4's scheme (thesis 5.4): each die driven by the catalog's thermal
+    ``drive_v_peak`` (10 V pk) pure AC, its oscillator at f0/2, no DC offset, the motion read
+    on harmonic 3 — as the HF2 was told, and as the die felt it (the truth)."""
+    st = _station()
+    path = tmp_path / "probe.h5"
+    out = run_thermal(
+        st, ThermalConfig(devices=PAIR, temps_c=(22,), dwell_s=0.0, cool_down=False), path
+    )
+    writes = _hf2_writes(st)
+    rf = read_run(path)
+    for dev in PAIR:
+        spec = device(dev)
+        assert spec.thermal is not None and spec.thermal.drive_v_peak == 10.0
+        w = st.wiring(dev)
+        mine = [(p, v) for p, v in writes if f"/sigouts/{w.drive_output}/" in p]
+        assert all(float(v) == 0.0 for p, v in mine if p.endswith("/offset"))  # no DC bias
+        osc = [float(v) for p, v in writes if p.endswith(f"/oscs/{w.drive_output}/freq")]
+        f0 = spec.mode("drive").f0_hz
+        assert osc[0] == pytest.approx(f0 / 2)  # the drive at half the mode's frequency
+        # ... and every later setting half a mechanical frequency of the sweeps (the aged
+        # cantilever's coarse search spans f0 ± 5 linewidths), never near f0 itself
+        assert max(osc) < 0.75 * f0
+        demod = 3 * w.sense_input
+        harm = [v for p, v in writes if p.endswith(f"/demods/{demod}/harmonic")]
+        assert harm and set(harm) == {3}  # the 3rd harmonic of the drive oscillator
+        d = rf.settings["drive"][dev]
+        assert (d["scheme"], d["harmonic"], d["divisor"]) == ("3w", 3, 2)
+        assert d["requested_vac_pk_v"] == d["vac_pk_v"] == 10.0 and d["drive_warning"] == ""
+        assert d["predicted_motion_m"] < d["motion_limit_m"]
+        # located at an amplitude safe at the die's highest catalog Q (the new die's), then
+        # the thesis's 10 V pk once the fit has measured the (aged) Q
+        q_new = spec.mode("drive").q_initial
+        assert d["search_vac_pk_v"] == pure_ac_drive(spec, q_new, _DRIVE).vac_pk_v < 10.0
+        e = out.devices[dev]
+        assert e["drive_vac_pk_v"] == 10.0 and e["drive_scheme"] == "3w"
+        assert 0.5 < e["drive_measured_motion_m"] / d["predicted_motion_m"] < 2.0
+        truth = _truth(out, dev)
+        assert truth["vac_at_die_pk_v"][0] == 10.0 and truth["vdc_at_die_v"][0] == 0.0
+        # the sweep's axis is mechanical (the oscillator x 2), across the resonance
+        fq = rf.data[f"sweep_{dev}"]["frequency"]
+        assert fq.min() < out.devices[dev]["f0_hz"][0] < fq.max()
+        row = rf.data["plateaus"]
+        k = [str(x) for x in row["device"]].index(dev)
+        assert row["vac_pk_v"][k] == 10.0 and row["vdc_v"][k] == 0.0
+    assert "driven at" not in str(rf.results.get("warnings", ""))
+    st.bench.close()
+
+
+def test_an_unsafe_thesis_drive_is_lowered_to_the_safe_cap_with_its_warning(
+    tmp_path: Path,
+) -> None:
+    """At the new die's Q (3000) the comb's 10 V pk would move crab-leg-2 past its travel
+    (the model: 24.5 um of 15): the block lowers it to the largest amplitude that keeps
+    half the travel, and the run says so."""
+    spec = device("crab-leg-2")
+    drive = _DRIVE
+    ac = pure_ac_drive(spec, spec.mode("drive").q_initial, drive)
+    travel = spec.electrode("bottom").travel_m
+    assert travel is not None and ac.requested_pk_v == 10.0
+    assert ac.limit_m == pytest.approx(0.5 * travel)
+    assert ac.vac_pk_v < 10.0 and ac.motion_m <= ac.limit_m
+    # motion ∝ A²: the cap is the largest amplitude on a 10 mV grid below the limit
+    assert ac.vac_pk_v == pytest.approx(round(ac.vac_pk_v, 2))
+    assert (ac.vac_pk_v + 0.01) ** 2 / ac.vac_pk_v**2 * ac.motion_m > ac.limit_m
+    assert ac.warning is not None and f"driven at {ac.vac_pk_v:g} V pk" in ac.warning
+    # the aged die (Q 315.6) at the same 10 V pk: 2.6 um, no cap (the thesis's drive)
+    aged = pure_ac_drive(spec, spec.mode("drive").q_aged, drive)
+    assert aged.vac_pk_v == 10.0 and aged.warning is None
+    assert aged.motion_m == pytest.approx(2.58e-6, rel=0.01)
+    # a plate die: the cantilever's 10 V pk at Q 14.7 is 0.054 gap (below 0.1), at Q 1850 not
+    cant = device("cantilever-1")
+    gap = cant.geometry["gap_m"]
+    assert pure_ac_drive(cant, 14.7, drive).motion_m / gap == pytest.approx(0.054, abs=0.002)
+    assert pure_ac_drive(cant, 1850.0, drive).vac_pk_v < 1.5
+    # the run: the capped drive at the die, the warning in its results
+    st = simulated_station(["crab-leg-2"], seed=0, q_state="initial", hotplate=True)
+    path = tmp_path / "capped.h5"
+    cfg = ThermalConfig(
+        devices=("crab-leg-2",), q_state="initial", temps_c=(22,), dwell_s=0.0, cool_down=False
+    )
+    out = run_thermal(st, cfg, path)
+    rf = read_run(path)
+    assert out.devices["crab-leg-2"]["drive_vac_pk_v"] == ac.vac_pk_v
+    assert _truth(out, "crab-leg-2")["vac_at_die_pk_v"][0] == pytest.approx(ac.vac_pk_v)
+    assert not _truth(out, "crab-leg-2")["contact"][0]
+    # the warning: the measured motion (its 3w current at the search amplitude) agrees
+    # with the model's, and names the amplitude used
+    said = str(rf.results["warnings"].value)
+    assert "crab-leg-2: 10 V pk pure AC would move its drive mode" in said
+    assert f"driven at {ac.vac_pk_v:g} V pk instead" in said
+    measured = out.devices["crab-leg-2"]["drive_measured_motion_m"]
+    assert measured == pytest.approx(ac.motion_m, rel=0.1) and measured <= ac.limit_m * 1.1
+    st.bench.close()
+
+
+def test_a_thermal_drive_above_the_die_limit_is_refused_not_lowered(tmp_path: Path) -> None:
+    """The interlock judges the amplitude asked for (crab-leg-2: 12 V), before any write."""
+    st = _station()
+    n = len(st.bench.hf2_connection().calls)
+    with pytest.raises(InterlockError, match="exceeds its limit 12 V"):
+        run_thermal(st, ThermalConfig(devices=PAIR, drive_vpk=12.5), tmp_path / "no.h5")
+    assert st.bench.hf2_connection().calls[n:] == []
+    assert not (tmp_path / "no.h5").exists()
+    st.bench.close()
 
 
 # --------------------------------------------------------------------------------------
@@ -342,8 +504,9 @@ def test_plate_excursion_suspends_the_plateau_and_resumes(
     assert row["dwell_s"] == cfg.dwell_s
     # the sweep kept is one taken with the plate back: the die near the plateau, f0 on truth
     truth = _row_truth(out.path, row)
-    assert abs(truth["temp_c"] - 40.0) < 0.5 and abs(row["plate_c"] - 40.0) <= 1.5
-    assert abs(row["f0_hz"] - truth["f0_hz"]) < 0.2
+    # (the die lags the plate: 39.50 °C after the 3w scheme's timing, within the ±1.5 band)
+    assert abs(truth["temp_c"] - 40.0) < 0.75 and abs(row["plate_c"] - 40.0) <= 1.5
+    assert _on_truth(out.path, row["device"], row["f0_hz"], truth["f0_hz"])
     assert row["time"] > s.end_s
     plate = rf.logs["plate_temp"]
     during = (plate["time"] >= s.start_s) & (plate["time"] <= s.end_s)
@@ -425,7 +588,7 @@ def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> No
     for dev in PAIR:
         e = out.devices[dev]
         assert e["setpoint_c"] == [22.0, 40.0, 60.0]
-        assert np.max(np.abs(np.array(e["f0_hz"]) - _truth(out, dev)["f0_hz"])) < 0.2
+        assert _on_truth(path, dev, e["f0_hz"], _truth(out, dev)["f0_hz"])
         assert math.isfinite(e["tcf_ppm_per_c"])
         assert set(np.unique(rf.data[f"sweep_{dev}"]["plateau"])) == {0, 1, 2}
     assert not Path(str(path) + ".orig").exists()
@@ -517,7 +680,7 @@ def test_the_cool_down_is_counted_in_the_progress(tmp_path: Path) -> None:
     from procedures._thermal import COOL_DOWN_SHARE
 
     seen: list[tuple[float, str]] = []
-    st = simulated_station(["cantilever-1"], seed=5, hotplate=True)
+    st = simulated_station(["cantilever-1"], seed=5, hotplate=True, q_state="aged")
     cfg = ThermalConfig(devices=("cantilever-1",), temps_c=(22, 60), dwell_s=0.0, points=31)
     run_thermal(st, cfg, tmp_path / "cool.h5", progress=lambda f, m: seen.append((f, m)))
     st.bench.close()
