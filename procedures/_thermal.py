@@ -31,25 +31,26 @@ safe state) and, after a normal end, the plate is left to cool below the station
 ``safe_temp_c`` (logged; not a failure if it takes longer than ``cool_timeout_s``).
 
 Drive (``scheme``). ``"3w"``, the default, is the thesis's Table 6.4 scheme: pure AC at
-f0/2, no DC bias, the motion read at 3ω, open loop, at the catalog's thermal ``drive_v_peak``
-(10 V pk on both thesis dies) unless ``drive_vpk`` is given. The interlock checks that
-amplitude; the model's small-motion estimate at the catalog Q of ``q_state``
+f0/2, no DC bias, the motion read at 3ω, open loop, at the catalog's thermal
+``drive_v_peak`` (10 V pk on both thesis dies) unless ``drive_vpk`` is given. The interlock
+checks that amplitude; the model's small-motion estimate at the catalog Q of ``q_state``
 (:func:`procedures.blocks.pure_ac_drive`) must keep the motion within 0.1 of a plate's gap
 or half a comb's travel, else the amplitude is lowered to the largest that does and the run
-carries a warning (aged dies at 10 V pk: cantilever-1 0.054 gap, crab-leg-2 2.6 um of its
-15 um: both at the thesis's drive). Each die is first located and fitted at the amplitude
-that is safe at its highest catalog Q (the new die's: 1.21 V pk cantilever-1, 5.52 V pk
+carries a warning (aged dies at 10 V pk: cantilever-1 0.054 gap, crab-leg-2 2.6 um of its 15
+um: both at the thesis's drive). Each die is first located and fitted at the amplitude that
+is safe at its highest catalog Q (the new die's: 1.21 V pk cantilever-1, 5.52 V pk
 crab-leg-2), and its working amplitude is then set from the fitted Q and the motion its 3ω
-current measured (the larger), once, at the first plateau. The drive's ``⟨V²⟩ = A²/2`` softens a parallel plate
-(cantilever-1 at 10 V pk: −147 Hz predicted, ``settings/drive``), not a comb, and a plate's
-nonlinear ``C(x)`` moves its fitted 3ω peak by ``−(X/g)(f0/Q)/4`` more (−37 Hz, the same at
-every plateau): the absolute f(T) carries both, the TCF (a ratio of differences) hardly
-does. ``"1w"`` is the DC-bias scheme: each die biased at ``vdc_fraction`` of its pull-in
-and driven with the AC amplitude that moves it ``motion_gap_fraction`` of its gap at
-resonance (parallel-plate estimate ``x/g = 8 Q Vdc Vac / (27 V_pi²)``), capped at ``max_vac_pk_v``. In either, if a fit shows a Q higher
-than assumed (a motion above the limit), the drive is lowered and the sweep redone. The
-HF2TA gain is the largest decade that keeps the predicted feedthrough (``2π f Cp Vac`` at
-the drive frequency) within ``0.6 ×`` a 2 V input range.
+current measured (the larger), once, at the first plateau. The drive's ``⟨V²⟩ = A²/2``
+softens a parallel plate (cantilever-1 at 10 V pk: −147 Hz predicted, ``settings/drive``),
+not a comb, and a plate's nonlinear ``C(x)`` moves its fitted 3ω peak by ``−(X/g)(f0/Q)/4``
+more (−37 Hz, the same at every plateau): the absolute f(T) carries both, the TCF (a ratio
+of differences) hardly does. ``"1w"`` is the DC-bias scheme: each die biased at
+``vdc_fraction`` of its pull-in and driven with the AC amplitude that moves it
+``motion_gap_fraction`` of its gap at resonance (parallel-plate estimate ``x/g = 8 Q Vdc Vac
+/ (27 V_pi²)``), capped at ``max_vac_pk_v``. In either, if a fit shows a Q higher than
+assumed (a motion above the limit), the drive is lowered and the sweep redone. The HF2TA
+gain is the largest decade that keeps the predicted feedthrough (``2π f Cp Vac`` at the
+drive frequency) within ``0.6 ×`` a 2 V input range.
 
 Plate suspender (``plate_band_c``, default ±1.5 °C). Once a plateau is reached, and until
 its sweeps are done, the run's checkpoints (every dwell poll, before each die's sweep and
