@@ -78,8 +78,12 @@ def _series(entry: h5py.Group) -> list[dict[str, Any]]:
         got = _tail(grp, axis, signal) if isinstance(grp, h5py.Group) else None
         if got is None or not isinstance(grp, h5py.Group):
             continue
+        # the whole record's count (the page draws its last TAIL_SAMPLES); a die's part of a
+        # multi-die group counts what the tail holds of it
+        total = min(grp[axis].shape[0], grp[signal].shape[0])
         for sid, slabel, part in _per_die(grp, got, group, signal, label):
-            out.append(_one_series(grp, axis, signal, sid, slabel, part, log=group == "allan"))
+            n = total if part[1].size == got[1].size else int(part[1].size)
+            out.append(_one_series(grp, axis, signal, sid, slabel, part, log=group == "allan", n=n))
     out += _log_series(entry)
     return out
 
@@ -93,8 +97,10 @@ def _one_series(
     got: tuple[np.ndarray, np.ndarray],
     *,
     log: bool,
+    n: int,
 ) -> dict[str, Any]:
-    """One followed series for the page: decimated points, units, count and last value."""
+    """One followed series for the page: decimated points, units, count (``n``: the
+    record's samples so far, of which the tail ``got`` is drawn) and last value."""
     x, y = envelope(*got, max_points=PAGE_POINTS)
     keep = np.isfinite(x) & np.isfinite(y)
     units = display_units(str(grp[signal].attrs.get("units", "")))
@@ -105,7 +111,8 @@ def _one_series(
         "label": label,
         "x_label": f"{axis} ({x_units})" if x_units else axis,
         "units": units,
-        "n": int(got[1].size),
+        "n": n,
+        "tail": int(got[1].size),
         "last": format_quantity(last, units or None),
         "x": x[keep].tolist(),
         "y": y[keep].tolist(),
@@ -131,6 +138,7 @@ def _log_series(entry: h5py.Group) -> list[dict[str, Any]]:
                     "x_label": "time since the start (s)",
                     "units": "°C",
                     "n": int(got[1].size),
+                    "tail": int(got[1].size),
                     "last": format_quantity(float(got[1][-1]), "°C"),
                     "x": x.tolist(),
                     "y": y.tolist(),
@@ -228,7 +236,8 @@ function draw(s) {
   fig.dataset.n = String(s.n);
   fig.querySelector('text').textContent = s.x_label;
   fig.querySelector('figcaption').textContent = s.n + ' samples so far' +
-    (s.log ? ' (log scale)' : '') + '; drawn as a min/max envelope of ' + s.x.length + ' points';
+    (s.log ? ' (log scale)' : '') + (s.tail < s.n ? '; the last ' + s.tail + ' drawn' : '; drawn') +
+    ' as a min/max envelope of ' + s.x.length + ' points';
 }
 async function tick() {
   try {

@@ -620,6 +620,10 @@ def test_sim_watchdog_stops_heating_when_the_link_dies(sim: SimHotPlate) -> None
         assert sim.error == "ER 2"
         assert sim.thermal.cutoff_fired_at_s == pytest.approx(t_last + 30.0)
         sim.clear_fault()
+        # the drop closed the driver's connection: a query reconnects (writes are not
+        # retried, test_transport); without it the next write met the closed socket's
+        # broken pipe or not depending on when the peer's reset arrived
+        assert hp.plate_temp_c() > 22.0
         hp.heat_to(80)  # START_1 ignored while ER 2 is latched ...
         assert not sim.heating
         hp.reset()

@@ -98,7 +98,11 @@ def _grew_while_running(samples: list[tuple[float, dict[str, Any]]], figure: str
 
 
 def test_the_live_page_follows_a_running_zero_rate(browser: DevTools, tmp_path: Path) -> None:
-    got = _follow(browser, tmp_path, "zero-rate", "--device", "cantilever-1", "--duration-s", "600")
+    # 2400 lab s: the recording runs at ~250x, so a shorter one is written between two of the
+    # page's polls (600 s was: one count seen while running)
+    got = _follow(
+        browser, tmp_path, "zero-rate", "--device", "cantilever-1", "--duration-s", "2400"
+    )
     samples = got["samples"]
     assert _redraw_interval_s(samples) <= MAX_MEAN_REDRAW_S
     grew = _grew_while_running(samples, "plot-zero_rate-frequency")
