@@ -897,26 +897,26 @@ def _dwell(
             "every checkpoint found the loops in band: an intermittent lock or input",
         )
 
-    rec = TrackedRecording(
+    with TrackedRecording(
         station, s.run, locks, trk.guard, duration_s=cfg.dwell_s, poll_s=cfg.poll_s,
         suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
-    )  # fmt: skip
-    good_f: list[list[np.ndarray]] = [[] for _ in locks]
-    vel: list[float] = []
-    while not rec.finished():
-        chunk = rec.record()
-        vel.append(motion.poll(PHASE_DWELL, step))
-        rec.account(chunk)
-        m = chunk.size()
-        if m > 0:
-            row = chunk.columns(locks, st.t0, _SUFFIXES)
-            if chunk.good:
-                for k, sfx in zip(range(len(locks)), _SUFFIXES, strict=False):
-                    good_f[k].append(row["frequency" + sfx])
-            row["rate_cmd"] = np.full(m, st.rate_dps)
-            row["step"] = np.full(m, step, dtype=np.int32)
-            samples.append(**row)
-        rec.checkpoint(where)
+    ) as rec:  # fmt: skip
+        good_f: list[list[np.ndarray]] = [[] for _ in locks]
+        vel: list[float] = []
+        while not rec.finished():
+            chunk = rec.record()
+            vel.append(motion.poll(PHASE_DWELL, step))
+            rec.account(chunk)
+            m = chunk.size()
+            if m > 0:
+                row = chunk.columns(locks, st.t0, _SUFFIXES)
+                if chunk.good:
+                    for k, sfx in zip(range(len(locks)), _SUFFIXES, strict=False):
+                        good_f[k].append(row["frequency" + sfx])
+                row["rate_cmd"] = np.full(m, st.rate_dps)
+                row["step"] = np.full(m, step, dtype=np.int32)
+                samples.append(**row)
+            rec.checkpoint(where)
     st.unlocked_s += rec.unlocked_s
     return _dwell_stats(rec, good_f, vel, st.t0)
 

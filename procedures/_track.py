@@ -291,24 +291,24 @@ def _record(
             "found the loops in band: an intermittent lock or input"
         )
 
-    rec = TrackedRecording(
+    with TrackedRecording(
         station, run, locks, guard, duration_s=cfg.duration_s, poll_s=cfg.poll_s,
         suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
-    )  # fmt: skip
-    times: list[list[np.ndarray]] = [[] for _ in locks]
-    freqs: list[list[np.ndarray]] = [[] for _ in locks]
-    sfx = ["", "_sense"][: len(locks)]
-    with guard.installed(run) if guard is not None else contextlib.nullcontext():
-        while not rec.finished():
-            chunk = rec.record()
-            rec.account(chunk)
-            row = chunk.columns(locks, rec.t_begin_s, sfx)
-            track.append(**{k: v for k, v in row.items() if k != "overload"})
-            if chunk.good:
-                for k in range(len(locks)):
-                    times[k].append(row["time"])
-                    freqs[k].append(row["frequency" + sfx[k]])
-            rec.checkpoint(f"tracking, {rec.done_s():.3g} s of {cfg.duration_s:g} s")
+    ) as rec:  # fmt: skip
+        times: list[list[np.ndarray]] = [[] for _ in locks]
+        freqs: list[list[np.ndarray]] = [[] for _ in locks]
+        sfx = ["", "_sense"][: len(locks)]
+        with guard.installed(run) if guard is not None else contextlib.nullcontext():
+            while not rec.finished():
+                chunk = rec.record()
+                rec.account(chunk)
+                row = chunk.columns(locks, rec.t_begin_s, sfx)
+                track.append(**{k: v for k, v in row.items() if k != "overload"})
+                if chunk.good:
+                    for k in range(len(locks)):
+                        times[k].append(row["time"])
+                        freqs[k].append(row["frequency" + sfx[k]])
+                rec.checkpoint(f"tracking, {rec.done_s():.3g} s of {cfg.duration_s:g} s")
     return _Series(
         [np.concatenate(x) if x else np.zeros(0) for x in times],
         [np.concatenate(x) if x else np.zeros(0) for x in freqs],

@@ -11,6 +11,7 @@ from drivers.zurich._loops import (
     PLLSettings,
     PLLStatus,
 )
+from drivers.zurich._stream import DemodSubscription
 from drivers.zurich._types import (
     DemodSample,
     DemodSettings,
@@ -32,6 +33,7 @@ __all__ = [
     "DemodSample",
     "DemodSettings",
     "DemodStream",
+    "DemodSubscription",
     "HF2Loops",
     "InputSettings",
     "OutputSettings",

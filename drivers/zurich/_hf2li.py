@@ -49,6 +49,8 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 
 from drivers.zurich._loops import HF2Loops
+from drivers.zurich._stream import DemodSubscription, streams_from_chunks
+from drivers.zurich._stream import server_call as _server_call
 from drivers.zurich._types import (
     DemodSample,
     DemodSettings,
@@ -100,17 +102,6 @@ def link_failure(exc: BaseException) -> str | None:
     if "connection" in text and any(w in text for w in ("lost", "closed", "reset", "refused")):
         return "connection"
     return None
-
-
-def _server_call(call: Callable[[], None]) -> None:
-    """``call()``, with the data server's RuntimeError restored where zhinst-toolkit turns it
-    into a ``KeyError(path)`` (node ``subscribe``/``unsubscribe``)."""
-    try:
-        call()
-    except KeyError as exc:
-        if isinstance(exc.__cause__, RuntimeError):
-            raise exc.__cause__ from None
-        raise
 
 
 class _LinkFailureError(Exception):
@@ -672,21 +663,17 @@ class HF2LI:
             for n in subscribed:
                 _server_call(n.unsubscribe)
         self._check_overload(inputs, f"while recording demodulator(s) {list(demods)}")
-        out: dict[int, DemodStream] = {}
-        for d, parts in chunks.items():
-            if parts:
-                ts = np.concatenate([p["timestamp"] for p in parts]).astype(float)
-                out[d] = DemodStream(
-                    demod=d,
-                    time_s=ts / self.clockbase_hz,
-                    x_v=np.concatenate([p["x"] for p in parts]),
-                    y_v=np.concatenate([p["y"] for p in parts]),
-                    freq_hz=np.concatenate([p["frequency"] for p in parts]),
-                )
-            else:
-                empty = np.zeros(0)
-                out[d] = DemodStream(d, empty, empty, empty, empty)
-        return out
+        return streams_from_chunks(chunks, self.clockbase_hz)
+
+    def stream(self, demods: Sequence[int]) -> DemodSubscription:
+        """A subscription of ``demods`` held over many polls (a context manager): subscribe
+        and ``sync`` once, then :meth:`DemodSubscription.poll` window after window, each
+        window checked for input overload as :meth:`record` checks its recording.
+
+        The way to record in short windows (a tracking loop's 0.1 s polls) without the
+        subscribe/sync/unsubscribe round trips of a :meth:`record` per window.
+        """
+        return DemodSubscription(self, demods)
 
     def _quiet_unsubscribe(self, nodes: Sequence[Any]) -> None:
         for n in nodes:

@@ -10,8 +10,11 @@ the drive amplitude (AGC): input the R of a demodulator, output a signal output'
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
+
+import numpy as np
 
 from labgyro.core import InstrumentError
 
@@ -200,6 +203,44 @@ class HF2Loops:
 
         return self.hf2._read(f"plls/{pll} status", read)
 
+    def poll_status(
+        self, plls: Sequence[int], inputs: Sequence[int] = ()
+    ) -> tuple[list[PLLStatus], list[int]]:
+        """Each PLL's :meth:`pll_status` and which of ``inputs`` clipped since their latched
+        flags were last read (``status/flags/adcclip/<i>``, as :meth:`HF2LI.input_overloaded`),
+        in one multi-node ``get`` (comma-separated leaf paths, ``flat=True``): one round trip
+        for what a tracking poll reads, instead of three per PLL and one per input.
+
+        A retried read, like each of the single reads it replaces. Returns the statuses in
+        the order of ``plls`` and the clipping inputs in the order of ``inputs``.
+        """
+        hf2 = self.hf2
+        for i in inputs:
+            hf2._check_index("signal input", i, 2)  # the HF2's two inputs
+        leaves = ("locked", "freqdelta", "error")
+        pll_paths = [[hf2._path(f"plls/{p}/{leaf}") for leaf in leaves] for p in plls]
+        clip_paths = [hf2._path(f"status/flags/adcclip/{i}") for i in inputs]
+        query = ",".join([q for trio in pll_paths for q in trio] + clip_paths)
+
+        def read() -> tuple[list[PLLStatus], list[int]]:
+            data = hf2.session.daq_server.get(query, flat=True)
+            got = {str(k).lower(): v for k, v in data.items()}
+            status = [
+                PLLStatus(
+                    locked=int(_leaf_value(got, lk)) == 1,
+                    freq_delta_hz=float(_leaf_value(got, fd)),
+                    error_deg=float(_leaf_value(got, er)),
+                )
+                for lk, fd, er in pll_paths
+            ]
+            over = [i for i, q in zip(inputs, clip_paths, strict=True) if int(_leaf_value(got, q))]
+            return status, over
+
+        what = ", ".join(
+            [f"plls/{p} status" for p in plls] + [f"status/flags/adcclip/{i}" for i in inputs]
+        )
+        return hf2._read(what, read)
+
     def pll_off(self, pll: int) -> None:
         """Stop a PLL (its oscillator keeps its last frequency)."""
         with self.hf2._errors(f"plls/{pll}/enable"):
@@ -304,3 +345,17 @@ class HF2Loops:
 
 
 range_ = range  # the PID's ``range`` argument shadows the builtin inside configure_pid
+
+
+def _leaf_value(data: dict[str, Any], path: str) -> Any:
+    """The value of leaf ``path`` in a flat ``get`` answer: ``[v]`` (an HF2 server sends no
+    timestamps), a ``{"value": [...]}`` dict (newer servers), or the bare value."""
+    if path not in data:
+        raise RuntimeError(f"ZIAPINotFoundException: {path} missing from the get answer")
+    v = data[path]
+    if isinstance(v, dict):
+        v = v["value"]
+    arr = np.asarray(v).ravel()
+    if arr.size == 0:
+        raise RuntimeError(f"ZIAPIException: {path} has no value in the get answer")
+    return arr[-1]

@@ -322,9 +322,9 @@ class LockGuard:
 
     def poll(self) -> tuple[list[bool], bool]:
         """Read the lock flags (one per mode) and whether an input clips, for this poll."""
-        loops = self.station.hf2.loops
-        status = [loops.pll_status(m.lock.pll) for m in self.modes]
-        over = self._overloaded()
+        status, over = self.station.hf2.loops.poll_status(
+            [m.lock.pll for m in self.modes], self.inputs
+        )  # one round trip for the poll's flags
         self._fresh_pll = {m.lock.pll: s for m, s in zip(self.modes, status, strict=True)}
         self._fresh_over = over
         return [s.locked for s in status], bool(over)

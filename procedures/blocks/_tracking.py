@@ -5,12 +5,13 @@ and block means of a tracked frequency carried across chunks."""
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.zurich import DemodStream
+from drivers.zurich import DemodStream, DemodSubscription
 from labgyro.run import Run
 from labgyro.station import Station
 from procedures.blocks._lock import Lock, LockGuard
@@ -63,6 +64,11 @@ class TrackedChunk:
 class TrackedRecording:
     """Record the detectors of ``locks`` until ``duration_s`` is in, one chunk per poll.
 
+    The detectors are subscribed once, at the first :meth:`record`, and polled window after
+    window (:meth:`~drivers.zurich.HF2LI.stream`); a checkpoint that suspended the run
+    unsubscribes them (what was sampled meanwhile is not data), and :meth:`close` (or the end
+    of a ``with`` block) ends the subscription.
+
     Without a guard the recording lasts ``duration_s`` of station-clock time; with one,
     ``duration_s`` of good chunks (flagged ones are still returned to be written, and the
     :meth:`checkpoint` after them suspends the run until the loops are back, or fails it).
@@ -107,6 +113,7 @@ class TrackedRecording:
         self.t_begin_s = station.clock.now()
         self.total_s = self.locked_s = self.unlocked_s = 0.0
         self.good_s = self.flagged_s = 0.0
+        self._stream: DemodSubscription | None = None
 
     def elapsed_s(self) -> float:
         """Station-clock time since the recording started."""
@@ -126,7 +133,9 @@ class TrackedRecording:
         chunk = min(self.poll_s, self.duration_s - self.done_s())
         demods = [lk.demod for lk in self.locks]
         with overload_guard(self.station, {lk.probe.input: lk.probe.output for lk in self.locks}):
-            rec = hf2.record(demods, chunk, poll_s=chunk)
+            if self._stream is None or not self._stream.is_open:
+                self._stream = hf2.stream(demods).open()  # once, not per poll
+            rec = self._stream.poll(chunk)
         if self.guard is not None:
             ok, over = self.guard.poll()
         else:
@@ -157,8 +166,31 @@ class TrackedRecording:
         if self.flagged_s > self.suspend_timeout_s:
             raise self.flag_error(self.flagged_s)
         before = len(self.run.suspensions)
-        self.run.checkpoint(where)
-        return len(self.run.suspensions) > before
+        try:
+            self.run.checkpoint(where)
+        except BaseException:
+            self.close()
+            raise
+        suspended = len(self.run.suspensions) > before
+        if suspended:
+            self.close()  # the suspension's samples are not data: the next poll subscribes anew
+        return suspended
+
+    def close(self) -> None:
+        """Unsubscribe the detectors (the next :meth:`record` subscribes them again)."""
+        stream, self._stream = self._stream, None
+        if stream is not None and stream.is_open:
+            stream.close()
+
+    def __enter__(self) -> TrackedRecording:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if exc_type is None:
+            self.close()
+            return
+        with contextlib.suppress(Exception):  # the recording's error is the one to report
+            self.close()
 
 
 class BlockMeans:

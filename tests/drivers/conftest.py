@@ -55,6 +55,11 @@ class DriverRig:
 @pytest.fixture
 def drv() -> DriverRig:
     """HF2LI driver (options PLL and PID required) on a cantilever-1 bench, seed 0."""
+    return make_rig()
+
+
+def make_rig() -> DriverRig:
+    """The :func:`drv` rig, for a test that needs a second, identical one."""
     bench = SimBench(("cantilever-1",), seed=0)
     bench.hf2.accept_unsimulated_loops = True  # these tests check node writes, not loops
     conn = bench.hf2_connection()

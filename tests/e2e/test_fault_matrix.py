@@ -92,6 +92,9 @@ class Proc:
     inject_at: float  # first progress fraction at or past which the fault is injected
     data_before: str  # NXdata group filled before that point
     pll: bool = False  # a PLL runs while the fault hits
+    #: server calls from the injection to the PLL fault: a few polls into the recording (a
+    #: tracking poll is two calls, the held subscription's poll and one get of the flags)
+    unlock_after_calls: int = 20
 
 
 PROCEDURES: dict[str, Proc] = {
@@ -128,6 +131,7 @@ PROCEDURES: dict[str, Proc] = {
         0.5,  # locked, tracking starts
         "sweep",
         pll=True,
+        unlock_after_calls=20,  # the guard's set-up (15 calls), then the third poll
     ),
     "zero_rate": Proc(
         lambda st, p, cb: run_zero_rate(
@@ -139,6 +143,7 @@ PROCEDURES: dict[str, Proc] = {
         0.01,  # the first poll of the recording
         "zero_rate",
         pll=True,
+        unlock_after_calls=5,  # the fourth of its eight 0.25 s polls
     ),
 }
 FAULTS = ("drop", "timeout", "pll_unlock", "input_overload", "pull_in")
@@ -173,7 +178,7 @@ def run_with_fault(procedure: str, fault: str, tmp_path: Path) -> Outcome:
             # still, so that some tracking is recorded before the lock goes
             conn.inject_fault(
                 fault,
-                after_calls=20 if fault == "pll_unlock" else 5,
+                after_calls=proc.unlock_after_calls if fault == "pll_unlock" else 5,
                 count=3 if fault == "timeout" else 1,  # 3 = the driver's read attempts
             )
 
