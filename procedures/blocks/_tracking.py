@@ -139,7 +139,8 @@ class TrackedRecording:
         if self.guard is not None:
             ok, over = self.guard.poll()
         else:
-            ok, over = [hf2.loops.pll_status(lk.pll).locked for lk in self.locks], False
+            status, _ = hf2.loops.poll_status([lk.pll for lk in self.locks])  # one get
+            ok, over = [st.locked for st in status], False
         good = self.guard is None or (all(ok) and not over)
         return TrackedChunk(chunk, [rec[dm] for dm in demods], list(ok), over, good)
 

@@ -165,6 +165,12 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
     assert out.time_s.size == int(good.sum()) and (~good).sum() > 0
     assert rf.data["track"]["time"][-1] > cfg.duration_s + susp[0].duration_s - 0.2
     assert np.all(np.abs(out.freq_hz - np.median(out.freq_hz)) < 1.0)  # no unlocked walk
+    # the detector is subscribed once before the loss and once after the resume, not once
+    # per poll; what it sampled while the run was suspended is not in the data
+    polls = [c for c in conn.calls if c[0] == "poll"]
+    demod_subs = [c for c in conn.calls if c[0] == "subscribe" and "demods" in str(c[1])]
+    assert len(demod_subs) == 2 and len(polls) > 2 * len(demod_subs)
+    assert np.diff(rf.data["track"]["time"]).max() >= susp[0].duration_s
 
 
 def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(tmp_path: Path) -> None:
