@@ -345,7 +345,8 @@ def _simulation_recordings(suite: Suite, state: dict[str, Any]) -> None:
         suite.add(
             Row(
                 S1,
-                f"zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, PLL + AGC)",
+                f"zero-rate {dur / 3600:.2g} h at 1.8 kSa/s (cantilever-1, the default 3ω scheme, "
+                "amplitude open loop)",
                 f"{z['lab_s']:.0f} s lab in {z['wall_s']:.0f} s wall; peak RSS "
                 f"{z['peak_rss_mb']:.0f} MB; {z['n_samples']:.3g} samples",
                 "wall clock (1x)",

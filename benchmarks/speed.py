@@ -37,6 +37,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import resource
 import subprocess
@@ -200,7 +201,10 @@ def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     step's ``step``, ``lab_time_s``, ``cpu_time_s``, ``wall_time_s``); ``error`` instead
     when the child failed or wrote no run file.
     """
-    out = out_dir / f"inproc-{run.procedure}-{run.settings}-{len(run.args)}"
+    # one file per row: two rows of one procedure and settings differ in their arguments
+    # (the 600 s and the 1 h zero-rate read the first one's file as their own)
+    tag = hashlib.sha256("\0".join(run.args).encode()).hexdigest()[:8]
+    out = out_dir / f"inproc-{run.procedure}-{run.settings}-{tag}"
     if run.procedure == "characterize":
         argv = ["characterize", "--sim", *run.args, "--out", str(out), "--quiet"]
     else:
@@ -215,7 +219,7 @@ def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
         fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
     except json.JSONDecodeError:
         fig = {}
-    if not fig or not fig.get("lab_s"):
+    if not fig or not fig.get("lab_s") or fig.get("rc") != 0:
         err = proc.stderr.strip().splitlines()
         return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
     fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
