@@ -627,8 +627,8 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         if step not in by:
             return
         v, e = _value(by[step], *keys)
-        if v is None:
-            return
+        if v is None or (not math.isfinite(v) and ref is None):
+            return  # not defined at this operating point (NaN) and nothing to compare it with
         dev = None if not ref or not math.isfinite(v) else (v - ref) / ref
         notes = _row_notes(quantity, step, by[step], kind)
         if step == "rate-table":
