@@ -531,6 +531,17 @@ def _nonlinearity_budget(results: Mapping[str, Any]) -> list[str]:
     return [text]
 
 
+def _split_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> list[str]:
+    """What bends a tuned circular orbit's line that does not fit: the split match-modes
+    left (docs/physics.md, "the circular rate table's nonlinearity")."""
+    split, err = _value(dict(match or {}), "split_hz")
+    if rate.get("drive") != "circular" or not rate.get("line_lack_of_fit") or split is None:
+        return []
+    text = f"the mode split match-modes left ({split * 1e3:+.1f}"
+    text += f" ± {err * 1e3:.1f} mHz)" if err is not None else " mHz)"
+    return [text + " bends a tuned orbit's line: a closer match is what would straighten it"]
+
+
 #: What the rate-table rows of the default (circular) protocol are, and why it is not the
 #: thesis's own description (docs/physics.md, "the rate-table protocol").
 _CIRCULAR_NOTE = (
@@ -633,6 +644,8 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         notes = _row_notes(quantity, step, by[step], kind)
         if step == "rate-table":
             notes[:0] = _fallback_note(by[step], by.get("match-modes"))
+            if quantity == "nonlinearity":
+                notes.extend(_split_note(by[step], by.get("match-modes")))
         rows.append(
             {
                 "quantity": quantity,

@@ -240,3 +240,17 @@ def test_a_match_that_did_not_converge_is_named_on_the_rate_rows() -> None:
     note = rows["rate shift at the full-scale rate"]["note"]
     assert note.startswith("match-modes did not converge (modes +0.0927 Hz")
     assert "after 6 iterations" in note
+
+
+def test_a_bent_circular_line_names_the_split_the_matching_left() -> None:
+    """The nonlinearity row of a tuned circular run that does not fit its line says which
+    split bends it (docs/physics.md); a line that fits, or a linear drive, gets no such note."""
+    from procedures._characterize import _split_note
+
+    rate = {"drive": "circular", "line_lack_of_fit": True}
+    match = {"split_hz": -0.0179, "split_err_hz": 0.0059}
+    (note,) = _split_note(rate, match)
+    assert "-17.9 ± 5.9 mHz" in note and "closer match" in note
+    assert _split_note({**rate, "line_lack_of_fit": False}, match) == []
+    assert _split_note({**rate, "drive": "linear"}, match) == []
+    assert _split_note(rate, None) == []
