@@ -355,7 +355,7 @@ def run_track(
         series = _record(station, run, track, locks, guard, cfg)
         locks = [m.lock for m in modes]  # a relock replaces a mode's lock
         _stop_loops(station, cfg, locks)
-        results = _results(cfg, locks, series, agc)
+        results = _results(cfg, locks, [m.fit for m in modes], series, agc)
         results["suspensions"] = Result(len(run.suspensions), None)
         results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
         run.write_results(results)
@@ -401,24 +401,68 @@ def _loop_results(
     return out
 
 
+def _lock_point_err_hz(fit: ResonanceFit) -> float:
+    """1-σ error of the frequency a PLL locked from ``fit`` holds (Hz, mechanical).
+
+    The PLL holds the phase the fitted model has at its f0, ``φ_s = arg(a + b0 + b1 (f0 −
+    f_ref))`` (the Lorentzian is 1 at its own f0, whatever f0 and Q), on the response's
+    phase slope ``s = dφ/df`` (≈ 2Q/f0 rad/Hz). Where the true phase at the true resonance
+    is not ``φ_s`` the lock point sits ``δφ_s / s`` off it: its error is the setpoint's,
+    ``√(gᵀ C g) / |s|`` with ``g = ∂φ_s/∂θ`` and ``C`` the fit's covariance. Not the fit's f0
+    error: f0 and the phase of ``a`` are correlated (moving f0 or rotating ``a`` change the
+    phase near f0 alike), and the phase at a given frequency, which the lock needs, is
+    better known than either (crab-leg-2 at 3ω: ~0.01 mHz where f0 is known to 0.025 mHz).
+    """
+    d = fit.f0_hz - fit.f_ref_hz
+    z0 = fit.amplitude + fit.background + fit.background_slope_per_hz * d
+    # d z0 / d [f0, q, Re a, Im a, Re b0, Im b0, Re b1, Im b1]; d arg z = Im(dz / z)
+    dz = np.array([fit.background_slope_per_hz, 0.0, 1.0, 1j, 1.0, 1j, d, 1j * d])
+    g = np.imag(dz / z0)
+    var_phi = float(g @ np.asarray(fit.covariance) @ g)
+    df = fit.f0_hz / fit.q / 100.0
+    zz = fit.model(np.array([fit.f0_hz - df, fit.f0_hz + df]))
+    slope_rad_per_hz = float(np.angle(zz[1] / zz[0])) / (2 * df)
+    return math.sqrt(max(var_phi, 0.0)) / abs(slope_rad_per_hz)
+
+
 def _results(
-    cfg: TrackConfig, locks: list[Lock], series: _Series, agc: list[dict[str, float]]
+    cfg: TrackConfig,
+    locks: list[Lock],
+    fits: list[ResonanceFit],
+    series: _Series,
+    agc: list[dict[str, float]],
 ) -> dict[str, Result]:
-    # the loop correlates the samples over ~1/(2π BW): π BW T independent ones
+    """The tracked means and their errors, the designed loop and the locks' state.
+
+    ``f_<mode>_hz`` is the mean tracked frequency: the die's mean frequency over the record
+    (its own frequency wanders, flicker and random-walk FM, by more than the error below
+    between records; the record's time is the run's). Its error is the lock point's
+    (:func:`_lock_point_err_hz`) ⊕ the tracked mean's, ``std / √(π BW T)`` (the loop
+    correlates the samples over ~1/(2π BW)). That count takes every tracked fluctuation as
+    white: it includes the die's own white FM, which the record's mean frequency contains,
+    so against the die's frequency over the record it covers more than it needs.
+    """
     n_eff = max(1.0, math.pi * cfg.bandwidth_hz * cfg.duration_s)
     out: dict[str, Result] = {}
-    for k, lk in enumerate(locks):
+    for k, (lk, fit) in enumerate(zip(locks, fits, strict=True)):
         f = series.f[k]
         name = "drive" if k == 0 else "sense"
-        out[f"f_{name}_hz"] = Result(float(np.mean(f)), "Hz", float(np.std(f) / math.sqrt(n_eff)))
+        mean_err = float(np.std(f) / math.sqrt(n_eff))
+        lock_err = _lock_point_err_hz(fit)
+        out[f"f_{name}_hz"] = Result(float(np.mean(f)), "Hz", math.hypot(lock_err, mean_err))
         out[f"f_{name}_std_hz"] = Result(float(np.std(f)), "Hz")
+        out[f"f_{name}_mean_err_hz"] = Result(mean_err, "Hz")
+        out[f"lock_point_{name}_err_hz"] = Result(lock_err, "Hz")
         out[f"f0_sweep_{name}_hz" if k else "f0_sweep_hz"] = Result(
             lk.f0_sweep_hz, "Hz", lk.f0_sweep_err_hz
         )
     if len(locks) == 2:
         split = series.f[1] - series.f[0]
-        out["split_hz"] = Result(
-            float(np.mean(split)), "Hz", float(np.std(split) / math.sqrt(n_eff))
+        err = math.hypot(
+            float(np.std(split) / math.sqrt(n_eff)),
+            out["lock_point_drive_err_hz"].value,
+            out["lock_point_sense_err_hz"].value,
         )
+        out["split_hz"] = Result(float(np.mean(split)), "Hz", err)
     out.update(_loop_results(cfg, locks, series, agc))
     return out

@@ -558,4 +558,8 @@ class SimBench:
             contact=die.contact,
             f_orbit_plus_bent_hz=f_plus,
             f_orbit_minus_bent_hz=f_minus,
+            y_drive_integral_s=float(die.y_integral_s[0]),
+            y_drive_time_s=float(die.y_time_s[0]),
+            y_sense_integral_s=float(die.y_integral_s[1]),
+            y_sense_time_s=float(die.y_time_s[1]),
         )

@@ -171,6 +171,11 @@ class GyroDie:
         self.rate_dps = 0.0
         self.temp_c = params.temp_c
         self.last_y = np.zeros(2)
+        #: ∫ y dt (s) of each axis's fractional frequency noise over the time it moved, and
+        #: that time (s): the die's mean frequency noise between two instants is the
+        #: difference of the integrals over the difference of the times (its truth)
+        self.y_integral_s = np.zeros(2)
+        self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
 
@@ -450,6 +455,8 @@ class GyroDie:
                 continue
             if moving[ai]:
                 ys[ai] = buf.values(t_rel)
+                self.y_integral_s[ai] += float(ys[ai].sum()) * dt_s
+                self.y_time_s[ai] += n * dt_s
             else:
                 buf.advance(float(t_rel[-1]))
         self.last_y = ys[:, -1].copy()

@@ -30,6 +30,7 @@ __all__ = [
     "TRUTH_GROUP",
     "DieTruth",
     "TruthRecorder",
+    "mean_frequency_hz",
     "read_truth",
     "read_truth_table",
     "truth_at",
@@ -80,8 +81,21 @@ class DieTruth:
     #: motion: what a circular drive's PLL tracks (with matched modes f0 ± κΩ/2π)
     f_orbit_plus_bent_hz: float = float("nan")
     f_orbit_minus_bent_hz: float = float("nan")
+    #: the die's own frequency noise y = δf/f (white, flicker, random walk), which none of
+    #: the frequencies above contains: ∫ y dt of each mode over the time it moved since the
+    #: bench was built, and that time. A measurement over [t1, t2] finds its mode at
+    #: f (1 + ΔI/ΔT) (:func:`mean_frequency_hz`); without it a 10 s track of crab-leg-2
+    #: sat 0.16-0.31 mHz from the truth at seeds 1-8, its error bars 0.05 mHz
+    y_drive_integral_s: float = float("nan")
+    y_drive_time_s: float = float("nan")
+    y_sense_integral_s: float = float("nan")
+    y_sense_time_s: float = float("nan")
 
     UNITS: ClassVar[dict[str, str]] = {
+        "y_drive_integral_s": "s",
+        "y_drive_time_s": "s",
+        "y_sense_integral_s": "s",
+        "y_sense_time_s": "s",
         "port_capacitance_f": "F",
         "port_capacitance_side_f": "F",
         "vdc_at_die_v": "V",
@@ -283,3 +297,26 @@ def truth_at(
         v = np.asarray(values)[order].astype(float)
         out[col] = np.where(idx >= 0, v[np.clip(idx, 0, None)], np.nan)
     return out
+
+
+def mean_frequency_hz(
+    path: str | os.PathLike[str], device_id: str, name: str, mode: str = "drive"
+) -> float:
+    """The mean frequency of a die's ``mode`` ("drive" or "sense") between the first and the
+    last row of its truth table ``name``, its own frequency noise included: the rows' mean
+    ``f_<mode>_bent_hz`` times ``1 + ΔI/ΔT`` (``y_<mode>_integral_s``, ``y_<mode>_time_s``).
+
+    What a measurement over that span finds (a tracked mean): the die's frequency wanders
+    (flicker and random-walk FM) by more than a short record's error bar, so a record is
+    compared with the frequency the die had while it was taken. NaN without the columns
+    (a file from before them) or when the mode did not move between the rows.
+    """
+    table = read_truth_table(path, device_id, name)
+    if not table or f"y_{mode}_integral_s" not in table:
+        return float("nan")
+    f = np.asarray(table[f"f_{mode}_bent_hz"], dtype=float)
+    d_int = float(table[f"y_{mode}_integral_s"][-1] - table[f"y_{mode}_integral_s"][0])
+    d_time = float(table[f"y_{mode}_time_s"][-1] - table[f"y_{mode}_time_s"][0])
+    if f.size < 2 or not d_time > 0:
+        return float("nan")
+    return float(np.mean(f) * (1.0 + d_int / d_time))

@@ -11,22 +11,11 @@ import pytest
 from labgyro.analysis import design_pll
 from labgyro.run import read_run, results_json
 from procedures import TrackConfig, run_track
-from sim_backend import read_truth, simulated_station
+from sim_backend import mean_frequency_hz, read_truth, simulated_station
 from tests.procedures.conftest import on_track_poll
 
-_COMB_3W_ERROR = pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "issue 16, open: crab-leg-2 is tracked at 3ω on its comb since the comb model; its "
-        "tracked mean sits 0.16–0.23 mHz from the truth at seeds 1–4 (signs both ways) while "
-        "the stated error (locating fit ⊕ tracked mean) is 0.053–0.059 mHz: 2.7–4.2 of it. "
-        "Within the 15 mHz bound; the error bar misses a term (the 3ω lock point's phase, "
-        "or the die's frequency noise over 10 s), not yet found"
-    ),
-)
 
-
-@pytest.mark.parametrize("dev", ["cantilever-1", pytest.param("crab-leg-2", marks=_COMB_3W_ERROR)])
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
 def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) -> None:
     st = simulated_station([dev], seed=1)
     out = run_track(st, TrackConfig(dev, duration_s=10.0), tmp_path / "t.h5")
@@ -34,14 +23,22 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
     assert truth is not None
     assert r["locked"] is True and r["unlocked_s"] == 0.0
     # the truth a PLL locked on a driven mode tracks: its natural frequency with the
-    # amplitude-dependent spring of its own motion. Within 15 mHz: the lock point's error is
-    # the locating fit's (6 mHz rms on cantilever 1, 0.5 mHz on crab leg 2); seed 1 sits at
-    # 1.6 of those (−9.7 mHz with the spring held per poll, −10.2 with it per step: the
-    # tracked mean's own error is 4.5 mHz), so 10 mHz was a coin toss on the tracked noise
+    # amplitude-dependent spring of its own motion, within 15 mHz (the cantilever's lock
+    # point is known to ~7 mHz at 1 mVpp, 1ω)
     assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.015
-    assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 3 * math.hypot(
-        r["f0_sweep_err_hz"], r["f_drive_err_hz"]
+    # ... and its own frequency noise over the record: crab-leg-2's flicker and random-walk
+    # FM put it 0.04-0.30 mHz from the noise-free value at seeds 1-8 (docs/decisions.md,
+    # "The tracked mean's error"), 3-6 of the 0.05 mHz its 10 s record can know; against
+    # the frequency it had while tracked, the tracked mean is 0.0004-0.013 mHz off
+    f_record = mean_frequency_hz(out.path, dev, "track")
+    assert math.isfinite(f_record) and abs(f_record - truth["f_drive_bent_hz"]) < 1e-3
+    # the stated error is the lock point's (the setpoint phase's error over the phase
+    # slope) and the tracked mean's: it covers the record at 3σ by itself
+    assert abs(r["f_drive_hz"] - f_record) < 3 * r["f_drive_err_hz"]
+    assert r["f_drive_err_hz"] == pytest.approx(
+        math.hypot(r["lock_point_drive_err_hz"], r["f_drive_mean_err_hz"])
     )
+    assert 0 < r["lock_point_drive_err_hz"] < 1.5 * r["f0_sweep_err_hz"]
     rf = read_run(tmp_path / "t.h5")
     d = rf.data["track"]
     assert rf.units["track"]["frequency"] == "Hz" and rf.units["track"]["time"] == "s"
