@@ -18,7 +18,16 @@ from labgyro.station import Station
 
 def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) -> None:
     """``fn(t_s)`` at every poll of a track recording after the first, ``t_s`` the time
-    since lock (``poll_s``: the run's ``TrackConfig.poll_s``, its first chunk)."""
+    since lock (``poll_s``: the run's ``TrackConfig.poll_s``, its first chunk).
+
+    ``t_s`` is a difference of clock readings, the record's time axis at the poll (what a
+    bench change made in ``fn`` takes effect at: the simulated HF2 has run up to it and no
+    further), but not exactly a multiple of ``poll_s``: ~1e-13 s below it on some benches
+    (cantilever-1, seed 3: 0.04999999999999716 at the first poll, 0.3499999999999801 at
+    the seventh, below 0.3 at the sixth). A test that steps at
+    ``int(t_s / period)`` then steps one poll late; compare with a tolerance. A suspension
+    adds its duration to ``t_s`` (no call is made while the run is suspended).
+    """
     start: list[float] = []
 
     def hook(event: Any) -> None:

@@ -47,37 +47,50 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
     assert st.bench.hf2.nodes.values["plls/0/enable"] == 0  # stopped at the end
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 16, found with the comb drive: crab-leg-2 is now tracked at 3ω (pure AC "
-    "5 V pk; 1ω lost its lock at 1500 deg/s) and steps by 1.24 Hz, and t63 comes out as "
-    "the first 0.5 ms sample where the designed loop takes 19 ms; the same analysis on "
-    "cantilever-1 (1ω) gives the same 0.5 ms, so the step alignment of this analysis may be "
-    "at fault rather than the loop (not investigated)",
+@pytest.mark.parametrize(
+    ("dev", "harmonic", "step_c"),
+    [("crab-leg-2", 3, 8.0), ("cantilever-1", 1, 20.0)],
+    ids=["crab-leg-3w", "cantilever-1w"],
 )
-def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
-    """The rate toggles 0 <-> 1500 °/s every 0.3 s; the 20 aligned step responses are
-    averaged and the 63 % rise time gives the closed-loop bandwidth, 1/(2π t63) for a
-    first-order loop. The comb crab leg is tracked at 3ω (pure AC, its operating point); its
-    drive mode, 12 Hz above the sense mode, steps by 1.24 Hz (quadratic in the rate)."""
-    dev = "crab-leg-2"
+def test_a_frequency_step_follows_the_designed_bandwidth(
+    dev: str, harmonic: int, step_c: float, tmp_path: Path
+) -> None:
+    """The die's temperature toggles by ``step_c`` every 0.3 s, an instant step of its mode
+    frequencies (Table 6.4: -0.95 Hz on crab-leg-2 for 8 °C, -1.07 Hz on cantilever-1 for
+    20 °C, whose 1ω tracked noise is 60-100 mHz rms); the 20 aligned step responses are
+    averaged and their 63 % rise time is compared with the designed loop's. The crab leg is
+    tracked at 3ω (pure AC, its operating point), the cantilever at 1ω (DC bias).
+
+    Not a rate step (docs/decisions.md, "The step response of the tracking loop"): at
+    crab-leg-2's 12 Hz split the shift a rate step brings builds up with the sense mode's
+    transient (a beat at the split, decaying in 55 ms): 1500 °/s gave t63 = 26.6 ms with
+    25 % overshoot, and unlocked the PLL (5° phase error) at every step; the same loop
+    takes 18.7 ms on this step, or on the rate step with the split moved to 300 Hz."""
     st = simulated_station([dev], seed=3)
-    half = 0.3
+    half, poll_s = 0.3, 0.05
+    temp0_c = st.bench.dies[dev].temp_c
     state = {"k": -1}
 
     def during(t: float) -> None:
-        k = int(t / half)
+        # t is a difference of clock readings, ~1e-13 s off the poll grid: int(t / half)
+        # put the cantilever's steps one poll (50 ms) late, at 0.35, 0.65, ... s
+        k = int(t / half + 1e-6)
         if k != state["k"]:
             state["k"] = k
-            st.bench.set_rate(dev, 1500.0 if k % 2 else 0.0)
+            st.bench.set_die_temperature(dev, temp0_c + (step_c if k % 2 else 0.0))
 
     bw = 10.0
-    on_track_poll(st, 0.05, during)
+    on_track_poll(st, poll_s, during)
     out = run_track(
         st,
-        TrackConfig(dev, duration_s=24 * half, bandwidth_hz=bw, poll_s=0.05),
+        TrackConfig(dev, duration_s=24 * half, bandwidth_hz=bw, poll_s=poll_s),
         tmp_path / "s.h5",
     )
+    r_json = results_json(out.results)
+    # every step is in the data: none unlocked the PLL (a suspension leaves out the polls
+    # of the transient, and the first sample after it sits at the new frequency)
+    assert r_json["locked"] is True and r_json["suspensions"] == 0
+    assert read_run(out.path).settings["vdc_v"] == (0.0 if harmonic == 3 else pytest.approx(9.0))
     t, f = out.time_s, out.freq_hz
     dt = float(np.median(np.diff(t)))
     n = int(half / dt)
@@ -92,14 +105,15 @@ def test_rate_step_follows_the_designed_bandwidth(tmp_path: Path) -> None:
         steps.append(end - base)
         resp.append((f[i0 : i0 + n] - base) / (end - base))
     noise = f[: n // 2].std()
-    assert np.mean(np.abs(steps)) > 5 * noise / math.sqrt(n / 2)  # real steps (1.24 Hz)
+    assert np.mean(np.abs(steps)) > 5 * noise / math.sqrt(n / 2)  # real steps
     r = np.mean(resp, axis=0)
+    assert abs(r[0]) < 0.1  # aligned: nothing has moved at the step's first sample
     t63 = dt * (1 + np.flatnonzero(r >= 1 - math.exp(-1))[0])
     # the designed loop (crossover 10 Hz, 60° margin, its detector filter and update delay)
     # rises to 63 % in pll_step_t63_s (19 ms, i.e. 1/(2π · 8.3 Hz)); the simulated one must
     # do the same within 20 %
-    assert t63 == pytest.approx(results_json(out.results)["pll_step_t63_s"], rel=0.2), t63
-    assert results_json(out.results)["pll_bandwidth_hz"] == bw
+    assert t63 == pytest.approx(r_json["pll_step_t63_s"], rel=0.2), t63
+    assert r_json["pll_bandwidth_hz"] == bw
 
 
 def test_a_lost_lock_suspends_the_track_and_fails_it_when_it_never_comes_back(
