@@ -444,11 +444,13 @@ def _results(
     """
     n_eff = max(1.0, math.pi * cfg.bandwidth_hz * cfg.duration_s)
     out: dict[str, Result] = {}
+    lock_errs: list[float] = []
     for k, (lk, fit) in enumerate(zip(locks, fits, strict=True)):
         f = series.f[k]
         name = "drive" if k == 0 else "sense"
         mean_err = float(np.std(f) / math.sqrt(n_eff))
         lock_err = _lock_point_err_hz(fit)
+        lock_errs.append(lock_err)
         out[f"f_{name}_hz"] = Result(float(np.mean(f)), "Hz", math.hypot(lock_err, mean_err))
         out[f"f_{name}_std_hz"] = Result(float(np.std(f)), "Hz")
         out[f"f_{name}_mean_err_hz"] = Result(mean_err, "Hz")
@@ -458,11 +460,7 @@ def _results(
         )
     if len(locks) == 2:
         split = series.f[1] - series.f[0]
-        err = math.hypot(
-            float(np.std(split) / math.sqrt(n_eff)),
-            out["lock_point_drive_err_hz"].value,
-            out["lock_point_sense_err_hz"].value,
-        )
+        err = math.hypot(float(np.std(split) / math.sqrt(n_eff)), *lock_errs)
         out["split_hz"] = Result(float(np.mean(split)), "Hz", err)
     out.update(_loop_results(cfg, locks, series, agc))
     return out
