@@ -85,7 +85,7 @@ class DieTruth:
     #: the frequencies above contains: ∫ y dt of each mode over the time it moved since the
     #: bench was built, and that time. A measurement over [t1, t2] finds its mode at
     #: f (1 + ΔI/ΔT) (:func:`mean_frequency_hz`); without it a 10 s track of crab-leg-2
-    #: sat 0.16-0.31 mHz from the truth at seeds 1-8, its error bars 0.05 mHz
+    #: sat 0.04-0.30 mHz (0.21 rms) from the truth at seeds 1-8, its error bars 0.05 mHz
     y_drive_integral_s: float = float("nan")
     y_drive_time_s: float = float("nan")
     y_sense_integral_s: float = float("nan")

@@ -28,7 +28,7 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
     assert abs(r["f_drive_hz"] - truth["f_drive_bent_hz"]) < 0.015
     # ... and its own frequency noise over the record: crab-leg-2's flicker and random-walk
     # FM put it 0.04-0.30 mHz from the noise-free value at seeds 1-8 (docs/decisions.md,
-    # "The tracked mean's error"), 3-6 of the 0.05 mHz its 10 s record can know; against
+    # "The tracked mean's error"), up to 5.7 of the 0.05 mHz its 10 s record knows; against
     # the frequency it had while tracked, the tracked mean is 0.0004-0.013 mHz off
     f_record = mean_frequency_hz(out.path, dev, "track")
     assert math.isfinite(f_record) and abs(f_record - truth["f_drive_bent_hz"]) < 1e-3
