@@ -48,13 +48,74 @@ class PLLDesign:
         closed_den = np.polyadd(den, num)
         return list(num), list(closed_den)
 
+    def _closed_loop_ss(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(A, B, C)`` of ``T = L / (1 + L)`` (no direct term): states the integrator
+        ``ω_c/s``, the ``order`` RC stages of ``tc`` and the Padé section
+        ``(1 − s a)/(1 + s a) = 2/(1 + s a) − 1`` (``a`` = a quarter update period), the
+        output ``y = 2 z − x_order`` fed back as ``e = u − y``."""
+        wc = 2 * math.pi * self.bandwidth_hz
+        a_pade = self.update_period_s / 4.0
+        n = self.order + 2
+        a_mat = np.zeros((n, n))
+        c_vec = np.zeros(n)
+        c_vec[-1], c_vec[-2] = 2.0, -1.0  # y = 2 z − x_order
+        a_mat[0, :] = -wc * c_vec  # integrator: x_i' = ω_c (u − y)
+        for k in range(1, self.order + 1):  # RC stages
+            a_mat[k, k - 1], a_mat[k, k] = 1.0 / self.tc_s, -1.0 / self.tc_s
+        a_mat[-1, -2], a_mat[-1, -1] = 1.0 / a_pade, -1.0 / a_pade  # Padé: z' = (x − z)/a
+        b_vec = np.zeros(n)
+        b_vec[0] = wc
+        return a_mat, b_vec, c_vec
+
+    def step_response(self, t_s: np.ndarray) -> np.ndarray:
+        """The closed loop's response to a unit frequency step at the times ``t_s``.
+
+        The loop of :meth:`_closed_loop` as states of its blocks (the integrator, the
+        detector's RC stages, the update delay's Padé section; the polynomial's canonical
+        form spans 35 decades and loses the step), stepped exactly between the samples
+        (``expm`` of the augmented matrix ``[[A, B], [0, 0]]``, exact for a step): what
+        ``scipy.signal.lti(num, den).step(T=t_s)`` computes, without importing
+        scipy.signal (~1 s of CPU, it imports scipy.stats) at the end of every track run.
+
+        Parameters
+        ----------
+        t_s : numpy.ndarray
+            Sample times (s), starting at 0, evenly spaced.
+
+        Returns
+        -------
+        numpy.ndarray
+            The response at ``t_s`` (1 = the step's size).
+        """
+        from scipy.linalg import expm
+
+        a_mat, b_vec, c_vec = self._closed_loop_ss()
+        n = a_mat.shape[0]
+        dt = float(t_s[1] - t_s[0]) if t_s.size > 1 else 0.0
+        aug = np.zeros((n + 1, n + 1))
+        aug[:n, :n], aug[:n, n] = a_mat * dt, b_vec * dt
+        phi = expm(aug)
+        ad, bd = phi[:n, :n], phi[:n, n]
+        # blocks of m samples: y[b + j] = c Ad^j x_b + c S_j, S_j = Σ_{i<j} Ad^i Bd
+        m = min(256, max(1, t_s.size))
+        rows, s_off = np.empty((m, n)), np.empty(m)
+        power, s_j = np.eye(n), np.zeros(n)
+        for j in range(m):
+            rows[j], s_off[j] = c_vec @ power, c_vec @ s_j
+            s_j = ad @ s_j + bd
+            power = ad @ power
+        x = np.zeros(n)
+        y = np.empty(t_s.size)
+        for b in range(0, t_s.size, m):
+            k = min(m, t_s.size - b)
+            y[b : b + k] = rows[:k] @ x + s_off[:k]
+            x = power @ x + s_j
+        return y
+
     def step_t63_s(self) -> float:
         """Time the closed loop takes to reach 63 % of a frequency step (s)."""
-        from scipy.signal import lti
-
-        num, den = self._closed_loop()
         t = np.linspace(0.0, 20.0 / (2 * math.pi * self.bandwidth_hz), 20001)
-        _, y = lti(num, den).step(T=t)
+        y = self.step_response(t)
         return float(t[np.flatnonzero(y >= 1.0 - math.exp(-1.0))[0]])
 
     def closed_loop_bandwidth_hz(self) -> float:

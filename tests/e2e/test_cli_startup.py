@@ -92,3 +92,17 @@ def test_a_sim_run_imports_only_what_it_uses(tmp_path: Path) -> None:
     # the probe saw the simulated HF2 step, after the start-up and before the end
     assert 0.0 < got["first_step_cpu_s"] < got["end_cpu_s"]
     assert (tmp_path / "startup-sweep.h5").exists()
+
+
+def test_a_track_run_ends_without_scipy_signal(tmp_path: Path) -> None:
+    """A PLL-locked run's results include the designed loop's 63 % rise time
+    (``pll_step_t63_s``): it is stepped by scipy.linalg's expm, so a track run imports
+    neither scipy.signal nor scipy.stats up to its end (they cost ~1 s of CPU)."""
+    from benchmarks import speed
+
+    got = speed.sim_startup(
+        ("track", "--device", "cantilever-1", "--duration-s", "2"), out_dir=tmp_path
+    )
+    assert got["rc"] == 0
+    assert got["imported_at_end"] == [], got["imported_at_end"]
+    assert (tmp_path / "startup-track.h5").exists()
