@@ -161,10 +161,30 @@ def _speed_sim_startup(suite: Suite) -> None:
     )
 
 
-def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
+def _speed_start_up_parts(suite: Suite, su: dict[str, float]) -> None:
+    """The start-up of a ``--sim`` process in its two parts: imports, numba's load."""
+    suite.add(
+        Row(
+            S0,
+            "start-up of a `labgyro run --sim` process, in parts (a child: the imports of the "
+            "CLI, procedures and simulator, then every compiled kernel called once; least of 3)",
+            f"{su['total_cpu_s']:.2f} s CPU: imports {su['imports_cpu_s']:.2f} s + numba's load "
+            f"of the compiled kernels {su['numba_load_cpu_s']:.2f} s",
+            "",
+            f"numba's share {su['numba_load_cpu_s'] / su['total_cpu_s']:.2f}",
+            "numba's load: its target and the kernels' cached machine code (cache=True), paid "
+            "at a process's first compiled call; the whole commands' rows subtract the total "
+            "for their 'without the start-up' ratio, the in-process rows exclude both",
+        )
+    )
+
+
+def _speed_procedures(
+    suite: Suite, quick: bool, out_dir: Path, su: dict[str, float]
+) -> Path | None:
     """One row per procedure run; the first completed run file (for the report row)."""
     first: Path | None = None
-    base_cpu = speed.import_cpu()
+    base_cpu = su["total_cpu_s"]
     for run in speed.QUICK_RUNS if quick else speed.RUNS:
         cmd = "" if run.procedure == "characterize" else "run "
         label = f"`labgyro {cmd}{run.procedure} --sim {' '.join(run.args)}` ({run.settings})"
@@ -183,41 +203,19 @@ def _speed_procedures(suite: Suite, quick: bool, out_dir: Path) -> Path | None:
                 "wall clock (1x)",
                 f"{_g(r['ratio'], 3)}x wall, {_g(r['cpu_ratio'], 3)}x CPU",
                 f"target >= 200x; whole command, start-up included; without the start-up's "
-                f"{base_cpu:.1f} s CPU (imports): "
+                f"{base_cpu:.2f} s CPU (imports {su['imports_cpu_s']:.2f} s, numba's load "
+                f"{su['numba_load_cpu_s']:.2f} s): "
                 f"{_g(r['lab_s'] / max(r['cpu_s'] - base_cpu, 1e-9), 3)}x CPU; "
                 f"{run.note or 'full run'}",
             )
         )
-        if run.procedure in speed.IN_PROCESS:
-            _speed_in_process(suite, run, label)
     return first
 
 
-def _speed_in_process(suite: Suite, run: speed.ProcedureRun, label: str) -> None:
-    """The row beside a whole-command row: the procedure's own call, timed in process."""
-    g = speed.procedure_in_process(run)
-    if "error" in g:
-        suite.add(Row(S0, f"{label}, in process", f"error: {g['error']}"))
-        return
-    suite.add(
-        Row(
-            S0,
-            f"{label}, in process (the procedure's call alone)",
-            f"{g['lab_s']:.0f} s lab in {g['cpu_s']:.2f} s CPU, {g['wall_s']:.2f} s wall",
-            "wall clock (1x)",
-            f"{_g(g['cpu_ratio'], 3)}x CPU, {_g(g['ratio'], 3)}x wall",
-            "target >= 200x; spec.run alone on the CLI's simulated bench "
-            "(benchmarks/_inprocess.py): start-up, imports and the JSON excluded, the first "
-            "compiled call's numba load included",
-        )
-    )
-
-
 def _speed_in_process_runs(suite: Suite, quick: bool, out_dir: Path) -> None:
-    """One row per closed-loop or streaming procedure run in process (issue 19)."""
-    runs = speed.IN_PROCESS_RUNS
-    if quick:
-        runs = tuple(r for r in runs if r.procedure == "zero-rate")[:1]
+    """One row per procedure and settings run in process (issue 19): the command timed
+    after its start-up and numba's load (:func:`benchmarks.speed.in_process_speed`)."""
+    runs = speed.QUICK_RUNS if quick else speed.IN_PROCESS_RUNS
     for run in runs:
         cmd = "" if run.procedure == "characterize" else "run "
         label = (
@@ -234,12 +232,11 @@ def _speed_in_process_runs(suite: Suite, quick: bool, out_dir: Path) -> None:
             Row(
                 S0,
                 label,
-                f"{r['lab_s']:.0f} s lab in {r['cpu_s']:.1f} s CPU, {r['wall_s']:.1f} s wall "
+                f"{r['lab_s']:.0f} s lab in {r['cpu_s']:.2f} s CPU, {r['wall_s']:.2f} s wall "
                 f"(status {r['status']})",
                 "wall clock (1x)",
                 f"{_g(r['cpu_ratio'], 3)}x CPU, {_g(r['ratio'], 3)}x wall",
-                f"target {target}; the run alone (imports done before it); "
-                f"{run.note or 'full run'}{steps}",
+                f"target {target}; {speed.in_process_note(r)}; {run.note or 'full run'}{steps}",
             )
         )
 
@@ -287,8 +284,17 @@ def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SU
     with tempfile.TemporaryDirectory() as tmp:
         files: list[Path | None] = [None]
 
+        nan = float("nan")  # the start-up's parts, n/a when their child failed
+        su = {"imports_cpu_s": nan, "numba_load_cpu_s": nan, "total_cpu_s": nan}
+
+        def start_up_parts() -> None:
+            su.update(speed.start_up_cpu())
+            _speed_start_up_parts(suite, su)
+
+        suite.guard(S0, "start-up in parts", start_up_parts)
+
         def procedures() -> None:
-            files[0] = _speed_procedures(suite, quick, Path(tmp))
+            files[0] = _speed_procedures(suite, quick, Path(tmp), su)
 
         suite.guard(S0, "procedures", procedures)
         suite.guard(S0, "in process", lambda: _speed_in_process_runs(suite, quick, Path(tmp)))

@@ -7,9 +7,10 @@
   in a child process, at its default and at its thesis-faithful settings (:data:`RUNS`):
   lab seconds (the run file's ``duration_s``, the run's own clock) per wall second and per
   CPU second (user + system of the child: the fair figure on a shared machine) of the whole
-  command, start-up included; target >= 200x. :func:`import_cpu` measures the start-up's
-  CPU (the imports of ``labgyro run`` and the simulator) so that the procedure's own ratio,
-  lab s per (CPU s − start-up CPU s), is given beside it. Long records are shortened (the
+  command, start-up included; target >= 200x. :func:`start_up_cpu` measures the start-up's
+  CPU (the imports of ``labgyro run`` and the simulator, and numba's load of the compiled
+  kernels) so that the procedure's own ratio, lab s per (CPU s − start-up CPU s), is given
+  beside it. Long records are shortened (the
   rate per lab second is what is measured, not the total); each row says how.
   ``python -m benchmarks.speed [PROCEDURE[:SETTINGS] ...]`` runs single rows and prints them.
 * :func:`sim_startup`: the start-up share of a ``labgyro run NAME --sim`` command: the
@@ -17,17 +18,17 @@
   command's, and the heavy modules it had imported by then and at its end (a probe that
   notes the first call of the simulated HF2's stepper); :func:`import_floor_cpu` the CPU of
   importing only the third-party modules such a run needs, measured beside it.
-* :func:`procedure_in_process`: the same run with the procedure's own call timed in a
-  child (:mod:`benchmarks._inprocess`: CPU and wall s of ``spec.run`` alone on the bench
-  the CLI builds; start-up, imports and the JSON excluded), for the open-loop procedures
-  (:data:`IN_PROCESS`): lab s per CPU s of the procedure itself, beside the whole command's.
-* :func:`in_process_speed`: the same command run in process (a child that imports the CLI
-  and the simulator first, then times ``labgyro.cli.main``: the start-up left out, as a
-  campaign or a script calling the procedures pays it once), lab s per CPU s of the run
-  (``time.process_time`` of the child: the fair figure on a shared machine) and per wall
-  s; for ``characterize`` each step's CPU from its ``index.json`` (:data:`IN_PROCESS_RUNS`,
-  ``python -m benchmarks.speed --in-process [PROCEDURE[:SETTINGS] ...]``); target >= 200x,
-  streaming (zero-rate) >= 500x.
+* :func:`in_process_speed`: every row of :data:`IN_PROCESS_RUNS` (each procedure at its
+  default and thesis-faithful settings, the 1 h zero-rate, ``characterize``) run in
+  process: a child (:data:`_IN_PROCESS_CHILD`) imports the CLI and the simulator, calls
+  every compiled kernel once (numba's load, untimed), then times ``labgyro.cli.main`` —
+  the start-up left out, as a campaign or a script calling the procedures pays it once —
+  lab s per CPU s of the command (``time.process_time`` of the child: the fair figure on a
+  shared machine) and per wall s; for ``characterize`` each step's CPU from its
+  ``index.json`` (``python -m benchmarks.speed --in-process [PROCEDURE[:SETTINGS] ...]``);
+  target >= 200x, streaming (zero-rate) >= 500x. The child's start-up and numba-load CPU
+  are returned beside it; :func:`start_up_cpu` measures them alone (the figure the whole
+  commands' rows subtract).
 * :func:`report_time`: ``labgyro report FILE`` on one of those run files, wall and CPU;
   target <= 2 s. ``python -m benchmarks.speed report [FILE] [REPEATS]`` runs that row alone.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
@@ -49,19 +50,18 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
-    "IN_PROCESS",
     "IN_PROCESS_RUNS",
     "QUICK_RUNS",
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
-    "import_cpu",
     "import_floor_cpu",
+    "in_process_note",
     "in_process_speed",
-    "procedure_in_process",
     "procedure_speed",
     "report_time",
     "sim_startup",
+    "start_up_cpu",
     "startup",
     "steps_text",
     "suite_time",
@@ -148,19 +148,11 @@ QUICK_RUNS: tuple[ProcedureRun, ...] = (
 )
 
 
-#: The procedures on the open-loop (stepwise) simulation path, whose in-process figure
-#: (:func:`procedure_in_process`) is given beside the whole command's (issue 19, item 2).
-IN_PROCESS = frozenset({"sweep", "three-omega", "softening", "ringdown", "spectrum", "match-modes"})
-#: The closed-loop and streaming rows of issue 19 run in process (:func:`in_process_speed`):
-#: track, rate table (default and the thesis-faithful circular cycle), zero-rate (3ω
-#: default and with the amplitude PID) and the default characterize.
+#: Every row run in process (:func:`in_process_speed`): each procedure at its default and
+#: thesis-faithful settings (:data:`RUNS`: track --dual, the circular rate table with 120 s
+#: dwells, zero-rate --agc-3w, characterize) and the 1 h zero-rate.
 IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = (
-    *(
-        r
-        for r in RUNS
-        if r.procedure in ("track", "rate-table", "zero-rate", "characterize")
-        and not (r.procedure == "track" and r.settings == "thesis-faithful")
-    ),
+    *RUNS,
     ProcedureRun(
         "zero-rate",
         "default",
@@ -169,37 +161,19 @@ IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = (
     ),
 )
 
-_IN_PROCESS_CHILD = """
-import json, sys, time
-from pathlib import Path
-import labgyro.cli._run, sim_backend, sim_backend.zi._fastkernel  # the start-up, not timed
-from labgyro.cli import main
-from labgyro.run import read_run
-out, argv = Path(sys.argv[1]), sys.argv[2:]
-c0, w0 = time.process_time(), time.perf_counter()
-rc = main(argv)
-cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-files = sorted(out.glob("*.h5")) if out.is_dir() else ([out] if out.exists() else [])
-runs = [read_run(f) for f in files]
-steps = []
-if (out / "index.json").is_file():
-    index = json.loads((out / "index.json").read_text())
-    for rec in index.get("steps", []):
-        steps.append({k: rec.get(k) for k in ("step", "lab_time_s", "cpu_time_s", "wall_time_s")})
-print(json.dumps({"rc": rc, "cpu_s": cpu, "wall_s": wall,
-                  "lab_s": sum(float(r.duration_s or 0.0) for r in runs),
-                  "status": "/".join(sorted({r.status for r in runs})), "steps": steps}))
-"""
-
 
 def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     """Run ``labgyro run PROCEDURE --sim ARGS`` in process, in a fresh child that imports
-    first; lab s per CPU s and per wall s of the run alone.
+    and warms the compiled kernels first (:data:`_IN_PROCESS_CHILD`); lab s per CPU s
+    and per wall s of the command alone.
 
-    Returns ``lab_s``, ``cpu_s``, ``wall_s`` (the run, start-up excluded), ``cpu_ratio``,
-    ``ratio`` (lab / wall), ``status``, ``rc`` and ``steps`` (for ``characterize``: each
-    step's ``step``, ``lab_time_s``, ``cpu_time_s``, ``wall_time_s``); ``error`` instead
-    when the child failed or wrote no run file.
+    Returns ``lab_s``, ``cpu_s``, ``wall_s`` (the command, start-up and numba load
+    excluded), ``cpu_ratio``, ``ratio`` (lab / wall), ``status``, ``rc``, ``steps`` (for
+    ``characterize``: each step's ``step``, ``lab_time_s``, ``cpu_time_s``,
+    ``wall_time_s``), ``start_cpu_s`` (the child's interpreter and imports),
+    ``numba_load_cpu_s`` (its warm-up of the kernels) and ``numba_missed`` (kernels the run
+    still loaded for other types); ``error`` instead when the child failed or wrote no run
+    file.
     """
     # one file per row: two rows of one procedure and settings differ in their arguments
     # (the 600 s and the 1 h zero-rate read the first one's file as their own)
@@ -261,11 +235,82 @@ def _timed(
     return time.perf_counter() - t0, _children_cpu_s() - cpu0, proc
 
 
-def import_cpu(repeats: int = 3) -> float:
-    """Least CPU s (user + system) of a child that imports what ``labgyro run --sim`` imports
-    before it runs anything (the CLI's run command, the procedures, the simulator)."""
-    code = "import labgyro.cli._run, sim_backend, sim_backend.zi._fastkernel"
-    return min(_timed([sys.executable, "-c", code])[1] for _ in range(repeats))
+#: The start-up of the in-process rows' child and of :func:`start_up_cpu`'s: what a ``--sim``
+#: command imports before it runs anything, then every compiled kernel called once with
+#: tiny arguments (:func:`sim_backend.warm_kernels`: numba's target and the kernels' cached
+#: machine code loaded). ``start_cpu`` is the CPU so far (interpreter and imports),
+#: ``numba_cpu`` the warm-up's.
+_START_UP_CODE = """
+import json, time
+import h5py, scipy.optimize, zhinst.toolkit
+import labgyro.cli, labgyro.run, labgyro.station, procedures, sim_backend
+start_cpu = time.process_time()
+numba_cpu = sum(sim_backend.warm_kernels().values())
+"""
+#: Child of :func:`start_up_cpu`: the start-up alone, nothing run.
+_START_UP_CHILD = _START_UP_CODE + (
+    "print(json.dumps({'imports_cpu_s': start_cpu, 'numba_load_cpu_s': numba_cpu}))"
+)
+#: Child of :func:`in_process_speed`: after the start-up, ``labgyro.cli.main(ARGV)`` timed
+#: with ``time.process_time`` (user + system) and the wall clock — the command as typed:
+#: its simulated station and bench, the run, its analysis, its JSON (to a buffer) — then
+#: the kernels' signatures compared with the warm-up's (a kernel the run still loaded for
+#: other types is named in ``numba_missed``: its load is inside the run's CPU).
+_IN_PROCESS_CHILD = (
+    _START_UP_CODE
+    + """
+import contextlib, io, sys
+from pathlib import Path
+from labgyro.cli import main
+from labgyro.run import read_run
+out, argv = Path(sys.argv[1]), sys.argv[2:]
+before = sim_backend.kernel_signatures()
+c0, w0 = time.process_time(), time.perf_counter()
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = main(argv)
+cpu, wall = time.process_time() - c0, time.perf_counter() - w0
+after = sim_backend.kernel_signatures()
+files = sorted(out.glob("*.h5")) if out.is_dir() else ([out] if out.exists() else [])
+runs = [read_run(f) for f in files]
+steps = []
+if (out / "index.json").is_file():
+    index = json.loads((out / "index.json").read_text())
+    for rec in index.get("steps", []):
+        steps.append({k: rec.get(k) for k in ("step", "lab_time_s", "cpu_time_s", "wall_time_s")})
+print(json.dumps({"rc": rc, "cpu_s": cpu, "wall_s": wall,
+                  "lab_s": sum(float(r.duration_s or 0.0) for r in runs),
+                  "status": "/".join(sorted({r.status for r in runs})), "steps": steps,
+                  "start_cpu_s": start_cpu, "numba_load_cpu_s": numba_cpu,
+                  "numba_missed": sorted(k for k, n in after.items() if n > before.get(k, 0))}))
+"""
+)
+
+
+def start_up_cpu(repeats: int = 3) -> dict[str, float]:
+    """Least CPU s of the start-up of a ``labgyro run --sim`` process, in parts.
+
+    A child imports what such a command imports before it runs anything (the CLI, the
+    procedures, the simulator, zhinst-toolkit, h5py, scipy.optimize) and calls every
+    compiled kernel once (:func:`sim_backend.warm_kernels`), as the in-process rows' child
+    does.
+
+    Returns
+    -------
+    dict
+        ``imports_cpu_s`` (the interpreter and the imports), ``numba_load_cpu_s`` (numba's
+        target and the kernels' cached code loaded), ``total_cpu_s`` (their sum), each the
+        least of ``repeats`` children.
+    """
+    got = []
+    for _ in range(repeats):
+        proc = subprocess.run(
+            [sys.executable, "-c", _START_UP_CHILD],
+            capture_output=True, text=True, timeout=600, check=True, cwd=ROOT,
+        )  # fmt: skip
+        got.append(json.loads(proc.stdout.strip().splitlines()[-1]))
+    imports = min(g["imports_cpu_s"] for g in got)
+    numba = min(g["numba_load_cpu_s"] for g in got)
+    return {"imports_cpu_s": imports, "numba_load_cpu_s": numba, "total_cpu_s": imports + numba}
 
 
 #: Top-level modules a simulated run must not import unless it uses them (report, Dask ...).
@@ -417,27 +462,6 @@ def procedure_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     }
 
 
-def procedure_in_process(run: ProcedureRun) -> dict[str, Any]:
-    """The procedure's own lab s per CPU s: ``run`` (at its defaults: ``--device ID`` only)
-    in a child (:mod:`benchmarks._inprocess`) whose procedure call alone is timed.
-
-    Returns ``lab_s``, ``cpu_s`` and ``wall_s`` of the call, ``cpu_ratio`` (lab / CPU) and
-    ``ratio`` (lab / wall), ``rc``; ``error`` when the child failed.
-    """
-    cmd = [sys.executable, "-m", "benchmarks._inprocess", run.procedure, *run.args]
-    _, _, proc = _timed(cmd)
-    lines = proc.stdout.strip().splitlines()
-    try:
-        fig: dict[str, Any] = json.loads(lines[-1])
-    except (IndexError, json.JSONDecodeError):
-        err = proc.stderr.strip().splitlines()
-        return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
-    if "error" not in fig:
-        fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
-        fig["ratio"] = fig["lab_s"] / fig["wall_s"] if fig["wall_s"] > 0 else float("nan")
-    return fig
-
-
 def report_time(run_file: Path, repeats: int = 2) -> dict[str, Any]:
     """Best-of-``repeats`` wall and CPU time (user + system: the fair figure on a shared
     machine) of ``labgyro report FILE``, a fresh process each."""
@@ -489,6 +513,25 @@ def _selected(table: tuple[ProcedureRun, ...], argv: list[str]) -> list[Procedur
     ]
 
 
+def in_process_note(fig: dict[str, Any]) -> str:
+    """What an in-process figure leaves out, with its own numbers: the child's start-up
+    (interpreter and imports) and numba's load of the kernels (called once, untimed), and
+    the kernels the run still loaded for argument types the warm-up did not give."""
+    text = (
+        f"labgyro.cli.main timed in a child after its start-up ({fig['start_cpu_s']:.2f} s "
+        f"CPU: interpreter, imports) and numba's load of the compiled kernels "
+        f"({fig['numba_load_cpu_s']:.2f} s CPU: every kernel called once, untimed), both "
+        "excluded; the CLI's simulated station and bench, the run, its analysis and JSON "
+        "included"
+    )
+    if fig.get("numba_missed"):
+        text += (
+            "; WARNING: the run still loaded kernels the warm-up did not give its types "
+            f"({', '.join(fig['numba_missed'])}): their load is inside the run's CPU"
+        )
+    return text
+
+
 def _main_in_process(argv: list[str]) -> None:
     """Print each :data:`IN_PROCESS_RUNS` row named in ``argv`` as one line."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -502,7 +545,7 @@ def _main_in_process(argv: list[str]) -> None:
                 f"{r.procedure} ({r.settings}; {r.note or 'full run'}; in process): "
                 f"{f['lab_s']:.0f} s lab, {f['cpu_s']:.2f} s CPU, {f['wall_s']:.1f} s wall -> "
                 f"{f['cpu_ratio']:.1f}x CPU, {f['ratio']:.1f}x wall; status {f['status']}"
-                f"{steps}",
+                f"{steps}; {in_process_note(f)}",
                 flush=True,
             )
 
@@ -519,8 +562,13 @@ def _main(argv: list[str]) -> None:
         _main_in_process(argv[1:])
         return
     rows = _selected(RUNS, argv)
-    base = import_cpu()
-    print(f"start-up (imports of labgyro run --sim): {base:.2f} s CPU", flush=True)
+    su = start_up_cpu()
+    base = su["total_cpu_s"]
+    print(
+        f"start-up of labgyro run --sim: {base:.2f} s CPU (imports {su['imports_cpu_s']:.2f} s, "
+        f"numba's load of the kernels {su['numba_load_cpu_s']:.2f} s)",
+        flush=True,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         for r in rows:
             f = procedure_speed(r, Path(tmp))
@@ -535,17 +583,6 @@ def _main(argv: list[str]) -> None:
                 f"status {f['status']}, exit {f['rc']}",
                 flush=True,
             )
-            if r.procedure in IN_PROCESS:
-                g = procedure_in_process(r)
-                if "error" in g:
-                    print(f"  in process: error {g['error']}", flush=True)
-                    continue
-                print(
-                    f"  in process (the procedure's call alone): {g['lab_s']:.0f} s lab, "
-                    f"{g['cpu_s']:.2f} s CPU, {g['wall_s']:.2f} s wall -> "
-                    f"{g['cpu_ratio']:.1f}x CPU, {g['ratio']:.1f}x wall",
-                    flush=True,
-                )
 
 
 if __name__ == "__main__":

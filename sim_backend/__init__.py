@@ -4,6 +4,7 @@ from sim_backend._bench import SimBench
 from sim_backend._gyro import ElectrodeDrive, GyroModel, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
+from sim_backend._kernels import kernel_signatures, warm_kernels
 from sim_backend._station import SimulatedStation, simulated_station
 from sim_backend._truth import (
     TRUTH_GROUP,
@@ -49,6 +50,7 @@ __all__ = [
     "die_seed_sequence",
     "dominant_amplitudes",
     "draw_die",
+    "kernel_signatures",
     "model_sensitivities",
     "nominal_die",
     "read_truth",
@@ -58,4 +60,5 @@ __all__ = [
     "truth_path",
     "wafer_die_id",
     "wafer_model",
+    "warm_kernels",
 ]

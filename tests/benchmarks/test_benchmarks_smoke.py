@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import re
 from pathlib import Path
 
 import numpy as np
@@ -131,27 +130,6 @@ def test_zero_rate_recording_row_runs_its_child() -> None:
     assert fig["lab_s"] > 10.0 and fig["n_samples"] > 0 and fig["file_mb"] > 0
 
 
-def test_in_process_row_times_the_procedures_own_call() -> None:
-    """The open-loop procedures' in-process row: the procedure's call alone in a child, its
-    lab s from the run file, the ratio lab / CPU of that call (issue 19 item 2)."""
-    from benchmarks import speed
-    from benchmarks.__main__ import _speed_in_process
-
-    run = speed.ProcedureRun("sweep", "default", ("--device", "cantilever-1"))
-    assert run.procedure in speed.IN_PROCESS
-    suite = Suite()
-    _speed_in_process(suite, run, "`labgyro run sweep --sim --device cantilever-1` (default)")
-    row = suite.rows[-1]
-    assert "in process" in row.figure and "error" not in row.value, row.value
-    m = re.match(r"(\d+) s lab in ([\d.]+) s CPU", row.value)
-    assert m is not None, row.value
-    lab_s, cpu_s = float(m.group(1)), float(m.group(2))
-    assert lab_s > 30.0  # coarse search and fine sweep of the default sweep, on the lab clock
-    assert 0.0 < cpu_s < lab_s
-    ratio = float(row.ratio.split("x CPU")[0])
-    assert math.isclose(ratio, lab_s / cpu_s, rel_tol=0.05)  # lab s rounded in the value
-
-
 def test_report_row_alone_gives_wall_and_cpu(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -174,24 +152,66 @@ def test_report_row_alone_gives_wall_and_cpu(
 
 
 def test_in_process_row_times_the_run_without_the_start_up(tmp_path: Path) -> None:
-    """The in-process rows' child runs the command after its imports and reports the run's
-    lab time, CPU and wall; characterize's steps are formatted from its index."""
-    import pytest
-
+    """The one in-process mechanism: its child imports, calls every compiled kernel once
+    (numba's load, reported as its own figure) and then times the command; the run itself
+    loads no kernel (the warm-up had its types), so its CPU holds no numba load. Every row
+    of RUNS and the 1 h zero-rate are run so; characterize's steps come from its index."""
     from benchmarks import speed
 
     row = speed.ProcedureRun("sweep", "default", ("--device", "cantilever-1"))  # the cheapest
     fig = speed.in_process_speed(row, tmp_path)
     assert fig["rc"] == 0 and fig["status"] == "completed"
-    assert (
-        fig["lab_s"] > 2.0
-        and fig["cpu_s"] > 0.0
-        and fig["cpu_ratio"] == pytest.approx(fig["lab_s"] / fig["cpu_s"])
-    )
-    assert {r.procedure for r in speed.IN_PROCESS_RUNS} == {
-        "track", "rate-table", "zero-rate", "characterize"
-    }  # fmt: skip
+    assert fig["lab_s"] > 30.0  # coarse search and fine sweep of the default sweep, lab clock
+    assert 0.0 < fig["cpu_s"] < fig["lab_s"]
+    assert fig["cpu_ratio"] == pytest.approx(fig["lab_s"] / fig["cpu_s"])
+    assert fig["start_cpu_s"] > 0.0 and fig["numba_load_cpu_s"] > 0.0
+    assert fig["numba_missed"] == []
+    note = speed.in_process_note(fig)
+    assert f"({fig['numba_load_cpu_s']:.2f} s CPU: every kernel called once" in note
+    assert "WARNING" not in note
+    assert "WARNING" in speed.in_process_note({**fig, "numba_missed": ["zi.k"]})
+    assert speed.IN_PROCESS_RUNS[: len(speed.RUNS)] == speed.RUNS
+    assert [r.args[-1] for r in speed.IN_PROCESS_RUNS[len(speed.RUNS) :]] == ["3600"]
     text = speed.steps_text(
         [{"step": "ringdown", "lab_time_s": 37.2, "cpu_time_s": 1.25}, {"step": "sweep"}]
     )
     assert text == "ringdown 37 s lab / 1.2 s CPU; sweep 0 s lab / CPU not recorded"
+
+
+def test_in_process_rows_say_their_conditions(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Each in-process row of RESULTS.md: the command, lab s, CPU s, the ratio and a note
+    with the start-up and numba's load it left out (a warning when the run loaded a kernel
+    the warm-up missed); a failed child is a row saying so."""
+    from benchmarks import speed
+    from benchmarks.__main__ import _speed_in_process_runs
+
+    row = speed.ProcedureRun("zero-rate", "default", ("--device", "c1"), "a note")
+    fig = {"lab_s": 650.0, "cpu_s": 4.0, "wall_s": 4.2, "cpu_ratio": 162.5, "ratio": 154.8,
+           "status": "completed", "steps": [], "start_cpu_s": 1.5, "numba_load_cpu_s": 0.35,
+           "numba_missed": ["zi._fastkernel.run_kernel"]}  # fmt: skip
+    monkeypatch.setattr(speed, "IN_PROCESS_RUNS", (row, row))
+    answers = iter([fig, {"error": "boom", "rc": 4}])
+    monkeypatch.setattr(speed, "in_process_speed", lambda run, out: next(answers))
+    suite = Suite()
+    _speed_in_process_runs(suite, False, tmp_path)
+    first, failed = suite.rows
+    assert first.figure == "in process: `labgyro run zero-rate --sim --device c1` (default)"
+    assert first.value == "650 s lab in 4.00 s CPU, 4.20 s wall (status completed)"
+    assert first.ratio == "162x CPU, 155x wall"
+    assert first.notes.startswith("target >= 500x (streaming); labgyro.cli.main timed")
+    assert "(1.50 s CPU: interpreter, imports)" in first.notes
+    assert "(0.35 s CPU: every kernel called once, untimed)" in first.notes
+    assert "WARNING" in first.notes and first.notes.endswith("; a note")
+    assert failed.value == "error: boom"
+
+
+def test_start_up_parts_are_imports_and_numba_load() -> None:
+    """The start-up figure the whole commands' rows subtract: the imports and numba's load
+    of the kernels, measured in a child as the in-process rows' child does."""
+    from benchmarks import speed
+
+    su = speed.start_up_cpu(repeats=1)
+    assert su["imports_cpu_s"] > 0.0 and su["numba_load_cpu_s"] > 0.0
+    assert su["total_cpu_s"] == pytest.approx(su["imports_cpu_s"] + su["numba_load_cpu_s"])

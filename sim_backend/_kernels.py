@@ -1,0 +1,111 @@
+"""The simulator's compiled (numba) kernels: a warm-up of each, and what each has compiled.
+
+Every kernel is ``@njit(cache=True)``: its first call in a process loads numba's target and
+the kernel's cached machine code (~0.35 s of CPU for the first kernel on the development
+machine, less for the next ones; seconds when no cache exists yet). A benchmark that gives a
+procedure's own lab s per CPU s calls :func:`warm_kernels` first, untimed, so that this load
+is counted with the start-up and not in the procedure's ratio; :func:`kernel_signatures`
+then tells whether the run still compiled or loaded a kernel for argument types the warm-up
+did not give (its count grew), which the benchmark reports rather than hides.
+
+The warm-up's arguments have the types of the call sites (``sim_backend._fnoise``,
+``zi._demod``, ``_gyrodie``, ``zi._fastloop``: float64/int64 scalars, C-contiguous arrays)
+and sizes that make each call do (almost) nothing: no grid step at all for the two
+steppers. ``tests/sim_backend/test_kernels.py`` checks that a sweep and a PLL-locked run
+compile nothing after it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+__all__ = ["kernel_signatures", "warm_kernels"]
+
+_DTYPES = {"f": np.float64, "c": np.complex128, "i": np.int64, "b": np.bool_}
+
+#: ``run_kernel``'s arguments after ``n`` and ``dt``: dtype letter and number of dimensions
+#: (see :mod:`sim_backend.zi._fastkernel` for what each is).
+_RUN_KERNEL_ARRAYS = (
+    "c1 f1 i1 f1 c1 i1 f1 c1 c2 c2 i1 c2 f1 i1 c3 c3 i1 c2 i1 i1 f1 f1 f1 i1 i1 i1 b1 b1 c1 "
+    "i1 f1 f2 i1 f1 c2 c2 f1 f1 f1 f1 f1 i2 f2 f2 i2 f2 f2 c2 f2 f1 i1"
+)
+
+
+def _zeros(code: str) -> np.ndarray:
+    """A C-contiguous array of zeros, dtype ``code[0]``, ``int(code[1])`` dimensions of 2."""
+    return np.zeros((2,) * int(code[1]), dtype=_DTYPES[code[0]])
+
+
+def _kernels() -> dict[str, Any]:
+    """Name -> numba dispatcher of every compiled kernel of the simulator."""
+    from sim_backend._recursion import _filter_complex, _filter_real
+    from sim_backend._stepping import evolve_tone, rc_cascade
+    from sim_backend.zi import run_kernel
+
+    return {
+        "_recursion._filter_real": _filter_real,
+        "_recursion._filter_complex": _filter_complex,
+        "_stepping.rc_cascade": rc_cascade,
+        "_stepping.evolve_tone": evolve_tone,
+        "zi._fastkernel.run_kernel": run_kernel,
+    }
+
+
+def _warm_calls() -> dict[str, Callable[[], object]]:
+    """Name -> a tiny call of that kernel with its call site's argument types."""
+    k = _kernels()
+    z2 = np.zeros(2, dtype=np.complex128)
+    m2 = np.zeros((2, 2), dtype=np.complex128)
+    f2 = np.zeros(2)
+    # x0, xss, lam, vec, vinv, dt_s, n (no step), ys (no noise rows), w_axes, kicks, kick_sd
+    no_kicks = np.zeros((0, 2, 0), dtype=np.complex128)
+    tone_args = (
+        z2,
+        z2,
+        z2 - 1.0,
+        m2,
+        m2,
+        1e-3,
+        0,
+        np.zeros((2, 0)),
+        f2,
+        no_kicks,
+        np.zeros((0, 2)),
+    )
+    return {
+        "_recursion._filter_real": lambda: k["_recursion._filter_real"](0.0, 1.0, 0.5, f2, 0.0),
+        "_recursion._filter_complex": lambda: k["_recursion._filter_complex"](
+            0.0, 1.0, 0.5 + 0j, z2.copy(), 0j
+        ),
+        "_stepping.rc_cascade": lambda: k["_stepping.rc_cascade"](z2.copy(), 0.5, z2.copy(), 1),
+        "_stepping.evolve_tone": lambda: k["_stepping.evolve_tone"](*tone_args),
+        "zi._fastkernel.run_kernel": lambda: k["zi._fastkernel.run_kernel"](
+            0, 1e-3, *(_zeros(c) for c in _RUN_KERNEL_ARRAYS.split())
+        ),
+    }
+
+
+def warm_kernels() -> dict[str, float]:
+    """Call every compiled kernel once with tiny arguments of its call site's types.
+
+    Returns
+    -------
+    dict
+        Kernel name -> CPU s of its call (``time.process_time``: numba's target and the
+        cached code loaded, or compiled when there is no cache), in the order called.
+    """
+    cpu_s: dict[str, float] = {}
+    for name, call in _warm_calls().items():
+        c0 = time.process_time()
+        call()
+        cpu_s[name] = time.process_time() - c0
+    return cpu_s
+
+
+def kernel_signatures() -> dict[str, int]:
+    """Kernel name -> how many argument-type signatures it has compiled or loaded so far."""
+    return {name: len(d.signatures) for name, d in _kernels().items()}
