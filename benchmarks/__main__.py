@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import math
+import os
 import sys
 import tempfile
 import time
@@ -77,9 +78,14 @@ class Suite:
         self.rows: list[Row] = []
         self.machine = machine()
         self.cpu_short = self.machine.split(",")[0] + f", {self.machine.split(',')[1].strip()}"
+        self._t0 = time.perf_counter()
+        #: per section: (the time its last row was added, the 1-min load averages seen)
+        self._sections: dict[str, tuple[float, list[float]]] = {}
 
     def add(self, row: Row) -> None:
         self.rows.append(row)
+        _, loads = self._sections.get(row.section, (0.0, []))
+        self._sections[row.section] = (time.perf_counter(), [*loads, os.getloadavg()[0]])
         extra = f" | anchor: {row.anchor}" if row.anchor else ""
         extra += f" | ratio: {row.ratio}" if row.ratio else ""
         print(f"[{row.section}] {row.figure}: {row.value}{extra}  ({self.cpu_short})", flush=True)
@@ -91,6 +97,20 @@ class Suite:
         except Exception as exc:
             traceback.print_exc(file=sys.stderr)
             self.add(Row(section, figure, f"error: {type(exc).__name__}: {exc}"))
+
+    def _section_conditions(self) -> dict[str, str]:
+        """Per section one line: how long it took and the machine's load meanwhile (CPU
+        figures are the fair ones under load; wall figures grow with it)."""
+        out: dict[str, str] = {}
+        start = self._t0
+        cores = os.cpu_count() or 1
+        for name, (end, loads) in self._sections.items():
+            out[name] = (
+                f"Measured in {end - start:.0f} s; 1-min load average {min(loads):.1f}–"
+                f"{max(loads):.1f} on {cores} cores as its rows were written."
+            )
+            start = end
+        return out
 
     def write(self, total_s: float, path: Path = RESULTS) -> None:
         stamp = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
@@ -107,12 +127,15 @@ class Suite:
             "`benchmarks/overhead.py`, `benchmarks/throughput.py`, `benchmarks/analysis.py`.",
         ]
         section = ""
+        conditions = self._section_conditions()
         for r in self.rows:
             if r.section != section:
                 section = r.section
                 lines += [
                     "",
                     f"## {section}",
+                    "",
+                    conditions[section],
                     "",
                     "| figure | value | anchor (same run) | ratio | notes |",
                     "|---|---|---|---|---|",

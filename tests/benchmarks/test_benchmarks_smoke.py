@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -54,6 +55,10 @@ def test_results_table_is_written(tmp_path: Path) -> None:
     text = out.read_text(encoding="utf-8")
     assert "| a figure | 1 s | 2 s | 0.50 | a / note |" in text
     assert "Total runtime of the suite: 12 s" in text
+    # each section says how long it took and the load it was measured at
+    assert re.search(
+        r"## 1\. x\n\nMeasured in \d+ s; 1-min load average [\d.]+–[\d.]+ on \d+ cores", text
+    )
 
 
 def test_startup_figures_are_ratios_to_a_bare_interpreter() -> None:
