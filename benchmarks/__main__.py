@@ -175,10 +175,16 @@ def _speed_sim_startup(suite: Suite) -> None:
             S0,
             f"start-up share of `{r['command']}` (CPU to the first simulated step: imports, "
             "station, bench)",
-            f"{r['first_step_cpu_s']:.2f} s CPU of {r['end_cpu_s']:.2f} s (share {r['share']:.2f})",
+            f"{r['first_step_cpu_s']:.2f} s CPU of {r['end_cpu_s']:.2f} s "
+            f"(share {r['share']:.2f}): "
+            f"third-party modules {r['third_party_cpu_s']:.2f} s, the simulator and CLI packages "
+            f"{r['before_main_cpu_s'] - r['third_party_cpu_s']:.2f} s, the command to its first "
+            f"step {r['first_step_cpu_s'] - r['before_main_cpu_s']:.2f} s",
             f"importing only {', '.join(speed.NEEDED_THIRD_PARTY)}: {floor:.2f} s CPU",
             f"{r['first_step_cpu_s'] / floor:.2f}",
-            f"target < 0.8 s CPU to the first step; {r['modules_at_first_step']} modules by "
+            f"target < 0.8 s CPU to the first step; the child imports the third-party modules "
+            f"first, then the simulator and the CLI, then runs the command (its run module, the "
+            f"procedures, station, bench, run file); {r['modules_at_first_step']} modules by "
             f"then; unused heavy modules imported ({', '.join(speed.HEAVY_UNUSED)}): {unused}",
         )
     )

@@ -334,9 +334,11 @@ def cpu():
     r = resource.getrusage(resource.RUSAGE_SELF)
     return r.ru_utime + r.ru_stime
 heavy = sys.argv.pop(1).split(",")
+for name in sys.argv.pop(1).split(","):  # the third-party modules a run needs, first
+    __import__(name)
+seen = {"third_party_cpu_s": cpu()}
 def loaded():
     return sorted(m for m in heavy if m in sys.modules)
-seen = {}
 def report():
     seen.update(end_cpu_s=cpu(), imported_at_end=loaded())
     sys.__stdout__.write(json.dumps(seen) + chr(10))
@@ -350,6 +352,7 @@ def first(self, *a, **k):
     return step(self, *a, **k)
 SimHF2LI._advance_to = first
 from labgyro.cli import main
+seen["before_main_cpu_s"] = cpu()
 with contextlib.redirect_stdout(io.StringIO()):
     rc = main(sys.argv[1:])
 seen["rc"] = rc
@@ -365,12 +368,24 @@ def sim_startup(
     Returns ``first_step_cpu_s`` (the child's CPU, user + system, when the simulated HF2
     first steps: imports, station and bench built), ``end_cpu_s`` (the whole command),
     ``share`` (their ratio), ``imported_at_first_step`` and ``imported_at_end`` (which of
-    :data:`HEAVY_UNUSED` it had imported), ``modules_at_first_step``, ``rc`` and ``command``.
+    :data:`HEAVY_UNUSED` it had imported), ``modules_at_first_step``, ``rc`` and ``command``;
+    the parts of the first figure: ``third_party_cpu_s`` (the child imports
+    :data:`NEEDED_THIRD_PARTY` first: the interpreter and those modules),
+    ``before_main_cpu_s`` (then the simulator and the CLI's package) — the rest, to the first
+    step, is ``labgyro.cli.main``'s: the run command's and the procedures' modules, the
+    station and bench built, the run's file opened and its preparation.
     """
     out = out_dir / f"startup-{args[0]}.h5"
     argv = ["run", args[0], "--sim", *args[1:], "--out", str(out), "--overwrite", "--quiet"]
     proc = subprocess.run(
-        [sys.executable, "-c", _FIRST_STEP_PROBE, ",".join(HEAVY_UNUSED), *argv],
+        [
+            sys.executable,
+            "-c",
+            _FIRST_STEP_PROBE,
+            ",".join(HEAVY_UNUSED),
+            ",".join(NEEDED_THIRD_PARTY),
+            *argv,
+        ],
         capture_output=True,
         text=True,
         timeout=600,

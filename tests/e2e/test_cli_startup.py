@@ -91,6 +91,8 @@ def test_a_sim_run_imports_only_what_it_uses(tmp_path: Path) -> None:
     assert got["imported_at_end"] == []
     # the probe saw the simulated HF2 step, after the start-up and before the end
     assert 0.0 < got["first_step_cpu_s"] < got["end_cpu_s"]
+    # its parts, in the order the child measures them (third-party, packages, the command)
+    assert 0.0 < got["third_party_cpu_s"] < got["before_main_cpu_s"] < got["first_step_cpu_s"]
     assert (tmp_path / "startup-sweep.h5").exists()
 
 
