@@ -1,7 +1,7 @@
 """Run every benchmark, print the figures, and rewrite ``benchmarks/RESULTS.md``.
 
-``python -m benchmarks`` (about 5 minutes on 2 cores; the total is measured, printed and
-written to RESULTS.md).
+``python -m benchmarks`` (about 10 minutes on a quiet 2-core machine; the total is measured,
+printed and written to RESULTS.md, and each section's own time and load beside its rows).
 Figures, not assertions: each is printed with the machine it ran on and, where one exists,
 as a ratio against an anchor measured in the same run. The formulas of the physical limits
 are in the docstrings of :mod:`benchmarks.precision` and :mod:`benchmarks.overhead`.
