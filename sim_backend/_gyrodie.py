@@ -211,15 +211,17 @@ class GyroDie:
     ) -> tuple[list[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration)."""
         model = self.model
-        # amplitude-dependent electrostatic spring from the present motion, quantised to a
-        # thousandth of the damping so that steady blocks reuse their eigensystems
+        # amplitude-dependent electrostatic spring from the present motion, quantised to
+        # 1e-5 of the damping so that steady blocks reuse their eigensystems (1e-3 was a
+        # 0.0005-linewidth step of the mode, 11 mHz on cantilever-1: match-modes' phase
+        # split, which resolves 0.1 mHz, read it as a 3-8 mHz offset; decisions.md)
         dk = model.amplitude_springs(
             drives, u, dominant_amplitudes(self.x, model.phasor_frames(drives))
         )
         p = model.params
         res = [
-            1e-3 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
-            1e-3 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
+            1e-5 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
+            1e-5 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
         ]
         dk_q = tuple(round(d / r) for d, r in zip(dk, res, strict=True))
         key = (tuple(sorted(drives.items())), self.rate_dps, self.temp_c, id(self.model), dk_q)
