@@ -44,6 +44,7 @@ from pathlib import Path
 
 import numpy as np
 
+from labgyro.analysis import ResonanceFit
 from labgyro.catalog import EPSILON_0_F_PER_M, DeviceSpec
 from labgyro.core import StationConfigError
 from labgyro.run import DataStream, Field, Result
@@ -58,7 +59,9 @@ from procedures.blocks import (
     gap_fraction_3w,
     locate,
     open_run,
+    overload_context,
     sweep_stream,
+    timing,
     warning_results,
     wiring_probe,
 )
@@ -73,6 +76,12 @@ _ITER_FIELDS = [
     Field("split", "Hz", long_name="f_sense - f_drive"),
     Field("split_err", "Hz", long_name="1-sigma error of the split (the two fits' f0 errors)"),
     Field("avg_tc", "1", long_name="filter time constants averaged per sweep point"),
+    Field(
+        "criterion",
+        "1",
+        dtype="i8",
+        long_name="0: the two fits' f0; 1: the two modes' 3ω phases at one frequency",
+    ),
 ]
 
 
@@ -115,7 +124,30 @@ class MatchModesConfig:
         ),
     )
 
+    orbit_tolerance_hz: float = field(
+        default=0.002,
+        metadata=param(
+            "--orbit-tolerance-hz",
+            "Hz",
+            "after the fits, match on the two modes' 3ω phases at the orbit's frequency (one "
+            "oscillator, the orbit's amplitudes) until |split| is below this and its error "
+            "below half of it; 0: the fits only",
+        ),
+    )
+    phase_record_s: float = field(
+        default=60.0,
+        metadata=param(
+            "--phase-record-s",
+            "s",
+            "recording per mode of each phase measurement (its error goes as 1/sqrt of it)",
+        ),
+    )
+
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.orbit_tolerance_hz) and self.orbit_tolerance_hz >= 0):
+            raise ValueError(f"orbit_tolerance_hz must be >= 0, got {self.orbit_tolerance_hz}")
+        if not (math.isfinite(self.phase_record_s) and self.phase_record_s > 0):
+            raise ValueError(f"phase_record_s must be finite and > 0, got {self.phase_record_s}")
         if not (math.isfinite(self.probe_vpk) and self.probe_vpk > 0):
             raise ValueError(f"probe_vpk must be finite and > 0, got {self.probe_vpk}")
         if not 0 < self.tolerance_linewidths < 1:
@@ -173,6 +205,8 @@ class _Split:
     split_hz: float
     split_err_hz: float
     motion_gap_fraction: float
+    fits: tuple[ResonanceFit, ResonanceFit] | None = None  # (drive, sense) when located
+    gaps: tuple[float, float] = (0.0, 0.0)  # each fit's motion, fraction of its gap (3ω)
 
 
 def _split(s: _Session, electrode: str, vdc: float, k: int, avg_tc: float) -> _Split:
@@ -180,7 +214,7 @@ def _split(s: _Session, electrode: str, vdc: float, k: int, avg_tc: float) -> _S
     probe's amplitude then balances the two fits' motion (for the next locate)."""
     st, cfg, spec, dev = s.station, s.cfg, s.spec, s.spec.id
     fits = []
-    motion = 0.0
+    gaps = []
     for name, probe, el, sweep, vpk in (
         ("drive", s.bottom, "bottom", s.sweeps[0], s.probe_vpk),
         ("sense", s.side, "side", s.sweeps[1], s.side_vpk or s.probe_vpk),
@@ -194,7 +228,7 @@ def _split(s: _Session, electrode: str, vdc: float, k: int, avg_tc: float) -> _S
         fit = locate(st, probe, spec, name, sweep=sweep, avg_tc=avg_tc)
         fits.append(fit)
         gain = cfg.current_gain_v_per_a
-        motion = max(motion, gap_fraction_3w(fit.amplitude, vpk, fit.f0_hz / 2, spec, el, gain))
+        gaps.append(gap_fraction_3w(fit.amplitude, vpk, fit.f0_hz / 2, spec, el, gain))
         st.set_drive(dev, vdc_v=bias, vac_pk_v=0.0, electrode=el)
     side_used = s.side_vpk or s.probe_vpk
     ratio, _, _ = balance_ratio(fits[0], fits[1], bottom_vpk=s.probe_vpk, side_vpk=side_used)
@@ -204,12 +238,102 @@ def _split(s: _Session, electrode: str, vdc: float, k: int, avg_tc: float) -> _S
         fits[1].f0_hz,
         fits[1].f0_hz - fits[0].f0_hz,
         math.hypot(fits[0].f0_err_hz, fits[1].f0_err_hz),
-        motion,
+        max(gaps),
+        (fits[0], fits[1]),
+        (gaps[0], gaps[1]),
     )
+    _record(s, k, vdc, out, avg_tc, 0)
+    return out
+
+
+def _record(s: _Session, k: int, vdc: float, sp: _Split, avg_tc: float, criterion: int) -> None:
     s.iterations.append(
-        iteration=[k], tune_vdc=[vdc], f_drive=[out.f_drive_hz], f_sense=[out.f_sense_hz],
-        split=[out.split_hz], split_err=[out.split_err_hz], avg_tc=[avg_tc],
+        iteration=[k], tune_vdc=[vdc], f_drive=[sp.f_drive_hz], f_sense=[sp.f_sense_hz],
+        split=[sp.split_hz], split_err=[sp.split_err_hz], avg_tc=[avg_tc],
+        criterion=[criterion],
     )  # fmt: skip
+
+
+def _phase_slope_rad_per_hz(fit: ResonanceFit, f_hz: float) -> float:
+    """The slope of a fitted mode's detected phase at ``f_hz`` (rad per mechanical Hz)."""
+    df = fit.f0_hz / fit.q / 100.0
+    zz = fit.model(np.array([f_hz - df, f_hz + df]))
+    return float(np.angle(zz[1] / zz[0])) / (2.0 * df)
+
+
+def _block_phase(x_v: np.ndarray, y_v: np.ndarray, blocks: int = 20) -> tuple[complex, float]:
+    """The mean of a recorded demodulator and the 1σ error of its phase (rad), from the
+    scatter of ``blocks`` block means (each many filter time constants long)."""
+    z = np.asarray(x_v) + 1j * np.asarray(y_v)
+    n = len(z) // blocks
+    if n < 2:
+        raise RuntimeError(f"a phase recording of {len(z)} samples is too short to average")
+    means = z[: n * blocks].reshape(blocks, n).mean(axis=1)
+    zm = complex(np.mean(means))
+    phases = np.angle(means / zm)
+    return zm, float(np.std(phases, ddof=1) / math.sqrt(blocks))
+
+
+def _phase_reading(
+    s: _Session, el: str, vpk: float, electrode: str, vdc: float, settle_s: float
+) -> tuple[complex, float]:
+    """One mode alone (``el`` at ``vpk``, the tuning bias ``vdc`` on ``electrode``) read by
+    the bottom probe's demodulator: its mean 3ω reading and the 1σ error of its phase."""
+    st, dev, b = s.station, s.spec.id, s.bottom
+    other = "side" if el == "bottom" else "bottom"
+    st.set_drive(dev, vdc_v=vdc if other == electrode else 0.0, vac_pk_v=0.0, electrode=other)
+    bias = vdc if el == electrode else 0.0
+    st.check_drive(dev, vdc_v=bias, vac_pk_v=vpk, electrode=el)
+    st.set_drive(dev, vdc_v=bias, vac_pk_v=vpk, electrode=el)
+    st.clock.sleep(settle_s)
+    output = b.output if el == "bottom" else s.side.output
+    with overload_context(st, output, b.input):
+        rec = st.hf2.record([b.demod], s.cfg.phase_record_s)[b.demod]
+    st.set_drive(dev, vdc_v=bias, vac_pk_v=0.0, electrode=el)
+    return _block_phase(rec.x_v, rec.y_v)
+
+
+def _phase_split(s: _Session, electrode: str, vdc: float, k: int, ref: _Split) -> _Split:
+    """The split from the two modes' 3ω phases at one frequency, where the orbit runs.
+
+    Both electrodes on the bottom probe's oscillator (the orbit's, HF2 MF option) at phase
+    0, each alone at the orbit's amplitude (the bottom probe, the balanced sidewall AC), the
+    oscillator at the untuned mode (its fitted f0 corrected for the 3ω readout's bias), one
+    demodulator: the chain's phase is common to both readings, so their difference ``Δφ``
+    is the two resonances' offset, ``S = ((s_s − s_d)·e − Δφ) / s_t`` with the fits' phase
+    slopes ``s`` (``s_t`` the tuned mode's) and ``e`` the oscillator's offset from the
+    untuned mode (taken as zero; its error, the untuned fit's f0 error, enters through
+    ``s_s − s_d``: 2.8 % of it on cantilever-1). docs/physics.md, "matching on the orbit".
+    """
+    assert ref.fits is not None
+    st, b, side = s.station, s.bottom, s.side
+    fit_d, fit_s = ref.fits
+    untuned = fit_s if electrode == "bottom" else fit_d
+    # the 3ω fit of a plate sits −(X/g)(f0/Q)/4 below its mode (docs/physics.md): the
+    # oscillator at the untuned mode itself, where the slopes' difference does not count
+    gap = ref.gaps[1] if electrode == "bottom" else ref.gaps[0]
+    f = untuned.f0_hz + 0.25 * gap * untuned.f0_hz / untuned.q
+    q = max(fit_d.q, fit_s.q)
+    tc, _, rate = timing(f, q, 1e-3)
+    st.hf2.route_output(side.output, osc=b.osc, phase_deg=0.0)
+    try:
+        st.hf2.set_oscillator(b.osc, f / b.divisor)
+        st.hf2.configure_demod(
+            b.demod, input=b.input, osc=b.osc, tc_s=tc, rate_hz=rate, harmonic=b.harmonic
+        )
+        settle = 10.0 * q / (math.pi * f) + 15.0 * tc
+        z_b, e_b = _phase_reading(s, "bottom", s.probe_vpk, electrode, vdc, settle)
+        z_s, e_s = _phase_reading(s, "side", s.side_vpk, electrode, vdc, settle)
+    finally:
+        st.hf2.route_output(side.output, osc=side.osc, phase_deg=0.0)
+    dphi = float(np.angle(z_s / z_b))
+    sl_d, sl_s = _phase_slope_rad_per_hz(fit_d, f), _phase_slope_rad_per_hz(fit_s, f)
+    sl_t = sl_d if electrode == "bottom" else sl_s
+    split = -dphi / sl_t  # e = 0: the oscillator at the untuned mode's fitted f0
+    err = math.hypot(math.hypot(e_b, e_s) / abs(sl_t), (sl_s - sl_d) / sl_t * untuned.f0_err_hz)
+    f_d = f if electrode == "side" else f - split
+    out = _Split(f_d, f_d + split, split, err, ref.motion_gap_fraction, ref.fits)
+    _record(s, k, vdc, out, s.cfg.phase_record_s / tc, 1)
     return out
 
 
@@ -295,6 +419,89 @@ def _resolved(sp: _Split, tol_hz: float) -> bool:
     return abs(sp.split_hz) <= tol_hz and sp.split_err_hz <= 0.5 * tol_hz
 
 
+def _measured_slope(
+    history: list[tuple[float, float, float]], electrode: str, slope0: float
+) -> float:
+    """The measured softening −df/dV² of the tuned mode: the line through every fitted
+    point (the catalog's ``slope0`` without two distinct voltages)."""
+    x = np.array([h[0] for h in history])
+    y = np.array([h[1] for h in history])
+    if len(set(x.tolist())) < 2 or not np.all(np.isfinite(y)):
+        return slope0
+    return -float(np.polyfit(x, y, 1)[0]) * (1.0 if electrode == "side" else -1.0)
+
+
+@dataclass(frozen=True)
+class _Orbit:
+    """The matching on the phases: the last measured split, its voltage, the steps taken."""
+
+    split: _Split
+    vdc: float
+    steps: int
+    resolved: bool
+
+
+def _match_on_phases(
+    s: _Session, electrode: str, vdc: float, ref: _Split, sign: float, slope: float, k: int
+) -> _Orbit:
+    """Iterate the tuning voltage on the phase split (:func:`_phase_split`) from the fits'
+    match: the least-squares line in V² through the phase splits alone (their offset from
+    the fits' split is what this step measures), the measured softening ``slope`` while
+    that line is not significant; up to ``max_iterations`` steps."""
+    tol = s.cfg.orbit_tolerance_hz
+    ps = _phase_split(s, electrode, vdc, k, ref)
+    history = [(vdc**2, ps.split_hz, ps.split_err_hz)]
+    steps = 0
+    while not _resolved(ps, tol) and steps < s.cfg.max_iterations:
+        steps += 1
+        if abs(ps.split_hz) > tol:
+            vdc = _next_voltage(s, electrode, _next_v2(history, sign, slope))
+        ps = _phase_split(s, electrode, vdc, k + steps, ref)
+        history.append((vdc**2, ps.split_hz, ps.split_err_hz))
+    return _Orbit(ps, vdc, steps, _resolved(ps, tol))
+
+
+def _orbit_results(
+    results: dict[str, Result],
+    orbit: _Orbit | None,
+    cfg: MatchModesConfig,
+    has_mf: bool,
+    comb: bool,
+) -> list[str]:
+    """The phase matching's rows (the final ``split_hz`` becomes its split, the fits' kept
+    as ``fit_split_hz``) and the warnings that say why it did not run or did not resolve."""
+    results["split_criterion"] = Result("fits" if orbit is None else "phases", None)
+    results["orbit_tolerance_hz"] = Result(cfg.orbit_tolerance_hz, "Hz")
+    fit = results["split_hz"]
+    results["fit_split_hz"] = Result(fit.value, "Hz", fit.error)
+    results["phase_iterations"] = Result(0, None)
+    results["orbit_matched"] = Result(False, None)
+    if orbit is None:
+        if comb or cfg.orbit_tolerance_hz == 0 or results["converged"].value is not True:
+            return []
+        if not has_mf:
+            return [
+                "the split is the two fits' (no HF2 MF option: the phase matching needs both "
+                "electrodes on one oscillator); it can differ from the orbit's by several mHz"
+            ]
+        return []
+    sp = orbit.split
+    results["split_hz"] = Result(sp.split_hz, "Hz", sp.split_err_hz)
+    results["split_err_hz"] = Result(sp.split_err_hz, "Hz")
+    lw = float(results["linewidth_hz"].value)
+    results["split_linewidths"] = Result(sp.split_hz / lw, None)
+    results["phase_iterations"] = Result(orbit.steps, None)
+    results["orbit_matched"] = Result(orbit.resolved, None)
+    if orbit.resolved:
+        return []
+    return [
+        f"the phase matching stopped after {orbit.steps} steps with the split at "
+        f"{sp.split_hz * 1e3:+.2f} ± {sp.split_err_hz * 1e3:.2f} mHz, not within "
+        f"{cfg.orbit_tolerance_hz * 1e3:g} mHz resolved by its error: the orbit's line bends "
+        "by ~55 ppm FS per mHz of split (docs/physics.md)"
+    ]
+
+
 def _results(
     s: _Session,
     electrode: str,
@@ -304,16 +511,10 @@ def _results(
     lw: float,
     k: int,
     avg_tc: float,
-    history: list[tuple[float, float, float]],
+    slope: float,
     slope0: float,
 ) -> dict[str, Result]:
     tol = s.cfg.tolerance_linewidths * lw
-    # the measured softening: the line through every tuned point (the catalog's without one)
-    x = np.array([h[0] for h in history])
-    y = np.array([h[1] for h in history])
-    slope = slope0
-    if len(set(x.tolist())) >= 2 and np.all(np.isfinite(y)):
-        slope = -float(np.polyfit(x, y, 1)[0]) * (1.0 if electrode == "side" else -1.0)
     return {
         "tuned_electrode": Result(electrode, None),
         "tune_vdc_v": Result(vdc, "V"),
@@ -382,12 +583,22 @@ def run_match_modes(
             sp = _split(s, electrode, vdc, k, tc)
             v2 = vdc**2
             history.append((v2, sp.split_hz, sp.split_err_hz))
+        slope = _measured_slope(history, electrode, slope0)
+        orbit: _Orbit | None = None
+        if not comb and _resolved(sp, tol) and cfg.orbit_tolerance_hz > 0 and station.hf2.has_mf:
+            report(0.9, "matching on the two modes' 3ω phases at the orbit's frequency")
+            orbit = _match_on_phases(s, electrode, math.sqrt(v2), sp, sign, slope, k)
+            v2 = orbit.vdc**2
         for el in ("bottom", "side"):
             station.set_drive(cfg.device, vdc_v=0.0, vac_pk_v=0.0, electrode=el)
-        results = _results(s, electrode, math.sqrt(v2), sp0, sp, lw, k, tc, history, slope0)
+        results = _results(s, electrode, math.sqrt(v2), sp0, sp, lw, k, tc, slope, slope0)
+        notes = []
         if comb:
             results["softening_hz_per_v2"] = Result(0.0, "Hz/V^2")
-            results.update(warning_results([_comb_note(spec.id, electrode, sp0.split_hz, lw)]))
+            notes.append(_comb_note(spec.id, electrode, sp0.split_hz, lw))
+        notes.extend(_orbit_results(results, orbit, cfg, station.hf2.has_mf, comb))
+        if notes:
+            results.update(warning_results(notes))
         run.write_results(results)
         report(1.0, f"split {sp.split_hz:+.3g} Hz at {math.sqrt(v2):.4g} V on the {electrode}")
     return MatchModesOutcome(Path(out_path), run.results)

@@ -178,6 +178,13 @@ def _zero_rate_command(args: argparse.Namespace, spec: ProcedureSpec) -> int:
     return run_spec(spec, args, HOOKS["zero-rate"], cfg=cfg, out=out, resume=True)
 
 
+def _match_modes_sim(args: Any) -> dict[str, Any]:
+    """The simulated HF2 with the MF option: match-modes' phase matching drives both
+    electrodes from one oscillator, as the circular orbit does (a real bench without it
+    matches on the fits and says so)."""
+    return {"hf2_options": ("PLL", "PID", "MF")}
+
+
 #: What ``labgyro run`` adds to each procedure's registry entry.
 HOOKS: dict[str, RunHooks] = {
     "sweep": RunHooks(finish=_sweep_truth),
@@ -194,6 +201,7 @@ HOOKS: dict[str, RunHooks] = {
     "rate-table": RATE_TABLE,
     "thermal": THERMAL,
     "spectrum": SPECTRUM,
+    "match-modes": RunHooks(sim_options=_match_modes_sim),
 }
 
 
