@@ -92,11 +92,11 @@ DEFAULT_STEPS = ALL_STEPS
 class CharacterizeConfig:
     """Which steps, and the few settings a campaign needs (the rest are each step's defaults).
 
-    ``zero_rate_s`` defaults to 30 minutes (past the thesis's 100 s Allan minimum; the thesis
-    recorded 3 hours: pass 10800); ``rate_dwell_s`` is the dwell per rate-table step (30 s:
-    the circular drive's < 0.05 % FS claim needed 120 s in the measured default cycle, which
-    the simulated bench cannot afford by default today; the nonlinearity carries a warning
-    whenever it is above 0.05 % FS, decisions.md).
+    ``zero_rate_s`` defaults to the thesis's 3 h record (§5.5, 10800 s); ``rate_dwell_s`` is
+    the dwell per rate-table step, 120 s: the steps' own 3ω readout noise then bends the
+    circular line by ~270 ppm FS (σ·sqrt(2 ln 25), 0.44 mHz per step), about half of the
+    thesis's 500 ppm FS, where 30 s gave ~535 by itself (decisions.md, "matching on the
+    orbit"). The nonlinearity carries a warning whenever it is above 0.05 % FS.
     """
 
     devices: tuple[str, ...] = shared(
@@ -115,10 +115,11 @@ class CharacterizeConfig:
         ),
     )
     zero_rate_s: float = field(
-        default=1800.0, metadata=param("--zero-rate-s", "s", "zero-rate record (lab s)")
+        default=10800.0,
+        metadata=param("--zero-rate-s", "s", "zero-rate record (lab s; the thesis's 3 h)"),
     )
     rate_dwell_s: float = field(
-        default=30.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
+        default=120.0, metadata=param("--rate-dwell-s", "s", "dwell per rate step")
     )
     thermal_temps_c: tuple[float, ...] | None = field(
         default=None,
@@ -538,7 +539,10 @@ def _split_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> lis
     if rate.get("drive") != "circular" or not rate.get("line_lack_of_fit") or split is None:
         return []
     text = f"the mode split match-modes left ({split * 1e3:+.1f}"
-    text += f" ± {err * 1e3:.1f} mHz)" if err is not None else " mHz)"
+    text += f" ± {err * 1e3:.1f} mHz" if err is not None else " mHz"
+    how = {"phases": "the two modes' 3w phases at the orbit's frequency", "fits": "the fits"}
+    crit = (match or {}).get("split_criterion")
+    text += f", measured on {how[crit]})" if crit in how else ")"
     return [text + " bends a tuned orbit's line: a closer match is what would straighten it"]
 
 
