@@ -113,7 +113,9 @@ def test_the_default_sequence_matches_the_modes_before_the_rate_table() -> None:
     steps = list(DEFAULT_STEPS)
     assert steps[-1] == "thermal"  # the thesis sequence, thermal included
     assert steps.index("match-modes") == steps.index("rate-table") - 1
-    assert CharacterizeConfig(devices=(DEV,)).rate_dwell_s == 30.0
+    # the thesis's durations: 3 h at rest (§5.5), dwells whose noise is ~half the 0.05 % FS
+    assert CharacterizeConfig(devices=(DEV,)).rate_dwell_s == 120.0
+    assert CharacterizeConfig(devices=(DEV,)).zero_rate_s == 10800.0
 
 
 @pytest.mark.parametrize(("electrode", "key"), [("side", "sense_vdc_v"), ("bottom", "vdc_v")])
@@ -123,24 +125,24 @@ def test_a_converged_match_gives_the_circular_drive_its_tuning_bias(
     cfg = CharacterizeConfig(devices=(DEV,))
     out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25)
     s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
-    assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25}
+    assert s == {"dwell_s": 120.0, "drive": "circular", key: 1.25}
     # the orbit runs at the amplitude the modes were matched at (lowered for the crab leg)
     out = _outcome(tmp_path, tuned_electrode=electrode, tune_vdc_v=1.25, probe_vpk=0.27)
     s = _rate_table_settings(_station(mf=True), cfg, DEV, out)
-    assert s == {"dwell_s": 30.0, "drive": "circular", key: 1.25, "circular_vpk": 0.27}
+    assert s == {"dwell_s": 120.0, "drive": "circular", key: 1.25, "circular_vpk": 0.27}
 
 
 def test_without_mf_or_a_converged_match_the_linear_dual_drive(tmp_path: Path) -> None:
     cfg = CharacterizeConfig(devices=(DEV,))
     no_mf = _rate_table_settings(_station(mf=False), cfg, DEV, _outcome(tmp_path))
-    assert no_mf == {"dwell_s": 30.0, "dual": True}
+    assert no_mf == {"dwell_s": 120.0, "dual": True}
     failed = _outcome(tmp_path, converged=False)
     assert _rate_table_settings(_station(mf=True), cfg, DEV, failed)["dual"] is True
     alone = _rate_table_settings(_station(mf=True, sense_output=None), cfg, DEV, None)
-    assert alone == {"dwell_s": 30.0, "dual": False}
+    assert alone == {"dwell_s": 120.0, "dual": False}
     # crab-leg-2's two comb modes stay 12 Hz apart whatever the bias: tracked alone
     combs = _rate_table_settings(_station(mf=False), cfg, "crab-leg-2", None)
-    assert combs == {"dwell_s": 30.0, "dual": False}
+    assert combs == {"dwell_s": 120.0, "dual": False}
 
 
 def test_circular_rate_table_rows_name_their_protocol() -> None:
@@ -250,7 +252,9 @@ def test_a_bent_circular_line_names_the_split_the_matching_left() -> None:
     rate = {"drive": "circular", "line_lack_of_fit": True}
     match = {"split_hz": -0.0179, "split_err_hz": 0.0059}
     (note,) = _split_note(rate, match)
-    assert "-17.9 ± 5.9 mHz" in note and "closer match" in note
+    assert "-17.9 ± 5.9 mHz)" in note and "closer match" in note
+    (note,) = _split_note(rate, {**match, "split_criterion": "phases"})
+    assert "-17.9 ± 5.9 mHz, measured on the two modes' 3w phases" in note
     assert _split_note({**rate, "line_lack_of_fit": False}, match) == []
     assert _split_note({**rate, "drive": "linear"}, match) == []
     assert _split_note(rate, None) == []

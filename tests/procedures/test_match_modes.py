@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 from labgyro.run import read_run, results_json
@@ -124,3 +125,99 @@ def test_a_split_is_matched_only_when_its_error_resolves_the_tolerance() -> None
         MatchModesConfig(DEV, max_motion_gap_fraction=0.0)
     with pytest.raises(ValueError, match="fine_avg_tc"):
         MatchModesConfig(DEV, avg_tc=40.0, fine_avg_tc=10.0)
+
+
+def _orbit_split_hz(model: Any, vdc: float, bottom_vpk: float, side_vpk: float) -> float:
+    """The simulator's split of the orbit at rest (sense minus drive mode, the springs of
+    the orbit's motion included), as tests/sim_backend/test_circular.py defines it."""
+    from sim_backend import dominant_amplitudes
+    from sim_backend._gyro import ElectrodeDrive
+
+    def drives(fa: float) -> dict[str, Any]:
+        return {
+            "bottom": ElectrodeDrive(0.0, bottom_vpk, fa),
+            "side": ElectrodeDrive(vdc, side_vpk, fa, 0, math.pi / 4),
+        }
+
+    fc = float(np.mean(model.mode_frequencies_hz(drives(1.0), 0.0)))
+    d = drives(fc / 2)
+    u, _ = model.static_state(d)
+    x = model.steady_state(d, 0.0).x
+    dk = model.amplitude_springs(d, u, dominant_amplitudes(x, model.phasor_frames(d)))
+    f_z, f_x = model.mode_frequencies_hz(d, 0.0, amplitude_springs=dk)
+    return float(f_x - f_z)
+
+
+@pytest.fixture(scope="module")
+def orbit_matched(tmp_path_factory: pytest.TempPathFactory) -> tuple[Any, Any, Path]:
+    """The default protocol with the HF2 MF option (every noise source on), short phase
+    records (20 s per mode: ~0.7 mHz of error)."""
+    st = simulated_station([DEV], seed=3, hf2_options=("PLL", "PID", "MF"))
+    path = tmp_path_factory.mktemp("mm") / "orbit.h5"
+    out = run_match_modes(st, MatchModesConfig(DEV, phase_record_s=20.0), path)
+    return st, out, path
+
+
+def test_the_phase_matching_leaves_the_orbits_split_within_its_tolerance_and_error(
+    orbit_matched: Any,
+) -> None:
+    """After the fits (their split carries ~6 mHz of noise and a few mHz of the 3ω
+    readout's bias), the two modes' 3ω phases at the orbit's frequency take the tuning
+    voltage to a split within 2 mHz resolved by its error; the simulator's own split of
+    the orbit at the recorded voltage agrees with the measured one within that error."""
+    st, out, path = orbit_matched
+    r = results_json(out.results)
+    assert r["split_criterion"] == "phases" and r["orbit_matched"] is True
+    assert warnings_list(r) == []
+    assert abs(r["split_hz"]) <= r["orbit_tolerance_hz"] == 0.002
+    assert 0.0 < r["split_err_hz"] <= 0.001
+    assert r["fit_split_err_hz"] > 3.0 * r["split_err_hz"]  # the fits do not resolve it
+    truth = _orbit_split_hz(
+        st.bench.dies[DEV].model, r["tune_vdc_v"], r["probe_vpk"], r["side_probe_vpk"]
+    )
+    assert abs(truth - r["split_hz"]) <= 3.0 * r["split_err_hz"] + 0.0005
+    assert abs(truth) < 0.003
+    it = read_run(path).data["iterations"]
+    phases = it["criterion"] == 1
+    assert phases.sum() == r["phase_iterations"] + 1
+    assert it["split"][-1] == pytest.approx(r["split_hz"])
+    assert it["tune_vdc"][-1] == pytest.approx(r["tune_vdc_v"])
+    assert r["tune_vdc_v"] < st.die_voltage_limit_v(DEV, "side")
+    # outputs at 0 V, the sidewall's output back on its own oscillator
+    v = st.bench.hf2.nodes.values
+    assert float(v["sigouts/1/offset"]) == 0.0
+    assert int(v[f"demods/{st.hf2.mixer_channel(1)}/oscselect"]) == 1
+
+
+def test_the_phase_split_follows_the_voltage_with_the_softening_slope(orbit_matched: Any) -> None:
+    """The phase splits of the iterations lie on the split model's line in V² (the fits'
+    measured softening, cantilever-1's ~0.72 Hz/V²) within their errors: the criterion's
+    sign and size are the split's, not a scaled or offset copy of it."""
+    _, out, path = orbit_matched
+    r = results_json(out.results)
+    it = read_run(path).data["iterations"]
+    phases = it["criterion"] == 1
+    v2, split, err = it["tune_vdc"][phases] ** 2, it["split"][phases], it["split_err"][phases]
+    if len(set(v2.tolist())) < 2:
+        pytest.skip("matched on the first phase measurement: no slope to compare")
+    slope = r["softening_hz_per_v2"]
+    # predicted from the last point along the fits' slope
+    pred = split[-1] - slope * (v2 - v2[-1])
+    assert np.all(np.abs(split - pred) <= 3.0 * np.hypot(err, err[-1]) + 0.0005)
+
+
+def test_without_the_mf_option_the_fits_split_is_kept_and_says_why(matched: Any) -> None:
+    _, out, _ = matched
+    r = results_json(out.results)
+    r["warnings"] = warnings_list(r)
+    assert r["split_criterion"] == "fits" and r["orbit_matched"] is False
+    assert r["fit_split_hz"] == r["split_hz"] and r["phase_iterations"] == 0
+    (note,) = r["warnings"]
+    assert "MF option" in note and "fits" in note
+
+
+def test_bad_phase_matching_settings_are_refused() -> None:
+    with pytest.raises(ValueError, match="orbit_tolerance_hz"):
+        MatchModesConfig(DEV, orbit_tolerance_hz=-0.001)
+    with pytest.raises(ValueError, match="phase_record_s"):
+        MatchModesConfig(DEV, phase_record_s=0.0)
