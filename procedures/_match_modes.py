@@ -30,6 +30,17 @@ tuning voltage, and refuses (before setting it) a voltage above the electrode's 
 limit less the probe amplitude. Nothing in it assumes an electrode law beyond the first
 step's catalog estimate: the slope it goes on with is the measured one.
 
+The fits resolve ~6 mHz (cantilever-1, 40 tc) and carry a few mHz of bias, while a circular
+orbit's line bends by ~55 ppm FS per mHz of split. With the HF2 MF option the match then
+goes on where the orbit runs (:func:`_phase_split`): both electrodes on the bottom probe's
+oscillator, each mode alone at the orbit's amplitude, one demodulator at the untuned mode's
+frequency; the phase difference of the two readings over the fits' phase slopes is the
+split (sensitivity 1, ±0.4 mHz in 60 s per mode on cantilever-1). The tuning voltage is
+iterated on a least-squares line in V² through those splits alone, until ``|split| <=
+orbit_tolerance_hz`` (2 mHz) with its error below half of it; the final ``split_hz`` is
+that split, the fits' is kept as ``fit_split_hz``. Without the MF option the split stays
+the fits' and a warning says so. docs/physics.md, "matching on the orbit".
+
 A comb electrode (catalog ``electrodes``) does not soften its mode: when the higher mode's
 electrode is a comb the modes cannot be matched electrostatically. The run then records the
 measured split, does not iterate, and completes with ``converged`` false and a warning
