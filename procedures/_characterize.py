@@ -543,6 +543,14 @@ def _split_note(rate: Mapping[str, Any], match: Mapping[str, Any] | None) -> lis
     how = {"phases": "the two modes' 3w phases at the orbit's frequency", "fits": "the fits"}
     crit = (match or {}).get("split_criterion")
     text += f", measured on {how[crit]})" if crit in how else ")"
+    if (match or {}).get("orbit_matched") is True:
+        # matched within a few mHz: what is left is the scheme's own forced response
+        return [
+            text + " is within the phase matching's tolerance: what bends the line is the "
+            "orbit's own forced response (the lock sits off the peak and the counter-rotating "
+            "mode pulls it: a few hundred ppm FS, docs/physics.md), seen once the dwells' "
+            "noise is below it"
+        ]
     return [text + " bends a tuned orbit's line: a closer match is what would straighten it"]
 
 

@@ -255,6 +255,10 @@ def test_a_bent_circular_line_names_the_split_the_matching_left() -> None:
     assert "-17.9 ± 5.9 mHz)" in note and "closer match" in note
     (note,) = _split_note(rate, {**match, "split_criterion": "phases"})
     assert "-17.9 ± 5.9 mHz, measured on the two modes' 3w phases" in note
+    # matched on the orbit within its tolerance: the split is not what bends it
+    matched = {"split_hz": 0.0003, "split_err_hz": 0.0005, "split_criterion": "phases"}
+    (note,) = _split_note(rate, {**matched, "orbit_matched": True})
+    assert "+0.3 ± 0.5 mHz" in note and "forced response" in note and "closer" not in note
     assert _split_note({**rate, "line_lack_of_fit": False}, match) == []
     assert _split_note({**rate, "drive": "linear"}, match) == []
     assert _split_note(rate, None) == []
