@@ -15,7 +15,7 @@ from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
-from sim_backend._truth import DieTruth
+from sim_backend._truth import DieTruth, conservative_frequencies_hz
 from sim_backend.aerotech import SimSoloist
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA
@@ -506,10 +506,14 @@ class SimBench:
         self, die: GyroDie, drives: dict[str, ElectrodeDrive]
     ) -> tuple[tuple[float, float], tuple[float, float], dict[str, float]]:
         """The part of a die's truth its motion does not change: the natural and damped
-        mode frequencies and the static state, reused while the drive, rate, temperature,
-        contact and model are the same (a recording's polls ask at every row)."""
+        mode frequencies and the static state, reused while the electrodes' ⟨V²⟩, rate,
+        temperature, contact and model are the same (a recording's polls ask at every row).
+
+        Only each electrode's ⟨V²⟩ enters them (static deflection, electrostatic springs),
+        not the drive's frequency or phase: a PLL moves those at every poll."""
         m = die.model
-        key = (id(m), tuple(sorted(drives.items())), die.rate_dps, die.temp_c, die.contact)
+        msq = tuple(sorted((name, d.mean_square_v2) for name, d in drives.items()))
+        key = (id(m), msq, die.rate_dps, die.temp_c, die.contact)
         hit = self._truth_rest_memo.get(id(die))
         if hit is not None and hit[0] == key:
             return hit[1]
@@ -522,6 +526,31 @@ class SimBench:
         self._truth_rest_memo[id(die)] = (key, value)
         return value
 
+    @staticmethod
+    def _bent_frequencies(
+        die: GyroDie,
+        drives: dict[str, ElectrodeDrive],
+        u_static: dict[str, float],
+        dk: tuple[float, float],
+    ) -> tuple[float, float, tuple[float, float]]:
+        """The drive and sense frequencies bent by the motion's spring ``dk`` and the orbit
+        pair: in closed form (:func:`conservative_frequencies_hz`, one set of matrices)
+        where it names the modes as the model does, else by the model's eigenproblems."""
+        m = die.model
+        closed = None
+        if not die.contact:  # the model's methods take the free static state
+            K, _c, G = m.matrices(drives, u_static, die.rate_dps, amplitude_springs=dk)
+            closed = conservative_frequencies_hz(K, G, m.m)
+        if closed is None:
+            fd, fs = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        else:
+            fd, fs = closed[0], closed[1]
+        if closed is None or closed[2] is None:
+            orbit = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        else:
+            orbit = closed[2]
+        return fd, fs, orbit
+
     def _truth(self, die: GyroDie, drives: dict[str, ElectrodeDrive]) -> DieTruth:
         m = die.model
         p = m.params
@@ -529,8 +558,7 @@ class SimBench:
         dk = m.amplitude_springs(
             drives, u_static, dominant_amplitudes(die.x, m.phasor_frames(drives))
         )
-        fd_bent, fs_bent = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
-        f_plus, f_minus = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        fd_bent, fs_bent, (f_plus, f_minus) = self._bent_frequencies(die, drives, u_static, dk)
         fz, fx = p.drive.f0_hz, p.sense.f0_hz
         bottom = drives.get("bottom")
         return DieTruth(

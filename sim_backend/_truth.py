@@ -30,6 +30,7 @@ __all__ = [
     "TRUTH_GROUP",
     "DieTruth",
     "TruthRecorder",
+    "conservative_frequencies_hz",
     "read_truth",
     "read_truth_table",
     "truth_at",
@@ -112,6 +113,57 @@ class DieTruth:
             else:
                 out[f.name] = "Hz" if f.name.endswith("_hz") else "1"
         return out
+
+
+def conservative_frequencies_hz(
+    K: np.ndarray, G: np.ndarray, mass_kg: float
+) -> tuple[float, float, tuple[float, float] | None] | None:
+    """The natural frequencies of ``K``, ``G`` (damping dropped), in closed form, Hz.
+
+    ``(f_drive, f_sense, (f_plus, f_minus))``: the two roots of
+    ``det(K − ω² m I + j ω G) = 0`` with ``G = [[0, −g], [g, 0]]``, a quadratic in ω²,
+    ``m² ω⁴ − (m (k_z + k_x) + g²) ω² + k_z k_x − k_q² = 0``, named as
+    :meth:`GyroModel.mode_frequencies_hz` (by the larger ``z`` share of the eigenvector)
+    and :meth:`GyroModel.orbit_frequencies_hz` (``plus``: ``x`` leads ``z``) name them. Its
+    discriminant is written as a sum of squares and the lower root from the roots' product,
+    so that nearly matched modes lose no digits. The same numbers as the two methods' 4×4
+    eigenvalue problems (to rounding) at a tenth of their cost: a recording takes a truth
+    row at every poll.
+
+    None where the closed form does not name what those methods name: a stiffness not
+    positive (past a pull-in one mode no longer oscillates) or two eigenvectors of one
+    ``z`` share; the orbit pair is None without rate (``g = 0``: the eigenmodes are linear,
+    and which one is ``plus`` is left to the 4×4 problem's rounding).
+    """
+    kz, kx, kq, g = float(K[0, 0]), float(K[1, 1]), float(K[0, 1]), float(G[1, 0])
+    m = float(mass_kg)
+    prod = kz * kx - kq * kq
+    if not (kz > 0.0 and kx > 0.0 and prod > 0.0):
+        return None
+    disc = m * m * ((kz - kx) ** 2 + 4.0 * kq * kq) + g * g * (2.0 * m * (kz + kx) + g * g)
+    w2_hi = (m * (kz + kx) + g * g + math.sqrt(disc)) / (2.0 * m * m)
+    w2_lo = prod / (m * m * w2_hi)
+    share: list[float] = []
+    lead: list[float] = []
+    for w2 in (w2_hi, w2_lo):
+        w = math.sqrt(w2)
+        # an eigenvector from the better conditioned row of D(ω) q = 0
+        r0 = (kz - m * w2, complex(kq, -w * g))
+        r1 = (complex(kq, w * g), kx - m * w2)
+        if abs(r0[0]) + abs(r0[1]) >= abs(r1[0]) + abs(r1[1]):
+            z, x = complex(r0[1]), complex(-r0[0])
+        else:
+            z, x = complex(-r1[1]), complex(r1[0])
+        share.append(abs(z) / max(abs(z) + abs(x), 1e-300))
+        lead.append(math.atan2((x / z).imag, (x / z).real) if abs(z) > 1e-300 else math.pi / 2)
+    if share[0] == share[1]:
+        return None
+    f_hi, f_lo = (math.sqrt(w2) / (2.0 * math.pi) for w2 in (w2_hi, w2_lo))
+    f_z, f_x = (f_hi, f_lo) if share[0] > share[1] else (f_lo, f_hi)
+    in_hi, in_lo = (0.0 < a < math.pi for a in lead)
+    if g == 0.0 or in_hi == in_lo:
+        return f_z, f_x, None
+    return f_z, f_x, ((f_hi, f_lo) if in_hi else (f_lo, f_hi))
 
 
 def truth_path(device_id: str, name: str = RESULTS_TABLE) -> str:

@@ -49,3 +49,63 @@ def test_a_real_bench_file_has_no_truth(tmp_path: Path) -> None:
     assert truth_at(missing, "cantilever-1", "results", [0.0]) is None
     with pytest.raises(FileNotFoundError):
         read_truth_table(tmp_path / "absent.h5", "cantilever-1")
+
+
+@pytest.mark.parametrize("device", ["cantilever-1", "crab-leg-2"])
+def test_the_closed_form_frequencies_are_the_models_eigenproblems(device: str) -> None:
+    """The truth row's bent and orbit frequencies (one quadratic in ω²) against the model's
+    4×4 eigenproblems, biased and not, at and off rest, with and without a motion spring."""
+    from sim_backend import SimBench
+    from sim_backend._gyro import ElectrodeDrive
+    from sim_backend._truth import conservative_frequencies_hz
+
+    model = SimBench(devices=[device], seed=1).dies[device].model
+    named_orbits = 0
+    for vdc in (0.0, 1.0, 3.0):
+        for rate in (0.0, 1e-3, 0.5, -20.0, 1500.0, -1500.0):
+            for dk in ((0.0, 0.0), (-0.01, 0.0), (-1.0, -0.5)):
+                drives = {"bottom": ElectrodeDrive(vdc, 0.1, 40_000.0)}
+                u, _ = model.static_state(drives)
+                K, _c, G = model.matrices(drives, u, rate, amplitude_springs=dk)
+                got = conservative_frequencies_hz(K, G, model.m)
+                assert got is not None
+                want = model.mode_frequencies_hz(drives, rate, amplitude_springs=dk)
+                np.testing.assert_allclose(got[:2], want, rtol=0, atol=1e-9)
+                if rate == 0.0:
+                    assert got[2] is None  # linear eigenmodes: no orbit to name
+                    continue
+                assert got[2] is not None
+                orbit = model.orbit_frequencies_hz(drives, rate, amplitude_springs=dk)
+                np.testing.assert_allclose(got[2], orbit, rtol=0, atol=1e-9)
+                named_orbits += 1
+    assert named_orbits == 3 * 5 * 3
+    # past a pull-in (a stiffness not positive) it declines: the model's methods name it
+    assert conservative_frequencies_hz(np.diag([-1.0, 2.0]), np.zeros((2, 2)), 1e-9) is None
+
+
+def test_the_truth_at_rest_is_reused_while_only_the_drive_frequency_moves() -> None:
+    """A PLL moves the drive's frequency at every poll; the natural and damped frequencies
+    depend on the electrodes' ⟨V²⟩ only, so they are computed once (and stay equal to a
+    fresh computation), and again when the bias changes."""
+    from sim_backend import SimBench
+    from sim_backend._gyro import ElectrodeDrive
+
+    bench = SimBench(devices=["cantilever-1"], seed=1)
+    die = bench.dies["cantilever-1"]
+    calls = []
+    real = die.model.mode_frequencies_hz
+
+    def counted(*a: object, **k: object) -> tuple[float, float]:
+        calls.append(k.get("damped", False))
+        return real(*a, **k)  # type: ignore[arg-type]
+
+    die.model.mode_frequencies_hz = counted  # type: ignore[method-assign]
+    rest = [
+        bench._truth_at_rest(die, {"bottom": ElectrodeDrive(1.0, 0.1, f, 0, 0.3)})
+        for f in (39_945.0, 39_945.1, 39_946.0)
+    ]
+    assert len(calls) == 2  # natural and damped, once
+    assert rest[0] == rest[1] == rest[2]
+    moved = bench._truth_at_rest(die, {"bottom": ElectrodeDrive(2.0, 0.1, 39_945.0)})
+    assert len(calls) == 4 and moved[0][0] < rest[0][0][0]  # more bias: softer, recomputed
+    assert rest[0][0] == real({"bottom": ElectrodeDrive(1.0, 0.1, 39_945.0)}, die.rate_dps)
