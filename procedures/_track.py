@@ -91,7 +91,12 @@ class TrackConfig:
         None,
         help="fail when the PLL has not locked in this time (default: from the loop design)",
     )
-    poll_s: float = shared("--poll-s", 0.1, help="poll period of the PLL records")
+    poll_s: float = shared(
+        "--poll-s",
+        0.5,
+        help="poll period of the PLL records and of their lock and overload checks (a lost "
+        "lock is seen within one poll; the 1.8 kSa/s records do not depend on it)",
+    )
     current_gain_v_per_a: float = shared("--current-gain", 1e6)
     agc: bool = shared("--no-agc", True)
     dual: bool = shared(

@@ -161,7 +161,7 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
             hit.append(st.clock.now())
 
     monkeypatch.setattr(st.clock, "sleep", sleep_then_clear)
-    cfg = TrackConfig(dev, duration_s=0.8, agc=False)
+    cfg = TrackConfig(dev, duration_s=0.8, agc=False, poll_s=0.1)  # 8 polls, not 2
     on_track_poll(st, cfg.poll_s, during)
     out = run_track(st, cfg, tmp_path / "l.h5")
     rf = read_run(tmp_path / "l.h5")
@@ -247,3 +247,30 @@ def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
         vdc = 0.2 * spec.pull_in_v if k == 0 else 0.75 * st.die_voltage_limit_v(dev, "side")
         top = (r[f"agc_center{sfx}_v"] + r[f"agc_range{sfx}_v"]) * gain + abs(vdc)
         assert top <= st.die_voltage_limit_v(dev, electrode) * (1 + 1e-9)
+
+
+def test_the_default_poll_sees_a_lost_lock_within_one_poll(tmp_path: Path) -> None:
+    """The default poll (0.5 s) is the lock-loss detection latency: the poll after the
+    loss is flagged whole, every sample before it stays locked."""
+    dev = "cantilever-1"
+    st = simulated_station([dev], seed=2)
+    conn = st.bench.hf2_connection()
+    cfg = TrackConfig(dev, duration_s=2.0, suspend=False)
+    assert cfg.poll_s == 0.5
+    hit: list[float] = []
+
+    def during(t: float) -> None:
+        if t > 0.6 and not hit:  # after the second poll
+            hit.append(t)
+            conn.inject_fault("pll_unlock")
+
+    on_track_poll(st, cfg.poll_s, during)
+    out = run_track(st, cfg, tmp_path / "p.h5")
+    tr = read_run(tmp_path / "p.h5").data["track"]
+    t, locked = tr["time"], tr["locked"]
+    assert hit and np.all(locked[t < hit[0] - 1e-9] == 1)
+    first_lost = float(t[locked == 0][0])
+    dt = float(np.median(np.diff(t)))  # the demodulator's sample period
+    # the loss happened between two polls: the next poll (ending within poll_s) reports it
+    assert hit[0] - dt <= first_lost <= hit[0] + dt
+    assert out.results["unlocked_s"].value == pytest.approx(cfg.duration_s - 1.0)
