@@ -49,12 +49,29 @@ class PLLDesign:
         return list(num), list(closed_den)
 
     def step_t63_s(self) -> float:
-        """Time the closed loop takes to reach 63 % of a frequency step (s)."""
-        from scipy.signal import lti
+        """Time the closed loop takes to reach 63 % of a frequency step (s).
 
+        The step response of ``N/D`` from its poles ``p_k`` (distinct for these loops):
+        ``y(t) = N(0)/D(0) + Σ N(p_k)/(p_k D'(p_k)) e^{p_k t}``, on the same 20001-point
+        grid as ``scipy.signal.lti.step`` (which it falls back to for repeated poles: the
+        partial fractions would not hold), without importing scipy.signal (~0.6 s).
+        """
         num, den = self._closed_loop()
         t = np.linspace(0.0, 20.0 / (2 * math.pi * self.bandwidth_hz), 20001)
-        _, y = lti(num, den).step(T=t)
+        poles = np.roots(den)
+        gaps = np.abs(poles[:, None] - poles[None, :])
+        np.fill_diagonal(gaps, np.inf)
+        scale = float(np.abs(poles).max(initial=0.0))
+        if poles.size > 1 and float(gaps.min()) > 1e-6 * scale and np.all(np.abs(poles) > 0):
+            d_den = np.polyder(den)
+            res = np.polyval(num, poles) / (poles * np.polyval(d_den, poles))
+            y = np.polyval(num, 0.0) / np.polyval(den, 0.0) + (
+                res[None, :] * np.exp(np.outer(t, poles))
+            ).sum(axis=1).real
+        else:
+            from scipy.signal import lti
+
+            _, y = lti(num, den).step(T=t)
         return float(t[np.flatnonzero(y >= 1.0 - math.exp(-1.0))[0]])
 
     def closed_loop_bandwidth_hz(self) -> float:
