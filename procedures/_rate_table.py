@@ -310,7 +310,12 @@ class RateTableConfig:
     sense_vdc_v: float | None = shared("--sense-vdc", None)
     range_linewidths: float = shared("--range-linewidths", 5.0)
     lock_timeout_s: float | None = shared("--lock-timeout-s", None)
-    poll_s: float = shared("--poll-s", 0.1)
+    poll_s: float = shared(
+        "--poll-s",
+        0.5,
+        help="poll period of the table and of the PLL records with their lock and overload "
+        "checks (a lost lock is seen within one poll; the records do not depend on it)",
+    )
     current_gain_v_per_a: float = shared("--current-gain", 1e6)
     agc: bool = shared("--no-agc", True)
     min_rate_for_pct_dps: float = field(

@@ -315,7 +315,8 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
             # a dropped link lasting past the driver's query retries (3 attempts)
             sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
 
-    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6)
+    # 0.1 s polls (the default is 0.5 s): the fault lands mid-dwell of a 0.6 s step
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6, poll_s=0.1)
     on_dwell_poll(station, cfg.poll_s, during)
     with pytest.raises(RateTableError) as err:
         run_rate_table(station, cfg, tmp_path / "f.h5")
@@ -422,7 +423,7 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     at, during = _transient(station, monkeypatch, "pll_unlock", 1, 3.0)
 
     rates = (0.0, 1000.0, -1000.0)
-    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6)
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6, poll_s=0.1)  # 6 polls a dwell
     on_dwell_poll(station, cfg.poll_s, during)
     out = run_rate_table(station, cfg, tmp_path / "s.h5")
     assert "out" in at
