@@ -65,9 +65,10 @@ class PLLDesign:
         if poles.size > 1 and float(gaps.min()) > 1e-6 * scale and np.all(np.abs(poles) > 0):
             d_den = np.polyder(den)
             res = np.polyval(num, poles) / (poles * np.polyval(d_den, poles))
-            y = np.polyval(num, 0.0) / np.polyval(den, 0.0) + (
-                res[None, :] * np.exp(np.outer(t, poles))
-            ).sum(axis=1).real
+            y = (
+                np.polyval(num, 0.0) / np.polyval(den, 0.0)
+                + (res[None, :] * np.exp(np.outer(t, poles))).sum(axis=1).real
+            )
         else:
             from scipy.signal import lti
 

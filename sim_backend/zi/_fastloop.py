@@ -142,6 +142,13 @@ class _Plan:
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
     f_osc: tuple[float, float] = (0.0, 0.0)  # the oscillator frequencies it was taken at
     amp_ref: np.ndarray = field(default_factory=lambda: np.zeros(2))  # output amplitudes, V
+    #: the kernel's arrays of what the plan holds fixed, made at its first call and kept
+    #: while it is reused (the kernel does not write them)
+    const: dict[str, np.ndarray] | None = None
+    #: per electrode of each die: (die, electrode, axis, static deflection, unstable
+    #: equilibrium), m,
+    #: kept while no PID moves the drive's ⟨V²⟩
+    gap_limits: list[tuple[int, str, int, float, float]] | None = None
 
 
 @dataclass
@@ -402,10 +409,13 @@ class FastLoop:
         return d, False
 
     def _kernel_arrays(self, plan: _Plan) -> _KernelArrays:
-        """The plan, the demodulators, oscillators, PLLs and PIDs as the kernel's arrays."""
+        """The plan, the demodulators, oscillators, PLLs and PIDs as the kernel's arrays:
+        what the plan fixes made once per plan (:func:`_plan_arrays`), the states and the
+        loops' settings at every call."""
         hf2 = self.hf2
         v = hf2.nodes.values
-        n_t = len(plan.terms)
+        if plan.const is None:
+            plan.const = _plan_arrays(plan, v)
         amps, amp_max = self._amplitudes()
         pll_i, pll_f, pll_s = self._pll_arrays(plan)
         pid_i, pid_f, pid_s = self._pid_arrays(plan)
@@ -417,40 +427,8 @@ class FastLoop:
             for d in plan.demods
         ]
         return _KernelArrays(
-            lam=np.array(plan.lam, dtype=complex),
-            wref=np.array(plan.wref),
-            osc=np.array(plan.osc, dtype=np.int64),
-            harm=np.array(plan.harm),
-            b=np.array(plan.b, dtype=complex),
-            scale_out=np.array(plan.scale_out, dtype=np.int64),
-            scale_pow=np.array(plan.scale_pow),
+            **plan.const,
             y=np.array(plan.y0, dtype=complex),
-            mode_first=np.array(plan.mode_first, dtype=np.int64),
-            g_rate=np.array(plan.g_rate, dtype=complex).reshape(len(plan.lam), 2),
-            m_grp=np.array(plan.m_grp, dtype=np.int64),
-            g_spring=np.array(plan.g_spring, dtype=complex).reshape(len(plan.lam), 2, 2),
-            g_amp=np.array(plan.g_amp, dtype=complex).reshape(len(plan.lam), 2, 2),
-            r_grp=np.array(plan.r_grp, dtype=np.int64),
-            r_sum=np.array(plan.r_sum, dtype=np.int64),
-            sp_kappa=np.array(plan.sp_kappa),
-            sp_dk0=np.array(plan.sp_dk0),
-            sp_floor=np.array(plan.sp_floor),
-            r_mode=np.array([r[0] for r in plan.rows], dtype=np.int64),
-            r_vec=np.array([r[1] for r in plan.rows], dtype=complex).reshape(len(plan.rows), 2),
-            t_dem=np.array([t[0] for t in plan.terms], dtype=np.int64),
-            t_ra=np.array([t[1][0] for t in plan.terms], dtype=np.int64),
-            t_rb=np.array([t[2][0] for t in plan.terms], dtype=np.int64),
-            t_ca=np.array([t[1][1] for t in plan.terms], dtype=np.bool_),
-            t_cb=np.array([t[2][1] for t in plan.terms], dtype=np.bool_),
-            t_coef=np.array([t[3] for t in plan.terms], dtype=complex),
-            t_out=np.array([t[4] for t in plan.terms], dtype=np.int64),
-            t_pow=np.array([t[5] for t in plan.terms]),
-            t_dvec=np.array([t[6] for t in plan.terms], dtype=float).reshape(n_t, 2),
-            d_order=np.array(
-                [max(1, min(8, int(v[f"demods/{d}/order"]))) for d in plan.demods],
-                dtype=np.int64,
-            ),
-            d_tc=np.array([float(v[f"demods/{d}/timeconstant"]) for d in plan.demods]),
             d_stages=np.array([hf2.demods[d].stages for d in plan.demods], dtype=complex),
             d_sig=np.array(sig),
             f_osc=np.array([float(v[f"oscs/{o}/freq"]) for o in range(2)]),
@@ -464,7 +442,6 @@ class FastLoop:
             pid_i=pid_i,
             pid_f=pid_f,
             pid_s=pid_s,
-            kick_sd=np.array(plan.kick_sd),
         )
 
     # ------------------------------------------------------------------ planning
@@ -795,27 +772,38 @@ class FastLoop:
     def _check_gap(self, plan: _Plan, ymax: np.ndarray) -> None:
         """The largest motion of the block against each electrode's unstable equilibrium."""
         hf2 = self.hf2
-        for ai, att in enumerate(hf2.attachments):
-            die = att.die
-            drives = hf2.die_drives(att)
-            u, _ = die.model.static_state(drives, contact=False)
-            p = die.model.params
-            peak = np.zeros(2)
-            for tn in plan.tones:
-                if tn.att == ai:
-                    peak += 2.0 * (np.abs(tn.vec) @ ymax[tn.first : tn.first + 2])
-            for a_idx, _ti, xss, _out, _pw in plan.rest:
-                if a_idx == ai:
-                    peak += 2.0 * np.abs(xss)
+        limits = plan.gap_limits
+        if limits is None:
+            limits = self._gap_limits()
+            if not self._pid_outputs():  # the drives are the plan's: keep them with it
+                plan.gap_limits = limits
+        peaks = [np.zeros(2) for _ in hf2.attachments]
+        for tn in plan.tones:
+            peaks[tn.att] += 2.0 * (np.abs(tn.vec) @ ymax[tn.first : tn.first + 2])
+        for a_idx, _ti, xss, _out, _pw in plan.rest:
+            peaks[a_idx] += 2.0 * np.abs(xss)
+        for ai, name, ax, u_m, limit_m in limits:
+            if (u_m + peaks[ai][ax]) / limit_m >= 1.0:
+                hf2.attachments[ai].die.stick(
+                    f"{name} electrode: motion crossed the unstable equilibrium"
+                )
+                return
+
+    def _gap_limits(self) -> list[tuple[int, str, int, float, float]]:
+        """Per die and electrode (bottom, side): its name, axis, static deflection and
+        unstable equilibrium under the present drive, m."""
+        out: list[tuple[int, str, int, float, float]] = []
+        for ai, att in enumerate(self.hf2.attachments):
+            drives = self.hf2.die_drives(att)
+            u, _ = att.die.model.static_state(drives, contact=False)
+            p = att.die.model.params
             for name in ("bottom", "side"):
                 e = p.electrode(name)
-                ax = AXES.index(e.axis)
                 d = drives.get(name)
                 msq = d.mean_square_v2 if d is not None else 0.0
                 limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
-                if (u[name] + peak[ax]) / limit >= 1.0:
-                    die.stick(f"{name} electrode: motion crossed the unstable equilibrium")
-                    return
+                out.append((ai, name, AXES.index(e.axis), u[name], limit))
+        return out
 
 
 _ToneInfo = tuple[int, Any, Any, float, np.ndarray]  # (index, tone, drive, ω, steady state)
@@ -832,6 +820,47 @@ def _kernel_row(rows: dict[int, int], n_x: int, flat_row: int) -> _Factor | None
     ti, ax = divmod(flat_row - 1 - (n_x if conj else 0), 2)
     first = rows.get(ti)
     return None if first is None else (first + ax, conj)
+
+
+def _plan_arrays(plan: _Plan, v: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The kernel's arrays of what a plan holds fixed (its modes, couplings, current terms,
+    the demodulators' order and filter time constants: part of the plan's key)."""
+    n_t, n_m = len(plan.terms), len(plan.lam)
+    return {
+        "lam": np.array(plan.lam, dtype=complex),
+        "wref": np.array(plan.wref),
+        "osc": np.array(plan.osc, dtype=np.int64),
+        "harm": np.array(plan.harm),
+        "b": np.array(plan.b, dtype=complex),
+        "scale_out": np.array(plan.scale_out, dtype=np.int64),
+        "scale_pow": np.array(plan.scale_pow),
+        "mode_first": np.array(plan.mode_first, dtype=np.int64),
+        "g_rate": np.array(plan.g_rate, dtype=complex).reshape(n_m, 2),
+        "m_grp": np.array(plan.m_grp, dtype=np.int64),
+        "g_spring": np.array(plan.g_spring, dtype=complex).reshape(n_m, 2, 2),
+        "g_amp": np.array(plan.g_amp, dtype=complex).reshape(n_m, 2, 2),
+        "r_grp": np.array(plan.r_grp, dtype=np.int64),
+        "r_sum": np.array(plan.r_sum, dtype=np.int64),
+        "sp_kappa": np.array(plan.sp_kappa),
+        "sp_dk0": np.array(plan.sp_dk0),
+        "sp_floor": np.array(plan.sp_floor),
+        "r_mode": np.array([r[0] for r in plan.rows], dtype=np.int64),
+        "r_vec": np.array([r[1] for r in plan.rows], dtype=complex).reshape(len(plan.rows), 2),
+        "t_dem": np.array([t[0] for t in plan.terms], dtype=np.int64),
+        "t_ra": np.array([t[1][0] for t in plan.terms], dtype=np.int64),
+        "t_rb": np.array([t[2][0] for t in plan.terms], dtype=np.int64),
+        "t_ca": np.array([t[1][1] for t in plan.terms], dtype=np.bool_),
+        "t_cb": np.array([t[2][1] for t in plan.terms], dtype=np.bool_),
+        "t_coef": np.array([t[3] for t in plan.terms], dtype=complex),
+        "t_out": np.array([t[4] for t in plan.terms], dtype=np.int64),
+        "t_pow": np.array([t[5] for t in plan.terms]),
+        "t_dvec": np.array([t[6] for t in plan.terms], dtype=float).reshape(n_t, 2),
+        "d_order": np.array(
+            [max(1, min(8, int(v[f"demods/{d}/order"]))) for d in plan.demods], dtype=np.int64
+        ),
+        "d_tc": np.array([float(v[f"demods/{d}/timeconstant"]) for d in plan.demods]),
+        "kick_sd": np.array(plan.kick_sd),
+    }
 
 
 def _tone_steady_states(

@@ -127,7 +127,9 @@ PROCEDURES: dict[str, Proc] = {
     "track": Proc(
         lambda st, p, cb: run_track(
             # 0.1 s polls (the default is 0.5 s): the fault lands in the recording's third
-            st, TrackConfig(DEV, duration_s=1.0, poll_s=0.1, suspend_timeout_s=3.0), p,
+            st,
+            TrackConfig(DEV, duration_s=1.0, poll_s=0.1, suspend_timeout_s=3.0),
+            p,
             progress=cb,
         ),
         0.5,  # locked, tracking starts

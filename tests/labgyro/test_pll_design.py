@@ -15,7 +15,9 @@ from labgyro.analysis import design_pll
     ("f0_hz", "q", "bw_hz", "order"),
     [(39_945.8, 700.0, 10.0, 4), (40_198.0, 90.0, 5.0, 2), (12_000.0, 3000.0, 50.0, 8)],
 )
-def test_the_step_t63_is_scipys_step_response(f0_hz: float, q: float, bw_hz: float, order: int) -> None:
+def test_the_step_t63_is_scipys_step_response(
+    f0_hz: float, q: float, bw_hz: float, order: int
+) -> None:
     from scipy.signal import lti
 
     d = design_pll(f0_hz, q, bandwidth_hz=bw_hz, order=order)
