@@ -167,7 +167,7 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
     rf = read_run(tmp_path / "l.h5")
     assert len(hit) == 2, hit  # injected, then cleared
     assert rf.status == "completed"
-    assert out.results["unlocked_s"].value > 0.0 and out.results["locked"].value is False
+    assert float(out.results["unlocked_s"].value) > 0.0 and out.results["locked"].value is False
     susp = read_suspensions(tmp_path / "l.h5")
     assert len(susp) >= 1 and susp[0].outcome == "resumed"
     good = rf.data["track"]["locked"] == 1
