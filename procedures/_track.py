@@ -95,7 +95,7 @@ class TrackConfig:
         "--poll-s",
         0.5,
         help="poll period of the PLL records and of their lock and overload checks (a lost "
-        "lock is seen within one poll; the 1.8 kSa/s records do not depend on it)",
+        "lock is seen within one poll; the demodulator records do not depend on it)",
     )
     current_gain_v_per_a: float = shared("--current-gain", 1e6)
     agc: bool = shared("--no-agc", True)
