@@ -103,6 +103,8 @@ def test_the_record_mean_frequency_carries_the_die_s_own_frequency_noise(
     expected = np.mean(table["f_drive_bent_hz"]) * (1 + 2e-8)
     assert mean_frequency_hz(out, dev, "rec") == pytest.approx(expected, rel=1e-12)
     assert math.isnan(mean_frequency_hz(out, dev, "no-such-group"))
+
+
 @pytest.mark.parametrize("device", ["cantilever-1", "crab-leg-2"])
 def test_the_closed_form_frequencies_are_the_models_eigenproblems(device: str) -> None:
     """The truth row's bent and orbit frequencies (one quadratic in ω²) against the model's
