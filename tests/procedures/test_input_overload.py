@@ -50,7 +50,7 @@ SLIP_RANGE_V = 1e-4  # far below the die's current at any drive the procedures u
 
 Runner = Callable[[Station, Path], Any]
 #: procedure -> (station options, dies, runner) with short settings
-CASES: dict[str, tuple[dict[str, bool], tuple[str, ...], Runner]] = {
+CASES: dict[str, tuple[dict[str, Any], tuple[str, ...], Runner]] = {
     "sweep": ({}, (DEV,), lambda st, p: run_sweep(st, SweepConfig(DEV, points=41), p)),
     "three_omega": (
         {},
@@ -84,8 +84,8 @@ CASES: dict[str, tuple[dict[str, bool], tuple[str, ...], Runner]] = {
             st, RateTableConfig(DEV, rates_dps=(0.0, 500.0, -500.0, 0.0), dwell_s=0.5), p
         ),
     ),
-    "thermal": (
-        {"hotplate": True},
+    "thermal": (  # the aged dies of Table 6.4, the config's q_state (as the CLI builds them)
+        {"hotplate": True, "q_state": "aged"},
         PAIR,
         lambda st, p: run_thermal(st, ThermalConfig(devices=PAIR, temps_c=(22, 40)), p),
     ),
@@ -136,6 +136,7 @@ def test_an_input_overload_fails_the_procedure_naming_input_and_drive(
         table=options.get("table", False),
         hotplate=options.get("hotplate", False),
         spectrum=options.get("spectrum", False),
+        q_state=options.get("q_state", "initial"),
     )
     hit = slip_input_range(st)
     path = tmp_path / f"{name}.h5"

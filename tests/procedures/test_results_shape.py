@@ -57,19 +57,24 @@ def _same(a: Result, b: Result) -> bool:
 def test_outcome_results_are_the_files_results(procedure: str, tmp_path: Path) -> None:
     spec = get_procedure(procedure)
     devices = PAIR if procedure == "thermal" else (DIE,)
+    if procedure == "thermal":
+        cfg = spec.config(devices=devices, **SETTINGS[procedure])
+    else:
+        cfg = spec.config_for(DIE, **SETTINGS[procedure])
+    # the dies in the state the config names, as `labgyro run thermal --sim` builds them
+    # (thermal: the aged dies of Table 6.4; an initial die would be located at its Q of
+    # thousands, a sweep that costs seconds of CPU and tests nothing more here)
+    q_state = getattr(cfg, "q_state", "initial")
     station = simulated_station(
         list(devices),
         seed=3,
+        q_state=q_state,
         table="table" in spec.instruments,
         hotplate="plate" in spec.instruments,
         spectrum="spectrum" in spec.instruments,
     )
     out = tmp_path / f"{procedure}.h5"
     try:
-        if procedure == "thermal":
-            cfg = spec.config(devices=devices, **SETTINGS[procedure])
-        else:
-            cfg = spec.config_for(DIE, **SETTINGS[procedure])
         outcome = spec.run(station, cfg, out)
     finally:
         station.close()
