@@ -34,6 +34,13 @@ from sim_backend import simulated_station, truth_at
 from sim_backend._bench import FOLLOW_STEP_S
 
 PAIR = ("cantilever-1", "crab-leg-2")
+#: Fine-sweep points of the tests of the protocol's mechanics (settling, faults, resume, the
+#: probe); the full protocol keeps the default 121. Measured (seeds 5-7, two plateaus): the
+#: cantilever's f0 sits 0.50-0.59 Hz from the truth plus the predicted 3w peak bias at 121
+#: and at 41 points (the limit of `_on_truth`: 2.04 Hz), its f0_err 0.04 -> 0.065 Hz; the
+#: crab leg's within 0.003 Hz of its 0.2 Hz limit at both. A sweep of 41 points costs a
+#: third of the CPU.
+POINTS = 41
 
 
 def _truth(out: ThermalOutcome, dev: str) -> dict[str, np.ndarray]:
@@ -190,7 +197,7 @@ def test_run_file_layout_and_reanalysis(full_run: tuple[ThermalOutcome, float]) 
 
 def test_settle_ends_the_dwell_early_and_reports_the_time_saved(tmp_path: Path) -> None:
     st = _station(seed=2)
-    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 50), settle=True)
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 50), settle=True, points=POINTS)
     out = run_thermal(st, cfg, tmp_path / "settle.h5")
     st.bench.close()
     rows = [r for r in out.plateaus if r["device"] == "crab-leg-2"]
@@ -223,7 +230,7 @@ def test_lost_plate_mid_run_stops_heating_and_fails(tmp_path: Path) -> None:
             hp.inject_fault("no_reply")
 
     path = tmp_path / "lost.h5"
-    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=300.0)
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=300.0, points=POINTS)
     with pytest.raises(HotPlateError, match="no reply"):
         run_thermal(st, cfg, path, progress=progress)
     assert _wait_for(lambda: _stopped(st)), "heating was not stopped"
@@ -239,7 +246,9 @@ def test_lost_plate_mid_run_stops_heating_and_fails(tmp_path: Path) -> None:
 
 def test_plateau_never_reached_times_out_with_a_clear_error(tmp_path: Path) -> None:
     st = _station(hotplate_options={"max_rate_k_per_min": 0.1})  # a failing heater
-    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40), dwell_s=60.0, reach_timeout_s=600.0)
+    cfg = ThermalConfig(
+        devices=PAIR, temps_c=(22, 40), dwell_s=60.0, reach_timeout_s=600.0, points=POINTS
+    )
     with pytest.raises(PlateauNotReachedError) as info:
         run_thermal(st, cfg, tmp_path / "slow.h5")
     msg = str(info.value)
@@ -331,7 +340,9 @@ def test_the_plateau_probe_is_pure_ac_at_half_frequency_with_3w_detection(
     st = _station()
     path = tmp_path / "probe.h5"
     out = run_thermal(
-        st, ThermalConfig(devices=PAIR, temps_c=(22,), dwell_s=0.0, cool_down=False), path
+        st,
+        ThermalConfig(devices=PAIR, temps_c=(22,), dwell_s=0.0, cool_down=False, points=POINTS),
+        path,
     )
     writes = _hf2_writes(st)
     rf = read_run(path)
@@ -553,7 +564,7 @@ def test_plate_band_settings_are_checked() -> None:
 
 def test_resume_continues_after_the_last_completed_plateau(tmp_path: Path) -> None:
     path = tmp_path / "resume.h5"
-    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=600.0)
+    cfg = ThermalConfig(devices=PAIR, temps_c=(22, 40, 60), dwell_s=600.0, points=POINTS)
 
     class CrashError(RuntimeError):
         pass
