@@ -19,13 +19,15 @@ from sim_backend import simulated_station
 
 def main(quick: bool = False) -> dict[str, dict[str, object]]:
     devices = ("cantilever-1", "crab-leg-2")
-    station = simulated_station(list(devices), seed=3, hotplate=True)
     temps = (
         (22.0, 60.0, 100.0)
         if quick
         else (22.0, 30.0, 40.0, 50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0)
     )
     cfg = ThermalConfig(devices=devices, temps_c=temps, dwell_s=120.0 if quick else 25 * 60.0)
+    # the dies in the state the protocol's drive is set for (Table 6.4's aged dies), as
+    # `labgyro run thermal --sim` builds them
+    station = simulated_station(list(devices), seed=3, hotplate=True, q_state=cfg.q_state)
     out = Path(tempfile.mkdtemp()) / "thermal.h5"
     outcome = run_thermal(station, cfg, out)
     print(f"file: {out}; lab time {outcome.lab_time_s / 3600:.2f} h")

@@ -63,9 +63,12 @@ def test_thermal_reanalysis_gives_the_runs_warnings(tmp_path: Path) -> None:
     devs = ["cantilever-1", "crab-leg-2"]
     st = simulated_station(devs, seed=3, hotplate=True, q_state="aged")
     path = tmp_path / "th.h5"
-    cfg = ThermalConfig(devices=tuple(devs), temps_c=(22.0, 50.0, 80.0, 110.0), dwell_s=60.0)
+    cfg = ThermalConfig(
+        devices=tuple(devs), temps_c=(22.0, 50.0, 80.0, 110.0), dwell_s=60.0, points=41
+    )
     run_thermal(st, cfg, path)
     stored = warnings_list({k: r.value for k, r in read_run(path).results.items()})
+    assert stored, "f(T) is curved beyond the plateaus' errors: the TCF line must warn"
     res = analyze(path)
     assert res["stored_warnings"] == stored and res["warnings"] == stored
     assert res["warnings_as_stored"] is True

@@ -20,12 +20,14 @@ labgyro = labgyro_in_process
 
 def test_thermal_killed_then_resumed_json(tmp_path: Path) -> None:
     """Two dies, three plateaus with --settle; SIGKILL after the second plateau, then
-    ``--resume`` finishes the run into the same file."""
+    ``--resume`` finishes the run into the same file. Fine sweeps of 41 points (the default
+    121 is the full protocol's, tests/procedures/test_thermal.py): the fits stay on the
+    truth with the same margin (``POINTS`` there)."""
     out = tmp_path / "th.h5"
     args = ["run", "thermal", "--sim", "--device", "cantilever-1", "--device", "crab-leg-2"]
     proc = subprocess.Popen(
         [sys.executable, "-m", "labgyro.cli", *args, "--temps", "22", "60,110", "--settle",
-         "--out", str(out)],
+         "--points", "41", "--out", str(out)],
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     assert proc.stderr is not None
