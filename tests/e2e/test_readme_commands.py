@@ -95,8 +95,9 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
         "5 steps instead of 25, the same full scale",
     ),
     "labgyro run thermal --sim": (
-        ("--temps", "22", "60", "110", "--dwell-min", "5"),
-        "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range",
+        ("--temps", "22", "60", "110", "--dwell-min", "5", "--points", "41"),
+        "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range; fine sweeps "
+        "of 41 points instead of 121 (a third of the CPU, the fits on the truth alike)",
     ),
     "labgyro watch": (("--duration-s", "2"), "serves until stopped: 2 s of serving the page"),
     "labgyro run zero-rate --sim --device cantilever-1 --watch": (
