@@ -4,6 +4,14 @@ At the end of a session that ran the whole suite (``python -m pytest -q``: no fi
 ``-m`` selection), the controller (not an xdist worker) writes the suite's wall time, test
 counts and worker count to ``.suite-time.json`` at the repository root (git-ignored), where
 ``python -m benchmarks`` reads it (:func:`benchmarks.speed.suite_time`).
+
+OpenBLAS runs one thread per test process unless the environment says otherwise
+(``OPENBLAS_NUM_THREADS``, set here before numpy is imported, inherited by the xdist workers
+and by every process a test starts): the suite already runs one worker per CPU, and each
+worker's BLAS threads (one per CPU by default) only oversubscribe the cores. Measured, A/B
+twice at a load of ~9 on 2 cores: the fit-heavy analysis files (Allan, rate-table analysis,
+resonance fits) 22.0/22.4 s -> 19.7/19.6 s of CPU; the simulator's files unchanged within
+their noise.
 """
 
 from __future__ import annotations
@@ -16,6 +24,9 @@ import time
 from pathlib import Path
 
 import pytest
+
+# before numpy is imported (pytest and its plugins do not import it): see the module's notes
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 #: Where the suite's time is written (beside pyproject.toml).
 SUITE_FILE = Path(__file__).resolve().parent.parent / ".suite-time.json"
