@@ -112,11 +112,13 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 #: Sub-commands run in this process through ``labgyro.cli.main`` (the entry point's own
-#: function). The others keep their process: the README's first command (as printed, the
-#: installed command), ``campaign`` and a folder's ``analyze`` (Dask clusters and their
-#: worker processes), ``watch`` and ``--watch`` (a server until the run ends), ``python``.
+#: function). ``campaign`` too: its LocalCluster's worker is a process of its own either way,
+#: and the campaign's client is closed when it ends (tests/e2e/test_campaign_cli.py runs its
+#: reference campaign in process the same way). The others keep their process: the README's
+#: first command (as printed, the installed command), a folder's ``analyze`` (Dask),
+#: ``watch`` and ``--watch`` (a server until the run ends), ``python``.
 IN_PROCESS = frozenset({"devices", "run", "allan", "analyze", "report", "runs", "summary",
-                        "export"})  # fmt: skip
+                        "export", "campaign"})  # fmt: skip
 
 
 def _in_process(cmd: ReadmeCommand, words: list[str]) -> bool:
