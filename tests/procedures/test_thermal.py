@@ -34,12 +34,13 @@ from sim_backend import simulated_station, truth_at
 from sim_backend._bench import FOLLOW_STEP_S
 
 PAIR = ("cantilever-1", "crab-leg-2")
-#: Fine-sweep points of the tests of the protocol's mechanics (settling, faults, resume, the
-#: probe); the full protocol keeps the default 121. Measured (seeds 5-7, two plateaus): the
-#: cantilever's f0 sits 0.50-0.59 Hz from the truth plus the predicted 3w peak bias at 121
-#: and at 41 points (the limit of `_on_truth`: 2.04 Hz), its f0_err 0.04 -> 0.065 Hz; the
-#: crab leg's within 0.003 Hz of its 0.2 Hz limit at both. A sweep of 41 points costs a
-#: third of the CPU.
+#: Fine-sweep points of the tests of the protocol's mechanics (settling, faults, the plate
+#: suspender, resume, the probe); the full protocol keeps the default 121 (the excursion
+#: during the sweeps still spoils one 41-point sweep, which is redone). Measured (seeds 5-7,
+#: two plateaus): the cantilever's f0 sits 0.50-0.59 Hz from the truth plus the predicted 3w
+#: peak bias at 121 and at 41 points (the limit of `_on_truth`: 2.04 Hz), its f0_err
+#: 0.04 -> 0.065 Hz; the crab leg's within 0.003 Hz of its 0.2 Hz limit at both. A sweep of
+#: 41 points costs a third of the CPU.
 POINTS = 41
 
 
@@ -488,7 +489,7 @@ def test_plate_excursion_suspends_the_plateau_and_resumes(
 
     st = simulated_station([dev], seed=0, q_state="aged", hotplate=True)
     at, progress = _heater_failure(st, monkeypatch, phase, 150.0)
-    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0)
+    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0, points=POINTS)
     out = run_thermal(st, cfg, tmp_path / "exc.h5", progress=progress)
     assert _wait_for(lambda: _stopped(st))
     st.bench.close()
@@ -533,7 +534,7 @@ def test_plate_that_never_comes_back_fails_the_run(
     dev = "crab-leg-2"
     st = simulated_station([dev], seed=0, q_state="aged", hotplate=True)
     _, progress = _heater_failure(st, monkeypatch, "dwelling", None)
-    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0,
+    cfg = ThermalConfig(devices=(dev,), temps_c=(22, 40), dwell_s=300.0, points=POINTS,
                         plate_suspend_timeout_s=600.0)  # fmt: skip
     with pytest.raises(SuspendTimeout) as info:
         run_thermal(st, cfg, tmp_path / "cold.h5", progress=progress)
