@@ -95,8 +95,9 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
         "5 steps instead of 25, the same full scale",
     ),
     "labgyro run thermal --sim": (
-        ("--temps", "22", "60", "110", "--dwell-min", "5"),
-        "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range",
+        ("--temps", "22", "60", "110", "--dwell-min", "5", "--points", "41"),
+        "3 plateaus of 5 min instead of 10 of 25 min (lab time), the same range; fine sweeps "
+        "of 41 points instead of 121 (a third of the CPU, the fits on the truth alike)",
     ),
     "labgyro watch": (("--duration-s", "2"), "serves until stopped: 2 s of serving the page"),
     "labgyro run zero-rate --sim --device cantilever-1 --watch": (
@@ -111,11 +112,13 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 #: Sub-commands run in this process through ``labgyro.cli.main`` (the entry point's own
-#: function). The others keep their process: the README's first command (as printed, the
-#: installed command), ``campaign`` and a folder's ``analyze`` (Dask clusters and their
-#: worker processes), ``watch`` and ``--watch`` (a server until the run ends), ``python``.
+#: function). ``campaign`` too: its LocalCluster's worker is a process of its own either way,
+#: and the campaign's client is closed when it ends (tests/e2e/test_campaign_cli.py runs its
+#: reference campaign in process the same way). The others keep their process: the README's
+#: first command (as printed, the installed command), a folder's ``analyze`` (Dask),
+#: ``watch`` and ``--watch`` (a server until the run ends), ``python``.
 IN_PROCESS = frozenset({"devices", "run", "allan", "analyze", "report", "runs", "summary",
-                        "export"})  # fmt: skip
+                        "export", "campaign"})  # fmt: skip
 
 
 def _in_process(cmd: ReadmeCommand, words: list[str]) -> bool:
