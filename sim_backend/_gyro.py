@@ -210,19 +210,37 @@ class GyroModel:
         self._select_cache: dict[tuple[object, ...], LineSelection | None] = {}
         self._table_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
         self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
+        self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
 
     # ---------------------------------------------------------------- statics
     def static_state(
         self, drives: Mapping[str, ElectrodeDrive], *, contact: bool = False
     ) -> tuple[dict[str, float], bool]:
-        """Static gap-closing deflection per electrode, and whether the die is past pull-in."""
+        """Static gap-closing deflection per electrode, and whether the die is past pull-in.
+
+        Cached per electrode ⟨V²⟩ and contact (an 80-step bisection per electrode: a sweep
+        asks at every point, with only the frequency changed); a fresh dict each call.
+        """
+        msqs = tuple(
+            d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0
+            for name in ELECTRODES
+        )
+        key = (msqs, contact)
+        hit = self._static_cache.get(key)
+        if hit is None:
+            if len(self._static_cache) > 256:
+                self._static_cache.clear()
+            hit = self._static_cache[key] = self._static_state(msqs, contact)
+        return dict(hit[0]), hit[1]
+
+    def _static_state(
+        self, msqs: tuple[float, ...], contact: bool
+    ) -> tuple[dict[str, float], bool]:
         p = self.params
         u: dict[str, float] = {}
         stuck = contact
-        for name in ELECTRODES:
+        for name, msq in zip(ELECTRODES, msqs, strict=True):
             e = p.electrode(name)
-            d = drives.get(name)
-            msq = d.mean_square_v2 if d is not None else 0.0
             if stuck:
                 u[name] = e.contact_m * (1.0 - CONTACT_GAP_FRACTION) if name == "bottom" else 0.0
                 continue

@@ -26,13 +26,15 @@ import numpy as np
 
 from sim_backend._gyro import (
     AXES,
+    ELECTRODES,
     ElectrodeDrive,
     GyroModel,
+    Tone,
     dominant_amplitudes,
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._stepping import evolve_tone
+from sim_backend._stepping import evolve_tone, plan_tones
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -134,6 +136,13 @@ _NO_KICK_SD = np.zeros((0, 2))
 _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]
 
 
+def _msq_key(drives: Mapping[str, ElectrodeDrive]) -> tuple[float, ...]:
+    """⟨V²⟩ of each electrode: what the statics and the stiffness depend on."""
+    return tuple(
+        d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0 for name in ELECTRODES
+    )
+
+
 class GyroDie:
     """One die: parameters at the present temperature, tone envelopes, contact state.
 
@@ -178,6 +187,8 @@ class GyroDie:
         self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
+        self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
 
     # ------------------------------------------------------------------ environment
     @property
@@ -234,7 +245,16 @@ class GyroDie:
         if hit is not None:
             return hit
         dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
-        K, C, G = model.matrices(drives, u, self.rate_dps, amplitude_springs=dk_used)
+        # K, C, G do not depend on the frequencies: one set per voltage, rate and spring
+        mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
+        mats = self._mats.get(mkey)
+        if mats is None:
+            if len(self._mats) > 64:
+                self._mats.clear()
+            mats = self._mats[mkey] = model.matrices(
+                drives, u, self.rate_dps, amplitude_springs=dk_used
+            )
+        K, C, G = mats
         p = model.params
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
@@ -255,22 +275,11 @@ class GyroDie:
                 ):
                     nearest[ai] = (off, ti)
         if driven:
-            # every tone's 2x2 system in one stacked LAPACK call each (solve, eig, inv): the
-            # per-call overhead of four small calls per tone was most of a sweep point's plan
+            # every tone's 2x2 system in one compiled call (the stacked solve, eig and inv it
+            # replaced, same normalisation and order: tests/sim_backend/test_stepping.py)
             w_all = np.array([w for _, _, w in driven])
-            # D(ω) = K − ω² M + j ω (C + G) of every tone at once (GyroModel.dynamic_matrix)
-            dyn = (
-                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
-                + 1j * w_all[:, None, None] * (C + G)[None]
-            )  # fmt: skip
-            force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
-            xss_all = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
-            # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
-            lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
-            vinv_all = np.linalg.inv(vec_all)
-            # C-ordered rows: the compiled tone step takes them as they are
-            lam_all, vec_all = np.ascontiguousarray(lam_all), np.ascontiguousarray(vec_all)
-            vinv_all, xss_all = np.ascontiguousarray(vinv_all), np.ascontiguousarray(xss_all)
+            force = self._forces(drives, u, [tone for _, tone, _ in driven])
+            lam_all, vec_all, vinv_all, xss_all = plan_tones(K, C + G, model.m, w_all, force)
             for k, (ti, _, w) in enumerate(driven):
                 thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
                 plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
@@ -279,6 +288,32 @@ class GyroDie:
             self._plans.clear()
         self._plans[key] = out
         return out
+
+    def _forces(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        tones: list[Tone],
+    ) -> np.ndarray:
+        """Force coefficients (tones, 2) of ``tones`` (cached: they do not depend on the
+        frequencies, only on the voltages, phases and static gaps)."""
+        key = (
+            self.model,
+            tuple(
+                (d.vdc_v, d.vac_pk_v, d.phase_rad) if (d := drives.get(n)) is not None else None
+                for n in ELECTRODES
+            ),
+            tuple(u.get(n, 0.0) for n in ELECTRODES),
+            tuple(tones),
+        )
+        hit = self._force_cache.get(key)
+        if hit is None:
+            if len(self._force_cache) > 64:
+                self._force_cache.clear()
+            hit = self._force_cache[key] = np.array(
+                [self.model.tone_force(tone, drives, u) for tone in tones]
+            )
+        return hit
 
     def evolve(
         self,

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["evolve_tone", "rc_cascade"]
+__all__ = ["evolve_tone", "plan_tones", "rc_cascade"]
 
 
 @njit(cache=True, fastmath=False)
@@ -140,3 +140,82 @@ def evolve_tone(
             held0 = gain[0] * (vinv[0, 0] * s0 + vinv[0, 1] * s1)
             held1 = gain[1] * (vinv[1, 0] * s0 + vinv[1, 1] * s1)
     return out
+
+
+@njit(cache=True, fastmath=False)
+def plan_tones(
+    k_mat: np.ndarray, cg_mat: np.ndarray, m_kg: float, w_all: np.ndarray, force: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - jit
+    """Every tone's slow-flow eigensystem and steady state (``GyroDie._plan``'s set-up).
+
+    Per tone at ``ω``: ``D = K − ω² m + j ω (C + G)``, ``X_ss = D⁻¹ F`` and the eigensystem of
+    ``Λ = −D / (2 j ω m)``, written out for 2 × 2 (what the stacked ``solve``/``eig``/``inv``
+    computed): eigenvalues ``tr/2 ± √(tr²/4 − det)``, ordered as LAPACK's ``zgeev`` leaves a
+    2 × 2 (the one nearer ``Λ₁₁`` second; a triangular ``Λ`` keeps its diagonal's order),
+    eigenvectors of unit norm with their largest component real and positive (zgeev's
+    normalisation), ``V⁻¹`` by the adjugate.
+
+    Parameters
+    ----------
+    k_mat, cg_mat : ndarray of float, shape (2, 2)
+        Stiffness ``K`` and ``C + G``.
+    m_kg : float
+        Modal mass.
+    w_all : ndarray of float, shape (T,)
+        Angular frequency of each tone.
+    force : ndarray of complex, shape (T, 2)
+        Force coefficient of each tone.
+
+    Returns
+    -------
+    lam : ndarray of complex, shape (T, 2)
+    vec, vinv : ndarray of complex, shape (T, 2, 2)
+    xss : ndarray of complex, shape (T, 2)
+    """
+    nt = w_all.size
+    lam = np.empty((nt, 2), dtype=np.complex128)
+    vec = np.empty((nt, 2, 2), dtype=np.complex128)
+    vinv = np.empty((nt, 2, 2), dtype=np.complex128)
+    xss = np.empty((nt, 2), dtype=np.complex128)
+    for t in range(nt):
+        w = w_all[t]
+        d00 = k_mat[0, 0] - w * w * m_kg + 1j * w * cg_mat[0, 0]
+        d01 = k_mat[0, 1] + 1j * w * cg_mat[0, 1]
+        d10 = k_mat[1, 0] + 1j * w * cg_mat[1, 0]
+        d11 = k_mat[1, 1] - w * w * m_kg + 1j * w * cg_mat[1, 1]
+        det_d = d00 * d11 - d01 * d10
+        f0, f1 = force[t, 0], force[t, 1]
+        xss[t, 0] = (d11 * f0 - d01 * f1) / det_d
+        xss[t, 1] = (d00 * f1 - d10 * f0) / det_d
+        s = -1.0 / (2j * w * m_kg)
+        a, b, c, d = s * d00, s * d01, s * d10, s * d11
+        if b == 0 and c == 0:
+            l0, l1 = a, d
+        else:
+            half = 0.5 * (a + d)
+            root = np.sqrt(0.25 * (a - d) * (a - d) + b * c)
+            l0, l1 = half + root, half - root
+            if abs(l0 - d) < abs(l1 - d):
+                l0, l1 = l1, l0
+        lam[t, 0], lam[t, 1] = l0, l1
+        for q in range(2):
+            lq = l0 if q == 0 else l1
+            # (b, λ − a) and (λ − d, c) both solve (Λ − λ) v = 0: the longer one is the stabler
+            p0, p1 = b, lq - a
+            r0, r1 = lq - d, c
+            if abs(r0) ** 2 + abs(r1) ** 2 > abs(p0) ** 2 + abs(p1) ** 2:
+                p0, p1 = r0, r1
+            nrm = np.sqrt(abs(p0) ** 2 + abs(p1) ** 2)
+            if nrm == 0.0:  # a diagonal Λ: the unit vectors
+                p0, p1, nrm = (1.0 + 0j, 0j, 1.0) if q == 0 else (0j, 1.0 + 0j, 1.0)
+            p0, p1 = p0 / nrm, p1 / nrm
+            big = p0 if abs(p0) >= abs(p1) else p1
+            rot = np.conj(big) / abs(big)
+            vec[t, 0, q] = p0 * rot
+            vec[t, 1, q] = p1 * rot
+        det_v = vec[t, 0, 0] * vec[t, 1, 1] - vec[t, 0, 1] * vec[t, 1, 0]
+        vinv[t, 0, 0] = vec[t, 1, 1] / det_v
+        vinv[t, 0, 1] = -vec[t, 0, 1] / det_v
+        vinv[t, 1, 0] = -vec[t, 1, 0] / det_v
+        vinv[t, 1, 1] = vec[t, 0, 0] / det_v
+    return lam, vec, vinv, xss
