@@ -211,6 +211,7 @@ class GyroModel:
         self._table_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
         self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
+        self._gains_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
 
     # ---------------------------------------------------------------- statics
     def static_state(
@@ -745,6 +746,56 @@ class GyroModel:
             self._table_cache.clear()
         self._table_cache[key] = out
         return out
+
+    def line_gains(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u_static: Mapping[str, float],
+        n_osc: int = 2,
+    ) -> tuple[np.ndarray, ...] | None:
+        """Every line of :meth:`_line_table` with its gain but for the frequency factor.
+
+        ``(pv, base, fa, fb)``: a line's gain is ``base · f_line`` with ``f_line = pv · f_osc``
+        (``j 2π · voltage line · multiplicity · capacitance coefficient``, as in
+        :meth:`select_lines`). Cached per structure, voltages and static gaps, whatever the
+        frequencies (a sweep's points share one); None without lines.
+        """
+        key = (
+            self._structure_key(drives),
+            tuple(
+                (name, d.vdc_v, d.vac_pk_v, d.phase_rad)
+                for name in ELECTRODES
+                if (d := drives.get(name)) is not None
+            ),
+            tuple(sorted(u_static.items())),
+            n_osc,
+        )
+        cache = self._gains_cache
+        if key in cache:
+            return cache[key]
+        tab = self._line_table(drives, n_osc)
+        out: tuple[np.ndarray, ...] | None = None
+        if tab is not None:
+            pv, kk, mult, order, elec, fa, fb = tab
+            caps = np.array(
+                [self.capacitance_coefficients(name, u_static[name]) for name in ELECTRODES]
+            )
+            volts = electrode_volts(drives)
+            base = 1j * 2 * math.pi * volts[elec, kk % 3] * mult * caps[elec, order]
+            out = (
+                np.ascontiguousarray(pv, dtype=np.int64),
+                np.ascontiguousarray(base, dtype=complex),
+                np.ascontiguousarray(fa, dtype=np.int64),
+                np.ascontiguousarray(fb, dtype=np.int64),
+            )
+        if len(cache) > 256:
+            cache.clear()
+        cache[key] = out
+        return out
+
+    def osc_freqs(self, drives: Mapping[str, ElectrodeDrive], n_osc: int) -> np.ndarray:
+        """The drives' oscillator frequencies (what the lines' frequencies are made of)."""
+        return self._osc_freqs(drives, n_osc)
 
     def line_values(
         self,

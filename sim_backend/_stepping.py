@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["evolve_tone", "plan_tones", "rc_cascade"]
+__all__ = ["baseband_lines", "evolve_tone", "plan_tones", "port_peak", "rc_cascade"]
 
 
 @njit(cache=True, fastmath=False)
@@ -219,3 +219,187 @@ def plan_tones(
         vinv[t, 1, 0] = -vec[t, 1, 0] / det_v
         vinv[t, 1, 1] = vec[t, 0, 0] / det_v
     return lam, vec, vinv, xss
+
+
+@njit(cache=True, fastmath=False)
+def baseband_lines(
+    pv: np.ndarray,
+    base: np.ndarray,
+    fa: np.ndarray,
+    fb: np.ndarray,
+    f_osc: np.ndarray,
+    ref_vec: np.ndarray,
+    w_osc: np.ndarray,
+    phase0: np.ndarray,
+    tc_s: float,
+    dt_s: float,
+    x: np.ndarray,
+    t_rel: np.ndarray,
+) -> np.ndarray:  # pragma: no cover - jit
+    """The current a demodulator at ``ref_vec`` sees, summed over the lines it sees.
+
+    ``GyroModel.select_lines`` + ``LineSelection.evaluate`` + the rotation and sum of
+    ``SimHF2LI._baseband`` in one pass: a line (phase vector ``pv``, gain ``base·f_line``,
+    factors ``fa``/``fb`` as rows of ``[1, X..., conj X...]``) counts when its frequency is
+    positive and its phase vector equals the reference, or its offset ``Δω`` is resolved by
+    the grid (``|Δω| dt < 0.5``) and not crushed by the filter (``|Δω| tc < 200``); exact
+    lines add as they are, near ones rotated by ``e^{j(Δp·θ0 + Δω t)}``.
+
+    Parameters
+    ----------
+    pv : ndarray of int, shape (L, n_osc)
+    base : ndarray of complex, shape (L,)
+        Gain per line without its frequency factor (:meth:`GyroModel.line_gains`).
+    fa, fb : ndarray of int, shape (L,)
+    f_osc : ndarray of float, shape (n_osc,)
+        The drives' oscillator frequencies (the lines' frequencies).
+    ref_vec : ndarray of int, shape (n_osc,)
+    w_osc, phase0 : ndarray of float, shape (n_osc,)
+        The oscillators' angular frequencies and phases now.
+    tc_s, dt_s : float
+    x : ndarray of complex, shape (n_tones, 2, N)
+    t_rel : ndarray of float, shape (N,)
+
+    Returns
+    -------
+    ndarray of complex, shape (N,)
+    """
+    n = t_rel.size
+    n_x = x.shape[0] * x.shape[1]
+    n_osc = f_osc.size
+    out = np.zeros(n, dtype=np.complex128)
+    rot_sum = np.zeros(n, dtype=np.complex128)
+    for k in range(pv.shape[0]):
+        f_line = 0.0
+        dw = 0.0
+        dphi = 0.0
+        exact = True
+        for o in range(n_osc):
+            f_line += pv[k, o] * f_osc[o]
+            dv = pv[k, o] - ref_vec[o]
+            if dv != 0:
+                exact = False
+            dw += dv * w_osc[o]
+            dphi += dv * phase0[o]
+        if f_line <= 0.0:
+            continue
+        if not exact and not (abs(dw) * dt_s < 0.5 and abs(dw) * tc_s < 200.0):
+            continue
+        gain = base[k] * f_line
+        a = fa[k]
+        b = fb[k]
+        for i in range(n):
+            if a == 0:
+                sa = 1.0 + 0j
+            elif a <= n_x:
+                sa = x[(a - 1) // 2, (a - 1) % 2, i]
+            else:
+                sa = np.conj(x[(a - 1 - n_x) // 2, (a - 1 - n_x) % 2, i])
+            if b == 0:
+                sb = 1.0 + 0j
+            elif b <= n_x:
+                sb = x[(b - 1) // 2, (b - 1) % 2, i]
+            else:
+                sb = np.conj(x[(b - 1 - n_x) // 2, (b - 1 - n_x) % 2, i])
+            v = gain * sa * sb
+            if exact:
+                out[i] += v
+            else:
+                rot_sum[i] += v * np.exp(1j * (dphi + dw * t_rel[i]))
+    for i in range(n):
+        out[i] += rot_sum[i]
+    return out
+
+
+@njit(cache=True, fastmath=False)
+def port_peak(
+    pv: np.ndarray,
+    base: np.ndarray,
+    fa: np.ndarray,
+    fb: np.ndarray,
+    f_osc: np.ndarray,
+    x: np.ndarray,
+    phasors: np.ndarray,
+) -> float:  # pragma: no cover - jit
+    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})`` for tone envelopes ``x``.
+
+    ``GyroModel.line_values`` and ``_waveform_peak`` of the simulated HF2 in one pass: the
+    positive-frequency lines' coefficients ``base · f_line · S[fa] · S[fb]``; on one
+    oscillator the waveform, periodic in its phase, is read off the phases of ``phasors``
+    (``e^{j h φ}``, harmonics 0 .. H−1, the lines of one harmonic added first); lines on two
+    oscillators drift through every relative phase, so the peak is the sum of magnitudes.
+
+    Parameters
+    ----------
+    pv, base, fa, fb, f_osc
+        As :func:`baseband_lines`.
+    x : ndarray of complex, shape (n_tones, 2)
+        Tone envelopes now.
+    phasors : ndarray of complex, shape (H, P)
+
+    Returns
+    -------
+    float
+    """
+    n_l = pv.shape[0]
+    n_osc = f_osc.size
+    flat = x.reshape(-1)
+    n_x = flat.size
+    coefs = np.zeros(n_l, dtype=np.complex128)
+    keep = np.zeros(n_l, dtype=np.bool_)
+    used = np.zeros(n_osc, dtype=np.bool_)
+    for k in range(n_l):
+        f_line = 0.0
+        for o in range(n_osc):
+            f_line += pv[k, o] * f_osc[o]
+        if f_line <= 0.0:
+            continue
+        keep[k] = True
+        a, b = fa[k], fb[k]
+        sa = 1.0 + 0j if a == 0 else (flat[a - 1] if a <= n_x else np.conj(flat[a - 1 - n_x]))
+        sb = 1.0 + 0j if b == 0 else (flat[b - 1] if b <= n_x else np.conj(flat[b - 1 - n_x]))
+        coefs[k] = base[k] * f_line * sa * sb
+        for o in range(n_osc):
+            if pv[k, o] != 0:
+                used[o] = True
+    n_used = 0
+    col = 0
+    for o in range(n_osc):
+        if used[o]:
+            n_used += 1
+            col = o
+    if n_used > 1:
+        total = 0.0
+        for k in range(n_l):
+            if keep[k]:
+                total += abs(coefs[k])
+        return 2.0 * total
+    h_max = 0
+    for k in range(n_l):
+        if keep[k] and n_used == 1:
+            h_max = max(h_max, abs(pv[k, col]))
+    per_h = np.zeros(2 * h_max + 1, dtype=np.complex128)
+    for k in range(n_l):
+        if keep[k]:
+            h = pv[k, col] if n_used == 1 else 0
+            per_h[h + h_max] += coefs[k]
+    n_ph = phasors.shape[1]
+    peak = 0.0
+    for p in range(n_ph):
+        wave = 0.0
+        for hi in range(2 * h_max + 1):
+            h = hi - h_max
+            c = per_h[hi]
+            if c == 0:
+                continue
+            if abs(h) < phasors.shape[0]:
+                e = phasors[abs(h), p]
+            else:
+                e = np.exp(1j * abs(h) * (2.0 * np.pi * p / n_ph))
+            # Re(c e^{jhφ}); for h < 0, Re(c conj(e^{j|h|φ}))
+            if h >= 0:
+                wave += 2.0 * (c.real * e.real - c.imag * e.imag)
+            else:
+                wave += 2.0 * (c.real * e.real + c.imag * e.imag)
+        peak = max(peak, abs(wave))
+    return peak

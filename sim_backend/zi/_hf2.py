@@ -21,6 +21,7 @@ from labgyro.core import Clock
 from sim_backend._gyro import ElectrodeDrive
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
 from sim_backend._gyrodie import GyroDie
+from sim_backend._stepping import baseband_lines, port_peak
 from sim_backend.zi._demod import DemodEngine, enbw_hz
 from sim_backend.zi._fastloop import FastLoop
 from sim_backend.zi._nodes import NodeStore, hf2_node_specs
@@ -79,38 +80,6 @@ _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, Electrode
 @dataclass
 class _Osc:
     phase_rad: float = 0.0
-
-
-def _waveform_peak(vectors: np.ndarray, coefs: np.ndarray) -> float:
-    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})`` (``vectors`` (L, n_osc) the
-    lines' phase vectors): on one oscillator the waveform is periodic in its phase and its
-    peak is read off 720 phases of a period (the lines' phases matter: feedthrough at f and
-    the 3ω line do not peak together); lines on two oscillators drift through every relative
-    phase, so the peak is the sum of the magnitudes."""
-    coefs = np.asarray(coefs, dtype=complex).reshape(-1)
-    if coefs.size == 0:
-        return 0.0
-    used = np.flatnonzero(np.any(vectors != 0, axis=0))
-    if used.size > 1:
-        return 2.0 * float(np.sum(np.abs(coefs)))
-    harm = vectors[:, used[0]].astype(np.int64) if used.size else np.zeros(coefs.size, np.int64)
-    # lines at one harmonic add before the waveform is formed (a handful of harmonics)
-    h_max = int(np.abs(harm).max(initial=0))
-    if h_max >= _PHASORS.shape[0]:
-        phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
-        wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :]))
-        return float(np.max(np.abs(wave.sum(axis=0))))
-    per_h = np.bincount(harm + h_max, coefs.real, 2 * h_max + 1) + 1j * np.bincount(
-        harm + h_max, coefs.imag, 2 * h_max + 1
-    )
-    hs = np.arange(-h_max, h_max + 1)
-    rows = _PHASORS[np.abs(hs)]
-    # Re(c e^{jhφ}) for h < 0 is Re(c conj(e^{j|h|φ})); summed without BLAS (a 13 x 720
-    # complex matmul went to a threaded BLAS call, milliseconds on a loaded machine)
-    sign = np.where(hs >= 0, 1.0, -1.0)[:, None]
-    wave = 2.0 * (per_h.real[:, None] * rows.real - per_h.imag[:, None] * rows.imag * sign)
-    wave = wave.sum(axis=0)
-    return float(np.max(np.abs(wave)))
 
 
 def _small_frequency_step(parts: list[str], old: Any, new: Any) -> bool:
@@ -537,7 +506,19 @@ class SimHF2LI:
             level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
             hit = self._peak_cache.get((key, level))
             if hit is None:
-                hit = _waveform_peak(*model.line_values(drives, u, x, len(self.oscs)))
+                # the lines and their waveform's peak in one compiled pass (line_values and
+                # _waveform_peak: tests/sim_backend/test_stepping.py)
+                gains = model.line_gains(drives, u, len(self.oscs))
+                hit = (
+                    0.0
+                    if gains is None
+                    else port_peak(
+                        *gains,
+                        model.osc_freqs(drives, len(self.oscs)),
+                        np.ascontiguousarray(x, dtype=np.complex128),
+                        _PHASORS,
+                    )
+                )
                 if len(self._peak_cache) > 512:
                     self._peak_cache.clear()
                 self._peak_cache[(key, level)] = hit
@@ -763,8 +744,8 @@ class SimHF2LI:
         if g == 0.0:
             return out
         n_osc = len(self.oscs)
-        ref_vec = [0] * n_osc
-        ref_vec[osc_ref] = harm
+        ref_arr = np.zeros(n_osc, dtype=np.int64)
+        ref_arr[osc_ref] = harm
         w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(n_osc)])
         phase0 = np.array([osc.phase_rad for osc in self.oscs])
         dt = float(t_rel[1] - t_rel[0]) if t_rel.size > 1 else tc
@@ -778,14 +759,22 @@ class SimHF2LI:
                 drives = self.die_drives(att)
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 x = np.repeat(att.die.x[:, :, None], t_rel.size, axis=2)
-            sel = model.select_lines(drives, u, tuple(ref_vec), tuple(w_osc), tc, dt, n_osc)
-            if sel is None:
+            gains = model.line_gains(drives, u, n_osc)
+            if gains is None:
                 continue
-            vals = sel.evaluate(x)  # (lines, N)
-            total = vals[sel.static].sum(axis=0)
-            if sel.rotating.size:
-                rot = np.exp(1j * ((sel.dvec @ phase0)[:, None] + sel.dw[:, None] * t_rel[None, :]))
-                total = total + (vals[sel.rotating] * rot).sum(axis=0)
+            # the lines it sees, evaluated, rotated and summed in one compiled pass
+            # (GyroModel.select_lines + LineSelection.evaluate: tests/sim_backend/test_stepping)
+            total = baseband_lines(
+                *gains,
+                model.osc_freqs(drives, n_osc),
+                ref_arr,
+                w_osc,
+                phase0,
+                tc,
+                dt,
+                np.ascontiguousarray(x, dtype=np.complex128),
+                np.ascontiguousarray(t_rel, dtype=float),
+            )
             out += g * math.sqrt(2.0) * total
         shift = math.radians(float(v[f"demods/{d}/phaseshift"]))
         return out * complex(math.cos(shift), -math.sin(shift)) if shift else out

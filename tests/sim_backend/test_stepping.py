@@ -156,3 +156,170 @@ def test_skips_of_an_axis_at_rest_are_gathered_until_it_samples() -> None:
     assert len(gen.skips) == 1  # one skip of the whole gap before the first sample
     assert gen.skips[0] == pytest.approx(5.0 - 1e-3, abs=2e-3)
     assert buf.t_s == pytest.approx(5.002)
+
+
+def test_plan_tones_is_the_stacked_lapack_plan() -> None:
+    """The compiled 2x2 set-up against the stacked solve/eig/inv it replaced (issue 19,
+    engineer pointkernel): same eigenvalue order and eigenvector normalisation (so the thermal
+    kicks keep their modal coordinates and draws), on both dies, with rate, two electrodes,
+    both harmonics and matched circular drives."""
+    from sim_backend._stepping import plan_tones
+
+    rng = np.random.default_rng(0)
+    bench = SimBench(["cantilever-1", "crab-leg-2"], seed=3)
+    checked = 0
+    for dev in ("cantilever-1", "crab-leg-2"):
+        die = bench.dies[dev]
+        model = die.model
+        f0 = model.params.drive.f0_hz
+        for _ in range(40):
+            rate = float(rng.choice([0.0, 100.0, -1500.0]))
+            vac = float(rng.choice([0.01, 0.5, 2.0]))
+            f = f0 * (0.5 if rng.random() < 0.3 else 1.0) * (1 + 0.02 * rng.standard_normal())
+            drives = {"bottom": ElectrodeDrive(vdc_v=float(rng.choice([0.0, 3.0])), vac_pk_v=vac,
+                                               freq_hz=f, osc=0)}  # fmt: skip
+            if rng.random() < 0.5:
+                drives["side"] = ElectrodeDrive(
+                    vdc_v=1.0, vac_pk_v=vac, freq_hz=f, osc=0, phase_rad=math.pi / 2
+                )
+            u, _ = model.static_state(drives)
+            K, C, G = model.matrices(drives, u, rate)
+            tones = [t for t in die.tones if t.electrode in drives]
+            w_all = np.array([2 * math.pi * t.harmonic * drives[t.electrode].freq_hz for t in tones])
+            force = np.array([model.tone_force(t, drives, u) for t in tones])
+            dyn = (
+                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
+                + 1j * w_all[:, None, None] * (C + G)[None]
+            )  # fmt: skip
+            xss_ref = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
+            lam_ref, vec_ref = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
+            vinv_ref = np.linalg.inv(vec_ref)
+            lam, vec, vinv, xss = plan_tones(K, C + G, model.m, w_all, force)
+            for k in range(w_all.size):
+                scale = float(np.abs(lam_ref[k]).max())
+                np.testing.assert_allclose(lam[k], lam_ref[k], rtol=1e-9, atol=1e-9 * scale)
+                np.testing.assert_allclose(vec[k], vec_ref[k], rtol=1e-8, atol=1e-8)
+                np.testing.assert_allclose(vinv[k], vinv_ref[k], rtol=1e-8, atol=1e-8)
+                np.testing.assert_allclose(
+                    xss[k], xss_ref[k], rtol=1e-10, atol=1e-12 * float(np.abs(xss_ref[k]).max())
+                )
+                checked += 1
+    assert checked > 100
+
+
+def _baseband_by_selection(
+    model: object, drives: dict, u: dict, ref: tuple, w_osc: tuple, phase0: np.ndarray,
+    tc: float, dt: float, x: np.ndarray, t_rel: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """SimHF2LI._baseband's sum as it was (select_lines + evaluate + rotation), per die."""
+    sel = model.select_lines(drives, u, ref, w_osc, tc, dt, 2)  # type: ignore[attr-defined]
+    if sel is None:
+        return np.zeros(t_rel.size, dtype=complex)
+    vals = sel.evaluate(x)
+    total = vals[sel.static].sum(axis=0)
+    if sel.rotating.size:
+        rot = np.exp(1j * ((sel.dvec @ phase0)[:, None] + sel.dw[:, None] * t_rel[None, :]))
+        total = total + (vals[sel.rotating] * rot).sum(axis=0)
+    return np.asarray(total)
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_baseband_lines_is_the_line_selection(dev: str) -> None:
+    """The compiled per-demodulator line sum against select_lines + LineSelection.evaluate:
+    1w and 3w references, two electrodes on one or two oscillators, lines near the
+    reference that rotate, random envelopes."""
+    from sim_backend._stepping import baseband_lines
+
+    rng = np.random.default_rng(5)
+    model = SimBench([dev], seed=1).dies[dev].model
+    f0 = model.params.drive.f0_hz
+    cases = [
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.1, freq_hz=f0, osc=0)}, (1, 0)),
+        ({"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0)}, (3, 0)),
+        ({"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0),
+          "side": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0, phase_rad=math.pi / 4)},
+         (3, 0)),
+        ({"bottom": ElectrodeDrive(vdc_v=2.0, vac_pk_v=0.1, freq_hz=f0, osc=0),
+          "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=0.1, freq_hz=f0 + 3.0, osc=1)}, (1, 0)),
+    ]  # fmt: skip
+    n, dt, tc = 200, 0.5e-3, 2e-3
+    t_rel = dt * np.arange(1, n + 1)
+    for drives, ref in cases:
+        u, _ = model.static_state(drives)
+        w_osc = (2 * math.pi * f0 * 0.5 if ref[0] == 3 else 2 * math.pi * f0, 2 * math.pi * (f0 + 3.0))
+        phase0 = np.array([0.3, 1.7])
+        x = 1e-8 * (rng.standard_normal((4, 2, n)) + 1j * rng.standard_normal((4, 2, n)))
+        ref_out = _baseband_by_selection(model, drives, u, ref, w_osc, phase0, tc, dt, x, t_rel)
+        gains = model.line_gains(drives, u, 2)
+        assert gains is not None
+        out = baseband_lines(
+            *gains, model.osc_freqs(drives, 2), np.array(ref), np.array(w_osc), phase0, tc, dt,
+            x, t_rel,
+        )  # fmt: skip
+        assert np.abs(ref_out).max() > 0
+        np.testing.assert_allclose(out, ref_out, rtol=1e-10, atol=1e-12 * np.abs(ref_out).max())
+
+
+PHASORS = np.exp(1j * np.arange(16)[:, None] * np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False))
+
+
+def _waveform_peak_numpy(vectors: np.ndarray, coefs: np.ndarray) -> float:
+    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})`` (``vectors`` (L, n_osc) the
+    lines' phase vectors): on one oscillator the waveform is periodic in its phase and its
+    peak is read off 720 phases of a period (the lines' phases matter: feedthrough at f and
+    the 3ω line do not peak together); lines on two oscillators drift through every relative
+    phase, so the peak is the sum of the magnitudes."""
+    coefs = np.asarray(coefs, dtype=complex).reshape(-1)
+    if coefs.size == 0:
+        return 0.0
+    used = np.flatnonzero(np.any(vectors != 0, axis=0))
+    if used.size > 1:
+        return 2.0 * float(np.sum(np.abs(coefs)))
+    harm = vectors[:, used[0]].astype(np.int64) if used.size else np.zeros(coefs.size, np.int64)
+    # lines at one harmonic add before the waveform is formed (a handful of harmonics)
+    h_max = int(np.abs(harm).max(initial=0))
+    if h_max >= PHASORS.shape[0]:
+        phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :]))
+        return float(np.max(np.abs(wave.sum(axis=0))))
+    per_h = np.bincount(harm + h_max, coefs.real, 2 * h_max + 1) + 1j * np.bincount(
+        harm + h_max, coefs.imag, 2 * h_max + 1
+    )
+    hs = np.arange(-h_max, h_max + 1)
+    rows = PHASORS[np.abs(hs)]
+    # Re(c e^{jhφ}) for h < 0 is Re(c conj(e^{j|h|φ})); summed without BLAS (a 13 x 720
+    # complex matmul went to a threaded BLAS call, milliseconds on a loaded machine)
+    sign = np.where(hs >= 0, 1.0, -1.0)[:, None]
+    wave = 2.0 * (per_h.real[:, None] * rows.real - per_h.imag[:, None] * rows.imag * sign)
+    wave = wave.sum(axis=0)
+    return float(np.max(np.abs(wave)))
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_port_peak_is_line_values_and_the_numpy_waveform_peak(dev: str) -> None:
+    """The compiled input peak against GyroModel.line_values + the numpy waveform peak it
+    replaced (SimHF2LI's `_waveform_peak` before issue 19's pointkernel): one oscillator
+    (1w and 3w drives, two electrodes), two oscillators (sum of magnitudes)."""
+    from sim_backend._stepping import port_peak
+
+    rng = np.random.default_rng(9)
+    model = SimBench([dev], seed=1).dies[dev].model
+    f0 = model.params.drive.f0_hz
+    cases = [
+        {"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.1, freq_hz=f0, osc=0)},
+        {"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0)},
+        {"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0),
+         "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=2.0, freq_hz=f0 / 2, osc=0, phase_rad=0.7)},
+        {"bottom": ElectrodeDrive(vdc_v=2.0, vac_pk_v=0.1, freq_hz=f0, osc=0),
+         "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=0.1, freq_hz=f0 + 3.0, osc=1)},
+    ]  # fmt: skip
+    for drives in cases:
+        u, _ = model.static_state(drives)
+        for scale in (0.0, 1e-9, 1e-7):
+            x = scale * (rng.standard_normal((4, 2)) + 1j * rng.standard_normal((4, 2)))
+            ref = _waveform_peak_numpy(*model.line_values(drives, u, x, 2))
+            gains = model.line_gains(drives, u, 2)
+            assert gains is not None
+            out = port_peak(*gains, model.osc_freqs(drives, 2), x, PHASORS)
+            assert ref > 0
+            assert out == pytest.approx(ref, rel=1e-12)
