@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["baseband_lines", "evolve_tone", "plan_tones", "port_peak", "rc_cascade"]
+__all__ = ["baseband_lines", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade"]
 
 
 @njit(cache=True, fastmath=False)
@@ -267,6 +267,15 @@ def baseband_lines(
     n = t_rel.size
     n_x = x.shape[0] * x.shape[1]
     n_osc = f_osc.size
+    flat = x.reshape((n_x, n))
+    # the rows [1, X..., conj X...] the factors index, formed once
+    rows = np.empty((2 * n_x + 1, n), dtype=np.complex128)
+    for i in range(n):
+        rows[0, i] = 1.0
+    for r in range(n_x):
+        for i in range(n):
+            rows[1 + r, i] = flat[r, i]
+            rows[1 + n_x + r, i] = np.conj(flat[r, i])
     out = np.zeros(n, dtype=np.complex128)
     rot_sum = np.zeros(n, dtype=np.complex128)
     for k in range(pv.shape[0]):
@@ -286,26 +295,14 @@ def baseband_lines(
         if not exact and not (abs(dw) * dt_s < 0.5 and abs(dw) * tc_s < 200.0):
             continue
         gain = base[k] * f_line
-        a = fa[k]
-        b = fb[k]
-        for i in range(n):
-            if a == 0:
-                sa = 1.0 + 0j
-            elif a <= n_x:
-                sa = x[(a - 1) // 2, (a - 1) % 2, i]
-            else:
-                sa = np.conj(x[(a - 1 - n_x) // 2, (a - 1 - n_x) % 2, i])
-            if b == 0:
-                sb = 1.0 + 0j
-            elif b <= n_x:
-                sb = x[(b - 1) // 2, (b - 1) % 2, i]
-            else:
-                sb = np.conj(x[(b - 1 - n_x) // 2, (b - 1 - n_x) % 2, i])
-            v = gain * sa * sb
-            if exact:
-                out[i] += v
-            else:
-                rot_sum[i] += v * np.exp(1j * (dphi + dw * t_rel[i]))
+        ra = rows[fa[k]]
+        rb = rows[fb[k]]
+        if exact:
+            for i in range(n):
+                out[i] += gain * ra[i] * rb[i]
+        else:
+            for i in range(n):
+                rot_sum[i] += gain * ra[i] * rb[i] * np.exp(1j * (dphi + dw * t_rel[i]))
     for i in range(n):
         out[i] += rot_sum[i]
     return out
@@ -403,3 +400,45 @@ def port_peak(
                 wave += 2.0 * (c.real * e.real + c.imag * e.imag)
         peak = max(peak, abs(wave))
     return peak
+
+
+@njit(cache=True, fastmath=False)
+def point_stats(x: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover
+    """Means and standard deviations of a sweep point's samples (the sweeper's record).
+
+    Rows ``x, y, r = hypot(x, y), phase = atan2(y, x), frequency``: ``out[0:5]`` their
+    means, ``out[5:10]`` their (population) standard deviations, as ``np.mean`` and
+    ``sqrt(mean(|s − mean|²))`` of each (summed in order; numpy's pairwise sum differs in
+    the last bits).
+
+    Parameters
+    ----------
+    x, y, f : ndarray of float, shape (n,), n >= 1
+
+    Returns
+    -------
+    ndarray of float, shape (10,)
+    """
+    n = x.size
+    out = np.zeros(10)
+    r = np.empty(n)
+    ph = np.empty(n)
+    for i in range(n):
+        r[i] = np.hypot(x[i], y[i])
+        ph[i] = np.arctan2(y[i], x[i])
+        out[0] += x[i]
+        out[1] += y[i]
+        out[2] += r[i]
+        out[3] += ph[i]
+        out[4] += f[i]
+    for j in range(5):
+        out[j] /= n
+    for i in range(n):
+        out[5] += (x[i] - out[0]) ** 2
+        out[6] += (y[i] - out[1]) ** 2
+        out[7] += (r[i] - out[2]) ** 2
+        out[8] += (ph[i] - out[3]) ** 2
+        out[9] += (f[i] - out[4]) ** 2
+    for j in range(5, 10):
+        out[j] = np.sqrt(out[j] / n)
+    return out

@@ -36,9 +36,14 @@ def tc_for_enbw_s(order: int, bandwidth_hz: float) -> float:
 
 @dataclass
 class SampleBuffer:
-    """Demodulator samples collected for one listener (a subscription or the sweeper)."""
+    """Demodulator samples collected for one listener (a subscription or the sweeper).
+
+    ``fields``: the sample fields this listener reads (None: all of a sample's); a chunk
+    keeps only those (the sweeper's record uses four of nine).
+    """
 
     chunks: list[dict[str, np.ndarray]] = field(default_factory=list)
+    fields: tuple[str, ...] | None = None
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         """Append a chunk (all arrays the same length)."""
@@ -132,16 +137,19 @@ class DemodEngine:
                     "x": np.ascontiguousarray(zs.real),
                     "y": np.ascontiguousarray(zs.imag),
                     "frequency": freqs,
-                    "phase": np.angle(zs),
-                    "dio": np.zeros(n_s, dtype=np.uint32),
-                    "trigger": np.zeros(n_s, dtype=np.uint32),
-                    "auxin0": np.zeros(n_s),
-                    "auxin1": np.zeros(n_s),
                 }
+                bufs = list(self.listeners.values())
+                if any(b.fields is None or not set(b.fields) <= set(chunk) for b in bufs):
+                    chunk["phase"] = np.angle(zs)
+                    chunk["dio"] = np.zeros(n_s, dtype=np.uint32)
+                    chunk["trigger"] = np.zeros(n_s, dtype=np.uint32)
+                    chunk["auxin0"] = np.zeros(n_s)
+                    chunk["auxin1"] = np.zeros(n_s)
                 # the first listener takes the fresh chunk, any other its own copy (a copy per
-                # listener was a tenth of a sweep point's cost)
-                for i, buf in enumerate(self.listeners.values()):
-                    buf.add(chunk if i == 0 else {k: v.copy() for k, v in chunk.items()})
+                # listener was a tenth of a sweep point's cost); each keeps its fields
+                for i, buf in enumerate(bufs):
+                    keys = chunk.keys() if buf.fields is None else buf.fields
+                    buf.add({k: chunk[k] if i == 0 else chunk[k].copy() for k in keys})
                 self.next_sample_t = float(ts[-1] + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz

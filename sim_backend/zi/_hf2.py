@@ -138,6 +138,8 @@ class SimHF2LI:
         self._clipped: set[int] = set()
         self._peak_cache: dict[Any, Any] = {}
         self._last_peak_v: dict[int, float] = {}
+        #: Drives per attachment while the settings are held (see :meth:`die_drives`).
+        self._drives_memo: dict[int, dict[str, ElectrodeDrive]] | None = None
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -393,7 +395,21 @@ class SimHF2LI:
         return ElectrodeDrive(vdc_v=vdc, vac_pk_v=vac, freq_hz=f, osc=osc, phase_rad=phase), clipped
 
     def die_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
-        """Voltage at each wired electrode (its output's oscillator and phase)."""
+        """Voltage at each wired electrode (its output's oscillator and phase).
+
+        While the settings are held (:meth:`_held`: one grid, the overload flags after an
+        advance) the drives are read once per attachment, not once per demodulator and
+        input.
+        """
+        memo = self._drives_memo
+        if memo is not None:
+            hit = memo.get(id(att))
+            if hit is None:
+                hit = memo[id(att)] = self._read_drives(att)
+            return dict(hit)
+        return self._read_drives(att)
+
+    def _read_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
         out: dict[str, ElectrodeDrive] = {}
         for name, o in att.electrodes.items():
             d, clipped = self.output_drive(o, att.tabor)
@@ -543,6 +559,14 @@ class SimHF2LI:
         return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
 
     def _publish_overload(self) -> None:
+        """:meth:`_overload_flags` with the drives read once."""
+        self._drives_memo = {}
+        try:
+            self._overload_flags()
+        finally:
+            self._drives_memo = None
+
+    def _overload_flags(self) -> None:
         """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
@@ -780,6 +804,14 @@ class SimHF2LI:
         return out * complex(math.cos(shift), -math.sin(shift)) if shift else out
 
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
+        """One grid of ``n`` steps with every setting held (the drives read once)."""
+        self._drives_memo = {}
+        try:
+            self._grid(active, t0, dt, n)
+        finally:
+            self._drives_memo = None
+
+    def _grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values
         states: dict[int, _GridState] = {}
         for ai, att in enumerate(self.attachments):

@@ -17,6 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.special import gammainccinv
 
+from sim_backend._stepping import point_stats
 from sim_backend.zi._demod import SampleBuffer, enbw_hz, tc_for_enbw_s
 from sim_backend.zi._modsave import SAVE_ENUMS, SAVE_NODES, save_results
 
@@ -24,6 +25,9 @@ if TYPE_CHECKING:
     from sim_backend.zi._server import SimHF2Connection
 
 __all__ = ["SimSweeperModule", "settling_tcs"]
+
+#: The sample fields a sweep point's record is made of (its buffers keep only these).
+SWEEP_FIELDS = ("timestamp", "x", "y", "frequency")
 
 _NODES: dict[str, tuple[str, Any, str]] = {
     # path: (type, default, unit)
@@ -209,7 +213,7 @@ class SimSweeperModule:
         self._t_next = hf2.clock.now()
         for p in self._subs:
             d = int(self._server.relative(p).split("/")[1])
-            hf2.demods[d].listeners[self._id] = SampleBuffer()
+            hf2.demods[d].listeners[self._id] = SampleBuffer(fields=SWEEP_FIELDS)
         self._running = True
 
     def _new_loop(self) -> None:
@@ -276,7 +280,7 @@ class SimSweeperModule:
                 data = hf2.demods[d].listeners[self._id].take()
                 if data is not None:  # the averaged part of what the point's record uses
                     keep = data["timestamp"].astype(float) >= t_avg_tick - 0.5
-                    data = {k: data[k][keep] for k in ("timestamp", "x", "y", "frequency")}
+                    data = {k: data[k][keep] for k in SWEEP_FIELDS}
                 self._record_point(p, value, data, settle, tc, order, n_avg, t_end)
             self._t_next = t_end
             self._point += 1
@@ -328,23 +332,21 @@ class SimSweeperModule:
         cur = self._current[path]
         if data is None or data["x"].size == 0:
             raise RuntimeError(f"sweeper: no samples from {path}; is the demodulator enabled?")
-        x, y = data["x"], data["y"]
-        # the five series' means and deviations in two reductions (np.mean/np.std of each
-        # were a tenth of a sweep point's cost)
-        stack = np.stack((x, y, np.hypot(x, y), np.arctan2(y, x), data["frequency"]))
-        mean = stack.mean(axis=1)
-        std = np.sqrt(np.mean(np.abs(stack - mean[:, None]) ** 2, axis=1))
+        x = data["x"]
+        # the five series' means and deviations in one compiled pass (np.stack, mean and
+        # std of each were a tenth of a sweep point's cost)
+        st = point_stats(x, data["y"], np.ascontiguousarray(data["frequency"], dtype=float))
         cur["grid"].append(grid_value)
-        cur["frequency"].append(float(mean[4]))
-        cur["x"].append(float(mean[0]))
-        cur["y"].append(float(mean[1]))
-        cur["r"].append(float(mean[2]))
-        cur["phase"].append(math.atan2(float(mean[1]), float(mean[0])))
-        cur["xstddev"].append(float(std[0]))
-        cur["ystddev"].append(float(std[1]))
-        cur["rstddev"].append(float(std[2]))
-        cur["phasestddev"].append(float(std[3]))
-        cur["frequencystddev"].append(float(std[4]))
+        cur["frequency"].append(float(st[4]))
+        cur["x"].append(float(st[0]))
+        cur["y"].append(float(st[1]))
+        cur["r"].append(float(st[2]))
+        cur["phase"].append(math.atan2(float(st[1]), float(st[0])))
+        cur["xstddev"].append(float(st[5]))
+        cur["ystddev"].append(float(st[6]))
+        cur["rstddev"].append(float(st[7]))
+        cur["phasestddev"].append(float(st[8]))
+        cur["frequencystddev"].append(float(st[9]))
         cur["count"].append(int(x.size))
         cur["settling"].append(settle)
         cur["tc"].append(tc)
