@@ -34,7 +34,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._stepping import evolve_tone, plan_tones
+from sim_backend._stepping import evolve_block, plan_tones
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -131,9 +131,41 @@ class _NoiseBuffer:
 #: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
 _NO_YS = np.zeros((0, 0))
 _NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
-_NO_KICK_SD = np.zeros((0, 2))
 
 _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]
+
+
+class _Stacked:
+    """A plan's tones as the arrays :func:`evolve_block` takes (made once per plan)."""
+
+    def __init__(self, plan: list[_TonePlan]) -> None:
+        k = len(plan)
+        self.tone_idx = np.array([pl[0] for pl in plan], dtype=np.int64)
+        self.w_tone = np.array([pl[1] for pl in plan], dtype=float)
+        self.lam = np.array([pl[2] for pl in plan], dtype=complex).reshape(k, 2)
+        self.vec = np.array([pl[3] for pl in plan], dtype=complex).reshape(k, 2, 2)
+        self.vinv = np.array([pl[4] for pl in plan], dtype=complex).reshape(k, 2, 2)
+        self.xss = np.array([pl[5] for pl in plan], dtype=complex).reshape(k, 2)
+        self.thermal = np.array(
+            [[ai in pl[6] for ai in range(2)] for pl in plan], dtype=np.bool_
+        ).reshape(k, 2)
+        self.n_thermal = int(self.thermal.sum())
+        self.forced = (np.abs(self.xss) > 0.0).any(axis=0) if k else np.zeros(2, dtype=bool)
+
+
+class _Plans(list[_TonePlan]):
+    """The tone plans of one configuration, with their stacked arrays (:class:`_Stacked`)."""
+
+    stacked: _Stacked | None = None
+
+
+def _stacked(plan: list[_TonePlan]) -> _Stacked:
+    """The stacked arrays of ``plan`` (kept on it when it is a :class:`_Plans`)."""
+    if isinstance(plan, _Plans):
+        if plan.stacked is None:
+            plan.stacked = _Stacked(plan)
+        return plan.stacked
+    return _Stacked(plan)
 
 
 def _msq_key(drives: Mapping[str, ElectrodeDrive]) -> tuple[float, ...]:
@@ -258,7 +290,7 @@ class GyroDie:
         p = model.params
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
-        plan: list[_TonePlan] = []
+        plan: list[_TonePlan] = _Plans()
         driven = [
             (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
             for ti, tone in enumerate(self.tones)
@@ -371,67 +403,40 @@ class GyroDie:
         u, stuck = statics or model.static_state(drives, contact=self.contact)
         if stuck and not self.contact:
             self.stick("static pull-in: no equilibrium under the applied voltage")
-        traj = np.zeros((len(self.tones), 2, n), dtype=complex)
         if self.contact:
             self._advance_noise(n, dt_s)
-            return traj, u
+            return np.zeros((len(self.tones), 2, n), dtype=complex), u
+        if self.x.dtype != np.complex128 or not self.x.flags.c_contiguous:
+            self.x = np.ascontiguousarray(self.x, dtype=np.complex128)  # stepped in place
         plan, c_diag = planned if planned is not None else self._plan(drives, u)
-        fine_peak = np.zeros((len(self.tones), 2))
         # an axis with no driven motion (only its thermal jitter) cannot show its frequency
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
-        xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
-        x_abs = np.abs(self.x)
-        forced = np.asarray((xss_abs > 0.0).any(axis=0))
-        x_peak = x_abs.max(axis=0, initial=0.0)
+        st = _stacked(plan)
+        x_peak = np.abs(self.x).max(axis=0)
         moving = tuple(
-            bool(forced[ai])
+            bool(st.forced[ai])
             or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
             for ai in range(2)
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
-        m = model.m
-        t_end = dt_s * n
         ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
-        p = model.params
-        w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
-        scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
-        xss_tone = xss_abs.max(axis=1, initial=0.0)
-        x_tone = x_abs.max(axis=1, initial=0.0)
-        for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
-            if (
-                not thermal_axes
-                and float(xss_tone[k]) <= NEGLIGIBLE * scale
-                and float(x_tone[ti]) <= NEGLIGIBLE * scale
-            ):
-                # an (almost) unforced tone at (almost) rest: below 1 ppm of the motion, it
-                # cannot show in any current; it is set to its steady state
-                self.x[ti] = xss
-                traj[ti] = xss[:, None]
-                continue
-            kicks = _NO_KICKS
-            kick_sd = _NO_KICK_SD
-            if self.thermomechanical and rng is not None and thermal_axes:
-                gam = np.maximum(-lam.real, 1e-12)
-                sds, draws = [], []
-                for ai in thermal_axes:  # the draws in the order the stepper always took them
-                    intensity = kt * c_diag[ai] / (2 * w * w * m * m)
-                    weight = np.abs(vinv[:, ai]) ** 2
-                    var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
-                    sds.append(np.sqrt(var / 2))
-                    draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
-                kicks, kick_sd = np.array(draws), np.array(sds)
-            traj[ti] = evolve_tone(
-                self.x[ti], xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd
+        kicks = _NO_KICKS
+        if self.thermomechanical and rng is not None and st.n_thermal:
+            # the draws the stepper always took, tone by tone, axis by axis: one call (a
+            # Generator's normals in one call are those of the calls in sequence)
+            kicks = np.ascontiguousarray(
+                rng.standard_normal((st.n_thermal, 2, n, 2)).view(np.complex128)[..., 0]
             )
-            if n < PEAK_CHECK_POINTS:
-                # a ring-up overshoot may peak between sparse grid points: look closer
-                y0 = vinv @ (self.x[ti] - xss)
-                t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
-                fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
-                fine_peak[ti] = np.abs(fine).max(axis=1)
-            self.x[ti] = traj[ti, :, -1]
-        peak = self._peak_motion(traj, u, fine_peak, drives)
+        p = model.params
+        # every planned tone in one compiled call (the numpy loop it replaced:
+        # tests/sim_backend/test_stepping.py)
+        traj, fine_peak, amps = evolve_block(
+            self.x, st.tone_idx, st.w_tone, st.lam, st.vec, st.vinv, st.xss, st.thermal,
+            dt_s, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]), kicks,
+            c_diag, kt, model.m, NEGLIGIBLE, PEAK_CHECK_POINTS,
+        )  # fmt: skip
+        peak = self._peak_motion(amps, u, fine_peak, drives)
         for name, frac in peak.items():
             if frac >= 1.0:
                 self.stick(f"{name} electrode: motion crossed the unstable equilibrium")
@@ -442,7 +447,7 @@ class GyroDie:
 
     def _peak_motion(
         self,
-        traj: np.ndarray,
+        amps: np.ndarray,
         u: Mapping[str, float],
         fine_peak: np.ndarray,
         drives: Mapping[str, ElectrodeDrive],
@@ -450,16 +455,12 @@ class GyroDie:
         """Largest (static + dynamic) deflection towards each electrode, as a fraction of
         the distance to the unstable equilibrium (the gap without voltage): >= 1 snaps.
 
+        ``amps``: per axis the largest ``2 Σ |X|`` of the block (every 4th point: the
+        envelope moves on the mechanical time scale, which the grid over-resolves);
         ``fine_peak`` holds per-tone envelope peaks found between grid points (short blocks).
         """
         out: dict[str, float] = {}
         p = self.model.params
-        # every 4th point: the envelope moves on the mechanical time scale, which the grid
-        # over-resolves; fine_peak covers short blocks (both axes in one reduction)
-        if traj.shape[2]:
-            amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
-        else:
-            amps = np.zeros(2)
         fine = 2.0 * fine_peak.sum(axis=0)
         for name in ("bottom", "side"):
             e = p.electrode(name)

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["baseband_lines", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade"]
+__all__ = ["baseband_lines", "evolve_block", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade"]
 
 
 @njit(cache=True, fastmath=False)
@@ -442,3 +442,133 @@ def point_stats(x: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:  # p
     for j in range(5, 10):
         out[j] = np.sqrt(out[j] / n)
     return out
+
+
+@njit(cache=True, fastmath=False)
+def evolve_block(
+    x: np.ndarray,
+    tone_idx: np.ndarray,
+    w_tone: np.ndarray,
+    lam: np.ndarray,
+    vec: np.ndarray,
+    vinv: np.ndarray,
+    xss: np.ndarray,
+    thermal: np.ndarray,
+    dt_s: float,
+    n: int,
+    ys: np.ndarray,
+    w_axes: np.ndarray,
+    kicks: np.ndarray,
+    c_diag: np.ndarray,
+    kt_j: float,
+    m_kg: float,
+    negligible: float,
+    peak_points: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - jit
+    """Every planned tone of a die over one block (``GyroDie._evolve``'s tone loop).
+
+    Per tone of the plan (order kept): an (almost) unforced tone at (almost) rest, below
+    ``negligible`` of the motion and carrying no thermal axis, is set to its steady state;
+    any other is stepped by :func:`evolve_tone` with the thermomechanical kicks of its
+    thermal axes (``kicks``: the unit draws of every thermal axis of every tone, in plan
+    order, then axis order; standard deviation per modal coordinate
+    ``sqrt(|V⁻¹[:, a]|² · kT c_a / (2 ω² m²) · (1 − e^{−2γ dt}) / (4γ))``); a block shorter
+    than ``peak_points`` steps also looks for a ring-up peak between its grid points. ``x`` is
+    left at the block's end.
+
+    Parameters
+    ----------
+    x : ndarray of complex, shape (T, 2)
+        Envelopes of every tone now; updated in place.
+    tone_idx : ndarray of int, shape (K,)
+        The planned tones' indices in ``x``; ``w_tone`` their angular frequencies,
+        ``lam``/``vec``/``vinv``/``xss`` their plans (:func:`plan_tones`), ``thermal``
+        (K, 2) whether each carries an axis's thermal motion.
+    dt_s, n, ys, w_axes
+        As :func:`evolve_tone`.
+    kicks : ndarray of complex, shape (Q, 2, n)
+        Unit complex normal draws (Q = 0: none).
+    c_diag : ndarray of float, shape (2,)
+        Damping per axis; ``kt_j`` kB·T, ``m_kg`` the modal mass.
+
+    Returns
+    -------
+    traj : ndarray of complex, shape (T, 2, n)
+        Envelopes at the end of each step (zero for tones not planned).
+    fine_peak : ndarray of float, shape (T, 2)
+        Envelope peaks between grid points (short blocks; zero otherwise).
+    amps : ndarray of float, shape (2,)
+        Per axis, the largest ``2 Σ_tones |X|`` over every 4th step.
+    """
+    nt = x.shape[0]
+    nk = tone_idx.size
+    traj = np.zeros((nt, 2, n), dtype=np.complex128)
+    fine_peak = np.zeros((nt, 2))
+    scale = 0.0
+    for k in range(nk):
+        for a in range(2):
+            scale = max(scale, abs(xss[k, a]))
+    for t in range(nt):
+        for a in range(2):
+            scale = max(scale, abs(x[t, a]))
+    q = 0
+    t_end = dt_s * n
+    for k in range(nk):
+        ti = tone_idx[k]
+        n_th = int(thermal[k, 0]) + int(thermal[k, 1])
+        xss_tone = max(abs(xss[k, 0]), abs(xss[k, 1]))
+        x_tone = max(abs(x[ti, 0]), abs(x[ti, 1]))
+        if n_th == 0 and xss_tone <= negligible * scale and x_tone <= negligible * scale:
+            for a in range(2):
+                x[ti, a] = xss[k, a]
+                for i in range(n):
+                    traj[ti, a, i] = xss[k, a]
+            continue
+        n_q = n_th if kicks.shape[0] else 0
+        tone_kicks = np.zeros((n_q, 2, n), dtype=np.complex128)
+        kick_sd = np.zeros((n_q, 2))
+        j = 0
+        w = w_tone[k]
+        for ai in range(2):
+            if not thermal[k, ai] or n_q == 0:
+                continue
+            intensity = kt_j * c_diag[ai] / (2 * w * w * m_kg * m_kg)
+            for c in range(2):
+                gam = max(-lam[k, c].real, 1e-12)
+                weight = abs(vinv[k, c, ai]) ** 2
+                var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
+                kick_sd[j, c] = np.sqrt(var / 2)
+            tone_kicks[j] = kicks[q]
+            j += 1
+            q += 1
+        out = evolve_tone(
+            x[ti].copy(), xss[k], lam[k], vec[k], vinv[k], dt_s, n, ys, w_axes, tone_kicks,
+            kick_sd,
+        )  # fmt: skip
+        traj[ti] = out
+        if n < peak_points:
+            # a ring-up overshoot may peak between sparse grid points: look closer
+            d0 = x[ti, 0] - xss[k, 0]
+            d1 = x[ti, 1] - xss[k, 1]
+            y0 = vinv[k, 0, 0] * d0 + vinv[k, 0, 1] * d1
+            y1 = vinv[k, 1, 0] * d0 + vinv[k, 1, 1] * d1
+            for p in range(peak_points):
+                tf = t_end * p / (peak_points - 1)
+                m0 = y0 * np.exp(lam[k, 0] * tf)
+                m1 = y1 * np.exp(lam[k, 1] * tf)
+                fine_peak[ti, 0] = max(
+                    fine_peak[ti, 0], abs(xss[k, 0] + vec[k, 0, 0] * m0 + vec[k, 0, 1] * m1)
+                )
+                fine_peak[ti, 1] = max(
+                    fine_peak[ti, 1], abs(xss[k, 1] + vec[k, 1, 0] * m0 + vec[k, 1, 1] * m1)
+                )
+        x[ti, 0] = out[0, n - 1]
+        x[ti, 1] = out[1, n - 1]
+    amps = np.zeros(2)
+    for a in range(2):
+        for i in range(0, n, 4):
+            s = 0.0
+            for t in range(nt):
+                s += abs(traj[t, a, i])
+            amps[a] = max(amps[a], 2.0 * s)
+    return traj, fine_peak, amps

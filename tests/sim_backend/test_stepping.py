@@ -323,3 +323,119 @@ def test_port_peak_is_line_values_and_the_numpy_waveform_peak(dev: str) -> None:
             out = port_peak(*gains, model.osc_freqs(drives, 2), x, PHASORS)
             assert ref > 0
             assert out == pytest.approx(ref, rel=1e-12)
+
+
+def _evolve_numpy(die: object, dt_s: float, n: int, drives: dict, rng: np.random.Generator):
+    """GyroDie._evolve's tone loop as it was before evolve_block (issue 19, pointkernel)."""
+    from sim_backend._gyro import AXES
+    from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+    from sim_backend._gyrodie import NEGLIGIBLE, PEAK_CHECK_POINTS
+
+    self = die
+    model = self.model  # type: ignore[attr-defined]
+    u, _ = model.static_state(drives)
+    traj = np.zeros((len(self.tones), 2, n), dtype=complex)  # type: ignore[attr-defined]
+    plan, c_diag = self._plan(drives, u)  # type: ignore[attr-defined]
+    fine_peak = np.zeros((len(self.tones), 2))  # type: ignore[attr-defined]
+    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)  # type: ignore[attr-defined]
+    xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
+    x_abs = np.abs(self.x)  # type: ignore[attr-defined]
+    forced = np.asarray((xss_abs > 0.0).any(axis=0))
+    x_peak = x_abs.max(axis=0, initial=0.0)
+    moving = tuple(
+        bool(forced[ai])
+        or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
+        for ai in range(2)
+    )
+    ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # type: ignore[attr-defined]
+    m = model.m
+    t_end = dt_s * n
+    ys_in = np.zeros((0, 0)) if ys is None else np.ascontiguousarray(ys)
+    p = model.params
+    w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+    scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
+    xss_tone = xss_abs.max(axis=1, initial=0.0)
+    x_tone = x_abs.max(axis=1, initial=0.0)
+    for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
+        if (
+            not thermal_axes
+            and float(xss_tone[k]) <= NEGLIGIBLE * scale
+            and float(x_tone[ti]) <= NEGLIGIBLE * scale
+        ):
+            self.x[ti] = xss  # type: ignore[attr-defined]
+            traj[ti] = xss[:, None]
+            continue
+        kicks, kick_sd = np.zeros((0, 2, 0), dtype=complex), np.zeros((0, 2))
+        if thermal_axes:
+            gam = np.maximum(-lam.real, 1e-12)
+            sds, draws = [], []
+            for ai in thermal_axes:
+                intensity = kt * c_diag[ai] / (2 * w * w * m * m)
+                weight = np.abs(vinv[:, ai]) ** 2
+                var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
+                sds.append(np.sqrt(var / 2))
+                draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
+            kicks, kick_sd = np.array(draws), np.array(sds)
+        x0 = self.x[ti]  # type: ignore[attr-defined]
+        traj[ti] = evolve_tone(x0, xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd)
+        if n < PEAK_CHECK_POINTS:
+            y0 = vinv @ (x0 - xss)
+            t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
+            fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
+            fine_peak[ti] = np.abs(fine).max(axis=1)
+        self.x[ti] = traj[ti, :, -1]  # type: ignore[attr-defined]
+    amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
+    return traj, fine_peak, amps
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_evolve_block_is_the_numpy_tone_loop(dev: str) -> None:
+    """A die's blocks through evolve_block against the numpy loop it replaced, same seeds:
+    ring-up from rest, thermal kicks on the tone nearest each resonance, frequency noise,
+    an unforced tone (set to its steady state), short blocks with their between-grid peaks;
+    the same draws in the same order, so the trajectories agree to rounding."""
+    from sim_backend._gyrodie import _stacked
+    from sim_backend._stepping import evolve_block
+
+    new = SimBench([dev], seed=11)
+    old = SimBench([dev], seed=11)
+    die_new, die_old = new.dies[dev], old.dies[dev]
+    f0 = die_new.model.params.drive.f0_hz
+    rng_new, rng_old = np.random.default_rng(4), np.random.default_rng(4)
+    blocks = [
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.05, freq_hz=f0 * 1.0002, osc=0)}, 300),
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.05, freq_hz=f0 * 1.0002, osc=0)}, 20),
+        ({"bottom": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0),
+          "side": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0, phase_rad=0.5)}, 200),
+        ({"bottom": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0)}, 40),
+    ]  # fmt: skip
+    dt = 0.5e-3
+    for drives, n in blocks:
+        ref_traj, ref_fine, ref_amps = _evolve_numpy(die_old, dt, n, drives, rng_old)
+        u, _ = die_new.model.static_state(drives)
+        plan, c_diag = die_new._plan(drives, u)
+        st = _stacked(plan)
+        kt = 1.380649e-23 * (die_new.temp_c + 273.15)
+        x_peak = np.abs(die_new.x).max(axis=0)
+        moving = tuple(
+            bool(st.forced[ai])
+            or float(x_peak[ai])
+            > 100.0 * math.sqrt(kt / die_new.model.params.stiffness_n_per_m(("z", "x")[ai]))
+            for ai in range(2)
+        )
+        ys = die_new._advance_noise(n, dt, (moving[0], moving[1]))
+        ys_in = np.zeros((0, 0)) if ys is None else np.ascontiguousarray(ys)
+        kicks = rng_new.standard_normal((st.n_thermal, 2, n, 2)).view(np.complex128)[..., 0]
+        p = die_new.model.params
+        traj, fine, amps = evolve_block(
+            die_new.x, st.tone_idx, st.w_tone, st.lam, st.vec, st.vinv, st.xss, st.thermal,
+            dt, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]),
+            np.ascontiguousarray(kicks), c_diag, kt, die_new.model.m, 1e-6, 64,
+        )  # fmt: skip
+        assert st.n_thermal >= 1
+        scale = float(np.abs(ref_traj).max())
+        assert scale > 0
+        np.testing.assert_allclose(traj, ref_traj, rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(fine, ref_fine, rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(amps, ref_amps, rtol=1e-9)
+        np.testing.assert_allclose(die_new.x, die_old.x, rtol=1e-9, atol=1e-12 * scale)
