@@ -212,6 +212,7 @@ class GyroModel:
         self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
         self._gains_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
+        self._frames_cache: dict[tuple[object, ...], tuple[int, ...]] = {}
 
     # ---------------------------------------------------------------- statics
     def static_state(
@@ -460,6 +461,12 @@ class GyroModel:
         not driven) is its own frame. Two oscillators set to one frequency stay apart: the
         die is not told their relative phase.
         """
+        key = tuple(
+            (name, d.osc, d.freq_hz > 0) for name in ELECTRODES if (d := drives.get(name)) is not None
+        )
+        hit = self._frames_cache.get(key)
+        if hit is not None:
+            return hit
         first: dict[tuple[int, int], int] = {}
         frames = []
         for ti, tone in enumerate(self.tones()):
@@ -468,7 +475,8 @@ class GyroModel:
                 frames.append(ti)
                 continue
             frames.append(first.setdefault((d.osc, tone.harmonic), ti))
-        return tuple(frames)
+        out = self._frames_cache[key] = tuple(frames)
+        return out
 
     def tone_force(
         self, tone: Tone, drives: Mapping[str, ElectrodeDrive], u_static: Mapping[str, float]

@@ -221,6 +221,9 @@ class GyroDie:
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
         self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
+        self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = (
+            None
+        )
 
     # ------------------------------------------------------------------ environment
     @property
@@ -254,23 +257,38 @@ class GyroDie:
         self.x[:] = 0.0
 
     # ------------------------------------------------------------------ evolution
+    def _consts(self) -> tuple[float, float, tuple[float, float]]:
+        """(shortest decay time, drive-mode damping stiffness m ω²/Q, the plan's spring
+        quanta per axis) of the present model."""
+        hit = self._model_consts
+        if hit is None or hit[0] is not self.model:
+            p = self.model.params
+            tau = min(m.q / (math.pi * m.f0_hz) for m in (p.drive, p.sense))
+            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
+            res = (
+                1e-5 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
+                1e-5 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
+            )
+            hit = self._model_consts = (self.model, (tau, damping, res))
+        return hit[1]
+
     def _plan(
-        self, drives: Mapping[str, ElectrodeDrive], u: Mapping[str, float]
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        a_now: tuple[float, float] | None = None,
     ) -> tuple[list[_TonePlan], np.ndarray]:
-        """Per-tone slow-flow eigensystems and steady states (cached per configuration)."""
+        """Per-tone slow-flow eigensystems and steady states (cached per configuration);
+        ``a_now``: the present motion's :func:`dominant_amplitudes` when known."""
         model = self.model
         # amplitude-dependent electrostatic spring from the present motion, quantised to
         # 1e-5 of the damping so that steady blocks reuse their eigensystems (1e-3 was a
         # 0.0005-linewidth step of the mode, 11 mHz on cantilever-1: match-modes' phase
         # split, which resolves 0.1 mHz, read it as a 3-8 mHz offset; decisions.md)
-        dk = model.amplitude_springs(
-            drives, u, dominant_amplitudes(self.x, model.phasor_frames(drives))
-        )
-        p = model.params
-        res = [
-            1e-5 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
-            1e-5 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
-        ]
+        if a_now is None:
+            a_now = dominant_amplitudes(self.x, model.phasor_frames(drives))
+        dk = model.amplitude_springs(drives, u, a_now)
+        res = self._consts()[2]
         dk_q = tuple(round(d / r) for d, r in zip(dk, res, strict=True))
         key = (tuple(sorted(drives.items())), self.rate_dps, self.temp_c, id(self.model), dk_q)
         hit = self._plans.get(key)
@@ -316,6 +334,8 @@ class GyroDie:
                 thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
                 plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
         out = (plan, np.diag(C).copy())
+        if isinstance(plan, _Plans):
+            plan.stacked = _Stacked(plan)
         if len(self._plans) > 64:
             self._plans.clear()
         self._plans[key] = out
@@ -365,22 +385,19 @@ class GyroDie:
         planned = None
         if not stuck and not self.contact and n > 1:
             # judge by the larger of the present motion and where the drive takes it
-            planned = self._plan(drives, u)
-            plan = planned[0]
             frames = model.phasor_frames(drives)
-            xss_plan = np.array([pl[5] for pl in plan])
+            a_now = dominant_amplitudes(self.x, frames)
+            planned = self._plan(drives, u, a_now)
+            st = _stacked(planned[0])
             a_ss = (
-                dominant_amplitudes(xss_plan, [frames[pl[0]] for pl in plan])
-                if plan
+                dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx])
+                if st.tone_idx.size
                 else (0.0, 0.0)
             )
-            a_now = dominant_amplitudes(self.x, frames)
             amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
             dk = model.amplitude_springs(drives, u, amp)
-            p = model.params
-            tau = min(m.q / (math.pi * m.f0_hz) for m in (p.drive, p.sense))
+            tau, damping, _ = self._consts()
             piece = max(1, int(0.25 * tau / dt_s))
-            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
             if n > piece and max(abs(dk[0]), abs(dk[1])) > 1e-3 * damping:
                 parts = [
                     self._evolve(dt_s, min(piece, n - i), drives, rng) for i in range(0, n, piece)

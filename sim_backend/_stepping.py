@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["baseband_lines", "evolve_block", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade"]
+__all__ = ["baseband_lines", "evolve_block", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade", "sample_block"]
 
 
 @njit(cache=True, fastmath=False)
@@ -572,3 +572,34 @@ def evolve_block(
                 s += abs(traj[t, a, i])
             amps[a] = max(amps[a], 2.0 * s)
     return traj, fine_peak, amps
+
+
+@njit(cache=True, fastmath=False)
+def sample_block(
+    y: np.ndarray, t0_s: float, dt_s: float, first_s: float, period_s: float, n_s: int,
+    clockbase_hz: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:  # pragma: no cover - jit  # fmt: skip
+    """The demodulator's samples of a filtered block (``DemodEngine.emit``'s sampling).
+
+    Sample ``i`` at ``t = first + i·period`` takes the grid output at or before it (grid
+    times ``t0 + (k+1) dt``; index clipped to the block), its timestamp ``round(t · clock)``.
+
+    Returns
+    -------
+    timestamps : ndarray of uint64, shape (n_s,)
+    x, y : ndarray of float, shape (n_s,)
+    last_s : float
+        Time of the last sample.
+    """
+    ticks = np.empty(n_s, dtype=np.uint64)
+    xs = np.empty(n_s)
+    ys = np.empty(n_s)
+    t = first_s
+    for i in range(n_s):
+        t = first_s + period_s * i
+        k = int(np.floor((t - t0_s) / dt_s + 1e-9)) - 1
+        k = min(max(k, 0), y.size - 1)
+        xs[i] = y[k].real
+        ys[i] = y[k].imag
+        ticks[i] = np.uint64(np.rint(t * clockbase_hz))
+    return ticks, xs, ys, t

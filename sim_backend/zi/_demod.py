@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.special import gamma as gamma_fn
 
-from sim_backend._stepping import rc_cascade
+from sim_backend._stepping import rc_cascade, sample_block
 
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
@@ -127,20 +127,21 @@ class DemodEngine:
             first = max(self.next_sample_t, t0_s + dt_s)
             n_s = math.floor((t_end - first) / period + 1e-9) + 1 if first <= t_end else 0
             if n_s > 0:
-                ts = first + period * np.arange(n_s)
-                idx = np.clip(np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1, 0, y.size - 1)
-                zs = y[idx]
                 f_arr = np.asarray(freq_hz, dtype=float)
-                freqs = f_arr[idx] if f_arr.ndim else np.full(n_s, float(f_arr))
-                chunk = {
-                    "timestamp": np.round(ts * clockbase_hz).astype(np.uint64),
-                    "x": np.ascontiguousarray(zs.real),
-                    "y": np.ascontiguousarray(zs.imag),
-                    "frequency": freqs,
-                }
+                if f_arr.ndim:  # a moving reference (a PLL): the samples' own frequencies
+                    ts = first + period * np.arange(n_s)
+                    idx = np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1
+                    freqs = f_arr[np.clip(idx, 0, y.size - 1)]
+                else:
+                    freqs = np.full(n_s, float(f_arr))
+                # times, grid indices and timestamps in one compiled pass
+                ticks, xs, ys, last_t = sample_block(
+                    y, t0_s, dt_s, first, period, n_s, clockbase_hz
+                )
+                chunk = {"timestamp": ticks, "x": xs, "y": ys, "frequency": freqs}
                 bufs = list(self.listeners.values())
                 if any(b.fields is None or not set(b.fields) <= set(chunk) for b in bufs):
-                    chunk["phase"] = np.angle(zs)
+                    chunk["phase"] = np.arctan2(ys, xs)
                     chunk["dio"] = np.zeros(n_s, dtype=np.uint32)
                     chunk["trigger"] = np.zeros(n_s, dtype=np.uint32)
                     chunk["auxin0"] = np.zeros(n_s)
@@ -150,7 +151,7 @@ class DemodEngine:
                 for i, buf in enumerate(bufs):
                     keys = chunk.keys() if buf.fields is None else buf.fields
                     buf.add({k: chunk[k] if i == 0 else chunk[k].copy() for k in keys})
-                self.next_sample_t = float(ts[-1] + period)
+                self.next_sample_t = float(last_t + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz
             self.next_sample_t += period * math.ceil((t_end - self.next_sample_t) / period)

@@ -140,6 +140,8 @@ class SimHF2LI:
         self._last_peak_v: dict[int, float] = {}
         #: Drives per attachment while the settings are held (see :meth:`die_drives`).
         self._drives_memo: dict[int, dict[str, ElectrodeDrive]] | None = None
+        #: Per attachment, its line gains and drive frequencies over one grid.
+        self._lines_memo: dict[int, tuple[tuple[np.ndarray, ...] | None, np.ndarray]] | None = None
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -783,14 +785,20 @@ class SimHF2LI:
                 drives = self.die_drives(att)
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 x = np.repeat(att.die.x[:, :, None], t_rel.size, axis=2)
-            gains = model.line_gains(drives, u, n_osc)
+            memo = self._lines_memo
+            lines = memo.get(ai) if memo is not None else None
+            if lines is None:  # once per die and grid (the demodulators share them)
+                lines = (model.line_gains(drives, u, n_osc), model.osc_freqs(drives, n_osc))
+                if memo is not None:
+                    memo[ai] = lines
+            gains, f_osc = lines
             if gains is None:
                 continue
             # the lines it sees, evaluated, rotated and summed in one compiled pass
             # (GyroModel.select_lines + LineSelection.evaluate: tests/sim_backend/test_stepping)
             total = baseband_lines(
                 *gains,
-                model.osc_freqs(drives, n_osc),
+                f_osc,
                 ref_arr,
                 w_osc,
                 phase0,
@@ -806,10 +814,12 @@ class SimHF2LI:
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         """One grid of ``n`` steps with every setting held (the drives read once)."""
         self._drives_memo = {}
+        self._lines_memo = {}
         try:
             self._grid(active, t0, dt, n)
         finally:
             self._drives_memo = None
+            self._lines_memo = None
 
     def _grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values

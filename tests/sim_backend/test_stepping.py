@@ -439,3 +439,29 @@ def test_evolve_block_is_the_numpy_tone_loop(dev: str) -> None:
         np.testing.assert_allclose(fine, ref_fine, rtol=1e-9, atol=1e-12 * scale)
         np.testing.assert_allclose(amps, ref_amps, rtol=1e-9)
         np.testing.assert_allclose(die_new.x, die_old.x, rtol=1e-9, atol=1e-12 * scale)
+
+
+def test_sample_block_and_point_stats_are_the_numpy_sampling_and_record() -> None:
+    """The demodulator's sampling (times, grid indices, timestamps) and the sweeper's
+    per-point means and deviations against the numpy code they replaced."""
+    from sim_backend._stepping import point_stats, sample_block
+
+    rng = np.random.default_rng(2)
+    y = rng.standard_normal(400) + 1j * rng.standard_normal(400)
+    t0, dt, period, cb = 12.345678, 0.5e-3 * 0.9999, 1.0 / 1800.0, 210e6
+    first = t0 + 0.7 * dt
+    n_s = math.floor((t0 + dt * y.size - first) / period + 1e-9) + 1
+    ts = first + period * np.arange(n_s)
+    idx = np.clip(np.floor((ts - t0) / dt + 1e-9).astype(int) - 1, 0, y.size - 1)
+    ticks, xs, ys, last = sample_block(y, t0, dt, first, period, n_s, cb)
+    np.testing.assert_array_equal(ticks, np.round(ts * cb).astype(np.uint64))
+    np.testing.assert_array_equal(xs, y[idx].real)
+    np.testing.assert_array_equal(ys, y[idx].imag)
+    assert last == ts[-1]
+    x, yy, f = xs[:57], ys[:57], 40e3 + 1e-3 * rng.standard_normal(57)
+    stack = np.stack((x, yy, np.hypot(x, yy), np.arctan2(yy, x), f))
+    mean = stack.mean(axis=1)
+    std = np.sqrt(np.mean(np.abs(stack - mean[:, None]) ** 2, axis=1))
+    out = point_stats(x, yy, f)
+    np.testing.assert_allclose(out[:5], mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out[5:], std, rtol=1e-9)
