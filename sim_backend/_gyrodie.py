@@ -138,8 +138,19 @@ _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tu
 class _Stacked:
     """A plan's tones as the arrays :func:`evolve_block` takes (made once per plan)."""
 
-    def __init__(self, plan: list[_TonePlan]) -> None:
+    def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
         k = len(plan)
+        if arrays is not None:  # plan_tones' own stacks
+            self.lam, self.vec, self.vinv, self.xss = arrays
+            self.tone_idx = np.array([pl[0] for pl in plan], dtype=np.int64)
+            self.w_tone = np.array([pl[1] for pl in plan], dtype=float)
+            self.thermal = np.zeros((k, 2), dtype=np.bool_)
+            for j, pl in enumerate(plan):
+                for ai in pl[6]:
+                    self.thermal[j, ai] = True
+            self.n_thermal = int(self.thermal.sum())
+            self.forced = (np.abs(self.xss) > 0.0).any(axis=0)
+            return
         self.tone_idx = np.array([pl[0] for pl in plan], dtype=np.int64)
         self.w_tone = np.array([pl[1] for pl in plan], dtype=float)
         self.lam = np.array([pl[2] for pl in plan], dtype=complex).reshape(k, 2)
@@ -333,9 +344,9 @@ class GyroDie:
             for k, (ti, _, w) in enumerate(driven):
                 thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
                 plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
+            if isinstance(plan, _Plans):
+                plan.stacked = _Stacked(plan, (lam_all, vec_all, vinv_all, xss_all))
         out = (plan, np.diag(C).copy())
-        if isinstance(plan, _Plans):
-            plan.stacked = _Stacked(plan)
         if len(self._plans) > 64:
             self._plans.clear()
         self._plans[key] = out

@@ -9,6 +9,7 @@ of each quadrature has variance ``S_v × ENBW(order, tc)``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -20,10 +21,12 @@ from sim_backend._stepping import rc_cascade, sample_block
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
 
+@functools.lru_cache(maxsize=256)
 def enbw_hz(order: int, tc_s: float) -> float:
     """Noise-equivalent bandwidth (one-sided) of ``order`` cascaded RC low-passes.
 
-    ENBW = Γ(n − ½) / (4 √π Γ(n) tc); n = 1 gives 1/(4 tc).
+    ENBW = Γ(n − ½) / (4 √π Γ(n) tc); n = 1 gives 1/(4 tc). Cached (the sweeper and the
+    PLL ask at every point and step).
     """
     n = int(order)
     return float(gamma_fn(n - 0.5) / (4.0 * math.sqrt(math.pi) * gamma_fn(n) * tc_s))
