@@ -42,6 +42,7 @@ __all__ = [
     "CurrentLine",
     "ElectrodeDrive",
     "GyroModel",
+    "LineGains",
     "LineSelection",
     "SteadyState",
     "Tone",
@@ -200,6 +201,10 @@ def unstable_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: flo
     return 0.5 * (lo + hi)
 
 
+#: A die's lines as ``(pv, base, fa, fb)`` (:meth:`GyroModel.line_gains`).
+LineGains = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 class GyroModel:
     """Fast model of one die (stateless: the state lives in :class:`sim_backend.GyroDie`)."""
 
@@ -211,7 +216,7 @@ class GyroModel:
         self._table_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
         self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
         self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
-        self._gains_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
+        self._gains_cache: dict[tuple[object, ...], LineGains | None] = {}
         self._frames_cache: dict[tuple[object, ...], tuple[int, ...]] = {}
 
     # ---------------------------------------------------------------- statics
@@ -224,8 +229,7 @@ class GyroModel:
         asks at every point, with only the frequency changed); a fresh dict each call.
         """
         msqs = tuple(
-            d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0
-            for name in ELECTRODES
+            d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0 for name in ELECTRODES
         )
         key = (msqs, contact)
         hit = self._static_cache.get(key)
@@ -462,7 +466,9 @@ class GyroModel:
         die is not told their relative phase.
         """
         key = tuple(
-            (name, d.osc, d.freq_hz > 0) for name in ELECTRODES if (d := drives.get(name)) is not None
+            (name, d.osc, d.freq_hz > 0)
+            for name in ELECTRODES
+            if (d := drives.get(name)) is not None
         )
         hit = self._frames_cache.get(key)
         if hit is not None:
@@ -760,7 +766,7 @@ class GyroModel:
         drives: Mapping[str, ElectrodeDrive],
         u_static: Mapping[str, float],
         n_osc: int = 2,
-    ) -> tuple[np.ndarray, ...] | None:
+    ) -> LineGains | None:
         """Every line of :meth:`_line_table` with its gain but for the frequency factor.
 
         ``(pv, base, fa, fb)``: a line's gain is ``base · f_line`` with ``f_line = pv · f_osc``
@@ -782,7 +788,7 @@ class GyroModel:
         if key in cache:
             return cache[key]
         tab = self._line_table(drives, n_osc)
-        out: tuple[np.ndarray, ...] | None = None
+        out: LineGains | None = None
         if tab is not None:
             pv, kk, mult, order, elec, fa, fb = tab
             caps = np.array(

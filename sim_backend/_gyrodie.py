@@ -232,9 +232,7 @@ class GyroDie:
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
         self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
-        self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = (
-            None
-        )
+        self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = None
 
     # ------------------------------------------------------------------ environment
     @property

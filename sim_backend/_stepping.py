@@ -16,7 +16,16 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["baseband_lines", "evolve_block", "evolve_tone", "plan_tones", "point_stats", "port_peak", "rc_cascade", "sample_block"]
+__all__ = [
+    "baseband_lines",
+    "evolve_block",
+    "evolve_tone",
+    "plan_tones",
+    "point_stats",
+    "port_peak",
+    "rc_cascade",
+    "sample_block",
+]
 
 
 @njit(cache=True, fastmath=False)

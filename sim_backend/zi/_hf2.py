@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from labgyro.core import Clock
-from sim_backend._gyro import ElectrodeDrive
+from sim_backend._gyro import ElectrodeDrive, LineGains
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
 from sim_backend._gyrodie import GyroDie
 from sim_backend._stepping import baseband_lines, port_peak
@@ -141,7 +141,7 @@ class SimHF2LI:
         #: Drives per attachment while the settings are held (see :meth:`die_drives`).
         self._drives_memo: dict[int, dict[str, ElectrodeDrive]] | None = None
         #: Per attachment, its line gains and drive frequencies over one grid.
-        self._lines_memo: dict[int, tuple[tuple[np.ndarray, ...] | None, np.ndarray]] | None = None
+        self._lines_memo: dict[int, tuple[LineGains | None, np.ndarray]] | None = None
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -531,7 +531,10 @@ class SimHF2LI:
                     0.0
                     if gains is None
                     else port_peak(
-                        *gains,
+                        gains[0],
+                        gains[1],
+                        gains[2],
+                        gains[3],
                         model.osc_freqs(drives, len(self.oscs)),
                         np.ascontiguousarray(x, dtype=np.complex128),
                         _PHASORS,
@@ -797,7 +800,10 @@ class SimHF2LI:
             # the lines it sees, evaluated, rotated and summed in one compiled pass
             # (GyroModel.select_lines + LineSelection.evaluate: tests/sim_backend/test_stepping)
             total = baseband_lines(
-                *gains,
+                gains[0],
+                gains[1],
+                gains[2],
+                gains[3],
                 f_osc,
                 ref_arr,
                 w_osc,

@@ -9,6 +9,7 @@ Each is checked here against the formula it replaced, written out in numpy.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -185,7 +186,9 @@ def test_plan_tones_is_the_stacked_lapack_plan() -> None:
             u, _ = model.static_state(drives)
             K, C, G = model.matrices(drives, u, rate)
             tones = [t for t in die.tones if t.electrode in drives]
-            w_all = np.array([2 * math.pi * t.harmonic * drives[t.electrode].freq_hz for t in tones])
+            w_all = np.array(
+                [2 * math.pi * t.harmonic * drives[t.electrode].freq_hz for t in tones]
+            )
             force = np.array([model.tone_force(t, drives, u) for t in tones])
             dyn = (
                 K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
@@ -246,7 +249,10 @@ def test_baseband_lines_is_the_line_selection(dev: str) -> None:
     t_rel = dt * np.arange(1, n + 1)
     for drives, ref in cases:
         u, _ = model.static_state(drives)
-        w_osc = (2 * math.pi * f0 * 0.5 if ref[0] == 3 else 2 * math.pi * f0, 2 * math.pi * (f0 + 3.0))
+        w_osc = (
+            2 * math.pi * f0 * 0.5 if ref[0] == 3 else 2 * math.pi * f0,
+            2 * math.pi * (f0 + 3.0),
+        )
         phase0 = np.array([0.3, 1.7])
         x = 1e-8 * (rng.standard_normal((4, 2, n)) + 1j * rng.standard_normal((4, 2, n)))
         ref_out = _baseband_by_selection(model, drives, u, ref, w_osc, phase0, tc, dt, x, t_rel)
@@ -320,26 +326,29 @@ def test_port_peak_is_line_values_and_the_numpy_waveform_peak(dev: str) -> None:
             ref = _waveform_peak_numpy(*model.line_values(drives, u, x, 2))
             gains = model.line_gains(drives, u, 2)
             assert gains is not None
-            out = port_peak(*gains, model.osc_freqs(drives, 2), x, PHASORS)
+            pv, base, fa, fb = gains
+            out = port_peak(pv, base, fa, fb, model.osc_freqs(drives, 2), x, PHASORS)
             assert ref > 0
             assert out == pytest.approx(ref, rel=1e-12)
 
 
-def _evolve_numpy(die: object, dt_s: float, n: int, drives: dict, rng: np.random.Generator):
+def _evolve_numpy(
+    die: Any, dt_s: float, n: int, drives: dict, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """GyroDie._evolve's tone loop as it was before evolve_block (issue 19, pointkernel)."""
     from sim_backend._gyro import AXES
     from sim_backend._gyro_params import BOLTZMANN_J_PER_K
     from sim_backend._gyrodie import NEGLIGIBLE, PEAK_CHECK_POINTS
 
     self = die
-    model = self.model  # type: ignore[attr-defined]
+    model = self.model
     u, _ = model.static_state(drives)
-    traj = np.zeros((len(self.tones), 2, n), dtype=complex)  # type: ignore[attr-defined]
-    plan, c_diag = self._plan(drives, u)  # type: ignore[attr-defined]
-    fine_peak = np.zeros((len(self.tones), 2))  # type: ignore[attr-defined]
-    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)  # type: ignore[attr-defined]
+    traj: np.ndarray = np.zeros((len(self.tones), 2, n), dtype=complex)
+    plan, c_diag = self._plan(drives, u)
+    fine_peak = np.zeros((len(self.tones), 2))
+    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
     xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
-    x_abs = np.abs(self.x)  # type: ignore[attr-defined]
+    x_abs = np.abs(self.x)
     forced = np.asarray((xss_abs > 0.0).any(axis=0))
     x_peak = x_abs.max(axis=0, initial=0.0)
     moving = tuple(
@@ -347,7 +356,7 @@ def _evolve_numpy(die: object, dt_s: float, n: int, drives: dict, rng: np.random
         or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
         for ai in range(2)
     )
-    ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # type: ignore[attr-defined]
+    ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))
     m = model.m
     t_end = dt_s * n
     ys_in = np.zeros((0, 0)) if ys is None else np.ascontiguousarray(ys)
@@ -362,7 +371,7 @@ def _evolve_numpy(die: object, dt_s: float, n: int, drives: dict, rng: np.random
             and float(xss_tone[k]) <= NEGLIGIBLE * scale
             and float(x_tone[ti]) <= NEGLIGIBLE * scale
         ):
-            self.x[ti] = xss  # type: ignore[attr-defined]
+            self.x[ti] = xss
             traj[ti] = xss[:, None]
             continue
         kicks, kick_sd = np.zeros((0, 2, 0), dtype=complex), np.zeros((0, 2))
@@ -376,14 +385,14 @@ def _evolve_numpy(die: object, dt_s: float, n: int, drives: dict, rng: np.random
                 sds.append(np.sqrt(var / 2))
                 draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
             kicks, kick_sd = np.array(draws), np.array(sds)
-        x0 = self.x[ti]  # type: ignore[attr-defined]
+        x0 = self.x[ti]
         traj[ti] = evolve_tone(x0, xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd)
         if n < PEAK_CHECK_POINTS:
             y0 = vinv @ (x0 - xss)
             t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
             fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
             fine_peak[ti] = np.abs(fine).max(axis=1)
-        self.x[ti] = traj[ti, :, -1]  # type: ignore[attr-defined]
+        self.x[ti] = traj[ti, :, -1]
     amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
     return traj, fine_peak, amps
 
