@@ -474,3 +474,41 @@ def test_sample_block_and_point_stats_are_the_numpy_sampling_and_record() -> Non
     out = point_stats(x, yy, f)
     np.testing.assert_allclose(out[:5], mean, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(out[5:], std, rtol=1e-9)
+
+
+def test_the_frequency_free_caches_follow_voltages_and_settings() -> None:
+    """What the open-loop path now caches per voltage (statics, stiffness, forces, line
+    gains) and per grid (the drives) gives what a fresh computation gives, also after the
+    voltages change between calls, and a set between advances is seen."""
+    bench = SimBench(["cantilever-1"], seed=2)
+    die = bench.dies["cantilever-1"]
+    model = die.model
+    f0 = model.params.drive.f0_hz
+    for vdc, f in ((3.0, f0), (1.0, f0 * 1.001), (3.0, f0 * 0.999), (0.0, f0 / 2)):
+        drives = {"bottom": ElectrodeDrive(vdc_v=vdc, vac_pk_v=0.5, freq_hz=f, osc=0)}
+        u, stuck = model.static_state(drives)
+        assert (u, stuck) == model._static_state((drives["bottom"].mean_square_v2, 0.0), False)
+        u["bottom"] = -1.0  # a caller's copy: the cache is not touched
+        u, _ = model.static_state(drives)
+        assert u["bottom"] > 0.0
+        plan, _ = die._plan(drives, u)
+        K, C, G = model.matrices(drives, u, die.rate_dps)
+        for ti, w, _lam, _vec, _vinv, xss, _th in plan:
+            tone = die.tones[ti]
+            ref = np.linalg.solve(
+                model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
+            )
+            np.testing.assert_allclose(xss, ref, rtol=1e-12, atol=1e-30)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    hf2.set(f"sigouts/{o}/on", 1)
+    hf2.set(f"sigouts/{o}/enables/{hf2.mixer_channel(o)}", 1)
+    hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.01)
+    hf2.set("demods/0/enable", 1)
+    bench.clock.sleep(0.05)
+    hf2.advance()
+    before = hf2.die_drives(att)["bottom"].vac_pk_v
+    hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.02)
+    assert hf2._drives_memo is None  # held only inside a grid and an overload check
+    assert hf2.die_drives(att)["bottom"].vac_pk_v == pytest.approx(2 * before, rel=1e-12)
