@@ -9,7 +9,8 @@ then tells whether the run still compiled or loaded a kernel for argument types 
 did not give (its count grew), which the benchmark reports rather than hides.
 
 The warm-up's arguments have the types of the call sites (``sim_backend._fnoise``,
-``zi._demod``, ``_gyrodie``, ``zi._fastloop``: float64/int64 scalars, C-contiguous arrays)
+``zi._demod``, ``zi._hf2``, ``zi._sweeper``, ``_gyrodie``, ``zi._fastloop``: float64/int64 scalars,
+C-contiguous arrays)
 and sizes that make each call do (almost) nothing: no grid step at all for the two
 steppers. ``tests/sim_backend/test_kernels.py`` checks that a sweep and a PLL-locked run
 compile nothing after it.
@@ -42,15 +43,21 @@ def _zeros(code: str) -> np.ndarray:
 
 def _kernels() -> dict[str, Any]:
     """Name -> numba dispatcher of every compiled kernel of the simulator."""
+    from sim_backend import _stepping as st
     from sim_backend._recursion import _filter_complex, _filter_real
-    from sim_backend._stepping import evolve_tone, rc_cascade
     from sim_backend.zi import run_kernel
 
     return {
         "_recursion._filter_real": _filter_real,
         "_recursion._filter_complex": _filter_complex,
-        "_stepping.rc_cascade": rc_cascade,
-        "_stepping.evolve_tone": evolve_tone,
+        "_stepping.rc_cascade": st.rc_cascade,
+        "_stepping.evolve_tone": st.evolve_tone,
+        "_stepping.plan_tones": st.plan_tones,
+        "_stepping.evolve_block": st.evolve_block,
+        "_stepping.baseband_lines": st.baseband_lines,
+        "_stepping.port_peak": st.port_peak,
+        "_stepping.sample_block": st.sample_block,
+        "_stepping.point_stats": st.point_stats,
         "zi._fastkernel.run_kernel": run_kernel,
     }
 
@@ -83,9 +90,53 @@ def _warm_calls() -> dict[str, Callable[[], object]]:
         ),
         "_stepping.rc_cascade": lambda: k["_stepping.rc_cascade"](z2.copy(), 0.5, z2.copy(), 1),
         "_stepping.evolve_tone": lambda: k["_stepping.evolve_tone"](*tone_args),
+        **_open_loop_calls(k, z2, m2, f2, no_kicks),
         "zi._fastkernel.run_kernel": lambda: k["zi._fastkernel.run_kernel"](
             0, 1e-3, *(_zeros(c) for c in _RUN_KERNEL_ARRAYS.split())
         ),
+    }
+
+
+def _open_loop_calls(
+    k: dict[str, Any], z2: np.ndarray, m2: np.ndarray, f2: np.ndarray, no_kicks: np.ndarray
+) -> dict[str, Callable[[], object]]:
+    """Tiny calls of the open-loop path's point kernels (``_gyrodie``, ``zi._hf2``,
+    ``zi._demod``, ``zi._sweeper``), with their call sites' types: one line, one tone."""
+    i1 = np.zeros(1, dtype=np.int64)
+    pv = np.zeros((1, 2), dtype=np.int64)
+    c1 = np.zeros(1, dtype=np.complex128)
+    x = np.zeros((1, 2), dtype=np.complex128)
+    phasors = np.ones((1, 4), dtype=np.complex128)
+    # x, tone_idx, w_tone, lam, vec, vinv, xss, thermal, dt_s, n (one step: a block ends
+    # on its last step), ys, w_axes, kicks, c_diag, kt_j, m_kg, negligible, peak_points
+    block_args = (
+        x, i1, np.ones(1), x - 1.0, m2[None], m2[None], x.copy(), np.zeros((1, 2), np.bool_),
+        1e-3, 1, np.zeros((0, 0)), f2, no_kicks, f2, 1.0, 1.0, 1e-6, 64,
+    )  # fmt: skip
+    return {
+        "_stepping.plan_tones": lambda: k["_stepping.plan_tones"](
+            np.eye(2), np.eye(2), 1.0, np.ones(1), x.copy()
+        ),
+        "_stepping.evolve_block": lambda: k["_stepping.evolve_block"](*block_args),
+        "_stepping.baseband_lines": lambda: k["_stepping.baseband_lines"](
+            pv,
+            c1,
+            i1,
+            i1,
+            f2,
+            np.zeros(2, np.int64),
+            f2,
+            f2,
+            1.0,
+            1.0,
+            np.zeros((1, 2, 0), np.complex128),
+            np.zeros(0),
+        ),
+        "_stepping.port_peak": lambda: k["_stepping.port_peak"](pv, c1, i1, i1, f2, x, phasors),
+        "_stepping.sample_block": lambda: k["_stepping.sample_block"](
+            z2, 0.0, 1e-3, 1.0, 1.0, 0, 1.0
+        ),
+        "_stepping.point_stats": lambda: k["_stepping.point_stats"](f2, f2, f2),
     }
 
 
