@@ -42,6 +42,7 @@ __all__ = [
     "CurrentLine",
     "ElectrodeDrive",
     "GyroModel",
+    "LineGains",
     "LineSelection",
     "SteadyState",
     "Tone",
@@ -200,6 +201,10 @@ def unstable_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: flo
     return 0.5 * (lo + hi)
 
 
+#: A die's lines as ``(pv, base, fa, fb)`` (:meth:`GyroModel.line_gains`).
+LineGains = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
 class GyroModel:
     """Fast model of one die (stateless: the state lives in :class:`sim_backend.GyroDie`)."""
 
@@ -210,19 +215,38 @@ class GyroModel:
         self._select_cache: dict[tuple[object, ...], LineSelection | None] = {}
         self._table_cache: dict[tuple[object, ...], tuple[np.ndarray, ...] | None] = {}
         self._values_cache: dict[tuple[object, ...], tuple[np.ndarray, ...]] = {}
+        self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
+        self._gains_cache: dict[tuple[object, ...], LineGains | None] = {}
+        self._frames_cache: dict[tuple[object, ...], tuple[int, ...]] = {}
 
     # ---------------------------------------------------------------- statics
     def static_state(
         self, drives: Mapping[str, ElectrodeDrive], *, contact: bool = False
     ) -> tuple[dict[str, float], bool]:
-        """Static gap-closing deflection per electrode, and whether the die is past pull-in."""
+        """Static gap-closing deflection per electrode, and whether the die is past pull-in.
+
+        Cached per electrode ⟨V²⟩ and contact (an 80-step bisection per electrode: a sweep
+        asks at every point, with only the frequency changed); a fresh dict each call.
+        """
+        msqs = tuple(
+            d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0 for name in ELECTRODES
+        )
+        key = (msqs, contact)
+        hit = self._static_cache.get(key)
+        if hit is None:
+            if len(self._static_cache) > 256:
+                self._static_cache.clear()
+            hit = self._static_cache[key] = self._static_state(msqs, contact)
+        return dict(hit[0]), hit[1]
+
+    def _static_state(
+        self, msqs: tuple[float, ...], contact: bool
+    ) -> tuple[dict[str, float], bool]:
         p = self.params
         u: dict[str, float] = {}
         stuck = contact
-        for name in ELECTRODES:
+        for name, msq in zip(ELECTRODES, msqs, strict=True):
             e = p.electrode(name)
-            d = drives.get(name)
-            msq = d.mean_square_v2 if d is not None else 0.0
             if stuck:
                 u[name] = e.contact_m * (1.0 - CONTACT_GAP_FRACTION) if name == "bottom" else 0.0
                 continue
@@ -441,6 +465,14 @@ class GyroModel:
         not driven) is its own frame. Two oscillators set to one frequency stay apart: the
         die is not told their relative phase.
         """
+        key = tuple(
+            (name, d.osc, d.freq_hz > 0)
+            for name in ELECTRODES
+            if (d := drives.get(name)) is not None
+        )
+        hit = self._frames_cache.get(key)
+        if hit is not None:
+            return hit
         first: dict[tuple[int, int], int] = {}
         frames = []
         for ti, tone in enumerate(self.tones()):
@@ -449,7 +481,8 @@ class GyroModel:
                 frames.append(ti)
                 continue
             frames.append(first.setdefault((d.osc, tone.harmonic), ti))
-        return tuple(frames)
+        out = self._frames_cache[key] = tuple(frames)
+        return out
 
     def tone_force(
         self, tone: Tone, drives: Mapping[str, ElectrodeDrive], u_static: Mapping[str, float]
@@ -727,6 +760,56 @@ class GyroModel:
             self._table_cache.clear()
         self._table_cache[key] = out
         return out
+
+    def line_gains(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u_static: Mapping[str, float],
+        n_osc: int = 2,
+    ) -> LineGains | None:
+        """Every line of :meth:`_line_table` with its gain but for the frequency factor.
+
+        ``(pv, base, fa, fb)``: a line's gain is ``base · f_line`` with ``f_line = pv · f_osc``
+        (``j 2π · voltage line · multiplicity · capacitance coefficient``, as in
+        :meth:`select_lines`). Cached per structure, voltages and static gaps, whatever the
+        frequencies (a sweep's points share one); None without lines.
+        """
+        key = (
+            self._structure_key(drives),
+            tuple(
+                (name, d.vdc_v, d.vac_pk_v, d.phase_rad)
+                for name in ELECTRODES
+                if (d := drives.get(name)) is not None
+            ),
+            tuple(sorted(u_static.items())),
+            n_osc,
+        )
+        cache = self._gains_cache
+        if key in cache:
+            return cache[key]
+        tab = self._line_table(drives, n_osc)
+        out: LineGains | None = None
+        if tab is not None:
+            pv, kk, mult, order, elec, fa, fb = tab
+            caps = np.array(
+                [self.capacitance_coefficients(name, u_static[name]) for name in ELECTRODES]
+            )
+            volts = electrode_volts(drives)
+            base = 1j * 2 * math.pi * volts[elec, kk % 3] * mult * caps[elec, order]
+            out = (
+                np.ascontiguousarray(pv, dtype=np.int64),
+                np.ascontiguousarray(base, dtype=complex),
+                np.ascontiguousarray(fa, dtype=np.int64),
+                np.ascontiguousarray(fb, dtype=np.int64),
+            )
+        if len(cache) > 256:
+            cache.clear()
+        cache[key] = out
+        return out
+
+    def osc_freqs(self, drives: Mapping[str, ElectrodeDrive], n_osc: int) -> np.ndarray:
+        """The drives' oscillator frequencies (what the lines' frequencies are made of)."""
+        return self._osc_freqs(drives, n_osc)
 
     def line_values(
         self,

@@ -26,13 +26,15 @@ import numpy as np
 
 from sim_backend._gyro import (
     AXES,
+    ELECTRODES,
     ElectrodeDrive,
     GyroModel,
+    Tone,
     dominant_amplitudes,
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._stepping import evolve_tone
+from sim_backend._stepping import evolve_block, plan_tones
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -129,9 +131,59 @@ class _NoiseBuffer:
 #: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
 _NO_YS = np.zeros((0, 0))
 _NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
-_NO_KICK_SD = np.zeros((0, 2))
 
 _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tuple[int, ...]]
+
+
+class _Stacked:
+    """A plan's tones as the arrays :func:`evolve_block` takes (made once per plan)."""
+
+    def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
+        k = len(plan)
+        if arrays is not None:  # plan_tones' own stacks
+            self.lam, self.vec, self.vinv, self.xss = arrays
+            self.tone_idx = np.array([pl[0] for pl in plan], dtype=np.int64)
+            self.w_tone = np.array([pl[1] for pl in plan], dtype=float)
+            self.thermal = np.zeros((k, 2), dtype=np.bool_)
+            for j, pl in enumerate(plan):
+                for ai in pl[6]:
+                    self.thermal[j, ai] = True
+            self.n_thermal = int(self.thermal.sum())
+            self.forced = (np.abs(self.xss) > 0.0).any(axis=0)
+            return
+        self.tone_idx = np.array([pl[0] for pl in plan], dtype=np.int64)
+        self.w_tone = np.array([pl[1] for pl in plan], dtype=float)
+        self.lam = np.array([pl[2] for pl in plan], dtype=complex).reshape(k, 2)
+        self.vec = np.array([pl[3] for pl in plan], dtype=complex).reshape(k, 2, 2)
+        self.vinv = np.array([pl[4] for pl in plan], dtype=complex).reshape(k, 2, 2)
+        self.xss = np.array([pl[5] for pl in plan], dtype=complex).reshape(k, 2)
+        self.thermal = np.array(
+            [[ai in pl[6] for ai in range(2)] for pl in plan], dtype=np.bool_
+        ).reshape(k, 2)
+        self.n_thermal = int(self.thermal.sum())
+        self.forced = (np.abs(self.xss) > 0.0).any(axis=0) if k else np.zeros(2, dtype=bool)
+
+
+class _Plans(list[_TonePlan]):
+    """The tone plans of one configuration, with their stacked arrays (:class:`_Stacked`)."""
+
+    stacked: _Stacked | None = None
+
+
+def _stacked(plan: list[_TonePlan]) -> _Stacked:
+    """The stacked arrays of ``plan`` (kept on it when it is a :class:`_Plans`)."""
+    if isinstance(plan, _Plans):
+        if plan.stacked is None:
+            plan.stacked = _Stacked(plan)
+        return plan.stacked
+    return _Stacked(plan)
+
+
+def _msq_key(drives: Mapping[str, ElectrodeDrive]) -> tuple[float, ...]:
+    """⟨V²⟩ of each electrode: what the statics and the stiffness depend on."""
+    return tuple(
+        d.mean_square_v2 if (d := drives.get(name)) is not None else 0.0 for name in ELECTRODES
+    )
 
 
 class GyroDie:
@@ -178,6 +230,9 @@ class GyroDie:
         self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
+        self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
+        self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = None
 
     # ------------------------------------------------------------------ environment
     @property
@@ -211,34 +266,58 @@ class GyroDie:
         self.x[:] = 0.0
 
     # ------------------------------------------------------------------ evolution
+    def _consts(self) -> tuple[float, float, tuple[float, float]]:
+        """(shortest decay time, drive-mode damping stiffness m ω²/Q, the plan's spring
+        quanta per axis) of the present model."""
+        hit = self._model_consts
+        if hit is None or hit[0] is not self.model:
+            p = self.model.params
+            tau = min(m.q / (math.pi * m.f0_hz) for m in (p.drive, p.sense))
+            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
+            res = (
+                1e-5 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
+                1e-5 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
+            )
+            hit = self._model_consts = (self.model, (tau, damping, res))
+        return hit[1]
+
     def _plan(
-        self, drives: Mapping[str, ElectrodeDrive], u: Mapping[str, float]
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        a_now: tuple[float, float] | None = None,
     ) -> tuple[list[_TonePlan], np.ndarray]:
-        """Per-tone slow-flow eigensystems and steady states (cached per configuration)."""
+        """Per-tone slow-flow eigensystems and steady states (cached per configuration);
+        ``a_now``: the present motion's :func:`dominant_amplitudes` when known."""
         model = self.model
         # amplitude-dependent electrostatic spring from the present motion, quantised to
         # 1e-5 of the damping so that steady blocks reuse their eigensystems (1e-3 was a
         # 0.0005-linewidth step of the mode, 11 mHz on cantilever-1: match-modes' phase
         # split, which resolves 0.1 mHz, read it as a 3-8 mHz offset; decisions.md)
-        dk = model.amplitude_springs(
-            drives, u, dominant_amplitudes(self.x, model.phasor_frames(drives))
-        )
-        p = model.params
-        res = [
-            1e-5 * p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q,
-            1e-5 * p.mass_kg * p.sense.omega0_rad_s**2 / p.sense.q,
-        ]
+        if a_now is None:
+            a_now = dominant_amplitudes(self.x, model.phasor_frames(drives))
+        dk = model.amplitude_springs(drives, u, a_now)
+        res = self._consts()[2]
         dk_q = tuple(round(d / r) for d, r in zip(dk, res, strict=True))
         key = (tuple(sorted(drives.items())), self.rate_dps, self.temp_c, id(self.model), dk_q)
         hit = self._plans.get(key)
         if hit is not None:
             return hit
         dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
-        K, C, G = model.matrices(drives, u, self.rate_dps, amplitude_springs=dk_used)
+        # K, C, G do not depend on the frequencies: one set per voltage, rate and spring
+        mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
+        mats = self._mats.get(mkey)
+        if mats is None:
+            if len(self._mats) > 64:
+                self._mats.clear()
+            mats = self._mats[mkey] = model.matrices(
+                drives, u, self.rate_dps, amplitude_springs=dk_used
+            )
+        K, C, G = mats
         p = model.params
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
-        plan: list[_TonePlan] = []
+        plan: list[_TonePlan] = _Plans()
         driven = [
             (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
             for ti, tone in enumerate(self.tones)
@@ -255,30 +334,47 @@ class GyroDie:
                 ):
                     nearest[ai] = (off, ti)
         if driven:
-            # every tone's 2x2 system in one stacked LAPACK call each (solve, eig, inv): the
-            # per-call overhead of four small calls per tone was most of a sweep point's plan
+            # every tone's 2x2 system in one compiled call (the stacked solve, eig and inv it
+            # replaced, same normalisation and order: tests/sim_backend/test_stepping.py)
             w_all = np.array([w for _, _, w in driven])
-            # D(ω) = K − ω² M + j ω (C + G) of every tone at once (GyroModel.dynamic_matrix)
-            dyn = (
-                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
-                + 1j * w_all[:, None, None] * (C + G)[None]
-            )  # fmt: skip
-            force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
-            xss_all = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
-            # Λ = −(2 j ω M)⁻¹ D(ω), as GyroModel.slow_flow
-            lam_all, vec_all = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
-            vinv_all = np.linalg.inv(vec_all)
-            # C-ordered rows: the compiled tone step takes them as they are
-            lam_all, vec_all = np.ascontiguousarray(lam_all), np.ascontiguousarray(vec_all)
-            vinv_all, xss_all = np.ascontiguousarray(vinv_all), np.ascontiguousarray(xss_all)
+            force = self._forces(drives, u, [tone for _, tone, _ in driven])
+            lam_all, vec_all, vinv_all, xss_all = plan_tones(K, C + G, model.m, w_all, force)
             for k, (ti, _, w) in enumerate(driven):
                 thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
                 plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
+            if isinstance(plan, _Plans):
+                plan.stacked = _Stacked(plan, (lam_all, vec_all, vinv_all, xss_all))
         out = (plan, np.diag(C).copy())
         if len(self._plans) > 64:
             self._plans.clear()
         self._plans[key] = out
         return out
+
+    def _forces(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        tones: list[Tone],
+    ) -> np.ndarray:
+        """Force coefficients (tones, 2) of ``tones`` (cached: they do not depend on the
+        frequencies, only on the voltages, phases and static gaps)."""
+        key = (
+            self.model,
+            tuple(
+                (d.vdc_v, d.vac_pk_v, d.phase_rad) if (d := drives.get(n)) is not None else None
+                for n in ELECTRODES
+            ),
+            tuple(u.get(n, 0.0) for n in ELECTRODES),
+            tuple(tones),
+        )
+        hit = self._force_cache.get(key)
+        if hit is None:
+            if len(self._force_cache) > 64:
+                self._force_cache.clear()
+            hit = self._force_cache[key] = np.array(
+                [self.model.tone_force(tone, drives, u) for tone in tones]
+            )
+        return hit
 
     def evolve(
         self,
@@ -298,22 +394,19 @@ class GyroDie:
         planned = None
         if not stuck and not self.contact and n > 1:
             # judge by the larger of the present motion and where the drive takes it
-            planned = self._plan(drives, u)
-            plan = planned[0]
             frames = model.phasor_frames(drives)
-            xss_plan = np.array([pl[5] for pl in plan])
+            a_now = dominant_amplitudes(self.x, frames)
+            planned = self._plan(drives, u, a_now)
+            st = _stacked(planned[0])
             a_ss = (
-                dominant_amplitudes(xss_plan, [frames[pl[0]] for pl in plan])
-                if plan
+                dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx])
+                if st.tone_idx.size
                 else (0.0, 0.0)
             )
-            a_now = dominant_amplitudes(self.x, frames)
             amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
             dk = model.amplitude_springs(drives, u, amp)
-            p = model.params
-            tau = min(m.q / (math.pi * m.f0_hz) for m in (p.drive, p.sense))
+            tau, damping, _ = self._consts()
             piece = max(1, int(0.25 * tau / dt_s))
-            damping = p.mass_kg * p.drive.omega0_rad_s**2 / p.drive.q
             if n > piece and max(abs(dk[0]), abs(dk[1])) > 1e-3 * damping:
                 parts = [
                     self._evolve(dt_s, min(piece, n - i), drives, rng) for i in range(0, n, piece)
@@ -336,67 +429,40 @@ class GyroDie:
         u, stuck = statics or model.static_state(drives, contact=self.contact)
         if stuck and not self.contact:
             self.stick("static pull-in: no equilibrium under the applied voltage")
-        traj = np.zeros((len(self.tones), 2, n), dtype=complex)
         if self.contact:
             self._advance_noise(n, dt_s)
-            return traj, u
+            return np.zeros((len(self.tones), 2, n), dtype=complex), u
+        if self.x.dtype != np.complex128 or not self.x.flags.c_contiguous:
+            self.x = np.ascontiguousarray(self.x, dtype=np.complex128)  # stepped in place
         plan, c_diag = planned if planned is not None else self._plan(drives, u)
-        fine_peak = np.zeros((len(self.tones), 2))
         # an axis with no driven motion (only its thermal jitter) cannot show its frequency
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
-        xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
-        x_abs = np.abs(self.x)
-        forced = np.asarray((xss_abs > 0.0).any(axis=0))
-        x_peak = x_abs.max(axis=0, initial=0.0)
+        st = _stacked(plan)
+        x_peak = np.abs(self.x).max(axis=0)
         moving = tuple(
-            bool(forced[ai])
+            bool(st.forced[ai])
             or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
             for ai in range(2)
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
-        m = model.m
-        t_end = dt_s * n
         ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
-        p = model.params
-        w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
-        scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
-        xss_tone = xss_abs.max(axis=1, initial=0.0)
-        x_tone = x_abs.max(axis=1, initial=0.0)
-        for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
-            if (
-                not thermal_axes
-                and float(xss_tone[k]) <= NEGLIGIBLE * scale
-                and float(x_tone[ti]) <= NEGLIGIBLE * scale
-            ):
-                # an (almost) unforced tone at (almost) rest: below 1 ppm of the motion, it
-                # cannot show in any current; it is set to its steady state
-                self.x[ti] = xss
-                traj[ti] = xss[:, None]
-                continue
-            kicks = _NO_KICKS
-            kick_sd = _NO_KICK_SD
-            if self.thermomechanical and rng is not None and thermal_axes:
-                gam = np.maximum(-lam.real, 1e-12)
-                sds, draws = [], []
-                for ai in thermal_axes:  # the draws in the order the stepper always took them
-                    intensity = kt * c_diag[ai] / (2 * w * w * m * m)
-                    weight = np.abs(vinv[:, ai]) ** 2
-                    var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
-                    sds.append(np.sqrt(var / 2))
-                    draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
-                kicks, kick_sd = np.array(draws), np.array(sds)
-            traj[ti] = evolve_tone(
-                self.x[ti], xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd
+        kicks = _NO_KICKS
+        if self.thermomechanical and rng is not None and st.n_thermal:
+            # the draws the stepper always took, tone by tone, axis by axis: one call (a
+            # Generator's normals in one call are those of the calls in sequence)
+            kicks = np.ascontiguousarray(
+                rng.standard_normal((st.n_thermal, 2, n, 2)).view(np.complex128)[..., 0]
             )
-            if n < PEAK_CHECK_POINTS:
-                # a ring-up overshoot may peak between sparse grid points: look closer
-                y0 = vinv @ (self.x[ti] - xss)
-                t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
-                fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
-                fine_peak[ti] = np.abs(fine).max(axis=1)
-            self.x[ti] = traj[ti, :, -1]
-        peak = self._peak_motion(traj, u, fine_peak, drives)
+        p = model.params
+        # every planned tone in one compiled call (the numpy loop it replaced:
+        # tests/sim_backend/test_stepping.py)
+        traj, fine_peak, amps = evolve_block(
+            self.x, st.tone_idx, st.w_tone, st.lam, st.vec, st.vinv, st.xss, st.thermal,
+            dt_s, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]), kicks,
+            c_diag, kt, model.m, NEGLIGIBLE, PEAK_CHECK_POINTS,
+        )  # fmt: skip
+        peak = self._peak_motion(amps, u, fine_peak, drives)
         for name, frac in peak.items():
             if frac >= 1.0:
                 self.stick(f"{name} electrode: motion crossed the unstable equilibrium")
@@ -407,7 +473,7 @@ class GyroDie:
 
     def _peak_motion(
         self,
-        traj: np.ndarray,
+        amps: np.ndarray,
         u: Mapping[str, float],
         fine_peak: np.ndarray,
         drives: Mapping[str, ElectrodeDrive],
@@ -415,16 +481,12 @@ class GyroDie:
         """Largest (static + dynamic) deflection towards each electrode, as a fraction of
         the distance to the unstable equilibrium (the gap without voltage): >= 1 snaps.
 
+        ``amps``: per axis the largest ``2 Σ |X|`` of the block (every 4th point: the
+        envelope moves on the mechanical time scale, which the grid over-resolves);
         ``fine_peak`` holds per-tone envelope peaks found between grid points (short blocks).
         """
         out: dict[str, float] = {}
         p = self.model.params
-        # every 4th point: the envelope moves on the mechanical time scale, which the grid
-        # over-resolves; fine_peak covers short blocks (both axes in one reduction)
-        if traj.shape[2]:
-            amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
-        else:
-            amps = np.zeros(2)
         fine = 2.0 * fine_peak.sum(axis=0)
         for name in ("bottom", "side"):
             e = p.electrode(name)

@@ -9,21 +9,24 @@ of each quadrature has variance ``S_v × ENBW(order, tc)``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import gamma as gamma_fn
 
-from sim_backend._stepping import rc_cascade
+from sim_backend._stepping import rc_cascade, sample_block
 
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
 
+@functools.lru_cache(maxsize=256)
 def enbw_hz(order: int, tc_s: float) -> float:
     """Noise-equivalent bandwidth (one-sided) of ``order`` cascaded RC low-passes.
 
-    ENBW = Γ(n − ½) / (4 √π Γ(n) tc); n = 1 gives 1/(4 tc).
+    ENBW = Γ(n − ½) / (4 √π Γ(n) tc); n = 1 gives 1/(4 tc). Cached (the sweeper and the
+    PLL ask at every point and step).
     """
     n = int(order)
     return float(gamma_fn(n - 0.5) / (4.0 * math.sqrt(math.pi) * gamma_fn(n) * tc_s))
@@ -36,9 +39,14 @@ def tc_for_enbw_s(order: int, bandwidth_hz: float) -> float:
 
 @dataclass
 class SampleBuffer:
-    """Demodulator samples collected for one listener (a subscription or the sweeper)."""
+    """Demodulator samples collected for one listener (a subscription or the sweeper).
+
+    ``fields``: the sample fields this listener reads (None: all of a sample's); a chunk
+    keeps only those (the sweeper's record uses four of nine).
+    """
 
     chunks: list[dict[str, np.ndarray]] = field(default_factory=list)
+    fields: tuple[str, ...] | None = None
 
     def add(self, chunk: dict[str, np.ndarray]) -> None:
         """Append a chunk (all arrays the same length)."""
@@ -122,27 +130,31 @@ class DemodEngine:
             first = max(self.next_sample_t, t0_s + dt_s)
             n_s = math.floor((t_end - first) / period + 1e-9) + 1 if first <= t_end else 0
             if n_s > 0:
-                ts = first + period * np.arange(n_s)
-                idx = np.clip(np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1, 0, y.size - 1)
-                zs = y[idx]
                 f_arr = np.asarray(freq_hz, dtype=float)
-                freqs = f_arr[idx] if f_arr.ndim else np.full(n_s, float(f_arr))
-                chunk = {
-                    "timestamp": np.round(ts * clockbase_hz).astype(np.uint64),
-                    "x": np.ascontiguousarray(zs.real),
-                    "y": np.ascontiguousarray(zs.imag),
-                    "frequency": freqs,
-                    "phase": np.angle(zs),
-                    "dio": np.zeros(n_s, dtype=np.uint32),
-                    "trigger": np.zeros(n_s, dtype=np.uint32),
-                    "auxin0": np.zeros(n_s),
-                    "auxin1": np.zeros(n_s),
-                }
+                if f_arr.ndim:  # a moving reference (a PLL): the samples' own frequencies
+                    ts = first + period * np.arange(n_s)
+                    idx = np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1
+                    freqs = f_arr[np.clip(idx, 0, y.size - 1)]
+                else:
+                    freqs = np.full(n_s, float(f_arr))
+                # times, grid indices and timestamps in one compiled pass
+                ticks, xs, ys, last_t = sample_block(
+                    y, t0_s, dt_s, first, period, n_s, clockbase_hz
+                )
+                chunk = {"timestamp": ticks, "x": xs, "y": ys, "frequency": freqs}
+                bufs = list(self.listeners.values())
+                if any(b.fields is None or not set(b.fields) <= set(chunk) for b in bufs):
+                    chunk["phase"] = np.arctan2(ys, xs)
+                    chunk["dio"] = np.zeros(n_s, dtype=np.uint32)
+                    chunk["trigger"] = np.zeros(n_s, dtype=np.uint32)
+                    chunk["auxin0"] = np.zeros(n_s)
+                    chunk["auxin1"] = np.zeros(n_s)
                 # the first listener takes the fresh chunk, any other its own copy (a copy per
-                # listener was a tenth of a sweep point's cost)
-                for i, buf in enumerate(self.listeners.values()):
-                    buf.add(chunk if i == 0 else {k: v.copy() for k, v in chunk.items()})
-                self.next_sample_t = float(ts[-1] + period)
+                # listener was a tenth of a sweep point's cost); each keeps its fields
+                for i, buf in enumerate(bufs):
+                    keys = chunk.keys() if buf.fields is None else buf.fields
+                    buf.add({k: chunk[k] if i == 0 else chunk[k].copy() for k in keys})
+                self.next_sample_t = float(last_t + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz
             self.next_sample_t += period * math.ceil((t_end - self.next_sample_t) / period)

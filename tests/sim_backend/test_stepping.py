@@ -9,6 +9,7 @@ Each is checked here against the formula it replaced, written out in numpy.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -156,3 +157,358 @@ def test_skips_of_an_axis_at_rest_are_gathered_until_it_samples() -> None:
     assert len(gen.skips) == 1  # one skip of the whole gap before the first sample
     assert gen.skips[0] == pytest.approx(5.0 - 1e-3, abs=2e-3)
     assert buf.t_s == pytest.approx(5.002)
+
+
+def test_plan_tones_is_the_stacked_lapack_plan() -> None:
+    """The compiled 2x2 set-up against the stacked solve/eig/inv it replaced (issue 19,
+    engineer pointkernel): same eigenvalue order and eigenvector normalisation (so the thermal
+    kicks keep their modal coordinates and draws), on both dies, with rate, two electrodes,
+    both harmonics and matched circular drives."""
+    from sim_backend._stepping import plan_tones
+
+    rng = np.random.default_rng(0)
+    bench = SimBench(["cantilever-1", "crab-leg-2"], seed=3)
+    checked = 0
+    for dev in ("cantilever-1", "crab-leg-2"):
+        die = bench.dies[dev]
+        model = die.model
+        f0 = model.params.drive.f0_hz
+        for _ in range(40):
+            rate = float(rng.choice([0.0, 100.0, -1500.0]))
+            vac = float(rng.choice([0.01, 0.5, 2.0]))
+            f = f0 * (0.5 if rng.random() < 0.3 else 1.0) * (1 + 0.02 * rng.standard_normal())
+            drives = {"bottom": ElectrodeDrive(vdc_v=float(rng.choice([0.0, 3.0])), vac_pk_v=vac,
+                                               freq_hz=f, osc=0)}  # fmt: skip
+            if rng.random() < 0.5:
+                drives["side"] = ElectrodeDrive(
+                    vdc_v=1.0, vac_pk_v=vac, freq_hz=f, osc=0, phase_rad=math.pi / 2
+                )
+            u, _ = model.static_state(drives)
+            K, C, G = model.matrices(drives, u, rate)
+            tones = [t for t in die.tones if t.electrode in drives]
+            w_all = np.array(
+                [2 * math.pi * t.harmonic * drives[t.electrode].freq_hz for t in tones]
+            )
+            force = np.array([model.tone_force(t, drives, u) for t in tones])
+            dyn = (
+                K[None] - (w_all**2 * model.m)[:, None, None] * np.eye(2)[None]
+                + 1j * w_all[:, None, None] * (C + G)[None]
+            )  # fmt: skip
+            xss_ref = np.linalg.solve(dyn, force[:, :, None])[:, :, 0]
+            lam_ref, vec_ref = np.linalg.eig(-dyn / (2j * w_all * model.m)[:, None, None])
+            vinv_ref = np.linalg.inv(vec_ref)
+            lam, vec, vinv, xss = plan_tones(K, C + G, model.m, w_all, force)
+            for k in range(w_all.size):
+                scale = float(np.abs(lam_ref[k]).max())
+                np.testing.assert_allclose(lam[k], lam_ref[k], rtol=1e-9, atol=1e-9 * scale)
+                np.testing.assert_allclose(vec[k], vec_ref[k], rtol=1e-8, atol=1e-8)
+                np.testing.assert_allclose(vinv[k], vinv_ref[k], rtol=1e-8, atol=1e-8)
+                np.testing.assert_allclose(
+                    xss[k], xss_ref[k], rtol=1e-10, atol=1e-12 * float(np.abs(xss_ref[k]).max())
+                )
+                checked += 1
+    assert checked > 100
+
+
+def _baseband_by_selection(
+    model: object, drives: dict, u: dict, ref: tuple, w_osc: tuple, phase0: np.ndarray,
+    tc: float, dt: float, x: np.ndarray, t_rel: np.ndarray,
+) -> np.ndarray:  # fmt: skip
+    """SimHF2LI._baseband's sum as it was (select_lines + evaluate + rotation), per die."""
+    sel = model.select_lines(drives, u, ref, w_osc, tc, dt, 2)  # type: ignore[attr-defined]
+    if sel is None:
+        return np.zeros(t_rel.size, dtype=complex)
+    vals = sel.evaluate(x)
+    total = vals[sel.static].sum(axis=0)
+    if sel.rotating.size:
+        rot = np.exp(1j * ((sel.dvec @ phase0)[:, None] + sel.dw[:, None] * t_rel[None, :]))
+        total = total + (vals[sel.rotating] * rot).sum(axis=0)
+    return np.asarray(total)
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_baseband_lines_is_the_line_selection(dev: str) -> None:
+    """The compiled per-demodulator line sum against select_lines + LineSelection.evaluate:
+    1w and 3w references, two electrodes on one or two oscillators, lines near the
+    reference that rotate, random envelopes."""
+    from sim_backend._stepping import baseband_lines
+
+    rng = np.random.default_rng(5)
+    model = SimBench([dev], seed=1).dies[dev].model
+    f0 = model.params.drive.f0_hz
+    cases = [
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.1, freq_hz=f0, osc=0)}, (1, 0)),
+        ({"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0)}, (3, 0)),
+        ({"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0),
+          "side": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0, phase_rad=math.pi / 4)},
+         (3, 0)),
+        ({"bottom": ElectrodeDrive(vdc_v=2.0, vac_pk_v=0.1, freq_hz=f0, osc=0),
+          "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=0.1, freq_hz=f0 + 3.0, osc=1)}, (1, 0)),
+    ]  # fmt: skip
+    n, dt, tc = 200, 0.5e-3, 2e-3
+    t_rel = dt * np.arange(1, n + 1)
+    for drives, ref in cases:
+        u, _ = model.static_state(drives)
+        w_osc = (
+            2 * math.pi * f0 * 0.5 if ref[0] == 3 else 2 * math.pi * f0,
+            2 * math.pi * (f0 + 3.0),
+        )
+        phase0 = np.array([0.3, 1.7])
+        x = 1e-8 * (rng.standard_normal((4, 2, n)) + 1j * rng.standard_normal((4, 2, n)))
+        ref_out = _baseband_by_selection(model, drives, u, ref, w_osc, phase0, tc, dt, x, t_rel)
+        gains = model.line_gains(drives, u, 2)
+        assert gains is not None
+        out = baseband_lines(
+            *gains, model.osc_freqs(drives, 2), np.array(ref), np.array(w_osc), phase0, tc, dt,
+            x, t_rel,
+        )  # fmt: skip
+        assert np.abs(ref_out).max() > 0
+        np.testing.assert_allclose(out, ref_out, rtol=1e-10, atol=1e-12 * np.abs(ref_out).max())
+
+
+PHASORS = np.exp(1j * np.arange(16)[:, None] * np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False))
+
+
+def _waveform_peak_numpy(vectors: np.ndarray, coefs: np.ndarray) -> float:
+    """Peak of the port current ``Σ 2 Re(c_k e^{j p_k·θ})`` (``vectors`` (L, n_osc) the
+    lines' phase vectors): on one oscillator the waveform is periodic in its phase and its
+    peak is read off 720 phases of a period (the lines' phases matter: feedthrough at f and
+    the 3ω line do not peak together); lines on two oscillators drift through every relative
+    phase, so the peak is the sum of the magnitudes."""
+    coefs = np.asarray(coefs, dtype=complex).reshape(-1)
+    if coefs.size == 0:
+        return 0.0
+    used = np.flatnonzero(np.any(vectors != 0, axis=0))
+    if used.size > 1:
+        return 2.0 * float(np.sum(np.abs(coefs)))
+    harm = vectors[:, used[0]].astype(np.int64) if used.size else np.zeros(coefs.size, np.int64)
+    # lines at one harmonic add before the waveform is formed (a handful of harmonics)
+    h_max = int(np.abs(harm).max(initial=0))
+    if h_max >= PHASORS.shape[0]:
+        phase = np.linspace(0.0, 2.0 * np.pi, 720, endpoint=False)
+        wave = 2.0 * np.real(coefs[:, None] * np.exp(1j * harm[:, None] * phase[None, :]))
+        return float(np.max(np.abs(wave.sum(axis=0))))
+    per_h = np.bincount(harm + h_max, coefs.real, 2 * h_max + 1) + 1j * np.bincount(
+        harm + h_max, coefs.imag, 2 * h_max + 1
+    )
+    hs = np.arange(-h_max, h_max + 1)
+    rows = PHASORS[np.abs(hs)]
+    # Re(c e^{jhφ}) for h < 0 is Re(c conj(e^{j|h|φ})); summed without BLAS (a 13 x 720
+    # complex matmul went to a threaded BLAS call, milliseconds on a loaded machine)
+    sign = np.where(hs >= 0, 1.0, -1.0)[:, None]
+    wave = 2.0 * (per_h.real[:, None] * rows.real - per_h.imag[:, None] * rows.imag * sign)
+    wave = wave.sum(axis=0)
+    return float(np.max(np.abs(wave)))
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_port_peak_is_line_values_and_the_numpy_waveform_peak(dev: str) -> None:
+    """The compiled input peak against GyroModel.line_values + the numpy waveform peak it
+    replaced (SimHF2LI's `_waveform_peak` before issue 19's pointkernel): one oscillator
+    (1w and 3w drives, two electrodes), two oscillators (sum of magnitudes)."""
+    from sim_backend._stepping import port_peak
+
+    rng = np.random.default_rng(9)
+    model = SimBench([dev], seed=1).dies[dev].model
+    f0 = model.params.drive.f0_hz
+    cases = [
+        {"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.1, freq_hz=f0, osc=0)},
+        {"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0)},
+        {"bottom": ElectrodeDrive(vac_pk_v=2.0, freq_hz=f0 / 2, osc=0),
+         "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=2.0, freq_hz=f0 / 2, osc=0, phase_rad=0.7)},
+        {"bottom": ElectrodeDrive(vdc_v=2.0, vac_pk_v=0.1, freq_hz=f0, osc=0),
+         "side": ElectrodeDrive(vdc_v=1.0, vac_pk_v=0.1, freq_hz=f0 + 3.0, osc=1)},
+    ]  # fmt: skip
+    for drives in cases:
+        u, _ = model.static_state(drives)
+        for scale in (0.0, 1e-9, 1e-7):
+            x = scale * (rng.standard_normal((4, 2)) + 1j * rng.standard_normal((4, 2)))
+            ref = _waveform_peak_numpy(*model.line_values(drives, u, x, 2))
+            gains = model.line_gains(drives, u, 2)
+            assert gains is not None
+            pv, base, fa, fb = gains
+            out = port_peak(pv, base, fa, fb, model.osc_freqs(drives, 2), x, PHASORS)
+            assert ref > 0
+            assert out == pytest.approx(ref, rel=1e-12)
+
+
+def _evolve_numpy(
+    die: Any, dt_s: float, n: int, drives: dict, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """GyroDie._evolve's tone loop as it was before evolve_block (issue 19, pointkernel)."""
+    from sim_backend._gyro import AXES
+    from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+    from sim_backend._gyrodie import NEGLIGIBLE, PEAK_CHECK_POINTS
+
+    self = die
+    model = self.model
+    u, _ = model.static_state(drives)
+    traj: np.ndarray = np.zeros((len(self.tones), 2, n), dtype=complex)
+    plan, c_diag = self._plan(drives, u)
+    fine_peak = np.zeros((len(self.tones), 2))
+    kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
+    xss_abs = np.abs(np.array([pl[5] for pl in plan])) if plan else np.zeros((0, 2))
+    x_abs = np.abs(self.x)
+    forced = np.asarray((xss_abs > 0.0).any(axis=0))
+    x_peak = x_abs.max(axis=0, initial=0.0)
+    moving = tuple(
+        bool(forced[ai])
+        or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
+        for ai in range(2)
+    )
+    ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))
+    m = model.m
+    t_end = dt_s * n
+    ys_in = np.zeros((0, 0)) if ys is None else np.ascontiguousarray(ys)
+    p = model.params
+    w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+    scale = max(float(xss_abs.max(initial=0.0)), float(x_peak.max(initial=0.0)))
+    xss_tone = xss_abs.max(axis=1, initial=0.0)
+    x_tone = x_abs.max(axis=1, initial=0.0)
+    for k, (ti, w, lam, vec, vinv, xss, thermal_axes) in enumerate(plan):
+        if (
+            not thermal_axes
+            and float(xss_tone[k]) <= NEGLIGIBLE * scale
+            and float(x_tone[ti]) <= NEGLIGIBLE * scale
+        ):
+            self.x[ti] = xss
+            traj[ti] = xss[:, None]
+            continue
+        kicks, kick_sd = np.zeros((0, 2, 0), dtype=complex), np.zeros((0, 2))
+        if thermal_axes:
+            gam = np.maximum(-lam.real, 1e-12)
+            sds, draws = [], []
+            for ai in thermal_axes:
+                intensity = kt * c_diag[ai] / (2 * w * w * m * m)
+                weight = np.abs(vinv[:, ai]) ** 2
+                var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
+                sds.append(np.sqrt(var / 2))
+                draws.append(rng.standard_normal((2, n, 2)).view(np.complex128)[..., 0])
+            kicks, kick_sd = np.array(draws), np.array(sds)
+        x0 = self.x[ti]
+        traj[ti] = evolve_tone(x0, xss, lam, vec, vinv, dt_s, n, ys_in, w_axes, kicks, kick_sd)
+        if n < PEAK_CHECK_POINTS:
+            y0 = vinv @ (x0 - xss)
+            t_fine = np.linspace(0.0, t_end, PEAK_CHECK_POINTS)
+            fine = xss[:, None] + vec @ (y0[:, None] * np.exp(lam[:, None] * t_fine[None, :]))
+            fine_peak[ti] = np.abs(fine).max(axis=1)
+        self.x[ti] = traj[ti, :, -1]
+    amps = (2.0 * np.abs(traj[:, :, ::4]).sum(axis=0)).max(axis=1)
+    return traj, fine_peak, amps
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_evolve_block_is_the_numpy_tone_loop(dev: str) -> None:
+    """A die's blocks through evolve_block against the numpy loop it replaced, same seeds:
+    ring-up from rest, thermal kicks on the tone nearest each resonance, frequency noise,
+    an unforced tone (set to its steady state), short blocks with their between-grid peaks;
+    the same draws in the same order, so the trajectories agree to rounding."""
+    from sim_backend._gyrodie import _stacked
+    from sim_backend._stepping import evolve_block
+
+    new = SimBench([dev], seed=11)
+    old = SimBench([dev], seed=11)
+    die_new, die_old = new.dies[dev], old.dies[dev]
+    f0 = die_new.model.params.drive.f0_hz
+    rng_new, rng_old = np.random.default_rng(4), np.random.default_rng(4)
+    blocks = [
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.05, freq_hz=f0 * 1.0002, osc=0)}, 300),
+        ({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.05, freq_hz=f0 * 1.0002, osc=0)}, 20),
+        ({"bottom": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0),
+          "side": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0, phase_rad=0.5)}, 200),
+        ({"bottom": ElectrodeDrive(vac_pk_v=1.0, freq_hz=f0 / 2, osc=0)}, 40),
+    ]  # fmt: skip
+    dt = 0.5e-3
+    for drives, n in blocks:
+        ref_traj, ref_fine, ref_amps = _evolve_numpy(die_old, dt, n, drives, rng_old)
+        u, _ = die_new.model.static_state(drives)
+        plan, c_diag = die_new._plan(drives, u)
+        st = _stacked(plan)
+        kt = 1.380649e-23 * (die_new.temp_c + 273.15)
+        x_peak = np.abs(die_new.x).max(axis=0)
+        moving = tuple(
+            bool(st.forced[ai])
+            or float(x_peak[ai])
+            > 100.0 * math.sqrt(kt / die_new.model.params.stiffness_n_per_m(("z", "x")[ai]))
+            for ai in range(2)
+        )
+        ys = die_new._advance_noise(n, dt, (moving[0], moving[1]))
+        ys_in = np.zeros((0, 0)) if ys is None else np.ascontiguousarray(ys)
+        kicks = rng_new.standard_normal((st.n_thermal, 2, n, 2)).view(np.complex128)[..., 0]
+        p = die_new.model.params
+        traj, fine, amps = evolve_block(
+            die_new.x, st.tone_idx, st.w_tone, st.lam, st.vec, st.vinv, st.xss, st.thermal,
+            dt, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]),
+            np.ascontiguousarray(kicks), c_diag, kt, die_new.model.m, 1e-6, 64,
+        )  # fmt: skip
+        assert st.n_thermal >= 1
+        scale = float(np.abs(ref_traj).max())
+        assert scale > 0
+        np.testing.assert_allclose(traj, ref_traj, rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(fine, ref_fine, rtol=1e-9, atol=1e-12 * scale)
+        np.testing.assert_allclose(amps, ref_amps, rtol=1e-9)
+        np.testing.assert_allclose(die_new.x, die_old.x, rtol=1e-9, atol=1e-12 * scale)
+
+
+def test_sample_block_and_point_stats_are_the_numpy_sampling_and_record() -> None:
+    """The demodulator's sampling (times, grid indices, timestamps) and the sweeper's
+    per-point means and deviations against the numpy code they replaced."""
+    from sim_backend._stepping import point_stats, sample_block
+
+    rng = np.random.default_rng(2)
+    y = rng.standard_normal(400) + 1j * rng.standard_normal(400)
+    t0, dt, period, cb = 12.345678, 0.5e-3 * 0.9999, 1.0 / 1800.0, 210e6
+    first = t0 + 0.7 * dt
+    n_s = math.floor((t0 + dt * y.size - first) / period + 1e-9) + 1
+    ts = first + period * np.arange(n_s)
+    idx = np.clip(np.floor((ts - t0) / dt + 1e-9).astype(int) - 1, 0, y.size - 1)
+    ticks, xs, ys, last = sample_block(y, t0, dt, first, period, n_s, cb)
+    np.testing.assert_array_equal(ticks, np.round(ts * cb).astype(np.uint64))
+    np.testing.assert_array_equal(xs, y[idx].real)
+    np.testing.assert_array_equal(ys, y[idx].imag)
+    assert last == ts[-1]
+    x, yy, f = xs[:57], ys[:57], 40e3 + 1e-3 * rng.standard_normal(57)
+    stack = np.stack((x, yy, np.hypot(x, yy), np.arctan2(yy, x), f))
+    mean = stack.mean(axis=1)
+    std = np.sqrt(np.mean(np.abs(stack - mean[:, None]) ** 2, axis=1))
+    out = point_stats(x, yy, f)
+    np.testing.assert_allclose(out[:5], mean, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(out[5:], std, rtol=1e-9)
+
+
+def test_the_frequency_free_caches_follow_voltages_and_settings() -> None:
+    """What the open-loop path now caches per voltage (statics, stiffness, forces, line
+    gains) and per grid (the drives) gives what a fresh computation gives, also after the
+    voltages change between calls, and a set between advances is seen."""
+    bench = SimBench(["cantilever-1"], seed=2)
+    die = bench.dies["cantilever-1"]
+    model = die.model
+    f0 = model.params.drive.f0_hz
+    for vdc, f in ((3.0, f0), (1.0, f0 * 1.001), (3.0, f0 * 0.999), (0.0, f0 / 2)):
+        drives = {"bottom": ElectrodeDrive(vdc_v=vdc, vac_pk_v=0.5, freq_hz=f, osc=0)}
+        u, stuck = model.static_state(drives)
+        assert (u, stuck) == model._static_state((drives["bottom"].mean_square_v2, 0.0), False)
+        u["bottom"] = -1.0  # a caller's copy: the cache is not touched
+        u, _ = model.static_state(drives)
+        assert u["bottom"] > 0.0
+        plan, _ = die._plan(drives, u)
+        K, C, G = model.matrices(drives, u, die.rate_dps)
+        for ti, w, _lam, _vec, _vinv, xss, _th in plan:
+            tone = die.tones[ti]
+            ref = np.linalg.solve(
+                model.dynamic_matrix(w, K, C, G), model.tone_force(tone, drives, u)
+            )
+            np.testing.assert_allclose(xss, ref, rtol=1e-12, atol=1e-30)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    hf2.set(f"sigouts/{o}/on", 1)
+    hf2.set(f"sigouts/{o}/enables/{hf2.mixer_channel(o)}", 1)
+    hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.01)
+    hf2.set("demods/0/enable", 1)
+    bench.clock.sleep(0.05)
+    hf2.advance()
+    before = hf2.die_drives(att)["bottom"].vac_pk_v
+    hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.02)
+    assert hf2._drives_memo is None  # held only inside a grid and an overload check
+    assert hf2.die_drives(att)["bottom"].vac_pk_v == pytest.approx(2 * before, rel=1e-12)
