@@ -127,9 +127,22 @@ class DemodEngine:
         t_end = t0_s + dt_s * y.size
         if emit and self.listeners and rate_hz > 0:
             period = 1.0 / rate_hz
-            first = max(self.next_sample_t, t0_s + dt_s)
+            # the samples stay on their lattice across blocks: a sample due between the
+            # block's start and its first grid time holds the previous block's last output
+            # (it was moved to the first grid time, stretching one interval per block by up
+            # to dt and shifting every later sample: 14 samples fewer per minute at 0.5 s
+            # polls); a stream that starts at the block or fell behind it restarts at its
+            # first grid time (samples are in (t0, t_end], as before)
+            first = self.next_sample_t
+            if first <= t0_s + 1e-12 or abs(self.last["t"] - t0_s) > 1e-9:
+                first = max(first, t0_s + dt_s)
             n_s = math.floor((t_end - first) / period + 1e-9) + 1 if first <= t_end else 0
             if n_s > 0:
+                ys_grid, t0_grid = y, t0_s
+                if first < t0_s + dt_s:  # hold the output at t0 (the previous block's last)
+                    held = complex(self.last["x"], self.last["y"])
+                    ys_grid = np.concatenate((np.array([held]), y))
+                    t0_grid = t0_s - dt_s
                 f_arr = np.asarray(freq_hz, dtype=float)
                 if f_arr.ndim:  # a moving reference (a PLL): the samples' own frequencies
                     ts = first + period * np.arange(n_s)
@@ -139,7 +152,7 @@ class DemodEngine:
                     freqs = np.full(n_s, float(f_arr))
                 # times, grid indices and timestamps in one compiled pass
                 ticks, xs, ys, last_t = sample_block(
-                    y, t0_s, dt_s, first, period, n_s, clockbase_hz
+                    ys_grid, t0_grid, dt_s, first, period, n_s, clockbase_hz
                 )
                 chunk = {"timestamp": ticks, "x": xs, "y": ys, "frequency": freqs}
                 bufs = list(self.listeners.values())
