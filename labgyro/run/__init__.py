@@ -59,6 +59,7 @@ from labgyro.run._nexus import (
     read_tree,
     read_value,
     results_json,
+    window_slices,
 )
 from labgyro.run._resume import Resume
 from labgyro.run._run import (
@@ -130,6 +131,7 @@ __all__ = [
     "threshold_suspender",
     "validate_h5",
     "validate_npz",
+    "window_slices",
     "write_tree",
     "write_value",
 ]

@@ -35,6 +35,7 @@ __all__ = [
     "read_tree",
     "read_value",
     "results_json",
+    "window_slices",
 ]
 
 
@@ -146,6 +147,10 @@ class RunFile:
     #: one dict per resume of the run (``/entry/resumes``): ``start_time``,
     #: ``time_offset_s``, ``previous_status`` ... (see :mod:`labgyro.run._append`)
     resumes: list[dict[str, Any]] = field(default_factory=list)
+    #: NXdata name -> how its columns were read when ``read_run(max_rows=...)`` read only
+    #: windows of a long group: ``rows`` (in the file), ``read`` (rows in :attr:`data`),
+    #: ``windows`` and ``window_rows`` (:func:`window_slices`); empty for a whole read
+    windowed: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
 def iso_time(epoch_s: float) -> str:
@@ -312,14 +317,31 @@ def _read_1d(ds: h5py.Dataset) -> np.ndarray:
     return np.asarray(ds[()])
 
 
+def _read_rows(ds: h5py.Dataset, rows: slice) -> np.ndarray:
+    if _is_string_ds(ds):
+        return np.asarray(ds.asstr()[rows], dtype=object)
+    return np.asarray(ds[rows])
+
+
 def _decode_list(value: Any) -> list[str]:
     if isinstance(value, str | bytes):
         value = [value]
     return [v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in np.ravel(value)]
 
 
-def read_run(path: str | Path) -> RunFile:
+def read_run(path: str | Path, *, max_rows: int | None = None) -> RunFile:
     """Read the run file at ``path``.
+
+    Parameters
+    ----------
+    path : str | Path
+        The run file.
+    max_rows : int, optional
+        Read at most about this many rows of an NXdata group (for display: a report of a
+        3 h zero-rate record): a longer group is read as evenly spaced windows of
+        consecutive rows (:func:`window_slices`), the same rows of every column, and
+        :attr:`RunFile.windowed` says how. None (the default) reads every row, as every
+        analysis needs.
 
     Raises
     ------
@@ -335,14 +357,14 @@ def read_run(path: str | Path) -> RunFile:
         raise FileNotFoundError(f"no run file at {path}")
     validate_h5(path)  # its checks before any data is read
     try:
-        return _read_run(path)
+        return _read_run(path, max_rows)
     except (KeyError, IndexError, TypeError, RuntimeError, OSError) as exc:
         if isinstance(exc, FileNotFoundError):
             raise
         raise InputFileError(f"{path}: cannot read it as a run file: {exc}") from None
 
 
-def _read_run(path: Path) -> RunFile:
+def _read_run(path: Path, max_rows: int | None = None) -> RunFile:
     with open_run_file(path) as f:
         entry = f.get("entry")
         if not isinstance(entry, h5py.Group):
@@ -380,20 +402,12 @@ def _read_run(path: Path) -> RunFile:
             run.safe_state = {k: str(read_value(v)) for k, v in safe.items()}
             if "all_safe" in safe.attrs:
                 run.all_safe = bool(safe.attrs["all_safe"])
+        windows: dict[str, list[slice]] = {}
         for name, grp in entry.items():
             if not isinstance(grp, h5py.Group) or _attr_str(grp, "NX_class") != "NXdata":
                 continue
-            columns: dict[str, np.ndarray] = {}
-            units: dict[str, str] = {}
-            for fname, ds in grp.items():
-                if isinstance(ds, h5py.Dataset) and ds.ndim == 1:
-                    columns[fname] = _read_1d(ds)
-                    units[fname] = _attr_str(ds, "units")
-            run.data[name] = columns
-            run.units[name] = units
-            run.signals[name] = _attr_str(grp, "signal")
-            run.axes[name] = _decode_list(grp.attrs["axes"]) if "axes" in grp.attrs else []
-        _split_partial(entry, run)
+            _read_nxdata(run, name, grp, max_rows, windows)
+        _split_partial(entry, run, windows)
         resumes = entry.get("resumes")
         if isinstance(resumes, h5py.Group):
             names = [k for k in resumes if n_suffix(k) and isinstance(resumes[k], h5py.Group)]
@@ -409,6 +423,58 @@ def _read_run(path: Path) -> RunFile:
                         "units": _attr_str(grp["value"], "units"),
                     }
     return run
+
+
+def window_slices(rows: int, max_rows: int) -> list[slice]:
+    """Evenly spaced windows of consecutive rows, about ``max_rows`` in all, of a group of
+    ``rows`` rows (one window of everything when ``rows <= max_rows``).
+
+    The windows are ``max_rows // 256`` (at least 1) blocks of 256 rows (fewer rows when
+    ``max_rows`` is small), their starts spread evenly from the first row to the last
+    window: contiguous reads of a chunked dataset (1024 rows per chunk) cost a small share
+    of reading it all, where a strided read touches every chunk. Consecutive rows keep a
+    record's local noise band, which a min/max envelope of them shows.
+    """
+    if max_rows < 1:
+        raise ValueError(f"max_rows must be positive, got {max_rows}")
+    if rows <= max_rows:
+        return [slice(0, rows)]
+    width = min(256, max_rows)
+    count = max(1, max_rows // width)
+    starts = np.linspace(0, rows - width, count).round().astype(np.int64)
+    return [slice(int(a), int(a) + width) for a in np.unique(starts)]
+
+
+def _read_nxdata(
+    run: RunFile,
+    name: str,
+    grp: h5py.Group,
+    max_rows: int | None,
+    windows: dict[str, list[slice]],
+) -> None:
+    """One NXdata group into ``run``: every row, or the windows of a group longer than
+    ``max_rows`` (recorded in ``run.windowed`` and ``windows``)."""
+    fields = {k: ds for k, ds in grp.items() if isinstance(ds, h5py.Dataset) and ds.ndim == 1}
+    rows = max((ds.shape[0] for ds in fields.values()), default=0)
+    cut = window_slices(rows, max_rows) if max_rows is not None and rows > max_rows else None
+    columns: dict[str, np.ndarray] = {}
+    for fname, ds in fields.items():
+        if cut is not None and ds.shape[0] == rows:
+            columns[fname] = np.concatenate([_read_rows(ds, sl) for sl in cut])
+        else:
+            columns[fname] = _read_1d(ds)
+    if cut is not None:
+        windows[name] = cut
+        run.windowed[name] = {
+            "rows": rows,
+            "read": sum(sl.stop - sl.start for sl in cut),
+            "windows": len(cut),
+            "window_rows": cut[0].stop - cut[0].start,
+        }
+    run.data[name] = columns
+    run.units[name] = {k: _attr_str(ds, "units") for k, ds in fields.items()}
+    run.signals[name] = _attr_str(grp, "signal")
+    run.axes[name] = _decode_list(grp.attrs["axes"]) if "axes" in grp.attrs else []
 
 
 def n_suffix(name: str) -> bool:
@@ -434,16 +500,22 @@ def partial_ranges(entry: h5py.Group) -> dict[str, list[tuple[int, int]]]:
     return out
 
 
-def _split_partial(entry: h5py.Group, run: RunFile) -> None:
-    """Move the rows flagged partial out of ``run.data`` into ``run.partial``."""
+def _split_partial(
+    entry: h5py.Group, run: RunFile, windows: Mapping[str, list[slice]] | None = None
+) -> None:
+    """Move the rows flagged partial out of ``run.data`` into ``run.partial`` (of a group
+    read in windows, the flagged rows among those read)."""
     for name, ranges in partial_ranges(entry).items():
         columns = run.data.get(name)
         if not columns:
             continue
-        n = max(len(v) for v in columns.values())
+        cut = (windows or {}).get(name)
+        n = run.windowed[name]["rows"] if cut else max(len(v) for v in columns.values())
         flagged = np.zeros(n, dtype=bool)
         for start, stop in ranges:
             flagged[max(start, 0) : max(stop, 0)] = True
+        if cut:
+            flagged = np.concatenate([flagged[sl] for sl in cut])
         run.partial[name] = {}
         for fname, values in columns.items():
             mask = flagged[: len(values)]
