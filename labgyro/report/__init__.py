@@ -58,10 +58,11 @@ from labgyro.report._summary import (
     render_summary_html,
     run_rows,
 )
-from labgyro.report._view import RunView
+from labgyro.report._view import DISPLAY_MAX_ROWS, RunView
 
 __all__ = [
     "ANY_PROCEDURE",
+    "DISPLAY_MAX_ROWS",
     "LIVE_JS",
     "LIVE_PAGE",
     "MAX_LINE_POINTS",

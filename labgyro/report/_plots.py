@@ -27,9 +27,11 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.transforms import offset_copy
 
 from labgyro.report._format import display_units
 from labgyro.report._view import FloatArray, RunView
@@ -67,6 +69,10 @@ _MODEL_NAMES = ("{s}_fit", "{s}_model", "fit", "model")
 #: Largest number of segments drawn as separate lines (more: the data are drawn as points).
 _MAX_SEGMENTS = 40
 
+#: Distance of the bottom panel's x label below the panel (inches): tick (3.5 pt), pad
+#: (3.5 pt), a tick label (10 pt, a mathtext power a little more) and the label pad.
+XLABEL_BELOW_IN = 0.30
+
 
 @dataclass
 class PlotSpec:
@@ -84,6 +90,11 @@ class PlotSpec:
         What the plot shows (plain text).
     kind : str
         ``"generic"`` for the NXdata/NXlog plots, else the plotter's kind (``"resonance"``...).
+    covers : tuple of str
+        Names of the generic plots this one makes redundant (``"data-sweep"``,
+        ``"data-plateaus-cantilever-1"``): it draws every point of that group's signal
+        against the same axis (shifted or in other units at most), so :func:`make_plots`
+        does not draw them again and says so in this plot's caption.
     """
 
     name: str
@@ -91,6 +102,7 @@ class PlotSpec:
     figure: Figure
     caption: str = ""
     kind: str = "generic"
+    covers: tuple[str, ...] = ()
 
 
 Plotter = Callable[[RunView], list[PlotSpec]]
@@ -143,7 +155,9 @@ def new_figure(
 
     Margins are fixed in inches (room for tick labels, an axis label and a title) rather
     than computed by a layout engine at every draw: the constrained layout cost about 40 %
-    of a report's time.
+    of a report's time. So are the titles' height (``axes.titley``) and the bottom x
+    label's distance below its panel (:data:`XLABEL_BELOW_IN`): placing them from the tick
+    labels' extents at every draw cost about a fifth of a figure's drawing.
     """
     fig = Figure(figsize=size)
     FigureCanvasAgg(fig)
@@ -155,16 +169,21 @@ def new_figure(
         top=1.0 - 0.4 / height,
         hspace=0.35 / max(1.0, height / rows),
     )
-    grid = fig.subplots(
-        rows,
-        1,
-        sharex=sharex,
-        squeeze=False,
-        gridspec_kw={"height_ratios": list(height_ratios)} if height_ratios else None,
-    )
+    with rc_context({"axes.titley": 1.0}):  # a fixed title height: no layout per draw
+        grid = fig.subplots(
+            rows,
+            1,
+            sharex=sharex,
+            squeeze=False,
+            gridspec_kw={"height_ratios": list(height_ratios)} if height_ratios else None,
+        )
     axes: list[Axes] = [grid[i, 0] for i in range(rows)]
     for ax in axes:
         ax.grid(True, alpha=0.3)
+    # the bottom panel's x label at a fixed distance below it (room for the tick labels),
+    # rather than placed from every tick label's extent at each draw
+    below = offset_copy(axes[-1].transAxes, fig=fig, y=-XLABEL_BELOW_IN, units="inches")
+    axes[-1].xaxis.set_label_coords(0.5, 0.0, transform=below)
     return fig, axes
 
 
@@ -436,7 +455,11 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
         extras.append(f"{len(segs)} segments")
     if style == "-" and y.size > MAX_LINE_POINTS:
         extras.append(f"drawn as its min/max envelope in {MAX_LINE_POINTS} points")
-    caption = f"NXdata /entry/{group}: {what}, {y.size} points" + (
+    read_note = view.read_note(group)
+    if read_note:
+        extras.append(read_note)
+    points = view.rows(group) if read_note else y.size
+    caption = f"NXdata /entry/{group}: {what}, {points} points" + (
         f" ({'; '.join(extras)})" if extras else ""
     )
     return PlotSpec(
@@ -494,7 +517,8 @@ def per_die_views(view: RunView, group: str) -> list[tuple[str, RunView]]:
 def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """Every plot of a run: the registered plotters', then the generic ones.
 
-    A plotter that raises does not stop the report: its error becomes a note. Returns the
+    A plotter that raises does not stop the report: its error becomes a note. A generic
+    plot that a specific one covers (:attr:`PlotSpec.covers`) is not drawn. Returns the
     plots (names made unique) and the notes.
     """
     plots: list[PlotSpec] = []
@@ -504,8 +528,17 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
             plots.extend(fn(view))
         except Exception as exc:  # a broken plot must not cost the whole report
             notes.append(f"plot {fn.__name__} failed: {type(exc).__name__}: {exc}")
+    covered = {name: p for p in plots for name in p.covers}
     for group in view.run.data:
         for die, die_view in per_die_views(view, group):
+            generic = f"data-{group}-{die}" if die else f"data-{group}"
+            if generic in covered:  # drawn in full by a specific plot: not twice
+                on = f" (die {die})" if die else ""
+                covered[generic].caption += (
+                    f" Every point of /entry/{group}{on} is drawn here, so it has no generic "
+                    "plot of its own."
+                )
+                continue
             try:
                 got = plot_nxdata(die_view, group)
             except Exception as exc:

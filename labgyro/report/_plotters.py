@@ -58,6 +58,15 @@ def _stored(view: RunView, key: str, label: str) -> str | None:
     return f"{label} = {format_quantity(res.value, res.units, res.error)}"
 
 
+def _covers(view: RunView, group: str, signals: tuple[str, ...], axis: str) -> tuple[str, ...]:
+    """``("data-<group>",)`` when the group's signal is one of ``signals`` (drawn in full by
+    the calling plot) against first axis ``axis``: its generic plot would draw it again."""
+    axes = view.run.axes.get(group, [])
+    if view.run.signals.get(group) in signals and axes[:1] == [axis]:
+        return (f"data-{group}",)
+    return ()
+
+
 def _complex(view: RunView, group: str, axis: str) -> tuple[FloatArray, np.ndarray] | None:
     f = view.numeric(group, axis)
     x = view.numeric(group, "x")
@@ -138,6 +147,7 @@ def resonance_plot(
         figure=fig,
         caption=caption,
         kind="resonance",
+        covers=_covers(view, group, ("r", "phase"), "frequency"),
     )
 
 
@@ -240,6 +250,9 @@ def three_omega_plots(view: RunView) -> list[PlotSpec]:
                     "softening the run extrapolated to zero drive."
                 ),
                 kind="three-omega",
+                covers=tuple(
+                    c for group, _, _ in levels for c in _covers(view, group, ("r",), "frequency")
+                ),
             )
         )
     return out
@@ -319,6 +332,7 @@ def softening_plot(view: RunView) -> list[PlotSpec]:
                 "pull-in estimate; residuals and Q per step below."
             ),
             kind="softening",
+            covers=_covers(view, g, ("f0",), "vdc"),
         )
     ]
 
@@ -392,6 +406,7 @@ def ringdown_plot(view: RunView) -> list[PlotSpec]:
                 "the black lines are the fits. Q = π f0 τ."
             ),
             kind="ringdown",
+            covers=_covers(view, g, ("r",), "time"),
         )
     ]
 
@@ -473,6 +488,7 @@ def track_plot(view: RunView) -> list[PlotSpec]:
     axes[-1].set_xlabel(view.label(g, "time"))
     a1.set_title("PLL-tracked frequency")
     modes = " and ".join(mode for _, mode in channels)
+    read_note = view.read_note(g)
     return [
         PlotSpec(
             name="track",
@@ -480,11 +496,17 @@ def track_plot(view: RunView) -> list[PlotSpec]:
             figure=fig,
             caption=(
                 f"Frequency of the PLL oscillator locked on the {modes} mode"
-                f"{'s' if len(channels) > 1 else ''}, {t.size} samples, as deviation from "
-                "its mean (band: ±1 std; a long record is drawn as its min/max "
+                f"{'s' if len(channels) > 1 else ''}, {view.rows(g)} samples, as deviation "
+                "from its mean (band: ±1 std; a long record is drawn as its min/max "
                 "envelope); red spans: PLL unlocked. Detector amplitude below."
+                + (
+                    f" The record was {read_note}; mean and std are of the samples read."
+                    if read_note
+                    else ""
+                )
             ),
             kind="track",
+            covers=_covers(view, g, ("frequency",), "time"),
         )
     ]
 

@@ -203,6 +203,7 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
                     + "."
                 ),
                 kind="allan",
+                covers=(f"data-{g}",) if view.run.axes.get(g, [])[:1] == [tau_name] else (),
             )
         )
     return out
@@ -287,9 +288,16 @@ def rate_plots(view: RunView) -> list[PlotSpec]:
                     "f(0) removed); residuals of the fits below."
                 ),
                 kind="rate",
+                covers=(f"data-{g}",) if _draws_signal(view, g, [n for n, _, _ in series]) else (),
             )
         )
     return out
+
+
+def _draws_signal(view: RunView, g: str, drawn: Sequence[str]) -> bool:
+    """Whether the rate plot of ``g`` draws its signal against its first axis (the rate)."""
+    axes = view.run.axes.get(g, [])
+    return view.run.signals.get(g) in drawn and bool(axes) and axes[0] in ("rate", "rate_dps")
 
 
 # --------------------------------------------------------------------------- thermal
@@ -347,6 +355,9 @@ def _thermal_plot(view: RunView, g: str, die: str) -> PlotSpec | None:
             + "."
         ),
         kind="thermal",
+        covers=(f"data-{g}" + (f"-{die}" if die else ""),)
+        if view.run.signals.get(g) in ("f0_hz", "q") and "temp_c" in view.run.axes.get(g, [])[:1]
+        else (),
     )
 
 

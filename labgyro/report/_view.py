@@ -18,9 +18,14 @@ import numpy.typing as npt
 from labgyro.report._format import display_units
 from labgyro.run import RunFile, open_run_file, read_run, read_value
 
-__all__ = ["FloatArray", "RunView"]
+__all__ = ["DISPLAY_MAX_ROWS", "FloatArray", "RunView"]
 
 FloatArray = npt.NDArray[np.float64]
+
+#: Rows of an NXdata group the report reads at most (about): a longer group (a 3 h zero-rate
+#: record, 19.4 M rows) is read as evenly spaced windows of consecutive rows
+#: (:func:`labgyro.run.window_slices`), and every plot of it says so.
+DISPLAY_MAX_ROWS = 1 << 17
 
 #: Message shown for a run whose file still says ``running``.
 INTERRUPTED_MESSAGE = (
@@ -60,8 +65,9 @@ class RunView:
     log_long_names: dict[str, str] = field(default_factory=dict)
 
     @classmethod
-    def load(cls, path: str | Path) -> RunView:
-        """Read the run file at ``path``.
+    def load(cls, path: str | Path, *, max_rows: int | None = DISPLAY_MAX_ROWS) -> RunView:
+        """Read the run file at ``path``: every group of at most ``max_rows`` rows whole, a
+        longer one in windows (:attr:`labgyro.run.RunFile.windowed`; None: every row).
 
         Raises
         ------
@@ -72,7 +78,7 @@ class RunView:
         OSError
             Not an HDF5 file.
         """
-        run = read_run(path)
+        run = read_run(path, max_rows=max_rows)
         view = cls(run=run)
         with open_run_file(run.path) as f:
             entry = f["entry"]
@@ -136,6 +142,25 @@ class RunView:
         if arr.dtype.kind not in "biuf":
             return None
         return np.asarray(arr, dtype=np.float64)
+
+    def rows(self, group: str) -> int:
+        """Rows of NXdata ``group`` in the file (more than were read when it was windowed)."""
+        got = self.run.windowed.get(group)
+        if got is not None:
+            return int(got["rows"])
+        return max((len(v) for v in self.run.data.get(group, {}).values()), default=0)
+
+    def read_note(self, group: str) -> str:
+        """How a windowed group was read, for a caption (``""``: every row was read)."""
+        got = self.run.windowed.get(group)
+        if got is None:
+            return ""
+        share = 100.0 * got["read"] / max(got["rows"], 1)
+        return (
+            f"decimated for display: {got['read']} of its {got['rows']} samples read "
+            f"({share:.2g} %), {got['windows']} windows of {got['window_rows']} consecutive "
+            "samples spread evenly over the record (the analysis used every sample)"
+        )
 
     def units(self, group: str, name: str) -> str:
         """Units of field ``name`` of NXdata ``group`` (``""`` if none)."""

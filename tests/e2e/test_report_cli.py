@@ -56,7 +56,8 @@ def test_report_cli_writes_the_files(report: dict[str, Any], sweep_run: Path) ->
     html = Path(report["html"])
     assert html.exists() and html.name == "sweep-cantilever-1.html"
     assert report["status"] == "completed" and report["procedure"] == "sweep"
-    assert report["plot_names"] == ["resonance-sweep", "data-coarse_sweep", "data-sweep"]
+    # the fine sweep is drawn in full by its resonance plot, so it has no generic one
+    assert report["plot_names"] == ["resonance-sweep", "data-coarse_sweep"]
     assert report["notes"] == []
     for png in map(Path, report["plots"]):
         assert png.parent == html.parent and png.read_bytes()[:4] == b"\x89PNG"
@@ -77,7 +78,7 @@ def test_report_cli_default_out_and_text_output(
     assert labgyro_main(run.name, "--dpi", "40") == 0
     assert (tmp_path / "sweep-cantilever-1_report" / "sweep-cantilever-1.html").exists()
     out = capsys.readouterr().out
-    assert "status     completed" in out and "3 PNG files" in out
+    assert "status     completed" in out and "2 PNG files" in out
 
 
 def test_report_cli_refuses_what_is_not_a_run_file(
@@ -131,7 +132,7 @@ def test_report_renders_in_headless_chromium(report: dict[str, Any], tmp_path: P
         stderr = cdp.close()
     assert page["title"] == report["title"] and page["h1"] == report["title"]
     assert page["status"] == "completed"
-    assert len(page["images"]) == len(report["plots"]) == 3
+    assert len(page["images"]) == len(report["plots"]) == 2
     for img in page["images"]:
         assert img["complete"] and img["w"] > 0 and img["h"] > 0, img
     errors = console_errors(cdp.events)

@@ -7,6 +7,7 @@ the real procedures are checked on short simulated runs.
 from __future__ import annotations
 
 import io
+import itertools
 import math
 import re
 import shutil
@@ -21,6 +22,8 @@ import pytest
 from labgyro.analysis import allan, resonance_model
 from labgyro.core import SimClock
 from labgyro.report import (
+    DISPLAY_MAX_ROWS,
+    MAX_LINE_POINTS,
     PLOTTERS,
     PlotSpec,
     RenderedPlot,
@@ -31,7 +34,7 @@ from labgyro.report import (
     new_figure,
     render_html,
 )
-from labgyro.run import Field, Result, Run, RunAborted
+from labgyro.run import Field, Result, Run, RunAborted, read_run, window_slices
 from tests.shared import once_per_session
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -103,16 +106,18 @@ def png_ok(path: Path) -> bool:
 def test_sweep_report_plots_and_html(tmp_path: Path) -> None:
     rep = make_report(sweep_file(tmp_path), tmp_path / "out", dpi=DPI)
     assert rep.status == "completed" and rep.procedure == "sweep" and rep.device == "die-7"
-    assert rep.plot_names == ["resonance-sweep", "data-sweep"]
+    # the resonance plot draws every point of /entry/sweep: no second, generic plot of it
+    assert rep.plot_names == ["resonance-sweep"]
     assert rep.notes == []
-    assert [p.name for p in rep.plots] == ["sweep-resonance-sweep.png", "sweep-data-sweep.png"]
+    assert [p.name for p in rep.plots] == ["sweep-resonance-sweep.png"]
     assert all(png_ok(p) for p in rep.plots)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(
-        ["sweep.html", "sweep-resonance-sweep.png", "sweep-data-sweep.png"]
+        ["sweep.html", "sweep-resonance-sweep.png"]
     )
     html = rep.html.read_text(encoding="utf-8")
-    assert html.count("<img ") == 2
-    assert html.count("src='data:image/png;base64,") == 2
+    assert "Every point of /entry/sweep is drawn here" in html
+    assert html.count("<img ") == 1
+    assert html.count("src='data:image/png;base64,") == 1
     assert rep.title in html and "<title>labgyro report: sweep run on die-7</title>" in html
     # results with their uncertainties, in the units they were stored in
     assert "40000.0123 ± 0.0035 Hz" in html
@@ -128,7 +133,7 @@ def test_sweep_report_plots_and_html(tmp_path: Path) -> None:
     # self-contained: no executable script (only the plotted series as JSON data), no link,
     # no external URL
     scripts = re.findall(r"<script([^>]*)>", html)
-    assert len(scripts) == 2 and all("type='application/json'" in a for a in scripts)
+    assert len(scripts) == 1 and all("type='application/json'" in a for a in scripts)
     assert "<link" not in html
     assert not re.search(r"(src|href)\s*=\s*['\"]?(https?:|//|file:)", html)
     assert "default-src 'none'" in html
@@ -178,7 +183,7 @@ def test_failed_and_aborted_runs_show_status_and_message(
     assert f"status-{status}" in html and f">{status}</span>" in html
     assert html_escape(message) in html and "<b>" not in html  # text, never markup
     assert "No results were written" in html
-    assert rep.plot_names == ["resonance-sweep", "data-sweep"]
+    assert rep.plot_names == ["resonance-sweep"]
 
 
 def test_run_that_never_closed_is_reported_interrupted(tmp_path: Path) -> None:
@@ -320,13 +325,10 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
     content_file: Path,
 ) -> None:
     plots, notes = make_plots(RunView.load(content_file))
-    generic = ["data-allan", "data-rate_table", "data-thermal"]
-    assert [p.name for p in plots] == [
-        "allan-allan",
-        "rate-rate_table",
-        "thermal-thermal",
-        *generic,
-    ]
+    # each content plot draws every point of its group: no generic copy of it
+    assert [p.name for p in plots] == ["allan-allan", "rate-rate_table", "thermal-thermal"]
+    for p in plots:
+        assert p.covers == (f"data-{p.name.split('-', 1)[1]}",)
     assert notes == []
     by = {p.name: p for p in plots}
     for name in ("allan-allan", "rate-rate_table", "thermal-thermal"):
@@ -464,10 +466,65 @@ def test_procedure_plots_of_simulated_runs(
     assert view.status == "completed"
     plots, notes = make_plots(view)
     assert notes == []
-    assert [p.name for p in plots] == [*expected, *(f"data-{g}" for g in view.run.data)]
+    covered = {c for p in plots for c in p.covers}
+    assert covered  # each of these procedures' plots draws one of its groups in full
+    generic = [f"data-{g}" for g in view.run.data if f"data-{g}" not in covered]
+    assert [p.name for p in plots] == [*expected, *generic]
     for spec in plots[: len(expected)]:
         assert spec.kind != "generic" and render(spec)[:8] == PNG_MAGIC
     html = render_html(view, [RenderedPlot(p.name, p.title, p.caption, b"") for p in plots])
     for name, res in view.run.results.items():
         assert f"id='result-{name}'" in html
         assert format_quantity(res.value, res.units, res.error) in html
+
+
+# --------------------------------------------------------------------------- long records
+
+
+def test_window_slices_spread_consecutive_rows_over_the_record() -> None:
+    assert window_slices(1000, 5000) == [slice(0, 1000)]  # short: every row
+    cut = window_slices(19_440_000, 1 << 17)  # a 3 h zero-rate record at 1.8 kHz
+    assert len(cut) == 512 and all(sl.stop - sl.start == 256 for sl in cut)
+    assert cut[0].start == 0 and cut[-1].stop == 19_440_000
+    assert all(a.stop <= b.start for a, b in itertools.pairwise(cut))
+    with pytest.raises(ValueError):
+        window_slices(10, 0)
+
+
+def test_a_long_record_is_read_in_windows_and_drawn_decimated(tmp_path: Path) -> None:
+    """A record longer than the report reads (DISPLAY_MAX_ROWS) is read as windows of
+    consecutive samples, drawn as their min/max envelope, and its caption says both; the
+    analysis's reader (no max_rows) still gets every sample."""
+    n = 3 * DISPLAY_MAX_ROWS + 12_345
+    path = tmp_path / "long.h5"
+    t = np.arange(n) / 1800.0
+    f = F0 + 1e-3 * np.sin(t / 7.0)
+    cut = window_slices(n, DISPLAY_MAX_ROWS)
+    f[cut[len(cut) // 2].start + 3] = F0 + 1.0  # a spike in a window: the envelope keeps it
+    with new_run(path, "mystery-record") as run:
+        rec = run.create_data(
+            "record",
+            [Field("time", "s"), Field("frequency", "Hz"), Field("locked", "1", dtype="i1")],
+            signal="frequency",
+            axes=["time"],
+        )
+        rec.append(time=t, frequency=f, locked=np.ones(n, dtype=np.int8))
+    assert read_run(path).data["record"]["frequency"].size == n  # analyses: every sample
+    view = RunView.load(path)
+    got = view.run.windowed["record"]
+    assert got["rows"] == n and got["read"] <= DISPLAY_MAX_ROWS < n
+    expect = np.concatenate([f[sl] for sl in cut])
+    cols = view.run.data["record"]
+    assert np.array_equal(cols["frequency"], expect)  # the same rows of every column
+    assert np.array_equal(cols["time"], np.concatenate([t[sl] for sl in cut]))
+    assert cols["locked"].size == expect.size
+    plots, notes = make_plots(view)
+    (spec,) = [p for p in plots if p.name == "data-record"]
+    assert notes == []
+    assert f"{n} points" in spec.caption and "decimated for display" in spec.caption
+    assert f"{got['read']} of its {n} samples read" in spec.caption
+    assert f"min/max envelope in {MAX_LINE_POINTS} points" in spec.caption
+    (line,) = spec.figure.get_axes()[0].get_lines()
+    drawn = np.asarray(line.get_ydata())
+    assert drawn.size <= MAX_LINE_POINTS
+    assert np.nanmax(drawn) == expect.max() == F0 + 1.0 and np.nanmin(drawn) == expect.min()

@@ -69,9 +69,11 @@ def test_thermal_plots_are_per_die_with_their_own_points(thermal: Path) -> None:
         ax = by[f"thermal-plateaus-{die}"].figure.get_axes()[0]
         ys = np.concatenate([np.asarray(c.get_children()[0].get_ydata()) for c in ax.containers])
         assert ys.size == 4 and np.all(np.abs(ys - f22) < 5.0)  # this die's points only
-        generic = by[f"data-plateaus-{die}"].figure.get_axes()[0]
-        drawn = np.concatenate([np.asarray(ln.get_ydata()) for ln in generic.get_lines()])
-        assert np.all(np.abs(drawn[np.isfinite(drawn)] - f22) < 5.0)
+        # the per-die thermal plot draws every plateau of its die: no generic copy of them
+        assert f"data-plateaus-{die}" not in by
+        assert f"Every point of /entry/plateaus (die {die}) is drawn here" in (
+            by[f"thermal-plateaus-{die}"].caption
+        )
 
 
 def test_key_results_lead_the_page_per_die_with_their_errors(thermal: Path, tmp_path: Path) -> None:
