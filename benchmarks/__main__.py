@@ -244,21 +244,28 @@ def _speed_in_process_runs(suite: Suite, quick: bool, out_dir: Path) -> None:
         )
 
 
-def _speed_report(suite: Suite, run_file: Path | None) -> None:
-    if run_file is None:
-        suite.add(Row(S0, "report time", "skipped: no completed run file above"))
-        return
-    r = speed.report_time(run_file)
-    suite.add(
-        Row(
-            S0,
-            f"`labgyro report` of one run file ({r['file']}, fresh process, best of 2)",
-            f"{r['wall_s']:.1f} s wall, {r['cpu_s']:.1f} s CPU"
-            + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
-            "target 2 s",
-            f"{r['wall_s'] / 2.0:.2f}",
+def _speed_report(suite: Suite, quick: bool, out_dir: Path) -> None:
+    """One row per :data:`speed.REPORT_RUNS` entry (the sweep's only with ``--quick``)."""
+    runs = speed.REPORT_RUNS[:1] if quick else speed.REPORT_RUNS
+    for r in speed.report_times(out_dir, runs):
+        label = f"`labgyro report` of a {r['procedure']} run file"
+        if "error" in r:
+            suite.add(Row(S0, label, f"error: {r['error']}"))
+            continue
+        if r["reports"] > 1:
+            label = f"`labgyro report DIR` of a {r['procedure']} folder ({r['reports']} run files)"
+        per_file = r["wall_s"] / max(r["reports"], 1)
+        suite.add(
+            Row(
+                S0,
+                f"{label}, {r['size_mb']:.1f} MB, fresh process, best of 3",
+                f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, {r['plots']} plots"
+                + ("" if r["rc"] == 0 else f" (exit code {r['rc']})"),
+                "target 2 s per run file",
+                f"{per_file / 2.0:.2f}",
+                r["note"] or "default settings",
+            )
         )
-    )
 
 
 def _speed_suite(suite: Suite, path: Path) -> None:
@@ -292,7 +299,7 @@ def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SU
 
         suite.guard(S0, "procedures", procedures)
         suite.guard(S0, "in process", lambda: _speed_in_process_runs(suite, quick, Path(tmp)))
-        suite.guard(S0, "report", lambda: _speed_report(suite, files[0]))
+        suite.guard(S0, "report", lambda: _speed_report(suite, quick, Path(tmp)))
     suite.guard(S0, "test suite", lambda: _speed_suite(suite, suite_file))
 
 

@@ -28,8 +28,11 @@
   s; for ``characterize`` each step's CPU from its ``index.json`` (:data:`IN_PROCESS_RUNS`,
   ``python -m benchmarks.speed --in-process [PROCEDURE[:SETTINGS] ...]``); target >= 200x,
   streaming (zero-rate) >= 500x.
-* :func:`report_time`: ``labgyro report FILE`` on one of those run files, wall and CPU;
-  target <= 2 s. ``python -m benchmarks.speed report [FILE] [REPEATS]`` runs that row alone.
+* :func:`report_times`: ``labgyro report FILE`` on the run file of every registered
+  procedure (:data:`REPORT_RUNS`: written first on the simulated bench; the 3 h zero-rate
+  record at full length; a characterize folder in one process), wall and CPU, a fresh
+  process each, best of 3; target <= 2 s per run file.
+  ``python -m benchmarks.speed report [FILE | PROCEDURE ...] [REPEATS]`` runs those rows.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
   number of tests and workers it ran with; target <= 5 min for the whole suite.
@@ -52,6 +55,7 @@ __all__ = [
     "IN_PROCESS",
     "IN_PROCESS_RUNS",
     "QUICK_RUNS",
+    "REPORT_RUNS",
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
@@ -60,7 +64,10 @@ __all__ = [
     "in_process_speed",
     "procedure_in_process",
     "procedure_speed",
+    "report_run_file",
+    "report_text",
     "report_time",
+    "report_times",
     "sim_startup",
     "startup",
     "steps_text",
@@ -438,37 +445,122 @@ def procedure_in_process(run: ProcedureRun) -> dict[str, Any]:
     return fig
 
 
+#: The run files the report rows report on: one of every registered procedure on the
+#: simulated bench (short settings where the report's cost does not depend on them: it is
+#: per plot drawn and per row read, not per lab second), the 3 h zero-rate record at full
+#: length (19.4 M rows, 672 MB: read in windows) and a characterize folder (one process
+#: for the folder, ``labgyro report DIR``).
+REPORT_RUNS: tuple[ProcedureRun, ...] = (
+    ProcedureRun("sweep", "default", _C1),
+    ProcedureRun("three-omega", "default", _C1),
+    ProcedureRun("softening", "default", _C1),
+    ProcedureRun("ringdown", "default", _C1),
+    ProcedureRun("track", "default", (*_C1, "--duration-s", "60"), "60 s record"),
+    ProcedureRun("spectrum", "default", _C1),
+    ProcedureRun("match-modes", "default", _C1),
+    ProcedureRun("rate-table", "default", _C1),
+    ProcedureRun("thermal", "default", (*_C1, "--device", "crab-leg-2"), "two dies"),
+    ProcedureRun("zero-rate", "default", _C1, "the default 3 h record, 19.4 M rows"),
+    ProcedureRun(
+        "characterize",
+        "default",
+        (*_C1, "--zero-rate-s", "300", "--rate-dwell-s", "5", "--thermal-temps", "22", "60",
+         "100"),
+        "the folder (7 run files) in one process; 300 s zero-rate, 5 s dwells, 3 plateaus",
+    ),
+)  # fmt: skip
+
+
 def report_time(run_file: Path, repeats: int = 2) -> dict[str, Any]:
     """Best-of-``repeats`` wall and CPU time (user + system: the fair figure on a shared
-    machine) of ``labgyro report FILE``, a fresh process each."""
+    machine) of ``labgyro report FILE`` (or of a folder: every run file in one process and
+    its index), a fresh process each.
+
+    Returns ``wall_s``, ``cpu_s``, ``rc`` (of the last repeat), ``file`` (its name),
+    ``plots`` (PNG files written), ``reports`` (pages: 1, or a folder's run files) and
+    ``size_mb`` (the run file, or the folder's run files).
+    """
     best = best_cpu = float("inf")
-    rc = 0
+    rc = plots = pages = 0
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(repeats):
-            wall, cpu, proc = _timed(_labgyro("report", str(run_file), "--out", f"{tmp}/r{i}"))
+            out = Path(tmp) / f"r{i}"
+            wall, cpu, proc = _timed(_labgyro("report", str(run_file), "--out", str(out)))
             best, best_cpu, rc = min(best, wall), min(best_cpu, cpu), proc.returncode
-    return {"wall_s": best, "cpu_s": best_cpu, "rc": rc, "file": run_file.name}
+            plots = len(list(out.rglob("*.png")))
+            pages = len([p for p in out.rglob("*.html") if p.name != "index.html"])
+    files = sorted(run_file.rglob("*.h5")) if run_file.is_dir() else [run_file]
+    size = sum(f.stat().st_size for f in files) / 1e6
+    return {
+        "wall_s": best,
+        "cpu_s": best_cpu,
+        "rc": rc,
+        "file": run_file.name,
+        "plots": plots,
+        "reports": pages,
+        "size_mb": size,
+    }
+
+
+def report_run_file(run: ProcedureRun, out_dir: Path) -> Path | str:
+    """Write the run file (a folder for ``characterize``) of one :data:`REPORT_RUNS` row
+    on the simulated bench; its path, or why it could not be written."""
+    out = out_dir / f"report-{run.procedure}"
+    if run.procedure == "characterize":
+        cmd = _labgyro("characterize", "--sim", *run.args, "--out", str(out), "--quiet")
+    else:
+        out = out.with_suffix(".h5")
+        cmd = _labgyro("run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet")
+    _, _, proc = _timed(cmd)
+    if not out.exists() or (out.is_dir() and not any(out.glob("*.h5"))):
+        err = proc.stderr.strip().splitlines()
+        return err[-1] if err else f"exit code {proc.returncode}"
+    return out
+
+
+def report_times(
+    out_dir: Path, runs: tuple[ProcedureRun, ...] = REPORT_RUNS, repeats: int = 3
+) -> list[dict[str, Any]]:
+    """:func:`report_time` of the run file of every row of ``runs`` (written first, by
+    :func:`report_run_file`); each dict adds ``procedure`` and ``note``, or has ``error``."""
+    out: list[dict[str, Any]] = []
+    for run in runs:
+        made = report_run_file(run, out_dir)
+        row: dict[str, Any] = {"procedure": run.procedure, "note": run.note}
+        if isinstance(made, str):
+            out.append({**row, "error": made})
+            continue
+        out.append({**row, **report_time(made, repeats)})
+    return out
+
+
+def report_text(r: dict[str, Any], repeats: int = 3) -> str:
+    """One line of a report row: what was reported, wall and CPU s, plots, size, exit code."""
+    if "error" in r:
+        return f"{r['procedure']}: error {r['error']}"
+    what = f"a folder of {r['reports']} run files" if r["reports"] > 1 else "one run file"
+    note = f"; {r['note']}" if r.get("note") else ""
+    return (
+        f"labgyro report of {what} ({r['file']}, fresh process, best of {repeats}{note}): "
+        f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, {r['plots']} plots, "
+        f"{r['size_mb']:.1f} MB, exit {r['rc']}"
+    )
 
 
 def _report_row(argv: list[str]) -> None:
-    """``report [FILE] [REPEATS]``: the report row alone, of FILE or of a fresh run file of
-    the first row of :data:`RUNS` (the sweep at its defaults, as ``python -m benchmarks``)."""
-    repeats = int(argv[1]) if len(argv) > 1 else 2
+    """``report [FILE | PROCEDURE ...] [REPEATS]``: the report rows alone. A FILE (or
+    folder) is reported as it is; PROCEDURE names select rows of :data:`REPORT_RUNS`
+    (all of them without one), whose run files are written first."""
+    repeats = int(argv[-1]) if argv and argv[-1].isdigit() else 3
+    names = [a for a in argv if not a.isdigit()]
+    if names and Path(names[0]).exists():
+        print(report_text(report_time(Path(names[0]), repeats), repeats), flush=True)
+        return
+    runs = tuple(r for r in REPORT_RUNS if not names or r.procedure in names)
     with tempfile.TemporaryDirectory() as tmp:
-        if argv:
-            run_file = Path(argv[0])
-        else:
-            f = procedure_speed(RUNS[0], Path(tmp))
-            if "error" in f:
-                print(f"{RUNS[0].procedure}: error {f['error']}", flush=True)
-                return
-            run_file = Path(f["file"])
-        r = report_time(run_file, repeats)
-    print(
-        f"labgyro report of one run file ({r['file']}, fresh process, best of {repeats}): "
-        f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU, exit {r['rc']}",
-        flush=True,
-    )
+        for run in runs:
+            (r,) = report_times(Path(tmp), (run,), repeats)
+            print(report_text(r, repeats), flush=True)
 
 
 def suite_time(path: Path = SUITE_FILE) -> dict[str, Any] | None:
@@ -511,7 +603,7 @@ def _main(argv: list[str]) -> None:
     """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
     print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio.
     With ``--in-process`` first, the rows of :data:`IN_PROCESS_RUNS` in process;
-    ``report [FILE] [REPEATS]`` runs the report row alone (:func:`_report_row`)."""
+    ``report [FILE | PROCEDURE ...] [REPEATS]`` runs the report rows (:func:`_report_row`)."""
     if argv[:1] == ["report"]:
         _report_row(argv[1:])
         return
