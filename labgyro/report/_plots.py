@@ -219,28 +219,30 @@ def envelope(
 ) -> tuple[FloatArray, FloatArray]:
     """``(x, y)`` decimated to at most ``max_points`` by a min/max envelope.
 
-    The series is cut into ``max_points // 2`` consecutive bins; each bin contributes its
-    minimum and its maximum (in their order), so spikes and the noise band stay visible
-    while a 1 M-sample recording costs a few thousand line vertices. Shorter series are
-    returned as they are.
+    The series is cut into ``max_points // 2`` consecutive bins of equal length (the last
+    one shorter); each bin contributes its minimum and its maximum (in their order), so
+    spikes and the noise band stay visible while a 1 M-sample recording costs a few
+    thousand line vertices. A bin without a finite value gives a gap (NaN). Shorter series
+    are returned as they are.
     """
     n = int(y.size)
     if n <= max_points or x.size != n:
         return x, y
-    bins = max(1, max_points // 2)
-    edges = np.linspace(0, n, bins + 1).astype(np.int64)
-    xs = np.empty(2 * bins)
-    ys = np.empty(2 * bins)
-    for k in range(bins):
-        seg = y[edges[k] : edges[k + 1]]
-        if seg.size == 0 or not np.isfinite(seg).any():
-            xs[2 * k : 2 * k + 2] = x[edges[k]] if edges[k] < n else np.nan
-            ys[2 * k : 2 * k + 2] = np.nan
-            continue
-        i, j = int(np.nanargmin(seg)), int(np.nanargmax(seg))
-        a, b = (i, j) if i <= j else (j, i)
-        xs[2 * k], xs[2 * k + 1] = x[edges[k] + a], x[edges[k] + b]
-        ys[2 * k], ys[2 * k + 1] = seg[a], seg[b]
+    width = -(-n // max(1, max_points // 2))  # ceil: every bin but the last full
+    bins = -(-n // width)
+    grid = np.full(bins * width, np.nan)
+    grid[:n] = y
+    grid = grid.reshape(bins, width)
+    has = np.isfinite(grid).any(axis=1)
+    grid[~has] = 0.0  # a bin without a finite value: any index, a gap below
+    lo, hi = np.nanargmin(grid, axis=1), np.nanargmax(grid, axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    base = np.arange(bins) * width
+    idx = np.column_stack([base + first, base + second]).ravel()
+    xs = x[np.minimum(idx, n - 1)].astype(np.float64)
+    ys = y[np.minimum(idx, n - 1)].astype(np.float64)
+    gap = np.repeat(~has, 2)
+    ys[gap] = np.nan
     return xs, ys
 
 
@@ -454,7 +456,7 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     if len(segs) > 1:
         extras.append(f"{len(segs)} segments")
     if style == "-" and y.size > MAX_LINE_POINTS:
-        extras.append(f"drawn as its min/max envelope in {MAX_LINE_POINTS} points")
+        extras.append(f"drawn as its min/max envelope in at most {MAX_LINE_POINTS} points")
     read_note = view.read_note(group)
     if read_note:
         extras.append(read_note)

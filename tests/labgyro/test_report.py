@@ -523,7 +523,7 @@ def test_a_long_record_is_read_in_windows_and_drawn_decimated(tmp_path: Path) ->
     assert notes == []
     assert f"{n} points" in spec.caption and "decimated for display" in spec.caption
     assert f"{got['read']} of its {n} samples read" in spec.caption
-    assert f"min/max envelope in {MAX_LINE_POINTS} points" in spec.caption
+    assert f"min/max envelope in at most {MAX_LINE_POINTS} points" in spec.caption
     (line,) = spec.figure.get_axes()[0].get_lines()
     drawn = np.asarray(line.get_ydata())
     assert drawn.size <= MAX_LINE_POINTS
