@@ -230,9 +230,9 @@ def envelope(
         return x, y
     width = -(-n // max(1, max_points // 2))  # ceil: every bin but the last full
     bins = -(-n // width)
-    grid = np.full(bins * width, np.nan)
-    grid[:n] = y
-    grid = grid.reshape(bins, width)
+    flat = np.full(bins * width, np.nan)
+    flat[:n] = y
+    grid = flat.reshape(bins, width)
     has = np.isfinite(grid).any(axis=1)
     grid[~has] = 0.0  # a bin without a finite value: any index, a gap below
     lo, hi = np.nanargmin(grid, axis=1), np.nanargmax(grid, axis=1)

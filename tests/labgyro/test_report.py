@@ -335,7 +335,9 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
         assert render(by[name])[:8] == PNG_MAGIC
     ax = by["allan-allan"].figure.get_axes()[0]
     assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
-    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    leg = ax.get_legend()
+    assert leg is not None
+    labels = [t.get_text() for t in leg.get_texts()]
     assert "N (ARW)" in labels and any(lab.startswith("confidence interval") for lab in labels)
     rate_box = " ".join(t.get_text() for t in by["rate-rate_table"].figure.get_axes()[0].texts)
     slope = re.search(r"f_drive_hz: ([\d.]+) ± ([\d.]+) Hz/\((?:deg|°)/s\)", rate_box)
@@ -344,9 +346,9 @@ def test_allan_rate_and_thermal_plots_are_recognised_by_content(
     tcf = re.search(r"TCF \(this line, at mean T\) = (-?[\d.]+)", th_box)
     assert tcf is not None and float(tcf.group(1)) == pytest.approx(-30.0, rel=0.02)
     assert len(by["thermal-thermal"].figure.get_axes()) == 3  # f0, residuals, Q
-    legend = [
-        t.get_text() for t in by["thermal-thermal"].figure.get_axes()[0].get_legend().get_texts()
-    ]
+    th_leg = by["thermal-thermal"].figure.get_axes()[0].get_legend()
+    assert th_leg is not None
+    legend = [t.get_text() for t in th_leg.get_texts()]
     assert "heating" in legend and "cooling" in legend
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from matplotlib.lines import Line2D
 
 from labgyro.core import SimClock
 from labgyro.report import RunView, envelope, format_quantity, key_rows, make_plots, make_report
@@ -67,7 +68,9 @@ def test_thermal_plots_are_per_die_with_their_own_points(thermal: Path) -> None:
     assert "thermal-plateaus" not in by  # never one fit through both dies
     for die, (f22, _) in DIES.items():
         ax = by[f"thermal-plateaus-{die}"].figure.get_axes()[0]
-        ys = np.concatenate([np.asarray(c.get_children()[0].get_ydata()) for c in ax.containers])
+        lines = [c.get_children()[0] for c in ax.containers]
+        assert all(isinstance(ln, Line2D) for ln in lines)
+        ys = np.concatenate([np.asarray(ln.get_ydata()) for ln in lines if isinstance(ln, Line2D)])
         assert ys.size == 4 and np.all(np.abs(ys - f22) < 5.0)  # this die's points only
         # the per-die thermal plot draws every plateau of its die: no generic copy of them
         assert f"data-plateaus-{die}" not in by
