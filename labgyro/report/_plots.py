@@ -31,6 +31,7 @@ from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogLocator
 from matplotlib.transforms import offset_copy
 
 from labgyro.report._format import display_units
@@ -56,6 +57,7 @@ __all__ = [
     "segments",
     "si_scale",
     "text_box",
+    "thin_log_minor_ticks",
 ]
 
 #: Registry key of plotters that run for every procedure.
@@ -254,6 +256,25 @@ def log_scale(values: FloatArray) -> bool:
     return float(np.max(v)) / float(np.min(v)) > 1e3
 
 
+#: Decades of a log axis above which its minor ticks are at 2 and 5 only (not 2, 3, ... 9).
+THIN_MINOR_DECADES = 3.0
+
+
+def thin_log_minor_ticks(ax: Axes, axis: str, values: FloatArray) -> None:
+    """Minor ticks at 2 and 5 of each decade on a log ``axis`` ("x" or "y") of ``ax`` whose
+    positive ``values`` span more than :data:`THIN_MINOR_DECADES` decades.
+
+    Eight minor ticks per decade there are a tick every few millimetres, and each is a
+    matplotlib ``Tick`` (two markers, a grid line, two labels): on the 3 h Allan plot they
+    were 80 of its 92 ticks and about 40 % of its drawing.
+    """
+    v = values[np.isfinite(values) & (values > 0)]
+    if v.size < 2 or math.log10(float(v.max()) / float(v.min())) <= THIN_MINOR_DECADES:
+        return
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    target.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
+
+
 def log_spaced(x: FloatArray) -> bool:
     """Whether positive, sorted ``x`` grows by a factor per step (octave taus), not by a step."""
     v = x[np.isfinite(x)]
@@ -443,8 +464,10 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     axes[-1].set_xlabel(x_label)
     if log_scale(x) and log_spaced(x):
         ax.set_xscale("log")
+        thin_log_minor_ticks(ax, "x", x)
     if log_scale(y):
         ax.set_yscale("log")
+        thin_log_minor_ticks(ax, "y", y)
     title = view.title(group)
     ax.set_title(f"/entry/{group}: {title}" if title != group else f"/entry/{group}")
     what = f"{signal} vs {axis or 'sample index'}"

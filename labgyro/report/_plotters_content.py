@@ -39,6 +39,7 @@ from labgyro.report._plots import (
     per_die_views,
     register_plotter,
     text_box,
+    thin_log_minor_ticks,
 )
 from labgyro.report._view import FloatArray, RunView
 
@@ -182,9 +183,11 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
         ax.plot(tau, dev, "o-", ms=3.5, lw=1, color="C0", label="Allan deviation")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        thin_log_minor_ticks(ax, "x", tau)
         factor = _RATE_UNITS.get(units)
         factor = factor * scale if factor is not None else None
         lines = _allan_terms(ax, view, tau, dev, factor) if factor is not None else []
+        thin_log_minor_ticks(ax, "y", np.asarray(ax.get_ylim(), dtype=np.float64))
         text_box(ax, lines, loc="upper right")
         ax.legend(fontsize=8, loc="lower left")
         ax.set_xlabel(view.label(g, tau_name))
