@@ -25,7 +25,7 @@ FloatArray = npt.NDArray[np.float64]
 #: Rows of an NXdata group the report reads at most (about): a longer group (a 3 h zero-rate
 #: record, 19.4 M rows) is read as evenly spaced windows of consecutive rows
 #: (:func:`labgyro.run.window_slices`), and every plot of it says so.
-DISPLAY_MAX_ROWS = 1 << 17
+DISPLAY_MAX_ROWS = 1 << 18
 
 #: Message shown for a run whose file still says ``running``.
 INTERRUPTED_MESSAGE = (
@@ -158,7 +158,7 @@ class RunView:
         share = 100.0 * got["read"] / max(got["rows"], 1)
         return (
             f"decimated for display: {got['read']} of its {got['rows']} samples read "
-            f"({share:.2g} %), {got['windows']} windows of {got['window_rows']} consecutive "
+            f"({share:.3g} %), {got['windows']} windows of {got['window_rows']} consecutive "
             "samples spread evenly over the record (the analysis used every sample)"
         )
 

@@ -429,17 +429,18 @@ def window_slices(rows: int, max_rows: int) -> list[slice]:
     """Evenly spaced windows of consecutive rows, about ``max_rows`` in all, of a group of
     ``rows`` rows (one window of everything when ``rows <= max_rows``).
 
-    The windows are ``max_rows // 256`` (at least 1) blocks of 256 rows (fewer rows when
-    ``max_rows`` is small), their starts spread evenly from the first row to the last
-    window: contiguous reads of a chunked dataset (1024 rows per chunk) cost a small share
-    of reading it all, where a strided read touches every chunk. Consecutive rows keep a
-    record's local noise band, which a min/max envelope of them shows.
+    The windows are ``max_rows // 1024`` (at least 1) blocks of 1024 rows, the length of a
+    streamed dataset's chunk (fewer rows when ``max_rows`` is small), their starts spread
+    evenly from the first row to the last window: contiguous reads of a chunked dataset
+    cost a small share of reading it all, where a strided read touches every chunk.
+    Consecutive rows keep a record's local noise band, which a min/max envelope of them
+    shows.
     """
     if max_rows < 1:
         raise ValueError(f"max_rows must be positive, got {max_rows}")
     if rows <= max_rows:
         return [slice(0, rows)]
-    width = min(256, max_rows)
+    width = min(1024, max_rows)
     count = max(1, max_rows // width)
     starts = np.linspace(0, rows - width, count).round().astype(np.int64)
     return [slice(int(a), int(a) + width) for a in np.unique(starts)]

@@ -486,7 +486,7 @@ def test_procedure_plots_of_simulated_runs(
 def test_window_slices_spread_consecutive_rows_over_the_record() -> None:
     assert window_slices(1000, 5000) == [slice(0, 1000)]  # short: every row
     cut = window_slices(19_440_000, 1 << 17)  # a 3 h zero-rate record at 1.8 kHz
-    assert len(cut) == 512 and all(sl.stop - sl.start == 256 for sl in cut)
+    assert len(cut) == 128 and all(sl.stop - sl.start == 1024 for sl in cut)
     assert cut[0].start == 0 and cut[-1].stop == 19_440_000
     assert all(a.stop <= b.start for a, b in itertools.pairwise(cut))
     with pytest.raises(ValueError):

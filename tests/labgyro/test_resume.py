@@ -288,6 +288,13 @@ def test_interrupted_rows_are_kept_flagged_partial(tmp_path: Path) -> None:
     assert rf.data["steps"]["time"][2] > 24.5
     assert rf.partial["steps"]["time"].tolist() == [24.5]
     assert list(rf.partial["steps"]["label"]) == ["s2"]
+    # read in windows (a report's read): rows 0-2, the flagged one among them kept apart
+    shown = read_run(path, max_rows=3)
+    assert shown.windowed["steps"] == {"rows": 4, "read": 3, "windows": 1, "window_rows": 3}
+    assert shown.data["steps"]["time"].tolist() == [10.0, 20.0]
+    assert list(shown.data["steps"]["label"]) == ["s0", "s1"]
+    assert shown.partial["steps"]["time"].tolist() == [24.5]
+    assert list(shown.partial["steps"]["label"]) == ["s2"]
     with h5py.File(path, "r") as f:
         assert f["entry/steps/time"].shape == (4,)
         table = f["entry/partial_rows"]
