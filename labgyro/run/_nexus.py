@@ -460,7 +460,7 @@ def _read_nxdata(
     cut = window_slices(rows, max_rows) if max_rows is not None and rows > max_rows else None
     columns: dict[str, np.ndarray] = {}
     for fname, ds in fields.items():
-        if cut is not None and ds.shape[0] == rows:
+        if cut is not None:  # the same rows of every column (a short one: those it has)
             columns[fname] = np.concatenate([_read_rows(ds, sl) for sl in cut])
         else:
             columns[fname] = _read_1d(ds)
