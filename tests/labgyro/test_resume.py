@@ -171,6 +171,7 @@ def test_resumed_run_appends_and_keeps_every_byte(tmp_path: Path) -> None:
     before = content(path)
     (s1,) = read_suspensions(path)
     first = read_run(path)
+    assert first.duration_s is not None
     previous = Resume.open(path, "toy", unfinished=True)
     previous.set_done(2, 3, "step")
     previous.backup()
