@@ -27,9 +27,12 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from matplotlib import rc_context
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import LogLocator
+from matplotlib.transforms import offset_copy
 
 from labgyro.report._format import display_units
 from labgyro.report._view import FloatArray, RunView
@@ -54,6 +57,7 @@ __all__ = [
     "segments",
     "si_scale",
     "text_box",
+    "thin_log_minor_ticks",
 ]
 
 #: Registry key of plotters that run for every procedure.
@@ -66,6 +70,10 @@ _MODEL_NAMES = ("{s}_fit", "{s}_model", "fit", "model")
 
 #: Largest number of segments drawn as separate lines (more: the data are drawn as points).
 _MAX_SEGMENTS = 40
+
+#: Distance of the bottom panel's x label below the panel (inches): tick (3.5 pt), pad
+#: (3.5 pt), a tick label (10 pt, a mathtext power a little more) and the label pad.
+XLABEL_BELOW_IN = 0.30
 
 
 @dataclass
@@ -84,6 +92,11 @@ class PlotSpec:
         What the plot shows (plain text).
     kind : str
         ``"generic"`` for the NXdata/NXlog plots, else the plotter's kind (``"resonance"``...).
+    covers : tuple of str
+        Names of the generic plots this one makes redundant (``"data-sweep"``,
+        ``"data-plateaus-cantilever-1"``): it draws every point of that group's signal
+        against the same axis (shifted or in other units at most), so :func:`make_plots`
+        does not draw them again and says so in this plot's caption.
     """
 
     name: str
@@ -91,6 +104,7 @@ class PlotSpec:
     figure: Figure
     caption: str = ""
     kind: str = "generic"
+    covers: tuple[str, ...] = ()
 
 
 Plotter = Callable[[RunView], list[PlotSpec]]
@@ -143,7 +157,9 @@ def new_figure(
 
     Margins are fixed in inches (room for tick labels, an axis label and a title) rather
     than computed by a layout engine at every draw: the constrained layout cost about 40 %
-    of a report's time.
+    of a report's time. So are the titles' height (``axes.titley``) and the bottom x
+    label's distance below its panel (:data:`XLABEL_BELOW_IN`): placing them from the tick
+    labels' extents at every draw cost about a fifth of a figure's drawing.
     """
     fig = Figure(figsize=size)
     FigureCanvasAgg(fig)
@@ -155,16 +171,21 @@ def new_figure(
         top=1.0 - 0.4 / height,
         hspace=0.35 / max(1.0, height / rows),
     )
-    grid = fig.subplots(
-        rows,
-        1,
-        sharex=sharex,
-        squeeze=False,
-        gridspec_kw={"height_ratios": list(height_ratios)} if height_ratios else None,
-    )
+    with rc_context({"axes.titley": 1.0}):  # a fixed title height: no layout per draw
+        grid = fig.subplots(
+            rows,
+            1,
+            sharex=sharex,
+            squeeze=False,
+            gridspec_kw={"height_ratios": list(height_ratios)} if height_ratios else None,
+        )
     axes: list[Axes] = [grid[i, 0] for i in range(rows)]
     for ax in axes:
         ax.grid(True, alpha=0.3)
+    # the bottom panel's x label at a fixed distance below it (room for the tick labels),
+    # rather than placed from every tick label's extent at each draw
+    below = offset_copy(axes[-1].transAxes, fig=fig, y=-XLABEL_BELOW_IN, units="inches")
+    axes[-1].xaxis.set_label_coords(0.5, 0.0, transform=below)
     return fig, axes
 
 
@@ -200,28 +221,30 @@ def envelope(
 ) -> tuple[FloatArray, FloatArray]:
     """``(x, y)`` decimated to at most ``max_points`` by a min/max envelope.
 
-    The series is cut into ``max_points // 2`` consecutive bins; each bin contributes its
-    minimum and its maximum (in their order), so spikes and the noise band stay visible
-    while a 1 M-sample recording costs a few thousand line vertices. Shorter series are
-    returned as they are.
+    The series is cut into ``max_points // 2`` consecutive bins of equal length (the last
+    one shorter); each bin contributes its minimum and its maximum (in their order), so
+    spikes and the noise band stay visible while a 1 M-sample recording costs a few
+    thousand line vertices. A bin without a finite value gives a gap (NaN). Shorter series
+    are returned as they are.
     """
     n = int(y.size)
     if n <= max_points or x.size != n:
         return x, y
-    bins = max(1, max_points // 2)
-    edges = np.linspace(0, n, bins + 1).astype(np.int64)
-    xs = np.empty(2 * bins)
-    ys = np.empty(2 * bins)
-    for k in range(bins):
-        seg = y[edges[k] : edges[k + 1]]
-        if seg.size == 0 or not np.isfinite(seg).any():
-            xs[2 * k : 2 * k + 2] = x[edges[k]] if edges[k] < n else np.nan
-            ys[2 * k : 2 * k + 2] = np.nan
-            continue
-        i, j = int(np.nanargmin(seg)), int(np.nanargmax(seg))
-        a, b = (i, j) if i <= j else (j, i)
-        xs[2 * k], xs[2 * k + 1] = x[edges[k] + a], x[edges[k] + b]
-        ys[2 * k], ys[2 * k + 1] = seg[a], seg[b]
+    width = -(-n // max(1, max_points // 2))  # ceil: every bin but the last full
+    bins = -(-n // width)
+    flat = np.full(bins * width, np.nan)
+    flat[:n] = y
+    grid = flat.reshape(bins, width)
+    has = np.isfinite(grid).any(axis=1)
+    grid[~has] = 0.0  # a bin without a finite value: any index, a gap below
+    lo, hi = np.nanargmin(grid, axis=1), np.nanargmax(grid, axis=1)
+    first, second = np.minimum(lo, hi), np.maximum(lo, hi)
+    base = np.arange(bins) * width
+    idx = np.column_stack([base + first, base + second]).ravel()
+    xs = x[np.minimum(idx, n - 1)].astype(np.float64)
+    ys = y[np.minimum(idx, n - 1)].astype(np.float64)
+    gap = np.repeat(~has, 2)
+    ys[gap] = np.nan
     return xs, ys
 
 
@@ -231,6 +254,25 @@ def log_scale(values: FloatArray) -> bool:
     if v.size < 2 or float(np.min(v)) <= 0:
         return False
     return float(np.max(v)) / float(np.min(v)) > 1e3
+
+
+#: Decades of a log axis above which its minor ticks are at 2 and 5 only (not 2, 3, ... 9).
+THIN_MINOR_DECADES = 3.0
+
+
+def thin_log_minor_ticks(ax: Axes, axis: str, values: FloatArray) -> None:
+    """Minor ticks at 2 and 5 of each decade on a log ``axis`` ("x" or "y") of ``ax`` whose
+    positive ``values`` span more than :data:`THIN_MINOR_DECADES` decades.
+
+    Eight minor ticks per decade there are a tick every few millimetres, and each is a
+    matplotlib ``Tick`` (two markers, a grid line, two labels): on the 3 h Allan plot they
+    were 80 of its 92 ticks and about 40 % of its drawing.
+    """
+    v = values[np.isfinite(values) & (values > 0)]
+    if v.size < 2 or math.log10(float(v.max()) / float(v.min())) <= THIN_MINOR_DECADES:
+        return
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    target.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
 
 
 def log_spaced(x: FloatArray) -> bool:
@@ -422,8 +464,10 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     axes[-1].set_xlabel(x_label)
     if log_scale(x) and log_spaced(x):
         ax.set_xscale("log")
+        thin_log_minor_ticks(ax, "x", x)
     if log_scale(y):
         ax.set_yscale("log")
+        thin_log_minor_ticks(ax, "y", y)
     title = view.title(group)
     ax.set_title(f"/entry/{group}: {title}" if title != group else f"/entry/{group}")
     what = f"{signal} vs {axis or 'sample index'}"
@@ -435,8 +479,12 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     if len(segs) > 1:
         extras.append(f"{len(segs)} segments")
     if style == "-" and y.size > MAX_LINE_POINTS:
-        extras.append(f"drawn as its min/max envelope in {MAX_LINE_POINTS} points")
-    caption = f"NXdata /entry/{group}: {what}, {y.size} points" + (
+        extras.append(f"drawn as its min/max envelope in at most {MAX_LINE_POINTS} points")
+    read_note = view.read_note(group)
+    if read_note:
+        extras.append(read_note)
+    points = view.rows(group) if read_note else y.size
+    caption = f"NXdata /entry/{group}: {what}, {points} points" + (
         f" ({'; '.join(extras)})" if extras else ""
     )
     return PlotSpec(
@@ -494,7 +542,8 @@ def per_die_views(view: RunView, group: str) -> list[tuple[str, RunView]]:
 def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
     """Every plot of a run: the registered plotters', then the generic ones.
 
-    A plotter that raises does not stop the report: its error becomes a note. Returns the
+    A plotter that raises does not stop the report: its error becomes a note. A generic
+    plot that a specific one covers (:attr:`PlotSpec.covers`) is not drawn. Returns the
     plots (names made unique) and the notes.
     """
     plots: list[PlotSpec] = []
@@ -504,8 +553,17 @@ def make_plots(view: RunView) -> tuple[list[PlotSpec], list[str]]:
             plots.extend(fn(view))
         except Exception as exc:  # a broken plot must not cost the whole report
             notes.append(f"plot {fn.__name__} failed: {type(exc).__name__}: {exc}")
+    covered = {name: p for p in plots for name in p.covers}
     for group in view.run.data:
         for die, die_view in per_die_views(view, group):
+            generic = f"data-{group}-{die}" if die else f"data-{group}"
+            if generic in covered:  # drawn in full by a specific plot: not twice
+                on = f" (die {die})" if die else ""
+                covered[generic].caption += (
+                    f" Every point of /entry/{group}{on} is drawn here, so it has no generic "
+                    "plot of its own."
+                )
+                continue
             try:
                 got = plot_nxdata(die_view, group)
             except Exception as exc:

@@ -39,6 +39,7 @@ from labgyro.report._plots import (
     per_die_views,
     register_plotter,
     text_box,
+    thin_log_minor_ticks,
 )
 from labgyro.report._view import FloatArray, RunView
 
@@ -182,9 +183,11 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
         ax.plot(tau, dev, "o-", ms=3.5, lw=1, color="C0", label="Allan deviation")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        thin_log_minor_ticks(ax, "x", tau)
         factor = _RATE_UNITS.get(units)
         factor = factor * scale if factor is not None else None
         lines = _allan_terms(ax, view, tau, dev, factor) if factor is not None else []
+        thin_log_minor_ticks(ax, "y", np.asarray(ax.get_ylim(), dtype=np.float64))
         text_box(ax, lines, loc="upper right")
         ax.legend(fontsize=8, loc="lower left")
         ax.set_xlabel(view.label(g, tau_name))
@@ -203,6 +206,7 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
                     + "."
                 ),
                 kind="allan",
+                covers=(f"data-{g}",) if view.run.axes.get(g, [])[:1] == [tau_name] else (),
             )
         )
     return out
@@ -287,9 +291,16 @@ def rate_plots(view: RunView) -> list[PlotSpec]:
                     "f(0) removed); residuals of the fits below."
                 ),
                 kind="rate",
+                covers=(f"data-{g}",) if _draws_signal(view, g, [n for n, _, _ in series]) else (),
             )
         )
     return out
+
+
+def _draws_signal(view: RunView, g: str, drawn: Sequence[str]) -> bool:
+    """Whether the rate plot of ``g`` draws its signal against its first axis (the rate)."""
+    axes = view.run.axes.get(g, [])
+    return view.run.signals.get(g) in drawn and bool(axes) and axes[0] in ("rate", "rate_dps")
 
 
 # --------------------------------------------------------------------------- thermal
@@ -347,6 +358,9 @@ def _thermal_plot(view: RunView, g: str, die: str) -> PlotSpec | None:
             + "."
         ),
         kind="thermal",
+        covers=(f"data-{g}" + (f"-{die}" if die else ""),)
+        if view.run.signals.get(g) in ("f0_hz", "q") and "temp_c" in view.run.axes.get(g, [])[:1]
+        else (),
     )
 
 
