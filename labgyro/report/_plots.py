@@ -221,8 +221,8 @@ def envelope(
 ) -> tuple[FloatArray, FloatArray]:
     """``(x, y)`` decimated to at most ``max_points`` by a min/max envelope.
 
-    The series is cut into ``max_points // 2`` consecutive bins of equal length (the last
-    one shorter); each bin contributes its minimum and its maximum (in their order), so
+    The series is cut into ``max_points // 2`` consecutive bins of near-equal length (as
+    ``numpy.array_split``); each bin contributes its minimum and its maximum (in their order), so
     spikes and the noise band stay visible while a 1 M-sample recording costs a few
     thousand line vertices. A bin without a finite value gives a gap (NaN). Shorter series
     are returned as they are.
@@ -230,17 +230,17 @@ def envelope(
     n = int(y.size)
     if n <= max_points or x.size != n:
         return x, y
-    width = -(-n // max(1, max_points // 2))  # ceil: every bin but the last full
-    bins = -(-n // width)
-    flat = np.full(bins * width, np.nan)
-    flat[:n] = y
-    grid = flat.reshape(bins, width)
+    bins = max(1, max_points // 2)
+    edges = (np.arange(bins + 1) * n) // bins  # bins of near-equal length (array_split's)
+    width = int(np.max(np.diff(edges)))
+    idx_grid = edges[:-1, None] + np.arange(width)[None, :]
+    inside = idx_grid < edges[1:, None]
+    grid = np.where(inside, y[np.minimum(idx_grid, n - 1)], np.nan).astype(np.float64)
     has = np.isfinite(grid).any(axis=1)
     grid[~has] = 0.0  # a bin without a finite value: any index, a gap below
     lo, hi = np.nanargmin(grid, axis=1), np.nanargmax(grid, axis=1)
     first, second = np.minimum(lo, hi), np.maximum(lo, hi)
-    base = np.arange(bins) * width
-    idx = np.column_stack([base + first, base + second]).ravel()
+    idx = np.column_stack([edges[:-1] + first, edges[:-1] + second]).ravel()
     xs = x[np.minimum(idx, n - 1)].astype(np.float64)
     ys = y[np.minimum(idx, n - 1)].astype(np.float64)
     gap = np.repeat(~has, 2)
