@@ -15,9 +15,11 @@ from procedures.blocks._circular import (
     CircularDrive,
     CircularDriveError,
     balance_ratio,
+    centre_hz,
     circular_probes,
     circular_results,
     lock_circular,
+    readout_bias_hz,
 )
 from procedures.blocks._decay import (
     Decay,
@@ -204,6 +206,7 @@ __all__ = [
     "append_trace",
     "balance_ratio",
     "capacitance_from_1w",
+    "centre_hz",
     "check_plate_limits",
     "check_safety_dial",
     "check_suspend_settings",
@@ -255,6 +258,7 @@ __all__ = [
     "pure_ac_drive",
     "quick_estimate",
     "read_3w",
+    "readout_bias_hz",
     "record_free_decay",
     "require_table",
     "scaled_progress",

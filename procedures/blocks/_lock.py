@@ -49,6 +49,11 @@ class Lock:
     setpoint_deg: float
     amplitude_v: float
     lock_time_s: float
+    #: where the setpoint's phase was taken (mechanical Hz): the fit's f0, or the
+    #: frequency given to :func:`lock_mode` (``lock_at_hz``), where it was measured
+    f_lock_hz: float = math.nan
+    #: 1σ error of a measured setpoint (deg; 0 for the fit's phase at its f0)
+    setpoint_err_deg: float = 0.0
 
 
 def lock_mode(
@@ -62,11 +67,20 @@ def lock_mode(
     lock_timeout_s: float | None = None,
     sweep: DataStream | None = None,
     fit: ResonanceFit | None = None,
+    lock_at_hz: float | None = None,
+    setpoint_record_s: float = 20.0,
+    setpoint_deg: float | None = None,
 ) -> Lock:
     """Locate ``mode_name`` with a sweep on ``probe`` (unless ``fit`` is given), design and
     start its PLL, wait for lock.
 
-    The drive must already be on. Raises RuntimeError when the PLL does not lock in time.
+    The PLL's phase setpoint is the fit's phase at its f0, unless ``lock_at_hz`` (a
+    mechanical frequency) is given: then the oscillator is held there and the detector's
+    phase is *measured* (``setpoint_record_s`` of recording, its error from the scatter of
+    20 block means), and the PLL holds that phase, i.e. locks at ``lock_at_hz`` (a fit
+    whose f0 is biased, the 3ω readout's, still locks where the bench knows the mode is).
+    ``setpoint_deg`` (a relock) reuses a setpoint as it is. The drive must already be on.
+    Raises RuntimeError when the PLL does not lock in time.
     """
     where = f"{spec.id} {mode_name} mode"
     if fit is None:
@@ -85,13 +99,13 @@ def lock_mode(
         motional_fraction=min(1.0, abs(fit.amplitude) / abs(z0)),
         plant_gain_deg_per_hz=-slope * div,
     )
-    setpoint = math.degrees(math.atan2(z0.imag, z0.real))
+    f_lock = fit.f0_hz if lock_at_hz is None else float(lock_at_hz)
     pll = probe.osc  # PLL n drives oscillator n
     detector = 0 if pll == 0 else 3  # the PLL's detector demodulator (demodselect)
-    # settle at f0 with the PLL's own detector filter first: the loop then starts with no
-    # error, inside its linear range (far from resonance a feedthrough flattens the phase
-    # and a loop that starts out there can wander off)
-    station.hf2.set_oscillator(probe.osc, fit.f0_hz / div)
+    # settle at the lock point with the PLL's own detector filter first: the loop then
+    # starts with no error, inside its linear range (far from resonance a feedthrough
+    # flattens the phase and a loop that starts out there can wander off)
+    station.hf2.set_oscillator(probe.osc, f_lock / div)
     station.hf2.configure_demod(
         detector,
         input=probe.input,
@@ -102,11 +116,17 @@ def lock_mode(
         order=design.order,
     )
     station.clock.sleep(10.0 * design.tau_s + 20.0 * design.tc_s)
+    if setpoint_deg is not None:
+        setpoint, setpoint_err = float(setpoint_deg), 0.0
+    elif lock_at_hz is None:
+        setpoint, setpoint_err = math.degrees(math.atan2(z0.imag, z0.real)), 0.0
+    else:
+        setpoint, setpoint_err = _measured_phase_deg(station, probe, detector, setpoint_record_s)
     t_start = station.clock.now()
     station.hf2.loops.configure_pll(
         pll,
         input=probe.input,
-        center_hz=fit.f0_hz / div,
+        center_hz=f_lock / div,
         range_hz=range_linewidths * fit.f0_hz / fit.q / div,
         p_hz_per_deg=design.p_hz_per_deg,
         i_hz2_per_deg=design.i_hz2_per_deg,
@@ -116,17 +136,7 @@ def lock_mode(
         setpoint_deg=setpoint,
     )
     timeout = lock_timeout_s if lock_timeout_s is not None else 20.0 / design.bandwidth_hz
-    locked = False
-    while not locked and station.clock.now() - t_start < timeout:
-        station.clock.sleep(0.02)
-        locked = station.hf2.loops.pll_status(pll).locked
-    with overload_context(station, probe.output, probe.input):  # a clipped lock is none
-        station.hf2.check_inputs([probe.input], f"while PLL {pll} was locking")
-    if not locked:
-        raise RuntimeError(
-            f"{where}: the PLL did not lock within {timeout:.2g} s "
-            f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"
-        )
+    _wait_locked(station, probe, pll, t_start, timeout, where)
     return Lock(
         pll=pll,
         demod=detector,
@@ -137,7 +147,50 @@ def lock_mode(
         setpoint_deg=setpoint,
         amplitude_v=float(abs(z0)),
         lock_time_s=station.clock.now() - t_start,
+        f_lock_hz=f_lock,
+        setpoint_err_deg=setpoint_err,
     )
+
+
+def _wait_locked(
+    station: Station, probe: Probe, pll: int, t_start: float, timeout_s: float, where: str
+) -> None:
+    """Wait until ``pll`` locks (RuntimeError after ``timeout_s``); a clipped lock is none."""
+    locked = False
+    while not locked and station.clock.now() - t_start < timeout_s:
+        station.clock.sleep(0.02)
+        locked = station.hf2.loops.pll_status(pll).locked
+    with overload_context(station, probe.output, probe.input):
+        station.hf2.check_inputs([probe.input], f"while PLL {pll} was locking")
+    if not locked:
+        raise RuntimeError(
+            f"{where}: the PLL did not lock within {timeout_s:.2g} s "
+            f"(error {station.hf2.loops.pll_status(pll).error_deg:.1f}°)"
+        )
+
+
+def _measured_phase_deg(
+    station: Station, probe: Probe, detector: int, record_s: float
+) -> tuple[float, float]:
+    """The detector's mean phase over ``record_s`` at the present oscillator, and its 1σ
+    error (deg)."""
+    with overload_context(station, probe.output, probe.input):
+        rec = station.hf2.record([detector], record_s)[detector]
+    zm, err_rad = _block_phase(rec.x_v, rec.y_v)
+    return math.degrees(math.atan2(zm.imag, zm.real)), math.degrees(err_rad)
+
+
+def _block_phase(x_v: np.ndarray, y_v: np.ndarray, blocks: int = 20) -> tuple[complex, float]:
+    """The mean of a recorded demodulator and the 1σ error of its phase (rad), from the
+    scatter of ``blocks`` block means (each many filter time constants long)."""
+    z = np.asarray(x_v) + 1j * np.asarray(y_v)
+    n = len(z) // blocks
+    if n < 2:
+        raise RuntimeError(f"a phase recording of {len(z)} samples is too short to average")
+    means = z[: n * blocks].reshape(blocks, n).mean(axis=1)
+    zm = complex(np.mean(means))
+    phases = np.angle(means / zm)
+    return zm, float(np.std(phases, ddof=1) / math.sqrt(blocks))
 
 
 def locate(
@@ -398,6 +451,8 @@ class LockGuard:
                 range_linewidths=self.range_linewidths,
                 lock_timeout_s=self.lock_timeout_s,
                 fit=m.fit,
+                lock_at_hz=m.lock.f_lock_hz,  # where it was locked, at the same phase
+                setpoint_deg=m.lock.setpoint_deg,
             )
         except RuntimeError as exc:
             if isinstance(exc, LabgyroError):
