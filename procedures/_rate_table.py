@@ -796,7 +796,12 @@ def _lock(s: _Session, sweeps: dict[str, DataStream]) -> _Tracking:
             sweeps=sweeps, report=report,
         )  # fmt: skip
         tracked = [tm]
-        report(0.3, f"locked on the {cfg.orbit} orbit: BW {tm.lock.design.bandwidth_hz:g} Hz")
+        report(
+            0.3,
+            f"locked on the {cfg.orbit} orbit at {orbit.f_lock_hz:.4f} Hz, the modes' centre "
+            f"(the orbit's own 3ω fit: {orbit.f0_orbit_fit_hz:.4f} Hz): "
+            f"BW {tm.lock.design.bandwidth_hz:g} Hz",
+        )
     else:
         tracked, agc = _lock_linear(s, sweeps)
     d = tracked[0].lock.design

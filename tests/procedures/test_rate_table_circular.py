@@ -165,3 +165,40 @@ def test_fast_and_open_loop_paths_agree_on_the_orbit(tmp_path: Path) -> None:
     assert np.all(np.abs(d1 - d0) < 4 * err + 1e-3), (d1 - d0, err)
     assert d1[1] == pytest.approx(1500 / 360, rel=0.01)
     assert d0[1] == pytest.approx(1500 / 360, rel=0.01)
+
+
+def test_the_orbit_is_locked_at_the_modes_centre_not_at_its_own_fits_f0(tmp_path: Path) -> None:
+    """The orbit's own 3ω locating fit sits ~0.43 Hz below the modes (the readout's bias),
+    where the line bends ~390 ppm FS against ~110 at the centre; the lock point is the
+    modes' centre as a bench measures it: each mode's fit alone corrected by
+    +(X/g)(f0/Q)/4 with X/g from its own 3ω current, the PLL holding the orbit's phase
+    recorded there. Checked against the simulator's modes (with the springs of the orbit's
+    motion) at rest, seed 0, every noise source on: lock point and tracked rest within a
+    few mHz of the centre."""
+    st = matched(0)
+    seen: dict[str, Any] = {}
+
+    def at_rest(_fraction: float, message: str) -> None:
+        if message.startswith("step 1/") and "truth" not in seen:
+            seen["truth"] = st.bench.truth(DEV)
+
+    try:
+        cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, -1500.0), dwell_s=0.5, drive="circular")
+        out = run_rate_table(st, cfg, tmp_path / "c.h5", progress=at_rest)
+    finally:
+        st.bench.close()
+    t = seen["truth"]
+    centre = 0.5 * (t.f_drive_bent_hz + t.f_sense_bent_hz)
+    r = results_json(out.results)
+    # the orbit's fit is biased low by far more than its error: locking at it was the bend
+    assert centre - r["circular_orbit_fit_f0_hz"] > 0.3
+    # each mode moves ~4 % of its gap (0.8 V pk): the correction's input, measured
+    assert 0.03 < r["circular_gap_fraction_bottom"] < 0.06
+    assert r["circular_gap_fraction_side"] == pytest.approx(
+        r["circular_gap_fraction_bottom"], rel=0.05
+    )
+    # the lock point at the centre within 3 mHz (0.0001 linewidth), the tracked rest too
+    assert abs(r["circular_lock_hz"] - centre) < 0.003
+    assert abs(out.f_drive_hz[0] - centre) < 0.003 + 3.0 * out.f_drive_err_hz[0]
+    # the setpoint is a measured phase: its error is recorded, < 1 mHz (5.3 deg/Hz of slope)
+    assert 0.0 < r["circular_setpoint_err_deg"] < 0.005
