@@ -175,7 +175,7 @@ def test_the_orbit_is_locked_at_the_modes_centre_not_at_its_own_fits_f0(tmp_path
     recorded there. Checked against the simulator's modes (with the springs of the orbit's
     motion) at rest, seed 0, every noise source on: lock point and tracked rest within a
     few mHz of the centre."""
-    st = matched(0)
+    st: Any = matched(0)  # a simulated station: its bench's truth is read below
     seen: dict[str, Any] = {}
 
     def at_rest(_fraction: float, message: str) -> None:
