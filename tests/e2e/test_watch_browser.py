@@ -119,17 +119,18 @@ def test_the_live_page_follows_a_running_zero_rate(browser: DevTools, tmp_path: 
 def test_the_live_page_follows_a_running_thermal(browser: DevTools, tmp_path: Path) -> None:
     got = _follow(
         browser, tmp_path, "thermal", "--device", "cantilever-1", "--device", "crab-leg-2",
-        "--temps", "22", "60", "--dwell-min", "1", "--points", "31",
+        "--temps", "22", "40", "60", "--dwell-min", "1", "--points", "31",
     )  # fmt: skip
     samples = got["samples"]
     assert _redraw_interval_s(samples) <= MAX_MEAN_REDRAW_S
     grew = _grew_while_running(samples, "plot-log-plate_temp")
     # the plate temperature, followed as it is logged: seen growing at two samples at least
-    # while the run wrote (a loaded machine sees fewer redraws of a run this short: [9, 87])
+    # while the run wrote (a loaded machine sees fewer redraws of a run this short: [9, 87];
+    # three plateaus since the faster sweeps of issue 19: two were seen growing once, loaded)
     assert len(grew) >= 2, grew
     final = samples[-1][1]
     assert final["status"] == "completed"
     for die in ("cantilever-1", "crab-leg-2"):  # one series per die, never pooled
-        assert final["series"][f"plot-plateaus-f0_hz-{die}"]["n"] == 2
+        assert final["series"][f"plot-plateaus-f0_hz-{die}"]["n"] == 3
     assert got["later"]["updates"] == final["updates"]
     assert got["errors"] == []
