@@ -66,6 +66,7 @@ from procedures.blocks import (
     Probe,
     Progress,
     balance_ratio,
+    block_phase,
     configure_detection,
     gap_fraction_3w,
     locate,
@@ -272,19 +273,6 @@ def _phase_slope_rad_per_hz(fit: ResonanceFit, f_hz: float) -> float:
     return float(np.angle(zz[1] / zz[0])) / (2.0 * df)
 
 
-def _block_phase(x_v: np.ndarray, y_v: np.ndarray, blocks: int = 20) -> tuple[complex, float]:
-    """The mean of a recorded demodulator and the 1σ error of its phase (rad), from the
-    scatter of ``blocks`` block means (each many filter time constants long)."""
-    z = np.asarray(x_v) + 1j * np.asarray(y_v)
-    n = len(z) // blocks
-    if n < 2:
-        raise RuntimeError(f"a phase recording of {len(z)} samples is too short to average")
-    means = z[: n * blocks].reshape(blocks, n).mean(axis=1)
-    zm = complex(np.mean(means))
-    phases = np.angle(means / zm)
-    return zm, float(np.std(phases, ddof=1) / math.sqrt(blocks))
-
-
 def _phase_reading(
     s: _Session, el: str, vpk: float, electrode: str, vdc: float, settle_s: float
 ) -> tuple[complex, float]:
@@ -301,7 +289,7 @@ def _phase_reading(
     with overload_context(st, output, b.input):
         rec = st.hf2.record([b.demod], s.cfg.phase_record_s)[b.demod]
     st.set_drive(dev, vdc_v=bias, vac_pk_v=0.0, electrode=el)
-    return _block_phase(rec.x_v, rec.y_v)
+    return block_phase(rec.x_v, rec.y_v)
 
 
 def _phase_split(s: _Session, electrode: str, vdc: float, k: int, ref: _Split) -> _Split:

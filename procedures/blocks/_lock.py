@@ -29,6 +29,7 @@ __all__ = [
     "Lock",
     "LockGuard",
     "TrackedMode",
+    "block_phase",
     "check_suspend_settings",
     "locate",
     "lock_mode",
@@ -176,11 +177,11 @@ def _measured_phase_deg(
     error (deg)."""
     with overload_context(station, probe.output, probe.input):
         rec = station.hf2.record([detector], record_s)[detector]
-    zm, err_rad = _block_phase(rec.x_v, rec.y_v)
+    zm, err_rad = block_phase(rec.x_v, rec.y_v)
     return math.degrees(math.atan2(zm.imag, zm.real)), math.degrees(err_rad)
 
 
-def _block_phase(x_v: np.ndarray, y_v: np.ndarray, blocks: int = 20) -> tuple[complex, float]:
+def block_phase(x_v: np.ndarray, y_v: np.ndarray, blocks: int = 20) -> tuple[complex, float]:
     """The mean of a recorded demodulator and the 1σ error of its phase (rad), from the
     scatter of ``blocks`` block means (each many filter time constants long)."""
     z = np.asarray(x_v) + 1j * np.asarray(y_v)
