@@ -30,7 +30,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from labgyro.analysis import ResonanceFit
 from labgyro.catalog import DeviceSpec
@@ -91,6 +90,8 @@ def fit_softening(
     v_rms_v: np.ndarray, f_hz: np.ndarray, f_err_hz: np.ndarray, pull_in_guess_v: float
 ) -> tuple[float, float, float, float]:
     """Weighted fit of the softening law: (f0_hz, f0_err_hz, pull_in_v, pull_in_err_v)."""
+    from scipy.optimize import least_squares  # on first use (scipy: ~0.4 s of a report's start-up)
+
     v = np.asarray(v_rms_v, dtype=float)
     f = np.asarray(f_hz, dtype=float)
     w = 1.0 / np.maximum(np.asarray(f_err_hz, dtype=float), 1e-9)

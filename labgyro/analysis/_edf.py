@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy import special
 
 from labgyro.analysis._deviations import FloatArray
 
@@ -342,6 +341,8 @@ def confidence_interval(
     -------
     lower, upper : numpy.ndarray
     """
+    from scipy import special  # on first use (scipy: ~0.4 s of a report's start-up)
+
     p = float(confidence)
     if not (0.0 < p < 1.0):
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")

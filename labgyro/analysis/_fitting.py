@@ -21,8 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import brentq
-from scipy.special import chdtrc
 
 __all__ = [
     "FloatArray",
@@ -136,6 +134,8 @@ class PolyFit:
 
 def lack_of_fit(chi2: float, dof: int, p_value: float = 1e-3) -> bool:
     """``χ²`` on ``dof`` degrees of freedom is improbably large (upper tail < ``p_value``)."""
+    from scipy.special import chdtrc  # on first use (scipy: ~0.4 s of a report's start-up)
+
     if dof <= 0 or not math.isfinite(chi2):
         return False
     return bool(chdtrc(dof, chi2) < p_value)  # the chi2 survival function (scipy.special)
@@ -159,6 +159,8 @@ def _wls(
 
 def _excess_variance(x: FloatArray, y: FloatArray, deg: int, sigma: FloatArray) -> float:
     """τ² ≥ 0 with ``χ²(σ² + τ²) = dof`` (0 when the given errors already fit)."""
+    from scipy.optimize import brentq  # on first use (scipy: ~0.4 s of a report's start-up)
+
     dof = x.size - (deg + 1)
 
     def excess_chi2(tau2: float) -> float:

@@ -25,7 +25,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import nnls
 
 from labgyro.analysis._deviations import FloatArray
 
@@ -175,6 +174,8 @@ def _reweighted_nnls(
     model : numpy.ndarray
         The model variance at each point (floored at ``1e-12 max(v)``).
     """
+    from scipy.optimize import nnls  # on first use (scipy: ~0.4 s of a report's start-up)
+
     model = v.copy()
     coef = np.zeros(5)
     for _ in range(max(1, int(iterations))):

@@ -21,7 +21,6 @@ from typing import NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import brentq
 
 from labgyro.analysis._deviations import (
     FloatArray,
@@ -153,6 +152,8 @@ def _b1_noise_id(s: FloatArray, m: int, avar: float) -> tuple[float, int, str]:
     method : str
         ``"b1"`` or ``"b1+rn"``.
     """
+    from scipy.optimize import brentq  # on first use (scipy: ~0.4 s of a report's start-up)
+
     z = _block_means(s, m)
     k = z.size
     if avar <= 0.0:

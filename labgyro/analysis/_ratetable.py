@@ -46,7 +46,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
 from labgyro.analysis._fitting import (
     FloatArray,
@@ -576,6 +575,8 @@ def _fit_split_model(
     absolute_sigma: bool,
     max_rate_dps: float,
 ) -> SplitModelFit:
+    from scipy.optimize import least_squares  # on first use (scipy: ~0.4 s of a report's start-up)
+
     u = rate / 180.0
     s = split_abs
     sig = np.ones_like(s) if sigma is None else sigma

@@ -25,10 +25,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import OptimizeResult, least_squares
+
+if TYPE_CHECKING:
+    from scipy.optimize import OptimizeResult
 
 __all__ = [
     "ResonanceFit",
@@ -688,6 +691,8 @@ def _solve(
     f: FloatArray, zz: ComplexArray, u: FloatArray, sc: _Scaling, x0: FloatArray
 ) -> OptimizeResult:
     """Levenberg–Marquardt on the stacked in-phase and quadrature residuals (scaled)."""
+    from scipy.optimize import least_squares  # on first use (scipy: ~0.4 s of a report's start-up)
+
     s, hs = sc.s, sc.hs
     zs = zz / s
 

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
-from scipy.optimize import least_squares
 
 __all__ = ["RingdownFit", "fit_ringdown"]
 
@@ -58,6 +57,8 @@ def fit_ringdown(t_s: npt.ArrayLike, z: npt.ArrayLike, f_ref_hz: float) -> Ringd
     ValueError
         Fewer than 20 points, non-finite data, or no decay in the record.
     """
+    from scipy.optimize import least_squares  # on first use (scipy: ~0.4 s of a report's start-up)
+
     t = np.asarray(t_s, dtype=float)
     zz = np.asarray(z, dtype=complex)
     if t.size < 20 or t.size != zz.size:

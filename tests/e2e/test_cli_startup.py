@@ -108,3 +108,17 @@ def test_a_track_run_ends_without_scipy_signal(tmp_path: Path) -> None:
     assert got["rc"] == 0
     assert got["imported_at_end"] == [], got["imported_at_end"]
     assert (tmp_path / "startup-track.h5").exists()
+
+
+def test_the_report_and_analysis_packages_import_no_scipy() -> None:
+    """scipy (~0.4 s of CPU, scipy.optimize alone) is imported at a fit's first call, not by
+    importing ``labgyro.analysis``, ``labgyro.report`` or the procedures' registry: a report
+    of a run file that needs no fit (thermal, zero-rate, rate table, match-modes) skips it."""
+    code = (
+        "import sys, labgyro.analysis, labgyro.report, procedures; "
+        "print([m for m in sys.modules if m == 'scipy' or m.startswith('scipy.')])"
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
+    )
+    assert proc.stdout.strip() == "[]", proc.stdout
