@@ -629,6 +629,14 @@ def _budget_rows(row: Callable[..., None], noise: Mapping[str, Any]) -> None:
         ("measured_over_budget_median",), 1.0)  # fmt: skip
 
 
+#: The rate table's rows that a straight line through the steps defines: where its results
+#: say the response is not linear (``linear_response`` false: the split model's even one),
+#: they keep the measured value and its note but get no difference to the thesis's figure.
+_LINEAR_ROWS = frozenset(
+    {"rate shift at the full-scale rate", "drive-mode scale factor", "nonlinearity"}
+)
+
+
 def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """Measured against catalog rows (the thesis's values and conditions), where both exist.
 
@@ -653,6 +661,9 @@ def _summary(spec: Any, steps: Sequence[dict[str, Any]]) -> list[dict[str, Any]]
         if v is None or (not math.isfinite(v) and ref is None):
             return  # not defined at this operating point (NaN) and nothing to compare it with
         dev = None if not ref or not math.isfinite(v) else (v - ref) / ref
+        linear = by[step].get("linear_response")
+        if step == "rate-table" and quantity in _LINEAR_ROWS and linear is False:
+            dev = None  # the line does not describe the steps: not a like-with-like figure
         notes = _row_notes(quantity, step, by[step], kind)
         if step == "rate-table":
             notes[:0] = _fallback_note(by[step], by.get("match-modes"))

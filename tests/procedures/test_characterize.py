@@ -169,6 +169,26 @@ def test_circular_rate_table_rows_name_their_protocol() -> None:
     assert rows["mode split before matching"]["catalog"] == pytest.approx(9.0, abs=0.5)
 
 
+def test_a_response_that_is_not_linear_gets_no_difference_to_the_thesis() -> None:
+    """The crab leg's comb cannot be matched: its rate response is the split model's even
+    one and the line's figures describe nothing the thesis's do. They stay in the summary
+    with their note, without a percent difference (it printed +1854503601.1 % beside 500
+    ppm FS); a linear response keeps its difference."""
+    spec = device(DEV)
+    res = {"drive": "linear", "scale_factor_hz_per_dps": -6e-8, "shift_at_max_rate_hz": 9e-5,
+           "nonlinearity_ppm_fs": 9.27e9, "angular_gain": 0.999}  # fmt: skip
+    for linear, expect_diff in ((False, False), (True, True)):
+        steps = [{"step": "rate-table", "status": "completed",
+                  "results": {**res, "linear_response": linear}}]  # fmt: skip
+        rows = {r["quantity"]: r for r in _summary(spec, steps)}
+        for q in ("drive-mode scale factor", "nonlinearity", "rate shift at the full-scale rate"):
+            assert (rows[q]["relative_difference"] is not None) is expect_diff, (q, linear)
+            assert rows[q]["measured"] == pytest.approx(res[{"drive-mode scale factor":
+                "scale_factor_hz_per_dps", "nonlinearity": "nonlinearity_ppm_fs",
+                "rate shift at the full-scale rate": "shift_at_max_rate_hz"}[q]])  # fmt: skip
+        assert rows["angular gain"]["relative_difference"] is not None
+
+
 def test_the_nonlinearity_row_gives_the_runs_own_budget() -> None:
     """The steps' noise floor and the line's fit, from the run's results: noise-limited or a
     systematic bend, said with the run's numbers."""
