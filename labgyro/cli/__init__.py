@@ -209,6 +209,9 @@ def _skip_hdf5_teardown_after_write_failure(exc: BaseException) -> None:
         atexit.register(hard_exit)
 
 
+_SAFE = "instruments were put in their safe state"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``labgyro`` command.
 
@@ -239,6 +242,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         _skip_hdf5_teardown_after_write_failure(exc)
         return EXIT_FAILED
     except Exception as exc:  # a bug: still one line and a documented code, never exit 1
+        run_mod = sys.modules.get("labgyro.run")
+        inner = run_mod.interrupt_behind(exc) if run_mod is not None else None
+        if inner is not None:  # a signal's stop that a compiled call wrapped (SystemError)
+            if isinstance(inner, terminated_if_made()):
+                print(f"labgyro: {inner}; {_SAFE}", file=sys.stderr)
+                return EXIT_TERMINATED
+            print(f"labgyro: interrupted; {_SAFE}", file=sys.stderr)
+            return EXIT_INTERRUPTED
         first = str(exc).splitlines()[0] if str(exc) else ""
         print(f"labgyro: internal error: {type(exc).__name__}: {first}", file=sys.stderr)
         return EXIT_FAILED

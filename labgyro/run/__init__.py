@@ -72,6 +72,7 @@ from labgyro.run._run import (
     StopRequested,
     SuspendTimeout,
     Terminated,
+    interrupt_behind,
 )
 from labgyro.run._suspend import (
     Suspender,
@@ -113,6 +114,7 @@ __all__ = [
     "file_holders",
     "find_runs",
     "flag_suspender",
+    "interrupt_behind",
     "iso_time",
     "iter_run_files",
     "json_error_key",

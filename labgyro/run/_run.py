@@ -103,9 +103,30 @@ __all__ = [
     "StopRequested",
     "SuspendTimeout",
     "Terminated",
+    "interrupt_behind",
 ]
 
 _log = logging.getLogger(__name__)
+
+
+def interrupt_behind(exc: BaseException | None) -> KeyboardInterrupt | None:
+    """The interrupt (Ctrl-C, SIGTERM's :class:`Terminated`, a :class:`StopRequested`)
+    behind a :class:`SystemError`, else None.
+
+    A signal handler that raises while a compiled (numba) function is being called leaves
+    its exception set as the call returns; CPython then raises ``SystemError: ... returned a
+    result with an exception set`` with the handler's exception as its ``__cause__``. It is
+    the stop that was asked for, not a bug: found by a SIGTERM during a three-omega sweep.
+    """
+    for _ in range(8):  # a short chain: SystemError <- (SystemError <-) the interrupt
+        if not isinstance(exc, SystemError):
+            return None
+        inner = exc.__cause__ or exc.__context__
+        if isinstance(inner, KeyboardInterrupt):
+            return inner
+        exc = inner
+    return None
+
 
 RunStatus = Literal["pending", "running", "completed", "aborted", "failed"]
 
@@ -580,9 +601,14 @@ class Run:
     ) -> Literal[False]:
         """Make the station safe, record how the run ended and close the file.
 
-        Never swallows the exception (always returns False).
+        Never swallows the exception (always returns False). A Ctrl-C or SIGTERM that a
+        compiled call wrapped in a :class:`SystemError` (:func:`interrupt_behind`) ends the
+        run as that interrupt would, and is raised in its place.
         """
-        self._finish(exc)
+        inner = interrupt_behind(exc)
+        self._finish(exc if inner is None else inner)
+        if inner is not None:
+            raise inner
         return False
 
     def _write_metadata(self) -> None:
