@@ -582,8 +582,9 @@ def quick_estimate(
     if not die.located:
         die.f_guess_hz = _coarse(station, die)
         die.located = True
-    if die.ac is not None and not die.sized:  # a fit at the search amplitude first
-        first, _ = _sweep(
+
+    def sweep() -> ResonanceFit:  # at the die's guess as it stands (sizing may move it)
+        fit, _ = _sweep(
             station,
             die,
             die.f_guess_hz,
@@ -592,14 +593,8 @@ def quick_estimate(
             span_linewidths=span_linewidths,
             avg_s=avg_s,
         )
-        _size_drive(station, die, first)
-    fit, _ = _sweep(
-        station,
-        die,
-        die.f_guess_hz,
-        die.q_guess,
-        points=points,
-        span_linewidths=span_linewidths,
-        avg_s=avg_s,
-    )
-    return fit
+        return fit
+
+    if die.ac is not None and not die.sized:  # a fit at the search amplitude first
+        _size_drive(station, die, sweep())
+    return sweep()
