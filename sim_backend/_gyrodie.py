@@ -41,6 +41,14 @@ __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 THERMAL_TONE_LINEWIDTHS = 100.0
 PEAK_CHECK_POINTS = 64
 NEGLIGIBLE = 1e-6  # a tone below 1 ppm of the motion cannot be told from the noise
+#: A bent resonance's block is one piece where the amplitude spring cannot move by more than
+#: this fraction of the plan's spring quantum (1e-5 of the damping) before the motion has
+#: relaxed (GyroDie._spring_drift): half a quantum, the pieces' own rounding (on a strongly
+#: bent resonance the pieces dither between two quanta: decisions.md)
+SETTLED_DRIFT = 0.5
+#: ... for at most this many quarter decay times (10 decay times), then judged again: the
+#: frequency noise and the thermal kicks move the state in between (decisions.md)
+SETTLED_PIECES = 40
 
 
 class FrequencyNoiseSource(Protocol):
@@ -387,32 +395,88 @@ class GyroDie:
 
         The envelopes are those at the end of each step (times ``dt, 2dt, ..., n dt``).
         When the amplitude-dependent spring matters, the block is split into pieces of a
-        quarter decay time so that the spring follows the motion (a bent resonance).
+        quarter decay time so that the spring follows the motion (a bent resonance); from a
+        piece's start at which the motion is settled (:meth:`_spring_drift` below
+        ``SETTLED_DRIFT``: the spring cannot move by half the plan's quantum before the
+        motion has relaxed) the next ``SETTLED_PIECES`` pieces are one piece, whose spring is
+        then constant to that half quantum.
         """
         model = self.model
         u, stuck = model.static_state(drives, contact=self.contact)
-        planned = None
-        if not stuck and not self.contact and n > 1:
-            # judge by the larger of the present motion and where the drive takes it
-            frames = model.phasor_frames(drives)
+        if stuck or self.contact or n <= 1:
+            return self._evolve(dt_s, n, drives, rng, (u, stuck))
+        # judge by the larger of the present motion and where the drive takes it
+        frames = model.phasor_frames(drives)
+        a_now = dominant_amplitudes(self.x, frames)
+        planned = self._plan(drives, u, a_now)
+        st = _stacked(planned[0])
+        a_ss = self._steady_amplitudes(st, frames)
+        amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
+        dk = model.amplitude_springs(drives, u, amp)
+        tau, damping, _ = self._consts()
+        piece = max(1, int(0.25 * tau / dt_s))
+        if n <= piece or max(abs(dk[0]), abs(dk[1])) <= 1e-3 * damping:
+            return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
+        parts: list[np.ndarray] = []
+        i = 0
+        while True:
+            settled = self._spring_drift(st, drives, u, a_now, a_ss) <= SETTLED_DRIFT
+            m = min(n - i, piece * SETTLED_PIECES if settled else piece)
+            traj, u_out = self._evolve(dt_s, m, drives, rng, (u, stuck), planned)
+            parts.append(traj)
+            i += m
+            if i >= n:
+                return np.concatenate(parts, axis=2), u_out
+            if self.contact:  # stuck in this piece: the rest at rest, against the electrode
+                traj, u_out = self._evolve(dt_s, n - i, drives, rng)
+                return np.concatenate([*parts, traj], axis=2), u_out
             a_now = dominant_amplitudes(self.x, frames)
             planned = self._plan(drives, u, a_now)
             st = _stacked(planned[0])
-            a_ss = (
-                dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx])
-                if st.tone_idx.size
-                else (0.0, 0.0)
-            )
-            amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
-            dk = model.amplitude_springs(drives, u, amp)
-            tau, damping, _ = self._consts()
-            piece = max(1, int(0.25 * tau / dt_s))
-            if n > piece and max(abs(dk[0]), abs(dk[1])) > 1e-3 * damping:
-                parts = [
-                    self._evolve(dt_s, min(piece, n - i), drives, rng) for i in range(0, n, piece)
-                ]
-                return np.concatenate([pt[0] for pt in parts], axis=2), parts[-1][1]
-        return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
+            a_ss = self._steady_amplitudes(st, frames)
+
+    @staticmethod
+    def _steady_amplitudes(st: _Stacked, frames: tuple[int, ...]) -> tuple[float, float]:
+        """:func:`dominant_amplitudes` of a plan's steady state."""
+        if not st.tone_idx.size:
+            return (0.0, 0.0)
+        return dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx])
+
+    def _spring_drift(
+        self,
+        st: _Stacked,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        a_now: tuple[float, float],
+        a_ss: tuple[float, float],
+    ) -> float:
+        """Bound on how far the amplitude spring can move while the plan's tones relax from
+        the present state, in units of the plan's spring quantum (the larger axis).
+
+        Per planned tone the offset from its steady state relaxes as ``V e^{Λt} V⁻¹ (X − X_ss)``
+        with ``|e^{λt}| <= 1``: every axis's envelope stays within ``Σ_c |V_ac| |(V⁻¹ ΔX)_c|``
+        of its steady state, so the axis's :func:`dominant_amplitudes` (``2 |Σ X|``) within
+        ``δ = 2 Σ_tones`` of that of ``a_ss``, and the spring, ``−κ a²`` per axis
+        (:meth:`GyroModel.amplitude_springs`), within ``κ max |a² − a_now²|`` over
+        ``[a_ss − δ, a_ss + δ]`` (and ``a_now``) of the one the plan was made with. Tones not
+        in the plan (no drive) are not bounded here: their stale envelopes are in ``a_now``
+        and not in ``a_ss``, so they show as an offset.
+        """
+        if not st.tone_idx.size:
+            return math.inf
+        d = self.x[st.tone_idx] - st.xss  # (K, 2)
+        y = np.abs(np.einsum("kca,ka->kc", st.vinv, d))
+        delta = 2.0 * np.einsum("kac,kc->a", np.abs(st.vec), y)
+        kappa = self.model.amplitude_springs(drives, u, (1.0, 1.0))
+        res = self._consts()[2]
+        worst = 0.0
+        for ai in range(2):
+            lo = max(0.0, min(a_now[ai], a_ss[ai] - float(delta[ai])))
+            hi = max(a_now[ai], a_ss[ai] + float(delta[ai]))
+            a2 = a_now[ai] * a_now[ai]
+            drift = abs(kappa[ai]) * max(hi * hi - a2, a2 - lo * lo)
+            worst = max(worst, drift / res[ai])
+        return worst
 
     def _evolve(
         self,

@@ -512,3 +512,127 @@ def test_the_frequency_free_caches_follow_voltages_and_settings() -> None:
     hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.02)
     assert hf2._drives_memo is None  # held only inside a grid and an overload check
     assert hf2.die_drives(att)["bottom"].vac_pk_v == pytest.approx(2 * before, rel=1e-12)
+
+
+def _bent_die_and_drive() -> tuple[Any, Any, dict[str, ElectrodeDrive], float]:
+    """cantilever-1 at Q = 300 on a 20 V bias, 0.3 V pk at its bent resonance: an amplitude
+    spring of ~0.47 of the damping (the resonance bent by half a linewidth)."""
+    from dataclasses import replace
+
+    from labgyro.catalog import device
+    from sim_backend._gyro import GyroModel
+    from sim_backend._gyro_params import GyroParams
+
+    p = GyroParams.from_catalog(device("cantilever-1"))
+    p = replace(p, drive=replace(p.drive, q=300.0), sense=replace(p.sense, q=300.0))
+    f = GyroModel(p).mode_frequencies_hz({"bottom": ElectrodeDrive(20.0, 0.3, p.drive.f0_hz)})[0]
+    return p, GyroModel(p), {"bottom": ElectrodeDrive(20.0, 0.3, f)}, f
+
+
+def _evolve_piecewise(
+    die: Any, dt: float, n: int, drives: dict[str, ElectrodeDrive], rng: Any = None
+) -> Any:
+    """GyroDie.evolve's bent-resonance path before the settled blocks (issue 19, engineer
+    openstream): always pieces of a quarter decay time, each planned from its own start."""
+    tau = die._consts()[0]
+    piece = max(1, int(0.25 * tau / dt))
+    parts = [die._evolve(dt, min(piece, n - i), drives, rng) for i in range(0, n, piece)]
+    return np.concatenate([pt[0] for pt in parts], axis=2)
+
+
+def _count_blocks(die: Any, monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Count the compiled blocks (``_evolve`` calls) ``die`` runs from now on."""
+    calls = [0]
+    inner = die._evolve
+
+    def counted(*args: Any, **kwargs: Any) -> Any:
+        calls[0] += 1
+        return inner(*args, **kwargs)
+
+    monkeypatch.setattr(die, "_evolve", counted)
+    return calls
+
+
+def test_a_settled_bent_resonance_is_one_block_and_a_transient_is_pieces(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The settled-block shortcut against the quarter-decay-time pieces it replaces, on a
+    resonance bent by half a linewidth (noise off: the two paths are deterministic).
+
+    Steady state: ~10 blocks instead of 89 pieces, the envelope within 1e-5 of the piecewise
+    path's (both round the spring to 1e-5 of the damping; the pieces dither between two
+    quanta there). A drive step (0.6x the drive, +0.3 linewidth): the transient is pieces
+    (the criterion bounds the spring's move from the modal offsets), within 1e-5 of the
+    piecewise path; the same step in one block — what the shortcut would do if it were
+    taken in the transient — misses the piecewise envelope by ~24 %.
+    """
+    from sim_backend._gyrodie import GyroDie
+
+    p, model, d1, f = _bent_die_and_drive()
+    new, ref, one = (GyroDie(p, thermomechanical=False) for _ in range(3))
+    tau = 2 * p.drive.q / p.drive.omega0_rad_s
+    dt = tau / 40  # a piece is 9 steps
+    for die in (new, ref, one):
+        _evolve_piecewise(die, dt, 2000, d1)  # 50 decay times: settled
+    u, _ = model.static_state(d1)
+    damping = new._consts()[1]
+    a = 2 * abs(complex(new.x[0, 0]))
+    assert abs(model.amplitude_springs(d1, u, (a, 0.0))[0]) > 0.4 * damping  # bent
+    calls = _count_blocks(new, monkeypatch)
+    traj_new, _ = new.evolve(dt, 800, d1, None)
+    traj_ref = _evolve_piecewise(ref, dt, 800, d1)
+    scale = float(np.abs(traj_ref).max())
+    assert calls[0] <= 12  # 89 pieces before
+    np.testing.assert_allclose(traj_new, traj_ref, rtol=0, atol=1e-5 * scale)
+
+    d2 = {"bottom": ElectrodeDrive(20.0, 0.18, f * (1 + 0.3 / p.drive.q))}
+    calls[0] = 0
+    traj_new, _ = new.evolve(dt, 800, d2, None)
+    traj_ref = _evolve_piecewise(ref, dt, 800, d2)
+    traj_one, _ = one._evolve(dt, 800, d2, None)
+    scale = float(np.abs(traj_ref).max())
+    # the transient's first 5 decay times are quarter-decay-time pieces
+    assert calls[0] >= 20
+    np.testing.assert_allclose(traj_new, traj_ref, rtol=0, atol=1e-5 * scale)
+    assert float(np.abs(traj_one - traj_ref).max()) > 0.1 * scale
+
+
+def test_settled_blocks_with_every_noise_source_keep_the_orbits_motion(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """cantilever-1 at its catalog Q, pure AC at f0/2 on the bottom electrode at 1.5 V pk
+    (a 3ω probe; the amplitude spring ~1e-2 of the damping), thermal kicks and frequency
+    noise on: the settled motion is one block per 10 decay times (the noise moves the
+    spring by ~0.06-0.09 of the plan's quantum, under the half quantum the shortcut
+    allows), and its mean envelope is the piecewise path's within 1e-5 of it — the
+    amplitude step of one spring quantum (1e-5 of the damping), which both paths round to —
+    plus 3 sigma of the thermal scatter of two means (the draws are taken in another order:
+    the realisations differ, the law does not)."""
+    bench_new = SimBench(["cantilever-1"], seed=5)
+    bench_ref = SimBench(["cantilever-1"], seed=5)
+    die_new, die_ref = bench_new.dies["cantilever-1"], bench_ref.dies["cantilever-1"]
+    p = die_new.model.params
+    drives = {"bottom": ElectrodeDrive(vac_pk_v=1.5, freq_hz=p.drive.f0_hz / 2, osc=0)}
+    tau = die_new._consts()[0]
+    dt = tau / 24
+    rng_new, rng_ref = np.random.default_rng(1), np.random.default_rng(1)
+    for die, rng in ((die_new, rng_new), (die_ref, rng_ref)):
+        die.evolve(dt, 24 * 30, drives, rng)  # 30 decay times: settled
+    u, _ = die_new.model.static_state(drives)
+    a = 2 * float(np.abs(die_new.x[:, 0]).max())
+    dk = die_new.model.amplitude_springs(drives, u, (a, 0.0))[0]
+    assert abs(dk) > 1e-3 * die_new._consts()[1]  # the spring matters: the split path
+    calls = _count_blocks(die_new, monkeypatch)
+    n = 24 * 40  # 40 decay times: 160 pieces
+    traj_new, _ = die_new.evolve(dt, n, drives, rng_new)
+    assert calls[0] <= 5
+
+    traj_ref = _evolve_piecewise(die_ref, dt, n, drives, rng_ref)
+    ti = int(np.abs(traj_ref[:, 0, -1]).argmax())
+    amp_new, amp_ref = np.abs(traj_new[ti, 0]), np.abs(traj_ref[ti, 0])
+    rel_sd = float(np.std(amp_ref) / amp_ref.mean())  # thermal: ~1.6e-5
+    assert rel_sd > 0  # the kicks are on
+    # two independent 40-decay-time means (~20 independent values each): 3 sigma of their
+    # difference, plus the quantum's 1e-5
+    tol = 1e-5 + 3.0 * math.sqrt(2.0 / 20.0) * rel_sd
+    assert abs(float(amp_new.mean()) / float(amp_ref.mean()) - 1.0) < tol
