@@ -287,7 +287,10 @@ def _phase_reading(
     st.clock.sleep(settle_s)
     output = b.output if el == "bottom" else s.side.output
     with overload_context(st, output, b.input):
-        rec = st.hf2.record([b.demod], s.cfg.phase_record_s)[b.demod]
+        # polled in 1 s windows: the server buffers the stream, the window sets only the
+        # round trips (0.1 s windows: 600 polls per 60 s reading, each one advance of the
+        # simulated bench); the overload is judged over the whole record either way
+        rec = st.hf2.record([b.demod], s.cfg.phase_record_s, poll_s=1.0)[b.demod]
     st.set_drive(dev, vdc_v=bias, vac_pk_v=0.0, electrode=el)
     return block_phase(rec.x_v, rec.y_v)
 
