@@ -218,6 +218,13 @@ class GyroModel:
         self._static_cache: dict[tuple[object, ...], tuple[dict[str, float], bool]] = {}
         self._gains_cache: dict[tuple[object, ...], LineGains | None] = {}
         self._frames_cache: dict[tuple[object, ...], tuple[int, ...]] = {}
+        #: per electrode: (name, axis index, its parameters, the axis's stiffness m ω0²), read
+        #: by every block's spring and gap checks
+        self.electrode_table: tuple[tuple[str, int, ElectrodeParams, float], ...] = tuple(
+            (name, _axis_index(e.axis), e, params.stiffness_n_per_m(e.axis))
+            for name in ELECTRODES
+            for e in (params.electrode(name),)
+        )
 
     # ---------------------------------------------------------------- statics
     def static_state(
@@ -289,20 +296,18 @@ class GyroModel:
         resonance softens with amplitude, which bends a strongly driven biased resonance.
         """
         out = [0.0, 0.0]
-        p = self.params
-        for name in ELECTRODES:
+        for name, ai, e, k_axis in self.electrode_table:
             d = drives.get(name)
-            if d is None or d.mean_square_v2 == 0.0:
+            if d is None or e.is_comb:  # a comb's force does not depend on the position
                 continue
-            e = p.electrode(name)
-            ai = _axis_index(e.axis)
+            msq = d.mean_square_v2
             a = amplitude_m[ai]
-            if a == 0.0 or e.is_comb:  # a comb's force does not depend on the position
+            if msq == 0.0 or a == 0.0:
                 continue
             gap = e.gap_m - u_static[name]
-            ev2 = EPSILON_0_F_PER_M * e.area_m2 * d.mean_square_v2
+            ev2 = EPSILON_0_F_PER_M * e.area_m2 * msq
             f1, f2, f3 = ev2 / gap**3, 1.5 * ev2 / gap**4, 2.0 * ev2 / gap**5
-            k_lin = p.stiffness_n_per_m(e.axis) - f1
+            k_lin = k_axis - f1
             out[ai] += -0.75 * f3 * a * a - (5.0 / 6.0) * f2 * f2 * a * a / k_lin
         return out[0], out[1]
 

@@ -241,6 +241,7 @@ class GyroDie:
         self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
         self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = None
+        self._floor: tuple[GyroModel, float, tuple[float, float]] | None = None
 
     # ------------------------------------------------------------------ environment
     @property
@@ -504,10 +505,10 @@ class GyroDie:
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
         st = _stacked(plan)
         x_peak = np.abs(self.x).max(axis=0)
-        moving = tuple(
-            bool(st.forced[ai])
-            or float(x_peak[ai]) > 100.0 * math.sqrt(kt / model.params.stiffness_n_per_m(AXES[ai]))
-            for ai in range(2)
+        floor = self._thermal_floor(kt)
+        moving = (
+            bool(st.forced[0]) or float(x_peak[0]) > floor[0],
+            bool(st.forced[1]) or float(x_peak[1]) > floor[1],
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
         ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
@@ -535,6 +536,19 @@ class GyroDie:
                 break
         return traj, u
 
+    def _thermal_floor(self, kt_j: float) -> tuple[float, float]:
+        """Per axis 100 thermal rms amplitudes, ``100 sqrt(kB T / k)``: an axis whose envelope
+        is below it, undriven, shows no frequency noise (cached per model and temperature)."""
+        hit = self._floor
+        if hit is None or hit[0] is not self.model or hit[1] != kt_j:
+            p = self.model.params
+            floor = (
+                100.0 * math.sqrt(kt_j / p.stiffness_n_per_m(AXES[0])),
+                100.0 * math.sqrt(kt_j / p.stiffness_n_per_m(AXES[1])),
+            )
+            hit = self._floor = (self.model, kt_j, floor)
+        return hit[2]
+
     def _peak_motion(
         self,
         amps: np.ndarray,
@@ -550,18 +564,16 @@ class GyroDie:
         ``fine_peak`` holds per-tone envelope peaks found between grid points (short blocks).
         """
         out: dict[str, float] = {}
-        p = self.model.params
+        model = self.model
         fine = 2.0 * fine_peak.sum(axis=0)
-        for name in ("bottom", "side"):
-            e = p.electrode(name)
-            ai = AXES.index(e.axis)
+        for name, ai, e, k_axis in model.electrode_table:
             amp = max(float(amps[ai]), float(fine[ai]))
             d = drives.get(name)
             msq = d.mean_square_v2 if d is not None else 0.0
-            key = (self.model, name, msq)  # the model itself: an id could be reused
+            key = (model, name, msq)  # the model itself: an id could be reused
             limit = self._limits.get(key)
             if limit is None:  # a bisection: once per model, electrode and voltage
-                limit = unstable_equilibrium_m(p.stiffness_n_per_m(e.axis), e, msq)
+                limit = unstable_equilibrium_m(k_axis, e, msq)
                 if len(self._limits) > 256:
                     self._limits.clear()
                 self._limits[key] = limit
