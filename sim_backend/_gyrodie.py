@@ -463,8 +463,8 @@ class GyroDie:
         in the plan (no drive) are not bounded here: their stale envelopes are in ``a_now``
         and not in ``a_ss``, so they show as an offset.
         """
-        if not st.tone_idx.size:
-            return math.inf
+        if not st.tone_idx.size or bool((st.lam.real >= 0.0).any()):
+            return math.inf  # nothing planned, or a mode that does not decay: no bound
         d = self.x[st.tone_idx] - st.xss  # (K, 2)
         y = np.abs(np.einsum("kca,ka->kc", st.vinv, d))
         delta = 2.0 * np.einsum("kac,kc->a", np.abs(st.vec), y)
