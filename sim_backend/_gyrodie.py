@@ -419,9 +419,20 @@ class GyroDie:
         if n <= piece or max(abs(dk[0]), abs(dk[1])) <= 1e-3 * damping:
             return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
         parts: list[np.ndarray] = []
-        i = 0
+        # a piece's offsets decay at most as e^{-2 m dt / tau} in the spring (the fastest
+        # mode, squared): a drift D cannot be settled within ln(D / SETTLED_DRIFT) / that
+        # many pieces, so they are not judged (which only ever keeps a piece)
+        per_piece = 2.0 * piece * dt_s / tau
+        i = skip = 0
         while True:
-            settled = self._spring_drift(st, drives, u, a_now, a_ss) <= SETTLED_DRIFT
+            settled = False
+            if skip > 0:
+                skip -= 1
+            else:
+                drift = self._spring_drift(st, drives, u, a_now, a_ss)
+                settled = drift <= SETTLED_DRIFT
+                if not settled and math.isfinite(drift):
+                    skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
             m = min(n - i, piece * SETTLED_PIECES if settled else piece)
             traj, u_out = self._evolve(dt_s, m, drives, rng, (u, stuck), planned)
             parts.append(traj)
@@ -433,8 +444,9 @@ class GyroDie:
                 return np.concatenate([*parts, traj], axis=2), u_out
             a_now = dominant_amplitudes(self.x, frames)
             planned = self._plan(drives, u, a_now)
-            st = _stacked(planned[0])
-            a_ss = self._steady_amplitudes(st, frames)
+            if skip == 0:
+                st = _stacked(planned[0])
+                a_ss = self._steady_amplitudes(st, frames)
 
     @staticmethod
     def _steady_amplitudes(st: _Stacked, frames: tuple[int, ...]) -> tuple[float, float]:
@@ -465,15 +477,21 @@ class GyroDie:
         """
         if not st.tone_idx.size or bool((st.lam.real >= 0.0).any()):
             return math.inf  # nothing planned, or a mode that does not decay: no bound
-        d = self.x[st.tone_idx] - st.xss  # (K, 2)
-        y = np.abs(np.einsum("kca,ka->kc", st.vinv, d))
-        delta = 2.0 * np.einsum("kac,kc->a", np.abs(st.vec), y)
+        # a few 2x2 products: Python floats beat numpy's per-call cost here
+        offsets = (self.x[st.tone_idx] - st.xss).tolist()  # (K, 2)
+        delta = [0.0, 0.0]
+        for (d0, d1), ((w00, w01), (w10, w11)), ((v00, v01), (v10, v11)) in zip(
+            offsets, st.vinv.tolist(), st.vec.tolist(), strict=True
+        ):
+            y0, y1 = abs(w00 * d0 + w01 * d1), abs(w10 * d0 + w11 * d1)
+            delta[0] += 2.0 * (abs(v00) * y0 + abs(v01) * y1)
+            delta[1] += 2.0 * (abs(v10) * y0 + abs(v11) * y1)
         kappa = self.model.amplitude_springs(drives, u, (1.0, 1.0))
         res = self._consts()[2]
         worst = 0.0
         for ai in range(2):
-            lo = max(0.0, min(a_now[ai], a_ss[ai] - float(delta[ai])))
-            hi = max(a_now[ai], a_ss[ai] + float(delta[ai]))
+            lo = max(0.0, min(a_now[ai], a_ss[ai] - delta[ai]))
+            hi = max(a_now[ai], a_ss[ai] + delta[ai])
             a2 = a_now[ai] * a_now[ai]
             drift = abs(kappa[ai]) * max(hi * hi - a2, a2 - lo * lo)
             worst = max(worst, drift / res[ai])
