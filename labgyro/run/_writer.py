@@ -94,16 +94,101 @@ def _is_plain_number(value: object) -> bool:
     return isinstance(value, bool | int | float | np.bool_ | np.integer | np.floating)
 
 
+@functools.lru_cache(maxsize=32)
+def _h5_types(dtype: np.dtype[Any]) -> tuple[h5py.h5t.TypeID, h5py.h5t.TypeID]:
+    """The file type h5py's ``create_dataset`` gives ``dtype`` (``py_create(logical=1)``)
+    and the memory type its write converts from (``py_create(dtype)``), made once."""
+    return h5py.h5t.py_create(dtype, logical=1), h5py.h5t.py_create(dtype)
+
+
+@functools.lru_cache(maxsize=1)
+def _scalar_plists() -> tuple[h5py.h5p.PropDCID, h5py.h5s.SpaceID]:
+    """The creation property list h5py gives a scalar dataset by default (no creation
+    times, no attribute order) and a scalar dataspace, made once and reused."""
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(0)
+    return dcpl, h5py.h5s.create_simple(())
+
+
+def _scalar_dataset(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Dataset:
+    """A new scalar dataset ``name`` of ``group`` holding the 0-d array ``data``.
+
+    The object ``group.create_dataset(name, data=data, dtype=data.dtype)`` makes, in
+    h5py's own low-level calls (a scalar dataspace, the logical type of the dtype, a
+    creation property list without creation times nor attribute order, the default link
+    properties), without its argument handling and with the types, the property list and
+    the dataspace made once: ~3x less CPU per dataset, and a run's metadata and results
+    are ~180 of them (``tests/run/test_writer.py`` compares the two objects property by
+    property). ``create_dataset`` itself for a non-ASCII name or a non-default h5py
+    ``track_order``.
+    """
+    if not name.isascii() or h5py.get_config().track_order:
+        return group.create_dataset(name, data=data, dtype=data.dtype)
+    ftype, mtype = _h5_types(data.dtype)
+    dcpl, space = _scalar_plists()
+    dsid = h5py.h5d.create(group.id, name.encode("ascii"), ftype, space, dcpl=dcpl)
+    dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, data, mtype=mtype)
+    return h5py.Dataset(dsid)
+
+
+def _scalar_str(group: h5py.Group, name: str, text: str) -> h5py.Dataset:
+    """A new scalar variable-length UTF-8 string dataset (``create_dataset(..., dtype=STR_DTYPE)``)."""
+    return _scalar_dataset(group, name, np.array(text, dtype=STR_DTYPE))
+
+
+@functools.lru_cache(maxsize=1)
+def _group_plists() -> tuple[h5py.h5p.PropGCID, h5py.h5p.PropLCID]:
+    """The group creation (no creation times) and link creation (intermediate groups, an
+    ASCII name) property lists h5py's ``create_group`` passes by default, made once."""
+    gcpl = h5py.h5p.create(h5py.h5p.GROUP_CREATE)
+    gcpl.set_obj_track_times(False)
+    lcpl = h5py.h5p.create(h5py.h5p.LINK_CREATE)
+    lcpl.set_create_intermediate_group(True)
+    lcpl.set_char_encoding(h5py.h5t.CSET_ASCII)
+    return gcpl, lcpl
+
+
+def _new_group(parent: h5py.Group, name: str) -> h5py.Group:
+    """``parent.create_group(name)`` in h5py's low-level calls, its property lists made once
+    (``create_group`` itself for a non-ASCII name or a non-default ``track_order``)."""
+    if not name.isascii() or h5py.get_config().track_order:
+        return parent.create_group(name)
+    gcpl, lcpl = _group_plists()
+    return h5py.Group(h5py.h5g.create(parent.id, name.encode("ascii"), lcpl=lcpl, gcpl=gcpl))
+
+
+def _new_attr(obj: h5py.Group | h5py.Dataset, name: str, value: str | bool) -> None:
+    """``obj.attrs[name] = value`` for a str or bool ``value`` and an ``obj`` without that
+    attribute: the same type, dataspace and write as h5py's ``AttributeManager.create``,
+    its types made once (``attrs[name] = value`` itself for a non-ASCII name)."""
+    if not name.isascii():
+        obj.attrs[name] = value
+        return
+    data = np.array(value, dtype=STR_DTYPE) if isinstance(value, str) else np.array(bool(value))
+    ftype, mtype = _h5_types(data.dtype)
+    attr = h5py.h5a.create(obj.id, name.encode("ascii"), ftype, _scalar_plists()[1])
+    try:
+        attr.write(data, mtype=mtype)
+    finally:
+        attr.close()
+
+
 def write_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     """Write one leaf ``value`` as dataset ``name`` of ``group`` (rules in the module doc)."""
     if name in group:
         del group[name]
+    return _new_value(group, name, value)
+
+
+def _new_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
+    """:func:`write_value` where ``group`` has no member ``name``."""
     if value is None:
-        ds = group.create_dataset(name, data="None", dtype=STR_DTYPE)
-        ds.attrs["none"] = True
+        ds = _scalar_str(group, name, "None")
+        _new_attr(ds, "none", True)
         return ds
     if isinstance(value, str):
-        return group.create_dataset(name, data=value, dtype=STR_DTYPE)
+        return _scalar_str(group, name, value)
     if isinstance(value, np.ndarray):
         if value.dtype.kind in "US" or value.dtype == object:
             try:
@@ -120,7 +205,7 @@ def write_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
             return _write_json(group, name, value)
         if scalar.dtype.kind not in "biufc":  # e.g. an int beyond 64 bits
             return _write_json(group, name, value)
-        return group.create_dataset(name, data=scalar)
+        return _scalar_dataset(group, name, scalar)
     if isinstance(value, list | tuple):
         items = list(value)
         if items and all(isinstance(v, str) for v in items):
@@ -151,8 +236,8 @@ def _write_json(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
             f"cannot store {name!r} in {group.name}: {type(value).__name__} is not a "
             "str/float/int/bool/None/list/mapping value"
         ) from exc
-    ds = group.create_dataset(name, data=text, dtype=STR_DTYPE)
-    ds.attrs["json"] = True
+    ds = _scalar_str(group, name, text)
+    _new_attr(ds, "json", True)
     return ds
 
 
@@ -176,6 +261,11 @@ def write_tree(group: h5py.Group, mapping: Mapping[Any, Any]) -> None:
     TypeError
         A leaf value cannot be stored.
     """
+    _write_tree(group, mapping, fresh=False)
+
+
+def _write_tree(group: h5py.Group, mapping: Mapping[Any, Any], *, fresh: bool) -> None:
+    """:func:`write_tree`; ``fresh``: ``group`` was just created here (no member to replace)."""
     seen: dict[str, object] = {}
     for key, value in mapping.items():
         name, renamed = _h5_name(key)
@@ -184,17 +274,17 @@ def write_tree(group: h5py.Group, mapping: Mapping[Any, Any]) -> None:
                 f"keys {seen[name]!r} and {key!r} of {group.name} both map to HDF5 name {name!r}"
             )
         seen[name] = key
+        if not fresh and name in group:
+            del group[name]
         if isinstance(value, Mapping):
-            if name in group:
-                del group[name]
-            sub = group.create_group(name)
-            sub.attrs["NX_class"] = "NXcollection"
-            write_tree(sub, value)
+            sub = _new_group(group, name)
+            _new_attr(sub, "NX_class", "NXcollection")
+            _write_tree(sub, value, fresh=True)
             obj: h5py.Group | h5py.Dataset = sub
         else:
-            obj = write_value(group, name, value)
+            obj = _new_value(group, name, value)
         if renamed:
-            obj.attrs["original_name"] = str(key)
+            _new_attr(obj, "original_name", str(key))
 
 
 # --------------------------------------------------------------------------- metadata

@@ -1,0 +1,169 @@
+"""The run file's metadata written in h5py's low-level calls is the file h5py's high-level
+``create_dataset`` / ``create_group`` / ``attrs[...]`` wrote (issue 19, a run's fixed cost):
+every object's type, dataspace, creation properties, link name encoding, attributes and
+value compared, property by property, with a reference written the old way."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+import pytest
+
+from labgyro.run import read_tree, write_tree, write_value
+
+STR = h5py.string_dtype(encoding="utf-8")
+
+TREE: dict[str, Any] = {
+    "hf2li": {
+        "serial": "dev1234",
+        "options": ["PLL", "PID", "MF"],
+        "oscs": {"0": {"freq_hz": 24_000.5}, "1": {"freq_hz": 0.0}},
+        "demods": {str(d): {"order": 4, "enable": d % 2 == 0, "tc_s": 1e-3} for d in range(6)},
+        "none_value": None,
+        "ragged": [[1, 2], [3]],
+        "big_int": 2**70,
+        "numbers": [1.5, 2.5],
+        "np_scalar": np.float32(0.25),
+        "np_bool": np.bool_(True),
+        "a/b": 1,
+        "": "empty key",
+        7: "int key",
+    },
+    "sample": {"name": "cantilever-1", "f0_hz": 40_000.0, "q": 12_000},
+}
+
+
+def _reference_value(group: h5py.Group, name: str, value: Any) -> None:
+    """The writer's rules in h5py's high-level calls only (what it did before)."""
+    if value is None:
+        group.create_dataset(name, data="None", dtype=STR).attrs["none"] = True
+    elif isinstance(value, str):
+        group.create_dataset(name, data=value, dtype=STR)
+    elif isinstance(value, list) and all(isinstance(v, str) for v in value):
+        group.create_dataset(name, data=np.array(value, dtype=object), dtype=STR)
+    elif isinstance(value, list) and all(isinstance(v, float) for v in value):
+        group.create_dataset(name, data=np.asarray(value))
+    elif isinstance(value, int | float | np.generic) and abs(float(value)) < 2**63:
+        group.create_dataset(name, data=np.asarray(value))
+    else:
+        text = json.dumps(value)
+        group.create_dataset(name, data=text, dtype=STR).attrs["json"] = True
+
+
+def _reference_tree(group: h5py.Group, mapping: Mapping[Any, Any]) -> None:
+    for key, value in mapping.items():
+        text = str(key)
+        name = text.replace("/", "_")
+        name = "_" + name if name in ("", ".") else name
+        if isinstance(value, Mapping):
+            sub = group.create_group(name)
+            sub.attrs["NX_class"] = "NXcollection"
+            _reference_tree(sub, value)
+            obj: h5py.Group | h5py.Dataset = sub
+        else:
+            _reference_value(group, name, value)
+            obj = group[name]
+        if name != text or not isinstance(key, str):
+            obj.attrs["original_name"] = text
+
+
+def _attrs(obj: h5py.HLObject) -> dict[str, tuple[Any, ...]]:
+    out = {}
+    for name in obj.attrs:
+        aid = h5py.h5a.open(obj.id, name.encode())
+        out[name] = (aid.get_type(), aid.get_space().get_simple_extent_type(), obj.attrs[name])
+    return out
+
+
+def _timed(obj: h5py.HLObject) -> bool:
+    """Whether the object header holds creation times (h5py's default: not)."""
+    return bool(h5py.h5o.get_info(obj.id).ctime)
+
+
+def _same_type(a: h5py.h5t.TypeID, b: h5py.h5t.TypeID) -> bool:
+    if a != b:  # H5Tequal
+        return False
+    if isinstance(a, h5py.h5t.TypeStringID):
+        return bool(a.get_cset() == b.get_cset() and a.is_variable_str() == b.is_variable_str())
+    return True
+
+
+def _compare(got: h5py.Group, ref: h5py.Group) -> int:
+    """Compare every member of ``got`` with ``ref``'s; the number of objects compared."""
+    assert list(got) == list(ref)
+    n = 0
+    for name in ref:
+        g, r = got[name], ref[name]
+        assert type(g) is type(r), name
+        assert got.id.links.get_info(name.encode()).cset == ref.id.links.get_info(name.encode()).cset
+        ga, ra = _attrs(g), _attrs(r)
+        assert list(ga) == list(ra), name
+        for key, (gt, gs, gv) in ga.items():
+            rt, rs, rv = ra[key]
+            assert _same_type(gt, rt) and gs == rs and type(gv) is type(rv) and gv == rv, (name, key)
+        if isinstance(r, h5py.Group):
+            gp, rp = g.id.get_create_plist(), r.id.get_create_plist()
+            assert _timed(g) == _timed(r), name
+            assert gp.get_link_creation_order() == rp.get_link_creation_order()
+            assert gp.get_attr_creation_order() == rp.get_attr_creation_order()
+            n += 1 + _compare(g, r)
+            continue
+        assert _same_type(g.id.get_type(), r.id.get_type()), name
+        assert g.id.get_space().get_simple_extent_type() == r.id.get_space().get_simple_extent_type()
+        assert g.shape == r.shape and g.dtype == r.dtype, name
+        gp, rp = g.id.get_create_plist(), r.id.get_create_plist()
+        assert gp.get_layout() == rp.get_layout(), name
+        assert _timed(g) == _timed(r), name
+        assert gp.get_attr_creation_order() == rp.get_attr_creation_order(), name
+        assert gp.get_fill_time() == rp.get_fill_time(), name
+        assert gp.get_alloc_time() == rp.get_alloc_time(), name
+        gv, rv = g[()], r[()]
+        assert type(gv) is type(rv) and np.array_equal(gv, rv), name
+        n += 1
+    return n
+
+
+def test_the_low_level_writer_makes_the_objects_h5py_made(tmp_path: Path) -> None:
+    path = tmp_path / "tree.h5"
+    with h5py.File(path, "w") as f:
+        write_tree(f.create_group("got"), TREE)
+        _reference_tree(f.create_group("ref"), TREE)
+    with h5py.File(path, "r") as f:
+        assert _compare(f["got"], f["ref"]) >= 40
+        assert read_tree(f["got"]) == read_tree(f["ref"])
+        assert read_tree(f["got"])["hf2li"]["7"] == "int key"
+
+
+def test_rewriting_a_tree_and_a_value_replaces_the_members(tmp_path: Path) -> None:
+    path = tmp_path / "tree.h5"
+    with h5py.File(path, "w") as f:
+        g = f.create_group("g")
+        write_tree(g, {"a": {"x": 1}, "b": "old"})
+        write_tree(g, {"a": {"y": 2.0}, "b": None})
+        write_value(g, "c", "first")
+        write_value(g, "c", "second")
+    with h5py.File(path, "r") as f:
+        assert read_tree(f["g"]) == {"a": {"y": 2.0}, "b": None, "c": "second"}
+        assert dict(f["g/b"].attrs) == {"none": True}
+
+
+@pytest.mark.parametrize("name", ["größe_c", "plain"])
+def test_non_default_settings_fall_back_to_h5py(tmp_path: Path, name: str) -> None:
+    """A non-ASCII name, or h5py's ``track_order`` on, is written by h5py's own calls."""
+    cfg = h5py.get_config()
+    path = tmp_path / "tree.h5"
+    old = cfg.track_order
+    try:
+        cfg.track_order = name == "plain"
+        with h5py.File(path, "w") as f:
+            write_tree(f.create_group("got"), {name: {"v": 1.0, "s": "x"}})
+            _reference_tree(f.create_group("ref"), {name: {"v": 1.0, "s": "x"}})
+    finally:
+        cfg.track_order = old
+    with h5py.File(path, "r") as f:
+        assert _compare(f["got"], f["ref"]) == 3
