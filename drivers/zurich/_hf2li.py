@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from functools import partial
 from typing import TYPE_CHECKING, Any, TypeVar
@@ -828,13 +828,95 @@ class HF2LI:
             raise InstrumentError(self.name, "safe state", text)
 
     def snapshot(self) -> dict[str, Any]:
-        """Every setting labgyro uses, in plain types (for the run file)."""
-        snap: dict[str, Any] = {
-            "serial": self.serial,
-            "devtype": self.devtype,
-            "options": list(self.options),
-            "oscs": {str(o): {"freq_hz": self.oscillator_freq_hz(o)} for o in range(2)},
+        """Every setting labgyro uses, in plain types (for the run file).
+
+        Read in one data-server call, ``get("<path>,<path>,...", flat=True)`` of the
+        snapshot's leaf nodes (the LabOne API's comma-separated paths; an HF2 server answers
+        each with a one-element array, a newer one with ``{"timestamp", "value"}``: both are
+        read), converted as the per-node read-backs convert them
+        (:meth:`output_settings`, :meth:`demod_settings`, :meth:`input_settings`), so the
+        snapshot is theirs (``tests/drivers/test_hf2li.py`` compares the two). The toolkit's
+        node objects resolved ~100 node paths one by one for it. When that call fails or
+        its answer lacks a node (not a lost link: that raises), the per-node reads
+        (:meth:`snapshot_per_node`).
+        """
+        try:
+            values = self._snapshot_values()
+        except InstrumentError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, Exception) and link_failure(cause) is not None:
+                raise  # the link is down: node-by-node reads would only fail slower
+            _log.warning("%s: one-call snapshot refused, reading node by node (%s)", self.name, exc)
+            values = None
+        if values is None:
+            return self.snapshot_per_node()
+        snap = self._snapshot_head()
+        snap["oscs"] = {str(o): {"freq_hz": float(values[f"oscs/{o}/freq"])} for o in range(2)}
+        snap["sigouts"] = {}
+        for o in range(N_OUTPUTS):
+            ch = self.mixer_channel(o)
+            rng = float(values[f"sigouts/{o}/range"])
+            enabled = int(values[f"sigouts/{o}/enables/{ch}"]) == 1
+            amplitude = float(values[f"sigouts/{o}/amplitudes/{ch}"]) * rng if enabled else 0.0
+            snap["sigouts"][str(o)] = vars(
+                OutputSettings(
+                    output=o,
+                    range_v=rng,
+                    offset_v=float(values[f"sigouts/{o}/offset"]) * rng,
+                    amplitude_vpk=amplitude,
+                    on=int(values[f"sigouts/{o}/on"]) == 1,
+                    mixer_channel=ch,
+                )
+            )
+        snap["demods"] = {str(d): vars(_demod_from(values, d)) for d in range(N_DEMODS)}
+        snap["sigins"] = {
+            str(i): {
+                "range_v": float(values[f"sigins/{i}/range"]),
+                "ac": bool(int(values[f"sigins/{i}/ac"])),
+                "imp50": bool(int(values[f"sigins/{i}/imp50"])),
+            }
+            for i in range(N_INPUTS)
         }
+        return snap
+
+    def _snapshot_paths(self) -> list[str]:
+        """The leaf nodes the snapshot reads, relative to the device."""
+        paths = [f"oscs/{o}/freq" for o in range(2)]
+        for o in range(N_OUTPUTS):
+            ch = self.mixer_channel(o)
+            paths += [f"sigouts/{o}/{n}" for n in ("range", "offset", "on")]
+            paths += [f"sigouts/{o}/amplitudes/{ch}", f"sigouts/{o}/enables/{ch}"]
+        paths += [f"demods/{d}/{n}" for d in range(N_DEMODS) for n in _DEMOD_NODES]
+        paths += [f"sigins/{i}/{n}" for i in range(N_INPUTS) for n in ("range", "ac", "imp50")]
+        return paths
+
+    def _snapshot_values(self) -> dict[str, Any] | None:
+        """The snapshot's node values by relative path, from one ``get``; None when the
+        answer lacks one of them."""
+        rel = self._snapshot_paths()
+        full = [self._path(p) for p in rel]
+        raw = self._read(
+            "snapshot", lambda: self.session.daq_server.get(",".join(full), flat=True)
+        )
+        got = {str(k).lower(): v for k, v in dict(raw).items()}
+        values: dict[str, Any] = {}
+        for p, f in zip(rel, full, strict=True):
+            entry = got.get(f.lower())
+            if isinstance(entry, dict):  # API level >= 4: {"timestamp": [...], "value": [...]}
+                entry = entry.get("value")
+            arr = np.asarray(entry).ravel() if entry is not None else np.empty(0)
+            if arr.size == 0:
+                return None
+            values[p] = arr[-1].item()
+        return values
+
+    def _snapshot_head(self) -> dict[str, Any]:
+        return {"serial": self.serial, "devtype": self.devtype, "options": list(self.options)}
+
+    def snapshot_per_node(self) -> dict[str, Any]:
+        """:meth:`snapshot` read node by node through the read-backs (the fallback)."""
+        snap = self._snapshot_head()
+        snap["oscs"] = {str(o): {"freq_hz": self.oscillator_freq_hz(o)} for o in range(2)}
         snap["sigouts"] = {str(o): vars(self.output_settings(o)) for o in range(N_OUTPUTS)}
         snap["demods"] = {str(d): vars(self.demod_settings(d)) for d in range(N_DEMODS)}
         snap["sigins"] = {
@@ -846,3 +928,25 @@ class HF2LI:
             for i in range(N_INPUTS)
         }
         return snap
+
+
+#: A demodulator's nodes its read-back reads (:meth:`HF2LI.demod_settings`).
+_DEMOD_NODES = (
+    "adcselect", "oscselect", "harmonic", "order", "timeconstant", "rate", "enable", "phaseshift",
+)  # fmt: skip
+
+
+def _demod_from(values: Mapping[str, Any], demod: int) -> DemodSettings:
+    """A demodulator's settings from its node values (converted as the toolkit read-back)."""
+    p = f"demods/{demod}/"
+    return DemodSettings(
+        demod=demod,
+        input=int(values[p + "adcselect"]),
+        osc=int(values[p + "oscselect"]),
+        harmonic=int(values[p + "harmonic"]),
+        order=int(values[p + "order"]),
+        tc_s=float(values[p + "timeconstant"]),
+        rate_hz=float(values[p + "rate"]),
+        enable=int(values[p + "enable"]) == 1,
+        phase_deg=float(values[p + "phaseshift"]),
+    )

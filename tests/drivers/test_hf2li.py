@@ -418,3 +418,95 @@ def test_sweep_timeout_is_an_instrument_error(drv: DriverRig) -> None:
     with pytest.raises(InstrumentError, match="timed out"):
         drv.hf2.sweep(settings, poll_s=0.05, timeout_s=0.1)
     assert _sweeper_idle(drv)
+
+
+# ------------------------------------------------------------------ snapshot
+def _configured(drv: DriverRig) -> None:
+    drv.hf2.configure_output(0, amplitude_vpk=0.05, offset_v=0.02)  # the 0.1 V range
+    drv.hf2.configure_output(1, amplitude_vpk=0.0, on=False)
+    drv.hf2.configure_demod(2, input=1, osc=1, tc_s=2e-3, rate_hz=1674.0, harmonic=3, order=8)
+    drv.hf2.configure_input(0, range_v=0.3, ac=True)
+    drv.hf2.set_oscillator(1, 40189.5)
+
+
+def test_snapshot_is_one_get_and_what_the_read_backs_read(drv: DriverRig) -> None:
+    _configured(drv)
+    drv.clear()
+    snap = drv.hf2.snapshot()
+    assert [name for name, _ in drv.conn.calls] == ["get"]
+    (paths,) = drv.conn.calls[0][1]
+    assert len(paths.split(",")) == 2 + 2 * 5 + 6 * 8 + 2 * 3
+    assert drv.set_calls() == []
+    assert snap == drv.hf2.snapshot_per_node()
+    assert snap["sigouts"]["0"]["range_v"] == pytest.approx(0.1)  # a double, not truncated
+    assert snap["sigouts"]["0"]["amplitude_vpk"] == pytest.approx(0.05)
+    assert snap["sigouts"]["0"]["offset_v"] == pytest.approx(0.02)
+    assert snap["sigouts"]["1"]["on"] is False and snap["sigouts"]["1"]["amplitude_vpk"] == 0.0
+    assert snap["demods"]["2"] == {
+        "demod": 2, "input": 1, "osc": 1, "harmonic": 3, "order": 8, "tc_s": pytest.approx(2e-3),
+        "rate_hz": pytest.approx(1674.0), "enable": True, "phase_deg": 0.0,
+    }  # fmt: skip
+    assert snap["sigins"]["0"] == {"range_v": pytest.approx(0.3), "ac": True, "imp50": False}
+    assert snap["oscs"]["1"]["freq_hz"] == pytest.approx(40189.5)
+
+
+def test_snapshot_with_mf_reads_the_mf_mixer_channels() -> None:
+    bench = SimBench(("cantilever-1",), seed=0, hf2_options=("PLL", "PID", "MF"))
+    session = Session("localhost", connection=bench.hf2_connection())
+    hf2 = HF2LI(session, bench.hf2_serial, clock=bench.clock, required_options=("MF",))
+    hf2.configure_output(1, amplitude_vpk=0.4)
+    snap = hf2.snapshot()
+    assert snap == hf2.snapshot_per_node()
+    assert snap["sigouts"]["1"]["mixer_channel"] == 5
+    assert snap["sigouts"]["1"]["amplitude_vpk"] == pytest.approx(0.4)
+
+
+def test_snapshot_reads_a_newer_servers_timestamped_answer(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """API level >= 4 answers ``{"timestamp": [...], "value": [...]}`` per node."""
+    _configured(drv)
+    server = drv.hf2.session.daq_server
+    real_get = server.get
+
+    def stamped(paths: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        flat = real_get(paths, *args, **kwargs)
+        return {p: {"timestamp": np.array([7]), "value": v} for p, v in flat.items()}
+
+    monkeypatch.setattr(server, "get", stamped)
+    assert drv.hf2.snapshot() == drv.hf2.snapshot_per_node()
+
+
+def test_snapshot_falls_back_to_node_reads_when_the_server_refuses_or_omits(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    _configured(drv)
+    expected = drv.hf2.snapshot_per_node()
+    server = drv.hf2.session.daq_server
+    real_get = server.get
+
+    def refuse(paths: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("ZIAPIException: comma-separated paths not supported")
+
+    monkeypatch.setattr(server, "get", refuse)
+    assert drv.hf2.snapshot() == expected
+    assert "reading node by node" in caplog.text
+
+    def omit(paths: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        flat = real_get(paths, *args, **kwargs)
+        flat.pop(next(iter(flat)))
+        return flat
+
+    monkeypatch.setattr(server, "get", omit)
+    drv.clear()
+    assert drv.hf2.snapshot() == expected
+    assert len(drv.conn.calls) > 50  # node by node
+
+
+def test_snapshot_on_a_lost_link_raises_without_node_reads(drv: DriverRig) -> None:
+    drv.clear()
+    drv.conn.inject_fault("timeout", count=3)
+    with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
+        drv.hf2.snapshot()
+    assert exc.value.command == "snapshot"
+    assert [name for name, _ in drv.conn.calls] == ["get"] * 3
