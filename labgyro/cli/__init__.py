@@ -71,6 +71,7 @@ __all__ = [
     "load_series",
     "main",
     "parse_numbers",
+    "selected_subcommand",
 ]
 
 
@@ -153,6 +154,10 @@ _LAZY = {
 _SELECTED: contextvars.ContextVar[str | None] = contextvars.ContextVar(
     "labgyro_cli_command", default=None
 )
+#: The word after it (:func:`selected_subcommand`).
+_SELECTED_SUB: contextvars.ContextVar[str | None] = contextvars.ContextVar(
+    "labgyro_cli_subcommand", default=None
+)
 
 
 def __getattr__(name: str) -> Any:
@@ -185,6 +190,25 @@ def _parser() -> argparse.ArgumentParser:
 def _command_of(argv: Sequence[str]) -> str:
     """The sub-command named on the command line ('' when none: ``--help``, ``--version``)."""
     return next((a for a in argv if not a.startswith("-")), "")
+
+
+def _subcommand_of(argv: Sequence[str]) -> str:
+    """The word right after the sub-command (``run sweep``: ``sweep``), '' when there is
+    none or it is an option."""
+    command = _command_of(argv)
+    if not command:
+        return ""
+    i = list(argv).index(command)
+    nxt = argv[i + 1] if i + 1 < len(argv) else ""
+    return "" if nxt.startswith("-") else nxt
+
+
+def selected_subcommand() -> str | None:
+    """The word after the sub-command of the command line :func:`main` parses (``run
+    sweep``: ``sweep``; '' without one), None when no command line is being parsed (then
+    every sub-parser is built): a sub-command with sub-commands of its own builds only that
+    one's parser."""
+    return _SELECTED_SUB.get()
 
 
 def _on_sigterm(signum: int, frame: object) -> None:
@@ -220,9 +244,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     args_in = list(sys.argv[1:] if argv is None else argv)
     token = _SELECTED.set(_command_of(args_in))
+    token_sub = _SELECTED_SUB.set(_subcommand_of(args_in))
     try:
         args = _parser().parse_args(args_in)
     finally:
+        _SELECTED_SUB.reset(token_sub)
         _SELECTED.reset(token)
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:

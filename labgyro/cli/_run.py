@@ -283,7 +283,13 @@ def add_procedure_parser(rsub: Any, name: str) -> argparse.ArgumentParser:
 
 def add_run_parser(sub: Any) -> None:
     """Add ``labgyro run`` with one sub-command per registered procedure."""
+    from labgyro.cli import selected_subcommand
+
     r = sub.add_parser("run", help="run a procedure")
     rsub = r.add_subparsers(dest="procedure", required=True)
-    for spec in registered_procedures():
-        add_procedure_parser(rsub, spec.name)
+    names = [spec.name for spec in registered_procedures()]
+    chosen = selected_subcommand()
+    # ``labgyro run NAME ...`` builds NAME's parser only (argparse parses no other); without
+    # a registered NAME (``run --help``, a typo) every one, for the help and the error
+    for name in [chosen] if chosen in names else names:
+        add_procedure_parser(rsub, name)

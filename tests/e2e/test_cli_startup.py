@@ -67,6 +67,34 @@ def test_a_selected_subcommand_parses_as_before() -> None:
     assert args.json is True and callable(args.func)
 
 
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["run", "ringdown", "--sim", "--device", "cantilever-1", "--repeats", "2", "--json"],
+        ["run", "rate-table", "--sim", "--device", "cantilever-1", "--rates", "0", "100"],
+        ["run", "sweep", "--sim", "--device", "crab-leg-2", "--mode", "sense", "--vdc", "3"],
+    ],
+)
+def test_a_selected_procedure_parses_as_with_every_parser(argv: list[str]) -> None:
+    """``labgyro run NAME`` builds NAME's parser only; its namespace is the full parser's."""
+    full = vars(cli._parser().parse_args(argv))
+    tokens = cli._SELECTED.set(argv[0]), cli._SELECTED_SUB.set(argv[1])
+    try:
+        parser = cli._parser()
+        selected = vars(parser.parse_args(argv))
+    finally:
+        cli._SELECTED_SUB.reset(tokens[1])
+        cli._SELECTED.reset(tokens[0])
+    run = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    procs = next(
+        a for a in run.choices["run"]._actions if isinstance(a, argparse._SubParsersAction)
+    )
+    assert list(procs.choices) == [argv[1]]  # no other procedure's parser was built
+    func_full, func_sel = full.pop("func"), selected.pop("func")
+    assert selected == full
+    assert func_sel.func is func_full.func and func_sel.args == func_full.args
+
+
 def test_terminated_is_the_runs_keyboard_interrupt() -> None:
     import labgyro.run
 
