@@ -19,12 +19,14 @@ import sys
 import threading
 import time
 from collections.abc import Iterator
-from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from labgyro.cli._common import EXIT_OK, WATCH_PORT
 from labgyro.core import StationConfigError, dumps_strict
+
+if TYPE_CHECKING:  # http.server (socketserver) is imported by a command that serves
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 __all__ = ["DEFAULT_PORT", "LINGER_S", "add_watch_parser", "cmd_watch", "serve_live", "watching"]
 
@@ -34,6 +36,8 @@ LINGER_S = 2.0
 
 
 def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
+    from http.server import BaseHTTPRequestHandler
+
     from labgyro.report import LIVE_JS, LIVE_PAGE, live_state
 
     class Handler(BaseHTTPRequestHandler):
@@ -98,6 +102,8 @@ def serve_live(
     StationConfigError
         No such run file (unless ``wait_for_file``), or the port cannot be listened on.
     """
+    from http.server import ThreadingHTTPServer
+
     p = Path(path)
     if not wait_for_file and not p.is_file():
         raise StationConfigError(str(p), "RUN.h5", "no such run file")
