@@ -635,14 +635,14 @@ def write_results(
         err_name = f"{name}_error"
         if err_name in group and "error_of" in group[err_name].attrs:
             del group[err_name]
-        ds = write_value(group, name, value)
+        ds = write_value(group, name, value)  # a new dataset: no attributes yet
         if units is not None:
-            ds.attrs["units"] = units
+            _new_attr(ds, "units", units)
         if error is not None:
             eds = write_value(group, err_name, error)
-            eds.attrs["error_of"] = name
+            _new_attr(eds, "error_of", name)
             if units is not None:
-                eds.attrs["units"] = units
+                _new_attr(eds, "units", units)
 
 
 # --------------------------------------------------------------------------- logs

@@ -167,3 +167,25 @@ def test_non_default_settings_fall_back_to_h5py(tmp_path: Path, name: str) -> No
         cfg.track_order = old
     with h5py.File(path, "r") as f:
         assert _compare(f["got"], f["ref"]) == 3
+
+
+def test_results_are_the_objects_h5py_made(tmp_path: Path) -> None:
+    from labgyro.run._writer import write_results
+
+    checked = {"f0_hz": (40_000.5, "Hz", 0.02), "q": (12_000.0, "", 30.0), "mode": ("drive", None, None)}
+    path = tmp_path / "results.h5"
+    with h5py.File(path, "w") as f:
+        write_results(f.create_group("got"), checked)
+        ref = f.create_group("ref").create_group("results")
+        ref.attrs["NX_class"] = "NXcollection"
+        for name, (value, units, error) in checked.items():
+            _reference_value(ref, name, value)
+            if units is not None:
+                ref[name].attrs["units"] = units
+            if error is not None:
+                _reference_value(ref, f"{name}_error", error)
+                ref[f"{name}_error"].attrs["error_of"] = name
+                if units is not None:
+                    ref[f"{name}_error"].attrs["units"] = units
+    with h5py.File(path, "r") as f:
+        assert _compare(f["got"], f["ref"]) == 6
