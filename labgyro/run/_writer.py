@@ -137,6 +137,34 @@ def _scalar_str(group: h5py.Group, name: str, text: str) -> h5py.Dataset:
     return _scalar_dataset(group, name, np.array(text, dtype=STR_DTYPE))
 
 
+@functools.lru_cache(maxsize=4)
+def _extendable_dcpl(chunk_rows: int) -> h5py.h5p.PropDCID:
+    """The creation property list of ``create_dataset(shape=(0,), maxshape=(None,),
+    chunks=(chunk_rows,))``: the chunk, no creation times, no attribute order (made once)."""
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_chunk((chunk_rows,))
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(0)
+    return dcpl
+
+
+def _new_extendable(
+    group: h5py.Group, name: str, dtype: np.dtype[Any], chunk_rows: int = CHUNK_ROWS
+) -> h5py.Dataset:
+    """``group.create_dataset(name, shape=(0,), maxshape=(None,), chunks=(chunk_rows,),
+    dtype=dtype)`` in h5py's own low-level calls, its property list and type made once
+    (``create_dataset`` itself for a non-ASCII name or a non-default ``track_order``)."""
+    if not name.isascii() or h5py.get_config().track_order:
+        return group.create_dataset(
+            name, shape=(0,), maxshape=(None,), chunks=(chunk_rows,), dtype=dtype
+        )
+    space = h5py.h5s.create_simple((0,), (h5py.h5s.UNLIMITED,))
+    dsid = h5py.h5d.create(
+        group.id, name.encode("ascii"), _h5_types(dtype)[0], space, dcpl=_extendable_dcpl(chunk_rows)
+    )
+    return h5py.Dataset(dsid)
+
+
 @functools.lru_cache(maxsize=1)
 def _group_plists() -> tuple[h5py.h5p.PropGCID, h5py.h5p.PropLCID]:
     """The group creation (no creation times) and link creation (intermediate groups, an
@@ -526,20 +554,18 @@ def create_nxdata(
     fields = list(fields)
     axes_list = [axes] if isinstance(axes, str) else list(axes)
     _check_nxdata(entry, name, fields, signal, axes_list, title, path)
-    group = entry.create_group(name)
-    group.attrs["NX_class"] = "NXdata"
-    group.attrs["signal"] = signal
+    group = _new_group(entry, name)
+    _new_attr(group, "NX_class", "NXdata")
+    _new_attr(group, "signal", signal)
     group.attrs.create("axes", axes_list, dtype=STR_DTYPE)
     for axis in axes_list:
         group.attrs[f"{axis}_indices"] = np.int32(0)
     if title:
-        write_value(group, "title", title)
+        _new_value(group, "title", title)
     for f in fields:
-        ds = group.create_dataset(
-            f.name, shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype=f.h5_dtype()
-        )
-        ds.attrs["units"] = f.units
-        ds.attrs["long_name"] = f.long_name or f.name
+        ds = _new_extendable(group, f.name, f.h5_dtype())
+        _new_attr(ds, "units", f.units)
+        _new_attr(ds, "long_name", f.long_name or f.name)
     if "default" not in entry.attrs:
         entry.attrs["default"] = name
     return group

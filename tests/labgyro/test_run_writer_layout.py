@@ -189,3 +189,32 @@ def test_results_are_the_objects_h5py_made(tmp_path: Path) -> None:
                     ref[f"{name}_error"].attrs["units"] = units
     with h5py.File(path, "r") as f:
         assert _compare(f["got"], f["ref"]) == 6
+
+
+def test_an_nxdata_group_is_the_objects_h5py_made(tmp_path: Path) -> None:
+    from labgyro.run import Field
+    from labgyro.run._writer import CHUNK_ROWS, create_nxdata
+
+    fields = [Field("frequency", "Hz"), Field("count", "", "i8"), Field("ok", "", "bool"),
+              Field("note", "", "str", "a note")]  # fmt: skip
+    path = tmp_path / "nxdata.h5"
+    with h5py.File(path, "w") as f:
+        got = f.create_group("got")
+        create_nxdata(got, "sweep", fields, signal="count", axes="frequency", title="t", path=path)
+        ref = f.create_group("ref").create_group("sweep")
+        ref.attrs["NX_class"] = "NXdata"
+        ref.attrs["signal"] = "count"
+        ref.attrs.create("axes", ["frequency"], dtype=STR)
+        ref.attrs["frequency_indices"] = np.int32(0)
+        ref.create_dataset("title", data="t", dtype=STR)
+        for fl in fields:
+            ds = ref.create_dataset(
+                fl.name, shape=(0,), maxshape=(None,), chunks=(CHUNK_ROWS,), dtype=fl.h5_dtype()
+            )
+            ds.attrs["units"] = fl.units
+            ds.attrs["long_name"] = fl.long_name or fl.name
+    with h5py.File(path, "r") as f:
+        assert _compare(f["got"], f["ref"]) == 6
+        for fl in fields:
+            g, r = f["got/sweep"][fl.name], f["ref/sweep"][fl.name]
+            assert g.chunks == r.chunks == (CHUNK_ROWS,) and g.maxshape == r.maxshape == (None,)
