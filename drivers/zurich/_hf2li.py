@@ -895,9 +895,7 @@ class HF2LI:
         answer lacks one of them."""
         rel = self._snapshot_paths()
         full = [self._path(p) for p in rel]
-        raw = self._read(
-            "snapshot", lambda: self.session.daq_server.get(",".join(full), flat=True)
-        )
+        raw = self._read("snapshot", lambda: self.session.daq_server.get(",".join(full), flat=True))
         got = {str(k).lower(): v for k, v in dict(raw).items()}
         values: dict[str, Any] = {}
         for p, f in zip(rel, full, strict=True):

@@ -133,7 +133,7 @@ def _scalar_dataset(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Data
 
 
 def _scalar_str(group: h5py.Group, name: str, text: str) -> h5py.Dataset:
-    """A new scalar variable-length UTF-8 string dataset (``create_dataset(..., dtype=STR_DTYPE)``)."""
+    """A new scalar variable-length UTF-8 string dataset (``dtype=STR_DTYPE``)."""
     return _scalar_dataset(group, name, np.array(text, dtype=STR_DTYPE))
 
 
@@ -160,7 +160,11 @@ def _new_extendable(
         )
     space = h5py.h5s.create_simple((0,), (h5py.h5s.UNLIMITED,))
     dsid = h5py.h5d.create(
-        group.id, name.encode("ascii"), _h5_types(dtype)[0], space, dcpl=_extendable_dcpl(chunk_rows)
+        group.id,
+        name.encode("ascii"),
+        _h5_types(dtype)[0],
+        space,
+        dcpl=_extendable_dcpl(chunk_rows),
     )
     return h5py.Dataset(dsid)
 

@@ -452,8 +452,13 @@ def test_snapshot_is_one_get_and_what_the_read_backs_read(drv: DriverRig) -> Non
 
 def test_snapshot_with_mf_reads_the_mf_mixer_channels() -> None:
     bench = SimBench(("cantilever-1",), seed=0, hf2_options=("PLL", "PID", "MF"))
-    session = Session("localhost", connection=bench.hf2_connection())
-    hf2 = HF2LI(session, bench.hf2_serial, clock=bench.clock, required_options=("MF",))
+    conn: Any = bench.hf2_connection()
+    hf2 = HF2LI(
+        Session("localhost", connection=conn),
+        bench.hf2_serial,
+        clock=bench.clock,
+        required_options=("MF",),
+    )
     hf2.configure_output(1, amplitude_vpk=0.4)
     snap = hf2.snapshot()
     assert snap == hf2.snapshot_per_node()

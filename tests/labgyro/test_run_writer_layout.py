@@ -46,9 +46,9 @@ def _reference_value(group: h5py.Group, name: str, value: Any) -> None:
         group.create_dataset(name, data=value, dtype=STR)
     elif isinstance(value, list) and all(isinstance(v, str) for v in value):
         group.create_dataset(name, data=np.array(value, dtype=object), dtype=STR)
-    elif isinstance(value, list) and all(isinstance(v, float) for v in value):
-        group.create_dataset(name, data=np.asarray(value))
-    elif isinstance(value, int | float | np.generic) and abs(float(value)) < 2**63:
+    elif (isinstance(value, list) and all(isinstance(v, float) for v in value)) or (
+        isinstance(value, int | float | np.generic) and abs(float(value)) < 2**63
+    ):
         group.create_dataset(name, data=np.asarray(value))
     else:
         text = json.dumps(value)
@@ -100,12 +100,17 @@ def _compare(got: h5py.Group, ref: h5py.Group) -> int:
     for name in ref:
         g, r = got[name], ref[name]
         assert type(g) is type(r), name
-        assert got.id.links.get_info(name.encode()).cset == ref.id.links.get_info(name.encode()).cset
+        assert (
+            got.id.links.get_info(name.encode()).cset == ref.id.links.get_info(name.encode()).cset
+        )
         ga, ra = _attrs(g), _attrs(r)
         assert list(ga) == list(ra), name
         for key, (gt, gs, gv) in ga.items():
             rt, rs, rv = ra[key]
-            assert _same_type(gt, rt) and gs == rs and type(gv) is type(rv) and gv == rv, (name, key)
+            assert _same_type(gt, rt) and gs == rs and type(gv) is type(rv) and gv == rv, (
+                name,
+                key,
+            )
         if isinstance(r, h5py.Group):
             gp, rp = g.id.get_create_plist(), r.id.get_create_plist()
             assert _timed(g) == _timed(r), name
@@ -114,7 +119,9 @@ def _compare(got: h5py.Group, ref: h5py.Group) -> int:
             n += 1 + _compare(g, r)
             continue
         assert _same_type(g.id.get_type(), r.id.get_type()), name
-        assert g.id.get_space().get_simple_extent_type() == r.id.get_space().get_simple_extent_type()
+        assert (
+            g.id.get_space().get_simple_extent_type() == r.id.get_space().get_simple_extent_type()
+        )
         assert g.shape == r.shape and g.dtype == r.dtype, name
         gp, rp = g.id.get_create_plist(), r.id.get_create_plist()
         assert gp.get_layout() == rp.get_layout(), name
@@ -172,7 +179,11 @@ def test_non_default_settings_fall_back_to_h5py(tmp_path: Path, name: str) -> No
 def test_results_are_the_objects_h5py_made(tmp_path: Path) -> None:
     from labgyro.run._writer import write_results
 
-    checked = {"f0_hz": (40_000.5, "Hz", 0.02), "q": (12_000.0, "", 30.0), "mode": ("drive", None, None)}
+    checked = {
+        "f0_hz": (40_000.5, "Hz", 0.02),
+        "q": (12_000.0, "", 30.0),
+        "mode": ("drive", None, None),
+    }
     path = tmp_path / "results.h5"
     with h5py.File(path, "w") as f:
         write_results(f.create_group("got"), checked)
