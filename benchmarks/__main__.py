@@ -270,6 +270,34 @@ def _speed_in_process_runs(suite: Suite, quick: bool, out_dir: Path) -> None:
         )
 
 
+def _speed_fixed_cost(suite: Suite, out_dir: Path) -> None:
+    """One row per short run (:data:`benchmarks.speed.FIXED_COST_RUNS`): what it pays
+    besides simulating, in parts (:func:`benchmarks.speed.fixed_cost`)."""
+    for run in speed.FIXED_COST_RUNS:
+        label = (
+            f"a run's fixed cost: `labgyro run {run.procedure} --sim {' '.join(run.args)}` "
+            "in process, in parts"
+        )
+        r = speed.fixed_cost(run, out_dir)
+        if "error" in r:
+            suite.add(Row(S0, label, f"error: {r['error']}"))
+            continue
+        suite.add(
+            Row(
+                S0,
+                label,
+                f"{r['fixed_s']:.3f} s CPU not simulating, of {r['cpu_s']:.3f} s "
+                f"({r['lab_s']:.0f} s lab): {speed.fixed_cost_text(r)}",
+                "the command's CPU",
+                f"{r['fixed_s'] / r['cpu_s']:.2f}",
+                "a child as the in-process rows' (start-up and numba's load excluded); each part "
+                "exclusive of the others inside it; 'other': the parser, the procedure's own "
+                "code, drivers and toolkit, fits, JSON (issue 19: at 200x a 37 s ring-down has "
+                "0.185 s of CPU in all)",
+            )
+        )
+
+
 def _speed_report(suite: Suite, quick: bool, out_dir: Path) -> None:
     """One row per :data:`speed.REPORT_RUNS` entry (the sweep's only with ``--quick``)."""
     runs = speed.REPORT_RUNS[:1] if quick else speed.REPORT_RUNS
@@ -334,6 +362,8 @@ def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SU
 
         suite.guard(S0, "procedures", procedures)
         suite.guard(S0, "in process", lambda: _speed_in_process_runs(suite, quick, Path(tmp)))
+        if not quick:
+            suite.guard(S0, "fixed cost", lambda: _speed_fixed_cost(suite, Path(tmp)))
         suite.guard(S0, "report", lambda: _speed_report(suite, quick, Path(tmp)))
     suite.guard(S0, "test suite", lambda: _speed_suite(suite, suite_file))
 

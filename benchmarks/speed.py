@@ -293,6 +293,93 @@ print(json.dumps({"rc": rc, "cpu_s": cpu, "wall_s": wall,
 )
 
 
+#: Child of :func:`fixed_cost`: after the start-up, ``labgyro.cli.main(ARGV)`` with public
+#: callables wrapped to count their CPU, each exclusive of the wrapped calls inside it (a
+#: stack per thread: the simulated analyzer's server thread steps the HF2 too).
+_FIXED_COST_CHILD = (
+    _START_UP_CODE
+    + """
+import contextlib, io, sys, threading
+from pathlib import Path
+import labgyro.run
+from labgyro.cli import main
+parts = dict.fromkeys(("station", "run_open", "results", "run_close", "truth", "simulation"), 0.0)
+local = threading.local()
+def wrap(owner, attr, part):
+    inner = getattr(owner, attr)
+    def timed(*a, **k):
+        stack = local.__dict__.setdefault("stack", [])
+        stack.append(0.0)
+        c0 = time.process_time()
+        try:
+            return inner(*a, **k)
+        finally:
+            spent = time.process_time() - c0
+            nested = stack.pop()
+            parts[part] += spent - nested
+            if stack:
+                stack[-1] += spent
+    setattr(owner, attr, timed)
+wrap(sim_backend, "simulated_station", "station")
+wrap(labgyro.run.Run, "__enter__", "run_open")
+wrap(labgyro.run.Run, "write_results", "results")
+wrap(labgyro.run.Run, "__exit__", "run_close")
+wrap(sim_backend.TruthRecorder, "__call__", "truth")
+wrap(sim_backend.SimHF2LI, "advance", "simulation")
+c0 = time.process_time()
+with contextlib.redirect_stdout(io.StringIO()):
+    rc = main(sys.argv[1:])
+cpu = time.process_time() - c0
+lab = labgyro.run.read_run(Path(sys.argv[sys.argv.index("--out") + 1])).duration_s
+print(json.dumps({"rc": rc, "cpu_s": cpu, "lab_s": lab, "parts": parts}))
+"""
+)
+
+
+def fixed_cost(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
+    """What a run pays besides simulating, in parts (issue 19, a run's fixed cost).
+
+    A child starts as the in-process rows' (:func:`in_process_speed`: imports, numba's
+    kernels loaded) and runs ``labgyro.cli.main`` once with these public callables timed,
+    each exclusive of the others inside it: ``station`` (``sim_backend.simulated_station``:
+    the bench, the toolkit session, the station), ``run_open`` (``Run.__enter__``: the file,
+    its metadata and the station's snapshot), ``results`` and ``run_close`` (``Run``'s
+    ``write_results`` and ``__exit__``), ``truth`` (the simulator's truth recorder, a run
+    subscriber), ``simulation`` (``SimHF2LI.advance``: the physics). ``other`` is the rest
+    of the command's CPU: the parser, the procedure's own code, the drivers and the toolkit,
+    the fits, the JSON. Returns ``cpu_s``, ``lab_s``, ``parts`` (with ``other``) and
+    ``fixed_s`` (everything but ``simulation``), or ``error``.
+    """
+    out = out_dir / f"fixed-{run.procedure}-{run.settings}.h5"
+    argv = ["run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet"]
+    proc = subprocess.run(
+        [sys.executable, "-c", _FIXED_COST_CHILD, *argv],
+        capture_output=True, text=True, timeout=3600.0, check=False, cwd=ROOT,
+    )  # fmt: skip
+    lines = proc.stdout.strip().splitlines()
+    try:
+        fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
+    except json.JSONDecodeError:
+        fig = {}
+    if not fig or fig.get("rc") != 0:
+        err = proc.stderr.strip().splitlines()
+        return {"error": err[-1] if err else f"exit code {proc.returncode}"}
+    parts = fig["parts"]
+    parts["other"] = fig["cpu_s"] - sum(parts.values())
+    fig["fixed_s"] = fig["cpu_s"] - parts["simulation"]
+    return fig
+
+
+#: The short runs whose fixed cost :func:`fixed_cost` splits (the default settings).
+FIXED_COST_RUNS = tuple(r for r in RUNS if r.procedure in ("sweep", "ringdown", "spectrum"))
+
+
+def fixed_cost_text(fig: dict[str, Any]) -> str:
+    """``fixed_cost``'s parts as ``name s``, largest first."""
+    parts = sorted(fig["parts"].items(), key=lambda kv: -kv[1])
+    return ", ".join(f"{k.replace('_', ' ')} {v:.3f} s" for k, v in parts)
+
+
 def start_up_cpu(repeats: int = 3) -> dict[str, float]:
     """Least CPU s of the start-up of a ``labgyro run --sim`` process, in parts.
 
@@ -660,13 +747,27 @@ def _main_in_process(argv: list[str]) -> None:
 def _main(argv: list[str]) -> None:
     """Run the rows named ``PROCEDURE[:SETTINGS]`` (all of :data:`RUNS` without names) and
     print each as one line: lab s, wall s, CPU s, the ratios, the procedure's own ratio.
-    With ``--in-process`` first, the rows of :data:`IN_PROCESS_RUNS` in process;
+    With ``--in-process`` first, the rows of :data:`IN_PROCESS_RUNS` in process; with
+    ``--fixed-cost`` first, :data:`FIXED_COST_RUNS` split by :func:`fixed_cost`;
     ``report [FILE | PROCEDURE ...] [REPEATS]`` runs the report rows (:func:`_report_row`)."""
     if argv[:1] == ["report"]:
         _report_row(argv[1:])
         return
     if argv[:1] == ["--in-process"]:
         _main_in_process(argv[1:])
+        return
+    if argv[:1] == ["--fixed-cost"]:
+        with tempfile.TemporaryDirectory() as tmp:
+            for r in _selected(FIXED_COST_RUNS, argv[1:]):
+                f = fixed_cost(r, Path(tmp))
+                if "error" in f:
+                    print(f"{r.procedure}: error {f['error']}", flush=True)
+                    continue
+                print(
+                    f"{r.procedure} ({r.settings}): {f['lab_s']:.0f} s lab, {f['cpu_s']:.3f} s "
+                    f"CPU, of which {f['fixed_s']:.3f} s not simulating: {fixed_cost_text(f)}",
+                    flush=True,
+                )
         return
     rows = _selected(RUNS, argv)
     su = start_up_cpu()

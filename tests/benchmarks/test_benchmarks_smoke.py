@@ -220,3 +220,20 @@ def test_start_up_parts_are_imports_and_numba_load() -> None:
     su = speed.start_up_cpu(repeats=1)
     assert su["imports_cpu_s"] > 0.0 and su["numba_load_cpu_s"] > 0.0
     assert su["total_cpu_s"] == pytest.approx(su["imports_cpu_s"] + su["numba_load_cpu_s"])
+
+
+def test_fixed_cost_splits_a_runs_cpu_into_parts(tmp_path: Path) -> None:
+    """``speed.fixed_cost``: the command's CPU in exclusive parts that add up to it."""
+    from benchmarks import speed
+
+    fig = speed.fixed_cost(speed.FIXED_COST_RUNS[0], tmp_path)  # the sweep, the cheapest
+    assert fig["rc"] == 0 and fig["lab_s"] > 30.0
+    parts = fig["parts"]
+    assert set(parts) == {
+        "station", "run_open", "results", "run_close", "truth", "simulation", "other",
+    }  # fmt: skip
+    assert all(v > 0.0 for v in parts.values()), parts
+    assert sum(parts.values()) == pytest.approx(fig["cpu_s"])
+    assert fig["fixed_s"] == pytest.approx(fig["cpu_s"] - parts["simulation"])
+    assert "simulation" in speed.fixed_cost_text(fig)
+    assert [r.procedure for r in speed.FIXED_COST_RUNS] == ["sweep", "ringdown", "spectrum"]
