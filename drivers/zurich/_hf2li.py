@@ -832,13 +832,13 @@ class HF2LI:
 
         Read in one data-server call, ``get("<path>,<path>,...", flat=True)`` of the
         snapshot's leaf nodes (comma-separated paths, as zhinst-toolkit's own drivers read
-        several nodes; an HF2 server answers each with a one-element array, a newer one with
-        ``{"timestamp", "value"}``: both are read), converted as the per-node read-backs
-        convert them (:meth:`output_settings`, :meth:`demod_settings`,
-        :meth:`input_settings`), so the snapshot is theirs (``tests/drivers/test_hf2li.py`` compares the two). The toolkit's
-        node objects resolved ~100 node paths one by one for it. When that call fails or
-        its answer lacks a node (not a lost link: that raises), the per-node reads
-        (:meth:`snapshot_per_node`).
+        several nodes; an HF2 server answers each with a one-element array, a newer one
+        with ``{"timestamp", "value"}``: both are read), converted as the per-node
+        read-backs convert them (:meth:`output_settings`, :meth:`demod_settings`,
+        :meth:`input_settings`), so the snapshot is theirs (``tests/drivers/test_hf2li.py``
+        compares the two). The toolkit's node objects resolved ~100 node paths one by one
+        for it. When that call is refused or its answer lacks a node (not a lost link:
+        that raises), the per-node reads (:meth:`snapshot_per_node`).
         """
         try:
             values = self._snapshot_values()
