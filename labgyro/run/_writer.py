@@ -94,10 +94,18 @@ def _is_plain_number(value: object) -> bool:
     return isinstance(value, bool | int | float | np.bool_ | np.integer | np.floating)
 
 
-@functools.lru_cache(maxsize=32)
 def _h5_types(dtype: np.dtype[Any]) -> tuple[h5py.h5t.TypeID, h5py.h5t.TypeID]:
     """The file type h5py's ``create_dataset`` gives ``dtype`` (``py_create(logical=1)``)
-    and the memory type its write converts from (``py_create(dtype)``), made once."""
+    and the memory type its write converts from (``py_create(dtype)``), made once per
+    dtype. Keyed by the dtype's code and metadata too: NumPy finds h5py's UTF-8 and ASCII
+    string dtypes (and a bare object dtype) equal, with equal hashes."""
+    return _h5_types_of(dtype.str, repr(dtype.metadata), dtype)
+
+
+@functools.lru_cache(maxsize=32)
+def _h5_types_of(
+    code: str, metadata: str, dtype: np.dtype[Any]
+) -> tuple[h5py.h5t.TypeID, h5py.h5t.TypeID]:
     return h5py.h5t.py_create(dtype, logical=1), h5py.h5t.py_create(dtype)
 
 
@@ -119,8 +127,8 @@ def _scalar_dataset(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Data
     creation property list without creation times nor attribute order, the default link
     properties), without its argument handling and with the types, the property list and
     the dataspace made once: ~3x less CPU per dataset, and a run's metadata and results
-    are ~180 of them (``tests/run/test_writer.py`` compares the two objects property by
-    property). ``create_dataset`` itself for a non-ASCII name or a non-default h5py
+    are ~180 of them (``tests/labgyro/test_run_writer_layout.py`` compares the two objects
+    property by property). ``create_dataset`` itself for a non-ASCII name or a non-default h5py
     ``track_order``.
     """
     if not name.isascii() or h5py.get_config().track_order:

@@ -229,3 +229,15 @@ def test_an_nxdata_group_is_the_objects_h5py_made(tmp_path: Path) -> None:
         for fl in fields:
             g, r = f["got/sweep"][fl.name], f["ref/sweep"][fl.name]
             assert g.chunks == r.chunks == (CHUNK_ROWS,) and g.maxshape == r.maxshape == (None,)
+
+
+def test_the_cached_types_tell_numpys_equal_string_dtypes_apart() -> None:
+    """NumPy finds h5py's UTF-8 and ASCII string dtypes equal (same hash): the writer's
+    type cache must not hand one's HDF5 type to the other."""
+    from labgyro.run._writer import _h5_types
+
+    utf8, ascii_ = h5py.string_dtype("utf-8"), h5py.string_dtype("ascii")
+    assert utf8 == ascii_ and hash(utf8) == hash(ascii_)  # the trap
+    assert _h5_types(utf8)[0].get_cset() == h5py.h5t.CSET_UTF8
+    assert _h5_types(ascii_)[0].get_cset() == h5py.h5t.CSET_ASCII
+    assert _h5_types(utf8)[0].get_cset() == h5py.h5t.CSET_UTF8  # cached, still its own
