@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import os
 import time
 from collections.abc import Sequence
@@ -129,6 +130,12 @@ class DieTruth:
         return out
 
 
+#: The columns of a truth table, in order: every :class:`DieTruth` field, then ``time_s``.
+COLUMNS: tuple[str, ...] = (*(f.name for f in dataclasses.fields(DieTruth)), "time_s")
+_FIELD_VALUES = operator.attrgetter(*COLUMNS[:-1])
+_UNITS: dict[str, str] = {**DieTruth.units(), "time_s": "s"}
+
+
 def conservative_frequencies_hz(
     K: np.ndarray, G: np.ndarray, mass_kg: float
 ) -> tuple[float, float, tuple[float, float] | None] | None:
@@ -190,7 +197,7 @@ class TruthRecorder:
 
     On an ``append`` event of data group ``name`` and on a ``results`` event (table
     ``results``), one row per die of the bench is appended to
-    ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
+    ``/entry/sim_truth/<device>/<name>`` (columns :data:`COLUMNS`), at the moment of the
     event: under the drive, rate and temperature the appended data was taken at. Each row
     also has ``time_s`` (the run's elapsed time, the data's time axis: :func:`truth_at`).
     Appends to a group that come less than ``min_interval_s`` of lab time after its last
@@ -199,8 +206,9 @@ class TruthRecorder:
     results always are.
 
     The rows of a recording's polls are taken at each poll but written to the file in
-    batches (:meth:`Run.write_table_rows`: one HDF5 resize per column instead of ~100 HDF5
-    calls per row, which made the truth cost more than the simulation of a 0.5 s poll):
+    batches, as columns (:meth:`Run.write_table_columns`: one HDF5 resize per column
+    instead of ~100 HDF5 calls per row, which made the truth cost more than the simulation
+    of a 0.5 s poll; each column's kind checked once, not each cell's):
     when ``max_pending_wall_s`` of wall time has passed since the table's last write (the
     run's own flush interval: the truth is as durable as the data), when ``batch_rows``
     are pending, and whatever is pending when the run writes results or closes. A process
@@ -241,7 +249,8 @@ class TruthRecorder:
         self._written_wall: dict[tuple[int, str], float] = {}  # (run, table) -> last write
         self._last: dict[tuple[int, str], float] = {}
         self._taken: dict[tuple[int, str], float] = {}  # (run, table) -> its last row's time
-        self._pending: dict[tuple[int, str], tuple[Any, list[dict[str, Any]]]] = {}
+        self._pending: dict[tuple[int, str], tuple[Any, list[tuple[float | bool, ...]]]] = {}
+        self._values: dict[str, tuple[DieTruth, tuple[float | bool, ...]]] = {}
 
     def __call__(self, event: Any) -> None:
         if event.kind == "append" and event.name:
@@ -263,28 +272,42 @@ class TruthRecorder:
                 k: v for k, v in self._written_wall.items() if k[0] != id(event.run)
             }
 
-    def _rows(self, run: Any) -> dict[str, dict[str, Any]]:
-        """Device -> its present truth row (with the run's ``time_s``)."""
+    def _rows(self, run: Any) -> dict[str, tuple[float | bool, ...]]:
+        """Device -> its present truth row: the :data:`COLUMNS`' values (``time_s`` the
+        run's). A die whose truth is the very row of the last call (the bench's memo: the
+        same state, e.g. the second data group a poll appends to) reuses its values."""
         time_s = float(run.elapsed_s())
-        return {d: {**self.bench.truth(d).as_dict(), "time_s": time_s} for d in self.bench.dies}
+        rows: dict[str, tuple[float | bool, ...]] = {}
+        for d in self.bench.dies:
+            truth = self.bench.truth(d)
+            kept = self._values.get(d)
+            if kept is None or kept[0] is not truth:
+                kept = self._values[d] = (truth, _FIELD_VALUES(truth))
+            rows[d] = (*kept[1], time_s)
+        return rows
 
     def _take(self, run: Any, name: str) -> None:
         """Take every die's present truth for table ``name``; write the batches that are full."""
         for device_id, row in self._rows(run).items():
             path = truth_path(device_id, name)
             _, rows = self._pending.setdefault((id(run), path), (run, []))
+            time_s = float(row[-1])
             previous_s = self._taken.get((id(run), path))
-            self._taken[(id(run), path)] = row["time_s"]
+            self._taken[(id(run), path)] = time_s
             rows.append(row)
-            sparse = previous_s is None or row["time_s"] - previous_s >= self.max_pending_s
+            sparse = previous_s is None or time_s - previous_s >= self.max_pending_s
             waited_s = time.monotonic() - self._written_wall.get((id(run), path), -math.inf)
             if sparse or len(rows) >= self.batch_rows or waited_s >= self.max_pending_wall_s:
                 self._write(run, path, rows)
 
-    def _write(self, run: Any, path: str, rows: list[dict[str, Any]]) -> None:
-        """Write ``rows`` to the table ``path`` of ``run`` and empty the list."""
+    def _write(self, run: Any, path: str, rows: list[tuple[float | bool, ...]]) -> None:
+        """Write ``rows`` to the table ``path`` of ``run`` as columns and empty the list."""
         if rows:
-            run.write_table_rows(path, rows, units={**DieTruth.units(), "time_s": "s"})
+            columns = {
+                name: np.array(values, dtype=bool if name == "contact" else np.float64)
+                for name, values in zip(COLUMNS, zip(*rows, strict=True), strict=True)
+            }
+            run.write_table_columns(path, columns, units=_UNITS)
             rows.clear()
             self._written_wall[(id(run), path)] = time.monotonic()
 

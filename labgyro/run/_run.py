@@ -82,6 +82,7 @@ from labgyro.run._writer import (
     Field,
     append_columns,
     append_log,
+    append_table_columns,
     append_table_row,
     append_table_rows,
     check_name,
@@ -1071,6 +1072,27 @@ class Run:
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
             append_table_rows(entry, path, rows, units, self._tables)
+        self.flush()
+
+    def write_table_columns(
+        self,
+        path: str,
+        columns: Mapping[str, ArrayLike],
+        units: Mapping[str, str] | None = None,
+    ) -> None:
+        """Append rows given as columns (name -> 1-D sequence of one length) to the table
+        ``/entry/<path>``: the same table and values as :meth:`write_table_rows` with those
+        rows, each column checked once instead of each cell (none written if one is
+        refused).
+
+        Raises
+        ------
+        ValueError, TypeError, RunStateError
+            As :meth:`write_table`; also columns of different lengths.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_columns(entry, path, columns, units, self._tables)
         self.flush()
 
     def flush(self, force: bool = False) -> None:

@@ -49,6 +49,7 @@ __all__ = [
     "Field",
     "append_columns",
     "append_log",
+    "append_table_columns",
     "append_table_row",
     "append_table_rows",
     "check_name",
@@ -744,41 +745,138 @@ def append_table_rows(
     ValueError, TypeError
         As :func:`append_table_row`, for any of the rows.
     """
-    if not isinstance(path, str):
-        raise ValueError(f"table path must be a string, got {path!r}")
-    parts = [check_name(p, f"table path {path!r} part") for p in path.strip("/").split("/")]
+    parts = _table_parts(path)
     cell_rows = [_row_cells(path, row) for row in rows]
     if not cell_rows:
-        group = entry.get("/".join(parts))
-        return len(group[sorted(group)[0]]) if isinstance(group, h5py.Group) and group else 0
-    units = dict(units or {})
+        return _table_length(entry, parts)
     cells = cell_rows[0]
-    unknown_units = sorted(set(units) - set(cells))
-    if unknown_units:
-        raise ValueError(f"table {path!r}: units given for unknown columns {unknown_units}")
     for other in cell_rows[1:]:
         if sorted(other) != sorted(cells):
             raise ValueError(
                 f"table {path!r}: rows with the columns {sorted(cells)} and {sorted(other)}"
             )
+    datasets = _checked_datasets(entry, parts, path, cells, dict(units or {}), handles)
+    columns = {
+        c: _column_values(path, c, ds, [r[c] for r in cell_rows]) for c, ds in datasets.items()
+    }
+    return _extend_table(datasets, columns, len(cell_rows))
+
+
+def _table_parts(path: object) -> list[str]:
+    """The checked member names of a table path ``"a/b/c"``."""
+    if not isinstance(path, str):
+        raise ValueError(f"table path must be a string, got {path!r}")
+    return [check_name(p, f"table path {path!r} part") for p in path.strip("/").split("/")]
+
+
+def _table_length(entry: h5py.Group, parts: list[str]) -> int:
+    """Rows of the table at ``parts`` (0 when there is none yet)."""
+    group = entry.get("/".join(parts))
+    return len(group[sorted(group)[0]]) if isinstance(group, h5py.Group) and group else 0
+
+
+def _checked_datasets(
+    entry: h5py.Group,
+    parts: list[str],
+    path: str,
+    cells: Mapping[str, tuple[Any, np.dtype[Any]]],
+    units: dict[str, str],
+    handles: dict[str, Any] | None,
+) -> dict[str, h5py.Dataset]:
+    """The column datasets of the table ``path`` for a row of ``cells`` (created at its
+    first row; checked against the row's columns and ``units``, or taken from ``handles``
+    where they were checked with the same units)."""
+    unknown_units = sorted(set(units) - set(cells))
+    if unknown_units:
+        raise ValueError(f"table {path!r}: units given for unknown columns {unknown_units}")
     kept = handles.get(path) if handles is not None else None
     if isinstance(kept, _TableHandles) and kept.units == units:
         if sorted(cells) != kept.columns:
             raise ValueError(
                 f"table {path!r}: the row has the columns {sorted(cells)}, the table {kept.columns}"
             )
-        datasets = kept.datasets
-    else:
-        datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
-        if handles is not None:
-            handles[path] = _TableHandles(datasets, units)
-    columns = {
-        c: _column_values(path, c, ds, [r[c] for r in cell_rows]) for c, ds in datasets.items()
-    }
+        return kept.datasets
+    datasets = _table_datasets(_table_group(entry, parts, path), path, cells, units)
+    if handles is not None:
+        handles[path] = _TableHandles(datasets, units)
+    return datasets
+
+
+def _extend_table(
+    datasets: Mapping[str, h5py.Dataset], columns: Mapping[str, np.ndarray], m: int
+) -> int:
+    """Append the ``m`` rows of ``columns`` (checked, in each dataset's dtype) to the
+    table's ``datasets``, one resize and one write per column; the row count after them."""
     n = int(next(iter(datasets.values())).shape[0])
-    m = len(cell_rows)
     for col, values in columns.items():
         ds = datasets[col]
         ds.resize((n + m,))
         ds[n : n + m] = values
     return n + m
+
+
+def _column_cells(path: str, col: str, values: Any) -> tuple[np.ndarray, np.dtype[Any]]:
+    """A table column given whole: its values as a 1-D array and the dtype of a new column
+    (as :func:`_table_cell` gives for each of its cells; TypeError for any other kind)."""
+    arr = np.asarray(values)
+    if arr.ndim != 1:
+        raise ValueError(f"table {path!r}: column {col!r} must be 1-D, got shape {arr.shape}")
+    kind = arr.dtype.kind
+    if kind == "b":
+        return arr, np.dtype(bool)
+    if kind in "iu":
+        return arr, np.dtype("i8")
+    if kind == "f":
+        return arr, np.dtype("f8")
+    if kind in "UO" and all(isinstance(v, str) for v in arr.tolist()):
+        return arr.astype(object), STR_DTYPE
+    raise TypeError(
+        f"table {path!r}: column {col!r} must hold floats, ints, bools or str, got {arr.dtype}"
+    )
+
+
+def append_table_columns(
+    entry: h5py.Group,
+    path: str,
+    columns: Mapping[str, Any],
+    units: Mapping[str, str] | None = None,
+    handles: dict[str, Any] | None = None,
+) -> int:
+    """Append rows given as columns (name -> 1-D sequence, all of one length) to the table
+    ``/entry/<path>``; the row count after them.
+
+    The same table and the same stored values as :func:`append_table_rows` with those
+    rows, each column's kind checked once rather than each cell's (a truth table of ~25
+    columns is written every wall second from hundreds of rows). Nothing is written when a
+    column is refused; no rows: nothing to do.
+
+    Raises
+    ------
+    ValueError
+        As :func:`append_table_row`; also a column that is not 1-D or columns of different
+        lengths.
+    TypeError
+        A column that does not hold floats, ints, bools or str, or does not fit its dataset.
+    """
+    parts = _table_parts(path)
+    if not columns:
+        raise ValueError(f"table {path!r}: a row needs at least one column")
+    given = {
+        check_name(c, f"table {path!r} column"): _column_cells(path, c, v)
+        for c, v in columns.items()
+    }
+    lengths = {c: len(a) for c, (a, _) in given.items()}
+    if len(set(lengths.values())) > 1:
+        raise ValueError(f"table {path!r}: columns of different lengths {lengths}")
+    m = next(iter(lengths.values()))
+    if m == 0:
+        return _table_length(entry, parts)
+    cells = {c: (a[0], dtype) for c, (a, dtype) in given.items()}
+    datasets = _checked_datasets(entry, parts, path, cells, dict(units or {}), handles)
+    stored: dict[str, np.ndarray] = {}
+    for col, ds in datasets.items():
+        arr, dtype = given[col]
+        text = h5py.check_string_dtype(ds.dtype) is not None
+        _cast_cell(path, col, ds.dtype, text, arr[0], dtype)  # the column's kind, once
+        stored[col] = arr if text else arr.astype(ds.dtype, copy=False)
+    return _extend_table(datasets, stored, m)

@@ -7,12 +7,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import h5py
 import numpy as np
 import pytest
 
 from labgyro.run import Field, Result
 from procedures.blocks import open_run
-from sim_backend import TruthRecorder, read_truth_table, simulated_station
+from sim_backend import (
+    DieTruth,
+    TruthRecorder,
+    read_truth_table,
+    simulated_station,
+    truth_path,
+)
 
 
 def test_batched_rows_all_reach_the_file_in_order(tmp_path: Path) -> None:
@@ -63,13 +70,13 @@ def test_pending_rows_are_written_once_per_wall_interval(
     out = tmp_path / "w.h5"
     calls: list[int] = []
     with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
-        original = run.write_table_rows
+        original = run.write_table_columns
 
-        def counted(path: str, rows: Any, units: Any = None) -> None:
-            calls.append(len(rows))
-            original(path, rows, units)
+        def counted(path: str, columns: Any, units: Any = None) -> None:
+            calls.append(len(columns["time_s"]))
+            original(path, columns, units)
 
-        run.write_table_rows = counted  # type: ignore[method-assign]
+        run.write_table_columns = counted  # type: ignore[method-assign]
         data = run.create_data(
             "probe", [Field("time", "s"), Field("vdc", "V")], signal="vdc", axes=["time"]
         )
@@ -82,3 +89,44 @@ def test_pending_rows_are_written_once_per_wall_interval(
     assert table is not None and len(table["time_s"]) == 6
     assert n_during == writes
     assert sum(calls) == 6
+
+
+def test_the_batched_columns_are_the_rows_the_bench_gives(tmp_path: Path) -> None:
+    """Every truth row the recorder writes (taken at each append, kept as values, written
+    as columns in batches) is, bit for bit, the row :meth:`SimBench.truth` gives at that
+    append, written row by row through :meth:`Run.write_table_rows` (the previous path)
+    by a second subscriber of the same run; two data groups per poll, as a zero-rate's."""
+    st = simulated_station(["cantilever-1"], seed=3)
+    st.truth.batch_rows = 3
+    out = tmp_path / "c.h5"
+    with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
+
+        def by_rows(event: Any) -> None:
+            if event.kind == "append" and event.name == "probe":
+                row = {**st.bench.truth("cantilever-1").as_dict(), "time_s": run.elapsed_s()}
+                run.write_table_rows("rows/probe", [row], units=DieTruth.units())
+
+        run.subscribe(by_rows)
+        fields = [Field("time", "s"), Field("vdc", "V")]
+        probe = run.create_data("probe", fields, signal="vdc", axes=["time"])
+        other = run.create_data("other", fields, signal="vdc", axes=["time"])
+        for i in range(8):
+            st.set_drive("cantilever-1", vdc_v=0.25 * i, vac_pk_v=0.05)
+            st.clock.sleep(0.5)
+            probe.append(time=np.array([run.elapsed_s()]), vdc=np.array([0.25 * i]))
+            other.append(time=np.array([run.elapsed_s()]), vdc=np.array([0.25 * i]))
+        st.set_drive("cantilever-1", vdc_v=0.0, vac_pk_v=0.0, on=False)
+    st.close()
+    table = read_truth_table(out, "cantilever-1", "probe")
+    twin = read_truth_table(out, "cantilever-1", "other")
+    with h5py.File(out, "r") as f:
+        rows = {c: ds[()] for c, ds in f["entry/rows/probe"].items()}
+        truth_group = f[f"entry/{truth_path('cantilever-1', 'probe')}"]
+        dtypes = {c: ds.dtype for c, ds in truth_group.items()}
+    assert table is not None and twin is not None
+    assert sorted(table) == sorted(rows) and len(table["time_s"]) == 8
+    for col, values in rows.items():
+        assert dtypes[col] == values.dtype, col
+        np.testing.assert_array_equal(table[col], values, err_msg=col)
+        np.testing.assert_array_equal(twin[col], values, err_msg=col)
+    assert len(set(table["vdc_at_die_v"])) == 8  # the rows follow the drive
