@@ -251,6 +251,7 @@ class DataStream:
         self._written = int(n_rows)  # rows in the file; the rest wait in ``_pending``
         self._name = str(group.name).rsplit("/", 1)[-1]  # (an HDF5 call per look-up)
         self._pending: list[dict[str, np.ndarray]] = []
+        self._datasets: dict[str, h5py.Dataset] | None = None  # looked up at the first write
 
     @property
     def name(self) -> str:
@@ -292,7 +293,9 @@ class DataStream:
             merged = self._pending[0]
         else:
             merged = {n: np.concatenate([p[n] for p in self._pending]) for n in self._pending[0]}
-        self._written = append_columns(self._group, merged, self._written)
+        if self._datasets is None:
+            self._datasets = {f.name: self._group[f.name] for f in self._fields}
+        self._written = append_columns(self._group, merged, self._written, self._datasets)
         self._pending.clear()
 
     def flag_partial(self, keep: ArrayLike, reason: str) -> int:
