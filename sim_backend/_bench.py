@@ -15,7 +15,7 @@ from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
-from sim_backend._truth import DieTruth, conservative_frequencies_hz
+from sim_backend._truth import DieTruth, conservative_frequencies_hz, linear_orbit_frequencies_hz
 from sim_backend.aerotech import SimSoloist
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA
@@ -545,8 +545,10 @@ class SimBench:
             fd, fs = m.mode_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
         else:
             fd, fs = closed[0], closed[1]
-        if closed is None or closed[2] is None:
+        if closed is None:
             orbit = m.orbit_frequencies_hz(drives, die.rate_dps, amplitude_springs=dk)
+        elif closed[2] is None:  # the model's 4×4 problem, from the matrices built above
+            orbit = linear_orbit_frequencies_hz(K, G, m.m)
         else:
             orbit = closed[2]
         return fd, fs, orbit

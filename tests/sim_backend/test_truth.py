@@ -111,7 +111,7 @@ def test_the_closed_form_frequencies_are_the_models_eigenproblems(device: str) -
     4×4 eigenproblems, biased and not, at and off rest, with and without a motion spring."""
     from sim_backend import SimBench
     from sim_backend._gyro import ElectrodeDrive
-    from sim_backend._truth import conservative_frequencies_hz
+    from sim_backend._truth import conservative_frequencies_hz, linear_orbit_frequencies_hz
 
     model = SimBench(devices=[device], seed=1).dies[device].model
     named_orbits = 0
@@ -127,6 +127,9 @@ def test_the_closed_form_frequencies_are_the_models_eigenproblems(device: str) -
                 np.testing.assert_allclose(got[:2], want, rtol=0, atol=1e-9)
                 if rate == 0.0:
                     assert got[2] is None  # linear eigenmodes: no orbit to name
+                    # the 4×4 problem from the same matrices: the model's numbers, bit for bit
+                    linear = linear_orbit_frequencies_hz(K, G, model.m)
+                    assert linear == model.orbit_frequencies_hz(drives, rate, amplitude_springs=dk)
                     continue
                 assert got[2] is not None
                 orbit = model.orbit_frequencies_hz(drives, rate, amplitude_springs=dk)
