@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -12,7 +12,7 @@ import numpy as np
 from labgyro.catalog import device, die_noise_calibration
 from labgyro.core import Clock, SimClock, WallClock
 from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
-from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
+from sim_backend._gyro import ElectrodeDrive, GyroModel, dominant_amplitudes
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
 from sim_backend._truth import DieTruth, conservative_frequencies_hz, linear_orbit_frequencies_hz
@@ -21,7 +21,7 @@ from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA
 from sim_backend.zi import Attachment, HF2Noise, SimHF2Connection, SimHF2LI, TaborStage
 
-__all__ = ["SimBench"]
+__all__ = ["DieState", "SimBench"]
 
 #: Resolution (s) of the die-temperature trace the dies follow while driven (hot plate).
 FOLLOW_STEP_S = 0.5
@@ -30,6 +30,24 @@ FOLLOW_STEP_S = 0.5
 FOLLOW_TOL_C = 1e-3
 #: Most pieces one HF2 advance is split into.
 FOLLOW_MAX_PIECES = 20_000
+
+
+@dataclass(frozen=True, eq=False)
+class DieState:
+    """A die's state at one instant, what its :class:`DieTruth` is computed from
+    (:meth:`SimBench.truth_state`): a copy, so the row can be computed later while the die
+    moves on. The names are :class:`GyroDie`'s."""
+
+    #: ``id()`` of the die (its at-rest memo's slot)
+    die_id: int
+    model: GyroModel
+    drives: dict[str, ElectrodeDrive]
+    x: np.ndarray
+    rate_dps: float
+    temp_c: float
+    contact: bool
+    y_integral_s: tuple[float, float]
+    y_time_s: tuple[float, float]
 
 
 class SimBench:
@@ -485,25 +503,51 @@ class SimBench:
         free-decay (damped) frequencies, their Q, the mechanical values, the port capacitance
         of each electrode and the contact state.
         """
+        key, state = self.truth_state(device_id)
+        # the same die in the same state gives the same row (a recorder asks once per table
+        # at every poll): reuse it while nothing it is computed from has changed
+        hit = self._truth_memo.get(device_id)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        row = self.truth_of(state)
+        self._truth_memo[device_id] = (key, row)
+        return row
+
+    def truth_state(self, device_id: str) -> tuple[tuple[Any, ...], DieState]:
+        """A die's state now (the simulation brought up to the clock first), as its truth
+        row is computed from it, and the key that is equal while that state is (the same
+        time, model, drives, rate, temperature, contact and motion).
+
+        :meth:`truth_of` gives the row, now or later (the state is a copy): a recorder
+        takes the state at each poll and computes a batch of rows at once.
+        """
         die = self.dies[device_id]
         att = self._attachment(device_id)
         self.hf2.advance()
         drives = self.hf2.die_drives(att)
-        # the same die in the same state gives the same row (a recorder asks once per table
-        # at every poll): reuse it while nothing it is computed from has changed
         key = (
             device_id, self.hf2.t_s, id(die.model), tuple(sorted(drives.items())),
             die.rate_dps, die.temp_c, die.contact, die.x.tobytes(),
         )  # fmt: skip
-        hit = self._truth_memo.get(device_id)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-        row = self._truth(die, drives)
-        self._truth_memo[device_id] = (key, row)
-        return row
+        state = DieState(
+            die_id=id(die),
+            model=die.model,
+            drives=drives,
+            x=die.x.copy(),
+            rate_dps=float(die.rate_dps),
+            temp_c=float(die.temp_c),
+            contact=bool(die.contact),
+            y_integral_s=(float(die.y_integral_s[0]), float(die.y_integral_s[1])),
+            y_time_s=(float(die.y_time_s[0]), float(die.y_time_s[1])),
+        )
+        return key, state
+
+    def truth_of(self, state: DieState) -> DieTruth:
+        """The truth row of a die's state (:meth:`truth_state`), whenever it is asked."""
+        return self._truth(state, state.drives)
 
     def _truth_at_rest(
-        self, die: GyroDie, drives: dict[str, ElectrodeDrive]
+        self, die: GyroDie | DieState, drives: dict[str, ElectrodeDrive]
     ) -> tuple[tuple[float, float], tuple[float, float], dict[str, float]]:
         """The part of a die's truth its motion does not change: the natural and damped
         mode frequencies and the static state, reused while the electrodes' ⟨V²⟩, rate,
@@ -514,7 +558,8 @@ class SimBench:
         m = die.model
         msq = tuple(sorted((name, d.mean_square_v2) for name, d in drives.items()))
         key = (id(m), msq, die.rate_dps, die.temp_c, die.contact)
-        hit = self._truth_rest_memo.get(id(die))
+        slot = die.die_id if isinstance(die, DieState) else id(die)
+        hit = self._truth_rest_memo.get(slot)
         if hit is not None and hit[0] == key:
             return hit[1]
         u_static, _ = m.static_state(drives, contact=die.contact)
@@ -523,12 +568,12 @@ class SimBench:
             m.mode_frequencies_hz(drives, die.rate_dps, damped=True),
             dict(u_static),
         )
-        self._truth_rest_memo[id(die)] = (key, value)
+        self._truth_rest_memo[slot] = (key, value)
         return value
 
     @staticmethod
     def _bent_frequencies(
-        die: GyroDie,
+        die: GyroDie | DieState,
         drives: dict[str, ElectrodeDrive],
         u_static: dict[str, float],
         dk: tuple[float, float],
@@ -553,7 +598,7 @@ class SimBench:
             orbit = closed[2]
         return fd, fs, orbit
 
-    def _truth(self, die: GyroDie, drives: dict[str, ElectrodeDrive]) -> DieTruth:
+    def _truth(self, die: GyroDie | DieState, drives: dict[str, ElectrodeDrive]) -> DieTruth:
         m = die.model
         p = m.params
         (f_drive, f_sense), (fd_damped, fs_damped), u_static = self._truth_at_rest(die, drives)

@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 
 if TYPE_CHECKING:
-    from sim_backend._bench import SimBench
+    from sim_backend._bench import DieState, SimBench
 
 __all__ = [
     "TRUTH_GROUP",
@@ -223,6 +223,21 @@ def truth_path(device_id: str, name: str = RESULTS_TABLE) -> str:
     return f"{TRUTH_GROUP}/{device_id}/{name}"
 
 
+class _Taken:
+    """A die's state taken at a poll (:meth:`SimBench.truth_state`) and, once computed, its
+    truth row's field values (shared by the tables of one poll)."""
+
+    __slots__ = ("state", "values")
+
+    def __init__(self, state: DieState) -> None:
+        self.state = state
+        self.values: tuple[float | bool, ...] | None = None
+
+
+#: a pending truth row: the state taken and the run's time then
+_Row = tuple[_Taken, float]
+
+
 class TruthRecorder:
     """Run subscriber writing each die's :class:`DieTruth` beside the run's data.
 
@@ -236,13 +251,16 @@ class TruthRecorder:
     recording's polls: the truth moves slowly, and computing it costs milliseconds);
     results always are.
 
-    The rows of a recording's polls are taken at each poll but written to the file in
-    batches, as columns (:meth:`Run.write_table_columns`: one HDF5 resize per column
-    instead of ~100 HDF5 calls per row, which made the truth cost more than the simulation
-    of a 0.5 s poll; each column's kind checked once, not each cell's):
-    when ``max_pending_wall_s`` of wall time has passed since the table's last write (the
-    run's own flush interval: the truth is as durable as the data), when ``batch_rows``
-    are pending, and whatever is pending when the run writes results or closes. A process
+    The rows of a recording's polls are taken at each poll — the die's state then
+    (:meth:`SimBench.truth_state`, a copy) — and computed and written to the file in
+    batches: the same numbers bit for bit as a row computed at its poll, computed together
+    (in a run, a row computed between two calls of the compiled loop costs ~2.5x the CPU
+    of one computed beside the others: the numpy and LAPACK code is cold), and written as
+    columns (:meth:`Run.write_table_columns`: one HDF5 resize per column instead of ~100
+    HDF5 calls per row, each column's kind checked once, not each cell's). A batch is
+    written when ``max_pending_wall_s`` of wall time has passed since the table's last
+    write (the run's own flush interval: the truth is as durable as the data), when
+    ``batch_rows`` are pending, and whatever is pending when the run writes results or closes. A process
     killed mid-run therefore loses at most the truth rows of the last wall second (and of
     the run's unflushed data), never a flushed measurement.
 
@@ -280,8 +298,8 @@ class TruthRecorder:
         self._written_wall: dict[tuple[int, str], float] = {}  # (run, table) -> last write
         self._last: dict[tuple[int, str], float] = {}
         self._taken: dict[tuple[int, str], float] = {}  # (run, table) -> its last row's time
-        self._pending: dict[tuple[int, str], tuple[Any, list[tuple[float | bool, ...]]]] = {}
-        self._values: dict[str, tuple[DieTruth, tuple[float | bool, ...]]] = {}
+        self._pending: dict[tuple[int, str], tuple[Any, list[_Row]]] = {}
+        self._states: dict[str, tuple[tuple[Any, ...], _Taken]] = {}  # device -> last taken
 
     def __call__(self, event: Any) -> None:
         if event.kind == "append" and event.name:
@@ -303,26 +321,27 @@ class TruthRecorder:
                 k: v for k, v in self._written_wall.items() if k[0] != id(event.run)
             }
 
-    def _rows(self, run: Any) -> dict[str, tuple[float | bool, ...]]:
-        """Device -> its present truth row: the :data:`COLUMNS`' values (``time_s`` the
-        run's). A die whose truth is the very row of the last call (the bench's memo: the
-        same state, e.g. the second data group a poll appends to) reuses its values."""
+    def _rows(self, run: Any) -> dict[str, _Row]:
+        """Device -> its present state (:meth:`SimBench.truth_state`, a copy) and the run's
+        ``time_s``: a row to compute when it is written. A die in the very state of the last
+        call (the second data group a poll appends to) shares that call's state, computed
+        once."""
         time_s = float(run.elapsed_s())
-        rows: dict[str, tuple[float | bool, ...]] = {}
+        rows: dict[str, _Row] = {}
         for d in self.bench.dies:
-            truth = self.bench.truth(d)
-            kept = self._values.get(d)
-            if kept is None or kept[0] is not truth:
-                kept = self._values[d] = (truth, _FIELD_VALUES(truth))
-            rows[d] = (*kept[1], time_s)
+            key, state = self.bench.truth_state(d)
+            kept = self._states.get(d)
+            if kept is None or kept[0] != key:
+                kept = self._states[d] = (key, _Taken(state))
+            rows[d] = (kept[1], time_s)
         return rows
 
     def _take(self, run: Any, name: str) -> None:
-        """Take every die's present truth for table ``name``; write the batches that are full."""
+        """Take every die's present state for table ``name``; write the batches that are due."""
         for device_id, row in self._rows(run).items():
             path = truth_path(device_id, name)
             _, rows = self._pending.setdefault((id(run), path), (run, []))
-            time_s = float(row[-1])
+            time_s = row[1]
             previous_s = self._taken.get((id(run), path))
             self._taken[(id(run), path)] = time_s
             rows.append(row)
@@ -331,16 +350,24 @@ class TruthRecorder:
             if sparse or len(rows) >= self.batch_rows or waited_s >= self.max_pending_wall_s:
                 self._write(run, path, rows)
 
-    def _write(self, run: Any, path: str, rows: list[tuple[float | bool, ...]]) -> None:
-        """Write ``rows`` to the table ``path`` of ``run`` as columns and empty the list."""
+    def _write(self, run: Any, path: str, rows: list[_Row]) -> None:
+        """Compute the truth of ``rows`` (each state once), write them to the table ``path``
+        of ``run`` as columns and empty the list."""
         if rows:
+            values = [(*self._values_of(taken), time_s) for taken, time_s in rows]
             columns = {
-                name: np.array(values, dtype=bool if name == "contact" else np.float64)
-                for name, values in zip(COLUMNS, zip(*rows, strict=True), strict=True)
+                name: np.array(col, dtype=bool if name == "contact" else np.float64)
+                for name, col in zip(COLUMNS, zip(*values, strict=True), strict=True)
             }
             run.write_table_columns(path, columns, units=_UNITS)
             rows.clear()
             self._written_wall[(id(run), path)] = time.monotonic()
+
+    def _values_of(self, taken: _Taken) -> tuple[float | bool, ...]:
+        """The :class:`DieTruth` field values of a taken state (computed at its first use)."""
+        if taken.values is None:
+            taken.values = _FIELD_VALUES(self.bench.truth_of(taken.state))
+        return taken.values
 
     def flush(self, run: Any) -> None:
         """Write every truth row of ``run`` taken and not yet written."""

@@ -166,3 +166,23 @@ def test_the_truth_at_rest_is_reused_while_only_the_drive_frequency_moves() -> N
     moved = bench._truth_at_rest(die, {"bottom": ElectrodeDrive(2.0, 0.1, 39_945.0)})
     assert len(calls) == 4 and moved[0][0] < rest[0][0][0]  # more bias: softer, recomputed
     assert rest[0][0] == real({"bottom": ElectrodeDrive(1.0, 0.1, 39_945.0)}, die.rate_dps)
+
+
+def test_a_taken_state_gives_its_row_after_the_die_moved_on() -> None:
+    """``SimBench.truth_state`` is a copy: its row, computed after the die was driven
+    elsewhere and stepped on, is bit for bit the row ``truth()`` gave when it was taken."""
+    from sim_backend import simulated_station
+
+    st = simulated_station(["cantilever-1"], seed=2)
+    dev = "cantilever-1"
+    st.set_drive(dev, vdc_v=1.0, vac_pk_v=0.1)
+    st.clock.sleep(0.3)
+    key, state = st.bench.truth_state(dev)
+    then = st.bench.truth(dev)
+    st.set_drive(dev, vdc_v=2.0, vac_pk_v=0.2)
+    st.clock.sleep(0.3)
+    now = st.bench.truth(dev)
+    assert st.bench.truth_state(dev)[0] != key and now.vdc_at_die_v != then.vdc_at_die_v
+    assert st.bench.truth_of(state).as_dict() == then.as_dict()
+    st.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0, on=False)
+    st.close()
