@@ -260,9 +260,9 @@ class TruthRecorder:
     HDF5 calls per row, each column's kind checked once, not each cell's). A batch is
     written when ``max_pending_wall_s`` of wall time has passed since the table's last
     write (the run's own flush interval: the truth is as durable as the data), when
-    ``batch_rows`` are pending, and whatever is pending when the run writes results or closes. A process
-    killed mid-run therefore loses at most the truth rows of the last wall second (and of
-    the run's unflushed data), never a flushed measurement.
+    ``batch_rows`` are pending, and whatever is pending when the run writes results or
+    closes. A process killed mid-run therefore loses at most the truth rows of the last
+    wall second (and of the run's unflushed data), never a flushed measurement.
 
     Parameters
     ----------
