@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 import os
 import time
 from collections.abc import Sequence
@@ -24,7 +25,7 @@ import h5py
 import numpy as np
 
 if TYPE_CHECKING:
-    from sim_backend._bench import SimBench
+    from sim_backend._bench import DieState, SimBench
 
 __all__ = [
     "TRUTH_GROUP",
@@ -129,6 +130,12 @@ class DieTruth:
         return out
 
 
+#: The columns of a truth table, in order: every :class:`DieTruth` field, then ``time_s``.
+COLUMNS: tuple[str, ...] = (*(f.name for f in dataclasses.fields(DieTruth)), "time_s")
+_FIELD_VALUES = operator.attrgetter(*COLUMNS[:-1])
+_UNITS: dict[str, str] = {**DieTruth.units(), "time_s": "s"}
+
+
 def conservative_frequencies_hz(
     K: np.ndarray, G: np.ndarray, mass_kg: float
 ) -> tuple[float, float, tuple[float, float] | None] | None:
@@ -180,9 +187,55 @@ def conservative_frequencies_hz(
     return f_z, f_x, ((f_hi, f_lo) if in_hi else (f_lo, f_hi))
 
 
+def linear_orbit_frequencies_hz(
+    K: np.ndarray, G: np.ndarray, mass_kg: float
+) -> tuple[float, float]:
+    """The orbit pair ``(f_plus, f_minus)`` of ``K``, ``G`` from the 4×4 eigenproblem, Hz:
+    :meth:`GyroModel.orbit_frequencies_hz` given the matrices it builds (the same numbers
+    bit for bit, its static state and matrices not built twice).
+
+    What a truth row uses where :func:`conservative_frequencies_hz` leaves the orbit pair
+    to that problem (no rate: linear eigenmodes, named by its rounding).
+    """
+    a = np.zeros((4, 4))
+    a[:2, 2:] = np.eye(2)
+    a[2:, :2] = -K / mass_kg
+    a[2:, 2:] = -G / mass_kg
+    ev, vec = np.linalg.eig(a)
+    plus, minus = math.nan, math.nan
+    for i in range(4):
+        if ev[i].imag <= 0:
+            continue
+        f = float(abs(ev[i].imag) / (2 * math.pi))
+        z, x = vec[0, i], vec[1, i]
+        lead = float(np.angle(x / z)) if abs(z) > 1e-300 else math.pi / 2
+        if 0.0 < lead < math.pi and math.isnan(plus):
+            plus = f
+        elif math.isnan(minus):
+            minus = f
+        else:
+            plus = f
+    return plus, minus
+
+
 def truth_path(device_id: str, name: str = RESULTS_TABLE) -> str:
     """Path (under ``/entry``) of a die's truth table recorded with data group ``name``."""
     return f"{TRUTH_GROUP}/{device_id}/{name}"
+
+
+class _Taken:
+    """A die's state taken at a poll (:meth:`SimBench.truth_state`) and, once computed, its
+    truth row's field values (shared by the tables of one poll)."""
+
+    __slots__ = ("state", "values")
+
+    def __init__(self, state: DieState) -> None:
+        self.state = state
+        self.values: tuple[float | bool, ...] | None = None
+
+
+#: a pending truth row: the state taken and the run's time then
+_Row = tuple[_Taken, float]
 
 
 class TruthRecorder:
@@ -190,7 +243,7 @@ class TruthRecorder:
 
     On an ``append`` event of data group ``name`` and on a ``results`` event (table
     ``results``), one row per die of the bench is appended to
-    ``/entry/sim_truth/<device>/<name>`` (:meth:`Run.write_table`), at the moment of the
+    ``/entry/sim_truth/<device>/<name>`` (columns :data:`COLUMNS`), at the moment of the
     event: under the drive, rate and temperature the appended data was taken at. Each row
     also has ``time_s`` (the run's elapsed time, the data's time axis: :func:`truth_at`).
     Appends to a group that come less than ``min_interval_s`` of lab time after its last
@@ -198,14 +251,18 @@ class TruthRecorder:
     recording's polls: the truth moves slowly, and computing it costs milliseconds);
     results always are.
 
-    The rows of a recording's polls are taken at each poll but written to the file in
-    batches (:meth:`Run.write_table_rows`: one HDF5 resize per column instead of ~100 HDF5
-    calls per row, which made the truth cost more than the simulation of a 0.5 s poll):
-    when ``max_pending_wall_s`` of wall time has passed since the table's last write (the
-    run's own flush interval: the truth is as durable as the data), when ``batch_rows``
-    are pending, and whatever is pending when the run writes results or closes. A process
-    killed mid-run therefore loses at most the truth rows of the last wall second (and of
-    the run's unflushed data), never a flushed measurement.
+    The rows of a recording's polls are taken at each poll — the die's state then
+    (:meth:`SimBench.truth_state`, a copy) — and computed and written to the file in
+    batches: the same numbers bit for bit as a row computed at its poll, computed together
+    (in a run, a row computed between two calls of the compiled loop costs ~2.5x the CPU
+    of one computed beside the others: the numpy and LAPACK code is cold), and written as
+    columns (:meth:`Run.write_table_columns`: one HDF5 resize per column instead of ~100
+    HDF5 calls per row, each column's kind checked once, not each cell's). A batch is
+    written when ``max_pending_wall_s`` of wall time has passed since the table's last
+    write (the run's own flush interval: the truth is as durable as the data), when
+    ``batch_rows`` are pending, and whatever is pending when the run writes results or
+    closes. A process killed mid-run therefore loses at most the truth rows of the last
+    wall second (and of the run's unflushed data), never a flushed measurement.
 
     Parameters
     ----------
@@ -241,7 +298,8 @@ class TruthRecorder:
         self._written_wall: dict[tuple[int, str], float] = {}  # (run, table) -> last write
         self._last: dict[tuple[int, str], float] = {}
         self._taken: dict[tuple[int, str], float] = {}  # (run, table) -> its last row's time
-        self._pending: dict[tuple[int, str], tuple[Any, list[dict[str, Any]]]] = {}
+        self._pending: dict[tuple[int, str], tuple[Any, list[_Row]]] = {}
+        self._states: dict[str, tuple[tuple[Any, ...], _Taken]] = {}  # device -> last taken
 
     def __call__(self, event: Any) -> None:
         if event.kind == "append" and event.name:
@@ -263,30 +321,53 @@ class TruthRecorder:
                 k: v for k, v in self._written_wall.items() if k[0] != id(event.run)
             }
 
-    def _rows(self, run: Any) -> dict[str, dict[str, Any]]:
-        """Device -> its present truth row (with the run's ``time_s``)."""
+    def _rows(self, run: Any) -> dict[str, _Row]:
+        """Device -> its present state (:meth:`SimBench.truth_state`, a copy) and the run's
+        ``time_s``: a row to compute when it is written. A die in the very state of the last
+        call (the second data group a poll appends to) shares that call's state, computed
+        once."""
         time_s = float(run.elapsed_s())
-        return {d: {**self.bench.truth(d).as_dict(), "time_s": time_s} for d in self.bench.dies}
+        rows: dict[str, _Row] = {}
+        for d in self.bench.dies:
+            key, state = self.bench.truth_state(d)
+            kept = self._states.get(d)
+            if kept is None or kept[0] != key:
+                kept = self._states[d] = (key, _Taken(state))
+            rows[d] = (kept[1], time_s)
+        return rows
 
     def _take(self, run: Any, name: str) -> None:
-        """Take every die's present truth for table ``name``; write the batches that are full."""
+        """Take every die's present state for table ``name``; write the batches that are due."""
         for device_id, row in self._rows(run).items():
             path = truth_path(device_id, name)
             _, rows = self._pending.setdefault((id(run), path), (run, []))
+            time_s = row[1]
             previous_s = self._taken.get((id(run), path))
-            self._taken[(id(run), path)] = row["time_s"]
+            self._taken[(id(run), path)] = time_s
             rows.append(row)
-            sparse = previous_s is None or row["time_s"] - previous_s >= self.max_pending_s
+            sparse = previous_s is None or time_s - previous_s >= self.max_pending_s
             waited_s = time.monotonic() - self._written_wall.get((id(run), path), -math.inf)
             if sparse or len(rows) >= self.batch_rows or waited_s >= self.max_pending_wall_s:
                 self._write(run, path, rows)
 
-    def _write(self, run: Any, path: str, rows: list[dict[str, Any]]) -> None:
-        """Write ``rows`` to the table ``path`` of ``run`` and empty the list."""
+    def _write(self, run: Any, path: str, rows: list[_Row]) -> None:
+        """Compute the truth of ``rows`` (each state once), write them to the table ``path``
+        of ``run`` as columns and empty the list."""
         if rows:
-            run.write_table_rows(path, rows, units={**DieTruth.units(), "time_s": "s"})
+            values = [(*self._values_of(taken), time_s) for taken, time_s in rows]
+            columns = {
+                name: np.array(col, dtype=bool if name == "contact" else np.float64)
+                for name, col in zip(COLUMNS, zip(*values, strict=True), strict=True)
+            }
+            run.write_table_columns(path, columns, units=_UNITS)
             rows.clear()
             self._written_wall[(id(run), path)] = time.monotonic()
+
+    def _values_of(self, taken: _Taken) -> tuple[float | bool, ...]:
+        """The :class:`DieTruth` field values of a taken state (computed at its first use)."""
+        if taken.values is None:
+            taken.values = _FIELD_VALUES(self.bench.truth_of(taken.state))
+        return taken.values
 
     def flush(self, run: Any) -> None:
         """Write every truth row of ``run`` taken and not yet written."""

@@ -82,6 +82,7 @@ from labgyro.run._writer import (
     Field,
     append_columns,
     append_log,
+    append_table_columns,
     append_table_row,
     append_table_rows,
     check_name,
@@ -250,6 +251,7 @@ class DataStream:
         self._written = int(n_rows)  # rows in the file; the rest wait in ``_pending``
         self._name = str(group.name).rsplit("/", 1)[-1]  # (an HDF5 call per look-up)
         self._pending: list[dict[str, np.ndarray]] = []
+        self._datasets: dict[str, h5py.Dataset] | None = None  # looked up at the first write
 
     @property
     def name(self) -> str:
@@ -291,7 +293,9 @@ class DataStream:
             merged = self._pending[0]
         else:
             merged = {n: np.concatenate([p[n] for p in self._pending]) for n in self._pending[0]}
-        self._written = append_columns(self._group, merged, self._written)
+        if self._datasets is None:
+            self._datasets = {f.name: self._group[f.name] for f in self._fields}
+        self._written = append_columns(self._group, merged, self._written, self._datasets)
         self._pending.clear()
 
     def flag_partial(self, keep: ArrayLike, reason: str) -> int:
@@ -1071,6 +1075,27 @@ class Run:
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
             append_table_rows(entry, path, rows, units, self._tables)
+        self.flush()
+
+    def write_table_columns(
+        self,
+        path: str,
+        columns: Mapping[str, ArrayLike],
+        units: Mapping[str, str] | None = None,
+    ) -> None:
+        """Append rows given as columns (name -> 1-D sequence of one length) to the table
+        ``/entry/<path>``: the same table and values as :meth:`write_table_rows` with those
+        rows, each column checked once instead of each cell (none written if one is
+        refused).
+
+        Raises
+        ------
+        ValueError, TypeError, RunStateError
+            As :meth:`write_table`; also columns of different lengths.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_columns(entry, path, columns, units, self._tables)
         self.flush()
 
     def flush(self, force: bool = False) -> None:
