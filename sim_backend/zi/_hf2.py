@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -78,6 +79,34 @@ _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, Electrode
 
 
 @dataclass
+class _Derived:
+    """What one attachment's drive settings determine, computed once per settings change.
+
+    ``getter`` reads every node the drives depend on (outputs on, range, offset, the mixer
+    channels' enables and amplitudes, with MF their demodulators' harmonic, oscillator and
+    phase shift, every oscillator's frequency) in one call; ``snapshot`` is its last value.
+    The cache is valid while the snapshot, the die's contact state and its model (the
+    temperature) are those it was computed for: a value comparison, so every writer of the
+    node store is seen (``SimHF2LI.set``, the loops' own writes, a test's direct write),
+    not only those that would bump a version counter.
+    """
+
+    att: Attachment
+    electrodes: dict[str, int]
+    tabor: TaborStage | None
+    mf: bool
+    getter: Callable[[dict[str, Any]], tuple[Any, ...]]
+    snapshot: tuple[Any, ...] | None = None
+    drives: dict[str, ElectrodeDrive] = field(default_factory=dict)
+    clipped: bool = False
+    #: (contact, model) the statics and line gains below are for
+    state_key: tuple[Any, ...] | None = None
+    u: dict[str, float] = field(default_factory=dict)
+    gains: LineGains | None = None
+    f_osc: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+
+@dataclass
 class _Osc:
     phase_rad: float = 0.0
 
@@ -138,10 +167,8 @@ class SimHF2LI:
         self._clipped: set[int] = set()
         self._peak_cache: dict[Any, Any] = {}
         self._last_peak_v: dict[int, float] = {}
-        #: Drives per attachment while the settings are held (see :meth:`die_drives`).
-        self._drives_memo: dict[int, dict[str, ElectrodeDrive]] | None = None
-        #: Per attachment, its line gains and drive frequencies over one grid.
-        self._lines_memo: dict[int, tuple[LineGains | None, np.ndarray]] | None = None
+        #: Per attachment (by id), its drives, statics and line gains (:class:`_Derived`).
+        self._derived: dict[int, _Derived] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -399,25 +426,68 @@ class SimHF2LI:
     def die_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
         """Voltage at each wired electrode (its output's oscillator and phase).
 
-        While the settings are held (:meth:`_held`: one grid, the overload flags after an
-        advance) the drives are read once per attachment, not once per demodulator and
-        input.
+        Computed once per settings change (:meth:`_settings`: the nodes the drives depend
+        on, compared by value at every call); a fresh dict each call.
         """
-        memo = self._drives_memo
-        if memo is not None:
-            hit = memo.get(id(att))
-            if hit is None:
-                hit = memo[id(att)] = self._read_drives(att)
-            return dict(hit)
-        return self._read_drives(att)
+        return dict(self._settings(att).drives)
 
-    def _read_drives(self, att: Attachment) -> dict[str, ElectrodeDrive]:
+    def _settings(self, att: Attachment) -> _Derived:
+        """The attachment's drives (and the cache of what they determine), read anew when
+        a node they depend on changed."""
+        ent = self._derived.get(id(att))
+        if (
+            ent is None
+            or ent.att is not att
+            or ent.tabor is not att.tabor
+            or ent.mf != self.has_mf
+            or ent.electrodes != att.electrodes
+        ):
+            keys = self._drive_nodes(att)
+            ent = _Derived(att, dict(att.electrodes), att.tabor, self.has_mf, itemgetter(*keys))
+            self._derived[id(att)] = ent
+        snap = ent.getter(self.nodes.values)
+        if snap != ent.snapshot:
+            ent.drives, ent.clipped = self._read_drives(att)
+            ent.snapshot, ent.state_key = snap, None
+        if ent.clipped:
+            att.clipped = True
+        return ent
+
+    def _drive_nodes(self, att: Attachment) -> list[str]:
+        """Every node :meth:`output_drive` reads for the attachment's outputs."""
+        keys: list[str] = []
+        for o in att.electrodes.values():
+            keys += [f"sigouts/{o}/on", f"sigouts/{o}/range", f"sigouts/{o}/offset"]
+            for m in range(8) if self.has_mf else (6 + o,):
+                keys += [f"sigouts/{o}/enables/{m}", f"sigouts/{o}/amplitudes/{m}"]
+                if m < 6:
+                    keys += [f"demods/{m}/{k}" for k in ("harmonic", "oscselect", "phaseshift")]
+        keys += [f"oscs/{k}/freq" for k in range(len(self.oscs))]
+        return keys
+
+    def _derived_state(self, att: Attachment) -> _Derived:
+        """:meth:`_settings` with the statics (contact included), the line gains and the
+        drives' oscillator frequencies of the present settings, model and contact."""
+        ent = self._settings(att)
+        die = att.die
+        key = (die.contact, die.model)
+        if ent.state_key != key:
+            model = die.model
+            u, _ = model.static_state(ent.drives, contact=die.contact)
+            n_osc = len(self.oscs)
+            ent.u, ent.gains = u, model.line_gains(ent.drives, u, n_osc)
+            ent.f_osc = model.osc_freqs(ent.drives, n_osc)
+            ent.state_key = key
+        return ent
+
+    def _read_drives(self, att: Attachment) -> tuple[dict[str, ElectrodeDrive], bool]:
         out: dict[str, ElectrodeDrive] = {}
+        any_clipped = False
         for name, o in att.electrodes.items():
             d, clipped = self.output_drive(o, att.tabor)
-            att.clipped = att.clipped or clipped
+            any_clipped = any_clipped or clipped
             out[name] = d
-        return out
+        return out, any_clipped
 
     def transimpedance_v_per_a(self, inp: int) -> float:
         """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted)."""
@@ -508,15 +578,9 @@ class SimHF2LI:
         for att in self.attachments:
             if att.input != inp:
                 continue
-            drives = self.die_drives(att)
-            model = att.die.model
-            key = (id(att), tuple(sorted(drives.items())), att.die.contact)
-            u = self._peak_cache.get(key)
-            if u is None:
-                u, _ = model.static_state(drives, contact=att.die.contact)
-                if len(self._peak_cache) > 64:
-                    self._peak_cache.clear()
-                self._peak_cache[key] = u
+            # drives, statics, line gains: once per settings change (_derived_state)
+            ent = self._derived_state(att)
+            key = (id(att), ent.snapshot, ent.state_key)
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
@@ -526,7 +590,7 @@ class SimHF2LI:
             if hit is None:
                 # the lines and their waveform's peak in one compiled pass (line_values and
                 # _waveform_peak: tests/sim_backend/test_stepping.py)
-                gains = model.line_gains(drives, u, len(self.oscs))
+                gains = ent.gains
                 hit = (
                     0.0
                     if gains is None
@@ -535,7 +599,7 @@ class SimHF2LI:
                         gains[1],
                         gains[2],
                         gains[3],
-                        model.osc_freqs(drives, len(self.oscs)),
+                        ent.f_osc,
                         np.ascontiguousarray(x, dtype=np.complex128),
                         _PHASORS,
                     )
@@ -564,12 +628,8 @@ class SimHF2LI:
         return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(1.0 - r * r))
 
     def _publish_overload(self) -> None:
-        """:meth:`_overload_flags` with the drives read once."""
-        self._drives_memo = {}
-        try:
-            self._overload_flags()
-        finally:
-            self._drives_memo = None
+        """:meth:`_overload_flags` (the drives are read once per settings change anyway)."""
+        self._overload_flags()
 
     def _overload_flags(self) -> None:
         """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
@@ -788,13 +848,11 @@ class SimHF2LI:
                 drives = self.die_drives(att)
                 u, _ = model.static_state(drives, contact=att.die.contact)
                 x = np.repeat(att.die.x[:, :, None], t_rel.size, axis=2)
-            memo = self._lines_memo
-            lines = memo.get(ai) if memo is not None else None
-            if lines is None:  # once per die and grid (the demodulators share them)
-                lines = (model.line_gains(drives, u, n_osc), model.osc_freqs(drives, n_osc))
-                if memo is not None:
-                    memo[ai] = lines
-            gains, f_osc = lines
+            ent = self._derived_state(att)  # once per settings change
+            if u == ent.u and drives == ent.drives:  # (the values: the same objects)
+                gains, f_osc = ent.gains, ent.f_osc
+            else:  # e.g. the die snapped during the block: its statics in contact
+                gains, f_osc = model.line_gains(drives, u, n_osc), model.osc_freqs(drives, n_osc)
             if gains is None:
                 continue
             # the lines it sees, evaluated, rotated and summed in one compiled pass
@@ -818,14 +876,9 @@ class SimHF2LI:
         return out * complex(math.cos(shift), -math.sin(shift)) if shift else out
 
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
-        """One grid of ``n`` steps with every setting held (the drives read once)."""
-        self._drives_memo = {}
-        self._lines_memo = {}
-        try:
-            self._grid(active, t0, dt, n)
-        finally:
-            self._drives_memo = None
-            self._lines_memo = None
+        """One grid of ``n`` steps with every setting held (the drives, statics and line
+        gains read once per settings change: :meth:`_derived_state`)."""
+        self._grid(active, t0, dt, n)
 
     def _grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values

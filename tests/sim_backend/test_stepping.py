@@ -510,7 +510,7 @@ def test_the_frequency_free_caches_follow_voltages_and_settings() -> None:
     hf2.advance()
     before = hf2.die_drives(att)["bottom"].vac_pk_v
     hf2.set(f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.02)
-    assert hf2._drives_memo is None  # held only inside a grid and an overload check
+    # the drives are cached per settings (compared by value): the write is seen at once
     assert hf2.die_drives(att)["bottom"].vac_pk_v == pytest.approx(2 * before, rel=1e-12)
 
 
