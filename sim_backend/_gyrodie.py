@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -146,6 +146,32 @@ _TonePlan = tuple[int, float, np.ndarray, np.ndarray, np.ndarray, np.ndarray, tu
 class _Stacked:
     """A plan's tones as the arrays :func:`evolve_block` takes (made once per plan)."""
 
+    tone_idx: np.ndarray
+    w_tone: np.ndarray
+    lam: np.ndarray
+    vec: np.ndarray
+    vinv: np.ndarray
+    xss: np.ndarray
+    thermal: np.ndarray
+    n_thermal: int
+    forced: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        tone_idx: np.ndarray,
+        w_tone: np.ndarray,
+        thermal: np.ndarray,
+        arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+    ) -> _Stacked:
+        """The stacks made directly (:meth:`GyroDie._plan`: no per-tone lists first)."""
+        st = cls.__new__(cls)
+        st.lam, st.vec, st.vinv, st.xss = arrays
+        st.tone_idx, st.w_tone, st.thermal = tone_idx, w_tone, thermal
+        st.n_thermal = int(np.count_nonzero(thermal))
+        st.forced = (np.abs(st.xss) > 0.0).any(axis=0)
+        return st
+
     def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
         k = len(plan)
         if arrays is not None:  # plan_tones' own stacks
@@ -170,6 +196,24 @@ class _Stacked:
         ).reshape(k, 2)
         self.n_thermal = int(self.thermal.sum())
         self.forced = (np.abs(self.xss) > 0.0).any(axis=0) if k else np.zeros(2, dtype=bool)
+
+
+@dataclass(frozen=True)
+class _PlanBase:
+    """What a plan needs that does not depend on the drives' frequencies (one per voltages,
+    rate, model and quantised spring): ``K``, ``C + G``, ``diag C``, the driven tones (their
+    indices, electrodes, ``2π h`` per Hz of their drive) and their forces, each axis's
+    resonance and thermal-tone window (rad/s)."""
+
+    k: np.ndarray
+    cg: np.ndarray
+    c_diag: np.ndarray
+    tone_idx: np.ndarray
+    electrode: tuple[str, ...]
+    w_per_hz: np.ndarray
+    force: np.ndarray | None
+    w_axes: tuple[float, float]
+    window: tuple[float, float]
 
 
 class _Plans(list[_TonePlan]):
@@ -237,6 +281,7 @@ class GyroDie:
         self.y_integral_s = np.zeros(2)
         self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
+        self._bases: dict[tuple[object, ...], _PlanBase] = {}
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
         self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
@@ -297,7 +342,13 @@ class GyroDie:
         a_now: tuple[float, float] | None = None,
     ) -> tuple[list[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
-        ``a_now``: the present motion's :func:`dominant_amplitudes` when known."""
+        ``a_now``: the present motion's :func:`dominant_amplitudes` when known.
+
+        What does not depend on the drives' frequencies (the matrices, the driven tones,
+        their forces: :meth:`_plan_base`) is made once per voltages, rate and spring; a new
+        frequency (a sweep's next point) costs the tones' frequencies, the thermal-tone
+        choice and one compiled eigen set-up (:func:`plan_tones`).
+        """
         model = self.model
         # amplitude-dependent electrostatic spring from the present motion, quantised to
         # 1e-5 of the damping so that steady blocks reuse their eigensystems (1e-3 was a
@@ -307,11 +358,58 @@ class GyroDie:
             a_now = dominant_amplitudes(self.x, model.phasor_frames(drives))
         dk = model.amplitude_springs(drives, u, a_now)
         res = self._consts()[2]
-        dk_q = tuple(round(d / r) for d, r in zip(dk, res, strict=True))
-        key = (tuple(sorted(drives.items())), self.rate_dps, self.temp_c, id(self.model), dk_q)
+        dk_q = (round(dk[0] / res[0]), round(dk[1] / res[1]))
+        volts = tuple(
+            (name, d.vdc_v, d.vac_pk_v, d.osc, d.phase_rad, d.freq_hz > 0)
+            for name, d in sorted(drives.items())
+        )
+        freqs = tuple(d.freq_hz for _, d in sorted(drives.items()))
+        key = (volts, freqs, self.rate_dps, self.temp_c, id(self.model), dk_q)
         hit = self._plans.get(key)
         if hit is not None:
             return hit
+        base = self._plan_base(drives, u, dk_q, volts)
+        plan: _Plans = _Plans()
+        if base.tone_idx.size:
+            w_all = base.w_per_hz * np.array([drives[name].freq_hz for name in base.electrode])
+            lam_all, vec_all, vinv_all, xss_all = plan_tones(
+                base.k, base.cg, model.m, w_all, base.force
+            )
+            # thermal motion of each axis is carried by ONE tone: the one nearest its
+            # resonance, within THERMAL_TONE_LINEWIDTHS linewidths
+            thermal = np.zeros((w_all.size, 2), dtype=np.bool_)
+            for ai in range(2):
+                off = np.abs(w_all - base.w_axes[ai])
+                j = int(np.argmin(off))  # the first of equal offsets, as the loop took
+                if off[j] <= base.window[ai]:
+                    thermal[j, ai] = True
+            w_list = w_all.tolist()
+            for k, ti in enumerate(base.tone_idx.tolist()):
+                th = tuple(ai for ai in range(2) if thermal[k, ai])
+                plan.append((ti, w_list[k], lam_all[k], vec_all[k], vinv_all[k], xss_all[k], th))
+            plan.stacked = _Stacked.of(
+                base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)
+            )
+        out = (plan, base.c_diag)
+        if len(self._plans) > 64:
+            self._plans.clear()
+        self._plans[key] = out
+        return out
+
+    def _plan_base(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        dk_q: tuple[int, int],
+        volts: tuple[object, ...],
+    ) -> _PlanBase:
+        """The frequency-free part of a plan (cached per voltages, rate, model and spring)."""
+        model = self.model
+        bkey = (volts, self.rate_dps, self.model, dk_q)
+        hit = self._bases.get(bkey)
+        if hit is not None:
+            return hit
+        res = self._consts()[2]
         dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
         # K, C, G do not depend on the frequencies: one set per voltage, rate and spring
         mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
@@ -326,38 +424,26 @@ class GyroDie:
         p = model.params
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
-        plan: list[_TonePlan] = _Plans()
         driven = [
-            (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
+            (ti, tone)
             for ti, tone in enumerate(self.tones)
             if (d := drives.get(tone.electrode)) is not None and d.freq_hz > 0
         ]
-        # thermal motion of each axis is carried by ONE tone: the one nearest its resonance
-        nearest: dict[int, tuple[float, int]] = {}
-        for ti, _, w in driven:
-            for ai in range(2):
-                off = abs(w - w_axes[ai])
-                if (
-                    off <= THERMAL_TONE_LINEWIDTHS * lws[ai]
-                    and off < nearest.get(ai, (1e300, -1))[0]
-                ):
-                    nearest[ai] = (off, ti)
-        if driven:
-            # every tone's 2x2 system in one compiled call (the stacked solve, eig and inv it
-            # replaced, same normalisation and order: tests/sim_backend/test_stepping.py)
-            w_all = np.array([w for _, _, w in driven])
-            force = self._forces(drives, u, [tone for _, tone, _ in driven])
-            lam_all, vec_all, vinv_all, xss_all = plan_tones(K, C + G, model.m, w_all, force)
-            for k, (ti, _, w) in enumerate(driven):
-                thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
-                plan.append((ti, w, lam_all[k], vec_all[k], vinv_all[k], xss_all[k], thermal))
-            if isinstance(plan, _Plans):
-                plan.stacked = _Stacked(plan, (lam_all, vec_all, vinv_all, xss_all))
-        out = (plan, np.diag(C).copy())
-        if len(self._plans) > 64:
-            self._plans.clear()
-        self._plans[key] = out
-        return out
+        base = _PlanBase(
+            k=K,
+            cg=C + G,
+            c_diag=np.diag(C).copy(),
+            tone_idx=np.array([ti for ti, _ in driven], dtype=np.int64),
+            electrode=tuple(tone.electrode for _, tone in driven),
+            w_per_hz=np.array([2 * math.pi * tone.harmonic for _, tone in driven], dtype=float),
+            force=self._forces(drives, u, [tone for _, tone in driven]) if driven else None,
+            w_axes=w_axes,
+            window=(THERMAL_TONE_LINEWIDTHS * lws[0], THERMAL_TONE_LINEWIDTHS * lws[1]),
+        )
+        if len(self._bases) > 64:
+            self._bases.clear()
+        self._bases[bkey] = base
+        return base
 
     def _forces(
         self,
