@@ -78,13 +78,18 @@ class Attachment:
 _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, ElectrodeDrive]]
 
 
+#: Both oscillators' frequencies in one call (the HF2LI has two; MF does not add any).
+_OSC_FREQS = itemgetter("oscs/0/freq", "oscs/1/freq")
+
+
 @dataclass
 class _Derived:
     """What one attachment's drive settings determine, computed once per settings change.
 
-    ``getter`` reads every node the drives depend on (outputs on, range, offset, the mixer
-    channels' enables and amplitudes, with MF their demodulators' harmonic, oscillator and
-    phase shift, every oscillator's frequency) in one call; ``snapshot`` is its last value.
+    ``getter`` reads every node the drives depend on but the oscillators' frequencies
+    (outputs on, range, offset, the mixer channels' enables and amplitudes, with MF their
+    demodulators' harmonic, oscillator and phase shift) in one call; ``snapshot`` is its
+    last value, ``freqs`` the frequencies' (:data:`_OSC_FREQS`).
     The cache is valid while the snapshot, the die's contact state and its model (the
     temperature) are those it was computed for: a value comparison, so every writer of the
     node store is seen (``SimHF2LI.set``, the loops' own writes, a test's direct write),
@@ -97,6 +102,8 @@ class _Derived:
     mf: bool
     getter: Callable[[dict[str, Any]], tuple[Any, ...]]
     snapshot: tuple[Any, ...] | None = None
+    #: the oscillators' frequencies the drives are for (:data:`_OSC_FREQS`)
+    freqs: tuple[Any, ...] | None = None
     drives: dict[str, ElectrodeDrive] = field(default_factory=dict)
     clipped: bool = False
     #: (contact, model) the statics and line gains below are for
@@ -433,7 +440,8 @@ class SimHF2LI:
 
     def _settings(self, att: Attachment) -> _Derived:
         """The attachment's drives (and the cache of what they determine), read anew when
-        a node they depend on changed."""
+        a node they depend on changed; when only an oscillator's frequency did (a sweep's
+        next point), the drives keep their voltages and phases and take the new frequency."""
         ent = self._derived.get(id(att))
         if (
             ent is None
@@ -445,10 +453,27 @@ class SimHF2LI:
             keys = self._drive_nodes(att)
             ent = _Derived(att, dict(att.electrodes), att.tabor, self.has_mf, itemgetter(*keys))
             self._derived[id(att)] = ent
-        snap = ent.getter(self.nodes.values)
+        values = self.nodes.values
+        snap = ent.getter(values)
+        freqs = _OSC_FREQS(values)
         if snap != ent.snapshot:
             ent.drives, ent.clipped = self._read_drives(att)
-            ent.snapshot, ent.state_key = snap, None
+            ent.snapshot, ent.freqs, ent.state_key = snap, freqs, None
+        elif freqs != ent.freqs:
+            # output_drive's result but for its frequency, which is its oscillator's
+            ent.drives = {
+                name: ElectrodeDrive(
+                    vdc_v=d.vdc_v,
+                    vac_pk_v=d.vac_pk_v,
+                    freq_hz=float(freqs[d.osc]),
+                    osc=d.osc,
+                    phase_rad=d.phase_rad,
+                )
+                for name, d in ent.drives.items()
+            }
+            ent.freqs = freqs
+            if ent.state_key is not None:  # the statics and gains do not depend on it
+                ent.f_osc = att.die.model.osc_freqs(ent.drives, len(self.oscs))
         if ent.clipped:
             att.clipped = True
         return ent
@@ -462,8 +487,7 @@ class SimHF2LI:
                 keys += [f"sigouts/{o}/enables/{m}", f"sigouts/{o}/amplitudes/{m}"]
                 if m < 6:
                     keys += [f"demods/{m}/{k}" for k in ("harmonic", "oscselect", "phaseshift")]
-        keys += [f"oscs/{k}/freq" for k in range(len(self.oscs))]
-        return keys
+        return keys  # and the oscillators' frequencies: _OSC_FREQS
 
     def _derived_state(self, att: Attachment) -> _Derived:
         """:meth:`_settings` with the statics (contact included), the line gains and the
