@@ -21,6 +21,10 @@ from sim_backend._stepping import rc_cascade, sample_block
 __all__ = ["DemodEngine", "SampleBuffer", "enbw_hz", "tc_for_enbw_s"]
 
 
+#: The fields of every sample chunk (a listener wanting others gets them added).
+_BASE_FIELDS = frozenset(("timestamp", "x", "y", "frequency"))
+
+
 @functools.lru_cache(maxsize=256)
 def enbw_hz(order: int, tc_s: float) -> float:
     """Noise-equivalent bandwidth (one-sided) of ``order`` cascaded RC low-passes.
@@ -57,8 +61,11 @@ class SampleBuffer:
         """Concatenate and clear; None when empty."""
         if not self.chunks:
             return None
-        keys = self.chunks[0].keys()
-        out = {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
+        if len(self.chunks) == 1:  # (a sweep point's one block) its arrays, not a copy
+            out = dict(self.chunks[0])
+        else:
+            keys = self.chunks[0].keys()
+            out = {k: np.concatenate([c[k] for c in self.chunks]) for k in keys}
         self.chunks.clear()
         return out
 
@@ -156,7 +163,7 @@ class DemodEngine:
                 )
                 chunk = {"timestamp": ticks, "x": xs, "y": ys, "frequency": freqs}
                 bufs = list(self.listeners.values())
-                if any(b.fields is None or not set(b.fields) <= set(chunk) for b in bufs):
+                if any(b.fields is None or not _BASE_FIELDS.issuperset(b.fields) for b in bufs):
                     chunk["phase"] = np.arctan2(ys, xs)
                     chunk["dio"] = np.zeros(n_s, dtype=np.uint32)
                     chunk["trigger"] = np.zeros(n_s, dtype=np.uint32)

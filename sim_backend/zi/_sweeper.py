@@ -243,10 +243,13 @@ class SimSweeperModule:
             return
         hf2 = self._server.hf2
         v = self._values
+        nodes = hf2.nodes.values
+        # the subscriptions cannot change inside this call (the client is waiting on it)
+        demod_ids = [int(self._server.relative(p).split("/")[1]) for p in self._subs]
+        d0 = demod_ids[0]
+        k_order, k_tc, k_rate = (f"demods/{d0}/{k}" for k in ("order", "timeconstant", "rate"))
         while self._running:
-            demod_ids = [int(self._server.relative(p).split("/")[1]) for p in self._subs]
-            d0 = demod_ids[0]
-            order = int(hf2.nodes.values[f"demods/{d0}/order"])
+            order = int(nodes[k_order])
             bwc = int(v["/bandwidthcontrol"])
             if bwc == 1:
                 order = int(v["/order"])
@@ -255,13 +258,13 @@ class SimSweeperModule:
                 order = int(v["/order"])
                 tc = self._auto_tc(order, self._point)
             else:
-                tc = float(hf2.nodes.values[f"demods/{d0}/timeconstant"])
+                tc = float(nodes[k_tc])
             settle = max(
                 float(v["/settling/time"]),
                 float(v["/settling/tc"]) * tc,
                 settling_tcs(order, float(v["/settling/inaccuracy"])) * tc,
             )
-            rate = float(hf2.nodes.values[f"demods/{d0}/rate"])
+            rate = float(nodes[k_rate])
             n_avg = max(1, int(v["/averaging/sample"]))
             window = max(n_avg / rate, float(v["/averaging/tc"]) * tc, float(v["/averaging/time"]))
             t_start = self._t_next
@@ -275,12 +278,15 @@ class SimSweeperModule:
                     hf2.set(f"demods/{d}/timeconstant", tc, at_s=t_start)
             hf2.set(self._gridnode, value, at_s=t_start)
             hf2.advance(t_end)  # one run over settling + averaging; keep the averaged part
-            t_avg_tick = (t_start + settle) * 210e6
+            # the first sample at or after the averaging's start (timestamps are sorted):
+            # its tick >= t_avg_tick - 0.5, as the float comparison of every tick was
+            first_tick = max(0, math.ceil((t_start + settle) * 210e6 - 0.5))
             for p, d in zip(self._subs, demod_ids, strict=True):
                 data = hf2.demods[d].listeners[self._id].take()
                 if data is not None:  # the averaged part of what the point's record uses
-                    keep = data["timestamp"].astype(float) >= t_avg_tick - 0.5
-                    data = {k: data[k][keep] for k in SWEEP_FIELDS}
+                    ts = data["timestamp"]
+                    i0 = int(np.searchsorted(ts, np.uint64(first_tick), side="left"))
+                    data = {k: data[k][i0:] for k in SWEEP_FIELDS}
                 self._record_point(p, value, data, settle, tc, order, n_avg, t_end)
             self._t_next = t_end
             self._point += 1
