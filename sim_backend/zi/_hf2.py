@@ -604,7 +604,7 @@ class SimHF2LI:
                 continue
             # drives, statics, line gains: once per settings change (_derived_state)
             ent = self._derived_state(att)
-            key = (id(att), ent.snapshot, ent.state_key)
+            key = (id(att), ent.snapshot, ent.freqs, ent.state_key)
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
