@@ -200,14 +200,11 @@ class _Stacked:
 
 @dataclass(frozen=True)
 class _PlanBase:
-    """What a plan needs that does not depend on the drives' frequencies (one per voltages,
-    rate, model and quantised spring): ``K``, ``C + G``, ``diag C``, the driven tones (their
-    indices, electrodes, ``2π h`` per Hz of their drive) and their forces, each axis's
-    resonance and thermal-tone window (rad/s)."""
+    """What a plan needs that depends on neither the drives' frequencies nor the spring (one
+    per voltages, statics and model): the driven tones (their indices, electrodes, ``2π h``
+    per Hz of their drive) and their forces, each axis's resonance and thermal-tone window
+    (rad/s)."""
 
-    k: np.ndarray
-    cg: np.ndarray
-    c_diag: np.ndarray
     tone_idx: np.ndarray
     electrode: tuple[str, ...]
     w_per_hz: np.ndarray
@@ -282,6 +279,7 @@ class GyroDie:
         self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._bases: dict[tuple[object, ...], _PlanBase] = {}
+        self._kcg: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._limits: dict[tuple[GyroModel, str, float], float] = {}
         self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
@@ -344,10 +342,11 @@ class GyroDie:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
         ``a_now``: the present motion's :func:`dominant_amplitudes` when known.
 
-        What does not depend on the drives' frequencies (the matrices, the driven tones,
-        their forces: :meth:`_plan_base`) is made once per voltages, rate and spring; a new
-        frequency (a sweep's next point) costs the tones' frequencies, the thermal-tone
-        choice and one compiled eigen set-up (:func:`plan_tones`).
+        What does not depend on the drives' frequencies is made once: the driven tones and
+        their forces per voltages (:meth:`_plan_base`), the matrices per voltages, rate and
+        spring (:meth:`_plan_mats`); a new frequency (a sweep's next point) or spring (a
+        bent resonance's next piece) costs the tones' frequencies, the thermal-tone choice
+        and one compiled eigen set-up (:func:`plan_tones`).
         """
         model = self.model
         # amplitude-dependent electrostatic spring from the present motion, quantised to
@@ -368,12 +367,13 @@ class GyroDie:
         hit = self._plans.get(key)
         if hit is not None:
             return hit
-        base = self._plan_base(drives, u, dk_q, volts)
+        base = self._plan_base(drives, u, volts)
+        k_mat, cg_mat, c_diag = self._plan_mats(drives, u, dk_q)
         plan: _Plans = _Plans()
         if base.tone_idx.size:
             w_all = base.w_per_hz * np.array([drives[name].freq_hz for name in base.electrode])
             lam_all, vec_all, vinv_all, xss_all = plan_tones(
-                base.k, base.cg, model.m, w_all, base.force
+                k_mat, cg_mat, model.m, w_all, base.force
             )
             # thermal motion of each axis is carried by ONE tone: the one nearest its
             # resonance, within THERMAL_TONE_LINEWIDTHS linewidths
@@ -390,7 +390,7 @@ class GyroDie:
             plan.stacked = _Stacked.of(
                 base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)
             )
-        out = (plan, base.c_diag)
+        out = (plan, c_diag)
         if len(self._plans) > 64:
             self._plans.clear()
         self._plans[key] = out
@@ -400,28 +400,15 @@ class GyroDie:
         self,
         drives: Mapping[str, ElectrodeDrive],
         u: Mapping[str, float],
-        dk_q: tuple[int, int],
         volts: tuple[object, ...],
     ) -> _PlanBase:
-        """The frequency-free part of a plan (cached per voltages, rate, model and spring)."""
-        model = self.model
-        bkey = (volts, self.rate_dps, self.model, dk_q)
+        """The frequency- and spring-free part of a plan (cached per voltages, statics and
+        model): the driven tones, their forces, the thermal windows."""
+        bkey = (volts, tuple(u.items()), self.model)
         hit = self._bases.get(bkey)
         if hit is not None:
             return hit
-        res = self._consts()[2]
-        dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
-        # K, C, G do not depend on the frequencies: one set per voltage, rate and spring
-        mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
-        mats = self._mats.get(mkey)
-        if mats is None:
-            if len(self._mats) > 64:
-                self._mats.clear()
-            mats = self._mats[mkey] = model.matrices(
-                drives, u, self.rate_dps, amplitude_springs=dk_used
-            )
-        K, C, G = mats
-        p = model.params
+        p = self.model.params
         w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
         lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
         driven = [
@@ -430,9 +417,6 @@ class GyroDie:
             if (d := drives.get(tone.electrode)) is not None and d.freq_hz > 0
         ]
         base = _PlanBase(
-            k=K,
-            cg=C + G,
-            c_diag=np.diag(C).copy(),
             tone_idx=np.array([ti for ti, _ in driven], dtype=np.int64),
             electrode=tuple(tone.electrode for _, tone in driven),
             w_per_hz=np.array([2 * math.pi * tone.harmonic for _, tone in driven], dtype=float),
@@ -444,6 +428,32 @@ class GyroDie:
             self._bases.clear()
         self._bases[bkey] = base
         return base
+
+    def _plan_mats(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u: Mapping[str, float],
+        dk_q: tuple[int, int],
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(K, C + G, diag C)``: one set per model, voltage, rate and quantised spring
+        (they do not depend on the frequencies)."""
+        mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
+        hit = self._kcg.get(mkey)
+        if hit is None:
+            res = self._consts()[2]
+            dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
+            mats = self._mats.get(mkey)
+            if mats is None:
+                if len(self._mats) > 64:
+                    self._mats.clear()
+                mats = self._mats[mkey] = self.model.matrices(
+                    drives, u, self.rate_dps, amplitude_springs=dk_used
+                )
+            K, C, G = mats
+            if len(self._kcg) > 64:
+                self._kcg.clear()
+            hit = self._kcg[mkey] = (K, C + G, np.diag(C).copy())
+        return hit
 
     def _forces(
         self,
