@@ -176,6 +176,9 @@ class SimHF2LI:
         self._last_peak_v: dict[int, float] = {}
         #: Per attachment (by id), its drives, statics and line gains (:class:`_Derived`).
         self._derived: dict[int, _Derived] = {}
+        #: Called with the target time before every advance (:meth:`run_advance_hooks`).
+        self.advance_hooks: list[Callable[[float], None]] = []
+        self._hooks_running = False
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -573,6 +576,10 @@ class SimHF2LI:
         t1 = self.clock.now() if until_s is None else min(until_s, self.clock.now())
         if t1 <= self.t_s:
             return
+        if self.advance_hooks and not self._hooks_running:
+            self.run_advance_hooks(t1)
+            if t1 <= self.t_s:
+                return
         self._clipped = set()
         if self.rate_source is None:
             self._advance_to(t1)
@@ -585,6 +592,19 @@ class SimHF2LI:
                     att.die.rate_dps = rate
                 self._advance_to(t_end)
         self._publish_overload()
+
+    def run_advance_hooks(self, t1: float) -> None:
+        """Let every module due before ``t1`` act first (the sweeper writes a point's grid
+        value at the point's start, wherever the advance comes from); a hook's own advances
+        and writes do not call the hooks again."""
+        if self._hooks_running:
+            return
+        self._hooks_running = True
+        try:
+            for hook in list(self.advance_hooks):
+                hook(t1)
+        finally:
+            self._hooks_running = False
 
     # ------------------------------------------------------------------ input range
     def input_peak_v(self, inp: int, motion_scale: float = 1.0) -> float:

@@ -86,6 +86,8 @@ class SimSweeperModule:
         self._t_next = 0.0
         self._current: dict[str, dict[str, list[Any]]] = {}
         self._id = f"sweeper{id(self)}"
+        #: the point under way: (grid value, settle, tc, order, n_avg, t_start, t_end)
+        self._pending: tuple[float, float, float, int, int, float, float] | None = None
 
     # ---------------------------------------------------------------- node API
     def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
@@ -208,6 +210,7 @@ class SimSweeperModule:
         self._records = {p: [] for p in self._subs}
         self._loops_done = 0
         self._point = 0
+        self._pending = None
         self._new_loop()
         hf2.advance()
         self._t_next = hf2.clock.now()
@@ -215,6 +218,8 @@ class SimSweeperModule:
             d = int(self._server.relative(p).split("/")[1])
             hf2.demods[d].listeners[self._id] = SampleBuffer(fields=SWEEP_FIELDS)
         self._running = True
+        if self._step not in hf2.advance_hooks:
+            hf2.advance_hooks.append(self._step)
 
     def _new_loop(self) -> None:
         fields = [
@@ -239,8 +244,16 @@ class SimSweeperModule:
 
     def _update(self) -> None:
         """Process every sweep point whose end lies at or before ``clock.now()``."""
-        if not self._running:
-            return
+        if self._running:
+            hf2 = self._server.hf2
+            hf2.run_advance_hooks(hf2.clock.now())
+
+    def _step(self, t1: float) -> None:
+        """The HF2's advance hook (:meth:`SimHF2LI.run_advance_hooks`): every point whose
+        start lies at or before ``t1`` has its grid value written at its start, every point
+        whose end does is recorded. So a point is the same whether the client waits on the
+        sweeper or another call (a node read, a poll) moves the instrument on first: the
+        real sweeper writes its grid node at the point's start, whoever asks."""
         hf2 = self._server.hf2
         v = self._values
         nodes = hf2.nodes.values
@@ -249,35 +262,43 @@ class SimSweeperModule:
         d0 = demod_ids[0]
         k_order, k_tc, k_rate = (f"demods/{d0}/{k}" for k in ("order", "timeconstant", "rate"))
         while self._running:
-            order = int(nodes[k_order])
-            bwc = int(v["/bandwidthcontrol"])
-            if bwc == 1:
-                order = int(v["/order"])
-                tc = tc_for_enbw_s(order, float(v["/bandwidth"]))
-            elif bwc == 2:
-                order = int(v["/order"])
-                tc = self._auto_tc(order, self._point)
-            else:
-                tc = float(nodes[k_tc])
-            settle = max(
-                float(v["/settling/time"]),
-                float(v["/settling/tc"]) * tc,
-                settling_tcs(order, float(v["/settling/inaccuracy"])) * tc,
-            )
-            rate = float(nodes[k_rate])
-            n_avg = max(1, int(v["/averaging/sample"]))
-            window = max(n_avg / rate, float(v["/averaging/tc"]) * tc, float(v["/averaging/time"]))
-            t_start = self._t_next
-            t_end = t_start + settle + window
-            if hf2.clock.now() < t_end:
+            if self._pending is None:
+                order = int(nodes[k_order])
+                bwc = int(v["/bandwidthcontrol"])
+                if bwc == 1:
+                    order = int(v["/order"])
+                    tc = tc_for_enbw_s(order, float(v["/bandwidth"]))
+                elif bwc == 2:
+                    order = int(v["/order"])
+                    tc = self._auto_tc(order, self._point)
+                else:
+                    tc = float(nodes[k_tc])
+                settle = max(
+                    float(v["/settling/time"]),
+                    float(v["/settling/tc"]) * tc,
+                    settling_tcs(order, float(v["/settling/inaccuracy"])) * tc,
+                )
+                rate = float(nodes[k_rate])
+                n_avg = max(1, int(v["/averaging/sample"]))
+                window = max(
+                    n_avg / rate, float(v["/averaging/tc"]) * tc, float(v["/averaging/time"])
+                )
+                t_start = self._t_next
+                t_end = t_start + settle + window
+                if t1 < t_start:
+                    return  # the point starts (its grid value written) once time reaches it
+                value = self._plan[self._point]
+                if bwc in (1, 2):
+                    for d in demod_ids:
+                        hf2.set(f"demods/{d}/order", order, at_s=t_start)
+                        hf2.set(f"demods/{d}/timeconstant", tc, at_s=t_start)
+                hf2.set(self._gridnode, value, at_s=t_start)
+                self._pending = (value, settle, tc, order, n_avg, t_start, t_end)
+            value, settle, tc, order, n_avg, t_start, t_end = self._pending
+            if t1 < t_end:
                 return
-            value = self._plan[self._point]
-            if bwc in (1, 2):
-                for d in demod_ids:
-                    hf2.set(f"demods/{d}/order", order, at_s=t_start)
-                    hf2.set(f"demods/{d}/timeconstant", tc, at_s=t_start)
-            hf2.set(self._gridnode, value, at_s=t_start)
             hf2.advance(t_end)  # one run over settling + averaging; keep the averaged part
+            self._pending = None
             # the first sample at or after the averaging's start (timestamps are sorted):
             # its tick >= t_avg_tick - 0.5, as the float comparison of every tick was
             first_tick = max(0, math.ceil((t_start + settle) * 210e6 - 0.5))
@@ -361,6 +382,10 @@ class SimSweeperModule:
 
     def _stop(self) -> None:
         self._running = False
+        self._pending = None
+        hooks = self._server.hf2.advance_hooks
+        if self._step in hooks:
+            hooks.remove(self._step)
         for p in self._subs:
             d = int(self._server.relative(p).split("/")[1])
             self._server.hf2.demods[d].listeners.pop(self._id, None)

@@ -1,0 +1,247 @@
+"""The simulated HF2's per-settings caches and the sweeper's grid (issue 19, ``gridsweep``).
+
+Each cached piece is compared with the code it replaced, after writes that would leave a
+stale cache wrong: the drives (``SimHF2LI.die_drives`` against ``_read_drives``, also after
+a direct write to the node store that bypasses ``set``), the statics and line gains under a
+new temperature, the input's peak after a frequency-only step, the plan's frequency-free
+part against the per-tone plan it came from, and the sweeper's averaged samples against the
+per-sample timestamp mask.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING
+
+import numpy as np
+import pytest
+
+from sim_backend import SimBench
+from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
+from sim_backend._gyrodie import THERMAL_TONE_LINEWIDTHS, _Stacked, _stacked
+from sim_backend._stepping import plan_tones
+
+if TYPE_CHECKING:
+    from conftest import Rig
+
+
+def _fresh_drives(bench: SimBench) -> dict[str, ElectrodeDrive]:
+    drives, _ = bench.hf2._read_drives(bench.hf2.attachments[0])
+    return drives
+
+
+def test_the_drives_follow_every_write_whoever_writes_it() -> None:
+    """After each write (through ``set`` or straight into the node store, as the loops do),
+    the cached drives are the uncached computation's; a stale cache fails at the first."""
+    bench = SimBench(("cantilever-1",), seed=0, hf2_options=("PLL", "PID", "MF"))
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    writes: list[tuple[str, float, bool]] = [
+        (f"sigouts/{o}/on", 1, True),
+        (f"sigouts/{o}/enables/{m}", 1, True),
+        (f"sigouts/{o}/amplitudes/{m}", 0.01, True),
+        (f"sigouts/{o}/offset", 0.02, False),  # a direct write: no set(), no version bump
+        ("oscs/0/freq", 40e3, True),
+        ("oscs/0/freq", 40.1e3, False),  # only the frequency: the fast branch
+        (f"sigouts/{o}/range", 10.0, True),
+        (f"demods/{m}/phaseshift", 30.0, False),  # MF: the channel's phase
+        (f"demods/{m}/oscselect", 1, True),  # MF: the channel's oscillator
+        ("oscs/1/freq", 20e3, False),
+        (f"sigouts/{o}/amplitudes/{m}", 0.0, False),
+        (f"sigouts/{o}/on", 0, True),
+    ]
+    before, changed = hf2.die_drives(att), 0
+    for path, value, via_set in writes:
+        if via_set:
+            hf2.set(path, value)
+        else:
+            hf2.nodes.values[path] = value
+        now = hf2.die_drives(att)
+        assert now == _fresh_drives(bench), path
+        changed += now != before
+        before = now
+    assert changed >= 9  # (the first enables change nothing while the amplitude is 0)
+    # a caller's copy does not reach the cache
+    mine = hf2.die_drives(att)
+    mine.clear()
+    assert hf2.die_drives(att) == _fresh_drives(bench)
+
+
+def test_the_statics_and_gains_follow_the_temperature_and_contact() -> None:
+    """The statics and line gains are cached per settings, die model and contact: a new
+    temperature (a new model) and a contact re-evaluate them."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
+        hf2.set(path, value)
+    hf2.set(f"sigouts/{o}/offset", 0.1)
+    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.01)
+    die = att.die
+    for step in ("cold", "hot", "contact"):
+        if step == "hot":
+            die.set_temperature(110.0)
+        elif step == "contact":
+            die.stick("test")
+        ent = hf2._derived_state(att)
+        drives = _fresh_drives(bench)
+        u, _ = die.model.static_state(drives, contact=die.contact)
+        assert ent.u == u, step
+        gains = die.model.line_gains(drives, u, len(hf2.oscs))
+        assert gains is not None and ent.gains is not None
+        for a, b in zip(ent.gains, gains, strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(ent.f_osc, die.model.osc_freqs(drives, len(hf2.oscs)))
+
+
+def test_the_input_peak_follows_a_frequency_only_step() -> None:
+    """The peak's cache is keyed by the oscillators' frequencies: with the motion held, a
+    0.5 % step changes the peak (the lines' currents go as their frequency) exactly as a
+    fresh HF2 computes it."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
+        hf2.set(path, value)
+    hf2.set(f"sigouts/{o}/offset", 0.1)
+    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.02)
+    hf2.nodes.values["oscs/0/freq"] = 40e3
+    att.die.x[:] = 0.0
+    att.die.x[0, 0] = 1e-9  # a motion, held
+    p1 = hf2.input_peak_v(0)
+    hf2.nodes.values["oscs/0/freq"] = 40.2e3
+    p2 = hf2.input_peak_v(0)
+    hf2._derived.clear()
+    hf2._peak_cache.clear()
+    assert p2 == hf2.input_peak_v(0)
+    assert p2 != p1
+    assert p2 / p1 == pytest.approx(40.2 / 40.0, rel=2e-3)  # the feedthrough goes as ω
+
+
+def _reference_plan(die, drives, u, a_now):  # type: ignore[no-untyped-def]
+    """The per-tone plan of main at d35479c (its loop, its keys), for the cross-check."""
+    model = die.model
+    dk = model.amplitude_springs(drives, u, a_now)
+    res = die._consts()[2]
+    dk_q = tuple(round(d / r) for d, r in zip(dk, res, strict=True))
+    dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
+    K, C, G = model.matrices(drives, u, die.rate_dps, amplitude_springs=dk_used)
+    p = model.params
+    w_axes = (p.drive.omega0_rad_s, p.sense.omega0_rad_s)
+    lws = (w_axes[0] / p.drive.q, w_axes[1] / p.sense.q)
+    driven = [
+        (ti, tone, 2 * math.pi * tone.harmonic * d.freq_hz)
+        for ti, tone in enumerate(die.tones)
+        if (d := drives.get(tone.electrode)) is not None and d.freq_hz > 0
+    ]
+    nearest: dict[int, tuple[float, int]] = {}
+    for ti, _, w in driven:
+        for ai in range(2):
+            off = abs(w - w_axes[ai])
+            if off <= THERMAL_TONE_LINEWIDTHS * lws[ai] and off < nearest.get(ai, (1e300, -1))[0]:
+                nearest[ai] = (off, ti)
+    w_all = np.array([w for _, _, w in driven])
+    force = np.array([model.tone_force(tone, drives, u) for _, tone, _ in driven])
+    lam, vec, vinv, xss = plan_tones(K, C + G, model.m, w_all, force)
+    plan = []
+    for k, (ti, _, w) in enumerate(driven):
+        thermal = tuple(ai for ai in range(2) if nearest.get(ai, (0.0, -1))[1] == ti)
+        plan.append((ti, w, lam[k], vec[k], vinv[k], xss[k], thermal))
+    return plan, np.diag(C).copy()
+
+
+@pytest.mark.parametrize("device", ["cantilever-1", "crab-leg-2"])
+def test_the_plan_is_the_per_tone_plan(device: str) -> None:
+    """``GyroDie._plan`` (its frequency-free part and matrices cached apart) against the
+    per-tone plan it replaced: a sweep's frequencies across both resonances and the
+    thermal windows' edges, two electrodes, both harmonics, a strong motion (a new
+    spring per piece), a rate; every value bit for bit."""
+    bench = SimBench((device,), seed=0)
+    die = bench.dies[device]
+    p = die.model.params
+    f_d, f_s = p.drive.f0_hz, p.sense.f0_hz
+    edge = THERMAL_TONE_LINEWIDTHS * f_d / p.drive.q
+    freqs = [f_d, f_d * 1.0005, f_s, f_d / 2, f_d + edge * 0.999, f_d + edge * 1.001, 1e3]
+    cases = []
+    for f in freqs:
+        cases.append({"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.5, freq_hz=f, osc=0)})
+        cases.append(
+            {
+                "bottom": ElectrodeDrive(vdc_v=2.0, vac_pk_v=1.0, freq_hz=f, osc=0),
+                "side": ElectrodeDrive(vdc_v=0.0, vac_pk_v=2.0, freq_hz=f, osc=0, phase_rad=0.7),
+            }
+        )
+    for rate in (0.0, 900.0):
+        die.rate_dps = rate
+        for drives in cases:
+            u, _ = die.model.static_state(drives)
+            for a_now in ((0.0, 0.0), (0.2 * p.electrode("bottom").gap_m, 0.0)):
+                plan, c_diag = die._plan(drives, u, a_now)
+                ref, ref_c = _reference_plan(die, drives, u, a_now)
+                np.testing.assert_array_equal(c_diag, ref_c)
+                assert len(plan) == len(ref)
+                for got, want in zip(plan, ref, strict=True):
+                    assert got[0] == want[0] and got[1] == want[1] and got[6] == want[6]
+                    for a, b in zip(got[2:6], want[2:6], strict=True):
+                        np.testing.assert_array_equal(a, b)
+                st, st_ref = _stacked(plan), _Stacked(list(plan))
+                for name in ("tone_idx", "w_tone", "lam", "vec", "vinv", "xss", "thermal"):
+                    np.testing.assert_array_equal(getattr(st, name), getattr(st_ref, name))
+                assert st.n_thermal == st_ref.n_thermal
+                np.testing.assert_array_equal(st.forced, st_ref.forced)
+    # the plan a block uses is the one for its present motion
+    drives = cases[0]
+    u, _ = die.model.static_state(drives)
+    a_now = dominant_amplitudes(die.x, die.model.phasor_frames(drives))
+    assert die._plan(drives, u) is die._plan(drives, u, a_now)
+
+
+def test_the_sweepers_averaged_samples_are_the_timestamp_mask(rig: Rig) -> None:
+    """Every point's record against the same demodulator's samples polled beside the sweep:
+    the samples whose tick is at or after the averaging's start, by the float comparison
+    the sweeper made before it searched the sorted timestamps."""
+    rig.demod(0, tc_s=0.002, order=4, rate_hz=1800.0)
+    rig.drive(0, vdc_die_v=2.0, vac_die_pk_v=0.05)
+    f0 = rig.params().drive.f0_hz
+    sample = rig.path("demods/0/sample")
+    rig.conn.subscribe(sample)
+    rig.conn.poll(0.01, 10, 0, True)  # from here on
+    sw = rig.conn.sweep()
+    for k, v in (
+        ("device", rig.bench.hf2_serial),
+        ("gridnode", "oscs/0/freq"),
+        ("start", f0 * 0.999),
+        ("stop", f0 * 1.001),
+        ("samplecount", 12),
+        ("settling/inaccuracy", 1e-3),
+        ("averaging/sample", 15),
+    ):
+        sw.set(k, v)
+    sw.subscribe(sample)
+    sw.execute()
+    t_exec = rig.bench.clock.now()
+    chunks = []
+    while not sw.finished():
+        chunks.append(rig.conn.poll(0.05, 10, 0, True).get(sample))
+    chunks.append(rig.conn.poll(0.0, 10, 0, True).get(sample))
+    polled = {
+        k: np.concatenate([c[k] for c in chunks if c is not None]) for k in ("timestamp", "x")
+    }
+    rec = sw.read()[sample][0][0]
+    t_start = t_exec
+    for i in range(12):
+        t_end = float(rec["timestamp"][i]) / 210e6
+        ts = polled["timestamp"]
+        keep = (
+            (ts.astype(float) >= (t_start + float(rec["settling"][i])) * 210e6 - 0.5)
+            & (ts.astype(float) <= t_end * 210e6 + 0.5)
+        )
+        assert int(keep.sum()) == int(rec["count"][i]) >= 15
+        assert float(polled["x"][keep].mean()) == pytest.approx(float(rec["x"][i]), rel=1e-12)
+        t_start = t_end
