@@ -208,7 +208,7 @@ class _PlanBase:
     tone_idx: np.ndarray
     electrode: tuple[str, ...]
     w_per_hz: np.ndarray
-    force: np.ndarray | None
+    force: np.ndarray
     w_axes: tuple[float, float]
     window: tuple[float, float]
 
@@ -420,7 +420,11 @@ class GyroDie:
             tone_idx=np.array([ti for ti, _ in driven], dtype=np.int64),
             electrode=tuple(tone.electrode for _, tone in driven),
             w_per_hz=np.array([2 * math.pi * tone.harmonic for _, tone in driven], dtype=float),
-            force=self._forces(drives, u, [tone for _, tone in driven]) if driven else None,
+            force=(
+                self._forces(drives, u, [tone for _, tone in driven])
+                if driven
+                else np.zeros((0, 2), dtype=complex)
+            ),
             w_axes=w_axes,
             window=(THERMAL_TONE_LINEWIDTHS * lws[0], THERMAL_TONE_LINEWIDTHS * lws[1]),
         )
