@@ -378,12 +378,16 @@ class GyroDie:
             # thermal motion of each axis is carried by ONE tone: the one nearest its
             # resonance, within THERMAL_TONE_LINEWIDTHS linewidths
             thermal = np.zeros((w_all.size, 2), dtype=np.bool_)
-            for ai in range(2):
-                off = np.abs(w_all - base.w_axes[ai])
-                j = int(np.argmin(off))  # the first of equal offsets, as the loop took
-                if off[j] <= base.window[ai]:
-                    thermal[j, ai] = True
             w_list = w_all.tolist()
+            for ai in range(2):
+                w_axis, window = base.w_axes[ai], base.window[ai]
+                best, best_off = -1, 1e300
+                for k, w in enumerate(w_list):  # the first of equal offsets
+                    off = abs(w - w_axis)
+                    if off <= window and off < best_off:
+                        best, best_off = k, off
+                if best >= 0:
+                    thermal[best, ai] = True
             for k, ti in enumerate(base.tone_idx.tolist()):
                 th = tuple(ai for ai in range(2) if thermal[k, ai])
                 plan.append((ti, w_list[k], lam_all[k], vec_all[k], vinv_all[k], xss_all[k], th))

@@ -78,6 +78,22 @@ class Attachment:
 _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, ElectrodeDrive]]
 
 
+#: The demodulators', PLLs' and PIDs' enables, each set in one call.
+_DEMOD_ENABLES = itemgetter(*(f"demods/{d}/enable" for d in range(6)))
+_PLL_ENABLES = itemgetter("plls/0/enable", "plls/1/enable")
+_PID_ENABLES = itemgetter(*(f"pids/{q}/enable" for q in range(4)))
+#: Per ZCtrl and input: the HF2TA's availability, current gain and voltage gain.
+_TA_NODES = [
+    [
+        itemgetter(
+            f"zctrls/{z}/tamp/available",
+            f"zctrls/{z}/tamp/{i}/currentgain",
+            f"zctrls/{z}/tamp/{i}/voltagegain",
+        )
+        for i in (0, 1)
+    ]
+    for z in (0, 1)
+]
 #: Both oscillators' frequencies in one call (the HF2LI has two; MF does not add any).
 _OSC_FREQS = itemgetter("oscs/0/freq", "oscs/1/freq")
 
@@ -519,14 +535,12 @@ class SimHF2LI:
     def transimpedance_v_per_a(self, inp: int) -> float:
         """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted)."""
         z = self.hf2ta_zctrl
-        if z is None or int(self.nodes.values[f"zctrls/{z}/tamp/available"]) != 1:
+        if z is None or inp not in (0, 1):  # adcselect 2..5: auxiliary inputs, nothing wired
             return 0.0
-        if inp not in (0, 1):  # adcselect 2..5: auxiliary inputs, nothing wired there
+        available, current, voltage = _TA_NODES[z][inp](self.nodes.values)
+        if int(available) != 1:
             return 0.0
-        v = self.nodes.values
-        return float(v[f"zctrls/{z}/tamp/{inp}/currentgain"]) * float(
-            v[f"zctrls/{z}/tamp/{inp}/voltagegain"]
-        )
+        return float(current) * float(voltage)
 
     def _noise_psd_v2_per_hz(self, inp: int, freq_hz: float) -> float:
         g = self.transimpedance_v_per_a(inp)
@@ -546,21 +560,21 @@ class SimHF2LI:
         return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
 
     def _active_demods(self) -> list[int]:
-        v = self.nodes.values
-        return [
-            d for d in range(6) if int(v[f"demods/{d}/enable"]) == 1 or self.demods[d].listeners
-        ]
+        enables = _DEMOD_ENABLES(self.nodes.values)
+        demods = self.demods
+        return [d for d in range(6) if int(enables[d]) == 1 or demods[d].listeners]
 
     def _running_plls(self) -> list[int]:
-        v = self.nodes.values
-        return [p for p in range(2) if int(v[f"plls/{p}/enable"]) == 1]
+        enables = _PLL_ENABLES(self.nodes.values)
+        return [p for p in range(2) if int(enables[p]) == 1]
 
     def _running_pids(self) -> list[int]:
         v = self.nodes.values
+        enables = _PID_ENABLES(v)
         return [
             q
             for q in range(4)
-            if int(v[f"pids/{q}/enable"]) == 1
+            if int(enables[q]) == 1
             and int(v[f"pids/{q}/input"]) in (0, 1, 2, 3)
             and int(v[f"pids/{q}/output"]) in (0, 1)
         ]
