@@ -238,9 +238,8 @@ def test_the_sweepers_averaged_samples_are_the_timestamp_mask(rig: Rig) -> None:
     for i in range(12):
         t_end = float(rec["timestamp"][i]) / 210e6
         ts = polled["timestamp"]
-        keep = (
-            (ts.astype(float) >= (t_start + float(rec["settling"][i])) * 210e6 - 0.5)
-            & (ts.astype(float) <= t_end * 210e6 + 0.5)
+        keep = (ts.astype(float) >= (t_start + float(rec["settling"][i])) * 210e6 - 0.5) & (
+            ts.astype(float) <= t_end * 210e6 + 0.5
         )
         assert int(keep.sum()) == int(rec["count"][i]) >= 15
         assert float(polled["x"][keep].mean()) == pytest.approx(float(rec["x"][i]), rel=1e-12)
