@@ -70,11 +70,16 @@ __all__ = ["FastLoop"]
 
 MAX_STEPS = 1 << 16  # steps per compiled call (bounds the per-call arrays)
 #: a plan taken at one table rate holds the rate's departure ``δΩ`` from it as a coupling
-#: ``δΩ ∂Λ/∂Ω``, a coupling of each tone's two modal coordinates held over each step
-#: (Λ is linear in Ω up to the centrifugal ``Ω²``, 2e-12 of the stiffness at 20 °/s; the
-#: step's splitting error ~ δΩ |∂Λ/∂Ω| Δλ dt² stays below 1e-5 of the signal); beyond this
-#: departure the plan is rebuilt (every 20 ms of a 1000 °/s² ramp)
-RATE_REPLAN_DPS = 20.0
+#: ``δΩ ∂Λ/∂Ω``, a coupling of each tone's two modal coordinates held over each step; Λ is
+#: linear in Ω up to the centrifugal ``δΩ²`` (5e-11 of the stiffness at 100 °/s), and the
+#: error goes as δΩ²: measured (no noise, 0.25 ms steps, steady state against
+#: :meth:`GyroModel.steady_state` at 1500 °/s, the plan 20/100/200 °/s away) 6e-10/1.6e-8/
+#: 6e-8 of the motion for the 1ω drive and 2.7e-9/6.8e-8/2.7e-7 for the circular orbit
+#: (its phase 6.5e-8 rad at 100 °/s: 0.7 µHz of its frequency through the PLL). Beyond
+#: this departure the plan is rebuilt (every 0.1 s of a 1000 °/s² ramp), and a plan is
+#: reused within it (:data:`REUSE_RATE_DPS`):
+#: ``test_fastloop_reuse.py::test_a_plan_at_the_rate_windows_edge_is_the_fresh_plans_state``
+RATE_REPLAN_DPS = 100.0
 RATE_STEP_DPS = 1.0  # central-difference step of ∂Λ/∂Ω
 #: chunk length while an input clips: the ADC clip factor is held over a chunk (the
 #: open-loop path holds it over a loop step of 1-5 ms); while an input's peak is above
@@ -85,9 +90,20 @@ CLIP_WATCH_S = 0.1
 NEAR_RANGE = 0.5
 AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
-REUSE_FREQ_REL = 2e-6  # a plan is reused while the oscillators stay this close (40 kHz: 80 mHz)
+#: A plan is reused while the oscillators stay within this fraction of its frequencies
+#: (40 kHz: 0.4 Hz): the forcing ``F/(2jωm)``, the current lines' ``jω`` and every mode's
+#: response far from the frame are then off by at most this fraction (the 1e-5 budget of
+#: the rate coupling's splitting and of the dropped two-factor lines) ...
+REUSE_FREQ_REL = 1e-5
+#: ... and while the frame shift moves no mode's eigenvalue by more than this plus
+#: REUSE_FREQ_REL of its detuning: ``Λ(ω+δ) = Λ(ω) − jδ + E(δ)``, exactly
+#: ``E(δ) = (jδ/2)(1 − K/(m ω (ω+δ)))`` (:meth:`GyroModel.slow_flow`; ``C`` and ``G`` do not
+#: depend on ω), so a mode's eigenvalue is off by ``(jδ/2)(1 − κ/(ω(ω+δ)))`` with
+#: ``κ = (V⁻¹ K V / m)_mm`` — ≈ ``δ²/2ω + δ (ω − ω_k)/ω`` for a mode near the frame, whose
+#: PLL lock point it would bias by as much (:func:`_frame_shift_error_rad_s`)
+REUSE_TOL_HZ = 2e-6
 REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
-REUSE_RATE_DPS = 2.0  # ... and a sampled table rate stays this close to the plan's
+REUSE_RATE_DPS = RATE_REPLAN_DPS  # ... and a sampled table rate stays this close to the plan's
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
@@ -141,6 +157,7 @@ class _Plan:
     moving: dict[int, tuple[bool, bool]] = field(default_factory=dict)
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
     f_osc: tuple[float, float] = (0.0, 0.0)  # the oscillator frequencies it was taken at
+    kappa: list[complex] = field(default_factory=list)  # (V⁻¹ K V / m)_mm per mode, rad²/s²
     amp_ref: np.ndarray = field(default_factory=lambda: np.zeros(2))  # output amplitudes, V
     #: the kernel's arrays of what the plan holds fixed, made at its first call and kept
     #: while it is reused (the kernel does not write them)
@@ -247,10 +264,9 @@ class FastLoop:
         if plan.piece_s is not None:
             return None
         v = self.hf2.nodes.values
-        for o in range(2):
-            f_now = float(v[f"oscs/{o}/freq"])
-            if abs(f_now - plan.f_osc[o]) > REUSE_FREQ_REL * max(abs(plan.f_osc[o]), 1.0):
-                return None
+        f_now = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
+        if not _frame_shift_ok(plan, f_now):
+            return None
         amps, _ = self._amplitudes()
         for o in self._pid_outputs():
             ref = plan.amp_ref[o]
@@ -883,6 +899,42 @@ def _tone_steady_states(
     return out
 
 
+def _frame_shift_error_rad_s(kappa: np.ndarray, w_ref: np.ndarray, d_w: np.ndarray) -> np.ndarray:
+    """Each mode's eigenvalue error when a plan taken at tone frequencies ``w_ref`` (rad/s)
+    runs at ``w_ref + d_w`` through the frame shift alone (complex, rad/s).
+
+    Parameters
+    ----------
+    kappa : numpy.ndarray
+        ``(V⁻¹ K V / m)_mm`` of each mode, rad²/s².
+    w_ref, d_w : numpy.ndarray
+        Each mode's tone frequency at the plan and its departure since, rad/s.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(j δ/2)(1 − κ/(ω (ω + δ)))``: the exact ``Λ(ω+δ) − (Λ(ω) − jδ)`` of
+        :meth:`GyroModel.slow_flow` seen by each mode (to first order in its eigenvector).
+    """
+    return 0.5j * d_w * (1.0 - kappa / (w_ref * (w_ref + d_w)))
+
+
+def _frame_shift_ok(plan: _Plan, f_now: tuple[float, float]) -> bool:
+    """Whether ``plan`` may run at the oscillator frequencies ``f_now``: each within
+    :data:`REUSE_FREQ_REL` of the plan's, and no mode's eigenvalue off by more than
+    :data:`REUSE_TOL_HZ` plus :data:`REUSE_FREQ_REL` of its detuning from the frame."""
+    d_osc = np.array(f_now) - np.array(plan.f_osc)
+    if np.any(np.abs(d_osc) > REUSE_FREQ_REL * np.maximum(np.abs(plan.f_osc), 1.0)):
+        return False
+    if not plan.lam:
+        return True
+    lam = np.array(plan.lam)
+    d_w = np.array(plan.harm) * (2.0 * math.pi) * d_osc[np.array(plan.osc)]
+    err = np.abs(_frame_shift_error_rad_s(np.array(plan.kappa), np.array(plan.wref), d_w))
+    bound = 2.0 * math.pi * REUSE_TOL_HZ + REUSE_FREQ_REL * np.abs(lam.imag - d_w)
+    return bool(np.all(err <= bound))
+
+
 def _hold_piece(
     plan: _Plan,
     model: Any,
@@ -966,6 +1018,7 @@ def _add_modal_tone(
     lam, vec = np.linalg.eig(model.slow_flow(w, *kcg))
     vinv = np.linalg.inv(vec)
     tn = _Tone(ai, ti, len(plan.lam), vec, vinv, xss, out, len(plan.rows))
+    kappa = np.diag(vinv @ kcg[0] @ vec) / model.m
     yss = vinv @ xss
     y0 = vinv @ die.x[ti]
     plan.tones.append(tn)
@@ -976,6 +1029,7 @@ def _add_modal_tone(
         plan.osc.append(int(osc))
         plan.harm.append(float(die.tones[ti].harmonic))
         plan.b.append(complex(-lam[m] * yss[m]))
+        plan.kappa.append(complex(kappa[m]))
         plan.y0.append(complex(y0[m]))
     return tn
 
