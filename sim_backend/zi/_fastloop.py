@@ -35,10 +35,12 @@ modal form instead, which stays exact while only the frequency and amplitude mov
 
 A plan is rebuilt at a :meth:`FastLoop.advance` (each poll) when anything it is built from
 changed — rate, temperature, drive settings, demodulators, loops — or the oscillators moved
-more than :data:`REUSE_FREQ_REL` or a PID's amplitude more than :data:`REUSE_AMP_SQ` in
-``s²``; otherwise the last plan is reused with the dies' state. A die in contact makes
-:meth:`FastLoop.advance` decline, and the caller steps the open-loop path in loop steps
-instead. ``tests/sim_backend/test_fastloop.py`` checks both paths against each other.
+beyond the frame shift's window (:data:`REUSE_FREQ_REL`, :data:`REUSE_TOL_HZ`), a sampled
+table rate more than :data:`REUSE_RATE_DPS` or a PID's amplitude more than
+:data:`REUSE_AMP_SQ` in ``s²``; otherwise the last plan is reused with the dies' state. A
+die in contact makes :meth:`FastLoop.advance` decline, and the caller steps the open-loop
+path in loop steps instead. ``tests/sim_backend/test_fastloop.py`` checks both paths
+against each other; ``test_fastloop_reuse.py`` a plan at its windows' edges.
 """
 
 from __future__ import annotations
@@ -91,16 +93,20 @@ NEAR_RANGE = 0.5
 AMP_STEP = 0.01  # central-difference step in s² of ∂Λ/∂(s²) for a PID's amplitude ratio s
 SECOND_ORDER_TOL = 1e-4  # two-factor lines below this share of the signal are dropped
 #: A plan is reused while the oscillators stay within this fraction of its frequencies
-#: (40 kHz: 0.4 Hz): the forcing ``F/(2jωm)``, the current lines' ``jω`` and every mode's
-#: response far from the frame are then off by at most this fraction (the 1e-5 budget of
-#: the rate coupling's splitting and of the dropped two-factor lines) ...
+#: (40 kHz: 0.4 Hz): the forcing ``F/(2jωm)`` and the current lines' ``jω`` are then off by
+#: at most this fraction (the 1e-5 budget of the rate coupling and the dropped two-factor
+#: lines) ...
 REUSE_FREQ_REL = 1e-5
 #: ... and while the frame shift moves no mode's eigenvalue by more than this plus
-#: REUSE_FREQ_REL of its detuning: ``Λ(ω+δ) = Λ(ω) − jδ + E(δ)``, exactly
-#: ``E(δ) = (jδ/2)(1 − K/(m ω (ω+δ)))`` (:meth:`GyroModel.slow_flow`; ``C`` and ``G`` do not
-#: depend on ω), so a mode's eigenvalue is off by ``(jδ/2)(1 − κ/(ω(ω+δ)))`` with
-#: ``κ = (V⁻¹ K V / m)_mm`` — ≈ ``δ²/2ω + δ (ω − ω_k)/ω`` for a mode near the frame, whose
-#: PLL lock point it would bias by as much (:func:`_frame_shift_error_rad_s`)
+#: REUSE_FREQ_REL of the mode's distance from its undisturbed frequency (its detuning from
+#: the frame, or the shift a rate's Coriolis coupling gives it). The frame shift's error is
+#: exact: ``Λ(ω+δ) = Λ(ω) − jδ + E(δ)``, ``E(δ) = (jδ/2)(1 − K/(m ω (ω+δ)))``
+#: (:meth:`GyroModel.slow_flow`; ``C`` and ``G`` do not depend on ω), so a mode's eigenvalue
+#: moves by ``(jδ/2)(ω² − κ + ωδ)/(ω(ω+δ))`` with ``κ = (V⁻¹ K V / m)_mm``: a part linear in
+#: δ, ``δ (ω² − κ)/2ω²``, which REUSE_FREQ_REL bounds to 1e-5 of ``(ω² − κ)/2ω`` (of an
+#: off-resonant mode's detuning: its response off by 1e-5; of an orbit's Coriolis shift:
+#: its reading off by 10 ppm), and ``δ²/2ω``, which this bounds (a lock point's bias: at
+#: 40 kHz, 2 µHz at 0.4 Hz) (:func:`_frame_shift_error_rad_s`, :func:`_frame_shift_ok`)
 REUSE_TOL_HZ = 2e-6
 REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
 REUSE_RATE_DPS = RATE_REPLAN_DPS  # ... and a sampled table rate stays this close to the plan's
@@ -254,10 +260,11 @@ class FastLoop:
 
     def _reusable(self, demods: list[int], dt: float) -> _Plan | None:
         """The last plan, when nothing it was built from has changed but the oscillator
-        frequencies (within :data:`REUSE_FREQ_REL` of the plan's: the frame shift's error
-        stays below 1e-10 of Λ) and the PID amplitudes (``s²`` within :data:`REUSE_AMP_SQ`
-        of 1: the ⟨V²⟩ spring's departure stays linear); its modal state is taken from the
-        dies again. The amplitude springs follow the motion at every step anyway."""
+        frequencies (within the frame shift's window, :func:`_frame_shift_ok`), the table
+        rate (within :data:`REUSE_RATE_DPS`) and the PID amplitudes (``s²`` within
+        :data:`REUSE_AMP_SQ` of 1: the ⟨V²⟩ spring's departure stays linear); its modal
+        state is taken from the dies again. The amplitude springs follow the motion at every
+        step anyway."""
         if self._kept is None:
             return None
         key, plan = self._kept
@@ -922,16 +929,17 @@ def _frame_shift_error_rad_s(kappa: np.ndarray, w_ref: np.ndarray, d_w: np.ndarr
 def _frame_shift_ok(plan: _Plan, f_now: tuple[float, float]) -> bool:
     """Whether ``plan`` may run at the oscillator frequencies ``f_now``: each within
     :data:`REUSE_FREQ_REL` of the plan's, and no mode's eigenvalue off by more than
-    :data:`REUSE_TOL_HZ` plus :data:`REUSE_FREQ_REL` of its detuning from the frame."""
+    :data:`REUSE_TOL_HZ` plus :data:`REUSE_FREQ_REL` of ``|ω² − κ|/2ω``, its distance from
+    its undisturbed frequency."""
     d_osc = np.array(f_now) - np.array(plan.f_osc)
     if np.any(np.abs(d_osc) > REUSE_FREQ_REL * np.maximum(np.abs(plan.f_osc), 1.0)):
         return False
     if not plan.lam:
         return True
-    lam = np.array(plan.lam)
+    w_ref, kappa = np.array(plan.wref), np.array(plan.kappa)
     d_w = np.array(plan.harm) * (2.0 * math.pi) * d_osc[np.array(plan.osc)]
-    err = np.abs(_frame_shift_error_rad_s(np.array(plan.kappa), np.array(plan.wref), d_w))
-    bound = 2.0 * math.pi * REUSE_TOL_HZ + REUSE_FREQ_REL * np.abs(lam.imag - d_w)
+    err = np.abs(_frame_shift_error_rad_s(kappa, w_ref, d_w))
+    bound = 2.0 * math.pi * REUSE_TOL_HZ + REUSE_FREQ_REL * np.abs(w_ref**2 - kappa) / (2 * w_ref)
     return bool(np.all(err <= bound))
 
 

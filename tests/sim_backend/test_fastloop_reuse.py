@@ -149,37 +149,48 @@ def _edge_df_hz(plan: _fastloop._Plan, f1_hz: float) -> float:
     return lo
 
 
+@pytest.mark.parametrize(
+    ("scheme", "rate_dps", "measured"), [("1w", 0.0, 1e-6), ("circular", 1500.0, 1.5e-5)]
+)
 def test_a_plan_at_the_frequency_windows_edge_is_the_fresh_plans_state(
-    monkeypatch: pytest.MonkeyPatch,
+    monkeypatch: pytest.MonkeyPatch, scheme: str, rate_dps: float, measured: float
 ) -> None:
-    """The 1ω drive's plan taken at f0 and reused at the edge of its window (the oscillator
-    moved by the largest shift the window allows, ~0.4 Hz): the die's steady state is the
-    model's within the window's stated error — the forcing and the off-resonant mode off by
-    REUSE_FREQ_REL, the resonant mode's eigenvalue by REUSE_TOL_HZ — and a shift 1.5 times
-    the edge is re-planned."""
-    bench = _quiet_bench()
+    """A plan taken at the oscillator's frequency and reused at the edge of its window (the
+    oscillator moved by the largest shift the window allows, ~0.4 Hz at 40 kHz): the die's
+    steady state is the model's within the window's stated error — the forcing off by
+    REUSE_FREQ_REL, a mode's eigenvalue by REUSE_TOL_HZ plus REUSE_FREQ_REL of its distance
+    from its undisturbed frequency (the orbit's: its Coriolis shift, 4.2 Hz at 1500 °/s) —
+    and a shift 1.5 times the edge is re-planned. The 1ω drive at rest and the circular
+    orbit at 1500 °/s (the PLL on its 3ω current)."""
+    bench = _quiet_bench(("PLL", "PID", "MF"))
     try:
-        f0 = _linear_drive(bench)
-        _pll_without_gain(bench, 1, f0)
-        _settle(bench, f0)
-        assert _steady_state_error(bench, 0.0) < 1e-10  # a fresh plan
+        bench.dies["cantilever-1"].rate_dps = rate_dps
+        if scheme == "1w":
+            f_osc = _linear_drive(bench)
+            _pll_without_gain(bench, 1, f_osc)
+        else:
+            f_osc = _circular_drive(bench, rate_dps)
+            _pll_without_gain(bench, 3, f_osc)
+        _settle(bench, f_osc)
+        assert _steady_state_error(bench, rate_dps) < 1e-9  # a fresh plan
         assert bench.hf2.fastloop._kept is not None
         plan = bench.hf2.fastloop._kept[1]
         df = _edge_df_hz(plan, float(bench.hf2.nodes.values["oscs/1/freq"]))
-        assert df > 2e-6 * f0  # wider than the former fixed 80 mHz
+        assert df > 2e-6 * f_osc  # wider than the former fixed 80 mHz at 40 kHz
         plans = _counting_plans(monkeypatch)
-        bench.hf2.set("plls/0/freqcenter", f0 + 0.999 * df)
-        _settle(bench, f0)
+        bench.hf2.set("plls/0/freqcenter", f_osc + 0.999 * df)
+        _settle(bench, f_osc)
         assert plans == []  # reused all along
-        gamma = math.pi * f0 / bench.dies["cantilever-1"].params.drive.q
+        gamma = math.pi * f_osc / bench.dies["cantilever-1"].params.drive.q
         tol = 2 * _fastloop.REUSE_FREQ_REL + 2 * math.pi * _fastloop.REUSE_TOL_HZ / gamma
-        err = _steady_state_error(bench, 0.0)
+        err = _steady_state_error(bench, rate_dps)
         assert 1e-8 < err <= tol  # reused (a fresh plan: 1e-12), within the stated bound
-        # measured 4.5e-7 at the 0.40 Hz edge, linear in the shift (2.2e-7 at half of it):
-        # a window four times as wide (1.6e-6 at its 1.47 Hz edge) fails this
-        assert err <= 1e-6
-        bench.hf2.set("plls/0/freqcenter", f0 + 1.5 * df)
-        _settle(bench, f0, decays=2)
+        # measured, linear in the shift: 1ω 4.5e-7 at its 0.40 Hz edge (a window four times
+        # as wide, 1.6e-6 at its 1.47 Hz edge, fails this); the orbit 9.8e-6 at its 0.20 Hz
+        # edge (of the oscillator at f0/2), the forcing's F/(2jωm) held at the plan's ω
+        assert err <= measured
+        bench.hf2.set("plls/0/freqcenter", f_osc + 1.5 * df)
+        _settle(bench, f_osc, decays=2)
         assert len(plans) == 1
     finally:
         bench.close()
