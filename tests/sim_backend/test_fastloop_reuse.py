@@ -105,9 +105,9 @@ def _counting_plans(monkeypatch: pytest.MonkeyPatch) -> list[float]:
     plans: list[float] = []
     real = _fastloop.FastLoop._plan
 
-    def counted(self: _fastloop.FastLoop, *a: object) -> object:
+    def counted(self: _fastloop.FastLoop, demods: list[int], dt: float) -> object:
         plans.append(self.hf2.t_s)
-        return real(self, *a)
+        return real(self, demods, dt)
 
     monkeypatch.setattr(_fastloop.FastLoop, "_plan", counted)
     return plans
