@@ -164,6 +164,9 @@ class _Plan:
     piece_s: float | None = None  # re-plan after this long (amplitude spring follows motion)
     f_osc: tuple[float, float] = (0.0, 0.0)  # the oscillator frequencies it was taken at
     kappa: list[complex] = field(default_factory=list)  # (V⁻¹ K V / m)_mm per mode, rad²/s²
+    #: per mode, what :func:`_frame_shift_ok` reads (made at its first call): ω_ref, κ,
+    #: 2π·harmonic, oscillator, the eigenvalue error allowed (rad/s)
+    frame: list[tuple[float, complex, float, int, float]] | None = None
     amp_ref: np.ndarray = field(default_factory=lambda: np.zeros(2))  # output amplitudes, V
     #: the kernel's arrays of what the plan holds fixed, made at its first call and kept
     #: while it is reused (the kernel does not write them)
@@ -906,20 +909,20 @@ def _tone_steady_states(
     return out
 
 
-def _frame_shift_error_rad_s(kappa: np.ndarray, w_ref: np.ndarray, d_w: np.ndarray) -> np.ndarray:
+def _frame_shift_error_rad_s(kappa: Any, w_ref: Any, d_w: Any) -> Any:
     """Each mode's eigenvalue error when a plan taken at tone frequencies ``w_ref`` (rad/s)
     runs at ``w_ref + d_w`` through the frame shift alone (complex, rad/s).
 
     Parameters
     ----------
-    kappa : numpy.ndarray
+    kappa : complex or numpy.ndarray
         ``(V⁻¹ K V / m)_mm`` of each mode, rad²/s².
-    w_ref, d_w : numpy.ndarray
+    w_ref, d_w : float or numpy.ndarray
         Each mode's tone frequency at the plan and its departure since, rad/s.
 
     Returns
     -------
-    numpy.ndarray
+    complex or numpy.ndarray
         ``(j δ/2)(1 − κ/(ω (ω + δ)))``: the exact ``Λ(ω+δ) − (Λ(ω) − jδ)`` of
         :meth:`GyroModel.slow_flow` seen by each mode (to first order in its eigenvector).
     """
@@ -931,16 +934,28 @@ def _frame_shift_ok(plan: _Plan, f_now: tuple[float, float]) -> bool:
     :data:`REUSE_FREQ_REL` of the plan's, and no mode's eigenvalue off by more than
     :data:`REUSE_TOL_HZ` plus :data:`REUSE_FREQ_REL` of ``|ω² − κ|/2ω``, its distance from
     its undisturbed frequency."""
-    d_osc = np.array(f_now) - np.array(plan.f_osc)
-    if np.any(np.abs(d_osc) > REUSE_FREQ_REL * np.maximum(np.abs(plan.f_osc), 1.0)):
+    d0, d1 = f_now[0] - plan.f_osc[0], f_now[1] - plan.f_osc[1]
+    if abs(d0) > REUSE_FREQ_REL * max(abs(plan.f_osc[0]), 1.0) or abs(d1) > REUSE_FREQ_REL * max(
+        abs(plan.f_osc[1]), 1.0
+    ):
         return False
     if not plan.lam:
         return True
-    w_ref, kappa = np.array(plan.wref), np.array(plan.kappa)
-    d_w = np.array(plan.harm) * (2.0 * math.pi) * d_osc[np.array(plan.osc)]
-    err = np.abs(_frame_shift_error_rad_s(kappa, w_ref, d_w))
-    bound = 2.0 * math.pi * REUSE_TOL_HZ + REUSE_FREQ_REL * np.abs(w_ref**2 - kappa) / (2 * w_ref)
-    return bool(np.all(err <= bound))
+    if plan.frame is None:  # per mode: ω_ref, κ, 2π·harmonic, oscillator, error allowed
+        plan.frame = [
+            (
+                w,
+                k,
+                2.0 * math.pi * h,
+                o,
+                2.0 * math.pi * REUSE_TOL_HZ + REUSE_FREQ_REL * abs(w * w - k) / (2.0 * w),
+            )
+            for w, k, h, o in zip(plan.wref, plan.kappa, plan.harm, plan.osc, strict=True)
+        ]
+    for w, k, h_2pi, o, allowed in plan.frame:  # a few modes: scalars beat numpy's calls
+        if abs(_frame_shift_error_rad_s(k, w, h_2pi * (d1 if o else d0))) > allowed:
+            return False
+    return True
 
 
 def _hold_piece(
