@@ -2,10 +2,10 @@
 
 ``python -m benchmarks._child '{"protocol": "sweep", "device": "cantilever-1"}'`` prints one
 JSON line: ``lab_s`` (simulated lab time of the run), ``wall_s`` (wall time of the run only,
-imports and bench construction excluded), ``peak_rss_mb`` (``ru_maxrss`` of this process: a
-fresh interpreter per protocol, so the figure is that protocol's peak), the procedure's plain
-``results`` and ``extra`` figures. Protocol ``baseline`` builds the bench and returns: the
-peak memory every other protocol starts from.
+imports and bench construction excluded), ``peak_rss_mb`` (:func:`peak_rss_mb`: the peak
+resident memory of this interpreter alone, a fresh one per protocol, so the figure is that
+protocol's peak), the procedure's plain ``results`` and ``extra`` figures. Protocol
+``baseline`` builds the bench and returns: the peak memory every other protocol starts from.
 
 :func:`run_child` runs it and parses the line; the JSON also carries ``skipped`` (a reason)
 when a protocol is not registered (or its module does not import).
@@ -23,9 +23,28 @@ import time
 from pathlib import Path
 from typing import Any
 
-from sim_backend import simulated_station
+__all__ = ["peak_rss_mb", "run_child"]
 
-__all__ = ["run_child"]
+
+def peak_rss_mb() -> float:
+    """Peak resident memory (MB) of this process since its interpreter started.
+
+    ``VmHWM`` of ``/proc/self/status``: the high-water mark of this process's own address
+    space, which ``exec`` starts afresh. ``getrusage(RUSAGE_SELF).ru_maxrss`` is not that
+    figure on Linux: the kernel carries the parent's resident size at the ``fork``/``vfork``
+    into the child's ``ru_maxrss`` across the ``exec``, so a child started by a parent
+    holding 1.2 GB reports at least 1.2 GB, whatever it ran (every memory row of
+    ``benchmarks/RESULTS.md`` §1 once read 1214 MB, the benchmark process's own peak).
+    Falls back to ``ru_maxrss`` where ``/proc`` has no ``VmHWM`` (not Linux).
+    """
+    try:
+        with open("/proc/self/status", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return float(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _plain(d: dict[str, Any]) -> dict[str, Any]:
@@ -40,6 +59,8 @@ def _plain(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def _station(spec: dict[str, Any]) -> Any:
+    from sim_backend import simulated_station  # here: peak_rss_mb's importers need no bench
+
     proto = spec["protocol"]
     devices = spec.get("devices") or [spec.get("device", "cantilever-1")]
     return simulated_station(
@@ -139,7 +160,7 @@ def main(argv: list[str]) -> None:
         close = getattr(station.bench, "close", None)
         if close is not None:
             close()
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss = peak_rss_mb()
     print(
         json.dumps(
             {

@@ -4,8 +4,10 @@
   resonance, thermomechanical, electronic and frequency noise on), the path of a zero-rate
   recording; target >= 500 (a 3-hour recording in about 20 s).
 * :func:`protocol`: a procedure as the CLI runs it (default settings), each in a fresh child
-  process so that ``ru_maxrss`` is that protocol's peak memory; the ``baseline`` protocol
-  (interpreter, imports, a simulated bench, nothing run) is the anchor of the memory figures.
+  process whose own peak resident memory (:func:`benchmarks._child.peak_rss_mb`, ``VmHWM``;
+  not ``ru_maxrss``, which a child inherits from the benchmark process on Linux) is that
+  protocol's peak; the ``baseline`` protocol (interpreter, imports, a simulated bench,
+  nothing run, in its own child too) is the anchor of the memory figures.
 """
 
 from __future__ import annotations

@@ -220,3 +220,30 @@ def test_start_up_parts_are_imports_and_numba_load() -> None:
     su = speed.start_up_cpu(repeats=1)
     assert su["imports_cpu_s"] > 0.0 and su["numba_load_cpu_s"] > 0.0
     assert su["total_cpu_s"] == pytest.approx(su["imports_cpu_s"] + su["numba_load_cpu_s"])
+
+
+def test_a_childs_peak_memory_is_its_own_not_the_parents() -> None:
+    """The memory rows' figure (``benchmarks._child.peak_rss_mb``) in a child started by a
+    process holding a large array is the child's own peak: ``ru_maxrss`` carried the
+    parent's resident size into every child, so every memory row once read the benchmark
+    process's 1214 MB."""
+    import json
+    import subprocess
+    import sys
+
+    from benchmarks._child import peak_rss_mb
+
+    held = np.ones(40_000_000)  # 320 MB, resident (written) while the child starts
+    code = (
+        "import json, resource; from benchmarks._child import peak_rss_mb; "
+        "print(json.dumps([peak_rss_mb(), "
+        "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0]))"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
+    )
+    child_mb, _maxrss_mb = json.loads(out.stdout)
+    assert held.sum() == 40_000_000
+    assert peak_rss_mb() > 320.0  # this process: the array is in its peak
+    assert 1.0 < child_mb < 100.0  # the child: an interpreter and json, not the array
