@@ -1,7 +1,8 @@
 """Zero-rate recording: wall time and peak memory of long PLL recordings at 1.8 kSa/s.
 
 Each duration runs in a fresh process (:func:`benchmarks._child.peak_rss_mb`: the peak
-resident memory of that process alone): a bounded-memory recording has the same peak for 10 minutes and for 3 hours.
+resident memory of that process alone): a bounded-memory recording has the same peak for
+10 minutes and for 3 hours.
 """
 
 from __future__ import annotations

@@ -23,6 +23,7 @@ when the group has them), every NXlog, and the specific plots of the registry
 
 from __future__ import annotations
 
+from labgyro.report import _mpl as _mpl  # first: matplotlib without its property docstrings
 from labgyro.report import _plotters as _plotters  # registers the procedure plotters
 from labgyro.report import _plotters_content as _plotters_content  # and the "*" ones
 from labgyro.report._folder import FolderReport, report_folder, report_run

@@ -27,14 +27,16 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
-from matplotlib import rc_context
-from matplotlib.axes import Axes
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
-from matplotlib.ticker import LogLocator
-from matplotlib.transforms import offset_copy
 
 from labgyro.report._format import display_units
+from labgyro.report._mpl import (
+    Axes,
+    Figure,
+    FigureCanvasAgg,
+    LogLocator,
+    offset_copy,
+    rc_context,
+)
 from labgyro.report._view import FloatArray, RunView
 from procedures import ProcedureSpec, get_procedure
 

@@ -14,10 +14,8 @@ import math
 from typing import Any
 
 import numpy as np
-from matplotlib.collections import PathCollection
-from matplotlib.container import ErrorbarContainer
-from matplotlib.figure import Figure
-from matplotlib.lines import Line2D
+
+from labgyro.report._mpl import ErrorbarContainer, Figure, Line2D, PathCollection
 
 __all__ = ["SIGNIFICANT_DIGITS", "figure_series"]
 
