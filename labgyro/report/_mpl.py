@@ -21,6 +21,7 @@ __all__ = [
     "Figure",
     "FigureCanvasAgg",
     "Line2D",
+    "LogFormatterSciNotation",
     "LogLocator",
     "PathCollection",
     "offset_copy",
@@ -44,7 +45,7 @@ try:
     from matplotlib.container import ErrorbarContainer
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import LogLocator
+    from matplotlib.ticker import LogFormatterSciNotation, LogLocator
     from matplotlib.transforms import offset_copy
 finally:
     _artist.kwdoc = _FULL_KWDOC

@@ -21,6 +21,7 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import math
+import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -33,6 +34,7 @@ from labgyro.report._mpl import (
     Axes,
     Figure,
     FigureCanvasAgg,
+    LogFormatterSciNotation,
     LogLocator,
     offset_copy,
     rc_context,
@@ -43,6 +45,7 @@ from procedures import ProcedureSpec, get_procedure
 __all__ = [
     "ANY_PROCEDURE",
     "PLOTTERS",
+    "PlainLogFormatter",
     "PlotSpec",
     "Plotter",
     "finite",
@@ -50,6 +53,7 @@ __all__ = [
     "log_spaced",
     "make_plots",
     "new_figure",
+    "plain_power",
     "plot_log",
     "plot_nxdata",
     "plotters_for",
@@ -57,6 +61,7 @@ __all__ = [
     "register_plotter",
     "segment_labels",
     "segments",
+    "set_log_scale",
     "si_scale",
     "text_box",
     "thin_log_minor_ticks",
@@ -277,6 +282,52 @@ def thin_log_minor_ticks(ax: Axes, axis: str, values: FloatArray) -> None:
     target.set_minor_locator(LogLocator(base=10.0, subs=(2.0, 5.0)))
 
 
+#: Superscript digits and sign of a power's exponent.
+_SUPERSCRIPT = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+#: A log tick label as matplotlib's :class:`~matplotlib.ticker.LogFormatterSciNotation`
+#: writes it: ``$\mathdefault{10^{-4}}$``, ``$\mathdefault{2\times10^{-4}}$`` (a sign first).
+_MATHTEXT_POWER = re.compile(
+    r"^\$\\mathdefault\{(-?)(?:([0-9.]+)\\times)?([0-9]+)\^\{(-?[0-9]+)\}\}\$$"
+)
+
+
+def plain_power(label: str) -> str:
+    r"""A log axis's mathtext tick label as plain text with Unicode superscripts.
+
+    ``$\mathdefault{10^{-4}}$`` -> ``10⁻⁴``, ``$\mathdefault{2\times10^{3}}$`` -> ``2×10³``;
+    any other label (empty, plain, other mathtext) is returned unchanged.
+    """
+    m = _MATHTEXT_POWER.match(label)
+    if m is None:
+        return label
+    sign, coeff, base, exponent = m.groups()
+    sign = "−" if sign else ""
+    head = f"{coeff}×" if coeff else ""
+    return f"{sign}{head}{base}{exponent.translate(_SUPERSCRIPT)}"
+
+
+class PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's log tick labels, the same ticks labelled with the same powers, written
+    with Unicode superscripts (:func:`plain_power`) rather than mathtext.
+
+    A mathtext label costs a report its mathtext parser (a pyparsing grammar built at the
+    first label, ~0.06-0.1 s of CPU) and a layout per label; a plain string is laid out by
+    the font as any other text.
+    """
+
+    def __call__(self, x: float, pos: int | None = None) -> str:
+        return plain_power(str(super().__call__(x, pos)))
+
+
+def set_log_scale(ax: Axes, axis: str) -> None:
+    """A log scale on ``axis`` ("x" or "y") of ``ax``, its tick labels by
+    :class:`PlainLogFormatter` (major and minor, as matplotlib's log scale sets them)."""
+    target = ax.xaxis if axis == "x" else ax.yaxis
+    (ax.set_xscale if axis == "x" else ax.set_yscale)("log")
+    target.set_major_formatter(PlainLogFormatter(10.0))
+    target.set_minor_formatter(PlainLogFormatter(10.0, labelOnlyBase=False))
+
+
 def log_spaced(x: FloatArray) -> bool:
     """Whether positive, sorted ``x`` grows by a factor per step (octave taus), not by a step."""
     v = x[np.isfinite(x)]
@@ -465,10 +516,10 @@ def plot_nxdata(view: RunView, group: str) -> PlotSpec | str:
     ax.set_ylabel(view.label(group, signal, units=shown_units))
     axes[-1].set_xlabel(x_label)
     if log_scale(x) and log_spaced(x):
-        ax.set_xscale("log")
+        set_log_scale(ax, "x")
         thin_log_minor_ticks(ax, "x", x)
     if log_scale(y):
-        ax.set_yscale("log")
+        set_log_scale(ax, "y")
         thin_log_minor_ticks(ax, "y", y)
     title = view.title(group)
     ax.set_title(f"/entry/{group}: {title}" if title != group else f"/entry/{group}")

@@ -34,6 +34,7 @@ from labgyro.report._plots import (
     new_figure,
     register_plotter,
     segments,
+    set_log_scale,
     si_scale,
     text_box,
 )
@@ -374,7 +375,7 @@ def ringdown_plot(view: RunView) -> list[PlotSpec]:
         a1.plot(tt[win], np.abs(model) * sc, "-", lw=1.2, color="k")
         a2.plot(tt[win], (np.abs(zz[win]) - np.abs(model)) * sc, ".", ms=1.5, color=color)
         fits.append(f"repeat {k + 1}: Q = {format_quantity(fit.q, '1', fit.q_err)}")
-    a1.set_yscale("log")
+    set_log_scale(a1, "y")
     if fit_start > 0:
         for ax in (a1, a2):
             ax.axvline(fit_start, ls=":", color="0.4", lw=1)

@@ -38,6 +38,7 @@ from labgyro.report._plots import (
     new_figure,
     per_die_views,
     register_plotter,
+    set_log_scale,
     text_box,
     thin_log_minor_ticks,
 )
@@ -181,8 +182,8 @@ def allan_plots(view: RunView) -> list[PlotSpec]:
                 tau, band[0], band[1], color="C0", alpha=0.22, label=f"confidence interval{pct}"
             )
         ax.plot(tau, dev, "o-", ms=3.5, lw=1, color="C0", label="Allan deviation")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
+        set_log_scale(ax, "x")
+        set_log_scale(ax, "y")
         thin_log_minor_ticks(ax, "x", tau)
         factor = _RATE_UNITS.get(units)
         factor = factor * scale if factor is not None else None

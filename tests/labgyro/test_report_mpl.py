@@ -74,3 +74,51 @@ def test_kwdoc_is_matplotlibs_own_in_this_process_too() -> None:
     fig, (ax,) = new_figure()
     assert isinstance(fig, Figure) and isinstance(ax, Axes)
     assert isinstance(fig.canvas, FigureCanvasAgg)
+
+
+def test_plain_power_writes_matplotlibs_log_labels_in_superscripts() -> None:
+    from labgyro.report import plain_power
+
+    assert plain_power(r"$\mathdefault{10^{-4}}$") == "10⁻⁴"
+    assert plain_power(r"$\mathdefault{10^{0}}$") == "10⁰"
+    assert plain_power(r"$\mathdefault{10^{12}}$") == "10¹²"
+    assert plain_power(r"$\mathdefault{2\times10^{3}}$") == "2×10³"
+    assert plain_power(r"$\mathdefault{-10^{2}}$") == "−10²"
+    for other in ("", "0.5", r"$\alpha$", r"$\mathdefault{10^{x}}$"):
+        assert plain_power(other) == other
+
+
+def test_log_axes_label_the_same_ticks_as_matplotlib_without_mathtext() -> None:
+    """The report's log axes (:func:`set_log_scale`) label exactly the ticks matplotlib's
+    own log scale labels, with the same powers, as plain text (no ``$``: no mathtext)."""
+    import io
+
+    import numpy as np
+
+    from labgyro.report import new_figure, set_log_scale
+
+    def labels(ours: bool, lo: float, hi: float) -> list[tuple[float, str]]:
+        fig, (ax,) = new_figure()
+        x = np.geomspace(lo, hi, 30)
+        ax.plot(x, 1.0 / np.sqrt(x))
+        if ours:
+            set_log_scale(ax, "x")
+            set_log_scale(ax, "y")
+        else:
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+        fig.savefig(io.BytesIO(), format="png")
+        out = []
+        for axis in (ax.xaxis, ax.yaxis):
+            for tick in [*axis.get_major_ticks(), *axis.get_minor_ticks()]:
+                if tick.label1.get_visible() and tick.label1.get_text():
+                    out.append((round(float(tick.get_loc()), 12), tick.label1.get_text()))
+        return sorted(out)
+
+    from labgyro.report import plain_power
+
+    for lo, hi in ((0.1, 100.0), (2.0, 9.0), (1e-7, 1e-2)):
+        theirs, ours = labels(False, lo, hi), labels(True, lo, hi)
+        assert ours and [loc for loc, _ in ours] == [loc for loc, _ in theirs]
+        assert [t for _, t in ours] == [plain_power(t) for _, t in theirs]
+        assert not any("$" in t for _, t in ours)
