@@ -32,7 +32,8 @@
 * :func:`report_times`: ``labgyro report FILE`` on the run file of every registered
   procedure (:data:`REPORT_RUNS`: written first on the simulated bench; the 3 h zero-rate
   record at full length; a characterize folder in one process), wall and CPU, a fresh
-  process each, best of 3; target <= 2 s per run file.
+  process each, best of 3; target <= 2 s per run file. The checkout's bytecode is compiled
+  first (:func:`compile_bytecode`), as an install and ``.ci/run`` do.
   ``python -m benchmarks.speed report [FILE | PROCEDURE ...] [REPEATS]`` runs those rows.
 * :func:`suite_time`: the test suite's wall time as the suite wrote it
   (``tests/conftest.py`` writes :data:`SUITE_FILE` at the end of every session), with the
@@ -53,12 +54,14 @@ from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "BYTECODE_PACKAGES",
     "IN_PROCESS_RUNS",
     "QUICK_RUNS",
     "REPORT_RUNS",
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
+    "compile_bytecode",
     "import_floor_cpu",
     "in_process_note",
     "in_process_speed",
@@ -510,6 +513,28 @@ REPORT_RUNS: tuple[ProcedureRun, ...] = (
 )  # fmt: skip
 
 
+#: The checkout's packages whose bytecode :func:`compile_bytecode` writes.
+BYTECODE_PACKAGES = ("labgyro", "procedures", "sim_backend", "drivers", "benchmarks")
+
+
+def compile_bytecode(root: Path = ROOT) -> int:
+    """Compile the checkout's modules into ``__pycache__`` (what ``pip install`` and
+    ``.ci/run`` do); the number of packages whose compilation failed.
+
+    With ``PYTHONDONTWRITEBYTECODE`` set (as on these machines) a module edited after its
+    last compiled copy is compiled again, in memory, by every process that imports it: a
+    fresh ``labgyro report`` process paid ~0.35 s of CPU for it (40 stale modules in a
+    checkout after a day of merges), a figure of the checkout's history, not of the report.
+    """
+    import compileall
+
+    return sum(
+        not compileall.compile_dir(str(root / pkg), quiet=2)
+        for pkg in BYTECODE_PACKAGES
+        if (root / pkg).is_dir()
+    )
+
+
 def report_time(run_file: Path, repeats: int = 2) -> dict[str, Any]:
     """Best-of-``repeats`` wall and CPU time (user + system: the fair figure on a shared
     machine) of ``labgyro report FILE`` (or of a folder: every run file in one process and
@@ -561,7 +586,9 @@ def report_times(
     out_dir: Path, runs: tuple[ProcedureRun, ...] = REPORT_RUNS, repeats: int = 3
 ) -> list[dict[str, Any]]:
     """:func:`report_time` of the run file of every row of ``runs`` (written first, by
-    :func:`report_run_file`); each dict adds ``procedure`` and ``note``, or has ``error``."""
+    :func:`report_run_file`); each dict adds ``procedure`` and ``note``, or has ``error``.
+    The checkout's bytecode is compiled first (:func:`compile_bytecode`)."""
+    compile_bytecode()
     out: list[dict[str, Any]] = []
     for run in runs:
         made = report_run_file(run, out_dir)
@@ -593,6 +620,7 @@ def _report_row(argv: list[str]) -> None:
     repeats = int(argv[-1]) if argv and argv[-1].isdigit() else 3
     names = [a for a in argv if not a.isdigit()]
     if names and Path(names[0]).exists():
+        compile_bytecode()
         print(report_text(report_time(Path(names[0]), repeats), repeats), flush=True)
         return
     runs = tuple(r for r in REPORT_RUNS if not names or r.procedure in names)

@@ -247,3 +247,21 @@ def test_a_childs_peak_memory_is_its_own_not_the_parents() -> None:
     assert held.sum() == 40_000_000
     assert peak_rss_mb() > 320.0  # this process: the array is in its peak
     assert 1.0 < child_mb < 100.0  # the child: an interpreter and json, not the array
+
+
+def test_report_rows_compile_the_checkouts_bytecode(tmp_path: Path) -> None:
+    """``compile_bytecode`` writes a module's ``__pycache__`` copy, so that a report row's
+    fresh processes do not compile an edited module again each (PYTHONDONTWRITEBYTECODE)."""
+    import importlib.util
+
+    from benchmarks import speed
+
+    pkg = tmp_path / "labgyro"
+    pkg.mkdir()
+    (pkg / "m.py").write_text("X = 1\n", encoding="utf-8")
+    (tmp_path / "drivers").mkdir()
+    (tmp_path / "drivers" / "bad.py").write_text("def (:\n", encoding="utf-8")
+    cached = Path(importlib.util.cache_from_source(str(pkg / "m.py")))
+    assert not cached.exists()
+    assert speed.compile_bytecode(tmp_path) == 1  # drivers/bad.py does not compile
+    assert cached.is_file()
