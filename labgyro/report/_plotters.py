@@ -37,6 +37,7 @@ from labgyro.report._plots import (
     set_log_scale,
     si_scale,
     text_box,
+    thin_log_minor_ticks,
 )
 from labgyro.report._view import FloatArray, RunView
 from procedures import softened_frequency_hz
@@ -376,6 +377,7 @@ def ringdown_plot(view: RunView) -> list[PlotSpec]:
         a2.plot(tt[win], (np.abs(zz[win]) - np.abs(model)) * sc, ".", ms=1.5, color=color)
         fits.append(f"repeat {k + 1}: Q = {format_quantity(fit.q, '1', fit.q_err)}")
     set_log_scale(a1, "y")
+    thin_log_minor_ticks(a1, "y", np.abs(z) * sc)  # as every log axis of the report
     if fit_start > 0:
         for ax in (a1, a2):
             ax.axvline(fit_start, ls=":", color="0.4", lw=1)

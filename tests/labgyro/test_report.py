@@ -480,6 +480,29 @@ def test_procedure_plots_of_simulated_runs(
         assert format_quantity(res.value, res.units, res.error) in html
 
 
+def test_ringdown_log_axis_follows_the_reports_log_axis_rules(
+    simulated_runs: dict[str, Path],
+) -> None:
+    """The ring-down's log |Z| axis: minor ticks at 2 and 5 only, its data spanning more
+    than three decades (as every log axis of the report; 40 minor ticks were a third of
+    the plot's drawing), tick labels plain text (no mathtext: no ``$``)."""
+    view = RunView.load(simulated_runs["ringdown"])
+    (spec,) = [p for p in make_plots(view)[0] if p.name == "ringdown"]
+    render(spec)
+    ax = spec.figure.axes[0]
+    assert ax.get_yscale() == "log"
+    x, y = view.numeric("ringdown", "x"), view.numeric("ringdown", "y")
+    assert x is not None and y is not None
+    r = np.hypot(x, y)
+    r = r[np.isfinite(r) & (r > 0)]
+    assert math.log10(float(r.max()) / float(r.min())) > 3.0  # ~3.6 decades: thinned
+    minor = ax.yaxis.get_minorticklocs()
+    mantissas = {round(float(m / 10.0 ** math.floor(math.log10(m))), 6) for m in minor}
+    assert minor.size > 0 and mantissas <= {2.0, 5.0}, mantissas
+    labels = [t.get_text() for t in ax.get_yticklabels(which="both") if t.get_text()]
+    assert labels and not any("$" in t for t in labels)
+
+
 # --------------------------------------------------------------------------- long records
 
 
