@@ -23,6 +23,7 @@ when the group has them), every NXlog, and the specific plots of the registry
 
 from __future__ import annotations
 
+from labgyro.report import _mpl as _mpl  # first: matplotlib without its property docstrings
 from labgyro.report import _plotters as _plotters  # registers the procedure plotters
 from labgyro.report import _plotters_content as _plotters_content  # and the "*" ones
 from labgyro.report._folder import FolderReport, report_folder, report_run
@@ -34,17 +35,20 @@ from labgyro.report._plots import (
     ANY_PROCEDURE,
     MAX_LINE_POINTS,
     PLOTTERS,
+    PlainLogFormatter,
     PlotSpec,
     Plotter,
     envelope,
     make_plots,
     new_figure,
     per_die_views,
+    plain_power,
     plot_log,
     plot_nxdata,
     plotters_for,
     recognise_procedure,
     register_plotter,
+    set_log_scale,
     text_box,
 )
 from labgyro.report._plotters import resonance_plot
@@ -70,6 +74,7 @@ __all__ = [
     "DieTable",
     "FolderReport",
     "KeyRow",
+    "PlainLogFormatter",
     "PlotSpec",
     "Plotter",
     "RenderedPlot",
@@ -91,6 +96,7 @@ __all__ = [
     "make_report",
     "new_figure",
     "per_die_views",
+    "plain_power",
     "plot_log",
     "plot_nxdata",
     "plotters_for",
@@ -103,5 +109,6 @@ __all__ = [
     "report_title",
     "resonance_plot",
     "run_rows",
+    "set_log_scale",
     "text_box",
 ]

@@ -34,8 +34,10 @@ from labgyro.report._plots import (
     new_figure,
     register_plotter,
     segments,
+    set_log_scale,
     si_scale,
     text_box,
+    thin_log_minor_ticks,
 )
 from labgyro.report._view import FloatArray, RunView
 from procedures import softened_frequency_hz
@@ -374,7 +376,8 @@ def ringdown_plot(view: RunView) -> list[PlotSpec]:
         a1.plot(tt[win], np.abs(model) * sc, "-", lw=1.2, color="k")
         a2.plot(tt[win], (np.abs(zz[win]) - np.abs(model)) * sc, ".", ms=1.5, color=color)
         fits.append(f"repeat {k + 1}: Q = {format_quantity(fit.q, '1', fit.q_err)}")
-    a1.set_yscale("log")
+    set_log_scale(a1, "y")
+    thin_log_minor_ticks(a1, "y", np.abs(z) * sc)  # as every log axis of the report
     if fit_start > 0:
         for ax in (a1, a2):
             ax.axvline(fit_start, ls=":", color="0.4", lw=1)

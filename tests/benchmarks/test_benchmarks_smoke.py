@@ -237,3 +237,48 @@ def test_fixed_cost_splits_a_runs_cpu_into_parts(tmp_path: Path) -> None:
     assert fig["fixed_s"] == pytest.approx(fig["cpu_s"] - parts["simulation"])
     assert "simulation" in speed.fixed_cost_text(fig)
     assert [r.procedure for r in speed.FIXED_COST_RUNS] == ["sweep", "ringdown", "spectrum"]
+
+
+def test_a_childs_peak_memory_is_its_own_not_the_parents() -> None:
+    """The memory rows' figure (``benchmarks._child.peak_rss_mb``) in a child started by a
+    process holding a large array is the child's own peak: ``ru_maxrss`` carried the
+    parent's resident size into every child, so every memory row once read the benchmark
+    process's 1214 MB."""
+    import json
+    import subprocess
+    import sys
+
+    from benchmarks._child import peak_rss_mb
+
+    held = np.ones(40_000_000)  # 320 MB, resident (written) while the child starts
+    code = (
+        "import json, resource; from benchmarks._child import peak_rss_mb; "
+        "print(json.dumps([peak_rss_mb(), "
+        "resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0]))"
+    )
+    root = Path(__file__).resolve().parents[2]
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
+    )
+    child_mb, _maxrss_mb = json.loads(out.stdout)
+    assert held.sum() == 40_000_000
+    assert peak_rss_mb() > 320.0  # this process: the array is in its peak
+    assert 1.0 < child_mb < 100.0  # the child: an interpreter and json, not the array
+
+
+def test_report_rows_compile_the_checkouts_bytecode(tmp_path: Path) -> None:
+    """``compile_bytecode`` writes a module's ``__pycache__`` copy, so that a report row's
+    fresh processes do not compile an edited module again each (PYTHONDONTWRITEBYTECODE)."""
+    import importlib.util
+
+    from benchmarks import speed
+
+    pkg = tmp_path / "labgyro"
+    pkg.mkdir()
+    (pkg / "m.py").write_text("X = 1\n", encoding="utf-8")
+    (tmp_path / "drivers").mkdir()
+    (tmp_path / "drivers" / "bad.py").write_text("def (:\n", encoding="utf-8")
+    cached = Path(importlib.util.cache_from_source(str(pkg / "m.py")))
+    assert not cached.exists()
+    assert speed.compile_bytecode(tmp_path) == 1  # drivers/bad.py does not compile
+    assert cached.is_file()
