@@ -21,7 +21,10 @@ suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values
 ``_resume`` resuming an unfinished run into its own file, ``_append`` what a resumed
 :class:`Run` (``append=True``) writes into that file (never over what is there), ``_guard``
 one writer per file (:class:`RunFileBusyError`) and the disk reserve that lets a run finish
-its file on a full disk (:class:`RunWriteError`).
+its file on a full disk (:class:`RunWriteError`), ``_validate`` the checks of an input file
+before it is read (:func:`validate_h5`), ``_heap`` the guard that checks every global heap
+collection (the file's strings) before libhdf5 walks it (:class:`HeapGuardFile`,
+:class:`CorruptHeapError`: libhdf5 hangs on a corrupted one).
 """
 
 from __future__ import annotations
@@ -50,6 +53,7 @@ from labgyro.run._guard import (
     file_holders,
     open_live,
 )
+from labgyro.run._heap import CorruptHeapError, HeapGuardFile, check_collection
 from labgyro.run._nexus import (
     Result,
     RunFile,
@@ -86,8 +90,10 @@ from labgyro.run._writer import Field, source_revision, write_tree, write_value
 
 __all__ = [
     "EXPORT_FORMATS",
+    "CorruptHeapError",
     "DataStream",
     "Field",
+    "HeapGuardFile",
     "InputFileError",
     "NotARunFileError",
     "Result",
@@ -107,6 +113,7 @@ __all__ = [
     "Suspender",
     "Suspension",
     "Terminated",
+    "check_collection",
     "check_file_free",
     "data_frames",
     "error_partner",

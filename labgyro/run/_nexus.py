@@ -20,6 +20,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from labgyro.run._heap import HeapGuardFile
 from labgyro.run._validate import InputFileError, validate_h5
 
 __all__ = [
@@ -165,11 +166,24 @@ class NotARunFileError(ValueError):
     """The file exists but is not a labgyro run file (no ``/entry`` group, not HDF5)."""
 
 
-def open_run_file(path: str | Path) -> h5py.File:
+def open_run_file(path: str | Path, *, guard_heap: bool = True) -> h5py.File:
     """Open a run file read-only, also while a run is still writing it.
 
-    Tries a SWMR read without the HDF5 file lock first (the writer's lock does not block
-    readers), then a plain read without the lock (files written without SWMR).
+    By default through :class:`~labgyro.run._heap.HeapGuardFile`, so that a corrupted
+    global heap (the file's strings) raises :class:`~labgyro.run._heap.CorruptHeapError`
+    (an ``OSError``) where libhdf5 would hang. Without the guard, it tries a SWMR read
+    without the HDF5 file lock first (the writer's lock does not block readers), then a
+    plain read without the lock (files written without SWMR).
+
+    Parameters
+    ----------
+    path : str | Path
+        The run file.
+    guard_heap : bool
+        False only for a file that :func:`~labgyro.run.validate_h5` checked (every
+        collection its strings refer to): :func:`read_run` reads its data that way, at the
+        speed of HDF5's own file driver (the guard's Python reads cost ~4 µs each, twice
+        the time of reading a 3 h record's columns).
 
     Raises
     ------
@@ -181,6 +195,13 @@ def open_run_file(path: str | Path) -> h5py.File:
     p = Path(path)
     if not p.is_file():
         raise FileNotFoundError(f"no run file at {p}" + (" (a folder)" if p.is_dir() else ""))
+    if guard_heap:
+        raw = HeapGuardFile(p)
+        try:
+            return h5py.File(raw, "r")
+        except (OSError, ValueError) as exc:  # opening reads no global heap: not HDF5
+            raw.close()
+            raise NotARunFileError(f"{p} cannot be opened as an HDF5 run file: {exc}") from None
     errors: list[str] = []
     for kwargs in ({"swmr": True, "locking": False}, {"locking": False}, {}):
         try:
@@ -365,7 +386,7 @@ def read_run(path: str | Path, *, max_rows: int | None = None) -> RunFile:
 
 
 def _read_run(path: Path, max_rows: int | None = None) -> RunFile:
-    with open_run_file(path) as f:
+    with open_run_file(path, guard_heap=False) as f:  # validate_h5 checked its heap
         entry = f.get("entry")
         if not isinstance(entry, h5py.Group):
             raise ValueError(f"{path} is not a labgyro run file: it has no /entry group")

@@ -12,7 +12,14 @@ with exit 3) naming the file, the object and what is wrong:
   can declare terabytes in a few bytes of file), of more than :data:`MAX_NDIM` dimensions,
   or of a reference or opaque dtype;
 * more than :data:`MAX_OBJECTS` objects;
-* a ``rate_hz`` attribute (or NPZ array) that is not one finite positive number.
+* a ``rate_hz`` attribute (or NPZ array) that is not one finite positive number;
+* a corrupted global heap collection (where HDF5 keeps the file's strings and other
+  variable-length values), on which libhdf5 itself would hang: the file is opened through
+  :class:`~labgyro.run._heap.HeapGuardFile`, which checks every collection before libhdf5
+  walks it, and every attribute and dataset that holds variable-length values is read
+  (a dataset of more than :data:`MAX_HEAP_VALUES` of them is refused), so that every
+  collection the file's strings refer to has been checked before any reader opens the file
+  the ordinary way (:func:`~labgyro.run.read_run`, a resume's append).
 """
 
 from __future__ import annotations
@@ -26,9 +33,11 @@ import h5py
 import numpy as np
 
 from labgyro.core import LabgyroError
+from labgyro.run._heap import CorruptHeapError, HeapGuardFile
 
 __all__ = [
     "MAX_DATASET_BYTES",
+    "MAX_HEAP_VALUES",
     "MAX_NDIM",
     "MAX_OBJECTS",
     "InputFileError",
@@ -42,6 +51,9 @@ MAX_DATASET_BYTES = 4 * 1024**3
 MAX_NDIM = 8
 #: Most objects (groups, datasets, links) in a file.
 MAX_OBJECTS = 200_000
+#: Most variable-length values (strings) of one dataset (a run file's longest, its event
+#: log, holds thousands); each is read before the file is, to check its global heap.
+MAX_HEAP_VALUES = 1 << 24
 
 
 class InputFileError(LabgyroError, ValueError):
@@ -85,19 +97,68 @@ def _check_dataset(path: Path, name: str, ds: h5py.Dataset) -> None:
             f"declares {declared / 1024**3:.4g} GiB (shape {ds.shape}), over the "
             f"{MAX_DATASET_BYTES / 1024**3:g} GiB limit; refused before reading",
         )
+    if _on_heap(dt):
+        if ds.size > MAX_HEAP_VALUES:
+            raise _refuse(
+                path,
+                name,
+                f"{ds.size} variable-length values (at most {MAX_HEAP_VALUES}); refused "
+                "before reading",
+            )
+        try:
+            if ds.id.get_storage_size() > 0:  # nothing stored: no heap to check
+                # loads (and so checks) every global heap collection it refers to
+                ds.id.read(h5py.h5s.ALL, h5py.h5s.ALL, np.empty(ds.shape, dtype=dt))
+        except CorruptHeapError:
+            raise
+        except Exception as exc:
+            raise _refuse(path, name, f"values unreadable: {exc}") from None
+
+
+def _on_heap(dt: np.dtype[Any]) -> bool:
+    """True if values of ``dt`` live in the global heap (variable-length strings or
+    sequences, h5py's object dtype, anywhere in a compound or array type)."""
+    if dt.names is not None and dt.fields is not None:
+        return any(_on_heap(dt.fields[n][0]) for n in dt.names)
+    if dt.subdtype is not None:
+        return _on_heap(dt.subdtype[0])
+    return dt.kind == "O"
 
 
 def _check_attrs(path: Path, name: str, obj: h5py.HLObject) -> None:
+    """``rate_hz`` if there is one; every attribute whose values live in the global heap
+    (h5py writes every ``str`` attribute so) is read, which checks its collection."""
     try:
         keys = list(obj.attrs.keys())
+    except CorruptHeapError:
+        raise
     except Exception as exc:  # h5py raises several types for damaged attribute headers
         raise _refuse(path, name, f"attributes unreadable: {exc}") from None
-    if "rate_hz" in keys:
+    for key in keys:
+        if key == "rate_hz":
+            try:
+                value = obj.attrs[key]
+            except CorruptHeapError:
+                raise
+            except Exception as exc:
+                raise _refuse(path, f"{name}@rate_hz", f"unreadable: {exc}") from None
+            check_rate_hz(value, path, f"{name}@rate_hz")
+            continue
         try:
-            value = obj.attrs["rate_hz"]
+            attr = obj.attrs.get_id(key)
+            dt, shape = attr.dtype, attr.shape
+        except CorruptHeapError:
+            raise
+        except Exception:  # a type h5py cannot map: it never reads it (nor loads its heap)
+            continue
+        if shape is None or not _on_heap(dt):  # empty, or not on the global heap
+            continue
+        try:
+            attr.read(np.empty(shape, dtype=dt))  # loads (so checks) the collections it uses
+        except CorruptHeapError:
+            raise
         except Exception as exc:
-            raise _refuse(path, f"{name}@rate_hz", f"unreadable: {exc}") from None
-        check_rate_hz(value, path, f"{name}@rate_hz")
+            raise _refuse(path, f"{name}@{key}", f"unreadable: {exc}") from None
 
 
 def _check_link(path: Path, f: h5py.File, group: h5py.Group, name: str, full: str) -> None:
@@ -130,34 +191,50 @@ def validate_h5(path: str | Path) -> None:
     try:
         if not h5py.is_hdf5(path):
             raise _refuse(path, "file", "not a readable HDF5 file")
-        f = h5py.File(path, "r", locking=False)
+        raw = HeapGuardFile(path)
     except InputFileError:
         raise
     except Exception as exc:
-        raise _refuse(path, "file", f"cannot open it as HDF5: {exc}") from None
-    with f:
-        _walk(path, f)
+        raise _refuse(path, "file", f"cannot open it: {exc}") from None
+    with raw:
+        where = ["file"]  # the object being checked, for a corrupted heap's message
+        try:
+            try:
+                f = h5py.File(raw, "r")
+            except Exception as exc:  # opening reads no global heap: not HDF5, or damaged
+                raise _refuse(path, "file", f"cannot open it as HDF5: {exc}") from None
+            with f:
+                _walk(path, f, where)
+        except CorruptHeapError as exc:
+            raise _refuse(path, where[0], f"{exc}; refused before reading") from None
 
 
-def _walk(path: Path, f: h5py.File) -> None:
+def _walk(path: Path, f: h5py.File, where: list[str]) -> None:
+    """Every object of ``f``; ``where[0]`` names the one being checked."""
     count = 0
     pending: list[h5py.Group] = [f]
     seen: set[Any] = set()
+    where[0] = "/"
     _check_attrs(path, "/", f)
     while pending:
         group = pending.pop()
+        where[0] = str(group.name)
         try:
             names = list(group.keys())
+        except CorruptHeapError:
+            raise
         except Exception as exc:
             raise _refuse(path, str(group.name), f"group unreadable: {exc}") from None
         for name in names:
             count += 1
             if count > MAX_OBJECTS:
                 raise _refuse(path, "file", f"more than {MAX_OBJECTS} objects")
-            full = f"{group.name.rstrip('/')}/{name}"
+            full = where[0] = f"{group.name.rstrip('/')}/{name}"
             _check_link(path, f, group, name, full)
             try:
                 obj = group[name]
+            except CorruptHeapError:
+                raise
             except Exception as exc:
                 raise _refuse(path, full, f"unreadable: {exc}") from None
             _check_attrs(path, full, obj)

@@ -1,5 +1,6 @@
 """Hostile analysis inputs (HDF5, NPZ) are refused in one line with exit 3 by ``allan``,
-``analyze`` and ``report``; hypothesis mutates a real run file's structure."""
+``analyze`` and ``report``; hypothesis mutates a real run file's structure; a corrupted
+global heap, on which libhdf5 itself hangs, is refused by every reader within a time limit."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from hypothesis import strategies as st
 
 from labgyro.core import SimClock
 from labgyro.run import Field, InputFileError, Run, read_run, validate_h5, validate_npz
+from labgyro.run._heap import CorruptHeapError, check_collection
+from tests.bounded import CallHungError, call_bounded
 
 
 class _Station:
@@ -159,6 +162,109 @@ def test_corrupted_run_file_is_read_or_refused(
         f.write(junk)
     with contextlib.suppress(InputFileError, ValueError, FileNotFoundError):
         read_run(path)  # anything else (KeyError, a traceback) fails the test
+
+
+#: The object whose size the suite run's case changed (docs/decisions.md, "Corrupted run
+#: files: a read that cannot hang"): object 26 of the file's global heap, 4 bytes ("rate").
+STALL_OBJECT = 26
+#: Its new size: the walk goes on at the wrong place and ends in the collection's zeroed
+#: free space, a free-space object of size 0 (libhdf5's walk never advances past it).
+STALL_SIZE = 105
+
+
+def _heap_objects(data: bytes) -> tuple[int, dict[int, tuple[int, int]]]:
+    """The first global heap collection of a file's bytes: its offset, and object index ->
+    (offset of its header, its size)."""
+    base = data.index(b"GCOL\x01")
+    end = base + int.from_bytes(data[base + 8 : base + 16], "little")
+    objects: dict[int, tuple[int, int]] = {}
+    p = base + 16
+    while p + 16 <= end:
+        idx = int.from_bytes(data[p : p + 2], "little")
+        size = int.from_bytes(data[p + 8 : p + 16], "little")
+        if idx == 0:
+            break
+        objects[idx] = (p, size)
+        p += 16 + (size + 7) // 8 * 8
+    return base, objects
+
+
+@pytest.fixture(scope="module")
+def stalled_heap(run_file: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The fuzz case that hung libhdf5: 5 bytes written 4 bytes into object 26's header
+    (over its reserved bytes and the low byte of its size, 4 -> 105). In the suite run's
+    file that was offset 2812; the offset moves with the length of the file's path (the
+    run file stores it), so it is found from the collection, not written as a number."""
+    data = run_file.read_bytes()
+    _, objects = _heap_objects(data)
+    header, size = objects[STALL_OBJECT]
+    assert size == 4, f"object {STALL_OBJECT} is no longer the 4-byte 'rate': layout changed"
+    junk = b"\xd3\x07\x5a\x11" + bytes([STALL_SIZE])  # 4 reserved bytes, then the size
+    path = tmp_path_factory.mktemp("stall") / "stalled.h5"
+    path.write_bytes(data[: header + 4] + junk + data[header + 9 :])
+    return path
+
+
+def test_the_stalled_heap_is_the_case_libhdf5_cannot_leave(stalled_heap: Path) -> None:
+    """The regression file has libhdf5's endless walk (check_collection mirrors that walk
+    and names the free-space object of size 0 it would stop at)."""
+    data = stalled_heap.read_bytes()
+    base, objects = _heap_objects(data)
+    assert objects[STALL_OBJECT][1] == STALL_SIZE
+    size = int.from_bytes(data[base + 8 : base + 16], "little")
+    with pytest.raises(CorruptHeapError, match=r"free-space object .* of 0 bytes.*never return"):
+        check_collection(data[base : base + size], base)
+
+
+def _read(path: Path) -> str:
+    read_run(path)
+    return "read"
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ("report", "{f}", "--out", "{d}/rep"),
+        ("export", "{f}", "--format", "csv", "--out", "{d}/x.csv"),
+        ("analyze", "{f}"),
+        ("allan", "{f}"),
+        ("run", "zero-rate", "--sim", "--device", "cantilever-1", "--resume", "{f}", "--quiet"),
+    ],
+    ids=lambda a: a[0] if a[0] != "run" else "resume",
+)
+def test_a_corrupted_heap_is_refused_not_hung(
+    stalled_heap: Path, tmp_path: Path, argv: tuple[str, ...]
+) -> None:
+    """Every reader of the file ends, within a time limit, refused (exit 3) in one line
+    naming the corrupted collection; a resume writes nothing (no backup, same bytes)."""
+    path = _copy(stalled_heap, tmp_path, "stalled.h5")
+    before = path.read_bytes()
+    args = [a.format(f=path, d=tmp_path) for a in argv]
+    try:
+        got = call_bounded(lambda: _cli(*args), timeout_s=120)
+    except CallHungError:
+        pytest.fail(f"labgyro {' '.join(args)} hung on a corrupted global heap")
+    assert "value" in got, got
+    rc, err = got["value"]
+    assert rc == 3, err
+    assert "corrupted global heap collection at byte" in err and "Traceback" not in err, err
+    assert len(err.strip().splitlines()) == 1, err
+    assert path.read_bytes() == before
+    assert not path.with_name(path.name + ".orig").exists()
+
+
+def test_read_run_and_the_catalog_refuse_a_corrupted_heap(stalled_heap: Path) -> None:
+    """``read_run`` raises ``InputFileError`` (exit 3 in the CLI); ``labgyro runs`` lists
+    the file as skipped, with the reason, and exits 0; neither hangs."""
+    try:
+        got = call_bounded(lambda: _read(stalled_heap), timeout_s=60)
+        runs = call_bounded(lambda: _cli("runs", str(stalled_heap.parent)), timeout_s=60)
+    except CallHungError as exc:
+        pytest.fail(f"a reader hung on a corrupted global heap: {exc}")
+    assert got.get("error") == "InputFileError", got
+    assert "free-space object" in got["message"] and "refused before reading" in got["message"]
+    rc, err = runs["value"]
+    assert rc == 0 and "skipped" in err and "corrupted" in err.lower(), err
 
 
 def _poll_record(tmp_path: Path, name: str, late_every: int) -> Path:

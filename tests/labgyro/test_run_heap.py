@@ -1,0 +1,143 @@
+"""The global heap guard (labgyro/run/_heap.py): every collection checked as libhdf5 walks
+it, before libhdf5 does; corrupted ones refused, sound ones read as before. Every read of a
+corrupted file runs in a forked child with a time limit (tests/bounded.py): on the code
+before the guard, libhdf5 never returns from it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from labgyro.run import (
+    CorruptHeapError,
+    HeapGuardFile,
+    InputFileError,
+    check_collection,
+    open_run_file,
+    validate_h5,
+)
+from tests.bounded import call_bounded
+
+
+def _strings_file(path: Path) -> Path:
+    """A file whose only global heap values are one dataset of strings (no string
+    attribute: h5py writes none by itself)."""
+    with h5py.File(path, "w") as f:
+        f.create_dataset("log", data=np.array(["alpha", "beta", "gamma"], dtype=object),
+                         dtype=h5py.string_dtype())  # fmt: skip
+        f.create_dataset("x", data=np.arange(8.0))
+    return path
+
+
+def _collection(data: bytes) -> tuple[int, int]:
+    base = data.index(b"GCOL\x01")
+    return base, int.from_bytes(data[base + 8 : base + 16], "little")
+
+
+def _objects(data: bytes, base: int, size: int) -> list[tuple[int, int, int]]:
+    """(offset of the header, index, size) of each object, as libhdf5 walks them."""
+    out, p = [], base + 16
+    while p + 16 <= base + size:
+        idx = int.from_bytes(data[p : p + 2], "little")
+        n = int.from_bytes(data[p + 8 : p + 16], "little")
+        out.append((p, idx, n))
+        if idx == 0:
+            break
+        p += 16 + (n + 7) // 8 * 8
+    return out
+
+
+def _with_size(data: bytes, header: int, size: int) -> bytes:
+    return data[: header + 8] + size.to_bytes(8, "little") + data[header + 16 :]
+
+
+@pytest.fixture
+def strings(tmp_path: Path) -> Path:
+    return _strings_file(tmp_path / "strings.h5")
+
+
+def test_a_sound_collection_passes_and_is_read_through_the_guard(strings: Path) -> None:
+    data = strings.read_bytes()
+    base, size = _collection(data)
+    check_collection(data[base : base + size], base)  # no error
+    objects = _objects(data, base, size)
+    assert [n for _, idx, n in objects if idx] == [5, 4, 5]  # the three strings
+    assert objects[-1][1] == 0 and objects[-1][0] + objects[-1][2] == base + size  # free space
+    with h5py.File(HeapGuardFile(strings), "r") as f:
+        assert list(f["log"].asstr()[()]) == ["alpha", "beta", "gamma"]
+    validate_h5(strings)
+
+
+def test_a_free_space_object_of_size_zero_is_refused(strings: Path, tmp_path: Path) -> None:
+    """The walk's stall itself: a free-space object (index 0) that does not advance it."""
+    data = strings.read_bytes()
+    base, size = _collection(data)
+    free = _objects(data, base, size)[-1][0]
+    bad = _with_size(data, free, 0)
+    with pytest.raises(CorruptHeapError, match=r"free-space object .* of 0 bytes.*never return"):
+        check_collection(bad[base : base + size], base)
+
+
+def test_an_object_past_the_collection_is_refused(strings: Path) -> None:
+    """A size whose step leaves the collection (a pointer overflow in libhdf5 too)."""
+    data = strings.read_bytes()
+    base, size = _collection(data)
+    header = _objects(data, base, size)[1][0]
+    for n in (size, 2**64 - 8):
+        bad = _with_size(data, header, n)
+        with pytest.raises(CorruptHeapError, match="past the collection's end"):
+            check_collection(bad[base : base + size], base)
+
+
+def test_a_collection_declared_past_the_end_of_the_file_is_refused(
+    strings: Path, tmp_path: Path
+) -> None:
+    data = strings.read_bytes()
+    base, _ = _collection(data)
+    bad = tmp_path / "long.h5"
+    bad.write_bytes(data[: base + 8] + (len(data) * 2).to_bytes(8, "little") + data[base + 16 :])
+    got = call_bounded(lambda: validate_h5(bad), timeout_s=60)
+    assert got.get("error") == "InputFileError", got
+    assert "past the end of the" in got["message"] and "/log" in got["message"], got
+
+
+def test_a_dataset_of_strings_is_read_to_check_its_heap(strings: Path, tmp_path: Path) -> None:
+    """A collection that only a dataset's strings use (no attribute reaches it) is checked
+    by validate_h5 (naming the dataset) and by the guarded open_run_file."""
+    data = strings.read_bytes()
+    base, size = _collection(data)
+    objects = _objects(data, base, size)
+    beta, free = objects[1][0], objects[-1][0]
+    bad = tmp_path / "stalled.h5"
+    # "beta" grows until its step ends inside the zeroed free space: index 0, size 0 there
+    bad.write_bytes(_with_size(data, beta, free + 16 - beta - 16))
+    check = call_bounded(lambda: validate_h5(bad), timeout_s=60)
+    assert check.get("error") == "InputFileError", check
+    assert "/log: corrupted global heap collection" in check["message"], check
+
+    def read_log() -> list[str]:
+        with open_run_file(bad) as f:
+            return list(f["log"].asstr()[()])
+
+    got = call_bounded(read_log, timeout_s=60)
+    assert got.get("error") == "CorruptHeapError", got
+    assert "never return" in got["message"]
+
+
+def test_numbers_need_no_heap_and_are_read_as_before(strings: Path) -> None:
+    with open_run_file(strings) as f:
+        np.testing.assert_array_equal(f["x"][()], np.arange(8.0))
+    with open_run_file(strings, guard_heap=False) as f:
+        np.testing.assert_array_equal(f["x"][()], np.arange(8.0))
+
+
+def test_a_file_that_is_not_hdf5_is_not_a_run_file(tmp_path: Path) -> None:
+    path = tmp_path / "junk.h5"
+    path.write_bytes(b"GCOL\x01" + b"\x00" * 64)
+    with pytest.raises(ValueError, match="cannot be opened as an HDF5 run file"):
+        open_run_file(path)
+    with pytest.raises(InputFileError):
+        validate_h5(path)
