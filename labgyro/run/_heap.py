@@ -44,6 +44,8 @@ COLLECTION_MAGIC = b"GCOL\x01"
 #: Bytes of a collection's header (signature, version, reserved, size) and of an object's.
 HEADER_BYTES = 16
 OBJECT_HEADER_BYTES = 16
+#: Bytes of one stored variable-length value: length (4), collection address (8), index (4).
+REFERENCE_BYTES = 16
 
 
 class CorruptHeapError(OSError):
@@ -54,7 +56,7 @@ def _align8(n: int) -> int:
     return (n + 7) & ~7
 
 
-def check_collection(image: bytes, addr: int) -> None:
+def check_collection(image: bytes, addr: int) -> dict[int, int]:
     """Check the global heap collection ``image`` (its whole declared size, read from byte
     ``addr`` of the file) as libhdf5 walks it.
 
@@ -64,6 +66,11 @@ def check_collection(image: bytes, addr: int) -> None:
         The collection, from its signature to its declared end.
     addr : int
         Its byte offset in the file (for the message).
+
+    Returns
+    -------
+    dict of int to int
+        Object index -> its size in bytes (the free space left out).
 
     Raises
     ------
@@ -75,10 +82,11 @@ def check_collection(image: bytes, addr: int) -> None:
     """
     size = len(image)
     where = f"corrupted global heap collection at byte {addr} ({size} bytes)"
+    sizes: dict[int, int] = {}
     p = HEADER_BYTES
     while p < size:
         if p + OBJECT_HEADER_BYTES > size:  # a tail too short for a header: free space
-            return
+            break
         idx = int.from_bytes(image[p : p + 2], "little")
         obj_size = int.from_bytes(image[p + 8 : p + 16], "little")
         if idx == 0:  # the free space: its size includes its header, unpadded
@@ -96,7 +104,10 @@ def check_collection(image: bytes, addr: int) -> None:
                 f"{where}: object {idx} at offset {p} declares {obj_size} bytes, ending "
                 f"{p + need - size} bytes past the collection's end"
             )
+        if idx:
+            sizes[idx] = obj_size
         p += need
+    return sizes
 
 
 class HeapGuardFile(io.RawIOBase):
@@ -119,7 +130,7 @@ class HeapGuardFile(io.RawIOBase):
         self.path = Path(path)
         self._fd = os.open(self.path, os.O_RDONLY)
         self._pos = 0
-        self._checked: set[int] = set()
+        self._checked: dict[int, dict[int, int]] = {}
 
     # ---------------------------------------------------------------- io.RawIOBase
 
@@ -164,9 +175,58 @@ class HeapGuardFile(io.RawIOBase):
 
     # ---------------------------------------------------------------- the check
 
-    def _check(self, addr: int) -> None:
-        if addr in self._checked:
-            return
+    def check_stored_values(
+        self, spans: list[tuple[int, int]], item_bytes: int, where: str
+    ) -> None:
+        """Check a dataset's variable-length values as stored (``spans``: byte offset and
+        size of each run of them in the file; per value a 4-byte length, the 8-byte
+        address of a collection and a 4-byte object index) before libhdf5 reads them: it
+        allocates (and clears) each value's stored length, up to 4 GiB, before it finds a
+        corrupted address wrong (10 s and 2 GB for one value, measured).
+
+        Parameters
+        ----------
+        spans : list of (int, int)
+            Where the values are (contiguous: one span; chunked: one per chunk).
+        item_bytes : int
+            Bytes of one element of a sequence (1 for a string).
+        where : str
+            The dataset, for the message.
+
+        Raises
+        ------
+        CorruptHeapError
+            A value whose collection is not one (or is corrupted), whose object is not in
+            it, or whose length exceeds its object.
+        """
+        for offset, size in spans:
+            self._check_values(os.pread(self._fd, size, offset), item_bytes, where)
+
+    def _check_values(self, raw: bytes, item_bytes: int, where: str) -> None:
+        for k in range(0, len(raw) - REFERENCE_BYTES + 1, REFERENCE_BYTES):
+            length = int.from_bytes(raw[k : k + 4], "little")
+            addr = int.from_bytes(raw[k + 4 : k + 12], "little")
+            idx = int.from_bytes(raw[k + 12 : k + 16], "little")
+            if length == 0:  # an empty value: libhdf5 reads nothing
+                continue
+            what = f"{where}: value {k // REFERENCE_BYTES} ({length * item_bytes} bytes)"
+            if os.pread(self._fd, len(COLLECTION_MAGIC), addr) != COLLECTION_MAGIC:
+                raise CorruptHeapError(
+                    f"corrupted variable-length value {what} refers to byte {addr}, not a "
+                    "global heap collection"
+                )
+            held = self._check(addr).get(idx)
+            if held is None or length * item_bytes > held:
+                raise CorruptHeapError(
+                    f"corrupted variable-length value {what} refers to object {idx} of the "
+                    f"collection at byte {addr}, which "
+                    + ("has no such object" if held is None else f"holds {held} bytes")
+                )
+
+    def _check(self, addr: int) -> dict[int, int]:
+        known = self._checked.get(addr)
+        if known is not None:
+            return known
         head = os.pread(self._fd, HEADER_BYTES, addr)
         declared = int.from_bytes(head[8:16], "little") if len(head) == HEADER_BYTES else 0
         file_size = os.fstat(self._fd).st_size
@@ -179,5 +239,6 @@ class HeapGuardFile(io.RawIOBase):
                     else f"past the end of the {file_size}-byte file"
                 )
             )
-        check_collection(os.pread(self._fd, declared, addr), addr)
-        self._checked.add(addr)
+        sizes = check_collection(os.pread(self._fd, declared, addr), addr)
+        self._checked[addr] = sizes
+        return sizes

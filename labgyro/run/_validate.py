@@ -33,7 +33,7 @@ import h5py
 import numpy as np
 
 from labgyro.core import LabgyroError
-from labgyro.run._heap import CorruptHeapError, HeapGuardFile
+from labgyro.run._heap import REFERENCE_BYTES, CorruptHeapError, HeapGuardFile
 
 __all__ = [
     "MAX_DATASET_BYTES",
@@ -78,7 +78,28 @@ def check_rate_hz(value: Any, path: Path, where: str) -> float:
     return rate
 
 
-def _check_dataset(path: Path, name: str, ds: h5py.Dataset) -> None:
+def _stored_spans(ds: h5py.Dataset) -> list[tuple[int, int]] | None:
+    """Where a variable-length dataset's values are stored in the file (byte offset and
+    size of each span, 16 bytes per value): contiguous, or chunked without filters; None
+    for another layout (compact: the values are in the object header) or element type."""
+    if h5py.check_vlen_dtype(ds.dtype) is None and h5py.check_string_dtype(ds.dtype) is None:
+        return None  # a compound or an array holding variable-length parts
+    dsid = ds.id
+    if ds.chunks is None:
+        offset, stored = dsid.get_offset(), int(dsid.get_storage_size())
+        if offset is None or stored != REFERENCE_BYTES * ds.size:
+            return None
+        return [(int(offset), stored)]
+    if dsid.get_create_plist().get_nfilters():
+        return None
+    spans = []
+    for i in range(dsid.get_num_chunks()):
+        info = dsid.get_chunk_info(i)
+        spans.append((int(info.byte_offset), int(info.size)))
+    return spans
+
+
+def _check_dataset(path: Path, name: str, ds: h5py.Dataset, guard: HeapGuardFile) -> None:
     if ds.ndim > MAX_NDIM:
         raise _refuse(path, name, f"{ds.ndim} dimensions (at most {MAX_NDIM})")
     dt = ds.dtype
@@ -105,6 +126,12 @@ def _check_dataset(path: Path, name: str, ds: h5py.Dataset) -> None:
                 f"{ds.size} variable-length values (at most {MAX_HEAP_VALUES}); refused "
                 "before reading",
             )
+        spans = _stored_spans(ds)
+        if spans is not None:  # the stored lengths, before libhdf5 allocates them
+            vlen = h5py.check_vlen_dtype(dt)
+            text = h5py.check_string_dtype(dt) is not None
+            item = 1 if text or vlen is None else max(np.dtype(vlen).itemsize, 1)
+            guard.check_stored_values(spans, item, name)
         try:
             if ds.id.get_storage_size() > 0:  # nothing stored: no heap to check
                 # loads (and so checks) every global heap collection it refers to
@@ -204,13 +231,14 @@ def validate_h5(path: str | Path) -> None:
             except Exception as exc:  # opening reads no global heap: not HDF5, or damaged
                 raise _refuse(path, "file", f"cannot open it as HDF5: {exc}") from None
             with f:
-                _walk(path, f, where)
+                _walk(path, f, where, raw)
         except CorruptHeapError as exc:
             raise _refuse(path, where[0], f"{exc}; refused before reading") from None
 
 
-def _walk(path: Path, f: h5py.File, where: list[str]) -> None:
-    """Every object of ``f``; ``where[0]`` names the one being checked."""
+def _walk(path: Path, f: h5py.File, where: list[str], guard: HeapGuardFile) -> None:
+    """Every object of ``f`` (opened on ``guard``); ``where[0]`` names the one being
+    checked."""
     count = 0
     pending: list[h5py.Group] = [f]
     seen: set[Any] = set()
@@ -239,7 +267,7 @@ def _walk(path: Path, f: h5py.File, where: list[str]) -> None:
                 raise _refuse(path, full, f"unreadable: {exc}") from None
             _check_attrs(path, full, obj)
             if isinstance(obj, h5py.Dataset):
-                _check_dataset(path, full, obj)
+                _check_dataset(path, full, obj, guard)
             elif isinstance(obj, h5py.Group):
                 key = obj.id.__hash__()
                 if key not in seen:  # a hard link cycle is walked once

@@ -139,14 +139,22 @@ def test_hostile_npz_refused(tmp_path: Path, rate: np.ndarray, needle: str) -> N
     assert rc == 3 and needle in err, err
 
 
+def _read_or_refuse(path: Path) -> str:
+    try:
+        read_run(path)
+    except (InputFileError, ValueError, FileNotFoundError):
+        return "refused"
+    return "read"  # anything else (KeyError, a traceback) goes back as an error
+
+
 @settings(
     max_examples=40,
-    deadline=3000,
+    deadline=5000,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
-    # the same 40 cases every run: a random case once hung libhdf5 itself (5 bytes at offset
-    # 2812, inside the global heap that holds the file's strings, shifted its objects; reading
-    # /entry/status then never returned: docs/decisions.md, "a corrupted global heap")
-    derandomize=True,
+    # drawn anew every run: a drawn case once hung libhdf5 itself (a corrupted global heap,
+    # now refused: test_a_corrupted_heap_is_refused_not_hung); each read runs in a forked
+    # child with a time limit, so that a hang fails the test instead of blocking the suite
+    # (docs/decisions.md, "Corrupted run files: a read that cannot hang")
 )
 @given(
     offset=st.integers(min_value=0, max_value=40_000),
@@ -155,13 +163,17 @@ def test_hostile_npz_refused(tmp_path: Path, rate: np.ndarray, needle: str) -> N
 def test_corrupted_run_file_is_read_or_refused(
     run_file: Path, tmp_path: Path, offset: int, junk: bytes
 ) -> None:
-    """Bytes overwritten anywhere in a run file: read, or refused with an error, never a crash."""
+    """Bytes overwritten anywhere in a run file: read, or refused with an error, never a
+    crash, never a hang."""
     path = _copy(run_file, tmp_path, "corrupt.h5")
     with path.open("r+b") as f:
         f.seek(min(offset, path.stat().st_size - 1))
         f.write(junk)
-    with contextlib.suppress(InputFileError, ValueError, FileNotFoundError):
-        read_run(path)  # anything else (KeyError, a traceback) fails the test
+    try:
+        got = call_bounded(lambda: _read_or_refuse(path), timeout_s=30)
+    except CallHungError:
+        pytest.fail(f"read_run hung on {len(junk)} bytes {junk.hex()} at offset {offset}")
+    assert got.get("value") in ("read", "refused"), got
 
 
 #: The object whose size the suite run's case changed (docs/decisions.md, "Corrupted run

@@ -141,3 +141,35 @@ def test_a_file_that_is_not_hdf5_is_not_a_run_file(tmp_path: Path) -> None:
         open_run_file(path)
     with pytest.raises(InputFileError):
         validate_h5(path)
+
+
+def _first_value(path: Path) -> int:
+    with h5py.File(path, "r") as f:
+        offset = f["log"].id.get_offset()
+    assert offset is not None  # contiguous: the 16-byte stored values are at this offset
+    return int(offset)
+
+
+@pytest.mark.parametrize(
+    ("length", "addr", "needle"),
+    [
+        (0xCFBE_3A47, 174833170236493, "not a global heap collection"),  # the fuzz's 10 s case
+        (1000, None, "holds 5 bytes"),  # "alpha" said to be 1000 bytes long
+    ],
+)
+def test_a_corrupted_stored_value_is_refused_before_libhdf5_allocates_it(
+    strings: Path, tmp_path: Path, length: int, addr: int | None, needle: str
+) -> None:
+    """A string's stored length (4 bytes of its 16) corrupted: libhdf5 allocated and
+    cleared that many bytes (3.5 GB: 10 s, 2 GB resident) before it found the address
+    wrong; the guard checks every stored value against its heap object first."""
+    data = bytearray(strings.read_bytes())
+    at = _first_value(strings)
+    data[at : at + 4] = length.to_bytes(4, "little")
+    if addr is not None:
+        data[at + 4 : at + 12] = addr.to_bytes(8, "little")
+    bad = tmp_path / "value.h5"
+    bad.write_bytes(bytes(data))
+    got = call_bounded(lambda: validate_h5(bad), timeout_s=30)
+    assert got.get("error") == "InputFileError", got
+    assert "/log: corrupted variable-length value" in got["message"] and needle in got["message"]
