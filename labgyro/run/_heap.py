@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import io
 import os
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -131,6 +132,13 @@ class HeapGuardFile(io.RawIOBase):
         self._fd = os.open(self.path, os.O_RDONLY)
         self._pos = 0
         self._checked: dict[int, dict[int, int]] = {}
+        self._active = True
+
+    def use_sizes(self, sizeof_addr: int, sizeof_size: int) -> None:
+        """The file's sizes of addresses and lengths (its superblock; h5py:
+        ``f.id.get_create_plist().get_sizes()``): the checks read 8-byte ones (HDF5's
+        default, every labgyro file), and are off for a file with other sizes."""
+        self._active = (sizeof_addr, sizeof_size) == (8, 8)
 
     # ---------------------------------------------------------------- io.RawIOBase
 
@@ -163,7 +171,8 @@ class HeapGuardFile(io.RawIOBase):
         """
         n = os.preadv(self._fd, [buffer], self._pos)
         view = memoryview(buffer)
-        if n >= len(COLLECTION_MAGIC) and view[: len(COLLECTION_MAGIC)] == COLLECTION_MAGIC:
+        magic = len(COLLECTION_MAGIC)
+        if self._active and n >= magic and view[:magic] == COLLECTION_MAGIC:
             self._check(self._pos)
         self._pos += n
         return n
@@ -199,8 +208,46 @@ class HeapGuardFile(io.RawIOBase):
             A value whose collection is not one (or is corrupted), whose object is not in
             it, or whose length exceeds its object.
         """
-        for offset, size in spans:
-            self._check_values(os.pread(self._fd, size, offset), item_bytes, where)
+        if self._active:
+            for offset, size in spans:
+                self._check_values(os.pread(self._fd, size, offset), item_bytes, where)
+
+    def check_attribute_values(self, header_addr: int, where: str) -> set[str]:
+        """Check the stored values of every variable-length attribute in the object header
+        at ``header_addr`` (as :meth:`check_stored_values`), before libhdf5 reads one.
+
+        Only version-1 object headers (h5py's default, every labgyro file) with their
+        attributes in the header are read; another header is left to libhdf5.
+
+        Returns
+        -------
+        set of str
+            The attributes done with: checked, or of a type without heap values. Any other
+            (a compound or array type, a shared type, another header) is for the caller to
+            read, which checks its collections as libhdf5 loads them.
+
+        Raises
+        ------
+        CorruptHeapError
+            As :meth:`check_stored_values`, naming ``where@<attribute>``.
+        """
+        done: set[str] = set()
+        if not self._active:
+            return done
+        for name, raw, item in _attributes(self._read, header_addr):
+            if raw is not None:
+                self._check_values(raw, item, f"{where}@{name}")
+            if item >= 0:
+                done.add(name)
+        return done
+
+    def _read(self, offset: int, size: int) -> bytes:
+        """At most ``size`` bytes at ``offset``, nothing past the end of the file (a
+        corrupted offset or size reads nothing rather than failing)."""
+        end = os.fstat(self._fd).st_size
+        if not 0 <= offset < end:
+            return b""
+        return os.pread(self._fd, max(min(size, end - offset), 0), offset)
 
     def _check_values(self, raw: bytes, item_bytes: int, where: str) -> None:
         for k in range(0, len(raw) - REFERENCE_BYTES + 1, REFERENCE_BYTES):
@@ -210,7 +257,7 @@ class HeapGuardFile(io.RawIOBase):
             if length == 0:  # an empty value: libhdf5 reads nothing
                 continue
             what = f"{where}: value {k // REFERENCE_BYTES} ({length * item_bytes} bytes)"
-            if os.pread(self._fd, len(COLLECTION_MAGIC), addr) != COLLECTION_MAGIC:
+            if addr not in self._checked and self._read(addr, 5) != COLLECTION_MAGIC:
                 raise CorruptHeapError(
                     f"corrupted variable-length value {what} refers to byte {addr}, not a "
                     "global heap collection"
@@ -227,7 +274,7 @@ class HeapGuardFile(io.RawIOBase):
         known = self._checked.get(addr)
         if known is not None:
             return known
-        head = os.pread(self._fd, HEADER_BYTES, addr)
+        head = self._read(addr, HEADER_BYTES)
         declared = int.from_bytes(head[8:16], "little") if len(head) == HEADER_BYTES else 0
         file_size = os.fstat(self._fd).st_size
         if declared < HEADER_BYTES or addr + declared > file_size:
@@ -242,3 +289,77 @@ class HeapGuardFile(io.RawIOBase):
         sizes = check_collection(os.pread(self._fd, declared, addr), addr)
         self._checked[addr] = sizes
         return sizes
+
+
+#: Object header message types read: a continuation (more messages elsewhere), an attribute.
+_CONTINUATION, _ATTRIBUTE = 0x10, 0x0C
+#: The datatype class of variable-length types; of the types that may hold them
+#: (compound, array): those are read by the caller.
+_VLEN_CLASS = 9
+_HOLDERS = (6, 10)
+#: Most continuation chunks followed in one header (a corrupted one may point in a cycle).
+_MAX_CHUNKS = 64
+
+
+def _pad8(n: int) -> int:
+    return (n + 7) & ~7
+
+
+def _attributes(
+    read: Callable[[int, int], bytes], addr: int
+) -> Iterator[tuple[str, bytes | None, int]]:
+    """Each attribute of the version-1 object header at ``addr`` (nothing for another
+    header), as :func:`_attribute` gives it."""
+    prefix = read(addr, 16)
+    if len(prefix) < 16 or prefix[0] != 1:
+        return
+    chunks = [(addr + 16, int.from_bytes(prefix[8:12], "little"))]
+    seen: set[int] = set()
+    while chunks and len(seen) < _MAX_CHUNKS:
+        start, size = chunks.pop()
+        if start in seen:
+            continue
+        seen.add(start)
+        block = read(start, size)
+        p = 0
+        while p + 8 <= len(block):
+            kind = int.from_bytes(block[p : p + 2], "little")
+            length = int.from_bytes(block[p + 2 : p + 4], "little")
+            body = block[p + 8 : p + 8 + length]
+            if kind == _CONTINUATION and len(body) >= 16:
+                chunks.append(
+                    (int.from_bytes(body[:8], "little"), int.from_bytes(body[8:16], "little"))
+                )
+            elif kind == _ATTRIBUTE:
+                yield _attribute(body)
+            p += 8 + length
+
+
+def _attribute(body: bytes) -> tuple[str, bytes | None, int]:
+    """An attribute message's name; its stored values and bytes per sequence element if
+    its type is variable-length (and stored in the message); ``(name, None, 0)`` for a
+    type without heap values; ``(name, None, -1)`` for one this does not read (compound,
+    array, shared or unknown: the caller reads the attribute)."""
+    if len(body) < 8 or body[0] not in (1, 2, 3):
+        return "", None, -1
+    version, flags = body[0], body[1] if body[0] > 1 else 0
+    name_size = int.from_bytes(body[2:4], "little")
+    type_size = int.from_bytes(body[4:6], "little")
+    space_size = int.from_bytes(body[6:8], "little")
+    name_at = 9 if version == 3 else 8
+    name = body[name_at : name_at + name_size].split(b"\0", 1)[0].decode("utf-8", "replace")
+    pad = _pad8 if version == 1 else (lambda n: n)
+    type_at = name_at + pad(name_size)
+    dtype = body[type_at : type_at + type_size]
+    if flags & 1 or len(dtype) < 8:  # a shared (named) datatype: its class is elsewhere
+        return name, None, -1
+    kind = dtype[0] & 0x0F
+    if kind in _HOLDERS:
+        return name, None, -1
+    if kind != _VLEN_CLASS:
+        return name, None, 0
+    base = dtype[8:]
+    is_string = dtype[1] & 0x03 == 1
+    item = 1 if is_string or len(base) < 8 else max(int.from_bytes(base[4:8], "little"), 1)
+    values = body[type_at + pad(type_size) + pad(space_size) :]
+    return name, values[: len(values) // REFERENCE_BYTES * REFERENCE_BYTES], item

@@ -198,10 +198,12 @@ def open_run_file(path: str | Path, *, guard_heap: bool = True) -> h5py.File:
     if guard_heap:
         raw = HeapGuardFile(p)
         try:
-            return h5py.File(raw, "r")
+            f = h5py.File(raw, "r")
         except (OSError, ValueError) as exc:  # opening reads no global heap: not HDF5
             raw.close()
             raise NotARunFileError(f"{p} cannot be opened as an HDF5 run file: {exc}") from None
+        raw.use_sizes(*f.id.get_create_plist().get_sizes())
+        return f
     errors: list[str] = []
     for kwargs in ({"swmr": True, "locking": False}, {"locking": False}, {}):
         try:

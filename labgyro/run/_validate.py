@@ -132,6 +132,7 @@ def _check_dataset(path: Path, name: str, ds: h5py.Dataset, guard: HeapGuardFile
             text = h5py.check_string_dtype(dt) is not None
             item = 1 if text or vlen is None else max(np.dtype(vlen).itemsize, 1)
             guard.check_stored_values(spans, item, name)
+            return  # every value and the collections they use checked, none read
         try:
             if ds.id.get_storage_size() > 0:  # nothing stored: no heap to check
                 # loads (and so checks) every global heap collection it refers to
@@ -152,15 +153,23 @@ def _on_heap(dt: np.dtype[Any]) -> bool:
     return dt.kind == "O"
 
 
-def _check_attrs(path: Path, name: str, obj: h5py.HLObject) -> None:
-    """``rate_hz`` if there is one; every attribute whose values live in the global heap
-    (h5py writes every ``str`` attribute so) is read, which checks its collection."""
+def _check_attrs(path: Path, name: str, obj: h5py.HLObject, guard: HeapGuardFile) -> None:
+    """``rate_hz`` if there is one; the stored values of the variable-length attributes
+    (h5py writes every ``str`` attribute so), then each of them read, which checks its
+    global heap collections."""
     try:
         keys = list(obj.attrs.keys())
     except CorruptHeapError:
         raise
     except Exception as exc:  # h5py raises several types for damaged attribute headers
         raise _refuse(path, name, f"attributes unreadable: {exc}") from None
+    done: set[str] = set()
+    try:
+        header = h5py.h5o.get_info(obj.id).addr if keys else None
+    except Exception:  # a damaged header: its attributes are read one by one below
+        header = None
+    if header is not None:
+        done = guard.check_attribute_values(header, name)
     for key in keys:
         if key == "rate_hz":
             try:
@@ -170,6 +179,8 @@ def _check_attrs(path: Path, name: str, obj: h5py.HLObject) -> None:
             except Exception as exc:
                 raise _refuse(path, f"{name}@rate_hz", f"unreadable: {exc}") from None
             check_rate_hz(value, path, f"{name}@rate_hz")
+            continue
+        if key in done:  # its stored values checked, or none on the heap
             continue
         try:
             attr = obj.attrs.get_id(key)
@@ -231,6 +242,7 @@ def validate_h5(path: str | Path) -> None:
             except Exception as exc:  # opening reads no global heap: not HDF5, or damaged
                 raise _refuse(path, "file", f"cannot open it as HDF5: {exc}") from None
             with f:
+                raw.use_sizes(*f.id.get_create_plist().get_sizes())
                 _walk(path, f, where, raw)
         except CorruptHeapError as exc:
             raise _refuse(path, where[0], f"{exc}; refused before reading") from None
@@ -243,7 +255,7 @@ def _walk(path: Path, f: h5py.File, where: list[str], guard: HeapGuardFile) -> N
     pending: list[h5py.Group] = [f]
     seen: set[Any] = set()
     where[0] = "/"
-    _check_attrs(path, "/", f)
+    _check_attrs(path, "/", f, guard)
     while pending:
         group = pending.pop()
         where[0] = str(group.name)
@@ -265,7 +277,7 @@ def _walk(path: Path, f: h5py.File, where: list[str], guard: HeapGuardFile) -> N
                 raise
             except Exception as exc:
                 raise _refuse(path, full, f"unreadable: {exc}") from None
-            _check_attrs(path, full, obj)
+            _check_attrs(path, full, obj, guard)
             if isinstance(obj, h5py.Dataset):
                 _check_dataset(path, full, obj, guard)
             elif isinstance(obj, h5py.Group):

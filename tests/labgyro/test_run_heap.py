@@ -173,3 +173,22 @@ def test_a_corrupted_stored_value_is_refused_before_libhdf5_allocates_it(
     got = call_bounded(lambda: validate_h5(bad), timeout_s=30)
     assert got.get("error") == "InputFileError", got
     assert "/log: corrupted variable-length value" in got["message"] and needle in got["message"]
+
+
+def test_a_corrupted_attribute_value_is_refused_before_libhdf5_allocates_it(
+    strings: Path, tmp_path: Path
+) -> None:
+    """The same in an attribute (the fuzz's other 10 s case, a ``long_name``): its stored
+    value is found in the object header (version 1, h5py's default) and checked."""
+    with h5py.File(strings, "a") as f:
+        f["x"].attrs["units"] = "Hz"
+    data = bytearray(strings.read_bytes())
+    heaps = [i for i in range(len(data) - 5) if data[i : i + 5] == b"GCOL\x01"]
+    refs = [(2).to_bytes(4, "little") + a.to_bytes(8, "little") for a in heaps]  # "Hz"
+    (at,) = [i for r in refs for i in range(len(data)) if data[i : i + 12] == r]
+    data[at : at + 12] = (0x9E32_7373).to_bytes(4, "little") + (2**61 + 3).to_bytes(8, "little")
+    bad = tmp_path / "attr.h5"
+    bad.write_bytes(bytes(data))
+    got = call_bounded(lambda: validate_h5(bad), timeout_s=30)
+    assert got.get("error") == "InputFileError", got
+    assert "/x@units" in got["message"] and "not a global heap collection" in got["message"]
