@@ -7,7 +7,7 @@ objects, each a 16-byte header (index: 2 bytes, reference count: 2, reserved: 4,
 and its data padded to 8 bytes; index 0 is the free space (its size counts its header and
 is not padded), and fewer than 16 bytes left at the end are free space too.
 
-libhdf5 (2.0.0 here, and every version read) walks those objects when it loads a
+libhdf5 (2.0.0 here; the same loop in the older sources read) walks those objects when it loads a
 collection, advancing by each object's stored size, without checking that it advances:
 a free-space object of size 0 (the zeros after a corrupted size sent the walk into the
 padding) stops it in place, and the read never returns, at 100 % CPU inside a C call that
@@ -25,6 +25,13 @@ ending exactly at its end. A collection that fails is refused with
 the caller before libhdf5 parses a byte of it. libhdf5 reads a collection straight from
 the driver (its metadata accumulator treats the global heap as raw data), so no collection
 reaches it without passing through :meth:`HeapGuardFile.readinto`.
+
+A stored variable-length value (4-byte length, 8-byte collection address, 4-byte object
+index) whose length is corrupted makes libhdf5 allocate and clear that length, up to
+4 GiB, before it finds the address wrong: :meth:`HeapGuardFile.check_stored_values` (a
+dataset's values, read from the file's bytes) and :meth:`HeapGuardFile.check_attribute_values`
+(the attributes of a version-1 object header) check each against its collection and
+object first.
 """
 
 from __future__ import annotations
@@ -301,10 +308,6 @@ _HOLDERS = (6, 10)
 _MAX_CHUNKS = 64
 
 
-def _pad8(n: int) -> int:
-    return (n + 7) & ~7
-
-
 def _attributes(
     read: Callable[[int, int], bytes], addr: int
 ) -> Iterator[tuple[str, bytes | None, int]]:
@@ -348,7 +351,7 @@ def _attribute(body: bytes) -> tuple[str, bytes | None, int]:
     space_size = int.from_bytes(body[6:8], "little")
     name_at = 9 if version == 3 else 8
     name = body[name_at : name_at + name_size].split(b"\0", 1)[0].decode("utf-8", "replace")
-    pad = _pad8 if version == 1 else (lambda n: n)
+    pad = _align8 if version == 1 else (lambda n: n)
     type_at = name_at + pad(name_size)
     dtype = body[type_at : type_at + type_size]
     if flags & 1 or len(dtype) < 8:  # a shared (named) datatype: its class is elsewhere
