@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from _typeshed import WriteableBuffer
 
-__all__ = ["CorruptHeapError", "HeapGuardFile", "check_collection"]
+__all__ = ["CorruptHeapError", "HeapGuardFile", "check_collection", "check_vlen_type"]
 
 #: The signature and version that start a global heap collection.
 COLLECTION_MAGIC = b"GCOL\x01"
@@ -62,6 +62,26 @@ class CorruptHeapError(OSError):
 
 def _align8(n: int) -> int:
     return (n + 7) & ~7
+
+
+def check_vlen_type(message: bytes, where: str) -> None:
+    """Refuse a variable-length datatype (``message``: its datatype message, as stored or
+    as ``H5Tencode`` gives it after its 2-byte prefix) of neither kind a file may hold
+    (sequence 0, string 1): libhdf5 2.0.0 decodes another kind and then, reading the
+    values, crashes (SIGSEGV in ``H5VL_blob_put``, a write callback it never set up: two
+    cases of the fuzz sweep, one corrupted byte each, on main too).
+
+    Raises
+    ------
+    CorruptHeapError
+        Naming ``where`` and the kind.
+    """
+    if len(message) >= 2 and message[0] & 0x0F == _VLEN_CLASS and message[1] & 0x0F > 1:
+        raise CorruptHeapError(
+            (f"{where}: " if where else "")
+            + f"corrupted variable-length datatype of kind {message[1] & 0x0F} "
+            "(0: sequence, 1: string; libhdf5 crashes reading another)"
+        )
 
 
 def check_collection(image: bytes, addr: int) -> dict[int, int]:
@@ -241,7 +261,8 @@ class HeapGuardFile(io.RawIOBase):
         done: set[str] = set()
         if not self._active:
             return done
-        for name, raw, item in _attributes(self._read, header_addr):
+        for name, raw, item, dtype in _attributes(self._read, header_addr):
+            check_vlen_type(dtype, f"{where}@{name}")
             if raw is not None:
                 self._check_values(raw, item, f"{where}@{name}")
             if item >= 0:
@@ -310,7 +331,7 @@ _MAX_CHUNKS = 64
 
 def _attributes(
     read: Callable[[int, int], bytes], addr: int
-) -> Iterator[tuple[str, bytes | None, int]]:
+) -> Iterator[tuple[str, bytes | None, int, bytes]]:
     """Each attribute of the version-1 object header at ``addr`` (nothing for another
     header), as :func:`_attribute` gives it."""
     prefix = read(addr, 16)
@@ -338,13 +359,14 @@ def _attributes(
             p += 8 + length
 
 
-def _attribute(body: bytes) -> tuple[str, bytes | None, int]:
+def _attribute(body: bytes) -> tuple[str, bytes | None, int, bytes]:
     """An attribute message's name; its stored values and bytes per sequence element if
     its type is variable-length (and stored in the message); ``(name, None, 0)`` for a
     type without heap values; ``(name, None, -1)`` for one this does not read (compound,
-    array, shared or unknown: the caller reads the attribute)."""
+    array, shared or unknown: the caller reads the attribute); last, its datatype message
+    (empty if shared)."""
     if len(body) < 8 or body[0] not in (1, 2, 3):
-        return "", None, -1
+        return "", None, -1, b""
     version, flags = body[0], body[1] if body[0] > 1 else 0
     name_size = int.from_bytes(body[2:4], "little")
     type_size = int.from_bytes(body[4:6], "little")
@@ -355,14 +377,14 @@ def _attribute(body: bytes) -> tuple[str, bytes | None, int]:
     type_at = name_at + pad(name_size)
     dtype = body[type_at : type_at + type_size]
     if flags & 1 or len(dtype) < 8:  # a shared (named) datatype: its class is elsewhere
-        return name, None, -1
+        return name, None, -1, b""
     kind = dtype[0] & 0x0F
     if kind in _HOLDERS:
-        return name, None, -1
+        return name, None, -1, dtype
     if kind != _VLEN_CLASS:
-        return name, None, 0
+        return name, None, 0, dtype
     base = dtype[8:]
     is_string = dtype[1] & 0x03 == 1
     item = 1 if is_string or len(base) < 8 else max(int.from_bytes(base[4:8], "little"), 1)
     values = body[type_at + pad(type_size) + pad(space_size) :]
-    return name, values[: len(values) // REFERENCE_BYTES * REFERENCE_BYTES], item
+    return name, values[: len(values) // REFERENCE_BYTES * REFERENCE_BYTES], item, dtype

@@ -33,7 +33,7 @@ import h5py
 import numpy as np
 
 from labgyro.core import LabgyroError
-from labgyro.run._heap import REFERENCE_BYTES, CorruptHeapError, HeapGuardFile
+from labgyro.run._heap import REFERENCE_BYTES, CorruptHeapError, HeapGuardFile, check_vlen_type
 
 __all__ = [
     "MAX_DATASET_BYTES",
@@ -119,6 +119,7 @@ def _check_dataset(path: Path, name: str, ds: h5py.Dataset, guard: HeapGuardFile
             f"{MAX_DATASET_BYTES / 1024**3:g} GiB limit; refused before reading",
         )
     if _on_heap(dt):
+        _check_type(path, name, ds.id.get_type())
         if ds.size > MAX_HEAP_VALUES:
             raise _refuse(
                 path,
@@ -141,6 +142,14 @@ def _check_dataset(path: Path, name: str, ds: h5py.Dataset, guard: HeapGuardFile
             raise
         except Exception as exc:
             raise _refuse(path, name, f"values unreadable: {exc}") from None
+
+
+def _check_type(path: Path, name: str, tid: Any) -> None:
+    """Refuse a variable-length type of a kind libhdf5 crashes on (:func:`check_vlen_type`)."""
+    try:
+        check_vlen_type(tid.encode()[2:], "")
+    except CorruptHeapError as exc:
+        raise _refuse(path, name, f"{exc}; refused before reading") from None
 
 
 def _on_heap(dt: np.dtype[Any]) -> bool:
@@ -191,6 +200,7 @@ def _check_attrs(path: Path, name: str, obj: h5py.HLObject, guard: HeapGuardFile
             continue
         if shape is None or not _on_heap(dt):  # empty, or not on the global heap
             continue
+        _check_type(path, f"{name}@{key}", attr.get_type())
         try:
             attr.read(np.empty(shape, dtype=dt))  # loads (so checks) the collections it uses
         except CorruptHeapError:

@@ -192,3 +192,18 @@ def test_a_corrupted_attribute_value_is_refused_before_libhdf5_allocates_it(
     got = call_bounded(lambda: validate_h5(bad), timeout_s=30)
     assert got.get("error") == "InputFileError", got
     assert "/x@units" in got["message"] and "not a global heap collection" in got["message"]
+
+
+def test_a_variable_length_type_of_unknown_kind_is_refused(strings: Path, tmp_path: Path) -> None:
+    """One corrupted byte of a string type's class bits (the fuzz sweep's two crashes: kind
+    8 and 10, neither sequence nor string): libhdf5 decodes it and segfaults reading the
+    values (on main too); refused from the type before any value is read."""
+    data = bytearray(strings.read_bytes())
+    # the stored datatype message: version 1, class 9; string, UTF-8; 16 bytes a value
+    (at,) = [i for i in range(len(data) - 8) if data[i : i + 8] == b"\x19\x01\x01\x00\x10\0\0\0"]
+    data[at + 1] = (data[at + 1] & 0xF0) | 0x08
+    bad = tmp_path / "kind.h5"
+    bad.write_bytes(bytes(data))
+    got = call_bounded(lambda: validate_h5(bad), timeout_s=30)  # a crash fails here too
+    assert got.get("error") == "InputFileError", got
+    assert "/log: corrupted variable-length datatype of kind 8" in got["message"], got
