@@ -289,7 +289,12 @@ def _walk(path: Path, f: h5py.File, where: list[str], guard: HeapGuardFile) -> N
                 raise _refuse(path, full, f"unreadable: {exc}") from None
             _check_attrs(path, full, obj, guard)
             if isinstance(obj, h5py.Dataset):
-                _check_dataset(path, full, obj, guard)
+                try:
+                    _check_dataset(path, full, obj, guard)
+                except (CorruptHeapError, InputFileError):
+                    raise
+                except Exception as exc:  # a damaged type or layout h5py cannot map
+                    raise _refuse(path, full, f"unreadable: {exc}") from None
             elif isinstance(obj, h5py.Group):
                 key = obj.id.__hash__()
                 if key not in seen:  # a hard link cycle is walked once

@@ -207,3 +207,15 @@ def test_a_variable_length_type_of_unknown_kind_is_refused(strings: Path, tmp_pa
     got = call_bounded(lambda: validate_h5(bad), timeout_s=30)  # a crash fails here too
     assert got.get("error") == "InputFileError", got
     assert "/log: corrupted variable-length datatype of kind 8" in got["message"], got
+
+
+def test_a_string_type_of_unknown_encoding_is_refused(strings: Path, tmp_path: Path) -> None:
+    """The sweep's three TypeErrors ("Unknown string encoding", h5py's, from validate_h5
+    itself): now a refusal naming the dataset."""
+    data = bytearray(strings.read_bytes())
+    (at,) = [i for i in range(len(data) - 8) if data[i : i + 8] == b"\x19\x01\x01\x00\x10\0\0\0"]
+    data[at + 2] = 0x0A  # the character set: 10, neither ASCII (0) nor UTF-8 (1)
+    bad = tmp_path / "charset.h5"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(InputFileError, match="/log: unreadable: Unknown string encoding"):
+        validate_h5(bad)
