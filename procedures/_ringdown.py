@@ -33,6 +33,7 @@ from procedures.blocks import (
     configure_detection,
     dc_bias_probe,
     default_bias_v,
+    fit_model_results,
     gap_fraction_1w,
     locate_mode,
     open_run,
@@ -96,7 +97,12 @@ class RingdownOutcome:
 
 
 def _results(
-    t: np.ndarray, z: np.ndarray, f_ref_hz: float, fit_start_s: float, tc_s: float
+    t: np.ndarray,
+    z: np.ndarray,
+    f_ref_hz: float,
+    fit_start_s: float,
+    tc_s: float,
+    repeat: int | None = None,
 ) -> dict[str, Result]:
     # one sample per two filter time constants: the demodulator correlates neighbouring
     # samples, and a fit that took them as independent would under-state its errors
@@ -105,7 +111,7 @@ def _results(
     rd = fit_ringdown(t[sel], z[sel], f_ref_hz)
     q = rd.q
     f_nat = rd.f0_hz / math.sqrt(1.0 - 1.0 / (4.0 * q * q))
-    return {
+    out = {
         "q": Result(q, "1", rd.q_err),
         "tau_s": Result(rd.tau_s, "s", rd.tau_err_s),
         "f0_hz": Result(f_nat, "Hz", rd.freq_offset_err_hz),
@@ -113,11 +119,26 @@ def _results(
         "fit_start_s": Result(fit_start_s, "s"),
         "filter_tc_s": Result(tc_s, "s"),
     }
+    if repeat is not None:  # the fitted decay of this repeat, for drawing it
+        p = f"fit_ringdown{repeat}_"
+        out |= {
+            f"{p}t0_s": Result(float(t[sel[0]]), "s"),
+            f"{p}tau_s": Result(rd.tau_s, "s", rd.tau_err_s),
+            f"{p}q": Result(q, "1", rd.q_err),
+            f"{p}freq_offset_hz": Result(rd.freq_offset_hz, "Hz", rd.freq_offset_err_hz),
+            f"{p}amplitude_re_v": Result(rd.amplitude.real, "V"),
+            f"{p}amplitude_im_v": Result(rd.amplitude.imag, "V"),
+            f"{p}offset_re_v": Result(rd.offset.real, "V"),
+            f"{p}offset_im_v": Result(rd.offset.imag, "V"),
+        }
+    return out
 
 
 def _combine(each: list[dict[str, Result]]) -> dict[str, Result]:
     """Weighted mean of repeated ring-downs (errors combined as independent)."""
     out = dict(each[0])
+    for e in each[1:]:  # every repeat's fitted decay (``fit_ringdown<k>_*``)
+        out |= {k: v for k, v in e.items() if k.startswith("fit_ringdown")}
     for key in ("q", "tau_s", "f0_hz", "f_damped_hz"):
         vals = np.array([float(e[key].value) for e in each])
         errs = np.array([float(e[key].error or 0.0) for e in each])
@@ -226,7 +247,7 @@ def _execute(
         )
         z = rec.z_v
         decay.append(time=rec.time_s, x=rec.x_v, y=rec.y_v, r=np.abs(z))
-        each.append(_results(rec.time_s, z, fit.f0_hz, fit_start, tc))
+        each.append(_results(rec.time_s, z, fit.f0_hz, fit_start, tc, repeat=k + 1))
     return fit, vac_rd, each
 
 
@@ -255,6 +276,7 @@ def run_ringdown(
         results["q_sweep"] = Result(fit.q, "1", fit.q_err)
         results["f0_sweep_hz"] = Result(fit.f0_hz, "Hz", fit.f0_err_hz)
         results["f_ref_hz"] = Result(fit.f0_hz, "Hz")
+        results |= fit_model_results(fit, "sweep")
         run.write_results(results)
         report(1.0, f"Q = {results['q'].value:.1f}")
     return RingdownOutcome(path=Path(out_path), results=run.results)

@@ -42,6 +42,7 @@ from procedures.blocks import (
     configure_detection,
     dc_bias_probe,
     default_bias_v,
+    fit_model_results,
     fit_results,
     open_run,
     plain_results,
@@ -247,6 +248,7 @@ def run_sweep(
         fit, transimpedance = _execute(station, run, cfg, plan, report)
         results = fit_results(fit, vac_pk_v=plan.vac_pk_v, transimpedance_v_per_a=transimpedance)
         results["transimpedance_v_per_a"] = Result(transimpedance, "V/A")
+        results |= fit_model_results(fit, "sweep")
         run.write_results(results)
         report(1.0, f"f0 = {fit.f0_hz:.4f} Hz, Q = {fit.q:.1f}")
     return SweepOutcome(path=Path(out_path), results=run.results, fit=fit)

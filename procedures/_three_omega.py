@@ -41,6 +41,7 @@ from procedures.blocks import (
     append_sweep,
     capacitance_from_1w,
     configure_detection,
+    fit_model_results,
     fit_results,
     gap_fraction_3w,
     mech_freq,
@@ -357,6 +358,7 @@ def _measure_mode(
         gap_fraction_3w(main.z_v[i_f0], a_work, fit2.f0_hz / 2, spec, electrode, gain), "1"
     )
     r["transimpedance_v_per_a"] = Result(gain, "V/A")
+    r |= fit_model_results(fit1, "3w_low") | fit_model_results(fit2, "3w")  # for drawing
     return r
 
 

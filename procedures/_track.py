@@ -39,6 +39,7 @@ from procedures.blocks import (
     dc_bias_probe,
     default_bias_v,
     feedthrough_input_range_v,
+    fit_model_results,
     locate,
     lock_mode,
     loop_settle_s,
@@ -363,6 +364,8 @@ def run_track(
         results = _results(cfg, locks, [m.fit for m in modes], series, agc)
         results["suspensions"] = Result(len(run.suspensions), None)
         results["relocks"] = Result(guard.relocks if guard is not None else 0, None)
+        for group, mode in zip(("sweep", "sweep_sense"), modes, strict=False):
+            results |= fit_model_results(mode.fit, group)  # the locating fits, for drawing
         run.write_results(results)
         if series.unlocked_s:
             run.log("lock_lost_s", series.unlocked_s, units="s")

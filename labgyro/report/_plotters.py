@@ -11,9 +11,13 @@ ringdown           decay envelopes (log scale) with the fitted exponentials, res
 track              tracked frequency vs time, unlocked spans shaded, detector amplitude
 =================  ==================================================================
 
-Fits shown on the plots are refits of the raw data stored in the file with the analysis the
-run used (:func:`labgyro.analysis.fit_resonance`, :func:`labgyro.analysis.fit_ringdown`); the
-boxes quote the results stored by the run. The plots recognised by their content for any
+Fits shown on the plots are the run's own fits, drawn from the model parameters it stored
+with its results (``fit_<group>_*`` of a resonance sweep, ``<mode>_fit_3w[_low]_*`` of a 3ω
+sweep, ``fit_ringdown<k>_*`` of a decay):
+no refit, no SciPy. A file written before those were stored (or whose stored fit does not
+match the group's points) is refitted from its raw data with the analysis the run used
+(:func:`labgyro.analysis.fit_resonance`, :func:`labgyro.analysis.fit_ringdown`). The boxes
+quote the results stored by the run. The plots recognised by their content for any
 procedure (Allan deviation, frequency vs rate, vs temperature) are in
 :mod:`labgyro.report._plotters_content`.
 """
@@ -25,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from labgyro.analysis import fit_resonance, fit_ringdown
+from labgyro.analysis import ResonanceFit, RingdownFit, fit_resonance, fit_ringdown
 from labgyro.report._format import format_quantity
 from labgyro.report._plots import (
     PlotSpec,
@@ -79,6 +83,63 @@ def _complex(view: RunView, group: str, axis: str) -> tuple[FloatArray, np.ndarr
     return f[keep], x[keep] + 1j * y[keep]
 
 
+def _complex_result(results: Any, key_re: str, key_im: str) -> complex:
+    return complex(float(results[key_re].value), float(results[key_im].value))
+
+
+def stored_resonance_fit(view: RunView, prefix: str, n_points: int) -> ResonanceFit | None:
+    """The resonance fit the run stored as results ``<prefix>*`` (``fit_sweep_``), or None
+    when the file has none or it was not fitted to ``n_points`` points (then the caller
+    refits). Its covariance is not stored (NaN): the errors of f0 and Q are."""
+    r, p = view.run.results, prefix
+    try:
+        if int(r[f"{p}n_points"].value) != n_points:
+            return None
+        f0, q = r[f"{p}f0_hz"], r[f"{p}q"]
+        return ResonanceFit(
+            f0_hz=float(f0.value),
+            f0_err_hz=float(f0.error if f0.error is not None else math.nan),
+            q=float(q.value),
+            q_err=float(q.error if q.error is not None else math.nan),
+            amplitude=_complex_result(r, f"{p}amplitude_re_v", f"{p}amplitude_im_v"),
+            background=_complex_result(r, f"{p}background_re_v", f"{p}background_im_v"),
+            background_slope_per_hz=_complex_result(
+                r, f"{p}background_slope_re_v_per_hz", f"{p}background_slope_im_v_per_hz"
+            ),
+            f_ref_hz=float(r[f"{p}f_ref_hz"].value),
+            residual_rms=float(r[f"{p}residual_rms_v"].value),
+            n_points=n_points,
+            covariance=np.full((8, 8), math.nan),
+        )
+    except KeyError:
+        return None
+
+
+def stored_ringdown_fit(
+    view: RunView, repeat: int, f_ref_hz: float
+) -> tuple[RingdownFit, float] | None:
+    """The decay fit the run stored for ``repeat`` (1-based; results ``fit_ringdown<k>_*``,
+    relative to ``f_ref_hz``) and the time its fit starts (s), or None when the file has
+    none (the caller refits)."""
+    r, p = view.run.results, f"fit_ringdown{repeat}_"
+    try:
+        tau, df = r[f"{p}tau_s"], r[f"{p}freq_offset_hz"]
+        fit = RingdownFit(
+            tau_s=float(tau.value),
+            tau_err_s=float(tau.error if tau.error is not None else math.nan),
+            freq_offset_hz=float(df.value),
+            freq_offset_err_hz=float(df.error if df.error is not None else math.nan),
+            f_ref_hz=f_ref_hz,
+            amplitude=_complex_result(r, f"{p}amplitude_re_v", f"{p}amplitude_im_v"),
+            offset=_complex_result(r, f"{p}offset_re_v", f"{p}offset_im_v"),
+            residual_rms=math.nan,
+            n_points=0,
+        )
+        return fit, float(r[f"{p}t0_s"].value)
+    except KeyError:
+        return None
+
+
 # --------------------------------------------------------------------------- resonance
 
 
@@ -100,7 +161,7 @@ def resonance_plot(
         return None
     order = np.argsort(got[0], kind="stable")
     f, z = got[0][order], got[1][order]
-    fit = fit_resonance(f, z)
+    fit = stored_resonance_fit(view, f"fit_{group}_", f.size) or fit_resonance(f, z)
     dense = np.linspace(float(f[0]), float(f[-1]), 1200)
     model = fit.model(dense)
     df, ddense = f - fit.f0_hz, dense - fit.f0_hz
@@ -203,7 +264,8 @@ def three_omega_plots(view: RunView) -> list[PlotSpec]:
                 continue
             order = np.argsort(got[0], kind="stable")
             f, z = got[0][order], got[1][order]
-            fit = fit_resonance(f, z)
+            kept = stored_resonance_fit(view, f"{mode}_fit_{group[len(mode) + 1 :]}_", f.size)
+            fit = kept or fit_resonance(f, z)
             ref = f0_ref if f0_ref is not None else fit.f0_hz
             if scale is None:
                 scale = si_scale(np.abs(z), "V")
@@ -368,8 +430,8 @@ def ringdown_plot(view: RunView) -> list[PlotSpec]:
         sel = np.flatnonzero(tt >= fit_start)[::step]
         if sel.size < 20:
             continue
-        fit = fit_ringdown(tt[sel], zz[sel], f_ref)
-        t0 = float(tt[sel[0]])
+        kept = stored_ringdown_fit(view, k + 1, f_ref)
+        fit, t0 = kept or (fit_ringdown(tt[sel], zz[sel], f_ref), float(tt[sel[0]]))
         win = tt >= t0
         rate = -1.0 / fit.tau_s + 2j * math.pi * fit.freq_offset_hz
         model = fit.amplitude * np.exp(rate * (tt[win] - t0)) + fit.offset

@@ -27,6 +27,7 @@ __all__ = [
     "coarse_search",
     "edge_background",
     "fine_sweep",
+    "fit_model_results",
     "fit_results",
     "locate_mode",
     "mean_complex",
@@ -271,6 +272,30 @@ def fit_results(
         out["cp_f"] = Result(cp, "F", cp * math.sqrt(var_b) / max(abs(bg), 1e-300))
         out["background_v"] = Result(abs(bg), "V")
     return out
+
+
+def fit_model_results(fit: ResonanceFit, group: str) -> dict[str, Result]:
+    """The fitted model of the sweep in NXdata ``group``, as results ``fit_<group>_*``.
+
+    Every parameter of the model (f0, Q, the complex amplitude, background and background
+    slope, the background's reference frequency) and the residual RMS: enough for a report
+    to draw the fit and its residuals from the file without refitting (without SciPy).
+    """
+    p = f"fit_{group}_"
+    a, b0, b1 = fit.amplitude, fit.background, fit.background_slope_per_hz
+    return {
+        f"{p}f0_hz": Result(fit.f0_hz, "Hz", fit.f0_err_hz),
+        f"{p}q": Result(fit.q, "1", fit.q_err),
+        f"{p}amplitude_re_v": Result(a.real, "V"),
+        f"{p}amplitude_im_v": Result(a.imag, "V"),
+        f"{p}background_re_v": Result(b0.real, "V"),
+        f"{p}background_im_v": Result(b0.imag, "V"),
+        f"{p}background_slope_re_v_per_hz": Result(b1.real, "V/Hz"),
+        f"{p}background_slope_im_v_per_hz": Result(b1.imag, "V/Hz"),
+        f"{p}f_ref_hz": Result(fit.f_ref_hz, "Hz"),
+        f"{p}residual_rms_v": Result(fit.residual_rms, "V"),
+        f"{p}n_points": Result(fit.n_points, "1"),
+    }
 
 
 def mean_complex(values: Sequence[complex]) -> complex:
