@@ -120,7 +120,7 @@ def _results(
         "filter_tc_s": Result(tc_s, "s"),
     }
     if repeat is not None:  # the fitted decay of this repeat, for drawing it
-        p = f"fit_ringdown{repeat}_"
+        p = f"model_ringdown{repeat}_"
         out |= {
             f"{p}t0_s": Result(float(t[sel[0]]), "s"),
             f"{p}tau_s": Result(rd.tau_s, "s", rd.tau_err_s),
@@ -137,8 +137,8 @@ def _results(
 def _combine(each: list[dict[str, Result]]) -> dict[str, Result]:
     """Weighted mean of repeated ring-downs (errors combined as independent)."""
     out = dict(each[0])
-    for e in each[1:]:  # every repeat's fitted decay (``fit_ringdown<k>_*``)
-        out |= {k: v for k, v in e.items() if k.startswith("fit_ringdown")}
+    for e in each[1:]:  # every repeat's fitted decay (``model_ringdown<k>_*``)
+        out |= {k: v for k, v in e.items() if k.startswith("model_ringdown")}
     for key in ("q", "tau_s", "f0_hz", "f_damped_hz"):
         vals = np.array([float(e[key].value) for e in each])
         errs = np.array([float(e[key].error or 0.0) for e in each])

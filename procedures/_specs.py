@@ -105,7 +105,7 @@ register_procedure(
         _HF2,
         {"f0_hz": "Hz", "q": "", "cp_f": "F", "linewidth_hz": "Hz"},
         help="resonance sweep: f0, Q, Cp",
-        result_groups=("fit",),  # the fitted models, for drawing (fit_<group>_*)
+        result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
 )
 register_procedure(
@@ -141,7 +141,7 @@ register_procedure(
         _HF2,
         {"q": "", "f0_hz": "Hz", "q_sweep": ""},
         help="free-decay Q and f0",
-        result_groups=("fit",),  # the fitted models, for drawing (fit_<group>_*)
+        result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
 )
 register_procedure(
@@ -160,7 +160,7 @@ register_procedure(
             "amplitude_v": "V",
         },
         help="lock the PLL on the drive mode and record its frequency",
-        result_groups=("fit",),  # the fitted models, for drawing (fit_<group>_*)
+        result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
 )
 register_procedure(

@@ -12,8 +12,8 @@ track              tracked frequency vs time, unlocked spans shaded, detector am
 =================  ==================================================================
 
 Fits shown on the plots are the run's own fits, drawn from the model parameters it stored
-with its results (``fit_<group>_*`` of a resonance sweep, ``<mode>_fit_3w[_low]_*`` of a 3ω
-sweep, ``fit_ringdown<k>_*`` of a decay):
+with its results (``model_<group>_*`` of a resonance sweep, ``<mode>_model_3w[_low]_*`` of a 3ω
+sweep, ``model_ringdown<k>_*`` of a decay):
 no refit, no SciPy. A file written before those were stored (or whose stored fit does not
 match the group's points) is refitted from its raw data with the analysis the run used
 (:func:`labgyro.analysis.fit_resonance`, :func:`labgyro.analysis.fit_ringdown`). The boxes
@@ -88,7 +88,7 @@ def _complex_result(results: Any, key_re: str, key_im: str) -> complex:
 
 
 def stored_resonance_fit(view: RunView, prefix: str, n_points: int) -> ResonanceFit | None:
-    """The resonance fit the run stored as results ``<prefix>*`` (``fit_sweep_``), or None
+    """The resonance fit the run stored as results ``<prefix>*`` (``model_sweep_``), or None
     when the file has none or it was not fitted to ``n_points`` points (then the caller
     refits). Its covariance is not stored (NaN): the errors of f0 and Q are."""
     r, p = view.run.results, prefix
@@ -118,10 +118,10 @@ def stored_resonance_fit(view: RunView, prefix: str, n_points: int) -> Resonance
 def stored_ringdown_fit(
     view: RunView, repeat: int, f_ref_hz: float
 ) -> tuple[RingdownFit, float] | None:
-    """The decay fit the run stored for ``repeat`` (1-based; results ``fit_ringdown<k>_*``,
+    """The decay fit the run stored for ``repeat`` (1-based; results ``model_ringdown<k>_*``,
     relative to ``f_ref_hz``) and the time its fit starts (s), or None when the file has
     none (the caller refits)."""
-    r, p = view.run.results, f"fit_ringdown{repeat}_"
+    r, p = view.run.results, f"model_ringdown{repeat}_"
     try:
         tau, df = r[f"{p}tau_s"], r[f"{p}freq_offset_hz"]
         fit = RingdownFit(
@@ -161,7 +161,7 @@ def resonance_plot(
         return None
     order = np.argsort(got[0], kind="stable")
     f, z = got[0][order], got[1][order]
-    fit = stored_resonance_fit(view, f"fit_{group}_", f.size) or fit_resonance(f, z)
+    fit = stored_resonance_fit(view, f"model_{group}_", f.size) or fit_resonance(f, z)
     dense = np.linspace(float(f[0]), float(f[-1]), 1200)
     model = fit.model(dense)
     df, ddense = f - fit.f0_hz, dense - fit.f0_hz
@@ -264,7 +264,7 @@ def three_omega_plots(view: RunView) -> list[PlotSpec]:
                 continue
             order = np.argsort(got[0], kind="stable")
             f, z = got[0][order], got[1][order]
-            kept = stored_resonance_fit(view, f"{mode}_fit_{group[len(mode) + 1 :]}_", f.size)
+            kept = stored_resonance_fit(view, f"{mode}_model_{group[len(mode) + 1 :]}_", f.size)
             fit = kept or fit_resonance(f, z)
             ref = f0_ref if f0_ref is not None else fit.f0_hz
             if scale is None:

@@ -275,13 +275,13 @@ def fit_results(
 
 
 def fit_model_results(fit: ResonanceFit, group: str) -> dict[str, Result]:
-    """The fitted model of the sweep in NXdata ``group``, as results ``fit_<group>_*``.
+    """The fitted model of the sweep in NXdata ``group``, as results ``model_<group>_*``.
 
     Every parameter of the model (f0, Q, the complex amplitude, background and background
     slope, the background's reference frequency) and the residual RMS: enough for a report
     to draw the fit and its residuals from the file without refitting (without SciPy).
     """
-    p = f"fit_{group}_"
+    p = f"model_{group}_"
     a, b0, b1 = fit.amplitude, fit.background, fit.background_slope_per_hz
     return {
         f"{p}f0_hz": Result(fit.f0_hz, "Hz", fit.f0_err_hz),
