@@ -14,6 +14,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import h5py
 import numpy as np
@@ -41,7 +42,7 @@ def fitted_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     from sim_backend import simulated_station
 
     dev = "cantilever-1"
-    todo = {
+    todo: dict[str, tuple[Any, Any]] = {
         "sweep": (run_sweep, SweepConfig(device=dev, points=41, q_guess=300)),
         "ringdown": (run_ringdown, RingdownConfig(device=dev, repeats=2, points=31, q_guess=300)),
         "track": (run_track, TrackConfig(device=dev, duration_s=0.2)),
@@ -132,7 +133,7 @@ print(json.dumps({"rc": rc, "scipy": sorted(m for m in sys.modules if m.startswi
 """
 
 
-def _report_modules(path: Path, out: Path) -> dict[str, object]:
+def _report_modules(path: Path, out: Path) -> dict[str, Any]:
     proc = subprocess.run(
         [sys.executable, "-c", _PROBE, str(path), str(out)],
         capture_output=True,
