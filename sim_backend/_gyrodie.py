@@ -358,11 +358,11 @@ class GyroDie:
         dk = model.amplitude_springs(drives, u, a_now)
         res = self._consts()[2]
         dk_q = (round(dk[0] / res[0]), round(dk[1] / res[1]))
+        items = sorted(drives.items())
         volts = tuple(
-            (name, d.vdc_v, d.vac_pk_v, d.osc, d.phase_rad, d.freq_hz > 0)
-            for name, d in sorted(drives.items())
+            (name, d.vdc_v, d.vac_pk_v, d.osc, d.phase_rad, d.freq_hz > 0) for name, d in items
         )
-        freqs = tuple(d.freq_hz for _, d in sorted(drives.items()))
+        freqs = tuple([d.freq_hz for _, d in items])
         key = (volts, freqs, self.rate_dps, self.temp_c, id(self.model), dk_q)
         hit = self._plans.get(key)
         if hit is not None:
@@ -379,6 +379,7 @@ class GyroDie:
             # resonance, within THERMAL_TONE_LINEWIDTHS linewidths
             thermal = np.zeros((w_all.size, 2), dtype=np.bool_)
             w_list = w_all.tolist()
+            ths: list[tuple[int, ...]] = [()] * len(w_list)  # per tone, the axes it carries
             for ai in range(2):
                 w_axis, window = base.w_axes[ai], base.window[ai]
                 best, best_off = -1, 1e300
@@ -388,9 +389,11 @@ class GyroDie:
                         best, best_off = k, off
                 if best >= 0:
                     thermal[best, ai] = True
-            for k, ti in enumerate(base.tone_idx.tolist()):
-                th = tuple(ai for ai in range(2) if thermal[k, ai])
-                plan.append((ti, w_list[k], lam_all[k], vec_all[k], vinv_all[k], xss_all[k], th))
+                    ths[best] += (ai,)
+            # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views
+            plan.extend(
+                zip(base.tone_idx.tolist(), w_list, lam_all, vec_all, vinv_all, xss_all, ths)
+            )
             plan.stacked = _Stacked.of(
                 base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)
             )

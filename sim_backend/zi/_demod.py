@@ -178,5 +178,8 @@ class DemodEngine:
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz
             self.next_sample_t += period * math.ceil((t_end - self.next_sample_t) / period)
-        f_last = float(np.asarray(freq_hz).reshape(-1)[-1])
+        if isinstance(freq_hz, float):  # (a fixed reference: no array round trip)
+            f_last = freq_hz
+        else:
+            f_last = float(np.asarray(freq_hz).reshape(-1)[-1])
         self.last = {"t": t_end, "x": float(y[-1].real), "y": float(y[-1].imag), "freq": f_last}

@@ -28,6 +28,25 @@ __all__ = ["SimSweeperModule", "settling_tcs"]
 
 #: The sample fields a sweep point's record is made of (its buffers keep only these).
 SWEEP_FIELDS = ("timestamp", "x", "y", "frequency")
+# a loop's record: one row per point (:meth:`SimSweeperModule._record_point`), these columns
+RECORD_FIELDS = (
+    "grid",
+    "frequency",
+    "x",
+    "y",
+    "r",
+    "phase",
+    "xstddev",
+    "ystddev",
+    "rstddev",
+    "phasestddev",
+    "frequencystddev",
+    "count",
+    "settling",
+    "tc",
+    "bandwidth",
+    "timestamp",
+)
 
 _NODES: dict[str, tuple[str, Any, str]] = {
     # path: (type, default, unit)
@@ -84,7 +103,7 @@ class SimSweeperModule:
         self._loops_done = 0
         self._point = 0
         self._t_next = 0.0
-        self._current: dict[str, dict[str, list[Any]]] = {}
+        self._current: dict[str, list[tuple[Any, ...]]] = {}
         self._id = f"sweeper{id(self)}"
         #: the point under way: (grid value, settle, tc, order, n_avg, t_start, t_end)
         self._pending: tuple[float, float, float, int, int, float, float] | None = None
@@ -222,25 +241,7 @@ class SimSweeperModule:
             hf2.advance_hooks.append(self._step)
 
     def _new_loop(self) -> None:
-        fields = [
-            "grid",
-            "frequency",
-            "x",
-            "y",
-            "r",
-            "phase",
-            "xstddev",
-            "ystddev",
-            "rstddev",
-            "phasestddev",
-            "frequencystddev",
-            "count",
-            "settling",
-            "tc",
-            "bandwidth",
-            "timestamp",
-        ]
-        self._current = {p: {f: [] for f in fields} for p in self._subs}
+        self._current = {p: [] for p in self._subs}
 
     def _update(self) -> None:
         """Process every sweep point whose end lies at or before ``clock.now()``."""
@@ -313,7 +314,8 @@ class SimSweeperModule:
             self._point += 1
             if self._point >= len(self._plan):
                 for p in self._subs:
-                    rec = {k: np.asarray(vals) for k, vals in self._current[p].items()}
+                    cols = list(zip(*self._current[p], strict=True)) or [()] * len(RECORD_FIELDS)
+                    rec = {k: np.asarray(col) for k, col in zip(RECORD_FIELDS, cols, strict=True)}
                     rec["timestamp"] = rec["timestamp"].astype(np.uint64)
                     rec["count"] = rec["count"].astype(np.int64)
                     rec["samplecount"] = np.array([len(self._plan)])
@@ -356,29 +358,33 @@ class SimSweeperModule:
         n_avg: int,
         t_end: float,
     ) -> None:
-        cur = self._current[path]
         if data is None or data["x"].size == 0:
             raise RuntimeError(f"sweeper: no samples from {path}; is the demodulator enabled?")
         x = data["x"]
         # the five series' means and deviations in one compiled pass (np.stack, mean and
-        # std of each were a tenth of a sweep point's cost)
+        # std of each were a tenth of a sweep point's cost); one row of RECORD_FIELDS
         st = point_stats(x, data["y"], np.ascontiguousarray(data["frequency"], dtype=float))
-        cur["grid"].append(grid_value)
-        cur["frequency"].append(float(st[4]))
-        cur["x"].append(float(st[0]))
-        cur["y"].append(float(st[1]))
-        cur["r"].append(float(st[2]))
-        cur["phase"].append(math.atan2(float(st[1]), float(st[0])))
-        cur["xstddev"].append(float(st[5]))
-        cur["ystddev"].append(float(st[6]))
-        cur["rstddev"].append(float(st[7]))
-        cur["phasestddev"].append(float(st[8]))
-        cur["frequencystddev"].append(float(st[9]))
-        cur["count"].append(int(x.size))
-        cur["settling"].append(settle)
-        cur["tc"].append(tc)
-        cur["bandwidth"].append(enbw_hz(order, tc))
-        cur["timestamp"].append(round(t_end * 210e6))
+        s = st.tolist()
+        self._current[path].append(
+            (
+                grid_value,
+                s[4],
+                s[0],
+                s[1],
+                s[2],
+                math.atan2(s[1], s[0]),
+                s[5],
+                s[6],
+                s[7],
+                s[8],
+                s[9],
+                int(x.size),
+                settle,
+                tc,
+                enbw_hz(order, tc),
+                round(t_end * 210e6),
+            )
+        )
 
     def _stop(self) -> None:
         self._running = False
