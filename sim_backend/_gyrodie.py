@@ -690,9 +690,10 @@ class GyroDie:
         """
         out: dict[str, float] = {}
         model = self.model
-        fine = 2.0 * fine_peak.sum(axis=0)
+        fine = (2.0 * fine_peak.sum(axis=0)).tolist()  # (Python floats: no scalar indexing)
+        amp_axes = amps.tolist()
         for name, ai, e, k_axis in model.electrode_table:
-            amp = max(float(amps[ai]), float(fine[ai]))
+            amp = max(amp_axes[ai], fine[ai])
             d = drives.get(name)
             msq = d.mean_square_v2 if d is not None else 0.0
             key = (model, name, msq)  # the model itself: an id could be reused

@@ -96,6 +96,28 @@ _TA_NODES = [
 ]
 #: Both oscillators' frequencies in one call (the HF2LI has two; MF does not add any).
 _OSC_FREQS = itemgetter("oscs/0/freq", "oscs/1/freq")
+#: Per signal input: its range node and the status nodes the overload flags write.
+_INPUT_STATUS = [
+    (f"sigins/{i}/range", f"status/adc{i}max", f"status/adc{i}min", f"status/flags/adcclip/{i}")
+    for i in (0, 1)
+]
+#: Per demodulator, the nodes a grid reads (:meth:`SimHF2LI._grid`) and those its input
+#: baseband reads (:meth:`SimHF2LI._baseband`), one C call each.
+_DEMOD_GRID = [
+    itemgetter(
+        *(f"demods/{d}/{k}" for k in ("adcselect", "order", "timeconstant", "rate", "enable"))
+    )
+    for d in range(6)
+]
+_DEMOD_BASEBAND = [
+    itemgetter(
+        *(
+            f"demods/{d}/{k}"
+            for k in ("adcselect", "harmonic", "oscselect", "timeconstant", "phaseshift")
+        )
+    )
+    for d in range(6)
+]
 
 
 @dataclass
@@ -694,16 +716,16 @@ class SimHF2LI:
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
-        for i in (0, 1):
+        for i, (k_range, k_max, k_min, k_flag) in enumerate(_INPUT_STATUS):
             peak = self._last_peak_v[i] = self.input_peak_v(i)
-            rng = float(v[f"sigins/{i}/range"])
+            rng = float(v[k_range])
             if peak > rng:
                 self._clipped.add(i)
             counts = round(32767 * min(1.0, peak / rng)) if rng > 0 else 0
-            v[f"status/adc{i}max"] = counts
-            v[f"status/adc{i}min"] = -counts
+            v[k_max] = counts
+            v[k_min] = -counts
             if i in self._clipped or i in self.overload_held:  # latched until read
-                v[f"status/flags/adcclip/{i}"] = 1
+                v[k_flag] = 1
 
     @staticmethod
     def _rate_pieces(
@@ -882,18 +904,16 @@ class SimHF2LI:
         ``t_rel``).
         """
         v = self.nodes.values
-        inp = int(v[f"demods/{d}/adcselect"])
-        harm = int(v[f"demods/{d}/harmonic"])
-        osc_ref = int(v[f"demods/{d}/oscselect"])
-        tc = float(v[f"demods/{d}/timeconstant"])
+        inp_v, harm_v, osc_v, tc_v, shift_v = _DEMOD_BASEBAND[d](v)
+        inp, harm, osc_ref, tc = int(inp_v), int(harm_v), int(osc_v), float(tc_v)
         out = np.zeros(t_rel.size, dtype=complex)
         g = self.transimpedance_v_per_a(inp)
         if g == 0.0:
             return out
-        n_osc = len(self.oscs)
+        n_osc = len(self.oscs)  # two: _OSC_FREQS
         ref_arr = np.zeros(n_osc, dtype=np.int64)
         ref_arr[osc_ref] = harm
-        w_osc = np.array([2 * math.pi * float(v[f"oscs/{o}/freq"]) for o in range(n_osc)])
+        w_osc = np.array([2 * math.pi * float(f) for f in _OSC_FREQS(v)])
         phase0 = np.array([osc.phase_rad for osc in self.oscs])
         dt = float(t_rel[1] - t_rel[0]) if t_rel.size > 1 else tc
         for ai, att in enumerate(self.attachments):
@@ -930,7 +950,7 @@ class SimHF2LI:
                 np.ascontiguousarray(t_rel, dtype=float),
             )
             out += g * math.sqrt(2.0) * total
-        shift = math.radians(float(v[f"demods/{d}/phaseshift"]))
+        shift = math.radians(float(shift_v))
         return out * complex(math.cos(shift), -math.sin(shift)) if shift else out
 
     def _run_grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
@@ -949,7 +969,8 @@ class SimHF2LI:
         clip = {i: self.clip_factor(i) for i in (0, 1)}
         for d in active:
             z = self._baseband(d, t_rel, states)
-            inp = int(v[f"demods/{d}/adcselect"])
+            inp_v, order_v, tc_v, rate_v, enable_v = _DEMOD_GRID[d](v)
+            inp = int(inp_v)
             if clip.get(inp, 1.0) < 1.0:
                 z = z * clip[inp]
             freq = self.demod_freq_hz(d)
@@ -960,14 +981,14 @@ class SimHF2LI:
                 t0,
                 dt,
                 z,
-                order=int(v[f"demods/{d}/order"]),
-                tc_s=float(v[f"demods/{d}/timeconstant"]),
-                rate_hz=float(v[f"demods/{d}/rate"]),
+                order=int(order_v),
+                tc_s=float(tc_v),
+                rate_hz=float(rate_v),
                 freq_hz=freq,
                 clockbase_hz=CLOCKBASE_HZ,
-                emit=int(v[f"demods/{d}/enable"]) == 1
+                emit=int(enable_v) == 1
                 or any(k.startswith("sweeper") for k in self.demods[d].listeners),
             )
-        for o, osc in enumerate(self.oscs):
-            f = float(v[f"oscs/{o}/freq"])
+        for osc, f_v in zip(self.oscs, _OSC_FREQS(v), strict=True):
+            f = float(f_v)
             osc.phase_rad = (osc.phase_rad + 2 * math.pi * f * dt * n) % (2 * math.pi)
