@@ -146,8 +146,9 @@ def dominant_amplitudes(x: np.ndarray, frames: Sequence[int] | None = None) -> t
         for fr, xt in zip(frames, env, strict=True):
             summed[fr] = summed[fr] + xt if fr in summed else xt
         env = np.array(list(summed.values())).reshape(-1, 2)
-    mag = np.abs(env)
-    return float(2.0 * mag[:, 0].max(initial=0.0)), float(2.0 * mag[:, 1].max(initial=0.0))
+    # both axes' maxima in one reduction (the same maxima: a max is exact)
+    peak_z, peak_x = np.abs(env).max(axis=0, initial=0.0).tolist()
+    return 2.0 * peak_z, 2.0 * peak_x
 
 
 def static_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: float) -> float | None:

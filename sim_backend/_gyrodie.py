@@ -560,7 +560,7 @@ class GyroDie:
         """:func:`dominant_amplitudes` of a plan's steady state."""
         if not st.tone_idx.size:
             return (0.0, 0.0)
-        return dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx])
+        return dominant_amplitudes(st.xss, [frames[ti] for ti in st.tone_idx.tolist()])
 
     def _spring_drift(
         self,
