@@ -392,7 +392,16 @@ class GyroDie:
                     ths[best] += (ai,)
             # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views
             plan.extend(
-                zip(base.tone_idx.tolist(), w_list, lam_all, vec_all, vinv_all, xss_all, ths)
+                zip(
+                    base.tone_idx.tolist(),
+                    w_list,
+                    lam_all,
+                    vec_all,
+                    vinv_all,
+                    xss_all,
+                    ths,
+                    strict=True,
+                )
             )
             plan.stacked = _Stacked.of(
                 base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)

@@ -244,3 +244,11 @@ def test_the_sweepers_averaged_samples_are_the_timestamp_mask(rig: Rig) -> None:
         assert int(keep.sum()) == int(rec["count"][i]) >= 15
         assert float(polled["x"][keep].mean()) == pytest.approx(float(rec["x"][i]), rel=1e-12)
         t_start = t_end
+    # the record's columns (one row per point, transposed at the loop's end) in their places
+    assert rec["timestamp"].dtype == np.uint64 and rec["count"].dtype == np.int64
+    assert {k: rec[k].shape for k in ("grid", "frequency", "r", "phase", "bandwidth")} == {
+        k: (12,) for k in ("grid", "frequency", "r", "phase", "bandwidth")
+    }
+    np.testing.assert_allclose(rec["frequency"], rec["grid"], rtol=1e-12)  # oscs/0/freq, h 1
+    np.testing.assert_allclose(rec["phase"], np.arctan2(rec["y"], rec["x"]), rtol=1e-14)
+    assert np.all(rec["r"] >= np.hypot(rec["x"], rec["y"]) * (1 - 1e-12))  # the mean of |z|

@@ -776,3 +776,27 @@ def test_die_temperature_follows_the_catalog_thermal_table(device_id: str) -> No
         assert found == pytest.approx(sorted((fz * fr, fx * fr)), rel=1 / (4 * q**2) + 1e-12)
     # a real shift: both tables fall, −136 ppm (cantilever) and −580 ppm (crab leg) at 110 °C
     assert points[len(temps) - 1][1] < 1 - 1e-4
+
+
+def test_dominant_amplitudes_are_each_axis_largest_frame_motion() -> None:
+    """The two axes' maxima of one reduction against the per-axis peaks written out: every
+    tone its own frame, two tones sharing one (their phasors added), no tones at all."""
+    from sim_backend import dominant_amplitudes
+
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal((4, 2)) + 1j * rng.standard_normal((4, 2))
+    own = dominant_amplitudes(x)
+    mag = np.abs(x)  # the per-column maxima it replaced: bit for bit
+    assert own == (float(2.0 * mag[:, 0].max()), float(2.0 * mag[:, 1].max()))
+    assert own == pytest.approx(
+        (2.0 * max(abs(x[k, 0]) for k in range(4)), 2.0 * max(abs(x[k, 1]) for k in range(4))),
+        rel=1e-15,
+    )
+    shared = dominant_amplitudes(x, (0, 0, 1, 2))  # tones 0 and 1: one motion
+    z = [x[0] + x[1], x[2], x[3]]
+    assert shared == pytest.approx(
+        (2.0 * max(abs(v[0]) for v in z), 2.0 * max(abs(v[1]) for v in z)), rel=1e-15
+    )
+    traj = np.stack([x, 2.0 * x], axis=2)  # 3-D: the last time
+    assert dominant_amplitudes(traj) == tuple(2.0 * a for a in own)
+    assert dominant_amplitudes(np.zeros((0, 2), dtype=complex)) == (0.0, 0.0)
