@@ -12,6 +12,7 @@ On top of the profile, while the table moves, the true rate carries a sinusoidal
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 from collections.abc import Sequence
@@ -60,6 +61,7 @@ class TableProfile:
         self.set_ripple(ripple_amplitude_dps, ripple_freq_hz, ripple_phase_rad)
         self._segs: list[_Segment] = [_Segment(_T_START, 0.0, 0.0, 0.0, False, 0.0)]
         self._arrays: tuple[FloatArray, ...] | None = None
+        self._starts: list[float] = []  # the segments' t0, with the arrays
 
     def set_ripple(self, amplitude_dps: float, freq_hz: float, phase_rad: float = 0.0) -> None:
         """Set the ripple (applies to the whole time line, past included)."""
@@ -92,6 +94,7 @@ class TableProfile:
     def _table(self) -> tuple[FloatArray, ...]:
         if self._arrays is None:
             s = self._segs
+            self._starts = [x.t0 for x in s]
             self._arrays = (
                 np.array([x.t0 for x in s]),
                 np.array([x.theta0_deg for x in s]),
@@ -102,9 +105,26 @@ class TableProfile:
             )
         return self._arrays
 
+    def _segment_of(self, t: FloatArray) -> int | None:
+        """The one segment every time of ``t`` falls in, or None (several, or none)."""
+        starts = self._starts
+        if t.size == 1:
+            lo = hi = float(t.reshape(-1)[0])
+        elif t.size > 1:
+            lo, hi = float(t.min()), float(t.max())
+        else:
+            return None
+        k = bisect.bisect_right(starts, lo) - 1
+        if k < 0 or not (k + 1 == len(starts) or hi < starts[k + 1]):
+            return None
+        return k
+
     def _eval(self, t_s: float | FloatArray) -> tuple[FloatArray, ...]:
         t = np.asarray(t_s, dtype=float)
         t0, th0, v0, a, mov, r0 = self._table()
+        k = self._segment_of(t)
+        if k is not None:  # the usual query: all in one segment
+            return self._eval_in(t, k)
         idx = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(t0) - 1)
         dt = t - t0[idx]
         v = v0[idx] + a[idx] * dt
@@ -115,6 +135,23 @@ class TableProfile:
         ripple = amp * np.sin(w * t + p)
         ripple_int = r0[idx] + amp / w * (np.cos(w * t0[idx] + p) - np.cos(w * t + p))
         return t, v, a[idx], theta, ripple, ripple_int
+
+    def _eval_in(self, t: FloatArray, k: int) -> tuple[FloatArray, ...]:
+        """:meth:`_eval` for times all in segment ``k``: the same operations on the same
+        float64 values, without the search and the gathers (bit for bit the same)."""
+        seg = self._segs[k]
+        t0, th0, v0, a = seg.t0, seg.theta0_deg, seg.v0_dps, seg.a_dps2
+        mov, r0 = 1.0 if seg.moving else 0.0, seg.ripple0_deg
+        dt = t - t0
+        v = v0 + a * dt
+        theta = th0 + v0 * dt + 0.5 * a * dt * dt
+        w = 2 * np.pi * self.ripple_freq_hz
+        p = self.ripple_phase_rad
+        amp = self.ripple_amplitude_dps * mov
+        ripple = amp * np.sin(w * t + p)
+        ripple_int = r0 + amp / w * (np.cos(w * t0 + p) - np.cos(w * t + p))
+        a_t = np.float64(a) if t.ndim == 0 else np.full(t.shape, a)
+        return t, v, a_t, theta, ripple, ripple_int
 
     @overload
     def profile_rate(self, t_s: float) -> float: ...

@@ -406,3 +406,30 @@ def test_profile_segments_are_exact() -> None:
     p.ramp_to(10.0, 0.0, 1500.0)
     assert p.move_by(11.0, 0.0, 1.0, 1.0) == 11.0  # zero move: stays at rest
     assert p.rate(12.0) == 0.0
+
+
+def test_a_query_in_one_segment_is_the_searched_evaluation_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Times all in one segment skip the search and the gathers (the table's polls and the
+    HF2's rate pieces): rate, position and every part of the evaluation are the searched
+    path's own values, bit for bit, for scalars, one-element arrays and grids, also at a
+    segment's start and across segments (which take the searched path)."""
+    p = TableProfile(ripple_amplitude_dps=0.01, ripple_freq_hz=7.3, ripple_phase_rad=0.4)
+    t = 0.0
+    for k in range(12):
+        t = p.ramp_to(t + 5.0, 250.0 * (k % 5 - 2), 100.0)
+    rng = np.random.default_rng(1)
+    starts = [s.t0 for s in p._segs[1:]]
+    queries: list[float | np.ndarray] = [*starts, np.array(starts)]
+    for c in rng.uniform(-5.0, t + 5.0, 300):
+        n = int(rng.integers(2, 400))
+        queries += [float(c), np.array([c]), np.linspace(c, c + rng.uniform(0.0, 0.6), n)]
+    fast = [p._eval(q) for q in queries]
+    assert sum(p._segment_of(np.asarray(q, dtype=float)) is not None for q in queries) > 800
+    monkeypatch.setattr(p, "_segment_of", lambda _t: None)
+    for q, got in zip(queries, fast, strict=True):
+        want = p._eval(q)
+        for g, w in zip(got, want, strict=True):
+            assert type(g) is type(w) and np.shape(g) == np.shape(w)
+            assert np.array_equal(np.asarray(g), np.asarray(w)), q
