@@ -17,7 +17,7 @@ import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import overload
+from typing import cast, overload
 
 import numpy as np
 from numpy.typing import NDArray
@@ -150,7 +150,7 @@ class TableProfile:
         amp = self.ripple_amplitude_dps * mov
         ripple = amp * np.sin(w * t + p)
         ripple_int = r0 + amp / w * (np.cos(w * t0 + p) - np.cos(w * t + p))
-        a_t = np.float64(a) if t.ndim == 0 else np.full(t.shape, a)
+        a_t = cast(FloatArray, np.float64(a)) if t.ndim == 0 else np.full(t.shape, a)
         return t, v, a_t, theta, ripple, ripple_int
 
     @overload
