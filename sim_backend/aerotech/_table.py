@@ -168,7 +168,16 @@ class TableProfile:
     def rate(self, t_s: FloatArray) -> FloatArray: ...
     def rate(self, t_s: float | FloatArray) -> float | FloatArray:
         """True table rate (°/s): profile plus ripple while moving."""
-        t, v, _, _, ripple, _ = self._eval(t_s)
+        t = np.asarray(t_s, dtype=float)
+        self._table()
+        k = self._segment_of(t)
+        if k is None:
+            _, v, _, _, ripple, _ = self._eval(t)
+        else:  # the HF2's rate source, every chunk: no angle, no ripple integral
+            seg = self._segs[k]
+            v = seg.v0_dps + seg.a_dps2 * (t - seg.t0)
+            amp = self.ripple_amplitude_dps * (1.0 if seg.moving else 0.0)
+            ripple = amp * np.sin(2 * np.pi * self.ripple_freq_hz * t + self.ripple_phase_rad)
         out = v + ripple
         return float(out) if t.ndim == 0 else out
 

@@ -433,3 +433,23 @@ def test_a_query_in_one_segment_is_the_searched_evaluation_bit_for_bit(
         for g, w in zip(got, want, strict=True):
             assert type(g) is type(w) and np.shape(g) == np.shape(w)
             assert np.array_equal(np.asarray(g), np.asarray(w)), q
+
+
+def test_the_rate_in_one_segment_is_the_searched_rate_bit_for_bit(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """:meth:`TableProfile.rate` in one segment (the HF2's rate source at every chunk)
+    computes only the velocity and the ripple: the searched evaluation's sum, bit for bit."""
+    p = TableProfile(ripple_amplitude_dps=0.02, ripple_freq_hz=3.1, ripple_phase_rad=1.0)
+    t = 0.0
+    for k in range(8):
+        t = p.ramp_to(t + 3.0, 300.0 * (k % 3 - 1), 250.0)
+    rng = np.random.default_rng(2)
+    queries: list[float | np.ndarray] = []
+    for c in rng.uniform(-2.0, t + 2.0, 300):
+        queries += [float(c), np.array([c]), np.linspace(c, c + 0.5, 1000)]
+    got = [p.rate(q) for q in queries]
+    monkeypatch.setattr(p, "_segment_of", lambda _t: None)
+    for q, g in zip(queries, got, strict=True):
+        w = p.rate(q)
+        assert type(g) is type(w) and np.array_equal(g, w), q
