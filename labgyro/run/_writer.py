@@ -783,8 +783,8 @@ def _table_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
     for part in parts:
         sub = group.get(part)
         if sub is None:
-            sub = group.create_group(part)
-            sub.attrs["NX_class"] = "NXcollection"
+            sub = _new_group(group, part)
+            _new_attr(sub, "NX_class", "NXcollection")
         elif not isinstance(sub, h5py.Group):
             raise ValueError(f"table {path!r}: {sub.name} exists and is not a group")
         group = sub
@@ -854,15 +854,17 @@ def _table_datasets(
     cells: Mapping[str, tuple[Any, np.dtype[Any]]],
     units: Mapping[str, str],
 ) -> dict[str, h5py.Dataset]:
-    """The column datasets of a table (created at its first row), each looked up once."""
+    """The column datasets of a table (created at its first row, in h5py's low-level calls:
+    the objects ``create_dataset`` and ``attrs[...]`` made), each looked up once."""
     if len(group) == 0:
-        group.attrs["table"] = True  # a row table of Run.write_table (Resume copies these)
+        _new_attr(group, "table", True)  # a row table of Run.write_table (Resume copies these)
+        created = {}
         for col, (_, dtype) in cells.items():
-            ds = group.create_dataset(
-                col, shape=(0,), maxshape=(None,), chunks=(TABLE_CHUNK_ROWS,), dtype=dtype
-            )
+            ds = _new_extendable(group, col, dtype, TABLE_CHUNK_ROWS)
             if col in units:
-                ds.attrs["units"] = str(units[col])
+                _new_attr(ds, "units", str(units[col]))
+            created[col] = ds
+        return {c: created[c] for c in sorted(created)}  # made as checked below
     columns = sorted(group)
     datasets = {c: group[c] for c in columns}
     if columns != sorted(cells) or not all(

@@ -241,3 +241,58 @@ def test_the_cached_types_tell_numpys_equal_string_dtypes_apart() -> None:
     assert _h5_types(utf8)[0].get_cset() == h5py.h5t.CSET_UTF8
     assert _h5_types(ascii_)[0].get_cset() == h5py.h5t.CSET_ASCII
     assert _h5_types(utf8)[0].get_cset() == h5py.h5t.CSET_UTF8  # cached, still its own
+
+
+def _reference_table(entry: h5py.Group, path: str, columns: Mapping[str, Any],
+                     units: Mapping[str, str]) -> None:  # fmt: skip
+    """A row table as ``append_table_rows`` wrote it in h5py's high-level calls."""
+    from labgyro.run._writer import TABLE_CHUNK_ROWS
+
+    group = entry
+    for part in path.split("/"):
+        if part not in group:
+            group.create_group(part).attrs["NX_class"] = "NXcollection"
+        group = group[part]
+    group.attrs["table"] = True
+    for col, values in columns.items():
+        arr = np.asarray(values)
+        dtype = {"b": np.dtype(bool), "i": np.dtype("i8"), "f": np.dtype("f8")}.get(
+            arr.dtype.kind, STR
+        )
+        ds = group.create_dataset(
+            col, shape=(0,), maxshape=(None,), chunks=(TABLE_CHUNK_ROWS,), dtype=dtype
+        )
+        if col in units:
+            ds.attrs["units"] = str(units[col])
+        ds.resize((len(arr),))
+        ds[:] = arr.astype(object) if dtype is STR else arr
+
+
+def test_a_table_is_the_objects_h5py_made(tmp_path: Path) -> None:
+    """The truth recorder's tables (and every ``Run.write_table``): groups, the ``table``
+    and ``units`` attributes and the chunked extendable columns made in low-level calls."""
+    from labgyro.run._writer import TABLE_CHUNK_ROWS, append_table_columns, append_table_rows
+
+    columns = {
+        "time_s": [0.0, 0.25, 0.5],
+        "f_drive_hz": [40_000.5, 40_000.25, 39_999.75],
+        "contact": [False, True, False],
+        "count": [1, 2, 3],
+        "note": ["a", "bé", "c"],
+    }
+    units = {"time_s": "s", "f_drive_hz": "Hz"}
+    rows = [dict(zip(columns, r, strict=True)) for r in zip(*columns.values(), strict=True)]
+    path = tmp_path / "table.h5"
+    with h5py.File(path, "w") as f:
+        got_cols, got_rows, ref = (f.create_group(n) for n in ("cols", "rows", "ref"))
+        assert append_table_columns(got_cols, "sim_truth/die-1/results", columns, units) == 3
+        assert append_table_rows(got_rows, "sim_truth/die-1/results", rows[:1], units) == 1
+        assert append_table_rows(got_rows, "sim_truth/die-1/results", rows[1:], units) == 3
+        _reference_table(ref, "sim_truth/die-1/results", columns, units)
+    with h5py.File(path, "r") as f:
+        for got in ("cols", "rows"):
+            assert _compare(f[got], f["ref"]) == 3 + len(columns)  # 3 groups
+            for col in columns:
+                g, r = f[got]["sim_truth/die-1/results"][col], f["ref/sim_truth/die-1/results"][col]
+                assert g.chunks == r.chunks == (TABLE_CHUNK_ROWS,)
+                assert g.maxshape == r.maxshape == (None,)
