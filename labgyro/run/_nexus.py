@@ -287,17 +287,38 @@ def read_results(group: h5py.Group) -> dict[str, Result]:
     ``tcf_err_ppm_per_c`` for ``tcf_ppm_per_c``); a non-finite error is ``None``. The same
     pairing as the catalog (:func:`~labgyro.run.summarize_run`) and the exports, so that a
     result has one shape wherever it is read."""
-    values: dict[str, Result] = {}
-    errors: dict[str, float] = {}
+    return results_of_records(result_records(group))
+
+
+ResultRecord = tuple[Any, str | None, str | None]
+"""One dataset of ``/entry/results``: its value, its ``units`` and ``error_of`` attributes."""
+
+
+def result_records(group: h5py.Group) -> dict[str, ResultRecord]:
+    """Each dataset of a results group, in the file's order: name -> (value as
+    :func:`read_value` gives it, ``units`` or None, ``error_of`` or None)."""
+    records: dict[str, ResultRecord] = {}
     for name, ds in group.items():
         if not isinstance(ds, h5py.Dataset):
             continue
         if "error_of" in ds.attrs:
-            errors[_attr_str(ds, "error_of")] = float(ds[()])
+            records[name] = (float(ds[()]), None, _attr_str(ds, "error_of"))
             continue
-        value = read_value(ds)
         units = _attr_str(ds, "units") if "units" in ds.attrs else None
-        values[name] = Result(value=value, units=units)
+        records[name] = (read_value(ds), units, None)
+    return records
+
+
+def results_of_records(records: Mapping[str, ResultRecord]) -> dict[str, Result]:
+    """The results of a results group's datasets (:func:`result_records`, in the file's
+    order), each with its error, as :func:`read_results` pairs them."""
+    values: dict[str, Result] = {}
+    errors: dict[str, float] = {}
+    for name, (value, units, error_of) in records.items():
+        if error_of is not None:
+            errors[error_of] = float(value)
+        else:
+            values[name] = Result(value=value, units=units)
     out: dict[str, Result] = {}
     for name, r in values.items():
         err = errors.get(name)

@@ -76,7 +76,13 @@ from labgyro.run._append import (
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
-from labgyro.run._nexus import Result, iso_time, read_results
+from labgyro.run._nexus import (
+    Result,
+    ResultRecord,
+    iso_time,
+    result_records,
+    results_of_records,
+)
 from labgyro.run._suspend import Suspender, Suspension, SuspensionWatch, _Record
 from labgyro.run._writer import (
     Field,
@@ -108,6 +114,24 @@ __all__ = [
 ]
 
 _log = logging.getLogger(__name__)
+
+
+def _written_records(
+    records: Mapping[str, ResultRecord],
+    checked: Mapping[str, tuple[Any, str | None, float | None]],
+) -> dict[str, ResultRecord]:
+    """The datasets of ``/entry/results`` (:func:`result_records`, in the file's name
+    order) after :func:`write_results` wrote ``checked`` over ``records``: what reading the
+    group back would give, without reading it (a spectrum's 58 results cost ~9 ms to read)."""
+    out = dict(records)
+    for name, (value, units, error) in checked.items():
+        err_name = f"{name}_error"
+        if err_name in out and out[err_name][2] is not None:
+            del out[err_name]
+        out[name] = (value, units, None)  # write_value stores a checked value as it reads
+        if error is not None:
+            out[err_name] = (float(error), units, name)
+    return {n: out[n] for n in sorted(out, key=lambda n: n.encode("utf-8"))}
 
 
 def interrupt_behind(exc: BaseException | None) -> KeyboardInterrupt | None:
@@ -472,6 +496,8 @@ class Run:
         self._subscribers = Subscribers()
         self._opened = False  # the "open" event was delivered
         self._results: dict[str, Result] = {}  # /entry/results as read back after each write
+        # the datasets of /entry/results as written (result_records), None: not known
+        self._result_records: dict[str, ResultRecord] | None = None
 
     def __repr__(self) -> str:
         return f"Run({str(self._path)!r}, procedure={self._procedure!r}, status={self._status!r})"
@@ -1195,8 +1221,15 @@ class Run:
         """
         with self._atomic():
             entry = self._require_running("write results")
-            write_results(entry, check_results(results))
-            self._results = read_results(entry["results"])
+            checked = check_results(results)
+            records = self._result_records
+            if records is None and "results" in entry:  # a resumed run's, read once
+                records = result_records(entry["results"])
+            self._result_records = None  # until the write is whole
+            write_results(entry, checked)
+            records = _written_records(records or {}, checked)
+            self._results = results_of_records(records)
+            self._result_records = records
             self.flush(force=True)
         self._notify(RunEvent("results", self, data=dict(results)))
 

@@ -615,3 +615,34 @@ def test_results_json_names_errors_and_nests_groups() -> None:
     nested = results_json(res, groups=("drive", "sense"))
     assert nested["drive"] == {"f0_hz": 3.0, "f0_err_hz": 0.3} and "sense" not in nested
     assert "drive_f0_hz" not in nested
+
+
+def test_run_results_kept_equal_the_results_read_back(tmp_path: Path) -> None:
+    """``Run.results`` is built from what ``write_results`` wrote, not read back (issue 19):
+    after every write it equals ``read_results`` of the file, in the file's order and with
+    the same value types — replaced results, dropped and own-result errors, NaN, a big int,
+    names that sort differently as bytes and as text, and results already in the file."""
+    from labgyro.run._nexus import read_results
+    from labgyro.run._writer import check_results, write_results
+
+    def same(got: dict[str, Result], want: dict[str, Result]) -> None:
+        assert list(got) == list(want)
+        for name, r in want.items():
+            g = got[name]
+            assert repr(g) == repr(r) and type(g.value) is type(r.value), name
+
+    writes: list[dict[str, Result]] = [
+        {"f0_hz": Result(40000.5, "Hz", 0.02), "n": Result(3, None), "Zeta": Result(True, None)},
+        {"f0_hz": Result(40001.0, "Hz")},  # replaced, its error dataset dropped
+        {"tcf_ppm_per_c": Result(-1.6, "ppm/degC"), "tcf_err_ppm_per_c": Result(0.1, "ppm/degC")},
+        {"gain": Result(float("nan"), None, float("nan")), "big": Result(2**70, None)},
+        {"é_note": Result("bé", None), "q": Result(12000.0, "", 30.0), "n": Result("three", None)},
+        {"q_error": Result(1.0, None)},  # a result of its own where an error was
+    ]
+    with make_run(tmp_path / "r.h5") as run:
+        write_results(run.entry, check_results({"old_hz": Result(1.0, "Hz", 0.5)}))  # resumed
+        for results in writes:
+            run.write_results(results)
+            same(run.results, read_results(run.entry["results"]))
+    assert "old_hz" in run.results
+    same(run.results, read_run(tmp_path / "r.h5").results)
