@@ -1040,7 +1040,8 @@ def append_table_columns(
     stored: dict[str, np.ndarray] = {}
     for col, ds in datasets.items():
         arr, dtype = given[col]
-        text = h5py.check_string_dtype(ds.dtype) is not None
-        _cast_cell(path, col, ds.dtype, text, arr[0], dtype)  # the column's kind, once
-        stored[col] = arr if text else arr.astype(ds.dtype, copy=False)
+        ds_dtype = ds.dtype  # h5py builds it from the HDF5 type at each read
+        text = h5py.check_string_dtype(ds_dtype) is not None
+        _cast_cell(path, col, ds_dtype, text, arr[0], dtype)  # the column's kind, once
+        stored[col] = arr if text else arr.astype(ds_dtype, copy=False)
     return _extend_table(datasets, stored, m)
