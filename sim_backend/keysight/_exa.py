@@ -49,7 +49,7 @@ import math
 import re
 import socket
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -161,12 +161,29 @@ class HF2InputSpectrum:
         self.hf2 = hf2
         self.input = int(input)
         self.advance = advance
+        self._lines_memo: tuple[tuple[Any, ...], list[SpectralLine]] | None = None
 
     def steady_states(self) -> list[SteadyState]:
         """Steady state of every die wired to the input, under its present drive."""
-        hf2 = self.hf2
         if self.advance:
-            hf2.advance()
+            self.hf2.advance()
+        return self._steady_states()
+
+    def _inputs_key(self) -> tuple[Any, ...]:
+        """Everything :meth:`lines` is a function of: the gain, the oscillators, and each
+        wired die's model (the object: a die makes a new one when its parameters change,
+        and it is held here, so compared by identity), drives, rate and contact."""
+        hf2 = self.hf2
+        key: list[Any] = [hf2.transimpedance_v_per_a(self.input), len(hf2.oscs)]
+        for att in hf2.attachments:
+            if att.input == self.input:
+                drives = tuple(sorted(hf2.die_drives(att).items()))
+                die = att.die
+                key.append((att, die.model, drives, die.rate_dps, die.contact))
+        return tuple(key)
+
+    def _steady_states(self) -> list[SteadyState]:
+        hf2 = self.hf2
         out: list[SteadyState] = []
         for att in hf2.attachments:
             if att.input != self.input:
@@ -183,14 +200,26 @@ class HF2InputSpectrum:
         return out
 
     def lines(self) -> list[SpectralLine]:
-        """Lines of ``G · i(t)`` at the input, equal frequencies summed (coherently)."""
+        """Lines of ``G · i(t)`` at the input, equal frequencies summed (coherently).
+
+        Computed again only when what they are a function of changed (:meth:`_inputs_key`):
+        a spectrum's six sweeps at one working point solve its steady state once."""
+        if self.advance:
+            self.hf2.advance()
+        key = self._inputs_key()
+        memo = self._lines_memo
+        if memo is None or memo[0] != key:
+            memo = self._lines_memo = (key, self._lines())
+        return list(memo[1])
+
+    def _lines(self) -> list[SpectralLine]:
         gain = self.hf2.transimpedance_v_per_a(self.input)
         freqs: list[float] = []
         coefs: list[complex] = []
         if gain == 0.0:
             return []
         n_osc = len(self.hf2.oscs)
-        for ss in self.steady_states():
+        for ss in self._steady_states():
             model = ss.model
             lines = model.current_lines(ss.drives, n_osc)
             if not lines:

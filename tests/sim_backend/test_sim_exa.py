@@ -308,3 +308,46 @@ def test_driver_reads_the_bench_through_pyvisa() -> None:
     finally:
         sa.close()
         bench.close()
+
+
+def test_lines_are_solved_again_only_when_their_inputs_change() -> None:
+    """The source's lines are kept while nothing they depend on changed (a spectrum's six
+    sweeps at one working point) and are the freshly solved lines after every change: the
+    drive's amplitude and frequency, the TA gain, the rate, the temperature, the contact."""
+    bench = SimBench((DEVICE,), seed=0, spectrum=True)
+    try:
+        assert bench.exa is not None
+        hf2, src, die = bench.hf2, bench.exa.source, bench.dies[DEVICE]
+        f0 = bench.truth(DEVICE)["f0_hz"]
+        for node, value in (("oscs/0/freq", f0 / 2), ("sigouts/0/range", 0.1),
+                            ("sigouts/0/on", 1), ("sigouts/0/enables/6", 1),
+                            ("sigouts/0/amplitudes/6", 0.1)):  # fmt: skip
+            hf2.set(node, value)
+        solved = 0
+        solve = src._lines
+
+        def counting() -> list[SpectralLine]:
+            nonlocal solved
+            solved += 1
+            return solve()
+
+        src._lines = counting  # type: ignore[method-assign]
+        first = src.lines()
+        assert src.lines() == first and src.lines() == first and solved == 1
+        changes = (
+            lambda: hf2.set("sigouts/0/amplitudes/6", 0.05),
+            lambda: hf2.set("oscs/0/freq", f0 / 2 + 3.0),
+            lambda: hf2.set("zctrls/0/tamp/0/currentgain", 1e5),
+            lambda: setattr(die, "rate_dps", 300.0),
+            lambda: die.set_temperature(60.0),
+            lambda: die.stick("test"),
+        )
+        seen = [first]
+        for n, change in enumerate(changes, start=2):
+            change()
+            got = src.lines()
+            assert solved == n and got == solve() and got not in seen, n
+            assert src.lines() == got and solved == n
+            seen.append(got)
+    finally:
+        bench.close()
