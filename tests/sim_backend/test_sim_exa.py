@@ -318,6 +318,7 @@ def test_lines_are_solved_again_only_when_their_inputs_change() -> None:
     try:
         assert bench.exa is not None
         hf2, src, die = bench.hf2, bench.exa.source, bench.dies[DEVICE]
+        assert isinstance(src, HF2InputSpectrum)
         f0 = bench.truth(DEVICE)["f0_hz"]
         for node, value in (("oscs/0/freq", f0 / 2), ("sigouts/0/range", 0.1),
                             ("sigouts/0/on", 1), ("sigouts/0/enables/6", 1),
@@ -331,7 +332,7 @@ def test_lines_are_solved_again_only_when_their_inputs_change() -> None:
             solved += 1
             return solve()
 
-        src._lines = counting  # type: ignore[method-assign]
+        src._lines = counting  # type: ignore[method-assign]  # counts the solves
         first = src.lines()
         assert src.lines() == first and src.lines() == first and solved == 1
         changes = (
