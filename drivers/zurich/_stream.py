@@ -81,6 +81,10 @@ class DemodSubscription:
         self.demods = list(demods)
         self.what = f"demods/{','.join(str(d) for d in self.demods)}/sample stream"
         self._nodes: list[Any] = []
+        #: each node's path as the poll's result keys it (``str(node)``): a toolkit node's
+        #: ``str`` resolves its node info (a search of the node tree) at every call, twice
+        #: per demodulator and poll in ``n in data`` / ``data[n]``
+        self._keys: list[str] = []
         self._subscribed: list[Any] = []
         self._inputs: list[int] | None = None  # read on the first overload check
 
@@ -95,6 +99,7 @@ class DemodSubscription:
             return self
         hf2 = self.hf2
         self._nodes = [hf2.device.demods[d].sample for d in self.demods]
+        self._keys = [str(n) for n in self._nodes]
         try:
             with hf2._errors(self.what):
                 for n in self._nodes:
@@ -125,9 +130,10 @@ class DemodSubscription:
                 t_end = hf2.clock.now() + duration_s
                 while hf2.clock.now() < t_end - 1e-12:
                     data = hf2.session.poll(min(step, t_end - hf2.clock.now()))
-                    for d, n in zip(self.demods, self._nodes, strict=True):
-                        if n in data:
-                            chunks[d].append(data[n])
+                    for d, key in zip(self.demods, self._keys, strict=True):
+                        sample = data.get(key)
+                        if sample is not None:
+                            chunks[d].append(sample)
             if hf2.check_overload:
                 if self._inputs is None:
                     self._inputs = hf2._demod_inputs(self.demods)
