@@ -33,6 +33,7 @@ __all__ = [
     "Param",
     "ProcedureSpec",
     "config_params",
+    "declare_procedure",
     "get_procedure",
     "param",
     "register_procedure",
@@ -251,39 +252,86 @@ class ProcedureSpec:
         return self.config(**{key: device if key == "device" else (device,)}, **settings)
 
 
+#: The resolved specs, by name.
 _REGISTRY: dict[str, ProcedureSpec] = {}
+#: Declared but not yet built specs: a function that imports the procedure's module and
+#: builds its spec (:func:`declare_procedure`).
+_PENDING: dict[str, Callable[[], ProcedureSpec]] = {}
+#: Every known name, in declaration (or registration) order.
+_ORDER: dict[str, None] = {}
+
+
+def _declare_builtin() -> None:
+    """Declare the built-in procedures (``procedures._specs``; imports no protocol)."""
+    import procedures._specs  # noqa: F401  (declares on import, once)
+
+
+def declare_procedure(name: str, build: Callable[[], ProcedureSpec]) -> None:
+    """Declare procedure ``name``, whose spec ``build()`` makes on first use.
+
+    ``build`` imports the procedure's protocol module, so that :func:`get_procedure` of one
+    procedure (a report of its run file) imports that module only; :func:`registered_procedures`
+    builds them all.
+    """
+    if name not in _REGISTRY:
+        _PENDING[name] = build
+    _ORDER.setdefault(name)
+
+
+def _resolve_pending(name: str) -> None:
+    """Build and register the declared spec ``name``, if it is pending."""
+    build = _PENDING.pop(name, None)
+    if build is None:
+        return
+    spec = build()
+    if spec.name != name:
+        raise ValueError(f"procedure declared as {name!r} built a spec named {spec.name!r}")
+    register_procedure(spec)
 
 
 def register_procedure(spec: ProcedureSpec) -> ProcedureSpec:
     """Register ``spec`` under ``spec.name`` (once: a second, different one raises)."""
+    _declare_builtin()
+    _resolve_pending(spec.name)
     known = _REGISTRY.get(spec.name)
     if known is not None and known != spec:
         raise ValueError(f"procedure {spec.name!r} is already registered")
     if not dataclasses.is_dataclass(spec.config):
         raise TypeError(f"{spec.name}: config {spec.config!r} is not a dataclass")
     _REGISTRY[spec.name] = spec
+    _ORDER.setdefault(spec.name)
     return spec
 
 
 def get_procedure(name: str) -> ProcedureSpec:
-    """The registered procedure ``name``.
+    """The registered procedure ``name`` (importing its protocol module on first use).
 
     Raises
     ------
     KeyError
         No procedure of that name (the message lists the known ones).
     """
+    _declare_builtin()
+    _resolve_pending(name)
     try:
         return _REGISTRY[name]
     except KeyError:
-        raise KeyError(f"no procedure {name!r}; known: {', '.join(_REGISTRY)}") from None
+        raise KeyError(f"no procedure {name!r}; known: {', '.join(_ORDER)}") from None
 
 
 def unregister_procedure(name: str) -> None:
     """Forget a registered procedure (tests that register a toy one)."""
-    del _REGISTRY[name]
+    _declare_builtin()
+    if name not in _ORDER:
+        raise KeyError(name)
+    _PENDING.pop(name, None)
+    _REGISTRY.pop(name, None)
+    del _ORDER[name]
 
 
 def registered_procedures() -> tuple[ProcedureSpec, ...]:
-    """Every registered procedure, in registration order."""
-    return tuple(_REGISTRY.values())
+    """Every registered procedure, in registration order (builds every declared one)."""
+    _declare_builtin()
+    for name in list(_ORDER):
+        _resolve_pending(name)
+    return tuple(_REGISTRY[name] for name in _ORDER)

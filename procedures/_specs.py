@@ -16,22 +16,7 @@ from labgyro.analysis import analyze_rate_table, rate_table_warnings
 from labgyro.catalog import CatalogError
 from labgyro.catalog import device as catalog_device
 from labgyro.run import RunFile, results_json
-from procedures._match_modes import MatchModesConfig, run_match_modes
-from procedures._rate_table import RateTableConfig, run_rate_table
-from procedures._registry import ProcedureSpec, register_procedure
-from procedures._ringdown import RingdownConfig, analyze_ringdown, run_ringdown
-from procedures._softening import SofteningConfig, analyze_softening, run_softening
-from procedures._spectrum import SpectrumConfig, analyze_spectrum, run_spectrum
-from procedures._sweep import SweepConfig, analyze_sweep, run_sweep
-from procedures._thermal import (
-    ThermalConfig,
-    analyze_thermal_run,
-    run_thermal,
-    thermal_warnings,
-)
-from procedures._three_omega import ThreeOmegaConfig, analyze_three_omega, run_three_omega
-from procedures._track import TrackConfig, run_track
-from procedures._zero_rate import ZeroRateConfig, run_zero_rate
+from procedures._registry import ProcedureSpec, declare_procedure
 
 __all__ = ["analyze_rate_table_run"]
 
@@ -90,14 +75,20 @@ def _softening_results(outcome: Any, device: str) -> dict[str, Any]:
 def _thermal_results(outcome: Any, device: str) -> dict[str, Any]:
     """One die's thermal results, with that die's warnings (``thermal_warnings``)."""
     res = dict(outcome.devices.get(device, {}))
+    from procedures._thermal import thermal_warnings
+
     res["warnings"] = thermal_warnings({device: res})
     return res
 
 
 _HF2 = frozenset({"hf2"})
 
-register_procedure(
-    ProcedureSpec(
+
+def _sweep() -> ProcedureSpec:
+    """The spec of ``sweep`` (imports its protocol module)."""
+    from procedures._sweep import SweepConfig, analyze_sweep, run_sweep
+
+    return ProcedureSpec(
         "sweep",
         SweepConfig,
         run_sweep,
@@ -107,9 +98,16 @@ register_procedure(
         help="resonance sweep: f0, Q, Cp",
         result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("sweep", _sweep)
+
+
+def _three_omega() -> ProcedureSpec:
+    """The spec of ``three-omega`` (imports its protocol module)."""
+    from procedures._three_omega import ThreeOmegaConfig, analyze_three_omega, run_three_omega
+
+    return ProcedureSpec(
         "three-omega",
         ThreeOmegaConfig,
         run_three_omega,
@@ -119,9 +117,16 @@ register_procedure(
         help="single-port 3ω: f0, Q, Cp of drive and sense",
         result_groups=("drive", "sense"),
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("three-omega", _three_omega)
+
+
+def _softening() -> ProcedureSpec:
+    """The spec of ``softening`` (imports its protocol module)."""
+    from procedures._softening import SofteningConfig, analyze_softening, run_softening
+
+    return ProcedureSpec(
         "softening",
         SofteningConfig,
         run_softening,
@@ -131,9 +136,16 @@ register_procedure(
         help="resonance vs DC bias, pull-in estimate",
         results_of=_softening_results,
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("softening", _softening)
+
+
+def _ringdown() -> ProcedureSpec:
+    """The spec of ``ringdown`` (imports its protocol module)."""
+    from procedures._ringdown import RingdownConfig, analyze_ringdown, run_ringdown
+
+    return ProcedureSpec(
         "ringdown",
         RingdownConfig,
         run_ringdown,
@@ -143,9 +155,16 @@ register_procedure(
         help="free-decay Q and f0",
         result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("ringdown", _ringdown)
+
+
+def _track() -> ProcedureSpec:
+    """The spec of ``track`` (imports its protocol module)."""
+    from procedures._track import TrackConfig, run_track
+
+    return ProcedureSpec(
         "track",
         TrackConfig,
         run_track,
@@ -162,9 +181,16 @@ register_procedure(
         help="lock the PLL on the drive mode and record its frequency",
         result_groups=("model",),  # the fitted models, for drawing (model_<group>_*)
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("track", _track)
+
+
+def _rate_table() -> ProcedureSpec:
+    """The spec of ``rate-table`` (imports its protocol module)."""
+    from procedures._rate_table import RateTableConfig, run_rate_table
+
+    return ProcedureSpec(
         "rate-table",
         RateTableConfig,
         run_rate_table,
@@ -186,9 +212,16 @@ register_procedure(
             "hysteresis and (with --dual) the split model."
         ),
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("rate-table", _rate_table)
+
+
+def _thermal() -> ProcedureSpec:
+    """The spec of ``thermal`` (imports its protocol module)."""
+    from procedures._thermal import ThermalConfig, analyze_thermal_run, run_thermal
+
+    return ProcedureSpec(
         "thermal",
         ThermalConfig,
         run_thermal,
@@ -204,9 +237,16 @@ register_procedure(
         ),
         results_of=_thermal_results,
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("thermal", _thermal)
+
+
+def _spectrum() -> ProcedureSpec:
+    """The spec of ``spectrum`` (imports its protocol module)."""
+    from procedures._spectrum import SpectrumConfig, analyze_spectrum, run_spectrum
+
+    return ProcedureSpec(
         "spectrum",
         SpectrumConfig,
         run_spectrum,
@@ -220,9 +260,16 @@ register_procedure(
             "on the N9010A (overview trace plus one zoom per line, marker to peak)."
         ),
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("spectrum", _spectrum)
+
+
+def _zero_rate() -> ProcedureSpec:
+    """The spec of ``zero-rate`` (imports its protocol module)."""
+    from procedures._zero_rate import ZeroRateConfig, run_zero_rate
+
+    return ProcedureSpec(
         "zero-rate",
         ZeroRateConfig,
         run_zero_rate,
@@ -237,9 +284,16 @@ register_procedure(
         },
         help="PLL-track at rest for a long time, stream to HDF5, Allan analysis",
     )
-)
-register_procedure(
-    ProcedureSpec(
+
+
+declare_procedure("zero-rate", _zero_rate)
+
+
+def _match_modes() -> ProcedureSpec:
+    """The spec of ``match-modes`` (imports its protocol module)."""
+    from procedures._match_modes import MatchModesConfig, run_match_modes
+
+    return ProcedureSpec(
         "match-modes",
         MatchModesConfig,
         run_match_modes,
@@ -260,4 +314,6 @@ register_procedure(
             "and the tuning voltage, within the electrode's voltage limit."
         ),
     )
-)
+
+
+declare_procedure("match-modes", _match_modes)

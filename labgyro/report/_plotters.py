@@ -44,7 +44,6 @@ from labgyro.report._plots import (
     thin_log_minor_ticks,
 )
 from labgyro.report._view import FloatArray, RunView
-from procedures import softened_frequency_hz
 
 __all__ = [
     "locating_sweep_plots",
@@ -342,6 +341,8 @@ def softening_plot(view: RunView) -> list[PlotSpec]:
     a1.errorbar(v, f, yerr=err, fmt="o", ms=4, capsize=2, color="C0", label="resonance per step")
     pull = view.result("pull_in_estimate_v")
     f0u = view.result("f0_unbiased_hz")
+    from procedures import softened_frequency_hz  # the softening protocol's law, on use
+
     law = softened_frequency_hz
     if pull is not None and f0u is not None and pull > 0:
         vac_list = view.run.settings.get("vac_list_pk_v")
