@@ -3,7 +3,11 @@
 Each entry names the procedure as the CLI and the run file do, its config (whose fields carry
 the command-line metadata and the only copy of the defaults), its run and re-analysis
 functions, the station instruments it needs and its main result keys with their units.
-Adding a procedure: its protocol module, one entry here (see docs/architecture.md).
+Each entry is a function that imports its protocol module and builds the spec, declared with
+:func:`~procedures.declare_procedure`: the spec is built on first use, so importing this
+module imports no protocol and ``get_procedure(name)`` imports that procedure's only (a
+report of one run file). Adding a procedure: its protocol module, one entry here (see
+docs/architecture.md).
 """
 
 from __future__ import annotations
