@@ -16,7 +16,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable, Sequence
 from types import TracebackType
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -129,7 +129,11 @@ class DemodSubscription:
             with hf2._errors(self.what):
                 t_end = hf2.clock.now() + duration_s
                 while hf2.clock.now() < t_end - 1e-12:
-                    data = hf2.session.poll(min(step, t_end - hf2.clock.now()))
+                    # a NodeDict: the server's flat result, keyed by the nodes' path strings
+                    # (toolkit annotates it as keyed by Node, which it looks up by str())
+                    data = cast(
+                        "dict[str, Any]", hf2.session.poll(min(step, t_end - hf2.clock.now()))
+                    )
                     for d, key in zip(self.demods, self._keys, strict=True):
                         sample = data.get(key)
                         if sample is not None:
