@@ -188,6 +188,9 @@ def test_summary_of_a_glob_reads_the_files_on_dask(
     rc, local = _json(capsys, "summary", str(batch))
     assert rc == 0 and local["counts"] == {"files": 3, "runs": 2, "skipped": 1}
     html = tmp_path / "batch.html"
+    import dask as dask_module
+
+    scheduler_before = dask_module.config.get("scheduler", None)
     rc, dask = _json(capsys, "summary", str(batch / "*.h5"), "--workers", "2", "--out", str(html))
     assert rc == 0, dask
     assert dask["counts"] == local["counts"]
@@ -197,11 +200,15 @@ def test_summary_of_a_glob_reads_the_files_on_dask(
     (skipped,) = dask["skipped"]
     assert skipped.startswith(str(batch / "junk.h5")) and "not" in skipped
     assert "a.h5" in html.read_text() and "b.h5" in html.read_text()
-    # the batch's client was not left as the process's default scheduler: dask still
-    # computes here once it is closed (xarray's netCDF export failed after it: "Requested
-    # dask.distributed scheduler but no Client active")
+    # the batch's client was not left as the process's default scheduler (xarray's netCDF
+    # export failed after it: "Requested dask.distributed scheduler but no Client active"):
+    # the process's scheduler setting is what it was, and where that was dask's own, dask
+    # still computes here. (Compared with its value before: a test that ran earlier in the
+    # same xdist worker can leave the setting behind, which is not this batch's doing.)
     import dask.array as da
 
-    assert float(da.ones(4, chunks=2).sum().compute()) == 4.0
+    assert dask_module.config.get("scheduler", None) == scheduler_before
+    if scheduler_before is None:
+        assert float(da.ones(4, chunks=2).sum().compute()) == 4.0
     assert main(["summary", str(tmp_path / "nothing-*.h5"), "--workers", "2"]) == 3
     assert main(["summary", str(batch), "--workers", "0"]) == 3
