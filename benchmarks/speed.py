@@ -249,11 +249,15 @@ def _timed(
 #: command imports before it runs anything, then every compiled kernel called once with
 #: tiny arguments (:func:`sim_backend.warm_kernels`: numba's target and the kernels' cached
 #: machine code loaded). ``start_cpu`` is the CPU so far (interpreter and imports),
-#: ``numba_cpu`` the warm-up's.
+#: ``numba_cpu`` the warm-up's. The registry is lazy (a protocol's module is imported at its
+#: spec's first use): ``registered_procedures()`` imports every protocol module here, with
+#: the rest of the start-up, so that a timed command does not pay its module's import
+#: (~0.09 s for all ten), as a campaign or a script calling the procedures pays it once.
 _START_UP_CODE = """
 import json, time
 import h5py, scipy.optimize, zhinst.toolkit
 import labgyro.cli, labgyro.run, labgyro.station, procedures, sim_backend
+procedures.registered_procedures()
 start_cpu = time.process_time()
 numba_cpu = sum(sim_backend.warm_kernels().values())
 """
