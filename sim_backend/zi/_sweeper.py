@@ -107,6 +107,8 @@ class SimSweeperModule:
         self._id = f"sweeper{id(self)}"
         #: the point under way: (grid value, settle, tc, order, n_avg, t_start, t_end)
         self._pending: tuple[float, float, float, int, int, float, float] | None = None
+        #: a fault of the points met in another call's advance, raised at the next own call
+        self._error: Exception | None = None
 
     # ---------------------------------------------------------------- node API
     def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
@@ -237,17 +239,35 @@ class SimSweeperModule:
             d = int(self._server.relative(p).split("/")[1])
             hf2.demods[d].listeners[self._id] = SampleBuffer(fields=SWEEP_FIELDS)
         self._running = True
-        if self._step not in hf2.advance_hooks:
-            hf2.advance_hooks.append(self._step)
+        self._error = None
+        if self._hook not in hf2.advance_hooks:
+            hf2.advance_hooks.append(self._hook)
 
     def _new_loop(self) -> None:
         self._current = {p: [] for p in self._subs}
 
     def _update(self) -> None:
-        """Process every sweep point whose end lies at or before ``clock.now()``."""
+        """Process every sweep point whose end lies at or before ``clock.now()``; a fault
+        the points met (also while another call moved the instrument on) is raised here,
+        in the sweeper's own call."""
         if self._running:
             hf2 = self._server.hf2
             hf2.run_advance_hooks(hf2.clock.now())
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
+
+    def _hook(self, t1: float) -> None:
+        """The advance hook: :meth:`_step`, its fault kept for the sweeper's own next call.
+        A hook runs inside whichever client call advances the HF2 — a node write of a
+        run's safe state among them — and the real sweeper's fault never fails another
+        client's call: it is the sweeper module's to report (a safe state's ``sigouts/0/on``
+        = 0 once failed with "sweeper: no samples" when a SIGTERM stopped a run mid-sweep)."""
+        try:
+            self._step(t1)
+        except Exception as exc:  # any fault of the points: the sweeper's to report
+            if self._error is None:
+                self._error = exc
 
     def _step(self, t1: float) -> None:
         """The HF2's advance hook (:meth:`SimHF2LI.run_advance_hooks`): every point whose
@@ -390,8 +410,8 @@ class SimSweeperModule:
         self._running = False
         self._pending = None
         hooks = self._server.hf2.advance_hooks
-        if self._step in hooks:
-            hooks.remove(self._step)
+        if self._hook in hooks:
+            hooks.remove(self._hook)
         for p in self._subs:
             d = int(self._server.relative(p).split("/")[1])
             self._server.hf2.demods[d].listeners.pop(self._id, None)

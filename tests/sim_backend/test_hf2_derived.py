@@ -252,3 +252,36 @@ def test_the_sweepers_averaged_samples_are_the_timestamp_mask(rig: Rig) -> None:
     np.testing.assert_allclose(rec["frequency"], rec["grid"], rtol=1e-12)  # oscs/0/freq, h 1
     np.testing.assert_allclose(rec["phase"], np.arctan2(rec["y"], rec["x"]), rtol=1e-14)
     assert np.all(rec["r"] >= np.hypot(rec["x"], rec["y"]) * (1 - 1e-12))  # the mean of |z|
+
+
+def test_a_sweep_points_fault_does_not_fail_another_clients_write(
+    rig: Rig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A fault the sweeper's points meet while another call moves the HF2 on (its advance
+    hook) is the sweeper's to report, at its own next call; the other call — here a run's
+    safe state switching the output off — goes through. (A SIGTERM mid-sweep once left
+    ``sigouts/0/on`` unconfirmed: "sweeper: no samples" raised inside that write.)"""
+    rig.demod(0, tc_s=0.002, order=4, rate_hz=1800.0)
+    rig.drive(0, vdc_die_v=2.0, vac_die_pk_v=0.05)
+    f0 = rig.params().drive.f0_hz
+    sample = rig.path("demods/0/sample")
+    sw = rig.conn.sweep()
+    for k, v in (
+        ("device", rig.bench.hf2_serial),
+        ("gridnode", "oscs/0/freq"),
+        ("start", f0 * 0.999),
+        ("stop", f0 * 1.001),
+        ("samplecount", 12),
+    ):
+        sw.set(k, v)
+    sw.subscribe(sample)
+    sw.execute()
+    # the points from here on get no samples (the sweeper's sample buffer gives none)
+    (buffer,) = rig.bench.hf2.demods[0].listeners.values()
+    monkeypatch.setattr(buffer, "take", lambda: None)
+    rig.bench.clock.sleep(5.0)
+    rig.set("sigouts/0/on", 0)  # advances the HF2 through the points: must not raise
+    assert rig.get("sigouts/0/on") == 0.0
+    with pytest.raises(RuntimeError, match="no samples"):
+        while not sw.finished():
+            rig.bench.clock.sleep(0.5)
