@@ -12,10 +12,15 @@ import numpy as np
 from labgyro.catalog import device, die_noise_calibration
 from labgyro.core import Clock, SimClock, WallClock
 from sim_backend._fnoise import FrequencyNoise, FrequencyNoiseSpec
-from sim_backend._gyro import ElectrodeDrive, GyroModel, dominant_amplitudes
+from sim_backend._gyro import (
+    ElectrodeDrive,
+    GyroModel,
+    dominant_amplitudes,
+    linear_orbit_frequencies_hz,
+)
 from sim_backend._gyro_params import GyroParams
 from sim_backend._gyrodie import GyroDie
-from sim_backend._truth import DieTruth, conservative_frequencies_hz, linear_orbit_frequencies_hz
+from sim_backend._truth import DieTruth, conservative_frequencies_hz
 from sim_backend.aerotech import SimSoloist
 from sim_backend.ika import HotPlateThermal, SimHotPlate
 from sim_backend.keysight import HF2InputSpectrum, SimEXA

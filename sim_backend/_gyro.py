@@ -47,6 +47,7 @@ __all__ = [
     "SteadyState",
     "Tone",
     "dominant_amplitudes",
+    "linear_orbit_frequencies_hz",
 ]
 
 AXES = ("z", "x")
@@ -436,25 +437,7 @@ class GyroModel:
         drives = drives or {}
         u, _ = self.static_state(drives)
         K, _C, G = self.matrices(drives, u, rate_dps, amplitude_springs=amplitude_springs)
-        a = np.zeros((4, 4))
-        a[:2, 2:] = np.eye(2)
-        a[2:, :2] = -K / self.m
-        a[2:, 2:] = -G / self.m
-        ev, vec = np.linalg.eig(a)
-        plus, minus = math.nan, math.nan
-        for i in range(4):
-            if ev[i].imag <= 0:
-                continue
-            f = float(abs(ev[i].imag) / (2 * math.pi))
-            z, x = vec[0, i], vec[1, i]
-            lead = float(np.angle(x / z)) if abs(z) > 1e-300 else math.pi / 2
-            if 0.0 < lead < math.pi and math.isnan(plus):
-                plus = f
-            elif math.isnan(minus):
-                minus = f
-            else:
-                plus = f
-        return plus, minus
+        return linear_orbit_frequencies_hz(K, G, self.m)
 
     # ---------------------------------------------------------------- forcing
     def tones(self) -> list[Tone]:
@@ -935,3 +918,32 @@ class SteadyState:
             if d is not None and math.isclose(t.harmonic * d.freq_hz, freq_hz, rel_tol=1e-9):
                 tot += complex(self.x[ti, ai])
         return tot
+
+
+def linear_orbit_frequencies_hz(
+    K: np.ndarray, G: np.ndarray, mass_kg: float
+) -> tuple[float, float]:
+    """The orbit pair ``(f_plus, f_minus)`` of stiffness ``K`` and gyroscopic ``G`` from the
+    4×4 eigenproblem, Hz (damping dropped): :meth:`GyroModel.orbit_frequencies_hz` of the
+    matrices it builds, and a truth row's at rest (given the matrices it has already made).
+    ``plus``: the eigenmode whose ``x`` leads ``z`` (phase of ``x/z`` in ``(0, π)``).
+    """
+    a = np.zeros((4, 4))
+    a[:2, 2:] = np.eye(2)
+    a[2:, :2] = -K / mass_kg
+    a[2:, 2:] = -G / mass_kg
+    ev, vec = np.linalg.eig(a)
+    plus, minus = math.nan, math.nan
+    for i in range(4):
+        if ev[i].imag <= 0:
+            continue
+        f = float(abs(ev[i].imag) / (2 * math.pi))
+        z, x = vec[0, i], vec[1, i]
+        lead = float(np.angle(x / z)) if abs(z) > 1e-300 else math.pi / 2
+        if 0.0 < lead < math.pi and math.isnan(plus):
+            plus = f
+        elif math.isnan(minus):
+            minus = f
+        else:
+            plus = f
+    return plus, minus

@@ -187,37 +187,6 @@ def conservative_frequencies_hz(
     return f_z, f_x, ((f_hi, f_lo) if in_hi else (f_lo, f_hi))
 
 
-def linear_orbit_frequencies_hz(
-    K: np.ndarray, G: np.ndarray, mass_kg: float
-) -> tuple[float, float]:
-    """The orbit pair ``(f_plus, f_minus)`` of ``K``, ``G`` from the 4×4 eigenproblem, Hz:
-    :meth:`GyroModel.orbit_frequencies_hz` given the matrices it builds (the same numbers
-    bit for bit, its static state and matrices not built twice).
-
-    What a truth row uses where :func:`conservative_frequencies_hz` leaves the orbit pair
-    to that problem (no rate: linear eigenmodes, named by its rounding).
-    """
-    a = np.zeros((4, 4))
-    a[:2, 2:] = np.eye(2)
-    a[2:, :2] = -K / mass_kg
-    a[2:, 2:] = -G / mass_kg
-    ev, vec = np.linalg.eig(a)
-    plus, minus = math.nan, math.nan
-    for i in range(4):
-        if ev[i].imag <= 0:
-            continue
-        f = float(abs(ev[i].imag) / (2 * math.pi))
-        z, x = vec[0, i], vec[1, i]
-        lead = float(np.angle(x / z)) if abs(z) > 1e-300 else math.pi / 2
-        if 0.0 < lead < math.pi and math.isnan(plus):
-            plus = f
-        elif math.isnan(minus):
-            minus = f
-        else:
-            plus = f
-    return plus, minus
-
-
 def truth_path(device_id: str, name: str = RESULTS_TABLE) -> str:
     """Path (under ``/entry``) of a die's truth table recorded with data group ``name``."""
     return f"{TRUTH_GROUP}/{device_id}/{name}"

@@ -110,8 +110,8 @@ def test_the_closed_form_frequencies_are_the_models_eigenproblems(device: str) -
     """The truth row's bent and orbit frequencies (one quadratic in ω²) against the model's
     4×4 eigenproblems, biased and not, at and off rest, with and without a motion spring."""
     from sim_backend import SimBench
-    from sim_backend._gyro import ElectrodeDrive
-    from sim_backend._truth import conservative_frequencies_hz, linear_orbit_frequencies_hz
+    from sim_backend._gyro import ElectrodeDrive, linear_orbit_frequencies_hz
+    from sim_backend._truth import conservative_frequencies_hz
 
     model = SimBench(devices=[device], seed=1).dies[device].model
     named_orbits = 0
