@@ -12,10 +12,25 @@ Commands used (SCPI, short forms; reference/instruments.md)::
     :SENS:BAND:RES <Hz>    :SENS:BAND:RES?       resolution bandwidth
     :SENS:SWE:POIN <n>     :SENS:SWE:POIN?       trace points
     :UNIT:POW DBM                                trace and marker unit
-    :INIT:CONT OFF|ON  then  :INIT:IMM;*OPC?     single sweep, wait for its end
+    :INIT:CONT OFF|ON      :INIT:IMM;*OPC?       single sweep, wait for its end
     :CALC:MARK1:MAX  :CALC:MARK1:X?  :CALC:MARK1:Y?           marker 1 to the peak
     :FORM:DATA REAL,32  :FORM:BORD SWAP  :TRAC:DATA? TRACE1   trace as an IEEE 488.2
                                                                definite-length block
+
+A measurement is seven exchanges, four of them round trips: commands that belong together
+go in one program message (IEEE 488.2 compound messages, units separated by ``;``), and a
+compound query's response units come back in one line, separated by ``;`` in order::
+
+    *CLS;:UNIT:POW DBM;:SENS:FREQ:CENT <Hz>;:SENS:FREQ:SPAN <Hz>;:SENS:BAND:RES <Hz>;
+        :SENS:SWE:POIN <n>            (one line)
+    :SENS:FREQ:CENT?;:SENS:FREQ:SPAN?;:SENS:BAND:RES?;:SENS:SWE:POIN?;:SYST:ERR?
+    :INIT:CONT OFF;:INIT:IMM;*OPC?
+    :CALC:MARK1:MAX                then   :CALC:MARK1:X?;:CALC:MARK1:Y?
+    :FORM:DATA REAL,32;:FORM:BORD SWAP    then   :TRAC:DATA? TRACE1
+
+(the read-back of the settings serves the trace's frequency axis too: nothing between the
+two changes it). The error reply is the last unit of its line, so a message holding ``;``
+(``-221,"Settings conflict;..."``) is read whole.
 
 Rules of the driver:
 
@@ -198,6 +213,39 @@ def parse_int(text: str) -> int:
     if not value.is_integer():
         raise ValueError(f"reply {text!r} is not an integer")
     return int(value)
+
+
+#: The compound query of the four settings that make a trace's frequency axis.
+SETTINGS_QUERY = ":SENS:FREQ:CENT?;:SENS:FREQ:SPAN?;:SENS:BAND:RES?;:SENS:SWE:POIN?"
+
+
+def _response_units(text: str, count: int) -> list[str]:
+    """The ``count`` units of a compound query's response (``;``-separated); the last unit
+    keeps any further ``;`` (an error message may hold one). ValueError if fewer."""
+    units = text.strip().split(";", count - 1)
+    if len(units) != count:
+        raise ValueError(f"{len(units)} response units, expected {count}")
+    return units
+
+
+def parse_settings(text: str) -> SpectrumSettings:
+    """The reply of :data:`SETTINGS_QUERY`: centre, span, RBW (NR3) and points."""
+    center, span, rbw, points = _response_units(text, 4)
+    return SpectrumSettings(
+        parse_number(center), parse_number(span), parse_number(rbw), parse_int(points)
+    )
+
+
+def parse_settings_and_error(text: str) -> tuple[SpectrumSettings, tuple[int, str]]:
+    """The reply of :data:`SETTINGS_QUERY` followed by ``:SYST:ERR?`` (the last unit)."""
+    *settings, error = _response_units(text, 5)
+    return parse_settings(";".join(settings)), parse_error(error)
+
+
+def _parse_marker(text: str) -> MarkerReading:
+    """The reply of ``:CALC:MARK1:X?;:CALC:MARK1:Y?``."""
+    x, y = _response_units(text, 2)
+    return MarkerReading(parse_number(x), parse_number(y))
 
 
 class N9010A:
@@ -491,10 +539,8 @@ class N9010A:
         return self.sweep_points()
 
     def settings(self) -> SpectrumSettings:
-        """Centre, span, RBW and points, read back."""
-        self._settings = SpectrumSettings(
-            self.center_hz(), self.span_hz(), self.rbw_hz(), self.sweep_points()
-        )
+        """Centre, span, RBW and points, read back (one compound query)."""
+        self._settings = self._query(SETTINGS_QUERY, parse_settings, "settings")
         return self._settings
 
     def configure(
@@ -522,15 +568,12 @@ class N9010A:
         s = self.check_span_hz(span_hz)
         r = self.check_rbw_hz(rbw_hz)
         n = None if points is None else self.check_points(points)
-        self.clear_status()
-        self.write(":UNIT:POW DBM")
-        self.write(f":SENS:FREQ:CENT {format_number(c)}")
-        self.write(f":SENS:FREQ:SPAN {format_number(s)}")
-        self.write(f":SENS:BAND:RES {format_number(r)}")
-        if n is not None:
-            self.write(f":SENS:SWE:POIN {n}")
-        self.check_errors("configure")
-        got = self.settings()
+        message = (
+            f"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT {format_number(c)};"
+            f":SENS:FREQ:SPAN {format_number(s)};:SENS:BAND:RES {format_number(r)}"
+        )
+        self.write(message if n is None else f"{message};:SENS:SWE:POIN {n}")
+        got = self._settings_checked("configure")
         for label, want, have in (("centre", c, got.center_hz), ("span", s, got.span_hz)):
             if abs(have - want) > 1e-6 * abs(want) + 1e-3:
                 raise SpectrumCommandError(
@@ -545,18 +588,29 @@ class N9010A:
             )
         return got
 
+    def _settings_checked(self, command: str) -> SpectrumSettings:
+        """The settings read back with the error queue's first entry in one query; the rest
+        of the queue read when that entry is an error (:class:`SpectrumCommandError`)."""
+        query = f"{SETTINGS_QUERY};:SYST:ERR?"
+        got, (code, text) = self._query(query, parse_settings_and_error, "settings and error")
+        if code != 0:
+            errs = [(code, text), *self.errors()]
+            listed = "; ".join(f"{c},{t!r}" for c, t in errs)
+            raise SpectrumCommandError(self.name, command, f"analyzer reported {listed}", errs)
+        self._settings = got
+        return got
+
     # ------------------------------------------------------------------ sweep, marker, trace
     def single_sweep(self, timeout_s: float | None = None) -> None:
         """Stop continuous sweeping and take one sweep; returns when it is complete.
 
-        ``:INIT:CONT OFF`` then ``:INIT:IMM;*OPC?`` (the reply ``1`` comes at the end of the
-        sweep; its timeout is ``sweep_timeout_s``). Not retried.
+        ``:INIT:CONT OFF;:INIT:IMM;*OPC?`` in one message (the reply ``1`` comes at the end
+        of the sweep; its timeout is ``sweep_timeout_s``). Not retried.
         """
         wait_s = self.sweep_timeout_s if timeout_s is None else float(timeout_s)
         if not (math.isfinite(wait_s) and wait_s > 0):
             raise ValueError(f"{self.name}: sweep timeout must be finite and > 0, got {wait_s}")
-        self.write(":INIT:CONT OFF")
-        cmd = ":INIT:IMM;*OPC?"
+        cmd = ":INIT:CONT OFF;:INIT:IMM;*OPC?"
         reply = self._ask(cmd, timeout_s=wait_s)
         if reply.strip() not in ("1", "+1"):
             self._drop()
@@ -569,20 +623,18 @@ class N9010A:
     def marker_peak(self) -> MarkerReading:
         """Marker 1 to the highest point of the trace; its frequency (Hz) and power (dBm)."""
         self.write(":CALC:MARK1:MAX")
-        return MarkerReading(
-            self.query_number(":CALC:MARK1:X?", "marker frequency"),
-            self.query_number(":CALC:MARK1:Y?", "marker power"),
-        )
+        return self._query(":CALC:MARK1:X?;:CALC:MARK1:Y?", _parse_marker, "marker")
 
-    def trace(self) -> SpectrumTrace:
+    def trace(self, settings: SpectrumSettings | None = None) -> SpectrumTrace:
         """Trace 1 as 32-bit little-endian floats (dBm) with its frequency axis.
 
-        The axis comes from the centre, span and points read back at the same time; the
-        block must hold exactly ``points`` finite values.
+        The axis comes from the centre, span and points read back at the same time, or from
+        ``settings`` when the caller has just read them back (:meth:`measure`: nothing sent
+        since changes them); the block must hold exactly ``points`` finite values.
         """
-        self.write(":FORM:DATA REAL,32")
-        self.write(":FORM:BORD SWAP")
-        settings = self.settings()
+        self.write(":FORM:DATA REAL,32;:FORM:BORD SWAP")
+        if settings is None:
+            settings = self.settings()
         cmd = ":TRAC:DATA? TRACE1"
 
         def once() -> np.ndarray:
@@ -616,11 +668,12 @@ class N9010A:
         points: int | None = None,
         timeout_s: float | None = None,
     ) -> tuple[SpectrumTrace, MarkerReading]:
-        """Configure, take one sweep, put marker 1 on the peak, read the trace."""
-        self.configure(center_hz=center_hz, span_hz=span_hz, rbw_hz=rbw_hz, points=points)
+        """Configure, take one sweep, put marker 1 on the peak, read the trace (its axis from
+        the configuration's read-back: a sweep and a marker do not move it)."""
+        got = self.configure(center_hz=center_hz, span_hz=span_hz, rbw_hz=rbw_hz, points=points)
         self.single_sweep(timeout_s)
         marker = self.marker_peak()
-        return self.trace(), marker
+        return self.trace(got), marker
 
     # ------------------------------------------------------------------ safety, records
     def is_continuous(self) -> bool:

@@ -181,11 +181,25 @@ def nr3(value: float) -> bytes:
     return f"{value:+.11E}\n".encode()
 
 
+SETTINGS_Q = b":SENS:FREQ:CENT?;:SENS:FREQ:SPAN?;:SENS:BAND:RES?;:SENS:SWE:POIN?"
+NO_ERROR = b'+0,"No error"'
+
+
+def settings_reply(center: float, span: float, rbw: float, points: int) -> bytes:
+    """A compound query's response: the units in order, ``;``-separated, one line."""
+    return b";".join([nr3(center)[:-1], nr3(span)[:-1], nr3(rbw)[:-1], str(points).encode()])
+
+
 def readback(peer: ScriptedPeer, center: float, span: float, rbw: float, points: int) -> None:
-    peer.expect(b":SENS:FREQ:CENT?\n", nr3(center))
-    peer.expect(b":SENS:FREQ:SPAN?\n", nr3(span))
-    peer.expect(b":SENS:BAND:RES?\n", nr3(rbw))
-    peer.expect(b":SENS:SWE:POIN?\n", f"{points}\n".encode())
+    peer.expect(SETTINGS_Q + b"\n", settings_reply(center, span, rbw, points) + b"\n")
+
+
+def checked_readback(
+    peer: ScriptedPeer, center: float, span: float, rbw: float, points: int, error: bytes
+) -> None:
+    """The configuration's read-back: the settings and the error queue's first entry."""
+    reply = settings_reply(center, span, rbw, points) + b";" + error + b"\n"
+    peer.expect(SETTINGS_Q + b";:SYST:ERR?\n", reply)
 
 
 # ---------------------------------------------------------------------- replies
@@ -260,28 +274,22 @@ def test_setters_send_then_read_back(peer: ScriptedPeer, sa: N9010A) -> None:
 
 
 def test_configure_sends_the_exact_sequence(peer: ScriptedPeer, sa: N9010A) -> None:
-    for line in (
-        b"*CLS\n",
-        b":UNIT:POW DBM\n",
-        b":SENS:FREQ:CENT 60283.5\n",
-        b":SENS:FREQ:SPAN 200\n",
-        b":SENS:BAND:RES 10\n",
-        b":SENS:SWE:POIN 1001\n",
-    ):
-        peer.expect(line)
-    peer.expect(b":SYST:ERR?\n", b'+0,"No error"\n')
-    readback(peer, 60283.5, 200.0, 10.0, 1001)
+    # one program message of settings, one compound query: read-back and error queue
+    peer.expect(
+        b"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 60283.5;:SENS:FREQ:SPAN 200;:SENS:BAND:RES 10;"
+        b":SENS:SWE:POIN 1001\n"
+    )
+    checked_readback(peer, 60283.5, 200.0, 10.0, 1001, NO_ERROR)
     got = sa.configure(center_hz=60283.5, span_hz=200.0, rbw_hz=10.0, points=1001)
     assert got == SpectrumSettings(60283.5, 200.0, 10.0, 1001)
     assert got.start_hz == 60183.5 and got.stop_hz == 60383.5
+    assert len(peer.received) == 2
 
 
 def test_configure_reports_the_error_queue(peer: ScriptedPeer, sa: N9010A) -> None:
-    for line in (b"*CLS\n", b":UNIT:POW DBM\n", b":SENS:FREQ:CENT 1000\n"):
-        peer.expect(line)
-    peer.expect(b":SENS:FREQ:SPAN 100\n")
-    peer.expect(b":SENS:BAND:RES 1\n")
-    peer.expect(b":SYST:ERR?\n", b'-222,"Data out of range;Span"\n')
+    peer.expect(b"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 1000;:SENS:FREQ:SPAN 100;:SENS:BAND:RES 1\n")
+    # the first entry ends the compound reply, whole with its ';'; the rest read one by one
+    checked_readback(peer, 1000.0, 100.0, 1.0, 1001, b'-222,"Data out of range;Span"')
     peer.expect(b":SYST:ERR?\n", b'-221,"Settings conflict"\n')
     peer.expect(b":SYST:ERR?\n", b'+0,"No error"\n')
     with pytest.raises(SpectrumCommandError) as err:
@@ -291,14 +299,34 @@ def test_configure_reports_the_error_queue(peer: ScriptedPeer, sa: N9010A) -> No
 
 
 def test_configure_refuses_a_clamped_centre(peer: ScriptedPeer, sa: N9010A) -> None:
-    for line in (b"*CLS\n", b":UNIT:POW DBM\n", b":SENS:FREQ:CENT 1000\n"):
-        peer.expect(line)
-    peer.expect(b":SENS:FREQ:SPAN 100\n")
-    peer.expect(b":SENS:BAND:RES 1\n")
-    peer.expect(b":SYST:ERR?\n", b'+0,"No error"\n')
-    readback(peer, 1001.0, 100.0, 1.0, 1001)
+    peer.expect(b"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 1000;:SENS:FREQ:SPAN 100;:SENS:BAND:RES 1\n")
+    checked_readback(peer, 1001.0, 100.0, 1.0, 1001, NO_ERROR)
     with pytest.raises(SpectrumCommandError, match="centre read back 1001"):
         sa.configure(center_hz=1000.0, span_hz=100.0, rbw_hz=1.0)
+
+
+@pytest.mark.parametrize(
+    "reply",
+    [
+        b"+1.0E+03;+1.0E+02;+1.0E+00\n",  # a unit short (an error mid-query)
+        b"+1.0E+03;+1.0E+02;+1.0E+00;1001.5\n",  # points not an integer
+        b"+1.0E+03;abc;+1.0E+00;1001\n",
+    ],
+)
+def test_a_short_or_bad_compound_reply_is_retried_then_refused(
+    peer: ScriptedPeer, sa: N9010A, reply: bytes
+) -> None:
+    for _ in range(3):
+        peer.expect(SETTINGS_Q + b"\n", reply)
+    with pytest.raises(SpectrumReplyError, match="settings reply"):
+        sa.settings()
+    assert peer.connections == 3  # a fresh session after each unreadable reply
+
+
+def test_settings_are_one_compound_query(peer: ScriptedPeer, sa: N9010A) -> None:
+    peer.expect(SETTINGS_Q + b"\n", b"+6.02835000000E+04;+2.0E+02;+1.2E+01;+1001\n")
+    assert sa.settings() == SpectrumSettings(60283.5, 200.0, 12.0, 1001)
+    assert peer.received == [SETTINGS_Q + b"\n"]
 
 
 @pytest.mark.parametrize(
@@ -353,14 +381,12 @@ def test_format_number() -> None:
 
 # ---------------------------------------------------------------------- sweep, marker, trace
 def test_single_sweep(peer: ScriptedPeer, sa: N9010A) -> None:
-    peer.expect(b":INIT:CONT OFF\n")
-    peer.expect(b":INIT:IMM;*OPC?\n", b"1\n")
+    peer.expect(b":INIT:CONT OFF;:INIT:IMM;*OPC?\n", b"1\n")
     sa.single_sweep()
 
 
 def test_single_sweep_timeout_is_not_retried(peer: ScriptedPeer, sa: N9010A) -> None:
-    peer.expect(b":INIT:CONT OFF\n")
-    peer.expect(b":INIT:IMM;*OPC?\n", NO_REPLY)
+    peer.expect(b":INIT:CONT OFF;:INIT:IMM;*OPC?\n", NO_REPLY)
     with pytest.raises(SpectrumTimeoutError, match=r"no complete reply within 0\.3 s"):
         sa.single_sweep(timeout_s=0.3)
     assert not sa.connected  # a late "1" must not answer the next query
@@ -370,23 +396,20 @@ def test_single_sweep_timeout_is_not_retried(peer: ScriptedPeer, sa: N9010A) -> 
 
 
 def test_single_sweep_wrong_opc_reply(peer: ScriptedPeer, sa: N9010A) -> None:
-    peer.expect(b":INIT:CONT OFF\n")
-    peer.expect(b":INIT:IMM;*OPC?\n", b"0\n")
+    peer.expect(b":INIT:CONT OFF;:INIT:IMM;*OPC?\n", b"0\n")
     with pytest.raises(SpectrumReplyError, match="expected 1"):
         sa.single_sweep()
 
 
 def test_marker_peak(peer: ScriptedPeer, sa: N9010A) -> None:
     peer.expect(b":CALC:MARK1:MAX\n")
-    peer.expect(b":CALC:MARK1:X?\n", b"+6.02835000000E+04\n")
-    peer.expect(b":CALC:MARK1:Y?\n", b"-5.04476433425E+01\n")
+    peer.expect(b":CALC:MARK1:X?;:CALC:MARK1:Y?\n", b"+6.02835000000E+04;-5.04476433425E+01\n")
     m = sa.marker_peak()
     assert (m.freq_hz, m.power_dbm) == (60283.5, -50.4476433425)
 
 
 def _trace_script(peer: ScriptedPeer, reply: bytes, points: int, repeats: int = 1) -> None:
-    peer.expect(b":FORM:DATA REAL,32\n")
-    peer.expect(b":FORM:BORD SWAP\n")
+    peer.expect(b":FORM:DATA REAL,32;:FORM:BORD SWAP\n")
     readback(peer, 60283.5, 200.0, 10.0, points)
     for _ in range(repeats):
         peer.expect(b":TRAC:DATA? TRACE1\n", reply)
@@ -404,6 +427,26 @@ def test_trace_block_is_parsed_with_its_axis(peer: ScriptedPeer, sa: N9010A) -> 
     np.testing.assert_allclose(tr.frequency_hz, np.linspace(60183.5, 60383.5, 1001))
     assert tr.frequency_hz[500] == pytest.approx(60283.5)
     assert tr.peak().power_dbm == float(values.max())
+
+
+def test_measure_is_seven_exchanges_and_reads_the_axis_once(peer: ScriptedPeer, sa: N9010A) -> None:
+    peer.expect(
+        b"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 60283.5;:SENS:FREQ:SPAN 200;:SENS:BAND:RES 10;"
+        b":SENS:SWE:POIN 5\n"
+    )
+    checked_readback(peer, 60283.5, 200.0, 10.0, 5, NO_ERROR)
+    peer.expect(b":INIT:CONT OFF;:INIT:IMM;*OPC?\n", b"1\n")
+    peer.expect(b":CALC:MARK1:MAX\n")
+    peer.expect(b":CALC:MARK1:X?;:CALC:MARK1:Y?\n", b"+6.02835000000E+04;-5.0E+01\n")
+    peer.expect(b":FORM:DATA REAL,32;:FORM:BORD SWAP\n")
+    values = np.array([-90.0, -70.0, -50.0, -70.0, -90.0])
+    peer.expect(b":TRAC:DATA? TRACE1\n", block(values))
+    tr, marker = sa.measure(center_hz=60283.5, span_hz=200.0, rbw_hz=10.0, points=5)
+    assert (marker.freq_hz, marker.power_dbm) == (60283.5, -50.0)
+    np.testing.assert_array_equal(tr.power_dbm, values)
+    np.testing.assert_allclose(tr.frequency_hz, [60183.5, 60233.5, 60283.5, 60333.5, 60383.5])
+    assert tr.settings == SpectrumSettings(60283.5, 200.0, 10.0, 5)
+    assert len(peer.received) == 7
 
 
 def test_trace_with_five_digit_length(peer: ScriptedPeer, sa: N9010A) -> None:
@@ -490,7 +533,7 @@ def test_safe_state_reports_an_analyzer_left_in_single_sweep(
 def test_snapshot_records_failures_without_raising(peer: ScriptedPeer, sa: N9010A) -> None:
     peer.expect(b"*IDN?\n", IDN)
     for _ in range(3):
-        peer.expect(b":SENS:FREQ:CENT?\n", b"garbage\n")
+        peer.expect(SETTINGS_Q + b"\n", b"garbage\n")
     snap = sa.snapshot()
     assert snap["identity"]["model"] == "N9010A"
     assert "settings" in snap["errors"] and "settings" not in snap
@@ -532,29 +575,16 @@ def test_driver_against_the_simulator(sim: tuple[SimEXA, N9010A]) -> None:
     sa.single_sweep()
     marker = sa.marker_peak()
     tr = sa.trace()
+    settings_q = SETTINGS_Q.decode()
     assert [line for _, line in exa.log] == [
-        "*CLS",
-        ":UNIT:POW DBM",
-        ":SENS:FREQ:CENT 50000",
-        ":SENS:FREQ:SPAN 400",
-        ":SENS:BAND:RES 11.5",
+        "*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 50000;:SENS:FREQ:SPAN 400;:SENS:BAND:RES 11.5;"
         ":SENS:SWE:POIN 801",
-        ":SYST:ERR?",
-        ":SENS:FREQ:CENT?",
-        ":SENS:FREQ:SPAN?",
-        ":SENS:BAND:RES?",
-        ":SENS:SWE:POIN?",
-        ":INIT:CONT OFF",
-        ":INIT:IMM;*OPC?",
+        f"{settings_q};:SYST:ERR?",
+        ":INIT:CONT OFF;:INIT:IMM;*OPC?",
         ":CALC:MARK1:MAX",
-        ":CALC:MARK1:X?",
-        ":CALC:MARK1:Y?",
-        ":FORM:DATA REAL,32",
-        ":FORM:BORD SWAP",
-        ":SENS:FREQ:CENT?",
-        ":SENS:FREQ:SPAN?",
-        ":SENS:BAND:RES?",
-        ":SENS:SWE:POIN?",
+        ":CALC:MARK1:X?;:CALC:MARK1:Y?",
+        ":FORM:DATA REAL,32;:FORM:BORD SWAP",
+        settings_q,
         ":TRAC:DATA? TRACE1",
     ]
     expected = 10 * math.log10(2 * 0.05**2 / 50 / 1e-3)
@@ -575,6 +605,19 @@ def test_simulator_refusals_reach_the_driver(sim: tuple[SimEXA, N9010A]) -> None
     assert sa.errors() == []  # the queue was read out
     with pytest.raises(SpectrumTimeoutError):  # a failing query sends no reply
         sa._ask(":CALC:MARK2:X?")
+
+
+def test_simulator_refuses_a_configuration_and_the_driver_says_why(
+    sim: tuple[SimEXA, N9010A],
+) -> None:
+    exa, sa = sim
+    exa.log.clear()
+    with pytest.raises(SpectrumCommandError, match="-222") as err:  # above its 26.5 GHz
+        sa.configure(center_hz=30e9, span_hz=1e3, rbw_hz=10.0)
+    assert err.value.errors == [(-222, "Data out of range")]
+    assert sa.errors() == []
+    # the message stopped at the refused unit (the span and RBW were not taken)
+    assert exa.state()["span_hz"] == pytest.approx(26.5e9)
 
 
 def test_simulator_fault_injection_is_retried(sim: tuple[SimEXA, N9010A]) -> None:
