@@ -21,7 +21,8 @@ a Gaussian resolution filter of 3-dB bandwidth RBW: every line contributes
 ``P · exp(−4 ln2 (f − f_line)² / RBW²)`` and the noise ``S(f) · ENBW`` with the Gaussian's
 noise bandwidth ``ENBW = RBW · sqrt(π / (4 ln 2)) ≈ 1.065 RBW``. The detector is an RMS
 (power) average of ``averages`` independent samples of ``|a + n|²`` (line amplitude ``a``,
-circular Gaussian noise ``n``), so the floor fluctuates by about ``4.3 / sqrt(averages)`` dB
+circular Gaussian noise ``n``; drawn as the noncentral χ² that average is, one draw per
+point), so the floor fluctuates by about ``4.3 / sqrt(averages)`` dB
 and a line reads ``P_line + P_noise``. The RBW snaps to the EXA's steps (1 Hz to 3 MHz in
 E24 steps, then 4, 5, 6, 8 MHz). A sweep takes no simulated time (the server never waits on
 the bench clock): wait for the bench to settle before triggering it.
@@ -727,13 +728,28 @@ class SimEXA(LineServer):
         f = self.frequency_axis()
         self.last_lines = self.source.lines()
         line_w, noise_w = self._components(f, self.last_lines)
-        z = self.rng.standard_normal((f.size, self.averages, 2)).view(np.complex128)[..., 0]
-        samples = np.sqrt(line_w)[:, None] + z * np.sqrt(noise_w / 2.0)[:, None]
-        power_w = np.maximum(np.mean(np.abs(samples) ** 2, axis=1), _FLOOR_W)
+        power_w = np.maximum(self._detected_w(line_w, noise_w), _FLOOR_W)
         self._trace = 10.0 * np.log10(power_w / 1e-3)
         self._trace_freqs = f
         self.sweeps += 1
         return self._trace
+
+    def _detected_w(self, line_w: np.ndarray, noise_w: np.ndarray) -> np.ndarray:
+        """The RMS detector: the mean of ``averages`` samples of ``|a + n|²`` per point.
+
+        With ``|a|² = line_w`` and ``n`` circular Gaussian of power ``noise_w``, each sample
+        over ``noise_w / 2`` is a noncentral χ² of 2 degrees of freedom and noncentrality
+        ``2 |a|² / noise_w``; their sum over M samples is one of ``2M`` degrees of freedom
+        and M times that noncentrality — drawn once per point, not ``2M`` normals."""
+        m = self.averages
+        half = noise_w / 2.0
+        noisy = half > 0.0
+        out = np.array(line_w, dtype=float)  # no noise: the line's own power
+        if noisy.any():
+            h = half[noisy]
+            chi2 = self.rng.noncentral_chisquare(2 * m, m * line_w[noisy] / h)
+            out[noisy] = h / m * chi2
+        return out
 
     def _current_trace(self) -> np.ndarray:
         """The held trace in single-sweep mode, a fresh sweep in continuous mode."""

@@ -63,7 +63,10 @@ def test_harmonics_have_the_predicted_amplitudes(outcome: Any) -> None:
         assert r[f"{k}w_detected"], k
         want = _predicted_dbm(st, mode, r, k)
         assert abs(r[f"{k}w_power_dbm"] - want) < AMPLITUDE_TOL_DB, (k, r[f"{k}w_power_dbm"], want)
-        assert abs(r[f"{k}w_freq_hz"] - k * r["f_drive_hz"]) < 1.0  # the peak's flat top
+        # the highest point lies on the line's flat top: within 0.2 RBW (the 5ω line stands
+        # ~23 dB above the floor; the RMS detector's scatter puts its highest point beyond
+        # 0.1 RBW in ~4 % of sweeps, beyond 0.2 RBW in < 1e-5)
+        assert abs(r[f"{k}w_freq_hz"] - k * r["f_drive_hz"]) < 0.2 * r["rbw_hz"]
     # 2ω carries the force and the motion but no current; 4ω neither
     for k in (2, 4):
         assert not r[f"{k}w_detected"], k

@@ -180,6 +180,26 @@ def test_line_shape_and_noise_floor() -> None:
         assert trace[i0] == pytest.approx(-30.0, abs=0.01)
 
 
+@pytest.mark.parametrize("snr", [0.0, 0.3, 1.0, 10.0])
+def test_detector_is_the_mean_of_averages_samples(snr: float) -> None:
+    """The one-draw detector has the moments of the mean of M samples of |a + n|²:
+    E = |a|² + σ², Var = (σ⁴ + 2 |a|² σ²) / M (and no noise gives the line itself)."""
+    m, n_pts, sigma2 = 16, 40000, 1e-15
+    exa = SimEXA(SimClock(), _Source([], psd_w=1e-16), averages=m, rng=np.random.default_rng(5))
+    with exa:
+        line = np.full(n_pts, snr * sigma2)
+        got = exa._detected_w(line, np.full(n_pts, sigma2))
+        assert float(np.mean(got)) == pytest.approx(line[0] + sigma2, rel=0.01)
+        var = (sigma2**2 + 2 * line[0] * sigma2) / m
+        assert float(np.var(got)) == pytest.approx(var, rel=0.05)
+        # the samples' own model, drawn the long way, agrees in its moments
+        rng = np.random.default_rng(6)
+        z = rng.standard_normal((n_pts, m, 2)).view(np.complex128)[..., 0]
+        long_way = np.mean(np.abs(np.sqrt(line)[:, None] + z * math.sqrt(sigma2 / 2)) ** 2, axis=1)
+        assert float(np.var(long_way)) == pytest.approx(var, rel=0.05)
+        np.testing.assert_array_equal(exa._detected_w(line, np.zeros(n_pts)), line)
+
+
 # ---------------------------------------------------------------------- physics
 @pytest.fixture(scope="module")
 def station() -> Iterator[Station]:
