@@ -378,9 +378,15 @@ class N9010A:
     # ------------------------------------------------------------------ transport
     def _io(self, command: str, call: Callable[[Any], T], *, timeout_s: float | None) -> T:
         """Run one VISA exchange; the transport's failures become :class:`SpectrumError`."""
+        return self._mapped(
+            command, lambda: self._visa.exchange(command, call, timeout_s=timeout_s)
+        )
+
+    def _mapped(self, command: str, exchange: Callable[[], T]) -> T:
+        """Run ``exchange`` (one transport exchange) with its failures as SpectrumError."""
         self.connect()  # an open failure names the resource, not the command
         try:
-            return self._visa.exchange(command, call, timeout_s=timeout_s)
+            return exchange()
         except TransportTimeout as exc:
             raise SpectrumTimeoutError(
                 self.name,
@@ -638,14 +644,13 @@ class N9010A:
         cmd = ":TRAC:DATA? TRACE1"
 
         def once() -> np.ndarray:
-            data = self._io(
-                cmd,
-                lambda r: r.query_binary_values(
-                    cmd, datatype="f", is_big_endian=False, container=np.array
-                ),
-                timeout_s=None,
-            )
-            values = np.asarray(data, dtype=float)
+            data = self._mapped(cmd, lambda: self._visa.query_block(cmd))
+            if len(data) % 4:
+                self._drop()
+                raise SpectrumReplyError(
+                    self.name, cmd, f"block of {len(data)} bytes is not 32-bit values"
+                )
+            values = np.frombuffer(data, dtype="<f4").astype(float)
             if values.shape != (settings.points,):
                 self._drop()
                 raise SpectrumReplyError(

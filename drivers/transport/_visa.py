@@ -161,7 +161,44 @@ class VisaTransport:
         reply: str = self.exchange("read line", lambda r: r.read(), timeout_s=timeout_s)
         return reply
 
+    def query_block(self, command: str, timeout_s: float | None = None) -> bytes:
+        """Send ``command`` and read its reply, an IEEE 488.2 definite-length block
+        (``#<n><length><bytes>`` then the termination); the block's bytes (not retried).
+
+        The block is read by its length: the header with the termination character
+        enabled (a reply that is a plain line, or starts otherwise, is a ReplyError), the
+        bytes and the termination after them with it disabled — pyvisa's own
+        ``read_binary_values`` reads them with it enabled, and pyvisa-py then returns at
+        every LF byte among the data (~1 read call per 30 bytes of a float32 trace).
+        """
+        return self.exchange(
+            command, lambda r: _read_block(r, command, self.termination), timeout_s=timeout_s
+        )
+
     def query(self, command: str, timeout_s: float | None = None) -> str:
         """Send ``command`` and read its reply line (not retried)."""
         reply: str = self.exchange(command, lambda r: r.query(command), timeout_s=timeout_s)
         return reply
+
+
+def _read_block(res: Any, command: str, termination: str) -> bytes:
+    """``res.write(command)`` then one definite-length block read by its header's length
+    (ValueError when the reply is not such a block or the termination does not follow)."""
+    res.write(command)
+    head = bytes(res.read_bytes(2, break_on_termchar=True))
+    if len(head) != 2 or head[:1] != b"#" or head[1:2] not in b"123456789":
+        raise ValueError(f"reply starts {head!r}: not an IEEE 488.2 definite-length block")
+    digits = bytes(res.read_bytes(int(head[1:2]), break_on_termchar=True))
+    if not digits.isdigit():
+        raise ValueError(f"block header {head + digits!r} has no length")
+    length = int(digits)
+    term = termination.encode("ascii")
+    kept = res.read_termination
+    res.read_termination = None  # the data may hold LF bytes: read by count
+    try:
+        body = bytes(res.read_bytes(length + len(term)))
+    finally:
+        res.read_termination = kept
+    if body[length:] != term:
+        raise ValueError(f"block of {length} bytes not followed by {termination!r}")
+    return body[:length]

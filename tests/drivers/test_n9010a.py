@@ -457,6 +457,47 @@ def test_trace_with_five_digit_length(peer: ScriptedPeer, sa: N9010A) -> None:
     np.testing.assert_array_equal(sa.trace().power_dbm, values.astype(float))
 
 
+def test_a_block_is_read_by_its_length_not_at_every_lf(
+    peer: ScriptedPeer, sa: N9010A, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    lf = struct.unpack("<f", b"\n\n\n\n")[0]  # every data byte a termination character
+    values = np.full(4001, lf, dtype="<f4")
+    _trace_script(peer, block(values), 4001)
+    visalib = sa._visa._rm.visalib
+    reads: list[int] = []
+    inner = visalib.read
+
+    def counted(session: object, count: int) -> object:
+        reads.append(count)
+        return inner(session, count)
+
+    monkeypatch.setattr(visalib, "read", counted)
+    tr = sa.trace()
+    np.testing.assert_array_equal(tr.power_dbm, values.astype(float))
+    # the settings line, then the block: '#5', '16004', the bytes and the LF in one read
+    assert reads[-3:] == [2, 5, 16005]
+    assert sa._visa._res.read_termination == "\n"  # restored for the next exchange
+    readback(peer, 60283.5, 200.0, 10.0, 4001)
+    assert sa.settings().points == 4001  # the stream is in step
+
+
+@pytest.mark.parametrize(
+    "reply",
+    [
+        b"#14abcdX\n",  # the block not followed by the termination
+        b"#0abcd\n",  # indefinite length: not what the analyzer sends
+        b"#A1234\n",
+        b"1\n",
+    ],
+)
+def test_a_malformed_block_is_retried_then_refused(
+    peer: ScriptedPeer, sa: N9010A, reply: bytes
+) -> None:
+    _trace_script(peer, reply, 1, repeats=3)
+    with pytest.raises(SpectrumReplyError, match="TRAC:DATA"):
+        sa.trace()
+
+
 def test_trace_of_wrong_length_is_refused(peer: ScriptedPeer, sa: N9010A) -> None:
     _trace_script(peer, block(np.zeros(10)), 1001, repeats=3)
     with pytest.raises(SpectrumReplyError, match="block holds 10 values, expected 1001"):
