@@ -305,6 +305,18 @@ def test_configure_refuses_a_clamped_centre(peer: ScriptedPeer, sa: N9010A) -> N
         sa.configure(center_hz=1000.0, span_hz=100.0, rbw_hz=1.0)
 
 
+def test_configure_retries_its_read_back_never_its_settings(
+    peer: ScriptedPeer, sa: N9010A, clock: SimClock
+) -> None:
+    settings = b"*CLS;:UNIT:POW DBM;:SENS:FREQ:CENT 1000;:SENS:FREQ:SPAN 100;:SENS:BAND:RES 1\n"
+    peer.expect(settings)
+    peer.expect(SETTINGS_Q + b";:SYST:ERR?\n", NO_REPLY)  # the reply is lost
+    checked_readback(peer, 1000.0, 100.0, 1.0, 1001, NO_ERROR)
+    assert sa.configure(center_hz=1000.0, span_hz=100.0, rbw_hz=1.0).points == 1001
+    assert peer.received.count(settings) == 1 and len(peer.received) == 3
+    assert peer.connections == 2 and clock.now() == pytest.approx(0.01)
+
+
 @pytest.mark.parametrize(
     "reply",
     [
