@@ -34,6 +34,11 @@ class LineServer:
     name = "sim-line-server"
     recv_bytes = 4096
     quickack = False
+    #: A connection's receive timeout (s), after which its thread looks at the stop flag;
+    #: None: a blocking receive (one system call per line instead of a poll and a receive,
+    #: and no wake-up every 50 ms), which :meth:`close` still ends: it shuts every
+    #: connection down, and a receive on a shut-down socket returns at once.
+    recv_timeout_s: float | None = 0.05
 
     def _init_server(self, host: str, port: int) -> None:
         self._host = host
@@ -104,7 +109,7 @@ class LineServer:
                 continue
             except OSError:
                 return
-            conn.settimeout(0.05)
+            conn.settimeout(self.recv_timeout_s)
             conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             with self._lock:
                 self._clients.append(conn)

@@ -11,6 +11,11 @@ from drivers.transport._errors import LinkError, TransportTimeout
 __all__ = ["TcpTransport"]
 
 
+def _command_of(line: bytes) -> str:
+    """A sent line as an error message names it."""
+    return line.decode("ascii", "replace").strip()
+
+
 class TcpTransport:
     """A TCP connection carrying terminated lines (``TCP_NODELAY`` set).
 
@@ -89,12 +94,13 @@ class TcpTransport:
 
     def write_line(self, line: bytes) -> None:
         """Send every byte of ``line``."""
-        what = line.decode("ascii", "replace").strip()
-        sock = self._require(what)
+        sock = self._sock
+        if sock is None:  # the line names the command in the error (decoded only then)
+            sock = self._require(_command_of(line))
         try:
             sock.sendall(line)
         except OSError as exc:
-            raise LinkError(self.name, what, f"send failed: {exc}") from exc
+            raise LinkError(self.name, _command_of(line), f"send failed: {exc}") from exc
 
     def read_line(self, timeout_s: float | None = None) -> bytes:
         """One line up to and including the terminator; TransportTimeout after ``timeout_s``."""

@@ -271,6 +271,11 @@ class DataStream:
         self._group = group
         self._fields = tuple(fields)
         self._names = {f.name for f in self._fields}
+        # each numeric column's stored dtype, resolved once: an array already of that dtype
+        # is kept as it is (what ``column_array`` returns for it), without a call per append
+        self._numeric: dict[str, np.dtype[Any]] = {
+            f.name: f.h5_dtype() for f in self._fields if f.dtype != "str"
+        }
         self._n = int(n_rows)
         self._written = int(n_rows)  # rows in the file; the rest wait in ``_pending``
         self._name = str(group.name).rsplit("/", 1)[-1]  # (an HDF5 call per look-up)
@@ -360,29 +365,52 @@ class DataStream:
         StopRequested
             A stop was requested (the rows were written first).
         """
-        self._run._require_running(f"append to {self.name!r}")
-        names = [f.name for f in self._fields]
-        missing = [n for n in names if n not in columns]
-        unknown = [n for n in columns if n not in self._names]
-        if missing or unknown:
-            raise ValueError(
-                f"{self.name}: append needs exactly the fields {names}"
-                + (f"; missing {missing}" if missing else "")
-                + (f"; unknown {unknown}" if unknown else "")
-            )
-        arrays = {f.name: column_array(self.name, f, columns[f.name]) for f in self._fields}
-        lengths = {n: len(a) for n, a in arrays.items()}
-        if len(set(lengths.values())) > 1:
-            raise ValueError(f"{self.name}: columns have different lengths {lengths}")
-        n_new = next(iter(lengths.values()))
-        if n_new:
+        run = self._run
+        if run._file is None or run._status != "running":
+            run._require_running(f"append to {self.name!r}")
+        if columns.keys() != self._names:
+            self._refuse_fields(columns)
+        arrays = {f.name: self._column(f, columns[f.name]) for f in self._fields}
+        n_new = -1
+        for a in arrays.values():
+            if n_new != len(a):
+                if n_new >= 0:
+                    lengths = {n: len(a) for n, a in arrays.items()}
+                    raise ValueError(f"{self.name}: columns have different lengths {lengths}")
+                n_new = len(a)
+        if n_new > 0:
             with self._run._atomic():
                 self._run._check_space(sum(int(a.nbytes) for a in arrays.values()))
                 self._pending.append(arrays)
                 self._n += n_new
             self._run._notify(RunEvent("append", self._run, name=self.name, data=arrays))
         self._run.flush()
-        self._run._implicit_checkpoint(f"after appending to {self.name!r}")
+        if self._run._stop is not None:
+            self._run._implicit_checkpoint(f"after appending to {self.name!r}")
+
+    def _refuse_fields(self, columns: Mapping[str, ArrayLike]) -> None:
+        """The :class:`ValueError` of an append whose keywords are not the fields."""
+        names = [f.name for f in self._fields]
+        missing = [n for n in names if n not in columns]
+        unknown = [n for n in columns if n not in self._names]
+        raise ValueError(
+            f"{self.name}: append needs exactly the fields {names}"
+            + (f"; missing {missing}" if missing else "")
+            + (f"; unknown {unknown}" if unknown else "")
+        )
+
+    def _column(self, field: Field, values: ArrayLike) -> np.ndarray:
+        """``values`` as column ``field`` stores them (:func:`column_array`); a 1-D array
+        already of the column's dtype as it is, which is what ``column_array`` gives."""
+        dt = self._numeric.get(field.name)
+        if (
+            dt is not None
+            and type(values) is np.ndarray
+            and values.ndim == 1
+            and values.dtype == dt
+        ):
+            return values
+        return column_array(self.name, field, values)
 
 
 class Run:
@@ -1129,6 +1157,8 @@ class Run:
 
         With ``force`` the file is flushed at once. Does nothing when the file is not open.
         """
+        if not force and time.monotonic() - self._last_flush < self._flush_interval_s:
+            return  # not due (checked again under the lock when it is)
         with self._locked():
             if self._file is None or self._write_error is not None:
                 return

@@ -121,6 +121,7 @@ class SimSoloist(LineServer):
     name = "sim-soloist"
     recv_bytes = 4096
     quickack = False
+    recv_timeout_s = None  # a blocking receive: a table poll's queries cost less CPU
 
     def __init__(
         self,

@@ -646,3 +646,59 @@ def test_run_results_kept_equal_the_results_read_back(tmp_path: Path) -> None:
             same(run.results, read_results(run.entry["results"]))
     assert "old_hz" in run.results
     same(run.results, read_run(tmp_path / "r.h5").results)
+
+
+def test_an_append_stores_what_column_array_makes_of_each_value(tmp_path: Path) -> None:
+    """Issue 19 (hostpoll): an array already of its column's dtype is kept as it is, every
+    other value goes through ``column_array``; the file holds the same values and dtypes
+    either way, and a refused append says what it said before."""
+    from labgyro.run._writer import column_array
+
+    fields = [
+        Field("time", "s"),
+        Field("code", "1", dtype="i4"),
+        Field("flag", "1", dtype="i1"),
+        Field("ok", "1", dtype="bool"),
+        Field("label", "1", dtype="str"),
+    ]
+    appends: list[dict[str, Any]] = [
+        # the fast path: 1-D arrays in the columns' own dtypes
+        {
+            "time": np.array([0.0, 0.5]),
+            "code": np.array([1, 2], dtype=np.int32),
+            "flag": np.array([0, 1], dtype=np.int8),
+            "ok": np.array([True, False]),
+            "label": np.array(["a", "b"], dtype=object),
+        },
+        # other dtypes, byte orders, lists and scalars: converted
+        {
+            "time": np.array([1.0, 1.5], dtype=">f8"),
+            "code": np.array([3, 4], dtype=np.int64),
+            "flag": [1, 0],
+            "ok": [True, False],
+            "label": ["c", "d"],
+        },
+        {"time": 2.0, "code": 5, "flag": np.int8(1), "ok": True, "label": "e"},
+    ]
+    with make_run(tmp_path / "fast.nxs", flush_interval_s=60.0) as run:
+        stream = run.create_data("polls", fields, signal="code", axes=["time"])
+        for cols in appends:
+            stream.append(**cols)
+        first = stream._pending[0]  # not flushed yet: the arrays the run keeps
+        assert all(first[n] is appends[0][n] for n in ("time", "code", "flag", "ok"))
+        assert first["label"] is not appends[0]["label"]  # text: always converted
+        with pytest.raises(ValueError, match=r"missing \['label'\]; unknown \['lbl'\]"):
+            stream.append(time=1.0, code=1, flag=1, ok=True, lbl="x")
+        with pytest.raises(ValueError, match="columns have different lengths"):
+            stream.append(time=[1.0, 2.0], code=1, flag=1, ok=True, label="x")
+        with pytest.raises(TypeError, match="cannot be stored as i4"):
+            stream.append(time=1.0, code=np.array([1.5]), flag=1, ok=True, label="x")
+        assert len(stream) == 5
+    with h5py.File(tmp_path / "fast.nxs", "r") as f:
+        group = f["entry/polls"]
+        for fld in fields:
+            want = np.concatenate([column_array("polls", fld, c[fld.name]) for c in appends])
+            ds = group[fld.name]
+            got = ds.asstr()[()] if fld.dtype == "str" else ds[()]
+            assert ds.dtype == fld.h5_dtype() and got.dtype.kind == want.dtype.kind
+            assert got.tolist() == want.tolist(), fld.name

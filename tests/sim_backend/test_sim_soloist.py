@@ -453,3 +453,31 @@ def test_the_rate_in_one_segment_is_the_searched_rate_bit_for_bit(
     for q, g in zip(queries, got, strict=True):
         w = p.rate(q)
         assert type(g) is type(w) and np.array_equal(g, w), q
+
+
+def test_blocking_connections_end_when_the_server_closes_or_the_client_leaves(
+    clock: SimClock,
+) -> None:
+    """Issue 19 (hostpoll): a connection's thread blocks in its receive (no 50 ms timeout);
+    a client that leaves ends its thread, and :meth:`close` ends an idle connection's
+    thread at once (the shut-down socket wakes the receive) and the client sees it."""
+    s = SimSoloist(clock, rng=np.random.default_rng(0), ripple_amplitude_dps=0.0, noise_dps=0.0)
+    assert s.recv_timeout_s is None
+    s.start()
+    leaving, idle = Client(s.address), Client(s.address)
+    assert leaving.ask("AXISFAULT()") == "%0" and idle.ask("AXISFAULT()") == "%0"
+    deadline = time.monotonic() + 2.0
+    while len(s._threads) < 3 and time.monotonic() < deadline:  # accept + 2 connections
+        time.sleep(0.01)
+    conn_threads = s._threads[1:]
+    assert len(conn_threads) == 2 and all(th.is_alive() for th in conn_threads)
+    leaving.close()
+    conn_threads[0].join(timeout=1.0)
+    assert not conn_threads[0].is_alive()
+    t0 = time.monotonic()
+    s.close()
+    assert time.monotonic() - t0 < 1.0
+    assert not any(th.is_alive() for th in conn_threads)
+    idle.sock.settimeout(1.0)
+    assert idle.sock.recv(16) == b""  # the server shut the connection down
+    idle.close()
