@@ -327,19 +327,42 @@ class GyroModel:
         ``freq_scale`` multiplies ω_z, ω_x; ``amplitude_springs`` adds the amplitude-dependent
         electrostatic springs of :meth:`amplitude_springs` (N/m per axis).
         """
+        k_pre, cent, C, G = self.matrix_parts(drives, u_static, rate_dps, freq_scale)
+        return self.stiffness_matrix(k_pre, cent, amplitude_springs), C, G
+
+    def matrix_parts(
+        self,
+        drives: Mapping[str, ElectrodeDrive],
+        u_static: Mapping[str, float],
+        rate_dps: float,
+        freq_scale: tuple[float, float] = (1.0, 1.0),
+    ) -> tuple[tuple[float, float], float, np.ndarray, np.ndarray]:
+        """What :meth:`matrices` computes before the amplitude springs: per axis
+        ``m ω² − k_e`` (N/m), the centrifugal ``c m Ω²`` (N/m), ``C`` and ``G`` (a bent
+        resonance's pieces change only the springs: :meth:`stiffness_matrix`)."""
         p = self.params
         omega = rate_dps * DEG_TO_RAD
         w = np.array([p.drive.omega0_rad_s * freq_scale[0], p.sense.omega0_rad_s * freq_scale[1]])
         q = np.array([p.drive.q, p.sense.q])
-        k = self.m * w**2 - self.electrostatic_springs(drives, u_static)
-        k = k + np.asarray(amplitude_springs)
-        k = k - p.centrifugal_factor * self.m * omega**2
-        kq = p.quadrature_coupling * math.sqrt(max(k[0], 0.0) * max(k[1], 0.0))
-        K = np.array([[k[0], kq], [kq, k[1]]], dtype=float)
+        k = (self.m * w**2 - self.electrostatic_springs(drives, u_static)).tolist()
+        cent = p.centrifugal_factor * self.m * omega**2
         C = np.diag(self.m * w / q)
         g = 2.0 * p.angular_gain * self.m * omega
         G = np.array([[0.0, -g], [g, 0.0]])
-        return K, C, G
+        return (k[0], k[1]), cent, C, G
+
+    def stiffness_matrix(
+        self,
+        k_pre: tuple[float, float],
+        cent_n_per_m: float,
+        amplitude_springs: tuple[float, float] = (0.0, 0.0),
+    ) -> np.ndarray:
+        """``K`` of :meth:`matrices` from its :meth:`matrix_parts` and the amplitude springs
+        (N/m per axis): the same float operations in the same order."""
+        k0 = (k_pre[0] + amplitude_springs[0]) - cent_n_per_m
+        k1 = (k_pre[1] + amplitude_springs[1]) - cent_n_per_m
+        kq = self.params.quadrature_coupling * math.sqrt(max(k0, 0.0) * max(k1, 0.0))
+        return np.array([[k0, kq], [kq, k1]], dtype=float)
 
     def dynamic_matrix(
         self, omega_rad_s: float, K: np.ndarray, C: np.ndarray, G: np.ndarray

@@ -34,7 +34,7 @@ from sim_backend._gyro import (
     unstable_equilibrium_m,
 )
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K, GyroParams
-from sim_backend._stepping import evolve_block, plan_tones
+from sim_backend._stepping import evolve_block, noise_gather, plan_tones
 
 __all__ = ["FrequencyNoiseSource", "GyroDie", "ThermalTable"]
 
@@ -120,6 +120,18 @@ class _NoiseBuffer:
         out = self.buf[idx]
         self.advance(float(t_rel_s[-1]))
         return out
+
+    def fill(self, dt_s: float, out: np.ndarray) -> None:
+        """:meth:`values` at ``dt_s · (1 .. n)`` (``n = out.size``) written into ``out``,
+        gathered in one compiled call (:func:`noise_gather`: the same operations)."""
+        n = out.size
+        t_last = dt_s * float(n)  # t_rel[-1] of dt_s * arange(1, n + 1)
+        if n == 1 and t_last > self.chunk * self.step_s:
+            out[:] = self.values(np.array([t_last]))
+            return
+        self._ensure(self.t_s + t_last)
+        noise_gather(self.buf, self.t_s, self.t0_s, self.step_s, dt_s, out)
+        self.advance(t_last)
 
     def advance(self, duration_s: float) -> None:
         """Move the present on, dropping the past (long jumps skip the generator)."""
@@ -228,6 +240,21 @@ def _stacked(plan: list[_TonePlan]) -> _Stacked:
     return _Stacked(plan)
 
 
+#: A plan's drive key (:func:`_drive_key`): per electrode in name order its voltages,
+#: oscillator, phase and whether it is driven; the frequencies; :func:`_msq_key`.
+_DriveKey = tuple[tuple[tuple[object, ...], ...], tuple[float, ...], tuple[float, ...]]
+
+
+def _drive_key(drives: Mapping[str, ElectrodeDrive]) -> _DriveKey:
+    """What :meth:`GyroDie._plan` keys its plans on (and the ⟨V²⟩ key of the matrices and
+    the gap limits): made once per block, its pieces share it."""
+    items = sorted(drives.items())
+    volts = tuple(
+        (name, d.vdc_v, d.vac_pk_v, d.osc, d.phase_rad, d.freq_hz > 0) for name, d in items
+    )
+    return volts, tuple([d.freq_hz for _, d in items]), _msq_key(drives)
+
+
 def _msq_key(drives: Mapping[str, ElectrodeDrive]) -> tuple[float, ...]:
     """⟨V²⟩ of each electrode: what the statics and the stiffness depend on."""
     return tuple(
@@ -280,8 +307,10 @@ class GyroDie:
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._bases: dict[tuple[object, ...], _PlanBase] = {}
         self._kcg: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        self._limits: dict[tuple[GyroModel, str, float], float] = {}
-        self._mats: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._limits: dict[tuple[GyroModel, tuple[float, ...]], tuple[float, ...]] = {}
+        self._mat_parts: dict[
+            tuple[object, ...], tuple[tuple[float, float], float, np.ndarray, np.ndarray]
+        ] = {}
         self._force_cache: dict[tuple[object, ...], np.ndarray] = {}
         self._model_consts: tuple[GyroModel, tuple[float, float, tuple[float, float]]] | None = None
         self._floor: tuple[GyroModel, float, tuple[float, float]] | None = None
@@ -338,9 +367,11 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         u: Mapping[str, float],
         a_now: tuple[float, float] | None = None,
+        dkey: _DriveKey | None = None,
     ) -> tuple[list[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
-        ``a_now``: the present motion's :func:`dominant_amplitudes` when known.
+        ``a_now``: the present motion's :func:`dominant_amplitudes` when known; ``dkey``:
+        :func:`_drive_key` of the drives when known (a block's pieces share it).
 
         What does not depend on the drives' frequencies is made once: the driven tones and
         their forces per voltages (:meth:`_plan_base`), the matrices per voltages, rate and
@@ -358,17 +389,13 @@ class GyroDie:
         dk = model.amplitude_springs(drives, u, a_now)
         res = self._consts()[2]
         dk_q = (round(dk[0] / res[0]), round(dk[1] / res[1]))
-        items = sorted(drives.items())
-        volts = tuple(
-            (name, d.vdc_v, d.vac_pk_v, d.osc, d.phase_rad, d.freq_hz > 0) for name, d in items
-        )
-        freqs = tuple([d.freq_hz for _, d in items])
+        volts, freqs, msq = dkey if dkey is not None else _drive_key(drives)
         key = (volts, freqs, self.rate_dps, self.temp_c, id(self.model), dk_q)
         hit = self._plans.get(key)
         if hit is not None:
             return hit
         base = self._plan_base(drives, u, volts)
-        k_mat, cg_mat, c_diag = self._plan_mats(drives, u, dk_q)
+        k_mat, cg_mat, c_diag = self._plan_mats(drives, u, dk_q, msq)
         plan: _Plans = _Plans()
         if base.tone_idx.size:
             w_all = base.w_per_hz * np.array([drives[name].freq_hz for name in base.electrode])
@@ -454,25 +481,31 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         u: Mapping[str, float],
         dk_q: tuple[int, int],
+        msq: tuple[float, ...] | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(K, C + G, diag C)``: one set per model, voltage, rate and quantised spring
-        (they do not depend on the frequencies)."""
-        mkey = (self.model, _msq_key(drives), self.rate_dps, dk_q)
+        (they do not depend on the frequencies); ``msq``: :func:`_msq_key` of the drives
+        when known. What does not depend on the spring (``C + G``, ``diag C``, the parts
+        of ``K``: :meth:`GyroModel.matrix_parts`) is made once per model, voltage and rate,
+        so a bent resonance's next spring quantum costs ``K`` alone."""
+        if msq is None:
+            msq = _msq_key(drives)
+        mkey = (self.model, msq, self.rate_dps, dk_q)
         hit = self._kcg.get(mkey)
         if hit is None:
+            pkey = mkey[:3]
+            parts = self._mat_parts.get(pkey)
+            if parts is None:
+                k_pre, cent, C, G = self.model.matrix_parts(drives, u, self.rate_dps)
+                if len(self._mat_parts) > 64:
+                    self._mat_parts.clear()
+                parts = self._mat_parts[pkey] = (k_pre, cent, C + G, np.diag(C).copy())
+            k_pre, cent, cg, c_diag = parts
             res = self._consts()[2]
-            dk_used = (dk_q[0] * res[0], dk_q[1] * res[1])
-            mats = self._mats.get(mkey)
-            if mats is None:
-                if len(self._mats) > 64:
-                    self._mats.clear()
-                mats = self._mats[mkey] = self.model.matrices(
-                    drives, u, self.rate_dps, amplitude_springs=dk_used
-                )
-            K, C, G = mats
-            if len(self._kcg) > 64:
+            K = self.model.stiffness_matrix(k_pre, cent, (dk_q[0] * res[0], dk_q[1] * res[1]))
+            if len(self._kcg) > 256:
                 self._kcg.clear()
-            hit = self._kcg[mkey] = (K, C + G, np.diag(C).copy())
+            hit = self._kcg[mkey] = (K, cg, c_diag)
         return hit
 
     def _forces(
@@ -525,7 +558,8 @@ class GyroDie:
         # judge by the larger of the present motion and where the drive takes it
         frames = model.phasor_frames(drives)
         a_now = dominant_amplitudes(self.x, frames)
-        planned = self._plan(drives, u, a_now)
+        dkey = _drive_key(drives)
+        planned = self._plan(drives, u, a_now, dkey)
         st = _stacked(planned[0])
         a_ss = self._steady_amplitudes(st, frames)
         amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
@@ -533,7 +567,7 @@ class GyroDie:
         tau, damping, _ = self._consts()
         piece = max(1, int(0.25 * tau / dt_s))
         if n <= piece or max(abs(dk[0]), abs(dk[1])) <= 1e-3 * damping:
-            return self._evolve(dt_s, n, drives, rng, (u, stuck), planned)
+            return self._evolve(dt_s, n, drives, rng, (u, stuck), planned, dkey[2])
         parts: list[np.ndarray] = []
         # a piece's offsets decay at most as e^{-2 m dt / tau} in the spring (the fastest
         # mode, squared): a drift D cannot be settled within ln(D / SETTLED_DRIFT) / that
@@ -550,7 +584,7 @@ class GyroDie:
                 if not settled and math.isfinite(drift):
                     skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
             m = min(n - i, piece * SETTLED_PIECES if settled else piece)
-            traj, u_out = self._evolve(dt_s, m, drives, rng, (u, stuck), planned)
+            traj, u_out = self._evolve(dt_s, m, drives, rng, (u, stuck), planned, dkey[2])
             parts.append(traj)
             i += m
             if i >= n:
@@ -559,7 +593,7 @@ class GyroDie:
                 traj, u_out = self._evolve(dt_s, n - i, drives, rng)
                 return np.concatenate([*parts, traj], axis=2), u_out
             a_now = dominant_amplitudes(self.x, frames)
-            planned = self._plan(drives, u, a_now)
+            planned = self._plan(drives, u, a_now, dkey)
             if skip == 0:
                 st = _stacked(planned[0])
                 a_ss = self._steady_amplitudes(st, frames)
@@ -621,9 +655,10 @@ class GyroDie:
         rng: np.random.Generator | None,
         statics: tuple[dict[str, float], bool] | None = None,
         planned: tuple[list[_TonePlan], np.ndarray] | None = None,
+        msq: tuple[float, ...] | None = None,
     ) -> tuple[np.ndarray, dict[str, float]]:
         """One block with the drives held; ``planned``: the plan of this state and drives
-        (:meth:`evolve` has just made it)."""
+        (:meth:`evolve` has just made it); ``msq``: :func:`_msq_key` of the drives."""
         model = self.model
         u, stuck = statics or model.static_state(drives, contact=self.contact)
         if stuck and not self.contact:
@@ -661,7 +696,7 @@ class GyroDie:
             dt_s, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]), kicks,
             c_diag, kt, model.m, NEGLIGIBLE, PEAK_CHECK_POINTS,
         )  # fmt: skip
-        peak = self._peak_motion(amps, u, fine_peak, drives)
+        peak = self._peak_motion(amps, u, fine_peak, _msq_key(drives) if msq is None else msq)
         for name, frac in peak.items():
             if frac >= 1.0:
                 self.stick(f"{name} electrode: motion crossed the unstable equilibrium")
@@ -688,32 +723,33 @@ class GyroDie:
         amps: np.ndarray,
         u: Mapping[str, float],
         fine_peak: np.ndarray,
-        drives: Mapping[str, ElectrodeDrive],
+        msq: tuple[float, ...],
     ) -> dict[str, float]:
         """Largest (static + dynamic) deflection towards each electrode, as a fraction of
         the distance to the unstable equilibrium (the gap without voltage): >= 1 snaps.
 
         ``amps``: per axis the largest ``2 Σ |X|`` of the block (every 4th point: the
         envelope moves on the mechanical time scale, which the grid over-resolves);
-        ``fine_peak`` holds per-tone envelope peaks found between grid points (short blocks).
+        ``fine_peak`` holds per-tone envelope peaks found between grid points (short blocks);
+        ``msq``: each electrode's ⟨V²⟩ (:func:`_msq_key`).
         """
-        out: dict[str, float] = {}
         model = self.model
         fine = (2.0 * fine_peak.sum(axis=0)).tolist()  # (Python floats: no scalar indexing)
         amp_axes = amps.tolist()
-        for name, ai, e, k_axis in model.electrode_table:
-            amp = max(amp_axes[ai], fine[ai])
-            d = drives.get(name)
-            msq = d.mean_square_v2 if d is not None else 0.0
-            key = (model, name, msq)  # the model itself: an id could be reused
-            limit = self._limits.get(key)
-            if limit is None:  # a bisection: once per model, electrode and voltage
-                limit = unstable_equilibrium_m(k_axis, e, msq)
-                if len(self._limits) > 256:
-                    self._limits.clear()
-                self._limits[key] = limit
-            out[name] = (u[name] + amp) / limit
-        return out
+        key = (model, msq)  # the model itself: an id could be reused
+        limits = self._limits.get(key)
+        if limits is None:  # a bisection per electrode: once per model and voltages
+            limits = tuple(
+                unstable_equilibrium_m(k_axis, e, m)
+                for (_, _, e, k_axis), m in zip(model.electrode_table, msq, strict=True)
+            )
+            if len(self._limits) > 256:
+                self._limits.clear()
+            self._limits[key] = limits
+        return {
+            name: (u[name] + max(amp_axes[ai], fine[ai])) / limit
+            for (name, ai, _, _), limit in zip(model.electrode_table, limits, strict=True)
+        }
 
     def _advance_noise(
         self, n: int, dt_s: float, moving: tuple[bool, bool] = (True, True)
@@ -723,17 +759,18 @@ class GyroDie:
         if not self.noise:
             return None
         ys = np.zeros((2, n))
-        t_rel = dt_s * np.arange(1, n + 1)
+        t_last = dt_s * float(n)  # the block's last time (dt_s * arange(1, n + 1))[-1]
         for ai, axis in enumerate(AXES):
             buf = self.noise.get(axis)
             if buf is None:
                 continue
             if moving[ai]:
-                ys[ai] = buf.values(t_rel)
-                self.y_integral_s[ai] += float(ys[ai].sum()) * dt_s
+                row = ys[ai]
+                buf.fill(dt_s, row)  # the buffer's values() gathered in one compiled call
+                self.y_integral_s[ai] += float(row.sum()) * dt_s
                 self.y_time_s[ai] += n * dt_s
             else:
-                buf.advance(float(t_rel[-1]))
+                buf.advance(t_last)
         self.last_y = ys[:, -1].copy()
         return ys
 

@@ -58,6 +58,7 @@ def _kernels() -> dict[str, Any]:
         "_stepping.port_peak": st.port_peak,
         "_stepping.sample_block": st.sample_block,
         "_stepping.point_stats": st.point_stats,
+        "_stepping.noise_gather": st.noise_gather,
         "zi._fastkernel.run_kernel": run_kernel,
     }
 
@@ -137,6 +138,9 @@ def _open_loop_calls(
             z2, 0.0, 1e-3, 1.0, 1.0, 0, 1.0
         ),
         "_stepping.point_stats": lambda: k["_stepping.point_stats"](f2, f2, f2),
+        "_stepping.noise_gather": lambda: k["_stepping.noise_gather"](
+            f2, 0.0, 0.0, 1e-3, 1e-3, np.zeros((2, 2))[0]
+        ),
     }
 
 

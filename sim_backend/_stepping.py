@@ -612,3 +612,18 @@ def sample_block(
         ys[i] = y[k].imag
         ticks[i] = np.uint64(np.rint(t * clockbase_hz))
     return ticks, xs, ys, t
+
+
+@njit(cache=True, fastmath=False)
+def noise_gather(
+    buf: np.ndarray, t_s: float, t0_s: float, step_s: float, dt_s: float, out: np.ndarray
+) -> None:  # pragma: no cover - compiled
+    """A frequency-noise buffer held on its grid at ``t_s + dt_s (1 .. n)`` into ``out``
+    (``n = out.size``): ``buf[min(int((t − t0_s) / step_s), buf.size − 1)]``, the same float
+    operations in the same order as the numpy gather of ``_gyrodie._NoiseBuffer.values``
+    (``t_rel = dt_s · arange(1, n + 1)``, ``t = t_s + t_rel``, truncation, clamp)."""
+    last = buf.size - 1
+    for i in range(out.size):
+        t_abs = t_s + dt_s * (i + 1.0)
+        k = int((t_abs - t0_s) / step_s)
+        out[i] = buf[k if k < last else last]

@@ -159,6 +159,70 @@ def test_skips_of_an_axis_at_rest_are_gathered_until_it_samples() -> None:
     assert buf.t_s == pytest.approx(5.002)
 
 
+class _RampGen:
+    """A generator whose values are their own sample index (every gather is checkable)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def sample(self, n: int, dt_s: float) -> np.ndarray:
+        out = np.arange(self.n, self.n + n, dtype=float)
+        self.n += n
+        return out
+
+    def skip(self, duration_s: float) -> None:
+        self.n += 1_000_000  # a skip shows as a jump
+
+
+def test_the_compiled_noise_fill_is_the_numpy_gather() -> None:
+    """``_NoiseBuffer.fill`` (one compiled gather) against ``values`` (the numpy gather it
+    replaced in ``GyroDie._advance_noise``): equal values and the same buffer state after
+    blocks of awkward steps, a block of one step, a long single step (the skip), and a
+    block across the buffer's chunk boundary."""
+    a, b = _NoiseBuffer(_RampGen(), step_s=1e-3, chunk=16), _NoiseBuffer(_RampGen(), 1e-3, 16)
+    blocks = [(3.7e-4, 93), (1e-3 / 3.0, 7), (2.5e-3, 11), (4e-3, 1), (0.5, 1), (1e-4, 400)]
+    for dt, n in blocks * 3:
+        ref = a.values(dt * np.arange(1, n + 1))
+        out = np.full(n, np.nan)
+        b.fill(dt, out)
+        np.testing.assert_array_equal(out, ref)
+        assert (b.t_s, b.t0_s, b.skip_pending_s) == (a.t_s, a.t0_s, a.skip_pending_s)
+        np.testing.assert_array_equal(b.buf, a.buf)
+
+
+def test_the_matrices_parts_are_the_one_piece_matrices() -> None:
+    """``GyroModel.matrix_parts`` + ``stiffness_matrix`` (a bent resonance's pieces change
+    only the spring) give ``K`` bit for bit as the one-piece formula, written out here as it
+    was, with voltages, a rate, quadrature coupling and amplitude springs."""
+    from dataclasses import replace
+
+    from sim_backend._gyro import DEG_TO_RAD, GyroModel
+
+    bench = SimBench(["cantilever-1"], seed=0)
+    p = replace(bench.dies["cantilever-1"].model.params, quadrature_coupling=3e-4)
+    model = GyroModel(p)
+    for vdc, rate, dk in (
+        (3.0, 0.0, (0.0, 0.0)),
+        (10.0, 55.5, (-1e-3, 2.5e-4)),
+        (0.0, -7.0, (1e-6, -3e-7)),
+    ):
+        drives = {"bottom": ElectrodeDrive(vdc_v=vdc, vac_pk_v=0.3, freq_hz=4e4)}
+        u, _ = model.static_state(drives)
+        omega = rate * DEG_TO_RAD
+        w = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+        k = model.m * w**2 - model.electrostatic_springs(drives, u)
+        k = k + np.asarray(dk)
+        k = k - p.centrifugal_factor * model.m * omega**2
+        kq = p.quadrature_coupling * math.sqrt(max(k[0], 0.0) * max(k[1], 0.0))
+        K_ref = np.array([[k[0], kq], [kq, k[1]]], dtype=float)
+        K, C, G = model.matrices(drives, u, rate, amplitude_springs=dk)
+        np.testing.assert_array_equal(K, K_ref)
+        assert kq != 0.0
+        np.testing.assert_array_equal(C, np.diag(model.m * w / np.array([p.drive.q, p.sense.q])))
+        g = 2.0 * p.angular_gain * model.m * omega
+        np.testing.assert_array_equal(G, np.array([[0.0, -g], [g, 0.0]]))
+
+
 def test_plan_tones_is_the_stacked_lapack_plan() -> None:
     """The compiled 2x2 set-up against the stacked solve/eig/inv it replaced (issue 19,
     engineer pointkernel): same eigenvalue order and eigenvector normalisation (so the thermal
