@@ -25,7 +25,7 @@ from sim_backend._gyrodie import GyroDie
 from sim_backend._stepping import baseband_lines, port_peak
 from sim_backend.zi._demod import DemodEngine, enbw_hz
 from sim_backend.zi._fastloop import FastLoop
-from sim_backend.zi._nodes import NodeStore, hf2_node_specs
+from sim_backend.zi._nodes import hf2_node_store
 from sim_backend.zi._pll import PIDState, PLLState
 
 __all__ = ["HF2Noise", "SimHF2LI", "TaborStage"]
@@ -197,7 +197,7 @@ class SimHF2LI:
 
     def __post_init__(self) -> None:
         self.serial = self.serial.lower()
-        self.nodes = NodeStore(hf2_node_specs())
+        self.nodes = hf2_node_store()  # the parsed node document, copied
         self.attachments: list[Attachment] = []
         self.demods = [DemodEngine(i) for i in range(6)]
         self.oscs = [_Osc() for _ in range(2)]

@@ -8,13 +8,14 @@ returns them upper-case the way the HF2 data server does.
 
 from __future__ import annotations
 
+import functools
 import json
 import re
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
-__all__ = ["NodeSpec", "NodeStore", "hf2_node_specs"]
+__all__ = ["NodeSpec", "NodeStore", "hf2_node_specs", "hf2_node_store"]
 
 # Index counts of an HF2LI. Keys are the documented path with its 'n' placeholders.
 _COUNTS: dict[str, tuple[int, ...]] = {
@@ -110,7 +111,17 @@ def _expand(template: str) -> list[str]:
 
 
 def hf2_node_specs() -> dict[str, NodeSpec]:
-    """Concrete node specs of the simulated HF2LI, keyed by lower-case relative path."""
+    """Concrete node specs of the simulated HF2LI, keyed by lower-case relative path.
+
+    The toolkit's node document is read and expanded once per process (a station's
+    set-up paid ~5 ms for it per HF2); each call returns a new dict of the same frozen
+    specs."""
+    return dict(_hf2_specs())
+
+
+@functools.cache
+def _hf2_specs() -> dict[str, NodeSpec]:
+    """:func:`hf2_node_specs`, parsed (never handed out: callers get a copy)."""
     text = (
         resources.files("zhinst.toolkit")
         .joinpath("resources/nodedoc_hf2.json")
@@ -134,21 +145,42 @@ def hf2_node_specs() -> dict[str, NodeSpec]:
     return out
 
 
+def _initial_values(specs: dict[str, NodeSpec]) -> dict[str, Any]:
+    """Every non-sample node's power-up value ("" for a string, 0 or 0.0), in the specs'
+    order."""
+    values: dict[str, Any] = {}
+    for path, spec in specs.items():
+        if spec.is_sample:
+            continue
+        if spec.is_string:
+            values[path] = ""
+        elif spec.is_integer:
+            values[path] = 0
+        else:
+            values[path] = 0.0
+    return values
+
+
+@functools.cache
+def _hf2_initial_values() -> dict[str, Any]:
+    """:func:`_initial_values` of the HF2's specs (never handed out: stores get a copy)."""
+    return _initial_values(_hf2_specs())
+
+
+def hf2_node_store() -> NodeStore:
+    """A fresh :class:`NodeStore` of the simulated HF2LI at power-up: its specs and values
+    are copies of ones made once per process (the document's parse and expansion)."""
+    return NodeStore(dict(_hf2_specs()), dict(_hf2_initial_values()))
+
+
 class NodeStore:
     """Values of every node, with type coercion as the HF2 data server does it."""
 
-    def __init__(self, specs: dict[str, NodeSpec]) -> None:
+    def __init__(self, specs: dict[str, NodeSpec], values: dict[str, Any] | None = None) -> None:
+        """``values``: the power-up values when already made (:func:`hf2_node_store`);
+        None: made from ``specs``."""
         self.specs = specs
-        self.values: dict[str, Any] = {}
-        for path, spec in specs.items():
-            if spec.is_sample:
-                continue
-            if spec.is_string:
-                self.values[path] = ""
-            elif spec.is_integer:
-                self.values[path] = 0
-            else:
-                self.values[path] = 0.0
+        self.values: dict[str, Any] = _initial_values(specs) if values is None else values
 
     def spec(self, path: str) -> NodeSpec:
         """Spec of ``path``; RuntimeError (as zhinst.core raises) when unknown."""

@@ -285,3 +285,20 @@ def test_a_sweep_points_fault_does_not_fail_another_clients_write(
     with pytest.raises(RuntimeError, match="no samples"):
         while not sw.finished():
             rig.bench.clock.sleep(0.5)
+
+
+def test_each_hf2_gets_its_own_power_up_node_store() -> None:
+    """The node document is parsed once per process (a station's set-up): every store is
+    a copy — equal to one made from freshly parsed specs, and a write to one HF2 (or to a
+    store's specs dict) is not seen by the next."""
+    from sim_backend.zi._nodes import NodeStore, _hf2_specs, hf2_node_specs, hf2_node_store
+
+    fresh = NodeStore(_hf2_specs.__wrapped__())  # the document parsed anew
+    a, b = hf2_node_store(), hf2_node_store()
+    assert a.values == fresh.values and a.specs == fresh.specs
+    assert list(a.values) == list(fresh.values)  # the same order (listings)
+    assert len(a.values) > 400 and a.values["demods/0/rate"] == 0.0
+    a.values["demods/0/rate"] = 1.0e3
+    del a.specs["demods/0/rate"]
+    assert b.values["demods/0/rate"] == 0.0 and "demods/0/rate" in b.specs
+    assert "demods/0/rate" in hf2_node_specs() and hf2_node_store().values["demods/0/rate"] == 0.0
