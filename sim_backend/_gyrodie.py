@@ -306,6 +306,10 @@ class GyroDie:
         self.y_time_s = np.zeros(2)
         self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
         self._bases: dict[tuple[object, ...], _PlanBase] = {}
+        self._free: dict[
+            tuple[object, ...], tuple[_PlanBase, tuple[np.ndarray, np.ndarray, np.ndarray]]
+        ] = {}
+        self._w_axes: tuple[GyroModel, np.ndarray] | None = None
         self._kcg: dict[tuple[object, ...], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._limits: dict[tuple[GyroModel, tuple[float, ...]], tuple[float, ...]] = {}
         self._mat_parts: dict[
@@ -394,8 +398,16 @@ class GyroDie:
         hit = self._plans.get(key)
         if hit is not None:
             return hit
-        base = self._plan_base(drives, u, volts)
-        k_mat, cg_mat, c_diag = self._plan_mats(drives, u, dk_q, msq)
+        # the frequency-free part in one lookup per voltages, rate, model and spring (the
+        # statics are those of the voltages: plans are made out of contact, as the key's)
+        fkey = (volts, self.rate_dps, self.temp_c, model, dk_q)
+        free = self._free.get(fkey)
+        if free is None:
+            free = (self._plan_base(drives, u, volts), self._plan_mats(drives, u, dk_q, msq))
+            if len(self._free) > 256:
+                self._free.clear()
+            self._free[fkey] = free
+        base, (k_mat, cg_mat, c_diag) = free
         plan: _Plans = _Plans()
         if base.tone_idx.size:
             w_all = base.w_per_hz * np.array([drives[name].freq_hz for name in base.electrode])
@@ -673,11 +685,12 @@ class GyroDie:
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
         st = _stacked(plan)
-        x_peak = np.abs(self.x).max(axis=0)
+        x_peak = np.abs(self.x).max(axis=0).tolist()
         floor = self._thermal_floor(kt)
+        forced = st.forced
         moving = (
-            bool(st.forced[0]) or float(x_peak[0]) > floor[0],
-            bool(st.forced[1]) or float(x_peak[1]) > floor[1],
+            bool(forced[0]) or x_peak[0] > floor[0],
+            bool(forced[1]) or x_peak[1] > floor[1],
         )
         ys = self._advance_noise(n, dt_s, (moving[0], moving[1]))  # enters as j δω X
         ys_in = _NO_YS if ys is None else np.ascontiguousarray(ys)
@@ -688,13 +701,18 @@ class GyroDie:
             kicks = np.ascontiguousarray(
                 rng.standard_normal((st.n_thermal, 2, n, 2)).view(np.complex128)[..., 0]
             )
-        p = model.params
+        w_axes = self._w_axes
+        if w_axes is None or w_axes[0] is not model:
+            p = model.params
+            w_axes = self._w_axes = (
+                model,
+                np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]),
+            )
         # every planned tone in one compiled call (the numpy loop it replaced:
         # tests/sim_backend/test_stepping.py)
         traj, fine_peak, amps = evolve_block(
             self.x, st.tone_idx, st.w_tone, st.lam, st.vec, st.vinv, st.xss, st.thermal,
-            dt_s, n, ys_in, np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s]), kicks,
-            c_diag, kt, model.m, NEGLIGIBLE, PEAK_CHECK_POINTS,
+            dt_s, n, ys_in, w_axes[1], kicks, c_diag, kt, model.m, NEGLIGIBLE, PEAK_CHECK_POINTS,
         )  # fmt: skip
         peak = self._peak_motion(amps, u, fine_peak, _msq_key(drives) if msq is None else msq)
         for name, frac in peak.items():
