@@ -46,6 +46,7 @@ __all__ = [
     "LineSelection",
     "SteadyState",
     "Tone",
+    "amplitude_springs_of",
     "dominant_amplitudes",
     "linear_orbit_frequencies_hz",
 ]
@@ -150,6 +151,20 @@ def dominant_amplitudes(x: np.ndarray, frames: Sequence[int] | None = None) -> t
     # both axes' maxima in one reduction (the same maxima: a max is exact)
     peak_z, peak_x = np.abs(env).max(axis=0, initial=0.0).tolist()
     return 2.0 * peak_z, 2.0 * peak_x
+
+
+def amplitude_springs_of(
+    terms: tuple[tuple[int, float, float, float], ...], amplitude_m: tuple[float, float]
+) -> tuple[float, float]:
+    """:meth:`GyroModel.amplitude_springs` from its :meth:`GyroModel.amplitude_spring_terms`
+    (N/m per axis): the same float operations in the same order."""
+    out = [0.0, 0.0]
+    for ai, f3, f2, k_lin in terms:
+        a = amplitude_m[ai]
+        if a == 0.0:
+            continue
+        out[ai] += -0.75 * f3 * a * a - (5.0 / 6.0) * f2 * f2 * a * a / k_lin
+    return out[0], out[1]
 
 
 def static_equilibrium_m(k_n_per_m: float, e: ElectrodeParams, mean_sq_v2: float) -> float | None:
@@ -312,6 +327,27 @@ class GyroModel:
             k_lin = k_axis - f1
             out[ai] += -0.75 * f3 * a * a - (5.0 / 6.0) * f2 * f2 * a * a / k_lin
         return out[0], out[1]
+
+    def amplitude_spring_terms(
+        self, drives: Mapping[str, ElectrodeDrive], u_static: Mapping[str, float]
+    ) -> tuple[tuple[int, float, float, float], ...]:
+        """What :meth:`amplitude_springs` computes before the amplitudes: per electrode whose
+        force bends the motion (driven, not a comb, ⟨V²⟩ > 0) its axis index, ``F3``, ``F2``
+        and ``k − F1`` (N/m per m², N/m per m, N/m). A block's pieces, whose drives and
+        statics are held, share them (:func:`amplitude_springs_of`)."""
+        terms: list[tuple[int, float, float, float]] = []
+        for name, ai, e, k_axis in self.electrode_table:
+            d = drives.get(name)
+            if d is None or e.is_comb:
+                continue
+            msq = d.mean_square_v2
+            if msq == 0.0:
+                continue
+            gap = e.gap_m - u_static[name]
+            ev2 = EPSILON_0_F_PER_M * e.area_m2 * msq
+            f1, f2, f3 = ev2 / gap**3, 1.5 * ev2 / gap**4, 2.0 * ev2 / gap**5
+            terms.append((ai, f3, f2, k_axis - f1))
+        return tuple(terms)
 
     # ---------------------------------------------------------------- dynamics
     def matrices(

@@ -30,6 +30,7 @@ from sim_backend._gyro import (
     ElectrodeDrive,
     GyroModel,
     Tone,
+    amplitude_springs_of,
     dominant_amplitudes,
     unstable_equilibrium_m,
 )
@@ -372,10 +373,12 @@ class GyroDie:
         u: Mapping[str, float],
         a_now: tuple[float, float] | None = None,
         dkey: _DriveKey | None = None,
+        terms: tuple[tuple[int, float, float, float], ...] | None = None,
     ) -> tuple[list[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
         ``a_now``: the present motion's :func:`dominant_amplitudes` when known; ``dkey``:
-        :func:`_drive_key` of the drives when known (a block's pieces share it).
+        :func:`_drive_key` of the drives when known (a block's pieces share it); ``terms``:
+        :meth:`GyroModel.amplitude_spring_terms` of the drives and statics when known.
 
         What does not depend on the drives' frequencies is made once: the driven tones and
         their forces per voltages (:meth:`_plan_base`), the matrices per voltages, rate and
@@ -390,7 +393,9 @@ class GyroDie:
         # split, which resolves 0.1 mHz, read it as a 3-8 mHz offset; decisions.md)
         if a_now is None:
             a_now = dominant_amplitudes(self.x, model.phasor_frames(drives))
-        dk = model.amplitude_springs(drives, u, a_now)
+        if terms is None:
+            terms = model.amplitude_spring_terms(drives, u)
+        dk = amplitude_springs_of(terms, a_now)
         res = self._consts()[2]
         dk_q = (round(dk[0] / res[0]), round(dk[1] / res[1]))
         volts, freqs, msq = dkey if dkey is not None else _drive_key(drives)
@@ -571,11 +576,12 @@ class GyroDie:
         frames = model.phasor_frames(drives)
         a_now = dominant_amplitudes(self.x, frames)
         dkey = _drive_key(drives)
-        planned = self._plan(drives, u, a_now, dkey)
+        terms = model.amplitude_spring_terms(drives, u)  # held over the block's pieces
+        planned = self._plan(drives, u, a_now, dkey, terms)
         st = _stacked(planned[0])
         a_ss = self._steady_amplitudes(st, frames)
         amp = (max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
-        dk = model.amplitude_springs(drives, u, amp)
+        dk = amplitude_springs_of(terms, amp)
         tau, damping, _ = self._consts()
         piece = max(1, int(0.25 * tau / dt_s))
         if n <= piece or max(abs(dk[0]), abs(dk[1])) <= 1e-3 * damping:
@@ -591,7 +597,7 @@ class GyroDie:
             if skip > 0:
                 skip -= 1
             else:
-                drift = self._spring_drift(st, drives, u, a_now, a_ss)
+                drift = self._spring_drift(st, terms, a_now, a_ss)
                 settled = drift <= SETTLED_DRIFT
                 if not settled and math.isfinite(drift):
                     skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
@@ -605,7 +611,7 @@ class GyroDie:
                 traj, u_out = self._evolve(dt_s, n - i, drives, rng)
                 return np.concatenate([*parts, traj], axis=2), u_out
             a_now = dominant_amplitudes(self.x, frames)
-            planned = self._plan(drives, u, a_now, dkey)
+            planned = self._plan(drives, u, a_now, dkey, terms)
             if skip == 0:
                 st = _stacked(planned[0])
                 a_ss = self._steady_amplitudes(st, frames)
@@ -620,8 +626,7 @@ class GyroDie:
     def _spring_drift(
         self,
         st: _Stacked,
-        drives: Mapping[str, ElectrodeDrive],
-        u: Mapping[str, float],
+        terms: tuple[tuple[int, float, float, float], ...],
         a_now: tuple[float, float],
         a_ss: tuple[float, float],
     ) -> float:
@@ -648,7 +653,7 @@ class GyroDie:
             y0, y1 = abs(w00 * d0 + w01 * d1), abs(w10 * d0 + w11 * d1)
             delta[0] += 2.0 * (abs(v00) * y0 + abs(v01) * y1)
             delta[1] += 2.0 * (abs(v10) * y0 + abs(v11) * y1)
-        kappa = self.model.amplitude_springs(drives, u, (1.0, 1.0))
+        kappa = amplitude_springs_of(terms, (1.0, 1.0))  # the drives' and statics' terms
         res = self._consts()[2]
         worst = 0.0
         for ai in range(2):

@@ -800,3 +800,26 @@ def test_dominant_amplitudes_are_each_axis_largest_frame_motion() -> None:
     traj = np.stack([x, 2.0 * x], axis=2)  # 3-D: the last time
     assert dominant_amplitudes(traj) == tuple(2.0 * a for a in own)
     assert dominant_amplitudes(np.zeros((0, 2), dtype=complex)) == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("dev", ["cantilever-1", "crab-leg-2"])
+def test_amplitude_spring_terms_are_the_amplitude_springs(dev: str) -> None:
+    """``amplitude_springs_of(amplitude_spring_terms(...))`` (a block's pieces share the
+    terms) is ``GyroModel.amplitude_springs`` bit for bit: one and two electrodes, zero
+    and unequal amplitudes, an electrode at 0 V, a comb die (no terms)."""
+    from sim_backend._gyro import amplitude_springs_of
+
+    model = SimBench([dev], seed=0).dies[dev].model
+    cases = (
+        {"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.2, freq_hz=4e4)},
+        {"bottom": ElectrodeDrive(3.0, 0.2, 4e4), "side": ElectrodeDrive(7.5, 1.1, 4e4, osc=1)},
+        {"bottom": ElectrodeDrive(0.0, 0.0, 4e4), "side": ElectrodeDrive(12.0, 0.0, 0.0)},
+        {},
+    )
+    for drives in cases:
+        u, _ = model.static_state(drives)
+        terms = model.amplitude_spring_terms(drives, u)
+        for amp in ((0.0, 0.0), (1e-7, 0.0), (0.0, 3e-8), (2.5e-7, 4e-9), (1.0, 1.0)):
+            assert amplitude_springs_of(terms, amp) == model.amplitude_springs(drives, u, amp)
+    if dev == "cantilever-1":
+        assert model.amplitude_spring_terms(cases[1], model.static_state(cases[1])[0])
