@@ -810,7 +810,7 @@ def test_amplitude_spring_terms_are_the_amplitude_springs(dev: str) -> None:
     from sim_backend._gyro import amplitude_springs_of
 
     model = SimBench([dev], seed=0).dies[dev].model
-    cases = (
+    cases: tuple[dict[str, ElectrodeDrive], ...] = (
         {"bottom": ElectrodeDrive(vdc_v=3.0, vac_pk_v=0.2, freq_hz=4e4)},
         {"bottom": ElectrodeDrive(3.0, 0.2, 4e4), "side": ElectrodeDrive(7.5, 1.1, 4e4, osc=1)},
         {"bottom": ElectrodeDrive(0.0, 0.0, 4e4), "side": ElectrodeDrive(12.0, 0.0, 0.0)},
