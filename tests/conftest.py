@@ -12,6 +12,11 @@ worker's BLAS threads (one per CPU by default) only oversubscribe the cores. Mea
 twice at a load of ~9 on 2 cores: the fit-heavy analysis files (Allan, rate-table analysis,
 resonance fits) 22.0/22.4 s -> 19.7/19.6 s of CPU; the simulator's files unchanged within
 their noise.
+
+Every test leaves dask's scheduler setting (``dask.config``'s ``scheduler``/``get``) as it
+found it (the autouse fixture ``_dask_config_kept``): a test that changes it gets it restored
+and fails at teardown, instead of a later test of the same xdist worker failing "Requested
+dask.distributed scheduler but no Client active".
 """
 
 from __future__ import annotations
@@ -21,9 +26,12 @@ import datetime as _dt
 import json
 import os
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+
+from tests.shared import dask_config_restored
 
 # before numpy is imported (pytest and its plugins do not import it): see the module's notes
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -31,6 +39,43 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 #: Where the suite's time is written (beside pyproject.toml).
 SUITE_FILE = Path(__file__).resolve().parent.parent / ".suite-time.json"
 _START: list[float] = []
+
+
+#: Tests run first, in this order (a node id, or a file's path for all of its tests, which keep
+#: their order and their module fixtures); every other test keeps its collection order. With
+#: ``--dist worksteal`` each worker starts on a contiguous half of the list and an idle one
+#: steals from the *end* of the other's queue: a long test that a worker reaches last keeps
+#: the other one idle for its whole length. The README's first command, as printed, is the
+#: suite's longest test by far (85 s of CPU of the suite's ~500 s, quiet machine, 2026-12-25):
+#: it was reached after 60 % of its worker's queue and ran 329 s of wall time at a load of
+#: ~7, most of it with the other worker done or stealing the last short tests.
+RUN_FIRST: tuple[str, ...] = (
+    "tests/e2e/test_readme_commands.py::test_readme_command_exits_0"
+    "[labgyro characterize --sim --device cantilever-1]",
+)
+
+
+def pytest_collection_modifyitems(
+    session: pytest.Session, config: pytest.Config, items: list[pytest.Item]
+) -> None:
+    """:data:`RUN_FIRST` to the front, the rest in collection order (a stable sort: every
+    worker of a session sorts its identical collection the same way)."""
+
+    def rank(item: pytest.Item) -> int:
+        for i, first in enumerate(RUN_FIRST):
+            if item.nodeid == first or item.nodeid.startswith(first + "::"):
+                return i
+        return len(RUN_FIRST)
+
+    items.sort(key=rank)
+
+
+@pytest.fixture(autouse=True)
+def _dask_config_kept(request: pytest.FixtureRequest) -> Iterator[None]:
+    """Every test leaves dask's scheduler setting as it found it: restored, and the test
+    fails at its teardown, when it did not (:func:`tests.shared.dask_config_restored`)."""
+    with dask_config_restored(request.node.nodeid):
+        yield
 
 
 def _whole_suite(config: pytest.Config) -> bool:

@@ -14,14 +14,15 @@ import fcntl
 import json
 import os
 import shutil
-from collections.abc import Callable, Iterator
+import sys
+from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import pytest
 
-__all__ = ["once_per_session", "session_root"]
+__all__ = ["dask_config_restored", "once_per_session", "session_root"]
 
 
 def session_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
@@ -77,3 +78,59 @@ def once_per_session(
         value = build(directory)
         done.write_text(json.dumps(value), encoding="utf-8")
         return directory, value
+
+
+#: The keys of dask's global config that a default ``distributed.Client`` sets while it lives
+#: (``scheduler``) or clears at its close (``get``).
+DASK_CLIENT_KEYS = ("scheduler", "get")
+
+
+def _dask_settings() -> dict[str, Any]:
+    """The :data:`DASK_CLIENT_KEYS` set in dask's global config ({} before dask is imported:
+    its defaults set none of them)."""
+    config = sys.modules.get("dask.config")
+    if config is None:
+        return {}
+    return {k: config.config[k] for k in DASK_CLIENT_KEYS if k in config.config}
+
+
+def _restore_dask_settings(before: Mapping[str, Any]) -> None:
+    config = sys.modules["dask.config"]
+    for key in DASK_CLIENT_KEYS:
+        if key in before:
+            config.config[key] = before[key]
+        else:
+            config.config.pop(key, None)
+
+
+@contextmanager
+def dask_config_restored(what: str) -> Iterator[None]:
+    """Dask's scheduler settings as they were when the block began, whatever it left.
+
+    Two default ``distributed.Client`` objects of one process that are closed in the order
+    they were made leave ``scheduler="dask.distributed"`` behind: each records the value it
+    replaced, the first closes while the second is still the global client (and resets
+    nothing), the second then restores what it found, the first one's setting. A later
+    ``dask.compute`` in the same process then fails "Requested dask.distributed scheduler but
+    no Client active" (decisions.md, the integration of the second 2026-12-25 session).
+
+    Parameters
+    ----------
+    what
+        The block's name, for the error.
+
+    Raises
+    ------
+    AssertionError
+        At the block's end, after the settings are restored, when it changed them.
+    """
+    before = _dask_settings()
+    yield
+    after = _dask_settings()
+    if after != before:
+        _restore_dask_settings(before)
+        raise AssertionError(
+            f"{what} left dask's config changed (restored): {before} -> {after}; a default "
+            "distributed.Client outlived another, or one was not closed "
+            "(give a helper client set_as_default=False)"
+        )

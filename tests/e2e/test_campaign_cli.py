@@ -121,7 +121,7 @@ def cluster() -> Iterator[tuple[str, list[subprocess.Popen[bytes]]]]:
     try:
         from distributed import Client
 
-        with Client(addr, timeout="60s") as c:
+        with Client(addr, timeout="60s", set_as_default=False) as c:
             c.wait_for_workers(2, timeout=120)
         yield addr, workers
     finally:
@@ -198,7 +198,7 @@ def _kill_a_busy_worker(
     from distributed import Client
 
     deadline = time.monotonic() + 400
-    with Client(addr, timeout="30s") as c:
+    with Client(addr, timeout="30s", set_as_default=False) as c:
         pids = c.run(os.getpid)  # worker address -> pid
         while time.monotonic() < deadline:
             finished = {p.parent.name for p in out.glob("dies/*/die.json")}
@@ -314,7 +314,7 @@ def _check_summary_on_the_cluster(
     rc, out, err = _labgyro(capsys, "summary", str(folder / "dies"), "--json")
     assert rc == 0, err
     here = json.loads(out)
-    with Client(addr, timeout="30s") as c, get_task_stream(client=c) as stream:
+    with Client(addr, timeout="30s", set_as_default=False) as c, get_task_stream(client=c) as stream:
         rc, out, err = _labgyro(capsys, "summary", str(folder / "dies"), "--scheduler", addr)
         rc_json, out_json, _ = _labgyro(
             capsys, "summary", str(folder / "dies"), "--scheduler", addr, "--json"
