@@ -9,12 +9,13 @@ without editing it. Each command is made runnable the same way:
 * placeholders are replaced by the documented values of :data:`PLACEHOLDERS` (``ID`` a catalog
   die, ``FILE.h5`` a run file that an earlier command, ``labgyro run sweep``, produced ...);
   a placeholder not listed there fails the test;
-* ``labgyro`` runs as ``python -m labgyro.cli`` and ``python`` as this interpreter, in a
-  temporary working directory (the ``runs/`` files go there), as a subprocess — except the
-  ``labgyro`` commands of :data:`IN_PROCESS`, which need no process boundary: the same
-  command line is given to ``labgyro.cli.main`` in this process (what the entry point
-  calls), its exit code and stdout checked the same way, without paying a fresh
-  interpreter's imports per command.
+* ``labgyro`` runs as ``labgyro.cli.main(argv)`` — what the installed entry point calls —
+  in this process, in a temporary working directory (the ``runs/`` files go there), with
+  its exit code and stdout checked: no README command needs a process boundary (the
+  installed script itself is run by ``tests/e2e/test_cli.py::
+  test_the_installed_entry_point_runs``), and a fresh interpreter per command paid its
+  imports and the simulator's kernel loads again. ``python`` commands run as this
+  interpreter in a subprocess (a script's own process, as printed).
 
 A command that cannot be run here must be listed in :data:`UNRUNNABLE` with its reason; the
 test fails on a row that it cannot run and that is not listed, and on a listed row that is no
@@ -112,21 +113,20 @@ SHORTENED: dict[str, tuple[tuple[str, ...], str]] = {
 }
 
 #: Sub-commands run in this process through ``labgyro.cli.main`` (the entry point's own
-#: function). ``campaign`` too: its LocalCluster's worker is a process of its own either way,
-#: and the campaign's client is closed when it ends (tests/e2e/test_campaign_cli.py runs its
-#: reference campaign in process the same way). The others keep their process: the README's
-#: first command (as printed, the installed command), a folder's ``analyze`` (Dask),
-#: ``watch`` and ``--watch`` (a server until the run ends), ``python``.
-IN_PROCESS = frozenset({"devices", "run", "allan", "analyze", "report", "runs", "summary",
-                        "export", "campaign"})  # fmt: skip
+#: function): every one the README prints. ``campaign``: its LocalCluster's worker is a
+#: process of its own either way, and the campaign's client is closed when it ends
+#: (tests/e2e/test_campaign_cli.py runs its reference campaign in process the same way; the
+#: suite's autouse fixture checks that no dask setting is left). ``watch`` and ``--watch``:
+#: the live page's server is a daemon thread, shut down and closed when the command returns.
+#: A folder's ``analyze`` here holds one run file, which is analysed without Dask.
+#: ``characterize``: the README's first command, as printed (no shortening flags), the same
+#: ``main`` call as the installed ``labgyro`` script makes (which test_cli.py runs).
+IN_PROCESS = frozenset({"devices", "run", "characterize", "allan", "analyze", "report", "runs",
+                        "summary", "export", "campaign", "watch"})  # fmt: skip
 
 
-def _in_process(cmd: ReadmeCommand, words: list[str]) -> bool:
-    if cmd.first or words[0] != "labgyro" or words[1] not in IN_PROCESS:
-        return False
-    if "--watch" in words:
-        return False
-    return not (words[1] == "analyze" and Path(words[2]).is_dir())  # batch: on Dask
+def _in_process(words: list[str]) -> bool:
+    return words[0] == "labgyro" and words[1] in IN_PROCESS
 
 
 def _run_main(words: list[str], cwd: Path) -> tuple[int, str, str]:
@@ -289,13 +289,25 @@ def test_readme_command_exits_0(
     if words[0] == "labgyro" and words[1:2] in (["run"], ["characterize"]):
         words.append("--quiet")  # progress off: the exit code is what is checked
     words += list(_shortening(cmd))
-    if _in_process(cmd, words):
+    if _in_process(words):
         rc, stdout, stderr = _run_main(words, tmp_path)
     else:
-        # wall-clock limits, generous: the bench is shared (the CPU is what the suite budgets)
-        proc = _run(words, tmp_path, timeout_s=3600.0 if cmd.first else 1200.0)
+        # a wall-clock limit, generous: the bench is shared (the CPU is what the suite budgets)
+        proc = _run(words, tmp_path, timeout_s=1200.0)
         rc, stdout, stderr = proc.returncode, proc.stdout, proc.stderr
     assert rc == EXPECTED_EXIT, (
         f"README command {cmd.printed!r} run as {' '.join(words)!r} exited {rc}:\n{stderr[-3000:]}"
     )
     assert stdout.strip(), f"{cmd.printed!r} printed nothing on stdout"
+
+
+def test_the_first_command_is_the_sessions_first_test(request: pytest.FixtureRequest) -> None:
+    """The README's first command, the suite's longest test, runs first
+    (``tests/conftest.py``'s ``RUN_FIRST``): a worker that reached it last kept the other one
+    idle for its whole length."""
+    (first,) = [c for c in RUNNABLE if c.first]
+    nodeid = f"tests/e2e/test_readme_commands.py::test_readme_command_exits_0[{first.minimal}]"
+    ids = [item.nodeid for item in request.session.items]
+    if nodeid not in ids:
+        pytest.skip(f"{nodeid} not selected in this session")
+    assert ids[0] == nodeid, ids[:3]
