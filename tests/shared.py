@@ -122,13 +122,17 @@ def dask_config_restored(what: str) -> Iterator[None]:
     Raises
     ------
     AssertionError
-        At the block's end, after the settings are restored, when it changed them.
+        At the block's end, after the settings are restored, when it changed them (an
+        exception of the block itself propagates, the settings restored).
     """
     before = _dask_settings()
-    yield
-    after = _dask_settings()
+    try:
+        yield
+    finally:  # restored on every exit; reported only where the block itself did not raise
+        after = _dask_settings()
+        if after != before:
+            _restore_dask_settings(before)
     if after != before:
-        _restore_dask_settings(before)
         raise AssertionError(
             f"{what} left dask's config changed (restored): {before} -> {after}; a default "
             "distributed.Client outlived another, or one was not closed "

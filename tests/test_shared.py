@@ -18,13 +18,13 @@ def test_two_default_clients_closed_in_order_leave_the_scheduler_set_and_it_is_r
     before = dask.config.get("scheduler", None)
     cluster = distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None)
     try:
-        with pytest.raises(AssertionError, match=r"the block left dask's config changed"):
-            with dask_config_restored("the block"):
-                first = distributed.Client(cluster.scheduler_address)
-                second = distributed.Client(cluster.scheduler_address)
-                first.close()
-                second.close()
-                assert dask.config.get("scheduler", None) == "dask.distributed"
+        leak = pytest.raises(AssertionError, match=r"the block left dask's config changed")
+        with leak, dask_config_restored("the block"):
+            first = distributed.Client(cluster.scheduler_address)
+            second = distributed.Client(cluster.scheduler_address)
+            first.close()
+            second.close()
+            assert dask.config.get("scheduler", None) == "dask.distributed"
     finally:
         cluster.close()
     assert dask.config.get("scheduler", None) == before
@@ -34,9 +34,8 @@ def test_a_block_that_restores_the_setting_itself_passes_and_keeps_it() -> None:
     dask = pytest.importorskip("dask")
 
     before = dask.config.get("scheduler", None)
-    with dask_config_restored("the block"):
-        with dask.config.set(scheduler="synchronous"):
-            assert dask.config.get("scheduler") == "synchronous"
+    with dask_config_restored("the block"), dask.config.set(scheduler="synchronous"):
+        assert dask.config.get("scheduler") == "synchronous"
     assert dask.config.get("scheduler", None) == before
 
 
@@ -44,7 +43,7 @@ def test_a_setting_left_without_a_client_is_restored_too() -> None:
     dask = pytest.importorskip("dask")
 
     before = dask.config.get("scheduler", None)
-    with pytest.raises(AssertionError, match="'scheduler': 'threads'"):
-        with dask_config_restored("the block"):
-            dask.config.set(scheduler="threads")  # not used as a context: left set
+    leak = pytest.raises(AssertionError, match="'scheduler': 'threads'")
+    with leak, dask_config_restored("the block"):
+        dask.config.set(scheduler="threads")  # not used as a context: left set
     assert dask.config.get("scheduler", None) == before

@@ -314,7 +314,10 @@ def _check_summary_on_the_cluster(
     rc, out, err = _labgyro(capsys, "summary", str(folder / "dies"), "--json")
     assert rc == 0, err
     here = json.loads(out)
-    with Client(addr, timeout="30s", set_as_default=False) as c, get_task_stream(client=c) as stream:
+    with (
+        Client(addr, timeout="30s", set_as_default=False) as c,
+        get_task_stream(client=c) as stream,
+    ):
         rc, out, err = _labgyro(capsys, "summary", str(folder / "dies"), "--scheduler", addr)
         rc_json, out_json, _ = _labgyro(
             capsys, "summary", str(folder / "dies"), "--scheduler", addr, "--json"

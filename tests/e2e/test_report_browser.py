@@ -46,7 +46,9 @@ RUNS: dict[str, tuple[str, ...]] = {
                 "--dwell-min", "0", "--points", "41", "--no-cool-down"),
     "zero-rate": ("--device", DIE, "--duration-s", "30"),
     "spectrum": ("--device", DIE),
-    "match-modes": ("--device", DIE),
+    # 10 s phase records instead of 60 (the orbit-phase matching's steps and report alike):
+    # 3.0 -> 1.8 s of CPU
+    "match-modes": ("--device", DIE, "--phase-record-s", "10"),
 }  # fmt: skip
 
 #: Unit prefix of an axis label -> factor from the file's SI units.
