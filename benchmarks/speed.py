@@ -253,9 +253,12 @@ def _timed(
 #: spec's first use): ``registered_procedures()`` imports every protocol module here, with
 #: the rest of the start-up, so that a timed command does not pay its module's import
 #: (~0.09 s for all ten), as a campaign or a script calling the procedures pays it once.
+#: pyvisa and its pure-Python backend (the simulated analyzer's session, ~0.07 s) are imported
+#: here for the same reason: once per process, like zhinst.toolkit, not per spectrum run
+#: (engineer spectrum3 measured them; the whole-command rows keep them).
 _START_UP_CODE = """
 import json, time
-import h5py, scipy.optimize, zhinst.toolkit
+import h5py, scipy.optimize, zhinst.toolkit, pyvisa, pyvisa_py
 import labgyro.cli, labgyro.run, labgyro.station, procedures, sim_backend
 procedures.registered_procedures()
 start_cpu = time.process_time()
