@@ -28,14 +28,30 @@ from labgyro.core import StationConfigError, dumps_strict
 if TYPE_CHECKING:  # http.server (socketserver) is imported by a command that serves
     from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
+
+class _PageSeen:
+    """What the server saw of the pages: the last ``state.json`` poll and whether a state
+    with a final status (the page's cue to stop polling) has been sent in full."""
+
+    def __init__(self) -> None:
+        self.last_poll_s: float | None = None  # time.monotonic() of the last state poll
+        self.final_sent = threading.Event()
+
+
 __all__ = ["DEFAULT_PORT", "LINGER_S", "add_watch_parser", "cmd_watch", "serve_live", "watching"]
 
 DEFAULT_PORT = WATCH_PORT
-#: Wall seconds ``--watch`` keeps serving after the run, for the page to read its end.
+#: Wall seconds ``--watch`` keeps serving after the run, for the page to read its end, when no
+#: page has read the run's end by then and none polls (:func:`_linger`).
 LINGER_S = 2.0
+#: A page that polled within this many wall seconds is taken to be open (it polls once a
+#: second), and ``--watch`` keeps serving until it has read the run's end ...
+PAGE_OPEN_S = 3.0
+#: ... but never longer than this after the run.
+MAX_LINGER_S = 10.0
 
 
-def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
+def _handler(path: Path, seen: _PageSeen) -> type[BaseHTTPRequestHandler]:
     from http.server import BaseHTTPRequestHandler
 
     from labgyro.report import LIVE_JS, LIVE_PAGE, live_state
@@ -59,12 +75,14 @@ def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
             elif route == "/live.js":
                 self._send(LIVE_JS.encode(), "text/javascript; charset=utf-8")
             elif route == "/state.json":
+                seen.last_poll_s = time.monotonic()
                 if not path.exists():  # --watch: the run has not created its file yet
                     waiting = {"waiting": f"waiting for the run to create {path.name}"}
                     self._send(json.dumps(waiting).encode(), "application/json")
                     return
                 try:
-                    body = dumps_strict(live_state(path)).encode()
+                    state = live_state(path)
+                    body = dumps_strict(state).encode()
                 except (OSError, ValueError, KeyError) as exc:
                     # a file being created, or not a run file: the page says so and polls on
                     # (a 200, so that the browser's console stays clean)
@@ -72,6 +90,8 @@ def _handler(path: Path) -> type[BaseHTTPRequestHandler]:
                     self._send(json.dumps(err).encode(), "application/json")
                     return
                 self._send(body, "application/json")
+                if state.get("summary", {}).get("stored_status", "running") != "running":
+                    seen.final_sent.set()
             elif route == "/favicon.ico":
                 self._send(b"", "image/x-icon", 204)
             else:
@@ -107,10 +127,12 @@ def serve_live(
     p = Path(path)
     if not wait_for_file and not p.is_file():
         raise StationConfigError(str(p), "RUN.h5", "no such run file")
+    seen = _PageSeen()
     try:
-        server = ThreadingHTTPServer(("127.0.0.1", port), _handler(p))
+        server = ThreadingHTTPServer(("127.0.0.1", port), _handler(p, seen))
     except OSError as exc:
         raise StationConfigError("<command line>", "--port", f"cannot listen: {exc}") from None
+    server.page_seen = seen  # type: ignore[attr-defined]
     threading.Thread(target=server.serve_forever, daemon=True, name="labgyro-watch").start()
     return server
 
@@ -121,8 +143,8 @@ def watching(args: argparse.Namespace, out: Path) -> Iterator[str | None]:
 
     The page's address goes to stderr (also with ``--quiet``: it was asked for); yields it
     (None without ``--watch``). The server stops when the block ends, whatever the exit;
-    after a normal end it serves :data:`LINGER_S` more, so that an open page reads the
-    run's final status (and then stops polling).
+    after a normal end it serves on until an open page has read the run's final status (and
+    so stops polling), or :data:`LINGER_S` when no page polls (:func:`_linger`).
 
     Raises
     ------
@@ -140,10 +162,27 @@ def watching(args: argparse.Namespace, out: Path) -> Iterator[str | None]:
     print(f"live page {url} (--watch; served until the run ends)", file=sys.stderr, flush=True)
     try:
         yield url
-        time.sleep(LINGER_S)  # a normal end only: an error or Ctrl-C leaves at once
+        _linger(server.page_seen)  # type: ignore[attr-defined]  # a normal end only
     finally:
         server.shutdown()
         server.server_close()
+
+
+def _linger(seen: _PageSeen) -> None:
+    """Wait, after a run's normal end, until a page has read its final status.
+
+    Returns at once when a final state has been sent (the page stops polling after it);
+    after :data:`LINGER_S` when no page polled within :data:`PAGE_OPEN_S`; after
+    :data:`MAX_LINGER_S` at the latest. A page whose poll came late on a loaded machine is
+    still answered: a fixed linger shut the server under its request (``ERR_EMPTY_RESPONSE``
+    in the page's console, the suite's live-page test once).
+    """
+    t0 = time.monotonic()
+    while not seen.final_sent.wait(0.05):
+        now = time.monotonic()
+        page_open = seen.last_poll_s is not None and now - seen.last_poll_s < PAGE_OPEN_S
+        if now - t0 >= MAX_LINGER_S or (now - t0 >= LINGER_S and not page_open):
+            return
 
 
 def add_watch_parser(sub: Any) -> None:

@@ -130,3 +130,47 @@ def test_the_page_updates_and_draws_in_chromium(server: str) -> None:
     assert 'data-points="600"' in dom  # the tracked frequency, drawn as its envelope
     console = [ln for ln in proc.stderr.splitlines() if "CONSOLE" in ln]
     assert not [ln for ln in console if "Uncaught" in ln or "Refused" in ln or "rror" in ln]
+
+
+def test_watch_serves_a_late_page_poll_after_the_run_until_it_read_the_end(
+    tmp_path: Path,
+) -> None:
+    # a page polling once a second whose next poll comes after LINGER_S (a loaded machine):
+    # a fixed linger shut the server under it (ERR_EMPTY_RESPONSE, the live-page test once);
+    # now the server answers it with the final state and then stops
+    import argparse
+    import threading
+    import time
+
+    from labgyro.cli._watch import LINGER_S, PAGE_OPEN_S, watching
+
+    assert LINGER_S + 0.6 < PAGE_OPEN_S
+    path = tmp_path / "run.h5"
+    cm = watching(argparse.Namespace(watch=True, watch_port=0), path)
+    url = cm.__enter__()
+    assert url is not None
+    run = Run(
+        path,
+        procedure="track",
+        station=Station(),
+        clock=SimClock(start_epoch=1.7e9),
+        sample={"id": "cantilever-1"},
+        settings={"device": "cantilever-1"},
+        program_version="0.1.0",
+    )
+    run.__enter__()
+    track = run.create_data(
+        "track", [Field("time", "s"), Field("frequency", "Hz")], signal="frequency", axes=["time"]
+    )
+    track.append(time=np.arange(10.0), frequency=np.full(10, 40189.0))
+    run.flush()
+    assert _state(url)["summary"]["stored_status"] == "running"
+    run.__exit__(None, None, None)
+    ended = threading.Thread(target=cm.__exit__, args=(None, None, None))
+    ended.start()
+    time.sleep(LINGER_S + 0.6)
+    assert _state(url)["summary"]["stored_status"] == "completed"
+    ended.join(timeout=30)
+    assert not ended.is_alive()
+    with pytest.raises(OSError):  # gone once the page has read the end
+        _state(url)
