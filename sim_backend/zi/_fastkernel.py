@@ -117,7 +117,13 @@ def run_kernel(
 
     The die's step (resonators, current lines, filters) is written out here and the loops'
     in :func:`_step_loops` (inlined): each compiled call that takes the arrays cost ~0.1 µs
-    per step (measured: five helpers made a step 1.45x slower than one body).
+    per step (measured: five helpers made a step 1.45x slower than one body). Magnitudes
+    are compared and kept squared (the amplitude springs go as a², ``ymax`` is the root
+    of the largest |y|² at the end, the PLL's signal check compares |z|²), the step's
+    ``e^{λ dt}`` is ``e^{Re λ dt}(cos + j sin)`` and ``(e − 1)/λ`` is divided in real
+    arithmetic: numba's complex ``abs``, ``exp`` and division (hypot, special-value
+    checks) were a quarter of a step (zero-rate: 300 → 240 ns per step, microbenchmark).
+    The same values up to rounding (a few ulps).
     """
     zin = np.zeros(d_order.size, dtype=np.complex128)
     x_rows = np.zeros(r_mode.size, dtype=np.complex128)
@@ -128,6 +134,8 @@ def run_kernel(
     ddk = np.zeros(sp_kappa.size)
     for r in range(r_mode.size):
         x_rows[r] = r_vec[r, 0] * y[r_mode[r]] + r_vec[r, 1] * y[r_mode[r] + 1]
+    floor2 = sp_floor * sp_floor
+    ymax2 = np.zeros(ymax.size)
     for k in range(n):
         for o in range(amps.size):  # the PIDs' amplitude ratios to the plan's
             s_out[o] = amps[o] / amp_ref[o] if amp_ref[o] > 0.0 else 1.0
@@ -136,18 +144,21 @@ def run_kernel(
         x_sum[:] = 0.0
         for r in range(r_mode.size):
             x_sum[r_sum[r]] += x_rows[r]
-        amp_g[:] = sp_floor
+        amp_g[:] = floor2  # squared amplitudes: a² = 4|ΣX|²
         for r in range(r_mode.size):
-            amp_g[r_grp[r]] = max(amp_g[r_grp[r]], 2.0 * abs(x_sum[r_sum[r]]))
+            xs = x_sum[r_sum[r]]
+            amp_g[r_grp[r]] = max(amp_g[r_grp[r]], 4.0 * (xs.real * xs.real + xs.imag * xs.imag))
         for g in range(ddk.size):
-            ddk[g] = -sp_kappa[g] * amp_g[g] * amp_g[g] - sp_dk0[g]
+            ddk[g] = -sp_kappa[g] * amp_g[g] - sp_dk0[g]
         # -- resonators: exact step with this step's detuning, forcing and noise; the
         # departures from the plan (table rate, amplitude springs, a PID's drive amplitude)
         # couple a tone's modes, held over the step
         y_old[:] = y
         for m in range(lam.size):
             lam_k = lam[m] + dlam[m, k] - 1j * (harm[m] * TWO_PI * f_osc[osc[m]] - wref[m])
-            e = np.exp(lam_k * dt)
+            lr, li = lam_k.real, lam_k.imag
+            ex = math.exp(lr * dt)
+            e = complex(ex * math.cos(li * dt), ex * math.sin(li * dt))
             force = b[m]
             if scale_out[m] >= 0:
                 force = force * _power(s_out[scale_out[m]], scale_pow[m])
@@ -161,11 +172,15 @@ def run_kernel(
                 c1 += g_amp[m, o, 1] * e2
             f0 = mode_first[m]
             force += c0 * y_old[f0] + c1 * y_old[f0 + 1]
-            if lam_k != 0:
-                y[m] = y[m] * e + force * (e - 1.0) / lam_k + kick[m, k]
+            den = lr * lr + li * li
+            if den != 0.0:  # (e − 1)/λ in real arithmetic (numba's complex division checks)
+                er, ei = e.real - 1.0, e.imag
+                phi = complex((er * lr + ei * li) / den, (ei * lr - er * li) / den)
+                y[m] = y[m] * e + force * phi + kick[m, k]
             else:
                 y[m] = y[m] + force * dt + kick[m, k]
-            ymax[m] = max(ymax[m], abs(y[m]))
+            ym = y[m]
+            ymax2[m] = max(ymax2[m], ym.real * ym.real + ym.imag * ym.imag)
         for o in range(f_osc.size):
             ph_osc[o] = (ph_osc[o] + TWO_PI * f_osc[o] * dt) % TWO_PI
         # -- demodulator inputs: the current lines at each reference, plus input noise
@@ -197,6 +212,8 @@ def run_kernel(
                     unlocked_steps)  # fmt: skip
         for o in range(f_osc.size):
             f_out[o, k] = f_osc[o]
+    for m in range(ymax.size):
+        ymax[m] = max(ymax[m], math.sqrt(ymax2[m]))
 
 
 @njit(cache=True, fastmath=False, inline="always")
@@ -248,7 +265,9 @@ def _step_loops(
             pll_s[p, 0] = trial
         pll_s[p, 1] = err
         f_osc[p] = pll_f[p, 1] + delta
-        if abs(err) < LOCK_DEG and not clamped and abs(z) > 10.0 * pll_f[p, 6]:
+        # |z| > 10 × the noise floor, compared squared (no hypot per step)
+        strong = z.real * z.real + z.imag * z.imag > 100.0 * pll_f[p, 6] * pll_f[p, 6]
+        if abs(err) < LOCK_DEG and not clamped and strong:
             pll_s[p, 2] += dt
         else:
             pll_s[p, 2] = 0.0
