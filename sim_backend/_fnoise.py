@@ -42,9 +42,8 @@ from typing import Literal
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 from scipy.optimize import nnls
-
-from sim_backend._recursion import first_order_filter
 
 __all__ = [
     "IEEE952_BI_FACTOR",
@@ -221,6 +220,56 @@ class FrequencyNoiseSpec:
         return out.reshape(np.shape(tau_s)) if np.ndim(tau_s) == 0 else out
 
 
+@njit(cache=True, fastmath=False)
+def _interval_means(
+    z: np.ndarray,
+    innov_std: np.ndarray,
+    decay: np.ndarray,
+    mean_coef: np.ndarray,
+    innov_coef: np.ndarray,
+    ou: np.ndarray,
+    rw_std: float,
+    rw: float,
+    has_rw: bool,
+    resid_std: float,
+    has_resid: bool,
+) -> tuple[np.ndarray, float]:
+    """The interval means of one chunk from its normals ``z`` (n, columns): each OU
+    component's exact recursion ``x_k = a x_{k-1} + e_{k-1}`` (``e = z·innov_std``; its
+    state ``ou`` updated in place) adds ``c x_k + d e_k``, then the random walk's value at
+    the interval's start and half its increment, then the residual white part.
+
+    The operations of the former NumPy form in the same order per sample (the recursion
+    as ``lfilter([0, 1], [1, -a])``, components added one after the other), so the output
+    is the same bit for bit; one pass instead of ~7 array passes per component (a 2048-
+    sample chunk of the default die's ~10 components: ~1 ms → ~0.4 ms, mostly the draw).
+    """
+    n = z.shape[0]
+    out = np.zeros(n)
+    for j in range(ou.size):
+        s, a1, c, d = innov_std[j], -decay[j], mean_coef[j], innov_coef[j]
+        state = ou[j]
+        for k in range(n):
+            e = z[k, j] * s
+            x = 0.0 * e + state
+            state = 1.0 * e - a1 * x
+            out[k] += x * c
+            out[k] += e * d
+        ou[j] = state
+    col = ou.size
+    if has_rw:
+        for k in range(n):
+            inc = z[k, col] * rw_std
+            out[k] += rw
+            rw = rw + inc
+            out[k] += inc * 0.5
+        col += 1
+    if has_resid:
+        for k in range(n):
+            out[k] += z[k, col] * resid_std
+    return out, rw
+
+
 @dataclass
 class _Grid:
     """Per-``dt`` coefficients of the exact interval-mean update (cached between chunks)."""
@@ -347,37 +396,15 @@ class FrequencyNoise:
         has_rw = spec.random_walk_fm_h_2 > 0.0
         has_resid = g.resid_std > 0.0
         n_cols = m + int(has_rw) + int(has_resid)
-        out = np.zeros(n)
         if n_cols:
             # sample-major draw: the stream is consumed sample by sample (chunking-invariant)
-            z = np.ascontiguousarray(self.rng.standard_normal((n, n_cols)).T)
-            for j in range(m):
-                e = z[j]
-                e *= g.innov_std[j]
-                # x_k (k = 0..n-1) directly: x_k = a x_{k-1} + e_{k-1}; zf = x_n
-                x, zf = first_order_filter(0.0, 1.0, -g.decay[j], e, self._ou[j])
-                x *= g.mean_coef[j]
-                e *= g.innov_coef[j]
-                out += x
-                out += e
-                self._ou[j] = zf
-            col = m
-            if has_rw:
-                inc = z[col]
-                inc *= g.rw_std
-                walk = np.empty(n + 1)
-                walk[0] = self._rw
-                walk[1:] = inc
-                np.cumsum(walk, out=walk)
-                self._rw = float(walk[-1])
-                out += walk[:-1]
-                inc *= 0.5
-                out += inc
-                col += 1
-            if has_resid:
-                resid = z[col]
-                resid *= g.resid_std
-                out += resid
+            z = self.rng.standard_normal((n, n_cols))
+            out, self._rw = _interval_means(
+                z, g.innov_std, g.decay, g.mean_coef, g.innov_coef, self._ou,
+                g.rw_std if has_rw else 0.0, self._rw, has_rw, g.resid_std, has_resid,
+            )  # fmt: skip
+        else:
+            out = np.zeros(n)
         if spec.drift_per_s != 0.0:
             k = self._n_since_origin + np.arange(n, dtype=float)
             out += spec.drift_per_s * (self._t_origin_s + (k + 0.5) * dt_s)

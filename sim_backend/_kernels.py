@@ -44,12 +44,14 @@ def _zeros(code: str) -> np.ndarray:
 def _kernels() -> dict[str, Any]:
     """Name -> numba dispatcher of every compiled kernel of the simulator."""
     from sim_backend import _stepping as st
+    from sim_backend._fnoise import _interval_means
     from sim_backend._recursion import _filter_complex, _filter_real
     from sim_backend.zi import run_kernel
 
     return {
         "_recursion._filter_real": _filter_real,
         "_recursion._filter_complex": _filter_complex,
+        "_fnoise._interval_means": _interval_means,
         "_stepping.rc_cascade": st.rc_cascade,
         "_stepping.evolve_tone": st.evolve_tone,
         "_stepping.plan_tones": st.plan_tones,
@@ -87,6 +89,9 @@ def _warm_calls() -> dict[str, Callable[[], object]]:
         "_recursion._filter_real": lambda: k["_recursion._filter_real"](0.0, 1.0, 0.5, f2, 0.0),
         "_recursion._filter_complex": lambda: k["_recursion._filter_complex"](
             0.0, 1.0, 0.5 + 0j, z2.copy(), 0j
+        ),
+        "_fnoise._interval_means": lambda: k["_fnoise._interval_means"](
+            np.zeros((0, 2)), f2, f2, f2, f2, f2.copy(), 0.0, 0.0, True, 0.0, True
         ),
         "_stepping.rc_cascade": lambda: k["_stepping.rc_cascade"](z2.copy(), 0.5, z2.copy(), 1),
         "_stepping.evolve_tone": lambda: k["_stepping.evolve_tone"](*tone_args),

@@ -286,3 +286,34 @@ def test_memory_does_not_grow_over_1e7_samples() -> None:
     assert peak - base < 40e6  # per-chunk working set: ~ (n_components + 2) x chunk x 8 B x 2
     assert gen.time_s == pytest.approx(1e4, rel=1e-12)
     print(f"\n1e7 samples, {gen.n_components} OU components: {1e7 / elapsed:.3g} samples/s")
+
+
+def test_the_compiled_interval_means_are_the_former_array_form_bit_for_bit() -> None:
+    """The chunk's sum (one compiled pass, ``_interval_means``) equals the NumPy form it
+    replaced — each OU component through ``lfilter([0, 1], [1, -a])``, scaled and added
+    one after the other, then the random walk and the residual — bit for bit, state too."""
+    from sim_backend._fnoise import _interval_means
+    from sim_backend._recursion import first_order_filter
+
+    rng = np.random.default_rng(5)
+    n, m = 777, 6
+    z = rng.standard_normal((n, m + 2))
+    std, decay = rng.uniform(0.1, 2.0, m), rng.uniform(0.5, 0.999, m)
+    c, d = rng.uniform(0.1, 1.0, m), rng.uniform(0.1, 1.0, m)
+    ou0, rw0, rw_std, resid_std = rng.standard_normal(m), 0.3, 0.02, 0.7
+    ou = ou0.copy()
+    out, rw = _interval_means(z, std, decay, c, d, ou, rw_std, rw0, True, resid_std, True)
+    zt = np.ascontiguousarray(z.T)
+    ref = np.zeros(n)
+    for j in range(m):
+        e = zt[j] * std[j]
+        x, zf = first_order_filter(0.0, 1.0, -decay[j], e, ou0[j])
+        ref += x * c[j]
+        ref += e * d[j]
+        assert ou[j] == zf
+    walk = np.cumsum(np.concatenate([[rw0], zt[m] * rw_std]))
+    ref += walk[:-1]
+    ref += 0.5 * (zt[m] * rw_std)
+    ref += zt[m + 1] * resid_std
+    assert np.array_equal(out, ref)
+    assert rw == walk[-1]
