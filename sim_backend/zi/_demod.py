@@ -154,7 +154,7 @@ class DemodEngine:
                 if f_arr.ndim:  # a moving reference (a PLL): the samples' own frequencies
                     ts = first + period * np.arange(n_s)
                     idx = np.floor((ts - t0_s) / dt_s + 1e-9).astype(int) - 1
-                    freqs = f_arr[np.clip(idx, 0, y.size - 1)]
+                    freqs = f_arr[np.minimum(np.maximum(idx, 0), y.size - 1)]  # (np.clip's checks)
                 else:
                     freqs = np.full(n_s, float(f_arr))
                 # times, grid indices and timestamps in one compiled pass

@@ -443,11 +443,12 @@ class FastLoop:
         if plan.const is None:
             plan.const = _plan_arrays(plan, v)
         amps, amp_max = self._amplitudes()
-        pll_i, pll_f, pll_s = self._pll_arrays(plan)
+        psd: dict[tuple[int, float], float] = {}  # (input, frequency): V²/Hz, this call's
+        pll_i, pll_f, pll_s = self._pll_arrays(plan, psd)
         pid_i, pid_f, pid_s = self._pid_arrays(plan)
         sig = [
             math.sqrt(
-                hf2._noise_psd_v2_per_hz(int(v[f"demods/{d}/adcselect"]), hf2.demod_freq_hz(d))
+                _input_psd(hf2, psd, int(v[f"demods/{d}/adcselect"]), hf2.demod_freq_hz(d))
                 / (2.0 * plan.dt)
             )
             for d in plan.demods
@@ -646,7 +647,9 @@ class FastLoop:
                     amp_max[o] = max(0.0, min(amp_max[o], cap))
         return amps, amp_max
 
-    def _pll_arrays(self, plan: _Plan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _pll_arrays(
+        self, plan: _Plan, psd: dict[tuple[int, float], float]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         hf2 = self.hf2
         v = hf2.nodes.values
         pll_i = np.zeros((2, 2), dtype=np.int64)
@@ -659,9 +662,7 @@ class FastLoop:
             order = int(v[f"plls/{p}/order"])
             tc = float(v[f"plls/{p}/timeconstant"])
             inp = int(v[f"plls/{p}/adcselect"])
-            floor = math.sqrt(
-                hf2._noise_psd_v2_per_hz(inp, hf2.demod_freq_hz(d)) * enbw_hz(order, tc)
-            )
+            floor = math.sqrt(_input_psd(hf2, psd, inp, hf2.demod_freq_hz(d)) * enbw_hz(order, tc))
             pll_i[p] = (1, plan.demods.index(d))
             pll_f[p] = (
                 float(v[f"plls/{p}/setpoint"]),
@@ -833,6 +834,20 @@ class FastLoop:
 
 
 _ToneInfo = tuple[int, Any, Any, float, np.ndarray]  # (index, tone, drive, ω, steady state)
+
+
+def _input_psd(
+    hf2: SimHF2LI, memo: dict[tuple[int, float], float], inp: int, freq_hz: float
+) -> float:
+    """An input's noise density at ``freq_hz`` (:meth:`SimHF2LI._noise_psd_v2_per_hz`),
+    once per call of :meth:`FastLoop._kernel_arrays` for each (input, frequency): the
+    demodulators' input noise and a PLL's lock floor read the same input at the same
+    frequency (the same value, computed once)."""
+    key = (inp, freq_hz)
+    got = memo.get(key)
+    if got is None:
+        got = memo[key] = hf2._noise_psd_v2_per_hz(inp, freq_hz)
+    return got
 
 
 def _kernel_row(rows: dict[int, int], n_x: int, flat_row: int) -> _Factor | None:
