@@ -1,18 +1,34 @@
 """matplotlib for the report: imported once, without its generated property lists.
 
-matplotlib builds, at import, a docstring for the ``set`` method of every artist class and
-for the methods that document an artist's keyword arguments (``%(Line2D:kwdoc)s``): each
-calls :func:`matplotlib.artist.kwdoc`, which inspects every setter of the class and parses
-its docstring (8 000 ``inspect.cleandoc`` calls; ~0.12 s of CPU of the ~0.5 s that
-importing matplotlib costs a report). A report reads none of those docstrings, so this
-module imports the parts of matplotlib the report uses with ``kwdoc`` replaced by a one-line
-text and puts the original back at once: the classes, their behaviour and the signatures of
-their ``set`` methods are matplotlib's own; only the docstrings built during this import are
-shorter. If matplotlib was imported before :mod:`labgyro.report`, nothing changes.
+While matplotlib defines its artist classes, each class gets a ``set`` method whose
+signature lists every property and whose docstring lists them again with their types
+(:meth:`matplotlib.artist.Artist._update_set_signature_and_docstring`): the signature by an
+``ArtistInspector`` over every ``set_``/``get_`` method of the class (``inspect.signature``
+and ``inspect.getdoc`` of each), the docstring by :func:`matplotlib.artist.kwdoc` (8 000
+``inspect.cleandoc`` calls). Measured for the 104 classes a report's import defines: the
+docstrings 0.07-0.09 s of CPU, the signatures ~0.04 s (0.006 s deferred), of the ~0.3 s
+that importing matplotlib costs a report, which reads none of it. So this module imports
+the parts of matplotlib the report uses with both deferred, and puts matplotlib's own
+functions back at once:
+
+* the property list of the docstrings built during this import is a one-line text
+  (:func:`_short_kwdoc`); ``kwdoc`` itself is matplotlib's again afterwards;
+* the signature of each ``set`` built during this import is matplotlib's own, built on first
+  use: ``set.__wrapped__`` is a :class:`_DeferredSetSignature`, which ``inspect.signature``
+  follows; on first use it lists the class's properties with matplotlib's own tests over the
+  ``set_*`` methods the class had when it was defined (as matplotlib does then), gives
+  ``set`` matplotlib's full docstring, stores the signature on ``set`` and removes itself.
+
+The classes and their behaviour are matplotlib's (``Artist.set`` never reads its signature).
+If matplotlib was imported before :mod:`labgyro.report`, nothing changes.
 """
 
 from __future__ import annotations
 
+from inspect import Parameter, Signature
+from typing import Any
+
+import matplotlib._api as _mpl_api
 import matplotlib.artist as _artist
 
 __all__ = [
@@ -21,6 +37,7 @@ __all__ = [
     "Figure",
     "FigureCanvasAgg",
     "Line2D",
+    "Locator",
     "LogFormatterSciNotation",
     "LogLocator",
     "PathCollection",
@@ -29,6 +46,11 @@ __all__ = [
 ]
 
 _FULL_KWDOC = _artist.kwdoc
+#: ``Artist`` and ``_api.UNSET`` untyped: their private members are not in matplotlib's stubs.
+_ARTIST: Any = _artist.Artist
+_UNSET: Any = _mpl_api.UNSET  # type: ignore[attr-defined]
+#: matplotlib's own (a classmethod of ``Artist``, as found in the class's ``__dict__``).
+_FULL_SET_SIGNATURE = _ARTIST.__dict__["_update_set_signature_and_docstring"]
 
 
 def _short_kwdoc(artist: object) -> str:
@@ -36,7 +58,59 @@ def _short_kwdoc(artist: object) -> str:
     return "(property list not built here: ``matplotlib.artist.kwdoc(cls)`` gives it)"
 
 
+class _DeferredSetSignature:
+    """What ``inspect.signature`` finds behind an artist class's ``set`` (its
+    ``__wrapped__``): matplotlib's own signature of that ``set``, built on first use.
+
+    matplotlib lists the class's settable properties when the class is defined
+    (``ArtistInspector.get_setters``: every callable ``set_*`` taking a value that is not an
+    alias); some methods change afterwards (``Axes3D.set_zlim3d`` becomes an alias), so the
+    ``set_*`` methods the class has when it is defined are kept (cheap) and examined, with
+    matplotlib's own tests, on first use."""
+
+    __slots__ = ("_cls", "_setters")
+
+    def __init__(self, cls: type) -> None:
+        self._cls = cls
+        self._setters = [(n, getattr(cls, n)) for n in dir(cls) if n.startswith("set_")]
+
+    @property
+    def __signature__(self) -> Signature:
+        """matplotlib's signature of ``cls.set`` (built now, then stored on ``set`` itself)."""
+        setter: Any = self._cls.set  # type: ignore[attr-defined]
+        _FULL_SET_SIGNATURE.__func__(self._cls)  # matplotlib's full docstring (and signature)
+        inspector, excluded = _artist.ArtistInspector, _ARTIST._PROPERTIES_EXCLUDED_FROM_SET
+        props = [
+            name[4:]
+            for name, func in self._setters
+            if callable(func)
+            and inspector.number_of_parameters(func) >= 2
+            and not inspector.is_alias(func)
+            and name[4:] not in excluded
+        ]
+        sig = Signature(
+            [
+                Parameter("self", Parameter.POSITIONAL_OR_KEYWORD),
+                *[Parameter(p, Parameter.KEYWORD_ONLY, default=_UNSET) for p in props],
+            ]
+        )
+        setter.__signature__ = sig
+        if getattr(setter, "__wrapped__", None) is self:
+            del setter.__wrapped__
+        return sig
+
+
+def _deferred_set_signature(cls: type) -> None:
+    """Stands in for ``Artist._update_set_signature_and_docstring`` during the import: the
+    short docstring now, the signature on first use (:class:`_DeferredSetSignature`)."""
+    setter: Any = cls.set  # type: ignore[attr-defined]
+    setter.__doc__ = f"Set multiple properties at once. {_short_kwdoc(cls)}"
+    setter.__wrapped__ = _DeferredSetSignature(cls)
+    setter._autogenerated_signature = True
+
+
 _artist.kwdoc = _short_kwdoc
+_ARTIST._update_set_signature_and_docstring = classmethod(_deferred_set_signature)
 try:
     from matplotlib import rc_context
     from matplotlib.axes import Axes
@@ -45,7 +119,8 @@ try:
     from matplotlib.container import ErrorbarContainer
     from matplotlib.figure import Figure
     from matplotlib.lines import Line2D
-    from matplotlib.ticker import LogFormatterSciNotation, LogLocator
+    from matplotlib.ticker import Locator, LogFormatterSciNotation, LogLocator
     from matplotlib.transforms import offset_copy
 finally:
     _artist.kwdoc = _FULL_KWDOC
+    _ARTIST._update_set_signature_and_docstring = _FULL_SET_SIGNATURE

@@ -10,6 +10,7 @@ from typing import Any
 from labgyro.report._html import RenderedPlot, render_html, report_title
 from labgyro.report._plots import make_plots
 from labgyro.report._series import figure_series
+from labgyro.report._ticks import locate_in_view
 from labgyro.report._view import RunView
 
 __all__ = ["Report", "default_out_dir", "make_report"]
@@ -115,6 +116,7 @@ def make_report(
     for spec in specs:
         buf = io.BytesIO()
         try:
+            locate_in_view(spec.figure)  # no tick made that is never drawn
             spec.figure.savefig(buf, format="png", dpi=dpi)
         except Exception as exc:  # a figure that cannot be drawn costs only itself
             notes.append(f"plot {spec.name} could not be drawn: {type(exc).__name__}: {exc}")

@@ -122,3 +122,118 @@ def test_log_axes_label_the_same_ticks_as_matplotlib_without_mathtext() -> None:
         assert ours and [loc for loc, _ in ours] == [loc for loc, _ in theirs]
         assert [t for _, t in ours] == [plain_power(t) for _, t in theirs]
         assert not any("$" in t for _, t in ours)
+
+
+#: Every artist class's ``set`` signature, as text, after importing what the report uses.
+_SIGNATURES = """
+import inspect, json, sys
+if sys.argv[1] == "report":
+    import labgyro.report
+    from labgyro.report._mpl import _DeferredSetSignature
+import matplotlib.artist as artist
+from matplotlib.axes import Axes
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+
+def subclasses(cls):
+    for sub in cls.__subclasses__():
+        yield sub
+        yield from subclasses(sub)
+
+classes = sorted(set(subclasses(artist.Artist)), key=lambda c: f"{c.__module__}.{c.__qualname__}")
+deferred = 0
+for c in classes:
+    behind = getattr(c.set, "__wrapped__", None)
+    deferred += sys.argv[1] == "report" and isinstance(behind, _DeferredSetSignature)
+sigs = {f"{c.__module__}.{c.__qualname__}": str(inspect.signature(c.set)) for c in classes}
+print(json.dumps({
+    "sigs": sigs,
+    "deferred": deferred,
+    "wrapped_left": sum(hasattr(c.set, "__wrapped__") for c in classes),
+    "line_doc_full": "linewidth or lw" in (Line2D.set.__doc__ or ""),
+}))
+"""
+
+
+def test_set_signatures_are_matplotlibs_own_built_on_first_use() -> None:
+    """The ``set`` signature of every artist class, after the report's import, is the one
+    matplotlib builds in a process that imported it without the report (built on first
+    use: ``inspect.signature`` follows the deferred one, which then removes itself and
+    leaves matplotlib's full docstring)."""
+
+    def child(mode: str) -> dict[str, object]:
+        out = subprocess.run(
+            [sys.executable, "-c", _SIGNATURES, mode],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=_ROOT,
+        )
+        got: dict[str, object] = json.loads(out.stdout.strip().splitlines()[-1])
+        return got
+
+    plain, report = child("plain"), child("report")
+    assert isinstance(report["deferred"], int) and report["deferred"] > 50
+    assert plain["deferred"] == 0
+    plain_sigs, report_sigs = plain["sigs"], report["sigs"]
+    assert isinstance(plain_sigs, dict) and isinstance(report_sigs, dict)
+    assert len(plain_sigs) > 50
+    assert {k: report_sigs[k] for k in plain_sigs} == plain_sigs
+    assert "linewidth" in plain_sigs["matplotlib.lines.Line2D"]
+    assert report["wrapped_left"] == 0 and report["line_doc_full"] is True
+
+
+def _axis_figure(log: bool) -> object:
+    import numpy as np
+
+    from labgyro.report import new_figure, set_log_scale
+
+    fig, (ax,) = new_figure()
+    x = np.linspace(0.013, 0.987, 50) if not log else np.geomspace(3e-4, 7e2, 50)
+    ax.plot(x, x**2 + 0.31, "o-")
+    ax.set_xlabel("x (s)")
+    if log:
+        set_log_scale(ax, "x")
+        set_log_scale(ax, "y")
+    return fig
+
+
+def test_in_view_locators_draw_the_same_ticks_and_make_fewer() -> None:
+    """:func:`locate_in_view`: the figure's PNG is pixel for pixel matplotlib's own, its
+    axes draw the same tick locations and labels, and fewer ticks are made (those outside
+    the view no longer are), on linear and log axes."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from labgyro.report._ticks import InViewLocator, locate_in_view
+
+    def drawn(fig: object, wrap: bool) -> tuple[np.ndarray, list[tuple[float, str]], int]:
+        if wrap:
+            locate_in_view(fig)  # type: ignore[arg-type]
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png")  # type: ignore[attr-defined]
+        ticks, made = [], 0
+        for ax in fig.axes:  # type: ignore[attr-defined]
+            for axis in (ax.xaxis, ax.yaxis):
+                made += len(axis.majorTicks) + len(axis.minorTicks)
+                for t in axis._update_ticks():
+                    ticks.append((round(float(t.get_loc()), 12), t.label1.get_text()))
+        return np.asarray(Image.open(buf)), sorted(ticks), made
+
+    for log in (False, True):
+        theirs, ours = drawn(_axis_figure(log), False), drawn(_axis_figure(log), True)
+        assert np.array_equal(theirs[0], ours[0])
+        assert ours[1] == theirs[1] and len(ours[1]) > 8
+        assert ours[2] < theirs[2]
+    fig = _axis_figure(False)
+    locate_in_view(fig)  # type: ignore[arg-type]
+    locate_in_view(fig)  # type: ignore[arg-type]  # once: not wrapped twice
+    loc = fig.axes[0].xaxis.get_major_locator()  # type: ignore[attr-defined]
+    assert isinstance(loc, InViewLocator) and not isinstance(loc.base, InViewLocator)
+    fig.axes[0].set_xlim(0.0, 1.0)  # type: ignore[attr-defined]
+    assert np.allclose(loc(), [0.0, 0.2, 0.4, 0.6, 0.8, 1.0])  # the ends of the view kept
+    fig.axes[0].set_xlim(0.05, 0.95)  # type: ignore[attr-defined]
+    assert len(loc.base()) == len(loc()) + 2  # the base's step beyond each end dropped
