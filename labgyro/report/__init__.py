@@ -62,6 +62,7 @@ from labgyro.report._summary import (
     render_summary_html,
     run_rows,
 )
+from labgyro.report._ticks import InViewLocator, locate_in_view
 from labgyro.report._view import DISPLAY_MAX_ROWS, RunView
 
 __all__ = [
@@ -73,6 +74,7 @@ __all__ = [
     "PLOTTERS",
     "DieTable",
     "FolderReport",
+    "InViewLocator",
     "KeyRow",
     "PlainLogFormatter",
     "PlotSpec",
@@ -92,6 +94,7 @@ __all__ = [
     "key_rows",
     "linear_fit",
     "live_state",
+    "locate_in_view",
     "make_plots",
     "make_report",
     "new_figure",

@@ -208,7 +208,7 @@ def test_in_view_locators_draw_the_same_ticks_and_make_fewer() -> None:
     import numpy as np
     from PIL import Image
 
-    from labgyro.report._ticks import InViewLocator, locate_in_view
+    from labgyro.report import InViewLocator, locate_in_view
 
     def drawn(fig: object, wrap: bool) -> tuple[np.ndarray, list[tuple[float, str]], int]:
         if wrap:
