@@ -736,6 +736,10 @@ def main(argv: list[str] | None = None) -> None:
     t0 = time.perf_counter()
     suite = Suite()
     print(f"machine: {suite.machine}", flush=True)
+    # the checkout's bytecode first, as an install and .ci/run write it: with
+    # PYTHONDONTWRITEBYTECODE set, a module merged since its last compiled copy is compiled
+    # again by every fresh process (the start-up and whole-command rows' figures otherwise)
+    speed.compile_bytecode()
     state: dict[str, Any] = {}
     section_speed(suite, args.quick, args.suite)
     if args.only == "all":
