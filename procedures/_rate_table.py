@@ -11,8 +11,11 @@ to +1500 °/s in 250 °/s steps, back down to 0, down to −1500 °/s, back to 0
 3. the PLL(s) settle for ``settle_s`` (default: ``settle_taus`` × the slowest of the PLL's
    closed-loop time constant 1/(2π BW), the mode's decay time Q/(πf) and the amplitude
    loop's time constant);
-4. the tracked frequencies are recorded for ``dwell_s``, the table's velocity feedback and
-   fault word are read at every poll.
+4. the tracked frequencies are recorded for ``dwell_s``: the HF2's stream is read every
+   ``hf2_poll_s`` (default the larger of 1 s and ``poll_s``), with its lock and input
+   overload state; the table's velocity feedback and fault word are read every ``poll_s``
+   between and at those reads (its fault watch and its rows keep the table's cadence; the
+   stream keeps every sample between two reads: only the host's read is less often).
 
 Series (one time base: seconds since the run started):
 
@@ -43,15 +46,16 @@ written to the file (``failure_*`` and ``table_fault*`` results), and the run en
 rate are checked against the station's table limits before any instrument is touched.
 
 Suspenders (``suspend``, the default; :class:`procedures.LockGuard`, as the zero-rate
-recording): every dwell poll is written, then a checkpoint evaluates each PLL's lock and
-the HF2 input overload (the driver's own overload error is off meanwhile). A poll that ended
-unlocked or clipping is kept in ``/entry/rate_table`` flagged (``locked`` 0, ``overload``
-1) but out of the step's statistics; the run waits (the table keeps its rate), relocking an
-unlocked PLL every ``relock_interval_s`` from its locating fit, until the conditions have
-held for ``resume_after_s`` (default ``settle_s``), then the dwell goes on until it holds
-``dwell_s`` of good polls. A condition out of band for ``suspend_timeout_s`` fails the run
-(:class:`~labgyro.run.SuspendTimeout`, status ``failed``, safe state as above). Each
-suspension is a row of ``/entry/suspensions``; per step, ``flagged_s`` and ``unlocked_s``.
+recording): every dwell poll of the HF2 (``hf2_poll_s``) is written, then a checkpoint
+evaluates each PLL's lock and the HF2 input overload (the driver's own overload error is off
+meanwhile). A poll that ended unlocked or clipping is kept in ``/entry/rate_table`` flagged
+(``locked`` 0, ``overload`` 1) but out of the step's statistics; the run waits (the table
+keeps its rate), relocking an unlocked PLL every ``relock_interval_s`` from its locating
+fit, until the conditions have held for ``resume_after_s`` (default ``settle_s``), then the
+dwell goes on until it holds ``dwell_s`` of good polls. A condition out of band for
+``suspend_timeout_s`` fails the run (:class:`~labgyro.run.SuspendTimeout`, status
+``failed``, safe state as above). Each suspension is a row of ``/entry/suspensions``; per
+step, ``flagged_s`` and ``unlocked_s``.
 
 Resume: ``resume=True`` with ``out_path`` an earlier rate-table run file that did not
 complete (status ``running`` — killed —, ``failed`` or ``aborted``), of the same device,
@@ -232,7 +236,13 @@ class RateTableConfig:
     agc
         As :class:`procedures.TrackConfig`.
     poll_s : float
-        Poll period of the table and of the PLL records.
+        Poll period of the table in ramps, settles and dwells: its fault watch (a fault is
+        seen within one poll) and its rows.
+    hf2_poll_s : float or None
+        A dwell's HF2 read period: the stream, the lock flags and the input overload are
+        read every ``hf2_poll_s`` (a lost lock or a clipping input is seen within it, as in
+        the zero-rate record's 1 s), the table every ``poll_s`` meanwhile. Default (None):
+        the larger of 1 s and ``poll_s``; it must be >= ``poll_s``.
     min_rate_for_pct_dps : float
         ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
     drive : {"linear", "circular"}
@@ -313,8 +323,19 @@ class RateTableConfig:
     poll_s: float = shared(
         "--poll-s",
         0.5,
-        help="poll period of the table and of the PLL records with their lock and overload "
-        "checks (a lost lock is seen within one poll; the records do not depend on it)",
+        help="poll period of the table in ramps, settles and dwells: its fault watch and its "
+        "rows (a table fault is seen within one poll; a dwell's HF2 reads: --hf2-poll-s)",
+    )
+    hf2_poll_s: float | None = field(
+        default=None,
+        metadata=param(
+            "--hf2-poll-s",
+            "s",
+            "a dwell's HF2 read period: the stream, the lock and the input overload are read "
+            "this often (a lost lock or a clipping input is seen within it, as in the "
+            "zero-rate record's 1 s), the table every --poll-s meanwhile; the stream keeps "
+            "every sample (default: the larger of 1 s and --poll-s)",
+        ),
     )
     current_gain_v_per_a: float = shared("--current-gain", 1e6)
     agc: bool = shared("--no-agc", True)
@@ -381,6 +402,13 @@ class RateTableConfig:
             value = getattr(self, label)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"{label} must be finite and > 0, got {value}")
+        if self.hf2_poll_s is not None and not (
+            math.isfinite(self.hf2_poll_s) and self.hf2_poll_s >= self.poll_s
+        ):
+            raise ValueError(
+                f"hf2_poll_s must be finite and >= poll_s ({self.poll_s:g} s), "
+                f"got {self.hf2_poll_s}"
+            )
         if not (math.isfinite(self.hold_s) and self.hold_s >= 0):
             raise ValueError(f"hold_s must be finite and >= 0, got {self.hold_s}")
         for label in ("settle_s", "table_timeout_s"):
@@ -399,6 +427,11 @@ class RateTableConfig:
         previous step's direction.
         """
         return pass_directions(self.rates_dps)
+
+    def dwell_hf2_poll_s(self) -> float:
+        """A dwell's HF2 read period: ``hf2_poll_s``, by default the larger of 1 s and
+        ``poll_s``."""
+        return max(1.0, self.poll_s) if self.hf2_poll_s is None else self.hf2_poll_s
 
 
 @dataclass(frozen=True)
@@ -562,6 +595,7 @@ def _settings(cfg: RateTableConfig, plan: _Plan) -> dict[str, Any]:
         **asdict(cfg),
         "rates_dps": list(plan.rates_dps),
         "accel_dps2": plan.table.accel_dps2,
+        "hf2_poll_s": cfg.dwell_hf2_poll_s(),
         "vdc_v": plan.vdc_v,
         "vac_pk_v": plan.vac_pk_v,
         "sense_vdc_v": plan.sense_vdc_v,
@@ -890,9 +924,12 @@ def _dwell(
 ) -> dict[str, float]:
     """Record ``dwell_s`` of the PLL detectors and the table; the step's statistics.
 
-    With a guard, ``dwell_s`` of good polls (every PLL locked, no input clipping): a flagged
-    poll is written but left out of the statistics, and the checkpoint after it suspends
-    the run until the loops are back (or fails it).
+    The HF2 is read every ``hf2_poll_s`` and the table every ``poll_s`` between and after
+    those reads (:meth:`TrackedRecording.record`'s ``between``): each HF2 chunk's samples
+    are appended, then the table is polled. With a guard, ``dwell_s`` of good chunks (every
+    PLL locked, no input clipping): a flagged chunk is written but left out of the
+    statistics, and the checkpoint after it suspends the run until the loops are back (or
+    fails it).
     """
     station, cfg, st = s.station, s.cfg, s.st
     locks = trk.locks
@@ -908,14 +945,18 @@ def _dwell(
         )
 
     with TrackedRecording(
-        station, s.run, locks, trk.guard, duration_s=cfg.dwell_s, poll_s=cfg.poll_s,
-        suspend_timeout_s=cfg.suspend_timeout_s, flag_error=flag_error,
+        station, s.run, locks, trk.guard, duration_s=cfg.dwell_s,
+        poll_s=cfg.dwell_hf2_poll_s(), suspend_timeout_s=cfg.suspend_timeout_s,
+        flag_error=flag_error,
     ) as rec:  # fmt: skip
         good_f: list[list[np.ndarray]] = [[] for _ in locks]
         vel: list[float] = []
-        while not rec.finished():
-            chunk = rec.record()
+
+        def poll_table() -> None:
             vel.append(motion.poll(PHASE_DWELL, step))
+
+        while not rec.finished():
+            chunk = rec.record(poll_table, cfg.poll_s)
             rec.account(chunk)
             m = chunk.size()
             if m > 0:
@@ -926,6 +967,7 @@ def _dwell(
                 row["rate_cmd"] = np.full(m, st.rate_dps)
                 row["step"] = np.full(m, step, dtype=np.int32)
                 samples.append(**row)
+            poll_table()  # at the HF2's read too: the chunk's samples are written first
             rec.checkpoint(where)
     st.unlocked_s += rec.unlocked_s
     return _dwell_stats(rec, good_f, vel, st.t0)

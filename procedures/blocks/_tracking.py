@@ -127,15 +127,38 @@ class TrackedRecording:
         """Whether ``duration_s`` is in."""
         return self.done_s() >= self.duration_s - 1e-12
 
-    def record(self) -> TrackedChunk:
-        """Stream one chunk of every detector, then read the lock and overload state."""
+    def record(
+        self, between: Callable[[], object] | None = None, every_s: float | None = None
+    ) -> TrackedChunk:
+        """Stream one chunk of every detector, then read the lock and overload state.
+
+        Parameters
+        ----------
+        between : callable or None
+            Called every ``every_s`` of station-clock time within the chunk, before the
+            stream is read (another instrument's poll between two reads of the HF2): the
+            subscription keeps every sample meanwhile, the chunk is read at its end as a
+            whole. None (the default): the chunk is read in one stream poll, as it was.
+        every_s : float or None
+            The period of ``between`` (s); needed with ``between``.
+        """
         hf2 = self.station.hf2
         chunk = min(self.poll_s, self.duration_s - self.done_s())
         demods = [lk.demod for lk in self.locks]
         with overload_guard(self.station, {lk.probe.input: lk.probe.output for lk in self.locks}):
             if self._stream is None or not self._stream.is_open:
                 self._stream = hf2.stream(demods).open()  # once, not per poll
-            rec = self._stream.poll(chunk)
+            rest = chunk
+            if between is not None:
+                if every_s is None or not every_s > 0:
+                    raise ValueError(f"every_s must be > 0 with between, got {every_s}")
+                clk = self.station.clock
+                t_end = clk.now() + chunk
+                while t_end - clk.now() > every_s + 1e-9:
+                    clk.sleep(every_s)
+                    between()
+                rest = max(t_end - clk.now(), 1e-6)  # a wall clock may oversleep
+            rec = self._stream.poll(rest)
         if self.guard is not None:
             ok, over = self.guard.poll()
         else:

@@ -44,14 +44,16 @@ def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) 
 
 
 def on_dwell_poll(station: Station, poll_s: float, fn: Callable[[int, float, float], None]) -> None:
-    """``fn(step, rate_dps, t_s)`` at every poll of every rate-table dwell after its first,
-    ``t_s`` the time since the dwell started (``poll_s``: ``RateTableConfig.poll_s``)."""
+    """``fn(step, rate_dps, t_s)`` at every table poll of every rate-table dwell (the table
+    group's rows of phase 2, every ``poll_s``: ``RateTableConfig.poll_s``, also between two
+    reads of the HF2, which come every ``hf2_poll_s``), ``t_s`` the time since the dwell
+    started (``poll_s`` at its first table poll)."""
     starts: dict[int, float] = {}
 
     def hook(event: Any) -> None:
         if event.kind == "close":
             station.run_subscribers.remove(hook)
-        if event.kind != "append" or event.name != "rate_table":
+        if event.kind != "append" or event.name != "table" or int(event.data["phase"][0]) != 2:
             return
         step = int(event.data["step"][0])
         rate = float(event.data["rate_cmd"][0])

@@ -310,13 +310,18 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
 ) -> None:
     sim = station.bench.table
 
+    injected_at: list[float] = []  # since the dwell started
+
     def during(step: int, rate: float, t: float) -> None:
         if step == 1 and 0.3 <= t < 0.4:
             # a dropped link lasting past the driver's query retries (3 attempts)
             sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
+            injected_at.append(t)
 
-    # 0.1 s polls (the default is 0.5 s): the fault lands mid-dwell of a 0.6 s step
+    # 0.1 s table polls (the default is 0.5 s): the fault lands mid-dwell of a 0.6 s step,
+    # between two reads of the HF2 (every 1 s by default: here once, at the dwell's end)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6, poll_s=0.1)
+    assert cfg.dwell_hf2_poll_s() == 1.0
     on_dwell_poll(station, cfg.poll_s, during)
     with pytest.raises(RateTableError) as err:
         run_rate_table(station, cfg, tmp_path / "f.h5")
@@ -334,11 +339,59 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
     assert res["failure_step"] == 1 and res["failure_rate_dps"] == 1500.0
     assert res["safe_state_table"] == "ok"
     assert rf.data["steps"]["rate"].tolist() == [0.0]  # the failed step left no mean
+    # seen at the table poll after it, before the HF2's first read of the step (at 0.6 s)
+    (t_in,) = injected_at
+    table = rf.data["table"]
+    dwell_t = table["time"][(table["step"] == 1) & (table["phase"] == 2)]
+    seen_s = float(dwell_t[-1] - dwell_t[0]) + cfg.poll_s  # the last row's time in the dwell
+    if fault == "position_error":  # the faulted poll's row is written, then the fault raised
+        assert t_in < seen_s <= t_in + cfg.poll_s + 1e-9
+    else:  # the dropped link's poll writes no row: the one before it is the injecting poll
+        assert seen_s == pytest.approx(t_in)
+    assert not (rf.data["rate_table"]["step"] == 1).any()  # the HF2 was not read yet
     with h5py.File(tmp_path / "f.h5") as f:
         assert f["entry/safe_state/soloist"][()] == b"ok"
     if fault == "position_error":  # latched: the next run is refused until acknowledged
         with pytest.raises(RateTableError, match="acknowledge"):
             run_rate_table(station, cfg, tmp_path / "g.h5")
+
+
+def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
+    station: Station, tmp_path: Path
+) -> None:
+    """The table's fault watch and rows keep ``poll_s`` in a dwell while the HF2 is read
+    every ``hf2_poll_s`` (default 1 s): 4 table polls and 2 HF2 reads per 2 s dwell, the
+    stream's samples continuous across the table polls between two reads."""
+    reads: dict[int, list[float]] = {}
+
+    def hook(event: Any) -> None:
+        if event.kind == "close":
+            station.run_subscribers.remove(hook)
+        elif event.kind == "append" and event.name == "rate_table":
+            reads.setdefault(int(event.data["step"][0]), []).append(station.clock.now())
+
+    station.run_subscribers.append(hook)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=2.0)  # 0.5 s polls
+    run_rate_table(station, cfg, tmp_path / "p.h5")
+    rf = read_run(tmp_path / "p.h5")
+    assert rf.status == "completed" and rf.settings["hf2_poll_s"] == 1.0
+    table, steps, samples = rf.data["table"], rf.data["steps"], rf.data["rate_table"]
+    for i in range(3):
+        dwell = (table["step"] == i) & (table["phase"] == 2)
+        t = table["time"][dwell]
+        assert t.size == 4  # dwell_s / poll_s
+        gaps = np.diff(np.concatenate([[steps["t_start"][i]], t]))
+        np.testing.assert_allclose(gaps, cfg.poll_s, atol=1e-9)  # never less often
+        assert t[-1] == pytest.approx(steps["t_end"][i], abs=1e-9)
+        assert steps["velocity"][i] == pytest.approx(np.mean(table["velocity"][dwell]))
+        assert len(reads[i]) == 2  # dwell_s / hf2_poll_s
+        ts = samples["time"][samples["step"] == i]
+        dt = np.diff(ts)
+        assert dt.max() < 1.01 * np.median(dt)  # no gap at the polls between two reads
+        assert ts.size * np.median(dt) == pytest.approx(cfg.dwell_s, rel=0.01)
+    with pytest.raises(ValueError, match="hf2_poll_s must be"):
+        RateTableConfig(DEV, poll_s=0.5, hf2_poll_s=0.4)
+    assert RateTableConfig(DEV, poll_s=2.0).dwell_hf2_poll_s() == 2.0
 
 
 def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Path) -> None:
@@ -423,7 +476,8 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     at, during = _transient(station, monkeypatch, "pll_unlock", 1, 3.0)
 
     rates = (0.0, 1000.0, -1000.0)
-    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6, poll_s=0.1)  # 6 polls a dwell
+    # 6 polls a dwell, the HF2 (its lock watch) read at each (its default: every 1 s)
+    cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6, poll_s=0.1, hf2_poll_s=0.1)
     on_dwell_poll(station, cfg.poll_s, during)
     out = run_rate_table(station, cfg, tmp_path / "s.h5")
     assert "out" in at
