@@ -15,7 +15,9 @@ to +1500 °/s in 250 °/s steps, back down to 0, down to −1500 °/s, back to 0
    ``hf2_poll_s`` (default the larger of 1 s and ``poll_s``), with its lock and input
    overload state; the table's velocity feedback and fault word are read every ``poll_s``
    between and at those reads (its fault watch and its rows keep the table's cadence; the
-   stream keeps every sample between two reads: only the host's read is less often).
+   rows of the polls between two reads are appended with the read's own, each with its
+   time; the stream keeps every sample between two reads: only the host's read is less
+   often).
 
 Series (one time base: seconds since the run started):
 
@@ -926,10 +928,11 @@ def _dwell(
 
     The HF2 is read every ``hf2_poll_s`` and the table every ``poll_s`` between and after
     those reads (:meth:`TrackedRecording.record`'s ``between``): each HF2 chunk's samples
-    are appended, then the table is polled. With a guard, ``dwell_s`` of good chunks (every
-    PLL locked, no input clipping): a flagged chunk is written but left out of the
-    statistics, and the checkpoint after it suspends the run until the loops are back (or
-    fails it).
+    are appended, then the table is polled and its row appended with those of the polls held
+    since the last read (any error appends them first: a fault's rows are on file). With a
+    guard, ``dwell_s`` of good chunks (every PLL locked, no input clipping): a flagged chunk
+    is written but left out of the statistics, and the checkpoint after it suspends the run
+    until the loops are back (or fails it).
     """
     station, cfg, st = s.station, s.cfg, s.st
     locks = trk.locks
@@ -952,23 +955,29 @@ def _dwell(
         good_f: list[list[np.ndarray]] = [[] for _ in locks]
         vel: list[float] = []
 
-        def poll_table() -> None:
-            vel.append(motion.poll(PHASE_DWELL, step))
+        def poll_table() -> None:  # between two HF2 reads: its row appended at the next
+            vel.append(motion.poll(PHASE_DWELL, step, hold=True))
 
-        while not rec.finished():
-            chunk = rec.record(poll_table, cfg.poll_s)
-            rec.account(chunk)
-            m = chunk.size()
-            if m > 0:
-                row = chunk.columns(locks, st.t0, _SUFFIXES)
-                if chunk.good:
-                    for k, sfx in zip(range(len(locks)), _SUFFIXES, strict=False):
-                        good_f[k].append(row["frequency" + sfx])
-                row["rate_cmd"] = np.full(m, st.rate_dps)
-                row["step"] = np.full(m, step, dtype=np.int32)
-                samples.append(**row)
-            poll_table()  # at the HF2's read too: the chunk's samples are written first
-            rec.checkpoint(where)
+        try:
+            while not rec.finished():
+                chunk = rec.record(poll_table, cfg.poll_s)
+                rec.account(chunk)
+                m = chunk.size()
+                if m > 0:
+                    row = chunk.columns(locks, st.t0, _SUFFIXES)
+                    if chunk.good:
+                        for k, sfx in zip(range(len(locks)), _SUFFIXES, strict=False):
+                            good_f[k].append(row["frequency" + sfx])
+                    row["rate_cmd"] = np.full(m, st.rate_dps)
+                    row["step"] = np.full(m, step, dtype=np.int32)
+                    samples.append(**row)
+                # at the HF2's read too (the chunk's samples first), appended with the held rows
+                vel.append(motion.poll(PHASE_DWELL, step))
+                rec.checkpoint(where)
+        except BaseException:
+            with contextlib.suppress(Exception):  # the dwell's error is the one to report
+                motion.append_held()  # the table polls since the HF2's last read
+            raise
     st.unlocked_s += rec.unlocked_s
     return _dwell_stats(rec, good_f, vel, st.t0)
 

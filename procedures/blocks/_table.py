@@ -168,6 +168,14 @@ class TableMotion:
         self.hold_s = hold_s
         self.poll_s = poll_s
         self.commanded_dps = 0.0
+        self._held: list[tuple[float, float, float, int, int]] = []
+
+    def append_held(self) -> None:
+        """Append the rows of the polls made so far and not yet appended (one append)."""
+        rows, self._held = self._held, []
+        if rows:
+            t, v, cmd, step, phase = zip(*rows, strict=True)
+            self.polls.append(time=t, velocity=v, rate_cmd=cmd, step=step, phase=phase)
 
     def enable(self, accel_dps2: float) -> None:
         """Set the ramp rate and enable the axis (commanded rate: rest)."""
@@ -185,14 +193,18 @@ class TableMotion:
         self.commanded_dps = rate_dps
         return self.wait(rate_dps, timeout_s, phase, step)
 
-    def poll(self, phase: int, step: int) -> float:
-        """Read velocity and fault word, append them; :class:`SoloistFaultError` on a fault."""
+    def poll(self, phase: int, step: int, *, hold: bool = False) -> float:
+        """Read velocity and fault word, append them; :class:`SoloistFaultError` on a fault.
+
+        ``hold``: the row is kept to be appended with the next poll that does not hold (or at
+        :meth:`append_held`) in one append, with its own time; a fault appends it at once.
+        """
         v = self.table.velocity_dps()
         fault = self.table.axis_fault()
         t = self.clock.now() - self.t0_s
-        self.polls.append(
-            time=[t], velocity=[v], rate_cmd=[self.commanded_dps], step=[step], phase=[phase]
-        )  # fmt: skip
+        self._held.append((t, v, self.commanded_dps, step, phase))
+        if not hold or fault:
+            self.append_held()
         if fault:
             raise SoloistFaultError(
                 self.table.name,

@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import pytest
+
 from labgyro.station import Station
 
 
@@ -43,22 +45,33 @@ def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) 
     station.run_subscribers.append(hook)
 
 
-def on_dwell_poll(station: Station, poll_s: float, fn: Callable[[int, float, float], None]) -> None:
-    """``fn(step, rate_dps, t_s)`` at every table poll of every rate-table dwell (the table
-    group's rows of phase 2, every ``poll_s``: ``RateTableConfig.poll_s``, also between two
-    reads of the HF2, which come every ``hf2_poll_s``), ``t_s`` the time since the dwell
-    started (``poll_s`` at its first table poll)."""
+def on_dwell_poll(
+    station: Station,
+    poll_s: float,
+    fn: Callable[[int, float, float], None],
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``fn(step, rate_dps, t_s)`` after every table poll of every rate-table dwell
+    (``TableMotion.poll`` of phase 2, every ``poll_s``: ``RateTableConfig.poll_s``),
+    ``t_s`` the time since the dwell started (``poll_s`` at its first table poll).
+
+    A dwell's table polls between two reads of the HF2 (every ``hf2_poll_s``) hold their
+    rows until the next read, so no run subscriber sees them when they are made: the hook
+    wraps the poll itself (for the test, through ``monkeypatch``). At such a poll the
+    simulated HF2 has run only up to its last read: a bench change made in ``fn`` takes
+    effect from there.
+    """
+    from procedures.blocks import PHASE_DWELL, TableMotion
+
     starts: dict[int, float] = {}
+    poll = TableMotion.poll
 
-    def hook(event: Any) -> None:
-        if event.kind == "close":
-            station.run_subscribers.remove(hook)
-        if event.kind != "append" or event.name != "table" or int(event.data["phase"][0]) != 2:
-            return
-        step = int(event.data["step"][0])
-        rate = float(event.data["rate_cmd"][0])
-        now = station.clock.now()
-        starts.setdefault(step, now - poll_s)
-        fn(step, rate, now - starts[step])
+    def hooked(self: TableMotion, phase: int, step: int, *, hold: bool = False) -> float:
+        v = poll(self, phase, step, hold=hold)
+        if phase == PHASE_DWELL and self.clock is station.clock:
+            now = station.clock.now()
+            starts.setdefault(step, now - poll_s)
+            fn(step, self.commanded_dps, now - starts[step])
+        return v
 
-    station.run_subscribers.append(hook)
+    monkeypatch.setattr(TableMotion, "poll", hooked)

@@ -191,7 +191,9 @@ def test_station_without_table_is_refused(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- the procedure
-def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_path: Path) -> None:
+def test_scale_factor_and_layout_match_the_bench_truth(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Catalog mismatch (~250 Hz once the drive is biased): the drive mode's frequency bends
     quadratically with rate, (kΩ/360)²/Δf; a positive-only cycle gives it a clear
     least-squares slope. The truth is read from the bench at every step's dwell."""
@@ -203,7 +205,7 @@ def test_scale_factor_and_layout_match_the_bench_truth(station: Station, tmp_pat
             truth_at[step] = station.bench.truth(DEV)
 
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=1.0)
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     out = run_rate_table(station, cfg, tmp_path / "r.h5")
     r = results_json(out.results)
     assert r["locked"] is True
@@ -306,7 +308,12 @@ def test_dual_split_model_recovers_catalog_mismatch_and_angular_gain(
     ],
 )
 def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
-    station: Station, tmp_path: Path, fault: str, kind: str, flags: str
+    station: Station,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    fault: str,
+    kind: str,
+    flags: str,
 ) -> None:
     sim = station.bench.table
 
@@ -322,7 +329,7 @@ def test_table_fault_mid_run_stops_table_turns_drive_off_and_fails(
     # between two reads of the HF2 (every 1 s by default: here once, at the dwell's end)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6, poll_s=0.1)
     assert cfg.dwell_hf2_poll_s() == 1.0
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     with pytest.raises(RateTableError) as err:
         run_rate_table(station, cfg, tmp_path / "f.h5")
     msg = str(err.value)
@@ -363,12 +370,15 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
     every ``hf2_poll_s`` (default 1 s): 4 table polls and 2 HF2 reads per 2 s dwell, the
     stream's samples continuous across the table polls between two reads."""
     reads: dict[int, list[float]] = {}
+    table_appends: list[int] = []
 
     def hook(event: Any) -> None:
         if event.kind == "close":
             station.run_subscribers.remove(hook)
         elif event.kind == "append" and event.name == "rate_table":
             reads.setdefault(int(event.data["step"][0]), []).append(station.clock.now())
+        elif event.kind == "append" and event.name == "table" and event.data["phase"][0] == 2:
+            table_appends.append(len(event.data["time"]))  # the rows held until a read
 
     station.run_subscribers.append(hook)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=2.0)  # 0.5 s polls
@@ -389,12 +399,15 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
         dt = np.diff(ts)
         assert dt.max() < 1.01 * np.median(dt)  # no gap at the polls between two reads
         assert ts.size * np.median(dt) == pytest.approx(cfg.dwell_s, rel=0.01)
+    assert table_appends == [2] * 6  # each HF2 read appends its own poll's row and the held
     with pytest.raises(ValueError, match="hf2_poll_s must be"):
         RateTableConfig(DEV, poll_s=0.5, hf2_poll_s=0.4)
     assert RateTableConfig(DEV, poll_s=2.0).dwell_hf2_poll_s() == 2.0
 
 
-def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Path) -> None:
+def test_controller_gone_is_recorded_as_not_safe(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     sim = station.bench.table
 
     def during(step: int, rate: float, t: float) -> None:
@@ -402,7 +415,7 @@ def test_controller_gone_is_recorded_as_not_safe(station: Station, tmp_path: Pat
             sim.close()  # the controller is gone: no reconnect possible
 
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 500.0, 1000.0), dwell_s=0.5)
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     with pytest.raises(RateTableError) as err:
         run_rate_table(station, cfg, tmp_path / "x.h5")
     assert "could NOT be confirmed safe" in str(err.value)
@@ -422,13 +435,15 @@ def test_dual_biases_follow_track_defaults(station: Station) -> None:
     assert operating_biases(station, RateTableConfig(DEV))[1] == 0.0
 
 
-def test_ctrl_c_mid_run_stops_the_table_and_aborts(station: Station, tmp_path: Path) -> None:
+def test_ctrl_c_mid_run_stops_the_table_and_aborts(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     def during(step: int, rate: float, t: float) -> None:
         if step == 1 and t >= 0.2:
             raise KeyboardInterrupt
 
     cfg = RateTableConfig(DEV, rates_dps=(0.0, -1000.0, 500.0), dwell_s=0.5)
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         run_rate_table(station, cfg, tmp_path / "c.h5")
     _assert_stopped_and_off(station)
@@ -478,7 +493,7 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     rates = (0.0, 1000.0, -1000.0)
     # 6 polls a dwell, the HF2 (its lock watch) read at each (its default: every 1 s)
     cfg = RateTableConfig(DEV, rates_dps=rates, dwell_s=0.6, poll_s=0.1, hf2_poll_s=0.1)
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     out = run_rate_table(station, cfg, tmp_path / "s.h5")
     assert "out" in at
     r = results_json(out.results)
@@ -516,7 +531,7 @@ def test_a_lock_that_never_comes_back_fails_the_rate_table(
     at, during = _transient(station, monkeypatch, "pll_unlock", 1, math.inf)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 1000.0, -1000.0), dwell_s=0.6,
                           suspend_timeout_s=3.0)  # fmt: skip
-    on_dwell_poll(station, cfg.poll_s, during)
+    on_dwell_poll(station, cfg.poll_s, during, monkeypatch)
     with pytest.raises(SuspendTimeout, match="PLL 0 lock"):
         run_rate_table(station, cfg, tmp_path / "f.h5")
     assert "in" in at and "out" not in at
@@ -547,7 +562,7 @@ def test_resume_continues_from_the_first_missing_step(
         if step == 2 and t >= 0.2:
             raise KeyboardInterrupt
 
-    on_dwell_poll(st, cfg.poll_s, during)
+    on_dwell_poll(st, cfg.poll_s, during, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         run_rate_table(st, cfg, path)
     st.bench.close()
