@@ -173,7 +173,11 @@ class DemodEngine:
                 # listener was a tenth of a sweep point's cost); each keeps its fields
                 for i, buf in enumerate(bufs):
                     keys = chunk.keys() if buf.fields is None else buf.fields
-                    buf.add({k: chunk[k] if i == 0 else chunk[k].copy() for k in keys})
+                    if i == 0 and (buf.fields is None or tuple(chunk) == buf.fields):
+                        # (every field in the chunk's order, as the sweeper's: the chunk)
+                        buf.add(chunk)
+                    else:
+                        buf.add({k: chunk[k] if i == 0 else chunk[k].copy() for k in keys})
                 self.next_sample_t = float(last_t + period)
         elif rate_hz > 0 and self.next_sample_t < t_end:
             period = 1.0 / rate_hz

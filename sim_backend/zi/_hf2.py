@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from operator import itemgetter
+from operator import attrgetter, itemgetter
 from typing import Any
 
 import numpy as np
@@ -82,6 +82,15 @@ _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, Electrode
 _DEMOD_ENABLES = itemgetter(*(f"demods/{d}/enable" for d in range(6)))
 _PLL_ENABLES = itemgetter("plls/0/enable", "plls/1/enable")
 _PID_ENABLES = itemgetter(*(f"pids/{q}/enable" for q in range(4)))
+_LOOP_ENABLES = itemgetter(
+    *(f"plls/{p}/enable" for p in range(2)), *(f"pids/{q}/enable" for q in range(4))
+)
+_LISTENERS = attrgetter("listeners")
+#: :meth:`SimHF2LI._open_setup`'s entry: the active demodulators, whether samples are
+#: wanted, the getter of their time constants and rates, (step, settling) by those values.
+_OpenEntry = tuple[
+    list[int], bool, Callable[[dict[str, Any]], Any] | None, dict[Any, tuple[float, float]]
+]
 #: Per ZCtrl and input: the HF2TA's availability, current gain and voltage gain.
 _TA_NODES = [
     [
@@ -217,6 +226,13 @@ class SimHF2LI:
         #: Called with the target time before every advance (:meth:`run_advance_hooks`).
         self.advance_hooks: list[Callable[[float], None]] = []
         self._hooks_running = False
+        #: While an open-loop advance runs (no loop writes a node inside it): each
+        #: attachment's settings entry (by id) and each input's HF2TA gain, read once
+        #: (:meth:`_settings`, :meth:`transimpedance_v_per_a`); None otherwise.
+        self._held: dict[int, _Derived] | None = None
+        self._held_gain: dict[int, float] | None = None
+        #: :meth:`_open_setup`'s entries, by the enables and listeners they are for
+        self._open_cache: dict[Any, _OpenEntry] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -482,7 +498,13 @@ class SimHF2LI:
     def _settings(self, att: Attachment) -> _Derived:
         """The attachment's drives (and the cache of what they determine), read anew when
         a node they depend on changed; when only an oscillator's frequency did (a sweep's
-        next point), the drives keep their voltages and phases and take the new frequency."""
+        next point), the drives keep their voltages and phases and take the new frequency.
+        Inside an open-loop advance, the entry read first is kept (:attr:`_held`)."""
+        held = self._held
+        if held is not None:
+            ent = held.get(id(att))
+            if ent is not None:
+                return ent
         ent = self._derived.get(id(att))
         if (
             ent is None
@@ -517,6 +539,8 @@ class SimHF2LI:
                 ent.f_osc = att.die.model.osc_freqs(ent.drives, len(self.oscs))
         if ent.clipped:
             att.clipped = True
+        if held is not None:
+            held[id(att)] = ent
         return ent
 
     def _drive_nodes(self, att: Attachment) -> list[str]:
@@ -555,14 +579,22 @@ class SimHF2LI:
         return out, any_clipped
 
     def transimpedance_v_per_a(self, inp: int) -> float:
-        """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted)."""
+        """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted); inside
+        an open-loop advance, read once per input (:attr:`_held_gain`)."""
+        held = self._held_gain
+        if held is not None:
+            g = held.get(inp)
+            if g is not None:
+                return g
         z = self.hf2ta_zctrl
         if z is None or inp not in (0, 1):  # adcselect 2..5: auxiliary inputs, nothing wired
-            return 0.0
-        available, current, voltage = _TA_NODES[z][inp](self.nodes.values)
-        if int(available) != 1:
-            return 0.0
-        return float(current) * float(voltage)
+            g = 0.0
+        else:
+            available, current, voltage = _TA_NODES[z][inp](self.nodes.values)
+            g = float(current) * float(voltage) if int(available) == 1 else 0.0
+        if held is not None:
+            held[inp] = g
+        return g
 
     def _noise_psd_v2_per_hz(self, inp: int, freq_hz: float) -> float:
         g = self.transimpedance_v_per_a(inp)
@@ -617,17 +649,20 @@ class SimHF2LI:
             if t1 <= self.t_s:
                 return
         self._clipped = set()
-        if self.rate_source is None:
-            self._advance_to(t1)
-        elif not (
-            self.fast_loops
-            and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
-        ):
-            for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
-                for att in self.attachments:
-                    att.die.rate_dps = rate
-                self._advance_to(t_end)
-        self._publish_overload()
+        try:
+            if self.rate_source is None:
+                self._advance_to(t1)
+            elif not (
+                self.fast_loops
+                and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
+            ):
+                for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
+                    for att in self.attachments:
+                        att.die.rate_dps = rate
+                    self._advance_to(t_end)
+            self._publish_overload()  # (an open-loop advance's held settings still hold)
+        finally:
+            self._held = self._held_gain = None
 
     def run_advance_hooks(self, t1: float) -> None:
         """Let every module due before ``t1`` act first (the sweeper writes a point's grid
@@ -716,8 +751,9 @@ class SimHF2LI:
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
+        wired = [a.input for a in self.attachments]  # (an input no die is wired to: 0 V)
         for i, (k_range, k_max, k_min, k_flag) in enumerate(_INPUT_STATUS):
-            peak = self._last_peak_v[i] = self.input_peak_v(i)
+            peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
             rng = float(v[k_range])
             if peak > rng:
                 self._clipped.add(i)
@@ -743,11 +779,17 @@ class SimHF2LI:
 
     def _advance_to(self, t1: float) -> None:
         """:meth:`advance` to ``t1`` with the dies' present rate held."""
+        self._held = self._held_gain = None
         if t1 <= self.t_s:
             return
-        plls = self._running_plls()
-        pids = self._running_pids()
+        if not any(_LOOP_ENABLES(self.nodes.values)):  # (every loop off: none runs)
+            plls: list[int] = []
+            pids: list[int] = []
+        else:
+            plls, pids = self._running_plls(), self._running_pids()
         if not plls and not pids:
+            # no loop writes a node until the advance ends: its settings are read once
+            self._held, self._held_gain = {}, {}
             self._advance_open(t1)
             return
         v = self.nodes.values
@@ -851,19 +893,11 @@ class SimHF2LI:
         """Advance with every setting held (no loop running)."""
         if t1 <= self.t_s:
             return
-        active = self._active_demods()
-        v = self.nodes.values
+        active, dt, settle, wants = self._open_setup()
         if not active:
             self._skip(t1 - self.t_s)
             self.t_s = t1
             return
-        tcs = [float(v[f"demods/{d}/timeconstant"]) for d in active]
-        rates = [float(v[f"demods/{d}/rate"]) for d in active]
-        dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
-        wants = any(
-            self.demods[d].listeners and int(v[f"demods/{d}/enable"]) == 1 for d in active
-        ) or any(name.startswith("sweeper") for d in active for name in self.demods[d].listeners)
-        settle = 40.0 * max(tcs)
         if not wants and t1 - self.t_s > settle + 2 * dt:
             self._skip(t1 - self.t_s - settle, settle_filters=active)
             self.t_s = t1 - settle
@@ -877,6 +911,42 @@ class SimHF2LI:
                 step = (t1 - self.t_s) / n
             self._run_grid(active, self.t_s, step, n)
             self.t_s = t1 if n * step >= t1 - self.t_s - 1e-15 else self.t_s + step * n
+
+    def _open_setup(self) -> tuple[list[int], float, float, bool]:
+        """An open-loop advance's active demodulators, its longest step (the shortest
+        sample period and a quarter of the shortest filter time constant), the filters'
+        settling time (40 of the longest) and whether any listener wants samples.
+
+        Kept while the nodes and listeners they come from are those they were made for
+        (compared by value at every call, as :meth:`_settings` does).
+        """
+        v = self.nodes.values
+        key = (_DEMOD_ENABLES(v), tuple(map(tuple, map(_LISTENERS, self.demods))))
+        hit = self._open_cache.get(key)
+        if hit is None:
+            enables, names = key
+            active = [d for d in range(6) if int(enables[d]) == 1 or names[d]]
+            wants = any(names[d] and int(enables[d]) == 1 for d in active) or any(
+                name.startswith("sweeper") for d in active for name in names[d]
+            )
+            keys = [f"demods/{d}/{k}" for d in active for k in ("timeconstant", "rate")]
+            getter = itemgetter(*keys) if len(keys) > 1 else None
+            if len(self._open_cache) > 64:
+                self._open_cache.clear()
+            hit = self._open_cache[key] = (active, wants, getter, {})
+        active, wants, read, steps = hit
+        if read is None:  # no active demodulator
+            return active, math.inf, 0.0, wants
+        vals = read(v)
+        step = steps.get(vals)
+        if step is None:
+            tcs = [float(x) for x in vals[0::2]]
+            rates = [float(x) for x in vals[1::2]]
+            dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
+            if len(steps) > 64:
+                steps.clear()
+            step = steps[vals] = (dt, 40.0 * max(tcs))
+        return active, step[0], step[1], wants
 
     def _skip(self, duration_s: float, settle_filters: list[int] | None = None) -> None:
         """Advance without sampling: dies relax exactly, oscillator phases move on."""

@@ -11,7 +11,8 @@ per-sample timestamp mask.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ from sim_backend import SimBench
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyrodie import THERMAL_TONE_LINEWIDTHS, _Stacked, _stacked
 from sim_backend._stepping import plan_tones
+from sim_backend.zi._demod import SampleBuffer
+from sim_backend.zi._hf2 import SimHF2LI
 
 if TYPE_CHECKING:
     from conftest import Rig
@@ -302,3 +305,102 @@ def test_each_hf2_gets_its_own_power_up_node_store() -> None:
     del a.specs["demods/0/rate"]
     assert b.values["demods/0/rate"] == 0.0 and "demods/0/rate" in b.specs
     assert "demods/0/rate" in hf2_node_specs() and hf2_node_store().values["demods/0/rate"] == 0.0
+
+
+def _open_setup_written_out(hf2: SimHF2LI) -> tuple[list[int], float, float, bool]:
+    """``SimHF2LI._advance_open``'s set-up as it was before :meth:`_open_setup` kept it."""
+    v = hf2.nodes.values
+    active = [d for d in range(6) if int(v[f"demods/{d}/enable"]) == 1 or hf2.demods[d].listeners]
+    if not active:
+        return active, math.inf, 0.0, False
+    tcs = [float(v[f"demods/{d}/timeconstant"]) for d in active]
+    rates = [float(v[f"demods/{d}/rate"]) for d in active]
+    dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
+    wants = any(
+        hf2.demods[d].listeners and int(v[f"demods/{d}/enable"]) == 1 for d in active
+    ) or any(name.startswith("sweeper") for d in active for name in hf2.demods[d].listeners)
+    return active, dt, 40.0 * max(tcs), wants
+
+
+def test_the_open_advance_setup_follows_its_nodes_and_listeners() -> None:
+    """The kept set-up of an open-loop advance (active demodulators, step, settling, whether
+    samples are wanted) is the written-out one after every change it depends on: enables,
+    time constants and rates written straight into the node store, listeners added, renamed
+    and removed (issue 19, ``pointcuts``)."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    v = hf2.nodes.values
+    eng0, eng3 = hf2.demods[0], hf2.demods[3]
+    steps: list[tuple[str, Callable[[], object]]] = [
+        ("nothing active", lambda: None),
+        ("enable 0", lambda: v.__setitem__("demods/0/enable", 1)),
+        ("tc 0", lambda: v.__setitem__("demods/0/timeconstant", 3e-3)),
+        ("rate 0", lambda: v.__setitem__("demods/0/rate", 225.0)),
+        ("rate 0 off", lambda: v.__setitem__("demods/0/rate", 0.0)),
+        ("listener on 3", lambda: eng3.listeners.__setitem__("sub", SampleBuffer())),
+        ("enable 3", lambda: v.__setitem__("demods/3/enable", 1.0)),
+        ("tc 3", lambda: v.__setitem__("demods/3/timeconstant", 1e-4)),
+        ("disable 0", lambda: v.__setitem__("demods/0/enable", 0)),
+        ("sweeper on 0", lambda: eng0.listeners.__setitem__("sweeper7", SampleBuffer())),
+        ("listener off 3", lambda: eng3.listeners.pop("sub")),
+        (
+            "sweeper renamed",
+            lambda: eng0.listeners.__setitem__("x", eng0.listeners.pop("sweeper7")),
+        ),
+        ("disable 3", lambda: v.__setitem__("demods/3/enable", 0)),
+        ("back to the start", lambda: eng0.listeners.clear()),
+    ]
+    seen = set()
+    for name, change in steps:
+        change()
+        got = hf2._open_setup()
+        assert got == _open_setup_written_out(hf2), name
+        seen.add((tuple(got[0]), got[1], got[2], got[3]))
+    assert len(seen) >= 9  # the changes did change the set-up (some come back)
+
+
+def test_an_advance_holds_its_settings_only_while_no_loop_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The settings entry and HF2TA gains are held (read once) inside an open-loop advance
+    only: a PLL's advance, whose loop writes the oscillator between its steps, reads them
+    anew at every step, and nothing is held once an advance returns or fails."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    hf2.fast_loops = False  # the stepwise loop: _advance_open per loop step
+    o = hf2.attachments[0].electrodes["bottom"]
+    for path, value in (
+        (f"sigouts/{o}/on", 1),
+        (f"sigouts/{o}/enables/{hf2.mixer_channel(o)}", 1),
+        (f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.01),
+        ("demods/0/enable", 1),
+    ):
+        hf2.set(path, value)
+    held: list[bool] = []
+    grid = hf2._grid
+
+    def spy(*args: Any) -> None:
+        held.append(hf2._held is not None)
+        grid(*args)
+
+    monkeypatch.setattr(hf2, "_grid", spy)
+    bench.clock.sleep(0.01)
+    hf2.advance()
+    assert held and all(held)
+    assert hf2._held is None and hf2._held_gain is None
+    held.clear()
+    hf2.set("plls/0/freqcenter", 40e3)
+    hf2.set("plls/0/enable", 1)
+    bench.clock.sleep(0.01)
+    hf2.advance()
+    assert held and not any(held)
+
+    def fail(*args: Any) -> None:
+        raise RuntimeError("grid failed")
+
+    hf2.set("plls/0/enable", 0)
+    monkeypatch.setattr(hf2, "_grid", fail)
+    bench.clock.sleep(0.01)
+    with pytest.raises(RuntimeError, match="grid failed"):
+        hf2.advance()
+    assert hf2._held is None and hf2._held_gain is None
