@@ -160,6 +160,20 @@ class _Derived:
     f_osc: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def _with_freq(d: ElectrodeDrive, freq_hz: float) -> ElectrodeDrive:
+    """``d`` at frequency ``freq_hz``: its fields copied, the frequency replaced (what
+    ``ElectrodeDrive(vdc_v=d.vdc_v, ..., freq_hz=freq_hz, ...)`` makes, without the frozen
+    dataclass's ``__init__``, a fifth of a sweep point's settings entry)."""
+    out = _new_object(ElectrodeDrive)
+    fields = out.__dict__
+    fields.update(d.__dict__)
+    fields["freq_hz"] = freq_hz
+    return out
+
+
+_new_object = object.__new__
+
+
 @dataclass
 class _Osc:
     phase_rad: float = 0.0
@@ -525,14 +539,7 @@ class SimHF2LI:
         elif freqs != ent.freqs:
             # output_drive's result but for its frequency, which is its oscillator's
             ent.drives = {
-                name: ElectrodeDrive(
-                    vdc_v=d.vdc_v,
-                    vac_pk_v=d.vac_pk_v,
-                    freq_hz=float(freqs[d.osc]),
-                    osc=d.osc,
-                    phase_rad=d.phase_rad,
-                )
-                for name, d in ent.drives.items()
+                name: _with_freq(d, float(freqs[d.osc])) for name, d in ent.drives.items()
             }
             ent.freqs = freqs
             if ent.state_key is not None:  # the statics and gains do not depend on it
@@ -699,8 +706,13 @@ class SimHF2LI:
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
+            # round(100 log2(|x| + 1e-30)), in place (np.round's wrapper was a Python call)
             mag = np.abs(x)
-            level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
+            mag += 1e-30
+            np.log2(mag, out=mag)
+            mag *= 100.0
+            np.rint(mag, out=mag)
+            level = mag.astype(np.int64).tobytes()
             hit = self._peak_cache.get((key, level))
             if hit is None:
                 # the lines and their waveform's peak in one compiled pass (line_values and

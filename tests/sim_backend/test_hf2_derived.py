@@ -404,3 +404,18 @@ def test_an_advance_holds_its_settings_only_while_no_loop_runs(
     with pytest.raises(RuntimeError, match="grid failed"):
         hf2.advance()
     assert hf2._held is None and hf2._held_gain is None
+
+
+def test_a_drive_at_a_new_frequency_is_the_constructed_one() -> None:
+    """The settings entry's frequency-only step copies a drive with a new frequency: equal
+    (and hashing equal) to the dataclass constructed with those fields, the original kept."""
+    from sim_backend.zi._hf2 import _with_freq
+
+    d = ElectrodeDrive(vdc_v=1.5, vac_pk_v=0.02, freq_hz=40e3, osc=1, phase_rad=0.3)
+    got = _with_freq(d, 40.1e3)
+    want = ElectrodeDrive(vdc_v=1.5, vac_pk_v=0.02, freq_hz=40.1e3, osc=1, phase_rad=0.3)
+    assert type(got) is ElectrodeDrive and got == want and hash(got) == hash(want)
+    assert got.mean_square_v2 == want.mean_square_v2
+    assert d.freq_hz == 40e3 and got != d
+    with pytest.raises(AttributeError):  # still frozen
+        got.freq_hz = 1.0  # type: ignore[misc]
