@@ -149,6 +149,14 @@ class _NoiseBuffer:
             self.t0_s += drop * self.step_s
 
 
+#: The reductions of ``ndarray.max/sum/any`` called directly: the same ufunc reductions
+#: without the Python wrappers numpy's methods go through (``numpy._core._methods``), one
+#: Python call each per block.
+_MAX = np.maximum.reduce
+_SUM = np.add.reduce
+_ANY = np.logical_or.reduce
+_count_nonzero = np.count_nonzero
+
 #: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
 _NO_YS = np.zeros((0, 0))
 _NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
@@ -176,13 +184,15 @@ class _Stacked:
         w_tone: np.ndarray,
         thermal: np.ndarray,
         arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        n_thermal: int | None = None,
     ) -> _Stacked:
-        """The stacks made directly (:meth:`GyroDie._plan`: no per-tone lists first)."""
+        """The stacks made directly (:meth:`GyroDie._plan`: no per-tone lists first);
+        ``n_thermal``: how many entries of ``thermal`` are set, when the caller counted."""
         st = cls.__new__(cls)
         st.lam, st.vec, st.vinv, st.xss = arrays
         st.tone_idx, st.w_tone, st.thermal = tone_idx, w_tone, thermal
-        st.n_thermal = int(np.count_nonzero(thermal))
-        st.forced = (np.abs(st.xss) > 0.0).any(axis=0)
+        st.n_thermal = int(_count_nonzero(thermal)) if n_thermal is None else n_thermal
+        st.forced = _ANY(np.abs(st.xss) > 0.0, axis=0)
         return st
 
     def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
@@ -424,6 +434,7 @@ class GyroDie:
             thermal = np.zeros((w_all.size, 2), dtype=np.bool_)
             w_list = w_all.tolist()
             ths: list[tuple[int, ...]] = [()] * len(w_list)  # per tone, the axes it carries
+            n_thermal = 0
             for ai in range(2):
                 w_axis, window = base.w_axes[ai], base.window[ai]
                 best, best_off = -1, 1e300
@@ -434,6 +445,7 @@ class GyroDie:
                 if best >= 0:
                     thermal[best, ai] = True
                     ths[best] += (ai,)
+                    n_thermal += 1
             # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views
             plan.extend(
                 zip(
@@ -448,7 +460,7 @@ class GyroDie:
                 )
             )
             plan.stacked = _Stacked.of(
-                base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)
+                base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all), n_thermal
             )
         out = (plan, c_diag)
         if len(self._plans) > 64:
@@ -690,7 +702,7 @@ class GyroDie:
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
         st = _stacked(plan)
-        x_peak = np.abs(self.x).max(axis=0).tolist()
+        x_peak = _MAX(np.abs(self.x), axis=0).tolist()
         floor = self._thermal_floor(kt)
         forced = st.forced
         moving = (
@@ -757,7 +769,7 @@ class GyroDie:
         ``msq``: each electrode's ⟨V²⟩ (:func:`_msq_key`).
         """
         model = self.model
-        fine = (2.0 * fine_peak.sum(axis=0)).tolist()  # (Python floats: no scalar indexing)
+        fine = (2.0 * _SUM(fine_peak, axis=0)).tolist()  # (Python floats: no scalar indexing)
         amp_axes = amps.tolist()
         key = (model, msq)  # the model itself: an id could be reused
         limits = self._limits.get(key)
@@ -790,7 +802,7 @@ class GyroDie:
             if moving[ai]:
                 row = ys[ai]
                 buf.fill(dt_s, row)  # the buffer's values() gathered in one compiled call
-                self.y_integral_s[ai] += float(row.sum()) * dt_s
+                self.y_integral_s[ai] += float(_SUM(row)) * dt_s
                 self.y_time_s[ai] += n * dt_s
             else:
                 buf.advance(t_last)

@@ -247,6 +247,8 @@ class SimHF2LI:
         self._held_gain: dict[int, float] | None = None
         #: :meth:`_open_setup`'s entries, by the enables and listeners they are for
         self._open_cache: dict[Any, _OpenEntry] = {}
+        #: per attachment (by id): its die's model, electrodes and their port capacitances
+        self._c_ports: dict[int, tuple[Any, Any, dict[str, int], tuple[float, ...]]] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -607,10 +609,7 @@ class SimHF2LI:
         g = self.transimpedance_v_per_a(inp)
         n = self.noise
         c_port = sum(
-            a.die.params.electrode(e).port_capacitance_f
-            for a in self.attachments
-            if a.input == inp
-            for e in a.electrodes
+            c for a in self.attachments if a.input == inp for c in self._port_capacitances_f(a)
         )
         i2 = 0.0
         if g > 0:
@@ -619,6 +618,16 @@ class SimHF2LI:
             i2 = 4 * BOLTZMANN_J_PER_K * n.temp_k / r_fb
             i2 += (n.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
         return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
+
+    def _port_capacitances_f(self, att: Attachment) -> tuple[float, ...]:
+        """The port capacitance of each wired electrode of ``att`` (in its electrodes'
+        order), kept per attachment while its die's model and its electrodes are those."""
+        hit = self._c_ports.get(id(att))
+        model = att.die.model
+        if hit is None or hit[0] is not att or hit[1] is not model or hit[2] != att.electrodes:
+            caps = tuple(model.params.electrode(e).port_capacitance_f for e in att.electrodes)
+            hit = self._c_ports[id(att)] = (att, model, dict(att.electrodes), caps)
+        return hit[3]
 
     def _active_demods(self) -> list[int]:
         enables = _DEMOD_ENABLES(self.nodes.values)

@@ -419,3 +419,40 @@ def test_a_drive_at_a_new_frequency_is_the_constructed_one() -> None:
     assert d.freq_hz == 40e3 and got != d
     with pytest.raises(AttributeError):  # still frozen
         got.freq_hz = 1.0  # type: ignore[misc]
+
+
+def test_the_noise_density_keeps_its_port_capacitance_per_model() -> None:
+    """The input noise density with the port capacitances kept per attachment and model is
+    the written-out sum over the wired electrodes, bit for bit, also after a new
+    temperature (a new model) and on an input no die is wired to."""
+    from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+
+    def written_out(inp: int, freq_hz: float) -> float:
+        g = hf2.transimpedance_v_per_a(inp)
+        c_port = sum(
+            a.die.params.electrode(e).port_capacitance_f
+            for a in hf2.attachments
+            if a.input == inp
+            for e in a.electrodes
+        )
+        i2 = 0.0
+        if g > 0:
+            r_fb = float(hf2.nodes.values[f"zctrls/0/tamp/{inp}/currentgain"])
+            i2 = 4 * BOLTZMANN_J_PER_K * hf2.noise.temp_k / r_fb
+            i2 += (hf2.noise.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
+        return g * g * i2 + hf2.noise.hf2_input_noise_v_per_rthz**2
+
+    die = hf2.attachments[0].die
+    seen = set()
+    for temp_c in (None, 80.0):
+        if temp_c is not None:
+            die.set_temperature(temp_c)
+        for inp in (0, 1):
+            for f in (0.0, 40e3, 1e6):
+                got = hf2._noise_psd_v2_per_hz(inp, f)
+                assert got == written_out(inp, f), (temp_c, inp, f)
+                seen.add(got)
+    assert len(seen) >= 3  # (the frequency moves the wired input's; nothing else does)
