@@ -160,6 +160,16 @@ class _Derived:
     f_osc: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def _level_key(mag: np.ndarray) -> bytes:
+    """``round(100 log2(mag + 1e-30))`` as int64 bytes, computed in ``mag`` (which it
+    overwrites; np.round's wrapper was a Python call): the input peak cache's level."""
+    mag += 1e-30
+    np.log2(mag, out=mag)
+    mag *= 100.0
+    np.rint(mag, out=mag)
+    return mag.astype(np.int64).tobytes()
+
+
 def _with_freq(d: ElectrodeDrive, freq_hz: float) -> ElectrodeDrive:
     """``d`` at frequency ``freq_hz``: its fields copied, the frequency replaced (what
     ``ElectrodeDrive(vdc_v=d.vdc_v, ..., freq_hz=freq_hz, ...)`` makes, without the frozen
@@ -233,7 +243,11 @@ class SimHF2LI:
         self.overload_held: set[int] = set()
         #: Inputs that clipped during the present :meth:`advance`.
         self._clipped: set[int] = set()
-        self._peak_cache: dict[Any, Any] = {}
+        #: the input peaks (:meth:`_cached_peak`): per settings key its peaks by level, the
+        #: keys seen once (their magnitudes and peak), how many (key, level) pairs in all
+        self._peak_cache: dict[Any, dict[bytes, float]] = {}
+        self._peak_pending: dict[Any, tuple[np.ndarray, float]] = {}
+        self._peak_pairs = 0
         self._last_peak_v: dict[int, float] = {}
         #: Per attachment (by id), its drives, statics and line gains (:class:`_Derived`).
         self._derived: dict[int, _Derived] = {}
@@ -715,36 +729,72 @@ class SimHF2LI:
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
-            # round(100 log2(|x| + 1e-30)), in place (np.round's wrapper was a Python call)
-            mag = np.abs(x)
-            mag += 1e-30
-            np.log2(mag, out=mag)
-            mag *= 100.0
-            np.rint(mag, out=mag)
-            level = mag.astype(np.int64).tobytes()
-            hit = self._peak_cache.get((key, level))
-            if hit is None:
-                # the lines and their waveform's peak in one compiled pass (line_values and
-                # _waveform_peak: tests/sim_backend/test_stepping.py)
-                gains = ent.gains
-                hit = (
-                    0.0
-                    if gains is None
-                    else port_peak(
-                        gains[0],
-                        gains[1],
-                        gains[2],
-                        gains[3],
-                        ent.f_osc,
-                        np.ascontiguousarray(x, dtype=np.complex128),
-                        _PHASORS,
-                    )
-                )
-                if len(self._peak_cache) > 512:
-                    self._peak_cache.clear()
-                self._peak_cache[(key, level)] = hit
-            total += hit
+            total += self._cached_peak(ent, key, x)
         return g * total
+
+    def _cached_peak(self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray) -> float:
+        """The port-current lines' peak of envelopes ``x`` under settings ``key``, reused
+        while the envelopes' magnitudes keep their level (``round(100 log2 |x|)``).
+
+        The cache holds (key, level) -> peak, at most 512 pairs (then it starts anew:
+        :meth:`_forget_peaks`). A key's first pair waits in :attr:`_peak_pending` with the
+        magnitudes its level comes from, and its level is made when the key comes back: a
+        sweep's points, each under new frequencies, never come back and make none (five
+        array passes a point). What is returned is what a (key, level) dict returned.
+        """
+        mag = np.abs(x)
+        levels = self._peak_cache.get(key)
+        if levels is None:
+            pending = self._peak_pending.pop(key, None)
+            if pending is None:  # the key's first pair
+                first = self._port_peak(ent, x)
+                self._room_for_a_peak()
+                self._peak_pending[key] = (mag, first)
+                self._peak_pairs += 1
+                return first
+            levels = self._peak_cache[key] = {_level_key(pending[0]): pending[1]}
+        level = _level_key(mag)
+        hit = levels.get(level)
+        if hit is not None:
+            return hit
+        peak = self._port_peak(ent, x)
+        if self._room_for_a_peak():
+            levels = self._peak_cache[key] = {}
+        levels[level] = peak
+        self._peak_pairs += 1
+        return peak
+
+    def _room_for_a_peak(self) -> bool:
+        """Room for one more (key, level) pair: past 512 the cache starts anew (True)."""
+        if self._peak_pairs > 512:
+            self._forget_peaks()
+            return True
+        return False
+
+    def _forget_peaks(self) -> None:
+        """Empty the input peaks' cache (:meth:`_cached_peak`)."""
+        self._peak_cache.clear()
+        self._peak_pending.clear()
+        self._peak_pairs = 0
+
+    @staticmethod
+    def _port_peak(ent: _Derived, x: np.ndarray) -> float:
+        """The lines and their waveform's peak in one compiled pass (line_values and
+        _waveform_peak: tests/sim_backend/test_stepping.py)."""
+        gains = ent.gains
+        if gains is None:
+            return 0.0
+        return float(
+            port_peak(
+                gains[0],
+                gains[1],
+                gains[2],
+                gains[3],
+                ent.f_osc,
+                np.ascontiguousarray(x, dtype=np.complex128),
+                _PHASORS,
+            )
+        )
 
     def clip_factor(self, inp: int) -> float:
         """What the ADC's clipping leaves of the fundamental at input ``inp`` (1: no clip).

@@ -121,7 +121,7 @@ def test_the_input_peak_follows_a_frequency_only_step() -> None:
     hf2.nodes.values["oscs/0/freq"] = 40.2e3
     p2 = hf2.input_peak_v(0)
     hf2._derived.clear()
-    hf2._peak_cache.clear()
+    hf2._forget_peaks()
     assert p2 == hf2.input_peak_v(0)
     assert p2 != p1
     assert p2 / p1 == pytest.approx(40.2 / 40.0, rel=2e-3)  # the feedthrough goes as ω
@@ -456,3 +456,39 @@ def test_the_noise_density_keeps_its_port_capacitance_per_model() -> None:
                 assert got == written_out(inp, f), (temp_c, inp, f)
                 seen.add(got)
     assert len(seen) >= 3  # (the frequency moves the wired input's; nothing else does)
+
+
+def test_the_input_peak_cache_returns_what_the_key_level_dict_returned() -> None:
+    """The input peaks' cache (a key's first pair pending until the key comes back) returns,
+    call for call, what the (key, level) -> peak dict of at most 512 pairs returned: keys
+    seen once, keys back at the same level (a reuse) and at another, and past 512 pairs."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
+        hf2.set(path, value)
+    hf2.set(f"sigouts/{o}/offset", 0.1)
+    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.02)
+    ent = hf2._derived_state(att)
+    rng = np.random.default_rng(5)
+    base = np.zeros_like(att.die.x)
+    base[0, 0], base[-1, 1] = 2e-9, 1e-9j
+    old: dict[tuple[object, bytes], float] = {}
+    reused = fresh = 0
+    for _ in range(2000):
+        key = ("settings", int(rng.integers(0, 700)))
+        x = base * (1.0 + 0.03 * rng.random())  # sometimes the same level, sometimes not
+        level = np.round(np.log2(np.abs(x) + 1e-30) * 100.0).astype(np.int64).tobytes()
+        want = old.get((key, level))
+        if want is None:
+            want = SimHF2LI._port_peak(ent, x)
+            if len(old) > 512:
+                old.clear()
+            old[(key, level)] = want
+            fresh += 1
+        else:
+            reused += 1
+        assert hf2._cached_peak(ent, key, x) == want
+    assert reused > 100 and fresh > 600  # both branches, and the 512-pair restart, taken
