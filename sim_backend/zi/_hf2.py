@@ -1102,12 +1102,15 @@ class SimHF2LI:
     def _grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values
         states: dict[int, _GridState] = {}
+        wired: list[int] = []
         for ai, att in enumerate(self.attachments):
             drives = self.die_drives(att)  # held over the grid: read once for every demod
             traj, u = att.die.evolve(dt, n, drives, self.rng)
             states[ai] = (att, traj, u, drives)
+            wired.append(att.input)
         t_rel = dt * np.arange(1, n + 1)
-        clip = {i: self.clip_factor(i) for i in (0, 1)}
+        # (an input no die is wired to reads 0 V: it cannot clip, its factor is 1)
+        clip = {i: self.clip_factor(i) for i in (0, 1) if i in wired}
         for d in active:
             z = self._baseband(d, t_rel, states)
             inp_v, order_v, tc_v, rate_v, enable_v = _DEMOD_GRID[d](v)
