@@ -1110,7 +1110,7 @@ class SimHF2LI:
             wired.append(att.input)
         t_rel = dt * np.arange(1, n + 1)
         # (an input no die is wired to reads 0 V: it cannot clip, its factor is 1)
-        clip = {i: self.clip_factor(i) for i in (0, 1) if i in wired}
+        clip: dict[int, float] = {i: self.clip_factor(i) for i in (0, 1) if i in wired}
         for d in active:
             z = self._baseband(d, t_rel, states)
             inp_v, order_v, tc_v, rate_v, enable_v = _DEMOD_GRID[d](v)
