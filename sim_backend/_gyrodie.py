@@ -18,9 +18,9 @@ sticks (no motion, plate resting near the electrode) until :meth:`GyroDie.reset`
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -195,7 +195,9 @@ class _Stacked:
         st.forced = _ANY(np.abs(st.xss) > 0.0, axis=0)
         return st
 
-    def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
+    def __init__(
+        self, plan: Sequence[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None
+    ) -> None:
         k = len(plan)
         if arrays is not None:  # plan_tones' own stacks
             self.lam, self.vec, self.vinv, self.xss = arrays
@@ -236,13 +238,48 @@ class _PlanBase:
     window: tuple[float, float]
 
 
-class _Plans(list[_TonePlan]):
-    """The tone plans of one configuration, with their stacked arrays (:class:`_Stacked`)."""
+class _Plans(Sequence[_TonePlan]):
+    """The tone plans of one configuration: their stacked arrays (:class:`_Stacked`, what a
+    block steps) and, made on first use only (the tests' and stepwise references' view),
+    the per-tone rows (index, ω, λ, V, V⁻¹, X_ss, thermal axes), the stacks' rows as views
+    (made for every plan they were ~3.7 µs of a sweep point's ~140)."""
 
-    stacked: _Stacked | None = None
+    def __init__(
+        self, stacked: _Stacked | None = None, axes: list[tuple[int, ...]] | None = None
+    ) -> None:
+        self.stacked = stacked
+        self._axes = axes if axes is not None else []
+        self._rows: list[_TonePlan] | None = None if stacked is not None else []
+
+    def _all(self) -> list[_TonePlan]:
+        if self._rows is None:
+            st = self.stacked
+            assert st is not None
+            self._rows = list(
+                zip(
+                    st.tone_idx.tolist(),
+                    st.w_tone.tolist(),
+                    st.lam,
+                    st.vec,
+                    st.vinv,
+                    st.xss,
+                    self._axes,
+                    strict=True,
+                )
+            )
+        return self._rows
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __iter__(self) -> Iterator[_TonePlan]:
+        return iter(self._all())
+
+    def __getitem__(self, i: Any) -> Any:
+        return self._all()[i]
 
 
-def _stacked(plan: list[_TonePlan]) -> _Stacked:
+def _stacked(plan: Sequence[_TonePlan]) -> _Stacked:
     """The stacked arrays of ``plan`` (kept on it when it is a :class:`_Plans`)."""
     if isinstance(plan, _Plans):
         if plan.stacked is None:
@@ -315,7 +352,7 @@ class GyroDie:
         #: difference of the integrals over the difference of the times (its truth)
         self.y_integral_s = np.zeros(2)
         self.y_time_s = np.zeros(2)
-        self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
+        self._plans: dict[tuple[object, ...], tuple[Sequence[_TonePlan], np.ndarray]] = {}
         self._bases: dict[tuple[object, ...], _PlanBase] = {}
         self._free: dict[
             tuple[object, ...], tuple[_PlanBase, tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -384,7 +421,7 @@ class GyroDie:
         a_now: tuple[float, float] | None = None,
         dkey: _DriveKey | None = None,
         terms: tuple[tuple[int, float, float, float], ...] | None = None,
-    ) -> tuple[list[_TonePlan], np.ndarray]:
+    ) -> tuple[Sequence[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
         ``a_now``: the present motion's :func:`dominant_amplitudes` when known; ``dkey``:
         :func:`_drive_key` of the drives when known (a block's pieces share it); ``terms``:
@@ -446,21 +483,13 @@ class GyroDie:
                     thermal[best, ai] = True
                     ths[best] += (ai,)
                     n_thermal += 1
-            # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views
-            plan.extend(
-                zip(
-                    base.tone_idx.tolist(),
-                    w_list,
-                    lam_all,
-                    vec_all,
-                    vinv_all,
-                    xss_all,
-                    ths,
-                    strict=True,
-                )
-            )
-            plan.stacked = _Stacked.of(
-                base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all), n_thermal
+            # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views,
+            # made when first asked for (_Plans)
+            plan = _Plans(
+                _Stacked.of(
+                    base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all), n_thermal
+                ),
+                ths,
             )
         out = (plan, c_diag)
         if len(self._plans) > 64:
@@ -683,7 +712,7 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         rng: np.random.Generator | None,
         statics: tuple[dict[str, float], bool] | None = None,
-        planned: tuple[list[_TonePlan], np.ndarray] | None = None,
+        planned: tuple[Sequence[_TonePlan], np.ndarray] | None = None,
         msq: tuple[float, ...] | None = None,
     ) -> tuple[np.ndarray, dict[str, float]]:
         """One block with the drives held; ``planned``: the plan of this state and drives
