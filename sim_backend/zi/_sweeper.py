@@ -327,7 +327,7 @@ class SimSweeperModule:
                 data = hf2.demods[d].listeners[self._id].take()
                 if data is not None:  # the averaged part of what the point's record uses
                     ts = data["timestamp"]
-                    i0 = int(np.searchsorted(ts, np.uint64(first_tick), side="left"))
+                    i0 = int(ts.searchsorted(np.uint64(first_tick), side="left"))  # (no wrapper)
                     data = {k: data[k][i0:] for k in SWEEP_FIELDS}
                 self._record_point(p, value, data, settle, tc, order, n_avg, t_end)
             self._t_next = t_end
