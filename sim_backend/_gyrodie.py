@@ -18,9 +18,9 @@ sticks (no motion, plate resting near the electrode) until :meth:`GyroDie.reset`
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -149,6 +149,14 @@ class _NoiseBuffer:
             self.t0_s += drop * self.step_s
 
 
+#: The reductions of ``ndarray.max/sum/any`` called directly: the same ufunc reductions
+#: without the Python wrappers numpy's methods go through (``numpy._core._methods``), one
+#: Python call each per block.
+_MAX = np.maximum.reduce
+_SUM = np.add.reduce
+_ANY = np.logical_or.reduce
+_count_nonzero = np.count_nonzero
+
 #: No frequency noise, no thermal kicks (empty arrays of the compiled tone step's types).
 _NO_YS = np.zeros((0, 0))
 _NO_KICKS = np.zeros((0, 2, 0), dtype=complex)
@@ -176,16 +184,20 @@ class _Stacked:
         w_tone: np.ndarray,
         thermal: np.ndarray,
         arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+        n_thermal: int | None = None,
     ) -> _Stacked:
-        """The stacks made directly (:meth:`GyroDie._plan`: no per-tone lists first)."""
+        """The stacks made directly (:meth:`GyroDie._plan`: no per-tone lists first);
+        ``n_thermal``: how many entries of ``thermal`` are set, when the caller counted."""
         st = cls.__new__(cls)
         st.lam, st.vec, st.vinv, st.xss = arrays
         st.tone_idx, st.w_tone, st.thermal = tone_idx, w_tone, thermal
-        st.n_thermal = int(np.count_nonzero(thermal))
-        st.forced = (np.abs(st.xss) > 0.0).any(axis=0)
+        st.n_thermal = int(_count_nonzero(thermal)) if n_thermal is None else n_thermal
+        st.forced = _ANY(np.abs(st.xss) > 0.0, axis=0)
         return st
 
-    def __init__(self, plan: list[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None):
+    def __init__(
+        self, plan: Sequence[_TonePlan], arrays: tuple[np.ndarray, ...] | None = None
+    ) -> None:
         k = len(plan)
         if arrays is not None:  # plan_tones' own stacks
             self.lam, self.vec, self.vinv, self.xss = arrays
@@ -226,13 +238,48 @@ class _PlanBase:
     window: tuple[float, float]
 
 
-class _Plans(list[_TonePlan]):
-    """The tone plans of one configuration, with their stacked arrays (:class:`_Stacked`)."""
+class _Plans(Sequence[_TonePlan]):
+    """The tone plans of one configuration: their stacked arrays (:class:`_Stacked`, what a
+    block steps) and, made on first use only (the tests' and stepwise references' view),
+    the per-tone rows (index, ω, λ, V, V⁻¹, X_ss, thermal axes), the stacks' rows as views
+    (made for every plan they were ~3.7 µs of a sweep point's ~140)."""
 
-    stacked: _Stacked | None = None
+    def __init__(
+        self, stacked: _Stacked | None = None, axes: list[tuple[int, ...]] | None = None
+    ) -> None:
+        self.stacked = stacked
+        self._axes = axes if axes is not None else []
+        self._rows: list[_TonePlan] | None = None if stacked is not None else []
+
+    def _all(self) -> list[_TonePlan]:
+        if self._rows is None:
+            st = self.stacked
+            assert st is not None
+            self._rows = list(
+                zip(
+                    st.tone_idx.tolist(),
+                    st.w_tone.tolist(),
+                    st.lam,
+                    st.vec,
+                    st.vinv,
+                    st.xss,
+                    self._axes,
+                    strict=True,
+                )
+            )
+        return self._rows
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __iter__(self) -> Iterator[_TonePlan]:
+        return iter(self._all())
+
+    def __getitem__(self, i: Any) -> Any:
+        return self._all()[i]
 
 
-def _stacked(plan: list[_TonePlan]) -> _Stacked:
+def _stacked(plan: Sequence[_TonePlan]) -> _Stacked:
     """The stacked arrays of ``plan`` (kept on it when it is a :class:`_Plans`)."""
     if isinstance(plan, _Plans):
         if plan.stacked is None:
@@ -305,7 +352,7 @@ class GyroDie:
         #: difference of the integrals over the difference of the times (its truth)
         self.y_integral_s = np.zeros(2)
         self.y_time_s = np.zeros(2)
-        self._plans: dict[tuple[object, ...], tuple[list[_TonePlan], np.ndarray]] = {}
+        self._plans: dict[tuple[object, ...], tuple[Sequence[_TonePlan], np.ndarray]] = {}
         self._bases: dict[tuple[object, ...], _PlanBase] = {}
         self._free: dict[
             tuple[object, ...], tuple[_PlanBase, tuple[np.ndarray, np.ndarray, np.ndarray]]
@@ -374,7 +421,7 @@ class GyroDie:
         a_now: tuple[float, float] | None = None,
         dkey: _DriveKey | None = None,
         terms: tuple[tuple[int, float, float, float], ...] | None = None,
-    ) -> tuple[list[_TonePlan], np.ndarray]:
+    ) -> tuple[Sequence[_TonePlan], np.ndarray]:
         """Per-tone slow-flow eigensystems and steady states (cached per configuration);
         ``a_now``: the present motion's :func:`dominant_amplitudes` when known; ``dkey``:
         :func:`_drive_key` of the drives when known (a block's pieces share it); ``terms``:
@@ -424,6 +471,7 @@ class GyroDie:
             thermal = np.zeros((w_all.size, 2), dtype=np.bool_)
             w_list = w_all.tolist()
             ths: list[tuple[int, ...]] = [()] * len(w_list)  # per tone, the axes it carries
+            n_thermal = 0
             for ai in range(2):
                 w_axis, window = base.w_axes[ai], base.window[ai]
                 best, best_off = -1, 1e300
@@ -434,21 +482,14 @@ class GyroDie:
                 if best >= 0:
                     thermal[best, ai] = True
                     ths[best] += (ai,)
-            # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views
-            plan.extend(
-                zip(
-                    base.tone_idx.tolist(),
-                    w_list,
-                    lam_all,
-                    vec_all,
-                    vinv_all,
-                    xss_all,
-                    ths,
-                    strict=True,
-                )
-            )
-            plan.stacked = _Stacked.of(
-                base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all)
+                    n_thermal += 1
+            # per tone (index, ω, λ, V, V⁻¹, X_ss, thermal axes): the stacks' rows as views,
+            # made when first asked for (_Plans)
+            plan = _Plans(
+                _Stacked.of(
+                    base.tone_idx, w_all, thermal, (lam_all, vec_all, vinv_all, xss_all), n_thermal
+                ),
+                ths,
             )
         out = (plan, c_diag)
         if len(self._plans) > 64:
@@ -671,7 +712,7 @@ class GyroDie:
         drives: Mapping[str, ElectrodeDrive],
         rng: np.random.Generator | None,
         statics: tuple[dict[str, float], bool] | None = None,
-        planned: tuple[list[_TonePlan], np.ndarray] | None = None,
+        planned: tuple[Sequence[_TonePlan], np.ndarray] | None = None,
         msq: tuple[float, ...] | None = None,
     ) -> tuple[np.ndarray, dict[str, float]]:
         """One block with the drives held; ``planned``: the plan of this state and drives
@@ -690,7 +731,7 @@ class GyroDie:
         # noise: jδω acts on the deterministic motion
         kt = BOLTZMANN_J_PER_K * (self.temp_c + 273.15)
         st = _stacked(plan)
-        x_peak = np.abs(self.x).max(axis=0).tolist()
+        x_peak = _MAX(np.abs(self.x), axis=0).tolist()
         floor = self._thermal_floor(kt)
         forced = st.forced
         moving = (
@@ -757,7 +798,7 @@ class GyroDie:
         ``msq``: each electrode's ⟨V²⟩ (:func:`_msq_key`).
         """
         model = self.model
-        fine = (2.0 * fine_peak.sum(axis=0)).tolist()  # (Python floats: no scalar indexing)
+        fine = (2.0 * _SUM(fine_peak, axis=0)).tolist()  # (Python floats: no scalar indexing)
         amp_axes = amps.tolist()
         key = (model, msq)  # the model itself: an id could be reused
         limits = self._limits.get(key)
@@ -790,7 +831,7 @@ class GyroDie:
             if moving[ai]:
                 row = ys[ai]
                 buf.fill(dt_s, row)  # the buffer's values() gathered in one compiled call
-                self.y_integral_s[ai] += float(row.sum()) * dt_s
+                self.y_integral_s[ai] += float(_SUM(row)) * dt_s
                 self.y_time_s[ai] += n * dt_s
             else:
                 buf.advance(t_last)

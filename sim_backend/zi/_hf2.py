@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from operator import itemgetter
+from operator import attrgetter, itemgetter
 from typing import Any
 
 import numpy as np
@@ -82,6 +82,15 @@ _GridState = tuple[Attachment, np.ndarray, dict[str, float], dict[str, Electrode
 _DEMOD_ENABLES = itemgetter(*(f"demods/{d}/enable" for d in range(6)))
 _PLL_ENABLES = itemgetter("plls/0/enable", "plls/1/enable")
 _PID_ENABLES = itemgetter(*(f"pids/{q}/enable" for q in range(4)))
+_LOOP_ENABLES = itemgetter(
+    *(f"plls/{p}/enable" for p in range(2)), *(f"pids/{q}/enable" for q in range(4))
+)
+_LISTENERS = attrgetter("listeners")
+#: :meth:`SimHF2LI._open_setup`'s entry: the active demodulators, whether samples are
+#: wanted, the getter of their time constants and rates, (step, settling) by those values.
+_OpenEntry = tuple[
+    list[int], bool, Callable[[dict[str, Any]], Any] | None, dict[Any, tuple[float, float]]
+]
 #: Per ZCtrl and input: the HF2TA's availability, current gain and voltage gain.
 _TA_NODES = [
     [
@@ -151,6 +160,30 @@ class _Derived:
     f_osc: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+def _level_key(mag: np.ndarray) -> bytes:
+    """``round(100 log2(mag + 1e-30))`` as int64 bytes, computed in ``mag`` (which it
+    overwrites; np.round's wrapper was a Python call): the input peak cache's level."""
+    mag += 1e-30
+    np.log2(mag, out=mag)
+    mag *= 100.0
+    np.rint(mag, out=mag)
+    return mag.astype(np.int64).tobytes()
+
+
+def _with_freq(d: ElectrodeDrive, freq_hz: float) -> ElectrodeDrive:
+    """``d`` at frequency ``freq_hz``: its fields copied, the frequency replaced (what
+    ``ElectrodeDrive(vdc_v=d.vdc_v, ..., freq_hz=freq_hz, ...)`` makes, without the frozen
+    dataclass's ``__init__``, a fifth of a sweep point's settings entry)."""
+    out = _new_object(ElectrodeDrive)
+    fields = out.__dict__
+    fields.update(d.__dict__)
+    fields["freq_hz"] = freq_hz
+    return out
+
+
+_new_object = object.__new__
+
+
 @dataclass
 class _Osc:
     phase_rad: float = 0.0
@@ -210,13 +243,26 @@ class SimHF2LI:
         self.overload_held: set[int] = set()
         #: Inputs that clipped during the present :meth:`advance`.
         self._clipped: set[int] = set()
-        self._peak_cache: dict[Any, Any] = {}
+        #: the input peaks (:meth:`_cached_peak`): per settings key its peaks by level, the
+        #: keys seen once (their magnitudes and peak), how many (key, level) pairs in all
+        self._peak_cache: dict[Any, dict[bytes, float]] = {}
+        self._peak_pending: dict[Any, tuple[np.ndarray, float]] = {}
+        self._peak_pairs = 0
         self._last_peak_v: dict[int, float] = {}
         #: Per attachment (by id), its drives, statics and line gains (:class:`_Derived`).
         self._derived: dict[int, _Derived] = {}
         #: Called with the target time before every advance (:meth:`run_advance_hooks`).
         self.advance_hooks: list[Callable[[float], None]] = []
         self._hooks_running = False
+        #: While an open-loop advance runs (no loop writes a node inside it): each
+        #: attachment's settings entry (by id) and each input's HF2TA gain, read once
+        #: (:meth:`_settings`, :meth:`transimpedance_v_per_a`); None otherwise.
+        self._held: dict[int, _Derived] | None = None
+        self._held_gain: dict[int, float] | None = None
+        #: :meth:`_open_setup`'s entries, by the enables and listeners they are for
+        self._open_cache: dict[Any, _OpenEntry] = {}
+        #: per attachment (by id): its die's model, electrodes and their port capacitances
+        self._c_ports: dict[int, tuple[Any, Any, dict[str, int], tuple[float, ...]]] = {}
         self._defaults()
 
     # ------------------------------------------------------------------ defaults
@@ -482,7 +528,13 @@ class SimHF2LI:
     def _settings(self, att: Attachment) -> _Derived:
         """The attachment's drives (and the cache of what they determine), read anew when
         a node they depend on changed; when only an oscillator's frequency did (a sweep's
-        next point), the drives keep their voltages and phases and take the new frequency."""
+        next point), the drives keep their voltages and phases and take the new frequency.
+        Inside an open-loop advance, the entry read first is kept (:attr:`_held`)."""
+        held = self._held
+        if held is not None:
+            ent = held.get(id(att))
+            if ent is not None:
+                return ent
         ent = self._derived.get(id(att))
         if (
             ent is None
@@ -503,20 +555,15 @@ class SimHF2LI:
         elif freqs != ent.freqs:
             # output_drive's result but for its frequency, which is its oscillator's
             ent.drives = {
-                name: ElectrodeDrive(
-                    vdc_v=d.vdc_v,
-                    vac_pk_v=d.vac_pk_v,
-                    freq_hz=float(freqs[d.osc]),
-                    osc=d.osc,
-                    phase_rad=d.phase_rad,
-                )
-                for name, d in ent.drives.items()
+                name: _with_freq(d, float(freqs[d.osc])) for name, d in ent.drives.items()
             }
             ent.freqs = freqs
             if ent.state_key is not None:  # the statics and gains do not depend on it
                 ent.f_osc = att.die.model.osc_freqs(ent.drives, len(self.oscs))
         if ent.clipped:
             att.clipped = True
+        if held is not None:
+            held[id(att)] = ent
         return ent
 
     def _drive_nodes(self, att: Attachment) -> list[str]:
@@ -555,23 +602,28 @@ class SimHF2LI:
         return out, any_clipped
 
     def transimpedance_v_per_a(self, inp: int) -> float:
-        """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted)."""
+        """HF2TA gain in front of signal input ``inp`` (0 when no HF2TA is fitted); inside
+        an open-loop advance, read once per input (:attr:`_held_gain`)."""
+        held = self._held_gain
+        if held is not None:
+            g = held.get(inp)
+            if g is not None:
+                return g
         z = self.hf2ta_zctrl
         if z is None or inp not in (0, 1):  # adcselect 2..5: auxiliary inputs, nothing wired
-            return 0.0
-        available, current, voltage = _TA_NODES[z][inp](self.nodes.values)
-        if int(available) != 1:
-            return 0.0
-        return float(current) * float(voltage)
+            g = 0.0
+        else:
+            available, current, voltage = _TA_NODES[z][inp](self.nodes.values)
+            g = float(current) * float(voltage) if int(available) == 1 else 0.0
+        if held is not None:
+            held[inp] = g
+        return g
 
     def _noise_psd_v2_per_hz(self, inp: int, freq_hz: float) -> float:
         g = self.transimpedance_v_per_a(inp)
         n = self.noise
         c_port = sum(
-            a.die.params.electrode(e).port_capacitance_f
-            for a in self.attachments
-            if a.input == inp
-            for e in a.electrodes
+            c for a in self.attachments if a.input == inp for c in self._port_capacitances_f(a)
         )
         i2 = 0.0
         if g > 0:
@@ -580,6 +632,16 @@ class SimHF2LI:
             i2 = 4 * BOLTZMANN_J_PER_K * n.temp_k / r_fb
             i2 += (n.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
         return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
+
+    def _port_capacitances_f(self, att: Attachment) -> tuple[float, ...]:
+        """The port capacitance of each wired electrode of ``att`` (in its electrodes'
+        order), kept per attachment while its die's model and its electrodes are those."""
+        hit = self._c_ports.get(id(att))
+        model = att.die.model
+        if hit is None or hit[0] is not att or hit[1] is not model or hit[2] != att.electrodes:
+            caps = tuple(model.params.electrode(e).port_capacitance_f for e in att.electrodes)
+            hit = self._c_ports[id(att)] = (att, model, dict(att.electrodes), caps)
+        return hit[3]
 
     def _active_demods(self) -> list[int]:
         enables = _DEMOD_ENABLES(self.nodes.values)
@@ -617,17 +679,20 @@ class SimHF2LI:
             if t1 <= self.t_s:
                 return
         self._clipped = set()
-        if self.rate_source is None:
-            self._advance_to(t1)
-        elif not (
-            self.fast_loops
-            and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
-        ):
-            for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
-                for att in self.attachments:
-                    att.die.rate_dps = rate
-                self._advance_to(t_end)
-        self._publish_overload()
+        try:
+            if self.rate_source is None:
+                self._advance_to(t1)
+            elif not (
+                self.fast_loops
+                and self.fastloop.advance_with_rate(t1, self.rate_source)  # rate at every step
+            ):
+                for t_end, rate in self._rate_pieces(self.rate_source, self.t_s, t1):
+                    for att in self.attachments:
+                        att.die.rate_dps = rate
+                    self._advance_to(t_end)
+            self._publish_overload()  # (an open-loop advance's held settings still hold)
+        finally:
+            self._held = self._held_gain = None
 
     def run_advance_hooks(self, t1: float) -> None:
         """Let every module due before ``t1`` act first (the sweeper writes a point's grid
@@ -664,31 +729,72 @@ class SimHF2LI:
             # the lines' magnitudes depend on the envelopes' magnitudes only: reuse the sum
             # while those stay within 1 % (a tracked die at a steady amplitude)
             x = att.die.x if motion_scale == 1.0 else att.die.x * motion_scale
-            mag = np.abs(x)
-            level = np.round(np.log2(mag + 1e-30) * 100.0).astype(np.int64).tobytes()
-            hit = self._peak_cache.get((key, level))
-            if hit is None:
-                # the lines and their waveform's peak in one compiled pass (line_values and
-                # _waveform_peak: tests/sim_backend/test_stepping.py)
-                gains = ent.gains
-                hit = (
-                    0.0
-                    if gains is None
-                    else port_peak(
-                        gains[0],
-                        gains[1],
-                        gains[2],
-                        gains[3],
-                        ent.f_osc,
-                        np.ascontiguousarray(x, dtype=np.complex128),
-                        _PHASORS,
-                    )
-                )
-                if len(self._peak_cache) > 512:
-                    self._peak_cache.clear()
-                self._peak_cache[(key, level)] = hit
-            total += hit
+            total += self._cached_peak(ent, key, x)
         return g * total
+
+    def _cached_peak(self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray) -> float:
+        """The port-current lines' peak of envelopes ``x`` under settings ``key``, reused
+        while the envelopes' magnitudes keep their level (``round(100 log2 |x|)``).
+
+        The cache holds (key, level) -> peak, at most 512 pairs (then it starts anew:
+        :meth:`_forget_peaks`). A key's first pair waits in :attr:`_peak_pending` with the
+        magnitudes its level comes from, and its level is made when the key comes back: a
+        sweep's points, each under new frequencies, never come back and make none (five
+        array passes a point). What is returned is what a (key, level) dict returned.
+        """
+        mag = np.abs(x)
+        levels = self._peak_cache.get(key)
+        if levels is None:
+            pending = self._peak_pending.pop(key, None)
+            if pending is None:  # the key's first pair
+                first = self._port_peak(ent, x)
+                self._room_for_a_peak()
+                self._peak_pending[key] = (mag, first)
+                self._peak_pairs += 1
+                return first
+            levels = self._peak_cache[key] = {_level_key(pending[0]): pending[1]}
+        level = _level_key(mag)
+        hit = levels.get(level)
+        if hit is not None:
+            return hit
+        peak = self._port_peak(ent, x)
+        if self._room_for_a_peak():
+            levels = self._peak_cache[key] = {}
+        levels[level] = peak
+        self._peak_pairs += 1
+        return peak
+
+    def _room_for_a_peak(self) -> bool:
+        """Room for one more (key, level) pair: past 512 the cache starts anew (True)."""
+        if self._peak_pairs > 512:
+            self._forget_peaks()
+            return True
+        return False
+
+    def _forget_peaks(self) -> None:
+        """Empty the input peaks' cache (:meth:`_cached_peak`)."""
+        self._peak_cache.clear()
+        self._peak_pending.clear()
+        self._peak_pairs = 0
+
+    @staticmethod
+    def _port_peak(ent: _Derived, x: np.ndarray) -> float:
+        """The lines and their waveform's peak in one compiled pass (line_values and
+        _waveform_peak: tests/sim_backend/test_stepping.py)."""
+        gains = ent.gains
+        if gains is None:
+            return 0.0
+        return float(
+            port_peak(
+                gains[0],
+                gains[1],
+                gains[2],
+                gains[3],
+                ent.f_osc,
+                np.ascontiguousarray(x, dtype=np.complex128),
+                _PHASORS,
+            )
+        )
 
     def clip_factor(self, inp: int) -> float:
         """What the ADC's clipping leaves of the fundamental at input ``inp`` (1: no clip).
@@ -716,8 +822,9 @@ class SimHF2LI:
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
+        wired = [a.input for a in self.attachments]  # (an input no die is wired to: 0 V)
         for i, (k_range, k_max, k_min, k_flag) in enumerate(_INPUT_STATUS):
-            peak = self._last_peak_v[i] = self.input_peak_v(i)
+            peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
             rng = float(v[k_range])
             if peak > rng:
                 self._clipped.add(i)
@@ -743,11 +850,17 @@ class SimHF2LI:
 
     def _advance_to(self, t1: float) -> None:
         """:meth:`advance` to ``t1`` with the dies' present rate held."""
+        self._held = self._held_gain = None
         if t1 <= self.t_s:
             return
-        plls = self._running_plls()
-        pids = self._running_pids()
+        if not any(_LOOP_ENABLES(self.nodes.values)):  # (every loop off: none runs)
+            plls: list[int] = []
+            pids: list[int] = []
+        else:
+            plls, pids = self._running_plls(), self._running_pids()
         if not plls and not pids:
+            # no loop writes a node until the advance ends: its settings are read once
+            self._held, self._held_gain = {}, {}
             self._advance_open(t1)
             return
         v = self.nodes.values
@@ -851,19 +964,11 @@ class SimHF2LI:
         """Advance with every setting held (no loop running)."""
         if t1 <= self.t_s:
             return
-        active = self._active_demods()
-        v = self.nodes.values
+        active, dt, settle, wants = self._open_setup()
         if not active:
             self._skip(t1 - self.t_s)
             self.t_s = t1
             return
-        tcs = [float(v[f"demods/{d}/timeconstant"]) for d in active]
-        rates = [float(v[f"demods/{d}/rate"]) for d in active]
-        dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
-        wants = any(
-            self.demods[d].listeners and int(v[f"demods/{d}/enable"]) == 1 for d in active
-        ) or any(name.startswith("sweeper") for d in active for name in self.demods[d].listeners)
-        settle = 40.0 * max(tcs)
         if not wants and t1 - self.t_s > settle + 2 * dt:
             self._skip(t1 - self.t_s - settle, settle_filters=active)
             self.t_s = t1 - settle
@@ -877,6 +982,42 @@ class SimHF2LI:
                 step = (t1 - self.t_s) / n
             self._run_grid(active, self.t_s, step, n)
             self.t_s = t1 if n * step >= t1 - self.t_s - 1e-15 else self.t_s + step * n
+
+    def _open_setup(self) -> tuple[list[int], float, float, bool]:
+        """An open-loop advance's active demodulators, its longest step (the shortest
+        sample period and a quarter of the shortest filter time constant), the filters'
+        settling time (40 of the longest) and whether any listener wants samples.
+
+        Kept while the nodes and listeners they come from are those they were made for
+        (compared by value at every call, as :meth:`_settings` does).
+        """
+        v = self.nodes.values
+        key = (_DEMOD_ENABLES(v), tuple(map(tuple, map(_LISTENERS, self.demods))))
+        hit = self._open_cache.get(key)
+        if hit is None:
+            enables, names = key
+            active = [d for d in range(6) if int(enables[d]) == 1 or names[d]]
+            wants = any(names[d] and int(enables[d]) == 1 for d in active) or any(
+                name.startswith("sweeper") for d in active for name in names[d]
+            )
+            keys = [f"demods/{d}/{k}" for d in active for k in ("timeconstant", "rate")]
+            getter = itemgetter(*keys) if len(keys) > 1 else None
+            if len(self._open_cache) > 64:
+                self._open_cache.clear()
+            hit = self._open_cache[key] = (active, wants, getter, {})
+        active, wants, read, steps = hit
+        if read is None:  # no active demodulator
+            return active, math.inf, 0.0, wants
+        vals = read(v)
+        step = steps.get(vals)
+        if step is None:
+            tcs = [float(x) for x in vals[0::2]]
+            rates = [float(x) for x in vals[1::2]]
+            dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
+            if len(steps) > 64:
+                steps.clear()
+            step = steps[vals] = (dt, 40.0 * max(tcs))
+        return active, step[0], step[1], wants
 
     def _skip(self, duration_s: float, settle_filters: list[int] | None = None) -> None:
         """Advance without sampling: dies relax exactly, oscillator phases move on."""
@@ -961,12 +1102,15 @@ class SimHF2LI:
     def _grid(self, active: list[int], t0: float, dt: float, n: int) -> None:
         v = self.nodes.values
         states: dict[int, _GridState] = {}
+        wired: list[int] = []
         for ai, att in enumerate(self.attachments):
             drives = self.die_drives(att)  # held over the grid: read once for every demod
             traj, u = att.die.evolve(dt, n, drives, self.rng)
             states[ai] = (att, traj, u, drives)
+            wired.append(att.input)
         t_rel = dt * np.arange(1, n + 1)
-        clip = {i: self.clip_factor(i) for i in (0, 1)}
+        # (an input no die is wired to reads 0 V: it cannot clip, its factor is 1)
+        clip: dict[int, float] = {i: self.clip_factor(i) for i in (0, 1) if i in wired}
         for d in active:
             z = self._baseband(d, t_rel, states)
             inp_v, order_v, tc_v, rate_v, enable_v = _DEMOD_GRID[d](v)

@@ -11,7 +11,8 @@ per-sample timestamp mask.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pytest
@@ -20,6 +21,8 @@ from sim_backend import SimBench
 from sim_backend._gyro import ElectrodeDrive, dominant_amplitudes
 from sim_backend._gyrodie import THERMAL_TONE_LINEWIDTHS, _Stacked, _stacked
 from sim_backend._stepping import plan_tones
+from sim_backend.zi._demod import SampleBuffer
+from sim_backend.zi._hf2 import SimHF2LI
 
 if TYPE_CHECKING:
     from conftest import Rig
@@ -118,7 +121,7 @@ def test_the_input_peak_follows_a_frequency_only_step() -> None:
     hf2.nodes.values["oscs/0/freq"] = 40.2e3
     p2 = hf2.input_peak_v(0)
     hf2._derived.clear()
-    hf2._peak_cache.clear()
+    hf2._forget_peaks()
     assert p2 == hf2.input_peak_v(0)
     assert p2 != p1
     assert p2 / p1 == pytest.approx(40.2 / 40.0, rel=2e-3)  # the feedthrough goes as ω
@@ -302,3 +305,190 @@ def test_each_hf2_gets_its_own_power_up_node_store() -> None:
     del a.specs["demods/0/rate"]
     assert b.values["demods/0/rate"] == 0.0 and "demods/0/rate" in b.specs
     assert "demods/0/rate" in hf2_node_specs() and hf2_node_store().values["demods/0/rate"] == 0.0
+
+
+def _open_setup_written_out(hf2: SimHF2LI) -> tuple[list[int], float, float, bool]:
+    """``SimHF2LI._advance_open``'s set-up as it was before :meth:`_open_setup` kept it."""
+    v = hf2.nodes.values
+    active = [d for d in range(6) if int(v[f"demods/{d}/enable"]) == 1 or hf2.demods[d].listeners]
+    if not active:
+        return active, math.inf, 0.0, False
+    tcs = [float(v[f"demods/{d}/timeconstant"]) for d in active]
+    rates = [float(v[f"demods/{d}/rate"]) for d in active]
+    dt = min(min((1.0 / r for r in rates if r > 0), default=math.inf), min(tcs) / 4.0)
+    wants = any(
+        hf2.demods[d].listeners and int(v[f"demods/{d}/enable"]) == 1 for d in active
+    ) or any(name.startswith("sweeper") for d in active for name in hf2.demods[d].listeners)
+    return active, dt, 40.0 * max(tcs), wants
+
+
+def test_the_open_advance_setup_follows_its_nodes_and_listeners() -> None:
+    """The kept set-up of an open-loop advance (active demodulators, step, settling, whether
+    samples are wanted) is the written-out one after every change it depends on: enables,
+    time constants and rates written straight into the node store, listeners added, renamed
+    and removed (issue 19, ``pointcuts``)."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    v = hf2.nodes.values
+    eng0, eng3 = hf2.demods[0], hf2.demods[3]
+    steps: list[tuple[str, Callable[[], object]]] = [
+        ("nothing active", lambda: None),
+        ("enable 0", lambda: v.__setitem__("demods/0/enable", 1)),
+        ("tc 0", lambda: v.__setitem__("demods/0/timeconstant", 3e-3)),
+        ("rate 0", lambda: v.__setitem__("demods/0/rate", 225.0)),
+        ("rate 0 off", lambda: v.__setitem__("demods/0/rate", 0.0)),
+        ("listener on 3", lambda: eng3.listeners.__setitem__("sub", SampleBuffer())),
+        ("enable 3", lambda: v.__setitem__("demods/3/enable", 1.0)),
+        ("tc 3", lambda: v.__setitem__("demods/3/timeconstant", 1e-4)),
+        ("disable 0", lambda: v.__setitem__("demods/0/enable", 0)),
+        ("sweeper on 0", lambda: eng0.listeners.__setitem__("sweeper7", SampleBuffer())),
+        ("listener off 3", lambda: eng3.listeners.pop("sub")),
+        (
+            "sweeper renamed",
+            lambda: eng0.listeners.__setitem__("x", eng0.listeners.pop("sweeper7")),
+        ),
+        ("disable 3", lambda: v.__setitem__("demods/3/enable", 0)),
+        ("back to the start", lambda: eng0.listeners.clear()),
+    ]
+    seen = set()
+    for name, change in steps:
+        change()
+        got = hf2._open_setup()
+        assert got == _open_setup_written_out(hf2), name
+        seen.add((tuple(got[0]), got[1], got[2], got[3]))
+    assert len(seen) >= 9  # the changes did change the set-up (some come back)
+
+
+def test_an_advance_holds_its_settings_only_while_no_loop_runs(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """The settings entry and HF2TA gains are held (read once) inside an open-loop advance
+    only: a PLL's advance, whose loop writes the oscillator between its steps, reads them
+    anew at every step, and nothing is held once an advance returns or fails."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    hf2.fast_loops = False  # the stepwise loop: _advance_open per loop step
+    o = hf2.attachments[0].electrodes["bottom"]
+    for path, value in (
+        (f"sigouts/{o}/on", 1),
+        (f"sigouts/{o}/enables/{hf2.mixer_channel(o)}", 1),
+        (f"sigouts/{o}/amplitudes/{hf2.mixer_channel(o)}", 0.01),
+        ("demods/0/enable", 1),
+    ):
+        hf2.set(path, value)
+    held: list[bool] = []
+    grid = hf2._grid
+
+    def spy(*args: Any) -> None:
+        held.append(hf2._held is not None)
+        grid(*args)
+
+    monkeypatch.setattr(hf2, "_grid", spy)
+    bench.clock.sleep(0.01)
+    hf2.advance()
+    assert held and all(held)
+    assert hf2._held is None and hf2._held_gain is None
+    held.clear()
+    hf2.set("plls/0/freqcenter", 40e3)
+    hf2.set("plls/0/enable", 1)
+    bench.clock.sleep(0.01)
+    hf2.advance()
+    assert held and not any(held)
+
+    def fail(*args: Any) -> None:
+        raise RuntimeError("grid failed")
+
+    hf2.set("plls/0/enable", 0)
+    monkeypatch.setattr(hf2, "_grid", fail)
+    bench.clock.sleep(0.01)
+    with pytest.raises(RuntimeError, match="grid failed"):
+        hf2.advance()
+    assert hf2._held is None and hf2._held_gain is None
+
+
+def test_a_drive_at_a_new_frequency_is_the_constructed_one() -> None:
+    """The settings entry's frequency-only step copies a drive with a new frequency: equal
+    (and hashing equal) to the dataclass constructed with those fields, the original kept."""
+    from sim_backend.zi._hf2 import _with_freq
+
+    d = ElectrodeDrive(vdc_v=1.5, vac_pk_v=0.02, freq_hz=40e3, osc=1, phase_rad=0.3)
+    got = _with_freq(d, 40.1e3)
+    want = ElectrodeDrive(vdc_v=1.5, vac_pk_v=0.02, freq_hz=40.1e3, osc=1, phase_rad=0.3)
+    assert type(got) is ElectrodeDrive and got == want and hash(got) == hash(want)
+    assert got.mean_square_v2 == want.mean_square_v2
+    assert d.freq_hz == 40e3 and got != d
+    with pytest.raises(AttributeError):  # still frozen
+        got.freq_hz = 1.0  # type: ignore[misc]
+
+
+def test_the_noise_density_keeps_its_port_capacitance_per_model() -> None:
+    """The input noise density with the port capacitances kept per attachment and model is
+    the written-out sum over the wired electrodes, bit for bit, also after a new
+    temperature (a new model) and on an input no die is wired to."""
+    from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+
+    def written_out(inp: int, freq_hz: float) -> float:
+        g = hf2.transimpedance_v_per_a(inp)
+        c_port = sum(
+            a.die.params.electrode(e).port_capacitance_f
+            for a in hf2.attachments
+            if a.input == inp
+            for e in a.electrodes
+        )
+        i2 = 0.0
+        if g > 0:
+            r_fb = float(hf2.nodes.values[f"zctrls/0/tamp/{inp}/currentgain"])
+            i2 = 4 * BOLTZMANN_J_PER_K * hf2.noise.temp_k / r_fb
+            i2 += (hf2.noise.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
+        return g * g * i2 + hf2.noise.hf2_input_noise_v_per_rthz**2
+
+    die = hf2.attachments[0].die
+    seen = set()
+    for temp_c in (None, 80.0):
+        if temp_c is not None:
+            die.set_temperature(temp_c)
+        for inp in (0, 1):
+            for f in (0.0, 40e3, 1e6):
+                got = hf2._noise_psd_v2_per_hz(inp, f)
+                assert got == written_out(inp, f), (temp_c, inp, f)
+                seen.add(got)
+    assert len(seen) >= 3  # (the frequency moves the wired input's; nothing else does)
+
+
+def test_the_input_peak_cache_returns_what_the_key_level_dict_returned() -> None:
+    """The input peaks' cache (a key's first pair pending until the key comes back) returns,
+    call for call, what the (key, level) -> peak dict of at most 512 pairs returned: keys
+    seen once, keys back at the same level (a reuse) and at another, and past 512 pairs."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
+        hf2.set(path, value)
+    hf2.set(f"sigouts/{o}/offset", 0.1)
+    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.02)
+    ent = hf2._derived_state(att)
+    rng = np.random.default_rng(5)
+    base = np.zeros_like(att.die.x)
+    base[0, 0], base[-1, 1] = 2e-9, 1e-9j
+    old: dict[tuple[object, bytes], float] = {}
+    reused = fresh = 0
+    for _ in range(2000):
+        key = ("settings", int(rng.integers(0, 700)))
+        x = base * (1.0 + 0.03 * rng.random())  # sometimes the same level, sometimes not
+        level = np.round(np.log2(np.abs(x) + 1e-30) * 100.0).astype(np.int64).tobytes()
+        want = old.get((key, level))
+        if want is None:
+            want = SimHF2LI._port_peak(ent, x)
+            if len(old) > 512:
+                old.clear()
+            old[(key, level)] = want
+            fresh += 1
+        else:
+            reused += 1
+        assert hf2._cached_peak(ent, key, x) == want
+    assert reused > 100 and fresh > 600  # both branches, and the 512-pair restart, taken
