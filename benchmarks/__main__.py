@@ -251,12 +251,19 @@ def _speed_in_process_runs(suite: Suite, quick: bool, out_dir: Path) -> None:
             f"in process: `labgyro {cmd}{run.procedure} --sim {' '.join(run.args)}` "
             f"({run.settings})"
         )
-        r = speed.in_process_speed(run, out_dir)
+        r = speed.in_process_median(run, out_dir)
         if "error" in r:
             suite.add(Row(S0, label, f"error: {r['error']}"))
             continue
         target = ">= 500x (streaming)" if run.procedure == "zero-rate" else ">= 200x"
         steps = f"; by step: {speed.steps_text(r['steps'])}" if r.get("steps") else ""
+        runs_s = r.get("cpu_runs_s") or []
+        if len(runs_s) > 1:
+            steps += (
+                f"; the median of {len(runs_s)} children (a fresh one each; CPU "
+                f"{runs_s[0]:.2f}–{runs_s[-1]:.2f} s: "
+                f"{r['lab_s'] / runs_s[-1]:.0f}–{r['lab_s'] / runs_s[0]:.0f}x)"
+            )
         suite.add(
             Row(
                 S0,

@@ -63,6 +63,7 @@ __all__ = [
     "ProcedureRun",
     "compile_bytecode",
     "import_floor_cpu",
+    "in_process_median",
     "in_process_note",
     "in_process_speed",
     "procedure_speed",
@@ -209,6 +210,32 @@ def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
     fig["ratio"] = fig["lab_s"] / fig["wall_s"] if fig["wall_s"] > 0 else float("nan")
     return fig
+
+
+#: An in-process row whose command took less CPU than this is measured ``SHORT_REPEATS``
+#: times (a fresh child each) and reported by its median: a 0.2–0.3 s command's single
+#: figure spread by ±20 % between children on a quiet host (ring-down 0.20–0.27 s).
+SHORT_CPU_S = 3.0
+SHORT_REPEATS = 3
+
+
+def in_process_median(
+    run: ProcedureRun, out_dir: Path, repeats: int = SHORT_REPEATS
+) -> dict[str, Any]:
+    """:func:`in_process_speed`, and for a short command (under :data:`SHORT_CPU_S` of CPU)
+    ``repeats - 1`` more children: the child of the median CPU, with ``cpu_runs_s`` (every
+    child's CPU s, sorted). A failed child is returned as it is."""
+    first = in_process_speed(run, out_dir)
+    if "error" in first or first["cpu_s"] >= SHORT_CPU_S or repeats <= 1:
+        return {**first, "cpu_runs_s": [first.get("cpu_s")]} if "error" not in first else first
+    figs = [first]
+    for _ in range(repeats - 1):
+        fig = in_process_speed(run, out_dir)
+        if "error" in fig:
+            return fig
+        figs.append(fig)
+    figs.sort(key=lambda f: float(f["cpu_s"]))
+    return {**figs[len(figs) // 2], "cpu_runs_s": [float(f["cpu_s"]) for f in figs]}
 
 
 def steps_text(steps: list[dict[str, Any]]) -> str:

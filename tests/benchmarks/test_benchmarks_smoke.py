@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -282,3 +283,33 @@ def test_report_rows_compile_the_checkouts_bytecode(tmp_path: Path) -> None:
     assert not cached.exists()
     assert speed.compile_bytecode(tmp_path) == 1  # drivers/bad.py does not compile
     assert cached.is_file()
+
+
+def test_a_short_in_process_row_is_the_median_of_three_children(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """A command of under SHORT_CPU_S is measured in three fresh children and reported by
+    the median one, the spread in its note; a long one is measured once."""
+    from benchmarks import speed
+    from benchmarks.__main__ import _speed_in_process_runs
+
+    row = speed.ProcedureRun("ringdown", "default", ("--device", "c1"))
+    base = {"lab_s": 37.0, "wall_s": 0.3, "status": "completed", "steps": [],
+            "start_cpu_s": 1.5, "numba_load_cpu_s": 0.35, "numba_missed": []}  # fmt: skip
+    cpus = iter([0.27, 0.20, 0.23, 5.0])
+    calls: list[float] = []
+
+    def fake(run: Any, out: Path) -> dict[str, Any]:
+        cpu = next(cpus)
+        calls.append(cpu)
+        return {**base, "cpu_s": cpu, "cpu_ratio": 37.0 / cpu, "ratio": 37.0 / 0.3}
+
+    monkeypatch.setattr(speed, "in_process_speed", fake)
+    monkeypatch.setattr(speed, "IN_PROCESS_RUNS", (row, row))
+    suite = Suite()
+    _speed_in_process_runs(suite, False, tmp_path)
+    short, long = suite.rows
+    assert calls == [0.27, 0.20, 0.23, 5.0]  # three children for the short one, one after
+    assert short.value.startswith("37 s lab in 0.23 s CPU")
+    assert "the median of 3 children (a fresh one each; CPU 0.20–0.27 s: 137–185x)" in short.notes
+    assert long.value.startswith("37 s lab in 5.00 s CPU") and "median" not in long.notes
