@@ -229,8 +229,10 @@ def in_process_median(
     if "error" in first or first["cpu_s"] >= SHORT_CPU_S or repeats <= 1:
         return {**first, "cpu_runs_s": [first.get("cpu_s")]} if "error" not in first else first
     figs = [first]
-    for _ in range(repeats - 1):
-        fig = in_process_speed(run, out_dir)
+    for i in range(1, repeats):
+        again = out_dir / f"repeat-{i}"  # a run file of its own: the first one's is kept
+        again.mkdir(exist_ok=True)
+        fig = in_process_speed(run, again)
         if "error" in fig:
             return fig
         figs.append(fig)

@@ -298,10 +298,13 @@ def test_a_short_in_process_row_is_the_median_of_three_children(
             "start_cpu_s": 1.5, "numba_load_cpu_s": 0.35, "numba_missed": []}  # fmt: skip
     cpus = iter([0.27, 0.20, 0.23, 5.0])
     calls: list[float] = []
+    dirs: list[Path] = []
 
     def fake(run: Any, out: Path) -> dict[str, Any]:
         cpu = next(cpus)
         calls.append(cpu)
+        dirs.append(out)
+        assert out.is_dir()
         return {**base, "cpu_s": cpu, "cpu_ratio": 37.0 / cpu, "ratio": 37.0 / 0.3}
 
     monkeypatch.setattr(speed, "in_process_speed", fake)
@@ -310,6 +313,7 @@ def test_a_short_in_process_row_is_the_median_of_three_children(
     _speed_in_process_runs(suite, False, tmp_path)
     short, long = suite.rows
     assert calls == [0.27, 0.20, 0.23, 5.0]  # three children for the short one, one after
+    assert len(set(dirs[:3])) == 3  # each child its own run file (no run file is refused)
     assert short.value.startswith("37 s lab in 0.23 s CPU")
     assert "the median of 3 children (a fresh one each; CPU 0.20–0.27 s: 137–185x)" in short.notes
     assert long.value.startswith("37 s lab in 5.00 s CPU") and "median" not in long.notes
