@@ -50,10 +50,9 @@ def _append(path: Path, t: np.ndarray, f: np.ndarray) -> None:
             ds[n:] = values
 
 
-@pytest.fixture(scope="module")
-def track_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("watch") / "track.h5"
-    run = Run(
+def _track_run(path: Path) -> Run:
+    """A track run (not entered) at ``path`` on a stub station and the simulated clock."""
+    return Run(
         path,
         procedure="track",
         station=Station(),
@@ -62,6 +61,12 @@ def track_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
         settings={"device": "cantilever-1"},
         program_version="0.1.0",
     )
+
+
+@pytest.fixture(scope="module")
+def track_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("watch") / "track.h5"
+    run = _track_run(path)
     with run:
         s = run.create_data(
             "track",
@@ -149,15 +154,7 @@ def test_watch_serves_a_late_page_poll_after_the_run_until_it_read_the_end(
     cm = watching(argparse.Namespace(watch=True, watch_port=0), path)
     url = cm.__enter__()
     assert url is not None
-    run = Run(
-        path,
-        procedure="track",
-        station=Station(),
-        clock=SimClock(start_epoch=1.7e9),
-        sample={"id": "cantilever-1"},
-        settings={"device": "cantilever-1"},
-        program_version="0.1.0",
-    )
+    run = _track_run(path)
     run.__enter__()
     track = run.create_data(
         "track", [Field("time", "s"), Field("frequency", "Hz")], signal="frequency", axes=["time"]

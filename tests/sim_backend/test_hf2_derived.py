@@ -33,6 +33,21 @@ def _fresh_drives(bench: SimBench) -> dict[str, ElectrodeDrive]:
     return drives
 
 
+def _driven_bottom(amplitude_v: float) -> tuple[SimBench, SimHF2LI, Any, int, int]:
+    """cantilever-1's bench with its bottom electrode driven (0.1 V offset, ``amplitude_v``
+    on its mixer channel): (bench, HF2, attachment, output, mixer channel)."""
+    bench = SimBench(("cantilever-1",), seed=0)
+    hf2 = bench.hf2
+    att = hf2.attachments[0]
+    o = att.electrodes["bottom"]
+    m = hf2.mixer_channel(o)
+    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
+        hf2.set(path, value)
+    hf2.set(f"sigouts/{o}/offset", 0.1)
+    hf2.set(f"sigouts/{o}/amplitudes/{m}", amplitude_v)
+    return bench, hf2, att, o, m
+
+
 def test_the_drives_follow_every_write_whoever_writes_it() -> None:
     """After each write (through ``set`` or straight into the node store, as the loops do),
     the cached drives are the uncached computation's; a stale cache fails at the first."""
@@ -75,15 +90,7 @@ def test_the_drives_follow_every_write_whoever_writes_it() -> None:
 def test_the_statics_and_gains_follow_the_temperature_and_contact() -> None:
     """The statics and line gains are cached per settings, die model and contact: a new
     temperature (a new model) and a contact re-evaluate them."""
-    bench = SimBench(("cantilever-1",), seed=0)
-    hf2 = bench.hf2
-    att = hf2.attachments[0]
-    o = att.electrodes["bottom"]
-    m = hf2.mixer_channel(o)
-    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
-        hf2.set(path, value)
-    hf2.set(f"sigouts/{o}/offset", 0.1)
-    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.01)
+    bench, hf2, att, _o, _m = _driven_bottom(0.01)
     die = att.die
     for step in ("cold", "hot", "contact"):
         if step == "hot":
@@ -105,15 +112,7 @@ def test_the_input_peak_follows_a_frequency_only_step() -> None:
     """The peak's cache is keyed by the oscillators' frequencies: with the motion held, a
     0.5 % step changes the peak (the lines' currents go as their frequency) exactly as a
     fresh HF2 computes it."""
-    bench = SimBench(("cantilever-1",), seed=0)
-    hf2 = bench.hf2
-    att = hf2.attachments[0]
-    o = att.electrodes["bottom"]
-    m = hf2.mixer_channel(o)
-    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
-        hf2.set(path, value)
-    hf2.set(f"sigouts/{o}/offset", 0.1)
-    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.02)
+    _bench, hf2, att, _o, _m = _driven_bottom(0.02)
     hf2.nodes.values["oscs/0/freq"] = 40e3
     att.die.x[:] = 0.0
     att.die.x[0, 0] = 1e-9  # a motion, held
@@ -462,15 +461,7 @@ def test_the_input_peak_cache_returns_what_the_key_level_dict_returned() -> None
     """The input peaks' cache (a key's first pair pending until the key comes back) returns,
     call for call, what the (key, level) -> peak dict of at most 512 pairs returned: keys
     seen once, keys back at the same level (a reuse) and at another, and past 512 pairs."""
-    bench = SimBench(("cantilever-1",), seed=0)
-    hf2 = bench.hf2
-    att = hf2.attachments[0]
-    o = att.electrodes["bottom"]
-    m = hf2.mixer_channel(o)
-    for path, value in ((f"sigouts/{o}/on", 1), (f"sigouts/{o}/enables/{m}", 1)):
-        hf2.set(path, value)
-    hf2.set(f"sigouts/{o}/offset", 0.1)
-    hf2.set(f"sigouts/{o}/amplitudes/{m}", 0.02)
+    _bench, hf2, att, _o, _m = _driven_bottom(0.02)
     ent = hf2._derived_state(att)
     rng = np.random.default_rng(5)
     base = np.zeros_like(att.die.x)
