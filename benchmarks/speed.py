@@ -173,6 +173,23 @@ IN_PROCESS_RUNS: tuple[ProcedureRun, ...] = (
 )
 
 
+def _child_figure(code: str, *args: str) -> tuple[dict[str, Any], str, int]:
+    """Run ``python -c CODE ARGS`` (the in-process and fixed-cost children) and read the JSON
+    of its last stdout line: (the figure, {} if none; the last stderr line or the exit code,
+    for an error row; the exit code)."""
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *args],
+        capture_output=True, text=True, timeout=3600.0, check=False, cwd=ROOT,
+    )  # fmt: skip
+    lines = proc.stdout.strip().splitlines()
+    try:
+        fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
+    except json.JSONDecodeError:
+        fig = {}
+    err = proc.stderr.strip().splitlines()
+    return fig, (err[-1] if err else f"exit code {proc.returncode}"), proc.returncode
+
+
 def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     """Run ``labgyro run PROCEDURE --sim ARGS`` in process, in a fresh child that imports
     and warms the compiled kernels first (:data:`_IN_PROCESS_CHILD`); lab s per CPU s
@@ -195,18 +212,9 @@ def in_process_speed(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     else:
         out = out.with_suffix(".h5")
         argv = ["run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet"]
-    proc = subprocess.run(
-        [sys.executable, "-c", _IN_PROCESS_CHILD, str(out), *argv],
-        capture_output=True, text=True, timeout=3600.0, check=False, cwd=ROOT,
-    )  # fmt: skip
-    lines = proc.stdout.strip().splitlines()
-    try:
-        fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
-    except json.JSONDecodeError:
-        fig = {}
+    fig, error, rc = _child_figure(_IN_PROCESS_CHILD, str(out), *argv)
     if not fig or not fig.get("lab_s") or fig.get("rc") != 0:
-        err = proc.stderr.strip().splitlines()
-        return {"error": err[-1] if err else f"exit code {proc.returncode}", "rc": proc.returncode}
+        return {"error": error, "rc": rc}
     fig["cpu_ratio"] = fig["lab_s"] / fig["cpu_s"] if fig["cpu_s"] > 0 else float("nan")
     fig["ratio"] = fig["lab_s"] / fig["wall_s"] if fig["wall_s"] > 0 else float("nan")
     return fig
@@ -391,18 +399,9 @@ def fixed_cost(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     """
     out = out_dir / f"fixed-{run.procedure}-{run.settings}.h5"
     argv = ["run", run.procedure, "--sim", *run.args, "--out", str(out), "--quiet"]
-    proc = subprocess.run(
-        [sys.executable, "-c", _FIXED_COST_CHILD, *argv],
-        capture_output=True, text=True, timeout=3600.0, check=False, cwd=ROOT,
-    )  # fmt: skip
-    lines = proc.stdout.strip().splitlines()
-    try:
-        fig: dict[str, Any] = json.loads(lines[-1]) if lines else {}
-    except json.JSONDecodeError:
-        fig = {}
+    fig, error, _rc = _child_figure(_FIXED_COST_CHILD, *argv)
     if not fig or fig.get("rc") != 0:
-        err = proc.stderr.strip().splitlines()
-        return {"error": err[-1] if err else f"exit code {proc.returncode}"}
+        return {"error": error}
     parts = fig["parts"]
     parts["other"] = fig["cpu_s"] - sum(parts.values())
     fig["fixed_s"] = fig["cpu_s"] - parts["simulation"]
