@@ -7,6 +7,7 @@ server would; ``tk`` puts the real zhinst-toolkit on top of such a bench.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -15,7 +16,7 @@ import numpy as np
 import pytest
 from zhinst.toolkit import Session
 
-from sim_backend import HF2Noise, SimBench, SimHF2Connection, TaborStage
+from sim_backend import ElectrodeDrive, HF2Noise, SimBench, SimHF2Connection, TaborStage
 from sim_backend._gyro import GyroModel
 from sim_backend._gyro_params import GyroParams
 
@@ -202,3 +203,31 @@ def tk() -> Toolkit:
     session = Session("localhost", connection=conn)
     dev = session.connect_device(bench.hf2_serial)
     return Toolkit(bench, conn, session, dev)
+
+
+def circular_drive(bench: SimBench, rate_dps: float) -> float:
+    """Both electrodes on oscillator 0, 45° apart, modes matched, pure AC at half the orbit's
+    frequency (3ω detection); returns the oscillator's frequency."""
+    a_b, vdc_s = 0.8, 3.5
+    die = bench.dies["cantilever-1"]
+    a_s = bench.circular_side_vpk("cantilever-1", a_b)
+    bench.set_operating_mismatch(
+        "cantilever-1",
+        0.0,
+        bottom_vdc_v=a_b / math.sqrt(2.0),
+        side_vdc_v=math.hypot(vdc_s, a_s / math.sqrt(2.0)),
+    )
+    at_rest = {"bottom": ElectrodeDrive(0.0, a_b, 1.0),
+               "side": ElectrodeDrive(vdc_s, a_s, 1.0, phase_rad=math.pi / 4)}  # fmt: skip
+    f_half = die.model.orbit_frequencies_hz(at_rest, rate_dps)[0] / 2
+    h = bench.hf2
+    g = bench.tabor.gain_v_per_v
+    for o, (vdc, vac, ph) in enumerate(((0.0, a_b, 0.0), (vdc_s, a_s, 45.0))):
+        ch = 3 * o + 2  # the MF mixer channel of the output's last demodulator
+        for node, val in (("on", 1), ("range", 1.0), ("offset", vdc / g),
+                          (f"enables/{ch}", 1), (f"amplitudes/{ch}", vac / g)):  # fmt: skip
+            h.set(f"sigouts/{o}/{node}", val)
+        h.set(f"demods/{ch}/oscselect", 0)
+        h.set(f"demods/{ch}/phaseshift", ph)
+    h.set("oscs/0/freq", f_half)
+    return f_half

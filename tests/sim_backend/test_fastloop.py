@@ -17,6 +17,7 @@ import pytest
 
 from labgyro.analysis import design_pll
 from sim_backend import DieTruth, SimBench
+from tests.sim_backend.conftest import circular_drive
 
 
 def _bias_drive(bench: SimBench, out: int, vdc_die: float, vac_die: float, f_hz: float) -> None:
@@ -481,9 +482,9 @@ def test_an_orbits_amplitude_spring_is_its_motion_on_the_compiled_path_too() -> 
     steady state, whose spring takes each axis's amplitude from the phasor sum of its two
     same-frequency tones; had the kernel kept the largest tone (85 % of the motion here)
     its orbit would sit 5.6e-4 (relative) away and its frequency 4 mHz higher."""
-    from sim_backend import ElectrodeDrive, HF2Noise, dominant_amplitudes
+    from sim_backend import HF2Noise, dominant_amplitudes
 
-    a_b, vdc_s, rate = 0.8, 3.5, 1500.0
+    rate = 1500.0
     bench = SimBench(
         ["cantilever-1"],
         seed=0,
@@ -494,25 +495,8 @@ def test_an_orbits_amplitude_spring_is_its_motion_on_the_compiled_path_too() -> 
     )
     try:
         die = bench.dies["cantilever-1"]
-        a_s = bench.circular_side_vpk("cantilever-1", a_b)
-        # matched under the drive's mean squares (the AC's ⟨V²⟩ = A²/2 beside the DC)
-        vdc_b_eq, vdc_s_eq = a_b / math.sqrt(2.0), math.hypot(vdc_s, a_s / math.sqrt(2.0))
-        bench.set_operating_mismatch(
-            "cantilever-1", 0.0, bottom_vdc_v=vdc_b_eq, side_vdc_v=vdc_s_eq
-        )
-        at_rest = {"bottom": ElectrodeDrive(0.0, a_b, 1.0),
-                   "side": ElectrodeDrive(vdc_s, a_s, 1.0, phase_rad=math.pi / 4)}  # fmt: skip
-        f_orbit = die.model.orbit_frequencies_hz(at_rest, rate)[0]
+        f_orbit = 2.0 * circular_drive(bench, rate)  # matched under the drive's mean squares
         h = bench.hf2
-        g = bench.tabor.gain_v_per_v
-        for o, (vdc, vac, ph) in enumerate(((0.0, a_b, 0.0), (vdc_s, a_s, 45.0))):
-            ch = 3 * o + 2  # the MF mixer channel of the output's last demodulator
-            for node, val in (("on", 1), ("range", 1.0), ("offset", vdc / g),
-                              (f"enables/{ch}", 1), (f"amplitudes/{ch}", vac / g)):  # fmt: skip
-                h.set(f"sigouts/{o}/{node}", val)
-            h.set(f"demods/{ch}/oscselect", 0)
-            h.set(f"demods/{ch}/phaseshift", ph)
-        h.set("oscs/0/freq", f_orbit / 2)
         die.rate_dps = rate
         _demod(bench, 0, 0, 1e-3)
         h.set("demods/0/harmonic", 3)

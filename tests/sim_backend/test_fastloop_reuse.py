@@ -16,8 +16,9 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from sim_backend import ElectrodeDrive, HF2Noise, SimBench
+from sim_backend import HF2Noise, SimBench
 from sim_backend.zi import _fastloop
+from tests.sim_backend.conftest import circular_drive
 
 
 def _quiet_bench(options: tuple[str, ...] = ("PLL", "PID")) -> SimBench:
@@ -56,34 +57,6 @@ def _linear_drive(bench: SimBench) -> float:
     h.set("zctrls/0/tamp/0/currentgain", 1e6)
     h.set("oscs/0/freq", f0)
     return f0
-
-
-def _circular_drive(bench: SimBench, rate_dps: float) -> float:
-    """Both electrodes on oscillator 0, 45° apart, modes matched, pure AC at half the orbit's
-    frequency (3ω detection); returns the oscillator's frequency."""
-    a_b, vdc_s = 0.8, 3.5
-    die = bench.dies["cantilever-1"]
-    a_s = bench.circular_side_vpk("cantilever-1", a_b)
-    bench.set_operating_mismatch(
-        "cantilever-1",
-        0.0,
-        bottom_vdc_v=a_b / math.sqrt(2.0),
-        side_vdc_v=math.hypot(vdc_s, a_s / math.sqrt(2.0)),
-    )
-    at_rest = {"bottom": ElectrodeDrive(0.0, a_b, 1.0),
-               "side": ElectrodeDrive(vdc_s, a_s, 1.0, phase_rad=math.pi / 4)}  # fmt: skip
-    f_half = die.model.orbit_frequencies_hz(at_rest, rate_dps)[0] / 2
-    h = bench.hf2
-    g = bench.tabor.gain_v_per_v
-    for o, (vdc, vac, ph) in enumerate(((0.0, a_b, 0.0), (vdc_s, a_s, 45.0))):
-        ch = 3 * o + 2  # the MF mixer channel of the output's last demodulator
-        for node, val in (("on", 1), ("range", 1.0), ("offset", vdc / g),
-                          (f"enables/{ch}", 1), (f"amplitudes/{ch}", vac / g)):  # fmt: skip
-            h.set(f"sigouts/{o}/{node}", val)
-        h.set(f"demods/{ch}/oscselect", 0)
-        h.set(f"demods/{ch}/phaseshift", ph)
-    h.set("oscs/0/freq", f_half)
-    return f_half
 
 
 def _settle(bench: SimBench, f_hz: float, decays: int = 40) -> None:
@@ -169,7 +142,7 @@ def test_a_plan_at_the_frequency_windows_edge_is_the_fresh_plans_state(
             f_osc = _linear_drive(bench)
             _pll_without_gain(bench, 1, f_osc)
         else:
-            f_osc = _circular_drive(bench, rate_dps)
+            f_osc = circular_drive(bench, rate_dps)
             _pll_without_gain(bench, 3, f_osc)
         _settle(bench, f_osc)
         assert _steady_state_error(bench, rate_dps) < 1e-9  # a fresh plan
@@ -211,7 +184,7 @@ def test_a_plan_at_the_rate_windows_edge_is_the_fresh_plans_state(scheme: str) -
             f_osc = _linear_drive(bench)
             _pll_without_gain(bench, 1, f_osc)
         else:
-            f_osc = _circular_drive(bench, rate)
+            f_osc = circular_drive(bench, rate)
             _pll_without_gain(bench, 3, f_osc)
         edge = rate - _fastloop.RATE_REPLAN_DPS
 
