@@ -10,7 +10,10 @@ to +1500 °/s in 250 °/s steps, back down to 0, down to −1500 °/s, back to 0
    ``hold_s`` (bounded by ``table_timeout_s``);
 3. the PLL(s) settle for ``settle_s`` (default: ``settle_taus`` × the slowest of the PLL's
    closed-loop time constant 1/(2π BW), the mode's decay time Q/(πf) and the amplitude
-   loop's time constant);
+   loop's time constant); through the ramp and the settle the table's velocity feedback
+   and fault word are read every ``poll_s`` (a fault is seen within one poll) and their
+   rows appended together, each with its time, at most ``hf2_poll_s`` after their poll
+   (any error appends them first);
 4. the tracked frequencies are recorded for ``dwell_s``: the HF2's stream is read every
    ``hf2_poll_s`` (default the larger of 1 s and ``poll_s``), with its lock and input
    overload state; the table's velocity feedback and fault word are read every ``poll_s``
@@ -717,6 +720,7 @@ def _execute(s: _Session) -> RateTableOutcome:
     motion = TableMotion(
         station, plan.table.table, streams.table, t0_s=st.t0,
         velocity_tol_dps=cfg.velocity_tol_dps, hold_s=cfg.hold_s, poll_s=cfg.poll_s,
+        max_hold_s=cfg.dwell_hf2_poll_s(),
     )  # fmt: skip
     _start_table(motion, plan, st)
     n = len(plan.rates_dps)
@@ -785,9 +789,12 @@ def _step(
         if cfg.table_timeout_s is not None
         else plan.table.ramp_timeout_s(motion.commanded_dps, rate)
     )
-    motion.move(rate, timeout, PHASE_RAMP, i)
+    # the ramp's and settle's rows held, appended at most hf2_poll_s after their polls (each
+    # poll still reads the fault word): on the simulated bench an append is where the truth
+    # recorder advances the HF2, so the ramp and settle advance it in a few pieces
+    motion.move(rate, timeout, PHASE_RAMP, i, hold=True)
     st.phase = "settling the PLL(s)"
-    motion.watch(trk.settle_s, PHASE_SETTLE, i)
+    motion.watch(trk.settle_s, PHASE_SETTLE, i, hold=True)
     st.phase = "recording the dwell"
     row = _dwell(s, trk, motion, streams.samples, i)
     row["rate"] = rate

@@ -4,8 +4,9 @@ and the cyclic rate schedules of a rate-table run."""
 
 from __future__ import annotations
 
+import contextlib
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 from drivers.aerotech import (
@@ -147,6 +148,11 @@ class TableMotion:
         Station-clock time of the run's origin (the ``time`` column counts from it).
     velocity_tol_dps, hold_s, poll_s : float
         Settle criterion: |velocity − rate| <= tol for ``hold_s``, polled every ``poll_s``.
+    max_hold_s : float
+        Longest a held row waits for its append (:meth:`poll`'s ``hold``): a poll that holds
+        appends every held row when the oldest would be more than this old (station-clock
+        seconds since its poll) at the next poll, ``poll_s`` later at most. Default: no bound
+        (the rows wait for the next poll that does not hold).
     """
 
     def __init__(
@@ -159,7 +165,10 @@ class TableMotion:
         velocity_tol_dps: float,
         hold_s: float,
         poll_s: float,
+        max_hold_s: float = math.inf,
     ) -> None:
+        if not max_hold_s >= 0:
+            raise ValueError(f"max_hold_s must be >= 0, got {max_hold_s}")
         self.clock = station.clock
         self.table = table
         self.polls = polls
@@ -167,6 +176,7 @@ class TableMotion:
         self.velocity_tol_dps = velocity_tol_dps
         self.hold_s = hold_s
         self.poll_s = poll_s
+        self.max_hold_s = max_hold_s
         self.commanded_dps = 0.0
         self._held: list[tuple[float, float, float, int, int]] = []
 
@@ -187,23 +197,30 @@ class TableMotion:
         """Whether the velocity feedback is within tolerance of 0 (one query, not recorded)."""
         return abs(self.table.velocity_dps()) <= self.velocity_tol_dps
 
-    def move(self, rate_dps: float, timeout_s: float, phase: int, step: int) -> float:
+    def move(
+        self, rate_dps: float, timeout_s: float, phase: int, step: int, *, hold: bool = False
+    ) -> float:
         """Command ``rate_dps`` (FREERUN) and wait until the table holds it (:meth:`wait`)."""
         self.table.run_velocity(rate_dps)
         self.commanded_dps = rate_dps
-        return self.wait(rate_dps, timeout_s, phase, step)
+        return self.wait(rate_dps, timeout_s, phase, step, hold=hold)
 
     def poll(self, phase: int, step: int, *, hold: bool = False) -> float:
         """Read velocity and fault word, append them; :class:`SoloistFaultError` on a fault.
 
         ``hold``: the row is kept to be appended with the next poll that does not hold (or at
-        :meth:`append_held`) in one append, with its own time; a fault appends it at once.
+        :meth:`append_held`) in one append, with its own time; a fault appends it at once,
+        and so does a held poll after which the oldest held row would wait past
+        ``max_hold_s``.
         """
         v = self.table.velocity_dps()
         fault = self.table.axis_fault()
         t = self.clock.now() - self.t0_s
-        self._held.append((t, v, self.commanded_dps, step, phase))
-        if not hold or fault:
+        held = self._held
+        held.append((t, v, self.commanded_dps, step, phase))
+        # held: appended now if the oldest row would be more than max_hold_s old at the next
+        # poll (polls come every poll_s at most)
+        if not hold or fault or t - held[0][0] + self.poll_s > self.max_hold_s + 1e-9:
             self.append_held()
         if fault:
             raise SoloistFaultError(
@@ -215,14 +232,26 @@ class TableMotion:
             )
         return v
 
-    def wait(self, rate_dps: float, timeout_s: float, phase: int, step: int) -> float:
+    def wait(
+        self, rate_dps: float, timeout_s: float, phase: int, step: int, *, hold: bool = False
+    ) -> float:
         """Poll until the velocity feedback holds within tolerance of ``rate_dps`` for
-        ``hold_s``; :class:`SoloistTimeoutError` after ``timeout_s``."""
+        ``hold_s``; :class:`SoloistTimeoutError` after ``timeout_s``.
+
+        ``hold``: the polls' rows are held (:meth:`poll`), appended by a later poll, at
+        ``max_hold_s`` or by :meth:`append_held`; any error appends them first.
+        """
+        if hold:
+            with self._appending_held_on_error():
+                return self._wait(rate_dps, timeout_s, phase, step, True)
+        return self._wait(rate_dps, timeout_s, phase, step, False)
+
+    def _wait(self, rate_dps: float, timeout_s: float, phase: int, step: int, hold: bool) -> float:
         clk = self.clock
         t_begin = clk.now()
         since: float | None = None
         while True:
-            v = self.poll(phase, step)
+            v = self.poll(phase, step, hold=hold)
             now = clk.now()
             if abs(v - rate_dps) <= self.velocity_tol_dps:
                 since = now if since is None else since
@@ -239,13 +268,25 @@ class TableMotion:
                 )
             clk.sleep(self.poll_s)
 
-    def watch(self, duration_s: float, phase: int, step: int) -> None:
-        """Wait ``duration_s`` on the station clock, polling the table."""
+    def watch(self, duration_s: float, phase: int, step: int, *, hold: bool = False) -> None:
+        """Wait ``duration_s`` on the station clock, polling the table (``hold``: as
+        :meth:`wait`)."""
         clk = self.clock
         t_end = clk.now() + duration_s
-        while clk.now() < t_end - 1e-12:
-            clk.sleep(min(self.poll_s, t_end - clk.now()))
-            self.poll(phase, step)
+        with self._appending_held_on_error() if hold else contextlib.nullcontext():
+            while clk.now() < t_end - 1e-12:
+                clk.sleep(min(self.poll_s, t_end - clk.now()))
+                self.poll(phase, step, hold=hold)
+
+    @contextlib.contextmanager
+    def _appending_held_on_error(self) -> Iterator[None]:
+        """Any error in the block appends the held rows first (the fault's rows on file)."""
+        try:
+            yield
+        except BaseException:
+            with contextlib.suppress(Exception):  # the block's error is the one to report
+                self.append_held()
+            raise
 
 
 # ---------------------------------------------------------------------------------- faults

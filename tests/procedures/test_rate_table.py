@@ -368,17 +368,25 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
 ) -> None:
     """The table's fault watch and rows keep ``poll_s`` in a dwell while the HF2 is read
     every ``hf2_poll_s`` (default 1 s): 4 table polls and 2 HF2 reads per 2 s dwell, the
-    stream's samples continuous across the table polls between two reads."""
+    stream's samples continuous across the table polls between two reads. The rows of the
+    ramps', settles' and dwells' polls are held and appended together, none more than
+    ``hf2_poll_s`` after its poll, each once, in order."""
     reads: dict[int, list[float]] = {}
-    table_appends: list[int] = []
+    table_appends: list[tuple[float, np.ndarray, np.ndarray]] = []  # (append time, rows)
 
     def hook(event: Any) -> None:
         if event.kind == "close":
             station.run_subscribers.remove(hook)
         elif event.kind == "append" and event.name == "rate_table":
-            reads.setdefault(int(event.data["step"][0]), []).append(station.clock.now())
-        elif event.kind == "append" and event.name == "table" and event.data["phase"][0] == 2:
-            table_appends.append(len(event.data["time"]))  # the rows held until a read
+            reads.setdefault(int(event.data["step"][0]), []).append(event.run.elapsed_s())
+        elif event.kind == "append" and event.name == "table":
+            table_appends.append(
+                (
+                    event.run.elapsed_s(),
+                    np.asarray(event.data["time"], dtype=float),
+                    np.asarray(event.data["phase"]),
+                )
+            )
 
     station.run_subscribers.append(hook)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=2.0)  # 0.5 s polls
@@ -399,10 +407,76 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
         dt = np.diff(ts)
         assert dt.max() < 1.01 * np.median(dt)  # no gap at the polls between two reads
         assert ts.size * np.median(dt) == pytest.approx(cfg.dwell_s, rel=0.01)
-    assert table_appends == [2] * 6  # each HF2 read appends its own poll's row and the held
+    # every row appended once, in order, at most hf2_poll_s after its poll
+    np.testing.assert_array_equal(np.concatenate([t for _, t, _ in table_appends]), table["time"])
+    ages = [now - t.min() for now, t, _ in table_appends]
+    assert max(ages) <= rf.settings["hf2_poll_s"] + 1e-9
+    # the steps' ramp, settle and dwell polls held: two rows or more an append (30 rows here)
+    in_steps = [ph for _, _, ph in table_appends if ph.max() < 3]
+    assert sum(ph.size for ph in in_steps) == np.count_nonzero(table["phase"] < 3) == 30
+    assert all(ph.size >= 2 for ph in in_steps)
+    assert all(ph.size == 1 for _, _, ph in table_appends if ph[0] == 3)  # back to rest: not
+    # each HF2 read of a dwell appends the rows held since the last, its own poll's last
+    read_appends = [(now, ph) for now, _, ph in table_appends if ph[-1] == 2]
+    assert len(read_appends) == 6
+    assert [now for now, _ in read_appends] == [t for i in range(3) for t in reads[i]]
     with pytest.raises(ValueError, match="hf2_poll_s must be"):
         RateTableConfig(DEV, poll_s=0.5, hf2_poll_s=0.4)
     assert RateTableConfig(DEV, poll_s=2.0).dwell_hf2_poll_s() == 2.0
+
+
+@pytest.mark.parametrize(
+    ("fault", "kind"),
+    [("position_error", "SoloistFaultError"), ("drop_connection", "SoloistLinkError")],
+)
+def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
+    station: Station,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    fault: str,
+    kind: str,
+) -> None:
+    """The ramp's polls hold their rows (appended together, at most ``hf2_poll_s`` later) but
+    each still reads the fault word: a fault in a ramp is seen at the next table poll, within
+    ``poll_s``, the rows held before it are written, the table stopped and the drive off."""
+    from procedures.blocks import PHASE_RAMP, TableMotion
+
+    sim = station.bench.table
+    poll = TableMotion.poll
+    injected: list[float] = []  # run time of the injection
+    seen: list[float] = []  # run time of the poll that raised
+
+    def hooked(self: TableMotion, phase: int, step: int, *, hold: bool = False) -> float:
+        t = self.clock.now() - self.t0_s
+        try:
+            v = poll(self, phase, step, hold=hold)
+        except Exception:
+            seen.append(t)
+            raise
+        if phase == PHASE_RAMP and step == 1 and not injected:  # after the ramp's first poll
+            sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
+            injected.append(t)
+        return v
+
+    monkeypatch.setattr(TableMotion, "poll", hooked)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6)  # 0.5 s polls
+    with pytest.raises(RateTableError) as err:
+        run_rate_table(station, cfg, tmp_path / "r.h5")
+    assert "step 2/3 (+1500 °/s), ramping the table" in str(err.value)
+    assert "the table was stopped and disabled" in str(err.value)
+    _assert_stopped_and_off(station)
+    assert seen[0] - injected[0] == pytest.approx(cfg.poll_s, abs=1e-9)  # the next poll
+    rf = read_run(tmp_path / "r.h5")
+    assert rf.status == "failed"
+    res = {k: v.value for k, v in rf.results.items()}
+    assert res["table_fault_kind"] == kind and res["failure_phase"] == "ramping the table"
+    table = rf.data["table"]
+    ramp_t = table["time"][(table["step"] == 1) & (table["phase"] == PHASE_RAMP)]
+    # the held row of the injecting poll is on file; a position error's poll writes its own
+    # row too, a dropped link's poll none
+    assert ramp_t[0] == pytest.approx(injected[0], abs=1e-9)
+    assert ramp_t.size == (2 if fault == "position_error" else 1)
+    assert ramp_t[-1] == pytest.approx(seen[0] if fault == "position_error" else injected[0])
 
 
 def test_controller_gone_is_recorded_as_not_safe(
