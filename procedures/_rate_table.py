@@ -780,6 +780,8 @@ def _step(
     run, cfg, plan, st = s.run, s.cfg, s.plan, s.st
     rates = plan.rates_dps
     rate, n = rates[i], len(rates)
+    if trk.guard is not None:  # the checkpoint's lock and overload flags: one HF2 round trip
+        trk.guard.poll()  # (as a dwell's), not a read per PLL leaf and per input
     run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
     st.step, st.rate_dps = i, rate
     s.report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")

@@ -595,6 +595,49 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     _assert_stopped_and_off(station)
 
 
+def test_a_step_checkpoint_reads_the_lock_flags_in_one_round_trip(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A step's checkpoint (before its ramp) evaluates the lock and overload suspenders on
+    the flags of one multi-node read (``LockGuard.poll``), as a dwell's checkpoints do: no
+    checkpoint of the run reads a single PLL leaf or input flag (three PLL leaves and an
+    input flag a step before)."""
+    from labgyro.run import Run
+    from procedures.blocks import LockGuard
+
+    loops, hf2 = station.hf2.loops, station.hf2
+    leaf_reads = {"n": 0}
+    for owner, name in ((loops, "pll_status"), (hf2, "input_overloaded")):
+        real = getattr(owner, name)
+
+        def counted(*a: Any, _real: Any = real, **k: Any) -> Any:
+            leaf_reads["n"] += 1
+            return _real(*a, **k)
+
+        monkeypatch.setattr(owner, name, counted)
+    in_checkpoints: list[int] = []
+    checkpoint, guard_poll = Run.checkpoint, LockGuard.poll
+    guard_polls: list[float] = []
+
+    def counted_checkpoint(self: Run, where: str = "") -> None:
+        before = leaf_reads["n"]
+        checkpoint(self, where)
+        in_checkpoints.append(leaf_reads["n"] - before)
+
+    def counted_guard_poll(self: LockGuard) -> tuple[list[bool], bool]:
+        guard_polls.append(station.clock.now())
+        return guard_poll(self)
+
+    monkeypatch.setattr(Run, "checkpoint", counted_checkpoint)
+    monkeypatch.setattr(LockGuard, "poll", counted_guard_poll)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=1.0)
+    run_rate_table(station, cfg, tmp_path / "c.h5")
+    assert read_run(tmp_path / "c.h5").status == "completed"
+    # a step's checkpoint and a dwell's per HF2 read (1 s), each on one guard poll
+    assert len(in_checkpoints) == len(guard_polls) == 3 * 2
+    assert in_checkpoints == [0] * 6
+
+
 def test_a_lock_that_never_comes_back_fails_the_rate_table(
     station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
