@@ -242,12 +242,14 @@ class RateTableConfig:
         As :class:`procedures.TrackConfig`.
     poll_s : float
         Poll period of the table in ramps, settles and dwells: its fault watch (a fault is
-        seen within one poll) and its rows.
+        seen within one poll) and its rows (those of a step's ramp, settle and dwell held
+        and appended together, each at most ``hf2_poll_s`` after its poll).
     hf2_poll_s : float or None
         A dwell's HF2 read period: the stream, the lock flags and the input overload are
         read every ``hf2_poll_s`` (a lost lock or a clipping input is seen within it, as in
         the zero-rate record's 1 s), the table every ``poll_s`` meanwhile. Default (None):
-        the larger of 1 s and ``poll_s``; it must be >= ``poll_s``.
+        the larger of 1 s and ``poll_s``; it must be >= ``poll_s``. Also the longest a
+        table row is held before its append.
     min_rate_for_pct_dps : float
         ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
     drive : {"linear", "circular"}
