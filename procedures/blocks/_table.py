@@ -238,8 +238,10 @@ class TableMotion:
         """Poll until the velocity feedback holds within tolerance of ``rate_dps`` for
         ``hold_s``; :class:`SoloistTimeoutError` after ``timeout_s``.
 
-        ``hold``: the polls' rows are held (:meth:`poll`), appended by a later poll, at
-        ``max_hold_s`` or by :meth:`append_held`; any error appends them first.
+        ``hold``: the rows of the polls after the first are held (:meth:`poll`), appended by
+        a later poll, at ``max_hold_s`` or by :meth:`append_held`; any error appends them
+        first. The first poll, right after the command, appends its row (and any held) at
+        once: the held rows' ``max_hold_s`` counts from the ramp's second poll.
         """
         if hold:
             with self._appending_held_on_error():
@@ -250,8 +252,10 @@ class TableMotion:
         clk = self.clock
         t_begin = clk.now()
         since: float | None = None
+        first = True
         while True:
-            v = self.poll(phase, step, hold=hold)
+            v = self.poll(phase, step, hold=hold and not first)
+            first = False
             now = clk.now()
             if abs(v - rate_dps) <= self.velocity_tol_dps:
                 since = now if since is None else since

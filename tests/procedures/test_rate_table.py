@@ -411,15 +411,19 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
     np.testing.assert_array_equal(np.concatenate([t for _, t, _ in table_appends]), table["time"])
     ages = [now - t.min() for now, t, _ in table_appends]
     assert max(ages) <= rf.settings["hf2_poll_s"] + 1e-9
-    # the steps' ramp, settle and dwell polls held: two rows or more an append (30 rows here)
-    in_steps = [ph for _, _, ph in table_appends if ph.max() < 3]
-    assert sum(ph.size for ph in in_steps) == np.count_nonzero(table["phase"] < 3) == 30
-    assert all(ph.size >= 2 for ph in in_steps)
+    # the steps' polls held (30 rows here): a ramp's first poll, right after the command,
+    # appended at once, the others together (half as many appends as rows, or fewer)
+    in_steps = [(t, ph) for _, t, ph in table_appends if ph.max() < 3]
+    assert sum(ph.size for _, ph in in_steps) == np.count_nonzero(table["phase"] < 3) == 30
+    assert len(in_steps) <= 15
+    for i in range(3):
+        first = table["time"][(table["step"] == i) & (table["phase"] == 0)][0]
+        assert [ph.size for t, ph in in_steps if t[0] == first] == [1]
     assert all(ph.size == 1 for _, _, ph in table_appends if ph[0] == 3)  # back to rest: not
     # each HF2 read of a dwell appends the rows held since the last, its own poll's last
-    read_appends = [(now, ph) for now, _, ph in table_appends if ph[-1] == 2]
-    assert len(read_appends) == 6
-    assert [now for now, _ in read_appends] == [t for i in range(3) for t in reads[i]]
+    for read_s in (t for i in range(3) for t in reads[i]):
+        (at_read,) = [(t, ph) for now, t, ph in table_appends if now == read_s and ph[-1] == 2]
+        assert at_read[0][-1] == pytest.approx(read_s, abs=1e-9)
     with pytest.raises(ValueError, match="hf2_poll_s must be"):
         RateTableConfig(DEV, poll_s=0.5, hf2_poll_s=0.4)
     assert RateTableConfig(DEV, poll_s=2.0).dwell_hf2_poll_s() == 2.0
@@ -436,15 +440,17 @@ def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
     fault: str,
     kind: str,
 ) -> None:
-    """The ramp's polls hold their rows (appended together, at most ``hf2_poll_s`` later) but
-    each still reads the fault word: a fault in a ramp is seen at the next table poll, within
-    ``poll_s``, the rows held before it are written, the table stopped and the drive off."""
+    """The ramp's polls after its first hold their rows (appended together, at most
+    ``hf2_poll_s`` later) but each still reads the fault word: a fault in a ramp is seen at
+    the next table poll, within ``poll_s``, the rows held before it are written, the table
+    stopped and the drive off."""
     from procedures.blocks import PHASE_RAMP, TableMotion
 
     sim = station.bench.table
     poll = TableMotion.poll
     injected: list[float] = []  # run time of the injection
     seen: list[float] = []  # run time of the poll that raised
+    ramp_polls: list[bool] = []  # whether each of step 2's ramp polls held its row
 
     def hooked(self: TableMotion, phase: int, step: int, *, hold: bool = False) -> float:
         t = self.clock.now() - self.t0_s
@@ -453,9 +459,11 @@ def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
         except Exception:
             seen.append(t)
             raise
-        if phase == PHASE_RAMP and step == 1 and not injected:  # after the ramp's first poll
-            sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
-            injected.append(t)
+        if phase == PHASE_RAMP and step == 1 and not injected:
+            ramp_polls.append(hold)
+            if len(ramp_polls) == 2:  # after the ramp's second poll, whose row is held
+                sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
+                injected.append(t)
         return v
 
     monkeypatch.setattr(TableMotion, "poll", hooked)
@@ -465,6 +473,7 @@ def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
     assert "step 2/3 (+1500 °/s), ramping the table" in str(err.value)
     assert "the table was stopped and disabled" in str(err.value)
     _assert_stopped_and_off(station)
+    assert ramp_polls == [False, True]  # the first poll appends at once, the second holds
     assert seen[0] - injected[0] == pytest.approx(cfg.poll_s, abs=1e-9)  # the next poll
     rf = read_run(tmp_path / "r.h5")
     assert rf.status == "failed"
@@ -474,8 +483,8 @@ def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
     ramp_t = table["time"][(table["step"] == 1) & (table["phase"] == PHASE_RAMP)]
     # the held row of the injecting poll is on file; a position error's poll writes its own
     # row too, a dropped link's poll none
-    assert ramp_t[0] == pytest.approx(injected[0], abs=1e-9)
-    assert ramp_t.size == (2 if fault == "position_error" else 1)
+    assert ramp_t[1] == pytest.approx(injected[0], abs=1e-9)
+    assert ramp_t.size == (3 if fault == "position_error" else 2)
     assert ramp_t[-1] == pytest.approx(seen[0] if fault == "position_error" else injected[0])
 
 
