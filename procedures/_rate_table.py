@@ -10,7 +10,10 @@ to +1500 °/s in 250 °/s steps, back down to 0, down to −1500 °/s, back to 0
    ``hold_s`` (bounded by ``table_timeout_s``);
 3. the PLL(s) settle for ``settle_s`` (default: ``settle_taus`` × the slowest of the PLL's
    closed-loop time constant 1/(2π BW), the mode's decay time Q/(πf) and the amplitude
-   loop's time constant);
+   loop's time constant); through the ramp and the settle the table's velocity feedback
+   and fault word are read every ``poll_s`` (a fault is seen within one poll) and their
+   rows appended together, each with its time, at most ``hf2_poll_s`` after their poll
+   (any error appends them first);
 4. the tracked frequencies are recorded for ``dwell_s``: the HF2's stream is read every
    ``hf2_poll_s`` (default the larger of 1 s and ``poll_s``), with its lock and input
    overload state; the table's velocity feedback and fault word are read every ``poll_s``
@@ -239,12 +242,14 @@ class RateTableConfig:
         As :class:`procedures.TrackConfig`.
     poll_s : float
         Poll period of the table in ramps, settles and dwells: its fault watch (a fault is
-        seen within one poll) and its rows.
+        seen within one poll) and its rows (those of a step's ramp, settle and dwell held
+        and appended together, each at most ``hf2_poll_s`` after its poll).
     hf2_poll_s : float or None
         A dwell's HF2 read period: the stream, the lock flags and the input overload are
         read every ``hf2_poll_s`` (a lost lock or a clipping input is seen within it, as in
         the zero-rate record's 1 s), the table every ``poll_s`` meanwhile. Default (None):
-        the larger of 1 s and ``poll_s``; it must be >= ``poll_s``.
+        the larger of 1 s and ``poll_s``; it must be >= ``poll_s``. Also the longest a
+        table row is held before its append.
     min_rate_for_pct_dps : float
         ``nonlinearity_pct_output`` uses steps with |rate| above this (zero rate excluded).
     drive : {"linear", "circular"}
@@ -717,6 +722,7 @@ def _execute(s: _Session) -> RateTableOutcome:
     motion = TableMotion(
         station, plan.table.table, streams.table, t0_s=st.t0,
         velocity_tol_dps=cfg.velocity_tol_dps, hold_s=cfg.hold_s, poll_s=cfg.poll_s,
+        max_hold_s=cfg.dwell_hf2_poll_s(),
     )  # fmt: skip
     _start_table(motion, plan, st)
     n = len(plan.rates_dps)
@@ -776,6 +782,8 @@ def _step(
     run, cfg, plan, st = s.run, s.cfg, s.plan, s.st
     rates = plan.rates_dps
     rate, n = rates[i], len(rates)
+    if trk.guard is not None:  # the checkpoint's lock and overload flags: one HF2 round trip
+        trk.guard.poll()  # (as a dwell's), not a read per PLL leaf and per input
     run.checkpoint(f"step {i + 1}/{n} ({rate:+g} °/s)")
     st.step, st.rate_dps = i, rate
     s.report(0.3 + 0.65 * i / n, f"step {i + 1}/{n}: {rate:+g} °/s")
@@ -785,9 +793,12 @@ def _step(
         if cfg.table_timeout_s is not None
         else plan.table.ramp_timeout_s(motion.commanded_dps, rate)
     )
-    motion.move(rate, timeout, PHASE_RAMP, i)
+    # the ramp's and settle's rows held, appended at most hf2_poll_s after their polls (each
+    # poll still reads the fault word): on the simulated bench an append is where the truth
+    # recorder advances the HF2, so the ramp and settle advance it in a few pieces
+    motion.move(rate, timeout, PHASE_RAMP, i, hold=True)
     st.phase = "settling the PLL(s)"
-    motion.watch(trk.settle_s, PHASE_SETTLE, i)
+    motion.watch(trk.settle_s, PHASE_SETTLE, i, hold=True)
     st.phase = "recording the dwell"
     row = _dwell(s, trk, motion, streams.samples, i)
     row["rate"] = rate

@@ -368,17 +368,25 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
 ) -> None:
     """The table's fault watch and rows keep ``poll_s`` in a dwell while the HF2 is read
     every ``hf2_poll_s`` (default 1 s): 4 table polls and 2 HF2 reads per 2 s dwell, the
-    stream's samples continuous across the table polls between two reads."""
+    stream's samples continuous across the table polls between two reads. The rows of the
+    ramps', settles' and dwells' polls are held and appended together, none more than
+    ``hf2_poll_s`` after its poll, each once, in order."""
     reads: dict[int, list[float]] = {}
-    table_appends: list[int] = []
+    table_appends: list[tuple[float, np.ndarray, np.ndarray]] = []  # (append time, rows)
 
     def hook(event: Any) -> None:
         if event.kind == "close":
             station.run_subscribers.remove(hook)
         elif event.kind == "append" and event.name == "rate_table":
-            reads.setdefault(int(event.data["step"][0]), []).append(station.clock.now())
-        elif event.kind == "append" and event.name == "table" and event.data["phase"][0] == 2:
-            table_appends.append(len(event.data["time"]))  # the rows held until a read
+            reads.setdefault(int(event.data["step"][0]), []).append(event.run.elapsed_s())
+        elif event.kind == "append" and event.name == "table":
+            table_appends.append(
+                (
+                    event.run.elapsed_s(),
+                    np.asarray(event.data["time"], dtype=float),
+                    np.asarray(event.data["phase"]),
+                )
+            )
 
     station.run_subscribers.append(hook)
     cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=2.0)  # 0.5 s polls
@@ -399,10 +407,85 @@ def test_a_dwell_reads_the_table_every_poll_s_and_the_hf2_every_hf2_poll_s(
         dt = np.diff(ts)
         assert dt.max() < 1.01 * np.median(dt)  # no gap at the polls between two reads
         assert ts.size * np.median(dt) == pytest.approx(cfg.dwell_s, rel=0.01)
-    assert table_appends == [2] * 6  # each HF2 read appends its own poll's row and the held
+    # every row appended once, in order, at most hf2_poll_s after its poll
+    np.testing.assert_array_equal(np.concatenate([t for _, t, _ in table_appends]), table["time"])
+    ages = [now - t.min() for now, t, _ in table_appends]
+    assert max(ages) <= rf.settings["hf2_poll_s"] + 1e-9
+    # the steps' polls held (30 rows here): a ramp's first poll, right after the command,
+    # appended at once, the others together (half as many appends as rows, or fewer)
+    in_steps = [(t, ph) for _, t, ph in table_appends if ph.max() < 3]
+    assert sum(ph.size for _, ph in in_steps) == np.count_nonzero(table["phase"] < 3) == 30
+    assert len(in_steps) <= 15
+    for i in range(3):
+        first = table["time"][(table["step"] == i) & (table["phase"] == 0)][0]
+        assert [ph.size for t, ph in in_steps if t[0] == first] == [1]
+    assert all(ph.size == 1 for _, _, ph in table_appends if ph[0] == 3)  # back to rest: not
+    # each HF2 read of a dwell appends the rows held since the last, its own poll's last
+    for read_s in (t for i in range(3) for t in reads[i]):
+        (at_read,) = [(t, ph) for now, t, ph in table_appends if now == read_s and ph[-1] == 2]
+        assert at_read[0][-1] == pytest.approx(read_s, abs=1e-9)
     with pytest.raises(ValueError, match="hf2_poll_s must be"):
         RateTableConfig(DEV, poll_s=0.5, hf2_poll_s=0.4)
     assert RateTableConfig(DEV, poll_s=2.0).dwell_hf2_poll_s() == 2.0
+
+
+@pytest.mark.parametrize(
+    ("fault", "kind"),
+    [("position_error", "SoloistFaultError"), ("drop_connection", "SoloistLinkError")],
+)
+def test_a_fault_in_a_ramp_is_seen_at_the_next_table_poll_its_held_rows_on_file(
+    station: Station,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    fault: str,
+    kind: str,
+) -> None:
+    """The ramp's polls after its first hold their rows (appended together, at most
+    ``hf2_poll_s`` later) but each still reads the fault word: a fault in a ramp is seen at
+    the next table poll, within ``poll_s``, the rows held before it are written, the table
+    stopped and the drive off."""
+    from procedures.blocks import PHASE_RAMP, TableMotion
+
+    sim = station.bench.table
+    poll = TableMotion.poll
+    injected: list[float] = []  # run time of the injection
+    seen: list[float] = []  # run time of the poll that raised
+    ramp_polls: list[bool] = []  # whether each of step 2's ramp polls held its row
+
+    def hooked(self: TableMotion, phase: int, step: int, *, hold: bool = False) -> float:
+        t = self.clock.now() - self.t0_s
+        try:
+            v = poll(self, phase, step, hold=hold)
+        except Exception:
+            seen.append(t)
+            raise
+        if phase == PHASE_RAMP and step == 1 and not injected:
+            ramp_polls.append(hold)
+            if len(ramp_polls) == 2:  # after the ramp's second poll, whose row is held
+                sim.inject_fault(fault, **({"count": 3} if fault == "drop_connection" else {}))
+                injected.append(t)
+        return v
+
+    monkeypatch.setattr(TableMotion, "poll", hooked)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 1500.0, 750.0), dwell_s=0.6)  # 0.5 s polls
+    with pytest.raises(RateTableError) as err:
+        run_rate_table(station, cfg, tmp_path / "r.h5")
+    assert "step 2/3 (+1500 °/s), ramping the table" in str(err.value)
+    assert "the table was stopped and disabled" in str(err.value)
+    _assert_stopped_and_off(station)
+    assert ramp_polls == [False, True]  # the first poll appends at once, the second holds
+    assert seen[0] - injected[0] == pytest.approx(cfg.poll_s, abs=1e-9)  # the next poll
+    rf = read_run(tmp_path / "r.h5")
+    assert rf.status == "failed"
+    res = {k: v.value for k, v in rf.results.items()}
+    assert res["table_fault_kind"] == kind and res["failure_phase"] == "ramping the table"
+    table = rf.data["table"]
+    ramp_t = table["time"][(table["step"] == 1) & (table["phase"] == PHASE_RAMP)]
+    # the held row of the injecting poll is on file; a position error's poll writes its own
+    # row too, a dropped link's poll none
+    assert ramp_t[1] == pytest.approx(injected[0], abs=1e-9)
+    assert ramp_t.size == (3 if fault == "position_error" else 2)
+    assert ramp_t[-1] == pytest.approx(seen[0] if fault == "position_error" else injected[0])
 
 
 def test_controller_gone_is_recorded_as_not_safe(
@@ -519,6 +602,49 @@ def test_transient_pll_unlock_suspends_the_dwell_and_resumes(
     assert np.allclose(rf.data["table"]["velocity"][rf.data["table"]["step"] == 1][-3:], 1000.0,
                        atol=0.05)  # fmt: skip
     _assert_stopped_and_off(station)
+
+
+def test_a_step_checkpoint_reads_the_lock_flags_in_one_round_trip(
+    station: Station, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A step's checkpoint (before its ramp) evaluates the lock and overload suspenders on
+    the flags of one multi-node read (``LockGuard.poll``), as a dwell's checkpoints do: no
+    checkpoint of the run reads a single PLL leaf or input flag (three PLL leaves and an
+    input flag a step before)."""
+    from labgyro.run import Run
+    from procedures.blocks import LockGuard
+
+    loops, hf2 = station.hf2.loops, station.hf2
+    leaf_reads = {"n": 0}
+    for owner, name in ((loops, "pll_status"), (hf2, "input_overloaded")):
+        real = getattr(owner, name)
+
+        def counted(*a: Any, _real: Any = real, **k: Any) -> Any:
+            leaf_reads["n"] += 1
+            return _real(*a, **k)
+
+        monkeypatch.setattr(owner, name, counted)
+    in_checkpoints: list[int] = []
+    checkpoint, guard_poll = Run.checkpoint, LockGuard.poll
+    guard_polls: list[float] = []
+
+    def counted_checkpoint(self: Run, where: str = "") -> None:
+        before = leaf_reads["n"]
+        checkpoint(self, where)
+        in_checkpoints.append(leaf_reads["n"] - before)
+
+    def counted_guard_poll(self: LockGuard) -> tuple[list[bool], bool]:
+        guard_polls.append(station.clock.now())
+        return guard_poll(self)
+
+    monkeypatch.setattr(Run, "checkpoint", counted_checkpoint)
+    monkeypatch.setattr(LockGuard, "poll", counted_guard_poll)
+    cfg = RateTableConfig(DEV, rates_dps=(0.0, 750.0, -750.0), dwell_s=1.0)
+    run_rate_table(station, cfg, tmp_path / "c.h5")
+    assert read_run(tmp_path / "c.h5").status == "completed"
+    # a step's checkpoint and a dwell's per HF2 read (1 s), each on one guard poll
+    assert len(in_checkpoints) == len(guard_polls) == 3 * 2
+    assert in_checkpoints == [0] * 6
 
 
 def test_a_lock_that_never_comes_back_fails_the_rate_table(
