@@ -116,8 +116,13 @@ def run_kernel(
     """Advance every state in place (see the module docstring for the layouts).
 
     The die's step (resonators, current lines, filters) is written out here and the loops'
-    in :func:`_step_loops` (inlined): each compiled call that takes the arrays cost ~0.1 µs
-    per step (measured: five helpers made a step 1.45x slower than one body). Magnitudes
+    in :func:`_pll_step` and :func:`_step_pids` (inlined): each compiled call that takes the
+    arrays cost ~0.1 µs per step (measured: five helpers made a step 1.45x slower than one
+    body). The oscillators' frequencies and phases and the PLLs' states are scalars over
+    the steps, written back to their arrays at the end: kept in the arrays, the PLL's
+    stores at every step made the compiler reload every value the step reads from the
+    others (it cannot tell that the arrays do not overlap) — 245 → 153 ns per step
+    (zero-rate, microbenchmark), the same operations in the same order, bit for bit. Magnitudes
     are compared and kept squared (the amplitude springs go as a², ``ymax`` is the root
     of the largest |y|² at the end, the PLL's signal check compares |z|²), the step's
     ``e^{λ dt}`` is ``e^{Re λ dt}(cos + j sin)`` and ``(e − 1)/λ`` is divided in real
@@ -136,6 +141,15 @@ def run_kernel(
         x_rows[r] = r_vec[r, 0] * y[r_mode[r]] + r_vec[r, 1] * y[r_mode[r] + 1]
     floor2 = sp_floor * sp_floor
     ymax2 = np.zeros(ymax.size)
+    # the oscillators and PLLs as scalars over the loop (written back at the end): kept in
+    # arrays, every store to them made the compiler reload what the step reads
+    fo0, fo1 = f_osc[0], f_osc[1]
+    ph0, ph1 = ph_osc[0], ph_osc[1]
+    on0, on1 = pll_i[0, 0] != 0, pll_i[1, 0] != 0
+    dm0, dm1 = pll_i[0, 1], pll_i[1, 1]
+    i0, e0, b0, l0 = pll_s[0, 0], pll_s[0, 1], pll_s[0, 2], pll_s[0, 3]
+    i1, e1, b1, l1 = pll_s[1, 0], pll_s[1, 1], pll_s[1, 2], pll_s[1, 3]
+    lost0 = lost1 = 0
     for k in range(n):
         for o in range(amps.size):  # the PIDs' amplitude ratios to the plan's
             s_out[o] = amps[o] / amp_ref[o] if amp_ref[o] > 0.0 else 1.0
@@ -155,7 +169,8 @@ def run_kernel(
         # couple a tone's modes, held over the step
         y_old[:] = y
         for m in range(lam.size):
-            lam_k = lam[m] + dlam[m, k] - 1j * (harm[m] * TWO_PI * f_osc[osc[m]] - wref[m])
+            fm = fo0 if osc[m] == 0 else fo1
+            lam_k = lam[m] + dlam[m, k] - 1j * (harm[m] * TWO_PI * fm - wref[m])
             lr, li = lam_k.real, lam_k.imag
             ex = math.exp(lr * dt)
             e = complex(ex * math.cos(li * dt), ex * math.sin(li * dt))
@@ -181,8 +196,8 @@ def run_kernel(
                 y[m] = y[m] + force * dt + kick[m, k]
             ym = y[m]
             ymax2[m] = max(ymax2[m], ym.real * ym.real + ym.imag * ym.imag)
-        for o in range(f_osc.size):
-            ph_osc[o] = (ph_osc[o] + TWO_PI * f_osc[o] * dt) % TWO_PI
+        ph0 = (ph0 + TWO_PI * fo0 * dt) % TWO_PI
+        ph1 = (ph1 + TWO_PI * fo1 * dt) % TWO_PI
         # -- demodulator inputs: the current lines at each reference, plus input noise
         for r in range(r_mode.size):
             m0 = r_mode[r]
@@ -197,7 +212,7 @@ def run_kernel(
                 c = c * (np.conj(x_rows[t_rb[t]]) if t_cb[t] else x_rows[t_rb[t]])
             if t_out[t] >= 0 and t_pow[t] != 0.0:
                 c = c * _power(s_out[t_out[t]], t_pow[t])
-            phase = t_dvec[t, 0] * ph_osc[0] + t_dvec[t, 1] * ph_osc[1]
+            phase = t_dvec[t, 0] * ph0 + t_dvec[t, 1] * ph1
             if phase != 0.0:
                 c = c * np.exp(1j * phase)
             zin[t_dem[t]] += c
@@ -208,10 +223,21 @@ def run_kernel(
                 x = (1.0 - d_a[d]) * x + d_a[d] * d_stages[d, st]
                 d_stages[d, st] = x
             z_out[d, k] = x
-        _step_loops(k, dt, z_out, f_osc, amps, amp_max, pll_i, pll_f, pll_s, pid_i, pid_f, pid_s,
-                    unlocked_steps)  # fmt: skip
-        for o in range(f_osc.size):
-            f_out[o, k] = f_osc[o]
+        if on0:
+            fo0, i0, e0, b0, l0, lost = _pll_step(z_out[dm0, k], dt, pll_f[0], i0, e0, b0, l0)
+            lost0 += lost
+        if on1:
+            fo1, i1, e1, b1, l1, lost = _pll_step(z_out[dm1, k], dt, pll_f[1], i1, e1, b1, l1)
+            lost1 += lost
+        _step_pids(k, dt, z_out, amps, amp_max, pid_i, pid_f, pid_s)
+        f_out[0, k] = fo0
+        f_out[1, k] = fo1
+    f_osc[0], f_osc[1] = fo0, fo1
+    ph_osc[0], ph_osc[1] = ph0, ph1
+    pll_s[0, 0], pll_s[0, 1], pll_s[0, 2], pll_s[0, 3] = i0, e0, b0, l0
+    pll_s[1, 0], pll_s[1, 1], pll_s[1, 2], pll_s[1, 3] = i1, e1, b1, l1
+    unlocked_steps[0] += lost0
+    unlocked_steps[1] += lost1
     for m in range(ymax.size):
         ymax[m] = max(ymax[m], math.sqrt(ymax2[m]))
 
@@ -229,53 +255,55 @@ def _power(x: float, p: float) -> float:
 
 
 @njit(cache=True, fastmath=False, inline="always")
-def _step_loops(
+def _pll_step(
+    z: complex,
+    dt: float,
+    f: np.ndarray,
+    integral: float,
+    last_err: float,
+    in_band: float,
+    locked_before: float,
+) -> tuple[float, float, float, float, float, int]:
+    """One PLL step on its filter output ``z``: phase detector, PI(D), clamp with
+    anti-windup, lock detection.
+
+    ``f`` is the PLL's row of ``pll_f`` (setpoint, center, range, P, I, D, floor); returns
+    the oscillator frequency, the integral, the error, the in-band time, the lock flag
+    (1.0 or 0.0) and whether the lock was lost at this step (1 or 0)."""
+    ph = math.degrees(math.atan2(z.imag, z.real))
+    err = (ph - f[0] + 180.0) % 360.0 - 180.0
+    deriv = (err - last_err) / dt
+    trial = integral + err * dt
+    delta = f[3] * err + f[4] * trial + f[5] * deriv
+    clamped = abs(delta) > f[2]
+    if clamped:
+        delta = math.copysign(f[2], delta)
+    else:
+        integral = trial
+    # |z| > 10 × the noise floor, compared squared (no hypot per step)
+    strong = z.real * z.real + z.imag * z.imag > 100.0 * f[6] * f[6]
+    if abs(err) < LOCK_DEG and not clamped and strong:
+        in_band += dt
+    else:
+        in_band = 0.0
+    locked = in_band >= LOCK_TIME_S - 1e-12
+    lost = 1 if (locked_before > 0.5 and not locked) else 0
+    return f[1] + delta, integral, err, in_band, 1.0 if locked else 0.0, lost
+
+
+@njit(cache=True, fastmath=False, inline="always")
+def _step_pids(
     k: int,
     dt: float,
     z_out: np.ndarray,
-    f_osc: np.ndarray,
     amps: np.ndarray,
     amp_max: np.ndarray,
-    pll_i: np.ndarray,
-    pll_f: np.ndarray,
-    pll_s: np.ndarray,
     pid_i: np.ndarray,
     pid_f: np.ndarray,
     pid_s: np.ndarray,
-    unlocked_steps: np.ndarray,
 ) -> None:
-    """The loops on this step's filter outputs.
-
-    PLLs: phase detector, PI(D), clamp with anti-windup, lock detection. PIDs:
-    e = setpoint - input; output = center + shift within ± range.
-    """
-    for p in range(2):
-        if pll_i[p, 0] == 0:
-            continue
-        z = z_out[pll_i[p, 1], k]
-        ph = math.degrees(math.atan2(z.imag, z.real))
-        err = (ph - pll_f[p, 0] + 180.0) % 360.0 - 180.0
-        deriv = (err - pll_s[p, 1]) / dt
-        trial = pll_s[p, 0] + err * dt
-        delta = pll_f[p, 3] * err + pll_f[p, 4] * trial + pll_f[p, 5] * deriv
-        clamped = abs(delta) > pll_f[p, 2]
-        if clamped:
-            delta = math.copysign(pll_f[p, 2], delta)
-        else:
-            pll_s[p, 0] = trial
-        pll_s[p, 1] = err
-        f_osc[p] = pll_f[p, 1] + delta
-        # |z| > 10 × the noise floor, compared squared (no hypot per step)
-        strong = z.real * z.real + z.imag * z.imag > 100.0 * pll_f[p, 6] * pll_f[p, 6]
-        if abs(err) < LOCK_DEG and not clamped and strong:
-            pll_s[p, 2] += dt
-        else:
-            pll_s[p, 2] = 0.0
-        locked = pll_s[p, 2] >= LOCK_TIME_S - 1e-12
-        if pll_s[p, 3] > 0.5 and not locked:
-            unlocked_steps[p] += 1
-        pll_s[p, 3] = 1.0 if locked else 0.0
-
+    """The PIDs on this step's filter outputs: e = setpoint - input; output = center +
+    shift within ± range."""
     for q in range(pid_i.shape[0]):
         if pid_i[q, 0] == 0:
             continue
