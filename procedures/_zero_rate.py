@@ -67,6 +67,7 @@ from procedures._registry import param
 from procedures._shared_options import shared
 from procedures.blocks import (
     BlockMeans,
+    HeldRows,
     Lock,
     LockGuard,
     Probe,
@@ -737,29 +738,38 @@ def _record(
         t0_s = rec.t_begin_s - earlier.next_time_s
         sf, f_ref, last_report, n_samples = plan.scale_factor_hz_per_dps, math.nan, -math.inf, 0
         n_susp = len(run.suspensions)
-        while not rec.finished():
-            chunk = rec.record()
-            rec.account(chunk)
-            ok, d = chunk.locked[0], chunk.streams[0]
-            row = chunk.columns([lock], t0_s, [""])
-            f_mech = row["frequency"]  # the mode's frequency (a 3ω detector runs at 1.5 f0)
-            if math.isnan(f_ref) and f_mech.size and ok and not chunk.overload:
-                f_ref = float(f_mech[0])  # the rate's zero (the mean is removed later)
-            stream.append(**row, rate=(f_mech - f_ref) / sf)
-            if chunk.good:
-                means, starts = blocks.add(f_mech, row["time"])
-                if means.size:
-                    blocks_ds.append(time=starts, frequency=means)
-            else:
-                blocks.gap()
-            n_samples += int(d.time_s.size)
-            done_s = earlier.done_s + rec.done_s()
-            if rec.checkpoint(f"recording, {done_s:.0f} s of {cfg.duration_s:g} s"):
-                blocks.gap()
-            done = done_s / cfg.duration_s
-            if done - last_report >= 0.01:
-                report(done, f"recording: {done_s:.0f} s, locked {ok}")
-                last_report = done
+        held = HeldRows(station.clock)  # a few polls per append on a fast simulated bench
+        try:
+            while not rec.finished():
+                chunk = rec.record()
+                rec.account(chunk)
+                ok, d = chunk.locked[0], chunk.streams[0]
+                row = chunk.columns([lock], t0_s, [""])
+                f_mech = row["frequency"]  # the mode's (a 3ω detector runs at 1.5 f0)
+                if math.isnan(f_ref) and f_mech.size and ok and not chunk.overload:
+                    f_ref = float(f_mech[0])  # the rate's zero (the mean is removed later)
+                held.add(stream, **row, rate=(f_mech - f_ref) / sf)
+                if chunk.good:
+                    means, starts = blocks.add(f_mech, row["time"])
+                    if means.size:
+                        held.add(blocks_ds, time=starts, frequency=means)
+                else:
+                    blocks.gap()
+                n_samples += int(d.time_s.size)
+                done_s = earlier.done_s + rec.done_s()
+                if rec.checkpoint(f"recording, {done_s:.0f} s of {cfg.duration_s:g} s"):
+                    blocks.gap()
+                    held.flush()
+                held.poll_done()
+                done = done_s / cfg.duration_s
+                if done - last_report >= 0.01:
+                    report(done, f"recording: {done_s:.0f} s, locked {ok}")
+                    last_report = done
+        except BaseException:
+            with contextlib.suppress(Exception):  # the recording's error is the one to report
+                held.flush()
+            raise
+        held.flush()
     suspended = run.suspensions[n_susp:]
     blocks.segments += earlier.segments
     return _Recorded(

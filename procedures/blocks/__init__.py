@@ -150,6 +150,7 @@ from procedures.blocks._table import (
 )
 from procedures.blocks._tracking import (
     BlockMeans,
+    HeldRows,
     TrackedChunk,
     TrackedRecording,
 )
@@ -185,6 +186,7 @@ __all__ = [
     "DriveLadder",
     "DriveTarget",
     "FineSweep",
+    "HeldRows",
     "LineReading",
     "LineZoom",
     "Lock",

@@ -6,22 +6,33 @@ and block means of a tracked frequency carried across chunks."""
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from drivers.zurich import DemodStream, DemodSubscription
-from labgyro.run import Run
+from labgyro.core import Clock
+from labgyro.run import DataStream, Run
 from labgyro.station import Station
 from procedures.blocks._lock import Lock, LockGuard
 from procedures.blocks._overload import overload_guard
 
 __all__ = [
     "BlockMeans",
+    "HeldRows",
     "TrackedChunk",
     "TrackedRecording",
 ]
+
+#: :class:`HeldRows`' defaults: rows of polls are appended together while less than
+#: HOLD_LAB_S of station-clock time has passed since the last append (below the truth
+#: recorder's 5 s ``max_pending_s``, so that its rows still go in batches) and less than
+#: HOLD_WALL_S of wall time (a real bench's poll, 0.1–1 s, always appends at once)
+HOLD_LAB_S = 4.0
+HOLD_WALL_S = 0.05
 
 
 @dataclass(frozen=True)
@@ -251,3 +262,68 @@ class BlockMeans:
     def series(self) -> np.ndarray:
         """Every completed block's mean, in order."""
         return np.concatenate(self.means) if self.means else np.zeros(0)
+
+
+class HeldRows:
+    """The rows of a recording's data streams, appended to the run a few polls at a time
+    while the station clock runs far ahead of the wall clock (a simulated bench).
+
+    :meth:`add` keeps a poll's columns for a stream; :meth:`poll_done` appends everything
+    kept — per stream, the columns concatenated in order: the same datasets as one append
+    per poll — at the first poll, then once ``hold_lab_s`` of station-clock time or
+    ``hold_wall_s`` of wall time has passed since the last append. On a real bench (the
+    two clocks alike) a poll of 0.1 s or more passes the wall limit, so every poll is
+    appended at once, as before. On a simulated bench at hundreds of lab seconds per wall
+    second a 1 s poll's appends cost ~0.3–0.5 ms of CPU (the checks, the disk-space count,
+    the run's subscribers: a truth row per append), a fifth of the poll; held, a few polls
+    share them, and the run's truth tables get a row per append. What is held is at most
+    ``hold_wall_s`` of wall time: a killed process loses that on top of the run's unflushed
+    rows (the run flushes once a wall second). :meth:`flush` appends what is held (when the
+    recording ends or breaks, also on an error: the rows taken are data).
+
+    Parameters
+    ----------
+    clock : Clock
+        The station's clock (lab time).
+    hold_lab_s, hold_wall_s : float
+        Station-clock and wall time after the last append beyond which :meth:`poll_done`
+        appends.
+    """
+
+    def __init__(
+        self, clock: Clock, hold_lab_s: float = HOLD_LAB_S, hold_wall_s: float = HOLD_WALL_S
+    ) -> None:
+        self.clock = clock
+        self.hold_lab_s = float(hold_lab_s)
+        self.hold_wall_s = float(hold_wall_s)
+        self.appends = 0  # appends made to the streams
+        self._held: dict[int, tuple[DataStream, list[dict[str, Any]]]] = {}
+        self._lab_s = clock.now()
+        self._wall_s = time.monotonic()
+
+    def add(self, stream: DataStream, **columns: Any) -> None:
+        """Keep one poll's columns for ``stream`` (as :meth:`DataStream.append` takes
+        them)."""
+        self._held.setdefault(id(stream), (stream, []))[1].append(columns)
+
+    def poll_done(self) -> None:
+        """Append every kept row if the hold is over (call it once per poll)."""
+        if (
+            not self.appends  # the first poll at once: the first rows (and truth) at the start
+            or self.clock.now() - self._lab_s >= self.hold_lab_s - 1e-9
+            or time.monotonic() - self._wall_s >= self.hold_wall_s
+        ):
+            self.flush()
+
+    def flush(self) -> None:
+        """Append every kept row now, stream by stream in the order they were first kept."""
+        held, self._held = self._held, {}
+        self._lab_s, self._wall_s = self.clock.now(), time.monotonic()
+        for stream, rows in held.values():
+            if len(rows) == 1:
+                stream.append(**rows[0])
+            else:
+                stream.append(
+                    **{k: np.concatenate([np.atleast_1d(r[k]) for r in rows]) for k in rows[0]}
+                )
+            self.appends += 1

@@ -13,6 +13,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 
@@ -104,6 +105,13 @@ def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     assert math.isfinite(r["arw_deg_per_sqrt_h"]) and r["arw_deg_per_sqrt_h"] > 0
     v = st.bench.hf2.nodes.values
     assert v["plls/0/enable"] == 0 and v["pids/0/enable"] == 0
+    # the polls' rows are appended a few at a time (HeldRows: up to 4 lab s, or 0.05 s of
+    # wall time, on the simulated bench), so the record's truth rows (one per append) are
+    # at most 4 s apart and fewer than its 60 polls; the data rows contiguous as above
+    with h5py.File(tmp_path / "z.h5", "r", locking=False) as f:
+        t_truth = f[f"entry/sim_truth/{dev}/zero_rate/time_s"][()]
+    gaps = np.diff(t_truth)
+    assert 8 <= t_truth.size < 30 and np.all((gaps > 0.0) & (gaps <= 4.0 + 1e-9))
 
 
 def test_bad_settings_are_refused_before_anything_is_touched(tmp_path: Path) -> None:
