@@ -238,6 +238,9 @@ class FastLoop:
         #: the table's rate as a function of clock time while :meth:`advance_with_rate` runs
         self.rate_source: Callable[[np.ndarray], np.ndarray] | None = None
         self._kept: tuple[tuple[Any, ...], _Plan] | None = None  # the last plan and its key
+        #: the PID-driven outputs during :meth:`advance` (no node a PID's enable or output
+        #: is read from changes while it runs: nothing but the loop runs), else None
+        self._pid_outs: set[int] | None = None
 
     def _plan_key(self, demods: list[int], dt: float) -> tuple[Any, ...]:
         """What a plan is built from, but the oscillator frequencies and the amplitudes a
@@ -277,11 +280,13 @@ class FastLoop:
         f_now = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
         if not _frame_shift_ok(plan, f_now):
             return None
-        amps, _ = self._amplitudes()
-        for o in self._pid_outputs():
-            ref = plan.amp_ref[o]
-            if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
-                return None
+        pid_outs = self._pid_outputs()
+        if pid_outs:  # (no PID: no amplitude moves, none is read)
+            amps = self._amplitudes()[0]
+            for o in pid_outs:
+                ref = plan.amp_ref[o]
+                if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
+                    return None
         if self.rate_source is not None and any(
             abs(a.die.rate_dps - plan.rate_dps) > REUSE_RATE_DPS for a in self.hf2.attachments
         ):
@@ -326,6 +331,14 @@ class FastLoop:
         Returns False when the modal form does not apply (from ``hf2.t_s`` on, which may be
         part-way: the caller continues from there).
         """
+        self._pid_outs = None
+        self._pid_outs = self._pid_outputs()
+        try:
+            return self._advance(t1, demods, dt)
+        finally:
+            self._pid_outs = None
+
+    def _advance(self, t1: float, demods: list[int], dt: float) -> bool:
         hf2 = self.hf2
         while hf2.t_s < t1 - 1e-15:
             if self.rate_source is not None:
@@ -623,7 +636,10 @@ class FastLoop:
 
     # ------------------------------------------------------------------ loop settings
     def _pid_outputs(self) -> set[int]:
-        """Signal outputs whose amplitude a running PID drives (output code 0/1 = output)."""
+        """Signal outputs whose amplitude a running PID drives (output code 0/1 = output);
+        read once per :meth:`advance`."""
+        if self._pid_outs is not None:
+            return self._pid_outs
         v = self.hf2.nodes.values
         return {
             int(v[f"pids/{q}/output"])
