@@ -323,7 +323,12 @@ class HeldRows:
             if len(rows) == 1:
                 stream.append(**rows[0])
             else:
-                stream.append(
-                    **{k: np.concatenate([np.atleast_1d(r[k]) for r in rows]) for k in rows[0]}
-                )
+                stream.append(**{k: _joined([r[k] for r in rows]) for k in rows[0]})
             self.appends += 1
+
+
+def _joined(parts: list[Any]) -> np.ndarray:
+    """One column of several polls' rows in order (a scalar counts as one row)."""
+    if all(isinstance(a, np.ndarray) and a.ndim == 1 for a in parts):
+        return np.concatenate(parts)
+    return np.concatenate([np.atleast_1d(a) for a in parts])

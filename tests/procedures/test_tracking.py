@@ -67,3 +67,17 @@ def test_every_poll_is_appended_at_once_when_wall_time_passes_as_on_a_real_bench
         held.poll_done()
         assert len(rows.calls) == k + 1
         np.testing.assert_array_equal(rows.calls[-1]["time"], _poll_rows(k)["time"])
+
+
+def test_scalars_and_arrays_of_held_polls_join_as_one_row_each() -> None:
+    """A poll's scalar column counts as one row (as :meth:`DataStream.append` takes it)."""
+    clock = SimClock()
+    held = HeldRows(clock, hold_lab_s=4.0, hold_wall_s=3600.0)
+    rows = _Stream()
+    held.add(rows, time=0.0, frequency=np.array([1.0]))  # type: ignore[arg-type]
+    held.poll_done()  # the first poll at once
+    held.add(rows, time=1.0, frequency=np.array([2.0]))  # type: ignore[arg-type]
+    held.add(rows, time=np.array([2.0, 3.0]), frequency=np.array([3.0, 4.0]))  # type: ignore[arg-type]
+    held.flush()
+    assert [c["time"].tolist() for c in rows.calls] == [0.0, [1.0, 2.0, 3.0]]
+    assert rows.calls[1]["frequency"].tolist() == [2.0, 3.0, 4.0]
