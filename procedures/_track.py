@@ -27,6 +27,7 @@ from labgyro.run import DataStream, Field, Result, Run
 from labgyro.station import Station
 from procedures._shared_options import shared
 from procedures.blocks import (
+    HeldRows,
     Lock,
     LockGuard,
     Probe,
@@ -304,17 +305,26 @@ def _record(
         times: list[list[np.ndarray]] = [[] for _ in locks]
         freqs: list[list[np.ndarray]] = [[] for _ in locks]
         sfx = ["", "_sense"][: len(locks)]
+        held = HeldRows(station.clock)  # a few polls per append on a fast simulated bench
         with guard.installed(run) if guard is not None else contextlib.nullcontext():
-            while not rec.finished():
-                chunk = rec.record()
-                rec.account(chunk)
-                row = chunk.columns(locks, rec.t_begin_s, sfx)
-                track.append(**{k: v for k, v in row.items() if k != "overload"})
-                if chunk.good:
-                    for k in range(len(locks)):
-                        times[k].append(row["time"])
-                        freqs[k].append(row["frequency" + sfx[k]])
-                rec.checkpoint(f"tracking, {rec.done_s():.3g} s of {cfg.duration_s:g} s")
+            try:
+                while not rec.finished():
+                    chunk = rec.record()
+                    rec.account(chunk)
+                    row = chunk.columns(locks, rec.t_begin_s, sfx)
+                    held.add(track, **{k: v for k, v in row.items() if k != "overload"})
+                    if chunk.good:
+                        for k in range(len(locks)):
+                            times[k].append(row["time"])
+                            freqs[k].append(row["frequency" + sfx[k]])
+                    if rec.checkpoint(f"tracking, {rec.done_s():.3g} s of {cfg.duration_s:g} s"):
+                        held.flush()
+                    held.poll_done()
+            except BaseException:
+                with contextlib.suppress(Exception):  # the recording's error is reported
+                    held.flush()
+                raise
+            held.flush()
     return _Series(
         [np.concatenate(x) if x else np.zeros(0) for x in times],
         [np.concatenate(x) if x else np.zeros(0) for x in freqs],

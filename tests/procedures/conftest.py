@@ -1,4 +1,5 @@
-"""Test hooks into a running procedure, through the station's run subscribers.
+"""Test hooks into a running procedure, through the station's run subscribers or by
+wrapping the poll itself (a recording that holds its polls' rows: track, a dwell).
 
 A procedure appends one chunk to its recording after every poll; a subscriber on that
 data group runs right after the append, i.e. at the clock time the next poll starts. The
@@ -18,10 +19,16 @@ import pytest
 from labgyro.station import Station
 
 
-def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) -> None:
-    """``fn(t_s)`` at every poll of a track recording after the first, ``t_s`` the time
-    since lock (``poll_s``: the run's ``TrackConfig.poll_s``, its first chunk).
+def on_track_poll(
+    station: Station, poll_s: float, fn: Callable[[float], None], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """``fn(t_s)`` after every poll of a track recording (``TrackedRecording.record`` on
+    ``station``), ``t_s`` the time since lock (``poll_s``: the run's ``TrackConfig.poll_s``,
+    its first chunk).
 
+    The track's polls hold their rows a few polls at a time on the simulated bench
+    (``HeldRows``), so no run subscriber sees each poll when it is made: the hook wraps the
+    poll itself (for the test, through ``monkeypatch``), as :func:`on_dwell_poll` does.
     ``t_s`` is a difference of clock readings, the record's time axis at the poll (what a
     bench change made in ``fn`` takes effect at: the simulated HF2 has run up to it and no
     further), but not exactly a multiple of ``poll_s``: ~1e-13 s below it on some benches
@@ -30,19 +37,21 @@ def on_track_poll(station: Station, poll_s: float, fn: Callable[[float], None]) 
     ``int(t_s / period)`` then steps one poll late; compare with a tolerance. A suspension
     adds its duration to ``t_s`` (no call is made while the run is suspended).
     """
+    from procedures.blocks import TrackedRecording
+
     start: list[float] = []
+    record = TrackedRecording.record
 
-    def hook(event: Any) -> None:
-        if event.kind == "close":
-            station.run_subscribers.remove(hook)
-        if event.kind != "append" or event.name != "track":
-            return
-        now = station.clock.now()
-        if not start:
-            start.append(now - poll_s)
-        fn(now - start[0])
+    def hooked(self: TrackedRecording, *args: Any, **kwargs: Any) -> Any:
+        chunk = record(self, *args, **kwargs)
+        if self.station is station:
+            now = station.clock.now()
+            if not start:
+                start.append(now - poll_s)
+            fn(now - start[0])
+        return chunk
 
-    station.run_subscribers.append(hook)
+    monkeypatch.setattr(TrackedRecording, "record", hooked)
 
 
 def on_dwell_poll(

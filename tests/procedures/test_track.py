@@ -53,7 +53,7 @@ def test_pll_locks_and_tracks_the_true_eigenfrequency(dev: str, tmp_path: Path) 
     ids=["crab-leg-3w", "cantilever-1w"],
 )
 def test_a_frequency_step_follows_the_designed_bandwidth(
-    dev: str, harmonic: int, step_c: float, tmp_path: Path
+    dev: str, harmonic: int, step_c: float, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The die's temperature toggles by ``step_c`` every 0.3 s, an instant step of its mode
     frequencies (Table 6.4: -0.95 Hz on crab-leg-2 for 8 °C, -1.07 Hz on cantilever-1 for
@@ -80,7 +80,7 @@ def test_a_frequency_step_follows_the_designed_bandwidth(
             st.bench.set_die_temperature(dev, temp0_c + (step_c if k % 2 else 0.0))
 
     bw = 10.0
-    on_track_poll(st, poll_s, during)
+    on_track_poll(st, poll_s, during, monkeypatch)
     out = run_track(
         st,
         TrackConfig(dev, duration_s=24 * half, bandwidth_hz=bw, poll_s=poll_s),
@@ -117,7 +117,7 @@ def test_a_frequency_step_follows_the_designed_bandwidth(
 
 
 def test_a_lost_lock_suspends_the_track_and_fails_it_when_it_never_comes_back(
-    tmp_path: Path,
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Issue 16: a lost lock during a track fails the run (status failed, the PLL named),
     after the suspension tried to relock it; the polls before and at the loss are kept."""
@@ -135,7 +135,7 @@ def test_a_lost_lock_suspends_the_track_and_fails_it_when_it_never_comes_back(
             conn.inject_fault("pll_unlock")  # the PLL's signal is gone, for good
 
     cfg = TrackConfig(dev, duration_s=0.8, agc=False, suspend_timeout_s=3.0)
-    on_track_poll(st, cfg.poll_s, during)
+    on_track_poll(st, cfg.poll_s, during, monkeypatch)
     with pytest.raises(SuspendTimeout) as info:
         run_track(st, cfg, tmp_path / "l.h5")
     msg = str(info.value)
@@ -173,7 +173,7 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
 
     monkeypatch.setattr(st.clock, "sleep", sleep_then_clear)
     cfg = TrackConfig(dev, duration_s=0.8, agc=False, poll_s=0.1)  # 8 polls, not 2
-    on_track_poll(st, cfg.poll_s, during)
+    on_track_poll(st, cfg.poll_s, during, monkeypatch)
     out = run_track(st, cfg, tmp_path / "l.h5")
     rf = read_run(tmp_path / "l.h5")
     assert len(hit) == 2, hit  # injected, then cleared
@@ -196,7 +196,9 @@ def test_a_transient_loss_of_lock_suspends_relocks_and_resumes(
     assert np.diff(rf.data["track"]["time"]).max() >= susp[0].duration_s
 
 
-def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(tmp_path: Path) -> None:
+def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     dev = "cantilever-1"
     st = simulated_station([dev], seed=2)
 
@@ -205,7 +207,7 @@ def test_without_suspenders_a_loss_of_lock_is_recorded_and_warned(tmp_path: Path
             st.set_drive(dev, vdc_v=9.0, vac_pk_v=0.0)  # the drive vanishes
 
     cfg = TrackConfig(dev, duration_s=0.8, suspend=False)
-    on_track_poll(st, cfg.poll_s, during)
+    on_track_poll(st, cfg.poll_s, during, monkeypatch)
     out = run_track(st, cfg, tmp_path / "l.h5")
     assert results_json(out.results)["locked"] is False
     assert results_json(out.results)["unlocked_s"] > 0.2
@@ -261,7 +263,9 @@ def test_dual_tracking_with_agc_records_both_modes(tmp_path: Path) -> None:
         assert top <= st.die_voltage_limit_v(dev, electrode) * (1 + 1e-9)
 
 
-def test_the_default_poll_sees_a_lost_lock_within_one_poll(tmp_path: Path) -> None:
+def test_the_default_poll_sees_a_lost_lock_within_one_poll(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The default poll (0.5 s) is the lock-loss detection latency: the poll after the
     loss is flagged whole, every sample before it stays locked."""
     dev = "cantilever-1"
@@ -276,7 +280,7 @@ def test_the_default_poll_sees_a_lost_lock_within_one_poll(tmp_path: Path) -> No
             hit.append(t)
             conn.inject_fault("pll_unlock")
 
-    on_track_poll(st, cfg.poll_s, during)
+    on_track_poll(st, cfg.poll_s, during, monkeypatch)
     out = run_track(st, cfg, tmp_path / "p.h5")
     tr = read_run(tmp_path / "p.h5").data["track"]
     t, locked = tr["time"], tr["locked"]
