@@ -166,6 +166,7 @@ class HF2LI:
         self.read_backoff_s = float(read_backoff_s)
         #: Raise when an input used by a recording or a sweep clipped (see the module docs).
         self.check_overload = True
+        self._loops: HF2Loops | None = None
         #: Successful reconnections so far.
         self.reconnects = 0
         self._session_factory = reconnect
@@ -375,8 +376,11 @@ class HF2LI:
 
     @property
     def loops(self) -> HF2Loops:
-        """The PLLs and PIDs (options PLL, PID)."""
-        return HF2Loops(self)
+        """The PLLs and PIDs (options PLL, PID); one object per driver (it keeps the
+        tracking poll's query, :meth:`HF2Loops.poll_status`)."""
+        if self._loops is None:
+            self._loops = HF2Loops(self)
+        return self._loops
 
     # ------------------------------------------------------------------ oscillators
     def set_oscillator(self, osc: int, freq_hz: float) -> float:

@@ -98,6 +98,10 @@ class HF2Loops:
 
     def __init__(self, hf2: HF2LI) -> None:
         self.hf2 = hf2
+        self._status_queries: dict[
+            tuple[str, tuple[int, ...], tuple[int, ...]],
+            tuple[list[list[str]], list[str], str, str],
+        ] = {}
 
     @property
     def device(self) -> Any:
@@ -215,12 +219,7 @@ class HF2Loops:
         the order of ``plls`` and the clipping inputs in the order of ``inputs``.
         """
         hf2 = self.hf2
-        for i in inputs:
-            hf2._check_index("signal input", i, 2)  # the HF2's two inputs
-        leaves = ("locked", "freqdelta", "error")
-        pll_paths = [[hf2._path(f"plls/{p}/{leaf}") for leaf in leaves] for p in plls]
-        clip_paths = [hf2._path(f"status/flags/adcclip/{i}") for i in inputs]
-        query = ",".join([q for trio in pll_paths for q in trio] + clip_paths)
+        pll_paths, clip_paths, query, what = self._status_query(tuple(plls), tuple(inputs))
 
         def read() -> tuple[list[PLLStatus], list[int]]:
             data = hf2.session.daq_server.get(query, flat=True)
@@ -236,10 +235,28 @@ class HF2Loops:
             over = [i for i, q in zip(inputs, clip_paths, strict=True) if int(_leaf_value(got, q))]
             return status, over
 
-        what = ", ".join(
-            [f"plls/{p} status" for p in plls] + [f"status/flags/adcclip/{i}" for i in inputs]
-        )
         return hf2._read(what, read)
+
+    def _status_query(
+        self, plls: tuple[int, ...], inputs: tuple[int, ...]
+    ) -> tuple[list[list[str]], list[str], str, str]:
+        """:meth:`poll_status`'s leaf paths, its query and its name for errors, made once per
+        (serial, PLLs, inputs): a tracking poll asks for the same ones every time."""
+        hf2 = self.hf2
+        key = (hf2.serial, plls, inputs)
+        got = self._status_queries.get(key)
+        if got is None:
+            for i in inputs:
+                hf2._check_index("signal input", i, 2)  # the HF2's two inputs
+            leaves = ("locked", "freqdelta", "error")
+            pll_paths = [[hf2._path(f"plls/{p}/{leaf}") for leaf in leaves] for p in plls]
+            clip_paths = [hf2._path(f"status/flags/adcclip/{i}") for i in inputs]
+            query = ",".join([q for trio in pll_paths for q in trio] + clip_paths)
+            what = ", ".join(
+                [f"plls/{p} status" for p in plls] + [f"status/flags/adcclip/{i}" for i in inputs]
+            )
+            got = self._status_queries[key] = (pll_paths, clip_paths, query, what)
+        return got
 
     def pll_off(self, pll: int) -> None:
         """Stop a PLL (its oscillator keeps its last frequency)."""

@@ -506,6 +506,8 @@ class SimHF2Connection:
             kept = self._kept.pop(d.index, None)
             buf = d.listeners.get(self._sub)
             chunks = (kept.chunks if kept else []) + (buf.chunks if buf else [])
+            if not chunks:
+                continue  # (a demodulator not subscribed, or with nothing new)
             if buf is not None:
                 buf.chunks = []
             data = SampleBuffer(chunks).take()

@@ -103,6 +103,17 @@ def test_poll_status_is_one_get_with_the_single_reads_values(drv: DriverRig) -> 
     drv.conn.clear_faults()
     drv.hf2.input_overloaded(1)  # the latch was read: cleared once the input is back
     assert drv.hf2.loops.poll_status([0], [1])[1] == []
+    # the next poll sends the same query (kept by the driver's one HF2Loops), other
+    # PLLs and inputs their own
+    drv.clear()
+    assert drv.hf2.loops is drv.hf2.loops
+    drv.hf2.loops.poll_status([0], [0, 1])
+    drv.hf2.loops.poll_status([0], [])
+    assert [c[1][0] for c in drv.conn.calls] == [
+        f"/{serial}/plls/0/locked,/{serial}/plls/0/freqdelta,/{serial}/plls/0/error,"
+        f"/{serial}/status/flags/adcclip/0,/{serial}/status/flags/adcclip/1",
+        f"/{serial}/plls/0/locked,/{serial}/plls/0/freqdelta,/{serial}/plls/0/error",
+    ]
 
 
 def test_poll_status_refuses_an_input_the_hf2_has_not(drv: DriverRig) -> None:
