@@ -800,6 +800,16 @@ class GyroDie:
         model = self.model
         fine = (2.0 * _SUM(fine_peak, axis=0)).tolist()  # (Python floats: no scalar indexing)
         amp_axes = amps.tolist()
+        limits = self.gap_limits(msq)
+        return {
+            name: (u[name] + max(amp_axes[ai], fine[ai])) / limit
+            for (name, ai, _, _), limit in zip(model.electrode_table, limits, strict=True)
+        }
+
+    def gap_limits(self, msq: tuple[float, ...]) -> tuple[float, ...]:
+        """Per electrode of the model's table, the deflection of its unstable equilibrium
+        (m) under ⟨V²⟩ ``msq`` (:func:`_msq_key`): kept per model and voltages."""
+        model = self.model
         key = (model, msq)  # the model itself: an id could be reused
         limits = self._limits.get(key)
         if limits is None:  # a bisection per electrode: once per model and voltages
@@ -810,10 +820,7 @@ class GyroDie:
             if len(self._limits) > 256:
                 self._limits.clear()
             self._limits[key] = limits
-        return {
-            name: (u[name] + max(amp_axes[ai], fine[ai])) / limit
-            for (name, ai, _, _), limit in zip(model.electrode_table, limits, strict=True)
-        }
+        return limits
 
     def _advance_noise(
         self, n: int, dt_s: float, moving: tuple[bool, bool] = (True, True)

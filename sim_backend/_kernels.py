@@ -44,6 +44,7 @@ def _zeros(code: str) -> np.ndarray:
 def _kernels() -> dict[str, Any]:
     """Name -> numba dispatcher of every compiled kernel of the simulator."""
     from sim_backend import _stepping as st
+    from sim_backend import _sweepkernel as sk
     from sim_backend._fnoise import _interval_means
     from sim_backend._recursion import _filter_complex, _filter_real
     from sim_backend.zi import run_kernel
@@ -62,6 +63,8 @@ def _kernels() -> dict[str, Any]:
         "_stepping.point_stats": st.point_stats,
         "_stepping.noise_gather": st.noise_gather,
         "zi._fastkernel.run_kernel": run_kernel,
+        "_sweepkernel.sweep_points": sk.sweep_points,
+        "_sweepkernel.thermal_counts": sk.thermal_counts,
     }
 
 
@@ -97,6 +100,7 @@ def _warm_calls() -> dict[str, Callable[[], object]]:
         "_stepping.rc_cascade": lambda: k["_stepping.rc_cascade"](z2.copy(), 0.5, z2.copy(), 1),
         "_stepping.evolve_tone": lambda: k["_stepping.evolve_tone"](*tone_args),
         **_open_loop_calls(k, z2, m2, f2, no_kicks),
+        **_sweep_batch_calls(k),
         "zi._fastkernel.run_kernel": lambda: k["zi._fastkernel.run_kernel"](
             0, 1e-3, *(_zeros(c) for c in _RUN_KERNEL_ARRAYS.split())
         ),
@@ -145,6 +149,36 @@ def _open_loop_calls(
         "_stepping.point_stats": lambda: k["_stepping.point_stats"](f2, f2, f2),
         "_stepping.noise_gather": lambda: k["_stepping.noise_gather"](
             f2, 0.0, 0.0, 1e-3, 1e-3, np.zeros((2, 2))[0]
+        ),
+    }
+
+
+#: ``sweep_points``' arguments (``sim_backend/zi/_sweepbatch.py``'s call): dtype letter and
+#: dimensions; ``t`` the noise buffers' pair, ``s`` a float; the per-point ones empty.
+_SWEEP_POINTS_ARRAYS = (
+    "c2 e1 e1i e1 e2 e2 e2 e2 e2 e2 e2 e1i f1 f1 i1 i1 i1 c2 f2 f1 f2 f1 f1 f1 f2 t f2 i1 f1 "
+    "f1 i2 c1 i1 i1 c2 i2 f2 i2 c2 f2 f1 s s f3 i2 f1 c3 i1"
+)
+
+
+def _sweep_batch_calls(k: dict[str, Any]) -> dict[str, Callable[[], object]]:
+    """A batch of no points (``sweep_points`` returns at once) and its thermal counts."""
+
+    def arg(code: str) -> Any:
+        if code == "t":
+            return (np.zeros(0), np.zeros(0))
+        if code == "s":
+            return 0.0
+        if code[0] == "e":  # a per-point array: none
+            dtype = np.int64 if code.endswith("i") else np.float64
+            return np.zeros((0,) + (2,) * (int(code[1]) - 1), dtype=dtype)
+        return _zeros(code)
+
+    args = [arg(c) for c in _SWEEP_POINTS_ARRAYS.split()]
+    return {
+        "_sweepkernel.sweep_points": lambda: k["_sweepkernel.sweep_points"](*args),
+        "_sweepkernel.thermal_counts": lambda: k["_sweepkernel.thermal_counts"](
+            np.zeros((0, 2)), np.zeros(2), np.zeros(2)
         ),
     }
 

@@ -817,14 +817,17 @@ class SimHF2LI:
         """:meth:`_overload_flags` (the drives are read once per settings change anyway)."""
         self._overload_flags()
 
-    def _overload_flags(self) -> None:
+    def _overload_flags(self, peaks_v: dict[int, float] | None = None) -> None:
         """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
         wired = [a.input for a in self.attachments]  # (an input no die is wired to: 0 V)
         for i, (k_range, k_max, k_min, k_flag) in enumerate(_INPUT_STATUS):
-            peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
+            if peaks_v is not None:  # (a sweeper batch's last point: its peaks, computed)
+                peak = self._last_peak_v[i] = peaks_v.get(i, 0.0)
+            else:
+                peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
             rng = float(v[k_range])
             if peak > rng:
                 self._clipped.add(i)

@@ -20,6 +20,7 @@ from scipy.special import gammainccinv
 from sim_backend._stepping import point_stats
 from sim_backend.zi._demod import SampleBuffer, enbw_hz, tc_for_enbw_s
 from sim_backend.zi._modsave import SAVE_ENUMS, SAVE_NODES, save_results
+from sim_backend.zi._sweepbatch import run_batch
 
 if TYPE_CHECKING:
     from sim_backend.zi._server import SimHF2Connection
@@ -109,6 +110,11 @@ class SimSweeperModule:
         self._pending: tuple[float, float, float, int, int, float, float] | None = None
         #: a fault of the points met in another call's advance, raised at the next own call
         self._error: Exception | None = None
+        #: the first point a batch may start at, and the back-off after one that did none
+        #: (:func:`sim_backend.zi._sweepbatch.run_batch`)
+        self._batch_from = 0
+        self._batch_backoff = 1
+        self._gridnode = ""
 
     # ---------------------------------------------------------------- node API
     def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
@@ -232,6 +238,8 @@ class SimSweeperModule:
         self._loops_done = 0
         self._point = 0
         self._pending = None
+        self._batch_from = 0
+        self._batch_backoff = 1
         self._new_loop()
         hf2.advance()
         self._t_next = hf2.clock.now()
@@ -276,36 +284,20 @@ class SimSweeperModule:
         sweeper or another call (a node read, a poll) moves the instrument on first: the
         real sweeper writes its grid node at the point's start, whoever asks."""
         hf2 = self._server.hf2
-        v = self._values
-        nodes = hf2.nodes.values
         # the subscriptions cannot change inside this call (the client is waiting on it)
         demod_ids = [int(self._server.relative(p).split("/")[1]) for p in self._subs]
         d0 = demod_ids[0]
         k_order, k_tc, k_rate = (f"demods/{d0}/{k}" for k in ("order", "timeconstant", "rate"))
         while self._running:
             if self._pending is None:
-                order = int(nodes[k_order])
-                bwc = int(v["/bandwidthcontrol"])
-                if bwc == 1:
-                    order = int(v["/order"])
-                    tc = tc_for_enbw_s(order, float(v["/bandwidth"]))
-                elif bwc == 2:
-                    order = int(v["/order"])
-                    tc = self._auto_tc(order, self._point)
-                else:
-                    tc = float(nodes[k_tc])
-                settle = max(
-                    float(v["/settling/time"]),
-                    float(v["/settling/tc"]) * tc,
-                    settling_tcs(order, float(v["/settling/inaccuracy"])) * tc,
-                )
-                rate = float(nodes[k_rate])
-                n_avg = max(1, int(v["/averaging/sample"]))
-                window = max(
-                    n_avg / rate, float(v["/averaging/tc"]) * tc, float(v["/averaging/time"])
-                )
+                timing = self._timing(k_order, k_tc, k_rate)
+                if timing[5] == 0 and run_batch(self, t1, timing):  # (the points done)
+                    if self._point >= len(self._plan):
+                        self._end_loop()
+                    continue
+                order, tc, settle, n_avg, _, bwc = timing
                 t_start = self._t_next
-                t_end = t_start + settle + window
+                t_end = t_start + settle + timing[4]
                 if t1 < t_start:
                     return  # the point starts (its grid value written) once time reaches it
                 value = self._plan[self._point]
@@ -333,19 +325,52 @@ class SimSweeperModule:
             self._t_next = t_end
             self._point += 1
             if self._point >= len(self._plan):
-                for p in self._subs:
-                    cols = list(zip(*self._current[p], strict=True)) or [()] * len(RECORD_FIELDS)
-                    rec = {k: np.asarray(col) for k, col in zip(RECORD_FIELDS, cols, strict=True)}
-                    rec["timestamp"] = rec["timestamp"].astype(np.uint64)
-                    rec["count"] = rec["count"].astype(np.int64)
-                    rec["samplecount"] = np.array([len(self._plan)])
-                    self._records[p].append(rec)
-                self._loops_done += 1
-                self._point = 0
-                self._new_loop()
-                endless = int(v["/endless"]) == 1
-                if not endless and self._loops_done >= max(1, int(v["/loopcount"])):
-                    self._stop()
+                self._end_loop()
+
+    def _timing(
+        self, k_order: str, k_tc: str, k_rate: str
+    ) -> tuple[int, float, float, int, float, int]:
+        """The present point's (order, tc, settling time, samples averaged, averaging
+        window, bandwidth control) from the module's and the demodulator's nodes."""
+        v = self._values
+        nodes = self._server.hf2.nodes.values
+        order = int(nodes[k_order])
+        bwc = int(v["/bandwidthcontrol"])
+        if bwc == 1:
+            order = int(v["/order"])
+            tc = tc_for_enbw_s(order, float(v["/bandwidth"]))
+        elif bwc == 2:
+            order = int(v["/order"])
+            tc = self._auto_tc(order, self._point)
+        else:
+            tc = float(nodes[k_tc])
+        settle = max(
+            float(v["/settling/time"]),
+            float(v["/settling/tc"]) * tc,
+            settling_tcs(order, float(v["/settling/inaccuracy"])) * tc,
+        )
+        rate = float(nodes[k_rate])
+        n_avg = max(1, int(v["/averaging/sample"]))
+        window = max(n_avg / rate, float(v["/averaging/tc"]) * tc, float(v["/averaging/time"]))
+        return order, tc, settle, n_avg, window, bwc
+
+    def _end_loop(self) -> None:
+        """A loop's last point is recorded: its records made, the next loop or the end."""
+        v = self._values
+        for p in self._subs:
+            cols = list(zip(*self._current[p], strict=True)) or [()] * len(RECORD_FIELDS)
+            rec = {k: np.asarray(col) for k, col in zip(RECORD_FIELDS, cols, strict=True)}
+            rec["timestamp"] = rec["timestamp"].astype(np.uint64)
+            rec["count"] = rec["count"].astype(np.int64)
+            rec["samplecount"] = np.array([len(self._plan)])
+            self._records[p].append(rec)
+        self._loops_done += 1
+        self._point = 0
+        self._batch_from = 0
+        self._new_loop()
+        endless = int(v["/endless"]) == 1
+        if not endless and self._loops_done >= max(1, int(v["/loopcount"])):
+            self._stop()
 
     def _auto_tc(self, order: int, point: int) -> float:
         """Time constant of the auto bandwidth (``bandwidthcontrol`` 2) at sweep point

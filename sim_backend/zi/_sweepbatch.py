@@ -1,0 +1,484 @@
+"""The sweeper's due points in one compiled call (:func:`run_batch`).
+
+A sweeper point in the per-point path is ~4 800 bytecodes of Python around a dozen compiled
+calls: the grid node's write, the HF2's advance, the die's block and plan, each active
+demodulator's baseband, noise, filter and samples, the overload flags, the record. When
+the points whose end lies at or before the advance's target are held under the same
+settings but for the grid node (an oscillator's frequency), no loop runs, one die is wired,
+out of contact, in its linear regime, no fault is armed and the listeners are the
+sweeper's, this module makes what depends on each point's frequency once per point
+(tone frequencies, noise scales, filter poles: the same float operations as the per-point
+path), draws the batch's normals in ONE ``Generator.standard_normal`` call laid out in the
+per-point order (a Generator's normals in one call are those of the calls in sequence), runs
+every point in :func:`sim_backend._sweepkernel.sweep_points` and leaves every state — the
+die's envelopes and noise buffers, the oscillators' phases, the demodulators' filters and
+sampling lattice, the input-peak cache, the overload flags, the HF2's clock and the grid
+node — where the per-point path leaves it. The kernel stops before any point the batch
+cannot hold (a bent resonance, a snap, a noise buffer that must draw, a point without
+samples, an input peak the next clip check must see); the per-point path goes on there.
+
+``BATCH_POINTS`` switches the batch off (the tests compare both paths bit for bit).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from sim_backend._gyro import AXES
+from sim_backend._gyro_params import BOLTZMANN_J_PER_K
+from sim_backend._gyrodie import NEGLIGIBLE, PEAK_CHECK_POINTS, _drive_key
+from sim_backend._sweepkernel import sweep_points, thermal_counts
+from sim_backend.zi._demod import enbw_hz
+from sim_backend.zi._hf2 import (
+    _DEMOD_BASEBAND,
+    _DEMOD_GRID,
+    _LOOP_ENABLES,
+    _OSC_FREQS,
+    _PHASORS,
+    MAX_GRID_POINTS,
+    SimHF2LI,
+)
+
+if TYPE_CHECKING:
+    from sim_backend.zi._sweeper import SimSweeperModule
+
+__all__ = ["BATCH_POINTS", "BatchStats", "run_batch"]
+
+#: Run a sweeper's due points in one compiled call when they allow it (False: per point).
+BATCH_POINTS = True
+#: At most this many points per call (the arrays are sized by it).
+MAX_BATCH = 256
+
+
+class BatchStats:
+    """Counts of what the batches did (tests and measurements read them)."""
+
+    def __init__(self) -> None:
+        self.batches = 0
+        self.points = 0
+        self.stops: dict[str, int] = {}
+
+
+#: Process-wide counters (:class:`BatchStats`).
+STATS = BatchStats()
+
+
+def _due(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> list[tuple[float, float]]:
+    """(start, end) of the points from the present one that end at or before ``t1``."""
+    settle, window = timing[2], timing[4]
+    out: list[tuple[float, float]] = []
+    t_start = sw._t_next
+    last = min(len(sw._plan) - sw._point, MAX_BATCH)
+    for _ in range(last):
+        t_end = t_start + settle + window
+        if t1 < t_end:
+            break
+        out.append((t_start, t_end))
+        t_start = t_end
+    return out
+
+
+def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
+    """What the batch holds over its points, or None when they cannot be held."""
+    v = hf2.nodes.values
+    grid = sw._gridnode
+    parts = grid.split("/")
+    if len(parts) != 3 or parts[0] != "oscs" or parts[2] != "freq" or parts[1] not in "01":
+        return None
+    if (
+        hf2.rate_source is not None
+        or any(_LOOP_ENABLES(v))
+        or hf2.overload_held
+        or len(hf2.attachments) != 1
+        or hf2._held is not None
+        or len(hf2.advance_hooks) != 1
+    ):
+        return None
+    att = hf2.attachments[0]
+    die = att.die
+    if die.contact or not die.thermomechanical:
+        return None
+    active, dt, _, wants = hf2._open_setup()
+    if not active or not wants:
+        return None
+    demods = [int(sw._server.relative(p).split("/")[1]) for p in sw._subs]
+    if len(set(demods)) != len(demods):
+        return None
+    for d in active:
+        names = list(hf2.demods[d].listeners)
+        if names not in ([], [sw._id]):
+            return None
+        if names and hf2.demods[d].listeners[sw._id].chunks:
+            return None
+    if any(d not in active for d in demods):
+        return None
+    # a phase shift rotates the baseband by a complex product, which numpy's SIMD loop
+    # makes with a fused multiply-add on this kind of CPU: the kernel's would differ in
+    # the last bit, so a shifted demodulator's points stay on the per-point path
+    if any(math.radians(float(_DEMOD_BASEBAND[d](v)[4])) != 0.0 for d in active):
+        return None
+    inp = att.input
+    rng_in = float(v[f"sigins/{inp}/range"])
+    if not hf2._last_peak_v.get(inp, math.inf) < 0.25 * rng_in:
+        return None
+    ent = hf2._derived_state(att)
+    if ent.gains is None or ent.clipped:
+        return None
+    return att, active, dt, demods, ent, int(parts[1])
+
+
+def _grid_steps(t_s: float, due: list[tuple[float, float]], dt: float) -> list[tuple[float, int]]:
+    """Per point its grid (step, count) as ``SimHF2LI._advance_open`` makes it; cut before
+    a point that would be two grids or start elsewhere than the HF2's present."""
+    out: list[tuple[float, int]] = []
+    for t_start, t_end in due:
+        if t_start != t_s or t_end <= t_s:
+            break
+        n = max(1, math.ceil((t_end - t_s) / dt - 1e-9))
+        if n > MAX_GRID_POINTS or n < 2:
+            break
+        step = (t_end - t_s) / n
+        if not n * step >= t_end - t_s - 1e-15:
+            break
+        out.append((step, n))
+        t_s = t_end
+    return out
+
+
+def _frequencies(
+    sw: SimSweeperModule, hf2: SimHF2LI, held: tuple[Any, ...], k_max: int
+) -> tuple[list[float], list[tuple[float, float]]]:
+    """The grid values written (clamped as :meth:`SimHF2LI.set` does) and both
+    oscillators' frequencies per point, cut before a step that is not small (it clears
+    the input's last peak) or a settings key the input-peak cache has seen."""
+    v = hf2.nodes.values
+    o = held[5]
+    ent = held[4]
+    att = held[0]
+    old = float(v[sw._gridnode])
+    f_other = _OSC_FREQS(v)[1 - o]
+    cache, pending = hf2._peak_cache, hf2._peak_pending
+    news: list[float] = []
+    freqs: list[tuple[float, float]] = []
+    seen: set[float] = set()
+    for i in range(k_max):
+        new = float(min(100e6, max(0.0, float(sw._plan[sw._point + i]))))
+        if not (old > 0.0 and abs(new - old) <= 0.01 * old) or new in seen:
+            break
+        pair = (new, f_other) if o == 0 else (f_other, new)
+        key = (id(att), ent.snapshot, pair, ent.state_key)
+        if key in cache or key in pending:
+            break
+        seen.add(new)
+        news.append(new)
+        freqs.append(pair)
+        old = new
+    return news, freqs
+
+
+def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
+    """The die's batch constants: (die_f, die_i, frames, tone_idx, force, cg, c_diag,
+    terms, w_axes, window, floor, elec, noise arrays, base) for its present drives."""
+    die = att.die
+    model = die.model
+    drives = ent.drives
+    u, _ = model.static_state(drives, contact=False)
+    volts, _, msq = _drive_key(drives)
+    base = die._plan_base(drives, u, volts)
+    die._plan_mats(drives, u, (0, 0), msq)
+    k_pre, cent, cg, c_diag = die._mat_parts[(model, msq, die.rate_dps)]
+    tau, damping, res = die._consts()
+    kt = BOLTZMANN_J_PER_K * (die.temp_c + 273.15)
+    die_f = np.array(
+        [k_pre[0], k_pre[1], cent, res[0], res[1], model.params.quadrature_coupling,
+         model.m, tau, damping, kt, NEGLIGIBLE],
+    )  # fmt: skip
+    noise_state = np.zeros((2, 5))
+    noise_off = np.zeros(2, dtype=np.int64)
+    bufs = []
+    for ai, axis in enumerate(AXES):
+        buf = die.noise.get(axis)
+        if buf is None:
+            bufs.append(np.zeros(0))
+            continue
+        noise_state[ai] = (buf.t_s, buf.t0_s, buf.step_s, buf.skip_pending_s, 1.0)
+        bufs.append(np.ascontiguousarray(buf.buf, dtype=float))
+    die_i = np.array([1, PEAK_CHECK_POINTS, int(bool(die.noise))], dtype=np.int64)
+    terms = model.amplitude_spring_terms(drives, u)
+    terms_arr = np.array(terms, dtype=float).reshape(len(terms), 4)
+    limits = die.gap_limits(msq)
+    table = zip(model.electrode_table, limits, strict=True)
+    elec = np.array([(u[name], ai, lim) for (name, ai, _, _), lim in table], dtype=float)
+    elec = elec.reshape(-1, 3)
+    p = model.params
+    w_axes = np.array([p.drive.omega0_rad_s, p.sense.omega0_rad_s])
+    frames = np.array(model.phasor_frames(drives), dtype=np.int64)
+    return (
+        die_f, die_i, frames, base.tone_idx, np.ascontiguousarray(base.force, dtype=complex),
+        np.ascontiguousarray(cg, dtype=float), np.ascontiguousarray(c_diag, dtype=float),
+        terms_arr, w_axes, np.array(base.window), np.array(die._thermal_floor(kt)), elec,
+        (bufs[0], bufs[1]), noise_state, noise_off, base,
+    )  # fmt: skip
+
+
+def _demod_inputs(
+    hf2: SimHF2LI, sw: SimSweeperModule, held: tuple[Any, ...]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int, int, float]]]:
+    """Per active demodulator: its integers (lines, order, listened, record slot),
+    floats (tc, gain·√2, rate), reference vector, and (input, osc, harmonic,
+    tc) for the per-point numbers."""
+    att, active, _, demods, _, _ = held
+    v = hf2.nodes.values
+    dm_i = np.zeros((len(active), 4), dtype=np.int64)
+    dm_f = np.zeros((len(active), 3))
+    ref = np.zeros((len(active), 2), dtype=np.int64)
+    per: list[tuple[int, int, int, float]] = []
+    for j, d in enumerate(active):
+        inp_v, harm_v, osc_v, tc_v, _ = _DEMOD_BASEBAND[d](v)
+        inp, harm, osc, tc = int(inp_v), int(harm_v), int(osc_v), float(tc_v)
+        _, order_v, tc_grid, rate_v, _ = _DEMOD_GRID[d](v)
+        g = hf2.transimpedance_v_per_a(inp)
+        listened = bool(hf2.demods[d].listeners)
+        dm_i[j] = (
+            int(g != 0.0 and att.input == inp),
+            max(1, min(int(order_v), 8)),
+            int(listened),
+            demods.index(d) if listened else -1,
+        )
+        dm_f[j] = (tc, g * math.sqrt(2.0), float(rate_v))
+        ref[j, osc] = harm
+        osc_d, harm_d = int(v[f"demods/{d}/oscselect"]), int(v[f"demods/{d}/harmonic"])
+        per.append((inp, osc_d, harm_d, float(tc_grid)))
+    return dm_i, dm_f, ref, per
+
+
+def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
+    """Run the sweeper's due points (those ending at or before ``t1``, from the present
+    one, none under way) in one compiled call when they can be held; the points done."""
+    hf2 = sw._server.hf2
+    if not BATCH_POINTS or sw._pending is not None or sw._point < sw._batch_from:
+        return 0
+    due = _due(sw, t1, timing)
+    if len(due) < 2:
+        return 0
+    held = _held_state(sw, hf2)
+    if held is None:
+        return 0
+    steps = _grid_steps(hf2.t_s, due, held[2])
+    news, freqs = _frequencies(sw, hf2, held, len(steps))
+    k = len(news)
+    if k < 2:
+        return 0
+    done = _run(sw, hf2, held, due[:k], steps[:k], news, freqs, timing)
+    if done == 0:  # back off: the next points are tried one, two, four ... later
+        sw._batch_backoff = min(16, 2 * sw._batch_backoff)
+        sw._batch_from = sw._point + sw._batch_backoff
+    else:
+        sw._batch_backoff = 1
+    return done
+
+
+def _point_numbers(
+    hf2: SimHF2LI,
+    per: list[tuple[int, int, int, float]],
+    due: list[tuple[float, float]],
+    steps: list[tuple[float, int]],
+    freqs: list[tuple[float, float]],
+    settle_s: float,
+) -> tuple[np.ndarray, ...]:
+    """Per point and demodulator the numbers the per-point path makes with Python floats
+    (noise scale, filter pole, reference, the averaging's first tick), made the same way."""
+    k, j_n = len(due), len(per)
+    sigs = np.empty((k, j_n))
+    a_filts = np.empty((k, j_n))
+    f_refs = np.empty((k, j_n))
+    ticks = np.empty(k, dtype=np.int64)
+    psd = hf2._noise_psd_v2_per_hz
+    for i, ((t_start, _), (dt, _), pair) in enumerate(zip(due, steps, freqs, strict=True)):
+        for j, (inp, osc, harm, tc) in enumerate(per):
+            f = pair[osc] * harm
+            f_refs[i, j] = f
+            sigs[i, j] = math.sqrt(psd(inp, f) / (2.0 * dt))
+            a_filts[i, j] = math.exp(-dt / tc)
+        ticks[i] = max(0, math.ceil((t_start + settle_s) * 210e6 - 0.5))
+    return sigs, a_filts, f_refs, ticks
+
+
+def _run(
+    sw: SimSweeperModule,
+    hf2: SimHF2LI,
+    held: tuple[Any, ...],
+    due: list[tuple[float, float]],
+    steps: list[tuple[float, int]],
+    news: list[float],
+    freqs: list[tuple[float, float]],
+    timing: tuple[Any, ...],
+) -> int:
+    """The batch's arrays, its normals, the kernel and the commit; the points done."""
+    att, active, _, demods, ent, _ = held
+    die = att.die
+    if die.x.dtype != np.complex128 or not die.x.flags.c_contiguous:
+        die.x = np.ascontiguousarray(die.x, dtype=np.complex128)  # (as GyroDie._evolve does)
+    dk = _die_inputs(hf2, att, ent)
+    base = dk[-1]
+    dm_i, dm_f, ref, per = _demod_inputs(hf2, sw, held)
+    k = len(due)
+    drives = ent.drives
+    tone_osc = [drives[name].osc for name in base.electrode]
+    f_nodes = np.array(freqs, dtype=float)
+    w_tones = np.ascontiguousarray(base.w_per_hz[None, :] * f_nodes[:, tone_osc])
+    f_oscs = f_nodes.copy()
+    used_osc = {d.osc for d in drives.values()}
+    for o in range(2):
+        if o not in used_osc:
+            f_oscs[:, o] = 0.0
+    w_oscs = 2 * math.pi * f_nodes
+    sigs, a_filts, f_refs, ticks = _point_numbers(hf2, per, due, steps, freqs, timing[2])
+    dts = np.array([s[0] for s in steps])
+    ns = np.array([s[1] for s in steps], dtype=np.int64)
+    n_th = thermal_counts(w_tones, dk[8], dk[9])
+    total = int(((n_th * 4 + 2 * len(active)) * ns).sum())
+    rng = hf2.rng
+    state = rng.bit_generator.state
+    normals = rng.standard_normal(total)
+    engines = [hf2.demods[d] for d in active]
+    stages = np.array([e.stages for e in engines], dtype=np.complex128)
+    dm_state = np.array(
+        [(e.next_sample_t, e.last["t"], e.last["x"], e.last["y"]) for e in engines], dtype=float
+    )
+    phases = np.array([o.phase_rad for o in hf2.oscs], dtype=float)
+    y_acc = np.concatenate([die.y_integral_s, die.y_time_s]).astype(float)
+    last_y = np.array(die.last_y, dtype=float).reshape(-1)[:2].copy()
+    if last_y.size < 2:
+        last_y = np.zeros(2)
+    gains = ent.gains
+    n_sub = len(demods)
+    stats_out = np.zeros((k, n_sub, 10))
+    counts_out = np.zeros((k, n_sub), dtype=np.int64)
+    peaks_out = np.zeros(k)
+    x_out = np.zeros((k, *die.x.shape), dtype=np.complex128)
+    stop = np.zeros(3, dtype=np.int64)
+    g_in = hf2.transimpedance_v_per_a(att.input)
+    limit = 0.25 * float(hf2.nodes.values[f"sigins/{att.input}/range"])
+    t0s = np.array([d[0] for d in due])
+    kernel: Any = sweep_points  # (numba's stub types a dispatcher's call by its own)
+    kernel(
+        die.x, dts, ns, t0s, w_tones, f_oscs, w_oscs, f_nodes, sigs, a_filts, f_refs, ticks,
+        normals, *dk[:15], y_acc, last_y, gains[0], gains[1], gains[2], gains[3], _PHASORS,
+        dm_i, dm_f, ref, stages, dm_state, phases, g_in, limit, stats_out, counts_out,
+        peaks_out, x_out, stop,
+    )  # fmt: skip
+    code, done, used = (int(s) for s in stop)
+    if used != total:  # the draws of the points done, as the per-point path took them
+        rng.bit_generator.state = state
+        if used:
+            rng.standard_normal(used)
+    STATS.batches += 1
+    STATS.points += done
+    reason = ("done", "nonlinear", "noise", "snap", "no samples", "peak")[code]
+    STATS.stops[reason] = STATS.stops.get(reason, 0) + 1
+    if done:
+        _commit_die(die, dk, y_acc, last_y)
+        _commit_hf2(hf2, held, engines, stages, dm_state, f_refs, phases, news, freqs, due, done)
+        _commit_peaks(hf2, held, x_out, peaks_out, freqs, g_in, done)
+        _commit_records(sw, stats_out, counts_out, due, timing, done)
+        if code != 0:
+            sw._batch_from = sw._point + 1  # the point that stopped it: the per-point path
+    return done
+
+
+def _commit_die(die: Any, dk: tuple[Any, ...], y_acc: np.ndarray, last_y: np.ndarray) -> None:
+    """The die's noise buffers and truth integrals where the points left them."""
+    bufs, state, offs = dk[12], dk[13], dk[14]
+    for ai, axis in enumerate(AXES):
+        buf = die.noise.get(axis)
+        if buf is None:
+            continue
+        buf.t_s, buf.t0_s, buf.skip_pending_s = (float(s) for s in state[ai, [0, 1, 3]])
+        off = int(offs[ai])
+        if off:
+            buf.buf = bufs[ai][off:] if off < bufs[ai].size else np.zeros(0)
+    die.y_integral_s[:] = y_acc[:2]
+    die.y_time_s[:] = y_acc[2:]
+    if die.noise:
+        die.last_y = last_y.copy()
+
+
+def _commit_hf2(
+    hf2: SimHF2LI,
+    held: tuple[Any, ...],
+    engines: list[Any],
+    stages: np.ndarray,
+    dm_state: np.ndarray,
+    f_refs: np.ndarray,
+    phases: np.ndarray,
+    news: list[float],
+    freqs: list[tuple[float, float]],
+    due: list[tuple[float, float]],
+    done: int,
+) -> None:
+    """The grid node, clock, oscillators, demodulators and settings entry after ``done``."""
+    att = held[0]
+    hf2.nodes.values[f"oscs/{held[5]}/freq"] = news[done - 1]  # the grid node
+    hf2.t_s = due[done - 1][1]
+    for o, ph in zip(hf2.oscs, phases.tolist(), strict=True):
+        o.phase_rad = ph
+    for j, eng in enumerate(engines):
+        eng.stages[:] = stages[j]
+        nst, t_last, x_last, y_last = dm_state[j].tolist()
+        eng.next_sample_t = nst
+        eng.last = {"t": t_last, "x": x_last, "y": y_last, "freq": float(f_refs[done - 1, j])}
+    hf2._settings(att)  # the drives at the last point's frequency (as its advance left them)
+
+
+def _commit_peaks(
+    hf2: SimHF2LI,
+    held: tuple[Any, ...],
+    x_out: np.ndarray,
+    peaks_out: np.ndarray,
+    freqs: list[tuple[float, float]],
+    g_in: float,
+    done: int,
+) -> None:
+    """The input-peak cache's first pairs of the points' keys and the last point's
+    overload flags (:meth:`SimHF2LI._cached_peak`, :meth:`SimHF2LI._overload_flags`)."""
+    att, ent = held[0], held[4]
+    peaks = peaks_out.tolist()
+    for i in range(done):
+        key = (id(att), ent.snapshot, freqs[i], ent.state_key)
+        hf2._room_for_a_peak()
+        hf2._peak_pending[key] = (np.abs(x_out[i]), peaks[i])
+        hf2._peak_pairs += 1
+    hf2._clipped = set()
+    hf2._overload_flags({att.input: g_in * peaks[done - 1]})
+
+
+def _commit_records(
+    sw: SimSweeperModule,
+    stats_out: np.ndarray,
+    counts_out: np.ndarray,
+    due: list[tuple[float, float]],
+    timing: tuple[Any, ...],
+    done: int,
+) -> None:
+    """The points' record rows (:meth:`SimSweeperModule._record_point`'s)."""
+    order, tc, settle = timing[0], timing[1], timing[2]
+    bw = enbw_hz(order, tc)
+    stats = stats_out[:done].tolist()
+    counts = counts_out[:done].tolist()
+    for s_i, p in enumerate(sw._subs):
+        rows = sw._current[p]
+        for i in range(done):
+            s = stats[i][s_i]
+            rows.append(
+                (
+                    sw._plan[sw._point + i], s[4], s[0], s[1], s[2], math.atan2(s[1], s[0]),
+                    s[5], s[6], s[7], s[8], s[9], counts[i][s_i], settle, tc, bw,
+                    round(due[i][1] * 210e6),
+                )
+            )  # fmt: skip
+    sw._t_next = due[done - 1][1]
+    sw._point += done
