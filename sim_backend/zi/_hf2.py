@@ -633,6 +633,25 @@ class SimHF2LI:
             i2 += (n.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
         return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
 
+    def noise_psd_terms(self, inp: int) -> tuple[float, float, float, float, float]:
+        """:meth:`_noise_psd_v2_per_hz`'s frequency-free terms at input ``inp``: (HF2TA gain
+        ``g``, the feedback resistor's current noise, ``e_n · 2π``, the port capacitance,
+        the HF2 input's floor), so that the density at ``f`` is ``g·g·(i2 + (e_n2π·f·C)²) +
+        floor`` when ``g > 0`` (else ``g·g·0 + floor``): the same operations in the same
+        order (a sweeper batch makes one per point)."""
+        g = self.transimpedance_v_per_a(inp)
+        n = self.noise
+        c_port = sum(
+            c for a in self.attachments if a.input == inp for c in self._port_capacitances_f(a)
+        )
+        i2 = 0.0
+        if g > 0:
+            z = self.hf2ta_zctrl
+            r_fb = float(self.nodes.values[f"zctrls/{z}/tamp/{inp}/currentgain"])
+            i2 = 4 * BOLTZMANN_J_PER_K * n.temp_k / r_fb
+        ta_2pi = n.ta_voltage_noise_v_per_rthz * 2 * math.pi
+        return g, i2, ta_2pi, float(c_port), n.hf2_input_noise_v_per_rthz**2
+
     def _port_capacitances_f(self, att: Attachment) -> tuple[float, ...]:
         """The port capacitance of each wired electrode of ``att`` (in its electrodes'
         order), kept per attachment while its die's model and its electrodes are those."""

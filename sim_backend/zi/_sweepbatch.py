@@ -30,7 +30,7 @@ import numpy as np
 from sim_backend._gyro import AXES
 from sim_backend._gyro_params import BOLTZMANN_J_PER_K
 from sim_backend._gyrodie import NEGLIGIBLE, PEAK_CHECK_POINTS, _drive_key
-from sim_backend._sweepkernel import sweep_points, thermal_counts
+from sim_backend._sweepkernel import STOP_REASONS, sweep_points, thermal_counts
 from sim_backend.zi._demod import enbw_hz
 from sim_backend.zi._hf2 import (
     _DEMOD_BASEBAND,
@@ -66,19 +66,25 @@ class BatchStats:
 STATS = BatchStats()
 
 
-def _due(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> list[tuple[float, float]]:
-    """(start, end) of the points from the present one that end at or before ``t1``."""
+def _due(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> np.ndarray:
+    """The ends of the points from the present one that end at or before ``t1`` (the one
+    under way first, its grid value written at its start, when it has this timing): each
+    ``start + settle + window``, start the previous end, summed in that order."""
     settle, window = timing[2], timing[4]
-    out: list[tuple[float, float]] = []
-    t_start = sw._t_next
     last = min(len(sw._plan) - sw._point, MAX_BATCH)
-    for _ in range(last):
-        t_end = t_start + settle + window
-        if t1 < t_end:
-            break
-        out.append((t_start, t_end))
-        t_start = t_end
-    return out
+    seq = np.empty(2 * last + 1)
+    seq[0] = sw._t_next
+    seq[1::2] = settle
+    seq[2::2] = window
+    t_ends = np.cumsum(seq)[2::2]  # (an accumulation runs in order: ((t + s) + w) + s ...)
+    t_ends = t_ends[: int(t_ends.searchsorted(t1, side="right"))]
+    pending = sw._pending
+    if pending is not None and t_ends.size:
+        if pending[1:5] != (settle, timing[1], timing[0], timing[3]):
+            return t_ends[:0]
+        if pending[5] != sw._t_next or pending[6] != t_ends[0]:
+            return t_ends[:0]
+    return t_ends
 
 
 def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
@@ -130,22 +136,20 @@ def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
     return att, active, dt, demods, ent, int(parts[1])
 
 
-def _grid_steps(t_s: float, due: list[tuple[float, float]], dt: float) -> list[tuple[float, int]]:
-    """Per point its grid (step, count) as ``SimHF2LI._advance_open`` makes it; cut before
-    a point that would be two grids or start elsewhere than the HF2's present."""
-    out: list[tuple[float, int]] = []
-    for t_start, t_end in due:
-        if t_start != t_s or t_end <= t_s:
-            break
-        n = max(1, math.ceil((t_end - t_s) / dt - 1e-9))
-        if n > MAX_GRID_POINTS or n < 2:
-            break
-        step = (t_end - t_s) / n
-        if not n * step >= t_end - t_s - 1e-15:
-            break
-        out.append((step, n))
-        t_s = t_end
-    return out
+def _grid_steps(
+    t_s: float, t_next: float, t_ends: np.ndarray, dt: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per point its grid (step, count) as ``SimHF2LI._advance_open`` makes it (the same
+    operations, element by element); cut before a point that would be two grids, fewer
+    than two steps, or start elsewhere than the HF2's present."""
+    if t_next != t_s or not t_ends.size:
+        return np.zeros(0), np.zeros(0, dtype=np.int64)
+    span = np.diff(t_ends, prepend=t_s)  # t_end - t_s, t_s the previous end
+    ns = np.maximum(1.0, np.ceil(span / dt - 1e-9))
+    steps = span / ns
+    ok = (span > 0.0) & (ns >= 2) & (ns <= MAX_GRID_POINTS) & (ns * steps >= span - 1e-15)
+    k = int(ok.argmin()) if not ok.all() else ok.size
+    return steps[:k], ns[:k].astype(np.int64)
 
 
 def _frequencies(
@@ -153,30 +157,34 @@ def _frequencies(
 ) -> tuple[list[float], list[tuple[float, float]]]:
     """The grid values written (clamped as :meth:`SimHF2LI.set` does) and both
     oscillators' frequencies per point, cut before a step that is not small (it clears
-    the input's last peak) or a settings key the input-peak cache has seen."""
+    the input's last peak), a value met twice or a settings key the input-peak cache has
+    seen (it would answer from there)."""
     v = hf2.nodes.values
-    o = held[5]
-    ent = held[4]
-    att = held[0]
+    att, ent, o = held[0], held[4], held[5]
     old = float(v[sw._gridnode])
     f_other = _OSC_FREQS(v)[1 - o]
+    raw = np.array(sw._plan[sw._point : sw._point + k_max], dtype=float)
+    news = np.minimum(100e6, np.maximum(0.0, raw))
+    olds = np.empty_like(news)
+    olds[0] = old
+    olds[1:] = news[:-1]
+    ok = (olds > 0.0) & (np.abs(news - olds) <= 0.01 * olds)
+    if sw._pending is not None and news.size:  # the point under way: its value is the node's
+        news[0], ok[0] = old, True
+    k = int(ok.argmin()) if not ok.all() else ok.size
+    values = news[:k].tolist()
+    aid, snap, state_key = id(att), ent.snapshot, ent.state_key
     cache, pending = hf2._peak_cache, hf2._peak_pending
-    news: list[float] = []
-    freqs: list[tuple[float, float]] = []
     seen: set[float] = set()
-    for i in range(k_max):
-        new = float(min(100e6, max(0.0, float(sw._plan[sw._point + i]))))
-        if not (old > 0.0 and abs(new - old) <= 0.01 * old) or new in seen:
-            break
+    freqs: list[tuple[float, float]] = []
+    for new in values:
         pair = (new, f_other) if o == 0 else (f_other, new)
-        key = (id(att), ent.snapshot, pair, ent.state_key)
-        if key in cache or key in pending:
+        key = (aid, snap, pair, state_key)
+        if new in seen or key in cache or key in pending:
             break
         seen.add(new)
-        news.append(new)
         freqs.append(pair)
-        old = new
-    return news, freqs
+    return values[: len(freqs)], freqs
 
 
 def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
@@ -257,22 +265,24 @@ def _demod_inputs(
 
 def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
     """Run the sweeper's due points (those ending at or before ``t1``, from the present
-    one, none under way) in one compiled call when they can be held; the points done."""
+    one, the one under way included) in one compiled call when they can be held; the
+    points done."""
     hf2 = sw._server.hf2
-    if not BATCH_POINTS or sw._pending is not None or sw._point < sw._batch_from:
+    if not BATCH_POINTS or sw._point < sw._batch_from:
         return 0
-    due = _due(sw, t1, timing)
-    if len(due) < 2:
+    t_ends = _due(sw, t1, timing)
+    if t_ends.size < 2:
         return 0
     held = _held_state(sw, hf2)
     if held is None:
         return 0
-    steps = _grid_steps(hf2.t_s, due, held[2])
-    news, freqs = _frequencies(sw, hf2, held, len(steps))
+    steps, ns = _grid_steps(hf2.t_s, sw._t_next, t_ends, held[2])
+    news, freqs = _frequencies(sw, hf2, held, steps.size)
     k = len(news)
     if k < 2:
         return 0
-    done = _run(sw, hf2, held, due[:k], steps[:k], news, freqs, timing)
+    grid = (t_ends[:k], steps[:k], ns[:k])
+    done = _run(sw, hf2, held, grid, news, freqs, timing)
     if done == 0:  # back off: the next points are tried one, two, four ... later
         sw._batch_backoff = min(16, 2 * sw._batch_backoff)
         sw._batch_from = sw._point + sw._batch_backoff
@@ -284,35 +294,35 @@ def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
 def _point_numbers(
     hf2: SimHF2LI,
     per: list[tuple[int, int, int, float]],
-    due: list[tuple[float, float]],
-    steps: list[tuple[float, int]],
+    dts: list[float],
     freqs: list[tuple[float, float]],
-    settle_s: float,
-) -> tuple[np.ndarray, ...]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per point and demodulator the numbers the per-point path makes with Python floats
-    (noise scale, filter pole, reference, the averaging's first tick), made the same way."""
-    k, j_n = len(due), len(per)
+    (noise scale, filter pole, reference), made the same way: the noise density from
+    :meth:`SimHF2LI.noise_psd_terms` as :meth:`SimHF2LI._noise_psd_v2_per_hz` makes it."""
+    k, j_n = len(dts), len(per)
     sigs = np.empty((k, j_n))
     a_filts = np.empty((k, j_n))
     f_refs = np.empty((k, j_n))
-    ticks = np.empty(k, dtype=np.int64)
-    psd = hf2._noise_psd_v2_per_hz
-    for i, ((t_start, _), (dt, _), pair) in enumerate(zip(due, steps, freqs, strict=True)):
-        for j, (inp, osc, harm, tc) in enumerate(per):
-            f = pair[osc] * harm
-            f_refs[i, j] = f
-            sigs[i, j] = math.sqrt(psd(inp, f) / (2.0 * dt))
-            a_filts[i, j] = math.exp(-dt / tc)
-        ticks[i] = max(0, math.ceil((t_start + settle_s) * 210e6 - 0.5))
-    return sigs, a_filts, f_refs, ticks
+    sqrt, exp = math.sqrt, math.exp
+    for j, (inp, osc, harm, tc) in enumerate(per):
+        g, i2, ta_2pi, c_port, floor_v2 = hf2.noise_psd_terms(inp)
+        f_j = [pair[osc] * harm for pair in freqs]
+        f_refs[:, j] = f_j
+        if g > 0:
+            psd = [g * g * (i2 + (ta_2pi * f * c_port) ** 2) + floor_v2 for f in f_j]
+        else:
+            psd = [g * g * i2 + floor_v2] * k
+        sigs[:, j] = [sqrt(p / (2.0 * dt)) for p, dt in zip(psd, dts, strict=True)]
+        a_filts[:, j] = [exp(-dt / tc) for dt in dts]
+    return sigs, a_filts, f_refs
 
 
 def _run(
     sw: SimSweeperModule,
     hf2: SimHF2LI,
     held: tuple[Any, ...],
-    due: list[tuple[float, float]],
-    steps: list[tuple[float, int]],
+    grid: tuple[np.ndarray, np.ndarray, np.ndarray],
     news: list[float],
     freqs: list[tuple[float, float]],
     timing: tuple[Any, ...],
@@ -325,10 +335,15 @@ def _run(
     dk = _die_inputs(hf2, att, ent)
     base = dk[-1]
     dm_i, dm_f, ref, per = _demod_inputs(hf2, sw, held)
-    k = len(due)
+    t_ends, dts, ns = grid
+    k = t_ends.size
+    t0s = np.empty(k)
+    t0s[0] = sw._t_next
+    t0s[1:] = t_ends[:-1]
+    ticks = np.maximum(0.0, np.ceil((t0s + timing[2]) * 210e6 - 0.5)).astype(np.int64)
     drives = ent.drives
-    tone_osc = [drives[name].osc for name in base.electrode]
     f_nodes = np.array(freqs, dtype=float)
+    tone_osc = [drives[name].osc for name in base.electrode]
     w_tones = np.ascontiguousarray(base.w_per_hz[None, :] * f_nodes[:, tone_osc])
     f_oscs = f_nodes.copy()
     used_osc = {d.osc for d in drives.values()}
@@ -336,9 +351,7 @@ def _run(
         if o not in used_osc:
             f_oscs[:, o] = 0.0
     w_oscs = 2 * math.pi * f_nodes
-    sigs, a_filts, f_refs, ticks = _point_numbers(hf2, per, due, steps, freqs, timing[2])
-    dts = np.array([s[0] for s in steps])
-    ns = np.array([s[1] for s in steps], dtype=np.int64)
+    sigs, a_filts, f_refs = _point_numbers(hf2, per, dts.tolist(), freqs)
     n_th = thermal_counts(w_tones, dk[8], dk[9])
     total = int(((n_th * 4 + 2 * len(active)) * ns).sum())
     rng = hf2.rng
@@ -351,19 +364,16 @@ def _run(
     )
     phases = np.array([o.phase_rad for o in hf2.oscs], dtype=float)
     y_acc = np.concatenate([die.y_integral_s, die.y_time_s]).astype(float)
-    last_y = np.array(die.last_y, dtype=float).reshape(-1)[:2].copy()
-    if last_y.size < 2:
-        last_y = np.zeros(2)
+    last_y = np.zeros(2)
+    last_y[:] = die.last_y
     gains = ent.gains
-    n_sub = len(demods)
-    stats_out = np.zeros((k, n_sub, 10))
-    counts_out = np.zeros((k, n_sub), dtype=np.int64)
+    stats_out = np.zeros((k, len(demods), 10))
+    counts_out = np.zeros((k, len(demods)), dtype=np.int64)
     peaks_out = np.zeros(k)
     x_out = np.zeros((k, *die.x.shape), dtype=np.complex128)
     stop = np.zeros(3, dtype=np.int64)
     g_in = hf2.transimpedance_v_per_a(att.input)
     limit = 0.25 * float(hf2.nodes.values[f"sigins/{att.input}/range"])
-    t0s = np.array([d[0] for d in due])
     kernel: Any = sweep_points  # (numba's stub types a dispatcher's call by its own)
     kernel(
         die.x, dts, ns, t0s, w_tones, f_oscs, w_oscs, f_nodes, sigs, a_filts, f_refs, ticks,
@@ -371,20 +381,19 @@ def _run(
         dm_i, dm_f, ref, stages, dm_state, phases, g_in, limit, stats_out, counts_out,
         peaks_out, x_out, stop,
     )  # fmt: skip
-    code, done, used = (int(s) for s in stop)
+    code, done, used = stop.tolist()
     if used != total:  # the draws of the points done, as the per-point path took them
         rng.bit_generator.state = state
         if used:
             rng.standard_normal(used)
     STATS.batches += 1
     STATS.points += done
-    reason = ("done", "nonlinear", "noise", "snap", "no samples", "peak")[code]
-    STATS.stops[reason] = STATS.stops.get(reason, 0) + 1
+    STATS.stops[STOP_REASONS[code]] = STATS.stops.get(STOP_REASONS[code], 0) + 1
     if done:
         _commit_die(die, dk, y_acc, last_y)
-        _commit_hf2(hf2, held, engines, stages, dm_state, f_refs, phases, news, freqs, due, done)
+        _commit_hf2(hf2, held, engines, stages, dm_state, f_refs, phases, news, t_ends, done)
         _commit_peaks(hf2, held, x_out, peaks_out, freqs, g_in, done)
-        _commit_records(sw, stats_out, counts_out, due, timing, done)
+        _commit_records(sw, stats_out, counts_out, t_ends, timing, done)
         if code != 0:
             sw._batch_from = sw._point + 1  # the point that stopped it: the per-point path
     return done
@@ -397,7 +406,7 @@ def _commit_die(die: Any, dk: tuple[Any, ...], y_acc: np.ndarray, last_y: np.nda
         buf = die.noise.get(axis)
         if buf is None:
             continue
-        buf.t_s, buf.t0_s, buf.skip_pending_s = (float(s) for s in state[ai, [0, 1, 3]])
+        buf.t_s, buf.t0_s, _, buf.skip_pending_s, _ = state[ai].tolist()
         off = int(offs[ai])
         if off:
             buf.buf = bufs[ai][off:] if off < bufs[ai].size else np.zeros(0)
@@ -416,22 +425,21 @@ def _commit_hf2(
     f_refs: np.ndarray,
     phases: np.ndarray,
     news: list[float],
-    freqs: list[tuple[float, float]],
-    due: list[tuple[float, float]],
+    t_ends: np.ndarray,
     done: int,
 ) -> None:
     """The grid node, clock, oscillators, demodulators and settings entry after ``done``."""
-    att = held[0]
     hf2.nodes.values[f"oscs/{held[5]}/freq"] = news[done - 1]  # the grid node
-    hf2.t_s = due[done - 1][1]
+    hf2.t_s = float(t_ends[done - 1])
     for o, ph in zip(hf2.oscs, phases.tolist(), strict=True):
         o.phase_rad = ph
+    refs = f_refs[done - 1].tolist()
     for j, eng in enumerate(engines):
         eng.stages[:] = stages[j]
         nst, t_last, x_last, y_last = dm_state[j].tolist()
         eng.next_sample_t = nst
-        eng.last = {"t": t_last, "x": x_last, "y": y_last, "freq": float(f_refs[done - 1, j])}
-    hf2._settings(att)  # the drives at the last point's frequency (as its advance left them)
+        eng.last = {"t": t_last, "x": x_last, "y": y_last, "freq": refs[j]}
+    hf2._settings(held[0])  # the drives at the last point's frequency (as its advance left)
 
 
 def _commit_peaks(
@@ -447,10 +455,12 @@ def _commit_peaks(
     overload flags (:meth:`SimHF2LI._cached_peak`, :meth:`SimHF2LI._overload_flags`)."""
     att, ent = held[0], held[4]
     peaks = peaks_out.tolist()
+    mags = np.abs(x_out[:done])
+    aid, snap, state_key = id(att), ent.snapshot, ent.state_key
+    pending, room = hf2._peak_pending, hf2._room_for_a_peak
     for i in range(done):
-        key = (id(att), ent.snapshot, freqs[i], ent.state_key)
-        hf2._room_for_a_peak()
-        hf2._peak_pending[key] = (np.abs(x_out[i]), peaks[i])
+        room()
+        pending[(aid, snap, freqs[i], state_key)] = (mags[i], peaks[i])
         hf2._peak_pairs += 1
     hf2._clipped = set()
     hf2._overload_flags({att.input: g_in * peaks[done - 1]})
@@ -460,25 +470,29 @@ def _commit_records(
     sw: SimSweeperModule,
     stats_out: np.ndarray,
     counts_out: np.ndarray,
-    due: list[tuple[float, float]],
+    t_ends: np.ndarray,
     timing: tuple[Any, ...],
     done: int,
 ) -> None:
-    """The points' record rows (:meth:`SimSweeperModule._record_point`'s)."""
+    """The points' record rows (:meth:`SimSweeperModule._record_point`'s), made column
+    by column."""
     order, tc, settle = timing[0], timing[1], timing[2]
-    bw = enbw_hz(order, tc)
-    stats = stats_out[:done].tolist()
-    counts = counts_out[:done].tolist()
+    same = (settle, tc, enbw_hz(order, tc))
+    grid = sw._plan[sw._point : sw._point + done]
+    stamps = list(map(round, (t_ends[:done] * 210e6).tolist()))
     for s_i, p in enumerate(sw._subs):
-        rows = sw._current[p]
-        for i in range(done):
-            s = stats[i][s_i]
-            rows.append(
-                (
-                    sw._plan[sw._point + i], s[4], s[0], s[1], s[2], math.atan2(s[1], s[0]),
-                    s[5], s[6], s[7], s[8], s[9], counts[i][s_i], settle, tc, bw,
-                    round(due[i][1] * 210e6),
-                )
-            )  # fmt: skip
-    sw._t_next = due[done - 1][1]
+        c = stats_out[:done, s_i].T.tolist()
+        counts = counts_out[:done, s_i].tolist()
+        sw._current[p].extend(
+            (g, *row, n, *same, t)
+            for g, row, n, t in zip(
+                grid,
+                zip(c[4], c[0], c[1], c[2], map(math.atan2, c[1], c[0]), *c[5:10], strict=True),
+                counts,
+                stamps,
+                strict=True,
+            )
+        )
+    sw._t_next = float(t_ends[done - 1])
     sw._point += done
+    sw._pending = None

@@ -289,12 +289,12 @@ class SimSweeperModule:
         d0 = demod_ids[0]
         k_order, k_tc, k_rate = (f"demods/{d0}/{k}" for k in ("order", "timeconstant", "rate"))
         while self._running:
+            timing = self._timing(k_order, k_tc, k_rate)
+            if timing[5] == 0 and run_batch(self, t1, timing):  # (the points done)
+                if self._point >= len(self._plan):
+                    self._end_loop()
+                continue
             if self._pending is None:
-                timing = self._timing(k_order, k_tc, k_rate)
-                if timing[5] == 0 and run_batch(self, t1, timing):  # (the points done)
-                    if self._point >= len(self._plan):
-                        self._end_loop()
-                    continue
                 order, tc, settle, n_avg, _, bwc = timing
                 t_start = self._t_next
                 t_end = t_start + settle + timing[4]
