@@ -41,7 +41,7 @@ STOP_REASONS = (
     "noise",  # a frequency-noise buffer must draw (refill or pending skip)
     "snap",  # the motion reached an electrode's unstable equilibrium
     "no samples",  # a subscribed demodulator recorded nothing
-    "peak",  # the input's peak reached a quarter of its range (the next clip check)
+    "clip",  # the input's peak after a point's block is above its range (its clip factor)
 )
 
 
@@ -472,7 +472,9 @@ def sweep_points(
     reference ``f_refs[k, j]``; the averaging's first tick ``first_ticks[k]``. ``normals``:
     the batch's standard normals in the per-point order (per point its kicks, then each
     demodulator's noise). Outputs per point: the statistics and counts of each demodulator
-    (``stats_out``, ``counts_out``), the input's port peak and the envelopes at its end;
+    (``stats_out``, ``counts_out``), the input's port peak after the die's block
+    (``peaks_out``; ``peak_gain`` times it above the range ``peak_limit`` gives the point
+    back) and the envelopes then (``x_out``);
     ``stop`` = (reason code, points done, normals used). The states (``x``, the noise
     buffers' ``nb_state``/``nb_off``/``y_acc``/``last_y``, ``stages``, ``dm_state``,
     ``phases``) are left where the per-point path leaves them after the points done.
@@ -494,6 +496,11 @@ def sweep_points(
         if code != 0:
             stop[0], stop[1], stop[2] = code, k, q
             return
+        # the input's peak after the die's block, under the point's frequencies: what the
+        # grid's clip check and the overload flags read (SimHF2LI._grid, _overload_flags)
+        peak = port_peak(pv, base, fa, fb, f_oscs[k], x, phasors)
+        if peak_gain * peak > peak_limit:  # the input clips: the per-point path
+            code = 5
         qk = q + used
         for j in range(n_dm):
             st, cnt, used_j = _demod_point(
@@ -505,24 +512,22 @@ def sweep_points(
             slot = dm_i[j, 3]
             if slot >= 0:
                 if cnt == 0:  # the per-point path raises "no samples" for it
-                    x[:] = x_before
-                    stages[:] = stages_before
-                    dm_state[:] = dm_before
-                    nb_state[:] = nb_before[0]
-                    nb_off[:] = nb_before[1]
-                    y_acc[:] = nb_before[2]
-                    last_y[:] = nb_before[3]
-                    stop[0], stop[1], stop[2] = 4, k, q
-                    return
+                    code = 4
                 stats_out[k, slot] = st
                 counts_out[k, slot] = cnt
+        if code != 0:  # the point given back, every state as it was before it
+            x[:] = x_before
+            stages[:] = stages_before
+            dm_state[:] = dm_before
+            nb_state[:] = nb_before[0]
+            nb_off[:] = nb_before[1]
+            y_acc[:] = nb_before[2]
+            last_y[:] = nb_before[3]
+            stop[0], stop[1], stop[2] = code, k, q
+            return
         q = qk
         for o in range(phases.size):
             phases[o] = (phases[o] + 2 * math.pi * f_nodes[k, o] * dt * n) % (2 * math.pi)
-        peak = port_peak(pv, base, fa, fb, f_oscs[k], x, phasors)
         peaks_out[k] = peak
         x_out[k] = x
-        if not peak_gain * peak < peak_limit:  # the next point's clip check computes
-            stop[0], stop[1], stop[2] = 5, k + 1, q
-            return
     stop[0], stop[1], stop[2] = 0, dts.size, q

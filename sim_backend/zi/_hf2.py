@@ -751,7 +751,9 @@ class SimHF2LI:
             total += self._cached_peak(ent, key, x)
         return g * total
 
-    def _cached_peak(self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray) -> float:
+    def _cached_peak(
+        self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray, known: float | None = None
+    ) -> float:
         """The port-current lines' peak of envelopes ``x`` under settings ``key``, reused
         while the envelopes' magnitudes keep their level (``round(100 log2 |x|)``).
 
@@ -760,13 +762,14 @@ class SimHF2LI:
         magnitudes its level comes from, and its level is made when the key comes back: a
         sweep's points, each under new frequencies, never come back and make none (five
         array passes a point). What is returned is what a (key, level) dict returned.
+        ``known``: the lines' peak of ``x`` when the caller computed it (a sweeper batch).
         """
         mag = np.abs(x)
         levels = self._peak_cache.get(key)
         if levels is None:
             pending = self._peak_pending.pop(key, None)
             if pending is None:  # the key's first pair
-                first = self._port_peak(ent, x)
+                first = self._port_peak(ent, x) if known is None else known
                 self._room_for_a_peak()
                 self._peak_pending[key] = (mag, first)
                 self._peak_pairs += 1
@@ -776,7 +779,7 @@ class SimHF2LI:
         hit = levels.get(level)
         if hit is not None:
             return hit
-        peak = self._port_peak(ent, x)
+        peak = self._port_peak(ent, x) if known is None else known
         if self._room_for_a_peak():
             levels = self._peak_cache[key] = {}
         levels[level] = peak

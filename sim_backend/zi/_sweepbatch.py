@@ -76,7 +76,7 @@ def _due(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> np.ndarray
     seq[0] = sw._t_next
     seq[1::2] = settle
     seq[2::2] = window
-    t_ends = np.cumsum(seq)[2::2]  # (an accumulation runs in order: ((t + s) + w) + s ...)
+    t_ends = _ACCUMULATE(seq)[2::2]  # (an accumulation runs in order: ((t + s) + w) + s ...)
     t_ends = t_ends[: int(t_ends.searchsorted(t1, side="right"))]
     pending = sw._pending
     if pending is not None and t_ends.size:
@@ -126,10 +126,6 @@ def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
     # the last bit, so a shifted demodulator's points stay on the per-point path
     if any(math.radians(float(_DEMOD_BASEBAND[d](v)[4])) != 0.0 for d in active):
         return None
-    inp = att.input
-    rng_in = float(v[f"sigins/{inp}/range"])
-    if not hf2._last_peak_v.get(inp, math.inf) < 0.25 * rng_in:
-        return None
     ent = hf2._derived_state(att)
     if ent.gains is None or ent.clipped:
         return None
@@ -144,7 +140,10 @@ def _grid_steps(
     than two steps, or start elsewhere than the HF2's present."""
     if t_next != t_s or not t_ends.size:
         return np.zeros(0), np.zeros(0, dtype=np.int64)
-    span = np.diff(t_ends, prepend=t_s)  # t_end - t_s, t_s the previous end
+    starts = np.empty_like(t_ends)
+    starts[0] = t_s
+    starts[1:] = t_ends[:-1]
+    span = t_ends - starts  # t_end - t_s, t_s the previous end
     ns = np.maximum(1.0, np.ceil(span / dt - 1e-9))
     steps = span / ns
     ok = (span > 0.0) & (ns >= 2) & (ns <= MAX_GRID_POINTS) & (ns * steps >= span - 1e-15)
@@ -188,9 +187,40 @@ def _frequencies(
 
 
 def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
-    """The die's batch constants: (die_f, die_i, frames, tone_idx, force, cg, c_diag,
-    terms, w_axes, window, floor, elec, noise arrays, base) for its present drives."""
+    """The die's batch inputs: its constants (:func:`_die_consts`, kept while the drives'
+    settings, statics, model, rate and temperature are those) and its noise buffers now."""
     die = att.die
+    key = (ent.snapshot, ent.state_key, die.model, die.rate_dps, die.temp_c, tuple(die.noise))
+    hit = _DIE_CONSTS.get(id(die))
+    if hit is None or hit[0] != key or hit[1] is not die:
+        hit = _DIE_CONSTS[id(die)] = (key, die, _die_consts(die, ent))
+        if len(_DIE_CONSTS) > 16:
+            _DIE_CONSTS.clear()
+            _DIE_CONSTS[id(die)] = hit
+    noise_state = np.zeros((2, 5))
+    bufs = []
+    for ai, axis in enumerate(AXES):
+        buf = die.noise.get(axis)
+        if buf is None:
+            bufs.append(_EMPTY)
+            continue
+        noise_state[ai] = (buf.t_s, buf.t0_s, buf.step_s, buf.skip_pending_s, 1.0)
+        bufs.append(np.ascontiguousarray(buf.buf, dtype=float))
+    return (*hit[2][:12], (bufs[0], bufs[1]), noise_state, np.zeros(2, dtype=np.int64), hit[2][12])
+
+
+_EMPTY = np.zeros(0)
+_ACCUMULATE = np.add.accumulate  # (np.cumsum's Python wrapper: the same ufunc method)
+#: Per die (by id): (key, die, :func:`_die_consts`) of its last batch.
+_DIE_CONSTS: dict[int, tuple[Any, Any, tuple[Any, ...]]] = {}
+#: Per HF2 (by id): (key, hf2, :func:`_demod_consts`) of its last batch.
+_DEMOD_CONSTS: dict[int, tuple[Any, Any, tuple[Any, ...]]] = {}
+
+
+def _die_consts(die: Any, ent: Any) -> tuple[Any, ...]:
+    """(die_f, die_i, frames, tone_idx, force, cg, c_diag, terms, w_axes, window, floor,
+    elec, plan base) of the die under the drives of settings entry ``ent``: what
+    ``GyroDie.evolve`` and its plan read that does not depend on the frequencies."""
     model = die.model
     drives = ent.drives
     u, _ = model.static_state(drives, contact=False)
@@ -204,16 +234,6 @@ def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
         [k_pre[0], k_pre[1], cent, res[0], res[1], model.params.quadrature_coupling,
          model.m, tau, damping, kt, NEGLIGIBLE],
     )  # fmt: skip
-    noise_state = np.zeros((2, 5))
-    noise_off = np.zeros(2, dtype=np.int64)
-    bufs = []
-    for ai, axis in enumerate(AXES):
-        buf = die.noise.get(axis)
-        if buf is None:
-            bufs.append(np.zeros(0))
-            continue
-        noise_state[ai] = (buf.t_s, buf.t0_s, buf.step_s, buf.skip_pending_s, 1.0)
-        bufs.append(np.ascontiguousarray(buf.buf, dtype=float))
     die_i = np.array([1, PEAK_CHECK_POINTS, int(bool(die.noise))], dtype=np.int64)
     terms = model.amplitude_spring_terms(drives, u)
     terms_arr = np.array(terms, dtype=float).reshape(len(terms), 4)
@@ -227,23 +247,48 @@ def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
     return (
         die_f, die_i, frames, base.tone_idx, np.ascontiguousarray(base.force, dtype=complex),
         np.ascontiguousarray(cg, dtype=float), np.ascontiguousarray(c_diag, dtype=float),
-        terms_arr, w_axes, np.array(base.window), np.array(die._thermal_floor(kt)), elec,
-        (bufs[0], bufs[1]), noise_state, noise_off, base,
+        terms_arr, w_axes, np.array(base.window), np.array(die._thermal_floor(kt)), elec, base,
     )  # fmt: skip
 
 
-def _demod_inputs(
-    hf2: SimHF2LI, sw: SimSweeperModule, held: tuple[Any, ...]
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[tuple[int, int, int, float]]]:
+def _demod_inputs(hf2: SimHF2LI, sw: SimSweeperModule, held: tuple[Any, ...]) -> tuple[Any, ...]:
+    """:func:`_demod_consts` of the active demodulators, kept while every node and listener
+    they are made of (and the input's die) are those."""
+    att, active, _, demods, _, _ = held
+    v = hf2.nodes.values
+    key = (
+        tuple(active),
+        tuple(demods),
+        att.input,
+        att.die.model,
+        tuple(
+            (_DEMOD_BASEBAND[d](v), _DEMOD_GRID[d](v), bool(hf2.demods[d].listeners))
+            for d in active
+        ),
+        tuple(hf2.transimpedance_v_per_a(i) for i in (0, 1)),
+        tuple(v[f"zctrls/{z}/tamp/{i}/currentgain"] for z in (0, 1) for i in (0, 1)),
+        hf2.noise,
+        len(hf2.attachments),
+    )
+    hit = _DEMOD_CONSTS.get(id(hf2))
+    if hit is None or hit[0] != key or hit[1] is not hf2:
+        hit = _DEMOD_CONSTS[id(hf2)] = (key, hf2, _demod_consts(hf2, held))
+        if len(_DEMOD_CONSTS) > 16:
+            _DEMOD_CONSTS.clear()
+            _DEMOD_CONSTS[id(hf2)] = hit
+    return hit[2]
+
+
+def _demod_consts(hf2: SimHF2LI, held: tuple[Any, ...]) -> tuple[Any, ...]:
     """Per active demodulator: its integers (lines, order, listened, record slot),
-    floats (tc, gain·√2, rate), reference vector, and (input, osc, harmonic,
-    tc) for the per-point numbers."""
+    floats (tc, gain·√2, rate), reference vector, and (input, osc, harmonic, tc, the
+    noise density's frequency-free terms) for the per-point numbers."""
     att, active, _, demods, _, _ = held
     v = hf2.nodes.values
     dm_i = np.zeros((len(active), 4), dtype=np.int64)
     dm_f = np.zeros((len(active), 3))
     ref = np.zeros((len(active), 2), dtype=np.int64)
-    per: list[tuple[int, int, int, float]] = []
+    per: list[tuple[Any, ...]] = []
     for j, d in enumerate(active):
         inp_v, harm_v, osc_v, tc_v, _ = _DEMOD_BASEBAND[d](v)
         inp, harm, osc, tc = int(inp_v), int(harm_v), int(osc_v), float(tc_v)
@@ -259,7 +304,7 @@ def _demod_inputs(
         dm_f[j] = (tc, g * math.sqrt(2.0), float(rate_v))
         ref[j, osc] = harm
         osc_d, harm_d = int(v[f"demods/{d}/oscselect"]), int(v[f"demods/{d}/harmonic"])
-        per.append((inp, osc_d, harm_d, float(tc_grid)))
+        per.append((inp, osc_d, harm_d, float(tc_grid), hf2.noise_psd_terms(inp)))
     return dm_i, dm_f, ref, per
 
 
@@ -293,7 +338,7 @@ def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
 
 def _point_numbers(
     hf2: SimHF2LI,
-    per: list[tuple[int, int, int, float]],
+    per: list[tuple[Any, ...]],
     dts: list[float],
     freqs: list[tuple[float, float]],
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -305,8 +350,8 @@ def _point_numbers(
     a_filts = np.empty((k, j_n))
     f_refs = np.empty((k, j_n))
     sqrt, exp = math.sqrt, math.exp
-    for j, (inp, osc, harm, tc) in enumerate(per):
-        g, i2, ta_2pi, c_port, floor_v2 = hf2.noise_psd_terms(inp)
+    for j, (_, osc, harm, tc, terms) in enumerate(per):
+        g, i2, ta_2pi, c_port, floor_v2 = terms
         f_j = [pair[osc] * harm for pair in freqs]
         f_refs[:, j] = f_j
         if g > 0:
@@ -373,7 +418,7 @@ def _run(
     x_out = np.zeros((k, *die.x.shape), dtype=np.complex128)
     stop = np.zeros(3, dtype=np.int64)
     g_in = hf2.transimpedance_v_per_a(att.input)
-    limit = 0.25 * float(hf2.nodes.values[f"sigins/{att.input}/range"])
+    limit = float(hf2.nodes.values[f"sigins/{att.input}/range"])
     kernel: Any = sweep_points  # (numba's stub types a dispatcher's call by its own)
     kernel(
         die.x, dts, ns, t0s, w_tones, f_oscs, w_oscs, f_nodes, sigs, a_filts, f_refs, ticks,
@@ -392,7 +437,7 @@ def _run(
     if done:
         _commit_die(die, dk, y_acc, last_y)
         _commit_hf2(hf2, held, engines, stages, dm_state, f_refs, phases, news, t_ends, done)
-        _commit_peaks(hf2, held, x_out, peaks_out, freqs, g_in, done)
+        _commit_peaks(hf2, held, x_out, peaks_out, freqs, (g_in, limit), done)
         _commit_records(sw, stats_out, counts_out, t_ends, timing, done)
         if code != 0:
             sw._batch_from = sw._point + 1  # the point that stopped it: the per-point path
@@ -448,22 +493,27 @@ def _commit_peaks(
     x_out: np.ndarray,
     peaks_out: np.ndarray,
     freqs: list[tuple[float, float]],
-    g_in: float,
+    gain_range: tuple[float, float],
     done: int,
 ) -> None:
-    """The input-peak cache's first pairs of the points' keys and the last point's
-    overload flags (:meth:`SimHF2LI._cached_peak`, :meth:`SimHF2LI._overload_flags`)."""
+    """The input-peak cache's pairs of the points' keys as the per-point path makes them —
+    the grid's clip check after the die's block (when the last peak was not far below
+    the range), then the overload flags: :meth:`SimHF2LI._cached_peak` with the peaks the
+    kernel computed — and the last point's overload flags."""
     att, ent = held[0], held[4]
-    peaks = peaks_out.tolist()
-    mags = np.abs(x_out[:done])
+    g, rng_v = gain_range
+    peaks = peaks_out[:done].tolist()
     aid, snap, state_key = id(att), ent.snapshot, ent.state_key
-    pending, room = hf2._peak_pending, hf2._room_for_a_peak
+    inp = att.input
+    last = hf2._last_peak_v.get(inp, math.inf)
+    cached = hf2._cached_peak
     for i in range(done):
-        room()
-        pending[(aid, snap, freqs[i], state_key)] = (mags[i], peaks[i])
-        hf2._peak_pairs += 1
+        key = (aid, snap, freqs[i], state_key)
+        if not last < 0.25 * rng_v:  # SimHF2LI.clip_factor computes input_peak_v
+            cached(ent, key, x_out[i], peaks[i])
+        last = g * cached(ent, key, x_out[i], peaks[i])
     hf2._clipped = set()
-    hf2._overload_flags({att.input: g_in * peaks[done - 1]})
+    hf2._overload_flags({inp: last})
 
 
 def _commit_records(

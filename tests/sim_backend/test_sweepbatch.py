@@ -215,6 +215,44 @@ def test_a_bent_resonance_falls_back_to_the_per_point_path(
     assert counts.get("nonlinear", 0) >= 1
 
 
+@pytest.mark.parametrize("range_per_peak", [2.0, 0.9])
+def test_an_input_near_or_past_its_range_is_the_per_point_sweep(
+    make_rig: RigFactory, monkeypatch: pytest.MonkeyPatch, range_per_peak: float
+) -> None:
+    """The input's range at twice its peak (every point's clip check computes the peak:
+    the input-peak cache's pairs as the per-point path makes them) and just under it
+    (the points that would clip stop the batch: ``clip``)."""
+    f0 = _f0(make_rig)
+
+    def setup(rig: Rig) -> None:
+        _one_w(rig)
+        rig.stream(0, 0.05)
+        peak = rig.bench.hf2._last_peak_v[0]
+        rig.bench.hf2.nodes.values["sigins/0/range"] = range_per_peak * peak
+
+    counts = _both(make_rig, monkeypatch, setup, _around(f0, 30))
+    if range_per_peak > 1.0:
+        assert counts["points"] >= 15
+    else:
+        assert counts.get("clip", 0) + counts.get("points", 0) >= 1
+
+
+def test_the_noise_density_terms_are_the_noise_density(rig: Rig) -> None:
+    """The batch's noise scale: :meth:`SimHF2LI.noise_psd_terms` composed as the density
+    is, bit for bit, across frequencies, both inputs and an HF2TA gain change."""
+    hf2 = rig.bench.hf2
+    for gain in (10000, 1000000):
+        rig.set("zctrls/0/tamp/0/currentgain", gain)
+        for inp in (0, 1):
+            g, i2, ta_2pi, c_port, floor_v2 = hf2.noise_psd_terms(inp)
+            for f in np.geomspace(1.0, 3e6, 97).tolist():
+                mine = g * g * (i2 + (ta_2pi * f * c_port) ** 2) + floor_v2 if g > 0 else None
+                ref = hf2._noise_psd_v2_per_hz(inp, f)
+                assert mine is None or mine == ref
+                if mine is None:
+                    assert g * g * i2 + floor_v2 == ref
+
+
 def test_the_compiled_pairwise_sum_is_numpys() -> None:
     """The die's truth integral sums a block's frequency noise as numpy does (pairwise)."""
     rng = np.random.default_rng(3)
