@@ -316,7 +316,7 @@ def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
     if not BATCH_POINTS or sw._point < sw._batch_from:
         return 0
     t_ends = _due(sw, t1, timing)
-    if t_ends.size < 2:
+    if not t_ends.size:
         return 0
     held = _held_state(sw, hf2)
     if held is None:
@@ -324,7 +324,7 @@ def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
     steps, ns = _grid_steps(hf2.t_s, sw._t_next, t_ends, held[2])
     news, freqs = _frequencies(sw, hf2, held, steps.size)
     k = len(news)
-    if k < 2:
+    if not k:
         return 0
     grid = (t_ends[:k], steps[:k], ns[:k])
     done = _run(sw, hf2, held, grid, news, freqs, timing)
