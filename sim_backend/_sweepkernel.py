@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from sim_backend._gyrodie import SETTLED_DRIFT, SETTLED_PIECES
 from sim_backend._stepping import (
     baseband_lines,
     evolve_block,
@@ -37,7 +38,7 @@ __all__ = ["STOP_REASONS", "pairwise_sum", "sweep_points", "thermal_counts"]
 #: Why :func:`sweep_points` stopped (its ``stop[0]``), by code.
 STOP_REASONS = (
     "done",
-    "nonlinear",  # a bent resonance: GyroDie.evolve's pieces
+    "nonlinear",  # (not returned: a bent resonance's pieces run in the kernel)
     "noise",  # a frequency-noise buffer must draw (refill or pending skip)
     "snap",  # the motion reached an electrode's unstable equilibrium
     "no samples",  # a subscribed demodulator recorded nothing
@@ -209,37 +210,14 @@ def _noise_advance(
 
 
 @njit(cache=True, fastmath=False)
-def _die_point(
-    x: Any,
-    dt: Any,
-    n: Any,
-    w_k: Any,
-    normals: Any,
-    q0: Any,
-    die_f: Any,
-    die_i: Any,
-    frames: Any,
-    tone_idx: Any,
-    force: Any,
-    cg: Any,
-    c_diag: Any,
-    terms: Any,
-    w_axes: Any,
+def _plan_point(
+    x: Any, w_k: Any, die_f: Any, frames: Any, terms: Any, force: Any, cg: Any, w_axes: Any,
     window: Any,
-    floor: Any,
-    elec: Any,
-    nb_bufs: Any,
-    nb_state: Any,
-    nb_off: Any,
-    y_acc: Any,
-    last_y: Any,
-) -> tuple[int, np.ndarray, int]:  # pragma: no cover - jit
-    """One point's block of the die (``GyroDie.evolve``'s first return): (code, traj, normals
-    used). ``x``, the noise state, ``y_acc`` and ``last_y`` change only when code is 0."""
+) -> Any:  # pragma: no cover - jit  # fmt: skip
+    """``GyroDie._plan`` at the present motion: (its dominant amplitudes, λ, V, V⁻¹, X_ss,
+    the thermal tones and their count) with the spring quantised from the motion."""
     k_pre0, k_pre1, cent, res0, res1 = die_f[0], die_f[1], die_f[2], die_f[3], die_f[4]
-    qc, m_kg, tau, damping, kt = die_f[5], die_f[6], die_f[7], die_f[8], die_f[9]
-    negligible = die_f[10]
-    thermo, peak_points, has_noise = die_i[0], die_i[1], die_i[2]
+    qc, m_kg = die_f[5], die_f[6]
     a_now = _dominant(x, frames)
     dk = _springs(terms, a_now[0], a_now[1])
     q_0 = int(np.rint(dk[0] / res0))
@@ -251,16 +229,54 @@ def _die_point(
     k_mat[0, 0], k_mat[0, 1], k_mat[1, 0], k_mat[1, 1] = k0, kq, kq, k1
     lam, vec, vinv, xss = plan_tones(k_mat, cg, m_kg, w_k, force)
     thermal, n_th = _thermal_tones(w_k, w_axes, window)
+    return a_now, lam, vec, vinv, xss, thermal, n_th
+
+
+@njit(cache=True, fastmath=False)
+def _spring_drift(
+    x: Any, tone_idx: Any, lam: Any, vec: Any, vinv: Any, xss: Any, terms: Any, a_now: Any,
+    a_ss: Any, res0: float, res1: float,
+) -> float:  # pragma: no cover - jit  # fmt: skip
+    """``GyroDie._spring_drift``: the same operations (complex products and moduli)."""
+    if tone_idx.size == 0:
+        return math.inf
+    for k in range(tone_idx.size):
+        if lam[k, 0].real >= 0.0 or lam[k, 1].real >= 0.0:
+            return math.inf
+    delta0 = 0.0
+    delta1 = 0.0
+    for k in range(tone_idx.size):
+        d0 = x[tone_idx[k], 0] - xss[k, 0]
+        d1 = x[tone_idx[k], 1] - xss[k, 1]
+        y0 = abs(vinv[k, 0, 0] * d0 + vinv[k, 0, 1] * d1)
+        y1 = abs(vinv[k, 1, 0] * d0 + vinv[k, 1, 1] * d1)
+        delta0 += 2.0 * (abs(vec[k, 0, 0]) * y0 + abs(vec[k, 0, 1]) * y1)
+        delta1 += 2.0 * (abs(vec[k, 1, 0]) * y0 + abs(vec[k, 1, 1]) * y1)
+    kappa = _springs(terms, 1.0, 1.0)
+    worst = 0.0
+    for ai in range(2):
+        delta = delta0 if ai == 0 else delta1
+        lo = max(0.0, min(a_now[ai], a_ss[ai] - delta))
+        hi = max(a_now[ai], a_ss[ai] + delta)
+        a2 = a_now[ai] * a_now[ai]
+        drift = abs(kappa[ai]) * max(hi * hi - a2, a2 - lo * lo)
+        worst = max(worst, drift / (res0 if ai == 0 else res1))
+    return worst
+
+
+@njit(cache=True, fastmath=False)
+def _piece(
+    x: Any, dt: float, n: int, plan: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
+    tone_idx: Any, c_diag: Any, w_axes: Any, floor: Any, elec: Any, nb_bufs: Any, st: Any,
+    offs: Any, acc: Any, last_y: Any, w_k: Any,
+) -> Any:  # pragma: no cover - jit  # fmt: skip
+    """``GyroDie._evolve`` of one block of ``n`` steps under ``plan``: (code, traj, normals
+    used); the noise state (``st``, ``offs``, ``acc``, ``last_y``) and ``x`` are the
+    caller's copies (it gives them back on a code other than 0)."""
+    lam, vec, vinv, xss, thermal, n_th = plan
+    m_kg, kt, negligible = die_f[6], die_f[9], die_f[10]
+    thermo, peak_points, has_noise = die_i[0], die_i[1], die_i[2]
     empty = np.zeros((x.shape[0], 2, 0), dtype=np.complex128)
-    piece = max(1, int(0.25 * tau / dt))
-    if n > piece:
-        p_fr = np.empty(tone_idx.size, dtype=np.int64)
-        for k in range(tone_idx.size):
-            p_fr[k] = frames[tone_idx[k]]
-        a_ss = _dominant(xss, p_fr)
-        dk2 = _springs(terms, max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
-        if not max(abs(dk2[0]), abs(dk2[1])) <= 1e-3 * damping:
-            return 1, empty, 0
     forced0 = False
     forced1 = False
     for k in range(tone_idx.size):
@@ -273,11 +289,8 @@ def _die_point(
         xp1 = max(xp1, abs(x[t, 1]))
     moving = (forced0 or xp0 > floor[0], forced1 or xp1 > floor[1])
     t_last = dt * float(n)
-    st = nb_state.copy()  # per axis: present, buffer start, step, pending skip, has buffer
-    offs = nb_off.copy()
     ys = np.zeros((2, n)) if has_noise else np.zeros((0, 0))
-    acc = y_acc.copy()
-    for ai in range(2):
+    for ai in range(2):  # per axis st: present, buffer start, step, pending skip, has one
         if not has_noise or st[ai, 4] == 0.0:
             continue
         buf = nb_bufs[ai]
@@ -300,6 +313,8 @@ def _die_point(
         )
         st[ai, 0], st[ai, 1], st[ai, 3] = t_s, t0, skip
         offs[ai] = off
+    if has_noise:
+        last_y[0], last_y[1] = ys[0, n - 1], ys[1, n - 1]
     used = 0
     if thermo and n_th:
         kicks = np.empty((n_th, 2, n), dtype=np.complex128)
@@ -311,7 +326,6 @@ def _die_point(
         used = n_th * 2 * n * 2
     else:
         kicks = np.zeros((0, 2, 0), dtype=np.complex128)
-    x_before = x.copy()
     traj, fine_peak, amps = evolve_block(
         x, tone_idx, w_k, lam, vec, vinv, xss, thermal, dt, n, ys, w_axes, kicks, c_diag, kt,
         m_kg, negligible, peak_points,
@@ -325,13 +339,92 @@ def _die_point(
     for e in range(elec.shape[0]):  # rows (static deflection, axis, unstable equilibrium)
         ai = int(elec[e, 1])
         if (elec[e, 0] + max(amps[ai], fine[ai])) / elec[e, 2] >= 1.0:
-            x[:] = x_before
             return 3, empty, 0
+    return 0, traj, used
+
+
+@njit(cache=True, fastmath=False)
+def _die_point(
+    x: Any, dt: float, n: int, w_k: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
+    frames: Any, tone_idx: Any, force: Any, cg: Any, c_diag: Any, terms: Any, w_axes: Any,
+    window: Any, floor: Any, elec: Any, nb_bufs: Any, nb_state: Any, nb_off: Any, y_acc: Any,
+    last_y: Any,
+) -> tuple[int, np.ndarray, int]:  # pragma: no cover - jit  # fmt: skip
+    """One point's block of the die (``GyroDie.evolve``): one block in the linear regime,
+    a bent resonance's pieces of a quarter decay time (settled runs of ``SETTLED_PIECES``)
+    otherwise, the plan made anew from the motion after each; (code, traj, normals used).
+    ``x``, the noise state, ``y_acc`` and ``last_y`` change only when code is 0."""
+    res0, res1, tau, damping = die_f[3], die_f[4], die_f[7], die_f[8]
+    x_before = x.copy()
+    st = nb_state.copy()
+    offs = nb_off.copy()
+    acc = y_acc.copy()
+    ly = last_y.copy()
+    a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+        x, w_k, die_f, frames, terms, force, cg, w_axes, window
+    )
+    plan = (lam, vec, vinv, xss, thermal, n_th)
+    p_fr = np.empty(tone_idx.size, dtype=np.int64)
+    for k in range(tone_idx.size):
+        p_fr[k] = frames[tone_idx[k]]
+    piece = max(1, int(0.25 * tau / dt))
+    a_ss = (0.0, 0.0)
+    linear = True
+    if n > piece:
+        a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
+        dk2 = _springs(terms, max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
+        linear = max(abs(dk2[0]), abs(dk2[1])) <= 1e-3 * damping
+    if linear:
+        code, traj, used = _piece(
+            x, dt, n, plan, normals, q0, die_f, die_i, tone_idx, c_diag, w_axes, floor, elec,
+            nb_bufs, st, offs, acc, ly, w_k,
+        )  # fmt: skip
+    else:
+        traj = np.zeros((x.shape[0], 2, n), dtype=np.complex128)
+        st_plan = plan  # the plan the drift is judged by (kept while runs are skipped)
+        per_piece = 2.0 * piece * dt / tau
+        i = 0
+        skip = 0
+        used = 0
+        code = 0
+        while True:
+            settled = False
+            if skip > 0:
+                skip -= 1
+            else:
+                drift = _spring_drift(
+                    x, tone_idx, st_plan[0], st_plan[1], st_plan[2], st_plan[3], terms, a_now,
+                    a_ss, res0, res1,
+                )  # fmt: skip
+                settled = drift <= SETTLED_DRIFT
+                if not settled and math.isfinite(drift):
+                    skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
+            m = min(n - i, piece * SETTLED_PIECES if settled else piece)
+            code, tr, u_m = _piece(
+                x, dt, m, plan, normals, q0 + used, die_f, die_i, tone_idx, c_diag, w_axes,
+                floor, elec, nb_bufs, st, offs, acc, ly, w_k,
+            )  # fmt: skip
+            if code != 0:
+                break
+            traj[:, :, i : i + m] = tr
+            used += u_m
+            i += m
+            if i >= n:
+                break
+            a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+                x, w_k, die_f, frames, terms, force, cg, w_axes, window
+            )
+            plan = (lam, vec, vinv, xss, thermal, n_th)
+            if skip == 0:
+                st_plan = plan
+                a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
+    if code != 0:
+        x[:] = x_before
+        return code, np.zeros((x.shape[0], 2, 0), dtype=np.complex128), 0
     nb_state[:] = st
     nb_off[:] = offs
     y_acc[:] = acc
-    if has_noise:
-        last_y[0], last_y[1] = ys[0, n - 1], ys[1, n - 1]
+    last_y[:] = ly
     return 0, traj, used
 
 

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from sim_backend._gyrodie import GyroDie
 from sim_backend._sweepkernel import pairwise_sum
 from sim_backend.zi import _sweepbatch
 from tests.sim_backend.conftest import Rig, RigFactory
@@ -200,19 +201,29 @@ def test_a_sweep_cut_by_node_writes_and_a_poll_is_the_per_point_sweep(
     assert counts["points"] >= 20
 
 
-def test_a_bent_resonance_falls_back_to_the_per_point_path(
+def test_a_bent_resonances_pieces_in_the_batch_are_the_per_point_pieces(
     make_rig: RigFactory, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """A strongly driven softening sweep across the resonance: the points whose spring
-    needs pieces stop the batch (``nonlinear``), the per-point path runs them."""
+    """A strongly driven softening sweep across the resonance: ``GyroDie.evolve`` splits
+    the points into pieces (the per-point path judges their spring drift), the batch runs
+    the same pieces in the kernel."""
     f0 = _f0(make_rig)
+    judged = [0]
+    drift = GyroDie._spring_drift
+
+    def counted(self: GyroDie, *args: Any) -> float:
+        judged[0] += 1
+        return drift(self, *args)
+
+    monkeypatch.setattr(GyroDie, "_spring_drift", counted)
 
     def setup(rig: Rig) -> None:
         rig.demod(0, tc_s=0.002, order=4, rate_hz=1800.0)
         rig.drive(0, vdc_die_v=20.0, vac_die_pk_v=0.4)
 
     counts = _both(make_rig, monkeypatch, setup, _around(f0 * 0.995, 40, span=6e-3))
-    assert counts.get("nonlinear", 0) >= 1
+    assert judged[0] >= 10  # (the per-point run's pieces)
+    assert counts["points"] >= 30
 
 
 @pytest.mark.parametrize("range_per_peak", [2.0, 0.9])
