@@ -110,7 +110,7 @@ def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
     active, dt, _, wants = hf2._open_setup()
     if not active or not wants:
         return None
-    demods = [int(sw._server.relative(p).split("/")[1]) for p in sw._subs]
+    demods = sw._sub_demods()[0]
     if len(set(demods)) != len(demods):
         return None
     for d in active:

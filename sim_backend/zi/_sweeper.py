@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import operator
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -81,6 +82,14 @@ _NODES: dict[str, tuple[str, Any, str]] = {
 }
 
 
+#: The module's nodes a point's timing reads (:meth:`SimSweeperModule._timing`).
+_TIMING_NODES = operator.itemgetter(
+    "/bandwidthcontrol", "/order", "/bandwidth", "/settling/time", "/settling/tc",
+    "/settling/inaccuracy", "/averaging/sample", "/averaging/tc", "/averaging/time",
+    "/maxbandwidth", "/omegasuppression", "/bandwidthoverlap",
+)  # fmt: skip
+
+
 @functools.lru_cache(maxsize=64)
 def settling_tcs(order: int, inaccuracy: float) -> float:
     """Time constants after which an ``order``-th order RC cascade's step error is ``inaccuracy``.
@@ -115,6 +124,11 @@ class SimSweeperModule:
         self._batch_from = 0
         self._batch_backoff = 1
         self._gridnode = ""
+        #: :meth:`_sub_demods`' and :meth:`_timing`'s last (key, value)
+        self._sub_cache: tuple[tuple[str, ...], list[int], tuple[str, str, str]] | None = None
+        self._timing_cache: (
+            tuple[tuple[Any, ...], tuple[int, float, float, int, float, int]] | None
+        ) = None
 
     # ---------------------------------------------------------------- node API
     def listNodesJSON(self, path: str = "*", *args: Any, **kwargs: Any) -> str:
@@ -285,9 +299,7 @@ class SimSweeperModule:
         real sweeper writes its grid node at the point's start, whoever asks."""
         hf2 = self._server.hf2
         # the subscriptions cannot change inside this call (the client is waiting on it)
-        demod_ids = [int(self._server.relative(p).split("/")[1]) for p in self._subs]
-        d0 = demod_ids[0]
-        k_order, k_tc, k_rate = (f"demods/{d0}/{k}" for k in ("order", "timeconstant", "rate"))
+        demod_ids, (k_order, k_tc, k_rate) = self._sub_demods()
         while self._running:
             timing = self._timing(k_order, k_tc, k_rate)
             if timing[5] == 0 and run_batch(self, t1, timing):  # (the points done)
@@ -327,11 +339,43 @@ class SimSweeperModule:
             if self._point >= len(self._plan):
                 self._end_loop()
 
+    def _sub_demods(self) -> tuple[list[int], tuple[str, str, str]]:
+        """The subscribed demodulators and the first one's order, time-constant and rate
+        nodes (kept while the subscriptions are those)."""
+        subs = tuple(self._subs)
+        hit = self._sub_cache
+        if hit is None or hit[0] != subs:
+            ids = [int(self._server.relative(p).split("/")[1]) for p in subs]
+            keys = (
+                f"demods/{ids[0]}/order",
+                f"demods/{ids[0]}/timeconstant",
+                f"demods/{ids[0]}/rate",
+            )
+            hit = self._sub_cache = (subs, ids, keys)
+        return list(hit[1]), hit[2]
+
     def _timing(
         self, k_order: str, k_tc: str, k_rate: str
     ) -> tuple[int, float, float, int, float, int]:
         """The present point's (order, tc, settling time, samples averaged, averaging
-        window, bandwidth control) from the module's and the demodulator's nodes."""
+        window, bandwidth control) from the module's and the demodulator's nodes (the last
+        one's kept while those nodes hold their values and the control is not the auto
+        bandwidth, which depends on the point)."""
+        v = self._values
+        nodes = self._server.hf2.nodes.values
+        key = (nodes[k_order], nodes[k_tc], nodes[k_rate], *_TIMING_NODES(v))
+        hit = self._timing_cache
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        out = self._timing_of(k_order, k_tc, k_rate)
+        if out[5] != 2:
+            self._timing_cache = (key, out)
+        return out
+
+    def _timing_of(
+        self, k_order: str, k_tc: str, k_rate: str
+    ) -> tuple[int, float, float, int, float, int]:
+        """:meth:`_timing` computed."""
         v = self._values
         nodes = self._server.hf2.nodes.values
         order = int(nodes[k_order])
