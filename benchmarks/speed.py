@@ -373,6 +373,7 @@ wrap(labgyro.run.Run, "write_results", "results")
 wrap(labgyro.run.Run, "__exit__", "run_close")
 wrap(sim_backend.TruthRecorder, "__call__", "truth")
 wrap(sim_backend.SimHF2LI, "advance", "simulation")
+wrap(sim_backend.SimHF2LI, "run_advance_hooks", "simulation")
 c0 = time.process_time()
 with contextlib.redirect_stdout(io.StringIO()):
     rc = main(sys.argv[1:])
@@ -392,7 +393,9 @@ def fixed_cost(run: ProcedureRun, out_dir: Path) -> dict[str, Any]:
     the bench, the toolkit session, the station), ``run_open`` (``Run.__enter__``: the file,
     its metadata and the station's snapshot), ``results`` and ``run_close`` (``Run``'s
     ``write_results`` and ``__exit__``), ``truth`` (the simulator's truth recorder, a run
-    subscriber), ``simulation`` (``SimHF2LI.advance``: the physics). ``other`` is the rest
+    subscriber), ``simulation`` (``SimHF2LI.advance`` and ``run_advance_hooks``: the physics
+    and the simulated modules' points, which the sweeper runs from its own calls through
+    the hooks, in batches, outside any advance). ``other`` is the rest
     of the command's CPU: the parser, the procedure's own code, the drivers and the toolkit,
     the fits, the JSON. Returns ``cpu_s``, ``lab_s``, ``parts`` (with ``other``) and
     ``fixed_s`` (everything but ``simulation``), or ``error``.
