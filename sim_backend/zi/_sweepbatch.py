@@ -105,7 +105,7 @@ def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
         return None
     att = hf2.attachments[0]
     die = att.die
-    if die.contact or not die.thermomechanical:
+    if die.contact:
         return None
     active, dt, _, wants = hf2._open_setup()
     if not active or not wants:
@@ -190,7 +190,10 @@ def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
     """The die's batch inputs: its constants (:func:`_die_consts`, kept while the drives'
     settings, statics, model, rate and temperature are those) and its noise buffers now."""
     die = att.die
-    key = (ent.snapshot, ent.state_key, die.model, die.rate_dps, die.temp_c, tuple(die.noise))
+    key = (
+        ent.snapshot, ent.state_key, die.model, die.rate_dps, die.temp_c, tuple(die.noise),
+        die.thermomechanical,
+    )  # fmt: skip
     hit = _DIE_CONSTS.get(id(die))
     if hit is None or hit[0] != key or hit[1] is not die:
         hit = _DIE_CONSTS[id(die)] = (key, die, _die_consts(die, ent))
@@ -234,7 +237,9 @@ def _die_consts(die: Any, ent: Any) -> tuple[Any, ...]:
         [k_pre[0], k_pre[1], cent, res[0], res[1], model.params.quadrature_coupling,
          model.m, tau, damping, kt, NEGLIGIBLE],
     )  # fmt: skip
-    die_i = np.array([1, PEAK_CHECK_POINTS, int(bool(die.noise))], dtype=np.int64)
+    die_i = np.array(
+        [int(die.thermomechanical), PEAK_CHECK_POINTS, int(bool(die.noise))], dtype=np.int64
+    )
     terms = model.amplitude_spring_terms(drives, u)
     terms_arr = np.array(terms, dtype=float).reshape(len(terms), 4)
     limits = die.gap_limits(msq)
@@ -398,7 +403,8 @@ def _run(
     w_oscs = 2 * math.pi * f_nodes
     sigs, a_filts, f_refs = _point_numbers(hf2, per, dts.tolist(), freqs)
     n_th = thermal_counts(w_tones, dk[8], dk[9])
-    total = int(((n_th * 4 + 2 * len(active)) * ns).sum())
+    kicks = 4 * int(die.thermomechanical)  # (real normals per thermal tone and step)
+    total = int(((n_th * kicks + 2 * len(active)) * ns).sum())
     rng = hf2.rng
     state = rng.bit_generator.state
     normals = rng.standard_normal(total)

@@ -77,12 +77,14 @@ def _run(
     nodes: dict[str, Any],
     subs: tuple[int, ...] = (0,),
     during: Callable[[Rig, int], None] | None = None,
+    bench: dict[str, Any] | None = None,
 ) -> tuple[list[dict[str, Any]], dict[str, Any], dict[str, int]]:
-    """One sweep on a fresh bench: its records, the state after it, the batch's counts."""
+    """One sweep on a fresh bench (``make_rig(**bench)``): its records, the state after it,
+    the batch's counts."""
     monkeypatch.setattr(_sweepbatch, "BATCH_POINTS", batch)
     stats = _sweepbatch.STATS
     points0, stops0 = stats.points, dict(stats.stops)
-    rig = make_rig()
+    rig = make_rig(**(bench or {}))
     setup(rig)
     sw = rig.conn.sweep()
     sw.set("/device", rig.bench.hf2_serial)
@@ -138,11 +140,18 @@ def _f0(make_rig: RigFactory) -> float:
     return float(make_rig().params().drive.f0_hz)
 
 
+@pytest.mark.parametrize(
+    "bench",
+    [{}, {"thermomechanical": False}, {"frequency_noise": False}],
+    ids=["noisy", "no-thermal-motion", "no-frequency-noise"],
+)
 def test_a_linear_sweep_batched_is_the_per_point_sweep(
-    make_rig: RigFactory, monkeypatch: pytest.MonkeyPatch
+    make_rig: RigFactory, monkeypatch: pytest.MonkeyPatch, bench: dict[str, Any]
 ) -> None:
+    """A 1ω sweep near the resonance, on a die with its noises, without thermal kicks
+    (no kicks drawn) and without frequency noise (no buffers)."""
     f0 = _f0(make_rig)
-    counts = _both(make_rig, monkeypatch, _one_w, _around(f0, 40))
+    counts = _both(make_rig, monkeypatch, _one_w, _around(f0, 40), bench=bench)
     assert counts["points"] >= 20  # most points ran in batches
 
 
