@@ -186,20 +186,18 @@ def _frequencies(
     return values[: len(freqs)], freqs
 
 
-def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
-    """The die's batch inputs: its constants (:func:`_die_consts`, kept while the drives'
-    settings, statics, model, rate and temperature are those) and its noise buffers now."""
+def _die_inputs(sw: SimSweeperModule, att: Any, ent: Any) -> tuple[Any, ...]:
+    """The die's batch inputs: its constants (:func:`_die_consts`, kept on the sweeper
+    while the die, the drives' settings, statics, model, rate and temperature are those)
+    and its noise buffers now."""
     die = att.die
     key = (
         ent.snapshot, ent.state_key, die.model, die.rate_dps, die.temp_c, tuple(die.noise),
         die.thermomechanical,
     )  # fmt: skip
-    hit = _DIE_CONSTS.get(id(die))
+    hit = sw._batch_consts.get("die")
     if hit is None or hit[0] != key or hit[1] is not die:
-        hit = _DIE_CONSTS[id(die)] = (key, die, _die_consts(die, ent))
-        if len(_DIE_CONSTS) > 16:
-            _DIE_CONSTS.clear()
-            _DIE_CONSTS[id(die)] = hit
+        hit = sw._batch_consts["die"] = (key, die, _die_consts(die, ent))
     noise_state = np.zeros((2, 5))
     bufs = []
     for ai, axis in enumerate(AXES):
@@ -214,10 +212,6 @@ def _die_inputs(hf2: SimHF2LI, att: Any, ent: Any) -> tuple[Any, ...]:
 
 _EMPTY = np.zeros(0)
 _ACCUMULATE = np.add.accumulate  # (np.cumsum's Python wrapper: the same ufunc method)
-#: Per die (by id): (key, die, :func:`_die_consts`) of its last batch.
-_DIE_CONSTS: dict[int, tuple[Any, Any, tuple[Any, ...]]] = {}
-#: Per HF2 (by id): (key, hf2, :func:`_demod_consts`) of its last batch.
-_DEMOD_CONSTS: dict[int, tuple[Any, Any, tuple[Any, ...]]] = {}
 
 
 def _die_consts(die: Any, ent: Any) -> tuple[Any, ...]:
@@ -257,8 +251,8 @@ def _die_consts(die: Any, ent: Any) -> tuple[Any, ...]:
 
 
 def _demod_inputs(hf2: SimHF2LI, sw: SimSweeperModule, held: tuple[Any, ...]) -> tuple[Any, ...]:
-    """:func:`_demod_consts` of the active demodulators, kept while every node and listener
-    they are made of (and the input's die) are those."""
+    """:func:`_demod_consts` of the active demodulators, kept on the sweeper while the HF2,
+    every node and listener they are made of and the input's die are those."""
     att, active, _, demods, _, _ = held
     v = hf2.nodes.values
     key = (
@@ -275,12 +269,9 @@ def _demod_inputs(hf2: SimHF2LI, sw: SimSweeperModule, held: tuple[Any, ...]) ->
         hf2.noise,
         len(hf2.attachments),
     )
-    hit = _DEMOD_CONSTS.get(id(hf2))
+    hit = sw._batch_consts.get("demods")
     if hit is None or hit[0] != key or hit[1] is not hf2:
-        hit = _DEMOD_CONSTS[id(hf2)] = (key, hf2, _demod_consts(hf2, held))
-        if len(_DEMOD_CONSTS) > 16:
-            _DEMOD_CONSTS.clear()
-            _DEMOD_CONSTS[id(hf2)] = hit
+        hit = sw._batch_consts["demods"] = (key, hf2, _demod_consts(hf2, held))
     return hit[2]
 
 
@@ -382,7 +373,7 @@ def _run(
     die = att.die
     if die.x.dtype != np.complex128 or not die.x.flags.c_contiguous:
         die.x = np.ascontiguousarray(die.x, dtype=np.complex128)  # (as GyroDie._evolve does)
-    dk = _die_inputs(hf2, att, ent)
+    dk = _die_inputs(sw, att, ent)
     base = dk[-1]
     dm_i, dm_f, ref, per = _demod_inputs(hf2, sw, held)
     t_ends, dts, ns = grid

@@ -124,6 +124,8 @@ class SimSweeperModule:
         self._batch_from = 0
         self._batch_backoff = 1
         self._gridnode = ""
+        #: the batch's die and demodulator constants (sim_backend.zi._sweepbatch)
+        self._batch_consts: dict[str, tuple[Any, Any, tuple[Any, ...]]] = {}
         #: :meth:`_sub_demods`' and :meth:`_timing`'s last (key, value)
         self._sub_cache: tuple[tuple[str, ...], list[int], tuple[str, str, str]] | None = None
         self._timing_cache: (
