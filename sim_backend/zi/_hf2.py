@@ -633,6 +633,25 @@ class SimHF2LI:
             i2 += (n.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
         return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
 
+    def noise_psd_terms(self, inp: int) -> tuple[float, float, float, float, float]:
+        """:meth:`_noise_psd_v2_per_hz`'s frequency-free terms at input ``inp``: (HF2TA gain
+        ``g``, the feedback resistor's current noise, ``e_n · 2π``, the port capacitance,
+        the HF2 input's floor), so that the density at ``f`` is ``g·g·(i2 + (e_n2π·f·C)²) +
+        floor`` when ``g > 0`` (else ``g·g·0 + floor``): the same operations in the same
+        order (a sweeper batch makes one per point)."""
+        g = self.transimpedance_v_per_a(inp)
+        n = self.noise
+        c_port = sum(
+            c for a in self.attachments if a.input == inp for c in self._port_capacitances_f(a)
+        )
+        i2 = 0.0
+        if g > 0:
+            z = self.hf2ta_zctrl
+            r_fb = float(self.nodes.values[f"zctrls/{z}/tamp/{inp}/currentgain"])
+            i2 = 4 * BOLTZMANN_J_PER_K * n.temp_k / r_fb
+        ta_2pi = n.ta_voltage_noise_v_per_rthz * 2 * math.pi
+        return g, i2, ta_2pi, float(c_port), n.hf2_input_noise_v_per_rthz**2
+
     def _port_capacitances_f(self, att: Attachment) -> tuple[float, ...]:
         """The port capacitance of each wired electrode of ``att`` (in its electrodes'
         order), kept per attachment while its die's model and its electrodes are those."""
@@ -732,7 +751,9 @@ class SimHF2LI:
             total += self._cached_peak(ent, key, x)
         return g * total
 
-    def _cached_peak(self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray) -> float:
+    def _cached_peak(
+        self, ent: _Derived, key: tuple[Any, ...], x: np.ndarray, known: float | None = None
+    ) -> float:
         """The port-current lines' peak of envelopes ``x`` under settings ``key``, reused
         while the envelopes' magnitudes keep their level (``round(100 log2 |x|)``).
 
@@ -741,13 +762,14 @@ class SimHF2LI:
         magnitudes its level comes from, and its level is made when the key comes back: a
         sweep's points, each under new frequencies, never come back and make none (five
         array passes a point). What is returned is what a (key, level) dict returned.
+        ``known``: the lines' peak of ``x`` when the caller computed it (a sweeper batch).
         """
         mag = np.abs(x)
         levels = self._peak_cache.get(key)
         if levels is None:
             pending = self._peak_pending.pop(key, None)
             if pending is None:  # the key's first pair
-                first = self._port_peak(ent, x)
+                first = self._port_peak(ent, x) if known is None else known
                 self._room_for_a_peak()
                 self._peak_pending[key] = (mag, first)
                 self._peak_pairs += 1
@@ -757,7 +779,7 @@ class SimHF2LI:
         hit = levels.get(level)
         if hit is not None:
             return hit
-        peak = self._port_peak(ent, x)
+        peak = self._port_peak(ent, x) if known is None else known
         if self._room_for_a_peak():
             levels = self._peak_cache[key] = {}
         levels[level] = peak
@@ -817,14 +839,17 @@ class SimHF2LI:
         """:meth:`_overload_flags` (the drives are read once per settings change anyway)."""
         self._overload_flags()
 
-    def _overload_flags(self) -> None:
+    def _overload_flags(self, peaks_v: dict[int, float] | None = None) -> None:
         """``status/flags/adcclip/<i>``: set when input ``i`` clipped during an advance (or a
         fault holds it), latched until it is read (a read clears it unless the input still
         clips); ``status/adc<i>max/min``: the input's present peak in ADC counts."""
         v = self.nodes.values
         wired = [a.input for a in self.attachments]  # (an input no die is wired to: 0 V)
         for i, (k_range, k_max, k_min, k_flag) in enumerate(_INPUT_STATUS):
-            peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
+            if peaks_v is not None:  # (a sweeper batch's last point: its peaks, computed)
+                peak = self._last_peak_v[i] = peaks_v.get(i, 0.0)
+            else:
+                peak = self._last_peak_v[i] = self.input_peak_v(i) if i in wired else 0.0
             rng = float(v[k_range])
             if peak > rng:
                 self._clipped.add(i)
