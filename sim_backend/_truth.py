@@ -7,7 +7,9 @@ and temperature (:meth:`SimBench.truth <sim_backend.SimBench.truth>`). A
 run appends to a data group or writes results, it appends one row of each die's truth to
 ``/entry/sim_truth/<device>/<name>`` (``<name>`` the data group's, or ``results``), so a
 run file of the simulated bench carries, beside every measurement, what it should have
-found. Procedures know nothing of it.
+found. Procedures know nothing of it. Each table is one 2-D dataset (a matrix table of
+:data:`COLUMNS`, with its column names, units and dtypes as attributes); files written
+before hold a group of one dataset per column, which every reader here reads the same.
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import h5py
 import numpy as np
+
+from labgyro.run import read_table_any
 
 if TYPE_CHECKING:
     from sim_backend._bench import DieState, SimBench
@@ -134,6 +138,8 @@ class DieTruth:
 COLUMNS: tuple[str, ...] = (*(f.name for f in dataclasses.fields(DieTruth)), "time_s")
 _FIELD_VALUES = operator.attrgetter(*COLUMNS[:-1])
 _UNITS: dict[str, str] = {**DieTruth.units(), "time_s": "s"}
+#: The flag columns of a truth table (stored 0/1, read back as bool).
+_BOOLS: frozenset[str] = frozenset({"contact"})
 
 
 def conservative_frequencies_hz(
@@ -212,9 +218,10 @@ class TruthRecorder:
 
     On an ``append`` event of data group ``name`` and on a ``results`` event (table
     ``results``), one row per die of the bench is appended to
-    ``/entry/sim_truth/<device>/<name>`` (columns :data:`COLUMNS`), at the moment of the
-    event: under the drive, rate and temperature the appended data was taken at. Each row
-    also has ``time_s`` (the run's elapsed time, the data's time axis: :func:`truth_at`).
+    ``/entry/sim_truth/<device>/<name>`` (a matrix table of the columns :data:`COLUMNS`), at
+    the moment of the event: under the drive, rate and temperature the appended data was
+    taken at. Each row also has ``time_s`` (the run's elapsed time, the data's time axis:
+    :func:`truth_at`).
     Appends to a group that come less than ``min_interval_s`` of lab time after its last
     recorded row are not recorded (a
     recording's polls: the truth moves slowly, and computing it costs milliseconds);
@@ -225,8 +232,9 @@ class TruthRecorder:
     batches: the same numbers bit for bit as a row computed at its poll, computed together
     (in a run, a row computed between two calls of the compiled loop costs ~2.5x the CPU
     of one computed beside the others: the numpy and LAPACK code is cold), and written as
-    columns (:meth:`Run.write_table_columns`: one HDF5 resize per column instead of ~100
-    HDF5 calls per row, each column's kind checked once, not each cell's). A batch is
+    rows of one matrix table (:meth:`Run.write_table_matrix`: one 2-D dataset, one HDF5
+    resize and write per batch; a file that already holds the table as a group of columns,
+    written before, resumed, gets them as columns). A batch is
     written when ``max_pending_wall_s`` of wall time has passed since the table's last
     write (the run's own flush interval: the truth is as durable as the data), when
     ``batch_rows`` are pending, and whatever is pending when the run writes results or
@@ -324,11 +332,7 @@ class TruthRecorder:
         of ``run`` as columns and empty the list."""
         if rows:
             values = [(*self._values_of(taken), time_s) for taken, time_s in rows]
-            columns = {
-                name: np.array(col, dtype=bool if name == "contact" else np.float64)
-                for name, col in zip(COLUMNS, zip(*values, strict=True), strict=True)
-            }
-            run.write_table_columns(path, columns, units=_UNITS)
+            run.write_table_matrix(path, COLUMNS, values, units=_UNITS, bools=_BOOLS)
             rows.clear()
             self._written_wall[(id(run), path)] = time.monotonic()
 
@@ -353,13 +357,16 @@ class TruthRecorder:
 def read_truth_table(
     path: str | os.PathLike[str], device_id: str, name: str = RESULTS_TABLE
 ) -> dict[str, np.ndarray] | None:
-    """The truth table ``/entry/sim_truth/<device>/<name>`` of a run file (column -> array),
-    or None when the file has none (a real bench's run)."""
+    """The truth table ``/entry/sim_truth/<device>/<name>`` of a run file (column -> array,
+    in column-name order; ``contact`` as bool, the others float64), or None when the file
+    has none (a real bench's run).
+
+    Either layout: one 2-D dataset (a matrix table, :meth:`Run.write_table_matrix
+    <labgyro.run.Run.write_table_matrix>`: what the recorder writes since issue 19's third
+    pass) or a group of one dataset per column (files written before it)."""
     with h5py.File(path, "r") as f:
-        group = f.get(f"entry/{truth_path(device_id, name)}")
-        if not isinstance(group, h5py.Group):
-            return None
-        return {col: np.asarray(ds[()]) for col, ds in group.items()}
+        table = read_table_any(f.get(f"entry/{truth_path(device_id, name)}"))
+    return None if table is None else {col: table[col] for col in sorted(table)}
 
 
 def read_truth(

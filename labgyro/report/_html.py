@@ -26,7 +26,7 @@ from labgyro.report._format import format_plain, format_quantity
 from labgyro.report._keys import render_key_section
 from labgyro.report._plots import recognise_procedure
 from labgyro.report._view import RunView
-from labgyro.run import Result, open_run_file, summarize_run
+from labgyro.run import Result, open_run_file, read_table_any, summarize_run
 
 __all__ = ["RenderedPlot", "render_html", "report_title"]
 
@@ -118,14 +118,16 @@ def _recorded_truth(path: Path) -> list[tuple[str, Result]]:
             if not isinstance(group, h5py.Group):
                 return out
             for device_id, tables in group.items():
-                table = tables.get("results") if isinstance(tables, h5py.Group) else None
-                if not isinstance(table, h5py.Group):
+                obj = tables.get("results") if isinstance(tables, h5py.Group) else None
+                table = read_table_any(obj)  # a matrix table, or a group of columns (older)
+                if table is None:
                     continue
                 prefix = "sim_" if len(group) == 1 else f"sim_{device_id}_"
-                for name, ds in table.items():
-                    if ds.dtype.kind != "f" or ds.shape[0] == 0:
+                for name in sorted(table):
+                    values = table[name]
+                    if values.dtype.kind != "f" or values.shape[0] == 0:
                         continue
-                    out.append((prefix + name, Result(float(ds[-1]), None)))
+                    out.append((prefix + name, Result(float(values[-1]), None)))
     except OSError:
         return []
     return out

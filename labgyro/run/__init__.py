@@ -13,12 +13,15 @@ written): :func:`open_run_file`, :func:`summarize_run`, :func:`find_runs`; panda
 views and exports: :func:`results_frame`, :func:`data_frames`, :func:`run_dataset`,
 :func:`export_run`. The command line's JSON form of results: :func:`results_json`. Generic
 helpers:
-:func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`.
+:func:`write_tree` / :func:`read_tree`, :func:`write_value` / :func:`read_value`; a table
+of numbers as one 2-D dataset (:meth:`Run.write_table_matrix`), read in either layout by
+:func:`read_table_any` (:func:`read_table_matrix`, :func:`is_table_matrix`).
 
 Modules: ``_run`` the lifecycle (enter/exit, status, safe state, signals, checkpoints,
 suspenders, subscribers), ``_writer`` the NeXus writer (layout, datasets, values),
-``_nexus`` the reader, ``_suspend`` suspenders and their record, ``_events`` run events,
-``_resume`` resuming an unfinished run into its own file, ``_append`` what a resumed
+``_nexus`` the reader, ``_matrix`` matrix tables (one 2-D dataset per table),
+``_suspend`` suspenders and their record, ``_events`` run events, ``_resume`` resuming an
+unfinished run into its own file, ``_append`` what a resumed
 :class:`Run` (``append=True``) writes into that file (never over what is there), ``_guard``
 one writer per file (:class:`RunFileBusyError`) and the disk reserve that lets a run finish
 its file on a full disk (:class:`RunWriteError`), ``_validate`` the checks of an input file
@@ -54,6 +57,7 @@ from labgyro.run._guard import (
     open_live,
 )
 from labgyro.run._heap import CorruptHeapError, HeapGuardFile, check_collection
+from labgyro.run._matrix import is_table_matrix, read_table_any, read_table_matrix
 from labgyro.run._nexus import (
     Result,
     RunFile,
@@ -122,6 +126,7 @@ __all__ = [
     "find_runs",
     "flag_suspender",
     "interrupt_behind",
+    "is_table_matrix",
     "iso_time",
     "iter_run_files",
     "json_error_key",
@@ -129,6 +134,8 @@ __all__ = [
     "open_run_file",
     "read_run",
     "read_suspensions",
+    "read_table_any",
+    "read_table_matrix",
     "read_tree",
     "read_value",
     "result_key",

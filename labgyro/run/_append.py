@@ -44,6 +44,7 @@ from typing import Any
 import h5py
 import numpy as np
 
+from labgyro.run._matrix import is_table_matrix, read_table_matrix
 from labgyro.run._nexus import read_tree
 from labgyro.run._writer import Field, write_tree, write_value
 
@@ -76,7 +77,8 @@ def _max_of(ds: h5py.Dataset) -> float:
 
 def last_time_s(entry: h5py.Group) -> float:
     """The latest run time recorded in ``entry`` (s; 0 if none): every NXdata ``time``
-    column, every log's and the suspensions' times, every row table's ``time_s``, and the
+    column, every log's and the suspensions' times, every row table's ``time_s`` (a
+    matrix table's ``time_s`` column too), and the
     earlier ``duration_s``."""
     latest = 0.0
     found: list[float] = []
@@ -88,6 +90,11 @@ def last_time_s(entry: h5py.Group) -> float:
             "end_time",
         ):
             found.append(_max_of(obj))
+        elif is_table_matrix(obj) and obj.shape[0]:  # a matrix table's time_s column
+            times = read_table_matrix(obj).get("time_s")
+            if times is not None:
+                finite = times[np.isfinite(times)]
+                found.append(float(finite.max()) if finite.size else -math.inf)
 
     entry.visititems(visit)
     duration = entry.get("duration_s")

@@ -55,7 +55,7 @@ import os
 import re
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, Literal, Protocol, TypeVar, runtime_checkable
@@ -76,6 +76,7 @@ from labgyro.run._append import (
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
+from labgyro.run._matrix import append_table_matrix
 from labgyro.run._nexus import (
     Result,
     ResultRecord,
@@ -1150,6 +1151,31 @@ class Run:
         with self._atomic():
             entry = self._require_running(f"write table {path!r}")
             append_table_columns(entry, path, columns, units, self._tables)
+        self.flush()
+
+    def write_table_matrix(
+        self,
+        path: str,
+        columns: Sequence[str],
+        values: ArrayLike,
+        units: Mapping[str, str] | None = None,
+        bools: Collection[str] = (),
+    ) -> None:
+        """Append rows of numbers (``values``: ``(m, len(columns))``) to the matrix table
+        ``/entry/<path>``: ONE extendable 2-D float64 dataset with the attributes
+        ``columns``, ``units`` and ``dtypes`` (``bools``: flag columns, stored 0/1 and read
+        back as bool), made at the first call; read by ``read_table_any``. A path that
+        holds a column table (a file written before, resumed) is appended to as columns.
+        Flushed like every other write; no event.
+
+        Raises
+        ------
+        ValueError, TypeError, RunStateError
+            As :meth:`write_table_columns`; also rows of another shape.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_matrix(entry, path, columns, values, units, bools, self._tables)
         self.flush()
 
     def flush(self, force: bool = False) -> None:

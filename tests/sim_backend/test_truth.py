@@ -3,15 +3,29 @@ time axis, read back by the time of a measurement."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
-from labgyro.run import Field
+from labgyro.run import Field, Result
 from procedures.blocks import open_run
-from sim_backend import mean_frequency_hz, read_truth_table, simulated_station, truth_at
+from sim_backend import (
+    DieTruth,
+    mean_frequency_hz,
+    read_truth,
+    read_truth_table,
+    simulated_station,
+    truth_at,
+    truth_path,
+)
+
+#: a truth table's columns: every DieTruth field and the run's time
+COLUMNS = [*(f.name for f in dataclasses.fields(DieTruth)), "time_s"]
 
 
 def test_truth_rows_carry_the_run_time_and_are_found_by_it(tmp_path: Path) -> None:
@@ -186,3 +200,75 @@ def test_a_taken_state_gives_its_row_after_the_die_moved_on() -> None:
     assert st.bench.truth_of(state).as_dict() == then.as_dict()
     st.set_drive(dev, vdc_v=0.0, vac_pk_v=0.0, on=False)
     st.close()
+
+
+def _truth_run(out: Path, old_layout: bool) -> None:
+    """A short run on the simulated bench with two truth tables (``probe``, ``results``);
+    ``old_layout``: its truth written as the recorder wrote it before matrix tables (a group
+    of one dataset per column, :meth:`Run.write_table_columns`), the same rows."""
+    st = simulated_station(["cantilever-1"], seed=0)
+    with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
+        if old_layout:
+
+            def as_columns(path: str, columns: Any, values: Any, units: Any, bools: Any) -> None:
+                cols = {
+                    name: np.array(col, dtype=bool if name in bools else np.float64)
+                    for name, col in zip(columns, zip(*values, strict=True), strict=True)
+                }
+                run.write_table_columns(path, cols, units=units)
+
+            run.write_table_matrix = as_columns  # type: ignore[method-assign,assignment]
+        data = run.create_data(
+            "probe", [Field("time", "s"), Field("vdc", "V")], signal="vdc", axes=["time"]
+        )
+        for vdc in (0.0, 3.0, 6.0):
+            st.set_drive("cantilever-1", vdc_v=vdc, vac_pk_v=0.05)
+            st.clock.sleep(6.0)  # sparse: each row written at once
+            data.append(time=np.array([run.elapsed_s()]), vdc=np.array([vdc]))
+        run.write_results({"n": Result(3, None)})
+        st.set_drive("cantilever-1", vdc_v=0.0, vac_pk_v=0.0, on=False)
+    st.close()
+
+
+def test_files_written_before_matrix_tables_read_the_same(tmp_path: Path) -> None:
+    """A truth table is one 2-D dataset now; a file written before (a group of columns)
+    gives the same tables, rows, truth at given times, mean frequency and report entries
+    through every reader."""
+    import h5py
+
+    from labgyro.report import RunView, render_html
+
+    new, old = tmp_path / "new.h5", tmp_path / "old.h5"
+    _truth_run(new, old_layout=False)
+    _truth_run(old, old_layout=True)
+    with h5py.File(new, "r") as fn, h5py.File(old, "r") as fo:
+        for name in ("probe", "results"):
+            assert isinstance(fn[f"entry/{truth_path('cantilever-1', name)}"], h5py.Dataset)
+            assert isinstance(fo[f"entry/{truth_path('cantilever-1', name)}"], h5py.Group)
+    for name in ("probe", "results"):
+        t_new = read_truth_table(new, "cantilever-1", name)
+        t_old = read_truth_table(old, "cantilever-1", name)
+        assert t_new is not None and t_old is not None
+        assert list(t_new) == list(t_old) == sorted(COLUMNS)
+        for col in t_old:
+            assert t_new[col].dtype == t_old[col].dtype, col
+            np.testing.assert_array_equal(t_new[col], t_old[col], err_msg=col)
+        assert read_truth(new, "cantilever-1", name) == read_truth(old, "cantilever-1", name)
+    probe = read_truth_table(new, "cantilever-1", "probe")
+    assert probe is not None and len(set(probe["vdc_at_die_v"])) == 3
+    times = [0.0, *probe["time_s"], 99.0]
+    at_new = truth_at(new, "cantilever-1", "probe", times)
+    at_old = truth_at(old, "cantilever-1", "probe", times)
+    assert at_new is not None and at_old is not None and list(at_new) == list(at_old)
+    for col in at_old:
+        np.testing.assert_array_equal(at_new[col], at_old[col], err_msg=col)
+    m_new = mean_frequency_hz(new, "cantilever-1", "probe")
+    assert math.isfinite(m_new) and m_new == mean_frequency_hz(old, "cantilever-1", "probe")
+
+    def sim_entries(path: Path) -> list[tuple[str, str]]:
+        html = render_html(RunView.load(path), [])
+        return re.findall(r"id='result-(sim_[a-z0-9_]+)'.*?data-value='([^']*)'", html)
+
+    entries = sim_entries(new)
+    assert len(entries) == len(COLUMNS) - 1  # every float column of the results' row
+    assert entries == sim_entries(old)

@@ -70,13 +70,13 @@ def test_pending_rows_are_written_once_per_wall_interval(
     out = tmp_path / "w.h5"
     calls: list[int] = []
     with open_run(st, "sweep", "cantilever-1", {}, out, False) as run:
-        original = run.write_table_columns
+        original = run.write_table_matrix
 
-        def counted(path: str, columns: Any, units: Any = None) -> None:
-            calls.append(len(columns["time_s"]))
-            original(path, columns, units)
+        def counted(path: str, columns: Any, values: Any, **kw: Any) -> None:
+            calls.append(len(values))
+            original(path, columns, values, **kw)
 
-        run.write_table_columns = counted  # type: ignore[method-assign]
+        run.write_table_matrix = counted  # type: ignore[method-assign,assignment]
         data = run.create_data(
             "probe", [Field("time", "s"), Field("vdc", "V")], signal="vdc", axes=["time"]
         )
@@ -121,12 +121,12 @@ def test_the_batched_columns_are_the_rows_the_bench_gives(tmp_path: Path) -> Non
     twin = read_truth_table(out, "cantilever-1", "other")
     with h5py.File(out, "r") as f:
         rows = {c: ds[()] for c, ds in f["entry/rows/probe"].items()}
-        truth_group = f[f"entry/{truth_path('cantilever-1', 'probe')}"]
-        dtypes = {c: ds.dtype for c, ds in truth_group.items()}
+        matrix = f[f"entry/{truth_path('cantilever-1', 'probe')}"]
+        assert isinstance(matrix, h5py.Dataset) and matrix.shape == (8, len(rows))
     assert table is not None and twin is not None
-    assert sorted(table) == sorted(rows) and len(table["time_s"]) == 8
+    assert list(table) == list(rows) and len(table["time_s"]) == 8  # the same column order
     for col, values in rows.items():
-        assert dtypes[col] == values.dtype, col
+        assert table[col].dtype == values.dtype, col
         np.testing.assert_array_equal(table[col], values, err_msg=col)
         np.testing.assert_array_equal(twin[col], values, err_msg=col)
     assert len(set(table["vdc_at_die_v"])) == 8  # the rows follow the drive
