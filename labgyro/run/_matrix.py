@@ -20,6 +20,7 @@ holds a column table (a resumed run of such a file) appends to that table, as co
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Collection, Mapping, Sequence
 from typing import Any
 
@@ -29,7 +30,9 @@ import numpy as np
 from labgyro.run._writer import (
     STR_DTYPE,
     TABLE_CHUNK_ROWS,
-    _table_group,
+    _h5_types,
+    _new_attr,
+    _new_group,
     _table_parts,
     append_table_columns,
     check_name,
@@ -126,6 +129,41 @@ def _checked_values(
     return out
 
 
+@functools.lru_cache(maxsize=8)
+def _matrix_dcpl(n_columns: int) -> h5py.h5p.PropDCID:
+    """The creation property list of ``create_dataset(shape=(0, n), maxshape=(None, n),
+    chunks=(64, n))``: the chunk, no creation times, no attribute order (made once)."""
+    dcpl = h5py.h5p.create(h5py.h5p.DATASET_CREATE)
+    dcpl.set_chunk((TABLE_CHUNK_ROWS, n_columns))
+    dcpl.set_obj_track_times(False)
+    dcpl.set_attr_creation_order(0)
+    return dcpl
+
+
+@functools.lru_cache(maxsize=32)
+def _text_attr_value(values: tuple[str, ...]) -> np.ndarray:
+    """A string-array attribute's value (made once per distinct list: every truth table of
+    a run has the same three)."""
+    arr = np.array(values, dtype=STR_DTYPE)
+    arr.flags.writeable = False
+    return arr
+
+
+def _new_text_array_attr(ds: h5py.Dataset, name: str, values: tuple[str, ...]) -> None:
+    """``ds.attrs[name] = np.array(values, dtype=STR_DTYPE)`` in h5py's low-level calls
+    (the same type and dataspace; ``attrs[...]`` itself for a non-ASCII name or value)."""
+    if not name.isascii() or not all(v.isascii() for v in values):
+        ds.attrs[name] = np.array(values, dtype=STR_DTYPE)
+        return
+    data = _text_attr_value(values)
+    ftype, mtype = _h5_types(data.dtype)
+    attr = h5py.h5a.create(ds.id, name.encode("ascii"), ftype, h5py.h5s.create_simple(data.shape))
+    try:
+        attr.write(data, mtype=mtype)
+    finally:
+        attr.close()
+
+
 def _new_matrix(
     group: h5py.Group,
     name: str,
@@ -133,17 +171,44 @@ def _new_matrix(
     units: tuple[str, ...],
     bools: Collection[str],
 ) -> h5py.Dataset:
-    """The empty matrix table ``name`` of ``group`` with its three attributes."""
+    """The empty matrix table ``name`` of ``group`` with its three attributes, in h5py's
+    low-level calls (``create_dataset`` for a non-ASCII name or a non-default h5py
+    ``track_order``)."""
     n = len(columns)
-    ds = group.create_dataset(
-        name, shape=(0, n), maxshape=(None, n), chunks=(TABLE_CHUNK_ROWS, n), dtype="f8"
-    )
-    ds.attrs["columns"] = np.array(columns, dtype=STR_DTYPE)
-    ds.attrs["units"] = np.array(units, dtype=STR_DTYPE)
-    ds.attrs["dtypes"] = np.array(
-        ["bool" if c in bools else "float64" for c in columns], dtype=STR_DTYPE
-    )
+    if not name.isascii() or h5py.get_config().track_order:
+        ds = group.create_dataset(
+            name, shape=(0, n), maxshape=(None, n), chunks=(TABLE_CHUNK_ROWS, n), dtype="f8"
+        )
+    else:
+        space = h5py.h5s.create_simple((0, n), (h5py.h5s.UNLIMITED, n))
+        ftype = _h5_types(np.dtype("f8"))[0]
+        dsid = h5py.h5d.create(group.id, name.encode("ascii"), ftype, space, dcpl=_matrix_dcpl(n))
+        ds = h5py.Dataset(dsid)
+    _new_text_array_attr(ds, "columns", columns)
+    _new_text_array_attr(ds, "units", units)
+    dtypes = tuple("bool" if c in bools else "float64" for c in columns)
+    _new_text_array_attr(ds, "dtypes", dtypes)
     return ds
+
+
+def _member(group: h5py.Group, name: str) -> Any:
+    """``group[name]``, or None when there is no such link (no KeyError raised and caught:
+    h5py builds its message from HDF5's error stack)."""
+    return group[name] if group.id.links.exists(name.encode("utf-8")) else None
+
+
+def _parent_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
+    """``/entry/<parts>``, made (with NXcollection parents) where missing."""
+    group = entry
+    for part in parts:
+        sub = _member(group, part)
+        if sub is None:
+            sub = _new_group(group, part)
+            _new_attr(sub, "NX_class", "NXcollection")
+        elif not isinstance(sub, h5py.Group):
+            raise ValueError(f"table {path!r}: {sub.name} exists and is not a group")
+        group = sub
+    return group
 
 
 def _matrix_handle(
@@ -156,15 +221,14 @@ def _matrix_handle(
     """The matrix table at ``path`` (made if there is none), checked against ``columns``
     and ``units``; None where ``path`` holds a column table (appended to as columns)."""
     parts = _table_parts(path)
-    existing = entry.get("/".join(parts))
+    group = _parent_group(entry, parts[:-1], path)
+    existing = _member(group, parts[-1])
     if isinstance(existing, h5py.Group):
         return None
     if existing is None:
-        group = _table_group(entry, parts[:-1], path)
         return _MatrixHandle(_new_matrix(group, parts[-1], columns, units, bools), columns, units)
     if not is_table_matrix(existing):
         raise ValueError(f"table {path!r}: {existing.name} exists and is not a table")
-    assert isinstance(existing, h5py.Dataset)
     stored = tuple(_text_list(existing.attrs["columns"]))
     stored_units = tuple(_text_list(existing.attrs.get("units", [""] * len(stored))))
     if stored != columns or stored_units != units:
@@ -173,6 +237,20 @@ def _matrix_handle(
             f"{list(stored)} (units {list(stored_units)})"
         )
     return _MatrixHandle(existing, columns, units)
+
+
+def _extend_matrix(ds: h5py.Dataset, start: int, rows: np.ndarray) -> None:
+    """Resize the matrix ``ds`` to ``start + len(rows)`` rows and write the float64
+    ``rows`` from row ``start`` (``ds.resize`` and ``ds[start:] = rows`` in h5py's
+    low-level calls)."""
+    m, n = rows.shape
+    did = ds.id
+    did.set_extent((start + m, n))
+    if m == 0:
+        return
+    file_space = did.get_space()
+    file_space.select_hyperslab((start, 0), (m, n))
+    did.write(h5py.h5s.create_simple((m, n)), file_space, np.ascontiguousarray(rows))
 
 
 def append_table_matrix(
@@ -220,9 +298,7 @@ def append_table_matrix(
             return append_table_columns(entry, path, as_columns, unit_map, handles)
         if handles is not None:
             handles[path] = kept
-    ds = kept.ds
-    n = int(ds.shape[0])
+    n = int(kept.ds.shape[0])
     if len(arr):
-        ds.resize((n + len(arr), len(cols)))
-        ds[n:] = arr
+        _extend_matrix(kept.ds, n, arr)
     return n + len(arr)

@@ -156,3 +156,43 @@ def test_handles_skip_the_lookup_but_not_the_checks(tmp_path: Path) -> None:
         with pytest.raises(ValueError, match="the table has"):
             append_table_matrix(entry, "a/t", COLUMNS[::-1], ROWS[:1], UNITS, (), handles)
         assert entry["a/t"].shape == (3, 4)
+
+
+def test_the_low_level_matrix_is_the_object_h5py_makes(tmp_path: Path) -> None:
+    """The matrix table and its attributes, made in h5py's low-level calls, against the
+    same made by ``create_dataset`` and ``attrs[...]``: type, dataspace, chunks, layout,
+    creation-time tracking, fill, attributes (type, charset, dataspace, value), values."""
+    out = tmp_path / "ll.h5"
+    with h5py.File(out, "w") as f:
+        entry = f.create_group("entry")
+        append_table_matrix(entry, "got/t", COLUMNS, ROWS, UNITS, {"contact"})
+        ref = f.create_group("ref").create_dataset(
+            "t", shape=(0, 4), maxshape=(None, 4), chunks=(64, 4), dtype="f8"
+        )
+        ref.attrs["columns"] = np.array(COLUMNS, dtype=h5py.string_dtype())
+        ref.attrs["units"] = np.array(["Hz", "1", "", "s"], dtype=h5py.string_dtype())
+        dtypes = ["float64", "float64", "bool", "float64"]
+        ref.attrs["dtypes"] = np.array(dtypes, dtype=h5py.string_dtype())
+        ref.resize((3, 4))
+        ref[:] = np.array(ROWS)
+        got = f["entry/got/t"]
+        assert got.id.get_type().equal(ref.id.get_type())
+        assert got.shape == ref.shape and got.maxshape == ref.maxshape
+        assert got.chunks == ref.chunks and got.fillvalue == ref.fillvalue
+        g_pl, r_pl = got.id.get_create_plist(), ref.id.get_create_plist()
+        assert g_pl.get_layout() == r_pl.get_layout()
+        # creation times as the object header holds them (h5py's default: none)
+        assert h5py.h5o.get_info(got.id).ctime == h5py.h5o.get_info(ref.id).ctime == 0
+        parents = (f["entry/got"], f["ref"])
+        assert parents[0].id.links.get_info(b"t").cset == parents[1].id.links.get_info(b"t").cset
+        assert g_pl.get_fill_time() == r_pl.get_fill_time()
+        assert g_pl.get_attr_creation_order() == r_pl.get_attr_creation_order()
+        assert g_pl.get_alloc_time() == r_pl.get_alloc_time()
+        assert list(got.attrs) == list(ref.attrs)
+        for name in ref.attrs:
+            ga, ra = h5py.h5a.open(got.id, name.encode()), h5py.h5a.open(ref.id, name.encode())
+            assert ga.get_type().equal(ra.get_type()), name
+            assert ga.get_type().get_cset() == ra.get_type().get_cset(), name
+            assert ga.get_space().shape == ra.get_space().shape, name
+            assert list(got.attrs[name]) == list(ref.attrs[name]), name
+        np.testing.assert_array_equal(got[()], ref[()])
