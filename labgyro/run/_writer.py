@@ -134,13 +134,22 @@ def _scalar_dataset(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Data
     property by property). ``create_dataset`` itself for a non-ASCII name or a non-default h5py
     ``track_order``.
     """
+    made = _scalar_id(group, name, data)
+    return made if isinstance(made, h5py.Dataset) else h5py.Dataset(made)
+
+
+def _scalar_id(group: h5py.Group, name: str, data: np.ndarray) -> h5py.h5d.DatasetID | h5py.Dataset:
+    """:func:`_scalar_dataset` without its high-level wrapper (h5py's ``Dataset`` object
+    reads the new dataset's property list and filters back, ~13 µs, which a leaf with no
+    attribute to add does not need): the low-level id, or the ``Dataset`` that
+    ``create_dataset`` made on its fallback."""
     if not name.isascii() or h5py.get_config().track_order:
         return group.create_dataset(name, data=data, dtype=data.dtype)
     ftype, mtype = _h5_types(data.dtype)
     dcpl, space = _scalar_plists()
     dsid = h5py.h5d.create(group.id, name.encode("ascii"), ftype, space, dcpl=dcpl)
     dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, data, mtype=mtype)
-    return h5py.Dataset(dsid)
+    return dsid
 
 
 def _scalar_str(group: h5py.Group, name: str, text: str) -> h5py.Dataset:
@@ -201,16 +210,20 @@ def _new_group(parent: h5py.Group, name: str) -> h5py.Group:
     return h5py.Group(h5py.h5g.create(parent.id, name.encode("ascii"), lcpl=lcpl, gcpl=gcpl))
 
 
-def _new_attr(obj: h5py.Group | h5py.Dataset, name: str, value: str | bool) -> None:
-    """``obj.attrs[name] = value`` for a str or bool ``value`` and an ``obj`` without that
-    attribute: the same type, dataspace and write as h5py's ``AttributeManager.create``,
-    its types made once (``attrs[name] = value`` itself for a non-ASCII name)."""
+def _new_attr(
+    obj: h5py.Group | h5py.Dataset | h5py.h5d.DatasetID, name: str, value: str | bool
+) -> None:
+    """``obj.attrs[name] = value`` for a str or bool ``value`` and an ``obj`` (a group, a
+    dataset or a dataset's low-level id) without that attribute: the same type, dataspace
+    and write as h5py's ``AttributeManager.create``, its types made once (``attrs[name] =
+    value`` itself for a non-ASCII name)."""
     if not name.isascii():
-        obj.attrs[name] = value
+        (h5py.Dataset(obj) if isinstance(obj, h5py.h5d.DatasetID) else obj).attrs[name] = value
         return
+    oid = obj if isinstance(obj, h5py.h5d.DatasetID) else obj.id
     data = np.array(value, dtype=STR_DTYPE) if isinstance(value, str) else np.array(bool(value))
     ftype, mtype = _h5_types(data.dtype)
-    attr = h5py.h5a.create(obj.id, name.encode("ascii"), ftype, _scalar_plists()[1])
+    attr = h5py.h5a.create(oid, name.encode("ascii"), ftype, _scalar_plists()[1])
     try:
         attr.write(data, mtype=mtype)
     finally:
@@ -271,6 +284,21 @@ def _new_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     return _write_json(group, name, value)
 
 
+def _new_leaf(group: h5py.Group, name: str, value: Any) -> h5py.h5d.DatasetID | h5py.Dataset:
+    """:func:`_new_value`, a str or plain-number scalar left as its low-level id (what
+    :func:`_new_attr` takes): a tree's leaves get no attribute unless renamed."""
+    if isinstance(value, str):
+        return _scalar_id(group, name, np.array(value, dtype=STR_DTYPE))
+    if _is_plain_number(value):
+        try:
+            scalar = np.asarray(value)
+        except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
+            return _new_value(group, name, value)
+        if scalar.dtype.kind in "biufc":
+            return _scalar_id(group, name, scalar)
+    return _new_value(group, name, value)
+
+
 def _write_json(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     try:
         text = json.dumps(value, default=_json_default)
@@ -323,9 +351,9 @@ def _write_tree(group: h5py.Group, mapping: Mapping[Any, Any], *, fresh: bool) -
             sub = _new_group(group, name)
             _new_attr(sub, "NX_class", "NXcollection")
             _write_tree(sub, value, fresh=True)
-            obj: h5py.Group | h5py.Dataset = sub
+            obj: h5py.Group | h5py.Dataset | h5py.h5d.DatasetID = sub
         else:
-            obj = _new_value(group, name, value)
+            obj = _new_leaf(group, name, value)
         if renamed:
             _new_attr(obj, "original_name", str(key))
 
@@ -703,18 +731,24 @@ def write_results(
 ) -> None:
     """Write results checked by :func:`check_results` into ``/entry/results``."""
     group = entry.get("results")
+    fresh = group is None  # a group made here: no member to replace, none looked up
     if group is None:
         group = entry.create_group("results")
         group.attrs["NX_class"] = "NXcollection"
     for name, (value, units, error) in checked.items():
         err_name = f"{name}_error"
-        if err_name in group and "error_of" in group[err_name].attrs:
-            del group[err_name]
-        ds = write_value(group, name, value)  # a new dataset: no attributes yet
+        if not fresh:
+            if err_name in group and "error_of" in group[err_name].attrs:
+                del group[err_name]
+            if name in group:
+                del group[name]
+        ds = _new_leaf(group, name, value)  # a new dataset: no attributes yet
         if units is not None:
             _new_attr(ds, "units", units)
         if error is not None:
-            eds = write_value(group, err_name, error)
+            if not fresh and err_name in group:
+                del group[err_name]
+            eds = _new_leaf(group, err_name, error)
             _new_attr(eds, "error_of", name)
             if units is not None:
                 _new_attr(eds, "units", units)
