@@ -304,12 +304,13 @@ class _Streams:
                 name, SPECTRUM_FIELDS, signal="power", axes=["frequency"], title=title
             )
 
-        return cls(
-            overview=trace_stream("spectrum", "port-current spectrum, half-frequency drive"),
-            lines={k: trace_stream(f"line_{k}w", f"{k}ω line zoom") for k in cfg.harmonics},
-            search=sweep_stream(run, "search", f"{cfg.mode} mode, 3ω search (HF2)"),
-            fine=sweep_stream(run, "fine", f"{cfg.mode} mode, 3ω fine sweep (HF2)"),
-        )
+        with run.flushes_deferred():  # eight groups made at once: one flush for them
+            return cls(
+                overview=trace_stream("spectrum", "port-current spectrum, half-frequency drive"),
+                lines={k: trace_stream(f"line_{k}w", f"{k}ω line zoom") for k in cfg.harmonics},
+                search=sweep_stream(run, "search", f"{cfg.mode} mode, 3ω search (HF2)"),
+                fine=sweep_stream(run, "fine", f"{cfg.mode} mode, 3ω fine sweep (HF2)"),
+            )
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,12 @@ import h5py
 import numpy as np
 
 from labgyro.run._writer import (
-    STR_DTYPE,
     TABLE_CHUNK_ROWS,
     _h5_types,
+    _new_array_attr,
     _new_attr,
     _new_group,
+    _str_array,
     _table_parts,
     append_table_columns,
     check_name,
@@ -140,30 +141,6 @@ def _matrix_dcpl(n_columns: int) -> h5py.h5p.PropDCID:
     return dcpl
 
 
-@functools.lru_cache(maxsize=32)
-def _text_attr_value(values: tuple[str, ...]) -> np.ndarray:
-    """A string-array attribute's value (made once per distinct list: every truth table of
-    a run has the same three)."""
-    arr = np.array(values, dtype=STR_DTYPE)
-    arr.flags.writeable = False
-    return arr
-
-
-def _new_text_array_attr(ds: h5py.Dataset, name: str, values: tuple[str, ...]) -> None:
-    """``ds.attrs[name] = np.array(values, dtype=STR_DTYPE)`` in h5py's low-level calls
-    (the same type and dataspace; ``attrs[...]`` itself for a non-ASCII name or value)."""
-    if not name.isascii() or not all(v.isascii() for v in values):
-        ds.attrs[name] = np.array(values, dtype=STR_DTYPE)
-        return
-    data = _text_attr_value(values)
-    ftype, mtype = _h5_types(data.dtype)
-    attr = h5py.h5a.create(ds.id, name.encode("ascii"), ftype, h5py.h5s.create_simple(data.shape))
-    try:
-        attr.write(data, mtype=mtype)
-    finally:
-        attr.close()
-
-
 def _new_matrix(
     group: h5py.Group,
     name: str,
@@ -184,10 +161,10 @@ def _new_matrix(
         ftype = _h5_types(np.dtype("f8"))[0]
         dsid = h5py.h5d.create(group.id, name.encode("ascii"), ftype, space, dcpl=_matrix_dcpl(n))
         ds = h5py.Dataset(dsid)
-    _new_text_array_attr(ds, "columns", columns)
-    _new_text_array_attr(ds, "units", units)
+    _new_array_attr(ds, "columns", _str_array(columns))
+    _new_array_attr(ds, "units", _str_array(units))
     dtypes = tuple("bool" if c in bools else "float64" for c in columns)
-    _new_text_array_attr(ds, "dtypes", dtypes)
+    _new_array_attr(ds, "dtypes", _str_array(dtypes))
     return ds
 
 

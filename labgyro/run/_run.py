@@ -506,6 +506,8 @@ class Run:
         self._t0 = 0.0
         self._start_time = ""
         self._last_flush = -math.inf
+        self._deferring = 0  # open flushes_deferred blocks
+        self._deferred_flush = False  # a forced flush asked for inside them
         self._lock = threading.RLock()
         self._streams: dict[str, DataStream] = {}
         self._handle_sigint = bool(handle_sigint)
@@ -1153,6 +1155,25 @@ class Run:
             append_table_columns(entry, path, columns, units, self._tables)
         self.flush()
 
+    @contextlib.contextmanager
+    def flushes_deferred(self) -> Iterator[None]:
+        """A block whose forced flushes (:meth:`create_data`'s ...) are made once, when it
+        ends without an exception: a procedure creating several data groups at once pays
+        one HDF5 flush (~0.5 ms each on a run's file) instead of one per group; nothing is
+        written in between that a flush at the end does not cover. An exception leaves the
+        flush to the run's exit path (which flushes and closes the file). Blocks nest."""
+        self._deferring += 1
+        ok = False
+        try:
+            yield
+            ok = True
+        finally:
+            self._deferring -= 1
+            if not self._deferring and self._deferred_flush:
+                self._deferred_flush = False
+                if ok:
+                    self.flush(force=True)
+
     def write_table_matrix(
         self,
         path: str,
@@ -1181,8 +1202,12 @@ class Run:
     def flush(self, force: bool = False) -> None:
         """Flush the file if ``flush_interval_s`` of wall time passed since the last flush.
 
-        With ``force`` the file is flushed at once. Does nothing when the file is not open.
+        With ``force`` the file is flushed at once (inside :meth:`flushes_deferred`: at the
+        end of that block). Does nothing when the file is not open.
         """
+        if force and self._deferring:
+            self._deferred_flush = True
+            return
         if not force and time.monotonic() - self._last_flush < self._flush_interval_s:
             return  # not due (checked again under the lock when it is)
         with self._locked():

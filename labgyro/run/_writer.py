@@ -230,6 +230,33 @@ def _new_attr(
         attr.close()
 
 
+@functools.lru_cache(maxsize=64)
+def _str_array(values: tuple[str, ...]) -> np.ndarray:
+    """A string-array attribute's value (``dtype=STR_DTYPE``), made once per distinct list
+    (read-only: shared by every object it is written to)."""
+    arr = np.array(values, dtype=STR_DTYPE)
+    arr.flags.writeable = False
+    return arr
+
+
+def _new_array_attr(obj: h5py.Group | h5py.Dataset, name: str, data: np.ndarray) -> None:
+    """``obj.attrs.create(name, data, dtype=data.dtype)`` for a numeric array or scalar, or
+    a 1-D ``STR_DTYPE`` array of ASCII text, and an ``obj`` without that attribute: the same
+    type, dataspace and write as h5py's ``AttributeManager.create``, its types made once
+    (``attrs.create`` itself for a non-ASCII name or text)."""
+    text = data.dtype.kind == "O"
+    if not name.isascii() or (text and not all(str(v).isascii() for v in data.ravel())):
+        obj.attrs.create(name, data, dtype=data.dtype)
+        return
+    ftype, mtype = _h5_types(data.dtype)
+    space = _scalar_plists()[1] if data.ndim == 0 else h5py.h5s.create_simple(data.shape)
+    attr = h5py.h5a.create(obj.id, name.encode("ascii"), ftype, space)
+    try:
+        attr.write(np.ascontiguousarray(data), mtype=mtype)
+    finally:
+        attr.close()
+
+
 def write_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     """Write one leaf ``value`` as dataset ``name`` of ``group`` (rules in the module doc)."""
     if name in group:
@@ -600,17 +627,17 @@ def create_nxdata(
     group = _new_group(entry, name)
     _new_attr(group, "NX_class", "NXdata")
     _new_attr(group, "signal", signal)
-    group.attrs.create("axes", axes_list, dtype=STR_DTYPE)
+    _new_array_attr(group, "axes", _str_array(tuple(axes_list)))
     for axis in axes_list:
-        group.attrs[f"{axis}_indices"] = np.int32(0)
+        _new_array_attr(group, f"{axis}_indices", np.array(0, dtype=np.int32))
     if title:
-        _new_value(group, "title", title)
+        _new_leaf(group, "title", title)
     for f in fields:
         ds = _new_extendable(group, f.name, f.h5_dtype())
         _new_attr(ds, "units", f.units)
         _new_attr(ds, "long_name", f.long_name or f.name)
-    if "default" not in entry.attrs:
-        entry.attrs["default"] = name
+    if not h5py.h5a.exists(entry.id, b"default"):
+        _new_attr(entry, "default", name)
     return group
 
 

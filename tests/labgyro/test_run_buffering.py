@@ -92,3 +92,56 @@ def test_table_datasets_are_reused_and_still_checked(tmp_path: Path) -> None:
         np.testing.assert_array_equal(f["entry/sim/tab/a"][()], [0.0, 1.0, 2.0, 9.0])
         np.testing.assert_array_equal(f["entry/sim/tab/b"][()], [0, 1, 2, 9])
         assert f["entry/sim/tab/a"].attrs["units"] == "V"
+
+
+def _counting_flushes(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """HDF5 flushes of every file from now on (one entry per ``h5py.File.flush``)."""
+    calls: list[int] = []
+    original = h5py.File.flush
+
+    def counted(self: h5py.File) -> None:
+        calls.append(1)
+        original(self)
+
+    monkeypatch.setattr(h5py.File, "flush", counted)
+    return calls
+
+
+FIELDS = [Field("x", "V"), Field("t", "s")]
+
+
+def test_data_groups_made_in_a_deferred_block_are_flushed_once_at_its_end(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each create_data forces a flush; inside ``flushes_deferred`` (nested too) they are
+    one flush when the outer block ends."""
+    path = tmp_path / "deferred.h5"
+    with _run(path, flush_interval_s=3600.0) as run:
+        calls = _counting_flushes(monkeypatch)
+        run.create_data("a", FIELDS, signal="x", axes=["t"])
+        assert len(calls) == 1  # alone: flushed at once
+        with run.flushes_deferred():
+            run.create_data("b", FIELDS, signal="x", axes=["t"])
+            with run.flushes_deferred():
+                run.create_data("c", FIELDS, signal="x", axes=["t"])
+            run.create_data("d", FIELDS, signal="x", axes=["t"])
+            assert len(calls) == 1
+        assert len(calls) == 2
+        with run.flushes_deferred():
+            pass  # nothing forced: no flush
+        assert len(calls) == 2
+
+
+def test_a_deferred_block_that_raises_leaves_the_flush_to_the_run_exit(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    path = tmp_path / "raised.h5"
+    with _run(path, flush_interval_s=3600.0) as run:
+        calls = _counting_flushes(monkeypatch)
+        with pytest.raises(ZeroDivisionError), run.flushes_deferred():
+            run.create_data("b", FIELDS, signal="x", axes=["t"])
+            _ = 1 / 0
+        assert calls == []
+        run.create_data("c", FIELDS, signal="x", axes=["t"])  # no longer deferred
+        assert len(calls) == 1
+    assert {"b", "c"} <= set(read_run(path).data)  # the run's exit flushed and closed it
