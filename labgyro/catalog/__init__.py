@@ -1,6 +1,7 @@
 """Device catalog of the thesis dies (see :mod:`labgyro.catalog._catalog`), and the design
 model that predicts their frequencies, stiffness and pull-in from the catalog geometry (see
-:mod:`labgyro.catalog._design`)."""
+:mod:`labgyro.catalog._design`); ``devices.yaml`` is read through its JSON image while that
+was made from the same text (:func:`write_catalog_image`, :mod:`labgyro.catalog._image`)."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from labgyro.catalog._catalog import (
     device_ids,
     load_catalog,
 )
+from labgyro.catalog._image import write_catalog_image
 
 if TYPE_CHECKING:
     from labgyro.catalog._design import (
@@ -118,4 +120,5 @@ __all__ = [
     "thesis_comparison",
     "tilting_plate_pull_in",
     "tip_stiffness_n_per_m",
+    "write_catalog_image",
 ]

@@ -20,8 +20,7 @@ from functools import cache
 from importlib import resources
 from typing import Any
 
-import yaml
-
+from labgyro.catalog._image import IMAGE_NAME, SOURCE_NAME, catalog_data
 from labgyro.core import LabgyroError
 
 __all__ = [
@@ -600,17 +599,23 @@ def _parse_electrodes(dev_id: str, node: Any, sources: dict[str, str]) -> dict[s
 
 @cache
 def load_catalog() -> Mapping[str, DeviceSpec]:
-    """Load the packaged catalog (``labgyro/catalog/devices.yaml``), safely.
+    """Load the packaged catalog (``labgyro/catalog/devices.yaml``), safely (its JSON image
+    ``devices.json`` when that was made from the same text: :mod:`labgyro.catalog._image`).
 
     Returns
     -------
     Mapping[str, DeviceSpec]
         Devices by id, in file order.
     """
-    text = resources.files("labgyro.catalog").joinpath("devices.yaml").read_text("utf-8")
-    # the safe loader, in libyaml's C version when PyYAML has it (10x faster: ``devices``
-    # start-up); the pure-Python SafeLoader otherwise
-    raw = yaml.load(text, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
+    files = resources.files("labgyro.catalog")
+    text = files.joinpath(SOURCE_NAME).read_text("utf-8")
+    try:
+        image: str | None = files.joinpath(IMAGE_NAME).read_text("utf-8")
+    except OSError:
+        image = None
+    # its JSON image while made from this very text (~0.3 ms), else the YAML through the
+    # safe loader (libyaml's CSafeLoader when PyYAML has it, else SafeLoader: ~5-9 ms)
+    raw = catalog_data(text, image)
     out: dict[str, DeviceSpec] = {}
     for dev_id, node in raw["devices"].items():
         try:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from labgyro.catalog import CatalogError, device, device_ids, load_catalog
@@ -47,3 +49,95 @@ def test_unknown_device_names_the_known_ones() -> None:
         device("cantilever-99")
     with pytest.raises(CatalogError, match="no mode"):
         device("cantilever-1").mode("tilt")
+
+
+# --------------------------------------------------------------------------- the JSON image
+
+
+def _catalog_texts() -> tuple[str, str]:
+    from importlib import resources
+
+    files = resources.files("labgyro.catalog")
+    return files.joinpath("devices.yaml").read_text("utf-8"), files.joinpath(
+        "devices.json"
+    ).read_text("utf-8")
+
+
+def test_the_json_image_is_the_yaml_as_the_safe_loader_reads_it() -> None:
+    """The packaged image was made from today's devices.yaml (its digest), holds the very
+    document both safe loaders construct from it, and is what load_catalog reads."""
+    import json
+
+    import yaml
+
+    from labgyro.catalog._image import catalog_data, catalog_image, source_digest
+
+    text, image_text = _catalog_texts()
+    image = json.loads(image_text)
+    assert image["source_sha256"] == source_digest(text), (
+        "devices.yaml changed: make the image again (labgyro.catalog.write_catalog_image())"
+    )
+    assert image == catalog_image(text)
+    by_c = yaml.load(text, Loader=yaml.CSafeLoader)
+    by_py = yaml.load(text, Loader=yaml.SafeLoader)
+    assert image["catalog"] == by_c == by_py
+    assert catalog_data(text, image_text) == by_py
+
+
+def test_a_stale_or_broken_image_is_not_used(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An image made from another text, of another format, or not JSON: the YAML is parsed
+    (through the safe loader) instead, whatever the image says."""
+    import json
+
+    from labgyro.catalog import _image
+
+    text, image_text = _catalog_texts()
+    parsed: list[str] = []
+
+    def parse(t: str) -> dict[str, bool]:
+        parsed.append(t)
+        return {"parsed": True}
+
+    monkeypatch.setattr(_image, "parse_catalog_yaml", parse)
+    edited = text + "\n# an edit\n"
+    assert _image.catalog_data(edited, image_text) == {"parsed": True}
+    other_format = json.dumps({**json.loads(image_text), "format": 99})
+    assert _image.catalog_data(text, other_format) == {"parsed": True}
+    assert _image.catalog_data(text, "{not json") == {"parsed": True}
+    assert _image.catalog_data(text, None) == {"parsed": True}
+    assert parsed == [edited, text, text, text]
+    assert _image.catalog_data(text, image_text) != {"parsed": True}  # the image itself
+
+
+def test_the_catalog_yaml_is_read_with_a_safe_loader_only(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """libyaml's CSafeLoader when PyYAML has it, SafeLoader otherwise; either refuses a
+    Python object tag, and the pure-Python fallback gives the same catalog."""
+    import yaml
+
+    from labgyro.catalog import _catalog, _image
+
+    assert _image.safe_loader() is getattr(yaml, "CSafeLoader", yaml.SafeLoader)
+    with pytest.raises(yaml.constructor.ConstructorError):
+        _image.parse_catalog_yaml("x: !!python/object/apply:os.system ['true']\n")
+    expected = _catalog.load_catalog()
+    monkeypatch.delattr(yaml, "CSafeLoader", raising=False)
+    assert _image.safe_loader() is yaml.SafeLoader
+    without_image = lambda text, image: _image.catalog_data(text, None)  # noqa: E731
+    monkeypatch.setattr(_catalog, "catalog_data", without_image)
+    _catalog.load_catalog.cache_clear()
+    try:
+        assert _catalog.load_catalog() == expected  # parsed by SafeLoader, no image
+    finally:
+        _catalog.load_catalog.cache_clear()
+
+
+def test_write_catalog_image_makes_the_packaged_file(tmp_path: Path) -> None:
+    from labgyro.catalog import write_catalog_image
+
+    text, image_text = _catalog_texts()
+    (tmp_path / "devices.yaml").write_text(text, encoding="utf-8")
+    out = write_catalog_image(tmp_path)
+    assert out == tmp_path / "devices.json"
+    assert out.read_text("utf-8") == image_text  # the committed image, byte for byte
