@@ -488,42 +488,48 @@ def write_metadata(
     TypeError
         ``snapshot`` is not a mapping, or a value cannot be stored.
     """
-    f.attrs["NX_class"] = "NXroot"
-    f.attrs["default"] = "entry"
-    f.attrs["file_name"] = str(path.resolve())
-    f.attrs["file_time"] = start_time
-    f.attrs["creator"] = "labgyro"
-    f.attrs["HDF5_Version"] = h5py.version.hdf5_version
-    f.attrs["h5py_version"] = h5py.version.version
+    # a new file: every object below is new (made in h5py's low-level calls, no member
+    # looked up or replaced; the same objects: tests/labgyro/test_run_writer_layout.py)
+    root = {
+        "NX_class": "NXroot",
+        "default": "entry",
+        "file_name": str(path.resolve()),
+        "file_time": start_time,
+        "creator": "labgyro",
+        "HDF5_Version": h5py.version.hdf5_version,
+        "h5py_version": h5py.version.version,
+    }
+    for key, text in root.items():
+        _new_attr(f, key, text)
 
-    entry = f.create_group("entry")
-    entry.attrs["NX_class"] = "NXentry"
-    write_value(entry, "start_time", start_time)
-    program = write_value(entry, "program_name", "labgyro")
+    entry = _new_group(f, "entry")
+    _new_attr(entry, "NX_class", "NXentry")
+    _new_leaf(entry, "start_time", start_time)
+    program = _new_leaf(entry, "program_name", "labgyro")
     commit, dirty = source_revision()
-    program.attrs["version"] = program_version
-    program.attrs["git_commit"] = commit
-    program.attrs["git_dirty"] = np.bool_(dirty)
-    write_value(entry, "procedure", procedure)
-    write_value(entry, "status", "running")
-    write_value(entry, "clock", "simulated" if simulated_clock else "wall")
+    _new_attr(program, "version", str(program_version))
+    _new_attr(program, "git_commit", commit)
+    _new_attr(program, "git_dirty", bool(dirty))
+    _new_leaf(entry, "procedure", procedure)
+    _new_leaf(entry, "status", "running")
+    _new_leaf(entry, "clock", "simulated" if simulated_clock else "wall")
 
-    instrument = entry.create_group("instrument")
-    instrument.attrs["NX_class"] = "NXinstrument"
+    instrument = _new_group(entry, "instrument")
+    _new_attr(instrument, "NX_class", "NXinstrument")
     snap = snapshot()
     if not isinstance(snap, Mapping):
         raise TypeError(f"station.snapshot() returned {type(snap).__name__}, not a mapping")
-    write_tree(instrument, snap)
+    _write_tree(instrument, snap, fresh=True)
 
-    grp = entry.create_group("sample")
-    grp.attrs["NX_class"] = "NXsample"
-    write_tree(grp, sample)
+    grp = _new_group(entry, "sample")
+    _new_attr(grp, "NX_class", "NXsample")
+    _write_tree(grp, sample, fresh=True)
     if "name" in sample:
         write_value(grp, "name", str(sample["name"]))
 
-    grp = entry.create_group("settings")
-    grp.attrs["NX_class"] = "NXparameters"
-    write_tree(grp, settings)
+    grp = _new_group(entry, "settings")
+    _new_attr(grp, "NX_class", "NXparameters")
+    _write_tree(grp, settings, fresh=True)
 
 
 def write_outcome(

@@ -296,3 +296,60 @@ def test_a_table_is_the_objects_h5py_made(tmp_path: Path) -> None:
                 g, r = f[got]["sim_truth/die-1/results"][col], f["ref/sim_truth/die-1/results"][col]
                 assert g.chunks == r.chunks == (TABLE_CHUNK_ROWS,)
                 assert g.maxshape == r.maxshape == (None,)
+
+
+def _reference_metadata(f: h5py.File, path: Path, snap: Mapping[str, Any]) -> None:
+    """``write_metadata`` as it was written before (h5py's high-level calls)."""
+    from labgyro.run import source_revision
+
+    f.attrs["NX_class"] = "NXroot"
+    f.attrs["default"] = "entry"
+    f.attrs["file_name"] = str(path.resolve())
+    f.attrs["file_time"] = "2026-12-25T07:00:00"
+    f.attrs["creator"] = "labgyro"
+    f.attrs["HDF5_Version"] = h5py.version.hdf5_version
+    f.attrs["h5py_version"] = h5py.version.version
+    entry = f.create_group("entry")
+    entry.attrs["NX_class"] = "NXentry"
+    write_value(entry, "start_time", "2026-12-25T07:00:00")
+    program = write_value(entry, "program_name", "labgyro")
+    commit, dirty = source_revision()
+    program.attrs["version"] = "0.1.0"
+    program.attrs["git_commit"] = commit
+    program.attrs["git_dirty"] = np.bool_(dirty)
+    write_value(entry, "procedure", "sweep")
+    write_value(entry, "status", "running")
+    write_value(entry, "clock", "simulated")
+    for name, nx_class, tree in (
+        ("instrument", "NXinstrument", snap),
+        ("sample", "NXsample", TREE["sample"]),
+        ("settings", "NXparameters", {"points": 3, "span_hz": 10.0}),
+    ):
+        grp = entry.create_group(name)
+        grp.attrs["NX_class"] = nx_class
+        _reference_tree(grp, tree)
+    write_value(entry["sample"], "name", "cantilever-1")
+
+
+def test_the_metadata_is_the_objects_h5py_made(tmp_path: Path) -> None:
+    """A run's metadata (root attributes, /entry and its four groups, the snapshot tree)
+    written by ``write_metadata`` against the same written the old way."""
+    from labgyro.run._writer import write_metadata
+
+    snap = {k: v for k, v in TREE["hf2li"].items() if k != 7}
+    got_path, ref_path = tmp_path / "got.h5", tmp_path / "ref.h5"
+    with h5py.File(got_path, "w") as f:
+        write_metadata(
+            f, path=got_path, start_time="2026-12-25T07:00:00", procedure="sweep",
+            program_version="0.1.0", simulated_clock=True, snapshot=lambda: snap,
+            sample=TREE["sample"], settings={"points": 3, "span_hz": 10.0},
+        )  # fmt: skip
+    with h5py.File(ref_path, "w") as f:
+        _reference_metadata(f, got_path, snap)
+    with h5py.File(got_path, "r") as g, h5py.File(ref_path, "r") as r:
+        ga, ra = _attrs(g), _attrs(r)
+        assert list(ga) == list(ra)
+        for key, (gt, gs, gv) in ga.items():
+            rt, rs, rv = ra[key]
+            assert _same_type(gt, rt) and gs == rs and gv == rv, key
+        assert _compare(g, r) > 40
