@@ -171,7 +171,10 @@ def __getattr__(name: str) -> Any:
 
 def _parser() -> argparse.ArgumentParser:
     """The ``labgyro`` parser: every sub-command's, or only the one :func:`main` selected
-    (the others by name and help line, never parsed: argparse only parses the one given)."""
+    (argparse only parses the one given). With no command selected, or one that is not a
+    command (a misspelling), the others are there by name and help line, for the help and
+    the "invalid choice" message; with a command selected they are not built at all (13
+    argparse parsers, ~1 ms of a ``labgyro run``)."""
     p = LabgyroParser(
         prog="labgyro",
         description="Characterize FM MEMS gyroscopes on a real or simulated bench.",
@@ -179,10 +182,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"labgyro {__version__}")
     sub: Any = p.add_subparsers(dest="command", required=True, parser_class=LabgyroParser)
     selected = _SELECTED.get()
+    known = selected in COMMANDS
     for name, command in COMMANDS.items():
         if selected is None or selected == name:
             getattr(importlib.import_module(command.module), command.adder)(sub)
-        else:
+        elif not known:
             sub.add_parser(name, help=command.help, add_help=False)
     return p
 

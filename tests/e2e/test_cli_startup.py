@@ -150,3 +150,28 @@ def test_the_report_and_analysis_packages_import_no_scipy() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True
     )
     assert proc.stdout.strip() == "[]", proc.stdout
+
+
+def test_a_selected_command_builds_no_other_command_parser() -> None:
+    """``labgyro run ...`` builds the ``run`` parser alone; with no command, or a misspelt
+    one, every command is there (the help, the "invalid choice" message naming them)."""
+
+    def commands(selected: str | None) -> list[str]:
+        token = cli._SELECTED.set(selected)
+        try:
+            parser = cli._parser()
+        finally:
+            cli._SELECTED.reset(token)
+        sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+        return list(sub.choices)
+
+    every = commands(None)
+    assert "run" in every and "devices" in every and len(every) > 5
+    assert commands("run") == ["run"]
+    assert commands("rnu") == every == commands("")
+    with pytest.raises(SystemExit):
+        token = cli._SELECTED.set("rnu")
+        try:
+            cli._parser().parse_args(["rnu"])
+        finally:
+            cli._SELECTED.reset(token)
