@@ -2,7 +2,8 @@
 
 :func:`content` reads every dataset (its bytes, dtype and shape) and every attribute of a
 file; :func:`assert_kept` checks that a later state of the file still holds that content
-bit for bit: a dataset may have grown (resizable 1-D datasets that a run appends to), its
+bit for bit: a dataset may have grown (resizable 1-D datasets that a run appends to, and
+matrix tables — 2-D, resizable along their rows, the simulator's truth — by rows), its
 first rows must be the same bytes; attributes must be equal; nothing may have gone.
 ``ignore`` names the paths whose value a run is meant to replace (``/entry/status``, the
 outcome datasets).
@@ -51,16 +52,20 @@ def content(path: str | Path) -> dict[str, dict[str, Any]]:
             if isinstance(obj, h5py.Dataset):
                 data = obj[()]
                 arr = np.asarray(data)
+                by_rows = arr.ndim == 2 and obj.maxshape[0] is None  # a matrix table
                 if arr.dtype == object:
                     rows = [repr(v).encode() for v in np.atleast_1d(arr).tolist()]
+                elif by_rows:
+                    rows = [arr[k].tobytes() for k in range(arr.shape[0])]
                 else:
                     rows = [np.atleast_1d(arr)[k : k + 1].tobytes() for k in range(arr.size)]
                 out[key] = {
                     "kind": "dataset",
                     "dtype": str(obj.dtype),
                     "shape": obj.shape,
-                    "data": rows if arr.ndim <= 1 else [arr.tobytes()],
+                    "data": rows if arr.ndim <= 1 or by_rows else [arr.tobytes()],
                     "attrs": attrs,
+                    "rows_grow": by_rows,
                 }
             else:
                 out[key] = {"kind": "group", "attrs": attrs}
@@ -95,7 +100,8 @@ def assert_kept(
             continue
         assert new["dtype"] == old["dtype"], f"{key}: dtype {old['dtype']} -> {new['dtype']}"
         n = len(old["data"])
-        if len(old["shape"]) == 1:
+        if len(old["shape"]) == 1 or (len(old["shape"]) == 2 and old.get("rows_grow")):
+            assert new["shape"][1:] == old["shape"][1:], key  # a matrix table's columns
             assert len(new["data"]) >= n, f"{key}: {n} rows became {len(new['data'])}"
         else:
             assert new["shape"] == old["shape"], key
