@@ -128,7 +128,7 @@ def _recorded_truth(path: Path) -> list[tuple[str, Result]]:
                     if values.dtype.kind != "f" or values.shape[0] == 0:
                         continue
                     out.append((prefix + name, Result(float(values[-1]), None)))
-    except OSError:
+    except (OSError, ValueError):  # ValueError: a matrix table whose attributes do not fit
         return []
     return out
 

@@ -196,3 +196,24 @@ def test_the_low_level_matrix_is_the_object_h5py_makes(tmp_path: Path) -> None:
             assert ga.get_space().shape == ra.get_space().shape, name
             assert list(got.attrs[name]) == list(ref.attrs[name]), name
         np.testing.assert_array_equal(got[()], ref[()])
+
+
+def test_a_matrix_whose_attributes_do_not_fit_is_refused(tmp_path: Path) -> None:
+    """Column names or dtypes that do not describe the matrix, or an unknown dtype: a
+    ValueError naming the dataset, never a misread column."""
+    out = tmp_path / "bad.h5"
+    with h5py.File(out, "w") as f:
+        for name, attrs in (
+            ("short", {"columns": ["a"]}),
+            ("dtypes", {"columns": ["a", "b"], "dtypes": ["float64"]}),
+            ("unknown", {"columns": ["a", "b"], "dtypes": ["float64", "complex128"]}),
+        ):
+            ds = f.create_dataset(name, data=np.zeros((2, 2)), maxshape=(None, 2))
+            for key, value in attrs.items():
+                ds.attrs[key] = np.array(value, dtype=h5py.string_dtype())
+        for name, match in (("short", "2 columns stored, 1 named"), ("dtypes", "1 dtypes"),
+                            ("unknown", "unknown column dtypes")):  # fmt: skip
+            with pytest.raises(ValueError, match=match):
+                read_table_matrix(f[name])
+        with pytest.raises(ValueError, match="not a matrix table"):
+            read_table_matrix(f.create_dataset("flat", data=np.zeros(3)))
