@@ -893,9 +893,16 @@ class HF2LI:
     def _snapshot_values(self) -> dict[str, Any] | None:
         """The snapshot's node values by relative path, from one ``get``; None when the
         answer lacks one of them."""
-        rel = self._snapshot_paths()
+        return self.read_leaf_values(self._snapshot_paths(), "snapshot")
+
+    def read_leaf_values(self, rel: Sequence[str], what: str) -> dict[str, Any] | None:
+        """Leaf nodes' values by path relative to the device (``"sigouts/0/range"``), read in
+        one data-server call, ``get("<path>,<path>,...", flat=True)`` (a retried read named
+        ``what``: an :class:`InstrumentError` when the server refuses it or the link is
+        lost); each the last element of its answer, in plain Python types; None when the
+        answer lacks one of them (the caller reads node by node then)."""
         full = [self._path(p) for p in rel]
-        raw = self._read("snapshot", lambda: self.session.daq_server.get(",".join(full), flat=True))
+        raw = self._read(what, lambda: self.session.daq_server.get(",".join(full), flat=True))
         got = {str(k).lower(): v for k, v in dict(raw).items()}
         values: dict[str, Any] = {}
         for p, f in zip(rel, full, strict=True):

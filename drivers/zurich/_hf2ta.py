@@ -7,10 +7,11 @@ retried on link failures (bounded, with backoff on the station clock), writes ar
 
 from __future__ import annotations
 
+import logging
 import math
 from typing import Any
 
-from drivers.zurich._hf2li import HF2LI
+from drivers.zurich._hf2li import HF2LI, link_failure
 from drivers.zurich._types import TASettings
 from labgyro.core import InstrumentError
 
@@ -19,6 +20,10 @@ __all__ = ["HF2TA"]
 CURRENT_GAINS_V_PER_A = tuple(10.0**k for k in range(2, 9))  # 100 V/A ... 100 MV/A
 VOLTAGE_GAINS = (1, 10)
 N_CHANNELS = 2
+#: A channel's nodes, as :meth:`HF2TA.settings` reads them.
+_CHANNEL_NODES = ("currentgain", "voltagegain", "dc", "offset")
+
+_log = logging.getLogger(__name__)
 
 
 class HF2TA:
@@ -113,8 +118,42 @@ class HF2TA:
         return self.settings(channel).transimpedance_v_per_a
 
     def snapshot(self) -> dict[str, Any]:
-        """Both channels, in plain types."""
+        """Both channels, in plain types: their eight nodes read in one data-server call
+        (:meth:`HF2LI.read_leaf_values`, as the HF2LI's snapshot reads its own) and converted
+        as :meth:`settings` converts them; node by node through :meth:`settings` when that
+        call is refused or its answer lacks a node (a lost link raises at once)."""
+        try:
+            channels = self._channels_in_one_read()
+        except InstrumentError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, Exception) and link_failure(cause) is not None:
+                raise InstrumentError(self.name, exc.command, exc.reason) from exc
+            _log.warning("%s: one-call snapshot refused, reading node by node (%s)", self.name, exc)
+            channels = None
+        if channels is None:
+            channels = {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)}
+        return {"zctrl": self.zctrl, "channels": channels}
+
+    def snapshot_per_node(self) -> dict[str, Any]:
+        """:meth:`snapshot` read node by node through :meth:`settings` (the fallback)."""
+        channels = {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)}
+        return {"zctrl": self.zctrl, "channels": channels}
+
+    def _channels_in_one_read(self) -> dict[str, dict[str, Any]] | None:
+        base = f"zctrls/{self.zctrl}/tamp"
+        rel = [f"{base}/{c}/{n}" for c in range(N_CHANNELS) for n in _CHANNEL_NODES]
+        values = self.hf2.read_leaf_values(rel, f"{base} snapshot")
+        if values is None:
+            return None
         return {
-            "zctrl": self.zctrl,
-            "channels": {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)},
+            str(c): vars(
+                TASettings(
+                    channel=c,
+                    current_gain_v_per_a=float(values[f"{base}/{c}/currentgain"]),
+                    voltage_gain=int(values[f"{base}/{c}/voltagegain"]),
+                    dc=int(values[f"{base}/{c}/dc"]) == 1,
+                    offset_v=float(values[f"{base}/{c}/offset"]),
+                )
+            )
+            for c in range(N_CHANNELS)
         }

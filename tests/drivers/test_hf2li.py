@@ -515,3 +515,46 @@ def test_snapshot_on_a_lost_link_raises_without_node_reads(drv: DriverRig) -> No
         drv.hf2.snapshot()
     assert exc.value.command == "snapshot"
     assert [name for name, _ in drv.conn.calls] == ["get"] * 3
+
+
+def test_hf2ta_snapshot_is_one_get_and_what_the_read_backs_read(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Both channels' eight nodes in one ``get``, converted as ``settings`` converts them
+    (after a non-default configuration); node by node when the server refuses or omits; a
+    lost link raises naming the HF2TA."""
+    ta = HF2TA(drv.hf2, zctrl=0)
+    ta.configure(1, current_gain_v_per_a=1e6, voltage_gain=10, dc=True, offset_v=0.1)
+    drv.clear()
+    snap = ta.snapshot()
+    assert [name for name, _ in drv.conn.calls] == ["get"]
+    (paths,) = drv.conn.calls[0][1]
+    assert len(paths.split(",")) == 8 and drv.set_calls() == []
+    assert snap == ta.snapshot_per_node()
+    assert snap["channels"]["1"] == {
+        "channel": 1, "current_gain_v_per_a": 1e6, "voltage_gain": 10, "dc": True,
+        "offset_v": pytest.approx(0.1),
+    }  # fmt: skip
+    server = drv.hf2.session.daq_server
+    real_get = server.get
+
+    def omit(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        flat = real_get(p, *args, **kwargs)
+        flat.pop(next(iter(flat)))
+        return flat
+
+    monkeypatch.setattr(server, "get", omit)
+    assert ta.snapshot() == snap
+
+    def refuse(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("ZIAPIException: comma-separated paths not supported")
+
+    monkeypatch.setattr(server, "get", refuse)
+    assert ta.snapshot() == snap
+    assert "reading node by node" in caplog.text
+    monkeypatch.setattr(server, "get", real_get)
+    drv.clear()
+    drv.conn.inject_fault("timeout", count=3)
+    with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
+        ta.snapshot()
+    assert exc.value.instrument == "hf2ta"
