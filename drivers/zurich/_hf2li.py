@@ -444,7 +444,8 @@ class HF2LI:
         return self.output_settings(output)
 
     def output_settings(self, output: int) -> OutputSettings:
-        """Read a signal output back, in volts."""
+        """Read a signal output back, in volts (its five nodes in one data-server call:
+        :meth:`_read_back`)."""
         ch = self.mixer_channel(output)
 
         def read() -> OutputSettings:
@@ -460,7 +461,32 @@ class HF2LI:
                 mixer_channel=ch,
             )
 
-        return self._read(f"sigouts/{output}", read)
+        return self._read_back(
+            f"sigouts/{output}", _output_paths(output, ch), partial(_output_from, output, ch), read
+        )
+
+    def _read_back(
+        self,
+        what: str,
+        rel: Sequence[str],
+        convert: Callable[[Mapping[str, Any]], T],
+        per_node: Callable[[], T],
+    ) -> T:
+        """A read-back's nodes in one data-server call (:meth:`read_leaf_values`, as the
+        snapshot reads them), converted by ``convert`` as ``per_node`` converts the toolkit's
+        reads; ``per_node`` itself (a retried read) when the server refuses the call or its
+        answer lacks a node. A lost link raises at once."""
+        try:
+            values = self.read_leaf_values(rel, what)
+        except InstrumentError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, Exception) and link_failure(cause) is not None:
+                raise
+            _log.debug("%s: one-call read of %s refused, node by node (%s)", self.name, what, exc)
+            values = None
+        if values is None:
+            return self._read(what, per_node)
+        return convert(values)
 
     def output_off(self, output: int) -> None:
         """Amplitude and offset to zero, channel disabled, output off."""
@@ -515,7 +541,12 @@ class HF2LI:
                 diff=bool(int(sig.diff())),
             )
 
-        return self._read(f"sigins/{input}", read)
+        return self._read_back(
+            f"sigins/{input}",
+            [f"sigins/{input}/{n}" for n in _INPUT_NODES],
+            partial(_input_from, input),
+            read,
+        )
 
     def input_overloaded(self, input: int) -> bool:
         """True while signal input ``input`` clips (``status/flags/adcclip/<input>``)."""
@@ -615,7 +646,12 @@ class HF2LI:
                 phase_deg=float(d.phaseshift()),
             )
 
-        return self._read(f"demods/{demod}", read)
+        return self._read_back(
+            f"demods/{demod}",
+            [f"demods/{demod}/{n}" for n in _DEMOD_NODES],
+            partial(_demod_from, demod=demod),
+            read,
+        )
 
     def demod_sample(self, demod: int) -> DemodSample:
         """The latest sample of an enabled demodulator."""
@@ -852,22 +888,9 @@ class HF2LI:
             return self.snapshot_per_node()
         snap = self._snapshot_head()
         snap["oscs"] = {str(o): {"freq_hz": float(values[f"oscs/{o}/freq"])} for o in range(2)}
-        snap["sigouts"] = {}
-        for o in range(N_OUTPUTS):
-            ch = self.mixer_channel(o)
-            rng = float(values[f"sigouts/{o}/range"])
-            enabled = int(values[f"sigouts/{o}/enables/{ch}"]) == 1
-            amplitude = float(values[f"sigouts/{o}/amplitudes/{ch}"]) * rng if enabled else 0.0
-            snap["sigouts"][str(o)] = vars(
-                OutputSettings(
-                    output=o,
-                    range_v=rng,
-                    offset_v=float(values[f"sigouts/{o}/offset"]) * rng,
-                    amplitude_vpk=amplitude,
-                    on=int(values[f"sigouts/{o}/on"]) == 1,
-                    mixer_channel=ch,
-                )
-            )
+        snap["sigouts"] = {
+            str(o): vars(_output_from(o, self.mixer_channel(o), values)) for o in range(N_OUTPUTS)
+        }
         snap["demods"] = {str(d): vars(_demod_from(values, d)) for d in range(N_DEMODS)}
         snap["sigins"] = {
             str(i): {
@@ -939,6 +962,44 @@ class HF2LI:
 _DEMOD_NODES = (
     "adcselect", "oscselect", "harmonic", "order", "timeconstant", "rate", "enable", "phaseshift",
 )  # fmt: skip
+
+
+#: A signal input's nodes its read-back reads (:meth:`HF2LI.input_settings`).
+_INPUT_NODES = ("range", "ac", "imp50", "diff")
+
+
+def _output_paths(output: int, ch: int) -> list[str]:
+    """A signal output's nodes its read-back reads (:meth:`HF2LI.output_settings`)."""
+    p = f"sigouts/{output}/"
+    return [p + "range", p + "offset", p + "on", p + f"amplitudes/{ch}", p + f"enables/{ch}"]
+
+
+def _output_from(output: int, ch: int, values: Mapping[str, Any]) -> OutputSettings:
+    """A signal output's settings from its node values (converted as the toolkit read-back:
+    the fractions of the range as volts, no amplitude while its channel is disabled)."""
+    p = f"sigouts/{output}/"
+    rng = float(values[p + "range"])
+    enabled = int(values[p + f"enables/{ch}"]) == 1
+    return OutputSettings(
+        output=output,
+        range_v=rng,
+        offset_v=float(values[p + "offset"]) * rng,
+        amplitude_vpk=float(values[p + f"amplitudes/{ch}"]) * rng if enabled else 0.0,
+        on=int(values[p + "on"]) == 1,
+        mixer_channel=ch,
+    )
+
+
+def _input_from(input: int, values: Mapping[str, Any]) -> InputSettings:
+    """A signal input's settings from its node values (as the toolkit read-back)."""
+    p = f"sigins/{input}/"
+    return InputSettings(
+        input=input,
+        range_v=float(values[p + "range"]),
+        ac=bool(int(values[p + "ac"])),
+        imp50=bool(int(values[p + "imp50"])),
+        diff=bool(int(values[p + "diff"])),
+    )
 
 
 def _demod_from(values: Mapping[str, Any], demod: int) -> DemodSettings:

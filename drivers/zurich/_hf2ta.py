@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from drivers.zurich._hf2li import HF2LI, link_failure
@@ -108,8 +109,14 @@ class HF2TA:
                 offset_v=float(ch.offset()),
             )
 
-        try:
-            return self.hf2._read(f"zctrls/{self.zctrl}/tamp/{channel}", read)
+        base = f"zctrls/{self.zctrl}/tamp"
+        try:  # the four nodes in one data-server call (node by node where refused)
+            return self.hf2._read_back(
+                f"{base}/{channel}",
+                [f"{base}/{channel}/{n}" for n in _CHANNEL_NODES],
+                lambda values: _settings_from(base, channel, values),
+                read,
+            )
         except InstrumentError as exc:
             raise InstrumentError(self.name, exc.command, exc.reason) from exc
 
@@ -145,15 +152,16 @@ class HF2TA:
         values = self.hf2.read_leaf_values(rel, f"{base} snapshot")
         if values is None:
             return None
-        return {
-            str(c): vars(
-                TASettings(
-                    channel=c,
-                    current_gain_v_per_a=float(values[f"{base}/{c}/currentgain"]),
-                    voltage_gain=int(values[f"{base}/{c}/voltagegain"]),
-                    dc=int(values[f"{base}/{c}/dc"]) == 1,
-                    offset_v=float(values[f"{base}/{c}/offset"]),
-                )
-            )
-            for c in range(N_CHANNELS)
-        }
+        return {str(c): vars(_settings_from(base, c, values)) for c in range(N_CHANNELS)}
+
+
+def _settings_from(base: str, channel: int, values: Mapping[str, Any]) -> TASettings:
+    """A channel's settings from its node values (converted as :meth:`HF2TA.settings`)."""
+    p = f"{base}/{channel}/"
+    return TASettings(
+        channel=channel,
+        current_gain_v_per_a=float(values[p + "currentgain"]),
+        voltage_gain=int(values[p + "voltagegain"]),
+        dc=int(values[p + "dc"]) == 1,
+        offset_v=float(values[p + "offset"]),
+    )

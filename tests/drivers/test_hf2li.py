@@ -558,3 +558,46 @@ def test_hf2ta_snapshot_is_one_get_and_what_the_read_backs_read(
     with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
         ta.snapshot()
     assert exc.value.instrument == "hf2ta"
+
+
+def test_read_backs_are_one_get_and_what_the_node_reads_read(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each read-back (an output, a demodulator, an input, an HF2TA channel) is one ``get``
+    of its nodes, equal to the same read node by node through the toolkit (what a server
+    that refuses the call gets), after non-default settings; a lost link raises at once."""
+    _configured(drv)
+    ta = HF2TA(drv.hf2, zctrl=0)
+    ta.configure(1, current_gain_v_per_a=1e6, voltage_gain=10, dc=True, offset_v=0.1)
+    hf2 = drv.hf2
+
+    def read_all() -> list[Any]:
+        return [
+            *(hf2.output_settings(o) for o in range(2)),
+            *(hf2.demod_settings(d) for d in range(6)),
+            *(hf2.input_settings(i) for i in range(2)),
+            *(ta.settings(c) for c in range(2)),
+        ]
+
+    drv.clear()
+    one_call = read_all()
+    assert [name for name, _ in drv.conn.calls] == ["get"] * 12 and drv.set_calls() == []
+    assert [len(args[0].split(",")) for _, args in drv.conn.calls] == [5] * 2 + [8] * 6 + [4] * 4
+    server = hf2.session.daq_server
+
+    def refuse(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("ZIAPIException: comma-separated paths not supported")
+
+    real_get = server.get
+    monkeypatch.setattr(server, "get", refuse)
+    drv.clear()
+    assert read_all() == one_call  # node by node
+    assert len(drv.conn.calls) > 12 * 3
+    assert one_call[0].range_v == pytest.approx(0.1) and one_call[0].offset_v == pytest.approx(0.02)
+    assert one_call[4].harmonic == 3 and one_call[8].ac is True
+    assert one_call[11].current_gain_v_per_a == 1e6
+    monkeypatch.setattr(server, "get", real_get)
+    drv.conn.inject_fault("timeout", count=3)
+    with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
+        hf2.demod_settings(2)
+    assert exc.value.command == "demods/2"
