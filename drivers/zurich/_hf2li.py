@@ -433,15 +433,29 @@ class HF2LI:
         if peak > rng * (1 + 1e-12):
             raise ValueError(f"amplitude + |offset| = {peak:.4g} V exceeds the {rng} V range")
         ch = self.mixer_channel(output)
-        out = self.device.sigouts[output]
-        with self._errors(f"sigouts/{output}"), self.device.set_transaction():
-            out.range(rng)
-            out.offset(offset_v / rng)
-            out.amplitudes[ch](amplitude_vpk / rng)
-            out.enables[ch](1 if amplitude_vpk > 0 else 0)
-            out.add(0)
-            out.on(1 if on else 0)
+        p = f"sigouts/{output}/"
+        self.set_in_one_call(
+            f"sigouts/{output}",
+            [
+                (p + "range", rng),
+                (p + "offset", offset_v / rng),
+                (p + f"amplitudes/{ch}", amplitude_vpk / rng),
+                (p + f"enables/{ch}", 1 if amplitude_vpk > 0 else 0),
+                (p + "add", 0),
+                (p + "on", 1 if on else 0),
+            ],
+        )
         return self.output_settings(output)
+
+    def set_in_one_call(self, what: str, settings: Sequence[tuple[str, Any]]) -> None:
+        """Write ``settings`` (paths relative to the device, values as each node takes them)
+        as ONE data-server ``set([...])``: a toolkit transaction given the list itself
+        (``Transaction.add_raw_list``, as the toolkit's own nodes send a settings list), not
+        node by node (each node's first use in a session resolved its node info with
+        ``fnmatch`` over the whole node tree; the HF2's nodes have no set parsers). Not
+        retried: a failure raises :class:`InstrumentError` naming ``what``."""
+        with self._errors(what), self.device.set_transaction():
+            self.device.root.transaction.add_raw_list([(self._path(p), v) for p, v in settings])
 
     def output_settings(self, output: int) -> OutputSettings:
         """Read a signal output back, in volts (its five nodes in one data-server call:
@@ -519,12 +533,16 @@ class HF2LI:
         self._check_index("signal input", input, N_INPUTS)
         if not (0 < range_v <= INPUT_RANGE_MAX_V):
             raise ValueError(f"input range must be in (0, {INPUT_RANGE_MAX_V}] V, got {range_v}")
-        sig = self.device.sigins[input]
-        with self._errors(f"sigins/{input}"), self.device.set_transaction():
-            sig.range(range_v)
-            sig.ac(int(ac))
-            sig.imp50(int(imp50))
-            sig.diff(int(diff))
+        p = f"sigins/{input}/"
+        self.set_in_one_call(
+            f"sigins/{input}",
+            [
+                (p + "range", range_v),
+                (p + "ac", int(ac)),
+                (p + "imp50", int(imp50)),
+                (p + "diff", int(diff)),
+            ],
+        )
         return self.input_settings(input)
 
     def input_settings(self, input: int) -> InputSettings:
@@ -616,17 +634,21 @@ class HF2LI:
             raise ValueError(f"harmonic must be 1..1023, got {harmonic}")
         if not (tc_s > 0 and rate_hz > 0):
             raise ValueError(f"time constant and rate must be > 0 (got {tc_s}, {rate_hz})")
-        d = self.device.demods[demod]
-        with self._errors(f"demods/{demod}"), self.device.set_transaction():
-            d.adcselect(input)
-            d.oscselect(osc)
-            d.harmonic(harmonic)
-            d.order(order)
-            d.timeconstant(tc_s)
-            d.rate(rate_hz)
-            d.phaseshift(phase_deg)
-            d.sinc(int(sinc))
-            d.enable(int(enable))
+        p = f"demods/{demod}/"
+        self.set_in_one_call(
+            f"demods/{demod}",
+            [
+                (p + "adcselect", input),
+                (p + "oscselect", osc),
+                (p + "harmonic", harmonic),
+                (p + "order", order),
+                (p + "timeconstant", tc_s),
+                (p + "rate", rate_hz),
+                (p + "phaseshift", phase_deg),
+                (p + "sinc", int(sinc)),
+                (p + "enable", int(enable)),
+            ],
+        )
         return self.demod_settings(demod)
 
     def demod_settings(self, demod: int) -> DemodSettings:

@@ -82,16 +82,17 @@ class HF2TA:
             raise ValueError(f"HF2TA voltage gain must be 1 or 10, got {voltage_gain}")
         if not (math.isfinite(offset_v) and abs(offset_v) <= 1.0):
             raise ValueError(f"HF2TA offset must be within ±1 V, got {offset_v}")
-        ch = self._node[channel]
+        p = f"zctrls/{self.zctrl}/tamp/{channel}"
         try:
-            with (
-                self.hf2._errors(f"zctrls/{self.zctrl}/tamp/{channel}"),
-                self.hf2.device.set_transaction(),
-            ):
-                ch.currentgain(round(gain))
-                ch.voltagegain(int(voltage_gain))
-                ch.dc(int(dc))
-                ch.offset(float(offset_v))
+            self.hf2.set_in_one_call(
+                p,
+                [
+                    (p + "/currentgain", round(gain)),
+                    (p + "/voltagegain", int(voltage_gain)),
+                    (p + "/dc", int(dc)),
+                    (p + "/offset", float(offset_v)),
+                ],
+            )
         except InstrumentError as exc:
             raise InstrumentError(self.name, exc.command, exc.reason) from exc
         return self.settings(channel)
