@@ -508,16 +508,16 @@ class HF2LI:
             self._output_off_raw(output)
 
     def _loop_off_raw(self, kind: str, index: int) -> None:
-        getattr(self.device, kind)[index].enable(0)
+        # the single set the toolkit's node call makes, without resolving the node's info
+        self.session.daq_server.set(self._path(f"{kind}/{index}/enable"), 0)
 
     def _output_off_raw(self, output: int) -> None:
         ch = self.mixer_channel(output)
-        out = self.device.sigouts[output]
-        with self.device.set_transaction():
-            out.amplitudes[ch](0.0)
-            out.enables[ch](0)
-            out.offset(0.0)
-            out.on(0)
+        p = f"/{self.serial}/sigouts/{output}/"
+        settings = [(p + f"amplitudes/{ch}", 0.0), (p + f"enables/{ch}", 0), (p + "offset", 0.0)]
+        settings.append((p + "on", 0))
+        with self.device.set_transaction():  # one set([...]), as set_in_one_call writes it
+            self.device.root.transaction.add_raw_list(settings)
 
     # ------------------------------------------------------------------ inputs
     def configure_input(

@@ -606,9 +606,10 @@ def test_read_backs_are_one_get_and_what_the_node_reads_read(
 def test_configure_calls_resolve_no_node_info(
     drv: DriverRig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """The configure calls write one ``set([...])`` list and read back with one ``get``: the
-    toolkit resolves no node's info for them (each first use of a node in a session ran
-    ``fnmatch`` over the whole node tree); their writes are the byte-exact tests' above."""
+    """The configure calls and the safe state write their ``set`` lists (or single sets)
+    and read back with one ``get``: the toolkit resolves no node's info for them (each
+    first use of a node in a session ran ``fnmatch`` over the whole node tree); their writes
+    are the byte-exact tests' above."""
     root = drv.hf2.device.root
     resolved: list[Any] = []
     real = root.get_node_info_raw
@@ -624,5 +625,6 @@ def test_configure_calls_resolve_no_node_info(
     drv.hf2.configure_demod(4, input=1, osc=1, tc_s=1e-3, rate_hz=1000.0, harmonic=2)
     drv.hf2.configure_input(1, range_v=0.5, ac=True)
     ta.configure(1, current_gain_v_per_a=1e5)
+    drv.hf2.safe_state()  # outputs off, PLLs and PIDs off: the same writes (test above)
     assert resolved == []
     assert drv.hf2.demod_settings(4).harmonic == 2 and drv.hf2.input_settings(1).ac is True
