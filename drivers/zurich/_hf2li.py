@@ -437,18 +437,33 @@ class HF2LI:
         if peak > rng * (1 + 1e-12):
             raise ValueError(f"amplitude + |offset| = {peak:.4g} V exceeds the {rng} V range")
         ch = self.mixer_channel(output)
-        out = self.device.sigouts[output]
-        with self._errors(f"sigouts/{output}"), self.device.set_transaction():
-            out.range(rng)
-            out.offset(offset_v / rng)
-            out.amplitudes[ch](amplitude_vpk / rng)
-            out.enables[ch](1 if amplitude_vpk > 0 else 0)
-            out.add(0)
-            out.on(1 if on else 0)
+        p = f"sigouts/{output}/"
+        self.set_in_one_call(
+            f"sigouts/{output}",
+            [
+                (p + "range", rng),
+                (p + "offset", offset_v / rng),
+                (p + f"amplitudes/{ch}", amplitude_vpk / rng),
+                (p + f"enables/{ch}", 1 if amplitude_vpk > 0 else 0),
+                (p + "add", 0),
+                (p + "on", 1 if on else 0),
+            ],
+        )
         return self.output_settings(output)
 
+    def set_in_one_call(self, what: str, settings: Sequence[tuple[str, Any]]) -> None:
+        """Write ``settings`` (paths relative to the device, values as each node takes them)
+        as ONE data-server ``set([...])``: a toolkit transaction given the list itself
+        (``Transaction.add_raw_list``, as the toolkit's own nodes send a settings list), not
+        node by node (each node's first use in a session resolved its node info with
+        ``fnmatch`` over the whole node tree; the HF2's nodes have no set parsers). Not
+        retried: a failure raises :class:`InstrumentError` naming ``what``."""
+        with self._errors(what), self.device.set_transaction():
+            self.device.root.transaction.add_raw_list([(self._path(p), v) for p, v in settings])
+
     def output_settings(self, output: int) -> OutputSettings:
-        """Read a signal output back, in volts."""
+        """Read a signal output back, in volts (its five nodes in one data-server call:
+        :meth:`_read_back`)."""
         ch = self.mixer_channel(output)
 
         def read() -> OutputSettings:
@@ -464,7 +479,32 @@ class HF2LI:
                 mixer_channel=ch,
             )
 
-        return self._read(f"sigouts/{output}", read)
+        return self._read_back(
+            f"sigouts/{output}", _output_paths(output, ch), partial(_output_from, output, ch), read
+        )
+
+    def _read_back(
+        self,
+        what: str,
+        rel: Sequence[str],
+        convert: Callable[[Mapping[str, Any]], T],
+        per_node: Callable[[], T],
+    ) -> T:
+        """A read-back's nodes in one data-server call (:meth:`read_leaf_values`, as the
+        snapshot reads them), converted by ``convert`` as ``per_node`` converts the toolkit's
+        reads; ``per_node`` itself (a retried read) when the server refuses the call or its
+        answer lacks a node. A lost link raises at once."""
+        try:
+            values = self.read_leaf_values(rel, what)
+        except InstrumentError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, Exception) and link_failure(cause) is not None:
+                raise
+            _log.debug("%s: one-call read of %s refused, node by node (%s)", self.name, what, exc)
+            values = None
+        if values is None:
+            return self._read(what, per_node)
+        return convert(values)
 
     def output_off(self, output: int) -> None:
         """Amplitude and offset to zero, channel disabled, output off."""
@@ -472,16 +512,16 @@ class HF2LI:
             self._output_off_raw(output)
 
     def _loop_off_raw(self, kind: str, index: int) -> None:
-        getattr(self.device, kind)[index].enable(0)
+        # the single set the toolkit's node call makes, without resolving the node's info
+        self.session.daq_server.set(self._path(f"{kind}/{index}/enable"), 0)
 
     def _output_off_raw(self, output: int) -> None:
         ch = self.mixer_channel(output)
-        out = self.device.sigouts[output]
-        with self.device.set_transaction():
-            out.amplitudes[ch](0.0)
-            out.enables[ch](0)
-            out.offset(0.0)
-            out.on(0)
+        p = f"/{self.serial}/sigouts/{output}/"
+        settings = [(p + f"amplitudes/{ch}", 0.0), (p + f"enables/{ch}", 0), (p + "offset", 0.0)]
+        settings.append((p + "on", 0))
+        with self.device.set_transaction():  # one set([...]), as set_in_one_call writes it
+            self.device.root.transaction.add_raw_list(settings)
 
     # ------------------------------------------------------------------ inputs
     def configure_input(
@@ -497,12 +537,16 @@ class HF2LI:
         self._check_index("signal input", input, N_INPUTS)
         if not (0 < range_v <= INPUT_RANGE_MAX_V):
             raise ValueError(f"input range must be in (0, {INPUT_RANGE_MAX_V}] V, got {range_v}")
-        sig = self.device.sigins[input]
-        with self._errors(f"sigins/{input}"), self.device.set_transaction():
-            sig.range(range_v)
-            sig.ac(int(ac))
-            sig.imp50(int(imp50))
-            sig.diff(int(diff))
+        p = f"sigins/{input}/"
+        self.set_in_one_call(
+            f"sigins/{input}",
+            [
+                (p + "range", range_v),
+                (p + "ac", int(ac)),
+                (p + "imp50", int(imp50)),
+                (p + "diff", int(diff)),
+            ],
+        )
         return self.input_settings(input)
 
     def input_settings(self, input: int) -> InputSettings:
@@ -519,7 +563,12 @@ class HF2LI:
                 diff=bool(int(sig.diff())),
             )
 
-        return self._read(f"sigins/{input}", read)
+        return self._read_back(
+            f"sigins/{input}",
+            [f"sigins/{input}/{n}" for n in _INPUT_NODES],
+            partial(_input_from, input),
+            read,
+        )
 
     def input_overloaded(self, input: int) -> bool:
         """True while signal input ``input`` clips (``status/flags/adcclip/<input>``)."""
@@ -589,17 +638,21 @@ class HF2LI:
             raise ValueError(f"harmonic must be 1..1023, got {harmonic}")
         if not (tc_s > 0 and rate_hz > 0):
             raise ValueError(f"time constant and rate must be > 0 (got {tc_s}, {rate_hz})")
-        d = self.device.demods[demod]
-        with self._errors(f"demods/{demod}"), self.device.set_transaction():
-            d.adcselect(input)
-            d.oscselect(osc)
-            d.harmonic(harmonic)
-            d.order(order)
-            d.timeconstant(tc_s)
-            d.rate(rate_hz)
-            d.phaseshift(phase_deg)
-            d.sinc(int(sinc))
-            d.enable(int(enable))
+        p = f"demods/{demod}/"
+        self.set_in_one_call(
+            f"demods/{demod}",
+            [
+                (p + "adcselect", input),
+                (p + "oscselect", osc),
+                (p + "harmonic", harmonic),
+                (p + "order", order),
+                (p + "timeconstant", tc_s),
+                (p + "rate", rate_hz),
+                (p + "phaseshift", phase_deg),
+                (p + "sinc", int(sinc)),
+                (p + "enable", int(enable)),
+            ],
+        )
         return self.demod_settings(demod)
 
     def demod_settings(self, demod: int) -> DemodSettings:
@@ -619,7 +672,12 @@ class HF2LI:
                 phase_deg=float(d.phaseshift()),
             )
 
-        return self._read(f"demods/{demod}", read)
+        return self._read_back(
+            f"demods/{demod}",
+            [f"demods/{demod}/{n}" for n in _DEMOD_NODES],
+            partial(_demod_from, demod=demod),
+            read,
+        )
 
     def demod_sample(self, demod: int) -> DemodSample:
         """The latest sample of an enabled demodulator."""
@@ -856,22 +914,9 @@ class HF2LI:
             return self.snapshot_per_node()
         snap = self._snapshot_head()
         snap["oscs"] = {str(o): {"freq_hz": float(values[f"oscs/{o}/freq"])} for o in range(2)}
-        snap["sigouts"] = {}
-        for o in range(N_OUTPUTS):
-            ch = self.mixer_channel(o)
-            rng = float(values[f"sigouts/{o}/range"])
-            enabled = int(values[f"sigouts/{o}/enables/{ch}"]) == 1
-            amplitude = float(values[f"sigouts/{o}/amplitudes/{ch}"]) * rng if enabled else 0.0
-            snap["sigouts"][str(o)] = vars(
-                OutputSettings(
-                    output=o,
-                    range_v=rng,
-                    offset_v=float(values[f"sigouts/{o}/offset"]) * rng,
-                    amplitude_vpk=amplitude,
-                    on=int(values[f"sigouts/{o}/on"]) == 1,
-                    mixer_channel=ch,
-                )
-            )
+        snap["sigouts"] = {
+            str(o): vars(_output_from(o, self.mixer_channel(o), values)) for o in range(N_OUTPUTS)
+        }
         snap["demods"] = {str(d): vars(_demod_from(values, d)) for d in range(N_DEMODS)}
         snap["sigins"] = {
             str(i): {
@@ -897,9 +942,16 @@ class HF2LI:
     def _snapshot_values(self) -> dict[str, Any] | None:
         """The snapshot's node values by relative path, from one ``get``; None when the
         answer lacks one of them."""
-        rel = self._snapshot_paths()
+        return self.read_leaf_values(self._snapshot_paths(), "snapshot")
+
+    def read_leaf_values(self, rel: Sequence[str], what: str) -> dict[str, Any] | None:
+        """Leaf nodes' values by path relative to the device (``"sigouts/0/range"``), read in
+        one data-server call, ``get("<path>,<path>,...", flat=True)`` (a retried read named
+        ``what``: an :class:`InstrumentError` when the server refuses it or the link is
+        lost); each the last element of its answer, in plain Python types; None when the
+        answer lacks one of them (the caller reads node by node then)."""
         full = [self._path(p) for p in rel]
-        raw = self._read("snapshot", lambda: self.session.daq_server.get(",".join(full), flat=True))
+        raw = self._read(what, lambda: self.session.daq_server.get(",".join(full), flat=True))
         got = {str(k).lower(): v for k, v in dict(raw).items()}
         values: dict[str, Any] = {}
         for p, f in zip(rel, full, strict=True):
@@ -936,6 +988,44 @@ class HF2LI:
 _DEMOD_NODES = (
     "adcselect", "oscselect", "harmonic", "order", "timeconstant", "rate", "enable", "phaseshift",
 )  # fmt: skip
+
+
+#: A signal input's nodes its read-back reads (:meth:`HF2LI.input_settings`).
+_INPUT_NODES = ("range", "ac", "imp50", "diff")
+
+
+def _output_paths(output: int, ch: int) -> list[str]:
+    """A signal output's nodes its read-back reads (:meth:`HF2LI.output_settings`)."""
+    p = f"sigouts/{output}/"
+    return [p + "range", p + "offset", p + "on", p + f"amplitudes/{ch}", p + f"enables/{ch}"]
+
+
+def _output_from(output: int, ch: int, values: Mapping[str, Any]) -> OutputSettings:
+    """A signal output's settings from its node values (converted as the toolkit read-back:
+    the fractions of the range as volts, no amplitude while its channel is disabled)."""
+    p = f"sigouts/{output}/"
+    rng = float(values[p + "range"])
+    enabled = int(values[p + f"enables/{ch}"]) == 1
+    return OutputSettings(
+        output=output,
+        range_v=rng,
+        offset_v=float(values[p + "offset"]) * rng,
+        amplitude_vpk=float(values[p + f"amplitudes/{ch}"]) * rng if enabled else 0.0,
+        on=int(values[p + "on"]) == 1,
+        mixer_channel=ch,
+    )
+
+
+def _input_from(input: int, values: Mapping[str, Any]) -> InputSettings:
+    """A signal input's settings from its node values (as the toolkit read-back)."""
+    p = f"sigins/{input}/"
+    return InputSettings(
+        input=input,
+        range_v=float(values[p + "range"]),
+        ac=bool(int(values[p + "ac"])),
+        imp50=bool(int(values[p + "imp50"])),
+        diff=bool(int(values[p + "diff"])),
+    )
 
 
 def _demod_from(values: Mapping[str, Any], demod: int) -> DemodSettings:

@@ -7,10 +7,12 @@ retried on link failures (bounded, with backoff on the station clock), writes ar
 
 from __future__ import annotations
 
+import logging
 import math
+from collections.abc import Mapping
 from typing import Any
 
-from drivers.zurich._hf2li import HF2LI
+from drivers.zurich._hf2li import HF2LI, link_failure
 from drivers.zurich._types import TASettings
 from labgyro.core import InstrumentError
 
@@ -19,6 +21,10 @@ __all__ = ["HF2TA"]
 CURRENT_GAINS_V_PER_A = tuple(10.0**k for k in range(2, 9))  # 100 V/A ... 100 MV/A
 VOLTAGE_GAINS = (1, 10)
 N_CHANNELS = 2
+#: A channel's nodes, as :meth:`HF2TA.settings` reads them.
+_CHANNEL_NODES = ("currentgain", "voltagegain", "dc", "offset")
+
+_log = logging.getLogger(__name__)
 
 
 class HF2TA:
@@ -76,16 +82,17 @@ class HF2TA:
             raise ValueError(f"HF2TA voltage gain must be 1 or 10, got {voltage_gain}")
         if not (math.isfinite(offset_v) and abs(offset_v) <= 1.0):
             raise ValueError(f"HF2TA offset must be within ±1 V, got {offset_v}")
-        ch = self._node[channel]
+        p = f"zctrls/{self.zctrl}/tamp/{channel}"
         try:
-            with (
-                self.hf2._errors(f"zctrls/{self.zctrl}/tamp/{channel}"),
-                self.hf2.device.set_transaction(),
-            ):
-                ch.currentgain(round(gain))
-                ch.voltagegain(int(voltage_gain))
-                ch.dc(int(dc))
-                ch.offset(float(offset_v))
+            self.hf2.set_in_one_call(
+                p,
+                [
+                    (p + "/currentgain", round(gain)),
+                    (p + "/voltagegain", int(voltage_gain)),
+                    (p + "/dc", int(dc)),
+                    (p + "/offset", float(offset_v)),
+                ],
+            )
         except InstrumentError as exc:
             raise InstrumentError(self.name, exc.command, exc.reason) from exc
         return self.settings(channel)
@@ -103,8 +110,14 @@ class HF2TA:
                 offset_v=float(ch.offset()),
             )
 
-        try:
-            return self.hf2._read(f"zctrls/{self.zctrl}/tamp/{channel}", read)
+        base = f"zctrls/{self.zctrl}/tamp"
+        try:  # the four nodes in one data-server call (node by node where refused)
+            return self.hf2._read_back(
+                f"{base}/{channel}",
+                [f"{base}/{channel}/{n}" for n in _CHANNEL_NODES],
+                lambda values: _settings_from(base, channel, values),
+                read,
+            )
         except InstrumentError as exc:
             raise InstrumentError(self.name, exc.command, exc.reason) from exc
 
@@ -113,8 +126,43 @@ class HF2TA:
         return self.settings(channel).transimpedance_v_per_a
 
     def snapshot(self) -> dict[str, Any]:
-        """Both channels, in plain types."""
-        return {
-            "zctrl": self.zctrl,
-            "channels": {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)},
-        }
+        """Both channels, in plain types: their eight nodes read in one data-server call
+        (:meth:`HF2LI.read_leaf_values`, as the HF2LI's snapshot reads its own) and converted
+        as :meth:`settings` converts them; node by node through :meth:`settings` when that
+        call is refused or its answer lacks a node (a lost link raises at once)."""
+        try:
+            channels = self._channels_in_one_read()
+        except InstrumentError as exc:
+            cause = exc.__cause__
+            if isinstance(cause, Exception) and link_failure(cause) is not None:
+                raise InstrumentError(self.name, exc.command, exc.reason) from exc
+            _log.warning("%s: one-call snapshot refused, reading node by node (%s)", self.name, exc)
+            channels = None
+        if channels is None:
+            channels = {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)}
+        return {"zctrl": self.zctrl, "channels": channels}
+
+    def snapshot_per_node(self) -> dict[str, Any]:
+        """:meth:`snapshot` read node by node through :meth:`settings` (the fallback)."""
+        channels = {str(c): vars(self.settings(c)) for c in range(N_CHANNELS)}
+        return {"zctrl": self.zctrl, "channels": channels}
+
+    def _channels_in_one_read(self) -> dict[str, dict[str, Any]] | None:
+        base = f"zctrls/{self.zctrl}/tamp"
+        rel = [f"{base}/{c}/{n}" for c in range(N_CHANNELS) for n in _CHANNEL_NODES]
+        values = self.hf2.read_leaf_values(rel, f"{base} snapshot")
+        if values is None:
+            return None
+        return {str(c): vars(_settings_from(base, c, values)) for c in range(N_CHANNELS)}
+
+
+def _settings_from(base: str, channel: int, values: Mapping[str, Any]) -> TASettings:
+    """A channel's settings from its node values (converted as :meth:`HF2TA.settings`)."""
+    p = f"{base}/{channel}/"
+    return TASettings(
+        channel=channel,
+        current_gain_v_per_a=float(values[p + "currentgain"]),
+        voltage_gain=int(values[p + "voltagegain"]),
+        dc=int(values[p + "dc"]) == 1,
+        offset_v=float(values[p + "offset"]),
+    )

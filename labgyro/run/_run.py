@@ -55,7 +55,7 @@ import os
 import re
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Collection, Iterator, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any, ClassVar, Literal, Protocol, TypeVar, runtime_checkable
@@ -76,6 +76,7 @@ from labgyro.run._append import (
 from labgyro.run._events import RunEvent, RunSubscriber, Subscribers
 from labgyro.run._guard import LOW_SPACE_BYTES, SPACE_ERRNOS, RunWriteError, WriterLock
 from labgyro.run._interrupt import TwoStageSigint
+from labgyro.run._matrix import append_table_matrix
 from labgyro.run._nexus import (
     Result,
     ResultRecord,
@@ -505,6 +506,8 @@ class Run:
         self._t0 = 0.0
         self._start_time = ""
         self._last_flush = -math.inf
+        self._deferring = 0  # open flushes_deferred blocks
+        self._deferred_flush = False  # a forced flush asked for inside them
         self._lock = threading.RLock()
         self._streams: dict[str, DataStream] = {}
         self._handle_sigint = bool(handle_sigint)
@@ -1152,11 +1155,59 @@ class Run:
             append_table_columns(entry, path, columns, units, self._tables)
         self.flush()
 
+    @contextlib.contextmanager
+    def flushes_deferred(self) -> Iterator[None]:
+        """A block whose forced flushes (:meth:`create_data`'s ...) are made once, when it
+        ends without an exception: a procedure creating several data groups at once pays
+        one HDF5 flush (~0.5 ms each on a run's file) instead of one per group; nothing is
+        written in between that a flush at the end does not cover. An exception leaves the
+        flush to the run's exit path (which flushes and closes the file). Blocks nest."""
+        self._deferring += 1
+        ok = False
+        try:
+            yield
+            ok = True
+        finally:
+            self._deferring -= 1
+            if not self._deferring and self._deferred_flush:
+                self._deferred_flush = False
+                if ok:
+                    self.flush(force=True)
+
+    def write_table_matrix(
+        self,
+        path: str,
+        columns: Sequence[str],
+        values: ArrayLike,
+        units: Mapping[str, str] | None = None,
+        bools: Collection[str] = (),
+    ) -> None:
+        """Append rows of numbers (``values``: ``(m, len(columns))``) to the matrix table
+        ``/entry/<path>``: ONE extendable 2-D float64 dataset with the attributes
+        ``columns``, ``units`` and ``dtypes`` (``bools``: flag columns, stored 0/1 and read
+        back as bool), made at the first call; read by ``read_table_any``. A path that
+        holds a column table (a file written before, resumed) is appended to as columns.
+        Flushed like every other write; no event.
+
+        Raises
+        ------
+        ValueError, TypeError, RunStateError
+            As :meth:`write_table_columns`; also rows of another shape.
+        """
+        with self._atomic():
+            entry = self._require_running(f"write table {path!r}")
+            append_table_matrix(entry, path, columns, values, units, bools, self._tables)
+        self.flush()
+
     def flush(self, force: bool = False) -> None:
         """Flush the file if ``flush_interval_s`` of wall time passed since the last flush.
 
-        With ``force`` the file is flushed at once. Does nothing when the file is not open.
+        With ``force`` the file is flushed at once (inside :meth:`flushes_deferred`: at the
+        end of that block). Does nothing when the file is not open.
         """
+        if force and self._deferring:
+            self._deferred_flush = True
+            return
         if not force and time.monotonic() - self._last_flush < self._flush_interval_s:
             return  # not due (checked again under the lock when it is)
         with self._locked():

@@ -134,13 +134,22 @@ def _scalar_dataset(group: h5py.Group, name: str, data: np.ndarray) -> h5py.Data
     property by property). ``create_dataset`` itself for a non-ASCII name or a non-default h5py
     ``track_order``.
     """
+    made = _scalar_id(group, name, data)
+    return made if isinstance(made, h5py.Dataset) else h5py.Dataset(made)
+
+
+def _scalar_id(group: h5py.Group, name: str, data: np.ndarray) -> h5py.h5d.DatasetID | h5py.Dataset:
+    """:func:`_scalar_dataset` without its high-level wrapper (h5py's ``Dataset`` object
+    reads the new dataset's property list and filters back, ~13 µs, which a leaf with no
+    attribute to add does not need): the low-level id, or the ``Dataset`` that
+    ``create_dataset`` made on its fallback."""
     if not name.isascii() or h5py.get_config().track_order:
         return group.create_dataset(name, data=data, dtype=data.dtype)
     ftype, mtype = _h5_types(data.dtype)
     dcpl, space = _scalar_plists()
     dsid = h5py.h5d.create(group.id, name.encode("ascii"), ftype, space, dcpl=dcpl)
     dsid.write(h5py.h5s.ALL, h5py.h5s.ALL, data, mtype=mtype)
-    return h5py.Dataset(dsid)
+    return dsid
 
 
 def _scalar_str(group: h5py.Group, name: str, text: str) -> h5py.Dataset:
@@ -201,18 +210,49 @@ def _new_group(parent: h5py.Group, name: str) -> h5py.Group:
     return h5py.Group(h5py.h5g.create(parent.id, name.encode("ascii"), lcpl=lcpl, gcpl=gcpl))
 
 
-def _new_attr(obj: h5py.Group | h5py.Dataset, name: str, value: str | bool) -> None:
-    """``obj.attrs[name] = value`` for a str or bool ``value`` and an ``obj`` without that
-    attribute: the same type, dataspace and write as h5py's ``AttributeManager.create``,
-    its types made once (``attrs[name] = value`` itself for a non-ASCII name)."""
+def _new_attr(
+    obj: h5py.Group | h5py.Dataset | h5py.h5d.DatasetID, name: str, value: str | bool
+) -> None:
+    """``obj.attrs[name] = value`` for a str or bool ``value`` and an ``obj`` (a group, a
+    dataset or a dataset's low-level id) without that attribute: the same type, dataspace
+    and write as h5py's ``AttributeManager.create``, its types made once (``attrs[name] =
+    value`` itself for a non-ASCII name)."""
     if not name.isascii():
-        obj.attrs[name] = value
+        (h5py.Dataset(obj) if isinstance(obj, h5py.h5d.DatasetID) else obj).attrs[name] = value
         return
+    oid = obj if isinstance(obj, h5py.h5d.DatasetID) else obj.id
     data = np.array(value, dtype=STR_DTYPE) if isinstance(value, str) else np.array(bool(value))
     ftype, mtype = _h5_types(data.dtype)
-    attr = h5py.h5a.create(obj.id, name.encode("ascii"), ftype, _scalar_plists()[1])
+    attr = h5py.h5a.create(oid, name.encode("ascii"), ftype, _scalar_plists()[1])
     try:
         attr.write(data, mtype=mtype)
+    finally:
+        attr.close()
+
+
+@functools.lru_cache(maxsize=64)
+def _str_array(values: tuple[str, ...]) -> np.ndarray:
+    """A string-array attribute's value (``dtype=STR_DTYPE``), made once per distinct list
+    (read-only: shared by every object it is written to)."""
+    arr = np.array(values, dtype=STR_DTYPE)
+    arr.flags.writeable = False
+    return arr
+
+
+def _new_array_attr(obj: h5py.Group | h5py.Dataset, name: str, data: np.ndarray) -> None:
+    """``obj.attrs.create(name, data, dtype=data.dtype)`` for a numeric array or scalar, or
+    a 1-D ``STR_DTYPE`` array of ASCII text, and an ``obj`` without that attribute: the same
+    type, dataspace and write as h5py's ``AttributeManager.create``, its types made once
+    (``attrs.create`` itself for a non-ASCII name or text)."""
+    text = data.dtype.kind == "O"
+    if not name.isascii() or (text and not all(str(v).isascii() for v in data.ravel())):
+        obj.attrs.create(name, data, dtype=data.dtype)
+        return
+    ftype, mtype = _h5_types(data.dtype)
+    space = _scalar_plists()[1] if data.ndim == 0 else h5py.h5s.create_simple(data.shape)
+    attr = h5py.h5a.create(obj.id, name.encode("ascii"), ftype, space)
+    try:
+        attr.write(np.ascontiguousarray(data), mtype=mtype)
     finally:
         attr.close()
 
@@ -271,6 +311,21 @@ def _new_value(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     return _write_json(group, name, value)
 
 
+def _new_leaf(group: h5py.Group, name: str, value: Any) -> h5py.h5d.DatasetID | h5py.Dataset:
+    """:func:`_new_value`, a str or plain-number scalar left as its low-level id (what
+    :func:`_new_attr` takes): a tree's leaves get no attribute unless renamed."""
+    if isinstance(value, str):
+        return _scalar_id(group, name, np.array(value, dtype=STR_DTYPE))
+    if _is_plain_number(value):
+        try:
+            scalar = np.asarray(value)
+        except OverflowError:  # pragma: no cover - NumPy gives object arrays instead
+            return _new_value(group, name, value)
+        if scalar.dtype.kind in "biufc":
+            return _scalar_id(group, name, scalar)
+    return _new_value(group, name, value)
+
+
 def _write_json(group: h5py.Group, name: str, value: Any) -> h5py.Dataset:
     try:
         text = json.dumps(value, default=_json_default)
@@ -323,9 +378,9 @@ def _write_tree(group: h5py.Group, mapping: Mapping[Any, Any], *, fresh: bool) -
             sub = _new_group(group, name)
             _new_attr(sub, "NX_class", "NXcollection")
             _write_tree(sub, value, fresh=True)
-            obj: h5py.Group | h5py.Dataset = sub
+            obj: h5py.Group | h5py.Dataset | h5py.h5d.DatasetID = sub
         else:
-            obj = _new_value(group, name, value)
+            obj = _new_leaf(group, name, value)
         if renamed:
             _new_attr(obj, "original_name", str(key))
 
@@ -433,42 +488,48 @@ def write_metadata(
     TypeError
         ``snapshot`` is not a mapping, or a value cannot be stored.
     """
-    f.attrs["NX_class"] = "NXroot"
-    f.attrs["default"] = "entry"
-    f.attrs["file_name"] = str(path.resolve())
-    f.attrs["file_time"] = start_time
-    f.attrs["creator"] = "labgyro"
-    f.attrs["HDF5_Version"] = h5py.version.hdf5_version
-    f.attrs["h5py_version"] = h5py.version.version
+    # a new file: every object below is new (made in h5py's low-level calls, no member
+    # looked up or replaced; the same objects: tests/labgyro/test_run_writer_layout.py)
+    root = {
+        "NX_class": "NXroot",
+        "default": "entry",
+        "file_name": str(path.resolve()),
+        "file_time": start_time,
+        "creator": "labgyro",
+        "HDF5_Version": h5py.version.hdf5_version,
+        "h5py_version": h5py.version.version,
+    }
+    for key, text in root.items():
+        _new_attr(f, key, text)
 
-    entry = f.create_group("entry")
-    entry.attrs["NX_class"] = "NXentry"
-    write_value(entry, "start_time", start_time)
-    program = write_value(entry, "program_name", "labgyro")
+    entry = _new_group(f, "entry")
+    _new_attr(entry, "NX_class", "NXentry")
+    _new_leaf(entry, "start_time", start_time)
+    program = _new_leaf(entry, "program_name", "labgyro")
     commit, dirty = source_revision()
-    program.attrs["version"] = program_version
-    program.attrs["git_commit"] = commit
-    program.attrs["git_dirty"] = np.bool_(dirty)
-    write_value(entry, "procedure", procedure)
-    write_value(entry, "status", "running")
-    write_value(entry, "clock", "simulated" if simulated_clock else "wall")
+    _new_attr(program, "version", str(program_version))
+    _new_attr(program, "git_commit", commit)
+    _new_attr(program, "git_dirty", bool(dirty))
+    _new_leaf(entry, "procedure", procedure)
+    _new_leaf(entry, "status", "running")
+    _new_leaf(entry, "clock", "simulated" if simulated_clock else "wall")
 
-    instrument = entry.create_group("instrument")
-    instrument.attrs["NX_class"] = "NXinstrument"
+    instrument = _new_group(entry, "instrument")
+    _new_attr(instrument, "NX_class", "NXinstrument")
     snap = snapshot()
     if not isinstance(snap, Mapping):
         raise TypeError(f"station.snapshot() returned {type(snap).__name__}, not a mapping")
-    write_tree(instrument, snap)
+    _write_tree(instrument, snap, fresh=True)
 
-    grp = entry.create_group("sample")
-    grp.attrs["NX_class"] = "NXsample"
-    write_tree(grp, sample)
+    grp = _new_group(entry, "sample")
+    _new_attr(grp, "NX_class", "NXsample")
+    _write_tree(grp, sample, fresh=True)
     if "name" in sample:
         write_value(grp, "name", str(sample["name"]))
 
-    grp = entry.create_group("settings")
-    grp.attrs["NX_class"] = "NXparameters"
-    write_tree(grp, settings)
+    grp = _new_group(entry, "settings")
+    _new_attr(grp, "NX_class", "NXparameters")
+    _write_tree(grp, settings, fresh=True)
 
 
 def write_outcome(
@@ -572,17 +633,17 @@ def create_nxdata(
     group = _new_group(entry, name)
     _new_attr(group, "NX_class", "NXdata")
     _new_attr(group, "signal", signal)
-    group.attrs.create("axes", axes_list, dtype=STR_DTYPE)
+    _new_array_attr(group, "axes", _str_array(tuple(axes_list)))
     for axis in axes_list:
-        group.attrs[f"{axis}_indices"] = np.int32(0)
+        _new_array_attr(group, f"{axis}_indices", np.array(0, dtype=np.int32))
     if title:
-        _new_value(group, "title", title)
+        _new_leaf(group, "title", title)
     for f in fields:
         ds = _new_extendable(group, f.name, f.h5_dtype())
         _new_attr(ds, "units", f.units)
         _new_attr(ds, "long_name", f.long_name or f.name)
-    if "default" not in entry.attrs:
-        entry.attrs["default"] = name
+    if not h5py.h5a.exists(entry.id, b"default"):
+        _new_attr(entry, "default", name)
     return group
 
 
@@ -703,18 +764,24 @@ def write_results(
 ) -> None:
     """Write results checked by :func:`check_results` into ``/entry/results``."""
     group = entry.get("results")
+    fresh = group is None  # a group made here: no member to replace, none looked up
     if group is None:
         group = entry.create_group("results")
         group.attrs["NX_class"] = "NXcollection"
     for name, (value, units, error) in checked.items():
         err_name = f"{name}_error"
-        if err_name in group and "error_of" in group[err_name].attrs:
-            del group[err_name]
-        ds = write_value(group, name, value)  # a new dataset: no attributes yet
+        if not fresh:
+            if err_name in group and "error_of" in group[err_name].attrs:
+                del group[err_name]
+            if name in group:
+                del group[name]
+        ds = _new_leaf(group, name, value)  # a new dataset: no attributes yet
         if units is not None:
             _new_attr(ds, "units", units)
         if error is not None:
-            eds = write_value(group, err_name, error)
+            if not fresh and err_name in group:
+                del group[err_name]
+            eds = _new_leaf(group, err_name, error)
             _new_attr(eds, "error_of", name)
             if units is not None:
                 _new_attr(eds, "units", units)

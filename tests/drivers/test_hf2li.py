@@ -515,3 +515,116 @@ def test_snapshot_on_a_lost_link_raises_without_node_reads(drv: DriverRig) -> No
         drv.hf2.snapshot()
     assert exc.value.command == "snapshot"
     assert [name for name, _ in drv.conn.calls] == ["get"] * 3
+
+
+def test_hf2ta_snapshot_is_one_get_and_what_the_read_backs_read(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Both channels' eight nodes in one ``get``, converted as ``settings`` converts them
+    (after a non-default configuration); node by node when the server refuses or omits; a
+    lost link raises naming the HF2TA."""
+    ta = HF2TA(drv.hf2, zctrl=0)
+    ta.configure(1, current_gain_v_per_a=1e6, voltage_gain=10, dc=True, offset_v=0.1)
+    drv.clear()
+    snap = ta.snapshot()
+    assert [name for name, _ in drv.conn.calls] == ["get"]
+    (paths,) = drv.conn.calls[0][1]
+    assert len(paths.split(",")) == 8 and drv.set_calls() == []
+    assert snap == ta.snapshot_per_node()
+    assert snap["channels"]["1"] == {
+        "channel": 1, "current_gain_v_per_a": 1e6, "voltage_gain": 10, "dc": True,
+        "offset_v": pytest.approx(0.1),
+    }  # fmt: skip
+    server = drv.hf2.session.daq_server
+    real_get = server.get
+
+    def omit(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        flat = real_get(p, *args, **kwargs)
+        flat.pop(next(iter(flat)))
+        return flat
+
+    monkeypatch.setattr(server, "get", omit)
+    assert ta.snapshot() == snap
+
+    def refuse(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("ZIAPIException: comma-separated paths not supported")
+
+    monkeypatch.setattr(server, "get", refuse)
+    assert ta.snapshot() == snap
+    assert "reading node by node" in caplog.text
+    monkeypatch.setattr(server, "get", real_get)
+    drv.clear()
+    drv.conn.inject_fault("timeout", count=3)
+    with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
+        ta.snapshot()
+    assert exc.value.instrument == "hf2ta"
+
+
+def test_read_backs_are_one_get_and_what_the_node_reads_read(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each read-back (an output, a demodulator, an input, an HF2TA channel) is one ``get``
+    of its nodes, equal to the same read node by node through the toolkit (what a server
+    that refuses the call gets), after non-default settings; a lost link raises at once."""
+    _configured(drv)
+    ta = HF2TA(drv.hf2, zctrl=0)
+    ta.configure(1, current_gain_v_per_a=1e6, voltage_gain=10, dc=True, offset_v=0.1)
+    hf2 = drv.hf2
+
+    def read_all() -> list[Any]:
+        return [
+            *(hf2.output_settings(o) for o in range(2)),
+            *(hf2.demod_settings(d) for d in range(6)),
+            *(hf2.input_settings(i) for i in range(2)),
+            *(ta.settings(c) for c in range(2)),
+        ]
+
+    drv.clear()
+    one_call = read_all()
+    assert [name for name, _ in drv.conn.calls] == ["get"] * 12 and drv.set_calls() == []
+    assert [len(args[0].split(",")) for _, args in drv.conn.calls] == [5] * 2 + [8] * 6 + [4] * 4
+    server = hf2.session.daq_server
+
+    def refuse(p: str, *args: Any, **kwargs: Any) -> dict[str, Any]:
+        raise RuntimeError("ZIAPIException: comma-separated paths not supported")
+
+    real_get = server.get
+    monkeypatch.setattr(server, "get", refuse)
+    drv.clear()
+    assert read_all() == one_call  # node by node
+    assert len(drv.conn.calls) > 12 * 3
+    assert one_call[0].range_v == pytest.approx(0.1) and one_call[0].offset_v == pytest.approx(0.02)
+    assert one_call[4].harmonic == 3 and one_call[8].ac is True
+    assert one_call[11].current_gain_v_per_a == 1e6
+    monkeypatch.setattr(server, "get", real_get)
+    drv.conn.inject_fault("timeout", count=3)
+    with pytest.raises(InstrumentError, match="gave up after 3 attempts") as exc:
+        hf2.demod_settings(2)
+    assert exc.value.command == "demods/2"
+
+
+def test_configure_calls_resolve_no_node_info(
+    drv: DriverRig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The configure calls and the safe state write their ``set`` lists (or single sets)
+    and read back with one ``get``: the toolkit resolves no node's info for them (each
+    first use of a node in a session ran ``fnmatch`` over the whole node tree); their writes
+    are the byte-exact tests' above."""
+    root = drv.hf2.device.root
+    resolved: list[Any] = []
+    real = root.get_node_info_raw
+
+    def counted(node: Any) -> Any:
+        resolved.append(node)
+        return real(node)
+
+    monkeypatch.setattr(root, "get_node_info_raw", counted)
+    ta = HF2TA(drv.hf2, zctrl=0)  # its availability check reads a node: before the count
+    resolved.clear()
+    drv.hf2.configure_output(1, amplitude_vpk=0.5, offset_v=-0.3)
+    drv.hf2.configure_demod(4, input=1, osc=1, tc_s=1e-3, rate_hz=1000.0, harmonic=2)
+    drv.hf2.configure_input(1, range_v=0.5, ac=True)
+    ta.configure(1, current_gain_v_per_a=1e5)
+    drv.hf2.safe_state()  # outputs off, PLLs and PIDs off: the same writes (test above)
+    assert resolved == []
+    assert drv.hf2.demod_settings(4).harmonic == 2 and drv.hf2.input_settings(1).ac is True
