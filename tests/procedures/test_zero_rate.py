@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
 
@@ -21,7 +20,7 @@ from labgyro.catalog import device
 from labgyro.run import read_run, results_json
 from labgyro.station import Station
 from procedures import ZeroRateConfig, run_zero_rate
-from sim_backend import simulated_station
+from sim_backend import read_truth_table, simulated_station
 
 
 def _quiet_readout_station(dev: str, seed: int) -> Station:
@@ -108,8 +107,9 @@ def test_recording_layout_and_rate_conversion(tmp_path: Path) -> None:
     # the polls' rows are appended a few at a time (HeldRows: up to 4 lab s, or 0.05 s of
     # wall time, on the simulated bench), so the record's truth rows (one per append) are
     # at most 4 s apart and fewer than its 60 polls; the data rows contiguous as above
-    with h5py.File(tmp_path / "z.h5", "r", locking=False) as f:
-        t_truth = f[f"entry/sim_truth/{dev}/zero_rate/time_s"][()]
+    table = read_truth_table(tmp_path / "z.h5", dev, "zero_rate")
+    assert table is not None
+    t_truth = table["time_s"]
     gaps = np.diff(t_truth)
     assert 8 <= t_truth.size < 30 and np.all((gaps > 0.0) & (gaps <= 4.0 + 1e-9))
 
