@@ -63,8 +63,9 @@ def rc_cascade(
             x = b * x + a * st[s]
             st[s] = x
         out[k] = x
-    if n:
-        stages[:n_ord] = st
+    if n:  # (element by element: no broadcast's shape checks compiled in)
+        for s in range(n_ord):
+            stages[s] = st[s]
     return out
 
 
@@ -547,14 +548,18 @@ def evolve_block(
                 weight = abs(vinv[k, c, ai]) ** 2
                 var = weight * intensity * (1 - np.exp(-2 * gam * dt_s)) / (2 * gam)
                 kick_sd[j, c] = np.sqrt(var / 2)
-            tone_kicks[j] = kicks[q]
+            for a in range(2):
+                for i in range(n):
+                    tone_kicks[j, a, i] = kicks[q, a, i]
             j += 1
             q += 1
         out = evolve_tone(
             x[ti].copy(), xss[k], lam[k], vec[k], vinv[k], dt_s, n, ys, w_axes, tone_kicks,
             kick_sd,
         )  # fmt: skip
-        traj[ti] = out
+        for a in range(2):
+            for i in range(n):
+                traj[ti, a, i] = out[a, i]
         if n < peak_points:
             # a ring-up overshoot may peak between sparse grid points: look closer
             d0 = x[ti, 0] - xss[k, 0]

@@ -35,6 +35,10 @@ from sim_backend._stepping import (
 
 __all__ = ["STOP_REASONS", "pairwise_sum", "sweep_points", "thermal_counts"]
 
+#: The kernel's helpers: compiled only as sweep_points' callees, never called from Python
+#: (no CPython or C wrapper to generate for each).
+_inner = njit(cache=True, fastmath=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+
 #: Why :func:`sweep_points` stopped (its ``stop[0]``), by code.
 STOP_REASONS = (
     "done",
@@ -46,14 +50,25 @@ STOP_REASONS = (
 )
 
 
+@_inner
+def _put(dst: np.ndarray, src: np.ndarray) -> None:  # pragma: no cover - jit
+    """``dst[...] = src`` for C-contiguous arrays of one shape, element by element (an
+    array assignment's broadcast would compile its shape checks and their formatted error
+    messages into every caller)."""
+    d = dst.reshape(dst.size)
+    s = src.reshape(src.size)
+    for i in range(d.size):
+        d[i] = s[i]
+
+
 @njit(cache=True, fastmath=False)
 def pairwise_sum(a: np.ndarray) -> float:  # pragma: no cover - jit
     """numpy's ``add.reduce`` of a contiguous float array, bit for bit: its pairwise sum
     (blocks of up to 128 with eight accumulators, halves added)."""
-    return _pairwise(a, 0, a.size)
+    return _pairwise(a, np.int64(0), a.size)
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _leaf(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     """numpy's pairwise sum of ``n <= 128`` elements from ``a[i0]``."""
     if n < 8:
@@ -76,7 +91,7 @@ def _leaf(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     return res
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _pairwise(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     """numpy's pairwise sum of ``n`` elements from ``a[i0]``: halves (rounded down to a
     multiple of 8) summed apart and added, down to blocks of 128 (its recursion, written
@@ -114,7 +129,7 @@ def _pairwise(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - ji
     return vals[0]
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _dominant(x: np.ndarray, frames: np.ndarray) -> tuple[float, float]:  # pragma: no cover
     """``dominant_amplitudes(x, frames)``: the tones of one frame summed in tone order."""
     nt = x.shape[0]
@@ -136,7 +151,7 @@ def _dominant(x: np.ndarray, frames: np.ndarray) -> tuple[float, float]:  # prag
     return 2.0 * p0, 2.0 * p1
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _springs(terms: np.ndarray, a0: float, a1: float) -> tuple[float, float]:  # pragma: no cover
     """``amplitude_springs_of``: rows (axis, F3, F2, k − F1), the same operations."""
     out0 = 0.0
@@ -189,7 +204,7 @@ def thermal_counts(
     return out
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _noise_advance(
     t_s: float, t0: float, off: int, size: int, step: float, skip: float, dur: float
 ) -> tuple[float, float, int, float]:  # pragma: no cover - jit
@@ -209,7 +224,7 @@ def _noise_advance(
     return t_s, t0, off, skip
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _plan_point(
     x: Any, w_k: Any, die_f: Any, frames: Any, terms: Any, force: Any, cg: Any, w_axes: Any,
     window: Any,
@@ -232,7 +247,7 @@ def _plan_point(
     return a_now, lam, vec, vinv, xss, thermal, n_th
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _spring_drift(
     x: Any, tone_idx: Any, lam: Any, vec: Any, vinv: Any, xss: Any, terms: Any, a_now: Any,
     a_ss: Any, res0: float, res1: float,
@@ -264,7 +279,7 @@ def _spring_drift(
     return worst
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _piece(
     x: Any, dt: float, n: int, plan: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
     tone_idx: Any, c_diag: Any, w_axes: Any, floor: Any, elec: Any, nb_bufs: Any, st: Any,
@@ -343,7 +358,7 @@ def _piece(
     return 0, traj, used
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _die_point(
     x: Any, dt: float, n: int, w_k: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
     frames: Any, tone_idx: Any, force: Any, cg: Any, c_diag: Any, terms: Any, w_axes: Any,
@@ -406,7 +421,10 @@ def _die_point(
             )  # fmt: skip
             if code != 0:
                 break
-            traj[:, :, i : i + m] = tr
+            for t in range(traj.shape[0]):
+                for a in range(2):
+                    for e in range(m):
+                        traj[t, a, i + e] = tr[t, a, e]
             used += u_m
             i += m
             if i >= n:
@@ -419,16 +437,16 @@ def _die_point(
                 st_plan = plan
                 a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
     if code != 0:
-        x[:] = x_before
+        _put(x, x_before)
         return code, np.zeros((x.shape[0], 2, 0), dtype=np.complex128), 0
-    nb_state[:] = st
-    nb_off[:] = offs
-    y_acc[:] = acc
-    last_y[:] = ly
+    _put(nb_state, st)
+    _put(nb_off, offs)
+    _put(y_acc, acc)
+    _put(last_y, ly)
     return 0, traj, used
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _demod_point(
     traj: Any,
     dt: Any,
@@ -486,7 +504,8 @@ def _demod_point(
             if first < t0 + dt:  # hold the output at t0 (the previous block's last)
                 ys_grid = np.empty(n + 1, dtype=np.complex128)
                 ys_grid[0] = complex(last_x, last_yv)
-                ys_grid[1:] = y
+                for i in range(n):
+                    ys_grid[1 + i] = y[i]
                 t0_grid = t0 - dt
             else:
                 ys_grid = y
@@ -533,7 +552,7 @@ def sweep_points(
     """
     lines = (pv, base, fa, fb)
     n_dm = dm_i.shape[0]
-    q = 0
+    q = np.int64(0)  # (a literal 0 would type the callees once more for Literal[int](0))
     for k in range(dts.size):
         dt, n, t0 = dts[k], ns[k], t0s[k]
         stages_before = stages.copy()
@@ -565,21 +584,21 @@ def sweep_points(
             if slot >= 0:
                 if cnt == 0:  # the per-point path raises "no samples" for it
                     code = 4
-                stats_out[k, slot] = st
+                _put(stats_out[k, slot], st)
                 counts_out[k, slot] = cnt
         if code != 0:  # the point given back, every state as it was before it
-            x[:] = x_before
-            stages[:] = stages_before
-            dm_state[:] = dm_before
-            nb_state[:] = nb_before[0]
-            nb_off[:] = nb_before[1]
-            y_acc[:] = nb_before[2]
-            last_y[:] = nb_before[3]
+            _put(x, x_before)
+            _put(stages, stages_before)
+            _put(dm_state, dm_before)
+            _put(nb_state, nb_before[0])
+            _put(nb_off, nb_before[1])
+            _put(y_acc, nb_before[2])
+            _put(last_y, nb_before[3])
             stop[0], stop[1], stop[2] = code, k, q
             return
         q = qk
         for o in range(phases.size):
             phases[o] = (phases[o] + 2 * math.pi * f_nodes[k, o] * dt * n) % (2 * math.pi)
         peaks_out[k] = peak
-        x_out[k] = x
+        _put(x_out[k], x)
     stop[0], stop[1], stop[2] = 0, dts.size, q
