@@ -61,7 +61,7 @@ def _put(dst: np.ndarray, src: np.ndarray) -> None:  # pragma: no cover - jit
         d[i] = s[i]
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
 def pairwise_sum(a: np.ndarray) -> float:  # pragma: no cover - jit
     """numpy's ``add.reduce`` of a contiguous float array, bit for bit: its pairwise sum
     (blocks of up to 128 with eight accumulators, halves added)."""
@@ -170,7 +170,7 @@ def _springs(terms: np.ndarray, a0: float, a1: float) -> tuple[float, float]:  #
     return out0, out1
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
 def _thermal_tones(
     w: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> tuple[np.ndarray, int]:  # pragma: no cover - jit
@@ -192,7 +192,7 @@ def _thermal_tones(
     return thermal, n_th
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
 def thermal_counts(
     w_tones: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - jit
@@ -524,7 +524,7 @@ def _demod_point(
     return stats, count, 2 * n
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
 def sweep_points(
     x: Any, dts: Any, ns: Any, t0s: Any, w_tones: Any, f_oscs: Any, w_oscs: Any, f_nodes: Any,
     sigs: Any, a_filts: Any, f_refs: Any, first_ticks: Any, normals: Any, die_f: Any,
