@@ -286,8 +286,8 @@ def _piece(
     offs: Any, acc: Any, last_y: Any, w_k: Any,
 ) -> Any:  # pragma: no cover - jit  # fmt: skip
     """``GyroDie._evolve`` of one block of ``n`` steps under ``plan``: (code, traj, normals
-    used); the noise state (``st``, ``offs``, ``acc``, ``last_y``) and ``x`` are the
-    caller's copies (it gives them back on a code other than 0)."""
+    used); the noise state (``st``, ``offs``, ``acc``, ``last_y``) and ``x`` are updated
+    in place (the caller gives them back, from its copies, on a code other than 0)."""
     lam, vec, vinv, xss, thermal, n_th = plan
     m_kg, kt, negligible = die_f[6], die_f[9], die_f[10]
     thermo, peak_points, has_noise = die_i[0], die_i[1], die_i[2]
@@ -359,26 +359,14 @@ def _piece(
 
 
 @_inner
-def _die_point(
-    x: Any, dt: float, n: int, w_k: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
-    frames: Any, tone_idx: Any, force: Any, cg: Any, c_diag: Any, terms: Any, w_axes: Any,
-    window: Any, floor: Any, elec: Any, nb_bufs: Any, nb_state: Any, nb_off: Any, y_acc: Any,
-    last_y: Any,
-) -> tuple[int, np.ndarray, int]:  # pragma: no cover - jit  # fmt: skip
-    """One point's block of the die (``GyroDie.evolve``): one block in the linear regime,
-    a bent resonance's pieces of a quarter decay time (settled runs of ``SETTLED_PIECES``)
-    otherwise, the plan made anew from the motion after each; (code, traj, normals used).
-    ``x``, the noise state, ``y_acc`` and ``last_y`` change only when code is 0."""
-    res0, res1, tau, damping = die_f[3], die_f[4], die_f[7], die_f[8]
-    x_before = x.copy()
-    st = nb_state.copy()
-    offs = nb_off.copy()
-    acc = y_acc.copy()
-    ly = last_y.copy()
-    a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
-        x, w_k, die_f, frames, terms, force, cg, w_axes, window
-    )
-    plan = (lam, vec, vinv, xss, thermal, n_th)
+def _judge(
+    x: Any, dt: float, n: int, a_now: Any, xss: Any, die_f: Any, frames: Any, tone_idx: Any,
+    terms: Any,
+) -> Any:  # pragma: no cover - jit  # fmt: skip
+    """``GyroDie.evolve``'s judgement of a point's block under its first plan: (the planned
+    tones' frames, a piece's steps — a quarter decay time —, the steady amplitudes, whether
+    the block is linear: one piece)."""
+    tau, damping = die_f[7], die_f[8]
     p_fr = np.empty(tone_idx.size, dtype=np.int64)
     for k in range(tone_idx.size):
         p_fr[k] = frames[tone_idx[k]]
@@ -389,61 +377,60 @@ def _die_point(
         a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
         dk2 = _springs(terms, max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
         linear = max(abs(dk2[0]), abs(dk2[1])) <= 1e-3 * damping
+    return p_fr, piece, a_ss, linear
+
+
+@_inner
+def _next_piece(
+    linear: bool, skip: int, x: Any, tone_idx: Any, st_plan: Any, terms: Any, a_now: Any,
+    a_ss: Any, die_f: Any, piece: int, dt: float, left: int,
+) -> tuple[int, int]:  # pragma: no cover - jit  # fmt: skip
+    """The next piece's steps and the runs still skipped (``GyroDie.evolve``): the whole
+    block when linear; else a piece, or ``SETTLED_PIECES`` of them when the spring's drift
+    under the judged plan (``st_plan``) is settled, the drift judged again after the
+    pieces its bound says it cannot settle in."""
     if linear:
-        code, traj, used = _piece(
-            x, dt, n, plan, normals, q0, die_f, die_i, tone_idx, c_diag, w_axes, floor, elec,
-            nb_bufs, st, offs, acc, ly, w_k,
-        )  # fmt: skip
+        return left, 0
+    settled = False
+    if skip > 0:
+        skip -= 1
     else:
-        traj = np.zeros((x.shape[0], 2, n), dtype=np.complex128)
-        st_plan = plan  # the plan the drift is judged by (kept while runs are skipped)
-        per_piece = 2.0 * piece * dt / tau
-        i = 0
-        skip = 0
-        used = 0
-        code = 0
-        while True:
-            settled = False
-            if skip > 0:
-                skip -= 1
-            else:
-                drift = _spring_drift(
-                    x, tone_idx, st_plan[0], st_plan[1], st_plan[2], st_plan[3], terms, a_now,
-                    a_ss, res0, res1,
-                )  # fmt: skip
-                settled = drift <= SETTLED_DRIFT
-                if not settled and math.isfinite(drift):
-                    skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
-            m = min(n - i, piece * SETTLED_PIECES if settled else piece)
-            code, tr, u_m = _piece(
-                x, dt, m, plan, normals, q0 + used, die_f, die_i, tone_idx, c_diag, w_axes,
-                floor, elec, nb_bufs, st, offs, acc, ly, w_k,
-            )  # fmt: skip
-            if code != 0:
-                break
-            for t in range(traj.shape[0]):
-                for a in range(2):
-                    for e in range(m):
-                        traj[t, a, i + e] = tr[t, a, e]
-            used += u_m
-            i += m
-            if i >= n:
-                break
-            a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
-                x, w_k, die_f, frames, terms, force, cg, w_axes, window
-            )
-            plan = (lam, vec, vinv, xss, thermal, n_th)
-            if skip == 0:
-                st_plan = plan
-                a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
-    if code != 0:
-        _put(x, x_before)
-        return code, np.zeros((x.shape[0], 2, 0), dtype=np.complex128), 0
-    _put(nb_state, st)
-    _put(nb_off, offs)
-    _put(y_acc, acc)
-    _put(last_y, ly)
-    return 0, traj, used
+        drift = _spring_drift(
+            x, tone_idx, st_plan[0], st_plan[1], st_plan[2], st_plan[3], terms, a_now, a_ss,
+            die_f[3], die_f[4],
+        )  # fmt: skip
+        settled = drift <= SETTLED_DRIFT
+        if not settled and math.isfinite(drift):
+            skip = int(math.log(drift / SETTLED_DRIFT) / (2.0 * piece * dt / die_f[7]))
+    return min(left, piece * SETTLED_PIECES if settled else piece), skip
+
+
+@_inner
+def _put_steps(traj: Any, tr: Any, i: int, n: int) -> Any:  # pragma: no cover - jit
+    """``traj[:, :, i : i + m] = tr`` (``traj`` made, zero, of ``n`` steps when ``i`` is 0):
+    a piece's steps into its block's."""
+    if i == 0:
+        traj = np.zeros((tr.shape[0], 2, n), dtype=np.complex128)
+    for t in range(tr.shape[0]):
+        for a in range(2):
+            for e in range(tr.shape[2]):
+                traj[t, a, i + e] = tr[t, a, e]
+    return traj
+
+
+@_inner
+def _give_back(
+    x: Any, stages: Any, dm_state: Any, nb_state: Any, nb_off: Any, y_acc: Any, last_y: Any,
+    before: Any,
+) -> None:  # pragma: no cover - jit  # fmt: skip
+    """Every state as it was before the point (``before``: the copies in that order)."""
+    _put(x, before[0])
+    _put(stages, before[1])
+    _put(dm_state, before[2])
+    _put(nb_state, before[3])
+    _put(nb_off, before[4])
+    _put(y_acc, before[5])
+    _put(last_y, before[6])
 
 
 @_inner
@@ -555,16 +542,44 @@ def sweep_points(
     q = np.int64(0)  # (a literal 0 would type the callees once more for Literal[int](0))
     for k in range(dts.size):
         dt, n, t0 = dts[k], ns[k], t0s[k]
-        stages_before = stages.copy()
-        dm_before = dm_state.copy()
-        x_before = x.copy()
-        nb_before = (nb_state.copy(), nb_off.copy(), y_acc.copy(), last_y.copy())
-        code, traj, used = _die_point(
-            x, dt, n, w_tones[k], normals, q, die_f, die_i, frames, tone_idx, force, cg,
-            c_diag, terms, w_axes, window, floor, elec, nb_bufs, nb_state, nb_off, y_acc,
-            last_y,
+        before = (
+            x.copy(), stages.copy(), dm_state.copy(), nb_state.copy(), nb_off.copy(),
+            y_acc.copy(), last_y.copy(),
         )  # fmt: skip
+        # the die's block (GyroDie.evolve): pieces of a bent resonance, the plan made anew
+        # from the motion after each (the loop here: its callee's code compiled once)
+        a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+            x, w_tones[k], die_f, frames, terms, force, cg, w_axes, window
+        )
+        plan = (lam, vec, vinv, xss, thermal, n_th)
+        p_fr, piece, a_ss, linear = _judge(x, dt, n, a_now, xss, die_f, frames, tone_idx, terms)
+        traj = np.zeros((x.shape[0], 2, 0), dtype=np.complex128)
+        st_plan = plan  # the plan the drift is judged by (kept while runs are skipped)
+        i, used, skip = np.int64(0), np.int64(0), np.int64(0)  # (no Literal[int] callees)
+        while True:
+            m, skip = _next_piece(
+                linear, skip, x, tone_idx, st_plan, terms, a_now, a_ss, die_f, piece, dt, n - i
+            )
+            code, tr, u_m = _piece(
+                x, dt, m, plan, normals, q + used, die_f, die_i, tone_idx, c_diag, w_axes,
+                floor, elec, nb_bufs, nb_state, nb_off, y_acc, last_y, w_tones[k],
+            )  # fmt: skip
+            if code != 0:
+                break
+            traj = tr if m == n else _put_steps(traj, tr, i, n)
+            used += u_m
+            i += m
+            if i >= n:
+                break
+            a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+                x, w_tones[k], die_f, frames, terms, force, cg, w_axes, window
+            )
+            plan = (lam, vec, vinv, xss, thermal, n_th)
+            if skip == 0:
+                st_plan = plan
+                a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
         if code != 0:
+            _give_back(x, stages, dm_state, nb_state, nb_off, y_acc, last_y, before)
             stop[0], stop[1], stop[2] = code, k, q
             return
         # the input's peak after the die's block, under the point's frequencies: what the
@@ -587,13 +602,7 @@ def sweep_points(
                 _put(stats_out[k, slot], st)
                 counts_out[k, slot] = cnt
         if code != 0:  # the point given back, every state as it was before it
-            _put(x, x_before)
-            _put(stages, stages_before)
-            _put(dm_state, dm_before)
-            _put(nb_state, nb_before[0])
-            _put(nb_off, nb_before[1])
-            _put(y_acc, nb_before[2])
-            _put(last_y, nb_before[3])
+            _give_back(x, stages, dm_state, nb_state, nb_off, y_acc, last_y, before)
             stop[0], stop[1], stop[2] = code, k, q
             return
         q = qk
