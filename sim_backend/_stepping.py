@@ -13,6 +13,8 @@ development machine), which the closed-loop kernel pays too.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 
@@ -27,8 +29,13 @@ __all__ = [
     "sample_block",
 ]
 
+#: numba's options of these kernels: cached, no C wrapper (nothing takes their address; one
+#: wrapper less to compile on a cold cache).
+_KERNEL: dict[str, Any] = {"cache": True, "fastmath": False, "no_cfunc_wrapper": True}
+_kernel = njit(**_KERNEL)
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+
+@_kernel
 def rc_cascade(
     z_in: np.ndarray, a: float, stages: np.ndarray, n_ord: int
 ) -> np.ndarray:  # pragma: no cover - jit
@@ -69,7 +76,7 @@ def rc_cascade(
     return out
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def evolve_tone(
     x0: np.ndarray,
     xss: np.ndarray,
@@ -152,7 +159,7 @@ def evolve_tone(
     return out
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def plan_tones(
     k_mat: np.ndarray, cg_mat: np.ndarray, m_kg: float, w_all: np.ndarray, force: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # pragma: no cover - jit
@@ -231,7 +238,7 @@ def plan_tones(
     return lam, vec, vinv, xss
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def baseband_lines(
     pv: np.ndarray,
     base: np.ndarray,
@@ -318,7 +325,7 @@ def baseband_lines(
     return out
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def port_peak(
     pv: np.ndarray,
     base: np.ndarray,
@@ -412,7 +419,7 @@ def port_peak(
     return peak
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def point_stats(x: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover
     """Means and standard deviations of a sweep point's samples (the sweeper's record).
 
@@ -454,7 +461,7 @@ def point_stats(x: np.ndarray, y: np.ndarray, f: np.ndarray) -> np.ndarray:  # p
     return out
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def evolve_block(
     x: np.ndarray,
     tone_idx: np.ndarray,
@@ -588,7 +595,7 @@ def evolve_block(
     return traj, fine_peak, amps
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def sample_block(
     y: np.ndarray, t0_s: float, dt_s: float, first_s: float, period_s: float, n_s: int,
     clockbase_hz: float,
@@ -619,7 +626,7 @@ def sample_block(
     return ticks, xs, ys, t
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def noise_gather(
     buf: np.ndarray, t_s: float, t0_s: float, step_s: float, dt_s: float, out: np.ndarray
 ) -> None:  # pragma: no cover - compiled

@@ -35,9 +35,13 @@ from sim_backend._stepping import (
 
 __all__ = ["STOP_REASONS", "pairwise_sum", "sweep_points", "thermal_counts"]
 
+#: numba's options of the kernels called from Python: cached, no C wrapper (nothing takes
+#: their address; one wrapper less to compile on a cold cache).
+_KERNEL: dict[str, Any] = {"cache": True, "fastmath": False, "no_cfunc_wrapper": True}
+_kernel = njit(**_KERNEL)
 #: The kernel's helpers: compiled only as sweep_points' callees, never called from Python
 #: (no CPython or C wrapper to generate for each).
-_inner = njit(cache=True, fastmath=False, no_cpython_wrapper=True, no_cfunc_wrapper=True)
+_inner = njit(**{**_KERNEL, "no_cpython_wrapper": True})
 
 #: Why :func:`sweep_points` stopped (its ``stop[0]``), by code.
 STOP_REASONS = (
@@ -61,7 +65,7 @@ def _put(dst: np.ndarray, src: np.ndarray) -> None:  # pragma: no cover - jit
         d[i] = s[i]
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def pairwise_sum(a: np.ndarray) -> float:  # pragma: no cover - jit
     """numpy's ``add.reduce`` of a contiguous float array, bit for bit: its pairwise sum
     (blocks of up to 128 with eight accumulators, halves added)."""
@@ -170,7 +174,7 @@ def _springs(terms: np.ndarray, a0: float, a1: float) -> tuple[float, float]:  #
     return out0, out1
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def _thermal_tones(
     w: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> tuple[np.ndarray, int]:  # pragma: no cover - jit
@@ -192,7 +196,7 @@ def _thermal_tones(
     return thermal, n_th
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def thermal_counts(
     w_tones: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - jit
@@ -511,7 +515,7 @@ def _demod_point(
     return stats, count, 2 * n
 
 
-@njit(cache=True, fastmath=False, no_cfunc_wrapper=True)
+@_kernel
 def sweep_points(
     x: Any, dts: Any, ns: Any, t0s: Any, w_tones: Any, f_oscs: Any, w_oscs: Any, f_nodes: Any,
     sigs: Any, a_filts: Any, f_refs: Any, first_ticks: Any, normals: Any, die_f: Any,
