@@ -35,6 +35,14 @@ from sim_backend._stepping import (
 
 __all__ = ["STOP_REASONS", "pairwise_sum", "sweep_points", "thermal_counts"]
 
+#: numba's options of the kernels called from Python: cached, no C wrapper (nothing takes
+#: their address; one wrapper less to compile on a cold cache).
+_KERNEL: dict[str, Any] = {"cache": True, "fastmath": False, "no_cfunc_wrapper": True}
+_kernel = njit(**_KERNEL)
+#: The kernel's helpers: compiled only as sweep_points' callees, never called from Python
+#: (no CPython or C wrapper to generate for each).
+_inner = njit(**{**_KERNEL, "no_cpython_wrapper": True})
+
 #: Why :func:`sweep_points` stopped (its ``stop[0]``), by code.
 STOP_REASONS = (
     "done",
@@ -46,14 +54,25 @@ STOP_REASONS = (
 )
 
 
-@njit(cache=True, fastmath=False)
+@_inner
+def _put(dst: np.ndarray, src: np.ndarray) -> None:  # pragma: no cover - jit
+    """``dst[...] = src`` for C-contiguous arrays of one shape, element by element (an
+    array assignment's broadcast would compile its shape checks and their formatted error
+    messages into every caller)."""
+    d = dst.reshape(dst.size)
+    s = src.reshape(src.size)
+    for i in range(d.size):
+        d[i] = s[i]
+
+
+@_kernel
 def pairwise_sum(a: np.ndarray) -> float:  # pragma: no cover - jit
     """numpy's ``add.reduce`` of a contiguous float array, bit for bit: its pairwise sum
     (blocks of up to 128 with eight accumulators, halves added)."""
-    return _pairwise(a, 0, a.size)
+    return _pairwise(a, np.int64(0), a.size)
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _leaf(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     """numpy's pairwise sum of ``n <= 128`` elements from ``a[i0]``."""
     if n < 8:
@@ -76,7 +95,7 @@ def _leaf(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     return res
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _pairwise(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - jit
     """numpy's pairwise sum of ``n`` elements from ``a[i0]``: halves (rounded down to a
     multiple of 8) summed apart and added, down to blocks of 128 (its recursion, written
@@ -114,7 +133,7 @@ def _pairwise(a: np.ndarray, i0: int, n: int) -> float:  # pragma: no cover - ji
     return vals[0]
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _dominant(x: np.ndarray, frames: np.ndarray) -> tuple[float, float]:  # pragma: no cover
     """``dominant_amplitudes(x, frames)``: the tones of one frame summed in tone order."""
     nt = x.shape[0]
@@ -136,7 +155,7 @@ def _dominant(x: np.ndarray, frames: np.ndarray) -> tuple[float, float]:  # prag
     return 2.0 * p0, 2.0 * p1
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _springs(terms: np.ndarray, a0: float, a1: float) -> tuple[float, float]:  # pragma: no cover
     """``amplitude_springs_of``: rows (axis, F3, F2, k − F1), the same operations."""
     out0 = 0.0
@@ -155,7 +174,7 @@ def _springs(terms: np.ndarray, a0: float, a1: float) -> tuple[float, float]:  #
     return out0, out1
 
 
-@njit(cache=True, fastmath=False)
+@_kernel
 def _thermal_tones(
     w: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> tuple[np.ndarray, int]:  # pragma: no cover - jit
@@ -177,7 +196,7 @@ def _thermal_tones(
     return thermal, n_th
 
 
-@njit(cache=True, fastmath=False)
+@_kernel
 def thermal_counts(
     w_tones: np.ndarray, w_axes: np.ndarray, window: np.ndarray
 ) -> np.ndarray:  # pragma: no cover - jit
@@ -189,7 +208,7 @@ def thermal_counts(
     return out
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _noise_advance(
     t_s: float, t0: float, off: int, size: int, step: float, skip: float, dur: float
 ) -> tuple[float, float, int, float]:  # pragma: no cover - jit
@@ -209,7 +228,7 @@ def _noise_advance(
     return t_s, t0, off, skip
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _plan_point(
     x: Any, w_k: Any, die_f: Any, frames: Any, terms: Any, force: Any, cg: Any, w_axes: Any,
     window: Any,
@@ -232,7 +251,7 @@ def _plan_point(
     return a_now, lam, vec, vinv, xss, thermal, n_th
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _spring_drift(
     x: Any, tone_idx: Any, lam: Any, vec: Any, vinv: Any, xss: Any, terms: Any, a_now: Any,
     a_ss: Any, res0: float, res1: float,
@@ -264,15 +283,15 @@ def _spring_drift(
     return worst
 
 
-@njit(cache=True, fastmath=False)
+@_inner
 def _piece(
     x: Any, dt: float, n: int, plan: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
     tone_idx: Any, c_diag: Any, w_axes: Any, floor: Any, elec: Any, nb_bufs: Any, st: Any,
     offs: Any, acc: Any, last_y: Any, w_k: Any,
 ) -> Any:  # pragma: no cover - jit  # fmt: skip
     """``GyroDie._evolve`` of one block of ``n`` steps under ``plan``: (code, traj, normals
-    used); the noise state (``st``, ``offs``, ``acc``, ``last_y``) and ``x`` are the
-    caller's copies (it gives them back on a code other than 0)."""
+    used); the noise state (``st``, ``offs``, ``acc``, ``last_y``) and ``x`` are updated
+    in place (the caller gives them back, from its copies, on a code other than 0)."""
     lam, vec, vinv, xss, thermal, n_th = plan
     m_kg, kt, negligible = die_f[6], die_f[9], die_f[10]
     thermo, peak_points, has_noise = die_i[0], die_i[1], die_i[2]
@@ -343,27 +362,15 @@ def _piece(
     return 0, traj, used
 
 
-@njit(cache=True, fastmath=False)
-def _die_point(
-    x: Any, dt: float, n: int, w_k: Any, normals: Any, q0: int, die_f: Any, die_i: Any,
-    frames: Any, tone_idx: Any, force: Any, cg: Any, c_diag: Any, terms: Any, w_axes: Any,
-    window: Any, floor: Any, elec: Any, nb_bufs: Any, nb_state: Any, nb_off: Any, y_acc: Any,
-    last_y: Any,
-) -> tuple[int, np.ndarray, int]:  # pragma: no cover - jit  # fmt: skip
-    """One point's block of the die (``GyroDie.evolve``): one block in the linear regime,
-    a bent resonance's pieces of a quarter decay time (settled runs of ``SETTLED_PIECES``)
-    otherwise, the plan made anew from the motion after each; (code, traj, normals used).
-    ``x``, the noise state, ``y_acc`` and ``last_y`` change only when code is 0."""
-    res0, res1, tau, damping = die_f[3], die_f[4], die_f[7], die_f[8]
-    x_before = x.copy()
-    st = nb_state.copy()
-    offs = nb_off.copy()
-    acc = y_acc.copy()
-    ly = last_y.copy()
-    a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
-        x, w_k, die_f, frames, terms, force, cg, w_axes, window
-    )
-    plan = (lam, vec, vinv, xss, thermal, n_th)
+@_inner
+def _judge(
+    x: Any, dt: float, n: int, a_now: Any, xss: Any, die_f: Any, frames: Any, tone_idx: Any,
+    terms: Any,
+) -> Any:  # pragma: no cover - jit  # fmt: skip
+    """``GyroDie.evolve``'s judgement of a point's block under its first plan: (the planned
+    tones' frames, a piece's steps — a quarter decay time —, the steady amplitudes, whether
+    the block is linear: one piece)."""
+    tau, damping = die_f[7], die_f[8]
     p_fr = np.empty(tone_idx.size, dtype=np.int64)
     for k in range(tone_idx.size):
         p_fr[k] = frames[tone_idx[k]]
@@ -374,61 +381,63 @@ def _die_point(
         a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
         dk2 = _springs(terms, max(a_ss[0], a_now[0]), max(a_ss[1], a_now[1]))
         linear = max(abs(dk2[0]), abs(dk2[1])) <= 1e-3 * damping
+    return p_fr, piece, a_ss, linear
+
+
+@_inner
+def _next_piece(
+    linear: bool, skip: int, x: Any, tone_idx: Any, st_plan: Any, terms: Any, a_now: Any,
+    a_ss: Any, die_f: Any, piece: int, dt: float, left: int,
+) -> tuple[int, int]:  # pragma: no cover - jit  # fmt: skip
+    """The next piece's steps and the runs still skipped (``GyroDie.evolve``): the whole
+    block when linear; else a piece, or ``SETTLED_PIECES`` of them when the spring's drift
+    under the judged plan (``st_plan``) is settled, the drift judged again after the
+    pieces its bound says it cannot settle in."""
     if linear:
-        code, traj, used = _piece(
-            x, dt, n, plan, normals, q0, die_f, die_i, tone_idx, c_diag, w_axes, floor, elec,
-            nb_bufs, st, offs, acc, ly, w_k,
-        )  # fmt: skip
+        return left, 0
+    settled = False
+    if skip > 0:
+        skip -= 1
     else:
-        traj = np.zeros((x.shape[0], 2, n), dtype=np.complex128)
-        st_plan = plan  # the plan the drift is judged by (kept while runs are skipped)
-        per_piece = 2.0 * piece * dt / tau
-        i = 0
-        skip = 0
-        used = 0
-        code = 0
-        while True:
-            settled = False
-            if skip > 0:
-                skip -= 1
-            else:
-                drift = _spring_drift(
-                    x, tone_idx, st_plan[0], st_plan[1], st_plan[2], st_plan[3], terms, a_now,
-                    a_ss, res0, res1,
-                )  # fmt: skip
-                settled = drift <= SETTLED_DRIFT
-                if not settled and math.isfinite(drift):
-                    skip = int(math.log(drift / SETTLED_DRIFT) / per_piece)
-            m = min(n - i, piece * SETTLED_PIECES if settled else piece)
-            code, tr, u_m = _piece(
-                x, dt, m, plan, normals, q0 + used, die_f, die_i, tone_idx, c_diag, w_axes,
-                floor, elec, nb_bufs, st, offs, acc, ly, w_k,
-            )  # fmt: skip
-            if code != 0:
-                break
-            traj[:, :, i : i + m] = tr
-            used += u_m
-            i += m
-            if i >= n:
-                break
-            a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
-                x, w_k, die_f, frames, terms, force, cg, w_axes, window
-            )
-            plan = (lam, vec, vinv, xss, thermal, n_th)
-            if skip == 0:
-                st_plan = plan
-                a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
-    if code != 0:
-        x[:] = x_before
-        return code, np.zeros((x.shape[0], 2, 0), dtype=np.complex128), 0
-    nb_state[:] = st
-    nb_off[:] = offs
-    y_acc[:] = acc
-    last_y[:] = ly
-    return 0, traj, used
+        drift = _spring_drift(
+            x, tone_idx, st_plan[0], st_plan[1], st_plan[2], st_plan[3], terms, a_now, a_ss,
+            die_f[3], die_f[4],
+        )  # fmt: skip
+        settled = drift <= SETTLED_DRIFT
+        if not settled and math.isfinite(drift):
+            skip = int(math.log(drift / SETTLED_DRIFT) / (2.0 * piece * dt / die_f[7]))
+    return min(left, piece * SETTLED_PIECES if settled else piece), skip
 
 
-@njit(cache=True, fastmath=False)
+@_inner
+def _put_steps(traj: Any, tr: Any, i: int, n: int) -> Any:  # pragma: no cover - jit
+    """``traj[:, :, i : i + m] = tr`` (``traj`` made, zero, of ``n`` steps when ``i`` is 0):
+    a piece's steps into its block's."""
+    if i == 0:
+        traj = np.zeros((tr.shape[0], 2, n), dtype=np.complex128)
+    for t in range(tr.shape[0]):
+        for a in range(2):
+            for e in range(tr.shape[2]):
+                traj[t, a, i + e] = tr[t, a, e]
+    return traj
+
+
+@_inner
+def _give_back(
+    x: Any, stages: Any, dm_state: Any, nb_state: Any, nb_off: Any, y_acc: Any, last_y: Any,
+    before: Any,
+) -> None:  # pragma: no cover - jit  # fmt: skip
+    """Every state as it was before the point (``before``: the copies in that order)."""
+    _put(x, before[0])
+    _put(stages, before[1])
+    _put(dm_state, before[2])
+    _put(nb_state, before[3])
+    _put(nb_off, before[4])
+    _put(y_acc, before[5])
+    _put(last_y, before[6])
+
+
+@_inner
 def _demod_point(
     traj: Any,
     dt: Any,
@@ -486,7 +495,8 @@ def _demod_point(
             if first < t0 + dt:  # hold the output at t0 (the previous block's last)
                 ys_grid = np.empty(n + 1, dtype=np.complex128)
                 ys_grid[0] = complex(last_x, last_yv)
-                ys_grid[1:] = y
+                for i in range(n):
+                    ys_grid[1 + i] = y[i]
                 t0_grid = t0 - dt
             else:
                 ys_grid = y
@@ -505,7 +515,7 @@ def _demod_point(
     return stats, count, 2 * n
 
 
-@njit(cache=True, fastmath=False)
+@_kernel
 def sweep_points(
     x: Any, dts: Any, ns: Any, t0s: Any, w_tones: Any, f_oscs: Any, w_oscs: Any, f_nodes: Any,
     sigs: Any, a_filts: Any, f_refs: Any, first_ticks: Any, normals: Any, die_f: Any,
@@ -533,19 +543,47 @@ def sweep_points(
     """
     lines = (pv, base, fa, fb)
     n_dm = dm_i.shape[0]
-    q = 0
+    q = np.int64(0)  # (a literal 0 would type the callees once more for Literal[int](0))
     for k in range(dts.size):
         dt, n, t0 = dts[k], ns[k], t0s[k]
-        stages_before = stages.copy()
-        dm_before = dm_state.copy()
-        x_before = x.copy()
-        nb_before = (nb_state.copy(), nb_off.copy(), y_acc.copy(), last_y.copy())
-        code, traj, used = _die_point(
-            x, dt, n, w_tones[k], normals, q, die_f, die_i, frames, tone_idx, force, cg,
-            c_diag, terms, w_axes, window, floor, elec, nb_bufs, nb_state, nb_off, y_acc,
-            last_y,
+        before = (
+            x.copy(), stages.copy(), dm_state.copy(), nb_state.copy(), nb_off.copy(),
+            y_acc.copy(), last_y.copy(),
         )  # fmt: skip
+        # the die's block (GyroDie.evolve): pieces of a bent resonance, the plan made anew
+        # from the motion after each (the loop here: its callee's code compiled once)
+        a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+            x, w_tones[k], die_f, frames, terms, force, cg, w_axes, window
+        )
+        plan = (lam, vec, vinv, xss, thermal, n_th)
+        p_fr, piece, a_ss, linear = _judge(x, dt, n, a_now, xss, die_f, frames, tone_idx, terms)
+        traj = np.zeros((x.shape[0], 2, 0), dtype=np.complex128)
+        st_plan = plan  # the plan the drift is judged by (kept while runs are skipped)
+        i, used, skip = np.int64(0), np.int64(0), np.int64(0)  # (no Literal[int] callees)
+        while True:
+            m, skip = _next_piece(
+                linear, skip, x, tone_idx, st_plan, terms, a_now, a_ss, die_f, piece, dt, n - i
+            )
+            code, tr, u_m = _piece(
+                x, dt, m, plan, normals, q + used, die_f, die_i, tone_idx, c_diag, w_axes,
+                floor, elec, nb_bufs, nb_state, nb_off, y_acc, last_y, w_tones[k],
+            )  # fmt: skip
+            if code != 0:
+                break
+            traj = tr if m == n else _put_steps(traj, tr, i, n)
+            used += u_m
+            i += m
+            if i >= n:
+                break
+            a_now, lam, vec, vinv, xss, thermal, n_th = _plan_point(
+                x, w_tones[k], die_f, frames, terms, force, cg, w_axes, window
+            )
+            plan = (lam, vec, vinv, xss, thermal, n_th)
+            if skip == 0:
+                st_plan = plan
+                a_ss = _dominant(xss, p_fr) if tone_idx.size else (0.0, 0.0)
         if code != 0:
+            _give_back(x, stages, dm_state, nb_state, nb_off, y_acc, last_y, before)
             stop[0], stop[1], stop[2] = code, k, q
             return
         # the input's peak after the die's block, under the point's frequencies: what the
@@ -565,21 +603,15 @@ def sweep_points(
             if slot >= 0:
                 if cnt == 0:  # the per-point path raises "no samples" for it
                     code = 4
-                stats_out[k, slot] = st
+                _put(stats_out[k, slot], st)
                 counts_out[k, slot] = cnt
         if code != 0:  # the point given back, every state as it was before it
-            x[:] = x_before
-            stages[:] = stages_before
-            dm_state[:] = dm_before
-            nb_state[:] = nb_before[0]
-            nb_off[:] = nb_before[1]
-            y_acc[:] = nb_before[2]
-            last_y[:] = nb_before[3]
+            _give_back(x, stages, dm_state, nb_state, nb_off, y_acc, last_y, before)
             stop[0], stop[1], stop[2] = code, k, q
             return
         q = qk
         for o in range(phases.size):
             phases[o] = (phases[o] + 2 * math.pi * f_nodes[k, o] * dt * n) % (2 * math.pi)
         peaks_out[k] = peak
-        x_out[k] = x
+        _put(x_out[k], x)
     stop[0], stop[1], stop[2] = 0, dts.size, q
