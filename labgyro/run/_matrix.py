@@ -30,10 +30,10 @@ import numpy as np
 from labgyro.run._writer import (
     TABLE_CHUNK_ROWS,
     _h5_types,
+    _member,
     _new_array_attr,
-    _new_attr,
-    _new_group,
     _str_array,
+    _table_group,
     _table_parts,
     append_table_columns,
     check_name,
@@ -168,26 +168,6 @@ def _new_matrix(
     return ds
 
 
-def _member(group: h5py.Group, name: str) -> Any:
-    """``group[name]``, or None when there is no such link (no KeyError raised and caught:
-    h5py builds its message from HDF5's error stack)."""
-    return group[name] if group.id.links.exists(name.encode("utf-8")) else None
-
-
-def _parent_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
-    """``/entry/<parts>``, made (with NXcollection parents) where missing."""
-    group = entry
-    for part in parts:
-        sub = _member(group, part)
-        if sub is None:
-            sub = _new_group(group, part)
-            _new_attr(sub, "NX_class", "NXcollection")
-        elif not isinstance(sub, h5py.Group):
-            raise ValueError(f"table {path!r}: {sub.name} exists and is not a group")
-        group = sub
-    return group
-
-
 def _matrix_handle(
     entry: h5py.Group,
     path: str,
@@ -198,7 +178,7 @@ def _matrix_handle(
     """The matrix table at ``path`` (made if there is none), checked against ``columns``
     and ``units``; None where ``path`` holds a column table (appended to as columns)."""
     parts = _table_parts(path)
-    group = _parent_group(entry, parts[:-1], path)
+    group = _table_group(entry, parts[:-1], path)
     existing = _member(group, parts[-1])
     if isinstance(existing, h5py.Group):
         return None

@@ -844,11 +844,17 @@ def _table_cell(path: str, col: str, value: Any) -> tuple[Any, np.dtype[Any]]:
     )
 
 
+def _member(group: h5py.Group, name: str) -> Any:
+    """``group[name]``, or None when there is no such link (no KeyError raised and caught:
+    h5py builds its message from HDF5's error stack)."""
+    return group[name] if group.id.links.exists(name.encode("utf-8")) else None
+
+
 def _table_group(entry: h5py.Group, parts: list[str], path: str) -> h5py.Group:
     """``/entry/<path>``, created (with NXcollection parents) if needed."""
     group = entry
     for part in parts:
-        sub = group.get(part)
+        sub = _member(group, part)
         if sub is None:
             sub = _new_group(group, part)
             _new_attr(sub, "NX_class", "NXcollection")

@@ -620,18 +620,10 @@ class SimHF2LI:
         return g
 
     def _noise_psd_v2_per_hz(self, inp: int, freq_hz: float) -> float:
-        g = self.transimpedance_v_per_a(inp)
-        n = self.noise
-        c_port = sum(
-            c for a in self.attachments if a.input == inp for c in self._port_capacitances_f(a)
-        )
-        i2 = 0.0
+        g, i2, ta_2pi, c_port, floor = self.noise_psd_terms(inp)
         if g > 0:
-            z = self.hf2ta_zctrl
-            r_fb = float(self.nodes.values[f"zctrls/{z}/tamp/{inp}/currentgain"])
-            i2 = 4 * BOLTZMANN_J_PER_K * n.temp_k / r_fb
-            i2 += (n.ta_voltage_noise_v_per_rthz * 2 * math.pi * freq_hz * c_port) ** 2
-        return g * g * i2 + n.hf2_input_noise_v_per_rthz**2
+            i2 += (ta_2pi * freq_hz * c_port) ** 2
+        return g * g * i2 + floor
 
     def noise_psd_terms(self, inp: int) -> tuple[float, float, float, float, float]:
         """:meth:`_noise_psd_v2_per_hz`'s frequency-free terms at input ``inp``: (HF2TA gain

@@ -12,34 +12,14 @@ import h5py
 import numpy as np
 import pytest
 
-from labgyro.core import SimClock
-from labgyro.run import Run, is_table_matrix, read_table_any, read_table_matrix
+from labgyro.run import is_table_matrix, read_table_any, read_table_matrix
 from labgyro.run._append import last_time_s
 from labgyro.run._matrix import append_table_matrix
+from tests.toy_run import toy_run
 
 COLUMNS = ("f_hz", "q", "contact", "time_s")
 UNITS = {"f_hz": "Hz", "q": "1", "time_s": "s"}
 ROWS = [(40_000.5, 2000.0, 0.0, 1.0), (40_000.25, 1999.0, 1.0, 2.5), (math.nan, 3.0, 0.0, 4.0)]
-
-
-class _Station:
-    def snapshot(self) -> dict[str, Any]:
-        return {}
-
-    def safe_state(self) -> dict[str, str | None]:
-        return {}
-
-
-def _run(path: Path) -> Run:
-    return Run(
-        path,
-        procedure="toy",
-        station=_Station(),
-        clock=SimClock(start_epoch=1_700_000_000.0),
-        sample={"name": "G7"},
-        settings={},
-        program_version="0.1.0",
-    )
 
 
 def _expected() -> dict[str, np.ndarray]:
@@ -61,7 +41,7 @@ def _assert_tables_equal(got: dict[str, np.ndarray], want: dict[str, np.ndarray]
 
 def test_a_matrix_table_is_one_dataset_with_its_columns_units_and_dtypes(tmp_path: Path) -> None:
     out = tmp_path / "m.h5"
-    with _run(out) as run:
+    with toy_run(out) as run:
         for rows in (ROWS[:1], ROWS[1:], np.empty((0, 4))):  # two calls, then no rows
             run.write_table_matrix("sim_truth/die-1/probe", COLUMNS, rows, UNITS, {"contact"})
     with h5py.File(out, "r") as f:
@@ -86,7 +66,7 @@ def test_either_layout_reads_the_same(tmp_path: Path) -> None:
     tables) and as a matrix table: :func:`read_table_any` gives the same columns, dtypes and
     values (in name order for the group, as h5py lists it)."""
     out = tmp_path / "both.h5"
-    with _run(out) as run:
+    with toy_run(out) as run:
         expected = _expected()
         run.write_table_columns("old/probe", expected, units=UNITS)
         run.write_table_matrix("new/probe", COLUMNS, ROWS, UNITS, {"contact"})
@@ -104,7 +84,7 @@ def test_a_column_table_already_there_is_appended_to_as_columns(tmp_path: Path) 
     """A resumed run of a file written before matrix tables: its truth tables are groups of
     columns, and the rows written as a matrix go to those columns (flags as bools)."""
     out = tmp_path / "resumed.h5"
-    with _run(out) as run:
+    with toy_run(out) as run:
         first = {c: v[:1] for c, v in _expected().items()}
         run.write_table_columns("sim_truth/die-1/probe", first, units=UNITS)
         run.write_table_matrix("sim_truth/die-1/probe", COLUMNS, ROWS[1:], UNITS, {"contact"})
@@ -119,7 +99,7 @@ def test_a_column_table_already_there_is_appended_to_as_columns(tmp_path: Path) 
 
 def test_refused_rows_write_nothing(tmp_path: Path) -> None:
     out = tmp_path / "bad.h5"
-    with _run(out) as run:
+    with toy_run(out) as run:
         run.write_table_matrix("t/probe", COLUMNS, ROWS[:1], UNITS, {"contact"})
         with pytest.raises(ValueError, match="2-D array of 4 columns"):
             run.write_table_matrix("t/probe", COLUMNS, [(1.0, 2.0, 0.0)], UNITS, {"contact"})

@@ -9,8 +9,8 @@ import h5py
 import numpy as np
 import pytest
 
-from labgyro.core import SimClock
-from labgyro.run import Run, read_tree
+from labgyro.run import read_tree
+from tests.toy_run import toy_run
 
 ROWS: list[dict[str, Any]] = [
     {"t": 0.0, "f_hz": 24_000.5, "n": 1, "ok": True, "mode": "drive"},
@@ -18,26 +18,6 @@ ROWS: list[dict[str, Any]] = [
     {"t": 2.0, "f_hz": 24_001.5, "n": 3, "ok": True, "mode": "drive"},
 ]
 UNITS = {"t": "s", "f_hz": "Hz"}
-
-
-class _Station:
-    def snapshot(self) -> dict[str, Any]:
-        return {}
-
-    def safe_state(self) -> dict[str, str | None]:
-        return {}
-
-
-def _run(path: Path) -> Run:
-    return Run(
-        path,
-        procedure="toy",
-        station=_Station(),
-        clock=SimClock(start_epoch=1_700_000_000.0),
-        sample={"name": "G7"},
-        settings={},
-        program_version="0.1.0",
-    )
 
 
 def _table(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -50,10 +30,10 @@ def _table(path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 def test_rows_at_once_equal_rows_one_by_one(tmp_path: Path) -> None:
     one, batch = tmp_path / "one.nxs", tmp_path / "batch.nxs"
-    with _run(one) as run:
+    with toy_run(one) as run:
         for row in ROWS:
             run.write_table("sim_truth/rate", row, units=UNITS)
-    with _run(batch) as run:
+    with toy_run(batch) as run:
         run.write_table_rows("sim_truth/rate", ROWS[:1], units=UNITS)  # creates the table
         run.write_table_rows("sim_truth/rate", ROWS[1:], units=UNITS)  # appends two at once
         run.write_table_rows("sim_truth/rate", [], units=UNITS)  # nothing to do
@@ -66,7 +46,7 @@ def test_rows_at_once_equal_rows_one_by_one(tmp_path: Path) -> None:
 
 def test_a_refused_row_writes_none_of_the_batch(tmp_path: Path) -> None:
     path = tmp_path / "r.nxs"
-    with _run(path) as run:
+    with toy_run(path) as run:
         run.write_table_rows("sim_truth/rate", ROWS[:1], units=UNITS)
         with pytest.raises(ValueError, match="columns"):
             run.write_table_rows("sim_truth/rate", [ROWS[1], {"t": 3.0}], units=UNITS)
@@ -83,10 +63,10 @@ def _columns(rows: list[dict[str, Any]]) -> dict[str, list[Any]]:
 def test_columns_at_once_equal_rows_one_by_one(tmp_path: Path) -> None:
     """Run.write_table_columns: the same table (values, dtypes, units) as the rows."""
     one, cols = tmp_path / "one.nxs", tmp_path / "cols.nxs"
-    with _run(one) as run:
+    with toy_run(one) as run:
         for row in ROWS:
             run.write_table("sim_truth/rate", row, units=UNITS)
-    with _run(cols) as run:
+    with toy_run(cols) as run:
         run.write_table_columns("sim_truth/rate", _columns(ROWS[:1]), units=UNITS)
         arrays = {c: np.asarray(v) for c, v in _columns(ROWS[1:]).items()}
         run.write_table_columns("sim_truth/rate", arrays, units=UNITS)  # numpy columns
@@ -99,7 +79,7 @@ def test_columns_at_once_equal_rows_one_by_one(tmp_path: Path) -> None:
 
 def test_a_refused_column_writes_none_of_the_rows(tmp_path: Path) -> None:
     path = tmp_path / "c.nxs"
-    with _run(path) as run:
+    with toy_run(path) as run:
         run.write_table_columns("sim_truth/rate", _columns(ROWS[:1]), units=UNITS)
         with pytest.raises(ValueError, match="columns"):  # a column missing
             run.write_table_columns("sim_truth/rate", {"t": [3.0]}, units=UNITS)
