@@ -208,6 +208,26 @@ def _speed_start_up_parts(suite: Suite, su: dict[str, float]) -> None:
     )
 
 
+def _speed_cold_compile(suite: Suite, su: dict[str, float]) -> None:
+    """Every kernel compiled on an empty numba cache: a fresh checkout's first ``--sim``."""
+    r = speed.cold_compile_cpu()
+    top = sorted(r["per_kernel"].items(), key=lambda kv: -kv[1])[:3]
+    suite.add(
+        Row(
+            S0,
+            "numba's compile of every simulator kernel on an empty cache (a child, "
+            "`NUMBA_CACHE_DIR` a new folder: what a fresh checkout's first `--sim` command "
+            "pays once)",
+            f"{r['total_cpu_s']:.1f} s CPU; the largest: "
+            + ", ".join(f"{name} {cpu_s:.1f} s" for name, cpu_s in top),
+            f"numba's load from the cache {su['numba_load_cpu_s']:.2f} s",
+            f"{r['total_cpu_s'] / su['numba_load_cpu_s']:.0f}",
+            "paid once per checkout (cache=True; `.ci/run` fills the cache before the suite); "
+            "every later process loads the machine code instead (the row above)",
+        )
+    )
+
+
 def _speed_procedures(
     suite: Suite, quick: bool, out_dir: Path, su: dict[str, float]
 ) -> Path | None:
@@ -361,6 +381,8 @@ def section_speed(suite: Suite, quick: bool = False, suite_file: Path = speed.SU
         def start_up_parts() -> None:
             su.update(speed.start_up_cpu())
             _speed_start_up_parts(suite, su)
+            if not quick:
+                _speed_cold_compile(suite, su)
 
         suite.guard(S0, "start-up in parts", start_up_parts)
 

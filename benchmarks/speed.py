@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -61,6 +62,7 @@ __all__ = [
     "RUNS",
     "SUITE_FILE",
     "ProcedureRun",
+    "cold_compile_cpu",
     "compile_bytecode",
     "import_floor_cpu",
     "in_process_median",
@@ -446,6 +448,36 @@ def start_up_cpu(repeats: int = 3) -> dict[str, float]:
     imports = min(g["imports_cpu_s"] for g in got)
     numba = min(g["numba_load_cpu_s"] for g in got)
     return {"imports_cpu_s": imports, "numba_load_cpu_s": numba, "total_cpu_s": imports + numba}
+
+
+#: Child of :func:`cold_compile_cpu`: every kernel compiled into an empty numba cache.
+_COLD_COMPILE_CHILD = """
+import json, time
+import sim_backend
+c0 = time.process_time()
+per_kernel = sim_backend.warm_kernels()
+print(json.dumps({"total_cpu_s": time.process_time() - c0, "per_kernel": per_kernel}))
+"""
+
+
+def cold_compile_cpu() -> dict[str, Any]:
+    """CPU s of compiling every simulator kernel on an empty numba cache: what a fresh
+    checkout's first ``--sim`` command pays once (``cache=True`` keeps the machine code for
+    every later process). A child with ``NUMBA_CACHE_DIR`` set to a new temporary folder.
+
+    Returns
+    -------
+    dict
+        ``total_cpu_s`` and ``per_kernel`` (kernel name -> CPU s of its first call).
+    """
+    with tempfile.TemporaryDirectory() as cache:
+        proc = subprocess.run(
+            [sys.executable, "-c", _COLD_COMPILE_CHILD],
+            capture_output=True, text=True, timeout=900, check=True, cwd=ROOT,
+            env={**os.environ, "NUMBA_CACHE_DIR": cache},
+        )  # fmt: skip
+    got: dict[str, Any] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return got
 
 
 #: Top-level modules a simulated run must not import unless it uses them (report, Dask ...).
