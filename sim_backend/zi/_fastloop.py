@@ -110,6 +110,13 @@ REUSE_FREQ_REL = 1e-5
 REUSE_TOL_HZ = 2e-6
 REUSE_AMP_SQ = 0.01  # ... and a PID's amplitude ratio s has |s² − 1| below this
 REUSE_RATE_DPS = RATE_REPLAN_DPS  # ... and a sampled table rate stays this close to the plan's
+#: A plan of the same key is recalled from those kept (:meth:`FastLoop._recall`) when it
+#: would be reused under the windows above had it been the last one, its sampled table rate
+#: within this of the present one (half the rate window: a recalled plan serves at least
+#: half a window of a ramp); a rate table's cycle visits most rates twice
+RECALL_RATE_DPS = 0.5 * REUSE_RATE_DPS
+KEPT_PLANS = 64  # plans kept per key (the oldest dropped)
+KEPT_KEYS = 4  # keys kept (the oldest dropped)
 #: PID input codes the simulation understands (demodulator X, Y, R, Theta)
 PID_KINDS = {0: 0, 1: 1, 2: 2, 3: 3}
 
@@ -238,6 +245,9 @@ class FastLoop:
         #: the table's rate as a function of clock time while :meth:`advance_with_rate` runs
         self.rate_source: Callable[[np.ndarray], np.ndarray] | None = None
         self._kept: tuple[tuple[Any, ...], _Plan] | None = None  # the last plan and its key
+        #: the plans kept by key (with the dies' models the key's ids name), newest key last
+        self._library: dict[tuple[Any, ...], tuple[list[Any], list[_Plan]]] = {}
+        self.plans_built = 0  # plans made (not recalled) since this stepper was made
         #: the PID-driven outputs during :meth:`advance` (no node a PID's enable or output
         #: is read from changes while it runs: nothing but the loop runs), else None
         self._pid_outs: set[int] | None = None
@@ -274,29 +284,68 @@ class FastLoop:
         if self._kept is None:
             return None
         key, plan = self._kept
-        if plan.piece_s is not None:
+        if not self._fits(plan, REUSE_RATE_DPS) or self._plan_key(demods, dt) != key:
             return None
+        return self._resume(plan)
+
+    def _fits(self, plan: _Plan, rate_window_dps: float) -> bool:
+        """Whether ``plan`` may run now, its key aside: no amplitude-spring piece, the
+        oscillators within its frame shift's window, the PID amplitudes within
+        :data:`REUSE_AMP_SQ`, a sampled table rate within ``rate_window_dps`` of its."""
+        if plan.piece_s is not None:
+            return False
         v = self.hf2.nodes.values
         f_now = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
         if not _frame_shift_ok(plan, f_now):
-            return None
+            return False
         pid_outs = self._pid_outputs()
         if pid_outs:  # (no PID: no amplitude moves, none is read)
             amps = self._amplitudes()[0]
             for o in pid_outs:
                 ref = plan.amp_ref[o]
                 if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
-                    return None
-        if self.rate_source is not None and any(
-            abs(a.die.rate_dps - plan.rate_dps) > REUSE_RATE_DPS for a in self.hf2.attachments
-        ):
-            return None
-        if self._plan_key(demods, dt) != key:
-            return None
+                    return False
+        return self.rate_source is None or all(
+            abs(a.die.rate_dps - plan.rate_dps) <= rate_window_dps for a in self.hf2.attachments
+        )
+
+    def _resume(self, plan: _Plan) -> _Plan:
+        """``plan`` with its modal state taken from the dies."""
         for tn in plan.tones:
             y = tn.vinv @ self.hf2.attachments[tn.att].die.x[tn.ti]
             plan.y0[tn.first : tn.first + 2] = [complex(y[0]), complex(y[1])]
         return plan
+
+    def _recall(self, key: tuple[Any, ...]) -> _Plan | None:
+        """A kept plan of ``key`` that :meth:`_fits` within :data:`RECALL_RATE_DPS` of the
+        sampled table rate (the nearest in rate), its modal state taken from the dies.
+
+        It is what :meth:`_reusable` would reuse had it been the last plan, held to half
+        the rate window so that it serves at least half a window of a ramp."""
+        entry = self._library.get(key)
+        if entry is None:
+            return None
+        rate = self.hf2.attachments[0].die.rate_dps if self.hf2.attachments else 0.0
+        fits = [p for p in entry[1] if self._fits(p, RECALL_RATE_DPS)]
+        if not fits:
+            return None
+        return self._resume(min(fits, key=lambda p: abs(p.rate_dps - rate)))
+
+    def _keep(self, key: tuple[Any, ...], plan: _Plan) -> None:
+        """Keep ``plan`` under ``key`` (at most :data:`KEPT_PLANS` per key and
+        :data:`KEPT_KEYS` keys, the oldest dropped; the dies' models are held with the key,
+        so that the ``id`` in it names them while it is kept)."""
+        self._kept = (key, plan)
+        if plan.piece_s is not None:
+            return  # (a piece's plan is never reused)
+        entry = self._library.pop(key, None)
+        if entry is None:
+            entry = ([a.die.model for a in self.hf2.attachments], [])
+        entry[1].append(plan)
+        del entry[1][:-KEPT_PLANS]
+        self._library[key] = entry  # (the newest key last)
+        while len(self._library) > KEPT_KEYS:
+            del self._library[next(iter(self._library))]
 
     def advance_with_rate(self, t1: float, source: Callable[[np.ndarray], np.ndarray]) -> bool:
         """Step towards ``t1`` with the loops running and the table's rate ``source``
@@ -347,11 +396,15 @@ class FastLoop:
                     att.die.rate_dps = rate
             plan = self._reusable(demods, dt)
             if plan is None:
-                plan = self._plan(demods, dt)
+                key = self._plan_key(demods, dt)
+                plan = self._recall(key)
                 if plan is None:
-                    self._kept = None
-                    return False
-                self._kept = (self._plan_key(demods, dt), plan)
+                    plan = self._plan(demods, dt)
+                    if plan is None:
+                        self._kept = None
+                        return False
+                    self.plans_built += 1
+                self._keep(key, plan)
             t_end = t1 if plan.piece_s is None else min(t1, hf2.t_s + plan.piece_s)
             self._run(plan, t_end)
             if any(a.die.contact for a in hf2.attachments):

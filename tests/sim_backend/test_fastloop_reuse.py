@@ -202,3 +202,59 @@ def test_a_plan_at_the_rate_windows_edge_is_the_fresh_plans_state(scheme: str) -
     finally:
         bench.hf2.rate_source = None
         bench.close()
+
+
+def test_a_cycle_recalls_the_plans_of_its_first_pass(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A table cycle 0 → 300 → 0 °/s at 1000 °/s², twice: the second pass makes no plan (it
+    recalls those kept from the first, each within RECALL_RATE_DPS of the sampled rate), the
+    die at 300 °/s on a recalled plan is the model's steady state within the rate window's
+    1e-6 (as a reused plan), and a changed drive setting (not a window) makes a new plan."""
+    bench = _quiet_bench()
+    try:
+        f_osc = _linear_drive(bench)
+        _pll_without_gain(bench, 1, f_osc)
+        top, ramp_s, hold_s = 300.0, 0.3, 0.5
+        t_start = bench.hf2.t_s
+
+        def table(t: np.ndarray) -> np.ndarray:
+            tc = np.mod(np.asarray(t, dtype=float) - t_start, 2 * (ramp_s + hold_s))
+            up = np.clip(tc / ramp_s, 0.0, 1.0)
+            down = np.clip((tc - ramp_s - hold_s) / ramp_s, 0.0, 1.0)
+            return top * (up - down)
+
+        bench.hf2.rate_source = table
+        period = 2 * (ramp_s + hold_s)
+        built0 = bench.hf2.fastloop.plans_built
+        for _ in range(round(period / 0.05)):  # the first pass, polls of 50 ms
+            bench.clock.sleep(0.05)
+            bench.hf2.advance()
+        first = bench.hf2.fastloop.plans_built - built0
+        assert first >= 3  # at 0, ~100, ~200 °/s on the way up (the way down recalls them)
+        plans = _counting_plans(monkeypatch)
+        recalled: list[tuple[float, float]] = []
+        real = _fastloop.FastLoop._recall
+
+        def watched(self: _fastloop.FastLoop, key: tuple[object, ...]) -> object:
+            plan = real(self, key)
+            if plan is not None:
+                recalled.append((plan.rate_dps, self.hf2.attachments[0].die.rate_dps))
+            return plan
+
+        monkeypatch.setattr(_fastloop.FastLoop, "_recall", watched)
+        for _ in range(round((period + ramp_s) / 0.05)):  # the second pass, then up again
+            bench.clock.sleep(0.05)
+            bench.hf2.advance()
+        assert plans == []
+        assert len(recalled) >= first  # each kept plan recalled at least once
+        assert all(abs(kept - now) <= _fastloop.RECALL_RATE_DPS for kept, now in recalled)
+        bench.hf2.rate_source = lambda t: np.full(np.shape(t), top)
+        _settle(bench, f_osc)
+        assert plans == []
+        assert _steady_state_error(bench, top) <= 1e-6
+        bench.hf2.set("sigouts/0/amplitudes/6", 0.9 * bench.hf2.get("sigouts/0/amplitudes/6"))
+        bench.clock.sleep(0.05)
+        bench.hf2.advance()
+        assert len(plans) == 1  # a drive setting is in the key: a new plan
+    finally:
+        bench.hf2.rate_source = None
+        bench.close()
