@@ -284,30 +284,42 @@ class FastLoop:
         if self._kept is None:
             return None
         key, plan = self._kept
-        if not self._fits(plan, REUSE_RATE_DPS) or self._plan_key(demods, dt) != key:
+        if not self._fits(plan, REUSE_RATE_DPS, self._now()) or self._plan_key(demods, dt) != key:
             return None
         return self._resume(plan)
 
-    def _fits(self, plan: _Plan, rate_window_dps: float) -> bool:
-        """Whether ``plan`` may run now, its key aside: no amplitude-spring piece, the
-        oscillators within its frame shift's window, the PID amplitudes within
-        :data:`REUSE_AMP_SQ`, a sampled table rate within ``rate_window_dps`` of its."""
-        if plan.piece_s is not None:
-            return False
+    def _now(self) -> tuple[tuple[float, float], np.ndarray | None]:
+        """The oscillator frequencies and, with a PID running, the output amplitudes (what
+        :meth:`_fits` judges a plan against)."""
         v = self.hf2.nodes.values
         f_now = (float(v["oscs/0/freq"]), float(v["oscs/1/freq"]))
+        return f_now, (self._amplitudes()[0] if self._pid_outputs() else None)
+
+    def _fits(
+        self,
+        plan: _Plan,
+        rate_window_dps: float,
+        now: tuple[tuple[float, float], np.ndarray | None],
+    ) -> bool:
+        """Whether ``plan`` may run now (``now`` from :meth:`_now`), its key aside: no
+        amplitude-spring piece, a sampled table rate within ``rate_window_dps`` of its, the
+        oscillators within its frame shift's window, the PID amplitudes within
+        :data:`REUSE_AMP_SQ`."""
+        if plan.piece_s is not None:
+            return False
+        if self.rate_source is not None and any(
+            abs(a.die.rate_dps - plan.rate_dps) > rate_window_dps for a in self.hf2.attachments
+        ):
+            return False
+        f_now, amps = now
         if not _frame_shift_ok(plan, f_now):
             return False
-        pid_outs = self._pid_outputs()
-        if pid_outs:  # (no PID: no amplitude moves, none is read)
-            amps = self._amplitudes()[0]
-            for o in pid_outs:
+        if amps is not None:  # (no PID: no amplitude moves, none is read)
+            for o in self._pid_outputs():
                 ref = plan.amp_ref[o]
                 if ref <= 0.0 or abs((amps[o] / ref) ** 2 - 1.0) > REUSE_AMP_SQ:
                     return False
-        return self.rate_source is None or all(
-            abs(a.die.rate_dps - plan.rate_dps) <= rate_window_dps for a in self.hf2.attachments
-        )
+        return True
 
     def _resume(self, plan: _Plan) -> _Plan:
         """``plan`` with its modal state taken from the dies."""
@@ -318,18 +330,27 @@ class FastLoop:
 
     def _recall(self, key: tuple[Any, ...]) -> _Plan | None:
         """A kept plan of ``key`` that :meth:`_fits` within :data:`RECALL_RATE_DPS` of the
-        sampled table rate (the nearest in rate), its modal state taken from the dies.
+        sampled table rate (the nearest in rate that fits; of equal rates the newest), its
+        modal state taken from the dies.
 
         It is what :meth:`_reusable` would reuse had it been the last plan, held to half
         the rate window so that it serves at least half a window of a ramp."""
         entry = self._library.get(key)
         if entry is None:
             return None
-        rate = self.hf2.attachments[0].die.rate_dps if self.hf2.attachments else 0.0
-        fits = [p for p in entry[1] if self._fits(p, RECALL_RATE_DPS)]
-        if not fits:
+        rates = [a.die.rate_dps for a in self.hf2.attachments]
+        near = sorted(
+            (abs(p.rate_dps - rates[0]) if rates else 0.0, -i, p)
+            for i, p in enumerate(entry[1])
+            if all(abs(p.rate_dps - r) <= RECALL_RATE_DPS for r in rates)
+        )
+        if not near:
             return None
-        return self._resume(min(fits, key=lambda p: abs(p.rate_dps - rate)))
+        now = self._now()
+        for _d, _i, plan in near:
+            if self._fits(plan, RECALL_RATE_DPS, now):
+                return self._resume(plan)
+        return None
 
     def _keep(self, key: tuple[Any, ...], plan: _Plan) -> None:
         """Keep ``plan`` under ``key`` (at most :data:`KEPT_PLANS` per key and
