@@ -807,7 +807,10 @@ class FastLoop:
         for m, (a_idx, weight) in enumerate(plan.fn_weight):
             ys = by_att.get(a_idx)
             if ys is not None:
-                dlam[m] = weight @ ys
+                # two products and a sum, not ``weight @ ys``: a matrix product over a long
+                # chunk wakes OpenBLAS's threads, whose spinning after it counts as the
+                # process's CPU (0.3-0.5 s more on a rate table, 2 cores)
+                dlam[m] = weight[0] * ys[0] + weight[1] * ys[1]
 
     def _emit(
         self,
