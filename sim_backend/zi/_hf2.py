@@ -41,6 +41,15 @@ MAX_GRID_POINTS = 200_000
 RATE_PIECE_S = 10e-3
 
 
+def rate_piece_times(t0: float, t1: float) -> tuple[np.ndarray, np.ndarray]:
+    """The ends and midpoints of the rate pieces of an advance over [t0, t1] (at most
+    ``RATE_PIECE_S`` each): where :meth:`SimHF2LI.advance` samples a rate source."""
+    n = max(1, math.ceil((t1 - t0) / RATE_PIECE_S - 1e-9))
+    edges = t0 + (t1 - t0) * np.arange(1, n + 1) / n
+    edges[-1] = t1
+    return edges, edges - 0.5 * (t1 - t0) / n
+
+
 @dataclass(frozen=True)
 class TaborStage:
     """The Tabor 9400: a passive gain stage with clipping (no remote interface)."""
@@ -856,10 +865,8 @@ class SimHF2LI:
         source: Callable[[np.ndarray], np.ndarray], t0: float, t1: float
     ) -> list[tuple[float, float]]:
         """(end time, rate) of the pieces of [t0, t1]; equal neighbours merged."""
-        n = max(1, math.ceil((t1 - t0) / RATE_PIECE_S - 1e-9))
-        edges = t0 + (t1 - t0) * np.arange(1, n + 1) / n
-        edges[-1] = t1
-        mids = edges - 0.5 * (t1 - t0) / n
+        edges, mids = rate_piece_times(t0, t1)
+        n = edges.size
         rates = np.asarray(source(mids), dtype=float).reshape(n)
         change = np.flatnonzero(rates[1:] != rates[:-1])  # last piece of each run: change
         ends = np.append(change, n - 1)

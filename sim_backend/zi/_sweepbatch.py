@@ -40,6 +40,7 @@ from sim_backend.zi._hf2 import (
     _PHASORS,
     MAX_GRID_POINTS,
     SimHF2LI,
+    rate_piece_times,
 )
 
 if TYPE_CHECKING:
@@ -95,8 +96,7 @@ def _held_state(sw: SimSweeperModule, hf2: SimHF2LI) -> tuple[Any, ...] | None:
     if len(parts) != 3 or parts[0] != "oscs" or parts[2] != "freq" or parts[1] not in "01":
         return None
     if (
-        hf2.rate_source is not None
-        or any(_LOOP_ENABLES(v))
+        any(_LOOP_ENABLES(v))
         or hf2.overload_held
         or len(hf2.attachments) != 1
         or hf2._held is not None
@@ -304,6 +304,26 @@ def _demod_consts(hf2: SimHF2LI, held: tuple[Any, ...]) -> tuple[Any, ...]:
     return dm_i, dm_f, ref, per
 
 
+def _rate_held(hf2: SimHF2LI, t_ends: np.ndarray) -> bool:
+    """True when the die's rate holds over the points ending at ``t_ends``: no rate source,
+    or one (the rate table's) that reads the die's present rate, to the bit, at every time
+    the per-point advances would sample it (:func:`rate_piece_times` of each point's
+    advance) — a table at rest, which the lock's sweeps on a rate table meet. The per-point
+    path then sets that same rate and advances as without a source."""
+    source = hf2.rate_source
+    if source is None:
+        return True
+    starts = [hf2.t_s, *t_ends[:-1].tolist()]
+    mids = np.concatenate(
+        [rate_piece_times(t0, t1)[1] for t0, t1 in zip(starts, t_ends.tolist(), strict=True)]
+    )
+    rates = np.asarray(source(mids), dtype=float).reshape(mids.size)
+    now = np.array([att.die.rate_dps for att in hf2.attachments], dtype=float)
+    return bool(
+        np.all(rates[:, None] == now) and np.all(np.signbit(rates)[:, None] == np.signbit(now))
+    )
+
+
 def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
     """Run the sweeper's due points (those ending at or before ``t1``, from the present
     one, the one under way included) in one compiled call when they can be held; the
@@ -315,7 +335,7 @@ def run_batch(sw: SimSweeperModule, t1: float, timing: tuple[Any, ...]) -> int:
     if not t_ends.size:
         return 0
     held = _held_state(sw, hf2)
-    if held is None:
+    if held is None or not _rate_held(hf2, t_ends):
         return 0
     steps, ns = _grid_steps(hf2.t_s, sw._t_next, t_ends, held[2])
     news, freqs = _frequencies(sw, hf2, held, steps.size)

@@ -34,6 +34,7 @@ def _state(rig: Rig) -> dict[str, Any]:
         "y_time": die.y_time_s.copy(),
         "last_y": np.array(die.last_y).copy(),
         "t_s": hf2.t_s,
+        "rate_dps": die.rate_dps,
         "phases": [o.phase_rad for o in hf2.oscs],
         "rng": hf2.rng.bit_generator.state,
         "last_peak": dict(hf2._last_peak_v),
@@ -189,6 +190,31 @@ def test_binary_bidirectional_and_reverse_scans_are_the_per_point_sweep(
     counts = _both(make_rig, monkeypatch, _one_w, _around(f0, 16, **{"/scan": scan}))
     if scan == 3:
         assert counts["points"] >= 8
+
+
+@pytest.mark.parametrize("profile", ["rest-then-ramp", "constant-300dps"])
+def test_a_sweep_under_a_rate_source_is_the_per_point_sweep(
+    make_rig: RigFactory, monkeypatch: pytest.MonkeyPatch, profile: str
+) -> None:
+    """A rate table as the HF2's rate source (as the simulated bench wires it): at rest,
+    then ramping (the batch holds the points at rest, the ramp's run per point); at a
+    constant 300 °/s (the die's rate is the source's once the first advance set it)."""
+    f0 = _f0(make_rig)
+
+    def setup(rig: Rig) -> None:
+        _one_w(rig)
+        t_ramp = rig.bench.clock.now() + 1.5
+
+        def source(t: np.ndarray) -> np.ndarray:
+            t = np.asarray(t, dtype=float)
+            if profile == "rest-then-ramp":
+                return np.where(t < t_ramp, 0.0, 200.0 * (t - t_ramp))
+            return np.full(t.shape, 300.0)
+
+        rig.bench.hf2.rate_source = source
+
+    counts = _both(make_rig, monkeypatch, setup, _around(f0, 60))
+    assert 10 <= counts["points"] < 60  # some in batches, the ramp's (or the first) per point
 
 
 def test_a_sweep_cut_by_node_writes_and_a_poll_is_the_per_point_sweep(
