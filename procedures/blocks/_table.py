@@ -243,10 +243,8 @@ class TableMotion:
         first. The first poll, right after the command, appends its row (and any held) at
         once: the held rows' ``max_hold_s`` counts from the ramp's second poll.
         """
-        if hold:
-            with self._appending_held_on_error():
-                return self._wait(rate_dps, timeout_s, phase, step, True)
-        return self._wait(rate_dps, timeout_s, phase, step, False)
+        with self._appending_held_on_error() if hold else contextlib.nullcontext():
+            return self._wait(rate_dps, timeout_s, phase, step, hold)
 
     def _wait(self, rate_dps: float, timeout_s: float, phase: int, step: int, hold: bool) -> float:
         clk = self.clock
